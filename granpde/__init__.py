@@ -1,0 +1,13 @@
+"""granpde: gravity-driven granular flow between inclined plates.
+
+The continuum model of Wu, Aubry, Antaki & Massoudi, solved two independent
+ways: :func:`solve_steady` (a steady boundary-value solver, scipy) and
+:func:`relax` (a transient relaxation on a py-pde grid), compared with
+:func:`compare`.
+"""
+
+from .params import Params, ParameterWarning
+from .steady import SteadyStateError, solve_steady
+
+__all__ = ["Params", "ParameterWarning", "solve_steady", "SteadyStateError"]
+__version__ = "0.1.0"

@@ -1,0 +1,183 @@
+"""The paper's dimensionless numbers as one immutable, validated set.
+
+The names are the paper's (Wu, Aubry, Antaki & Massoudi): see ``docs/model.md``
+for their meaning and the conventions that the paper leaves open (N is the *mean*
+volume fraction; Bp < 0 and Br <= 0; the default split M1 = 3, M2 = -3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Params", "PARAM_INFO", "ParameterWarning"]
+
+
+class ParameterWarning(UserWarning):
+    """Parameters are valid but outside the model's physical range."""
+
+
+#: meaning of every parameter, used by docstrings, ``--help`` and NetCDF attributes
+PARAM_INFO: dict[str, str] = {
+    "B31": "viscosity at infinite shear rate, mu_inf (B31 >= 0)",
+    "B32": "viscosity excess at zero shear rate, mu_0 - mu_inf (B32 >= 0)",
+    "k": "shear-thinning parameter of Pi (k >= 0)",
+    "M1": "normal-stress coefficient alpha_1 (enters N1)",
+    "M2": "normal-stress coefficient alpha_2 (only 2 M1 + M2 enters the y-balance)",
+    "Bp": "pressure coefficient beta_p (Bp < 0)",
+    "Br": "compaction coefficient C_r (Br <= 0; the paper's 'B_r = 10' is Br = -10)",
+    "phi_c": "critical (maximum packing) volume fraction, 0 < phi_c < 1",
+    "S": "steepness of the smooth step h(phi) (S > 0)",
+    "alpha_deg": "inclination of the plates in degrees, 0 <= alpha_deg <= 90",
+    "G": "gravity number rho/Fr (G > 0)",
+    "N": "mean volume fraction, (1/2) * integral of phi over [-1, 1], 0 < N < 1",
+}
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class Params:
+    """Dimensionless parameters of the granular flow between inclined plates.
+
+    Defaults are the base case of the paper's figures (B31 = 1, B32 = 5, k = 10,
+    2 M1 + M2 = 3, Bp = -1, Br = -10, phi_c = 0.68, S = 100, alpha = 20 deg,
+    G = 2.5, N = 0.4) with the split M1 = 3, M2 = -3, which satisfies the
+    thermodynamic restriction alpha_1 + alpha_2 = 0.
+
+    Raises:
+        ValueError: a value is non-finite or outside its allowed range; the
+            message names the parameter, its value and what is allowed.
+        TypeError: an unknown parameter name (from :meth:`replace`) or a value
+            that is not a real number.
+    """
+
+    B31: float = 1.0
+    B32: float = 5.0
+    k: float = 10.0
+    M1: float = 3.0
+    M2: float = -3.0
+    Bp: float = -1.0
+    Br: float = -10.0
+    phi_c: float = 0.68
+    S: float = 100.0
+    alpha_deg: float = 20.0
+    G: float = 2.5
+    N: float = 0.4
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                msg = f"parameter {field.name}={value!r} must be a real number"
+                raise TypeError(msg)
+            value = float(value)
+            if not math.isfinite(value):
+                msg = f"parameter {field.name}={value} must be finite"
+                raise ValueError(msg)
+            object.__setattr__(self, field.name, value)
+        self._validate()
+
+    def _validate(self) -> None:
+        def fail(name: str, allowed: str) -> None:
+            msg = f"parameter {name}={getattr(self, name):g} is out of range: {allowed}"
+            raise ValueError(msg)
+
+        if self.Br > 0:
+            fail(
+                "Br",
+                "Br must be <= 0 (compression densifies); the paper's "
+                f"'B_r = {self.Br:g}' means Br = {-self.Br:g}",
+            )
+        if self.Bp >= 0:
+            fail("Bp", "Bp must be < 0 (the paper's beta_p < 0, eq. 14)")
+        if not 0 < self.N < 1:
+            fail("N", "the mean volume fraction N must lie in (0, 1)")
+        if not 0 < self.phi_c < 1:
+            fail("phi_c", "phi_c must lie in (0, 1)")
+        if not 0 <= self.alpha_deg <= 90:
+            fail("alpha_deg", "alpha_deg must lie in [0, 90]")
+        for name in ("B31", "B32"):
+            if getattr(self, name) < 0:
+                fail(name, f"{name} must be >= 0")
+        if self.B31 + self.B32 <= 0:
+            fail("B31", "B31 + B32 must be > 0 (the flow needs a viscosity)")
+        if self.k < 0:
+            fail("k", "k must be >= 0")
+        if self.S <= 0:
+            fail("S", "S must be > 0")
+        if self.G <= 0:
+            fail("G", "G must be > 0")
+
+        if self.N >= self.phi_c:
+            msg = (
+                f"N={self.N:g} >= phi_c={self.phi_c:g}: the mean volume fraction is at "
+                "or above maximum packing, outside the model's physical range"
+            )
+            warnings.warn(msg, ParameterWarning, stacklevel=4)
+        if self.c_normal < 0:
+            msg = (
+                f"2 M1 + M2 = {self.c_normal:g} < 0 (M1={self.M1:g}, M2={self.M2:g}): "
+                "normal stresses then oppose dilatancy, outside the model's "
+                "physical range"
+            )
+            warnings.warn(msg, ParameterWarning, stacklevel=4)
+
+    # -- derived quantities ------------------------------------------------------
+    @property
+    def c_normal(self) -> float:
+        """The combination 2 M1 + M2 that enters the y-balance."""
+        return 2 * self.M1 + self.M2
+
+    @property
+    def alpha(self) -> float:
+        """Inclination in radians."""
+        return math.radians(self.alpha_deg)
+
+    @property
+    def g_x(self) -> float:
+        """Gravity along the plates, G sin(alpha) (0 exactly at alpha = 0)."""
+        return 0.0 if self.alpha_deg == 0 else self.G * math.sin(self.alpha)
+
+    @property
+    def g_y(self) -> float:
+        """Gravity across the plates, G cos(alpha) (0 exactly at alpha = 90 deg)."""
+        return 0.0 if self.alpha_deg == 90 else self.G * math.cos(self.alpha)
+
+    # -- conversions ----------------------------------------------------------------
+    def replace(self, **changes: Any) -> Params:
+        """Return a copy with some parameters changed.
+
+        Raises:
+            TypeError: a name is not a parameter.
+        """
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            msg = f"unknown parameter(s) {unknown}; known: {sorted(names)}"
+            raise TypeError(msg)
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict[str, float]:
+        """The parameters as a plain dict, in the paper's order."""
+        return dataclasses.asdict(self)
+
+    def as_array(self) -> np.ndarray:
+        """The parameters as a float array, in the order of :func:`names`."""
+        return np.array(dataclasses.astuple(self), dtype=float)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """Parameter names, in the paper's order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_attrs(cls, attrs: dict[str, Any]) -> Params:
+        """Rebuild parameters from a Dataset's attributes."""
+        return cls(**{name: float(attrs[name]) for name in cls.names()})
+
+    def __repr__(self) -> str:
+        body = ", ".join(f"{k}={v:g}" for k, v in self.as_dict().items())
+        return f"Params({body})"
