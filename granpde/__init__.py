@@ -6,8 +6,17 @@ ways: :func:`solve_steady` (a steady boundary-value solver, scipy) and
 :func:`compare`.
 """
 
-from .params import Params, ParameterWarning
+from .params import ParameterWarning, Params
+from .pde import RelaxationError
+from .relax import relax
 from .steady import SteadyStateError, solve_steady
 
-__all__ = ["Params", "ParameterWarning", "solve_steady", "SteadyStateError"]
+__all__ = [
+    "Params",
+    "ParameterWarning",
+    "solve_steady",
+    "SteadyStateError",
+    "relax",
+    "RelaxationError",
+]
 __version__ = "0.1.0"

@@ -2,8 +2,8 @@
 
 Every solver (the steady boundary-value solver and the py-pde relaxation) calls
 these functions. They are written with plain arithmetic and numpy ufuncs so that
-they work on numpy arrays *and* compile unchanged with numba (the relaxation
-wraps them with ``numba.njit``). Arguments are the local shear rate ``w = U'``,
+they work on numpy arrays *and* compile unchanged with numba: ``register_jitable`` leaves
+each a plain Python function and lets compiled kernels call it. Arguments are the local shear rate ``w = U'``,
 the volume fraction ``phi`` and the parameters as scalars, never a
 :class:`~granpde.params.Params` object, for the same reason.
 
@@ -22,6 +22,7 @@ solver needs them, second) partial derivatives, so that Jacobians are exact.
 from __future__ import annotations
 
 import numpy as np
+from numba.extending import register_jitable
 
 __all__ = [
     "Pi",
@@ -38,6 +39,7 @@ __all__ = [
 ]
 
 
+@register_jitable
 def Pi(g, k):
     """Shear-thinning factor Pi(g) = (1 + ln(1 + k g)) / (1 + k g), g >= 0.
 
@@ -47,11 +49,13 @@ def Pi(g, k):
     return (1.0 + np.log1p(kg)) / (1.0 + kg)
 
 
+@register_jitable
 def h(phi, S, phi_c):
     """Smooth step of eq. (17), in the overflow-free tanh form."""
     return 0.5 * (1.0 + np.tanh(S * (phi - phi_c)))
 
 
+@register_jitable
 def h_derivs(phi, S, phi_c):
     """h, dh/dphi and d2h/dphi2."""
     hv = 0.5 * (1.0 + np.tanh(S * (phi - phi_c)))
@@ -60,6 +64,7 @@ def h_derivs(phi, S, phi_c):
     return hv, h1, h2
 
 
+@register_jitable
 def shear_function(w, B31, B32, k):
     """F(w) = (B31 + B32 Pi(|w|)) w with F'(w) and F''(w).
 
@@ -77,16 +82,19 @@ def shear_function(w, B31, B32, k):
     return F, F1, F2
 
 
+@register_jitable
 def viscosity(w, phi, B31, B32, k):
     """Apparent viscosity tau / U' = 2 (phi + phi^2) (B31 + B32 Pi(|U'|))."""
     return 2.0 * (phi + phi * phi) * (B31 + B32 * Pi(np.abs(w), k))
 
 
+@register_jitable
 def tau(w, phi, B31, B32, k):
     """Shear stress T_xy = 2 (phi + phi^2) (B31 + B32 Pi(|U'|)) U'."""
     return viscosity(w, phi, B31, B32, k) * w
 
 
+@register_jitable
 def tau_derivs(w, phi, B31, B32, k):
     """tau and its partial derivatives.
 
@@ -99,11 +107,13 @@ def tau_derivs(w, phi, B31, B32, k):
     return 2 * m * F, 2 * m * F1, 2 * dm * F, 2 * m * F2, 2 * dm * F1, 4.0 * F
 
 
+@register_jitable
 def Tyy(w, phi, Bp, Br, c, S, phi_c):
     """Normal stress T_yy = Bp phi + Br h(phi) phi^2 + c (phi + phi^2) U'^2."""
     return Bp * phi + Br * h(phi, S, phi_c) * phi * phi + c * (phi + phi * phi) * w * w
 
 
+@register_jitable
 def Tyy_derivs(w, phi, Bp, Br, c, S, phi_c):
     """Tyy and its partial derivatives.
 
@@ -123,11 +133,13 @@ def Tyy_derivs(w, phi, Bp, Br, c, S, phi_c):
     return T, T_w, T_phi, T_ww, T_wphi, T_phiphi
 
 
+@register_jitable
 def N1(w, phi, M1):
     """First normal-stress difference Txx - Tyy = -2 M1 (phi + phi^2) U'^2."""
     return -2.0 * M1 * (phi + phi * phi) * w * w
 
 
+@register_jitable
 def N2(w, phi, c):
     """Second normal-stress difference Tyy - Tzz = (2 M1 + M2)(phi + phi^2) U'^2."""
     return c * (phi + phi * phi) * w * w

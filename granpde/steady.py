@@ -224,8 +224,12 @@ def solve_steady(
 
     Args:
         params: the dimensionless parameters (default: the figures' base case).
-        tol: ``solve_bvp`` tolerance on the relative collocation residual. The
-            default 1e-7 gives a max error below 1e-8 in U/max(U) and in phi.
+        tol: ``solve_bvp`` tolerance on the relative collocation residual. At
+            the default 1e-7 the max error is 1.4e-9 in U/max(U) and 5e-10 in
+            phi on the base case; over the paper's figure cases it stays below
+            5e-8 in U/max(U) and 2e-9 in phi (``benchmarks/steady.py``). The
+            residual is scaled by 1 + |z'|, not by the size of U, so slow flows
+            (small max U) get the larger relative errors in U.
         max_nodes: largest mesh ``solve_bvp`` may build.
         y: points in [-1, 1] at which to report the profiles (default: the
             solver's own mesh), evaluated with the solver's C1 interpolant.

@@ -113,3 +113,53 @@ def write_netcdf(ds: xr.Dataset, path: str | os.PathLike, overwrite: bool = Fals
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+class TrajectoryWriter:
+    """Keeps the frames of a relaxation and flushes them to NetCDF as it goes.
+
+    Each flush rewrites the whole (small) file atomically through
+    :func:`write_netcdf`, so a process killed at any moment leaves a readable
+    file holding every frame up to the last flush. HDF5 files appended in place
+    can be left unreadable by a kill; this cannot.
+
+    Args:
+        path: output file, or None to keep frames in memory only.
+        overwrite: replace an existing file (otherwise refused at once).
+        flush_interval: seconds of wall time between flushes (0: every frame).
+    """
+
+    def __init__(self, path=None, overwrite: bool = False, flush_interval: float = 1.0):
+        import time
+
+        self._clock = time.monotonic
+        self.path = None if path is None else check_output_path(path, overwrite)
+        self.flush_interval = float(flush_interval)
+        self.times: list[float] = []
+        self.phi: list[np.ndarray] = []
+        self.U: list[np.ndarray] = []
+        self.residual: list[float] = []
+        self._last_flush = -np.inf
+        self.make_dataset = None  # set by the caller: (writer) -> Dataset
+
+    def append(self, t: float, phi: np.ndarray, U_faces: np.ndarray, residual: float):
+        if self.times and t <= self.times[-1]:
+            return  # the same instant seen twice (final frame at an interrupt)
+        if not (np.all(np.isfinite(phi)) and np.all(np.isfinite(U_faces))):
+            msg = f"refusing to store a non-finite frame at t={t:g}"
+            raise FloatingPointError(msg)
+        self.times.append(float(t))
+        self.phi.append(np.array(phi, dtype=float))
+        self.U.append(np.array(U_faces, dtype=float))
+        self.residual.append(float(residual))
+        if self.path is not None and self._clock() - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def flush(self, ds: xr.Dataset | None = None) -> None:
+        """Write the frames so far (or a complete Dataset) to the file."""
+        if self.path is None:
+            return
+        if ds is None:
+            ds = self.make_dataset(self)
+        write_netcdf(ds, self.path, overwrite=True)
+        self._last_flush = self._clock()
