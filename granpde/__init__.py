@@ -8,6 +8,7 @@ ways: :func:`solve_steady` (a steady boundary-value solver, scipy) and
 
 from .params import ParameterWarning, Params
 from .pde import RelaxationError
+from .compare import compare
 from .relax import relax
 from .steady import SteadyStateError, solve_steady
 
@@ -18,5 +19,6 @@ __all__ = [
     "SteadyStateError",
     "relax",
     "RelaxationError",
+    "compare",
 ]
 __version__ = "0.1.0"

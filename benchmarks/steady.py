@@ -1,0 +1,293 @@
+"""Benchmark of :func:`granpde.solve_steady` on the paper's figure cases.
+
+Run on purpose (it is not a test)::
+
+    python benchmarks/steady.py            # every figure case
+    python benchmarks/steady.py --quick    # the base case only
+    python benchmarks/steady.py --repeats 9
+
+For each case and each tolerance (1e-5 and the default 1e-7) it reports the
+median wall time of several warm runs, the max error in U/max(U) and in phi
+against a tol = 1e-10 granpde solution (all compared at 2001 common points
+through the solvers' interpolants), and the time of a *plain*
+``scipy.integrate.solve_bvp`` call on the same equations -- numpy right-hand
+side in the [U, U', phi, Q] formulation written from the paper's expanded
+eqs. (24)-(25), no ``fun_jac`` (finite differences), the trivial first guess
+(11 nodes, U = 0, U' = 0, phi = N, Q = N (y + 1)) -- with its tolerance tuned
+to the loosest one whose error is no larger than granpde's. The ratio
+plain / granpde is the speed-up at equal accuracy.
+
+The process is pinned to one core and BLAS/OpenMP threads are set to 1 so
+that timings are comparable between machines and runs.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMBA_NUM_THREADS",
+):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+from scipy.integrate import solve_bvp  # noqa: E402
+
+import granpde  # noqa: E402
+from granpde import Params, SteadyStateError, solve_steady  # noqa: E402
+
+Y = np.linspace(-1.0, 1.0, 2001)
+TOLS = (1e-5, 1e-7)
+REF_TOL = 1e-10
+#: plain tolerances tried, loosest first, four per decade
+PLAIN_TOLS = tuple(10.0 ** (-q / 4) for q in range(12, 41))
+MAX_NODES = 200_000
+
+
+def figure_cases() -> dict[str, Params]:
+    base = Params()
+
+    def c(value, **kw):
+        return base.replace(M2=value - 2 * base.M1, **kw)
+
+    cases = {"base": base}
+    for v in (-0.1, -1.0, -100.0):
+        cases[f"fig2 Br={v:g}"] = base.replace(Br=v)
+    for v in (0.6, 0.64, 0.72):
+        cases[f"fig3 phi_c={v:g}"] = base.replace(phi_c=v)
+    for v in (0.0, 10.0, 30.0):
+        cases[f"fig4 c={v:g}"] = c(v)
+    for v in (0.0, 3.0, 30.0, 100.0):
+        cases[f"fig5 c={v:g} a=80"] = c(v, alpha_deg=80.0)
+    for b31, b32 in ((0.5, 1.0), (1.0, 1.0), (1.5, 20.0)):
+        cases[f"fig6 B={b31:g},{b32:g} a=80"] = base.replace(
+            B31=b31, B32=b32, alpha_deg=80.0
+        )
+    for v in (0.0, 1.0, 100.0):
+        cases[f"fig7 k={v:g} a=80"] = base.replace(k=v, alpha_deg=80.0)
+    for v in (10.0, 45.0, 80.0):
+        cases[f"fig8 alpha={v:g}"] = base.replace(alpha_deg=v)
+    for v in (0.5, 1.0, 5.0):
+        cases[f"fig9 G={v:g}"] = base.replace(G=v)
+    for v in (0.2, 0.3, 0.5):
+        cases[f"fig10 N={v:g}"] = base.replace(N=v)
+    return cases
+
+
+# ---------------------------------------------------------------------------------
+# the "plain" solver: what one would write first with scipy alone
+# ---------------------------------------------------------------------------------
+def plain_rhs(p: Params):
+    B31, B32, k, Bp, Br = p.B31, p.B32, p.k, p.Bp, p.Br
+    c, S, pc = p.c_normal, p.S, p.phi_c
+    gs, gc = p.G * math.sin(p.alpha), p.G * math.cos(p.alpha)
+
+    def fun(y, z):
+        w, phi = z[1], z[2]
+        g = np.abs(w)
+        L = np.log1p(k * g)
+        Pi = (1 + L) / (1 + k * g)
+        dPi = -k * L / (1 + k * g) ** 2  # dPi/dGamma
+        h = 0.5 * (1 + np.tanh(S * (phi - pc)))
+        dh = 2 * S * h * (1 - h)  # dh/dphi
+        m, dm = phi + phi**2, 1 + 2 * phi
+        # eq. (24):  a11 U'' + a12 phi' = -phi G sin(alpha)
+        a11 = 2 * m * (B31 + B32 * Pi + B32 * g * dPi)
+        a12 = 2 * dm * (B31 + B32 * Pi) * w
+        # eq. (25):  a21 U'' + a22 phi' = phi G cos(alpha)
+        a21 = 2 * c * m * w
+        a22 = Bp + 2 * Br * phi * h + Br * phi**2 * dh + c * dm * w**2
+        r1, r2 = -phi * gs, phi * gc
+        det = a11 * a22 - a12 * a21
+        return np.vstack(
+            [w, (r1 * a22 - a12 * r2) / det, (a11 * r2 - a21 * r1) / det, phi]
+        )
+
+    return fun
+
+
+def plain_solve(p: Params, tol: float):
+    y0 = np.linspace(-1.0, 1.0, 11)
+    z0 = np.vstack([0 * y0, 0 * y0, np.full_like(y0, p.N), p.N * (y0 + 1)])
+
+    def bc(za, zb):
+        return np.array([za[0], zb[0], za[3], zb[3] - 2 * p.N])
+
+    with np.errstate(all="ignore"):
+        sol = solve_bvp(plain_rhs(p), bc, y0, z0, tol=tol, max_nodes=MAX_NODES)
+    return sol if sol.status == 0 and np.all(np.isfinite(sol.y)) else None
+
+
+# ---------------------------------------------------------------------------------
+def median_time(fn, repeats: int) -> float:
+    fn()  # warm
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def errors(U, phi, ref) -> float:
+    eU = np.abs(U - ref.U.values).max() / np.abs(ref.U.values).max()
+    ephi = np.abs(phi - ref.phi.values).max()
+    return float(max(eU, ephi)), float(eU), float(ephi)
+
+
+def bench_case(p: Params, repeats: int) -> list[dict]:
+    ref = solve_steady(p, tol=REF_TOL, y=Y)
+    # plain solver: error and time at each tolerance, computed lazily
+    plain: dict[float, tuple[float, object]] = {}
+
+    def plain_at(tol):
+        if tol not in plain:
+            t0 = time.perf_counter()
+            sol = plain_solve(p, tol)
+            dt = time.perf_counter() - t0
+            if sol is None:
+                plain[tol] = (math.inf, None, dt)
+            else:
+                z = sol.sol(Y)
+                plain[tol] = (errors(z[0], z[2], ref)[0], sol, dt)
+        return plain[tol]
+
+    rows = []
+    for tol in TOLS:
+        ds = solve_steady(p, tol=tol, y=Y)
+        err, eU, ephi = errors(ds.U.values, ds.phi.values, ref)
+        t_g = median_time(lambda tol=tol: solve_steady(p, tol=tol), repeats)
+        row = {
+            "tol": tol,
+            "nodes": ds.attrs["nodes"],
+            "time_ms": 1e3 * t_g,
+            "err_U": eU,
+            "err_phi": ephi,
+            "plain_tol": None,
+            "plain_err": math.nan,
+            "plain_ms": math.nan,
+            "ratio": math.nan,
+        }
+        for ptol in PLAIN_TOLS:
+            perr, _, pdt = plain_at(ptol)
+            if perr <= err:
+                # fewer repeats when the plain call is slow
+                reps = max(1, min(repeats, int(2.0 / max(pdt, 1e-3))))
+                t_p = median_time(lambda ptol=ptol: plain_solve(p, ptol), reps)
+                row.update(
+                    plain_tol=ptol, plain_err=perr, plain_ms=1e3 * t_p, ratio=t_p / t_g
+                )
+                break
+        rows.append(row)
+    return rows
+
+
+def fmt(v, spec):
+    return (
+        "-"
+        if v is None or (isinstance(v, float) and not math.isfinite(v))
+        else format(v, spec)
+    )
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="base case only")
+    ap.add_argument("--repeats", type=int, default=7, help="timed warm runs per call")
+    args = ap.parse_args(argv)
+
+    pinned = "no"
+    if hasattr(os, "sched_setaffinity"):
+        try:
+            os.sched_setaffinity(0, {0})
+            pinned = "core 0"
+        except OSError:
+            pass
+
+    cases = figure_cases()
+    if args.quick:
+        cases = {"base": cases["base"]}
+
+    header = (
+        f"granpde {granpde.__version__}, numpy {np.__version__}, "
+        f"scipy {scipy.__version__}, "
+        f"python {platform.python_version()}, {platform.machine()}, pinned: {pinned}, "
+        f"median of {args.repeats} warm runs"
+    )
+    print(header)
+    cols = (
+        "case",
+        "tol",
+        "nodes",
+        "ms",
+        "err U/Umax",
+        "err phi",
+        "plain tol",
+        "plain err",
+        "plain ms",
+        "plain/granpde",
+    )
+    table = []
+    line = "{:<24} {:>6} {:>6} {:>8} {:>10} {:>9} {:>9} {:>9} {:>9} {:>13}"
+    print(line.format(*cols))
+    for name, p in cases.items():
+        try:
+            rows = bench_case(p, args.repeats)
+        except SteadyStateError as exc:
+            print(f"{name}: granpde failed: {exc.reason}")
+            continue
+        for r in rows:
+            cells = (
+                name,
+                f"{r['tol']:.0e}",
+                str(r["nodes"]),
+                f"{r['time_ms']:.1f}",
+                f"{r['err_U']:.1e}",
+                f"{r['err_phi']:.1e}",
+                fmt(r["plain_tol"], ".1e") if r["plain_tol"] else "failed",
+                fmt(r["plain_err"], ".1e"),
+                fmt(r["plain_ms"], ".1f"),
+                fmt(r["ratio"], ".1f"),
+            )
+            table.append(cells)
+            print(line.format(*cells), flush=True)
+
+    # summary over cases at each tolerance
+    print()
+    for tol in TOLS:
+        sel = [c for c in table if c[1] == f"{tol:.0e}"]
+        ratios = [float(c[9]) for c in sel if c[9] != "-"]
+        worst = max(max(float(c[4]), float(c[5])) for c in sel)
+        msg = (
+            f"tol {tol:.0e}: {len(sel)} cases, worst error {worst:.1e}, "
+            f"median time {statistics.median(float(c[3]) for c in sel):.1f} ms"
+        )
+        if ratios:
+            msg += (
+                f", plain/granpde median {statistics.median(ratios):.1f} "
+                f"(min {min(ratios):.1f}, max {max(ratios):.1f}; "
+                f"plain failed on {len(sel) - len(ratios)})"
+            )
+        print(msg)
+
+    print("\n" + header + "\n")
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "|".join("---" for _ in cols) + "|")
+    for cells in table:
+        print("| " + " | ".join(cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

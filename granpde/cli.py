@@ -1,0 +1,233 @@
+"""Command line: ``granpde steady | relax | compare``.
+
+Every model parameter is an option named exactly like the parameter
+(``--B31 1 --alpha_deg 80``). Bad input exits with status 2 and a message naming
+the parameter or file, before anything is computed or written; a numerical
+failure exits with status 1 and says what failed, where and when.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .params import PARAM_INFO, Params
+
+__all__ = ["main"]
+
+
+def _add_param_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("model parameters (dimensionless)")
+    defaults = Params().as_dict()
+    for name, meaning in PARAM_INFO.items():
+        group.add_argument(
+            f"--{name}",
+            type=float,
+            default=None,
+            metavar="X",
+            help=f"{meaning}; default {defaults[name]:g}",
+        )
+
+
+def _params(args: argparse.Namespace) -> Params:
+    changes = {k: getattr(args, k) for k in PARAM_INFO if getattr(args, k) is not None}
+    return Params().replace(**changes)
+
+
+def _check_out(path: str | None, overwrite: bool) -> None:
+    if path is None:
+        return
+    p = Path(path)
+    if p.suffix not in (".nc", ".nc4", ".netcdf"):
+        msg = f"--out {path!r}: expected a NetCDF file name ending in .nc"
+        raise ValueError(msg)
+    if p.exists() and not overwrite:
+        msg = f"--out {path!r} exists; pass --overwrite to replace it"
+        raise FileExistsError(msg)
+
+
+def _summary(ds, label: str) -> list[str]:
+    U = ds["U"].isel(t=-1) if "t" in ds["U"].dims else ds["U"]
+    phi = ds["phi"].isel(t=-1) if "t" in ds["phi"].dims else ds["phi"]
+    yU = U[U.dims[0]].values
+    i = int(np.argmax(U.values))
+    return [
+        f"{label}: converged={bool(ds.attrs['converged'])}  "
+        f"time={ds.attrs['wall_time'] * 1e3:.1f} ms",
+        f"  peak U = {float(U.values[i]):.6g} at y = {yU[i]:.4f}",
+        f"  phi at plates: bottom {float(phi.values[0]):.6g}, top {float(phi.values[-1]):.6g}"
+        f" (first/last point, y = {float(phi[phi.dims[0]][0]):.4f}/"
+        f"{float(phi[phi.dims[0]][-1]):.4f})",
+        f"  mean phi = {_mean_phi(ds, phi):.12g}",
+    ]
+
+
+def _mean_phi(ds, phi) -> float:
+    y = phi[phi.dims[0]].values
+    if "dphi_dy" in ds:  # steady mesh: integrate the solver's C1 cubic exactly
+        from scipy.interpolate import CubicHermiteSpline
+
+        spline = CubicHermiteSpline(y, phi.values, ds["dphi_dy"].values)
+        return float(spline.integrate(-1.0, 1.0) / 2)
+    return float(np.mean(phi.values))  # cell averages of the relaxation grid
+
+
+def _cmd_steady(args) -> int:
+    from .steady import solve_steady
+    from .storage import write_netcdf
+
+    p = _params(args)
+    _check_out(args.out, args.overwrite)
+    ds = solve_steady(p, tol=args.tol)
+    print("\n".join(_summary(ds, "steady")))
+    if args.out:
+        write_netcdf(ds, args.out, overwrite=args.overwrite)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_relax(args) -> int:
+    from .relax import relax
+
+    p = _params(args)
+    _check_out(args.out, args.overwrite)
+    progress = False if args.quiet else None
+    ds = relax(
+        p,
+        n=args.n,
+        method=args.method,
+        tol=args.tol,
+        rtol=args.rtol,
+        t_max=args.t_max,
+        out=args.out,
+        overwrite=args.overwrite,
+        progress=progress,
+        frames_per_decade=args.frames_per_decade,
+        max_frames=args.max_frames,
+        flush_interval=args.flush_interval,
+    )
+    lines = _summary(ds, f"relax (n={args.n}, {args.method})")
+    lines.append(
+        f"  residual {ds.attrs['final_residual']:.3g} at t = {ds.attrs['t_final']:.4g}, "
+        f"{ds.attrs['steps']} steps, {ds.sizes['t']} frames"
+    )
+    if args.compare:
+        from .compare import compare
+
+        c = compare(ds)
+        lines.append(
+            f"  vs steady: max |dU|/max U = {float(c.max_rel_dU):.3g}, "
+            f"max |dphi| = {float(c.max_abs_dphi):.3g}"
+        )
+    print("\n".join(lines))
+    if args.out:
+        print(f"wrote {args.out}")
+    return 0
+
+
+def _open(path: str):
+    import xarray as xr
+
+    if not Path(path).is_file():
+        msg = f"file {path!r} does not exist"
+        raise FileNotFoundError(msg)
+    try:
+        return xr.load_dataset(path)
+    except Exception as err:
+        msg = f"file {path!r} is not a readable NetCDF file: {err}"
+        raise ValueError(msg) from err
+
+
+def _cmd_compare(args) -> int:
+    from .compare import compare
+
+    relaxed = _open(args.relaxed)
+    steady = _open(args.steady) if args.steady else None
+    for name, ds in (("relaxed", relaxed), ("steady", steady)):
+        if ds is not None and not int(ds.attrs.get("converged", 0)):
+            msg = f"{name} file is not a converged result (attribute converged = 0)"
+            raise ValueError(msg)
+    c = compare(relaxed, steady)
+    for name in c.data_vars:
+        print(f"{name:14s} {float(c[name]):.6g}   ({c[name].attrs['long_name']})")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The ``granpde`` argument parser."""
+    parser = argparse.ArgumentParser(
+        prog="granpde",
+        description="Gravity-driven granular flow between inclined plates "
+        "(model of Wu, Aubry, Antaki & Massoudi).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    st = sub.add_parser("steady", help="solve the steady boundary-value problem")
+    _add_param_options(st)
+    st.add_argument("--tol", type=float, default=1e-7, help="solve_bvp tolerance (1e-7)")
+    st.add_argument("--out", help="write the profiles to this NetCDF file")
+    st.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    st.set_defaults(func=_cmd_steady)
+
+    rx = sub.add_parser("relax", help="relax from a uniform state to steady state")
+    _add_param_options(rx)
+    rx.add_argument("--n", type=int, default=256, help="number of cells (256)")
+    rx.add_argument(
+        "--method", choices=["ros2", "ptc"], default="ros2",
+        help="ros2: time-accurate adaptive Rosenbrock (default); "
+        "ptc: pseudo-transient continuation, fastest to steady",
+    )
+    rx.add_argument("--tol", type=float, default=1e-8, help="steady residual tolerance")
+    rx.add_argument("--rtol", type=float, default=1e-3, help="ros2 time-step tolerance")
+    rx.add_argument("--t_max", type=float, default=1e6, help="give up after this time")
+    rx.add_argument("--frames_per_decade", type=float, default=10.0,
+                    help="stored frames per decade of time (10)")
+    rx.add_argument("--max_frames", type=int, default=200, help="frame cap (200)")
+    rx.add_argument("--flush_interval", type=float, default=1.0,
+                    help="seconds between flushes of --out (1)")
+    rx.add_argument("--out", help="write the trajectory to this NetCDF file")
+    rx.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    rx.add_argument("--compare", action="store_true",
+                    help="also solve the steady problem and print the differences")
+    rx.add_argument("--quiet", action="store_true", help="no progress bar")
+    rx.set_defaults(func=_cmd_relax)
+
+    cp = sub.add_parser("compare", help="compare a relaxed result with the steady one")
+    cp.add_argument("relaxed", help="NetCDF file written by 'granpde relax'")
+    cp.add_argument("steady", nargs="?",
+                    help="NetCDF file written by 'granpde steady' (solved if omitted)")
+    cp.set_defaults(func=_cmd_compare)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``granpde`` command."""
+    from .pde import RelaxationError
+    from .steady import SteadyStateError
+
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("always")
+            code = args.func(args)
+    except (ValueError, TypeError, FileExistsError, FileNotFoundError,
+            IsADirectoryError) as err:
+        print(f"granpde {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except (SteadyStateError, RelaxationError) as err:
+        print(f"granpde {args.command}: numerical failure: {err}", file=sys.stderr)
+        return 1
+    print(f"total {time.perf_counter() - start:.2f} s")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

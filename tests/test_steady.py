@@ -1,0 +1,577 @@
+"""The steady boundary-value solver: exact limits, residuals, accuracy, the paper.
+
+Accuracy tests compare solutions through the solver's C1 interpolant evaluated
+at common points (``solve_steady(p, y=...)``), never through mesh values.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import cumulative_simpson, simpson
+
+from granpde import Params, SteadyStateError, model, solve_steady
+from granpde.steady import steady_jacobian, steady_rhs
+
+BASE = Params()
+RNG = np.random.default_rng(7)
+
+
+def case(**changes) -> Params:
+    """The base case with some parameters changed; ``c`` sets 2 M1 + M2 via M2."""
+    if "c" in changes:
+        c = changes.pop("c")
+        changes["M2"] = c - 2 * changes.get("M1", BASE.M1)
+    return BASE.replace(**changes)
+
+
+# ----------------------------------------------------------------------------------
+# helpers on profiles sampled on a uniform grid
+# ----------------------------------------------------------------------------------
+def rel_err(ds, ref) -> tuple[float, float]:
+    """Max error in U / max(U) and in phi between two solutions on one grid."""
+    scale = max(float(np.abs(ref.U).max()), 1e-300)
+    eU = float(np.abs(ds.U - ref.U).max()) / scale
+    ephi = float(np.abs(ds.phi - ref.phi).max())
+    return eU, ephi
+
+
+def mean_phi(ds) -> float:
+    """(1/2) * integral of phi by Simpson's rule on the (uniform, fine) sample."""
+    return simpson(ds.phi.values, x=ds.y.values) / 2
+
+
+def umax(ds) -> float:
+    return float(ds.U.max())
+
+
+def peak(ds) -> float:
+    """Position of the velocity maximum: the sign change of U', interpolated."""
+    y, d = ds.y.values, ds.dU_dy.values
+    i = int(np.argmax(ds.U.values))
+    i = min(max(i, 1), y.size - 2)
+    j = i - 1 if d[i] < 0 else i  # U' changes sign in [y_j, y_j+1]
+    assert d[j] >= 0 >= d[j + 1]
+    return y[j] - d[j] * (y[j + 1] - y[j]) / (d[j + 1] - d[j])
+
+
+def layer(ds, threshold) -> float:
+    """Thickness of the region where phi > threshold (sedimentation layer)."""
+    y = ds.y.values
+    return float(np.count_nonzero(ds.phi.values > threshold)) * (y[1] - y[0])
+
+
+def rms_nonuniformity(ds, N) -> float:
+    return math.sqrt(simpson((ds.phi.values - N) ** 2, x=ds.y.values) / 2)
+
+
+def decreasing(values) -> bool:
+    return bool(np.all(np.diff(values) < 0))
+
+
+def increasing(values) -> bool:
+    return bool(np.all(np.diff(values) > 0))
+
+
+# ----------------------------------------------------------------------------------
+# 1. a closed-form limit
+# ----------------------------------------------------------------------------------
+def exact_linear(p: Params, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact U, phi for 2 M1 + M2 = 0, Br = 0, B32 = 0 (Newtonian, no compaction).
+
+    y-balance: Bp phi' = phi G cos(alpha) -> phi = A exp(lam y), lam = G cos/Bp,
+    and the mean (1/2) * int phi = N gives A = N lam / sinh(lam).
+    x-balance: tau = 2 B31 (phi + phi^2) U' = tau0 - G sin(alpha) Q(y), Q = int phi,
+    so U' = (tau0 - gx Q) / (2 B31 phi (1 + phi)), integrated in closed form with
+    1/(phi(1+phi)) = 1/phi - 1/(1+phi) and Q = (phi - phi(-1)) / lam.
+    """
+    assert p.c_normal == 0 and p.Br == 0 and p.B32 == 0
+    lam = p.g_y / p.Bp
+    A = p.N * lam / math.sinh(lam)
+    phi = A * np.exp(lam * y)
+    phi_m = A * math.exp(-lam)  # phi(-1)
+
+    def J(t):  # antiderivative of 1/(1+phi)
+        return t - np.log1p(A * np.exp(lam * t)) / lam
+
+    def I1(t):  # antiderivative of 1/(phi (1+phi))
+        return -np.exp(-lam * t) / (A * lam) - J(t)
+
+    def I2(t):  # antiderivative of Q/(phi (1+phi))
+        return (J(t) - phi_m * I1(t)) / lam
+
+    tau0 = p.g_x * (I2(1.0) - I2(-1.0)) / (I1(1.0) - I1(-1.0))  # from U(1) = 0
+    U = (tau0 * (I1(y) - I1(-1.0)) - p.g_x * (I2(y) - I2(-1.0))) / (2 * p.B31)
+    return U, phi
+
+
+LINEAR = dict(M1=0.0, M2=0.0, Br=0.0, B32=0.0, Bp=-1.0)
+
+
+def test_exact_linear_solution_is_a_solution():
+    """The closed form itself: balances (by differencing), BCs and mean."""
+    p = case(**LINEAR)
+    y = np.linspace(-1, 1, 20001)
+    U, phi = exact_linear(p, y)
+    assert abs(U[0]) < 1e-14 and abs(U[-1]) < 1e-14
+    assert simpson(phi, x=y) / 2 == pytest.approx(p.N, abs=1e-12)
+    dU = np.gradient(U, y, edge_order=2)
+    tau = 2 * p.B31 * (phi + phi**2) * dU
+    res_x = np.gradient(tau, y, edge_order=2) + phi * p.g_x
+    res_y = p.Bp * np.gradient(phi, y, edge_order=2) - phi * p.g_y
+    assert np.abs(res_x[5:-5]).max() < 1e-6 * p.g_x
+    assert np.abs(res_y[5:-5]).max() < 1e-6 * p.g_y
+
+
+@pytest.mark.parametrize("alpha_deg", [10.0, 20.0, 45.0, 80.0])
+@pytest.mark.parametrize("tol", [1e-7, 1e-9])
+def test_matches_closed_form_limit(alpha_deg, tol):
+    p = case(alpha_deg=alpha_deg, **LINEAR)
+    y = np.linspace(-1, 1, 2001)
+    ds = solve_steady(p, tol=tol, y=y)
+    U, phi = exact_linear(p, y)
+    eU = np.abs(ds.U.values - U).max() / U.max()
+    ephi = np.abs(ds.phi.values - phi).max()
+    bound = 1e-8 if tol == 1e-7 else 1e-10
+    assert eU < bound and ephi < bound, (eU, ephi)
+
+
+# ----------------------------------------------------------------------------------
+# 2. the residual function and its Jacobian
+# ----------------------------------------------------------------------------------
+RHS_CASES = [
+    BASE,
+    case(alpha_deg=80, c=100),
+    case(B31=0.5, B32=1.0, k=100.0, Br=-100.0, S=300.0),
+    case(c=0.0, alpha_deg=45, k=0.0),
+]
+
+
+def random_states(p: Params, m: int = 60) -> np.ndarray:
+    U = RNG.uniform(0, 0.1, m)
+    w = RNG.uniform(-1.0, 1.0, m)
+    # phi spread over the range, with many points inside the compaction step
+    phi = np.concatenate(
+        [RNG.uniform(0.02, 0.9, m // 2), p.phi_c + RNG.uniform(-2, 2, m - m // 2) / p.S]
+    )
+    Q = RNG.uniform(0, 2 * p.N, m)
+    return np.array([U, w, phi, Q])
+
+
+@pytest.mark.parametrize("p", RHS_CASES, ids=range(len(RHS_CASES)))
+def test_rhs_satisfies_both_balances(p):
+    """Along the direction z' = f(z), d(tau)/dy and d(Tyy)/dy (differenced from
+    the stress *values* only) balance gravity at random states."""
+    z = random_states(p)
+    y = np.linspace(-1, 1, z.shape[1])
+    f = steady_rhs(y, z, p)
+    assert f.shape == z.shape
+    np.testing.assert_array_equal(f[0], z[1])  # U' = w
+    np.testing.assert_array_equal(f[3], z[2])  # Q' = phi
+    w, phi, dw, dphi = z[1], z[2], f[1], f[2]
+
+    def tau(s):
+        return model.tau(w + s * dw, phi + s * dphi, p.B31, p.B32, p.k)
+
+    def Tyy(s):
+        return model.Tyy(
+            w + s * dw, phi + s * dphi, p.Bp, p.Br, p.c_normal, p.S, p.phi_c
+        )
+
+    e = 1e-7 / max(1.0, np.abs(f[1:3]).max())
+    dtau = (tau(e) - tau(-e)) / (2 * e)
+    dTyy = (Tyy(e) - Tyy(-e)) / (2 * e)
+    scale = np.abs(phi) * p.G + 1e-3
+    assert np.all(np.abs(dtau + phi * p.g_x) < 1e-5 * scale)
+    assert np.all(np.abs(dTyy - phi * p.g_y) < 1e-5 * scale)
+
+
+@pytest.mark.parametrize("p", RHS_CASES, ids=range(len(RHS_CASES)))
+def test_system_determinant_negative_for_nonnegative_c(p):
+    """det[[tau_w, tau_phi], [Tyy_w, Tyy_phi]] < 0 whenever 2 M1 + M2 >= 0."""
+    z = random_states(p, 400)
+    w, phi = 4 * z[1], z[2]
+    t = model.tau_derivs(w, phi, p.B31, p.B32, p.k)
+    T = model.Tyy_derivs(w, phi, p.Bp, p.Br, p.c_normal, p.S, p.phi_c)
+    det = t[1] * T[2] - t[2] * T[1]
+    assert np.all(det < 0)
+
+
+@pytest.mark.parametrize("p", RHS_CASES, ids=range(len(RHS_CASES)))
+def test_jacobian_matches_finite_differences(p):
+    z = random_states(p)
+    y = np.linspace(-1, 1, z.shape[1])
+    J = steady_jacobian(y, z, p)
+    assert J.shape == (4, 4, z.shape[1])
+    f0 = steady_rhs(y, z, p)
+    for j in range(4):
+        e = 1e-6 * (1.0 if j != 2 else 1.0 / max(1.0, p.S / 100.0))
+        zp, zm = z.copy(), z.copy()
+        zp[j] += e
+        zm[j] -= e
+        fd = (steady_rhs(y, zp, p) - steady_rhs(y, zm, p)) / (2 * e)
+        scale = np.abs(fd).max(axis=1, keepdims=True) + np.abs(f0).max() * 1e-3
+        assert np.all(np.abs(J[:, j] - fd) <= 1e-5 * scale), (
+            j,
+            np.abs(J[:, j] - fd).max(),
+        )
+
+
+# ----------------------------------------------------------------------------------
+# 3. accuracy against tighter tolerances
+# ----------------------------------------------------------------------------------
+ACCURACY_CASES = {
+    "base": BASE,
+    "fig6-0.5-1": case(B31=0.5, B32=1.0, alpha_deg=80),
+    "fig7-k100": case(k=100.0, alpha_deg=80),
+    "fig9-G5": case(G=5.0),
+}
+
+
+@pytest.mark.parametrize("name", list(ACCURACY_CASES))
+def test_error_decreases_with_tol_and_default_is_below_1e_8(name, steady):
+    p = ACCURACY_CASES[name]
+    ref = steady(p, 1e-10)
+    e5 = rel_err(steady(p, 1e-5), ref)
+    e7 = rel_err(steady(p, 1e-7), ref)
+    assert e7[0] < e5[0] and e7[1] < e5[1]
+    assert max(e7) < 1e-8, e7
+    # the tighter tolerance is met by refining the mesh
+    assert ref.attrs["nodes"] > steady(p, 1e-5).attrs["nodes"]
+
+
+# ----------------------------------------------------------------------------------
+# 4. the Dataset
+# ----------------------------------------------------------------------------------
+def test_dataset_contents_on_solver_mesh():
+    ds = solve_steady(BASE)
+    for v in (
+        "U",
+        "phi",
+        "dU_dy",
+        "dphi_dy",
+        "viscosity",
+        "tau",
+        "Tyy",
+        "N1",
+        "N2",
+        "h",
+    ):
+        assert ds[v].dims == ("y",)
+        assert np.all(np.isfinite(ds[v].values))
+    for name, value in BASE.as_dict().items():
+        assert ds.attrs[name] == value
+    for key in ("solver", "tol", "nodes", "max_residual", "converged", "wall_time"):
+        assert key in ds.attrs
+    assert "continuation_steps" in ds.attrs
+    assert ds.attrs["converged"] == 1 and ds.attrs["tol"] == 1e-7
+    assert ds.attrs["nodes"] == ds.sizes["y"]
+    assert ds.attrs["max_residual"] < 1e-7
+    assert ds.y.values[0] == -1.0 and ds.y.values[-1] == 1.0
+    assert Params.from_attrs(ds.attrs) == BASE
+
+
+def test_dataset_on_requested_points_and_derived_fields(steady, fine_y):
+    ds = steady(BASE)
+    np.testing.assert_array_equal(ds.y.values, fine_y)
+    w, phi, p = ds.dU_dy.values, ds.phi.values, BASE
+    np.testing.assert_allclose(ds.tau, model.tau(w, phi, p.B31, p.B32, p.k))
+    np.testing.assert_allclose(
+        ds.Tyy, model.Tyy(w, phi, p.Bp, p.Br, p.c_normal, p.S, p.phi_c)
+    )
+    np.testing.assert_allclose(ds.N1, -2 * p.M1 * (phi + phi**2) * w**2)
+    np.testing.assert_allclose(ds.h, model.h(phi, p.S, p.phi_c))
+    np.testing.assert_allclose(ds.viscosity * w, ds.tau, atol=1e-14)
+    # dU_dy is the derivative of U (the interpolant is C1)
+    np.testing.assert_allclose(
+        np.gradient(ds.U.values, fine_y, edge_order=2), w, atol=1e-6 * np.abs(w).max()
+    )
+
+
+@pytest.mark.parametrize("p", [BASE, case(alpha_deg=80, c=100)], ids=["base", "c100"])
+def test_integrated_balances_hold_on_the_profiles(p, steady):
+    """tau(y) - tau(-1) = -G sin(a) Q(y) and Tyy(y) - Tyy(-1) = G cos(a) Q(y),
+    with Q integrated independently of the solver's own Q.
+
+    The stresses come from the interpolant's derivative U', accurate to about
+    the collocation tolerance (1e-7) relative; 1e-6 leaves room for that."""
+    ds = steady(p)
+    y = ds.y.values
+    Q = cumulative_simpson(ds.phi.values, x=y, initial=0.0)
+    tau, Tyy = ds.tau.values, ds.Tyy.values
+    assert np.abs(tau - tau[0] + p.g_x * Q).max() < 1e-6 * np.abs(tau).max()
+    assert np.abs(Tyy - Tyy[0] - p.g_y * Q).max() < 1e-6 * np.abs(Tyy).max()
+
+
+# ----------------------------------------------------------------------------------
+# 5. symmetry, no flow, mean
+# ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("c", [3.0, 100.0])
+def test_vertical_channel_is_symmetric(c, steady):
+    ds = steady(case(alpha_deg=90, c=c))
+    U, phi = ds.U.values, ds.phi.values
+    assert np.abs(U - U[::-1]).max() < 1e-8 * U.max()
+    assert np.abs(phi - phi[::-1]).max() < 1e-8
+    assert abs(peak(ds)) < 1e-6
+    assert phi[0] > phi[phi.size // 2]  # particles move to the walls, not the centre
+
+
+def test_horizontal_channel_has_no_flow(steady):
+    ds = steady(case(alpha_deg=0))
+    assert np.abs(ds.U.values).max() < 1e-12
+    assert np.abs(ds.tau.values).max() < 1e-12
+    assert np.all(ds.dphi_dy.values < 0)  # pure sedimentation: phi decreases upward
+
+
+MEAN_CASES = {
+    "base": BASE,
+    "fig2-Br-0.1": case(Br=-0.1),
+    "fig5-c100": case(alpha_deg=80, c=100),
+    "fig10-N0.2": case(N=0.2),
+    "fig10-N0.5": case(N=0.5),
+    "alpha90": case(alpha_deg=90),
+}
+
+
+@pytest.mark.parametrize("name", list(MEAN_CASES))
+def test_mean_volume_fraction_is_N(name):
+    # Simpson on 20001 points of the C1 interpolant: quadrature error < 1e-11
+    # even in the S = 100 compaction step; the solution itself is accurate to
+    # ~1e-9 at the default tolerance, so 1e-9 is the honest bound.
+    p = MEAN_CASES[name]
+    ds = solve_steady(p, y=np.linspace(-1, 1, 20001))
+    assert mean_phi(ds) == pytest.approx(p.N, abs=1e-9)
+    assert ds.U.values[0] == pytest.approx(0, abs=1e-14)
+    assert ds.U.values[-1] == pytest.approx(0, abs=1e-14)
+
+
+# ----------------------------------------------------------------------------------
+# 6. convergence on every figure case and hard corners
+# ----------------------------------------------------------------------------------
+FIGURES: dict[str, Params] = {}
+for _Br in (-0.1, -1.0, -10.0, -100.0):
+    FIGURES[f"fig2-Br{_Br:g}"] = case(Br=_Br)
+for _pc in (0.6, 0.64, 0.68, 0.72):
+    FIGURES[f"fig3-phic{_pc:g}"] = case(phi_c=_pc)
+for _c in (0.0, 3.0, 10.0, 30.0):
+    FIGURES[f"fig4-c{_c:g}"] = case(c=_c)
+for _c in (0.0, 3.0, 30.0, 100.0):
+    FIGURES[f"fig5-c{_c:g}"] = case(c=_c, alpha_deg=80)
+for _b in ((0.5, 1.0), (1.0, 1.0), (1.0, 5.0), (1.5, 20.0)):
+    FIGURES[f"fig6-B{_b[0]:g}-{_b[1]:g}"] = case(B31=_b[0], B32=_b[1], alpha_deg=80)
+for _k in (0.0, 1.0, 10.0, 100.0):
+    FIGURES[f"fig7-k{_k:g}"] = case(k=_k, alpha_deg=80)
+for _a in (10.0, 20.0, 45.0, 80.0):
+    FIGURES[f"fig8-alpha{_a:g}"] = case(alpha_deg=_a)
+for _G in (0.5, 1.0, 2.5, 5.0):
+    FIGURES[f"fig9-G{_G:g}"] = case(G=_G)
+for _N in (0.2, 0.3, 0.4, 0.5):
+    FIGURES[f"fig10-N{_N:g}"] = case(N=_N)
+
+HARD = {
+    "c100-alpha80": case(c=100, alpha_deg=80),
+    "G10": case(G=10.0),
+    "Br-1000": case(Br=-1000.0),
+    "k1000": case(k=1000.0),
+    "alpha0": case(alpha_deg=0),
+    "alpha90": case(alpha_deg=90),
+    "alpha90-c100": case(alpha_deg=90, c=100),
+}
+
+
+def check_solution(ds, p):
+    assert ds.attrs["converged"] == 1
+    U, phi = ds.U.values, ds.phi.values
+    assert np.all(np.isfinite(U)) and np.all(np.isfinite(phi))
+    assert abs(U[0]) < 1e-12 and abs(U[-1]) < 1e-12
+    assert np.all(phi > 0)
+    if p.alpha_deg > 0:
+        assert np.all(U[1:-1] > 0)  # the material flows down the incline
+    assert mean_phi(ds) == pytest.approx(p.N, abs=1e-7)
+
+
+@pytest.mark.parametrize("name", list(FIGURES))
+def test_every_figure_case_converges(name, steady):
+    check_solution(steady(FIGURES[name]), FIGURES[name])
+
+
+@pytest.mark.parametrize("name", list(HARD))
+def test_hard_corners_converge(name, steady):
+    check_solution(steady(HARD[name]), HARD[name])
+
+
+@pytest.mark.slow
+def test_S_3000_converges_by_continuation():
+    p = case(S=3000.0)
+    ds = solve_steady(p, y=np.linspace(-1, 1, 200001))
+    check_solution(ds, p)
+    assert ds.attrs["continuation_steps"] > 0
+    # the sharper step caps phi closer to phi_c than S = 100 does
+    assert abs(ds.phi.values.max() - p.phi_c) < 0.002
+
+
+# ----------------------------------------------------------------------------------
+# 7. failures and bad options
+# ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("continuation", [False, True])
+def test_unconvergeable_raises(continuation):
+    p = BASE
+    with pytest.raises(SteadyStateError) as err:
+        solve_steady(p, max_nodes=41, continuation=continuation)
+    assert err.value.params == p
+    assert "nodes" in err.value.reason
+    assert isinstance(err.value, RuntimeError)
+
+
+@pytest.mark.parametrize("tol", [0.0, -1e-7, 1.0, 2.0])
+def test_bad_tol(tol):
+    with pytest.raises(ValueError, match="tol"):
+        solve_steady(BASE, tol=tol)
+
+
+def test_params_must_be_params():
+    with pytest.raises(TypeError, match="Params"):
+        solve_steady(BASE.as_dict())  # type: ignore[arg-type]
+
+
+def test_default_params_are_base_case():
+    ds = solve_steady(y=np.linspace(-1, 1, 11))
+    assert Params.from_attrs(ds.attrs) == BASE
+
+
+@pytest.mark.parametrize(
+    "y", [[-1.5, 0.0, 1.0], [-1.0, 0.0, 1.2], [0.5, 0.0], np.zeros((2, 2))]
+)
+def test_bad_y(y):
+    with pytest.raises(ValueError, match="y"):
+        solve_steady(BASE, y=y)
+
+
+def test_bad_max_nodes():
+    with pytest.raises(ValueError, match="max_nodes"):
+        solve_steady(BASE, max_nodes=5)
+
+
+# ----------------------------------------------------------------------------------
+# 8. the paper's qualitative claims (section 5, model-notes section 3)
+# ----------------------------------------------------------------------------------
+def sweep(steady, name, values, **fixed):
+    return [steady(case(**{name: v}, **fixed)) for v in values]
+
+
+def test_fig2_compaction(steady):
+    Brs = (-0.1, -1.0, -10.0, -100.0)
+    sols = sweep(steady, "Br", Brs)
+    # larger |Br|: lower phi at the bottom plate, larger peak velocity
+    assert decreasing([s.phi.values[0] for s in sols])
+    assert increasing([umax(s) for s in sols])
+    for s in sols:
+        # particles accumulate at the bottom; phi decreases from bottom to top;
+        # the velocity peak is nearer the top plate
+        assert np.all(s.dphi_dy.values < 0)
+        assert peak(s) > 0
+    # with Br = -10 the maximum phi near the bottom is (close to) phi_c
+    phi10 = sols[2].phi.values
+    assert phi10.argmax() == 0
+    assert abs(phi10.max() - BASE.phi_c) < 0.01
+
+
+def test_fig3_critical_fraction(steady):
+    pcs = (0.6, 0.64, 0.68, 0.72)
+    sols = sweep(steady, "phi_c", pcs)
+    assert decreasing([umax(s) for s in sols])  # larger phi_c, slower
+    # thinner sedimentation region (phi within 0.02 of phi_c) for larger phi_c
+    assert decreasing([layer(s, pc - 0.02) for s, pc in zip(sols, pcs, strict=True)])
+    for s, pc in zip(sols, pcs, strict=True):
+        assert abs(s.phi.values[0] - pc) < 0.01
+
+
+def test_fig4_normal_stresses_alpha20(steady):
+    sols = sweep(steady, "c", (0.0, 3.0, 10.0, 30.0))
+    assert decreasing([umax(s) for s in sols])
+    assert increasing([s.phi.values[-1] for s in sols])  # more particles at the top
+    bottom = [s.phi.values[0] for s in sols]
+    assert max(bottom) - min(bottom) < 0.005  # bottom hardly changes
+
+
+def test_fig5_normal_stresses_alpha80(steady):
+    cs = (0.0, 3.0, 30.0, 100.0)
+    sols = sweep(steady, "c", cs, alpha_deg=80)
+    assert decreasing([umax(s) for s in sols])
+    # more particles move towards both plates
+    assert increasing([s.phi.values[0] for s in sols])
+    assert increasing([s.phi.values[-1] for s in sols])
+    # with 2M1 + M2 = 100, phi at the plate approaches phi_c (model-notes: 0.672)
+    s100 = sols[-1]
+    assert abs(max(s100.phi.values[0], s100.phi.values[-1]) - BASE.phi_c) < 0.01
+
+
+FIG6 = ((0.5, 1.0), (1.0, 1.0), (1.0, 5.0), (1.5, 20.0))  # increasing viscosity
+
+
+def fig6(steady):
+    return [steady(case(B31=a, B32=b, alpha_deg=80)) for a, b in FIG6]
+
+
+def test_fig6_viscosity(steady):
+    sols = fig6(steady)
+    assert decreasing([umax(s) for s in sols])  # smaller viscosity, faster
+    assert decreasing([s.phi.values[0] for s in sols])  # less at the bottom
+    # near the top plate, for small viscosities phi rises towards the plate
+    top_slope = [s.dphi_dy.values[-1] for s in sols]
+    assert decreasing(top_slope)
+    assert top_slope[0] > 0 and top_slope[1] > 0
+    # (1.5, 20) stays clearly below phi_c (h(max phi) negligible) ...
+    hi = sols[-1]
+    assert model.h(hi.phi.values.max(), BASE.S, BASE.phi_c) < 1e-4
+    # ... while the two least viscous cases reach the compaction step
+    for s in sols[:2]:
+        assert model.h(s.phi.values.max(), BASE.S, BASE.phi_c) > 0.01
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="(B31, B32) = (1, 5) at alpha = 80 deg also stays below phi_c "
+    "(max phi = 0.633, h = 8e-5), so (1.5, 20) is not the only one",
+)
+def test_fig6_only_the_most_viscous_stays_below_phi_c(steady):
+    for s in fig6(steady)[:-1]:
+        # 'reaches phi_c': inside the compaction step, h(max phi) > 0.01
+        assert model.h(s.phi.values.max(), BASE.S, BASE.phi_c) > 0.01
+
+
+def test_fig7_shear_thinning(steady):
+    ks = (0.0, 1.0, 10.0, 100.0)
+    sols = sweep(steady, "k", ks, alpha_deg=80)
+    assert increasing([umax(s) for s in sols])  # smaller k, slower
+    # larger k: more non-uniform volume fraction
+    assert increasing([rms_nonuniformity(s, BASE.N) for s in sols])
+
+
+def test_fig8_inclination(steady):
+    alphas = (10.0, 20.0, 45.0, 80.0)
+    sols = sweep(steady, "alpha_deg", alphas)
+    assert increasing([umax(s) for s in sols])
+    assert decreasing([peak(s) for s in sols])  # peak moves towards the bottom
+    # smaller alpha: more accumulation at the bottom, thicker sediment near phi_c
+    assert decreasing([s.phi.values[0] for s in sols])
+    assert decreasing([layer(s, 0.6) for s in sols])
+    assert abs(sols[0].phi.values.max() - BASE.phi_c) < 0.01
+
+
+def test_fig9_gravity(steady):
+    Gs = (0.5, 1.0, 2.5, 5.0)
+    sols = sweep(steady, "G", Gs)
+    assert increasing([umax(s) for s in sols])
+    assert increasing([peak(s) for s in sols])  # peak moves towards the top
+    assert increasing([layer(s, 0.6) for s in sols])  # thicker sediment
+
+
+def test_fig10_mean_fraction(steady):
+    Ns = (0.2, 0.3, 0.4, 0.5)
+    sols = sweep(steady, "N", Ns)
+    assert increasing([s.phi.values[0] for s in sols])  # more at the bottom
+    assert increasing([layer(s, 0.6) for s in sols])
+    assert increasing([umax(s) for s in sols])  # and faster
