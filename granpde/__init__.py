@@ -6,9 +6,9 @@ ways: :func:`solve_steady` (a steady boundary-value solver, scipy) and
 :func:`compare`.
 """
 
+from .compare import compare
 from .params import ParameterWarning, Params
 from .pde import RelaxationError
-from .compare import compare
 from .relax import relax
 from .steady import SteadyStateError, solve_steady
 

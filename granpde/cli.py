@@ -170,38 +170,60 @@ def make_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("steady", help="solve the steady boundary-value problem")
     _add_param_options(st)
-    st.add_argument("--tol", type=float, default=1e-7, help="solve_bvp tolerance (1e-7)")
+    st.add_argument(
+        "--tol", type=float, default=1e-7, help="solve_bvp tolerance (1e-7)"
+    )
     st.add_argument("--out", help="write the profiles to this NetCDF file")
-    st.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    st.add_argument(
+        "--overwrite", action="store_true", help="replace --out if it exists"
+    )
     st.set_defaults(func=_cmd_steady)
 
     rx = sub.add_parser("relax", help="relax from a uniform state to steady state")
     _add_param_options(rx)
     rx.add_argument("--n", type=int, default=256, help="number of cells (256)")
     rx.add_argument(
-        "--method", choices=["ros2", "ptc"], default="ros2",
+        "--method",
+        choices=["ros2", "ptc"],
+        default="ros2",
         help="ros2: time-accurate adaptive Rosenbrock (default); "
         "ptc: pseudo-transient continuation, fastest to steady",
     )
     rx.add_argument("--tol", type=float, default=1e-8, help="steady residual tolerance")
     rx.add_argument("--rtol", type=float, default=1e-3, help="ros2 time-step tolerance")
     rx.add_argument("--t_max", type=float, default=1e6, help="give up after this time")
-    rx.add_argument("--frames_per_decade", type=float, default=10.0,
-                    help="stored frames per decade of time (10)")
+    rx.add_argument(
+        "--frames_per_decade",
+        type=float,
+        default=10.0,
+        help="stored frames per decade of time (10)",
+    )
     rx.add_argument("--max_frames", type=int, default=200, help="frame cap (200)")
-    rx.add_argument("--flush_interval", type=float, default=1.0,
-                    help="seconds between flushes of --out (1)")
+    rx.add_argument(
+        "--flush_interval",
+        type=float,
+        default=1.0,
+        help="seconds between flushes of --out (1)",
+    )
     rx.add_argument("--out", help="write the trajectory to this NetCDF file")
-    rx.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
-    rx.add_argument("--compare", action="store_true",
-                    help="also solve the steady problem and print the differences")
+    rx.add_argument(
+        "--overwrite", action="store_true", help="replace --out if it exists"
+    )
+    rx.add_argument(
+        "--compare",
+        action="store_true",
+        help="also solve the steady problem and print the differences",
+    )
     rx.add_argument("--quiet", action="store_true", help="no progress bar")
     rx.set_defaults(func=_cmd_relax)
 
     cp = sub.add_parser("compare", help="compare a relaxed result with the steady one")
     cp.add_argument("relaxed", help="NetCDF file written by 'granpde relax'")
-    cp.add_argument("steady", nargs="?",
-                    help="NetCDF file written by 'granpde steady' (solved if omitted)")
+    cp.add_argument(
+        "steady",
+        nargs="?",
+        help="NetCDF file written by 'granpde steady' (solved if omitted)",
+    )
     cp.set_defaults(func=_cmd_compare)
     return parser
 
@@ -218,8 +240,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
             code = args.func(args)
-    except (ValueError, TypeError, FileExistsError, FileNotFoundError,
-            IsADirectoryError) as err:
+    except (
+        ValueError,
+        TypeError,
+        FileExistsError,
+        FileNotFoundError,
+        IsADirectoryError,
+    ) as err:
         print(f"granpde {args.command}: error: {err}", file=sys.stderr)
         return 2
     except (SteadyStateError, RelaxationError) as err:

@@ -57,7 +57,20 @@ _shear_function = model.shear_function
 def coefficients(p: Params, mobility: float = 1.0) -> np.ndarray:
     """Parameters as the float array every kernel takes."""
     return np.array(
-        [p.B31, p.B32, p.k, p.Bp, p.Br, p.c_normal, p.S, p.phi_c, p.g_x, p.g_y, mobility, p.G]
+        [
+            p.B31,
+            p.B32,
+            p.k,
+            p.Bp,
+            p.Br,
+            p.c_normal,
+            p.S,
+            p.phi_c,
+            p.g_x,
+            p.g_y,
+            mobility,
+            p.G,
+        ]
     )
 
 
@@ -65,7 +78,14 @@ def coefficients(p: Params, mobility: float = 1.0) -> np.ndarray:
 def _stresses(w, phi, coef):
     """tau and Tyy at a cell centre (only the terms whose coefficients are nonzero)."""
     B31, B32, k, Bp, Br, c, S, phi_c = (
-        coef[0], coef[1], coef[2], coef[3], coef[4], coef[5], coef[6], coef[7]
+        coef[0],
+        coef[1],
+        coef[2],
+        coef[3],
+        coef[4],
+        coef[5],
+        coef[6],
+        coef[7],
     )
     F = _shear_function(w, B31, B32, k)[0] if B32 != 0.0 else B31 * w
     m = phi + phi * phi
@@ -184,7 +204,14 @@ def jacobian_analytic(z, coef, band, cell):
     dy = 2.0 / n
     dy2 = dy * dy
     B31, B32, k, Bp, Br, c, S, phi_c = (
-        coef[0], coef[1], coef[2], coef[3], coef[4], coef[5], coef[6], coef[7]
+        coef[0],
+        coef[1],
+        coef[2],
+        coef[3],
+        coef[4],
+        coef[5],
+        coef[6],
+        coef[7],
     )
     gx, gy, mob = coef[8], coef[9], coef[10]
     band[:, :] = 0.0
@@ -206,11 +233,20 @@ def jacobian_analytic(z, coef, band, cell):
         Tw0, Tw1, Tp0, Tp1 = cell[2, i - 1], cell[2, i], cell[3, i - 1], cell[3, i]
         # derivatives of (rx, J_i) w.r.t. U_{i-1}, U_i, U_{i+1}, phi_{i-1}, phi_i
         cols = (2 * i - 3, 2 * i - 1, 2 * i + 1, 2 * i - 2, 2 * i)
-        drx = (tw0 / dy2, -(tw0 + tw1) / dy2, tw1 / dy2,
-               -tp0 / dy + 0.5 * gx, tp1 / dy + 0.5 * gx)
-        dJ = (mob * pf * Tw0 / dy2, -mob * pf * (Tw0 + Tw1) / dy2, mob * pf * Tw1 / dy2,
-              mob * (pf * (-Tp0 / dy - 0.5 * gy) + 0.5 * ry),
-              mob * (pf * (Tp1 / dy - 0.5 * gy) + 0.5 * ry))
+        drx = (
+            tw0 / dy2,
+            -(tw0 + tw1) / dy2,
+            tw1 / dy2,
+            -tp0 / dy + 0.5 * gx,
+            tp1 / dy + 0.5 * gx,
+        )
+        dJ = (
+            mob * pf * Tw0 / dy2,
+            -mob * pf * (Tw0 + Tw1) / dy2,
+            mob * pf * Tw1 / dy2,
+            mob * (pf * (-Tp0 / dy - 0.5 * gy) + 0.5 * ry),
+            mob * (pf * (Tp1 / dy - 0.5 * gy) + 0.5 * ry),
+        )
         rU = 2 * i - 1
         for q in range(5):
             col = cols[q]
@@ -289,7 +325,9 @@ _GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 
 @_jit
-def ros2_advance(z, t, t_end, dt, coef, rtol, atol, steady_tol, dt_min, dt_max, max_steps):
+def ros2_advance(
+    z, t, t_end, dt, coef, rtol, atol, steady_tol, dt_min, dt_max, max_steps
+):
     """Advance z from t towards t_end with the L-stable Rosenbrock method ROS2.
 
     ROS2 (Verwer et al. 1999, gamma = 1 + 1/sqrt 2) is second order with an

@@ -104,7 +104,7 @@ def tau_derivs(w, phi, B31, B32, k):
     F, F1, F2 = shear_function(w, B31, B32, k)
     m = phi + phi * phi
     dm = 1.0 + 2.0 * phi
-    return 2 * m * F, 2 * m * F1, 2 * dm * F, 2 * m * F2, 2 * dm * F1, 2.0 * F
+    return 2 * m * F, 2 * m * F1, 2 * dm * F, 2 * m * F2, 2 * dm * F1, 4.0 * F
 
 
 @register_jitable

@@ -70,7 +70,9 @@ class Params:
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+            if isinstance(value, bool) or not isinstance(
+                value, (int, float, np.number)
+            ):
                 msg = f"parameter {field.name}={value!r} must be a real number"
                 raise TypeError(msg)
             value = float(value)

@@ -56,7 +56,9 @@ class RelaxationError(RuntimeError):
         partial: the frames stored so far, as a Dataset (set by :func:`granpde.relax`).
     """
 
-    def __init__(self, reason: str, t: float, y: float | None, quantity: str, detail=""):
+    def __init__(
+        self, reason: str, t: float, y: float | None, quantity: str, detail=""
+    ):
         self.reason, self.t, self.y, self.quantity = reason, t, y, quantity
         self.partial = None
         where = "" if y is None else f" at y={y:.4g}"
@@ -195,7 +197,11 @@ class _CompiledSolverBase(SolverBase):
             msg = f"steady_tol={steady_tol!r} must lie in (0, 1)"
             raise ValueError(msg)
         self.steady_tol = float(steady_tol)
-        self.dt_min, self.dt_max, self.max_steps = float(dt_min), float(dt_max), int(max_steps)
+        self.dt_min, self.dt_max, self.max_steps = (
+            float(dt_min),
+            float(dt_max),
+            int(max_steps),
+        )
 
     def _advance(self, z, t, t_end, dt, steps_left):
         raise NotImplementedError
@@ -229,7 +235,11 @@ class _CompiledSolverBase(SolverBase):
                 else:
                     qty, detail, y = "time step", "error control failed", None
                 raise RelaxationError(
-                    "blow-up", t, y, qty, f"{detail} (dt={dt_next:.3g} < {self.dt_min:g})"
+                    "blow-up",
+                    t,
+                    y,
+                    qty,
+                    f"{detail} (dt={dt_next:.3g} < {self.dt_min:g})",
                 )
             if status == disc.FAIL_NONFINITE:
                 raise RelaxationError("NaN", t, None, "residual", "non-finite balance")
@@ -263,8 +273,17 @@ class BandedRosenbrockSolver(_CompiledSolverBase):
 
     def _advance(self, z, t, t_end, dt, steps_left):
         return disc.ros2_advance(
-            z, t, t_end, dt, self.pde.coef, self.rtol, self.atol, self.steady_tol,
-            self.dt_min, self.dt_max, steps_left,
+            z,
+            t,
+            t_end,
+            dt,
+            self.pde.coef,
+            self.rtol,
+            self.atol,
+            self.steady_tol,
+            self.dt_min,
+            self.dt_max,
+            steps_left,
         )
 
 
@@ -275,6 +294,13 @@ class PseudoTransientSolver(_CompiledSolverBase):
 
     def _advance(self, z, t, t_end, dt, steps_left):
         return disc.ptc_advance(
-            z, t, t_end, dt, self.pde.coef, self.steady_tol, self.dt_min, self.dt_max,
+            z,
+            t,
+            t_end,
+            dt,
+            self.pde.coef,
+            self.steady_tol,
+            self.dt_min,
+            self.dt_max,
             steps_left,
         )

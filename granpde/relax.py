@@ -25,6 +25,7 @@ from .pde import (
     GranularFlowPDE,
     PseudoTransientSolver,
     RelaxationError,
+    SteadyStateReached,
     make_grid,
     make_state,
 )
@@ -39,7 +40,9 @@ METHODS = {"ros2": BandedRosenbrockSolver, "ptc": PseudoTransientSolver}
 class FrameTracker(TrackerBase):
     """Stores the state at geometric times into a :class:`TrajectoryWriter`."""
 
-    def __init__(self, writer: TrajectoryWriter, pde: GranularFlowPDE, interrupts, max_frames):
+    def __init__(
+        self, writer: TrajectoryWriter, pde: GranularFlowPDE, interrupts, max_frames
+    ):
         super().__init__(interrupts=interrupts)
         self.writer, self.pde, self.max_frames = writer, pde, max_frames
 
@@ -72,8 +75,50 @@ class ProgressBarTracker(TrackerBase):
         self.bar.close()
 
 
-def store_frame(writer: TrajectoryWriter, pde: GranularFlowPDE, state, t: float) -> None:
+class GuardTracker(TrackerBase):
+    """For py-pde's own solvers: stop at steady state, fail loudly on blow-up.
+
+    granpde's compiled solvers check every step themselves; py-pde's solvers are
+    checked at this tracker's interrupts (``check_every`` in time).
+    """
+
+    def __init__(self, pde: GranularFlowPDE, solver, steady_tol: float, check_every):
+        super().__init__(interrupts=check_every)
+        self.pde, self.solver, self.tol = pde, solver, steady_tol
+
+    def handle(self, state, t: float) -> None:
+        self.solver.info["t"] = t
+        check_state(state, t)
+        res = self.pde.residual(state)[0]
+        self.solver.info["residual"] = res
+        if res < self.tol:
+            msg = f"steady state: residual {res:.3g} < {self.tol:g}"
+            raise SteadyStateReached(msg)
+
+
+def check_state(state, t: float) -> None:
+    """Raise :class:`RelaxationError` if the state is non-finite or phi <= 0."""
+    data = state.data
+    bad = ~np.isfinite(data)
+    n = data.shape[1]
+    y_c = -1.0 + (np.arange(n) + 0.5) * 2.0 / n
+    if bad.any():
+        qty, j = ("phi", 0) if bad[0].any() else ("U", 1)
+        i = int(np.argmax(bad[j]))
+        y = y_c[i] if j == 0 else -1.0 + i * 2.0 / n
+        raise RelaxationError("blow-up", t, y, qty, "non-finite value")
+    if (data[0] <= 0).any():
+        i = int(np.argmin(data[0]))
+        raise RelaxationError(
+            "blow-up", t, y_c[i], "phi", f"phi = {data[0, i]:.3g} <= 0 (left [0, 1])"
+        )
+
+
+def store_frame(
+    writer: TrajectoryWriter, pde: GranularFlowPDE, state, t: float
+) -> None:
     """Append the current state (phi at cells, U at all n + 1 faces) as a frame."""
+    check_state(state, t)
     U_faces = np.append(state.data[1], 0.0)
     writer.append(t, state.data[0], U_faces, pde.residual(state)[0])
 
@@ -83,7 +128,9 @@ def _initial_state(grid, params: Params, initial) -> object:
     if initial is None:
         return state
     if isinstance(initial, xr.Dataset):
-        phi0 = initial["phi"].isel(t=-1) if "t" in initial["phi"].dims else initial["phi"]
+        phi0 = (
+            initial["phi"].isel(t=-1) if "t" in initial["phi"].dims else initial["phi"]
+        )
         U0 = initial["U"].isel(t=-1) if "t" in initial["U"].dims else initial["U"]
         y_phi = phi0[phi0.dims[0]].values
         y_U = U0[U0.dims[0]].values
@@ -132,6 +179,8 @@ def relax(
     overwrite: bool = False,
     flush_interval: float = 1.0,
     progress: bool | None = None,
+    solver_options: dict | None = None,
+    check_every: float = 0.1,
 ) -> xr.Dataset:
     """Relax the flow from a uniform state (or ``initial``) to its steady state.
 
@@ -139,8 +188,10 @@ def relax(
         params: model parameters (default: the figures' base case).
         n: number of cells across the gap.
         method: ``"ros2"`` (adaptive L-stable Rosenbrock, time-accurate to
-            ``rtol``; the default) or ``"ptc"`` (pseudo-transient continuation,
-            the fastest way to the steady state; its path is not a trajectory).
+            ``rtol``; the default), ``"ptc"`` (pseudo-transient continuation,
+            the fastest way to the steady state; its path is not a trajectory),
+            or ``"py-pde:NAME"`` for one of py-pde's own solvers (for comparison;
+            checked for steady state and blow-up every ``check_every``).
         tol: stop when the relative residual of both balances is below this.
         rtol, atol: error tolerances of the ``ros2`` time stepping.
         t_max: give up (``RelaxationError``) if not steady by this time.
@@ -158,6 +209,10 @@ def relax(
         overwrite: replace ``out`` if it exists (refused otherwise, before any work).
         flush_interval: seconds between flushes of ``out``.
         progress: show a tqdm bar (default: when stderr is a terminal).
+        solver_options: extra keywords for the solver class (for ``py-pde:NAME``
+            methods, e.g. ``{"adaptive": True, "tolerance": 1e-6}``).
+        check_every: for ``py-pde:NAME`` methods, the time between the checks
+            for steady state and blow-up.
 
     Returns:
         Dataset with dimension ``t`` (stored frames): ``U(t, y_face)`` at the
@@ -176,11 +231,19 @@ def relax(
     if not isinstance(p, Params):
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
-    if method not in METHODS:
-        msg = f"method={method!r} is not one of {sorted(METHODS)}"
+    pypde_method = method.startswith("py-pde:")
+    if not pypde_method and method not in METHODS:
+        msg = (
+            f"method={method!r} is not one of {sorted(METHODS)} or 'py-pde:NAME' "
+            "(a py-pde solver, e.g. 'py-pde:explicit', 'py-pde:scipy')"
+        )
         raise ValueError(msg)
-    for name, value in (("t_max", t_max), ("dt", dt), ("t_first", t_first),
-                        ("frames_per_decade", frames_per_decade)):
+    for name, value in (
+        ("t_max", t_max),
+        ("dt", dt),
+        ("t_first", t_first),
+        ("frames_per_decade", frames_per_decade),
+    ):
         if not (math.isfinite(value) and value > 0):
             msg = f"{name}={value!r} must be a positive number"
             raise ValueError(msg)
@@ -192,10 +255,17 @@ def relax(
     writer = TrajectoryWriter(out, overwrite=overwrite, flush_interval=flush_interval)
     eq = GranularFlowPDE(p, mobility=mobility)
     state = _initial_state(grid, p, initial)
-    options = {"steady_tol": tol, "max_steps": max_steps}
-    if method == "ros2":
-        options.update(rtol=rtol, atol=atol)
-    solver = METHODS[method](eq, **options)
+    if pypde_method:
+        from pde.solvers.base import SolverBase
+
+        options = dict(solver_options or {})
+        options.setdefault("backend", "numba")
+        solver = SolverBase.from_name(method.split(":", 1)[1], pde=eq, **options)
+    else:
+        options = {"steady_tol": tol, "max_steps": max_steps, **(solver_options or {})}
+        if method == "ros2":
+            options.update(rtol=rtol, atol=atol)
+        solver = METHODS[method](eq, **options)
     settings = {
         "n": int(n),
         "solver": f"granpde.{type(solver).__name__} (py-pde {method})",
@@ -208,10 +278,15 @@ def relax(
     }
     writer.make_dataset = lambda w: _trajectory_dataset(w, p, n, settings, eq, None)
 
-    trackers = []
+    # the guard runs first, so that no tracker ever sees a blown-up state
+    trackers: list[TrackerBase] = []
+    if pypde_method:
+        trackers.append(GuardTracker(eq, solver, tol, check_every))
     if keep_trajectory:
         factor = 10.0 ** (1.0 / frames_per_decade)
-        trackers.append(FrameTracker(writer, eq, GeometricInterrupts(t_first, factor), max_frames))
+        trackers.append(
+            FrameTracker(writer, eq, GeometricInterrupts(t_first, factor), max_frames)
+        )
         store_frame(writer, eq, state, 0.0)
     if progress is None:
         progress = sys.stderr.isatty()
@@ -226,7 +301,10 @@ def relax(
         if not steady:
             res = solver.info.get("residual", math.nan)
             raise RelaxationError(
-                "no convergence", t_max, None, "residual",
+                "no convergence",
+                t_max,
+                None,
+                "residual",
                 f"not steady by t_max={t_max:g}: residual {res:.3g} >= tol {tol:g}",
             )
     except RelaxationError as err:
@@ -241,7 +319,12 @@ def relax(
                 tracker.bar.close()
     t_final = float(solver.info["t"])
     if not keep_trajectory:
-        writer.times.clear(), writer.phi.clear(), writer.U.clear(), writer.residual.clear()
+        (
+            writer.times.clear(),
+            writer.phi.clear(),
+            writer.U.clear(),
+            writer.residual.clear(),
+        )
     store_frame(writer, eq, state, t_final)
     settings.update(_diagnostics(solver, time.perf_counter() - start, converged=1))
     ds = _trajectory_dataset(writer, p, n, settings, eq, state)

@@ -309,10 +309,12 @@ def make_profile_dataset(
         data["dphi_dy"] = dphi_dy
     data.update(derived_fields(p, dU_dy, phi))
     ds = xr.Dataset(
-        {name: ("y", np.asarray(v, dtype=float), var_attrs(name)) for name, v in data.items()},
+        {
+            name: ("y", np.asarray(v, dtype=float), var_attrs(name))
+            for name, v in data.items()
+        },
         coords={"y": ("y", np.asarray(y, dtype=float), var_attrs("y"))},
     )
     ds.attrs.update(param_attrs(p))
     ds.attrs.update(settings)
     return ds
-

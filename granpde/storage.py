@@ -16,7 +16,7 @@ import numpy as np
 import xarray as xr
 
 from . import model
-from .params import PARAM_INFO, Params
+from .params import Params
 
 __all__ = [
     "VARIABLES",
@@ -58,7 +58,9 @@ def param_attrs(p: Params) -> dict[str, float]:
     return attrs
 
 
-def derived_fields(p: Params, dU_dy: np.ndarray, phi: np.ndarray) -> dict[str, np.ndarray]:
+def derived_fields(
+    p: Params, dU_dy: np.ndarray, phi: np.ndarray
+) -> dict[str, np.ndarray]:
     """Stresses and material functions at points where U' and phi are known."""
     w, c = np.asarray(dU_dy), p.c_normal
     return {
@@ -96,7 +98,9 @@ def _encoding(ds: xr.Dataset) -> dict:
     }
 
 
-def write_netcdf(ds: xr.Dataset, path: str | os.PathLike, overwrite: bool = False) -> Path:
+def write_netcdf(
+    ds: xr.Dataset, path: str | os.PathLike, overwrite: bool = False
+) -> Path:
     """Write ``ds`` compressed, atomically: a reader never sees a half file.
 
     The data go to a temporary file in the same folder that replaces ``path``
@@ -152,7 +156,10 @@ class TrajectoryWriter:
         self.phi.append(np.array(phi, dtype=float))
         self.U.append(np.array(U_faces, dtype=float))
         self.residual.append(float(residual))
-        if self.path is not None and self._clock() - self._last_flush >= self.flush_interval:
+        if (
+            self.path is not None
+            and self._clock() - self._last_flush >= self.flush_interval
+        ):
             self.flush()
 
     def flush(self, ds: xr.Dataset | None = None) -> None:
