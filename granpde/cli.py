@@ -61,7 +61,8 @@ def _summary(ds, label: str) -> list[str]:
         f"{label}: converged={bool(ds.attrs['converged'])}  "
         f"time={ds.attrs['wall_time'] * 1e3:.1f} ms",
         f"  peak U = {float(U.values[i]):.6g} at y = {yU[i]:.4f}",
-        f"  phi at plates: bottom {float(phi.values[0]):.6g}, top {float(phi.values[-1]):.6g}"
+        f"  phi at plates: bottom {float(phi.values[0]):.6g}, "
+        f"top {float(phi.values[-1]):.6g}"
         f" (first/last point, y = {float(phi[phi.dims[0]][0]):.4f}/"
         f"{float(phi[phi.dims[0]][-1]):.4f})",
         f"  mean phi = {_mean_phi(ds, phi):.12g}",
@@ -114,7 +115,8 @@ def _cmd_relax(args) -> int:
     )
     lines = _summary(ds, f"relax (n={args.n}, {args.method})")
     lines.append(
-        f"  residual {ds.attrs['final_residual']:.3g} at t = {ds.attrs['t_final']:.4g}, "
+        f"  residual {ds.attrs['final_residual']:.3g} "
+        f"at t = {ds.attrs['t_final']:.4g}, "
         f"{ds.attrs['steps']} steps, {ds.sizes['t']} frames"
     )
     if args.compare:

@@ -1,0 +1,329 @@
+"""Tests of the relaxation: discretisation, solvers, convergence, storage."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import granpde
+from granpde import Params, RelaxationError, compare, discretization, relax
+from granpde.pde import GranularFlowPDE, make_grid, make_state, state_to_z
+
+FIG5 = Params(M2=94.0, alpha_deg=80.0)  # 2 M1 + M2 = 100
+FIG6 = Params(B31=0.5, B32=1.0, alpha_deg=80.0)
+
+
+def random_state(n, seed=0):
+    rng = np.random.default_rng(seed)
+    z = rng.uniform(0.0, 0.1, 2 * n - 1)
+    z[0::2] = rng.uniform(0.2, 0.7, n)
+    return z
+
+
+# -- discretisation kernels ------------------------------------------------------
+
+
+@pytest.mark.parametrize("p", [Params(), FIG5, Params(k=0, B32=0, Br=0, M1=0, M2=0)])
+def test_analytic_jacobian_matches_finite_differences(p):
+    n = 12
+    z = random_state(n)
+    coef = discretization.coefficients(p, 0.7)
+    m = z.size
+    f = np.empty(m)
+    R = np.empty((2, n - 1))
+    discretization.evaluate(z, coef, f, R)
+    width = 2 * discretization.KL + discretization.KU + 1
+    fd, exact = np.zeros((m, width)), np.zeros((m, width))
+    discretization.jacobian_banded(z, f, coef, fd, np.empty(m), np.empty(m), R)
+    discretization.jacobian_analytic(z, coef, exact, np.empty((4, n)))
+    assert np.max(np.abs(fd - exact)) < 1e-5 * np.max(np.abs(exact))
+
+
+def _dense(band, m):
+    KL = discretization.KL
+    A = np.zeros((m, m))
+    for r in range(m):
+        for c in range(max(0, r - KL), min(m, r + discretization.KU + 1)):
+            A[r, c] = band[r, c - r + KL]
+    return A
+
+
+def test_banded_lu_solves_like_dense():
+    m = 25
+    rng = np.random.default_rng(3)
+    width = 2 * discretization.KL + discretization.KU + 1
+    band = np.zeros((m, width))
+    band[:, : discretization.KL + discretization.KU + 1] = rng.normal(size=(m, 7))
+    band[:, discretization.KL] *= 1e-3  # small diagonal: pivoting is needed
+    A = _dense(band, m)
+    b = rng.normal(size=m)
+    piv = np.empty(m, dtype=np.int64)
+    assert discretization.band_lu(band, piv)
+    x = b.copy()
+    discretization.band_solve(band, piv, x)
+    np.testing.assert_allclose(A @ x, b, atol=1e-10)
+
+
+def test_rate_conserves_phi_and_matches_numpy_path():
+    p = Params()
+    grid = make_grid(32)
+    state = make_state(grid, p)
+    z = random_state(32, seed=5)
+    state.data[0] = z[0::2]
+    state.data[1, 1:] = z[1::2]
+    eq = GranularFlowPDE(p)
+    rate = eq.evolution_rate(state)
+    assert abs(rate.data[0].sum()) < 1e-10 * np.abs(rate.data[0]).sum()
+    assert rate.data[1, 0] == 0.0  # bottom-plate velocity stays 0
+    jit_rate = eq.make_evolution_rate(state, None)(state.data, 0.0)
+    np.testing.assert_allclose(jit_rate, rate.data, rtol=1e-13, atol=1e-13)
+    f = np.empty(z.size)
+    discretization.evaluate(state_to_z(state.data), eq.coef, f, np.empty((2, 31)))
+    np.testing.assert_allclose(f[0::2], rate.data[0])
+
+
+def test_steady_solution_is_a_fixed_point_of_the_rate():
+    """The converged relaxation must make both discrete balances vanish."""
+    ds = relax(n=64, keep_trajectory=False)
+    assert ds.attrs["final_residual"] < 1e-8
+    # independent check of the x-balance with numpy and the model functions
+    p = Params()
+    dy = 2 / 64
+    w = np.diff(ds.U.isel(t=-1).values) / dy
+    phi = ds.phi.isel(t=-1).values
+    tau = granpde.model.tau(w, phi, p.B31, p.B32, p.k)
+    phi_f = 0.5 * (phi[1:] + phi[:-1])
+    rx = np.diff(tau) / dy + phi_f * p.g_x
+    assert np.max(np.abs(rx)) < 1e-8 * p.G * phi.max()
+
+
+# -- convergence on the required cases -------------------------------------------
+
+CASES = {
+    "fig2": Params(),
+    "fig2_Br-100": Params(Br=-100),
+    "fig3_phic0.6": Params(phi_c=0.6),
+    "fig4_c30": Params(M2=24),
+    "fig5_c100": FIG5,
+    "fig6_0.5_1": FIG6,
+    "fig7_k100": Params(k=100, alpha_deg=80),
+    "fig8_a45": Params(alpha_deg=45),
+    "fig9_G5": Params(G=5),
+    "fig10_N0.5": Params(N=0.5),
+    "S3000": Params(S=3000),
+    "G10": Params(G=10),
+    "alpha0": Params(alpha_deg=0),
+    "alpha90": Params(alpha_deg=90),
+}
+
+
+@pytest.mark.parametrize("method", ["ros2", "ptc"])
+@pytest.mark.parametrize("name", list(CASES))
+def test_relaxation_converges_and_conserves_mean(name, method):
+    p = CASES[name]
+    ds = relax(p, n=128, method=method)
+    assert ds.attrs["converged"] == 1
+    assert ds.attrs["final_residual"] < 1e-8
+    # mean phi = N in every frame, to round-off
+    mean = ds.phi.mean("y").values
+    assert np.max(np.abs(mean - p.N)) <= 1e-12 * p.N
+    assert np.all(ds.phi.values > 0)
+    if p.alpha_deg == 0:
+        assert np.max(np.abs(ds.U.values)) < 1e-12
+    c = compare(ds)
+    # second-order scheme at n = 128: errors ~ 5e-5 on the base case (G = 10 ~ 6e-4)
+    assert float(c.max_abs_dphi) < 3e-3
+    if p.alpha_deg > 0:
+        assert float(c.max_rel_dU) < 3e-3
+
+
+def test_both_methods_reach_the_same_discrete_steady_state():
+    a = relax(FIG5, n=64, method="ros2", keep_trajectory=False)
+    b = relax(FIG5, n=64, method="ptc", keep_trajectory=False)
+    np.testing.assert_allclose(a.phi.values, b.phi.values, atol=1e-8)
+    np.testing.assert_allclose(a.U.values, b.U.values, atol=1e-8)
+
+
+def test_order_of_accuracy_against_steady_solver():
+    grids = (32, 64, 128, 256, 512)
+    errs = {}
+    for n in grids:
+        c = compare(relax(n=n, keep_trajectory=False))
+        errs[n] = (float(c.max_rel_dU), float(c.max_abs_dphi))
+    for q in range(2):
+        e = np.array([errs[n][q] for n in grids])
+        order = np.log2(e[:-1] / e[1:])
+        # the compaction layer gives a pre-asymptotic bump on coarse grids (2.2);
+        # on the finest pairs the observed order must be 2
+        assert np.all(order > 1.8) and np.all(order < 2.3), order
+        assert np.all(np.abs(order[-2:] - 2.0) < 0.1), order
+
+
+def test_symmetry_at_alpha_90():
+    ds = relax(Params(alpha_deg=90, M2=94), n=64, keep_trajectory=False)
+    U = ds.U.isel(t=-1).values
+    phi = ds.phi.isel(t=-1).values
+    np.testing.assert_allclose(U, U[::-1], atol=1e-10)
+    np.testing.assert_allclose(phi, phi[::-1], atol=1e-10)
+
+
+# -- trajectories, frames, initial state -----------------------------------------
+
+
+def test_frames_are_geometric_capped_and_end_steady():
+    ds = relax(n=64, frames_per_decade=5, t_first=0.1, max_frames=12)
+    t = ds.t.values
+    assert t[0] == 0.0 and ds.sizes["t"] <= 12
+    ratios = t[2:-1] / t[1:-2]
+    np.testing.assert_allclose(ratios, 10 ** (1 / 5), rtol=1e-9)
+    assert ds.residual.values[-1] < 1e-8
+    assert ds.residual.values[0] > 1e-3  # the uniform start is far from steady
+
+
+def test_keep_trajectory_false_keeps_only_the_final_frame():
+    ds = relax(n=64, keep_trajectory=False)
+    assert ds.sizes["t"] == 1 and ds.residual.values[0] < 1e-8
+
+
+def test_restart_from_steady_state_is_immediate():
+    first = relax(FIG5, n=64, keep_trajectory=False)
+    again = relax(FIG5, n=64, initial=first)
+    assert again.attrs["steps"] <= 1
+    np.testing.assert_allclose(again.phi.isel(t=-1), first.phi.isel(t=-1), atol=1e-9)
+
+
+def test_restart_from_steady_solver_profile_on_other_grid():
+    steady = granpde.solve_steady(FIG6)
+    ds = relax(FIG6, n=64, initial=steady)
+    cold = relax(FIG6, n=64)
+    assert ds.attrs["steps"] < cold.attrs["steps"]
+    assert abs(float(ds.phi.isel(t=0).mean()) - FIG6.N) < 1e-14
+
+
+def test_derived_fields_and_attributes():
+    ds = relax(n=32)
+    for name in ("dU_dy", "viscosity", "tau", "Tyy", "N1", "N2", "h"):
+        assert ds[name].dims == ("y",)
+        assert ds[name].attrs["units"] == "1" and ds[name].attrs["long_name"]
+    assert ds.U.dims == ("t", "y_face") and ds.phi.dims == ("t", "y")
+    assert ds.y_face.values[0] == -1.0 and ds.y_face.values[-1] == 1.0
+    for name in Params.names():
+        assert name in ds.attrs
+    for key in ("n", "solver", "steady_tol", "final_residual", "converged", "steps"):
+        assert key in ds.attrs
+
+
+# -- failures ----------------------------------------------------------------------
+
+
+def test_unstable_setup_raises_and_stores_no_nan(tmp_path):
+    """Explicit Euler with a step far beyond its stability limit must blow up loudly."""
+    out = tmp_path / "unstable.nc"
+    with pytest.raises(RelaxationError) as info:
+        relax(
+            n=128,
+            method="py-pde:euler",
+            dt=0.01,
+            solver_options={"adaptive": False},
+            out=out,
+            check_every=0.01,
+        )
+    err = info.value
+    assert err.reason == "blow-up" and err.quantity in ("phi", "U")
+    assert err.y is not None and -1 <= err.y <= 1 and err.t > 0
+    assert "t=" in str(err) and "y=" in str(err)
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["converged"] == 0
+        assert "blow-up" in ds.attrs["failure"]
+        assert bool(np.isfinite(ds.phi).all()) and bool(np.isfinite(ds.U).all())
+        assert ds.sizes["t"] >= 1
+    assert err.partial is not None and err.partial.attrs["converged"] == 0
+
+
+def test_no_steady_state_is_an_error_not_a_result():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", granpde.ParameterWarning)
+        p = Params(M2=-56, alpha_deg=80)  # 2 M1 + M2 = -50: outside the model
+    with pytest.raises(RelaxationError, match="no convergence"):
+        relax(p, n=64, t_max=100.0)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="n="):
+        relax(n=2)
+    with pytest.raises(ValueError, match="method"):
+        relax(method="magic")
+    with pytest.raises(ValueError, match="t_max"):
+        relax(t_max=-1)
+    with pytest.raises(ValueError, match="mobility"):
+        relax(mobility=0)
+    with pytest.raises(TypeError, match="Params"):
+        relax({"N": 0.4})
+
+
+# -- NetCDF ------------------------------------------------------------------------
+
+
+def test_netcdf_round_trip(tmp_path):
+    out = tmp_path / "run.nc"
+    ds = relax(FIG5, n=64, out=out)
+    with xr.open_dataset(out) as back:
+        xr.testing.assert_identical(back.load(), ds)
+        enc = back.phi.encoding
+        assert enc.get("zlib") or enc.get("compression") == "gzip"
+        assert back.attrs["converged"] == 1
+
+
+def test_existing_output_is_not_overwritten(tmp_path):
+    out = tmp_path / "run.nc"
+    out.write_bytes(b"precious")
+    with pytest.raises(FileExistsError):
+        relax(n=32, out=out)
+    assert out.read_bytes() == b"precious"
+    relax(n=32, out=out, overwrite=True)
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["converged"] == 1
+
+
+def test_killed_run_leaves_readable_file(tmp_path):
+    out = tmp_path / "killed.nc"
+    code = (
+        "import granpde; granpde.relax(n=2048, rtol=1e-7, frames_per_decade=200, "
+        f"max_frames=100000, flush_interval=0, out={str(out)!r}, progress=False)"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if out.exists():
+                try:
+                    with xr.open_dataset(out) as ds:
+                        if ds.sizes["t"] >= 5:
+                            break
+                except (OSError, ValueError):
+                    pass
+            if proc.poll() is not None:
+                pytest.fail("the run ended before it could be killed")
+            time.sleep(0.05)
+        else:
+            pytest.fail("no frames were flushed within 120 s")
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+    with xr.open_dataset(out) as ds:
+        assert ds.sizes["t"] >= 5
+        assert bool(np.isfinite(ds.phi).all())
+        assert np.max(np.abs(ds.phi.mean("y").values - 0.4)) < 1e-12
+    leftovers = [f for f in os.listdir(tmp_path) if f != "killed.nc"]
+    assert all(f.endswith(".tmp") for f in leftovers)
