@@ -4,8 +4,9 @@ Every solver (the steady boundary-value solver and the py-pde relaxation) calls
 these functions. They are written with plain arithmetic and numpy ufuncs so that
 they work on numpy arrays *and* compile unchanged with numba: ``register_jitable``
 leaves each a plain Python function and lets compiled kernels call it. Arguments
-are the local shear rate ``w = U'``, the volume fraction ``phi`` and the parameters as scalars, never a
-:class:`~granpde.params.Params` object, for the same reason.
+are the local shear rate ``w = U'``, the volume fraction ``phi`` and the
+parameters as scalars, never a :class:`~granpde.params.Params` object, for the
+same reason.
 
 Notation (dimensionless, see ``docs/model.md``)::
 
