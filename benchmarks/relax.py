@@ -47,7 +47,6 @@ if hasattr(os, "sched_setaffinity"):
         pass
 
 import argparse  # noqa: E402
-import math  # noqa: E402
 import platform  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
@@ -168,7 +167,9 @@ class PlainStaggered:
     def sparsity(self):
         m = 2 * self.n - 1
         return scipy.sparse.diags(
-            [np.ones(m - abs(k)) for k in range(-3, 4)], list(range(-3, 4)), format="csc"
+            [np.ones(m - abs(k)) for k in range(-3, 4)],
+            list(range(-3, 4)),
+            format="csc",
         )
 
     def initial(self):
@@ -178,7 +179,7 @@ class PlainStaggered:
 
 
 def check_plain_rate(p: Params, n: int = N_CELLS, seed: int = 1) -> float:
-    """max |f_numpy - f_numba| / max |f| on a random state (should be ~1e-12 or less)."""
+    """max |f_numpy - f_numba| / max |f| on a random state (should be <~ 1e-12)."""
     rng = np.random.default_rng(seed)
     plain = PlainStaggered(p, n)
     z = plain.initial()
@@ -276,12 +277,13 @@ def main(argv=None) -> int:
     repeats = 3 if args.quick else 9
     base_repeats = 1 if args.quick else 3
 
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else "?"
     print(
         f"# granpde.relax benchmark (n = {N_CELLS}, tol = {TOL:g})\n\n"
         f"granpde {granpde.__version__}, python {platform.python_version()}, "
         f"numpy {np.__version__}, scipy {scipy.__version__}, "
         f"{platform.machine()}, "
-        f"affinity {sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}"
+        f"affinity {cores}"
         f"; warm runs: median of {repeats} after 1 warm-up; baseline: median of "
         f"{base_repeats}\n",
         flush=True,

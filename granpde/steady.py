@@ -23,6 +23,7 @@ import math
 import time
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 import xarray as xr
 from scipy.integrate import solve_bvp
@@ -127,31 +128,90 @@ def _first_guess(p: Params) -> tuple[np.ndarray, np.ndarray]:
     return y, z
 
 
+@numba.njit(cache=True)
+def _scaled_system(z, coef, scale, f, jac, want_jac):
+    """Compiled right-hand side (and Jacobian) in the scaled state.
+
+    The state is [U/s, U'/s, phi, Q] with s a velocity scale, so that all four
+    components are of order one and ``solve_bvp``'s tolerance means the same
+    relative accuracy for slow and fast flows. Same equations as :func:`_rhs`.
+    """
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    for i in range(z.shape[1]):
+        w = scale * z[1, i]
+        phi = z[2, i]
+        t = model.tau_derivs(w, phi, B31, B32, k)
+        T = model.Tyy_derivs(w, phi, Bp, Br, c, S, phi_c)
+        a, b, cc, d = t[1], t[2], T[1], T[2]
+        det = a * d - b * cc
+        rx, ry = -phi * gx, phi * gy
+        dw = (d * rx - b * ry) / det
+        dphi = (a * ry - cc * rx) / det
+        f[0, i] = z[1, i]
+        f[1, i] = dw / scale
+        f[2, i] = dphi
+        f[3, i] = phi
+        if want_jac:
+            rw0 = -(t[3] * dw + t[4] * dphi)
+            rw1 = -(T[3] * dw + T[4] * dphi)
+            rp0 = -gx - (t[4] * dw + t[5] * dphi)
+            rp1 = gy - (T[4] * dw + T[5] * dphi)
+            jac[0, 1, i] = 1.0
+            jac[3, 2, i] = 1.0
+            jac[1, 1, i] = (d * rw0 - b * rw1) / det
+            jac[2, 1, i] = scale * (a * rw1 - cc * rw0) / det
+            jac[1, 2, i] = (d * rp0 - b * rp1) / det / scale
+            jac[2, 2, i] = (a * rp1 - cc * rp0) / det
+
+
+_NO_JAC = np.zeros((4, 4, 1))
+
+
+class _Solution:
+    """A ``solve_bvp`` result mapped back from the scaled state."""
+
+    def __init__(self, sol, scale: float):
+        self.status, self.message = sol.status, sol.message
+        self.rms_residuals = sol.rms_residuals
+        self.x = sol.x
+        self._sol, self._unscale = sol.sol, np.array([scale, scale, 1.0, 1.0])[:, None]
+        self.y = sol.y * self._unscale
+        self.yp = sol.yp * self._unscale
+
+    def sol(self, x, nu=0):
+        return self._sol(x, nu) * self._unscale
+
+
 def _solve_once(p, y0, z0, tol, max_nodes):
-    coef = _coefficients(p)
-    last = {}
+    coef = np.array(_coefficients(p))
+    z0 = np.ascontiguousarray(z0, dtype=float)
+    scale = float(np.max(np.abs(z0[0])))
+    scale = scale if scale > 0 else 1.0
+    zs = z0 / np.array([scale, scale, 1.0, 1.0])[:, None]
 
     def fun(y, z):
-        f, cache = _rhs(z, coef)
-        last["z"], last["cache"] = z, cache
+        f = np.empty_like(z)
+        _scaled_system(z, coef, scale, f, _NO_JAC, False)
         return f
 
     def fun_jac(y, z):
-        # solve_bvp evaluates fun at the same nodes just before; reuse that work
-        cache = last["cache"] if last.get("z") is z else None
-        return _jac(z, coef, cache)
+        f = np.empty_like(z)
+        jac = np.zeros((4, 4, z.shape[1]))
+        _scaled_system(z, coef, scale, f, jac, True)
+        return jac
 
     with np.errstate(all="ignore"):
-        return solve_bvp(
+        sol = solve_bvp(
             fun,
             lambda za, zb: _bc(za, zb, p.N),
             y0,
-            z0,
+            zs,
             fun_jac=fun_jac,
             bc_jac=lambda za, zb: _bc_jac(za, zb),
             tol=tol,
             max_nodes=max_nodes,
         )
+    return _Solution(sol, scale)
 
 
 def _ok(sol) -> bool:
@@ -224,12 +284,11 @@ def solve_steady(
 
     Args:
         params: the dimensionless parameters (default: the figures' base case).
-        tol: ``solve_bvp`` tolerance on the relative collocation residual. At
-            the default 1e-7 the max error is 1.4e-9 in U/max(U) and 5e-10 in
-            phi on the base case; over the paper's figure cases it stays below
-            5e-8 in U/max(U) and 2e-9 in phi (``benchmarks/steady.py``). The
-            residual is scaled by 1 + |z'|, not by the size of U, so slow flows
-            (small max U) get the larger relative errors in U.
+        tol: ``solve_bvp`` tolerance on the relative collocation residual of
+            the scaled state [U/s, U'/s, phi, Q] (s a velocity scale), so it
+            means the same relative accuracy for slow and fast flows. At the
+            default 1e-7 the max error is below 1e-8 in U/max(U) and in phi on
+            the paper's figure cases (``benchmarks/steady.py``).
         max_nodes: largest mesh ``solve_bvp`` may build.
         y: points in [-1, 1] at which to report the profiles (default: the
             solver's own mesh), evaluated with the solver's C1 interpolant.
