@@ -181,6 +181,7 @@ def relax(
     progress: bool | None = None,
     solver_options: dict | None = None,
     check_every: float = 0.1,
+    trackers: list | None = None,
 ) -> xr.Dataset:
     """Relax the flow from a uniform state (or ``initial``) to its steady state.
 
@@ -213,6 +214,8 @@ def relax(
             methods, e.g. ``{"adaptive": True, "tolerance": 1e-6}``).
         check_every: for ``py-pde:NAME`` methods, the time between the checks
             for steady state and blow-up.
+        trackers: extra py-pde trackers (e.g. a live plot); they see the state
+            only after granpde's guards have checked it.
 
     Returns:
         Dataset with dimension ``t`` (stored frames): ``U(t, y_face)`` at the
@@ -279,6 +282,7 @@ def relax(
     writer.make_dataset = lambda w: _trajectory_dataset(w, p, n, settings, eq, None)
 
     # the guard runs first, so that no tracker ever sees a blown-up state
+    extra_trackers = list(trackers or [])
     trackers: list[TrackerBase] = []
     if pypde_method:
         trackers.append(GuardTracker(eq, solver, tol, check_every))
@@ -292,6 +296,7 @@ def relax(
         progress = sys.stderr.isatty()
     if progress:
         trackers.append(ProgressBarTracker(eq, solver, tol))
+    trackers.extend(extra_trackers)
 
     controller = Controller(solver, t_range=(0.0, t_max), tracker=trackers)
     start = time.perf_counter()
