@@ -161,6 +161,55 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_run(args) -> int:
+    from .runner import run_scene
+    from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    result = run_scene(scene, args.out, force=args.force, progress=not args.quiet)
+    if args.watch:
+        _watch(scene, args.out, args.quiet)
+    print(f"wrote {len(result.files)} files to {result.outdir}")
+    if result.failed:
+        print(f"{result.failed} case(s) failed; see summary.json", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _watch(scene, out, quiet: bool) -> None:
+    from .plotting import LivePlotTracker
+    from .relax import relax
+    from .runner import default_outdir
+
+    folder = (Path(out) if out else default_outdir(scene)) / "watch"
+    tracker = LivePlotTracker(outdir=folder)
+    cfg = scene.relax
+    p = scene.cases[scene.watch_index]
+    print(f"watching case {scene.watch_index}: {scene.label(scene.watch_index)}")
+    relax(
+        p,
+        n=cfg["n"],
+        method=cfg["method"],
+        tol=cfg["tol"],
+        rtol=cfg["rtol"],
+        t_max=cfg["t_max"],
+        mobility=cfg["mobility"],
+        trackers=[tracker],
+        progress=not quiet,
+        keep_trajectory=False,
+    )
+    if tracker.frames:
+        print(f"wrote {len(tracker.frames)} frames to {folder}")
+
+
+def _cmd_watch(args) -> int:
+    from .scene import load_scene
+
+    scene = load_scene(args.scene)
+    _watch(scene, args.out, args.quiet)
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The ``granpde`` argument parser."""
     parser = argparse.ArgumentParser(
@@ -218,6 +267,28 @@ def make_parser() -> argparse.ArgumentParser:
     )
     rx.add_argument("--quiet", action="store_true", help="no progress bar")
     rx.set_defaults(func=_cmd_relax)
+
+    rn = sub.add_parser("run", help="run a scene file (runs/*.toml)")
+    rn.add_argument("scene", help="scene file, e.g. runs/fig2.toml")
+    rn.add_argument("--out", help="output folder (default runs/out/<scene name>/)")
+    rn.add_argument(
+        "--force",
+        action="store_true",
+        help="recompute cases found in the output folder's cache",
+    )
+    rn.add_argument(
+        "--watch",
+        action="store_true",
+        help="also show the scene's watch case as it relaxes",
+    )
+    rn.add_argument("--quiet", action="store_true", help="no progress bars")
+    rn.set_defaults(func=_cmd_run)
+
+    wt = sub.add_parser("watch", help="show one relaxation of a scene as it goes")
+    wt.add_argument("scene", help="scene file; its outputs.watch_case is shown")
+    wt.add_argument("--out", help="folder for frames when there is no display")
+    wt.add_argument("--quiet", action="store_true", help="no progress bar")
+    wt.set_defaults(func=_cmd_watch)
 
     cp = sub.add_parser("compare", help="compare a relaxed result with the steady one")
     cp.add_argument("relaxed", help="NetCDF file written by 'granpde relax'")

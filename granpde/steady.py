@@ -182,6 +182,20 @@ class _Solution:
         return self._sol(x, nu) * self._unscale
 
 
+def _guess_from(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """First guess [U, U', phi, Q] on the mesh of a previous steady result."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    for name in ("U", "dU_dy", "phi", "dphi_dy"):
+        if name not in ds or ds[name].dims != ("y",):
+            msg = f"initial must be a solve_steady Dataset with {name}(y)"
+            raise ValueError(msg)
+    y = ds["y"].values
+    phi = ds["phi"].values
+    Q = CubicHermiteSpline(y, phi, ds["dphi_dy"].values).antiderivative()(y)
+    return y, np.array([ds["U"].values, ds["dU_dy"].values, phi, Q])
+
+
 def _solve_once(p, y0, z0, tol, max_nodes):
     coef = np.array(_coefficients(p))
     z0 = np.ascontiguousarray(z0, dtype=float)
@@ -279,6 +293,7 @@ def solve_steady(
     max_nodes: int = 200_000,
     y: Sequence[float] | np.ndarray | None = None,
     continuation: bool = True,
+    initial: xr.Dataset | None = None,
 ) -> xr.Dataset:
     """Solve the steady fully developed flow.
 
@@ -293,6 +308,10 @@ def solve_steady(
         y: points in [-1, 1] at which to report the profiles (default: the
             solver's own mesh), evaluated with the solver's C1 interpolant.
         continuation: if a direct solve fails, continue from easier parameters.
+        initial: a previous :func:`solve_steady` result (e.g. a neighbouring
+            member of a sweep) used as first guess and first mesh; faster when
+            the parameters are close. Falls back to the default start if it
+            does not converge.
 
     Returns:
         Dataset on coordinate ``y`` with ``U``, ``phi``, ``dU_dy``, ``dphi_dy``,
@@ -315,7 +334,11 @@ def solve_steady(
         raise ValueError(msg)
 
     start = time.perf_counter()
-    sol = _solve_once(p, *_first_guess(p), tol, max_nodes)
+    sol = None
+    if initial is not None:
+        sol = _solve_once(p, *_guess_from(initial), tol, max_nodes)
+    if sol is None or not _ok(sol):
+        sol = _solve_once(p, *_first_guess(p), tol, max_nodes)
     steps = 0
     if not _ok(sol) and continuation:
         cont, steps = _continue(p, tol, max_nodes)
@@ -377,3 +400,23 @@ def make_profile_dataset(
     ds.attrs.update(param_attrs(p))
     ds.attrs.update(settings)
     return ds
+
+
+def resample_steady(ds: xr.Dataset, y: np.ndarray) -> xr.Dataset:
+    """A steady result evaluated at other points ``y`` in [-1, 1].
+
+    ``solve_bvp``'s solution is the cubic Hermite spline through the nodes with
+    the node values and slopes, so this reproduces the solver's own interpolant
+    (the same as ``solve_steady(params, y=...)``) without solving again.
+    """
+    from scipy.interpolate import CubicHermiteSpline
+
+    y = np.asarray(y, dtype=float)
+    x = ds["y"].values
+    sU = CubicHermiteSpline(x, ds["U"].values, ds["dU_dy"].values)
+    sp = CubicHermiteSpline(x, ds["phi"].values, ds["dphi_dy"].values)
+    p = Params.from_attrs(ds.attrs)
+    settings = {k: v for k, v in ds.attrs.items() if k not in p.as_dict()}
+    return make_profile_dataset(
+        p, y, sU(y), sp(y), sU.derivative()(y), sp.derivative()(y), settings
+    )

@@ -1,0 +1,539 @@
+"""Figures and animations of steady and relaxed granular-flow profiles.
+
+Every function that writes a file draws on a bare :class:`matplotlib.figure.Figure`
+with an Agg canvas, so it never touches pyplot's global state and works without a
+display. Only :class:`LivePlotTracker` with ``show=True`` uses pyplot. matplotlib
+is imported inside the functions, so ``import granpde`` stays fast.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import xarray as xr
+from pde.trackers.base import TrackerBase
+from pde.trackers.interrupts import RealtimeInterrupts
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = [
+    "plot_profiles",
+    "plot_spacetime",
+    "plot_residual",
+    "write_animation",
+    "LivePlotTracker",
+    "has_display",
+]
+
+#: resolution of the saved figures
+DPI = 120
+#: about this many relaxation markers per curve in :func:`plot_profiles`
+N_MARKERS = 18
+#: animation suffixes and the matplotlib writer each needs
+ANIMATION_SUFFIXES = (".gif", ".mp4")
+
+
+def has_display() -> bool:
+    """Whether a graphical display is available.
+
+    Returns:
+        True on macOS and Windows, elsewhere when ``DISPLAY`` or
+        ``WAYLAND_DISPLAY`` is set.
+    """
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _interactive_backend() -> bool:
+    """Whether matplotlib's configured backend is an interactive one."""
+    import matplotlib
+
+    backend = matplotlib.rcParams._get_backend_or_none()  # None: not chosen yet
+    if backend is None:
+        # the automatic choice is interactive exactly when a display exists
+        return has_display()
+    try:
+        from matplotlib.backends import BackendFilter, backend_registry
+
+        interactive = backend_registry.list_builtin(BackendFilter.INTERACTIVE)
+    except ImportError:  # matplotlib < 3.9
+        from matplotlib import rcsetup
+
+        interactive = rcsetup.interactive_bk
+    return backend.lower() in {b.lower() for b in interactive}
+
+
+def _new_figure(ncols: int, *, width: float = 10.0, height: float = 4.2) -> Figure:
+    """A pyplot-free figure with an Agg canvas and ``ncols`` axes side by side."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    fig.subplots(1, ncols)
+    return fig
+
+
+def _save(fig: Figure, path: str | os.PathLike) -> Path:
+    """Save ``fig`` (format from the suffix, PNG if none) and return its path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fmt = path.suffix[1:].lower() or "png"
+    fig.savefig(path, dpi=DPI, format=fmt)
+    return path
+
+
+def _by_case(ds: xr.Dataset, name: str) -> xr.DataArray:
+    """Variable ``name`` with a leading ``case`` dimension (added if missing).
+
+    A trajectory variable (with a ``t`` dimension) is reduced to its last frame.
+    """
+    da = ds[name]
+    if "t" in da.dims:
+        da = da.isel(t=-1)
+    if "case" not in da.dims:
+        da = da.expand_dims("case")
+    if da.ndim != 2:
+        msg = f"{name} must have dims ('case', position), got {da.dims}"
+        raise ValueError(msg)
+    return da.transpose("case", ...)
+
+
+def _position(da: xr.DataArray) -> np.ndarray:
+    """The position coordinate of a (case, position) array."""
+    dim = da.dims[1]
+    return np.asarray(da[dim].values if dim in da.coords else np.arange(da.shape[1]))
+
+
+def plot_profiles(
+    steady: xr.Dataset | None,
+    relaxed: xr.Dataset | None = None,
+    *,
+    labels: Sequence[str],
+    title: str = "",
+    path: str | os.PathLike,
+    phi_c: float | None = None,
+) -> Path:
+    """Velocity and volume-fraction profiles, the paper's two-panel layout.
+
+    Velocity U against y on the left, volume fraction phi against y on the
+    right, one colour per case. When both results are given the steady
+    solutions are lines and the relaxed ones markers of the same colour.
+
+    Args:
+        steady: :func:`granpde.solve_steady` results combined along a ``case``
+            dimension (dims ``("case", "y")``, variables U and phi), or None.
+        relaxed: :func:`granpde.relax` results combined along ``case``: U on
+            ``("case", "y_face")``, phi on ``("case", "y")``; a ``t`` dimension
+            is reduced to its last frame. Or None.
+        labels: legend text per case, e.g. ``["Br = -10", "Br = -5"]``.
+        title: figure title.
+        path: file to write (PNG unless the suffix says otherwise, 120 dpi).
+        phi_c: if given, draw a thin dashed line at this volume fraction.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ValueError: both results are None, or the number of labels differs
+            from the number of cases.
+    """
+    from matplotlib.lines import Line2D
+
+    if steady is None and relaxed is None:
+        msg = "plot_profiles needs a steady or a relaxed result (both are None)"
+        raise ValueError(msg)
+    labels = list(labels)
+    sources = {"steady": steady, "relaxed": relaxed}
+    arrays = {
+        key: (_by_case(ds, "U"), _by_case(ds, "phi"))
+        for key, ds in sources.items()
+        if ds is not None
+    }
+    for key, (U, _) in arrays.items():
+        if U.sizes["case"] != len(labels):
+            msg = (
+                f"{len(labels)} labels for {U.sizes['case']} {key} cases: "
+                "give one label per case"
+            )
+            raise ValueError(msg)
+    both = len(arrays) == 2
+
+    fig = _new_figure(2)
+    ax_U, ax_phi = fig.axes
+    for i in range(len(labels)):
+        colour = f"C{i % 10}"
+        for key, (U, phi) in arrays.items():
+            for ax, da in ((ax_U, U), (ax_phi, phi)):
+                y, v = _position(da), da.isel(case=i).values
+                if key == "steady":
+                    ax.plot(y, v, "-", color=colour, lw=1.5)
+                elif both:
+                    step = max(1, math.ceil(y.size / N_MARKERS))
+                    ax.plot(y[::step], v[::step], "o", color=colour, ms=4, mfc="none")
+                else:
+                    ax.plot(y, v, "-", color=colour, lw=1.5)
+    if phi_c is not None:
+        ax_phi.axhline(phi_c, color="0.4", ls="--", lw=0.8, label=None)
+        ax_phi.annotate(
+            r"$\phi_c$",
+            (1.0, phi_c),
+            xycoords=("axes fraction", "data"),
+            xytext=(-4, 3),
+            textcoords="offset points",
+            ha="right",
+            va="bottom",
+            color="0.4",
+        )
+
+    handles = [
+        Line2D(
+            [],
+            [],
+            color=f"C{i % 10}",
+            ls="-" if steady is not None else "none",
+            marker="o" if both else None,
+            mfc="none",
+            ms=4,
+            label=label,
+        )
+        for i, label in enumerate(labels)
+    ]
+    if both:
+        legend_title = "lines: steady solver, markers: relaxation"
+    else:
+        legend_title = "steady solver" if steady is not None else "relaxation"
+    ax_U.legend(handles=handles, title=legend_title, fontsize="small")
+    for ax, name, long_name in (
+        (ax_U, "U", "velocity"),
+        (ax_phi, r"$\phi$", "volume fraction"),
+    ):
+        ax.set_xlabel("y")
+        ax.set_ylabel(name)
+        ax.set_title(long_name)
+        ax.set_xlim(-1, 1)
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def _edges(x: np.ndarray, *, log: bool = False, clip=None) -> np.ndarray:
+    """Cell edges around the points ``x`` (geometric midpoints if ``log``)."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 1:
+        return x * np.array([0.5, 2.0]) if log else x + np.array([-0.5, 0.5])
+    u = np.log(x) if log else x
+    mid = 0.5 * (u[1:] + u[:-1])
+    e = np.concatenate([[2 * u[0] - mid[0]], mid, [2 * u[-1] - mid[-1]]])
+    e = np.exp(e) if log else e
+    if clip is not None:
+        e = np.clip(e, *clip)
+    return e
+
+
+def _positive_times(traj: xr.Dataset) -> np.ndarray:
+    """Indices of the frames with t > 0 and strictly increasing t."""
+    t = np.asarray(traj["t"].values, dtype=float)
+    keep, last = [], 0.0
+    for i, ti in enumerate(t):
+        if ti > last:
+            keep.append(i)
+            last = ti
+    if not keep:
+        msg = "the trajectory has no frame with t > 0 to plot on a log time axis"
+        raise ValueError(msg)
+    return np.array(keep)
+
+
+def plot_spacetime(traj: xr.Dataset, path: str | os.PathLike) -> Path:
+    """Space-time images of U and phi during a relaxation.
+
+    Position y runs horizontally, time t vertically on a log scale (the t = 0
+    frame is left out).
+
+    Args:
+        traj: a :func:`granpde.relax` result (``U(t, y_face)``, ``phi(t, y)``).
+        path: file to write (PNG unless the suffix says otherwise).
+
+    Returns:
+        The path written.
+
+    Raises:
+        ValueError: no frame with t > 0.
+    """
+    keep = _positive_times(traj)
+    t = traj["t"].values[keep]
+    t_edges = _edges(t, log=True)
+    fig = _new_figure(2)
+    for ax, name, label in zip(
+        fig.axes, ("U", "phi"), ("velocity U", r"volume fraction $\phi$"), strict=True
+    ):
+        da = traj[name].isel(t=keep)
+        ydim = da.dims[1]
+        y_edges = _edges(da[ydim].values, clip=(-1.0, 1.0))
+        mesh = ax.pcolormesh(
+            y_edges, t_edges, da.values, shading="flat", cmap="viridis"
+        )
+        ax.set_yscale("log")
+        ax.set_xlabel("y")
+        ax.set_ylabel("t")
+        ax.set_title(label)
+        fig.colorbar(mesh, ax=ax, label=label)
+    return _save(fig, path)
+
+
+def plot_residual(traj: xr.Dataset, path: str | os.PathLike) -> Path:
+    """The relaxation's residual against time, on log-log axes.
+
+    Args:
+        traj: a :func:`granpde.relax` result with ``residual(t)``; the steady
+            tolerance ``attrs["steady_tol"]``, if present, is drawn dashed.
+        path: file to write (PNG unless the suffix says otherwise).
+
+    Returns:
+        The path written.
+
+    Raises:
+        ValueError: no frame with t > 0.
+    """
+    keep = _positive_times(traj)
+    t = traj["t"].values[keep]
+    res = traj["residual"].values[keep]
+    fig = _new_figure(1, width=6.0, height=4.2)
+    (ax,) = fig.axes
+    ax.plot(t, res, "o-", ms=3, label="residual")
+    tol = traj.attrs.get("steady_tol")
+    if tol is not None and np.isfinite(tol) and tol > 0:
+        ax.axhline(tol, color="0.3", ls="--", lw=1, label=f"steady tol = {tol:g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("t")
+    ax.set_ylabel("relative residual")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    return _save(fig, path)
+
+
+def _limits(values: np.ndarray, pad: float = 0.05) -> tuple[float, float]:
+    """Padded (lo, hi) over the finite values, never a zero-width range."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 1.0)
+    span = hi - lo if hi > lo else max(abs(hi), 1.0)
+    return lo - pad * span, hi + pad * span
+
+
+def write_animation(traj: xr.Dataset, path: str | os.PathLike, *, fps: int = 8) -> Path:
+    """Animate a relaxation: U(y) and phi(y), one frame per stored time.
+
+    Args:
+        traj: a :func:`granpde.relax` result (``U(t, y_face)``, ``phi(t, y)``,
+            ``residual(t)``).
+        path: ``.gif`` (Pillow) or ``.mp4`` (needs ffmpeg).
+        fps: frames per second.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ValueError: the suffix is neither ``.gif`` nor ``.mp4``.
+        RuntimeError: ``.mp4`` asked for but ffmpeg is not available.
+    """
+    from matplotlib import animation
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".gif":
+        writer = animation.PillowWriter(fps=fps)
+    elif suffix == ".mp4":
+        if not animation.writers.is_available("ffmpeg"):
+            msg = (
+                f"cannot write {path}: ffmpeg is not available; "
+                "install ffmpeg or use a .gif path"
+            )
+            raise RuntimeError(msg)
+        writer = animation.FFMpegWriter(fps=fps)
+    else:
+        msg = (
+            f"cannot write animation {str(path)!r}: the suffix must be one of "
+            f"{', '.join(ANIMATION_SUFFIXES)}"
+        )
+        raise ValueError(msg)
+
+    U, phi = traj["U"], traj["phi"]
+    t = np.asarray(traj["t"].values, dtype=float)
+    residual = (
+        np.asarray(traj["residual"].values, dtype=float)
+        if "residual" in traj
+        else np.full(t.size, np.nan)
+    )
+    fig = _new_figure(2, width=9.0, height=4.0)
+    ax_U, ax_phi = fig.axes
+    (line_U,) = ax_U.plot(U[U.dims[1]].values, U.values[0], "C0-")
+    (line_phi,) = ax_phi.plot(phi[phi.dims[1]].values, phi.values[0], "C1-")
+    for ax, da, name in ((ax_U, U, "U"), (ax_phi, phi, r"$\phi$")):
+        ax.set_xlim(-1, 1)
+        ax.set_ylim(*_limits(da.values))
+        ax.set_xlabel("y")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    suptitle = fig.suptitle("")
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with writer.saving(fig, str(path), dpi=DPI):
+        for k in range(t.size):
+            line_U.set_ydata(U.values[k])
+            line_phi.set_ydata(phi.values[k])
+            suptitle.set_text(f"t = {t[k]:.4g}, residual = {residual[k]:.3g}")
+            writer.grab_frame()
+    return path
+
+
+class LivePlotTracker(TrackerBase):
+    """A py-pde tracker that plots U(y) and phi(y) while a relaxation runs.
+
+    Pass it to :func:`granpde.relax` as ``trackers=[LivePlotTracker(...)]``. With
+    ``show`` it draws into a pyplot window; with ``outdir`` it writes numbered PNG
+    frames ``frame_0000.png``, ... (and a final one when the run ends). Their
+    paths are collected in :attr:`frames`.
+
+    Attributes:
+        outdir: folder of the PNG frames, or None.
+        show: whether a pyplot window is updated.
+        frames: the frame files written so far.
+    """
+
+    def __init__(
+        self,
+        outdir: str | os.PathLike | None = None,
+        interrupts: Any = None,
+        show: bool | None = None,
+    ):
+        """Set up the tracker (the figure is made in :meth:`initialize`).
+
+        Args:
+            outdir: folder for PNG frames (created when the first is written).
+            interrupts: when to plot, any py-pde interrupt specification
+                (default: every 0.5 s of wall time, first at t = 0.01).
+            show: update a window on screen (default: when a display is
+                available and matplotlib's backend is interactive).
+        """
+        if interrupts is None:
+            interrupts = RealtimeInterrupts(0.5, dt_initial=1e-2)
+        super().__init__(interrupts=interrupts)
+        self.outdir = None if outdir is None else Path(outdir)
+        self.show = (
+            (has_display() and _interactive_backend()) if show is None else bool(show)
+        )
+        self.frames: list[Path] = []
+        self._fig: Figure | None = None
+        self._state = None
+        self._t = math.nan
+
+    @staticmethod
+    def _profiles(state) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(y_face, U at all faces, y at cell centres, phi) from a py-pde state."""
+        phi = np.array(state.data[0], dtype=float)
+        n = phi.size
+        y_c = -1.0 + (np.arange(n) + 0.5) * 2.0 / n
+        y_f = -1.0 + np.arange(n + 1) * 2.0 / n
+        U = np.append(np.asarray(state.data[1], dtype=float), 0.0)  # top plate
+        return y_f, U, y_c, phi
+
+    def initialize(self, state, info: dict | None = None) -> float:
+        """Make the figure for ``state``.
+
+        Args:
+            state: the py-pde FieldCollection (phi at cell centres, U at the
+                lower cell faces).
+            info: extra information from the simulation.
+
+        Returns:
+            The first time the tracker wants to handle the state.
+        """
+        if self.show:
+            import matplotlib
+
+            if not has_display():
+                matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+
+            plt.ion()
+            fig, _ = plt.subplots(1, 2, figsize=(9.0, 4.0), layout="constrained")
+        else:
+            fig = _new_figure(2, width=9.0, height=4.0)
+        ax_U, ax_phi = fig.axes
+        y_f, U, y_c, phi = self._profiles(state)
+        (self._line_U,) = ax_U.plot(y_f, U, "C0-")
+        (self._line_phi,) = ax_phi.plot(y_c, phi, "C1-")
+        for ax, name in ((ax_U, "U"), (ax_phi, r"$\phi$")):
+            ax.set_xlim(-1, 1)
+            ax.set_xlabel("y")
+            ax.set_ylabel(name)
+            ax.grid(alpha=0.3)
+        self._title = fig.suptitle("t = 0")
+        self._fig, self._state, self._t = fig, state, 0.0
+        if self.show:
+            import matplotlib.pyplot as plt
+
+            plt.show(block=False)
+        return super().initialize(state, info)
+
+    def _update(self, state, t: float) -> None:
+        y_f, U, y_c, phi = self._profiles(state)
+        self._line_U.set_data(y_f, U)
+        self._line_phi.set_data(y_c, phi)
+        for ax in self._fig.axes:
+            ax.relim()
+            ax.autoscale_view(scalex=False)
+        self._title.set_text(f"t = {t:.4g}")
+
+    def _write_frame(self) -> None:
+        if self.outdir is None:
+            return
+        self.outdir.mkdir(parents=True, exist_ok=True)
+        path = self.outdir / f"frame_{len(self.frames):04d}.png"
+        self._fig.savefig(path, dpi=DPI)
+        self.frames.append(path)
+
+    def handle(self, state, t: float) -> None:
+        """Redraw with ``state`` at time ``t`` and show or save it.
+
+        Args:
+            state: the current py-pde state.
+            t: its time.
+        """
+        self._state, self._t = state, t
+        self._update(state, t)
+        if self.show:
+            import matplotlib.pyplot as plt
+
+            plt.pause(0.001)
+        self._write_frame()
+
+    def finalize(self, info: dict | None = None) -> None:
+        """Draw the last state and save it as the final frame.
+
+        Args:
+            info: the controller's diagnostics (its ``t_final`` labels the frame).
+        """
+        if self._fig is None:
+            return
+        t = (info or {}).get("controller", {}).get("t_final", self._t)
+        if self._state is not None:
+            # py-pde evolves the state in place: this is the final state
+            self._update(self._state, float(t))
+        if self.show:
+            import matplotlib.pyplot as plt
+
+            plt.pause(0.001)
+        self._write_frame()
