@@ -166,7 +166,8 @@ def _cmd_run(args) -> int:
     from .scene import load_scene
 
     scene = load_scene(args.scene)
-    result = run_scene(scene, args.out, force=args.force, progress=not args.quiet)
+    progress = False if args.quiet else None
+    result = run_scene(scene, args.out, force=args.force, progress=progress)
     if args.watch:
         _watch(scene, args.out, args.quiet)
     print(f"wrote {len(result.files)} files to {result.outdir}")
@@ -195,7 +196,7 @@ def _watch(scene, out, quiet: bool) -> None:
         t_max=cfg["t_max"],
         mobility=cfg["mobility"],
         trackers=[tracker],
-        progress=not quiet,
+        progress=False if quiet else None,
         keep_trajectory=False,
     )
     if tracker.frames:

@@ -127,7 +127,7 @@ def run_scene(
     outdir: str | Path | None = None,
     *,
     force: bool = False,
-    progress: bool = False,
+    progress: bool | None = False,
     echo: bool = True,
 ) -> SceneResult:
     """Compute a scene and write its outputs.
@@ -136,7 +136,7 @@ def run_scene(
         scene: a validated scene (:func:`granpde.scene.load_scene`).
         outdir: output folder (default :func:`default_outdir`).
         force: recompute cases found in the cache.
-        progress: progress bars for relaxations.
+        progress: progress bars for relaxations (None: when on a terminal).
         echo: print the summary table.
 
     Returns:
@@ -192,7 +192,7 @@ def run_scene(
                 row["peak_U"], row["y_peak_U"] = _peak(fine.U.values, y_points)
                 row["phi_bottom"] = float(st.phi.values[0])
                 row["phi_top"] = float(st.phi.values[-1])
-                row["phi_max"] = float(fine.phi.max())
+                row.update(_layer_measures(fine.phi.values, y_points, p))
                 steady_list.append((i, fine))
         if "relax" in scene.solvers:
             settings = dict(relax_cfg, trajectory=keep_traj)
@@ -238,7 +238,7 @@ def run_scene(
                     )
                     row["phi_bottom"] = float(last.phi.values[0])
                     row["phi_top"] = float(last.phi.values[-1])
-                    row["phi_max"] = float(last.phi.max())
+                    row.update(_layer_measures(last.phi.values, last.y.values, p))
                 relaxed_list.append((i, _final_state(rx)))
                 if keep_traj:
                     trajectories[i] = rx
@@ -316,6 +316,21 @@ def write_watch_outputs(scene: Scene, traj: xr.Dataset, out: Path) -> list[Path]
     if outputs["residual_plot"]:
         files.append(plotting.plot_residual(traj, out / f"{stem}-residual.png"))
     return files
+
+
+#: phi above phi_c - SEDIMENT_MARGIN counts as the packed (sedimentation) layer
+SEDIMENT_MARGIN = 0.02
+
+
+def _layer_measures(phi: np.ndarray, y: np.ndarray, p) -> dict:
+    """phi_max, the packed-layer thickness and the RMS of phi - N (uniform y)."""
+    dy = np.gradient(y)
+    packed = phi > p.phi_c - SEDIMENT_MARGIN
+    return {
+        "phi_max": float(phi.max()),
+        "sediment_thickness": float(np.sum(dy[packed])),
+        "phi_rms": float(np.sqrt(np.sum(dy * (phi - p.N) ** 2) / np.sum(dy))),
+    }
 
 
 def _use_warm(scene: Scene, prev, p, swept) -> bool:

@@ -110,6 +110,9 @@ def write_netcdf(
     path = check_output_path(path, overwrite)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; results are shared files
     try:
         ds.to_netcdf(tmp, engine="h5netcdf", encoding=_encoding(ds))
         os.replace(tmp, path)
