@@ -117,6 +117,17 @@ class _Cache:
         write_netcdf(ds, self.path(key), overwrite=True)
 
 
+def _steady_peak(st: xr.Dataset) -> tuple[float, float]:
+    """Peak velocity and its position from the solver's interpolant (not a grid)."""
+    from scipy.interpolate import CubicHermiteSpline
+
+    y = st["y"].values
+    spline = CubicHermiteSpline(y, st["U"].values, st["dU_dy"].values)
+    candidates = np.concatenate([spline.derivative().roots(extrapolate=False), y])
+    i = int(np.argmax(spline(candidates)))
+    return float(spline(candidates[i])), float(candidates[i])
+
+
 def _peak(U: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     i = int(np.argmax(U))
     return float(U[i]), float(y[i])
@@ -189,7 +200,7 @@ def run_scene(
                 row["steady_wall_time"] = float(st.attrs["wall_time"])
                 row["steady_nodes"] = int(st.attrs["nodes"])
                 fine = resample_steady(st, y_points)
-                row["peak_U"], row["y_peak_U"] = _peak(fine.U.values, y_points)
+                row["peak_U"], row["y_peak_U"] = _steady_peak(st)
                 row["phi_bottom"] = float(st.phi.values[0])
                 row["phi_top"] = float(st.phi.values[-1])
                 row.update(_layer_measures(fine.phi.values, y_points, p))
