@@ -165,14 +165,25 @@ def _cmd_run(args) -> int:
     from .runner import run_scene
     from .scene import load_scene
 
-    scene = load_scene(args.scene)
+    # validate every scene before running any
+    scenes = [load_scene(path) for path in args.scene]
+    names = [s.name for s in scenes]
+    if len(set(names)) != len(names):
+        msg = f"scene names must differ to share --out, got {names}"
+        raise ValueError(msg)
     progress = False if args.quiet else None
-    result = run_scene(scene, args.out, force=args.force, progress=progress)
-    if args.watch:
-        _watch(scene, args.out, args.quiet)
-    print(f"wrote {len(result.files)} files to {result.outdir}")
-    if result.failed:
-        print(f"{result.failed} case(s) failed; see summary.json", file=sys.stderr)
+    failed = 0
+    for scene in scenes:
+        out = args.out
+        if out is not None and len(scenes) > 1:
+            out = Path(out) / scene.name
+        result = run_scene(scene, out, force=args.force, progress=progress)
+        if args.watch:
+            _watch(scene, out, args.quiet)
+        print(f"wrote {len(result.files)} files to {result.outdir}\n")
+        failed += result.failed
+    if failed:
+        print(f"{failed} case(s) failed; see summary.json", file=sys.stderr)
         return 1
     return 0
 
@@ -269,9 +280,13 @@ def make_parser() -> argparse.ArgumentParser:
     rx.add_argument("--quiet", action="store_true", help="no progress bar")
     rx.set_defaults(func=_cmd_relax)
 
-    rn = sub.add_parser("run", help="run a scene file (runs/*.toml)")
-    rn.add_argument("scene", help="scene file, e.g. runs/fig2.toml")
-    rn.add_argument("--out", help="output folder (default runs/out/<scene name>/)")
+    rn = sub.add_parser("run", help="run scene files (runs/*.toml)")
+    rn.add_argument("scene", nargs="+", help="scene file(s), e.g. runs/fig2.toml")
+    rn.add_argument(
+        "--out",
+        help="output folder (default runs/out/<scene name>/; with several scenes, "
+        "one sub-folder per scene)",
+    )
     rn.add_argument(
         "--force",
         action="store_true",

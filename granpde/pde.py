@@ -20,6 +20,7 @@ with py-pde as ``"ros2"`` and ``"ptc"``. The PDE also provides
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 
@@ -43,6 +44,17 @@ __all__ = [
     "state_to_z",
     "z_to_state",
 ]
+
+
+class _TrackerTimeFilter(logging.Filter):
+    """Drop py-pde's "more time on trackers" warning: our solvers stop by raising
+    from the stepper, which py-pde then books as tracker time."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "Spent more time on handling trackers" not in record.getMessage()
+
+
+logging.getLogger("pde.solvers.controller").addFilter(_TrackerTimeFilter())
 
 
 class RelaxationError(RuntimeError):
