@@ -194,7 +194,12 @@ def _watch(scene, out, quiet: bool) -> None:
     from .runner import default_outdir
 
     folder = (Path(out) if out else default_outdir(scene)) / "watch"
-    tracker = LivePlotTracker(outdir=folder)
+    from pde.trackers.interrupts import GeometricInterrupts
+
+    # frames at geometric times, as stored trajectories: a relaxation takes
+    # milliseconds, so wall-clock interrupts would show almost nothing of it
+    interrupts = GeometricInterrupts(1e-2, 10 ** (1 / scene.relax["frames_per_decade"]))
+    tracker = LivePlotTracker(outdir=folder, interrupts=interrupts)
     cfg = scene.relax
     p = scene.cases[scene.watch_index]
     print(f"watching case {scene.watch_index}: {scene.label(scene.watch_index)}")

@@ -238,3 +238,20 @@ def test_fig10_mean_fraction(paper):
     assert increasing(s["sediment_thickness"])  # more particles at the bottom
     assert increasing(s["phi_bottom"])
     assert increasing(s["peak_U"])  # larger velocity
+
+
+def test_cli_run_and_watch_write_outputs(tmp_path, capsys):
+    scene = tmp_path / "small.toml"
+    scene.write_text(
+        'title = "small"\nsolvers = ["steady", "relax"]\n[sweep]\nBr = [-1, -10]\n'
+        "[relax]\nn = 32\n[outputs]\ntrajectories = true\nspacetime = true\n"
+    )
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    assert (out / "small.png").is_file() and (out / "summary.json").is_file()
+    assert (out / "trajectories" / "case-0.nc").is_file()
+    assert (out / "small-case-1-spacetime.png").is_file()
+    assert "Br = -10" in capsys.readouterr().out
+    assert main(["watch", str(scene), "--out", str(out), "--quiet"]) == 0
+    frames = sorted((out / "watch").glob("frame_*.png"))
+    assert len(frames) >= 10  # geometric in time: the whole relaxation is seen
