@@ -211,7 +211,13 @@ def plot_profiles(
         legend_title = "lines: steady solver, markers: relaxation"
     else:
         legend_title = "steady solver" if steady is not None else "relaxation"
-    ax_U.legend(handles=handles, title=legend_title, fontsize="small")
+    ax_U.legend(
+        handles=handles,
+        title=legend_title,
+        fontsize="small",
+        loc="best",
+        framealpha=0.8,
+    )
     for ax, name, long_name in (
         (ax_U, "U", "velocity"),
         (ax_phi, r"$\phi$", "volume fraction"),

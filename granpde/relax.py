@@ -180,7 +180,7 @@ def relax(
     flush_interval: float = 1.0,
     progress: bool | None = None,
     solver_options: dict | None = None,
-    check_every: float = 0.1,
+    check_every=0.1,
     trackers: list | None = None,
 ) -> xr.Dataset:
     """Relax the flow from a uniform state (or ``initial``) to its steady state.
@@ -212,8 +212,10 @@ def relax(
         progress: show a tqdm bar (default: when stderr is a terminal).
         solver_options: extra keywords for the solver class (for ``py-pde:NAME``
             methods, e.g. ``{"adaptive": True, "tolerance": 1e-6}``).
-        check_every: for ``py-pde:NAME`` methods, the time between the checks
-            for steady state and blow-up.
+        check_every: for ``py-pde:NAME`` methods, when to check for steady
+            state and blow-up: a time interval, or any py-pde interrupt
+            specification (e.g. ``GeometricInterrupts(0.01, 2)``; keep it coarse
+            for ``py-pde:scipy``, which restarts ``solve_ivp`` at each check).
         trackers: extra py-pde trackers (e.g. a live plot); they see the state
             only after granpde's guards have checked it.
 
@@ -332,6 +334,7 @@ def relax(
         )
     store_frame(writer, eq, state, t_final)
     settings.update(_diagnostics(solver, time.perf_counter() - start, converged=1))
+    settings["compile_time"] = _compile_time(controller)
     ds = _trajectory_dataset(writer, p, n, settings, eq, state)
     writer.flush(ds)
     return ds
@@ -346,6 +349,11 @@ def _diagnostics(solver, wall_time: float, converged: int) -> dict:
         "rejected_steps": int(solver.info.get("rejected", 0)),
         "wall_time": wall_time,
     }
+
+
+def _compile_time(controller) -> float:
+    """Seconds py-pde spent building the stepper (compiling, for its own solvers)."""
+    return float(controller.info.get("profiler", {}).get("compilation", 0.0))
 
 
 def _trajectory_dataset(writer, p, n, settings, eq, final_state) -> xr.Dataset:

@@ -330,7 +330,7 @@ def write_watch_outputs(scene: Scene, traj: xr.Dataset, out: Path) -> list[Path]
 
 
 #: phi above phi_c - SEDIMENT_MARGIN counts as the packed (sedimentation) layer
-SEDIMENT_MARGIN = 0.02
+SEDIMENT_MARGIN = 0.05
 
 
 def _layer_measures(phi: np.ndarray, y: np.ndarray, p) -> dict:

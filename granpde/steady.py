@@ -262,8 +262,12 @@ def _easy_params(p: Params) -> Params:
     return p.replace(**changes)
 
 
-def _continue(p, tol, max_nodes, min_step=1e-3):
-    """Solve ``p`` by continuation from :func:`_easy_params`; returns (sol, steps)."""
+def _continue(p, tol, max_nodes, min_step=1 / 64, max_steps=24):
+    """Solve ``p`` by continuation from :func:`_easy_params`; returns (sol, steps).
+
+    Gives up after ``max_steps`` solves or when the step falls below ``min_step``:
+    each failed solve near the node limit is expensive.
+    """
     easy = _easy_params(p)
     if easy == p:
         return None, 0
@@ -277,6 +281,8 @@ def _continue(p, tol, max_nodes, min_step=1e-3):
         # continuation steps are solved loosely; the target is refined below
         new = _solve_once(trial, sol.x, sol.y, max(tol, 1e-6), max_nodes)
         steps += 1
+        if steps > max_steps:
+            return None, steps
         if _ok(new):
             s, sol, step = s_try, new, min(2 * step, 1.0)
         else:
