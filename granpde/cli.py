@@ -227,6 +227,30 @@ def _cmd_watch(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    from .bench import run_bench
+
+    start = time.perf_counter()
+    result = run_bench(args.out, quick=args.quick, echo=not args.quiet)
+    print(
+        f"wrote {args.out}: workprecision.csv, cost.csv, "
+        f"{len(result['figures'])} PNG, summary.md "
+        f"({time.perf_counter() - start:.0f} s)"
+    )
+    return 0
+
+
+def _cmd_stress(args) -> int:
+    from .stress import run_stress
+
+    if args.workers < 1:
+        msg = f"--workers {args.workers}: must be at least 1"
+        raise ValueError(msg)
+    run_stress(args.out, quick=args.quick, workers=args.workers, echo=not args.quiet)
+    print(f"wrote {args.out}: stress.csv, stress-map.png, stress.md")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The ``granpde`` argument parser."""
     parser = argparse.ArgumentParser(
@@ -310,6 +334,19 @@ def make_parser() -> argparse.ArgumentParser:
     wt.add_argument("--out", help="folder for frames when there is no display")
     wt.add_argument("--quiet", action="store_true", help="no progress bar")
     wt.set_defaults(func=_cmd_watch)
+
+    bn = sub.add_parser("bench", help="work-precision and cost of every solver path")
+    bn.add_argument("--quick", action="store_true", help="fewer repetitions, smaller n")
+    bn.add_argument("--out", default="runs/out/bench", help="output folder")
+    bn.add_argument("--quiet", action="store_true", help="print only the summary")
+    bn.set_defaults(func=_cmd_bench)
+
+    ss = sub.add_parser("stress", help="both solvers over parameter-space corners")
+    ss.add_argument("--quick", action="store_true", help="about 90 cases, not 210")
+    ss.add_argument("--out", default="runs/out/stress", help="output folder")
+    ss.add_argument("--workers", type=int, default=2, help="processes (2)")
+    ss.add_argument("--quiet", action="store_true", help="print only the report")
+    ss.set_defaults(func=_cmd_stress)
 
     cp = sub.add_parser("compare", help="compare a relaxed result with the steady one")
     cp.add_argument("relaxed", help="NetCDF file written by 'granpde relax'")
