@@ -283,7 +283,7 @@ def make_parser() -> argparse.ArgumentParser:
     )
     rx.add_argument("--tol", type=float, default=1e-8, help="steady residual tolerance")
     rx.add_argument("--rtol", type=float, default=1e-3, help="ros2 time-step tolerance")
-    rx.add_argument("--t_max", type=float, default=1e6, help="give up after this time")
+    rx.add_argument("--t_max", type=float, default=1e12, help="give up after this time")
     rx.add_argument(
         "--frames_per_decade",
         type=float,

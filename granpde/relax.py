@@ -166,7 +166,7 @@ def relax(
     tol: float = 1e-8,
     rtol: float = 1e-3,
     atol: float = 1e-8,
-    t_max: float = 1e6,
+    t_max: float = 1e12,
     dt: float = 1e-3,
     max_steps: int = 1_000_000,
     mobility: float = 1.0,

@@ -38,7 +38,7 @@ _RELAX_KEYS = {
     "method": (str, "ros2", lambda v: v in ("ros2", "ptc"), "'ros2' or 'ptc'"),
     "tol": (float, 1e-8, lambda v: 0 < v < 1, "in (0, 1)"),
     "rtol": (float, 1e-3, lambda v: 0 < v < 1, "in (0, 1)"),
-    "t_max": (float, 1e6, lambda v: v > 0, "> 0"),
+    "t_max": (float, 1e12, lambda v: v > 0, "> 0"),
     "mobility": (float, 1.0, lambda v: v > 0, "> 0"),
     "frames_per_decade": (float, 10.0, lambda v: v > 0, "> 0"),
     "max_frames": (int, 200, lambda v: v >= 2, ">= 2"),

@@ -237,7 +237,13 @@ def _report(rows: list[dict], seconds: float) -> str:
             f"| {outcome} | {sum(r['steady'] == outcome for r in rows)} | "
             f"{sum(r['relax'] == outcome for r in rows)} |"
         )
-    both = [r for r in rows if "diff_U" in r]
+    both = [
+        r
+        for r in rows
+        if r["steady"] == r["relax"] == "converged"
+        and "diff_U" in r
+        and np.isfinite(r["diff_U"])
+    ]
     if both:
         lines += [
             "",
