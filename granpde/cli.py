@@ -167,6 +167,13 @@ def _cmd_run(args) -> int:
 
     # validate every scene before running any
     scenes = [load_scene(path) for path in args.scene]
+    for scene in scenes:
+        if scene.grid:
+            msg = (
+                f"{scene.path}: [grid] is a Cartesian sweep; run it with "
+                f"'granpde sweep {scene.path}'"
+            )
+            raise ValueError(msg)
     names = [s.name for s in scenes]
     if len(set(names)) != len(names):
         msg = f"scene names must differ to share --out, got {names}"
@@ -248,6 +255,77 @@ def _cmd_stress(args) -> int:
         raise ValueError(msg)
     run_stress(args.out, quick=args.quick, workers=args.workers, echo=not args.quiet)
     print(f"wrote {args.out}: stress.csv, stress-map.png, stress.md")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from .scene import C_NORMAL, load_scene
+    from .sweep import plot_sweep_maps, sweep
+
+    scene = load_scene(args.scene)
+    if C_NORMAL in scene.sweep:
+        msg = f"{args.scene}: sweep: use M2 (at fixed M1) rather than '2M1+M2' here"
+        raise ValueError(msg)
+    grid: dict = {}
+    if scene.sweep:
+        names = tuple(scene.sweep)
+        values = list(zip(*scene.sweep.values(), strict=True))
+        grid[names if len(names) > 1 else names[0]] = (
+            values if len(names) > 1 else [v[0] for v in values]
+        )
+    grid.update(scene.grid)
+    if not grid:
+        msg = f"{args.scene}: nothing to sweep: add a [grid] or [sweep] table"
+        raise ValueError(msg)
+    solver = "both" if len(scene.solvers) == 2 else scene.solvers[0]
+    out = (
+        Path(args.out)
+        if args.out
+        else (
+            (scene.path.parent if scene.path else Path("runs"))
+            / "out"
+            / f"{scene.name}-sweep"
+        )
+    )
+    if args.workers is not None and args.workers < 1:
+        msg = f"--workers {args.workers}: must be at least 1"
+        raise ValueError(msg)
+    ds = sweep(
+        scene.base,
+        grid,
+        solver=solver,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        out=out,
+        resume=args.resume,
+        n=scene.relax["n"],
+        steady_tol=scene.steady["tol"],
+        relax_tol=scene.relax["tol"],
+        points=scene.steady["points"],
+        progress=False if args.quiet else None,
+    )
+    figure = plot_sweep_maps(ds, out / f"{scene.name}-sweep.png")
+    n_cases = int(
+        np.prod(
+            [
+                ds.sizes[d]
+                for d in ds[
+                    "steady_status" if "steady_status" in ds else "relax_status"
+                ].dims
+            ]
+        )
+    )
+    rate = ds.attrs["cases_computed"] / max(ds.attrs["wall_time"], 1e-9)
+    print(
+        f"{n_cases} cases ({ds.attrs['cases_computed']} computed) on "
+        f"{ds.attrs['workers']} workers in {ds.attrs['wall_time']:.1f} s "
+        f"({rate:.1f} cases/s); wrote {out / 'sweep.nc'} and {figure}"
+    )
+    for var in ("steady_status", "relax_status"):
+        if var in ds:
+            bad = int((ds[var] != "converged").sum())
+            if bad:
+                print(f"  {bad} cases with {var} != converged", file=sys.stderr)
     return 0
 
 
@@ -347,6 +425,27 @@ def make_parser() -> argparse.ArgumentParser:
     ss.add_argument("--workers", type=int, default=2, help="processes (2)")
     ss.add_argument("--quiet", action="store_true", help="print only the report")
     ss.set_defaults(func=_cmd_stress)
+
+    sw = sub.add_parser("sweep", help="a Cartesian parameter study on Dask")
+    sw.add_argument("scene", help="scene file with a [grid] (and/or [sweep]) table")
+    sw.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="LocalCluster worker processes (default: CPU count)",
+    )
+    sw.add_argument(
+        "--scheduler",
+        default=None,
+        help="address of a running dask scheduler (tcp://host:port), "
+        "or 'synchronous' to run in this process",
+    )
+    sw.add_argument("--out", help="output folder (default runs/out/<name>-sweep/)")
+    sw.add_argument(
+        "--resume", action="store_true", help="continue an interrupted sweep in --out"
+    )
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
 
     cp = sub.add_parser("compare", help="compare a relaxed result with the steady one")
     cp.add_argument("relaxed", help="NetCDF file written by 'granpde relax'")

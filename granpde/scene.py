@@ -63,6 +63,7 @@ _TOP_KEYS = {
     "relax",
     "outputs",
     "warm_start",
+    "grid",
 }
 
 
@@ -93,6 +94,7 @@ class Scene:
     relax: dict[str, Any] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)
     warm_start: str | bool = "auto"
+    grid: dict[str, list[float]] = field(default_factory=dict)
 
     def label(self, i: int) -> str:
         """Legend text of case ``i``, e.g. ``"Br = -10"``."""
@@ -219,6 +221,29 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
         if s not in SOLVERS:
             fail("solvers", f"{s!r} is not one of {SOLVERS}")
 
+    grid = data.get("grid", {})
+    if not isinstance(grid, dict):
+        fail("grid", "must be a table of parameter = [values] (Cartesian product)")
+    for key, values in grid.items():
+        if key not in PARAM_INFO:
+            fail(f"grid.{key}", f"unknown parameter; known: {', '.join(PARAM_INFO)}")
+        if key in params or key in sweep:
+            fail(
+                f"grid.{key}", "is also set in [params] or [sweep]; set it in one place"
+            )
+        if not isinstance(values, list) or not values:
+            fail(f"grid.{key}", f"must be a non-empty list of numbers, got {values!r}")
+        for i, v in enumerate(values):
+            if not _type_ok(v, float):
+                fail(f"grid.{key}[{i}]", f"must be a number, got {v!r}")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    base.replace(**{key: float(v)})
+                except (ValueError, TypeError) as err:
+                    fail(f"grid.{key}[{i}]", str(err))
+    grid = {k: [float(v) for v in vs] for k, vs in grid.items()}
+
     warm = data.get("warm_start", "auto")
     if warm != "auto" and not isinstance(warm, bool):
         fail("warm_start", f"must be 'auto', true or false, got {warm!r}")
@@ -254,6 +279,7 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
         relax=_settings("relax", data.get("relax"), _RELAX_KEYS, fail),
         outputs=outputs,
         warm_start=warm,
+        grid=grid,
     )
 
 

@@ -89,7 +89,9 @@ def test_steady_only_scene_runs_no_relaxation(tmp_path):
 
 
 def test_final_state_only_keeps_no_trajectory(tmp_path):
-    s = parse_scene({"solvers": ["relax"], "relax": {"n": 32}, "outputs": {"figure": False}})
+    s = parse_scene(
+        {"solvers": ["relax"], "relax": {"n": 32}, "outputs": {"figure": False}}
+    )
     r = run_scene(s, tmp_path, echo=False)
     cache = list((tmp_path / "cache").glob("*.nc"))
     assert len(cache) == 1
@@ -102,8 +104,12 @@ def test_final_state_only_keeps_no_trajectory(tmp_path):
 
 
 def test_cache_reuses_identical_cases_and_force_recomputes(tmp_path):
-    data = {"sweep": {"Br": [-1, -10]}, "solvers": ["steady", "relax"],
-            "relax": {"n": 32}, "outputs": {"figure": False}}
+    data = {
+        "sweep": {"Br": [-1, -10]},
+        "solvers": ["steady", "relax"],
+        "relax": {"n": 32},
+        "outputs": {"figure": False},
+    }
     first = run_scene(parse_scene(data), tmp_path, echo=False)
     assert not any(row["steady_cached"] or row["relax_cached"] for row in first.summary)
     again = run_scene(parse_scene(data), tmp_path, echo=False)
@@ -112,7 +118,9 @@ def test_cache_reuses_identical_cases_and_force_recomputes(tmp_path):
     # a changed setting is a different computation
     data["relax"]["n"] = 64
     changed = run_scene(parse_scene(data), tmp_path, echo=False)
-    assert all(row["steady_cached"] and not row["relax_cached"] for row in changed.summary)
+    assert all(
+        row["steady_cached"] and not row["relax_cached"] for row in changed.summary
+    )
     forced = run_scene(parse_scene(data), tmp_path, force=True, echo=False)
     assert not any(row["steady_cached"] for row in forced.summary)
 
@@ -128,9 +136,17 @@ def test_quickstart_scene_writes_everything(tmp_path):
     r = run_scene(load_scene(RUNS / "quickstart.toml"), tmp_path, echo=False)
     assert r.failed == 0
     names = {p.name for p in r.files}
-    for expected in ("profiles.nc", "relaxed.nc", "quickstart.png", "summary.json",
-                     "quickstart-case-1.gif", "quickstart-case-1-spacetime.png",
-                     "quickstart-case-1-residual.png", "case-0.nc", "case-1.nc"):
+    for expected in (
+        "profiles.nc",
+        "relaxed.nc",
+        "quickstart.png",
+        "summary.json",
+        "quickstart-case-1.gif",
+        "quickstart-case-1-spacetime.png",
+        "quickstart-case-1-residual.png",
+        "case-0.nc",
+        "case-1.nc",
+    ):
         assert expected in names
     summary = json.loads((tmp_path / "summary.json").read_text())
     for row in summary["cases"]:
@@ -151,8 +167,11 @@ def paper(tmp_path_factory):
         assert r.failed == 0
         summary = json.loads((out / scene.name / "summary.json").read_text())["cases"]
         assert (out / scene.name / f"{scene.name}.png").stat().st_size > 10_000
-        results[n] = {key: np.array([row[key] for row in summary]) for key in summary[0]
-                      if isinstance(summary[0][key], (int, float))}
+        results[n] = {
+            key: np.array([row[key] for row in summary])
+            for key in summary[0]
+            if isinstance(summary[0][key], (int, float))
+        }
     yield results
     shutil.rmtree(out, ignore_errors=True)
 

@@ -1,0 +1,140 @@
+"""Sweeps on dask.distributed: equality with serial runs, worker loss, resume."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from granpde import Params
+from granpde.sweep import SweepError, expand_grid, sweep
+
+distributed = pytest.importorskip("distributed")
+
+GRID = {
+    "alpha_deg": [20.0, 80.0],
+    ("B31", "B32"): [(1.0, 5.0), (0.5, 1.0)],
+    "N": [0.3, 0.4],
+}
+
+
+@pytest.fixture(scope="module")
+def client():
+    cluster = distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        host="127.0.0.1",
+    )
+    c = distributed.Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def assert_same(a: xr.Dataset, b: xr.Dataset):
+    for name in a.data_vars:
+        if a[name].dtype == object:
+            assert (a[name].values == b[name].values).all(), name
+        elif not name.endswith("_time"):
+            np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+
+
+def test_grid_expansion_and_zipped_dimension():
+    dims, cases = expand_grid(GRID, Params())
+    assert [d[0] for d in dims] == ["alpha_deg", "B31,B32", "N"]
+    assert len(cases) == 8
+    assert (cases[3].alpha_deg, cases[3].B31, cases[3].B32, cases[3].N) == (
+        20,
+        0.5,
+        1,
+        0.4,
+    )
+    with pytest.raises(SweepError, match="unknown parameter 'Gx'"):
+        expand_grid({"Gx": [1]}, Params())
+    with pytest.raises(SweepError, match="Br=5"):
+        expand_grid({"Br": [-1, 5]}, Params())
+
+
+def test_localcluster_equals_serial_case_by_case(client, tmp_path):
+    serial = sweep(grid=GRID, solver="both", scheduler="synchronous", n=32)
+    parallel = sweep(grid=GRID, solver="both", scheduler=client, n=32, out=tmp_path)
+    assert parallel.sizes["alpha_deg"] == 2 and parallel.sizes["B31,B32"] == 2
+    assert (parallel.steady_status == "converged").all()
+    assert (parallel.relax_status == "converged").all()
+    assert float(parallel.diff_phi.max()) < 2e-3
+    assert_same(serial, parallel)
+    with xr.open_dataset(tmp_path / "sweep.nc") as back:
+        np.testing.assert_array_equal(back.phi.values, parallel.phi.values)
+
+
+def test_failed_case_is_recorded_and_sweep_goes_on():
+    ds = sweep(
+        grid={"S": [100.0, 3000.0], "G": [2.5, 10.0]},
+        solver="steady",
+        scheduler="synchronous",
+        max_nodes=3000,
+    )
+    status = ds.steady_status.values
+    assert status[0, 0] == "converged"
+    assert status[1, 1] in ("node limit", "no steady solution")
+    assert np.isnan(ds.phi.values[1, 1]).all()  # no profile for a failed case
+
+
+def test_resume_computes_only_missing_cases(client, tmp_path):
+    grid = {"alpha_deg": [10.0, 20.0, 45.0, 80.0], "G": [1.0, 2.5]}
+    full = sweep(grid=grid, scheduler=client, out=tmp_path, batch_size=2)
+    batches = sorted((tmp_path / "batches").glob("*.nc"))
+    assert len(batches) == 4
+    with xr.open_dataset(batches[0]) as ds:
+        lost = ds.sizes["case"]
+    batches[0].unlink()
+    with pytest.raises(FileExistsError):
+        sweep(grid=grid, scheduler=client, out=tmp_path)
+    with pytest.raises(SweepError, match="different sweep"):
+        sweep(grid={"alpha_deg": [10.0]}, scheduler=client, out=tmp_path, resume=True)
+    again = sweep(grid=grid, scheduler=client, out=tmp_path, resume=True, batch_size=2)
+    assert again.attrs["cases_computed"] == lost
+    assert_same(full, again)
+
+
+def test_killed_worker_loses_no_finished_case(client, tmp_path):
+    grid = {"alpha_deg": [10.0, 20.0, 30.0, 45.0, 60.0, 80.0], "N": [0.3, 0.4, 0.5]}
+    serial = sweep(grid=grid, solver="relax", scheduler="synchronous", n=512)
+    result = {}
+
+    def run():
+        result["ds"] = sweep(
+            grid=grid,
+            solver="relax",
+            scheduler=client,
+            n=512,
+            out=tmp_path,
+            batch_size=1,
+        )
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    batch_dir = tmp_path / "batches"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if batch_dir.exists() and len(list(batch_dir.glob("*.nc"))) >= 2:
+            break
+        time.sleep(0.01)
+    done_before = len(list(batch_dir.glob("*.nc")))
+    victim = sorted(client.scheduler_info()["workers"])[0]
+    pid = client.run(os.getpid, workers=[victim])[victim]
+    os.kill(pid, signal.SIGKILL)
+    thread.join(120)
+    assert not thread.is_alive()
+    assert done_before < 18, "the sweep finished before the worker was killed"
+    ds = result["ds"]
+    assert (ds.relax_status == "converged").all()
+    assert_same(serial, ds)
+    assert len(list(batch_dir.glob("*.nc"))) == 18
