@@ -186,7 +186,7 @@ def check_plain_rate(p: Params, n: int = N_CELLS, seed: int = 1) -> float:
     z[0::2] = rng.uniform(0.2, 0.7, n)
     z[1::2] = rng.uniform(0.0, 2.0, n - 1)
     f = np.empty_like(z)
-    R = np.empty((2, n - 1))
+    R = np.empty((4, n - 1))
     disc.evaluate(z, disc.coefficients(p), f, R)
     g = plain.rate(0.0, z)
     return float(np.max(np.abs(g - f)) / np.max(np.abs(f)))

@@ -125,8 +125,11 @@ def evaluate(z, coef, f, R):
     """Evolution rate ``f = dz/dt`` and the balance residuals.
 
     ``R[0, i-1]`` is the x-balance d(tau)/dy + phi G sin(alpha) and ``R[1, i-1]``
-    the y-balance d(Tyy)/dy - phi G cos(alpha), both at interior face i.
+    the y-balance d(Tyy)/dy - phi G cos(alpha), both at interior face i. If R has
+    four rows, ``R[2]`` and ``R[3]`` receive the magnitudes of the terms of each
+    balance (their round-off scale), for :func:`relative_residual`.
     """
+    scales = R.shape[0] >= 4
     n = (z.size + 1) // 2
     dy = 2.0 / n
     gx, gy, mob = coef[8], coef[9], coef[10]
@@ -144,6 +147,9 @@ def evaluate(z, coef, f, R):
             ry = (T - T_prev) / dy - phi_f * gy
             R[0, j - 1] = rx
             R[1, j - 1] = ry
+            if scales:
+                R[2, j - 1] = (abs(tau) + abs(tau_prev)) / dy + phi_f * abs(gx)
+                R[3, j - 1] = (abs(T) + abs(T_prev)) / dy + phi_f * abs(gy)
             f[2 * j - 1] = rx / phi_f
             J = mob * phi_f * ry
             f[2 * j - 2] = -(J - J_prev) / dy
@@ -153,22 +159,32 @@ def evaluate(z, coef, f, R):
     f[2 * n - 2] = J_prev / dy  # no flux through the top plate
 
 
+#: round-off allowance of a balance, in units of machine epsilon times the
+#: magnitude of its terms
+ROUNDOFF = 64.0 * 2.220446049250313e-16
+
+
 @_jit
 def relative_residual(z, R, G):
-    """max |balance| / (G max phi) over both balances, and the face where it peaks."""
-    phimax = 0.0
-    for j in range(0, z.size, 2):
-        phimax = max(phimax, abs(z[j]))
-    scale = G * max(phimax, 1e-300)
+    """Steady-state measure of both balances, and the face where it peaks.
+
+    Each balance at face i, less its round-off allowance ``ROUNDOFF * |terms|``,
+    is divided by the local weight ``G phi_f``: a residual per unit mass
+    relative to gravity. Local weighting matters where phi is tiny (dilute
+    layers at high G): there the shear rate follows tau / phi, so a residual
+    small against the *largest* weight can still leave U wrong by percents. R
+    must have the four rows written by :func:`evaluate`.
+    """
     worst = 0.0
     where = 0
     for i in range(R.shape[1]):
+        weight = G * 0.5 * (z[2 * i] + z[2 * i + 2])
         for b in range(2):
-            v = abs(R[b, i])
+            v = max(abs(R[b, i]) - ROUNDOFF * R[b + 2, i], 0.0) / weight
             if not v <= worst:  # also catches NaN
                 worst = v
                 where = i + 1
-    return worst / scale, where
+    return worst, where
 
 
 @_jit
@@ -346,7 +362,7 @@ def ros2_advance(
     k1 = np.empty(m)
     k2 = np.empty(m)
     z1 = np.empty(m)
-    R = np.empty((2, (m - 1) // 2))
+    R = np.empty((4, (m - 1) // 2))
     band = np.empty((m, 2 * KL + KU + 1))
     piv = np.empty(m, dtype=np.int64)
     cell = np.empty((4, (m + 1) // 2))
@@ -429,7 +445,7 @@ def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
     f0 = np.empty(m)
     dz = np.empty(m)
     zn = np.empty(m)
-    R = np.empty((2, (m - 1) // 2))
+    R = np.empty((4, (m - 1) // 2))
     band = np.empty((m, 2 * KL + KU + 1))
     piv = np.empty(m, dtype=np.int64)
     cell = np.empty((4, (m + 1) // 2))

@@ -173,7 +173,7 @@ class GranularFlowPDE(PDEBase):
         """Relative residual of both balances and the face position where it peaks."""
         z = state_to_z(state.data)
         f = np.empty_like(z)
-        R = np.empty((2, state.grid.shape[0] - 1))
+        R = np.empty((4, state.grid.shape[0] - 1))
         disc.evaluate(z, self.coef, f, R)
         res, where = disc.relative_residual(z, R, self.params.G)
         return float(res), -1.0 + where * 2.0 / state.grid.shape[0]
