@@ -160,9 +160,13 @@ class PlainStaggered:
         return f
 
     def residual(self, z) -> float:
-        phi, _, rx, ry = self.balances(z)
-        worst = max(np.max(np.abs(rx)), np.max(np.abs(ry)))
-        return float(worst / (self.p.G * np.max(np.abs(phi))))
+        """granpde's steady-state measure (disc.relative_residual), in numpy."""
+        f = np.empty(z.size)
+        R = np.empty((4, self.n - 1))
+        disc.evaluate(z, disc.coefficients(self.p), f, R)
+        weight = self.p.G * 0.5 * (z[0:-2:2] + z[2::2])
+        excess = np.maximum(np.abs(R[:2]) - disc.ROUNDOFF * R[2:], 0.0)
+        return float(np.max(excess / weight))
 
     def sparsity(self):
         m = 2 * self.n - 1
