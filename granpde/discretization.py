@@ -188,6 +188,18 @@ def relative_residual(z, R, G):
 
 
 @_jit
+def _global_residual(z, R, G):
+    """max |balance| / (G max phi): a smooth norm for step-size control."""
+    phimax = 0.0
+    for j in range(0, z.size, 2):
+        phimax = max(phimax, abs(z[j]))
+    worst = 0.0
+    for i in range(R.shape[1]):
+        worst = max(worst, abs(R[0, i]), abs(R[1, i]))
+    return worst / (G * max(phimax, 1e-300))
+
+
+@_jit
 def jacobian_banded(z, f0, coef, band, work_z, work_f, R):
     """Banded Jacobian df/dz by finite differences, 7 colours (one per diagonal).
 
@@ -436,7 +448,8 @@ def ros2_advance(
 @_jit
 def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
     """Pseudo-transient continuation: linearly implicit Euler steps whose size
-    follows the residual (switched evolution relaxation, dt *= res_old/res_new).
+    follows the residual (switched evolution relaxation, dt *= res_old/res_new,
+    with the global residual norm; the stop test is the local one).
 
     Not time-accurate: the path is a damped Newton iteration that reaches the
     steady state in a few dozen steps. Same return values as :func:`ros2_advance`.
@@ -454,6 +467,7 @@ def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
     bad = -1
     evaluate(z, coef, f0, R)
     res, where = relative_residual(z, R, coef[11])
+    norm = _global_residual(z, R, coef[11])
     while res >= steady_tol:
         if t >= t_end:
             return REACHED_T_END, t, dt, steps, rejected, res, where, bad
@@ -468,6 +482,8 @@ def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
             band[r, KL] += 1.0
         ok = band_lu(band, piv)
         new_res = np.inf
+        new_norm = np.inf
+        new_where = where
         if ok:
             for i in range(m):
                 dz[i] = h * f0[i]
@@ -482,14 +498,16 @@ def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
             if ok:
                 evaluate(zn, coef, f0, R)
                 new_res, new_where = relative_residual(zn, R, coef[11])
-        if ok and new_res < 10.0 * res:
+                new_norm = _global_residual(zn, R, coef[11])
+        if ok and new_norm < 10.0 * norm:
             for i in range(m):
                 z[i] = zn[i]
             t = t_end if last else t + h
             steps += 1
             # a step clipped to hit t_end says nothing about the next step size
-            dt = min(dt_max, max(h, dt) * min(10.0, max(0.5, res / new_res)))
-            res, where = new_res, new_where
+            ratio = norm / new_norm if new_norm > 0.0 else 10.0
+            dt = min(dt_max, max(h, dt) * min(10.0, max(0.5, ratio)))
+            res, where, norm = new_res, new_where, new_norm
         else:
             rejected += 1
             dt = 0.25 * h
