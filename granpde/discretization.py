@@ -48,7 +48,9 @@ __all__ = [
 KL = KU = 3  # lower / upper bandwidth of the interleaved Jacobian
 _NCOLORS = KL + KU + 1
 
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# error_model="numpy": a division by zero gives inf/nan (caught as a failure by
+# the callers), not a ZeroDivisionError from inside a kernel
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 _tau_derivs = model.tau_derivs
 _Tyy_derivs = model.Tyy_derivs
 _shear_function = model.shear_function

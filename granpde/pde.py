@@ -115,7 +115,7 @@ def z_to_state(z: np.ndarray, data: np.ndarray) -> None:
     data[1, 1:] = z[1::2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _rate_data(data, coef):
     n = data.shape[1]
     z = np.empty(2 * n - 1)
@@ -163,7 +163,7 @@ class GranularFlowPDE(PDEBase):
     def make_evolution_rate(self, state, backend) -> Callable:
         coef = self.coef
 
-        @numba.njit
+        @numba.njit(error_model="numpy")
         def pde_rhs(state_data, t=0.0):
             return _rate_data(state_data, coef)
 

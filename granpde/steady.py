@@ -128,7 +128,7 @@ def _first_guess(p: Params) -> tuple[np.ndarray, np.ndarray]:
     return y, z
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _scaled_system(z, coef, scale, f, jac, want_jac):
     """Compiled right-hand side (and Jacobian) in the scaled state.
 

@@ -125,6 +125,9 @@ def run_case(
     except SteadyStateError as err:
         row["steady"] = classify_steady(err)
         row["steady_detail"] = err.reason
+    except Exception as err:  # a bug, not a numerical outcome: record it loudly
+        row["steady"] = "error"
+        row["steady_detail"] = repr(err)
     row["steady_time"] = time.perf_counter() - t
     t = time.perf_counter()
     try:
@@ -141,6 +144,9 @@ def run_case(
             "blow-up" if err.reason in ("blow-up", "NaN") else "residual stall"
         )
         row["relax_detail"] = str(err)
+    except Exception as err:  # a bug, not a numerical outcome: record it loudly
+        row["relax"] = "error"
+        row["relax_detail"] = repr(err)
     row["relax_time"] = time.perf_counter() - t
     return row
 
@@ -190,7 +196,15 @@ def _plot_map(rows: list[dict], path: Path) -> None:
     colors = dict(
         zip(
             OUTCOMES,
-            ["tab:green", "tab:orange", "tab:red", "black", "tab:purple", "tab:blue"],
+            [
+                "tab:green",
+                "tab:orange",
+                "tab:red",
+                "black",
+                "tab:purple",
+                "tab:blue",
+                "magenta",
+            ],
             strict=True,
         )
     )

@@ -127,6 +127,9 @@ def run_batch(batch: list[tuple[int, dict]], settings: dict) -> list[dict]:
             except SteadyStateError as err:
                 row["steady_status"] = classify_steady(err)
                 row["steady_reason"] = err.reason
+            except Exception as err:  # a bug: record it, keep the sweep going
+                row["steady_status"] = "error"
+                row["steady_reason"] = repr(err)
             row["steady_time"] = time.perf_counter() - t
         if settings["solver"] in ("relax", "both"):
             t = time.perf_counter()
@@ -149,6 +152,9 @@ def run_batch(batch: list[tuple[int, dict]], settings: dict) -> list[dict]:
                     "blow-up" if err.reason in ("blow-up", "NaN") else "residual stall"
                 )
                 row["relax_reason"] = str(err)
+            except Exception as err:  # a bug: record it, keep the sweep going
+                row["relax_status"] = "error"
+                row["relax_reason"] = repr(err)
             row["relax_time"] = time.perf_counter() - t
         if st is not None and rx is not None:
             c = compare(rx, st)
