@@ -207,17 +207,11 @@ def _watch(scene, out, quiet: bool) -> None:
     # milliseconds, so wall-clock interrupts would show almost nothing of it
     interrupts = GeometricInterrupts(1e-2, 10 ** (1 / scene.relax["frames_per_decade"]))
     tracker = LivePlotTracker(outdir=folder, interrupts=interrupts)
-    cfg = scene.relax
     p = scene.cases[scene.watch_index]
     print(f"watching case {scene.watch_index}: {scene.label(scene.watch_index)}")
     relax(
         p,
-        n=cfg["n"],
-        method=cfg["method"],
-        tol=cfg["tol"],
-        rtol=cfg["rtol"],
-        t_max=cfg["t_max"],
-        mobility=cfg["mobility"],
+        **scene.relax_kwargs(),
         trackers=[tracker],
         progress=False if quiet else None,
         keep_trajectory=False,

@@ -211,12 +211,13 @@ def plot_profiles(
         legend_title = "lines: steady solver, markers: relaxation"
     else:
         legend_title = "steady solver" if steady is not None else "relaxation"
-    ax_U.legend(
+    # below the panels (constrained layout makes room): never over a curve
+    ax_U.figure.legend(
         handles=handles,
         title=legend_title,
         fontsize="small",
-        loc="best",
-        framealpha=0.8,
+        loc="outside lower center",
+        ncol=min(len(handles), 4),
     )
     for ax, name, long_name in (
         (ax_U, "U", "velocity"),

@@ -215,14 +215,7 @@ def run_scene(
                 try:
                     rx = relax(
                         p,
-                        n=relax_cfg["n"],
-                        method=relax_cfg["method"],
-                        tol=relax_cfg["tol"],
-                        rtol=relax_cfg["rtol"],
-                        t_max=relax_cfg["t_max"],
-                        mobility=relax_cfg["mobility"],
-                        frames_per_decade=relax_cfg["frames_per_decade"],
-                        max_frames=relax_cfg["max_frames"],
+                        **scene.relax_kwargs(),
                         keep_trajectory=keep_traj,
                         initial=prev_relaxed if warm else None,
                         progress=progress,

@@ -102,6 +102,20 @@ class Scene:
             return self.title or self.name
         return ", ".join(f"{k} = {v[i]:g}" for k, v in self.sweep.items())
 
+    def relax_kwargs(self) -> dict[str, Any]:
+        """The ``[relax]`` settings as keyword arguments of :func:`granpde.relax`."""
+        keys = (
+            "n",
+            "method",
+            "tol",
+            "rtol",
+            "t_max",
+            "mobility",
+            "frames_per_decade",
+            "max_frames",
+        )
+        return {k: self.relax[k] for k in keys}
+
     @property
     def watch_index(self) -> int:
         """The case shown by ``granpde watch`` and animations."""
