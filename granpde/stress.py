@@ -47,6 +47,7 @@ OUTCOMES = (
     "blow-up",
     "residual stall",
     "phi leaves [0, 1]",
+    "error",
 )
 
 

@@ -83,3 +83,20 @@ def test_stress_case_and_classification():
     )
     weak = solve_steady(Params(Br=-0.1))  # phi > 1 at the bottom plate
     assert classify_steady(weak) == "phi leaves [0, 1]"
+
+
+def test_stress_outputs_are_written(tmp_path):
+    from granpde.stress import _plot_map, _report
+
+    rows = [
+        run_case(dict(zip(LEVELS, v, strict=True)))
+        for v in (
+            [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0],
+            [100.0, 3.0, 20.0, 2.5, 0.4, -0.1, 10.0],
+        )
+    ]
+    _plot_map(rows, tmp_path / "map.png")
+    assert (tmp_path / "map.png").read_bytes()[:4] == b"\x89PNG"
+    report = _report(rows, 1.0)
+    assert "| converged | 1 | 1 |" in report
+    assert "| phi leaves [0, 1] | 1 | 1 |" in report
