@@ -327,3 +327,23 @@ def test_killed_run_leaves_readable_file(tmp_path):
         assert np.max(np.abs(ds.phi.mean("y").values - 0.4)) < 1e-12
     leftovers = [f for f in os.listdir(tmp_path) if f != "killed.nc"]
     assert all(f.endswith(".tmp") for f in leftovers)
+
+
+def test_trajectory_is_time_accurate_to_rtol():
+    """Frames of the default run agree with a much tighter run at equal times."""
+    loose = relax(n=64, rtol=1e-3, max_frames=30)
+    tight = relax(n=64, rtol=1e-6, max_frames=30)
+    k = min(loose.sizes["t"], tight.sizes["t"]) - 1  # drop the (different) final frame
+    np.testing.assert_allclose(loose.t.values[:k], tight.t.values[:k])
+    early = slice(1, k)  # frames of the transient, where the state still changes
+    dphi = np.abs(loose.phi.values[early] - tight.phi.values[early]).max()
+    dU = np.abs(loose.U.values[early] - tight.U.values[early]).max()
+    # observed: 4e-4 in phi at rtol 1e-3 while phi itself changes by 0.3
+    assert dphi < 1e-3 and dU < 1e-2 * np.abs(tight.U.values).max()
+    assert dphi > 0  # they are different computations
+
+
+def test_progress_bar_shows_time_and_residual(capsys):
+    relax(n=32, progress=True, keep_trajectory=False)
+    err = capsys.readouterr().err
+    assert "relax" in err and "residual" in err and "t=" in err
