@@ -228,6 +228,53 @@ def _solve_once(p, y0, z0, tol, max_nodes):
     return _Solution(sol, scale)
 
 
+#: nodes of a re-distributed mesh, and the mesh size a single solve may reach
+#: before it is re-meshed
+_REMESH_NODES = 1500
+_STAGE_NODES = 10_000
+
+
+def _remesh(sol, n_nodes: int = _REMESH_NODES) -> tuple[np.ndarray, np.ndarray]:
+    """A new mesh equidistributing the curvature of phi and U, with the solution.
+
+    ``solve_bvp`` only ever adds nodes. When the solution's features move during
+    the Newton iteration (a compaction front settling into place), nodes pile up
+    where the front used to be, and steep cases (S = 3000) end with 170,000
+    nodes. Re-solving from this mesh, built from the current iterate, needs about
+    2,000.
+    """
+    x = np.union1d(sol.x, np.linspace(-1.0, 1.0, 4001))
+    dz = sol.sol(x, 1)
+    umax = max(float(np.max(np.abs(sol.y[0]))), 1e-300)
+    d2phi = np.gradient(dz[2], x)
+    d2U = np.gradient(dz[0], x) / umax
+    monitor = 1.0 + np.abs(d2phi) ** 0.25 + np.abs(d2U) ** 0.25
+    monitor = np.where(np.isfinite(monitor), monitor, 1.0)
+    cum = np.concatenate(
+        [[0.0], np.cumsum(0.5 * (monitor[1:] + monitor[:-1]) * np.diff(x))]
+    )
+    xn = np.unique(np.interp(np.linspace(0.0, cum[-1], n_nodes), cum, x))
+    xn[0], xn[-1] = -1.0, 1.0
+    return xn, sol.sol(xn)
+
+
+def _solve_remeshed(p, y0, z0, tol, max_nodes, *, full: bool = False):
+    """Solve, re-meshing from the last iterate whenever the mesh grows too large.
+
+    Each attempt may grow the mesh to ``_STAGE_NODES``; with ``full`` a last
+    attempt may use all of ``max_nodes`` (expensive: kept for the final solve).
+    """
+    budget = min(max_nodes, _STAGE_NODES)
+    sol = _solve_once(p, y0, z0, tol, budget)
+    for _ in range(3):
+        if _ok(sol) or sol.status != 1 or not np.all(np.isfinite(sol.y)):
+            break
+        sol = _solve_once(p, *_remesh(sol), tol, budget)
+    if full and not _ok(sol) and budget < max_nodes and np.all(np.isfinite(sol.y)):
+        sol = _solve_once(p, *_remesh(sol), tol, max_nodes)
+    return sol
+
+
 def _ok(sol) -> bool:
     return sol.status == 0 and bool(np.all(np.isfinite(sol.y)))
 
@@ -271,15 +318,16 @@ def _continue(p, tol, max_nodes, min_step=1 / 64, max_steps=24):
     easy = _easy_params(p)
     if easy == p:
         return None, 0
-    sol = _solve_once(easy, *_first_guess(easy), max(tol, 1e-6), max_nodes)
+    sol = _solve_remeshed(easy, *_first_guess(easy), max(tol, 1e-4), max_nodes)
     if not _ok(sol):
         return None, 0
     s, step, steps = 0.0, 0.25, 1
     while s < 1.0:
         s_try = min(1.0, s + step)
         trial = _interpolate(easy, p, s_try)
-        # continuation steps are solved loosely; the target is refined below
-        new = _solve_once(trial, sol.x, sol.y, max(tol, 1e-6), max_nodes)
+        # continuation steps are solved loosely (1e-4); the target is refined below
+        start = _remesh(sol) if sol.x.size > 2 * _REMESH_NODES else (sol.x, sol.y)
+        new = _solve_remeshed(trial, *start, max(tol, 1e-4), max_nodes)
         steps += 1
         if steps > max_steps:
             return None, steps
@@ -342,14 +390,18 @@ def solve_steady(
     start = time.perf_counter()
     sol = None
     if initial is not None:
-        sol = _solve_once(p, *_guess_from(initial), tol, max_nodes)
+        sol = _solve_remeshed(p, *_guess_from(initial), tol, max_nodes)
     if sol is None or not _ok(sol):
-        sol = _solve_once(p, *_first_guess(p), tol, max_nodes)
+        sol = _solve_remeshed(p, *_first_guess(p), tol, max_nodes)
+    direct = sol
     steps = 0
     if not _ok(sol) and continuation:
         cont, steps = _continue(p, tol, max_nodes)
         if cont is not None:
-            sol = _solve_once(p, cont.x, cont.y, tol, max_nodes)
+            sol = _solve_remeshed(p, *_remesh(cont), tol, max_nodes, full=True)
+    if not _ok(sol) and direct.status == 1 and np.all(np.isfinite(direct.y)):
+        # last resort: the direct attempt with the whole node budget
+        sol = _solve_once(p, *_remesh(direct), tol, max_nodes)
     if not _ok(sol):
         reason = f"{sol.message} (status {sol.status}, {sol.x.size} nodes"
         if steps:

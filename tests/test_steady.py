@@ -403,11 +403,20 @@ def test_hard_corners_converge(name, steady):
 
 
 @pytest.mark.slow
-def test_S_3000_converges_by_continuation():
-    p = case(S=3000.0)
+def test_S_3000_with_G_10_converges():
+    """The hardest corner combined: needs continuation and re-meshing (~8 s)."""
+    p = case(S=3000.0, G=10.0)
     ds = solve_steady(p, y=np.linspace(-1, 1, 200001))
     check_solution(ds, p)
     assert ds.attrs["continuation_steps"] > 0
+
+
+def test_S_3000_converges_on_a_moderate_mesh():
+    p = case(S=3000.0)
+    ds = solve_steady(p, y=np.linspace(-1, 1, 200001))
+    check_solution(ds, p)
+    # re-meshing from the iterate keeps the mesh small (170,000 nodes without)
+    assert ds.attrs["nodes"] < 20_000
     # the sharper step caps phi closer to phi_c than S = 100 does
     assert abs(ds.phi.values.max() - p.phi_c) < 0.002
 

@@ -79,7 +79,7 @@ def test_failed_case_is_recorded_and_sweep_goes_on():
         grid={"S": [100.0, 3000.0], "G": [2.5, 10.0]},
         solver="steady",
         scheduler="synchronous",
-        max_nodes=3000,
+        max_nodes=1000,
     )
     status = ds.steady_status.values
     assert status[0, 0] == "converged"
