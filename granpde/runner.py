@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +33,7 @@ import xarray as xr
 
 from . import __version__
 from .compare import compare
+from .params import ParameterWarning, Params
 from .pde import RelaxationError
 from .relax import relax
 from .scene import Scene
@@ -173,6 +175,17 @@ def run_scene(
     failed = 0
     for i, p in enumerate(scene.cases):
         row: dict = {"case": i, "label": scene.label(i)}
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ParameterWarning)
+            Params(**p.as_dict())  # re-validate: the scene loader hid the warnings
+        if caught:
+            row["warnings"] = [str(w.message) for w in caught]
+            if echo:
+                for w in caught:
+                    print(
+                        f"warning: case {i} ({row['label']}): {w.message}",
+                        file=sys.stderr,
+                    )
         row.update({k: v[i] for k, v in scene.sweep.items()})
         st = rx = None
         if "steady" in scene.solvers:
@@ -342,8 +355,6 @@ def _use_warm(scene: Scene, prev, p, swept) -> bool:
         return False
     if scene.warm_start is True:
         return True
-    from .params import Params
-
     return _close(Params.from_attrs(prev.attrs), p, swept)
 
 

@@ -274,3 +274,11 @@ def test_cli_run_and_watch_write_outputs(tmp_path, capsys):
     assert main(["watch", str(scene), "--out", str(out), "--quiet"]) == 0
     frames = sorted((out / "watch").glob("frame_*.png"))
     assert len(frames) >= 10  # geometric in time: the whole relaxation is seen
+
+
+def test_unphysical_cases_are_flagged_in_the_summary(tmp_path, capsys):
+    s = parse_scene({"sweep": {"N": [0.4, 0.7]}, "outputs": {"figure": False}})
+    r = run_scene(s, tmp_path)
+    assert "warnings" not in r.summary[0]
+    assert "phi_c" in r.summary[1]["warnings"][0]
+    assert "N=0.7" in capsys.readouterr().err
