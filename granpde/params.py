@@ -177,8 +177,11 @@ class Params:
 
     @classmethod
     def from_attrs(cls, attrs: dict[str, Any]) -> Params:
-        """Rebuild parameters from a Dataset's attributes."""
-        return cls(**{name: float(attrs[name]) for name in cls.names()})
+        """Rebuild parameters from a Dataset's attributes (without re-warning:
+        whoever made the Dataset was warned already)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ParameterWarning)
+            return cls(**{name: float(attrs[name]) for name in cls.names()})
 
     def __repr__(self) -> str:
         body = ", ".join(f"{k}={v:g}" for k, v in self.as_dict().items())
