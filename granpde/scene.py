@@ -131,6 +131,15 @@ def _type_ok(value, kind) -> bool:
     return isinstance(value, kind)
 
 
+def _check_numbers(where: str, values: Any, fail) -> None:
+    """A sweep or grid entry must be a non-empty list of numbers."""
+    if not isinstance(values, list) or not values:
+        fail(where, f"must be a non-empty list of numbers, got {values!r}")
+    for i, v in enumerate(values):
+        if not _type_ok(v, float):
+            fail(f"{where}[{i}]", f"must be a number, got {v!r}")
+
+
 def _settings(where: str, table: Any, spec: dict, fail) -> dict:
     if table is None:
         table = {}
@@ -201,11 +210,7 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
             fail(f"sweep.{key}", f"unknown parameter; known: {', '.join(PARAM_INFO)}")
         if key in params:
             fail(f"sweep.{key}", "is also set in [params]; set it in one place")
-        if not isinstance(values, list) or not values:
-            fail(f"sweep.{key}", f"must be a non-empty list of numbers, got {values!r}")
-        for i, v in enumerate(values):
-            if not _type_ok(v, float):
-                fail(f"sweep.{key}[{i}]", f"must be a number, got {v!r}")
+        _check_numbers(f"sweep.{key}", values, fail)
         if length is not None and len(values) != length:
             fail(
                 f"sweep.{key}", f"has {len(values)} values; zipped lists need {length}"
@@ -245,11 +250,8 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
             fail(
                 f"grid.{key}", "is also set in [params] or [sweep]; set it in one place"
             )
-        if not isinstance(values, list) or not values:
-            fail(f"grid.{key}", f"must be a non-empty list of numbers, got {values!r}")
+        _check_numbers(f"grid.{key}", values, fail)
         for i, v in enumerate(values):
-            if not _type_ok(v, float):
-                fail(f"grid.{key}[{i}]", f"must be a number, got {v!r}")
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 try:
