@@ -40,6 +40,9 @@ RUNS = Path(__file__).resolve().parent.parent / "runs"
         ("solvers = ['fast']", "solvers", "not one of"),
         ("[outputs]\nanimation = 'avi'", "outputs.animation", "out of range"),
         ("[outputs]\ntrajectories = true", "outputs", "need 'relax'"),
+        ("[grid]\nG = [1, -2]", "grid.G[1]", "G=-2"),
+        ("[grid]\nFoo = [1]", "grid.Foo", "unknown parameter"),
+        ("[sweep]\nG = [1]\n[grid]\nG = [2]", "grid.G", "one place"),
     ],
 )
 def test_invalid_scene_names_file_key_and_problem(tmp_path, text, key, problem):
@@ -282,3 +285,11 @@ def test_unphysical_cases_are_flagged_in_the_summary(tmp_path, capsys):
     assert "warnings" not in r.summary[0]
     assert "phi_c" in r.summary[1]["warnings"][0]
     assert "N=0.7" in capsys.readouterr().err
+
+
+def test_run_refuses_a_cartesian_grid(tmp_path, capsys):
+    path = tmp_path / "grid.toml"
+    path.write_text("[grid]\nG = [1, 2]\n")
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "granpde sweep" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -138,3 +138,43 @@ def test_killed_worker_loses_no_finished_case(client, tmp_path):
     assert (ds.relax_status == "converged").all()
     assert_same(serial, ds)
     assert len(list(batch_dir.glob("*.nc"))) == 18
+
+
+def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
+    from granpde.cli import main
+
+    scene = tmp_path / "s.toml"
+    scene.write_text("[grid]\nalpha_deg = [20, 80]\nG = [1, 2.5]\n")
+    out = tmp_path / "out"
+    assert (
+        main(
+            [
+                "sweep",
+                str(scene),
+                "--scheduler",
+                "synchronous",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert "4 cases" in capsys.readouterr().out
+    with xr.open_dataset(out / "sweep.nc") as ds:
+        assert ds.sizes["alpha_deg"] == 2 and (ds.steady_status == "converged").all()
+    assert (out / "s-sweep.png").read_bytes()[:4] == b"\x89PNG"
+    assert (
+        main(
+            [
+                "sweep",
+                str(scene),
+                "--scheduler",
+                "synchronous",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 2
+    )  # an existing sweep needs --resume
