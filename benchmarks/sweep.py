@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from granpde.sweep import sweep
+from granpde.sweeps import sweep
 
 
 def main(argv=None) -> int:

@@ -11,6 +11,7 @@ from .params import ParameterWarning, Params
 from .pde import RelaxationError
 from .relax import relax
 from .steady import SteadyStateError, solve_steady
+from .sweeps import SweepError, sweep
 
 __all__ = [
     "Params",
@@ -20,5 +21,7 @@ __all__ = [
     "relax",
     "RelaxationError",
     "compare",
+    "sweep",
+    "SweepError",
 ]
 __version__ = "0.1.0"

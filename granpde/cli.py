@@ -254,7 +254,7 @@ def _cmd_stress(args) -> int:
 
 def _cmd_sweep(args) -> int:
     from .scene import C_NORMAL, load_scene
-    from .sweep import plot_sweep_maps, sweep
+    from .sweeps import plot_sweep_maps, sweep
 
     scene = load_scene(args.scene)
     if C_NORMAL in scene.sweep:

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
+import granpde
 from granpde import Params
-from granpde.sweep import SweepError, expand_grid, sweep
+from granpde.sweeps import SweepError, expand_grid, sweep
 
 distributed = pytest.importorskip("distributed")
 
@@ -178,3 +179,10 @@ def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
         )
         == 2
     )  # an existing sweep needs --resume
+
+
+def test_scheduler_given_by_address(client):
+    address = client.scheduler.address
+    ds = granpde.sweep(grid={"G": [1.0, 2.5]}, scheduler=address)
+    assert (ds.steady_status == "converged").all()
+    assert ds.attrs["workers"] == 2

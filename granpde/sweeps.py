@@ -356,7 +356,8 @@ def sweep(
         bar.close()
         if own:
             client.close()
-            cluster.close()
+            if cluster is not None:
+                cluster.close()
     ds = _assemble(parts, dims, cases, base, settings)
     ds.attrs["wall_time"] = time.perf_counter() - start
     ds.attrs["cases_computed"] = len(todo)
