@@ -344,6 +344,20 @@ def band_solve(a, piv, b):
         b[i] = s / a[i, KL]
 
 
+@_jit
+def factor_step_matrix(z, coef, gh, band, piv, cell):
+    """LU factors of I - gh J(z) in ``band``/``piv`` (both implicit solvers).
+
+    Returns False if the matrix is singular.
+    """
+    jacobian_analytic(z, coef, band, cell)
+    for r in range(band.shape[0]):
+        for c in range(band.shape[1]):
+            band[r, c] *= -gh
+        band[r, KL] += 1.0
+    return band_lu(band, piv)
+
+
 # status codes of ros2_advance
 REACHED_T_END = 0
 STEADY = 1
@@ -392,13 +406,7 @@ def ros2_advance(
             return FAIL_MAX_STEPS, t, dt, steps, rejected, res, where, bad
         h = min(dt, t_end - t)
         last = h >= t_end - t
-        jacobian_analytic(z, coef, band, cell)
-        # band <- I - gamma h J
-        for r in range(m):
-            for c in range(2 * KL + KU + 1):
-                band[r, c] *= -_GAMMA * h
-            band[r, KL] += 1.0
-        ok = band_lu(band, piv)
+        ok = factor_step_matrix(z, coef, _GAMMA * h, band, piv, cell)
         err = np.inf
         if ok:
             for i in range(m):
@@ -477,12 +485,7 @@ def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
             return FAIL_MAX_STEPS, t, dt, steps, rejected, res, where, bad
         h = min(dt, t_end - t)
         last = h >= t_end - t
-        jacobian_analytic(z, coef, band, cell)
-        for r in range(m):
-            for c in range(2 * KL + KU + 1):
-                band[r, c] *= -h
-            band[r, KL] += 1.0
-        ok = band_lu(band, piv)
+        ok = factor_step_matrix(z, coef, h, band, piv, cell)
         new_res = np.inf
         new_norm = np.inf
         new_where = where
