@@ -182,6 +182,7 @@ def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
 
 
 def test_scheduler_given_by_address(client):
+    client.wait_for_workers(2, timeout=60)  # a worker killed above is restarted
     address = client.scheduler.address
     ds = granpde.sweep(grid={"G": [1.0, 2.5]}, scheduler=address)
     assert (ds.steady_status == "converged").all()
