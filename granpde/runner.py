@@ -119,6 +119,41 @@ class _Cache:
         write_netcdf(ds, self.path(key), overwrite=True)
 
 
+def _steady_summary(st: xr.Dataset, fine: xr.Dataset, p) -> dict:
+    """Summary fields of a converged steady case (``fine``: on the uniform grid)."""
+    row = {
+        "steady_status": "converged",
+        "steady_wall_time": float(st.attrs["wall_time"]),
+        "steady_nodes": int(st.attrs["nodes"]),
+        "phi_bottom": float(st.phi.values[0]),
+        "phi_top": float(st.phi.values[-1]),
+    }
+    row["peak_U"], row["y_peak_U"] = _steady_peak(st)
+    row.update(_layer_measures(fine.phi.values, fine.y.values, p))
+    return row
+
+
+def _relax_summary(rx: xr.Dataset, p, profile: bool) -> dict:
+    """Summary fields of a converged relaxation; with ``profile`` also the
+    profile measures (peak U, phi at the plates, layers) from its last frame."""
+    last = rx.isel(t=-1)
+    row = {
+        "relax_status": "converged",
+        "relax_wall_time": float(rx.attrs["wall_time"]),
+        "relax_steps": int(rx.attrs["steps"]),
+        "relax_residual": float(rx.attrs["final_residual"]),
+    }
+    row["relax_peak_U"], row["relax_y_peak_U"] = _peak(
+        last.U.values, last.y_face.values
+    )
+    if profile:
+        row["peak_U"], row["y_peak_U"] = row["relax_peak_U"], row["relax_y_peak_U"]
+        row["phi_bottom"] = float(last.phi.values[0])
+        row["phi_top"] = float(last.phi.values[-1])
+        row.update(_layer_measures(last.phi.values, last.y.values, p))
+    return row
+
+
 def _steady_peak(st: xr.Dataset) -> tuple[float, float]:
     """Peak velocity and its position from the solver's interpolant (not a grid)."""
     from scipy.interpolate import CubicHermiteSpline
@@ -209,14 +244,8 @@ def run_scene(
                     failed += 1
             if st is not None:
                 prev_steady = st
-                row["steady_status"] = "converged"
-                row["steady_wall_time"] = float(st.attrs["wall_time"])
-                row["steady_nodes"] = int(st.attrs["nodes"])
                 fine = resample_steady(st, y_points)
-                row["peak_U"], row["y_peak_U"] = _steady_peak(st)
-                row["phi_bottom"] = float(st.phi.values[0])
-                row["phi_top"] = float(st.phi.values[-1])
-                row.update(_layer_measures(fine.phi.values, y_points, p))
+                row.update(_steady_summary(st, fine, p))
                 steady_list.append((i, fine))
         if "relax" in scene.solvers:
             settings = dict(relax_cfg, trajectory=keep_traj)
@@ -240,22 +269,7 @@ def run_scene(
                     failed += 1
             if rx is not None:
                 prev_relaxed = rx
-                row["relax_status"] = "converged"
-                row["relax_wall_time"] = float(rx.attrs["wall_time"])
-                row["relax_steps"] = int(rx.attrs["steps"])
-                row["relax_residual"] = float(rx.attrs["final_residual"])
-                last = rx.isel(t=-1)
-                row["relax_peak_U"], row["relax_y_peak_U"] = _peak(
-                    last.U.values, last.y_face.values
-                )
-                if "steady" not in scene.solvers:
-                    row["peak_U"], row["y_peak_U"] = (
-                        row["relax_peak_U"],
-                        row["relax_y_peak_U"],
-                    )
-                    row["phi_bottom"] = float(last.phi.values[0])
-                    row["phi_top"] = float(last.phi.values[-1])
-                    row.update(_layer_measures(last.phi.values, last.y.values, p))
+                row.update(_relax_summary(rx, p, profile="steady" not in scene.solvers))
                 relaxed_list.append((i, _final_state(rx)))
                 if keep_traj:
                     trajectories[i] = rx
