@@ -345,6 +345,18 @@ def band_solve(a, piv, b):
 
 
 @_jit
+def _workspace(m):
+    """Arrays both implicit solvers need: rate, residual rows (4, for
+    :func:`relative_residual`), band storage with pivots, Jacobian scratch."""
+    f0 = np.empty(m)
+    R = np.empty((4, (m - 1) // 2))
+    band = np.empty((m, 2 * KL + KU + 1))
+    piv = np.empty(m, dtype=np.int64)
+    cell = np.empty((4, (m + 1) // 2))
+    return f0, R, band, piv, cell
+
+
+@_jit
 def factor_step_matrix(z, coef, gh, band, piv, cell):
     """LU factors of I - gh J(z) in ``band``/``piv`` (both implicit solvers).
 
@@ -385,15 +397,11 @@ def ros2_advance(
         residual, index of the worst face, index of the offending unknown.
     """
     m = z.size
-    f0 = np.empty(m)
+    f0, R, band, piv, cell = _workspace(m)
     f1 = np.empty(m)
     k1 = np.empty(m)
     k2 = np.empty(m)
     z1 = np.empty(m)
-    R = np.empty((4, (m - 1) // 2))
-    band = np.empty((m, 2 * KL + KU + 1))
-    piv = np.empty(m, dtype=np.int64)
-    cell = np.empty((4, (m + 1) // 2))
     steps = 0
     rejected = 0
     bad = -1
@@ -465,13 +473,9 @@ def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
     steady state in a few dozen steps. Same return values as :func:`ros2_advance`.
     """
     m = z.size
-    f0 = np.empty(m)
+    f0, R, band, piv, cell = _workspace(m)
     dz = np.empty(m)
     zn = np.empty(m)
-    R = np.empty((4, (m - 1) // 2))
-    band = np.empty((m, 2 * KL + KU + 1))
-    piv = np.empty(m, dtype=np.int64)
-    cell = np.empty((4, (m + 1) // 2))
     steps = 0
     rejected = 0
     bad = -1

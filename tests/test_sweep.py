@@ -147,38 +147,13 @@ def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
     scene = tmp_path / "s.toml"
     scene.write_text("[grid]\nalpha_deg = [20, 80]\nG = [1, 2.5]\n")
     out = tmp_path / "out"
-    assert (
-        main(
-            [
-                "sweep",
-                str(scene),
-                "--scheduler",
-                "synchronous",
-                "--out",
-                str(out),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    assert main([*args, "--quiet"]) == 0
     assert "4 cases" in capsys.readouterr().out
     with xr.open_dataset(out / "sweep.nc") as ds:
         assert ds.sizes["alpha_deg"] == 2 and (ds.steady_status == "converged").all()
     assert (out / "s-sweep.png").read_bytes()[:4] == b"\x89PNG"
-    assert (
-        main(
-            [
-                "sweep",
-                str(scene),
-                "--scheduler",
-                "synchronous",
-                "--out",
-                str(out),
-                "--quiet",
-            ]
-        )
-        == 2
-    )  # an existing sweep needs --resume
+    assert main([*args, "--quiet"]) == 2  # an existing sweep needs --resume
 
 
 def test_scheduler_given_by_address(client):
