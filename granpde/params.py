@@ -9,16 +9,35 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import warnings
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Params", "PARAM_INFO", "ParameterWarning"]
+__all__ = ["Params", "PARAM_INFO", "ParameterWarning", "C_NORMAL"]
+
+#: the paper's name of 2 M1 + M2, the combination the figures vary (a scene
+#: sweep key that sets M2 at fixed M1)
+C_NORMAL = "2M1+M2"
 
 
 class ParameterWarning(UserWarning):
     """Parameters are valid but outside the model's physical range."""
+
+
+def caller_stacklevel() -> int:
+    """The ``stacklevel`` that points a warning at the first frame outside
+    granpde (and outside ``dataclasses``, whose generated code calls us)."""
+    level, frame = 1, sys._getframe(1)
+    while frame is not None and (
+        frame.f_globals.get("__name__", "").startswith("granpde")
+        or frame.f_code.co_filename.endswith("dataclasses.py")
+        or frame.f_code.co_filename.startswith("<")
+    ):
+        frame = frame.f_back
+        level += 1
+    return level
 
 
 #: meaning of every parameter, used by docstrings, ``--help`` and NetCDF attributes
@@ -87,6 +106,12 @@ class Params:
             msg = f"parameter {name}={getattr(self, name):g} is out of range: {allowed}"
             raise ValueError(msg)
 
+        if not math.isfinite(self.c_normal):
+            fail(
+                "M1",
+                f"2 M1 + M2 = {self.c_normal:g} must be finite "
+                f"(M1={self.M1:g}, M2={self.M2:g})",
+            )
         if self.Br > 0:
             fail(
                 "Br",
@@ -118,14 +143,14 @@ class Params:
                 f"N={self.N:g} >= phi_c={self.phi_c:g}: the mean volume fraction is at "
                 "or above maximum packing, outside the model's physical range"
             )
-            warnings.warn(msg, ParameterWarning, stacklevel=4)
+            warnings.warn(msg, ParameterWarning, stacklevel=caller_stacklevel())
         if self.c_normal < 0:
             msg = (
                 f"2 M1 + M2 = {self.c_normal:g} < 0 (M1={self.M1:g}, M2={self.M2:g}): "
                 "normal stresses then oppose dilatancy, outside the model's "
                 "physical range"
             )
-            warnings.warn(msg, ParameterWarning, stacklevel=4)
+            warnings.warn(msg, ParameterWarning, stacklevel=caller_stacklevel())
 
     # -- derived quantities ------------------------------------------------------
     @property
@@ -165,10 +190,6 @@ class Params:
     def as_dict(self) -> dict[str, float]:
         """The parameters as a plain dict, in the paper's order."""
         return dataclasses.asdict(self)
-
-    def as_array(self) -> np.ndarray:
-        """The parameters as a float array, in the order of :func:`names`."""
-        return np.array(dataclasses.astuple(self), dtype=float)
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -30,8 +30,15 @@ from scipy.integrate import solve_bvp
 
 from . import model
 from .params import Params
+from .settings import SteadySettings
 
-__all__ = ["solve_steady", "SteadyStateError", "steady_rhs", "steady_jacobian"]
+__all__ = [
+    "solve_steady",
+    "SteadyStateError",
+    "SteadyInterpolant",
+    "resample_steady",
+    "make_profile_dataset",
+]
 
 #: mesh of the first guess; fine enough for the base case to converge directly
 _GUESS_NODES = 41
@@ -42,70 +49,44 @@ _EASY = {"S": 100.0, "c_normal": 3.0, "Br": -10.0, "k": 10.0, "G": 2.5}
 _LOG_CONTINUED = ("S", "k", "G")
 
 
+#: status codes of a failed solve, as in scipy's ``BVPResult.status``
+STATUS_NODE_LIMIT = 1  # the mesh would need more than max_nodes
+STATUS_SINGULAR = 2  # singular Jacobian in the Newton iteration
+STATUS_BC = 3  # the boundary conditions could not be met to tolerance
+STATUS_NONFINITE = 4  # the iterate became non-finite (granpde's own code)
+
+
 class SteadyStateError(RuntimeError):
     """The steady boundary-value problem could not be solved.
 
     Attributes:
         params: the parameters of the failed solve.
         reason: scipy's message or the continuation's failure.
+        status: why, as a code: 1 node limit, 2 singular Jacobian, 3 boundary
+            conditions not met (scipy's ``BVPResult.status``), 4 non-finite
+            iterate.
+        nodes: mesh size of the last attempt.
+        continuation_steps: solves of the continuation (0 if none was tried).
     """
 
-    def __init__(self, params: Params, reason: str):
+    def __init__(
+        self,
+        params: Params,
+        reason: str,
+        status: int = STATUS_SINGULAR,
+        nodes: int = 0,
+        continuation_steps: int = 0,
+    ):
         self.params = params
         self.reason = reason
+        self.status = int(status)
+        self.nodes = int(nodes)
+        self.continuation_steps = int(continuation_steps)
         super().__init__(f"solve_steady did not converge for {params!r}: {reason}")
 
 
 def _coefficients(p: Params) -> tuple[float, ...]:
     return (p.B31, p.B32, p.k, p.Bp, p.Br, p.c_normal, p.S, p.phi_c, p.g_x, p.g_y)
-
-
-def steady_rhs(y: np.ndarray, z: np.ndarray, p: Params) -> np.ndarray:
-    """Right-hand side of the first-order system ``z' = f(y, z)``."""
-    return _rhs(z, _coefficients(p))[0]
-
-
-def _rhs(z, coef):
-    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
-    w, phi = z[1], z[2]
-    t = model.tau_derivs(w, phi, B31, B32, k)
-    T = model.Tyy_derivs(w, phi, Bp, Br, c, S, phi_c)
-    a, b, cc, d = t[1], t[2], T[1], T[2]
-    det = a * d - b * cc
-    rx, ry = -phi * gx, phi * gy  # A [w', phi'] = [rx, ry]
-    dw = (d * rx - b * ry) / det
-    dphi = (a * ry - cc * rx) / det
-    f = np.empty_like(z)
-    f[0] = w
-    f[1] = dw
-    f[2] = dphi
-    f[3] = phi
-    return f, (t, T, a, b, cc, d, det, dw, dphi)
-
-
-def steady_jacobian(y: np.ndarray, z: np.ndarray, p: Params) -> np.ndarray:
-    """Exact Jacobian ``df/dz`` of :func:`steady_rhs`, shape (4, 4, m)."""
-    return _jac(z, _coefficients(p))
-
-
-def _jac(z, coef, cache=None):
-    gx, gy = coef[8], coef[9]
-    if cache is None:
-        cache = _rhs(z, coef)[1]
-    t, T, a, b, cc, d, det, dw, dphi = cache
-    # d[x]/dv = A^-1 (d[rhs]/dv - dA/dv x) for v in (w, phi)
-    rw0 = -(t[3] * dw + t[4] * dphi)
-    rw1 = -(T[3] * dw + T[4] * dphi)
-    rp0 = -gx - (t[4] * dw + t[5] * dphi)
-    rp1 = gy - (T[4] * dw + T[5] * dphi)
-    jac = np.zeros((4, 4, z.shape[1]))
-    jac[0, 1] = 1.0
-    jac[3, 2] = 1.0
-    jac[1, 1] = (d * rw0 - b * rw1) / det
-    jac[2, 1] = (a * rw1 - cc * rw0) / det
-    jac[1, 2] = (d * rp0 - b * rp1) / det
-    jac[2, 2] = (a * rp1 - cc * rp0) / det
-    return jac
 
 
 def _bc(za, zb, N):
@@ -134,7 +115,10 @@ def _scaled_system(z, coef, scale, f, jac, want_jac):
 
     The state is [U/s, U'/s, phi, Q] with s a velocity scale, so that all four
     components are of order one and ``solve_bvp``'s tolerance means the same
-    relative accuracy for slow and fast flows. Same equations as :func:`_rhs`.
+    relative accuracy for slow and fast flows. The balances, a 2x2 linear
+    system A [U'', phi'] = [-phi g_x, phi g_y] with A the stress derivatives,
+    are solved in closed form; the Jacobian follows from
+    d[x]/dv = A^-1 (d[rhs]/dv - dA/dv x) for v in (U', phi).
     """
     B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
     for i in range(z.shape[1]):
@@ -184,16 +168,14 @@ class _Solution:
 
 def _guess_from(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
     """First guess [U, U', phi, Q] on the mesh of a previous steady result."""
-    from scipy.interpolate import CubicHermiteSpline
-
-    for name in ("U", "dU_dy", "phi", "dphi_dy"):
-        if name not in ds or ds[name].dims != ("y",):
-            msg = f"initial must be a solve_steady Dataset with {name}(y)"
-            raise ValueError(msg)
-    y = ds["y"].values
-    phi = ds["phi"].values
-    Q = CubicHermiteSpline(y, phi, ds["dphi_dy"].values).antiderivative()(y)
-    return y, np.array([ds["U"].values, ds["dU_dy"].values, phi, Q])
+    try:
+        spline = SteadyInterpolant(ds)
+    except ValueError as err:
+        msg = f"initial must be a solve_steady Dataset: {err}"
+        raise ValueError(msg) from err
+    return spline.y, np.array(
+        [ds["U"].values, ds["dU_dy"].values, ds["phi"].values, spline.Q()]
+    )
 
 
 def _solve_once(p, y0, z0, tol, max_nodes):
@@ -340,32 +322,93 @@ def _continue(p, tol, max_nodes, min_step=1 / 64, max_steps=24):
     return sol, steps
 
 
+def _check_points(y) -> np.ndarray | None:
+    """Validate the requested output points before any work is done."""
+    if y is None:
+        return None
+    try:
+        yy = np.asarray(y, dtype=float)
+    except (TypeError, ValueError) as err:
+        msg = f"y={y!r} must be an increasing 1D array of numbers in [-1, 1]"
+        raise ValueError(msg) from err
+    if yy.ndim != 1 or yy.size == 0:
+        msg = (
+            f"y must be a non-empty 1D array of points in [-1, 1], got shape {yy.shape}"
+        )
+        raise ValueError(msg)
+    if not np.all(np.isfinite(yy)):
+        msg = f"y must be finite, got {yy[~np.isfinite(yy)][0]!r} among its values"
+        raise ValueError(msg)
+    if yy.min() < -1 or yy.max() > 1:
+        bad = yy[(yy < -1) | (yy > 1)][0]
+        msg = f"y={bad:g} is outside [-1, 1]: points must lie between the plates"
+        raise ValueError(msg)
+    if np.any(np.diff(yy) <= 0):
+        msg = "y must be strictly increasing"
+        raise ValueError(msg)
+    return yy
+
+
+def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None):
+    """The converged ``solve_bvp`` solution and the continuation steps taken.
+
+    Raises:
+        SteadyStateError: with scipy's status code (or 4 for a non-finite
+            iterate), the mesh size and the continuation steps.
+    """
+    sol = None
+    if initial is not None:
+        sol = _solve_remeshed(p, *_guess_from(initial), s.tol, s.max_nodes)
+    if sol is None or not _ok(sol):
+        sol = _solve_remeshed(p, *_first_guess(p), s.tol, s.max_nodes)
+    direct = sol
+    steps = 0
+    if not _ok(sol) and s.continuation:
+        cont, steps = _continue(p, s.tol, s.max_nodes)
+        if cont is not None:
+            sol = _solve_remeshed(p, *_remesh(cont), s.tol, s.max_nodes, full=True)
+    if not _ok(sol) and direct.status == 1 and np.all(np.isfinite(direct.y)):
+        # last resort: the direct attempt with the whole node budget
+        sol = _solve_once(p, *_remesh(direct), s.tol, s.max_nodes)
+    if not _ok(sol):
+        finite = bool(np.all(np.isfinite(sol.y)))
+        status = sol.status if sol.status != 0 and finite else STATUS_NONFINITE
+        reason = f"{sol.message} (status {status}, {sol.x.size} nodes"
+        if not finite:
+            reason = f"non-finite iterate (status {status}, {sol.x.size} nodes"
+        if steps:
+            reason += f", after {steps} continuation steps"
+        reason += ")"
+        raise SteadyStateError(p, reason, status, sol.x.size, steps)
+    return sol, steps
+
+
 def solve_steady(
     params: Params | None = None,
+    settings: SteadySettings | None = None,
     *,
-    tol: float = 1e-7,
-    max_nodes: int = 200_000,
     y: Sequence[float] | np.ndarray | None = None,
-    continuation: bool = True,
     initial: xr.Dataset | None = None,
+    **overrides,
 ) -> xr.Dataset:
     """Solve the steady fully developed flow.
 
     Args:
         params: the dimensionless parameters (default: the figures' base case).
-        tol: ``solve_bvp`` tolerance on the relative collocation residual of
-            the scaled state [U/s, U'/s, phi, Q] (s a velocity scale), so it
-            means the same relative accuracy for slow and fast flows. At the
-            default 1e-7 the max error is below 1e-8 in U/max(U) and in phi on
-            the paper's figure cases (``benchmarks/steady.py``).
-        max_nodes: largest mesh ``solve_bvp`` may build.
+        settings: solver settings (default :class:`SteadySettings`); the
+            keywords ``tol``, ``max_nodes`` and ``continuation`` override its
+            fields. ``tol`` is ``solve_bvp``'s tolerance on the relative
+            collocation residual of the scaled state [U/s, U'/s, phi, Q] (s a
+            velocity scale), so it means the same relative accuracy for slow
+            and fast flows: at the default 1e-7 the max error is below 1e-8 in
+            U/max(U) and in phi on the paper's figure cases.
         y: points in [-1, 1] at which to report the profiles (default: the
             solver's own mesh), evaluated with the solver's C1 interpolant.
-        continuation: if a direct solve fails, continue from easier parameters.
         initial: a previous :func:`solve_steady` result (e.g. a neighbouring
             member of a sweep) used as first guess and first mesh; faster when
             the parameters are close. Falls back to the default start if it
             does not converge.
+        **overrides: fields of :class:`SteadySettings`.
 
     Returns:
         Dataset on coordinate ``y`` with ``U``, ``phi``, ``dU_dy``, ``dphi_dy``,
@@ -373,63 +416,40 @@ def solve_steady(
         parameter, the solver settings and diagnostics in ``attrs``.
 
     Raises:
-        SteadyStateError: no converged solution; nothing is returned.
-        ValueError: bad options.
+        SteadyStateError: no converged solution (``err.status`` says why);
+            nothing is returned.
+        SettingsError: a bad setting (a ``ValueError``).
+        ValueError: bad ``y``, checked before solving.
     """
     p = Params() if params is None else params
     if not isinstance(p, Params):
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
-    if not (0 < tol < 1):
-        msg = f"tol={tol!r} must lie in (0, 1)"
-        raise ValueError(msg)
-    if int(max_nodes) < _GUESS_NODES:
-        msg = f"max_nodes={max_nodes!r} must be at least {_GUESS_NODES}"
-        raise ValueError(msg)
+    s = SteadySettings() if settings is None else settings
+    if not isinstance(s, SteadySettings):
+        msg = f"settings must be a granpde.SteadySettings, got {type(s).__name__}"
+        raise TypeError(msg)
+    if overrides:
+        s = s.replace(**overrides)
+    yy = _check_points(y)
 
     start = time.perf_counter()
-    sol = None
-    if initial is not None:
-        sol = _solve_remeshed(p, *_guess_from(initial), tol, max_nodes)
-    if sol is None or not _ok(sol):
-        sol = _solve_remeshed(p, *_first_guess(p), tol, max_nodes)
-    direct = sol
-    steps = 0
-    if not _ok(sol) and continuation:
-        cont, steps = _continue(p, tol, max_nodes)
-        if cont is not None:
-            sol = _solve_remeshed(p, *_remesh(cont), tol, max_nodes, full=True)
-    if not _ok(sol) and direct.status == 1 and np.all(np.isfinite(direct.y)):
-        # last resort: the direct attempt with the whole node budget
-        sol = _solve_once(p, *_remesh(direct), tol, max_nodes)
-    if not _ok(sol):
-        reason = f"{sol.message} (status {sol.status}, {sol.x.size} nodes"
-        if steps:
-            reason += f", after {steps} continuation steps"
-        reason += ")"
-        raise SteadyStateError(p, reason)
+    sol, steps = _solve(p, s, initial)
     elapsed = time.perf_counter() - start
-
-    if y is None:
-        yy, z = sol.x, sol.y
-        dz = sol.yp
+    if yy is None:
+        yy, z, dz = sol.x, sol.y, sol.yp
     else:
-        yy = np.asarray(y, dtype=float)
-        if yy.ndim != 1 or yy.min() < -1 or yy.max() > 1 or np.any(np.diff(yy) <= 0):
-            msg = "y must be an increasing 1D array of points in [-1, 1]"
-            raise ValueError(msg)
-        z = sol.sol(yy)
-        dz = sol.sol(yy, 1)
-    settings = {
+        z, dz = sol.sol(yy), sol.sol(yy, 1)
+    diagnostics = {
         "solver": "scipy.integrate.solve_bvp",
-        "tol": tol,
+        **s.attrs(),
         "nodes": int(sol.x.size),
         "max_residual": float(np.max(sol.rms_residuals)),
         "continuation_steps": steps,
         "converged": 1,
         "wall_time": elapsed,
     }
-    return make_profile_dataset(p, yy, z[0], z[2], dz[0], dz[2], settings)
+    return make_profile_dataset(p, yy, z[0], z[2], dz[0], dz[2], diagnostics)
 
 
 def make_profile_dataset(
@@ -457,24 +477,73 @@ def make_profile_dataset(
     )
     ds.attrs.update(param_attrs(p))
     ds.attrs.update(settings)
+    ds.attrs.setdefault("status", "converged" if settings.get("converged") else "")
     return ds
 
 
-def resample_steady(ds: xr.Dataset, y: np.ndarray) -> xr.Dataset:
-    """A steady result evaluated at other points ``y`` in [-1, 1].
+class SteadyInterpolant:
+    """The steady solver's own C1 interpolant of a :func:`solve_steady` result.
 
     ``solve_bvp``'s solution is the cubic Hermite spline through the nodes with
-    the node values and slopes, so this reproduces the solver's own interpolant
-    (the same as ``solve_steady(params, y=...)``) without solving again.
-    """
-    from scipy.interpolate import CubicHermiteSpline
+    the node values and slopes, so evaluating these splines reproduces the
+    solver's interpolant without solving again. The one place that rebuilds it
+    (resampling, comparisons, peaks, means, warm starts).
 
-    y = np.asarray(y, dtype=float)
-    x = ds["y"].values
-    sU = CubicHermiteSpline(x, ds["U"].values, ds["dU_dy"].values)
-    sp = CubicHermiteSpline(x, ds["phi"].values, ds["dphi_dy"].values)
-    p = Params.from_attrs(ds.attrs)
-    settings = {k: v for k, v in ds.attrs.items() if k not in p.as_dict()}
-    return make_profile_dataset(
-        p, y, sU(y), sp(y), sU.derivative()(y), sp.derivative()(y), settings
-    )
+    Args:
+        ds: a :func:`solve_steady` Dataset (with ``dU_dy`` and ``dphi_dy``).
+
+    Raises:
+        ValueError: ``ds`` lacks one of U, phi, dU_dy, dphi_dy on ``y``.
+    """
+
+    def __init__(self, ds: xr.Dataset):
+        from scipy.interpolate import CubicHermiteSpline
+
+        for name in ("U", "dU_dy", "phi", "dphi_dy"):
+            if name not in ds or ds[name].dims != ("y",):
+                msg = f"a solve_steady Dataset with {name}(y) is needed"
+                raise ValueError(msg)
+        self.dataset = ds
+        self.y = ds["y"].values
+        self.U = CubicHermiteSpline(self.y, ds["U"].values, ds["dU_dy"].values)
+        self.phi = CubicHermiteSpline(self.y, ds["phi"].values, ds["dphi_dy"].values)
+
+    def peak_U(self) -> tuple[float, float]:
+        """Peak velocity and its position (roots of U', not a grid point)."""
+        roots = self.U.derivative().roots(extrapolate=False)
+        candidates = np.concatenate([roots, self.y])
+        i = int(np.argmax(self.U(candidates)))
+        return float(self.U(candidates[i])), float(candidates[i])
+
+    def mean_phi(self) -> float:
+        """(1/2) * integral of phi over [-1, 1], exact for the cubic pieces."""
+        return float(self.phi.integrate(-1.0, 1.0) / 2)
+
+    def Q(self) -> np.ndarray:
+        """Q(y) = integral of phi from -1 to y, at the nodes."""
+        return self.phi.antiderivative()(self.y)
+
+    def resample(self, y: np.ndarray) -> xr.Dataset:
+        """The result evaluated at the points ``y`` (the same as
+        ``solve_steady(params, y=...)``)."""
+        y = np.asarray(y, dtype=float)
+        p = Params.from_attrs(self.dataset.attrs)
+        settings = {
+            k: v for k, v in self.dataset.attrs.items() if k not in _param_attr_names()
+        }
+        U, phi = self.U, self.phi
+        return make_profile_dataset(
+            p, y, U(y), phi(y), U.derivative()(y), phi.derivative()(y), settings
+        )
+
+
+def _param_attr_names() -> set[str]:
+    from .storage import param_attrs
+
+    return set(param_attrs(Params()))
+
+
+def resample_steady(ds: xr.Dataset, y: np.ndarray) -> xr.Dataset:
+    """A steady result evaluated at other points ``y`` in [-1, 1]
+    (:meth:`SteadyInterpolant.resample`)."""
+    return SteadyInterpolant(ds).resample(y)
