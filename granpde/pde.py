@@ -26,19 +26,23 @@ from collections.abc import Callable
 
 import numba
 import numpy as np
-from pde import CartesianGrid, FieldCollection, PDEBase, ScalarField
+from pde import FieldCollection, PDEBase
 from pde.solvers.base import SolverBase
 from pde.trackers.base import FinishedSimulation
 
 from . import discretization as disc
+from .grid import make_grid, make_state, state_to_z, unknown_position, z_to_state
 from .params import Params
+from .settings import RelaxSettings
 
 __all__ = [
     "GranularFlowPDE",
     "BandedRosenbrockSolver",
     "PseudoTransientSolver",
     "RelaxationError",
+    "RelaxationInterrupted",
     "SteadyStateReached",
+    "make_solver",
     "make_grid",
     "make_state",
     "state_to_z",
@@ -80,39 +84,22 @@ class RelaxationError(RuntimeError):
         super().__init__(msg)
 
 
+class RelaxationInterrupted(KeyboardInterrupt):
+    """The user stopped the relaxation (Ctrl-C): not a numerical failure.
+
+    Attributes:
+        t: time reached.
+        partial: the frames stored so far, as a Dataset (set by :func:`granpde.relax`).
+    """
+
+    def __init__(self, t: float):
+        self.t = t
+        self.partial = None
+        super().__init__(f"relaxation interrupted by the user at t={t:.6g}")
+
+
 class SteadyStateReached(FinishedSimulation):
     """Raised by the solvers when both balances are below the steady tolerance."""
-
-
-def make_grid(n: int) -> CartesianGrid:
-    """The py-pde grid of ``n`` cells on [-1, 1]."""
-    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 4:
-        msg = f"n={n!r} must be an integer >= 4 (number of cells)"
-        raise ValueError(msg)
-    return CartesianGrid([[-1.0, 1.0]], int(n))
-
-
-def make_state(grid: CartesianGrid, params: Params) -> FieldCollection:
-    """The uniform start: U = 0, phi = N everywhere."""
-    phi = ScalarField(grid, params.N, label="phi")
-    U = ScalarField(grid, 0.0, label="U")
-    return FieldCollection([phi, U])
-
-
-def state_to_z(data: np.ndarray) -> np.ndarray:
-    """Interleaved unknowns z from state data of shape (2, n)."""
-    n = data.shape[1]
-    z = np.empty(2 * n - 1)
-    z[0::2] = data[0]
-    z[1::2] = data[1, 1:]
-    return z
-
-
-def z_to_state(z: np.ndarray, data: np.ndarray) -> None:
-    """Write z back into state data (bottom-plate velocity set to 0)."""
-    data[0] = z[0::2]
-    data[1, 0] = 0.0
-    data[1, 1:] = z[1::2]
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -143,8 +130,6 @@ class GranularFlowPDE(PDEBase):
         mobility: scale of the particle mobility m(phi) = mobility * phi. It sets
             the pseudo-time of the phi relaxation, not the steady state.
     """
-
-    check_implementation = False  # the rate lives in compiled kernels
 
     def __init__(self, params: Params, mobility: float = 1.0):
         super().__init__()
@@ -179,20 +164,17 @@ class GranularFlowPDE(PDEBase):
         return float(res), -1.0 + where * 2.0 / state.grid.shape[0]
 
 
-def _position(index: int, n: int) -> float:
-    """Position of the interleaved unknown ``index``."""
-    dy = 2.0 / n
-    if index % 2 == 0:
-        return -1.0 + (index // 2 + 0.5) * dy
-    return -1.0 + (index + 1) // 2 * dy
-
-
 class _CompiledSolverBase(SolverBase):
     """py-pde solver that runs a compiled granpde kernel between interrupts.
 
     The stepper is plain Python around kernels compiled once per process, so a
-    new solve (a new parameter set) costs no compilation.
+    new solve (a new parameter set) costs no compilation. The kernels run at
+    most :attr:`CHUNK_STEPS` steps per call, so that Python regains control
+    often enough for Ctrl-C to stop a long run at once.
     """
+
+    #: steps per kernel call (a few ms at n = 256)
+    CHUNK_STEPS = 64
 
     def __init__(
         self,
@@ -226,14 +208,21 @@ class _CompiledSolverBase(SolverBase):
 
         def stepper(state, t_start: float, t_end: float) -> float:
             z = state_to_z(state.data)
-            steps_left = self.max_steps - self.info["steps"] - self.info["rejected"]
-            out = self._advance(z, t_start, t_end, self.info["dt"], steps_left)
-            status, t, dt_next, steps, rejected, res, where, bad = out
-            self.info["steps"] += steps
-            self.info["rejected"] += rejected
-            self.info["dt"] = dt_next
-            self.info["residual"] = res
-            self.info["t"] = t
+            t = t_start
+            while True:
+                left = self.max_steps - self.info["steps"] - self.info["rejected"]
+                budget = min(left, self.CHUNK_STEPS)
+                out = self._advance(z, t, t_end, self.info["dt"], budget)
+                status, t, dt_next, steps, rejected, res, where, bad = out
+                self.info["steps"] += steps
+                self.info["rejected"] += rejected
+                self.info["dt"] = dt_next
+                self.info["residual"] = res
+                self.info["t"] = t
+                if not (status == disc.FAIL_MAX_STEPS and budget < left):
+                    break
+                # a chunk ended: back in Python, where Ctrl-C can stop the run
+                z_to_state(z, state.data)
             if status in (disc.REACHED_T_END, disc.STEADY):
                 z_to_state(z, state.data)
             if status == disc.STEADY:
@@ -243,7 +232,7 @@ class _CompiledSolverBase(SolverBase):
                 if bad >= 0:
                     qty = "phi" if bad % 2 == 0 else "U"
                     detail = "no time step keeps phi > 0 and finite"
-                    y = _position(bad, n)
+                    y = unknown_position(bad, n)
                 else:
                     qty, detail, y = "time step", "error control failed", None
                 raise RelaxationError(
@@ -316,3 +305,20 @@ class PseudoTransientSolver(_CompiledSolverBase):
             self.dt_max,
             steps_left,
         )
+
+
+#: granpde's compiled py-pde solvers, by ``method`` name
+METHODS = {"ros2": BandedRosenbrockSolver, "ptc": PseudoTransientSolver}
+
+
+def make_solver(pde: GranularFlowPDE, settings: RelaxSettings) -> SolverBase:
+    """The py-pde solver that ``settings.method`` names, configured from
+    ``settings`` (only the options that apply to the method)."""
+    if settings.method.startswith("py-pde:"):
+        options = {"backend": "numba", **settings.solver_kwargs}
+        name = settings.method.split(":", 1)[1]
+        return SolverBase.from_name(name, pde=pde, **options)
+    options = {"steady_tol": settings.tol, "max_steps": settings.max_steps}
+    if settings.method == "ros2":
+        options.update(rtol=settings.rtol, atol=settings.atol)
+    return METHODS[settings.method](pde, **options)

@@ -303,7 +303,7 @@ def plot_residual(traj: xr.Dataset, path: str | os.PathLike) -> Path:
 
     Args:
         traj: a :func:`granpde.relax` result with ``residual(t)``; the steady
-            tolerance ``attrs["steady_tol"]``, if present, is drawn dashed.
+            tolerance ``attrs["tol"]``, if present, is drawn dashed.
         path: file to write (PNG unless the suffix says otherwise).
 
     Returns:
@@ -318,7 +318,7 @@ def plot_residual(traj: xr.Dataset, path: str | os.PathLike) -> Path:
     fig = _new_figure(1, width=6.0, height=4.2)
     (ax,) = fig.axes
     ax.plot(t, res, "o-", ms=3, label="residual")
-    tol = traj.attrs.get("steady_tol")
+    tol = traj.attrs.get("tol")
     if tol is not None and np.isfinite(tol) and tol > 0:
         ax.axhline(tol, color="0.3", ls="--", lw=1, label=f"steady tol = {tol:g}")
     ax.set_xscale("log")

@@ -217,7 +217,7 @@ def test_derived_fields_and_attributes():
     assert ds.y_face.values[0] == -1.0 and ds.y_face.values[-1] == 1.0
     for name in Params.names():
         assert name in ds.attrs
-    for key in ("n", "solver", "steady_tol", "final_residual", "converged", "steps"):
+    for key in ("n", "solver", "tol", "final_residual", "status", "steps"):
         assert key in ds.attrs
 
 
