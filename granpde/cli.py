@@ -1,9 +1,23 @@
-"""Command line: ``granpde steady | relax | compare``.
+"""Command line: ``granpde steady | relax | compare | run | watch | sweep |
+bench | stress``.
 
 Every model parameter is an option named exactly like the parameter
-(``--B31 1 --alpha_deg 80``). Bad input exits with status 2 and a message naming
-the parameter or file, before anything is computed or written; a numerical
-failure exits with status 1 and says what failed, where and when.
+(``--B31 1 --alpha_deg 80``), and every solver setting one named like its
+field of :class:`~granpde.SteadySettings` / :class:`~granpde.RelaxSettings`
+(``--tol``, ``--n``, ``--method``); options left out keep the defaults of those
+objects. Exit statuses (also in the README):
+
+* 0: success;
+* 1: numerical failure, reported with what failed, where and when;
+* 2: the command or its inputs must change (bad value, bad or foreign file,
+  path not writable, folder busy, too large);
+* 3: environment (scheduler unreachable, out of memory);
+* 130: interrupted (Ctrl-C); what was stored stays readable, marked
+  ``status = "interrupted"``;
+* 70: an internal error (a bug in granpde; ``--debug`` shows the traceback).
+
+Every non-zero exit prints one line naming the thing and what is allowed, and
+no traceback (``--debug`` shows one).
 """
 
 from __future__ import annotations
@@ -18,8 +32,13 @@ from pathlib import Path
 import numpy as np
 
 from .params import PARAM_INFO, Params
+from .settings import RelaxSettings, SteadySettings
 
-__all__ = ["main"]
+__all__ = ["main", "make_parser", "EXIT_OK", "EXIT_NUMERICAL", "EXIT_USAGE"]
+
+EXIT_OK, EXIT_NUMERICAL, EXIT_USAGE, EXIT_ENVIRONMENT = 0, 1, 2, 3
+EXIT_INTERRUPTED = 130
+EXIT_INTERNAL = 70  # a bug in granpde (sysexits' EX_SOFTWARE): please report it
 
 
 def _add_param_options(parser: argparse.ArgumentParser) -> None:
@@ -35,21 +54,45 @@ def _add_param_options(parser: argparse.ArgumentParser) -> None:
         )
 
 
+def _add_settings_options(parser, cls, skip: Sequence[str] = ()) -> None:
+    """One option per field of a settings class, named like the field; the
+    default (None) keeps the class's default."""
+    group = parser.add_argument_group(f"{cls.__name__} (solver settings)")
+    defaults = cls()
+    for name in cls.names():
+        kind = cls._RULES[name][0]
+        if name in skip or kind not in (int, float, str, bool):
+            continue
+        default = getattr(defaults, name)
+        shown = "" if default is None else f"; default {default}"
+        help_text = f"{cls.help(name)}{shown}"
+        if kind is bool:
+            group.add_argument(
+                f"--{name}", action=argparse.BooleanOptionalAction, help=help_text
+            )
+        else:
+            group.add_argument(f"--{name}", type=kind, metavar="X", help=help_text)
+
+
 def _params(args: argparse.Namespace) -> Params:
     changes = {k: getattr(args, k) for k in PARAM_INFO if getattr(args, k) is not None}
     return Params().replace(**changes)
 
 
+def _settings(args: argparse.Namespace, cls, **forced):
+    given = {k: getattr(args, k, None) for k in cls.names()}
+    return cls(**{k: v for k, v in given.items() if v is not None}, **forced)
+
+
 def _check_out(path: str | None, overwrite: bool) -> None:
     if path is None:
         return
-    p = Path(path)
-    if p.suffix not in (".nc", ".nc4", ".netcdf"):
+    from .storage import check_output_path
+
+    if Path(path).suffix not in (".nc", ".nc4", ".netcdf"):
         msg = f"--out {path!r}: expected a NetCDF file name ending in .nc"
         raise ValueError(msg)
-    if p.exists() and not overwrite:
-        msg = f"--out {path!r} exists; pass --overwrite to replace it"
-        raise FileExistsError(msg)
+    check_output_path(path, overwrite, probe=True)
 
 
 def _summary(ds, label: str) -> list[str]:
@@ -58,7 +101,7 @@ def _summary(ds, label: str) -> list[str]:
     yU = U[U.dims[0]].values
     i = int(np.argmax(U.values))
     return [
-        f"{label}: converged={bool(ds.attrs['converged'])}  "
+        f"{label}: status={ds.attrs.get('status', 'converged')}  "
         f"time={ds.attrs['wall_time'] * 1e3:.1f} ms",
         f"  peak U = {float(U.values[i]):.6g} at y = {yU[i]:.4f}",
         f"  phi at plates: bottom {float(phi.values[0]):.6g}, "
@@ -70,12 +113,10 @@ def _summary(ds, label: str) -> list[str]:
 
 
 def _mean_phi(ds, phi) -> float:
-    y = phi[phi.dims[0]].values
     if "dphi_dy" in ds:  # steady mesh: integrate the solver's C1 cubic exactly
-        from scipy.interpolate import CubicHermiteSpline
+        from .steady import SteadyInterpolant
 
-        spline = CubicHermiteSpline(y, phi.values, ds["dphi_dy"].values)
-        return float(spline.integrate(-1.0, 1.0) / 2)
+        return SteadyInterpolant(ds).mean_phi()
     return float(np.mean(phi.values))  # cell averages of the relaxation grid
 
 
@@ -84,8 +125,9 @@ def _cmd_steady(args) -> int:
     from .storage import write_netcdf
 
     p = _params(args)
+    settings = _settings(args, SteadySettings)
     _check_out(args.out, args.overwrite)
-    ds = solve_steady(p, tol=args.tol)
+    ds = solve_steady(p, settings)
     print("\n".join(_summary(ds, "steady")))
     if args.out:
         write_netcdf(ds, args.out, overwrite=args.overwrite)
@@ -97,76 +139,80 @@ def _cmd_relax(args) -> int:
     from .relax import relax
 
     p = _params(args)
+    settings = _settings(args, RelaxSettings)
     _check_out(args.out, args.overwrite)
-    progress = False if args.quiet else None
     ds = relax(
         p,
-        n=args.n,
-        method=args.method,
-        tol=args.tol,
-        rtol=args.rtol,
-        t_max=args.t_max,
+        settings,
         out=args.out,
         overwrite=args.overwrite,
-        progress=progress,
-        frames_per_decade=args.frames_per_decade,
-        max_frames=args.max_frames,
-        flush_interval=args.flush_interval,
+        progress=False if args.quiet else None,
     )
-    lines = _summary(ds, f"relax (n={args.n}, {args.method})")
+    lines = _summary(ds, f"relax (n={settings.n}, {settings.method})")
     lines.append(
         f"  residual {ds.attrs['final_residual']:.3g} "
         f"at t = {ds.attrs['t_final']:.4g}, "
         f"{ds.attrs['steps']} steps, {ds.sizes['t']} frames"
     )
+    print("\n".join(lines))
+    if args.out:
+        print(f"wrote {args.out}")
     if args.compare:
         from .compare import compare
 
         c = compare(ds)
-        lines.append(
+        print(
             f"  vs steady: max |dU|/max U = {float(c.max_rel_dU):.3g}, "
             f"max |dphi| = {float(c.max_abs_dphi):.3g}"
         )
-    print("\n".join(lines))
-    if args.out:
-        print(f"wrote {args.out}")
     return 0
 
 
-def _open(path: str):
+def _open(path: str, what: str):
+    """A granpde result file, checked: it exists, is NetCDF, has U and phi and
+    the parameters, and is converged."""
     import xarray as xr
 
     if not Path(path).is_file():
-        msg = f"file {path!r} does not exist"
+        msg = f"{what} file {path!r} does not exist"
         raise FileNotFoundError(msg)
     try:
-        return xr.load_dataset(path)
+        ds = xr.load_dataset(path)
     except Exception as err:
-        msg = f"file {path!r} is not a readable NetCDF file: {err}"
+        msg = f"{what} file {path!r} is not a readable NetCDF file: {err}"
         raise ValueError(msg) from err
+    missing = [v for v in ("U", "phi") if v not in ds]
+    missing += [p for p in Params.names() if p not in ds.attrs]
+    if missing:
+        msg = (
+            f"{what} file {path!r} is not a granpde result: it lacks "
+            f"{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}"
+        )
+        raise ValueError(msg)
+    if not int(ds.attrs.get("converged", 0)):
+        msg = f"{what} file {path!r} is not a converged result (converged = 0)"
+        raise ValueError(msg)
+    return ds
 
 
 def _cmd_compare(args) -> int:
     from .compare import compare
 
-    relaxed = _open(args.relaxed)
-    steady = _open(args.steady) if args.steady else None
-    for name, ds in (("relaxed", relaxed), ("steady", steady)):
-        if ds is not None and not int(ds.attrs.get("converged", 0)):
-            msg = f"{name} file is not a converged result (attribute converged = 0)"
-            raise ValueError(msg)
+    relaxed = _open(args.relaxed, "relaxed")
+    steady = _open(args.steady, "steady") if args.steady else None
+    if "y_face" not in relaxed.dims:
+        msg = f"relaxed file {args.relaxed!r} is not a 'granpde relax' result"
+        raise ValueError(msg)
     c = compare(relaxed, steady)
     for name in c.data_vars:
         print(f"{name:14s} {float(c[name]):.6g}   ({c[name].attrs['long_name']})")
     return 0
 
 
-def _cmd_run(args) -> int:
-    from .runner import run_scene
+def _load_scenes(paths: Sequence[str]):
     from .scene import load_scene
 
-    # validate every scene before running any
-    scenes = [load_scene(path) for path in args.scene]
+    scenes = [load_scene(path) for path in paths]  # validate all before running
     for scene in scenes:
         if scene.grid:
             msg = (
@@ -178,6 +224,13 @@ def _cmd_run(args) -> int:
     if len(set(names)) != len(names):
         msg = f"scene names must differ to share --out, got {names}"
         raise ValueError(msg)
+    return scenes
+
+
+def _cmd_run(args) -> int:
+    from .runner import run_scene
+
+    scenes = _load_scenes(args.scene)
     progress = False if args.quiet else None
     failed = 0
     for scene in scenes:
@@ -191,30 +244,32 @@ def _cmd_run(args) -> int:
         failed += result.failed
     if failed:
         print(f"{failed} case(s) failed; see summary.json", file=sys.stderr)
-        return 1
-    return 0
+        return EXIT_NUMERICAL
+    return EXIT_OK
 
 
 def _watch(scene, out, quiet: bool) -> None:
+    from pde.trackers.interrupts import GeometricInterrupts
+
     from .plotting import LivePlotTracker
     from .relax import relax
     from .runner import default_outdir
 
     folder = (Path(out) if out else default_outdir(scene)) / "watch"
-    from pde.trackers.interrupts import GeometricInterrupts
-
     # frames at geometric times, as stored trajectories: a relaxation takes
     # milliseconds, so wall-clock interrupts would show almost nothing of it
-    interrupts = GeometricInterrupts(1e-2, 10 ** (1 / scene.relax["frames_per_decade"]))
+    framed = scene.relax.replace(keep_trajectory=True)
+    interrupts = GeometricInterrupts(
+        framed.t_first, 10 ** (1 / framed.frames_per_decade)
+    )
     tracker = LivePlotTracker(outdir=folder, interrupts=interrupts)
     p = scene.cases[scene.watch_index]
     print(f"watching case {scene.watch_index}: {scene.label(scene.watch_index)}")
     relax(
         p,
-        **scene.relax_kwargs(),
+        scene.relax.replace(keep_trajectory=False),
         trackers=[tracker],
         progress=False if quiet else None,
-        keep_trajectory=False,
     )
     if tracker.frames:
         print(f"wrote {len(tracker.frames)} frames to {folder}")
@@ -223,9 +278,8 @@ def _watch(scene, out, quiet: bool) -> None:
 def _cmd_watch(args) -> int:
     from .scene import load_scene
 
-    scene = load_scene(args.scene)
-    _watch(scene, args.out, args.quiet)
-    return 0
+    _watch(load_scene(args.scene), args.out, args.quiet)
+    return EXIT_OK
 
 
 def _cmd_bench(args) -> int:
@@ -238,27 +292,24 @@ def _cmd_bench(args) -> int:
         f"{len(result['figures'])} PNG, summary.md "
         f"({time.perf_counter() - start:.0f} s)"
     )
-    return 0
+    return EXIT_OK
 
 
 def _cmd_stress(args) -> int:
+    from .executor import Executor
     from .stress import run_stress
 
-    if args.workers < 1:
-        msg = f"--workers {args.workers}: must be at least 1"
-        raise ValueError(msg)
-    run_stress(args.out, quick=args.quick, workers=args.workers, echo=not args.quiet)
+    executor = Executor(workers=args.workers, progress=False)
+    run_stress(args.out, quick=args.quick, executor=executor, echo=not args.quiet)
     print(f"wrote {args.out}: stress.csv, stress-map.png, stress.md")
-    return 0
+    return EXIT_OK
 
 
-def _cmd_sweep(args) -> int:
-    from .scene import C_NORMAL, load_scene
-    from .sweeps import plot_sweep_maps, sweep
+def _sweep_grid(scene) -> dict:
+    from .scene import C_NORMAL
 
-    scene = load_scene(args.scene)
     if C_NORMAL in scene.sweep:
-        msg = f"{args.scene}: sweep: use M2 (at fixed M1) rather than '2M1+M2' here"
+        msg = f"{scene.path}: sweep: use M2 (at fixed M1) rather than '2M1+M2' here"
         raise ValueError(msg)
     grid: dict = {}
     if scene.sweep:
@@ -269,49 +320,38 @@ def _cmd_sweep(args) -> int:
         )
     grid.update(scene.grid)
     if not grid:
-        msg = f"{args.scene}: nothing to sweep: add a [grid] or [sweep] table"
+        msg = f"{scene.path}: nothing to sweep: add a [grid] or [sweep] table"
         raise ValueError(msg)
-    solver = "both" if len(scene.solvers) == 2 else scene.solvers[0]
-    out = (
-        Path(args.out)
-        if args.out
-        else (
-            (scene.path.parent if scene.path else Path("runs"))
-            / "out"
-            / f"{scene.name}-sweep"
-        )
+    return grid
+
+
+def _cmd_sweep(args) -> int:
+    from .executor import Executor
+    from .scene import load_scene
+    from .sweeps import plot_sweep_maps, sweep
+
+    scene = load_scene(args.scene)
+    grid = _sweep_grid(scene)
+    root = scene.path.parent if scene.path else Path("runs")
+    out = Path(args.out) if args.out else root / "out" / f"{scene.name}-sweep"
+    executor = Executor(
+        args.scheduler, args.workers, progress=False if args.quiet else None
     )
-    if args.workers is not None and args.workers < 1:
-        msg = f"--workers {args.workers}: must be at least 1"
-        raise ValueError(msg)
     ds = sweep(
         scene.base,
         grid,
-        solver=solver,
-        scheduler=args.scheduler,
-        workers=args.workers,
+        steady=scene.steady if "steady" in scene.solvers else False,
+        relax=scene.relax if "relax" in scene.solvers else False,
+        points=scene.points,
+        executor=executor,
         out=out,
         resume=args.resume,
-        n=scene.relax["n"],
-        steady_tol=scene.steady["tol"],
-        relax_tol=scene.relax["tol"],
-        points=scene.steady["points"],
-        progress=False if args.quiet else None,
     )
     figure = plot_sweep_maps(ds, out / f"{scene.name}-sweep.png")
-    n_cases = int(
-        np.prod(
-            [
-                ds.sizes[d]
-                for d in ds[
-                    "steady_status" if "steady_status" in ds else "relax_status"
-                ].dims
-            ]
-        )
-    )
+    status = ds["steady_status" if "steady_status" in ds else "relax_status"]
     rate = ds.attrs["cases_computed"] / max(ds.attrs["wall_time"], 1e-9)
     print(
-        f"{n_cases} cases ({ds.attrs['cases_computed']} computed) on "
+        f"{status.size} cases ({ds.attrs['cases_computed']} computed) on "
         f"{ds.attrs['workers']} workers in {ds.attrs['wall_time']:.1f} s "
         f"({rate:.1f} cases/s); wrote {out / 'sweep.nc'} and {figure}"
     )
@@ -320,7 +360,7 @@ def _cmd_sweep(args) -> int:
             bad = int((ds[var] != "converged").sum())
             if bad:
                 print(f"  {bad} cases with {var} != converged", file=sys.stderr)
-    return 0
+    return EXIT_OK
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -330,13 +370,14 @@ def make_parser() -> argparse.ArgumentParser:
         description="Gravity-driven granular flow between inclined plates "
         "(model of Wu, Aubry, Antaki & Massoudi).",
     )
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of an error"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     st = sub.add_parser("steady", help="solve the steady boundary-value problem")
     _add_param_options(st)
-    st.add_argument(
-        "--tol", type=float, default=1e-7, help="solve_bvp tolerance (1e-7)"
-    )
+    _add_settings_options(st, SteadySettings)
     st.add_argument("--out", help="write the profiles to this NetCDF file")
     st.add_argument(
         "--overwrite", action="store_true", help="replace --out if it exists"
@@ -345,30 +386,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     rx = sub.add_parser("relax", help="relax from a uniform state to steady state")
     _add_param_options(rx)
-    rx.add_argument("--n", type=int, default=256, help="number of cells (256)")
-    rx.add_argument(
-        "--method",
-        choices=["ros2", "ptc"],
-        default="ros2",
-        help="ros2: time-accurate adaptive Rosenbrock (default); "
-        "ptc: pseudo-transient continuation, fastest to steady",
-    )
-    rx.add_argument("--tol", type=float, default=1e-8, help="steady residual tolerance")
-    rx.add_argument("--rtol", type=float, default=1e-3, help="ros2 time-step tolerance")
-    rx.add_argument("--t_max", type=float, default=1e12, help="give up after this time")
-    rx.add_argument(
-        "--frames_per_decade",
-        type=float,
-        default=10.0,
-        help="stored frames per decade of time (10)",
-    )
-    rx.add_argument("--max_frames", type=int, default=200, help="frame cap (200)")
-    rx.add_argument(
-        "--flush_interval",
-        type=float,
-        default=1.0,
-        help="seconds between flushes of --out (1)",
-    )
+    _add_settings_options(rx, RelaxSettings)
     rx.add_argument("--out", help="write the trajectory to this NetCDF file")
     rx.add_argument(
         "--overwrite", action="store_true", help="replace --out if it exists"
@@ -452,31 +470,56 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``granpde`` command."""
+def _exit_status(err: BaseException) -> tuple[int, str]:
+    """The exit status of an exception and the word that introduces it."""
+    import errno
+
+    from .executor import ExecutorError
     from .pde import RelaxationError
     from .steady import SteadyStateError
 
+    if isinstance(err, (SteadyStateError, RelaxationError)):
+        return EXIT_NUMERICAL, "numerical failure"
+    if isinstance(err, KeyboardInterrupt):
+        return EXIT_INTERRUPTED, "interrupted"
+    if isinstance(err, (ExecutorError, MemoryError)):
+        return EXIT_ENVIRONMENT, "environment"
+    if isinstance(err, OSError) and err.errno in (errno.ENOMEM, errno.ENOSPC):
+        return EXIT_ENVIRONMENT, "environment"
+    if isinstance(err, (ValueError, TypeError, OverflowError, OSError)):
+        return EXIT_USAGE, "error"
+    return EXIT_INTERNAL, f"internal error ({type(err).__name__}; --debug shows where)"
+
+
+def _message(err: BaseException) -> str:
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        return f"{err.filename}: {err.strerror}"
+    return str(err) or type(err).__name__
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``granpde`` command; returns the exit status."""
     parser = make_parser()
     args = parser.parse_args(argv)
     start = time.perf_counter()
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("always")
+            warnings.simplefilter("default")  # show each warning once
             code = args.func(args)
-    except (
-        ValueError,
-        TypeError,
-        FileExistsError,
-        FileNotFoundError,
-        IsADirectoryError,
-    ) as err:
-        print(f"granpde {args.command}: error: {err}", file=sys.stderr)
-        return 2
-    except (SteadyStateError, RelaxationError) as err:
-        print(f"granpde {args.command}: numerical failure: {err}", file=sys.stderr)
-        return 1
-    print(f"total {time.perf_counter() - start:.2f} s")
+        print(f"total {time.perf_counter() - start:.2f} s")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # the reader went away (``granpde ... | head``): not an error of ours
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except (Exception, KeyboardInterrupt) as err:
+        if getattr(args, "debug", False):
+            raise
+        status, kind = _exit_status(err)
+        print(f"granpde {args.command}: {kind}: {_message(err)}", file=sys.stderr)
+        return status
     return code
 
 

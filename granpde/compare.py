@@ -4,16 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import xarray as xr
-from scipy.interpolate import CubicHermiteSpline
 
 from .params import Params
+from .steady import SteadyInterpolant
 
 __all__ = ["compare"]
-
-
-def _steady_interpolant(steady: xr.Dataset, name: str, slope: str):
-    y = steady["y"].values
-    return CubicHermiteSpline(y, steady[name].values, steady[slope].values)
 
 
 def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset:
@@ -27,7 +22,8 @@ def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset
     Args:
         relaxed: a :func:`granpde.relax` result.
         steady: a :func:`granpde.solve_steady` result for the same parameters
-            (solved here, at tol 1e-9, if omitted).
+            (solved here with the default :class:`~granpde.SteadySettings`, whose
+            error is far below the relaxation's, if omitted).
 
     Returns:
         Dataset of scalars ``max_abs_dU``, ``rms_dU``, ``max_rel_dU`` (relative
@@ -41,7 +37,7 @@ def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset
     if steady is None:
         from .steady import solve_steady
 
-        steady = solve_steady(p, tol=1e-9)
+        steady = solve_steady(p)
     q = Params.from_attrs(steady.attrs)
     if p != q:
         msg = f"compare: relaxed result is for {p!r} but steady result for {q!r}"
@@ -50,8 +46,9 @@ def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset
     phi = relaxed["phi"].isel(t=-1) if "t" in relaxed["phi"].dims else relaxed["phi"]
     y_U = U[U.dims[0]].values
     y_phi = phi[phi.dims[0]].values
-    dU = U.values - _steady_interpolant(steady, "U", "dU_dy")(y_U)
-    dphi = phi.values - _steady_interpolant(steady, "phi", "dphi_dy")(y_phi)
+    spline = SteadyInterpolant(steady)
+    dU = U.values - spline.U(y_U)
+    dphi = phi.values - spline.phi(y_phi)
     Umax = float(np.max(np.abs(steady["U"].values)))
     out = {
         "max_abs_dU": float(np.max(np.abs(dU))),

@@ -22,25 +22,23 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import sys
 import warnings
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
 from . import __version__
-from .compare import compare
-from .params import ParameterWarning, Params
-from .pde import RelaxationError
-from .relax import relax
+from .case import CaseResult, finite_or_none, run_case
+from .params import C_NORMAL, ParameterWarning, Params
 from .scene import Scene
-from .steady import SteadyStateError, resample_steady, solve_steady
+from .steady import SteadyInterpolant
 from .storage import write_netcdf
 
-__all__ = ["run_scene", "SceneResult", "default_outdir", "case_key"]
+__all__ = ["run_scene", "SceneResult", "default_outdir", "case_key", "code_version"]
 
 #: sweep members closer than this (relative change of every swept value) are
 #: started from their neighbour; farther ones are faster from the default start
@@ -76,14 +74,24 @@ def default_outdir(scene: Scene) -> Path:
     return root / "out" / scene.name
 
 
-def case_key(solver: str, params, settings: dict) -> str:
-    """Content hash of one computation: solver, parameters, settings, version."""
+@cache
+def code_version() -> str:
+    """The package version and a hash of the solver sources: a result computed
+    by other code is never taken from the cache."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        digest.update(path.read_bytes())
+    return f"{__version__}+{digest.hexdigest()[:12]}"
+
+
+def case_key(solver: str, params: Params, settings: dict) -> str:
+    """Content hash of one computation: solver, parameters, settings, code."""
     blob = json.dumps(
         {
             "solver": solver,
             "params": params.as_dict(),
             "settings": settings,
-            "version": __version__,
+            "version": code_version(),
         },
         sort_keys=True,
     )
@@ -119,55 +127,70 @@ class _Cache:
         write_netcdf(ds, self.path(key), overwrite=True)
 
 
-def _steady_summary(st: xr.Dataset, fine: xr.Dataset, p) -> dict:
-    """Summary fields of a converged steady case (``fine``: on the uniform grid)."""
-    row = {
-        "steady_status": "converged",
-        "steady_wall_time": float(st.attrs["wall_time"]),
-        "steady_nodes": int(st.attrs["nodes"]),
-        "phi_bottom": float(st.phi.values[0]),
-        "phi_top": float(st.phi.values[-1]),
-    }
-    row["peak_U"], row["y_peak_U"] = _steady_peak(st)
-    row.update(_layer_measures(fine.phi.values, fine.y.values, p))
-    return row
+def _param_warnings(scene: Scene, i: int, p: Params, echo: bool) -> list[str]:
+    """The ParameterWarnings of case ``i`` (the scene loader held them back)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ParameterWarning)
+        Params(**p.as_dict())
+    messages = [str(w.message) for w in caught if w.category is ParameterWarning]
+    if echo:
+        for m in messages:
+            print(f"warning: case {i} ({scene.label(i)}): {m}", file=sys.stderr)
+    return messages
 
 
-def _relax_summary(rx: xr.Dataset, p, profile: bool) -> dict:
-    """Summary fields of a converged relaxation; with ``profile`` also the
-    profile measures (peak U, phi at the plates, layers) from its last frame."""
-    last = rx.isel(t=-1)
-    row = {
-        "relax_status": "converged",
-        "relax_wall_time": float(rx.attrs["wall_time"]),
-        "relax_steps": int(rx.attrs["steps"]),
-        "relax_residual": float(rx.attrs["final_residual"]),
-    }
-    row["relax_peak_U"], row["relax_y_peak_U"] = _peak(
-        last.U.values, last.y_face.values
-    )
-    if profile:
-        row["peak_U"], row["y_peak_U"] = row["relax_peak_U"], row["relax_y_peak_U"]
-        row["phi_bottom"] = float(last.phi.values[0])
-        row["phi_top"] = float(last.phi.values[-1])
-        row.update(_layer_measures(last.phi.values, last.y.values, p))
-    return row
+class _CaseRunner:
+    """Runs the cases of a scene in order, with cache and warm starts."""
 
+    def __init__(self, scene: Scene, cache: _Cache, progress):
+        self.scene, self.cache, self.progress = scene, cache, progress
+        self.steady = scene.steady if "steady" in scene.solvers else None
+        self.relax = scene.relax if "relax" in scene.solvers else None
+        self.swept = [k if k != C_NORMAL else "M2" for k in scene.sweep]
+        self.previous: dict[str, xr.Dataset] = {}
 
-def _steady_peak(st: xr.Dataset) -> tuple[float, float]:
-    """Peak velocity and its position from the solver's interpolant (not a grid)."""
-    from scipy.interpolate import CubicHermiteSpline
+    def _warm(self, solver: str, p: Params) -> xr.Dataset | None:
+        prev = self.previous.get(solver)
+        if prev is None or self.scene.warm_start is False:
+            return None
+        if solver == "relax" and self.scene.keeps_trajectory:
+            return None  # a stored trajectory starts from the uniform state
+        if self.scene.warm_start is True:
+            return prev
+        return prev if _close(Params.from_attrs(prev.attrs), p, self.swept) else None
 
-    y = st["y"].values
-    spline = CubicHermiteSpline(y, st["U"].values, st["dU_dy"].values)
-    candidates = np.concatenate([spline.derivative().roots(extrapolate=False), y])
-    i = int(np.argmax(spline(candidates)))
-    return float(spline(candidates[i])), float(candidates[i])
-
-
-def _peak(U: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    i = int(np.argmax(U))
-    return float(U[i]), float(y[i])
+    def run(self, i: int, p: Params) -> tuple[dict, CaseResult]:
+        row: dict = {"case": i, "label": self.scene.label(i)}
+        row.update({k: v[i] for k, v in self.scene.sweep.items()})
+        keys, known = {}, {}
+        for solver, settings in (("steady", self.steady), ("relax", self.relax)):
+            if settings is None:
+                continue
+            keys[solver] = case_key(solver, p, settings.as_dict())
+            hit = self.cache.get(keys[solver])
+            row[f"{solver}_cached"] = hit is not None
+            if hit is not None:
+                known[solver] = hit
+        warm = {s: self._warm(s, p) for s in ("steady", "relax") if s not in known}
+        case = run_case(
+            p,
+            self.steady,
+            self.relax,
+            points=self.scene.points,
+            steady_initial=warm.get("steady"),
+            relax_initial=warm.get("relax"),
+            progress=self.progress,
+            known=known,
+        )
+        for solver, ds in (("steady", case.steady), ("relax", case.relaxed)):
+            if ds is None:
+                continue
+            self.previous[solver] = ds
+            if solver not in known:
+                row[f"{solver}_warm_start"] = warm.get(solver) is not None
+                self.cache.put(keys[solver], ds)
+        row.update(case.row)
+        return row, case
 
 
 def run_scene(
@@ -194,141 +217,111 @@ def run_scene(
     """
     out = Path(outdir) if outdir is not None else default_outdir(scene)
     out.mkdir(parents=True, exist_ok=True)
-    cache = _Cache(out / "cache", force)
-    swept = [k if k != "2M1+M2" else "M2" for k in scene.sweep]
-    steady_cfg, relax_cfg, outputs = scene.steady, scene.relax, scene.outputs
-    keep_traj = bool(
-        outputs["trajectories"]
-        or outputs["animation"]
-        or outputs["spacetime"]
-        or outputs["residual_plot"]
-    )
-    y_points = np.linspace(-1.0, 1.0, steady_cfg["points"])
-
-    summary, steady_list, relaxed_list, trajectories = [], [], [], {}
-    prev_steady = prev_relaxed = None
-    failed = 0
+    runner = _CaseRunner(scene, _Cache(out / "cache", force), progress)
+    summary, results = [], []
     for i, p in enumerate(scene.cases):
-        row: dict = {"case": i, "label": scene.label(i)}
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", ParameterWarning)
-            Params(**p.as_dict())  # re-validate: the scene loader hid the warnings
-        if caught:
-            row["warnings"] = [str(w.message) for w in caught]
-            if echo:
-                for w in caught:
-                    print(
-                        f"warning: case {i} ({row['label']}): {w.message}",
-                        file=sys.stderr,
-                    )
-        row.update({k: v[i] for k, v in scene.sweep.items()})
-        st = rx = None
-        if "steady" in scene.solvers:
-            key = case_key("steady", p, {"tol": steady_cfg["tol"]})
-            st = cache.get(key)
-            row["steady_cached"] = st is not None
-            if st is None:
-                warm = _use_warm(scene, prev_steady, p, swept)
-                try:
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")
-                        st = solve_steady(
-                            p,
-                            tol=steady_cfg["tol"],
-                            initial=prev_steady if warm else None,
-                        )
-                    cache.put(key, st)
-                    row["steady_warm_start"] = warm
-                except SteadyStateError as err:
-                    row["steady_status"] = f"failed: {err.reason}"
-                    failed += 1
-            if st is not None:
-                prev_steady = st
-                fine = resample_steady(st, y_points)
-                row.update(_steady_summary(st, fine, p))
-                steady_list.append((i, fine))
-        if "relax" in scene.solvers:
-            settings = dict(relax_cfg, trajectory=keep_traj)
-            key = case_key("relax", p, settings)
-            rx = cache.get(key)
-            row["relax_cached"] = rx is not None
-            if rx is None:
-                warm = not keep_traj and _use_warm(scene, prev_relaxed, p, swept)
-                try:
-                    rx = relax(
-                        p,
-                        **scene.relax_kwargs(),
-                        keep_trajectory=keep_traj,
-                        initial=prev_relaxed if warm else None,
-                        progress=progress,
-                    )
-                    cache.put(key, rx)
-                    row["relax_warm_start"] = warm
-                except RelaxationError as err:
-                    row["relax_status"] = f"failed: {err}"
-                    failed += 1
-            if rx is not None:
-                prev_relaxed = rx
-                row.update(_relax_summary(rx, p, profile="steady" not in scene.solvers))
-                relaxed_list.append((i, _final_state(rx)))
-                if keep_traj:
-                    trajectories[i] = rx
-        if st is not None and rx is not None:
-            c = compare(rx, st)
-            row["diff_max_rel_U"] = float(c.max_rel_dU)
-            row["diff_max_phi"] = float(c.max_abs_dphi)
-            row["diff_rms_phi"] = float(c.rms_dphi)
+        warned = _param_warnings(scene, i, p, echo)
+        row, case = runner.run(i, p)
+        if warned:
+            row["warnings"] = warned
         summary.append(row)
+        results.append(case)
+    steady_all = _along_case(
+        scene,
+        [(i, c.steady) for i, c in enumerate(results) if c.steady is not None],
+        lambda ds: SteadyInterpolant(ds).resample(np.linspace(-1, 1, scene.points)),
+    )
+    relaxed_all = _along_case(
+        scene,
+        [(i, c.relaxed) for i, c in enumerate(results) if c.relaxed is not None],
+        _final_state,
+    )
+    files = _write_outputs(scene, out, steady_all, relaxed_all, results)
+    files.append(_write_summary(scene, out, summary, files))
+    if echo:
+        print(format_summary(scene, summary))
+    failed = sum(c.failed for c in results)
+    return SceneResult(scene, out, summary, steady_all, relaxed_all, files, failed)
 
+
+def _write_outputs(scene, out, steady_all, relaxed_all, results) -> list[Path]:
+    """profiles.nc, relaxed.nc, trajectories, the figure and the watch outputs;
+    outputs of an earlier run of the scene that this run does not write again
+    are removed, so that no stale result stays beside the new ones."""
+    outputs = scene.outputs
     files: list[Path] = []
-    steady_all = _along_case(scene, steady_list)
-    relaxed_all = _along_case(scene, relaxed_list)
     if steady_all is not None and outputs["profiles"]:
         files.append(write_netcdf(steady_all, out / "profiles.nc", overwrite=True))
     if relaxed_all is not None and outputs["profiles"]:
         files.append(write_netcdf(relaxed_all, out / "relaxed.nc", overwrite=True))
+    trajectories = {
+        i: c.relaxed for i, c in enumerate(results) if c.relaxed is not None
+    }
     if outputs["trajectories"]:
         for i, rx in trajectories.items():
             path = out / "trajectories" / f"case-{i}.nc"
             files.append(write_netcdf(rx, path, overwrite=True))
     if outputs["figure"] and (steady_all is not None or relaxed_all is not None):
-        from .plotting import plot_profiles
-
-        labels = [scene.label(i) for i in _cases_of(steady_all, relaxed_all)]
-        files.append(
-            plot_profiles(
-                steady_all,
-                relaxed_all
-                if steady_all is None
-                or relaxed_all is None
-                or relaxed_all.sizes["case"] == steady_all.sizes["case"]
-                else None,
-                labels=labels,
-                title=scene.title or scene.name,
-                path=out / f"{scene.name}.png",
-                phi_c=scene.base.phi_c if "phi_c" not in scene.sweep else None,
-            )
-        )
-    watch = trajectories.get(scene.watch_index)
+        files.append(_figure(scene, out, steady_all, relaxed_all))
+    watch = trajectories.get(scene.watch_index) if scene.keeps_trajectory else None
     if watch is not None:
         files.extend(write_watch_outputs(scene, watch, out))
-    summary_path = out / "summary.json"
-    summary_path.write_text(
-        json.dumps(
-            {
-                "scene": scene.name,
-                "title": scene.title,
-                "granpde": __version__,
-                "cases": summary,
-            },
-            indent=2,
-            default=_json_default,
-        )
+    _remove_stale(out, files)
+    return files
+
+
+def _remove_stale(out: Path, files: list[Path]) -> None:
+    """Delete the files the previous run listed in summary.json but this run did
+    not write (a scene with fewer cases, an output switched off, failed cases)."""
+    previous = out / "summary.json"
+    if not previous.is_file():
+        return
+    try:
+        listed = json.loads(previous.read_text()).get("files", [])
+    except (OSError, ValueError):
+        return
+    keep = {f.resolve() for f in files}
+    for name in listed:
+        path = (out / name).resolve()
+        if path.parent.is_relative_to(out.resolve()) and path not in keep:
+            path.unlink(missing_ok=True)
+
+
+def _figure(scene, out, steady_all, relaxed_all) -> Path:
+    from .plotting import plot_profiles
+
+    labels = [scene.label(i) for i in _cases_of(steady_all, relaxed_all)]
+    same_cases = (
+        steady_all is None
+        or relaxed_all is None
+        or relaxed_all.sizes["case"] == steady_all.sizes["case"]
     )
-    files.append(summary_path)
-    if echo:
-        print(format_summary(scene, summary))
-    return SceneResult(scene, out, summary, steady_all, relaxed_all, files, failed)
+    return plot_profiles(
+        steady_all,
+        relaxed_all if same_cases else None,
+        labels=labels,
+        title=scene.title or scene.name,
+        path=out / f"{scene.name}.png",
+        phi_c=scene.base.phi_c if "phi_c" not in scene.sweep else None,
+    )
+
+
+def _write_summary(scene, out: Path, summary: list[dict], files: list[Path]) -> Path:
+    path = out / "summary.json"
+    text = json.dumps(
+        {
+            "scene": scene.name,
+            "title": scene.title,
+            "granpde": code_version(),
+            "files": [str(f.relative_to(out)) for f in files],
+            "cases": [{k: finite_or_none(v) for k, v in r.items()} for r in summary],
+        },
+        indent=2,
+        default=_json_default,
+        allow_nan=False,
+    )
+    path.write_text(text)
+    return path
 
 
 def write_watch_outputs(scene: Scene, traj: xr.Dataset, out: Path) -> list[Path]:
@@ -349,29 +342,6 @@ def write_watch_outputs(scene: Scene, traj: xr.Dataset, out: Path) -> list[Path]
     return files
 
 
-#: phi above phi_c - SEDIMENT_MARGIN counts as the packed (sedimentation) layer
-SEDIMENT_MARGIN = 0.05
-
-
-def _layer_measures(phi: np.ndarray, y: np.ndarray, p) -> dict:
-    """phi_max, the packed-layer thickness and the RMS of phi - N (uniform y)."""
-    dy = np.gradient(y)
-    packed = phi > p.phi_c - SEDIMENT_MARGIN
-    return {
-        "phi_max": float(phi.max()),
-        "sediment_thickness": float(np.sum(dy[packed])),
-        "phi_rms": float(np.sqrt(np.sum(dy * (phi - p.N) ** 2) / np.sum(dy))),
-    }
-
-
-def _use_warm(scene: Scene, prev, p, swept) -> bool:
-    if prev is None or scene.warm_start is False:
-        return False
-    if scene.warm_start is True:
-        return True
-    return _close(Params.from_attrs(prev.attrs), p, swept)
-
-
 def _final_state(rx: xr.Dataset) -> xr.Dataset:
     last = rx.isel(t=-1)
     keep = ["U", "phi", "dU_dy", "viscosity", "tau", "Tyy", "N1", "N2", "h"]
@@ -387,14 +357,17 @@ def _cases_of(*datasets) -> list[int]:
     return []
 
 
-def _along_case(scene: Scene, items: list) -> xr.Dataset | None:
+def _along_case(scene: Scene, items: list, convert) -> xr.Dataset | None:
+    """The converted Datasets of the cases, along a ``case`` dimension."""
     if not items:
         return None
     index = [i for i, _ in items]
-    ds = xr.concat([d for _, d in items], dim="case", combine_attrs="drop_conflicts")
+    ds = xr.concat(
+        [convert(d) for _, d in items], dim="case", combine_attrs="drop_conflicts"
+    )
     ds = ds.assign_coords(case=("case", index, {"long_name": "case of the sweep"}))
     for key, values in scene.sweep.items():
-        name = key if key != "2M1+M2" else "c_normal"
+        name = key if key != C_NORMAL else "c_normal"
         ds = ds.assign_coords(
             {
                 name: (
@@ -412,9 +385,7 @@ def _along_case(scene: Scene, items: list) -> xr.Dataset | None:
 
 def _json_default(value):
     if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
+        return finite_or_none(value.item())
     return str(value)
 
 

@@ -4,6 +4,12 @@ A scene names a base parameter set, an optional sweep (one parameter, or several
 zipped together), the solvers, their settings and the outputs. Loading a scene
 validates all of it, every case's parameters included, before anything runs;
 an error names the file, the key and the problem. See ``docs/scenes.md``.
+
+The ``[steady]`` and ``[relax]`` tables are the fields of
+:class:`~granpde.settings.SteadySettings` and
+:class:`~granpde.settings.RelaxSettings` (plus ``points``, the uniform points of
+the steady profiles written), with the same defaults; ``keep_trajectory``
+follows from ``[outputs]``.
 """
 
 from __future__ import annotations
@@ -15,34 +21,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .params import PARAM_INFO, Params
+from .params import C_NORMAL, PARAM_INFO, ParameterWarning, Params
+from .settings import RelaxSettings, SettingsError, SteadySettings
 
-__all__ = ["Scene", "SceneError", "load_scene", "SOLVERS"]
+__all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "SOLVERS", "C_NORMAL"]
 
 SOLVERS = ("steady", "relax")
-#: sweep key for 2 M1 + M2 (the combination the figures vary); sets M2 at fixed M1
-C_NORMAL = "2M1+M2"
+#: largest number of cases a scene may have (a Cartesian [grid] goes to sweeps)
+MAX_CASES = 10_000
+#: longest scene name (it names a folder)
+MAX_NAME = 100
 
 
 class SceneError(ValueError):
     """A scene file is invalid; the message names the file and the key."""
 
 
-# key: (type(s), default, check or None, description)
-_STEADY_KEYS = {
-    "tol": (float, 1e-7, lambda v: 0 < v < 1, "in (0, 1)"),
-    "points": (int, 201, lambda v: v >= 3, ">= 3"),
-}
-_RELAX_KEYS = {
-    "n": (int, 256, lambda v: v >= 4, ">= 4"),
-    "method": (str, "ros2", lambda v: v in ("ros2", "ptc"), "'ros2' or 'ptc'"),
-    "tol": (float, 1e-8, lambda v: 0 < v < 1, "in (0, 1)"),
-    "rtol": (float, 1e-3, lambda v: 0 < v < 1, "in (0, 1)"),
-    "t_max": (float, 1e12, lambda v: v > 0, "> 0"),
-    "mobility": (float, 1.0, lambda v: v > 0, "> 0"),
-    "frames_per_decade": (float, 10.0, lambda v: v > 0, "> 0"),
-    "max_frames": (int, 200, lambda v: v >= 2, ">= 2"),
-}
+# key: (type, default, check or None, description)
 _OUTPUT_KEYS = {
     "profiles": (bool, True, None, ""),
     "figure": (bool, True, None, ""),
@@ -52,6 +47,8 @@ _OUTPUT_KEYS = {
     "residual_plot": (bool, False, None, ""),
     "watch_case": (int, -1, None, ""),
 }
+#: outputs that need the whole trajectory of a relaxation
+TRAJECTORY_OUTPUTS = ("trajectories", "animation", "spacetime", "residual_plot")
 _TOP_KEYS = {
     "name",
     "title",
@@ -78,8 +75,12 @@ class Scene:
         sweep: swept parameter names and their values (zipped if several).
         cases: the parameters of every case, in order.
         solvers: subset of ("steady", "relax").
-        steady, relax, outputs: settings, every key filled with its default.
+        steady, relax: the solver settings (``relax.keep_trajectory`` set from
+            the outputs).
+        points: uniform points of the steady profiles written.
+        outputs: the ``[outputs]`` table, every key filled with its default.
         warm_start: "auto" (start a case from its neighbour when close), or a bool.
+        grid: a Cartesian ``[grid]`` (for ``granpde sweep``).
     """
 
     path: Path | None
@@ -90,8 +91,9 @@ class Scene:
     sweep: dict[str, list[float]]
     cases: list[Params]
     solvers: tuple[str, ...]
-    steady: dict[str, Any] = field(default_factory=dict)
-    relax: dict[str, Any] = field(default_factory=dict)
+    steady: SteadySettings = field(default_factory=SteadySettings)
+    relax: RelaxSettings = field(default_factory=RelaxSettings)
+    points: int = 201
     outputs: dict[str, Any] = field(default_factory=dict)
     warm_start: str | bool = "auto"
     grid: dict[str, list[float]] = field(default_factory=dict)
@@ -102,19 +104,10 @@ class Scene:
             return self.title or self.name
         return ", ".join(f"{k} = {v[i]:g}" for k, v in self.sweep.items())
 
-    def relax_kwargs(self) -> dict[str, Any]:
-        """The ``[relax]`` settings as keyword arguments of :func:`granpde.relax`."""
-        keys = (
-            "n",
-            "method",
-            "tol",
-            "rtol",
-            "t_max",
-            "mobility",
-            "frames_per_decade",
-            "max_frames",
-        )
-        return {k: self.relax[k] for k in keys}
+    @property
+    def keeps_trajectory(self) -> bool:
+        """Whether an output needs the whole trajectory of the relaxation."""
+        return any(self.outputs.get(k) for k in TRAJECTORY_OUTPUTS)
 
     @property
     def watch_index(self) -> int:
@@ -132,57 +125,87 @@ def _type_ok(value, kind) -> bool:
 
 
 def _check_numbers(where: str, values: Any, fail) -> None:
-    """A sweep or grid entry must be a non-empty list of numbers."""
+    """A sweep or grid entry must be a non-empty list of distinct finite numbers."""
     if not isinstance(values, list) or not values:
         fail(where, f"must be a non-empty list of numbers, got {values!r}")
     for i, v in enumerate(values):
         if not _type_ok(v, float):
             fail(f"{where}[{i}]", f"must be a number, got {v!r}")
+        if not math.isfinite(float(v)):
+            fail(f"{where}[{i}]", f"must be finite, got {v!r}")
 
 
-def _settings(where: str, table: Any, spec: dict, fail) -> dict:
+def _outputs_table(table: Any, fail) -> dict:
+    if table is None:
+        table = {}
+    if not isinstance(table, dict):
+        fail("outputs", f"must be a table, got {type(table).__name__}")
+    out = {}
+    for key, value in table.items():
+        if key not in _OUTPUT_KEYS:
+            fail(f"outputs.{key}", f"unknown key; allowed: {', '.join(_OUTPUT_KEYS)}")
+        kind, _default, check, allowed = _OUTPUT_KEYS[key]
+        if not _type_ok(value, kind):
+            fail(f"outputs.{key}", f"must be {kind.__name__}, got {value!r}")
+        if check is not None and not check(value):
+            fail(f"outputs.{key}", f"= {value!r} out of range: must be {allowed}")
+        out[key] = value
+    return {k: out.get(k, spec[1]) for k, spec in _OUTPUT_KEYS.items()}
+
+
+def _settings_table(where: str, table: Any, cls, fail, extra=()) -> dict:
+    """A ``[steady]``/``[relax]`` table, type-checked against ``cls``'s fields."""
     if table is None:
         table = {}
     if not isinstance(table, dict):
         fail(where, f"must be a table, got {type(table).__name__}")
-    out = {}
+    allowed = [n for n in cls.names() if n != "keep_trajectory"] + list(extra)
     for key, value in table.items():
-        if key not in spec:
-            fail(f"{where}.{key}", f"unknown key; allowed: {', '.join(spec)}")
-        kind, _default, check, allowed = spec[key]
-        if not _type_ok(value, kind):
+        if key not in allowed:
+            fail(f"{where}.{key}", f"unknown key; allowed: {', '.join(allowed)}")
+        kind = int if key in extra else cls._RULES[key][0]
+        if kind in (int, float, bool, str) and not _type_ok(value, kind):
             fail(f"{where}.{key}", f"must be {kind.__name__}, got {value!r}")
-        if kind is float:
-            value = float(value)
-            if not math.isfinite(value):
-                fail(f"{where}.{key}", f"must be finite, got {value!r}")
-        if check is not None and not check(value):
-            fail(f"{where}.{key}", f"= {value!r} out of range: must be {allowed}")
-        out[key] = value
-    return {k: out.get(k, spec[k][1]) for k in spec}
+    return dict(table)
 
 
-def parse_scene(data: dict, path: Path | None = None) -> Scene:
-    """Validate the content of a scene file (already parsed TOML)."""
-    source = str(path) if path is not None else "<scene>"
+def _make_settings(where: str, cls, values: dict, fail, **forced):
+    try:
+        return cls(**values, **forced)
+    except SettingsError as err:
+        if err.name is None:
+            fail(where, str(err))
+        fail(
+            f"{where}.{err.name}",
+            f"= {err.value!r} out of range: must be {err.allowed}",
+        )
 
-    def fail(key: str, problem: str):
-        msg = f"{source}: {key}: {problem}"
-        raise SceneError(msg)
 
-    for key in data:
-        if key not in _TOP_KEYS:
-            fail(key, f"unknown key; allowed: {', '.join(sorted(_TOP_KEYS))}")
-    default_name = path.stem if path is not None else "scene"
+def _texts(data: dict, path: Path | None, fail) -> dict[str, str]:
     texts = {}
+    default_name = path.stem if path is not None else "scene"
     for key, default in (("name", default_name), ("title", ""), ("description", "")):
         value = data.get(key, default)
         if not isinstance(value, str):
             fail(key, f"must be a string, got {value!r}")
         texts[key] = value
-    if not texts["name"] or "/" in texts["name"] or texts["name"].startswith("."):
-        fail("name", f"{texts['name']!r} is not a valid folder name")
+    name = texts["name"]
+    if (
+        not name
+        or len(name) > MAX_NAME
+        or any(c in name for c in '/\\:*?"<>|')
+        or not name.isprintable()
+        or name.startswith(".")
+    ):
+        fail(
+            "name",
+            f"{name[:40]!r} is not a valid folder name: 1 to {MAX_NAME} printable "
+            "characters, none of / \\ : * ? \" < > |, not starting with '.'",
+        )
+    return texts
 
+
+def _params_table(data: dict, fail) -> tuple[dict, Params]:
     params = data.get("params", {})
     if not isinstance(params, dict):
         fail("params", "must be a table of parameter = value")
@@ -191,13 +214,15 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
             fail(f"params.{key}", f"unknown parameter; known: {', '.join(PARAM_INFO)}")
         if not _type_ok(value, float):
             fail(f"params.{key}", f"must be a number, got {value!r}")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            base = Params(**params)
-        except (ValueError, TypeError) as err:
-            fail("params", str(err))
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ParameterWarning)  # re-checked per case
+            return params, Params(**params)
+    except (ValueError, TypeError, OverflowError) as err:
+        fail("params", str(err))
 
+
+def _sweep_table(data: dict, params: dict, fail) -> dict[str, list[float]]:
     sweep = data.get("sweep", {})
     if not isinstance(sweep, dict):
         fail("sweep", "must be a table of parameter = [values]")
@@ -215,22 +240,30 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
             fail(
                 f"sweep.{key}", f"has {len(values)} values; zipped lists need {length}"
             )
+        if len(values) > MAX_CASES:
+            fail(f"sweep.{key}", f"has {len(values)} values; at most {MAX_CASES}")
         length = len(values)
-    sweep = {k: [float(v) for v in vs] for k, vs in sweep.items()}
+    return {k: [float(v) for v in vs] for k, vs in sweep.items()}
 
+
+def _cases(base: Params, sweep: dict, fail) -> list[Params]:
+    length = len(next(iter(sweep.values()))) if sweep else 1
     cases = []
-    for i in range(length or 1):
+    for i in range(length):
         changes = {k: v[i] for k, v in sweep.items()}
         if C_NORMAL in changes:
             changes["M2"] = changes.pop(C_NORMAL) - 2 * changes.get("M1", base.M1)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ParameterWarning)  # re-checked per case
                 cases.append(base.replace(**changes))
-            except (ValueError, TypeError) as err:
-                keys = ", ".join(f"sweep.{k}[{i}]" for k in sweep) or "params"
-                fail(keys, str(err))
+        except (ValueError, TypeError) as err:
+            keys = ", ".join(f"sweep.{k}[{i}]" for k in sweep) or "params"
+            fail(keys, str(err))
+    return cases
 
+
+def _solvers(data: dict, fail) -> tuple[str, ...]:
     solvers = data.get("solvers", ["steady"])
     if isinstance(solvers, str):
         solvers = [solvers]
@@ -239,7 +272,10 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
     for s in solvers:
         if s not in SOLVERS:
             fail("solvers", f"{s!r} is not one of {SOLVERS}")
+    return tuple(s for s in SOLVERS if s in solvers)
 
+
+def _grid_table(data: dict, base: Params, params: dict, sweep: dict, fail) -> dict:
     grid = data.get("grid", {})
     if not isinstance(grid, dict):
         fail("grid", "must be a table of parameter = [values] (Cartesian product)")
@@ -251,48 +287,73 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
                 f"grid.{key}", "is also set in [params] or [sweep]; set it in one place"
             )
         _check_numbers(f"grid.{key}", values, fail)
+        if len(set(values)) != len(values):
+            dup = next(v for v in values if values.count(v) > 1)
+            fail(f"grid.{key}", f"lists {dup!r} twice; grid values must differ")
         for i, v in enumerate(values):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                try:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ParameterWarning)
                     base.replace(**{key: float(v)})
-                except (ValueError, TypeError) as err:
-                    fail(f"grid.{key}[{i}]", str(err))
-    grid = {k: [float(v) for v in vs] for k, vs in grid.items()}
+            except (ValueError, TypeError) as err:
+                fail(f"grid.{key}[{i}]", str(err))
+    return {k: [float(v) for v in vs] for k, vs in grid.items()}
 
-    warm = data.get("warm_start", "auto")
-    if warm != "auto" and not isinstance(warm, bool):
-        fail("warm_start", f"must be 'auto', true or false, got {warm!r}")
 
-    outputs = _settings("outputs", data.get("outputs"), _OUTPUT_KEYS, fail)
+def _check_outputs(outputs: dict, cases: list, solvers: tuple, fail) -> None:
     if outputs["watch_case"] >= len(cases):
         fail(
             "outputs.watch_case",
             f"= {outputs['watch_case']} but there are {len(cases)} cases",
         )
-    needs_relax = (
-        outputs["trajectories"]
-        or outputs["animation"]
-        or outputs["spacetime"]
-        or outputs["residual_plot"]
-    )
-    if needs_relax and "relax" not in solvers:
+    if any(outputs[k] for k in TRAJECTORY_OUTPUTS) and "relax" not in solvers:
         fail(
             "outputs",
             "trajectories, animation, spacetime and residual_plot need "
             "'relax' in solvers",
         )
+
+
+def parse_scene(data: dict, path: Path | None = None) -> Scene:
+    """Validate the content of a scene file (already parsed TOML)."""
+    source = str(path) if path is not None else "<scene>"
+
+    def fail(key: str, problem: str):
+        msg = f"{source}: {key}: {problem}"
+        raise SceneError(msg)
+
+    for key in data:
+        if key not in _TOP_KEYS:
+            fail(key, f"unknown key; allowed: {', '.join(sorted(_TOP_KEYS))}")
+    texts = _texts(data, path, fail)
+    params, base = _params_table(data, fail)
+    sweep = _sweep_table(data, params, fail)
+    cases = _cases(base, sweep, fail)
+    solvers = _solvers(data, fail)
+    grid = _grid_table(data, base, params, sweep, fail)
+    warm = data.get("warm_start", "auto")
+    if warm != "auto" and not isinstance(warm, bool):
+        fail("warm_start", f"must be 'auto', true or false, got {warm!r}")
+    outputs = _outputs_table(data.get("outputs"), fail)
+    _check_outputs(outputs, cases, solvers, fail)
+    steady = _settings_table(
+        "steady", data.get("steady"), SteadySettings, fail, ["points"]
+    )
+    points = steady.pop("points", 201)
+    if points < 3:
+        fail("steady.points", f"= {points!r} out of range: must be >= 3")
+    relax = _settings_table("relax", data.get("relax"), RelaxSettings, fail)
+    keep = any(outputs[k] for k in TRAJECTORY_OUTPUTS)
     return Scene(
         path=path,
-        name=texts["name"],
-        title=texts["title"],
-        description=texts["description"],
+        **texts,
         base=base,
         sweep=sweep,
         cases=cases,
-        solvers=tuple(s for s in SOLVERS if s in solvers),
-        steady=_settings("steady", data.get("steady"), _STEADY_KEYS, fail),
-        relax=_settings("relax", data.get("relax"), _RELAX_KEYS, fail),
+        solvers=solvers,
+        steady=_make_settings("steady", SteadySettings, steady, fail),
+        relax=_make_settings("relax", RelaxSettings, relax, fail, keep_trajectory=keep),
+        points=int(points),
         outputs=outputs,
         warm_start=warm,
         grid=grid,
@@ -313,7 +374,10 @@ def load_scene(path: str | Path) -> Scene:
     try:
         with path.open("rb") as fh:
             data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as err:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         msg = f"{path}: not valid TOML: {err}"
+        raise SceneError(msg) from err
+    except OSError as err:
+        msg = f"{path}: cannot read the scene file: {err.strerror or err}"
         raise SceneError(msg) from err
     return parse_scene(data, path)

@@ -37,7 +37,17 @@ RELAX_METHODS = ("ros2", "ptc")
 
 
 class SettingsError(ValueError):
-    """A solver setting has a bad value; the message names it and what is allowed."""
+    """A solver setting has a bad value; the message names it and what is allowed.
+
+    Attributes:
+        name: the field (None for an unknown-option error).
+        value: the value given.
+        allowed: what the field allows.
+    """
+
+    def __init__(self, msg: str, name=None, value=None, allowed: str = ""):
+        super().__init__(msg)
+        self.name, self.value, self.allowed = name, value, allowed
 
 
 class IgnoredOptionWarning(UserWarning):
@@ -86,7 +96,7 @@ class _SettingsBase:
     @classmethod
     def _fail(cls, name: str, value: Any, allowed: str) -> None:
         msg = f"{cls.__name__}: {name}={value!r} is not allowed: must be {allowed}"
-        raise SettingsError(msg)
+        raise SettingsError(msg, name, value, allowed)
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -511,7 +511,8 @@ class SteadyInterpolant:
     def peak_U(self) -> tuple[float, float]:
         """Peak velocity and its position (roots of U', not a grid point)."""
         roots = self.U.derivative().roots(extrapolate=False)
-        candidates = np.concatenate([roots, self.y])
+        # an identically flat piece (U = 0 at alpha = 0) has NaN "roots"
+        candidates = np.concatenate([roots[np.isfinite(roots)], self.y])
         i = int(np.argmax(self.U(candidates)))
         return float(self.U(candidates[i])), float(candidates[i])
 

@@ -73,20 +73,37 @@ def derived_fields(
     }
 
 
-def check_output_path(path: str | os.PathLike, overwrite: bool = False) -> Path:
+def check_output_path(
+    path: str | os.PathLike, overwrite: bool = False, *, probe: bool = False
+) -> Path:
     """Refuse to clobber an existing result; make sure the folder exists.
+
+    Args:
+        path: the output file.
+        overwrite: replace an existing file.
+        probe: also check, before any work, that the folder is writable.
 
     Raises:
         FileExistsError: ``path`` exists and ``overwrite`` is false.
+        IsADirectoryError: ``path`` is a folder.
+        PermissionError: the folder cannot be created or written (``probe``).
     """
     path = Path(path)
-    if path.exists() and not overwrite:
-        msg = f"output file {str(path)!r} exists; pass overwrite=True (--overwrite)"
-        raise FileExistsError(msg)
     if path.exists() and path.is_dir():
         msg = f"output path {str(path)!r} is a directory, expected a file name"
         raise IsADirectoryError(msg)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.exists() and not overwrite:
+        msg = f"output file {str(path)!r} exists; pass overwrite=True (--overwrite)"
+        raise FileExistsError(msg)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if probe:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+            os.close(fd)
+            os.unlink(tmp)
+    except OSError as err:
+        msg = f"output path {str(path)!r} is not writable: {err.strerror or err}"
+        raise PermissionError(msg) from err
     return path
 
 

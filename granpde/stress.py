@@ -22,42 +22,36 @@ from __future__ import annotations
 import csv
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-from .params import Params
+from .case import OUTCOMES, run_case
+from .executor import Executor
+from .params import C_NORMAL, ParameterWarning, Params
+from .settings import RelaxSettings, SteadySettings
 
-__all__ = ["LEVELS", "sample_cases", "run_case", "run_stress", "classify_steady"]
+__all__ = ["LEVELS", "sample_cases", "run_batch", "run_stress"]
 
 LEVELS: dict[str, list[float]] = {
     "S": [100.0, 1000.0, 3000.0],
-    "2M1+M2": [0.0, 3.0, 30.0, 100.0],
+    C_NORMAL: [0.0, 3.0, 30.0, 100.0],
     "alpha_deg": [0.0, 10.0, 45.0, 80.0, 90.0],
     "G": [0.5, 2.5, 10.0],
     "N": [0.05, 0.4, 0.65],
     "Br": [-0.1, -10.0, -1000.0],
     "k": [0.0, 10.0, 1000.0],
 }
-OUTCOMES = (
-    "converged",
-    "node limit",
-    "no steady solution",
-    "blow-up",
-    "residual stall",
-    "phi leaves [0, 1]",
-    "error",
-)
 
 
 def _params(values: dict) -> Params:
     changes = dict(values)
-    c = changes.pop("2M1+M2", None)
+    c = changes.pop(C_NORMAL, None)
     if c is not None:
         changes["M2"] = c - 2 * Params().M1
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        # the corners are outside the physical range on purpose
+        warnings.simplefilter("ignore", ParameterWarning)
         return Params().replace(**changes)
 
 
@@ -66,7 +60,7 @@ def sample_cases(n_random: int, seed: int = 0) -> list[dict]:
     base = Params()
     base_values = {
         "S": base.S,
-        "2M1+M2": base.c_normal,
+        C_NORMAL: base.c_normal,
         "alpha_deg": base.alpha_deg,
         "G": base.G,
         "N": base.N,
@@ -94,69 +88,41 @@ def sample_cases(n_random: int, seed: int = 0) -> list[dict]:
     return cases
 
 
-def classify_steady(err_or_ds) -> str:
-    """Outcome class of a steady solve (a Dataset or the error it raised)."""
-    if isinstance(err_or_ds, Exception):
-        return (
-            "node limit"
-            if "maximum number of mesh nodes" in str(err_or_ds)
-            else ("no steady solution")
+#: solver settings of the stress harness: a coarser grid and tighter limits
+#: than the defaults, so that every corner ends (converged or classified) fast
+STEADY = SteadySettings(max_nodes=50_000)
+RELAX = RelaxSettings(n=128, keep_trajectory=False, max_steps=50_000)
+
+
+def run_batch(batch: list[dict], steady: SteadySettings, relax: RelaxSettings) -> list:
+    """Both solvers on each case of a batch; the classified outcomes."""
+    rows = []
+    for values in batch:
+        case = run_case(_params(values), steady, relax)
+        r = case.row
+        row = dict(values)
+        row.update(
+            steady=r["steady_status"],
+            relax=r["relax_status"],
+            steady_time=r["steady_wall_time"],
+            relax_time=r["relax_wall_time"],
         )
-    phi = err_or_ds.phi.values
-    return "phi leaves [0, 1]" if phi.max() > 1 or phi.min() < 0 else "converged"
-
-
-def run_case(
-    values: dict, *, n: int = 128, max_nodes: int = 50_000, max_steps: int = 50_000
-) -> dict:
-    """Both solvers on one case; returns the classified outcome."""
-    from .compare import compare
-    from .pde import RelaxationError
-    from .relax import relax
-    from .steady import SteadyStateError, solve_steady
-
-    p = _params(values)
-    row = dict(values)
-    t = time.perf_counter()
-    st = None
-    try:
-        st = solve_steady(p, max_nodes=max_nodes)
-        row["steady"] = classify_steady(st)
-        row["steady_nodes"] = int(st.attrs["nodes"])
-    except SteadyStateError as err:
-        row["steady"] = classify_steady(err)
-        row["steady_detail"] = err.reason
-    except Exception as err:  # a bug, not a numerical outcome: record it loudly
-        row["steady"] = "error"
-        row["steady_detail"] = repr(err)
-    row["steady_time"] = time.perf_counter() - t
-    t = time.perf_counter()
-    try:
-        rx = relax(p, n=n, keep_trajectory=False, max_steps=max_steps, progress=False)
-        phi = rx.phi.values
-        row["relax"] = "phi leaves [0, 1]" if phi.max() > 1 else "converged"
-        row["relax_steps"] = int(rx.attrs["steps"])
-        if st is not None:
-            c = compare(rx, st)
-            row["diff_U"] = float(c.max_rel_dU)
-            row["diff_phi"] = float(c.max_abs_dphi)
-    except RelaxationError as err:
-        row["relax"] = (
-            "blow-up" if err.reason in ("blow-up", "NaN") else "residual stall"
-        )
-        row["relax_detail"] = str(err)
-    except Exception as err:  # a bug, not a numerical outcome: record it loudly
-        row["relax"] = "error"
-        row["relax_detail"] = repr(err)
-    row["relax_time"] = time.perf_counter() - t
-    return row
+        for key in ("steady_nodes", "relax_steps", "diff_max_rel_U", "diff_max_phi"):
+            if key in r:
+                row[key] = r[key]
+        for key in ("steady_reason", "relax_reason"):
+            if key in r:
+                row[key] = r[key]
+        rows.append(row)
+    return rows
 
 
 def run_stress(
     out: str | Path = "runs/out/stress",
     *,
     quick: bool = False,
-    workers: int = 2,
+    executor: Executor | None = None,
+    relax: RelaxSettings = RELAX,
     echo: bool = True,
 ) -> list[dict]:
     """Run the sample (60 random cases if ``quick``, else 200) and write outputs."""
@@ -164,16 +130,24 @@ def run_stress(
     out.mkdir(parents=True, exist_ok=True)
     cases = sample_cases(60 if quick else 200)
     start = time.perf_counter()
-    rows = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for i, row in enumerate(pool.map(run_case, cases, chunksize=2)):
-            rows.append(row)
-            if echo:
+    rows: list[dict] = []
+
+    def collect(result):
+        rows.extend(result)
+        if echo:
+            for row in result:
                 print(
-                    f"  [{i + 1:3d}/{len(cases)}] steady={row['steady']:18s} "
+                    f"  [{len(rows):3d}/{len(cases)}] steady={row['steady']:18s} "
                     f"relax={row['relax']:18s} "
                     + " ".join(f"{k}={row[k]:g}" for k in LEVELS)
                 )
+
+    executor = Executor(workers=2) if executor is None else executor
+    executor.map(
+        run_batch, cases, kwargs={"steady": STEADY, "relax": relax}, on_result=collect
+    )
+    order = {tuple(c[k] for k in LEVELS): i for i, c in enumerate(cases)}
+    rows.sort(key=lambda r: order[tuple(r[k] for k in LEVELS)])
     fields = sorted({k for r in rows for k in r}, key=lambda k: (k not in LEVELS, k))
     with (out / "stress.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields)
@@ -256,17 +230,17 @@ def _report(rows: list[dict], seconds: float) -> str:
         r
         for r in rows
         if r["steady"] == r["relax"] == "converged"
-        and "diff_U" in r
-        and np.isfinite(r["diff_U"])
+        and "diff_max_rel_U" in r
+        and np.isfinite(r["diff_max_rel_U"])
     ]
     if both:
         lines += [
             "",
             f"Where both converged ({len(both)} cases) the relaxation "
             f"(n = 128) and the steady solver differ by at most "
-            f"{max(r['diff_U'] for r in both):.2e} in U/max U and "
-            f"{max(r['diff_phi'] for r in both):.2e} in phi (median "
-            f"{np.median([r['diff_phi'] for r in both]):.2e}).",
+            f"{max(r['diff_max_rel_U'] for r in both):.2e} in U/max U and "
+            f"{max(r['diff_max_phi'] for r in both):.2e} in phi (median "
+            f"{np.median([r['diff_max_phi'] for r in both]):.2e}).",
         ]
     lines += [
         "",

@@ -1,25 +1,21 @@
 """Parameter studies on Dask: ``granpde.sweep`` and ``granpde sweep``.
 
 A sweep covers the Cartesian product of its ``grid`` (zipped tuples form one
-dimension), runs the steady solver, the relaxation or both on every case, and
-returns one Dataset with a dimension per swept parameter. Execution is on
-``dask.distributed``: a ``LocalCluster`` by default, or any scheduler
-(``"tcp://host:port"`` or a ``Client``); ``scheduler="synchronous"`` runs the
-same batches in this process, without Dask.
+dimension), runs :func:`granpde.case.run_case` on every point, and returns one
+Dataset with a dimension per swept parameter. Execution is an
+:class:`~granpde.executor.Executor`: a ``LocalCluster`` by default, any Dask
+scheduler, or ``"synchronous"`` in this process.
 
-* Cases are batched (a few per worker by default) so that task overhead stays
-  small; each worker process compiles granpde's kernels once (numba caches them
-  on disk) and reuses them for every task.
-* Nothing is lost: every finished batch is written to ``out/batches/`` as it
-  arrives; ``resume=True`` computes only the cases missing there; tasks of a
-  worker that dies are rerun by the scheduler on another worker; a case that
-  fails is recorded with its reason and the sweep goes on.
+Nothing is lost: every finished batch is written to ``out/batches/`` as it
+arrives, with the parameters of each of its cases; ``resume=True`` computes only
+the cases missing there, after checking that the stored cases are the cases of
+this grid; a case that fails is recorded with its outcome and the sweep goes on.
 """
 
 from __future__ import annotations
 
 import itertools
-import math
+import json
 import time
 import uuid
 import warnings
@@ -29,11 +25,13 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from .params import PARAM_INFO, Params
+from . import grid as staggered
+from .case import run_case
+from .executor import Executor
+from .params import PARAM_INFO, ParameterWarning, Params
+from .settings import RelaxSettings, SteadySettings
 
 __all__ = ["sweep", "SweepError", "expand_grid", "run_batch", "plot_sweep_maps"]
-
-SOLVER_CHOICES = ("steady", "relax", "both")
 
 
 class SweepError(ValueError):
@@ -98,270 +96,254 @@ def expand_grid(
     return dims, cases
 
 
-def run_batch(batch: list[tuple[int, dict]], settings: dict) -> list[dict]:
-    """Compute a batch of cases (runs on a worker). Never raises for a case."""
-    from .compare import compare
-    from .pde import RelaxationError
-    from .relax import relax
-    from .steady import SteadyStateError, resample_steady, solve_steady
-    from .stress import classify_steady
+#: numeric per-case results stored in a sweep (the case vocabulary)
+NUMBERS = (
+    "steady_wall_time",
+    "steady_nodes",
+    "steady_residual",
+    "steady_continuation_steps",
+    "relax_wall_time",
+    "relax_steps",
+    "relax_rejected_steps",
+    "relax_residual",
+    "diff_max_rel_U",
+    "diff_max_phi",
+    "diff_rms_phi",
+    "peak_U",
+    "y_peak_U",
+    "phi_bottom",
+    "phi_top",
+    "phi_max",
+)
+TEXTS = ("steady_status", "steady_reason", "relax_status", "relax_reason")
 
-    y = np.linspace(-1.0, 1.0, settings["points"])
-    out = []
-    for case_id, values in batch:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            p = Params(**values)
-        row: dict = {"case": case_id}
-        st = rx = None
-        if settings["solver"] in ("steady", "both"):
-            t = time.perf_counter()
-            try:
-                st = solve_steady(
-                    p, tol=settings["steady_tol"], max_nodes=settings["max_nodes"]
-                )
-                row["steady_status"] = classify_steady(st)
-                fine = resample_steady(st, y)
-                row["U"], row["phi"] = fine.U.values, fine.phi.values
-                row["steady_residual"] = float(st.attrs["max_residual"])
-            except SteadyStateError as err:
-                row["steady_status"] = classify_steady(err)
-                row["steady_reason"] = err.reason
-            except Exception as err:  # a bug: record it, keep the sweep going
-                row["steady_status"] = "error"
-                row["steady_reason"] = repr(err)
-            row["steady_time"] = time.perf_counter() - t
-        if settings["solver"] in ("relax", "both"):
-            t = time.perf_counter()
-            try:
-                rx = relax(
-                    p,
-                    n=settings["n"],
-                    tol=settings["relax_tol"],
-                    keep_trajectory=False,
-                    progress=False,
-                )
-                last = rx.isel(t=-1)
-                row["relax_status"] = (
-                    "phi leaves [0, 1]" if float(last.phi.max()) > 1 else "converged"
-                )
-                row["U_relax"], row["phi_relax"] = last.U.values, last.phi.values
-                row["relax_residual"] = float(rx.attrs["final_residual"])
-            except RelaxationError as err:
-                row["relax_status"] = (
-                    "blow-up" if err.reason in ("blow-up", "NaN") else "residual stall"
-                )
-                row["relax_reason"] = str(err)
-            except Exception as err:  # a bug: record it, keep the sweep going
-                row["relax_status"] = "error"
-                row["relax_reason"] = repr(err)
-            row["relax_time"] = time.perf_counter() - t
-        if st is not None and rx is not None:
-            c = compare(rx, st)
-            row["diff_U"], row["diff_phi"] = float(c.max_rel_dU), float(c.max_abs_dphi)
-        out.append(row)
+
+def _profiles(case, points: int) -> dict[str, np.ndarray]:
+    """Profile arrays of a case: the steady solution on the relaxation's grid
+    (U at the faces, phi at the cells) when both ran, else on ``points``
+    uniform points; the relaxation's final state."""
+    from .steady import SteadyInterpolant
+
+    out = {}
+    if case.relaxed is not None:
+        last = case.relaxed.isel(t=-1)
+        out["U_relax"], out["phi_relax"] = last["U"].values, last["phi"].values
+    if case.steady is not None:
+        spline = SteadyInterpolant(case.steady)
+        if "U_relax" in out:
+            n = out["phi_relax"].size
+            y_U, y_phi = staggered.faces(n), staggered.cell_centres(n)
+        else:
+            y_U = y_phi = np.linspace(-1.0, 1.0, points)
+        out["U"], out["phi"] = spline.U(y_U), spline.phi(y_phi)
     return out
 
 
-def _warm_up(settings: dict) -> bool:
+def run_batch(
+    batch: list[tuple[int, dict]],
+    steady: SteadySettings | None,
+    relax: RelaxSettings | None,
+    points: int,
+) -> list[dict]:
+    """Compute a batch of cases (runs on a worker). Never raises for a case."""
+    rows = []
+    for case_id, values in batch:
+        with warnings.catch_warnings():
+            # the caller was warned about out-of-range parameters already
+            warnings.simplefilter("ignore", ParameterWarning)
+            p = Params(**values)
+        case = run_case(p, steady, relax, points=points)
+        row = {"case": case_id, "params": values, **case.row}
+        row.update(_profiles(case, points))
+        rows.append(row)
+    return rows
+
+
+def _warm_up(steady, relax, points) -> bool:
     """Compile (or load) the kernels once per worker process."""
-    run_batch([(-1, Params().as_dict())], dict(settings, solver="both"))
+    run_batch([(-1, Params().as_dict())], steady, relax, points)
     return True
 
 
-def _batch_to_dataset(rows: list[dict], settings: dict) -> xr.Dataset:
-    n, m = settings["n"], settings["points"]
-    data: dict = {"case": ("case", np.array([r["case"] for r in rows]))}
-    for name, dims, size in (
-        ("U", ("case", "y"), m),
-        ("phi", ("case", "y"), m),
-        ("U_relax", ("case", "y_face"), n + 1),
-        ("phi_relax", ("case", "y_cell"), n),
+def _batch_to_dataset(rows: list[dict]) -> xr.Dataset:
+    """One batch as a Dataset along ``case``, with every case's parameters."""
+    data: dict = {}
+    relaxed = any("U_relax" in r for r in rows)
+    for name, dim in (
+        ("U", "y_face" if relaxed else "y"),
+        ("phi", "y"),
+        ("U_relax", "y_face"),
+        ("phi_relax", "y"),
     ):
         if any(name in r for r in rows):
-            data[name] = (
-                dims,
-                np.array([r.get(name, np.full(size, np.nan)) for r in rows]),
-            )
-    for name in ("steady_status", "relax_status", "steady_reason", "relax_reason"):
+            data[name] = (("case", dim), np.array([r[name] for r in rows]))
+    for name in TEXTS:
         if any(name in r for r in rows):
             data[name] = (
                 "case",
                 np.array([r.get(name, "") for r in rows], dtype=object),
             )
-    for name in (
-        "steady_time",
-        "relax_time",
-        "steady_residual",
-        "relax_residual",
-        "diff_U",
-        "diff_phi",
-    ):
+    for name in NUMBERS:
         if any(name in r for r in rows):
-            data[name] = ("case", np.array([r.get(name, np.nan) for r in rows], float))
-    ds = xr.Dataset(
-        {k: v for k, v in data.items() if k != "case"}, coords={"case": data["case"]}
-    )
-    return ds
+            values = [r.get(name, np.nan) for r in rows]
+            data[name] = ("case", np.array(values, dtype=float))
+    for name in Params.names():
+        data[f"case_{name}"] = ("case", np.array([r["params"][name] for r in rows]))
+    return xr.Dataset(data, coords={"case": [r["case"] for r in rows]})
 
 
-def _finished(batch_dir: Path) -> tuple[set[int], list[xr.Dataset]]:
-    done, parts = set(), []
+def _stored(batch_dir: Path, cases: list[Params]) -> tuple[set[int], list[xr.Dataset]]:
+    """Cases already finished in ``batch_dir``, checked against ``cases``.
+
+    Raises:
+        SweepError: a stored case is not the case of this grid at its index, or
+            a case is stored twice (e.g. by two sweeps into one folder).
+    """
+    done: set[int] = set()
+    parts = []
     for path in sorted(batch_dir.glob("batch-*.nc")):
         try:
             ds = xr.load_dataset(path)
         except (OSError, ValueError):
             continue  # a half-written file cannot exist (atomic writes); skip junk
+        for k, case_id in enumerate(int(c) for c in ds["case"].values):
+            stored = {n: float(ds[f"case_{n}"].values[k]) for n in Params.names()}
+            if case_id >= len(cases) or stored != cases[case_id].as_dict():
+                msg = (
+                    f"resume: {path} holds case {case_id} with parameters that "
+                    "are not this sweep's case at that index; use a new out folder"
+                )
+                raise SweepError(msg)
+            if case_id in done:
+                msg = f"resume: case {case_id} is stored twice ({path}); use a new out"
+                raise SweepError(msg)
+            done.add(case_id)
         parts.append(ds)
-        done.update(int(c) for c in ds["case"].values)
     return done, parts
+
+
+def _prepare_out(out: Path, key: str, resume: bool, cases) -> tuple[set, list]:
+    batch_dir = out / "batches"
+    stamp = out / "sweep-settings.json"
+    if out.exists() and not out.is_dir():
+        msg = f"out={str(out)!r} exists and is not a folder"
+        raise SweepError(msg)
+    batch_dir.mkdir(parents=True, exist_ok=True)
+    done: set[int] = set()
+    parts: list = []
+    if resume:
+        if stamp.exists() and stamp.read_text() != key:
+            msg = f"resume: {out} holds a different sweep (grid or settings differ)"
+            raise SweepError(msg)
+        done, parts = _stored(batch_dir, cases)
+    elif any(batch_dir.iterdir()):
+        msg = f"{out} already holds a sweep; pass resume=True (--resume) or a new out"
+        raise FileExistsError(msg)
+    stamp.write_text(key)
+    return done, parts
+
+
+def _solver_settings(value, kind):
+    if value is True:
+        return kind()
+    if value is False or value is None:
+        return None
+    if isinstance(value, kind):
+        return value
+    msg = f"expected True, False or a {kind.__name__}, got {value!r}"
+    raise SweepError(msg)
 
 
 def sweep(
     params: Params | None = None,
     grid: Mapping | None = None,
     *,
-    solver: str = "steady",
-    scheduler=None,
-    workers: int | None = None,
+    steady: SteadySettings | bool = True,
+    relax: RelaxSettings | bool = False,
+    points: int = 201,
+    executor: Executor | None = None,
     out: str | Path | None = None,
     resume: bool = False,
-    batch_size: int | None = None,
-    n: int = 256,
-    steady_tol: float = 1e-7,
-    relax_tol: float = 1e-8,
-    points: int = 201,
-    max_nodes: int = 200_000,
-    progress: bool | None = None,
-    retries: int = 2,
 ) -> xr.Dataset:
-    """Run a parameter study on Dask.
+    """Run a parameter study: :func:`granpde.case.run_case` on every grid point.
 
     Args:
         params: the base parameters (default: the figures' base case).
         grid: parameter -> list of values (Cartesian product); a tuple of names
             -> list of tuples is one zipped dimension.
-        solver: ``"steady"``, ``"relax"`` or ``"both"`` (with the difference).
-        scheduler: None (a new ``LocalCluster``), ``"synchronous"`` (in this
-            process, no Dask), an address ``"tcp://host:port"`` or a
-            ``distributed.Client``.
-        workers: processes of the LocalCluster (default: CPU count).
+        steady: settings of the steady solver, True (defaults) or False (not run).
+        relax: settings of the relaxation, True (defaults) or False (not run).
+            Only the final state is kept (``keep_trajectory`` is set False).
+        points: uniform points of the steady profiles when the relaxation is
+            not run (with it, the steady profiles are given on its grid).
+        executor: where to run (default: ``Executor()``, a new LocalCluster).
         out: folder for the batch files and ``sweep.nc``; required for resume.
         resume: skip cases already finished in ``out``.
-        batch_size: cases per task (default: about four tasks per worker).
-        n, steady_tol, relax_tol, points, max_nodes: solver settings; steady
-            profiles are reported on ``points`` uniform points.
-        progress: tqdm bar over cases (default: when stderr is a terminal).
-        retries: reruns of a task whose worker failed.
 
     Returns:
         Dataset with one dimension per swept parameter (zipped ones named like
-        ``"B31,B32"``, with a coordinate per parameter), ``y`` (and for
-        relaxations ``y_face``, ``y_cell``); ``U``, ``phi`` (steady),
-        ``U_relax``, ``phi_relax``, per case ``steady_status``/``relax_status``
-        ("converged" or the failure's class), residuals, wall times and, for
-        "both", ``diff_U`` and ``diff_phi``.
-    """
-    import sys
+        ``"B31,B32"``, with a coordinate per parameter); steady ``U``, ``phi``
+        and relaxed ``U_relax``, ``phi_relax`` profiles (phi on ``y``, relaxed
+        U on ``y_face``); per case the outcomes ``steady_status`` /
+        ``relax_status`` and reasons, and the numbers of :data:`NUMBERS`.
 
+    Raises:
+        SweepError: a bad grid or option, or a resume that does not match.
+        FileExistsError: ``out`` holds another sweep (without ``resume``).
+    """
     base = Params() if params is None else params
-    if solver not in SOLVER_CHOICES:
-        msg = f"solver={solver!r} is not one of {SOLVER_CHOICES}"
+    steady = _solver_settings(steady, SteadySettings)
+    relax = _solver_settings(relax, RelaxSettings)
+    if steady is None and relax is None:
+        msg = "sweep: steady and relax are both off; run at least one solver"
         raise SweepError(msg)
+    if relax is not None and relax.keep_trajectory:
+        relax = relax.replace(keep_trajectory=False)
     if resume and out is None:
         msg = "resume=True needs out= (the folder of the interrupted sweep)"
         raise SweepError(msg)
     dims, cases = expand_grid(grid or {}, base)
     settings = {
-        "solver": solver,
-        "n": int(n),
-        "steady_tol": steady_tol,
-        "relax_tol": relax_tol,
+        "steady": None if steady is None else steady.as_dict(),
+        "relax": None if relax is None else relax.as_dict(),
         "points": int(points),
-        "max_nodes": int(max_nodes),
     }
-    batch_dir = None
     done: set[int] = set()
     parts: list[xr.Dataset] = []
     if out is not None:
         out = Path(out)
-        batch_dir = out / "batches"
-        batch_dir.mkdir(parents=True, exist_ok=True)
-        stamp = out / "sweep-settings.json"
-        import json
-
         key = json.dumps(
-            {
-                "settings": settings,
-                "base": base.as_dict(),
-                "cases": [c.as_dict() for c in cases],
-            },
-            sort_keys=True,
+            {**settings, "cases": [c.as_dict() for c in cases]}, sort_keys=True
         )
-        if resume:
-            if stamp.exists() and stamp.read_text() != key:
-                msg = f"resume: {out} holds a different sweep (grid or settings differ)"
-                raise SweepError(msg)
-            done, parts = _finished(batch_dir)
-        elif any(batch_dir.iterdir()):
-            msg = (
-                f"{out} already holds a sweep; pass resume=True (--resume) or a new out"
-            )
-            raise FileExistsError(msg)
-        stamp.write_text(key)
+        done, parts = _prepare_out(out, key, resume, cases)
     todo = [(i, c.as_dict()) for i, c in enumerate(cases) if i not in done]
-
-    client, cluster, own = _client(scheduler, workers)
-    n_workers = 1 if client is None else max(1, len(client.scheduler_info()["workers"]))
-    if batch_size is None:
-        batch_size = max(1, math.ceil(len(todo) / (4 * n_workers)))
-    batches = [todo[i : i + batch_size] for i in range(0, len(todo), batch_size)]
-    if progress is None:
-        progress = sys.stderr.isatty()
-    from tqdm.auto import tqdm
-
-    bar = tqdm(
-        total=len(cases),
-        initial=len(done),
-        unit="case",
-        desc="sweep",
-        disable=not progress,
-        file=sys.stderr,
-    )
+    executor = Executor() if executor is None else executor
     start = time.perf_counter()
 
     def store(rows):
-        ds = _batch_to_dataset(rows, settings)
-        parts.append(ds)
-        if batch_dir is not None:
+        ds = _batch_to_dataset(rows)
+        if out is not None:
             from .storage import write_netcdf
 
-            write_netcdf(ds, batch_dir / f"batch-{uuid.uuid4().hex[:12]}.nc")
-        bar.update(len(rows))
+            write_netcdf(ds, out / "batches" / f"batch-{uuid.uuid4().hex[:12]}.nc")
+        parts.append(ds)
 
-    try:
-        if client is None:
-            for b in batches:
-                store(run_batch(b, settings))
-        else:
-            from distributed import as_completed
-
-            client.run(_warm_up, settings)
-            futures = client.map(
-                run_batch, batches, settings=settings, retries=retries, pure=False
-            )
-            for future in as_completed(futures):
-                store(future.result())
-    finally:
-        bar.close()
-        if own:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+    options = {"steady": steady, "relax": relax, "points": int(points)}
+    executor.map(
+        run_batch,
+        todo,
+        kwargs=options,
+        on_result=store,
+        warm_up=lambda: _warm_up(**options),
+        total=len(cases),
+        done=len(done),
+    )
     ds = _assemble(parts, dims, cases, base, settings)
-    ds.attrs["wall_time"] = time.perf_counter() - start
-    ds.attrs["cases_computed"] = len(todo)
-    ds.attrs["workers"] = n_workers
+    ds.attrs.update(
+        wall_time=time.perf_counter() - start,
+        cases_computed=len(todo),
+        workers=executor.n_workers,
+    )
     if out is not None:
         from .storage import write_netcdf
 
@@ -369,34 +351,30 @@ def sweep(
     return ds
 
 
-def _client(scheduler, workers):
-    """(client, cluster, owned) for the scheduler argument; (None, None, False)
-    for synchronous execution."""
-    if scheduler == "synchronous":
-        return None, None, False
-    from distributed import Client, LocalCluster
-
-    if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-        )
-        return Client(cluster), cluster, True
-    if isinstance(scheduler, Client):
-        return scheduler, None, False
-    if isinstance(scheduler, str):
-        return Client(scheduler), None, True
-    msg = (
-        f"scheduler={scheduler!r}: expected None, 'synchronous', an address or a Client"
-    )
-    raise SweepError(msg)
+def _coords(dims, pnames_info=PARAM_INFO) -> dict:
+    coords: dict = {}
+    for name, pnames, rows in dims:
+        if len(pnames) == 1:
+            values = [r[0] for r in rows]
+            coords[name] = (
+                name,
+                values,
+                {"long_name": pnames_info[name], "units": "1"},
+            )
+            continue
+        coords[name] = (name, [",".join(f"{x:g}" for x in r) for r in rows])
+        for k, pn in enumerate(pnames):
+            values = [r[k] for r in rows]
+            coords[pn] = (name, values, {"long_name": pnames_info[pn], "units": "1"})
+    return coords
 
 
 def _assemble(parts, dims, cases, base, settings) -> xr.Dataset:
+    from .storage import param_attrs, var_attrs
+
     allcases = xr.concat(parts, dim="case").sortby("case") if parts else None
-    missing = set(range(len(cases))) - set(int(c) for c in allcases["case"].values)
+    stored = set() if allcases is None else {int(c) for c in allcases["case"].values}
+    missing = set(range(len(cases))) - stored
     if missing:
         msg = f"sweep incomplete: {len(missing)} cases have no result"
         raise RuntimeError(msg)
@@ -404,35 +382,35 @@ def _assemble(parts, dims, cases, base, settings) -> xr.Dataset:
     names = [d[0] for d in dims]
     out = {}
     for var in allcases.data_vars:
+        if var.startswith("case_"):
+            continue  # the parameters per case: the coordinates say it now
         v = allcases[var]
         other = [d for d in v.dims if d != "case"]
         arr = v.values.reshape(shape + [v.sizes[d] for d in other])
         out[var] = (names + other, arr)
-    coords: dict = {}
-    for name, pnames, rows in dims:
-        if len(pnames) == 1:
-            coords[name] = (
-                name,
-                [r[0] for r in rows],
-                {"long_name": PARAM_INFO[name], "units": "1"},
-            )
-        else:
-            coords[name] = (name, [",".join(f"{x:g}" for x in r) for r in rows])
-            for k, pn in enumerate(pnames):
-                coords[pn] = (
-                    name,
-                    [r[k] for r in rows],
-                    {"long_name": PARAM_INFO[pn], "units": "1"},
-                )
-    m, n = settings["points"], settings["n"]
-    coords["y"] = ("y", np.linspace(-1, 1, m), {"units": "1", "long_name": "position"})
-    if "U_relax" in out:
-        coords["y_face"] = ("y_face", np.linspace(-1, 1, n + 1), {"units": "1"})
-        coords["y_cell"] = ("y_cell", -1 + (np.arange(n) + 0.5) * 2 / n, {"units": "1"})
+    coords = _coords(dims)
+    if "y" in allcases.dims:
+        n_y = allcases.sizes["y"]
+        y = (
+            staggered.cell_centres(n_y)
+            if "y_face" in allcases.dims
+            else np.linspace(-1.0, 1.0, n_y)
+        )
+        coords["y"] = ("y", y, var_attrs("y"))
+    if "y_face" in allcases.dims:
+        coords["y_face"] = (
+            "y_face",
+            staggered.faces(allcases.sizes["y_face"] - 1),
+            var_attrs("y_face"),
+        )
     ds = xr.Dataset(out, coords=coords)
     swept = {pn for _, pnames, _ in dims for pn in pnames}
-    ds.attrs.update({k: v for k, v in base.as_dict().items() if k not in swept})
-    ds.attrs.update({f"setting_{k}": v for k, v in settings.items()})
+    ds.attrs.update({k: v for k, v in param_attrs(base).items() if k not in swept})
+    ds.attrs["swept"] = ",".join(names)
+    for solver in ("steady", "relax"):
+        if settings[solver] is not None:
+            ds.attrs[f"{solver}_settings"] = json.dumps(settings[solver])
+    ds.attrs["points"] = settings["points"]
     return ds
 
 

@@ -9,7 +9,7 @@ from test_steady import LINEAR, exact_linear
 from granpde import Params, relax, solve_steady
 from granpde.bench import _pypde_run, error_against, sparsity_pattern
 from granpde.steady import SteadyStateError, make_profile_dataset
-from granpde.stress import LEVELS, classify_steady, run_case, sample_cases
+from granpde.stress import LEVELS, RELAX, STEADY, run_batch, sample_cases
 
 
 @pytest.fixture(scope="module")
@@ -70,31 +70,16 @@ def test_stress_sample_is_balanced_and_includes_corners():
             assert any(c[name] == v for c in cases[:30])
 
 
-def test_stress_case_and_classification():
-    row = run_case(
-        dict(zip(LEVELS, [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0], strict=True))
-    )
-    assert row["steady"] == "converged" and row["relax"] == "converged"
-    assert row["diff_phi"] < 1e-4
-    err = SteadyStateError(Params(), "The maximum number of mesh nodes is exceeded.")
-    assert classify_steady(err) == "node limit"
-    assert classify_steady(SteadyStateError(Params(), "singular Jacobian")) == (
-        "no steady solution"
-    )
-    weak = solve_steady(Params(Br=-0.1))  # phi > 1 at the bottom plate
-    assert classify_steady(weak) == "phi leaves [0, 1]"
-
-
 def test_stress_outputs_are_written(tmp_path):
     from granpde.stress import _plot_map, _report
 
-    rows = [
-        run_case(dict(zip(LEVELS, v, strict=True)))
-        for v in (
-            [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0],
-            [100.0, 3.0, 20.0, 2.5, 0.4, -0.1, 10.0],
-        )
-    ]
+    corners = (
+        [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0],
+        [100.0, 3.0, 20.0, 2.5, 0.4, -0.1, 10.0],
+    )
+    rows = run_batch(
+        [dict(zip(LEVELS, v, strict=True)) for v in corners], STEADY, RELAX
+    )
     _plot_map(rows, tmp_path / "map.png")
     assert (tmp_path / "map.png").read_bytes()[:4] == b"\x89PNG"
     report = _report(rows, 1.0)

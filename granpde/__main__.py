@@ -1,0 +1,5 @@
+"""``python -m granpde``: the command line (see :mod:`granpde.cli`)."""
+
+from .cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,270 @@
+"""One case of any study: steady solve -> relaxation -> comparison -> outcome.
+
+:func:`run_case` is the single per-case pipeline that scenes
+(:func:`granpde.runner.run_scene`), sweeps (:func:`granpde.sweep`) and the
+stress harness (:mod:`granpde.stress`) use. It never raises for a numerical
+failure: each solver's outcome is classified from status codes (one of
+:data:`OUTCOMES`), and the summary :attr:`CaseResult.row` uses one vocabulary
+of keys for every caller:
+
+``steady_status``, ``steady_reason``, ``steady_wall_time``, ``steady_nodes``,
+``steady_residual``, ``steady_continuation_steps``; ``relax_status``,
+``relax_reason``, ``relax_wall_time``, ``relax_steps``,
+``relax_rejected_steps``, ``relax_residual``; ``diff_max_rel_U``,
+``diff_max_phi``, ``diff_rms_phi`` (relaxation against the steady solution);
+and the profile measures ``peak_U``, ``y_peak_U``, ``phi_bottom``,
+``phi_top``, ``phi_max``, ``sediment_thickness``, ``phi_rms`` (from the steady
+solution if there is one, else from the relaxation).
+
+A Ctrl-C (:class:`~granpde.pde.RelaxationInterrupted`, a ``KeyboardInterrupt``)
+is not an outcome: it propagates, so that callers treat the case as not
+computed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from .params import Params
+from .pde import RelaxationError
+from .settings import RelaxSettings, SteadySettings
+from .steady import STATUS_NODE_LIMIT, SteadyInterpolant, SteadyStateError
+
+__all__ = [
+    "OUTCOMES",
+    "CaseResult",
+    "run_case",
+    "classify_steady",
+    "classify_relax",
+    "profile_measures",
+    "SEDIMENT_MARGIN",
+]
+
+#: every outcome a solver can have on a case
+OUTCOMES = (
+    "converged",
+    "phi leaves [0, 1]",
+    "node limit",
+    "no steady solution",
+    "blow-up",
+    "residual stall",
+    "error",
+)
+
+#: phi above phi_c - SEDIMENT_MARGIN counts as the packed (sedimentation) layer
+SEDIMENT_MARGIN = 0.05
+
+
+def _outside_unit(phi: np.ndarray) -> bool:
+    return bool(np.max(phi) > 1.0 or np.min(phi) < 0.0)
+
+
+def classify_steady(result: xr.Dataset | Exception) -> str:
+    """Outcome of a steady solve: a converged Dataset or the error it raised.
+
+    A converged profile with phi outside [0, 1] is outside the model's physical
+    range ("phi leaves [0, 1]"); a :class:`SteadyStateError` is classified by its
+    status code; any other exception is a bug ("error").
+    """
+    if isinstance(result, SteadyStateError):
+        return (
+            "node limit" if result.status == STATUS_NODE_LIMIT else "no steady solution"
+        )
+    if isinstance(result, Exception):
+        return "error"
+    return "phi leaves [0, 1]" if _outside_unit(result["phi"].values) else "converged"
+
+
+def classify_relax(result: xr.Dataset | Exception) -> str:
+    """Outcome of a relaxation: a converged Dataset or the error it raised."""
+    if isinstance(result, RelaxationError):
+        return "blow-up" if result.reason in ("blow-up", "NaN") else "residual stall"
+    if isinstance(result, Exception):
+        return "error"
+    phi = result["phi"].isel(t=-1) if "t" in result["phi"].dims else result["phi"]
+    return "phi leaves [0, 1]" if _outside_unit(phi.values) else "converged"
+
+
+def profile_measures(phi: np.ndarray, y: np.ndarray, p: Params) -> dict[str, float]:
+    """phi at the plates and its maximum, the packed-layer thickness (phi above
+    phi_c - :data:`SEDIMENT_MARGIN`) and the RMS of phi - N, from phi on the
+    points ``y`` (trapezoidal weights)."""
+    dy = np.gradient(y)
+    packed = phi > p.phi_c - SEDIMENT_MARGIN
+    return {
+        "phi_bottom": float(phi[0]),
+        "phi_top": float(phi[-1]),
+        "phi_max": float(phi.max()),
+        "sediment_thickness": float(np.sum(dy[packed])),
+        "phi_rms": float(np.sqrt(np.sum(dy * (phi - p.N) ** 2) / np.sum(dy))),
+    }
+
+
+@dataclass
+class CaseResult:
+    """What :func:`run_case` produced for one parameter set.
+
+    Attributes:
+        params: the parameters.
+        steady: the steady solution on the solver's mesh (None if not run or
+            failed).
+        relaxed: the relaxation's Dataset (None if not run or failed).
+        row: the summary, in the vocabulary of the module docstring.
+        errors: the exception of each failed solver, by "steady" / "relax".
+    """
+
+    params: Params
+    steady: xr.Dataset | None = None
+    relaxed: xr.Dataset | None = None
+    row: dict[str, Any] = field(default_factory=dict)
+    errors: dict[str, Exception] = field(default_factory=dict)
+
+    @property
+    def failed(self) -> int:
+        """How many solvers failed numerically (or with an error)."""
+        return len(self.errors)
+
+
+def _steady_part(case: CaseResult, settings: SteadySettings, initial, known) -> None:
+    row, start = case.row, time.perf_counter()
+    from .steady import solve_steady
+
+    try:
+        st = (
+            known
+            if known is not None
+            else solve_steady(case.params, settings, initial=initial)
+        )
+    except SteadyStateError as err:
+        case.errors["steady"] = err
+        row.update(steady_status=classify_steady(err), steady_reason=err.reason)
+    except Exception as err:  # a bug, not a numerical outcome: record it loudly
+        case.errors["steady"] = err
+        row.update(steady_status="error", steady_reason=repr(err))
+    else:
+        case.steady = st
+        row.update(
+            steady_status=classify_steady(st),
+            steady_nodes=int(st.attrs["nodes"]),
+            steady_residual=float(st.attrs["max_residual"]),
+            steady_continuation_steps=int(st.attrs["continuation_steps"]),
+        )
+    row["steady_wall_time"] = (
+        float(known.attrs["wall_time"])
+        if known is not None
+        else time.perf_counter() - start
+    )
+
+
+def _relax_part(case: CaseResult, settings: RelaxSettings, initial, progress, known):
+    row, start = case.row, time.perf_counter()
+    from .relax import relax
+
+    try:
+        rx = known
+        if rx is None:
+            rx = relax(case.params, settings, initial=initial, progress=progress)
+    except RelaxationError as err:
+        case.errors["relax"] = err
+        row.update(relax_status=classify_relax(err), relax_reason=str(err))
+    except Exception as err:  # a bug, not a numerical outcome: record it loudly
+        case.errors["relax"] = err
+        row.update(relax_status="error", relax_reason=repr(err))
+    else:
+        case.relaxed = rx
+        row.update(
+            relax_status=classify_relax(rx),
+            relax_steps=int(rx.attrs["steps"]),
+            relax_rejected_steps=int(rx.attrs["rejected_steps"]),
+            relax_residual=float(rx.attrs["final_residual"]),
+        )
+    row["relax_wall_time"] = (
+        float(known.attrs["wall_time"])
+        if known is not None
+        else time.perf_counter() - start
+    )
+
+
+def _measures(case: CaseResult, points: int) -> None:
+    """Profile measures from the steady solution, else from the relaxation."""
+    p, row = case.params, case.row
+    if case.steady is not None:
+        spline = SteadyInterpolant(case.steady)
+        row["peak_U"], row["y_peak_U"] = spline.peak_U()
+        y = np.linspace(-1.0, 1.0, points)
+        row.update(profile_measures(spline.phi(y), y, p))
+    if case.relaxed is not None:
+        last = case.relaxed.isel(t=-1)
+        U, y_face = last["U"].values, last["y_face"].values
+        i = int(np.argmax(U))
+        row["relax_peak_U"], row["relax_y_peak_U"] = float(U[i]), float(y_face[i])
+        if case.steady is None:
+            row["peak_U"], row["y_peak_U"] = row["relax_peak_U"], row["relax_y_peak_U"]
+            row.update(profile_measures(last["phi"].values, last["y"].values, p))
+
+
+def run_case(
+    params: Params,
+    steady: SteadySettings | None = None,
+    relax: RelaxSettings | None = None,
+    *,
+    points: int = 201,
+    steady_initial: xr.Dataset | None = None,
+    relax_initial: xr.Dataset | None = None,
+    progress: bool | None = False,
+    known: dict[str, xr.Dataset] | None = None,
+) -> CaseResult:
+    """Run the steady solver and/or the relaxation on one case and compare them.
+
+    Args:
+        params: the parameters.
+        steady: settings of the steady solver, or None not to run it.
+        relax: settings of the relaxation, or None not to run it.
+        points: uniform points on which the steady profile measures are taken.
+        steady_initial, relax_initial: warm starts (a neighbour's results).
+        progress: progress bar of the relaxation (None: on a terminal).
+        known: results computed before (e.g. from a cache), by "steady" /
+            "relax": used instead of solving; their settings must be the ones
+            given.
+
+    Returns:
+        A :class:`CaseResult`; a failed solver leaves its Dataset None, its
+        outcome in ``row`` and its exception in ``errors``.
+
+    Raises:
+        ValueError: neither solver was asked for.
+        RelaxationInterrupted: Ctrl-C during the relaxation.
+    """
+    if steady is None and relax is None:
+        msg = "run_case: give steady and/or relax settings (both are None)"
+        raise ValueError(msg)
+    case = CaseResult(params)
+    known = known or {}
+    if steady is not None:
+        _steady_part(case, steady, steady_initial, known.get("steady"))
+    if relax is not None:
+        _relax_part(case, relax, relax_initial, progress, known.get("relax"))
+    _measures(case, points)
+    if case.steady is not None and case.relaxed is not None:
+        from .compare import compare
+
+        c = compare(case.relaxed, case.steady)
+        case.row.update(
+            diff_max_rel_U=float(c.max_rel_dU),
+            diff_max_phi=float(c.max_abs_dphi),
+            diff_rms_phi=float(c.rms_dphi),
+        )
+    return case
+
+
+def finite_or_none(value: Any) -> Any:
+    """A float that JSON can hold: NaN and infinities become None."""
+    if isinstance(value, (float, np.floating)) and not math.isfinite(value):
+        return None
+    return value

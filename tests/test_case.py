@@ -1,0 +1,109 @@
+"""The one per-case pipeline: run_case, its outcomes and its vocabulary."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granpde import Params, RelaxSettings, SteadySettings, run_case
+from granpde.case import OUTCOMES, classify_relax, classify_steady
+from granpde.pde import RelaxationError
+from granpde.steady import STATUS_NODE_LIMIT, SteadyStateError
+from granpde.stress import LEVELS, RELAX, STEADY, run_batch
+
+SMALL = RelaxSettings(n=32, keep_trajectory=False)
+
+
+def test_both_solvers_agree_and_the_row_uses_the_case_vocabulary():
+    case = run_case(Params(), SteadySettings(), SMALL)
+    row = case.row
+    assert row["steady_status"] == row["relax_status"] == "converged"
+    for key in (
+        "steady_wall_time",
+        "steady_nodes",
+        "steady_residual",
+        "relax_wall_time",
+        "relax_steps",
+        "relax_rejected_steps",
+        "relax_residual",
+        "diff_max_rel_U",
+        "diff_max_phi",
+        "diff_rms_phi",
+        "peak_U",
+        "y_peak_U",
+        "phi_bottom",
+        "phi_top",
+        "phi_max",
+    ):
+        assert key in row, key
+    # n = 32 is second order: about 1e-3 off the steady solution, not more
+    assert 1e-5 < row["diff_max_phi"] < 3e-3
+    assert row["relax_residual"] < SMALL.tol
+    assert case.failed == 0
+
+
+def test_steady_failure_classified_by_status_code_not_by_message():
+    node_limit = SteadyStateError(Params(), "any text", status=STATUS_NODE_LIMIT)
+    singular = SteadyStateError(Params(), "maximum number of mesh nodes", status=2)
+    assert classify_steady(node_limit) == "node limit"
+    assert classify_steady(singular) == "no steady solution"
+    assert classify_steady(ZeroDivisionError("bug")) == "error"
+
+
+def test_real_node_limit_carries_its_status():
+    case = run_case(Params(S=3000.0), SteadySettings(max_nodes=200, continuation=False))
+    assert case.row["steady_status"] == "node limit"
+    assert case.errors["steady"].status == STATUS_NODE_LIMIT
+    assert case.steady is None
+
+
+def test_phi_outside_unit_interval_is_flagged_for_both_solvers():
+    weak = Params(Br=-0.1)  # phi > 1 at the bottom plate
+    case = run_case(weak, SteadySettings(), SMALL)
+    assert case.row["steady_status"] == "phi leaves [0, 1]"
+    assert case.row["relax_status"] == "phi leaves [0, 1]"
+    assert case.row["phi_max"] > 1
+
+
+def test_relaxation_failures_are_classified():
+    blow = RelaxationError("blow-up", 1.0, 0.0, "phi", "")
+    nan = RelaxationError("NaN", 1.0, None, "residual", "")
+    stall = RelaxationError("no convergence", 1.0, None, "residual", "")
+    assert [classify_relax(e) for e in (blow, nan, stall)] == [
+        "blow-up",
+        "blow-up",
+        "residual stall",
+    ]
+    case = run_case(Params(), None, SMALL.replace(t_max=1e-3))
+    assert case.row["relax_status"] == "residual stall"
+    assert "t_max" in case.row["relax_reason"]
+    assert set(OUTCOMES) >= {case.row["relax_status"]}
+
+
+def test_cached_results_are_used_instead_of_solving():
+    first = run_case(Params(), SteadySettings(), SMALL)
+    again = run_case(
+        Params(),
+        SteadySettings(),
+        SMALL,
+        known={"steady": first.steady, "relax": first.relaxed},
+    )
+    assert again.steady is first.steady and again.relaxed is first.relaxed
+    assert again.row["diff_max_phi"] == first.row["diff_max_phi"]
+
+
+def test_alpha_zero_has_a_zero_peak_not_nan():
+    case = run_case(Params(alpha_deg=0.0), SteadySettings(), None)
+    assert case.row["peak_U"] == 0.0 and np.isfinite(case.row["y_peak_U"])
+
+
+def test_no_solver_is_an_error():
+    with pytest.raises(ValueError, match="both are None"):
+        run_case(Params())
+
+
+def test_stress_batch_classifies_every_case():
+    base = [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0]
+    rows = run_batch([dict(zip(LEVELS, base, strict=True))], STEADY, RELAX)
+    assert rows[0]["steady"] == rows[0]["relax"] == "converged"
+    assert rows[0]["diff_max_phi"] < 1e-4
