@@ -26,42 +26,32 @@ and prints a markdown table with PASS/FAIL against the targets (warm <= 0.1 s,
 >= 10x faster than the baseline, first call with compilation <= 10 s).
 
 The process is pinned to one core and BLAS/OpenMP/numba threads are set to 1 so
-that timings are comparable between machines and runs (subprocesses inherit both).
+that timings are comparable between machines and runs (subprocesses inherit both;
+``_common``).
 """
 
 from __future__ import annotations
 
+import _common  # noqa: F401  (first: one thread per library and one core)
+
+# isort: split
+import argparse
 import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
 
-for _var in (
-    "OMP_NUM_THREADS",
-    "OPENBLAS_NUM_THREADS",
-    "MKL_NUM_THREADS",
-    "NUMBA_NUM_THREADS",
-):
-    os.environ[_var] = "1"
-if hasattr(os, "sched_setaffinity"):
-    try:
-        os.sched_setaffinity(0, {0})
-    except OSError:  # core 0 not available to this process
-        pass
+import numpy as np
+import scipy
+import scipy.sparse
+from scipy.integrate import solve_ivp
 
-import argparse  # noqa: E402
-import platform  # noqa: E402
-import statistics  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-import scipy  # noqa: E402
-import scipy.sparse  # noqa: E402
-from scipy.integrate import solve_ivp  # noqa: E402
-
-import granpde  # noqa: E402
-from granpde import Params, compare, model  # noqa: E402
-from granpde import discretization as disc  # noqa: E402
+import granpde
+from granpde import Params, compare, model
+from granpde import discretization as disc
 
 N_CELLS = 256
 TOL = 1e-8

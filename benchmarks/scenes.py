@@ -13,7 +13,6 @@ a. the nine figure scenes (both solvers, figures) in one ``granpde run`` process
 b. the gain of each thing the runner skips, as medians of warm runs against the
    same work not skipped, measured in this run:
    - steady-only scene vs the same scene with the relaxation too;
-   - relaxation keeping only the final state vs keeping the trajectory;
    - terms with zero coefficients (M1 = M2 = 0, Br = 0, B32 = 0) skipped by the
      rate kernel, vs the same terms evaluated (coefficients 1e-300, which give
      the same numbers);
@@ -22,14 +21,18 @@ b. the gain of each thing the runner skips, as medians of warm runs against the
    - a scene re-run on its output folder (cache) vs computed afresh.
 
 Timings are wall-clock medians; the machine is shared, so ratios measured in the
-same run are the figures to read.
+same run are the figures to read. A relaxation keeping only its final state
+against one keeping the trajectory is measured in ``benchmarks/relax.py`` (b.).
 """
 
 from __future__ import annotations
 
+# first: one thread per library and one core, before numpy is imported
+from _common import environment, median_time
+
+# isort: split
 import argparse
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -38,23 +41,20 @@ from pathlib import Path
 
 import numpy as np
 
-import granpde
 from granpde import Params, discretization
 from granpde.runner import run_scene
-from granpde.scene import parse_scene
+from granpde.scene import Scene, parse_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = [ROOT / "runs" / f"fig{n}.toml" for n in range(2, 11)]
 
 
-def median_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+def scene_time(scene: Scene, folder: Path, repeats: int, force: bool = True) -> float:
+    """Median wall time of running ``scene`` into ``folder`` (cached if not force)."""
+    seconds, _ = median_time(
+        lambda: run_scene(scene, folder, force=force, echo=False), repeats
+    )
+    return seconds
 
 
 def paper_runs() -> dict[str, float]:
@@ -103,7 +103,7 @@ def rate_kernel_times(repeats: int) -> tuple[float, float]:
             for _ in range(1000):
                 discretization.evaluate(z, coef, f, R)
 
-        out.append(median_time(run, repeats) / 1000)
+        out.append(median_time(run, repeats)[0] / 1000)
     f0 = f.copy()
     discretization.evaluate(z, discretization.coefficients(zero), f, R)
     assert np.allclose(f, f0, rtol=1e-12, atol=1e-14), "tiny coefficients changed f"
@@ -129,33 +129,19 @@ def main(argv=None) -> int:
         )
 
     with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
         base = {"sweep": {"Br": [-0.1, -1, -10, -100]}, "outputs": {"figure": False}}
-        only = parse_scene(dict(base, solvers=["steady"]))
         both = parse_scene(dict(base, solvers=["steady", "relax"]))
-        t_only = median_time(
-            lambda: run_scene(only, Path(tmp) / "o", force=True, echo=False), reps
+        t_only = scene_time(
+            parse_scene(dict(base, solvers=["steady"])), tmp / "o", reps
         )
-        t_both = median_time(
-            lambda: run_scene(both, Path(tmp) / "b", force=True, echo=False), reps
-        )
+        t_both = scene_time(both, tmp / "b", reps)
         rows.append(
             (
                 "Figure 2 sweep",
                 "steady only vs steady + relax",
                 f"{t_only * 1e3:.0f} ms vs {t_both * 1e3:.0f} ms",
                 f"{t_both / t_only:.1f}x",
-            )
-        )
-
-        p = Params()
-        t_final = median_time(lambda: granpde.relax(p, keep_trajectory=False), reps)
-        t_traj = median_time(lambda: granpde.relax(p, keep_trajectory=True), reps)
-        rows.append(
-            (
-                "relax base case n=256",
-                "final state only vs trajectory",
-                f"{t_final * 1e3:.1f} ms vs {t_traj * 1e3:.1f} ms",
-                f"{t_traj / t_final:.2f}x",
             )
         )
 
@@ -173,14 +159,9 @@ def main(argv=None) -> int:
             "sweep": {"Br": list(np.linspace(-10, -12, 11))},
             "outputs": {"figure": False, "profiles": False},
         }
-        cold = parse_scene(dict(fine, warm_start=False))
-        warm = parse_scene(dict(fine, warm_start="auto"))
-        t_cold = median_time(
-            lambda: run_scene(cold, Path(tmp) / "c", force=True, echo=False), reps
-        )
-        t_warm = median_time(
-            lambda: run_scene(warm, Path(tmp) / "w", force=True, echo=False), reps
-        )
+        cold, warm = (parse_scene(dict(fine, warm_start=w)) for w in (False, "auto"))
+        t_cold = scene_time(cold, tmp / "c", reps)
+        t_warm = scene_time(warm, tmp / "w", reps)
         rows.append(
             (
                 "fine Br sweep, 11 steady solves",
@@ -190,11 +171,8 @@ def main(argv=None) -> int:
             )
         )
 
-        scene = parse_scene(dict(base, solvers=["steady", "relax"]))
-        run_scene(scene, Path(tmp) / "cache", echo=False)
-        t_cached = median_time(
-            lambda: run_scene(scene, Path(tmp) / "cache", echo=False), reps
-        )
+        # the warm-up run fills the cache that the timed runs read
+        t_cached = scene_time(both, tmp / "cache", reps, force=False)
         rows.append(
             (
                 "Figure 2 sweep, both solvers",
@@ -204,10 +182,7 @@ def main(argv=None) -> int:
             )
         )
 
-    print(
-        f"granpde {granpde.__version__}, python {sys.version.split()[0]}, "
-        f"median of {reps} warm runs\n"
-    )
+    print(environment(reps) + "\n")
     print("| work | comparison | times | gain |")
     print("| --- | --- | --- | --- |")
     for row in rows:

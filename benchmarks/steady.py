@@ -17,35 +17,29 @@ eqs. (24)-(25), no ``fun_jac`` (finite differences), the trivial first guess
 to the loosest one whose error is no larger than granpde's. The ratio
 plain / granpde is the speed-up at equal accuracy.
 
+granpde's own work-precision over tolerances (and against the relaxation and
+py-pde) is ``granpde bench``; this script is the comparison against plain
+``solve_bvp``, which needs granpde's time and error measured in the same run.
 The process is pinned to one core and BLAS/OpenMP threads are set to 1 so
-that timings are comparable between machines and runs.
+that timings are comparable between machines and runs (``_common``).
 """
 
 from __future__ import annotations
 
-import os
+# first: one thread per library and one core, before numpy is imported
+from _common import environment, median_time, profile_error
 
-for _var in (
-    "OMP_NUM_THREADS",
-    "OPENBLAS_NUM_THREADS",
-    "MKL_NUM_THREADS",
-    "NUMBA_NUM_THREADS",
-):
-    os.environ[_var] = "1"
+# isort: split
+import argparse
+import math
+import statistics
+import sys
+import time
 
-import argparse  # noqa: E402
-import math  # noqa: E402
-import platform  # noqa: E402
-import statistics  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
+import numpy as np
+from scipy.integrate import solve_bvp
 
-import numpy as np  # noqa: E402
-import scipy  # noqa: E402
-from scipy.integrate import solve_bvp  # noqa: E402
-
-import granpde  # noqa: E402
-from granpde import Params, SteadyStateError, solve_steady  # noqa: E402
+from granpde import Params, SteadyStateError, solve_steady
 
 Y = np.linspace(-1.0, 1.0, 2001)
 TOLS = (1e-5, 1e-7)
@@ -130,20 +124,10 @@ def plain_solve(p: Params, tol: float):
 
 
 # ---------------------------------------------------------------------------------
-def median_time(fn, repeats: int) -> float:
-    fn()  # warm
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
-def errors(U, phi, ref) -> float:
-    eU = np.abs(U - ref.U.values).max() / np.abs(ref.U.values).max()
-    ephi = np.abs(phi - ref.phi.values).max()
-    return float(max(eU, ephi)), float(eU), float(ephi)
+def errors(U, phi, ref) -> tuple[float, float, float]:
+    """(max error, U error, phi error) at the points Y against ``ref``."""
+    eU, ephi = profile_error(U, phi, ref.U.values, ref.phi.values)
+    return max(eU, ephi), eU, ephi
 
 
 def bench_case(p: Params, repeats: int) -> list[dict]:
@@ -167,7 +151,7 @@ def bench_case(p: Params, repeats: int) -> list[dict]:
     for tol in TOLS:
         ds = solve_steady(p, tol=tol, y=Y)
         err, eU, ephi = errors(ds.U.values, ds.phi.values, ref)
-        t_g = median_time(lambda tol=tol: solve_steady(p, tol=tol), repeats)
+        t_g, _ = median_time(lambda tol=tol: solve_steady(p, tol=tol), repeats)
         row = {
             "tol": tol,
             "nodes": ds.attrs["nodes"],
@@ -184,7 +168,7 @@ def bench_case(p: Params, repeats: int) -> list[dict]:
             if perr <= err:
                 # fewer repeats when the plain call is slow
                 reps = max(1, min(repeats, int(2.0 / max(pdt, 1e-3))))
-                t_p = median_time(lambda ptol=ptol: plain_solve(p, ptol), reps)
+                t_p, _ = median_time(lambda ptol=ptol: plain_solve(p, ptol), reps)
                 row.update(
                     plain_tol=ptol, plain_err=perr, plain_ms=1e3 * t_p, ratio=t_p / t_g
                 )
@@ -207,24 +191,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=7, help="timed warm runs per call")
     args = ap.parse_args(argv)
 
-    pinned = "no"
-    if hasattr(os, "sched_setaffinity"):
-        try:
-            os.sched_setaffinity(0, {0})
-            pinned = "core 0"
-        except OSError:
-            pass
-
     cases = figure_cases()
     if args.quick:
         cases = {"base": cases["base"]}
 
-    header = (
-        f"granpde {granpde.__version__}, numpy {np.__version__}, "
-        f"scipy {scipy.__version__}, "
-        f"python {platform.python_version()}, {platform.machine()}, pinned: {pinned}, "
-        f"median of {args.repeats} warm runs"
-    )
+    header = environment(args.repeats)
     print(header)
     cols = (
         "case",

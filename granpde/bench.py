@@ -18,19 +18,29 @@ compilation is *excluded* from its times, to the baseline's advantage. Runs that
 exceed a wall-time cap are stopped and reported as lower bounds.
 
 It also measures how the cost grows with n (time per step) and with stiffness
-(S, |Br|). Outputs: ``workprecision.csv``, ``cost.csv``, one PNG per case and
-``summary.md``.
+(S, |Br|). A relaxation that several of these series need (the base case at
+n = 256, tol 1e-8 is in all of them) is timed once (:class:`RelaxTimer`).
+Outputs: ``workprecision.csv``, ``cost.csv``, one PNG per case
+(:func:`granpde.plotting.plot_work_precision`) and ``summary.md``.
+
+The timing and error helpers (:func:`median_time`, :func:`error_against`,
+:func:`profile_error`) also serve the developer benchmarks in ``benchmarks/``,
+which compare against baselines outside granpde.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
+import itertools
 import math
 import multiprocessing as mp
+import queue as queue_module
 import statistics
 import time
-import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -39,14 +49,48 @@ from .params import Params
 from .relax import relax
 from .steady import solve_steady
 
-__all__ = ["run_bench", "CASES", "error_against", "sparsity_pattern"]
+__all__ = [
+    "run_bench",
+    "CASES",
+    "RelaxTimer",
+    "error_against",
+    "median_time",
+    "profile_error",
+    "sparsity_pattern",
+]
 
 CASES = {"fig2": Params(), "fig5": Params(M2=94.0, alpha_deg=80.0)}
 REF_TOL = 1e-10
+#: grid sizes of the relaxation's work-precision series
+GRIDS = (32, 64, 128, 256, 512, 1024, 2048)
+
+T = TypeVar("T")
+
+
+def profile_error(U, phi, U_ref, phi_ref) -> tuple[float, float]:
+    """(max |U - U_ref| / max |U_ref|, max |phi - phi_ref|) at common points.
+
+    Args:
+        U: velocity at the points.
+        phi: volume fraction at the same points.
+        U_ref: reference velocity there (a zero reference gives a zero U error).
+        phi_ref: reference volume fraction there.
+
+    Returns:
+        The relative velocity error and the absolute volume-fraction error.
+    """
+    U, U_ref = np.asarray(U, dtype=float), np.asarray(U_ref, dtype=float)
+    umax = float(np.max(np.abs(U_ref)))
+    dU = float(np.max(np.abs(U - U_ref))) / umax if umax > 0 else 0.0
+    return dU, float(np.max(np.abs(np.asarray(phi) - np.asarray(phi_ref))))
 
 
 def error_against(ds, ref) -> tuple[float, float]:
-    """(max |dU| / max U, max |dphi|) of a steady or relaxed result vs ``ref``."""
+    """(max |dU| / max U, max |dphi|) of a steady or relaxed result vs ``ref``.
+
+    A relaxation is compared on its own grid (:func:`granpde.compare`), a steady
+    result through the solvers' interpolants at 2001 common points.
+    """
     if "t" in ds.dims or "y_face" in ds.dims:
         c = compare(ds, ref)
         return float(c.max_rel_dU), float(c.max_abs_dphi)
@@ -54,9 +98,7 @@ def error_against(ds, ref) -> tuple[float, float]:
 
     y = np.linspace(-1, 1, 2001)
     a, b = resample_steady(ds, y), resample_steady(ref, y)
-    umax = float(np.max(np.abs(b.U)))
-    dU = float(np.max(np.abs(a.U - b.U))) / umax if umax > 0 else 0.0
-    return dU, float(np.max(np.abs(a.phi - b.phi)))
+    return profile_error(a.U.values, a.phi.values, b.U.values, b.phi.values)
 
 
 def sparsity_pattern(p: Params, n: int):
@@ -83,14 +125,71 @@ def sparsity_pattern(p: Params, n: int):
     return pattern.tocsr()
 
 
-def _median(fn, repeats: int) -> tuple[float, object]:
-    result = fn()  # warm-up (and numba compilation)
+def median_time(fn: Callable[[], T], repeats: int) -> tuple[float, T]:
+    """Median wall time of ``repeats`` warm calls of ``fn``, and its last result.
+
+    One call before the timed ones warms up (numba compilation, caches).
+
+    Args:
+        fn: the work to time, without arguments.
+        repeats: timed calls, at least 1.
+
+    Returns:
+        (median seconds, the result of the last call).
+
+    Raises:
+        ValueError: ``repeats`` is below 1.
+    """
+    if repeats < 1:
+        msg = f"repeats must be at least 1, got {repeats}"
+        raise ValueError(msg)
+    result = fn()
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
         result = fn()
         times.append(time.perf_counter() - t)
     return statistics.median(times), result
+
+
+class RelaxTimer:
+    """Warm median timings of :func:`granpde.relax`, each setting measured once.
+
+    The work-precision series, the tolerance series and the cost study ask for
+    some of the same runs (the base case at n = 256, tol 1e-8 in all three):
+    each (params, n, method, tol) is timed on its first request and reused.
+
+    Attributes:
+        repeats: timed runs per measurement up to n = 512 (one above).
+        measured: the measurements so far, by (params, n, method, tol).
+    """
+
+    def __init__(self, repeats: int, run: Callable[..., Any] | None = None):
+        """Set up the timer.
+
+        Args:
+            repeats: timed runs per measurement up to n = 512.
+            run: the relaxation to time (default :func:`granpde.relax` without
+                a progress bar), called
+                as ``run(p, n=..., method=..., tol=..., keep_trajectory=False)``.
+        """
+        self.repeats = repeats
+        self._run = functools.partial(relax, progress=False) if run is None else run
+        self.measured: dict[tuple, tuple[float, Any]] = {}
+
+    def __call__(
+        self, p: Params, n: int = 256, method: str = "ros2", tol: float = 1e-8
+    ) -> tuple[float, Any]:
+        """(median seconds, result) of the relaxation of ``p`` with these settings."""
+        key = (p, n, method, tol)
+        if key not in self.measured:
+            self.measured[key] = median_time(
+                lambda: self._run(
+                    p, n=n, method=method, tol=tol, keep_trajectory=False
+                ),
+                self.repeats if n <= 512 else 1,
+            )
+        return self.measured[key]
 
 
 def _child(queue, p, n, method, options, tol):
@@ -119,138 +218,148 @@ def _child(queue, p, n, method, options, tol):
         queue.put(("failed", math.nan, 0, repr(err)))
 
 
-def _pypde_run(p, n, method, options, tol, cap):
-    """One py-pde relaxation in a child process, stopped after ``cap`` seconds."""
+def _run_capped(target: Callable, args: tuple, cap: float) -> tuple:
+    """``target(queue, *args)`` in a forked child, stopped after ``cap`` seconds.
+
+    The child puts one (status, seconds, steps, payload) tuple on the queue;
+    without one within ``cap`` seconds it is killed and the result is
+    ("timeout", seconds waited, 0, None).
+    """
     ctx = mp.get_context("fork")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_child, args=(queue, p, n, method, options, tol))
+    proc = ctx.Process(target=target, args=(queue, *args))
     start = time.perf_counter()
     proc.start()
     try:
-        status, seconds, steps, payload = queue.get(timeout=cap)
-    except Exception:
+        result = queue.get(timeout=cap)
+    except queue_module.Empty:
         proc.kill()
         proc.join()
         return "timeout", time.perf_counter() - start, 0, None
     proc.join()
-    return status, seconds, steps, payload
+    return result
+
+
+def _pypde_run(p, n, method, options, tol, cap):
+    """One py-pde relaxation in a child process, stopped after ``cap`` seconds."""
+    return _run_capped(_child, (p, n, method, options, tol), cap)
+
+
+def _row(case, series, solver, n, tol, seconds, err, status="converged", steps=0):
+    """One work-precision row; the error of a run that did not converge is NaN."""
+    return {
+        "case": case,
+        "series": series,
+        "solver": solver,
+        "n": n,
+        "tol": tol,
+        "time_s": seconds,
+        "error_U": err[0],
+        "error_phi": err[1],
+        "error": max(err) if status == "converged" else math.nan,
+        "steps": steps,
+        "status": status,
+    }
+
+
+def _steady_rows(case: str, p: Params, ref, reps: int):
+    """The steady solver over tolerances."""
+    for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9):
+        t, ds = median_time(lambda tol=tol: solve_steady(p, tol=tol), reps)
+        yield _row(case, "steady", "solve_bvp", "", tol, t, error_against(ds, ref))
+
+
+def _relax_rows(case: str, p: Params, ref, timer: RelaxTimer):
+    """granpde's relaxation over grids (ros2, ptc) and over tolerances (ros2)."""
+    runs = [("relax grid", m, n, 1e-8) for m in ("ros2", "ptc") for n in GRIDS]
+    runs += [("relax tolerance", "ros2", 256, tol) for tol in (1e-4, 1e-6, 1e-8, 1e-10)]
+    for series, method, n, tol in runs:
+        t, ds = timer(p, n=n, method=method, tol=tol)
+        err = error_against(ds, ref)
+        steps = ds.attrs["steps"]
+        yield _row(case, series, f"granpde {method}", n, tol, t, err, steps=steps)
+
+
+def _pypde_rows(case: str, p: Params, ref, quick: bool, cap: float):
+    """py-pde's own solvers on the same PDE, each run capped at ``cap`` seconds."""
+    pypde = [
+        (
+            "py-pde runge-kutta",
+            "py-pde:runge-kutta",
+            {"adaptive": True, "tolerance": 1e-6},
+            [32] if quick else [32, 64],
+        ),
+        (
+            "py-pde BDF dense",
+            "py-pde:scipy",
+            {"method": "BDF"},
+            [32, 64, 128] if quick else [32, 64, 128, 256],
+        ),
+        (
+            "py-pde BDF sparse",
+            "py-pde:scipy",
+            {"method": "BDF", "sparse": True},
+            [32, 64, 128, 256] if quick else [32, 64, 128, 256, 512],
+        ),
+    ]
+    for label, method, options, ns in pypde:
+        for n in ns:
+            opts = dict(options)
+            if opts.pop("sparse", False):
+                opts["jac_sparsity"] = sparsity_pattern(p, n)
+            status, seconds, steps, payload = _pypde_run(p, n, method, opts, 1e-8, cap)
+            err = error_against(payload, ref) if status == "ok" else (math.nan,) * 2
+            status = "converged" if status == "ok" else status
+            yield _row(case, "py-pde", label, n, 1e-8, seconds, err, status, steps)
+
+
+def _echo_row(r: dict) -> None:
+    print(
+        f"  {r['case']:5s} {r['series']:16s} {r['solver']:22s} n={r['n']!s:5s} "
+        f"tol={r['tol']:.0e} {r['time_s'] * 1e3:10.2f} ms  "
+        f"error={max(r['error_U'], r['error_phi']):.2e}  {r['status']}"
+    )
 
 
 def run_bench(
     out: str | Path = "runs/out/bench", *, quick: bool = False, echo: bool = True
 ) -> dict:
-    """Measure, write the outputs into ``out`` and return the rows."""
+    """Measure, write the outputs into ``out`` and return the rows.
+
+    Args:
+        out: output folder (created).
+        quick: fewer repetitions, smaller n for py-pde, a 25 s cap (else 120 s).
+        echo: print each measurement and the summary.
+
+    Returns:
+        ``rows`` (work-precision), ``cost``, ``figures`` (paths), ``summary``.
+    """
+    from .plotting import plot_work_precision
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     reps = 3 if quick else 5
-    grids = [32, 64, 128, 256, 512, 1024, 2048]
     cap = 25.0 if quick else 120.0
+    timer = RelaxTimer(reps)
     rows: list[dict] = []
-
-    def add(case, series, solver, n, tol, seconds, err, status="converged", steps=0):
-        rows.append(
-            {
-                "case": case,
-                "series": series,
-                "solver": solver,
-                "n": n,
-                "tol": tol,
-                "time_s": seconds,
-                "error_U": err[0],
-                "error_phi": err[1],
-                "error": max(err) if status == "converged" else math.nan,
-                "steps": steps,
-                "status": status,
-            }
-        )
-        if echo:
-            print(
-                f"  {case:5s} {series:16s} {solver:22s} n={n!s:5s} tol={tol:.0e} "
-                f"{seconds * 1e3:10.2f} ms  error={max(err):.2e}  {status}"
-            )
-
     for case, p in CASES.items():
         ref = solve_steady(p, tol=REF_TOL)
-        for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9):
-            t, ds = _median(lambda tol=tol, p=p: solve_steady(p, tol=tol), reps)
-            add(case, "steady", "solve_bvp", "", tol, t, error_against(ds, ref))
-        for method in ("ros2", "ptc"):
-            for n in grids:
-                t, ds = _median(
-                    lambda n=n, m=method, p=p: relax(
-                        p, n=n, method=m, keep_trajectory=False
-                    ),
-                    reps if n <= 512 else 1,
-                )
-                add(
-                    case,
-                    "relax grid",
-                    f"granpde {method}",
-                    n,
-                    1e-8,
-                    t,
-                    error_against(ds, ref),
-                    steps=ds.attrs["steps"],
-                )
-        for tol in (1e-4, 1e-6, 1e-8, 1e-10):
-            t, ds = _median(
-                lambda tol=tol, p=p: relax(p, tol=tol, keep_trajectory=False), reps
-            )
-            add(
-                case,
-                "relax tolerance",
-                "granpde ros2",
-                256,
-                tol,
-                t,
-                error_against(ds, ref),
-                steps=ds.attrs["steps"],
-            )
-        pypde = [
-            (
-                "py-pde runge-kutta",
-                "py-pde:runge-kutta",
-                {"adaptive": True, "tolerance": 1e-6},
-                [32] if quick else [32, 64],
-            ),
-            (
-                "py-pde BDF dense",
-                "py-pde:scipy",
-                {"method": "BDF"},
-                [32, 64, 128] if quick else [32, 64, 128, 256],
-            ),
-            (
-                "py-pde BDF sparse",
-                "py-pde:scipy",
-                {"method": "BDF", "sparse": True},
-                [32, 64, 128, 256] if quick else [32, 64, 128, 256, 512],
-            ),
-        ]
-        for label, method, options, ns in pypde:
-            for n in ns:
-                opts = dict(options)
-                if opts.pop("sparse", False):
-                    opts["jac_sparsity"] = sparsity_pattern(p, n)
-                status, seconds, steps, payload = _pypde_run(
-                    p, n, method, opts, 1e-8, cap
-                )
-                err = error_against(payload, ref) if status == "ok" else (math.nan,) * 2
-                add(
-                    case,
-                    "py-pde",
-                    label,
-                    n,
-                    1e-8,
-                    seconds,
-                    err,
-                    "converged" if status == "ok" else status,
-                    steps,
-                )
+        for row in itertools.chain(
+            _steady_rows(case, p, ref, reps),
+            _relax_rows(case, p, ref, timer),
+            _pypde_rows(case, p, ref, quick, cap),
+        ):
+            rows.append(row)
+            if echo:
+                _echo_row(row)
 
-    cost = _cost_growth(reps, echo)
+    cost = _cost_growth(timer, echo)
     _write_csv(out / "workprecision.csv", rows)
     _write_csv(out / "cost.csv", cost)
-    figures = [_plot_case(case, rows, out) for case in CASES]
+    figures = [
+        plot_work_precision(rows, case, out / f"workprecision-{case}.png")
+        for case in CASES
+    ]
     summary = _summary(rows, cost, quick)
     (out / "summary.md").write_text(summary)
     if echo:
@@ -258,45 +367,31 @@ def run_bench(
     return {"rows": rows, "cost": cost, "figures": figures, "summary": summary}
 
 
-def _cost_growth(reps: int, echo: bool) -> list[dict]:
-    """Time per step against n, and run time against stiffness (S, |Br|)."""
-    rows = []
+def _cost_growth(timer: RelaxTimer, echo: bool) -> list[dict]:
+    """Time per step against n, and run time against stiffness (S, |Br|).
+
+    Runs of the base case measured for the work-precision series (n = 64 ...
+    2048; S = 100 and Br = -10 are the base case at n = 256) are reused.
+    """
     p = Params()
-    for n in (64, 128, 256, 512, 1024, 2048):
-        t, ds = _median(lambda n=n: relax(p, n=n, keep_trajectory=False), reps)
+    studies = [("grid", n, p, n) for n in (64, 128, 256, 512, 1024, 2048)]
+    studies += [("S", v, p.replace(S=v), 256) for v in (100.0, 300.0, 1000.0, 3000.0)]
+    studies += [("Br", v, p.replace(Br=v), 256) for v in (-1.0, -10.0, -100.0, -1000.0)]
+    rows = []
+    for study, value, q, n in studies:
+        t, ds = timer(q, n=n)
+        steps = ds.attrs["steps"]
         rows.append(
             {
-                "study": "grid",
-                "value": n,
+                "study": study,
+                "value": value,
                 "time_s": t,
-                "steps": ds.attrs["steps"],
-                "time_per_step_s": t / max(ds.attrs["steps"], 1),
+                "steps": steps,
+                "time_per_step_s": t / max(steps, 1),
             }
         )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for name, values in (
-            ("S", (100.0, 300.0, 1000.0, 3000.0)),
-            ("Br", (-1.0, -10.0, -100.0, -1000.0)),
-        ):
-            for v in values:
-                q = p.replace(**{name: v})
-                t, ds = _median(lambda q=q: relax(q, keep_trajectory=False), reps)
-                rows.append(
-                    {
-                        "study": name,
-                        "value": v,
-                        "time_s": t,
-                        "steps": ds.attrs["steps"],
-                        "time_per_step_s": t / max(ds.attrs["steps"], 1),
-                    }
-                )
-    if echo:
-        for r in rows:
-            print(
-                f"  cost {r['study']:4s} {r['value']:8g} {r['time_s'] * 1e3:9.2f} ms "
-                f"{r['steps']:6d} steps"
-            )
+        if echo:
+            print(f"  cost {study:4s} {value:8g} {t * 1e3:9.2f} ms {steps:6d} steps")
     return rows
 
 
@@ -305,50 +400,6 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-
-
-def _plot_case(case: str, rows: list[dict], out: Path) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7, 5))
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    series = {}
-    for r in rows:
-        if r["case"] != case or r["status"] != "converged":
-            continue
-        key = r["solver"] if r["series"] != "relax tolerance" else "ros2 n=256, tol"
-        series.setdefault(key, []).append(r)
-    for key, rs in series.items():
-        ax.loglog([r["error"] for r in rs], [r["time_s"] for r in rs], "o-", label=key)
-        if key.startswith("granpde") or key.startswith("py-pde"):
-            for r in rs:
-                ax.annotate(
-                    str(r["n"]),
-                    (r["error"], r["time_s"]),
-                    fontsize=6,
-                    xytext=(2, 2),
-                    textcoords="offset points",
-                )
-    timeouts = [r for r in rows if r["case"] == case and r["status"] == "timeout"]
-    for r in timeouts:
-        ax.axhline(r["time_s"], ls=":", color="gray")
-        ax.text(
-            ax.get_xlim()[0],
-            r["time_s"],
-            f" {r['solver']} n={r['n']}: > cap",
-            fontsize=7,
-            va="bottom",
-        )
-    ax.set_xlabel("max error vs steady solution (tol 1e-10)")
-    ax.set_ylabel("wall time [s] (median of warm runs)")
-    ax.set_title(f"work-precision, {case} (labels: n)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize="small")
-    path = out / f"workprecision-{case}.png"
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    return path
 
 
 def _summary(rows: list[dict], cost: list[dict], quick: bool) -> str:

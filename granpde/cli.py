@@ -414,7 +414,7 @@ def make_parser() -> argparse.ArgumentParser:
     bn.set_defaults(func=_cmd_bench)
 
     ss = sub.add_parser("stress", help="both solvers over parameter-space corners")
-    ss.add_argument("--quick", action="store_true", help="about 90 cases, not 210")
+    ss.add_argument("--quick", action="store_true", help="78 cases, not 213")
     ss.add_argument("--out", default="runs/out/stress", help="output folder")
     ss.add_argument("--workers", type=int, default=2, help="processes (2)")
     ss.add_argument("--quiet", action="store_true", help="print only the report")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -28,6 +28,9 @@ __all__ = [
     "plot_spacetime",
     "plot_residual",
     "write_animation",
+    "plot_sweep_maps",
+    "plot_stress_map",
+    "plot_work_precision",
     "LivePlotTracker",
     "has_display",
 ]
@@ -38,6 +41,16 @@ DPI = 120
 N_MARKERS = 18
 #: animation suffixes and the matplotlib writer each needs
 ANIMATION_SUFFIXES = (".gif", ".mp4")
+#: bar colours of the outcomes in :func:`plot_stress_map`, in order
+OUTCOME_COLOURS = (
+    "tab:green",
+    "tab:orange",
+    "tab:red",
+    "black",
+    "tab:purple",
+    "tab:blue",
+    "magenta",
+)
 
 
 def has_display() -> bool:
@@ -71,14 +84,32 @@ def _interactive_backend() -> bool:
     return backend.lower() in {b.lower() for b in interactive}
 
 
-def _new_figure(ncols: int, *, width: float = 10.0, height: float = 4.2) -> Figure:
-    """A pyplot-free figure with an Agg canvas and ``ncols`` axes side by side."""
+def _new_figure(
+    ncols: int,
+    *,
+    nrows: int = 1,
+    width: float = 10.0,
+    height: float = 4.2,
+    sharey: bool = False,
+) -> Figure:
+    """A pyplot-free figure with an Agg canvas and a grid of axes.
+
+    Args:
+        ncols: axes side by side.
+        nrows: rows of axes; ``fig.axes`` lists them row by row.
+        width: figure width in inches.
+        height: figure height in inches.
+        sharey: whether all axes share the y axis.
+
+    Returns:
+        The figure, with constrained layout.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
-    fig.subplots(1, ncols)
+    fig.subplots(nrows, ncols, sharey=sharey)
     return fig
 
 
@@ -247,8 +278,8 @@ def _edges(x: np.ndarray, *, log: bool = False, clip=None) -> np.ndarray:
     return e
 
 
-def _positive_times(traj: xr.Dataset) -> np.ndarray:
-    """Indices of the frames with t > 0 and strictly increasing t."""
+def _positive_frames(traj: xr.Dataset) -> xr.Dataset:
+    """The frames with t > 0 and strictly increasing t, for a log time axis."""
     t = np.asarray(traj["t"].values, dtype=float)
     keep, last = [], 0.0
     for i, ti in enumerate(t):
@@ -258,7 +289,7 @@ def _positive_times(traj: xr.Dataset) -> np.ndarray:
     if not keep:
         msg = "the trajectory has no frame with t > 0 to plot on a log time axis"
         raise ValueError(msg)
-    return np.array(keep)
+    return traj.isel(t=keep)
 
 
 def plot_spacetime(traj: xr.Dataset, path: str | os.PathLike) -> Path:
@@ -277,14 +308,13 @@ def plot_spacetime(traj: xr.Dataset, path: str | os.PathLike) -> Path:
     Raises:
         ValueError: no frame with t > 0.
     """
-    keep = _positive_times(traj)
-    t = traj["t"].values[keep]
-    t_edges = _edges(t, log=True)
+    frames = _positive_frames(traj)
+    t_edges = _edges(frames["t"].values, log=True)
     fig = _new_figure(2)
     for ax, name, label in zip(
         fig.axes, ("U", "phi"), ("velocity U", r"volume fraction $\phi$"), strict=True
     ):
-        da = traj[name].isel(t=keep)
+        da = frames[name]
         ydim = da.dims[1]
         y_edges = _edges(da[ydim].values, clip=(-1.0, 1.0))
         mesh = ax.pcolormesh(
@@ -310,11 +340,10 @@ def plot_residual(traj: xr.Dataset, path: str | os.PathLike) -> Path:
         The path written.
 
     Raises:
-        ValueError: no frame with t > 0.
+        ValueError: the trajectory has no frame with t > 0.
     """
-    keep = _positive_times(traj)
-    t = traj["t"].values[keep]
-    res = traj["residual"].values[keep]
+    frames = _positive_frames(traj)
+    t, res = frames["t"].values, frames["residual"].values
     fig = _new_figure(1, width=6.0, height=4.2)
     (ax,) = fig.axes
     ax.plot(t, res, "o-", ms=3, label="residual")
@@ -403,6 +432,197 @@ def write_animation(traj: xr.Dataset, path: str | os.PathLike, *, fps: int = 8) 
             suptitle.set_text(f"t = {t[k]:.4g}, residual = {residual[k]:.3g}")
             writer.grab_frame()
     return path
+
+
+def _sweep_fields(ds: xr.Dataset) -> tuple[list[str], xr.DataArray, xr.DataArray]:
+    """(swept dimensions, peak U, phi at the bottom plate) of a sweep result.
+
+    The relaxation's fields are used when the steady ones are missing; swept
+    dimensions past the second are taken at their first value.
+    """
+    steady = "U" in ds
+    U = ds["U"] if steady else ds["U_relax"]
+    phi = ds["phi"] if steady else ds["phi_relax"]
+    space = next(d for d in U.dims if d in ("y", "y_face"))
+    pspace = next(d for d in phi.dims if d in ("y", "y_cell"))
+    swept = [str(d) for d in U.dims if d != space]
+    if not swept:
+        msg = f"plot_sweep_maps needs a swept dimension, U has dims {U.dims}"
+        raise ValueError(msg)
+    peak = U.max(space)
+    bottom = phi.isel({pspace: 0})
+    for d in swept[2:]:
+        peak, bottom = peak.isel({d: 0}), bottom.isel({d: 0})
+    return swept, peak, bottom
+
+
+def _value_ticks(set_ticks, field: xr.DataArray, dim: str) -> None:
+    """Label the ticks 0, 1, ... of ``dim`` with its coordinate values."""
+    set_ticks(range(field.sizes[dim]), [str(v) for v in field[dim].values], fontsize=7)
+
+
+def plot_sweep_maps(ds: xr.Dataset, path: str | os.PathLike) -> Path:
+    """Peak velocity and phi at the bottom plate over a sweep.
+
+    One swept dimension gives two line plots; two or more give two colour maps
+    over the first two (further dimensions at their first value).
+
+    Args:
+        ds: a :func:`granpde.sweep` result (U and phi, or U_relax and phi_relax,
+            with one dimension per swept parameter or group).
+        path: file to write (PNG unless the suffix says otherwise).
+
+    Returns:
+        The path written.
+
+    Raises:
+        ValueError: the result has no swept dimension.
+    """
+    swept, peak, bottom = _sweep_fields(ds)
+    fig = _new_figure(2, width=11.0)
+    for ax, field, label in zip(
+        fig.axes, (peak, bottom), ("peak U", "phi at the bottom plate"), strict=True
+    ):
+        if len(swept) == 1:
+            ax.plot(np.arange(field.sizes[swept[0]]), field.values, "o-")
+            _value_ticks(ax.set_xticks, field, swept[0])
+            ax.set_xlabel(swept[0])
+            ax.set_ylabel(label)
+        else:
+            a, b = swept[:2]
+            img = ax.imshow(field.transpose(b, a).values, origin="lower", aspect="auto")
+            _value_ticks(ax.set_xticks, field, a)
+            _value_ticks(ax.set_yticks, field, b)
+            ax.set_xlabel(a)
+            ax.set_ylabel(b)
+            fig.colorbar(img, ax=ax, label=label)
+        ax.set_title(label)
+    return _save(fig, path)
+
+
+def _share(flags: Sequence[bool]) -> float:
+    """The fraction of true flags, 0 for none."""
+    return float(np.mean(flags)) if len(flags) else 0.0
+
+
+def plot_stress_map(
+    rows: Sequence[Mapping[str, Any]],
+    path: str | os.PathLike,
+    *,
+    levels: Mapping[str, Sequence[float]],
+    outcomes: Sequence[str],
+    solvers: Sequence[str] = ("steady", "relax"),
+) -> Path:
+    """Share of each outcome per parameter level, one row of bars per solver.
+
+    Args:
+        rows: :func:`granpde.stress.run_case` results: the parameter values
+            under the names in ``levels`` and each solver's outcome.
+        path: file to write (PNG unless the suffix says otherwise).
+        levels: the levels of each parameter (one column of axes each).
+        outcomes: the outcome classes, stacked in this order.
+        solvers: the row keys of the solvers' outcomes.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ValueError: more outcomes than :data:`OUTCOME_COLOURS`.
+    """
+    if len(outcomes) > len(OUTCOME_COLOURS):
+        msg = (
+            f"plot_stress_map draws at most {len(OUTCOME_COLOURS)} outcomes, "
+            f"got {len(outcomes)}: {list(outcomes)}"
+        )
+        raise ValueError(msg)
+    fig = _new_figure(
+        len(levels), nrows=len(solvers), width=16.0, height=6.0, sharey=True
+    )
+    axes = np.reshape(np.array(fig.axes, dtype=object), (len(solvers), len(levels)))
+    for r_i, solver in enumerate(solvers):
+        axes[r_i, 0].set_ylabel("share of cases")
+        for c_i, (name, values) in enumerate(levels.items()):
+            ax = axes[r_i, c_i]
+            bottom = np.zeros(len(values))
+            for outcome, colour in zip(outcomes, OUTCOME_COLOURS, strict=False):
+                share = np.array(
+                    [
+                        _share([r[solver] == outcome for r in rows if r[name] == v])
+                        for v in values
+                    ]
+                )
+                ax.bar(
+                    range(len(values)),
+                    share,
+                    bottom=bottom,
+                    color=colour,
+                    label=outcome if (r_i, c_i) == (0, 0) else None,
+                )
+                bottom += share
+            ax.set_xticks(range(len(values)), [f"{v:g}" for v in values], fontsize=7)
+            ax.set_title(f"{solver}: {name}", fontsize=9)
+    fig.legend(loc="outside lower center", ncol=len(outcomes), fontsize=8)
+    return _save(fig, path)
+
+
+def _work_precision_series(
+    rows: Sequence[Mapping[str, Any]], case: str
+) -> dict[str, list[Mapping[str, Any]]]:
+    """The converged rows of ``case`` by curve: solver, or the tolerance series."""
+    series: dict[str, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        if r["case"] != case or r["status"] != "converged":
+            continue
+        key = r["solver"] if r["series"] != "relax tolerance" else "ros2 n=256, tol"
+        series.setdefault(key, []).append(r)
+    return series
+
+
+def plot_work_precision(
+    rows: Sequence[Mapping[str, Any]], case: str, path: str | os.PathLike
+) -> Path:
+    """Wall time against error of every solver path for one case, log-log.
+
+    Args:
+        rows: :func:`granpde.bench.run_bench` rows (``case``, ``series``,
+            ``solver``, ``n``, ``time_s``, ``error``, ``status``); the relaxation
+            points are labelled with n, timed-out runs drawn as dotted lower
+            bounds.
+        case: the case to draw.
+        path: file to write (PNG unless the suffix says otherwise).
+
+    Returns:
+        The path written.
+    """
+    fig = _new_figure(1, width=7.0, height=5.0)
+    (ax,) = fig.axes
+    for key, rs in _work_precision_series(rows, case).items():
+        ax.loglog([r["error"] for r in rs], [r["time_s"] for r in rs], "o-", label=key)
+        if key.startswith(("granpde", "py-pde")):
+            for r in rs:
+                ax.annotate(
+                    str(r["n"]),
+                    (r["error"], r["time_s"]),
+                    fontsize=6,
+                    xytext=(2, 2),
+                    textcoords="offset points",
+                )
+    for r in rows:
+        if r["case"] == case and r["status"] == "timeout":
+            ax.axhline(r["time_s"], ls=":", color="gray")
+            ax.text(
+                ax.get_xlim()[0],
+                r["time_s"],
+                f" {r['solver']} n={r['n']}: > cap",
+                fontsize=7,
+                va="bottom",
+            )
+    ax.set_xlabel("max error vs steady solution (tol 1e-10)")
+    ax.set_ylabel("wall time [s] (median of warm runs)")
+    ax.set_title(f"work-precision, {case} (labels: n)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    return _save(fig, path)
 
 
 class LivePlotTracker(TrackerBase):

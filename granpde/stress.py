@@ -160,6 +160,8 @@ def run_stress(
     echo: bool = True,
 ) -> list[dict]:
     """Run the sample (60 random cases if ``quick``, else 200) and write outputs."""
+    from .plotting import plot_stress_map
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cases = sample_cases(60 if quick else 200)
@@ -179,63 +181,12 @@ def run_stress(
         writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-    _plot_map(rows, out / "stress-map.png")
+    plot_stress_map(rows, out / "stress-map.png", levels=LEVELS, outcomes=OUTCOMES)
     report = _report(rows, time.perf_counter() - start)
     (out / "stress.md").write_text(report)
     if echo:
         print(report)
     return rows
-
-
-def _plot_map(rows: list[dict], path: Path) -> None:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(16, 6))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(2, len(LEVELS), sharey=True)
-    colors = dict(
-        zip(
-            OUTCOMES,
-            [
-                "tab:green",
-                "tab:orange",
-                "tab:red",
-                "black",
-                "tab:purple",
-                "tab:blue",
-                "magenta",
-            ],
-            strict=True,
-        )
-    )
-    for r_i, solver in enumerate(("steady", "relax")):
-        for c_i, (name, levels) in enumerate(LEVELS.items()):
-            ax = axes[r_i, c_i]
-            bottom = np.zeros(len(levels))
-            for outcome in OUTCOMES:
-                share = np.array(
-                    [
-                        np.mean(
-                            [r[solver] == outcome for r in rows if r[name] == v] or [0]
-                        )
-                        for v in levels
-                    ]
-                )
-                ax.bar(
-                    range(len(levels)),
-                    share,
-                    bottom=bottom,
-                    color=colors[outcome],
-                    label=outcome if (r_i, c_i) == (0, 0) else None,
-                )
-                bottom += share
-            ax.set_xticks(range(len(levels)), [f"{v:g}" for v in levels], fontsize=7)
-            ax.set_title(f"{solver}: {name}", fontsize=9)
-    axes[0, 0].set_ylabel("share of cases")
-    axes[1, 0].set_ylabel("share of cases")
-    fig.legend(loc="lower center", ncol=len(OUTCOMES), fontsize=8)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
 
 
 def _report(rows: list[dict], seconds: float) -> str:

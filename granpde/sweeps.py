@@ -30,6 +30,7 @@ import numpy as np
 import xarray as xr
 
 from .params import PARAM_INFO, Params
+from .plotting import plot_sweep_maps  # re-exported: figures live in plotting
 
 __all__ = ["sweep", "SweepError", "expand_grid", "run_batch", "plot_sweep_maps"]
 
@@ -434,54 +435,3 @@ def _assemble(parts, dims, cases, base, settings) -> xr.Dataset:
     ds.attrs.update({k: v for k, v in base.as_dict().items() if k not in swept})
     ds.attrs.update({f"setting_{k}": v for k, v in settings.items()})
     return ds
-
-
-def plot_sweep_maps(ds: xr.Dataset, path: str | Path) -> Path:
-    """Peak velocity and phi at the bottom plate as maps over the first two
-    swept dimensions (further dimensions at their first value)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    steady = "U" in ds
-    U = ds["U"] if steady else ds["U_relax"]
-    phi = ds["phi"] if steady else ds["phi_relax"]
-    space = [d for d in U.dims if d in ("y", "y_face")][0]
-    pspace = [d for d in phi.dims if d in ("y", "y_cell")][0]
-    swept = [d for d in U.dims if d != space]
-    peak = U.max(space)
-    bottom = phi.isel({pspace: 0})
-    for d in swept[2:]:
-        peak, bottom = peak.isel({d: 0}), bottom.isel({d: 0})
-    fig = Figure(figsize=(11, 4.2))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
-    for ax, field, label in (
-        (axes[0], peak, "peak U"),
-        (axes[1], bottom, "phi at the bottom plate"),
-    ):
-        if len(swept) == 1:
-            ax.plot(np.arange(field.sizes[swept[0]]), field.values, "o-")
-            ax.set_xticks(
-                range(field.sizes[swept[0]]),
-                [str(v) for v in field[swept[0]].values],
-                fontsize=7,
-            )
-            ax.set_xlabel(swept[0])
-            ax.set_ylabel(label)
-        else:
-            a, b = swept[0], swept[1]
-            img = ax.imshow(field.transpose(b, a).values, origin="lower", aspect="auto")
-            ax.set_xticks(
-                range(field.sizes[a]), [str(v) for v in field[a].values], fontsize=7
-            )
-            ax.set_yticks(
-                range(field.sizes[b]), [str(v) for v in field[b].values], fontsize=7
-            )
-            ax.set_xlabel(a)
-            ax.set_ylabel(b)
-            fig.colorbar(img, ax=ax, label=label)
-        ax.set_title(label)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    return path

@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
+import xarray as xr
 from test_steady import LINEAR, exact_linear
 
 from granpde import Params, relax, solve_steady
-from granpde.bench import _pypde_run, error_against, sparsity_pattern
+from granpde.bench import (
+    RelaxTimer,
+    _cost_growth,
+    _run_capped,
+    error_against,
+    median_time,
+    profile_error,
+    sparsity_pattern,
+)
 from granpde.steady import SteadyStateError, make_profile_dataset
 from granpde.stress import LEVELS, classify_steady, run_case, sample_cases
 
@@ -54,11 +65,76 @@ def test_sparsity_pattern_is_banded_and_complete():
     assert not pattern[n].any()  # the bottom-plate velocity never changes
 
 
-def test_pypde_runs_are_capped():
-    status, seconds, steps, payload = _pypde_run(
-        Params(), 32, "py-pde:runge-kutta", {"adaptive": True}, 1e-8, cap=2.0
-    )
-    assert status == "timeout" and 2.0 <= seconds < 10.0
+def _blocks(queue) -> None:
+    threading.Event().wait()  # never puts a result
+
+
+def _answers(queue, value) -> None:
+    queue.put(("ok", 1.5, 7, value))
+
+
+def test_capped_runs_are_stopped_or_return_the_childs_result():
+    status, seconds, steps, payload = _run_capped(_blocks, (), cap=0.2)
+    assert (status, steps, payload) == ("timeout", 0, None)
+    assert seconds >= 0.2  # waited the whole cap: a lower bound of the run time
+    assert _run_capped(_answers, ("done",), cap=60.0) == ("ok", 1.5, 7, "done")
+
+
+def test_profile_error_on_known_differences():
+    U_ref = np.array([0.0, 2.0, 4.0])
+    eU, ephi = profile_error(U_ref + [0.0, 0.4, -0.2], [0.5, 0.5, 0.6], U_ref, 0.5)
+    assert eU == pytest.approx(0.1) and ephi == pytest.approx(0.1)
+    assert profile_error([1.0], [0.3], [0.0], [0.3]) == (0.0, 0.0)  # U_ref = 0
+
+
+def test_median_time_warms_up_and_returns_the_last_result():
+    calls = []
+    seconds, result = median_time(lambda: calls.append(1) or len(calls), 3)
+    assert calls == [1] * 4 and result == 4 and seconds >= 0.0
+    with pytest.raises(ValueError, match="repeats"):
+        median_time(lambda: None, 0)
+
+
+class _FakeRelax:
+    """Stands in for relax(): counts its calls, steps = n + 10 * S."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, p, *, n, method, tol, keep_trajectory):
+        self.calls.append((p, n, method, tol))
+        return xr.Dataset(attrs={"steps": n + 10 * int(p.S)})
+
+
+def test_relax_timer_measures_each_setting_once():
+    run = _FakeRelax()
+    timer = RelaxTimer(2, run=run)
+    first = timer(Params(), n=64)
+    assert timer(Params(), n=64, method="ros2", tol=1e-8) is first
+    assert len(run.calls) == 3  # one warm-up, two timed runs
+    timer(Params(), n=1024)  # above n = 512: one timed run
+    timer(Params(), n=64, method="ptc")
+    assert len(run.calls) == 3 + 2 + 3
+    assert set(timer.measured) == {
+        (Params(), 64, "ros2", 1e-8),
+        (Params(), 1024, "ros2", 1e-8),
+        (Params(), 64, "ptc", 1e-8),
+    }
+
+
+def test_cost_growth_reuses_the_base_case_runs():
+    run = _FakeRelax()
+    timer = RelaxTimer(1, run=run)
+    cost = _cost_growth(timer, echo=False)
+    assert [c["study"] for c in cost] == ["grid"] * 6 + ["S"] * 4 + ["Br"] * 4
+    # S = 100 and Br = -10 are the base case at n = 256, already in the grid study
+    assert len(timer.measured) == len(cost) - 2
+    base = next(c for c in cost if c["study"] == "grid" and c["value"] == 256)
+    for study, value in (("S", 100.0), ("Br", -10.0)):
+        same = next(c for c in cost if (c["study"], c["value"]) == (study, value))
+        assert (same["time_s"], same["steps"]) == (base["time_s"], base["steps"])
+    for c in cost:
+        assert c["time_per_step_s"] == pytest.approx(c["time_s"] / c["steps"])
 
 
 def test_stress_sample_is_balanced_and_includes_corners():
@@ -86,7 +162,8 @@ def test_stress_case_and_classification():
 
 
 def test_stress_outputs_are_written(tmp_path):
-    from granpde.stress import _plot_map, _report
+    from granpde.plotting import plot_stress_map
+    from granpde.stress import OUTCOMES, _report
 
     rows = [
         run_case(dict(zip(LEVELS, v, strict=True)))
@@ -95,8 +172,8 @@ def test_stress_outputs_are_written(tmp_path):
             [100.0, 3.0, 20.0, 2.5, 0.4, -0.1, 10.0],
         )
     ]
-    _plot_map(rows, tmp_path / "map.png")
-    assert (tmp_path / "map.png").read_bytes()[:4] == b"\x89PNG"
+    path = plot_stress_map(rows, tmp_path / "map.png", levels=LEVELS, outcomes=OUTCOMES)
+    assert path.read_bytes()[:4] == b"\x89PNG"
     report = _report(rows, 1.0)
     assert "| converged | 1 | 1 |" in report
     assert "| phi leaves [0, 1] | 1 | 1 |" in report

@@ -52,6 +52,28 @@ def _magic(path, n: int = 4) -> bytes:
         return f.read(n)
 
 
+@pytest.fixture
+def saved(monkeypatch) -> list:
+    """The figures the plotting functions save, in order."""
+    figures = []
+    save = plotting._save
+
+    def record(fig, path):
+        figures.append(fig)
+        return save(fig, path)
+
+    monkeypatch.setattr(plotting, "_save", record)
+    return figures
+
+
+def _check_png(path, n_axes: int, saved: list) -> None:
+    """``path`` is a PNG that opens, from the last saved figure of ``n_axes`` axes."""
+    assert _magic(path) == PNG_MAGIC
+    with Image.open(path) as im:
+        im.verify()
+    assert len(saved[-1].axes) == n_axes
+
+
 def test_import_is_lazy():
     # matplotlib is imported only when a figure is made
     code = "import sys, granpde.plotting; sys.exit('matplotlib' in sys.modules)"
@@ -68,7 +90,7 @@ def test_has_display_follows_environment(monkeypatch):
 
 
 @pytest.mark.parametrize("which", ["both", "steady", "relaxed"])
-def test_plot_profiles_writes_png(tmp_path, steady_cases, relaxed_cases, which):
+def test_plot_profiles_writes_png(tmp_path, steady_cases, relaxed_cases, which, saved):
     steady = steady_cases if which != "relaxed" else None
     relaxed = relaxed_cases if which != "steady" else None
     out = plotting.plot_profiles(
@@ -81,7 +103,7 @@ def test_plot_profiles_writes_png(tmp_path, steady_cases, relaxed_cases, which):
     )
     assert out == tmp_path / "sub" / "profiles.png"
     assert out.stat().st_size > 1000
-    assert _magic(out) == PNG_MAGIC
+    _check_png(out, 2, saved)
     with Image.open(out) as im:
         assert im.size[0] > im.size[1]  # two panels side by side
 
@@ -100,17 +122,30 @@ def test_plot_profiles_accepts_trajectory_datasets(tmp_path, relaxed_runs):
     assert _magic(out) == PNG_MAGIC
 
 
-def test_plot_spacetime_writes_png(tmp_path, traj):
+def test_plot_spacetime_writes_png(tmp_path, traj, saved):
     out = plotting.plot_spacetime(traj, tmp_path / "spacetime.png")
     assert out.stat().st_size > 1000
-    assert _magic(out) == PNG_MAGIC
+    _check_png(out, 4, saved)  # two images, two colour bars
+    # the t = 0 frame is left out: one row of cells per later frame
+    mesh = saved[-1].axes[0].collections[0]
+    assert mesh.get_array().shape == (traj.sizes["t"] - 1, traj.sizes["y_face"])
 
 
-def test_plot_residual_writes_png(tmp_path, traj):
+def test_plot_residual_writes_png(tmp_path, traj, saved):
     assert "steady_tol" in traj.attrs
     out = plotting.plot_residual(traj, tmp_path / "residual.png")
     assert out.stat().st_size > 1000
-    assert _magic(out) == PNG_MAGIC
+    _check_png(out, 1, saved)
+    (ax,) = saved[-1].axes
+    assert len(ax.lines) == 2  # the residual and the dashed tolerance
+    np.testing.assert_array_equal(ax.lines[0].get_ydata(), traj.residual.values[1:])
+
+
+def test_plots_need_a_frame_after_t0(tmp_path, traj):
+    first = traj.isel(t=[0])
+    for plot in (plotting.plot_spacetime, plotting.plot_residual):
+        with pytest.raises(ValueError, match="t > 0"):
+            plot(first, tmp_path / "x.png")
 
 
 def test_edges_are_monotonic_and_bracket_points():
@@ -166,3 +201,125 @@ def test_live_plot_tracker_default_show_is_false_without_display(monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr(plotting.sys, "platform", "linux")
     assert plotting.LivePlotTracker().show is False
+
+
+def _sweep_result(shape: dict[str, list[float]], relaxed: bool = False) -> xr.Dataset:
+    """A sweep-shaped Dataset: U and phi (or U_relax, phi_relax) over ``shape``."""
+    rng = np.random.default_rng(3)
+    dims = list(shape)
+    sizes = [len(v) for v in shape.values()]
+    U_dim, phi_dim = ("y_face", "y_cell") if relaxed else ("y", "y")
+    n = 9
+    coords = {d: v for d, v in shape.items()}
+    coords[U_dim] = np.linspace(-1, 1, n)
+    coords[phi_dim] = np.linspace(-1, 1, n)
+    suffix = "_relax" if relaxed else ""
+    return xr.Dataset(
+        {
+            f"U{suffix}": ([*dims, U_dim], rng.uniform(0, 1, [*sizes, n])),
+            f"phi{suffix}": ([*dims, phi_dim], rng.uniform(0.3, 0.6, [*sizes, n])),
+        },
+        coords=coords,
+    )
+
+
+@pytest.mark.parametrize("relaxed", [False, True])
+def test_plot_sweep_maps_one_dimension(tmp_path, saved, relaxed):
+    ds = _sweep_result({"Br": [-10.0, -5.0, -1.0]}, relaxed)
+    out = plotting.plot_sweep_maps(ds, tmp_path / "sweep.png")
+    _check_png(out, 2, saved)
+    ax_U, ax_phi = saved[-1].axes
+    U = ds["U_relax" if relaxed else "U"].values
+    phi = ds["phi_relax" if relaxed else "phi"].values
+    np.testing.assert_array_equal(ax_U.lines[0].get_ydata(), U.max(axis=1))
+    np.testing.assert_array_equal(ax_phi.lines[0].get_ydata(), phi[:, 0])
+    assert [t.get_text() for t in ax_U.get_xticklabels()] == ["-10.0", "-5.0", "-1.0"]
+
+
+def test_plot_sweep_maps_two_dimensions(tmp_path, saved):
+    ds = _sweep_result({"Br": [-10.0, -5.0], "N": [0.3, 0.4, 0.5], "G": [1.0, 2.0]})
+    out = plotting.plot_sweep_maps(ds, tmp_path / "sweep.png")
+    _check_png(out, 4, saved)  # two maps, two colour bars
+    image = saved[-1].axes[0].images[0].get_array()
+    # N along y, Br along x, G at its first value
+    np.testing.assert_array_equal(image, ds.U.isel(G=0).max("y").values.T)
+
+
+def test_plot_sweep_maps_needs_a_swept_dimension(tmp_path):
+    ds = _sweep_result({"Br": [-10.0]}).isel(Br=0)
+    with pytest.raises(ValueError, match="swept dimension"):
+        plotting.plot_sweep_maps(ds, tmp_path / "sweep.png")
+
+
+def test_sweep_maps_are_importable_from_sweeps():
+    from granpde.sweeps import plot_sweep_maps
+
+    assert plot_sweep_maps is plotting.plot_sweep_maps
+
+
+STRESS_LEVELS = {"S": [100.0, 1000.0], "G": [0.5, 2.5, 10.0]}
+STRESS_OUTCOMES = ("converged", "node limit", "blow-up")
+
+
+def test_plot_stress_map_stacks_outcome_shares(tmp_path, saved):
+    rows = [
+        {"S": 100.0, "G": 0.5, "steady": "converged", "relax": "converged"},
+        {"S": 100.0, "G": 2.5, "steady": "node limit", "relax": "converged"},
+        {"S": 1000.0, "G": 2.5, "steady": "converged", "relax": "blow-up"},
+        {"S": 100.0, "G": 2.5, "steady": "converged", "relax": "converged"},
+    ]
+    out = plotting.plot_stress_map(
+        rows, tmp_path / "stress.png", levels=STRESS_LEVELS, outcomes=STRESS_OUTCOMES
+    )
+    _check_png(out, 2 * len(STRESS_LEVELS), saved)
+    axes = saved[-1].axes  # row by row: steady S, steady G, relax S, relax G
+    # steady at S = 100: 2 of 3 converged, 1 node limit; S = 1000: all converged
+    heights = [[b.get_height() for b in c] for c in axes[0].containers]
+    np.testing.assert_allclose(heights, [[2 / 3, 1.0], [1 / 3, 0.0], [0.0, 0.0]])
+    # relax over G: no case at G = 10, so no bar there
+    totals = np.sum([[b.get_height() for b in c] for c in axes[3].containers], 0)
+    np.testing.assert_allclose(totals, [1.0, 1.0, 0.0])
+    legend = saved[-1].legends[0]
+    assert [t.get_text() for t in legend.get_texts()] == list(STRESS_OUTCOMES)
+
+
+def test_plot_stress_map_checks_outcomes(tmp_path):
+    outcomes = [f"outcome {i}" for i in range(len(plotting.OUTCOME_COLOURS) + 1)]
+    with pytest.raises(ValueError, match="outcomes"):
+        plotting.plot_stress_map(
+            [], tmp_path / "s.png", levels=STRESS_LEVELS, outcomes=outcomes
+        )
+
+
+def _wp_row(solver, n, time_s, error, series="relax grid", status="converged"):
+    return {
+        "case": "fig2",
+        "series": series,
+        "solver": solver,
+        "n": n,
+        "time_s": time_s,
+        "error": error,
+        "status": status,
+    }
+
+
+def test_plot_work_precision_draws_each_series(tmp_path, saved):
+    rows = [
+        _wp_row("solve_bvp", "", 0.01, 1e-9, series="steady"),
+        _wp_row("solve_bvp", "", 0.02, 1e-11, series="steady"),
+        _wp_row("granpde ros2", 32, 0.003, 1e-3),
+        _wp_row("granpde ros2", 64, 0.005, 2.5e-4),
+        _wp_row("granpde ros2", 256, 0.02, 1.8e-5, series="relax tolerance"),
+        _wp_row("py-pde runge-kutta", 32, 25.0, np.nan, "py-pde", "timeout"),
+        {**_wp_row("granpde ros2", 32, 0.004, 1e-3), "case": "fig5"},
+    ]
+    out = plotting.plot_work_precision(rows, "fig2", tmp_path / "wp.png")
+    _check_png(out, 1, saved)
+    (ax,) = saved[-1].axes
+    curves = {line.get_label(): line for line in ax.lines if line.get_marker() == "o"}
+    assert set(curves) == {"solve_bvp", "granpde ros2", "ros2 n=256, tol"}
+    np.testing.assert_array_equal(curves["granpde ros2"].get_xdata(), [1e-3, 2.5e-4])
+    timeouts = [line for line in ax.lines if line.get_linestyle() == ":"]
+    assert [line.get_ydata()[0] for line in timeouts] == [25.0]
+    labels = {t.get_text() for t in ax.texts}
+    assert {"32", "64"} <= labels  # relaxation points labelled with n

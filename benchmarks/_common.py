@@ -1,0 +1,61 @@
+"""Set-up and helpers shared by the benchmark scripts: import it first.
+
+Importing this module sets the BLAS, OpenMP and numba thread counts to 1 (before
+numpy or numba is imported) and pins the process to one core, so that timings
+are comparable between machines and runs; subprocesses inherit both. A process
+already restricted to one core (``taskset -c 1 python benchmarks/...``) stays on
+that core, otherwise it is pinned to the lowest core it may use.
+
+The timing and error helpers are those of ``granpde bench``
+(:mod:`granpde.bench`), re-exported here so that every measurement is made the
+same way.
+"""
+
+from __future__ import annotations
+
+import os
+
+THREAD_VARIABLES = (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMBA_NUM_THREADS",
+)
+for _var in THREAD_VARIABLES:
+    os.environ[_var] = "1"
+
+
+def pin_to_one_core() -> str:
+    """Restrict this process to one core; returns which (or ``"no"``)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return "no"
+    core = min(os.sched_getaffinity(0))
+    try:
+        os.sched_setaffinity(0, {core})
+    except OSError:  # the core is not available to this process
+        return "no"
+    return f"core {core}"
+
+
+#: the core this process runs on, e.g. ``"core 1"``, or ``"no"``
+PINNED = pin_to_one_core()
+
+# after the thread set-up: these import numpy and numba
+import platform  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+
+import granpde  # noqa: E402
+from granpde.bench import error_against, median_time, profile_error  # noqa: E402
+
+__all__ = ["PINNED", "environment", "error_against", "median_time", "profile_error"]
+
+
+def environment(repeats: int) -> str:
+    """One line naming the versions, the machine, the pinning and the repeats."""
+    return (
+        f"granpde {granpde.__version__}, numpy {np.__version__}, "
+        f"scipy {scipy.__version__}, python {platform.python_version()}, "
+        f"{platform.machine()}, pinned: {PINNED}, median of {repeats} warm runs"
+    )
