@@ -16,7 +16,7 @@ def test_steady_writes_netcdf_and_prints_summary(tmp_path, capsys):
     out = tmp_path / "s.nc"
     assert main(["steady", "--alpha_deg", "80", "--B31", "1.5", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "peak U" in text and "converged=True" in text and "mean phi" in text
+    assert "peak U" in text and "status=converged" in text and "mean phi" in text
     with xr.open_dataset(out) as ds:
         assert ds.attrs["alpha_deg"] == 80 and ds.attrs["B31"] == 1.5
         assert ds.U.attrs["units"] == "1"
