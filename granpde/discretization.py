@@ -12,7 +12,7 @@ velocities; the balances are then taken at interior faces::
 
 with ``phi_f`` the average of the two cells beside face i. This arrangement lets
 the shear stress *see* an odd-even mode of phi, which the collocated scheme hides
-(the checkerboard instability of model-notes section 4). The flux form keeps the
+(a checkerboard instability, see ``docs/numerics.md``). The flux form keeps the
 sum of phi, hence the mean N, constant to round-off.
 
 The unknowns are interleaved, ``z = [phi_0, U_1, phi_1, U_2, ..., U_{n-1},
@@ -36,8 +36,6 @@ __all__ = [
     "coefficients",
     "KL",
     "KU",
-    "pack",
-    "unpack",
     "evaluate",
     "jacobian_banded",
     "band_lu",
@@ -53,7 +51,6 @@ _NCOLORS = KL + KU + 1
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 _tau_derivs = model.tau_derivs
 _Tyy_derivs = model.Tyy_derivs
-_shear_function = model.shear_function
 
 
 def coefficients(p: Params, mobility: float = 1.0) -> np.ndarray:
@@ -78,48 +75,10 @@ def coefficients(p: Params, mobility: float = 1.0) -> np.ndarray:
 
 @_jit
 def _stresses(w, phi, coef):
-    """tau and Tyy at a cell centre (only the terms whose coefficients are nonzero)."""
-    B31, B32, k, Bp, Br, c, S, phi_c = (
-        coef[0],
-        coef[1],
-        coef[2],
-        coef[3],
-        coef[4],
-        coef[5],
-        coef[6],
-        coef[7],
+    """tau and Tyy at a cell centre from the coefficient array."""
+    return model.stresses(
+        w, phi, coef[0], coef[1], coef[2], coef[3], coef[4], coef[5], coef[6], coef[7]
     )
-    F = _shear_function(w, B31, B32, k)[0] if B32 != 0.0 else B31 * w
-    m = phi + phi * phi
-    tau = 2.0 * m * F
-    T = Bp * phi
-    if Br != 0.0:
-        T += Br * 0.5 * (1.0 + math.tanh(S * (phi - phi_c))) * phi * phi
-    if c != 0.0:
-        T += c * m * w * w
-    return tau, T
-
-
-@_jit
-def pack(phi, U_faces, z):
-    """Interleave phi (n cells) and U (n + 1 faces) into z (2n - 1)."""
-    n = phi.size
-    for j in range(n):
-        z[2 * j] = phi[j]
-    for i in range(1, n):
-        z[2 * i - 1] = U_faces[i]
-
-
-@_jit
-def unpack(z, phi, U_faces):
-    """Inverse of :func:`pack`; the plate velocities are set to zero."""
-    n = phi.size
-    for j in range(n):
-        phi[j] = z[2 * j]
-    U_faces[0] = 0.0
-    U_faces[n] = 0.0
-    for i in range(1, n):
-        U_faces[i] = z[2 * i - 1]
 
 
 @_jit
