@@ -14,12 +14,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Params", "PARAM_INFO", "ParameterWarning"]
+__all__ = ["Params", "PARAM_INFO", "ParameterWarning", "C_NORMAL", "C_NORMAL_NAME"]
 
 
 class ParameterWarning(UserWarning):
     """Parameters are valid but outside the model's physical range."""
 
+
+#: the paper's name of the combination 2 M1 + M2 (the only one of M1, M2 that
+#: enters the y-balance; Figures 4 and 5 vary it): the sweep key of scenes and
+#: the long_name of its NetCDF variable and attribute
+C_NORMAL = "2M1+M2"
+#: the same combination under a valid (CF) NetCDF name; also :attr:`Params.c_normal`
+C_NORMAL_NAME = "c_normal"
 
 #: meaning of every parameter, used by docstrings, ``--help`` and NetCDF attributes
 PARAM_INFO: dict[str, str] = {

@@ -15,13 +15,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .params import PARAM_INFO, Params
+from .params import C_NORMAL, PARAM_INFO, Params
 
 __all__ = ["Scene", "SceneError", "load_scene", "SOLVERS"]
 
 SOLVERS = ("steady", "relax")
-#: sweep key for 2 M1 + M2 (the combination the figures vary); sets M2 at fixed M1
-C_NORMAL = "2M1+M2"
+# C_NORMAL (from .params): sweep key for 2 M1 + M2; sets M2 at fixed M1
 
 
 class SceneError(ValueError):

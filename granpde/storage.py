@@ -1,37 +1,60 @@
 """Variables, attributes and NetCDF files: how results are stored.
 
-Every Dataset granpde writes follows CF conventions: each variable has ``units``
-(all quantities are dimensionless, unit "1") and ``long_name``; the parameters
-and solver settings are in the global attributes. NetCDF attributes cannot be
-booleans, so flags such as ``converged`` are stored as 0/1 integers.
+Every file granpde writes goes through :func:`write_netcdf` and follows the CF
+conventions 1.11 (see docs/netcdf.md): each variable has a ``long_name`` and,
+if it is a number, ``units`` (the model is dimensionless, unit "1"; the
+inclination ``alpha_deg`` is in "degree" and wall times in "s"); coordinates
+carry no ``_FillValue``; the global attributes name the conventions, a title,
+the history, the source and the paper, and hold the parameters and solver
+settings. NetCDF attributes cannot be booleans, so flags such as ``converged``
+are stored as 0/1 integers.
 """
 
 from __future__ import annotations
 
 import os
+import re
+import shlex
+import sys
 import tempfile
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
 from . import model
-from .params import Params
+from .params import C_NORMAL, C_NORMAL_NAME, PARAM_INFO, Params
 
 __all__ = [
+    "CONVENTIONS",
+    "REFERENCES",
     "VARIABLES",
+    "UNITS",
     "var_attrs",
     "param_attrs",
     "derived_fields",
+    "cf_name",
+    "default_title",
     "write_netcdf",
     "check_output_path",
 ]
 
-#: long names of every variable granpde writes
+#: the value of the global attribute ``Conventions``
+CONVENTIONS = "CF-1.11"
+#: the value of the global attribute ``references``: the model's paper
+REFERENCES = (
+    "W.-T. Wu, N. Aubry, J. F. Antaki and M. Massoudi, "
+    '"Normal stress effects in the gravity driven flow of granular materials"'
+)
+
+#: long names of every variable granpde writes (parameters: see ``PARAM_INFO``)
 VARIABLES: dict[str, str] = {
     "y": "position across the gap (bottom plate y = -1, top plate y = 1)",
     "y_face": "position of the cell faces across the gap (U grid of the relaxation)",
+    "y_cell": "position of the cell centres across the gap (phi grid, relaxation)",
     "t": "time (physical for U, pseudo-time for phi)",
+    "case": "case number in the scene or sweep",
     "U": "velocity along the plates",
     "phi": "volume fraction",
     "dU_dy": "shear rate dU/dy",
@@ -43,18 +66,69 @@ VARIABLES: dict[str, str] = {
     "N2": "second normal-stress difference T_yy - T_zz",
     "h": "compaction step h(phi)",
     "residual": "relative residual of the two balances",
+    "U_relax": "velocity along the plates at the cell faces, relaxation",
+    "phi_relax": "volume fraction at the cell centres, relaxation",
+    "steady_status": "outcome of the steady solver: converged or the failure's class",
+    "relax_status": "outcome of the relaxation: converged or the failure's class",
+    "steady_reason": "why the steady solver failed (empty if it did not)",
+    "relax_reason": "why the relaxation failed (empty if it did not)",
+    "steady_time": "wall time of the steady solver",
+    "relax_time": "wall time of the relaxation",
+    "steady_residual": "largest rms collocation residual of solve_bvp (max_residual)",
+    "relax_residual": "relative residual of the two balances at the end (final)",
+    "diff_U": "max |U_relax - U_steady| / max |U_steady|",
+    "diff_phi": "max |phi_relax - phi_steady|",
+    **PARAM_INFO,
+    C_NORMAL_NAME: f"{C_NORMAL}: the combination 2 M1 + M2 of the y-balance",
 }
+
+#: units of the variables that are not dimensionless numbers (None: no units,
+#: e.g. an index or a string); every other known variable has units "1"
+UNITS: dict[str, str | None] = {
+    "alpha_deg": "degree",
+    "steady_time": "s",
+    "relax_time": "s",
+    "case": None,
+    "steady_status": None,
+    "relax_status": None,
+    "steady_reason": None,
+    "relax_reason": None,
+}
+
+_TITLES = {
+    "sweep": "granpde parameter sweep",
+    "batch": "granpde parameter sweep, one batch of cases",
+    "trajectory": "granpde relaxation trajectory",
+    "relaxed": "granpde relaxed (steady) states",
+    "steady": "granpde steady profiles",
+    "other": "granpde results",
+}
+_C_NORMAL_COMMENT = (
+    f"{C_NORMAL_NAME} is 2 M1 + M2, written {C_NORMAL} in the paper (the only "
+    "combination of M1 and M2 that enters the y-balance)"
+)
+_CF_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 
 
 def var_attrs(name: str) -> dict[str, str]:
-    """CF attributes of a granpde variable (all quantities are dimensionless)."""
-    return {"units": "1", "long_name": VARIABLES[name]}
+    """CF attributes ``units`` (if any) and ``long_name`` of a granpde variable.
+
+    Raises:
+        KeyError: ``name`` is not in :data:`VARIABLES`.
+    """
+    if name not in VARIABLES:
+        msg = f"variable name {name!r} unknown; known: {', '.join(VARIABLES)}"
+        raise KeyError(msg)
+    units = UNITS.get(name, "1")
+    attrs = {"long_name": VARIABLES[name]}
+    return attrs if units is None else {"units": units, **attrs}
 
 
 def param_attrs(p: Params) -> dict[str, float]:
-    """Every parameter by name, plus 2 M1 + M2 for convenience."""
+    """Every parameter by name, plus 2 M1 + M2 (the paper's "2M1+M2") as
+    ``c_normal``, for convenience."""
     attrs: dict = dict(p.as_dict())
-    attrs["2M1+M2"] = p.c_normal
+    attrs[C_NORMAL_NAME] = p.c_normal
     return attrs
 
 
@@ -90,23 +164,173 @@ def check_output_path(path: str | os.PathLike, overwrite: bool = False) -> Path:
     return path
 
 
-def _encoding(ds: xr.Dataset) -> dict:
-    return {
-        name: {"zlib": True, "complevel": 4}
-        for name, var in ds.data_vars.items()
-        if var.ndim > 0 and var.dtype.kind == "f"
+def cf_name(name: str) -> str:
+    """``name`` made a valid CF name: a letter, then letters, digits and ``_``
+    (every other character becomes ``_``; ``"B31,B32"`` -> ``"B31_B32"``)."""
+    name = str(name)
+    if _CF_NAME.match(name):
+        return name
+    fixed = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    return fixed if fixed[:1].isalpha() else f"v_{fixed}"
+
+
+def _kind(ds: xr.Dataset) -> str:
+    if any(str(v).endswith("_status") for v in ds.data_vars):
+        return "batch" if "case" in ds.dims else "sweep"
+    if "t" in ds.dims:
+        return "trajectory"
+    if "y_face" in ds.dims:
+        return "relaxed"
+    if "U" in ds.data_vars and "y" in ds.dims:
+        return "steady"
+    return "other"
+
+
+def default_title(ds: xr.Dataset) -> str:
+    """The title :func:`write_netcdf` gives a Dataset that has none: what kind
+    of result it is (sweep, batch, trajectory, relaxed states, steady profiles)
+    and the scene it belongs to."""
+    title = _TITLES[_kind(ds)]
+    if "case" in ds.dims and _kind(ds) in ("relaxed", "steady"):
+        title += " along the cases"
+    scene = ds.attrs.get("scene")
+    return f"{title}, scene {scene}" if scene else title
+
+
+def _is_default(text, defaults) -> bool:
+    return not text or any(str(text).startswith(d) for d in defaults)
+
+
+def _command() -> str:
+    argv = sys.argv or [""]
+    prog = Path(argv[0])
+    name = prog.parent.name if prog.name == "__main__.py" else prog.name  # -m
+    if name == "granpde":
+        return shlex.join(argv[1:])  # the command line
+    return f"(python: {shlex.join([name, *argv[1:]])})"
+
+
+def _source(attrs: dict, version: str) -> str:
+    if "solver" in attrs:
+        return f"granpde {version}: {attrs['solver']}"
+    if "setting_solver" in attrs:
+        return f"granpde {version}: parameter sweep (solver {attrs['setting_solver']})"
+    return f"granpde {version}"
+
+
+def _global_attrs(ds: xr.Dataset, title: str | None) -> dict:
+    """``ds.attrs`` with the CF global attributes filled in (a copy)."""
+    from . import __version__
+
+    attrs = {
+        k: int(v) if isinstance(v, bool | np.bool_) else v for k, v in ds.attrs.items()
     }
+    attrs["Conventions"] = CONVENTIONS
+    if title is not None:
+        attrs["title"] = title
+    elif _is_default(attrs.get("title"), _TITLES.values()):
+        attrs["title"] = default_title(ds)  # missing, or inherited from a read file
+    if _is_default(attrs.get("source"), ["granpde "]):
+        attrs["source"] = _source(attrs, __version__)
+    attrs.setdefault("references", REFERENCES)
+    if C_NORMAL_NAME in attrs or C_NORMAL_NAME in ds.variables:
+        attrs.setdefault("comment", _C_NORMAL_COMMENT)
+    stamp = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    line = f"{stamp} granpde {__version__} {_command()}"
+    attrs["history"] = f"{attrs['history']}\n{line}" if attrs.get("history") else line
+    return attrs
+
+
+def _check_attr_names(where: str, attrs: dict) -> None:
+    for key in attrs:
+        if not _CF_NAME.match(str(key)):
+            msg = (
+                f"attribute {key!r} of {where}: not a valid CF name (a letter, "
+                f"then letters, digits and '_'); see storage.cf_name"
+            )
+            raise ValueError(msg)
+
+
+def _cf_layout(ds: xr.Dataset) -> xr.Dataset:
+    """Valid names, and no string-valued coordinate variables (CF coordinate
+    variables are numeric): such a coordinate becomes an auxiliary one named
+    ``<dim>_label``."""
+    for dim in list(ds.dims):
+        if dim in ds.coords and ds[dim].dtype.kind in "OSU":
+            label = cf_name(f"{dim}_label")
+            ds = ds.drop_indexes(dim).rename_vars({dim: label})
+            ds[label].attrs.setdefault("long_name", f"{dim}: the case's values")
+    names = {n: cf_name(n) for n in [*ds.dims, *ds.variables] if cf_name(n) != n}
+    clash = set(names.values()) & (set(ds.dims) | set(ds.variables))
+    if clash:
+        msg = f"cannot give {sorted(names)} valid CF names: {sorted(clash)} taken"
+        raise ValueError(msg)
+    return ds.rename(names) if names else ds
+
+
+def _cf_dataset(ds: xr.Dataset, title: str | None) -> xr.Dataset:
+    """A shallow copy of ``ds`` laid out and annotated as CF wants."""
+    attrs = _global_attrs(ds, title)
+    _check_attr_names("the Dataset", attrs)
+    out = _cf_layout(ds.copy(deep=False))
+    out.attrs = attrs
+    for name, var in out.variables.items():
+        new = {
+            k: int(v) if isinstance(v, bool | np.bool_) else v
+            for k, v in var.attrs.items()
+        }
+        _check_attr_names(f"variable {name!r}", new)
+        if name in VARIABLES:
+            new.setdefault("long_name", VARIABLES[name])
+            units = UNITS.get(name, "1")
+            if units is not None and var.dtype.kind in "iuf":
+                new["units"] = units  # known names have their canonical units
+        var.attrs = new
+    return out
+
+
+def _encoding(ds: xr.Dataset) -> dict:
+    """Compression of float data; ``_FillValue`` only where there is missing
+    data (NaN in a float data variable), never on a coordinate."""
+    enc: dict = {}
+    for name, var in ds.variables.items():
+        e: dict = {}
+        if var.dtype.kind == "O":
+            e["dtype"] = str  # variable-length strings (NC_STRING)
+        if var.dtype.kind == "f" and var.ndim > 0 and name in ds.data_vars:
+            e.update(zlib=True, complevel=4)
+        if name in ds.coords or var.dtype.kind != "f" or not np.isnan(var.values).any():
+            e["_FillValue"] = None
+        enc[name] = e
+    return enc
 
 
 def write_netcdf(
-    ds: xr.Dataset, path: str | os.PathLike, overwrite: bool = False
+    ds: xr.Dataset,
+    path: str | os.PathLike,
+    overwrite: bool = False,
+    *,
+    title: str | None = None,
 ) -> Path:
-    """Write ``ds`` compressed, atomically: a reader never sees a half file.
+    """Write ``ds`` as a CF-1.11 NetCDF file, compressed, atomically.
+
+    The file gets what CF asks for and ``ds`` may lack (``ds`` itself is not
+    changed): ``Conventions``, ``title`` (``title``, else the Dataset's own,
+    else :func:`default_title`), ``history`` (a line with the UTC time, the
+    granpde version and the command is appended), ``source``, ``references``,
+    ``long_name`` and ``units`` of every known variable (:data:`VARIABLES`,
+    :data:`UNITS`), no ``_FillValue`` on coordinates or where nothing is
+    missing, valid names (:func:`cf_name`) and no string coordinate variables.
 
     The data go to a temporary file in the same folder that replaces ``path``
     only once complete, so a process killed while writing leaves the previous
     version (or nothing) in place.
+
+    Raises:
+        FileExistsError: ``path`` exists and ``overwrite`` is false.
+        ValueError: an attribute name is not a valid CF name.
     """
+    cf = _cf_dataset(ds, title)
     path = check_output_path(path, overwrite)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
@@ -114,7 +338,7 @@ def write_netcdf(
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; results are shared files
     try:
-        ds.to_netcdf(tmp, engine="h5netcdf", encoding=_encoding(ds))
+        cf.to_netcdf(tmp, engine="h5netcdf", encoding=_encoding(cf))
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -1,0 +1,282 @@
+"""Every NetCDF file granpde writes is CF-1.11 clean (IOOS compliance-checker),
+opens with the netCDF-C library and reads back as the Dataset that was written."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import netCDF4
+import numpy as np
+import pytest
+import xarray as xr
+from compliance_checker.runner import CheckSuite
+
+from granpde import Params, __version__, relax, solve_steady, sweep
+from granpde.params import C_NORMAL, C_NORMAL_NAME
+from granpde.runner import run_scene
+from granpde.scene import load_scene
+from granpde.storage import CONVENTIONS, UNITS, VARIABLES, var_attrs, write_netcdf
+
+SCENE = """
+name = "cf"
+title = "CF check scene"
+solvers = ["steady", "relax"]
+[sweep]
+"2M1+M2" = [3, 30]
+[steady]
+points = 21
+[relax]
+n = 32
+[outputs]
+trajectories = true
+figure = false
+"""
+
+# a zipped [sweep] group (one dimension "B31,B32") and a [grid] dimension
+SWEEP = """
+name = "cfsweep"
+solvers = ["steady", "relax"]
+[sweep]
+B31 = [1.0, 0.5]
+B32 = [5.0, 1.0]
+[grid]
+G = [2.5]
+[steady]
+points = 21
+[relax]
+n = 32
+"""
+
+# compliance-checker warns about its own deprecated IOOS SOS checker on loading
+pytestmark = pytest.mark.filterwarnings(
+    "ignore:The ioos_sos checker is deprecated:DeprecationWarning"
+)
+
+_SUITE: CheckSuite | None = None
+
+
+def cf_findings(path: Path) -> list[str]:
+    """Every error, warning and suggestion of the checker at cf:1.11 (and any
+    check that crashed), as readable lines."""
+    global _SUITE
+    if _SUITE is None:
+        _SUITE = CheckSuite()
+        _SUITE.load_all_available_checkers()
+    ds = _SUITE.load_dataset(str(path))
+    results, crashed = _SUITE.run_all(ds, ["cf:1.11"], skip_checks=[])["cf:1.11"]
+    report = _SUITE.build_structure("cf:1.11", results, str(path), 1)
+    lines = [f"check {name} crashed: {err[0]!r}" for name, err in crashed.items()]
+    for level in ("high_priorities", "medium_priorities", "low_priorities"):
+        lines += [
+            f"{level}: {r.name}: {msg}"
+            for r in report[level]
+            if r.value[0] != r.value[1]
+            for msg in r.msgs or ["(no message)"]
+        ]
+    return lines
+
+
+def assert_cf_clean(path: Path) -> None:
+    findings = cf_findings(path)
+    assert not findings, f"{path.name}:\n" + "\n".join(findings)
+    with netCDF4.Dataset(path) as nc:  # the netCDF-C library reads it
+        assert nc.getncattr("Conventions") == CONVENTIONS
+        assert nc.getncattr("title") and nc.getncattr("history")
+        for name, var in nc.variables.items():
+            if name in nc.dimensions:
+                assert "_FillValue" not in var.ncattrs(), name
+
+
+def _same(a, b) -> bool:
+    return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+
+
+def assert_round_trip(written: xr.Dataset, path: Path) -> xr.Dataset:
+    """``xr.open_dataset`` gives back ``written``: values, dims, coordinates,
+    dtypes and the attributes it had (units: the canonical ones)."""
+    with xr.open_dataset(path) as back:
+        back.load()
+    xr.testing.assert_equal(back, written)
+    assert set(back.coords) == set(written.coords)
+    for name, var in written.variables.items():
+        kinds = "OU" if var.dtype.kind in "OU" else var.dtype.kind  # strings
+        assert back[name].dtype.kind in kinds, name
+        for key, value in var.attrs.items():
+            if key == "units" and name in VARIABLES:
+                value = var_attrs(name)["units"]
+            assert _same(back[name].attrs[key], value), (name, key)
+    for key, value in written.attrs.items():
+        if key not in ("history", "title", "source"):
+            assert _same(
+                back.attrs[key], int(value) if isinstance(value, bool) else value
+            )
+    return back
+
+
+def _granpde(*args: str, cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "granpde", *args],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+@pytest.fixture(scope="module")
+def cli_files(tmp_path_factory) -> Path:
+    """One file of every kind, written by the command line (four processes)."""
+    root = tmp_path_factory.mktemp("cf")
+    (root / "scene.toml").write_text(textwrap.dedent(SCENE))
+    (root / "sweep.toml").write_text(textwrap.dedent(SWEEP))
+    procs = [
+        _granpde("steady", "--out", "steady.nc", cwd=root),
+        _granpde("relax", "--n", "32", "--quiet", "--out", "relax.nc", cwd=root),
+        _granpde("run", "scene.toml", "--out", "run", "--quiet", cwd=root),
+        _granpde(
+            "sweep", "sweep.toml", "--scheduler", "synchronous", "--out", "sweep",
+            "--quiet", cwd=root,
+        ),
+    ]  # fmt: skip
+    for proc in procs:
+        output, _ = proc.communicate(timeout=300)
+        assert proc.returncode == 0, output
+    return root
+
+
+FILE_KINDS = {
+    "steady --out": ["steady.nc"],
+    "relax --out": ["relax.nc"],
+    "run profiles": ["run/profiles.nc"],
+    "run relaxed": ["run/relaxed.nc"],
+    "run trajectories": ["run/trajectories/case-0.nc", "run/trajectories/case-1.nc"],
+    "run cache": ["run/cache/*.nc"],
+    "sweep": ["sweep/sweep.nc"],
+    "sweep batches": ["sweep/batches/*.nc"],
+}
+
+
+@pytest.mark.parametrize("kind", FILE_KINDS)
+def test_cli_files_are_cf_clean(cli_files, kind):
+    paths = [p for pattern in FILE_KINDS[kind] for p in sorted(cli_files.glob(pattern))]
+    assert paths, f"no {kind} file written"
+    for path in paths:
+        assert_cf_clean(path)
+
+
+def test_cli_file_attributes(cli_files):
+    with xr.open_dataset(cli_files / "steady.nc") as ds:
+        assert ds.attrs[C_NORMAL_NAME] == Params().c_normal
+        assert C_NORMAL not in ds.attrs and C_NORMAL in ds.attrs["comment"]
+        assert ds.attrs["title"] == "granpde steady profiles"
+        assert ds.attrs["history"].endswith(
+            f"granpde {__version__} steady --out steady.nc"
+        )
+        assert Params.from_attrs(ds.attrs) == Params()
+    with xr.open_dataset(cli_files / "run/profiles.nc") as ds:
+        assert list(ds[C_NORMAL_NAME].values) == [3.0, 30.0]
+        assert ds[C_NORMAL_NAME].attrs["long_name"] == C_NORMAL
+        assert ds["case"].attrs["long_name"]
+    with xr.open_dataset(cli_files / "sweep/sweep.nc") as ds:
+        # the zipped dimension "B31,B32" is stored under a valid name, its string
+        # labels as an auxiliary coordinate; the parameters are coordinates on it
+        assert ds["phi"].dims == ("B31_B32", "G", "y")
+        assert list(ds["B31_B32_label"].values) == ["1,5", "0.5,1"]
+        assert list(ds["B31"].values) == [1.0, 0.5]
+        assert set(ds["steady_status"].values.ravel()) == {"converged"}
+        assert ds["steady_time"].attrs["units"] == UNITS["steady_time"]
+        assert "setting_solver" in ds.attrs and "cases_computed" in ds.attrs
+
+
+def test_scene_round_trip_through_the_cache(cli_files):
+    """Running the scene again reads every case from the cache the command
+    line wrote; the files it rewrites read back as the Datasets it holds, with
+    a title for their own kind (not the cached file's) and a longer history."""
+    scene = load_scene(cli_files / "scene.toml")
+    result = run_scene(scene, cli_files / "run", echo=False)
+    assert {f.name for f in result.files} >= {"profiles.nc", "relaxed.nc"}
+    steady = assert_round_trip(result.steady, cli_files / "run/profiles.nc")
+    relaxed = assert_round_trip(result.relaxed, cli_files / "run/relaxed.nc")
+    assert steady.attrs["title"] == "granpde steady profiles along the cases, scene cf"
+    assert relaxed.attrs["title"].startswith("granpde relaxed (steady) states")
+    with xr.open_dataset(cli_files / "run/trajectories/case-0.nc") as traj:
+        assert traj.attrs["title"] == "granpde relaxation trajectory"
+        assert len(traj.attrs["history"].splitlines()) == 2  # cache file, this run
+    for path in result.files:
+        if path.suffix == ".nc":
+            assert_cf_clean(path)
+
+
+def test_steady_and_trajectory_round_trip(tmp_path):
+    st = solve_steady(Params(alpha_deg=80), y=np.linspace(-1, 1, 11))
+    rx = relax(Params(), n=32, progress=False, max_frames=5)
+    for ds, name in ((st, "steady.nc"), (rx, "trajectory.nc")):
+        attrs = dict(ds.attrs)
+        back = assert_round_trip(ds, write_netcdf(ds, tmp_path / name))
+        assert ds.attrs == attrs  # the writer changed nothing in memory
+        assert back.attrs["title"] == (
+            "granpde steady profiles" if ds is st else "granpde relaxation trajectory"
+        )
+        assert_cf_clean(tmp_path / name)
+
+
+def test_sweep_round_trip(tmp_path):
+    ds = sweep(
+        Params(),
+        {"alpha_deg": [20, 80], "G": [2.5]},
+        solver="steady",
+        scheduler="synchronous",
+        out=tmp_path,
+        points=11,
+        progress=False,
+    )
+    back = assert_round_trip(ds, tmp_path / "sweep.nc")
+    assert back["alpha_deg"].attrs["units"] == "degree"
+    assert_cf_clean(tmp_path / "sweep.nc")
+
+
+def test_writer_encodes_missing_data_strings_and_flags(tmp_path):
+    """NaN gets a _FillValue (missing data), complete variables none; object
+    strings, booleans in attributes, invalid names and string coordinates are
+    encoded the CF way."""
+    ds = xr.Dataset(
+        {
+            "U": (("a,b", "y"), [[1.0, np.nan], [2.0, 3.0]]),
+            "phi": (("a,b", "y"), [[0.1, 0.2], [0.3, 0.4]]),
+            "steady_status": ("a,b", np.array(["converged", "node limit"], object)),
+        },
+        coords={"a,b": ["1,2", "3,4"], "y": ("y", [-1.0, 1.0])},
+        attrs={"converged": True, "title": "my own title"},
+    )
+    path = write_netcdf(ds, tmp_path / "x.nc")
+    assert_cf_clean(path)
+    with netCDF4.Dataset(path) as nc:
+        assert np.isnan(nc["U"].getncattr("_FillValue"))
+        assert "_FillValue" not in nc["phi"].ncattrs()
+        assert nc.getncattr("converged") == 1
+        assert nc.getncattr("title") == "my own title"
+        assert nc["a_b_label"].dimensions == ("a_b",)
+    with xr.open_dataset(path) as back:
+        assert np.isnan(back.U.values[0, 1]) and back.U.values[1, 1] == 3.0
+        assert list(back.steady_status.values) == ["converged", "node limit"]
+    assert list(ds.dims) == ["a,b", "y"] and ds.attrs["converged"] is True
+
+
+def test_rewrite_appends_history_and_keeps_producer_title(tmp_path):
+    ds = solve_steady(Params(), y=np.linspace(-1, 1, 5))
+    first = write_netcdf(ds.assign_attrs(title="base case"), tmp_path / "a.nc")
+    with xr.open_dataset(first) as read:
+        second = write_netcdf(read, tmp_path / "b.nc")
+    with xr.open_dataset(second) as back:
+        assert back.attrs["title"] == "base case"
+        assert len(back.attrs["history"].splitlines()) == 2
+
+
+def test_invalid_attribute_name_is_refused(tmp_path):
+    ds = xr.Dataset({"U": ("y", [1.0])}, coords={"y": [0.0]}, attrs={"2M1+M2": 3.0})
+    with pytest.raises(ValueError, match=r"'2M1\+M2'"):
+        write_netcdf(ds, tmp_path / "bad.nc")
+    assert not (tmp_path / "bad.nc").exists()
