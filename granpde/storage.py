@@ -28,6 +28,7 @@ from .params import C_NORMAL, C_NORMAL_NAME, PARAM_INFO, Params
 
 __all__ = [
     "CONVENTIONS",
+    "FILE_ATTRS",
     "REFERENCES",
     "VARIABLES",
     "UNITS",
@@ -47,6 +48,10 @@ REFERENCES = (
     "W.-T. Wu, N. Aubry, J. F. Antaki and M. Massoudi, "
     '"Normal stress effects in the gravity driven flow of granular materials"'
 )
+
+#: the global attributes :func:`write_netcdf` adds to a file (about the file,
+#: not the data: strip them to compare a read-back Dataset with the original)
+FILE_ATTRS = ("Conventions", "title", "history", "source", "references", "comment")
 
 #: long names of every variable granpde writes (parameters: see ``PARAM_INFO``)
 VARIABLES: dict[str, str] = {
@@ -243,7 +248,7 @@ def _global_attrs(ds: xr.Dataset, title: str | None) -> dict:
 
 def _check_attr_names(where: str, attrs: dict) -> None:
     for key in attrs:
-        if not _CF_NAME.match(str(key)):
+        if not _CF_NAME.match(str(key).removeprefix("_")):  # _X: NetCDF's own
             msg = (
                 f"attribute {key!r} of {where}: not a valid CF name (a letter, "
                 f"then letters, digits and '_'); see storage.cf_name"

@@ -18,7 +18,14 @@ from granpde import Params, __version__, relax, solve_steady, sweep
 from granpde.params import C_NORMAL, C_NORMAL_NAME
 from granpde.runner import run_scene
 from granpde.scene import load_scene
-from granpde.storage import CONVENTIONS, UNITS, VARIABLES, var_attrs, write_netcdf
+from granpde.storage import (
+    CONVENTIONS,
+    FILE_ATTRS,
+    UNITS,
+    VARIABLES,
+    var_attrs,
+    write_netcdf,
+)
 
 SCENE = """
 name = "cf"
@@ -109,7 +116,7 @@ def assert_round_trip(written: xr.Dataset, path: Path) -> xr.Dataset:
                 value = var_attrs(name)["units"]
             assert _same(back[name].attrs[key], value), (name, key)
     for key, value in written.attrs.items():
-        if key not in ("history", "title", "source"):
+        if key not in FILE_ATTRS:  # about the file, renewed by each write
             assert _same(
                 back.attrs[key], int(value) if isinstance(value, bool) else value
             )

@@ -16,6 +16,7 @@ import xarray as xr
 import granpde
 from granpde import Params, RelaxationError, compare, discretization, relax
 from granpde.pde import GranularFlowPDE, make_grid, make_state, state_to_z
+from granpde.storage import FILE_ATTRS
 
 FIG5 = Params(M2=94.0, alpha_deg=80.0)  # 2 M1 + M2 = 100
 FIG6 = Params(B31=0.5, B32=1.0, alpha_deg=80.0)
@@ -276,7 +277,10 @@ def test_netcdf_round_trip(tmp_path):
     out = tmp_path / "run.nc"
     ds = relax(FIG5, n=64, out=out)
     with xr.open_dataset(out) as back:
-        xr.testing.assert_identical(back.load(), ds)
+        back.load()
+        added = {k: back.attrs.pop(k) for k in FILE_ATTRS if k not in ds.attrs}
+        assert added["Conventions"] == "CF-1.11"  # file-level CF attributes
+        xr.testing.assert_identical(back, ds)
         enc = back.phi.encoding
         assert enc.get("zlib") or enc.get("compression") == "gzip"
         assert back.attrs["converged"] == 1
