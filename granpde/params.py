@@ -15,11 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Params", "PARAM_INFO", "ParameterWarning", "C_NORMAL"]
-
-#: the paper's name of 2 M1 + M2, the combination the figures vary (a scene
-#: sweep key that sets M2 at fixed M1)
-C_NORMAL = "2M1+M2"
+__all__ = ["Params", "PARAM_INFO", "ParameterWarning", "C_NORMAL", "C_NORMAL_NAME"]
 
 
 class ParameterWarning(UserWarning):
@@ -39,6 +35,13 @@ def caller_stacklevel() -> int:
         level += 1
     return level
 
+
+#: the paper's name of the combination 2 M1 + M2 (the only one of M1, M2 that
+#: enters the y-balance; Figures 4 and 5 vary it): the sweep key of scenes and
+#: the long_name of its NetCDF variable and attribute
+C_NORMAL = "2M1+M2"
+#: the same combination under a valid (CF) NetCDF name; also :attr:`Params.c_normal`
+C_NORMAL_NAME = "c_normal"
 
 #: meaning of every parameter, used by docstrings, ``--help`` and NetCDF attributes
 PARAM_INFO: dict[str, str] = {

@@ -189,7 +189,12 @@ def _batch_to_dataset(rows: list[dict]) -> xr.Dataset:
             values = [r.get(name, np.nan) for r in rows]
             data[name] = ("case", np.array(values, dtype=float))
     for name in Params.names():
-        data[f"case_{name}"] = ("case", np.array([r["params"][name] for r in rows]))
+        values = np.array([r["params"][name] for r in rows])
+        attrs = {
+            "long_name": f"{name} of each case (checked on resume): {PARAM_INFO[name]}",
+            "units": "degree" if name == "alpha_deg" else "1",
+        }
+        data[f"case_{name}"] = ("case", values, attrs)
     return xr.Dataset(data, coords={"case": [r["case"] for r in rows]})
 
 
