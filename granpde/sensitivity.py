@@ -1,0 +1,370 @@
+"""Local sensitivities of the steady profiles to every parameter at once.
+
+The steady state of the relaxation's staggered finite-volume system
+(:mod:`granpde.discretization`, ``n`` cells) is differentiated exactly with the
+implicit function theorem: if ``F(z; p) = 0`` is the discrete steady system, then
+``J dz/dp = -dF/dp`` with ``J = dF/dz``, one sparse LU and one solve per
+parameter set, no re-solving.
+
+The discrete system is the relaxation's rate ``f(z)`` (:func:`evaluate`) with one
+row changed. Its volume-fraction rows are a flux divergence, so they sum to zero
+identically and ``df/dz`` is singular; the mean volume fraction is what removes
+the freedom. The last phi row is therefore replaced by the integral constraint
+``mean(phi) - N = 0`` (scaled by ``1/dy^2`` so that the row is of the size of its
+neighbours), a bordered banded system solved with :func:`scipy.sparse.linalg.splu`.
+
+``dF/dp`` is assembled from the derivatives of the cell stresses with respect to
+the coefficients of :func:`granpde.discretization.coefficients`:
+
+* tau is linear in B31 and B32, Tyy in Bp, Br and c = 2 M1 + M2: the derivative
+  is the model function itself with that coefficient 1 and the others 0;
+* k, S and phi_c enter nonlinearly: their derivatives are taken by the complex
+  step ``Im f(p + i h) / h`` (h = 1e-30) through the same :mod:`granpde.model`
+  functions, exact to round-off;
+* the gravity components enter the balances linearly.
+
+Coefficient derivatives map to :class:`~granpde.params.Params` by the chain rule:
+d/dM1 = 2 d/dc, d/dM2 = d/dc, d/dalpha_deg = (pi/180)(G cos(alpha) d/dg_x -
+G sin(alpha) d/dg_y), d/dG = sin(alpha) d/dg_x + cos(alpha) d/dg_y, and N enters
+only through the constraint.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+import xarray as xr
+from scipy.sparse.linalg import splu
+
+from . import model
+from .discretization import KL, coefficients, evaluate, jacobian_analytic, pack
+from .params import Params
+from .storage import param_attrs
+
+__all__ = ["sensitivity", "SteadySensitivity", "steady_sensitivities", "NORMALISATION"]
+
+#: how the normalised sensitivities are formed (also stored in the attrs)
+NORMALISATION = (
+    "scale * dX/dp / max|X| with scale = |p|, or, where p = 0, the magnitude of "
+    "its base-case value (Params()); so for p != 0 it is the relative change of "
+    "X (in units of its maximum) per relative change of p. alpha_deg is "
+    "treated like the others: a relative change of the angle"
+)
+
+_COMPLEX_STEP = 1e-30
+
+
+class SteadySensitivity:
+    """Steady state of the discrete system and its parameter derivatives.
+
+    Attributes:
+        params: the parameters.
+        n: number of cells.
+        z: the steady interleaved state (see :mod:`granpde.discretization`).
+        phi: volume fraction at the n cell centres.
+        U: velocity at the n + 1 faces (plates included, 0 there).
+        dphi: array (len(names), n) of dphi/dp.
+        dU: array (len(names), n + 1) of dU/dp (0 at the plates).
+        names: the parameter names of the rows.
+        residual: max-norm of the bordered steady system at ``z``.
+    """
+
+    def __init__(self, params, n, z, names, dz, residual):
+        self.params, self.n, self.z, self.names = params, n, z, tuple(names)
+        self.residual = residual
+        self.phi = z[0::2].copy()
+        self.U = np.concatenate([[0.0], z[1::2], [0.0]])
+        self.dphi = dz[:, 0::2]
+        self.dU = np.zeros((len(names), n + 1))
+        self.dU[:, 1:-1] = dz[:, 1::2]
+
+
+def _rate(z: np.ndarray, coef: np.ndarray) -> np.ndarray:
+    f = np.empty(z.size)
+    R = np.empty((2, (z.size - 1) // 2))
+    evaluate(z, coef, f, R)
+    return f
+
+
+def bordered_residual(z: np.ndarray, coef: np.ndarray, N: float) -> np.ndarray:
+    """The steady system: ``f(z)`` with the last phi row replaced by the mean."""
+    n = (z.size + 1) // 2
+    F = _rate(z, coef)
+    F[-1] = (np.mean(z[0::2]) - N) * (n / 2.0) ** 2
+    return F
+
+
+def bordered_jacobian(z: np.ndarray, coef: np.ndarray) -> sp.csc_matrix:
+    """Exact Jacobian of :func:`bordered_residual` as a sparse matrix."""
+    m = z.size
+    n = (m + 1) // 2
+    band = np.zeros((m, 2 * KL + KL + 1))
+    jacobian_analytic(z, coef, band, np.empty((4, n)))
+    rows, offs = np.nonzero(band)
+    cols = rows + offs - KL
+    vals = band[rows, offs]
+    keep = rows != m - 1
+    rows, cols, vals = rows[keep], cols[keep], vals[keep]
+    last = np.arange(0, m, 2)
+    rows = np.concatenate([rows, np.full(last.size, m - 1)])
+    cols = np.concatenate([cols, last])
+    vals = np.concatenate([vals, np.full(last.size, n / 4.0)])  # (1/n) * (n/2)^2
+    return sp.csc_matrix((vals, (rows, cols)), shape=(m, m))
+
+
+def _newton(z, coef, N, max_iter=20):
+    """Newton on the bordered system until the step stops shrinking (round-off).
+
+    Returns:
+        z, final max-norm residual; raises ValueError if it does not converge.
+    """
+    z = z.copy()
+    scale = np.max(np.abs(z))
+    last = np.inf
+    for _ in range(max_iter):
+        F = bordered_residual(z, coef, N)
+        dz = splu(bordered_jacobian(z, coef)).solve(-F)
+        z += dz
+        step = np.max(np.abs(dz))
+        if not np.all(np.isfinite(z)) or np.any(z[0::2] <= 0):
+            break
+        if step <= 1e-15 * scale or (step < 1e-11 * scale and step >= 0.5 * last):
+            return z, float(np.max(np.abs(bordered_residual(z, coef, N))))
+        last = step
+    msg = f"Newton polish of the steady state did not converge (last step {last:.3g})"
+    raise ValueError(msg)
+
+
+def steady_state(
+    p: Params, n: int, z0: np.ndarray | None = None, mobility: float = 1.0
+) -> tuple[np.ndarray, float]:
+    """Steady interleaved state at ``n`` cells, polished to round-off.
+
+    Starts with Newton from ``z0`` (a neighbouring steady state) if given, and
+    otherwise (or if that fails) relaxes with ``relax(method="ptc")`` first.
+    """
+    coef = coefficients(p, mobility)
+    if z0 is not None and z0.size == 2 * n - 1:
+        try:
+            return _newton(z0, coef, p.N)
+        except ValueError:
+            pass
+    from .relax import relax
+
+    ds = relax(p, n=n, method="ptc", keep_trajectory=False, progress=False)
+    z = np.empty(2 * n - 1)
+    pack(ds["phi"].values[-1], ds["U"].values[-1], z)
+    return _newton(z, coef, p.N)
+
+
+def _stress_derivatives(z: np.ndarray, p: Params) -> dict[str, tuple]:
+    """d(tau)/dq and d(Tyy)/dq at the cell centres for the coefficients q."""
+    n = (z.size + 1) // 2
+    dy = 2.0 / n
+    phi = z[0::2]
+    U = np.concatenate([[0.0], z[1::2], [0.0]])
+    w = np.diff(U) / dy
+    c, zero = p.c_normal, np.zeros(n)
+    h = _COMPLEX_STEP
+    return {
+        "B31": (model.tau(w, phi, 1.0, 0.0, p.k), zero),
+        "B32": (model.tau(w, phi, 0.0, 1.0, p.k), zero),
+        "k": (model.tau(w, phi, p.B31, p.B32, p.k + 1j * h).imag / h, zero),
+        "Bp": (zero, model.Tyy(w, phi, 1.0, 0.0, 0.0, p.S, p.phi_c)),
+        "Br": (zero, model.Tyy(w, phi, 0.0, 1.0, 0.0, p.S, p.phi_c)),
+        "c": (zero, model.Tyy(w, phi, 0.0, 0.0, 1.0, p.S, p.phi_c)),
+        "S": (zero, model.Tyy(w, phi, p.Bp, p.Br, c, p.S + 1j * h, p.phi_c).imag / h),
+        "phi_c": (
+            zero,
+            model.Tyy(w, phi, p.Bp, p.Br, c, p.S, p.phi_c + 1j * h).imag / h,
+        ),
+    }
+
+
+def _rows(z, dtau, dT, dgx, dgy, mobility):
+    """dF/dq for the bordered system from cell-stress and gravity derivatives."""
+    n = (z.size + 1) // 2
+    dy = 2.0 / n
+    phi = z[0::2]
+    pf = 0.5 * (phi[:-1] + phi[1:])
+    drx = np.diff(dtau) / dy + pf * dgx
+    dry = np.diff(dT) / dy - pf * dgy
+    dJ = np.concatenate([[0.0], mobility * pf * dry, [0.0]])
+    out = np.empty(z.size)
+    out[1::2] = drx / pf
+    out[0::2] = -np.diff(dJ) / dy
+    out[-1] = 0.0  # the constraint row
+    return out
+
+
+def parameter_derivatives(
+    z: np.ndarray, p: Params, names: Sequence[str], mobility: float = 1.0
+) -> np.ndarray:
+    """dF/dp of the bordered steady system, one row per name (alpha per degree)."""
+    n = (z.size + 1) // 2
+    cell = _stress_derivatives(z, p)
+    zero = np.zeros(n)
+    by_coef = {q: _rows(z, *cell[q], 0.0, 0.0, mobility) for q in cell}
+    gx = _rows(z, zero, zero, 1.0, 0.0, mobility)
+    gy = _rows(z, zero, zero, 0.0, 1.0, mobility)
+    a = p.alpha
+    dN = np.zeros(z.size)
+    dN[-1] = -((n / 2.0) ** 2)
+    chain = {
+        "M1": 2.0 * by_coef["c"],
+        "M2": by_coef["c"],
+        "alpha_deg": math.pi / 180 * p.G * (math.cos(a) * gx - math.sin(a) * gy),
+        "G": math.sin(a) * gx + math.cos(a) * gy,
+        "N": dN,
+    }
+    return np.array([chain[q] if q in chain else by_coef[q] for q in names])
+
+
+def _check_names(names) -> tuple[str, ...]:
+    known = Params.names()
+    if names is None:
+        return known
+    if isinstance(names, str):
+        names = [s.strip() for s in names.split(",") if s.strip()]
+    names = tuple(names)
+    bad = [q for q in names if q not in known]
+    if bad or not names:
+        msg = f"names={list(names)!r}: unknown parameter(s) {bad}; known: {known}"
+        raise ValueError(msg)
+    if len(set(names)) != len(names):
+        msg = f"names={list(names)!r} has duplicates"
+        raise ValueError(msg)
+    return names
+
+
+def steady_sensitivities(
+    params: Params,
+    names: Sequence[str] | None = None,
+    *,
+    n: int = 256,
+    z0: np.ndarray | None = None,
+    mobility: float = 1.0,
+) -> SteadySensitivity:
+    """Steady state at ``n`` cells and its derivatives (arrays, no Dataset)."""
+    names = _check_names(names)
+    if int(n) != n or n < 4:
+        msg = f"n={n!r} must be an integer >= 4"
+        raise ValueError(msg)
+    n = int(n)
+    z, residual = steady_state(params, n, z0, mobility)
+    coef = coefficients(params, mobility)
+    dF = parameter_derivatives(z, params, names, mobility)
+    lu = splu(bordered_jacobian(z, coef))
+    dz = -lu.solve(np.ascontiguousarray(dF.T)).T
+    return SteadySensitivity(params, n, z, names, np.atleast_2d(dz), residual)
+
+
+def _scales(p: Params, names) -> np.ndarray:
+    base = Params().as_dict()
+    value = p.as_dict()
+    return np.array([abs(value[q]) if value[q] != 0 else abs(base[q]) for q in names])
+
+
+def sensitivity(
+    params: Params | None = None,
+    names: Sequence[str] | str | None = None,
+    *,
+    n: int = 256,
+    mobility: float = 1.0,
+) -> xr.Dataset:
+    """Derivatives of the steady profiles with respect to the parameters.
+
+    The steady state of the relaxation's staggered finite-volume system (n cells)
+    is differentiated exactly (implicit function theorem, exact Jacobian); the
+    result is second-order accurate in 1/n against the derivatives of the exact
+    steady profiles (``docs/calibration.md``).
+
+    Args:
+        params: the parameters (default: the figures' base case).
+        names: parameters to differentiate by (a sequence or a comma-separated
+            string); default all twelve of :meth:`Params.names`.
+        n: number of cells.
+        mobility: mobility of the relaxation (does not change the steady state).
+
+    Returns:
+        Dataset with coordinates ``param`` (names), ``y`` (cell centres, phi) and
+        ``y_face`` (faces, U; plates included); variables ``U``, ``phi`` (the
+        steady profiles), ``dU_dp(param, y_face)``, ``dphi_dp(param, y)``, their
+        normalised forms ``dU_dp_normalised`` and ``dphi_dp_normalised``
+        (see :data:`NORMALISATION`), ``value(param)`` and ``scale(param)``.
+        ``alpha_deg`` derivatives are per degree.
+
+    Raises:
+        ValueError: an unknown name or bad n, or no steady state.
+        RelaxationError: the relaxation to the steady state failed.
+    """
+    p = Params() if params is None else params
+    if not isinstance(p, Params):
+        msg = f"params must be a granpde.Params, got {type(p).__name__}"
+        raise TypeError(msg)
+    start = time.perf_counter()
+    s = steady_sensitivities(p, names, n=n, mobility=mobility)
+    return make_sensitivity_dataset(s, time.perf_counter() - start)
+
+
+def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Dataset:
+    """The CF-style Dataset of :func:`sensitivity`."""
+    n, names = s.n, list(s.names)
+    y = -1.0 + (np.arange(n) + 0.5) * 2.0 / n
+    y_face = np.linspace(-1.0, 1.0, n + 1)
+    scale = _scales(s.params, names)
+    value = np.array([s.params.as_dict()[q] for q in names])
+    per = "per unit of the parameter (alpha_deg: per degree)"
+
+    def attrs(long_name: str) -> dict:
+        return {"units": "1", "long_name": long_name}
+
+    nU = scale[:, None] * s.dU / np.max(np.abs(s.U))
+    nphi = scale[:, None] * s.dphi / np.max(np.abs(s.phi))
+    ds = xr.Dataset(
+        {
+            "U": ("y_face", s.U, attrs("steady velocity along the plates")),
+            "phi": ("y", s.phi, attrs("steady volume fraction")),
+            "dU_dp": (("param", "y_face"), s.dU, attrs(f"dU/dp, {per}")),
+            "dphi_dp": (("param", "y"), s.dphi, attrs(f"dphi/dp, {per}")),
+            "dU_dp_normalised": (
+                ("param", "y_face"),
+                nU,
+                attrs("scale * dU/dp / max|U| (relative change per relative change)"),
+            ),
+            "dphi_dp_normalised": (
+                ("param", "y"),
+                nphi,
+                attrs(
+                    "scale * dphi/dp / max|phi| (relative change per relative change)"
+                ),
+            ),
+            "value": ("param", value, attrs("parameter value")),
+            "scale": ("param", scale, attrs("parameter scale of the normalisation")),
+        },
+        coords={
+            "param": ("param", np.array(names, dtype=str), {"long_name": "parameter"}),
+            "y": ("y", y, attrs("cell centres across the gap (phi grid)")),
+            "y_face": ("y_face", y_face, attrs("cell faces across the gap (U grid)")),
+        },
+    )
+    ds["param"].attrs["units"] = "1"
+    ds.attrs.update(param_attrs(s.params))
+    ds.attrs.update(
+        {
+            "n": n,
+            "discretisation": "steady state of the relaxation's staggered "
+            "finite-volume system (granpde.discretization), mean(phi) = N "
+            "replacing the last phi row",
+            "method": "implicit function theorem with the exact Jacobian "
+            "(sparse LU); dF/dp analytic, complex step for k, S, phi_c",
+            "normalisation": NORMALISATION,
+            "steady_residual": s.residual,
+            "wall_time": wall_time,
+        }
+    )
+    return ds
