@@ -7,9 +7,11 @@ ways: :func:`solve_steady` (a steady boundary-value solver, scipy) and
 """
 
 from .compare import compare
+from .fit import FitResult, FitWarning, IdentifiabilityWarning, fit
 from .params import ParameterWarning, Params
 from .pde import RelaxationError
 from .relax import relax
+from .sensitivity import sensitivity
 from .steady import SteadyStateError, solve_steady
 from .sweeps import SweepError, sweep
 
@@ -23,5 +25,10 @@ __all__ = [
     "compare",
     "sweep",
     "SweepError",
+    "sensitivity",
+    "fit",
+    "FitResult",
+    "FitWarning",
+    "IdentifiabilityWarning",
 ]
 __version__ = "0.1.0"

@@ -323,6 +323,135 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+# -- calibration: sensitivity and fit ------------------------------------------------
+def _calibration_outputs(out: str, names: Sequence[str], overwrite: bool) -> list[Path]:
+    folder = Path(out)
+    if folder.exists() and not folder.is_dir():
+        msg = f"--out {out!r} is a file, expected a folder"
+        raise ValueError(msg)
+    paths = [folder / name for name in names]
+    for path in paths:
+        if path.exists() and not overwrite:
+            msg = f"{str(path)!r} exists; pass --overwrite to replace it"
+            raise FileExistsError(msg)
+    return paths
+
+
+def _cmd_sensitivity(args) -> int:
+    from .plotting import plot_sensitivity
+    from .sensitivity import sensitivity
+    from .storage import write_netcdf
+
+    p = _params(args)
+    nc, png = _calibration_outputs(
+        args.out, ["sensitivity.nc", "sensitivity.png"], args.overwrite
+    )
+    try:
+        ds = sensitivity(p, args.names, n=args.n)
+    except ValueError as err:
+        if str(err).startswith(("names=", "n=")):
+            raise
+        return _numerical_failure("sensitivity", err)
+    write_netcdf(ds, nc, overwrite=args.overwrite)
+    plot_sensitivity(ds, png)
+    peak = np.abs(ds["dU_dp_normalised"]).max("y_face").values
+    peak_phi = np.abs(ds["dphi_dp_normalised"]).max("y").values
+    print(f"sensitivity at n = {args.n} ({ds.attrs['wall_time'] * 1e3:.0f} ms)")
+    print("  parameter   max|norm. dU|  max|norm. dphi|")
+    for q, a, b in zip(ds["param"].values, peak, peak_phi, strict=True):
+        print(f"  {q:10s}  {a:12.4g}  {b:14.4g}")
+    print(f"wrote {nc} and {png}")
+    return 0
+
+
+def _cmd_fit(args) -> int:
+    from .fit import fit
+    from .plotting import plot_fit
+    from .storage import write_netcdf
+
+    start = _params(args)
+    js, nc, png = _calibration_outputs(
+        args.out, ["fit.json", "fit.nc", "fit.png"], args.overwrite
+    )
+    if args.bounds:
+        bounds = _parse_bounds(args.bounds)
+    else:
+        bounds = None
+    try:
+        result = fit(
+            args.data, args.free, start, bounds=bounds, n=args.n, starts=args.starts
+        )
+    except ValueError as err:
+        if str(err).startswith("the model has no steady state"):
+            return _numerical_failure("fit", err)
+        raise
+    js.parent.mkdir(parents=True, exist_ok=True)
+    js.write_text(result.to_json() + "\n")
+    write_netcdf(result.to_dataset(), nc, overwrite=args.overwrite)
+    plot_fit(result, png)
+    print(result)
+    print(f"wrote {js}, {nc} and {png}")
+    return 0 if result.success else 1
+
+
+def _parse_bounds(text: str) -> dict:
+    """``"Br:-50:0,phi_c:0.6:"`` -> {"Br": (-50, 0), "phi_c": (0.6, None)}."""
+    out = {}
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        if len(parts) != 3:
+            msg = f"--bounds {item!r}: expected NAME:LOW:HIGH (either may be empty)"
+            raise ValueError(msg)
+        name, lo, hi = parts
+        try:
+            out[name] = (float(lo) if lo else None, float(hi) if hi else None)
+        except ValueError as err:
+            msg = f"--bounds {item!r}: LOW and HIGH must be numbers or empty"
+            raise ValueError(msg) from err
+    return out
+
+
+def _numerical_failure(command: str, err: Exception) -> int:
+    print(f"granpde {command}: numerical failure: {err}", file=sys.stderr)
+    return 1
+
+
+def _add_calibration_parsers(sub) -> None:
+    """The ``sensitivity`` and ``fit`` sub-commands."""
+    se = sub.add_parser(
+        "sensitivity", help="derivatives of the steady profiles by every parameter"
+    )
+    _add_param_options(se)
+    se.add_argument(
+        "--names",
+        default=None,
+        help="comma-separated parameters (default: all twelve), e.g. B31,Br",
+    )
+    se.add_argument("--n", type=int, default=256, help="number of cells (256)")
+    se.add_argument("--out", default="runs/out/sensitivity", help="output folder")
+    se.add_argument("--overwrite", action="store_true", help="replace outputs")
+    se.set_defaults(func=_cmd_sensitivity)
+
+    ft = sub.add_parser("fit", help="fit parameters to measured steady profiles")
+    ft.add_argument(
+        "data", help="NetCDF or CSV file with y, U and/or phi (U_sigma, phi_sigma)"
+    )
+    ft.add_argument(
+        "--free", required=True, help="comma-separated parameters to fit, e.g. B31,Br"
+    )
+    _add_param_options(ft)
+    ft.add_argument(
+        "--bounds", default=None, help="extra bounds NAME:LOW:HIGH,... e.g. Br:-50:0"
+    )
+    ft.add_argument("--n", type=int, default=256, help="cells of the model (256)")
+    ft.add_argument(
+        "--starts", type=int, default=1, help="number of starts (1; >1 scatters)"
+    )
+    ft.add_argument("--out", default="runs/out/fit", help="output folder")
+    ft.add_argument("--overwrite", action="store_true", help="replace outputs")
+    ft.set_defaults(func=_cmd_fit)
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The ``granpde`` argument parser."""
     parser = argparse.ArgumentParser(
@@ -449,6 +578,7 @@ def make_parser() -> argparse.ArgumentParser:
         help="NetCDF file written by 'granpde steady' (solved if omitted)",
     )
     cp.set_defaults(func=_cmd_compare)
+    _add_calibration_parsers(sub)
     return parser
 
 
