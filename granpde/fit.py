@@ -535,6 +535,7 @@ def fit(
     absolute_sigma: bool | None = None,
     mobility: float = 1.0,
     max_nfev: int = 200,
+    tol: float = 1e-10,
 ) -> FitResult:
     """Fit parameters to measured steady profiles by weighted least squares.
 
@@ -557,6 +558,7 @@ def fit(
             scaled by the reduced chi-square.
         mobility: relaxation mobility (does not change the steady state).
         max_nfev: model evaluations per start.
+        tol: ``ftol`` and ``xtol`` of ``least_squares`` (``gtol`` is 1e-15).
 
     Returns:
         :class:`FitResult`. Warns :class:`IdentifiabilityWarning` if the data
@@ -595,6 +597,9 @@ def fit(
             method="trf",
             x_scale="jac",
             max_nfev=max_nfev,
+            ftol=tol,
+            xtol=tol,
+            gtol=1e-15,  # a noise-free fit has a tiny gradient long before the end
         )
         runs.append(sol)
     good = [r for r in runs if r.success and np.isfinite(r.cost)]

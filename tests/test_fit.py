@@ -1,0 +1,233 @@
+"""Calibration: granpde.fit on synthetic profiles."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import granpde
+from granpde import FitWarning, IdentifiabilityWarning, Params
+from granpde.cli import main
+from granpde.fit import interpolation_matrix
+from granpde.sensitivity import steady_sensitivities
+
+N_CELLS = 128
+TRUTH = Params(B31=1.3, Br=-12.0)
+Y = np.linspace(-0.98, 0.98, 40)
+
+
+def synthetic(p: Params, y=Y, noise=None, seed=0, n=N_CELLS) -> xr.Dataset:
+    """Profiles of the discrete model at y; with noise (sigma_U, sigma_phi)."""
+    s = steady_sensitivities(p, ["B31"], n=n)
+    U = interpolation_matrix(y, np.linspace(-1, 1, n + 1)) @ s.U
+    phi = interpolation_matrix(y, -1 + (np.arange(n) + 0.5) * 2 / n) @ s.phi
+    data = {"U": ("y", U), "phi": ("y", phi)}
+    if noise is not None:
+        rng = np.random.default_rng(seed)
+        sU, sphi = noise
+        data["U"] = ("y", U + sU * rng.normal(size=y.size))
+        data["phi"] = ("y", phi + sphi * rng.normal(size=y.size))
+        data["U_sigma"] = ("y", np.full(y.size, sU))
+        data["phi_sigma"] = ("y", np.full(y.size, sphi))
+    return xr.Dataset(data, coords={"y": y})
+
+
+@pytest.fixture(scope="module")
+def clean():
+    return synthetic(TRUTH)
+
+
+@pytest.fixture(scope="module")
+def noise():
+    U_max = float(synthetic(TRUTH)["U"].max())
+    return (0.01 * U_max, 0.005)
+
+
+def test_noise_free_data_are_recovered_exactly(clean):
+    r = granpde.fit(clean, ["B31", "Br"], n=N_CELLS)
+    assert r.success
+    assert r.params.B31 == pytest.approx(TRUTH.B31, rel=1e-9)
+    assert r.params.Br == pytest.approx(TRUTH.Br, rel=1e-8)
+    assert r.chi2 < 1e-16
+    assert not r.unidentifiable and not r.at_bound and not r.notes
+    # the fixed ones are the start's
+    assert r.params.replace(B31=1.0, Br=-10.0) == Params()
+
+
+def test_noise_free_recovery_of_the_packing_parameters():
+    truth = Params(phi_c=0.65, Bp=-1.3)
+    r = granpde.fit(synthetic(truth), "phi_c,Bp", n=N_CELLS)
+    assert r.params.phi_c == pytest.approx(0.65, rel=1e-9)
+    assert r.params.Bp == pytest.approx(-1.3, rel=1e-9)
+
+
+def test_noisy_data_within_three_standard_errors(noise):
+    data = synthetic(TRUTH, noise=noise, seed=1)
+    r = granpde.fit(data, ["B31", "Br", "alpha_deg"], n=N_CELLS)
+    assert r.success and r.absolute_sigma
+    for name in r.free:
+        assert abs(getattr(r.params, name) - getattr(TRUTH, name)) < 3 * r.stderr[name]
+    assert 0.5 < r.reduced_chi2 < 1.6
+    corr = r.correlation.values
+    np.testing.assert_allclose(np.diag(corr), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(corr, corr.T, rtol=1e-12)
+
+
+def test_standard_errors_agree_with_monte_carlo(noise):
+    """The covariance formula against the scatter of 40 noisy fits."""
+    estimates = []
+    for seed in range(40):
+        data = synthetic(TRUTH, noise=noise, seed=seed)
+        r = granpde.fit(data, ["B31", "Br"], n=N_CELLS)
+        estimates.append([r.params.B31, r.params.Br])
+    scatter = np.std(estimates, axis=0, ddof=1)
+    reported = np.array([r.stderr["B31"], r.stderr["Br"]])
+    # the sample std of 40 draws is known to about 11%: 3.5 sigma allowed
+    np.testing.assert_allclose(scatter, reported, rtol=0.4)
+
+
+def test_unit_weights_scale_the_covariance(noise):
+    data = synthetic(TRUTH, noise=noise, seed=2).drop_vars(["U_sigma", "phi_sigma"])
+    r = granpde.fit(data, ["B31", "Br"], n=N_CELLS)
+    assert not r.absolute_sigma
+    Jw = r.sensitivity  # the covariance is chi2/dof (J^T J)^-1
+    J = np.concatenate(
+        [
+            interpolation_matrix(Y, np.linspace(-1, 1, N_CELLS + 1)) @ Jw.dU.T,
+            interpolation_matrix(Y, -1 + (np.arange(N_CELLS) + 0.5) * 2 / N_CELLS)
+            @ Jw.dphi.T,
+        ]
+    )
+    expected = r.reduced_chi2 * np.linalg.inv(J.T @ J)
+    np.testing.assert_allclose(r.covariance.values, expected, rtol=1e-6)
+
+
+def test_M1_and_M2_together_are_unidentifiable(noise):
+    data = synthetic(TRUTH, noise=noise, seed=3)
+    with pytest.warns(IdentifiabilityWarning, match="M1, M2"):
+        r = granpde.fit(data, ["B31", "M1", "M2"], n=N_CELLS)
+    assert r.unidentifiable == ("M1", "M2")
+    assert math.isnan(r.stderr["M1"]) and math.isnan(r.stderr["M2"])
+    assert math.isfinite(r.stderr["B31"])
+    assert np.isnan(r.covariance.sel(param="M1").values).all()
+    value, err = r.combination({"M1": 2.0, "M2": 1.0})
+    assert math.isfinite(err) and abs(value - TRUTH.c_normal) < 3 * err
+    assert math.isnan(r.combination({"M1": 1.0})[1])
+    text = json.loads(r.to_json())
+    assert text["stderr"]["M1"] is None
+    assert "not determined" in str(r)
+
+
+def test_strong_correlation_is_shown(noise):
+    r = granpde.fit(synthetic(TRUTH, noise=noise, seed=1), ["B31", "B32"])
+    assert abs(float(r.correlation.sel(param="B31", param2="B32"))) > 0.99
+    assert "strong correlation B31-B32" in str(r)
+
+
+def test_a_fit_stopped_at_a_bound_is_reported(clean):
+    with pytest.warns(FitWarning, match="Br stopped at a bound"):
+        r = granpde.fit(clean, ["B31", "Br"], n=N_CELLS, bounds={"Br": (-11, None)})
+    assert r.at_bound == ("Br",)
+    assert r.params.Br == pytest.approx(-11.0)
+
+
+def test_chi2_inconsistent_with_sigma_is_reported(noise):
+    # B31 is held at a wrong value: the model cannot describe the data
+    data = synthetic(TRUTH, noise=noise, seed=1)
+    with pytest.warns(FitWarning, match="inconsistent with the given sigma"):
+        granpde.fit(data, ["Br"], Params(B31=1.0), n=N_CELLS)
+
+
+def test_several_starts(noise):
+    data = synthetic(TRUTH, noise=noise, seed=1)
+    r = granpde.fit(data, ["B31", "Br"], n=N_CELLS, starts=3, seed=4)
+    assert len(r.starts) == 3
+    assert min(c for c, _ in r.starts) == pytest.approx(r.chi2, rel=1e-12)
+
+
+def test_csv_and_netcdf_input(tmp_path, noise):
+    data = synthetic(TRUTH, noise=noise, seed=5)
+    csv = tmp_path / "piv.csv"
+    data.to_dataframe().reset_index().to_csv(csv, index=False)
+    nc = tmp_path / "dem.nc"
+    data.to_netcdf(nc)
+    ref = granpde.fit(data, ["B31", "Br"], n=N_CELLS)
+    for path in (csv, nc, str(csv)):
+        r = granpde.fit(path, ["B31", "Br"], n=N_CELLS)
+        assert r.params.B31 == pytest.approx(ref.params.B31, rel=1e-10)
+        assert r.stderr["Br"] == pytest.approx(ref.stderr["Br"], rel=1e-8)
+
+
+def test_velocity_only(clean):
+    r = granpde.fit(clean[["U"]], ["B31"], TRUTH.replace(B31=1.0), n=N_CELLS)
+    assert r.vars == ["U"]
+    assert r.params.B31 == pytest.approx(TRUTH.B31, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("change", "free", "match"),
+    [
+        (None, ["B31", "Bx"], "'Bx'"),
+        ("y", ["B31"], "y=1.2"),
+        ("none", ["B31"], "neither 'U' nor 'phi'"),
+        ("sigma", ["B31"], "U_sigma=0"),
+        ("nan", ["B31"], "phi is not finite at index 3"),
+    ],
+)
+def test_bad_input_is_refused_clearly(clean, change, free, match):
+    data = clean.copy(deep=True)
+    if change == "y":
+        data = data.assign_coords(y=np.where(data.y > 0.97, 1.2, data.y))
+    elif change == "none":
+        data = data.drop_vars(["U", "phi"])
+    elif change == "sigma":
+        data["U_sigma"] = ("y", np.where(np.arange(Y.size) == 7, 0.0, 0.1))
+    elif change == "nan":
+        data["phi"][3] = np.nan
+    with pytest.raises(ValueError, match=match):
+        granpde.fit(data, free, n=N_CELLS)
+
+
+def test_bad_bounds_and_start_are_refused(clean):
+    with pytest.raises(ValueError, match="not a free parameter"):
+        granpde.fit(clean, ["B31"], bounds={"Br": (-5, 0)})
+    with pytest.raises(ValueError, match=r"start B31=1 is outside"):
+        granpde.fit(clean, ["B31"], bounds={"B31": (2, 3)})
+
+
+def test_result_dataset_and_json(clean):
+    r = granpde.fit(clean, ["B31", "Br"], n=N_CELLS)
+    ds = r.to_dataset()
+    for name in ("U", "U_fit", "U_residual", "phi_fit", "U_model", "phi_model"):
+        assert name in ds
+    assert ds["covariance"].dims == ("param", "param2")
+    for name in ds.variables:
+        if name in ("param", "param2"):
+            continue
+        assert "units" in ds[name].attrs, name
+    np.testing.assert_allclose(ds["U_fit"], clean["U"], atol=1e-12)
+    d = json.loads(r.to_json(), parse_constant=lambda c: pytest.fail(c))
+    assert set(d["estimates"]) == {"B31", "Br"}
+
+
+def test_cli_fit(tmp_path, noise, capsys):
+    data = synthetic(TRUTH, noise=noise, seed=1)
+    csv = tmp_path / "d.csv"
+    data.to_dataframe().reset_index().to_csv(csv, index=False)
+    out = tmp_path / "fit"
+    argv = ["fit", str(csv), "--free", "B31,Br", "--n", str(N_CELLS), "--out", str(out)]
+    assert main(argv) == 0
+    d = json.loads((out / "fit.json").read_text(), parse_constant=pytest.fail)
+    assert d["success"] and d["estimates"]["B31"] == pytest.approx(1.3, rel=0.05)
+    assert xr.load_dataset(out / "fit.nc")["U_fit"].sizes["y"] == Y.size
+    assert (out / "fit.png").stat().st_size > 0
+    assert main(argv) == 2
+    assert "exists" in capsys.readouterr().err
+    bad = tmp_path / "bad"
+    assert main(["fit", str(csv), "--free", "B31,nope", "--out", str(bad)]) == 2
+    assert "nope" in capsys.readouterr().err
+    assert main(["fit", str(tmp_path / "x.csv"), "--free", "B31"]) == 2
