@@ -606,7 +606,33 @@ def fit(
     best = min(good or runs, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
     if absolute_sigma is None:
         absolute_sigma = problem.absolute_sigma
+    _undrift(problem, best, x0, lo, hi, rcond)
     return _result(problem, ds, best, runs, lo, hi, rcond, bool(absolute_sigma))
+
+
+def _undrift(problem, best, x0, lo, hi, rcond) -> None:
+    """Undo moves along undetermined directions that the data do not see.
+
+    Along an exactly undetermined direction (M1 and M2 with only 2 M1 + M2 in
+    the flow) the optimiser may wander arbitrarily far; the estimate is moved
+    back to the point of that line (or plane) nearest the start, if chi2 stays
+    the same to 1e-8 relative.
+    """
+    out = problem.evaluate(best.x)
+    if out is None:
+        return
+    directions = identifiability(out[1], problem.free, rcond)["null_directions"]
+    if not directions:
+        return
+    D = np.array(directions).T
+    coef = np.linalg.lstsq(D, best.x - x0, rcond=None)[0]
+    x = best.x - D @ coef
+    if np.any(x < lo) or np.any(x > hi):
+        return
+    r = problem.fun(x)
+    cost = 0.5 * float(r @ r)
+    if np.isfinite(cost) and cost <= best.cost * (1 + 1e-8) + 1e-30:
+        best.x, best.cost = x, cost
 
 
 def _result(problem, ds, best, runs, lo, hi, rcond, absolute_sigma) -> FitResult:

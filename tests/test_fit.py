@@ -117,6 +117,10 @@ def test_M1_and_M2_together_are_unidentifiable(noise):
     value, err = r.combination({"M1": 2.0, "M2": 1.0})
     assert math.isfinite(err) and abs(value - TRUTH.c_normal) < 3 * err
     assert math.isnan(r.combination({"M1": 1.0})[1])
+    # no drift along the undetermined direction dM1 : dM2 = 1 : -2
+    start = Params()
+    drift = (r.params.M1 - start.M1) - 2 * (r.params.M2 - start.M2)
+    assert abs(drift) < 1e-8
     text = json.loads(r.to_json())
     assert text["stderr"]["M1"] is None
     assert "not determined" in str(r)

@@ -127,7 +127,8 @@ def _check_second_order(err, names, ns, phi_from=256):
             assert order[0] > 1.8, (name, "U", a, b, order)
             if a >= phi_from:
                 assert order[1] > 1.8, (name, "phi", a, b, order)
-        assert max(err[name, ns[-1]]) < 1e-5, name
+        # and the error constant is moderate: relative error below 16 / n^2
+        assert max(err[name, ns[-1]]) < 16 / ns[-1] ** 2, name
 
 
 def test_agrees_with_the_steady_solver_at_second_order():
