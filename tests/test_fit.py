@@ -235,3 +235,19 @@ def test_cli_fit(tmp_path, noise, capsys):
     assert main(["fit", str(csv), "--free", "B31,nope", "--out", str(bad)]) == 2
     assert "nope" in capsys.readouterr().err
     assert main(["fit", str(tmp_path / "x.csv"), "--free", "B31"]) == 2
+
+
+def test_runaway_of_phi_c_with_Br_is_reported(noise):
+    """phi_c and Br together: the noisy data favour Br -> -infinity."""
+    data = synthetic(TRUTH, noise=noise, seed=1)
+    start = Params(B31=TRUTH.B31)
+    with pytest.warns(FitWarning, match="runaway"):
+        r = granpde.fit(data, ["phi_c", "Br"], start, n=N_CELLS, max_nfev=60)
+    assert "Br" in r.poorly_determined
+    assert r.params.Br < 10 * start.Br
+    assert abs(float(r.correlation.sel(param="phi_c", param2="Br"))) > 0.99
+    with pytest.warns(FitWarning, match="Br stopped at a bound"):
+        r = granpde.fit(
+            data, ["phi_c", "Br"], start, n=N_CELLS, bounds={"Br": (-50, None)}
+        )
+    assert r.at_bound == ("Br",)
