@@ -12,9 +12,11 @@ __version__ = "0.2.0"
 
 from .case import CaseResult, run_case  # noqa: E402
 from .compare import compare  # noqa: E402
+from .fit import FitResult, FitWarning, IdentifiabilityWarning, fit  # noqa: E402
 from .params import ParameterWarning, Params  # noqa: E402
 from .pde import RelaxationError, RelaxationInterrupted  # noqa: E402
 from .relax import relax  # noqa: E402
+from .sensitivity import sensitivity  # noqa: E402
 from .settings import (  # noqa: E402
     IgnoredOptionWarning,
     RelaxSettings,
@@ -41,4 +43,9 @@ __all__ = [
     "CaseResult",
     "sweep",
     "SweepError",
+    "sensitivity",
+    "fit",
+    "FitResult",
+    "FitWarning",
+    "IdentifiabilityWarning",
 ]

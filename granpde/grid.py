@@ -24,6 +24,7 @@ __all__ = [
     "make_state",
     "face_velocity",
     "state_to_z",
+    "interleave",
     "z_to_state",
     "unknown_position",
 ]
@@ -71,6 +72,16 @@ def state_to_z(data: np.ndarray) -> np.ndarray:
     z = np.empty(2 * n - 1)
     z[0::2] = data[0]
     z[1::2] = data[1, 1:]
+    return z
+
+
+def interleave(phi: np.ndarray, U_faces: np.ndarray) -> np.ndarray:
+    """Interleaved unknowns z from phi at the n cells and U at the n + 1 faces
+    (the plate values are dropped: they are 0)."""
+    n = phi.size
+    z = np.empty(2 * n - 1)
+    z[0::2] = phi
+    z[1::2] = U_faces[1:n]
     return z
 
 
