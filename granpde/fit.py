@@ -22,10 +22,10 @@ import numpy as np
 import xarray as xr
 from scipy import optimize, stats
 
+from .grid import cell_centres, faces
 from .params import ParameterWarning, Params
 from .pde import RelaxationError
 from .sensitivity import steady_sensitivities
-from .grid import cell_centres, faces
 from .storage import param_attrs
 
 __all__ = [
