@@ -15,11 +15,37 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Params", "PARAM_INFO", "ParameterWarning", "C_NORMAL", "C_NORMAL_NAME"]
+__all__ = [
+    "Params",
+    "PARAM_INFO",
+    "ParameterWarning",
+    "PhysicalRangeWarning",
+    "C_NORMAL",
+    "C_NORMAL_NAME",
+]
 
 
 class ParameterWarning(UserWarning):
     """Parameters are valid but outside the model's physical range."""
+
+
+class PhysicalRangeWarning(ParameterWarning):
+    """A converged solution leaves the physical range (phi outside [0, 1])."""
+
+
+def check_physical(phi, where: str) -> str:
+    """``"converged"``, or ``"phi leaves [0, 1]"`` with a
+    :class:`PhysicalRangeWarning` when phi leaves [0, 1]."""
+    lo, hi = float(np.min(phi)), float(np.max(phi))
+    if 0.0 <= lo and hi <= 1.0:
+        return "converged"
+    msg = (
+        f"{where}: converged, but phi leaves [0, 1] (min {lo:.4g}, max {hi:.4g}): "
+        "outside the model's physical range (a weak compaction stress; see "
+        "docs/model.md)"
+    )
+    warnings.warn(msg, PhysicalRangeWarning, stacklevel=caller_stacklevel())
+    return "phi leaves [0, 1]"
 
 
 def caller_stacklevel() -> int:

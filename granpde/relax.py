@@ -19,7 +19,7 @@ from pde import Controller
 from pde.trackers.interrupts import GeometricInterrupts
 
 from . import grid
-from .params import Params
+from .params import Params, check_physical
 from .pde import (
     METHODS,
     GranularFlowPDE,
@@ -131,7 +131,7 @@ def _stop_check(controller, solver, s: RelaxSettings) -> None:
 def _diagnostics(solver, controller, wall_time: float, status: str) -> dict:
     return {
         "status": status,
-        "converged": int(status == "converged"),
+        "converged": int(status not in ("failed", "interrupted")),
         "final_residual": float(solver.info.get("residual", math.nan)),
         "t_final": float(solver.info.get("t", math.nan)),
         "steps": int(solver.info.get("steps", 0)),
@@ -229,7 +229,8 @@ def relax(
         for tracker in controller.trackers.trackers:
             if isinstance(tracker, ProgressBarTracker):
                 tracker.bar.close()
+    status = check_physical(state.data[0], "relax")
     record.attrs.update(
-        _diagnostics(solver, controller, time.perf_counter() - start, "converged")
+        _diagnostics(solver, controller, time.perf_counter() - start, status)
     )
     return record.finish(state, float(solver.info["t"]))

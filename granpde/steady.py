@@ -29,7 +29,7 @@ import xarray as xr
 from scipy.integrate import solve_bvp
 
 from . import model
-from .params import Params
+from .params import Params, check_physical
 from .settings import SteadySettings
 
 __all__ = [
@@ -449,7 +449,9 @@ def solve_steady(
         "converged": 1,
         "wall_time": elapsed,
     }
-    return make_profile_dataset(p, yy, z[0], z[2], dz[0], dz[2], diagnostics)
+    ds = make_profile_dataset(p, yy, z[0], z[2], dz[0], dz[2], diagnostics)
+    ds.attrs["status"] = check_physical(sol.y[2], "solve_steady")
+    return ds
 
 
 def make_profile_dataset(
