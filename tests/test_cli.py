@@ -1,4 +1,8 @@
-"""The granpde command line, run in-process through main() and once as a process."""
+"""The granpde command line, run in-process through main() and as a process.
+
+Processes are started as ``python -m granpde`` with this interpreter, so the
+tests do not depend on the venv's ``bin/`` being on PATH.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,9 @@ import xarray as xr
 
 from granpde import Params
 from granpde.cli import main
+
+#: the command line as a process of this interpreter
+GRANPDE = [sys.executable, "-m", "granpde"]
 
 
 def test_steady_writes_netcdf_and_prints_summary(tmp_path, capsys):
@@ -82,7 +89,7 @@ def test_compare_missing_or_bad_file(tmp_path, capsys):
 
 def test_help_lists_every_parameter_with_default():
     proc = subprocess.run(
-        [sys.executable, "-m", "granpde.cli", "steady", "--help"],
+        [*GRANPDE, "steady", "--help"],
         capture_output=True,
         text=True,
         check=True,
@@ -95,6 +102,6 @@ def test_help_lists_every_parameter_with_default():
 
 def test_entry_point_runs_as_a_process(tmp_path):
     proc = subprocess.run(
-        ["granpde", "steady", "--k", "-1"], capture_output=True, text=True
+        [*GRANPDE, "steady", "--k", "-1"], capture_output=True, text=True
     )
     assert proc.returncode == 2 and "k=-1" in proc.stderr
