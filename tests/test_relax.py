@@ -12,6 +12,7 @@ import warnings
 import numpy as np
 import pytest
 import xarray as xr
+from scipy import linalg
 
 import granpde
 from granpde import Params, RelaxationError, compare, discretization, relax
@@ -47,29 +48,79 @@ def test_analytic_jacobian_matches_finite_differences(p):
     assert np.max(np.abs(fd - exact)) < 1e-5 * np.max(np.abs(exact))
 
 
-def _dense(band, m):
-    KL = discretization.KL
-    A = np.zeros((m, m))
-    for r in range(m):
-        for c in range(max(0, r - KL), min(m, r + discretization.KU + 1)):
-            A[r, c] = band[r, c - r + KL]
+def random_banded(m, rng, diagonal):
+    """Dense m x m matrix with granpde's bandwidths (KL below, KU above the
+    diagonal), normal random entries and the given diagonal."""
+    KL, KU = discretization.KL, discretization.KU
+    rows, cols = np.indices((m, m))
+    A = np.where((cols - rows <= KU) & (rows - cols <= KL), rng.normal(size=(m, m)), 0)
+    A[np.diag_indices(m)] = diagonal
     return A
 
 
-def test_banded_lu_solves_like_dense():
-    m = 25
-    rng = np.random.default_rng(3)
-    width = 2 * discretization.KL + discretization.KU + 1
-    band = np.zeros((m, width))
-    band[:, : discretization.KL + discretization.KU + 1] = rng.normal(size=(m, 7))
-    band[:, discretization.KL] *= 1e-3  # small diagonal: pivoting is needed
-    A = _dense(band, m)
-    b = rng.normal(size=m)
+def granpde_band(A):
+    """granpde's row storage: ``band[r, c - r + KL] = A[r, c]``; the KL extra
+    columns on the right receive the fill-in of row interchanges."""
+    KL, KU = discretization.KL, discretization.KU
+    m = A.shape[0]
+    band = np.zeros((m, 2 * KL + KU + 1))
+    for r in range(m):
+        for c in range(max(0, r - KL), min(m, r + KU + 1)):
+            band[r, c - r + KL] = A[r, c]
+    return band
+
+
+def scipy_band(A):
+    """LAPACK/scipy column storage: ``ab[KU + r - c, c] = A[r, c]``."""
+    KL, KU = discretization.KL, discretization.KU
+    m = A.shape[0]
+    ab = np.zeros((KL + KU + 1, m))
+    for r in range(m):
+        for c in range(max(0, r - KL), min(m, r + KU + 1)):
+            ab[KU + r - c, c] = A[r, c]
+    return ab
+
+
+DIAGONALS = {
+    # dominant diagonal: no row interchange is needed
+    "dominant": lambda m, rng: 8.0 + rng.uniform(0, 1, m),
+    # tiny or zero diagonal: elimination without row interchanges is unstable
+    # or impossible, so the comparison exercises the pivoting and its fill-in
+    "small": lambda m, rng: 1e-3 * rng.normal(size=m),
+    "zero": lambda m, rng: np.zeros(m),
+}
+
+
+@pytest.mark.parametrize("m", [2, 3, 7, 25, 101])
+@pytest.mark.parametrize("kind", list(DIAGONALS))
+def test_banded_lu_solves_like_scipy_solve_banded(kind, m):
+    rng = np.random.default_rng(m)
+    A = random_banded(m, rng, DIAGONALS[kind](m, rng))
+    B = rng.normal(size=(m, 2))
+    band = granpde_band(A)
     piv = np.empty(m, dtype=np.int64)
     assert discretization.band_lu(band, piv)
-    x = b.copy()
-    discretization.band_solve(band, piv, x)
-    np.testing.assert_allclose(A @ x, b, atol=1e-10)
+    if kind != "dominant":
+        assert np.any(piv != np.arange(m))  # rows were interchanged
+    cond = np.linalg.cond(A)
+    for b in B.T:  # the factors are reused for a second right-hand side
+        ref = linalg.solve_banded(
+            (discretization.KL, discretization.KU), scipy_band(A), b
+        )
+        x = b.copy()
+        discretization.band_solve(band, piv, x)
+        # both are backward-stable partial-pivoting LUs: they agree to the
+        # forward error bound, a few eps times the condition number
+        # (observed: at most 0.05 eps cond)
+        assert (
+            np.abs(x - ref).max() <= 10 * np.finfo(float).eps * cond * np.abs(ref).max()
+        )
+
+
+def test_banded_lu_reports_a_singular_matrix():
+    A = random_banded(9, np.random.default_rng(0), 1.0)
+    A[:, 4] = 0.0  # a zero column: no pivot can be found in it
+    assert not discretization.band_lu(granpde_band(A), np.empty(9, dtype=np.int64))
 
 
 def test_rate_conserves_phi_and_matches_numpy_path():
@@ -293,54 +344,84 @@ def test_existing_output_is_not_overwritten(tmp_path):
         assert ds.attrs["converged"] == 1
 
 
+#: a relaxation in its own process that stops dead at ``t_hold``: a tracker
+#: (the test's hook, through ``relax(trackers=...)``) announces the hold in a
+#: file and then blocks, so a kill provably comes in the middle of the run
+HELD_RUN = """
+import sys, time
+from pathlib import Path
+from pde.trackers.base import TrackerBase
+from pde.trackers.interrupts import FixedInterrupts
+import granpde
+
+out, sentinel, t_hold = Path(sys.argv[1]), Path(sys.argv[2]), float(sys.argv[3])
+
+class Hold(TrackerBase):
+    def handle(self, state, t):
+        sentinel.write_text(repr(t))
+        while True:
+            time.sleep(1)
+
+granpde.relax(n=64, frames_per_decade=10, t_first=0.01, flush_interval=0, out=out,
+              progress=False, trackers=[Hold(FixedInterrupts([t_hold]))])
+"""
+
+
 def test_killed_run_leaves_readable_file(tmp_path):
-    out = tmp_path / "killed.nc"
-    code = (
-        "import granpde; granpde.relax(n=2048, rtol=1e-7, frames_per_decade=200, "
-        f"max_frames=100000, flush_interval=0, out={str(out)!r}, progress=False)"
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    out, sentinel = run_dir / "killed.nc", tmp_path / "held"
+    # frames at t = 0 and 0.01 * 10**(i/10); hold between frames i = 5 and 6
+    t_hold = 0.01 * 10**0.55
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HELD_RUN, str(out), str(sentinel), repr(t_hold)]
     )
-    proc = subprocess.Popen([sys.executable, "-c", code])
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            if out.exists():
-                try:
-                    with xr.open_dataset(out) as ds:
-                        if ds.sizes["t"] >= 5:
-                            break
-                except (OSError, ValueError):
-                    pass
+        deadline = time.monotonic() + 120  # a guard against a hang, not a race
+        while not sentinel.exists():
             if proc.poll() is not None:
-                pytest.fail("the run ended before it could be killed")
+                pytest.fail(f"the run ended (code {proc.returncode}) before its hold")
+            if time.monotonic() > deadline:
+                pytest.fail("the run did not reach its hold within 120 s")
             time.sleep(0.05)
-        else:
-            pytest.fail("no frames were flushed within 120 s")
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == -signal.SIGKILL
+    assert float(sentinel.read_text()) == pytest.approx(t_hold)
     with xr.open_dataset(out) as ds:
-        assert ds.sizes["t"] >= 5
+        # flush_interval=0: every frame stored before the hold is in the file
+        expected = np.concatenate([[0.0], 0.01 * 10 ** (np.arange(6) / 10)])
+        np.testing.assert_allclose(ds.t.values, expected, rtol=1e-12)
+        assert ds.residual.values[-1] > 1e-8  # killed long before steady state
         assert bool(np.isfinite(ds.phi).all())
         assert np.max(np.abs(ds.phi.mean("y").values - 0.4)) < 1e-12
-    leftovers = [f for f in os.listdir(tmp_path) if f != "killed.nc"]
-    assert all(f.endswith(".tmp") for f in leftovers)
+    # the kill came between two flushes: no temporary file is left behind
+    assert os.listdir(run_dir) == ["killed.nc"]
 
 
 def test_trajectory_is_time_accurate_to_rtol():
-    """Frames of the default run agree with a much tighter run at equal times."""
-    loose = relax(n=64, rtol=1e-3, max_frames=30)
+    """Frames agree with a much tighter run at equal times to within ``rtol``,
+    and the error falls in proportion to ``rtol``: the error control works."""
     tight = relax(n=64, rtol=1e-6, max_frames=30)
-    k = min(loose.sizes["t"], tight.sizes["t"]) - 1  # drop the (different) final frame
-    np.testing.assert_allclose(loose.t.values[:k], tight.t.values[:k])
-    early = slice(1, k)  # frames of the transient, where the state still changes
-    dphi = np.abs(loose.phi.values[early] - tight.phi.values[early]).max()
-    dU = np.abs(loose.U.values[early] - tight.U.values[early]).max()
-    # observed: 4e-4 in phi at rtol 1e-3 while phi itself changes by 0.3
-    assert dphi < 1e-3 and dU < 1e-2 * np.abs(tight.U.values).max()
-    assert dphi > 0  # they are different computations
+    errors = {}
+    for rtol in (1e-3, 1e-4):
+        ds = relax(n=64, rtol=rtol, max_frames=30)
+        k = min(ds.sizes["t"], tight.sizes["t"]) - 1  # drop the (different) last frame
+        assert k >= 20
+        np.testing.assert_allclose(ds.t.values[:k], tight.t.values[:k])
+        early = slice(1, k)  # frames of the transient, where the state still changes
+        dphi = np.abs(ds.phi.values[early] - tight.phi.values[early]).max()
+        dU = np.abs(ds.U.values[early] - tight.U.values[early]).max()
+        errors[rtol] = (dphi, dU / np.abs(tight.U.values).max())
+    # observed: 0.4 - 0.5 rtol in phi and in U / max(U) (phi changes by 0.3)
+    for rtol, err in errors.items():
+        assert max(err) < rtol, (rtol, err)
+    # observed ratio 8.2 (phi) and 8.4 (U); 1 would mean no error control
+    ratio = np.array(errors[1e-3]) / np.array(errors[1e-4])
+    assert np.all((ratio > 4) & (ratio < 25)), ratio
 
 
 def test_progress_bar_shows_time_and_residual(capsys):
