@@ -183,8 +183,7 @@ def test_repr_is_readable_and_complete():
     assert len(r) < 200
 
 
-def test_as_array_and_from_attrs_round_trip():
+def test_from_attrs_round_trip():
     p = Params(N=0.25, alpha_deg=60, M2=10)
-    assert list(p.as_array()) == list(p.as_dict().values())
     attrs = dict(p.as_dict(), solver="x", tol=1e-7)
     assert Params.from_attrs(attrs) == p

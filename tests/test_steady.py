@@ -13,7 +13,7 @@ import pytest
 from scipy.integrate import cumulative_simpson, simpson
 
 from granpde import Params, SteadyStateError, model, solve_steady
-from granpde.steady import steady_jacobian, steady_rhs
+from granpde.steady import _coefficients, _scaled_system
 
 BASE = Params()
 RNG = np.random.default_rng(7)
@@ -160,17 +160,38 @@ def random_states(p: Params, m: int = 60) -> np.ndarray:
     return np.array([U, w, phi, Q])
 
 
+#: velocity scales s of the solver's scaled state [U/s, U'/s, phi, Q]: slow
+#: (B32 = 20, G = 0.5 flows peak near 0.01), the base case (~0.1) and fast ones
+SCALES = [0.003, 0.1, 1.0, 30.0]
+
+
+def scaled_system(z, p: Params, scale: float, want_jac: bool = True):
+    """f and df/dz of the compiled kernel the solver hands to ``solve_bvp``,
+    called as :func:`granpde.steady._solve_once` calls it."""
+    coef = np.array(_coefficients(p))
+    z = np.ascontiguousarray(z, dtype=float)
+    f = np.empty_like(z)
+    jac = np.zeros((4, 4, z.shape[1]))
+    _scaled_system(z, coef, scale, f, jac, want_jac)
+    return f, jac
+
+
+def scaled(z, scale):
+    """[U, U', phi, Q] -> the solver's state [U/s, U'/s, phi, Q]."""
+    return z / np.array([scale, scale, 1.0, 1.0])[:, None]
+
+
+@pytest.mark.parametrize("scale", SCALES)
 @pytest.mark.parametrize("p", RHS_CASES, ids=range(len(RHS_CASES)))
-def test_rhs_satisfies_both_balances(p):
+def test_rhs_satisfies_both_balances(p, scale):
     """Along the direction z' = f(z), d(tau)/dy and d(Tyy)/dy (differenced from
     the stress *values* only) balance gravity at random states."""
     z = random_states(p)
-    y = np.linspace(-1, 1, z.shape[1])
-    f = steady_rhs(y, z, p)
-    assert f.shape == z.shape
-    np.testing.assert_array_equal(f[0], z[1])  # U' = w
+    f, _ = scaled_system(scaled(z, scale), p, scale, want_jac=False)
+    assert np.all(np.isfinite(f))
+    np.testing.assert_allclose(f[0] * scale, z[1], rtol=1e-15)  # U' = w
     np.testing.assert_array_equal(f[3], z[2])  # Q' = phi
-    w, phi, dw, dphi = z[1], z[2], f[1], f[2]
+    w, phi, dw, dphi = z[1], z[2], f[1] * scale, f[2]
 
     def tau(s):
         return model.tau(w + s * dw, phi + s * dphi, p.B31, p.B32, p.k)
@@ -180,12 +201,12 @@ def test_rhs_satisfies_both_balances(p):
             w + s * dw, phi + s * dphi, p.Bp, p.Br, p.c_normal, p.S, p.phi_c
         )
 
-    e = 1e-7 / max(1.0, np.abs(f[1:3]).max())
+    e = 1e-7 / max(1.0, np.abs(dw).max(), np.abs(dphi).max())
     dtau = (tau(e) - tau(-e)) / (2 * e)
     dTyy = (Tyy(e) - Tyy(-e)) / (2 * e)
-    scale = np.abs(phi) * p.G + 1e-3
-    assert np.all(np.abs(dtau + phi * p.g_x) < 1e-5 * scale)
-    assert np.all(np.abs(dTyy - phi * p.g_y) < 1e-5 * scale)
+    size = np.abs(phi) * p.G + 1e-3
+    assert np.all(np.abs(dtau + phi * p.g_x) < 1e-5 * size)
+    assert np.all(np.abs(dTyy - phi * p.g_y) < 1e-5 * size)
 
 
 @pytest.mark.parametrize("p", RHS_CASES, ids=range(len(RHS_CASES)))
@@ -199,21 +220,24 @@ def test_system_determinant_negative_for_nonnegative_c(p):
     assert np.all(det < 0)
 
 
+@pytest.mark.parametrize("scale", SCALES)
 @pytest.mark.parametrize("p", RHS_CASES, ids=range(len(RHS_CASES)))
-def test_jacobian_matches_finite_differences(p):
-    z = random_states(p)
-    y = np.linspace(-1, 1, z.shape[1])
-    J = steady_jacobian(y, z, p)
-    assert J.shape == (4, 4, z.shape[1])
-    f0 = steady_rhs(y, z, p)
+def test_jacobian_matches_finite_differences(p, scale):
+    """The kernel's Jacobian against central differences of its own f, in the
+    scaled state the solver works in."""
+    z = scaled(random_states(p), scale)
+    f0, J = scaled_system(z, p, scale)
+    f_only, _ = scaled_system(z, p, scale, want_jac=False)
+    np.testing.assert_array_equal(f0, f_only)  # want_jac changes nothing in f
     for j in range(4):
+        # phi steps resolve the compaction step, of width 1/S
         e = 1e-6 * (1.0 if j != 2 else 1.0 / max(1.0, p.S / 100.0))
         zp, zm = z.copy(), z.copy()
         zp[j] += e
         zm[j] -= e
-        fd = (steady_rhs(y, zp, p) - steady_rhs(y, zm, p)) / (2 * e)
-        scale = np.abs(fd).max(axis=1, keepdims=True) + np.abs(f0).max() * 1e-3
-        assert np.all(np.abs(J[:, j] - fd) <= 1e-5 * scale), (
+        fd = (scaled_system(zp, p, scale)[0] - scaled_system(zm, p, scale)[0]) / (2 * e)
+        size = np.abs(fd).max(axis=1, keepdims=True) + np.abs(f0).max() * 1e-3
+        assert np.all(np.abs(J[:, j] - fd) <= 1e-5 * size), (
             j,
             np.abs(J[:, j] - fd).max(),
         )
@@ -540,15 +564,23 @@ def test_fig6_viscosity(steady):
         assert model.h(s.phi.values.max(), BASE.S, BASE.phi_c) > 0.01
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="(B31, B32) = (1, 5) at alpha = 80 deg also stays below phi_c "
-    "(max phi = 0.633, h = 8e-5), so (1.5, 20) is not the only one",
-)
-def test_fig6_only_the_most_viscous_stays_below_phi_c(steady):
-    for s in fig6(steady)[:-1]:
-        # 'reaches phi_c': inside the compaction step, h(max phi) > 0.01
-        assert model.h(s.phi.values.max(), BASE.S, BASE.phi_c) > 0.01
+def test_fig6_base_viscosity_also_stays_below_phi_c(steady):
+    """Where granpde disagrees with the paper's text (documented in docs/model.md).
+
+    The text says only the (1.5, 20) curve stays below phi_c. In the model the
+    base viscosity (1, 5) at alpha = 80 deg stays below it too: max phi = 0.633
+    at the bottom plate, where h is about 8e-5, i.e. outside the compaction
+    step. The step is reached only by the two least viscous curves (0.672 and
+    0.667): the threshold lies between (1, 1) and (1, 5).
+    """
+    sols = fig6(steady)
+    base = sols[2]
+    assert (base.attrs["B31"], base.attrs["B32"]) == (1.0, 5.0)
+    phi_max = base.phi.values.max()
+    assert base.phi.values.argmax() == 0
+    assert phi_max == pytest.approx(0.633, abs=5e-4)  # the value docs/model.md gives
+    assert model.h(phi_max, BASE.S, BASE.phi_c) < 1e-4
+    assert model.h(sols[1].phi.values.max(), BASE.S, BASE.phi_c) > 0.01
 
 
 def test_fig7_shear_thinning(steady):
