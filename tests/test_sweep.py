@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -24,19 +25,29 @@ GRID = {
 }
 
 
-@pytest.fixture(scope="module")
-def client():
+@contextlib.contextmanager
+def local_cluster():
+    """A Client on a two-process LocalCluster, closed on exit."""
     cluster = distributed.LocalCluster(
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # any free port: two clusters may run at once
         host="127.0.0.1",
     )
     c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
+    try:
+        yield c
+    finally:
+        c.close()
+        cluster.close()
+
+
+@pytest.fixture(scope="module")
+def client():
+    """Shared by the tests that leave the cluster as they found it."""
+    with local_cluster() as c:
+        yield c
 
 
 def assert_same(a: xr.Dataset, b: xr.Dataset):
@@ -105,40 +116,86 @@ def test_resume_computes_only_missing_cases(client, tmp_path):
     assert_same(full, again)
 
 
-def test_killed_worker_loses_no_finished_case(client, tmp_path):
-    grid = {"alpha_deg": [10.0, 20.0, 30.0, 45.0, 60.0, 80.0], "N": [0.3, 0.4, 0.5]}
-    serial = sweep(grid=grid, solver="relax", scheduler="synchronous", n=512)
+def make_gate(gate_dir: str, first_held: int):
+    """The kill test's hook, to install on every worker with ``client.run``.
+
+    It wraps ``granpde.sweeps.run_batch`` in the worker process: a batch
+    computes as usual, but one holding a case >= ``first_held`` then announces
+    itself (file ``held-<pid>`` in ``gate_dir``) and returns only once the file
+    ``open`` exists. Workers started later (the replacement of a killed one)
+    run the plain function. A nested function, so cloudpickle sends it by value.
+    """
+
+    def install() -> int:
+        import os
+        import time
+        from pathlib import Path
+
+        import granpde.sweeps
+
+        compute = granpde.sweeps.run_batch
+        gate = Path(gate_dir)
+
+        def held_run_batch(batch, settings):
+            rows = compute(batch, settings)
+            if max(case for case, _ in batch) >= first_held:
+                (gate / f"held-{os.getpid()}").touch()
+                while not (gate / "open").exists():
+                    time.sleep(0.01)
+            return rows
+
+        granpde.sweeps.run_batch = held_run_batch
+        return os.getpid()
+
+    return install
+
+
+def test_killed_worker_loses_no_finished_case(tmp_path):
+    """A worker killed while it holds an unfinished case: the finished cases
+    stay on disk, the lost one is rerun, the result equals a serial sweep.
+
+    The sweep gets its own cluster, so that no other test sees a killed worker.
+    """
+    grid = {"alpha_deg": [20.0, 45.0, 80.0], "N": [0.3, 0.4]}
+    serial = sweep(grid=grid, solver="relax", scheduler="synchronous", n=64)
+    gate, out = tmp_path / "gate", tmp_path / "out"
+    gate.mkdir()
+    batch_dir = out / "batches"
     result = {}
+    with local_cluster() as own:
+        pids = own.run(make_gate(str(gate), first_held=2))
 
-    def run():
-        result["ds"] = sweep(
-            grid=grid,
-            solver="relax",
-            scheduler=client,
-            n=512,
-            out=tmp_path,
-            batch_size=1,
-        )
+        def run():
+            result["ds"] = sweep(
+                grid=grid, solver="relax", scheduler=own, n=64, out=out, batch_size=1
+            )
 
-    thread = threading.Thread(target=run)
-    thread.start()
-    batch_dir = tmp_path / "batches"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        if batch_dir.exists() and len(list(batch_dir.glob("*.nc"))) >= 2:
-            break
-        time.sleep(0.01)
-    done_before = len(list(batch_dir.glob("*.nc")))
-    victim = sorted(client.scheduler_info()["workers"])[0]
-    pid = client.run(os.getpid, workers=[victim])[victim]
-    os.kill(pid, signal.SIGKILL)
-    thread.join(120)
+        thread = threading.Thread(target=run)
+        thread.start()
+        try:
+            deadline = time.monotonic() + 120  # a guard against a hang, not a race
+            while not (
+                list(gate.glob("held-*"))
+                and batch_dir.exists()
+                and len(list(batch_dir.glob("*.nc"))) >= 2
+            ):
+                assert thread.is_alive(), "the sweep ended before any case was held"
+                assert time.monotonic() < deadline, "no case was held within 120 s"
+                time.sleep(0.01)
+            # cases 0 and 1 are finished and stored; every other case is held
+            done_before = len(list(batch_dir.glob("*.nc")))
+            victim = int(sorted(gate.glob("held-*"))[0].name.split("-")[1])
+            assert victim in pids.values()
+            os.kill(victim, signal.SIGKILL)
+        finally:
+            (gate / "open").touch()
+            thread.join(120)
     assert not thread.is_alive()
-    assert done_before < 18, "the sweep finished before the worker was killed"
+    assert done_before == 2
     ds = result["ds"]
     assert (ds.relax_status == "converged").all()
     assert_same(serial, ds)
-    assert len(list(batch_dir.glob("*.nc"))) == 18
+    assert len(list(batch_dir.glob("*.nc"))) == 6
 
 
 def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
@@ -157,7 +214,7 @@ def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
 
 
 def test_scheduler_given_by_address(client):
-    client.wait_for_workers(2, timeout=60)  # a worker killed above is restarted
+    client.wait_for_workers(2, timeout=60)
     address = client.scheduler.address
     ds = granpde.sweep(grid={"G": [1.0, 2.5]}, scheduler=address)
     assert (ds.steady_status == "converged").all()
