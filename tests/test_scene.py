@@ -1,21 +1,17 @@
-"""Scene files: validation, the runner, caching, and the paper's trends.
-
-The trend tests run the shipped scene files ``runs/fig2.toml`` ... ``fig10.toml``
-(both solvers) and check every trend sentence of the paper's section 5 on the
-numbers of the summaries they write.
-"""
+"""Scene files: validation, the runner, caching, the shipped figure scenes."""
 
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+import xarray as xr
 
+from granpde import Params, solve_steady
 from granpde.cli import main
-from granpde.runner import run_scene
+from granpde.runner import SEDIMENT_MARGIN, case_key, run_scene
 from granpde.scene import SceneError, load_scene, parse_scene
 
 RUNS = Path(__file__).resolve().parent.parent / "runs"
@@ -98,8 +94,6 @@ def test_final_state_only_keeps_no_trajectory(tmp_path):
     r = run_scene(s, tmp_path, echo=False)
     cache = list((tmp_path / "cache").glob("*.nc"))
     assert len(cache) == 1
-    import xarray as xr
-
     with xr.open_dataset(cache[0]) as ds:
         assert ds.sizes["t"] == 1
     assert not (tmp_path / "trajectories").exists()
@@ -157,109 +151,129 @@ def test_quickstart_scene_writes_everything(tmp_path):
         assert row["diff_max_rel_U"] < 1e-4 and row["diff_max_phi"] < 1e-4
 
 
-# -- the paper's trends, from the shipped scenes ------------------------------------
+# -- the shipped figure scenes ----------------------------------------------------
+# The paper's trends themselves are asserted once, on the steady solver's
+# profiles (tests/test_steady.py); here the scene files and the pipeline that
+# turns a scene into files and a summary are checked.
+
+#: per figure: the inclination of its caption and the swept values it plots
+FIGURE_SCENES = {
+    2: (20.0, {"Br": [-0.1, -1.0, -10.0, -100.0]}),
+    3: (20.0, {"phi_c": [0.6, 0.64, 0.68, 0.72]}),
+    4: (20.0, {"2M1+M2": [0.0, 3.0, 10.0, 30.0]}),
+    5: (80.0, {"2M1+M2": [0.0, 3.0, 30.0, 100.0]}),
+    6: (80.0, {"B31": [0.5, 1.0, 1.5], "B32": [1.0, 1.0, 20.0]}),
+    7: (80.0, {"k": [0.0, 1.0, 10.0, 100.0]}),
+    8: (None, {"alpha_deg": [10.0, 20.0, 45.0, 80.0]}),
+    9: (20.0, {"G": [0.5, 1.0, 2.5, 5.0]}),
+    10: (20.0, {"N": [0.2, 0.3, 0.4, 0.5]}),
+}
+
+
+@pytest.mark.parametrize("n", list(FIGURE_SCENES))
+def test_shipped_figure_scene_holds_the_figures_cases(n):
+    """Every case of runs/figN.toml is the captions' base case (B31 = 1,
+    B32 = 5, k = 10, 2M1+M2 = 3, Br = -10, ...) with the figure's inclination
+    and its swept values, and both solvers are run."""
+    alpha, swept = FIGURE_SCENES[n]
+    scene = load_scene(RUNS / f"fig{n}.toml")
+    assert set(scene.solvers) == {"steady", "relax"}
+    assert scene.sweep == swept
+    size = len(next(iter(swept.values())))
+    expected = []
+    for i in range(size):
+        changes = {} if alpha is None else {"alpha_deg": alpha}
+        for name, values in swept.items():
+            if name == "2M1+M2":
+                changes["M2"] = values[i] - 2 * Params().M1
+            else:
+                changes[name] = values[i]
+        expected.append(Params().replace(**changes))
+    assert scene.cases == expected
 
 
 @pytest.fixture(scope="module")
-def paper(tmp_path_factory):
-    out = tmp_path_factory.mktemp("paper")
-    results = {}
-    for n in range(2, 11):
-        scene = load_scene(RUNS / f"fig{n}.toml")
-        r = run_scene(scene, out / scene.name, echo=False)
-        assert r.failed == 0
-        summary = json.loads((out / scene.name / "summary.json").read_text())["cases"]
-        assert (out / scene.name / f"{scene.name}.png").stat().st_size > 10_000
-        results[n] = {
-            key: np.array([row[key] for row in summary])
-            for key in summary[0]
-            if isinstance(summary[0][key], (int, float))
-        }
-    yield results
-    shutil.rmtree(out, ignore_errors=True)
+def fig6(tmp_path_factory):
+    """runs/fig6.toml run once: a zipped sweep, a [params] table, both solvers."""
+    out = tmp_path_factory.mktemp("fig6")
+    scene = load_scene(RUNS / "fig6.toml")
+    return scene, run_scene(scene, out, echo=False), out
 
 
-def decreasing(a):
-    return bool(np.all(np.diff(a) < 0))
+def test_figure_scene_writes_its_outputs(fig6):
+    scene, r, out = fig6
+    assert r.failed == 0
+    assert (out / "fig6.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "fig6.png").stat().st_size > 10_000
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scene"] == "fig6" and len(summary["cases"]) == 3
+    with (
+        xr.open_dataset(out / "profiles.nc") as st,
+        xr.open_dataset(out / "relaxed.nc") as rx,
+    ):
+        for ds in (st, rx):
+            assert list(ds.case.values) == [0, 1, 2]
+            assert list(ds.B31.values) == scene.sweep["B31"]
+            assert list(ds.B32.values) == scene.sweep["B32"]
+        assert st.sizes["y"] == scene.steady["points"]
+        assert rx.sizes["y"] == scene.relax["n"]
 
 
-def increasing(a):
-    return bool(np.all(np.diff(a) > 0))
+def test_figure_scene_profiles_are_the_solvers_results(fig6):
+    """profiles.nc holds solve_steady's result of each case (the runner may
+    warm-start from the previous case: a different mesh, the same solution to
+    the tolerance), relaxed.nc the last frame of the cached relaxation."""
+    scene, r, out = fig6
+    y = np.linspace(-1, 1, scene.steady["points"])
+    with (
+        xr.open_dataset(out / "profiles.nc") as st,
+        xr.open_dataset(out / "relaxed.nc") as rx,
+    ):
+        for i, p in enumerate(scene.cases):
+            direct = solve_steady(p, tol=scene.steady["tol"], y=y)
+            case = st.isel(case=i)
+            # both solutions are within 1e-8 of the exact one (test_steady)
+            scale = float(direct.U.max())
+            assert np.abs(case.U.values - direct.U.values).max() < 2e-8 * scale
+            assert np.abs(case.phi.values - direct.phi.values).max() < 2e-8
+            key = case_key("relax", p, dict(scene.relax, trajectory=False))
+            with xr.open_dataset(out / "cache" / f"{key}.nc") as cached:
+                last = cached.isel(t=-1)
+                np.testing.assert_array_equal(rx.U.values[i], last.U.values)
+                np.testing.assert_array_equal(rx.phi.values[i], last.phi.values)
+                assert Params.from_attrs(cached.attrs) == p
 
 
-def test_both_solvers_agree_on_every_figure_case(paper):
-    for n, s in paper.items():
-        assert np.all(s["diff_max_rel_U"] < 1e-4), n
-        assert np.all(s["diff_max_phi"] < 1e-4), n
-
-
-def test_fig2_compaction(paper):
-    s = paper[2]  # Br = -0.1, -1, -10, -100
-    assert decreasing(s["phi_bottom"])  # larger |Br|: lower phi at the bottom
-    assert increasing(s["peak_U"])  # larger |Br|: larger peak velocity
-    assert np.all(s["y_peak_U"] > 0)  # peak nearer the top plate
-    assert np.all(s["phi_bottom"] > s["phi_top"])  # particles settle at the bottom
-    assert abs(s["phi_max"][2] - 0.68) < 0.01  # Br = -10: bottom phi ~ phi_c
-
-
-def test_fig3_critical_fraction(paper):
-    s = paper[3]  # phi_c = 0.6, 0.64, 0.68, 0.72
-    assert decreasing(s["peak_U"])  # larger phi_c: lower velocity
-    assert decreasing(s["sediment_thickness"])  # thinner sedimentation layer
-    assert increasing(s["phi_bottom"])  # phi near the bottom follows phi_c
-
-
-def test_fig4_normal_stress_at_20_degrees(paper):
-    s = paper[4]  # 2M1+M2 = 0, 3, 10, 30
-    assert decreasing(s["peak_U"])
-    assert increasing(s["phi_top"])  # more particles near the top plate
-    assert np.ptp(s["phi_bottom"]) < 0.02  # bottom plate hardly changes
-
-
-def test_fig5_normal_stress_at_80_degrees(paper):
-    s = paper[5]  # 2M1+M2 = 0, 3, 30, 100
-    assert decreasing(s["peak_U"])
-    assert increasing(s["phi_top"]) and increasing(s["phi_bottom"])  # towards plates
-    assert abs(s["phi_bottom"][-1] - 0.68) < 0.01  # approaching phi_c
-    # more symmetric than at 20 degrees: the peak is nearer the centre line
-    assert np.all(np.abs(s["y_peak_U"]) < np.abs(paper[4]["y_peak_U"][1]))
-
-
-def test_fig6_viscosity(paper):
-    s = paper[6]  # (B31, B32) = (0.5, 1), (1, 1), (1.5, 20)
-    assert decreasing(s["peak_U"])  # larger viscosity: smaller velocity
-    assert decreasing(s["phi_bottom"])  # larger viscosity: lower phi at the bottom
-    assert s["phi_max"][-1] < 0.68 - 0.05  # (1.5, 20) stays below phi_c
-    assert np.all(s["phi_max"][:-1] > 0.68 - 0.02)  # the others reach it
-    assert decreasing(s["phi_top"])  # small viscosity: more particles at the top
-
-
-def test_fig7_shear_thinning(paper):
-    s = paper[7]  # k = 0, 1, 10, 100
-    assert increasing(s["peak_U"])  # smaller k: lower velocity
-    assert increasing(s["phi_rms"])  # larger k: less uniform phi
-
-
-def test_fig8_inclination(paper):
-    s = paper[8]  # alpha = 10, 20, 45, 80
-    assert increasing(s["peak_U"])  # larger alpha: larger velocity
-    assert decreasing(s["y_peak_U"])  # peak moves towards the lower plate
-    assert decreasing(s["sediment_thickness"])  # smaller alpha: more sediment
-    assert abs(s["phi_max"][0] - 0.68) < 0.01  # the sediment is near phi_c
-
-
-def test_fig9_gravity(paper):
-    s = paper[9]  # G = 0.5, 1, 2.5, 5
-    assert increasing(s["peak_U"])
-    assert increasing(s["y_peak_U"])  # peak shifts towards the upper plate
-    assert increasing(s["sediment_thickness"])
-
-
-def test_fig10_mean_fraction(paper):
-    s = paper[10]  # N = 0.2, 0.3, 0.4, 0.5
-    assert increasing(s["sediment_thickness"])  # more particles at the bottom
-    assert increasing(s["phi_bottom"])
-    assert increasing(s["peak_U"])  # larger velocity
+def test_figure_scene_summary_is_computed_from_the_profiles(fig6):
+    """Each summary number, recomputed from the written profiles with its
+    documented definition; the solvers agree on every case."""
+    scene, r, out = fig6
+    rows = json.loads((out / "summary.json").read_text())["cases"]
+    with (
+        xr.open_dataset(out / "profiles.nc") as st,
+        xr.open_dataset(out / "relaxed.nc") as rx,
+    ):
+        for i, (row, p) in enumerate(zip(rows, scene.cases, strict=True)):
+            assert row["steady_status"] == row["relax_status"] == "converged"
+            assert (row["B31"], row["B32"]) == (p.B31, p.B32)
+            phi, U = st.phi.values[i], st.U.values[i]
+            # the plates are nodes of both the solver mesh and the sample
+            assert row["phi_bottom"] == pytest.approx(phi[0], rel=1e-14)
+            assert row["phi_top"] == pytest.approx(phi[-1], rel=1e-14)
+            assert row["phi_max"] == phi.max()
+            dy = np.gradient(st.y.values)
+            packed = phi > p.phi_c - SEDIMENT_MARGIN
+            assert row["sediment_thickness"] == pytest.approx(dy[packed].sum())
+            rms = np.sqrt(np.sum(dy * (phi - p.N) ** 2) / dy.sum())
+            assert row["phi_rms"] == pytest.approx(rms, rel=1e-12)
+            # the peak of the interpolant lies above every sample, within
+            # the sample's spacing (U'' dy^2 / 8 ~ 1e-5 of the peak)
+            assert U.max() <= row["peak_U"] < U.max() * (1 + 1e-4)
+            j = int(np.argmax(U))
+            assert abs(row["y_peak_U"] - st.y.values[j]) <= dy[j]
+            assert row["relax_peak_U"] == rx.U.values[i].max()
+            # second-order relaxation at n = 256: observed 1.6e-5 at most
+            assert row["diff_max_rel_U"] < 1e-4 and row["diff_max_phi"] < 1e-4
 
 
 def test_cli_run_and_watch_write_outputs(tmp_path, capsys):
