@@ -255,7 +255,11 @@ def test_restart_from_steady_solver_profile_on_other_grid():
     steady = granpde.solve_steady(FIG6)
     ds = relax(FIG6, n=64, initial=steady)
     cold = relax(FIG6, n=64)
-    assert ds.attrs["steps"] < cold.attrs["steps"]
+    # the steady profile is off the discrete steady state only by the O(dy^2)
+    # discretisation error: observed initial residual 0.025 against 0.98 from
+    # the uniform start, and 40 steps against 309
+    assert ds.residual.values[0] < 0.1 * cold.residual.values[0]
+    assert ds.attrs["steps"] < cold.attrs["steps"] / 3
     assert abs(float(ds.phi.isel(t=0).mean()) - FIG6.N) < 1e-14
 
 

@@ -539,6 +539,9 @@ def test_fig5_normal_stresses_alpha80(steady):
     # with 2M1 + M2 = 100, phi at the plate approaches phi_c (model-notes: 0.672)
     s100 = sols[-1]
     assert abs(max(s100.phi.values[0], s100.phi.values[-1]) - BASE.phi_c) < 0.01
+    # "more symmetric" than at 20 deg (Fig. 4): every velocity peak lies nearer
+    # the centre line than the base case's peak at 20 deg
+    assert all(abs(peak(s)) < abs(peak(steady(BASE))) for s in sols)
 
 
 FIG6 = ((0.5, 1.0), (1.0, 1.0), (1.0, 5.0), (1.5, 20.0))  # increasing viscosity
