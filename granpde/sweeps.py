@@ -162,7 +162,7 @@ def run_batch(
 
 def _warm_up(steady, relax, points) -> bool:
     """Compile (or load) the kernels once per worker process."""
-    run_batch([(-1, Params().as_dict())], steady, relax, points)
+    run_batch([(-1, Params().as_dict())], steady=steady, relax=relax, points=points)
     return True
 
 

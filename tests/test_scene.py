@@ -10,8 +10,9 @@ import pytest
 import xarray as xr
 
 from granpde import Params, solve_steady
+from granpde.case import SEDIMENT_MARGIN
 from granpde.cli import main
-from granpde.runner import SEDIMENT_MARGIN, case_key, run_scene
+from granpde.runner import case_key, run_scene
 from granpde.scene import SceneError, load_scene, parse_scene
 
 RUNS = Path(__file__).resolve().parent.parent / "runs"
@@ -215,8 +216,8 @@ def test_figure_scene_writes_its_outputs(fig6):
             assert list(ds.case.values) == [0, 1, 2]
             assert list(ds.B31.values) == scene.sweep["B31"]
             assert list(ds.B32.values) == scene.sweep["B32"]
-        assert st.sizes["y"] == scene.steady["points"]
-        assert rx.sizes["y"] == scene.relax["n"]
+        assert st.sizes["y"] == scene.points
+        assert rx.sizes["y"] == scene.relax.n
 
 
 def test_figure_scene_profiles_are_the_solvers_results(fig6):
@@ -224,19 +225,19 @@ def test_figure_scene_profiles_are_the_solvers_results(fig6):
     warm-start from the previous case: a different mesh, the same solution to
     the tolerance), relaxed.nc the last frame of the cached relaxation."""
     scene, r, out = fig6
-    y = np.linspace(-1, 1, scene.steady["points"])
+    y = np.linspace(-1, 1, scene.points)
     with (
         xr.open_dataset(out / "profiles.nc") as st,
         xr.open_dataset(out / "relaxed.nc") as rx,
     ):
         for i, p in enumerate(scene.cases):
-            direct = solve_steady(p, tol=scene.steady["tol"], y=y)
+            direct = solve_steady(p, tol=scene.steady.tol, y=y)
             case = st.isel(case=i)
             # both solutions are within 1e-8 of the exact one (test_steady)
             scale = float(direct.U.max())
             assert np.abs(case.U.values - direct.U.values).max() < 2e-8 * scale
             assert np.abs(case.phi.values - direct.phi.values).max() < 2e-8
-            key = case_key("relax", p, dict(scene.relax, trajectory=False))
+            key = case_key("relax", p, scene.relax.as_dict())
             with xr.open_dataset(out / "cache" / f"{key}.nc") as cached:
                 last = cached.isel(t=-1)
                 np.testing.assert_array_equal(rx.U.values[i], last.U.values)

@@ -13,8 +13,11 @@ import pytest
 import xarray as xr
 
 import granpde
-from granpde import Params
+from granpde import Params, RelaxSettings, SteadySettings
+from granpde.executor import Executor
 from granpde.sweeps import SweepError, expand_grid, sweep
+
+SYNC = Executor("synchronous", progress=False)
 
 distributed = pytest.importorskip("distributed")
 
@@ -75,12 +78,15 @@ def test_grid_expansion_and_zipped_dimension():
 
 
 def test_localcluster_equals_serial_case_by_case(client, tmp_path):
-    serial = sweep(grid=GRID, solver="both", scheduler="synchronous", n=32)
-    parallel = sweep(grid=GRID, solver="both", scheduler=client, n=32, out=tmp_path)
+    both = {"steady": True, "relax": RelaxSettings(n=32)}
+    serial = sweep(grid=GRID, **both, executor=SYNC)
+    parallel = sweep(grid=GRID, **both, executor=Executor(client), out=tmp_path)
     assert parallel.sizes["alpha_deg"] == 2 and parallel.sizes["B31,B32"] == 2
     assert (parallel.steady_status == "converged").all()
     assert (parallel.relax_status == "converged").all()
-    assert float(parallel.diff_phi.max()) < 2e-3
+    assert float(parallel.diff_max_phi.max()) < 2e-3
+    # the steady profiles are given on the relaxation's grid
+    assert parallel.U.dims[-1] == "y_face" and parallel.phi.dims[-1] == "y"
     assert_same(serial, parallel)
     with xr.open_dataset(tmp_path / "sweep.nc") as back:
         np.testing.assert_array_equal(back.phi.values, parallel.phi.values)
@@ -89,9 +95,8 @@ def test_localcluster_equals_serial_case_by_case(client, tmp_path):
 def test_failed_case_is_recorded_and_sweep_goes_on():
     ds = sweep(
         grid={"S": [100.0, 3000.0], "G": [2.5, 10.0]},
-        solver="steady",
-        scheduler="synchronous",
-        max_nodes=1000,
+        steady=SteadySettings(max_nodes=1000),
+        executor=SYNC,
     )
     status = ds.steady_status.values
     assert status[0, 0] == "converged"
@@ -101,17 +106,18 @@ def test_failed_case_is_recorded_and_sweep_goes_on():
 
 def test_resume_computes_only_missing_cases(client, tmp_path):
     grid = {"alpha_deg": [10.0, 20.0, 45.0, 80.0], "G": [1.0, 2.5]}
-    full = sweep(grid=grid, scheduler=client, out=tmp_path, batch_size=2)
+    pairs = Executor(client, batch_size=2)
+    full = sweep(grid=grid, executor=pairs, out=tmp_path)
     batches = sorted((tmp_path / "batches").glob("*.nc"))
     assert len(batches) == 4
     with xr.open_dataset(batches[0]) as ds:
         lost = ds.sizes["case"]
     batches[0].unlink()
     with pytest.raises(FileExistsError):
-        sweep(grid=grid, scheduler=client, out=tmp_path)
+        sweep(grid=grid, executor=pairs, out=tmp_path)
     with pytest.raises(SweepError, match="different sweep"):
-        sweep(grid={"alpha_deg": [10.0]}, scheduler=client, out=tmp_path, resume=True)
-    again = sweep(grid=grid, scheduler=client, out=tmp_path, resume=True, batch_size=2)
+        sweep(grid={"alpha_deg": [10.0]}, executor=pairs, out=tmp_path, resume=True)
+    again = sweep(grid=grid, executor=pairs, out=tmp_path, resume=True)
     assert again.attrs["cases_computed"] == lost
     assert_same(full, again)
 
@@ -136,8 +142,8 @@ def make_gate(gate_dir: str, first_held: int):
         compute = granpde.sweeps.run_batch
         gate = Path(gate_dir)
 
-        def held_run_batch(batch, settings):
-            rows = compute(batch, settings)
+        def held_run_batch(batch, **options):
+            rows = compute(batch, **options)
             if max(case for case, _ in batch) >= first_held:
                 (gate / f"held-{os.getpid()}").touch()
                 while not (gate / "open").exists():
@@ -157,7 +163,8 @@ def test_killed_worker_loses_no_finished_case(tmp_path):
     The sweep gets its own cluster, so that no other test sees a killed worker.
     """
     grid = {"alpha_deg": [20.0, 45.0, 80.0], "N": [0.3, 0.4]}
-    serial = sweep(grid=grid, solver="relax", scheduler="synchronous", n=64)
+    relax = RelaxSettings(n=64)
+    serial = sweep(grid=grid, steady=False, relax=relax, executor=SYNC)
     gate, out = tmp_path / "gate", tmp_path / "out"
     gate.mkdir()
     batch_dir = out / "batches"
@@ -167,7 +174,11 @@ def test_killed_worker_loses_no_finished_case(tmp_path):
 
         def run():
             result["ds"] = sweep(
-                grid=grid, solver="relax", scheduler=own, n=64, out=out, batch_size=1
+                grid=grid,
+                steady=False,
+                relax=relax,
+                executor=Executor(own, batch_size=1),
+                out=out,
             )
 
         thread = threading.Thread(target=run)
@@ -216,6 +227,6 @@ def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
 def test_scheduler_given_by_address(client):
     client.wait_for_workers(2, timeout=60)
     address = client.scheduler.address
-    ds = granpde.sweep(grid={"G": [1.0, 2.5]}, scheduler=address)
+    ds = granpde.sweep(grid={"G": [1.0, 2.5]}, executor=Executor(address))
     assert (ds.steady_status == "converged").all()
     assert ds.attrs["workers"] == 2
