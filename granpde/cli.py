@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .executor import MAX_CASES
 from .params import PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
 
@@ -335,7 +336,10 @@ def _cmd_sweep(args) -> int:
     root = scene.path.parent if scene.path else Path("runs")
     out = Path(args.out) if args.out else root / "out" / f"{scene.name}-sweep"
     executor = Executor(
-        args.scheduler, args.workers, progress=False if args.quiet else None
+        args.scheduler,
+        args.workers,
+        progress=False if args.quiet else None,
+        max_cases=args.max_cases,
     )
     ds = sweep(
         scene.base,
@@ -584,6 +588,12 @@ def make_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", help="output folder (default runs/out/<name>-sweep/)")
     sw.add_argument(
         "--resume", action="store_true", help="continue an interrupted sweep in --out"
+    )
+    sw.add_argument(
+        "--max_cases",
+        type=int,
+        default=MAX_CASES,
+        help=f"refuse larger studies ({MAX_CASES}); raise it on purpose",
     )
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)

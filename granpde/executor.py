@@ -23,6 +23,10 @@ __all__ = ["Executor", "ExecutorError", "MAX_BATCH"]
 #: largest batch: results are stored per batch, so this bounds the work lost
 #: to an interruption
 MAX_BATCH = 64
+#: default largest study; more needs an explicit ``max_cases``
+MAX_CASES = 20_000
+#: share of the available memory the results of a study may take
+MEMORY_SHARE = 0.5
 
 
 class ExecutorError(RuntimeError):
@@ -42,6 +46,8 @@ class Executor:
         retries: reruns of a task whose worker failed.
         progress: tqdm bar over cases (default: when stderr is a terminal).
         timeout: seconds to wait for a scheduler given by its address.
+        max_cases: refuse studies of more cases (:data:`MAX_CASES`); raise it
+            on purpose for a larger study.
 
     Raises:
         ValueError: a bad option (named in the message).
@@ -56,6 +62,7 @@ class Executor:
         retries: int = 2,
         progress: bool | None = None,
         timeout: float = 10.0,
+        max_cases: int = MAX_CASES,
     ):
         if workers is not None and (not isinstance(workers, int) or workers < 1):
             msg = f"workers={workers!r} must be an integer >= 1"
@@ -78,7 +85,36 @@ class Executor:
         self.batch_size, self.retries = batch_size, int(retries)
         self.progress = sys.stderr.isatty() if progress is None else bool(progress)
         self.timeout = float(timeout)
+        if not isinstance(max_cases, int) or max_cases < 1:
+            msg = f"max_cases={max_cases!r} must be an integer >= 1"
+            raise ValueError(msg)
+        self.max_cases = max_cases
         self.n_workers = 1
+
+    def check_size(self, cases: int, bytes_per_case: int) -> None:
+        """Refuse up front a study that is too large to finish or to fit.
+
+        Raises:
+            ValueError: more cases than ``max_cases``, or results estimated to
+                need more than half of the available memory; the message gives
+                the numbers.
+        """
+        need = cases * bytes_per_case
+        if cases > self.max_cases:
+            msg = (
+                f"{cases} cases (about {need / 2**20:.0f} MiB of results) is more "
+                f"than max_cases={self.max_cases}; split the study, or raise "
+                "max_cases (--max_cases) on purpose"
+            )
+            raise ValueError(msg)
+        available = _available_memory()
+        if available is not None and need > MEMORY_SHARE * available:
+            msg = (
+                f"{cases} cases need about {need / 2**30:.1f} GiB of results, more "
+                f"than half of the {available / 2**30:.1f} GiB available; split "
+                "the study or lower n"
+            )
+            raise ValueError(msg)
 
     def batches(self, items: Sequence, n_workers: int) -> list[list]:
         """``items`` split into batches (about four per worker)."""
@@ -194,3 +230,11 @@ def _scheduler_ok(scheduler: Any) -> bool:
     except ImportError:  # pragma: no cover - distributed is a dependency
         return False
     return isinstance(scheduler, Client)
+
+
+def _available_memory() -> int | None:
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - a dependency of distributed
+        return None
+    return int(psutil.virtual_memory().available)

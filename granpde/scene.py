@@ -131,8 +131,12 @@ def _check_numbers(where: str, values: Any, fail) -> None:
     for i, v in enumerate(values):
         if not _type_ok(v, float):
             fail(f"{where}[{i}]", f"must be a number, got {v!r}")
-        if not math.isfinite(float(v)):
-            fail(f"{where}[{i}]", f"must be finite, got {v!r}")
+        try:
+            finite = math.isfinite(float(v))
+        except OverflowError:
+            finite = False
+        if not finite:
+            fail(f"{where}[{i}]", f"must be a finite number, got {str(v)[:30]}")
 
 
 def _outputs_table(table: Any, fail) -> dict:

@@ -14,8 +14,10 @@ this grid; a case that fails is recorded with its outcome and the sweep goes on.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
+import shutil
 import time
 import uuid
 import warnings
@@ -27,8 +29,8 @@ import xarray as xr
 
 from . import grid as staggered
 from .case import run_case
-from .executor import Executor
-from .params import PARAM_INFO, ParameterWarning, Params
+from .executor import Executor, ExecutorError
+from .params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
 from .plotting import plot_sweep_maps  # re-exported: figures live in plotting
 from .settings import RelaxSettings, SteadySettings
 
@@ -80,7 +82,11 @@ def expand_grid(
             if len(t) != len(names):
                 msg = f"grid[{key!r}]: value {v!r} does not match {len(names)} names"
                 raise SweepError(msg)
-            rows.append(tuple(float(x) for x in t))
+            row = tuple(float(x) for x in t)
+            if row in rows:
+                msg = f"grid[{key!r}] lists {v!r} twice; grid values must differ"
+                raise SweepError(msg)
+            rows.append(row)
         dims.append((",".join(names), names, rows))
     cases = []
     with warnings.catch_warnings():
@@ -153,7 +159,10 @@ def run_batch(
             # the caller was warned about out-of-range parameters already
             warnings.simplefilter("ignore", ParameterWarning)
             p = Params(**values)
-        case = run_case(p, steady, relax, points=points)
+        with warnings.catch_warnings():
+            # recorded as the outcome "phi leaves [0, 1]"
+            warnings.simplefilter("ignore", PhysicalRangeWarning)
+            case = run_case(p, steady, relax, points=points)
         row = {"case": case_id, "params": values, **case.row}
         row.update(_profiles(case, points))
         rows.append(row)
@@ -228,12 +237,51 @@ def _stored(batch_dir: Path, cases: list[Params]) -> tuple[set[int], list[xr.Dat
     return done, parts
 
 
+class _FolderLock:
+    """An exclusive claim on a sweep folder: ``out/.lock`` holds the owner's
+    pid. A lock whose process is gone (a killed sweep) is taken over.
+
+    Raises:
+        SweepError: another running sweep holds the folder.
+    """
+
+    def __init__(self, out: Path):
+        self.path = out / ".lock"
+
+    def __enter__(self):
+        import os
+
+        from .storage import _pid_alive
+
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                try:
+                    pid = int(self.path.read_text().strip() or 0)
+                except (OSError, ValueError):
+                    pid = 0
+                if pid and _pid_alive(pid):
+                    msg = (
+                        f"out={str(self.path.parent)!r} is busy: sweep process {pid} "
+                        "is writing into it; wait for it or use another out"
+                    )
+                    raise SweepError(msg) from None
+                self.path.unlink(missing_ok=True)  # left by a killed sweep
+                continue
+            with os.fdopen(fd, "w") as fh:
+                fh.write(str(os.getpid()))
+            return self
+        msg = f"out={str(self.path.parent)!r}: cannot take the lock {self.path}"
+        raise SweepError(msg)
+
+    def __exit__(self, *exc) -> None:
+        self.path.unlink(missing_ok=True)
+
+
 def _prepare_out(out: Path, key: str, resume: bool, cases) -> tuple[set, list]:
     batch_dir = out / "batches"
     stamp = out / "sweep-settings.json"
-    if out.exists() and not out.is_dir():
-        msg = f"out={str(out)!r} exists and is not a folder"
-        raise SweepError(msg)
     batch_dir.mkdir(parents=True, exist_ok=True)
     done: set[int] = set()
     parts: list = []
@@ -314,16 +362,50 @@ def sweep(
         "relax": None if relax is None else relax.as_dict(),
         "points": int(points),
     }
-    done: set[int] = set()
-    parts: list[xr.Dataset] = []
-    if out is not None:
-        out = Path(out)
-        key = json.dumps(
-            {**settings, "cases": [c.as_dict() for c in cases]}, sort_keys=True
-        )
-        done, parts = _prepare_out(out, key, resume, cases)
-    todo = [(i, c.as_dict()) for i, c in enumerate(cases) if i not in done]
+    options = {"steady": steady, "relax": relax, "points": int(points)}
     executor = Executor() if executor is None else executor
+    executor.check_size(len(cases), _case_bytes(steady, relax, points))
+    if out is None:
+        return _run(base, dims, cases, settings, executor, None, set(), [], options)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        msg = f"out={str(out)!r} exists and is not a folder"
+        raise SweepError(msg)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with _FolderLock(out):
+            done, parts = _prepare_out(out, _stamp(settings, cases), resume, cases)
+            return _run(
+                base, dims, cases, settings, executor, out, done, parts, options
+            )
+    except ExecutorError:
+        if created and not any((out / "batches").glob("*.nc")):
+            shutil.rmtree(out, ignore_errors=True)  # nothing was computed
+        raise
+
+
+def _stamp(settings: dict, cases: list[Params]) -> str:
+    """What identifies a sweep: its settings and a hash of every case."""
+    digest = hashlib.sha256()
+    for c in cases:
+        digest.update(json.dumps(c.as_dict(), sort_keys=True).encode())
+    body = {**settings, "cases": len(cases), "cases_sha256": digest.hexdigest()}
+    return json.dumps(body, sort_keys=True, indent=1)
+
+
+def _case_bytes(steady, relax, points: int) -> int:
+    """Memory of one case's stored results (profiles and numbers), in bytes."""
+    size = 8 * (len(NUMBERS) + len(Params.names())) + 200  # numbers, texts
+    if relax is not None:
+        size += 8 * 2 * (2 * relax.n + 1)  # U and phi, steady and relaxed
+    elif steady is not None:
+        size += 8 * 2 * points
+    return size
+
+
+def _run(base, dims, cases, settings, executor, out, done, parts, options):
+    todo = [(i, c.as_dict()) for i, c in enumerate(cases) if i not in done]
     start = time.perf_counter()
 
     def store(rows):
@@ -334,7 +416,6 @@ def sweep(
             write_netcdf(ds, out / "batches" / f"batch-{uuid.uuid4().hex[:12]}.nc")
         parts.append(ds)
 
-    options = {"steady": steady, "relax": relax, "points": int(points)}
     executor.map(
         run_batch,
         todo,
