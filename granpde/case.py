@@ -38,6 +38,7 @@ from .steady import STATUS_NODE_LIMIT, SteadyInterpolant, SteadyStateError
 
 __all__ = [
     "OUTCOMES",
+    "NUMBERS",
     "CaseResult",
     "run_case",
     "classify_steady",
@@ -57,6 +58,25 @@ OUTCOMES = (
     "error",
 )
 
+#: numeric per-case results of a case that every study stores (the vocabulary)
+NUMBERS = (
+    "steady_wall_time",
+    "steady_nodes",
+    "steady_residual",
+    "steady_continuation_steps",
+    "relax_wall_time",
+    "relax_steps",
+    "relax_rejected_steps",
+    "relax_residual",
+    "diff_max_rel_U",
+    "diff_max_phi",
+    "diff_rms_phi",
+    "peak_U",
+    "y_peak_U",
+    "phi_bottom",
+    "phi_top",
+    "phi_max",
+)
 #: phi above phi_c - SEDIMENT_MARGIN counts as the packed (sedimentation) layer
 SEDIMENT_MARGIN = 0.05
 

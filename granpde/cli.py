@@ -75,6 +75,17 @@ def _add_settings_options(parser, cls, skip: Sequence[str] = ()) -> None:
             group.add_argument(f"--{name}", type=kind, metavar="X", help=help_text)
 
 
+def _add_io_options(parser, out_help: str, *, overwrite=True, quiet="no progress bar"):
+    """The --out, --overwrite and --quiet options most commands share."""
+    parser.add_argument("--out", help=out_help)
+    if overwrite:
+        parser.add_argument(
+            "--overwrite", action="store_true", help="replace --out if it exists"
+        )
+    if quiet:
+        parser.add_argument("--quiet", action="store_true", help=quiet)
+
+
 def _params(args: argparse.Namespace) -> Params:
     changes = {k: getattr(args, k) for k in PARAM_INFO if getattr(args, k) is not None}
     return Params().replace(**changes)
@@ -511,25 +522,18 @@ def make_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("steady", help="solve the steady boundary-value problem")
     _add_param_options(st)
     _add_settings_options(st, SteadySettings)
-    st.add_argument("--out", help="write the profiles to this NetCDF file")
-    st.add_argument(
-        "--overwrite", action="store_true", help="replace --out if it exists"
-    )
+    _add_io_options(st, "write the profiles to this NetCDF file", quiet="")
     st.set_defaults(func=_cmd_steady)
 
     rx = sub.add_parser("relax", help="relax from a uniform state to steady state")
     _add_param_options(rx)
     _add_settings_options(rx, RelaxSettings)
-    rx.add_argument("--out", help="write the trajectory to this NetCDF file")
-    rx.add_argument(
-        "--overwrite", action="store_true", help="replace --out if it exists"
-    )
+    _add_io_options(rx, "write the trajectory to this NetCDF file")
     rx.add_argument(
         "--compare",
         action="store_true",
         help="also solve the steady problem and print the differences",
     )
-    rx.add_argument("--quiet", action="store_true", help="no progress bar")
     rx.set_defaults(func=_cmd_relax)
 
     rn = sub.add_parser("run", help="run scene files (runs/*.toml)")
@@ -554,8 +558,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     wt = sub.add_parser("watch", help="show one relaxation of a scene as it goes")
     wt.add_argument("scene", help="scene file; its outputs.watch_case is shown")
-    wt.add_argument("--out", help="folder for frames when there is no display")
-    wt.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_io_options(wt, "folder for frames when there is no display", overwrite=False)
     wt.set_defaults(func=_cmd_watch)
 
     bn = sub.add_parser("bench", help="work-precision and cost of every solver path")

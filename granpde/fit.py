@@ -23,7 +23,7 @@ import xarray as xr
 from scipy import optimize, stats
 
 from .grid import cell_centres, faces
-from .params import ParameterWarning, Params
+from .params import ParameterWarning, Params, caller_stacklevel
 from .pde import RelaxationError
 from .sensitivity import steady_sensitivities
 from .storage import param_attrs
@@ -178,21 +178,6 @@ def interpolation_matrix(y: np.ndarray, nodes: np.ndarray) -> np.ndarray:
 
 
 # -- bounds and starts -----------------------------------------------------------
-def _check_free(free, p: Params) -> tuple[str, ...]:
-    if isinstance(free, str):
-        free = [s.strip() for s in free.split(",") if s.strip()]
-    free = tuple(free)
-    known = Params.names()
-    bad = [q for q in free if q not in known]
-    if bad or not free:
-        msg = f"free={list(free)!r}: unknown parameter(s) {bad}; known: {known}"
-        raise ValueError(msg)
-    if len(set(free)) != len(free):
-        msg = f"free={list(free)!r} has duplicates"
-        raise ValueError(msg)
-    return free
-
-
 def _bounds(free, start: Params, bounds: Mapping | None):
     lo = np.array([PHYSICAL_BOUNDS[q][0] for q in free])
     hi = np.array([PHYSICAL_BOUNDS[q][1] for q in free])
@@ -578,7 +563,7 @@ def fit(
     if not isinstance(start, Params):
         msg = f"params must be a granpde.Params, got {type(start).__name__}"
         raise TypeError(msg)
-    free = _check_free(free, start)
+    free = Params.parse_names(free, option="free")
     ds = load_profile_data(data)
     lo, hi, x0 = _bounds(free, start, bounds)
     if int(starts) < 1:
@@ -720,8 +705,7 @@ def _diagnose(info, directions, at_bound, runs, best, lo, hi, free) -> list[str]
             f"undetermined direction(s): {'; '.join(directions) or 'no effect'}. "
             "No error bars are given for them; fix some of them"
         )
-        notes.append(msg)
-        warnings.warn(notes[-1], IdentifiabilityWarning, stacklevel=4)
+        _note(notes, msg, IdentifiabilityWarning)
     for q in at_bound:
         j = free.index(q)
         msg = (
@@ -729,8 +713,7 @@ def _diagnose(info, directions, at_bound, runs, best, lo, hi, free) -> list[str]
             f"{best.x[j]:g}): the best fit may lie outside the allowed range or "
             "the optimiser ran into a local minimum; try other starts or fix it"
         )
-        notes.append(msg)
-        warnings.warn(msg, FitWarning, stacklevel=4)
+        _note(notes, msg)
     costs = [2 * r.cost for r in runs if r.success and np.isfinite(r.cost)]
     best_cost = 2 * best.cost
     other = [c for c in costs if c > best_cost * (1 + 1e-6) + 1e-12]
@@ -740,14 +723,18 @@ def _diagnose(info, directions, at_bound, runs, best, lo, hi, free) -> list[str]
             f"{', '.join(f'{c:.4g}' for c in other)} vs best {best_cost:.4g}): "
             "the problem has local minima"
         )
-        notes.append(msg)
-        warnings.warn(msg, FitWarning, stacklevel=4)
+        _note(notes, msg)
     failed = sum(1 for r in runs if not (r.success and np.isfinite(r.cost)))
     if failed:
         msg = f"{failed} of {len(runs)} starts did not converge"
-        notes.append(msg)
-        warnings.warn(msg, FitWarning, stacklevel=4)
+        _note(notes, msg)
     return notes
+
+
+def _note(notes: list[str], msg: str, category=None) -> None:
+    """Keep ``msg`` in the result's notes and warn with it (at the caller of fit)."""
+    notes.append(msg)
+    warnings.warn(msg, category or FitWarning, stacklevel=caller_stacklevel())
 
 
 def _poor_notes(poor, x, start: Params, err, corr, free) -> list[str]:
@@ -767,8 +754,7 @@ def _poor_notes(poor, x, start: Params, err, corr, free) -> list[str]:
                 f"; it ran far from its start {x0:g}: the minimum may lie at "
                 "infinity along a valley (a runaway); bound or fix it"
             )
-        notes.append(msg)
-        warnings.warn(msg, FitWarning, stacklevel=4)
+        _note(notes, msg)
     return notes
 
 
@@ -783,5 +769,5 @@ def _chi2_note(chi2: float, dof: int, absolute_sigma: bool) -> list[str]:
         "inconsistent with the given sigma: the fit is at a local minimum, the "
         "model misses the data, or the sigmas are too small"
     )
-    warnings.warn(msg, FitWarning, stacklevel=4)
+    warnings.warn(msg, FitWarning, stacklevel=caller_stacklevel())
     return [msg]

@@ -226,6 +226,28 @@ class Params:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
+    def parse_names(cls, names, option: str = "names") -> tuple[str, ...]:
+        """Parameter names from a list or a comma-separated string, checked.
+
+        Raises:
+            ValueError: an unknown or repeated name, or none; names ``option``.
+        """
+        if isinstance(names, str):
+            names = [s.strip() for s in names.split(",") if s.strip()]
+        names = tuple(names)
+        known = cls.names()
+        bad = [q for q in names if q not in known]
+        if bad or not names:
+            msg = (
+                f"{option}={list(names)!r}: unknown parameter(s) {bad}; known: {known}"
+            )
+            raise ValueError(msg)
+        if len(set(names)) != len(names):
+            msg = f"{option}={list(names)!r} has duplicates"
+            raise ValueError(msg)
+        return names
+
+    @classmethod
     def from_attrs(cls, attrs: dict[str, Any]) -> Params:
         """Rebuild parameters from a Dataset's attributes (without re-warning:
         whoever made the Dataset was warned already)."""

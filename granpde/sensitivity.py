@@ -225,20 +225,7 @@ def parameter_derivatives(
 
 
 def _check_names(names) -> tuple[str, ...]:
-    known = Params.names()
-    if names is None:
-        return known
-    if isinstance(names, str):
-        names = [s.strip() for s in names.split(",") if s.strip()]
-    names = tuple(names)
-    bad = [q for q in names if q not in known]
-    if bad or not names:
-        msg = f"names={list(names)!r}: unknown parameter(s) {bad}; known: {known}"
-        raise ValueError(msg)
-    if len(set(names)) != len(names):
-        msg = f"names={list(names)!r} has duplicates"
-        raise ValueError(msg)
-    return names
+    return Params.names() if names is None else Params.parse_names(names)
 
 
 def steady_sensitivities(

@@ -28,7 +28,7 @@ import numpy as np
 import xarray as xr
 
 from . import grid as staggered
-from .case import run_case
+from .case import NUMBERS, run_case
 from .executor import Executor, ExecutorError
 from .params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
 from .plotting import plot_sweep_maps  # re-exported: figures live in plotting
@@ -103,25 +103,6 @@ def expand_grid(
     return dims, cases
 
 
-#: numeric per-case results stored in a sweep (the case vocabulary)
-NUMBERS = (
-    "steady_wall_time",
-    "steady_nodes",
-    "steady_residual",
-    "steady_continuation_steps",
-    "relax_wall_time",
-    "relax_steps",
-    "relax_rejected_steps",
-    "relax_residual",
-    "diff_max_rel_U",
-    "diff_max_phi",
-    "diff_rms_phi",
-    "peak_U",
-    "y_peak_U",
-    "phi_bottom",
-    "phi_top",
-    "phi_max",
-)
 TEXTS = ("steady_status", "steady_reason", "relax_status", "relax_reason")
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from granpde import Params, RelaxSettings, SteadySettings, run_case
-from granpde.case import OUTCOMES, classify_relax, classify_steady
+from granpde.case import NUMBERS, OUTCOMES, classify_relax, classify_steady
 from granpde.pde import RelaxationError
 from granpde.steady import STATUS_NODE_LIMIT, SteadyStateError
 from granpde.stress import LEVELS, RELAX, STEADY, run_batch
@@ -18,23 +18,7 @@ def test_both_solvers_agree_and_the_row_uses_the_case_vocabulary():
     case = run_case(Params(), SteadySettings(), SMALL)
     row = case.row
     assert row["steady_status"] == row["relax_status"] == "converged"
-    for key in (
-        "steady_wall_time",
-        "steady_nodes",
-        "steady_residual",
-        "relax_wall_time",
-        "relax_steps",
-        "relax_rejected_steps",
-        "relax_residual",
-        "diff_max_rel_U",
-        "diff_max_phi",
-        "diff_rms_phi",
-        "peak_U",
-        "y_peak_U",
-        "phi_bottom",
-        "phi_top",
-        "phi_max",
-    ):
+    for key in NUMBERS:
         assert key in row, key
     # n = 32 is second order: about 1e-3 off the steady solution, not more
     assert 1e-5 < row["diff_max_phi"] < 3e-3
