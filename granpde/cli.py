@@ -507,18 +507,8 @@ def _add_calibration_parsers(sub) -> None:
     ft.set_defaults(func=_cmd_fit)
 
 
-def make_parser() -> argparse.ArgumentParser:
-    """The ``granpde`` argument parser."""
-    parser = argparse.ArgumentParser(
-        prog="granpde",
-        description="Gravity-driven granular flow between inclined plates "
-        "(model of Wu, Aubry, Antaki & Massoudi).",
-    )
-    parser.add_argument(
-        "--debug", action="store_true", help="show the traceback of an error"
-    )
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_solver_parsers(sub) -> None:
+    """``granpde steady`` and ``granpde relax``."""
     st = sub.add_parser("steady", help="solve the steady boundary-value problem")
     _add_param_options(st)
     _add_settings_options(st, SteadySettings)
@@ -536,6 +526,9 @@ def make_parser() -> argparse.ArgumentParser:
     )
     rx.set_defaults(func=_cmd_relax)
 
+
+def _add_scene_parsers(sub) -> None:
+    """``granpde run`` and ``granpde watch``."""
     rn = sub.add_parser("run", help="run scene files (runs/*.toml)")
     rn.add_argument("scene", nargs="+", help="scene file(s), e.g. runs/fig2.toml")
     rn.add_argument(
@@ -561,6 +554,9 @@ def make_parser() -> argparse.ArgumentParser:
     _add_io_options(wt, "folder for frames when there is no display", overwrite=False)
     wt.set_defaults(func=_cmd_watch)
 
+
+def _add_study_parsers(sub) -> None:
+    """``granpde bench``, ``granpde stress`` and ``granpde sweep``."""
     bn = sub.add_parser("bench", help="work-precision and cost of every solver path")
     bn.add_argument("--quick", action="store_true", help="fewer repetitions, smaller n")
     bn.add_argument("--out", default="runs/out/bench", help="output folder")
@@ -601,6 +597,22 @@ def make_parser() -> argparse.ArgumentParser:
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
 
+
+def make_parser() -> argparse.ArgumentParser:
+    """The ``granpde`` argument parser."""
+    parser = argparse.ArgumentParser(
+        prog="granpde",
+        description="Gravity-driven granular flow between inclined plates "
+        "(model of Wu, Aubry, Antaki & Massoudi).",
+    )
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of an error"
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    _add_solver_parsers(sub)
+    _add_scene_parsers(sub)
+    _add_study_parsers(sub)
     cp = sub.add_parser("compare", help="compare a relaxed result with the steady one")
     cp.add_argument("relaxed", help="NetCDF file written by 'granpde relax'")
     cp.add_argument(

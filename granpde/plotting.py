@@ -177,7 +177,6 @@ def plot_profiles(
         ValueError: both results are None, or the number of labels differs
             from the number of cases.
     """
-    from matplotlib.lines import Line2D
 
     if steady is None and relaxed is None:
         msg = "plot_profiles needs a steady or a relaxed result (both are None)"
@@ -213,43 +212,8 @@ def plot_profiles(
                 else:
                     ax.plot(y, v, "-", color=colour, lw=1.5)
     if phi_c is not None:
-        ax_phi.axhline(phi_c, color="0.4", ls="--", lw=0.8, label=None)
-        ax_phi.annotate(
-            r"$\phi_c$",
-            (1.0, phi_c),
-            xycoords=("axes fraction", "data"),
-            xytext=(-4, 3),
-            textcoords="offset points",
-            ha="right",
-            va="bottom",
-            color="0.4",
-        )
-
-    handles = [
-        Line2D(
-            [],
-            [],
-            color=f"C{i % 10}",
-            ls="-" if steady is not None else "none",
-            marker="o" if both else None,
-            mfc="none",
-            ms=4,
-            label=label,
-        )
-        for i, label in enumerate(labels)
-    ]
-    if both:
-        legend_title = "lines: steady solver, markers: relaxation"
-    else:
-        legend_title = "steady solver" if steady is not None else "relaxation"
-    # below the panels (constrained layout makes room): never over a curve
-    ax_U.figure.legend(
-        handles=handles,
-        title=legend_title,
-        fontsize="small",
-        loc="outside lower center",
-        ncol=min(len(handles), 4),
-    )
+        _mark_level(ax_phi, phi_c, r"$\phi_c$")
+    _profile_legend(fig, labels, steady is not None, both)
     for ax, name, long_name in (
         (ax_U, "U", "velocity"),
         (ax_phi, r"$\phi$", "volume fraction"),
@@ -262,6 +226,51 @@ def plot_profiles(
     if title:
         fig.suptitle(title)
     return _save(fig, path)
+
+
+def _mark_level(ax, value: float, label: str) -> None:
+    """A thin dashed horizontal line at ``value``, labelled at the right edge."""
+    ax.axhline(value, color="0.4", ls="--", lw=0.8, label=None)
+    ax.annotate(
+        label,
+        (1.0, value),
+        xycoords=("axes fraction", "data"),
+        xytext=(-4, 3),
+        textcoords="offset points",
+        ha="right",
+        va="bottom",
+        color="0.4",
+    )
+
+
+def _profile_legend(fig, labels, has_steady: bool, both: bool) -> None:
+    """One legend entry per case, below the panels (never over a curve)."""
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D(
+            [],
+            [],
+            color=f"C{i % 10}",
+            ls="-" if has_steady else "none",
+            marker="o" if both else None,
+            mfc="none",
+            ms=4,
+            label=label,
+        )
+        for i, label in enumerate(labels)
+    ]
+    if both:
+        title = "lines: steady solver, markers: relaxation"
+    else:
+        title = "steady solver" if has_steady else "relaxation"
+    fig.legend(
+        handles=handles,
+        title=title,
+        fontsize="small",
+        loc="outside lower center",
+        ncol=min(len(handles), 4),
+    )
 
 
 def _edges(x: np.ndarray, *, log: bool = False, clip=None) -> np.ndarray:

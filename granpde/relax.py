@@ -195,10 +195,22 @@ def relax(
     eq = GranularFlowPDE(p, mobility=s.mobility)
     state = initial_state(s.n, p, initial)
     solver = make_solver(eq, s)
+    record = _make_record(eq, p, s, out, overwrite)
+    record.attrs["status"] = "running"
+    controller = Controller(
+        solver,
+        t_range=(0.0, s.t_max),
+        tracker=_trackers(eq, solver, s, record, progress, trackers),
+    )
+    return _run(controller, solver, s, record, state)
+
+
+def _make_record(eq, p: Params, s: RelaxSettings, out, overwrite) -> TrajectoryTracker:
+    """The trajectory tracker: frames at geometric times, or the final state."""
     interrupts = None
     if s.keep_trajectory:
         interrupts = GeometricInterrupts(s.t_first, 10.0 ** (1.0 / s.frames_per_decade))
-    record = TrajectoryTracker(
+    return TrajectoryTracker(
         eq,
         s.n,
         interrupts=interrupts,
@@ -208,12 +220,11 @@ def relax(
         flush_interval=s.flush_interval,
         attrs={**param_attrs(p), "solver": f"granpde ({s.method})", **s.attrs()},
     )
-    record.attrs["status"] = "running"
-    controller = Controller(
-        solver,
-        t_range=(0.0, s.t_max),
-        tracker=_trackers(eq, solver, s, record, progress, trackers),
-    )
+
+
+def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
+    """Run the controller; the final Dataset, or the failure with the frames
+    stored so far (written to the file, marked failed or interrupted)."""
     start = time.perf_counter()
     try:
         state = controller.run(state, dt=s.dt)
