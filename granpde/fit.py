@@ -576,29 +576,33 @@ def fit(
     if problem.evaluate(x0) is None:
         msg = f"the model has no steady state at the start {start!r}"
         raise ValueError(msg)
-    rng = np.random.default_rng(seed)
-    runs = []
-    for x in [x0, *_extra_starts(x0, lo, hi, free, int(starts) - 1, rng)]:
-        problem.z = None if x is not x0 else problem.z
-        sol = optimize.least_squares(
-            problem.fun,
-            x,
-            jac=problem.jac,
-            bounds=(lo, hi),
-            method="trf",
-            x_scale="jac",
-            max_nfev=max_nfev,
-            ftol=tol,
-            xtol=tol,
-            gtol=1e-15,  # a noise-free fit has a tiny gradient long before the end
-        )
-        runs.append(sol)
+    extra = _extra_starts(
+        x0, lo, hi, free, int(starts) - 1, np.random.default_rng(seed)
+    )
+    runs = [_least_squares(problem, x, x0, lo, hi, max_nfev, tol) for x in [x0, *extra]]
     good = [r for r in runs if r.success and np.isfinite(r.cost)]
     best = min(good or runs, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
     if absolute_sigma is None:
         absolute_sigma = problem.absolute_sigma
     _undrift(problem, best, x0, lo, hi, rcond)
     return _result(problem, ds, best, runs, lo, hi, rcond, bool(absolute_sigma))
+
+
+def _least_squares(problem, x, x0, lo, hi, max_nfev, tol):
+    """One bounded trust-region fit from ``x`` with the exact Jacobian."""
+    problem.z = None if x is not x0 else problem.z  # warm state only from x0
+    return optimize.least_squares(
+        problem.fun,
+        x,
+        jac=problem.jac,
+        bounds=(lo, hi),
+        method="trf",
+        x_scale="jac",
+        max_nfev=max_nfev,
+        ftol=tol,
+        xtol=tol,
+        gtol=1e-15,  # a noise-free fit has a tiny gradient long before the end
+    )
 
 
 def _undrift(problem, best, x0, lo, hi, rcond) -> None:
