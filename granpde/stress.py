@@ -28,7 +28,7 @@ import numpy as np
 
 from .case import OUTCOMES, run_case
 from .executor import Executor
-from .params import C_NORMAL, ParameterWarning, Params
+from .params import C_NORMAL, ParameterWarning, Params, PhysicalRangeWarning
 from .settings import RelaxSettings, SteadySettings
 
 __all__ = ["LEVELS", "sample_cases", "run_batch", "run_stress"]
@@ -98,7 +98,10 @@ def run_batch(batch: list[dict], steady: SteadySettings, relax: RelaxSettings) -
     """Both solvers on each case of a batch; the classified outcomes."""
     rows = []
     for values in batch:
-        case = run_case(_params(values), steady, relax)
+        with warnings.catch_warnings():
+            # recorded as the outcome "phi leaves [0, 1]"
+            warnings.simplefilter("ignore", PhysicalRangeWarning)
+            case = run_case(_params(values), steady, relax)
         r = case.row
         row = dict(values)
         row.update(

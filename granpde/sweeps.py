@@ -90,7 +90,8 @@ def expand_grid(
         dims.append((",".join(names), names, rows))
     cases = []
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        # out-of-range cases are warned about once per case by run_case's caller
+        warnings.simplefilter("ignore", ParameterWarning)
         for point in itertools.product(*(d[2] for d in dims)):
             changes = {}
             for (_, names, _), values in zip(dims, point, strict=True):
