@@ -310,10 +310,14 @@ class RelaxSettings(_SettingsBase):
         self.__post_init__()
 
     def __post_init__(self) -> None:
-        if isinstance(self.solver_options, Mapping):
-            object.__setattr__(
-                self, "solver_options", tuple(sorted(self.solver_options.items()))
-            )
+        options = self.solver_options
+        if isinstance(options, Mapping):
+            options = tuple(sorted(options.items()))
+        if isinstance(options, (list, tuple)):  # also JSON's lists of pairs
+            pairs = [tuple(o) if isinstance(o, list) else o for o in options]
+            if all(isinstance(o, tuple) and len(o) == 2 for o in pairs):
+                options = tuple(pairs)
+        object.__setattr__(self, "solver_options", options)
         if isinstance(self.check_every, list):
             object.__setattr__(self, "check_every", tuple(self.check_every))
         self._check()

@@ -187,3 +187,17 @@ def test_from_attrs_round_trip():
     p = Params(N=0.25, alpha_deg=60, M2=10)
     attrs = dict(p.as_dict(), solver="x", tol=1e-7)
     assert Params.from_attrs(attrs) == p
+
+
+def test_parameter_warning_points_at_the_callers_line():
+    with pytest.warns(ParameterWarning) as caught:
+        Params(N=0.7)
+    assert caught[0].filename == __file__
+    with pytest.warns(ParameterWarning) as caught:
+        Params().replace(N=0.7)
+    assert caught[0].filename == __file__
+
+
+def test_infinite_normal_stress_combination_blames_M1():
+    with pytest.raises(ValueError, match=r"M1=1e\+308.*2 M1 \+ M2 = inf"):
+        Params(M1=1e308)

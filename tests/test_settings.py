@@ -1,0 +1,107 @@
+"""Settings objects: the one home of solver defaults, validated, frozen."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+import granpde
+from granpde import IgnoredOptionWarning, RelaxSettings, SettingsError, SteadySettings
+
+
+def test_defaults_are_the_documented_ones():
+    s = RelaxSettings()
+    assert (s.n, s.method, s.tol, s.rtol, s.atol, s.t_max) == (
+        256,
+        "ros2",
+        1e-8,
+        1e-3,
+        1e-8,
+        1e12,
+    )
+    assert (s.frames_per_decade, s.t_first, s.max_frames) == (10.0, 1e-2, 200)
+    assert s.check_every is None and s.solver_options is None  # py-pde only
+    assert SteadySettings() == SteadySettings(tol=1e-7, max_nodes=200_000)
+
+
+def test_settings_are_frozen_and_hashable():
+    s = RelaxSettings(n=64)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.n = 32
+    assert hash(s) == hash(RelaxSettings(n=64))
+
+
+@pytest.mark.parametrize(
+    ("cls", "field", "value", "allowed"),
+    [
+        (RelaxSettings, "n", 2, "[4, 1000000]"),
+        (RelaxSettings, "n", 10**8, "[4, 1000000]"),
+        (RelaxSettings, "frames_per_decade", 1e17, "[0.1, 1000]"),
+        (RelaxSettings, "frames_per_decade", 0.001, "[0.1, 1000]"),
+        (RelaxSettings, "flush_interval", math.nan, ">= 0"),
+        (RelaxSettings, "flush_interval", -1.0, ">= 0"),
+        (RelaxSettings, "method", "rk4", "'ros2', 'ptc'"),
+        (RelaxSettings, "t_max", math.inf, "finite"),
+        (SteadySettings, "tol", 2.0, "(0, 1)"),
+        (SteadySettings, "max_nodes", 10, "[41"),
+        (SteadySettings, "continuation", "yes", "true or false"),
+    ],
+)
+def test_bad_values_name_the_field_the_value_and_what_is_allowed(
+    cls, field, value, allowed
+):
+    with pytest.raises(SettingsError) as info:
+        cls(**{field: value})
+    msg = str(info.value)
+    assert field in msg and repr(value) in msg and allowed in msg
+    assert info.value.name == field
+
+
+def test_unknown_option_is_an_error():
+    with pytest.raises(SettingsError, match="speed"):
+        RelaxSettings(speed=2)
+    with pytest.raises(SettingsError, match="speed"):
+        SteadySettings().replace(speed=2)
+
+
+@pytest.mark.parametrize(
+    ("changes", "ignored"),
+    [
+        ({"method": "ptc", "rtol": 1e-4}, "rtol"),
+        ({"method": "ptc", "atol": 1e-9}, "atol"),
+        ({"check_every": 0.5}, "check_every"),
+        ({"method": "py-pde:explicit", "max_steps": 10}, "max_steps"),
+        ({"keep_trajectory": False, "max_frames": 5}, "max_frames"),
+    ],
+)
+def test_options_that_do_not_apply_warn_and_are_dropped(changes, ignored):
+    with pytest.warns(IgnoredOptionWarning, match=ignored) as caught:
+        s = RelaxSettings(**changes)
+    assert getattr(s, ignored) is None
+    assert caught[0].filename == __file__  # points at the caller's line
+
+
+def test_replace_rederives_method_defaults():
+    ptc = RelaxSettings().replace(method="ptc")  # no warning: rtol was a default
+    assert ptc.rtol is None and ptc.atol is None
+    assert ptc.replace(method="ros2").rtol == 1e-3
+    tight = RelaxSettings(rtol=1e-5)
+    assert tight.replace(n=64).rtol == 1e-5  # explicit values are kept
+
+
+def test_relax_rejects_ignored_solver_options_instead_of_overwriting():
+    # an rtol given to ptc used to vanish silently; now it is named
+    with pytest.warns(IgnoredOptionWarning, match="rtol"):
+        ds = granpde.relax(n=16, method="ptc", rtol=1e-4, keep_trajectory=False)
+    assert "rtol" not in ds.attrs and ds.attrs["method"] == "ptc"
+
+
+def test_settings_as_attrs_and_dict_round_trip():
+    s = RelaxSettings(n=64, method="py-pde:explicit", solver_options={"adaptive": True})
+    assert s.solver_kwargs == {"adaptive": True}
+    again = RelaxSettings(**{k: v for k, v in s.as_dict().items() if v is not None})
+    assert again == s
+    attrs = s.attrs()
+    assert all(v is not None and not isinstance(v, bool) for v in attrs.values())
