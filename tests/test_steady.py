@@ -464,7 +464,7 @@ def test_bad_max_nodes():
 
 
 # ----------------------------------------------------------------------------------
-# 8. the paper's qualitative claims (section 5, model-notes section 3)
+# 8. the paper's qualitative claims (section 5, listed in docs/model.md)
 # ----------------------------------------------------------------------------------
 def sweep(steady, name, values, **fixed):
     return [steady(case(**{name: v}, **fixed)) for v in values]
@@ -512,7 +512,7 @@ def test_fig5_normal_stresses_alpha80(steady):
     # more particles move towards both plates
     assert increasing([s.phi.values[0] for s in sols])
     assert increasing([s.phi.values[-1] for s in sols])
-    # with 2M1 + M2 = 100, phi at the plate approaches phi_c (model-notes: 0.672)
+    # with 2M1 + M2 = 100, phi at the plate approaches phi_c (0.672, docs/model.md)
     s100 = sols[-1]
     assert abs(max(s100.phi.values[0], s100.phi.values[-1]) - BASE.phi_c) < 0.01
 
