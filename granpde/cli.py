@@ -652,6 +652,15 @@ def _message(err: BaseException) -> str:
     return str(err) or type(err).__name__
 
 
+def _warning_line(command: str):
+    """A ``warnings.showwarning`` that prints one line, like the errors."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"granpde {command}: warning: {message}", file=sys.stderr)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``granpde`` command; returns the exit status."""
     parser = make_parser()
@@ -660,6 +669,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")  # show each warning once
+            warnings.showwarning = _warning_line(args.command)
             code = args.func(args)
         print(f"total {time.perf_counter() - start:.2f} s")
         sys.stdout.flush()

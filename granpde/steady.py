@@ -216,7 +216,7 @@ _REMESH_NODES = 1500
 _STAGE_NODES = 10_000
 
 
-def _remesh(sol, n_nodes: int = _REMESH_NODES) -> tuple[np.ndarray, np.ndarray]:
+def _remesh(sol, max_nodes: int) -> tuple[np.ndarray, np.ndarray]:
     """A new mesh equidistributing the curvature of phi and U, with the solution.
 
     ``solve_bvp`` only ever adds nodes. When the solution's features move during
@@ -235,6 +235,8 @@ def _remesh(sol, n_nodes: int = _REMESH_NODES) -> tuple[np.ndarray, np.ndarray]:
     cum = np.concatenate(
         [[0.0], np.cumsum(0.5 * (monitor[1:] + monitor[:-1]) * np.diff(x))]
     )
+    # half the budget at most, so that solve_bvp can still refine
+    n_nodes = max(min(_REMESH_NODES, max_nodes // 2), _GUESS_NODES)
     xn = np.unique(np.interp(np.linspace(0.0, cum[-1], n_nodes), cum, x))
     xn[0], xn[-1] = -1.0, 1.0
     return xn, sol.sol(xn)
@@ -251,9 +253,9 @@ def _solve_remeshed(p, y0, z0, tol, max_nodes, *, full: bool = False):
     for _ in range(3):
         if _ok(sol) or sol.status != 1 or not np.all(np.isfinite(sol.y)):
             break
-        sol = _solve_once(p, *_remesh(sol), tol, budget)
+        sol = _solve_once(p, *_remesh(sol, budget), tol, budget)
     if full and not _ok(sol) and budget < max_nodes and np.all(np.isfinite(sol.y)):
-        sol = _solve_once(p, *_remesh(sol), tol, max_nodes)
+        sol = _solve_once(p, *_remesh(sol, max_nodes), tol, max_nodes)
     return sol
 
 
@@ -308,7 +310,8 @@ def _continue(p, tol, max_nodes, min_step=1 / 64, max_steps=24):
         s_try = min(1.0, s + step)
         trial = _interpolate(easy, p, s_try)
         # continuation steps are solved loosely (1e-4); the target is refined below
-        start = _remesh(sol) if sol.x.size > 2 * _REMESH_NODES else (sol.x, sol.y)
+        big = sol.x.size > 2 * _REMESH_NODES
+        start = _remesh(sol, max_nodes) if big else (sol.x, sol.y)
         new = _solve_remeshed(trial, *start, max(tol, 1e-4), max_nodes)
         steps += 1
         if steps > max_steps:
@@ -366,10 +369,11 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None):
     if not _ok(sol) and s.continuation:
         cont, steps = _continue(p, s.tol, s.max_nodes)
         if cont is not None:
-            sol = _solve_remeshed(p, *_remesh(cont), s.tol, s.max_nodes, full=True)
+            start = _remesh(cont, s.max_nodes)
+            sol = _solve_remeshed(p, *start, s.tol, s.max_nodes, full=True)
     if not _ok(sol) and direct.status == 1 and np.all(np.isfinite(direct.y)):
         # last resort: the direct attempt with the whole node budget
-        sol = _solve_once(p, *_remesh(direct), s.tol, s.max_nodes)
+        sol = _solve_once(p, *_remesh(direct, s.max_nodes), s.tol, s.max_nodes)
     if not _ok(sol):
         finite = bool(np.all(np.isfinite(sol.y)))
         status = sol.status if sol.status != 0 and finite else STATUS_NONFINITE
