@@ -464,13 +464,94 @@ def ros2_advance(
 
 
 @_jit
-def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
-    """Pseudo-transient continuation: linearly implicit Euler steps whose size
-    follows the residual (switched evolution relaxation, dt *= res_old/res_new,
-    with the global residual norm; the stop test is the local one).
+def _balance_norm(R):
+    """Root mean square of both balances: the smooth norm of the ptc step rule."""
+    nf = R.shape[1]
+    acc = 0.0
+    for i in range(nf):
+        acc += R[0, i] * R[0, i] + R[1, i] * R[1, i]
+    return math.sqrt(acc / (2 * nf))
 
-    Not time-accurate: the path is a damped Newton iteration that reaches the
-    steady state in a few dozen steps. Same return values as :func:`ros2_advance`.
+
+#: ptc: growth of the pseudo-time step per accepted step (times the SER ratio)
+PTC_GROWTH = 2.0
+#: ptc: a step (after the line search) is accepted if the balance norm grows by
+#: at most this factor
+PTC_ACCEPT = 1.5
+#: ptc: halvings of the line search before the step is rejected
+PTC_HALVINGS = 8
+
+
+@_jit
+def _ptc_line_search(z, dz, zn, coef, f, R, norm, dz_scale):
+    """Try z + lam dz for lam = 1, 1/2, ... (phi > 0, finite, norm not grown much).
+
+    Returns (accepted, lam, new norm, index of an offending unknown or -1); on
+    acceptance ``zn``, ``f`` and ``R`` hold the new state and its rate/balances.
+    """
+    m = z.size
+    lam = 1.0
+    bad = -1
+    for _ in range(PTC_HALVINGS + 1):
+        ok = True
+        for i in range(m):
+            zn[i] = z[i] + lam * dz_scale * dz[i]
+            if not math.isfinite(zn[i]) or (i % 2 == 0 and zn[i] <= 0.0):
+                ok = False
+                bad = i
+                break
+        if ok:
+            evaluate(zn, coef, f, R)
+            new_norm = _balance_norm(R)
+            if new_norm < PTC_ACCEPT * norm:
+                return True, lam, new_norm, -1
+        lam *= 0.5
+    return False, lam, np.inf, bad
+
+
+@_jit
+def _conserve_mass(band, piv, dz, x):
+    """Remove the round-off drift of sum(phi) from the step ``dz``.
+
+    The flux form makes the phi entries of dz sum to zero exactly, but for a
+    large dt the matrix I - dt J is nearly singular along the direction the
+    mean of phi selects, and round-off grows along it by about dt. That
+    direction is x = (I - dt J)^-1 e (e = 1 at every phi, 0 at U, whose phi
+    entries sum to n exactly); subtracting the right multiple of x makes the
+    phi entries of dz sum to zero again. Costs one banded solve; ``x`` is scratch.
+    """
+    m = dz.size
+    for i in range(m):
+        x[i] = 1.0 if i % 2 == 0 else 0.0
+    band_solve(band, piv, x)
+    sum_dz = 0.0
+    sum_x = 0.0
+    for i in range(0, m, 2):
+        sum_dz += dz[i]
+        sum_x += x[i]
+    if sum_x != 0.0 and math.isfinite(sum_x):
+        c = sum_dz / sum_x
+        for i in range(m):
+            dz[i] -= c * x[i]
+
+
+@_jit
+def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
+    """Pseudo-transient continuation with a line search, until steady or t_end.
+
+    Each step solves (I - dt J) dz = dt f (linearly implicit Euler; Newton's
+    method as dt -> infinity), then backtracks along dz (lam = 1, 1/2, ...,
+    :data:`PTC_HALVINGS` times; no new factorisation) until phi > 0 and the
+    root-mean-square balance norm has grown by at most :data:`PTC_ACCEPT`.
+    If no lam passes, the step is rejected and retried with dt / 2. The
+    pseudo-time step follows switched evolution relaxation with an increment,
+    dt <- PTC_GROWTH * dt * norm_old / norm_new (ratio clipped to [0.5, 10]),
+    up to ``dt_max``, so the last steps are Newton steps. Steps are not clipped
+    to ``t_end`` (the pseudo-time is not physical): the returned t may pass it.
+    The stop test is :func:`relative_residual` < ``steady_tol``.
+
+    Same return values as :func:`ros2_advance`; every factorisation counts as
+    a step or a rejected step.
     """
     m = z.size
     f0, R, band, piv, cell = _workspace(m)
@@ -481,46 +562,37 @@ def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
     bad = -1
     evaluate(z, coef, f0, R)
     res, where = relative_residual(z, R, coef[11])
-    norm = _global_residual(z, R, coef[11])
+    norm = _balance_norm(R)
     while res >= steady_tol:
+        if not math.isfinite(res):
+            return FAIL_NONFINITE, t, dt, steps, rejected, res, where, bad
         if t >= t_end:
             return REACHED_T_END, t, dt, steps, rejected, res, where, bad
         if steps + rejected >= max_steps:
             return FAIL_MAX_STEPS, t, dt, steps, rejected, res, where, bad
-        h = min(dt, t_end - t)
-        last = h >= t_end - t
+        h = dt
         ok = factor_step_matrix(z, coef, h, band, piv, cell)
-        new_res = np.inf
+        lam = 0.0
         new_norm = np.inf
-        new_where = where
         if ok:
             for i in range(m):
-                dz[i] = h * f0[i]
+                dz[i] = f0[i]
             band_solve(band, piv, dz)
-            ok = True
-            for i in range(m):
-                zn[i] = z[i] + dz[i]
-                if not math.isfinite(zn[i]) or (i % 2 == 0 and zn[i] <= 0.0):
-                    ok = False
-                    bad = i
-                    break
-            if ok:
-                evaluate(zn, coef, f0, R)
-                new_res, new_where = relative_residual(zn, R, coef[11])
-                new_norm = _global_residual(zn, R, coef[11])
-        if ok and new_norm < 10.0 * norm:
+            _conserve_mass(band, piv, dz, zn)
+            ok, lam, new_norm, bad = _ptc_line_search(z, dz, zn, coef, f0, R, norm, h)
+        if ok:
             for i in range(m):
                 z[i] = zn[i]
-            t = t_end if last else t + h
+            t += h
             steps += 1
-            # a step clipped to hit t_end says nothing about the next step size
             ratio = norm / new_norm if new_norm > 0.0 else 10.0
-            dt = min(dt_max, max(h, dt) * min(10.0, max(0.5, ratio)))
-            res, where, norm = new_res, new_where, new_norm
+            dt = min(dt_max, PTC_GROWTH * h * min(10.0, max(0.5, ratio)))
+            norm = new_norm
+            res, where = relative_residual(z, R, coef[11])
         else:
             rejected += 1
-            dt = 0.25 * h
-            evaluate(z, coef, f0, R)  # restore f0 of the current state
+            dt = 0.5 * h
+            evaluate(z, coef, f0, R)  # restore f0 and R of the current state
             if dt < dt_min:
                 return FAIL_STEP, t, dt, steps, rejected, res, where, bad
     return STEADY, t, dt, steps, rejected, res, where, bad

@@ -39,6 +39,7 @@ __all__ = [
     "PseudoTransientSolver",
     "RelaxationError",
     "SteadyStateReached",
+    "continuation_stages",
     "make_grid",
     "make_state",
     "state_to_z",
@@ -299,20 +300,98 @@ class BandedRosenbrockSolver(_CompiledSolverBase):
         )
 
 
+def continuation_stages(S: float, start: float = 3.0, ratio: float = 3.0) -> list:
+    """Values of the compaction steepness S for the ptc continuation.
+
+    A geometric sequence from ``start`` to ``S`` (included) whose ratio is at
+    most ``ratio``; just ``[S]`` if S <= ``start``.
+    """
+    if not (start > 0 and ratio > 1):
+        msg = f"start={start!r} must be > 0 and ratio={ratio!r} > 1"
+        raise ValueError(msg)
+    if S <= start:
+        return [float(S)]
+    count = math.ceil(math.log(S / start) / math.log(ratio) - 1e-9)
+    q = (S / start) ** (1.0 / count)
+    return [start * q**i for i in range(count)] + [float(S)]
+
+
 class PseudoTransientSolver(_CompiledSolverBase):
-    """Pseudo-transient continuation: fastest to the steady state, path not accurate."""
+    """Pseudo-transient continuation: fastest to the steady state, path not accurate.
+
+    Each stage runs :func:`granpde.discretization.ptc_advance` (linearly
+    implicit Euler with a line search, switched evolution relaxation towards
+    Newton). The steep compaction step h(phi) is reached by continuation in S
+    (:func:`continuation_stages`): each stage but the last stops at the
+    relative residual ``stage_tol`` and hands its state to the next; the last
+    uses the true S and ``steady_tol``. All stages run on the same grid, so the
+    mean of phi is conserved throughout and the result is the discrete steady
+    state of the given parameters. ``info["steps"]`` and ``info["rejected"]``
+    count the factorisations of all stages.
+
+    Args:
+        pde: the PDE.
+        continuation_start: S of the first stage (no continuation if the
+            problem's S is not larger).
+        continuation_ratio: largest ratio of S between consecutive stages.
+        stage_tol: relative residual that ends an intermediate stage.
+        **kwargs: see :class:`BandedRosenbrockSolver` (steady_tol, dt_min, ...).
+    """
 
     name = "ptc"
 
-    def _advance(self, z, t, t_end, dt, steps_left):
-        return disc.ptc_advance(
-            z,
-            t,
-            t_end,
-            dt,
-            self.pde.coef,
-            self.steady_tol,
-            self.dt_min,
-            self.dt_max,
-            steps_left,
+    def __init__(
+        self,
+        pde,
+        *,
+        continuation_start: float = 3.0,
+        continuation_ratio: float = 3.0,
+        stage_tol: float = 1e-2,
+        **kwargs,
+    ):
+        super().__init__(pde, **kwargs)
+        if not 0 < stage_tol < 1:
+            msg = f"stage_tol={stage_tol!r} must lie in (0, 1)"
+            raise ValueError(msg)
+        self.stages = continuation_stages(
+            pde.params.S, continuation_start, continuation_ratio
         )
+        self.stage_tol = float(stage_tol)
+        self._stage = 0
+
+    def time_scale(self) -> float:
+        """Sedimentation time 1 / (mobility N G): the first pseudo-time step."""
+        p = self.pde.params
+        return 1.0 / (self.pde.mobility * p.N * p.G)
+
+    def make_stepper(self, state, dt: float | None = None):
+        stepper = super().make_stepper(state, dt)
+        self._stage = 0
+        self.info["dt"] = max(self.info["dt"], self.time_scale())
+        self.info["stages"] = len(self.stages)
+        return stepper
+
+    def _advance(self, z, t, t_end, dt, steps_left):
+        steps = rejected = 0
+        coef = self.pde.coef.copy()
+        while True:
+            last = self._stage == len(self.stages) - 1
+            coef[6] = self.stages[self._stage]
+            tol = self.steady_tol if last else max(self.stage_tol, self.steady_tol)
+            out = disc.ptc_advance(
+                z,
+                t,
+                t_end,
+                dt,
+                coef,
+                tol,
+                self.dt_min,
+                self.dt_max,
+                steps_left - steps - rejected,
+            )
+            status, t, dt, s, r, res, where, bad = out
+            steps, rejected = steps + s, rejected + r
+            if last or status != disc.STEADY:
+                return status, t, dt, steps, rejected, res, where, bad
+            self._stage += 1
+            dt = self.time_scale()
