@@ -483,9 +483,12 @@ PTC_HALVINGS = 8
 
 
 @_jit
-def _ptc_line_search(z, dz, zn, coef, f, R, norm, dz_scale):
+def _ptc_line_search(z, dz, zn, coef, f, R, norm, dz_scale, log_phi, mass):
     """Try z + lam dz for lam = 1, 1/2, ... (phi > 0, finite, norm not grown much).
 
+    With ``log_phi`` a decrease of phi is taken in ln(phi), phi exp(lam dz /
+    phi) (the same to first order, but never <= 0), and phi is then rescaled
+    to the sum ``mass``.
     Returns (accepted, lam, new norm, index of an offending unknown or -1); on
     acceptance ``zn``, ``f`` and ``R`` hold the new state and its rate/balances.
     """
@@ -494,12 +497,23 @@ def _ptc_line_search(z, dz, zn, coef, f, R, norm, dz_scale):
     bad = -1
     for _ in range(PTC_HALVINGS + 1):
         ok = True
+        total = 0.0
         for i in range(m):
-            zn[i] = z[i] + lam * dz_scale * dz[i]
+            step = lam * dz_scale * dz[i]
+            if log_phi and i % 2 == 0 and step < 0.0:
+                zn[i] = z[i] * math.exp(step / z[i])
+            else:
+                zn[i] = z[i] + step
+            if i % 2 == 0:
+                total += zn[i]
             if not math.isfinite(zn[i]) or (i % 2 == 0 and zn[i] <= 0.0):
                 ok = False
                 bad = i
                 break
+        if ok and log_phi:
+            scale = mass / total
+            for i in range(0, m, 2):
+                zn[i] *= scale
         if ok:
             evaluate(zn, coef, f, R)
             new_norm = _balance_norm(R)
@@ -536,7 +550,9 @@ def _conserve_mass(band, piv, dz, x):
 
 
 @_jit
-def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
+def ptc_advance(
+    z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps, log_phi=True
+):
     """Pseudo-transient continuation with a line search, until steady or t_end.
 
     Each step solves (I - dt J) dz = dt f (linearly implicit Euler; Newton's
@@ -563,6 +579,9 @@ def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
     evaluate(z, coef, f0, R)
     res, where = relative_residual(z, R, coef[11])
     norm = _balance_norm(R)
+    mass = 0.0
+    for i in range(0, m, 2):
+        mass += z[i]
     while res >= steady_tol:
         if not math.isfinite(res):
             return FAIL_NONFINITE, t, dt, steps, rejected, res, where, bad
@@ -579,7 +598,9 @@ def ptc_advance(z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps):
                 dz[i] = f0[i]
             band_solve(band, piv, dz)
             _conserve_mass(band, piv, dz, zn)
-            ok, lam, new_norm, bad = _ptc_line_search(z, dz, zn, coef, f0, R, norm, h)
+            ok, lam, new_norm, bad = _ptc_line_search(
+                z, dz, zn, coef, f0, R, norm, h, log_phi, mass
+            )
         if ok:
             for i in range(m):
                 z[i] = zn[i]

@@ -326,8 +326,15 @@ class PseudoTransientSolver(_CompiledSolverBase):
     relative residual ``stage_tol`` and hands its state to the next; the last
     uses the true S and ``steady_tol``. All stages run on the same grid, so the
     mean of phi is conserved throughout and the result is the discrete steady
-    state of the given parameters. ``info["steps"]`` and ``info["rejected"]``
-    count the factorisations of all stages.
+    state of the given parameters.
+
+    If a stage fails (no step keeps phi > 0, non-finite values) or all stages
+    together need more than ``ptc_budget`` factorisations, the solver falls
+    back to the time-accurate ROS2 (:func:`granpde.discretization.ros2_advance`,
+    rtol 1e-3, atol 1e-8) from the initial state: never less robust than
+    ``"ros2"`` beyond that budget. ``info["steps"]`` and ``info["rejected"]``
+    count every factorisation (all stages and the fallback);
+    ``info["fallback"]`` is 1 if the fallback ran.
 
     Args:
         pde: the PDE.
@@ -335,6 +342,8 @@ class PseudoTransientSolver(_CompiledSolverBase):
             problem's S is not larger).
         continuation_ratio: largest ratio of S between consecutive stages.
         stage_tol: relative residual that ends an intermediate stage.
+        log_phi: take decreases of phi in ln(phi) (keeps dilute layers positive).
+        ptc_budget: factorisations allowed to the continuation before the fallback.
         **kwargs: see :class:`BandedRosenbrockSolver` (steady_tol, dt_min, ...).
     """
 
@@ -347,17 +356,25 @@ class PseudoTransientSolver(_CompiledSolverBase):
         continuation_start: float = 3.0,
         continuation_ratio: float = 3.0,
         stage_tol: float = 1e-2,
+        log_phi: bool = True,
+        ptc_budget: int = 300,
         **kwargs,
     ):
         super().__init__(pde, **kwargs)
         if not 0 < stage_tol < 1:
             msg = f"stage_tol={stage_tol!r} must lie in (0, 1)"
             raise ValueError(msg)
+        if int(ptc_budget) < 1:
+            msg = f"ptc_budget={ptc_budget!r} must be a positive integer"
+            raise ValueError(msg)
         self.stages = continuation_stages(
             pde.params.S, continuation_start, continuation_ratio
         )
         self.stage_tol = float(stage_tol)
+        self.log_phi = bool(log_phi)
+        self.ptc_budget = int(ptc_budget)
         self._stage = 0
+        self._z0 = None
 
     def time_scale(self) -> float:
         """Sedimentation time 1 / (mobility N G): the first pseudo-time step."""
@@ -367,17 +384,21 @@ class PseudoTransientSolver(_CompiledSolverBase):
     def make_stepper(self, state, dt: float | None = None):
         stepper = super().make_stepper(state, dt)
         self._stage = 0
+        self._z0 = state_to_z(state.data)
         self.info["dt"] = max(self.info["dt"], self.time_scale())
         self.info["stages"] = len(self.stages)
+        self.info["fallback"] = 0
         return stepper
 
     def _advance(self, z, t, t_end, dt, steps_left):
         steps = rejected = 0
         coef = self.pde.coef.copy()
-        while True:
+        while not self.info["fallback"]:
             last = self._stage == len(self.stages) - 1
             coef[6] = self.stages[self._stage]
             tol = self.steady_tol if last else max(self.stage_tol, self.steady_tol)
+            used = self.info["steps"] + self.info["rejected"] + steps + rejected
+            budget = min(steps_left - steps - rejected, self.ptc_budget - used)
             out = disc.ptc_advance(
                 z,
                 t,
@@ -387,11 +408,34 @@ class PseudoTransientSolver(_CompiledSolverBase):
                 tol,
                 self.dt_min,
                 self.dt_max,
-                steps_left - steps - rejected,
+                max(budget, 0),
+                self.log_phi,
             )
             status, t, dt, s, r, res, where, bad = out
             steps, rejected = steps + s, rejected + r
-            if last or status != disc.STEADY:
+            if status == disc.REACHED_T_END or (last and status == disc.STEADY):
                 return status, t, dt, steps, rejected, res, where, bad
-            self._stage += 1
-            dt = self.time_scale()
+            if status == disc.STEADY:
+                self._stage += 1
+                dt = self.time_scale()
+            elif steps + rejected >= steps_left:
+                return status, t, dt, steps, rejected, res, where, bad
+            else:  # the continuation failed or ran out of budget
+                self.info["fallback"] = 1
+                z[:] = self._z0
+                dt = 1e-3
+        out = disc.ros2_advance(
+            z,
+            t,
+            t_end,
+            dt,
+            self.pde.coef,
+            1e-3,
+            1e-8,
+            self.steady_tol,
+            self.dt_min,
+            self.dt_max,
+            steps_left - steps - rejected,
+        )
+        status, t, dt, s, r, res, where, bad = out
+        return status, t, dt, steps + s, rejected + r, res, where, bad

@@ -23,6 +23,7 @@ import csv
 import time
 import warnings
 from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -107,9 +108,14 @@ def classify_steady(err_or_ds) -> str:
 
 
 def run_case(
-    values: dict, *, n: int = 128, max_nodes: int = 50_000, max_steps: int = 50_000
+    values: dict,
+    *,
+    n: int = 128,
+    max_nodes: int = 50_000,
+    max_steps: int = 50_000,
+    method: str = "ros2",
 ) -> dict:
-    """Both solvers on one case; returns the classified outcome."""
+    """Both solvers on one case (relax with ``method``); the classified outcome."""
     from .compare import compare
     from .pde import RelaxationError
     from .relax import relax
@@ -132,7 +138,14 @@ def run_case(
     row["steady_time"] = time.perf_counter() - t
     t = time.perf_counter()
     try:
-        rx = relax(p, n=n, keep_trajectory=False, max_steps=max_steps, progress=False)
+        rx = relax(
+            p,
+            n=n,
+            method=method,
+            keep_trajectory=False,
+            max_steps=max_steps,
+            progress=False,
+        )
         phi = rx.phi.values
         row["relax"] = "phi leaves [0, 1]" if phi.max() > 1 else "converged"
         row["relax_steps"] = int(rx.attrs["steps"])
@@ -158,15 +171,21 @@ def run_stress(
     quick: bool = False,
     workers: int = 2,
     echo: bool = True,
+    method: str = "ros2",
 ) -> list[dict]:
-    """Run the sample (60 random cases if ``quick``, else 200) and write outputs."""
+    """Run the sample (60 random cases if ``quick``, else 200) and write outputs.
+
+    ``method`` is the relaxation's method (see :func:`granpde.relax`).
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cases = sample_cases(60 if quick else 200)
     start = time.perf_counter()
     rows = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        for i, row in enumerate(pool.map(run_case, cases, chunksize=2)):
+        for i, row in enumerate(
+            pool.map(partial(run_case, method=method), cases, chunksize=2)
+        ):
             rows.append(row)
             if echo:
                 print(

@@ -1,0 +1,158 @@
+"""Tests of the pseudo-transient continuation (method="ptc")."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granpde import Params, discretization, relax
+from granpde.pde import (
+    GranularFlowPDE,
+    PseudoTransientSolver,
+    continuation_stages,
+    make_grid,
+    make_state,
+    state_to_z,
+)
+
+#: the figure cases (at most 60 factorisations each) and the stiff corners (150)
+FIGURE_CASES = {
+    "base": Params(),
+    "fig5": Params(M2=94.0, alpha_deg=80.0),
+    "fig6": Params(B31=0.5, B32=1.0, alpha_deg=80.0),
+    "alpha0": Params(alpha_deg=0.0),
+    "alpha90": Params(alpha_deg=90.0),
+}
+STIFF_CASES = {"G10": Params(G=10.0), "S3000": Params(S=3000.0)}
+BOUNDS = {**dict.fromkeys(FIGURE_CASES, 60), **dict.fromkeys(STIFF_CASES, 150)}
+ALL_CASES = {**FIGURE_CASES, **STIFF_CASES}
+N_CELLS = 256
+TOL = 1e-8
+
+
+@pytest.fixture(scope="module")
+def ptc_runs():
+    """One ptc relaxation per case (final state only), cached for the module."""
+    return {
+        name: relax(p, n=N_CELLS, method="ptc", tol=TOL, keep_trajectory=False)
+        for name, p in ALL_CASES.items()
+    }
+
+
+@pytest.mark.parametrize("name", list(ALL_CASES))
+def test_ptc_converges_from_uniform_start_in_few_factorisations(ptc_runs, name):
+    ds = ptc_runs[name]
+    assert ds.attrs["converged"] == 1
+    assert ds.attrs["final_residual"] < TOL
+    steps, rejected = ds.attrs["steps"], ds.attrs["rejected_steps"]
+    assert steps > 0
+    assert rejected >= 0
+    assert steps + rejected <= BOUNDS[name]
+
+
+@pytest.mark.parametrize("name", list(ALL_CASES))
+def test_ptc_conserves_mean_and_keeps_phi_positive(ptc_runs, name):
+    ds, p = ptc_runs[name], ALL_CASES[name]
+    phi = ds.phi.values[-1]
+    assert abs(phi.mean() - p.N) <= 1e-12 * p.N
+    assert np.all(phi > 0)
+
+
+@pytest.mark.parametrize("name", list(ALL_CASES))
+def test_ptc_reaches_the_same_discrete_steady_state_as_ros2(ptc_runs, name):
+    p = ALL_CASES[name]
+    ref = relax(p, n=N_CELLS, method="ros2", tol=TOL, keep_trajectory=False)
+    ds = ptc_runs[name]
+    np.testing.assert_allclose(ds.phi.values, ref.phi.values, rtol=0, atol=TOL)
+    scale = max(float(np.abs(ref.U.values).max()), 1.0)
+    np.testing.assert_allclose(ds.U.values, ref.U.values, rtol=0, atol=TOL * scale)
+
+
+def test_step_counts_are_those_of_the_solver():
+    """The Dataset's counts are the solver's: every factorisation of every stage."""
+    p = Params(S=300.0)
+    eq = GranularFlowPDE(p)
+    solver = PseudoTransientSolver(eq, steady_tol=TOL)
+    state = make_state(make_grid(64), p)
+    z = state_to_z(state.data)
+    total = [0, 0]
+    for i, S in enumerate(solver.stages):
+        coef = eq.coef.copy()
+        coef[6] = S
+        tol = TOL if i == len(solver.stages) - 1 else solver.stage_tol
+        out = discretization.ptc_advance(
+            z, 0.0, 1e12, solver.time_scale(), coef, tol, 1e-14, 1e8, 10_000
+        )
+        assert out[0] == discretization.STEADY
+        total[0] += out[3]
+        total[1] += out[4]
+    ds = relax(p, n=64, method="ptc", tol=TOL, keep_trajectory=False)
+    assert [ds.attrs["steps"], ds.attrs["rejected_steps"]] == total
+    assert len(solver.stages) > 1  # the continuation did run
+
+
+def test_mean_is_conserved_at_every_continuation_stage():
+    p = Params(S=3000.0, G=10.0)
+    eq = GranularFlowPDE(p)
+    solver = PseudoTransientSolver(eq)
+    n = 128
+    z = state_to_z(make_state(make_grid(n), p).data)
+    for i, S in enumerate(solver.stages):
+        coef = eq.coef.copy()
+        coef[6] = S
+        tol = TOL if i == len(solver.stages) - 1 else solver.stage_tol
+        status = discretization.ptc_advance(
+            z, 0.0, 1e12, solver.time_scale(), coef, tol, 1e-14, 1e8, 10_000
+        )[0]
+        assert status == discretization.STEADY, f"stage S={S:g}"
+        assert abs(z[0::2].mean() - p.N) <= 1e-12 * p.N, f"stage S={S:g}"
+        assert np.all(z[0::2] > 0)
+
+
+def test_newton_steps_keep_the_mean_exactly():
+    """dt = 1e8 makes I - dt J nearly singular; the step still conserves phi."""
+    p = Params(G=10.0)
+    n = 64
+    z = state_to_z(make_state(make_grid(n), p).data)
+    coef = discretization.coefficients(p)
+    relax_ds = relax(p, n=n, method="ptc", keep_trajectory=False)
+    z[0::2] = relax_ds.phi.values[-1] * (1 + 1e-3 * np.cos(np.arange(n)))
+    z[0::2] *= p.N / z[0::2].mean()
+    # at most a few steps, all of them with the largest dt
+    out = discretization.ptc_advance(z, 0.0, 1e12, 1e8, coef, 1e-10, 1e-14, 1e8, 20)
+    assert out[0] == discretization.STEADY
+    assert out[3] > 0
+    assert abs(z[0::2].mean() - p.N) <= 1e-13 * p.N
+
+
+def test_ptc_with_kept_trajectory_converges_and_keeps_frames():
+    p = FIGURE_CASES["fig5"]
+    ds = relax(p, n=64, method="ptc", tol=TOL)
+    assert ds.attrs["converged"] == 1
+    assert ds.sizes["t"] >= 2
+    t = ds.t.values
+    assert np.all(np.diff(t) > 0)
+    mean = ds.phi.mean("y").values
+    assert np.max(np.abs(mean - p.N)) <= 1e-12 * p.N
+
+
+def test_continuation_stages():
+    stages = continuation_stages(100.0)
+    assert stages[0] == 3.0
+    assert stages[-1] == 100.0
+    ratios = np.array(stages[1:]) / np.array(stages[:-1])
+    assert np.all(ratios <= 3.0 + 1e-12)
+    assert np.all(ratios > 1.0)
+    np.testing.assert_allclose(ratios, ratios[0])
+    assert continuation_stages(2.0) == [2.0]
+    assert continuation_stages(9.0) == pytest.approx([3.0, 9.0])
+    with pytest.raises(ValueError, match="ratio"):
+        continuation_stages(100.0, ratio=1.0)
+
+
+def test_ptc_options_are_checked():
+    eq = GranularFlowPDE(Params())
+    with pytest.raises(ValueError, match="stage_tol"):
+        PseudoTransientSolver(eq, stage_tol=2.0)
+    solver = PseudoTransientSolver(eq, continuation_start=200.0)
+    assert solver.stages == [100.0]
