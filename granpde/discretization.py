@@ -524,7 +524,7 @@ def _ptc_line_search(z, dz, zn, coef, f, R, norm, dz_scale, log_phi, mass):
 
 
 @_jit
-def _conserve_mass(band, piv, dz, x):
+def _conserve_mass(band, piv, dz, x, mass):
     """Remove the round-off drift of sum(phi) from the step ``dz``.
 
     The flux form makes the phi entries of dz sum to zero exactly, but for a
@@ -532,16 +532,20 @@ def _conserve_mass(band, piv, dz, x):
     mean of phi selects, and round-off grows along it by about dt. That
     direction is x = (I - dt J)^-1 e (e = 1 at every phi, 0 at U, whose phi
     entries sum to n exactly); subtracting the right multiple of x makes the
-    phi entries of dz sum to zero again. Costs one banded solve; ``x`` is scratch.
+    phi entries of dz sum to zero again. The extra banded solve is done only
+    if the drift exceeds 1e-15 of ``mass`` (the sum of phi); ``x`` is scratch.
     """
     m = dz.size
+    sum_dz = 0.0
+    for i in range(0, m, 2):
+        sum_dz += dz[i]
+    if not abs(sum_dz) > 1e-15 * mass:
+        return
     for i in range(m):
         x[i] = 1.0 if i % 2 == 0 else 0.0
     band_solve(band, piv, x)
-    sum_dz = 0.0
     sum_x = 0.0
     for i in range(0, m, 2):
-        sum_dz += dz[i]
         sum_x += x[i]
     if sum_x != 0.0 and math.isfinite(sum_x):
         c = sum_dz / sum_x
@@ -597,7 +601,7 @@ def ptc_advance(
             for i in range(m):
                 dz[i] = f0[i]
             band_solve(band, piv, dz)
-            _conserve_mass(band, piv, dz, zn)
+            _conserve_mass(band, piv, dz, zn, mass / h)
             ok, lam, new_norm, bad = _ptc_line_search(
                 z, dz, zn, coef, f0, R, norm, h, log_phi, mass
             )

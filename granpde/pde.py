@@ -355,7 +355,7 @@ class PseudoTransientSolver(_CompiledSolverBase):
         *,
         continuation_start: float = 3.0,
         continuation_ratio: float = 3.0,
-        stage_tol: float = 1e-2,
+        stage_tol: float = 0.1,
         log_phi: bool = True,
         ptc_budget: int = 300,
         **kwargs,

@@ -9,6 +9,7 @@ from granpde import Params, discretization, relax
 from granpde.pde import (
     GranularFlowPDE,
     PseudoTransientSolver,
+    SteadyStateReached,
     continuation_stages,
     make_grid,
     make_state,
@@ -156,3 +157,35 @@ def test_ptc_options_are_checked():
         PseudoTransientSolver(eq, stage_tol=2.0)
     solver = PseudoTransientSolver(eq, continuation_start=200.0)
     assert solver.stages == [100.0]
+
+
+def test_fallback_to_ros2_when_the_continuation_runs_out_of_budget():
+    p = FIGURE_CASES["base"]
+    n = 64
+    ref = relax(p, n=n, method="ros2", tol=TOL, keep_trajectory=False)
+    ds = relax(
+        p,
+        n=n,
+        method="ptc",
+        tol=TOL,
+        keep_trajectory=False,
+        solver_options={"ptc_budget": 5},
+    )
+    assert ds.attrs["converged"] == 1
+    # the 5 continuation factorisations are counted with those of ROS2
+    assert ds.attrs["steps"] + ds.attrs["rejected_steps"] == 5 + (
+        ref.attrs["steps"] + ref.attrs["rejected_steps"]
+    )
+    np.testing.assert_allclose(ds.phi.values, ref.phi.values, rtol=0, atol=TOL)
+    assert abs(ds.phi.values[-1].mean() - p.N) <= 1e-12 * p.N
+
+
+def test_no_fallback_on_the_figure_cases():
+    for p in (FIGURE_CASES["base"], STIFF_CASES["S3000"]):
+        solver = PseudoTransientSolver(GranularFlowPDE(p), steady_tol=TOL)
+        state = make_state(make_grid(64), p)
+        stepper = solver.make_stepper(state)
+        with pytest.raises(SteadyStateReached):
+            stepper(state, 0.0, 1e12)
+        assert solver.info["fallback"] == 0
+        assert solver.info["steps"] + solver.info["rejected"] <= 150
