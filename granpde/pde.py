@@ -300,6 +300,11 @@ class BandedRosenbrockSolver(_CompiledSolverBase):
         )
 
 
+#: factorisations a stage started from a secant prediction may take before the
+#: prediction is undone
+PREDICTED_STAGE_BUDGET = 40
+
+
 def continuation_stages(S: float, start: float = 3.0, ratio: float = 3.0) -> list:
     """Values of the compaction steepness S for the ptc continuation.
 
@@ -323,7 +328,8 @@ class PseudoTransientSolver(_CompiledSolverBase):
     implicit Euler with a line search, switched evolution relaxation towards
     Newton). The steep compaction step h(phi) is reached by continuation in S
     (:func:`continuation_stages`): each stage but the last stops at the
-    relative residual ``stage_tol`` and hands its state to the next; the last
+    relative residual ``stage_tol`` and hands its state, extrapolated by a
+    damped secant predictor from the two stages before, to the next; the last
     uses the true S and ``steady_tol``. All stages run on the same grid, so the
     mean of phi is conserved throughout and the result is the discrete steady
     state of the given parameters.
@@ -344,6 +350,9 @@ class PseudoTransientSolver(_CompiledSolverBase):
         stage_tol: relative residual that ends an intermediate stage.
         log_phi: take decreases of phi in ln(phi) (keeps dilute layers positive).
         ptc_budget: factorisations allowed to the continuation before the fallback.
+        secant: weight of the secant predictor between stages (0: none; the
+            stage restarts from the unpredicted state if a predicted one fails
+            or needs more than :data:`PREDICTED_STAGE_BUDGET` factorisations).
         **kwargs: see :class:`BandedRosenbrockSolver` (steady_tol, dt_min, ...).
     """
 
@@ -355,14 +364,18 @@ class PseudoTransientSolver(_CompiledSolverBase):
         *,
         continuation_start: float = 3.0,
         continuation_ratio: float = 3.0,
-        stage_tol: float = 0.1,
+        stage_tol: float = 0.3,
         log_phi: bool = True,
         ptc_budget: int = 300,
+        secant: float = 0.5,
         **kwargs,
     ):
         super().__init__(pde, **kwargs)
         if not 0 < stage_tol < 1:
             msg = f"stage_tol={stage_tol!r} must lie in (0, 1)"
+            raise ValueError(msg)
+        if not (math.isfinite(secant) and 0 <= secant <= 1):
+            msg = f"secant={secant!r} must lie in [0, 1]"
             raise ValueError(msg)
         if int(ptc_budget) < 1:
             msg = f"ptc_budget={ptc_budget!r} must be a positive integer"
@@ -373,8 +386,11 @@ class PseudoTransientSolver(_CompiledSolverBase):
         self.stage_tol = float(stage_tol)
         self.log_phi = bool(log_phi)
         self.ptc_budget = int(ptc_budget)
+        self.secant = float(secant)
         self._stage = 0
         self._z0 = None
+        self._solutions: list = []
+        self._retry = None
 
     def time_scale(self) -> float:
         """Sedimentation time 1 / (mobility N G): the first pseudo-time step."""
@@ -385,10 +401,37 @@ class PseudoTransientSolver(_CompiledSolverBase):
         stepper = super().make_stepper(state, dt)
         self._stage = 0
         self._z0 = state_to_z(state.data)
+        self._solutions = []
+        self._retry = None
         self.info["dt"] = max(self.info["dt"], self.time_scale())
         self.info["stages"] = len(self.stages)
         self.info["fallback"] = 0
         return stepper
+
+    def _predict(self, z) -> None:
+        """Damped secant predictor from the last two stage solutions, into z.
+
+        The stages are equally spaced in ln S, so the secant step is the last
+        change of the solution times ``secant``: linear in U, in ln(phi) for
+        phi (which stays positive), rescaled to the mass of the last solution.
+        """
+        a, b = self._solutions
+        w = self.secant
+        pred = b.copy()
+        pred[1::2] += w * (b[1::2] - a[1::2])
+        pred[0::2] *= (b[0::2] / a[0::2]) ** w
+        pred[0::2] *= b[0::2].sum() / pred[0::2].sum()
+        if np.all(np.isfinite(pred)) and np.all(pred[0::2] > 0):
+            z[:] = pred
+
+    def _next_stage(self, z) -> None:
+        """Move on to the next stage from the solution z (predicted if possible)."""
+        self._solutions = [*self._solutions[-1:], z.copy()]
+        self._stage += 1
+        self._retry = None
+        if self.secant > 0 and len(self._solutions) == 2:
+            self._retry = z.copy()
+            self._predict(z)
 
     def _advance(self, z, t, t_end, dt, steps_left):
         steps = rejected = 0
@@ -399,6 +442,8 @@ class PseudoTransientSolver(_CompiledSolverBase):
             tol = self.steady_tol if last else max(self.stage_tol, self.steady_tol)
             used = self.info["steps"] + self.info["rejected"] + steps + rejected
             budget = min(steps_left - steps - rejected, self.ptc_budget - used)
+            if self._retry is not None:  # a predicted stage gets a short leash
+                budget = min(budget, PREDICTED_STAGE_BUDGET)
             out = disc.ptc_advance(
                 z,
                 t,
@@ -416,14 +461,16 @@ class PseudoTransientSolver(_CompiledSolverBase):
             if status == disc.REACHED_T_END or (last and status == disc.STEADY):
                 return status, t, dt, steps, rejected, res, where, bad
             if status == disc.STEADY:
-                self._stage += 1
-                dt = self.time_scale()
+                self._next_stage(z)
             elif steps + rejected >= steps_left:
                 return status, t, dt, steps, rejected, res, where, bad
+            elif self._retry is not None:  # the prediction did not pay: undo it
+                z[:] = self._retry
+                self._retry = None
             else:  # the continuation failed or ran out of budget
                 self.info["fallback"] = 1
                 z[:] = self._z0
-                dt = 1e-3
+            dt = self.time_scale() if not self.info["fallback"] else 1e-3
         out = disc.ros2_advance(
             z,
             t,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from granpde import Params, discretization, relax
+from granpde import pde as pde_module
 from granpde.pde import (
     GranularFlowPDE,
     PseudoTransientSolver,
@@ -87,9 +88,51 @@ def test_step_counts_are_those_of_the_solver():
         assert out[0] == discretization.STEADY
         total[0] += out[3]
         total[1] += out[4]
-    ds = relax(p, n=64, method="ptc", tol=TOL, keep_trajectory=False)
+    ds = relax(
+        p,
+        n=64,
+        method="ptc",
+        tol=TOL,
+        keep_trajectory=False,
+        solver_options={"secant": 0.0},
+    )
     assert [ds.attrs["steps"], ds.attrs["rejected_steps"]] == total
     assert len(solver.stages) > 1  # the continuation did run
+
+
+def test_secant_predictor_saves_factorisations():
+    p = Params(S=3000.0)
+    counts = {}
+    for secant in (0.0, 0.5):
+        ds = relax(
+            p,
+            n=64,
+            method="ptc",
+            tol=TOL,
+            keep_trajectory=False,
+            solver_options={"secant": secant},
+        )
+        counts[secant] = ds.attrs["steps"] + ds.attrs["rejected_steps"]
+    assert counts[0.5] < counts[0.0]
+
+
+def test_an_unsuccessful_prediction_is_undone(monkeypatch):
+    """With a leash of one factorisation most predicted stages are undone."""
+    p = Params(S=3000.0)
+    ref = relax(p, n=64, method="ros2", tol=TOL, keep_trajectory=False)
+    monkeypatch.setattr(pde_module, "PREDICTED_STAGE_BUDGET", 1)
+    solver = PseudoTransientSolver(GranularFlowPDE(p), steady_tol=TOL)
+    state = make_state(make_grid(64), p)
+    stepper = solver.make_stepper(state)
+    with pytest.raises(SteadyStateReached):
+        stepper(state, 0.0, 1e12)
+    assert solver.info["fallback"] == 0
+    monkeypatch.undo()
+    default = relax(p, n=64, method="ptc", tol=TOL, keep_trajectory=False)
+    count = solver.info["steps"] + solver.info["rejected"]
+    assert count != default.attrs["steps"] + default.attrs["rejected_steps"]
+    np.testing.assert_allclose(state.data[0], ref.phi.values[-1], rtol=0, atol=TOL)
+    assert abs(state.data[0].mean() - p.N) <= 1e-12 * p.N
 
 
 def test_mean_is_conserved_at_every_continuation_stage():
