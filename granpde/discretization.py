@@ -190,18 +190,6 @@ def relative_residual(z, R, G):
 
 
 @_jit
-def _global_residual(z, R, G):
-    """max |balance| / (G max phi): a smooth norm for step-size control."""
-    phimax = 0.0
-    for j in range(0, z.size, 2):
-        phimax = max(phimax, abs(z[j]))
-    worst = 0.0
-    for i in range(R.shape[1]):
-        worst = max(worst, abs(R[0, i]), abs(R[1, i]))
-    return worst / (G * max(phimax, 1e-300))
-
-
-@_jit
 def jacobian_banded(z, f0, coef, band, work_z, work_f, R):
     """Banded Jacobian df/dz by finite differences, 7 colours (one per diagonal).
 
@@ -595,14 +583,13 @@ def ptc_advance(
             return FAIL_MAX_STEPS, t, dt, steps, rejected, res, where, bad
         h = dt
         ok = factor_step_matrix(z, coef, h, band, piv, cell)
-        lam = 0.0
         new_norm = np.inf
         if ok:
             for i in range(m):
                 dz[i] = f0[i]
             band_solve(band, piv, dz)
             _conserve_mass(band, piv, dz, zn, mass / h)
-            ok, lam, new_norm, bad = _ptc_line_search(
+            ok, _, new_norm, bad = _ptc_line_search(
                 z, dz, zn, coef, f0, R, norm, h, log_phi, mass
             )
         if ok:
