@@ -129,7 +129,13 @@ def _stop_check(controller, solver, s: RelaxSettings) -> None:
 
 
 def _diagnostics(solver, controller, wall_time: float, status: str) -> dict:
+    extra = {
+        f"ptc_{key}": int(solver.info[key])
+        for key in ("stages", "fallback")
+        if key in solver.info
+    }
     return {
+        **extra,
         "status": status,
         "converged": int(status not in ("failed", "interrupted")),
         "final_residual": float(solver.info.get("residual", math.nan)),

@@ -210,8 +210,8 @@ class RelaxSettings(_SettingsBase):
 
     Fields that depend on the method default to ``None`` and are filled in by
     the method: ``rtol``/``atol`` (ros2 only: 1e-3, 1e-8), ``max_steps``
-    (ros2 and ptc: 1,000,000), ``check_every``/``solver_options`` (py-pde
-    methods only: 0.1 and none), and the frame options ``frames_per_decade``,
+    (ros2 and ptc: 1,000,000), ``check_every`` (py-pde methods only: 0.1),
+    and the frame options ``frames_per_decade``,
     ``t_first``, ``max_frames`` (only with ``keep_trajectory``: 10, 0.01, 200).
     A value given where it does not apply is dropped with an
     :class:`IgnoredOptionWarning` that names it.
@@ -261,7 +261,10 @@ class RelaxSettings(_SettingsBase):
         "factor) for geometric checks (0.1)",
     )
     solver_options: tuple | None = _field(
-        None, "py-pde methods: keyword options of the py-pde solver, as pairs"
+        None,
+        "further keyword options of the solver class, as (name, value) pairs "
+        "(e.g. PseudoTransientSolver's secant, py-pde's adaptive); not the "
+        "settings fields themselves",
     )
 
     _RULES: ClassVar[dict] = {
@@ -318,6 +321,13 @@ class RelaxSettings(_SettingsBase):
             if all(isinstance(o, tuple) and len(o) == 2 for o in pairs):
                 options = tuple(pairs)
         object.__setattr__(self, "solver_options", options)
+        clash = sorted({k for k, _ in options or ()} & {*self.names(), "steady_tol"})
+        if clash:
+            self._fail(
+                "solver_options",
+                options,
+                f"free of settings fields ({', '.join(clash)}): set those directly",
+            )
         if isinstance(self.check_every, list):
             object.__setattr__(self, "check_every", tuple(self.check_every))
         self._check()
@@ -352,7 +362,7 @@ class RelaxSettings(_SettingsBase):
             return self.method == "ros2"
         if name == "max_steps":
             return not pypde
-        if name in ("check_every", "solver_options"):
+        if name == "check_every":
             return pypde
         if name in ("frames_per_decade", "t_first", "max_frames"):
             return self.keep_trajectory

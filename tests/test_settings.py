@@ -22,7 +22,8 @@ def test_defaults_are_the_documented_ones():
         1e12,
     )
     assert (s.frames_per_decade, s.t_first, s.max_frames) == (10.0, 1e-2, 200)
-    assert s.check_every is None and s.solver_options is None  # py-pde only
+    assert s.check_every is None  # py-pde methods only
+    assert s.solver_options == ()
     assert SteadySettings() == SteadySettings(tol=1e-7, max_nodes=200_000)
 
 
@@ -89,6 +90,14 @@ def test_replace_rederives_method_defaults():
     assert ptc.replace(method="ros2").rtol == 1e-3
     tight = RelaxSettings(rtol=1e-5)
     assert tight.replace(n=64).rtol == 1e-5  # explicit values are kept
+
+
+def test_solver_options_may_not_smuggle_settings_fields():
+    # an rtol given in solver_options used to be overwritten silently
+    with pytest.raises(SettingsError, match="rtol"):
+        RelaxSettings(solver_options={"rtol": 1e-6})
+    with pytest.raises(ValueError, match="bogus"):
+        granpde.relax(n=16, method="ptc", solver_options={"bogus": 1})
 
 
 def test_relax_rejects_ignored_solver_options_instead_of_overwriting():
