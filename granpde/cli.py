@@ -279,7 +279,8 @@ def _watch(scene, out, quiet: bool) -> None:
     print(f"watching case {scene.watch_index}: {scene.label(scene.watch_index)}")
     relax(
         p,
-        scene.relax.replace(keep_trajectory=False),
+        # watched, not stored: time-accurate (ros2 unless the scene says)
+        framed.replace(keep_trajectory=False, method=framed.method),
         trackers=[tracker],
         progress=False if quiet else None,
     )

@@ -55,7 +55,6 @@ def caller_stacklevel() -> int:
     while frame is not None and (
         frame.f_globals.get("__name__", "").startswith("granpde")
         or frame.f_code.co_filename.endswith("dataclasses.py")
-        or frame.f_code.co_filename.startswith("<")
     ):
         frame = frame.f_back
         level += 1

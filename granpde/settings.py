@@ -221,11 +221,12 @@ class RelaxSettings(_SettingsBase):
     """
 
     n: int = _field(256, "number of cells across the gap")
-    method: str = _field(
-        "ros2",
-        "ros2: adaptive L-stable Rosenbrock, time-accurate (default); ptc: "
-        "pseudo-transient continuation, fastest to the steady state, path not a "
-        "trajectory; py-pde:NAME: one of py-pde's solvers, for comparison",
+    method: str | None = _field(
+        None,
+        "ros2: adaptive L-stable Rosenbrock, time-accurate (the default with a "
+        "trajectory); ptc: pseudo-transient continuation, fastest to the steady "
+        "state, path not a trajectory (the default without one); py-pde:NAME: one "
+        "of py-pde's solvers, for comparison",
     )
     tol: float = _field(
         1e-8, "steady when the relative residual of both balances is below this"
@@ -330,6 +331,11 @@ class RelaxSettings(_SettingsBase):
             )
         if isinstance(self.check_every, list):
             object.__setattr__(self, "check_every", tuple(self.check_every))
+        if self.method is None:
+            # only the final state is kept: take the fastest path to it
+            object.__setattr__(
+                self, "method", "ros2" if self.keep_trajectory else "ptc"
+            )
         self._check()
         m = self.method
         if m not in RELAX_METHODS and not (m.startswith("py-pde:") and len(m) > 7):
@@ -348,6 +354,11 @@ class RelaxSettings(_SettingsBase):
                 "without a trajectory (keep_trajectory=False)"
                 if set(ignored) <= {"frames_per_decade", "t_first", "max_frames"}
                 else f"to method {m!r}"
+                + (
+                    ""
+                    if "method" in self._given()
+                    else " (the default without a trajectory)"
+                )
             )
             msg = (
                 f"RelaxSettings: option(s) {', '.join(ignored)} do not apply "
