@@ -5,9 +5,12 @@ Run on purpose (it is not a test)::
     python benchmarks/sweep.py           # 200 cases: alpha (5) x G (4) x N (10)
     python benchmarks/sweep.py --quick   # 40 cases
 
-Serial is ``granpde.sweep(..., scheduler="synchronous")`` in this process, after a
-warm-up (kernels compiled). The cluster time includes starting the cluster and
-its workers' warm-up unless stated; throughput is cases per second of wall time.
+Serial is ``granpde.sweep(..., executor=Executor("synchronous"))`` in this
+process, after a warm-up (kernels compiled), with the sweep's default
+relaxation (ptc: only the final state is kept) and, as the baseline measured in
+the same run, with ``method="ros2"``. The cluster time includes its workers'
+warm-up; the cluster start is reported apart. Throughput is cases per second
+of wall time.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ import time
 
 import numpy as np
 
+from granpde import RelaxSettings
+from granpde.executor import Executor
 from granpde.sweeps import sweep
 
 
@@ -32,11 +37,18 @@ def main(argv=None) -> int:
         "N": list(np.round(np.linspace(0.2, 0.5, 2 if args.quick else 10), 4)),
     }
     cases = int(np.prod([len(v) for v in grid.values()]))
-    sweep(grid={"alpha_deg": [20.0]}, solver="both", scheduler="synchronous", n=args.n)
+    sync = Executor("synchronous", progress=False)
+    relax = RelaxSettings(n=args.n)  # no method: ptc in a sweep
+    ros2 = RelaxSettings(n=args.n, method="ros2")
+    sweep(grid={"alpha_deg": [20.0]}, relax=relax, executor=sync)  # warm-up
+    sweep(grid={"alpha_deg": [20.0]}, relax=ros2, executor=sync)
 
     t = time.perf_counter()
-    serial = sweep(grid=grid, solver="both", scheduler="synchronous", n=args.n)
+    serial = sweep(grid=grid, relax=relax, executor=sync)
     t_serial = time.perf_counter() - t
+    t = time.perf_counter()
+    sweep(grid=grid, relax=ros2, executor=sync)
+    t_ros2 = time.perf_counter() - t
 
     from distributed import Client, LocalCluster
 
@@ -51,7 +63,7 @@ def main(argv=None) -> int:
     client = Client(cluster)
     t_start = time.perf_counter() - t
     t = time.perf_counter()
-    parallel = sweep(grid=grid, solver="both", scheduler=client, n=args.n)
+    parallel = sweep(grid=grid, relax=relax, executor=Executor(client, progress=False))
     t_parallel = time.perf_counter() - t
     client.close()
     cluster.close()
@@ -70,6 +82,10 @@ def main(argv=None) -> int:
     )
     print("| run | wall time [s] | cases/s | speed-up |")
     print("| --- | --- | --- | --- |")
+    print(
+        f"| baseline: serial, relax method ros2 | {t_ros2:.2f} | "
+        f"{cases / t_ros2:.1f} | {t_serial / t_ros2:.2f} |"
+    )
     print(f"| serial (one process) | {t_serial:.2f} | {cases / t_serial:.1f} | 1.00 |")
     print(
         f"| LocalCluster(2), sweep only | {t_parallel:.2f} | "
