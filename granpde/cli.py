@@ -351,13 +351,15 @@ def _cmd_sweep(args) -> int:
         out=out,
         resume=args.resume,
     )
-    figure = plot_sweep_maps(ds, out / f"{scene.name}-sweep.png")
+    wrote = f"{out / 'sweep.nc'}"
+    if "U" in ds or "U_relax" in ds:  # else every case failed: nothing to map
+        wrote += f" and {plot_sweep_maps(ds, out / f'{scene.name}-sweep.png')}"
     status = ds["steady_status" if "steady_status" in ds else "relax_status"]
     rate = ds.attrs["cases_computed"] / max(ds.attrs["wall_time"], 1e-9)
     print(
         f"{status.size} cases ({ds.attrs['cases_computed']} computed) on "
         f"{ds.attrs['workers']} workers in {ds.attrs['wall_time']:.1f} s "
-        f"({rate:.1f} cases/s); wrote {out / 'sweep.nc'} and {figure}"
+        f"({rate:.1f} cases/s); wrote {wrote}"
     )
     for var in ("steady_status", "relax_status"):
         if var in ds:

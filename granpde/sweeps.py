@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import shutil
 import time
 import uuid
@@ -356,6 +357,9 @@ def sweep(
     if resume and out is None:
         msg = "resume=True needs out= (the folder of the interrupted sweep)"
         raise SweepError(msg)
+    executor = Executor() if executor is None else executor
+    # counted before the cases are built: a million Params take many seconds
+    executor.check_size(_grid_size(grid), _case_bytes(steady, relax, points))
     dims, cases = expand_grid(grid or {}, base)
     settings = {
         "steady": None if steady is None else steady.as_dict(),
@@ -363,8 +367,6 @@ def sweep(
         "points": int(points),
     }
     options = {"steady": steady, "relax": relax, "points": int(points)}
-    executor = Executor() if executor is None else executor
-    executor.check_size(len(cases), _case_bytes(steady, relax, points))
     if out is None:
         return _run(base, dims, cases, settings, executor, None, set(), [], options)
     out = Path(out)
@@ -383,6 +385,14 @@ def sweep(
         if created and not any((out / "batches").glob("*.nc")):
             shutil.rmtree(out, ignore_errors=True)  # nothing was computed
         raise
+
+
+def _grid_size(grid) -> int:
+    """Cases of ``grid`` (0 if it is malformed: :func:`expand_grid` says why)."""
+    try:
+        return math.prod(len(values) for values in grid.values())
+    except (AttributeError, TypeError):
+        return 0
 
 
 def _stamp(settings: dict, cases: list[Params]) -> str:
