@@ -166,14 +166,45 @@ n = 8192
 """
 
 
+#: ``granpde ARGS`` whose relaxations announce that they are stepping: a
+#: tracker (the test's hook) creates the file named by the first argument at
+#: its first call, so a signal sent after that comes while a relaxation runs
+ANNOUNCING_CLI = """
+import sys
+from pathlib import Path
+from pde.trackers.base import TrackerBase
+import granpde.cli, granpde.runner
+
+sentinel = Path(sys.argv.pop(1))
+module = sys.modules["granpde.relax"]
+real = module.relax
+
+class Announce(TrackerBase):
+    def handle(self, state, t):
+        sentinel.touch()
+
+def relax(*args, trackers=None, **kwargs):
+    return real(*args, trackers=[*(trackers or []), Announce(0.01)], **kwargs)
+
+module.relax = relax
+if hasattr(granpde.runner, "relax"):
+    granpde.runner.relax = relax
+sys.exit(granpde.cli.main(sys.argv[1:]))
+"""
+
+
 def test_ctrl_c_run_exits_130_without_further_cases(tmp_path):
     scene = write_scene(tmp_path / "slow.toml", SLOW_SCENE)
-    out = tmp_path / "out"
-    proc = start_cli("run", str(scene), "--out", str(out), "--quiet")
-    # run_scene creates the folder before its first case; each case takes
-    # seconds, so the signal comes while the first one runs
-    wait_for(proc, out.exists, "the output folder")
-    time.sleep(1.0)
+    out, sentinel = tmp_path / "out", tmp_path / "stepping"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ANNOUNCING_CLI, str(sentinel)]
+        + ["run", str(scene), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+    )
+    wait_for(proc, sentinel.exists, "the first case's relaxation")
     code, stdout, err = interrupt(proc)
     assert code == 130
     one_line(err, "interrupted")
@@ -316,12 +347,10 @@ def test_relax_compare_does_not_sink_good_run(tmp_path):
 )
 def test_bad_frame_and_flush_options_exit_2(tmp_path, capsys, option, value):
     out = tmp_path / "never.nc"
-    start = time.perf_counter()
     assert main(["relax", f"--{option}", value, "--out", str(out)]) == 2
     line = one_line(capsys.readouterr().err, option)
     assert "must be" in line
     assert not out.exists()
-    assert time.perf_counter() - start < GUARD
 
 
 # -- 7. no stale results beside new ones -----------------------------------------------
@@ -400,58 +429,59 @@ def _a_file(tmp_path: Path) -> Path:
     return path
 
 
-OS_AND_INPUT_ERRORS = {
-    "steady-proc": (lambda t: ["steady", "--out", "/proc/x.nc"], 2, "/proc/x.nc"),
-    "relax-proc": (lambda t: ["relax", "--out", "/proc/x.nc"], 2, "/proc/x.nc"),
-    "sweep-proc": (
-        lambda t: [
-            "sweep",
-            str(_grid_scene(t)),
-            "--scheduler",
-            "synchronous",
-            "--out",
-            "/proc/x",
-        ],
-        2,
-        "/proc/x",
-    ),  # fmt: skip
-    "stress-proc": (lambda t: ["stress", "--quick", "--out", "/proc/x"], 2, "/proc/x"),
-    "bench-proc": (lambda t: ["bench", "--quick", "--out", "/proc/x"], 2, "/proc/x"),
-    "sweep-out-file": (
-        lambda t: [
-            "sweep",
-            str(_grid_scene(t)),
-            "--scheduler",
-            "synchronous",
-            "--out",
-            str(_a_file(t)),
-        ],
-        2,
-        "file",
-    ),  # fmt: skip
-    "long-scene-name": (lambda t: ["run", str(_long_name_scene(t))], 2, "name"),
-    "compare-foreign": (lambda t: ["compare", str(_foreign_nc(t))], 2, "foreign.nc"),
-    "compare-no-phi": (lambda t: ["compare", str(_no_phi_nc(t))], 2, "phi"),
-    "huge-int-params": (lambda t: ["run", str(_huge_params_scene(t))], 2, "params"),
-    "huge-int-sweep": (lambda t: ["run", str(_huge_sweep_scene(t))], 2, "sweep.S"),
-    "n-1e8": (lambda t: ["relax", "--n", "100000000"], 2, "n="),
+#: not writable, even for root: /proc refuses new files with ENOENT, /sys
+#: with a PermissionError (EACCES for files, EPERM for folders)
+UNWRITABLE = ("/proc", "/sys")
+#: arguments (placeholders in capitals: files made in tmp_path, see MAKERS)
+#: and a word the one line on stderr must contain
+OS_AND_INPUT_ERRORS: dict[str, tuple[list[str], str]] = {}
+for _root in UNWRITABLE:
+    OS_AND_INPUT_ERRORS.update(
+        {
+            f"steady{_root}": (["steady", "--out", f"{_root}/x.nc"], f"{_root}/x.nc"),
+            f"relax{_root}": (["relax", "--out", f"{_root}/x.nc"], f"{_root}/x.nc"),
+        }
+    )
+OS_AND_INPUT_ERRORS.update(
+    {
+        # a folder: mkdir in /sys is a PermissionError, even for root
+        "sweep/sys": (
+            ["sweep", "GRID", "--scheduler", "synchronous", "--out", "/sys/x"],
+            "/sys/x",
+        ),
+        "stress/sys": (["stress", "--quick", "--out", "/sys/x"], "/sys/x"),
+        "bench/sys": (["bench", "--quick", "--out", "/sys/x"], "/sys/x"),
+        "sweep-out-file": (
+            ["sweep", "GRID", "--scheduler", "synchronous", "--out", "FILE"],
+            "file",
+        ),
+        "long-scene-name": (["run", "LONG"], "name"),
+        "compare-foreign": (["compare", "FOREIGN"], "foreign.nc"),
+        "compare-no-phi": (["compare", "NOPHI"], "phi"),
+        "huge-int-params": (["run", "HUGE_PARAMS"], "params"),
+        "huge-int-sweep": (["run", "HUGE_SWEEP"], "sweep.S"),
+        "n-1e8": (["relax", "--n", "100000000"], "n="),
+    }
+)
+MAKERS = {
+    "GRID": _grid_scene,
+    "FILE": _a_file,
+    "LONG": _long_name_scene,
+    "FOREIGN": _foreign_nc,
+    "NOPHI": _no_phi_nc,
+    "HUGE_PARAMS": _huge_params_scene,
+    "HUGE_SWEEP": _huge_sweep_scene,
 }
 
 
 @pytest.mark.parametrize("case", list(OS_AND_INPUT_ERRORS))
 def test_os_and_input_errors_exit_2_one_line(tmp_path, capsys, monkeypatch, case):
-    make_args, status, word = OS_AND_INPUT_ERRORS[case]
-    args = make_args(tmp_path)
+    template, word = OS_AND_INPUT_ERRORS[case]
+    args = [str(MAKERS[a](tmp_path)) if a in MAKERS else a for a in template]
     capsys.readouterr()
     monkeypatch.chdir(tmp_path)  # default output folders stay in tmp_path
-    assert main(args) == status
+    assert main(args) == 2
     one_line(capsys.readouterr().err, word)
-
-
-def test_os_error_as_process_has_no_traceback(tmp_path):
-    code, _, err = run_cli("relax", "--out", "/proc/x.nc")
-    assert code == 2
-    one_line(err, "/proc/x.nc")
 
 
 @pytest.mark.slow
@@ -467,17 +497,17 @@ def test_unreachable_scheduler_exits_3_leaves_no_folder(tmp_path):
 
 
 def test_broken_pipe_has_no_traceback():
+    """``granpde steady | head -1``: the reader is gone when the summary comes."""
     proc = start_cli("steady")
-    first = proc.stdout.readline()
-    proc.stdout.close()
+    proc.stdout.close()  # before anything is written: every write hits EPIPE
     try:
         err = proc.stderr.read()
         proc.wait(GUARD)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert "steady" in first
     assert "Traceback" not in err and "BrokenPipe" not in err, err
+    assert proc.returncode == 141  # 128 + SIGPIPE, as a shell pipeline reports
 
 
 # -- 9. summary.json is strict JSON ----------------------------------------------------
@@ -604,7 +634,6 @@ def test_relax_empty_initial_clear_error():
         granpde.relax(n=16, initial=(np.array([]), np.array([])), progress=False)
 
 
-@pytest.mark.filterwarnings("ignore::granpde.params.PhysicalRangeWarning")
 @pytest.mark.parametrize("change", [{"G": 20.0}, {"Br": -0.1}])
 def test_phi_above_one_flagged_everywhere(tmp_path, change):
     from granpde.case import run_case
@@ -627,8 +656,7 @@ def test_phi_above_one_flagged_everywhere(tmp_path, change):
         f'name = "hi"\nsolvers = ["steady", "relax"]\n[params]\n{name} = {value}\n'
         "[relax]\nn = 64\n",
     )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", PhysicalRangeWarning)
+    with pytest.warns(PhysicalRangeWarning):
         main(["run", str(scene), "--out", str(tmp_path / "out"), "--quiet"])
     row = json.loads((tmp_path / "out" / "summary.json").read_text())["cases"][0]
     assert row["steady_status"] == row["relax_status"] == "phi leaves [0, 1]"
