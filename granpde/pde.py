@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
+import threading
 from collections.abc import Callable
 
 import numba
@@ -96,6 +98,48 @@ class RelaxationInterrupted(KeyboardInterrupt):
         self.t = t
         self.partial = None
         super().__init__(f"relaxation interrupted by the user at t={t:.6g}")
+
+
+class DeferredInterrupt:
+    """Ctrl-C during a compiled relaxation, raised where Python can handle it.
+
+    While active, SIGINT only sets :attr:`requested`; the solver's stepper
+    raises ``KeyboardInterrupt`` at its next chunk boundary (a few ms away). A
+    ``KeyboardInterrupt`` raised at an arbitrary point can land in a callback
+    of numba's compiler (llvmlite's object cache), which swallows it: the run
+    then went on as if Ctrl-C had never been pressed. Active only in the main
+    thread, with Python's default SIGINT handler, and for granpde's compiled
+    solvers (py-pde's own solvers keep the default handling).
+
+    Args:
+        solver: the solver of the run; its stepper checks :meth:`check`.
+    """
+
+    def __init__(self, solver):
+        self.solver, self.requested, self._previous = solver, False, None
+
+    def _note(self, signum, frame) -> None:
+        self.requested = True
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if Ctrl-C came."""
+        if self.requested:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> DeferredInterrupt:
+        if (
+            isinstance(self.solver, _CompiledSolverBase)
+            and threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        ):
+            self._previous = signal.signal(signal.SIGINT, self._note)
+            self.solver.interrupt = self
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous, self.solver.interrupt = None, None
 
 
 class SteadyStateReached(FinishedSimulation):
@@ -175,6 +219,8 @@ class _CompiledSolverBase(SolverBase):
 
     #: steps per kernel call (a few ms at n = 256)
     CHUNK_STEPS = 64
+    #: set by :class:`DeferredInterrupt` while Ctrl-C is deferred
+    interrupt: DeferredInterrupt | None = None
 
     def __init__(
         self,
@@ -208,8 +254,10 @@ class _CompiledSolverBase(SolverBase):
 
         def stepper(state, t_start: float, t_end: float) -> float:
             z = state_to_z(state.data)
-            t = t_start
+            t = self.info["t"] = t_start
             while True:
+                if self.interrupt is not None:
+                    self.interrupt.check()  # state.data holds the state at t
                 left = self.max_steps - self.info["steps"] - self.info["rejected"]
                 budget = min(left, self.CHUNK_STEPS)
                 out = self._advance(z, t, t_end, self.info["dt"], budget)

@@ -22,6 +22,7 @@ from . import grid
 from .params import Params, check_physical
 from .pde import (
     METHODS,
+    DeferredInterrupt,
     GranularFlowPDE,
     RelaxationError,
     RelaxationInterrupted,
@@ -110,12 +111,12 @@ def _trackers(eq, solver, s: RelaxSettings, record, progress, extra) -> list:
     return trackers + list(extra or [])
 
 
-def _stop_check(controller, solver, s: RelaxSettings) -> None:
+def _stop_check(controller, solver, s: RelaxSettings, interrupted: bool) -> None:
     """Raise unless the controller stopped at the steady state."""
     info = controller.info
     reason = info.get("stop_reason", "")
     t = float(solver.info.get("t", math.nan))
-    if reason == "User interrupted simulation":
+    if interrupted or reason == "User interrupted simulation":
         raise RelaxationInterrupted(t)
     if not reason.startswith("steady state"):
         res = solver.info.get("residual", math.nan)
@@ -215,9 +216,11 @@ def relax(
         tracker=_trackers(eq, solver, s, record, progress, trackers),
     )
     start = time.perf_counter()
+    ctrl_c = DeferredInterrupt(solver)
     try:
-        state = controller.run(state, dt=s.dt)
-        _stop_check(controller, solver, s)
+        with ctrl_c:
+            state = controller.run(state, dt=s.dt)
+        _stop_check(controller, solver, s, ctrl_c.requested)
     except (RelaxationError, RelaxationInterrupted) as err:
         status = "interrupted" if isinstance(err, RelaxationInterrupted) else "failed"
         elapsed = time.perf_counter() - start

@@ -156,6 +156,26 @@ def test_ctrl_c_in_python_raises_relaxation_interrupted_with_partial(tmp_path):
         assert ds.sizes["t"] == err.partial.sizes["t"]
 
 
+class _SigintAfter(_CtrlCAfter):
+    """Sends this process a real SIGINT at its ``frames``-th call."""
+
+    def handle(self, state, t: float) -> None:
+        self.calls += 1
+        if self.calls == self.frames:
+            os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_ctrl_c_signal_stops_relax_at_next_chunk(tmp_path):
+    """A real SIGINT (deferred to the stepper's next chunk boundary, where no
+    compiler callback can swallow it) stops the run like a KeyboardInterrupt."""
+    tracker, before = _SigintAfter(3), signal.getsignal(signal.SIGINT)
+    with pytest.raises(granpde.RelaxationInterrupted) as info:
+        granpde.relax(n=64, progress=False, trackers=[tracker])
+    assert info.value.partial.attrs["status"] == "interrupted"
+    assert tracker.calls <= 4  # stopped at once, not at the steady state
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is restored
+
+
 SLOW_SCENE = """
 name = "slow"
 solvers = ["relax"]
