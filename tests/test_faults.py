@@ -655,7 +655,7 @@ def test_relax_empty_initial_clear_error():
 
 
 @pytest.mark.parametrize("change", [{"G": 20.0}, {"Br": -0.1}])
-def test_phi_above_one_flagged_everywhere(tmp_path, change):
+def test_phi_above_one_flagged_everywhere(tmp_path, capsys, change):
     from granpde.case import run_case
 
     p = Params(**change)
@@ -676,8 +676,11 @@ def test_phi_above_one_flagged_everywhere(tmp_path, change):
         f'name = "hi"\nsolvers = ["steady", "relax"]\n[params]\n{name} = {value}\n'
         "[relax]\nn = 64\n",
     )
-    with pytest.warns(PhysicalRangeWarning):
-        main(["run", str(scene), "--out", str(tmp_path / "out"), "--quiet"])
+    main(["run", str(scene), "--out", str(tmp_path / "out"), "--quiet"])
+    # the CLI prints each warning as one line, like its errors
+    assert "warning: solve_steady: converged, but phi leaves [0, 1]" in (
+        capsys.readouterr().err
+    )
     row = json.loads((tmp_path / "out" / "summary.json").read_text())["cases"][0]
     assert row["steady_status"] == row["relax_status"] == "phi leaves [0, 1]"
 
