@@ -160,10 +160,11 @@ def test_edges_are_monotonic_and_bracket_points():
 
 
 def test_write_animation_gif_has_one_frame_per_time(tmp_path, traj):
-    out = plotting.write_animation(traj, tmp_path / "relax.gif", fps=20)
+    short = traj.isel(t=slice(None, None, 4))  # fewer frames: GIF encoding is slow
+    out = plotting.write_animation(short, tmp_path / "relax.gif", fps=20)
     assert _magic(out) == GIF_MAGIC
     with Image.open(out) as im:
-        assert im.n_frames == traj.sizes["t"]
+        assert im.n_frames == short.sizes["t"]
 
 
 def test_write_animation_rejects_bad_suffix(tmp_path, traj):

@@ -281,7 +281,8 @@ def test_cli_run_and_watch_write_outputs(tmp_path, capsys):
     scene = tmp_path / "small.toml"
     scene.write_text(
         'title = "small"\nsolvers = ["steady", "relax"]\n[sweep]\nBr = [-1, -10]\n'
-        "[relax]\nn = 32\n[outputs]\ntrajectories = true\nspacetime = true\n"
+        "[relax]\nn = 32\nframes_per_decade = 3\n"
+        "[outputs]\ntrajectories = true\nspacetime = true\n"
     )
     out = tmp_path / "out"
     assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
@@ -291,7 +292,9 @@ def test_cli_run_and_watch_write_outputs(tmp_path, capsys):
     assert "Br = -10" in capsys.readouterr().out
     assert main(["watch", str(scene), "--out", str(out), "--quiet"]) == 0
     frames = sorted((out / "watch").glob("frame_*.png"))
-    assert len(frames) >= 10  # geometric in time: the whole relaxation is seen
+    # geometric in time, 3 per decade from t = 0.01 to t ~ 40: the whole
+    # relaxation is seen
+    assert len(frames) >= 10
 
 
 def test_unphysical_cases_are_flagged_in_the_summary(tmp_path, capsys):
