@@ -49,7 +49,14 @@ import scipy  # noqa: E402
 import granpde  # noqa: E402
 from granpde.bench import error_against, median_time, profile_error  # noqa: E402
 
-__all__ = ["PINNED", "environment", "error_against", "median_time", "profile_error"]
+__all__ = [
+    "PINNED",
+    "environment",
+    "error_against",
+    "median_time",
+    "profile_error",
+    "verdict",
+]
 
 
 def environment(repeats: int) -> str:
@@ -59,3 +66,8 @@ def environment(repeats: int) -> str:
         f"scipy {scipy.__version__}, python {platform.python_version()}, "
         f"{platform.machine()}, pinned: {PINNED}, median of {repeats} warm runs"
     )
+
+
+def verdict(ok: bool) -> str:
+    """A target's table cell."""
+    return "PASS" if ok else "FAIL"

@@ -20,42 +20,19 @@ The process is pinned to one core and BLAS/OpenMP/numba threads are set to 1.
 
 from __future__ import annotations
 
-import os
-
-for _var in (
-    "OMP_NUM_THREADS",
-    "OPENBLAS_NUM_THREADS",
-    "MKL_NUM_THREADS",
-    "NUMBA_NUM_THREADS",
-):
-    os.environ[_var] = "1"
-if hasattr(os, "sched_setaffinity"):
-    try:
-        os.sched_setaffinity(0, {1})
-    except OSError:  # core 1 not available to this process
-        pass
-
 import argparse  # noqa: E402
-import platform  # noqa: E402
-import statistics  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 
+import _common  # noqa: F401  (first: one thread per library and one core)
 import numpy as np  # noqa: E402
+from _common import environment, median_time, verdict  # noqa: E402
 
 import granpde  # noqa: E402
 from granpde import Params  # noqa: E402
+from granpde.bench import FIGURE_CASES, STIFF_CASES  # noqa: E402
 
 N_CELLS = 256
 TOL = 1e-8
-FIGURE_CASES = {
-    "fig2 base": Params(),
-    "fig5 c=100 a=80": Params(M2=94.0, alpha_deg=80.0),
-    "fig6 B31=0.5 B32=1 a=80": Params(B31=0.5, B32=1.0, alpha_deg=80.0),
-    "alpha = 0": Params(alpha_deg=0.0),
-    "alpha = 90": Params(alpha_deg=90.0),
-}
-STIFF_CASES = {"G = 10": Params(G=10.0), "S = 3000": Params(S=3000.0)}
 #: (largest steps + rejections, largest time ratio ptc / ros2)
 TARGETS = {
     **dict.fromkeys(FIGURE_CASES, (60, 0.15)),
@@ -65,19 +42,12 @@ TARGETS = {
 
 def time_relax(p: Params, method: str, repeats: int, keep: bool = False):
     """Median warm wall time of relax and the last Dataset."""
-
-    def run():
-        return granpde.relax(
+    return median_time(
+        lambda: granpde.relax(
             p, n=N_CELLS, method=method, tol=TOL, keep_trajectory=keep, progress=False
-        )
-
-    ds = run()  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        ds = run()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), ds
+        ),
+        repeats,
+    )
 
 
 def state_difference(a, b) -> float:
@@ -88,21 +58,14 @@ def state_difference(a, b) -> float:
     return float(max(dphi, dU))
 
 
-def verdict(ok: bool) -> str:
-    return "PASS" if ok else "FAIL"
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     args = parser.parse_args(argv)
     repeats = 3 if args.quick else 9
-    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else "?"
     print(
         f"# ptc benchmark (n = {N_CELLS}, tol = {TOL:g}, final state only)\n\n"
-        f"granpde {granpde.__version__}, python {platform.python_version()}, "
-        f"numpy {np.__version__}, {platform.machine()}, affinity {cores}; "
-        f"medians of {repeats} warm runs; ros2 measured in the same run\n"
+        f"{environment(repeats)}; ros2 measured in the same run\n"
     )
     print(
         "| case | ptc steps (rej.) | ptc [ms] | ros2 steps (rej.) | ros2 [ms] | "

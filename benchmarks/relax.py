@@ -33,6 +33,7 @@ that timings are comparable between machines and runs (subprocesses inherit both
 from __future__ import annotations
 
 import _common  # noqa: F401  (first: one thread per library and one core)
+from _common import verdict  # noqa: E402
 
 # isort: split
 import argparse
@@ -260,10 +261,6 @@ def time_baseline(p: Params, repeats: int) -> dict:
 
 
 # ---------------------------------------------------------------------------------
-def verdict(ok: bool) -> str:
-    return "PASS" if ok else "FAIL"
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")

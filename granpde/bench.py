@@ -50,6 +50,8 @@ from .relax import relax
 from .steady import solve_steady
 
 __all__ = [
+    "FIGURE_CASES",
+    "STIFF_CASES",
     "run_bench",
     "CASES",
     "RelaxTimer",
@@ -59,6 +61,17 @@ __all__ = [
     "sparsity_pattern",
 ]
 
+#: the figure cases and the stiff corners of the ptc targets (issue of record:
+#: <= 60 factorisations and <= 0.15x ros2 on the first, <= 150 and 0.3x on the
+#: second), shared by ``benchmarks/ptc.py`` and the tests
+FIGURE_CASES = {
+    "base": Params(),
+    "fig5": Params(M2=94.0, alpha_deg=80.0),
+    "fig6": Params(B31=0.5, B32=1.0, alpha_deg=80.0),
+    "alpha0": Params(alpha_deg=0.0),
+    "alpha90": Params(alpha_deg=90.0),
+}
+STIFF_CASES = {"G10": Params(G=10.0), "S3000": Params(S=3000.0)}
 CASES = {"fig2": Params(), "fig5": Params(M2=94.0, alpha_deg=80.0)}
 REF_TOL = 1e-10
 #: grid sizes of the relaxation's work-precision series

@@ -7,6 +7,7 @@ import pytest
 
 from granpde import Params, discretization, relax
 from granpde import pde as pde_module
+from granpde.bench import FIGURE_CASES, STIFF_CASES
 from granpde.pde import (
     GranularFlowPDE,
     PseudoTransientSolver,
@@ -18,14 +19,6 @@ from granpde.pde import (
 )
 
 #: the figure cases (at most 60 factorisations each) and the stiff corners (150)
-FIGURE_CASES = {
-    "base": Params(),
-    "fig5": Params(M2=94.0, alpha_deg=80.0),
-    "fig6": Params(B31=0.5, B32=1.0, alpha_deg=80.0),
-    "alpha0": Params(alpha_deg=0.0),
-    "alpha90": Params(alpha_deg=90.0),
-}
-STIFF_CASES = {"G10": Params(G=10.0), "S3000": Params(S=3000.0)}
 BOUNDS = {**dict.fromkeys(FIGURE_CASES, 60), **dict.fromkeys(STIFF_CASES, 150)}
 ALL_CASES = {**FIGURE_CASES, **STIFF_CASES}
 N_CELLS = 256
