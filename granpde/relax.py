@@ -90,7 +90,9 @@ def initial_state(n: int, params: Params, initial=None):
 
 
 def _settings(settings: RelaxSettings | None, overrides: dict) -> RelaxSettings:
-    s = RelaxSettings() if settings is None else settings
+    if settings is None:
+        return RelaxSettings(**overrides)  # built once: a relax call is ~2 ms
+    s = settings
     if not isinstance(s, RelaxSettings):
         msg = f"settings must be a granpde.RelaxSettings, got {type(s).__name__}"
         raise TypeError(msg)
