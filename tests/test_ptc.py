@@ -63,14 +63,22 @@ def test_ptc_reaches_the_same_discrete_steady_state_as_ros2(ptc_runs, name):
     np.testing.assert_allclose(ds.U.values, ref.U.values, rtol=0, atol=TOL * scale)
 
 
-def test_step_counts_are_those_of_the_solver():
-    """The Dataset's counts are the solver's: every factorisation of every stage."""
-    p = Params(S=300.0)
+def solve_with_stepper(p: Params, n: int = 64):
+    """The ptc solver's own stepper run to the steady state: (solver, state)."""
+    solver = PseudoTransientSolver(GranularFlowPDE(p), steady_tol=TOL)
+    state = make_state(make_grid(n), p)
+    stepper = solver.make_stepper(state)
+    with pytest.raises(SteadyStateReached):
+        stepper(state, 0.0, 1e12)
+    return solver, state
+
+
+def stages_by_hand(p: Params, n: int):
+    """Run the continuation stages of ptc one by one, without predictor:
+    yields (S, kernel output, state) after each stage."""
     eq = GranularFlowPDE(p)
     solver = PseudoTransientSolver(eq, steady_tol=TOL)
-    state = make_state(make_grid(64), p)
-    z = state_to_z(state.data)
-    total = [0, 0]
+    z = state_to_z(make_state(make_grid(n), p).data)
     for i, S in enumerate(solver.stages):
         coef = eq.coef.copy()
         coef[6] = S
@@ -78,9 +86,19 @@ def test_step_counts_are_those_of_the_solver():
         out = discretization.ptc_advance(
             z, 0.0, 1e12, solver.time_scale(), coef, tol, 1e-14, 1e8, 10_000
         )
+        yield S, out, z
+
+
+def test_step_counts_are_those_of_the_solver():
+    """The Dataset's counts are the solver's: every factorisation of every stage."""
+    p = Params(S=300.0)
+    total = [0, 0]
+    stages = 0
+    for _, out, _ in stages_by_hand(p, 64):
         assert out[0] == discretization.STEADY
         total[0] += out[3]
         total[1] += out[4]
+        stages += 1
     ds = relax(
         p,
         n=64,
@@ -90,7 +108,7 @@ def test_step_counts_are_those_of_the_solver():
         solver_options={"secant": 0.0},
     )
     assert [ds.attrs["steps"], ds.attrs["rejected_steps"]] == total
-    assert len(solver.stages) > 1  # the continuation did run
+    assert stages > 1  # the continuation did run
 
 
 def test_secant_predictor_saves_factorisations():
@@ -114,11 +132,7 @@ def test_an_unsuccessful_prediction_is_undone(monkeypatch):
     p = Params(S=3000.0)
     ref = relax(p, n=64, method="ros2", tol=TOL, keep_trajectory=False)
     monkeypatch.setattr(pde_module, "PREDICTED_STAGE_BUDGET", 1)
-    solver = PseudoTransientSolver(GranularFlowPDE(p), steady_tol=TOL)
-    state = make_state(make_grid(64), p)
-    stepper = solver.make_stepper(state)
-    with pytest.raises(SteadyStateReached):
-        stepper(state, 0.0, 1e12)
+    solver, state = solve_with_stepper(p)
     assert solver.info["fallback"] == 0
     monkeypatch.undo()
     default = relax(p, n=64, method="ptc", tol=TOL, keep_trajectory=False)
@@ -130,18 +144,8 @@ def test_an_unsuccessful_prediction_is_undone(monkeypatch):
 
 def test_mean_is_conserved_at_every_continuation_stage():
     p = Params(S=3000.0, G=10.0)
-    eq = GranularFlowPDE(p)
-    solver = PseudoTransientSolver(eq)
-    n = 128
-    z = state_to_z(make_state(make_grid(n), p).data)
-    for i, S in enumerate(solver.stages):
-        coef = eq.coef.copy()
-        coef[6] = S
-        tol = TOL if i == len(solver.stages) - 1 else solver.stage_tol
-        status = discretization.ptc_advance(
-            z, 0.0, 1e12, solver.time_scale(), coef, tol, 1e-14, 1e8, 10_000
-        )[0]
-        assert status == discretization.STEADY, f"stage S={S:g}"
+    for S, out, z in stages_by_hand(p, 128):
+        assert out[0] == discretization.STEADY, f"stage S={S:g}"
         assert abs(z[0::2].mean() - p.N) <= 1e-12 * p.N, f"stage S={S:g}"
         assert np.all(z[0::2] > 0)
 
@@ -218,10 +222,6 @@ def test_fallback_to_ros2_when_the_continuation_runs_out_of_budget():
 
 def test_no_fallback_on_the_figure_cases():
     for p in (FIGURE_CASES["base"], STIFF_CASES["S3000"]):
-        solver = PseudoTransientSolver(GranularFlowPDE(p), steady_tol=TOL)
-        state = make_state(make_grid(64), p)
-        stepper = solver.make_stepper(state)
-        with pytest.raises(SteadyStateReached):
-            stepper(state, 0.0, 1e12)
+        solver, _ = solve_with_stepper(p)
         assert solver.info["fallback"] == 0
         assert solver.info["steps"] + solver.info["rejected"] <= 150
