@@ -128,8 +128,10 @@ def _check_second_order(err, names, ns, phi_from=256):
             assert order[0] > 1.8, (name, "U", a, b, order)
             if a >= phi_from:
                 assert order[1] > 1.8, (name, "phi", a, b, order)
-        # and the error constant is moderate: relative error below 16 / n^2
-        assert max(err[name, ns[-1]]) < 16 / ns[-1] ** 2, name
+        # and the error constant is moderate: relative error below 32 / n^2.
+        # The largest constant, about 22 (docs/calibration.md), is that of S:
+        # dU/dS lives in the compaction front, whose width is only 1/S = 0.01
+        assert max(err[name, ns[-1]]) < 32 / ns[-1] ** 2, name
 
 
 def test_agrees_with_the_steady_solver_at_second_order():
