@@ -151,64 +151,49 @@ class CaseResult:
         return len(self.errors)
 
 
-def _steady_part(case: CaseResult, settings: SteadySettings, initial, known) -> None:
+def _solver_part(case: CaseResult, solver: str, solve, known, expected, numbers):
+    """Run one solver (or take its ``known`` result) and record the outcome.
+
+    Args:
+        case: the case, whose ``row``, ``errors`` and Dataset are filled in.
+        solver: ``"steady"`` or ``"relax"``, the prefix of the row's keys.
+        solve: () -> Dataset, the solver call.
+        known: a result computed before, used instead of solving.
+        expected: the solver's numerical-failure exception class.
+        numbers: row key suffix -> (attribute, type) taken from the Dataset.
+    """
     row, start = case.row, time.perf_counter()
-    from .steady import solve_steady
-
+    classify = classify_steady if solver == "steady" else classify_relax
     try:
-        st = (
-            known
-            if known is not None
-            else solve_steady(case.params, settings, initial=initial)
-        )
-    except SteadyStateError as err:
-        case.errors["steady"] = err
-        row.update(steady_status=classify_steady(err), steady_reason=err.reason)
+        ds = known if known is not None else solve()
+    except expected as err:
+        case.errors[solver] = err
+        reason = err.reason if solver == "steady" else str(err)
+        row.update({f"{solver}_status": classify(err), f"{solver}_reason": reason})
     except Exception as err:  # a bug, not a numerical outcome: record it loudly
-        case.errors["steady"] = err
-        row.update(steady_status="error", steady_reason=repr(err))
+        case.errors[solver] = err
+        row.update({f"{solver}_status": "error", f"{solver}_reason": repr(err)})
     else:
-        case.steady = st
-        row.update(
-            steady_status=classify_steady(st),
-            steady_nodes=int(st.attrs["nodes"]),
-            steady_residual=float(st.attrs["max_residual"]),
-            steady_continuation_steps=int(st.attrs["continuation_steps"]),
-        )
-    row["steady_wall_time"] = (
-        float(known.attrs["wall_time"])
-        if known is not None
-        else time.perf_counter() - start
-    )
+        setattr(case, "steady" if solver == "steady" else "relaxed", ds)
+        row[f"{solver}_status"] = classify(ds)
+        for key, (attr, kind) in numbers.items():
+            row[f"{solver}_{key}"] = kind(ds.attrs[attr])
+    elapsed = time.perf_counter() - start
+    wall = float(known.attrs["wall_time"]) if known is not None else elapsed
+    row[f"{solver}_wall_time"] = wall
 
 
-def _relax_part(case: CaseResult, settings: RelaxSettings, initial, progress, known):
-    row, start = case.row, time.perf_counter()
-    from .relax import relax
-
-    try:
-        rx = known
-        if rx is None:
-            rx = relax(case.params, settings, initial=initial, progress=progress)
-    except RelaxationError as err:
-        case.errors["relax"] = err
-        row.update(relax_status=classify_relax(err), relax_reason=str(err))
-    except Exception as err:  # a bug, not a numerical outcome: record it loudly
-        case.errors["relax"] = err
-        row.update(relax_status="error", relax_reason=repr(err))
-    else:
-        case.relaxed = rx
-        row.update(
-            relax_status=classify_relax(rx),
-            relax_steps=int(rx.attrs["steps"]),
-            relax_rejected_steps=int(rx.attrs["rejected_steps"]),
-            relax_residual=float(rx.attrs["final_residual"]),
-        )
-    row["relax_wall_time"] = (
-        float(known.attrs["wall_time"])
-        if known is not None
-        else time.perf_counter() - start
-    )
+#: row numbers taken from each solver's Dataset attributes
+_STEADY_NUMBERS = {
+    "nodes": ("nodes", int),
+    "residual": ("max_residual", float),
+    "continuation_steps": ("continuation_steps", int),
+}
+_RELAX_NUMBERS = {
+    "steps": ("steps", int),
+    "rejected_steps": ("rejected_steps", int),
+    "residual": ("final_residual", float),
+}
 
 
 def _measures(case: CaseResult, points: int) -> None:
@@ -267,9 +252,27 @@ def run_case(
     case = CaseResult(params)
     known = known or {}
     if steady is not None:
-        _steady_part(case, steady, steady_initial, known.get("steady"))
+        from .steady import solve_steady
+
+        _solver_part(
+            case,
+            "steady",
+            lambda: solve_steady(params, steady, initial=steady_initial),
+            known.get("steady"),
+            SteadyStateError,
+            _STEADY_NUMBERS,
+        )
     if relax is not None:
-        _relax_part(case, relax, relax_initial, progress, known.get("relax"))
+        from .relax import relax as run_relax
+
+        _solver_part(
+            case,
+            "relax",
+            lambda: run_relax(params, relax, initial=relax_initial, progress=progress),
+            known.get("relax"),
+            RelaxationError,
+            _RELAX_NUMBERS,
+        )
     _measures(case, points)
     if case.steady is not None and case.relaxed is not None:
         from .compare import compare
