@@ -35,6 +35,7 @@ from .params import Params
 from .pde import RelaxationError
 from .settings import RelaxSettings, SteadySettings
 from .steady import STATUS_NODE_LIMIT, SteadyInterpolant, SteadyStateError
+from .storage import last_frame
 
 __all__ = [
     "OUTCOMES",
@@ -107,7 +108,7 @@ def classify_relax(result: xr.Dataset | Exception) -> str:
         return "blow-up" if result.reason in ("blow-up", "NaN") else "residual stall"
     if isinstance(result, Exception):
         return "error"
-    phi = result["phi"].isel(t=-1) if "t" in result["phi"].dims else result["phi"]
+    phi = last_frame(result, "phi")
     return "phi leaves [0, 1]" if _outside_unit(phi.values) else "converged"
 
 

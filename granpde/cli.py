@@ -108,8 +108,9 @@ def _check_out(path: str | None, overwrite: bool) -> None:
 
 
 def _summary(ds, label: str) -> list[str]:
-    U = ds["U"].isel(t=-1) if "t" in ds["U"].dims else ds["U"]
-    phi = ds["phi"].isel(t=-1) if "t" in ds["phi"].dims else ds["phi"]
+    from .storage import last_frame
+
+    U, phi = last_frame(ds, "U"), last_frame(ds, "phi")
     yU = U[U.dims[0]].values
     i = int(np.argmax(U.values))
     return [

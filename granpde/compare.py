@@ -7,6 +7,7 @@ import xarray as xr
 
 from .params import Params
 from .steady import SteadyInterpolant
+from .storage import last_frame
 
 __all__ = ["compare"]
 
@@ -42,8 +43,7 @@ def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset
     if p != q:
         msg = f"compare: relaxed result is for {p!r} but steady result for {q!r}"
         raise ValueError(msg)
-    U = relaxed["U"].isel(t=-1) if "t" in relaxed["U"].dims else relaxed["U"]
-    phi = relaxed["phi"].isel(t=-1) if "t" in relaxed["phi"].dims else relaxed["phi"]
+    U, phi = last_frame(relaxed, "U"), last_frame(relaxed, "phi")
     y_U = U[U.dims[0]].values
     y_phi = phi[phi.dims[0]].values
     spline = SteadyInterpolant(steady)

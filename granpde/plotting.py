@@ -127,9 +127,9 @@ def _by_case(ds: xr.Dataset, name: str) -> xr.DataArray:
 
     A trajectory variable (with a ``t`` dimension) is reduced to its last frame.
     """
-    da = ds[name]
-    if "t" in da.dims:
-        da = da.isel(t=-1)
+    from .storage import last_frame
+
+    da = last_frame(ds, name)
     if "case" not in da.dims:
         da = da.expand_dims("case")
     if da.ndim != 2:

@@ -29,7 +29,7 @@ from .pde import (
     make_solver,
 )
 from .settings import RelaxSettings
-from .storage import param_attrs
+from .storage import last_frame, param_attrs
 from .trackers import (
     GuardTracker,
     ProgressBarTracker,
@@ -38,11 +38,6 @@ from .trackers import (
 )
 
 __all__ = ["relax", "RelaxationError", "RelaxationInterrupted", "METHODS"]
-
-
-def _last(ds: xr.Dataset, name: str) -> xr.DataArray:
-    da = ds[name]
-    return da.isel(t=-1) if "t" in da.dims else da
 
 
 def initial_state(n: int, params: Params, initial=None):
@@ -62,7 +57,7 @@ def initial_state(n: int, params: Params, initial=None):
     if initial is None:
         return state
     if isinstance(initial, xr.Dataset):
-        phi0, U0 = _last(initial, "phi"), _last(initial, "U")
+        phi0, U0 = last_frame(initial, "phi"), last_frame(initial, "U")
         y_phi, y_U = phi0[phi0.dims[0]].values, U0[U0.dims[0]].values
         phi0, U0 = phi0.values, U0.values
     else:

@@ -35,6 +35,7 @@ __all__ = [
     "var_attrs",
     "param_attrs",
     "derived_fields",
+    "last_frame",
     "cf_name",
     "default_title",
     "write_netcdf",
@@ -144,6 +145,12 @@ def var_attrs(name: str) -> dict[str, str]:
     units = UNITS.get(name, "1")
     attrs = {"long_name": VARIABLES[name]}
     return attrs if units is None else {"units": units, **attrs}
+
+
+def last_frame(ds: xr.Dataset, name: str) -> xr.DataArray:
+    """Variable ``name`` at its last stored time (as is if it has no ``t``)."""
+    da = ds[name]
+    return da.isel(t=-1) if "t" in da.dims else da
 
 
 def param_attrs(p: Params) -> dict[str, float]:
