@@ -140,8 +140,9 @@ class TrajectoryTracker(TrackerBase):
         if len(self.times) < self.max_frames - 1:  # room for the final frame
             self.store(state, t)
 
-    def store(self, state, t: float) -> None:
-        """Append the state (checked first) as the frame at time ``t``."""
+    def store(self, state, t: float, *, flush: bool = True) -> None:
+        """Append the state (checked first) as the frame at time ``t``; with
+        ``flush``, write the file if ``flush_interval`` has passed."""
         if self.times and t <= self.times[-1]:
             return  # the same instant seen twice (final frame at an interrupt)
         check_state(state, t)
@@ -150,8 +151,10 @@ class TrajectoryTracker(TrackerBase):
         self.frames.append(
             (phi, grid.face_velocity(state.data), self.pde.residual(state)[0])
         )
-        if self.path is not None and (
-            time.monotonic() - self._last_flush >= self.flush_interval
+        if (
+            flush
+            and self.path is not None
+            and time.monotonic() - self._last_flush >= self.flush_interval
         ):
             self.flush()
 
@@ -204,7 +207,7 @@ class TrajectoryTracker(TrackerBase):
             if not self.keep:
                 self.times.clear()
                 self.frames.clear()
-            self.store(state, float(t))
+            self.store(state, float(t), flush=False)  # written once, below
         ds = self.dataset(state)
         self.flush(ds)
         return ds
