@@ -274,9 +274,11 @@ class _CompiledSolverBase(SolverBase):
                 self.info["dt"] = dt_next
                 self.info["residual"] = res
                 self.info["t"] = t
-                if not (status == disc.FAIL_MAX_STEPS and budget < left):
+                used = self.info["steps"] + self.info["rejected"]
+                if not (status == disc.FAIL_MAX_STEPS and used < self.max_steps):
                     break
-                # a chunk ended: back in Python, where Ctrl-C can stop the run
+                # a kernel call ended early, by its chunk budget: back in
+                # Python, where Ctrl-C can stop the run; then resume
                 z_to_state(z, state.data)
             if status in (disc.REACHED_T_END, disc.STEADY):
                 z_to_state(z, state.data)
@@ -400,8 +402,9 @@ class PseudoTransientSolver(_CompiledSolverBase):
     """
 
     name = "ptc"
-    #: the stages keep state between kernel calls: no chunking here (a stage
-    #: takes milliseconds); the ROS2 fallback runs in chunks of its own
+    #: the stages keep state between kernel calls: no chunk budget from the
+    #: stepper (a stage takes milliseconds); the ROS2 fallback returns after
+    #: each chunk and is resumed by the stepper
     CHUNK_STEPS = None
 
     def __init__(
@@ -517,28 +520,23 @@ class PseudoTransientSolver(_CompiledSolverBase):
                 self.info["fallback"] = 1
                 z[:] = self._z0
             dt = self.time_scale() if not self.info["fallback"] else 1e-3
-        left = steps_left - steps - rejected
-        while True:  # in chunks, so that Ctrl-C can stop a long fallback
-            if self.interrupt is not None:
-                self.interrupt.check()
-            chunk = min(left, _CHUNK)
-            out = disc.ros2_advance(
-                z,
-                t,
-                t_end,
-                dt,
-                self.pde.coef,
-                1e-3,
-                1e-8,
-                self.steady_tol,
-                self.dt_min,
-                self.dt_max,
-                chunk,
-            )
-            status, t, dt, s, r, res, where, bad = out
-            steps, rejected, left = steps + s, rejected + r, left - s - r
-            if not (status == disc.FAIL_MAX_STEPS and left > 0):
-                return status, t, dt, steps, rejected, res, where, bad
+        # one chunk of the fallback per call: the stepper resumes it, so that
+        # Ctrl-C can stop a long fallback
+        out = disc.ros2_advance(
+            z,
+            t,
+            t_end,
+            dt,
+            self.pde.coef,
+            1e-3,
+            1e-8,
+            self.steady_tol,
+            self.dt_min,
+            self.dt_max,
+            min(steps_left - steps - rejected, _CHUNK),
+        )
+        status, t, dt, s, r, res, where, bad = out
+        return status, t, dt, steps + s, rejected + r, res, where, bad
 
 
 #: granpde's compiled py-pde solvers, by ``method`` name
