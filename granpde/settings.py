@@ -54,8 +54,8 @@ class IgnoredOptionWarning(UserWarning):
     """An option was given that does not apply to the chosen method."""
 
 
-def _field(default: Any, help: str, **meta: Any) -> Any:
-    return dataclasses.field(default=default, metadata={"help": help, **meta})
+def _field(default: Any, help: str) -> Any:
+    return dataclasses.field(default=default, metadata={"help": help})
 
 
 def _is_real(value: Any) -> bool:
@@ -110,20 +110,6 @@ class _SettingsBase:
             f.metadata["help"] for f in dataclasses.fields(cls) if f.name == name
         )
 
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], where: str = ""):
-        """Build from a mapping (a scene table, parsed options), naming ``where``
-        in errors about unknown keys."""
-        unknown = sorted(set(values) - set(cls.names()))
-        if unknown:
-            prefix = f"{where}: " if where else ""
-            msg = (
-                f"{prefix}unknown {cls.__name__} option(s) {unknown}; "
-                f"allowed: {', '.join(cls.names())}"
-            )
-            raise SettingsError(msg)
-        return cls(**values)
-
     def replace(self, **changes: Any):
         """A copy with some fields changed; method-dependent defaults are
         re-derived from the fields that were given explicitly."""
@@ -147,15 +133,16 @@ class _SettingsBase:
             out[name] = value
         return out
 
-    def attrs(self, prefix: str = "") -> dict[str, Any]:
-        """The settings as NetCDF attributes: no None (omitted), bools as 0/1."""
+    def attrs(self) -> dict[str, Any]:
+        """The settings as NetCDF attributes: None and empty lists omitted,
+        lists as text, bools as 0/1."""
         out = {}
         for name, value in self.as_dict().items():
-            if value is None or isinstance(value, list):
-                if isinstance(value, list) and value:
-                    out[prefix + name] = str(value)
-                continue
-            out[prefix + name] = int(value) if isinstance(value, bool) else value
+            if isinstance(value, list):
+                if value:
+                    out[name] = str(value)
+            elif value is not None:
+                out[name] = int(value) if isinstance(value, bool) else value
         return out
 
 
