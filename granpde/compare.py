@@ -7,7 +7,7 @@ import xarray as xr
 
 from .params import Params
 from .steady import SteadyInterpolant
-from .storage import last_frame
+from .storage import dimensionless, last_frame
 
 __all__ = ["compare"]
 
@@ -64,9 +64,7 @@ def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset
         "max_abs_dphi": "max |phi_relax - phi_steady|",
         "rms_dphi": "rms of phi_relax - phi_steady",
     }
-    ds = xr.Dataset(
-        {k: ((), v, {"units": "1", "long_name": long_names[k]}) for k, v in out.items()}
-    )
+    ds = xr.Dataset({k: ((), v, dimensionless(long_names[k])) for k, v in out.items()})
     ds.attrs.update(p.as_dict())
     ds.attrs["n"] = int(relaxed.attrs.get("n", phi.size))
     return ds

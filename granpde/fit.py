@@ -26,7 +26,7 @@ from .grid import cell_centres, faces
 from .params import ParameterWarning, Params, caller_stacklevel
 from .pde import RelaxationError
 from .sensitivity import steady_sensitivities
-from .storage import param_attrs
+from .storage import dimensionless, param_attrs
 
 __all__ = [
     "fit",
@@ -123,7 +123,7 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
             raise ValueError(msg)
     return xr.Dataset(
         {k: ("y", v, {"units": "1"}) for k, v in out.items() if k != "y"},
-        coords={"y": ("y", y, {"units": "1", "long_name": "position across the gap"})},
+        coords={"y": ("y", y, dimensionless("position across the gap"))},
     )
 
 
@@ -338,7 +338,7 @@ def _matrix(values: np.ndarray, free, long_name: str) -> xr.DataArray:
         dims=("param", "param2"),
         coords={"param": list(free), "param2": list(free)},
         name=long_name.split()[0],
-        attrs={"units": "1", "long_name": long_name},
+        attrs=dimensionless(long_name),
     )
 
 
@@ -426,11 +426,15 @@ class FitResult:
         ds = self.data.copy()
         s = self.sensitivity
         for v in self.vars:
-            ds[f"{v}_fit"] = ("y", self._model[v], _attrs(f"best-fit {v} at the data"))
+            ds[f"{v}_fit"] = (
+                "y",
+                self._model[v],
+                dimensionless(f"best-fit {v} at the data"),
+            )
             ds[f"{v}_residual"] = (
                 "y",
                 self.residuals[v],
-                _attrs(f"({v}_fit - {v}) / {v}_sigma (weighted residual)"),
+                dimensionless(f"({v}_fit - {v}) / {v}_sigma (weighted residual)"),
             )
             ds[v].attrs.setdefault("long_name", f"measured {v}")
             if f"{v}_sigma" in ds:
@@ -443,16 +447,16 @@ class FitResult:
             y_model=(
                 "y_model",
                 cell_centres(n),
-                _attrs("cell centres of the model grid"),
+                dimensionless("cell centres of the model grid"),
             ),
             y_face=(
                 "y_face",
                 faces(n),
-                _attrs("cell faces of the model grid"),
+                dimensionless("cell faces of the model grid"),
             ),
         )
-        ds["U_model"] = ("y_face", s.U, _attrs("best-fit velocity profile"))
-        ds["phi_model"] = ("y_model", s.phi, _attrs("best-fit volume fraction"))
+        ds["U_model"] = ("y_face", s.U, dimensionless("best-fit velocity profile"))
+        ds["phi_model"] = ("y_model", s.phi, dimensionless("best-fit volume fraction"))
         ds["covariance"] = self.covariance
         ds["correlation"] = self.correlation
         ds = ds.assign_coords(
@@ -462,7 +466,7 @@ class FitResult:
         ds["stderr"] = (
             "param",
             [self.stderr[q] for q in self.free],
-            _attrs("standard error (NaN: not determined by the data)"),
+            dimensionless("standard error (NaN: not determined by the data)"),
         )
         ds.attrs.update(param_attrs(self.params))
         for key in ("chi2", "dof", "reduced_chi2", "n"):
@@ -506,10 +510,6 @@ class FitResult:
         return "\n".join(lines)
 
     __repr__ = __str__
-
-
-def _attrs(long_name: str) -> dict:
-    return {"units": "1", "long_name": long_name}
 
 
 # -- fit -------------------------------------------------------------------------

@@ -33,10 +33,10 @@ import xarray as xr
 
 from . import __version__
 from .case import CaseResult, finite_or_none, run_case
-from .params import C_NORMAL, ParameterWarning, Params
+from .params import C_NORMAL, C_NORMAL_NAME, ParameterWarning, Params
 from .scene import Scene
 from .steady import SteadyInterpolant
-from .storage import write_netcdf
+from .storage import var_attrs, write_netcdf
 
 __all__ = ["run_scene", "SceneResult", "default_outdir", "case_key", "code_version"]
 
@@ -367,16 +367,10 @@ def _along_case(scene: Scene, items: list, convert) -> xr.Dataset | None:
     )
     ds = ds.assign_coords(case=("case", index, {"long_name": "case of the sweep"}))
     for key, values in scene.sweep.items():
-        name = key if key != C_NORMAL else "c_normal"
-        ds = ds.assign_coords(
-            {
-                name: (
-                    "case",
-                    [values[i] for i in index],
-                    {"long_name": key, "units": "1"},
-                )
-            }
-        )
+        name = key if key != C_NORMAL else C_NORMAL_NAME
+        values = [values[i] for i in index]
+        attrs = {**var_attrs(name), "long_name": key}  # the scene's spelling
+        ds = ds.assign_coords({name: ("case", values, attrs)})
     # swept parameters differ between cases: drop_conflicts removed them
     ds.attrs["swept"] = ",".join(scene.sweep) if scene.sweep else ""
     ds.attrs["scene"] = scene.name

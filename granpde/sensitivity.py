@@ -44,7 +44,7 @@ from . import model
 from .discretization import KL, coefficients, evaluate, jacobian_analytic
 from .grid import interleave
 from .params import Params
-from .storage import param_attrs
+from .storage import dimensionless, param_attrs
 
 __all__ = ["sensitivity", "SteadySensitivity", "steady_sensitivities", "NORMALISATION"]
 
@@ -307,9 +307,7 @@ def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Datas
     value = np.array([s.params.as_dict()[q] for q in names])
     per = "per unit of the parameter (alpha_deg: per degree)"
 
-    def attrs(long_name: str) -> dict:
-        return {"units": "1", "long_name": long_name}
-
+    attrs = dimensionless
     nU = scale[:, None] * s.dU / np.max(np.abs(s.U))
     nphi = scale[:, None] * s.dphi / np.max(np.abs(s.phi))
     ds = xr.Dataset(

@@ -36,6 +36,7 @@ __all__ = [
     "param_attrs",
     "derived_fields",
     "last_frame",
+    "dimensionless",
     "cf_name",
     "default_title",
     "write_netcdf",
@@ -145,6 +146,11 @@ def var_attrs(name: str) -> dict[str, str]:
     units = UNITS.get(name, "1")
     attrs = {"long_name": VARIABLES[name]}
     return attrs if units is None else {"units": units, **attrs}
+
+
+def dimensionless(long_name: str) -> dict[str, str]:
+    """CF attributes of a dimensionless quantity that is not in :data:`VARIABLES`."""
+    return {"units": "1", "long_name": long_name}
 
 
 def last_frame(ds: xr.Dataset, name: str) -> xr.DataArray:
@@ -269,9 +275,7 @@ def _global_attrs(ds: xr.Dataset, title: str | None) -> dict:
     """``ds.attrs`` with the CF global attributes filled in (a copy)."""
     from . import __version__
 
-    attrs = {
-        k: int(v) if isinstance(v, bool | np.bool_) else v for k, v in ds.attrs.items()
-    }
+    attrs = _netcdf_values(ds.attrs)
     attrs["Conventions"] = CONVENTIONS
     if title is not None:
         attrs["title"] = title
@@ -286,6 +290,13 @@ def _global_attrs(ds: xr.Dataset, title: str | None) -> dict:
     line = f"{stamp} granpde {__version__} {_command()}"
     attrs["history"] = f"{attrs['history']}\n{line}" if attrs.get("history") else line
     return attrs
+
+
+def _netcdf_values(attrs: dict) -> dict:
+    """A copy of ``attrs`` with booleans as 0/1 (NetCDF has no boolean type)."""
+    return {
+        k: int(v) if isinstance(v, bool | np.bool_) else v for k, v in attrs.items()
+    }
 
 
 def _check_attr_names(where: str, attrs: dict) -> None:
@@ -322,10 +333,7 @@ def _cf_dataset(ds: xr.Dataset, title: str | None) -> xr.Dataset:
     out = _cf_layout(ds.copy(deep=False))
     out.attrs = attrs
     for name, var in out.variables.items():
-        new = {
-            k: int(v) if isinstance(v, bool | np.bool_) else v
-            for k, v in var.attrs.items()
-        }
+        new = _netcdf_values(var.attrs)
         _check_attr_names(f"variable {name!r}", new)
         if name in VARIABLES:
             new.setdefault("long_name", VARIABLES[name])

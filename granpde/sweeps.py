@@ -160,6 +160,8 @@ def _warm_up(steady, relax, points) -> bool:
 
 def _batch_to_dataset(rows: list[dict]) -> xr.Dataset:
     """One batch as a Dataset along ``case``, with every case's parameters."""
+    from .storage import var_attrs
+
     data: dict = {}
     relaxed = any("U_relax" in r for r in rows)
     for name, dim in (
@@ -182,10 +184,10 @@ def _batch_to_dataset(rows: list[dict]) -> xr.Dataset:
             data[name] = ("case", np.array(values, dtype=float))
     for name in Params.names():
         values = np.array([r["params"][name] for r in rows])
-        attrs = {
-            "long_name": f"{name} of each case (checked on resume): {PARAM_INFO[name]}",
-            "units": "degree" if name == "alpha_deg" else "1",
-        }
+        attrs = var_attrs(name)
+        attrs["long_name"] = (
+            f"{name} of each case (checked on resume): " + (attrs["long_name"])
+        )
         data[f"case_{name}"] = ("case", values, attrs)
     return xr.Dataset(data, coords={"case": [r["case"] for r in rows]})
 
@@ -430,21 +432,17 @@ def _run(base, dims, cases, settings, executor, out, done, parts, options):
     return ds
 
 
-def _coords(dims, pnames_info=PARAM_INFO) -> dict:
+def _coords(dims) -> dict:
+    """A coordinate per swept parameter (zipped ones along their shared
+    dimension, which gets a text label per point)."""
+    from .storage import var_attrs
+
     coords: dict = {}
     for name, pnames, rows in dims:
-        if len(pnames) == 1:
-            values = [r[0] for r in rows]
-            coords[name] = (
-                name,
-                values,
-                {"long_name": pnames_info[name], "units": "1"},
-            )
-            continue
-        coords[name] = (name, [",".join(f"{x:g}" for x in r) for r in rows])
+        if len(pnames) > 1:
+            coords[name] = (name, [",".join(f"{x:g}" for x in r) for r in rows])
         for k, pn in enumerate(pnames):
-            values = [r[k] for r in rows]
-            coords[pn] = (name, values, {"long_name": pnames_info[pn], "units": "1"})
+            coords[pn] = (name, [r[k] for r in rows], var_attrs(pn))
     return coords
 
 
