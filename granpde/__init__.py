@@ -12,6 +12,7 @@ __version__ = "0.2.0"
 
 from .case import CaseResult, run_case  # noqa: E402
 from .compare import compare  # noqa: E402
+from .errors import NumericalError  # noqa: E402
 from .fit import FitResult, FitWarning, IdentifiabilityWarning, fit  # noqa: E402
 from .params import ParameterWarning, Params  # noqa: E402
 from .pde import RelaxationError, RelaxationInterrupted  # noqa: E402
@@ -37,6 +38,7 @@ __all__ = [
     "SteadyStateError",
     "relax",
     "RelaxationError",
+    "NumericalError",
     "RelaxationInterrupted",
     "compare",
     "run_case",

@@ -405,12 +405,7 @@ def _cmd_sensitivity(args) -> int:
     nc, png = _calibration_outputs(
         args.out, ["sensitivity.nc", "sensitivity.png"], args.overwrite
     )
-    try:
-        ds = sensitivity(p, args.names, n=args.n)
-    except ValueError as err:
-        if str(err).startswith(("names=", "n=")):
-            raise
-        return _numerical_failure("sensitivity", err)
+    ds = sensitivity(p, args.names, n=args.n)
     write_netcdf(ds, nc, overwrite=args.overwrite)
     plot_sensitivity(ds, png)
     peak = np.abs(ds["dU_dp_normalised"]).max("y_face").values
@@ -436,14 +431,9 @@ def _cmd_fit(args) -> int:
         bounds = _parse_bounds(args.bounds)
     else:
         bounds = None
-    try:
-        result = fit(
-            args.data, args.free, start, bounds=bounds, n=args.n, starts=args.starts
-        )
-    except ValueError as err:
-        if str(err).startswith("the model has no steady state"):
-            return _numerical_failure("fit", err)
-        raise
+    result = fit(
+        args.data, args.free, start, bounds=bounds, n=args.n, starts=args.starts
+    )
     js.parent.mkdir(parents=True, exist_ok=True)
     js.write_text(result.to_json() + "\n")
     write_netcdf(result.to_dataset(), nc, overwrite=args.overwrite)
@@ -468,11 +458,6 @@ def _parse_bounds(text: str) -> dict:
             msg = f"--bounds {item!r}: LOW and HIGH must be numbers or empty"
             raise ValueError(msg) from err
     return out
-
-
-def _numerical_failure(command: str, err: Exception) -> int:
-    print(f"granpde {command}: numerical failure: {err}", file=sys.stderr)
-    return 1
 
 
 def _add_calibration_parsers(sub) -> None:
@@ -633,11 +618,10 @@ def _exit_status(err: BaseException) -> tuple[int, str]:
     """The exit status of an exception and the word that introduces it."""
     import errno
 
+    from .errors import NumericalError
     from .executor import ExecutorError
-    from .pde import RelaxationError
-    from .steady import SteadyStateError
 
-    if isinstance(err, (SteadyStateError, RelaxationError)):
+    if isinstance(err, NumericalError):
         return EXIT_NUMERICAL, "numerical failure"
     if isinstance(err, KeyboardInterrupt):
         return EXIT_INTERRUPTED, "interrupted"

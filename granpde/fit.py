@@ -22,9 +22,9 @@ import numpy as np
 import xarray as xr
 from scipy import optimize, stats
 
+from .errors import NumericalError
 from .grid import cell_centres, faces
 from .params import ParameterWarning, Params, caller_stacklevel
-from .pde import RelaxationError
 from .sensitivity import steady_sensitivities
 from .storage import dimensionless, param_attrs
 
@@ -267,7 +267,7 @@ class _Problem:
                 s = steady_sensitivities(
                     p, self.free, n=self.n, z0=self.z, mobility=self.mobility
                 )
-        except (ValueError, RelaxationError, FloatingPointError):
+        except (ValueError, NumericalError, FloatingPointError):
             out = None
         else:
             model = np.concatenate([self.W[v] @ getattr(s, v) for v in self.vars])
@@ -557,7 +557,8 @@ def fit(
         bound, starts that disagree or a chi-square inconsistent with sigma.
 
     Raises:
-        ValueError: bad data, names, bounds or a start where the model fails.
+        ValueError: bad data, names or bounds.
+        NumericalError: the model has no steady state at the start.
     """
     start = Params() if params is None else params
     if not isinstance(start, Params):
@@ -575,7 +576,7 @@ def fit(
         raise ValueError(msg)
     if problem.evaluate(x0) is None:
         msg = f"the model has no steady state at the start {start!r}"
-        raise ValueError(msg)
+        raise NumericalError(msg)
     extra = _extra_starts(
         x0, lo, hi, free, int(starts) - 1, np.random.default_rng(seed)
     )
@@ -635,7 +636,7 @@ def _result(problem, ds, best, runs, lo, hi, rcond, absolute_sigma) -> FitResult
     out = problem.evaluate(best.x)
     if out is None:
         msg = "the model failed at the optimiser's final point"
-        raise RelaxationError("fit", math.nan, None, "params", msg)
+        raise NumericalError(msg)
     r, Jw, s = out
     info = identifiability(Jw, free, rcond)
     chi2 = float(r @ r)

@@ -33,6 +33,7 @@ from pde.solvers.base import SolverBase
 from pde.trackers.base import FinishedSimulation
 
 from . import discretization as disc
+from .errors import NumericalError
 from .grid import make_grid, make_state, state_to_z, unknown_position, z_to_state
 from .params import Params
 from .settings import RelaxSettings
@@ -64,7 +65,7 @@ class _TrackerTimeFilter(logging.Filter):
 logging.getLogger("pde.solvers.controller").addFilter(_TrackerTimeFilter())
 
 
-class RelaxationError(RuntimeError):
+class RelaxationError(NumericalError):
     """The relaxation failed numerically (blow-up, NaN, phi <= 0, no convergence).
 
     Attributes:

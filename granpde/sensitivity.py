@@ -42,6 +42,7 @@ from scipy.sparse.linalg import splu
 
 from . import model
 from .discretization import KL, coefficients, evaluate, jacobian_analytic
+from .errors import NumericalError
 from .grid import interleave
 from .params import Params
 from .storage import dimensionless, param_attrs
@@ -121,7 +122,7 @@ def _newton(z, coef, N, max_iter=20):
     """Newton on the bordered system until the step stops shrinking (round-off).
 
     Returns:
-        z, final max-norm residual; raises ValueError if it does not converge.
+        z, final max-norm residual; raises NumericalError if it does not converge.
     """
     z = z.copy()
     scale = np.max(np.abs(z))
@@ -137,7 +138,7 @@ def _newton(z, coef, N, max_iter=20):
             return z, float(np.max(np.abs(bordered_residual(z, coef, N))))
         last = step
     msg = f"Newton polish of the steady state did not converge (last step {last:.3g})"
-    raise ValueError(msg)
+    raise NumericalError(msg)
 
 
 def steady_state(
@@ -152,7 +153,7 @@ def steady_state(
     if z0 is not None and z0.size == 2 * n - 1:
         try:
             return _newton(z0, coef, p.N)
-        except ValueError:
+        except NumericalError:
             pass
     from .relax import relax
 
@@ -286,7 +287,8 @@ def sensitivity(
         ``alpha_deg`` derivatives are per degree.
 
     Raises:
-        ValueError: an unknown name or bad n, or no steady state.
+        ValueError: an unknown name or bad n.
+        NumericalError: no steady state (relaxation or Newton failed).
         RelaxationError: the relaxation to the steady state failed.
     """
     p = Params() if params is None else params

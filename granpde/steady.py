@@ -29,6 +29,7 @@ import xarray as xr
 from scipy.integrate import solve_bvp
 
 from . import model
+from .errors import NumericalError
 from .params import Params, check_physical
 from .settings import SteadySettings
 
@@ -56,7 +57,7 @@ STATUS_BC = 3  # the boundary conditions could not be met to tolerance
 STATUS_NONFINITE = 4  # the iterate became non-finite (granpde's own code)
 
 
-class SteadyStateError(RuntimeError):
+class SteadyStateError(NumericalError):
     """The steady boundary-value problem could not be solved.
 
     Attributes:
