@@ -236,7 +236,7 @@ class _FolderLock:
     def __enter__(self):
         import os
 
-        from .storage import _pid_alive
+        from .storage import pid_alive
 
         for _ in range(2):
             try:
@@ -246,7 +246,7 @@ class _FolderLock:
                     pid = int(self.path.read_text().strip() or 0)
                 except (OSError, ValueError):
                     pid = 0
-                if pid and _pid_alive(pid):
+                if pid and pid_alive(pid):
                     msg = (
                         f"out={str(self.path.parent)!r} is busy: sweep process {pid} "
                         "is writing into it; wait for it or use another out"
@@ -345,14 +345,9 @@ def sweep(
     # counted before the cases are built: a million Params take many seconds
     executor.check_size(_grid_size(grid), _case_bytes(steady, relax, points))
     dims, cases = expand_grid(grid or {}, base)
-    settings = {
-        "steady": None if steady is None else steady.as_dict(),
-        "relax": None if relax is None else relax.as_dict(),
-        "points": int(points),
-    }
     options = {"steady": steady, "relax": relax, "points": int(points)}
     if out is None:
-        return _run(base, dims, cases, settings, executor, None, set(), [], options)
+        return _run(base, dims, cases, options, executor)
     out = Path(out)
     if out.exists() and not out.is_dir():
         msg = f"out={str(out)!r} exists and is not a folder"
@@ -361,10 +356,8 @@ def sweep(
     out.mkdir(parents=True, exist_ok=True)
     try:
         with _FolderLock(out):
-            done, parts = _prepare_out(out, _stamp(settings, cases), resume, cases)
-            return _run(
-                base, dims, cases, settings, executor, out, done, parts, options
-            )
+            done, parts = _prepare_out(out, _stamp(options, cases), resume, cases)
+            return _run(base, dims, cases, options, executor, out, done, parts)
     except ExecutorError:
         if created and not any((out / "batches").glob("*.nc")):
             shutil.rmtree(out, ignore_errors=True)  # nothing was computed
@@ -379,12 +372,24 @@ def _grid_size(grid) -> int:
         return 0
 
 
-def _stamp(settings: dict, cases: list[Params]) -> str:
+def _settings(options: dict) -> dict:
+    """The solver options as plain values (for the stamp and the attrs)."""
+    return {
+        k: v.as_dict() if isinstance(v, SteadySettings | RelaxSettings) else v
+        for k, v in options.items()
+    }
+
+
+def _stamp(options: dict, cases: list[Params]) -> str:
     """What identifies a sweep: its settings and a hash of every case."""
     digest = hashlib.sha256()
     for c in cases:
         digest.update(json.dumps(c.as_dict(), sort_keys=True).encode())
-    body = {**settings, "cases": len(cases), "cases_sha256": digest.hexdigest()}
+    body = {
+        **_settings(options),
+        "cases": len(cases),
+        "cases_sha256": digest.hexdigest(),
+    }
     return json.dumps(body, sort_keys=True, indent=1)
 
 
@@ -398,7 +403,10 @@ def _case_bytes(steady, relax, points: int) -> int:
     return size
 
 
-def _run(base, dims, cases, settings, executor, out, done, parts, options):
+def _run(base, dims, cases, options, executor, out=None, done=(), parts=None):
+    """Compute the cases not ``done`` (stored in ``out``, if given) and
+    assemble the sweep from them and the stored ``parts``."""
+    parts = [] if parts is None else parts
     todo = [(i, c.as_dict()) for i, c in enumerate(cases) if i not in done]
     start = time.perf_counter()
 
@@ -419,7 +427,7 @@ def _run(base, dims, cases, settings, executor, out, done, parts, options):
         total=len(cases),
         done=len(done),
     )
-    ds = _assemble(parts, dims, cases, base, settings)
+    ds = _assemble(parts, dims, cases, base, _settings(options))
     ds.attrs.update(
         wall_time=time.perf_counter() - start,
         cases_computed=len(todo),
