@@ -200,7 +200,6 @@ def relax(
     state = initial_state(s.n, p, initial)
     solver = make_solver(eq, s)
     record = _make_record(eq, p, s, out, overwrite)
-    record.attrs["status"] = "running"
     controller = Controller(
         solver,
         t_range=(0.0, s.t_max),
@@ -222,7 +221,12 @@ def _make_record(eq, p: Params, s: RelaxSettings, out, overwrite) -> TrajectoryT
         path=out,
         overwrite=overwrite,
         flush_interval=s.flush_interval,
-        attrs={**param_attrs(p), "solver": f"granpde ({s.method})", **s.attrs()},
+        attrs={
+            **param_attrs(p),
+            "solver": f"granpde ({s.method})",
+            **s.attrs(),
+            "status": "running",  # until the run ends
+        },
     )
 
 
