@@ -17,10 +17,14 @@ warns about extraneous options.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import inspect
 import math
 import warnings
 from collections.abc import Mapping
 from typing import Any, ClassVar
+
+import numpy as np
 
 from .params import caller_stacklevel
 
@@ -34,6 +38,13 @@ __all__ = [
 
 #: granpde's compiled relaxation methods (py-pde's own are "py-pde:NAME")
 RELAX_METHODS = ("ros2", "ptc")
+#: largest max_steps (a step costs microseconds at least: 1e9 steps are hours)
+MAX_STEPS = 1_000_000_000
+#: py-pde solvers that are registered but cannot relax granpde's PDE here, and why
+_PYPDE_UNUSABLE = {
+    "milstein": "stochastic (needs a noise term, which the model has not)",
+    "explicit_mpi": "needs MPI (mpi4py and mpiexec)",
+}
 
 
 class SettingsError(ValueError):
@@ -62,40 +73,149 @@ def _is_real(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _plain(value: Any) -> Any:
+    """numpy scalars (np.int64, np.float32, np.bool_, ...) as Python ones, as
+    :class:`~granpde.Params` accepts them; tuples element by element."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, tuple):
+        return tuple(_plain(v) for v in value)
+    return value
+
+
+def pypde_methods() -> tuple[str, ...]:
+    """The names NAME of ``method="py-pde:NAME"``: py-pde's registered solvers
+    that can relax granpde's PDE in this process (concrete, serial and
+    deterministic), by their short names."""
+    return tuple(_pypde_classes())
+
+
+@functools.cache
+def _pypde_classes() -> dict[str, type]:
+    from pde.solvers.base import SolverBase
+
+    out = {}
+    for cls in set(SolverBase._subclasses.values()):
+        name = vars(cls).get("name")  # abstract bases define no name of their own
+        if (
+            cls.__module__.startswith("pde.solvers.")
+            and isinstance(name, str)
+            and not name.startswith("_")
+            and not inspect.isabstract(cls)
+            and name not in _PYPDE_UNUSABLE
+        ):
+            out[name] = cls
+    return dict(sorted(out.items()))
+
+
+def solver_class(method: str) -> type:
+    """The py-pde solver class of a valid ``method``."""
+    if method.startswith("py-pde:"):
+        return _pypde_classes()[method[7:]]
+    from .pde import METHODS  # late: pde.py imports this module
+
+    return METHODS[method]
+
+
+@functools.cache
+def solver_option_names(method: str) -> frozenset[str] | None:
+    """Keyword options the solver class of ``method`` takes, or None where it
+    passes any on (py-pde's ``scipy`` hands them to ``solve_ivp``).
+
+    granpde's own classes forward ``**kwargs`` to their base class, so the
+    options of the bases count too.
+    """
+    names: set[str] = set()
+    for klass in solver_class(method).__mro__:
+        if "__init__" not in vars(klass):
+            continue
+        kinds = {
+            p.name: p.kind
+            for p in inspect.signature(klass.__init__).parameters.values()
+            if p.name not in ("self", "pde")
+        }
+        names |= {
+            k
+            for k, kind in kinds.items()
+            if kind
+            in (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+        }
+        if inspect.Parameter.VAR_KEYWORD not in kinds.values():
+            return frozenset(names)
+        if not klass.__module__.startswith("granpde."):
+            return None
+    return frozenset(names)
+
+
 class _SettingsBase:
     """Validation, conversion and ``replace`` shared by the settings classes."""
 
     #: (name -> (kind, check, allowed)) filled by each subclass
     _RULES: ClassVar[dict[str, tuple[type, Any, str]]] = {}
 
+    def __init__(self, **values: Any) -> None:
+        unknown = sorted(set(values) - set(self.names()))
+        if unknown:
+            msg = (
+                f"unknown {type(self).__name__} option(s) {unknown}; "
+                f"allowed: {', '.join(self.names())}"
+            )
+            raise SettingsError(msg)
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, values.get(f.name, f.default))
+        _record_explicit(self, values)
+        self.__post_init__()
+
     def _check(self) -> None:
-        for name, (kind, check, allowed) in self._RULES.items():
+        for name in self._RULES:
             value = getattr(self, name)
-            if value is None:
-                continue
-            if kind is float:
-                if not _is_real(value):
-                    self._fail(name, value, f"a real number, {allowed}")
-                value = float(value)
-                if math.isnan(value):
-                    self._fail(name, value, allowed)
-            elif kind is int:
-                if isinstance(value, float) and value.is_integer():
-                    value = int(value)
-                if not isinstance(value, int) or isinstance(value, bool):
-                    self._fail(name, value, f"an integer, {allowed}")
-            elif kind is bool:
-                if not isinstance(value, bool):
-                    self._fail(name, value, "true or false")
-            elif not isinstance(value, kind):
-                self._fail(name, value, allowed)
-            if check is not None and not check(value):
-                self._fail(name, value, allowed)
-            object.__setattr__(self, name, value)
+            if value is not None:
+                object.__setattr__(self, name, self.check_field(name, value))
 
     @classmethod
-    def _fail(cls, name: str, value: Any, allowed: str) -> None:
-        msg = f"{cls.__name__}: {name}={value!r} is not allowed: must be {allowed}"
+    def check_field(cls, name: str, value: Any, owner: str | None = None) -> Any:
+        """``value`` checked and converted by the rule of field ``name``.
+
+        Numpy numbers count as numbers, integral floats as integers where an
+        integer is required (``1e3`` -> 1000). Other functions that take the
+        same quantity (``sensitivity``'s ``n`` and ``mobility``) check it here,
+        so that their errors read the same; ``owner`` names them.
+
+        Raises:
+            SettingsError: the value is of the wrong kind or out of range.
+        """
+        kind, check, allowed = cls._RULES[name]
+        value = _plain(value)
+        if kind is float:
+            if not _is_real(value):
+                cls._fail(name, value, f"a real number, {allowed}", owner)
+            if math.isnan(float(value)):
+                cls._fail(name, value, allowed, owner)
+            converted = float(value)
+        elif kind is int:
+            converted = value
+            if isinstance(value, float) and value.is_integer():
+                converted = int(value)
+            if not isinstance(converted, int) or isinstance(converted, bool):
+                cls._fail(name, value, f"an integer, {allowed}", owner)
+        elif kind is bool:
+            if not isinstance(value, bool):
+                cls._fail(name, value, "true or false", owner)
+            converted = value
+        elif not isinstance(value, kind):
+            cls._fail(name, value, allowed, owner)
+        else:
+            converted = value
+        if check is not None and not check(converted):
+            cls._fail(name, value, allowed, owner)
+        return converted
+
+    @classmethod
+    def _fail(cls, name: str, value: Any, allowed: str, owner: str | None = None):
+        msg = (
+            f"{owner or cls.__name__}: {name}={value!r} is not allowed: "
+            f"must be {allowed}"
+        )
         raise SettingsError(msg, name, value, allowed)
 
     @classmethod
@@ -150,7 +270,7 @@ def _record_explicit(obj: Any, given: dict[str, Any]) -> None:
     object.__setattr__(obj, "_explicit", frozenset(given))
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, init=False)
 class SteadySettings(_SettingsBase):
     """Settings of the steady boundary-value solver (:func:`granpde.solve_steady`).
 
@@ -263,7 +383,7 @@ class RelaxSettings(_SettingsBase):
         "atol": (float, lambda v: 0 < v < math.inf, "positive and finite"),
         "t_max": (float, lambda v: 0 < v < math.inf, "positive and finite"),
         "dt": (float, lambda v: 0 < v < math.inf, "positive and finite"),
-        "max_steps": (int, lambda v: v >= 1, ">= 1"),
+        "max_steps": (int, lambda v: 1 <= v <= MAX_STEPS, "in [1, 1e9]"),
         "mobility": (float, lambda v: 0 < v < math.inf, "positive and finite"),
         "keep_trajectory": (bool, None, ""),
         "frames_per_decade": (float, lambda v: 0.1 <= v <= 1000, "in [0.1, 1000]"),
@@ -290,32 +410,9 @@ class RelaxSettings(_SettingsBase):
         "max_frames": 200,
     }
 
-    def __init__(self, **values: Any) -> None:
-        unknown = sorted(set(values) - set(self.names()))
-        if unknown:
-            msg = f"unknown RelaxSettings option(s) {unknown}; allowed: {self.names()}"
-            raise SettingsError(msg)
-        for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, values.get(f.name, f.default))
-        _record_explicit(self, values)
-        self.__post_init__()
-
     def __post_init__(self) -> None:
-        options = self.solver_options
-        if isinstance(options, Mapping):
-            options = tuple(sorted(options.items()))
-        if isinstance(options, (list, tuple)):  # also JSON's lists of pairs
-            pairs = [tuple(o) if isinstance(o, list) else o for o in options]
-            if all(isinstance(o, tuple) and len(o) == 2 for o in pairs):
-                options = tuple(pairs)
+        options = self._option_pairs(self.solver_options)
         object.__setattr__(self, "solver_options", options)
-        clash = sorted({k for k, _ in options or ()} & {*self.names(), "steady_tol"})
-        if clash:
-            self._fail(
-                "solver_options",
-                options,
-                f"free of settings fields ({', '.join(clash)}): set those directly",
-            )
         if isinstance(self.check_every, list):
             object.__setattr__(self, "check_every", tuple(self.check_every))
         if self.method is None:
@@ -325,8 +422,16 @@ class RelaxSettings(_SettingsBase):
             )
         self._check()
         m = self.method
-        if m not in RELAX_METHODS and not (m.startswith("py-pde:") and len(m) > 7):
-            self._fail("method", m, "'ros2', 'ptc' or 'py-pde:NAME'")
+        if m not in RELAX_METHODS and m[7:] not in (
+            pypde_methods() if m.startswith("py-pde:") else ()
+        ):
+            self._fail(
+                "method",
+                m,
+                "'ros2', 'ptc' or 'py-pde:NAME' with NAME one of py-pde's solvers "
+                f"that run here: {', '.join(pypde_methods())}",
+            )
+        self._check_solver_options()
         ignored = []
         for name, default in self._DEFAULTS.items():
             applies = self.applies(name)
@@ -352,6 +457,57 @@ class RelaxSettings(_SettingsBase):
                 f"{why} and are ignored"
             )
             warnings.warn(msg, IgnoredOptionWarning, stacklevel=caller_stacklevel())
+
+    @classmethod
+    def _option_pairs(cls, options: Any) -> tuple | None:
+        """``solver_options`` as sorted (name, value) pairs, from a mapping or
+        a sequence of pairs (JSON's lists of pairs included)."""
+        if options is None:
+            return None
+        allowed = "a table (mapping) of option names to values, or (name, value) pairs"
+        if isinstance(options, Mapping):
+            pairs = list(options.items())
+        elif isinstance(options, (list, tuple)):
+            pairs = [tuple(o) if isinstance(o, (list, tuple)) else o for o in options]
+            if not all(isinstance(o, tuple) and len(o) == 2 for o in pairs):
+                cls._fail("solver_options", options, allowed)
+        else:
+            cls._fail("solver_options", options, allowed)
+        if not all(isinstance(k, str) and k.isidentifier() for k, _ in pairs):
+            cls._fail("solver_options", options, f"{allowed}, names being identifiers")
+        if len({k for k, _ in pairs}) != len(pairs):
+            cls._fail("solver_options", options, f"{allowed}, each name once")
+        return tuple(sorted((k, _plain(v)) for k, v in pairs))
+
+    def _check_solver_options(self) -> None:
+        """Refuse options the solver class of the method does not take, now
+        rather than when the relaxation starts."""
+        if not self.solver_options:
+            return
+        keys = {k for k, _ in self.solver_options}
+        # granpde's solvers take these from the settings (steady_tol is tol);
+        # py-pde's get none of them (py-pde:scipy's "method" is solve_ivp's)
+        if not self.method.startswith("py-pde:"):
+            clash = sorted(keys & {*self.names(), "steady_tol"})
+            if clash:
+                self._fail(
+                    "solver_options",
+                    self.solver_options,
+                    f"free of settings fields ({', '.join(clash)}): set those directly",
+                )
+        known = solver_option_names(self.method)
+        if known is None:
+            return
+        unknown = sorted(keys - known)
+        if unknown:
+            usable = sorted(known - {*self.names(), "steady_tol"})
+            self._fail(
+                "solver_options",
+                self.solver_options,
+                f"options of {solver_class(self.method).__name__} (method "
+                f"{self.method!r}), not {', '.join(unknown)}: "
+                f"{', '.join(usable) or 'none'}",
+            )
 
     def applies(self, name: str) -> bool:
         """Whether field ``name`` is used with this method and trajectory choice."""
