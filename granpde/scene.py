@@ -31,6 +31,9 @@ SOLVERS = ("steady", "relax")
 MAX_CASES = 10_000
 #: longest scene name (it names a folder)
 MAX_NAME = 100
+#: most uniform points of the steady profiles (``[steady] points``): ten
+#: variables of 8 bytes each per point and case are held and written
+MAX_POINTS = 100_000
 
 
 class SceneError(ValueError):
@@ -344,8 +347,10 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
         "steady", data.get("steady"), SteadySettings, fail, ["points"]
     )
     points = steady.pop("points", 201)
-    if points < 3:
-        fail("steady.points", f"= {points!r} out of range: must be >= 3")
+    if not 3 <= points <= MAX_POINTS:
+        fail(
+            "steady.points", f"= {points!r} out of range: must be in [3, {MAX_POINTS}]"
+        )
     relax = _settings_table("relax", data.get("relax"), RelaxSettings, fail)
     keep = any(outputs[k] for k in TRAJECTORY_OUTPUTS)
     return Scene(
@@ -376,10 +381,14 @@ def load_scene(path: str | Path) -> Scene:
         msg = f"{path}: scene file not found"
         raise SceneError(msg)
     try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
+        # utf-8-sig: a byte-order mark (Windows editors write one) is not TOML
+        data = tomllib.loads(path.read_bytes().decode("utf-8-sig"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         msg = f"{path}: not valid TOML: {err}"
+        raise SceneError(msg) from err
+    except RecursionError as err:
+        # tomllib parses nested arrays and inline tables recursively
+        msg = f"{path}: arrays or tables nested too deeply to read (recursion limit)"
         raise SceneError(msg) from err
     except OSError as err:
         msg = f"{path}: cannot read the scene file: {err.strerror or err}"
