@@ -23,6 +23,8 @@ no traceback (``--debug`` shows one).
 from __future__ import annotations
 
 import argparse
+import math
+import re
 import sys
 import time
 import warnings
@@ -40,6 +42,46 @@ __all__ = ["main", "make_parser", "EXIT_OK", "EXIT_NUMERICAL", "EXIT_USAGE"]
 EXIT_OK, EXIT_NUMERICAL, EXIT_USAGE, EXIT_ENVIRONMENT = 0, 1, 2, 3
 EXIT_INTERRUPTED = 130
 EXIT_INTERNAL = 70  # a bug in granpde (sysexits' EX_SOFTWARE): please report it
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line, like every other error
+    of the command, and which reads ``-1.2e1`` and ``-inf`` as values."""
+
+    #: argparse (3.11) takes "-1.2e1" or "-1e-3" for an option, as it matches
+    #: only plain negative decimals; none of granpde's options looks like this
+    _NEGATIVE = re.compile(
+        r"^-(\d+(_\d+)*(\.(\d+(_\d+)*)?)?|\.\d+(_\d+)*)([eE][+-]?\d+)?$"
+        r"|^-(inf|infinity|nan)$",
+        re.IGNORECASE,
+    )
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = self._NEGATIVE
+
+    def error(self, message: str):
+        """One line on stderr, exit status 2 (argparse prints the usage too)."""
+        self.exit(
+            EXIT_USAGE,
+            f"{self.prog}: error: {message} ('{self.prog} --help' lists the options)\n",
+        )
+
+
+def _integer(text: str) -> int:
+    """An integer option: ``128``, ``1e3`` or ``128.0``, not ``1.5``."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value.is_integer():
+        msg = f"{text!r} is not an integer"
+        raise argparse.ArgumentTypeError(msg)
+    return int(value)
 
 
 def _add_param_options(parser: argparse.ArgumentParser) -> None:
@@ -72,6 +114,7 @@ def _add_settings_options(parser, cls, skip: Sequence[str] = ()) -> None:
                 f"--{name}", action=argparse.BooleanOptionalAction, help=help_text
             )
         else:
+            kind = _integer if kind is int else kind
             group.add_argument(f"--{name}", type=kind, metavar="X", help=help_text)
 
 
@@ -414,6 +457,9 @@ def _cmd_sensitivity(args) -> int:
     print("  parameter   max|norm. dU|  max|norm. dphi|")
     for q, a, b in zip(ds["param"].values, peak, peak_phi, strict=True):
         print(f"  {q:10s}  {a:12.4g}  {b:14.4g}")
+    for var in ("dU_dp_normalised", "dphi_dp_normalised"):
+        if "comment" in ds[var].attrs:  # max|X| = 0: not divided by it
+            print(f"  note: {ds[var].attrs['long_name']}: {ds[var].attrs['comment']}")
     print(f"wrote {nc} and {png}")
     return 0
 
@@ -471,7 +517,7 @@ def _add_calibration_parsers(sub) -> None:
         default=None,
         help="comma-separated parameters (default: all twelve), e.g. B31,Br",
     )
-    se.add_argument("--n", type=int, default=256, help="number of cells (256)")
+    se.add_argument("--n", type=_integer, default=256, help="number of cells (256)")
     se.add_argument("--out", default="runs/out/sensitivity", help="output folder")
     se.add_argument("--overwrite", action="store_true", help="replace outputs")
     se.set_defaults(func=_cmd_sensitivity)
@@ -555,7 +601,7 @@ def _add_study_parsers(sub) -> None:
     ss = sub.add_parser("stress", help="both solvers over parameter-space corners")
     ss.add_argument("--quick", action="store_true", help="78 cases, not 213")
     ss.add_argument("--out", default="runs/out/stress", help="output folder")
-    ss.add_argument("--workers", type=int, default=2, help="processes (2)")
+    ss.add_argument("--workers", type=_integer, default=2, help="processes (2)")
     ss.add_argument("--quiet", action="store_true", help="print only the report")
     ss.set_defaults(func=_cmd_stress)
 
@@ -563,7 +609,7 @@ def _add_study_parsers(sub) -> None:
     sw.add_argument("scene", help="scene file with a [grid] (and/or [sweep]) table")
     sw.add_argument(
         "--workers",
-        type=int,
+        type=_integer,
         default=None,
         help="LocalCluster worker processes (default: CPU count)",
     )
@@ -579,7 +625,7 @@ def _add_study_parsers(sub) -> None:
     )
     sw.add_argument(
         "--max_cases",
-        type=int,
+        type=_integer,
         default=MAX_CASES,
         help=f"refuse larger studies ({MAX_CASES}); raise it on purpose",
     )
@@ -589,7 +635,7 @@ def _add_study_parsers(sub) -> None:
 
 def make_parser() -> argparse.ArgumentParser:
     """The ``granpde`` argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="granpde",
         description="Gravity-driven granular flow between inclined plates "
         "(model of Wu, Aubry, Antaki & Massoudi).",

@@ -800,9 +800,18 @@ def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
         ax_phi.plot(
             sens["y"].values, sens["dphi_dp_normalised"].isel(param=i).values, **style
         )
-    for ax, var in ((ax_U, "U"), (ax_phi, r"\phi")):
+    for ax, var, key in ((ax_U, "U", "dU"), (ax_phi, r"\phi", "dphi")):
         ax.set_xlabel("y")
-        ax.set_ylabel(rf"$s_p\,\partial {var}/\partial p\ /\ \max|{var}|$")
+        divided = (
+            f"{key}_dp_normalised" not in sens
+            or "comment" not in sens[f"{key}_dp_normalised"].attrs
+        )
+        # max|X| = 0 (no flow at alpha = 0): the curves are s_p dX/dp
+        ax.set_ylabel(
+            rf"$s_p\,\partial {var}/\partial p\ /\ \max|{var}|$"
+            if divided
+            else rf"$s_p\,\partial {var}/\partial p$  (${var} \equiv 0$)"
+        )
         ax.set_xlim(-1, 1)
         ax.axhline(0.0, color="0.5", lw=0.6)
         ax.grid(alpha=0.3)

@@ -45,6 +45,7 @@ from .discretization import KL, coefficients, evaluate, jacobian_analytic
 from .errors import NumericalError
 from .grid import interleave
 from .params import Params
+from .settings import RelaxSettings
 from .storage import dimensionless, param_attrs
 
 __all__ = ["sensitivity", "SteadySensitivity", "steady_sensitivities", "NORMALISATION"]
@@ -54,7 +55,9 @@ NORMALISATION = (
     "scale * dX/dp / max|X| with scale = |p|, or, where p = 0, the magnitude of "
     "its base-case value (Params()); so for p != 0 it is the relative change of "
     "X (in units of its maximum) per relative change of p. alpha_deg is "
-    "treated like the others: a relative change of the angle"
+    "treated like the others: a relative change of the angle. Where max|X| = 0 "
+    "(U at alpha_deg = 0: no flow) the division is left out, scale * dX/dp; the "
+    "variable's max_abs_profile attribute holds the max|X| used"
 )
 
 _COMPLEX_STEP = 1e-30
@@ -239,16 +242,22 @@ def steady_sensitivities(
 ) -> SteadySensitivity:
     """Steady state at ``n`` cells and its derivatives (arrays, no Dataset)."""
     names = _check_names(names)
-    if int(n) != n or n < 4:
-        msg = f"n={n!r} must be an integer >= 4"
-        raise ValueError(msg)
-    n = int(n)
+    n, mobility = _check_numerics(n, mobility, "steady_sensitivities")
     z, residual = steady_state(params, n, z0, mobility)
     coef = coefficients(params, mobility)
     dF = parameter_derivatives(z, params, names, mobility)
     lu = splu(bordered_jacobian(z, coef))
     dz = -lu.solve(np.ascontiguousarray(dF.T)).T
     return SteadySensitivity(params, n, z, names, np.atleast_2d(dz), residual)
+
+
+def _check_numerics(n, mobility, owner: str) -> tuple[int, float]:
+    """``n`` and ``mobility`` by the rules of the RelaxSettings fields of the
+    same names (whose relaxation gives the steady state)."""
+    return (
+        RelaxSettings.check_field("n", n, owner),
+        RelaxSettings.check_field("mobility", mobility, owner),
+    )
 
 
 def _scales(p: Params, names) -> np.ndarray:
@@ -275,8 +284,9 @@ def sensitivity(
         params: the parameters (default: the figures' base case).
         names: parameters to differentiate by (a sequence or a comma-separated
             string); default all twelve of :meth:`Params.names`.
-        n: number of cells.
-        mobility: mobility of the relaxation (does not change the steady state).
+        n: number of cells (the rule of :attr:`RelaxSettings.n`).
+        mobility: mobility of the relaxation (does not change the steady
+            state; the rule of :attr:`RelaxSettings.mobility`).
 
     Returns:
         Dataset with coordinates ``param`` (names), ``y`` (cell centres, phi) and
@@ -284,10 +294,13 @@ def sensitivity(
         steady profiles), ``dU_dp(param, y_face)``, ``dphi_dp(param, y)``, their
         normalised forms ``dU_dp_normalised`` and ``dphi_dp_normalised``
         (see :data:`NORMALISATION`), ``value(param)`` and ``scale(param)``.
-        ``alpha_deg`` derivatives are per degree.
+        ``alpha_deg`` derivatives are per degree. At ``alpha_deg = 0`` U is
+        identically 0 and ``dU_dp_normalised`` is ``scale * dU/dp`` (its
+        ``comment`` attribute says so).
 
     Raises:
-        ValueError: an unknown name or bad n.
+        ValueError: an unknown name.
+        SettingsError: a bad ``n`` or ``mobility`` (a ValueError naming it).
         NumericalError: no steady state (relaxation or Newton failed).
         RelaxationError: the relaxation to the steady state failed.
     """
@@ -295,9 +308,29 @@ def sensitivity(
     if not isinstance(p, Params):
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
+    n, mobility = _check_numerics(n, mobility, "sensitivity")
     start = time.perf_counter()
     s = steady_sensitivities(p, names, n=n, mobility=mobility)
     return make_sensitivity_dataset(s, time.perf_counter() - start)
+
+
+def _normalised(scale, dX, X, name: str) -> tuple[np.ndarray, dict]:
+    """``scale * dX/dp / max|X|`` and its attributes; without the division
+    where max|X| = 0 (U at alpha_deg = 0), which would give 0/0 and x/0."""
+    peak = float(np.max(np.abs(X)))
+    attrs = dimensionless(
+        f"scale * d{name}/dp / max|{name}| (relative change per relative change)"
+    )
+    attrs["max_abs_profile"] = peak
+    if peak > 0:
+        return scale[:, None] * dX / peak, attrs
+    attrs["long_name"] = f"scale * d{name}/dp (not divided by max|{name}| = 0)"
+    attrs["comment"] = (
+        f"{name} is identically 0 (max|{name}| = 0: no flow at alpha_deg = 0), "
+        f"so the relative change is undefined: this is the change of {name} "
+        "per relative change of the parameter"
+    )
+    return scale[:, None] * dX, attrs
 
 
 def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Dataset:
@@ -310,26 +343,16 @@ def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Datas
     per = "per unit of the parameter (alpha_deg: per degree)"
 
     attrs = dimensionless
-    nU = scale[:, None] * s.dU / np.max(np.abs(s.U))
-    nphi = scale[:, None] * s.dphi / np.max(np.abs(s.phi))
+    nU, U_attrs = _normalised(scale, s.dU, s.U, "U")
+    nphi, phi_attrs = _normalised(scale, s.dphi, s.phi, "phi")
     ds = xr.Dataset(
         {
             "U": ("y_face", s.U, attrs("steady velocity along the plates")),
             "phi": ("y", s.phi, attrs("steady volume fraction")),
             "dU_dp": (("param", "y_face"), s.dU, attrs(f"dU/dp, {per}")),
             "dphi_dp": (("param", "y"), s.dphi, attrs(f"dphi/dp, {per}")),
-            "dU_dp_normalised": (
-                ("param", "y_face"),
-                nU,
-                attrs("scale * dU/dp / max|U| (relative change per relative change)"),
-            ),
-            "dphi_dp_normalised": (
-                ("param", "y"),
-                nphi,
-                attrs(
-                    "scale * dphi/dp / max|phi| (relative change per relative change)"
-                ),
-            ),
+            "dU_dp_normalised": (("param", "y_face"), nU, U_attrs),
+            "dphi_dp_normalised": (("param", "y"), nphi, phi_attrs),
             "value": ("param", value, attrs("parameter value")),
             "scale": ("param", scale, attrs("parameter scale of the normalisation")),
         },
