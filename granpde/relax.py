@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 from pde import Controller
+from pde.solvers.base import ConvergenceError
 from pde.trackers.interrupts import GeometricInterrupts
 
 from . import grid
@@ -237,7 +238,15 @@ def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
     ctrl_c = DeferredInterrupt(solver)
     try:
         with ctrl_c:
-            state = controller.run(state, dt=s.dt)
+            try:
+                state = controller.run(state, dt=s.dt)
+            except ConvergenceError as err:
+                # py-pde's implicit and crank-nicolson: the fixed-point iteration
+                # of a step failed, a numerical failure like any other
+                t = float(solver.info.get("t", math.nan))
+                raise RelaxationError(
+                    "no convergence", t, None, "implicit step", str(err)
+                ) from err
         _stop_check(controller, solver, s, ctrl_c.requested)
     except (RelaxationError, RelaxationInterrupted) as err:
         status = "interrupted" if isinstance(err, RelaxationInterrupted) else "failed"

@@ -115,6 +115,28 @@ def test_every_allowed_pypde_method_builds_its_solver():
         assert make_solver(pde, settings) is not None
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+def test_pypde_implicit_step_failure_is_a_relaxation_error():
+    # py-pde's ConvergenceError (implicit, crank-nicolson) used to exit 70;
+    # the numpy backend spares the test numba's compilation (10 s)
+    with pytest.raises(granpde.RelaxationError, match="implicit step") as info:
+        granpde.relax(
+            n=16,
+            method="py-pde:implicit",
+            keep_trajectory=False,
+            solver_options={"backend": "numpy"},
+        )
+    assert info.value.reason == "no convergence"
+    assert info.value.partial.attrs["status"] == "failed"
+
+
+@pytest.mark.slow
+def test_pypde_implicit_step_failure_exits_1():
+    code, _, err = run_cli("relax", "--n", "16", "--method", "py-pde:crank-nicolson")
+    assert code == 1
+    one_line(err, "numerical failure", "implicit step")
+
+
 def test_solver_options_unknown_to_the_solver_refused_at_construction():
     with pytest.raises(SettingsError, match="foo") as info:
         RelaxSettings(method="ptc", solver_options={"foo": 1})
