@@ -42,8 +42,8 @@ RELAX_METHODS = ("ros2", "ptc")
 MAX_STEPS = 1_000_000_000
 #: py-pde solvers that are registered but cannot relax granpde's PDE here, and why
 _PYPDE_UNUSABLE = {
-    "milstein": "stochastic (needs a noise term, which the model has not)",
-    "explicit_mpi": "needs MPI (mpi4py and mpiexec)",
+    "milstein": "for stochastic equations, and the model has no noise term",
+    "explicit_mpi": "for MPI runs under mpiexec, with mpi4py",
 }
 
 
@@ -425,11 +425,13 @@ class RelaxSettings(_SettingsBase):
         if m not in RELAX_METHODS and m[7:] not in (
             pypde_methods() if m.startswith("py-pde:") else ()
         ):
+            why = _PYPDE_UNUSABLE.get(m[7:]) if m.startswith("py-pde:") else None
             self._fail(
                 "method",
                 m,
                 "'ros2', 'ptc' or 'py-pde:NAME' with NAME one of py-pde's solvers "
-                f"that run here: {', '.join(pypde_methods())}",
+                f"that run here: {', '.join(pypde_methods())}"
+                + (f" ({m[7:]} is {why})" if why else ""),
             )
         self._check_solver_options()
         ignored = []

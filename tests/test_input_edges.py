@@ -95,6 +95,8 @@ def test_pypde_methods_that_cannot_run_refused_at_validation(name):
         RelaxSettings(method=f"py-pde:{name}")
     assert info.value.name == "method"
     assert "runge-kutta" in str(info.value)  # the list of those that run
+    if name in ("milstein", "explicit_mpi"):
+        assert f"({name} is for " in str(info.value)  # and why not this one
 
 
 def test_pypde_method_refused_by_cli_exit_2():
