@@ -60,11 +60,23 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = self._NEGATIVE
 
+    def parse_args(self, args=None, namespace=None):
+        """As argparse's, but an unknown option names its sub-command."""
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            command = getattr(parsed, "command", None)
+            prog = f"{self.prog} {command}" if command else self.prog
+            self._one_line(prog, f"unrecognized arguments: {' '.join(extras)}")
+        return parsed
+
     def error(self, message: str):
         """One line on stderr, exit status 2 (argparse prints the usage too)."""
+        self._one_line(self.prog, message)
+
+    def _one_line(self, prog: str, message: str):
         self.exit(
             EXIT_USAGE,
-            f"{self.prog}: error: {message} ('{self.prog} --help' lists the options)\n",
+            f"{prog}: error: {message} ('{prog} --help' lists the options)\n",
         )
 
 

@@ -211,7 +211,7 @@ def test_cli_negative_value_reaches_the_check(capsys):
         (["steady", "--max_nodes", "1e400"], ["--max_nodes", "not an integer"]),
         (["sweep", "s.toml", "--workers", "x"], ["--workers"]),
         (["steady", "--Br"], ["--Br", "expected one argument"]),
-        (["steady", "--bogus"], ["--bogus"]),
+        (["steady", "--bogus"], ["granpde steady: error:", "--bogus"]),
         (["bogus"], ["invalid choice"]),
         ([], ["required"]),
     ],
