@@ -321,10 +321,12 @@ def test_sensitivity_at_zero_angle_is_finite_and_says_why(monkeypatch):
     assert any(np.ptp(line.get_ydata()) > 0 for line in ax_U.get_lines())
 
 
-def test_sensitivity_cli_zero_angle_no_warnings_no_nan(tmp_path):
-    code, out, err = run_cli(
-        "sensitivity", "--alpha_deg", "0", "--n", "64", "--out", str(tmp_path)
+def test_sensitivity_cli_zero_angle_no_warnings_no_nan(tmp_path, capsys):
+    # in-process: main() shows every warning on stderr, as the command does
+    code = main(
+        ["sensitivity", "--alpha_deg", "0", "--n", "64", "--out", str(tmp_path)]
     )
+    out, err = capsys.readouterr()
     assert code == 0, err
     assert "warning" not in err and "divide" not in err, err
     table = out.split("max|norm. dphi|")[1].split("note:")[0]
