@@ -6,48 +6,93 @@ ways: :func:`solve_steady` (a steady boundary-value solver, scipy) and
 :func:`compare`. Solver settings are :class:`SteadySettings` and
 :class:`RelaxSettings`; :func:`run_case` is the per-case pipeline that scenes,
 sweeps and the stress harness share.
+
+The names below are loaded on first use (PEP 562, as scipy does): ``import
+granpde`` imports none of numba, py-pde, xarray, scipy, dask or matplotlib, so
+that the command line answers ``--help`` at once. ``granpde.relax`` and the
+like import their module when first touched.
 """
 
-__version__ = "0.2.0"
+from __future__ import annotations
 
-from .case import CaseResult, run_case  # noqa: E402
-from .compare import compare  # noqa: E402
-from .errors import NumericalError  # noqa: E402
-from .fit import FitResult, FitWarning, IdentifiabilityWarning, fit  # noqa: E402
-from .params import ParameterWarning, Params  # noqa: E402
-from .pde import RelaxationError, RelaxationInterrupted  # noqa: E402
-from .relax import relax  # noqa: E402
-from .sensitivity import sensitivity  # noqa: E402
-from .settings import (  # noqa: E402
-    IgnoredOptionWarning,
-    RelaxSettings,
-    SettingsError,
-    SteadySettings,
-)
-from .steady import SteadyStateError, solve_steady  # noqa: E402
-from .sweeps import SweepError, sweep  # noqa: E402
+import importlib
+import sys
+import types
 
-__all__ = [
-    "Params",
-    "ParameterWarning",
-    "SteadySettings",
-    "RelaxSettings",
-    "SettingsError",
-    "IgnoredOptionWarning",
-    "solve_steady",
-    "SteadyStateError",
-    "relax",
-    "RelaxationError",
-    "NumericalError",
-    "RelaxationInterrupted",
-    "compare",
-    "run_case",
-    "CaseResult",
-    "sweep",
-    "SweepError",
-    "sensitivity",
-    "fit",
-    "FitResult",
-    "FitWarning",
-    "IdentifiabilityWarning",
-]
+from ._version import __version__
+
+#: every public name of the package and the module that defines it
+_EXPORTS = {
+    "Params": "params",
+    "ParameterWarning": "params",
+    "PhysicalRangeWarning": "params",
+    "SteadySettings": "settings",
+    "RelaxSettings": "settings",
+    "SettingsError": "settings",
+    "IgnoredOptionWarning": "settings",
+    "solve_steady": "steady",
+    "SteadyStateError": "steady",
+    "relax": "relax",
+    "RelaxationError": "errors",
+    "RelaxationInterrupted": "errors",
+    "NumericalError": "errors",
+    "compare": "compare",
+    "run_case": "case",
+    "CaseResult": "case",
+    "sweep": "sweeps",
+    "SweepError": "sweeps",
+    "Executor": "executor",
+    "ExecutorError": "executor",
+    "Scene": "scene",
+    "SceneError": "scene",
+    "load_scene": "scene",
+    "run_scene": "runner",
+    "write_netcdf": "storage",
+    "sensitivity": "sensitivity",
+    "fit": "fit",
+    "FitResult": "fit",
+    "FitWarning": "fit",
+    "IdentifiabilityWarning": "fit",
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str):
+    """Load a public name (or a submodule) on first use."""
+    module = _EXPORTS.get(name)
+    if module is not None:
+        value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+        globals()[name] = value
+        return value
+    if not name.startswith("_"):
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as err:
+            if err.name != f"{__name__}.{name}":
+                raise  # the submodule exists but an import inside it failed
+    msg = f"module {__name__!r} has no attribute {name!r}"
+    raise AttributeError(msg)
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
+
+
+class _Package(types.ModuleType):
+    """The package's module type: a public name wins over a submodule's.
+
+    Importing a submodule binds it as an attribute of the package. Four of
+    them share their name with the function they define (``relax``,
+    ``compare``, ``sensitivity``, ``fit``); without this guard, importing
+    ``granpde.relax`` from anywhere would shadow :func:`granpde.relax` by the
+    module. The submodule stays in ``sys.modules`` as usual.
+    """
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in _EXPORTS and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

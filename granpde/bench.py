@@ -45,9 +45,12 @@ from typing import Any, TypeVar
 import numpy as np
 
 from .compare import compare
+from .discretization import coefficients
 from .params import Params
+from .pde import rate_data
+from .plotting import plot_work_precision
 from .relax import relax
-from .steady import solve_steady
+from .steady import resample_steady, solve_steady
 
 __all__ = [
     "FIGURE_CASES",
@@ -107,8 +110,6 @@ def error_against(ds, ref) -> tuple[float, float]:
     if "t" in ds.dims or "y_face" in ds.dims:
         c = compare(ds, ref)
         return float(c.max_rel_dU), float(c.max_abs_dphi)
-    from .steady import resample_steady
-
     y = np.linspace(-1, 1, 2001)
     a, b = resample_steady(ds, y), resample_steady(ref, y)
     return profile_error(a.U.values, a.phi.values, b.U.values, b.phi.values)
@@ -118,21 +119,18 @@ def sparsity_pattern(p: Params, n: int):
     """Jacobian sparsity of the py-pde state (2, n), found by probing the rate."""
     from scipy.sparse import lil_matrix
 
-    from .discretization import coefficients
-    from .pde import _rate_data
-
     coef = coefficients(p)
     rng = np.random.default_rng(0)
     data = np.empty((2, n))
     data[0] = rng.uniform(0.2, 0.6, n)
     data[1] = rng.uniform(0.0, 0.05, n)
     data[1, 0] = 0.0
-    f0 = _rate_data(data, coef).ravel()
+    f0 = rate_data(data, coef).ravel()
     pattern = lil_matrix((2 * n, 2 * n), dtype=np.int8)
     for j in range(2 * n):
         d = data.copy().ravel()
         d[j] += 1e-6
-        rows = np.nonzero(_rate_data(d.reshape(2, n), coef).ravel() - f0)[0]
+        rows = np.nonzero(rate_data(d.reshape(2, n), coef).ravel() - f0)[0]
         for r in rows:
             pattern[r, j] = 1
     return pattern.tocsr()
@@ -345,8 +343,6 @@ def run_bench(
     Returns:
         ``rows`` (work-precision), ``cost``, ``figures`` (paths), ``summary``.
     """
-    from .plotting import plot_work_precision
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     reps = 3 if quick else 5

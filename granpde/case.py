@@ -16,7 +16,7 @@ and the profile measures ``peak_U``, ``y_peak_U``, ``phi_bottom``,
 ``phi_top``, ``phi_max``, ``sediment_thickness``, ``phi_rms`` (from the steady
 solution if there is one, else from the relaxation).
 
-A Ctrl-C (:class:`~granpde.pde.RelaxationInterrupted`, a ``KeyboardInterrupt``)
+A Ctrl-C (:class:`~granpde.errors.RelaxationInterrupted`, a ``KeyboardInterrupt``)
 is not an outcome: it propagates, so that callers treat the case as not
 computed.
 """
@@ -31,10 +31,17 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from .compare import compare
+from .errors import RelaxationError
 from .params import Params
-from .pde import RelaxationError
+from .relax import relax as run_relax
 from .settings import RelaxSettings, SteadySettings
-from .steady import STATUS_NODE_LIMIT, SteadyInterpolant, SteadyStateError
+from .steady import (
+    STATUS_NODE_LIMIT,
+    SteadyInterpolant,
+    SteadyStateError,
+    solve_steady,
+)
 from .storage import last_frame
 
 __all__ = [
@@ -253,8 +260,6 @@ def run_case(
     case = CaseResult(params)
     known = known or {}
     if steady is not None:
-        from .steady import solve_steady
-
         _solver_part(
             case,
             "steady",
@@ -264,8 +269,6 @@ def run_case(
             _STEADY_NUMBERS,
         )
     if relax is not None:
-        from .relax import relax as run_relax
-
         _solver_part(
             case,
             "relax",
@@ -276,8 +279,6 @@ def run_case(
         )
     _measures(case, points)
     if case.steady is not None and case.relaxed is not None:
-        from .compare import compare
-
         c = compare(case.relaxed, case.steady)
         case.row.update(
             diff_max_rel_U=float(c.max_rel_dU),

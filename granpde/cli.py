@@ -341,8 +341,9 @@ def _sweep_grid(scene) -> dict:
 
 def _cmd_sweep(args) -> int:
     from .executor import Executor
+    from .plotting import plot_sweep_maps
     from .scene import load_scene
-    from .sweeps import plot_sweep_maps, sweep
+    from .sweeps import sweep
 
     scene = load_scene(args.scene)
     grid = _sweep_grid(scene)

@@ -6,7 +6,7 @@ import numpy as np
 import xarray as xr
 
 from .params import Params
-from .steady import SteadyInterpolant
+from .steady import SteadyInterpolant, solve_steady
 from .storage import dimensionless, last_frame
 
 __all__ = ["compare"]
@@ -36,8 +36,6 @@ def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset
     """
     p = Params.from_attrs(relaxed.attrs)
     if steady is None:
-        from .steady import solve_steady
-
         steady = solve_steady(p)
     q = Params.from_attrs(steady.attrs)
     if p != q:

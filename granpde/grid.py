@@ -9,17 +9,21 @@ py-pde collections need one grid for all fields, so the state is a
 ``phi`` at the cells, and ``U`` stored as each cell's *lower-face* value
 (value j is U at face j). The bottom plate is value 0 (always 0); the top
 plate's U = 0 is implied. Every conversion between this storage, the n + 1 face
-values and the interleaved unknowns of the kernels lives here.
+values and the interleaved unknowns of the kernels lives here. The conversions
+the compiled kernels call (:func:`state_to_z`, :func:`z_to_state`) are compiled
+with numba themselves, so that Python and the kernels share one definition.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from pde import CartesianGrid, FieldCollection, ScalarField
 
 __all__ = [
     "cell_centres",
     "faces",
+    "face_position",
     "make_grid",
     "make_state",
     "face_velocity",
@@ -38,6 +42,11 @@ def cell_centres(n: int) -> np.ndarray:
 def faces(n: int) -> np.ndarray:
     """The n + 1 cell faces, where U lives (plates included)."""
     return np.linspace(-1.0, 1.0, n + 1)
+
+
+def face_position(index: int, n: int) -> float:
+    """Position of face ``index`` (0..n) of ``n`` cells: ``-1 + index dy``."""
+    return -1.0 + index * 2.0 / n
 
 
 def make_grid(n: int) -> CartesianGrid:
@@ -65,6 +74,7 @@ def face_velocity(data: np.ndarray) -> np.ndarray:
     return np.append(np.asarray(data[1], dtype=float), 0.0)
 
 
+@numba.njit(cache=True)
 def state_to_z(data: np.ndarray) -> np.ndarray:
     """Interleaved unknowns ``z = [phi_0, U_1, phi_1, ..., U_{n-1}, phi_{n-1}]``
     (length 2n - 1) from state data of shape (2, n)."""
@@ -85,6 +95,7 @@ def interleave(phi: np.ndarray, U_faces: np.ndarray) -> np.ndarray:
     return z
 
 
+@numba.njit(cache=True)
 def z_to_state(z: np.ndarray, data: np.ndarray) -> None:
     """Write z back into state data (bottom-plate velocity set to 0)."""
     data[0] = z[0::2]

@@ -20,6 +20,8 @@ import xarray as xr
 from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import RealtimeInterrupts
 
+from .storage import last_frame
+
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
@@ -127,8 +129,6 @@ def _by_case(ds: xr.Dataset, name: str) -> xr.DataArray:
 
     A trajectory variable (with a ``t`` dimension) is reduced to its last frame.
     """
-    from .storage import last_frame
-
     da = last_frame(ds, name)
     if "case" not in da.dims:
         da = da.expand_dims("case")

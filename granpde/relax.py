@@ -1,7 +1,8 @@
 """relax: evolve the flow from a uniform state to its steady state with py-pde.
 
 The physics is :mod:`granpde.model`, the discretisation
-:mod:`granpde.discretization`, the py-pde PDE and solvers :mod:`granpde.pde`,
+:mod:`granpde.discretization`, the py-pde PDE :mod:`granpde.pde` and solvers
+:mod:`granpde.solvers`,
 the frames and NetCDF output :class:`granpde.trackers.TrajectoryTracker`. This
 module puts them together and returns the Dataset the user gets back.
 """
@@ -19,16 +20,12 @@ from pde import Controller
 from pde.trackers.interrupts import GeometricInterrupts
 
 from . import grid
+from .errors import RelaxationError, RelaxationInterrupted
+from .interrupt import DeferredInterrupt
 from .params import Params, check_physical
-from .pde import (
-    METHODS,
-    DeferredInterrupt,
-    GranularFlowPDE,
-    RelaxationError,
-    RelaxationInterrupted,
-    make_solver,
-)
+from .pde import GranularFlowPDE
 from .settings import RelaxSettings
+from .solvers import make_solver
 from .storage import last_frame, param_attrs
 from .trackers import (
     GuardTracker,
@@ -37,7 +34,7 @@ from .trackers import (
     make_interrupts,
 )
 
-__all__ = ["relax", "RelaxationError", "RelaxationInterrupted", "METHODS"]
+__all__ = ["relax"]
 
 
 def initial_state(n: int, params: Params, initial=None):

@@ -31,9 +31,11 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from . import __version__
+from . import plotting
+from ._version import __version__
 from .case import CaseResult, finite_or_none, run_case
 from .params import C_NORMAL, C_NORMAL_NAME, ParameterWarning, Params
+from .plotting import plot_profiles
 from .scene import Scene
 from .steady import SteadyInterpolant
 from .storage import var_attrs, write_netcdf
@@ -288,8 +290,6 @@ def _remove_stale(out: Path, files: list[Path]) -> None:
 
 
 def _figure(scene, out, steady_all, relaxed_all) -> Path:
-    from .plotting import plot_profiles
-
     labels = [scene.label(i) for i in _cases_of(steady_all, relaxed_all)]
     same_cases = (
         steady_all is None
@@ -326,8 +326,6 @@ def _write_summary(scene, out: Path, summary: list[dict], files: list[Path]) -> 
 
 def write_watch_outputs(scene: Scene, traj: xr.Dataset, out: Path) -> list[Path]:
     """Animation, space-time image and residual plot of one trajectory, as asked."""
-    from . import plotting
-
     files = []
     outputs = scene.outputs
     stem = f"{scene.name}-case-{scene.watch_index}"

@@ -41,10 +41,12 @@ import xarray as xr
 from scipy.sparse.linalg import splu
 
 from . import model
-from .discretization import KL, coefficients, evaluate, jacobian_analytic
+from .banded import KL
+from .discretization import coefficients, evaluate, jacobian_analytic
 from .errors import NumericalError
 from .grid import interleave
 from .params import Params
+from .relax import relax
 from .storage import dimensionless, param_attrs
 
 __all__ = ["sensitivity", "SteadySensitivity", "steady_sensitivities", "NORMALISATION"]
@@ -155,8 +157,6 @@ def steady_state(
             return _newton(z0, coef, p.N)
         except NumericalError:
             pass
-    from .relax import relax
-
     ds = relax(p, n=n, method="ptc", keep_trajectory=False, progress=False)
     z = interleave(ds["phi"].values[-1], ds["U"].values[-1])
     return _newton(z, coef, p.N)

@@ -32,6 +32,7 @@ from . import model
 from .errors import NumericalError
 from .params import Params, check_physical
 from .settings import SteadySettings
+from .storage import derived_fields, param_attrs, var_attrs
 
 __all__ = [
     "solve_steady",
@@ -469,8 +470,6 @@ def make_profile_dataset(
     settings: dict,
 ) -> xr.Dataset:
     """Profiles and derived fields on one coordinate ``y`` as a CF-style Dataset."""
-    from .storage import derived_fields, param_attrs, var_attrs
-
     data = {"U": U, "phi": phi, "dU_dy": dU_dy}
     if dphi_dy is not None:
         data["dphi_dy"] = dphi_dy
@@ -546,8 +545,6 @@ class SteadyInterpolant:
 
 
 def _param_attr_names() -> set[str]:
-    from .storage import param_attrs
-
     return set(param_attrs(Params()))
 
 

@@ -24,6 +24,7 @@ import numpy as np
 import xarray as xr
 
 from . import model
+from ._version import __version__
 from .params import C_NORMAL, C_NORMAL_NAME, PARAM_INFO, Params
 
 __all__ = [
@@ -273,8 +274,6 @@ def _source(attrs: dict, version: str) -> str:
 
 def _global_attrs(ds: xr.Dataset, title: str | None) -> dict:
     """``ds.attrs`` with the CF global attributes filled in (a copy)."""
-    from . import __version__
-
     attrs = _netcdf_values(ds.attrs)
     attrs["Conventions"] = CONVENTIONS
     if title is not None:

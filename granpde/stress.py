@@ -29,6 +29,7 @@ import numpy as np
 from .case import OUTCOMES, run_case
 from .executor import Executor
 from .params import C_NORMAL, ParameterWarning, Params, PhysicalRangeWarning
+from .plotting import plot_stress_map
 from .settings import RelaxSettings, SteadySettings
 
 __all__ = ["LEVELS", "sample_cases", "run_batch", "run_stress"]
@@ -129,8 +130,6 @@ def run_stress(
     echo: bool = True,
 ) -> list[dict]:
     """Run the sample (60 random cases if ``quick``, else 200) and write outputs."""
-    from .plotting import plot_stress_map
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cases = sample_cases(60 if quick else 200)

@@ -32,10 +32,11 @@ from . import grid as staggered
 from .case import NUMBERS, run_case
 from .executor import Executor, ExecutorError
 from .params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
-from .plotting import plot_sweep_maps  # re-exported: figures live in plotting
 from .settings import RelaxSettings, SteadySettings
+from .steady import SteadyInterpolant
+from .storage import param_attrs, pid_alive, var_attrs, write_netcdf
 
-__all__ = ["sweep", "SweepError", "expand_grid", "run_batch", "plot_sweep_maps"]
+__all__ = ["sweep", "SweepError", "expand_grid", "run_batch"]
 
 
 class SweepError(ValueError):
@@ -112,8 +113,6 @@ def _profiles(case, points: int) -> dict[str, np.ndarray]:
     """Profile arrays of a case: the steady solution on the relaxation's grid
     (U at the faces, phi at the cells) when both ran, else on ``points``
     uniform points; the relaxation's final state."""
-    from .steady import SteadyInterpolant
-
     out = {}
     if case.relaxed is not None:
         last = case.relaxed.isel(t=-1)
@@ -160,8 +159,6 @@ def _warm_up(steady, relax, points) -> bool:
 
 def _batch_to_dataset(rows: list[dict]) -> xr.Dataset:
     """One batch as a Dataset along ``case``, with every case's parameters."""
-    from .storage import var_attrs
-
     data: dict = {}
     relaxed = any("U_relax" in r for r in rows)
     for name, dim in (
@@ -235,8 +232,6 @@ class _FolderLock:
 
     def __enter__(self):
         import os
-
-        from .storage import pid_alive
 
         for _ in range(2):
             try:
@@ -413,8 +408,6 @@ def _run(base, dims, cases, options, executor, out=None, done=(), parts=None):
     def store(rows):
         ds = _batch_to_dataset(rows)
         if out is not None:
-            from .storage import write_netcdf
-
             write_netcdf(ds, out / "batches" / f"batch-{uuid.uuid4().hex[:12]}.nc")
         parts.append(ds)
 
@@ -434,8 +427,6 @@ def _run(base, dims, cases, options, executor, out=None, done=(), parts=None):
         workers=executor.n_workers,
     )
     if out is not None:
-        from .storage import write_netcdf
-
         write_netcdf(ds, out / "sweep.nc", overwrite=True)
     return ds
 
@@ -443,8 +434,6 @@ def _run(base, dims, cases, options, executor, out=None, done=(), parts=None):
 def _coords(dims) -> dict:
     """A coordinate per swept parameter (zipped ones along their shared
     dimension, which gets a text label per point)."""
-    from .storage import var_attrs
-
     coords: dict = {}
     for name, pnames, rows in dims:
         if len(pnames) > 1:
@@ -455,8 +444,6 @@ def _coords(dims) -> dict:
 
 
 def _assemble(parts, dims, cases, base, settings) -> xr.Dataset:
-    from .storage import param_attrs, var_attrs
-
     allcases = xr.concat(parts, dim="case").sortby("case") if parts else None
     stored = set() if allcases is None else {int(c) for c in allcases["case"].values}
     missing = set(range(len(cases))) - stored

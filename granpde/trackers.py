@@ -27,7 +27,10 @@ from pde.trackers.interrupts import (
 )
 
 from . import grid
-from .pde import GranularFlowPDE, RelaxationError, SteadyStateReached
+from .errors import RelaxationError
+from .pde import GranularFlowPDE
+from .solver_base import SteadyStateReached
+from .storage import check_output_path, derived_fields, var_attrs, write_netcdf
 
 __all__ = [
     "GuardTracker",
@@ -118,8 +121,6 @@ class TrajectoryTracker(TrackerBase):
         flush_interval: float = 1.0,
         attrs: dict[str, Any] | None = None,
     ):
-        from .storage import check_output_path
-
         super().__init__(interrupts=interrupts if interrupts is not None else math.inf)
         self.pde, self.n = pde, int(n)
         self.keep = interrupts is not None
@@ -161,8 +162,6 @@ class TrajectoryTracker(TrackerBase):
     def dataset(self, final_state=None) -> xr.Dataset:
         """The frames so far as a Dataset; with ``final_state`` also the
         derived fields (shear rate, stresses) of that state at the cells."""
-        from .storage import derived_fields, var_attrs
-
         n = self.n
         phi = np.array([f[0] for f in self.frames]).reshape(-1, n)
         U = np.array([f[1] for f in self.frames]).reshape(-1, n + 1)
@@ -195,8 +194,6 @@ class TrajectoryTracker(TrackerBase):
         """Write the frames so far (or the complete Dataset ``ds``) to the file."""
         if self.path is None:
             return
-        from .storage import write_netcdf
-
         write_netcdf(self.dataset() if ds is None else ds, self.path, overwrite=True)
         self._last_flush = time.monotonic()
 

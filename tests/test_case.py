@@ -7,7 +7,7 @@ import pytest
 
 from granpde import Params, RelaxSettings, SteadySettings, run_case
 from granpde.case import NUMBERS, OUTCOMES, classify_relax, classify_steady
-from granpde.pde import RelaxationError
+from granpde.errors import RelaxationError
 from granpde.steady import STATUS_NODE_LIMIT, SteadyStateError
 from granpde.stress import LEVELS, RELAX, STEADY, run_batch
 

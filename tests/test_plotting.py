@@ -252,12 +252,6 @@ def test_plot_sweep_maps_needs_a_swept_dimension(tmp_path):
         plotting.plot_sweep_maps(ds, tmp_path / "sweep.png")
 
 
-def test_sweep_maps_are_importable_from_sweeps():
-    from granpde.sweeps import plot_sweep_maps
-
-    assert plot_sweep_maps is plotting.plot_sweep_maps
-
-
 STRESS_LEVELS = {"S": [100.0, 1000.0], "G": [0.5, 2.5, 10.0]}
 STRESS_OUTCOMES = ("converged", "node limit", "blow-up")
 

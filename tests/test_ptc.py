@@ -5,18 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granpde import Params, discretization, relax
-from granpde import pde as pde_module
+from granpde import Params, discretization, integrators, relax, solvers
 from granpde.bench import FIGURE_CASES, STIFF_CASES
-from granpde.pde import (
-    GranularFlowPDE,
-    PseudoTransientSolver,
-    SteadyStateReached,
-    continuation_stages,
-    make_grid,
-    make_state,
-    state_to_z,
-)
+from granpde.grid import make_grid, make_state, state_to_z
+from granpde.pde import GranularFlowPDE
+from granpde.solver_base import SteadyStateReached
+from granpde.solvers import PseudoTransientSolver, continuation_stages
 
 #: the figure cases (at most 60 factorisations each) and the stiff corners (150)
 BOUNDS = {**dict.fromkeys(FIGURE_CASES, 60), **dict.fromkeys(STIFF_CASES, 150)}
@@ -83,7 +77,7 @@ def stages_by_hand(p: Params, n: int):
         coef = eq.coef.copy()
         coef[6] = S
         tol = TOL if i == len(solver.stages) - 1 else solver.stage_tol
-        out = discretization.ptc_advance(
+        out = integrators.ptc_advance(
             z, 0.0, 1e12, solver.time_scale(), coef, tol, 1e-14, 1e8, 10_000
         )
         yield S, out, z
@@ -95,7 +89,7 @@ def test_step_counts_are_those_of_the_solver():
     total = [0, 0]
     stages = 0
     for _, out, _ in stages_by_hand(p, 64):
-        assert out[0] == discretization.STEADY
+        assert out[0] == integrators.STEADY
         total[0] += out[3]
         total[1] += out[4]
         stages += 1
@@ -131,7 +125,7 @@ def test_an_unsuccessful_prediction_is_undone(monkeypatch):
     """With a leash of one factorisation most predicted stages are undone."""
     p = Params(S=3000.0)
     ref = relax(p, n=64, method="ros2", tol=TOL, keep_trajectory=False)
-    monkeypatch.setattr(pde_module, "PREDICTED_STAGE_BUDGET", 1)
+    monkeypatch.setattr(solvers, "PREDICTED_STAGE_BUDGET", 1)
     solver, state = solve_with_stepper(p)
     assert solver.info["fallback"] == 0
     monkeypatch.undo()
@@ -145,7 +139,7 @@ def test_an_unsuccessful_prediction_is_undone(monkeypatch):
 def test_mean_is_conserved_at_every_continuation_stage():
     p = Params(S=3000.0, G=10.0)
     for S, out, z in stages_by_hand(p, 128):
-        assert out[0] == discretization.STEADY, f"stage S={S:g}"
+        assert out[0] == integrators.STEADY, f"stage S={S:g}"
         assert abs(z[0::2].mean() - p.N) <= 1e-12 * p.N, f"stage S={S:g}"
         assert np.all(z[0::2] > 0)
 
@@ -160,8 +154,8 @@ def test_newton_steps_keep_the_mean_exactly():
     z[0::2] = relax_ds.phi.values[-1] * (1 + 1e-3 * np.cos(np.arange(n)))
     z[0::2] *= p.N / z[0::2].mean()
     # at most a few steps, all of them with the largest dt
-    out = discretization.ptc_advance(z, 0.0, 1e12, 1e8, coef, 1e-10, 1e-14, 1e8, 20)
-    assert out[0] == discretization.STEADY
+    out = integrators.ptc_advance(z, 0.0, 1e12, 1e8, coef, 1e-10, 1e-14, 1e8, 20)
+    assert out[0] == integrators.STEADY
     assert out[3] > 0
     assert abs(z[0::2].mean() - p.N) <= 1e-13 * p.N
 

@@ -15,8 +15,9 @@ import xarray as xr
 from scipy import linalg
 
 import granpde
-from granpde import Params, RelaxationError, compare, discretization, relax
-from granpde.pde import GranularFlowPDE, make_grid, make_state, state_to_z
+from granpde import Params, RelaxationError, banded, compare, discretization, relax
+from granpde.grid import make_grid, make_state, state_to_z
+from granpde.pde import GranularFlowPDE
 from granpde.storage import FILE_ATTRS
 
 FIG5 = Params(M2=94.0, alpha_deg=80.0)  # 2 M1 + M2 = 100
@@ -42,7 +43,7 @@ def test_analytic_jacobian_matches_finite_differences(p):
     f = np.empty(m)
     R = np.empty((2, n - 1))
     discretization.evaluate(z, coef, f, R)
-    width = 2 * discretization.KL + discretization.KU + 1
+    width = 2 * banded.KL + banded.KU + 1
     fd, exact = np.zeros((m, width)), np.zeros((m, width))
     discretization.jacobian_banded(z, f, coef, fd, np.empty(m), np.empty(m), R)
     discretization.jacobian_analytic(z, coef, exact, np.empty((4, n)))
@@ -52,7 +53,7 @@ def test_analytic_jacobian_matches_finite_differences(p):
 def random_banded(m, rng, diagonal):
     """Dense m x m matrix with granpde's bandwidths (KL below, KU above the
     diagonal), normal random entries and the given diagonal."""
-    KL, KU = discretization.KL, discretization.KU
+    KL, KU = banded.KL, banded.KU
     rows, cols = np.indices((m, m))
     A = np.where((cols - rows <= KU) & (rows - cols <= KL), rng.normal(size=(m, m)), 0)
     A[np.diag_indices(m)] = diagonal
@@ -62,7 +63,7 @@ def random_banded(m, rng, diagonal):
 def granpde_band(A):
     """granpde's row storage: ``band[r, c - r + KL] = A[r, c]``; the KL extra
     columns on the right receive the fill-in of row interchanges."""
-    KL, KU = discretization.KL, discretization.KU
+    KL, KU = banded.KL, banded.KU
     m = A.shape[0]
     band = np.zeros((m, 2 * KL + KU + 1))
     for r in range(m):
@@ -73,7 +74,7 @@ def granpde_band(A):
 
 def scipy_band(A):
     """LAPACK/scipy column storage: ``ab[KU + r - c, c] = A[r, c]``."""
-    KL, KU = discretization.KL, discretization.KU
+    KL, KU = banded.KL, banded.KU
     m = A.shape[0]
     ab = np.zeros((KL + KU + 1, m))
     for r in range(m):
@@ -100,16 +101,14 @@ def test_banded_lu_solves_like_scipy_solve_banded(kind, m):
     B = rng.normal(size=(m, 2))
     band = granpde_band(A)
     piv = np.empty(m, dtype=np.int64)
-    assert discretization.band_lu(band, piv)
+    assert banded.band_lu(band, piv)
     if kind != "dominant":
         assert np.any(piv != np.arange(m))  # rows were interchanged
     cond = np.linalg.cond(A)
     for b in B.T:  # the factors are reused for a second right-hand side
-        ref = linalg.solve_banded(
-            (discretization.KL, discretization.KU), scipy_band(A), b
-        )
+        ref = linalg.solve_banded((banded.KL, banded.KU), scipy_band(A), b)
         x = b.copy()
-        discretization.band_solve(band, piv, x)
+        banded.band_solve(band, piv, x)
         # both are backward-stable partial-pivoting LUs: they agree to the
         # forward error bound, a few eps times the condition number
         # (observed: at most 0.05 eps cond)
@@ -121,7 +120,7 @@ def test_banded_lu_solves_like_scipy_solve_banded(kind, m):
 def test_banded_lu_reports_a_singular_matrix():
     A = random_banded(9, np.random.default_rng(0), 1.0)
     A[:, 4] = 0.0  # a zero column: no pivot can be found in it
-    assert not discretization.band_lu(granpde_band(A), np.empty(9, dtype=np.int64))
+    assert not banded.band_lu(granpde_band(A), np.empty(9, dtype=np.int64))
 
 
 def test_rate_conserves_phi_and_matches_numpy_path():
