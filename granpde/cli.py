@@ -31,7 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .executor import MAX_CASES
+# Only light modules here (numpy and these: no numba, py-pde, xarray, scipy,
+# dask or matplotlib), so that ``granpde --help`` and a bad option answer at
+# once: 0.15-0.25 s over ``python -c pass``, against 1.5-1.9 s when the
+# solvers were imported first. Each command imports its modules in its
+# ``_cmd_*`` function, which is the reason for the imports found there.
+from .errors import NumericalError
+from .executor import MAX_CASES, ExecutorError
 from .params import PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
 
@@ -618,9 +624,6 @@ def make_parser() -> argparse.ArgumentParser:
 def _exit_status(err: BaseException) -> tuple[int, str]:
     """The exit status of an exception and the word that introduces it."""
     import errno
-
-    from .errors import NumericalError
-    from .executor import ExecutorError
 
     if isinstance(err, NumericalError):
         return EXIT_NUMERICAL, "numerical failure"

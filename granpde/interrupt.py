@@ -9,8 +9,6 @@ from __future__ import annotations
 import signal
 import threading
 
-from .solver_base import CompiledSolverBase
-
 __all__ = ["DeferredInterrupt"]
 
 
@@ -26,7 +24,10 @@ class DeferredInterrupt:
     solvers (py-pde's own solvers keep the default handling).
 
     Args:
-        solver: the solver of the run; its stepper checks :meth:`check`.
+        solver: the solver of the run. A solver whose stepper polls
+            :meth:`check` declares an ``interrupt`` attribute, set here while
+            active (granpde's :class:`~granpde.solver_base.CompiledSolverBase`);
+            py-pde's own solvers have none.
     """
 
     def __init__(self, solver):
@@ -42,7 +43,7 @@ class DeferredInterrupt:
 
     def __enter__(self) -> DeferredInterrupt:
         if (
-            isinstance(self.solver, CompiledSolverBase)
+            hasattr(self.solver, "interrupt")
             and threading.current_thread() is threading.main_thread()
             and signal.getsignal(signal.SIGINT) is signal.default_int_handler
         ):

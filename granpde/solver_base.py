@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import TYPE_CHECKING
 
 from pde.solvers.base import SolverBase
 from pde.trackers.base import FinishedSimulation
@@ -27,10 +26,8 @@ from .integrators import (
     REACHED_T_END,
     STEADY,
 )
+from .interrupt import DeferredInterrupt
 from .pde import GranularFlowPDE
-
-if TYPE_CHECKING:  # interrupt.py imports this module: annotation only
-    from .interrupt import DeferredInterrupt
 
 __all__ = ["CompiledSolverBase", "SteadyStateReached"]
 
