@@ -13,8 +13,6 @@ that the command line answers ``--help`` at once. ``granpde.relax`` and the
 like import their module when first touched.
 """
 
-from __future__ import annotations
-
 import importlib
 import sys
 import types

@@ -38,7 +38,7 @@ import numpy as np
 # ``_cmd_*`` function, which is the reason for the imports found there.
 from .errors import NumericalError
 from .executor import MAX_CASES, ExecutorError
-from .params import PARAM_INFO, Params
+from .params import C_NORMAL, PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
 
 __all__ = ["main", "make_parser", "EXIT_OK", "EXIT_NUMERICAL", "EXIT_USAGE"]
@@ -326,8 +326,6 @@ def _cmd_stress(args) -> int:
 
 
 def _sweep_grid(scene) -> dict:
-    from .scene import C_NORMAL
-
     if C_NORMAL in scene.sweep:
         msg = f"{scene.path}: sweep: use M2 (at fixed M1) rather than '2M1+M2' here"
         raise ValueError(msg)

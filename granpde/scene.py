@@ -24,7 +24,7 @@ from typing import Any
 from .params import C_NORMAL, PARAM_INFO, ParameterWarning, Params
 from .settings import RelaxSettings, SettingsError, SteadySettings
 
-__all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "SOLVERS", "C_NORMAL"]
+__all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "SOLVERS"]
 
 SOLVERS = ("steady", "relax")
 #: largest number of cases a scene may have (a Cartesian [grid] goes to sweeps)

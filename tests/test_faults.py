@@ -206,9 +206,12 @@ class Announce(TrackerBase):
 def relax(*args, trackers=None, **kwargs):
     return real(*args, trackers=[*(trackers or []), Announce(0.01)], **kwargs)
 
-module.relax = relax
-if hasattr(granpde.runner, "relax"):
-    granpde.runner.relax = relax
+# every module that bound the function (relax's own, case's, ...) gets the hook
+for loaded in list(sys.modules.values()):
+    if getattr(loaded, "__name__", "").startswith("granpde."):
+        for key, value in list(vars(loaded).items()):
+            if value is real:
+                setattr(loaded, key, relax)
 sys.exit(granpde.cli.main(sys.argv[1:]))
 """
 

@@ -1,0 +1,144 @@
+"""docs/architecture.md and the import graph are true of the code."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "granpde"
+#: the one module allowed imports of granpde's own modules inside functions:
+#: its commands import their modules when they run, so that ``granpde --help``
+#: loads no solver (the reason is written beside its top imports)
+LAZY = {"cli"}
+
+
+def modules() -> dict[str, ast.Module]:
+    """Every module of the package, by dotted name below ``granpde``."""
+    return {
+        ".".join(path.relative_to(PACKAGE).with_suffix("").parts): ast.parse(
+            path.read_text(), filename=str(path)
+        )
+        for path in sorted(PACKAGE.rglob("*.py"))
+    }
+
+
+def mapped_modules(text: str) -> list[str]:
+    """The file names of the first column of the module map's table."""
+    section = text.split("## Module map", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"^\| `granpde/([\w/]+\.py)` \|", section, flags=re.M)
+
+
+def test_the_module_map_names_every_module_and_only_those():
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    mapped = mapped_modules(text)
+    assert len(mapped) == len(set(mapped)), "a module appears twice in the map"
+    files = {str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py")}
+    assert sorted(files - set(mapped)) == [], "modules missing from the map"
+    assert sorted(set(mapped) - files) == [], "the map names modules that do not exist"
+
+
+def test_the_module_map_has_no_hand_kept_line_counts():
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    section = text.split("## Module map", 1)[1].split("\n## ", 1)[0]
+    header = next(line for line in section.splitlines() if line.startswith("|"))
+    assert "lines" not in header
+
+
+def test_the_map_check_sees_a_missing_and_a_stale_row():
+    table = "## Module map\n\n| module | job |\n|---|---|\n| `granpde/model.py` | x |\n"
+    assert mapped_modules(table) == ["model.py"]
+    assert mapped_modules(table.replace("model.py", "gone.py")) == ["gone.py"]
+
+
+def imports_of(tree: ast.Module, *, top_level: bool) -> list[ast.ImportFrom]:
+    """Relative imports of a module: at its top level, or anywhere else."""
+    top = [n for n in tree.body if isinstance(n, ast.ImportFrom) and n.level]
+    if top_level:
+        return top
+    return [
+        n
+        for n in ast.walk(tree)
+        if isinstance(n, ast.ImportFrom) and n.level and n not in top
+    ]
+
+
+def imported_modules(name: str, tree: ast.Module) -> set[str]:
+    """granpde modules that ``name`` imports at its top level."""
+    package = name.rsplit(".", 1)[0] if "." in name else ""
+    out = set()
+    for node in imports_of(tree, top_level=True):
+        base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+        if node.module:
+            out.add(".".join(filter(None, [base, node.module])))
+        else:
+            out.update(".".join(filter(None, [base, a.name])) for a in node.names)
+    return out
+
+
+def test_internal_imports_are_at_the_top():
+    late = {
+        name: [node.lineno for node in imports_of(tree, top_level=False)]
+        for name, tree in modules().items()
+        if name not in LAZY
+    }
+    assert {k: v for k, v in late.items() if v} == {}
+
+
+def test_the_import_graph_has_no_cycle():
+    graph = {name: imported_modules(name, tree) for name, tree in modules().items()}
+    done: set[str] = set()
+
+    def visit(name: str, path: tuple[str, ...]) -> None:
+        if name in path:
+            pytest.fail(f"import cycle: {' -> '.join((*path, name))}")
+        if name in done or name not in graph:
+            return
+        for dep in sorted(graph[name]):
+            visit(dep, (*path, name))
+        done.add(name)
+
+    for name in graph:
+        visit(name, ())
+
+
+def defined_names(tree: ast.Module) -> set[str]:
+    """Names a module defines itself at its top level (not imported ones)."""
+    names = set()
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef, ast.AsyncFunctionDef)):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            for target in node.targets:
+                for t in ast.walk(target):
+                    if isinstance(t, ast.Name):
+                        names.add(t.id)
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+    return names
+
+
+def exported_names(tree: ast.Module) -> list[str]:
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets
+        ):
+            return [
+                e.value for e in node.value.elts if isinstance(e, ast.Constant)
+            ]  # the package's own list is built from _EXPORTS: see test_import
+    return []
+
+
+def test_no_module_re_exports_another_modules_names():
+    foreign = {}
+    for name, tree in modules().items():
+        if name == "__init__":
+            continue  # the package face: tested in test_import.py
+        own = defined_names(tree)
+        stray = [n for n in exported_names(tree) if n not in own]
+        if stray:
+            foreign[name] = stray
+    assert foreign == {}

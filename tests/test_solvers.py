@@ -1,0 +1,137 @@
+"""The seams of the relaxation stack: grid conversions, the PDE's rate, the
+solver base's logging filter and the deferred Ctrl-C."""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pde.solvers import EulerSolver
+
+from granpde import Params
+from granpde.discretization import coefficients, evaluate
+from granpde.grid import (
+    face_position,
+    faces,
+    make_grid,
+    make_state,
+    state_to_z,
+    z_to_state,
+)
+from granpde.interrupt import DeferredInterrupt
+from granpde.pde import GranularFlowPDE, rate_data
+from granpde.solvers import BandedRosenbrockSolver
+
+ROOT = Path(__file__).resolve().parents[1]
+CONTROLLER = "pde.solvers.controller"
+TRACKER_TIME = "Spent more time on handling trackers (1.0 s) than on the simulation"
+
+
+def random_data(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    data = np.empty((2, n))
+    data[0] = rng.uniform(0.2, 0.6, n)
+    data[1] = rng.uniform(-0.1, 0.1, n)
+    data[1, 0] = 0.0
+    return data
+
+
+def test_state_and_unknowns_round_trip():
+    data = random_data(9)
+    z = state_to_z(data)
+    assert z.shape == (17,)
+    np.testing.assert_array_equal(z[0::2], data[0])
+    np.testing.assert_array_equal(z[1::2], data[1, 1:])
+    back = np.full_like(data, np.nan)
+    z_to_state(z, back)
+    np.testing.assert_array_equal(back, data)
+
+
+def test_face_position_is_the_face_coordinate():
+    n = 7
+    np.testing.assert_allclose(
+        [face_position(i, n) for i in range(n + 1)], faces(n), rtol=0, atol=1e-15
+    )
+
+
+def test_rate_data_is_the_operator_in_the_state_storage():
+    n = 16
+    data = random_data(n, 1)
+    coef = coefficients(Params(alpha_deg=80.0, M2=94.0))
+    z = state_to_z(data)
+    f = np.empty_like(z)
+    evaluate(z, coef, f, np.empty((2, n - 1)))
+    expected = np.zeros_like(data)
+    z_to_state(f, expected)
+    np.testing.assert_array_equal(rate_data(data, coef), expected)
+    pde = GranularFlowPDE(Params(alpha_deg=80.0, M2=94.0))
+    state = make_state(make_grid(n), pde.params)
+    state.data[...] = data
+    np.testing.assert_array_equal(pde.evolution_rate(state).data, expected)
+
+
+def controller_filters_after(code: str) -> int:
+    """Number of filters on py-pde's controller logger after ``code`` ran in a
+    fresh interpreter."""
+    probe = (
+        f"import logging\n{code}\nprint(len(logging.getLogger({CONTROLLER!r}).filters))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        check=True,
+        timeout=120,
+    )
+    return int(out.stdout.split()[-1])
+
+
+def test_importing_the_solvers_leaves_py_pde_logging_alone():
+    assert controller_filters_after("import granpde.solvers, granpde.relax") == 0
+
+
+def test_a_compiled_solver_quiets_the_tracker_time_warning_once():
+    p = Params()
+    solver = BandedRosenbrockSolver(GranularFlowPDE(p))
+    state = make_state(make_grid(16), p)
+    logger = logging.getLogger(CONTROLLER)
+    solver.make_stepper(state)
+    solver.make_stepper(state)
+    ours = [f for f in logger.filters if type(f).__module__ == "granpde.solver_base"]
+    assert len(ours) == 1
+    record = logging.LogRecord(
+        CONTROLLER, logging.WARNING, "", 0, TRACKER_TIME, (), None
+    )
+    other = logging.LogRecord(CONTROLLER, logging.WARNING, "", 0, "other", (), None)
+    assert not ours[0].filter(record)
+    assert ours[0].filter(other)
+
+
+needs_default_sigint = pytest.mark.skipif(
+    threading.current_thread() is not threading.main_thread()
+    or signal.getsignal(signal.SIGINT) is not signal.default_int_handler,
+    reason="needs Python's default SIGINT handler in the main thread",
+)
+
+
+@needs_default_sigint
+def test_ctrl_c_is_deferred_for_a_compiled_solver_only():
+    p = Params()
+    compiled = BandedRosenbrockSolver(GranularFlowPDE(p))
+    with DeferredInterrupt(compiled) as ctrl_c:
+        assert compiled.interrupt is ctrl_c
+        assert signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    assert compiled.interrupt is None
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    explicit = EulerSolver(GranularFlowPDE(p))
+    with DeferredInterrupt(explicit):
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert not hasattr(explicit, "interrupt")
