@@ -29,13 +29,12 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
-# Only light modules here (numpy and these: no numba, py-pde, xarray, scipy,
-# dask or matplotlib), so that ``granpde --help`` and a bad option answer at
-# once: 0.15-0.25 s over ``python -c pass``, against 1.5-1.9 s when the
-# solvers were imported first. Each command imports its modules in its
-# ``_cmd_*`` function, which is the reason for the imports found there.
+# Only light modules here (these import no numpy, numba, py-pde, xarray,
+# scipy, dask or matplotlib), so that ``granpde --help`` and a bad option
+# answer at once: measured 0.05-0.1 s over ``python -c pass`` (best of 5),
+# against 1.5-3.7 s when every module was imported first (and 0.15-0.3 s with
+# numpy). Each command imports its modules (and numpy) in its function: that
+# is the reason for the imports found there.
 from .errors import NumericalError
 from .executor import MAX_CASES, ExecutorError
 from .params import C_NORMAL, PARAM_INFO, Params
@@ -114,6 +113,8 @@ def _check_out(path: str | None, overwrite: bool) -> None:
 
 
 def _summary(ds, label: str) -> list[str]:
+    import numpy as np
+
     from .storage import last_frame
 
     U, phi = last_frame(ds, "U"), last_frame(ds, "phi")
@@ -132,6 +133,8 @@ def _summary(ds, label: str) -> list[str]:
 
 
 def _mean_phi(ds, phi) -> float:
+    import numpy as np
+
     if "dphi_dy" in ds:  # steady mesh: integrate the solver's C1 cubic exactly
         from .steady import SteadyInterpolant
 
@@ -402,6 +405,8 @@ def _calibration_outputs(out: str, names: Sequence[str], overwrite: bool) -> lis
 
 
 def _cmd_sensitivity(args) -> int:
+    import numpy as np
+
     from .plotting import plot_sensitivity
     from .sensitivity import sensitivity
     from .storage import write_netcdf

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import sys
 import warnings
 from typing import Any
-
-import numpy as np
 
 __all__ = [
     "Params",
@@ -36,6 +35,8 @@ class PhysicalRangeWarning(ParameterWarning):
 def check_physical(phi, where: str) -> str:
     """``"converged"``, or ``"phi leaves [0, 1]"`` with a
     :class:`PhysicalRangeWarning` when phi leaves [0, 1]."""
+    import numpy as np  # not at the top: params is on the path of `granpde --help`
+
     lo, hi = float(np.min(phi)), float(np.max(phi))
     if 0.0 <= lo and hi <= 1.0:
         return "converged"
@@ -117,9 +118,8 @@ class Params:
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(
-                value, (int, float, np.number)
-            ):
+            # numbers.Real holds numpy's real scalars too, without importing numpy
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 msg = f"parameter {field.name}={value!r} must be a real number"
                 raise TypeError(msg)
             value = float(value)

@@ -66,6 +66,7 @@ def test_cli_help_loads_no_heavy_module(argv):
         "        assert exc.code == 0, exc.code"
     )
     assert loaded_after(code) == []
+    assert loaded_after(f"{code}\nimport sys\nassert 'numpy' not in sys.modules") == []
 
 
 def test_a_solver_name_loads_its_module():
@@ -135,3 +136,15 @@ def test_version_has_one_home():
     assert granpde.__version__ == _version.__version__
     pyproject = (ROOT / "pyproject.toml").read_text()
     assert 'attr = "granpde._version.__version__"' in pyproject
+
+
+def test_params_take_numpy_reals_but_not_complex_without_importing_numpy():
+    """Params checks numbers with numbers.Real (params imports no numpy)."""
+    import numpy as np
+
+    p = granpde.Params(B31=np.float32(1.5), M2=np.int64(3))
+    assert (p.B31, p.M2) == (1.5, 3.0)
+    assert type(p.B31) is float
+    for bad in (np.complex128(1.0), np.bool_(True), True, "1"):
+        with pytest.raises(TypeError, match="B31=.* must be a real number"):
+            granpde.Params(B31=bad)
