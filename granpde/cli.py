@@ -31,10 +31,15 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
-from .executor import MAX_CASES
-from .params import PARAM_INFO, Params
+# Only light modules here (these import no numpy, numba, py-pde, xarray,
+# scipy, dask or matplotlib), so that ``granpde --help`` and a bad option
+# answer at once: measured 0.05-0.1 s over ``python -c pass`` (best of 5),
+# against 1.5-3.7 s when every module was imported first (and 0.15-0.3 s with
+# numpy). Each command imports its modules (and numpy) in its function: that
+# is the reason for the imports found there.
+from .errors import NumericalError
+from .executor import MAX_CASES, ExecutorError
+from .params import C_NORMAL, PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
 
 __all__ = ["main", "make_parser", "EXIT_OK", "EXIT_NUMERICAL", "EXIT_USAGE"]
@@ -163,6 +168,8 @@ def _check_out(path: str | None, overwrite: bool) -> None:
 
 
 def _summary(ds, label: str) -> list[str]:
+    import numpy as np
+
     from .storage import last_frame
 
     U, phi = last_frame(ds, "U"), last_frame(ds, "phi")
@@ -181,6 +188,8 @@ def _summary(ds, label: str) -> list[str]:
 
 
 def _mean_phi(ds, phi) -> float:
+    import numpy as np
+
     if "dphi_dy" in ds:  # steady mesh: integrate the solver's C1 cubic exactly
         from .steady import SteadyInterpolant
 
@@ -375,8 +384,6 @@ def _cmd_stress(args) -> int:
 
 
 def _sweep_grid(scene) -> dict:
-    from .scene import C_NORMAL
-
     if C_NORMAL in scene.sweep:
         msg = f"{scene.path}: sweep: use M2 (at fixed M1) rather than '2M1+M2' here"
         raise ValueError(msg)
@@ -396,8 +403,9 @@ def _sweep_grid(scene) -> dict:
 
 def _cmd_sweep(args) -> int:
     from .executor import Executor
+    from .plotting import plot_sweep_maps
     from .scene import load_scene
-    from .sweeps import plot_sweep_maps, sweep
+    from .sweeps import sweep
 
     scene = load_scene(args.scene)
     grid = _sweep_grid(scene)
@@ -452,6 +460,8 @@ def _calibration_outputs(out: str, names: Sequence[str], overwrite: bool) -> lis
 
 
 def _cmd_sensitivity(args) -> int:
+    import numpy as np
+
     from .plotting import plot_sensitivity
     from .sensitivity import sensitivity
     from .storage import write_netcdf
@@ -675,9 +685,6 @@ def make_parser() -> argparse.ArgumentParser:
 def _exit_status(err: BaseException) -> tuple[int, str]:
     """The exit status of an exception and the word that introduces it."""
     import errno
-
-    from .errors import NumericalError
-    from .executor import ExecutorError
 
     if isinstance(err, NumericalError):
         return EXIT_NUMERICAL, "numerical failure"

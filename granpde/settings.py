@@ -24,8 +24,6 @@ import warnings
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
-import numpy as np
-
 from .params import caller_stacklevel
 
 __all__ = [
@@ -76,7 +74,9 @@ def _is_real(value: Any) -> bool:
 def _plain(value: Any) -> Any:
     """numpy scalars (np.int64, np.float32, np.bool_, ...) as Python ones, as
     :class:`~granpde.Params` accepts them; tuples element by element."""
-    if isinstance(value, np.generic):
+    # by module name, not isinstance(np.generic): settings is on the path of
+    # `granpde --help`, which must not import numpy
+    if type(value).__module__ == "numpy" and hasattr(value, "item"):
         return value.item()
     if isinstance(value, tuple):
         return tuple(_plain(v) for v in value)
@@ -112,7 +112,9 @@ def solver_class(method: str) -> type:
     """The py-pde solver class of a valid ``method``."""
     if method.startswith("py-pde:"):
         return _pypde_classes()[method[7:]]
-    from .pde import METHODS  # late: pde.py imports this module
+    # late, for two reasons: solvers.py imports this module, and it loads numba
+    # and py-pde (about 1.5 s), which `granpde --help` must not pay
+    from .solvers import METHODS
 
     return METHODS[method]
 

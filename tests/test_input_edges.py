@@ -107,7 +107,8 @@ def test_pypde_method_refused_by_cli_exit_2():
 
 @pytest.mark.filterwarnings("ignore:`ExplicitSolver` is deprecated")
 def test_every_allowed_pypde_method_builds_its_solver():
-    from granpde.pde import GranularFlowPDE, make_solver
+    from granpde.pde import GranularFlowPDE
+    from granpde.solvers import make_solver
 
     names = pypde_methods()
     assert {"euler", "explicit", "runge-kutta", "scipy", "implicit"} <= set(names)
