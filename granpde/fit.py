@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from scipy import optimize, stats
+from scipy import optimize, sparse, stats
 
 from .errors import NumericalError
 from .grid import cell_centres, faces
@@ -34,10 +35,38 @@ __all__ = [
     "FitWarning",
     "IdentifiabilityWarning",
     "PHYSICAL_BOUNDS",
+    "MAX_DATA_ROWS",
+    "MAX_STARTS",
     "load_profile_data",
 ]
 
 VARIABLES = ("U", "phi")
+
+#: column names read as the standard deviation of variable v, in this order
+SIGMA_NAMES = ("{v}_sigma", "{v}_err", "{v}_std", "sigma_{v}")
+
+#: most data rows (points across the gap) a fit reads: a profile needs no more
+#: points than the model has cells; bin raw (per-particle) data first
+MAX_DATA_ROWS = 1_000_000
+
+#: most starts of one fit (each costs about as much as the fit itself)
+MAX_STARTS = 100
+
+#: a parameter is at a bound if it is closer to it than this, relative to its
+#: scale (the larger of |start| and |Params() value|); the trust-region
+#: iterates stay strictly inside, so exact equality never happens
+AT_BOUND_RTOL = 1e-6
+
+#: most fits of the per-variable reweighting; it stops when the scales change
+#: by less than REWEIGHT_RTOL (it usually takes two or three)
+MAX_REWEIGHTS = 10
+REWEIGHT_RTOL = 1e-4
+
+#: two-sided probability below which a chi-square is flagged
+CHI2_ALPHA = 1e-3
+
+# names that suggest an uncertainty column the reader would otherwise skip
+_LOOKS_LIKE_ERROR = re.compile(r"sigma|err|std|unc|dev", re.IGNORECASE)
 
 #: allowed range of every parameter (open ends where Params needs a strict bound)
 PHYSICAL_BOUNDS: dict[str, tuple[float, float]] = {
@@ -61,70 +90,207 @@ class IdentifiabilityWarning(UserWarning):
 
 
 class FitWarning(UserWarning):
-    """A fit that converged but looks suspicious: at a bound, starts that
-    disagree, or a chi-square inconsistent with the given sigma."""
+    """A fit that converged but looks suspicious (at a bound, starts that
+    disagree, a chi-square too large or too small for the given sigma), or
+    data columns that are not read."""
+
+
+#: how each weighting mode forms a variable's sigma (FitResult.weighting)
+_WEIGHTING_TEXT = {
+    "absolute": "{v}_sigma (absolute: the error bars follow it)",
+    "scaled": "{v}_sigma times a scale from the residuals",
+    "estimated": "noise of {v} estimated from the residuals",
+}
+
+
+# -- checks of the options --------------------------------------------------------
+def _integer(name: str, value, lo: int, hi: int) -> int:
+    """``value`` as an int in [lo, hi]; integral floats pass, bools and text not."""
+    if isinstance(value, (float, np.floating)) and float(value).is_integer():
+        value = int(value)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        msg = f"{name}={value!r} must be an integer in [{lo}, {hi}]"
+        raise TypeError(msg)
+    if not lo <= value <= hi:
+        msg = f"{name}={value!r} is out of range: must be an integer in [{lo}, {hi}]"
+        raise ValueError(msg)
+    return int(value)
+
+
+def _real_in_unit_interval(name: str, value) -> float:
+    """``value`` as a float in the open interval (0, 1)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.number)
+    ):
+        msg = f"{name}={value!r} must be a real number in (0, 1)"
+        raise TypeError(msg)
+    value = float(value)
+    if not 0.0 < value < 1.0:  # also refuses NaN
+        msg = f"{name}={value!r} is out of range: must be in (0, 1)"
+        raise ValueError(msg)
+    return value
+
+
+def _check_options(n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev):
+    """The fit's options, checked before any work; returns them converted."""
+    from .settings import RelaxSettings
+
+    # n and mobility mean what they mean to the relaxation: the same checks,
+    # and a SettingsError naming the field
+    relax = RelaxSettings(n=n, mobility=mobility)
+    starts = _integer("starts", starts, 1, MAX_STARTS)
+    seed = _integer("seed", seed, 0, 2**63 - 1)
+    max_nfev = _integer("max_nfev", max_nfev, 1, 1_000_000)
+    rcond = _real_in_unit_interval("rcond", rcond)
+    tol = _real_in_unit_interval("tol", tol)
+    if absolute_sigma is not None and not isinstance(absolute_sigma, (bool, np.bool_)):
+        msg = f"absolute_sigma={absolute_sigma!r} must be True, False or None"
+        raise TypeError(msg)
+    absolute = True if absolute_sigma is None else bool(absolute_sigma)
+    return relax.n, relax.mobility, starts, seed, rcond, tol, absolute, max_nfev
 
 
 # -- data ----------------------------------------------------------------------
+def sigma_names(variable: str) -> tuple[str, ...]:
+    """The column names read as the standard deviation of ``variable``."""
+    return tuple(s.format(v=variable) for s in SIGMA_NAMES)
+
+
 def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
     """Read and check measured profiles: a Dataset, or a NetCDF or CSV file.
 
     The data need a coordinate (or CSV column) ``y`` in [-1, 1] and ``U`` and/or
-    ``phi``; ``U_sigma`` and ``phi_sigma`` (standard deviations, > 0) are
-    optional. NetCDF files are recognised by the suffix .nc/.nc4/.netcdf, CSV by
-    .csv (with a header line naming the columns).
+    ``phi``, one value per y. The standard deviation (> 0) of a variable is
+    optional and read from a column named ``U_sigma``, ``U_err``, ``U_std`` or
+    ``sigma_U`` (likewise for phi; one of them). NetCDF files are recognised by
+    the suffix .nc/.nc4/.netcdf, CSV by .csv (with a header line naming the
+    columns). At most :data:`MAX_DATA_ROWS` points.
+
+    Returns:
+        Dataset on ``y`` with ``U`` and/or ``phi`` and their ``*_sigma``
+        (renamed from the name found).
 
     Raises:
-        ValueError: a missing or bad variable; the message names it.
+        ValueError: a missing, duplicated or bad variable or column; the
+            message names the file, the variable and the value.
         FileNotFoundError: no such file.
+
+    Warns:
+        FitWarning: a CSV column, or a variable whose name suggests an error,
+            that is not read.
     """
+    label = "data"
+    csv = False
     if isinstance(data, (str, Path)):
+        label = f"data file {str(data)!r}"
+        csv = Path(data).suffix.lower() == ".csv"
         data = _read_file(Path(data))
     if not isinstance(data, xr.Dataset):
         kind = type(data).__name__
         msg = f"data must be an xarray.Dataset or a file path, got {kind}"
         raise TypeError(msg)
+    found = sorted(map(str, data.variables))
     if "y" not in data.variables:
-        msg = f"data: no coordinate 'y' (has {sorted(map(str, data.variables))})"
+        msg = f"{label}: no coordinate 'y' (has {found})"
         raise ValueError(msg)
-    y = np.asarray(data["y"].values, dtype=float)
+    y = _values(data, "y", label)
     if y.ndim != 1 or y.size == 0:
-        msg = f"data: y must be a non-empty 1D array, got shape {y.shape}"
+        msg = f"{label}: y must be a non-empty 1D array, got shape {y.shape}"
         raise ValueError(msg)
-    out = {"y": y}
-    for name in ("y", *VARIABLES, "U_sigma", "phi_sigma"):
-        if name not in data.variables:
-            continue
-        v = np.broadcast_to(np.asarray(data[name].values, dtype=float), y.shape)
+    if y.size > MAX_DATA_ROWS:
+        msg = (
+            f"{label}: {y.size} points exceed the limit of {MAX_DATA_ROWS} "
+            "(MAX_DATA_ROWS); bin or average the data first (a profile needs "
+            "no more points than the model has cells)"
+        )
+        raise ValueError(msg)
+    names = {v: v for v in VARIABLES if v in data.variables}
+    if not names:
+        msg = (
+            f"{label}: has neither 'U' nor 'phi' (found {found}); at least one of "
+            "them is needed (names are case-sensitive)"
+        )
+        raise ValueError(msg)
+    for v in VARIABLES:
+        given = [s for s in sigma_names(v) if s in data.variables]
+        if len(given) > 1:
+            msg = f"{label}: {' and '.join(given)} both give the sigma of {v}; keep one"
+            raise ValueError(msg)
+        if given and v not in names:
+            msg = f"{label}: {given[0]} given without {v}"
+            raise ValueError(msg)
+        if given:
+            names[f"{v}_sigma"] = given[0]
+    out = {}
+    for key, name in names.items():
+        v = _values(data, name, label)
+        if v.ndim == 0 and key.endswith("_sigma"):
+            v = np.full(y.shape, float(v))  # one sigma for every point
+        if v.shape != y.shape or data[name].dims != data["y"].dims:
+            msg = (
+                f"{label}: {name} has dimensions {dict(data[name].sizes)}, expected "
+                f"one value per y ({dict(data['y'].sizes)}); profile data are 1-D "
+                "along y (a relaxation trajectory or a sensitivity file is not data)"
+            )
+            raise ValueError(msg)
         bad = np.flatnonzero(~np.isfinite(v))
         if bad.size:
             i = int(bad[0])
             msg = (
-                f"data: {name} is not finite at index {i} (value {v[i]}); "
+                f"{label}: {name} is not finite at index {i} (value {v[i]}); "
                 "all values must be finite numbers"
             )
             raise ValueError(msg)
-        out[name] = v
+        if key.endswith("_sigma") and np.any(v <= 0):
+            i = int(np.argmin(v))
+            msg = f"{label}: {name}={v[i]:g} at index {i}; sigma must be > 0"
+            raise ValueError(msg)
+        out[key] = v
     if np.any(np.abs(y) > 1):
         i = int(np.argmax(np.abs(y)))
-        msg = f"data: y={y[i]:g} (index {i}) is outside [-1, 1]; y must lie in [-1, 1]"
+        msg = (
+            f"{label}: y={y[i]:g} (index {i}) is outside [-1, 1]; y must lie in [-1, 1]"
+        )
         raise ValueError(msg)
-    if not any(v in out for v in VARIABLES):
-        msg = "data: has neither 'U' nor 'phi'; at least one of them is needed"
+    bad = np.flatnonzero(~np.isfinite(y))
+    if bad.size:
+        msg = f"{label}: y is not finite at index {int(bad[0])}"
         raise ValueError(msg)
-    for v in VARIABLES:
-        sname = f"{v}_sigma"
-        if sname in out and v not in out:
-            msg = f"data: {sname} given without {v}"
-            raise ValueError(msg)
-        if sname in out and np.any(out[sname] <= 0):
-            i = int(np.argmin(out[sname]))
-            msg = f"data: {sname}={out[sname][i]:g} at index {i}; sigma must be > 0"
-            raise ValueError(msg)
+    used = {"y", *names.values()}
+    skipped = [
+        str(c)
+        for c in data.data_vars
+        if str(c) not in used and (csv or _LOOKS_LIKE_ERROR.search(str(c)))
+    ]
+    if skipped:
+        msg = (
+            f"{label}: {', '.join(skipped)} not read; only y, U, phi and their "
+            f"sigmas ({', '.join(sigma_names('U'))}; likewise for phi) are"
+        )
+        warnings.warn(msg, FitWarning, stacklevel=caller_stacklevel())
     return xr.Dataset(
-        {k: ("y", v, {"units": "1"}) for k, v in out.items() if k != "y"},
+        {k: ("y", v, {"units": "1"}) for k, v in out.items()},
         coords={"y": ("y", y, dimensionless("position across the gap"))},
     )
+
+
+def _values(data: xr.Dataset, name: str, label: str) -> np.ndarray:
+    """A variable as floats; a cell that is not a number is named."""
+    raw = np.asarray(data[name].values)
+    try:
+        return raw.astype(float)
+    except (TypeError, ValueError):
+        flat = raw.reshape(-1)
+        for i, cell in enumerate(flat):
+            try:
+                float(cell)
+            except (TypeError, ValueError):
+                msg = (
+                    f"{label}: {name} at index {i} is {cell!r}, not a number; "
+                    "every value must be a number"
+                )
+                raise ValueError(msg) from None
+        raise
 
 
 def _read_file(path: Path) -> xr.Dataset:
@@ -133,61 +299,131 @@ def _read_file(path: Path) -> xr.Dataset:
         raise FileNotFoundError(msg)
     suffix = path.suffix.lower()
     if suffix == ".csv":
-        import pandas as pd
-
-        try:
-            frame = pd.read_csv(path, comment="#")
-        except Exception as err:
-            msg = f"data file {str(path)!r} is not a readable CSV file: {err}"
-            raise ValueError(msg) from err
-        frame.columns = [str(c).strip() for c in frame.columns]
-        if "y" not in frame.columns:
-            msg = f"data file {str(path)!r}: no column 'y' (has {list(frame.columns)})"
-            raise ValueError(msg)
-        return xr.Dataset(
-            {
-                c: ("y", frame[c].to_numpy(dtype=float))
-                for c in frame.columns
-                if c != "y"
-            },
-            coords={"y": frame["y"].to_numpy(dtype=float)},
-        )
+        return _read_csv(path)
     if suffix in (".nc", ".nc4", ".netcdf"):
         try:
             return xr.load_dataset(path)
         except Exception as err:
-            msg = f"data file {str(path)!r} is not a readable NetCDF file: {err}"
+            # xarray's message runs over several lines with links: keep the first
+            first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+            msg = (
+                f"data file {str(path)!r} is not a readable NetCDF file "
+                f"({type(err).__name__}: {first.rstrip('.')})"
+            )
             raise ValueError(msg) from err
     msg = f"data file {str(path)!r}: expected a .nc or .csv file"
     raise ValueError(msg)
 
 
-def interpolation_matrix(y: np.ndarray, nodes: np.ndarray) -> np.ndarray:
-    """Dense matrix of piecewise-linear interpolation on uniform ``nodes``.
+def _read_csv(path: Path) -> xr.Dataset:
+    """A CSV file as a Dataset on y; duplicated column names are refused."""
+    import pandas as pd
 
-    Points outside the nodes are extrapolated linearly from the two end nodes.
+    try:
+        frame = pd.read_csv(path, comment="#", dtype=str, skipinitialspace=True)
+        header = pd.read_csv(path, comment="#", header=None, nrows=1, dtype=str)
+    except Exception as err:
+        msg = f"data file {str(path)!r} is not a readable CSV file: {err}"
+        raise ValueError(msg) from err
+    columns = [str(c).strip().lstrip("\ufeff") for c in header.iloc[0].tolist()]
+    twice = sorted({c for c in columns if columns.count(c) > 1})
+    if twice:
+        msg = (
+            f"data file {str(path)!r}: column(s) {twice} appear more than once in "
+            f"the header {columns}; every column needs its own name"
+        )
+        raise ValueError(msg)
+    frame.columns = columns
+    if "y" not in frame.columns:
+        msg = f"data file {str(path)!r}: no column 'y' (has {columns})"
+        raise ValueError(msg)
+    ds = xr.Dataset(
+        {c: ("y", frame[c].to_numpy(dtype=object)) for c in columns if c != "y"},
+        coords={"y": ("y", frame["y"].to_numpy(dtype=object))},
+    )
+    for name in ds.variables:
+        try:
+            ds[name].values.astype(float)
+        except (TypeError, ValueError):
+            # a number written as text, or an empty cell: say which row
+            cells = ds[name].values
+            row = next(i for i, c in enumerate(cells) if not _is_number(c))
+            msg = (
+                f"data file {str(path)!r}: column {name!r}, data row {row + 1}: "
+                f"{cells[row]!r} is not a number"
+            )
+            raise ValueError(msg) from None
+    return ds.map(lambda a: a.astype(float)).assign_coords(
+        y=ds["y"].values.astype(float)
+    )
+
+
+def _is_number(cell) -> bool:
+    try:
+        float(cell)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def interpolation_matrix(y: np.ndarray, nodes: np.ndarray) -> sparse.csr_array:
+    """Sparse matrix of piecewise-linear interpolation on uniform ``nodes``.
+
+    Two entries per row (one data point), so the memory and cost grow with the
+    number of points, not with points times nodes. Points outside the nodes
+    are extrapolated linearly from the two end nodes.
     """
+    y = np.asarray(y, dtype=float)
     dx = nodes[1] - nodes[0]
     i = np.clip(np.floor((y - nodes[0]) / dx).astype(int), 0, nodes.size - 2)
     t = (y - nodes[i]) / dx
-    W = np.zeros((y.size, nodes.size))
-    rows = np.arange(y.size)
-    W[rows, i] = 1.0 - t
-    W[rows, i + 1] = t
-    return W
+    rows = np.repeat(np.arange(y.size), 2)
+    cols = np.stack([i, i + 1], axis=1).reshape(-1)
+    vals = np.stack([1.0 - t, t], axis=1).reshape(-1)
+    return sparse.csr_array((vals, (rows, cols)), shape=(y.size, nodes.size))
 
 
 # -- bounds and starts -----------------------------------------------------------
+def _bound_value(q: str, which: str, value, default: float) -> float:
+    if value is None:
+        return default
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.number)
+    ):
+        msg = f"bounds: {q} {which}={value!r} must be a number or None (open)"
+        raise TypeError(msg)
+    value = float(value)
+    if math.isnan(value):
+        msg = f"bounds: {q} {which} is NaN; give a number, or None for an open bound"
+        raise ValueError(msg)
+    return value
+
+
 def _bounds(free, start: Params, bounds: Mapping | None):
     lo = np.array([PHYSICAL_BOUNDS[q][0] for q in free])
     hi = np.array([PHYSICAL_BOUNDS[q][1] for q in free])
-    for q, (a, b) in (bounds or {}).items():
+    if bounds is not None and not isinstance(bounds, Mapping):
+        msg = f"bounds must be a mapping {{name: (low, high)}}, got {bounds!r}"
+        raise TypeError(msg)
+    for q, pair in (bounds or {}).items():
         if q not in free:
             msg = f"bounds: {q!r} is not a free parameter (free: {list(free)})"
             raise ValueError(msg)
+        if isinstance(pair, (str, bytes)) or not isinstance(pair, Sequence):
+            msg = f"bounds: {q}={pair!r} must be a pair (low, high); None: open"
+            raise TypeError(msg)
+        if len(pair) != 2:
+            msg = (
+                f"bounds: {q}={tuple(pair)!r} has {len(pair)} value(s); expected "
+                "a pair (low, high), None for an open end"
+            )
+            raise ValueError(msg)
+        a = _bound_value(q, "low", pair[0], -math.inf)
+        b = _bound_value(q, "high", pair[1], math.inf)
+        if a >= b:
+            msg = f"bounds: {q} low {a:g} is not below high {b:g}"
+            raise ValueError(msg)
         j = free.index(q)
-        a = -math.inf if a is None else float(a)
-        b = math.inf if b is None else float(b)
         lo[j], hi[j] = max(lo[j], a), min(hi[j], b)
         if not lo[j] < hi[j]:
             msg = (
@@ -201,6 +437,12 @@ def _bounds(free, start: Params, bounds: Mapping | None):
             msg = f"start {q}={x0[j]:g} is outside its bounds [{lo[j]:g}, {hi[j]:g}]"
             raise ValueError(msg)
     return lo, hi, x0
+
+
+def _scales(x0: np.ndarray, free) -> np.ndarray:
+    """Each parameter's scale: the larger of |start| and |Params() value|."""
+    base = Params().as_dict()
+    return np.array([max(abs(x), abs(base[q])) for x, q in zip(x0, free, strict=True)])
 
 
 def _extra_starts(x0, lo, hi, free, count, rng) -> list[np.ndarray]:
@@ -222,9 +464,54 @@ def _extra_starts(x0, lo, hi, free, count, rng) -> list[np.ndarray]:
     return out
 
 
+def _near_bound(x, lo, hi, scale) -> np.ndarray:
+    """-1 (low), +1 (high) or 0 for each parameter: closeness relative to scale."""
+    side = np.zeros(x.size, dtype=int)
+    side[np.abs(x - lo) <= AT_BOUND_RTOL * scale] = -1
+    side[np.abs(hi - x) <= AT_BOUND_RTOL * scale] = 1
+    return side
+
+
+def _retry_starts(best_x, side, x0, lo, hi, free) -> list[np.ndarray]:
+    """Starts away from the bounds that a fit ran into.
+
+    For every parameter at a bound: its ``Params()`` value and points at 0.1
+    and 1 times its scale inside the bound; the others stay at the best fit.
+    Candidates next to the start or the stuck point are dropped.
+    """
+    base = Params().as_dict()
+    scale = _scales(x0, free)
+    stuck = np.flatnonzero(side)
+    out: list[np.ndarray] = []
+    for k in range(3):
+        x = best_x.copy()
+        for j in stuck:
+            edge = lo[j] if side[j] < 0 else hi[j]
+            inward = 1.0 if side[j] < 0 else -1.0
+            if k == 0:
+                trial = base[free[j]]
+            else:
+                trial = edge + inward * scale[j] * (0.1 if k == 1 else 1.0)
+            width = hi[j] - lo[j]
+            if not lo[j] < trial < hi[j]:
+                trial = edge + inward * 0.5 * width if math.isfinite(width) else x[j]
+            x[j] = trial
+        fresh = all(
+            np.any(np.abs(x - other) > 1e-3 * scale) for other in [x0, best_x, *out]
+        )
+        if fresh:
+            out.append(x)
+    return out
+
+
 # -- the least-squares problem -------------------------------------------------------
 class _Problem:
-    """Weighted residuals and their exact Jacobian at parameter vector x."""
+    """Weighted residuals and their exact Jacobian at parameter vector x.
+
+    Each variable's residuals are divided by its sigma (given, or 1) times its
+    scale (1 where the given sigma is absolute; estimated by
+    :meth:`estimate_scales` otherwise).
+    """
 
     def __init__(self, data: xr.Dataset, free, start: Params, n: int, mobility: float):
         self.free, self.start, self.n, self.mobility = free, start, n, mobility
@@ -236,17 +523,29 @@ class _Problem:
         }
         self.W = {v: interpolation_matrix(y, grids[v]) for v in self.vars}
         self.obs = np.concatenate([data[v].values for v in self.vars])
-        self.sigma = np.concatenate(
+        self.given = {v: f"{v}_sigma" in data for v in self.vars}
+        self.base_sigma = np.concatenate(
             [
-                data[f"{v}_sigma"].values if f"{v}_sigma" in data else np.ones(y.size)
+                data[f"{v}_sigma"].values if self.given[v] else np.ones(y.size)
                 for v in self.vars
             ]
         )
-        self.absolute_sigma = all(f"{v}_sigma" in data for v in self.vars)
+        self.blocks = {
+            v: slice(k * y.size, (k + 1) * y.size) for k, v in enumerate(self.vars)
+        }
+        self.scale = dict.fromkeys(self.vars, 1.0)
+        self.sigma = self.base_sigma.copy()
         self._key = None
         self._last = None
         self.z = None
         self.evaluations = 0
+
+    def set_scales(self, scale: Mapping[str, float]) -> None:
+        self.scale = dict(scale)
+        self.sigma = self.base_sigma.copy()
+        for v, block in self.blocks.items():
+            self.sigma[block] *= self.scale[v]
+        self._key = None  # the cached residuals used the old weights
 
     def params(self, x: np.ndarray) -> Params:
         with warnings.catch_warnings():
@@ -262,20 +561,26 @@ class _Problem:
         self.evaluations += 1
         try:
             p = self.params(x)
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", category=ParameterWarning)
-                s = steady_sensitivities(
-                    p, self.free, n=self.n, z0=self.z, mobility=self.mobility
-                )
-        except (ValueError, NumericalError, FloatingPointError):
-            out = None
+        except ValueError:
+            out = None  # outside Params' range (an open physical bound reached)
         else:
-            model = np.concatenate([self.W[v] @ getattr(s, v) for v in self.vars])
-            jac = np.concatenate(
-                [self.W[v] @ getattr(s, "d" + v).T for v in self.vars], axis=0
-            )
-            out = ((model - self.obs) / self.sigma, jac / self.sigma[:, None], s)
-            self.z = s.z
+            # only numerical failures mean "no steady state here": a bad setting
+            # (a SettingsError is a ValueError too) must reach the caller
+            try:
+                with warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", category=ParameterWarning)
+                    s = steady_sensitivities(
+                        p, self.free, n=self.n, z0=self.z, mobility=self.mobility
+                    )
+            except (NumericalError, FloatingPointError):
+                out = None
+            else:
+                model = np.concatenate([self.W[v] @ getattr(s, v) for v in self.vars])
+                jac = np.concatenate(
+                    [self.W[v] @ getattr(s, "d" + v).T for v in self.vars], axis=0
+                )
+                out = ((model - self.obs) / self.sigma, jac / self.sigma[:, None], s)
+                self.z = s.z
         self._key, self._last = key, out
         return out
 
@@ -288,6 +593,41 @@ class _Problem:
         if out is None:
             return np.zeros((self.obs.size, len(self.free)))
         return out[1]
+
+    def block_statistics(self, x: np.ndarray, rcond: float):
+        """chi2 and degrees of freedom of every variable at ``x``.
+
+        The degrees of freedom are split by leverage: variable v keeps
+        ``m_v - trace(H_vv)``, with ``H = J (J^T J)^+ J^T`` the hat matrix of
+        the weighted Jacobian, so that the shares add up to ``m - rank`` and
+        ``E[chi2_v] = dof_v`` for correct sigmas (exactly for a linear model).
+        """
+        r, Jw, _ = self.evaluate(x)
+        norms = np.linalg.norm(Jw, axis=0)
+        Q, s, _ = np.linalg.svd(
+            Jw / np.where(norms > 0, norms, 1.0), full_matrices=False
+        )
+        rank = int(np.sum(s > rcond * s[0])) if s.size and s[0] > 0 else 0
+        leverage = np.sum(Q[:, :rank] ** 2, axis=1)
+        chi2 = {v: float(r[b] @ r[b]) for v, b in self.blocks.items()}
+        dof = {
+            v: float(b.stop - b.start - leverage[b].sum())
+            for v, b in self.blocks.items()
+        }
+        return chi2, dof
+
+    def estimate_scales(self, x: np.ndarray, estimated, rcond: float) -> dict:
+        """New scales: each estimated variable's ``sqrt(chi2_v / dof_v)``."""
+        chi2, dof = self.block_statistics(x, rcond)
+        new = dict(self.scale)
+        for v in estimated:
+            rms = (
+                self.scale[v] * math.sqrt(chi2[v] / dof[v]) if dof[v] > 0 else math.nan
+            )
+            # noise-free data: the scale is the round-off of the fit, never 0
+            floor = 1e-14 * max(float(np.max(np.abs(self.obs[self.blocks[v]]))), 1e-300)
+            new[v] = max(rms, floor) if math.isfinite(rms) else math.nan
+        return new
 
 
 def identifiability(Jw: np.ndarray, free: Sequence[str], rcond: float) -> dict:
@@ -355,15 +695,31 @@ class FitResult:
             columns for unidentifiable parameters.
         success, message: from the optimiser (success also requires a finite
             chi-square).
-        chi2, dof, reduced_chi2: weighted sum of squares, degrees of freedom
-            (data points minus Jacobian rank), and their ratio.
-        absolute_sigma: True if the data's sigmas were used as absolute errors;
-            otherwise the covariance is scaled by the reduced chi-square.
+        chi2, dof, reduced_chi2: weighted sum of squares (with the weights
+            of ``weighting`` and ``scale``), degrees of freedom (data values
+            minus Jacobian rank), and their ratio.
+        weighting: variable -> ``"absolute"`` (its given sigma, as absolute
+            errors), ``"scaled"`` (its given sigma as relative weights, times
+            a scale estimated from the residuals; ``absolute_sigma=False``) or
+            ``"estimated"`` (no sigma given: one noise level for all its
+            points, estimated from the residuals).
+        scale: variable -> the factor on its sigma: 1 for ``"absolute"``, the
+            estimated noise level (in the variable's units) for
+            ``"estimated"``.
+        chi2_by_variable, dof_by_variable: every variable's share of chi2 and
+            of the degrees of freedom (split by leverage, so they add up to
+            ``dof``); the chi-square test is made per absolute variable.
+        absolute_sigma: True if every variable's error bars follow given
+            sigmas (all ``weighting`` are ``"absolute"``).
+        reweights: refits of the per-variable scales (0 if none estimated).
         unidentifiable: names the data cannot determine;
             ``null_directions`` the undetermined parameter directions (text).
-        at_bound: names that stopped at a bound.
+        at_bound: names that stopped at a bound (closer than
+            :data:`AT_BOUND_RTOL` times their scale), after up to three retries
+            away from it.
         poorly_determined: names with stderr > |estimate|.
-        starts: (cost, success) of every start.
+        starts: (chi2, success) of every start and retry, at the weights in
+            use when it ran.
         notes: the warnings issued, as text.
         data, residuals: the data and (model - data) / sigma per variable.
         sensitivity: the steady state and its derivatives at the best fit.
@@ -376,7 +732,32 @@ class FitResult:
         """Estimate and standard error of sum(w_q q): e.g. ``{"M1": 2, "M2": 1}``.
 
         A combination along an undetermined direction has stderr NaN.
+
+        Raises:
+            ValueError: a name that is not a free parameter, no weights, or a
+                weight that is not a finite number.
         """
+        if not isinstance(weights, Mapping):
+            msg = f"combination: weights={weights!r} must be a mapping {{name: weight}}"
+            raise TypeError(msg)
+        if not weights:
+            msg = "combination: no weights given; e.g. {'M1': 2, 'M2': 1}"
+            raise ValueError(msg)
+        unknown = [q for q in weights if q not in self.free]
+        if unknown:
+            msg = (
+                f"combination: {unknown} not among the free parameters "
+                f"{list(self.free)}; only fitted parameters have error bars"
+            )
+            raise ValueError(msg)
+        for q, w in weights.items():
+            if (
+                isinstance(w, (bool, np.bool_))
+                or not isinstance(w, (int, float, np.number))
+                or not math.isfinite(w)
+            ):
+                msg = f"combination: weight {q}={w!r} must be a finite number"
+                raise ValueError(msg)
         a = np.array([float(weights.get(q, 0.0)) for q in self.free])
         x = np.array([getattr(self.params, q) for q in self.free])
         along = [abs(a @ d) for d in self._null]
@@ -407,6 +788,11 @@ class FitResult:
             "dof": self.dof,
             "reduced_chi2": clean(self.reduced_chi2),
             "absolute_sigma": self.absolute_sigma,
+            "weighting": dict(self.weighting),
+            "scale": {v: clean(s) for v, s in self.scale.items()},
+            "chi2_by_variable": {v: clean(c) for v, c in self.chi2_by_variable.items()},
+            "dof_by_variable": {v: clean(d) for v, d in self.dof_by_variable.items()},
+            "reweights": self.reweights,
             "unidentifiable": list(self.unidentifiable),
             "null_directions": list(self.null_directions),
             "at_bound": list(self.at_bound),
@@ -434,7 +820,10 @@ class FitResult:
             ds[f"{v}_residual"] = (
                 "y",
                 self.residuals[v],
-                dimensionless(f"({v}_fit - {v}) / {v}_sigma (weighted residual)"),
+                dimensionless(
+                    f"({v}_fit - {v}) / sigma (weighted residual; sigma: "
+                    f"{_WEIGHTING_TEXT[self.weighting[v]].format(v=v)})"
+                ),
             )
             ds[v].attrs.setdefault("long_name", f"measured {v}")
             if f"{v}_sigma" in ds:
@@ -479,16 +868,30 @@ class FitResult:
             at_bound=",".join(self.at_bound),
             message=self.message,
         )
+        for v in self.vars:
+            ds.attrs[f"{v}_weighting"] = self.weighting[v]
+            ds.attrs[f"{v}_scale"] = self.scale[v]
         return ds
 
     def __str__(self) -> str:
+        state = "converged" if self.success else "FAILED"
+        if self.success and self.at_bound:
+            state = "converged at a bound"
         lines = [
-            f"fit of {', '.join(self.free)} "
-            f"({'converged' if self.success else 'FAILED'}: {self.message})",
+            f"fit of {', '.join(self.free)} ({state}: {self.message})",
             f"  chi2 = {self.chi2:.6g}, dof = {self.dof}, reduced chi2 = "
-            f"{self.reduced_chi2:.4g}"
-            + ("" if self.absolute_sigma else " (unit weights: covariance scaled)"),
+            f"{self.reduced_chi2:.4g}",
         ]
+        for v in self.vars:
+            how = _WEIGHTING_TEXT[self.weighting[v]].format(v=v)
+            if self.weighting[v] == "estimated":
+                how += f" = {self.scale[v]:.3g}"
+            elif self.weighting[v] == "scaled":
+                how += f" (scale {self.scale[v]:.3g})"
+            lines.append(
+                f"  {v}: sigma = {how}; chi2 = {self.chi2_by_variable[v]:.4g} "
+                f"for {self.dof_by_variable[v]:.4g} dof"
+            )
         for q in self.free:
             err = self.stderr[q]
             tag = "not determined by the data" if q in self.unidentifiable else ""
@@ -530,34 +933,53 @@ def fit(
 ) -> FitResult:
     """Fit parameters to measured steady profiles by weighted least squares.
 
+    Every variable (U, phi) has its own weights. Where the data give its sigma,
+    it weighs the points, as an absolute error (the default) or, with
+    ``absolute_sigma=False``, as relative weights whose scale is estimated from
+    the residuals. Where no sigma is given, the variable's noise (one standard
+    deviation for all its points) is estimated from its residuals. Estimated
+    scales are refined by refitting until they settle (iteratively reweighted
+    least squares); the degrees of freedom are shared out by leverage. See
+    ``docs/calibration.md``.
+
     Args:
         data: Dataset or .nc/.csv path with ``y`` in [-1, 1], ``U`` and/or
-            ``phi``, optional ``U_sigma``/``phi_sigma`` (standard deviations;
-            default 1, unit weights); see :func:`load_profile_data`.
+            ``phi``, optional sigmas (``U_sigma``, ``U_err``, ``U_std`` or
+            ``sigma_U``; likewise for phi); see :func:`load_profile_data`.
         free: names of the parameters to fit (sequence or "B31,Br").
         params: the start, and the values of the fixed parameters (default
             ``Params()``).
         bounds: extra bounds ``{name: (lo, hi)}`` (None: open), intersected with
             :data:`PHYSICAL_BOUNDS`.
-        n: cells of the discrete model (the fit is second-order accurate in 1/n).
-        starts: number of starts; the extra ones are scattered around the start
-            (seeded by ``seed``) and the best is kept; disagreeing minima are
-            reported.
-        rcond: relative singular-value threshold of the identifiability test.
-        absolute_sigma: use the sigmas as absolute errors (default: when sigmas
-            are given for every fitted variable); otherwise the covariance is
-            scaled by the reduced chi-square.
-        mobility: relaxation mobility (does not change the steady state).
+        n: cells of the discrete model (the fit is second-order accurate in 1/n);
+            checked like :class:`~granpde.settings.RelaxSettings` ``n``.
+        starts: number of starts, 1 to :data:`MAX_STARTS`; the extra ones are
+            scattered around the start (seeded by ``seed``) and the best is
+            kept; disagreeing minima are reported. A fit that ends at a bound is
+            retried from up to three starts away from it.
+        seed: seed of the scattered starts.
+        rcond: relative singular-value threshold of the identifiability test,
+            in (0, 1).
+        absolute_sigma: True or None (default): given sigmas are absolute
+            errors; False: they are relative weights, scaled per variable by the
+            residuals. Variables without sigma always have their noise
+            estimated.
+        mobility: relaxation mobility (does not change the steady state);
+            checked like :class:`~granpde.settings.RelaxSettings` ``mobility``.
         max_nfev: model evaluations per start.
-        tol: ``ftol`` and ``xtol`` of ``least_squares`` (``gtol`` is 1e-15).
+        tol: ``ftol`` and ``xtol`` of ``least_squares`` (``gtol`` is 1e-15), in
+            (0, 1).
 
     Returns:
         :class:`FitResult`. Warns :class:`IdentifiabilityWarning` if the data
         cannot determine some parameters, :class:`FitWarning` for a fit at a
-        bound, starts that disagree or a chi-square inconsistent with sigma.
+        bound, starts that disagree, or a chi-square too large or too small for
+        the given sigmas.
 
     Raises:
-        ValueError: bad data, names or bounds.
+        ValueError: bad data, names, bounds or options (a
+            :class:`~granpde.settings.SettingsError` for ``n`` and ``mobility``).
+        TypeError: an option of the wrong type.
         NumericalError: the model has no steady state at the start.
     """
     start = Params() if params is None else params
@@ -565,33 +987,125 @@ def fit(
         msg = f"params must be a granpde.Params, got {type(start).__name__}"
         raise TypeError(msg)
     free = Params.parse_names(free, option="free")
+    n, mobility, starts, seed, rcond, tol, absolute, max_nfev = _check_options(
+        n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev
+    )
     ds = load_profile_data(data)
     lo, hi, x0 = _bounds(free, start, bounds)
-    if int(starts) < 1:
-        msg = f"starts={starts!r} must be at least 1"
-        raise ValueError(msg)
-    problem = _Problem(ds, free, start, int(n), mobility)
-    if problem.obs.size < len(free):
-        msg = f"data: {problem.obs.size} values cannot determine {len(free)} parameters"
-        raise ValueError(msg)
+    problem = _Problem(ds, free, start, n, mobility)
+    weighting = {
+        v: ("absolute" if absolute else "scaled") if problem.given[v] else "estimated"
+        for v in problem.vars
+    }
+    estimated = [v for v in problem.vars if weighting[v] != "absolute"]
+    _check_sizes(problem, free, estimated)
     if problem.evaluate(x0) is None:
         msg = f"the model has no steady state at the start {start!r}"
         raise NumericalError(msg)
-    extra = _extra_starts(
-        x0, lo, hi, free, int(starts) - 1, np.random.default_rng(seed)
-    )
-    runs = [_least_squares(problem, x, x0, lo, hi, max_nfev, tol) for x in [x0, *extra]]
-    good = [r for r in runs if r.success and np.isfinite(r.cost)]
-    best = min(good or runs, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
-    if absolute_sigma is None:
-        absolute_sigma = problem.absolute_sigma
+
+    def solve(x, warm=False):
+        return _least_squares(problem, x, warm, lo, hi, max_nfev, tol)
+
+    if estimated:
+        # the starts compare chi2 under scales of the right size: take them
+        # from a first fit with the given (or unit) weights
+        first = solve(x0, warm=True)
+        _set_estimated_scales(problem, first.x, estimated, rcond)
+    extra = _extra_starts(x0, lo, hi, free, starts - 1, np.random.default_rng(seed))
+    runs = [solve(x0, warm=True), *(solve(x) for x in extra)]
+    best = _best(runs)
+    best, retry_notes = _retry_at_bounds(problem, best, runs, solve, x0, lo, hi)
+    retries = len(runs) - starts
+    main_best = 2 * best.cost
+    reweights, settled = 0, True
+    if estimated:
+        reweights, settled, best = _reweight(problem, best, estimated, rcond, solve)
     _undrift(problem, best, x0, lo, hi, rcond)
-    return _result(problem, ds, best, runs, lo, hi, rcond, bool(absolute_sigma))
+    return _result(
+        problem,
+        ds,
+        best,
+        runs,
+        lo,
+        hi,
+        x0,
+        rcond,
+        weighting,
+        notes=retry_notes,
+        retries=retries,
+        main_best=main_best,
+        reweights=reweights,
+        settled=settled,
+    )
 
 
-def _least_squares(problem, x, x0, lo, hi, max_nfev, tol):
-    """One bounded trust-region fit from ``x`` with the exact Jacobian."""
-    problem.z = None if x is not x0 else problem.z  # warm state only from x0
+def _check_sizes(problem, free, estimated) -> None:
+    """Enough data for the free parameters, and for every estimated scale."""
+    p = len(free)
+    if problem.obs.size < p:
+        msg = f"data: {problem.obs.size} values cannot determine {p} parameters"
+        raise ValueError(msg)
+    for v in estimated:
+        block = problem.blocks[v]
+        m = block.stop - block.start
+        if m <= p:
+            why = (
+                "no sigma is given for it"
+                if not problem.given[v]
+                else "its sigma is relative (absolute_sigma=False)"
+            )
+            msg = (
+                f"data: {m} value(s) of {v} for {p} free parameter(s): {why}, so "
+                f"its noise is estimated from its residuals, which needs more "
+                f"values than free parameters; give {v}_sigma (or "
+                f"{', '.join(sigma_names(v)[1:])}) or more points"
+            )
+            raise ValueError(msg)
+
+
+def _set_estimated_scales(problem, x, estimated, rcond) -> dict:
+    new = problem.estimate_scales(x, estimated, rcond)
+    problem.set_scales(new)
+    return new
+
+
+def _reweight(problem, best, estimated, rcond, solve):
+    """Refit until the estimated scales settle; (passes, settled, best)."""
+    for passes in range(1, MAX_REWEIGHTS + 1):
+        old = dict(problem.scale)
+        new = _set_estimated_scales(problem, best.x, estimated, rcond)
+        change = max(abs(new[v] / old[v] - 1.0) for v in estimated)
+        if not change >= REWEIGHT_RTOL:  # settled (or NaN: nothing to refit)
+            return passes, math.isfinite(change), best
+        refit = solve(best.x, warm=True)
+        if refit.success and np.isfinite(refit.cost):
+            best = refit
+    problem.set_scales(problem.estimate_scales(best.x, estimated, rcond))
+    return MAX_REWEIGHTS, False, best
+
+
+def _best(runs):
+    good = [r for r in runs if r.success and np.isfinite(r.cost)]
+    return min(good or runs, key=lambda r: r.cost if np.isfinite(r.cost) else np.inf)
+
+
+def _least_squares(problem, x, warm, lo, hi, max_nfev, tol):
+    """One bounded trust-region fit from ``x`` with the exact Jacobian.
+
+    Newton starts from the last steady state only for ``warm`` fits (the start
+    and the refits of the reweighting); a start where the model has no steady
+    state is a failed run, not an error.
+    """
+    if not warm:
+        problem.z = None
+    if problem.evaluate(x) is None:
+        return optimize.OptimizeResult(
+            x=np.array(x, dtype=float),
+            cost=math.inf,
+            success=False,
+            message="the model has no steady state at this start",
+            active_mask=np.zeros(len(x), dtype=int),
+        )
     return optimize.least_squares(
         problem.fun,
         x,
@@ -604,6 +1118,39 @@ def _least_squares(problem, x, x0, lo, hi, max_nfev, tol):
         xtol=tol,
         gtol=1e-15,  # a noise-free fit has a tiny gradient long before the end
     )
+
+
+def _at_bound_side(best, lo, hi, x0, free) -> np.ndarray:
+    side = _near_bound(best.x, lo, hi, _scales(x0, free))
+    active = np.asarray(best.active_mask, dtype=int)
+    return np.where(side != 0, side, active)
+
+
+def _retry_at_bounds(problem, best, runs, solve, x0, lo, hi):
+    """Fits that ended at a bound are retried away from it before reporting."""
+    free = problem.free
+    side = _at_bound_side(best, lo, hi, x0, free)
+    if not side.any():
+        return best, []
+    tries = _retry_starts(best.x, side, x0, lo, hi, free)
+    if not tries:
+        return best, []
+    new = [solve(x) for x in tries]
+    runs.extend(new)
+    better = _best([best, *new])
+    if not 2 * better.cost < 2 * best.cost * (1 - 1e-6) - 1e-12:
+        return best, []  # the same minimum again: the bound holds
+    names = [free[j] for j in np.flatnonzero(side)]
+    where = "; ".join(
+        ", ".join(f"{free[j]} = {x[j]:.4g}" for j in np.flatnonzero(side))
+        for x in tries
+    )
+    msg = (
+        f"{', '.join(names)} ended at a bound from the start (chi2 "
+        f"{2 * best.cost:.6g}); a retry from {where} found a better minimum "
+        f"(chi2 {2 * better.cost:.6g}), which is reported"
+    )
+    return better, [msg]
 
 
 def _undrift(problem, best, x0, lo, hi, rcond) -> None:
@@ -631,7 +1178,9 @@ def _undrift(problem, best, x0, lo, hi, rcond) -> None:
         best.x, best.cost = x, cost
 
 
-def _result(problem, ds, best, runs, lo, hi, rcond, absolute_sigma) -> FitResult:
+def _result(
+    problem, ds, best, runs, lo, hi, x0, rcond, weighting, **extra
+) -> FitResult:
     free = problem.free
     out = problem.evaluate(best.x)
     if out is None:
@@ -642,7 +1191,10 @@ def _result(problem, ds, best, runs, lo, hi, rcond, absolute_sigma) -> FitResult
     chi2 = float(r @ r)
     dof = problem.obs.size - info["rank"]
     red = chi2 / dof if dof > 0 else math.nan
-    cov = info["pinv"] * (1.0 if absolute_sigma else red)
+    chi2_v, dof_v = problem.block_statistics(best.x, rcond)
+    # the weights carry every variable's scale (given or estimated): no
+    # global chi2/dof factor on top
+    cov = info["pinv"]
     masked = cov.copy()
     masked[info["mask"], :] = np.nan
     masked[:, info["mask"]] = np.nan
@@ -650,24 +1202,31 @@ def _result(problem, ds, best, runs, lo, hi, rcond, absolute_sigma) -> FitResult
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = masked / np.outer(err, err)
     x = best.x
-    at_bound = tuple(
-        q
-        for j, q in enumerate(free)
-        if best.active_mask[j] != 0 or x[j] in (lo[j], hi[j])
-    )
+    side = _at_bound_side(best, lo, hi, x0, free)
+    at_bound = tuple(q for j, q in enumerate(free) if side[j] != 0)
     poor = tuple(
         q for j, q in enumerate(free) if math.isfinite(err[j]) and err[j] > abs(x[j])
     )
     directions = tuple(_direction_text(d, free) for d in info["null_directions"])
-    model, res, k = {}, {}, 0
+    model, res = {}, {}
     for v in problem.vars:
-        m = ds[v].size
         model[v] = problem.W[v] @ getattr(s, v)
-        res[v] = r[k : k + m]
-        k += m
-    notes = _diagnose(info, directions, at_bound, runs, best, lo, hi, free)
+        res[v] = r[problem.blocks[v]]
+    notes = []
+    for msg in extra["notes"]:
+        _note(notes, msg)
+    notes += _diagnose(
+        info, directions, at_bound, runs, best, lo, hi, free, extra["main_best"],
+        extra["retries"],
+    )  # fmt: skip
     notes += _poor_notes(poor, x, problem.start, err, corr, free)
-    notes += _chi2_note(chi2, dof, absolute_sigma)
+    notes += _chi2_notes(chi2_v, dof_v, weighting, dof)
+    if not extra["settled"]:
+        msg = (
+            f"the estimated noise scales did not settle in {MAX_REWEIGHTS} refits "
+            f"(last {problem.scale}); the error bars are approximate"
+        )
+        _note(notes, msg)
     return FitResult(
         params=problem.params(x),
         free=free,
@@ -680,13 +1239,18 @@ def _result(problem, ds, best, runs, lo, hi, rcond, absolute_sigma) -> FitResult
         chi2=chi2,
         dof=int(dof),
         reduced_chi2=float(red),
-        absolute_sigma=absolute_sigma,
+        absolute_sigma=all(w == "absolute" for w in weighting.values()),
+        weighting=dict(weighting),
+        scale={v: float(problem.scale[v]) for v in problem.vars},
+        chi2_by_variable=chi2_v,
+        dof_by_variable=dof_v,
+        reweights=extra["reweights"],
         unidentifiable=info["unidentifiable"],
         null_directions=directions,
         singular_values=info["singular_values"],
         at_bound=at_bound,
         poorly_determined=poor,
-        starts=[(float(q.cost) * 2, bool(q.success)) for q in runs],
+        starts=[(float(2 * q.cost), bool(q.success)) for q in runs],
         notes=notes,
         data=ds,
         residuals=res,
@@ -700,7 +1264,9 @@ def _result(problem, ds, best, runs, lo, hi, rcond, absolute_sigma) -> FitResult
     )
 
 
-def _diagnose(info, directions, at_bound, runs, best, lo, hi, free) -> list[str]:
+def _diagnose(
+    info, directions, at_bound, runs, best, lo, hi, free, best_cost, retries
+) -> list[str]:
     notes = []
     if info["unidentifiable"]:
         msg = (
@@ -715,23 +1281,27 @@ def _diagnose(info, directions, at_bound, runs, best, lo, hi, free) -> list[str]
         j = free.index(q)
         msg = (
             f"{q} stopped at a bound of [{lo[j]:g}, {hi[j]:g}] (value "
-            f"{best.x[j]:g}): the best fit may lie outside the allowed range or "
-            "the optimiser ran into a local minimum; try other starts or fix it"
+            f"{best.x[j]:g}"
+            + (f", also after {retries} retries away from it" if retries else "")
+            + "): the best fit may lie outside the allowed range or the optimiser "
+            "ran into a local minimum; its error bar assumes the bound is not "
+            "there; try other starts or fix it"
         )
         _note(notes, msg)
-    costs = [2 * r.cost for r in runs if r.success and np.isfinite(r.cost)]
-    best_cost = 2 * best.cost
+    # the starts (not the retries) against the best of them, at the same weights
+    main = runs[: len(runs) - retries]
+    costs = [2 * r.cost for r in main if r.success and np.isfinite(r.cost)]
     other = [c for c in costs if c > best_cost * (1 + 1e-6) + 1e-12]
     if other:
         msg = (
-            f"{len(other)} of {len(runs)} starts ended at worse minima (chi2 "
+            f"{len(other)} of {len(main)} starts ended at worse minima (chi2 "
             f"{', '.join(f'{c:.4g}' for c in other)} vs best {best_cost:.4g}): "
             "the problem has local minima"
         )
         _note(notes, msg)
-    failed = sum(1 for r in runs if not (r.success and np.isfinite(r.cost)))
+    failed = sum(1 for r in main if not (r.success and np.isfinite(r.cost)))
     if failed:
-        msg = f"{failed} of {len(runs)} starts did not converge"
+        msg = f"{failed} of {len(main)} starts did not converge"
         _note(notes, msg)
     return notes
 
@@ -763,16 +1333,47 @@ def _poor_notes(poor, x, start: Params, err, corr, free) -> list[str]:
     return notes
 
 
-def _chi2_note(chi2: float, dof: int, absolute_sigma: bool) -> list[str]:
-    if not absolute_sigma or dof <= 0:
-        return []
-    p = float(stats.chi2.sf(chi2, dof))
-    if p >= 1e-3:
-        return []
-    msg = (
-        f"chi2 = {chi2:.4g} for {dof} degrees of freedom (p = {p:.2g}) is "
-        "inconsistent with the given sigma: the fit is at a local minimum, the "
-        "model misses the data, or the sigmas are too small"
-    )
-    warnings.warn(msg, FitWarning, stacklevel=caller_stacklevel())
-    return [msg]
+def _chi2_notes(chi2_v, dof_v, weighting, dof) -> list[str]:
+    """Both tails of chi2 for every variable whose sigma is taken as absolute.
+
+    Estimated scales make chi2 equal its degrees of freedom by construction:
+    they are not tested.
+    """
+    notes = []
+    absolute = [v for v, w in weighting.items() if w == "absolute"]
+    if absolute and dof <= 0:
+        msg = (
+            f"dof = {dof}: as many data values as determined parameters, so the "
+            "model passes through the data and chi2 cannot be tested; the error "
+            "bars follow the given sigmas alone"
+        )
+        _note(notes, msg)
+        return notes
+    for v in absolute:
+        c, k = chi2_v[v], dof_v[v]
+        if not k > 0:
+            continue
+        high, low = float(stats.chi2.sf(c, k)), float(stats.chi2.cdf(c, k))
+        ratio = math.sqrt(c / k)
+        if high < CHI2_ALPHA:
+            msg = (
+                f"chi2 of {v} = {c:.4g} for {k:.4g} degrees of freedom "
+                f"(P(chi2 >= this) = {high:.2g}) is inconsistent with the given "
+                f"sigma: too large, the residuals are {ratio:.3g}x the sigmas. A "
+                "local minimum, a model that misses the data, or sigmas that are "
+                "too small; the error bars follow the given sigmas (absolute_sigma) "
+                "and are then too small (absolute_sigma=False scales them by the "
+                "residuals)"
+            )
+            _note(notes, msg)
+        elif low < CHI2_ALPHA:
+            msg = (
+                f"chi2 of {v} = {c:.4g} for {k:.4g} degrees of freedom "
+                f"(P(chi2 <= this) = {low:.2g}) is inconsistent with the given "
+                f"sigma: too small, the residuals are {ratio:.3g}x the sigmas, "
+                "which look too large; the error bars follow the given sigmas "
+                "(absolute_sigma) and are then too large (absolute_sigma=False "
+                "scales them by the residuals)"
+            )
+            _note(notes, msg)
+    return notes

@@ -53,7 +53,11 @@ def test_noise_free_data_are_recovered_exactly(clean):
     assert r.success
     assert r.params.B31 == pytest.approx(TRUTH.B31, rel=1e-9)
     assert r.params.Br == pytest.approx(TRUTH.Br, rel=1e-8)
-    assert r.chi2 < 1e-16
+    # no sigma given: each variable's noise is estimated, here round-off
+    for v in ("U", "phi"):
+        assert r.weighting[v] == "estimated"
+        assert r.scale[v] < 1e-12
+        assert np.abs(r.residuals[v] * r.scale[v]).max() < 1e-12
     assert not r.unidentifiable and not r.at_bound and not r.notes
     # the fixed ones are the start's
     assert r.params.replace(B31=1.0, Br=-10.0) == Params()
@@ -91,20 +95,33 @@ def test_standard_errors_agree_with_monte_carlo(noise):
     np.testing.assert_allclose(scatter, reported, rtol=0.4)
 
 
-def test_unit_weights_scale_the_covariance(noise):
+def test_unit_weights_scale_each_variable(noise):
+    """Without sigmas each variable's noise is estimated: cov = (J^T S^-2 J)^-1."""
     data = synthetic(TRUTH, noise=noise, seed=2).drop_vars(["U_sigma", "phi_sigma"])
     r = granpde.fit(data, ["B31", "Br"], n=N_CELLS)
     assert not r.absolute_sigma
-    Jw = r.sensitivity  # the covariance is chi2/dof (J^T J)^-1
-    J = np.concatenate(
-        [
-            interpolation_matrix(Y, np.linspace(-1, 1, N_CELLS + 1)) @ Jw.dU.T,
-            interpolation_matrix(Y, -1 + (np.arange(N_CELLS) + 0.5) * 2 / N_CELLS)
-            @ Jw.dphi.T,
-        ]
-    )
-    expected = r.reduced_chi2 * np.linalg.inv(J.T @ J)
-    np.testing.assert_allclose(r.covariance.values, expected, rtol=1e-6)
+    assert r.weighting == {"U": "estimated", "phi": "estimated"}
+    Jw = r.sensitivity
+    J = {
+        "U": interpolation_matrix(Y, np.linspace(-1, 1, N_CELLS + 1)) @ Jw.dU.T,
+        "phi": interpolation_matrix(Y, -1 + (np.arange(N_CELLS) + 0.5) * 2 / N_CELLS)
+        @ Jw.dphi.T,
+    }
+    A = np.concatenate([J[v] / r.scale[v] for v in ("U", "phi")])
+    np.testing.assert_allclose(r.covariance.values, np.linalg.inv(A.T @ A), rtol=1e-6)
+    # each scale is the rms residual over its share of the degrees of freedom
+    H = A @ np.linalg.inv(A.T @ A) @ A.T
+    lev = np.diag(H)
+    for k, v in enumerate(("U", "phi")):
+        rows = slice(k * Y.size, (k + 1) * Y.size)
+        rss = float(np.sum((r.residuals[v] * r.scale[v]) ** 2))
+        dof = Y.size - lev[rows].sum()
+        assert r.dof_by_variable[v] == pytest.approx(dof, rel=1e-6)
+        assert r.scale[v] == pytest.approx(np.sqrt(rss / dof), rel=1e-3)
+    assert sum(r.dof_by_variable.values()) == pytest.approx(r.dof, rel=1e-9)
+    # the estimated noise levels are those of the data (40 points: +-11%)
+    assert r.scale["U"] == pytest.approx(noise[0], rel=0.35)
+    assert r.scale["phi"] == pytest.approx(noise[1], rel=0.35)
 
 
 def test_M1_and_M2_together_are_unidentifiable(noise):

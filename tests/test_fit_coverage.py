@@ -1,0 +1,49 @@
+"""Monte-Carlo check of fit's error bars: coverage and scatter (slow).
+
+Truth B31 = 1.3, Br = -12 (the rest the base case); Gaussian noise of 1% of
+max U on U and 0.005 on phi at 40 points; the data come from the same discrete
+model (n = 128) that is fitted, so there is no discretisation bias. 200
+replicas per mode (about 20-60 s each on a loaded 2-core machine): the 1-se
+coverage of 200 draws has a binomial standard error of 3.3%, so the 60-76%
+window is 2.4 of them around the nominal 68.3%.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_fit import N_CELLS, TRUTH, synthetic
+
+import granpde
+
+REPLICAS = 200
+FREE = ("B31", "Br")
+
+
+def monte_carlo(sigma_columns: bool) -> dict[str, np.ndarray]:
+    U_max = float(synthetic(TRUTH)["U"].max())
+    noise = (0.01 * U_max, 0.005)
+    est, err = [], []
+    for seed in range(REPLICAS):
+        data = synthetic(TRUTH, noise=noise, seed=1000 + seed)
+        if not sigma_columns:
+            data = data.drop_vars(["U_sigma", "phi_sigma"])
+        r = granpde.fit(data, FREE, n=N_CELLS)
+        assert r.success
+        est.append([getattr(r.params, q) for q in FREE])
+        err.append([r.stderr[q] for q in FREE])
+    return {"est": np.array(est), "err": np.array(err)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sigma_columns", [True, False], ids=["sigma", "no_sigma"])
+def test_one_standard_error_coverage_and_scatter(sigma_columns):
+    mc = monte_carlo(sigma_columns)
+    truth = np.array([getattr(TRUTH, q) for q in FREE])
+    covered = np.abs(mc["est"] - truth) <= mc["err"]
+    coverage = covered.mean(axis=0)
+    ratio = mc["err"].mean(axis=0) / mc["est"].std(axis=0, ddof=1)
+    print(f"coverage {coverage}, mean stderr / scatter {ratio} ({FREE})")
+    for q, c, k in zip(FREE, coverage, ratio, strict=True):
+        assert 0.60 <= c <= 0.76, (q, c)
+        assert 0.8 <= k <= 1.25, (q, k)
