@@ -444,19 +444,35 @@ def _cmd_fit(args) -> int:
 
 
 def _parse_bounds(text: str) -> dict:
-    """``"Br:-50:0,phi_c:0.6:"`` -> {"Br": (-50, 0), "phi_c": (0.6, None)}."""
+    """``"Br:-50:0,phi_c:0.6:"`` -> {"Br": (-50, 0), "phi_c": (0.6, None)}.
+
+    An empty end is open; NaN, an inverted pair and a name given twice are
+    refused (fit checks the names and the physical ranges).
+    """
+    import math
+
     out = {}
     for item in text.split(","):
-        parts = item.strip().split(":")
+        parts = [s.strip() for s in item.strip().split(":")]
         if len(parts) != 3:
             msg = f"--bounds {item!r}: expected NAME:LOW:HIGH (either may be empty)"
             raise ValueError(msg)
         name, lo, hi = parts
+        if name in out:
+            msg = f"--bounds: {name!r} is given twice ({text!r}); give each name once"
+            raise ValueError(msg)
         try:
-            out[name] = (float(lo) if lo else None, float(hi) if hi else None)
+            pair = (float(lo) if lo else None, float(hi) if hi else None)
         except ValueError as err:
             msg = f"--bounds {item!r}: LOW and HIGH must be numbers or empty"
             raise ValueError(msg) from err
+        if any(v is not None and math.isnan(v) for v in pair):
+            msg = f"--bounds {item!r}: NaN is not a bound; leave an open end empty"
+            raise ValueError(msg)
+        if None not in pair and not pair[0] < pair[1]:
+            msg = f"--bounds {item!r}: LOW {pair[0]:g} must be below HIGH {pair[1]:g}"
+            raise ValueError(msg)
+        out[name] = pair
     return out
 
 
@@ -489,7 +505,10 @@ def _add_calibration_parsers(sub) -> None:
     )
     ft.add_argument("--n", type=int, default=256, help="cells of the model (256)")
     ft.add_argument(
-        "--starts", type=int, default=1, help="number of starts (1; >1 scatters)"
+        "--starts",
+        type=int,
+        default=1,
+        help="number of starts, 1 to 100 (1; >1 scatters them around the start)",
     )
     ft.add_argument("--out", default="runs/out/fit", help="output folder")
     ft.add_argument("--overwrite", action="store_true", help="replace outputs")

@@ -497,7 +497,8 @@ def _retry_starts(best_x, side, x0, lo, hi, free) -> list[np.ndarray]:
                 trial = edge + inward * 0.5 * width if math.isfinite(width) else x[j]
             x[j] = trial
         fresh = all(
-            np.any(np.abs(x - other) > 1e-3 * scale) for other in [x0, best_x, *out]
+            np.any(np.abs(x - o) > 1e-3 * np.maximum(np.abs(x), np.abs(o)))
+            for o in [x0, best_x, *out]
         )
         if fresh:
             out.append(x)
@@ -1014,9 +1015,9 @@ def fit(
     extra = _extra_starts(x0, lo, hi, free, starts - 1, np.random.default_rng(seed))
     runs = [solve(x0, warm=True), *(solve(x) for x in extra)]
     best = _best(runs)
+    main_best = 2 * best.cost
     best, retry_notes = _retry_at_bounds(problem, best, runs, solve, x0, lo, hi)
     retries = len(runs) - starts
-    main_best = 2 * best.cost
     reweights, settled = 0, True
     if estimated:
         reweights, settled, best = _reweight(problem, best, estimated, rcond, solve)
