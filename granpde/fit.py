@@ -305,7 +305,8 @@ def _read_file(path: Path) -> xr.Dataset:
             return xr.load_dataset(path)
         except Exception as err:
             # xarray's message runs over several lines with links: keep the first
-            first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+            text = str(err).strip()
+            first = text.splitlines()[0].split(". ")[0] if text else ""
             msg = (
                 f"data file {str(path)!r} is not a readable NetCDF file "
                 f"({type(err).__name__}: {first.rstrip('.')})"
@@ -320,7 +321,7 @@ def _read_csv(path: Path) -> xr.Dataset:
     import pandas as pd
 
     try:
-        frame = pd.read_csv(path, comment="#", dtype=str, skipinitialspace=True)
+        frame = pd.read_csv(path, comment="#", skipinitialspace=True)
         header = pd.read_csv(path, comment="#", header=None, nrows=1, dtype=str)
     except Exception as err:
         msg = f"data file {str(path)!r} is not a readable CSV file: {err}"
@@ -337,24 +338,20 @@ def _read_csv(path: Path) -> xr.Dataset:
     if "y" not in frame.columns:
         msg = f"data file {str(path)!r}: no column 'y' (has {columns})"
         raise ValueError(msg)
-    ds = xr.Dataset(
-        {c: ("y", frame[c].to_numpy(dtype=object)) for c in columns if c != "y"},
-        coords={"y": ("y", frame["y"].to_numpy(dtype=object))},
-    )
-    for name in ds.variables:
-        try:
-            ds[name].values.astype(float)
-        except (TypeError, ValueError):
-            # a number written as text, or an empty cell: say which row
-            cells = ds[name].values
-            row = next(i for i, c in enumerate(cells) if not _is_number(c))
-            msg = (
-                f"data file {str(path)!r}: column {name!r}, data row {row + 1}: "
-                f"{cells[row]!r} is not a number"
-            )
-            raise ValueError(msg) from None
-    return ds.map(lambda a: a.astype(float)).assign_coords(
-        y=ds["y"].values.astype(float)
+    for name in columns:
+        if not pd.api.types.is_numeric_dtype(frame[name]):
+            # a cell pandas could not read as a number: say which one
+            cells = frame[name].to_numpy(dtype=object)
+            row = next((i for i, c in enumerate(cells) if not _is_number(c)), None)
+            if row is not None:
+                msg = (
+                    f"data file {str(path)!r}: column {name!r}, data row {row + 1}: "
+                    f"{cells[row]!r} is not a number"
+                )
+                raise ValueError(msg)
+    return xr.Dataset(
+        {c: ("y", frame[c].to_numpy(dtype=float)) for c in columns if c != "y"},
+        coords={"y": ("y", frame["y"].to_numpy(dtype=float))},
     )
 
 
