@@ -535,6 +535,8 @@ class _Problem:
         self.sigma = self.base_sigma.copy()
         self._key = None
         self._last = None
+        self._raw: dict = {}
+        self._version = 0
         self.z = None
         self.evaluations = 0
 
@@ -543,7 +545,7 @@ class _Problem:
         self.sigma = self.base_sigma.copy()
         for v, block in self.blocks.items():
             self.sigma[block] *= self.scale[v]
-        self._key = None  # the cached residuals used the old weights
+        self._version += 1  # the cached residuals used the old weights
 
     def params(self, x: np.ndarray) -> Params:
         with warnings.catch_warnings():
@@ -553,14 +555,32 @@ class _Problem:
 
     def evaluate(self, x: np.ndarray):
         """(residuals, weighted Jacobian, sensitivities) or None if unsolvable."""
-        key = np.asarray(x, dtype=float).tobytes()
+        key = (np.asarray(x, dtype=float).tobytes(), self._version)
         if key == self._key:
             return self._last
+        raw = self._model(x)
+        out = None
+        if raw is not None:
+            diff, jac, s = raw
+            out = (diff / self.sigma, jac / self.sigma[:, None], s)
+        self._key, self._last = key, out
+        return out
+
+    def _model(self, x: np.ndarray):
+        """(model - data, Jacobian, sensitivities) at x, unweighted, or None.
+
+        The last few are kept: the weights change between the fits of the
+        reweighting and the starts come back to shared points, but the steady
+        state does not depend on the weights.
+        """
+        key = np.asarray(x, dtype=float).tobytes()
+        if key in self._raw:
+            return self._raw[key]
         self.evaluations += 1
         try:
             p = self.params(x)
         except ValueError:
-            out = None  # outside Params' range (an open physical bound reached)
+            raw = None  # outside Params' range (an open physical bound reached)
         else:
             # only numerical failures mean "no steady state here": a bad setting
             # (a SettingsError is a ValueError too) must reach the caller
@@ -571,16 +591,18 @@ class _Problem:
                         p, self.free, n=self.n, z0=self.z, mobility=self.mobility
                     )
             except (NumericalError, FloatingPointError):
-                out = None
+                raw = None
             else:
                 model = np.concatenate([self.W[v] @ getattr(s, v) for v in self.vars])
                 jac = np.concatenate(
                     [self.W[v] @ getattr(s, "d" + v).T for v in self.vars], axis=0
                 )
-                out = ((model - self.obs) / self.sigma, jac / self.sigma[:, None], s)
+                raw = (model - self.obs, jac, s)
                 self.z = s.z
-        self._key, self._last = key, out
-        return out
+        if len(self._raw) >= 4:
+            self._raw.pop(next(iter(self._raw)))
+        self._raw[key] = raw
+        return raw
 
     def fun(self, x: np.ndarray) -> np.ndarray:
         out = self.evaluate(x)
@@ -1004,13 +1026,15 @@ def fit(
     def solve(x, warm=False):
         return _least_squares(problem, x, warm, lo, hi, max_nfev, tol)
 
+    first = solve(x0, warm=True)
     if estimated:
-        # the starts compare chi2 under scales of the right size: take them
-        # from a first fit with the given (or unit) weights
-        first = solve(x0, warm=True)
+        # the other starts and the retries compare chi2 under scales of the
+        # right size: take them from the first fit (given or unit weights)
         _set_estimated_scales(problem, first.x, estimated, rcond)
+        r = problem.fun(first.x)
+        first.cost = 0.5 * float(r @ r)
     extra = _extra_starts(x0, lo, hi, free, starts - 1, np.random.default_rng(seed))
-    runs = [solve(x0, warm=True), *(solve(x) for x in extra)]
+    runs = [first, *(solve(x) for x in extra)]
     best = _best(runs)
     main_best = 2 * best.cost
     best, retry_notes = _retry_at_bounds(problem, best, runs, solve, x0, lo, hi)
