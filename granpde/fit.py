@@ -519,6 +519,7 @@ class _Problem:
             "U": np.linspace(-1.0, 1.0, n + 1),
             "phi": -1.0 + (np.arange(n) + 0.5) * 2.0 / n,
         }
+        self.y = y
         self.W = {v: interpolation_matrix(y, grids[v]) for v in self.vars}
         self.obs = np.concatenate([data[v].values for v in self.vars])
         self.given = {v: f"{v}_sigma" in data for v in self.vars}
@@ -635,6 +636,27 @@ class _Problem:
             for v, b in self.blocks.items()
         }
         return chi2, dof
+
+    def initial_scales(self, estimated) -> dict:
+        """First guesses of the estimated scales, from the data alone.
+
+        The noise of a smooth profile sampled densely shows in its second
+        differences: ``var(z[i+1] - 2 z[i] + z[i-1]) = 6 s^2`` for white noise
+        of standard deviation s (the profile's own curvature adds little).
+        Unit weights instead would let a variable with small values (U) count
+        for nothing next to one with large noise, or the other way round, and
+        the first fit could run away before the reweighting starts.
+        """
+        y = self.y
+        order = np.argsort(y, kind="stable")
+        new = dict(self.scale)
+        for v in estimated:
+            z = (self.obs[self.blocks[v]] / self.base_sigma[self.blocks[v]])[order]
+            d2 = z[2:] - 2.0 * z[1:-1] + z[:-2]
+            s = math.sqrt(float(np.mean(d2**2)) / 6.0) if d2.size else 0.0
+            floor = 1e-14 * max(float(np.max(np.abs(z))), 1e-300)
+            new[v] = max(s, floor)
+        return new
 
     def estimate_scales(self, x: np.ndarray, estimated, rcond: float) -> dict:
         """New scales: each estimated variable's ``sqrt(chi2_v / dof_v)``."""
@@ -1026,10 +1048,13 @@ def fit(
     def solve(x, warm=False):
         return _least_squares(problem, x, warm, lo, hi, max_nfev, tol)
 
+    if estimated:
+        problem.set_scales(problem.initial_scales(estimated))
+
     first = solve(x0, warm=True)
     if estimated:
-        # the other starts and the retries compare chi2 under scales of the
-        # right size: take them from the first fit (given or unit weights)
+        # the other starts and the retries compare chi2 under the scales of
+        # the first fit's residuals (it ran with the scales of the data)
         _set_estimated_scales(problem, first.x, estimated, rcond)
         r = problem.fun(first.x)
         first.cost = 0.5 * float(r @ r)
