@@ -139,7 +139,8 @@ def _check_options(n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nf
     # and a SettingsError naming the field
     relax = RelaxSettings(n=n, mobility=mobility)
     starts = _integer("starts", starts, 1, MAX_STARTS)
-    seed = _integer("seed", seed, 0, 2**63 - 1)
+    if seed is not None:  # None: fresh entropy, as numpy's default_rng
+        seed = _integer("seed", seed, 0, 2**63 - 1)
     max_nfev = _integer("max_nfev", max_nfev, 1, 1_000_000)
     rcond = _real_in_unit_interval("rcond", rcond)
     tol = _real_in_unit_interval("tol", tol)
@@ -966,7 +967,7 @@ def fit(
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
     n: int = 256,
     starts: int = 1,
-    seed: int = 0,
+    seed: int | None = 0,
     rcond: float = 1e-7,
     absolute_sigma: bool | None = None,
     mobility: float = 1.0,
