@@ -2,8 +2,7 @@
 
 Truth B31 = 1.3, Br = -12 (the rest the base case); Gaussian noise of 1% of
 max U on U and 0.005 on phi at 40 points; the data come from the same discrete
-model (n = 128)
-that is fitted, so there is no discretisation bias. 200 replicas per mode
+model (n = 128) that is fitted, so there is no discretisation bias. 200 replicas per mode
 (about 20-30 s per mode on 2 shared cores): the 1-se coverage of 200 draws has
 a binomial standard error of 3.3%, so the 60-76% window is 2.4 of them around
 the nominal 68.3%; the mean stderr of 200 fits is compared with the scatter
