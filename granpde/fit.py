@@ -225,9 +225,10 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
     out = {}
     for key, name in names.items():
         v = _values(data, name, label)
+        dims_ok = data[name].dims == data["y"].dims
         if v.ndim == 0 and key.endswith("_sigma"):
-            v = np.full(y.shape, float(v))  # one sigma for every point
-        if v.shape != y.shape or data[name].dims != data["y"].dims:
+            v, dims_ok = np.full(y.shape, float(v)), True  # one sigma for all
+        if v.shape != y.shape or not dims_ok:
             msg = (
                 f"{label}: {name} has dimensions {dict(data[name].sizes)}, expected "
                 f"one value per y ({dict(data['y'].sizes)}); profile data are 1-D "
@@ -407,7 +408,9 @@ def _bounds(free, start: Params, bounds: Mapping | None):
         if q not in free:
             msg = f"bounds: {q!r} is not a free parameter (free: {list(free)})"
             raise ValueError(msg)
-        if isinstance(pair, (str, bytes)) or not isinstance(pair, Sequence):
+        if isinstance(pair, (str, bytes)) or not isinstance(
+            pair, (Sequence, np.ndarray)
+        ):
             msg = f"bounds: {q}={pair!r} must be a pair (low, high); None: open"
             raise TypeError(msg)
         if len(pair) != 2:

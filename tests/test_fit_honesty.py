@@ -324,3 +324,10 @@ def test_cli_bounds_still_work():
         "Br": (-50.0, None),
         "B31": (None, math.inf),
     }
+
+
+def test_one_sigma_for_all_points_and_array_bounds(noisy, reference):
+    data = noisy.assign(U_sigma=float(noisy["U_sigma"][0]), phi_sigma=0.005)
+    r = granpde.fit(data, ["B31", "Br"], n=N_CELLS, bounds={"Br": np.array([-50, 0])})
+    assert r.weighting == {"U": "absolute", "phi": "absolute"}
+    assert r.stderr["B31"] == pytest.approx(reference.stderr["B31"], rel=1e-6)
