@@ -561,10 +561,10 @@ def _add_calibration_parsers(sub) -> None:
     ft.add_argument(
         "--bounds", default=None, help="extra bounds NAME:LOW:HIGH,... e.g. Br:-50:0"
     )
-    ft.add_argument("--n", type=int, default=256, help="cells of the model (256)")
+    ft.add_argument("--n", type=_integer, default=256, help="cells of the model (256)")
     ft.add_argument(
         "--starts",
-        type=int,
+        type=_integer,
         default=1,
         help="number of starts, 1 to 100 (1; >1 scatters them around the start)",
     )

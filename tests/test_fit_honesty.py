@@ -331,3 +331,16 @@ def test_one_sigma_for_all_points_and_array_bounds(noisy, reference):
     r = granpde.fit(data, ["B31", "Br"], n=N_CELLS, bounds={"Br": np.array([-50, 0])})
     assert r.weighting == {"U": "absolute", "phi": "absolute"}
     assert r.stderr["B31"] == pytest.approx(reference.stderr["B31"], rel=1e-6)
+
+
+def test_cli_integer_options_take_integral_floats(tmp_path, noisy, capsys):
+    path = write_csv(noisy, tmp_path / "d.csv")
+    out = tmp_path / "o"
+    argv = ["fit", path, "--free", "B31", "--n", "1.28e2", "--starts", "2.0"]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert '"n": 128' in (out / "fit.json").read_text()
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:
+        main(["fit", path, "--free", "B31", "--starts", "2.7"])
+    assert info.value.code == 2
+    assert "'2.7' is not an integer" in capsys.readouterr().err
