@@ -27,6 +27,7 @@ from .errors import NumericalError
 from .grid import cell_centres, faces
 from .params import ParameterWarning, Params, caller_stacklevel
 from .sensitivity import steady_sensitivities
+from .settings import RelaxSettings
 from .storage import dimensionless, param_attrs
 
 __all__ = [
@@ -133,8 +134,6 @@ def _real_in_unit_interval(name: str, value) -> float:
 
 def _check_options(n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev):
     """The fit's options, checked before any work; returns them converted."""
-    from .settings import RelaxSettings
-
     # n and mobility mean what they mean to the relaxation: the same checks,
     # and a SettingsError naming the field
     relax = RelaxSettings(n=n, mobility=mobility)
