@@ -383,31 +383,31 @@ def _cmd_sweep(args) -> int:
 
 
 # -- calibration: sensitivity and fit ------------------------------------------------
-def _calibration_outputs(out: str, names: Sequence[str], overwrite: bool) -> list[Path]:
-    folder = Path(out)
-    if folder.exists() and not folder.is_dir():
-        msg = f"--out {out!r} is a file, expected a folder"
-        raise ValueError(msg)
-    paths = [folder / name for name in names]
-    for path in paths:
-        if path.exists() and not overwrite:
-            msg = f"{str(path)!r} exists; pass --overwrite to replace it"
-            raise FileExistsError(msg)
-    return paths
+def _calibration_outputs(out: str, names: Sequence[str], overwrite: bool, owner: str):
+    """The outputs of ``fit`` or ``sensitivity`` in folder ``out``, as a set
+    (:class:`granpde.storage.OutputSet`): locked, checked and proved writable
+    on entering, before any work; written together by its ``commit``."""
+    from .storage import OutputSet
+
+    return OutputSet(out, list(names), overwrite, owner=owner)
 
 
 def _cmd_sensitivity(args) -> int:
+    names = ["sensitivity.nc", "sensitivity.png"]
+    with _calibration_outputs(args.out, names, args.overwrite, "sensitivity") as out:
+        return _sensitivity(args, out)
+
+
+def _sensitivity(args, outputs) -> int:
     from .plotting import plot_sensitivity
     from .sensitivity import sensitivity
-    from .storage import write_netcdf
+    from .storage import netcdf_bytes
 
     p = _params(args)
-    nc, png = _calibration_outputs(
-        args.out, ["sensitivity.nc", "sensitivity.png"], args.overwrite
-    )
     ds = sensitivity(p, args.names, n=args.n)
-    write_netcdf(ds, nc, overwrite=args.overwrite)
-    plot_sensitivity(ds, png)
+    outputs.write_bytes("sensitivity.nc", netcdf_bytes(ds))
+    outputs.write_with("sensitivity.png", lambda path: plot_sensitivity(ds, path))
+    nc, png = outputs.commit()
     peak = np.abs(ds["dU_dp_normalised"]).max("y_face").values
     peak_phi = np.abs(ds["dphi_dp_normalised"]).max("y").values
     print(f"sensitivity at n = {args.n} ({ds.attrs['wall_time'] * 1e3:.0f} ms)")
@@ -419,14 +419,17 @@ def _cmd_sensitivity(args) -> int:
 
 
 def _cmd_fit(args) -> int:
+    names = ["fit.json", "fit.nc", "fit.png"]
+    with _calibration_outputs(args.out, names, args.overwrite, "fit") as outputs:
+        return _fit(args, outputs)
+
+
+def _fit(args, outputs) -> int:
     from .fit import fit
     from .plotting import plot_fit
-    from .storage import write_netcdf
+    from .storage import netcdf_bytes
 
     start = _params(args)
-    js, nc, png = _calibration_outputs(
-        args.out, ["fit.json", "fit.nc", "fit.png"], args.overwrite
-    )
     if args.bounds:
         bounds = _parse_bounds(args.bounds)
     else:
@@ -434,10 +437,10 @@ def _cmd_fit(args) -> int:
     result = fit(
         args.data, args.free, start, bounds=bounds, n=args.n, starts=args.starts
     )
-    js.parent.mkdir(parents=True, exist_ok=True)
-    js.write_text(result.to_json() + "\n")
-    write_netcdf(result.to_dataset(), nc, overwrite=args.overwrite)
-    plot_fit(result, png)
+    outputs.write_bytes("fit.json", (result.to_json() + "\n").encode())
+    outputs.write_bytes("fit.nc", netcdf_bytes(result.to_dataset()))
+    outputs.write_with("fit.png", lambda path: plot_fit(result, path))
+    js, nc, png = outputs.commit()
     print(result)
     print(f"wrote {js}, {nc} and {png}")
     return 0 if result.success else 1

@@ -34,6 +34,7 @@ from .executor import Executor, ExecutorError
 from .params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
 from .plotting import plot_sweep_maps  # re-exported: figures live in plotting
 from .settings import RelaxSettings, SteadySettings
+from .storage import FolderLock, remove_dead_temporaries, write_atomic
 
 __all__ = ["sweep", "SweepError", "expand_grid", "run_batch", "plot_sweep_maps"]
 
@@ -222,52 +223,26 @@ def _stored(batch_dir: Path, cases: list[Params]) -> tuple[set[int], list[xr.Dat
     return done, parts
 
 
-class _FolderLock:
-    """An exclusive claim on a sweep folder: ``out/.lock`` holds the owner's
-    pid. A lock whose process is gone (a killed sweep) is taken over.
+class _FolderLock(FolderLock):
+    """An exclusive claim on a sweep folder (:class:`granpde.storage.FolderLock`).
 
     Raises:
         SweepError: another running sweep holds the folder.
     """
 
+    error = SweepError
+
     def __init__(self, out: Path):
-        self.path = out / ".lock"
-
-    def __enter__(self):
-        import os
-
-        from .storage import pid_alive
-
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                try:
-                    pid = int(self.path.read_text().strip() or 0)
-                except (OSError, ValueError):
-                    pid = 0
-                if pid and pid_alive(pid):
-                    msg = (
-                        f"out={str(self.path.parent)!r} is busy: sweep process {pid} "
-                        "is writing into it; wait for it or use another out"
-                    )
-                    raise SweepError(msg) from None
-                self.path.unlink(missing_ok=True)  # left by a killed sweep
-                continue
-            with os.fdopen(fd, "w") as fh:
-                fh.write(str(os.getpid()))
-            return self
-        msg = f"out={str(self.path.parent)!r}: cannot take the lock {self.path}"
-        raise SweepError(msg)
-
-    def __exit__(self, *exc) -> None:
-        self.path.unlink(missing_ok=True)
+        super().__init__(out, "sweep")
 
 
 def _prepare_out(out: Path, key: str, resume: bool, cases) -> tuple[set, list]:
     batch_dir = out / "batches"
     stamp = out / "sweep-settings.json"
     batch_dir.mkdir(parents=True, exist_ok=True)
+    # a batch being written when the sweep was killed left its temporary, and
+    # no later write has its (random) name: remove those of dead processes
+    remove_dead_temporaries(batch_dir)
     done: set[int] = set()
     parts: list = []
     if resume:
@@ -278,7 +253,7 @@ def _prepare_out(out: Path, key: str, resume: bool, cases) -> tuple[set, list]:
     elif any(batch_dir.iterdir()):
         msg = f"{out} already holds a sweep; pass resume=True (--resume) or a new out"
         raise FileExistsError(msg)
-    stamp.write_text(key)
+    write_atomic(stamp, key.encode(), overwrite=True)
     return done, parts
 
 

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import errno
 import math
 import sys
 import time
@@ -92,7 +93,10 @@ class TrajectoryTracker(TrackerBase):
     interrupts, at most ``max_frames`` including the final one. Each flush
     rewrites the whole (small) file atomically, so a process killed at any
     moment leaves a readable file with every frame up to the last flush; an
-    HDF5 file appended in place could be left unreadable.
+    HDF5 file appended in place could be left unreadable. A flush that finds
+    the disk full removes the file this run wrote (it would claim
+    ``status = "running"`` for ever) and raises
+    :class:`~granpde.storage.DiskFullError`.
 
     Args:
         pde: the relaxation PDE (residual and parameters).
@@ -130,6 +134,7 @@ class TrajectoryTracker(TrackerBase):
         self.times: list[float] = []
         self.frames: list[tuple[np.ndarray, np.ndarray, float]] = []
         self._last_flush = -math.inf
+        self._flushed = False  # whether this run wrote the file
 
     def initialize(self, state, info=None) -> float:
         if self.keep:
@@ -197,7 +202,17 @@ class TrajectoryTracker(TrackerBase):
             return
         from .storage import write_netcdf
 
-        write_netcdf(self.dataset() if ds is None else ds, self.path, overwrite=True)
+        try:
+            write_netcdf(
+                self.dataset() if ds is None else ds, self.path, overwrite=True
+            )
+        except OSError as err:
+            if err.errno in (errno.ENOSPC, errno.EDQUOT) and self._flushed:
+                # the last flush says "running", and no later one can say how
+                # the run ended: remove it rather than leave a false status
+                self.path.unlink(missing_ok=True)
+            raise
+        self._flushed = True
         self._last_flush = time.monotonic()
 
     def finish(self, state=None, t: float | None = None) -> xr.Dataset:
