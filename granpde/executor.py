@@ -13,8 +13,13 @@ by the scheduler on another worker.
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
+import signal
 import sys
+import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -25,6 +30,10 @@ __all__ = ["Executor", "ExecutorError", "MAX_BATCH"]
 MAX_BATCH = 64
 #: default largest study; more needs an explicit ``max_cases``
 MAX_CASES = 20_000
+#: seconds the workers of a LocalCluster may take to start
+STARTUP_TIMEOUT = 120.0
+#: longest time Ctrl-C is ignored while the worker processes are created
+SPAWN_WAIT = 10.0
 #: share of the available memory the results of a study may take
 MEMORY_SHARE = 0.5
 
@@ -172,8 +181,13 @@ class Executor:
     def _map_dask(self, func, items, kwargs, on_result, warm_up, bar) -> None:
         from distributed import as_completed
 
-        client, close = self._client()
+        opened = []  # (client, close), once the cluster is up
+        interrupted = False
         try:
+            opened.append(self._client())
+            client = opened[0][0]
+            if self.scheduler is None:
+                self._start_workers(client.cluster)
             self.n_workers = max(1, len(client.scheduler_info()["workers"]))
             if warm_up is not None:
                 client.run(warm_up)
@@ -188,28 +202,35 @@ class Executor:
                 result = future.result()
                 on_result(result)
                 bar.update(len(result))
+        except KeyboardInterrupt:
+            interrupted = True
+            raise
         finally:
-            close()
+            if opened:
+                opened[0][1](interrupted)
 
     def _client(self):
-        """(client, close) for the scheduler: close() frees what was started."""
+        """(client, close) for the scheduler: ``close(interrupted)`` frees what
+        was started (after Ctrl-C: at once, and without Dask's log lines)."""
         from distributed import Client, LocalCluster
 
         if isinstance(self.scheduler, Client):
-            return self.scheduler, lambda: None
+            return self.scheduler, lambda interrupted: None
         try:
             if self.scheduler is None:
+                # workers come in _start_workers, so that they ignore Ctrl-C
                 cluster = LocalCluster(
-                    n_workers=self.workers,
+                    n_workers=0,
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
                 )
                 client = Client(cluster)
 
-                def close():
-                    client.close()
-                    cluster.close()
+                def close(interrupted: bool) -> None:
+                    with _quiet(interrupted):
+                        client.close()
+                        cluster.close()
 
                 return client, close
             client = Client(self.scheduler, timeout=self.timeout)
@@ -217,7 +238,91 @@ class Executor:
             where = self.scheduler or "a new LocalCluster"
             msg = f"scheduler {where}: cannot connect or start ({err})"
             raise ExecutorError(msg) from err
-        return client, client.close
+
+        def disconnect(interrupted: bool) -> None:
+            with _quiet(interrupted):
+                client.close()
+
+        return client, disconnect
+
+    def _start_workers(self, cluster) -> None:
+        """Start the LocalCluster's worker processes, deaf to Ctrl-C.
+
+        A Ctrl-C at the terminal goes to every process of the foreground
+        group, the workers included, which then print their own
+        KeyboardInterrupt tracebacks and die at random points. A process keeps
+        an ignored signal across ``exec`` (and Python leaves an ignored SIGINT
+        alone), so workers forked while SIGINT is ignored never see it; this
+        process stops them when it is interrupted. SIGINT is ignored here only
+        until the worker processes exist (milliseconds), not while they start.
+
+        Raises:
+            ExecutorError: the workers did not start in time.
+        """
+        import dask
+        from dask.system import CPU_COUNT
+
+        n = self.workers or max(1, CPU_COUNT)
+        # only spawned workers are our children, named by their command line
+        spawn = dask.config.get("distributed.worker.multiprocessing-method")
+        with _ctrl_c_ignored():
+            before = _worker_processes()
+            cluster.scale(n)
+            deadline = time.monotonic() + SPAWN_WAIT
+            while spawn == "spawn" and len(_worker_processes() - before) < n:
+                if time.monotonic() > deadline:
+                    break  # Ctrl-C works again; wait_for_workers goes on
+                time.sleep(0.005)
+        try:
+            cluster.wait_for_workers(n, timeout=STARTUP_TIMEOUT)
+        except TimeoutError as err:
+            msg = f"LocalCluster: {n} workers did not start in {STARTUP_TIMEOUT:g} s"
+            raise ExecutorError(msg) from err
+
+
+def _worker_processes() -> set[int]:
+    """Pids of this process's children that are multiprocessing workers."""
+    import psutil
+
+    pids = set()
+    for child in psutil.Process().children():
+        try:
+            if "--multiprocessing-fork" in child.cmdline():
+                pids.add(child.pid)
+        except psutil.Error:
+            continue  # gone, or not ours to read
+    return pids
+
+
+@contextlib.contextmanager
+def _ctrl_c_ignored():
+    """Ignore SIGINT meanwhile (only in the main thread, where handlers can
+    be set; elsewhere nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+@contextlib.contextmanager
+def _quiet(interrupted: bool):
+    """Silence Dask's loggers in this process while the cluster shuts down
+    after an interruption (its warnings about killed workers and cancelled
+    tasks are expected then, and would bury the one line that matters)."""
+    if not interrupted:
+        yield
+        return
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def _scheduler_ok(scheduler: Any) -> bool:
