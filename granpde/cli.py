@@ -652,29 +652,95 @@ def _warning_line(command: str):
     return show
 
 
+class _QuietEnd:
+    """The command's last line goes out whole, and a Ctrl-C after it ends the
+    process at once and quietly.
+
+    Once the last line is out, a Ctrl-C would otherwise land in whatever runs
+    at interpreter exit (atexit, thread shutdown) as "Exception ignored ...
+    KeyboardInterrupt" and be lost (exit 0); during the line it would cut it
+    short. Now a Ctrl-C while the line is printed waits for it; after a
+    success the process exits 130 with one line saying the outputs are
+    complete; after a failure (whose line is printed) it keeps its status.
+    Only for the program itself (``argv`` None, in the main thread): a Python
+    caller keeps its own SIGINT handler.
+
+    Args:
+        status: the exit status decided.
+        command: the sub-command, for the line.
+        program: whether ``main`` runs as the ``granpde`` program.
+    """
+
+    def __init__(self, status: int, command: str, *, program: bool):
+        import threading
+
+        self.active = program and threading.current_thread() is threading.main_thread()
+        self.status, self.line = status, b""
+        if status == EXIT_OK:
+            self.status = EXIT_INTERRUPTED
+            self.line = (
+                f"granpde {command}: interrupted: Ctrl-C after the command had "
+                "finished; its outputs are complete\n"
+            ).encode()
+        self.printing, self.pending = True, False
+
+    def __enter__(self) -> _QuietEnd:
+        if self.active:
+            import signal
+
+            signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.printing = False
+        if self.pending:
+            self._exit()
+
+    def _handler(self, signum, frame) -> None:
+        if self.printing:
+            self.pending = True  # the line first
+        else:
+            self._exit()
+
+    def _exit(self) -> None:
+        import os
+
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (OSError, ValueError, RuntimeError):
+            pass
+        if self.line:
+            os.write(2, self.line)  # not sys.stderr: it may be mid-write
+        os._exit(self.status)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``granpde`` command; returns the exit status."""
-    parser = make_parser()
-    args = parser.parse_args(argv)
+    program = argv is None  # the granpde command, not a call from Python
+    args = make_parser().parse_args(argv)
     start = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")  # show each warning once
             warnings.showwarning = _warning_line(args.command)
             code = args.func(args)
-        print(f"total {time.perf_counter() - start:.2f} s")
-        sys.stdout.flush()
+        with _QuietEnd(code, args.command, program=program):
+            print(f"total {time.perf_counter() - start:.2f} s")
+            sys.stdout.flush()
     except BrokenPipeError:
         # the reader went away (``granpde ... | head``): not an error of ours
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141
+        with _QuietEnd(141, args.command, program=program):
+            return 141
     except (Exception, KeyboardInterrupt) as err:
         if getattr(args, "debug", False):
             raise
         status, kind = _exit_status(err)
-        print(f"granpde {args.command}: {kind}: {_message(err)}", file=sys.stderr)
+        with _QuietEnd(status, args.command, program=program):
+            print(f"granpde {args.command}: {kind}: {_message(err)}", file=sys.stderr)
         return status
     return code
 
