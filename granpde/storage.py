@@ -401,7 +401,6 @@ class DiskFullError(OSError):
         path: str | os.PathLike,
         need: int | None,
         free: int | None = None,
-        *,
         more_than: bool = False,
     ):
         if free is None:

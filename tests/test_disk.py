@@ -1,0 +1,322 @@
+"""Full disks and output sets (issue 18, items 6, 7 and 8).
+
+A full disk is a real one: a 300 kB tmpfs mounted for the test (skipped where
+mounting is not allowed), filled up to the room the test wants. Every NetCDF
+writer of the command line runs there as a process and must exit 3 with one
+line naming the file and the room it needs, with no segfault, no h5py noise,
+and nothing left that looks like a result: no temporary, no lock, no file
+that says ``status = "running"``, no half of a set of outputs.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from test_faults import _dead_pid, one_line, run_cli, write_scene
+
+from granpde.cli import main
+from granpde.executor import Executor
+from granpde.storage import DiskFullError, OutputSet, check_free_space, write_netcdf
+from granpde.sweeps import sweep
+
+SYNC = Executor("synchronous", progress=False)
+DISK_KB = 300
+
+
+@pytest.fixture
+def disk(tmp_path):
+    """A 300 kB tmpfs at ``tmp_path/disk``, unmounted afterwards."""
+    where = tmp_path / "disk"
+    where.mkdir()
+    if shutil.which("mount") is None:
+        pytest.skip("no mount command")
+    proc = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={DISK_KB}k", "tmpfs", str(where)],
+        capture_output=True,
+        text=True,
+    )
+    if proc.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def fill(disk: Path, leave_kb: int) -> None:
+    """Fill ``disk`` so that about ``leave_kb`` kB stay free."""
+    free = shutil.disk_usage(disk).free
+    size = free - leave_kb * 1024
+    assert size > 0, (free, leave_kb)
+    (disk / "fill").write_bytes(b"\0" * size)
+
+
+def leftovers(disk: Path) -> list[str]:
+    """What a failed writer left on ``disk``: temporaries, locks, files that
+    claim to be running, (the fill itself not counted)."""
+    bad = []
+    for path in disk.rglob("*"):
+        name = path.name
+        if name.endswith(".tmp") or name == ".lock":
+            bad.append(str(path.relative_to(disk)))
+        elif name.endswith(".nc"):
+            with xr.open_dataset(path) as ds:
+                if ds.attrs.get("status") == "running":
+                    bad.append(f"{path.relative_to(disk)} (running)")
+    return bad
+
+
+def csv_data(tmp_path: Path) -> Path:
+    from test_fit import TRUTH, synthetic
+
+    csv = tmp_path / "d.csv"
+    data = synthetic(TRUTH, noise=(3e-4, 0.005), seed=1)
+    data.to_dataframe().reset_index().to_csv(csv, index=False)
+    return csv
+
+
+def assert_disk_full(code: int, err: str, *words: str) -> str:
+    assert code == 3, err  # not 139 (segfault), not 70
+    assert "Exception ignored" not in err and "Segmentation" not in err, err
+    return one_line(err, "no space left on device", "needs", *words)
+
+
+# -- 6. every NetCDF writer on a full disk ---------------------------------------------
+SCENE = """
+name = "full"
+[grid]
+N = [0.35, 0.4]
+"""
+
+
+@pytest.mark.parametrize(
+    ("args", "name", "leave"),
+    [
+        (["steady", "--out", "{d}/s.nc"], "s.nc", 8),
+        (["relax", "--n", "64", "--quiet", "--out", "{d}/r.nc"], "r.nc", 8),
+        (["sensitivity", "--n", "64", "--out", "{d}/sens"], "sensitivity", 8),
+        (
+            ["sweep", "{scene}", "--scheduler", "synchronous", "--quiet"]
+            + ["--out", "{d}/sw"],
+            "batch-",
+            12,
+        ),
+    ],
+    ids=["steady", "relax", "sensitivity", "sweep"],
+)
+def test_full_disk_exits_3_one_line_nothing_left(tmp_path, disk, args, name, leave):
+    scene = write_scene(tmp_path / "full.toml", SCENE)
+    fill(disk, leave)
+    argv = [a.format(d=disk, scene=scene) for a in args]
+    code, _, err = run_cli(*argv)
+    assert_disk_full(code, err, name)
+    assert leftovers(disk) == []
+    assert not list(disk.rglob("*.png")) and not list(disk.rglob("sweep.nc"))
+    if args[0] in ("steady", "relax"):
+        assert sorted(p.name for p in disk.iterdir()) == ["fill"]
+
+
+def test_full_disk_during_trajectory_flushes_removes_running_file(disk):
+    """The first flushes fit, a later one does not: the file the run wrote
+    (status "running") is removed, not left for ever."""
+    fill(disk, 48)
+    out = disk / "r.nc"
+    code, _, err = run_cli(
+        "relax", "--n", "512", "--keep_trajectory", "--flush_interval", "0",
+        "--quiet", "--out", str(out),
+    )  # fmt: skip
+    assert_disk_full(code, err, "r.nc")
+    assert not out.exists()
+    assert sorted(p.name for p in disk.iterdir()) == ["fill"]
+
+
+@pytest.mark.slow
+def test_full_disk_fit_leaves_no_outputs_and_keeps_the_old_set(tmp_path, disk):
+    csv = csv_data(tmp_path)
+    out = disk / "fit"
+    args = ["fit", str(csv), "--free", "B31,Br", "--n", "64", "--out", str(out)]
+    fill(disk, 40)
+    code, _, err = run_cli(*args)
+    assert_disk_full(code, err, "fit")
+    assert not out.exists()  # created by the run, removed with it
+    assert leftovers(disk) == []
+    # an old complete set, then a full disk with --overwrite: the old set stays
+    (disk / "fill").unlink()
+    code, _, err = run_cli(*args)
+    assert code == 0, err
+    old = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert sorted(old) == ["fit.json", "fit.nc", "fit.png"]
+    fill(disk, 40)
+    code, _, err = run_cli(*args, "--starts", "2", "--overwrite")
+    assert_disk_full(code, err, "fit")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == old
+    assert leftovers(disk) == []
+
+
+def test_free_space_checked_before_writing(tmp_path, monkeypatch):
+    """Where the size is known, a file that cannot fit is refused before a
+    byte is written; the error names the file and both sizes."""
+
+    class Tiny:
+        f_frsize, f_bavail = 4096, 2  # 8 kB free
+
+    monkeypatch.setattr(os, "statvfs", lambda path: Tiny)
+    ds = xr.Dataset({"a": ("i", np.random.default_rng(0).random(4000))})
+    path = tmp_path / "big.nc"
+    with pytest.raises(DiskFullError) as info:
+        write_netcdf(ds, path)
+    err = info.value
+    assert err.errno == errno.ENOSPC and err.filename == str(path)
+    assert "needs" in err.strerror and "8.2 kB free" in err.strerror
+    assert list(tmp_path.iterdir()) == []  # not even a temporary
+    check_free_space(path, 100)  # small enough
+
+
+def test_disk_full_error_pickles():
+    err = DiskFullError("/x/y.nc", 2000, 1000)
+    import pickle
+
+    back = pickle.loads(pickle.dumps(err))
+    assert (back.filename, back.need, back.free, back.errno) == (
+        "/x/y.nc",
+        2000,
+        1000,
+        errno.ENOSPC,
+    )
+    assert str(back) == str(err)
+
+
+# -- 7. fit and sensitivity outputs: checked first, locked, written as a set -----------
+def _never(*args, **kwargs):
+    pytest.fail("the computation ran although the outputs were refused")
+
+
+@pytest.mark.parametrize("command", ["fit", "sensitivity"])
+def test_busy_output_folder_refused_before_work(tmp_path, capsys, monkeypatch, command):
+    """Another run writing into the folder (its lock is held by a live
+    process): refused with exit 2, with or without --overwrite, before any
+    work; a stale lock (dead process) is taken over."""
+    csv = csv_data(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", _never)
+    monkeypatch.setattr(sys.modules["granpde.sensitivity"], "sensitivity", _never)
+    args = {
+        "fit": ["fit", str(csv), "--free", "B31", "--n", "64"],
+        "sensitivity": ["sensitivity", "--n", "64"],
+    }[command] + ["--out", str(out)]
+    holder = subprocess.Popen(["sleep", "60"])
+    try:
+        (out / ".lock").write_text(str(holder.pid))
+        for extra in ([], ["--overwrite"]):
+            assert main([*args, *extra]) == 2
+            one_line(capsys.readouterr().err, "busy", str(holder.pid))
+        assert sorted(p.name for p in out.iterdir()) == [".lock"]
+    finally:
+        holder.kill()
+        holder.wait()
+    monkeypatch.undo()
+    (out / ".lock").write_text(str(_dead_pid()))
+    assert main(args) == 0
+    assert not (out / ".lock").exists()
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.slow
+def test_two_fits_into_one_folder_do_not_mix(tmp_path):
+    """Two fits a second apart into the same folder: the second is refused
+    while the first runs, and the set on disk is the first one's."""
+    import json
+    import time
+
+    from test_faults import start_cli
+
+    csv = csv_data(tmp_path)
+    out = tmp_path / "fit"
+    args = ["fit", str(csv), "--free", "B31,Br", "--n", "128", "--out", str(out)]
+    first = start_cli(*args, "--starts", "3")
+    deadline = time.monotonic() + 60
+    while not (out / ".lock").exists():
+        assert first.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    code, _, err = run_cli(*args, "--overwrite")
+    assert code == 2, err
+    one_line(err, "busy", str(first.pid))
+    _, err1 = first.communicate(timeout=120)
+    assert first.returncode == 0, err1
+    d = json.loads((out / "fit.json").read_text())
+    with xr.open_dataset(out / "fit.nc") as ds:
+        assert ds.attrs["B31"] == pytest.approx(d["estimates"]["B31"], rel=1e-12)
+    assert sorted(p.name for p in out.iterdir()) == ["fit.json", "fit.nc", "fit.png"]
+
+
+def test_unwritable_out_refused_before_work(tmp_path, capsys, monkeypatch):
+    csv = csv_data(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", _never)
+    bad = tmp_path / "afile" / "fit"  # under a file: cannot be created
+    assert main(["fit", str(csv), "--free", "B31", "--out", str(bad)]) == 2
+    one_line(capsys.readouterr().err, str(bad))
+
+
+def test_existing_output_refused_before_work(tmp_path, capsys, monkeypatch):
+    """One output of the set exists (``fit.nc`` only): refused before work,
+    and nothing else is written."""
+    csv = csv_data(tmp_path)
+    out = tmp_path / "fit"
+    out.mkdir()
+    (out / "fit.nc").write_bytes(b"old")
+    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", _never)
+    assert main(["fit", str(csv), "--free", "B31", "--out", str(out)]) == 2
+    one_line(capsys.readouterr().err, "fit.nc", "exists")
+    assert sorted(p.name for p in out.iterdir()) == ["fit.nc"]
+
+
+def test_output_set_commit_is_all_or_nothing(tmp_path):
+    out = tmp_path / "set"
+    with pytest.raises(RuntimeError, match="boom"):
+        with OutputSet(out, ["a.json", "b.nc"]) as outputs:
+            outputs.write_bytes("a.json", b"{}")
+            raise RuntimeError("boom")
+    assert not out.exists()  # created by the set, removed with it
+    with OutputSet(out, ["a.json", "b.nc"]) as outputs:
+        outputs.write_bytes("a.json", b"{}")
+        with pytest.raises(ValueError, match="not written"):
+            outputs.commit()
+        outputs.write_bytes("b.nc", b"nc")
+        assert outputs.commit() == [out / "a.json", out / "b.nc"]
+    assert sorted(p.name for p in out.iterdir()) == ["a.json", "b.nc"]
+
+
+# -- 8. a killed sweep's batch temporaries are removed on resume -----------------------
+def test_resume_removes_dead_batch_temporaries(tmp_path):
+    out = tmp_path / "sw"
+    grid = {"N": [0.35, 0.4]}
+    sweep(grid=grid, executor=SYNC, out=out, points=21)
+    batches = out / "batches"
+    dead = batches / f".batch-0123456789ab.nc.{_dead_pid()}.k3j_x9.tmp"
+    live = batches / f".batch-ba9876543210.nc.{os.getppid()}.q1w2e3.tmp"
+    dead.write_bytes(b"\0" * 110_000)  # a batch being written at the kill
+    live.write_bytes(b"busy")  # a live writer's file is not touched
+    sweep(grid=grid, executor=SYNC, out=out, points=21, resume=True)
+    assert not dead.exists()
+    assert live.exists()
+
+
+def test_fresh_sweep_not_blocked_by_dead_temporary(tmp_path):
+    """A folder whose only content is a dead writer's temporary holds no sweep."""
+    out = tmp_path / "sw"
+    (out / "batches").mkdir(parents=True)
+    dead = out / "batches" / f".batch-0123456789ab.nc.{_dead_pid()}.abc.tmp"
+    dead.write_bytes(b"half")
+    ds = sweep(grid={"N": [0.35]}, executor=SYNC, out=out, points=21)
+    assert not dead.exists()
+    assert set(np.ravel(ds["steady_status"].values)) == {"converged"}
