@@ -1,0 +1,196 @@
+"""Ctrl-C as a terminal sends it (issue 18, items 9 and 18).
+
+A Ctrl-C at a terminal is a SIGINT to every process of the foreground group:
+the command and the Dask workers it started. Each test runs the command in a
+session of its own and signals the whole group, then checks the rule: exit
+130, one line on stderr saying it was interrupted, no traceback of any
+process, and the standard output complete up to its last byte.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+from test_faults import GRANPDE, GUARD, _env, one_line, write_scene
+
+#: what must not appear on stderr after a Ctrl-C
+NOISE = (
+    "Traceback",
+    "CancelledError",
+    "still alive",
+    "Exception ignored",
+    "distributed.",
+)
+
+
+def start_group(*args: str, cwd=None) -> subprocess.Popen:
+    """``granpde ARGS`` as the leader of a new process group (its workers join it)."""
+    return subprocess.Popen(
+        [*GRANPDE, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=cwd,
+        env=_env(),
+        start_new_session=True,
+    )
+
+
+def workers_running(proc: subprocess.Popen, n: int) -> bool:
+    """Whether ``proc`` has ``n`` worker processes (Dask's spawned children)."""
+    try:
+        children = psutil.Process(proc.pid).children()
+    except psutil.NoSuchProcess:
+        return False
+    count = 0
+    for child in children:
+        try:
+            count += "--multiprocessing-fork" in child.cmdline()
+        except psutil.Error:
+            continue
+    return count >= n
+
+
+def ctrl_c(proc: subprocess.Popen, ready, what: str) -> tuple[int, str, str]:
+    """Wait for ``ready()``, then Ctrl-C the process group; (code, out, err)."""
+    deadline = time.monotonic() + GUARD
+    while not ready():
+        if proc.poll() is not None:
+            out, err = proc.communicate()
+            pytest.fail(f"ended (code {proc.returncode}) before {what}:\n{err}")
+        if time.monotonic() > deadline:
+            os.killpg(proc.pid, signal.SIGKILL)
+            pytest.fail(f"no {what} within {GUARD} s")
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=GUARD)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    return proc.returncode, out, err
+
+
+def assert_quiet_interrupt(code: int, err: str) -> None:
+    assert code == 130, err
+    for word in NOISE:
+        assert word not in err, err
+    one_line(err, "interrupted")
+
+
+SCENE = """
+name = "intsweep"
+solvers = ["relax"]
+[grid]
+G = [2.0, 2.5, 3.0, 3.5]
+N = [0.35, 0.4]
+[relax]
+n = 4096
+"""
+
+
+# -- 9. Ctrl-C on a LocalCluster: no worker tracebacks ---------------------------------
+def test_ctrl_c_sweep_on_workers_is_quiet(tmp_path):
+    scene = write_scene(tmp_path / "s.toml", SCENE)
+    proc = start_group(
+        "sweep", str(scene), "--workers", "2", "--out", str(tmp_path / "o"), "--quiet"
+    )
+    started = []
+
+    def computing() -> bool:
+        # the workers run (warm-up, then cases) a moment after they exist
+        if not started and workers_running(proc, 2):
+            started.append(time.monotonic())
+        return bool(started) and time.monotonic() > started[0] + 1.0
+
+    code, _, err = ctrl_c(proc, computing, "two workers")
+    assert_quiet_interrupt(code, err)
+
+
+@pytest.mark.slow
+def test_ctrl_c_stress_is_quiet(tmp_path):
+    proc = start_group("stress", "--quick", "--out", str(tmp_path / "st"), "--quiet")
+    started = []
+
+    def computing() -> bool:
+        if not started and workers_running(proc, 2):
+            started.append(time.monotonic())
+        return bool(started) and time.monotonic() > started[0] + 2.0
+
+    code, _, err = ctrl_c(proc, computing, "two workers")
+    assert_quiet_interrupt(code, err)
+
+
+# -- 18. Ctrl-C after the last line ----------------------------------------------------
+#: ``granpde ARGS`` that receives a Ctrl-C at interpreter exit (an atexit
+#: callback, which runs after main has returned): the moment the issue hit
+AT_EXIT = """
+import atexit, os, signal, sys
+import granpde.cli
+atexit.register(lambda: os.kill(os.getpid(), signal.SIGINT))
+raise SystemExit(granpde.cli.main())
+"""
+
+
+def run_with_ctrl_c_at_exit(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-c", AT_EXIT, *args],
+        capture_output=True,
+        text=True,
+        env=_env(),
+        timeout=GUARD,
+    )
+
+
+def test_ctrl_c_after_total_exits_130_output_complete():
+    proc = run_with_ctrl_c_at_exit("steady")
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stdout.splitlines()[-1].startswith("total ")
+    assert proc.stdout.endswith(" s\n")  # the last byte is there
+    for word in NOISE:
+        assert word not in proc.stderr, proc.stderr
+    one_line(proc.stderr, "interrupted", "complete")
+
+
+def test_ctrl_c_after_a_failure_keeps_its_status():
+    proc = run_with_ctrl_c_at_exit("steady", "--tol", "-1")
+    assert proc.returncode == 2, proc.stderr
+    assert "Exception ignored" not in proc.stderr
+    one_line(proc.stderr, "tol")
+
+
+def test_ctrl_c_right_after_total_real_signal():
+    """A real Ctrl-C sent as soon as ``total`` is read from the pipe."""
+    proc = start_group("steady")
+    text = ""
+    while "total" not in text:
+        chunk = proc.stdout.readline()
+        if not chunk:
+            break
+        text += chunk
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=GUARD)
+    text += out
+    assert text.splitlines()[-1].startswith("total ") and text.endswith(" s\n")
+    for word in NOISE:
+        assert word not in err, err
+    # the signal may come after Python's own exit has begun (killed by it),
+    # else it is the quiet exit with its one line
+    assert proc.returncode in (130, -signal.SIGINT), err
+    if proc.returncode == 130:
+        one_line(err, "interrupted", "complete")
+
+
+def test_in_process_main_keeps_the_callers_handler(capsys):
+    """main() called from Python does not change the caller's SIGINT handler."""
+    from granpde.cli import main
+
+    before = signal.getsignal(signal.SIGINT)
+    assert main(["steady"]) == 0
+    assert signal.getsignal(signal.SIGINT) is before
