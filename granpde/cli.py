@@ -385,9 +385,9 @@ def _cmd_sweep(args) -> int:
 # -- calibration: sensitivity and fit ------------------------------------------------
 def _calibration_outputs(out: str, names: Sequence[str], overwrite: bool, owner: str):
     """The outputs of ``fit`` or ``sensitivity`` in folder ``out``, as a set
-    (:class:`granpde.storage.OutputSet`): locked, checked and proved writable
+    (:class:`granpde.files.OutputSet`): locked, checked and proved writable
     on entering, before any work; written together by its ``commit``."""
-    from .storage import OutputSet
+    from .files import OutputSet
 
     return OutputSet(out, list(names), overwrite, owner=owner)
 

@@ -31,10 +31,10 @@ import xarray as xr
 from . import grid as staggered
 from .case import NUMBERS, run_case
 from .executor import Executor, ExecutorError
+from .files import FolderLock, remove_dead_temporaries, write_atomic
 from .params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
 from .plotting import plot_sweep_maps  # re-exported: figures live in plotting
 from .settings import RelaxSettings, SteadySettings
-from .storage import FolderLock, remove_dead_temporaries, write_atomic
 
 __all__ = ["sweep", "SweepError", "expand_grid", "run_batch", "plot_sweep_maps"]
 
@@ -224,7 +224,7 @@ def _stored(batch_dir: Path, cases: list[Params]) -> tuple[set[int], list[xr.Dat
 
 
 class _FolderLock(FolderLock):
-    """An exclusive claim on a sweep folder (:class:`granpde.storage.FolderLock`).
+    """An exclusive claim on a sweep folder (:class:`granpde.files.FolderLock`).
 
     Raises:
         SweepError: another running sweep holds the folder.

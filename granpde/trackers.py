@@ -96,7 +96,7 @@ class TrajectoryTracker(TrackerBase):
     HDF5 file appended in place could be left unreadable. A flush that finds
     the disk full removes the file this run wrote (it would claim
     ``status = "running"`` for ever) and raises
-    :class:`~granpde.storage.DiskFullError`.
+    :class:`~granpde.files.DiskFullError`.
 
     Args:
         pde: the relaxation PDE (residual and parameters).

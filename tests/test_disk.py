@@ -24,7 +24,8 @@ from test_faults import _dead_pid, one_line, run_cli, write_scene
 
 from granpde.cli import main
 from granpde.executor import Executor
-from granpde.storage import DiskFullError, OutputSet, check_free_space, write_netcdf
+from granpde.files import DiskFullError, OutputSet, check_free_space
+from granpde.storage import write_netcdf
 from granpde.sweeps import sweep
 
 SYNC = Executor("synchronous", progress=False)
