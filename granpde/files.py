@@ -116,10 +116,10 @@ class DiskFullError(OSError):
 
 
 def _size(nbytes: int) -> str:
-    for unit, scale in (("GB", 1e9), ("MB", 1e6)):
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
         if nbytes >= scale:
             return f"{nbytes / scale:.1f} {unit}"
-    return f"{nbytes / 1e3:.1f} kB"
+    return f"{nbytes} B"
 
 
 def free_space(folder: str | os.PathLike) -> int | None:
@@ -368,7 +368,11 @@ class OutputSet:
         except OSError as err:
             msg = f"--out {str(self.folder)!r} cannot be created: {err.strerror or err}"
             raise PermissionError(msg) from err
-        self._lock.__enter__()
+        try:
+            self._lock.__enter__()
+        except BaseException:
+            self._remove_folder()  # not ours to unlock: only what this made
+            raise
         try:
             remove_dead_temporaries(self.folder)
             for path in self.paths:
@@ -446,6 +450,9 @@ class OutputSet:
             shutil.rmtree(self.staging, ignore_errors=True)
             self.staging = None
         self._lock.__exit__()
+        self._remove_folder()
+
+    def _remove_folder(self) -> None:
         if self._created:
             try:
                 self.folder.rmdir()  # only if empty: nothing of this run stays

@@ -162,6 +162,16 @@ def test_full_disk_fit_leaves_no_outputs_and_keeps_the_old_set(tmp_path, disk):
     assert leftovers(disk) == []
 
 
+def test_no_room_for_the_lock_refused_before_work(tmp_path, disk):
+    """Not even the folder's lock fits: exit 3 before any work, naming it."""
+    csv = csv_data(tmp_path)
+    fill(disk, 0)
+    out = disk / "fit"
+    code, _, err = run_cli("fit", str(csv), "--free", "B31", "--out", str(out))
+    assert_disk_full(code, err, ".lock")
+    assert not out.exists()
+
+
 def test_free_space_checked_before_writing(tmp_path, monkeypatch):
     """Where the size is known, a file that cannot fit is refused before a
     byte is written; the error names the file and both sizes."""
