@@ -32,6 +32,8 @@ MAX_BATCH = 64
 MAX_CASES = 20_000
 #: seconds the workers of a LocalCluster may take to start
 STARTUP_TIMEOUT = 120.0
+#: seconds a busy worker may take to stop after Ctrl-C before it is killed
+KILL_AFTER = 0.5
 #: longest time Ctrl-C is ignored while the worker processes are created
 SPAWN_WAIT = 10.0
 #: share of the available memory the results of a study may take
@@ -229,6 +231,8 @@ class Executor:
 
                 def close(interrupted: bool) -> None:
                     with _quiet(interrupted):
+                        if interrupted:  # no need to let the cases finish
+                            _stop_workers(cluster, KILL_AFTER)
                         client.close()
                         cluster.close()
 
@@ -292,6 +296,23 @@ def _worker_processes() -> set[int]:
         except psutil.Error:
             continue  # gone, or not ours to read
     return pids
+
+
+def _stop_workers(cluster, timeout: float) -> None:
+    """Stop the LocalCluster's workers, killing those still busy after
+    ``timeout`` seconds (Dask waits 4 s by default)."""
+    import asyncio
+
+    async def stop(nannies):
+        await asyncio.gather(
+            *(nanny.close(timeout=timeout) for nanny in nannies),
+            return_exceptions=True,
+        )
+
+    try:
+        cluster.sync(stop, list(cluster.workers.values()))
+    except Exception:  # noqa: BLE001 - cluster.close() follows and cleans up
+        pass
 
 
 @contextlib.contextmanager

@@ -113,7 +113,6 @@ def test_ctrl_c_sweep_on_workers_is_quiet(tmp_path):
     assert_quiet_interrupt(code, err)
 
 
-@pytest.mark.slow
 def test_ctrl_c_stress_is_quiet(tmp_path):
     proc = start_group("stress", "--quick", "--out", str(tmp_path / "st"), "--quiet")
     started = []
