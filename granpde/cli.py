@@ -159,7 +159,7 @@ def _settings(args: argparse.Namespace, cls, **forced):
 def _check_out(path: str | None, overwrite: bool) -> None:
     if path is None:
         return
-    from .storage import check_output_path
+    from .files import check_output_path
 
     if Path(path).suffix not in (".nc", ".nc4", ".netcdf"):
         msg = f"--out {path!r}: expected a NetCDF file name ending in .nc"
@@ -446,33 +446,33 @@ def _cmd_sweep(args) -> int:
 
 
 # -- calibration: sensitivity and fit ------------------------------------------------
-def _calibration_outputs(out: str, names: Sequence[str], overwrite: bool) -> list[Path]:
-    folder = Path(out)
-    if folder.exists() and not folder.is_dir():
-        msg = f"--out {out!r} is a file, expected a folder"
-        raise ValueError(msg)
-    paths = [folder / name for name in names]
-    for path in paths:
-        if path.exists() and not overwrite:
-            msg = f"{str(path)!r} exists; pass --overwrite to replace it"
-            raise FileExistsError(msg)
-    return paths
+def _calibration_outputs(out: str, names: Sequence[str], overwrite: bool, owner: str):
+    """The outputs of ``fit`` or ``sensitivity`` in folder ``out``, as a set
+    (:class:`granpde.files.OutputSet`): locked, checked and proved writable
+    on entering, before any work; written together by its ``commit``."""
+    from .files import OutputSet
+
+    return OutputSet(out, list(names), overwrite, owner=owner)
 
 
 def _cmd_sensitivity(args) -> int:
+    names = ["sensitivity.nc", "sensitivity.png"]
+    with _calibration_outputs(args.out, names, args.overwrite, "sensitivity") as out:
+        return _sensitivity(args, out)
+
+
+def _sensitivity(args, outputs) -> int:
     import numpy as np
 
     from .plotting import plot_sensitivity
     from .sensitivity import sensitivity
-    from .storage import write_netcdf
+    from .storage import netcdf_bytes
 
     p = _params(args)
-    nc, png = _calibration_outputs(
-        args.out, ["sensitivity.nc", "sensitivity.png"], args.overwrite
-    )
     ds = sensitivity(p, args.names, n=args.n)
-    write_netcdf(ds, nc, overwrite=args.overwrite)
-    plot_sensitivity(ds, png)
+    outputs.write_bytes("sensitivity.nc", netcdf_bytes(ds))
+    outputs.write_with("sensitivity.png", lambda path: plot_sensitivity(ds, path))
+    nc, png = outputs.commit()
     peak = np.abs(ds["dU_dp_normalised"]).max("y_face").values
     peak_phi = np.abs(ds["dphi_dp_normalised"]).max("y").values
     print(f"sensitivity at n = {args.n} ({ds.attrs['wall_time'] * 1e3:.0f} ms)")
@@ -487,14 +487,17 @@ def _cmd_sensitivity(args) -> int:
 
 
 def _cmd_fit(args) -> int:
+    names = ["fit.json", "fit.nc", "fit.png"]
+    with _calibration_outputs(args.out, names, args.overwrite, "fit") as outputs:
+        return _fit(args, outputs)
+
+
+def _fit(args, outputs) -> int:
     from .fit import fit
     from .plotting import plot_fit
-    from .storage import write_netcdf
+    from .storage import netcdf_bytes
 
     start = _params(args)
-    js, nc, png = _calibration_outputs(
-        args.out, ["fit.json", "fit.nc", "fit.png"], args.overwrite
-    )
     if args.bounds:
         bounds = _parse_bounds(args.bounds)
     else:
@@ -502,10 +505,10 @@ def _cmd_fit(args) -> int:
     result = fit(
         args.data, args.free, start, bounds=bounds, n=args.n, starts=args.starts
     )
-    js.parent.mkdir(parents=True, exist_ok=True)
-    js.write_text(result.to_json() + "\n")
-    write_netcdf(result.to_dataset(), nc, overwrite=args.overwrite)
-    plot_fit(result, png)
+    outputs.write_bytes("fit.json", (result.to_json() + "\n").encode())
+    outputs.write_bytes("fit.nc", netcdf_bytes(result.to_dataset()))
+    outputs.write_with("fit.png", lambda path: plot_fit(result, path))
+    js, nc, png = outputs.commit()
     print(result)
     print(f"wrote {js}, {nc} and {png}")
     return 0 if result.success else 1
@@ -733,29 +736,95 @@ def _warning_line(command: str):
     return show
 
 
+class _QuietEnd:
+    """The command's last line goes out whole, and a Ctrl-C after it ends the
+    process at once and quietly.
+
+    Once the last line is out, a Ctrl-C would otherwise land in whatever runs
+    at interpreter exit (atexit, thread shutdown) as "Exception ignored ...
+    KeyboardInterrupt" and be lost (exit 0); during the line it would cut it
+    short. Now a Ctrl-C while the line is printed waits for it; after a
+    success the process exits 130 with one line saying the outputs are
+    complete; after a failure (whose line is printed) it keeps its status.
+    Only for the program itself (``argv`` None, in the main thread): a Python
+    caller keeps its own SIGINT handler.
+
+    Args:
+        status: the exit status decided.
+        command: the sub-command, for the line.
+        program: whether ``main`` runs as the ``granpde`` program.
+    """
+
+    def __init__(self, status: int, command: str, *, program: bool):
+        import threading
+
+        self.active = program and threading.current_thread() is threading.main_thread()
+        self.status, self.line = status, b""
+        if status == EXIT_OK:
+            self.status = EXIT_INTERRUPTED
+            self.line = (
+                f"granpde {command}: interrupted: Ctrl-C after the command had "
+                "finished; its outputs are complete\n"
+            ).encode()
+        self.printing, self.pending = True, False
+
+    def __enter__(self) -> _QuietEnd:
+        if self.active:
+            import signal
+
+            signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.printing = False
+        if self.pending:
+            self._exit()
+
+    def _handler(self, signum, frame) -> None:
+        if self.printing:
+            self.pending = True  # the line first
+        else:
+            self._exit()
+
+    def _exit(self) -> None:
+        import os
+
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (OSError, ValueError, RuntimeError):
+            pass
+        if self.line:
+            os.write(2, self.line)  # not sys.stderr: it may be mid-write
+        os._exit(self.status)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``granpde`` command; returns the exit status."""
-    parser = make_parser()
-    args = parser.parse_args(argv)
+    program = argv is None  # the granpde command, not a call from Python
+    args = make_parser().parse_args(argv)
     start = time.perf_counter()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")  # show each warning once
             warnings.showwarning = _warning_line(args.command)
             code = args.func(args)
-        print(f"total {time.perf_counter() - start:.2f} s")
-        sys.stdout.flush()
+        with _QuietEnd(code, args.command, program=program):
+            print(f"total {time.perf_counter() - start:.2f} s")
+            sys.stdout.flush()
     except BrokenPipeError:
         # the reader went away (``granpde ... | head``): not an error of ours
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141
+        with _QuietEnd(141, args.command, program=program):
+            return 141
     except (Exception, KeyboardInterrupt) as err:
         if getattr(args, "debug", False):
             raise
         status, kind = _exit_status(err)
-        print(f"granpde {args.command}: {kind}: {_message(err)}", file=sys.stderr)
+        with _QuietEnd(status, args.command, program=program):
+            print(f"granpde {args.command}: {kind}: {_message(err)}", file=sys.stderr)
         return status
     return code
 

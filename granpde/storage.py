@@ -16,7 +16,6 @@ import os
 import re
 import shlex
 import sys
-import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import xarray as xr
 
 from . import model
 from ._version import __version__
+from .files import check_output_path, write_atomic
 from .params import C_NORMAL, C_NORMAL_NAME, PARAM_INFO, Params
 
 __all__ = [
@@ -41,7 +41,7 @@ __all__ = [
     "cf_name",
     "default_title",
     "write_netcdf",
-    "check_output_path",
+    "netcdf_bytes",
 ]
 
 #: the value of the global attribute ``Conventions``
@@ -181,40 +181,6 @@ def derived_fields(
         "N2": model.N2(w, phi, c),
         "h": model.h(phi, p.S, p.phi_c),
     }
-
-
-def check_output_path(
-    path: str | os.PathLike, overwrite: bool = False, *, probe: bool = False
-) -> Path:
-    """Refuse to clobber an existing result; make sure the folder exists.
-
-    Args:
-        path: the output file.
-        overwrite: replace an existing file.
-        probe: also check, before any work, that the folder is writable.
-
-    Raises:
-        FileExistsError: ``path`` exists and ``overwrite`` is false.
-        IsADirectoryError: ``path`` is a folder.
-        PermissionError: the folder cannot be created or written (``probe``).
-    """
-    path = Path(path)
-    if path.exists() and path.is_dir():
-        msg = f"output path {str(path)!r} is a directory, expected a file name"
-        raise IsADirectoryError(msg)
-    if path.exists() and not overwrite:
-        msg = f"output file {str(path)!r} exists; pass overwrite=True (--overwrite)"
-        raise FileExistsError(msg)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if probe:
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-            os.close(fd)
-            os.unlink(tmp)
-    except OSError as err:
-        msg = f"output path {str(path)!r} is not writable: {err.strerror or err}"
-        raise PermissionError(msg) from err
-    return path
 
 
 def cf_name(name: str) -> str:
@@ -359,32 +325,37 @@ def _encoding(ds: xr.Dataset) -> dict:
     return enc
 
 
-def pid_alive(pid: int) -> bool:
-    """Whether process ``pid`` runs (on this machine)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True  # another user's live process
-    return True
+def netcdf_bytes(ds: xr.Dataset, *, title: str | None = None) -> memoryview:
+    """The CF-1.11 NetCDF file of ``ds`` (see :func:`write_netcdf`), in memory.
 
+    HDF5 writes into memory only, so it never meets a failing device: after a
+    write error on a file (a full disk), HDF5 keeps the half-closed file open
+    and h5py's clean-up of it segfaults the interpreter. Writing the finished
+    bytes with plain file I/O costs the same time (docs/netcdf.md).
 
-def remove_stale_temporaries(path: Path) -> list[Path]:
-    """Delete the temporary files a killed writer left beside ``path``.
-
-    Temporaries are named ``.<name>.<pid>.<random>.tmp``; those of a process
-    that no longer runs are left-overs of a kill during a flush.
+    Raises:
+        ValueError: an attribute name is not a valid CF name.
     """
-    removed = []
-    import glob
+    cf = _cf_dataset(ds, title)
+    with _local_lock():
+        return cf.to_netcdf(engine="h5netcdf", encoding=_encoding(cf))
 
-    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
-        parts = tmp.name[len(path.name) + 2 :].split(".")
-        if parts and parts[0].isdigit() and not pid_alive(int(parts[0])):
-            tmp.unlink(missing_ok=True)
-            removed.append(tmp)
-    return removed
+
+def _local_lock():
+    """A context in which xarray locks its writes with a threading lock.
+
+    With a ``distributed.Client`` alive (a sweep stores its batches as they
+    arrive), xarray asks the scheduler for a lock named after the target,
+    which fails for a file in memory; our data are numpy arrays, in this
+    process, so dask's synchronous scheduler (hence a local lock) is right.
+    """
+    try:
+        import dask
+    except ImportError:  # pragma: no cover - dask comes with distributed
+        import contextlib
+
+        return contextlib.nullcontext()
+    return dask.config.set(scheduler="synchronous")
 
 
 def write_netcdf(
@@ -404,27 +375,16 @@ def write_netcdf(
     :data:`UNITS`), no ``_FillValue`` on coordinates or where nothing is
     missing, valid names (:func:`cf_name`) and no string coordinate variables.
 
-    The data go to a temporary file in the same folder that replaces ``path``
-    only once complete, so a process killed while writing leaves the previous
-    version (or nothing) in place.
+    The file is built in memory (:func:`netcdf_bytes`) and written by
+    :func:`write_atomic`: the free space is checked first, and a temporary
+    file in the same folder replaces ``path`` only once complete, so a
+    process killed while writing, or a full disk, leaves the previous version
+    (or nothing) in place.
 
     Raises:
         FileExistsError: ``path`` exists and ``overwrite`` is false.
         ValueError: an attribute name is not a valid CF name.
+        DiskFullError: no room for the file (an ``OSError``, errno ENOSPC).
     """
-    cf = _cf_dataset(ds, title)
-    path = check_output_path(path, overwrite)
-    remove_stale_temporaries(path)
-    prefix = f".{path.name}.{os.getpid()}."
-    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; results are shared files
-    try:
-        cf.to_netcdf(tmp, engine="h5netcdf", encoding=_encoding(cf))
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    path = check_output_path(path, overwrite)  # before the work of building it
+    return write_atomic(path, netcdf_bytes(ds, title=title), overwrite=True)

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import errno
 import math
 import sys
 import time
@@ -28,9 +29,10 @@ from pde.trackers.interrupts import (
 
 from . import grid
 from .errors import RelaxationError
+from .files import check_output_path
 from .pde import GranularFlowPDE
 from .solver_base import SteadyStateReached
-from .storage import check_output_path, derived_fields, var_attrs, write_netcdf
+from .storage import derived_fields, var_attrs, write_netcdf
 
 __all__ = [
     "GuardTracker",
@@ -95,7 +97,10 @@ class TrajectoryTracker(TrackerBase):
     interrupts, at most ``max_frames`` including the final one. Each flush
     rewrites the whole (small) file atomically, so a process killed at any
     moment leaves a readable file with every frame up to the last flush; an
-    HDF5 file appended in place could be left unreadable.
+    HDF5 file appended in place could be left unreadable. A flush that finds
+    the disk full removes the file this run wrote (it would claim
+    ``status = "running"`` for ever) and raises
+    :class:`~granpde.files.DiskFullError`.
 
     Args:
         pde: the relaxation PDE (residual and parameters).
@@ -131,6 +136,7 @@ class TrajectoryTracker(TrackerBase):
         self.times: list[float] = []
         self.frames: list[tuple[np.ndarray, np.ndarray, float]] = []
         self._last_flush = -math.inf
+        self._flushed = False  # whether this run wrote the file
 
     def initialize(self, state, info=None) -> float:
         if self.keep:
@@ -194,7 +200,17 @@ class TrajectoryTracker(TrackerBase):
         """Write the frames so far (or the complete Dataset ``ds``) to the file."""
         if self.path is None:
             return
-        write_netcdf(self.dataset() if ds is None else ds, self.path, overwrite=True)
+        try:
+            write_netcdf(
+                self.dataset() if ds is None else ds, self.path, overwrite=True
+            )
+        except OSError as err:
+            if err.errno in (errno.ENOSPC, errno.EDQUOT) and self._flushed:
+                # the last flush says "running", and no later one can say how
+                # the run ended: remove it rather than leave a false status
+                self.path.unlink(missing_ok=True)
+            raise
+        self._flushed = True
         self._last_flush = time.monotonic()
 
     def finish(self, state=None, t: float | None = None) -> xr.Dataset:
