@@ -1,0 +1,689 @@
+"""Spectral-element collocation of the steady flow: the default steady method.
+
+The balances are integrated once (``docs/steady.md``)::
+
+    tau(U', phi) = c1 - G sin(alpha) Q(y),     Tyy(U', phi) = c2 + G cos(alpha) Q(y),
+    Q(y) = integral of phi from -1 to y,        Q(-1) = 0,  Q(1) = 2 N,
+    U(y) = integral of U' from -1 to y,         U(1) = 0,
+
+with two unknown constants c1 (the shear stress at the bottom plate) and c2
+(the normal stress there). U' = w and phi are *algebraic* unknowns: at each
+point they solve the two stress equations for the local Q. Only Q and U are
+integrated, so the discretisation differentiates nothing: on each element of
+a mesh of [-1, 1] the unknowns live at the p + 1 Chebyshev-Lobatto points
+and ``Q(x_j) - Q(x_0)`` is the exact integral of the degree-p interpolant of
+phi (the element's spectral integration matrix). Summed over the elements,
+``Q(1) - Q(-1)`` is the Clenshaw-Curtis quadrature of phi's interpolant, so
+mean(phi) = N holds exactly for the piecewise polynomial that is returned.
+
+API for code built on this discretisation (e.g. continuation)::
+
+    mesh = Mesh(edges, degree)                  # one fixed mesh
+    problem = make_problem(params, mesh)        # residual and Jacobian on it
+    problem.size                                # unknowns: 3 M + 2 (M nodes)
+    F = problem.residual(z, params)             # ndarray (size,)
+    J = problem.jacobian(z, params)             # scipy.sparse CSR (size, size)
+    U, phi = problem.profiles(z, y)             # on points y in [-1, 1]
+    problem, z = solve_z(params, settings)      # converged z and its problem
+    est = problem.error_estimate(z, params)     # vs. a degree + 4 re-solve
+
+``z = [Q_0..Q_{M-1}, w_0..w_{M-1}, phi_0..phi_{M-1}, c1, c2]`` at the M global
+nodes ``mesh.nodes`` (element edges shared). Rows of the residual: the
+tau equation at each node (M), the Tyy equation at each node (M), ``Q_0``
+(1), the element integrals of phi (M - 1), ``Q_{M-1} - 2N`` (1) and the
+Clenshaw-Curtis integral of w, i.e. U(1) (1). The residual's parameters are
+an argument so that a continuation can vary them on a fixed mesh.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from . import model
+from .params import Params
+
+__all__ = [
+    "Mesh",
+    "Problem",
+    "make_problem",
+    "make_mesh",
+    "solve_z",
+    "CollocationError",
+    "PiecewiseChebyshev",
+]
+
+
+# ----------------------------------------------------------------------------------
+# one reference element: Chebyshev-Lobatto points, integration, interpolation
+# ----------------------------------------------------------------------------------
+_REF_CACHE: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def reference_element(p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lobatto points x (ascending, on [-1, 1]), integration matrix and
+    barycentric weights of degree p.
+
+    ``I[j, k] = integral from -1 to x_j of the k-th Lagrange polynomial``, so
+    ``I @ f`` integrates the interpolant of f exactly; ``I[-1]`` are the
+    Clenshaw-Curtis weights.
+    """
+    if p not in _REF_CACHE:
+        x = -np.cos(np.pi * np.arange(p + 1) / p)
+        V = np.polynomial.chebyshev.chebvander(x, p)
+        # integral of T_n from -1 to x, evaluated at the nodes
+        Vint = np.empty_like(V)
+        for n in range(p + 1):
+            c = np.zeros(p + 1)
+            c[n] = 1.0
+            Vint[:, n] = np.polynomial.chebyshev.chebval(
+                x, np.polynomial.chebyshev.chebint(c, lbnd=-1.0)
+            )
+        integ = np.linalg.solve(V.T, Vint.T).T
+        integ[0] = 0.0
+        bw = (-1.0) ** np.arange(p + 1)
+        bw[0] *= 0.5
+        bw[-1] *= 0.5
+        _REF_CACHE[p] = (x, integ, bw)
+    return _REF_CACHE[p]
+
+
+def _interp_matrix(x: np.ndarray, bw: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Barycentric interpolation from nodes x to points t (same interval)."""
+    d = t[:, None] - x[None, :]
+    exact = d == 0.0
+    d[exact] = 1.0
+    m = bw[None, :] / d
+    m /= m.sum(axis=1, keepdims=True)
+    rows = np.any(exact, axis=1)
+    m[rows] = exact[rows].astype(float)
+    return m
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """Element edges on [-1, 1] (walls included) and one polynomial degree.
+
+    Attributes:
+        edges: increasing element edges, ``edges[0] = -1``, ``edges[-1] = 1``.
+        degree: polynomial degree p of every element (p + 1 Lobatto points).
+    """
+
+    edges: np.ndarray
+    degree: int
+    nodes: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        e = np.asarray(self.edges, dtype=float)
+        if e.ndim != 1 or e.size < 2 or e[0] != -1.0 or e[-1] != 1.0:
+            msg = f"mesh edges must run from -1 to 1, got {e!r}"
+            raise ValueError(msg)
+        if np.any(np.diff(e) <= 0):
+            msg = "mesh edges must be strictly increasing"
+            raise ValueError(msg)
+        if not 2 <= int(self.degree) <= 200:
+            msg = f"mesh degree={self.degree!r} must be in [2, 200]"
+            raise ValueError(msg)
+        object.__setattr__(self, "edges", e)
+        object.__setattr__(self, "degree", int(self.degree))
+        x = reference_element(self.degree)[0]
+        a, b = e[:-1, None], e[1:, None]
+        pts = 0.5 * (a + b) + 0.5 * (b - a) * x[None, :]
+        nodes = np.concatenate([pts[:, :-1].ravel(), [1.0]])
+        # the edges exactly, not as a + (b - a) (1 + x) / 2 in round-off
+        nodes[:: self.degree] = e
+        object.__setattr__(self, "nodes", nodes)
+
+    @property
+    def elements(self) -> int:
+        return self.edges.size - 1
+
+    @property
+    def size(self) -> int:
+        """Number of global nodes M = elements * degree + 1."""
+        return self.nodes.size
+
+    def element_of(self, y: np.ndarray) -> np.ndarray:
+        """Element index of each point (the right one at an inner edge)."""
+        i = np.searchsorted(self.edges, y, side="right") - 1
+        return np.clip(i, 0, self.elements - 1)
+
+    def interpolation(self, y: np.ndarray) -> sp.csr_matrix:
+        """Sparse matrix evaluating the piecewise interpolant of node values at y."""
+        y = np.asarray(y, dtype=float)
+        p = self.degree
+        x, _, bw = reference_element(p)
+        el = self.element_of(y)
+        rows, cols, vals = [], [], []
+        for e in np.unique(el):
+            sel = np.flatnonzero(el == e)
+            a, b = self.edges[e], self.edges[e + 1]
+            t = (2.0 * y[sel] - a - b) / (b - a)
+            m = _interp_matrix(x, bw, t)
+            rows.append(np.repeat(sel, p + 1))
+            cols.append(np.tile(np.arange(e * p, e * p + p + 1), sel.size))
+            vals.append(m.ravel())
+        return sp.csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(y.size, self.size),
+        )
+
+    def weights(self) -> np.ndarray:
+        """Clenshaw-Curtis weights of the global nodes: integral over [-1, 1]."""
+        p = self.degree
+        cc = reference_element(p)[1][-1]
+        w = np.zeros(self.size)
+        for e in range(self.elements):
+            h = self.edges[e + 1] - self.edges[e]
+            w[e * p : e * p + p + 1] += 0.5 * h * cc
+        return w
+
+
+class CollocationError(RuntimeError):
+    """The Newton iteration on one mesh did not converge (internal).
+
+    Attributes:
+        status: 2 singular Jacobian, 4 non-finite iterate, 3 no convergence.
+    """
+
+    def __init__(self, msg: str, status: int):
+        super().__init__(msg)
+        self.status = status
+
+
+# ----------------------------------------------------------------------------------
+# the discrete problem on one mesh
+# ----------------------------------------------------------------------------------
+def _coef(p: Params) -> tuple[float, ...]:
+    return (p.B31, p.B32, p.k, p.Bp, p.Br, p.c_normal, p.S, p.phi_c, p.g_x, p.g_y)
+
+
+class Problem:
+    """The collocation equations of the steady flow on one fixed :class:`Mesh`.
+
+    Args:
+        params: the parameters (the default of :meth:`residual`'s ``params``).
+        mesh: the mesh.
+    """
+
+    def __init__(self, params: Params, mesh: Mesh):
+        self.params = params
+        self.mesh = mesh
+        M, p = mesh.size, mesh.degree
+        self.M = M
+        self.size = 3 * M + 2
+        integ = reference_element(p)[1]
+        # rows j = 1..M-1 of the element integrals: Q_j - Q_{start of its element}
+        # minus the integral of phi's interpolant from that start to x_j
+        K = np.zeros((M - 1, M))
+        D = np.zeros((M - 1, M))
+        for e in range(mesh.elements):
+            h = mesh.edges[e + 1] - mesh.edges[e]
+            r = slice(e * p, e * p + p)
+            K[r, e * p : e * p + p + 1] = 0.5 * h * integ[1:]
+            D[r, e * p + 1 : e * p + p + 1] = np.eye(p)
+            D[r, e * p] = -1.0
+        self._K, self._D = K, D
+        self._H = np.array(
+            [0.5 * (mesh.edges[e + 1] - mesh.edges[e]) * integ[1:] for e in range(mesh.elements)]
+        )
+        self.weights = mesh.weights()
+
+    # -- pieces -----------------------------------------------------------------
+    def split(self, z: np.ndarray):
+        """(Q, w, phi, c1, c2) views of z."""
+        M = self.M
+        return z[:M], z[M : 2 * M], z[2 * M : 3 * M], z[3 * M], z[3 * M + 1]
+
+    def _local(self, z, params):
+        B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = _coef(params)
+        Q, w, phi, c1, c2 = self.split(z)
+        t = model.tau_derivs(w, phi, B31, B32, k)
+        T = model.Tyy_derivs(w, phi, Bp, Br, c, S, phi_c)
+        return Q, w, phi, c1, c2, t, T, gx, gy
+
+    def residual(self, z: np.ndarray, params: Params | None = None) -> np.ndarray:
+        """The collocation residual (rows as in the module docstring)."""
+        params = self.params if params is None else params
+        Q, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
+        return np.concatenate(
+            [
+                t[0] + gx * Q - c1,
+                T[0] - gy * Q - c2,
+                [Q[0]],
+                self._D @ Q - self._K @ phi,
+                [Q[-1] - 2.0 * params.N, self.weights @ w],
+            ]
+        )
+
+    def jacobian(self, z: np.ndarray, params: Params | None = None) -> sp.csr_matrix:
+        """The exact Jacobian d(residual)/dz as a sparse matrix."""
+        params = self.params if params is None else params
+        Q, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
+        M = self.M
+        eye = sp.identity(M, format="csr")
+        one = np.ones((M, 1))
+        row_q0 = sp.csr_matrix(([1.0], ([0], [0])), shape=(1, M))
+        row_qm = sp.csr_matrix(([1.0], ([0], [M - 1])), shape=(1, M))
+        blocks = [
+            [gx * eye, sp.diags(t[1]), sp.diags(t[2]), -one, None],
+            [-gy * eye, sp.diags(T[1]), sp.diags(T[2]), None, -one],
+            [row_q0, None, None, None, None],
+            [sp.csr_matrix(self._D), None, sp.csr_matrix(-self._K), None, None],
+            [row_qm, None, None, None, None],
+            [None, sp.csr_matrix(self.weights[None, :]), None, None, None],
+        ]
+        return sp.bmat(blocks, format="csr")
+
+    def linearization(self, z: np.ndarray, params: Params | None = None):
+        """Residual and an LU of the Newton matrix, reduced to (Q, c1, c2).
+
+        The algebraic rows are eliminated node by node (2x2 systems whose
+        determinant is negative, ``docs/model.md``), which leaves a dense
+        system of M + 2 unknowns. Returns an opaque object for :meth:`solve`.
+        """
+        params = self.params if params is None else params
+        Q, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
+        M = self.M
+        R = np.concatenate(
+            [
+                t[0] + gx * Q - c1,
+                T[0] - gy * Q - c2,
+                [Q[0]],
+                self._D @ Q - self._K @ phi,
+                [Q[-1] - 2.0 * params.N, self.weights @ w],
+            ]
+        )
+        det = t[1] * T[2] - t[2] * T[1]
+        i00, i01, i10, i11 = T[2] / det, -t[2] / det, -T[1] / det, t[1] / det
+        bw, bp = -(i00 * gx - i01 * gy), -(i10 * gx - i11 * gy)
+        A = np.zeros((M + 2, M + 2))
+        A[0, 0] = 1.0
+        A[1:M, :M] = self._D - self._K * bp[None, :]
+        A[1:M, M] = -self._K @ i10
+        A[1:M, M + 1] = -self._K @ i11
+        A[M, M - 1] = 1.0
+        W = self.weights
+        A[M + 1, :M] = W * bw
+        A[M + 1, M] = W @ i00
+        A[M + 1, M + 1] = W @ i01
+        if not np.all(np.isfinite(A)):
+            raise CollocationError("non-finite Newton matrix", 4)
+        with np.errstate(all="ignore"):
+            lu = sla.lu_factor(A, check_finite=False)
+        if not np.all(np.isfinite(lu[0])) or np.min(np.abs(np.diag(lu[0]))) == 0.0:
+            raise CollocationError("singular Newton matrix", 2)
+        return R, (lu, i00, i01, i10, i11, bw, bp, gx, gy)
+
+    def solve(self, lin, R: np.ndarray) -> np.ndarray:
+        """The Newton correction dz = -J^-1 R with the factors of ``lin``."""
+        lu, i00, i01, i10, i11, bw, bp, gx, gy = lin
+        M = self.M
+        rt, rT = R[:M], R[M : 2 * M]
+        aw = -(i00 * rt + i01 * rT)
+        ap = -(i10 * rt + i11 * rT)
+        b = np.empty(M + 2)
+        b[0] = -R[2 * M]
+        b[1:M] = -R[2 * M + 1 : 3 * M] + self._K @ ap
+        b[M] = -R[3 * M]
+        b[M + 1] = -R[3 * M + 1] - self.weights @ aw
+        x = sla.lu_solve(lu, b, check_finite=False)
+        dQ, dc1, dc2 = x[:M], x[M], x[M + 1]
+        dw = aw + bw * dQ + i00 * dc1 + i01 * dc2
+        dphi = ap + bp * dQ + i10 * dc1 + i11 * dc2
+        return np.concatenate([dQ, dw, dphi, [dc1, dc2]])
+
+    # -- results ----------------------------------------------------------------
+    def velocity(self, z: np.ndarray) -> np.ndarray:
+        """U at the nodes: the element integrals of w's interpolant."""
+        Q, w, phi, c1, c2 = self.split(z)
+        p, M = self.mesh.degree, self.M
+        inc = self._K @ w  # integral from each element's start to x_j
+        U = np.zeros(M)
+        start = 0.0
+        for e in range(self.mesh.elements):
+            U[e * p + 1 : e * p + p + 1] = start + inc[e * p : e * p + p]
+            start = U[e * p + p]
+        return U
+
+    def slopes(self, z: np.ndarray, params: Params | None = None):
+        """(U'', phi') at the nodes from the differentiated balances."""
+        params = self.params if params is None else params
+        Q, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
+        det = t[1] * T[2] - t[2] * T[1]
+        rx, ry = -phi * gx, phi * gy
+        return (T[2] * rx - t[2] * ry) / det, (t[1] * ry - T[1] * rx) / det
+
+    def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(U, phi) of the piecewise polynomial solution at the points y."""
+        E = self.mesh.interpolation(np.asarray(y, dtype=float))
+        return E @ self.velocity(z), E @ self.split(z)[2]
+
+    def interpolant(self, z: np.ndarray) -> dict[str, np.ndarray]:
+        """Node values of U, w = U', phi and phi' (the balances' slope)."""
+        Q, w, phi, c1, c2 = self.split(z)
+        return {
+            "U": self.velocity(z),
+            "dU_dy": w.copy(),
+            "phi": phi.copy(),
+            "dphi_dy": self.slopes(z)[1],
+        }
+
+    def transfer(self, z: np.ndarray, other: Problem) -> np.ndarray:
+        """z evaluated on another problem's mesh (a first guess there)."""
+        E = self.mesh.interpolation(other.mesh.nodes)
+        Q, w, phi, c1, c2 = self.split(z)
+        return np.concatenate([E @ Q, E @ w, E @ phi, [c1, c2]])
+
+    def error_estimate(self, z: np.ndarray, params: Params | None = None) -> float:
+        """max(|U - U*| / max|U*|, |phi - phi*|) estimated against a solve of
+        degree + 4 on the same edges (started from z)."""
+        params = self.params if params is None else params
+        fine = make_problem(params, Mesh(self.mesh.edges, self.mesh.degree + 4))
+        zf = newton(fine, self.transfer(z, fine), params)
+        return difference(self, z, fine, zf)
+
+
+def make_problem(params: Params, mesh: Mesh) -> Problem:
+    """The collocation problem of ``params`` on ``mesh``."""
+    return Problem(params, mesh)
+
+
+# ----------------------------------------------------------------------------------
+# Newton on one mesh
+# ----------------------------------------------------------------------------------
+#: Newton stops when the scaled correction is below this (then one more step
+#: has been taken, so the iterate is at round-off for a quadratic iteration)
+_NEWTON_TOL = 1e-11
+_NEWTON_ITERATIONS = 40
+_MIN_DAMPING = 1.0 / 256
+
+
+def _step_norm(problem: Problem, dz: np.ndarray, z: np.ndarray) -> float:
+    """Max of |dQ|, |dphi| and |dw| / max|w|: the error measure's scale."""
+    Q, w, phi, c1, c2 = problem.split(z)
+    dQ, dw, dphi, _, _ = problem.split(dz)
+    ws = float(np.max(np.abs(w)))
+    nw = float(np.max(np.abs(dw))) / ws if ws > 0 else float(np.max(np.abs(dw)))
+    return max(float(np.max(np.abs(dQ))), float(np.max(np.abs(dphi))), nw)
+
+
+def _admissible(problem: Problem, z: np.ndarray) -> bool:
+    phi = problem.split(z)[2]
+    return bool(np.all(np.isfinite(z)) and np.all(phi > 0.0))
+
+
+def newton(
+    problem: Problem,
+    z: np.ndarray,
+    params: Params | None = None,
+    *,
+    tol: float = _NEWTON_TOL,
+    max_iterations: int = _NEWTON_ITERATIONS,
+    stats: dict | None = None,
+) -> np.ndarray:
+    """Globalised Newton iteration on one mesh; returns the converged z.
+
+    The algebraic unknowns w, phi are always the exact local solution for the
+    current (Q, c1, c2) (:func:`_local_solve`), so the iteration is Newton's
+    method on the reduced equations in (Q, c1, c2), whose Jacobian the
+    compiled :func:`_reduced_step` solves by a forward march. A step
+    ``lambda dz`` is accepted when the local solve succeeds there and the next
+    correction is smaller than ``(1 - lambda / 4) |dz|``; otherwise lambda is
+    halved (damping by monotonicity of the correction, Deuflhard).
+
+    Raises:
+        CollocationError: no convergence (status 3) or a local solve without
+            solution along the way (status 4).
+    """
+    params = problem.params if params is None else params
+    coef = np.array(_coef(params))
+    M = problem.M
+    z = np.array(z, dtype=float)
+    Q, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
+    Q[0] = 0.0
+    if not _local_solve(Q, z[3 * M], z[3 * M + 1], coef, w, phi):
+        raise CollocationError("no local solution at the first guess", 4)
+    H, W, p, N = problem._H, problem.weights, problem.mesh.degree, params.N
+    dz = np.empty_like(z)
+    with np.errstate(all="ignore"):
+        res = _reduced_step(Q, w, phi, z[3 * M], z[3 * M + 1], coef, N, H, W, p, dz)
+    norm = _step_norm(problem, dz, z)
+    lam = 1.0
+    trial = np.empty_like(z)
+    dtrial = np.empty_like(z)
+    for it in range(max_iterations):
+        if not math.isfinite(norm):
+            raise CollocationError("non-finite Newton correction", 4)
+        if norm < tol:
+            z += dz
+            _local_solve(Q, z[3 * M], z[3 * M + 1], coef, w, phi)
+            if stats is not None:
+                stats["newton"] = stats.get("newton", 0) + it + 1
+            return z
+        lam = min(1.0, 2.0 * lam)
+        while True:
+            trial[:] = z + lam * dz
+            tQ, tw, tphi = trial[:M], trial[M : 2 * M], trial[2 * M : 3 * M]
+            if _local_solve(tQ, trial[3 * M], trial[3 * M + 1], coef, tw, tphi):
+                with np.errstate(all="ignore"):
+                    rt = _reduced_step(
+                        tQ, tw, tphi, trial[3 * M], trial[3 * M + 1], coef, N, H, W, p,
+                        dtrial,
+                    )
+                if math.isfinite(rt) and (rt <= (1.0 - 0.25 * lam) * res or rt < 1e-14):
+                    break
+            lam *= 0.5
+            if lam < _MIN_DAMPING:
+                msg = f"Newton damping fell below {_MIN_DAMPING} (correction {norm:.1e})"
+                raise CollocationError(msg, 3)
+        z[:] = trial
+        dz[:] = dtrial
+        res = rt
+        norm = _step_norm(problem, dz, z)
+    msg = f"Newton did not converge in {max_iterations} iterations"
+    raise CollocationError(msg, 3)
+
+
+def difference(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> float:
+    """max(|U_a - U_b| / max|U_b|, |phi_a - phi_b|) at the nodes of b and
+    at the midpoints between them."""
+    y = b.mesh.nodes
+    y = np.sort(np.concatenate([y, 0.5 * (y[1:] + y[:-1])]))
+    Ua, pa = a.profiles(za, y)
+    Ub, pb = b.profiles(zb, y)
+    umax = float(np.max(np.abs(Ub)))
+    dU = float(np.max(np.abs(Ua - Ub))) / umax if umax > 0 else 0.0
+    return max(dU, float(np.max(np.abs(pa - pb))))
+
+
+def first_guess(problem: Problem, params: Params) -> np.ndarray:
+    """Q = N (y + 1) (uniform phi), c1 = tau at mid-height, c2 below the top's
+    normal stress; w and phi follow from the local solve in :func:`newton`.
+
+    ``c2 + 2 N G cos(alpha) = Bp N / 20`` puts a dilute layer (phi ~ N / 20)
+    at the top and the packed one at the bottom: the shape of every
+    sedimenting profile, and a normal stress with a local solution at every
+    node even without normal-stress differences (Tyy < 0 for w = 0).
+    """
+    p = params
+    y = problem.mesh.nodes
+    Q = p.N * (y + 1.0)
+    c1 = p.g_x * p.N
+    c2 = float(model.Tyy(0.0, p.N, p.Bp, p.Br, p.c_normal, p.S, p.phi_c)) - p.g_y * p.N
+    c2 = min(c2, p.Bp * p.N / 20 - 2 * p.N * p.g_y)
+    return np.concatenate([Q, np.zeros_like(y), np.full_like(y, p.N), [c1, c2]])
+
+
+# ----------------------------------------------------------------------------------
+# compiled kernels: the local (algebraic) solve and the reduced Newton system
+# ----------------------------------------------------------------------------------
+@numba.njit(cache=True)
+def _shear_rate(f, w0, B31, B32, k):
+    """w with F(w) = f (F odd and strictly increasing): safeguarded Newton.
+
+    F(w) lies between (B31 + B32 Pi(|w|)) w >= B31 w and (B31 + B32) w, which
+    brackets the root.
+    """
+    if f == 0.0:
+        return 0.0
+    s = 1.0 if f > 0 else -1.0
+    f = abs(f)
+    lo = f / (B31 + B32)
+    hi = f / B31 if B31 > 0 else math.inf
+    w = abs(w0)
+    if not lo <= w <= hi:
+        w = lo
+    for _ in range(100):
+        F, F1, _F2 = model.shear_function(w, B31, B32, k)
+        r = F - f
+        if r > 0:
+            hi = w
+        else:
+            lo = w
+        wn = w - r / F1
+        if not lo < wn < hi:
+            wn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * lo
+        if abs(wn - w) <= 1e-15 * wn:
+            return s * wn
+        w = wn
+    return s * w
+
+
+@numba.njit(cache=True)
+def _local_solve(Q, c1, c2, coef, w, phi):
+    """Solve tau(w, phi) = c1 - gx Q and Tyy(w, phi) = c2 + gy Q at each node.
+
+    Along tau = const, Tyy is strictly decreasing in phi (its derivative is
+    det / tau_w < 0, ``docs/steady.md``), so phi is found by a bracketed
+    Newton iteration with bisection, w by :func:`_shear_rate` for each trial
+    phi. ``w`` and ``phi`` hold the first guesses and are overwritten.
+    Returns False if some node has no solution with 0 < phi < 1e6.
+    """
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    for i in range(Q.size):
+        tt = c1 - gx * Q[i]
+        TT = c2 + gy * Q[i]
+        lo, hi = 0.0, math.inf
+        ph = phi[i] if phi[i] > 0 else 0.5
+        wi = w[i]
+        ok = False
+        for _ in range(200):
+            m = ph + ph * ph
+            wi = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
+            t = model.tau_derivs(wi, ph, B31, B32, k)
+            T = model.Tyy_derivs(wi, ph, Bp, Br, c, S, phi_c)
+            g = T[0] - TT
+            if g > 0:
+                lo = ph
+            else:
+                hi = ph
+            dg = (t[1] * T[2] - t[2] * T[1]) / t[1]
+            pn = ph - g / dg
+            if not lo < pn < hi:
+                pn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * ph + 1.0
+            if abs(pn - ph) <= 4e-16 * pn:
+                ok = True
+                break
+            if pn > 1e6:
+                break
+            ph = pn
+        if not ok:
+            return False
+        m = ph + ph * ph
+        w[i] = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
+        phi[i] = ph
+    return True
+
+
+@numba.njit(cache=True)
+def _reduced_step(Q, w, phi, c1, c2, coef, N, H, weights, p, dz):
+    """Newton correction of (Q, c1, c2) for the reduced equations, into dz.
+
+    With w and phi the local solution for (Q, c1, c2), the unknowns left are
+    Q at the nodes and c1, c2; the residual rows are the element integrals
+    and U(1) = 0 (Q(-1) = 0 is kept exactly). Element by element the p new
+    values of Q follow from the left edge value and (c1, c2): a forward march
+    with one p x p solve per element, for the right-hand side and the two
+    constants' columns; the 2x2 system of Q(1) = 2N and U(1) = 0 gives
+    (dc1, dc2). ``H[e]`` is the element's scaled integration matrix
+    (p x (p + 1)). Returns the max residual.
+    """
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    M = Q.size
+    m = H.shape[0]
+    bw = np.empty(M)
+    bp = np.empty(M)
+    i00 = np.empty(M)
+    i01 = np.empty(M)
+    i10 = np.empty(M)
+    i11 = np.empty(M)
+    for i in range(M):
+        t = model.tau_derivs(w[i], phi[i], B31, B32, k)
+        T = model.Tyy_derivs(w[i], phi[i], Bp, Br, c, S, phi_c)
+        det = t[1] * T[2] - t[2] * T[1]
+        i00[i], i01[i] = T[2] / det, -t[2] / det
+        i10[i], i11[i] = -T[1] / det, t[1] / det
+        # d(w, phi)/dQ at fixed c1, c2: A^-1 [-gx, gy]
+        bw[i] = -i00[i] * gx + i01[i] * gy
+        bp[i] = -i10[i] * gx + i11[i] * gy
+    # x[0]: the march for the residual, x[1], x[2]: for unit dc1, dc2
+    x = np.zeros((3, M))
+    res = 0.0
+    B = np.empty((p, p))
+    rhs = np.empty((p, 3))
+    for e in range(m):
+        s = e * p
+        for a in range(p):
+            r = Q[s + a + 1] - Q[s]
+            for b in range(p + 1):
+                r -= H[e, a, b] * phi[s + b]
+            res = max(res, abs(r))
+            for b in range(p):
+                B[a, b] = -H[e, a, b + 1] * bp[s + b + 1]
+            B[a, a] += 1.0
+            # coupling to the left edge value, which is already known
+            left = 1.0 + H[e, a, 0] * bp[s]
+            c1col = 0.0
+            c2col = 0.0
+            for b in range(p + 1):
+                c1col += H[e, a, b] * i10[s + b]
+                c2col += H[e, a, b] * i11[s + b]
+            rhs[a, 0] = -r + left * x[0, s]
+            rhs[a, 1] = c1col + left * x[1, s]
+            rhs[a, 2] = c2col + left * x[2, s]
+        sol = np.linalg.solve(B, rhs)
+        for a in range(p):
+            x[0, s + a + 1] = sol[a, 0]
+            x[1, s + a + 1] = sol[a, 1]
+            x[2, s + a + 1] = sol[a, 2]
+    ru = 0.0
+    for i in range(M):
+        ru += weights[i] * w[i]
+    rb = Q[M - 1] - 2.0 * N
+    res = max(res, abs(rb))
+    # dQ_{M-1} = -rb and W . dw = -ru, with dQ = x0 + x1 dc1 + x2 dc2 and
+    # dw = bw dQ + i00 dc1 + i01 dc2
+    a11, a12, b1 = x[1, M - 1], x[2, M - 1], -rb - x[0, M - 1]
+    a21, a22, b2 = 0.0, 0.0, -ru
+    for i in range(M):
+        wi = weights[i]
+        a21 += wi * (bw[i] * x[1, i] + i00[i])
+        a22 += wi * (bw[i] * x[2, i] + i01[i])
+        b2 -= wi * bw[i] * x[0, i]
+    det2 = a11 * a22 - a12 * a21
+    dc1 = (b1 * a22 - a12 * b2) / det2
+    dc2 = (a11 * b2 - a21 * b1) / det2
+    for i in range(M):
+        dQ = x[0, i] + x[1, i] * dc1 + x[2, i] * dc2
+        dz[i] = dQ
+        dz[M + i] = bw[i] * dQ + i00[i] * dc1 + i01[i] * dc2
+        dz[2 * M + i] = bp[i] * dQ + i10[i] * dc1 + i11[i] * dc2
+    dz[3 * M] = dc1
+    dz[3 * M + 1] = dc2
+    return max(res, abs(ru))
