@@ -547,10 +547,10 @@ def _shear_rate(f, w0, B31, B32, k):
         else:
             lo = w
         wn = w - r / F1
+        if abs(wn - w) <= 1e-14 * w:
+            return s * wn
         if not lo < wn < hi:
             wn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * lo
-        if abs(wn - w) <= 1e-15 * wn:
-            return s * wn
         w = wn
     return s * w
 
@@ -585,11 +585,13 @@ def _local_solve(Q, c1, c2, coef, w, phi):
                 hi = ph
             dg = (t[1] * T[2] - t[2] * T[1]) / t[1]
             pn = ph - g / dg
-            if not lo < pn < hi:
-                pn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * ph + 1.0
-            if abs(pn - ph) <= 4e-16 * pn:
+            if abs(pn - ph) <= 1e-14 * ph:
+                # quadratic convergence: the step just taken is at round-off
+                ph = pn
                 ok = True
                 break
+            if not lo < pn < hi:
+                pn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * ph + 1.0
             if pn > 1e6:
                 break
             ph = pn
@@ -687,3 +689,273 @@ def _reduced_step(Q, w, phi, c1, c2, coef, N, H, weights, p, dz):
     dz[3 * M] = dc1
     dz[3 * M + 1] = dc2
     return max(res, abs(ru))
+
+
+# ----------------------------------------------------------------------------------
+# meshes fitted to the solution, error estimate and the adaptive solve
+# ----------------------------------------------------------------------------------
+#: degree of the first (cold) solve and of the adapted meshes
+_COLD_MESH = (8, 12)
+_DEGREE = 12
+_DEGREE_STEP = 4
+#: element sizes: at most this anywhere, graded by this ratio away from a feature
+_H_MAX = 0.5
+_GRADING = 3.0
+#: the estimate never claims less than this (round-off of the local solves)
+_ESTIMATE_FLOOR = 2e-14
+
+
+def _features(problem: Problem, z: np.ndarray, params: Params) -> list[tuple[float, float]]:
+    """(position, width) of the places an element edge should go.
+
+    The corner of phi (where its curvature peaks: the packed plateau meets the
+    falling part, width about 4 / S) and, with shear thinning, the peak of U
+    where U' = 0 and Pi(|U'|) is not smooth (width 1 / (k |U''|)).
+    """
+    y = np.linspace(-1.0, 1.0, 4001)
+    E = problem.mesh.interpolation(y)
+    d2U, dphi = problem.slopes(z, params)
+    slope = E @ dphi
+    curv = np.gradient(slope, y)
+    out = []
+    i = int(np.argmax(np.abs(curv)))
+    if np.abs(curv[i]) > 1.0 and 0 < i < y.size - 1:
+        width = min(max(abs(slope[i]) / abs(curv[i]), 0.25 / params.S), 0.25)
+        out.append((float(y[i]), width))
+    w = problem.split(z)[1]
+    if params.k > 0 and params.B32 > 0 and params.g_x > 0:
+        s = np.flatnonzero(np.sign(w[1:]) != np.sign(w[:-1]))
+        if s.size:
+            j = int(s[0])
+            yn = problem.mesh.nodes
+            # the root of w on the interpolant, by a few secant steps
+            a, b = yn[j], yn[j + 1]
+            wa, wb = w[j], w[j + 1]
+            Ew = problem.mesh
+            for _ in range(30):
+                m = b - wb * (b - a) / (wb - wa) if wb != wa else 0.5 * (a + b)
+                wm = float((Ew.interpolation(np.array([m])) @ w)[0])
+                if wm == 0.0 or abs(b - a) < 1e-15:
+                    break
+                if np.sign(wm) == np.sign(wa):
+                    a, wa = m, wm
+                else:
+                    b, wb = m, wm
+            curvU = abs(float((Ew.interpolation(np.array([m])) @ d2U)[0]))
+            width = min(0.25, 1.0 / (params.k * max(curvU, 1e-300)))
+            out.append((float(m), max(width, 1e-6)))
+    return out
+
+
+def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
+    """Edges at each feature, graded geometrically away from it; walls as edges."""
+    edges = [-1.0, 1.0]
+    for yc, width in features:
+        edges.append(yc)
+        d = width
+        while d < 2.0:
+            edges.extend([yc - d, yc + d])
+            d *= _GRADING
+    e = np.unique(np.clip(edges, -1.0, 1.0))
+    # drop edges closer than a quarter width to a wall (a sliver element)
+    keep = [e[0]]
+    for v in e[1:]:
+        tiny = min(w for _, w in features) * 0.25 if features else 0.0
+        if v - keep[-1] > tiny or v == 1.0:
+            keep.append(v)
+        elif v == 1.0:
+            keep[-1] = 1.0
+    e = np.array(keep)
+    if e[-1] != 1.0:
+        e[-1] = 1.0
+    if len(e) > 2 and e[-1] - e[-2] < 1e-12:
+        e = np.delete(e, -2)
+    # cap the element size
+    out = [e[0]]
+    for a, b in zip(e[:-1], e[1:], strict=True):
+        n = int(math.ceil((b - a) / _H_MAX - 1e-12))
+        out.extend(a + (b - a) * np.arange(1, n + 1) / n)
+    out[-1] = 1.0
+    return Mesh(np.array(out), degree)
+
+
+def element_differences(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> np.ndarray:
+    """Per element of a (a and b share edges): max(|dU| / max|U_b|, |dphi|) at
+    b's nodes and the midpoints between them."""
+    y = b.mesh.nodes
+    y = np.sort(np.concatenate([y, 0.5 * (y[1:] + y[:-1])]))
+    Ua, pa = a.profiles(za, y)
+    Ub, pb = b.profiles(zb, y)
+    umax = float(np.max(np.abs(Ub)))
+    dU = np.abs(Ua - Ub) / umax if umax > 0 else np.zeros_like(y)
+    d = np.maximum(dU, np.abs(pa - pb))
+    el = a.mesh.element_of(y)
+    out = np.zeros(a.mesh.elements)
+    np.maximum.at(out, el, d)
+    # a point on an edge belongs to both elements
+    edge = np.isin(y, a.mesh.edges[1:-1])
+    np.maximum.at(out, np.maximum(el[edge] - 1, 0), d[edge])
+    return out
+
+
+@dataclass
+class Solution:
+    """A converged collocation solve: its problem, z and how it was reached.
+
+    Attributes:
+        problem: the :class:`Problem` (mesh, parameters) of ``z``.
+        z: the converged unknowns.
+        error_estimate: estimate of max(|U - U*| / max|U*|, |phi - phi*|).
+        newton_iterations: Newton iterations of every solve together.
+        continuation_steps: continuation solves (0 if the direct solve worked).
+        levels: meshes solved on (the error estimate's included).
+    """
+
+    problem: Problem
+    z: np.ndarray
+    error_estimate: float
+    newton_iterations: int = 0
+    continuation_steps: int = 0
+    levels: int = 0
+
+
+def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats):
+    """Re-solve on meshes fitted to the solution's features (twice at most,
+    until the features stop moving)."""
+    feats = _features(problem, z, params)
+    for _ in range(3):
+        mesh = make_mesh(feats, degree)
+        new = make_problem(params, mesh)
+        z = newton(new, problem.transfer(z, new), params, stats=stats)
+        problem = new
+        stats["levels"] = stats.get("levels", 0) + 1
+        moved = _features(problem, z, params)
+        same = len(moved) == len(feats) and all(
+            abs(a[0] - b[0]) < 0.25 * b[1] and 0.5 < a[1] / b[1] < 2.0
+            for a, b in zip(moved, feats, strict=True)
+        )
+        feats = moved
+        if same:
+            break
+    return problem, z
+
+
+def _direct(params: Params, stats) -> tuple[Problem, np.ndarray]:
+    mesh = Mesh(np.linspace(-1.0, 1.0, _COLD_MESH[0] + 1), _COLD_MESH[1])
+    problem = make_problem(params, mesh)
+    z = newton(problem, first_guess(problem, params), params, stats=stats)
+    stats["levels"] = stats.get("levels", 0) + 1
+    return _adapted(problem, z, params, _DEGREE, stats)
+
+
+def _continued(params: Params, stats, max_steps: int = 40, min_step: float = 1 / 256):
+    """From easier parameters (:func:`granpde.steady._easy_params`) to params,
+    re-fitting the mesh at every step."""
+    from .steady import _easy_params, _interpolate
+
+    easy = _easy_params(params)
+    if easy == params:
+        return None
+    problem, z = _direct(easy, stats)
+    s, step = 0.0, 0.25
+    while s < 1.0:
+        s_try = min(1.0, s + step)
+        trial = _interpolate(easy, params, s_try)
+        stats["continuation"] = stats.get("continuation", 0) + 1
+        if stats["continuation"] > max_steps:
+            return None
+        try:
+            new = make_problem(trial, problem.mesh)
+            zt = newton(new, z.copy(), trial, stats=stats)
+            new, zt = _adapted(new, zt, trial, _DEGREE, stats)
+        except CollocationError:
+            step /= 2
+            if step < min_step:
+                return None
+            continue
+        problem, z, s, step = new, zt, s_try, min(2 * step, 1.0)
+    return problem, z
+
+
+def solve_z(
+    params: Params,
+    tol: float = 1e-10,
+    *,
+    max_nodes: int = 200_000,
+    continuation: bool = True,
+    initial: tuple[Problem, np.ndarray] | None = None,
+) -> Solution:
+    """The adaptive collocation solve of ``params`` to the error ``tol``.
+
+    A cold Newton solve on a uniform mesh (or ``initial``'s solution) locates
+    the features; meshes fitted to them are solved next; then the degree is
+    raised by 4 (on the same edges) until the difference to the next degree,
+    which is the error estimate of the lower one, is below ``tol``. Elements
+    that still dominate after degree 24 are split instead.
+
+    Raises:
+        CollocationError: with ``status`` 1 (node limit), 2, 3 or 4 (see
+            :class:`granpde.steady.SteadyStateError`), ``nodes`` and
+            ``continuation_steps`` attributes.
+    """
+    stats: dict = {}
+    problem = z = None
+    failure = None
+    if initial is not None:
+        try:
+            old, zo = initial
+            problem = make_problem(params, old.mesh)
+            z = newton(problem, zo.copy(), params, stats=stats)
+            problem, z = _adapted(problem, z, params, old.mesh.degree, stats)
+        except CollocationError:
+            problem = z = None
+    if problem is None:
+        try:
+            problem, z = _direct(params, stats)
+        except CollocationError as err:
+            failure = err
+    if problem is None and continuation:
+        try:
+            out = _continued(params, stats)
+        except CollocationError as err:
+            out, failure = None, err
+        if out is not None:
+            problem, z = out
+    if problem is None:
+        err = failure or CollocationError("continuation did not reach the target", 3)
+        err.nodes = 0
+        err.continuation_steps = stats.get("continuation", 0)
+        raise err
+    while True:
+        mesh = problem.mesh
+        if mesh.elements * (mesh.degree + _DEGREE_STEP) + 1 > max_nodes:
+            err = CollocationError(
+                f"the error estimate needs more than max_nodes={max_nodes} nodes", 1
+            )
+            err.nodes, err.continuation_steps = mesh.size, stats.get("continuation", 0)
+            raise err
+        fine = make_problem(params, Mesh(mesh.edges, mesh.degree + _DEGREE_STEP))
+        zf = newton(fine, problem.transfer(z, fine), params, stats=stats)
+        stats["levels"] = stats.get("levels", 0) + 1
+        diff = element_differences(problem, z, fine, zf)
+        est = float(np.max(diff))
+        if est <= tol:
+            break
+        if mesh.degree + _DEGREE_STEP <= 24:
+            problem, z = fine, zf
+            continue
+        # split the elements whose difference is above tol
+        bad = np.flatnonzero(diff > tol)
+        mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
+        edges = np.sort(np.concatenate([mesh.edges, mids]))
+        new = make_problem(params, Mesh(edges, mesh.degree))
+        z = newton(new, problem.transfer(z, new), params, stats=stats)
+        problem = new
+    return Solution(
+        problem,
+        z,
+        max(est, _ESTIMATE_FLOOR),
+        stats.get("newton", 0),
+        stats.get("continuation", 0),
+        stats.get("levels", 0),
+    )
