@@ -93,6 +93,17 @@ def reference_element(p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return _REF_CACHE[p]
 
 
+def _differentiation(p: int) -> np.ndarray:
+    """Differentiation matrix of degree p on the Lobatto points of [-1, 1]."""
+    x, _, bw = reference_element(p)
+    d = x[:, None] - x[None, :]
+    np.fill_diagonal(d, 1.0)
+    D = (bw[None, :] / bw[:, None]) / d
+    np.fill_diagonal(D, 0.0)
+    np.fill_diagonal(D, -D.sum(axis=1))
+    return D
+
+
 def _interp_matrix(x: np.ndarray, bw: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Barycentric interpolation from nodes x to points t (same interval)."""
     d = t[:, None] - x[None, :]
@@ -103,6 +114,51 @@ def _interp_matrix(x: np.ndarray, bw: np.ndarray, t: np.ndarray) -> np.ndarray:
     rows = np.any(exact, axis=1)
     m[rows] = exact[rows].astype(float)
     return m
+
+
+@numba.njit(cache=True)
+def _evaluate(edges, p, x, bw, values, y, out):
+    """Barycentric evaluation of piecewise node values at points y.
+
+    ``values`` is (k, M) for k fields on the M global nodes; ``out`` is (k, n).
+    """
+    m = edges.size - 1
+    k = values.shape[0]
+    e = 0
+    for j in range(y.size):
+        t = y[j]
+        # the element of t (points are usually sorted: walk from the last one)
+        if t < edges[e] or t > edges[e + 1]:
+            lo, hi = 0, m
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if edges[mid] <= t:
+                    lo = mid
+                else:
+                    hi = mid
+            e = lo
+        a, b = edges[e], edges[e + 1]
+        s = (2.0 * t - a - b) / (b - a)
+        base = e * p
+        hit = -1
+        for i in range(p + 1):
+            if s == x[i]:
+                hit = i
+                break
+        if hit >= 0:
+            for f in range(k):
+                out[f, j] = values[f, base + hit]
+            continue
+        den = 0.0
+        for f in range(k):
+            out[f, j] = 0.0
+        for i in range(p + 1):
+            c = bw[i] / (s - x[i])
+            den += c
+            for f in range(k):
+                out[f, j] += c * values[f, base + i]
+        for f in range(k):
+            out[f, j] /= den
 
 
 @dataclass(frozen=True)
@@ -152,6 +208,16 @@ class Mesh:
         """Element index of each point (the right one at an inner edge)."""
         i = np.searchsorted(self.edges, y, side="right") - 1
         return np.clip(i, 0, self.elements - 1)
+
+    def evaluate(self, values: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The piecewise interpolant of node values (M,) or (k, M) at points y."""
+        v = np.asarray(values, dtype=float)
+        v2 = np.ascontiguousarray(v.reshape(-1, self.size))
+        y = np.ascontiguousarray(y, dtype=float).ravel()
+        out = np.empty((v2.shape[0], y.size))
+        x, _, bw = reference_element(self.degree)
+        _evaluate(self.edges, self.degree, x, bw, v2, y, out)
+        return out.reshape(v.shape[:-1] + (y.size,))
 
     def interpolation(self, y: np.ndarray) -> sp.csr_matrix:
         """Sparse matrix evaluating the piecewise interpolant of node values at y."""
@@ -341,28 +407,30 @@ class Problem:
     # -- results ----------------------------------------------------------------
     def velocity(self, z: np.ndarray) -> np.ndarray:
         """U at the nodes: the element integrals of w's interpolant."""
-        Q, w, phi, c1, c2 = self.split(z)
-        p, M = self.mesh.degree, self.M
-        inc = self._K @ w  # integral from each element's start to x_j
-        U = np.zeros(M)
-        start = 0.0
-        for e in range(self.mesh.elements):
-            U[e * p + 1 : e * p + p + 1] = start + inc[e * p : e * p + p]
-            start = U[e * p + p]
-        return U
+        w = self.split(z)[1]
+        p, m = self.mesh.degree, self.mesh.elements
+        # integral from each element's start to its nodes, (m, p)
+        inc = np.einsum("eab,eb->ea", self._H, self._element_values(w))
+        starts = np.concatenate([[0.0], np.cumsum(inc[:, -1])[:-1]])
+        return np.concatenate([[0.0], (inc + starts[:, None]).ravel()])
+
+    def _element_values(self, v: np.ndarray) -> np.ndarray:
+        """(m, p + 1) view-like copy of node values by element."""
+        p = self.mesh.degree
+        return np.lib.stride_tricks.sliding_window_view(v, p + 1)[::p]
 
     def slopes(self, z: np.ndarray, params: Params | None = None):
         """(U'', phi') at the nodes from the differentiated balances."""
         params = self.params if params is None else params
-        Q, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
-        det = t[1] * T[2] - t[2] * T[1]
-        rx, ry = -phi * gx, phi * gy
-        return (T[2] * rx - t[2] * ry) / det, (t[1] * ry - T[1] * rx) / det
+        Q, w, phi, c1, c2 = self.split(z)
+        out = np.empty((2, self.M))
+        _slopes(np.ascontiguousarray(w), np.ascontiguousarray(phi), np.array(_coef(params)), out)
+        return out[0], out[1]
 
     def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(U, phi) of the piecewise polynomial solution at the points y."""
-        E = self.mesh.interpolation(np.asarray(y, dtype=float))
-        return E @ self.velocity(z), E @ self.split(z)[2]
+        v = self.mesh.evaluate(np.vstack([self.velocity(z), self.split(z)[2]]), y)
+        return v[0], v[1]
 
     def interpolant(self, z: np.ndarray) -> dict[str, np.ndarray]:
         """Node values of U, w = U', phi and phi' (the balances' slope)."""
@@ -376,9 +444,9 @@ class Problem:
 
     def transfer(self, z: np.ndarray, other: Problem) -> np.ndarray:
         """z evaluated on another problem's mesh (a first guess there)."""
-        E = self.mesh.interpolation(other.mesh.nodes)
-        Q, w, phi, c1, c2 = self.split(z)
-        return np.concatenate([E @ Q, E @ w, E @ phi, [c1, c2]])
+        M = self.M
+        v = self.mesh.evaluate(z[: 3 * M].reshape(3, M), other.mesh.nodes)
+        return np.concatenate([v.ravel(), z[3 * M :]])
 
     def error_estimate(self, z: np.ndarray, params: Params | None = None) -> float:
         """max(|U - U*| / max|U*|, |phi - phi*|) estimated against a solve of
@@ -691,6 +759,57 @@ def _reduced_step(Q, w, phi, c1, c2, coef, N, H, weights, p, dz):
     return max(res, abs(ru))
 
 
+@numba.njit(cache=True)
+def _slopes(w, phi, coef, out):
+    """(U'', phi') from A [U'', phi'] = [-phi gx, phi gy] at each node."""
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    for i in range(w.size):
+        t = model.tau_derivs(w[i], phi[i], B31, B32, k)
+        T = model.Tyy_derivs(w[i], phi[i], Bp, Br, c, S, phi_c)
+        det = t[1] * T[2] - t[2] * T[1]
+        rx, ry = -phi[i] * gx, phi[i] * gy
+        out[0, i] = (T[2] * rx - t[2] * ry) / det
+        out[1, i] = (t[1] * ry - T[1] * rx) / det
+
+
+@numba.njit(cache=True)
+def _root(edges, p, x, bw, values, a, b):
+    """A sign change of the interpolant of values in [a, b]: Illinois regula falsi."""
+    out = np.empty((1, 1))
+    pt = np.empty(1)
+    pt[0] = a
+    _evaluate(edges, p, x, bw, values, pt, out)
+    fa = out[0, 0]
+    pt[0] = b
+    _evaluate(edges, p, x, bw, values, pt, out)
+    fb = out[0, 0]
+    side = 0
+    m = 0.5 * (a + b)
+    for _ in range(100):
+        if fb == fa:
+            m = 0.5 * (a + b)
+        else:
+            m = b - fb * (b - a) / (fb - fa)
+        if not a < m < b:
+            m = 0.5 * (a + b)
+        pt[0] = m
+        _evaluate(edges, p, x, bw, values, pt, out)
+        fm = out[0, 0]
+        if fm == 0.0 or b - a < 1e-15:
+            break
+        if (fm > 0) == (fa > 0):
+            a, fa = m, fm
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b, fb = m, fm
+            if side == 1:
+                fa *= 0.5
+            side = 1
+    return m
+
+
 # ----------------------------------------------------------------------------------
 # meshes fitted to the solution, error estimate and the adaptive solve
 # ----------------------------------------------------------------------------------
@@ -712,36 +831,30 @@ def _features(problem: Problem, z: np.ndarray, params: Params) -> list[tuple[flo
     falling part, width about 4 / S) and, with shear thinning, the peak of U
     where U' = 0 and Pi(|U'|) is not smooth (width 1 / (k |U''|)).
     """
-    y = np.linspace(-1.0, 1.0, 4001)
-    E = problem.mesh.interpolation(y)
+    mesh = problem.mesh
+    p = mesh.degree
+    x, _, bw = reference_element(p)
     d2U, dphi = problem.slopes(z, params)
-    slope = E @ dphi
-    curv = np.gradient(slope, y)
+    # phi'' at the nodes: spectral derivative of phi' element by element
+    Dref = _differentiation(p)
+    h = np.diff(mesh.edges)
+    curv = (2.0 / h)[:, None] * (problem._element_values(dphi) @ Dref.T)
+    slope = problem._element_values(dphi)
     out = []
-    i = int(np.argmax(np.abs(curv)))
-    if np.abs(curv[i]) > 1.0 and 0 < i < y.size - 1:
-        width = min(max(abs(slope[i]) / abs(curv[i]), 0.25 / params.S), 0.25)
-        out.append((float(y[i]), width))
+    e, j = np.unravel_index(int(np.argmax(np.abs(curv))), curv.shape)
+    yc = float(mesh.nodes[e * p + j])
+    if abs(curv[e, j]) > 1.0 and -1.0 < yc < 1.0:
+        width = min(max(abs(slope[e, j]) / abs(curv[e, j]), 0.25 / params.S), 0.25)
+        out.append((yc, width))
     w = problem.split(z)[1]
     if params.k > 0 and params.B32 > 0 and params.g_x > 0:
         s = np.flatnonzero(np.sign(w[1:]) != np.sign(w[:-1]))
         if s.size:
             j = int(s[0])
-            yn = problem.mesh.nodes
-            # the root of w on the interpolant, by a few secant steps
-            a, b = yn[j], yn[j + 1]
-            wa, wb = w[j], w[j + 1]
-            Ew = problem.mesh
-            for _ in range(30):
-                m = b - wb * (b - a) / (wb - wa) if wb != wa else 0.5 * (a + b)
-                wm = float((Ew.interpolation(np.array([m])) @ w)[0])
-                if wm == 0.0 or abs(b - a) < 1e-15:
-                    break
-                if np.sign(wm) == np.sign(wa):
-                    a, wa = m, wm
-                else:
-                    b, wb = m, wm
-            curvU = abs(float((Ew.interpolation(np.array([m])) @ d2U)[0]))
+            yn = mesh.nodes
+            ww = np.ascontiguousarray(w).reshape(1, -1)
+            m = _root(mesh.edges, p, x, bw, ww, yn[j], yn[j + 1])
+            curvU = abs(float(mesh.evaluate(d2U, np.array([m]))[0]))
             width = min(0.25, 1.0 / (params.k * max(curvU, 1e-300)))
             out.append((float(m), max(width, 1e-6)))
     return out
@@ -959,3 +1072,109 @@ def solve_z(
         stats.get("continuation", 0),
         stats.get("levels", 0),
     )
+
+
+# ----------------------------------------------------------------------------------
+# the piecewise polynomial of a result, for interpolation, roots and integrals
+# ----------------------------------------------------------------------------------
+class PiecewiseChebyshev:
+    """A piecewise polynomial given by its values at each element's Lobatto
+    points, with the interface of scipy's piecewise polynomials that granpde
+    uses (call, ``derivative``, ``antiderivative``, ``integrate``, ``roots``).
+
+    Args:
+        edges: element edges.
+        pieces: one :class:`numpy.polynomial.Chebyshev` per element, on the
+            element's interval.
+    """
+
+    def __init__(self, edges: np.ndarray, pieces: list):
+        self.edges = np.asarray(edges, dtype=float)
+        self.pieces = pieces
+
+    @classmethod
+    def from_nodes(cls, edges: np.ndarray, degree: int, values: np.ndarray):
+        """From the values at the global nodes of ``Mesh(edges, degree)``."""
+        p = degree
+        x = reference_element(p)[0]
+        V = np.polynomial.chebyshev.chebvander(x, p)
+        values = np.asarray(values, dtype=float)
+        m = len(edges) - 1
+        if values.size != m * p + 1:
+            msg = (
+                f"{values.size} values do not fit {m} elements of degree {p} "
+                f"({m * p + 1} nodes)"
+            )
+            raise ValueError(msg)
+        coef = np.linalg.solve(V, np.lib.stride_tricks.sliding_window_view(values, p + 1)[::p].T)
+        pieces = [
+            np.polynomial.Chebyshev(coef[:, e], domain=[edges[e], edges[e + 1]])
+            for e in range(m)
+        ]
+        return cls(edges, pieces)
+
+    def __call__(self, y) -> np.ndarray:
+        y = np.asarray(y, dtype=float)
+        flat = y.ravel()
+        el = np.clip(np.searchsorted(self.edges, flat, side="right") - 1, 0, len(self.pieces) - 1)
+        out = np.empty_like(flat)
+        for e in np.unique(el):
+            sel = el == e
+            out[sel] = self.pieces[e](flat[sel])
+        return out.reshape(y.shape)
+
+    def derivative(self) -> PiecewiseChebyshev:
+        return PiecewiseChebyshev(self.edges, [c.deriv() for c in self.pieces])
+
+    def antiderivative(self) -> PiecewiseChebyshev:
+        """The integral from the first edge (continuous across the edges)."""
+        out, start = [], 0.0
+        for e, c in enumerate(self.pieces):
+            a, b = self.edges[e], self.edges[e + 1]
+            ci = c.integ(lbnd=a, k=start)
+            out.append(ci)
+            start = float(ci(b))
+        return PiecewiseChebyshev(self.edges, out)
+
+    def integrate(self, a: float, b: float) -> float:
+        anti = self.antiderivative()
+        return float(anti(np.array([b]))[0] - anti(np.array([a]))[0])
+
+    def roots(self, extrapolate: bool = False) -> np.ndarray:
+        """Real roots inside the edges (``extrapolate`` is accepted and ignored)."""
+        out = []
+        for e, c in enumerate(self.pieces):
+            a, b = self.edges[e], self.edges[e + 1]
+            if np.all(c.coef == 0):
+                continue
+            r = c.roots()
+            r = r[np.abs(r.imag) <= 1e-12 * (b - a)].real
+            out.append(r[(r >= a) & (r <= b)])
+        return np.sort(np.concatenate(out)) if out else np.array([])
+
+
+def from_dataset(ds) -> tuple[Problem, np.ndarray]:
+    """(problem, z) of a previous :func:`granpde.solve_steady` result, a warm
+    start: on its own mesh for a collocation result on its nodes, else on a
+    uniform mesh through the result's interpolant.
+
+    Raises:
+        ValueError: ``ds`` is not a steady result.
+    """
+    from .steady import SteadyInterpolant
+
+    spline = SteadyInterpolant(ds)
+    p = Params.from_attrs(ds.attrs)
+    if "element_edges" in ds.attrs:
+        mesh = Mesh(np.atleast_1d(np.asarray(ds.attrs["element_edges"])), int(ds.attrs["degree"]))
+        w, phi = ds["dU_dy"].values, ds["phi"].values
+    else:
+        mesh = Mesh(np.linspace(-1.0, 1.0, _COLD_MESH[0] + 1), _COLD_MESH[1])
+        w = spline.U.derivative()(mesh.nodes)
+        phi = spline.phi(mesh.nodes)
+    Q = spline.phi.antiderivative()(mesh.nodes)
+    Q = Q - Q[0]
+    c1 = float(model.tau(w[0], phi[0], p.B31, p.B32, p.k))
+    c2 = float(model.Tyy(w[0], phi[0], p.Bp, p.Br, p.c_normal, p.S, p.phi_c))
+    problem = make_problem(p, mesh)
+    return problem, np.concatenate([Q, w, np.maximum(phi, 1e-6), [c1, c2]])

@@ -29,6 +29,7 @@ __all__ = [
     "RelaxSettings",
     "IgnoredOptionWarning",
     "RELAX_METHODS",
+    "STEADY_METHODS",
     "SettingsError",
 ]
 
@@ -150,33 +151,67 @@ def _record_explicit(obj: Any, given: dict[str, Any]) -> None:
     object.__setattr__(obj, "_explicit", frozenset(given))
 
 
-@dataclasses.dataclass(frozen=True)
+#: the steady methods: spectral-element collocation (the default) and scipy's
+#: solve_bvp (the second opinion)
+STEADY_METHODS = ("collocation", "bvp")
+
+
+@dataclasses.dataclass(frozen=True, init=False)
 class SteadySettings(_SettingsBase):
     """Settings of the steady boundary-value solver (:func:`granpde.solve_steady`).
+
+    ``tol`` depends on the method: for ``collocation`` it is the error itself,
+    max(|U - U*| / max|U*|, |phi - phi*|), bounded by the result's
+    ``attrs["error_estimate"]`` (default 1e-10); for ``bvp`` it is
+    ``solve_bvp``'s tolerance on the relative collocation residual (default
+    1e-7, errors below 1e-8 on the figure cases). It is re-derived when the
+    method changes (``replace``) unless it was given.
 
     Raises:
         SettingsError: a value outside its range; the message names the field,
             the value and what is allowed.
     """
 
-    tol: float = _field(
-        1e-7,
-        "solve_bvp tolerance on the relative collocation residual of the scaled "
-        "state (1e-7 gives errors below 1e-8 on the figure cases)",
+    method: str = _field(
+        "collocation",
+        "collocation: spectral elements with Newton, the error estimated against "
+        "a higher degree (fast, accurate to tol); bvp: scipy's solve_bvp, 4th "
+        "order with mesh refinement (a second opinion)",
     )
-    max_nodes: int = _field(200_000, "largest mesh solve_bvp may build")
+    tol: float | None = _field(
+        None,
+        "collocation: the error max(|dU|/max U, |dphi|) to reach (1e-10); bvp: "
+        "solve_bvp's tolerance on the relative collocation residual (1e-7)",
+    )
+    max_nodes: int = _field(200_000, "largest mesh (number of nodes) the method may use")
     continuation: bool = _field(
         True, "if a direct solve fails, continue from easier parameters"
     )
 
     _RULES: ClassVar[dict] = {
+        "method": (str, lambda v: v in STEADY_METHODS, "'collocation' or 'bvp'"),
         "tol": (float, lambda v: 0 < v < 1, "in (0, 1)"),
         "max_nodes": (int, lambda v: 41 <= v <= 10_000_000, "in [41, 1e7]"),
         "continuation": (bool, None, ""),
     }
 
+    #: the method-dependent default of tol
+    _TOL: ClassVar[dict[str, float]] = {"collocation": 1e-10, "bvp": 1e-7}
+
+    def __init__(self, **values: Any) -> None:
+        unknown = sorted(set(values) - set(self.names()))
+        if unknown:
+            msg = f"unknown SteadySettings option(s) {unknown}; allowed: {self.names()}"
+            raise SettingsError(msg)
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, values.get(f.name, f.default))
+        _record_explicit(self, values)
+        self.__post_init__()
+
     def __post_init__(self) -> None:
         self._check()
+        if self.tol is None:
+            object.__setattr__(self, "tol", self._TOL[self.method])
 
 
 def _check_every_ok(value: Any) -> bool:

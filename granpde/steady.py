@@ -438,6 +438,8 @@ def solve_steady(
         s = s.replace(**overrides)
     yy = _check_points(y)
 
+    if s.method == "collocation":
+        return _solve_collocation(p, s, yy, initial)
     start = time.perf_counter()
     sol, steps = _solve(p, s, initial)
     elapsed = time.perf_counter() - start
@@ -456,6 +458,64 @@ def solve_steady(
     }
     ds = make_profile_dataset(p, yy, z[0], z[2], dz[0], dz[2], diagnostics)
     ds.attrs["status"] = check_physical(sol.y[2], "solve_steady")
+    return ds
+
+
+#: attributes that describe the collocation mesh of a result on its own nodes
+MESH_ATTRS = ("element_edges", "degree")
+
+
+def _solve_collocation(p: Params, s: SteadySettings, y, initial) -> xr.Dataset:
+    """:func:`solve_steady` by spectral-element collocation
+    (:mod:`granpde.collocation`)."""
+    from . import collocation
+
+    start = time.perf_counter()
+    warm = None
+    if initial is not None:
+        try:
+            warm = collocation.from_dataset(initial)
+        except ValueError as err:
+            msg = f"initial must be a solve_steady Dataset: {err}"
+            raise ValueError(msg) from err
+    try:
+        sol = collocation.solve_z(
+            p, s.tol, max_nodes=s.max_nodes, continuation=s.continuation, initial=warm
+        )
+    except collocation.CollocationError as err:
+        reason = f"{err} (status {err.status}, {err.nodes} nodes"
+        if err.continuation_steps:
+            reason += f", after {err.continuation_steps} continuation steps"
+        raise SteadyStateError(
+            p, reason + ")", err.status, err.nodes, err.continuation_steps
+        ) from None
+    elapsed = time.perf_counter() - start
+    problem, z = sol.problem, sol.z
+    mesh = problem.mesh
+    nodes = problem.interpolant(z)
+    diagnostics = {
+        "solver": "granpde.collocation (spectral elements, Newton)",
+        **s.attrs(),
+        "nodes": int(mesh.size),
+        "elements": int(mesh.elements),
+        "max_residual": float(np.max(np.abs(problem.residual(z)))),
+        "error_estimate": float(sol.error_estimate),
+        "newton_iterations": int(sol.newton_iterations),
+        "continuation_steps": int(sol.continuation_steps),
+        "converged": 1,
+        "wall_time": elapsed,
+    }
+    if y is None:
+        y = mesh.nodes
+        values = nodes
+        diagnostics.update(element_edges=mesh.edges.copy(), degree=int(mesh.degree))
+    else:
+        v = mesh.evaluate(np.vstack([nodes[k] for k in ("U", "dU_dy", "phi", "dphi_dy")]), y)
+        values = dict(zip(("U", "dU_dy", "phi", "dphi_dy"), v, strict=True))
+    ds = make_profile_dataset(
+        p, y, values["U"], values["phi"], values["dU_dy"], values["dphi_dy"], diagnostics
+    )
+    ds.attrs["status"] = check_physical(nodes["phi"], "solve_steady")
     return ds
 
 
@@ -489,11 +549,14 @@ def make_profile_dataset(
 
 
 class SteadyInterpolant:
-    """The steady solver's own C1 interpolant of a :func:`solve_steady` result.
+    """The steady solver's own interpolant of a :func:`solve_steady` result.
 
     ``solve_bvp``'s solution is the cubic Hermite spline through the nodes with
     the node values and slopes, so evaluating these splines reproduces the
-    solver's interpolant without solving again. The one place that rebuilds it
+    solver's interpolant without solving again. A collocation result on its
+    own nodes (with ``attrs["element_edges"]``) is rebuilt as its piecewise
+    polynomials of ``attrs["degree"]`` (exact to round-off); a result
+    resampled at other points is treated as a cubic Hermite spline. The one place that rebuilds it
     (resampling, comparisons, peaks, means, warm starts).
 
     Args:
@@ -512,6 +575,15 @@ class SteadyInterpolant:
                 raise ValueError(msg)
         self.dataset = ds
         self.y = ds["y"].values
+        if "element_edges" in ds.attrs:
+            # a collocation result on its own nodes: its piecewise polynomials
+            from .collocation import PiecewiseChebyshev
+
+            edges = np.atleast_1d(np.asarray(ds.attrs["element_edges"], dtype=float))
+            degree = int(ds.attrs["degree"])
+            self.U = PiecewiseChebyshev.from_nodes(edges, degree, ds["U"].values)
+            self.phi = PiecewiseChebyshev.from_nodes(edges, degree, ds["phi"].values)
+            return
         self.U = CubicHermiteSpline(self.y, ds["U"].values, ds["dU_dy"].values)
         self.phi = CubicHermiteSpline(self.y, ds["phi"].values, ds["dphi_dy"].values)
 
@@ -536,9 +608,9 @@ class SteadyInterpolant:
         ``solve_steady(params, y=...)``)."""
         y = np.asarray(y, dtype=float)
         p = Params.from_attrs(self.dataset.attrs)
-        settings = {
-            k: v for k, v in self.dataset.attrs.items() if k not in _param_attr_names()
-        }
+        # the mesh attributes describe the nodes only, not other points
+        drop = _param_attr_names() | set(MESH_ATTRS)
+        settings = {k: v for k, v in self.dataset.attrs.items() if k not in drop}
         U, phi = self.U, self.phi
         return make_profile_dataset(
             p, y, U(y), phi(y), U.derivative()(y), phi.derivative()(y), settings
