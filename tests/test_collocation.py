@@ -1,0 +1,321 @@
+"""The spectral-element collocation method (``SteadySettings(method="collocation")``).
+
+Accuracy is checked against the closed form, against ``method="bvp"`` at a tight
+tolerance, and against much finer collocation solves of the same case; the
+error estimate is checked to bracket the true error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+from test_steady import LINEAR, case, exact_linear
+
+from granpde import Params, SteadySettings, SteadyStateError, compare, relax, solve_steady
+from granpde import collocation as C
+from granpde.bench import FIGURE_CASES, STIFF_CASES
+from granpde.cli import main
+from granpde.settings import SettingsError
+from granpde.steady import SteadyInterpolant
+
+Y = np.linspace(-1.0, 1.0, 2001)
+
+#: the issue's figure cases and hard corners
+FIGURES = {**FIGURE_CASES, "phi_c0.6": Params(phi_c=0.6), "k0": Params(k=0.0)}
+HARD = {
+    **STIFF_CASES,
+    "N0.6": Params(N=0.6),
+    "k1000-a80": Params(k=1000.0, alpha_deg=80.0),
+    "Br-1000": Params(Br=-1000.0),
+}
+
+
+def error(ds, U_ref, phi_ref) -> float:
+    """max(|U - U*| / max|U*|, |phi - phi*|) at the points of ds."""
+    umax = float(np.max(np.abs(U_ref)))
+    eU = float(np.max(np.abs(ds.U.values - U_ref))) / umax if umax > 0 else 0.0
+    return max(eU, float(np.max(np.abs(ds.phi.values - phi_ref))))
+
+
+_REFERENCES: dict[Params, object] = {}
+
+
+def reference(p: Params):
+    """A collocation solve of p at tol 1e-13, on Y (the bracket's reference)."""
+    if p not in _REFERENCES:
+        _REFERENCES[p] = solve_steady(p, tol=1e-13, y=Y)
+    return _REFERENCES[p]
+
+
+# ----------------------------------------------------------------------------------
+# the discretisation
+# ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("p", [2, 5, 12, 24])
+def test_reference_element_integrates_polynomials_exactly(p):
+    x, integ, _ = C.reference_element(p)
+    assert x[0] == -1.0 and x[-1] == 1.0 and np.all(np.diff(x) > 0)
+    for n in range(p + 1):
+        # integral from -1 to x of t^n
+        exact = (x ** (n + 1) - (-1.0) ** (n + 1)) / (n + 1)
+        assert np.allclose(integ @ x**n, exact, atol=1e-14)
+
+
+def test_mesh_weights_integrate_over_the_gap():
+    mesh = C.Mesh(np.array([-1.0, -0.3, -0.25, 0.5, 1.0]), 9)
+    w = mesh.weights()
+    assert w.sum() == pytest.approx(2.0, abs=1e-14)
+    assert w @ np.cos(mesh.nodes) == pytest.approx(2 * np.sin(1.0), abs=1e-9)
+
+
+def test_evaluate_reproduces_polynomials_and_node_values():
+    mesh = C.Mesh(np.array([-1.0, -0.2, 0.3, 1.0]), 6)
+    f = mesh.nodes**6 - 2 * mesh.nodes**3
+    t = np.linspace(-1, 1, 101)
+    assert np.allclose(mesh.evaluate(f, t), t**6 - 2 * t**3, atol=1e-13)
+    assert np.allclose(mesh.evaluate(f, mesh.nodes), f, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("edges", [[0.0, 1.0], [-1.0, 0.0, 0.0, 1.0], [-1.0, 0.5]])
+def test_bad_mesh(edges):
+    with pytest.raises(ValueError, match="edges"):
+        C.Mesh(np.array(edges), 8)
+
+
+@pytest.mark.parametrize("p", [Params(), Params(M2=94.0, alpha_deg=80.0), Params(k=0.0)])
+def test_jacobian_matches_finite_differences(p):
+    """The sparse Jacobian of the problem API is the derivative of its residual."""
+    sol = C.solve_z(p, 1e-6)
+    problem, z = sol.problem, sol.z
+    J = problem.jacobian(z)
+    assert J.shape == (problem.size, problem.size)
+    rng = np.random.default_rng(3)
+    dz = rng.standard_normal(z.size) * 1e-7
+    fd = (problem.residual(z + dz) - problem.residual(z - dz)) / 2
+    # central differences: O(dz^3) with d3(Tyy)/dphi3 ~ S^3 at the corner
+    assert np.abs(fd - J @ dz).max() < 1e-7 * np.abs(J @ dz).max()
+
+
+def test_newton_step_equals_the_full_linear_solve():
+    """The compiled reduced step solves J dz = -F of the full system."""
+    p = Params(alpha_deg=45.0)
+    sol = C.solve_z(p, 1e-6)
+    problem = sol.problem
+    z = sol.z.copy()
+    z[: problem.M] += 1e-3 * np.sin(np.pi * problem.mesh.nodes)  # off the solution
+    coef = np.array(C._coef(p))
+    M = problem.M
+    assert C._local_solve(z[:M], z[3 * M], z[3 * M + 1], coef, z[M : 2 * M], z[2 * M : 3 * M])
+    full = spla.spsolve(problem.jacobian(z).tocsc(), -problem.residual(z))
+    dz = np.empty_like(z)
+    C._reduced_step(
+        z[:M], z[M : 2 * M], z[2 * M : 3 * M], z[3 * M], z[3 * M + 1], coef, p.N,
+        problem._H, problem.weights, problem.mesh.degree, dz,
+    )
+    assert np.abs(dz - full).max() < 1e-12 * np.abs(full).max()
+
+
+def test_converged_z_solves_the_collocation_equations():
+    sol = C.solve_z(Params(), 1e-10)
+    F = sol.problem.residual(sol.z)
+    assert np.abs(F).max() < 1e-12
+
+
+# ----------------------------------------------------------------------------------
+# accuracy
+# ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("alpha_deg", [10.0, 45.0, 80.0])
+@pytest.mark.parametrize("tol", [1e-7, 1e-10])
+def test_matches_closed_form_limit(alpha_deg, tol):
+    p = case(alpha_deg=alpha_deg, **LINEAR)
+    ds = solve_steady(p, tol=tol, y=Y)
+    U, phi = exact_linear(p, Y)
+    err = error(ds, U, phi)
+    est = ds.attrs["error_estimate"]
+    assert est <= tol
+    assert err <= 2 * est
+    assert est <= max(100 * err, 1e-11)
+
+
+def test_spectral_decay_under_degree_refinement():
+    """On fixed edges fitted to the corner, +4 in degree gains > 10x each time."""
+    p = Params()
+    sol = C.solve_z(p, 1e-6)
+    edges = sol.problem.mesh.edges
+    U_ref, phi_ref = reference(p).U.values, reference(p).phi.values
+    errs = []
+    for degree in (6, 10, 14, 18):
+        problem = C.make_problem(p, C.Mesh(edges, degree))
+        z = C.newton(problem, sol.problem.transfer(sol.z, problem))
+        U, phi = problem.profiles(z, Y)
+        umax = np.abs(U_ref).max()
+        errs.append(max(np.abs(U - U_ref).max() / umax, np.abs(phi - phi_ref).max()))
+    assert errs[-1] < 1e-10, errs
+    assert all(b < a / 10 for a, b in zip(errs[:-1], errs[1:], strict=True)), errs
+
+
+@pytest.mark.parametrize("name", list(FIGURES))
+def test_agrees_with_bvp_on_the_figure_cases(name):
+    p = FIGURES[name]
+    ds = solve_steady(p, y=Y)
+    ref = solve_steady(p, method="bvp", tol=1e-10, y=Y)
+    assert error(ds, ref.U.values, ref.phi.values) < 1e-9
+    assert ds.attrs["error_estimate"] <= ds.attrs["tol"] == 1e-10
+
+
+BRACKET = {
+    "base": Params(),
+    "fig5": Params(M2=94.0, alpha_deg=80.0),
+    "fig6": Params(B31=0.5, B32=1.0, alpha_deg=80.0),
+    "alpha0": Params(alpha_deg=0.0),
+    "phi_c0.6": Params(phi_c=0.6),
+    "S3000": Params(S=3000.0),
+}
+
+
+@pytest.mark.parametrize("name", list(BRACKET))
+@pytest.mark.parametrize("tol", [1e-5, 1e-7, 1e-9])
+def test_error_estimate_brackets_the_true_error(name, tol):
+    """Never more than 2x below the true error, never above max(100x, 1e-11)."""
+    p = BRACKET[name]
+    ref = reference(p)
+    assert ref.attrs["error_estimate"] < 1e-12
+    ds = solve_steady(p, tol=tol, y=Y)
+    err = error(ds, ref.U.values, ref.phi.values)
+    est = ds.attrs["error_estimate"]
+    assert est <= tol
+    assert err <= 2 * est, (err, est)
+    assert est <= max(100 * err, 1e-11), (err, est)
+
+
+@pytest.mark.parametrize("name", ["base", "fig5", "alpha90"])
+def test_self_convergence_to_1e_12(name):
+    p = FIGURES[name]
+    ds = solve_steady(p, tol=1e-12, y=Y)
+    ref = reference(p)
+    assert ds.attrs["error_estimate"] <= 1e-12
+    assert error(ds, ref.U.values, ref.phi.values) <= 1e-12
+
+
+@pytest.mark.parametrize("name", ["base", "fig5", "alpha0", "N0.6", "S3000"])
+def test_mean_volume_fraction_is_N_to_1e_12(name):
+    p = {**FIGURES, **HARD}[name]
+    ds = solve_steady(p)
+    assert SteadyInterpolant(ds).mean_phi() == pytest.approx(p.N, rel=1e-12)
+    assert ds.U.values[0] == 0.0
+    assert abs(ds.U.values[-1]) < 1e-14 * np.abs(ds.U.values).max() + 1e-300
+
+
+@pytest.mark.parametrize("name", list(HARD))
+def test_cold_start_at_the_hard_corners(name):
+    p = HARD[name]
+    ds = solve_steady(p, y=Y)
+    assert ds.attrs["converged"] == 1
+    assert ds.attrs["error_estimate"] <= 1e-10
+    phi = ds.phi.values
+    assert np.all(phi > 0) and np.all(np.isfinite(ds.U.values))
+    assert np.all(ds.U.values[1:-1] > 0)
+    if name == "G10":  # phi exceeds phi_c in the packed layer
+        assert phi.max() > p.phi_c + 0.1
+
+
+@pytest.mark.parametrize("name", ["G10", "N0.6", "k1000-a80", "Br-1000"])
+def test_hard_corners_agree_with_bvp(name):
+    p = HARD[name]
+    ds = solve_steady(p, y=Y)
+    ref = solve_steady(p, method="bvp", tol=1e-9, y=Y)
+    assert error(ds, ref.U.values, ref.phi.values) < 1e-8
+
+
+# ----------------------------------------------------------------------------------
+# results, warm starts, interpolant
+# ----------------------------------------------------------------------------------
+def test_dataset_on_nodes_and_its_interpolant():
+    p = Params()
+    ds = solve_steady(p)
+    assert ds.attrs["solver"].startswith("granpde.collocation")
+    assert ds.attrs["method"] == "collocation"
+    edges, degree = ds.attrs["element_edges"], ds.attrs["degree"]
+    assert ds.sizes["y"] == ds.attrs["nodes"] == (len(edges) - 1) * degree + 1
+    # the interpolant of the node Dataset is the solver's own polynomial
+    on_points = solve_steady(p, y=Y)
+    spline = SteadyInterpolant(ds)
+    assert np.abs(spline.U(Y) - on_points.U.values).max() < 1e-14
+    assert np.abs(spline.phi(Y) - on_points.phi.values).max() < 1e-14
+    resampled = spline.resample(Y)
+    assert "element_edges" not in resampled.attrs
+    assert resampled.attrs["error_estimate"] == ds.attrs["error_estimate"]
+    ref = solve_steady(p, method="bvp", tol=1e-10)
+    peak, y_peak = spline.peak_U()
+    peak_ref, y_ref = SteadyInterpolant(ref).peak_U()
+    assert peak == pytest.approx(peak_ref, rel=1e-9)
+    assert y_peak == pytest.approx(y_ref, abs=1e-6)
+
+
+def test_warm_start_from_a_neighbour_and_from_bvp():
+    p = Params()
+    ds = solve_steady(p)
+    q = p.replace(N=0.42, S=120.0)
+    cold = solve_steady(q, y=Y)
+    for start in (ds, solve_steady(p, method="bvp")):
+        warm = solve_steady(q, initial=start, y=Y)
+        assert error(warm, cold.U.values, cold.phi.values) < 2e-10
+        assert warm.attrs["error_estimate"] <= 1e-10
+    with pytest.raises(ValueError, match="initial"):
+        solve_steady(q, initial=ds.drop_vars("dphi_dy"))
+
+
+def test_compare_with_the_relaxation_uses_the_collocation_default():
+    p = Params(alpha_deg=80.0, M2=94.0)
+    rx = relax(p, n=128, method="ptc", keep_trajectory=False, progress=False)
+    c = compare(rx, solve_steady(p))
+    c_bvp = compare(rx, solve_steady(p, method="bvp", tol=1e-10))
+    # the relaxation's 2nd-order error dominates; both references agree on it
+    assert float(c.max_abs_dphi) == pytest.approx(float(c_bvp.max_abs_dphi), rel=1e-4)
+    assert float(c.max_abs_dphi) < 1e-3
+
+
+# ----------------------------------------------------------------------------------
+# settings, failures, the command line
+# ----------------------------------------------------------------------------------
+def test_settings_method_and_tol_defaults():
+    s = SteadySettings()
+    assert s.method == "collocation" and s.tol == 1e-10
+    assert s.replace(method="bvp").tol == 1e-7
+    assert SteadySettings(tol=1e-8).replace(method="bvp").tol == 1e-8
+    assert SteadySettings(method="bvp").replace(method="collocation").tol == 1e-10
+    with pytest.raises(SettingsError, match="method='spectral'.*'collocation' or 'bvp'"):
+        SteadySettings(method="spectral")
+
+
+def test_node_limit_is_status_1():
+    with pytest.raises(SteadyStateError) as err:
+        solve_steady(Params(), max_nodes=100)
+    assert err.value.status == 1
+    assert "max_nodes=100" in err.value.reason
+
+
+def test_no_solution_without_continuation_is_a_steady_state_error(monkeypatch):
+    """A failing Newton iteration becomes a SteadyStateError, never a result."""
+    monkeypatch.setattr(C, "_NEWTON_ITERATIONS", 1)
+    with pytest.raises(SteadyStateError) as err:
+        solve_steady(Params(G=10.0), continuation=False)
+    assert err.value.status == 3
+    assert "Newton" in err.value.reason
+
+
+def test_cli_steady_methods(tmp_path, capsys):
+    import xarray as xr
+
+    for method in ("collocation", "bvp"):
+        out = tmp_path / f"{method}.nc"
+        assert main(["steady", "--method", method, "--tol", "1e-8", "--out", str(out)]) == 0
+        with xr.open_dataset(out) as ds:
+            assert ds.attrs["method"] == method
+            assert ds.attrs["tol"] == 1e-8
+            if method == "collocation":
+                assert ds.attrs["error_estimate"] <= 1e-8
+                spline = SteadyInterpolant(ds)
+                assert spline.mean_phi() == pytest.approx(0.4, rel=1e-12)
+    assert main(["steady", "--method", "chebfun"]) == 2
+    assert "method='chebfun'" in capsys.readouterr().err
