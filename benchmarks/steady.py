@@ -1,12 +1,26 @@
-"""Benchmark of :func:`granpde.solve_steady` on the paper's figure cases.
+"""Benchmark of :func:`granpde.solve_steady`: the targets of the collocation
+method, and ``method="bvp"`` against plain ``solve_bvp``.
 
 Run on purpose (it is not a test)::
 
-    python benchmarks/steady.py            # every figure case
-    python benchmarks/steady.py --quick    # the base case only
+    python benchmarks/steady.py              # the target table (issue 15)
+    python benchmarks/steady.py --quick      # the target table, base case only
+    python benchmarks/steady.py --plain      # bvp vs plain solve_bvp, figure cases
     python benchmarks/steady.py --repeats 9
 
-For each case and each tolerance (1e-5 and the default 1e-7) it reports the
+**Target table** (default). For the figure cases (base, Fig. 5, Fig. 6,
+alpha = 0 and 90, phi_c = 0.6, k = 0) and the hard corners (G = 10, S = 3000,
+N = 0.6, k = 1000 at alpha = 80, Br = -1000): the error of the default
+``solve_steady`` (collocation, tol 1e-10) against an independent reference
+(``method="bvp"`` at tol 1e-11 where it converges, else a collocation solve at
+tol 1e-13, marked "self"), its ``error_estimate``, and its median warm time
+divided by the median warm time of ``relax(method="ptc", n=256)`` measured in
+the same run (targets: error <= 1e-9; ratio <= 1.0 on the figure cases, <= 3.0
+at the hard corners). Then tol = 1e-12 on the figure cases, checked by
+self-convergence against a tol = 1e-13 solve.
+
+**--plain**. For each case and each tolerance (1e-5 and the default 1e-7)
+of ``method="bvp"`` it reports the
 median wall time of several warm runs, the max error in U/max(U) and in phi
 against a tol = 1e-10 granpde solution (all compared at 2001 common points
 through the solvers' interpolants), and the time of a *plain*
@@ -27,7 +41,7 @@ that timings are comparable between machines and runs (``_common``).
 from __future__ import annotations
 
 # first: one thread per library and one core, before numpy is imported
-from _common import environment, median_time, profile_error
+from _common import environment, median_time, profile_error, verdict
 
 # isort: split
 import argparse
@@ -39,7 +53,8 @@ import time
 import numpy as np
 from scipy.integrate import solve_bvp
 
-from granpde import Params, SteadyStateError, solve_steady
+from granpde import Params, SteadyStateError, relax, solve_steady
+from granpde.bench import FIGURE_CASES, STIFF_CASES
 
 Y = np.linspace(-1.0, 1.0, 2001)
 TOLS = (1e-5, 1e-7)
@@ -131,7 +146,7 @@ def errors(U, phi, ref) -> tuple[float, float, float]:
 
 
 def bench_case(p: Params, repeats: int) -> list[dict]:
-    ref = solve_steady(p, tol=REF_TOL, y=Y)
+    ref = solve_steady(p, method="bvp", tol=REF_TOL, y=Y)
     # plain solver: error and time at each tolerance, computed lazily
     plain: dict[float, tuple[float, object]] = {}
 
@@ -149,9 +164,11 @@ def bench_case(p: Params, repeats: int) -> list[dict]:
 
     rows = []
     for tol in TOLS:
-        ds = solve_steady(p, tol=tol, y=Y)
+        ds = solve_steady(p, method="bvp", tol=tol, y=Y)
         err, eU, ephi = errors(ds.U.values, ds.phi.values, ref)
-        t_g, _ = median_time(lambda tol=tol: solve_steady(p, tol=tol), repeats)
+        t_g, _ = median_time(
+            lambda tol=tol: solve_steady(p, method="bvp", tol=tol), repeats
+        )
         row = {
             "tol": tol,
             "nodes": ds.attrs["nodes"],
@@ -185,11 +202,133 @@ def fmt(v, spec):
     )
 
 
+#: the target table's cases
+TARGET_FIGURES = {
+    **FIGURE_CASES,
+    "phi_c=0.6": Params(phi_c=0.6),
+    "k=0": Params(k=0.0),
+}
+TARGET_HARD = {
+    **STIFF_CASES,
+    "N=0.6": Params(N=0.6),
+    "k=1000 a=80": Params(k=1000.0, alpha_deg=80.0),
+    "Br=-1000": Params(Br=-1000.0),
+}
+
+
+def _ptc(p: Params):
+    return relax(p, n=256, method="ptc", keep_trajectory=False, progress=False)
+
+
+def _reference(p: Params):
+    """(Dataset on Y, kind): bvp at 1e-11 where it converges, else collocation."""
+    try:
+        return solve_steady(p, method="bvp", tol=1e-11, y=Y), "bvp 1e-11"
+    except SteadyStateError:
+        return solve_steady(p, tol=1e-13, y=Y), "self 1e-13"
+
+
+def target_row(name: str, p: Params, repeats: int, limit: float) -> dict:
+    ds = solve_steady(p, y=Y)
+    ref, kind = _reference(p)
+    err = errors(ds.U.values, ds.phi.values, ref)[0]
+    _ptc(p)  # compile and warm
+    t_ptc, _ = median_time(lambda: _ptc(p), repeats)
+    t_col, nodes = median_time(lambda: solve_steady(p).attrs["nodes"], repeats)
+    t_bvp, _ = median_time(lambda: solve_steady(p, method="bvp"), max(1, repeats // 2))
+    ratio = t_col / t_ptc
+    ok = err <= 1e-9 and ratio <= limit
+    return {
+        "case": name,
+        "nodes": nodes,
+        "error": err,
+        "estimate": ds.attrs["error_estimate"],
+        "reference": kind,
+        "ms": 1e3 * t_col,
+        "ptc_ms": 1e3 * t_ptc,
+        "ratio": ratio,
+        "limit": limit,
+        "bvp_ms": 1e3 * t_bvp,
+        "verdict": verdict(ok),
+    }
+
+
+def targets(repeats: int, quick: bool) -> int:
+    header = environment(repeats)
+    print(header)
+    groups = [(TARGET_FIGURES, 1.0), (TARGET_HARD, 3.0)]
+    if quick:
+        groups = [({"base": TARGET_FIGURES["base"]}, 1.0)]
+    cols = (
+        "case",
+        "nodes",
+        "error",
+        "estimate",
+        "reference",
+        "ms",
+        "ptc n=256 ms",
+        "ratio",
+        "target",
+        "bvp default ms",
+        "",
+    )
+    line = "| " + " | ".join(["{}"] * len(cols)) + " |"
+    rows = []
+    print(line.format(*cols))
+    print("|" + "|".join("---" for _ in cols) + "|")
+    for cases, limit in groups:
+        for name, p in cases.items():
+            r = target_row(name, p, repeats, limit)
+            rows.append(r)
+            print(
+                line.format(
+                    r["case"],
+                    r["nodes"],
+                    f"{r['error']:.1e}",
+                    f"{r['estimate']:.1e}",
+                    r["reference"],
+                    f"{r['ms']:.2f}",
+                    f"{r['ptc_ms']:.2f}",
+                    f"{r['ratio']:.2f}",
+                    f"<= {limit:g}",
+                    f"{r['bvp_ms']:.1f}",
+                    r["verdict"],
+                ),
+                flush=True,
+            )
+    print()
+    print("| case | tol | error vs tol 1e-13 | estimate | ms |")
+    print("|---|---|---|---|---|")
+    worst = 0.0
+    for name, p in (groups[0][0]).items():
+        ref = solve_steady(p, tol=1e-13, y=Y)
+        ds = solve_steady(p, tol=1e-12, y=Y)
+        err = errors(ds.U.values, ds.phi.values, ref)[0]
+        worst = max(worst, err)
+        t, _ = median_time(lambda p=p: solve_steady(p, tol=1e-12), repeats)
+        print(
+            f"| {name} | 1e-12 | {err:.1e} | {ds.attrs['error_estimate']:.1e} "
+            f"| {1e3 * t:.2f} |",
+            flush=True,
+        )
+    passed = sum(r["verdict"] == "PASS" for r in rows)
+    print(
+        f"\n{passed} of {len(rows)} cases meet their targets; tol 1e-12 worst "
+        f"self-convergence error {worst:.1e}\n{header}"
+    )
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="base case only")
+    ap.add_argument(
+        "--plain", action="store_true", help="method=bvp against plain solve_bvp"
+    )
     ap.add_argument("--repeats", type=int, default=7, help="timed warm runs per call")
     args = ap.parse_args(argv)
+    if not args.plain:
+        return targets(args.repeats, args.quick)
 
     cases = figure_cases()
     if args.quick:

@@ -284,21 +284,34 @@ class Problem:
         self.M = M
         self.size = 3 * M + 2
         integ = reference_element(p)[1]
-        # rows j = 1..M-1 of the element integrals: Q_j - Q_{start of its element}
-        # minus the integral of phi's interpolant from that start to x_j
-        K = np.zeros((M - 1, M))
-        D = np.zeros((M - 1, M))
-        for e in range(mesh.elements):
-            h = mesh.edges[e + 1] - mesh.edges[e]
-            r = slice(e * p, e * p + p)
-            K[r, e * p : e * p + p + 1] = 0.5 * h * integ[1:]
-            D[r, e * p + 1 : e * p + p + 1] = np.eye(p)
-            D[r, e * p] = -1.0
-        self._K, self._D = K, D
-        self._H = np.array(
-            [0.5 * (mesh.edges[e + 1] - mesh.edges[e]) * integ[1:] for e in range(mesh.elements)]
-        )
+        h = np.diff(mesh.edges)
+        #: per element, (h/2) * the integration matrix's rows 1..p: p x (p + 1)
+        self._H = 0.5 * h[:, None, None] * integ[None, 1:, :]
+        self._KD = None
         self.weights = mesh.weights()
+
+    @property
+    def _K(self) -> np.ndarray:
+        return self._dense()[0]
+
+    @property
+    def _D(self) -> np.ndarray:
+        return self._dense()[1]
+
+    def _dense(self):
+        """Dense integral and difference operators of the residual rows
+        j = 1..M-1: Q_j - Q_{start of its element} - integral of phi from there."""
+        if self._KD is None:
+            M, p = self.M, self.mesh.degree
+            K = np.zeros((M - 1, M))
+            D = np.zeros((M - 1, M))
+            for e in range(self.mesh.elements):
+                r = slice(e * p, e * p + p)
+                K[r, e * p : e * p + p + 1] = self._H[e]
+                D[r, e * p + 1 : e * p + p + 1] = np.eye(p)
+                D[r, e * p] = -1.0
+            self._KD = (K, D)
+        return self._KD
 
     # -- pieces -----------------------------------------------------------------
     def split(self, z: np.ndarray):
@@ -346,63 +359,9 @@ class Problem:
         ]
         return sp.bmat(blocks, format="csr")
 
-    def linearization(self, z: np.ndarray, params: Params | None = None):
-        """Residual and an LU of the Newton matrix, reduced to (Q, c1, c2).
-
-        The algebraic rows are eliminated node by node (2x2 systems whose
-        determinant is negative, ``docs/model.md``), which leaves a dense
-        system of M + 2 unknowns. Returns an opaque object for :meth:`solve`.
-        """
-        params = self.params if params is None else params
-        Q, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
-        M = self.M
-        R = np.concatenate(
-            [
-                t[0] + gx * Q - c1,
-                T[0] - gy * Q - c2,
-                [Q[0]],
-                self._D @ Q - self._K @ phi,
-                [Q[-1] - 2.0 * params.N, self.weights @ w],
-            ]
-        )
-        det = t[1] * T[2] - t[2] * T[1]
-        i00, i01, i10, i11 = T[2] / det, -t[2] / det, -T[1] / det, t[1] / det
-        bw, bp = -(i00 * gx - i01 * gy), -(i10 * gx - i11 * gy)
-        A = np.zeros((M + 2, M + 2))
-        A[0, 0] = 1.0
-        A[1:M, :M] = self._D - self._K * bp[None, :]
-        A[1:M, M] = -self._K @ i10
-        A[1:M, M + 1] = -self._K @ i11
-        A[M, M - 1] = 1.0
-        W = self.weights
-        A[M + 1, :M] = W * bw
-        A[M + 1, M] = W @ i00
-        A[M + 1, M + 1] = W @ i01
-        if not np.all(np.isfinite(A)):
-            raise CollocationError("non-finite Newton matrix", 4)
-        with np.errstate(all="ignore"):
-            lu = sla.lu_factor(A, check_finite=False)
-        if not np.all(np.isfinite(lu[0])) or np.min(np.abs(np.diag(lu[0]))) == 0.0:
-            raise CollocationError("singular Newton matrix", 2)
-        return R, (lu, i00, i01, i10, i11, bw, bp, gx, gy)
-
-    def solve(self, lin, R: np.ndarray) -> np.ndarray:
-        """The Newton correction dz = -J^-1 R with the factors of ``lin``."""
-        lu, i00, i01, i10, i11, bw, bp, gx, gy = lin
-        M = self.M
-        rt, rT = R[:M], R[M : 2 * M]
-        aw = -(i00 * rt + i01 * rT)
-        ap = -(i10 * rt + i11 * rT)
-        b = np.empty(M + 2)
-        b[0] = -R[2 * M]
-        b[1:M] = -R[2 * M + 1 : 3 * M] + self._K @ ap
-        b[M] = -R[3 * M]
-        b[M + 1] = -R[3 * M + 1] - self.weights @ aw
-        x = sla.lu_solve(lu, b, check_finite=False)
-        dQ, dc1, dc2 = x[:M], x[M], x[M + 1]
-        dw = aw + bw * dQ + i00 * dc1 + i01 * dc2
-        dphi = ap + bp * dQ + i10 * dc1 + i11 * dc2
-        return np.concatenate([dQ, dw, dphi, [dc1, dc2]])
+    def solve(self, z: np.ndarray, params: Params | None = None, **options) -> np.ndarray:
+        """The converged z from the first guess z (:func:`newton`)."""
+        return newton(self, z, params, **options)
 
     # -- results ----------------------------------------------------------------
     def velocity(self, z: np.ndarray) -> np.ndarray:
@@ -544,8 +503,10 @@ def newton(
                         tQ, tw, tphi, trial[3 * M], trial[3 * M + 1], coef, N, H, W, p,
                         dtrial,
                     )
-                if math.isfinite(rt) and (rt <= (1.0 - 0.25 * lam) * res or rt < 1e-14):
+                if math.isfinite(rt) and rt <= (1.0 - 0.25 * lam) * res:
                     break
+                if lam == 1.0 and norm < 1e-6 and math.isfinite(rt):
+                    break  # the quadratic phase: the residual is at round-off
             lam *= 0.5
             if lam < _MIN_DAMPING:
                 msg = f"Newton damping fell below {_MIN_DAMPING} (correction {norm:.1e})"
@@ -953,15 +914,17 @@ def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats
     return problem, z
 
 
-def _direct(params: Params, stats) -> tuple[Problem, np.ndarray]:
+def _direct(params: Params, stats, degree: int = _DEGREE) -> tuple[Problem, np.ndarray]:
     mesh = Mesh(np.linspace(-1.0, 1.0, _COLD_MESH[0] + 1), _COLD_MESH[1])
     problem = make_problem(params, mesh)
     z = newton(problem, first_guess(problem, params), params, stats=stats)
     stats["levels"] = stats.get("levels", 0) + 1
-    return _adapted(problem, z, params, _DEGREE, stats)
+    return _adapted(problem, z, params, degree, stats)
 
 
-def _continued(params: Params, stats, max_steps: int = 40, min_step: float = 1 / 256):
+def _continued(
+    params: Params, stats, degree: int = _DEGREE, max_steps: int = 40, min_step: float = 1 / 256
+):
     """From easier parameters (:func:`granpde.steady._easy_params`) to params,
     re-fitting the mesh at every step."""
     from .steady import _easy_params, _interpolate
@@ -969,7 +932,7 @@ def _continued(params: Params, stats, max_steps: int = 40, min_step: float = 1 /
     easy = _easy_params(params)
     if easy == params:
         return None
-    problem, z = _direct(easy, stats)
+    problem, z = _direct(easy, stats, degree)
     s, step = 0.0, 0.25
     while s < 1.0:
         s_try = min(1.0, s + step)
@@ -980,13 +943,46 @@ def _continued(params: Params, stats, max_steps: int = 40, min_step: float = 1 /
         try:
             new = make_problem(trial, problem.mesh)
             zt = newton(new, z.copy(), trial, stats=stats)
-            new, zt = _adapted(new, zt, trial, _DEGREE, stats)
+            new, zt = _adapted(new, zt, trial, degree, stats)
         except CollocationError:
             step /= 2
             if step < min_step:
                 return None
             continue
         problem, z, s, step = new, zt, s_try, min(2 * step, 1.0)
+    return problem, z
+
+
+#: tolerance of the solve_bvp first guess of the last resort
+_BVP_GUESS_TOL = 1e-4
+
+
+def _from_bvp(params: Params, stats, degree: int, max_nodes: int):
+    """A first guess from ``method="bvp"`` at a loose tolerance, then the mesh
+    fitted to it. Exponentially dilute layers (G = 10 with small N) defeat the
+    damped Newton iteration from the uniform start; solve_bvp's continuation
+    and re-meshing reach them, and its coarse answer is well inside Newton's
+    region of convergence."""
+    from .settings import SteadySettings
+    from .steady import SteadyStateError, solve_steady
+
+    try:
+        ds = solve_steady(
+            params, SteadySettings(method="bvp", tol=_BVP_GUESS_TOL, max_nodes=max_nodes)
+        )
+    except SteadyStateError as err:
+        msg = f"no first guess: solve_bvp failed too ({err.reason})"
+        raise CollocationError(msg, err.status) from None
+    stats["bvp_guess"] = 1
+    # elements of about `degree` of solve_bvp's nodes: its mesh equidistributes
+    # the curvature, which resolves the dilute layers the features miss
+    y = ds["y"].values
+    step = max(1, degree // 2)
+    edges = np.unique(np.concatenate([y[::step], [1.0]]))
+    old, zo = from_dataset(ds, Mesh(edges, degree))
+    problem = make_problem(params, old.mesh)
+    z = newton(problem, zo, params, stats=stats)
+    stats["levels"] = stats.get("levels", 0) + 1
     return problem, z
 
 
@@ -1022,18 +1018,25 @@ def solve_z(
             problem, z = _adapted(problem, z, params, old.mesh.degree, stats)
         except CollocationError:
             problem = z = None
+    degree = _DEGREE if tol >= 1e-8 else _DEGREE + _DEGREE_STEP
     if problem is None:
         try:
-            problem, z = _direct(params, stats)
+            problem, z = _direct(params, stats, degree)
         except CollocationError as err:
             failure = err
     if problem is None and continuation:
         try:
-            out = _continued(params, stats)
+            out = _continued(params, stats, degree)
         except CollocationError as err:
             out, failure = None, err
         if out is not None:
             problem, z = out
+    if problem is None and continuation:
+        # last resort: solve_bvp's solution at a loose tolerance as first guess
+        try:
+            problem, z = _from_bvp(params, stats, degree, max_nodes)
+        except CollocationError as err:
+            failure = err
     if problem is None:
         err = failure or CollocationError("continuation did not reach the target", 3)
         err.nodes = 0
@@ -1153,10 +1156,10 @@ class PiecewiseChebyshev:
         return np.sort(np.concatenate(out)) if out else np.array([])
 
 
-def from_dataset(ds) -> tuple[Problem, np.ndarray]:
+def from_dataset(ds, mesh: Mesh | None = None) -> tuple[Problem, np.ndarray]:
     """(problem, z) of a previous :func:`granpde.solve_steady` result, a warm
-    start: on its own mesh for a collocation result on its nodes, else on a
-    uniform mesh through the result's interpolant.
+    start: on ``mesh`` if given, else on its own mesh for a collocation result
+    on its nodes, else on a uniform mesh through the result's interpolant.
 
     Raises:
         ValueError: ``ds`` is not a steady result.
@@ -1165,7 +1168,10 @@ def from_dataset(ds) -> tuple[Problem, np.ndarray]:
 
     spline = SteadyInterpolant(ds)
     p = Params.from_attrs(ds.attrs)
-    if "element_edges" in ds.attrs:
+    if mesh is not None:
+        w = spline.U.derivative()(mesh.nodes)
+        phi = spline.phi(mesh.nodes)
+    elif "element_edges" in ds.attrs:
         mesh = Mesh(np.atleast_1d(np.asarray(ds.attrs["element_edges"])), int(ds.attrs["degree"]))
         w, phi = ds["dU_dy"].values, ds["phi"].values
     else:
