@@ -1,20 +1,23 @@
 """Spectral-element collocation of the steady flow: the default steady method.
 
-The balances are integrated once (``docs/steady.md``)::
+The balances are integrated once from the top plate (``docs/steady.md``)::
 
-    tau(U', phi) = c1 - G sin(alpha) Q(y),     Tyy(U', phi) = c2 + G cos(alpha) Q(y),
-    Q(y) = integral of phi from -1 to y,        Q(-1) = 0,  Q(1) = 2 N,
+    tau(U', phi) = c1 + G sin(alpha) R(y),     Tyy(U', phi) = c2 - G cos(alpha) R(y),
+    R(y) = integral of phi from y to 1,         R(-1) = 2 N,  R(1) = 0,
     U(y) = integral of U' from -1 to y,         U(1) = 0,
 
-with two unknown constants c1 (the shear stress at the bottom plate) and c2
-(the normal stress there). U' = w and phi are *algebraic* unknowns: at each
-point they solve the two stress equations for the local Q. Only Q and U are
-integrated, so the discretisation differentiates nothing: on each element of
-a mesh of [-1, 1] the unknowns live at the p + 1 Chebyshev-Lobatto points
-and ``Q(x_j) - Q(x_0)`` is the exact integral of the degree-p interpolant of
-phi (the element's spectral integration matrix). Summed over the elements,
-``Q(1) - Q(-1)`` is the Clenshaw-Curtis quadrature of phi's interpolant, so
+with two unknown constants c1 and c2, the shear and normal stress at the top
+plate. U' = w and phi are *algebraic* unknowns: at each point they solve the
+two stress equations for the local R. Only R and U are integrated, so the
+discretisation differentiates nothing: on each element of a mesh of [-1, 1]
+the unknowns live at the p + 1 Chebyshev-Lobatto points and
+``R(x_j) - R(x_0)`` is minus the exact integral of the degree-p interpolant
+of phi (the element's spectral integration matrix). Summed over the elements,
+``R(-1) - R(1)`` is the Clenshaw-Curtis quadrature of phi's interpolant, so
 mean(phi) = N holds exactly for the piecewise polynomial that is returned.
+R is counted from the top because the top is where phi can be exponentially
+small (G = 10 or 20): there R and the normal stress are small numbers and
+keep their relative precision.
 
 API for code built on this discretisation (e.g. continuation)::
 
@@ -27,10 +30,11 @@ API for code built on this discretisation (e.g. continuation)::
     problem, z = solve_z(params, settings)      # converged z and its problem
     est = problem.error_estimate(z, params)     # vs. a degree + 4 re-solve
 
-``z = [Q_0..Q_{M-1}, w_0..w_{M-1}, phi_0..phi_{M-1}, c1, c2]`` at the M global
+``z = [R_0..R_{M-1}, w_0..w_{M-1}, phi_0..phi_{M-1}, c1, c2]`` at the M global
 nodes ``mesh.nodes`` (element edges shared). Rows of the residual: the
-tau equation at each node (M), the Tyy equation at each node (M), ``Q_0``
-(1), the element integrals of phi (M - 1), ``Q_{M-1} - 2N`` (1) and the
+tau equation ``tau - c1 - gx R`` at each node (M), the Tyy equation
+``Tyy - c2 + gy R`` at each node (M), ``R_0 - 2N`` (1), the element integrals
+``R_j - R_start + integral of phi`` (M - 1), ``R_{M-1}`` (1) and the
 Clenshaw-Curtis integral of w, i.e. U(1) (1). The residual's parameters are
 an argument so that a continuation can vary them on a fixed mesh.
 """
@@ -315,45 +319,45 @@ class Problem:
 
     # -- pieces -----------------------------------------------------------------
     def split(self, z: np.ndarray):
-        """(Q, w, phi, c1, c2) views of z."""
+        """(R, w, phi, c1, c2) views of z."""
         M = self.M
         return z[:M], z[M : 2 * M], z[2 * M : 3 * M], z[3 * M], z[3 * M + 1]
 
     def _local(self, z, params):
         B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = _coef(params)
-        Q, w, phi, c1, c2 = self.split(z)
+        R, w, phi, c1, c2 = self.split(z)
         t = model.tau_derivs(w, phi, B31, B32, k)
         T = model.Tyy_derivs(w, phi, Bp, Br, c, S, phi_c)
-        return Q, w, phi, c1, c2, t, T, gx, gy
+        return R, w, phi, c1, c2, t, T, gx, gy
 
     def residual(self, z: np.ndarray, params: Params | None = None) -> np.ndarray:
         """The collocation residual (rows as in the module docstring)."""
         params = self.params if params is None else params
-        Q, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
+        R, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
         return np.concatenate(
             [
-                t[0] + gx * Q - c1,
-                T[0] - gy * Q - c2,
-                [Q[0]],
-                self._D @ Q - self._K @ phi,
-                [Q[-1] - 2.0 * params.N, self.weights @ w],
+                t[0] - c1 - gx * R,
+                T[0] - c2 + gy * R,
+                [R[0] - 2.0 * params.N],
+                self._D @ R + self._K @ phi,
+                [R[-1], self.weights @ w],
             ]
         )
 
     def jacobian(self, z: np.ndarray, params: Params | None = None) -> sp.csr_matrix:
         """The exact Jacobian d(residual)/dz as a sparse matrix."""
         params = self.params if params is None else params
-        Q, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
+        R, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
         M = self.M
         eye = sp.identity(M, format="csr")
         one = np.ones((M, 1))
         row_q0 = sp.csr_matrix(([1.0], ([0], [0])), shape=(1, M))
         row_qm = sp.csr_matrix(([1.0], ([0], [M - 1])), shape=(1, M))
         blocks = [
-            [gx * eye, sp.diags(t[1]), sp.diags(t[2]), -one, None],
-            [-gy * eye, sp.diags(T[1]), sp.diags(T[2]), None, -one],
+            [-gx * eye, sp.diags(t[1]), sp.diags(t[2]), -one, None],
+            [gy * eye, sp.diags(T[1]), sp.diags(T[2]), None, -one],
             [row_q0, None, None, None, None],
-            [sp.csr_matrix(self._D), None, sp.csr_matrix(-self._K), None, None],
+            [sp.csr_matrix(self._D), None, sp.csr_matrix(self._K), None, None],
             [row_qm, None, None, None, None],
             [None, sp.csr_matrix(self.weights[None, :]), None, None, None],
         ]
@@ -381,7 +385,7 @@ class Problem:
     def slopes(self, z: np.ndarray, params: Params | None = None):
         """(U'', phi') at the nodes from the differentiated balances."""
         params = self.params if params is None else params
-        Q, w, phi, c1, c2 = self.split(z)
+        R, w, phi, c1, c2 = self.split(z)
         out = np.empty((2, self.M))
         _slopes(np.ascontiguousarray(w), np.ascontiguousarray(phi), np.array(_coef(params)), out)
         return out[0], out[1]
@@ -393,7 +397,7 @@ class Problem:
 
     def interpolant(self, z: np.ndarray) -> dict[str, np.ndarray]:
         """Node values of U, w = U', phi and phi' (the balances' slope)."""
-        Q, w, phi, c1, c2 = self.split(z)
+        R, w, phi, c1, c2 = self.split(z)
         return {
             "U": self.velocity(z),
             "dU_dy": w.copy(),
@@ -432,12 +436,12 @@ _MIN_DAMPING = 1.0 / 256
 
 
 def _step_norm(problem: Problem, dz: np.ndarray, z: np.ndarray) -> float:
-    """Max of |dQ|, |dphi| and |dw| / max|w|: the error measure's scale."""
-    Q, w, phi, c1, c2 = problem.split(z)
-    dQ, dw, dphi, _, _ = problem.split(dz)
+    """Max of |dR|, |dphi| and |dw| / max|w|: the error measure's scale."""
+    R, w, phi, c1, c2 = problem.split(z)
+    dR, dw, dphi, _, _ = problem.split(dz)
     ws = float(np.max(np.abs(w)))
     nw = float(np.max(np.abs(dw))) / ws if ws > 0 else float(np.max(np.abs(dw)))
-    return max(float(np.max(np.abs(dQ))), float(np.max(np.abs(dphi))), nw)
+    return max(float(np.max(np.abs(dR))), float(np.max(np.abs(dphi))), nw)
 
 
 def _admissible(problem: Problem, z: np.ndarray) -> bool:
@@ -457,8 +461,8 @@ def newton(
     """Globalised Newton iteration on one mesh; returns the converged z.
 
     The algebraic unknowns w, phi are always the exact local solution for the
-    current (Q, c1, c2) (:func:`_local_solve`), so the iteration is Newton's
-    method on the reduced equations in (Q, c1, c2), whose Jacobian the
+    current (R, c1, c2) (:func:`_local_solve`), so the iteration is Newton's
+    method on the reduced equations in (R, c1, c2), whose Jacobian the
     compiled :func:`_reduced_step` solves by a forward march. A step
     ``lambda dz`` is accepted when the local solve succeeds there and the next
     correction is smaller than ``(1 - lambda / 4) |dz|``; otherwise lambda is
@@ -472,14 +476,14 @@ def newton(
     coef = np.array(_coef(params))
     M = problem.M
     z = np.array(z, dtype=float)
-    Q, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
-    Q[0] = 0.0
-    if not _local_solve(Q, z[3 * M], z[3 * M + 1], coef, w, phi):
+    R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
+    R[0] = 2.0 * params.N  # R(-1) = 2N is kept exactly
+    if not _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi):
         raise CollocationError("no local solution at the first guess", 4)
     H, W, p, N = problem._H, problem.weights, problem.mesh.degree, params.N
     dz = np.empty_like(z)
     with np.errstate(all="ignore"):
-        res = _reduced_step(Q, w, phi, z[3 * M], z[3 * M + 1], coef, N, H, W, p, dz)
+        res = _reduced_step(R, w, phi, z[3 * M], z[3 * M + 1], coef, N, H, W, p, dz)
     norm = _step_norm(problem, dz, z)
     lam = 1.0
     trial = np.empty_like(z)
@@ -489,18 +493,18 @@ def newton(
             raise CollocationError("non-finite Newton correction", 4)
         if norm < tol:
             z += dz
-            _local_solve(Q, z[3 * M], z[3 * M + 1], coef, w, phi)
+            _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi)
             if stats is not None:
                 stats["newton"] = stats.get("newton", 0) + it + 1
             return z
         lam = min(1.0, 2.0 * lam)
         while True:
             trial[:] = z + lam * dz
-            tQ, tw, tphi = trial[:M], trial[M : 2 * M], trial[2 * M : 3 * M]
-            if _local_solve(tQ, trial[3 * M], trial[3 * M + 1], coef, tw, tphi):
+            tR, tw, tphi = trial[:M], trial[M : 2 * M], trial[2 * M : 3 * M]
+            if _local_solve(tR, trial[3 * M], trial[3 * M + 1], coef, tw, tphi):
                 with np.errstate(all="ignore"):
                     rt = _reduced_step(
-                        tQ, tw, tphi, trial[3 * M], trial[3 * M + 1], coef, N, H, W, p,
+                        tR, tw, tphi, trial[3 * M], trial[3 * M + 1], coef, N, H, W, p,
                         dtrial,
                     )
                 if math.isfinite(rt) and rt <= (1.0 - 0.25 * lam) * res:
@@ -532,21 +536,22 @@ def difference(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> float:
 
 
 def first_guess(problem: Problem, params: Params) -> np.ndarray:
-    """Q = N (y + 1) (uniform phi), c1 = tau at mid-height, c2 below the top's
-    normal stress; w and phi follow from the local solve in :func:`newton`.
+    """R = N (1 - y) (uniform phi), c1 = tau at the top for a peak at
+    mid-height, c2 = the top's normal stress of a dilute layer; w and phi
+    follow from the local solve in :func:`newton`.
 
-    ``c2 + 2 N G cos(alpha) = Bp N / 20`` puts a dilute layer (phi ~ N / 20)
-    at the top and the packed one at the bottom: the shape of every
-    sedimenting profile, and a normal stress with a local solution at every
-    node even without normal-stress differences (Tyy < 0 for w = 0).
+    ``c2 = Bp N / 20`` puts a dilute layer (phi ~ N / 20) at the top and the
+    packed one at the bottom: the shape of every sedimenting profile, and a
+    normal stress with a local solution at every node even without
+    normal-stress differences (Tyy < 0 for w = 0).
     """
     p = params
     y = problem.mesh.nodes
-    Q = p.N * (y + 1.0)
-    c1 = p.g_x * p.N
-    c2 = float(model.Tyy(0.0, p.N, p.Bp, p.Br, p.c_normal, p.S, p.phi_c)) - p.g_y * p.N
-    c2 = min(c2, p.Bp * p.N / 20 - 2 * p.N * p.g_y)
-    return np.concatenate([Q, np.zeros_like(y), np.full_like(y, p.N), [c1, c2]])
+    R = p.N * (1.0 - y)
+    c1 = -p.g_x * p.N
+    c2 = float(model.Tyy(0.0, p.N, p.Bp, p.Br, p.c_normal, p.S, p.phi_c)) + p.g_y * p.N
+    c2 = min(c2, p.Bp * p.N / 20)
+    return np.concatenate([R, np.zeros_like(y), np.full_like(y, p.N), [c1, c2]])
 
 
 # ----------------------------------------------------------------------------------
@@ -576,7 +581,7 @@ def _shear_rate(f, w0, B31, B32, k):
         else:
             lo = w
         wn = w - r / F1
-        if abs(wn - w) <= 1e-14 * w:
+        if abs(wn - w) <= 1e-14 * w or hi - lo <= 4e-16 * w:
             return s * wn
         if not lo < wn < hi:
             wn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * lo
@@ -585,8 +590,8 @@ def _shear_rate(f, w0, B31, B32, k):
 
 
 @numba.njit(cache=True)
-def _local_solve(Q, c1, c2, coef, w, phi):
-    """Solve tau(w, phi) = c1 - gx Q and Tyy(w, phi) = c2 + gy Q at each node.
+def _local_solve(R, c1, c2, coef, w, phi):
+    """Solve tau(w, phi) = c1 + gx R and Tyy(w, phi) = c2 - gy R at each node.
 
     Along tau = const, Tyy is strictly decreasing in phi (its derivative is
     det / tau_w < 0, ``docs/steady.md``), so phi is found by a bracketed
@@ -595,9 +600,9 @@ def _local_solve(Q, c1, c2, coef, w, phi):
     Returns False if some node has no solution with 0 < phi < 1e6.
     """
     B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
-    for i in range(Q.size):
-        tt = c1 - gx * Q[i]
-        TT = c2 + gy * Q[i]
+    for i in range(R.size):
+        tt = c1 + gx * R[i]
+        TT = c2 - gy * R[i]
         lo, hi = 0.0, math.inf
         ph = phi[i] if phi[i] > 0 else 0.5
         wi = w[i]
@@ -614,7 +619,8 @@ def _local_solve(Q, c1, c2, coef, w, phi):
                 hi = ph
             dg = (t[1] * T[2] - t[2] * T[1]) / t[1]
             pn = ph - g / dg
-            if abs(pn - ph) <= 1e-14 * ph:
+            # converged: a step at round-off, or the bracket down to a few ulp
+            if abs(pn - ph) <= 1e-14 * ph or hi - lo <= 4e-16 * ph:
                 # quadratic convergence: the step just taken is at round-off
                 ph = pn
                 ok = True
@@ -633,20 +639,20 @@ def _local_solve(Q, c1, c2, coef, w, phi):
 
 
 @numba.njit(cache=True)
-def _reduced_step(Q, w, phi, c1, c2, coef, N, H, weights, p, dz):
-    """Newton correction of (Q, c1, c2) for the reduced equations, into dz.
+def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
+    """Newton correction of (R, c1, c2) for the reduced equations, into dz.
 
-    With w and phi the local solution for (Q, c1, c2), the unknowns left are
-    Q at the nodes and c1, c2; the residual rows are the element integrals
-    and U(1) = 0 (Q(-1) = 0 is kept exactly). Element by element the p new
-    values of Q follow from the left edge value and (c1, c2): a forward march
+    With w and phi the local solution for (R, c1, c2), the unknowns left are
+    R at the nodes and c1, c2; the residual rows are the element integrals
+    and U(1) = 0 (R(-1) = 2N is kept exactly). Element by element the p new
+    values of R follow from the left edge value and (c1, c2): a forward march
     with one p x p solve per element, for the right-hand side and the two
-    constants' columns; the 2x2 system of Q(1) = 2N and U(1) = 0 gives
+    constants' columns; the 2x2 system of R(1) = 0 and U(1) = 0 gives
     (dc1, dc2). ``H[e]`` is the element's scaled integration matrix
     (p x (p + 1)). Returns the max residual.
     """
     B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
-    M = Q.size
+    M = R.size
     m = H.shape[0]
     bw = np.empty(M)
     bp = np.empty(M)
@@ -660,9 +666,9 @@ def _reduced_step(Q, w, phi, c1, c2, coef, N, H, weights, p, dz):
         det = t[1] * T[2] - t[2] * T[1]
         i00[i], i01[i] = T[2] / det, -t[2] / det
         i10[i], i11[i] = -T[1] / det, t[1] / det
-        # d(w, phi)/dQ at fixed c1, c2: A^-1 [-gx, gy]
-        bw[i] = -i00[i] * gx + i01[i] * gy
-        bp[i] = -i10[i] * gx + i11[i] * gy
+        # d(w, phi)/dR at fixed c1, c2: A^-1 [gx, -gy]
+        bw[i] = i00[i] * gx - i01[i] * gy
+        bp[i] = i10[i] * gx - i11[i] * gy
     # x[0]: the march for the residual, x[1], x[2]: for unit dc1, dc2
     x = np.zeros((3, M))
     res = 0.0
@@ -671,20 +677,20 @@ def _reduced_step(Q, w, phi, c1, c2, coef, N, H, weights, p, dz):
     for e in range(m):
         s = e * p
         for a in range(p):
-            r = Q[s + a + 1] - Q[s]
+            r = R[s + a + 1] - R[s]
             for b in range(p + 1):
-                r -= H[e, a, b] * phi[s + b]
+                r += H[e, a, b] * phi[s + b]
             res = max(res, abs(r))
             for b in range(p):
-                B[a, b] = -H[e, a, b + 1] * bp[s + b + 1]
+                B[a, b] = H[e, a, b + 1] * bp[s + b + 1]
             B[a, a] += 1.0
             # coupling to the left edge value, which is already known
-            left = 1.0 + H[e, a, 0] * bp[s]
+            left = 1.0 - H[e, a, 0] * bp[s]
             c1col = 0.0
             c2col = 0.0
             for b in range(p + 1):
-                c1col += H[e, a, b] * i10[s + b]
-                c2col += H[e, a, b] * i11[s + b]
+                c1col -= H[e, a, b] * i10[s + b]
+                c2col -= H[e, a, b] * i11[s + b]
             rhs[a, 0] = -r + left * x[0, s]
             rhs[a, 1] = c1col + left * x[1, s]
             rhs[a, 2] = c2col + left * x[2, s]
@@ -696,10 +702,10 @@ def _reduced_step(Q, w, phi, c1, c2, coef, N, H, weights, p, dz):
     ru = 0.0
     for i in range(M):
         ru += weights[i] * w[i]
-    rb = Q[M - 1] - 2.0 * N
+    rb = R[M - 1]
     res = max(res, abs(rb))
-    # dQ_{M-1} = -rb and W . dw = -ru, with dQ = x0 + x1 dc1 + x2 dc2 and
-    # dw = bw dQ + i00 dc1 + i01 dc2
+    # dR_{M-1} = -rb and W . dw = -ru, with dR = x0 + x1 dc1 + x2 dc2 and
+    # dw = bw dR + i00 dc1 + i01 dc2
     a11, a12, b1 = x[1, M - 1], x[2, M - 1], -rb - x[0, M - 1]
     a21, a22, b2 = 0.0, 0.0, -ru
     for i in range(M):
@@ -711,10 +717,10 @@ def _reduced_step(Q, w, phi, c1, c2, coef, N, H, weights, p, dz):
     dc1 = (b1 * a22 - a12 * b2) / det2
     dc2 = (a11 * b2 - a21 * b1) / det2
     for i in range(M):
-        dQ = x[0, i] + x[1, i] * dc1 + x[2, i] * dc2
-        dz[i] = dQ
-        dz[M + i] = bw[i] * dQ + i00[i] * dc1 + i01[i] * dc2
-        dz[2 * M + i] = bp[i] * dQ + i10[i] * dc1 + i11[i] * dc2
+        dR = x[0, i] + x[1, i] * dc1 + x[2, i] * dc2
+        dz[i] = dR
+        dz[M + i] = bw[i] * dR + i00[i] * dc1 + i01[i] * dc2
+        dz[2 * M + i] = bp[i] * dR + i10[i] * dc1 + i11[i] * dc2
     dz[3 * M] = dc1
     dz[3 * M + 1] = dc2
     return max(res, abs(ru))
@@ -1179,8 +1185,8 @@ def from_dataset(ds, mesh: Mesh | None = None) -> tuple[Problem, np.ndarray]:
         w = spline.U.derivative()(mesh.nodes)
         phi = spline.phi(mesh.nodes)
     Q = spline.phi.antiderivative()(mesh.nodes)
-    Q = Q - Q[0]
-    c1 = float(model.tau(w[0], phi[0], p.B31, p.B32, p.k))
-    c2 = float(model.Tyy(w[0], phi[0], p.Bp, p.Br, p.c_normal, p.S, p.phi_c))
+    R = (Q[-1] - Q) * (2.0 * p.N / (Q[-1] - Q[0]))  # R(-1) = 2N exactly
+    c1 = float(model.tau(w[-1], phi[-1], p.B31, p.B32, p.k))
+    c2 = float(model.Tyy(w[-1], phi[-1], p.Bp, p.Br, p.c_normal, p.S, p.phi_c))
     problem = make_problem(p, mesh)
-    return problem, np.concatenate([Q, w, np.maximum(phi, 1e-6), [c1, c2]])
+    return problem, np.concatenate([R, w, np.maximum(phi, 1e-300), [c1, c2]])

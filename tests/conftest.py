@@ -18,17 +18,19 @@ def fine_y() -> np.ndarray:
 
 @pytest.fixture(scope="session")
 def steady():
-    """``steady(params, tol=1e-7)``: a steady solution on ``FINE_Y``, cached.
+    """``steady(params, tol=None, method=None)``: a steady solution on ``FINE_Y``,
+    cached (None: the SteadySettings default).
 
     Many tests look at the same figure cases; solving each once keeps the
     suite fast. The returned Dataset must not be modified.
     """
-    cache: dict[tuple[Params, float], object] = {}
+    cache: dict[tuple, object] = {}
 
-    def solve(params: Params, tol: float = 1e-7):
-        key = (params, tol)
+    def solve(params: Params, tol: float | None = None, method: str | None = None):
+        key = (params, tol, method)
         if key not in cache:
-            cache[key] = solve_steady(params, tol=tol, y=FINE_Y)
+            options = {k: v for k, v in (("tol", tol), ("method", method)) if v}
+            cache[key] = solve_steady(params, y=FINE_Y, **options)
         return cache[key]
 
     return solve

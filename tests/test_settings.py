@@ -24,7 +24,10 @@ def test_defaults_are_the_documented_ones():
     assert (s.frames_per_decade, s.t_first, s.max_frames) == (10.0, 1e-2, 200)
     assert s.check_every is None  # py-pde methods only
     assert s.solver_options == ()
-    assert SteadySettings() == SteadySettings(tol=1e-7, max_nodes=200_000)
+    assert SteadySettings() == SteadySettings(
+        method="collocation", tol=1e-10, max_nodes=200_000
+    )
+    assert SteadySettings(method="bvp").tol == 1e-7
 
 
 def test_settings_are_frozen_and_hashable():

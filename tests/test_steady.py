@@ -256,14 +256,15 @@ ACCURACY_CASES = {
 
 @pytest.mark.parametrize("name", list(ACCURACY_CASES))
 def test_error_decreases_with_tol_and_default_is_below_1e_8(name, steady):
+    # solve_bvp's tolerance (method="bvp"): a residual, 10x above the error
     p = ACCURACY_CASES[name]
-    ref = steady(p, 1e-10)
-    e5 = rel_err(steady(p, 1e-5), ref)
-    e7 = rel_err(steady(p, 1e-7), ref)
+    ref = steady(p, 1e-10, "bvp")
+    e5 = rel_err(steady(p, 1e-5, "bvp"), ref)
+    e7 = rel_err(steady(p, 1e-7, "bvp"), ref)
     assert e7[0] < e5[0] and e7[1] < e5[1]
     assert max(e7) < 1e-8, e7
     # the tighter tolerance is met by refining the mesh
-    assert ref.attrs["nodes"] > steady(p, 1e-5).attrs["nodes"]
+    assert ref.attrs["nodes"] > steady(p, 1e-5, "bvp").attrs["nodes"]
 
 
 # ----------------------------------------------------------------------------------
@@ -290,7 +291,7 @@ def test_dataset_contents_on_solver_mesh():
     for key in ("solver", "tol", "nodes", "max_residual", "converged", "wall_time"):
         assert key in ds.attrs
     assert "continuation_steps" in ds.attrs
-    assert ds.attrs["converged"] == 1 and ds.attrs["tol"] == 1e-7
+    assert ds.attrs["converged"] == 1 and ds.attrs["tol"] == 1e-10  # the default
     assert ds.attrs["nodes"] == ds.sizes["y"]
     assert ds.attrs["max_residual"] < 1e-7
     assert ds.y.values[0] == -1.0 and ds.y.values[-1] == 1.0
