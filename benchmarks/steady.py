@@ -12,10 +12,10 @@ Run on purpose (it is not a test)::
 alpha = 0 and 90, phi_c = 0.6, k = 0) and the hard corners (G = 10, S = 3000,
 N = 0.6, k = 1000 at alpha = 80, Br = -1000): the error of the default
 ``solve_steady`` (collocation, tol 1e-10) against an independent reference
-(``method="bvp"`` at tol 1e-11 where it converges, else a collocation solve at
-tol 1e-13, marked "self"), its ``error_estimate``, and its median warm time
-divided by the median warm time of ``relax(method="ptc", n=256)`` measured in
-the same run (targets: error <= 1e-9; ratio <= 1.0 on the figure cases, <= 3.0
+(``method="bvp"`` at tol 1e-11, or 1e-10, where it converges, else a
+collocation solve at tol 1e-13, marked "self"), its ``error_estimate``, and
+its median warm time divided by the median warm time of
+``relax(method="ptc", n=256)`` measured in the same run (targets: error <= 1e-9; ratio <= 1.0 on the figure cases, <= 3.0
 at the hard corners). Then tol = 1e-12 on the figure cases, checked by
 self-convergence against a tol = 1e-13 solve.
 
@@ -58,7 +58,7 @@ from granpde.bench import FIGURE_CASES, STIFF_CASES
 
 Y = np.linspace(-1.0, 1.0, 2001)
 TOLS = (1e-5, 1e-7)
-REF_TOL = 1e-10
+REF_TOL = 1e-10  # of bvp (tol 1e-11 fails on some cases)
 #: plain tolerances tried, loosest first, four per decade
 PLAIN_TOLS = tuple(10.0 ** (-q / 4) for q in range(12, 41))
 MAX_NODES = 200_000
@@ -222,10 +222,12 @@ def _ptc(p: Params):
 
 def _reference(p: Params):
     """(Dataset on Y, kind): bvp at 1e-11 where it converges, else collocation."""
-    try:
-        return solve_steady(p, method="bvp", tol=1e-11, y=Y), "bvp 1e-11"
-    except SteadyStateError:
-        return solve_steady(p, tol=1e-13, y=Y), "self 1e-13"
+    for tol in (1e-11, 1e-10):
+        try:
+            return solve_steady(p, method="bvp", tol=tol, y=Y), f"bvp {tol:.0e}"
+        except SteadyStateError:
+            continue
+    return solve_steady(p, tol=1e-13, y=Y), "self 1e-13"
 
 
 def target_row(name: str, p: Params, repeats: int, limit: float) -> dict:

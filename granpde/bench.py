@@ -3,9 +3,10 @@
 For the Figure 2 base case and the Figure 5 case (2 M1 + M2 = 100, alpha =
 80 deg) this measures wall time against max error, where the error is
 ``max(max |U - U_ref| / max U_ref, max |phi - phi_ref|)`` against the steady
-solution at tol 1e-10 (about 1e-12 accurate), of
+solution by collocation at tol 1e-13 (its error estimate below 1e-13), of
 
-* the steady solver over tolerances;
+* the steady solver over tolerances: the default ``collocation`` (1e-4 ...
+  1e-12) and ``bvp`` (1e-4 ... 1e-9);
 * the relaxation over grid sizes (n = 32 ... 2048) with granpde's solvers
   (``ros2``, the default, and ``ptc``), and over steady-state tolerances;
 * py-pde's own solvers on the same PDE: adaptive explicit Runge-Kutta, and
@@ -73,7 +74,8 @@ FIGURE_CASES = {
 }
 STIFF_CASES = {"G10": Params(G=10.0), "S3000": Params(S=3000.0)}
 CASES = {"fig2": Params(), "fig5": Params(M2=94.0, alpha_deg=80.0)}
-REF_TOL = 1e-10
+#: tolerance of the reference solution (collocation: its error estimate)
+REF_TOL = 1e-13
 #: grid sizes of the relaxation's work-precision series
 GRIDS = (32, 64, 128, 256, 512, 1024, 2048)
 
@@ -274,9 +276,14 @@ def _row(case, series, solver, n, tol, seconds, err, status="converged", steps=0
 
 
 def _steady_rows(case: str, p: Params, ref, reps: int):
-    """The steady solver over tolerances."""
-    for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9):
+    """The steady solver over tolerances: collocation (the default) and bvp."""
+    for tol in (1e-4, 1e-6, 1e-8, 1e-10, 1e-12):
         t, ds = median_time(lambda tol=tol: solve_steady(p, tol=tol), reps)
+        yield _row(case, "steady", "collocation", "", tol, t, error_against(ds, ref))
+    for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9):
+        t, ds = median_time(
+            lambda tol=tol: solve_steady(p, method="bvp", tol=tol), reps
+        )
         yield _row(case, "steady", "solve_bvp", "", tol, t, error_against(ds, ref))
 
 

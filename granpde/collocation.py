@@ -46,7 +46,6 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 
 from . import model
@@ -363,7 +362,9 @@ class Problem:
         ]
         return sp.bmat(blocks, format="csr")
 
-    def solve(self, z: np.ndarray, params: Params | None = None, **options) -> np.ndarray:
+    def solve(
+        self, z: np.ndarray, params: Params | None = None, **options
+    ) -> np.ndarray:
         """The converged z from the first guess z (:func:`newton`)."""
         return newton(self, z, params, **options)
 
@@ -371,7 +372,6 @@ class Problem:
     def velocity(self, z: np.ndarray) -> np.ndarray:
         """U at the nodes: the element integrals of w's interpolant."""
         w = self.split(z)[1]
-        p, m = self.mesh.degree, self.mesh.elements
         # integral from each element's start to its nodes, (m, p)
         inc = np.einsum("eab,eb->ea", self._H, self._element_values(w))
         starts = np.concatenate([[0.0], np.cumsum(inc[:, -1])[:-1]])
@@ -387,7 +387,12 @@ class Problem:
         params = self.params if params is None else params
         R, w, phi, c1, c2 = self.split(z)
         out = np.empty((2, self.M))
-        _slopes(np.ascontiguousarray(w), np.ascontiguousarray(phi), np.array(_coef(params)), out)
+        _slopes(
+            np.ascontiguousarray(w),
+            np.ascontiguousarray(phi),
+            np.array(_coef(params)),
+            out,
+        )
         return out[0], out[1]
 
     def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -504,7 +509,16 @@ def newton(
             if _local_solve(tR, trial[3 * M], trial[3 * M + 1], coef, tw, tphi):
                 with np.errstate(all="ignore"):
                     rt = _reduced_step(
-                        tR, tw, tphi, trial[3 * M], trial[3 * M + 1], coef, N, H, W, p,
+                        tR,
+                        tw,
+                        tphi,
+                        trial[3 * M],
+                        trial[3 * M + 1],
+                        coef,
+                        N,
+                        H,
+                        W,
+                        p,
                         dtrial,
                     )
                 if math.isfinite(rt) and rt <= (1.0 - 0.25 * lam) * res:
@@ -513,7 +527,9 @@ def newton(
                     break  # the quadratic phase: the residual is at round-off
             lam *= 0.5
             if lam < _MIN_DAMPING:
-                msg = f"Newton damping fell below {_MIN_DAMPING} (correction {norm:.1e})"
+                msg = (
+                    f"Newton damping fell below {_MIN_DAMPING} (correction {norm:.1e})"
+                )
                 raise CollocationError(msg, 3)
         z[:] = trial
         dz[:] = dtrial
@@ -791,7 +807,9 @@ _GRADING = 3.0
 _ESTIMATE_FLOOR = 2e-14
 
 
-def _features(problem: Problem, z: np.ndarray, params: Params) -> list[tuple[float, float]]:
+def _features(
+    problem: Problem, z: np.ndarray, params: Params
+) -> list[tuple[float, float]]:
     """(position, width) of the places an element edge should go.
 
     The corner of phi (where its curvature peaks: the packed plateau meets the
@@ -859,7 +877,9 @@ def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
     return Mesh(np.array(out), degree)
 
 
-def element_differences(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> np.ndarray:
+def element_differences(
+    a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray
+) -> np.ndarray:
     """Per element of a (a and b share edges): max(|dU| / max|U_b|, |dphi|) at
     b's nodes and the midpoints between them."""
     y = b.mesh.nodes
@@ -929,7 +949,11 @@ def _direct(params: Params, stats, degree: int = _DEGREE) -> tuple[Problem, np.n
 
 
 def _continued(
-    params: Params, stats, degree: int = _DEGREE, max_steps: int = 40, min_step: float = 1 / 256
+    params: Params,
+    stats,
+    degree: int = _DEGREE,
+    max_steps: int = 40,
+    min_step: float = 1 / 256,
 ):
     """From easier parameters (:func:`granpde.steady._easy_params`) to params,
     re-fitting the mesh at every step."""
@@ -974,7 +998,8 @@ def _from_bvp(params: Params, stats, degree: int, max_nodes: int):
 
     try:
         ds = solve_steady(
-            params, SteadySettings(method="bvp", tol=_BVP_GUESS_TOL, max_nodes=max_nodes)
+            params,
+            SteadySettings(method="bvp", tol=_BVP_GUESS_TOL, max_nodes=max_nodes),
         )
     except SteadyStateError as err:
         msg = f"no first guess: solve_bvp failed too ({err.reason})"
@@ -1115,7 +1140,9 @@ class PiecewiseChebyshev:
                 f"({m * p + 1} nodes)"
             )
             raise ValueError(msg)
-        coef = np.linalg.solve(V, np.lib.stride_tricks.sliding_window_view(values, p + 1)[::p].T)
+        coef = np.linalg.solve(
+            V, np.lib.stride_tricks.sliding_window_view(values, p + 1)[::p].T
+        )
         pieces = [
             np.polynomial.Chebyshev(coef[:, e], domain=[edges[e], edges[e + 1]])
             for e in range(m)
@@ -1125,7 +1152,9 @@ class PiecewiseChebyshev:
     def __call__(self, y) -> np.ndarray:
         y = np.asarray(y, dtype=float)
         flat = y.ravel()
-        el = np.clip(np.searchsorted(self.edges, flat, side="right") - 1, 0, len(self.pieces) - 1)
+        el = np.clip(
+            np.searchsorted(self.edges, flat, side="right") - 1, 0, len(self.pieces) - 1
+        )
         out = np.empty_like(flat)
         for e in np.unique(el):
             sel = el == e
@@ -1178,7 +1207,10 @@ def from_dataset(ds, mesh: Mesh | None = None) -> tuple[Problem, np.ndarray]:
         w = spline.U.derivative()(mesh.nodes)
         phi = spline.phi(mesh.nodes)
     elif "element_edges" in ds.attrs:
-        mesh = Mesh(np.atleast_1d(np.asarray(ds.attrs["element_edges"])), int(ds.attrs["degree"]))
+        mesh = Mesh(
+            np.atleast_1d(np.asarray(ds.attrs["element_edges"])),
+            int(ds.attrs["degree"]),
+        )
         w, phi = ds["dU_dy"].values, ds["phi"].values
     else:
         mesh = Mesh(np.linspace(-1.0, 1.0, _COLD_MESH[0] + 1), _COLD_MESH[1])

@@ -183,7 +183,9 @@ class SteadySettings(_SettingsBase):
         "collocation: the error max(|dU|/max U, |dphi|) to reach (1e-10); bvp: "
         "solve_bvp's tolerance on the relative collocation residual (1e-7)",
     )
-    max_nodes: int = _field(200_000, "largest mesh (number of nodes) the method may use")
+    max_nodes: int = _field(
+        200_000, "largest mesh (number of nodes) the method may use"
+    )
     continuation: bool = _field(
         True, "if a direct solve fails, continue from easier parameters"
     )

@@ -510,10 +510,18 @@ def _solve_collocation(p: Params, s: SteadySettings, y, initial) -> xr.Dataset:
         values = nodes
         diagnostics.update(element_edges=mesh.edges.copy(), degree=int(mesh.degree))
     else:
-        v = mesh.evaluate(np.vstack([nodes[k] for k in ("U", "dU_dy", "phi", "dphi_dy")]), y)
+        v = mesh.evaluate(
+            np.vstack([nodes[k] for k in ("U", "dU_dy", "phi", "dphi_dy")]), y
+        )
         values = dict(zip(("U", "dU_dy", "phi", "dphi_dy"), v, strict=True))
     ds = make_profile_dataset(
-        p, y, values["U"], values["phi"], values["dU_dy"], values["dphi_dy"], diagnostics
+        p,
+        y,
+        values["U"],
+        values["phi"],
+        values["dU_dy"],
+        values["dphi_dy"],
+        diagnostics,
     )
     ds.attrs["status"] = check_physical(nodes["phi"], "solve_steady")
     return ds
@@ -556,8 +564,9 @@ class SteadyInterpolant:
     solver's interpolant without solving again. A collocation result on its
     own nodes (with ``attrs["element_edges"]``) is rebuilt as its piecewise
     polynomials of ``attrs["degree"]`` (exact to round-off); a result
-    resampled at other points is treated as a cubic Hermite spline. The one place that rebuilds it
-    (resampling, comparisons, peaks, means, warm starts).
+    resampled at other points is treated as a cubic Hermite spline. The one
+    place that rebuilds it (resampling, comparisons, peaks, means, warm
+    starts).
 
     Args:
         ds: a :func:`solve_steady` Dataset (with ``dU_dy`` and ``dphi_dy``).

@@ -12,7 +12,14 @@ import pytest
 import scipy.sparse.linalg as spla
 from test_steady import LINEAR, case, exact_linear
 
-from granpde import Params, SteadySettings, SteadyStateError, compare, relax, solve_steady
+from granpde import (
+    Params,
+    SteadySettings,
+    SteadyStateError,
+    compare,
+    relax,
+    solve_steady,
+)
 from granpde import collocation as C
 from granpde.bench import FIGURE_CASES, STIFF_CASES
 from granpde.cli import main
@@ -82,7 +89,9 @@ def test_bad_mesh(edges):
         C.Mesh(np.array(edges), 8)
 
 
-@pytest.mark.parametrize("p", [Params(), Params(M2=94.0, alpha_deg=80.0), Params(k=0.0)])
+@pytest.mark.parametrize(
+    "p", [Params(), Params(M2=94.0, alpha_deg=80.0), Params(k=0.0)]
+)
 def test_jacobian_matches_finite_differences(p):
     """The sparse Jacobian of the problem API is the derivative of its residual."""
     sol = C.solve_z(p, 1e-6)
@@ -105,12 +114,23 @@ def test_newton_step_equals_the_full_linear_solve():
     z[: problem.M] += 1e-3 * np.sin(np.pi * problem.mesh.nodes)  # off the solution
     coef = np.array(C._coef(p))
     M = problem.M
-    assert C._local_solve(z[:M], z[3 * M], z[3 * M + 1], coef, z[M : 2 * M], z[2 * M : 3 * M])
+    assert C._local_solve(
+        z[:M], z[3 * M], z[3 * M + 1], coef, z[M : 2 * M], z[2 * M : 3 * M]
+    )
     full = spla.spsolve(problem.jacobian(z).tocsc(), -problem.residual(z))
     dz = np.empty_like(z)
     C._reduced_step(
-        z[:M], z[M : 2 * M], z[2 * M : 3 * M], z[3 * M], z[3 * M + 1], coef, p.N,
-        problem._H, problem.weights, problem.mesh.degree, dz,
+        z[:M],
+        z[M : 2 * M],
+        z[2 * M : 3 * M],
+        z[3 * M],
+        z[3 * M + 1],
+        coef,
+        p.N,
+        problem._H,
+        problem.weights,
+        problem.mesh.degree,
+        dz,
     )
     assert np.abs(dz - full).max() < 1e-12 * np.abs(full).max()
 
@@ -284,7 +304,9 @@ def test_settings_method_and_tol_defaults():
     assert s.replace(method="bvp").tol == 1e-7
     assert SteadySettings(tol=1e-8).replace(method="bvp").tol == 1e-8
     assert SteadySettings(method="bvp").replace(method="collocation").tol == 1e-10
-    with pytest.raises(SettingsError, match="method='spectral'.*'collocation' or 'bvp'"):
+    with pytest.raises(
+        SettingsError, match="method='spectral'.*'collocation' or 'bvp'"
+    ):
         SteadySettings(method="spectral")
 
 
@@ -309,7 +331,10 @@ def test_cli_steady_methods(tmp_path, capsys):
 
     for method in ("collocation", "bvp"):
         out = tmp_path / f"{method}.nc"
-        assert main(["steady", "--method", method, "--tol", "1e-8", "--out", str(out)]) == 0
+        assert (
+            main(["steady", "--method", method, "--tol", "1e-8", "--out", str(out)])
+            == 0
+        )
         with xr.open_dataset(out) as ds:
             assert ds.attrs["method"] == method
             assert ds.attrs["tol"] == 1e-8
