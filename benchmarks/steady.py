@@ -15,9 +15,10 @@ N = 0.6, k = 1000 at alpha = 80, Br = -1000): the error of the default
 (``method="bvp"`` at tol 1e-11, or 1e-10, where it converges, else a
 collocation solve at tol 1e-13, marked "self"), its ``error_estimate``, and
 its median warm time divided by the median warm time of
-``relax(method="ptc", n=256)`` measured in the same run (targets: error <= 1e-9; ratio <= 1.0 on the figure cases, <= 3.0
-at the hard corners). Then tol = 1e-12 on the figure cases, checked by
-self-convergence against a tol = 1e-13 solve.
+``relax(method="ptc", n=256)`` measured in the same run (targets: error <=
+1e-9; ratio <= 1.0 on the figure cases, <= 3.0 at the hard corners). Then
+tol = 1e-12 on the figure cases, checked by self-convergence against a
+tol = 1e-13 solve.
 
 **--plain**. For each case and each tolerance (1e-5 and the default 1e-7)
 of ``method="bvp"`` it reports the
