@@ -246,10 +246,10 @@ class Mesh:
         """Clenshaw-Curtis weights of the global nodes: integral over [-1, 1]."""
         p = self.degree
         cc = reference_element(p)[1][-1]
+        local = 0.5 * np.diff(self.edges)[:, None] * cc[None, :]
         w = np.zeros(self.size)
-        for e in range(self.elements):
-            h = self.edges[e + 1] - self.edges[e]
-            w[e * p : e * p + p + 1] += 0.5 * h * cc
+        w[:-1].reshape(self.elements, p)[:] = local[:, :-1]
+        w[p::p] += local[:, -1]
         return w
 
 
@@ -379,8 +379,8 @@ class Problem:
 
     def _element_values(self, v: np.ndarray) -> np.ndarray:
         """(m, p + 1) view-like copy of node values by element."""
-        p = self.mesh.degree
-        return np.lib.stride_tricks.sliding_window_view(v, p + 1)[::p]
+        p, m = self.mesh.degree, self.mesh.elements
+        return v[(np.arange(m) * p)[:, None] + np.arange(p + 1)[None, :]]
 
     def slopes(self, z: np.ndarray, params: Params | None = None):
         """(U'', phi') at the nodes from the differentiated balances."""
@@ -469,9 +469,11 @@ def newton(
     current (R, c1, c2) (:func:`_local_solve`), so the iteration is Newton's
     method on the reduced equations in (R, c1, c2), whose Jacobian the
     compiled :func:`_reduced_step` solves by a forward march. A step
-    ``lambda dz`` is accepted when the local solve succeeds there and the next
-    correction is smaller than ``(1 - lambda / 4) |dz|``; otherwise lambda is
-    halved (damping by monotonicity of the correction, Deuflhard).
+    ``lambda dz`` is accepted when the local solve succeeds there and the max
+    residual (element integrals and U(1)) falls below ``(1 - lambda / 4)``
+    times its value (Armijo); otherwise lambda is halved. In the quadratic
+    phase (correction below 1e-6) the full step is taken. The loop is
+    compiled (:func:`_newton_kernel`).
 
     Raises:
         CollocationError: no convergence (status 3) or a local solve without
@@ -479,64 +481,104 @@ def newton(
     """
     params = problem.params if params is None else params
     coef = np.array(_coef(params))
-    M = problem.M
     z = np.array(z, dtype=float)
-    R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
-    R[0] = 2.0 * params.N  # R(-1) = 2N is kept exactly
-    if not _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi):
-        raise CollocationError("no local solution at the first guess", 4)
-    H, W, p, N = problem._H, problem.weights, problem.mesh.degree, params.N
-    dz = np.empty_like(z)
+    z[0] = 2.0 * params.N  # R(-1) = 2N is kept exactly
     with np.errstate(all="ignore"):
-        res = _reduced_step(R, w, phi, z[3 * M], z[3 * M + 1], coef, N, H, W, p, dz)
-    norm = _step_norm(problem, dz, z)
+        status, its, norm = _newton_kernel(
+            z,
+            problem.M,
+            coef,
+            params.N,
+            problem._H,
+            problem.weights,
+            problem.mesh.degree,
+            tol,
+            max_iterations,
+            _MIN_DAMPING,
+        )
+    if stats is not None:
+        stats["newton"] = stats.get("newton", 0) + its
+    if status == 0:
+        return z
+    msg = {
+        1: "no local solution at the first guess",
+        2: "non-finite Newton correction",
+        3: f"Newton damping fell below {_MIN_DAMPING} (correction {norm:.1e})",
+        4: f"Newton did not converge in {max_iterations} iterations",
+    }[status]
+    raise CollocationError(msg, 3 if status in (3, 4) else 4)
+
+
+@numba.njit(cache=True)
+def _step_norm_kernel(dz, z, M):
+    """Max of |dR|, |dphi| and |dw| / max|w|: the error measure's scale."""
+    out = 0.0
+    ws = 0.0
+    dw = 0.0
+    for i in range(M):
+        out = max(out, abs(dz[i]), abs(dz[2 * M + i]))
+        ws = max(ws, abs(z[M + i]))
+        dw = max(dw, abs(dz[M + i]))
+    return max(out, dw / ws if ws > 0 else dw)
+
+
+@numba.njit(cache=True)
+def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
+    """The loop of :func:`newton`; z is updated in place.
+
+    Returns (status, iterations, last correction): status 0 converged, 1 no
+    local solution at the first guess, 2 a non-finite correction, 3 damping
+    below ``min_damping``, 4 the iteration limit.
+    """
+    R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
+    if not _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi):
+        return 1, 0, math.inf
+    dz = np.empty_like(z)
+    res = _reduced_step(R, w, phi, z[3 * M], z[3 * M + 1], coef, N, H, W, p, dz)
+    norm = _step_norm_kernel(dz, z, M)
     lam = 1.0
     trial = np.empty_like(z)
     dtrial = np.empty_like(z)
     for it in range(max_iterations):
         if not math.isfinite(norm):
-            raise CollocationError("non-finite Newton correction", 4)
+            return 2, it, norm
         if norm < tol:
-            z += dz
+            for i in range(z.size):
+                z[i] += dz[i]
             _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi)
-            if stats is not None:
-                stats["newton"] = stats.get("newton", 0) + it + 1
-            return z
+            return 0, it + 1, norm
         lam = min(1.0, 2.0 * lam)
         while True:
-            trial[:] = z + lam * dz
+            for i in range(z.size):
+                trial[i] = z[i] + lam * dz[i]
             tR, tw, tphi = trial[:M], trial[M : 2 * M], trial[2 * M : 3 * M]
             if _local_solve(tR, trial[3 * M], trial[3 * M + 1], coef, tw, tphi):
-                with np.errstate(all="ignore"):
-                    rt = _reduced_step(
-                        tR,
-                        tw,
-                        tphi,
-                        trial[3 * M],
-                        trial[3 * M + 1],
-                        coef,
-                        N,
-                        H,
-                        W,
-                        p,
-                        dtrial,
-                    )
-                if math.isfinite(rt) and rt <= (1.0 - 0.25 * lam) * res:
-                    break
-                if lam == 1.0 and norm < 1e-6 and math.isfinite(rt):
-                    break  # the quadratic phase: the residual is at round-off
-            lam *= 0.5
-            if lam < _MIN_DAMPING:
-                msg = (
-                    f"Newton damping fell below {_MIN_DAMPING} (correction {norm:.1e})"
+                rt = _reduced_step(
+                    tR,
+                    tw,
+                    tphi,
+                    trial[3 * M],
+                    trial[3 * M + 1],
+                    coef,
+                    N,
+                    H,
+                    W,
+                    p,
+                    dtrial,
                 )
-                raise CollocationError(msg, 3)
+                if math.isfinite(rt):
+                    if rt <= (1.0 - 0.25 * lam) * res:
+                        break
+                    if lam == 1.0 and norm < 1e-6:
+                        break  # the quadratic phase: the residual is at round-off
+            lam *= 0.5
+            if lam < min_damping:
+                return 3, it + 1, norm
         z[:] = trial
         dz[:] = dtrial
         res = rt
-        norm = _step_norm(problem, dz, z)
-    msg = f"Newton did not converge in {max_iterations} iterations"
-    raise CollocationError(msg, 3)
+        norm = _step_norm_kernel(dz, z, M)
+    return 4, max_iterations, norm
 
 
 def difference(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> float:
@@ -931,7 +973,7 @@ def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats
         stats["levels"] = stats.get("levels", 0) + 1
         moved = _features(problem, z, params)
         same = len(moved) == len(feats) and all(
-            abs(a[0] - b[0]) < 0.25 * b[1] and 0.5 < a[1] / b[1] < 2.0
+            abs(a[0] - b[0]) < 0.5 * b[1] and 1 / 3 < a[1] / b[1] < 3.0
             for a, b in zip(moved, feats, strict=True)
         )
         feats = moved
