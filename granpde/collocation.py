@@ -841,6 +841,8 @@ def _root(edges, p, x, bw, values, a, b):
 #: degree of the first (cold) solve and of the adapted meshes
 _COLD_MESH = (8, 12)
 _DEGREE = 12
+#: Newton iterations of a cold start before continuation takes over
+_COLD_ITERATIONS = 20
 _DEGREE_STEP = 4
 #: element sizes: at most this anywhere, graded by this ratio away from a feature
 _H_MAX = 0.5
@@ -985,7 +987,14 @@ def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats
 def _direct(params: Params, stats, degree: int = _DEGREE) -> tuple[Problem, np.ndarray]:
     mesh = Mesh(np.linspace(-1.0, 1.0, _COLD_MESH[0] + 1), _COLD_MESH[1])
     problem = make_problem(params, mesh)
-    z = newton(problem, first_guess(problem, params), params, stats=stats)
+    # a cold start that needs more than this is cheaper by continuation
+    z = newton(
+        problem,
+        first_guess(problem, params),
+        params,
+        max_iterations=_COLD_ITERATIONS,
+        stats=stats,
+    )
     stats["levels"] = stats.get("levels", 0) + 1
     return _adapted(problem, z, params, degree, stats)
 
