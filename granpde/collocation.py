@@ -440,20 +440,6 @@ _NEWTON_ITERATIONS = 40
 _MIN_DAMPING = 1.0 / 256
 
 
-def _step_norm(problem: Problem, dz: np.ndarray, z: np.ndarray) -> float:
-    """Max of |dR|, |dphi| and |dw| / max|w|: the error measure's scale."""
-    R, w, phi, c1, c2 = problem.split(z)
-    dR, dw, dphi, _, _ = problem.split(dz)
-    ws = float(np.max(np.abs(w)))
-    nw = float(np.max(np.abs(dw))) / ws if ws > 0 else float(np.max(np.abs(dw)))
-    return max(float(np.max(np.abs(dR))), float(np.max(np.abs(dphi))), nw)
-
-
-def _admissible(problem: Problem, z: np.ndarray) -> bool:
-    phi = problem.split(z)[2]
-    return bool(np.all(np.isfinite(z)) and np.all(phi > 0.0))
-
-
 def newton(
     problem: Problem,
     z: np.ndarray,

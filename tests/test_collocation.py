@@ -81,6 +81,8 @@ def test_evaluate_reproduces_polynomials_and_node_values():
     t = np.linspace(-1, 1, 101)
     assert np.allclose(mesh.evaluate(f, t), t**6 - 2 * t**3, atol=1e-13)
     assert np.allclose(mesh.evaluate(f, mesh.nodes), f, rtol=0, atol=1e-14)
+    # the sparse interpolation matrix is the same map
+    assert np.allclose(mesh.interpolation(t) @ f, mesh.evaluate(f, t), atol=1e-14)
 
 
 @pytest.mark.parametrize("edges", [[0.0, 1.0], [-1.0, 0.0, 0.0, 1.0], [-1.0, 0.5]])
@@ -164,7 +166,7 @@ def test_spectral_decay_under_degree_refinement():
     edges = sol.problem.mesh.edges
     U_ref, phi_ref = reference(p).U.values, reference(p).phi.values
     errs = []
-    for degree in (6, 10, 14, 18):
+    for degree in (6, 10, 14, 18, 22):
         problem = C.make_problem(p, C.Mesh(edges, degree))
         z = C.newton(problem, sol.problem.transfer(sol.z, problem))
         U, phi = problem.profiles(z, Y)
