@@ -13,12 +13,13 @@ alpha = 0 and 90, phi_c = 0.6, k = 0) and the hard corners (G = 10, S = 3000,
 N = 0.6, k = 1000 at alpha = 80, Br = -1000): the error of the default
 ``solve_steady`` (collocation, tol 1e-10) against an independent reference
 (``method="bvp"`` at tol 1e-11, or 1e-10, where it converges, else a
-collocation solve at tol 1e-13, marked "self"), its ``error_estimate``, and
-its median warm time divided by the median warm time of
+collocation solve at tol 1e-13 re-solved with degree + 8, marked "self"),
+its ``error_estimate``, and its median warm time divided by the median warm
+time of
 ``relax(method="ptc", n=256)`` measured in the same run (targets: error <=
 1e-9; ratio <= 1.0 on the figure cases, <= 3.0 at the hard corners). Then
-tol = 1e-12 on the figure cases, checked by self-convergence against a
-tol = 1e-13 solve.
+tol = 1e-12 on the figure cases, checked by self-convergence against that
+finer solve.
 
 **--plain**. For each case and each tolerance (1e-5 and the default 1e-7)
 of ``method="bvp"`` it reports the
@@ -52,6 +53,7 @@ import sys
 import time
 
 import numpy as np
+import xarray as xr
 from scipy.integrate import solve_bvp
 
 from granpde import Params, SteadyStateError, relax, solve_steady
@@ -228,7 +230,19 @@ def _reference(p: Params):
             return solve_steady(p, method="bvp", tol=tol, y=Y), f"bvp {tol:.0e}"
         except SteadyStateError:
             continue
-    return solve_steady(p, tol=1e-13, y=Y), "self 1e-13"
+    return _finer(p), "self, finer"
+
+
+def _finer(p: Params):
+    """U, phi on Y of the tol 1e-13 solve re-solved with degree + 8 on its
+    edges: finer than any solve it is compared with."""
+    from granpde import collocation as C
+
+    sol = C.solve_z(p, 1e-13)
+    mesh = C.Mesh(sol.problem.mesh.edges, sol.problem.mesh.degree + 8)
+    fine = C.make_problem(p, mesh)
+    U, phi = fine.profiles(C.newton(fine, sol.problem.transfer(sol.z, fine)), Y)
+    return xr.Dataset({"U": ("y", U), "phi": ("y", phi)}, coords={"y": Y})
 
 
 def target_row(name: str, p: Params, repeats: int, limit: float) -> dict:
@@ -300,11 +314,11 @@ def targets(repeats: int, quick: bool) -> int:
                 flush=True,
             )
     print()
-    print("| case | tol | error vs tol 1e-13 | estimate | ms |")
+    print("| case | tol | error vs a finer solve | estimate | ms |")
     print("|---|---|---|---|---|")
     worst = 0.0
     for name, p in (groups[0][0]).items():
-        ref = solve_steady(p, tol=1e-13, y=Y)
+        ref = _finer(p)
         ds = solve_steady(p, tol=1e-12, y=Y)
         err = errors(ds.U.values, ds.phi.values, ref)[0]
         worst = max(worst, err)

@@ -48,10 +48,28 @@ def error(ds, U_ref, phi_ref) -> float:
 _REFERENCES: dict[Params, object] = {}
 
 
+class _Profiles:
+    def __init__(self, U, phi, estimate):
+        self.U, self.phi = _Values(U), _Values(phi)
+        self.attrs = {"error_estimate": estimate}
+
+
+class _Values:
+    def __init__(self, values):
+        self.values = values
+
+
 def reference(p: Params):
-    """A collocation solve of p at tol 1e-13, on Y (the bracket's reference)."""
+    """U, phi on Y of a collocation solve of p at tol 1e-13, re-solved with
+    degree + 8 on its edges (so that it differs from every tested solve)."""
     if p not in _REFERENCES:
-        _REFERENCES[p] = solve_steady(p, tol=1e-13, y=Y)
+        sol = C.solve_z(p, 1e-13)
+        fine = C.make_problem(
+            p, C.Mesh(sol.problem.mesh.edges, sol.problem.mesh.degree + 8)
+        )
+        zf = C.newton(fine, sol.problem.transfer(sol.z, fine))
+        U, phi = fine.profiles(zf, Y)
+        _REFERENCES[p] = _Profiles(U, phi, sol.error_estimate)
     return _REFERENCES[p]
 
 
