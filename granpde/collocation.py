@@ -907,6 +907,23 @@ def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
     return Mesh(np.array(out), degree)
 
 
+def _tails(problem: Problem, z: np.ndarray) -> np.ndarray:
+    """Per element, the size of the last two Chebyshev coefficients of phi and
+    of h w / max|U| (w's share of U's error): how well the element resolves
+    its own part of the solution."""
+    p = problem.mesh.degree
+    V = np.polynomial.chebyshev.chebvander(reference_element(p)[0], p)
+    R, w, phi, c1, c2 = problem.split(z)
+    umax = float(np.max(np.abs(problem.velocity(z))))
+    h = np.diff(problem.mesh.edges)
+    cphi = np.linalg.solve(V, problem._element_values(phi).T)
+    cw = np.linalg.solve(V, problem._element_values(w).T)
+    tail = np.max(np.abs(cphi[-2:]), axis=0)
+    if umax > 0:
+        tail = np.maximum(tail, h * np.max(np.abs(cw[-2:]), axis=0) / umax)
+    return tail
+
+
 def element_differences(
     a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray
 ) -> np.ndarray:
@@ -917,15 +934,33 @@ def element_differences(
     Ua, pa = a.profiles(za, y)
     Ub, pb = b.profiles(zb, y)
     umax = float(np.max(np.abs(Ub)))
+    el = a.mesh.element_of(y)
     dU = np.abs(Ua - Ub) / umax if umax > 0 else np.zeros_like(y)
     d = np.maximum(dU, np.abs(pa - pb))
-    el = a.mesh.element_of(y)
     out = np.zeros(a.mesh.elements)
     np.maximum.at(out, el, d)
     # a point on an edge belongs to both elements
     edge = np.isin(y, a.mesh.edges[1:-1])
     np.maximum.at(out, np.maximum(el[edge] - 1, 0), d[edge])
     return out
+
+
+def _at_peak(problem: Problem, z: np.ndarray, params: Params, edges: np.ndarray):
+    """Edges with the one nearest the velocity peak moved onto it (where
+    Pi(|U'|) is not smooth), if that keeps every element at least half as
+    long as before."""
+    feats = _features(problem, z, params)
+    if not (params.k > 0 and params.B32 > 0 and params.g_x > 0) or not feats:
+        return edges
+    yp = feats[-1][0]
+    i = int(np.argmin(np.abs(edges - yp)))
+    if 0 < i < edges.size - 1:
+        left, right = edges[i] - edges[i - 1], edges[i + 1] - edges[i]
+        shift = yp - edges[i]
+        if abs(shift) <= 0.5 * (right if shift > 0 else left):
+            edges = edges.copy()
+            edges[i] = yp
+    return edges
 
 
 @dataclass
@@ -1128,10 +1163,17 @@ def solve_z(
         if mesh.degree + _DEGREE_STEP <= 24:
             problem, z = fine, zf
             continue
-        # split the elements whose difference is above tol
-        bad = np.flatnonzero(diff > tol)
+        # split the elements that do not resolve their own part: the errors
+        # of U and R (so phi) are cumulative, integrals of local errors, and
+        # would mark every element downstream of a bad one; the Chebyshev
+        # tail of each element's phi and w is local
+        local = _tails(problem, z)
+        # the elements above tol / 10 and, in any case, the worst ones
+        bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
         mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
-        edges = np.sort(np.concatenate([mesh.edges, mids]))
+        edges = _at_peak(
+            problem, z, params, np.sort(np.concatenate([mesh.edges, mids]))
+        )
         new = make_problem(params, Mesh(edges, mesh.degree))
         z = newton(new, problem.transfer(z, new), params, stats=stats)
         problem = new
