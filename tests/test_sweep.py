@@ -95,7 +95,9 @@ def test_localcluster_equals_serial_case_by_case(client, tmp_path):
 def test_failed_case_is_recorded_and_sweep_goes_on():
     ds = sweep(
         grid={"S": [100.0, 3000.0], "G": [2.5, 10.0]},
-        steady=SteadySettings(max_nodes=1000),
+        # solve_bvp needs more than 1000 nodes at S = 3000, G = 10 (the
+        # collocation default solves it on fewer)
+        steady=SteadySettings(method="bvp", max_nodes=1000),
         executor=SYNC,
     )
     status = ds.steady_status.values
