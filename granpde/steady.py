@@ -19,7 +19,6 @@ reached by continuation from easier parameters, transparently to the caller.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 
@@ -29,7 +28,18 @@ import xarray as xr
 from scipy.integrate import solve_bvp
 
 from . import model
+from .collocation import (
+    COLD_MESH,
+    CollocationError,
+    Mesh,
+    PiecewiseChebyshev,
+    Problem,
+    make_problem,
+    newton,
+    solve_z,
+)
 from .errors import NumericalError
+from .homotopy import easy_params, interpolate_params
 from .params import Params, check_physical
 from .settings import SteadySettings
 from .storage import derived_fields, param_attrs, var_attrs
@@ -44,11 +54,6 @@ __all__ = [
 
 #: mesh of the first guess; fine enough for the base case to converge directly
 _GUESS_NODES = 41
-
-#: parameters pulled towards these "easy" values to start a continuation
-_EASY = {"S": 100.0, "c_normal": 3.0, "Br": -10.0, "k": 10.0, "G": 2.5}
-#: parameters continued in log space (positive scales) rather than linearly
-_LOG_CONTINUED = ("S", "k", "G")
 
 
 #: status codes of a failed solve, as in scipy's ``BVPResult.status``
@@ -265,43 +270,13 @@ def _ok(sol) -> bool:
     return sol.status == 0 and bool(np.all(np.isfinite(sol.y)))
 
 
-def _interpolate(easy: Params, target: Params, s: float) -> Params:
-    changes = {}
-    for name in ("S", "k", "G", "Br", "M1", "M2"):
-        a, b = getattr(easy, name), getattr(target, name)
-        if a == b:
-            continue
-        if name in _LOG_CONTINUED and a > 0 and b > 0:
-            changes[name] = math.exp((1 - s) * math.log(a) + s * math.log(b))
-        else:
-            changes[name] = (1 - s) * a + s * b
-    return target.replace(**changes) if changes else target
-
-
-def _easy_params(p: Params) -> Params:
-    """A nearby parameter set that converges from the first guess."""
-    changes = {}
-    if p.S > _EASY["S"]:
-        changes["S"] = _EASY["S"]
-    if p.k > _EASY["k"]:
-        changes["k"] = _EASY["k"]
-    if p.G > _EASY["G"]:
-        changes["G"] = _EASY["G"]
-    if p.Br < _EASY["Br"]:
-        changes["Br"] = _EASY["Br"]
-    if p.c_normal > _EASY["c_normal"]:
-        # keep M1 (it enters only N1); lower M2 so that 2 M1 + M2 = 3
-        changes["M2"] = _EASY["c_normal"] - 2 * p.M1
-    return p.replace(**changes)
-
-
 def _continue(p, tol, max_nodes, min_step=1 / 64, max_steps=24):
     """Solve ``p`` by continuation from :func:`_easy_params`; returns (sol, steps).
 
     Gives up after ``max_steps`` solves or when the step falls below ``min_step``:
     each failed solve near the node limit is expensive.
     """
-    easy = _easy_params(p)
+    easy = easy_params(p)
     if easy == p:
         return None, 0
     sol = _solve_remeshed(easy, *_first_guess(easy), max(tol, 1e-4), max_nodes)
@@ -310,7 +285,7 @@ def _continue(p, tol, max_nodes, min_step=1 / 64, max_steps=24):
     s, step, steps = 0.0, 0.25, 1
     while s < 1.0:
         s_try = min(1.0, s + step)
-        trial = _interpolate(easy, p, s_try)
+        trial = interpolate_params(easy, p, s_try)
         # continuation steps are solved loosely (1e-4); the target is refined below
         big = sol.x.size > 2 * _REMESH_NODES
         start = _remesh(sol, max_nodes) if big else (sol.x, sol.y)
@@ -439,6 +414,8 @@ def solve_steady(
         s = s.replace(**overrides)
     yy = _check_points(y)
 
+    if s.method == "collocation":
+        return _solve_collocation(p, s, yy, initial)
     start = time.perf_counter()
     sol, steps = _solve(p, s, initial)
     elapsed = time.perf_counter() - start
@@ -457,6 +434,140 @@ def solve_steady(
     }
     ds = make_profile_dataset(p, yy, z[0], z[2], dz[0], dz[2], diagnostics)
     ds.attrs["status"] = check_physical(sol.y[2], "solve_steady")
+    return ds
+
+
+#: attributes that describe the collocation mesh of a result on its own nodes
+MESH_ATTRS = ("element_edges", "degree")
+
+
+#: tolerance of the solve_bvp first guess of the last resort
+_BVP_GUESS_TOL = 1e-4
+
+
+def _bvp_first_guess(params: Params, stats, degree: int, max_nodes: int):
+    """A first guess from ``method="bvp"`` at a loose tolerance, then the mesh
+    fitted to it. Exponentially dilute layers (G = 10 with small N) defeat the
+    damped Newton iteration from the uniform start; solve_bvp's continuation
+    and re-meshing reach them, and its coarse answer is well inside Newton's
+    region of convergence."""
+    try:
+        ds = solve_steady(
+            params,
+            SteadySettings(method="bvp", tol=_BVP_GUESS_TOL, max_nodes=max_nodes),
+        )
+    except SteadyStateError as err:
+        msg = f"no first guess: solve_bvp failed too ({err.reason})"
+        raise CollocationError(msg, err.status) from None
+    stats["bvp_guess"] = 1
+    # elements of about `degree` of solve_bvp's nodes: its mesh equidistributes
+    # the curvature, which resolves the dilute layers the features miss
+    y = ds["y"].values
+    step = max(1, degree // 2)
+    edges = np.unique(np.concatenate([y[::step], [1.0]]))
+    old, zo = collocation_start(ds, Mesh(edges, degree))
+    problem = make_problem(params, old.mesh)
+    z = newton(problem, zo, params, stats=stats)
+    stats["levels"] = stats.get("levels", 0) + 1
+    return problem, z
+
+
+def collocation_start(ds, mesh: Mesh | None = None) -> tuple[Problem, np.ndarray]:
+    """(problem, z) of a previous :func:`granpde.solve_steady` result, a warm
+    start: on ``mesh`` if given, else on its own mesh for a collocation result
+    on its nodes, else on a uniform mesh through the result's interpolant.
+
+    Raises:
+        ValueError: ``ds`` is not a steady result.
+    """
+    spline = SteadyInterpolant(ds)
+    p = Params.from_attrs(ds.attrs)
+    if mesh is not None:
+        w = spline.U.derivative()(mesh.nodes)
+        phi = spline.phi(mesh.nodes)
+    elif "element_edges" in ds.attrs:
+        mesh = Mesh(
+            np.atleast_1d(np.asarray(ds.attrs["element_edges"])),
+            int(ds.attrs["degree"]),
+        )
+        w, phi = ds["dU_dy"].values, ds["phi"].values
+    else:
+        mesh = Mesh(
+            np.linspace(-1.0, 1.0, COLD_MESH[0] + 1),
+            COLD_MESH[1],
+        )
+        w = spline.U.derivative()(mesh.nodes)
+        phi = spline.phi(mesh.nodes)
+    Q = spline.phi.antiderivative()(mesh.nodes)
+    R = (Q[-1] - Q) * (2.0 * p.N / (Q[-1] - Q[0]))  # R(-1) = 2N exactly
+    c1 = float(model.tau(w[-1], phi[-1], p.B31, p.B32, p.k))
+    c2 = float(model.Tyy(w[-1], phi[-1], p.Bp, p.Br, p.c_normal, p.S, p.phi_c))
+    problem = make_problem(p, mesh)
+    return problem, np.concatenate([R, w, np.maximum(phi, 1e-300), [c1, c2]])
+
+
+def _solve_collocation(p: Params, s: SteadySettings, y, initial) -> xr.Dataset:
+    """:func:`solve_steady` by spectral-element collocation
+    (:mod:`granpde.collocation`)."""
+    start = time.perf_counter()
+    warm = None
+    if initial is not None:
+        try:
+            warm = collocation_start(initial)
+        except ValueError as err:
+            msg = f"initial must be a solve_steady Dataset: {err}"
+            raise ValueError(msg) from err
+    try:
+        sol = solve_z(
+            p,
+            s.tol,
+            max_nodes=s.max_nodes,
+            continuation=s.continuation,
+            initial=warm,
+            first_guess=_bvp_first_guess,
+        )
+    except CollocationError as err:
+        reason = f"{err} (status {err.status}, {err.nodes} nodes"
+        if err.continuation_steps:
+            reason += f", after {err.continuation_steps} continuation steps"
+        raise SteadyStateError(
+            p, reason + ")", err.status, err.nodes, err.continuation_steps
+        ) from None
+    elapsed = time.perf_counter() - start
+    problem, z = sol.problem, sol.z
+    mesh = problem.mesh
+    nodes = problem.interpolant(z)
+    diagnostics = {
+        "solver": "granpde.collocation (spectral elements, Newton)",
+        **s.attrs(),
+        "nodes": int(mesh.size),
+        "elements": int(mesh.elements),
+        "max_residual": float(np.max(np.abs(problem.residual(z)))),
+        "error_estimate": float(sol.error_estimate),
+        "newton_iterations": int(sol.newton_iterations),
+        "continuation_steps": int(sol.continuation_steps),
+        "converged": 1,
+        "wall_time": elapsed,
+    }
+    if y is None:
+        y = mesh.nodes
+        values = nodes
+        diagnostics.update(element_edges=mesh.edges.copy(), degree=int(mesh.degree))
+    else:
+        v = mesh.evaluate(
+            np.vstack([nodes[k] for k in ("U", "dU_dy", "phi", "dphi_dy")]), y
+        )
+        values = dict(zip(("U", "dU_dy", "phi", "dphi_dy"), v, strict=True))
+    ds = make_profile_dataset(
+        p,
+        y,
+        values["U"],
+        values["phi"],
+        values["dU_dy"],
+        values["dphi_dy"],
+        diagnostics,
+    )
+    ds.attrs["status"] = check_physical(nodes["phi"], "solve_steady")
     return ds
 
 
@@ -488,12 +599,16 @@ def make_profile_dataset(
 
 
 class SteadyInterpolant:
-    """The steady solver's own C1 interpolant of a :func:`solve_steady` result.
+    """The steady solver's own interpolant of a :func:`solve_steady` result.
 
     ``solve_bvp``'s solution is the cubic Hermite spline through the nodes with
     the node values and slopes, so evaluating these splines reproduces the
-    solver's interpolant without solving again. The one place that rebuilds it
-    (resampling, comparisons, peaks, means, warm starts).
+    solver's interpolant without solving again. A collocation result on its
+    own nodes (with ``attrs["element_edges"]``) is rebuilt as its piecewise
+    polynomials of ``attrs["degree"]`` (exact to round-off); a result
+    resampled at other points is treated as a cubic Hermite spline. The one
+    place that rebuilds it (resampling, comparisons, peaks, means, warm
+    starts).
 
     Args:
         ds: a :func:`solve_steady` Dataset (with ``dU_dy`` and ``dphi_dy``).
@@ -511,6 +626,13 @@ class SteadyInterpolant:
                 raise ValueError(msg)
         self.dataset = ds
         self.y = ds["y"].values
+        if "element_edges" in ds.attrs:
+            # a collocation result on its own nodes: its piecewise polynomials
+            edges = np.atleast_1d(np.asarray(ds.attrs["element_edges"], dtype=float))
+            degree = int(ds.attrs["degree"])
+            self.U = PiecewiseChebyshev.from_nodes(edges, degree, ds["U"].values)
+            self.phi = PiecewiseChebyshev.from_nodes(edges, degree, ds["phi"].values)
+            return
         self.U = CubicHermiteSpline(self.y, ds["U"].values, ds["dU_dy"].values)
         self.phi = CubicHermiteSpline(self.y, ds["phi"].values, ds["dphi_dy"].values)
 
@@ -535,9 +657,9 @@ class SteadyInterpolant:
         ``solve_steady(params, y=...)``)."""
         y = np.asarray(y, dtype=float)
         p = Params.from_attrs(self.dataset.attrs)
-        settings = {
-            k: v for k, v in self.dataset.attrs.items() if k not in _param_attr_names()
-        }
+        # the mesh attributes describe the nodes only, not other points
+        drop = _param_attr_names() | set(MESH_ATTRS)
+        settings = {k: v for k, v in self.dataset.attrs.items() if k not in drop}
         U, phi = self.U, self.phi
         return make_profile_dataset(
             p, y, U(y), phi(y), U.derivative()(y), phi.derivative()(y), settings

@@ -1,0 +1,54 @@
+"""Parameter homotopies: the easy neighbour of a hard parameter set, and the
+path between them.
+
+Both steady methods (:mod:`granpde.steady`'s solve_bvp path and
+:mod:`granpde.collocation`) reach hard parameters (S in the thousands, strong
+normal stresses, steep compaction) by continuation from a nearby parameter set
+that converges from the uniform first guess; this module is the one home of
+that neighbour and of the path to the target.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .params import Params
+
+__all__ = ["EASY", "LOG_CONTINUED", "easy_params", "interpolate_params"]
+
+#: parameters pulled towards these "easy" values to start a continuation
+EASY = {"S": 100.0, "c_normal": 3.0, "Br": -10.0, "k": 10.0, "G": 2.5}
+#: parameters continued in log space (positive scales) rather than linearly
+LOG_CONTINUED = ("S", "k", "G")
+
+
+def interpolate_params(easy: Params, target: Params, s: float) -> Params:
+    """The point ``s`` in [0, 1] of the path from ``easy`` to ``target``
+    (linear, or linear in log for the positive scales of LOG_CONTINUED)."""
+    changes = {}
+    for name in ("S", "k", "G", "Br", "M1", "M2"):
+        a, b = getattr(easy, name), getattr(target, name)
+        if a == b:
+            continue
+        if name in LOG_CONTINUED and a > 0 and b > 0:
+            changes[name] = math.exp((1 - s) * math.log(a) + s * math.log(b))
+        else:
+            changes[name] = (1 - s) * a + s * b
+    return target.replace(**changes) if changes else target
+
+
+def easy_params(p: Params) -> Params:
+    """A nearby parameter set that converges from the first guess."""
+    changes = {}
+    if p.S > EASY["S"]:
+        changes["S"] = EASY["S"]
+    if p.k > EASY["k"]:
+        changes["k"] = EASY["k"]
+    if p.G > EASY["G"]:
+        changes["G"] = EASY["G"]
+    if p.Br < EASY["Br"]:
+        changes["Br"] = EASY["Br"]
+    if p.c_normal > EASY["c_normal"]:
+        # keep M1 (it enters only N1); lower M2 so that 2 M1 + M2 = 3
+        changes["M2"] = EASY["c_normal"] - 2 * p.M1
+    return p.replace(**changes)
