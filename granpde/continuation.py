@@ -1,0 +1,524 @@
+"""Pseudo-arclength continuation of a solution branch ``F(z, p) = 0``.
+
+:func:`trace` follows the curve of solutions of ``m`` equations in ``m``
+unknowns ``z`` and one parameter ``p`` by its arclength, so that it goes round
+a fold (a turning point in p, where dF/dz is singular) and continues on the
+other side, which stepping in p cannot do. It is generic over the residual:
+granpde's branches (:mod:`granpde.branch`) use it, and the tests check it on
+problems with known answers.
+
+Each step (Keller's pseudo-arclength method):
+
+* **predictor**: from the last point ``x_i = (z_i, p_i)`` along the unit
+  tangent ``t_i`` by the step ``ds``;
+* **corrector**: Newton's method on the bordered system ``F(z, p) = 0``,
+  ``<t_i, x - x_i> = ds`` (the new point lies on the hyperplane normal to the
+  tangent at distance ``ds``), whose matrix ``[[J, F_p], [t_z/m, t_p]]`` is
+  regular at a fold, where ``J = dF/dz`` alone is singular;
+* **tangent** at the new point: the solution of ``[[J, F_p], [t_i]] t = [0, 1]``,
+  normalised, so it keeps the orientation of ``t_i``;
+* **step-size control**: ``ds`` grows by 1.5 after a corrector that converged
+  in at most :data:`FAST_NEWTON` iterations, shrinks by 2 after one that did
+  not converge, diverged, or turned the tangent by more than
+  :data:`MAX_TURN` radians, and stays within ``[min_step, max_step]``.
+
+Distances use the weighted norm ``|x|^2 = |z|^2 / m + p^2`` (z as a root mean
+square), so a discretised function's branch has an arclength that does not
+depend on its number of unknowns. The recorded arclength adds, per step, the
+length of the circular arc with the step's chord and the turn of its tangents
+(exact on a circle).
+
+A **fold** lies between two points whose tangents have p-components of
+opposite signs. It is refined by the Illinois (regula falsi) method on the
+tangent's p-component as a function of the arclength from the first of the two
+points; near the fold p(s) is a parabola, so an error e in s gives an error of
+order e^2 in p, and the refinement ends when the step in s would change p by
+less than ``fold_tol``.
+
+Jacobians may be dense (2D :class:`numpy.ndarray`), sparse (any
+:mod:`scipy.sparse` matrix) or banded (:class:`BandedMatrix`, LAPACK/
+:func:`scipy.linalg.solve_banded` layout). Dense bordered systems are solved
+with LAPACK, banded and sparse ones with a sparse LU (:func:`scipy.sparse.linalg.splu`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+__all__ = [
+    "BandedMatrix",
+    "ContinuationResult",
+    "trace",
+    "STATUS",
+    "FAST_NEWTON",
+    "MAX_TURN",
+]
+
+#: a corrector that converged in at most this many iterations lets ds grow
+FAST_NEWTON = 3
+#: largest angle (radians) between consecutive tangents of an accepted step
+MAX_TURN = 0.5
+_GROW, _SHRINK = 1.5, 0.5
+
+#: the status codes of :class:`ContinuationResult`
+STATUS = {
+    0: "reached the stop value",
+    1: "returned to the other end of the parameter range (after a fold)",
+    2: "max_points reached",
+    3: "the corrector failed: the step size fell below min_step",
+    4: "the start point did not converge",
+}
+
+
+class BandedMatrix(NamedTuple):
+    """A banded matrix in the layout of :func:`scipy.linalg.solve_banded`.
+
+    Entry (i, j) of the matrix is ``ab[u + i - j, j]``.
+
+    Attributes:
+        lower: number of sub-diagonals.
+        upper: number of super-diagonals.
+        ab: array of shape (lower + upper + 1, m).
+    """
+
+    lower: int
+    upper: int
+    ab: np.ndarray
+
+    def tosparse(self) -> sp.csc_matrix:
+        """The same matrix as a sparse CSC matrix."""
+        m = self.ab.shape[1]
+        offsets = self.upper - np.arange(self.lower + self.upper + 1)
+        return sp.dia_matrix((self.ab, offsets), shape=(m, m)).tocsc()
+
+
+@dataclass
+class ContinuationResult:
+    """The traced branch (like :class:`scipy.optimize.OptimizeResult`).
+
+    Attributes:
+        p: parameter values of the points, shape (k,).
+        z: states, one row per point, shape (k, m).
+        arclength: arclength of each point from the first, shape (k,).
+        tangent: unit tangents (z part then p), shape (k, m + 1).
+        folds: refined parameter values of the folds, in the order met.
+        fold_z: the states at the folds, shape (len(folds), m).
+        fold_arclength: arclength of each fold.
+        fold_index: i for a fold between point i and point i + 1.
+        newton_iterations: corrector iterations of each point.
+        status: a key of :data:`STATUS`.
+        message: what happened, with where it happened for a failure.
+        success: True if the branch reached the stop value or the other end.
+        nfev, njev: residual and Jacobian evaluations.
+        rejected: rejected steps.
+        wall_time: seconds spent.
+    """
+
+    p: np.ndarray
+    z: np.ndarray
+    arclength: np.ndarray
+    tangent: np.ndarray
+    folds: np.ndarray
+    fold_z: np.ndarray
+    fold_arclength: np.ndarray
+    fold_index: np.ndarray
+    newton_iterations: np.ndarray
+    status: int
+    message: str
+    success: bool
+    nfev: int = 0
+    njev: int = 0
+    rejected: int = 0
+    wall_time: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return (
+            f"ContinuationResult(points={self.p.size}, folds={self.folds.tolist()}, "
+            f"status={self.status}, message={self.message!r})"
+        )
+
+
+class _Failure(Exception):
+    """A corrector that did not converge (internal)."""
+
+
+class _Problem:
+    """The residual, its derivatives and the bordered solves of :func:`trace`."""
+
+    def __init__(self, residual, jacobian, dresidual_dp, m, p_scale):
+        self.residual, self.jacobian, self.dresidual_dp = (
+            residual,
+            jacobian,
+            dresidual_dp,
+        )
+        self.m = m
+        self.h = 1e-6 * p_scale  # central difference step of dF/dp
+        self.nfev = self.njev = 0
+
+    def F(self, z, p) -> np.ndarray:
+        self.nfev += 1
+        return np.asarray(self.residual(z, p), dtype=float)
+
+    def Fp(self, z, p) -> np.ndarray:
+        if self.dresidual_dp is not None:
+            return np.asarray(self.dresidual_dp(z, p), dtype=float)
+        # central difference: error O(h^2), enough for a Newton direction and
+        # for the tangent
+        return (self.F(z, p + self.h) - self.F(z, p - self.h)) / (2.0 * self.h)
+
+    def bordered(self, z, p, row: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        """A solver of ``[[J, F_p], [row]] x = b`` at (z, p).
+
+        Raises:
+            _Failure: the bordered matrix is singular or not finite.
+        """
+        self.njev += 1
+        J = self.jacobian(z, p)
+        Fp = self.Fp(z, p)
+        m = self.m
+        try:
+            if isinstance(J, BandedMatrix):
+                J = J.tosparse()
+            if sp.issparse(J):
+                A = sp.bmat(
+                    [
+                        [sp.csc_matrix(J), sp.csc_matrix(Fp.reshape(m, 1))],
+                        [
+                            sp.csc_matrix(row.reshape(1, m + 1)[:, :m]),
+                            sp.csc_matrix([[row[m]]]),
+                        ],
+                    ],
+                    format="csc",
+                )
+                if not np.all(np.isfinite(A.data)):
+                    raise _Failure("non-finite Jacobian")
+                return splu(A).solve
+            J = np.asarray(J, dtype=float)
+            if J.shape != (m, m):
+                msg = f"jacobian returned shape {J.shape}, expected {(m, m)}"
+                raise ValueError(msg)
+            A = np.empty((m + 1, m + 1))
+            A[:m, :m] = J
+            A[:m, m] = Fp
+            A[m] = row
+            if not np.all(np.isfinite(A)):
+                raise _Failure("non-finite Jacobian")
+            lu = la.lu_factor(A, check_finite=False)
+            if np.any(np.diag(lu[0]) == 0.0):
+                raise _Failure("singular bordered matrix")
+            return lambda b: la.lu_solve(lu, b, check_finite=False)
+        except RuntimeError as err:  # splu: "Factor is exactly singular"
+            raise _Failure(str(err)) from err
+
+
+class _Tracer:
+    """The state of one :func:`trace` run."""
+
+    def __init__(self, prob: _Problem, m: int, tol: float, max_newton: int):
+        self.prob, self.m, self.tol, self.max_newton = prob, m, tol, max_newton
+        # weights of the inner product: z as a root mean square, p as is
+        self.w = np.append(np.full(m, 1.0 / m), 1.0)
+
+    def norm(self, x) -> float:
+        return math.sqrt(float(np.dot(self.w * x, x)))
+
+    def arc(self, x_a, t_a, x_b, t_b) -> float:
+        """Arclength between two points: the circular arc through both with
+        the turn of their tangents (exact on a circle, error O(ds^5))."""
+        chord = self.norm(x_b - x_a)
+        cos = min(1.0, max(-1.0, float(np.dot(self.w * t_a, t_b))))
+        half = 0.5 * math.acos(cos)
+        return chord if half < 1e-8 else chord * half / math.sin(half)
+
+    def tangent(self, z, p, t_prev) -> np.ndarray:
+        """Unit tangent at (z, p), oriented along ``t_prev``."""
+        solve = self.prob.bordered(z, p, self.w * t_prev)
+        rhs = np.zeros(self.m + 1)
+        rhs[-1] = 1.0
+        t = solve(rhs)
+        nt = self.norm(t)
+        if not (math.isfinite(nt) and nt > 0):
+            raise _Failure("no tangent")
+        return t / nt
+
+    def correct(self, x_pred, row, target):
+        """Newton on F = 0 and ``row . x = target`` from ``x_pred``.
+
+        Returns:
+            the converged x and the number of iterations.
+        Raises:
+            _Failure: no convergence in ``max_newton`` iterations, divergence or
+                a non-finite iterate.
+        """
+        x = x_pred.copy()
+        m = self.m
+        last = math.inf
+        scale = 1.0 + self.norm(x)
+        for it in range(1, self.max_newton + 1):
+            F = self.prob.F(x[:m], x[m])
+            if not np.all(np.isfinite(F)):
+                raise _Failure("non-finite residual")
+            solve = self.prob.bordered(x[:m], x[m], row)
+            rhs = np.append(-F, target - float(np.dot(row, x)))
+            dx = solve(rhs)
+            step = self.norm(dx)
+            if not math.isfinite(step):
+                raise _Failure("non-finite Newton step")
+            if it > 1 and step > 0.5 * last:  # no contraction: diverging
+                raise _Failure(f"Newton diverges (step {step:.3g} after {last:.3g})")
+            x += dx
+            last = step
+            if step <= self.tol * scale:
+                return x, it
+        raise _Failure(f"Newton did not converge in {self.max_newton} iterations")
+
+    def step(self, x, t, ds):
+        """One predictor-corrector step of length ds from x along t."""
+        row = self.w * t
+        target = float(np.dot(row, x)) + ds
+        x_new, its = self.correct(x + ds * t, row, target)
+        t_new = self.tangent(x_new[: self.m], x_new[self.m], t)
+        return x_new, t_new, its
+
+
+def _check_step(name: str, value) -> float:
+    if not (
+        isinstance(value, (int, float, np.floating))
+        and math.isfinite(value)
+        and value > 0
+    ):
+        msg = f"{name}={value!r} must be a positive finite number"
+        raise ValueError(msg)
+    return float(value)
+
+
+def trace(
+    residual: Callable[[np.ndarray, float], np.ndarray],
+    jacobian: Callable[[np.ndarray, float], Any],
+    z0,
+    p0: float,
+    stop: float,
+    *,
+    dresidual_dp: Callable[[np.ndarray, float], np.ndarray] | None = None,
+    step: float | None = None,
+    min_step: float | None = None,
+    max_step: float | None = None,
+    max_points: int = 500,
+    bounds: tuple[float, float] | None = None,
+    tol: float = 1e-10,
+    max_newton: int = 10,
+    fold_tol: float = 1e-10,
+    callback: Callable[[np.ndarray, float], None] | None = None,
+) -> ContinuationResult:
+    """Trace the branch of ``residual(z, p) = 0`` from (z0, p0) towards p = stop.
+
+    The start point is first corrected at fixed p = p0 by Newton's method. The
+    branch then ends at p = ``stop`` (the last point lies exactly there), at
+    the other end of ``bounds`` (if it folds back; by default the range from
+    p0 to stop, so a branch that folds ends back at p0), or after
+    ``max_points`` points.
+
+    Args:
+        residual: F(z, p), an array of the size of z.
+        jacobian: dF/dz at (z, p): a 2D array, a :mod:`scipy.sparse` matrix or
+            a :class:`BandedMatrix`.
+        z0: a guess of the solution at p0.
+        p0: the start value of the parameter.
+        stop: the end value of the parameter (must differ from p0).
+        dresidual_dp: dF/dp at (z, p); by default central differences.
+        step: the first arclength step (default |stop - p0| / 20).
+        min_step: the smallest step before the corrector counts as failed
+            (default 1e-8 of ``step``).
+        max_step: the largest step (default |stop - p0| / 4).
+        max_points: the most points on the branch (the start point included).
+        bounds: the parameter range (lo, hi) that ends the branch; it must
+            contain p0 and stop.
+        tol: Newton converges when its step is below ``tol * (1 + |x|)``.
+        max_newton: Newton iterations per corrector.
+        fold_tol: the folds are refined until p is known to this accuracy
+            (relative to 1 + |p|).
+        callback: called with (z, p) of every accepted point.
+
+    Returns:
+        The branch as a :class:`ContinuationResult`. A failure does not raise:
+        ``success`` is False, ``message`` says where, and the points traced so
+        far are kept.
+
+    Raises:
+        ValueError: bad arguments (the message names the argument).
+    """
+    start_time = time.perf_counter()
+    z0 = np.array(z0, dtype=float).ravel()
+    m = z0.size
+    if m == 0 or not np.all(np.isfinite(z0)):
+        msg = f"z0 must be a non-empty finite array, got {z0!r}"
+        raise ValueError(msg)
+    p0, stop = float(p0), float(stop)
+    if not (math.isfinite(p0) and math.isfinite(stop)) or p0 == stop:
+        msg = f"p0={p0!r} and stop={stop!r} must be finite and different"
+        raise ValueError(msg)
+    span = abs(stop - p0)
+    lo, hi = (min(p0, stop), max(p0, stop)) if bounds is None else map(float, bounds)
+    if not (lo <= min(p0, stop) and hi >= max(p0, stop)):
+        msg = f"bounds={bounds!r} must contain p0={p0!r} and stop={stop!r}"
+        raise ValueError(msg)
+    ds = _check_step("step", span / 20 if step is None else step)
+    ds_max = _check_step(
+        "max_step", max(ds, span / 4) if max_step is None else max_step
+    )
+    ds_min = _check_step("min_step", 1e-8 * ds if min_step is None else min_step)
+    if not ds_min <= ds <= ds_max:
+        msg = (
+            "steps must satisfy min_step <= step <= max_step, got "
+            f"{ds_min}, {ds}, {ds_max}"
+        )
+        raise ValueError(msg)
+    if not (isinstance(max_points, (int, np.integer)) and max_points >= 2):
+        msg = f"max_points={max_points!r} must be an integer >= 2"
+        raise ValueError(msg)
+
+    prob = _Problem(residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop))
+    tr = _Tracer(prob, m, tol, max_newton)
+    direction = math.copysign(1.0, stop - p0)
+    pts, tans, arcs, iters = [], [], [], []
+    folds: list[tuple[float, np.ndarray, float, int]] = []
+    rejected = 0
+
+    def result(status: int, detail: str = "") -> ContinuationResult:
+        message = STATUS[status] + (f": {detail}" if detail else "")
+        k = len(pts)
+        Z = np.array([x[:m] for x in pts]).reshape(k, m)
+        return ContinuationResult(
+            p=np.array([x[m] for x in pts]),
+            z=Z,
+            arclength=np.array(arcs),
+            tangent=np.array(tans).reshape(k, m + 1),
+            folds=np.array([f[0] for f in folds]),
+            fold_z=np.array([f[1] for f in folds]).reshape(len(folds), m),
+            fold_arclength=np.array([f[2] for f in folds]),
+            fold_index=np.array([f[3] for f in folds], dtype=int),
+            newton_iterations=np.array(iters, dtype=int),
+            status=status,
+            message=message,
+            success=status in (0, 1),
+            nfev=prob.nfev,
+            njev=prob.njev,
+            rejected=rejected,
+            wall_time=time.perf_counter() - start_time,
+        )
+
+    # the start point, at fixed p = p0
+    e_p = np.zeros(m + 1)
+    e_p[m] = 1.0
+    try:
+        x, its = tr.correct(np.append(z0, p0), e_p, p0)
+        t = tr.tangent(x[:m], x[m], direction * e_p)
+    except _Failure as err:
+        return result(4, f"at p={p0:.10g}: {err}")
+    accept(pts, tans, arcs, iters, x, t, 0.0, its, callback, m)
+
+    while True:
+        if len(pts) >= max_points:
+            return result(2, f"last point p={x[m]:.10g}, arclength {arcs[-1]:.6g}")
+        try:
+            x_new, t_new, its = tr.step(x, t, ds)
+            turn = math.acos(min(1.0, max(-1.0, float(np.dot(tr.w * t, t_new)))))
+            if turn > MAX_TURN:
+                raise _Failure(f"the tangent turned by {turn:.3g} rad")
+        except _Failure as err:
+            rejected += 1
+            ds *= _SHRINK
+            if ds < ds_min:
+                return result(
+                    3,
+                    f"after p={x[m]:.10g} (arclength {arcs[-1]:.6g}), "
+                    f"step {ds / _SHRINK:.3g}: {err}",
+                )
+            continue
+        p_new = x_new[m]
+        end = stop if (p_new - stop) * direction >= 0 else None
+        if end is None and not lo <= p_new <= hi:
+            end = lo if p_new < lo else hi
+        if end is not None:
+            # the last point exactly at the end value: the corrector with the
+            # constraint p = end, from the secant between x and x_new
+            frac = (end - x[m]) / (p_new - x[m])
+            guess = x + frac * (x_new - x)
+            try:
+                x_end, its = tr.correct(guess, e_p, end)
+                t_end = tr.tangent(x_end[:m], x_end[m], t)
+            except _Failure:
+                rejected += 1
+                ds *= _SHRINK
+                if ds < ds_min:
+                    return result(3, f"at the end value p={end:.10g}")
+                continue
+            _note_fold(tr, folds, x, t, x_end, t_end, len(pts) - 1, arcs[-1], fold_tol)
+            s_end = arcs[-1] + tr.arc(x, t, x_end, t_end)
+            accept(pts, tans, arcs, iters, x_end, t_end, s_end, its, callback, m)
+            return result(0 if end == stop else 1)
+        _note_fold(tr, folds, x, t, x_new, t_new, len(pts) - 1, arcs[-1], fold_tol)
+        s_new = arcs[-1] + tr.arc(x, t, x_new, t_new)
+        x, t = x_new, t_new
+        accept(pts, tans, arcs, iters, x, t, s_new, its, callback, m)
+        if its <= FAST_NEWTON:
+            ds = min(ds_max, ds * _GROW)
+
+
+def accept(pts, tans, arcs, iters, x, t, s, its, callback, m) -> None:
+    """Append an accepted point (internal)."""
+    pts.append(x.copy())
+    tans.append(t.copy())
+    arcs.append(float(s))
+    iters.append(int(its))
+    if callback is not None:
+        callback(x[:m].copy(), float(x[m]))
+
+
+def _note_fold(tr, folds, x_a, t_a, x_b, t_b, index, s_a, fold_tol) -> None:
+    """Refine and record a fold between two accepted points, if there is one."""
+    m = tr.m
+    fa, fb = t_a[m], t_b[m]
+    if fa == 0.0 or fa * fb > 0.0:
+        return
+    # Illinois regula falsi on sigma -> t_p at the point sigma along t_a from
+    # x_a; the bracket [sa, sb] always holds the sign change
+    sa, sb = 0.0, float(np.dot(tr.w * t_a, x_b - x_a))
+    best = (abs(fb), x_b, t_b)
+    for _ in range(60):
+        s = (sa * fb - sb * fa) / (fb - fa)
+        try:
+            xf, tf, _ = tr.step(x_a, t_a, s)
+        except _Failure:
+            s = 0.5 * (sa + sb)  # fall back on bisection
+            try:
+                xf, tf, _ = tr.step(x_a, t_a, s)
+            except _Failure:
+                break
+        fs = tf[m]
+        if abs(fs) < best[0]:
+            best = (abs(fs), xf, tf)
+        # near the fold p = p_f + t_p^2 / (2 dt_p/ds): stop when the rest of
+        # the way to t_p = 0 moves p by less than fold_tol
+        slope = abs(fb - fa) / max(abs(sb - sa), 1e-300)
+        if fs == 0.0 or fs * fs / (2.0 * slope) <= fold_tol * (1.0 + abs(xf[m])):
+            break
+        if fs * fb < 0.0:
+            sa, fa = sb, fb
+        else:
+            fa *= 0.5  # Illinois: the kept end counts half
+        sb, fb = s, fs
+        if abs(sb - sa) <= 1e-15 * (1.0 + abs(sb)):
+            break
+    _, xf, tf = best
+    folds.append((float(xf[m]), xf[:m].copy(), s_a + tr.arc(x_a, t_a, xf, tf), index))

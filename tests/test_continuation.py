@@ -1,0 +1,200 @@
+"""The pseudo-arclength continuation engine on problems with known answers."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from granpde.continuation import STATUS, BandedMatrix, trace
+
+#: the fold of the continuous Bratu problem u'' + lambda e^u = 0, u(0)=u(1)=0
+BRATU_FOLD = 3.513830719
+
+
+def bratu(n: int, kind: str = "banded"):
+    """Residual, Jacobian (of the asked kind) and dF/dlambda of Bratu's
+    problem with n interior finite-difference points."""
+    h = 1.0 / (n + 1)
+
+    def F(u, lam):
+        up = np.concatenate([[0.0], u, [0.0]])
+        return (up[:-2] - 2 * up[1:-1] + up[2:]) / h**2 + lam * np.exp(u)
+
+    def J(u, lam):
+        ab = np.empty((3, n))
+        ab[0] = ab[2] = 1.0 / h**2
+        ab[1] = -2.0 / h**2 + lam * np.exp(u)
+        B = BandedMatrix(1, 1, ab)
+        if kind == "banded":
+            return B
+        if kind == "sparse":
+            return B.tosparse().tocsr()
+        return B.tosparse().toarray()
+
+    return F, J, lambda u, lam: np.exp(u)
+
+
+def bratu_theta(lam: float, upper: bool) -> float:
+    """theta of the exact Bratu solution: theta = sqrt(2 lam) cosh(theta/4)."""
+    from scipy.optimize import brentq
+
+    g = lambda th: th - math.sqrt(2 * lam) * math.cosh(th / 4)  # noqa: E731
+    # theta = 4.7987 is the fold
+    return brentq(g, 4.7987, 60.0) if upper else brentq(g, 1e-12, 4.7987)
+
+
+def test_bratu_fold_and_both_sides():
+    n = 200
+    F, J, Fp = bratu(n)
+    r = trace(F, J, np.zeros(n), 0.5, 4.0, dresidual_dp=Fp)
+    assert r.success and r.status == 1, r.message
+    # one fold, refined; the discrete fold converges to the continuous one
+    assert r.folds.size == 1
+    assert abs(r.folds[0] - BRATU_FOLD) < 1e-3
+    i = r.fold_index[0]
+    assert r.p[i] < r.folds[0] and r.p[i + 1] < r.folds[0]
+    assert np.all(r.p <= r.folds[0] + 1e-12)
+    # both sides: the lower branch at the start, the upper one at the end,
+    # both at lambda = 0.5 and each against the exact solution
+    assert r.p[0] == 0.5 and r.p[-1] == pytest.approx(0.5, abs=1e-12)
+    for u, upper in ((r.z[0], False), (r.z[-1], True)):
+        theta = bratu_theta(0.5, upper)
+        exact = 2 * math.log(math.cosh(theta / 4))  # u(1/2)
+        assert u.max() == pytest.approx(exact, rel=1e-3)
+    assert r.z[-1].max() > 5 > 0.2 > r.z[0].max()
+    # every point solves the discrete problem
+    for u, lam in zip(r.z, r.p, strict=True):
+        assert np.max(np.abs(F(u, lam))) < 1e-6
+    # the arclength grows
+    assert np.all(np.diff(r.arclength) > 0)
+
+
+def test_bratu_fold_converges_at_second_order():
+    folds = []
+    for n in (100, 200):
+        F, J, Fp = bratu(n)
+        folds.append(trace(F, J, np.zeros(n), 0.5, 4.0, dresidual_dp=Fp).folds[0])
+    e100, e200 = (abs(f - BRATU_FOLD) for f in folds)
+    assert 3.5 < e100 / e200 < 4.5
+
+
+@pytest.mark.parametrize("kind", ["dense", "sparse"])
+def test_jacobian_kinds_agree(kind):
+    n = 50
+    F, Jb, Fp = bratu(n, "banded")
+    ref = trace(F, Jb, np.zeros(n), 0.5, 4.0, dresidual_dp=Fp)
+    F, J, Fp = bratu(n, kind)
+    r = trace(F, J, np.zeros(n), 0.5, 4.0, dresidual_dp=Fp)
+    assert r.p.size == ref.p.size
+    np.testing.assert_allclose(r.p, ref.p, atol=1e-10)
+    np.testing.assert_allclose(r.folds, ref.folds, atol=1e-10)
+
+
+def test_finite_difference_dresidual_dp():
+    n = 50
+    F, J, Fp = bratu(n)
+    exact = trace(F, J, np.zeros(n), 0.5, 4.0, dresidual_dp=Fp)
+    approx = trace(F, J, np.zeros(n), 0.5, 4.0)
+    assert approx.folds[0] == pytest.approx(exact.folds[0], abs=1e-8)
+
+
+def circle():
+    """z^2 + p^2 = 1: a closed-form branch with folds at p = +-1."""
+    F = lambda z, p: np.array([z[0] ** 2 + p**2 - 1.0])  # noqa: E731
+    J = lambda z, p: np.array([[2.0 * z[0]]])  # noqa: E731
+    Fp = lambda z, p: np.array([2.0 * p])  # noqa: E731
+    return F, J, Fp
+
+
+def test_closed_form_branch_circle():
+    F, J, Fp = circle()
+    # start on the lower half at p = -0.5 (the guess is corrected first)
+    r = trace(F, J, [-0.8], -0.5, 2.0, dresidual_dp=Fp, bounds=(-0.5, 2.0))
+    assert r.status == 1, r.message
+    # every point on the circle
+    np.testing.assert_allclose(r.z[:, 0] ** 2 + r.p**2, 1.0, atol=1e-12)
+    # it went round the fold at p = 1 onto the upper half and back to -0.5
+    assert r.folds == pytest.approx([1.0], abs=1e-8)
+    assert abs(r.fold_z[0, 0]) < 1e-4
+    assert r.z[0, 0] < 0 < r.z[-1, 0]
+    assert r.p[-1] == pytest.approx(-0.5, abs=1e-14)
+    # the arclength is the angle swept: exact for circular arcs
+    angle = np.unwrap(np.arctan2(r.z[:, 0], r.p))
+    np.testing.assert_allclose(r.arclength, np.abs(angle - angle[0]), atol=1e-9)
+    assert r.arclength[-1] == pytest.approx(2 * math.acos(-0.5), abs=1e-9)
+    fold_angle = abs(0.0 - angle[0])
+    assert r.fold_arclength[0] == pytest.approx(fold_angle, abs=1e-6)
+    # the tangents are unit vectors tangent to the circle
+    np.testing.assert_allclose(np.hypot(r.tangent[:, 0], r.tangent[:, 1]), 1.0)
+    np.testing.assert_allclose(
+        r.tangent[:, 0] * r.z[:, 0] + r.tangent[:, 1] * r.p, 0.0, atol=1e-10
+    )
+
+
+def test_reaches_stop_exactly():
+    F, J, Fp = circle()
+    r = trace(F, J, [-0.8], -0.5, 0.9, dresidual_dp=Fp)
+    assert r.status == 0 and r.success
+    assert r.p[-1] == 0.9
+    assert r.z[-1, 0] == pytest.approx(-math.sqrt(1 - 0.81), abs=1e-12)
+    assert r.folds.size == 0
+
+
+def test_failure_keeps_last_good_point():
+    F0, J, Fp = circle()
+
+    def F(z, p):  # the residual is not defined beyond p = 0.3
+        return np.full(1, np.nan) if p > 0.3 else F0(z, p)
+
+    r = trace(F, J, [-0.8], -0.5, 0.9, dresidual_dp=Fp)
+    assert not r.success and r.status == 3
+    assert r.p.size >= 2 and r.p[-1] <= 0.3
+    assert r.z.shape == (r.p.size, 1)
+    assert f"after p={r.p[-1]:.10g}" in r.message
+    assert r.message.startswith(STATUS[3])
+
+
+def test_start_failure():
+    F, J, Fp = circle()
+    r = trace(F, J, [0.5], 2.0, 3.0, dresidual_dp=Fp)  # no solution at p = 2
+    assert r.status == 4 and not r.success and r.p.size == 0
+    assert "p=2" in r.message
+
+
+def test_max_points():
+    F, J, Fp = circle()
+    r = trace(F, J, [-0.8], -0.5, 0.9, dresidual_dp=Fp, max_points=3)
+    assert r.status == 2 and not r.success and r.p.size == 3
+
+
+@pytest.mark.parametrize(
+    "kw, word",
+    [
+        ({"step": -1.0}, "step"),
+        ({"max_points": 1}, "max_points"),
+        ({"bounds": (0.0, 0.5)}, "bounds"),
+        ({"step": 1.0, "max_step": 0.1}, "max_step"),
+    ],
+)
+def test_bad_arguments(kw, word):
+    F, J, Fp = circle()
+    with pytest.raises(ValueError, match=word):
+        trace(F, J, [-0.8], -0.5, 0.9, **kw)
+
+
+def test_same_start_and_stop():
+    F, J, _ = circle()
+    with pytest.raises(ValueError, match="p0"):
+        trace(F, J, [-0.8], 0.5, 0.5)
+
+
+def test_banded_matrix_layout():
+    A = np.array([[1.0, 2, 0, 0], [3, 4, 5, 0], [0, 6, 7, 8], [0, 0, 9, 10]])
+    ab = np.zeros((3, 4))
+    for i in range(4):
+        for j in range(4):
+            if abs(i - j) <= 1:
+                ab[1 + i - j, j] = A[i, j]
+    np.testing.assert_array_equal(BandedMatrix(1, 1, ab).tosparse().toarray(), A)
+    assert sp.issparse(BandedMatrix(1, 1, ab).tosparse())
