@@ -587,6 +587,66 @@ def _add_study_parsers(sub) -> None:
     sw.set_defaults(func=_cmd_sweep)
 
 
+# -- stability and branches ------------------------------------------------------
+def _cmd_stability(args) -> int:
+    from .plotting import plot_stability
+    from .stability import stability
+    from .storage import write_netcdf
+
+    p = _params(args)
+    settings = _settings(args, RelaxSettings, method="ptc", keep_trajectory=False)
+    nc, png = _calibration_outputs(
+        args.out, ["stability.nc", "stability.png"], args.overwrite
+    )
+    ds = stability(p, settings=settings, modes=args.modes)
+    write_netcdf(ds, nc, overwrite=args.overwrite)
+    plot_stability(ds, png)
+    a = ds.attrs
+    print(
+        f"stability at n = {a['n']}, mobility {a['mobility']:g} "
+        f"({a['wall_time'] * 1e3:.0f} ms)"
+    )
+    print("  mode   growth rate    frequency  pseudo-time share")
+    for i in range(ds.sizes["mode"]):
+        print(
+            f"  {i:4d}  {float(ds['growth_rate'][i]):12.6g}  "
+            f"{float(ds['frequency'][i]):11.4g}  "
+            f"{float(ds['pseudo_time_share'][i]):17.3f}"
+        )
+    print(
+        f"  relaxation time {float(ds['relaxation_time']):.6g}; leading growth "
+        f"rate at 2n = {2 * a['n']}: {a['leading_growth_rate_2n']:.6g} "
+        f"(change {a['growth_rate_change_2n']:.2g})"
+    )
+    print("  excluded: the conserved-mass mode (eigenvalue 0)")
+    print(f"wrote {nc} and {png}")
+    return 0
+
+
+def _add_stability_parsers(sub) -> None:
+    """``granpde stability`` and ``granpde branch``."""
+    sb = sub.add_parser(
+        "stability", help="eigenvalues of the relaxation at the steady state"
+    )
+    _add_param_options(sb)
+    group = sb.add_argument_group("RelaxSettings (the steady state and the grid)")
+    for name in ("n", "mobility", "tol"):
+        kind = RelaxSettings._RULES[name][0]
+        default = getattr(RelaxSettings(), name)
+        group.add_argument(
+            f"--{name}",
+            type=kind,
+            metavar="X",
+            help=f"{RelaxSettings.help(name)}; default {default}",
+        )
+    sb.add_argument(
+        "--modes", type=int, default=6, help="number of eigenvalues, slowest first (6)"
+    )
+    sb.add_argument("--out", default="runs/out/stability", help="output folder")
+    sb.add_argument("--overwrite", action="store_true", help="replace outputs")
+    sb.set_defaults(func=_cmd_stability)
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The ``granpde`` argument parser."""
     parser = argparse.ArgumentParser(
@@ -611,6 +671,7 @@ def make_parser() -> argparse.ArgumentParser:
     )
     cp.set_defaults(func=_cmd_compare)
     _add_calibration_parsers(sub)
+    _add_stability_parsers(sub)
     return parser
 
 

@@ -867,3 +867,66 @@ def plot_fit(result: Any, path: str | os.PathLike) -> Path:
         f"{text};  reduced chi2 = {result.reduced_chi2:.3g}", fontsize="medium"
     )
     return _save(fig, path)
+
+
+# -- stability spectrum and branches -------------------------------------------------
+def plot_stability(ds: xr.Dataset, path: str | os.PathLike, *, shown: int = 3) -> Path:
+    """The spectrum of the relaxation and its slowest modes.
+
+    Left: the eigenvalues in the complex plane, coloured by their pseudo-time
+    share (1: a mode of the phi relaxation, whose rate scales with the
+    mobility; 0: a mode of U in physical time). Middle and right: the U and
+    phi parts of the ``shown`` slowest modes.
+
+    Args:
+        ds: a :func:`granpde.stability` Dataset.
+        path: file to write.
+        shown: how many modes to draw.
+
+    Returns:
+        The path written.
+    """
+    fig = _new_figure(3, width=13.0, height=4.2)
+    ax_s, ax_U, ax_phi = fig.axes
+    rate, freq = ds["growth_rate"].values, ds["frequency"].values
+    share = ds["pseudo_time_share"].values if "pseudo_time_share" in ds else None
+    points = ax_s.scatter(
+        rate,
+        freq,
+        c=share if share is not None else "C0",
+        cmap="coolwarm",
+        vmin=0.0,
+        vmax=1.0,
+        s=36,
+        zorder=3,
+    )
+    if share is not None:
+        fig.colorbar(points, ax=ax_s, label="pseudo-time share")
+    ax_s.axvline(0.0, color="0.5", lw=0.6)
+    span = max(abs(float(rate.min())), abs(float(rate.max())), 1e-12)
+    ax_s.set_xlim(min(-1.05 * span, 0.0), max(0.1 * span, 1.05 * float(rate.max())))
+    ax_s.set_xlabel("growth rate (real part)")
+    ax_s.set_ylabel("angular frequency (imaginary part)")
+    ax_s.set_title(
+        f"spectrum; relaxation time {float(ds['relaxation_time']):.4g}",
+        fontsize="medium",
+    )
+    ax_s.grid(alpha=0.3)
+    for i in range(min(shown, ds.sizes["mode"])):
+        label = f"mode {i}: {rate[i]:.4g}" + (f" {freq[i]:+.3g}i" if freq[i] else "")
+        ax_U.plot(ds["y_face"], ds["U_mode"].isel(mode=i), color=f"C{i}", label=label)
+        ax_phi.plot(ds["y"], ds["phi_mode"].isel(mode=i), color=f"C{i}")
+    for ax, name in ((ax_U, "U"), (ax_phi, r"\phi")):
+        ax.set_xlabel("y")
+        ax.set_ylabel(rf"eigenmode of ${name}$ (real part)")
+        ax.set_xlim(-1, 1)
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.grid(alpha=0.3)
+    ax_U.legend(fontsize="small")
+    fig.suptitle(
+        f"linear stability of the steady flow (n = {ds.attrs.get('n', '?')}, "
+        f"mobility {ds.attrs.get('mobility', 1.0):g}; the conserved-mass mode, "
+        "eigenvalue 0, is excluded)",
+        fontsize="medium",
+    )
+    return _save(fig, path)

@@ -342,6 +342,9 @@ def stability(
     s = _ptc_settings(settings)
     if n is not None:
         s = s.replace(n=n)
+    if not (isinstance(modes, (int, np.integer)) and 1 <= modes <= 2 * s.n - 4):
+        msg = f"modes={modes!r} must be an integer in [1, {2 * s.n - 4}] at n={s.n}"
+        raise ValueError(msg)
     coef = disc.coefficients(p, s.mobility)
     z, residual = steady_point(p, s, z0=z0)
     t_steady = time.perf_counter() - start
