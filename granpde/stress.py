@@ -13,8 +13,10 @@ relax: ``blow-up`` (non-finite or phi <= 0 that no step avoids), ``residual
 stall`` (not steady within the step or time limit), ``phi leaves [0, 1]``.
 
 Never a silent NaN: both solvers raise on numerical failure, and the
-classification is recorded. Outputs: ``stress.csv``, ``stress-map.png`` (share
-of each outcome per parameter level, per solver) and ``stress.md``.
+classification is recorded. Where the relaxation converged, the column
+``growth_rate`` holds the leading growth rate of its linearisation
+(:func:`granpde.stability`). Outputs: ``stress.csv``, ``stress-map.png``
+(share of each outcome per parameter level, per solver) and ``stress.md``.
 """
 
 from __future__ import annotations
@@ -116,8 +118,30 @@ def run_batch(batch: list[dict], steady: SteadySettings, relax: RelaxSettings) -
         for key in ("steady_reason", "relax_reason"):
             if key in r:
                 row[key] = r[key]
+        row["growth_rate"] = _growth_rate(case, relax)
         rows.append(row)
     return rows
+
+
+def _growth_rate(case, relax: RelaxSettings) -> float:
+    """Leading growth rate of the relaxation at the case's relaxed state
+    (:func:`granpde.stability`, Newton from that state; NaN if the relaxation
+    or the spectrum failed)."""
+    from .errors import NumericalError
+    from .grid import interleave
+    from .stability import stability
+
+    ds = case.relaxed
+    if ds is None or case.row.get("relax_status") != "converged":
+        return float("nan")
+    z0 = interleave(ds["phi"].values[-1], ds["U"].values[-1])
+    try:
+        st = stability(
+            case.params, settings=relax, z0=z0, modes=1, check_convergence=False
+        )
+    except NumericalError:
+        return float("nan")
+    return float(st["growth_rate"][0])
 
 
 def run_stress(
@@ -195,6 +219,16 @@ def _report(rows: list[dict], seconds: float) -> str:
             f"{max(r['diff_max_rel_U'] for r in both):.2e} in U/max U and "
             f"{max(r['diff_max_phi'] for r in both):.2e} in phi (median "
             f"{np.median([r['diff_max_phi'] for r in both]):.2e}).",
+        ]
+    rates = [
+        r["growth_rate"] for r in rows if np.isfinite(r.get("growth_rate", np.nan))
+    ]
+    if rates:
+        lines += [
+            "",
+            f"Leading growth rate of the relaxation (`granpde.stability`, "
+            f"{len(rates)} cases): from {min(rates):.4g} to {max(rates):.4g}; "
+            f"{sum(g >= 0 for g in rates)} cases with growth rate >= 0.",
         ]
     lines += [
         "",

@@ -1,0 +1,122 @@
+"""Benchmark of ``granpde.stability``: its cost and its check against the relaxation.
+
+Run on purpose (it is not a test)::
+
+    python benchmarks/stability.py            # 9 repetitions
+    python benchmarks/stability.py --quick    # 3 repetitions, n = 64 decay only
+
+1. Cost at n = 256, base case (warm medians, same run): the eigen-solve alone
+   (shift-invert ``eigs`` at sigma = 0 on the mass-constrained bordered
+   operator, 6 modes, with the left eigenvectors of the pseudo-time share)
+   against a dense eigen-decomposition of the same 511 x 511 Jacobian
+   (``scipy.linalg.eig``), and the whole ``stability()`` call without and
+   with the 2n check. Target: the eigen-solve <= 50 ms.
+2. The leading growth rate against the late-time decay rate of a ros2
+   relaxation (slope of ln(max distance to the steady state) in t while the
+   distance falls from 1e-3 to 1e-7), for the base case, Figure 5 and the
+   corners G = 10 and S = 3000, at n = 64: with ros2's default rtol = 1e-3
+   and with rtol = 1e-8 (time-accurate down to the 1e-7 distance). Target:
+   within 2 %.
+
+The process is pinned to one core and BLAS/OpenMP/numba threads are set to 1.
+"""
+
+from __future__ import annotations
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+
+import _common  # noqa: F401  (first: one thread per library and one core)
+import numpy as np  # noqa: E402
+import scipy.linalg as la  # noqa: E402
+from _common import environment, median_time, verdict  # noqa: E402
+
+import granpde  # noqa: E402
+from granpde import discretization as disc  # noqa: E402
+from granpde.stability import (  # noqa: E402
+    jacobian_sparse,
+    spectrum,
+    stability,
+    steady_point,
+)
+
+CASES = {
+    "base": granpde.Params(),
+    "Fig. 5 (alpha 80, M2 94)": granpde.Params(alpha_deg=80, M2=94),
+    "G = 10": granpde.Params(G=10),
+    "S = 3000": granpde.Params(S=3000),
+}
+
+
+def decay_rate(p, n, rtol, steady) -> float:
+    """Late-time decay rate of a ros2 relaxation towards ``steady``."""
+    ds = granpde.relax(
+        p,
+        n=n,
+        method="ros2",
+        tol=1e-11,
+        rtol=rtol,
+        atol=rtol * 1e-4,
+        frames_per_decade=40,
+        max_frames=5000,
+        progress=False,
+    )
+    dU = np.abs(ds["U"].values - steady["U"].values).max(axis=1)
+    dphi = np.abs(ds["phi"].values - steady["phi"].values).max(axis=1)
+    dist = np.maximum(dU, dphi)
+    sel = (dist < 1e-3) & (dist > 1e-7)
+    return float(np.polyfit(ds["t"].values[sel], np.log(dist[sel]), 1)[0])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    repeats = 3 if args.quick else 9
+    print(environment(repeats))
+    n = 256
+    p = granpde.Params()
+    z, _ = steady_point(p, granpde.RelaxSettings(n=n))
+    coef = disc.coefficients(p)
+    t_eigs, spec = median_time(lambda: spectrum(z, coef, 6), repeats)
+    dense = jacobian_sparse(z, coef).toarray()
+    t_dense, (w, _) = median_time(lambda: la.eig(dense), max(1, repeats // 3))
+    t_call, _ = median_time(lambda: stability(p, n=n, check_convergence=False), repeats)
+    t_full, ds = median_time(lambda: stability(p, n=n), repeats)
+    lead_dense = np.sort(w.real)[-2]  # the largest is the mass mode's 0
+    print(f"\n## cost at n = {n}, base case")
+    print("| what | time (ms) |")
+    print("|---|---:|")
+    print(f"| eigs, shift-invert, 6 modes (+ left vectors) | {t_eigs * 1e3:.1f} |")
+    print(f"| dense scipy.linalg.eig, 511 x 511 | {t_dense * 1e3:.1f} |")
+    print(f"| stability(), no 2n check (ptc + Newton + eigs) | {t_call * 1e3:.1f} |")
+    print(f"| stability(), with the 2n check | {t_full * 1e3:.1f} |")
+    print(
+        f"dense / eigs = {t_dense / t_eigs:.0f}x; leading eigenvalue eigs "
+        f"{spec.leading.real:.10f}, dense {lead_dense:.10f}; eigen-solve <= 50 ms: "
+        f"{verdict(t_eigs <= 0.05)}; change n -> 2n "
+        f"{ds.attrs['growth_rate_change_2n']:.2g}"
+    )
+    print("\n## leading growth rate vs ros2 decay rate, n = 64")
+    print(
+        "| case | growth rate | decay, rtol 1e-3 | decay, rtol 1e-8 | "
+        "rel. diff (1e-8) | within 2 % |"
+    )
+    print("|---|---:|---:|---:|---:|---|")
+    ok = t_eigs <= 0.05
+    for name, q in CASES.items():
+        st = stability(q, n=64, modes=2, check_convergence=False)
+        lead = float(st["growth_rate"][0])
+        coarse = decay_rate(q, 64, 1e-3, st)
+        fine = decay_rate(q, 64, 1e-8, st)
+        diff = fine / lead - 1
+        ok &= abs(diff) <= 0.02
+        print(
+            f"| {name} | {lead:.5f} | {coarse:.5f} | {fine:.5f} | {diff:+.2%} | "
+            f"{verdict(abs(diff) <= 0.02)} |"
+        )
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

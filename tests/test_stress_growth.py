@@ -1,0 +1,27 @@
+"""``granpde stress`` records the leading growth rate of each converged case."""
+
+import math
+
+import pytest
+
+from granpde import Params
+from granpde.stability import stability
+from granpde.stress import LEVELS, RELAX, STEADY, _report, run_batch
+
+
+def test_stress_rows_have_the_growth_rate():
+    corners = (
+        [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0],  # the base case
+        [100.0, 3.0, 20.0, 2.5, 0.4, -0.1, 10.0],  # phi leaves [0, 1]
+    )
+    rows = run_batch(
+        [dict(zip(LEVELS, v, strict=True)) for v in corners], STEADY, RELAX
+    )
+    expected = float(
+        stability(Params(), n=RELAX.n, check_convergence=False)["growth_rate"][0]
+    )
+    assert rows[0]["growth_rate"] == pytest.approx(expected, rel=1e-9)
+    assert rows[0]["growth_rate"] == pytest.approx(-1.0565, abs=1e-3)
+    assert rows[1]["relax"] != "converged" and math.isnan(rows[1]["growth_rate"])
+    report = _report(rows, 1.0)
+    assert "Leading growth rate" in report and "1 cases" in report
