@@ -76,6 +76,7 @@ STATUS = {
     2: "max_points reached",
     3: "the corrector failed: the step size fell below min_step",
     4: "the start point did not converge",
+    5: "stopped by the callback",
 }
 
 
@@ -318,7 +319,8 @@ def trace(
     tol: float = 1e-10,
     max_newton: int = 10,
     fold_tol: float = 1e-10,
-    callback: Callable[[np.ndarray, float], None] | None = None,
+    callback: Callable[[np.ndarray, float], bool | None] | None = None,
+    direction: float | None = None,
 ) -> ContinuationResult:
     """Trace the branch of ``residual(z, p) = 0`` from (z0, p0) towards p = stop.
 
@@ -347,7 +349,11 @@ def trace(
         max_newton: Newton iterations per corrector.
         fold_tol: the folds are refined until p is known to this accuracy
             (relative to 1 + |p|).
-        callback: called with (z, p) of every accepted point.
+        callback: called with (z, p) of every accepted point; if it returns
+            a true value, the branch ends there (status 5, success False), e.g. for a
+            caller that re-meshes.
+        direction: the sign of dp/ds at the start (default: towards stop),
+            e.g. to go on from a point past a fold.
 
     Returns:
         The branch as a :class:`ContinuationResult`. A failure does not raise:
@@ -389,7 +395,12 @@ def trace(
 
     prob = _Problem(residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop))
     tr = _Tracer(prob, m, tol, max_newton)
-    direction = math.copysign(1.0, stop - p0)
+    if direction is None:
+        direction = stop - p0
+    if not (isinstance(direction, (int, float)) and direction != 0):
+        msg = f"direction={direction!r} must be a non-zero number (its sign counts)"
+        raise ValueError(msg)
+    direction = math.copysign(1.0, direction)
     pts, tans, arcs, iters = [], [], [], []
     folds: list[tuple[float, np.ndarray, float, int]] = []
     rejected = 0
@@ -425,7 +436,8 @@ def trace(
         t = tr.tangent(x[:m], x[m], direction * e_p)
     except _Failure as err:
         return result(4, f"at p={p0:.10g}: {err}")
-    accept(pts, tans, arcs, iters, x, t, 0.0, its, callback, m)
+    if accept(pts, tans, arcs, iters, x, t, 0.0, its, callback, m):
+        return result(5, f"at p={x[m]:.10g}")
 
     while True:
         if len(pts) >= max_points:
@@ -446,7 +458,7 @@ def trace(
                 )
             continue
         p_new = x_new[m]
-        end = stop if (p_new - stop) * direction >= 0 else None
+        end = stop if (p_new - stop) * (x[m] - stop) <= 0 else None
         if end is None and not lo <= p_new <= hi:
             end = lo if p_new < lo else hi
         if end is not None:
@@ -470,19 +482,19 @@ def trace(
         _note_fold(tr, folds, x, t, x_new, t_new, len(pts) - 1, arcs[-1], fold_tol)
         s_new = arcs[-1] + tr.arc(x, t, x_new, t_new)
         x, t = x_new, t_new
-        accept(pts, tans, arcs, iters, x, t, s_new, its, callback, m)
+        if accept(pts, tans, arcs, iters, x, t, s_new, its, callback, m):
+            return result(5, f"at p={x[m]:.10g}, arclength {s_new:.6g}")
         if its <= FAST_NEWTON:
             ds = min(ds_max, ds * _GROW)
 
 
-def accept(pts, tans, arcs, iters, x, t, s, its, callback, m) -> None:
-    """Append an accepted point (internal)."""
+def accept(pts, tans, arcs, iters, x, t, s, its, callback, m) -> bool:
+    """Append an accepted point; whether the callback asks to stop (internal)."""
     pts.append(x.copy())
     tans.append(t.copy())
     arcs.append(float(s))
     iters.append(int(its))
-    if callback is not None:
-        callback(x[:m].copy(), float(x[m]))
+    return callback is not None and bool(callback(x[:m].copy(), float(x[m])))
 
 
 def _note_fold(tr, folds, x_a, t_a, x_b, t_b, index, s_a, fold_tol) -> None:

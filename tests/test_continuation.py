@@ -198,3 +198,33 @@ def test_banded_matrix_layout():
                 ab[1 + i - j, j] = A[i, j]
     np.testing.assert_array_equal(BandedMatrix(1, 1, ab).tosparse().toarray(), A)
     assert sp.issparse(BandedMatrix(1, 1, ab).tosparse())
+
+
+def test_callback_stops_and_direction_restarts():
+    F, J, Fp = circle()
+    seen = []
+
+    def stop_at_fold_side(z, p):
+        seen.append(p)
+        return z[0] > 0.3  # past the fold, on the upper half
+
+    r = trace(
+        F,
+        J,
+        [-0.8],
+        -0.5,
+        2.0,
+        dresidual_dp=Fp,
+        bounds=(-0.5, 2.0),
+        callback=stop_at_fold_side,
+    )
+    assert r.status == 5 and not r.success and r.z[-1, 0] > 0.3
+    assert seen == list(r.p) and r.folds.size == 1
+    # go on from the last point, now with p decreasing
+    r2 = trace(
+        F, J, r.z[-1], r.p[-1], 2.0, dresidual_dp=Fp, bounds=(-0.5, 2.0), direction=-1
+    )
+    assert r2.status == 1 and r2.p[-1] == pytest.approx(-0.5)
+    assert np.all(np.diff(r2.p) < 0) and r2.folds.size == 0
+    with pytest.raises(ValueError, match="direction"):
+        trace(F, J, [-0.8], -0.5, 0.9, direction=0)
