@@ -278,8 +278,13 @@ class _Tracer:
             if it > 1 and step > 0.5 * last:  # no contraction: diverging
                 raise _Failure(f"Newton diverges (step {step:.3g} after {last:.3g})")
             x += dx
+            # the error left after this step: the step itself times the
+            # contraction theta / (1 - theta) of the last two (quadratic
+            # convergence makes it far smaller than the step)
+            theta = step / last if it > 1 else 1.0
+            left = step if theta >= 0.5 else step * theta / (1.0 - theta)
             last = step
-            if step <= self.tol * scale:
+            if step <= self.tol * scale or left <= self.tol * scale:
                 return x, it
         raise _Failure(f"Newton did not converge in {self.max_newton} iterations")
 
@@ -345,7 +350,9 @@ def trace(
         max_points: the most points on the branch (the start point included).
         bounds: the parameter range (lo, hi) that ends the branch; it must
             contain p0 and stop.
-        tol: Newton converges when its step is below ``tol * (1 + |x|)``.
+        tol: Newton converges when the error left after a step (the step, or
+            the step times theta / (1 - theta) with theta the contraction of
+            the last two steps) is below ``tol * (1 + |x|)``.
         max_newton: Newton iterations per corrector.
         fold_tol: the folds are refined until p is known to this accuracy
             (relative to 1 + |p|).
@@ -464,8 +471,17 @@ def trace(
         if end is not None:
             # the last point exactly at the end value: the corrector with the
             # constraint p = end, from the secant between x and x_new
-            frac = (end - x[m]) / (p_new - x[m])
-            guess = x + frac * (x_new - x)
+            guess = x + (end - x[m]) / (p_new - x[m]) * (x_new - x)
+        elif t_new[m] != 0.0:
+            # an end closer than a third of the next step: go there instead of
+            # to x_new (no near-duplicate last point)
+            near = (
+                stop if (stop - p_new) * t_new[m] > 0 else (hi if t_new[m] > 0 else lo)
+            )
+            if abs(near - p_new) < ds * abs(t_new[m]) / 3:
+                end = near
+                guess = x_new + (near - p_new) / t_new[m] * t_new
+        if end is not None:
             try:
                 x_end, its = tr.correct(guess, e_p, end)
                 t_end = tr.tangent(x_end[:m], x_end[m], t)

@@ -1,0 +1,426 @@
+"""Branches of steady states: the steady flow as one parameter moves.
+
+:func:`branch` follows the steady state of :class:`~granpde.params.Params`
+as the parameter ``name`` moves from its value in ``params`` to ``stop``, by
+pseudo-arclength continuation (:func:`granpde.continuation.trace`), so it
+goes round folds (turning points, where the steady state stops existing on
+one side) and goes on along the other side. At every point it records the
+profiles, the measures that sweeps record (peak U, its position, phi at the
+plates) and the leading growth rate of the relaxation there
+(:func:`granpde.stability.spectrum`), so the stable and unstable parts of a
+branch can be told apart.
+
+The steady problem is an adapter with the interface of the collocation
+steady solver (``granpde.collocation``: ``residual(z, params)``,
+``jacobian(z, params)``, ``profiles(z, y)``, ``error_estimate(z, params)``):
+
+* :class:`CollocationSteady`, the steady solver's accurate discretisation,
+  when ``granpde.collocation`` is there; its mesh is fixed along a segment
+  of the branch, and where its error estimate exceeds ``remesh_tol`` the
+  branch is re-solved on a new mesh at that point and continued from there;
+* :class:`FiniteVolumeSteady`, the relaxation's staggered finite-volume
+  steady system on ``n`` cells (``f(z) = 0`` with ``mean(phi) = N``, second
+  order in 1/n), otherwise or on request (``method="finite-volume"``).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import time
+import warnings
+
+import numpy as np
+import xarray as xr
+from scipy.optimize import minimize_scalar
+
+from . import discretization as disc
+from .continuation import ContinuationResult, trace
+from .errors import NumericalError
+from .grid import cell_centres, faces
+from .params import ParameterWarning, Params
+from .sensitivity import bordered_jacobian, bordered_residual
+from .settings import RelaxSettings, SteadySettings
+from .stability import spectrum, steady_point
+from .storage import dimensionless, param_attrs, var_attrs
+
+__all__ = [
+    "branch",
+    "BranchError",
+    "FiniteVolumeSteady",
+    "CollocationSteady",
+    "make_steady_problem",
+    "METHODS",
+]
+
+#: the steady discretisations :func:`branch` can follow
+METHODS = ("auto", "collocation", "finite-volume")
+
+
+class BranchError(NumericalError):
+    """The continuation failed; ``partial`` holds the branch up to the last
+    good point (a Dataset, ``status = "failed"``), or None if no point
+    converged."""
+
+    def __init__(self, msg: str, partial: xr.Dataset | None = None):
+        super().__init__(msg)
+        self.partial = partial
+
+
+class FiniteVolumeSteady:
+    """The relaxation's steady system on ``n`` cells as a continuation problem.
+
+    Unknowns: the interleaved ``z = [phi_0, U_1, ..., phi_{n-1}]`` of
+    :mod:`granpde.discretization`; residual: the rate ``f(z)`` with its last
+    phi row replaced by the mean constraint
+    (:func:`granpde.sensitivity.bordered_residual`), Jacobian exact and sparse.
+    """
+
+    name = "finite-volume"
+
+    def __init__(self, n: int = 256):
+        self.n = int(n)
+
+    def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
+        """The steady state at ``params`` (ptc and Newton, or Newton from z0)."""
+        return steady_point(params, RelaxSettings(n=self.n), z0=z0)[0]
+
+    def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
+        return bordered_residual(z, disc.coefficients(params), params.N)
+
+    def jacobian(self, z: np.ndarray, params: Params):
+        return bordered_jacobian(z, disc.coefficients(params))
+
+    def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """U (from the faces) and phi (from the cells, extrapolated linearly
+        over the half cells at the plates) at the points y, linearly."""
+        n = (z.size + 1) // 2
+        U = np.interp(y, faces(n), np.concatenate([[0.0], z[1::2], [0.0]]))
+        yc, phi = cell_centres(n), z[0::2]
+        out = np.interp(y, yc, phi)
+        lo, hi = y < yc[0], y > yc[-1]
+        out[lo] = phi[0] + (y[lo] - yc[0]) * (phi[1] - phi[0]) / (yc[1] - yc[0])
+        out[hi] = phi[-1] + (y[hi] - yc[-1]) * (phi[-1] - phi[-2]) / (yc[-1] - yc[-2])
+        return U, out
+
+    def error_estimate(self, z: np.ndarray, params: Params) -> float:
+        return math.nan  # not available: second order in 1/n
+
+    def needs_remesh(self, z: np.ndarray, params: Params) -> bool:
+        return False
+
+
+class CollocationSteady:
+    """The collocation steady solver's discretisation (``granpde.collocation``).
+
+    A segment of a branch keeps one mesh; :meth:`start` solves on a new one.
+    """
+
+    name = "collocation"
+
+    def __init__(
+        self, settings: SteadySettings | None = None, remesh_tol: float = 1e-9
+    ):
+        from . import collocation
+
+        self._col = collocation
+        self.settings = SteadySettings() if settings is None else settings
+        self.remesh_tol = float(remesh_tol)
+        self.problem = None
+
+    def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
+        self.problem, z = self._col.solve_z(params, self.settings)
+        return z
+
+    def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
+        return self.problem.residual(z, params)
+
+    def jacobian(self, z: np.ndarray, params: Params):
+        return self.problem.jacobian(z, params)
+
+    def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.problem.profiles(z, y)
+
+    def error_estimate(self, z: np.ndarray, params: Params) -> float:
+        return float(self.problem.error_estimate(z, params))
+
+    def needs_remesh(self, z: np.ndarray, params: Params) -> bool:
+        return not self.error_estimate(z, params) <= self.remesh_tol
+
+
+def make_steady_problem(
+    method: str = "auto", *, settings: SteadySettings | None = None, n: int = 256
+):
+    """The continuation problem of ``method`` (see :data:`METHODS`)."""
+    if method not in METHODS:
+        msg = f"method={method!r} is not allowed: one of {', '.join(METHODS)}"
+        raise ValueError(msg)
+    has_collocation = importlib.util.find_spec("granpde.collocation") is not None
+    if method == "collocation" and not has_collocation:
+        msg = "method='collocation' needs granpde.collocation, which is not installed"
+        raise ValueError(msg)
+    if method == "collocation" or (method == "auto" and has_collocation):
+        return CollocationSteady(settings)
+    return FiniteVolumeSteady(n)
+
+
+def _check(params, name: str, stop) -> tuple[Params, float, float]:
+    p = Params() if params is None else params
+    if not isinstance(p, Params):
+        msg = f"params must be a granpde.Params, got {type(p).__name__}"
+        raise TypeError(msg)
+    if name not in Params.names():
+        msg = f"name={name!r} is not a parameter; one of {', '.join(Params.names())}"
+        raise ValueError(msg)
+    start = float(getattr(p, name))
+    try:
+        stop = float(stop)
+    except (TypeError, ValueError) as err:
+        msg = f"stop={stop!r} must be a number"
+        raise ValueError(msg) from err
+    if not math.isfinite(stop) or stop == start:
+        msg = f"stop={stop!r} must be finite and differ from {name}={start:g}"
+        raise ValueError(msg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ParameterWarning)
+        p.replace(**{name: stop})  # raises if stop is not an allowed value
+    return p, start, stop
+
+
+def branch(
+    params: Params | None,
+    name: str,
+    stop: float,
+    *,
+    settings: SteadySettings | None = None,
+    method: str = "auto",
+    n: int = 256,
+    stability_n: int | None = 128,
+    points: int = 201,
+    step: float | None = None,
+    max_points: int = 200,
+) -> xr.Dataset:
+    """The steady states as parameter ``name`` moves from its value to ``stop``.
+
+    Args:
+        params: the parameters at the start (default: the base case).
+        name: the parameter that moves (a field of :class:`Params`).
+        stop: its end value.
+        settings: steady solver settings (collocation: the start solve).
+        method: the steady discretisation, one of :data:`METHODS` ("auto":
+            collocation if available, else finite volumes).
+        n: cells of the finite-volume discretisation.
+        stability_n: cells of the grid of the growth rate at each point
+            (None: no growth rates).
+        points: uniform points of the profiles in the Dataset.
+        step: first arclength step (default |stop - start| / 20).
+        max_points: the most points on the branch.
+
+    Returns:
+        Dataset along ``point``: the parameter ``name``, ``arclength``,
+        ``U(point, y)`` and ``phi(point, y)``, ``peak_U``, ``y_peak_U``,
+        ``phi_bottom``, ``phi_top``, ``fold`` (True: a fold between this point
+        and the next), ``growth_rate`` (leading, of the relaxation) and
+        ``error_estimate`` (collocation only). The attributes hold the start
+        parameters, ``parameter``, ``start``, ``stop``, ``fold_count`` and
+        ``fold_values`` (the refined parameter values of the folds).
+
+    Raises:
+        BranchError: the continuation failed (``err.partial``: the branch to
+            the last good point).
+        ValueError, TypeError: bad arguments, checked before any solve.
+    """
+    t0 = time.perf_counter()
+    p, start, stop = _check(params, name, stop)
+    if not (isinstance(points, (int, np.integer)) and points >= 3):
+        msg = f"points={points!r} must be an integer >= 3"
+        raise ValueError(msg)
+    problem = make_steady_problem(method, settings=settings, n=n)
+    y = np.linspace(-1.0, 1.0, points)
+
+    def at(value: float) -> Params:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ParameterWarning)
+            return p.replace(**{name: float(value)})
+
+    try:
+        z0 = problem.start(p)
+    except NumericalError as err:
+        msg = f"branch in {name}: no steady state at the start {name}={start:g}: {err}"
+        raise BranchError(msg) from err
+
+    lo, hi = min(start, stop), max(start, stop)
+    segments: list[tuple[object, ContinuationResult]] = []
+    value, z, direction = start, z0, stop - start
+    failure = None
+    while True:
+
+        def remesh(zz, pp, problem=problem):
+            return problem.needs_remesh(zz, at(pp))
+
+        res = trace(
+            lambda zz, pp: problem.residual(zz, at(pp)),
+            lambda zz, pp: problem.jacobian(zz, at(pp)),
+            z,
+            value,
+            stop,
+            step=step if step is not None else abs(stop - start) / 20,
+            max_step=abs(stop - start) / 4,
+            max_points=max_points - sum(r.p.size - 1 for _, r in segments),
+            bounds=(lo, hi),
+            direction=direction,
+            callback=remesh,
+        )
+        # the segment's mesh (collocation), for its profiles
+        segments.append((getattr(problem, "problem", None), res))
+        if res.status != 5:
+            if not res.success:
+                failure = res
+            break
+        # re-solve on a new mesh at the last point and go on in the same sense
+        value = float(res.p[-1])
+        direction = float(res.tangent[-1, -1]) or direction
+        try:
+            z = problem.start(at(value))
+        except NumericalError as err:
+            failure = res
+            res.message = f"re-meshing at {name}={value:.10g} failed: {err}"
+            break
+    ds = _dataset(p, name, start, stop, y, segments, problem, stability_n, at)
+    ds.attrs["wall_time"] = time.perf_counter() - t0
+    if failure is not None:
+        ds.attrs["status"] = "failed"
+        ds.attrs["converged"] = 0
+        last = float(ds[name].values[-1]) if ds.sizes["point"] else start
+        msg = (
+            f"branch in {name} failed after {ds.sizes['point']} points, last good "
+            f"point {name}={last:.10g}: {failure.message}"
+        )
+        raise BranchError(msg, ds)
+    return ds
+
+
+def _peak(problem, z, y, U) -> tuple[float, float]:
+    """Peak U and its position: the grid maximum refined by a bounded search."""
+    i = int(np.argmax(U))
+    a, b = y[max(i - 1, 0)], y[min(i + 1, y.size - 1)]
+    if b <= a:
+        return float(U[i]), float(y[i])
+    res = minimize_scalar(
+        lambda t: -problem.profiles(z, np.array([t]))[0][0],
+        bounds=(a, b),
+        method="bounded",
+        options={"xatol": 1e-12},
+    )
+    if -res.fun >= U[i]:
+        return float(-res.fun), float(res.x)
+    return float(U[i]), float(y[i])
+
+
+def _dataset(p, name, start, stop, y, segments, problem, stability_n, at):
+    """The branch Dataset from the traced segments."""
+    values, arcs, Us, phis, folds, fold_values, errors = [], [], [], [], [], [], []
+    peaks, states = [], []
+    offset = 0.0
+    for k, (mesh_problem, res) in enumerate(segments):
+        if mesh_problem is not None:
+            problem.problem = mesh_problem  # the segment's mesh
+        first = 0 if k == 0 else 1  # a later segment starts at the last point
+        start_pos = len(values)
+        for i in range(first, res.p.size):
+            z = res.z[i]
+            U, phi = problem.profiles(z, y)
+            values.append(float(res.p[i]))
+            arcs.append(offset + float(res.arclength[i]))
+            Us.append(U)
+            phis.append(phi)
+            folds.append(False)
+            errors.append(problem.error_estimate(z, at(res.p[i])))
+            peaks.append(_peak(problem, z, y, U))
+            states.append(z)
+        for idx, fv in zip(res.fold_index, res.folds, strict=True):
+            folds[start_pos + int(idx) - first] = True
+            fold_values.append(float(fv))
+        if res.p.size:
+            offset += float(res.arclength[-1])
+    Us, phis = np.array(Us).reshape(-1, y.size), np.array(phis).reshape(-1, y.size)
+    rates = _growth_rates(values, states, at, stability_n, problem)
+    pts = np.arange(len(values))
+    coords = {
+        "point": ("point", pts, {"long_name": "point number along the branch"}),
+        "y": ("y", y, var_attrs("y")),
+    }
+    data = {
+        name: ("point", np.array(values), var_attrs(name)),
+        "arclength": (
+            "point",
+            np.array(arcs),
+            dimensionless(
+                "arclength along the branch (norm: rms of the unknowns and the "
+                "parameter)"
+            ),
+        ),
+        "U": (("point", "y"), Us, var_attrs("U")),
+        "phi": (("point", "y"), phis, var_attrs("phi")),
+        "peak_U": ("point", np.array([q[0] for q in peaks]), var_attrs("peak_U")),
+        "y_peak_U": ("point", np.array([q[1] for q in peaks]), var_attrs("y_peak_U")),
+        "phi_bottom": ("point", phis[:, 0], var_attrs("phi_bottom")),
+        "phi_top": ("point", phis[:, -1], var_attrs("phi_top")),
+        "fold": (
+            "point",
+            np.array(folds, dtype=bool),
+            {"long_name": "a fold (turning point) between this point and the next"},
+        ),
+    }
+    if rates is not None:
+        data["growth_rate"] = (
+            "point",
+            rates,
+            dimensionless(
+                f"leading growth rate of the relaxation (n = {stability_n}); "
+                "< 0: stable"
+            ),
+        )
+    if np.any(np.isfinite(errors)):
+        data["error_estimate"] = (
+            "point",
+            np.array(errors),
+            dimensionless("error estimate of the steady profiles"),
+        )
+    attrs = {
+        "title": f"granpde branch of steady states in {name}",
+        **param_attrs(p),
+        "solver": f"granpde (branch: pseudo-arclength continuation, {problem.name})",
+        "parameter": name,
+        "start": start,
+        "stop": stop,
+        "method": problem.name,
+        "fold_count": len(fold_values),
+        "status": "converged",
+        "converged": 1,
+    }
+    if problem.name == "finite-volume":
+        attrs["n"] = problem.n
+    if fold_values:
+        attrs["fold_values"] = np.array(fold_values)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def _growth_rates(values, states, at, stability_n, problem):
+    """Leading growth rate at each point: Newton from the previous point's
+    finite-volume state (the branch's own state if it is one on the same
+    grid), then the shift-invert spectrum; NaN where that fails."""
+    if stability_n is None or not values:
+        return None
+    out = np.full(len(values), np.nan)
+    same = problem.name == "finite-volume" and problem.n == stability_n
+    s = RelaxSettings(n=stability_n)
+    z = None
+    for j, v in enumerate(values):
+        q = at(v)
+        try:
+            z = states[j] if same else steady_point(q, s, z0=z)[0]
+            out[j] = spectrum(z, disc.coefficients(q), 1).leading.real
+        except NumericalError:
+            z = None
+    return out
