@@ -55,6 +55,15 @@ __all__ = [
 
 #: the steady discretisations :func:`branch` can follow
 METHODS = ("auto", "collocation", "finite-volume")
+#: the methods of a steady problem object (the adapter interface)
+_INTERFACE = (
+    "start",
+    "residual",
+    "jacobian",
+    "profiles",
+    "error_estimate",
+    "needs_remesh",
+)
 
 
 class BranchError(NumericalError):
@@ -149,9 +158,21 @@ class CollocationSteady:
 
 
 def make_steady_problem(
-    method: str = "auto", *, settings: SteadySettings | None = None, n: int = 256
+    method="auto", *, settings: SteadySettings | None = None, n: int = 256
 ):
-    """The continuation problem of ``method`` (see :data:`METHODS`)."""
+    """The continuation problem of ``method`` (see :data:`METHODS`), or
+    ``method`` itself if it is a problem object (it has ``start``,
+    ``residual``, ``jacobian``, ``profiles``, ``error_estimate`` and
+    ``needs_remesh`` like :class:`FiniteVolumeSteady`)."""
+    if not isinstance(method, str):
+        missing = [a for a in _INTERFACE if not callable(getattr(method, a, None))]
+        if missing:
+            msg = (
+                f"method={method!r} is neither one of {', '.join(METHODS)} nor a "
+                f"steady problem (it lacks {', '.join(missing)})"
+            )
+            raise TypeError(msg)
+        return method
     if method not in METHODS:
         msg = f"method={method!r} is not allowed: one of {', '.join(METHODS)}"
         raise ValueError(msg)
@@ -193,7 +214,7 @@ def branch(
     stop: float,
     *,
     settings: SteadySettings | None = None,
-    method: str = "auto",
+    method="auto",
     n: int = 256,
     stability_n: int | None = 128,
     points: int = 201,
@@ -208,7 +229,8 @@ def branch(
         stop: its end value.
         settings: steady solver settings (collocation: the start solve).
         method: the steady discretisation, one of :data:`METHODS` ("auto":
-            collocation if available, else finite volumes).
+            collocation if available, else finite volumes), or a steady
+            problem object with the same interface.
         n: cells of the finite-volume discretisation.
         stability_n: cells of the grid of the growth rate at each point
             (None: no growth rates).
@@ -390,20 +412,24 @@ def _dataset(p, name, start, stop, y, segments, problem, stability_n, at):
     attrs = {
         "title": f"granpde branch of steady states in {name}",
         **param_attrs(p),
-        "solver": f"granpde (branch: pseudo-arclength continuation, {problem.name})",
+        "solver": f"granpde (branch: pseudo-arclength continuation, {_name(problem)})",
         "parameter": name,
         "start": start,
         "stop": stop,
-        "method": problem.name,
+        "method": _name(problem),
         "fold_count": len(fold_values),
         "status": "converged",
         "converged": 1,
     }
-    if problem.name == "finite-volume":
+    if isinstance(problem, FiniteVolumeSteady):
         attrs["n"] = problem.n
     if fold_values:
         attrs["fold_values"] = np.array(fold_values)
     return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def _name(problem) -> str:
+    return str(getattr(problem, "name", type(problem).__name__))
 
 
 def _growth_rates(values, states, at, stability_n, problem):
@@ -413,7 +439,7 @@ def _growth_rates(values, states, at, stability_n, problem):
     if stability_n is None or not values:
         return None
     out = np.full(len(values), np.nan)
-    same = problem.name == "finite-volume" and problem.n == stability_n
+    same = isinstance(problem, FiniteVolumeSteady) and problem.n == stability_n
     s = RelaxSettings(n=stability_n)
     z = None
     for j, v in enumerate(values):

@@ -623,6 +623,55 @@ def _cmd_stability(args) -> int:
     return 0
 
 
+def _cmd_branch(args) -> int:
+    from .branch import BranchError, branch
+    from .plotting import plot_branch
+    from .storage import write_netcdf
+
+    p = _params(args)
+    nc, png = _calibration_outputs(
+        args.out, ["branch.nc", "branch.png"], args.overwrite
+    )
+    try:
+        ds = branch(
+            p,
+            args.name,
+            args.stop,
+            method=args.method,
+            n=args.n,
+            stability_n=None if args.stability_n == 0 else args.stability_n,
+            points=args.points,
+            max_points=args.max_points,
+        )
+    except BranchError as err:
+        if err.partial is not None and err.partial.sizes["point"]:
+            write_netcdf(err.partial, nc, overwrite=args.overwrite)
+            print(f"wrote the branch up to the failure to {nc}")
+        raise
+    write_netcdf(ds, nc, overwrite=args.overwrite)
+    plot_branch(ds, png)
+    name = args.name
+    print(
+        f"branch in {name} from {ds.attrs['start']:g} to {ds.attrs['stop']:g} "
+        f"({ds.attrs['method']}): {ds.sizes['point']} points, "
+        f"{ds.attrs['fold_count']} fold(s) ({ds.attrs['wall_time'] * 1e3:.0f} ms)"
+    )
+    rate = ds["growth_rate"].values if "growth_rate" in ds else None
+    print(f"  {name:>10s}      peak U  phi bottom     phi top  growth rate")
+    for i in range(ds.sizes["point"]):
+        g = f"{rate[i]:11.5g}" if rate is not None else "          -"
+        mark = "  fold after this point" if bool(ds["fold"][i]) else ""
+        print(
+            f"  {float(ds[name][i]):10.5g}  {float(ds['peak_U'][i]):10.5g}  "
+            f"{float(ds['phi_bottom'][i]):10.5g}  {float(ds['phi_top'][i]):10.5g}  "
+            f"{g}{mark}"
+        )
+    for value in np.atleast_1d(ds.attrs.get("fold_values", [])):
+        print(f"  fold at {name} = {float(value):.10g}")
+    print(f"wrote {nc} and {png}")
+    return 0
+
+
 def _add_stability_parsers(sub) -> None:
     """``granpde stability`` and ``granpde branch``."""
     sb = sub.add_parser(
@@ -645,6 +694,35 @@ def _add_stability_parsers(sub) -> None:
     sb.add_argument("--out", default="runs/out/stability", help="output folder")
     sb.add_argument("--overwrite", action="store_true", help="replace outputs")
     sb.set_defaults(func=_cmd_stability)
+
+    br = sub.add_parser(
+        "branch", help="steady states as one parameter moves (continuation, folds)"
+    )
+    br.add_argument(
+        "--name", required=True, help="the parameter that moves, e.g. alpha_deg"
+    )
+    br.add_argument("--stop", required=True, type=float, help="its end value")
+    _add_param_options(br)
+    br.add_argument(
+        "--method",
+        default="auto",
+        help="steady discretisation: auto (collocation if available), collocation "
+        "or finite-volume",
+    )
+    br.add_argument("--n", type=int, default=256, help="finite-volume cells (256)")
+    br.add_argument(
+        "--stability_n",
+        type=int,
+        default=128,
+        help="cells of the growth-rate grid (128; 0: no growth rates)",
+    )
+    br.add_argument("--points", type=int, default=201, help="profile points (201)")
+    br.add_argument(
+        "--max_points", type=int, default=200, help="most points on the branch (200)"
+    )
+    br.add_argument("--out", default="runs/out/branch", help="output folder")
+    br.add_argument("--overwrite", action="store_true", help="replace outputs")
+    br.set_defaults(func=_cmd_branch)
 
 
 def make_parser() -> argparse.ArgumentParser:

@@ -930,3 +930,65 @@ def plot_stability(ds: xr.Dataset, path: str | os.PathLike, *, shown: int = 3) -
         fontsize="medium",
     )
     return _save(fig, path)
+
+
+def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
+    """Peak U and phi at the plates along a branch of steady states.
+
+    Stable parts (leading growth rate < 0) are drawn solid, unstable ones
+    dashed, parts without a growth rate dotted; folds are marked with a cross
+    at their refined parameter value.
+
+    Args:
+        ds: a :func:`granpde.branch` Dataset.
+        path: file to write.
+
+    Returns:
+        The path written.
+    """
+    name = ds.attrs["parameter"]
+    x = ds[name].values
+    rate = ds["growth_rate"].values if "growth_rate" in ds else np.full(x.size, np.nan)
+    fig = _new_figure(2, width=11.0, height=4.4)
+    ax_U, ax_phi = fig.axes
+    series = [
+        (ax_U, ds["peak_U"].values, "C0", "peak U"),
+        (ax_phi, ds["phi_bottom"].values, "C1", r"$\phi$ at the bottom plate"),
+        (ax_phi, ds["phi_top"].values, "C2", r"$\phi$ at the top plate"),
+    ]
+    for ax, values, colour, label in series:
+        for i in range(x.size - 1):
+            r = (
+                np.nanmax(rate[i : i + 2])
+                if np.any(np.isfinite(rate[i : i + 2]))
+                else np.nan
+            )
+            ls = ":" if not np.isfinite(r) else ("-" if r < 0 else "--")
+            ax.plot(
+                x[i : i + 2],
+                values[i : i + 2],
+                color=colour,
+                ls=ls,
+                lw=1.6,
+                label=label if i == 0 else None,
+            )
+        ax.plot(x, values, "o", color=colour, ms=3)
+        for i in np.flatnonzero(ds["fold"].values):
+            ax.plot(x[i], values[i], "x", color="k", ms=9, mew=2)
+    folds = np.atleast_1d(ds.attrs.get("fold_values", []))
+    for ax in (ax_U, ax_phi):
+        for value in folds:
+            ax.axvline(float(value), color="k", lw=0.8, ls=":")
+        ax.set_xlabel(name)
+        ax.grid(alpha=0.3)
+    ax_U.set_ylabel("peak U")
+    ax_phi.set_ylabel(r"$\phi$ at the plates")
+    ax_phi.legend(fontsize="small")
+    stable = np.isfinite(rate) & (rate < 0)
+    fig.suptitle(
+        f"branch of steady states in {name} ({ds.sizes['point']} points, "
+        f"{len(folds)} fold(s), {int(stable.sum())} stable points; solid: stable, "
+        "dashed: unstable)",
+        fontsize="medium",
+    )
+    return _save(fig, path)

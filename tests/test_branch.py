@@ -1,0 +1,205 @@
+"""granpde.branch: steady branches through a parameter, folds, failures, CLI."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import xarray as xr
+from test_netcdf_cf import assert_cf_clean
+
+import granpde
+from granpde import discretization as disc
+from granpde.branch import BranchError, FiniteVolumeSteady, branch
+from granpde.cli import main
+from granpde.stability import spectrum, steady_point
+
+pytestmark = pytest.mark.filterwarnings(
+    "ignore:The ioos_sos checker is deprecated:DeprecationWarning"
+)
+
+
+class CircleInG:
+    """A toy steady problem with a closed-form branch in G: a state z (one
+    number) on the circle z^2 + (G - 3)^2 = 1, folds at G = 2 and G = 4;
+    profiles U = z (1 - y^2), phi = 0.5 + 0.1 z y."""
+
+    name = "circle"
+
+    def __init__(self, nan_above=math.inf, remesh_at=None):
+        self.nan_above, self.remesh_at, self.starts = nan_above, remesh_at, []
+
+    def start(self, params, z0=None):
+        self.starts.append(params.G)
+        z = math.sqrt(max(1 - (params.G - 3) ** 2, 0.0))
+        return np.array([-z if not self.starts[1:] else self._side * z])
+
+    def residual(self, z, params):
+        if params.G > self.nan_above:
+            return np.array([np.nan])
+        return np.array([z[0] ** 2 + (params.G - 3) ** 2 - 1])
+
+    def jacobian(self, z, params):
+        return sp.csr_matrix([[2 * z[0]]])
+
+    def profiles(self, z, y):
+        return z[0] * (1 - y**2), 0.5 + 0.1 * z[0] * y
+
+    def error_estimate(self, z, params):
+        return math.nan
+
+    def needs_remesh(self, z, params):
+        if self.remesh_at is not None and z[0] > self.remesh_at:
+            self._side = 1.0
+            self.remesh_at = None  # once
+            return True
+        return False
+
+
+def test_fold_marked_and_both_sides_traced():
+    ds = branch(granpde.Params(G=2.5), "G", 5.0, method=CircleInG(), stability_n=None)
+    G, U = ds["G"].values, ds["peak_U"].values
+    assert ds.attrs["fold_count"] == 1
+    assert ds.attrs["fold_values"] == pytest.approx([4.0], abs=1e-8)
+    i = int(np.flatnonzero(ds["fold"].values)[0])
+    assert G[i] < 4 and G[i + 1] < 4 and ds["fold"].values.sum() == 1
+    # the lower half (peak of z (1 - y^2) at y = 0 is z < 0: the max is at
+    # the plates, 0) then the upper half back to G = 2.5
+    assert G[0] == 2.5 and G[-1] == pytest.approx(2.5, abs=1e-12)
+    z = ds["U"].sel(y=0.0).values
+    np.testing.assert_allclose(z**2 + (G - 3) ** 2, 1.0, atol=1e-10)
+    assert z[0] < 0 < z[-1]
+    assert U[-1] == pytest.approx(z[-1], abs=1e-9)
+    assert np.all(np.diff(ds["arclength"].values) > 0)
+    assert ds["fold"].dtype == bool
+    assert "growth_rate" not in ds
+
+
+def test_remeshed_segments_join():
+    toy = CircleInG(remesh_at=0.3)
+    ds = branch(granpde.Params(G=2.5), "G", 5.0, method=toy, stability_n=None)
+    ref = branch(granpde.Params(G=2.5), "G", 5.0, method=CircleInG(), stability_n=None)
+    assert len(toy.starts) == 2  # the start and one re-solve
+    z = ds["U"].sel(y=0.0).values
+    np.testing.assert_allclose(z**2 + (ds["G"].values - 3) ** 2, 1.0, atol=1e-10)
+    assert np.all(np.diff(ds["arclength"].values) > 0)
+    assert ds["arclength"].values[-1] == pytest.approx(
+        ref["arclength"].values[-1], rel=1e-9
+    )
+    assert ds.attrs["fold_values"] == pytest.approx([4.0], abs=1e-8)
+    # no duplicate point where the segments meet
+    assert np.min(np.diff(ds["arclength"].values)) > 1e-3
+
+
+def test_failure_keeps_the_branch_to_the_last_good_point():
+    toy = CircleInG(nan_above=3.2)
+    with pytest.raises(BranchError) as info:
+        branch(granpde.Params(G=2.5), "G", 5.0, method=toy, stability_n=None)
+    err = info.value
+    part = err.partial
+    assert part.attrs["status"] == "failed" and part.sizes["point"] >= 2
+    last = float(part["G"].values[-1])
+    assert last <= 3.2
+    assert f"G={last:.10g}" in str(err)
+    assert isinstance(err, granpde.NumericalError)
+
+
+def test_finite_volume_branch_against_independent_solves():
+    p = granpde.Params()
+    n = 64
+    ds = branch(p, "alpha_deg", 80.0, method="finite-volume", n=n, stability_n=n)
+    alpha = ds["alpha_deg"].values
+    assert ds.sizes["point"] >= 10 and alpha[0] == 20 and alpha[-1] == 80
+    assert not ds["fold"].values.any() and ds.attrs["fold_count"] == 0
+    prob = FiniteVolumeSteady(n)
+    for i in (1, ds.sizes["point"] // 2, ds.sizes["point"] - 1):
+        q = p.replace(alpha_deg=float(alpha[i]))
+        z, _ = steady_point(q, granpde.RelaxSettings(n=n))
+        U, phi = prob.profiles(z, ds["y"].values)
+        assert np.max(np.abs(ds["U"].values[i] - U)) < 1e-10
+        assert np.max(np.abs(ds["phi"].values[i] - phi)) < 1e-10
+        rate = spectrum(z, disc.coefficients(q), 1).leading.real
+        assert ds["growth_rate"].values[i] == pytest.approx(rate, rel=1e-8)
+    # peak U is the profile's maximum, refined between the grid points
+    i = ds.sizes["point"] - 1
+    assert ds["peak_U"].values[i] >= ds["U"].values[i].max()
+
+
+def test_finite_volume_branch_near_the_steady_solver(steady):
+    # the finite-volume steady state is second order in 1/n: at n = 256 it
+    # is within 1e-4 of the steady solver (its own error is far smaller)
+    p = granpde.Params()
+    ds = branch(p, "alpha_deg", 30.0, method="finite-volume", n=256, stability_n=None)
+    for i in (0, ds.sizes["point"] - 1):
+        q = p.replace(alpha_deg=float(ds["alpha_deg"].values[i]))
+        ref = steady(q).interp(y=ds["y"].values)
+        scale = float(ref["U"].max())
+        assert np.max(np.abs(ds["U"].values[i] - ref["U"].values)) < 1e-3 * scale
+        assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-3
+
+
+@pytest.mark.parametrize(
+    "kw, err, word",
+    [
+        ({"name": "foo", "stop": 1.0}, ValueError, "foo"),
+        ({"name": "alpha_deg", "stop": 95.0}, ValueError, "alpha_deg"),
+        ({"name": "alpha_deg", "stop": 20.0}, ValueError, "stop"),
+        ({"name": "alpha_deg", "stop": 30.0, "method": "bvp"}, ValueError, "method"),
+        ({"name": "alpha_deg", "stop": 30.0, "method": object()}, TypeError, "lacks"),
+        ({"name": "alpha_deg", "stop": 30.0, "points": 2}, ValueError, "points"),
+    ],
+)
+def test_bad_arguments(kw, err, word):
+    with pytest.raises(err, match=word):
+        branch(granpde.Params(), **kw)
+
+
+def test_branch_cli_writes_cf_clean_files(tmp_path):
+    out = tmp_path / "br"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "granpde",
+            "branch",
+            "--name",
+            "alpha_deg",
+            "--stop",
+            "40",
+            "--method",
+            "finite-volume",
+            "--n",
+            "32",
+            "--stability_n",
+            "32",
+            "--points",
+            "41",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "0 fold(s)" in proc.stdout and "growth rate" in proc.stdout
+    nc, png = out / "branch.nc", out / "branch.png"
+    assert png.stat().st_size > 10_000
+    assert_cf_clean(nc)
+    with xr.open_dataset(nc) as ds:
+        assert ds.attrs["parameter"] == "alpha_deg" and ds.attrs["n"] == 32
+        assert ds["alpha_deg"].attrs["units"] == "degree"
+        assert ds["alpha_deg"].values[-1] == 40
+        assert (ds["growth_rate"] < 0).all()
+
+
+def test_branch_cli_bad_input_exits_2(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["branch", "--name", "foo", "--stop", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "foo" in err and len(err.splitlines()) == 1
+    assert not (out / "branch.nc").exists()
