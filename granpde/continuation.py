@@ -264,7 +264,6 @@ class _Tracer:
         x = x_pred.copy()
         m = self.m
         last = math.inf
-        scale = 1.0 + self.norm(x)
         for it in range(1, self.max_newton + 1):
             F = self.prob.F(x[:m], x[m])
             if not np.all(np.isfinite(F)):
@@ -282,9 +281,16 @@ class _Tracer:
             # contraction theta / (1 - theta) of the last two (quadratic
             # convergence makes it far smaller than the step)
             theta = step / last if it > 1 else 1.0
-            left = step if theta >= 0.5 else step * theta / (1.0 - theta)
             last = step
-            if step <= self.tol * scale or left <= self.tol * scale:
+            # relative to z (rms) and p separately: a large |p| must not
+            # loosen the test on z
+            rel = max(
+                math.sqrt(float(np.mean(dx[:m] ** 2)))
+                / (1.0 + math.sqrt(float(np.mean(x[:m] ** 2)))),
+                abs(dx[m]) / (1.0 + abs(x[m])),
+            )
+            left = rel if theta >= 0.5 else rel * theta / (1.0 - theta)
+            if left <= self.tol:
                 return x, it
         raise _Failure(f"Newton did not converge in {self.max_newton} iterations")
 
@@ -352,7 +358,8 @@ def trace(
             contain p0 and stop.
         tol: Newton converges when the error left after a step (the step, or
             the step times theta / (1 - theta) with theta the contraction of
-            the last two steps) is below ``tol * (1 + |x|)``.
+            the last two steps), relative to 1 + rms(z) for z and to 1 + |p|
+            for p, is below ``tol``.
         max_newton: Newton iterations per corrector.
         fold_tol: the folds are refined until p is known to this accuracy
             (relative to 1 + |p|).

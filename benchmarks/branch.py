@@ -1,0 +1,94 @@
+"""Benchmark of ``granpde.branch``: a branch in alpha_deg against independent solves.
+
+Run on purpose (it is not a test)::
+
+    python benchmarks/branch.py            # 5 repetitions
+    python benchmarks/branch.py --quick    # 1 repetition
+    python benchmarks/branch.py --method finite-volume
+
+The base case's branch in alpha_deg from 20 to 80 (warm medians, same run):
+
+* ``branch(..., stability_n=None)`` (the steady branch alone) and with the
+  growth rate at every point (``stability_n=128``);
+* independent ``solve_steady(q)`` calls at the branch's own alpha values;
+* every point against its independent solve: max |dU| / max U and max |dphi|
+  on the branch's profile points.
+
+Targets: at least 10 points; every point within 1e-8 of its independent
+solve; the branch at most 0.5x the time of the independent solves.
+
+The process is pinned to one core and BLAS/OpenMP/numba threads are set to 1.
+"""
+
+from __future__ import annotations
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+
+import _common  # noqa: F401  (first: one thread per library and one core)
+import numpy as np  # noqa: E402
+from _common import environment, median_time, verdict  # noqa: E402
+
+import granpde  # noqa: E402
+from granpde.branch import branch  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--method", default="auto")
+    args = ap.parse_args()
+    repeats = 1 if args.quick else 5
+    print(environment(repeats))
+    p = granpde.Params()
+    t_branch, ds = median_time(
+        lambda: branch(p, "alpha_deg", 80.0, method=args.method, stability_n=None),
+        repeats,
+    )
+    t_rates, _ = median_time(
+        lambda: branch(p, "alpha_deg", 80.0, method=args.method, stability_n=128),
+        repeats,
+    )
+    alphas = ds["alpha_deg"].values
+    y = ds["y"].values
+
+    def independent():
+        return [
+            granpde.solve_steady(p.replace(alpha_deg=float(a)), y=y) for a in alphas
+        ]
+
+    t_solves, refs = median_time(independent, repeats)
+    dU = [
+        float(np.max(np.abs(ds["U"].values[i] - r["U"].values)) / r["U"].max())
+        for i, r in enumerate(refs)
+    ]
+    dphi = [
+        float(np.max(np.abs(ds["phi"].values[i] - r["phi"].values)))
+        for i, r in enumerate(refs)
+    ]
+    worst = max(max(dU), max(dphi))
+    ratio = t_branch / t_solves
+    print(
+        f"\nmethod {ds.attrs['method']}, {ds.sizes['point']} points, "
+        f"{ds.attrs['fold_count']} folds"
+    )
+    print("| what | time (ms) |")
+    print("|---|---:|")
+    print(f"| branch, steady states only | {t_branch * 1e3:.1f} |")
+    print(f"| branch with growth rates (n = 128) | {t_rates * 1e3:.1f} |")
+    print(f"| {alphas.size} independent solve_steady calls | {t_solves * 1e3:.1f} |")
+    print(
+        f"branch / independent = {ratio:.2f} (target <= 0.5: {verdict(ratio <= 0.5)})"
+    )
+    print(f"with growth rates / independent = {t_rates / t_solves:.2f}")
+    print(
+        f"max over points: |dU|/max U = {max(dU):.2e}, |dphi| = {max(dphi):.2e} "
+        f"(target <= 1e-8: {verdict(worst <= 1e-8)}); points >= 10: "
+        f"{verdict(alphas.size >= 10)}"
+    )
+    ok = ratio <= 0.5 and worst <= 1e-8 and alphas.size >= 10
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
