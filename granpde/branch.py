@@ -281,7 +281,7 @@ def branch(
             return problem.needs_remesh(zz, at(pp))
 
         res = trace(
-            lambda zz, pp: problem.residual(zz, at(pp)),
+            lambda zz, pp: _residual(problem, zz, pp, at),
             lambda zz, pp: problem.jacobian(zz, at(pp)),
             z,
             value,
@@ -320,6 +320,17 @@ def branch(
         )
         raise BranchError(msg, ds)
     return ds
+
+
+def _residual(problem, z, value, at):
+    """The problem's residual at parameter value ``value``; NaN (a failed
+    step for the continuation, which then shortens it) where the value is not
+    allowed (a corrector iterate past a range end such as alpha_deg = 90)."""
+    try:
+        q = at(value)
+    except ValueError:
+        return np.full(z.size, np.nan)
+    return problem.residual(z, q)
 
 
 def _peak(problem, z, y, U) -> tuple[float, float]:

@@ -156,7 +156,7 @@ class _Failure(Exception):
 class _Problem:
     """The residual, its derivatives and the bordered solves of :func:`trace`."""
 
-    def __init__(self, residual, jacobian, dresidual_dp, m, p_scale):
+    def __init__(self, residual, jacobian, dresidual_dp, m, p_scale, bounds):
         self.residual, self.jacobian, self.dresidual_dp = (
             residual,
             jacobian,
@@ -164,6 +164,7 @@ class _Problem:
         )
         self.m = m
         self.h = 1e-6 * p_scale  # central difference step of dF/dp
+        self.lo, self.hi = bounds
         self.nfev = self.njev = 0
 
     def F(self, z, p) -> np.ndarray:
@@ -173,9 +174,16 @@ class _Problem:
     def Fp(self, z, p) -> np.ndarray:
         if self.dresidual_dp is not None:
             return np.asarray(self.dresidual_dp(z, p), dtype=float)
-        # central difference: error O(h^2), enough for a Newton direction and
-        # for the tangent
-        return (self.F(z, p + self.h) - self.F(z, p - self.h)) / (2.0 * self.h)
+        # second-order differences, error O(h^2): central, or one-sided where
+        # p + h or p - h would leave the parameter range (a residual may be
+        # undefined there, e.g. an angle beyond 90 degrees)
+        h = self.h
+        if p + h > self.hi:
+            h = -h
+        elif p - h >= self.lo:
+            return (self.F(z, p + h) - self.F(z, p - h)) / (2.0 * h)
+        f0, f1, f2 = self.F(z, p), self.F(z, p + h), self.F(z, p + 2 * h)
+        return (-3.0 * f0 + 4.0 * f1 - f2) / (2.0 * h)
 
     def bordered(self, z, p, row: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         """A solver of ``[[J, F_p], [row]] x = b`` at (z, p).
@@ -407,7 +415,9 @@ def trace(
         msg = f"max_points={max_points!r} must be an integer >= 2"
         raise ValueError(msg)
 
-    prob = _Problem(residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop))
+    prob = _Problem(
+        residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop), (lo, hi)
+    )
     tr = _Tracer(prob, m, tol, max_newton)
     if direction is None:
         direction = stop - p0

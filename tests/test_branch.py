@@ -203,3 +203,18 @@ def test_branch_cli_bad_input_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "foo" in err and len(err.splitlines()) == 1
     assert not (out / "branch.nc").exists()
+
+
+def test_branch_to_the_end_of_the_range():
+    # alpha_deg = 90 is the end of its range: iterates past it are refused,
+    # and the last point lies exactly there
+    ds = branch(
+        granpde.Params(alpha_deg=70),
+        "alpha_deg",
+        90.0,
+        method="finite-volume",
+        n=32,
+        stability_n=None,
+    )
+    assert ds["alpha_deg"].values[-1] == 90.0
+    assert np.all(np.diff(ds["alpha_deg"].values) > 0)

@@ -228,3 +228,18 @@ def test_callback_stops_and_direction_restarts():
     assert np.all(np.diff(r2.p) < 0) and r2.folds.size == 0
     with pytest.raises(ValueError, match="direction"):
         trace(F, J, [-0.8], -0.5, 0.9, direction=0)
+
+
+def test_residual_undefined_beyond_the_stop_value():
+    # F is defined only for p <= 1 (like an angle up to 90 degrees): the last
+    # point lies exactly at p = 1, and dF/dp there is one-sided
+    def F(z, p):
+        return np.array([np.nan]) if p > 1.0 else np.array([z[0] - math.sqrt(2.0 - p)])
+
+    J = lambda z, p: np.array([[1.0]])  # noqa: E731
+    r = trace(F, J, [1.2], 0.0, 1.0)
+    assert r.status == 0 and r.p[-1] == 1.0
+    assert r.z[-1, 0] == pytest.approx(1.0, abs=1e-12)
+    # the tangent at p = 1: (dz/dp, 1) with dz/dp = -1 / (2 sqrt(1)), normalised
+    t = r.tangent[-1]
+    assert t[0] / t[1] == pytest.approx(-0.5, rel=1e-6)
