@@ -949,8 +949,11 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     name = ds.attrs["parameter"]
     x = ds[name].values
     rate = ds["growth_rate"].values if "growth_rate" in ds else np.full(x.size, np.nan)
-    fig = _new_figure(2, width=11.0, height=4.4)
-    ax_U, ax_phi = fig.axes
+    has_rate = bool(np.any(np.isfinite(rate)))
+    fig = _new_figure(
+        3 if has_rate else 2, width=15.0 if has_rate else 11.0, height=4.4
+    )
+    ax_U, ax_phi = fig.axes[:2]
     series = [
         (ax_U, ds["peak_U"].values, "C0", "peak U"),
         (ax_phi, ds["phi_bottom"].values, "C1", r"$\phi$ at the bottom plate"),
@@ -984,6 +987,15 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     ax_U.set_ylabel("peak U")
     ax_phi.set_ylabel(r"$\phi$ at the plates")
     ax_phi.legend(fontsize="small")
+    if has_rate:
+        ax_g = fig.axes[2]
+        ax_g.plot(x, rate, "o-", color="C3", ms=3)
+        ax_g.axhline(0.0, color="0.5", lw=0.8)
+        for value in folds:
+            ax_g.axvline(float(value), color="k", lw=0.8, ls=":")
+        ax_g.set_xlabel(name)
+        ax_g.set_ylabel("leading growth rate of the relaxation")
+        ax_g.grid(alpha=0.3)
     stable = np.isfinite(rate) & (rate < 0)
     fig.suptitle(
         f"branch of steady states in {name} ({ds.sizes['point']} points, "
