@@ -122,39 +122,96 @@ class FiniteVolumeSteady:
 class CollocationSteady:
     """The collocation steady solver's discretisation (``granpde.collocation``).
 
-    A segment of a branch keeps one mesh; :meth:`start` solves on a new one.
+    A segment of a branch keeps one mesh (the one of :meth:`start`'s adaptive
+    solve at its parameter value). The error estimate of a point is the
+    difference to a solve of degree + 4 on the same mesh; where it exceeds
+    ``remesh_tol`` the branch is re-solved there on a new mesh.
+
+    Args:
+        settings: the collocation settings of the start solves (``tol``,
+            ``max_nodes``, ``continuation``; default ``SteadySettings()``).
+        remesh_tol: largest error estimate on a segment's mesh (default 30
+            times ``settings.tol``: 3e-9 at the default tol).
     """
 
     name = "collocation"
 
     def __init__(
-        self, settings: SteadySettings | None = None, remesh_tol: float = 1e-9
+        self, settings: SteadySettings | None = None, remesh_tol: float | None = None
     ):
         from . import collocation
 
         self._col = collocation
-        self.settings = SteadySettings() if settings is None else settings
-        self.remesh_tol = float(remesh_tol)
+        s = SteadySettings() if settings is None else settings
+        if getattr(s, "method", "collocation") != "collocation":
+            s = s.replace(method="collocation")
+        self.settings = s
+        self.remesh_tol = 30 * s.tol if remesh_tol is None else float(remesh_tol)
         self.problem = None
+        self._estimates: dict = {}
 
     def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
-        self.problem, z = self._col.solve_z(params, self.settings)
-        return z
+        s = self.settings
+        initial = None if z0 is None or self.problem is None else (self.problem, z0)
+        try:
+            sol = self._col.solve_z(
+                params,
+                s.tol,
+                max_nodes=s.max_nodes,
+                continuation=s.continuation,
+                initial=initial,
+            )
+        except self._col.CollocationError as err:
+            raise NumericalError(str(err)) from err
+        self.problem = sol.problem
+        return sol.z
 
     def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
         return self.problem.residual(z, params)
 
     def jacobian(self, z: np.ndarray, params: Params):
-        return self.problem.jacobian(z, params)
+        """The collocation's own factorisation of J (its reduced Newton
+        system: a dense LU of M + 2 unknowns instead of a sparse LU of
+        3 M + 2), as an object with ``solve``."""
+        try:
+            lin = self.problem.linearization(z, params)[1]
+        except self._col.CollocationError:
+            return _Singular()
+        return _ReducedJacobian(self.problem, lin)
 
     def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.problem.profiles(z, y)
 
     def error_estimate(self, z: np.ndarray, params: Params) -> float:
-        return float(self.problem.error_estimate(z, params))
+        key = (z.tobytes(), params)
+        if key not in self._estimates:
+            try:
+                est = float(self.problem.error_estimate(z, params))
+            except self._col.CollocationError:
+                est = math.inf
+            self._estimates = {key: est}  # the last one: asked twice per point
+        return self._estimates[key]
 
     def needs_remesh(self, z: np.ndarray, params: Params) -> bool:
         return not self.error_estimate(z, params) <= self.remesh_tol
+
+
+class _ReducedJacobian:
+    """``solve(b) = J^-1 b`` with the collocation's reduced factors."""
+
+    def __init__(self, problem, lin):
+        self.problem, self.lin = problem, lin
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return -self.problem.solve(self.lin, np.asarray(b, dtype=float))
+
+
+class _Singular:
+    """A Jacobian that could not be factored: its solves are NaN (a failed
+    step for the continuation)."""
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return np.full(np.shape(b), np.nan)
 
 
 def make_steady_problem(
@@ -303,7 +360,7 @@ def branch(
         value = float(res.p[-1])
         direction = float(res.tangent[-1, -1]) or direction
         try:
-            z = problem.start(at(value))
+            z = problem.start(at(value), res.z[-1])
         except NumericalError as err:
             failure = res
             res.message = f"re-meshing at {name}={value:.10g} failed: {err}"
@@ -358,9 +415,11 @@ def _dataset(p, name, start, stop, y, segments, problem, stability_n, at):
     for k, (mesh_problem, res) in enumerate(segments):
         if mesh_problem is not None:
             problem.problem = mesh_problem  # the segment's mesh
-        first = 0 if k == 0 else 1  # a later segment starts at the last point
+        # a segment that ends in a re-mesh hands its last point over to the
+        # next one, which starts there, re-solved on its new mesh
+        end = res.p.size - 1 if k < len(segments) - 1 else res.p.size
         start_pos = len(values)
-        for i in range(first, res.p.size):
+        for i in range(end):
             z = res.z[i]
             U, phi = problem.profiles(z, y)
             values.append(float(res.p[i]))
@@ -372,10 +431,10 @@ def _dataset(p, name, start, stop, y, segments, problem, stability_n, at):
             peaks.append(_peak(problem, z, y, U))
             states.append(z)
         for idx, fv in zip(res.fold_index, res.folds, strict=True):
-            folds[start_pos + int(idx) - first] = True
+            folds[start_pos + int(idx)] = True
             fold_values.append(float(fv))
         if res.p.size:
-            offset += float(res.arclength[-1])
+            offset += float(res.arclength[-1])  # to the hand-over point
     Us, phis = np.array(Us).reshape(-1, y.size), np.array(phis).reshape(-1, y.size)
     rates = _growth_rates(values, states, at, stability_n, problem)
     pts = np.arange(len(values))

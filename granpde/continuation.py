@@ -60,11 +60,21 @@ __all__ = [
     "trace",
     "STATUS",
     "FAST_NEWTON",
+    "FAST_CHORD",
+    "CHORD_CONTRACTION",
+    "MAX_FACTORIZATIONS",
     "MAX_TURN",
 ]
 
 #: a corrector that converged in at most this many iterations lets ds grow
 FAST_NEWTON = 3
+#: with reuse: a chord corrector refactors when a step shrinks by less
+CHORD_CONTRACTION = 0.3
+#: with reuse: factorisations per corrector
+MAX_FACTORIZATIONS = 3
+#: with reuse: a corrector without factorisation in at most this many
+#: iterations lets ds grow
+FAST_CHORD = 8
 #: largest angle (radians) between consecutive tangents of an accepted step
 MAX_TURN = 0.5
 _GROW, _SHRINK = 1.5, 0.5
@@ -195,6 +205,10 @@ class _Problem:
         J = self.jacobian(z, p)
         Fp = self.Fp(z, p)
         m = self.m
+        if callable(getattr(J, "solve", None)) and not (
+            sp.issparse(J) or isinstance(J, (np.ndarray, BandedMatrix))
+        ):
+            return _bordering(J, Fp, row, m)
         try:
             if isinstance(J, BandedMatrix):
                 J = J.tosparse()
@@ -211,7 +225,7 @@ class _Problem:
                 )
                 if not np.all(np.isfinite(A.data)):
                     raise _Failure("non-finite Jacobian")
-                return splu(A).solve
+                return _Solver(splu(A).solve, row)
             J = np.asarray(J, dtype=float)
             if J.shape != (m, m):
                 msg = f"jacobian returned shape {J.shape}, expected {(m, m)}"
@@ -225,16 +239,73 @@ class _Problem:
             lu = la.lu_factor(A, check_finite=False)
             if np.any(np.diag(lu[0]) == 0.0):
                 raise _Failure("singular bordered matrix")
-            return lambda b: la.lu_solve(lu, b, check_finite=False)
+            return _Solver(lambda b: la.lu_solve(lu, b, check_finite=False), row)
         except RuntimeError as err:  # splu: "Factor is exactly singular"
             raise _Failure(str(err)) from err
+
+
+def _bordering(J, Fp, row, m):
+    """The bordered solver by block elimination from a solver of J.
+
+    ``J.solve(b)`` returns ``J^-1 b``. With ``J a = b_z`` and ``J c = F_p``:
+    ``dp = (b_p - r_z . a) / (r_p - r_z . c)``, ``dz = a - c dp`` (Keller's
+    bordering; J must be regular, i.e. not exactly at a fold).
+    """
+    c = np.asarray(J.solve(Fp), dtype=float)
+    rz, rp = row[:m], row[m]
+    denom = rp - float(np.dot(rz, c))
+    if not (np.all(np.isfinite(c)) and math.isfinite(denom) and denom != 0.0):
+        raise _Failure("singular bordered matrix (block elimination)")
+
+    def solve(b):
+        a = np.asarray(J.solve(b[:m]), dtype=float)
+        dp = (b[m] - float(np.dot(rz, a))) / denom
+        return np.append(a - c * dp, dp)
+
+    return _Solver(solve, row)
+
+
+class _Solver:
+    """A factored bordered matrix: ``solver(b)`` solves, ``.row`` is its last row."""
+
+    def __init__(self, solve, row):
+        self.solve, self.row = solve, np.array(row, dtype=float)
+
+    def __call__(self, b):
+        return self.solve(b)
+
+    def with_row(self, row: np.ndarray) -> _Solver | None:
+        """The same matrix with its last row replaced by ``row``.
+
+        ``A + e d^T`` (e the last unit vector, d = row - self.row) is solved
+        by Sherman-Morrison with two solves of A. The denominator is ``row .
+        A^-1 e``, the new row against A's tangent direction: far from 0 for
+        consecutive tangents (None if it is not).
+        """
+        m1 = self.row.size
+        e = np.zeros(m1)
+        e[-1] = 1.0
+        u = self.solve(e)
+        d = np.asarray(row, dtype=float) - self.row
+        denom = 1.0 + float(np.dot(d, u))
+        if not (math.isfinite(denom) and abs(denom) > 1e-8):
+            return None
+
+        def solve(b):
+            y = self.solve(b)
+            return y - u * (float(np.dot(d, y)) / denom)
+
+        return _Solver(solve, row)
 
 
 class _Tracer:
     """The state of one :func:`trace` run."""
 
-    def __init__(self, prob: _Problem, m: int, tol: float, max_newton: int):
+    def __init__(
+        self, prob: _Problem, m: int, tol: float, max_newton: int, reuse: bool
+    ):
         self.prob, self.m, self.tol, self.max_newton = prob, m, tol, max_newton
+        self.reuse = reuse
         # weights of the inner product: z as a root mean square, p as is
         self.w = np.append(np.full(m, 1.0 / m), 1.0)
 
@@ -249,8 +320,9 @@ class _Tracer:
         half = 0.5 * math.acos(cos)
         return chord if half < 1e-8 else chord * half / math.sin(half)
 
-    def tangent(self, z, p, t_prev) -> np.ndarray:
-        """Unit tangent at (z, p), oriented along ``t_prev``."""
+    def tangent(self, z, p, t_prev):
+        """Unit tangent at (z, p), oriented along ``t_prev``, and the bordered
+        solver factored there (row ``w t_prev``)."""
         solve = self.prob.bordered(z, p, self.w * t_prev)
         rhs = np.zeros(self.m + 1)
         rhs[-1] = 1.0
@@ -258,13 +330,20 @@ class _Tracer:
         nt = self.norm(t)
         if not (math.isfinite(nt) and nt > 0):
             raise _Failure("no tangent")
-        return t / nt
+        return t / nt, solve
 
-    def correct(self, x_pred, row, target):
+    def correct(self, x_pred, row, target, start=None):
         """Newton on F = 0 and ``row . x = target`` from ``x_pred``.
 
+        Full Newton (a factorisation per iteration), or with ``reuse`` a
+        chord iteration: the bordered matrix ``start`` (factored at the last
+        point) or one factored at the first iterate is kept while the steps
+        contract by :data:`CHORD_CONTRACTION` or better, and factored again
+        at the current iterate otherwise (at most :data:`MAX_FACTORIZATIONS`
+        times).
+
         Returns:
-            the converged x and the number of iterations.
+            the converged x, the iterations and the factorisations.
         Raises:
             _Failure: no convergence in ``max_newton`` iterations, divergence or
                 a non-finite iterate.
@@ -272,43 +351,70 @@ class _Tracer:
         x = x_pred.copy()
         m = self.m
         last = math.inf
+        solve, fresh, factors = start, False, 0
         for it in range(1, self.max_newton + 1):
             F = self.prob.F(x[:m], x[m])
             if not np.all(np.isfinite(F)):
                 raise _Failure("non-finite residual")
-            solve = self.prob.bordered(x[:m], x[m], row)
+            if solve is None:
+                solve, fresh, factors = (
+                    self.prob.bordered(x[:m], x[m], row),
+                    True,
+                    factors + 1,
+                )
             rhs = np.append(-F, target - float(np.dot(row, x)))
             dx = solve(rhs)
             step = self.norm(dx)
             if not math.isfinite(step):
                 raise _Failure("non-finite Newton step")
-            if it > 1 and step > 0.5 * last:  # no contraction: diverging
-                raise _Failure(f"Newton diverges (step {step:.3g} after {last:.3g})")
+            theta = step / last
+            limit = CHORD_CONTRACTION if self.reuse and not fresh else 0.5
+            if theta > limit:
+                if fresh or factors >= MAX_FACTORIZATIONS:
+                    raise _Failure(
+                        f"Newton diverges (step {step:.3g} after {last:.3g})"
+                    )
+                solve, last = None, math.inf  # an old matrix: factor here, redo
+                continue
             x += dx
-            # the error left after this step: the step itself times the
-            # contraction theta / (1 - theta) of the last two (quadratic
-            # convergence makes it far smaller than the step)
-            theta = step / last if it > 1 else 1.0
             last = step
-            # relative to z (rms) and p separately: a large |p| must not
-            # loosen the test on z
+            # the error left after this step: the step times theta / (1 -
+            # theta), theta the contraction of the last two steps; relative to
+            # z (rms) and p separately, so that a large |p| does not loosen
+            # the test on z
             rel = max(
                 math.sqrt(float(np.mean(dx[:m] ** 2)))
                 / (1.0 + math.sqrt(float(np.mean(x[:m] ** 2)))),
                 abs(dx[m]) / (1.0 + abs(x[m])),
             )
-            left = rel if theta >= 0.5 else rel * theta / (1.0 - theta)
+            # (no estimate from a first step, or one after a refactorisation)
+            left = (
+                rel if (theta >= 0.5 or theta == 0.0) else rel * theta / (1.0 - theta)
+            )
             if left <= self.tol:
-                return x, it
+                return x, it, factors
+            fresh = False
+            if not self.reuse:
+                solve = None
         raise _Failure(f"Newton did not converge in {self.max_newton} iterations")
 
-    def step(self, x, t, ds):
-        """One predictor-corrector step of length ds from x along t."""
+    def step(self, x, t, ds, start=None):
+        """One predictor-corrector step of length ds from x along t.
+
+        Args:
+            start: with ``reuse``, the bordered solver factored at x (from its
+                tangent); the corrector starts with it, its row replaced.
+
+        Returns:
+            the new point, its tangent, (iterations, factorisations of the
+            corrector) and the bordered solver at the new point.
+        """
         row = self.w * t
         target = float(np.dot(row, x)) + ds
-        x_new, its = self.correct(x + ds * t, row, target)
-        t_new = self.tangent(x_new[: self.m], x_new[self.m], t)
-        return x_new, t_new, its
+        first = start.with_row(row) if (self.reuse and start is not None) else None
+        x_new, its, factors = self.correct(x + ds * t, row, target, first)
+        t_new, solve = self.tangent(x_new[: self.m], x_new[self.m], t)
+        return x_new, t_new, (its, factors), solve
 
 
 def _check_step(name: str, value) -> float:
@@ -340,6 +446,7 @@ def trace(
     fold_tol: float = 1e-10,
     callback: Callable[[np.ndarray, float], bool | None] | None = None,
     direction: float | None = None,
+    reuse: bool = False,
 ) -> ContinuationResult:
     """Trace the branch of ``residual(z, p) = 0`` from (z0, p0) towards p = stop.
 
@@ -351,8 +458,11 @@ def trace(
 
     Args:
         residual: F(z, p), an array of the size of z.
-        jacobian: dF/dz at (z, p): a 2D array, a :mod:`scipy.sparse` matrix or
-            a :class:`BandedMatrix`.
+        jacobian: dF/dz at (z, p): a 2D array, a :mod:`scipy.sparse` matrix,
+            a :class:`BandedMatrix`, or a factorisation: an object whose
+            ``solve(b)`` returns ``J^-1 b`` (the bordered systems are then
+            solved by block elimination, which needs J regular: no exact
+            fold).
         z0: a guess of the solution at p0.
         p0: the start value of the parameter.
         stop: the end value of the parameter (must differ from p0).
@@ -376,6 +486,10 @@ def trace(
             caller that re-meshes.
         direction: the sign of dp/ds at the start (default: towards stop),
             e.g. to go on from a point past a fold.
+        reuse: chord correctors that start from the factorisation of the
+            last point's tangent (one factorisation per step when they
+            contract; for problems whose Jacobian is expensive to assemble);
+            default full Newton.
 
     Returns:
         The branch as a :class:`ContinuationResult`. A failure does not raise:
@@ -418,7 +532,7 @@ def trace(
     prob = _Problem(
         residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop), (lo, hi)
     )
-    tr = _Tracer(prob, m, tol, max_newton)
+    tr = _Tracer(prob, m, tol, max_newton, bool(reuse))
     if direction is None:
         direction = stop - p0
     if not (isinstance(direction, (int, float)) and direction != 0):
@@ -456,8 +570,8 @@ def trace(
     e_p = np.zeros(m + 1)
     e_p[m] = 1.0
     try:
-        x, its = tr.correct(np.append(z0, p0), e_p, p0)
-        t = tr.tangent(x[:m], x[m], direction * e_p)
+        x, its, _ = tr.correct(np.append(z0, p0), e_p, p0)
+        t, solve_x = tr.tangent(x[:m], x[m], direction * e_p)
     except _Failure as err:
         return result(4, f"at p={p0:.10g}: {err}")
     if accept(pts, tans, arcs, iters, x, t, 0.0, its, callback, m):
@@ -467,7 +581,7 @@ def trace(
         if len(pts) >= max_points:
             return result(2, f"last point p={x[m]:.10g}, arclength {arcs[-1]:.6g}")
         try:
-            x_new, t_new, its = tr.step(x, t, ds)
+            x_new, t_new, (its, factors), solve_new = tr.step(x, t, ds, solve_x)
             turn = math.acos(min(1.0, max(-1.0, float(np.dot(tr.w * t, t_new)))))
             if turn > MAX_TURN:
                 raise _Failure(f"the tangent turned by {turn:.3g} rad")
@@ -500,8 +614,8 @@ def trace(
                 guess = x_new + (near - p_new) / t_new[m] * t_new
         if end is not None:
             try:
-                x_end, its = tr.correct(guess, e_p, end)
-                t_end = tr.tangent(x_end[:m], x_end[m], t)
+                x_end, its, _ = tr.correct(guess, e_p, end)
+                t_end, _ = tr.tangent(x_end[:m], x_end[m], t)
             except _Failure:
                 rejected += 1
                 ds *= _SHRINK
@@ -514,10 +628,11 @@ def trace(
             return result(0 if end == stop else 1)
         _note_fold(tr, folds, x, t, x_new, t_new, len(pts) - 1, arcs[-1], fold_tol)
         s_new = arcs[-1] + tr.arc(x, t, x_new, t_new)
-        x, t = x_new, t_new
+        x, t, solve_x = x_new, t_new, solve_new
         if accept(pts, tans, arcs, iters, x, t, s_new, its, callback, m):
             return result(5, f"at p={x[m]:.10g}, arclength {s_new:.6g}")
-        if its <= FAST_NEWTON:
+        fast = (factors == 0 and its <= FAST_CHORD) if reuse else its <= FAST_NEWTON
+        if fast:
             ds = min(ds_max, ds * _GROW)
 
 
@@ -543,11 +658,11 @@ def _note_fold(tr, folds, x_a, t_a, x_b, t_b, index, s_a, fold_tol) -> None:
     for _ in range(60):
         s = (sa * fb - sb * fa) / (fb - fa)
         try:
-            xf, tf, _ = tr.step(x_a, t_a, s)
+            xf, tf, _, _ = tr.step(x_a, t_a, s)
         except _Failure:
             s = 0.5 * (sa + sb)  # fall back on bisection
             try:
-                xf, tf, _ = tr.step(x_a, t_a, s)
+                xf, tf, _, _ = tr.step(x_a, t_a, s)
             except _Failure:
                 break
         fs = tf[m]
