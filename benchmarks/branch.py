@@ -10,7 +10,8 @@ The base case's branch in alpha_deg from 20 to 80 (warm medians, same run):
 
 * ``branch(..., stability_n=None)`` (the steady branch alone) and with the
   growth rate at every point (``stability_n=128``);
-* independent ``solve_steady(q)`` calls at the branch's own alpha values;
+* independent ``solve_steady(q)`` calls at the branch's own alpha values
+  (the default collocation method, and ``method="bvp"`` for reference);
 * every point against its independent solve: max |dU| / max U and max |dphi|
   on the branch's profile points.
 
@@ -58,6 +59,14 @@ def main() -> int:
         ]
 
     t_solves, refs = median_time(independent, repeats)
+
+    def independent_bvp():
+        return [
+            granpde.solve_steady(p.replace(alpha_deg=float(a)), method="bvp", y=y)
+            for a in alphas
+        ]
+
+    t_bvp, _ = median_time(independent_bvp, max(1, repeats // 2))
     dU = [
         float(np.max(np.abs(ds["U"].values[i] - r["U"].values)) / r["U"].max())
         for i, r in enumerate(refs)
@@ -78,9 +87,13 @@ def main() -> int:
     print(f"| branch with growth rates (n = 128) | {t_rates * 1e3:.1f} |")
     print(f"| {alphas.size} independent solve_steady calls | {t_solves * 1e3:.1f} |")
     print(
+        f"| {alphas.size} independent solve_steady(method='bvp') | {t_bvp * 1e3:.1f} |"
+    )
+    print(
         f"branch / independent = {ratio:.2f} (target <= 0.5: {verdict(ratio <= 0.5)})"
     )
     print(f"with growth rates / independent = {t_rates / t_solves:.2f}")
+    print(f"branch / independent bvp solves = {t_branch / t_bvp:.2f}")
     print(
         f"max over points: |dU|/max U = {max(dU):.2e}, |dphi| = {max(dphi):.2e} "
         f"(target <= 1e-8: {verdict(worst <= 1e-8)}); points >= 10: "

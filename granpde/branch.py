@@ -516,7 +516,7 @@ def _growth_rates(values, states, at, stability_n, problem):
         q = at(v)
         try:
             z = states[j] if same else steady_point(q, s, z0=z)[0]
-            out[j] = spectrum(z, disc.coefficients(q), 1).leading.real
+            out[j] = spectrum(z, disc.coefficients(q), 1, share=False).leading.real
         except NumericalError:
             z = None
     return out

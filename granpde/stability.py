@@ -220,7 +220,9 @@ class Spectrum:
         return complex(self.values[0])
 
 
-def spectrum(z: np.ndarray, coef: np.ndarray, modes: int = 6, *, lu=None) -> Spectrum:
+def spectrum(
+    z: np.ndarray, coef: np.ndarray, modes: int = 6, *, lu=None, share: bool = True
+) -> Spectrum:
     """The ``modes`` slowest modes of the relaxation's linearisation at ``z``.
 
     Args:
@@ -228,6 +230,8 @@ def spectrum(z: np.ndarray, coef: np.ndarray, modes: int = 6, *, lu=None) -> Spe
         coef: :func:`granpde.discretization.coefficients` of its parameters.
         modes: number of eigenvalues (the mass mode is never among them).
         lu: the LU of the bordered matrix at z, if known (from the polish).
+        share: also compute the pseudo-time share of each mode (a second
+            eigen-solve, for the left eigenvectors); NaN otherwise.
 
     Raises:
         StabilityError: ARPACK did not converge.
@@ -259,7 +263,10 @@ def spectrum(z: np.ndarray, coef: np.ndarray, modes: int = 6, *, lu=None) -> Spe
     e = np.zeros(m)
     e[0::2] = 1.0
     mass_check = float(np.max(np.abs(e @ V)) / math.sqrt(m))
-    return Spectrum(w, V, mass_check, _pseudo_time_share(J, lu, w, V, solve))
+    shares = (
+        _pseudo_time_share(J, lu, w, V, solve) if share else np.full(w.size, np.nan)
+    )
+    return Spectrum(w, V, mass_check, shares)
 
 
 def _pseudo_time_share(J, lu, w, V, solve) -> np.ndarray:
@@ -354,7 +361,7 @@ def stability(
     if check_convergence:
         s2 = s.replace(n=2 * s.n)
         z2, _ = steady_point(p, s2, z0=z)
-        lead2 = spectrum(z2, coef, 1).leading
+        lead2 = spectrum(z2, coef, 1, share=False).leading
         lead = spec.leading
         ds.attrs["leading_growth_rate_2n"] = lead2.real
         ds.attrs["growth_rate_change_2n"] = abs(lead2 - lead) / abs(lead)
