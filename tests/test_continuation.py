@@ -243,3 +243,43 @@ def test_residual_undefined_beyond_the_stop_value():
     # the tangent at p = 1: (dz/dp, 1) with dz/dp = -1 / (2 sqrt(1)), normalised
     t = r.tangent[-1]
     assert t[0] / t[1] == pytest.approx(-0.5, rel=1e-6)
+
+
+class _Factored:
+    """A Jacobian given as a factorisation: only ``solve`` is available."""
+
+    def __init__(self, A):
+        from scipy.sparse.linalg import splu
+
+        self.lu = splu(sp.csc_matrix(A))
+
+    def solve(self, b):
+        return self.lu.solve(b)
+
+
+def test_jacobian_as_a_factorisation():
+    # the bordered systems by block elimination give the same branch
+    n = 50
+    F, J, Fp = bratu(n)
+    ref = trace(F, J, np.zeros(n), 0.5, 3.0, dresidual_dp=Fp)
+    r = trace(
+        F,
+        lambda u, lam: _Factored(J(u, lam).tosparse()),
+        np.zeros(n),
+        0.5,
+        3.0,
+        dresidual_dp=Fp,
+    )
+    assert r.status == 0 and r.p.size == ref.p.size
+    np.testing.assert_allclose(r.z, ref.z, atol=1e-10)
+
+
+def test_chord_correctors_trace_the_same_branch():
+    n = 50
+    F, J, Fp = bratu(n)
+    ref = trace(F, J, np.zeros(n), 0.5, 4.0, dresidual_dp=Fp)
+    r = trace(F, J, np.zeros(n), 0.5, 4.0, dresidual_dp=Fp, reuse=True)
+    assert r.status == 1
+    assert r.folds == pytest.approx(ref.folds, abs=1e-8)
+    for u, lam in zip(r.z, r.p, strict=True):
+        assert np.max(np.abs(F(u, lam))) < 1e-6
