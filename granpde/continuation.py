@@ -36,9 +36,12 @@ order e^2 in p, and the refinement ends when the step in s would change p by
 less than ``fold_tol``.
 
 Jacobians may be dense (2D :class:`numpy.ndarray`), sparse (any
-:mod:`scipy.sparse` matrix) or banded (:class:`BandedMatrix`, LAPACK/
-:func:`scipy.linalg.solve_banded` layout). Dense bordered systems are solved
-with LAPACK, banded and sparse ones with a sparse LU (:func:`scipy.sparse.linalg.splu`).
+:mod:`scipy.sparse` matrix), banded (:class:`BandedMatrix`, LAPACK/
+:func:`scipy.linalg.solve_banded` layout) or a factorisation (any object with
+``solve(b) = J^-1 b``). Dense bordered systems are solved with LAPACK, banded
+and sparse ones with a sparse LU (:func:`scipy.sparse.linalg.splu`), a
+factorisation by block elimination (which needs J regular, so not exactly at
+a fold).
 """
 
 from __future__ import annotations
