@@ -38,10 +38,11 @@ less than ``fold_tol``.
 Jacobians may be dense (2D :class:`numpy.ndarray`), sparse (any
 :mod:`scipy.sparse` matrix), banded (:class:`BandedMatrix`, LAPACK/
 :func:`scipy.linalg.solve_banded` layout) or a factorisation (any object with
-``solve(b) = J^-1 b``). Dense bordered systems are solved with LAPACK, banded
-and sparse ones with a sparse LU (:func:`scipy.sparse.linalg.splu`), a
-factorisation by block elimination (which needs J regular, so not exactly at
-a fold).
+``solve(b) = J^-1 b``). Dense bordered systems are solved with LAPACK; banded
+and sparse ones by block elimination with a sparse LU of J
+(:func:`scipy.sparse.linalg.splu`) and one step of iterative refinement, or
+with a sparse LU of the whole bordered matrix where J is singular (at a
+fold); a factorisation by block elimination (which needs J regular).
 """
 
 from __future__ import annotations
@@ -216,6 +217,9 @@ class _Problem:
             if isinstance(J, BandedMatrix):
                 J = J.tosparse()
             if sp.issparse(J):
+                fast = _sparse_bordering(J, Fp, row, m)
+                if fast is not None:
+                    return fast
                 A = sp.bmat(
                     [
                         [sp.csc_matrix(J), sp.csc_matrix(Fp.reshape(m, 1))],
@@ -245,6 +249,46 @@ class _Problem:
             return _Solver(lambda b: la.lu_solve(lu, b, check_finite=False), row)
         except RuntimeError as err:  # splu: "Factor is exactly singular"
             raise _Failure(str(err)) from err
+
+
+def _sparse_bordering(J, Fp, row, m):
+    """Block elimination with a sparse LU of J alone, refined once.
+
+    Cheaper than the LU of the bordered matrix (whose dense last row and
+    column cost a sparse assembly and fill-in: 6.9 ms against 1.5 ms for a
+    collocation Jacobian of 725 unknowns). Every solve is followed by one
+    step of iterative refinement with the bordered matrix itself, which keeps
+    it accurate as J approaches a fold. None (use the full bordered LU) if J
+    is singular or the elimination's pivot is small.
+    """
+    J = sp.csc_matrix(J)
+    if not np.all(np.isfinite(J.data)):
+        raise _Failure("non-finite Jacobian")
+    try:
+        lu = splu(J)
+    except RuntimeError:
+        return None
+    c = lu.solve(Fp)
+    rz, rp = row[:m], float(row[m])
+    denom = rp - float(np.dot(rz, c))
+    size = abs(rp) + float(np.linalg.norm(rz)) * float(np.linalg.norm(c))
+    if (
+        not (np.all(np.isfinite(c)) and math.isfinite(denom))
+        or abs(denom) < 1e-8 * size
+    ):
+        return None
+
+    def eliminate(b):
+        a = lu.solve(b[:m])
+        dp = (b[m] - float(np.dot(rz, a))) / denom
+        return np.append(a - c * dp, dp)
+
+    def solve(b):
+        x = eliminate(b)
+        r = b - np.append(J @ x[:m] + Fp * x[m], float(np.dot(row, x)))
+        return x + eliminate(r)
+
+    return _Solver(solve, row)
 
 
 def _bordering(J, Fp, row, m):
