@@ -331,10 +331,17 @@ def branch(
     problem = make_steady_problem(method, settings=settings, n=n)
     y = np.linspace(-1.0, 1.0, points)
 
+    cache: dict[float, Params] = {}
+
     def at(value: float) -> Params:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ParameterWarning)
-            return p.replace(**{name: float(value)})
+        value = float(value)
+        if value not in cache:  # Params checks every field: worth keeping
+            if len(cache) > 64:
+                cache.clear()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ParameterWarning)
+                cache[value] = p.replace(**{name: value})
+        return cache[value]
 
     try:
         z0 = problem.start(p)
@@ -347,9 +354,12 @@ def branch(
     value, z, direction = start, z0, stop - start
     failure = None
     while True:
+        seen = [0]
 
-        def remesh(zz, pp, problem=problem):
-            return problem.needs_remesh(zz, at(pp))
+        def remesh(zz, pp, problem=problem, seen=seen):
+            # not at a segment's first point: it was just solved on its mesh
+            seen[0] += 1
+            return seen[0] > 1 and problem.needs_remesh(zz, at(pp))
 
         res = trace(
             lambda zz, pp: _residual(problem, zz, pp, at),
