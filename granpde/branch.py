@@ -25,6 +25,7 @@ steady solver (``granpde.collocation``: ``residual(z, params)``,
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import math
 import time
@@ -379,6 +380,16 @@ def branch(
         if res.status != 5:
             if not res.success:
                 failure = res
+            elif res.p.size > 1 and problem.needs_remesh(res.z[-1], at(res.p[-1])):
+                # the end point: re-solved on a new mesh, as a last segment
+                try:
+                    z_end = problem.start(at(res.p[-1]), res.z[-1])
+                except NumericalError:
+                    pass  # keep the point as traced, with its error estimate
+                else:
+                    segments.append(
+                        (getattr(problem, "problem", None), _one_point(res, z_end))
+                    )
             break
         # re-solve on a new mesh at the last point and go on in the same sense
         value = float(res.p[-1])
@@ -401,6 +412,22 @@ def branch(
         )
         raise BranchError(msg, ds)
     return ds
+
+
+def _one_point(res: ContinuationResult, z: np.ndarray) -> ContinuationResult:
+    """A segment of one point: the last point of ``res`` re-solved as ``z``."""
+    return dataclasses.replace(
+        res,
+        p=res.p[-1:].copy(),
+        z=z.reshape(1, -1),
+        arclength=np.zeros(1),
+        tangent=np.zeros((1, z.size + 1)),
+        folds=np.zeros(0),
+        fold_z=np.zeros((0, z.size)),
+        fold_arclength=np.zeros(0),
+        fold_index=np.zeros(0, dtype=int),
+        newton_iterations=np.zeros(1, dtype=int),
+    )
 
 
 def _residual(problem, z, value, at):
