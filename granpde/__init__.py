@@ -51,6 +51,12 @@ _EXPORTS = {
     "FitResult": "fit",
     "FitWarning": "fit",
     "IdentifiabilityWarning": "fit",
+    "stability": "stability",
+    "StabilityError": "stability",
+    "branch": "branch",
+    "BranchError": "branch",
+    "trace": "continuation",
+    "ContinuationResult": "continuation",
 }
 
 __all__ = ["__version__", *_EXPORTS]
@@ -82,7 +88,7 @@ class _Package(types.ModuleType):
 
     Importing a submodule binds it as an attribute of the package. Four of
     them share their name with the function they define (``relax``,
-    ``compare``, ``sensitivity``, ``fit``); without this guard, importing
+    ``compare``, ``sensitivity``, ``fit``, ``stability``, ``branch``); without this guard, importing
     ``granpde.relax`` from anywhere would shadow :func:`granpde.relax` by the
     module. The submodule stays in ``sys.modules`` as usual.
     """

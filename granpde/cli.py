@@ -677,6 +677,150 @@ def _add_study_parsers(sub) -> None:
     sw.set_defaults(func=_cmd_sweep)
 
 
+# -- stability and branches ------------------------------------------------------
+def _cmd_stability(args) -> int:
+    from .plotting import plot_stability
+    from .stability import stability
+    from .storage import netcdf_bytes
+
+    p = _params(args)
+    settings = _settings(args, RelaxSettings, method="ptc", keep_trajectory=False)
+    names = ["stability.nc", "stability.png"]
+    with _calibration_outputs(args.out, names, args.overwrite, "stability") as out:
+        ds = stability(p, settings=settings, modes=args.modes)
+        out.write_bytes("stability.nc", netcdf_bytes(ds))
+        out.write_with("stability.png", lambda path: plot_stability(ds, path))
+        nc, png = out.commit()
+    a = ds.attrs
+    print(
+        f"stability at n = {a['n']}, mobility {a['mobility']:g} "
+        f"({a['wall_time'] * 1e3:.0f} ms)"
+    )
+    print("  mode   growth rate    frequency  pseudo-time share")
+    for i in range(ds.sizes["mode"]):
+        print(
+            f"  {i:4d}  {float(ds['growth_rate'][i]):12.6g}  "
+            f"{float(ds['frequency'][i]):11.4g}  "
+            f"{float(ds['pseudo_time_share'][i]):17.3f}"
+        )
+    print(
+        f"  relaxation time {float(ds['relaxation_time']):.6g}; leading growth "
+        f"rate at 2n = {2 * a['n']}: {a['leading_growth_rate_2n']:.6g} "
+        f"(change {a['growth_rate_change_2n']:.2g})"
+    )
+    print("  excluded: the conserved-mass mode (eigenvalue 0)")
+    print(f"wrote {nc} and {png}")
+    return 0
+
+
+def _cmd_branch(args) -> int:
+    import numpy as np
+
+    from .branch import BranchError, branch
+    from .plotting import plot_branch
+    from .storage import netcdf_bytes
+
+    p = _params(args)
+    names = ["branch.nc", "branch.png"]
+    with _calibration_outputs(args.out, names, args.overwrite, "branch") as out:
+
+        def write(ds):
+            out.write_bytes("branch.nc", netcdf_bytes(ds))
+            out.write_with("branch.png", lambda path: plot_branch(ds, path))
+            return out.commit()
+
+        try:
+            ds = branch(
+                p,
+                args.name,
+                args.stop,
+                method=args.method,
+                n=args.n,
+                stability_n=None if args.stability_n == 0 else args.stability_n,
+                points=args.points,
+                max_points=args.max_points,
+            )
+        except BranchError as err:
+            if err.partial is not None and err.partial.sizes["point"]:
+                nc, _ = write(err.partial)
+                print(f"wrote the branch up to the failure to {nc}")
+            raise
+        nc, png = write(ds)
+    name = args.name
+    print(
+        f"branch in {name} from {ds.attrs['start']:g} to {ds.attrs['stop']:g} "
+        f"({ds.attrs['method']}): {ds.sizes['point']} points, "
+        f"{ds.attrs['fold_count']} fold(s) ({ds.attrs['wall_time'] * 1e3:.0f} ms)"
+    )
+    rate = ds["growth_rate"].values if "growth_rate" in ds else None
+    print(f"  {name:>10s}      peak U  phi bottom     phi top  growth rate")
+    for i in range(ds.sizes["point"]):
+        g = f"{rate[i]:11.5g}" if rate is not None else "          -"
+        mark = "  fold after this point" if bool(ds["fold"][i]) else ""
+        print(
+            f"  {float(ds[name][i]):10.5g}  {float(ds['peak_U'][i]):10.5g}  "
+            f"{float(ds['phi_bottom'][i]):10.5g}  {float(ds['phi_top'][i]):10.5g}  "
+            f"{g}{mark}"
+        )
+    for value in np.atleast_1d(ds.attrs.get("fold_values", [])):
+        print(f"  fold at {name} = {float(value):.10g}")
+    print(f"wrote {nc} and {png}")
+    return 0
+
+
+def _add_stability_parsers(sub) -> None:
+    """``granpde stability`` and ``granpde branch``."""
+    sb = sub.add_parser(
+        "stability", help="eigenvalues of the relaxation at the steady state"
+    )
+    _add_param_options(sb)
+    group = sb.add_argument_group("RelaxSettings (the steady state and the grid)")
+    for name in ("n", "mobility", "tol"):
+        kind = RelaxSettings._RULES[name][0]
+        default = getattr(RelaxSettings(), name)
+        group.add_argument(
+            f"--{name}",
+            type=kind,
+            metavar="X",
+            help=f"{RelaxSettings.help(name)}; default {default}",
+        )
+    sb.add_argument(
+        "--modes", type=int, default=6, help="number of eigenvalues, slowest first (6)"
+    )
+    sb.add_argument("--out", default="runs/out/stability", help="output folder")
+    sb.add_argument("--overwrite", action="store_true", help="replace outputs")
+    sb.set_defaults(func=_cmd_stability)
+
+    br = sub.add_parser(
+        "branch", help="steady states as one parameter moves (continuation, folds)"
+    )
+    br.add_argument(
+        "--name", required=True, help="the parameter that moves, e.g. alpha_deg"
+    )
+    br.add_argument("--stop", required=True, type=float, help="its end value")
+    _add_param_options(br)
+    br.add_argument(
+        "--method",
+        default="auto",
+        help="steady discretisation: auto (collocation if available), collocation "
+        "or finite-volume",
+    )
+    br.add_argument("--n", type=int, default=256, help="finite-volume cells (256)")
+    br.add_argument(
+        "--stability_n",
+        type=int,
+        default=128,
+        help="cells of the growth-rate grid (128; 0: no growth rates)",
+    )
+    br.add_argument("--points", type=int, default=201, help="profile points (201)")
+    br.add_argument(
+        "--max_points", type=int, default=200, help="most points on the branch (200)"
+    )
+    br.add_argument("--out", default="runs/out/branch", help="output folder")
+    br.add_argument("--overwrite", action="store_true", help="replace outputs")
+    br.set_defaults(func=_cmd_branch)
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The ``granpde`` argument parser."""
     parser = _Parser(
@@ -701,6 +845,7 @@ def make_parser() -> argparse.ArgumentParser:
     )
     cp.set_defaults(func=_cmd_compare)
     _add_calibration_parsers(sub)
+    _add_stability_parsers(sub)
     return parser
 
 

@@ -1,0 +1,567 @@
+"""Branches of steady states: the steady flow as one parameter moves.
+
+:func:`branch` follows the steady state of :class:`~granpde.params.Params`
+as the parameter ``name`` moves from its value in ``params`` to ``stop``, by
+pseudo-arclength continuation (:func:`granpde.continuation.trace`), so it
+goes round folds (turning points, where the steady state stops existing on
+one side) and goes on along the other side. At every point it records the
+profiles, the measures that sweeps record (peak U, its position, phi at the
+plates) and the leading growth rate of the relaxation there
+(:func:`granpde.stability.spectrum`), so the stable and unstable parts of a
+branch can be told apart.
+
+The steady problem is an adapter with the interface of the collocation
+steady solver (``granpde.collocation``: ``residual(z, params)``,
+``jacobian(z, params)``, ``profiles(z, y)``, ``error_estimate(z, params)``):
+
+* :class:`CollocationSteady`, the steady solver's accurate discretisation,
+  when ``granpde.collocation`` is there; its mesh is fixed along a segment
+  of the branch, and where its error estimate exceeds ``remesh_tol`` the
+  branch is re-solved on a new mesh at that point and continued from there;
+* :class:`FiniteVolumeSteady`, the relaxation's staggered finite-volume
+  steady system on ``n`` cells (``f(z) = 0`` with ``mean(phi) = N``, second
+  order in 1/n), otherwise or on request (``method="finite-volume"``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+import xarray as xr
+from scipy.optimize import minimize_scalar
+
+from . import collocation
+from . import discretization as disc
+from .continuation import ContinuationResult, trace
+from .errors import NumericalError
+from .grid import cell_centres, faces
+from .params import ParameterWarning, Params
+from .sensitivity import bordered_jacobian, bordered_residual
+from .settings import RelaxSettings, SteadySettings
+from .stability import spectrum, steady_point
+from .storage import dimensionless, param_attrs, var_attrs
+
+__all__ = [
+    "branch",
+    "BranchError",
+    "FiniteVolumeSteady",
+    "CollocationSteady",
+    "make_steady_problem",
+    "METHODS",
+]
+
+#: the steady discretisations :func:`branch` can follow
+METHODS = ("auto", "collocation", "finite-volume")
+#: the methods of a steady problem object (the adapter interface)
+_INTERFACE = (
+    "start",
+    "residual",
+    "jacobian",
+    "profiles",
+    "error_estimate",
+    "needs_remesh",
+)
+
+
+class BranchError(NumericalError):
+    """The continuation failed; ``partial`` holds the branch up to the last
+    good point (a Dataset, ``status = "failed"``), or None if no point
+    converged."""
+
+    def __init__(self, msg: str, partial: xr.Dataset | None = None):
+        super().__init__(msg)
+        self.partial = partial
+
+
+class FiniteVolumeSteady:
+    """The relaxation's steady system on ``n`` cells as a continuation problem.
+
+    Unknowns: the interleaved ``z = [phi_0, U_1, ..., phi_{n-1}]`` of
+    :mod:`granpde.discretization`; residual: the rate ``f(z)`` with its last
+    phi row replaced by the mean constraint
+    (:func:`granpde.sensitivity.bordered_residual`), Jacobian exact and sparse.
+    """
+
+    name = "finite-volume"
+
+    def __init__(self, n: int = 256):
+        self.n = int(n)
+
+    def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
+        """The steady state at ``params`` (ptc and Newton, or Newton from z0)."""
+        return steady_point(params, RelaxSettings(n=self.n), z0=z0)[0]
+
+    def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
+        return bordered_residual(z, disc.coefficients(params), params.N)
+
+    def jacobian(self, z: np.ndarray, params: Params):
+        return bordered_jacobian(z, disc.coefficients(params))
+
+    def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """U (from the faces) and phi (from the cells, extrapolated linearly
+        over the half cells at the plates) at the points y, linearly."""
+        n = (z.size + 1) // 2
+        U = np.interp(y, faces(n), np.concatenate([[0.0], z[1::2], [0.0]]))
+        yc, phi = cell_centres(n), z[0::2]
+        out = np.interp(y, yc, phi)
+        lo, hi = y < yc[0], y > yc[-1]
+        out[lo] = phi[0] + (y[lo] - yc[0]) * (phi[1] - phi[0]) / (yc[1] - yc[0])
+        out[hi] = phi[-1] + (y[hi] - yc[-1]) * (phi[-1] - phi[-2]) / (yc[-1] - yc[-2])
+        return U, out
+
+    def error_estimate(self, z: np.ndarray, params: Params) -> float:
+        return math.nan  # not available: second order in 1/n
+
+    def needs_remesh(self, z: np.ndarray, params: Params) -> bool:
+        return False
+
+
+class CollocationSteady:
+    """The collocation steady solver's discretisation (``granpde.collocation``).
+
+    A segment of a branch keeps one mesh (the one of :meth:`start`'s adaptive
+    solve at its parameter value). The error estimate of a point is the
+    difference to a solve of degree + 4 on the same mesh; where it exceeds
+    ``remesh_tol`` the branch is re-solved there on a new mesh.
+
+    Args:
+        settings: the collocation settings of the start solves (``tol``,
+            ``max_nodes``, ``continuation``; default ``SteadySettings()``).
+        remesh_tol: largest error estimate on a segment's mesh (default 30
+            times ``settings.tol``: 3e-9 at the default tol).
+    """
+
+    name = "collocation"
+
+    def __init__(
+        self, settings: SteadySettings | None = None, remesh_tol: float | None = None
+    ):
+        self._col = collocation
+        s = SteadySettings() if settings is None else settings
+        if getattr(s, "method", "collocation") != "collocation":
+            s = s.replace(method="collocation")
+        self.settings = s
+        self.remesh_tol = 30 * s.tol if remesh_tol is None else float(remesh_tol)
+        self.problem = None
+        self._estimates: dict = {}
+        self._lower = None  # (problem, the constant rows of its Jacobian)
+
+    def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
+        s = self.settings
+        initial = None if z0 is None or self.problem is None else (self.problem, z0)
+        try:
+            sol = self._col.solve_z(
+                params,
+                s.tol,
+                max_nodes=s.max_nodes,
+                continuation=s.continuation,
+                initial=initial,
+            )
+        except self._col.CollocationError as err:
+            raise NumericalError(str(err)) from err
+        self.problem = sol.problem
+        return sol.z
+
+    def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
+        return self.problem.residual(z, params)
+
+    def jacobian(self, z: np.ndarray, params: Params):
+        """The Jacobian of the collocation residual, assembled cheaply.
+
+        By the residual's documented layout, the tau and Tyy rows at node i
+        (rows i and M + i) depend on z only through Q_i, w_i, phi_i and c1
+        (tau) or c2 (Tyy), and every other row is linear with constant
+        coefficients. So the rows below 2 M are taken once per mesh from
+        ``problem.jacobian`` and the 6 M node-local derivatives of the upper
+        rows by central differences, perturbing all Q (then all w, all phi)
+        at once: 6 residual evaluations instead of a sparse assembly (about
+        1 ms against 20-30 ms at M = 241), accurate to about 1e-10 relative
+        (a Newton direction and a tangent, not the residual, depend on it).
+        """
+        P = self.problem
+        M = (z.size - 2) // 3
+        if self._lower is None or self._lower[0] is not P:
+            J0 = sp.csr_matrix(P.jacobian(z, params))
+            self._lower = (P, J0[2 * M :])
+        rows = np.arange(2 * M)
+        node = rows % M
+        blocks, cols = [], []
+        for b in range(3):  # Q, w, phi of the row's own node
+            v = z[b * M : (b + 1) * M]
+            h = 1e-6 * (1.0 + np.abs(v))
+            zp, zm = z.copy(), z.copy()
+            zp[b * M : (b + 1) * M] += h
+            zm[b * M : (b + 1) * M] -= h
+            d = (P.residual(zp, params)[: 2 * M] - P.residual(zm, params)[: 2 * M]) / (
+                2.0 * np.concatenate([h, h])
+            )
+            blocks.append(d)
+            cols.append(b * M + node)
+        blocks.append(np.full(2 * M, -1.0))  # d(tau - c1)/dc1, d(Tyy - c2)/dc2
+        cols.append(np.where(rows < M, 3 * M, 3 * M + 1))
+        upper = sp.csr_matrix(
+            (np.concatenate(blocks), (np.tile(rows, 4), np.concatenate(cols))),
+            shape=(2 * M, z.size),
+        )
+        return sp.vstack([upper, self._lower[1]], format="csr")
+
+    def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.problem.profiles(z, y)
+
+    def error_estimate(self, z: np.ndarray, params: Params) -> float:
+        key = (z.tobytes(), params)
+        if key not in self._estimates:
+            try:
+                est = float(self.problem.error_estimate(z, params))
+            except self._col.CollocationError:
+                est = math.inf
+            self._estimates = {key: est}  # the last one: asked twice per point
+        return self._estimates[key]
+
+    def needs_remesh(self, z: np.ndarray, params: Params) -> bool:
+        return not self.error_estimate(z, params) <= self.remesh_tol
+
+
+def make_steady_problem(
+    method="auto", *, settings: SteadySettings | None = None, n: int = 256
+):
+    """The continuation problem of ``method`` (see :data:`METHODS`), or
+    ``method`` itself if it is a problem object (it has ``start``,
+    ``residual``, ``jacobian``, ``profiles``, ``error_estimate`` and
+    ``needs_remesh`` like :class:`FiniteVolumeSteady`)."""
+    if not isinstance(method, str):
+        missing = [a for a in _INTERFACE if not callable(getattr(method, a, None))]
+        if missing:
+            msg = (
+                f"method={method!r} is neither one of {', '.join(METHODS)} nor a "
+                f"steady problem (it lacks {', '.join(missing)})"
+            )
+            raise TypeError(msg)
+        return method
+    if method not in METHODS:
+        msg = f"method={method!r} is not allowed: one of {', '.join(METHODS)}"
+        raise ValueError(msg)
+    if method in ("collocation", "auto"):
+        return CollocationSteady(settings)
+    return FiniteVolumeSteady(n)
+
+
+def _check(params, name: str, stop) -> tuple[Params, float, float]:
+    p = Params() if params is None else params
+    if not isinstance(p, Params):
+        msg = f"params must be a granpde.Params, got {type(p).__name__}"
+        raise TypeError(msg)
+    if name not in Params.names():
+        msg = f"name={name!r} is not a parameter; one of {', '.join(Params.names())}"
+        raise ValueError(msg)
+    start = float(getattr(p, name))
+    try:
+        stop = float(stop)
+    except (TypeError, ValueError) as err:
+        msg = f"stop={stop!r} must be a number"
+        raise ValueError(msg) from err
+    if not math.isfinite(stop) or stop == start:
+        msg = f"stop={stop!r} must be finite and differ from {name}={start:g}"
+        raise ValueError(msg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ParameterWarning)
+        p.replace(**{name: stop})  # raises if stop is not an allowed value
+    return p, start, stop
+
+
+def branch(
+    params: Params | None,
+    name: str,
+    stop: float,
+    *,
+    settings: SteadySettings | None = None,
+    method="auto",
+    n: int = 256,
+    stability_n: int | None = 128,
+    points: int = 201,
+    step: float | None = None,
+    max_points: int = 200,
+) -> xr.Dataset:
+    """The steady states as parameter ``name`` moves from its value to ``stop``.
+
+    Args:
+        params: the parameters at the start (default: the base case).
+        name: the parameter that moves (a field of :class:`Params`).
+        stop: its end value.
+        settings: steady solver settings (collocation: the start solve).
+        method: the steady discretisation, one of :data:`METHODS` ("auto":
+            collocation if available, else finite volumes), or a steady
+            problem object with the same interface.
+        n: cells of the finite-volume discretisation.
+        stability_n: cells of the grid of the growth rate at each point
+            (None: no growth rates).
+        points: uniform points of the profiles in the Dataset.
+        step: first arclength step (default |stop - start| / 20).
+        max_points: the most points on the branch.
+
+    Returns:
+        Dataset along ``point``: the parameter ``name``, ``arclength``,
+        ``U(point, y)`` and ``phi(point, y)``, ``peak_U``, ``y_peak_U``,
+        ``phi_bottom``, ``phi_top``, ``fold`` (True: a fold between this point
+        and the next), ``growth_rate`` (leading, of the relaxation) and
+        ``error_estimate`` (collocation only). The attributes hold the start
+        parameters, ``parameter``, ``start``, ``stop``, ``fold_count`` and
+        ``fold_values`` (the refined parameter values of the folds).
+
+    Raises:
+        BranchError: the continuation failed (``err.partial``: the branch to
+            the last good point).
+        ValueError, TypeError: bad arguments, checked before any solve.
+    """
+    t0 = time.perf_counter()
+    p, start, stop = _check(params, name, stop)
+    if not (isinstance(points, (int, np.integer)) and points >= 3):
+        msg = f"points={points!r} must be an integer >= 3"
+        raise ValueError(msg)
+    problem = make_steady_problem(method, settings=settings, n=n)
+    y = np.linspace(-1.0, 1.0, points)
+
+    cache: dict[float, Params] = {}
+
+    def at(value: float) -> Params:
+        value = float(value)
+        if value not in cache:  # Params checks every field: worth keeping
+            if len(cache) > 64:
+                cache.clear()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ParameterWarning)
+                cache[value] = p.replace(**{name: value})
+        return cache[value]
+
+    try:
+        z0 = problem.start(p)
+    except NumericalError as err:
+        msg = f"branch in {name}: no steady state at the start {name}={start:g}: {err}"
+        raise BranchError(msg) from err
+
+    lo, hi = min(start, stop), max(start, stop)
+    segments: list[tuple[object, ContinuationResult]] = []
+    value, z, direction = start, z0, stop - start
+    failure = None
+    while True:
+        seen = [0]
+
+        def remesh(zz, pp, problem=problem, seen=seen):
+            # not at a segment's first point: it was just solved on its mesh
+            seen[0] += 1
+            return seen[0] > 1 and problem.needs_remesh(zz, at(pp))
+
+        res = trace(
+            lambda zz, pp: _residual(problem, zz, pp, at),
+            lambda zz, pp: problem.jacobian(zz, at(pp)),
+            z,
+            value,
+            stop,
+            step=step if step is not None else abs(stop - start) / 20,
+            max_step=abs(stop - start) / 4,
+            max_points=max_points - sum(r.p.size - 1 for _, r in segments),
+            bounds=(lo, hi),
+            direction=direction,
+            callback=remesh,
+        )
+        # the segment's mesh (collocation), for its profiles
+        segments.append((getattr(problem, "problem", None), res))
+        if res.status != 5:
+            if not res.success:
+                failure = res
+            elif res.p.size > 1 and problem.needs_remesh(res.z[-1], at(res.p[-1])):
+                # the end point: re-solved on a new mesh, as a last segment
+                try:
+                    z_end = problem.start(at(res.p[-1]), res.z[-1])
+                except NumericalError:
+                    pass  # keep the point as traced, with its error estimate
+                else:
+                    segments.append(
+                        (getattr(problem, "problem", None), _one_point(res, z_end))
+                    )
+            break
+        # re-solve on a new mesh at the last point and go on in the same sense
+        value = float(res.p[-1])
+        direction = float(res.tangent[-1, -1]) or direction
+        try:
+            z = problem.start(at(value), res.z[-1])
+        except NumericalError as err:
+            failure = res
+            res.message = f"re-meshing at {name}={value:.10g} failed: {err}"
+            break
+    ds = _dataset(p, name, start, stop, y, segments, problem, stability_n, at)
+    ds.attrs["wall_time"] = time.perf_counter() - t0
+    if failure is not None:
+        ds.attrs["status"] = "failed"
+        ds.attrs["converged"] = 0
+        last = float(ds[name].values[-1]) if ds.sizes["point"] else start
+        msg = (
+            f"branch in {name} failed after {ds.sizes['point']} points, last good "
+            f"point {name}={last:.10g}: {failure.message}"
+        )
+        raise BranchError(msg, ds)
+    return ds
+
+
+def _one_point(res: ContinuationResult, z: np.ndarray) -> ContinuationResult:
+    """A segment of one point: the last point of ``res`` re-solved as ``z``."""
+    return dataclasses.replace(
+        res,
+        p=res.p[-1:].copy(),
+        z=z.reshape(1, -1),
+        arclength=np.zeros(1),
+        tangent=np.zeros((1, z.size + 1)),
+        folds=np.zeros(0),
+        fold_z=np.zeros((0, z.size)),
+        fold_arclength=np.zeros(0),
+        fold_index=np.zeros(0, dtype=int),
+        newton_iterations=np.zeros(1, dtype=int),
+    )
+
+
+def _residual(problem, z, value, at):
+    """The problem's residual at parameter value ``value``; NaN (a failed
+    step for the continuation, which then shortens it) where the value is not
+    allowed (a corrector iterate past a range end such as alpha_deg = 90)."""
+    try:
+        q = at(value)
+    except ValueError:
+        return np.full(z.size, np.nan)
+    return problem.residual(z, q)
+
+
+def _peak(problem, z, y, U) -> tuple[float, float]:
+    """Peak U and its position: the grid maximum refined by a bounded search."""
+    i = int(np.argmax(U))
+    a, b = y[max(i - 1, 0)], y[min(i + 1, y.size - 1)]
+    if b <= a:
+        return float(U[i]), float(y[i])
+    res = minimize_scalar(
+        lambda t: -problem.profiles(z, np.array([t]))[0][0],
+        bounds=(a, b),
+        method="bounded",
+        options={"xatol": 1e-12},
+    )
+    if -res.fun >= U[i]:
+        return float(-res.fun), float(res.x)
+    return float(U[i]), float(y[i])
+
+
+def _dataset(p, name, start, stop, y, segments, problem, stability_n, at):
+    """The branch Dataset from the traced segments."""
+    values, arcs, Us, phis, folds, fold_values, errors = [], [], [], [], [], [], []
+    peaks, states = [], []
+    offset = 0.0
+    for k, (mesh_problem, res) in enumerate(segments):
+        if mesh_problem is not None:
+            problem.problem = mesh_problem  # the segment's mesh
+        # a segment that ends in a re-mesh hands its last point over to the
+        # next one, which starts there, re-solved on its new mesh
+        end = res.p.size - 1 if k < len(segments) - 1 else res.p.size
+        start_pos = len(values)
+        for i in range(end):
+            z = res.z[i]
+            U, phi = problem.profiles(z, y)
+            values.append(float(res.p[i]))
+            arcs.append(offset + float(res.arclength[i]))
+            Us.append(U)
+            phis.append(phi)
+            folds.append(False)
+            errors.append(problem.error_estimate(z, at(res.p[i])))
+            peaks.append(_peak(problem, z, y, U))
+            states.append(z)
+        for idx, fv in zip(res.fold_index, res.folds, strict=True):
+            folds[start_pos + int(idx)] = True
+            fold_values.append(float(fv))
+        if res.p.size:
+            offset += float(res.arclength[-1])  # to the hand-over point
+    Us, phis = np.array(Us).reshape(-1, y.size), np.array(phis).reshape(-1, y.size)
+    rates = _growth_rates(values, states, at, stability_n, problem)
+    pts = np.arange(len(values))
+    coords = {
+        "point": ("point", pts, {"long_name": "point number along the branch"}),
+        "y": ("y", y, var_attrs("y")),
+    }
+    data = {
+        name: ("point", np.array(values), var_attrs(name)),
+        "arclength": (
+            "point",
+            np.array(arcs),
+            dimensionless(
+                "arclength along the branch (norm: rms of the unknowns and the "
+                "parameter)"
+            ),
+        ),
+        "U": (("point", "y"), Us, var_attrs("U")),
+        "phi": (("point", "y"), phis, var_attrs("phi")),
+        "peak_U": ("point", np.array([q[0] for q in peaks]), var_attrs("peak_U")),
+        "y_peak_U": ("point", np.array([q[1] for q in peaks]), var_attrs("y_peak_U")),
+        "phi_bottom": ("point", phis[:, 0], var_attrs("phi_bottom")),
+        "phi_top": ("point", phis[:, -1], var_attrs("phi_top")),
+        "fold": (
+            "point",
+            np.array(folds, dtype=bool),
+            {"long_name": "a fold (turning point) between this point and the next"},
+        ),
+    }
+    if rates is not None:
+        data["growth_rate"] = (
+            "point",
+            rates,
+            dimensionless(
+                f"leading growth rate of the relaxation (n = {stability_n}); "
+                "< 0: stable"
+            ),
+        )
+    if np.any(np.isfinite(errors)):
+        data["error_estimate"] = (
+            "point",
+            np.array(errors),
+            dimensionless("error estimate of the steady profiles"),
+        )
+    attrs = {
+        "title": f"granpde branch of steady states in {name}",
+        **param_attrs(p),
+        "solver": f"granpde (branch: pseudo-arclength continuation, {_name(problem)})",
+        "parameter": name,
+        "start": start,
+        "stop": stop,
+        "method": _name(problem),
+        "fold_count": len(fold_values),
+        "status": "converged",
+        "converged": 1,
+    }
+    if isinstance(problem, FiniteVolumeSteady):
+        attrs["n"] = problem.n
+    if fold_values:
+        attrs["fold_values"] = np.array(fold_values)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def _name(problem) -> str:
+    return str(getattr(problem, "name", type(problem).__name__))
+
+
+def _growth_rates(values, states, at, stability_n, problem):
+    """Leading growth rate at each point: Newton from the previous point's
+    finite-volume state (the branch's own state if it is one on the same
+    grid), then the shift-invert spectrum; NaN where that fails."""
+    if stability_n is None or not values:
+        return None
+    out = np.full(len(values), np.nan)
+    same = isinstance(problem, FiniteVolumeSteady) and problem.n == stability_n
+    s = RelaxSettings(n=stability_n)
+    z = None
+    for j, v in enumerate(values):
+        q = at(v)
+        try:
+            z = states[j] if same else steady_point(q, s, z0=z)[0]
+            out[j] = spectrum(z, disc.coefficients(q), 1, share=False).leading.real
+        except NumericalError:
+            z = None
+    return out
