@@ -170,8 +170,6 @@ def _balance_norm(R):
     return math.sqrt(acc / (2 * nf))
 
 
-#: ptc: growth of the pseudo-time step per accepted step (times the SER ratio)
-PTC_GROWTH = 2.0
 #: ptc: a step (after the line search) is accepted if the balance norm grows by
 #: at most this factor
 PTC_ACCEPT = 1.5
@@ -252,7 +250,7 @@ def _conserve_mass(band, piv, dz, x, mass):
 
 @_jit
 def ptc_advance(
-    z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps, log_phi=True
+    z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps, log_phi, growth
 ):
     """Pseudo-transient continuation with a line search, until steady or t_end.
 
@@ -262,10 +260,11 @@ def ptc_advance(
     root-mean-square balance norm has grown by at most :data:`PTC_ACCEPT`.
     If no lam passes, the step is rejected and retried with dt / 2. The
     pseudo-time step follows switched evolution relaxation with an increment,
-    dt <- PTC_GROWTH * dt * norm_old / norm_new (ratio clipped to [0.5, 10]),
+    dt <- growth * dt * norm_old / norm_new (ratio clipped to [0.5, 10]),
     up to ``dt_max``, so the last steps are Newton steps. Steps are not clipped
     to ``t_end`` (the pseudo-time is not physical): the returned t may pass it.
-    The stop test is :func:`relative_residual` < ``steady_tol``.
+    The stop test is :func:`relative_residual` < ``steady_tol``. ``growth`` is
+    the setting ``ser_growth`` and ``log_phi`` the setting of that name.
 
     Same return values as :func:`ros2_advance`; every factorisation counts as
     a step or a rejected step.
@@ -307,7 +306,7 @@ def ptc_advance(
             t += h
             steps += 1
             ratio = norm / new_norm if new_norm > 0.0 else 10.0
-            dt = min(dt_max, PTC_GROWTH * h * min(10.0, max(0.5, ratio)))
+            dt = min(dt_max, growth * h * min(10.0, max(0.5, ratio)))
             norm = new_norm
             res, where = relative_residual(z, R, coef[11])
         else:

@@ -95,7 +95,7 @@ def _settings(settings: RelaxSettings | None, overrides: dict) -> RelaxSettings:
 def _trackers(eq, solver, s: RelaxSettings, record, progress, extra) -> list:
     """The guard first, so that no tracker ever sees a blown-up state."""
     trackers = []
-    if s.method.startswith("py-pde:"):
+    if s.resolved_method.startswith("py-pde:"):
         trackers.append(GuardTracker(eq, solver, s.tol, make_interrupts(s.check_every)))
     if record.keep:
         trackers.append(record)
@@ -161,9 +161,9 @@ def relax(
 
     Args:
         params: model parameters (default: the figures' base case).
-        settings: the relaxation settings (default :class:`RelaxSettings`:
-            n = 256, ``ros2``, steady tolerance 1e-8); keywords named like its
-            fields override them (``relax(p, n=128, method="ptc")``).
+        settings: the relaxation settings (default :class:`RelaxSettings`,
+            where every default is set); keywords named like its fields
+            override them (``relax(p, n=128, method="ptc")``).
         initial: start state: a Dataset (a previous run's last frame, or a steady
             solution) or a pair (phi at cell centres, U at faces). Interpolated
             onto the grid; phi is rescaled to the mean N.
@@ -215,13 +215,13 @@ def _make_record(eq, p: Params, s: RelaxSettings, out, overwrite) -> TrajectoryT
         eq,
         s.n,
         interrupts=interrupts,
-        max_frames=s.max_frames or 2,
+        max_frames=s.max_frames,
         path=out,
         overwrite=overwrite,
         flush_interval=s.flush_interval,
         attrs={
             **param_attrs(p),
-            "solver": f"granpde ({s.method})",
+            "solver": f"granpde ({s.resolved_method})",
             **s.attrs(),
             "status": "running",  # until the run ends
         },

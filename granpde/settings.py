@@ -20,9 +20,10 @@ import dataclasses
 import functools
 import inspect
 import math
+import textwrap
 import warnings
-from collections.abc import Mapping
-from typing import Any, ClassVar
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from .params import caller_stacklevel
 
@@ -63,8 +64,112 @@ class IgnoredOptionWarning(UserWarning):
     """An option was given that does not apply to the chosen method."""
 
 
-def _field(default: Any, help: str) -> Any:
-    return dataclasses.field(default=default, metadata={"help": help})
+#: the method families a field can be limited to: granpde's two, py-pde's own
+FAMILIES = ("ros2", "ptc", "py-pde")
+
+
+def method_family(method: str) -> str:
+    """``"py-pde"`` for any ``"py-pde:NAME"``, else the method itself."""
+    return "py-pde" if method.startswith("py-pde:") else method
+
+
+@dataclasses.dataclass(frozen=True)
+class FieldSpec:
+    """The one declaration of a settings field: from it come the validation,
+    the default where the field applies, the class docstring's field list, the
+    command-line option and its help.
+
+    Attributes:
+        default: the value where the field applies.
+        kind: ``int``, ``float``, ``bool``, ``str``, ``tuple`` or ``object``
+            (checked by ``check`` alone).
+        allowed: what the field allows, as error messages say it.
+        help: the meaning of the field.
+        check: predicate on the converted value (None: any value of the kind).
+        methods: the method families (:data:`FAMILIES`) the field applies to;
+            None: every method.
+        trajectory: the field applies only with ``keep_trajectory``.
+    """
+
+    default: Any
+    kind: type
+    allowed: str
+    help: str
+    check: Callable[[Any], bool] | None = None
+    methods: tuple[str, ...] | None = None
+    trajectory: bool = False
+
+    @property
+    def conditional(self) -> bool:
+        """Whether the field applies only to some methods or with a trajectory:
+        then it is None where it does not apply, and None given means
+        ``default``."""
+        return self.methods is not None or self.trajectory
+
+    def applies(self, method: str, keep_trajectory: bool) -> bool:
+        """Whether the field is used by ``method`` (a resolved method name)."""
+        if self.methods is not None and method_family(method) not in self.methods:
+            return False
+        return keep_trajectory or not self.trajectory
+
+    def describe(self) -> str:
+        """The help text with the default and where the field applies."""
+        where = []
+        if self.methods is not None:
+            where.append(" and ".join(self.methods) + " only")
+        if self.trajectory:
+            where.append("with keep_trajectory only")
+        default = "" if self.default is None else f"; default {_show(self.default)}"
+        return f"{self.help}{default}" + (f" ({', '.join(where)})" if where else "")
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    if value == ():
+        return "none"
+    return str(value)
+
+
+def _spec(
+    default: Any,
+    kind: type,
+    allowed: str,
+    help: str,
+    *,
+    check: Callable[[Any], bool] | None = None,
+    methods: tuple[str, ...] | None = None,
+    trajectory: bool = False,
+) -> Any:
+    """A dataclass field declared by its :class:`FieldSpec`; a conditional
+    field's dataclass default is None ("the default, where it applies")."""
+    spec = FieldSpec(default, kind, allowed, help, check, methods, trajectory)
+    return dataclasses.field(
+        default=None if spec.conditional else default, metadata={"spec": spec}
+    )
+
+
+def _document(cls: type) -> type:
+    """Append the field list, generated from the specs, to the docstring."""
+    lines = ["", "    Attributes:"]
+    for f in dataclasses.fields(cls):
+        text = textwrap.wrap(
+            f"{f.name}: {f.metadata['spec'].describe()}.",
+            width=80,
+            initial_indent=" " * 8,
+            subsequent_indent=" " * 12,
+        )
+        lines.extend(text)
+    cls.__doc__ = (cls.__doc__ or "").rstrip() + "\n" + "\n".join(lines) + "\n"
+    return cls
+
+
+def _positive(v: float) -> bool:
+    return 0 < v < math.inf
+
+
+def _unit(v: float) -> bool:
+    return 0 < v < 1
 
 
 def _is_real(value: Any) -> bool:
@@ -150,29 +255,41 @@ def solver_option_names(method: str) -> frozenset[str] | None:
 
 
 class _SettingsBase:
-    """Validation, conversion and ``replace`` shared by the settings classes."""
-
-    #: (name -> (kind, check, allowed)) filled by each subclass
-    _RULES: ClassVar[dict[str, tuple[type, Any, str]]] = {}
+    """Validation, conversion and ``replace`` shared by the settings classes:
+    everything is read from the fields' :class:`FieldSpec`."""
 
     def __init__(self, **values: Any) -> None:
         unknown = sorted(set(values) - set(self.names()))
         if unknown:
-            msg = (
-                f"unknown {type(self).__name__} option(s) {unknown}; "
-                f"allowed: {', '.join(self.names())}"
-            )
-            raise SettingsError(msg)
+            self._unknown(unknown)
         for f in dataclasses.fields(self):
             object.__setattr__(self, f.name, values.get(f.name, f.default))
-        _record_explicit(self, values)
         self.__post_init__()
 
+    def __post_init__(self) -> None:
+        self._check()
+
+    @classmethod
+    def _unknown(cls, unknown: list[str]) -> None:
+        msg = (
+            f"unknown {cls.__name__} option(s) {unknown}; "
+            f"allowed: {', '.join(cls.names())}"
+        )
+        raise SettingsError(msg, None, unknown, ", ".join(cls.names()))
+
     def _check(self) -> None:
-        for name in self._RULES:
+        for name in self.names():
             value = getattr(self, name)
             if value is not None:
                 object.__setattr__(self, name, self.check_field(name, value))
+
+    @classmethod
+    def spec(cls, name: str) -> FieldSpec:
+        """The declaration of field ``name``."""
+        try:
+            return cls.__dataclass_fields__[name].metadata["spec"]
+        except KeyError:
+            cls._unknown([name])
 
     @classmethod
     def check_field(cls, name: str, value: Any, owner: str | None = None) -> Any:
@@ -186,7 +303,8 @@ class _SettingsBase:
         Raises:
             SettingsError: the value is of the wrong kind or out of range.
         """
-        kind, check, allowed = cls._RULES[name]
+        spec = cls.spec(name)
+        kind, check, allowed = spec.kind, spec.check, spec.allowed
         value = _plain(value)
         if kind is float:
             if not _is_real(value):
@@ -223,30 +341,39 @@ class _SettingsBase:
     @classmethod
     def names(cls) -> tuple[str, ...]:
         """Field names, in declaration order."""
-        return tuple(f.name for f in dataclasses.fields(cls) if f.init)
+        return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
     def help(cls, name: str) -> str:
-        """The meaning of field ``name`` (used by ``--help`` and the docs)."""
-        return next(
-            f.metadata["help"] for f in dataclasses.fields(cls) if f.name == name
-        )
+        """The meaning of field ``name``, with its default and where it applies
+        (used by ``--help`` and the class docstring)."""
+        return cls.spec(name).describe()
 
     def replace(self, **changes: Any):
-        """A copy with some fields changed; method-dependent defaults are
-        re-derived from the fields that were given explicitly."""
+        """A copy with some fields changed.
+
+        The result depends on the field values alone. A conditional field
+        (method- or trajectory-dependent) that is carried over, not changed,
+        is dropped without a warning where it no longer applies, and so
+        re-derived from its default if it applies again later.
+        """
         unknown = sorted(set(changes) - set(self.names()))
         if unknown:
-            msg = f"unknown {type(self).__name__} option(s) {unknown}"
-            raise SettingsError(msg)
-        given = {name: getattr(self, name) for name in self._given()}
-        return type(self)(**{**given, **changes})
+            self._unknown(unknown)
+        values = {name: getattr(self, name) for name in self.names()}
+        values.update(changes)
+        for name in self._not_carried(values):
+            if name not in changes:
+                values[name] = None
+        return type(self)(**values)
 
-    def _given(self) -> frozenset[str]:
-        return self.__dict__.get("_explicit", frozenset(self.names()))
+    def _not_carried(self, values: dict[str, Any]) -> list[str]:
+        """Conditional fields that do not apply to ``values`` (none here)."""
+        return []
 
     def as_dict(self) -> dict[str, Any]:
-        """The settings as plain JSON-able values (None: does not apply)."""
+        """The field values as plain JSON-able values (None: does not apply,
+        or ``method`` chosen automatically); ``cls(**as_dict())`` is equal."""
         out = {}
         for name in self.names():
             value = getattr(self, name)
@@ -256,8 +383,8 @@ class _SettingsBase:
         return out
 
     def attrs(self) -> dict[str, Any]:
-        """The settings as NetCDF attributes: None and empty lists omitted,
-        lists as text, bools as 0/1."""
+        """The settings that apply as NetCDF attributes (the method resolved):
+        None and empty lists omitted, lists as text, bools as 0/1."""
         out = {}
         for name, value in self.as_dict().items():
             if isinstance(value, list):
@@ -268,37 +395,34 @@ class _SettingsBase:
         return out
 
 
-def _record_explicit(obj: Any, given: dict[str, Any]) -> None:
-    object.__setattr__(obj, "_explicit", frozenset(given))
-
-
+@_document
 @dataclasses.dataclass(frozen=True, init=False)
 class SteadySettings(_SettingsBase):
     """Settings of the steady boundary-value solver (:func:`granpde.solve_steady`).
 
     Raises:
-        SettingsError: a value outside its range; the message names the field,
-            the value and what is allowed.
+        SettingsError: an unknown field, or a value outside its range; the
+            message names the field, the value and what is allowed.
     """
 
-    tol: float = _field(
+    tol: float = _spec(
         1e-7,
+        float,
+        "in (0, 1)",
         "solve_bvp tolerance on the relative collocation residual of the scaled "
         "state (1e-7 gives errors below 1e-8 on the figure cases)",
+        check=_unit,
     )
-    max_nodes: int = _field(200_000, "largest mesh solve_bvp may build")
-    continuation: bool = _field(
-        True, "if a direct solve fails, continue from easier parameters"
+    max_nodes: int = _spec(
+        200_000,
+        int,
+        "in [41, 1e7]",
+        "largest mesh solve_bvp may build",
+        check=lambda v: 41 <= v <= 10_000_000,
     )
-
-    _RULES: ClassVar[dict] = {
-        "tol": (float, lambda v: 0 < v < 1, "in (0, 1)"),
-        "max_nodes": (int, lambda v: 41 <= v <= 10_000_000, "in [41, 1e7]"),
-        "continuation": (bool, None, ""),
-    }
-
-    def __post_init__(self) -> None:
-        self._check()
+    continuation: bool = _spec(
+        True, bool, "", "if a direct solve fails, continue from easier parameters"
+    )
 
 
 def _check_every_ok(value: Any) -> bool:
@@ -313,154 +437,315 @@ def _check_every_ok(value: Any) -> bool:
     )
 
 
+_COMPILED = ("ros2", "ptc")
+_PTC = ("ptc",)
+_PYPDE = ("py-pde",)
+
+
+@_document
 @dataclasses.dataclass(frozen=True, init=False)
 class RelaxSettings(_SettingsBase):
     """Settings of the relaxation (:func:`granpde.relax`).
 
-    Fields that depend on the method default to ``None`` and are filled in by
-    the method: ``rtol``/``atol`` (ros2 only: 1e-3, 1e-8), ``max_steps``
-    (ros2 and ptc: 1,000,000), ``check_every`` (py-pde methods only: 0.1),
-    and the frame options ``frames_per_decade``,
-    ``t_first``, ``max_frames`` (only with ``keep_trajectory``: 10, 0.01, 200).
-    A value given where it does not apply is dropped with an
+    ``method=None`` (the default) means "automatic": ``ros2`` with a
+    trajectory, ``ptc`` without one (only the final state is kept: the fastest
+    path to it); :attr:`resolved_method` is the method that runs. The value
+    ``None`` is stored as given, so ``RelaxSettings(method="ros2")`` is not
+    equal to ``RelaxSettings()``: the first stays ros2 after
+    ``replace(keep_trajectory=False)``, the second becomes ptc.
+
+    Fields that apply only to some methods or only with a trajectory are
+    ``None`` where they do not apply and their default where they do. A value
+    given where it does not apply is dropped with an
     :class:`IgnoredOptionWarning` that names it.
 
     Raises:
-        SettingsError: a value outside its range.
+        SettingsError: an unknown field, or a value outside its range.
     """
 
-    n: int = _field(256, "number of cells across the gap")
-    method: str | None = _field(
+    n: int = _spec(
+        256,
+        int,
+        "an integer in [4, 1000000]",
+        "number of cells across the gap",
+        check=lambda v: 4 <= v <= 1_000_000,
+    )
+    method: str | None = _spec(
         None,
-        "ros2: adaptive L-stable Rosenbrock, time-accurate (the default with a "
-        "trajectory); ptc: pseudo-transient continuation, fastest to the steady "
-        "state, path not a trajectory (the default without one); py-pde:NAME: one "
-        "of py-pde's solvers, for comparison",
+        str,
+        "'ros2', 'ptc' or 'py-pde:NAME'",
+        "ros2: adaptive L-stable Rosenbrock, time-accurate; ptc: pseudo-transient "
+        "continuation, fastest to the steady state, path not a trajectory; "
+        "py-pde:NAME: one of py-pde's own solvers, for comparison; default: "
+        "automatic, ros2 with a trajectory and ptc without one",
     )
-    tol: float = _field(
-        1e-8, "steady when the relative residual of both balances is below this"
+    tol: float = _spec(
+        1e-8,
+        float,
+        "in (0, 1)",
+        "steady when the relative residual of both balances is below this",
+        check=_unit,
     )
-    rtol: float | None = _field(None, "ros2 time-step error tolerance (1e-3)")
-    atol: float | None = _field(None, "ros2 absolute error tolerance (1e-8)")
-    t_max: float = _field(1e12, "give up if not steady by this time")
-    dt: float = _field(1e-3, "first time step")
-    max_steps: int | None = _field(
-        None, "give up after this many steps, ros2 and ptc (1000000)"
+    rtol: float | None = _spec(
+        1e-3,
+        float,
+        "in (0, 1)",
+        "ROS2 time-step error tolerance (ros2, and ptc's fallback to ROS2)",
+        check=_unit,
+        methods=_COMPILED,
     )
-    mobility: float = _field(
-        1.0, "scale of the particle mobility m(phi) = mobility * phi (pseudo-time)"
+    atol: float | None = _spec(
+        1e-8,
+        float,
+        "positive and finite",
+        "ROS2 absolute error tolerance (ros2, and ptc's fallback to ROS2)",
+        check=_positive,
+        methods=_COMPILED,
     )
-    keep_trajectory: bool = _field(
-        True, "store frames along t (else only the final state)"
+    t_max: float = _spec(
+        1e12,
+        float,
+        "positive and finite",
+        "give up if not steady by this time",
+        check=_positive,
     )
-    frames_per_decade: float | None = _field(
-        None, "stored frames per decade of time (10)"
+    dt: float = _spec(
+        1e-3,
+        float,
+        "positive and finite",
+        "first time step (also of ptc's fallback to ROS2)",
+        check=_positive,
     )
-    t_first: float | None = _field(
-        None, "time of the first stored frame after 0 (0.01)"
+    max_steps: int | None = _spec(
+        1_000_000,
+        int,
+        "in [1, 1e9]",
+        "give up after this many steps (factorisations for ptc)",
+        check=lambda v: 1 <= v <= MAX_STEPS,
+        methods=_COMPILED,
     )
-    max_frames: int | None = _field(
-        None, "at most this many frames, the final one included (200)"
+    mobility: float = _spec(
+        1.0,
+        float,
+        "positive and finite",
+        "scale of the particle mobility m(phi) = mobility * phi (pseudo-time)",
+        check=_positive,
     )
-    flush_interval: float = _field(
-        1.0, "seconds of wall time between flushes of the output file"
+    keep_trajectory: bool = _spec(
+        True, bool, "", "store frames along t (else only the final state)"
     )
-    check_every: float | tuple | None = _field(
-        None,
-        "py-pde methods: steady/blow-up check interval in time, or (t_first, "
-        "factor) for geometric checks (0.1)",
+    frames_per_decade: float | None = _spec(
+        10.0,
+        float,
+        "in [0.1, 1000]",
+        "stored frames per decade of time",
+        check=lambda v: 0.1 <= v <= 1000,
+        trajectory=True,
     )
-    solver_options: tuple | None = _field(
-        None,
-        "further keyword options of the solver class, as (name, value) pairs "
-        "(e.g. PseudoTransientSolver's secant, py-pde's adaptive); not the "
-        "settings fields themselves",
+    t_first: float | None = _spec(
+        1e-2,
+        float,
+        "positive and finite",
+        "time of the first stored frame after 0",
+        check=_positive,
+        trajectory=True,
     )
-
-    _RULES: ClassVar[dict] = {
-        "n": (int, lambda v: 4 <= v <= 1_000_000, "an integer in [4, 1000000]"),
-        "method": (str, None, "'ros2', 'ptc' or 'py-pde:NAME'"),
-        "tol": (float, lambda v: 0 < v < 1, "in (0, 1)"),
-        "rtol": (float, lambda v: 0 < v < 1, "in (0, 1)"),
-        "atol": (float, lambda v: 0 < v < math.inf, "positive and finite"),
-        "t_max": (float, lambda v: 0 < v < math.inf, "positive and finite"),
-        "dt": (float, lambda v: 0 < v < math.inf, "positive and finite"),
-        "max_steps": (int, lambda v: 1 <= v <= MAX_STEPS, "in [1, 1e9]"),
-        "mobility": (float, lambda v: 0 < v < math.inf, "positive and finite"),
-        "keep_trajectory": (bool, None, ""),
-        "frames_per_decade": (float, lambda v: 0.1 <= v <= 1000, "in [0.1, 1000]"),
-        "t_first": (float, lambda v: 0 < v < math.inf, "positive and finite"),
-        "max_frames": (int, lambda v: 2 <= v <= 100_000, "in [2, 100000]"),
-        "flush_interval": (float, lambda v: 0 <= v < math.inf, ">= 0 and finite"),
-        "check_every": (
-            object,
-            _check_every_ok,
-            "a positive interval or a pair (t_first > 0, factor > 1)",
-        ),
-        "solver_options": (tuple, None, "a tuple of (name, value) pairs"),
-    }
-
-    #: defaults of the method-dependent fields, and where they apply
-    _DEFAULTS: ClassVar[dict[str, Any]] = {
-        "rtol": 1e-3,
-        "atol": 1e-8,
-        "max_steps": 1_000_000,
-        "check_every": 0.1,
-        "solver_options": (),
-        "frames_per_decade": 10.0,
-        "t_first": 1e-2,
-        "max_frames": 200,
-    }
+    max_frames: int | None = _spec(
+        200,
+        int,
+        "in [2, 100000]",
+        "at most this many frames, the final one included",
+        check=lambda v: 2 <= v <= 100_000,
+        trajectory=True,
+    )
+    flush_interval: float = _spec(
+        1.0,
+        float,
+        ">= 0 and finite",
+        "seconds of wall time between flushes of the output file",
+        check=lambda v: 0 <= v < math.inf,
+    )
+    check_every: float | tuple | None = _spec(
+        0.1,
+        object,
+        "a positive interval or a pair (t_first > 0, factor > 1)",
+        "steady/blow-up check interval in time, or (t_first, factor) for "
+        "geometric checks",
+        check=_check_every_ok,
+        methods=_PYPDE,
+    )
+    solver_options: tuple | None = _spec(
+        (),
+        tuple,
+        "a tuple of (name, value) pairs",
+        "further keyword options of py-pde's solver class, as (name, value) "
+        "pairs (e.g. adaptive, or scipy's method)",
+        methods=_PYPDE,
+    )
+    dt_min: float | None = _spec(
+        1e-14,
+        float,
+        "positive and finite",
+        "smallest time step: a step below it is a blow-up",
+        check=_positive,
+        methods=_COMPILED,
+    )
+    dt_max: float | None = _spec(
+        1e8,
+        float,
+        "positive and finite",
+        "largest time step (ptc reaches Newton steps at it)",
+        check=_positive,
+        methods=_COMPILED,
+    )
+    continuation_start: float | None = _spec(
+        3.0,
+        float,
+        "positive and finite",
+        "compaction steepness S of the first continuation stage (no "
+        "continuation if the problem's S is not larger)",
+        check=_positive,
+        methods=_PTC,
+    )
+    continuation_ratio: float | None = _spec(
+        3.0,
+        float,
+        "in (1, 1e6]",
+        "largest ratio of S between consecutive continuation stages",
+        check=lambda v: 1 < v <= 1e6,
+        methods=_PTC,
+    )
+    stage_tol: float | None = _spec(
+        0.3,
+        float,
+        "in (0, 1)",
+        "relative residual that ends an intermediate continuation stage",
+        check=_unit,
+        methods=_PTC,
+    )
+    log_phi: bool | None = _spec(
+        True,
+        bool,
+        "",
+        "take decreases of phi in ln(phi) (keeps dilute layers positive)",
+        methods=_PTC,
+    )
+    ptc_budget: int | None = _spec(
+        300,
+        int,
+        "in [1, 1e9]",
+        "factorisations allowed to the continuation before the fallback to ROS2",
+        check=lambda v: 1 <= v <= MAX_STEPS,
+        methods=_PTC,
+    )
+    secant: float | None = _spec(
+        0.5,
+        float,
+        "in [0, 1]",
+        "weight of the secant predictor between stages (0: none)",
+        check=lambda v: 0 <= v <= 1,
+        methods=_PTC,
+    )
+    predicted_stage_budget: int | None = _spec(
+        40,
+        int,
+        "in [1, 1e9]",
+        "factorisations a stage started from a secant prediction may take "
+        "before the prediction is undone",
+        check=lambda v: 1 <= v <= MAX_STEPS,
+        methods=_PTC,
+    )
+    ser_growth: float | None = _spec(
+        2.0,
+        float,
+        "in [1, 100]",
+        "increment of the switched evolution relaxation: dt grows by this "
+        "factor times the decrease of the balance norm",
+        check=lambda v: 1 <= v <= 100,
+        methods=_PTC,
+    )
 
     def __post_init__(self) -> None:
         options = self._option_pairs(self.solver_options)
         object.__setattr__(self, "solver_options", options)
         if isinstance(self.check_every, list):
             object.__setattr__(self, "check_every", tuple(self.check_every))
-        if self.method is None:
-            # only the final state is kept: take the fastest path to it
-            object.__setattr__(
-                self, "method", "ros2" if self.keep_trajectory else "ptc"
-            )
         self._check()
-        m = self.method
-        if m not in RELAX_METHODS and m[7:] not in (
-            pypde_methods() if m.startswith("py-pde:") else ()
-        ):
-            why = _PYPDE_UNUSABLE.get(m[7:]) if m.startswith("py-pde:") else None
-            self._fail(
-                "method",
-                m,
-                "'ros2', 'ptc' or 'py-pde:NAME' with NAME one of py-pde's solvers "
-                f"that run here: {', '.join(pypde_methods())}"
-                + (f" ({m[7:]} is {why})" if why else ""),
-            )
+        self._check_method()
+        self._fill_conditional()
+        if self.dt_min is not None and not self.dt_min < self.dt_max:
+            self._fail("dt_min", self.dt_min, f"below dt_max={self.dt_max:g}")
         self._check_solver_options()
+
+    @property
+    def resolved_method(self) -> str:
+        """The method that runs: ``method``, or if it is None (automatic)
+        ``ros2`` with a trajectory and ``ptc`` without one."""
+        if self.method is not None:
+            return self.method
+        return "ros2" if self.keep_trajectory else "ptc"
+
+    def _check_method(self) -> None:
+        m = self.method
+        if m is None or m in RELAX_METHODS:
+            return
+        if m.startswith("py-pde:") and m[7:] in pypde_methods():
+            return
+        why = _PYPDE_UNUSABLE.get(m[7:]) if m.startswith("py-pde:") else None
+        if m.startswith("py-pde:") and m[7:] in RELAX_METHODS:
+            why = f"granpde's own solver, not py-pde's: use method={m[7:]!r}"
+        self._fail(
+            "method",
+            m,
+            "'ros2', 'ptc' or 'py-pde:NAME' with NAME one of py-pde's solvers "
+            f"that run here: {', '.join(pypde_methods())}"
+            + (f" ({m[7:]} is {why})" if why else ""),
+        )
+
+    def _fill_conditional(self) -> None:
+        """Defaults where a conditional field applies, None where it does not
+        (with a warning if it was given)."""
         ignored = []
-        for name, default in self._DEFAULTS.items():
+        for name in self.names():
+            spec = self.spec(name)
+            if not spec.conditional:
+                continue
             applies = self.applies(name)
             value = getattr(self, name)
             if value is None and applies:
-                object.__setattr__(self, name, default)
+                object.__setattr__(self, name, spec.default)
             elif value is not None and not applies:
                 ignored.append(name)
                 object.__setattr__(self, name, None)
-        if ignored:
-            why = (
-                "without a trajectory (keep_trajectory=False)"
-                if set(ignored) <= {"frames_per_decade", "t_first", "max_frames"}
-                else f"to method {m!r}"
-                + (
-                    ""
-                    if "method" in self._given()
-                    else " (the default without a trajectory)"
-                )
+        if not ignored:
+            return
+        if all(self.spec(name).methods is None for name in ignored):
+            why = "without a trajectory (keep_trajectory=False)"
+        else:
+            m = self.resolved_method
+            auto = "with" if self.keep_trajectory else "without"
+            why = f"to method {m!r}" + (
+                "" if self.method is not None else f" (the default {auto} a trajectory)"
             )
-            msg = (
-                f"RelaxSettings: option(s) {', '.join(ignored)} do not apply "
-                f"{why} and are ignored"
-            )
-            warnings.warn(msg, IgnoredOptionWarning, stacklevel=caller_stacklevel())
+        msg = (
+            f"RelaxSettings: option(s) {', '.join(ignored)} do not apply "
+            f"{why} and are ignored"
+        )
+        warnings.warn(msg, IgnoredOptionWarning, stacklevel=caller_stacklevel())
+
+    def _not_carried(self, values: dict[str, Any]) -> list[str]:
+        method, keep = values.get("method"), values.get("keep_trajectory")
+        if not isinstance(keep, bool) or not (
+            method is None or isinstance(method, str)
+        ):
+            return []  # the constructor names the bad value
+        if method is None:
+            method = "ros2" if keep else "ptc"
+        return [
+            name
+            for name in self.names()
+            if self.spec(name).conditional and not self.spec(name).applies(method, keep)
+        ]
 
     @classmethod
     def _option_pairs(cls, options: Any) -> tuple | None:
@@ -484,47 +769,32 @@ class RelaxSettings(_SettingsBase):
         return tuple(sorted((k, _plain(v)) for k, v in pairs))
 
     def _check_solver_options(self) -> None:
-        """Refuse options the solver class of the method does not take, now
-        rather than when the relaxation starts."""
+        """Refuse options py-pde's solver class does not take, now rather than
+        when the relaxation starts."""
         if not self.solver_options:
             return
-        keys = {k for k, _ in self.solver_options}
-        # granpde's solvers take these from the settings (steady_tol is tol);
-        # py-pde's get none of them (py-pde:scipy's "method" is solve_ivp's)
-        if not self.method.startswith("py-pde:"):
-            clash = sorted(keys & {*self.names(), "steady_tol"})
-            if clash:
-                self._fail(
-                    "solver_options",
-                    self.solver_options,
-                    f"free of settings fields ({', '.join(clash)}): set those directly",
-                )
-        known = solver_option_names(self.method)
+        method = self.resolved_method
+        known = solver_option_names(method)
         if known is None:
             return
-        unknown = sorted(keys - known)
+        unknown = sorted({k for k, _ in self.solver_options} - known)
         if unknown:
-            usable = sorted(known - {*self.names(), "steady_tol"})
             self._fail(
                 "solver_options",
                 self.solver_options,
-                f"options of {solver_class(self.method).__name__} (method "
-                f"{self.method!r}), not {', '.join(unknown)}: "
-                f"{', '.join(usable) or 'none'}",
+                f"options of {solver_class(method).__name__} (method "
+                f"{method!r}), not {', '.join(unknown)}: "
+                f"{', '.join(sorted(known)) or 'none'}",
             )
 
     def applies(self, name: str) -> bool:
         """Whether field ``name`` is used with this method and trajectory choice."""
-        pypde = self.method.startswith("py-pde:")
-        if name in ("rtol", "atol"):
-            return self.method == "ros2"
-        if name == "max_steps":
-            return not pypde
-        if name == "check_every":
-            return pypde
-        if name in ("frames_per_decade", "t_first", "max_frames"):
-            return self.keep_trajectory
-        return True
+        return self.spec(name).applies(self.resolved_method, self.keep_trajectory)
+
+    def attrs(self) -> dict[str, Any]:
+        out = super().attrs()
+        out["method"] = self.resolved_method
+        return dict(sorted(out.items(), key=lambda kv: self.names().index(kv[0])))
 
     @property
     def solver_kwargs(self) -> dict[str, Any]:

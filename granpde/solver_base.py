@@ -28,6 +28,7 @@ from .integrators import (
 )
 from .interrupt import DeferredInterrupt
 from .pde import GranularFlowPDE
+from .settings import RelaxSettings
 
 __all__ = ["CompiledSolverBase", "SteadyStateReached"]
 
@@ -71,26 +72,35 @@ class CompiledSolverBase(SolverBase):
     #: set by :class:`DeferredInterrupt` while Ctrl-C is deferred
     interrupt: DeferredInterrupt | None = None
 
-    def __init__(
-        self,
-        pde: GranularFlowPDE,
-        *,
-        steady_tol: float = 1e-8,
-        dt_min: float = 1e-14,
-        dt_max: float = 1e8,
-        max_steps: int = 1_000_000,
-        backend: str = "numba",
-    ):
-        super().__init__(pde, backend=backend)
-        if not 0 < steady_tol < 1:
-            msg = f"steady_tol={steady_tol!r} must lie in (0, 1)"
+    def __init__(self, pde: GranularFlowPDE, settings: RelaxSettings | None = None):
+        """
+        Args:
+            pde: the PDE.
+            settings: the relaxation settings (default: ``RelaxSettings`` of
+                this solver's method); every number the solver uses comes from
+                them (``tol`` is the steady tolerance).
+
+        Raises:
+            TypeError: ``settings`` is not a RelaxSettings.
+            ValueError: ``settings`` are for another method.
+        """
+        super().__init__(pde, backend="numba")
+        if settings is None:
+            settings = RelaxSettings(method=self.name)
+        if not isinstance(settings, RelaxSettings):
+            kind = type(settings).__name__
+            msg = f"settings must be a granpde.RelaxSettings, got {kind}"
+            raise TypeError(msg)
+        if settings.resolved_method != self.name:
+            msg = (
+                f"{type(self).__name__} runs method {self.name!r}, but the settings "
+                f"are for {settings.resolved_method!r}"
+            )
             raise ValueError(msg)
-        self.steady_tol = float(steady_tol)
-        self.dt_min, self.dt_max, self.max_steps = (
-            float(dt_min),
-            float(dt_max),
-            int(max_steps),
-        )
+        self.settings = settings
+        self.steady_tol = settings.tol
+        self.dt_min, self.dt_max = settings.dt_min, settings.dt_max
+        self.max_steps = settings.max_steps
 
     def _advance(self, z, t, t_end, dt, steps_left):
         raise NotImplementedError
@@ -98,7 +108,7 @@ class CompiledSolverBase(SolverBase):
     def make_stepper(self, state, dt: float | None = None):
         _quiet_tracker_time()
         self.info.update(steps=0, rejected=0, dt_adaptive=True, stochastic=False)
-        self.info["dt"] = float(dt if dt is not None else 1e-3)
+        self.info["dt"] = float(dt if dt is not None else self.settings.dt)
         self.info["residual"] = math.nan
         n = state.grid.shape[0]
 

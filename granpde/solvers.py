@@ -27,7 +27,6 @@ from .solver_base import CompiledSolverBase
 __all__ = [
     "BandedRosenbrockSolver",
     "PseudoTransientSolver",
-    "PREDICTED_STAGE_BUDGET",
     "METHODS",
     "continuation_stages",
     "make_solver",
@@ -42,12 +41,9 @@ class BandedRosenbrockSolver(CompiledSolverBase):
 
     name = "ros2"
 
-    def __init__(self, pde, *, rtol: float = 1e-3, atol: float = 1e-8, **kwargs):
-        super().__init__(pde, **kwargs)
-        if not (0 < rtol < 1 and atol > 0):
-            msg = f"rtol={rtol!r} must lie in (0, 1) and atol={atol!r} be > 0"
-            raise ValueError(msg)
-        self.rtol, self.atol = float(rtol), float(atol)
+    def __init__(self, pde, settings: RelaxSettings | None = None):
+        super().__init__(pde, settings)
+        self.rtol, self.atol = self.settings.rtol, self.settings.atol
 
     def _advance(self, z, t, t_end, dt, steps_left):
         return ros2_advance(
@@ -65,16 +61,12 @@ class BandedRosenbrockSolver(CompiledSolverBase):
         )
 
 
-#: factorisations a stage started from a secant prediction may take before the
-#: prediction is undone
-PREDICTED_STAGE_BUDGET = 40
-
-
-def continuation_stages(S: float, start: float = 3.0, ratio: float = 3.0) -> list:
+def continuation_stages(S: float, start: float, ratio: float) -> list:
     """Values of the compaction steepness S for the ptc continuation.
 
     A geometric sequence from ``start`` to ``S`` (included) whose ratio is at
-    most ``ratio``; just ``[S]`` if S <= ``start``.
+    most ``ratio``; just ``[S]`` if S <= ``start``. ``start`` and ``ratio`` are
+    the settings ``continuation_start`` and ``continuation_ratio``.
     """
     if not (start > 0 and ratio > 1):
         msg = f"start={start!r} must be > 0 and ratio={ratio!r} > 1"
@@ -102,23 +94,19 @@ class PseudoTransientSolver(CompiledSolverBase):
     If a stage fails (no step keeps phi > 0, non-finite values) or all stages
     together need more than ``ptc_budget`` factorisations, the solver falls
     back to the time-accurate ROS2 (:func:`granpde.integrators.ros2_advance`,
-    rtol 1e-3, atol 1e-8) from the initial state: never less robust than
-    ``"ros2"`` beyond that budget. ``info["steps"]`` and ``info["rejected"]``
-    count every factorisation (all stages and the fallback);
-    ``info["fallback"]`` is 1 if the fallback ran.
+    with the settings' ``dt``, ``rtol`` and ``atol``) from the initial state:
+    never less robust than ``"ros2"`` beyond that budget. ``info["steps"]``
+    and ``info["rejected"]`` count every factorisation (all stages and the
+    fallback); ``info["fallback"]`` is 1 if the fallback ran.
 
     Args:
         pde: the PDE.
-        continuation_start: S of the first stage (no continuation if the
-            problem's S is not larger).
-        continuation_ratio: largest ratio of S between consecutive stages.
-        stage_tol: relative residual that ends an intermediate stage.
-        log_phi: take decreases of phi in ln(phi) (keeps dilute layers positive).
-        ptc_budget: factorisations allowed to the continuation before the fallback.
-        secant: weight of the secant predictor between stages (0: none; the
-            stage restarts from the unpredicted state if a predicted one fails
-            or needs more than :data:`PREDICTED_STAGE_BUDGET` factorisations).
-        **kwargs: see :class:`BandedRosenbrockSolver` (steady_tol, dt_min, ...).
+        settings: the relaxation settings; the ptc knobs are their fields
+            ``continuation_start``, ``continuation_ratio``, ``stage_tol``,
+            ``log_phi``, ``ptc_budget``, ``secant`` (0: no predictor; a
+            predicted stage that fails or needs more than
+            ``predicted_stage_budget`` factorisations restarts unpredicted) and
+            ``ser_growth``.
     """
 
     name = "ptc"
@@ -127,35 +115,14 @@ class PseudoTransientSolver(CompiledSolverBase):
     #: each chunk and is resumed by the stepper
     CHUNK_STEPS = None
 
-    def __init__(
-        self,
-        pde,
-        *,
-        continuation_start: float = 3.0,
-        continuation_ratio: float = 3.0,
-        stage_tol: float = 0.3,
-        log_phi: bool = True,
-        ptc_budget: int = 300,
-        secant: float = 0.5,
-        **kwargs,
-    ):
-        super().__init__(pde, **kwargs)
-        if not 0 < stage_tol < 1:
-            msg = f"stage_tol={stage_tol!r} must lie in (0, 1)"
-            raise ValueError(msg)
-        if not (math.isfinite(secant) and 0 <= secant <= 1):
-            msg = f"secant={secant!r} must lie in [0, 1]"
-            raise ValueError(msg)
-        if int(ptc_budget) < 1:
-            msg = f"ptc_budget={ptc_budget!r} must be a positive integer"
-            raise ValueError(msg)
+    def __init__(self, pde, settings: RelaxSettings | None = None):
+        super().__init__(pde, settings)
+        s = self.settings
         self.stages = continuation_stages(
-            pde.params.S, continuation_start, continuation_ratio
+            pde.params.S, s.continuation_start, s.continuation_ratio
         )
-        self.stage_tol = float(stage_tol)
-        self.log_phi = bool(log_phi)
-        self.ptc_budget = int(ptc_budget)
-        self.secant = float(secant)
+        self.stage_tol, self.log_phi = s.stage_tol, s.log_phi
+        self.ptc_budget, self.secant = s.ptc_budget, s.secant
         self._stage = 0
         self._z0 = None
         self._solutions: list = []
@@ -212,7 +179,7 @@ class PseudoTransientSolver(CompiledSolverBase):
             used = self.info["steps"] + self.info["rejected"] + steps + rejected
             budget = min(steps_left - steps - rejected, self.ptc_budget - used)
             if self._retry is not None:  # a predicted stage gets a short leash
-                budget = min(budget, PREDICTED_STAGE_BUDGET)
+                budget = min(budget, self.settings.predicted_stage_budget)
             out = ptc_advance(
                 z,
                 t,
@@ -224,6 +191,7 @@ class PseudoTransientSolver(CompiledSolverBase):
                 self.dt_max,
                 max(budget, 0),
                 self.log_phi,
+                self.settings.ser_growth,
             )
             status, t, dt, s, r, res, where, bad = out
             steps, rejected = steps + s, rejected + r
@@ -239,7 +207,7 @@ class PseudoTransientSolver(CompiledSolverBase):
             else:  # the continuation failed or ran out of budget
                 self.info["fallback"] = 1
                 z[:] = self._z0
-            dt = self.time_scale() if not self.info["fallback"] else 1e-3
+            dt = self.time_scale() if not self.info["fallback"] else self.settings.dt
         # one chunk of the fallback per call: the stepper resumes it, so that
         # Ctrl-C can stop a long fallback
         out = ros2_advance(
@@ -248,8 +216,8 @@ class PseudoTransientSolver(CompiledSolverBase):
             t_end,
             dt,
             self.pde.coef,
-            1e-3,
-            1e-8,
+            self.settings.rtol,
+            self.settings.atol,
             self.steady_tol,
             self.dt_min,
             self.dt_max,
@@ -264,17 +232,12 @@ METHODS = {"ros2": BandedRosenbrockSolver, "ptc": PseudoTransientSolver}
 
 
 def make_solver(pde: GranularFlowPDE, settings: RelaxSettings) -> SolverBase:
-    """The py-pde solver that ``settings.method`` names, configured from
-    ``settings`` (only the options that apply to the method)."""
-    if settings.method.startswith("py-pde:"):
+    """The py-pde solver that ``settings.resolved_method`` names, configured
+    from ``settings``: granpde's take the settings object, py-pde's own
+    (``"py-pde:NAME"``, looked up in py-pde's registry) their
+    ``solver_options``."""
+    method = settings.resolved_method
+    if method.startswith("py-pde:"):
         options = {"backend": "numba", **settings.solver_kwargs}
-        name = settings.method.split(":", 1)[1]
-        return SolverBase.from_name(name, pde=pde, **options)
-    options = {"steady_tol": settings.tol, "max_steps": settings.max_steps}
-    if settings.method == "ros2":
-        options.update(rtol=settings.rtol, atol=settings.atol)
-    try:
-        return METHODS[settings.method](pde, **options, **settings.solver_kwargs)
-    except TypeError as err:
-        msg = f"solver_options for method {settings.method!r}: {err}"
-        raise ValueError(msg) from err
+        return SolverBase.from_name(method[7:], pde=pde, **options)
+    return METHODS[method](pde, settings)

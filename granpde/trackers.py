@@ -106,10 +106,12 @@ class TrajectoryTracker(TrackerBase):
         pde: the relaxation PDE (residual and parameters).
         n: number of cells.
         interrupts: when to store frames (None: only the final frame is kept).
-        max_frames: frame cap, the final frame included.
+        max_frames: frame cap, the final frame included (the setting
+            ``max_frames``; None without ``interrupts``: only the final frame).
+        flush_interval: seconds of wall time between flushes (0: every frame;
+            the setting ``flush_interval``).
         path: NetCDF file to flush to (None: memory only). Checked at once.
         overwrite: replace an existing ``path``.
-        flush_interval: seconds of wall time between flushes (0: every frame).
         attrs: global attributes of the Dataset (parameters, settings); the
             caller updates :attr:`attrs` with diagnostics before :meth:`finish`.
     """
@@ -120,16 +122,20 @@ class TrajectoryTracker(TrackerBase):
         n: int,
         *,
         interrupts=None,
-        max_frames: int = 200,
+        max_frames: int | None,
+        flush_interval: float,
         path: str | Path | None = None,
         overwrite: bool = False,
-        flush_interval: float = 1.0,
         attrs: dict[str, Any] | None = None,
     ):
         super().__init__(interrupts=interrupts if interrupts is not None else math.inf)
         self.pde, self.n = pde, int(n)
         self.keep = interrupts is not None
-        self.max_frames = int(max_frames)
+        if self.keep and max_frames is None:
+            msg = "TrajectoryTracker: interrupts given, so max_frames is required"
+            raise ValueError(msg)
+        # without a trajectory only the final frame is stored, by finish()
+        self.max_frames = 1 if max_frames is None else int(max_frames)
         self.path = None if path is None else check_output_path(path, overwrite)
         self.flush_interval = float(flush_interval)
         self.attrs: dict[str, Any] = dict(attrs or {})
