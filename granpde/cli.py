@@ -23,6 +23,7 @@ no traceback (``--debug`` shows one).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import sys
@@ -30,6 +31,7 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 # Only light modules here (these import no numpy, numba, py-pde, xarray,
 # scipy, dask or matplotlib), so that ``granpde --help`` and a bad option
@@ -115,24 +117,59 @@ def _add_param_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_settings_options(parser, cls, skip: Sequence[str] = ()) -> None:
-    """One option per field of a settings class, named like the field; the
-    default (None) keeps the class's default."""
+    """One option per field of a settings class, named like the field, with
+    the field's help text; the default (None) keeps the class's default.
+
+    Dict-valued fields (``solver_options``) take ``KEY=VALUE`` pairs, pair
+    fields (``check_every``) ``X`` or ``X,Y``.
+    """
     group = parser.add_argument_group(f"{cls.__name__} (solver settings)")
-    defaults = cls()
     for name in cls.names():
-        kind = cls._RULES[name][0]
-        if name in skip or kind not in (int, float, str, bool):
+        if name in skip:
             continue
-        default = getattr(defaults, name)
-        shown = "" if default is None else f"; default {default}"
-        help_text = f"{cls.help(name)}{shown}"
+        kind, help_text = cls.spec(name).kind, cls.help(name)
+        option = f"--{name}"
         if kind is bool:
             group.add_argument(
-                f"--{name}", action=argparse.BooleanOptionalAction, help=help_text
+                option, action=argparse.BooleanOptionalAction, help=help_text
             )
+        elif kind is tuple:
+            group.add_argument(
+                option,
+                type=_key_value,
+                nargs="+",
+                action="extend",
+                metavar="KEY=VALUE",
+                help=help_text,
+            )
+        elif kind is object:
+            group.add_argument(option, type=_numbers, metavar="X[,Y]", help=help_text)
         else:
             kind = _integer if kind is int else kind
-            group.add_argument(f"--{name}", type=kind, metavar="X", help=help_text)
+            group.add_argument(option, type=kind, metavar="X", help=help_text)
+
+
+def _key_value(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE``, VALUE read as JSON (numbers, true/false, lists) or else
+    as a string: ``adaptive=false``, ``method=BDF``."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        msg = f"{text!r} is not KEY=VALUE"
+        raise argparse.ArgumentTypeError(msg)
+    try:
+        return key, json.loads(value)
+    except ValueError:
+        return key, value
+
+
+def _numbers(text: str) -> float | tuple[float, ...]:
+    """``X`` or ``X,Y``: a number or a pair of numbers."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        msg = f"{text!r} is not a number or a pair X,Y of numbers"
+        raise argparse.ArgumentTypeError(msg) from None
+    return values[0] if len(values) == 1 else values
 
 
 def _add_io_options(parser, out_help: str, *, overwrite=True, quiet="no progress bar"):
@@ -225,7 +262,7 @@ def _cmd_relax(args) -> int:
         overwrite=args.overwrite,
         progress=False if args.quiet else None,
     )
-    lines = _summary(ds, f"relax (n={settings.n}, {settings.method})")
+    lines = _summary(ds, f"relax (n={settings.n}, {settings.resolved_method})")
     lines.append(
         f"  residual {ds.attrs['final_residual']:.3g} "
         f"at t = {ds.attrs['t_final']:.4g}, "
@@ -345,7 +382,7 @@ def _watch(scene, out, quiet: bool) -> None:
     relax(
         p,
         # watched, not stored: time-accurate (ros2 unless the scene says)
-        framed.replace(keep_trajectory=False, method=framed.method),
+        framed.replace(keep_trajectory=False, method=framed.resolved_method),
         trackers=[tracker],
         progress=False if quiet else None,
     )
@@ -475,7 +512,8 @@ def _sensitivity(args, outputs) -> int:
     nc, png = outputs.commit()
     peak = np.abs(ds["dU_dp_normalised"]).max("y_face").values
     peak_phi = np.abs(ds["dphi_dp_normalised"]).max("y").values
-    print(f"sensitivity at n = {args.n} ({ds.attrs['wall_time'] * 1e3:.0f} ms)")
+    n = ds.sizes["y"]
+    print(f"sensitivity at n = {n} ({ds.attrs['wall_time'] * 1e3:.0f} ms)")
     print("  parameter   max|norm. dU|  max|norm. dphi|")
     for q, a, b in zip(ds["param"].values, peak, peak_phi, strict=True):
         print(f"  {q:10s}  {a:12.4g}  {b:14.4g}")
@@ -547,6 +585,13 @@ def _parse_bounds(text: str) -> dict:
     return out
 
 
+def _add_n_option(parser) -> None:
+    """``--n`` of the discrete model, with RelaxSettings' help and default."""
+    parser.add_argument(
+        "--n", type=_integer, default=None, metavar="X", help=RelaxSettings.help("n")
+    )
+
+
 def _add_calibration_parsers(sub) -> None:
     """The ``sensitivity`` and ``fit`` sub-commands."""
     se = sub.add_parser(
@@ -558,7 +603,7 @@ def _add_calibration_parsers(sub) -> None:
         default=None,
         help="comma-separated parameters (default: all twelve), e.g. B31,Br",
     )
-    se.add_argument("--n", type=_integer, default=256, help="number of cells (256)")
+    _add_n_option(se)
     se.add_argument("--out", default="runs/out/sensitivity", help="output folder")
     se.add_argument("--overwrite", action="store_true", help="replace outputs")
     se.set_defaults(func=_cmd_sensitivity)
@@ -574,7 +619,7 @@ def _add_calibration_parsers(sub) -> None:
     ft.add_argument(
         "--bounds", default=None, help="extra bounds NAME:LOW:HIGH,... e.g. Br:-50:0"
     )
-    ft.add_argument("--n", type=_integer, default=256, help="cells of the model (256)")
+    _add_n_option(ft)
     ft.add_argument(
         "--starts",
         type=_integer,

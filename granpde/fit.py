@@ -26,7 +26,7 @@ from scipy import optimize, sparse, stats
 from .errors import NumericalError
 from .grid import cell_centres, faces
 from .params import ParameterWarning, Params, caller_stacklevel
-from .sensitivity import steady_sensitivities
+from .sensitivity import relax_settings, steady_sensitivities
 from .settings import RelaxSettings
 from .storage import dimensionless, param_attrs
 
@@ -132,11 +132,13 @@ def _real_in_unit_interval(name: str, value) -> float:
     return value
 
 
-def _check_options(n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev):
+def _check_options(
+    settings, n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev
+):
     """The fit's options, checked before any work; returns them converted."""
     # n and mobility mean what they mean to the relaxation: the same checks,
     # and a SettingsError naming the field
-    relax = RelaxSettings(n=n, mobility=mobility)
+    relax = relax_settings(settings, "fit", n=n, mobility=mobility)
     starts = _integer("starts", starts, 1, MAX_STARTS)
     if seed is not None:  # None: fresh entropy, as numpy's default_rng
         seed = _integer("seed", seed, 0, 2**63 - 1)
@@ -147,7 +149,7 @@ def _check_options(n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nf
         msg = f"absolute_sigma={absolute_sigma!r} must be True, False or None"
         raise TypeError(msg)
     absolute = True if absolute_sigma is None else bool(absolute_sigma)
-    return relax.n, relax.mobility, starts, seed, rcond, tol, absolute, max_nfev
+    return relax, starts, seed, rcond, tol, absolute, max_nfev
 
 
 # -- data ----------------------------------------------------------------------
@@ -514,8 +516,9 @@ class _Problem:
     :meth:`estimate_scales` otherwise).
     """
 
-    def __init__(self, data: xr.Dataset, free, start: Params, n: int, mobility: float):
-        self.free, self.start, self.n, self.mobility = free, start, n, mobility
+    def __init__(self, data: xr.Dataset, free, start: Params, settings: RelaxSettings):
+        self.free, self.start, self.settings = free, start, settings
+        self.n = n = settings.n
         y = data["y"].values
         self.vars = [v for v in VARIABLES if v in data]
         grids = {
@@ -591,9 +594,7 @@ class _Problem:
             try:
                 with warnings.catch_warnings():
                     warnings.filterwarnings("ignore", category=ParameterWarning)
-                    s = steady_sensitivities(
-                        p, self.free, n=self.n, z0=self.z, mobility=self.mobility
-                    )
+                    s = steady_sensitivities(p, self.free, self.settings, z0=self.z)
             except (NumericalError, FloatingPointError):
                 raw = None
             else:
@@ -967,12 +968,13 @@ def fit(
     params: Params | None = None,
     *,
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
-    n: int = 256,
+    settings: RelaxSettings | None = None,
+    n: int | None = None,
     starts: int = 1,
     seed: int | None = 0,
     rcond: float = 1e-7,
     absolute_sigma: bool | None = None,
-    mobility: float = 1.0,
+    mobility: float | None = None,
     max_nfev: int = 200,
     tol: float = 1e-10,
 ) -> FitResult:
@@ -996,8 +998,12 @@ def fit(
             ``Params()``).
         bounds: extra bounds ``{name: (lo, hi)}`` (None: open), intersected with
             :data:`PHYSICAL_BOUNDS`.
-        n: cells of the discrete model (the fit is second-order accurate in 1/n);
-            checked like :class:`~granpde.settings.RelaxSettings` ``n``.
+        settings: the relaxation settings of the discrete model (default
+            :class:`~granpde.settings.RelaxSettings`): its ``n`` and
+            ``mobility``; its steady states are found with ``method="ptc"``.
+        n: cells of the discrete model (the fit is second-order accurate in
+            1/n), overriding ``settings.n``; checked like
+            :class:`~granpde.settings.RelaxSettings` ``n``.
         starts: number of starts, 1 to :data:`MAX_STARTS`; the extra ones are
             scattered around the start (seeded by ``seed``) and the best is
             kept; disagreeing minima are reported. A fit that ends at a bound is
@@ -1009,8 +1015,9 @@ def fit(
             errors; False: they are relative weights, scaled per variable by the
             residuals. Variables without sigma always have their noise
             estimated.
-        mobility: relaxation mobility (does not change the steady state);
-            checked like :class:`~granpde.settings.RelaxSettings` ``mobility``.
+        mobility: relaxation mobility (does not change the steady state),
+            overriding ``settings.mobility``; checked like
+            :class:`~granpde.settings.RelaxSettings` ``mobility``.
         max_nfev: model evaluations per start.
         tol: ``ftol`` and ``xtol`` of ``least_squares`` (``gtol`` is 1e-15), in
             (0, 1).
@@ -1032,12 +1039,12 @@ def fit(
         msg = f"params must be a granpde.Params, got {type(start).__name__}"
         raise TypeError(msg)
     free = Params.parse_names(free, option="free")
-    n, mobility, starts, seed, rcond, tol, absolute, max_nfev = _check_options(
-        n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev
+    relax, starts, seed, rcond, tol, absolute, max_nfev = _check_options(
+        settings, n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev
     )
     ds = load_profile_data(data)
     lo, hi, x0 = _bounds(free, start, bounds)
-    problem = _Problem(ds, free, start, n, mobility)
+    problem = _Problem(ds, free, start, relax)
     weighting = {
         v: ("absolute" if absolute else "scaled") if problem.given[v] else "estimated"
         for v in problem.vars

@@ -170,7 +170,7 @@ def _settings_table(where: str, table: Any, cls, fail, extra=()) -> dict:
     for key, value in table.items():
         if key not in allowed:
             fail(f"{where}.{key}", f"unknown key; allowed: {', '.join(allowed)}")
-        kind = int if key in extra else cls._RULES[key][0]
+        kind = int if key in extra else cls.spec(key).kind
         if kind in (int, float, bool, str) and not _type_ok(value, kind):
             fail(f"{where}.{key}", f"must be {kind.__name__}, got {value!r}")
     return dict(table)

@@ -147,20 +147,23 @@ def _newton(z, coef, N, max_iter=20):
 
 
 def steady_state(
-    p: Params, n: int, z0: np.ndarray | None = None, mobility: float = 1.0
+    p: Params, settings: RelaxSettings, z0: np.ndarray | None = None
 ) -> tuple[np.ndarray, float]:
-    """Steady interleaved state at ``n`` cells, polished to round-off.
+    """Steady interleaved state at ``settings.n`` cells, polished to round-off.
 
     Starts with Newton from ``z0`` (a neighbouring steady state) if given, and
-    otherwise (or if that fails) relaxes with ``relax(method="ptc")`` first.
+    otherwise (or if that fails) relaxes first with ``settings`` switched to
+    ``method="ptc"`` without a trajectory (the fastest path to the state).
     """
+    n, mobility = settings.n, settings.mobility
     coef = coefficients(p, mobility)
     if z0 is not None and z0.size == 2 * n - 1:
         try:
             return _newton(z0, coef, p.N)
         except NumericalError:
             pass
-    ds = relax(p, n=n, method="ptc", keep_trajectory=False, progress=False)
+    fast = settings.replace(method="ptc", keep_trajectory=False)
+    ds = relax(p, fast, progress=False)
     z = interleave(ds["phi"].values[-1], ds["U"].values[-1])
     return _newton(z, coef, p.N)
 
@@ -235,29 +238,50 @@ def _check_names(names) -> tuple[str, ...]:
 def steady_sensitivities(
     params: Params,
     names: Sequence[str] | None = None,
+    settings: RelaxSettings | None = None,
     *,
-    n: int = 256,
+    n: int | None = None,
     z0: np.ndarray | None = None,
-    mobility: float = 1.0,
+    mobility: float | None = None,
 ) -> SteadySensitivity:
-    """Steady state at ``n`` cells and its derivatives (arrays, no Dataset)."""
+    """Steady state at ``n`` cells and its derivatives (arrays, no Dataset);
+    ``settings``, ``n`` and ``mobility`` as in :func:`sensitivity`."""
     names = _check_names(names)
-    n, mobility = _check_numerics(n, mobility, "steady_sensitivities")
-    z, residual = steady_state(params, n, z0, mobility)
-    coef = coefficients(params, mobility)
-    dF = parameter_derivatives(z, params, names, mobility)
+    s = relax_settings(settings, "steady_sensitivities", n=n, mobility=mobility)
+    z, residual = steady_state(params, s, z0)
+    coef = coefficients(params, s.mobility)
+    dF = parameter_derivatives(z, params, names, s.mobility)
     lu = splu(bordered_jacobian(z, coef))
     dz = -lu.solve(np.ascontiguousarray(dF.T)).T
-    return SteadySensitivity(params, n, z, names, np.atleast_2d(dz), residual)
+    return SteadySensitivity(params, s.n, z, names, np.atleast_2d(dz), residual)
 
 
-def _check_numerics(n, mobility, owner: str) -> tuple[int, float]:
-    """``n`` and ``mobility`` by the rules of the RelaxSettings fields of the
-    same names (whose relaxation gives the steady state)."""
-    return (
-        RelaxSettings.check_field("n", n, owner),
-        RelaxSettings.check_field("mobility", mobility, owner),
-    )
+def relax_settings(
+    settings: RelaxSettings | None,
+    owner: str,
+    *,
+    n: int | None = None,
+    mobility: float | None = None,
+) -> RelaxSettings:
+    """``settings`` (default :class:`RelaxSettings`) with the keyword overrides
+    ``n`` and ``mobility`` (None: not given), checked by the rules of the
+    fields of the same names; errors name ``owner``.
+
+    Raises:
+        TypeError: ``settings`` is not a RelaxSettings.
+        SettingsError: a bad ``n`` or ``mobility``.
+    """
+    if settings is None:
+        settings = RelaxSettings()
+    elif not isinstance(settings, RelaxSettings):
+        msg = f"{owner}: settings must be a granpde.RelaxSettings, got "
+        raise TypeError(msg + type(settings).__name__)
+    changes = {
+        name: RelaxSettings.check_field(name, value, owner)
+        for name, value in (("n", n), ("mobility", mobility))
+        if value is not None
+    }
+    return settings.replace(**changes) if changes else settings
 
 
 def _scales(p: Params, names) -> np.ndarray:
@@ -269,9 +293,10 @@ def _scales(p: Params, names) -> np.ndarray:
 def sensitivity(
     params: Params | None = None,
     names: Sequence[str] | str | None = None,
+    settings: RelaxSettings | None = None,
     *,
-    n: int = 256,
-    mobility: float = 1.0,
+    n: int | None = None,
+    mobility: float | None = None,
 ) -> xr.Dataset:
     """Derivatives of the steady profiles with respect to the parameters.
 
@@ -284,9 +309,14 @@ def sensitivity(
         params: the parameters (default: the figures' base case).
         names: parameters to differentiate by (a sequence or a comma-separated
             string); default all twelve of :meth:`Params.names`.
-        n: number of cells (the rule of :attr:`RelaxSettings.n`).
-        mobility: mobility of the relaxation (does not change the steady
-            state; the rule of :attr:`RelaxSettings.mobility`).
+        settings: the relaxation settings of the discrete model (default
+            :class:`RelaxSettings`): its ``n`` cells and ``mobility``; the
+            steady state is found with them switched to ``method="ptc"``.
+        n: number of cells, overriding ``settings.n`` (the rule of
+            :attr:`RelaxSettings.n`).
+        mobility: mobility of the relaxation, overriding ``settings.mobility``
+            (does not change the steady state; the rule of
+            :attr:`RelaxSettings.mobility`).
 
     Returns:
         Dataset with coordinates ``param`` (names), ``y`` (cell centres, phi) and
@@ -300,6 +330,7 @@ def sensitivity(
 
     Raises:
         ValueError: an unknown name.
+        TypeError: ``settings`` is not a RelaxSettings.
         SettingsError: a bad ``n`` or ``mobility`` (a ValueError naming it).
         NumericalError: no steady state (relaxation or Newton failed).
         RelaxationError: the relaxation to the steady state failed.
@@ -308,9 +339,9 @@ def sensitivity(
     if not isinstance(p, Params):
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
-    n, mobility = _check_numerics(n, mobility, "sensitivity")
+    settings = relax_settings(settings, "sensitivity", n=n, mobility=mobility)
     start = time.perf_counter()
-    s = steady_sensitivities(p, names, n=n, mobility=mobility)
+    s = steady_sensitivities(p, names, settings)
     return make_sensitivity_dataset(s, time.perf_counter() - start)
 
 

@@ -490,7 +490,7 @@ class RelaxSettings(_SettingsBase):
         1e-3,
         float,
         "in (0, 1)",
-        "ROS2 time-step error tolerance (ros2, and ptc's fallback to ROS2)",
+        "ROS2 time-step error tolerance, also of ptc's fallback to ROS2",
         check=_unit,
         methods=_COMPILED,
     )
@@ -498,7 +498,7 @@ class RelaxSettings(_SettingsBase):
         1e-8,
         float,
         "positive and finite",
-        "ROS2 absolute error tolerance (ros2, and ptc's fallback to ROS2)",
+        "ROS2 absolute error tolerance, also of ptc's fallback to ROS2",
         check=_positive,
         methods=_COMPILED,
     )
