@@ -50,6 +50,7 @@ from .params import Params
 from .pde import rate_data
 from .plotting import plot_work_precision
 from .relax import relax
+from .settings import RelaxSettings
 from .steady import resample_steady, solve_steady
 
 __all__ = [
@@ -77,6 +78,13 @@ FIGURE_CASES = {
 STIFF_CASES = {"G10": Params(G=10.0), "S3000": Params(S=3000.0)}
 CASES = {"fig2": Params(), "fig5": Params(M2=94.0, alpha_deg=80.0)}
 REF_TOL = 1e-10
+#: settings of granpde's timed relaxations (the series change n, method, tol)
+TIMED_RELAX = RelaxSettings(method="ros2", keep_trajectory=False)
+#: settings of py-pde's timed relaxations (the series change n, method and
+#: solver_options); geometric checks: py-pde's ScipySolver restarts per check
+PYPDE_RELAX = RelaxSettings(
+    method="py-pde:euler", keep_trajectory=False, check_every=(1e-2, 2.0)
+)
 #: grid sizes of the relaxation's work-precision series
 GRIDS = (32, 64, 128, 256, 512, 1024, 2048)
 
@@ -168,11 +176,11 @@ class RelaxTimer:
 
     The work-precision series, the tolerance series and the cost study ask for
     some of the same runs (the base case at n = 256, tol 1e-8 in all three):
-    each (params, n, method, tol) is timed on its first request and reused.
+    each (params, settings) is timed on its first request and reused.
 
     Attributes:
         repeats: timed runs per measurement up to n = 512 (one above).
-        measured: the measurements so far, by (params, n, method, tol).
+        measured: the measurements so far, by (params, settings).
     """
 
     def __init__(self, repeats: int, run: Callable[..., Any] | None = None):
@@ -181,40 +189,30 @@ class RelaxTimer:
         Args:
             repeats: timed runs per measurement up to n = 512.
             run: the relaxation to time (default :func:`granpde.relax` without
-                a progress bar), called
-                as ``run(p, n=..., method=..., tol=..., keep_trajectory=False)``.
+                a progress bar), called as ``run(p, settings)``.
         """
         self.repeats = repeats
         self._run = functools.partial(relax, progress=False) if run is None else run
         self.measured: dict[tuple, tuple[float, Any]] = {}
 
     def __call__(
-        self, p: Params, n: int = 256, method: str = "ros2", tol: float = 1e-8
+        self, p: Params, settings: RelaxSettings | None = None, **overrides: Any
     ) -> tuple[float, Any]:
-        """(median seconds, result) of the relaxation of ``p`` with these settings."""
-        key = (p, n, method, tol)
+        """(median seconds, result) of the relaxation of ``p`` with ``settings``
+        (default :data:`TIMED_RELAX`), changed by ``overrides`` (its fields)."""
+        s = TIMED_RELAX if settings is None else settings
+        s = s.replace(**overrides) if overrides else s
+        key = (p, s)
         if key not in self.measured:
             self.measured[key] = median_time(
-                lambda: self._run(
-                    p, n=n, method=method, tol=tol, keep_trajectory=False
-                ),
-                self.repeats if n <= 512 else 1,
+                lambda: self._run(p, s), self.repeats if s.n <= 512 else 1
             )
         return self.measured[key]
 
 
-def _child(queue, p, n, method, options, tol):
+def _child(queue, p, settings):
     try:
-        ds = relax(
-            p,
-            n=n,
-            method=method,
-            solver_options=options,
-            tol=tol,
-            check_every=(1e-2, 2.0),  # geometric: ScipySolver restarts per check
-            keep_trajectory=False,
-            progress=False,
-        )
+        ds = relax(p, settings, progress=False)
         queue.put(
             (
                 "ok",
@@ -249,9 +247,9 @@ def _run_capped(target: Callable, args: tuple, cap: float) -> tuple:
     return result
 
 
-def _pypde_run(p, n, method, options, tol, cap):
+def _pypde_run(p, settings: RelaxSettings, cap):
     """One py-pde relaxation in a child process, stopped after ``cap`` seconds."""
-    return _run_capped(_child, (p, n, method, options, tol), cap)
+    return _run_capped(_child, (p, settings), cap)
 
 
 def _row(case, series, solver, n, tol, seconds, err, status="converged", steps=0):
@@ -280,8 +278,10 @@ def _steady_rows(case: str, p: Params, ref, reps: int):
 
 def _relax_rows(case: str, p: Params, ref, timer: RelaxTimer):
     """granpde's relaxation over grids (ros2, ptc) and over tolerances (ros2)."""
-    runs = [("relax grid", m, n, 1e-8) for m in ("ros2", "ptc") for n in GRIDS]
-    runs += [("relax tolerance", "ros2", 256, tol) for tol in (1e-4, 1e-6, 1e-8, 1e-10)]
+    tol = TIMED_RELAX.tol
+    runs = [("relax grid", m, n, tol) for m in ("ros2", "ptc") for n in GRIDS]
+    n = TIMED_RELAX.n
+    runs += [("relax tolerance", "ros2", n, tol) for tol in (1e-4, 1e-6, 1e-8, 1e-10)]
     for series, method, n, tol in runs:
         t, ds = timer(p, n=n, method=method, tol=tol)
         err = error_against(ds, ref)
@@ -316,10 +316,12 @@ def _pypde_rows(case: str, p: Params, ref, quick: bool, cap: float):
             opts = dict(options)
             if opts.pop("sparse", False):
                 opts["jac_sparsity"] = sparsity_pattern(p, n)
-            status, seconds, steps, payload = _pypde_run(p, n, method, opts, 1e-8, cap)
+            settings = PYPDE_RELAX.replace(n=n, method=method, solver_options=opts)
+            status, seconds, steps, payload = _pypde_run(p, settings, cap)
             err = error_against(payload, ref) if status == "ok" else (math.nan,) * 2
             status = "converged" if status == "ok" else status
-            yield _row(case, "py-pde", label, n, 1e-8, seconds, err, status, steps)
+            tol = settings.tol
+            yield _row(case, "py-pde", label, n, tol, seconds, err, status, steps)
 
 
 def _echo_row(r: dict) -> None:

@@ -126,10 +126,15 @@ def run_stress(
     *,
     quick: bool = False,
     executor: Executor | None = None,
+    steady: SteadySettings = STEADY,
     relax: RelaxSettings = RELAX,
     echo: bool = True,
 ) -> list[dict]:
-    """Run the sample (60 random cases if ``quick``, else 200) and write outputs."""
+    """Run the sample (60 random cases if ``quick``, else 200) and write outputs.
+
+    ``steady`` and ``relax`` are the solvers' settings (default the coarser
+    :data:`STEADY` and :data:`RELAX` of the harness).
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cases = sample_cases(60 if quick else 200)
@@ -148,7 +153,7 @@ def run_stress(
 
     executor = Executor(workers=2) if executor is None else executor
     executor.map(
-        run_batch, cases, kwargs={"steady": STEADY, "relax": relax}, on_result=collect
+        run_batch, cases, kwargs={"steady": steady, "relax": relax}, on_result=collect
     )
     order = {tuple(c[k] for k in LEVELS): i for i, c in enumerate(cases)}
     rows.sort(key=lambda r: order[tuple(r[k] for k in LEVELS)])
