@@ -101,9 +101,9 @@ class _FakeRelax:
     def __init__(self):
         self.calls = []
 
-    def __call__(self, p, *, n, method, tol, keep_trajectory):
-        self.calls.append((p, n, method, tol))
-        return xr.Dataset(attrs={"steps": n + 10 * int(p.S)})
+    def __call__(self, p, settings):
+        self.calls.append((p, settings))
+        return xr.Dataset(attrs={"steps": settings.n + 10 * int(p.S)})
 
 
 def test_relax_timer_measures_each_setting_once():
@@ -115,11 +115,12 @@ def test_relax_timer_measures_each_setting_once():
     timer(Params(), n=1024)  # above n = 512: one timed run
     timer(Params(), n=64, method="ptc")
     assert len(run.calls) == 3 + 2 + 3
-    assert set(timer.measured) == {
+    assert {(p, s.n, s.method, s.tol) for p, s in timer.measured} == {
         (Params(), 64, "ros2", 1e-8),
         (Params(), 1024, "ros2", 1e-8),
         (Params(), 64, "ptc", 1e-8),
     }
+    assert all(not s.keep_trajectory for _, s in timer.measured)
 
 
 def test_cost_growth_reuses_the_base_case_runs():

@@ -142,13 +142,15 @@ def test_pypde_implicit_step_failure_exits_1():
 
 def test_solver_options_unknown_to_the_solver_refused_at_construction():
     with pytest.raises(SettingsError, match="foo") as info:
-        RelaxSettings(method="ptc", solver_options={"foo": 1})
-    assert "secant" in str(info.value)  # names the options that exist
-    with pytest.raises(SettingsError, match="foo"):
         RelaxSettings(method="py-pde:euler", solver_options={"foo": 1})
+    assert "adaptive" in str(info.value)  # names the options that exist
     # the solver's own options pass
-    assert RelaxSettings(method="ptc", solver_options={"secant": 0.0}).solver_kwargs
-    assert RelaxSettings(method="ros2", solver_options={"dt_min": 1e-12})
+    assert RelaxSettings(method="py-pde:euler", solver_options={"adaptive": True})
+    # granpde's solvers take settings fields only (the ptc knobs are fields)
+    with pytest.warns(granpde.IgnoredOptionWarning, match="solver_options"):
+        s = RelaxSettings(method="ptc", solver_options={"secant": 0.0})
+    assert s.solver_options is None
+    assert RelaxSettings(method="ptc", secant=0.0).secant == 0.0
 
 
 def test_documented_scipy_method_option_is_accepted():
@@ -158,10 +160,11 @@ def test_documented_scipy_method_option_is_accepted():
     assert s.solver_kwargs == {"method": "BDF"}
 
 
-def test_scene_with_unknown_ptc_option_refused_at_load(tmp_path, capsys):
+def test_scene_with_unknown_solver_option_refused_at_load(tmp_path, capsys):
     path = write_scene(
         tmp_path / "ptc.toml",
-        'solvers = ["relax"]\n[relax]\nmethod = "ptc"\nsolver_options = {foo = 1}\n',
+        'solvers = ["relax"]\n[relax]\nmethod = "py-pde:euler"\n'
+        "solver_options = {foo = 1}\n",
     )
     with pytest.raises(SceneError, match=r"ptc\.toml: relax\.solver_options.*foo"):
         load_scene(path)

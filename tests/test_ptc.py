@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granpde import Params, discretization, integrators, relax, solvers
+from granpde import Params, RelaxSettings, discretization, integrators, relax
 from granpde.bench import FIGURE_CASES, STIFF_CASES
 from granpde.grid import make_grid, make_state, state_to_z
 from granpde.pde import GranularFlowPDE
+from granpde.settings import SettingsError
 from granpde.solver_base import SteadyStateReached
 from granpde.solvers import PseudoTransientSolver, continuation_stages
 
@@ -57,9 +58,13 @@ def test_ptc_reaches_the_same_discrete_steady_state_as_ros2(ptc_runs, name):
     np.testing.assert_allclose(ds.U.values, ref.U.values, rtol=0, atol=TOL * scale)
 
 
-def solve_with_stepper(p: Params, n: int = 64):
+#: the ptc settings of the tests
+PTC = RelaxSettings(method="ptc", tol=TOL)
+
+
+def solve_with_stepper(p: Params, n: int = 64, settings: RelaxSettings = PTC):
     """The ptc solver's own stepper run to the steady state: (solver, state)."""
-    solver = PseudoTransientSolver(GranularFlowPDE(p), steady_tol=TOL)
+    solver = PseudoTransientSolver(GranularFlowPDE(p), settings)
     state = make_state(make_grid(n), p)
     stepper = solver.make_stepper(state)
     with pytest.raises(SteadyStateReached):
@@ -71,14 +76,14 @@ def stages_by_hand(p: Params, n: int):
     """Run the continuation stages of ptc one by one, without predictor:
     yields (S, kernel output, state) after each stage."""
     eq = GranularFlowPDE(p)
-    solver = PseudoTransientSolver(eq, steady_tol=TOL)
+    solver = PseudoTransientSolver(eq, PTC)
     z = state_to_z(make_state(make_grid(n), p).data)
     for i, S in enumerate(solver.stages):
         coef = eq.coef.copy()
         coef[6] = S
         tol = TOL if i == len(solver.stages) - 1 else solver.stage_tol
         out = integrators.ptc_advance(
-            z, 0.0, 1e12, solver.time_scale(), coef, tol, 1e-14, 1e8, 10_000
+            z, 0.0, 1e12, solver.time_scale(), coef, tol, 1e-14, 1e8, 10_000, True, 2.0
         )
         yield S, out, z
 
@@ -99,7 +104,7 @@ def test_step_counts_are_those_of_the_solver():
         method="ptc",
         tol=TOL,
         keep_trajectory=False,
-        solver_options={"secant": 0.0},
+        secant=0.0,
     )
     assert [ds.attrs["steps"], ds.attrs["rejected_steps"]] == total
     assert stages > 1  # the continuation did run
@@ -115,20 +120,20 @@ def test_secant_predictor_saves_factorisations():
             method="ptc",
             tol=TOL,
             keep_trajectory=False,
-            solver_options={"secant": secant},
+            secant=secant,
         )
         counts[secant] = ds.attrs["steps"] + ds.attrs["rejected_steps"]
     assert counts[0.5] < counts[0.0]
 
 
-def test_an_unsuccessful_prediction_is_undone(monkeypatch):
+def test_an_unsuccessful_prediction_is_undone():
     """With a leash of one factorisation most predicted stages are undone."""
     p = Params(S=3000.0)
     ref = relax(p, n=64, method="ros2", tol=TOL, keep_trajectory=False)
-    monkeypatch.setattr(solvers, "PREDICTED_STAGE_BUDGET", 1)
-    solver, state = solve_with_stepper(p)
+    solver, state = solve_with_stepper(
+        p, settings=PTC.replace(predicted_stage_budget=1)
+    )
     assert solver.info["fallback"] == 0
-    monkeypatch.undo()
     default = relax(p, n=64, method="ptc", tol=TOL, keep_trajectory=False)
     count = solver.info["steps"] + solver.info["rejected"]
     assert count != default.attrs["steps"] + default.attrs["rejected_steps"]
@@ -154,7 +159,9 @@ def test_newton_steps_keep_the_mean_exactly():
     z[0::2] = relax_ds.phi.values[-1] * (1 + 1e-3 * np.cos(np.arange(n)))
     z[0::2] *= p.N / z[0::2].mean()
     # at most a few steps, all of them with the largest dt
-    out = integrators.ptc_advance(z, 0.0, 1e12, 1e8, coef, 1e-10, 1e-14, 1e8, 20)
+    out = integrators.ptc_advance(
+        z, 0.0, 1e12, 1e8, coef, 1e-10, 1e-14, 1e8, 20, True, 2.0
+    )
     assert out[0] == integrators.STEADY
     assert out[3] > 0
     assert abs(z[0::2].mean() - p.N) <= 1e-13 * p.N
@@ -172,24 +179,26 @@ def test_ptc_with_kept_trajectory_converges_and_keeps_frames():
 
 
 def test_continuation_stages():
-    stages = continuation_stages(100.0)
+    stages = continuation_stages(100.0, 3.0, 3.0)
     assert stages[0] == 3.0
     assert stages[-1] == 100.0
     ratios = np.array(stages[1:]) / np.array(stages[:-1])
     assert np.all(ratios <= 3.0 + 1e-12)
     assert np.all(ratios > 1.0)
     np.testing.assert_allclose(ratios, ratios[0])
-    assert continuation_stages(2.0) == [2.0]
-    assert continuation_stages(9.0) == pytest.approx([3.0, 9.0])
+    assert continuation_stages(2.0, 3.0, 3.0) == [2.0]
+    assert continuation_stages(9.0, 3.0, 3.0) == pytest.approx([3.0, 9.0])
     with pytest.raises(ValueError, match="ratio"):
-        continuation_stages(100.0, ratio=1.0)
+        continuation_stages(100.0, 3.0, 1.0)
 
 
 def test_ptc_options_are_checked():
     eq = GranularFlowPDE(Params())
-    with pytest.raises(ValueError, match="stage_tol"):
-        PseudoTransientSolver(eq, stage_tol=2.0)
-    solver = PseudoTransientSolver(eq, continuation_start=200.0)
+    with pytest.raises(SettingsError, match="stage_tol"):
+        RelaxSettings(method="ptc", stage_tol=2.0)
+    with pytest.raises(ValueError, match="'ros2'"):
+        PseudoTransientSolver(eq, RelaxSettings(method="ros2"))
+    solver = PseudoTransientSolver(eq, PTC.replace(continuation_start=200.0))
     assert solver.stages == [100.0]
 
 
@@ -203,7 +212,7 @@ def test_fallback_to_ros2_when_the_continuation_runs_out_of_budget():
         method="ptc",
         tol=TOL,
         keep_trajectory=False,
-        solver_options={"ptc_budget": 5},
+        ptc_budget=5,
     )
     assert ds.attrs["converged"] == 1
     # the 5 continuation factorisations are counted with those of ROS2

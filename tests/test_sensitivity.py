@@ -8,7 +8,7 @@ import xarray as xr
 from test_netcdf_cf import assert_cf_clean
 
 import granpde
-from granpde import Params
+from granpde import Params, RelaxSettings
 from granpde.cli import main
 from granpde.discretization import coefficients
 from granpde.sensitivity import (
@@ -70,7 +70,11 @@ def test_implicit_function_theorem_matches_resolving_the_discrete_system(sens64)
         i = ALL.index(name)
         h = _step(p, name, 1e-5)
         z = [
-            steady_state(p.replace(**{name: getattr(p, name) + s * h}), n, sens64.z)[0]
+            steady_state(
+                p.replace(**{name: getattr(p, name) + s * h}),
+                RelaxSettings(n=n),
+                sens64.z,
+            )[0]
             for s in (1, -1)
         ]
         fd = (z[0] - z[1]) / (2 * h)

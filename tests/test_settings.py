@@ -13,7 +13,7 @@ from granpde import IgnoredOptionWarning, RelaxSettings, SettingsError, SteadySe
 
 def test_defaults_are_the_documented_ones():
     s = RelaxSettings()
-    assert (s.n, s.method, s.tol, s.rtol, s.atol, s.t_max) == (
+    assert (s.n, s.resolved_method, s.tol, s.rtol, s.atol, s.t_max) == (
         256,
         "ros2",
         1e-8,
@@ -22,8 +22,8 @@ def test_defaults_are_the_documented_ones():
         1e12,
     )
     assert (s.frames_per_decade, s.t_first, s.max_frames) == (10.0, 1e-2, 200)
-    assert s.check_every is None  # py-pde methods only
-    assert s.solver_options == ()
+    assert s.method is None  # automatic
+    assert s.check_every is None and s.solver_options is None  # py-pde only
     assert SteadySettings() == SteadySettings(tol=1e-7, max_nodes=200_000)
 
 
@@ -70,8 +70,8 @@ def test_unknown_option_is_an_error():
 @pytest.mark.parametrize(
     ("changes", "ignored"),
     [
-        ({"method": "ptc", "rtol": 1e-4}, "rtol"),
-        ({"method": "ptc", "atol": 1e-9}, "atol"),
+        ({"method": "py-pde:explicit", "rtol": 1e-4}, "rtol"),
+        ({"method": "ros2", "secant": 0.2}, "secant"),
         ({"check_every": 0.5}, "check_every"),
         ({"method": "py-pde:explicit", "max_steps": 10}, "max_steps"),
         ({"keep_trajectory": False, "max_frames": 5}, "max_frames"),
@@ -85,26 +85,30 @@ def test_options_that_do_not_apply_warn_and_are_dropped(changes, ignored):
 
 
 def test_replace_rederives_method_defaults():
-    ptc = RelaxSettings().replace(method="ptc")  # no warning: rtol was a default
-    assert ptc.rtol is None and ptc.atol is None
-    assert ptc.replace(method="ros2").rtol == 1e-3
+    # no warning: rtol was carried, not given
+    euler = RelaxSettings().replace(method="py-pde:explicit")
+    assert euler.rtol is None and euler.atol is None
+    assert euler.replace(method="ros2").rtol == 1e-3
     tight = RelaxSettings(rtol=1e-5)
     assert tight.replace(n=64).rtol == 1e-5  # explicit values are kept
 
 
 def test_solver_options_may_not_smuggle_settings_fields():
-    # an rtol given in solver_options used to be overwritten silently
-    with pytest.raises(SettingsError, match="rtol"):
-        RelaxSettings(solver_options={"rtol": 1e-6})
+    # an rtol given in solver_options used to be overwritten silently; now
+    # granpde's solvers take no solver_options at all (every knob is a field)
+    with pytest.warns(IgnoredOptionWarning, match="solver_options"):
+        s = RelaxSettings(solver_options={"rtol": 1e-6})
+    assert s.rtol == 1e-3 and s.solver_options is None
     with pytest.raises(ValueError, match="bogus"):
-        granpde.relax(n=16, method="ptc", solver_options={"bogus": 1})
+        granpde.relax(n=16, method="py-pde:euler", solver_options={"bogus": 1})
 
 
 def test_relax_rejects_ignored_solver_options_instead_of_overwriting():
-    # an rtol given to ptc used to vanish silently; now it is named
-    with pytest.warns(IgnoredOptionWarning, match="rtol"):
-        ds = granpde.relax(n=16, method="ptc", rtol=1e-4, keep_trajectory=False)
-    assert "rtol" not in ds.attrs and ds.attrs["method"] == "ptc"
+    # an option given to a method that does not use it used to vanish
+    # silently; now it is named
+    with pytest.warns(IgnoredOptionWarning, match="check_every"):
+        ds = granpde.relax(n=16, method="ptc", check_every=0.5, keep_trajectory=False)
+    assert "check_every" not in ds.attrs and ds.attrs["method"] == "ptc"
 
 
 def test_settings_as_attrs_and_dict_round_trip():
