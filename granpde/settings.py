@@ -158,6 +158,8 @@ def _document(cls: type) -> type:
             width=80,
             initial_indent=" " * 8,
             subsequent_indent=" " * 12,
+            break_on_hyphens=False,
+            break_long_words=False,
         )
         lines.extend(text)
     cls.__doc__ = (cls.__doc__ or "").rstrip() + "\n" + "\n".join(lines) + "\n"
