@@ -2,13 +2,19 @@
 every solver default.
 
 :class:`SteadySettings` configures :func:`granpde.solve_steady`,
-:class:`RelaxSettings` configures :func:`granpde.relax`. Both are used unchanged
-by scenes (``[steady]`` and ``[relax]`` tables), the command line (options are
-generated from the fields), sweeps, the stress harness, the benchmarks and the
-result cache (``as_dict`` is the cache key's settings part).
+:class:`RelaxSettings` configures :func:`granpde.relax`, its solvers and
+trackers, :func:`granpde.sensitivity` and :func:`granpde.fit`. Both are used
+unchanged by scenes (``[steady]`` and ``[relax]`` tables), the command line,
+sweeps, the stress harness, the benchmarks and the result cache (``as_dict`` is
+the cache key's settings part).
 
-Options that do not apply to the chosen relaxation method (``rtol`` for
-``ptc``, ``check_every`` for ``ros2``, frame options without a trajectory, ...)
+Each field is declared once, by :func:`_spec`: a :class:`FieldSpec` with its
+default, kind, check, help text and the methods it applies to. The class
+docstrings' field lists, the command-line options and their help, and the
+method-dependent defaults are generated from the specs.
+
+Options that do not apply to the chosen relaxation method (``secant`` for
+``ros2``, ``check_every`` for ``ptc``, frame options without a trajectory, ...)
 are ``None`` after construction; giving one anyway raises
 :class:`IgnoredOptionWarning` naming it, the way ``scipy.integrate.solve_ivp``
 warns about extraneous options.
@@ -28,6 +34,7 @@ from typing import Any
 from .params import caller_stacklevel
 
 __all__ = [
+    "FieldSpec",
     "SteadySettings",
     "RelaxSettings",
     "IgnoredOptionWarning",
