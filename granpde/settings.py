@@ -156,6 +156,20 @@ def _spec(
     )
 
 
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    # cached: settings are built per case of a sweep, and dataclasses.fields
+    # is the largest part of that cost
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+@functools.cache
+def _conditional(cls: type) -> tuple[tuple[str, FieldSpec], ...]:
+    """(name, spec) of the method- or trajectory-dependent fields of ``cls``."""
+    specs = ((f.name, f.metadata["spec"]) for f in dataclasses.fields(cls))
+    return tuple((name, spec) for name, spec in specs if spec.conditional)
+
+
 def _document(cls: type) -> type:
     """Append the field list, generated from the specs, to the docstring."""
     lines = ["", "    Attributes:"]
@@ -350,7 +364,7 @@ class _SettingsBase:
     @classmethod
     def names(cls) -> tuple[str, ...]:
         """Field names, in declaration order."""
-        return tuple(f.name for f in dataclasses.fields(cls))
+        return _field_names(cls)
 
     @classmethod
     def help(cls, name: str) -> str:
@@ -715,11 +729,9 @@ class RelaxSettings(_SettingsBase):
         """Defaults where a conditional field applies, None where it does not
         (with a warning if it was given)."""
         ignored = []
-        for name in self.names():
-            spec = self.spec(name)
-            if not spec.conditional:
-                continue
-            applies = self.applies(name)
+        method, keep = self.resolved_method, self.keep_trajectory
+        for name, spec in _conditional(type(self)):
+            applies = spec.applies(method, keep)
             value = getattr(self, name)
             if value is None and applies:
                 object.__setattr__(self, name, spec.default)
