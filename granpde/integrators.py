@@ -170,16 +170,12 @@ def _balance_norm(R):
     return math.sqrt(acc / (2 * nf))
 
 
-#: ptc: a step (after the line search) is accepted if the balance norm grows by
-#: at most this factor
-PTC_ACCEPT = 1.5
-#: ptc: halvings of the line search before the step is rejected
-PTC_HALVINGS = 8
-
-
 @_jit
-def _ptc_line_search(z, dz, zn, coef, f, R, norm, dz_scale, log_phi, mass):
-    """Try z + lam dz for lam = 1, 1/2, ... (phi > 0, finite, norm not grown much).
+def _ptc_line_search(
+    z, dz, zn, coef, f, R, norm, dz_scale, log_phi, mass, accept, halvings
+):
+    """Try z + lam dz for lam = 1, 1/2, ... (``halvings`` times) until phi > 0,
+    the state is finite and the balance norm has grown by less than ``accept``.
 
     With ``log_phi`` a decrease of phi is taken in ln(phi), phi exp(lam dz /
     phi) (the same to first order, but never <= 0), and phi is then rescaled
@@ -190,7 +186,7 @@ def _ptc_line_search(z, dz, zn, coef, f, R, norm, dz_scale, log_phi, mass):
     m = z.size
     lam = 1.0
     bad = -1
-    for _ in range(PTC_HALVINGS + 1):
+    for _ in range(halvings + 1):
         ok = True
         total = 0.0
         for i in range(m):
@@ -212,7 +208,7 @@ def _ptc_line_search(z, dz, zn, coef, f, R, norm, dz_scale, log_phi, mass):
         if ok:
             evaluate(zn, coef, f, R)
             new_norm = _balance_norm(R)
-            if new_norm < PTC_ACCEPT * norm:
+            if new_norm < accept * norm:
                 return True, lam, new_norm, -1
         lam *= 0.5
     return False, lam, np.inf, bad
@@ -250,21 +246,34 @@ def _conserve_mass(band, piv, dz, x, mass):
 
 @_jit
 def ptc_advance(
-    z, t, t_end, dt, coef, steady_tol, dt_min, dt_max, max_steps, log_phi, growth
+    z,
+    t,
+    t_end,
+    dt,
+    coef,
+    steady_tol,
+    dt_min,
+    dt_max,
+    max_steps,
+    log_phi,
+    growth,
+    accept,
+    halvings,
 ):
     """Pseudo-transient continuation with a line search, until steady or t_end.
 
     Each step solves (I - dt J) dz = dt f (linearly implicit Euler; Newton's
     method as dt -> infinity), then backtracks along dz (lam = 1, 1/2, ...,
-    :data:`PTC_HALVINGS` times; no new factorisation) until phi > 0 and the
-    root-mean-square balance norm has grown by at most :data:`PTC_ACCEPT`.
+    ``halvings`` times; no new factorisation) until phi > 0 and the
+    root-mean-square balance norm has grown by less than the factor ``accept``.
     If no lam passes, the step is rejected and retried with dt / 2. The
     pseudo-time step follows switched evolution relaxation with an increment,
     dt <- growth * dt * norm_old / norm_new (ratio clipped to [0.5, 10]),
     up to ``dt_max``, so the last steps are Newton steps. Steps are not clipped
     to ``t_end`` (the pseudo-time is not physical): the returned t may pass it.
-    The stop test is :func:`relative_residual` < ``steady_tol``. ``growth`` is
-    the setting ``ser_growth`` and ``log_phi`` the setting of that name.
+    The stop test is :func:`relative_residual` < ``steady_tol``. ``growth``,
+    ``accept`` and ``halvings`` are the settings ``ser_growth``, ``ptc_accept``
+    and ``ptc_halvings``, ``log_phi`` the setting of that name.
 
     Same return values as :func:`ros2_advance`; every factorisation counts as
     a step or a rejected step.
@@ -298,7 +307,7 @@ def ptc_advance(
             band_solve(band, piv, dz)
             _conserve_mass(band, piv, dz, zn, mass / h)
             ok, _, new_norm, bad = _ptc_line_search(
-                z, dz, zn, coef, f0, R, norm, h, log_phi, mass
+                z, dz, zn, coef, f0, R, norm, h, log_phi, mass, accept, halvings
             )
         if ok:
             for i in range(m):

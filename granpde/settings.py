@@ -688,6 +688,24 @@ class RelaxSettings(_SettingsBase):
         methods=_PTC,
     )
 
+    ptc_accept: float | None = _spec(
+        1.5,
+        float,
+        "in (1, 1000]",
+        "a ptc step is accepted (after its line search) if the balance norm "
+        "grows by less than this factor",
+        check=lambda v: 1 < v <= 1000,
+        methods=_PTC,
+    )
+    ptc_halvings: int | None = _spec(
+        8,
+        int,
+        "in [0, 60]",
+        "halvings of the ptc line search before a step is rejected",
+        check=lambda v: 0 <= v <= 60,
+        methods=_PTC,
+    )
+
     def __post_init__(self) -> None:
         options = self._option_pairs(self.solver_options)
         object.__setattr__(self, "solver_options", options)

@@ -106,7 +106,7 @@ class PseudoTransientSolver(CompiledSolverBase):
             ``log_phi``, ``ptc_budget``, ``secant`` (0: no predictor; a
             predicted stage that fails or needs more than
             ``predicted_stage_budget`` factorisations restarts unpredicted) and
-            ``ser_growth``.
+            ``ser_growth``, ``ptc_accept``, ``ptc_halvings`` (the line search).
     """
 
     name = "ptc"
@@ -192,6 +192,8 @@ class PseudoTransientSolver(CompiledSolverBase):
                 max(budget, 0),
                 self.log_phi,
                 self.settings.ser_growth,
+                self.settings.ptc_accept,
+                self.settings.ptc_halvings,
             )
             status, t, dt, s, r, res, where, bad = out
             steps, rejected = steps + s, rejected + r

@@ -83,7 +83,19 @@ def stages_by_hand(p: Params, n: int):
         coef[6] = S
         tol = TOL if i == len(solver.stages) - 1 else solver.stage_tol
         out = integrators.ptc_advance(
-            z, 0.0, 1e12, solver.time_scale(), coef, tol, 1e-14, 1e8, 10_000, True, 2.0
+            z,
+            0.0,
+            1e12,
+            solver.time_scale(),
+            coef,
+            tol,
+            1e-14,
+            1e8,
+            10_000,
+            True,
+            2.0,
+            1.5,
+            8,
         )
         yield S, out, z
 
@@ -160,7 +172,7 @@ def test_newton_steps_keep_the_mean_exactly():
     z[0::2] *= p.N / z[0::2].mean()
     # at most a few steps, all of them with the largest dt
     out = integrators.ptc_advance(
-        z, 0.0, 1e12, 1e8, coef, 1e-10, 1e-14, 1e8, 20, True, 2.0
+        z, 0.0, 1e12, 1e8, coef, 1e-10, 1e-14, 1e8, 20, True, 2.0, 1.5, 8
     )
     assert out[0] == integrators.STEADY
     assert out[3] > 0

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import warnings
+from pathlib import Path
 
 import pytest
 
@@ -223,3 +224,17 @@ def test_fit_checks_its_settings_before_reading_data(tmp_path):
         granpde.fit(missing, "B31", settings={"n": 32})
     with pytest.raises(SettingsError, match="fit: mobility"):
         granpde.fit(missing, "B31", settings=RelaxSettings(n=32), mobility=-1.0)
+
+
+def test_the_scene_docs_name_every_field():
+    # docs/scenes.md's tables are the one hand-written list of the fields: they
+    # may not fall behind the specs
+    text = (Path(__file__).parents[1] / "docs" / "scenes.md").read_text()
+    for cls, heading in ((SteadySettings, "[steady]"), (RelaxSettings, "[relax]")):
+        section = text.split(f"### `{heading}`")[1].split("\n### ")[0]
+        missing = [
+            name
+            for name in cls.names()
+            if name != "keep_trajectory" and f"`{name}`" not in section
+        ]
+        assert not missing, (heading, missing)
