@@ -86,9 +86,10 @@ def __dir__() -> list[str]:
 class _Package(types.ModuleType):
     """The package's module type: a public name wins over a submodule's.
 
-    Importing a submodule binds it as an attribute of the package. Four of
+    Importing a submodule binds it as an attribute of the package. Six of
     them share their name with the function they define (``relax``,
-    ``compare``, ``sensitivity``, ``fit``, ``stability``, ``branch``); without this guard, importing
+    ``compare``, ``sensitivity``, ``fit``, ``stability``, ``branch``); without
+    this guard, importing
     ``granpde.relax`` from anywhere would shadow :func:`granpde.relax` by the
     module. The submodule stays in ``sys.modules`` as usual.
     """
