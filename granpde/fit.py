@@ -191,9 +191,21 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
         kind = type(data).__name__
         msg = f"data must be an xarray.Dataset or a file path, got {kind}"
         raise TypeError(msg)
-    found = sorted(map(str, data.variables))
+    y = _positions(data, label)
+    names = _variable_names(data, label)
+    out = {key: _profile(data, key, name, y, label) for key, name in names.items()}
+    _check_range(y, label)
+    _warn_unread(data, {"y", *names.values()}, csv, label)
+    return xr.Dataset(
+        {k: ("y", v, {"units": "1"}) for k, v in out.items()},
+        coords={"y": ("y", y, dimensionless("position across the gap"))},
+    )
+
+
+def _positions(data: xr.Dataset, label: str) -> np.ndarray:
+    """The data's y: present, 1-D, not empty, within MAX_DATA_ROWS."""
     if "y" not in data.variables:
-        msg = f"{label}: no coordinate 'y' (has {found})"
+        msg = f"{label}: no coordinate 'y' (has {sorted(map(str, data.variables))})"
         raise ValueError(msg)
     y = _values(data, "y", label)
     if y.ndim != 1 or y.size == 0:
@@ -206,8 +218,14 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
             "no more points than the model has cells)"
         )
         raise ValueError(msg)
+    return y
+
+
+def _variable_names(data: xr.Dataset, label: str) -> dict[str, str]:
+    """{key: name in the data} of U, phi and their sigmas (one name each)."""
     names = {v: v for v in VARIABLES if v in data.variables}
     if not names:
+        found = sorted(map(str, data.variables))
         msg = (
             f"{label}: has neither 'U' nor 'phi' (found {found}); at least one of "
             "them is needed (names are case-sensitive)"
@@ -223,32 +241,39 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
             raise ValueError(msg)
         if given:
             names[f"{v}_sigma"] = given[0]
-    out = {}
-    for key, name in names.items():
-        v = _values(data, name, label)
-        dims_ok = data[name].dims == data["y"].dims
-        if v.ndim == 0 and key.endswith("_sigma"):
-            v, dims_ok = np.full(y.shape, float(v)), True  # one sigma for all
-        if v.shape != y.shape or not dims_ok:
-            msg = (
-                f"{label}: {name} has dimensions {dict(data[name].sizes)}, expected "
-                f"one value per y ({dict(data['y'].sizes)}); profile data are 1-D "
-                "along y (a relaxation trajectory or a sensitivity file is not data)"
-            )
-            raise ValueError(msg)
-        bad = np.flatnonzero(~np.isfinite(v))
-        if bad.size:
-            i = int(bad[0])
-            msg = (
-                f"{label}: {name} is not finite at index {i} (value {v[i]}); "
-                "all values must be finite numbers"
-            )
-            raise ValueError(msg)
-        if key.endswith("_sigma") and np.any(v <= 0):
-            i = int(np.argmin(v))
-            msg = f"{label}: {name}={v[i]:g} at index {i}; sigma must be > 0"
-            raise ValueError(msg)
-        out[key] = v
+    return names
+
+
+def _profile(data: xr.Dataset, key: str, name: str, y, label: str) -> np.ndarray:
+    """Variable ``name`` (read as ``key``): one finite value per y, a sigma > 0
+    (a scalar sigma stands for every point)."""
+    v = _values(data, name, label)
+    dims_ok = data[name].dims == data["y"].dims
+    if v.ndim == 0 and key.endswith("_sigma"):
+        v, dims_ok = np.full(y.shape, float(v)), True  # one sigma for all
+    if v.shape != y.shape or not dims_ok:
+        msg = (
+            f"{label}: {name} has dimensions {dict(data[name].sizes)}, expected "
+            f"one value per y ({dict(data['y'].sizes)}); profile data are 1-D "
+            "along y (a relaxation trajectory or a sensitivity file is not data)"
+        )
+        raise ValueError(msg)
+    bad = np.flatnonzero(~np.isfinite(v))
+    if bad.size:
+        i = int(bad[0])
+        msg = (
+            f"{label}: {name} is not finite at index {i} (value {v[i]}); "
+            "all values must be finite numbers"
+        )
+        raise ValueError(msg)
+    if key.endswith("_sigma") and np.any(v <= 0):
+        i = int(np.argmin(v))
+        msg = f"{label}: {name}={v[i]:g} at index {i}; sigma must be > 0"
+        raise ValueError(msg)
+    return v
+
+
+def _check_range(y: np.ndarray, label: str) -> None:
     if np.any(np.abs(y) > 1):
         i = int(np.argmax(np.abs(y)))
         msg = (
@@ -259,7 +284,10 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
     if bad.size:
         msg = f"{label}: y is not finite at index {int(bad[0])}"
         raise ValueError(msg)
-    used = {"y", *names.values()}
+
+
+def _warn_unread(data: xr.Dataset, used: set, csv: bool, label: str) -> None:
+    """Warn of CSV columns, or variables named like errors, that are not read."""
     skipped = [
         str(c)
         for c in data.data_vars
@@ -271,10 +299,6 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
             f"sigmas ({', '.join(sigma_names('U'))}; likewise for phi) are"
         )
         warnings.warn(msg, FitWarning, stacklevel=caller_stacklevel())
-    return xr.Dataset(
-        {k: ("y", v, {"units": "1"}) for k, v in out.items()},
-        coords={"y": ("y", y, dimensionless("position across the gap"))},
-    )
 
 
 def _values(data: xr.Dataset, name: str, label: str) -> np.ndarray:
