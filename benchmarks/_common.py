@@ -47,7 +47,8 @@ import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
 import granpde  # noqa: E402
-from granpde.bench import error_against, median_time, profile_error  # noqa: E402
+from granpde.bench import error_against, median_time  # noqa: E402
+from granpde.compare import profile_error  # noqa: E402
 
 __all__ = [
     "PINNED",

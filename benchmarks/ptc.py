@@ -29,15 +29,12 @@ from _common import environment, median_time, verdict  # noqa: E402
 
 import granpde  # noqa: E402
 from granpde import Params  # noqa: E402
-from granpde.bench import FIGURE_CASES, STIFF_CASES  # noqa: E402
+from granpde.cases import CASES, PTC_TARGETS  # noqa: E402
 
 N_CELLS = 256
 TOL = 1e-8
 #: (largest steps + rejections, largest time ratio ptc / ros2)
-TARGETS = {
-    **dict.fromkeys(FIGURE_CASES, (60, 0.15)),
-    **dict.fromkeys(STIFF_CASES, (150, 0.3)),
-}
+TARGETS = PTC_TARGETS
 
 
 def time_relax(p: Params, method: str, repeats: int, keep: bool = False):
@@ -74,7 +71,7 @@ def main(argv=None) -> int:
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---|")
     ok_all = True
-    for name, p in {**FIGURE_CASES, **STIFF_CASES}.items():
+    for name, p in ((name, CASES[name]) for name in TARGETS):
         t_ptc, ptc = time_relax(p, "ptc", repeats)
         t_ros2, ros2 = time_relax(p, "ros2", repeats)
         t_kept, kept = time_relax(p, "ptc", repeats, keep=True)

@@ -52,6 +52,7 @@ from scipy.integrate import solve_ivp
 
 import granpde
 from granpde import Params, compare, model
+from granpde import cases as granpde_cases
 from granpde import discretization as disc
 
 N_CELLS = 256
@@ -59,10 +60,7 @@ TOL = 1e-8
 WARM_TARGET = 0.1  # s
 SPEEDUP_TARGET = 10.0
 FIRST_CALL_TARGET = 10.0  # s
-CASES = {
-    "fig2 base": Params(),
-    "fig5 c=100 a=80": Params(M2=94.0, alpha_deg=80.0),
-}
+CASES = {name: granpde_cases.CASES[name] for name in granpde_cases.BENCH_CASES}
 
 
 # ---------------------------------------------------------------------------------
@@ -99,8 +97,8 @@ def time_relax(p: Params, method: str, keep: bool, repeats: int) -> dict:
     err = compare(ds)
     return {
         "time": statistics.median(times),
-        "dU": float(err["max_rel_dU"]),
-        "dphi": float(err["max_abs_dphi"]),
+        "dU": float(err["diff_max_rel_U"]),
+        "dphi": float(err["diff_max_phi"]),
         "steps": int(ds.attrs["steps"]),
         "rejected": int(ds.attrs["rejected_steps"]),
         "residual": float(ds.attrs["final_residual"]),
@@ -249,7 +247,7 @@ def baseline_error(p: Params, z: np.ndarray) -> tuple[float, float]:
         attrs={**p.as_dict(), "n": n},
     )
     err = compare(ds)
-    return float(err["max_rel_dU"]), float(err["max_abs_dphi"])
+    return float(err["diff_max_rel_U"]), float(err["diff_max_phi"])
 
 
 def time_baseline(p: Params, repeats: int) -> dict:

@@ -23,9 +23,9 @@ n = 256, tol 1e-8 is in all of them) is timed once (:class:`RelaxTimer`).
 Outputs: ``workprecision.csv``, ``cost.csv``, one PNG per case
 (:func:`granpde.plotting.plot_work_precision`) and ``summary.md``.
 
-The timing and error helpers (:func:`median_time`, :func:`error_against`,
-:func:`profile_error`) also serve the developer benchmarks in ``benchmarks/``,
-which compare against baselines outside granpde.
+The timing and error helpers (:func:`median_time`, :func:`error_against`, on
+top of :func:`granpde.compare.profile_error`) also serve the developer
+benchmarks in ``benchmarks/``, which compare against baselines outside granpde.
 """
 
 from __future__ import annotations
@@ -44,7 +44,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from .compare import compare
+from .cases import BENCH_CASES, CASES
+from .compare import compare, profile_error
 from .discretization import coefficients
 from .params import Params
 from .pde import rate_data
@@ -53,52 +54,18 @@ from .relax import relax
 from .steady import resample_steady, solve_steady
 
 __all__ = [
-    "FIGURE_CASES",
-    "STIFF_CASES",
     "run_bench",
-    "CASES",
     "RelaxTimer",
     "error_against",
     "median_time",
-    "profile_error",
     "sparsity_pattern",
 ]
 
-#: the figure cases and the stiff corners of the ptc targets (issue of record:
-#: <= 60 factorisations and <= 0.15x ros2 on the first, <= 150 and 0.3x on the
-#: second), shared by ``benchmarks/ptc.py`` and the tests
-FIGURE_CASES = {
-    "base": Params(),
-    "fig5": Params(M2=94.0, alpha_deg=80.0),
-    "fig6": Params(B31=0.5, B32=1.0, alpha_deg=80.0),
-    "alpha0": Params(alpha_deg=0.0),
-    "alpha90": Params(alpha_deg=90.0),
-}
-STIFF_CASES = {"G10": Params(G=10.0), "S3000": Params(S=3000.0)}
-CASES = {"fig2": Params(), "fig5": Params(M2=94.0, alpha_deg=80.0)}
 REF_TOL = 1e-10
 #: grid sizes of the relaxation's work-precision series
 GRIDS = (32, 64, 128, 256, 512, 1024, 2048)
 
 T = TypeVar("T")
-
-
-def profile_error(U, phi, U_ref, phi_ref) -> tuple[float, float]:
-    """(max |U - U_ref| / max |U_ref|, max |phi - phi_ref|) at common points.
-
-    Args:
-        U: velocity at the points.
-        phi: volume fraction at the same points.
-        U_ref: reference velocity there (a zero reference gives a zero U error).
-        phi_ref: reference volume fraction there.
-
-    Returns:
-        The relative velocity error and the absolute volume-fraction error.
-    """
-    U, U_ref = np.asarray(U, dtype=float), np.asarray(U_ref, dtype=float)
-    umax = float(np.max(np.abs(U_ref)))
-    dU = float(np.max(np.abs(U - U_ref))) / umax if umax > 0 else 0.0
-    return dU, float(np.max(np.abs(np.asarray(phi) - np.asarray(phi_ref))))
 
 
 def error_against(ds, ref) -> tuple[float, float]:
@@ -109,7 +76,7 @@ def error_against(ds, ref) -> tuple[float, float]:
     """
     if "t" in ds.dims or "y_face" in ds.dims:
         c = compare(ds, ref)
-        return float(c.max_rel_dU), float(c.max_abs_dphi)
+        return float(c.diff_max_rel_U), float(c.diff_max_phi)
     y = np.linspace(-1, 1, 2001)
     a, b = resample_steady(ds, y), resample_steady(ref, y)
     return profile_error(a.U.values, a.phi.values, b.U.values, b.phi.values)
@@ -349,7 +316,8 @@ def run_bench(
     cap = 25.0 if quick else 120.0
     timer = RelaxTimer(reps)
     rows: list[dict] = []
-    for case, p in CASES.items():
+    for case in BENCH_CASES:
+        p = CASES[case]
         ref = solve_steady(p, tol=REF_TOL)
         for row in itertools.chain(
             _steady_rows(case, p, ref, reps),
@@ -365,7 +333,7 @@ def run_bench(
     _write_csv(out / "cost.csv", cost)
     figures = [
         plot_work_precision(rows, case, out / f"workprecision-{case}.png")
-        for case in CASES
+        for case in BENCH_CASES
     ]
     summary = _summary(rows, cost, quick)
     (out / "summary.md").write_text(summary)

@@ -5,16 +5,11 @@
 stress harness (:mod:`granpde.stress`) use. It never raises for a numerical
 failure: each solver's outcome is classified from status codes (one of
 :data:`OUTCOMES`), and the summary :attr:`CaseResult.row` uses one vocabulary
-of keys for every caller:
-
-``steady_status``, ``steady_reason``, ``steady_wall_time``, ``steady_nodes``,
-``steady_residual``, ``steady_continuation_steps``; ``relax_status``,
-``relax_reason``, ``relax_wall_time``, ``relax_steps``,
-``relax_rejected_steps``, ``relax_residual``; ``diff_max_rel_U``,
-``diff_max_phi``, ``diff_rms_phi`` (relaxation against the steady solution);
-and the profile measures ``peak_U``, ``y_peak_U``, ``phi_bottom``,
-``phi_top``, ``phi_max``, ``sediment_thickness``, ``phi_rms`` (from the steady
-solution if there is one, else from the relaxation).
+of keys for every caller, declared once in :data:`ROW` (name, kind, units,
+long name): the same names are the columns of ``summary.json``, the variables
+of ``sweep.nc`` (with the CF attributes of :func:`row_attrs`) and the columns
+of ``stress.csv``. :data:`NUMBERS` and :data:`TEXTS` are its numeric and text
+columns.
 
 A Ctrl-C (:class:`~granpde.errors.RelaxationInterrupted`, a ``KeyboardInterrupt``)
 is not an outcome: it propagates, so that callers treat the case as not
@@ -25,28 +20,34 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
-from .compare import compare
-from .errors import RelaxationError
+from .compare import DIFFERENCES, compare
+from .errors import (
+    CONVERGED,
+    ERROR,
+    OUTCOMES,
+    PHI_OUTSIDE,
+    RelaxationError,
+)
 from .params import Params
 from .relax import relax as run_relax
 from .settings import RelaxSettings, SteadySettings
-from .steady import (
-    STATUS_NODE_LIMIT,
-    SteadyInterpolant,
-    SteadyStateError,
-    solve_steady,
-)
+from .steady import SteadyInterpolant, SteadyStateError, solve_steady
 from .storage import last_frame
 
 __all__ = [
-    "OUTCOMES",
+    "Column",
+    "ROW",
     "NUMBERS",
+    "TEXTS",
+    "row_attrs",
     "CaseResult",
     "run_case",
     "classify_steady",
@@ -55,36 +56,109 @@ __all__ = [
     "SEDIMENT_MARGIN",
 ]
 
-#: every outcome a solver can have on a case
-OUTCOMES = (
-    "converged",
-    "phi leaves [0, 1]",
-    "node limit",
-    "no steady solution",
-    "blow-up",
-    "residual stall",
-    "error",
-)
 
-#: numeric per-case results of a case that every study stores (the vocabulary)
-NUMBERS = (
-    "steady_wall_time",
-    "steady_nodes",
-    "steady_residual",
-    "steady_continuation_steps",
-    "relax_wall_time",
-    "relax_steps",
-    "relax_rejected_steps",
-    "relax_residual",
-    "diff_max_rel_U",
-    "diff_max_phi",
-    "diff_rms_phi",
-    "peak_U",
-    "y_peak_U",
-    "phi_bottom",
-    "phi_top",
-    "phi_max",
+@dataclass(frozen=True)
+class Column:
+    """One entry of a case's row: its name, kind, units and meaning.
+
+    Attributes:
+        name: the key in :attr:`CaseResult.row`, ``summary.json`` and
+            ``sweep.nc``.
+        long_name: what it is (the CF ``long_name``).
+        kind: ``float``, ``int`` or ``str``.
+        units: CF units (``"1"`` dimensionless; None for counts and texts).
+        attr: the attribute of the solver's Dataset it is read from, if any.
+    """
+
+    name: str
+    long_name: str
+    kind: type = float
+    units: str | None = "1"
+    attr: str | None = None
+
+
+#: every entry of a case's row, in order (the one vocabulary of every study)
+ROW: tuple[Column, ...] = (
+    Column(
+        "steady_status",
+        "outcome of the steady solver: " + ", ".join(OUTCOMES),
+        str,
+        None,
+    ),
+    Column("steady_reason", "why the steady solver failed (empty if not)", str, None),
+    Column("steady_wall_time", "wall time of the steady solver", float, "s"),
+    Column("steady_nodes", "mesh nodes of the steady solution", int, None, "nodes"),
+    Column(
+        "steady_residual",
+        "largest rms collocation residual of solve_bvp (max_residual)",
+        float,
+        "1",
+        "max_residual",
+    ),
+    Column(
+        "steady_continuation_steps",
+        "continuation solves of the steady solver",
+        int,
+        None,
+        "continuation_steps",
+    ),
+    Column(
+        "relax_status",
+        "outcome of the relaxation: " + ", ".join(OUTCOMES),
+        str,
+        None,
+    ),
+    Column("relax_reason", "why the relaxation failed (empty if not)", str, None),
+    Column("relax_wall_time", "wall time of the relaxation", float, "s"),
+    Column("relax_steps", "accepted steps of the relaxation", int, None, "steps"),
+    Column(
+        "relax_rejected_steps",
+        "rejected steps of the relaxation",
+        int,
+        None,
+        "rejected_steps",
+    ),
+    Column(
+        "relax_residual",
+        "relative residual of the two balances at the end (final)",
+        float,
+        "1",
+        "final_residual",
+    ),
+    Column("relax_peak_U", "peak velocity of the relaxation (a face value)"),
+    Column("relax_y_peak_U", "position of the relaxation's peak velocity"),
+    *(Column(name, long_name) for name, long_name in DIFFERENCES.items()),
+    Column("peak_U", "peak velocity"),
+    Column("y_peak_U", "position of the peak velocity"),
+    Column("phi_bottom", "volume fraction at the bottom plate (first point)"),
+    Column("phi_top", "volume fraction at the top plate (last point)"),
+    Column("phi_max", "largest volume fraction"),
+    Column("sediment_thickness", "thickness of the packed layer (phi > phi_c - 0.05)"),
+    Column("phi_rms", "rms of phi - N"),
 )
+_COLUMNS = {c.name: c for c in ROW}
+#: the numeric entries of a row (stored as float variables in sweeps)
+NUMBERS = tuple(c.name for c in ROW if c.kind is not str)
+#: the text entries of a row (outcomes and failure reasons)
+TEXTS = tuple(c.name for c in ROW if c.kind is str)
+
+
+def row_attrs(name: str) -> dict[str, str]:
+    """CF attributes (``long_name``, ``units`` if any) of an entry of :data:`ROW`.
+
+    Raises:
+        KeyError: ``name`` is not an entry of the row (the message lists them).
+    """
+    if name not in _COLUMNS:
+        msg = f"row entry {name!r} unknown; known: {', '.join(_COLUMNS)}"
+        raise KeyError(msg)
+    column = _COLUMNS[name]
+    attrs = {"long_name": column.long_name}
+    if column.units is not None:
+        attrs["units"] = column.units
+    return attrs
+
+
 #: phi above phi_c - SEDIMENT_MARGIN counts as the packed (sedimentation) layer
 SEDIMENT_MARGIN = 0.05
 
@@ -101,22 +175,20 @@ def classify_steady(result: xr.Dataset | Exception) -> str:
     status code; any other exception is a bug ("error").
     """
     if isinstance(result, SteadyStateError):
-        return (
-            "node limit" if result.status == STATUS_NODE_LIMIT else "no steady solution"
-        )
+        return result.outcome
     if isinstance(result, Exception):
-        return "error"
-    return "phi leaves [0, 1]" if _outside_unit(result["phi"].values) else "converged"
+        return ERROR
+    return PHI_OUTSIDE if _outside_unit(result["phi"].values) else CONVERGED
 
 
 def classify_relax(result: xr.Dataset | Exception) -> str:
     """Outcome of a relaxation: a converged Dataset or the error it raised."""
     if isinstance(result, RelaxationError):
-        return "blow-up" if result.reason in ("blow-up", "NaN") else "residual stall"
+        return result.reason
     if isinstance(result, Exception):
-        return "error"
+        return ERROR
     phi = last_frame(result, "phi")
-    return "phi leaves [0, 1]" if _outside_unit(phi.values) else "converged"
+    return PHI_OUTSIDE if _outside_unit(phi.values) else CONVERGED
 
 
 def profile_measures(phi: np.ndarray, y: np.ndarray, p: Params) -> dict[str, float]:
@@ -159,7 +231,7 @@ class CaseResult:
         return len(self.errors)
 
 
-def _solver_part(case: CaseResult, solver: str, solve, known, expected, numbers):
+def _solver_part(case: CaseResult, solver: str, solve, known, expected):
     """Run one solver (or take its ``known`` result) and record the outcome.
 
     Args:
@@ -168,7 +240,6 @@ def _solver_part(case: CaseResult, solver: str, solve, known, expected, numbers)
         solve: () -> Dataset, the solver call.
         known: a result computed before, used instead of solving.
         expected: the solver's numerical-failure exception class.
-        numbers: row key suffix -> (attribute, type) taken from the Dataset.
     """
     row, start = case.row, time.perf_counter()
     classify = classify_steady if solver == "steady" else classify_relax
@@ -180,28 +251,16 @@ def _solver_part(case: CaseResult, solver: str, solve, known, expected, numbers)
         row.update({f"{solver}_status": classify(err), f"{solver}_reason": reason})
     except Exception as err:  # a bug, not a numerical outcome: record it loudly
         case.errors[solver] = err
-        row.update({f"{solver}_status": "error", f"{solver}_reason": repr(err)})
+        row.update({f"{solver}_status": ERROR, f"{solver}_reason": repr(err)})
     else:
         setattr(case, "steady" if solver == "steady" else "relaxed", ds)
         row[f"{solver}_status"] = classify(ds)
-        for key, (attr, kind) in numbers.items():
-            row[f"{solver}_{key}"] = kind(ds.attrs[attr])
+        for column in ROW:
+            if column.attr is not None and column.name.startswith(f"{solver}_"):
+                row[column.name] = column.kind(ds.attrs[column.attr])
     elapsed = time.perf_counter() - start
     wall = float(known.attrs["wall_time"]) if known is not None else elapsed
     row[f"{solver}_wall_time"] = wall
-
-
-#: row numbers taken from each solver's Dataset attributes
-_STEADY_NUMBERS = {
-    "nodes": ("nodes", int),
-    "residual": ("max_residual", float),
-    "continuation_steps": ("continuation_steps", int),
-}
-_RELAX_NUMBERS = {
-    "steps": ("steps", int),
-    "rejected_steps": ("rejected_steps", int),
-    "residual": ("final_residual", float),
-}
 
 
 def _measures(case: CaseResult, points: int) -> None:
@@ -228,10 +287,10 @@ def run_case(
     relax: RelaxSettings | None = None,
     *,
     points: int = 201,
-    steady_initial: xr.Dataset | None = None,
-    relax_initial: xr.Dataset | None = None,
-    progress: bool | None = False,
-    known: dict[str, xr.Dataset] | None = None,
+    initial: Mapping[str, xr.Dataset] | None = None,
+    progress: bool | None = None,
+    known: Mapping[str, xr.Dataset] | None = None,
+    **deprecated: xr.Dataset | None,
 ) -> CaseResult:
     """Run the steady solver and/or the relaxation on one case and compare them.
 
@@ -240,8 +299,11 @@ def run_case(
         steady: settings of the steady solver, or None not to run it.
         relax: settings of the relaxation, or None not to run it.
         points: uniform points on which the steady profile measures are taken.
-        steady_initial, relax_initial: warm starts (a neighbour's results).
-        progress: progress bar of the relaxation (None: on a terminal).
+        initial: warm starts (a neighbour's results), by "steady" / "relax",
+            each passed to its solver as ``initial``. The keywords
+            ``steady_initial`` and ``relax_initial`` are deprecated aliases.
+        progress: progress bar of the relaxation (None: on a terminal, as in
+            :func:`granpde.relax`).
         known: results computed before (e.g. from a cache), by "steady" /
             "relax": used instead of solving; their settings must be the ones
             given.
@@ -252,40 +314,65 @@ def run_case(
 
     Raises:
         ValueError: neither solver was asked for.
+        TypeError: an unknown keyword, or ``initial`` with a key other than
+            "steady" / "relax".
         RelaxationInterrupted: Ctrl-C during the relaxation.
     """
     if steady is None and relax is None:
         msg = "run_case: give steady and/or relax settings (both are None)"
         raise ValueError(msg)
+    initial = _initial(initial, deprecated)
     case = CaseResult(params)
     known = known or {}
     if steady is not None:
         _solver_part(
             case,
             "steady",
-            lambda: solve_steady(params, steady, initial=steady_initial),
+            lambda: solve_steady(params, steady, initial=initial.get("steady")),
             known.get("steady"),
             SteadyStateError,
-            _STEADY_NUMBERS,
         )
     if relax is not None:
         _solver_part(
             case,
             "relax",
-            lambda: run_relax(params, relax, initial=relax_initial, progress=progress),
+            lambda: run_relax(
+                params, relax, initial=initial.get("relax"), progress=progress
+            ),
             known.get("relax"),
             RelaxationError,
-            _RELAX_NUMBERS,
         )
     _measures(case, points)
     if case.steady is not None and case.relaxed is not None:
         c = compare(case.relaxed, case.steady)
-        case.row.update(
-            diff_max_rel_U=float(c.max_rel_dU),
-            diff_max_phi=float(c.max_abs_dphi),
-            diff_rms_phi=float(c.rms_dphi),
-        )
+        case.row.update({name: float(c[name]) for name in DIFFERENCES})
     return case
+
+
+#: the deprecated warm-start keywords of :func:`run_case` and their solver
+_DEPRECATED_INITIAL = {"steady_initial": "steady", "relax_initial": "relax"}
+
+
+def _initial(initial, deprecated: dict) -> dict[str, xr.Dataset]:
+    """The warm starts by solver, from ``initial`` and the deprecated keywords."""
+    out = dict(initial or {})
+    unknown = set(out) - {"steady", "relax"}
+    if unknown:
+        msg = f"run_case: initial has keys {sorted(unknown)}; allowed: steady, relax"
+        raise TypeError(msg)
+    for name, ds in deprecated.items():
+        if name not in _DEPRECATED_INITIAL:
+            msg = f"run_case() got an unexpected keyword argument {name!r}"
+            raise TypeError(msg)
+        solver = _DEPRECATED_INITIAL[name]
+        warnings.warn(
+            f"run_case({name}=...) is deprecated; use initial={{{solver!r}: ...}}",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        if ds is not None:
+            out[solver] = ds
+    return out
 
 
 def finite_or_none(value: Any) -> Any:

@@ -239,8 +239,8 @@ def _cmd_relax(args) -> int:
 
         c = compare(ds)
         print(
-            f"  vs steady: max |dU|/max U = {float(c.max_rel_dU):.3g}, "
-            f"max |dphi| = {float(c.max_abs_dphi):.3g}"
+            f"  vs steady: max |dU|/max U = {float(c.diff_max_rel_U):.3g}, "
+            f"max |dphi| = {float(c.diff_max_phi):.3g}"
         )
     return 0
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import xarray as xr
 
@@ -9,7 +11,48 @@ from .params import Params
 from .steady import SteadyInterpolant, solve_steady
 from .storage import dimensionless, last_frame
 
-__all__ = ["compare"]
+__all__ = ["compare", "profile_error", "DIFFERENCES"]
+
+#: the differences :func:`compare` returns, with their long names (the same
+#: names are keys of :attr:`granpde.case.CaseResult.row` and sweep variables)
+DIFFERENCES = {
+    "diff_max_U": "max |U_relax - U_steady|",
+    "diff_rms_U": "rms of U_relax - U_steady",
+    "diff_max_rel_U": "max |U_relax - U_steady| / max |U_steady|",
+    "diff_max_phi": "max |phi_relax - phi_steady|",
+    "diff_rms_phi": "rms of phi_relax - phi_steady",
+}
+
+
+def profile_error(U, phi, U_ref, phi_ref, *, U_scale=None) -> tuple[float, float]:
+    """(max |U - U_ref| / max |U_ref|, max |phi - phi_ref|) at common points.
+
+    The one error measure of granpde: :func:`compare`, ``granpde bench``, the
+    benchmarks and the tests use it; a single figure of merit is the larger
+    of the two.
+
+    Args:
+        U: velocity at the points.
+        phi: volume fraction at the same points.
+        U_ref: reference velocity there.
+        phi_ref: reference volume fraction there.
+        U_scale: the velocity scale (default max |U_ref| at the points; the
+            steady solver's mesh maximum when the points are a coarser grid).
+
+    Returns:
+        The relative velocity error and the absolute volume-fraction error. A
+        zero velocity scale gives a relative error of 0 where U equals U_ref,
+        else infinity (a relative error against nothing is unbounded).
+    """
+    U, U_ref = np.asarray(U, dtype=float), np.asarray(U_ref, dtype=float)
+    dU = float(np.max(np.abs(U - U_ref)))
+    scale = float(np.max(np.abs(U_ref))) if U_scale is None else float(U_scale)
+    if scale > 0:
+        rel = dU / scale
+    else:
+        rel = 0.0 if dU == 0 else math.inf
+    dphi = np.asarray(phi, dtype=float) - np.asarray(phi_ref, dtype=float)
+    return rel, float(np.max(np.abs(dphi)))
 
 
 def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset:
@@ -27,9 +70,10 @@ def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset
             error is far below the relaxation's, if omitted).
 
     Returns:
-        Dataset of scalars ``max_abs_dU``, ``rms_dU``, ``max_rel_dU`` (relative
-        to max |U|), ``max_abs_dphi``, ``rms_dphi``, with the parameters and n
-        in ``attrs``.
+        Dataset of the scalars of :data:`DIFFERENCES` (``diff_max_U``,
+        ``diff_rms_U``, ``diff_max_rel_U`` relative to the steady max |U| by
+        :func:`profile_error`, ``diff_max_phi``, ``diff_rms_phi``), with the
+        parameters and n in ``attrs``.
 
     Raises:
         ValueError: the two results are for different parameters.
@@ -45,24 +89,19 @@ def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset
     y_U = U[U.dims[0]].values
     y_phi = phi[phi.dims[0]].values
     spline = SteadyInterpolant(steady)
-    dU = U.values - spline.U(y_U)
-    dphi = phi.values - spline.phi(y_phi)
-    Umax = float(np.max(np.abs(steady["U"].values)))
+    U_ref, phi_ref = spline.U(y_U), spline.phi(y_phi)
+    dU, dphi = U.values - U_ref, phi.values - phi_ref
+    rel_U, max_phi = profile_error(
+        U.values, phi.values, U_ref, phi_ref, U_scale=np.max(np.abs(steady["U"].values))
+    )
     out = {
-        "max_abs_dU": float(np.max(np.abs(dU))),
-        "rms_dU": float(np.sqrt(np.mean(dU**2))),
-        "max_rel_dU": float(np.max(np.abs(dU)) / Umax) if Umax > 0 else float("nan"),
-        "max_abs_dphi": float(np.max(np.abs(dphi))),
-        "rms_dphi": float(np.sqrt(np.mean(dphi**2))),
+        "diff_max_U": float(np.max(np.abs(dU))),
+        "diff_rms_U": float(np.sqrt(np.mean(dU**2))),
+        "diff_max_rel_U": rel_U,
+        "diff_max_phi": max_phi,
+        "diff_rms_phi": float(np.sqrt(np.mean(dphi**2))),
     }
-    long_names = {
-        "max_abs_dU": "max |U_relax - U_steady|",
-        "rms_dU": "rms of U_relax - U_steady",
-        "max_rel_dU": "max |U_relax - U_steady| / max |U_steady|",
-        "max_abs_dphi": "max |phi_relax - phi_steady|",
-        "rms_dphi": "rms of phi_relax - phi_steady",
-    }
-    ds = xr.Dataset({k: ((), v, dimensionless(long_names[k])) for k, v in out.items()})
+    ds = xr.Dataset({k: ((), v, dimensionless(DIFFERENCES[k])) for k, v in out.items()})
     ds.attrs.update(p.as_dict())
     ds.attrs["n"] = int(relaxed.attrs.get("n", phi.size))
     return ds

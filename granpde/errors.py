@@ -8,13 +8,61 @@ numerical failure from bad input by its class, never by its message.
 :class:`RelaxationInterrupted` is not a failure: it is the user's Ctrl-C, a
 ``KeyboardInterrupt``.
 
+The outcomes (:data:`OUTCOMES`) are the one vocabulary of how a solver ended
+on a case: :attr:`RelaxationError.reason` is one of them,
+:attr:`granpde.steady.SteadyStateError.outcome` maps its status code to one,
+and the ``steady_status``/``relax_status`` of a case's row, of ``summary.json``
+and of ``sweep.nc`` are them.
+
 This module imports nothing heavy, so that ``import granpde`` and the error
 handling of the command line stay light.
 """
 
 from __future__ import annotations
 
-__all__ = ["NumericalError", "RelaxationError", "RelaxationInterrupted"]
+__all__ = [
+    "NumericalError",
+    "RelaxationError",
+    "RelaxationInterrupted",
+    "OUTCOMES",
+    "RELAX_FAILURES",
+    "CONVERGED",
+    "PHI_OUTSIDE",
+    "NODE_LIMIT",
+    "NO_STEADY_SOLUTION",
+    "BLOW_UP",
+    "RESIDUAL_STALL",
+    "ERROR",
+]
+
+#: a result with phi in [0, 1]
+CONVERGED = "converged"
+#: a converged result with phi outside [0, 1]: the model's answer, outside its
+#: physical range
+PHI_OUTSIDE = "phi leaves [0, 1]"
+#: the steady solver's mesh would need more than ``max_nodes``
+NODE_LIMIT = "node limit"
+#: any other failure of the steady solver
+NO_STEADY_SOLUTION = "no steady solution"
+#: the relaxation's state became non-finite, or no step kept phi > 0
+BLOW_UP = "blow-up"
+#: the relaxation did not become steady (``t_max``, ``max_steps``, a failed
+#: implicit step)
+RESIDUAL_STALL = "residual stall"
+#: any other exception: a bug
+ERROR = "error"
+#: every outcome a solver can have on a case
+OUTCOMES = (
+    CONVERGED,
+    PHI_OUTSIDE,
+    NODE_LIMIT,
+    NO_STEADY_SOLUTION,
+    BLOW_UP,
+    RESIDUAL_STALL,
+    ERROR,
+)
+#: the outcomes a :class:`RelaxationError` can have (its ``reason``)
+RELAX_FAILURES = (BLOW_UP, RESIDUAL_STALL)
 
 
 class NumericalError(RuntimeError):
@@ -22,19 +70,26 @@ class NumericalError(RuntimeError):
 
 
 class RelaxationError(NumericalError):
-    """The relaxation failed numerically (blow-up, NaN, phi <= 0, no convergence).
+    """The relaxation failed numerically: a blow-up (NaN, phi <= 0) or a stall.
 
     Attributes:
         t: time of the failure.
         y: position of the offending value (None if not local).
         quantity: what failed (``"phi"``, ``"U"``, ``"residual"``, ``"time step"``).
-        reason: a one-line classification.
+        reason: the outcome, one of :data:`RELAX_FAILURES` (``"blow-up"``,
+            ``"residual stall"``); the message and ``detail`` say more.
         partial: the frames stored so far, as a Dataset (set by :func:`granpde.relax`).
     """
 
     def __init__(
         self, reason: str, t: float, y: float | None, quantity: str, detail=""
     ):
+        if reason not in RELAX_FAILURES:
+            msg = (
+                f"RelaxationError reason {reason!r} is not an outcome of a failed "
+                f"relaxation; allowed: {', '.join(map(repr, RELAX_FAILURES))}"
+            )
+            raise ValueError(msg)
         self.reason, self.t, self.y, self.quantity = reason, t, y, quantity
         self.partial = None
         where = "" if y is None else f" at y={y:.4g}"

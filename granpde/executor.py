@@ -23,12 +23,13 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-__all__ = ["Executor", "ExecutorError", "MAX_BATCH"]
+__all__ = ["Executor", "ExecutorError", "MAX_BATCH", "MAX_CASES"]
 
 #: largest batch: results are stored per batch, so this bounds the work lost
 #: to an interruption
 MAX_BATCH = 64
-#: default largest study; more needs an explicit ``max_cases``
+#: largest study (the one bound: the executor's default ``max_cases``, and the
+#: most cases a scene may have); more needs an explicit ``max_cases``
 MAX_CASES = 20_000
 #: seconds the workers of a LocalCluster may take to start
 STARTUP_TIMEOUT = 120.0

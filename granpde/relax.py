@@ -21,7 +21,7 @@ from pde.solvers.base import ConvergenceError
 from pde.trackers.interrupts import GeometricInterrupts
 
 from . import grid
-from .errors import RelaxationError, RelaxationInterrupted
+from .errors import RESIDUAL_STALL, RelaxationError, RelaxationInterrupted
 from .interrupt import DeferredInterrupt
 from .params import Params, check_physical
 from .pde import GranularFlowPDE
@@ -116,7 +116,7 @@ def _stop_check(controller, solver, s: RelaxSettings, interrupted: bool) -> None
     if not reason.startswith("steady state"):
         res = solver.info.get("residual", math.nan)
         raise RelaxationError(
-            "no convergence",
+            RESIDUAL_STALL,
             t,
             None,
             "residual",
@@ -242,7 +242,7 @@ def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
                 # of a step failed, a numerical failure like any other
                 t = float(solver.info.get("t", math.nan))
                 raise RelaxationError(
-                    "no convergence", t, None, "implicit step", str(err)
+                    RESIDUAL_STALL, t, None, "implicit step", str(err)
                 ) from err
         _stop_check(controller, solver, s, ctrl_c.requested)
     except (RelaxationError, RelaxationInterrupted) as err:

@@ -179,8 +179,7 @@ class _CaseRunner:
             self.steady,
             self.relax,
             points=self.scene.points,
-            steady_initial=warm.get("steady"),
-            relax_initial=warm.get("relax"),
+            initial=warm,
             progress=self.progress,
             known=known,
         )

@@ -22,13 +22,12 @@ from pathlib import Path
 from typing import Any
 
 from .params import C_NORMAL, PARAM_INFO, ParameterWarning, Params
+from .executor import MAX_CASES
 from .settings import RelaxSettings, SettingsError, SteadySettings
 
 __all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "SOLVERS"]
 
 SOLVERS = ("steady", "relax")
-#: largest number of cases a scene may have (a Cartesian [grid] goes to sweeps)
-MAX_CASES = 10_000
 #: longest scene name (it names a folder)
 MAX_NAME = 100
 #: most uniform points of the steady profiles (``[steady] points``): ten

@@ -17,7 +17,7 @@ import math
 from pde.solvers.base import SolverBase
 from pde.trackers.base import FinishedSimulation
 
-from .errors import RelaxationError
+from .errors import BLOW_UP, RESIDUAL_STALL, RelaxationError
 from .grid import face_position, state_to_z, unknown_position, z_to_state
 from .integrators import (
     FAIL_MAX_STEPS,
@@ -138,17 +138,19 @@ class CompiledSolverBase(SolverBase):
                 else:
                     qty, detail, y = "time step", "error control failed", None
                 raise RelaxationError(
-                    "blow-up",
+                    BLOW_UP,
                     t,
                     y,
                     qty,
                     f"{detail} (dt={dt_next:.3g} < {self.dt_min:g})",
                 )
             if status == FAIL_NONFINITE:
-                raise RelaxationError("NaN", t, None, "residual", "non-finite balance")
+                raise RelaxationError(
+                    BLOW_UP, t, None, "residual", "non-finite balance (NaN)"
+                )
             if status == FAIL_MAX_STEPS:
                 raise RelaxationError(
-                    "no convergence",
+                    RESIDUAL_STALL,
                     t,
                     face_position(where, n),
                     "residual",

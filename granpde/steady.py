@@ -29,7 +29,7 @@ import xarray as xr
 from scipy.integrate import solve_bvp
 
 from . import model
-from .errors import NumericalError
+from .errors import NO_STEADY_SOLUTION, NODE_LIMIT, NumericalError
 from .params import Params, check_physical
 from .settings import SteadySettings
 from .storage import derived_fields, param_attrs, var_attrs
@@ -40,6 +40,7 @@ __all__ = [
     "SteadyInterpolant",
     "resample_steady",
     "make_profile_dataset",
+    "STATUS_OUTCOMES",
 ]
 
 #: mesh of the first guess; fine enough for the base case to converge directly
@@ -56,6 +57,13 @@ STATUS_NODE_LIMIT = 1  # the mesh would need more than max_nodes
 STATUS_SINGULAR = 2  # singular Jacobian in the Newton iteration
 STATUS_BC = 3  # the boundary conditions could not be met to tolerance
 STATUS_NONFINITE = 4  # the iterate became non-finite (granpde's own code)
+#: the outcome (:data:`granpde.errors.OUTCOMES`) of each status code
+STATUS_OUTCOMES = {
+    STATUS_NODE_LIMIT: NODE_LIMIT,
+    STATUS_SINGULAR: NO_STEADY_SOLUTION,
+    STATUS_BC: NO_STEADY_SOLUTION,
+    STATUS_NONFINITE: NO_STEADY_SOLUTION,
+}
 
 
 class SteadyStateError(NumericalError):
@@ -69,6 +77,8 @@ class SteadyStateError(NumericalError):
             iterate.
         nodes: mesh size of the last attempt.
         continuation_steps: solves of the continuation (0 if none was tried).
+        outcome: the status as an outcome (:data:`STATUS_OUTCOMES`):
+            ``"node limit"`` or ``"no steady solution"``.
     """
 
     def __init__(
@@ -84,6 +94,13 @@ class SteadyStateError(NumericalError):
         self.status = int(status)
         self.nodes = int(nodes)
         self.continuation_steps = int(continuation_steps)
+        if self.status not in STATUS_OUTCOMES:
+            msg = (
+                f"SteadyStateError status {self.status} unknown; "
+                f"allowed: {sorted(STATUS_OUTCOMES)}"
+            )
+            raise ValueError(msg)
+        self.outcome = STATUS_OUTCOMES[self.status]
         super().__init__(f"solve_steady did not converge for {params!r}: {reason}")
 
 

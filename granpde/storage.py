@@ -56,7 +56,9 @@ REFERENCES = (
 #: not the data: strip them to compare a read-back Dataset with the original)
 FILE_ATTRS = ("Conventions", "title", "history", "source", "references", "comment")
 
-#: long names of every variable granpde writes (parameters: see ``PARAM_INFO``)
+#: long names of every profile variable granpde writes (parameters: see
+#: ``PARAM_INFO``; a case's per-case numbers and outcomes, in sweep files, carry
+#: their own attributes from :data:`granpde.case.ROW`)
 VARIABLES: dict[str, str] = {
     "y": "position across the gap (bottom plate y = -1, top plate y = 1)",
     "y_face": "position of the cell faces across the gap (U grid of the relaxation)",
@@ -75,30 +77,6 @@ VARIABLES: dict[str, str] = {
     "residual": "relative residual of the two balances",
     "U_relax": "velocity along the plates at the cell faces, relaxation",
     "phi_relax": "volume fraction at the cell centres, relaxation",
-    "steady_status": "outcome of the steady solver: converged or the failure's class",
-    "relax_status": "outcome of the relaxation: converged or the failure's class",
-    "steady_reason": "why the steady solver failed (empty if it did not)",
-    "relax_reason": "why the relaxation failed (empty if it did not)",
-    "steady_wall_time": "wall time of the steady solver",
-    "relax_wall_time": "wall time of the relaxation",
-    "steady_nodes": "mesh nodes of the steady solution",
-    "steady_continuation_steps": "continuation solves of the steady solver",
-    "steady_residual": "largest rms collocation residual of solve_bvp (max_residual)",
-    "relax_residual": "relative residual of the two balances at the end (final)",
-    "relax_steps": "accepted steps of the relaxation",
-    "relax_rejected_steps": "rejected steps of the relaxation",
-    "diff_max_rel_U": "max |U_relax - U_steady| / max |U_steady|",
-    "diff_max_phi": "max |phi_relax - phi_steady|",
-    "diff_rms_phi": "rms of phi_relax - phi_steady",
-    "peak_U": "peak velocity",
-    "y_peak_U": "position of the peak velocity",
-    "relax_peak_U": "peak velocity of the relaxation (a face value)",
-    "relax_y_peak_U": "position of the relaxation's peak velocity",
-    "phi_bottom": "volume fraction at the bottom plate (first point)",
-    "phi_top": "volume fraction at the top plate (last point)",
-    "phi_max": "largest volume fraction",
-    "sediment_thickness": "thickness of the packed layer (phi > phi_c - 0.05)",
-    "phi_rms": "rms of phi - N",
     **PARAM_INFO,
     C_NORMAL_NAME: f"{C_NORMAL}: the combination 2 M1 + M2 of the y-balance",
 }
@@ -107,17 +85,7 @@ VARIABLES: dict[str, str] = {
 #: e.g. an index or a string); every other known variable has units "1"
 UNITS: dict[str, str | None] = {
     "alpha_deg": "degree",
-    "steady_wall_time": "s",
-    "relax_wall_time": "s",
-    "steady_nodes": None,
-    "steady_continuation_steps": None,
-    "relax_steps": None,
-    "relax_rejected_steps": None,
     "case": None,
-    "steady_status": None,
-    "relax_status": None,
-    "steady_reason": None,
-    "relax_reason": None,
 }
 
 _TITLES = {

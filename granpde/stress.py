@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import OUTCOMES, run_case
+from .case import run_case
+from .errors import CONVERGED, OUTCOMES
 from .executor import Executor
 from .params import C_NORMAL, ParameterWarning, Params, PhysicalRangeWarning
 from .plotting import plot_stress_map
@@ -102,21 +103,9 @@ def run_batch(batch: list[dict], steady: SteadySettings, relax: RelaxSettings) -
         with warnings.catch_warnings():
             # recorded as the outcome "phi leaves [0, 1]"
             warnings.simplefilter("ignore", PhysicalRangeWarning)
-            case = run_case(_params(values), steady, relax)
-        r = case.row
+            case = run_case(_params(values), steady, relax, progress=False)
         row = dict(values)
-        row.update(
-            steady=r["steady_status"],
-            relax=r["relax_status"],
-            steady_time=r["steady_wall_time"],
-            relax_time=r["relax_wall_time"],
-        )
-        for key in ("steady_nodes", "relax_steps", "diff_max_rel_U", "diff_max_phi"):
-            if key in r:
-                row[key] = r[key]
-        for key in ("steady_reason", "relax_reason"):
-            if key in r:
-                row[key] = r[key]
+        row.update(case.row)  # the row's own keys (granpde.case.ROW)
         rows.append(row)
     return rows
 
@@ -141,8 +130,9 @@ def run_stress(
         if echo:
             for row in result:
                 print(
-                    f"  [{len(rows):3d}/{len(cases)}] steady={row['steady']:18s} "
-                    f"relax={row['relax']:18s} "
+                    f"  [{len(rows):3d}/{len(cases)}] "
+                    f"steady={row['steady_status']:18s} "
+                    f"relax={row['relax_status']:18s} "
                     + " ".join(f"{k}={row[k]:g}" for k in LEVELS)
                 )
 
@@ -157,7 +147,13 @@ def run_stress(
         writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-    plot_stress_map(rows, out / "stress-map.png", levels=LEVELS, outcomes=OUTCOMES)
+    plot_stress_map(
+        rows,
+        out / "stress-map.png",
+        levels=LEVELS,
+        outcomes=OUTCOMES,
+        solvers=("steady_status", "relax_status"),
+    )
     report = _report(rows, time.perf_counter() - start)
     (out / "stress.md").write_text(report)
     if echo:
@@ -176,13 +172,13 @@ def _report(rows: list[dict], seconds: float) -> str:
     ]
     for outcome in OUTCOMES:
         lines.append(
-            f"| {outcome} | {sum(r['steady'] == outcome for r in rows)} | "
-            f"{sum(r['relax'] == outcome for r in rows)} |"
+            f"| {outcome} | {sum(r['steady_status'] == outcome for r in rows)} | "
+            f"{sum(r['relax_status'] == outcome for r in rows)} |"
         )
     both = [
         r
         for r in rows
-        if r["steady"] == r["relax"] == "converged"
+        if r["steady_status"] == r["relax_status"] == CONVERGED
         and "diff_max_rel_U" in r
         and np.isfinite(r["diff_max_rel_U"])
     ]
@@ -203,10 +199,10 @@ def _report(rows: list[dict], seconds: float) -> str:
         "| " + " | ".join("---" for _ in LEVELS) + " | --- | --- |",
     ]
     for r in rows:
-        if r["steady"] != "converged" or r["relax"] != "converged":
+        if r["steady_status"] != CONVERGED or r["relax_status"] != CONVERGED:
             lines.append(
                 "| "
                 + " | ".join(f"{r[k]:g}" for k in LEVELS)
-                + f" | {r['steady']} | {r['relax']} |"
+                + f" | {r['steady_status']} | {r['relax_status']} |"
             )
     return "\n".join(lines) + "\n"

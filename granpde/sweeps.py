@@ -29,7 +29,7 @@ import numpy as np
 import xarray as xr
 
 from . import grid as staggered
-from .case import NUMBERS, run_case
+from .case import NUMBERS, TEXTS, row_attrs, run_case
 from .executor import Executor, ExecutorError
 from .files import FolderLock, remove_dead_temporaries, write_atomic
 from .params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
@@ -107,9 +107,6 @@ def expand_grid(
     return dims, cases
 
 
-TEXTS = ("steady_status", "steady_reason", "relax_status", "relax_reason")
-
-
 def _profiles(case, points: int) -> dict[str, np.ndarray]:
     """Profile arrays of a case: the steady solution on the relaxation's grid
     (U at the faces, phi at the cells) when both ran, else on ``points``
@@ -145,7 +142,7 @@ def run_batch(
         with warnings.catch_warnings():
             # recorded as the outcome "phi leaves [0, 1]"
             warnings.simplefilter("ignore", PhysicalRangeWarning)
-            case = run_case(p, steady, relax, points=points)
+            case = run_case(p, steady, relax, points=points, progress=False)
         row = {"case": case_id, "params": values, **case.row}
         row.update(_profiles(case, points))
         rows.append(row)
@@ -175,11 +172,12 @@ def _batch_to_dataset(rows: list[dict]) -> xr.Dataset:
             data[name] = (
                 "case",
                 np.array([r.get(name, "") for r in rows], dtype=object),
+                row_attrs(name),
             )
     for name in NUMBERS:
         if any(name in r for r in rows):
             values = [r.get(name, np.nan) for r in rows]
-            data[name] = ("case", np.array(values, dtype=float))
+            data[name] = ("case", np.array(values, dtype=float), row_attrs(name))
     for name in Params.names():
         values = np.array([r["params"][name] for r in rows])
         attrs = var_attrs(name)
@@ -426,7 +424,7 @@ def _assemble(parts, dims, cases, base, settings) -> xr.Dataset:
     missing = set(range(len(cases))) - stored
     if missing:
         msg = f"sweep incomplete: {len(missing)} cases have no result"
-        raise RuntimeError(msg)
+        raise SweepError(msg)
     shape = [len(d[2]) for d in dims]
     names = [d[0] for d in dims]
     out = {}
@@ -436,7 +434,7 @@ def _assemble(parts, dims, cases, base, settings) -> xr.Dataset:
         v = allcases[var]
         other = [d for d in v.dims if d != "case"]
         arr = v.values.reshape(shape + [v.sizes[d] for d in other])
-        out[var] = (names + other, arr)
+        out[var] = (names + other, arr, v.attrs)
     coords = _coords(dims)
     if "y" in allcases.dims:
         n_y = allcases.sizes["y"]

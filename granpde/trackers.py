@@ -28,7 +28,7 @@ from pde.trackers.interrupts import (
 )
 
 from . import grid
-from .errors import RelaxationError
+from .errors import BLOW_UP, RelaxationError
 from .files import check_output_path
 from .pde import GranularFlowPDE
 from .solver_base import SteadyStateReached
@@ -59,11 +59,11 @@ def check_state(state, t: float) -> None:
         j = 0 if bad[0].any() else 1
         i = int(np.argmax(bad[j]))
         y = grid.cell_centres(n)[i] if j == 0 else grid.faces(n)[i]
-        raise RelaxationError("blow-up", t, y, ("phi", "U")[j], "non-finite value")
+        raise RelaxationError(BLOW_UP, t, y, ("phi", "U")[j], "non-finite value")
     if (data[0] <= 0).any():
         i = int(np.argmin(data[0]))
         detail = f"phi = {data[0, i]:.3g} <= 0 (left [0, 1])"
-        raise RelaxationError("blow-up", t, grid.cell_centres(n)[i], "phi", detail)
+        raise RelaxationError(BLOW_UP, t, grid.cell_centres(n)[i], "phi", detail)
 
 
 class GuardTracker(TrackerBase):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -16,9 +17,9 @@ from granpde.bench import (
     _run_capped,
     error_against,
     median_time,
-    profile_error,
     sparsity_pattern,
 )
+from granpde.compare import profile_error
 from granpde.steady import make_profile_dataset
 from granpde.stress import LEVELS, RELAX, STEADY, run_batch, sample_cases
 
@@ -84,7 +85,9 @@ def test_profile_error_on_known_differences():
     U_ref = np.array([0.0, 2.0, 4.0])
     eU, ephi = profile_error(U_ref + [0.0, 0.4, -0.2], [0.5, 0.5, 0.6], U_ref, 0.5)
     assert eU == pytest.approx(0.1) and ephi == pytest.approx(0.1)
-    assert profile_error([1.0], [0.3], [0.0], [0.3]) == (0.0, 0.0)  # U_ref = 0
+    # U_ref = 0: no error where U is 0 too, an unbounded one where it is not
+    assert profile_error([0.0], [0.3], [0.0], [0.3]) == (0.0, 0.0)
+    assert profile_error([1.0], [0.3], [0.0], [0.3]) == (math.inf, 0.0)
 
 
 def test_median_time_warms_up_and_returns_the_last_result():
@@ -147,8 +150,9 @@ def test_stress_sample_is_balanced_and_includes_corners():
 
 
 def test_stress_outputs_are_written(tmp_path):
+    from granpde.errors import OUTCOMES
     from granpde.plotting import plot_stress_map
-    from granpde.stress import OUTCOMES, _report
+    from granpde.stress import _report
 
     corners = (
         [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0],
@@ -157,7 +161,13 @@ def test_stress_outputs_are_written(tmp_path):
     rows = run_batch(
         [dict(zip(LEVELS, v, strict=True)) for v in corners], STEADY, RELAX
     )
-    path = plot_stress_map(rows, tmp_path / "map.png", levels=LEVELS, outcomes=OUTCOMES)
+    path = plot_stress_map(
+        rows,
+        tmp_path / "map.png",
+        levels=LEVELS,
+        outcomes=OUTCOMES,
+        solvers=("steady_status", "relax_status"),
+    )
     assert path.read_bytes()[:4] == b"\x89PNG"
     report = _report(rows, 1.0)
     assert "| converged | 1 | 1 |" in report

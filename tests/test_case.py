@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from granpde import Params, RelaxSettings, SteadySettings, run_case
-from granpde.case import NUMBERS, OUTCOMES, classify_relax, classify_steady
-from granpde.errors import RelaxationError
+from granpde.case import NUMBERS, classify_relax, classify_steady
+from granpde.errors import OUTCOMES, RelaxationError
 from granpde.steady import STATUS_NODE_LIMIT, SteadyStateError
 from granpde.stress import LEVELS, RELAX, STEADY, run_batch
 
@@ -51,13 +51,8 @@ def test_phi_outside_unit_interval_is_flagged_for_both_solvers():
 
 def test_relaxation_failures_are_classified():
     blow = RelaxationError("blow-up", 1.0, 0.0, "phi", "")
-    nan = RelaxationError("NaN", 1.0, None, "residual", "")
-    stall = RelaxationError("no convergence", 1.0, None, "residual", "")
-    assert [classify_relax(e) for e in (blow, nan, stall)] == [
-        "blow-up",
-        "blow-up",
-        "residual stall",
-    ]
+    stall = RelaxationError("residual stall", 1.0, None, "residual", "")
+    assert [classify_relax(e) for e in (blow, stall)] == ["blow-up", "residual stall"]
     case = run_case(Params(), None, SMALL.replace(t_max=1e-3))
     assert case.row["relax_status"] == "residual stall"
     assert "t_max" in case.row["relax_reason"]
@@ -89,5 +84,5 @@ def test_no_solver_is_an_error():
 def test_stress_batch_classifies_every_case():
     base = [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0]
     rows = run_batch([dict(zip(LEVELS, base, strict=True))], STEADY, RELAX)
-    assert rows[0]["steady"] == rows[0]["relax"] == "converged"
+    assert rows[0]["steady_status"] == rows[0]["relax_status"] == "converged"
     assert rows[0]["diff_max_phi"] < 1e-4

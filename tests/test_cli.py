@@ -63,9 +63,9 @@ def test_relax_then_compare(tmp_path, capsys):
     capsys.readouterr()
     assert main(["compare", str(r), str(s)]) == 0
     text = capsys.readouterr().out
-    assert "max_rel_dU" in text and "max_abs_dphi" in text
+    assert "diff_max_rel_U" in text and "diff_max_phi" in text
     # n = 64 is second-order accurate to about 2e-4
-    value = float(text.split("max_rel_dU")[1].split()[0])
+    value = float(text.split("diff_max_rel_U")[1].split()[0])
     assert 1e-5 < value < 1e-3
 
 

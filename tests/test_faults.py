@@ -355,7 +355,7 @@ def test_relax_compare_does_not_sink_good_run(tmp_path):
     assert "peak U" in stdout and "vs steady" in stdout
     code, stdout, err = run_cli("compare", str(out))
     assert code == 0, err
-    assert "max_rel_dU" in stdout
+    assert "diff_max_rel_U" in stdout
 
 
 # -- 6. frame and flush options checked before any work --------------------------------

@@ -129,7 +129,7 @@ def test_pypde_implicit_step_failure_is_a_relaxation_error():
             keep_trajectory=False,
             solver_options={"backend": "numpy"},
         )
-    assert info.value.reason == "no convergence"
+    assert info.value.reason == "residual stall"
     assert info.value.partial.attrs["status"] == "failed"
 
 

@@ -15,6 +15,7 @@ import xarray as xr
 from compliance_checker.runner import CheckSuite
 
 from granpde import Params, __version__, relax, solve_steady, sweep
+from granpde.case import row_attrs
 from granpde.executor import Executor
 from granpde.params import C_NORMAL, C_NORMAL_NAME
 from granpde.runner import run_scene
@@ -22,7 +23,6 @@ from granpde.scene import load_scene
 from granpde.storage import (
     CONVENTIONS,
     FILE_ATTRS,
-    UNITS,
     VARIABLES,
     var_attrs,
     write_netcdf,
@@ -195,7 +195,12 @@ def test_cli_file_attributes(cli_files):
         assert list(ds["B31_B32_label"].values) == ["1,5", "0.5,1"]
         assert list(ds["B31"].values) == [1.0, 0.5]
         assert set(ds["steady_status"].values.ravel()) == {"converged"}
-        assert ds["steady_wall_time"].attrs["units"] == UNITS["steady_wall_time"]
+        assert (
+            ds["steady_wall_time"].attrs["units"]
+            == row_attrs("steady_wall_time")["units"]
+            == "s"
+        )
+        assert "sediment_thickness" in ds and "phi_rms" in ds
         assert "steady_settings" in ds.attrs and "cases_computed" in ds.attrs
 
 

@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 
 from granpde import Params, discretization, integrators, relax, solvers
-from granpde.bench import FIGURE_CASES, STIFF_CASES
+from granpde.cases import CASES, PTC_TARGETS
 from granpde.grid import make_grid, make_state, state_to_z
 from granpde.pde import GranularFlowPDE
 from granpde.solver_base import SteadyStateReached
 from granpde.solvers import PseudoTransientSolver, continuation_stages
 
-#: the figure cases (at most 60 factorisations each) and the stiff corners (150)
-BOUNDS = {**dict.fromkeys(FIGURE_CASES, 60), **dict.fromkeys(STIFF_CASES, 150)}
-ALL_CASES = {**FIGURE_CASES, **STIFF_CASES}
+#: the cases of the ptc targets and their largest numbers of factorisations
+BOUNDS = {name: steps for name, (steps, _) in PTC_TARGETS.items()}
+ALL_CASES = {name: CASES[name] for name in PTC_TARGETS}
 N_CELLS = 256
 TOL = 1e-8
 
@@ -161,7 +161,7 @@ def test_newton_steps_keep_the_mean_exactly():
 
 
 def test_ptc_with_kept_trajectory_converges_and_keeps_frames():
-    p = FIGURE_CASES["fig5"]
+    p = CASES["fig5"]
     ds = relax(p, n=64, method="ptc", tol=TOL)
     assert ds.attrs["converged"] == 1
     assert ds.sizes["t"] >= 2
@@ -194,7 +194,7 @@ def test_ptc_options_are_checked():
 
 
 def test_fallback_to_ros2_when_the_continuation_runs_out_of_budget():
-    p = FIGURE_CASES["base"]
+    p = CASES["fig2"]
     n = 64
     ref = relax(p, n=n, method="ros2", tol=TOL, keep_trajectory=False)
     ds = relax(
@@ -215,7 +215,7 @@ def test_fallback_to_ros2_when_the_continuation_runs_out_of_budget():
 
 
 def test_no_fallback_on_the_figure_cases():
-    for p in (FIGURE_CASES["base"], STIFF_CASES["S3000"]):
+    for p in (CASES["fig2"], CASES["S3000"]):
         solver, _ = solve_with_stepper(p)
         assert solver.info["fallback"] == 0
         assert solver.info["steps"] + solver.info["rejected"] <= 150

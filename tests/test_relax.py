@@ -16,12 +16,13 @@ from scipy import linalg
 
 import granpde
 from granpde import Params, RelaxationError, banded, compare, discretization, relax
+from granpde.cases import CASES
 from granpde.grid import make_grid, make_state, state_to_z
 from granpde.pde import GranularFlowPDE
 from granpde.storage import FILE_ATTRS
 
-FIG5 = Params(M2=94.0, alpha_deg=80.0)  # 2 M1 + M2 = 100
-FIG6 = Params(B31=0.5, B32=1.0, alpha_deg=80.0)
+FIG5 = CASES["fig5"]  # 2 M1 + M2 = 100
+FIG6 = CASES["fig6"]
 
 
 def random_state(n, seed=0):
@@ -158,23 +159,6 @@ def test_steady_solution_is_a_fixed_point_of_the_rate():
 
 # -- convergence on the required cases -------------------------------------------
 
-CASES = {
-    "fig2": Params(),
-    "fig2_Br-100": Params(Br=-100),
-    "fig3_phic0.6": Params(phi_c=0.6),
-    "fig4_c30": Params(M2=24),
-    "fig5_c100": FIG5,
-    "fig6_0.5_1": FIG6,
-    "fig7_k100": Params(k=100, alpha_deg=80),
-    "fig8_a45": Params(alpha_deg=45),
-    "fig9_G5": Params(G=5),
-    "fig10_N0.5": Params(N=0.5),
-    "S3000": Params(S=3000),
-    "G10": Params(G=10),
-    "alpha0": Params(alpha_deg=0),
-    "alpha90": Params(alpha_deg=90),
-}
-
 
 @pytest.mark.parametrize("method", ["ros2", "ptc"])
 @pytest.mark.parametrize("name", list(CASES))
@@ -191,9 +175,9 @@ def test_relaxation_converges_and_conserves_mean(name, method):
         assert np.max(np.abs(ds.U.values)) < 1e-12
     c = compare(ds)
     # second-order scheme at n = 128: errors ~ 5e-5 on the base case (G = 10 ~ 6e-4)
-    assert float(c.max_abs_dphi) < 3e-3
+    assert float(c.diff_max_phi) < 3e-3
     if p.alpha_deg > 0:
-        assert float(c.max_rel_dU) < 3e-3
+        assert float(c.diff_max_rel_U) < 3e-3
 
 
 def test_both_methods_reach_the_same_discrete_steady_state():
@@ -208,7 +192,7 @@ def test_order_of_accuracy_against_steady_solver():
     errs = {}
     for n in grids:
         c = compare(relax(n=n, keep_trajectory=False))
-        errs[n] = (float(c.max_rel_dU), float(c.max_abs_dphi))
+        errs[n] = (float(c.diff_max_rel_U), float(c.diff_max_phi))
     for q in range(2):
         e = np.array([errs[n][q] for n in grids])
         order = np.log2(e[:-1] / e[1:])
@@ -307,7 +291,7 @@ def test_no_steady_state_is_an_error_not_a_result():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", granpde.ParameterWarning)
         p = Params(M2=-56, alpha_deg=80)  # 2 M1 + M2 = -50: outside the model
-    with pytest.raises(RelaxationError, match="no convergence"):
+    with pytest.raises(RelaxationError, match="residual stall"):
         relax(p, n=64, t_max=100.0)
 
 

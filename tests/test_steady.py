@@ -13,6 +13,7 @@ import pytest
 from scipy.integrate import cumulative_simpson, simpson
 
 from granpde import Params, SteadyStateError, model, solve_steady
+from granpde.cases import CASES
 from granpde.steady import _coefficients, _scaled_system
 
 BASE = Params()
@@ -247,10 +248,7 @@ def test_jacobian_matches_finite_differences(p, scale):
 # 3. accuracy against tighter tolerances
 # ----------------------------------------------------------------------------------
 ACCURACY_CASES = {
-    "base": BASE,
-    "fig6-0.5-1": case(B31=0.5, B32=1.0, alpha_deg=80),
-    "fig7-k100": case(k=100.0, alpha_deg=80),
-    "fig9-G5": case(G=5.0),
+    name: CASES[name] for name in ("fig2", "fig6", "fig7_k100", "fig9_G5")
 }
 
 
