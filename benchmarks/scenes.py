@@ -43,10 +43,10 @@ import numpy as np
 
 from granpde import Params, discretization
 from granpde.runner import run_scene
-from granpde.scene import Scene, parse_scene
+from granpde.scene import SCENES_DIR, Scene, parse_scene
 
 ROOT = Path(__file__).resolve().parent.parent
-FIGURES = [ROOT / "runs" / f"fig{n}.toml" for n in range(2, 11)]
+FIGURES = [SCENES_DIR / f"fig{n}.toml" for n in range(2, 11)]
 
 
 def scene_time(scene: Scene, folder: Path, repeats: int, force: bool = True) -> float:

@@ -46,6 +46,7 @@ import numpy as np
 
 from .cases import BENCH_CASES, CASES
 from .compare import compare, profile_error
+from .deprecation import renamed_keyword
 from .discretization import coefficients
 from .params import Params
 from .pde import rate_data
@@ -298,19 +299,25 @@ def _echo_row(r: dict) -> None:
 
 
 def run_bench(
-    out: str | Path = "runs/out/bench", *, quick: bool = False, echo: bool = True
+    out_dir: str | Path | None = None,
+    *,
+    quick: bool = False,
+    echo: bool = True,
+    out: str | Path | None = None,
 ) -> dict:
-    """Measure, write the outputs into ``out`` and return the rows.
+    """Measure, write the outputs into ``out_dir`` and return the rows.
 
     Args:
-        out: output folder (created).
+        out_dir: output folder (created; default ``runs/out/bench``).
         quick: fewer repetitions, smaller n for py-pde, a 25 s cap (else 120 s).
         echo: print each measurement and the summary.
+        out: deprecated name of ``out_dir``.
 
     Returns:
         ``rows`` (work-precision), ``cost``, ``figures`` (paths), ``summary``.
     """
-    out = Path(out)
+    out_dir = renamed_keyword("run_bench", "out", out, "out_dir", out_dir)
+    out = Path("runs/out/bench" if out_dir is None else out_dir)
     out.mkdir(parents=True, exist_ok=True)
     reps = 3 if quick else 5
     cap = 25.0 if quick else 120.0

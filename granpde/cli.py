@@ -317,7 +317,7 @@ def _cmd_run(args) -> int:
         result = run_scene(scene, out, force=args.force, progress=progress)
         if args.watch:
             _watch(scene, out, args.quiet)
-        print(f"wrote {len(result.files)} files to {result.outdir}\n")
+        print(f"wrote {len(result.files)} files to {result.out_dir}\n")
         failed += result.failed
     if failed:
         print(f"{failed} case(s) failed; see summary.json", file=sys.stderr)
@@ -328,7 +328,7 @@ def _cmd_run(args) -> int:
 def _watch(scene, out, quiet: bool) -> None:
     from pde.trackers.interrupts import GeometricInterrupts
 
-    from .plotting import LivePlotTracker
+    from .plotting import ProfilePlotTracker
     from .relax import relax
     from .runner import default_outdir
 
@@ -339,7 +339,7 @@ def _watch(scene, out, quiet: bool) -> None:
     interrupts = GeometricInterrupts(
         framed.t_first, 10 ** (1 / framed.frames_per_decade)
     )
-    tracker = LivePlotTracker(outdir=folder, interrupts=interrupts)
+    tracker = ProfilePlotTracker(out_dir=folder, interrupts=interrupts)
     p = scene.cases[scene.watch_index]
     print(f"watching case {scene.watch_index}: {scene.label(scene.watch_index)}")
     relax(
@@ -409,7 +409,7 @@ def _cmd_sweep(args) -> int:
 
     scene = load_scene(args.scene)
     grid = _sweep_grid(scene)
-    root = scene.path.parent if scene.path else Path("runs")
+    root = scene.path.parent if scene.path and not scene.packaged else Path("runs")
     out = Path(args.out) if args.out else root / "out" / f"{scene.name}-sweep"
     executor = Executor(
         args.scheduler,
@@ -424,7 +424,7 @@ def _cmd_sweep(args) -> int:
         relax=scene.relax if "relax" in scene.solvers else False,
         points=scene.points,
         executor=executor,
-        out=out,
+        out_dir=out,
         resume=args.resume,
     )
     wrote = f"{out / 'sweep.nc'}"
@@ -608,8 +608,12 @@ def _add_solver_parsers(sub) -> None:
 
 def _add_scene_parsers(sub) -> None:
     """``granpde run`` and ``granpde watch``."""
-    rn = sub.add_parser("run", help="run scene files (runs/*.toml)")
-    rn.add_argument("scene", nargs="+", help="scene file(s), e.g. runs/fig2.toml")
+    rn = sub.add_parser("run", help="run scene files, or packaged scenes by name")
+    rn.add_argument(
+        "scene",
+        nargs="+",
+        help="scene file(s), or names of packaged scenes (fig2 ... fig10, quickstart)",
+    )
     rn.add_argument(
         "--out",
         help="output folder (default runs/out/<scene name>/; with several scenes, "
@@ -629,7 +633,9 @@ def _add_scene_parsers(sub) -> None:
     rn.set_defaults(func=_cmd_run)
 
     wt = sub.add_parser("watch", help="show one relaxation of a scene as it goes")
-    wt.add_argument("scene", help="scene file; its outputs.watch_case is shown")
+    wt.add_argument(
+        "scene", help="scene file or packaged scene; its outputs.watch_case is shown"
+    )
     _add_io_options(wt, "folder for frames when there is no display", overwrite=False)
     wt.set_defaults(func=_cmd_watch)
 
@@ -650,7 +656,10 @@ def _add_study_parsers(sub) -> None:
     ss.set_defaults(func=_cmd_stress)
 
     sw = sub.add_parser("sweep", help="a Cartesian parameter study on Dask")
-    sw.add_argument("scene", help="scene file with a [grid] (and/or [sweep]) table")
+    sw.add_argument(
+        "scene",
+        help="scene file (or packaged scene) with a [grid] and/or [sweep] table",
+    )
     sw.add_argument(
         "--workers",
         type=_integer,

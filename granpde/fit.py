@@ -17,7 +17,9 @@ import math
 import re
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import xarray as xr
@@ -727,8 +729,9 @@ def _matrix(values: np.ndarray, free, long_name: str) -> xr.DataArray:
     )
 
 
+@dataclass(frozen=True, eq=False)
 class FitResult:
-    """Outcome of :func:`fit`.
+    """Outcome of :func:`fit`: a frozen record with every field declared.
 
     Attributes:
         params: best-fit :class:`Params` (the fixed ones from the start).
@@ -768,10 +771,49 @@ class FitResult:
         notes: the warnings issued, as text.
         data, residuals: the data and (model - data) / sigma per variable.
         sensitivity: the steady state and its derivatives at the best fit.
+        singular_values: of the weighted Jacobian, relative to the largest.
+        n: cells of the model grid.
+        vars: the fitted variables (``"U"``, ``"phi"``).
+        nfev: model evaluations of the whole fit.
+        fitted: variable -> the best-fit model at the data's points.
+        full_covariance: the covariance of the free parameters with the
+            undetermined directions kept (what :meth:`combination` uses).
+        null_space: the undetermined directions as unit vectors.
     """
 
-    def __init__(self, **kw):
-        self.__dict__.update(kw)
+    params: Params
+    free: tuple[str, ...] | list[str]
+    start: Params
+    stderr: dict[str, float]
+    covariance: xr.DataArray
+    correlation: xr.DataArray
+    success: bool
+    message: str
+    chi2: float
+    dof: int
+    reduced_chi2: float
+    absolute_sigma: bool
+    weighting: dict[str, str]
+    scale: dict[str, float]
+    chi2_by_variable: dict[str, float]
+    dof_by_variable: dict[str, float]
+    reweights: int
+    unidentifiable: list[str]
+    null_directions: list[str]
+    singular_values: np.ndarray
+    at_bound: list[str]
+    poorly_determined: list[str]
+    starts: list[tuple[float, bool]]
+    notes: list[str]
+    data: xr.Dataset
+    residuals: dict[str, np.ndarray]
+    sensitivity: Any
+    n: int
+    vars: list[str]
+    nfev: int
+    fitted: dict[str, np.ndarray] = field(repr=False)
+    full_covariance: np.ndarray = field(repr=False)
+    null_space: list[np.ndarray] = field(repr=False)
 
     def combination(self, weights: Mapping[str, float]) -> tuple[float, float]:
         """Estimate and standard error of sum(w_q q): e.g. ``{"M1": 2, "M2": 1}``.
@@ -805,10 +847,10 @@ class FitResult:
                 raise ValueError(msg)
         a = np.array([float(weights.get(q, 0.0)) for q in self.free])
         x = np.array([getattr(self.params, q) for q in self.free])
-        along = [abs(a @ d) for d in self._null]
+        along = [abs(a @ d) for d in self.null_space]
         if any(v > 1e-6 * np.linalg.norm(a) for v in along):
             return float(a @ x), math.nan
-        return float(a @ x), float(math.sqrt(max(a @ self._cov_full @ a, 0.0)))
+        return float(a @ x), float(math.sqrt(max(a @ self.full_covariance @ a, 0.0)))
 
     def to_dict(self) -> dict:
         """Strict-JSON-ready summary (NaN becomes None)."""
@@ -859,7 +901,7 @@ class FitResult:
         for v in self.vars:
             ds[f"{v}_fit"] = (
                 "y",
-                self._model[v],
+                self.fitted[v],
                 dimensionless(f"best-fit {v} at the data"),
             )
             ds[f"{v}_residual"] = (
@@ -1308,9 +1350,9 @@ def _result(
         n=problem.n,
         vars=problem.vars,
         nfev=problem.evaluations,
-        _model=model,
-        _cov_full=cov,
-        _null=info["null_directions"],
+        fitted=model,
+        full_covariance=cov,
+        null_space=info["null_directions"],
     )
 
 

@@ -2,7 +2,7 @@
 
 Every function that writes a file draws on a bare :class:`matplotlib.figure.Figure`
 with an Agg canvas, so it never touches pyplot's global state and works without a
-display. Only :class:`LivePlotTracker` with ``show=True`` uses pyplot. matplotlib
+display. Only :class:`ProfilePlotTracker` with ``show=True`` uses pyplot. matplotlib
 is imported inside the functions, so ``import granpde`` stays fast.
 """
 
@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -20,6 +21,7 @@ import xarray as xr
 from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import RealtimeInterrupts
 
+from .deprecation import renamed_keyword
 from .storage import last_frame
 
 if TYPE_CHECKING:
@@ -33,7 +35,7 @@ __all__ = [
     "plot_sweep_maps",
     "plot_stress_map",
     "plot_work_precision",
-    "LivePlotTracker",
+    "ProfilePlotTracker",
     "has_display",
 ]
 
@@ -634,39 +636,49 @@ def plot_work_precision(
     return _save(fig, path)
 
 
-class LivePlotTracker(TrackerBase):
+class ProfilePlotTracker(TrackerBase):
     """A py-pde tracker that plots U(y) and phi(y) while a relaxation runs.
 
-    Pass it to :func:`granpde.relax` as ``trackers=[LivePlotTracker(...)]``. With
-    ``show`` it draws into a pyplot window; with ``outdir`` it writes numbered PNG
-    frames ``frame_0000.png``, ... (and a final one when the run ends). Their
-    paths are collected in :attr:`frames`.
+    Pass it to :func:`granpde.relax` as ``trackers=[ProfilePlotTracker(...)]``.
+    With ``show`` it draws into a pyplot window; with ``out_dir`` it writes
+    numbered PNG frames ``frame_0000.png``, ... (and a final one when the run
+    ends). Their paths are collected in :attr:`frames`.
+
+    It was called ``LivePlotTracker``, which is py-pde's name for a tracker with
+    another signature (``pde.trackers.LivePlotTracker`` plots a field); that
+    name is a deprecated alias.
 
     Attributes:
-        outdir: folder of the PNG frames, or None.
+        out_dir: folder of the PNG frames, or None.
         show: whether a pyplot window is updated.
         frames: the frame files written so far.
     """
 
     def __init__(
         self,
-        outdir: str | os.PathLike | None = None,
+        out_dir: str | os.PathLike | None = None,
         interrupts: Any = None,
         show: bool | None = None,
+        *,
+        outdir: str | os.PathLike | None = None,
     ):
         """Set up the tracker (the figure is made in :meth:`initialize`).
 
         Args:
-            outdir: folder for PNG frames (created when the first is written).
+            out_dir: folder for PNG frames (created when the first is written).
             interrupts: when to plot, any py-pde interrupt specification
                 (default: every 0.5 s of wall time, first at t = 0.01).
             show: update a window on screen (default: when a display is
                 available and matplotlib's backend is interactive).
+            outdir: deprecated name of ``out_dir``.
         """
+        out_dir = renamed_keyword(
+            "ProfilePlotTracker", "outdir", outdir, "out_dir", out_dir
+        )
         if interrupts is None:
             interrupts = RealtimeInterrupts(0.5, dt_initial=1e-2)
         super().__init__(interrupts=interrupts)
-        self.outdir = None if outdir is None else Path(outdir)
+        self.out_dir = None if out_dir is None else Path(out_dir)
         self.show = (
             (has_display() and _interactive_backend()) if show is None else bool(show)
         )
@@ -734,10 +746,10 @@ class LivePlotTracker(TrackerBase):
         self._title.set_text(f"t = {t:.4g}")
 
     def _write_frame(self) -> None:
-        if self.outdir is None:
+        if self.out_dir is None:
             return
-        self.outdir.mkdir(parents=True, exist_ok=True)
-        path = self.outdir / f"frame_{len(self.frames):04d}.png"
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        path = self.out_dir / f"frame_{len(self.frames):04d}.png"
         self._fig.savefig(path, dpi=DPI)
         self.frames.append(path)
 
@@ -876,3 +888,17 @@ def plot_fit(result: Any, path: str | os.PathLike) -> Path:
         f"{text};  reduced chi2 = {result.reduced_chi2:.3g}", fontsize="medium"
     )
     return _save(fig, path)
+
+
+def __getattr__(name: str):
+    # PEP 562: the old name of ProfilePlotTracker still works, with a warning
+    if name == "LivePlotTracker":
+        warnings.warn(
+            "granpde.plotting.LivePlotTracker is deprecated (py-pde has a tracker "
+            "of that name with another signature); use ProfilePlotTracker",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return ProfilePlotTracker
+    msg = f"module {__name__!r} has no attribute {name!r}"
+    raise AttributeError(msg)

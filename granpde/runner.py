@@ -34,6 +34,7 @@ import xarray as xr
 from . import plotting
 from ._version import __version__
 from .case import CaseResult, finite_or_none, run_case
+from .deprecation import renamed_keyword
 from .params import C_NORMAL, C_NORMAL_NAME, ParameterWarning, Params
 from .plotting import plot_profiles
 from .scene import Scene
@@ -53,7 +54,7 @@ class SceneResult:
 
     Attributes:
         scene: the scene.
-        outdir: the output folder.
+        out_dir: the output folder (``outdir``: its deprecated name).
         summary: one dict per case (see module docstring).
         steady: steady profiles along ``case`` (None if not computed).
         relaxed: final relaxed states along ``case`` (None if not computed).
@@ -62,18 +63,31 @@ class SceneResult:
     """
 
     scene: Scene
-    outdir: Path
+    out_dir: Path
     summary: list[dict]
     steady: xr.Dataset | None
     relaxed: xr.Dataset | None
     files: list[Path]
     failed: int
 
+    @property
+    def outdir(self) -> Path:
+        """Deprecated name of :attr:`out_dir`."""
+        warnings.warn(
+            "SceneResult.outdir is deprecated; use out_dir",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.out_dir
+
 
 def default_outdir(scene: Scene) -> Path:
-    """``runs/out/<name>`` beside the scene file (or under the working folder)."""
-    root = scene.path.parent if scene.path is not None else Path("runs")
-    return root / "out" / scene.name
+    """``out/<name>`` beside the scene file; ``runs/out/<name>`` under the
+    working folder for a scene built in Python or shipped with granpde (the
+    package's folder is not the user's)."""
+    if scene.path is None or scene.packaged:
+        return Path("runs") / "out" / scene.name
+    return scene.path.parent / "out" / scene.name
 
 
 @cache
@@ -196,27 +210,30 @@ class _CaseRunner:
 
 def run_scene(
     scene: Scene,
-    outdir: str | Path | None = None,
+    out_dir: str | Path | None = None,
     *,
     force: bool = False,
-    progress: bool | None = False,
+    progress: bool | None = None,
     echo: bool = True,
+    outdir: str | Path | None = None,
 ) -> SceneResult:
     """Compute a scene and write its outputs.
 
     Args:
         scene: a validated scene (:func:`granpde.scene.load_scene`).
-        outdir: output folder (default :func:`default_outdir`).
+        out_dir: output folder (default :func:`default_outdir`).
         force: recompute cases found in the cache.
         progress: progress bars for relaxations (None: when on a terminal).
         echo: print the summary table.
+        outdir: deprecated name of ``out_dir``.
 
     Returns:
         A :class:`SceneResult`. Cases whose solver failed are reported in the
         summary (``steady_status`` / ``relax_status``) and left out of the
         NetCDF files; ``failed`` counts them.
     """
-    out = Path(outdir) if outdir is not None else default_outdir(scene)
+    out_dir = renamed_keyword("run_scene", "outdir", outdir, "out_dir", out_dir)
+    out = Path(out_dir) if out_dir is not None else default_outdir(scene)
     out.mkdir(parents=True, exist_ok=True)
     runner = _CaseRunner(scene, _Cache(out / "cache", force), progress)
     summary, results = [], []

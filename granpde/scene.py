@@ -21,11 +21,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .params import C_NORMAL, PARAM_INFO, ParameterWarning, Params
 from .executor import MAX_CASES
+from .params import C_NORMAL, PARAM_INFO, ParameterWarning, Params
 from .settings import RelaxSettings, SettingsError, SteadySettings
 
-__all__ = ["Scene", "SceneError", "load_scene", "parse_scene", "SOLVERS"]
+__all__ = [
+    "Scene",
+    "SceneError",
+    "load_scene",
+    "parse_scene",
+    "resolve_scene",
+    "packaged_scenes",
+    "SOLVERS",
+    "SCENES_DIR",
+]
+
+#: the scenes shipped with granpde (the paper's figures, the quickstart, an
+#: example sweep): ``granpde run fig5`` reads ``SCENES_DIR / "fig5.toml"``
+SCENES_DIR = Path(__file__).resolve().parent / "scenes"
 
 SOLVERS = ("steady", "relax")
 #: longest scene name (it names a folder)
@@ -105,6 +118,11 @@ class Scene:
         if not self.sweep:
             return self.title or self.name
         return ", ".join(f"{k} = {v[i]:g}" for k, v in self.sweep.items())
+
+    @property
+    def packaged(self) -> bool:
+        """Whether the scene is one shipped with granpde (:data:`SCENES_DIR`)."""
+        return self.path is not None and self.path.resolve().parent == SCENES_DIR
 
     @property
     def keeps_trajectory(self) -> bool:
@@ -368,17 +386,49 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
     )
 
 
+def packaged_scenes() -> dict[str, Path]:
+    """The scenes shipped with granpde, by name (file stem), sorted."""
+    return {p.stem: p for p in sorted(SCENES_DIR.glob("*.toml"))}
+
+
+def resolve_scene(spec: str | Path) -> Path:
+    """The file of a scene given as a path or as the bare name of a packaged one.
+
+    A path that exists is that file. A bare name (no folder, no ``.toml``) that
+    is not a file here is the packaged scene of that name
+    (:func:`packaged_scenes`), so ``"fig5"`` works outside a clone of the
+    repository.
+
+    Raises:
+        SceneError: neither a file nor a packaged scene; the message lists the
+            packaged ones.
+    """
+    path = Path(spec)
+    if path.is_file():
+        return path
+    bare = path.name == str(spec) and path.suffix != ".toml"
+    shipped = packaged_scenes()
+    if bare and str(spec) in shipped:
+        return shipped[str(spec)]
+    msg = (
+        f"{path}: scene file not found (a bare name picks a packaged scene: "
+        f"{', '.join(shipped)})"
+    )
+    raise SceneError(msg)
+
+
 def load_scene(path: str | Path) -> Scene:
-    """Read and validate a scene file.
+    """Read and validate a scene file, or a packaged scene by name.
+
+    Args:
+        path: a scene file, or the bare name of a packaged scene (``"fig5"``,
+            ``"quickstart"``; see :func:`resolve_scene`).
 
     Raises:
         SceneError: the file is missing, not TOML, or invalid; the message names
             the file, the key and the problem.
     """
-    path = Path(path)
-    if not path.is_file():
-        msg = f"{path}: scene file not found"
-        raise SceneError(msg)
+    path = resolve_scene(path)
     try:
         # utf-8-sig: a byte-order mark (Windows editors write one) is not TOML
         data = tomllib.loads(path.read_bytes().decode("utf-8-sig"))

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .case import run_case
+from .deprecation import renamed_keyword
 from .errors import CONVERGED, OUTCOMES
 from .executor import Executor
 from .params import C_NORMAL, ParameterWarning, Params, PhysicalRangeWarning
@@ -111,15 +112,30 @@ def run_batch(batch: list[dict], steady: SteadySettings, relax: RelaxSettings) -
 
 
 def run_stress(
-    out: str | Path = "runs/out/stress",
+    out_dir: str | Path | None = None,
     *,
     quick: bool = False,
     executor: Executor | None = None,
     relax: RelaxSettings = RELAX,
     echo: bool = True,
+    out: str | Path | None = None,
 ) -> list[dict]:
-    """Run the sample (60 random cases if ``quick``, else 200) and write outputs."""
-    out = Path(out)
+    """Run the sample (60 random cases if ``quick``, else 200) and write outputs.
+
+    Args:
+        out_dir: output folder (created; default ``runs/out/stress``).
+        quick: 60 random cases instead of 200.
+        executor: where to run (default: a LocalCluster of 2 workers).
+        relax: settings of the relaxation.
+        echo: print each case and the report.
+        out: deprecated name of ``out_dir``.
+
+    Returns:
+        One row per case: its parameter levels and the row of
+        :func:`granpde.run_case` (``granpde.case.ROW``).
+    """
+    out_dir = renamed_keyword("run_stress", "out", out, "out_dir", out_dir)
+    out = Path("runs/out/stress" if out_dir is None else out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cases = sample_cases(60 if quick else 200)
     start = time.perf_counter()

@@ -30,6 +30,7 @@ import xarray as xr
 
 from . import grid as staggered
 from .case import NUMBERS, TEXTS, row_attrs, run_case
+from .deprecation import renamed_keyword
 from .executor import Executor, ExecutorError
 from .files import FolderLock, remove_dead_temporaries, write_atomic
 from .params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
@@ -271,8 +272,9 @@ def sweep(
     relax: RelaxSettings | bool = False,
     points: int = 201,
     executor: Executor | None = None,
-    out: str | Path | None = None,
+    out_dir: str | Path | None = None,
     resume: bool = False,
+    out: str | Path | None = None,
 ) -> xr.Dataset:
     """Run a parameter study: :func:`granpde.case.run_case` on every grid point.
 
@@ -286,8 +288,10 @@ def sweep(
         points: uniform points of the steady profiles when the relaxation is
             not run (with it, the steady profiles are given on its grid).
         executor: where to run (default: ``Executor()``, a new LocalCluster).
-        out: folder for the batch files and ``sweep.nc``; required for resume.
-        resume: skip cases already finished in ``out``.
+        out_dir: folder for the batch files and ``sweep.nc``; required for
+            resume.
+        resume: skip cases already finished in ``out_dir``.
+        out: deprecated name of ``out_dir``.
 
     Returns:
         Dataset with one dimension per swept parameter (zipped ones named like
@@ -298,8 +302,9 @@ def sweep(
 
     Raises:
         SweepError: a bad grid or option, or a resume that does not match.
-        FileExistsError: ``out`` holds another sweep (without ``resume``).
+        FileExistsError: ``out_dir`` holds another sweep (without ``resume``).
     """
+    out = renamed_keyword("sweep", "out", out, "out_dir", out_dir)
     base = Params() if params is None else params
     steady = _solver_settings(steady, SteadySettings)
     relax = _solver_settings(relax, RelaxSettings)
@@ -309,7 +314,7 @@ def sweep(
     if relax is not None and relax.keep_trajectory:
         relax = relax.replace(keep_trajectory=False)
     if resume and out is None:
-        msg = "resume=True needs out= (the folder of the interrupted sweep)"
+        msg = "resume=True needs out_dir= (the folder of the interrupted sweep)"
         raise SweepError(msg)
     executor = Executor() if executor is None else executor
     # counted before the cases are built: a million Params take many seconds
@@ -320,7 +325,7 @@ def sweep(
         return _run(base, dims, cases, options, executor)
     out = Path(out)
     if out.exists() and not out.is_dir():
-        msg = f"out={str(out)!r} exists and is not a folder"
+        msg = f"out_dir={str(out)!r} exists and is not a folder"
         raise SweepError(msg)
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)

@@ -311,13 +311,13 @@ def test_output_set_commit_is_all_or_nothing(tmp_path):
 def test_resume_removes_dead_batch_temporaries(tmp_path):
     out = tmp_path / "sw"
     grid = {"N": [0.35, 0.4]}
-    sweep(grid=grid, executor=SYNC, out=out, points=21)
+    sweep(grid=grid, executor=SYNC, out_dir=out, points=21)
     batches = out / "batches"
     dead = batches / f".batch-0123456789ab.nc.{_dead_pid()}.k3j_x9.tmp"
     live = batches / f".batch-ba9876543210.nc.{os.getppid()}.q1w2e3.tmp"
     dead.write_bytes(b"\0" * 110_000)  # a batch being written at the kill
     live.write_bytes(b"busy")  # a live writer's file is not touched
-    sweep(grid=grid, executor=SYNC, out=out, points=21, resume=True)
+    sweep(grid=grid, executor=SYNC, out_dir=out, points=21, resume=True)
     assert not dead.exists()
     assert live.exists()
 
@@ -328,6 +328,6 @@ def test_fresh_sweep_not_blocked_by_dead_temporary(tmp_path):
     (out / "batches").mkdir(parents=True)
     dead = out / "batches" / f".batch-0123456789ab.nc.{_dead_pid()}.abc.tmp"
     dead.write_bytes(b"half")
-    ds = sweep(grid={"N": [0.35]}, executor=SYNC, out=out, points=21)
+    ds = sweep(grid={"N": [0.35]}, executor=SYNC, out_dir=out, points=21)
     assert not dead.exists()
     assert set(np.ravel(ds["steady_status"].values)) == {"converged"}

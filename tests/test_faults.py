@@ -305,10 +305,12 @@ def test_sweep_folder_lock_busy_and_stale(tmp_path, capsys):
 # -- 3. resume checks the cases, not just their indices --------------------------------
 def test_resume_without_stamp_refuses_changed_grid(tmp_path, capsys):
     out = tmp_path / "out"
-    sweep(grid={"N": [0.35, 0.4]}, executor=SYNC, out=out, points=21)
+    sweep(grid={"N": [0.35, 0.4]}, executor=SYNC, out_dir=out, points=21)
     (out / "sweep-settings.json").unlink()
     with pytest.raises(SweepError, match="case"):
-        sweep(grid={"N": [0.4, 0.45]}, executor=SYNC, out=out, points=21, resume=True)
+        sweep(
+            grid={"N": [0.4, 0.45]}, executor=SYNC, out_dir=out, points=21, resume=True
+        )
     scene = write_scene(
         tmp_path / "g.toml", GRID_SCENE.replace("0.35, 0.4", "0.4, 0.45")
     )

@@ -185,7 +185,7 @@ def test_write_animation_mp4_needs_ffmpeg(tmp_path, traj):
 
 def test_live_plot_tracker_writes_frames(tmp_path):
     outdir = tmp_path / "frames"
-    tracker = plotting.LivePlotTracker(outdir=outdir, show=False)
+    tracker = plotting.ProfilePlotTracker(out_dir=outdir, show=False)
     result = granpde.relax(n=32, trackers=[tracker])
     files = sorted(outdir.glob("frame_*.png"))
     assert len(files) >= 1
@@ -201,7 +201,7 @@ def test_live_plot_tracker_default_show_is_false_without_display(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr(plotting.sys, "platform", "linux")
-    assert plotting.LivePlotTracker().show is False
+    assert plotting.ProfilePlotTracker().show is False
 
 
 def _sweep_result(shape: dict[str, list[float]], relaxed: bool = False) -> xr.Dataset:

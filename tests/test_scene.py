@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,9 +12,9 @@ from granpde import Params, solve_steady
 from granpde.case import SEDIMENT_MARGIN
 from granpde.cli import main
 from granpde.runner import case_key, run_scene
-from granpde.scene import SceneError, load_scene, parse_scene
+from granpde.scene import SCENES_DIR, SceneError, load_scene, parse_scene
 
-RUNS = Path(__file__).resolve().parent.parent / "runs"
+RUNS = SCENES_DIR
 
 
 # -- validation --------------------------------------------------------------------
@@ -173,7 +172,7 @@ FIGURE_SCENES = {
 
 @pytest.mark.parametrize("n", list(FIGURE_SCENES))
 def test_shipped_figure_scene_holds_the_figures_cases(n):
-    """Every case of runs/figN.toml is the captions' base case (B31 = 1,
+    """Every case of the packaged figN.toml is the captions' base case (B31 = 1,
     B32 = 5, k = 10, 2M1+M2 = 3, Br = -10, ...) with the figure's inclination
     and its swept values, and both solvers are run."""
     alpha, swept = FIGURE_SCENES[n]
@@ -195,7 +194,7 @@ def test_shipped_figure_scene_holds_the_figures_cases(n):
 
 @pytest.fixture(scope="module")
 def fig6(tmp_path_factory):
-    """runs/fig6.toml run once: a zipped sweep, a [params] table, both solvers."""
+    """The packaged fig6.toml run once: a zipped sweep, [params], both solvers."""
     out = tmp_path_factory.mktemp("fig6")
     scene = load_scene(RUNS / "fig6.toml")
     return scene, run_scene(scene, out, echo=False), out

@@ -80,7 +80,7 @@ def test_grid_expansion_and_zipped_dimension():
 def test_localcluster_equals_serial_case_by_case(client, tmp_path):
     both = {"steady": True, "relax": RelaxSettings(n=32)}
     serial = sweep(grid=GRID, **both, executor=SYNC)
-    parallel = sweep(grid=GRID, **both, executor=Executor(client), out=tmp_path)
+    parallel = sweep(grid=GRID, **both, executor=Executor(client), out_dir=tmp_path)
     assert parallel.sizes["alpha_deg"] == 2 and parallel.sizes["B31,B32"] == 2
     assert (parallel.steady_status == "converged").all()
     assert (parallel.relax_status == "converged").all()
@@ -107,17 +107,17 @@ def test_failed_case_is_recorded_and_sweep_goes_on():
 def test_resume_computes_only_missing_cases(client, tmp_path):
     grid = {"alpha_deg": [10.0, 20.0, 45.0, 80.0], "G": [1.0, 2.5]}
     pairs = Executor(client, batch_size=2)
-    full = sweep(grid=grid, executor=pairs, out=tmp_path)
+    full = sweep(grid=grid, executor=pairs, out_dir=tmp_path)
     batches = sorted((tmp_path / "batches").glob("*.nc"))
     assert len(batches) == 4
     with xr.open_dataset(batches[0]) as ds:
         lost = ds.sizes["case"]
     batches[0].unlink()
     with pytest.raises(FileExistsError):
-        sweep(grid=grid, executor=pairs, out=tmp_path)
+        sweep(grid=grid, executor=pairs, out_dir=tmp_path)
     with pytest.raises(SweepError, match="different sweep"):
-        sweep(grid={"alpha_deg": [10.0]}, executor=pairs, out=tmp_path, resume=True)
-    again = sweep(grid=grid, executor=pairs, out=tmp_path, resume=True)
+        sweep(grid={"alpha_deg": [10.0]}, executor=pairs, out_dir=tmp_path, resume=True)
+    again = sweep(grid=grid, executor=pairs, out_dir=tmp_path, resume=True)
     assert again.attrs["cases_computed"] == lost
     assert_same(full, again)
 
@@ -178,7 +178,7 @@ def test_killed_worker_loses_no_finished_case(tmp_path):
                 steady=False,
                 relax=relax,
                 executor=Executor(own, batch_size=1),
-                out=out,
+                out_dir=out,
             )
 
         thread = threading.Thread(target=run)
