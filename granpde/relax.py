@@ -21,7 +21,13 @@ from pde.solvers.base import ConvergenceError
 from pde.trackers.interrupts import GeometricInterrupts
 
 from . import grid
-from .errors import RESIDUAL_STALL, RelaxationError, RelaxationInterrupted
+from .errors import (
+    CONVERGED,
+    PHI_OUTSIDE,
+    RESIDUAL_STALL,
+    RelaxationError,
+    RelaxationInterrupted,
+)
 from .interrupt import DeferredInterrupt
 from .params import Params, check_physical
 from .pde import GranularFlowPDE
@@ -133,7 +139,7 @@ def _diagnostics(solver, controller, wall_time: float, status: str) -> dict:
     return {
         **extra,
         "status": status,
-        "converged": int(status not in ("failed", "interrupted")),
+        "converged": int(status in (CONVERGED, PHI_OUTSIDE)),
         "final_residual": float(solver.info.get("residual", math.nan)),
         "t_final": float(solver.info.get("t", math.nan)),
         "steps": int(solver.info.get("steps", 0)),
@@ -179,13 +185,15 @@ def relax(
         n + 1 cell faces, ``phi(t, y)`` at the n cell centres, ``residual(t)``,
         and for the last frame ``dU_dy``, ``viscosity``, ``tau``, ``Tyy``,
         ``N1``, ``N2``, ``h`` at the cell centres. ``attrs`` hold every
-        parameter, the settings that apply, ``status`` ("converged"), the final
+        parameter, the settings that apply, ``status`` (the outcome,
+        ``"converged"`` or ``"phi leaves [0, 1]"``), the final
         residual, steps, rejected steps and wall time.
 
     Raises:
-        RelaxationError: blow-up, NaN, phi <= 0 or no convergence; the message
-            gives time, place and quantity; ``err.partial`` holds the frames
-            stored so far (also written to ``out``, with ``status = "failed"``).
+        RelaxationError: a blow-up (NaN, phi <= 0) or a residual stall (its
+            ``reason``); the message gives time, place and quantity;
+            ``err.partial`` holds the frames stored so far (also written to ``out``, with ``status`` the
+            outcome, ``"blow-up"`` or ``"residual stall"``).
         RelaxationInterrupted: Ctrl-C (a ``KeyboardInterrupt``); ``err.partial``
             as above, with ``status = "interrupted"``.
     """
@@ -246,7 +254,10 @@ def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
                 ) from err
         _stop_check(controller, solver, s, ctrl_c.requested)
     except (RelaxationError, RelaxationInterrupted) as err:
-        status = "interrupted" if isinstance(err, RelaxationInterrupted) else "failed"
+        # a failure's status is its outcome (the error's reason); a Ctrl-C is
+        # not an outcome
+        interrupted = isinstance(err, RelaxationInterrupted)
+        status = "interrupted" if interrupted else err.reason
         elapsed = time.perf_counter() - start
         record.attrs.update(_diagnostics(solver, controller, elapsed, status))
         record.attrs["failure"] = str(err)

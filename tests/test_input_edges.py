@@ -130,7 +130,7 @@ def test_pypde_implicit_step_failure_is_a_relaxation_error():
             solver_options={"backend": "numpy"},
         )
     assert info.value.reason == "residual stall"
-    assert info.value.partial.attrs["status"] == "failed"
+    assert info.value.partial.attrs["status"] == "residual stall"
 
 
 @pytest.mark.slow

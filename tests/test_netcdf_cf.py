@@ -241,7 +241,7 @@ def test_sweep_round_trip(tmp_path):
         Params(),
         {"alpha_deg": [20, 80], "G": [2.5]},
         executor=Executor("synchronous", progress=False),
-        out=tmp_path,
+        out_dir=tmp_path,
         points=11,
     )
     back = assert_round_trip(ds, tmp_path / "sweep.nc")

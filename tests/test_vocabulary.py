@@ -156,6 +156,9 @@ def test_a_stall_and_a_blow_up_have_their_outcome_as_reason():
     with pytest.raises(RelaxationError) as info:
         granpde.relax(n=32, keep_trajectory=False, t_max=1e-3)
     assert info.value.reason == "residual stall"
+    # the frames of the failed run carry the same word as their status
+    partial = info.value.partial.attrs
+    assert partial["status"] == "residual stall" and partial["converged"] == 0
     case = run_case(Params(), None, SMALL.replace(t_max=1e-3))
     assert case.row["relax_status"] == info.value.reason
 
