@@ -10,6 +10,8 @@ curve of its figure.
 * :data:`HARD_CASES`: corners of parameter space that stress the solvers:
   horizontal and vertical plates, strong gravity, a stiff phi equation.
 * :data:`CASES`: both, by name.
+* :data:`EXTREME_CASES`: corners further out, which the steady solver's tests
+  (and some of the relaxation's) cover; not in :data:`CASES`.
 * :data:`PTC_TARGETS`: the pseudo-transient solver's targets on the cases of
   the issue of record (at most this many factorisations, and at most this
   fraction of ROS2's wall time).
@@ -26,6 +28,7 @@ __all__ = [
     "FIGURE_CASES",
     "HARD_CASES",
     "CASES",
+    "EXTREME_CASES",
     "PTC_TARGETS",
     "BENCH_CASES",
     "get_case",
@@ -61,6 +64,16 @@ HARD_CASES = MappingProxyType(
 
 #: every case of the catalogue, by name
 CASES = MappingProxyType({**FIGURE_CASES, **HARD_CASES})
+
+#: corners beyond :data:`HARD_CASES`: very hard particles, a large Darcy-like
+#: coefficient, vertical plates with Figure 5's strongest normal stresses
+EXTREME_CASES = MappingProxyType(
+    {
+        "Br-1000": Params(Br=-1000.0),
+        "k1000": Params(k=1000.0),
+        "alpha90-c100": Params(alpha_deg=90.0, M2=94.0),
+    }
+)
 
 #: name -> (largest number of factorisations, largest wall-time ratio to ROS2)
 #: of the pseudo-transient solver (ptc) at n = 256

@@ -192,8 +192,9 @@ def relax(
     Raises:
         RelaxationError: a blow-up (NaN, phi <= 0) or a residual stall (its
             ``reason``); the message gives time, place and quantity;
-            ``err.partial`` holds the frames stored so far (also written to ``out``, with ``status`` the
-            outcome, ``"blow-up"`` or ``"residual stall"``).
+            ``err.partial`` holds the frames stored so far (also written to
+            ``out``, with ``status`` the outcome, ``"blow-up"`` or
+            ``"residual stall"``).
         RelaxationInterrupted: Ctrl-C (a ``KeyboardInterrupt``); ``err.partial``
             as above, with ``status = "interrupted"``.
     """

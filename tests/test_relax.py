@@ -16,7 +16,7 @@ from scipy import linalg
 
 import granpde
 from granpde import Params, RelaxationError, banded, compare, discretization, relax
-from granpde.cases import CASES
+from granpde.cases import CASES, EXTREME_CASES
 from granpde.grid import make_grid, make_state, state_to_z
 from granpde.pde import GranularFlowPDE
 from granpde.storage import FILE_ATTRS
@@ -203,7 +203,7 @@ def test_order_of_accuracy_against_steady_solver():
 
 
 def test_symmetry_at_alpha_90():
-    ds = relax(Params(alpha_deg=90, M2=94), n=64, keep_trajectory=False)
+    ds = relax(EXTREME_CASES["alpha90-c100"], n=64, keep_trajectory=False)
     U = ds.U.isel(t=-1).values
     phi = ds.phi.isel(t=-1).values
     np.testing.assert_allclose(U, U[::-1], atol=1e-10)

@@ -13,7 +13,8 @@ import pytest
 from scipy.integrate import cumulative_simpson, simpson
 
 from granpde import Params, SteadyStateError, model, solve_steady
-from granpde.cases import CASES
+from granpde.cases import CASES, EXTREME_CASES
+from granpde.scene import load_scene
 from granpde.steady import _coefficients, _scaled_system
 
 BASE = Params()
@@ -348,12 +349,12 @@ def test_horizontal_channel_has_no_flow(steady):
 
 
 MEAN_CASES = {
-    "base": BASE,
+    "base": CASES["fig2"],
     "fig2-Br-0.1": case(Br=-0.1),
-    "fig5-c100": case(alpha_deg=80, c=100),
+    "fig5-c100": CASES["fig5"],
     "fig10-N0.2": case(N=0.2),
-    "fig10-N0.5": case(N=0.5),
-    "alpha90": case(alpha_deg=90),
+    "fig10-N0.5": CASES["fig10_N0.5"],
+    "alpha90": CASES["alpha90"],
 }
 
 
@@ -372,34 +373,22 @@ def test_mean_volume_fraction_is_N(name):
 # ----------------------------------------------------------------------------------
 # 6. convergence on every figure case and hard corners
 # ----------------------------------------------------------------------------------
-FIGURES: dict[str, Params] = {}
-for _Br in (-0.1, -1.0, -10.0, -100.0):
-    FIGURES[f"fig2-Br{_Br:g}"] = case(Br=_Br)
-for _pc in (0.6, 0.64, 0.68, 0.72):
-    FIGURES[f"fig3-phic{_pc:g}"] = case(phi_c=_pc)
-for _c in (0.0, 3.0, 10.0, 30.0):
-    FIGURES[f"fig4-c{_c:g}"] = case(c=_c)
-for _c in (0.0, 3.0, 30.0, 100.0):
-    FIGURES[f"fig5-c{_c:g}"] = case(c=_c, alpha_deg=80)
-for _b in ((0.5, 1.0), (1.0, 1.0), (1.0, 5.0), (1.5, 20.0)):
-    FIGURES[f"fig6-B{_b[0]:g}-{_b[1]:g}"] = case(B31=_b[0], B32=_b[1], alpha_deg=80)
-for _k in (0.0, 1.0, 10.0, 100.0):
-    FIGURES[f"fig7-k{_k:g}"] = case(k=_k, alpha_deg=80)
-for _a in (10.0, 20.0, 45.0, 80.0):
-    FIGURES[f"fig8-alpha{_a:g}"] = case(alpha_deg=_a)
-for _G in (0.5, 1.0, 2.5, 5.0):
-    FIGURES[f"fig9-G{_G:g}"] = case(G=_G)
-for _N in (0.2, 0.3, 0.4, 0.5):
-    FIGURES[f"fig10-N{_N:g}"] = case(N=_N)
+def _figure_cases() -> dict[str, Params]:
+    """Every curve of the paper's figures: the cases of the packaged scenes."""
+    out = {}
+    for n in range(2, 11):
+        scene = load_scene(f"fig{n}")
+        for i, p in enumerate(scene.cases):
+            out[f"fig{n}-{scene.label(i).replace(' ', '')}"] = p
+    return out
+
+
+FIGURES = _figure_cases()
 
 HARD = {
-    "c100-alpha80": case(c=100, alpha_deg=80),
-    "G10": case(G=10.0),
-    "Br-1000": case(Br=-1000.0),
-    "k1000": case(k=1000.0),
-    "alpha0": case(alpha_deg=0),
-    "alpha90": case(alpha_deg=90),
-    "alpha90-c100": case(alpha_deg=90, c=100),
+    "c100-alpha80": CASES["fig5"],
+    **{name: CASES[name] for name in ("G10", "alpha0", "alpha90")},
+    **EXTREME_CASES,
 }
 
 

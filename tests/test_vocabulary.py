@@ -21,7 +21,14 @@ import granpde
 from granpde import Params, RelaxSettings, SteadySettings, run_case
 from granpde import errors as granpde_errors
 from granpde.case import NUMBERS, ROW, TEXTS, row_attrs
-from granpde.cases import CASES, FIGURE_CASES, HARD_CASES, PTC_TARGETS, get_case
+from granpde.cases import (
+    CASES,
+    EXTREME_CASES,
+    FIGURE_CASES,
+    HARD_CASES,
+    PTC_TARGETS,
+    get_case,
+)
 from granpde.compare import DIFFERENCES, profile_error
 from granpde.errors import OUTCOMES, RELAX_FAILURES, RelaxationError
 from granpde.executor import MAX_CASES, Executor
@@ -170,6 +177,7 @@ def test_the_catalogue_is_one_place():
     assert set(CASES) == set(FIGURE_CASES) | set(HARD_CASES)
     assert not set(FIGURE_CASES) & set(HARD_CASES)
     assert set(PTC_TARGETS) <= set(CASES)
+    assert not set(EXTREME_CASES) & set(CASES)
     assert get_case("fig5") == Params(M2=94.0, alpha_deg=80.0)
     with pytest.raises(KeyError, match="'fig55' unknown; known: fig2"):
         get_case("fig55")
