@@ -77,23 +77,28 @@ class Column:
     attr: str | None = None
 
 
-#: every entry of a case's row, in order (the one vocabulary of every study)
+def _run_columns(solver: str, what: str) -> tuple[Column, ...]:
+    """The entries every solver has: its outcome, failure and wall time."""
+    return (
+        Column(
+            f"{solver}_status", f"outcome of {what}: " + ", ".join(OUTCOMES), str, None
+        ),
+        Column(
+            f"{solver}_reason", f"why {what} failed (empty if it did not)", str, None
+        ),
+        Column(f"{solver}_wall_time", f"wall time of {what}", float, "s"),
+    )
+
+
+#: every entry of a case's row, in order (the one vocabulary of every study);
+#: counts have no units, and ``attr`` names the solver attribute read
 ROW: tuple[Column, ...] = (
-    Column(
-        "steady_status",
-        "outcome of the steady solver: " + ", ".join(OUTCOMES),
-        str,
-        None,
-    ),
-    Column("steady_reason", "why the steady solver failed (empty if not)", str, None),
-    Column("steady_wall_time", "wall time of the steady solver", float, "s"),
+    *_run_columns("steady", "the steady solver"),
     Column("steady_nodes", "mesh nodes of the steady solution", int, None, "nodes"),
     Column(
         "steady_residual",
         "largest rms collocation residual of solve_bvp (max_residual)",
-        float,
-        "1",
-        "max_residual",
+        attr="max_residual",
     ),
     Column(
         "steady_continuation_steps",
@@ -102,14 +107,7 @@ ROW: tuple[Column, ...] = (
         None,
         "continuation_steps",
     ),
-    Column(
-        "relax_status",
-        "outcome of the relaxation: " + ", ".join(OUTCOMES),
-        str,
-        None,
-    ),
-    Column("relax_reason", "why the relaxation failed (empty if not)", str, None),
-    Column("relax_wall_time", "wall time of the relaxation", float, "s"),
+    *_run_columns("relax", "the relaxation"),
     Column("relax_steps", "accepted steps of the relaxation", int, None, "steps"),
     Column(
         "relax_rejected_steps",
@@ -121,9 +119,7 @@ ROW: tuple[Column, ...] = (
     Column(
         "relax_residual",
         "relative residual of the two balances at the end (final)",
-        float,
-        "1",
-        "final_residual",
+        attr="final_residual",
     ),
     Column("relax_peak_U", "peak velocity of the relaxation (a face value)"),
     Column("relax_y_peak_U", "position of the relaxation's peak velocity"),
