@@ -57,7 +57,7 @@ import xarray as xr
 from scipy.integrate import solve_bvp
 
 from granpde import Params, SteadyStateError, relax, solve_steady
-from granpde.bench import FIGURE_CASES, STIFF_CASES
+from granpde.cases import STEADY_FIGURES, STEADY_HARD
 
 Y = np.linspace(-1.0, 1.0, 2001)
 TOLS = (1e-5, 1e-7)
@@ -206,17 +206,8 @@ def fmt(v, spec):
 
 
 #: the target table's cases
-TARGET_FIGURES = {
-    **FIGURE_CASES,
-    "phi_c=0.6": Params(phi_c=0.6),
-    "k=0": Params(k=0.0),
-}
-TARGET_HARD = {
-    **STIFF_CASES,
-    "N=0.6": Params(N=0.6),
-    "k=1000 a=80": Params(k=1000.0, alpha_deg=80.0),
-    "Br=-1000": Params(Br=-1000.0),
-}
+TARGET_FIGURES = dict(STEADY_FIGURES)
+TARGET_HARD = dict(STEADY_HARD)
 
 
 def _ptc(p: Params):

@@ -28,8 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import OUTCOMES, run_case
-from .errors import NumericalError
+from .case import run_case
+from .deprecation import renamed_keyword
+from .errors import CONVERGED, OUTCOMES, NumericalError
 from .executor import Executor
 from .grid import interleave
 from .params import C_NORMAL, ParameterWarning, Params, PhysicalRangeWarning
@@ -107,21 +108,9 @@ def run_batch(batch: list[dict], steady: SteadySettings, relax: RelaxSettings) -
         with warnings.catch_warnings():
             # recorded as the outcome "phi leaves [0, 1]"
             warnings.simplefilter("ignore", PhysicalRangeWarning)
-            case = run_case(_params(values), steady, relax)
-        r = case.row
+            case = run_case(_params(values), steady, relax, progress=False)
         row = dict(values)
-        row.update(
-            steady=r["steady_status"],
-            relax=r["relax_status"],
-            steady_time=r["steady_wall_time"],
-            relax_time=r["relax_wall_time"],
-        )
-        for key in ("steady_nodes", "relax_steps", "diff_max_rel_U", "diff_max_phi"):
-            if key in r:
-                row[key] = r[key]
-        for key in ("steady_reason", "relax_reason"):
-            if key in r:
-                row[key] = r[key]
+        row.update(case.row)  # the row's own keys (granpde.case.ROW)
         row["growth_rate"] = _growth_rate(case, relax)
         rows.append(row)
     return rows
@@ -145,20 +134,33 @@ def _growth_rate(case, relax: RelaxSettings) -> float:
 
 
 def run_stress(
-    out: str | Path = "runs/out/stress",
+    out_dir: str | Path | None = None,
     *,
     quick: bool = False,
     executor: Executor | None = None,
     steady: SteadySettings = STEADY,
     relax: RelaxSettings = RELAX,
     echo: bool = True,
+    out: str | Path | None = None,
 ) -> list[dict]:
     """Run the sample (60 random cases if ``quick``, else 200) and write outputs.
 
-    ``steady`` and ``relax`` are the solvers' settings (default the coarser
-    :data:`STEADY` and :data:`RELAX` of the harness).
+    Args:
+        out_dir: output folder (created; default ``runs/out/stress``).
+        quick: 60 random cases instead of 200.
+        executor: where to run (default: a LocalCluster of 2 workers).
+        steady: settings of the steady solver (default the harness's coarser
+            :data:`STEADY`).
+        relax: settings of the relaxation (default :data:`RELAX`).
+        echo: print each case and the report.
+        out: deprecated name of ``out_dir``.
+
+    Returns:
+        One row per case: its parameter levels and the row of
+        :func:`granpde.run_case` (``granpde.case.ROW``).
     """
-    out = Path(out)
+    out_dir = renamed_keyword("run_stress", "out", out, "out_dir", out_dir)
+    out = Path("runs/out/stress" if out_dir is None else out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cases = sample_cases(60 if quick else 200)
     start = time.perf_counter()
@@ -169,8 +171,9 @@ def run_stress(
         if echo:
             for row in result:
                 print(
-                    f"  [{len(rows):3d}/{len(cases)}] steady={row['steady']:18s} "
-                    f"relax={row['relax']:18s} "
+                    f"  [{len(rows):3d}/{len(cases)}] "
+                    f"steady={row['steady_status']:18s} "
+                    f"relax={row['relax_status']:18s} "
                     + " ".join(f"{k}={row[k]:g}" for k in LEVELS)
                 )
 
@@ -185,7 +188,13 @@ def run_stress(
         writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-    plot_stress_map(rows, out / "stress-map.png", levels=LEVELS, outcomes=OUTCOMES)
+    plot_stress_map(
+        rows,
+        out / "stress-map.png",
+        levels=LEVELS,
+        outcomes=OUTCOMES,
+        solvers=("steady_status", "relax_status"),
+    )
     report = _report(rows, time.perf_counter() - start)
     (out / "stress.md").write_text(report)
     if echo:
@@ -204,13 +213,13 @@ def _report(rows: list[dict], seconds: float) -> str:
     ]
     for outcome in OUTCOMES:
         lines.append(
-            f"| {outcome} | {sum(r['steady'] == outcome for r in rows)} | "
-            f"{sum(r['relax'] == outcome for r in rows)} |"
+            f"| {outcome} | {sum(r['steady_status'] == outcome for r in rows)} | "
+            f"{sum(r['relax_status'] == outcome for r in rows)} |"
         )
     both = [
         r
         for r in rows
-        if r["steady"] == r["relax"] == "converged"
+        if r["steady_status"] == r["relax_status"] == CONVERGED
         and "diff_max_rel_U" in r
         and np.isfinite(r["diff_max_rel_U"])
     ]
@@ -241,10 +250,10 @@ def _report(rows: list[dict], seconds: float) -> str:
         "| " + " | ".join("---" for _ in LEVELS) + " | --- | --- |",
     ]
     for r in rows:
-        if r["steady"] != "converged" or r["relax"] != "converged":
+        if r["steady_status"] != CONVERGED or r["relax_status"] != CONVERGED:
             lines.append(
                 "| "
                 + " | ".join(f"{r[k]:g}" for k in LEVELS)
-                + f" | {r['steady']} | {r['relax']} |"
+                + f" | {r['steady_status']} | {r['relax_status']} |"
             )
     return "\n".join(lines) + "\n"

@@ -29,7 +29,8 @@ import numpy as np
 import xarray as xr
 
 from . import grid as staggered
-from .case import NUMBERS, run_case
+from .case import NUMBERS, TEXTS, row_attrs, run_case
+from .deprecation import renamed_keyword
 from .executor import Executor, ExecutorError
 from .files import FolderLock, remove_dead_temporaries, write_atomic
 from .params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
@@ -107,9 +108,6 @@ def expand_grid(
     return dims, cases
 
 
-TEXTS = ("steady_status", "steady_reason", "relax_status", "relax_reason")
-
-
 def _profiles(case, points: int) -> dict[str, np.ndarray]:
     """Profile arrays of a case: the steady solution on the relaxation's grid
     (U at the faces, phi at the cells) when both ran, else on ``points``
@@ -145,7 +143,7 @@ def run_batch(
         with warnings.catch_warnings():
             # recorded as the outcome "phi leaves [0, 1]"
             warnings.simplefilter("ignore", PhysicalRangeWarning)
-            case = run_case(p, steady, relax, points=points)
+            case = run_case(p, steady, relax, points=points, progress=False)
         row = {"case": case_id, "params": values, **case.row}
         row.update(_profiles(case, points))
         rows.append(row)
@@ -175,11 +173,12 @@ def _batch_to_dataset(rows: list[dict]) -> xr.Dataset:
             data[name] = (
                 "case",
                 np.array([r.get(name, "") for r in rows], dtype=object),
+                row_attrs(name),
             )
     for name in NUMBERS:
         if any(name in r for r in rows):
             values = [r.get(name, np.nan) for r in rows]
-            data[name] = ("case", np.array(values, dtype=float))
+            data[name] = ("case", np.array(values, dtype=float), row_attrs(name))
     for name in Params.names():
         values = np.array([r["params"][name] for r in rows])
         attrs = var_attrs(name)
@@ -273,8 +272,9 @@ def sweep(
     relax: RelaxSettings | bool = False,
     points: int = 201,
     executor: Executor | None = None,
-    out: str | Path | None = None,
+    out_dir: str | Path | None = None,
     resume: bool = False,
+    out: str | Path | None = None,
 ) -> xr.Dataset:
     """Run a parameter study: :func:`granpde.case.run_case` on every grid point.
 
@@ -288,8 +288,10 @@ def sweep(
         points: uniform points of the steady profiles when the relaxation is
             not run (with it, the steady profiles are given on its grid).
         executor: where to run (default: ``Executor()``, a new LocalCluster).
-        out: folder for the batch files and ``sweep.nc``; required for resume.
-        resume: skip cases already finished in ``out``.
+        out_dir: folder for the batch files and ``sweep.nc``; required for
+            resume.
+        resume: skip cases already finished in ``out_dir``.
+        out: deprecated name of ``out_dir``.
 
     Returns:
         Dataset with one dimension per swept parameter (zipped ones named like
@@ -300,8 +302,9 @@ def sweep(
 
     Raises:
         SweepError: a bad grid or option, or a resume that does not match.
-        FileExistsError: ``out`` holds another sweep (without ``resume``).
+        FileExistsError: ``out_dir`` holds another sweep (without ``resume``).
     """
+    out = renamed_keyword("sweep", "out", out, "out_dir", out_dir)
     base = Params() if params is None else params
     steady = _solver_settings(steady, SteadySettings)
     relax = _solver_settings(relax, RelaxSettings)
@@ -311,7 +314,7 @@ def sweep(
     if relax is not None and relax.keep_trajectory:
         relax = relax.replace(keep_trajectory=False)
     if resume and out is None:
-        msg = "resume=True needs out= (the folder of the interrupted sweep)"
+        msg = "resume=True needs out_dir= (the folder of the interrupted sweep)"
         raise SweepError(msg)
     executor = Executor() if executor is None else executor
     # counted before the cases are built: a million Params take many seconds
@@ -322,7 +325,7 @@ def sweep(
         return _run(base, dims, cases, options, executor)
     out = Path(out)
     if out.exists() and not out.is_dir():
-        msg = f"out={str(out)!r} exists and is not a folder"
+        msg = f"out_dir={str(out)!r} exists and is not a folder"
         raise SweepError(msg)
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
@@ -426,7 +429,7 @@ def _assemble(parts, dims, cases, base, settings) -> xr.Dataset:
     missing = set(range(len(cases))) - stored
     if missing:
         msg = f"sweep incomplete: {len(missing)} cases have no result"
-        raise RuntimeError(msg)
+        raise SweepError(msg)
     shape = [len(d[2]) for d in dims]
     names = [d[0] for d in dims]
     out = {}
@@ -436,7 +439,7 @@ def _assemble(parts, dims, cases, base, settings) -> xr.Dataset:
         v = allcases[var]
         other = [d for d in v.dims if d != "case"]
         arr = v.values.reshape(shape + [v.sizes[d] for d in other])
-        out[var] = (names + other, arr)
+        out[var] = (names + other, arr, v.attrs)
     coords = _coords(dims)
     if "y" in allcases.dims:
         n_y = allcases.sizes["y"]

@@ -21,7 +21,7 @@ from granpde import (
     solve_steady,
 )
 from granpde import collocation as C
-from granpde.bench import FIGURE_CASES, STIFF_CASES
+from granpde.cases import STEADY_FIGURES, STEADY_HARD
 from granpde.cli import main
 from granpde.settings import SettingsError
 from granpde.steady import SteadyInterpolant
@@ -29,13 +29,8 @@ from granpde.steady import SteadyInterpolant
 Y = np.linspace(-1.0, 1.0, 2001)
 
 #: the issue's figure cases and hard corners
-FIGURES = {**FIGURE_CASES, "phi_c0.6": Params(phi_c=0.6), "k0": Params(k=0.0)}
-HARD = {
-    **STIFF_CASES,
-    "N0.6": Params(N=0.6),
-    "k1000-a80": Params(k=1000.0, alpha_deg=80.0),
-    "Br-1000": Params(Br=-1000.0),
-}
+FIGURES = dict(STEADY_FIGURES)
+HARD = dict(STEADY_HARD)
 
 
 def error(ds, U_ref, phi_ref) -> float:
@@ -311,8 +306,8 @@ def test_compare_with_the_relaxation_uses_the_collocation_default():
     c = compare(rx, solve_steady(p))
     c_bvp = compare(rx, solve_steady(p, method="bvp", tol=1e-10))
     # the relaxation's 2nd-order error dominates; both references agree on it
-    assert float(c.max_abs_dphi) == pytest.approx(float(c_bvp.max_abs_dphi), rel=1e-4)
-    assert float(c.max_abs_dphi) < 1e-3
+    assert float(c.diff_max_phi) == pytest.approx(float(c_bvp.diff_max_phi), rel=1e-4)
+    assert float(c.diff_max_phi) < 1e-3
 
 
 # ----------------------------------------------------------------------------------

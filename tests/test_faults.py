@@ -305,10 +305,12 @@ def test_sweep_folder_lock_busy_and_stale(tmp_path, capsys):
 # -- 3. resume checks the cases, not just their indices --------------------------------
 def test_resume_without_stamp_refuses_changed_grid(tmp_path, capsys):
     out = tmp_path / "out"
-    sweep(grid={"N": [0.35, 0.4]}, executor=SYNC, out=out, points=21)
+    sweep(grid={"N": [0.35, 0.4]}, executor=SYNC, out_dir=out, points=21)
     (out / "sweep-settings.json").unlink()
     with pytest.raises(SweepError, match="case"):
-        sweep(grid={"N": [0.4, 0.45]}, executor=SYNC, out=out, points=21, resume=True)
+        sweep(
+            grid={"N": [0.4, 0.45]}, executor=SYNC, out_dir=out, points=21, resume=True
+        )
     scene = write_scene(
         tmp_path / "g.toml", GRID_SCENE.replace("0.35, 0.4", "0.4, 0.45")
     )
@@ -355,7 +357,7 @@ def test_relax_compare_does_not_sink_good_run(tmp_path):
     assert "peak U" in stdout and "vs steady" in stdout
     code, stdout, err = run_cli("compare", str(out))
     assert code == 0, err
-    assert "max_rel_dU" in stdout
+    assert "diff_max_rel_U" in stdout
 
 
 # -- 6. frame and flush options checked before any work --------------------------------

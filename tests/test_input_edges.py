@@ -129,8 +129,8 @@ def test_pypde_implicit_step_failure_is_a_relaxation_error():
             keep_trajectory=False,
             solver_options={"backend": "numpy"},
         )
-    assert info.value.reason == "no convergence"
-    assert info.value.partial.attrs["status"] == "failed"
+    assert info.value.reason == "residual stall"
+    assert info.value.partial.attrs["status"] == "residual stall"
 
 
 @pytest.mark.slow
