@@ -37,6 +37,7 @@ from scipy.optimize import minimize_scalar
 
 from . import collocation
 from . import discretization as disc
+from .case import row_attrs
 from .continuation import ContinuationResult, trace
 from .errors import NumericalError
 from .grid import cell_centres, faces
@@ -499,10 +500,10 @@ def _dataset(p, name, start, stop, y, segments, problem, stability_n, at):
         ),
         "U": (("point", "y"), Us, var_attrs("U")),
         "phi": (("point", "y"), phis, var_attrs("phi")),
-        "peak_U": ("point", np.array([q[0] for q in peaks]), var_attrs("peak_U")),
-        "y_peak_U": ("point", np.array([q[1] for q in peaks]), var_attrs("y_peak_U")),
-        "phi_bottom": ("point", phis[:, 0], var_attrs("phi_bottom")),
-        "phi_top": ("point", phis[:, -1], var_attrs("phi_top")),
+        "peak_U": ("point", np.array([q[0] for q in peaks]), row_attrs("peak_U")),
+        "y_peak_U": ("point", np.array([q[1] for q in peaks]), row_attrs("y_peak_U")),
+        "phi_bottom": ("point", phis[:, 0], row_attrs("phi_bottom")),
+        "phi_top": ("point", phis[:, -1], row_attrs("phi_top")),
         "fold": (
             "point",
             np.array(folds, dtype=bool),
