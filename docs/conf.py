@@ -86,7 +86,15 @@ NITPICK_EXTERNAL = {
     "xarray": [r"xarray\..*", r"xr\..*"],
     "dask": [r"dask\..*"],
     "distributed": [r"distributed\..*"],
-    "python": [r".*"],  # without its inventory no built-in name resolves
+    # Python's own names used in granpde's signatures and docstrings
+    "python": [
+        r"(str|int|float|bool|bytes|list|dict|tuple|set|frozenset|object|type)",
+        r"(None|Ellipsis|NotImplemented|Any|Sequence|Mapping|Callable|Iterable)",
+        r"(Exception|ValueError|RuntimeError|OSError|UserWarning|Warning)",
+        r"(KeyboardInterrupt|TypeError|KeyError|FileNotFoundError)",
+        r"(pathlib|os|typing|collections\.abc|argparse|types)\..*",
+        r"Path",
+    ],
 }
 nitpick_ignore_regex = [
     (kind, pattern)

@@ -850,6 +850,7 @@ class FitResult:
         }
 
     def to_json(self) -> str:
+        """:meth:`to_dict` as JSON text (NaN written as null), as in ``fit.json``."""
         return json.dumps(self.to_dict(), indent=2, allow_nan=False)
 
     def to_dataset(self) -> xr.Dataset:

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import inspect
 import os
 import re
@@ -113,6 +114,8 @@ def intersphinx_inventories() -> tuple[dict, list[str]]:
     mapping, missing = {}, []
     extra = os.environ.get("GRANPDE_INVENTORIES")
     for name, (url, paths) in INVENTORIES.items():
+        if os.environ.get("GRANPDE_NO_DEBIAN_INVENTORIES"):
+            paths = []  # to check the build as on a machine without them
         candidates = ([f"{extra}/{name}.inv"] if extra else []) + paths
         found = next((p for p in candidates if Path(p).is_file()), None)
         if found is None and name in GENERATED_INVENTORIES:
@@ -317,24 +320,47 @@ def internal_reference(app, env, node, contnode):
 # --- the gallery -----------------------------------------------------------------
 
 
+def _stamp(scene_file: Path) -> str:
+    """A hash of a scene file and of granpde's sources: what its outputs depend on."""
+    digest = hashlib.sha256(scene_file.read_bytes())
+    for source in sorted((ROOT / "granpde").glob("*.py")):
+        digest.update(source.name.encode() + source.read_bytes())
+    return digest.hexdigest()
+
+
 def make_gallery(app) -> None:
-    """Run the gallery's scenes into ``_generated/gallery`` (cached per case)."""
+    """Run the gallery's scenes into ``_generated/gallery``.
+
+    A scene is run again only when its file or granpde's code changed since
+    its outputs were made (a stamp file beside them), so that a rebuild
+    without changes neither recomputes nor rewrites a figure.
+    """
     from granpde import ParameterWarning, PhysicalRangeWarning, load_scene, run_scene
 
-    start = time.perf_counter()
+    start, ran = time.perf_counter(), 0
     for name in GALLERY_SCENES:
-        scene = load_scene(ROOT / "runs" / f"{name}.toml")
+        scene_file = ROOT / "runs" / f"{name}.toml"
+        out = GENERATED / "gallery" / name
+        stamp = _stamp(scene_file)
+        stamp_file = out / "docs-stamp.txt"
+        if stamp_file.is_file() and stamp_file.read_text() == stamp:
+            continue
+        scene = load_scene(scene_file)
         with warnings.catch_warnings():
             # Figure 2's weak compaction leaves the physical range on purpose:
             # gallery.md discusses it; the summary keeps the warnings
             warnings.simplefilter("ignore", ParameterWarning)
             warnings.simplefilter("ignore", PhysicalRangeWarning)
-            result = run_scene(scene, GENERATED / "gallery" / name, echo=False)
+            result = run_scene(scene, out, force=True, echo=False)
         if result.failed:
             msg = f"gallery: scene runs/{name}.toml has {result.failed} failed case(s)"
             raise RuntimeError(msg)
+        stamp_file.write_text(stamp)
+        ran += 1
     took = time.perf_counter() - start
-    LOG.info(f"granpde gallery: {len(GALLERY_SCENES)} scenes in {took:.1f} s")
+    LOG.info(
+        f"granpde gallery: {ran} of {len(GALLERY_SCENES)} scenes run in {took:.1f} s"
+    )
 
 
 # --- MathJax ---------------------------------------------------------------------
