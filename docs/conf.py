@@ -20,7 +20,6 @@ sys.path.insert(0, str(DOCS / "_ext"))
 os.environ["PYTHONPATH"] = os.pathsep.join(
     [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]
 )
-os.environ.setdefault("MPLBACKEND", "Agg")
 
 from granpde_docs import intersphinx_inventories  # noqa: E402
 
@@ -53,6 +52,7 @@ nb_execution_mode = "cache"  # re-run a tutorial only when its code changed
 nb_execution_cache_path = str(DOCS / "_build" / ".jupyter_cache")
 nb_execution_timeout = 300
 nb_execution_raise_on_error = True  # a failing tutorial fails the build
+nb_execution_in_temp = True  # what a tutorial writes stays out of the tree
 nb_merge_streams = True
 
 # --- API reference -------------------------------------------------------------
@@ -114,7 +114,8 @@ html_title = f"granpde {release}"
 html_theme_options = {
     "navbar_align": "left",
     "show_toc_level": 2,
-    "secondary_sidebar_items": ["page-toc"],
+    # the gallery's figures need the width; its sections are in the left bar
+    "secondary_sidebar_items": {"**": ["page-toc"], "gallery": []},
 }
 html_static_path: list[str] = []
 # MathJax from the local copy that the `sphinx-mathjax-offline` package ships

@@ -151,7 +151,7 @@ GROUPS = {
 }
 
 
-def write_api_index(app) -> None:
+def write_api_index(app, config=None) -> None:
     """Write ``api/index.rst`` from ``granpde.__all__`` (before autosummary)."""
     import granpde
 
@@ -384,7 +384,8 @@ def copy_mathjax(app, exc) -> None:
 
 
 def setup(app):
-    app.connect("builder-inited", write_api_index, priority=100)
+    # before the environment lists the sources (autosummary reads that list)
+    app.connect("config-inited", write_api_index)
     app.connect("builder-inited", make_gallery, priority=100)
     app.connect("autodoc-process-docstring", plain_bars)
     app.connect("autodoc-process-docstring", dataclass_fields)
