@@ -398,13 +398,22 @@ def setup(app):
 # --- the command line ------------------------------------------------------------
 
 
+_OPTION = re.compile(r"(?<![\w`-])(--[A-Za-z][\w-]*)")
+
+
+def _rst(text: str) -> str:
+    """A plain help text as reStructuredText: options literal, ``*``, ``|`` escaped."""
+    text = text.replace("*", r"\*").replace("|", r"\|")
+    return _OPTION.sub(r"``\1``", text)  # else smart quotes make -- a dash
+
+
 def _escape_help(parser) -> None:
     for action in parser._actions:
         if action.help:
-            action.help = action.help.replace("*", r"\*").replace("|", r"\|")
+            action.help = _rst(action.help)
         for sub in getattr(action, "_choices_actions", None) or []:
             if sub.help:
-                sub.help = sub.help.replace("*", r"\*").replace("|", r"\|")
+                sub.help = _rst(sub.help)
         for child in (getattr(action, "choices", None) or {}).values():
             if hasattr(child, "_actions"):
                 _escape_help(child)
@@ -414,8 +423,9 @@ def cli_parser():
     """``granpde.cli.make_parser()`` with its help texts safe as reStructuredText.
 
     sphinx-argparse reads each help text as reStructuredText; the CLI's plain
-    text (``runs/*.toml``, ``ros2|ptc``) would start emphasis or a
-    substitution, so ``*`` and ``|`` are escaped. Nothing else changes.
+    text (``runs/*.toml``, ``ros2|ptc``, ``--out``) would start emphasis or a
+    substitution, or become a dash, so ``*`` and ``|`` are escaped and
+    options set as literals. Nothing else changes.
     """
     from granpde.cli import make_parser
 
