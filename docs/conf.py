@@ -102,11 +102,6 @@ nitpick_ignore_regex = [
     for pattern in NITPICK_EXTERNAL.get(project_name, [])
     for kind in (r"py:.*",)
 ]
-# names that no inventory holds, each for its reason
-nitpick_ignore_regex += [
-    (r"py:class", r"matplotlib\..*"),  # matplotlib: no local inventory either
-    (r"py:class", r"pandas\..*"),  # pandas' inventory is not used by the pages
-]
 
 # --- look --------------------------------------------------------------------------
 html_theme = "pydata_sphinx_theme"
