@@ -759,8 +759,8 @@ class RelaxSettings(_SettingsBase):
 
     @property
     def resolved_method(self) -> str:
-        """The method that runs: ``method``, or if it is None (automatic)
-        ``ros2`` with a trajectory and ``ptc`` without one."""
+        """Name of the method that runs, ``method`` itself or, where it is None
+        (automatic), ``ros2`` with a trajectory and ``ptc`` without one."""
         if self.method is not None:
             return self.method
         return "ros2" if self.keep_trajectory else "ptc"

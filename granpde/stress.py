@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import run_case
+from .case import Column, run_case
 from .deprecation import renamed_keyword
 from .errors import CONVERGED, OUTCOMES, NumericalError
 from .executor import Executor
@@ -38,7 +38,7 @@ from .plotting import plot_stress_map
 from .settings import RelaxSettings, SteadySettings
 from .stability import stability
 
-__all__ = ["LEVELS", "sample_cases", "run_batch", "run_stress"]
+__all__ = ["LEVELS", "COLUMNS", "sample_cases", "run_batch", "run_stress"]
 
 LEVELS: dict[str, list[float]] = {
     "S": [100.0, 1000.0, 3000.0],
@@ -94,6 +94,15 @@ def sample_cases(n_random: int, seed: int = 0) -> list[dict]:
         add({name: float(columns[name][i]) for name in LEVELS})
     return cases
 
+
+#: the harness's entries beyond a case's row (:data:`granpde.case.ROW`)
+COLUMNS = (
+    Column(
+        "growth_rate",
+        "leading growth rate of the relaxation's linearisation (NaN where the "
+        "relaxation did not converge)",
+    ),
+)
 
 #: solver settings of the stress harness: a coarser grid and tighter limits
 #: than the defaults, so that every corner ends (converged or classified) fast

@@ -22,6 +22,6 @@ def test_stress_rows_have_the_growth_rate():
     )
     assert rows[0]["growth_rate"] == pytest.approx(expected, rel=1e-9)
     assert rows[0]["growth_rate"] == pytest.approx(-1.0565, abs=1e-3)
-    assert rows[1]["relax"] != "converged" and math.isnan(rows[1]["growth_rate"])
+    assert rows[1]["relax_status"] != "converged" and math.isnan(rows[1]["growth_rate"])
     report = _report(rows, 1.0)
     assert "Leading growth rate" in report and "1 cases" in report

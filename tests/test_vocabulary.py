@@ -119,11 +119,11 @@ def test_every_number_of_the_row_reaches_sweep_nc(tmp_path):
 
 
 def test_stress_rows_use_the_row_keys():
-    from granpde.stress import LEVELS, RELAX, STEADY, run_batch
+    from granpde.stress import COLUMNS, LEVELS, RELAX, STEADY, run_batch
 
     base = [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0]
     (row,) = run_batch([dict(zip(LEVELS, base, strict=True))], STEADY, RELAX)
-    assert set(row) - set(LEVELS) <= {c.name for c in ROW}
+    assert set(row) - set(LEVELS) <= {c.name for c in (*ROW, *COLUMNS)}
     assert row["steady_status"] == row["relax_status"] == "converged"
     for old in ("steady", "relax", "steady_time", "relax_time"):
         assert old not in row
