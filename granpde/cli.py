@@ -39,6 +39,7 @@ from pathlib import Path
 # is the reason for the imports found there.
 from .errors import NumericalError
 from .executor import MAX_CASES, ExecutorError
+from .files import recording_command
 from .params import C_NORMAL, PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
 
@@ -802,10 +803,11 @@ class _QuietEnd:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``granpde`` command; returns the exit status."""
     program = argv is None  # the granpde command, not a call from Python
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = make_parser().parse_args(argv)
     start = time.perf_counter()
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), recording_command(argv):
             warnings.simplefilter("default")  # show each warning once
             warnings.showwarning = _warning_line(args.command)
             code = args.func(args)

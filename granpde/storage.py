@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import os
 import re
-import shlex
-import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -24,7 +22,7 @@ import xarray as xr
 
 from . import model
 from ._version import __version__
-from .files import check_output_path, write_atomic
+from .files import check_output_path, running_command, write_atomic
 from .params import C_NORMAL, C_NORMAL_NAME, PARAM_INFO, Params
 
 __all__ = [
@@ -42,6 +40,7 @@ __all__ = [
     "default_title",
     "write_netcdf",
     "netcdf_bytes",
+    "PYTHON_HISTORY",
 ]
 
 #: the value of the global attribute ``Conventions``
@@ -220,13 +219,15 @@ def _is_default(text, defaults) -> bool:
     return not text or any(str(text).startswith(d) for d in defaults)
 
 
-def _command() -> str:
-    argv = sys.argv or [""]
-    prog = Path(argv[0])
-    name = prog.parent.name if prog.name == "__main__.py" else prog.name  # -m
-    if name == "granpde":
-        return shlex.join(argv[1:])  # the command line
-    return f"(python: {shlex.join([name, *argv[1:]])})"
+#: the history entry of a file written from Python with no ``history`` given
+PYTHON_HISTORY = "(python)"
+
+
+def _history_entry(history: str | None) -> str:
+    if history is not None:
+        return history
+    command = running_command()
+    return PYTHON_HISTORY if command is None else command
 
 
 def _source(attrs: dict, version: str) -> str:
@@ -238,7 +239,7 @@ def _source(attrs: dict, version: str) -> str:
     return f"granpde {version}"
 
 
-def _global_attrs(ds: xr.Dataset, title: str | None) -> dict:
+def _global_attrs(ds: xr.Dataset, title: str | None, history: str | None) -> dict:
     """``ds.attrs`` with the CF global attributes filled in (a copy)."""
     attrs = _netcdf_values(ds.attrs)
     attrs["Conventions"] = CONVENTIONS
@@ -252,7 +253,7 @@ def _global_attrs(ds: xr.Dataset, title: str | None) -> dict:
     if C_NORMAL_NAME in attrs or C_NORMAL_NAME in ds.variables:
         attrs.setdefault("comment", _C_NORMAL_COMMENT)
     stamp = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-    line = f"{stamp} granpde {__version__} {_command()}"
+    line = f"{stamp} granpde {__version__} {_history_entry(history)}"
     attrs["history"] = f"{attrs['history']}\n{line}" if attrs.get("history") else line
     return attrs
 
@@ -291,9 +292,9 @@ def _cf_layout(ds: xr.Dataset) -> xr.Dataset:
     return ds.rename(names) if names else ds
 
 
-def _cf_dataset(ds: xr.Dataset, title: str | None) -> xr.Dataset:
+def _cf_dataset(ds: xr.Dataset, title: str | None, history: str | None) -> xr.Dataset:
     """A shallow copy of ``ds`` laid out and annotated as CF wants."""
-    attrs = _global_attrs(ds, title)
+    attrs = _global_attrs(ds, title, history)
     _check_attr_names("the Dataset", attrs)
     out = _cf_layout(ds.copy(deep=False))
     out.attrs = attrs
@@ -325,7 +326,9 @@ def _encoding(ds: xr.Dataset) -> dict:
     return enc
 
 
-def netcdf_bytes(ds: xr.Dataset, *, title: str | None = None) -> memoryview:
+def netcdf_bytes(
+    ds: xr.Dataset, *, title: str | None = None, history: str | None = None
+) -> memoryview:
     """The CF-1.11 NetCDF file of ``ds`` (see :func:`write_netcdf`), in memory.
 
     HDF5 writes into memory only, so it never meets a failing device: after a
@@ -336,7 +339,7 @@ def netcdf_bytes(ds: xr.Dataset, *, title: str | None = None) -> memoryview:
     Raises:
         ValueError: an attribute name is not a valid CF name.
     """
-    cf = _cf_dataset(ds, title)
+    cf = _cf_dataset(ds, title, history)
     with _local_lock():
         return cf.to_netcdf(engine="h5netcdf", encoding=_encoding(cf))
 
@@ -364,13 +367,14 @@ def write_netcdf(
     overwrite: bool = False,
     *,
     title: str | None = None,
+    history: str | None = None,
 ) -> Path:
     """Write ``ds`` as a CF-1.11 NetCDF file, compressed, atomically.
 
     The file gets what CF asks for and ``ds`` may lack (``ds`` itself is not
     changed): ``Conventions``, ``title`` (``title``, else the Dataset's own,
     else :func:`default_title`), ``history`` (a line with the UTC time, the
-    granpde version and the command is appended), ``source``, ``references``,
+    granpde version and ``history`` is appended), ``source``, ``references``,
     ``long_name`` and ``units`` of every known variable (:data:`VARIABLES`,
     :data:`UNITS`), no ``_FillValue`` on coordinates or where nothing is
     missing, valid names (:func:`cf_name`) and no string coordinate variables.
@@ -381,10 +385,21 @@ def write_netcdf(
     process killed while writing, or a full disk, leaves the previous version
     (or nothing) in place.
 
+    Args:
+        ds: the Dataset to write.
+        path: the file.
+        overwrite: replace an existing file.
+        title: the file's ``title``.
+        history: what made the file, for its ``history`` line, e.g. a
+            script's command line. Default: the command line of the running
+            ``granpde`` command (:func:`granpde.files.recording_command`), else
+            ``"(python)"``; never the interpreter's ``sys.argv``.
+
     Raises:
         FileExistsError: ``path`` exists and ``overwrite`` is false.
         ValueError: an attribute name is not a valid CF name.
         DiskFullError: no room for the file (an ``OSError``, errno ENOSPC).
     """
     path = check_output_path(path, overwrite)  # before the work of building it
-    return write_atomic(path, netcdf_bytes(ds, title=title), overwrite=True)
+    data = netcdf_bytes(ds, title=title, history=history)
+    return write_atomic(path, data, overwrite=True)
