@@ -1,11 +1,26 @@
-"""Shared fixtures: one cached steady solve per parameter set and tolerance."""
+"""Shared fixtures and helpers.
+
+One cached steady solve per parameter set and tolerance; the command line as
+a process (for the tests where the process is the point); the synchronous
+executor; scene files. Test modules import the helpers with
+``from conftest import ...`` (pytest puts ``tests/`` on the path).
+"""
 
 from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import granpde
 from granpde import Params, solve_steady
+from granpde.executor import Executor
 
 #: uniform evaluation grid for profiles (the solver's C1 interpolant is sampled)
 FINE_Y = np.linspace(-1.0, 1.0, 4001)
@@ -32,3 +47,97 @@ def steady():
         return cache[key]
 
     return solve
+
+
+# -- the command line as a process -----------------------------------------------------
+# Most command-line tests call ``granpde.cli.main([...])`` in this process: a
+# process costs 2-3 s of imports. These helpers are for the tests where the
+# process is the point (a real signal, pipe, exit status of the interpreter,
+# or a clean import), each of which says so beside its call.
+
+#: the command line as a process of this interpreter (no dependence on PATH)
+GRANPDE = [sys.executable, "-m", "granpde"]
+#: guard against a hang, not a timing assertion
+GUARD = 120.0
+#: the executor of the tests that run cases in this process
+SYNC = Executor("synchronous", progress=False)
+
+
+def cli_env() -> dict:
+    """The environment of a ``granpde`` process: this tree first on the path."""
+    root = str(Path(granpde.__file__).resolve().parents[1])
+    path = os.environ.get("PYTHONPATH", "")
+    return {**os.environ, "PYTHONPATH": f"{root}{os.pathsep}{path}" if path else root}
+
+
+def run_cli(*args: str, cwd: Path | None = None, timeout: float = GUARD):
+    """``granpde ARGS`` as a process: (exit status, stdout, stderr)."""
+    proc = subprocess.run(
+        [*GRANPDE, *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=timeout,
+        env=cli_env(),
+    )
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def start_cli(*args: str, cwd: Path | None = None, **popen) -> subprocess.Popen:
+    """``granpde ARGS`` started as a process, its output piped."""
+    return subprocess.Popen(
+        [*GRANPDE, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=cwd,
+        env=cli_env(),
+        **popen,
+    )
+
+
+def wait_for(proc: subprocess.Popen, ready, what: str) -> None:
+    """Wait until ``ready()`` holds; fail if the process ends first."""
+    deadline = time.monotonic() + GUARD
+    while not ready():
+        if proc.poll() is not None:
+            out, err = proc.communicate()
+            pytest.fail(f"ended (code {proc.returncode}) before {what}:\n{err}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"no {what} within {GUARD} s")
+        time.sleep(0.05)
+
+
+def interrupt(proc: subprocess.Popen) -> tuple[int, str, str]:
+    """SIGINT ``proc`` and wait for it: (exit status, stdout, stderr)."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=GUARD)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return proc.returncode, out, err
+
+
+def one_line(err: str, *words: str) -> str:
+    """The single stderr line of a failed command, checked for ``words``."""
+    assert "Traceback" not in err, err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    for word in words:
+        assert word in lines[0], (word, lines[0])
+    return lines[0]
+
+
+def write_scene(path: Path, text: str) -> Path:
+    """Write a scene file (TOML) and return its path."""
+    path.write_text(text)
+    return path
+
+
+def dead_pid() -> int:
+    """The id of a process that has ended (a dead writer's)."""
+    proc = subprocess.Popen(["true"])
+    proc.wait()
+    return proc.pid

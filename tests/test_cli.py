@@ -1,22 +1,17 @@
-"""The granpde command line, run in-process through main() and as a process.
+"""The granpde command line, run in-process through main().
 
-Processes are started as ``python -m granpde`` with this interpreter, so the
-tests do not depend on the venv's ``bin/`` being on PATH.
+``python -m granpde`` as a process (its exit statuses, one-line errors,
+signals and pipes) is tested in test_faults.py, test_input_edges.py,
+test_interrupts.py and test_disk.py.
 """
 
 from __future__ import annotations
-
-import subprocess
-import sys
 
 import pytest
 import xarray as xr
 
 from granpde import Params
 from granpde.cli import main
-
-#: the command line as a process of this interpreter
-GRANPDE = [sys.executable, "-m", "granpde"]
 
 
 def test_steady_writes_netcdf_and_prints_summary(tmp_path, capsys):
@@ -87,21 +82,12 @@ def test_compare_missing_or_bad_file(tmp_path, capsys):
     assert "bad.nc" in capsys.readouterr().err
 
 
-def test_help_lists_every_parameter_with_default():
-    proc = subprocess.run(
-        [*GRANPDE, "steady", "--help"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
+def test_help_lists_every_parameter_with_default(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["steady", "--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
     defaults = Params().as_dict()
     for name in defaults:
-        assert f"--{name}" in proc.stdout
-    assert "default 0.68" in proc.stdout  # phi_c
-
-
-def test_entry_point_runs_as_a_process(tmp_path):
-    proc = subprocess.run(
-        [*GRANPDE, "steady", "--k", "-1"], capture_output=True, text=True
-    )
-    assert proc.returncode == 2 and "k=-1" in proc.stderr
+        assert f"--{name}" in text
+    assert "default 0.68" in text  # phi_c

@@ -20,15 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from test_faults import _dead_pid, one_line, run_cli, write_scene
+from conftest import SYNC, dead_pid, one_line, run_cli, write_scene
 
 from granpde.cli import main
-from granpde.executor import Executor
 from granpde.files import DiskFullError, OutputSet, check_free_space
 from granpde.storage import write_netcdf
 from granpde.sweeps import sweep
 
-SYNC = Executor("synchronous", progress=False)
 DISK_KB = 300
 
 
@@ -235,7 +233,7 @@ def test_busy_output_folder_refused_before_work(tmp_path, capsys, monkeypatch, c
         holder.kill()
         holder.wait()
     monkeypatch.undo()
-    (out / ".lock").write_text(str(_dead_pid()))
+    (out / ".lock").write_text(str(dead_pid()))
     assert main(args) == 0
     assert not (out / ".lock").exists()
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
@@ -248,7 +246,7 @@ def test_two_fits_into_one_folder_do_not_mix(tmp_path):
     import json
     import time
 
-    from test_faults import start_cli
+    from conftest import start_cli
 
     csv = csv_data(tmp_path)
     out = tmp_path / "fit"
@@ -313,7 +311,7 @@ def test_resume_removes_dead_batch_temporaries(tmp_path):
     grid = {"N": [0.35, 0.4]}
     sweep(grid=grid, executor=SYNC, out=out, points=21)
     batches = out / "batches"
-    dead = batches / f".batch-0123456789ab.nc.{_dead_pid()}.k3j_x9.tmp"
+    dead = batches / f".batch-0123456789ab.nc.{dead_pid()}.k3j_x9.tmp"
     live = batches / f".batch-ba9876543210.nc.{os.getppid()}.q1w2e3.tmp"
     dead.write_bytes(b"\0" * 110_000)  # a batch being written at the kill
     live.write_bytes(b"busy")  # a live writer's file is not touched
@@ -326,7 +324,7 @@ def test_fresh_sweep_not_blocked_by_dead_temporary(tmp_path):
     """A folder whose only content is a dead writer's temporary holds no sweep."""
     out = tmp_path / "sw"
     (out / "batches").mkdir(parents=True)
-    dead = out / "batches" / f".batch-0123456789ab.nc.{_dead_pid()}.abc.tmp"
+    dead = out / "batches" / f".batch-0123456789ab.nc.{dead_pid()}.abc.tmp"
     dead.write_bytes(b"half")
     ds = sweep(grid={"N": [0.35]}, executor=SYNC, out=out, points=21)
     assert not dead.exists()

@@ -16,13 +16,24 @@ import os
 import signal
 import subprocess
 import sys
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import (
+    GUARD,
+    SYNC,
+    cli_env,
+    dead_pid,
+    interrupt,
+    one_line,
+    run_cli,
+    start_cli,
+    wait_for,
+    write_scene,
+)
 from pde.trackers.base import TrackerBase
 
 import granpde
@@ -32,80 +43,6 @@ from granpde.executor import MAX_BATCH, Executor
 from granpde.params import PhysicalRangeWarning
 from granpde.scene import MAX_CASES, SceneError, load_scene
 from granpde.sweeps import SweepError, expand_grid, sweep
-
-#: the command line as a process of this interpreter
-GRANPDE = [sys.executable, "-m", "granpde"]
-SYNC = Executor("synchronous", progress=False)
-#: guard against a hang, not a timing assertion
-GUARD = 120.0
-
-
-def run_cli(*args: str, cwd: Path | None = None, timeout: float = GUARD):
-    """``granpde ARGS`` as a process: (exit status, stdout, stderr)."""
-    proc = subprocess.run(
-        [*GRANPDE, *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=timeout,
-        env=_env(),
-    )
-    return proc.returncode, proc.stdout, proc.stderr
-
-
-def _env() -> dict:
-    root = str(Path(granpde.__file__).resolve().parents[1])
-    path = os.environ.get("PYTHONPATH", "")
-    return {**os.environ, "PYTHONPATH": f"{root}{os.pathsep}{path}" if path else root}
-
-
-def start_cli(*args: str, cwd: Path | None = None) -> subprocess.Popen:
-    return subprocess.Popen(
-        [*GRANPDE, *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=cwd,
-        env=_env(),
-    )
-
-
-def wait_for(proc: subprocess.Popen, ready, what: str) -> None:
-    """Wait until ``ready()`` holds; fail if the process ends first."""
-    deadline = time.monotonic() + GUARD
-    while not ready():
-        if proc.poll() is not None:
-            out, err = proc.communicate()
-            pytest.fail(f"ended (code {proc.returncode}) before {what}:\n{err}")
-        if time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"no {what} within {GUARD} s")
-        time.sleep(0.05)
-
-
-def interrupt(proc: subprocess.Popen) -> tuple[int, str, str]:
-    proc.send_signal(signal.SIGINT)
-    try:
-        out, err = proc.communicate(timeout=GUARD)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    return proc.returncode, out, err
-
-
-def one_line(err: str, *words: str) -> str:
-    """The single stderr line of a failed command, checked for ``words``."""
-    assert "Traceback" not in err, err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    for word in words:
-        assert word in lines[0], (word, lines[0])
-    return lines[0]
-
-
-def write_scene(path: Path, text: str) -> Path:
-    path.write_text(text)
-    return path
 
 
 # -- 1. Ctrl-C is an interruption, not a numerical failure -----------------------------
@@ -225,7 +162,7 @@ def test_ctrl_c_run_exits_130_without_further_cases(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=_env(),
+        env=cli_env(),
     )
     wait_for(proc, sentinel.exists, "the first case's relaxation")
     code, stdout, err = interrupt(proc)
@@ -618,17 +555,11 @@ def test_binary_toml_error_names_file(tmp_path, capsys):
     one_line(capsys.readouterr().err, "bin.toml")
 
 
-def _dead_pid() -> int:
-    proc = subprocess.Popen(["true"])
-    proc.wait()
-    return proc.pid
-
-
 def test_killed_flush_temporaries_cleaned_on_next_write(tmp_path):
     from granpde.storage import write_netcdf
 
     path = tmp_path / "x.nc"
-    dead = tmp_path / f".x.nc.{_dead_pid()}.abc123.tmp"
+    dead = tmp_path / f".x.nc.{dead_pid()}.abc123.tmp"
     live = tmp_path / f".x.nc.{os.getppid()}.def456.tmp"  # a live writer's file
     dead.write_bytes(b"half")
     live.write_bytes(b"busy")

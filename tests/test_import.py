@@ -69,6 +69,11 @@ def test_cli_help_loads_no_heavy_module(argv):
     assert loaded_after(f"{code}\nimport sys\nassert 'numpy' not in sys.modules") == []
 
 
+def test_plotting_loads_matplotlib_only_for_a_figure():
+    # moved from test_plotting.py: one helper for fresh-interpreter probes
+    assert "matplotlib" not in loaded_after("import granpde.plotting")
+
+
 def test_a_solver_name_loads_its_module():
     assert "numba" in loaded_after("import granpde; granpde.relax")
 

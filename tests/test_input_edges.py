@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from test_faults import one_line, run_cli, write_scene
+from conftest import one_line, run_cli, write_scene
 
 import granpde
 from granpde import Params, RelaxSettings, SettingsError, SteadySettings

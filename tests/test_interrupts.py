@@ -17,7 +17,7 @@ import time
 
 import psutil
 import pytest
-from test_faults import GRANPDE, GUARD, _env, one_line, write_scene
+from conftest import GUARD, cli_env, one_line, start_cli, write_scene
 
 #: what must not appear on stderr after a Ctrl-C
 NOISE = (
@@ -31,15 +31,7 @@ NOISE = (
 
 def start_group(*args: str, cwd=None) -> subprocess.Popen:
     """``granpde ARGS`` as the leader of a new process group (its workers join it)."""
-    return subprocess.Popen(
-        [*GRANPDE, *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=cwd,
-        env=_env(),
-        start_new_session=True,
-    )
+    return start_cli(*args, cwd=cwd, start_new_session=True)
 
 
 def workers_running(proc: subprocess.Popen, n: int) -> bool:
@@ -142,7 +134,7 @@ def run_with_ctrl_c_at_exit(*args: str) -> subprocess.CompletedProcess:
         [sys.executable, "-c", AT_EXIT, *args],
         capture_output=True,
         text=True,
-        env=_env(),
+        env=cli_env(),
         timeout=GUARD,
     )
 

@@ -3,8 +3,8 @@ opens with the netCDF-C library and reads back as the Dataset that was written."
 
 from __future__ import annotations
 
-import subprocess
-import sys
+import contextlib
+import io
 import textwrap
 from pathlib import Path
 
@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 import xarray as xr
 from compliance_checker.runner import CheckSuite
+from conftest import SYNC
 
 from granpde import Params, __version__, relax, solve_steady, sweep
-from granpde.executor import Executor
+from granpde.cli import main
 from granpde.params import C_NORMAL, C_NORMAL_NAME
 from granpde.runner import run_scene
 from granpde.scene import load_scene
@@ -124,34 +125,27 @@ def assert_round_trip(written: xr.Dataset, path: Path) -> xr.Dataset:
     return back
 
 
-def _granpde(*args: str, cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "granpde", *args],
-        cwd=cwd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-
-
 @pytest.fixture(scope="module")
 def cli_files(tmp_path_factory) -> Path:
-    """One file of every kind, written by the command line (four processes)."""
+    """One file of every kind, written by the command line (``main`` in this
+    process: the files, not a process, are the point; the history records
+    the command's own arguments, test_storage.py)."""
     root = tmp_path_factory.mktemp("cf")
     (root / "scene.toml").write_text(textwrap.dedent(SCENE))
     (root / "sweep.toml").write_text(textwrap.dedent(SWEEP))
-    procs = [
-        _granpde("steady", "--out", "steady.nc", cwd=root),
-        _granpde("relax", "--n", "32", "--quiet", "--out", "relax.nc", cwd=root),
-        _granpde("run", "scene.toml", "--out", "run", "--quiet", cwd=root),
-        _granpde(
-            "sweep", "sweep.toml", "--scheduler", "synchronous", "--out", "sweep",
-            "--quiet", cwd=root,
-        ),
+    commands = [
+        ["steady", "--out", "steady.nc"],
+        ["relax", "--n", "32", "--quiet", "--out", "relax.nc"],
+        ["run", "scene.toml", "--out", "run", "--quiet"],
+        ["sweep", "sweep.toml", "--scheduler", "synchronous", "--out", "sweep",
+         "--quiet"],
     ]  # fmt: skip
-    for proc in procs:
-        output, _ = proc.communicate(timeout=300)
-        assert proc.returncode == 0, output
+    with contextlib.chdir(root):
+        for argv in commands:
+            output = io.StringIO()
+            with contextlib.redirect_stdout(output), contextlib.redirect_stderr(output):
+                code = main(argv)
+            assert code == 0, (argv, output.getvalue())
     return root
 
 
@@ -235,7 +229,7 @@ def test_sweep_round_trip(tmp_path):
     ds = sweep(
         Params(),
         {"alpha_deg": [20, 80], "G": [2.5]},
-        executor=Executor("synchronous", progress=False),
+        executor=SYNC,
         out=tmp_path,
         points=11,
     )

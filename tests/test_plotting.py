@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -72,12 +70,6 @@ def _check_png(path, n_axes: int, saved: list) -> None:
     with Image.open(path) as im:
         im.verify()
     assert len(saved[-1].axes) == n_axes
-
-
-def test_import_is_lazy():
-    # matplotlib is imported only when a figure is made
-    code = "import sys, granpde.plotting; sys.exit('matplotlib' in sys.modules)"
-    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
 def test_has_display_follows_environment(monkeypatch):

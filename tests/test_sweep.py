@@ -11,13 +11,12 @@ import time
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import SYNC
 
 import granpde
 from granpde import Params, RelaxSettings, SteadySettings
 from granpde.executor import Executor
 from granpde.sweeps import SweepError, expand_grid, sweep
-
-SYNC = Executor("synchronous", progress=False)
 
 distributed = pytest.importorskip("distributed")
 
