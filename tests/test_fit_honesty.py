@@ -6,16 +6,18 @@ Each test here failed before the fix it checks.
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import one_line
 from scipy import sparse
 from test_fit import N_CELLS, TRUTH, synthetic
 
 import granpde
 from granpde import FitWarning, Params
-from granpde.cli import _parse_bounds, main
+from granpde.cli import main
 from granpde.fit import (
     MAX_DATA_ROWS,
     MAX_STARTS,
@@ -299,9 +301,15 @@ def test_a_junk_netcdf_file_gives_one_line(tmp_path):
         ("B31:0:3,B31:1:2", "'B31' is given twice"),
     ],
 )
-def test_cli_bounds_are_checked(text, match):
-    with pytest.raises(ValueError, match=match):
-        _parse_bounds(text)
+def test_cli_bounds_are_checked(tmp_path, capsys, monkeypatch, text, match):
+    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", _never_fit)
+    argv = ["fit", "d.csv", "--free", "B31", "--bounds", text]
+    assert main([*argv, "--out", str(tmp_path / "fit")]) == 2
+    one_line(capsys.readouterr().err, match)
+
+
+def _never_fit(*args, **kwargs):
+    pytest.fail("fit ran although its --bounds were bad")
 
 
 @pytest.mark.parametrize(
@@ -319,11 +327,20 @@ def test_python_bounds_are_checked(noisy, bounds, error, match):
         granpde.fit(noisy, ["B31"], n=N_CELLS, bounds=bounds)
 
 
-def test_cli_bounds_still_work():
-    assert _parse_bounds("Br:-50:,B31::inf") == {
-        "Br": (-50.0, None),
-        "B31": (None, math.inf),
-    }
+def test_cli_bounds_still_work(tmp_path, capsys, monkeypatch):
+    """Open ends and inf reach fit as they were given."""
+    seen = {}
+
+    def record(data, free, start, *, bounds, **kwargs):
+        seen.update(bounds)
+        msg = "recorded"
+        raise ValueError(msg)  # stop here: the bounds are the point
+
+    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", record)
+    argv = ["fit", "d.csv", "--free", "Br,B31", "--bounds", "Br:-50:,B31::inf"]
+    assert main([*argv, "--out", str(tmp_path / "fit")]) == 2
+    one_line(capsys.readouterr().err, "recorded")
+    assert seen == {"Br": (-50.0, None), "B31": (None, math.inf)}
 
 
 def test_one_sigma_for_all_points_and_array_bounds(noisy, reference):

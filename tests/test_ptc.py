@@ -29,7 +29,7 @@ def ptc_runs():
 
 
 @pytest.mark.parametrize("name", list(ALL_CASES))
-def test_ptc_converges_from_uniform_start_in_few_factorisations(ptc_runs, name):
+def test_ptc_converges_in_few_factorisations_and_conserves_mean(ptc_runs, name):
     ds = ptc_runs[name]
     assert ds.attrs["converged"] == 1
     assert ds.attrs["final_residual"] < TOL
@@ -37,12 +37,9 @@ def test_ptc_converges_from_uniform_start_in_few_factorisations(ptc_runs, name):
     assert steps > 0
     assert rejected >= 0
     assert steps + rejected <= BOUNDS[name]
-
-
-@pytest.mark.parametrize("name", list(ALL_CASES))
-def test_ptc_conserves_mean_and_keeps_phi_positive(ptc_runs, name):
-    ds, p = ptc_runs[name], ALL_CASES[name]
-    phi = ds.phi.values[-1]
+    # the mean and the positivity of phi at the end of the stiff corners too
+    # (every frame of the figure cases: test_relax.py)
+    phi, p = ds.phi.values[-1], ALL_CASES[name]
     assert abs(phi.mean() - p.N) <= 1e-12 * p.N
     assert np.all(phi > 0)
 

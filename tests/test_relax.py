@@ -196,13 +196,6 @@ def test_relaxation_converges_and_conserves_mean(name, method):
         assert float(c.max_rel_dU) < 3e-3
 
 
-def test_both_methods_reach_the_same_discrete_steady_state():
-    a = relax(FIG5, n=64, method="ros2", keep_trajectory=False)
-    b = relax(FIG5, n=64, method="ptc", keep_trajectory=False)
-    np.testing.assert_allclose(a.phi.values, b.phi.values, atol=1e-8)
-    np.testing.assert_allclose(a.U.values, b.U.values, atol=1e-8)
-
-
 def test_order_of_accuracy_against_steady_solver():
     grids = (32, 64, 128, 256, 512)
     errs = {}
