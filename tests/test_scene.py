@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -131,7 +132,11 @@ def test_warm_start_between_close_sweep_members(tmp_path):
 
 
 def test_quickstart_scene_writes_everything(tmp_path):
-    r = run_scene(load_scene(RUNS / "quickstart.toml"), tmp_path, echo=False)
+    scene = load_scene(RUNS / "quickstart.toml")
+    # the outputs are the point, not their length: 12 frames, not up to 200
+    # (encoding the GIF took most of this test's time)
+    scene = dataclasses.replace(scene, relax=scene.relax.replace(max_frames=12))
+    r = run_scene(scene, tmp_path, echo=False)
     assert r.failed == 0
     names = {p.name for p in r.files}
     for expected in (
