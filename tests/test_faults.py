@@ -283,16 +283,15 @@ def test_sweep_honours_scene_relax_table(tmp_path):
 
 
 # -- 5. --compare does not sink a good run ---------------------------------------------
-def test_relax_compare_does_not_sink_good_run(tmp_path):
+def test_relax_compare_does_not_sink_good_run(tmp_path, capsys):
     out = tmp_path / "cmp.nc"
-    code, stdout, err = run_cli(
-        "relax", "--compare", "--Br=-1e4", "--S", "5000", "--quiet", "--out", str(out)
-    )
-    assert code == 0, err
-    assert "peak U" in stdout and "vs steady" in stdout
-    code, stdout, err = run_cli("compare", str(out))
-    assert code == 0, err
-    assert "max_rel_dU" in stdout
+    args = ["relax", "--compare", "--Br=-1e4", "--S", "5000", "--quiet"]
+    code = main([*args, "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "peak U" in captured.out and "vs steady" in captured.out
+    assert main(["compare", str(out)]) == 0
+    assert "max_rel_dU" in capsys.readouterr().out
 
 
 # -- 6. frame and flush options checked before any work --------------------------------

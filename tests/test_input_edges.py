@@ -99,10 +99,9 @@ def test_pypde_methods_that_cannot_run_refused_at_validation(name):
         assert f"({name} is for " in str(info.value)  # and why not this one
 
 
-def test_pypde_method_refused_by_cli_exit_2():
-    code, _, err = run_cli("relax", "--n", "16", "--method", "py-pde:milstein")
-    assert code == 2
-    one_line(err, "method='py-pde:milstein'", "euler")
+def test_pypde_method_refused_by_cli_exit_2(capsys):
+    assert main(["relax", "--n", "16", "--method", "py-pde:milstein"]) == 2
+    one_line(capsys.readouterr().err, "method='py-pde:milstein'", "euler")
 
 
 @pytest.mark.filterwarnings("ignore:`ExplicitSolver` is deprecated")
@@ -227,6 +226,8 @@ def test_argparse_errors_are_one_line_exit_2(capsys, argv, words):
 
 
 def test_argparse_error_one_line_from_the_command():
+    # a process: the program name comes from the interpreter's argv[0]
+    # (``python -m granpde``), and argparse exits the interpreter itself
     code, out, err = run_cli("relax", "--n", "1.5")
     assert code == 2 and not out
     one_line(err, "granpde relax: error: argument --n", "--help")
