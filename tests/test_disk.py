@@ -115,6 +115,7 @@ def test_full_disk_exits_3_one_line_nothing_left(tmp_path, disk, args, name, lea
     scene = write_scene(tmp_path / "full.toml", SCENE)
     fill(disk, leave)
     argv = [a.format(d=disk, scene=scene) for a in args]
+    # a process: a failed HDF5 write can crash the interpreter (segfault)
     code, _, err = run_cli(*argv)
     assert_disk_full(code, err, name)
     assert leftovers(disk) == []
@@ -128,6 +129,7 @@ def test_full_disk_during_trajectory_flushes_removes_running_file(disk):
     (status "running") is removed, not left for ever."""
     fill(disk, 48)
     out = disk / "r.nc"
+    # a process: a failed HDF5 write can crash the interpreter (segfault)
     code, _, err = run_cli(
         "relax", "--n", "512", "--keep_trajectory", "--flush_interval", "0",
         "--quiet", "--out", str(out),
@@ -143,6 +145,7 @@ def test_full_disk_fit_leaves_no_outputs_and_keeps_the_old_set(tmp_path, disk):
     out = disk / "fit"
     args = ["fit", str(csv), "--free", "B31,Br", "--n", "64", "--out", str(out)]
     fill(disk, 40)
+    # a process: a failed HDF5 write can crash the interpreter (segfault)
     code, _, err = run_cli(*args)
     assert_disk_full(code, err, "fit")
     assert not out.exists()  # created by the run, removed with it
@@ -165,6 +168,7 @@ def test_no_room_for_the_lock_refused_before_work(tmp_path, disk):
     csv = csv_data(tmp_path)
     fill(disk, 0)
     out = disk / "fit"
+    # a process: the exit status and stderr of the command on a full disk
     code, _, err = run_cli("fit", str(csv), "--free", "B31", "--out", str(out))
     assert_disk_full(code, err, ".lock")
     assert not out.exists()
@@ -251,6 +255,7 @@ def test_two_fits_into_one_folder_do_not_mix(tmp_path):
     csv = csv_data(tmp_path)
     out = tmp_path / "fit"
     args = ["fit", str(csv), "--free", "B31,Br", "--n", "128", "--out", str(out)]
+    # a process: a second live writer holding the folder's lock
     first = start_cli(*args, "--starts", "3")
     deadline = time.monotonic() + 60
     while not (out / ".lock").exists():

@@ -48,6 +48,7 @@ from granpde.sweeps import SweepError, expand_grid, sweep
 # -- 1. Ctrl-C is an interruption, not a numerical failure -----------------------------
 def test_ctrl_c_relax_cli_exits_130_file_marked_interrupted(tmp_path):
     out = tmp_path / "int.nc"
+    # a process: a real SIGINT while the compiled relaxation runs
     proc = start_cli(
         "relax", "--n", "16384", "--G", "10", "--rtol", "1e-6",
         "--flush_interval", "0", "--quiet", "--out", str(out),
@@ -156,6 +157,7 @@ sys.exit(granpde.cli.main(sys.argv[1:]))
 def test_ctrl_c_run_exits_130_without_further_cases(tmp_path):
     scene = write_scene(tmp_path / "slow.toml", SLOW_SCENE)
     out, sentinel = tmp_path / "out", tmp_path / "stepping"
+    # a process: a real SIGINT between the cases of a scene
     proc = subprocess.Popen(
         [sys.executable, "-c", ANNOUNCING_CLI, str(sentinel)]
         + ["run", str(scene), "--out", str(out), "--quiet"],
@@ -192,6 +194,7 @@ def test_ctrl_c_sweep_synchronous_resume_recomputes_interrupted(tmp_path):
     scene = write_scene(tmp_path / "s.toml", SWEEP_SCENE)
     out = tmp_path / "out"
     args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    # a process: a real SIGINT during a sweep
     proc = start_cli(*args, "--quiet")
     wait_for(proc, lambda: any((out / "batches").glob("batch-*.nc")), "the first batch")
     code, _, err = interrupt(proc)
@@ -447,6 +450,7 @@ def test_os_and_input_errors_exit_2_one_line(tmp_path, capsys, monkeypatch, case
 def test_unreachable_scheduler_exits_3_leaves_no_folder(tmp_path):
     scene = _grid_scene(tmp_path)
     out = tmp_path / "out"
+    # a process: the exit status of a command that cannot reach its scheduler
     code, _, err = run_cli(
         "sweep", str(scene), "--scheduler", "tcp://127.0.0.1:1", "--out", str(out)
     )
@@ -457,6 +461,7 @@ def test_unreachable_scheduler_exits_3_leaves_no_folder(tmp_path):
 
 def test_broken_pipe_has_no_traceback():
     """``granpde steady | head -1``: the reader is gone when the summary comes."""
+    # a process: a real closed pipe on its standard output
     proc = start_cli("steady")
     proc.stdout.close()  # before anything is written: every write hits EPIPE
     try:

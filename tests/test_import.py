@@ -28,6 +28,7 @@ def loaded_after(code: str) -> list[str]:
         f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))"
     )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # a process: a fresh interpreter (what importing loads)
     out = subprocess.run(
         [sys.executable, "-c", probe],
         capture_output=True,

@@ -31,6 +31,7 @@ NOISE = (
 
 def start_group(*args: str, cwd=None) -> subprocess.Popen:
     """``granpde ARGS`` as the leader of a new process group (its workers join it)."""
+    # a process group: a terminal's Ctrl-C reaches the workers too
     return start_cli(*args, cwd=cwd, start_new_session=True)
 
 
@@ -130,6 +131,7 @@ raise SystemExit(granpde.cli.main())
 
 
 def run_with_ctrl_c_at_exit(*args: str) -> subprocess.CompletedProcess:
+    # a process: Ctrl-C during the interpreter's own exit
     return subprocess.run(
         [sys.executable, "-c", AT_EXIT, *args],
         capture_output=True,

@@ -373,6 +373,7 @@ def test_killed_run_leaves_readable_file(tmp_path):
     out, sentinel = run_dir / "killed.nc", tmp_path / "held"
     # frames at t = 0 and 0.01 * 10**(i/10); hold between frames i = 5 and 6
     t_hold = 0.01 * 10**0.55
+    # a process: a real SIGKILL in the middle of a run
     proc = subprocess.Popen(
         [sys.executable, "-c", HELD_RUN, str(out), str(sentinel), repr(t_hold)]
     )

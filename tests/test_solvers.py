@@ -83,6 +83,7 @@ def controller_filters_after(code: str) -> int:
     probe = (
         f"import logging\n{code}\nprint(len(logging.getLogger({CONTROLLER!r}).filters))"
     )
+    # a process: a fresh interpreter (what importing does to logging)
     out = subprocess.run(
         [sys.executable, "-c", probe],
         capture_output=True,
