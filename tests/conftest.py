@@ -8,11 +8,13 @@ executor; scene files. Test modules import the helpers with
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -36,17 +38,38 @@ def steady():
     """``steady(params, tol=1e-7)``: a steady solution on ``FINE_Y``, cached.
 
     Many tests look at the same figure cases; solving each once keeps the
-    suite fast. The returned Dataset must not be modified.
+    suite fast. The returned Dataset must not be modified. The warnings of
+    the solve (a PhysicalRangeWarning where phi leaves [0, 1]) are given
+    again on every call, so that each test asking for such a case sees, and
+    asserts, them whatever ran first.
     """
-    cache: dict[tuple[Params, float], object] = {}
+    cache: dict[tuple[Params, float], tuple[object, list]] = {}
 
     def solve(params: Params, tol: float = 1e-7):
         key = (params, tol)
         if key not in cache:
-            cache[key] = solve_steady(params, tol=tol, y=FINE_Y)
-        return cache[key]
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                ds = solve_steady(params, tol=tol, y=FINE_Y)
+            cache[key] = (ds, caught)
+        ds, caught = cache[key]
+        for w in caught:
+            warnings.warn(w.message, stacklevel=2)
+        return ds
 
     return solve
+
+
+@contextlib.contextmanager
+def warns_each(category: type[Warning], *patterns: str):
+    """``pytest.warns(category, match=p)`` for every pattern: each must be
+    seen; a warning counts for the first pattern it matches; one matching
+    none of them is given again (pytest 8) and shows in the report. For code
+    that warns several things at once."""
+    with contextlib.ExitStack() as stack:
+        for pattern in reversed(patterns):  # the last entered sees them first
+            stack.enter_context(pytest.warns(category, match=pattern))
+        yield
 
 
 # -- the command line as a process -----------------------------------------------------

@@ -9,7 +9,7 @@ import pytest
 import xarray as xr
 from test_steady import LINEAR, exact_linear
 
-from granpde import Params, relax, solve_steady
+from granpde import Params, PhysicalRangeWarning, relax, solve_steady
 from granpde.bench import (
     RelaxTimer,
     _cost_growth,
@@ -34,9 +34,17 @@ def known():
     return p, make_profile_dataset(p, y, U, phi, dU, dphi, {"converged": 1})
 
 
+def _range_warning(ref):
+    """The PhysicalRangeWarning of a solve of the closed-form case, whose
+    phi (no compaction stress) exceeds 1 at the bottom plate."""
+    assert ref.phi.max() > 1
+    return pytest.warns(PhysicalRangeWarning, match=r"phi leaves \[0, 1\]")
+
+
 def test_error_measure_on_known_answer_relaxation(known):
     p, ref = known
-    ds = relax(p, n=64, keep_trajectory=False)
+    with _range_warning(ref):
+        ds = relax(p, n=64, keep_trajectory=False)
     eU, ephi = error_against(ds, ref)
     U_exact, _ = exact_linear(p, ds.y_face.values)
     _, phi_exact = exact_linear(p, ds.y.values)
@@ -49,7 +57,8 @@ def test_error_measure_on_known_answer_relaxation(known):
 
 def test_error_measure_on_known_answer_steady(known):
     p, ref = known
-    ds = solve_steady(p, tol=1e-5)
+    with _range_warning(ref):
+        ds = solve_steady(p, tol=1e-5)
     eU, ephi = error_against(ds, ref)
     assert eU < 1e-6 and ephi < 1e-6
     assert error_against(ref, ref) == (0.0, 0.0)

@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granpde import Params, RelaxSettings, SteadySettings, run_case
+from granpde import (
+    Params,
+    PhysicalRangeWarning,
+    RelaxSettings,
+    SteadySettings,
+    run_case,
+)
 from granpde.case import NUMBERS, OUTCOMES, classify_relax, classify_steady
 from granpde.errors import RelaxationError
 from granpde.steady import STATUS_NODE_LIMIT, SteadyStateError
@@ -43,7 +49,12 @@ def test_real_node_limit_carries_its_status():
 
 def test_phi_outside_unit_interval_is_flagged_for_both_solvers():
     weak = Params(Br=-0.1)  # phi > 1 at the bottom plate
-    case = run_case(weak, SteadySettings(), SMALL)
+    with pytest.warns(PhysicalRangeWarning, match=r"phi leaves \[0, 1\]") as caught:
+        case = run_case(weak, SteadySettings(), SMALL)
+    assert sorted(str(w.message).split(":")[0] for w in caught) == [
+        "relax",
+        "solve_steady",
+    ]
     assert case.row["steady_status"] == "phi leaves [0, 1]"
     assert case.row["relax_status"] == "phi leaves [0, 1]"
     assert case.row["phi_max"] > 1

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import warns_each
 from test_netcdf_cf import assert_cf_clean
 
 import granpde
@@ -18,6 +19,8 @@ from granpde.sensitivity import steady_sensitivities
 
 N_CELLS = 128
 TRUTH = Params(B31=1.3, Br=-12.0)
+#: the FitWarning of a parameter with a standard error larger than itself
+UNDET = "is not determined to better than 100%"
 Y = np.linspace(-0.98, 0.98, 40)
 
 
@@ -260,12 +263,12 @@ def test_runaway_of_phi_c_with_Br_is_reported(noise):
     """phi_c and Br together: the noisy data favour Br -> -infinity."""
     data = synthetic(TRUTH, noise=noise, seed=1)
     start = Params(B31=TRUTH.B31)
-    with pytest.warns(FitWarning, match="runaway"):
+    with warns_each(FitWarning, "runaway", "1 of 1 starts did not converge", UNDET):
         r = granpde.fit(data, ["phi_c", "Br"], start, n=N_CELLS, max_nfev=60)
     assert "Br" in r.poorly_determined
     assert r.params.Br < 10 * start.Br
     assert abs(float(r.correlation.sel(param="phi_c", param2="Br"))) > 0.99
-    with pytest.warns(FitWarning, match="Br stopped at a bound"):
+    with warns_each(FitWarning, "Br stopped at a bound", f"^Br = .* {UNDET}"):
         r = granpde.fit(
             data, ["phi_c", "Br"], start, n=N_CELLS, bounds={"Br": (-50, None)}
         )

@@ -11,9 +11,9 @@ import sys
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import one_line
+from conftest import one_line, warns_each
 from scipy import sparse
-from test_fit import N_CELLS, TRUTH, synthetic
+from test_fit import N_CELLS, TRUTH, UNDET, synthetic
 
 import granpde
 from granpde import FitWarning, Params
@@ -118,7 +118,12 @@ def test_sigmas_too_large_are_flagged(noisy, factor):
         data[f"{v}_sigma"] = (
             noisy[f"{v}_sigma"] * factor if factor else 0 * noisy[v] + 1e3
         )
-    with pytest.warns(FitWarning, match=r"chi2 of U .*P\(chi2 <= this\).*too small"):
+    with warns_each(
+        FitWarning,
+        r"chi2 of U .*P\(chi2 <= this\).*too small",
+        r"chi2 of phi .*P\(chi2 <= this\).*too small",
+        UNDET,  # Br, and B31 too where every sigma is 1e3
+    ):
         r = granpde.fit(data, ["B31", "Br"], n=N_CELLS)
     assert any("error bars follow the given sigmas" in t for t in r.notes)
     # relative sigmas are scaled per variable, which restores the error bars
@@ -146,8 +151,11 @@ def test_a_start_on_a_bound_is_retried(noisy):
 def test_closeness_to_a_bound_is_relative_to_the_scale(noisy):
     """k from 10000 ends at k = 1e-9, strictly inside [0, inf): at its bound."""
     start = Params(k=10_000.0)  # B31 and Br held at wrong values: k -> 0 is best
-    with pytest.warns(
-        FitWarning, match=r"k stopped at a bound .*also after \d retries"
+    with warns_each(
+        FitWarning,
+        r"k stopped at a bound .*also after \d retries",
+        f"^k = .* {UNDET}",
+        r"chi2 of U .*too large",
     ):
         r = granpde.fit(noisy, ["k"], start, n=N_CELLS)
     assert 0 < r.params.k < 1e-3

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import io
 import textwrap
+import warnings
 from pathlib import Path
 
 import netCDF4
@@ -59,11 +60,6 @@ points = 21
 n = 32
 """
 
-# compliance-checker warns about its own deprecated IOOS SOS checker on loading
-pytestmark = pytest.mark.filterwarnings(
-    "ignore:The ioos_sos checker is deprecated:DeprecationWarning"
-)
-
 _SUITE: CheckSuite | None = None
 
 
@@ -73,7 +69,14 @@ def cf_findings(path: Path) -> list[str]:
     global _SUITE
     if _SUITE is None:
         _SUITE = CheckSuite()
-        _SUITE.load_all_available_checkers()
+        with warnings.catch_warnings():
+            # compliance-checker warns about its own deprecated IOOS SOS
+            # checker when it loads them all (wherever the first file is
+            # checked: test_fit.py, test_sensitivity.py use this too)
+            warnings.filterwarnings(
+                "ignore", "The ioos_sos checker is deprecated", DeprecationWarning
+            )
+            _SUITE.load_all_available_checkers()
     ds = _SUITE.load_dataset(str(path))
     results, crashed = _SUITE.run_all(ds, ["cf:1.11"], skip_checks=[])["cf:1.11"]
     report = _SUITE.build_structure("cf:1.11", results, str(path), 1)

@@ -6,17 +6,26 @@ at common points (``solve_steady(p, y=...)``), never through mesh values.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
 import pytest
 from scipy.integrate import cumulative_simpson, simpson
 
-from granpde import Params, SteadyStateError, model, solve_steady
+from granpde import Params, PhysicalRangeWarning, SteadyStateError, model, solve_steady
 from granpde.steady import _coefficients, _scaled_system
 
 BASE = Params()
 RNG = np.random.default_rng(7)
+
+
+def leaving_unit_interval(leaves: bool):
+    """A context asserting the PhysicalRangeWarning of a solve where phi
+    leaves [0, 1] (``leaves``), else nothing."""
+    if leaves:
+        return pytest.warns(PhysicalRangeWarning, match=r"phi leaves \[0, 1\]")
+    return contextlib.nullcontext()
 
 
 def case(**changes) -> Params:
@@ -130,8 +139,9 @@ def test_exact_linear_solution_is_a_solution():
 def test_matches_closed_form_limit(alpha_deg, tol):
     p = case(alpha_deg=alpha_deg, **LINEAR)
     y = np.linspace(-1, 1, 2001)
-    ds = solve_steady(p, tol=tol, y=y)
     U, phi = exact_linear(p, y)
+    with leaving_unit_interval(phi.max() > 1):  # no compaction stress: phi > 1
+        ds = solve_steady(p, tol=tol, y=y)
     eU = np.abs(ds.U.values - U).max() / U.max()
     ephi = np.abs(ds.phi.values - phi).max()
     bound = 1e-8 if tol == 1e-7 else 1e-10
@@ -349,6 +359,9 @@ def test_horizontal_channel_has_no_flow(steady):
     assert np.all(ds.dphi_dy.values < 0)  # pure sedimentation: phi decreases upward
 
 
+#: the figure cases where phi exceeds 1 at the bottom plate (Br = -0.1: a weak
+#: compaction stress, outside the model's physical range)
+WEAK = {case(Br=-0.1)}
 MEAN_CASES = {
     "base": BASE,
     "fig2-Br-0.1": case(Br=-0.1),
@@ -365,7 +378,8 @@ def test_mean_volume_fraction_is_N(name):
     # even in the S = 100 compaction step; the solution itself is accurate to
     # ~1e-9 at the default tolerance, so 1e-9 is the honest bound.
     p = MEAN_CASES[name]
-    ds = solve_steady(p, y=np.linspace(-1, 1, 20001))
+    with leaving_unit_interval(p in WEAK):
+        ds = solve_steady(p, y=np.linspace(-1, 1, 20001))
     assert mean_phi(ds) == pytest.approx(p.N, abs=1e-9)
     assert ds.U.values[0] == pytest.approx(0, abs=1e-14)
     assert ds.U.values[-1] == pytest.approx(0, abs=1e-14)
@@ -418,7 +432,9 @@ def check_solution(ds, p):
 
 @pytest.mark.parametrize("name", list(FIGURES))
 def test_every_figure_case_converges(name, steady):
-    check_solution(steady(FIGURES[name]), FIGURES[name])
+    with leaving_unit_interval(FIGURES[name] in WEAK):
+        ds = steady(FIGURES[name])
+    check_solution(ds, FIGURES[name])
 
 
 @pytest.mark.parametrize("name", list(HARD))
@@ -496,7 +512,8 @@ def sweep(steady, name, values, **fixed):
 
 def test_fig2_compaction(steady):
     Brs = (-0.1, -1.0, -10.0, -100.0)
-    sols = sweep(steady, "Br", Brs)
+    with leaving_unit_interval(True):  # Br = -0.1 (WEAK)
+        sols = sweep(steady, "Br", Brs)
     # larger |Br|: lower phi at the bottom plate, larger peak velocity
     assert decreasing([s.phi.values[0] for s in sols])
     assert increasing([umax(s) for s in sols])
