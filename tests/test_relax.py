@@ -273,14 +273,18 @@ def test_derived_fields_and_attributes():
 
 
 def test_unstable_setup_raises_and_stores_no_nan(tmp_path):
-    """Explicit Euler with a step far beyond its stability limit must blow up loudly."""
+    """Explicit Euler with a step far beyond its stability limit must blow up loudly.
+
+    The numpy backend: the guard is the point, and numba would compile py-pde's
+    rate first (10 s).
+    """
     out = tmp_path / "unstable.nc"
     with pytest.raises(RelaxationError) as info:
         relax(
             n=128,
             method="py-pde:euler",
             dt=0.01,
-            solver_options={"adaptive": False},
+            solver_options={"adaptive": False, "backend": "numpy"},
             out=out,
             check_every=0.01,
         )
