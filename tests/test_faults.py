@@ -16,7 +16,6 @@ import os
 import signal
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -594,8 +593,6 @@ def test_relax_empty_initial_clear_error():
 
 @pytest.mark.parametrize("change", [{"G": 20.0}, {"Br": -0.1}])
 def test_phi_above_one_flagged_everywhere(tmp_path, capsys, change):
-    from granpde.case import run_case
-
     p = Params(**change)
     with pytest.warns(PhysicalRangeWarning):
         st = granpde.solve_steady(p)
@@ -604,10 +601,8 @@ def test_phi_above_one_flagged_everywhere(tmp_path, capsys, change):
     with pytest.warns(PhysicalRangeWarning):
         rx = granpde.relax(p, n=64, keep_trajectory=False, progress=False)
     assert rx.attrs["status"] == "phi leaves [0, 1]"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", PhysicalRangeWarning)
-        case = run_case(p, granpde.SteadySettings(), RelaxSettings(n=64))
-    assert case.row["steady_status"] == case.row["relax_status"] == "phi leaves [0, 1]"
+    # run_case's row: through the scene's summary below (run_case itself:
+    # test_case.py::test_phi_outside_unit_interval_is_flagged_for_both_solvers)
     name, value = next(iter(change.items()))
     scene = write_scene(
         tmp_path / "hi.toml",
