@@ -20,15 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from test_faults import _dead_pid, one_line, run_cli, write_scene
+from conftest import SYNC, dead_pid, one_line, run_cli, write_scene
 
 from granpde.cli import main
-from granpde.executor import Executor
 from granpde.files import DiskFullError, OutputSet, check_free_space
 from granpde.storage import write_netcdf
 from granpde.sweeps import sweep
 
-SYNC = Executor("synchronous", progress=False)
 DISK_KB = 300
 
 
@@ -117,6 +115,7 @@ def test_full_disk_exits_3_one_line_nothing_left(tmp_path, disk, args, name, lea
     scene = write_scene(tmp_path / "full.toml", SCENE)
     fill(disk, leave)
     argv = [a.format(d=disk, scene=scene) for a in args]
+    # a process: a failed HDF5 write can crash the interpreter (segfault)
     code, _, err = run_cli(*argv)
     assert_disk_full(code, err, name)
     assert leftovers(disk) == []
@@ -130,6 +129,7 @@ def test_full_disk_during_trajectory_flushes_removes_running_file(disk):
     (status "running") is removed, not left for ever."""
     fill(disk, 48)
     out = disk / "r.nc"
+    # a process: a failed HDF5 write can crash the interpreter (segfault)
     code, _, err = run_cli(
         "relax", "--n", "512", "--keep_trajectory", "--flush_interval", "0",
         "--quiet", "--out", str(out),
@@ -145,6 +145,7 @@ def test_full_disk_fit_leaves_no_outputs_and_keeps_the_old_set(tmp_path, disk):
     out = disk / "fit"
     args = ["fit", str(csv), "--free", "B31,Br", "--n", "64", "--out", str(out)]
     fill(disk, 40)
+    # a process: a failed HDF5 write can crash the interpreter (segfault)
     code, _, err = run_cli(*args)
     assert_disk_full(code, err, "fit")
     assert not out.exists()  # created by the run, removed with it
@@ -167,6 +168,7 @@ def test_no_room_for_the_lock_refused_before_work(tmp_path, disk):
     csv = csv_data(tmp_path)
     fill(disk, 0)
     out = disk / "fit"
+    # a process: the exit status and stderr of the command on a full disk
     code, _, err = run_cli("fit", str(csv), "--free", "B31", "--out", str(out))
     assert_disk_full(code, err, ".lock")
     assert not out.exists()
@@ -235,7 +237,7 @@ def test_busy_output_folder_refused_before_work(tmp_path, capsys, monkeypatch, c
         holder.kill()
         holder.wait()
     monkeypatch.undo()
-    (out / ".lock").write_text(str(_dead_pid()))
+    (out / ".lock").write_text(str(dead_pid()))
     assert main(args) == 0
     assert not (out / ".lock").exists()
     assert not [p for p in out.iterdir() if p.name.startswith(".")]
@@ -248,11 +250,12 @@ def test_two_fits_into_one_folder_do_not_mix(tmp_path):
     import json
     import time
 
-    from test_faults import start_cli
+    from conftest import start_cli
 
     csv = csv_data(tmp_path)
     out = tmp_path / "fit"
     args = ["fit", str(csv), "--free", "B31,Br", "--n", "128", "--out", str(out)]
+    # a process: a second live writer holding the folder's lock
     first = start_cli(*args, "--starts", "3")
     deadline = time.monotonic() + 60
     while not (out / ".lock").exists():
@@ -313,7 +316,7 @@ def test_resume_removes_dead_batch_temporaries(tmp_path):
     grid = {"N": [0.35, 0.4]}
     sweep(grid=grid, executor=SYNC, out_dir=out, points=21)
     batches = out / "batches"
-    dead = batches / f".batch-0123456789ab.nc.{_dead_pid()}.k3j_x9.tmp"
+    dead = batches / f".batch-0123456789ab.nc.{dead_pid()}.k3j_x9.tmp"
     live = batches / f".batch-ba9876543210.nc.{os.getppid()}.q1w2e3.tmp"
     dead.write_bytes(b"\0" * 110_000)  # a batch being written at the kill
     live.write_bytes(b"busy")  # a live writer's file is not touched
@@ -326,7 +329,7 @@ def test_fresh_sweep_not_blocked_by_dead_temporary(tmp_path):
     """A folder whose only content is a dead writer's temporary holds no sweep."""
     out = tmp_path / "sw"
     (out / "batches").mkdir(parents=True)
-    dead = out / "batches" / f".batch-0123456789ab.nc.{_dead_pid()}.abc.tmp"
+    dead = out / "batches" / f".batch-0123456789ab.nc.{dead_pid()}.abc.tmp"
     dead.write_bytes(b"half")
     ds = sweep(grid={"N": [0.35]}, executor=SYNC, out_dir=out, points=21)
     assert not dead.exists()

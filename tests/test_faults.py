@@ -16,13 +16,23 @@ import os
 import signal
 import subprocess
 import sys
-import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import (
+    GUARD,
+    SYNC,
+    cli_env,
+    dead_pid,
+    interrupt,
+    one_line,
+    run_cli,
+    start_cli,
+    wait_for,
+    write_scene,
+)
 from pde.trackers.base import TrackerBase
 
 import granpde
@@ -33,84 +43,11 @@ from granpde.params import PhysicalRangeWarning
 from granpde.scene import MAX_CASES, SceneError, load_scene
 from granpde.sweeps import SweepError, expand_grid, sweep
 
-#: the command line as a process of this interpreter
-GRANPDE = [sys.executable, "-m", "granpde"]
-SYNC = Executor("synchronous", progress=False)
-#: guard against a hang, not a timing assertion
-GUARD = 120.0
-
-
-def run_cli(*args: str, cwd: Path | None = None, timeout: float = GUARD):
-    """``granpde ARGS`` as a process: (exit status, stdout, stderr)."""
-    proc = subprocess.run(
-        [*GRANPDE, *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=timeout,
-        env=_env(),
-    )
-    return proc.returncode, proc.stdout, proc.stderr
-
-
-def _env() -> dict:
-    root = str(Path(granpde.__file__).resolve().parents[1])
-    path = os.environ.get("PYTHONPATH", "")
-    return {**os.environ, "PYTHONPATH": f"{root}{os.pathsep}{path}" if path else root}
-
-
-def start_cli(*args: str, cwd: Path | None = None) -> subprocess.Popen:
-    return subprocess.Popen(
-        [*GRANPDE, *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=cwd,
-        env=_env(),
-    )
-
-
-def wait_for(proc: subprocess.Popen, ready, what: str) -> None:
-    """Wait until ``ready()`` holds; fail if the process ends first."""
-    deadline = time.monotonic() + GUARD
-    while not ready():
-        if proc.poll() is not None:
-            out, err = proc.communicate()
-            pytest.fail(f"ended (code {proc.returncode}) before {what}:\n{err}")
-        if time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"no {what} within {GUARD} s")
-        time.sleep(0.05)
-
-
-def interrupt(proc: subprocess.Popen) -> tuple[int, str, str]:
-    proc.send_signal(signal.SIGINT)
-    try:
-        out, err = proc.communicate(timeout=GUARD)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    return proc.returncode, out, err
-
-
-def one_line(err: str, *words: str) -> str:
-    """The single stderr line of a failed command, checked for ``words``."""
-    assert "Traceback" not in err, err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    for word in words:
-        assert word in lines[0], (word, lines[0])
-    return lines[0]
-
-
-def write_scene(path: Path, text: str) -> Path:
-    path.write_text(text)
-    return path
-
 
 # -- 1. Ctrl-C is an interruption, not a numerical failure -----------------------------
 def test_ctrl_c_relax_cli_exits_130_file_marked_interrupted(tmp_path):
     out = tmp_path / "int.nc"
+    # a process: a real SIGINT while the compiled relaxation runs
     proc = start_cli(
         "relax", "--n", "16384", "--G", "10", "--rtol", "1e-6",
         "--flush_interval", "0", "--quiet", "--out", str(out),
@@ -219,13 +156,14 @@ sys.exit(granpde.cli.main(sys.argv[1:]))
 def test_ctrl_c_run_exits_130_without_further_cases(tmp_path):
     scene = write_scene(tmp_path / "slow.toml", SLOW_SCENE)
     out, sentinel = tmp_path / "out", tmp_path / "stepping"
+    # a process: a real SIGINT between the cases of a scene
     proc = subprocess.Popen(
         [sys.executable, "-c", ANNOUNCING_CLI, str(sentinel)]
         + ["run", str(scene), "--out", str(out), "--quiet"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=_env(),
+        env=cli_env(),
     )
     wait_for(proc, sentinel.exists, "the first case's relaxation")
     code, stdout, err = interrupt(proc)
@@ -255,6 +193,7 @@ def test_ctrl_c_sweep_synchronous_resume_recomputes_interrupted(tmp_path):
     scene = write_scene(tmp_path / "s.toml", SWEEP_SCENE)
     out = tmp_path / "out"
     args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    # a process: a real SIGINT during a sweep
     proc = start_cli(*args, "--quiet")
     wait_for(proc, lambda: any((out / "batches").glob("batch-*.nc")), "the first batch")
     code, _, err = interrupt(proc)
@@ -348,16 +287,15 @@ def test_sweep_honours_scene_relax_table(tmp_path):
 
 
 # -- 5. --compare does not sink a good run ---------------------------------------------
-def test_relax_compare_does_not_sink_good_run(tmp_path):
+def test_relax_compare_does_not_sink_good_run(tmp_path, capsys):
     out = tmp_path / "cmp.nc"
-    code, stdout, err = run_cli(
-        "relax", "--compare", "--Br=-1e4", "--S", "5000", "--quiet", "--out", str(out)
-    )
-    assert code == 0, err
-    assert "peak U" in stdout and "vs steady" in stdout
-    code, stdout, err = run_cli("compare", str(out))
-    assert code == 0, err
-    assert "diff_max_rel_U" in stdout
+    args = ["relax", "--compare", "--Br=-1e4", "--S", "5000", "--quiet"]
+    code = main([*args, "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "peak U" in captured.out and "vs steady" in captured.out
+    assert main(["compare", str(out)]) == 0
+    assert "diff_max_rel_U" in capsys.readouterr().out
 
 
 # -- 6. frame and flush options checked before any work --------------------------------
@@ -513,6 +451,7 @@ def test_os_and_input_errors_exit_2_one_line(tmp_path, capsys, monkeypatch, case
 def test_unreachable_scheduler_exits_3_leaves_no_folder(tmp_path):
     scene = _grid_scene(tmp_path)
     out = tmp_path / "out"
+    # a process: the exit status of a command that cannot reach its scheduler
     code, _, err = run_cli(
         "sweep", str(scene), "--scheduler", "tcp://127.0.0.1:1", "--out", str(out)
     )
@@ -523,6 +462,7 @@ def test_unreachable_scheduler_exits_3_leaves_no_folder(tmp_path):
 
 def test_broken_pipe_has_no_traceback():
     """``granpde steady | head -1``: the reader is gone when the summary comes."""
+    # a process: a real closed pipe on its standard output
     proc = start_cli("steady")
     proc.stdout.close()  # before anything is written: every write hits EPIPE
     try:
@@ -620,17 +560,11 @@ def test_binary_toml_error_names_file(tmp_path, capsys):
     one_line(capsys.readouterr().err, "bin.toml")
 
 
-def _dead_pid() -> int:
-    proc = subprocess.Popen(["true"])
-    proc.wait()
-    return proc.pid
-
-
 def test_killed_flush_temporaries_cleaned_on_next_write(tmp_path):
     from granpde.storage import write_netcdf
 
     path = tmp_path / "x.nc"
-    dead = tmp_path / f".x.nc.{_dead_pid()}.abc123.tmp"
+    dead = tmp_path / f".x.nc.{dead_pid()}.abc123.tmp"
     live = tmp_path / f".x.nc.{os.getppid()}.def456.tmp"  # a live writer's file
     dead.write_bytes(b"half")
     live.write_bytes(b"busy")
@@ -661,8 +595,6 @@ def test_relax_empty_initial_clear_error():
 
 @pytest.mark.parametrize("change", [{"G": 20.0}, {"Br": -0.1}])
 def test_phi_above_one_flagged_everywhere(tmp_path, capsys, change):
-    from granpde.case import run_case
-
     p = Params(**change)
     with pytest.warns(PhysicalRangeWarning):
         st = granpde.solve_steady(p)
@@ -671,10 +603,8 @@ def test_phi_above_one_flagged_everywhere(tmp_path, capsys, change):
     with pytest.warns(PhysicalRangeWarning):
         rx = granpde.relax(p, n=64, keep_trajectory=False, progress=False)
     assert rx.attrs["status"] == "phi leaves [0, 1]"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", PhysicalRangeWarning)
-        case = run_case(p, granpde.SteadySettings(), RelaxSettings(n=64))
-    assert case.row["steady_status"] == case.row["relax_status"] == "phi leaves [0, 1]"
+    # run_case's row: through the scene's summary below (run_case itself:
+    # test_case.py::test_phi_outside_unit_interval_is_flagged_for_both_solvers)
     name, value = next(iter(change.items()))
     scene = write_scene(
         tmp_path / "hi.toml",

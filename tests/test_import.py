@@ -28,6 +28,7 @@ def loaded_after(code: str) -> list[str]:
         f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))"
     )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # a process: a fresh interpreter (what importing loads)
     out = subprocess.run(
         [sys.executable, "-c", probe],
         capture_output=True,
@@ -67,6 +68,11 @@ def test_cli_help_loads_no_heavy_module(argv):
     )
     assert loaded_after(code) == []
     assert loaded_after(f"{code}\nimport sys\nassert 'numpy' not in sys.modules") == []
+
+
+def test_plotting_loads_matplotlib_only_for_a_figure():
+    # moved from test_plotting.py: one helper for fresh-interpreter probes
+    assert "matplotlib" not in loaded_after("import granpde.plotting")
 
 
 def test_a_solver_name_loads_its_module():

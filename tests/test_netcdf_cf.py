@@ -3,9 +3,10 @@ opens with the netCDF-C library and reads back as the Dataset that was written."
 
 from __future__ import annotations
 
-import subprocess
-import sys
+import contextlib
+import io
 import textwrap
+import warnings
 from pathlib import Path
 
 import netCDF4
@@ -13,10 +14,11 @@ import numpy as np
 import pytest
 import xarray as xr
 from compliance_checker.runner import CheckSuite
+from conftest import SYNC
 
 from granpde import Params, __version__, relax, solve_steady, sweep
 from granpde.case import row_attrs
-from granpde.executor import Executor
+from granpde.cli import main
 from granpde.params import C_NORMAL, C_NORMAL_NAME
 from granpde.runner import run_scene
 from granpde.scene import load_scene
@@ -58,11 +60,6 @@ points = 21
 n = 32
 """
 
-# compliance-checker warns about its own deprecated IOOS SOS checker on loading
-pytestmark = pytest.mark.filterwarnings(
-    "ignore:The ioos_sos checker is deprecated:DeprecationWarning"
-)
-
 _SUITE: CheckSuite | None = None
 
 
@@ -72,7 +69,14 @@ def cf_findings(path: Path) -> list[str]:
     global _SUITE
     if _SUITE is None:
         _SUITE = CheckSuite()
-        _SUITE.load_all_available_checkers()
+        with warnings.catch_warnings():
+            # compliance-checker warns about its own deprecated IOOS SOS
+            # checker when it loads them all (wherever the first file is
+            # checked: test_fit.py, test_sensitivity.py use this too)
+            warnings.filterwarnings(
+                "ignore", "The ioos_sos checker is deprecated", DeprecationWarning
+            )
+            _SUITE.load_all_available_checkers()
     ds = _SUITE.load_dataset(str(path))
     results, crashed = _SUITE.run_all(ds, ["cf:1.11"], skip_checks=[])["cf:1.11"]
     report = _SUITE.build_structure("cf:1.11", results, str(path), 1)
@@ -124,34 +128,27 @@ def assert_round_trip(written: xr.Dataset, path: Path) -> xr.Dataset:
     return back
 
 
-def _granpde(*args: str, cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "granpde", *args],
-        cwd=cwd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-
-
 @pytest.fixture(scope="module")
 def cli_files(tmp_path_factory) -> Path:
-    """One file of every kind, written by the command line (four processes)."""
+    """One file of every kind, written by the command line (``main`` in this
+    process: the files, not a process, are the point; the history records
+    the command's own arguments, test_storage.py)."""
     root = tmp_path_factory.mktemp("cf")
     (root / "scene.toml").write_text(textwrap.dedent(SCENE))
     (root / "sweep.toml").write_text(textwrap.dedent(SWEEP))
-    procs = [
-        _granpde("steady", "--out", "steady.nc", cwd=root),
-        _granpde("relax", "--n", "32", "--quiet", "--out", "relax.nc", cwd=root),
-        _granpde("run", "scene.toml", "--out", "run", "--quiet", cwd=root),
-        _granpde(
-            "sweep", "sweep.toml", "--scheduler", "synchronous", "--out", "sweep",
-            "--quiet", cwd=root,
-        ),
+    commands = [
+        ["steady", "--out", "steady.nc"],
+        ["relax", "--n", "32", "--quiet", "--out", "relax.nc"],
+        ["run", "scene.toml", "--out", "run", "--quiet"],
+        ["sweep", "sweep.toml", "--scheduler", "synchronous", "--out", "sweep",
+         "--quiet"],
     ]  # fmt: skip
-    for proc in procs:
-        output, _ = proc.communicate(timeout=300)
-        assert proc.returncode == 0, output
+    with contextlib.chdir(root):
+        for argv in commands:
+            output = io.StringIO()
+            with contextlib.redirect_stdout(output), contextlib.redirect_stderr(output):
+                code = main(argv)
+            assert code == 0, (argv, output.getvalue())
     return root
 
 
@@ -240,7 +237,7 @@ def test_sweep_round_trip(tmp_path):
     ds = sweep(
         Params(),
         {"alpha_deg": [20, 80], "G": [2.5]},
-        executor=Executor("synchronous", progress=False),
+        executor=SYNC,
         out_dir=tmp_path,
         points=11,
     )

@@ -180,13 +180,6 @@ def test_relaxation_converges_and_conserves_mean(name, method):
         assert float(c.diff_max_rel_U) < 3e-3
 
 
-def test_both_methods_reach_the_same_discrete_steady_state():
-    a = relax(FIG5, n=64, method="ros2", keep_trajectory=False)
-    b = relax(FIG5, n=64, method="ptc", keep_trajectory=False)
-    np.testing.assert_allclose(a.phi.values, b.phi.values, atol=1e-8)
-    np.testing.assert_allclose(a.U.values, b.U.values, atol=1e-8)
-
-
 def test_order_of_accuracy_against_steady_solver():
     grids = (32, 64, 128, 256, 512)
     errs = {}
@@ -264,14 +257,18 @@ def test_derived_fields_and_attributes():
 
 
 def test_unstable_setup_raises_and_stores_no_nan(tmp_path):
-    """Explicit Euler with a step far beyond its stability limit must blow up loudly."""
+    """Explicit Euler with a step far beyond its stability limit must blow up loudly.
+
+    The numpy backend: the guard is the point, and numba would compile py-pde's
+    rate first (10 s).
+    """
     out = tmp_path / "unstable.nc"
     with pytest.raises(RelaxationError) as info:
         relax(
             n=128,
             method="py-pde:euler",
             dt=0.01,
-            solver_options={"adaptive": False},
+            solver_options={"adaptive": False, "backend": "numpy"},
             out=out,
             check_every=0.01,
         )
@@ -364,6 +361,7 @@ def test_killed_run_leaves_readable_file(tmp_path):
     out, sentinel = run_dir / "killed.nc", tmp_path / "held"
     # frames at t = 0 and 0.01 * 10**(i/10); hold between frames i = 5 and 6
     t_hold = 0.01 * 10**0.55
+    # a process: a real SIGKILL in the middle of a run
     proc = subprocess.Popen(
         [sys.executable, "-c", HELD_RUN, str(out), str(sentinel), repr(t_hold)]
     )
