@@ -55,7 +55,7 @@ def test_public_methods_have_docstrings(name):
 @pytest.mark.parametrize("name", ["SteadySettings", "RelaxSettings"])
 def test_settings_fields_have_help(name):
     cls = getattr(granpde, name)
-    missing = [f.name for f in dataclasses.fields(cls) if not f.metadata.get("help")]
+    missing = [f.name for f in dataclasses.fields(cls) if not cls.spec(f.name).help]
     assert not missing, f"granpde.{name}: fields without help {missing}"
 
 

@@ -8,7 +8,7 @@
   (the scene's own cache makes a rebuild without changes quick);
   ``gallery.md`` shows each figure beside its scene file.
 - the fields of the settings dataclasses as a table in their class page,
-  from the fields' own ``help`` metadata.
+  from the help texts of the fields' specs.
 - MathJax served from the local copy of ``sphinx-mathjax-offline``.
 """
 
@@ -194,16 +194,17 @@ def write_api_index(app, config=None) -> None:
 
 
 def _field_help(obj) -> dict[str, str]:
-    """Field -> meaning of a dataclass of granpde (settings: the fields' help
-    metadata; Params: ``PARAM_INFO``)."""
+    """Field -> meaning of a dataclass of granpde (settings: the help text of
+    each field's spec, with its default and where it applies; Params:
+    ``PARAM_INFO``)."""
     from granpde.params import PARAM_INFO, Params
 
     if obj is Params:
         return {name: PARAM_INFO[name] for name in Params.names()}
     return {
-        f.name: f.metadata["help"]
+        f.name: obj.help(f.name)
         for f in dataclasses.fields(obj)
-        if "help" in f.metadata
+        if "spec" in f.metadata
     }
 
 
