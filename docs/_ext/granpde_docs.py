@@ -3,8 +3,8 @@
 - ``api/index.rst``: the API reference, one autosummary entry (and page) per
   name of ``granpde.__all__``, grouped by kind; written before autosummary
   reads the sources, so a new public name gets its page without an edit here.
-- the gallery: every packaged scene (``granpde/scenes/``) named in ``GALLERY_SCENES`` is run
-  with :func:`granpde.run_scene` into ``docs/_generated/gallery/<name>/``
+- the gallery: every packaged scene (``granpde/scenes/``) named in
+  ``GALLERY_SCENES`` is run with :func:`granpde.run_scene` into ``docs/_generated/gallery/<name>/``
   (the scene's own cache makes a rebuild without changes quick);
   ``gallery.md`` shows each figure beside its scene file.
 - the fields of the settings dataclasses as a table in their class page,
@@ -354,7 +354,10 @@ def make_gallery(app) -> None:
             warnings.simplefilter("ignore", PhysicalRangeWarning)
             result = run_scene(scene, out, force=True, echo=False)
         if result.failed:
-            msg = f"gallery: scene granpde/scenes/{name}.toml has {result.failed} failed case(s)"
+            msg = (
+                f"gallery: scene granpde/scenes/{name}.toml has "
+                f"{result.failed} failed case(s)"
+            )
             raise RuntimeError(msg)
         stamp_file.write_text(stamp)
         ran += 1
