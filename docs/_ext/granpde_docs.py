@@ -4,7 +4,8 @@
   name of ``granpde.__all__``, grouped by kind; written before autosummary
   reads the sources, so a new public name gets its page without an edit here.
 - the gallery: every packaged scene (``granpde/scenes/``) named in
-  ``GALLERY_SCENES`` is run with :func:`granpde.run_scene` into ``docs/_generated/gallery/<name>/``
+  ``GALLERY_SCENES`` is run with :func:`granpde.run_scene` into
+  ``docs/_generated/gallery/<name>/``
   (the scene's own cache makes a rebuild without changes quick);
   ``gallery.md`` shows each figure beside its scene file.
 - the fields of the settings dataclasses as a table in their class page,
