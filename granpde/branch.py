@@ -37,7 +37,7 @@ from scipy.optimize import minimize_scalar
 
 from . import collocation
 from . import discretization as disc
-from .continuation import ContinuationResult, trace
+from .continuation import MAX_TURN, ContinuationResult, trace
 from .errors import NumericalError
 from .grid import cell_centres, faces
 from .params import ParameterWarning, Params
@@ -121,6 +121,10 @@ class FiniteVolumeSteady:
         return False
 
 
+#: a branch's new meshes are fitted to this fraction of ``remesh_tol``
+REMESH_TOL_FRACTION = 1 / 3
+
+
 class CollocationSteady:
     """The collocation steady solver's discretisation (``granpde.collocation``).
 
@@ -148,6 +152,10 @@ class CollocationSteady:
         self.settings = s
         self.remesh_tol = 30 * s.tol if remesh_tol is None else float(remesh_tol)
         self.problem = None
+        # the meshes are fitted to the larger of tol and remesh_tol / 3
+        self.mesh_tol = max(s.tol, REMESH_TOL_FRACTION * self.remesh_tol)
+        self.estimate = math.nan  # of the last start or solve_near
+        self.remeshed = False  # whether the last solve_near re-meshed
         self._estimates: dict = {}
         self._lower = None  # (problem, the constant rows of its Jacobian)
 
@@ -157,7 +165,7 @@ class CollocationSteady:
         try:
             sol = self._col.solve_z(
                 params,
-                s.tol,
+                self.mesh_tol,
                 max_nodes=s.max_nodes,
                 continuation=s.continuation,
                 initial=initial,
@@ -165,6 +173,46 @@ class CollocationSteady:
         except self._col.CollocationError as err:
             raise NumericalError(str(err)) from err
         self.problem = sol.problem
+        self.estimate = sol.error_estimate
+        return sol.z
+
+    def solve_near(self, params: Params, z_guess: np.ndarray) -> np.ndarray:
+        """The steady state at ``params`` from ``z_guess`` (on the current mesh).
+
+        First the collocation's reduced Newton on the current mesh (a compiled
+        block march) and the error estimate there; where that fails or the
+        estimate exceeds ``remesh_tol``, the adaptive solve from there (the
+        solver's own re-meshing, to ``settings.tol``), without homotopy. Where
+        Newton fails from ``z_guess`` the adaptive solve starts cold, which
+        may land on another branch: the caller checks the distance to its
+        predictor. :attr:`estimate` is the error estimate of the result.
+
+        Raises:
+            NumericalError: no solution.
+        """
+        s = self.settings
+        z = None
+        try:
+            z = self._col.newton(self.problem, z_guess, params)
+            est = float(self.problem.error_estimate(z, params))
+        except self._col.CollocationError:
+            est = math.inf
+        self.remeshed = not est <= self.remesh_tol
+        if not self.remeshed:
+            self.estimate = est
+            return z
+        try:
+            sol = self._col.solve_z(
+                params,
+                self.mesh_tol,
+                max_nodes=s.max_nodes,
+                continuation=False,
+                initial=(self.problem, z_guess if z is None else z),
+            )
+        except self._col.CollocationError as err:
+            raise NumericalError(str(err)) from err
+        self.problem = sol.problem
+        self.estimate = sol.error_estimate
         return sol.z
 
     def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
@@ -212,6 +260,31 @@ class CollocationSteady:
 
     def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.problem.profiles(z, y)
+
+    def peak(self, z: np.ndarray, y: np.ndarray, U: np.ndarray) -> tuple[float, float]:
+        """Peak U and its position: the largest of U at the points y and at
+        the roots of w = U' between nodes where w falls through 0 (the
+        interpolant's own root, like ``solve_steady``'s peak)."""
+        P = self.problem
+        mesh, M = P.mesh, P.M
+        w = np.ascontiguousarray(z[M : 2 * M]).reshape(1, -1)
+        s = np.flatnonzero((w[0, :-1] > 0.0) & (w[0, 1:] <= 0.0))
+        i = int(np.argmax(U))
+        best = (float(U[i]), float(y[i]))
+        if s.size:
+            x, _, bw = self._col.reference_element(mesh.degree)
+            yn = mesh.nodes
+            roots = np.array(
+                [
+                    self._col._root(mesh.edges, mesh.degree, x, bw, w, yn[j], yn[j + 1])
+                    for j in s
+                ]
+            )
+            Ur = P.profiles(z, roots)[0]
+            k = int(np.argmax(Ur))
+            if Ur[k] >= best[0]:
+                best = (float(Ur[k]), float(roots[k]))
+        return best
 
     def error_estimate(self, z: np.ndarray, params: Params) -> float:
         key = (z.tobytes(), params)
@@ -348,7 +421,15 @@ def branch(
     segments: list[tuple[object, ContinuationResult]] = []
     value, z, direction = start, z0, stop - start
     failure = None
-    while True:
+    first = step if step is not None else abs(stop - start) / 20
+    fast: list[_Point] = []
+    if callable(getattr(problem, "solve_near", None)):
+        fast = _fast_points(problem, at, z0, start, stop, first, max_points)
+        last = fast[-1]
+        value, z, direction, first = last.value, last.z, last.direction, last.step
+        problem.problem = last.mesh
+    done = bool(fast) and (value == stop or len(fast) >= max_points)
+    while not done:
         seen = [0]
 
         def remesh(zz, pp, problem=problem, seen=seen):
@@ -362,9 +443,11 @@ def branch(
             z,
             value,
             stop,
-            step=step if step is not None else abs(stop - start) / 20,
+            step=first,
             max_step=abs(stop - start) / 4,
-            max_points=max_points - sum(r.p.size - 1 for _, r in segments),
+            max_points=max_points
+            - max(len(fast) - 1, 0)
+            - sum(r.p.size - 1 for _, r in segments),
             bounds=(lo, hi),
             direction=direction,
             callback=remesh,
@@ -394,7 +477,7 @@ def branch(
             failure = res
             res.message = f"re-meshing at {name}={value:.10g} failed: {err}"
             break
-    ds = _dataset(p, name, start, stop, y, segments, problem, stability_n, at)
+    ds = _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at)
     ds.attrs["wall_time"] = time.perf_counter() - t0
     if failure is not None:
         ds.attrs["status"] = "failed"
@@ -406,6 +489,130 @@ def branch(
         )
         raise BranchError(msg, ds)
     return ds
+
+
+@dataclasses.dataclass
+class _Point:
+    """A point of the fast part of a branch (its own mesh)."""
+
+    mesh: object  # the collocation problem (mesh) of z
+    z: np.ndarray
+    value: float
+    arclength: float
+    error: float
+    direction: float  # sign of d(value)/ds
+    step: float  # the next arclength step
+
+
+_GROW, _SHRINK = 1.5, 0.5  # the step-size factors of trace
+
+#: the fast part of a branch hands over to pseudo-arclength continuation
+#: where the secant's parameter component falls below this (a fold may come)
+FAST_MIN_SLOPE = 0.5
+#: the fast part's largest step, as a fraction of |stop - start|
+FAST_MAX_STEP = 0.1
+#: the step shrinks by this factor after a point that needed a new mesh
+FAST_REMESH_SHRINK = 0.7
+#: largest distance of a fast point from its predictor, relative to the step
+FAST_MAX_DEFECT = 0.5
+
+
+def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
+    """The branch while it is a graph over the parameter: a secant predictor,
+    then the steady solver's own adaptive solve at the predicted value.
+
+    Between folds the branch is parametrised by the parameter itself (a local
+    parametrisation, as in Rheinboldt's continuation), so each corrector is
+    the collocation's reduced Newton on a fixed mesh (a compiled block march,
+    about 0.2 ms an iteration) followed by its re-meshing and error estimate
+    (``solve_z`` from the predictor): no bordered factorisation, and every
+    point meets the steady solver's tolerance. The step grows by 1.5 where
+    the secant predictor lands within a tenth of the step of the solution
+    (small curvature), halves where the solve fails, the solution lies more
+    than :data:`FAST_MAX_DEFECT` steps from the predictor (another branch) or
+    the secant turns by more than :data:`MAX_TURN`. It stops (and
+    :func:`branch` goes on by pseudo-arclength continuation from the last
+    point) where the secant's parameter component drops below
+    :data:`FAST_MIN_SLOPE` (a fold may be near) or the step falls below 1e-3
+    of the first one.
+
+    Returns:
+        the points, the start first; the last one carries the direction and
+        step to go on with.
+    """
+    span = abs(stop - start)
+    sign = math.copysign(1.0, stop - start)
+    ds_max, ds_min = max(ds, FAST_MAX_STEP * span), 1e-3 * ds
+    pts = [_Point(problem.problem, z0, start, 0.0, problem.estimate, sign, ds)]
+    t = None  # the last secant (z on the current mesh, then the parameter)
+    while len(pts) < max_points and ds >= ds_min:
+        last = pts[-1]
+        m = last.z.size
+        if t is None:
+            dz, dp = np.zeros(m), sign * ds  # the first step: at fixed z
+        else:
+            if abs(t[-1]) < FAST_MIN_SLOPE:
+                break
+            dz, dp = ds * t[:-1], ds * t[-1]
+            if len(pts) >= 3:
+                dz, dp = _quadratic(pts[-3:], ds)
+        if (last.value + dp - stop) * sign >= 0.0:  # the end value, exactly
+            f = (stop - last.value) / dp
+            dz, dp, value = f * dz, f * dp, stop
+        else:
+            value = last.value + dp
+        try:
+            q = at(value)
+            z = problem.solve_near(q, last.z + dz)
+        except (NumericalError, ValueError):
+            ds *= _SHRINK
+            problem.problem = last.mesh
+            continue
+        P = problem.problem
+        old = last.mesh.transfer(last.z, P)
+        w = 1.0 / z.size
+        dx = np.append(z - old, value - last.value)
+        chord = math.sqrt(w * float(np.dot(dx[:-1], dx[:-1])) + dx[-1] ** 2)
+        e = z - last.mesh.transfer(last.z + dz, P)
+        defect = math.sqrt(w * float(np.dot(e, e)))
+        t_new = dx / chord
+        turn = 0.0
+        if t is not None:  # the last secant on the new mesh (transfer is linear)
+            cos = w * float(np.dot(last.mesh.transfer(t[:-1], P), t_new[:-1]))
+            turn = math.acos(min(1.0, max(-1.0, cos + t[-1] * t_new[-1])))
+        if defect > FAST_MAX_DEFECT * chord or turn > MAX_TURN:
+            ds *= _SHRINK
+            problem.problem = last.mesh
+            continue
+        half = 0.5 * turn
+        arc = chord if half < 1e-8 else chord * half / math.sin(half)
+        if getattr(problem, "remeshed", False):
+            ds *= FAST_REMESH_SHRINK
+        elif defect <= 0.1 * chord:
+            ds = min(ds_max, _GROW * ds)
+        pts.append(
+            _Point(P, z, value, last.arclength + arc, problem.estimate, sign, ds)
+        )
+        if value == stop:
+            break
+        t = t_new
+    return pts
+
+
+def _quadratic(pts, ds) -> tuple[np.ndarray, float]:
+    """The step (dz, dp) from the last of three points to the quadratic
+    through them (in arclength) at ``ds`` beyond it: a predictor with an error
+    of order ds^3 instead of the secant's ds^2, on the last point's mesh."""
+    a, b, c = pts
+    s0, s1, s2 = a.arclength, b.arclength, c.arclength
+    s = s2 + ds
+    la = (s - s1) * (s - s2) / ((s0 - s1) * (s0 - s2))
+    lb = (s - s0) * (s - s2) / ((s1 - s0) * (s1 - s2))
+    lc = (s - s0) * (s - s1) / ((s2 - s0) * (s2 - s1))
+    za, zb = a.mesh.transfer(a.z, c.mesh), b.mesh.transfer(b.z, c.mesh)
+    dz = la * za + lb * zb + (lc - 1.0) * c.z
+    dp = la * a.value + lb * b.value + (lc - 1.0) * c.value
+    return dz, float(dp)
 
 
 def _one_point(res: ContinuationResult, z: np.ndarray) -> ContinuationResult:
@@ -452,11 +659,28 @@ def _peak(problem, z, y, U) -> tuple[float, float]:
     return float(U[i]), float(y[i])
 
 
-def _dataset(p, name, start, stop, y, segments, problem, stability_n, at):
-    """The branch Dataset from the traced segments."""
+def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
+    """The branch Dataset from the fast points and the traced segments."""
     values, arcs, Us, phis, folds, fold_values, errors = [], [], [], [], [], [], []
     peaks, states = [], []
     offset = 0.0
+    peak = getattr(problem, "peak", None)
+    if not callable(peak):
+        peak = lambda z, y, U: _peak(problem, z, y, U)  # noqa: E731
+    # the last fast point is the first of the traced segments, if any
+    for pt in fast[:-1] if segments else fast:
+        problem.problem = pt.mesh
+        U, phi = problem.profiles(pt.z, y)
+        values.append(pt.value)
+        arcs.append(pt.arclength)
+        Us.append(U)
+        phis.append(phi)
+        folds.append(False)
+        errors.append(pt.error)
+        peaks.append(peak(pt.z, y, U))
+        states.append(pt.z)
+    if fast:
+        offset = fast[-1].arclength
     for k, (mesh_problem, res) in enumerate(segments):
         if mesh_problem is not None:
             problem.problem = mesh_problem  # the segment's mesh
@@ -473,7 +697,7 @@ def _dataset(p, name, start, stop, y, segments, problem, stability_n, at):
             phis.append(phi)
             folds.append(False)
             errors.append(problem.error_estimate(z, at(res.p[i])))
-            peaks.append(_peak(problem, z, y, U))
+            peaks.append(peak(z, y, U))
             states.append(z)
         for idx, fv in zip(res.fold_index, res.folds, strict=True):
             folds[start_pos + int(idx)] = True
