@@ -510,7 +510,7 @@ _GROW, _SHRINK = 1.5, 0.5  # the step-size factors of trace
 #: where the secant's parameter component falls below this (a fold may come)
 FAST_MIN_SLOPE = 0.5
 #: the fast part's largest step, as a fraction of |stop - start|
-FAST_MAX_STEP = 0.1
+FAST_MAX_STEP = 0.05
 #: the step shrinks by this factor after a point that needed a new mesh
 FAST_REMESH_SHRINK = 0.7
 #: largest distance of a fast point from its predictor, relative to the step
@@ -569,16 +569,16 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
             problem.problem = last.mesh
             continue
         P = problem.problem
-        old = last.mesh.transfer(last.z, P)
+        old = _on(last.mesh, last.z, P)
         w = 1.0 / z.size
         dx = np.append(z - old, value - last.value)
         chord = math.sqrt(w * float(np.dot(dx[:-1], dx[:-1])) + dx[-1] ** 2)
-        e = z - last.mesh.transfer(last.z + dz, P)
+        e = z - _on(last.mesh, last.z + dz, P)
         defect = math.sqrt(w * float(np.dot(e, e)))
         t_new = dx / chord
         turn = 0.0
         if t is not None:  # the last secant on the new mesh (transfer is linear)
-            cos = w * float(np.dot(last.mesh.transfer(t[:-1], P), t_new[:-1]))
+            cos = w * float(np.dot(_on(last.mesh, t[:-1], P), t_new[:-1]))
             turn = math.acos(min(1.0, max(-1.0, cos + t[-1] * t_new[-1])))
         if defect > FAST_MAX_DEFECT * chord or turn > MAX_TURN:
             ds *= _SHRINK
@@ -599,6 +599,12 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
     return pts
 
 
+def _on(mesh, v: np.ndarray, other) -> np.ndarray:
+    """Unknowns (or a direction: the transfer is linear) on ``mesh`` carried
+    over to the mesh ``other``; as they are on the same mesh."""
+    return v if other is mesh else mesh.transfer(v, other)
+
+
 def _quadratic(pts, ds) -> tuple[np.ndarray, float]:
     """The step (dz, dp) from the last of three points to the quadratic
     through them (in arclength) at ``ds`` beyond it: a predictor with an error
@@ -609,7 +615,7 @@ def _quadratic(pts, ds) -> tuple[np.ndarray, float]:
     la = (s - s1) * (s - s2) / ((s0 - s1) * (s0 - s2))
     lb = (s - s0) * (s - s2) / ((s1 - s0) * (s1 - s2))
     lc = (s - s0) * (s - s1) / ((s2 - s0) * (s2 - s1))
-    za, zb = a.mesh.transfer(a.z, c.mesh), b.mesh.transfer(b.z, c.mesh)
+    za, zb = _on(a.mesh, a.z, c.mesh), _on(b.mesh, b.z, c.mesh)
     dz = la * za + lb * zb + (lc - 1.0) * c.z
     dp = la * a.value + lb * b.value + (lc - 1.0) * c.value
     return dz, float(dp)

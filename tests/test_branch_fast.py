@@ -1,0 +1,85 @@
+"""granpde.branch: the fast part of a branch (local parametrisation by the
+parameter, the steady solver's own Newton) and its hand-over to
+pseudo-arclength continuation before a fold."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from test_branch import CircleInG
+
+import granpde
+from granpde.branch import _Point, _quadratic, branch
+from granpde.errors import NumericalError
+from granpde.steady import SteadyInterpolant
+
+
+class CircleNear(CircleInG):
+    """The circle of ``CircleInG`` with a ``solve_near``: Newton at fixed G
+    from the caller's guess, as ``CollocationSteady.solve_near`` does."""
+
+    problem = None  # one "mesh" for every point
+    estimate = math.nan
+
+    def __init__(self):
+        super().__init__()
+        self.near = []
+
+    def solve_near(self, params, z_guess):
+        self.near.append(params.G)
+        z = float(z_guess[0])
+        for _ in range(30):
+            f = z * z + (params.G - 3) ** 2 - 1
+            if abs(f) < 1e-14:
+                return np.array([z])
+            if z == 0.0:
+                break
+            z -= f / (2 * z)
+        msg = f"no point near z={z_guess[0]:g} at G={params.G:g}"
+        raise NumericalError(msg)
+
+
+def test_fast_part_hands_over_before_the_fold_and_the_fold_is_traced():
+    prob = CircleNear()
+    ds = branch(granpde.Params(G=2.5), "G", 5.0, method=prob, stability_n=None)
+    G = ds["G"].values
+    z = ds["U"].sel(y=0.0).values
+    # the fast part ran (and stayed below the fold), the fold was traced
+    assert len(prob.near) >= 3 and max(prob.near) < 4.0
+    assert ds.attrs["fold_count"] == 1
+    assert ds.attrs["fold_values"] == pytest.approx([4.0], abs=1e-8)
+    np.testing.assert_allclose(z**2 + (G - 3) ** 2, 1.0, atol=1e-10)
+    assert z[0] < 0 < z[-1] and G[-1] == pytest.approx(2.5, abs=1e-12)
+    assert np.all(np.diff(ds["arclength"].values) > 0)
+    # the arclength is the angle swept on the unit circle (z is one number,
+    # so the weighted norm is the Euclidean one): from -120 degrees (G = 2.5,
+    # lower half) round G = 4 to +120 degrees; the fast part's arcs use the
+    # turn between secants, exact for equal steps, 3e-5 off here
+    assert ds["arclength"].values[-1] == pytest.approx(4 * math.pi / 3, rel=1e-4)
+
+
+def test_quadratic_predictor_is_exact_on_a_parabola():
+    # z(s) = s^2, p(s) = 2 s on one "mesh": the predictor at s = 1.5 is exact
+    pts = [
+        _Point(None, np.array([s * s]), 2 * s, s, 0.0, 1.0, 0.5) for s in (0, 0.5, 1)
+    ]
+    dz, dp = _quadratic(pts, 0.5)
+    assert dz[0] == pytest.approx(1.5**2 - 1.0, abs=1e-14)
+    assert dp == pytest.approx(1.0, abs=1e-14)
+
+
+def test_collocation_branch_uses_the_fast_part_and_meets_the_solver():
+    # the base case in alpha: no fold, every point from the fast part, each
+    # within its error estimate (<= remesh_tol = 3e-9) of an independent solve
+    p = granpde.Params()
+    ds = branch(p, "alpha_deg", 26.0, stability_n=None)
+    assert ds.sizes["point"] >= 3 and ds["alpha_deg"].values[-1] == 26.0
+    assert np.all(ds["error_estimate"].values <= 3e-9)
+    for i, a in enumerate(ds["alpha_deg"].values):
+        ref = granpde.solve_steady(p.replace(alpha_deg=float(a)), y=ds["y"].values)
+        assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-8
+        peak = SteadyInterpolant(ref).peak_U()  # the root of U', like the branch
+        assert ds["peak_U"].values[i] == pytest.approx(peak[0], rel=1e-8)
+        assert ds["y_peak_U"].values[i] == pytest.approx(peak[1], abs=1e-6)
