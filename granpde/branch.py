@@ -121,6 +121,10 @@ class FiniteVolumeSteady:
         return False
 
 
+#: Newton's tolerance on a branch's fixed mesh: its last correction is
+#: applied, so in the quadratic phase the error left is of order tol^2 (the
+#: result agrees with the solver's default 1e-11 to 2e-16, one iteration less)
+NEAR_NEWTON_TOL = 1e-9
 #: a branch's new meshes are fitted to this fraction of ``remesh_tol``
 REMESH_TOL_FRACTION = 1 / 3
 
@@ -192,10 +196,15 @@ class CollocationSteady:
         """
         s = self.settings
         z = None
+        col, P = self._col, self.problem
         try:
-            z = self._col.newton(self.problem, z_guess, params)
-            est = float(self.problem.error_estimate(z, params))
-        except self._col.CollocationError:
+            z = col.newton(P, z_guess, params, tol=NEAR_NEWTON_TOL)
+            # the error estimate of Problem.error_estimate (against degree +
+            # 4 on the same edges), with the same Newton tolerance
+            fine = col.make_problem(params, col.Mesh(P.mesh.edges, P.mesh.degree + 4))
+            zf = col.newton(fine, P.transfer(z, fine), params, tol=NEAR_NEWTON_TOL)
+            est = float(col.difference(P, z, fine, zf))
+        except col.CollocationError:
             est = math.inf
         self.remeshed = not est <= self.remesh_tol
         if not self.remeshed:
