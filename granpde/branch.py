@@ -15,9 +15,13 @@ steady solver (``granpde.collocation``: ``residual(z, params)``,
 ``jacobian(z, params)``, ``profiles(z, y)``, ``error_estimate(z, params)``):
 
 * :class:`CollocationSteady`, the steady solver's accurate discretisation,
-  when ``granpde.collocation`` is there; its mesh is fixed along a segment
-  of the branch, and where its error estimate exceeds ``remesh_tol`` the
-  branch is re-solved on a new mesh at that point and continued from there;
+  when ``granpde.collocation`` is there. Where the branch is a graph over the
+  parameter, its points come from the *fast part* (:func:`_fast_points`: a
+  quadratic predictor, then the collocation's own reduced Newton at the
+  predicted parameter value, :meth:`CollocationSteady.solve_near`); near a
+  fold :func:`trace` takes over on a mesh fixed along a segment. Where the
+  error estimate exceeds ``remesh_tol`` the branch is re-solved on a new
+  mesh at that point and continued from there;
 * :class:`FiniteVolumeSteady`, the relaxation's staggered finite-volume
   steady system on ``n`` cells (``f(z) = 0`` with ``mean(phi) = N``, second
   order in 1/n), otherwise or on request (``method="finite-volume"``).
@@ -517,7 +521,7 @@ _GROW, _SHRINK = 1.5, 0.5  # the step-size factors of trace
 
 #: the fast part of a branch hands over to pseudo-arclength continuation
 #: where the secant's parameter component falls below this (a fold may come)
-FAST_MIN_SLOPE = 0.5
+FAST_MIN_SLOPE = 0.2
 #: the fast part's largest step, as a fraction of |stop - start|
 FAST_MAX_STEP = 0.05
 #: the step shrinks by this factor after a point that needed a new mesh
