@@ -41,7 +41,7 @@ from scipy.optimize import minimize_scalar
 
 from . import collocation
 from . import discretization as disc
-from .continuation import MAX_TURN, ContinuationResult, trace
+from .continuation import MAX_TURN, STATUS, ContinuationResult, trace
 from .errors import NumericalError
 from .grid import cell_centres, faces
 from .params import ParameterWarning, Params
@@ -442,6 +442,13 @@ def branch(
         value, z, direction, first = last.value, last.z, last.direction, last.step
         problem.problem = last.mesh
     done = bool(fast) and (value == stop or len(fast) >= max_points)
+    if done and value != stop:  # as trace's status 2
+        failure = ContinuationResult(
+            *(np.zeros(0),) * 9,
+            2,
+            f"{STATUS[2]}: last point {name}={value:.10g}",
+            False,
+        )
     while not done:
         seen = [0]
 

@@ -11,7 +11,7 @@ import pytest
 from test_branch import CircleInG
 
 import granpde
-from granpde.branch import _Point, _quadratic, branch
+from granpde.branch import BranchError, _Point, _quadratic, branch
 from granpde.errors import NumericalError
 from granpde.steady import SteadyInterpolant
 
@@ -83,3 +83,13 @@ def test_collocation_branch_uses_the_fast_part_and_meets_the_solver():
         peak = SteadyInterpolant(ref).peak_U()  # the root of U', like the branch
         assert ds["peak_U"].values[i] == pytest.approx(peak[0], rel=1e-8)
         assert ds["y_peak_U"].values[i] == pytest.approx(peak[1], abs=1e-6)
+
+
+def test_fast_part_out_of_points_is_a_failure_with_the_branch_kept():
+    # max_points before the stop value: BranchError (exit status 1), as when
+    # trace runs out of points, with the points so far in err.partial
+    with pytest.raises(BranchError, match="max_points reached") as info:
+        branch(granpde.Params(), "alpha_deg", 80.0, stability_n=None, max_points=4)
+    part = info.value.partial
+    assert part.sizes["point"] == 4 and part.attrs["status"] == "failed"
+    assert 20.0 == part["alpha_deg"].values[0] < part["alpha_deg"].values[-1] < 80.0
