@@ -190,7 +190,7 @@ class CollocationSteady:
         First the collocation's reduced Newton on the current mesh (a compiled
         block march) and the error estimate there; where that fails or the
         estimate exceeds ``remesh_tol``, the adaptive solve from there (the
-        solver's own re-meshing, to ``settings.tol``), without homotopy. Where
+        solver's own re-meshing, to :attr:`mesh_tol`), without homotopy. Where
         Newton fails from ``z_guess`` the adaptive solve starts cold, which
         may land on another branch: the caller checks the distance to its
         predictor. :attr:`estimate` is the error estimate of the result.
@@ -538,23 +538,26 @@ FAST_MAX_DEFECT = 0.5
 
 
 def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
-    """The branch while it is a graph over the parameter: a secant predictor,
-    then the steady solver's own adaptive solve at the predicted value.
+    """The branch while it is a graph over the parameter: a predictor, then
+    the steady solver's own Newton at the predicted parameter value.
 
     Between folds the branch is parametrised by the parameter itself (a local
     parametrisation, as in Rheinboldt's continuation), so each corrector is
-    the collocation's reduced Newton on a fixed mesh (a compiled block march,
-    about 0.2 ms an iteration) followed by its re-meshing and error estimate
-    (``solve_z`` from the predictor): no bordered factorisation, and every
-    point meets the steady solver's tolerance. The step grows by 1.5 where
-    the secant predictor lands within a tenth of the step of the solution
-    (small curvature), halves where the solve fails, the solution lies more
-    than :data:`FAST_MAX_DEFECT` steps from the predictor (another branch) or
-    the secant turns by more than :data:`MAX_TURN`. It stops (and
-    :func:`branch` goes on by pseudo-arclength continuation from the last
-    point) where the secant's parameter component drops below
-    :data:`FAST_MIN_SLOPE` (a fold may be near) or the step falls below 1e-3
-    of the first one.
+    ``problem.solve_near``: for collocation the reduced Newton on the current
+    mesh (a compiled block march, about 0.15 ms an iteration) and the error
+    estimate there, and the adaptive re-solve only where the estimate exceeds
+    ``remesh_tol``: no bordered factorisation, no dF/dp. The predictor is the
+    quadratic through the last three points in arclength (the secant for the
+    second point, the start state for the first). The step grows by 1.5
+    where the predictor lands within a tenth of the step of the solution on
+    the same mesh, shrinks by :data:`FAST_REMESH_SHRINK` after a re-mesh,
+    halves where the solve fails, the solution lies more than
+    :data:`FAST_MAX_DEFECT` steps from the predictor (another branch) or the
+    secant turns by more than :data:`MAX_TURN`, and stays below
+    :data:`FAST_MAX_STEP` of the range. It stops (and :func:`branch` goes on
+    by pseudo-arclength continuation from the last point) where the secant's
+    parameter component drops below :data:`FAST_MIN_SLOPE` (a fold may be
+    near) or the step falls below 1e-3 of the first one.
 
     Returns:
         the points, the start first; the last one carries the direction and
