@@ -41,6 +41,7 @@ an argument so that a continuation can vary them on a fixed mesh.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -100,6 +101,7 @@ def reference_element(p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return _REF_CACHE[p]
 
 
+@functools.lru_cache(maxsize=64)
 def _differentiation(p: int) -> np.ndarray:
     """Differentiation matrix of degree p on the Lobatto points of [-1, 1]."""
     x, _, bw = reference_element(p)
@@ -108,7 +110,17 @@ def _differentiation(p: int) -> np.ndarray:
     D = (bw[None, :] / bw[:, None]) / d
     np.fill_diagonal(D, 0.0)
     np.fill_diagonal(D, -D.sum(axis=1))
+    D.flags.writeable = False  # shared through the cache
     return D
+
+
+@functools.lru_cache(maxsize=64)
+def _to_chebyshev(p: int) -> np.ndarray:
+    """The matrix from values at the Lobatto points to Chebyshev coefficients."""
+    V = np.polynomial.chebyshev.chebvander(reference_element(p)[0], p)
+    C = np.linalg.inv(V)
+    C.flags.writeable = False  # shared through the cache
+    return C
 
 
 def _interp_matrix(x: np.ndarray, bw: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -342,10 +354,19 @@ class Problem:
                 t[0] - c1 - gx * R,
                 T[0] - c2 + gy * R,
                 [R[0] - 2.0 * params.N],
-                self._D @ R + self._K @ phi,
+                self._integrals(R, phi),
                 [R[-1], self.weights @ w],
             ]
         )
+
+    def _integrals(self, R: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        """Rows j = 1..M-1 of the element integrals, element by element (the
+        dense operators of :meth:`_dense` are for the Jacobian only: building
+        them costs more than a whole Newton solve on a fine mesh)."""
+        Re = self._element_values(R)
+        out = Re[:, 1:] - Re[:, :1]
+        out += np.einsum("eab,eb->ea", self._H, self._element_values(phi))
+        return out.ravel()
 
     def jacobian(self, z: np.ndarray, params: Params | None = None) -> sp.csr_matrix:
         """The exact Jacobian d(residual)/dz as a sparse matrix."""
@@ -574,8 +595,7 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
 def difference(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> float:
     """max(|U_a - U_b| / max|U_b|, |phi_a - phi_b|) at the nodes of b and
     at the midpoints between them."""
-    y = b.mesh.nodes
-    y = np.sort(np.concatenate([y, 0.5 * (y[1:] + y[:-1])]))
+    y = _with_midpoints(b.mesh.nodes)
     Ua, pa = a.profiles(za, y)
     Ub, pb = b.profiles(zb, y)
     umax = float(np.max(np.abs(Ub)))
@@ -917,12 +937,12 @@ def _tails(problem: Problem, z: np.ndarray) -> np.ndarray:
     of h w / max|U| (w's share of U's error): how well the element resolves
     its own part of the solution."""
     p = problem.mesh.degree
-    V = np.polynomial.chebyshev.chebvander(reference_element(p)[0], p)
+    C = _to_chebyshev(p)
     R, w, phi, c1, c2 = problem.split(z)
     umax = float(np.max(np.abs(problem.velocity(z))))
     h = np.diff(problem.mesh.edges)
-    cphi = np.linalg.solve(V, problem._element_values(phi).T)
-    cw = np.linalg.solve(V, problem._element_values(w).T)
+    cphi = C @ problem._element_values(phi).T
+    cw = C @ problem._element_values(w).T
     tail = np.max(np.abs(cphi[-2:]), axis=0)
     if umax > 0:
         tail = np.maximum(tail, h * np.max(np.abs(cw[-2:]), axis=0) / umax)
@@ -934,19 +954,33 @@ def element_differences(
 ) -> np.ndarray:
     """Per element of a (a and b share edges): max(|dU| / max|U_b|, |dphi|) at
     b's nodes and the midpoints between them."""
-    y = b.mesh.nodes
-    y = np.sort(np.concatenate([y, 0.5 * (y[1:] + y[:-1])]))
+    y = _with_midpoints(b.mesh.nodes)
     Ua, pa = a.profiles(za, y)
     Ub, pb = b.profiles(zb, y)
     umax = float(np.max(np.abs(Ub)))
-    el = a.mesh.element_of(y)
     dU = np.abs(Ua - Ub) / umax if umax > 0 else np.zeros_like(y)
     d = np.maximum(dU, np.abs(pa - pb))
+    # y is sorted: element e holds the points from its left edge to its right
+    # edge, both included (a point on an edge belongs to both elements)
+    edges = a.mesh.edges
+    lo = np.searchsorted(y, edges[:-1], side="left")
+    hi = np.searchsorted(y, edges[1:], side="right")
     out = np.zeros(a.mesh.elements)
-    np.maximum.at(out, el, d)
-    # a point on an edge belongs to both elements
-    edge = np.isin(y, a.mesh.edges[1:-1])
-    np.maximum.at(out, np.maximum(el[edge] - 1, 0), d[edge])
+    has = hi > lo
+    if np.any(has):
+        # a running maximum, restarted at each element's first point
+        out[has] = np.maximum.reduceat(d, lo[has])
+        # reduceat stops at the next start; add each element's own last point
+        # (its right edge, shared with the next element)
+        out[has] = np.maximum(out[has], d[hi[has] - 1])
+    return out
+
+
+def _with_midpoints(y: np.ndarray) -> np.ndarray:
+    """Sorted points y and the midpoints between them, interleaved."""
+    out = np.empty(2 * y.size - 1)
+    out[0::2] = y
+    out[1::2] = 0.5 * (y[1:] + y[:-1])
     return out
 
 
