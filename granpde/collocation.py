@@ -882,9 +882,9 @@ def _features(
     slope = problem._element_values(dphi)
     out = []
     e, j = np.unravel_index(int(np.argmax(np.abs(curv))), curv.shape)
-    yc = float(mesh.nodes[e * p + j])
-    if abs(curv[e, j]) > 1.0 and -1.0 < yc < 1.0:
-        width = min(max(abs(slope[e, j]) / abs(curv[e, j]), 0.25 / params.S), 0.25)
+    yc, cc, sc = _peak(mesh, curv, slope, e * p + j)
+    if abs(cc) > 1.0 and -1.0 < yc < 1.0:
+        width = min(max(abs(sc) / abs(cc), 0.25 / params.S), 0.25)
         out.append((yc, width))
     w = problem.split(z)[1]
     if params.k > 0 and params.B32 > 0 and params.g_x > 0:
@@ -898,6 +898,42 @@ def _features(
             width = min(0.25, 1.0 / (params.k * max(curvU, 1e-300)))
             out.append((float(m), max(width, 1e-6)))
     return out
+
+
+#: points per node interval at which :func:`_peak` samples the curvature
+_PEAK_SAMPLES = 16
+
+
+def _peak(
+    mesh: Mesh, curv: np.ndarray, slope: np.ndarray, g: int
+) -> tuple[float, float, float]:
+    """(position, curvature, slope) of the largest |curvature| between the
+    neighbours of global node g, from the elements' polynomials of curv and
+    slope (both (elements, p + 1)).
+
+    On the coarse mesh of a cold start the largest nodal value is up to half
+    a node spacing from the true peak, often more than half the feature's
+    width: the mesh fitted to it would be re-fitted once more.
+    """
+    p = mesh.degree
+    x, _, bw = reference_element(p)
+    nodes, edges = mesh.nodes, mesh.edges
+    e0, j0 = divmod(min(g, mesh.size - 2), p)
+    if g == mesh.size - 1:
+        e0, j0 = mesh.elements - 1, p
+    best = (float(nodes[g]), float(curv[e0, j0]), float(slope[e0, j0]))
+    a, b = nodes[max(g - 1, 0)], nodes[min(g + 1, mesh.size - 1)]
+    for e in np.flatnonzero((edges[:-1] < b) & (edges[1:] > a)):
+        lo, hi = max(a, edges[e]), min(b, edges[e + 1])
+        t = np.linspace(lo, hi, _PEAK_SAMPLES + 1)
+        m = _interp_matrix(
+            x, bw, (2.0 * t - edges[e] - edges[e + 1]) / np.diff(edges)[e]
+        )
+        cv = m @ curv[e]
+        k = int(np.argmax(np.abs(cv)))
+        if abs(cv[k]) > abs(best[1]):
+            best = (float(t[k]), float(cv[k]), float(m[k] @ slope[e]))
+    return best
 
 
 def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
