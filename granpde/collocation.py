@@ -855,6 +855,8 @@ _DEGREE = 12
 #: Newton iterations of a cold start before continuation takes over
 _COLD_ITERATIONS = 20
 _DEGREE_STEP = 4
+#: highest degree of the adaptive solve; beyond it elements are split
+_MAX_DEGREE = 24
 #: element sizes: at most this anywhere, graded by this ratio away from a feature
 _H_MAX = 0.5
 _GRADING = 3.0
@@ -983,6 +985,33 @@ def _tails(problem: Problem, z: np.ndarray) -> np.ndarray:
     if umax > 0:
         tail = np.maximum(tail, h * np.max(np.abs(cw[-2:]), axis=0) / umax)
     return tail
+
+
+def _needed_degree(problem: Problem, z: np.ndarray, tol: float) -> np.ndarray:
+    """Per element, the degree at which the Chebyshev coefficients of phi and
+    h w / max|U| (as in :func:`_tails`) fall below tol / 10, extrapolated
+    geometrically from their envelope between degree p / 2 and p - 1 (the
+    last one is excluded: at odd/even alternation it can be near zero).
+    """
+    p = problem.mesh.degree
+    C = _to_chebyshev(p)
+    R, w, phi, c1, c2 = problem.split(z)
+    umax = float(np.max(np.abs(problem.velocity(z))))
+    h = np.diff(problem.mesh.edges)
+    coef = np.abs(C @ problem._element_values(phi).T)
+    if umax > 0:
+        coef = np.maximum(coef, h * np.abs(C @ problem._element_values(w).T) / umax)
+    # envelope: the largest coefficient from degree n on
+    env = np.maximum.accumulate(coef[::-1], axis=0)[::-1]
+    lo, hi = p // 2, p - 1
+    target = 0.1 * tol
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rate = np.log(env[hi] / env[lo]) / (hi - lo)
+        need = hi + np.log(target / env[hi]) / rate
+    need = np.where(env[hi] <= target, p, need)
+    # no decay (rate >= 0) or no information: as slow as it gets
+    need = np.where((env[hi] > target) & ~(rate < 0), np.inf, need)
+    return need
 
 
 def element_differences(
@@ -1202,16 +1231,24 @@ def solve_z(
         est = float(np.max(diff))
         if est <= tol:
             break
-        if mesh.degree + _DEGREE_STEP <= 24:
+        # elements whose coefficients decay too slowly to reach tol below the
+        # maximum degree (an unresolved corner inside them) are split now:
+        # raising the degree of every element first would cost a level per
+        # step and not resolve them
+        slow = np.flatnonzero(_needed_degree(fine, zf, tol) > _MAX_DEGREE)
+        if mesh.degree + _DEGREE_STEP <= _MAX_DEGREE and slow.size == 0:
             problem, z = fine, zf
             continue
-        # split the elements that do not resolve their own part: the errors
-        # of U and R (so phi) are cumulative, integrals of local errors, and
-        # would mark every element downstream of a bad one; the Chebyshev
-        # tail of each element's phi and w is local
-        local = _tails(problem, z)
-        # the elements above tol / 10 and, in any case, the worst ones
-        bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
+        if slow.size:
+            bad = slow
+        else:
+            # split the elements that do not resolve their own part: the
+            # errors of U and R (so phi) are cumulative, integrals of local
+            # errors, and would mark every element downstream of a bad one;
+            # the Chebyshev tail of each element's phi and w is local
+            local = _tails(problem, z)
+            # the elements above tol / 10 and, in any case, the worst ones
+            bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
         mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
         edges = _at_peak(
             problem, z, params, np.sort(np.concatenate([mesh.edges, mids]))
