@@ -51,7 +51,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import model
-from .homotopy import easy_params, interpolate_params
+from .homotopy import EASY, easy_params, interpolate_params
 from .params import Params
 
 __all__ = [
@@ -603,10 +603,16 @@ def difference(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> float:
     return max(dU, float(np.max(np.abs(pa - pb))))
 
 
-def first_guess(problem: Problem, params: Params) -> np.ndarray:
-    """R = N (1 - y) (uniform phi), c1 = tau at the top for a peak at
-    mid-height, c2 = the top's normal stress of a dilute layer; w and phi
-    follow from the local solve in :func:`newton`.
+def first_guess(problem: Problem, params: Params, shape: str = "uniform") -> np.ndarray:
+    """A cold first guess: R, c1 = tau at the top for a peak at y_p and
+    c2 = the top's normal stress of a dilute layer; w and phi follow from the
+    local solve in :func:`newton`.
+
+    ``shape="uniform"``: R = N (1 - y) (uniform phi), y_p = 0.
+    ``shape="sedimented"``: R = 2 N ((1 - y) / 2)^2 (phi falling linearly
+    from 2 N at the bottom to 0 at the top), y_p = 1/2: the shape under
+    strong gravity (G = 5 to 10), where the uniform guess is outside
+    Newton's region of convergence.
 
     ``c2 = Bp N / 20`` puts a dilute layer (phi ~ N / 20) at the top and the
     packed one at the bottom: the shape of every sedimenting profile, and a
@@ -615,8 +621,15 @@ def first_guess(problem: Problem, params: Params) -> np.ndarray:
     """
     p = params
     y = problem.mesh.nodes
-    R = p.N * (1.0 - y)
-    c1 = -p.g_x * p.N
+    if shape == "uniform":
+        R = p.N * (1.0 - y)
+        c1 = -p.g_x * p.N
+    elif shape == "sedimented":
+        R = 2.0 * p.N * (0.5 * (1.0 - y)) ** 2
+        c1 = -p.g_x * 2.0 * p.N * 0.25**2
+    else:
+        msg = f"first guess shape={shape!r} must be 'uniform' or 'sedimented'"
+        raise ValueError(msg)
     c2 = float(model.Tyy(0.0, p.N, p.Bp, p.Br, p.c_normal, p.S, p.phi_c)) + p.g_y * p.N
     c2 = min(c2, p.Bp * p.N / 20)
     return np.concatenate([R, np.zeros_like(y), np.full_like(y, p.N), [c1, c2]])
@@ -1110,16 +1123,29 @@ def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats
 
 
 def _direct(params: Params, stats, degree: int = _DEGREE) -> tuple[Problem, np.ndarray]:
+    """Cold Newton solves on the uniform mesh from the two first guesses of
+    :func:`first_guess` (the sedimented one first where gravity exceeds the
+    homotopy's easy value, since there the uniform one fails), then the
+    meshes fitted to the solution."""
     mesh = Mesh(np.linspace(-1.0, 1.0, COLD_MESH[0] + 1), COLD_MESH[1])
     problem = make_problem(params, mesh)
-    # a cold start that needs more than this is cheaper by continuation
-    z = newton(
-        problem,
-        first_guess(problem, params),
-        params,
-        max_iterations=_COLD_ITERATIONS,
-        stats=stats,
-    )
+    shapes = ["uniform", "sedimented"]
+    if params.G > EASY["G"]:
+        shapes.reverse()
+    for shape in shapes:
+        try:
+            # a cold start that needs more than this is cheaper by continuation
+            z = newton(
+                problem,
+                first_guess(problem, params, shape),
+                params,
+                max_iterations=_COLD_ITERATIONS,
+                stats=stats,
+            )
+            break
+        except CollocationError:
+            if shape == shapes[-1]:
+                raise
     stats["levels"] = stats.get("levels", 0) + 1
     return _adapted(problem, z, params, degree, stats)
 

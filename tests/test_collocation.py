@@ -339,7 +339,8 @@ def test_node_limit_is_status_1():
 
 def test_no_solution_without_continuation_is_a_steady_state_error(monkeypatch):
     """A failing Newton iteration becomes a SteadyStateError, never a result."""
-    monkeypatch.setattr(C, "_NEWTON_ITERATIONS", 1)
+    # the cold starts (both first guesses) get one iteration: not enough
+    monkeypatch.setattr(C, "_COLD_ITERATIONS", 1)
     with pytest.raises(SteadyStateError) as err:
         solve_steady(Params(G=10.0), continuation=False)
     assert err.value.status == 3
