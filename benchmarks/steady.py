@@ -16,7 +16,8 @@ N = 0.6, k = 1000 at alpha = 80, Br = -1000): the error of the default
 collocation solve at tol 1e-13 re-solved with degree + 8, marked "self"),
 its ``error_estimate``, and its median warm time divided by the median warm
 time of
-``relax(method="ptc", n=256)`` measured in the same run (targets: error <=
+``relax(method="ptc", n=256)`` measured in the same run, the two calls
+alternated (targets: error <=
 1e-9; ratio <= 1.0 on the figure cases, <= 3.0 at the hard corners). Then
 tol = 1e-12 on the figure cases, checked by self-convergence against that
 finer solve.
@@ -245,13 +246,30 @@ def _finer(p: Params):
     return xr.Dataset({"U": ("y", U), "phi": ("y", phi)}, coords={"y": Y})
 
 
+def _paired_times(p: Params, repeats: int) -> tuple[float, float, int]:
+    """(median ptc seconds, median collocation seconds, nodes), the two
+    calls alternated so that both medians see the same load of a shared
+    machine (timing them one series after the other made the ratio swing by
+    2x between runs)."""
+    _ptc(p)  # compile and warm
+    nodes = solve_steady(p).attrs["nodes"]
+    t_ptc, t_col = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        _ptc(p)
+        t1 = time.perf_counter()
+        solve_steady(p)
+        t2 = time.perf_counter()
+        t_ptc.append(t1 - t0)
+        t_col.append(t2 - t1)
+    return statistics.median(t_ptc), statistics.median(t_col), nodes
+
+
 def target_row(name: str, p: Params, repeats: int, limit: float) -> dict:
     ds = solve_steady(p, y=Y)
     ref, kind = _reference(p)
     err = errors(ds.U.values, ds.phi.values, ref)[0]
-    _ptc(p)  # compile and warm
-    t_ptc, _ = median_time(lambda: _ptc(p), repeats)
-    t_col, nodes = median_time(lambda: solve_steady(p).attrs["nodes"], repeats)
+    t_ptc, t_col, nodes = _paired_times(p, repeats)
     t_bvp, _ = median_time(lambda: solve_steady(p, method="bvp"), max(1, repeats // 2))
     ratio = t_col / t_ptc
     ok = err <= 1e-9 and ratio <= limit
