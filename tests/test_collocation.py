@@ -365,3 +365,85 @@ def test_cli_steady_methods(tmp_path, capsys):
                 assert spline.mean_phi() == pytest.approx(0.4, rel=1e-12)
     assert main(["steady", "--method", "chebfun"]) == 2
     assert "method='chebfun'" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------------
+# issue 15, remaining targets: fewer levels, G = 10 without continuation
+# ----------------------------------------------------------------------------------
+def test_g10_cold_start_without_continuation():
+    """The sedimented first guess reaches G = 10 directly (the uniform guess
+    fails there and needed 3 continuation steps)."""
+    ds = solve_steady(Params(G=10.0), continuation=False)
+    assert ds.attrs["continuation_steps"] == 0
+    assert ds.attrs["error_estimate"] <= 1e-10
+
+
+@pytest.mark.slow
+def test_g10_cold_start_agrees_with_bvp():
+    """... and to the solution of method="bvp" at tol 1e-10."""
+    p = Params(G=10.0)
+    ds = solve_steady(p, continuation=False, y=Y)
+    ref = solve_steady(p, method="bvp", tol=1e-10, y=Y)
+    err = max(
+        float(np.max(np.abs(ds.U - ref.U)) / np.max(np.abs(ref.U))),
+        float(np.max(np.abs(ds.phi - ref.phi))),
+    )
+    assert err <= 1e-9
+    assert ds.attrs["error_estimate"] <= 1e-10
+
+
+def test_first_guess_shapes_keep_the_mass():
+    """Both first guesses have R(-1) = 2N and R(1) = 0; a bad shape is named."""
+    p = Params()
+    problem = C.make_problem(p, C.Mesh(np.linspace(-1, 1, 5), 8))
+    for shape in ("uniform", "sedimented"):
+        R = problem.split(C.first_guess(problem, p, shape))[0]
+        assert R[0] == pytest.approx(2 * p.N) and R[-1] == 0.0
+    with pytest.raises(ValueError, match="shape='flat'"):
+        C.first_guess(problem, p, "flat")
+
+
+@pytest.mark.parametrize("name", ["base", "fig6", "alpha0"])
+def test_cold_feature_located_between_nodes(name):
+    """The phi corner found on the cold mesh is within its width of the one
+    on the final mesh, and one fitted mesh suffices (3 levels: cold, fitted,
+    estimate; with the nodal maximum alone these cases needed a re-fit or a
+    higher degree: 4)."""
+    p = FIGURE_CASES[name]
+    sol = C.solve_z(p, 1e-10)
+    cold = C.make_problem(p, C.Mesh(np.linspace(-1, 1, C.COLD_MESH[0] + 1), 12))
+    z = C.newton(cold, C.first_guess(cold, p), p)
+    yc, wc = C._features(cold, z, p)[0]
+    yf, wf = C._features(sol.problem, sol.z, p)[0]
+    assert abs(yc - yf) < wc
+    assert sol.levels == 3
+
+
+def test_slowly_decaying_element_is_split_not_raised():
+    """An element with a corner inside decays algebraically: the predicted
+    degree exceeds the maximum, so it is split at once (G = 10: no element
+    above degree 24 and fewer levels than raising 16 -> 28 first)."""
+    p = Params(G=10.0)
+    sol = C.solve_z(p, 1e-10)
+    assert sol.problem.mesh.degree <= C._MAX_DEGREE
+    assert sol.levels <= 9
+    # the predicted degree of a resolved solution is within the maximum
+    need = C._needed_degree(sol.problem, sol.z, 1e-10)
+    assert np.all(need <= C._MAX_DEGREE)
+    # and that of a smooth solution on a one-element coarse mesh is high
+    coarse = C.make_problem(p, C.Mesh(np.array([-1.0, 1.0]), 16))
+    zc = sol.problem.transfer(sol.z, coarse)
+    assert np.any(C._needed_degree(coarse, zc, 1e-10) > C._MAX_DEGREE)
+
+
+def test_element_differences_cover_shared_edges():
+    """Per-element differences include the points on both edges: a jump at
+    an inner edge shows in both neighbouring elements."""
+    p = Params()
+    sol = C.solve_z(p, 1e-8)
+    a, za = sol.problem, sol.z
+    b = C.make_problem(p, C.Mesh(a.mesh.edges, a.mesh.degree + 4))
+    zb = C.newton(b, a.transfer(za, b), p)
+    d = C.element_differences(a, za, b, zb)
+    assert d.shape == (a.mesh.elements,)
+    assert np.max(d) == pytest.approx(C.difference(a, za, b, zb), rel=1e-12)
