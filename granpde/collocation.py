@@ -41,6 +41,7 @@ an argument so that a continuation can vary them on a fixed mesh.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -50,7 +51,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import model
-from .homotopy import easy_params, interpolate_params
+from .homotopy import EASY, easy_params, interpolate_params
 from .params import Params
 
 __all__ = [
@@ -100,6 +101,7 @@ def reference_element(p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return _REF_CACHE[p]
 
 
+@functools.lru_cache(maxsize=64)
 def _differentiation(p: int) -> np.ndarray:
     """Differentiation matrix of degree p on the Lobatto points of [-1, 1]."""
     x, _, bw = reference_element(p)
@@ -108,7 +110,17 @@ def _differentiation(p: int) -> np.ndarray:
     D = (bw[None, :] / bw[:, None]) / d
     np.fill_diagonal(D, 0.0)
     np.fill_diagonal(D, -D.sum(axis=1))
+    D.flags.writeable = False  # shared through the cache
     return D
+
+
+@functools.lru_cache(maxsize=64)
+def _to_chebyshev(p: int) -> np.ndarray:
+    """The matrix from values at the Lobatto points to Chebyshev coefficients."""
+    V = np.polynomial.chebyshev.chebvander(reference_element(p)[0], p)
+    C = np.linalg.inv(V)
+    C.flags.writeable = False  # shared through the cache
+    return C
 
 
 def _interp_matrix(x: np.ndarray, bw: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -342,10 +354,19 @@ class Problem:
                 t[0] - c1 - gx * R,
                 T[0] - c2 + gy * R,
                 [R[0] - 2.0 * params.N],
-                self._D @ R + self._K @ phi,
+                self._integrals(R, phi),
                 [R[-1], self.weights @ w],
             ]
         )
+
+    def _integrals(self, R: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        """Rows j = 1..M-1 of the element integrals, element by element (the
+        dense operators of :meth:`_dense` are for the Jacobian only: building
+        them costs more than a whole Newton solve on a fine mesh)."""
+        Re = self._element_values(R)
+        out = Re[:, 1:] - Re[:, :1]
+        out += np.einsum("eab,eb->ea", self._H, self._element_values(phi))
+        return out.ravel()
 
     def jacobian(self, z: np.ndarray, params: Params | None = None) -> sp.csr_matrix:
         """The exact Jacobian d(residual)/dz as a sparse matrix."""
@@ -574,8 +595,7 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
 def difference(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> float:
     """max(|U_a - U_b| / max|U_b|, |phi_a - phi_b|) at the nodes of b and
     at the midpoints between them."""
-    y = b.mesh.nodes
-    y = np.sort(np.concatenate([y, 0.5 * (y[1:] + y[:-1])]))
+    y = _with_midpoints(b.mesh.nodes)
     Ua, pa = a.profiles(za, y)
     Ub, pb = b.profiles(zb, y)
     umax = float(np.max(np.abs(Ub)))
@@ -583,10 +603,16 @@ def difference(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> float:
     return max(dU, float(np.max(np.abs(pa - pb))))
 
 
-def first_guess(problem: Problem, params: Params) -> np.ndarray:
-    """R = N (1 - y) (uniform phi), c1 = tau at the top for a peak at
-    mid-height, c2 = the top's normal stress of a dilute layer; w and phi
-    follow from the local solve in :func:`newton`.
+def first_guess(problem: Problem, params: Params, shape: str = "uniform") -> np.ndarray:
+    """A cold first guess: R, c1 = tau at the top for a peak at y_p and
+    c2 = the top's normal stress of a dilute layer; w and phi follow from the
+    local solve in :func:`newton`.
+
+    ``shape="uniform"``: R = N (1 - y) (uniform phi), y_p = 0.
+    ``shape="sedimented"``: R = 2 N ((1 - y) / 2)^2 (phi falling linearly
+    from 2 N at the bottom to 0 at the top), y_p = 1/2: the shape under
+    strong gravity (G = 5 to 10), where the uniform guess is outside
+    Newton's region of convergence.
 
     ``c2 = Bp N / 20`` puts a dilute layer (phi ~ N / 20) at the top and the
     packed one at the bottom: the shape of every sedimenting profile, and a
@@ -595,8 +621,15 @@ def first_guess(problem: Problem, params: Params) -> np.ndarray:
     """
     p = params
     y = problem.mesh.nodes
-    R = p.N * (1.0 - y)
-    c1 = -p.g_x * p.N
+    if shape == "uniform":
+        R = p.N * (1.0 - y)
+        c1 = -p.g_x * p.N
+    elif shape == "sedimented":
+        R = 2.0 * p.N * (0.5 * (1.0 - y)) ** 2
+        c1 = -p.g_x * 2.0 * p.N * 0.25**2
+    else:
+        msg = f"first guess shape={shape!r} must be 'uniform' or 'sedimented'"
+        raise ValueError(msg)
     c2 = float(model.Tyy(0.0, p.N, p.Bp, p.Br, p.c_normal, p.S, p.phi_c)) + p.g_y * p.N
     c2 = min(c2, p.Bp * p.N / 20)
     return np.concatenate([R, np.zeros_like(y), np.full_like(y, p.N), [c1, c2]])
@@ -835,6 +868,8 @@ _DEGREE = 12
 #: Newton iterations of a cold start before continuation takes over
 _COLD_ITERATIONS = 20
 _DEGREE_STEP = 4
+#: highest degree of the adaptive solve; beyond it elements are split
+_MAX_DEGREE = 24
 #: element sizes: at most this anywhere, graded by this ratio away from a feature
 _H_MAX = 0.5
 _GRADING = 3.0
@@ -862,9 +897,9 @@ def _features(
     slope = problem._element_values(dphi)
     out = []
     e, j = np.unravel_index(int(np.argmax(np.abs(curv))), curv.shape)
-    yc = float(mesh.nodes[e * p + j])
-    if abs(curv[e, j]) > 1.0 and -1.0 < yc < 1.0:
-        width = min(max(abs(slope[e, j]) / abs(curv[e, j]), 0.25 / params.S), 0.25)
+    yc, cc, sc = _peak(mesh, curv, slope, e * p + j)
+    if abs(cc) > 1.0 and -1.0 < yc < 1.0:
+        width = min(max(abs(sc) / abs(cc), 0.25 / params.S), 0.25)
         out.append((yc, width))
     w = problem.split(z)[1]
     if params.k > 0 and params.B32 > 0 and params.g_x > 0:
@@ -878,6 +913,42 @@ def _features(
             width = min(0.25, 1.0 / (params.k * max(curvU, 1e-300)))
             out.append((float(m), max(width, 1e-6)))
     return out
+
+
+#: points per node interval at which :func:`_peak` samples the curvature
+_PEAK_SAMPLES = 16
+
+
+def _peak(
+    mesh: Mesh, curv: np.ndarray, slope: np.ndarray, g: int
+) -> tuple[float, float, float]:
+    """(position, curvature, slope) of the largest |curvature| between the
+    neighbours of global node g, from the elements' polynomials of curv and
+    slope (both (elements, p + 1)).
+
+    On the coarse mesh of a cold start the largest nodal value is up to half
+    a node spacing from the true peak, often more than half the feature's
+    width: the mesh fitted to it would be re-fitted once more.
+    """
+    p = mesh.degree
+    x, _, bw = reference_element(p)
+    nodes, edges = mesh.nodes, mesh.edges
+    e0, j0 = divmod(min(g, mesh.size - 2), p)
+    if g == mesh.size - 1:
+        e0, j0 = mesh.elements - 1, p
+    best = (float(nodes[g]), float(curv[e0, j0]), float(slope[e0, j0]))
+    a, b = nodes[max(g - 1, 0)], nodes[min(g + 1, mesh.size - 1)]
+    for e in np.flatnonzero((edges[:-1] < b) & (edges[1:] > a)):
+        lo, hi = max(a, edges[e]), min(b, edges[e + 1])
+        t = np.linspace(lo, hi, _PEAK_SAMPLES + 1)
+        m = _interp_matrix(
+            x, bw, (2.0 * t - edges[e] - edges[e + 1]) / np.diff(edges)[e]
+        )
+        cv = m @ curv[e]
+        k = int(np.argmax(np.abs(cv)))
+        if abs(cv[k]) > abs(best[1]):
+            best = (float(t[k]), float(cv[k]), float(m[k] @ slope[e]))
+    return best
 
 
 def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
@@ -917,16 +988,43 @@ def _tails(problem: Problem, z: np.ndarray) -> np.ndarray:
     of h w / max|U| (w's share of U's error): how well the element resolves
     its own part of the solution."""
     p = problem.mesh.degree
-    V = np.polynomial.chebyshev.chebvander(reference_element(p)[0], p)
+    C = _to_chebyshev(p)
     R, w, phi, c1, c2 = problem.split(z)
     umax = float(np.max(np.abs(problem.velocity(z))))
     h = np.diff(problem.mesh.edges)
-    cphi = np.linalg.solve(V, problem._element_values(phi).T)
-    cw = np.linalg.solve(V, problem._element_values(w).T)
+    cphi = C @ problem._element_values(phi).T
+    cw = C @ problem._element_values(w).T
     tail = np.max(np.abs(cphi[-2:]), axis=0)
     if umax > 0:
         tail = np.maximum(tail, h * np.max(np.abs(cw[-2:]), axis=0) / umax)
     return tail
+
+
+def _needed_degree(problem: Problem, z: np.ndarray, tol: float) -> np.ndarray:
+    """Per element, the degree at which the Chebyshev coefficients of phi and
+    h w / max|U| (as in :func:`_tails`) fall below tol / 10, extrapolated
+    geometrically from their envelope between degree p / 2 and p - 1 (the
+    last one is excluded: at odd/even alternation it can be near zero).
+    """
+    p = problem.mesh.degree
+    C = _to_chebyshev(p)
+    R, w, phi, c1, c2 = problem.split(z)
+    umax = float(np.max(np.abs(problem.velocity(z))))
+    h = np.diff(problem.mesh.edges)
+    coef = np.abs(C @ problem._element_values(phi).T)
+    if umax > 0:
+        coef = np.maximum(coef, h * np.abs(C @ problem._element_values(w).T) / umax)
+    # envelope: the largest coefficient from degree n on
+    env = np.maximum.accumulate(coef[::-1], axis=0)[::-1]
+    lo, hi = p // 2, p - 1
+    target = 0.1 * tol
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rate = np.log(env[hi] / env[lo]) / (hi - lo)
+        need = hi + np.log(target / env[hi]) / rate
+    need = np.where(env[hi] <= target, p, need)
+    # no decay (rate >= 0) or no information: as slow as it gets
+    need = np.where((env[hi] > target) & ~(rate < 0), np.inf, need)
+    return need
 
 
 def element_differences(
@@ -934,19 +1032,33 @@ def element_differences(
 ) -> np.ndarray:
     """Per element of a (a and b share edges): max(|dU| / max|U_b|, |dphi|) at
     b's nodes and the midpoints between them."""
-    y = b.mesh.nodes
-    y = np.sort(np.concatenate([y, 0.5 * (y[1:] + y[:-1])]))
+    y = _with_midpoints(b.mesh.nodes)
     Ua, pa = a.profiles(za, y)
     Ub, pb = b.profiles(zb, y)
     umax = float(np.max(np.abs(Ub)))
-    el = a.mesh.element_of(y)
     dU = np.abs(Ua - Ub) / umax if umax > 0 else np.zeros_like(y)
     d = np.maximum(dU, np.abs(pa - pb))
+    # y is sorted: element e holds the points from its left edge to its right
+    # edge, both included (a point on an edge belongs to both elements)
+    edges = a.mesh.edges
+    lo = np.searchsorted(y, edges[:-1], side="left")
+    hi = np.searchsorted(y, edges[1:], side="right")
     out = np.zeros(a.mesh.elements)
-    np.maximum.at(out, el, d)
-    # a point on an edge belongs to both elements
-    edge = np.isin(y, a.mesh.edges[1:-1])
-    np.maximum.at(out, np.maximum(el[edge] - 1, 0), d[edge])
+    has = hi > lo
+    if np.any(has):
+        # a running maximum, restarted at each element's first point
+        out[has] = np.maximum.reduceat(d, lo[has])
+        # reduceat stops at the next start; add each element's own last point
+        # (its right edge, shared with the next element)
+        out[has] = np.maximum(out[has], d[hi[has] - 1])
+    return out
+
+
+def _with_midpoints(y: np.ndarray) -> np.ndarray:
+    """Sorted points y and the midpoints between them, interleaved."""
+    out = np.empty(2 * y.size - 1)
+    out[0::2] = y
+    out[1::2] = 0.5 * (y[1:] + y[:-1])
     return out
 
 
@@ -1011,16 +1123,29 @@ def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats
 
 
 def _direct(params: Params, stats, degree: int = _DEGREE) -> tuple[Problem, np.ndarray]:
+    """Cold Newton solves on the uniform mesh from the two first guesses of
+    :func:`first_guess` (the sedimented one first where gravity exceeds the
+    homotopy's easy value, since there the uniform one fails), then the
+    meshes fitted to the solution."""
     mesh = Mesh(np.linspace(-1.0, 1.0, COLD_MESH[0] + 1), COLD_MESH[1])
     problem = make_problem(params, mesh)
-    # a cold start that needs more than this is cheaper by continuation
-    z = newton(
-        problem,
-        first_guess(problem, params),
-        params,
-        max_iterations=_COLD_ITERATIONS,
-        stats=stats,
-    )
+    shapes = ["uniform", "sedimented"]
+    if params.G > EASY["G"]:
+        shapes.reverse()
+    for shape in shapes:
+        try:
+            # a cold start that needs more than this is cheaper by continuation
+            z = newton(
+                problem,
+                first_guess(problem, params, shape),
+                params,
+                max_iterations=_COLD_ITERATIONS,
+                stats=stats,
+            )
+            break
+        except CollocationError:
+            if shape == shapes[-1]:
+                raise
     stats["levels"] = stats.get("levels", 0) + 1
     return _adapted(problem, z, params, degree, stats)
 
@@ -1132,16 +1257,24 @@ def solve_z(
         est = float(np.max(diff))
         if est <= tol:
             break
-        if mesh.degree + _DEGREE_STEP <= 24:
+        # elements whose coefficients decay too slowly to reach tol below the
+        # maximum degree (an unresolved corner inside them) are split now:
+        # raising the degree of every element first would cost a level per
+        # step and not resolve them
+        slow = np.flatnonzero(_needed_degree(fine, zf, tol) > _MAX_DEGREE)
+        if mesh.degree + _DEGREE_STEP <= _MAX_DEGREE and slow.size == 0:
             problem, z = fine, zf
             continue
-        # split the elements that do not resolve their own part: the errors
-        # of U and R (so phi) are cumulative, integrals of local errors, and
-        # would mark every element downstream of a bad one; the Chebyshev
-        # tail of each element's phi and w is local
-        local = _tails(problem, z)
-        # the elements above tol / 10 and, in any case, the worst ones
-        bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
+        if slow.size:
+            bad = slow
+        else:
+            # split the elements that do not resolve their own part: the
+            # errors of U and R (so phi) are cumulative, integrals of local
+            # errors, and would mark every element downstream of a bad one;
+            # the Chebyshev tail of each element's phi and w is local
+            local = _tails(problem, z)
+            # the elements above tol / 10 and, in any case, the worst ones
+            bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
         mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
         edges = _at_peak(
             problem, z, params, np.sort(np.concatenate([mesh.edges, mids]))
