@@ -404,7 +404,7 @@ def test_cold_feature_located_between_nodes(name):
     on the final mesh, and one fitted mesh suffices (3 levels: cold, fitted,
     estimate; with the nodal maximum alone these cases needed a re-fit or a
     higher degree: 4)."""
-    p = FIGURE_CASES[name]
+    p = FIGURES[name]
     sol = C.solve_z(p, 1e-10)
     cold = C.make_problem(p, C.Mesh(np.linspace(-1, 1, C.COLD_MESH[0] + 1), 12))
     z = C.newton(cold, C.first_guess(cold, p), p)
