@@ -221,12 +221,16 @@ class Executor:
             return self.scheduler, lambda interrupted: None
         try:
             if self.scheduler is None:
-                # workers come in _start_workers, so that they ignore Ctrl-C
+                # workers come in _start_workers, so that they ignore Ctrl-C;
+                # they print errors only: after a Ctrl-C each worker logs a
+                # WARNING per cancelled task ("... ended with CancelledError"),
+                # which _quiet cannot silence in another process
                 cluster = LocalCluster(
                     n_workers=0,
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
+                    silence_logs=logging.ERROR,
                 )
                 client = Client(cluster)
 
