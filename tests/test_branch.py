@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -158,13 +156,10 @@ def test_bad_arguments(kw, err, word):
         branch(granpde.Params(), **kw)
 
 
-def test_branch_cli_writes_cf_clean_files(tmp_path):
+def test_branch_cli_writes_cf_clean_files(tmp_path, capsys):
     out = tmp_path / "br"
-    proc = subprocess.run(
+    code = main(
         [
-            sys.executable,
-            "-m",
-            "granpde",
             "branch",
             "--name",
             "alpha_deg",
@@ -180,13 +175,11 @@ def test_branch_cli_writes_cf_clean_files(tmp_path):
             "41",
             "--out",
             str(out),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
+        ]
     )
-    assert proc.returncode == 0, proc.stderr
-    assert "0 fold(s)" in proc.stdout and "growth rate" in proc.stdout
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "0 fold(s)" in captured.out and "growth rate" in captured.out
     nc, png = out / "branch.nc", out / "branch.png"
     assert png.stat().st_size > 10_000
     assert_cf_clean(nc)

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 import xarray as xr
 from test_netcdf_cf import assert_cf_clean
@@ -17,13 +14,10 @@ pytestmark = pytest.mark.filterwarnings(
 )
 
 
-def test_stability_cli_writes_cf_clean_files(tmp_path):
+def test_stability_cli_writes_cf_clean_files(tmp_path, capsys):
     out = tmp_path / "st"
-    proc = subprocess.run(
+    code = main(
         [
-            sys.executable,
-            "-m",
-            "granpde",
             "stability",
             "--n",
             "32",
@@ -35,13 +29,11 @@ def test_stability_cli_writes_cf_clean_files(tmp_path):
             "4",
             "--out",
             str(out),
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
+        ]
     )
-    assert proc.returncode == 0, proc.stderr
-    assert "relaxation time" in proc.stdout and "conserved-mass" in proc.stdout
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "relaxation time" in captured.out and "conserved-mass" in captured.out
     nc, png = out / "stability.nc", out / "stability.png"
     assert png.stat().st_size > 10_000
     assert_cf_clean(nc)
