@@ -455,7 +455,7 @@ class SteadySettings(_SettingsBase):
         None,
         float,
         "in (0, 1)",
-        "collocation: the error max(|dU|/max U, |dphi|) to reach (default "
+        "collocation: the error max(abs(dU)/max abs(U), abs(dphi)) to reach (default "
         "1e-10); bvp: solve_bvp's tolerance on the relative collocation residual "
         "of the scaled state (default 1e-7, errors below 1e-8 on the figure cases)",
         check=_unit,

@@ -215,6 +215,8 @@ def dataclass_fields(app, what, name, obj, options, lines) -> None:
         return
     if not obj.__module__.startswith("granpde."):
         return
+    if hasattr(obj, "spec"):
+        return  # settings: their docstring's Attributes list comes from the specs
     helps = _field_help(obj)
     for f in dataclasses.fields(obj):
         if f.name not in helps:
