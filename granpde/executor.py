@@ -222,15 +222,17 @@ class Executor:
         try:
             if self.scheduler is None:
                 # workers come in _start_workers, so that they ignore Ctrl-C;
-                # they print errors only: after a Ctrl-C each worker logs a
-                # WARNING per cancelled task ("... ended with CancelledError"),
-                # which _quiet cannot silence in another process
+                # their own log lines are silenced (CRITICAL only): after a
+                # Ctrl-C each worker logs a WARNING per cancelled task and, if
+                # the scheduler closes first, an ERROR traceback of its failed
+                # heartbeat, which _quiet cannot silence in another process; a
+                # failing case still raises through its future
                 cluster = LocalCluster(
                     n_workers=0,
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
-                    silence_logs=logging.ERROR,
+                    silence_logs=logging.CRITICAL,
                 )
                 client = Client(cluster)
 

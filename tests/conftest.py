@@ -121,7 +121,16 @@ def start_cli(*args: str, cwd: Path | None = None, **popen) -> subprocess.Popen:
     )
 
 
-def wait_for(proc: subprocess.Popen, ready, what: str) -> None:
+def _signal(proc: subprocess.Popen, sig: int, group: bool) -> None:
+    """Send ``sig`` to ``proc``, or to its whole process group (as a terminal's
+    Ctrl-C does) if ``group``."""
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+
+
+def wait_for(proc: subprocess.Popen, ready, what: str, *, group=False) -> None:
     """Wait until ``ready()`` holds; fail if the process ends first."""
     deadline = time.monotonic() + GUARD
     while not ready():
@@ -129,19 +138,20 @@ def wait_for(proc: subprocess.Popen, ready, what: str) -> None:
             out, err = proc.communicate()
             pytest.fail(f"ended (code {proc.returncode}) before {what}:\n{err}")
         if time.monotonic() > deadline:
-            proc.kill()
+            _signal(proc, signal.SIGKILL, group)
             pytest.fail(f"no {what} within {GUARD} s")
         time.sleep(0.05)
 
 
-def interrupt(proc: subprocess.Popen) -> tuple[int, str, str]:
-    """SIGINT ``proc`` and wait for it: (exit status, stdout, stderr)."""
-    proc.send_signal(signal.SIGINT)
+def interrupt(proc: subprocess.Popen, *, group=False) -> tuple[int, str, str]:
+    """SIGINT ``proc`` (or its process group) and wait for it: (exit status,
+    stdout, stderr)."""
+    _signal(proc, signal.SIGINT, group)
     try:
         out, err = proc.communicate(timeout=GUARD)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            _signal(proc, signal.SIGKILL, group)
     return proc.returncode, out, err
 
 

@@ -16,8 +16,16 @@ import sys
 import time
 
 import psutil
-import pytest
-from conftest import GUARD, cli_env, one_line, start_cli, write_scene
+from conftest import (
+    GUARD,
+    cli_env,
+    interrupt,
+    one_line,
+    start_cli,
+    wait_for,
+    write_scene,
+)
+from test_faults import SWEEP_SCENE
 
 #: what must not appear on stderr after a Ctrl-C
 NOISE = (
@@ -52,22 +60,8 @@ def workers_running(proc: subprocess.Popen, n: int) -> bool:
 
 def ctrl_c(proc: subprocess.Popen, ready, what: str) -> tuple[int, str, str]:
     """Wait for ``ready()``, then Ctrl-C the process group; (code, out, err)."""
-    deadline = time.monotonic() + GUARD
-    while not ready():
-        if proc.poll() is not None:
-            out, err = proc.communicate()
-            pytest.fail(f"ended (code {proc.returncode}) before {what}:\n{err}")
-        if time.monotonic() > deadline:
-            os.killpg(proc.pid, signal.SIGKILL)
-            pytest.fail(f"no {what} within {GUARD} s")
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGINT)
-    try:
-        out, err = proc.communicate(timeout=GUARD)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    return proc.returncode, out, err
+    wait_for(proc, ready, what, group=True)
+    return interrupt(proc, group=True)
 
 
 def assert_quiet_interrupt(code: int, err: str) -> None:
@@ -77,20 +71,9 @@ def assert_quiet_interrupt(code: int, err: str) -> None:
     one_line(err, "interrupted")
 
 
-SCENE = """
-name = "intsweep"
-solvers = ["relax"]
-[grid]
-G = [2.0, 2.5, 3.0, 3.5]
-N = [0.35, 0.4]
-[relax]
-n = 4096
-"""
-
-
 # -- 9. Ctrl-C on a LocalCluster: no worker tracebacks ---------------------------------
 def test_ctrl_c_sweep_on_workers_is_quiet(tmp_path):
-    scene = write_scene(tmp_path / "s.toml", SCENE)
+    scene = write_scene(tmp_path / "s.toml", SWEEP_SCENE)
     proc = start_group(
         "sweep", str(scene), "--workers", "2", "--out", str(tmp_path / "o"), "--quiet"
     )
