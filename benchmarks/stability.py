@@ -33,6 +33,7 @@ from _common import environment, median_time, verdict  # noqa: E402
 
 import granpde  # noqa: E402
 from granpde import discretization as disc  # noqa: E402
+from granpde.stability import decay_rate as stability_decay_rate
 from granpde.stability import (  # noqa: E402
     jacobian_sparse,
     spectrum,
@@ -50,22 +51,7 @@ CASES = {
 
 def decay_rate(p, n, rtol, steady) -> float:
     """Late-time decay rate of a ros2 relaxation towards ``steady``."""
-    ds = granpde.relax(
-        p,
-        n=n,
-        method="ros2",
-        tol=1e-11,
-        rtol=rtol,
-        atol=rtol * 1e-4,
-        frames_per_decade=40,
-        max_frames=5000,
-        progress=False,
-    )
-    dU = np.abs(ds["U"].values - steady["U"].values).max(axis=1)
-    dphi = np.abs(ds["phi"].values - steady["phi"].values).max(axis=1)
-    dist = np.maximum(dU, dphi)
-    sel = (dist < 1e-3) & (dist > 1e-7)
-    return float(np.polyfit(ds["t"].values[sel], np.log(dist[sel]), 1)[0])
+    return stability_decay_rate(p, steady, n=n, rtol=rtol)[0]
 
 
 def main() -> int:

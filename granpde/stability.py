@@ -64,6 +64,7 @@ __all__ = [
     "steady_point",
     "jacobian_sparse",
     "MASS_MODE",
+    "decay_rate",
 ]
 
 #: what the excluded zero mode is (the attribute ``excluded_mode``)
@@ -453,3 +454,51 @@ def make_stability_dataset(
         "eigen_solver": "scipy.sparse.linalg.eigs, shift-invert at sigma = 0",
     }
     return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def decay_rate(
+    params: Params,
+    reference: xr.Dataset,
+    *,
+    n: int,
+    rtol: float = 1e-8,
+    window: tuple[float, float] = (1e-7, 1e-3),
+) -> tuple[float, int]:
+    """Late-time decay rate of a ros2 relaxation towards ``reference``: the
+    slope of ln(max distance) in t while that distance falls through
+    ``window``, and the number of frames in the window. The check of the
+    spectrum against the time evolution (the tests and
+    ``benchmarks/stability.py``).
+
+    The trajectory must be time-accurate down to the window's lower end: at
+    the default rtol = 1e-3 the step error, not the model, sets the tail (the
+    slope of the base case at n = 64 is -0.909 there, -1.0568 at rtol = 1e-8,
+    against the eigenvalue -1.0565).
+
+    Args:
+        params: the model parameters.
+        reference: the steady state (``U`` on ``y_face``, ``phi`` on ``y`` at
+            ``n`` cells), e.g. a :func:`stability` Dataset.
+        n: cells of the relaxation.
+        rtol: ros2's relative tolerance (atol = 1e-4 rtol).
+        window: (low, high) distances between which the slope is fitted.
+    """
+    ds = relax(
+        params,
+        n=n,
+        method="ros2",
+        tol=1e-11,
+        rtol=rtol,
+        atol=rtol * 1e-4,
+        frames_per_decade=40,
+        max_frames=5000,
+        progress=False,
+    )
+    dU = np.abs(ds["U"].values - reference["U"].values).max(axis=1)
+    dphi = np.abs(ds["phi"].values - reference["phi"].values).max(axis=1)
+    dist = np.maximum(dU, dphi)
+    sel = (dist < window[1]) & (dist > window[0])
+    if sel.sum() < 2:
+        return float("nan"), int(sel.sum())
+    slope = np.polyfit(ds["t"].values[sel], np.log(dist[sel]), 1)[0]
+    return float(slope), int(sel.sum())

@@ -13,36 +13,17 @@ from granpde.stability import (
     stability,
     steady_point,
 )
+from granpde.stability import decay_rate as stability_decay_rate
 
 FIG5 = granpde.Params(alpha_deg=80, M2=94)
 
 
 def decay_rate(p: granpde.Params, n: int, ds_stab) -> float:
-    """Late-time decay rate of a ros2 relaxation: the slope of ln(max distance
-    to the steady state) in t while that distance falls from 1e-3 to 1e-7.
-
-    The trajectory must be time-accurate down to a distance of 1e-7: at the
-    default rtol = 1e-3 the step error, not the model, sets the tail (the
-    slope of the base case at n = 64 is -0.909 there, -1.0568 at rtol =
-    1e-8, against the eigenvalue -1.0565), so rtol = 1e-8.
-    """
-    ds = granpde.relax(
-        p,
-        n=n,
-        method="ros2",
-        tol=1e-11,
-        rtol=1e-8,
-        atol=1e-12,
-        frames_per_decade=40,
-        max_frames=5000,
-        progress=False,
-    )
-    dU = np.abs(ds["U"].values - ds_stab["U"].values).max(axis=1)
-    dphi = np.abs(ds["phi"].values - ds_stab["phi"].values).max(axis=1)
-    dist = np.maximum(dU, dphi)
-    sel = (dist < 1e-3) & (dist > 1e-7)
-    assert sel.sum() >= 10
-    return float(np.polyfit(ds["t"].values[sel], np.log(dist[sel]), 1)[0])
+    """Late-time decay rate of a time-accurate ros2 relaxation (rtol 1e-8;
+    :func:`granpde.stability.decay_rate`), fitted on at least 10 frames."""
+    rate, frames = stability_decay_rate(p, ds_stab, n=n)
+    assert frames >= 10
+    return rate
 
 
 CASES = [
