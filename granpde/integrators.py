@@ -42,15 +42,20 @@ _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
 @_jit
-def _workspace(m):
-    """Arrays both implicit solvers need: rate, residual rows (4, for
-    :func:`relative_residual`), band storage with pivots, Jacobian scratch."""
+def _start(z, coef):
+    """What both implicit solvers begin with: their arrays (rate ``f0``,
+    residual rows ``R`` (4, for :func:`relative_residual`), band storage with
+    pivots, Jacobian scratch), the rate and balances of ``z`` in ``f0`` and
+    ``R``, and its relative residual and worst face."""
+    m = z.size
     f0 = np.empty(m)
     R = np.empty((4, (m - 1) // 2))
     band = np.empty((m, 2 * KL + KU + 1))
     piv = np.empty(m, dtype=np.int64)
     cell = np.empty((4, (m + 1) // 2))
-    return f0, R, band, piv, cell
+    evaluate(z, coef, f0, R)
+    res, where = relative_residual(z, R, coef[11])
+    return f0, R, band, piv, cell, res, where
 
 
 @_jit
@@ -94,7 +99,7 @@ def ros2_advance(
         residual, index of the worst face, index of the offending unknown.
     """
     m = z.size
-    f0, R, band, piv, cell = _workspace(m)
+    f0, R, band, piv, cell, res, where = _start(z, coef)
     f1 = np.empty(m)
     k1 = np.empty(m)
     k2 = np.empty(m)
@@ -102,8 +107,6 @@ def ros2_advance(
     steps = 0
     rejected = 0
     bad = -1
-    evaluate(z, coef, f0, R)
-    res, where = relative_residual(z, R, coef[11])
     if res < steady_tol:
         return STEADY, t, dt, steps, rejected, res, where, bad
     while t < t_end:
@@ -279,14 +282,12 @@ def ptc_advance(
     a step or a rejected step.
     """
     m = z.size
-    f0, R, band, piv, cell = _workspace(m)
+    f0, R, band, piv, cell, res, where = _start(z, coef)
     dz = np.empty(m)
     zn = np.empty(m)
     steps = 0
     rejected = 0
     bad = -1
-    evaluate(z, coef, f0, R)
-    res, where = relative_residual(z, R, coef[11])
     norm = _balance_norm(R)
     mass = 0.0
     for i in range(0, m, 2):
