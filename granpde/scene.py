@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import tomllib
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -229,13 +230,30 @@ def _texts(data: dict, path: Path | None, fail) -> dict[str, str]:
     return texts
 
 
+def _parameter_table(
+    data: dict, section: str, shape: str, fail, *, extra=(), elsewhere=None
+) -> Iterator[tuple[str, Any]]:
+    """The keys and values of table ``section``, whose keys are parameters (or
+    ``extra`` keys) set to ``shape``, none of them also set in one of the
+    tables ``elsewhere`` (section name -> table)."""
+    table = data.get(section, {})
+    if not isinstance(table, dict):
+        fail(section, f"must be a table of parameter = {shape}")
+    elsewhere = elsewhere or {}
+    for key, value in table.items():
+        if key not in PARAM_INFO and key not in extra:
+            fail(
+                f"{section}.{key}", f"unknown parameter; known: {', '.join(PARAM_INFO)}"
+            )
+        if any(key in other for other in elsewhere.values()):
+            where = " or ".join(f"[{name}]" for name in elsewhere)
+            fail(f"{section}.{key}", f"is also set in {where}; set it in one place")
+        yield key, value
+
+
 def _params_table(data: dict, fail) -> tuple[dict, Params]:
     params = data.get("params", {})
-    if not isinstance(params, dict):
-        fail("params", "must be a table of parameter = value")
-    for key, value in params.items():
-        if key not in PARAM_INFO:
-            fail(f"params.{key}", f"unknown parameter; known: {', '.join(PARAM_INFO)}")
+    for key, value in _parameter_table(data, "params", "value", fail):
         if not _type_ok(value, float):
             fail(f"params.{key}", f"must be a number, got {value!r}")
     try:
@@ -248,17 +266,12 @@ def _params_table(data: dict, fail) -> tuple[dict, Params]:
 
 def _sweep_table(data: dict, params: dict, fail) -> dict[str, list[float]]:
     sweep = data.get("sweep", {})
-    if not isinstance(sweep, dict):
-        fail("sweep", "must be a table of parameter = [values]")
     length = None
-    for key, values in sweep.items():
-        if key == C_NORMAL:
-            if "M2" in sweep or "M2" in params:
-                fail(f"sweep.{key}", "sets M2 = (2M1+M2) - 2 M1; do not also set M2")
-        elif key not in PARAM_INFO:
-            fail(f"sweep.{key}", f"unknown parameter; known: {', '.join(PARAM_INFO)}")
-        if key in params:
-            fail(f"sweep.{key}", "is also set in [params]; set it in one place")
+    for key, values in _parameter_table(
+        data, "sweep", "[values]", fail, extra=(C_NORMAL,), elsewhere={"params": params}
+    ):
+        if key == C_NORMAL and ("M2" in sweep or "M2" in params):
+            fail(f"sweep.{key}", "sets M2 = (2M1+M2) - 2 M1; do not also set M2")
         _check_numbers(f"sweep.{key}", values, fail)
         if length is not None and len(values) != length:
             fail(
@@ -301,15 +314,9 @@ def _solvers(data: dict, fail) -> tuple[str, ...]:
 
 def _grid_table(data: dict, base: Params, params: dict, sweep: dict, fail) -> dict:
     grid = data.get("grid", {})
-    if not isinstance(grid, dict):
-        fail("grid", "must be a table of parameter = [values] (Cartesian product)")
-    for key, values in grid.items():
-        if key not in PARAM_INFO:
-            fail(f"grid.{key}", f"unknown parameter; known: {', '.join(PARAM_INFO)}")
-        if key in params or key in sweep:
-            fail(
-                f"grid.{key}", "is also set in [params] or [sweep]; set it in one place"
-            )
+    shape = "[values] (Cartesian product)"
+    elsewhere = {"params": params, "sweep": sweep}
+    for key, values in _parameter_table(data, "grid", shape, fail, elsewhere=elsewhere):
         _check_numbers(f"grid.{key}", values, fail)
         if len(set(values)) != len(values):
             dup = next(v for v in values if values.count(v) > 1)
