@@ -58,9 +58,18 @@ def workers_running(proc: subprocess.Popen, n: int) -> bool:
     return count >= n
 
 
-def ctrl_c(proc: subprocess.Popen, ready, what: str) -> tuple[int, str, str]:
-    """Wait for ``ready()``, then Ctrl-C the process group; (code, out, err)."""
-    wait_for(proc, ready, what, group=True)
+def ctrl_c_while_computing(proc: subprocess.Popen, settle: float) -> tuple:
+    """Wait until ``settle`` seconds after the two workers exist, then Ctrl-C
+    the process group; (code, out, err)."""
+    started = []
+
+    def computing() -> bool:
+        # the workers run (warm-up, then cases) a moment after they exist
+        if not started and workers_running(proc, 2):
+            started.append(time.monotonic())
+        return bool(started) and time.monotonic() > started[0] + settle
+
+    wait_for(proc, computing, "two workers", group=True)
     return interrupt(proc, group=True)
 
 
@@ -77,28 +86,13 @@ def test_ctrl_c_sweep_on_workers_is_quiet(tmp_path):
     proc = start_group(
         "sweep", str(scene), "--workers", "2", "--out", str(tmp_path / "o"), "--quiet"
     )
-    started = []
-
-    def computing() -> bool:
-        # the workers run (warm-up, then cases) a moment after they exist
-        if not started and workers_running(proc, 2):
-            started.append(time.monotonic())
-        return bool(started) and time.monotonic() > started[0] + 1.0
-
-    code, _, err = ctrl_c(proc, computing, "two workers")
+    code, _, err = ctrl_c_while_computing(proc, 1.0)
     assert_quiet_interrupt(code, err)
 
 
 def test_ctrl_c_stress_is_quiet(tmp_path):
     proc = start_group("stress", "--quick", "--out", str(tmp_path / "st"), "--quiet")
-    started = []
-
-    def computing() -> bool:
-        if not started and workers_running(proc, 2):
-            started.append(time.monotonic())
-        return bool(started) and time.monotonic() > started[0] + 2.0
-
-    code, _, err = ctrl_c(proc, computing, "two workers")
+    code, _, err = ctrl_c_while_computing(proc, 2.0)
     assert_quiet_interrupt(code, err)
 
 
