@@ -26,6 +26,7 @@ import dataclasses
 import functools
 import inspect
 import math
+import re
 import textwrap
 import warnings
 from collections.abc import Callable, Mapping
@@ -139,19 +140,51 @@ def _show(value: Any) -> str:
     return str(value)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Rule:
+    """What a field allows: its kind (as :attr:`FieldSpec.kind`), the words of
+    the error messages, and the predicate on a converted value (None: any value
+    of the kind)."""
+
+    kind: type
+    allowed: str
+    check: Callable[[Any], bool] | None = None
+
+
+def _number(x: float) -> str:
+    """``x`` as the messages write a bound: 0.1, 1000, 100000, 1e6, 1e9."""
+    return re.sub(r"e\+0*", "e", f"{x:g}")
+
+
+def _in(lo: float, hi: float, kind: type = float, ends: str = "[]") -> _Rule:
+    """Numbers of ``kind`` from ``lo`` to ``hi``; ``ends`` says which bounds
+    are included (``"[]"``, ``"(]"``, ``"[)"`` or ``"()"``), as the message
+    writes them, so that the words and the check cannot disagree."""
+    low = (lambda v: lo <= v) if ends[0] == "[" else (lambda v: lo < v)
+    high = (lambda v: v <= hi) if ends[1] == "]" else (lambda v: v < hi)
+    allowed = f"in {ends[0]}{_number(lo)}, {_number(hi)}{ends[1]}"
+    return _Rule(kind, allowed, lambda v: low(v) and high(v))
+
+
+def _one_of(choices: tuple[str, ...]) -> _Rule:
+    """One of the strings ``choices``."""
+    words = [repr(c) for c in choices]
+    return _Rule(str, ", ".join(words[:-1]) + " or " + words[-1], choices.__contains__)
+
+
 def _spec(
     default: Any,
-    kind: type,
-    allowed: str,
+    rule: _Rule,
     help: str,
     *,
-    check: Callable[[Any], bool] | None = None,
     methods: tuple[str, ...] | None = None,
     trajectory: bool = False,
 ) -> Any:
     """A dataclass field declared by its :class:`FieldSpec`; a conditional
     field's dataclass default is None ("the default, where it applies")."""
-    spec = FieldSpec(default, kind, allowed, help, check, methods, trajectory)
+    spec = FieldSpec(
+        default, rule.kind, rule.allowed, help, rule.check, methods, trajectory
+    )
     return dataclasses.field(
         default=None if spec.conditional else default, metadata={"spec": spec}
     )
@@ -188,12 +221,10 @@ def _document(cls: type) -> type:
     return cls
 
 
-def _positive(v: float) -> bool:
-    return 0 < v < math.inf
-
-
-def _unit(v: float) -> bool:
-    return 0 < v < 1
+#: the rules several fields share
+_POSITIVE = _Rule(float, "positive and finite", lambda v: 0 < v < math.inf)
+_UNIT = _in(0, 1, ends="()")
+_FLAG = _Rule(bool, "")
 
 
 def _is_real(value: Any) -> bool:
@@ -444,31 +475,25 @@ class SteadySettings(_SettingsBase):
 
     method: str = _spec(
         "collocation",
-        str,
-        "'collocation' or 'bvp'",
+        _one_of(STEADY_METHODS),
         "collocation: spectral elements with Newton, the error estimated against "
         "a higher degree (fast, accurate to tol); bvp: scipy's solve_bvp, 4th "
         "order with mesh refinement (a second opinion)",
-        check=lambda v: v in STEADY_METHODS,
     )
     tol: float = _spec(
         None,
-        float,
-        "in (0, 1)",
+        _UNIT,
         "collocation: the error max(abs(dU)/max abs(U), abs(dphi)) to reach (default "
         "1e-10); bvp: solve_bvp's tolerance on the relative collocation residual "
         "of the scaled state (default 1e-7, errors below 1e-8 on the figure cases)",
-        check=_unit,
     )
     max_nodes: int = _spec(
         200_000,
-        int,
-        "in [41, 1e7]",
+        _in(41, 10_000_000, int),
         "largest mesh (number of nodes) the method may use",
-        check=lambda v: 41 <= v <= 10_000_000,
     )
     continuation: bool = _spec(
-        True, bool, "", "if a direct solve fails, continue from easier parameters"
+        True, _FLAG, "if a direct solve fails, continue from easier parameters"
     )
 
     #: the method-dependent default of tol (None given means this)
@@ -527,221 +552,160 @@ class RelaxSettings(_SettingsBase):
 
     n: int = _spec(
         256,
-        int,
-        "an integer in [4, 1000000]",
+        _Rule(int, "an integer in [4, 1000000]", lambda v: 4 <= v <= 1_000_000),
         "number of cells across the gap",
-        check=lambda v: 4 <= v <= 1_000_000,
     )
     method: str | None = _spec(
         None,
-        str,
-        "'ros2', 'ptc' or 'py-pde:NAME'",
+        _Rule(str, "'ros2', 'ptc' or 'py-pde:NAME'"),
         "ros2: adaptive L-stable Rosenbrock, time-accurate; ptc: pseudo-transient "
         "continuation, fastest to the steady state, path not a trajectory; "
         "py-pde:NAME: one of py-pde's own solvers, for comparison; default: "
         "automatic, ros2 with a trajectory and ptc without one",
     )
     tol: float = _spec(
-        1e-8,
-        float,
-        "in (0, 1)",
-        "steady when the relative residual of both balances is below this",
-        check=_unit,
+        1e-8, _UNIT, "steady when the relative residual of both balances is below this"
     )
     rtol: float | None = _spec(
         1e-3,
-        float,
-        "in (0, 1)",
+        _UNIT,
         "ROS2 time-step error tolerance, also of ptc's fallback to ROS2",
-        check=_unit,
         methods=_COMPILED,
     )
     atol: float | None = _spec(
         1e-8,
-        float,
-        "positive and finite",
+        _POSITIVE,
         "ROS2 absolute error tolerance, also of ptc's fallback to ROS2",
-        check=_positive,
         methods=_COMPILED,
     )
-    t_max: float = _spec(
-        1e12,
-        float,
-        "positive and finite",
-        "give up if not steady by this time",
-        check=_positive,
-    )
+    t_max: float = _spec(1e12, _POSITIVE, "give up if not steady by this time")
     dt: float = _spec(
-        1e-3,
-        float,
-        "positive and finite",
-        "first time step (also of ptc's fallback to ROS2)",
-        check=_positive,
+        1e-3, _POSITIVE, "first time step (also of ptc's fallback to ROS2)"
     )
     max_steps: int | None = _spec(
         1_000_000,
-        int,
-        "in [1, 1e9]",
+        _in(1, MAX_STEPS, int),
         "give up after this many steps (factorisations for ptc)",
-        check=lambda v: 1 <= v <= MAX_STEPS,
         methods=_COMPILED,
     )
     mobility: float = _spec(
         1.0,
-        float,
-        "positive and finite",
+        _POSITIVE,
         "scale of the particle mobility m(phi) = mobility * phi (pseudo-time)",
-        check=_positive,
     )
     keep_trajectory: bool = _spec(
-        True, bool, "", "store frames along t (else only the final state)"
+        True, _FLAG, "store frames along t (else only the final state)"
     )
     frames_per_decade: float | None = _spec(
-        10.0,
-        float,
-        "in [0.1, 1000]",
-        "stored frames per decade of time",
-        check=lambda v: 0.1 <= v <= 1000,
-        trajectory=True,
+        10.0, _in(0.1, 1000), "stored frames per decade of time", trajectory=True
     )
     t_first: float | None = _spec(
-        1e-2,
-        float,
-        "positive and finite",
-        "time of the first stored frame after 0",
-        check=_positive,
-        trajectory=True,
+        1e-2, _POSITIVE, "time of the first stored frame after 0", trajectory=True
     )
     max_frames: int | None = _spec(
         200,
-        int,
-        "in [2, 100000]",
+        _in(2, 100_000, int),
         "at most this many frames, the final one included",
-        check=lambda v: 2 <= v <= 100_000,
         trajectory=True,
     )
     flush_interval: float = _spec(
         1.0,
-        float,
-        ">= 0 and finite",
+        _Rule(float, ">= 0 and finite", lambda v: 0 <= v < math.inf),
         "seconds of wall time between flushes of the output file",
-        check=lambda v: 0 <= v < math.inf,
     )
     check_every: float | tuple | None = _spec(
         0.1,
-        object,
-        "a positive interval or a pair (t_first > 0, factor > 1)",
+        _Rule(
+            object,
+            "a positive interval or a pair (t_first > 0, factor > 1)",
+            _check_every_ok,
+        ),
         "steady/blow-up check interval in time, or (t_first, factor) for "
         "geometric checks",
-        check=_check_every_ok,
         methods=_PYPDE,
     )
     solver_options: tuple | None = _spec(
         (),
-        tuple,
-        "a tuple of (name, value) pairs",
+        _Rule(tuple, "a tuple of (name, value) pairs"),
         "further keyword options of py-pde's solver class, as (name, value) "
         "pairs (e.g. adaptive, or scipy's method)",
         methods=_PYPDE,
     )
     dt_min: float | None = _spec(
         1e-14,
-        float,
-        "positive and finite",
+        _POSITIVE,
         "smallest time step: a step below it is a blow-up",
-        check=_positive,
         methods=_COMPILED,
     )
     dt_max: float | None = _spec(
         1e8,
-        float,
-        "positive and finite",
+        _POSITIVE,
         "largest time step (ptc reaches Newton steps at it)",
-        check=_positive,
         methods=_COMPILED,
     )
     continuation_start: float | None = _spec(
         3.0,
-        float,
-        "positive and finite",
+        _POSITIVE,
         "compaction steepness S of the first continuation stage (no "
         "continuation if the problem's S is not larger)",
-        check=_positive,
         methods=_PTC,
     )
     continuation_ratio: float | None = _spec(
         3.0,
-        float,
-        "in (1, 1e6]",
+        _in(1, 1e6, ends="(]"),
         "largest ratio of S between consecutive continuation stages",
-        check=lambda v: 1 < v <= 1e6,
         methods=_PTC,
     )
     stage_tol: float | None = _spec(
         0.3,
-        float,
-        "in (0, 1)",
+        _UNIT,
         "relative residual that ends an intermediate continuation stage",
-        check=_unit,
         methods=_PTC,
     )
     log_phi: bool | None = _spec(
         True,
-        bool,
-        "",
+        _FLAG,
         "take decreases of phi in ln(phi) (keeps dilute layers positive)",
         methods=_PTC,
     )
     ptc_budget: int | None = _spec(
         300,
-        int,
-        "in [1, 1e9]",
+        _in(1, MAX_STEPS, int),
         "factorisations allowed to the continuation before the fallback to ROS2",
-        check=lambda v: 1 <= v <= MAX_STEPS,
         methods=_PTC,
     )
     secant: float | None = _spec(
         0.5,
-        float,
-        "in [0, 1]",
+        _in(0, 1),
         "weight of the secant predictor between stages (0: none)",
-        check=lambda v: 0 <= v <= 1,
         methods=_PTC,
     )
     predicted_stage_budget: int | None = _spec(
         40,
-        int,
-        "in [1, 1e9]",
+        _in(1, MAX_STEPS, int),
         "factorisations a stage started from a secant prediction may take "
         "before the prediction is undone",
-        check=lambda v: 1 <= v <= MAX_STEPS,
         methods=_PTC,
     )
     ser_growth: float | None = _spec(
         2.0,
-        float,
-        "in [1, 100]",
+        _in(1, 100),
         "increment of the switched evolution relaxation: dt grows by this "
         "factor times the decrease of the balance norm",
-        check=lambda v: 1 <= v <= 100,
         methods=_PTC,
     )
 
     ptc_accept: float | None = _spec(
         1.5,
-        float,
-        "in (1, 1000]",
+        _in(1, 1000, ends="(]"),
         "a ptc step is accepted (after its line search) if the balance norm "
         "grows by less than this factor",
-        check=lambda v: 1 < v <= 1000,
         methods=_PTC,
     )
     ptc_halvings: int | None = _spec(
         8,
-        int,
-        "in [0, 60]",
+        _in(0, 60, int),
         "halvings of the ptc line search before a step is rejected",
-        check=lambda v: 0 <= v <= 60,
         methods=_PTC,
     )
 
