@@ -99,7 +99,7 @@ class FiniteVolumeSteady:
 
     def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
         """The steady state at ``params`` (ptc and Newton, or Newton from z0)."""
-        return steady_point(params, RelaxSettings(n=self.n), z0=z0)[0]
+        return steady_point(params, RelaxSettings(n=self.n), initial=z0)[0]
 
     def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
         return bordered_residual(z, disc.coefficients(params), params.N)
@@ -814,7 +814,7 @@ def _growth_rates(values, states, at, stability_n, problem):
     for j, v in enumerate(values):
         q = at(v)
         try:
-            z = states[j] if same else steady_point(q, s, z0=z)[0]
+            z = states[j] if same else steady_point(q, s, initial=z)[0]
             out[j] = spectrum(z, disc.coefficients(q), 1, share=False).leading.real
         except NumericalError:
             z = None

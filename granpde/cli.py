@@ -368,9 +368,9 @@ def _watch(scene, out, quiet: bool) -> None:
 
     from .plotting import ProfilePlotTracker
     from .relax import relax
-    from .runner import default_outdir
+    from .runner import default_out_dir
 
-    folder = (Path(out) if out else default_outdir(scene)) / "watch"
+    folder = (Path(out) if out else default_out_dir(scene)) / "watch"
     # frames at geometric times, as stored trajectories: a relaxation takes
     # milliseconds, so wall-clock interrupts would show almost nothing of it
     framed = scene.relax.replace(keep_trajectory=True)
@@ -484,13 +484,15 @@ def _cmd_sweep(args) -> int:
 
 
 # -- calibration: sensitivity and fit ------------------------------------------------
-def _calibration_outputs(out: str, names: Sequence[str], overwrite: bool, owner: str):
-    """The outputs of ``fit`` or ``sensitivity`` in folder ``out``, as a set
+def _calibration_outputs(
+    out_dir: str, names: Sequence[str], overwrite: bool, owner: str
+):
+    """The outputs of ``fit`` or ``sensitivity`` in folder ``out_dir``, as a set
     (:class:`granpde.files.OutputSet`): locked, checked and proved writable
     on entering, before any work; written together by its ``commit``."""
     from .files import OutputSet
 
-    return OutputSet(out, list(names), overwrite, owner=owner)
+    return OutputSet(out_dir, list(names), overwrite, owner=owner)
 
 
 def _cmd_sensitivity(args) -> int:

@@ -620,7 +620,9 @@ class _Problem:
             try:
                 with warnings.catch_warnings():
                     warnings.filterwarnings("ignore", category=ParameterWarning)
-                    s = steady_sensitivities(p, self.free, self.settings, z0=self.z)
+                    s = steady_sensitivities(
+                        p, self.free, self.settings, initial=self.z
+                    )
             except (NumericalError, FloatingPointError):
                 raw = None
             else:

@@ -41,7 +41,7 @@ from .scene import Scene
 from .steady import SteadyInterpolant
 from .storage import var_attrs, write_netcdf
 
-__all__ = ["run_scene", "SceneResult", "default_outdir", "case_key", "code_version"]
+__all__ = ["run_scene", "SceneResult", "default_out_dir", "case_key", "code_version"]
 
 #: sweep members closer than this (relative change of every swept value) are
 #: started from their neighbour; farther ones are faster from the default start
@@ -81,7 +81,7 @@ class SceneResult:
         return self.out_dir
 
 
-def default_outdir(scene: Scene) -> Path:
+def default_out_dir(scene: Scene) -> Path:
     """``out/<name>`` beside the scene file; ``runs/out/<name>`` under the
     working folder for a scene built in Python or shipped with granpde (the
     package's folder is not the user's)."""
@@ -221,7 +221,7 @@ def run_scene(
 
     Args:
         scene: a validated scene (:func:`granpde.scene.load_scene`).
-        out_dir: output folder (default :func:`default_outdir`).
+        out_dir: output folder (default :func:`default_out_dir`).
         force: recompute cases found in the cache.
         progress: progress bars for relaxations (None: when on a terminal).
         echo: print the summary table.
@@ -233,7 +233,7 @@ def run_scene(
         NetCDF files; ``failed`` counts them.
     """
     out_dir = renamed_keyword("run_scene", "outdir", outdir, "out_dir", out_dir)
-    out = Path(out_dir) if out_dir is not None else default_outdir(scene)
+    out = Path(out_dir) if out_dir is not None else default_out_dir(scene)
     out.mkdir(parents=True, exist_ok=True)
     runner = _CaseRunner(scene, _Cache(out / "cache", force), progress)
     summary, results = [], []
@@ -340,19 +340,19 @@ def _write_summary(scene, out: Path, summary: list[dict], files: list[Path]) -> 
     return path
 
 
-def write_watch_outputs(scene: Scene, traj: xr.Dataset, out: Path) -> list[Path]:
+def write_watch_outputs(scene: Scene, traj: xr.Dataset, out_dir: Path) -> list[Path]:
     """Animation, space-time image and residual plot of one trajectory, as asked."""
     files = []
     outputs = scene.outputs
     stem = f"{scene.name}-case-{scene.watch_index}"
     if outputs["animation"]:
         files.append(
-            plotting.write_animation(traj, out / f"{stem}.{outputs['animation']}")
+            plotting.write_animation(traj, out_dir / f"{stem}.{outputs['animation']}")
         )
     if outputs["spacetime"]:
-        files.append(plotting.plot_spacetime(traj, out / f"{stem}-spacetime.png"))
+        files.append(plotting.plot_spacetime(traj, out_dir / f"{stem}-spacetime.png"))
     if outputs["residual_plot"]:
-        files.append(plotting.plot_residual(traj, out / f"{stem}-residual.png"))
+        files.append(plotting.plot_residual(traj, out_dir / f"{stem}-residual.png"))
     return files
 
 
@@ -443,3 +443,16 @@ def format_summary(scene: Scene, summary: list[dict]) -> str:
             "  ".join(str(x).rjust(w) for x, w in zip(line, widths, strict=True))
         )
     return "\n".join(lines)
+
+
+def __getattr__(name: str):
+    # PEP 562: the old name of default_out_dir still works, with a warning
+    if name == "default_outdir":
+        warnings.warn(
+            "granpde.runner.default_outdir is deprecated; use default_out_dir",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return default_out_dir
+    msg = f"module {__name__!r} has no attribute {name!r}"
+    raise AttributeError(msg)

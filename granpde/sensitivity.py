@@ -42,6 +42,7 @@ from scipy.sparse.linalg import splu
 
 from . import model
 from .banded import KL
+from .deprecation import renamed_keyword
 from .discretization import coefficients, evaluate, jacobian_analytic
 from .errors import NumericalError
 from .grid import interleave
@@ -147,19 +148,26 @@ def _newton(z, coef, N, max_iter=20):
 
 
 def steady_state(
-    p: Params, settings: RelaxSettings, z0: np.ndarray | None = None
+    p: Params,
+    settings: RelaxSettings,
+    initial: np.ndarray | None = None,
+    *,
+    z0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """Steady interleaved state at ``settings.n`` cells, polished to round-off.
 
-    Starts with Newton from ``z0`` (a neighbouring steady state) if given, and
+    Starts with Newton from ``initial`` (the interleaved unknowns of a
+    neighbouring steady state, at ``settings.n`` cells) if given, and
     otherwise (or if that fails) relaxes first with ``settings`` switched to
     ``method="ptc"`` without a trajectory (the fastest path to the state).
+    ``z0`` is the deprecated name of ``initial``.
     """
+    initial = renamed_keyword("steady_state", "z0", z0, "initial", initial)
     n, mobility = settings.n, settings.mobility
     coef = coefficients(p, mobility)
-    if z0 is not None and z0.size == 2 * n - 1:
+    if initial is not None and initial.size == 2 * n - 1:
         try:
-            return _newton(z0, coef, p.N)
+            return _newton(initial, coef, p.N)
         except NumericalError:
             pass
     fast = settings.replace(method="ptc", keep_trajectory=False)
@@ -241,14 +249,17 @@ def steady_sensitivities(
     settings: RelaxSettings | None = None,
     *,
     n: int | None = None,
-    z0: np.ndarray | None = None,
+    initial: np.ndarray | None = None,
     mobility: float | None = None,
+    z0: np.ndarray | None = None,
 ) -> SteadySensitivity:
     """Steady state at ``n`` cells and its derivatives (arrays, no Dataset);
-    ``settings``, ``n`` and ``mobility`` as in :func:`sensitivity`."""
+    ``settings``, ``n`` and ``mobility`` as in :func:`sensitivity`, ``initial``
+    a warm start as in :func:`steady_state` (``z0`` its deprecated name)."""
+    initial = renamed_keyword("steady_sensitivities", "z0", z0, "initial", initial)
     names = _check_names(names)
     s = relax_settings(settings, "steady_sensitivities", n=n, mobility=mobility)
-    z, residual = steady_state(params, s, z0)
+    z, residual = steady_state(params, s, initial)
     coef = coefficients(params, s.mobility)
     dF = parameter_derivatives(z, params, names, s.mobility)
     lu = splu(bordered_jacobian(z, coef))

@@ -49,6 +49,7 @@ from scipy.sparse.linalg import (
 )
 
 from . import discretization as disc
+from .deprecation import renamed_keyword
 from .errors import NumericalError
 from .grid import cell_centres, faces, interleave
 from .params import Params
@@ -155,13 +156,15 @@ def steady_point(
     params: Params,
     settings: RelaxSettings | None = None,
     *,
+    initial: np.ndarray | None = None,
     z0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """The discrete steady state of the relaxation, polished to round-off.
 
-    From ``z0`` (any number of cells: it is interpolated) by Newton's method
-    if given and if that converges, else by ``relax(method="ptc",
-    keep_trajectory=False)`` with ``settings`` and then Newton's method.
+    From ``initial`` (interleaved unknowns, any number of cells: it is
+    interpolated) by Newton's method if given and if that converges, else by
+    ``relax(method="ptc", keep_trajectory=False)`` with ``settings`` and then
+    Newton's method. ``z0`` is the deprecated name of ``initial``.
 
     Returns:
         the interleaved steady state on ``settings.n`` cells and max |f| there.
@@ -169,12 +172,13 @@ def steady_point(
         StabilityError: neither way converged.
         RelaxationError: the ptc relaxation failed.
     """
+    initial = renamed_keyword("steady_point", "z0", z0, "initial", initial)
     s = _ptc_settings(settings)
     coef = disc.coefficients(params, s.mobility)
-    if z0 is not None:
+    if initial is not None:
         try:
             z, res, _ = _polish(
-                _prolong(np.asarray(z0, float), s.n, params.N), coef, params.N
+                _prolong(np.asarray(initial, float), s.n, params.N), coef, params.N
             )
             return z, res
         except StabilityError:
@@ -308,6 +312,7 @@ def stability(
     n: int | None = None,
     modes: int = 6,
     check_convergence: bool = True,
+    initial: np.ndarray | None = None,
     z0: np.ndarray | None = None,
 ) -> xr.Dataset:
     """The leading eigenvalues of the relaxation's linearisation at its steady state.
@@ -321,8 +326,10 @@ def stability(
         modes: how many eigenvalues (the slowest ones).
         check_convergence: also compute the leading eigenvalue at 2n and
             report the change in the attributes.
-        z0: a guess of the steady state (interleaved, any n), e.g. a neighbour
-            on a branch; Newton's method from it replaces the ptc solve.
+        initial: a guess of the steady state (interleaved, any n), e.g. a
+            neighbour on a branch; Newton's method from it replaces the ptc
+            solve.
+        z0: deprecated name of ``initial``.
 
     Returns:
         Dataset with ``growth_rate`` and ``frequency`` (real and imaginary
@@ -341,6 +348,7 @@ def stability(
         RelaxationError: the ptc relaxation to the steady state failed.
         ValueError, TypeError: bad arguments.
     """
+    initial = renamed_keyword("stability", "z0", z0, "initial", initial)
     start = time.perf_counter()
     p = Params() if params is None else params
     if not isinstance(p, Params):
@@ -353,14 +361,14 @@ def stability(
         msg = f"modes={modes!r} must be an integer in [1, {2 * s.n - 4}] at n={s.n}"
         raise ValueError(msg)
     coef = disc.coefficients(p, s.mobility)
-    z, residual = steady_point(p, s, z0=z0)
+    z, residual = steady_point(p, s, initial=initial)
     t_steady = time.perf_counter() - start
     spec = spectrum(z, coef, modes)
     ds = make_stability_dataset(p, s, z, spec, residual)
     ds.attrs["steady_wall_time"] = t_steady
     if check_convergence:
         s2 = s.replace(n=2 * s.n)
-        z2, _ = steady_point(p, s2, z0=z)
+        z2, _ = steady_point(p, s2, initial=z)
         lead2 = spectrum(z2, coef, 1, share=False).leading
         lead = spec.leading
         ds.attrs["leading_growth_rate_2n"] = lead2.real

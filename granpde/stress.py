@@ -132,10 +132,10 @@ def _growth_rate(case, relax: RelaxSettings) -> float:
     ds = case.relaxed
     if ds is None or case.row.get("relax_status") != "converged":
         return float("nan")
-    z0 = interleave(ds["phi"].values[-1], ds["U"].values[-1])
+    z = interleave(ds["phi"].values[-1], ds["U"].values[-1])
     try:
         st = stability(
-            case.params, settings=relax, z0=z0, modes=1, check_convergence=False
+            case.params, settings=relax, initial=z, modes=1, check_convergence=False
         )
     except NumericalError:
         return float("nan")

@@ -133,7 +133,7 @@ def test_convergence_in_n_reported():
 def test_newton_from_a_neighbour():
     p = granpde.Params()
     z, _ = steady_point(p, granpde.RelaxSettings(n=32))
-    ds = stability(p, n=64, z0=z, check_convergence=False)
+    ds = stability(p, n=64, initial=z, check_convergence=False)
     ref = stability(p, n=64, check_convergence=False)
     np.testing.assert_allclose(ds["phi"], ref["phi"], atol=1e-12)
     assert ds.attrs["steady_residual"] < 1e-8

@@ -316,9 +316,9 @@ def test_packaged_scenes_resolve_by_bare_name(tmp_path, monkeypatch):
     with pytest.raises(SceneError, match="not found"):
         load_scene("fig5.toml")  # a path, not a bare name: no fallback
     # the outputs of a packaged scene go under the working folder
-    from granpde.runner import default_outdir
+    from granpde.runner import default_out_dir
 
-    assert default_outdir(load_scene("fig2")) == Path("runs/out/fig2")
+    assert default_out_dir(load_scene("fig2")) == Path("runs/out/fig2")
 
 
 def test_no_scene_is_left_in_runs():
