@@ -46,6 +46,7 @@ from .storage import derived_fields, param_attrs, var_attrs
 
 __all__ = [
     "solve_steady",
+    "make_first_order_system",
     "SteadyStateError",
     "SteadyInterpolant",
     "resample_steady",
@@ -202,23 +203,46 @@ def _guess_from(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
-def _solve_once(p, y0, z0, tol, max_nodes):
+def make_first_order_system(p: Params, scale: float = 1.0):
+    """The steady balances as the first-order system handed to ``solve_bvp``.
+
+    The state is z = [U/s, U'/s, phi, Q] with s = ``scale`` a velocity scale
+    (the ``bvp`` method takes max |U| of its first guess), so that all four
+    components are of order one; Q is the integral of phi from -1. The
+    system is autonomous: ``y`` is not used.
+
+    Args:
+        p: the parameters.
+        scale: the velocity scale s (> 0).
+
+    Returns:
+        ``fun(y, z)``, the derivative dz/dy, and ``jac(y, z)``, its exact
+        Jacobian d(dz/dy)/dz of shape (4, 4, m), for states z of shape (4, m)
+        (compiled; the constitutive derivatives of :mod:`granpde.model`).
+    """
     coef = np.array(_coefficients(p))
-    z0 = np.ascontiguousarray(z0, dtype=float)
-    scale = float(np.max(np.abs(z0[0])))
-    scale = scale if scale > 0 else 1.0
-    zs = z0 / np.array([scale, scale, 1.0, 1.0])[:, None]
+    scale = float(scale)
 
     def fun(y, z):
         f = np.empty_like(z)
         _scaled_system(z, coef, scale, f, _NO_JAC, False)
         return f
 
-    def fun_jac(y, z):
+    def jac(y, z):
         f = np.empty_like(z)
-        jac = np.zeros((4, 4, z.shape[1]))
-        _scaled_system(z, coef, scale, f, jac, True)
-        return jac
+        J = np.zeros((4, 4, z.shape[1]))
+        _scaled_system(z, coef, scale, f, J, True)
+        return J
+
+    return fun, jac
+
+
+def _solve_once(p, y0, z0, tol, max_nodes):
+    z0 = np.ascontiguousarray(z0, dtype=float)
+    scale = float(np.max(np.abs(z0[0])))
+    scale = scale if scale > 0 else 1.0
+    zs = z0 / np.array([scale, scale, 1.0, 1.0])[:, None]
+    fun, fun_jac = make_first_order_system(p, scale)
 
     with np.errstate(all="ignore"):
         sol = solve_bvp(

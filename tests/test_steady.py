@@ -16,7 +16,7 @@ from scipy.integrate import cumulative_simpson, simpson
 from granpde import Params, PhysicalRangeWarning, SteadyStateError, model, solve_steady
 from granpde.cases import CASES, EXTREME_CASES
 from granpde.scene import load_scene
-from granpde.steady import _coefficients, _scaled_system
+from granpde.steady import make_first_order_system
 
 BASE = Params()
 RNG = np.random.default_rng(7)
@@ -178,14 +178,11 @@ SCALES = [0.003, 0.1, 1.0, 30.0]
 
 
 def scaled_system(z, p: Params, scale: float, want_jac: bool = True):
-    """f and df/dz of the compiled kernel the solver hands to ``solve_bvp``,
-    called as :func:`granpde.steady._solve_once` calls it."""
-    coef = np.array(_coefficients(p))
+    """f and df/dz (None without ``want_jac``) of the system the solver hands
+    to ``solve_bvp`` (:func:`granpde.steady.make_first_order_system`)."""
+    fun, jac = make_first_order_system(p, scale)
     z = np.ascontiguousarray(z, dtype=float)
-    f = np.empty_like(z)
-    jac = np.zeros((4, 4, z.shape[1]))
-    _scaled_system(z, coef, scale, f, jac, want_jac)
-    return f, jac
+    return fun(None, z), jac(None, z) if want_jac else None
 
 
 def scaled(z, scale):
@@ -239,8 +236,6 @@ def test_jacobian_matches_finite_differences(p, scale):
     scaled state the solver works in."""
     z = scaled(random_states(p), scale)
     f0, J = scaled_system(z, p, scale)
-    f_only, _ = scaled_system(z, p, scale, want_jac=False)
-    np.testing.assert_array_equal(f0, f_only)  # want_jac changes nothing in f
     for j in range(4):
         # phi steps resolve the compaction step, of width 1/S
         e = 1e-6 * (1.0 if j != 2 else 1.0 / max(1.0, p.S / 100.0))
