@@ -62,6 +62,8 @@ __all__ = [
     "error_against",
     "median_time",
     "sparsity_pattern",
+    "run_capped",
+    "cost_growth",
 ]
 
 #: tolerance of the reference solution (collocation: its error estimate)
@@ -195,12 +197,21 @@ def _child(queue, p, settings):
         queue.put(("failed", math.nan, 0, repr(err)))
 
 
-def _run_capped(target: Callable, args: tuple, cap: float) -> tuple:
+def run_capped(target: Callable, args: tuple, cap: float) -> tuple:
     """``target(queue, *args)`` in a forked child, stopped after ``cap`` seconds.
 
-    The child puts one (status, seconds, steps, payload) tuple on the queue;
-    without one within ``cap`` seconds it is killed and the result is
-    ("timeout", seconds waited, 0, None).
+    ``granpde bench`` runs py-pde's solvers this way: some take minutes where
+    granpde's take milliseconds, and a thread cannot be stopped.
+
+    Args:
+        target: a function of a queue and ``args`` that puts one (status,
+            seconds, steps, payload) tuple on the queue.
+        args: the further arguments of ``target`` (inherited by the fork).
+        cap: seconds to wait for the tuple.
+
+    Returns:
+        The child's tuple, or ("timeout", seconds waited, 0, None) if none came
+        within ``cap`` seconds (the child is then killed).
     """
     ctx = mp.get_context("fork")
     queue = ctx.Queue()
@@ -219,7 +230,7 @@ def _run_capped(target: Callable, args: tuple, cap: float) -> tuple:
 
 def _pypde_run(p, settings: RelaxSettings, cap):
     """One py-pde relaxation in a child process, stopped after ``cap`` seconds."""
-    return _run_capped(_child, (p, settings), cap)
+    return run_capped(_child, (p, settings), cap)
 
 
 def _row(case, series, solver, n, tol, seconds, err, status="converged", steps=0):
@@ -344,7 +355,7 @@ def run_bench(
             if echo:
                 _echo_row(row)
 
-    cost = _cost_growth(timer, echo)
+    cost = cost_growth(timer, echo)
     _write_csv(out / "workprecision.csv", rows)
     _write_csv(out / "cost.csv", cost)
     figures = [
@@ -358,11 +369,20 @@ def run_bench(
     return {"rows": rows, "cost": cost, "figures": figures, "summary": summary}
 
 
-def _cost_growth(timer: RelaxTimer, echo: bool) -> list[dict]:
+def cost_growth(timer: RelaxTimer, echo: bool = True) -> list[dict]:
     """Time per step against n, and run time against stiffness (S, |Br|).
 
-    Runs of the base case measured for the work-precision series (n = 64 ...
-    2048; S = 100 and Br = -10 are the base case at n = 256) are reused.
+    The rows of ``cost.csv``. Runs of the base case measured for the
+    work-precision series (n = 64 ... 2048; S = 100 and Br = -10 are the base
+    case at n = 256) are reused: ``timer`` measures each setting once.
+
+    Args:
+        timer: the :class:`RelaxTimer` of the bench run.
+        echo: print each measurement.
+
+    Returns:
+        One row per run: ``study`` (``grid``, ``S`` or ``Br``), ``value``,
+        ``time_s``, ``steps`` and ``time_per_step_s``.
     """
     p = Params()
     studies = [("grid", n, p, n) for n in (64, 128, 256, 512, 1024, 2048)]

@@ -38,7 +38,7 @@ from .plotting import plot_stress_map
 from .settings import RelaxSettings, SteadySettings
 from .stability import stability
 
-__all__ = ["LEVELS", "COLUMNS", "sample_cases", "run_batch", "run_stress"]
+__all__ = ["LEVELS", "COLUMNS", "sample_cases", "run_batch", "run_stress", "report"]
 
 LEVELS: dict[str, list[float]] = {
     "S": [100.0, 1000.0, 3000.0],
@@ -204,14 +204,26 @@ def run_stress(
         outcomes=OUTCOMES,
         solvers=("steady_status", "relax_status"),
     )
-    report = _report(rows, time.perf_counter() - start)
-    (out / "stress.md").write_text(report)
+    text = report(rows, time.perf_counter() - start, n=relax.n)
+    (out / "stress.md").write_text(text)
     if echo:
-        print(report)
+        print(text)
     return rows
 
 
-def _report(rows: list[dict], seconds: float) -> str:
+def report(rows: list[dict], seconds: float, *, n: int = RELAX.n) -> str:
+    """The Markdown report of a stress run (``stress.md``).
+
+    Args:
+        rows: the rows of :func:`run_batch` (or :func:`run_stress`).
+        seconds: the wall time of the run, for the header.
+        n: cells of the relaxation the rows were computed with.
+
+    Returns:
+        The outcomes counted per solver, the largest differences where both
+        converged, the range of the leading growth rates and a table of the
+        failed cases.
+    """
     lines = [
         "# granpde stress",
         "",
@@ -236,7 +248,7 @@ def _report(rows: list[dict], seconds: float) -> str:
         lines += [
             "",
             f"Where both converged ({len(both)} cases) the relaxation "
-            f"(n = 128) and the steady solver differ by at most "
+            f"(n = {n}) and the steady solver differ by at most "
             f"{max(r['diff_max_rel_U'] for r in both):.2e} in U/max U and "
             f"{max(r['diff_max_phi'] for r in both):.2e} in phi (median "
             f"{np.median([r['diff_max_phi'] for r in both]):.2e}).",

@@ -13,10 +13,10 @@ from test_steady import LINEAR, exact_linear
 from granpde import Params, PhysicalRangeWarning, relax, solve_steady
 from granpde.bench import (
     RelaxTimer,
-    _cost_growth,
-    _run_capped,
+    cost_growth,
     error_against,
     median_time,
+    run_capped,
     sparsity_pattern,
 )
 from granpde.compare import profile_error
@@ -84,10 +84,10 @@ def _answers(queue, value) -> None:
 
 
 def test_capped_runs_are_stopped_or_return_the_childs_result():
-    status, seconds, steps, payload = _run_capped(_blocks, (), cap=0.2)
+    status, seconds, steps, payload = run_capped(_blocks, (), cap=0.2)
     assert (status, steps, payload) == ("timeout", 0, None)
     assert seconds >= 0.2  # waited the whole cap: a lower bound of the run time
-    assert _run_capped(_answers, ("done",), cap=60.0) == ("ok", 1.5, 7, "done")
+    assert run_capped(_answers, ("done",), cap=60.0) == ("ok", 1.5, 7, "done")
 
 
 def test_profile_error_on_known_differences():
@@ -138,7 +138,7 @@ def test_relax_timer_measures_each_setting_once():
 def test_cost_growth_reuses_the_base_case_runs():
     run = _FakeRelax()
     timer = RelaxTimer(1, run=run)
-    cost = _cost_growth(timer, echo=False)
+    cost = cost_growth(timer, echo=False)
     assert [c["study"] for c in cost] == ["grid"] * 6 + ["S"] * 4 + ["Br"] * 4
     # S = 100 and Br = -10 are the base case at n = 256, already in the grid study
     assert len(timer.measured) == len(cost) - 2
@@ -162,7 +162,7 @@ def test_stress_sample_is_balanced_and_includes_corners():
 def test_stress_outputs_are_written(tmp_path):
     from granpde.errors import OUTCOMES
     from granpde.plotting import plot_stress_map
-    from granpde.stress import _report
+    from granpde.stress import report
 
     corners = (
         [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0],
@@ -179,6 +179,6 @@ def test_stress_outputs_are_written(tmp_path):
         solvers=("steady_status", "relax_status"),
     )
     assert path.read_bytes()[:4] == b"\x89PNG"
-    report = _report(rows, 1.0)
-    assert "| converged | 1 | 1 |" in report
-    assert "| phi leaves [0, 1] | 1 | 1 |" in report
+    text = report(rows, 1.0)
+    assert "| converged | 1 | 1 |" in text
+    assert "| phi leaves [0, 1] | 1 | 1 |" in text

@@ -6,7 +6,7 @@ import pytest
 
 from granpde import Params
 from granpde.stability import stability
-from granpde.stress import LEVELS, RELAX, STEADY, _report, run_batch
+from granpde.stress import LEVELS, RELAX, STEADY, report, run_batch
 
 
 def test_stress_rows_have_the_growth_rate():
@@ -23,5 +23,8 @@ def test_stress_rows_have_the_growth_rate():
     assert rows[0]["growth_rate"] == pytest.approx(expected, rel=1e-9)
     assert rows[0]["growth_rate"] == pytest.approx(-1.0565, abs=1e-3)
     assert rows[1]["relax_status"] != "converged" and math.isnan(rows[1]["growth_rate"])
-    report = _report(rows, 1.0)
-    assert "Leading growth rate" in report and "1 cases" in report
+    text = report(rows, 1.0)
+    assert "Leading growth rate" in text and "1 cases" in text
+    # the report names the grid the rows were computed on, not a fixed one
+    assert f"the relaxation (n = {RELAX.n}) and" in text
+    assert "the relaxation (n = 64) and" in report(rows, 1.0, n=64)
