@@ -41,7 +41,7 @@ from granpde.scene import (
     resolve_scene,
 )
 from granpde.steady import STATUS_OUTCOMES, SteadyStateError
-from granpde.sweeps import SweepError, _assemble, sweep
+from granpde.sweeps import SweepError, sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = RelaxSettings(n=32, keep_trajectory=False)
@@ -260,9 +260,18 @@ def test_folders_are_out_dir_and_the_old_names_warn(tmp_path):
         assert result.outdir == result.out_dir
 
 
+class _LosingExecutor(Executor):
+    """Runs every case but the last two, as if their results were lost: the
+    sweep must refuse to assemble a result with holes."""
+
+    def map(self, func, items, **kwargs):
+        super().map(func, items[:-2], **kwargs)
+
+
 def test_incomplete_sweep_raises_sweep_error():
+    losing = _LosingExecutor("synchronous", progress=False)
     with pytest.raises(SweepError, match="sweep incomplete: 2 cases have no result"):
-        _assemble([], [], [Params(), Params(G=3.0)], Params(), {})
+        sweep(grid={"G": [2.0, 3.0]}, executor=losing)
 
 
 def test_one_max_cases():
