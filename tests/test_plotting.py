@@ -52,15 +52,17 @@ def _magic(path, n: int = 4) -> bytes:
 
 @pytest.fixture
 def saved(monkeypatch) -> list:
-    """The figures the plotting functions save, in order."""
+    """The figures saved (through matplotlib's ``Figure.savefig``), in order."""
+    from matplotlib.figure import Figure
+
     figures = []
-    save = plotting._save
+    savefig = Figure.savefig
 
-    def record(fig, path):
+    def record(fig, *args, **kwargs):
         figures.append(fig)
-        return save(fig, path)
+        return savefig(fig, *args, **kwargs)
 
-    monkeypatch.setattr(plotting, "_save", record)
+    monkeypatch.setattr(Figure, "savefig", record)
     return figures
 
 
@@ -140,14 +142,24 @@ def test_plots_need_a_frame_after_t0(tmp_path, traj):
             plot(first, tmp_path / "x.png")
 
 
-def test_edges_are_monotonic_and_bracket_points():
-    t = np.array([0.01, 0.02, 0.5, 30.0])
-    e = plotting._edges(t, log=True)
-    assert e.size == t.size + 1
-    assert np.all(e > 0) and np.all(np.diff(e) > 0)
-    assert np.all((e[:-1] < t) & (t < e[1:]))
+def test_spacetime_cells_bracket_every_frame_and_position(tmp_path, saved):
+    t = np.array([0.0, 0.01, 0.02, 0.5, 30.0])
     y = np.linspace(-1, 1, 5)
-    ey = plotting._edges(y, clip=(-1, 1))
+    traj = xr.Dataset(
+        {
+            "U": (("t", "y_face"), np.zeros((t.size, 6))),
+            "phi": (("t", "y"), np.ones((t.size, y.size))),
+        },
+        coords={"t": t, "y": y, "y_face": np.linspace(-1, 1, 6)},
+    )
+    plotting.plot_spacetime(traj, tmp_path / "spacetime.png")
+    # the cells of the phi image (its corners: rows along t, columns along y)
+    corners = saved[-1].axes[1].collections[0].get_coordinates()
+    e, ey = corners[:, 0, 1], corners[0, :, 0]
+    shown = t[1:]  # t = 0 has no place on a log axis
+    assert e.size == shown.size + 1
+    assert np.all(e > 0) and np.all(np.diff(e) > 0)
+    assert np.all((e[:-1] < shown) & (shown < e[1:]))
     np.testing.assert_allclose(ey, [-1, -0.75, -0.25, 0.25, 0.75, 1])
 
 
@@ -175,7 +187,7 @@ def test_write_animation_mp4_needs_ffmpeg(tmp_path, traj):
         plotting.write_animation(traj, tmp_path / "relax.mp4")
 
 
-def test_live_plot_tracker_writes_frames(tmp_path):
+def test_live_plot_tracker_writes_frames(tmp_path, saved):
     outdir = tmp_path / "frames"
     tracker = plotting.ProfilePlotTracker(out_dir=outdir, show=False)
     result = granpde.relax(n=32, trackers=[tracker])
@@ -185,8 +197,9 @@ def test_live_plot_tracker_writes_frames(tmp_path):
     assert files[0].name == "frame_0000.png"
     assert all(_magic(f) == PNG_MAGIC for f in files)
     # the final frame shows the final state: the lines hold the last U and phi
-    np.testing.assert_allclose(tracker._line_phi.get_ydata(), result.phi[-1])
-    np.testing.assert_allclose(tracker._line_U.get_ydata(), result.U[-1])
+    ax_U, ax_phi = saved[-1].axes
+    np.testing.assert_allclose(ax_phi.lines[0].get_ydata(), result.phi[-1])
+    np.testing.assert_allclose(ax_U.lines[0].get_ydata(), result.U[-1])
 
 
 def test_live_plot_tracker_default_show_is_false_without_display(monkeypatch):
