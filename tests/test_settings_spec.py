@@ -5,7 +5,9 @@ command line (issue 17, item 1)."""
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import inspect
+import re
 import warnings
 from pathlib import Path
 
@@ -13,7 +15,7 @@ import pytest
 
 import granpde
 from granpde import IgnoredOptionWarning, Params, RelaxSettings, SteadySettings
-from granpde.cli import _settings, main, make_parser
+from granpde.cli import main
 from granpde.pde import GranularFlowPDE
 from granpde.settings import FieldSpec, SettingsError
 from granpde.solver_base import CompiledSolverBase
@@ -154,36 +156,47 @@ def test_ptc_fallback_uses_the_settings_tolerances():
     assert ptc.attrs["rtol"] == 1e-5
 
 
-def test_every_field_has_a_cli_option():
-    parser = make_parser()
-    sub = parser._subparsers._group_actions[0].choices
-    for command, cls in (("relax", RelaxSettings), ("steady", SteadySettings)):
-        options = {o for a in sub[command]._actions for o in a.option_strings}
-        missing = [n for n in cls.names() if f"--{n}" not in options]
-        assert not missing, (command, missing)
+@pytest.mark.parametrize(
+    ("command", "cls"), [("relax", RelaxSettings), ("steady", SteadySettings)]
+)
+def test_every_field_has_a_cli_option(command, cls, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0
+    options = set(re.findall(r"--[a-z_0-9]+", capsys.readouterr().out))
+    missing = [n for n in cls.names() if f"--{n}" not in options]
+    assert not missing, (command, missing)
 
 
-def test_cli_sets_pairs_key_values_and_ptc_knobs():
-    args = make_parser().parse_args(
-        [
-            "relax",
-            "--method",
-            "py-pde:explicit",
-            "--check_every",
-            "0.01,2",
-            "--solver_options",
-            "adaptive=true",
-            "tolerance=1e-5",
-        ]
-    )
-    s = _settings(args, RelaxSettings)
+@pytest.fixture
+def relax_settings(monkeypatch) -> list:
+    """The settings ``granpde relax`` hands to :func:`granpde.relax`, recorded;
+    the relaxation that runs is a cheap one (8 cells, ptc, final state only)."""
+    module = importlib.import_module("granpde.relax")
+    run, given = module.relax, []
+
+    def record(params, settings, **kwargs):
+        given.append(settings)
+        cheap = RelaxSettings(n=8, method="ptc", keep_trajectory=False)
+        return run(params, cheap, **kwargs)
+
+    monkeypatch.setattr(module, "relax", record)
+    return given
+
+
+def test_cli_sets_pairs_key_values_and_ptc_knobs(relax_settings, capsys):
+    argv = ["relax", "--method", "py-pde:explicit", "--check_every", "0.01,2"]
+    argv += ["--solver_options", "adaptive=true", "tolerance=1e-5", "--quiet"]
+    assert main(argv) == 0
+    s = relax_settings[-1]
+    assert s.method == "py-pde:explicit"
     assert s.check_every == (0.01, 2.0)
     assert s.solver_kwargs == {"adaptive": True, "tolerance": 1e-5}
-    args = make_parser().parse_args(
-        ["relax", "--method", "ptc", "--secant", "0", "--no-log_phi"]
-    )
-    s = _settings(args, RelaxSettings)
-    assert (s.secant, s.log_phi) == (0.0, False)
+    argv = ["relax", "--method", "ptc", "--secant", "0", "--no-log_phi", "--quiet"]
+    assert main(argv) == 0
+    s = relax_settings[-1]
+    assert (s.method, s.secant, s.log_phi) == ("ptc", 0.0, False)
+    assert "relax (n=256, ptc)" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
