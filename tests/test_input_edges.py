@@ -318,8 +318,10 @@ def test_sensitivity_at_zero_angle_is_finite_and_says_why(monkeypatch):
     assert "comment" not in ds["dphi_dp_normalised"].attrs
     assert ds["dphi_dp_normalised"].attrs["max_abs_profile"] > 0
     # the figure says the velocity curves are not divided by max|U|
+    from matplotlib.figure import Figure
+
     figures = []
-    monkeypatch.setattr(plotting, "_save", lambda fig, path: figures.append(fig))
+    monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **k: figures.append(fig))
     plotting.plot_sensitivity(ds, "unused.png")
     ax_U, ax_phi = figures[0].axes[:2]
     assert "max" not in ax_U.get_ylabel() and "max" in ax_phi.get_ylabel()
