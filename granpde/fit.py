@@ -1142,27 +1142,37 @@ def fit(
     best = _best(runs)
     main_best = 2 * best.cost
     best, retry_notes = _retry_at_bounds(problem, best, runs, solve, x0, lo, hi)
-    retries = len(runs) - starts
-    reweights, settled = 0, True
+    search = _Search(best, runs, retry_notes, len(runs) - starts, main_best)
     if estimated:
-        reweights, settled, best = _reweight(problem, best, estimated, rcond, solve)
-    _undrift(problem, best, x0, lo, hi, rcond)
-    return _result(
-        problem,
-        ds,
-        best,
-        runs,
-        lo,
-        hi,
-        x0,
-        rcond,
-        weighting,
-        notes=retry_notes,
-        retries=retries,
-        main_best=main_best,
-        reweights=reweights,
-        settled=settled,
-    )
+        search.reweights, search.settled, search.best = _reweight(
+            problem, best, estimated, rcond, solve
+        )
+    _undrift(problem, search.best, x0, lo, hi, rcond)
+    return _result(problem, ds, search, (lo, hi, x0), rcond, weighting)
+
+
+@dataclass
+class _Search:
+    """How the optimiser reached its best point: what the result reports
+    besides the point itself.
+
+    Attributes:
+        best: the best run (a ``least_squares`` result).
+        runs: every run, the starts first, then the retries away from bounds.
+        notes: the notes of the retries.
+        retries: how many runs are retries.
+        main_best: chi2 of the best start, before the retries.
+        reweights: refits of the estimated noise scales.
+        settled: whether those scales settled.
+    """
+
+    best: Any
+    runs: list
+    notes: list[str]
+    retries: int
+    main_best: float
+    reweights: int = 0
+    settled: bool = True
 
 
 def _check_sizes(problem, free, estimated) -> None:
@@ -1304,10 +1314,26 @@ def _undrift(problem, best, x0, lo, hi, rcond) -> None:
         best.x, best.cost = x, cost
 
 
-def _result(
-    problem, ds, best, runs, lo, hi, x0, rcond, weighting, **extra
-) -> FitResult:
-    free = problem.free
+def _uncertainties(info: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The covariance with NaN for the undetermined parameters, the standard
+    errors and the correlations of the estimates.
+
+    The weights carry every variable's scale (given or estimated): no global
+    chi2/dof factor on top.
+    """
+    masked = info["pinv"].copy()
+    masked[info["mask"], :] = np.nan
+    masked[:, info["mask"]] = np.nan
+    err = np.sqrt(np.clip(np.diag(masked), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = masked / np.outer(err, err)
+    return masked, err, corr
+
+
+def _result(problem, ds, search: _Search, box, rcond, weighting) -> FitResult:
+    """The :class:`FitResult` of ``search`` in the bounds ``box`` = (lo, hi,
+    start), with its notes (each also warned)."""
+    free, best, (lo, hi, x0) = problem.free, search.best, box
     out = problem.evaluate(best.x)
     if out is None:
         msg = "the model failed at the optimiser's final point"
@@ -1316,17 +1342,8 @@ def _result(
     info = identifiability(Jw, free, rcond)
     chi2 = float(r @ r)
     dof = problem.obs.size - info["rank"]
-    red = chi2 / dof if dof > 0 else math.nan
     chi2_v, dof_v = problem.block_statistics(best.x, rcond)
-    # the weights carry every variable's scale (given or estimated): no
-    # global chi2/dof factor on top
-    cov = info["pinv"]
-    masked = cov.copy()
-    masked[info["mask"], :] = np.nan
-    masked[:, info["mask"]] = np.nan
-    err = np.sqrt(np.clip(np.diag(masked), 0.0, None))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = masked / np.outer(err, err)
+    masked, err, corr = _uncertainties(info)
     x = best.x
     side = _at_bound_side(best, lo, hi, x0, free)
     at_bound = tuple(q for j, q in enumerate(free) if side[j] != 0)
@@ -1334,20 +1351,13 @@ def _result(
         q for j, q in enumerate(free) if math.isfinite(err[j]) and err[j] > abs(x[j])
     )
     directions = tuple(_direction_text(d, free) for d in info["null_directions"])
-    model, res = {}, {}
-    for v in problem.vars:
-        model[v] = problem.W[v] @ getattr(s, v)
-        res[v] = r[problem.blocks[v]]
     notes = []
-    for msg in extra["notes"]:
+    for msg in search.notes:
         _note(notes, msg)
-    notes += _diagnose(
-        info, directions, at_bound, runs, best, lo, hi, free, extra["main_best"],
-        extra["retries"],
-    )  # fmt: skip
+    notes += _diagnose(info, directions, at_bound, search, lo, hi, free)
     notes += _poor_notes(poor, x, problem.start, err, corr, free)
     notes += _chi2_notes(chi2_v, dof_v, weighting, dof)
-    if not extra["settled"]:
+    if not search.settled:
         msg = (
             f"the estimated noise scales did not settle in {MAX_REWEIGHTS} refits "
             f"(last {problem.scale}); the error bars are approximate"
@@ -1364,35 +1374,36 @@ def _result(
         message=str(best.message),
         chi2=chi2,
         dof=int(dof),
-        reduced_chi2=float(red),
+        reduced_chi2=float(chi2 / dof if dof > 0 else math.nan),
         absolute_sigma=all(w == "absolute" for w in weighting.values()),
         weighting=dict(weighting),
         scale={v: float(problem.scale[v]) for v in problem.vars},
         chi2_by_variable=chi2_v,
         dof_by_variable=dof_v,
-        reweights=extra["reweights"],
+        reweights=search.reweights,
         unidentifiable=info["unidentifiable"],
         null_directions=directions,
         singular_values=info["singular_values"],
         at_bound=at_bound,
         poorly_determined=poor,
-        starts=[(float(2 * q.cost), bool(q.success)) for q in runs],
+        starts=[(float(2 * q.cost), bool(q.success)) for q in search.runs],
         notes=notes,
         data=ds,
-        residuals=res,
+        residuals={v: r[problem.blocks[v]] for v in problem.vars},
         sensitivity=s,
         n=problem.n,
         vars=problem.vars,
         nfev=problem.evaluations,
-        fitted=model,
-        full_covariance=cov,
+        fitted={v: problem.W[v] @ getattr(s, v) for v in problem.vars},
+        full_covariance=info["pinv"],
         null_space=info["null_directions"],
     )
 
 
-def _diagnose(
-    info, directions, at_bound, runs, best, lo, hi, free, best_cost, retries
-) -> list[str]:
+def _diagnose(info, directions, at_bound, search: _Search, lo, hi, free) -> list[str]:
+    """Notes on undetermined parameters, bounds reached and the starts."""
+    best, runs, retries = search.best, search.runs, search.retries
+    best_cost = search.main_best
     notes = []
     if info["unidentifiable"]:
         msg = (
