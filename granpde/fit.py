@@ -547,10 +547,7 @@ class _Problem:
         self.n = n = settings.n
         y = data["y"].values
         self.vars = [v for v in VARIABLES if v in data]
-        grids = {
-            "U": np.linspace(-1.0, 1.0, n + 1),
-            "phi": -1.0 + (np.arange(n) + 0.5) * 2.0 / n,
-        }
+        grids = {"U": faces(n), "phi": cell_centres(n)}
         self.y = y
         self.W = {v: interpolation_matrix(y, grids[v]) for v in self.vars}
         self.obs = np.concatenate([data[v].values for v in self.vars])

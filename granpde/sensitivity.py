@@ -45,7 +45,7 @@ from .banded import KL
 from .deprecation import renamed_keyword
 from .discretization import coefficients, evaluate, jacobian_analytic
 from .errors import NumericalError
-from .grid import interleave
+from .grid import cell_centres, faces, interleave
 from .params import Params
 from .relax import relax
 from .settings import RelaxSettings
@@ -378,8 +378,7 @@ def _normalised(scale, dX, X, name: str) -> tuple[np.ndarray, dict]:
 def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Dataset:
     """The CF-style Dataset of :func:`sensitivity`."""
     n, names = s.n, list(s.names)
-    y = -1.0 + (np.arange(n) + 0.5) * 2.0 / n
-    y_face = np.linspace(-1.0, 1.0, n + 1)
+    y, y_face = cell_centres(n), faces(n)
     scale = _scales(s.params, names)
     value = np.array([s.params.as_dict()[q] for q in names])
     per = "per unit of the parameter (alpha_deg: per degree)"
