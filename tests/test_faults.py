@@ -574,18 +574,14 @@ def test_killed_flush_temporaries_cleaned_on_next_write(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([path.name, live.name])
 
 
+@pytest.mark.parametrize("method", ["collocation", "bvp"])
 @pytest.mark.parametrize(
     ("y", "match"), [([0.0, math.nan], "finite"), ([2.0], r"\[-1, 1\]"), ([], "empty")]
 )
-def test_solve_steady_bad_y_refused_before_solving(monkeypatch, y, match):
-    import granpde.steady as steady
-
-    def never(*args, **kwargs):
-        pytest.fail("solved before checking y")
-
-    monkeypatch.setattr(steady, "_solve", never)
+def test_solve_steady_bad_y_refused_before_solving(method, y, match):
+    # a solve would first refuse the initial guess, which is no steady result
     with pytest.raises(ValueError, match=match):
-        steady.solve_steady(y=y)
+        granpde.solve_steady(method=method, y=y, initial=xr.Dataset())
 
 
 def test_relax_empty_initial_clear_error():
