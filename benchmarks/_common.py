@@ -42,6 +42,8 @@ PINNED = pin_to_one_core()
 
 # after the thread set-up: these import numpy and numba
 import platform  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
@@ -55,6 +57,7 @@ __all__ = [
     "environment",
     "error_against",
     "median_time",
+    "median_times",
     "profile_error",
     "verdict",
 ]
@@ -72,3 +75,32 @@ def environment(repeats: int) -> str:
 def verdict(ok: bool) -> str:
     """A target's table cell."""
     return "PASS" if ok else "FAIL"
+
+
+def median_times(fn, repeats: int):
+    """Median wall and CPU (this thread's) times of ``repeats`` warm calls of
+    ``fn``, and its last result; one call before them warms up.
+
+    On a shared machine the wall time of a call includes the time other
+    processes held the core (preemption: about 4 ms slices, at random), the
+    CPU time does not; a ratio of two CPU times is the one to trust there.
+
+    Returns:
+        (median wall seconds, median CPU seconds, the last result).
+    """
+    if repeats < 1:
+        msg = f"repeats must be at least 1, got {repeats}"
+        raise ValueError(msg)
+    result = fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.thread_time()
+        result = fn()
+        cpu.append(time.thread_time() - c)
+        wall.append(time.perf_counter() - t)
+    return statistics.median(wall), statistics.median(cpu), result
+
+
+def exit_status(ok: bool) -> int:
+    """A benchmark's exit status: 0 when every target is met, else 1."""
+    return 0 if ok else 1

@@ -126,10 +126,15 @@ class FiniteVolumeSteady:
         return False
 
 
-#: Newton's tolerance on a branch's fixed mesh: its last correction is
-#: applied, so in the quadratic phase the error left is of order tol^2 (the
-#: result agrees with the solver's default 1e-11 to 2e-16, one iteration less)
-NEAR_NEWTON_TOL = 1e-9
+#: Newton's tolerance on a branch's fixed mesh: the collocation Newton's own
+#: threshold of its quadratic phase (full steps below it). Its last correction
+#: is applied, and the corrections contract as e_{k+1} = C e_k^2 with C about
+#: 0.05 here (3.3e-3, 5.7e-7, 1.7e-14 at alpha = 30), so the error left is
+#: about C tol^2 = 5e-14; the degree + 4 solve of the error estimate starts
+#: from the result and so sees any rest. Measured on the base case's branch
+#: in alpha from 20 to 80: the points agree with those at the solver's 1e-11
+#: to 2.2e-13 (U / max U) and 8e-15 (phi), one iteration less than at 1e-9.
+NEAR_NEWTON_TOL = 1e-6
 #: a branch's new meshes are fitted to this fraction of ``remesh_tol``
 REMESH_TOL_FRACTION = 1 / 3
 
@@ -167,6 +172,7 @@ class CollocationSteady:
         self.remeshed = False  # whether the last solve_near re-meshed
         self._estimates: dict = {}
         self._lower = None  # (problem, the constant rows of its Jacobian)
+        self._fine_of = None  # (problem, its error estimate's problem)
 
     def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
         s = self.settings
@@ -206,7 +212,7 @@ class CollocationSteady:
             z = col.newton(P, z_guess, params, tol=NEAR_NEWTON_TOL)
             # the error estimate of Problem.error_estimate (against degree +
             # 4 on the same edges), with the same Newton tolerance
-            fine = col.make_problem(params, col.Mesh(P.mesh.edges, P.mesh.degree + 4))
+            fine = self._fine(P)
             zf = col.newton(fine, P.transfer(z, fine), params, tol=NEAR_NEWTON_TOL)
             est = float(col.difference(P, z, fine, zf))
         except col.CollocationError:
@@ -228,6 +234,15 @@ class CollocationSteady:
         self.problem = sol.problem
         self.estimate = sol.error_estimate
         return sol.z
+
+    def _fine(self, P):
+        """The problem of degree + 4 on the edges of ``P`` (the error
+        estimate's), kept per mesh: a problem depends on its mesh alone (every
+        solve is given its parameters), and a mesh serves several points."""
+        if self._fine_of is None or self._fine_of[0] is not P:
+            mesh = self._col.Mesh(P.mesh.edges, P.mesh.degree + 4)
+            self._fine_of = (P, self._col.make_problem(P.params, mesh))
+        return self._fine_of[1]
 
     def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
         return self.problem.residual(z, params)
@@ -388,7 +403,9 @@ def branch(
         stability_n: cells of the grid of the growth rate at each point
             (None: no growth rates).
         points: uniform points of the profiles in the Dataset.
-        step: first arclength step (default |stop - start| / 20).
+        step: first arclength step (default: |stop - start| / 20 for
+            pseudo-arclength continuation, :data:`FAST_MAX_STEP` of it for
+            the fast part).
         max_points: the most points on the branch.
 
     Returns:
@@ -438,7 +455,9 @@ def branch(
     first = step if step is not None else abs(stop - start) / 20
     fast: list[_Point] = []
     if callable(getattr(problem, "solve_near", None)):
-        fast = _fast_points(problem, at, z0, start, stop, first, max_points)
+        # the fast part's first step: at most its largest one by default
+        ds = first if step is not None else FAST_MAX_STEP * abs(stop - start)
+        fast = _fast_points(problem, at, z0, start, stop, ds, max_points)
         last = fast[-1]
         value, z, direction, first = last.value, last.z, last.direction, last.step
         problem.problem = last.mesh
@@ -530,8 +549,10 @@ _GROW, _SHRINK = 1.5, 0.5  # the step-size factors of trace
 #: the fast part of a branch hands over to pseudo-arclength continuation
 #: where the secant's parameter component falls below this (a fold may come)
 FAST_MIN_SLOPE = 0.2
-#: the fast part's largest step, as a fraction of |stop - start|
-FAST_MAX_STEP = 0.05
+#: the fast part's largest step, as a fraction of |stop - start| (at least
+#: 30 points): a re-mesh and the start solve cost the same however dense the
+#: branch, a point about a third of an independent solve (docs/branches.md)
+FAST_MAX_STEP = 1 / 30
 #: the step shrinks by this factor after a point that needed a new mesh
 FAST_REMESH_SHRINK = 0.7
 #: largest distance of a fast point from its predictor, relative to the step
