@@ -547,9 +547,81 @@ def trace(
         ValueError: bad arguments (the message names the argument).
     """
     start_time = time.perf_counter()
-    z0 = np.array(z0, dtype=float).ravel()
+    z0, p0, stop, lo, hi, ds, ds_max, ds_min, direction = _arguments(
+        z0, p0, stop, step, min_step, max_step, max_points, bounds, direction
+    )
     m = z0.size
-    if m == 0 or not np.all(np.isfinite(z0)):
+    prob = _Problem(
+        residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop), (lo, hi)
+    )
+    tr = _Tracer(prob, m, tol, max_newton, bool(reuse))
+    rec = _Record(tr, callback, start_time)
+
+    # the start point, at fixed p = p0
+    e_p = np.zeros(m + 1)
+    e_p[m] = 1.0
+    try:
+        x, its, _ = tr.correct(np.append(z0, p0), e_p, p0)
+        t, solve_x = tr.tangent(x[:m], x[m], direction * e_p)
+    except _Failure as err:
+        return rec.result(4, f"at p={p0:.10g}: {err}")
+    if rec.accept(x, t, 0.0, its):
+        return rec.result(5, f"at p={x[m]:.10g}")
+
+    while True:
+        if len(rec.pts) >= max_points:
+            return rec.result(
+                2, f"last point p={x[m]:.10g}, arclength {rec.arcs[-1]:.6g}"
+            )
+        try:
+            x_new, t_new, (its, factors), solve_new = tr.step(x, t, ds, solve_x)
+            turn = math.acos(min(1.0, max(-1.0, float(np.dot(tr.w * t, t_new)))))
+            if turn > MAX_TURN:
+                raise _Failure(f"the tangent turned by {turn:.3g} rad")
+        except _Failure as err:
+            rec.rejected += 1
+            ds *= _SHRINK
+            if ds < ds_min:
+                return rec.result(
+                    3,
+                    f"after p={x[m]:.10g} (arclength {rec.arcs[-1]:.6g}), "
+                    f"step {ds / _SHRINK:.3g}: {err}",
+                )
+            continue
+        end, guess = _end_value(x, x_new, t_new, ds, stop, lo, hi)
+        if end is not None:
+            try:
+                x_end, its, _ = tr.correct(guess, e_p, end)
+                t_end, _ = tr.tangent(x_end[:m], x_end[m], t)
+            except _Failure:
+                rec.rejected += 1
+                ds *= _SHRINK
+                if ds < ds_min:
+                    return rec.result(3, f"at the end value p={end:.10g}")
+                continue
+            rec.fold(x, t, x_end, t_end, fold_tol)
+            rec.accept(x_end, t_end, rec.arcs[-1] + tr.arc(x, t, x_end, t_end), its)
+            return rec.result(0 if end == stop else 1)
+        rec.fold(x, t, x_new, t_new, fold_tol)
+        s_new = rec.arcs[-1] + tr.arc(x, t, x_new, t_new)
+        x, t, solve_x = x_new, t_new, solve_new
+        if rec.accept(x, t, s_new, its):
+            return rec.result(5, f"at p={x[m]:.10g}, arclength {s_new:.6g}")
+        fast = (factors == 0 and its <= FAST_CHORD) if reuse else its <= FAST_NEWTON
+        if fast:
+            ds = min(ds_max, ds * _GROW)
+
+
+def _arguments(z0, p0, stop, step, min_step, max_step, max_points, bounds, direction):
+    """The checked arguments of :func:`trace`: z0 as a flat array, p0, stop,
+    the range (lo, hi), the steps (first, largest, smallest) and the sign of
+    ``direction`` (default: towards stop).
+
+    Raises:
+        ValueError: a bad argument (the message names it).
+    """
+    z0 = np.array(z0, dtype=float).ravel()
+    if z0.size == 0 or not np.all(np.isfinite(z0)):
         msg = f"z0 must be a non-empty finite array, got {z0!r}"
         raise ValueError(msg)
     p0, stop = float(p0), float(stop)
@@ -575,121 +647,91 @@ def trace(
     if not (isinstance(max_points, (int, np.integer)) and max_points >= 2):
         msg = f"max_points={max_points!r} must be an integer >= 2"
         raise ValueError(msg)
-
-    prob = _Problem(
-        residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop), (lo, hi)
-    )
-    tr = _Tracer(prob, m, tol, max_newton, bool(reuse))
     if direction is None:
         direction = stop - p0
     if not (isinstance(direction, (int, float)) and direction != 0):
         msg = f"direction={direction!r} must be a non-zero number (its sign counts)"
         raise ValueError(msg)
     direction = math.copysign(1.0, direction)
-    pts, tans, arcs, iters = [], [], [], []
-    folds: list[tuple[float, np.ndarray, float, int]] = []
-    rejected = 0
+    return z0, p0, stop, lo, hi, ds, ds_max, ds_min, direction
 
-    def result(status: int, detail: str = "") -> ContinuationResult:
+
+def _end_value(x, x_new, t_new, ds, stop, lo, hi):
+    """The end value the step from x to x_new reaches, or comes closer to than
+    a third of the next step, and the guess of the end point there; (None,
+    None) if neither.
+
+    The step reaches the end where it passes ``stop`` or leaves [lo, hi]
+    (the guess: on the secant from x to x_new); it ends there early, so that
+    the branch has no near-duplicate last point, where the end ahead along
+    the tangent (``stop``, or the range end it heads for) is closer than a
+    third of the next step (the guess: along the tangent).
+    """
+    m = x.size - 1
+    p_new = x_new[m]
+    end = stop if (p_new - stop) * (x[m] - stop) <= 0 else None
+    if end is None and not lo <= p_new <= hi:
+        end = lo if p_new < lo else hi
+    if end is not None:
+        return end, x + (end - x[m]) / (p_new - x[m]) * (x_new - x)
+    if t_new[m] != 0.0:
+        near = stop if (stop - p_new) * t_new[m] > 0 else (hi if t_new[m] > 0 else lo)
+        if abs(near - p_new) < ds * abs(t_new[m]) / 3:
+            return near, x_new + (near - p_new) / t_new[m] * t_new
+    return None, None
+
+
+class _Record:
+    """The accepted points, folds and counts of one :func:`trace` run, and
+    its result (internal)."""
+
+    def __init__(self, tr: _Tracer, callback, start_time: float):
+        self.tr, self.callback, self.start_time = tr, callback, start_time
+        self.pts: list[np.ndarray] = []
+        self.tans: list[np.ndarray] = []
+        self.arcs: list[float] = []
+        self.iters: list[int] = []
+        self.folds: list[tuple[float, np.ndarray, float, int]] = []
+        self.rejected = 0
+
+    def accept(self, x, t, s, its) -> bool:
+        """Append an accepted point; whether the callback asks to stop."""
+        self.pts.append(x.copy())
+        self.tans.append(t.copy())
+        self.arcs.append(float(s))
+        self.iters.append(int(its))
+        m = self.tr.m
+        return self.callback is not None and bool(
+            self.callback(x[:m].copy(), float(x[m]))
+        )
+
+    def fold(self, x_a, t_a, x_b, t_b, fold_tol) -> None:
+        """Refine and record a fold between the last point and the next."""
+        index, s_a = len(self.pts) - 1, self.arcs[-1]
+        _note_fold(self.tr, self.folds, x_a, t_a, x_b, t_b, index, s_a, fold_tol)
+
+    def result(self, status: int, detail: str = "") -> ContinuationResult:
         message = STATUS[status] + (f": {detail}" if detail else "")
-        k = len(pts)
-        Z = np.array([x[:m] for x in pts]).reshape(k, m)
+        m, k, folds = self.tr.m, len(self.pts), self.folds
+        prob = self.tr.prob
         return ContinuationResult(
-            p=np.array([x[m] for x in pts]),
-            z=Z,
-            arclength=np.array(arcs),
-            tangent=np.array(tans).reshape(k, m + 1),
+            p=np.array([x[m] for x in self.pts]),
+            z=np.array([x[:m] for x in self.pts]).reshape(k, m),
+            arclength=np.array(self.arcs),
+            tangent=np.array(self.tans).reshape(k, m + 1),
             folds=np.array([f[0] for f in folds]),
             fold_z=np.array([f[1] for f in folds]).reshape(len(folds), m),
             fold_arclength=np.array([f[2] for f in folds]),
             fold_index=np.array([f[3] for f in folds], dtype=int),
-            newton_iterations=np.array(iters, dtype=int),
+            newton_iterations=np.array(self.iters, dtype=int),
             status=status,
             message=message,
             success=status in (0, 1),
             nfev=prob.nfev,
             njev=prob.njev,
-            rejected=rejected,
-            wall_time=time.perf_counter() - start_time,
+            rejected=self.rejected,
+            wall_time=time.perf_counter() - self.start_time,
         )
-
-    # the start point, at fixed p = p0
-    e_p = np.zeros(m + 1)
-    e_p[m] = 1.0
-    try:
-        x, its, _ = tr.correct(np.append(z0, p0), e_p, p0)
-        t, solve_x = tr.tangent(x[:m], x[m], direction * e_p)
-    except _Failure as err:
-        return result(4, f"at p={p0:.10g}: {err}")
-    if accept(pts, tans, arcs, iters, x, t, 0.0, its, callback, m):
-        return result(5, f"at p={x[m]:.10g}")
-
-    while True:
-        if len(pts) >= max_points:
-            return result(2, f"last point p={x[m]:.10g}, arclength {arcs[-1]:.6g}")
-        try:
-            x_new, t_new, (its, factors), solve_new = tr.step(x, t, ds, solve_x)
-            turn = math.acos(min(1.0, max(-1.0, float(np.dot(tr.w * t, t_new)))))
-            if turn > MAX_TURN:
-                raise _Failure(f"the tangent turned by {turn:.3g} rad")
-        except _Failure as err:
-            rejected += 1
-            ds *= _SHRINK
-            if ds < ds_min:
-                return result(
-                    3,
-                    f"after p={x[m]:.10g} (arclength {arcs[-1]:.6g}), "
-                    f"step {ds / _SHRINK:.3g}: {err}",
-                )
-            continue
-        p_new = x_new[m]
-        end = stop if (p_new - stop) * (x[m] - stop) <= 0 else None
-        if end is None and not lo <= p_new <= hi:
-            end = lo if p_new < lo else hi
-        if end is not None:
-            # the last point exactly at the end value: the corrector with the
-            # constraint p = end, from the secant between x and x_new
-            guess = x + (end - x[m]) / (p_new - x[m]) * (x_new - x)
-        elif t_new[m] != 0.0:
-            # an end closer than a third of the next step: go there instead of
-            # to x_new (no near-duplicate last point)
-            near = (
-                stop if (stop - p_new) * t_new[m] > 0 else (hi if t_new[m] > 0 else lo)
-            )
-            if abs(near - p_new) < ds * abs(t_new[m]) / 3:
-                end = near
-                guess = x_new + (near - p_new) / t_new[m] * t_new
-        if end is not None:
-            try:
-                x_end, its, _ = tr.correct(guess, e_p, end)
-                t_end, _ = tr.tangent(x_end[:m], x_end[m], t)
-            except _Failure:
-                rejected += 1
-                ds *= _SHRINK
-                if ds < ds_min:
-                    return result(3, f"at the end value p={end:.10g}")
-                continue
-            _note_fold(tr, folds, x, t, x_end, t_end, len(pts) - 1, arcs[-1], fold_tol)
-            s_end = arcs[-1] + tr.arc(x, t, x_end, t_end)
-            accept(pts, tans, arcs, iters, x_end, t_end, s_end, its, callback, m)
-            return result(0 if end == stop else 1)
-        _note_fold(tr, folds, x, t, x_new, t_new, len(pts) - 1, arcs[-1], fold_tol)
-        s_new = arcs[-1] + tr.arc(x, t, x_new, t_new)
-        x, t, solve_x = x_new, t_new, solve_new
-        if accept(pts, tans, arcs, iters, x, t, s_new, its, callback, m):
-            return result(5, f"at p={x[m]:.10g}, arclength {s_new:.6g}")
-        fast = (factors == 0 and its <= FAST_CHORD) if reuse else its <= FAST_NEWTON
-        if fast:
-            ds = min(ds_max, ds * _GROW)
-
-
-def accept(pts, tans, arcs, iters, x, t, s, its, callback, m) -> bool:
-    """Append an accepted point; whether the callback asks to stop (internal)."""
-    pts.append(x.copy())
-    tans.append(t.copy())
-    arcs.append(float(s))
-    iters.append(int(its))
-    return callback is not None and bool(callback(x[:m].copy(), float(x[m])))
 
 
 def _note_fold(tr, folds, x_a, t_a, x_b, t_b, index, s_a, fold_tol) -> None:
