@@ -429,26 +429,13 @@ def branch(
         raise ValueError(msg)
     problem = make_steady_problem(method, settings=settings, n=n)
     y = np.linspace(-1.0, 1.0, points)
-
-    cache: dict[float, Params] = {}
-
-    def at(value: float) -> Params:
-        value = float(value)
-        if value not in cache:  # Params checks every field: worth keeping
-            if len(cache) > 64:
-                cache.clear()
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ParameterWarning)
-                cache[value] = p.replace(**{name: value})
-        return cache[value]
-
+    at = _ParameterAt(p, name)
     try:
         z0 = problem.start(p)
     except NumericalError as err:
         msg = f"branch in {name}: no steady state at the start {name}={start:g}: {err}"
         raise BranchError(msg) from err
 
-    lo, hi = min(start, stop), max(start, stop)
     segments: list[tuple[object, ContinuationResult]] = []
     value, z, direction = start, z0, stop - start
     failure = None
@@ -461,15 +448,78 @@ def branch(
         last = fast[-1]
         value, z, direction, first = last.value, last.z, last.direction, last.step
         problem.problem = last.mesh
-    done = bool(fast) and (value == stop or len(fast) >= max_points)
-    if done and value != stop:  # as trace's status 2
-        failure = ContinuationResult(
+    if fast and len(fast) >= max_points and value != stop:
+        failure = ContinuationResult(  # as trace's status 2
             *(np.zeros(0),) * 9,
             2,
             f"{STATUS[2]}: last point {name}={value:.10g}",
             False,
         )
-    while not done:
+    elif not (fast and value == stop):
+        segments, failure = _traced(
+            problem,
+            at,
+            (z, value, direction, first),
+            (start, stop),
+            max_points - max(len(fast) - 1, 0),
+        )
+    ds = _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at)
+    ds.attrs["wall_time"] = time.perf_counter() - t0
+    if failure is not None:
+        ds.attrs["status"] = "failed"
+        ds.attrs["converged"] = 0
+        last = float(ds[name].values[-1]) if ds.sizes["point"] else start
+        msg = (
+            f"branch in {name} failed after {ds.sizes['point']} points, last good "
+            f"point {name}={last:.10g}: {failure.message}"
+        )
+        raise BranchError(msg, ds)
+    return ds
+
+
+class _ParameterAt:
+    """``at(value)``: the start parameters with the branch's parameter set to
+    ``value`` (their ParameterWarnings silenced), kept for the values asked
+    again (Params checks every field: worth keeping)."""
+
+    def __init__(self, params: Params, name: str):
+        self.params, self.name = params, name
+        self.cache: dict[float, Params] = {}
+
+    def __call__(self, value: float) -> Params:
+        value = float(value)
+        if value not in self.cache:
+            if len(self.cache) > 64:
+                self.cache.clear()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ParameterWarning)
+                self.cache[value] = self.params.replace(**{self.name: value})
+        return self.cache[value]
+
+
+def _traced(problem, at, state, ends, max_points):
+    """The branch from a point on by pseudo-arclength continuation
+    (:func:`trace`), one segment per mesh: where a point needs a new mesh
+    (``problem.needs_remesh``) the segment ends, the point is re-solved on a
+    new one (``problem.start``) and the next segment goes on from it in the
+    same sense.
+
+    Args:
+        problem: the steady problem, on the mesh of the first point.
+        at: the parameters at a value of the branch's parameter.
+        state: (z, value, direction, step) of the first point: its state,
+            parameter value, the sign of d(value)/ds and the first step.
+        ends: (start, stop) of the whole branch.
+        max_points: the most points of the segments together.
+
+    Returns:
+        the segments [(the problem's mesh or None, ContinuationResult)] and
+        the failed ContinuationResult (None if the branch got to its end).
+    """
+    z, value, direction, first = state
+    start, stop = ends
+    segments: list[tuple[object, ContinuationResult]] = []
+    while True:
         seen = [0]
 
         def remesh(zz, pp, problem=problem, seen=seen):
@@ -485,10 +535,8 @@ def branch(
             stop,
             step=first,
             max_step=abs(stop - start) / 4,
-            max_points=max_points
-            - max(len(fast) - 1, 0)
-            - sum(r.p.size - 1 for _, r in segments),
-            bounds=(lo, hi),
+            max_points=max_points - sum(r.p.size - 1 for _, r in segments),
+            bounds=(min(start, stop), max(start, stop)),
             direction=direction,
             callback=remesh,
         )
@@ -496,39 +544,33 @@ def branch(
         segments.append((getattr(problem, "problem", None), res))
         if res.status != 5:
             if not res.success:
-                failure = res
-            elif res.p.size > 1 and problem.needs_remesh(res.z[-1], at(res.p[-1])):
-                # the end point: re-solved on a new mesh, as a last segment
-                try:
-                    z_end = problem.start(at(res.p[-1]), res.z[-1])
-                except NumericalError:
-                    pass  # keep the point as traced, with its error estimate
-                else:
-                    segments.append(
-                        (getattr(problem, "problem", None), _one_point(res, z_end))
-                    )
-            break
+                return segments, res
+            end = _end_segment(problem, at, res)
+            if end is not None:
+                segments.append(end)
+            return segments, None
         # re-solve on a new mesh at the last point and go on in the same sense
         value = float(res.p[-1])
         direction = float(res.tangent[-1, -1]) or direction
         try:
             z = problem.start(at(value), res.z[-1])
         except NumericalError as err:
-            failure = res
-            res.message = f"re-meshing at {name}={value:.10g} failed: {err}"
-            break
-    ds = _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at)
-    ds.attrs["wall_time"] = time.perf_counter() - t0
-    if failure is not None:
-        ds.attrs["status"] = "failed"
-        ds.attrs["converged"] = 0
-        last = float(ds[name].values[-1]) if ds.sizes["point"] else start
-        msg = (
-            f"branch in {name} failed after {ds.sizes['point']} points, last good "
-            f"point {name}={last:.10g}: {failure.message}"
-        )
-        raise BranchError(msg, ds)
-    return ds
+            res.message = f"re-meshing at {at.name}={value:.10g} failed: {err}"
+            return segments, res
+
+
+def _end_segment(problem, at, res: ContinuationResult):
+    """The end point of a traced branch re-solved on a new mesh, as a last
+    segment of one point, where its mesh no longer carries it; None where it
+    does or the re-solve fails (the point is kept as traced, with its error
+    estimate)."""
+    if not (res.p.size > 1 and problem.needs_remesh(res.z[-1], at(res.p[-1]))):
+        return None
+    try:
+        z_end = problem.start(at(res.p[-1]), res.z[-1])
+    except NumericalError:
+        return None
+    return (getattr(problem, "problem", None), _one_point(res, z_end))
 
 
 @dataclasses.dataclass
@@ -712,78 +754,38 @@ def _peak(problem, z, y, U) -> tuple[float, float]:
 
 def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
     """The branch Dataset from the fast points and the traced segments."""
-    values, arcs, Us, phis, folds, fold_values, errors = [], [], [], [], [], [], []
-    peaks, states = [], []
-    offset = 0.0
-    peak = getattr(problem, "peak", None)
-    if not callable(peak):
-        peak = lambda z, y, U: _peak(problem, z, y, U)  # noqa: E731
+    rows = _Rows(problem, y)
     # the last fast point is the first of the traced segments, if any
     for pt in fast[:-1] if segments else fast:
         problem.problem = pt.mesh
-        U, phi = problem.profiles(pt.z, y)
-        values.append(pt.value)
-        arcs.append(pt.arclength)
-        Us.append(U)
-        phis.append(phi)
-        folds.append(False)
-        errors.append(pt.error)
-        peaks.append(peak(pt.z, y, U))
-        states.append(pt.z)
-    if fast:
-        offset = fast[-1].arclength
+        rows.add(pt.z, pt.value, pt.arclength, pt.error)
+    offset = fast[-1].arclength if fast else 0.0
     for k, (mesh_problem, res) in enumerate(segments):
         if mesh_problem is not None:
             problem.problem = mesh_problem  # the segment's mesh
         # a segment that ends in a re-mesh hands its last point over to the
         # next one, which starts there, re-solved on its new mesh
         end = res.p.size - 1 if k < len(segments) - 1 else res.p.size
-        start_pos = len(values)
+        start_pos = len(rows.values)
         for i in range(end):
-            z = res.z[i]
-            U, phi = problem.profiles(z, y)
-            values.append(float(res.p[i]))
-            arcs.append(offset + float(res.arclength[i]))
-            Us.append(U)
-            phis.append(phi)
-            folds.append(False)
-            errors.append(problem.error_estimate(z, at(res.p[i])))
-            peaks.append(peak(z, y, U))
-            states.append(z)
+            z, value = res.z[i], float(res.p[i])
+            error = problem.error_estimate(z, at(value))
+            rows.add(z, value, offset + float(res.arclength[i]), error)
         for idx, fv in zip(res.fold_index, res.folds, strict=True):
-            folds[start_pos + int(idx)] = True
-            fold_values.append(float(fv))
+            rows.folds[start_pos + int(idx)] = True
+            rows.fold_values.append(float(fv))
         if res.p.size:
             offset += float(res.arclength[-1])  # to the hand-over point
-    Us, phis = np.array(Us).reshape(-1, y.size), np.array(phis).reshape(-1, y.size)
-    rates = _growth_rates(values, states, at, stability_n, problem)
-    pts = np.arange(len(values))
+    rates = _growth_rates(rows.values, rows.states, at, stability_n, problem)
     coords = {
-        "point": ("point", pts, {"long_name": "point number along the branch"}),
+        "point": (
+            "point",
+            np.arange(len(rows.values)),
+            {"long_name": "point number along the branch"},
+        ),
         "y": ("y", y, var_attrs("y")),
     }
-    data = {
-        name: ("point", np.array(values), var_attrs(name)),
-        "arclength": (
-            "point",
-            np.array(arcs),
-            dimensionless(
-                "arclength along the branch (norm: rms of the unknowns and the "
-                "parameter)"
-            ),
-        ),
-        "U": (("point", "y"), Us, var_attrs("U")),
-        "phi": (("point", "y"), phis, var_attrs("phi")),
-        "peak_U": ("point", np.array([q[0] for q in peaks]), row_attrs("peak_U")),
-        "y_peak_U": ("point", np.array([q[1] for q in peaks]), row_attrs("y_peak_U")),
-        "phi_bottom": ("point", phis[:, 0], row_attrs("phi_bottom")),
-        "phi_top": ("point", phis[:, -1], row_attrs("phi_top")),
-        "fold": (
-            "point",
-            np.array(folds, dtype=bool),
-            {"long_name": "a fold (turning point) between this point and the next"},
-        ),
-    }
+    data = rows.variables(name)
     if rates is not None:
         data["growth_rate"] = (
             "point",
@@ -793,12 +795,81 @@ def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
                 "< 0: stable"
             ),
         )
-    if np.any(np.isfinite(errors)):
+    if np.any(np.isfinite(rows.errors)):
         data["error_estimate"] = (
             "point",
-            np.array(errors),
+            np.array(rows.errors),
             dimensionless("error estimate of the steady profiles"),
         )
+    attrs = _attrs(p, name, start, stop, problem, rows.fold_values)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+class _Rows:
+    """The columns of a branch Dataset, one row per point (internal)."""
+
+    def __init__(self, problem, y: np.ndarray):
+        self.problem, self.y = problem, y
+        self.values, self.arcs, self.Us, self.phis = [], [], [], []
+        self.folds, self.fold_values, self.errors = [], [], []
+        self.peaks, self.states = [], []
+        peak = getattr(problem, "peak", None)
+        if not callable(peak):
+            peak = lambda z, y, U: _peak(problem, z, y, U)  # noqa: E731
+        self.peak = peak
+
+    def add(self, z, value: float, arclength: float, error: float) -> None:
+        """A point: its state on the problem's current mesh, parameter value,
+        arclength and error estimate."""
+        U, phi = self.problem.profiles(z, self.y)
+        self.values.append(value)
+        self.arcs.append(arclength)
+        self.Us.append(U)
+        self.phis.append(phi)
+        self.folds.append(False)
+        self.errors.append(error)
+        self.peaks.append(self.peak(z, self.y, U))
+        self.states.append(z)
+
+    def variables(self, name: str) -> dict:
+        """The data variables along ``point`` (no growth rates, no estimates)."""
+        n = self.y.size
+        Us = np.array(self.Us).reshape(-1, n)
+        phis = np.array(self.phis).reshape(-1, n)
+        return {
+            name: ("point", np.array(self.values), var_attrs(name)),
+            "arclength": (
+                "point",
+                np.array(self.arcs),
+                dimensionless(
+                    "arclength along the branch (norm: rms of the unknowns and "
+                    "the parameter)"
+                ),
+            ),
+            "U": (("point", "y"), Us, var_attrs("U")),
+            "phi": (("point", "y"), phis, var_attrs("phi")),
+            "peak_U": (
+                "point",
+                np.array([q[0] for q in self.peaks]),
+                row_attrs("peak_U"),
+            ),
+            "y_peak_U": (
+                "point",
+                np.array([q[1] for q in self.peaks]),
+                row_attrs("y_peak_U"),
+            ),
+            "phi_bottom": ("point", phis[:, 0], row_attrs("phi_bottom")),
+            "phi_top": ("point", phis[:, -1], row_attrs("phi_top")),
+            "fold": (
+                "point",
+                np.array(self.folds, dtype=bool),
+                {"long_name": "a fold (turning point) between this point and the next"},
+            ),
+        }
+
+
+def _attrs(p, name, start, stop, problem, fold_values) -> dict:
+    """The global attributes of a converged branch."""
     attrs = {
         "title": f"granpde branch of steady states in {name}",
         **param_attrs(p),
@@ -815,7 +886,7 @@ def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
         attrs["n"] = problem.n
     if fold_values:
         attrs["fold_values"] = np.array(fold_values)
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+    return attrs
 
 
 def _name(problem) -> str:
