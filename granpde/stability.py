@@ -373,63 +373,17 @@ def make_stability_dataset(
     p: Params, s: RelaxSettings, z: np.ndarray, spec: Spectrum, residual: float
 ) -> xr.Dataset:
     """The Dataset of :func:`stability` from a steady state and its spectrum."""
-    m = z.size
-    n = (m + 1) // 2
-    V = spec.vectors
-    k = V.shape[1]
-    U_mode = np.zeros((k, n + 1), dtype=complex)
-    U_mode[:, 1:-1] = V[1::2].T
-    phi_mode = V[0::2].T
-    share = np.sum(np.abs(V[1::2]) ** 2, axis=0) / np.sum(np.abs(V) ** 2, axis=0)
+    n = (z.size + 1) // 2
+    k = spec.vectors.shape[1]
     lead = spec.leading
     coords = {
         "mode": ("mode", np.arange(k), {"long_name": "mode number, slowest first"}),
         "y": ("y", cell_centres(n), var_attrs("y")),
         "y_face": ("y_face", faces(n), var_attrs("y_face")),
     }
-    rate = "growth rate of the mode: real part of the eigenvalue"
     data = {
-        "growth_rate": ("mode", spec.values.real, dimensionless(rate)),
-        "frequency": (
-            "mode",
-            spec.values.imag,
-            dimensionless(
-                "angular frequency of the mode: imaginary part of the eigenvalue"
-            ),
-        ),
-        "U_share": (
-            "mode",
-            share,
-            dimensionless("fraction of the mode's squared norm in U (rest: phi)"),
-        ),
-        "pseudo_time_share": (
-            "mode",
-            spec.pseudo_time_share,
-            dimensionless(
-                "d ln(growth rate) / d ln(mobility): 1 for a mode of the phi "
-                "pseudo-time relaxation, 0 for one of U in physical time"
-            ),
-        ),
-        "U_mode": (
-            ("mode", "y_face"),
-            U_mode.real,
-            dimensionless("eigenmode of U, real part (rms norm of U and phi: 1)"),
-        ),
-        "U_mode_imag": (
-            ("mode", "y_face"),
-            U_mode.imag,
-            dimensionless("eigenmode of U, imaginary part"),
-        ),
-        "phi_mode": (
-            ("mode", "y"),
-            phi_mode.real,
-            dimensionless("eigenmode of phi, real part (rms norm of U and phi: 1)"),
-        ),
-        "phi_mode_imag": (
-            ("mode", "y"),
-            phi_mode.imag,
-            dimensionless("eigenmode of phi, imaginary part"),
-        ),
+        **_spectrum_variables(spec),
+        **_mode_variables(spec.vectors, n),
         "U": ("y_face", np.concatenate([[0.0], z[1::2], [0.0]]), var_attrs("U")),
         "phi": ("y", z[0::2].copy(), var_attrs("phi")),
         "relaxation_time": (
@@ -454,6 +408,68 @@ def make_stability_dataset(
         "eigen_solver": "scipy.sparse.linalg.eigs, shift-invert at sigma = 0",
     }
     return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def _spectrum_variables(spec: Spectrum) -> dict:
+    """The variables along ``mode``: growth rate, frequency, the shares of U
+    and of the pseudo-time."""
+    V = spec.vectors
+    share = np.sum(np.abs(V[1::2]) ** 2, axis=0) / np.sum(np.abs(V) ** 2, axis=0)
+    rate = "growth rate of the mode: real part of the eigenvalue"
+    return {
+        "growth_rate": ("mode", spec.values.real, dimensionless(rate)),
+        "frequency": (
+            "mode",
+            spec.values.imag,
+            dimensionless(
+                "angular frequency of the mode: imaginary part of the eigenvalue"
+            ),
+        ),
+        "U_share": (
+            "mode",
+            share,
+            dimensionless("fraction of the mode's squared norm in U (rest: phi)"),
+        ),
+        "pseudo_time_share": (
+            "mode",
+            spec.pseudo_time_share,
+            dimensionless(
+                "d ln(growth rate) / d ln(mobility): 1 for a mode of the phi "
+                "pseudo-time relaxation, 0 for one of U in physical time"
+            ),
+        ),
+    }
+
+
+def _mode_variables(V: np.ndarray, n: int) -> dict:
+    """The eigenmodes of U (at the faces, 0 at the plates) and of phi (at the
+    cells), real and imaginary parts, from the interleaved eigenvectors."""
+    k = V.shape[1]
+    U_mode = np.zeros((k, n + 1), dtype=complex)
+    U_mode[:, 1:-1] = V[1::2].T
+    phi_mode = V[0::2].T
+    return {
+        "U_mode": (
+            ("mode", "y_face"),
+            U_mode.real,
+            dimensionless("eigenmode of U, real part (rms norm of U and phi: 1)"),
+        ),
+        "U_mode_imag": (
+            ("mode", "y_face"),
+            U_mode.imag,
+            dimensionless("eigenmode of U, imaginary part"),
+        ),
+        "phi_mode": (
+            ("mode", "y"),
+            phi_mode.real,
+            dimensionless("eigenmode of phi, real part (rms norm of U and phi: 1)"),
+        ),
+        "phi_mode_imag": (
+            ("mode", "y"),
+            phi_mode.imag,
+            dimensionless("eigenmode of phi, imaginary part"),
+        ),
+    }
 
 
 def decay_rate(
