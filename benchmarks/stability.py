@@ -29,7 +29,7 @@ import sys  # noqa: E402
 import _common  # noqa: F401  (first: one thread per library and one core)
 import numpy as np  # noqa: E402
 import scipy.linalg as la  # noqa: E402
-from _common import environment, median_time, verdict  # noqa: E402
+from _common import environment, exit_status, median_time, verdict  # noqa: E402
 
 import granpde  # noqa: E402
 from granpde import discretization as disc  # noqa: E402
@@ -83,25 +83,30 @@ def main() -> int:
         f"{verdict(t_eigs <= 0.05)}; change n -> 2n "
         f"{ds.attrs['growth_rate_change_2n']:.2g}"
     )
+    agree = decay_table()  # printed whatever the cost's verdict
+    return exit_status(t_eigs <= 0.05 and agree)
+
+
+def decay_table() -> bool:
+    """The table of leading growth rates against ros2 decay rates at n = 64;
+    whether every case agrees within 2 %."""
     print("\n## leading growth rate vs ros2 decay rate, n = 64")
     print(
         "| case | growth rate | decay, rtol 1e-3 | decay, rtol 1e-8 | "
         "rel. diff (1e-8) | within 2 % |"
     )
     print("|---|---:|---:|---:|---:|---|")
-    ok = t_eigs <= 0.05
+    agree = []
     for name, q in CASES.items():
         st = stability(q, n=64, modes=2, check_convergence=False)
         lead = float(st["growth_rate"][0])
         coarse = decay_rate(q, 64, 1e-3, st)
         fine = decay_rate(q, 64, 1e-8, st)
         diff = fine / lead - 1
-        ok &= abs(diff) <= 0.02
-        print(
-            f"| {name} | {lead:.5f} | {coarse:.5f} | {fine:.5f} | {diff:+.2%} | "
-            f"{verdict(abs(diff) <= 0.02)} |"
-        )
-    return 0 if ok else 1
+        agree.append(abs(diff) <= 0.02)
+        cells = [name, f"{lead:.5f}", f"{coarse:.5f}", f"{fine:.5f}", f"{diff:+.2%}"]
+        print("| " + " | ".join([*cells, verdict(agree[-1])]) + " |")
+    return all(agree)
 
 
 if __name__ == "__main__":

@@ -836,6 +836,7 @@ class _Rows:
         n = self.y.size
         Us = np.array(self.Us).reshape(-1, n)
         phis = np.array(self.phis).reshape(-1, n)
+        peaks = np.array(self.peaks, dtype=float).reshape(-1, 2)  # (U, y)
         return {
             name: ("point", np.array(self.values), var_attrs(name)),
             "arclength": (
@@ -848,16 +849,8 @@ class _Rows:
             ),
             "U": (("point", "y"), Us, var_attrs("U")),
             "phi": (("point", "y"), phis, var_attrs("phi")),
-            "peak_U": (
-                "point",
-                np.array([q[0] for q in self.peaks]),
-                row_attrs("peak_U"),
-            ),
-            "y_peak_U": (
-                "point",
-                np.array([q[1] for q in self.peaks]),
-                row_attrs("y_peak_U"),
-            ),
+            "peak_U": ("point", peaks[:, 0], row_attrs("peak_U")),
+            "y_peak_U": ("point", peaks[:, 1], row_attrs("y_peak_U")),
             "phi_bottom": ("point", phis[:, 0], row_attrs("phi_bottom")),
             "phi_top": ("point", phis[:, -1], row_attrs("phi_top")),
             "fold": (

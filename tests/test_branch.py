@@ -7,13 +7,10 @@ import math
 import numpy as np
 import pytest
 import scipy.sparse as sp
-import xarray as xr
-from test_netcdf_cf import assert_cf_clean
 
 import granpde
 from granpde import discretization as disc
 from granpde.branch import BranchError, FiniteVolumeSteady, branch
-from granpde.cli import main
 from granpde.stability import spectrum, steady_point
 
 pytestmark = pytest.mark.filterwarnings(
@@ -154,48 +151,6 @@ def test_finite_volume_branch_near_the_steady_solver(steady):
 def test_bad_arguments(kw, err, word):
     with pytest.raises(err, match=word):
         branch(granpde.Params(), **kw)
-
-
-def test_branch_cli_writes_cf_clean_files(tmp_path, capsys):
-    out = tmp_path / "br"
-    code = main(
-        [
-            "branch",
-            "--name",
-            "alpha_deg",
-            "--stop",
-            "40",
-            "--method",
-            "finite-volume",
-            "--n",
-            "32",
-            "--stability_n",
-            "32",
-            "--points",
-            "41",
-            "--out",
-            str(out),
-        ]
-    )
-    captured = capsys.readouterr()
-    assert code == 0, captured.err
-    assert "0 fold(s)" in captured.out and "growth rate" in captured.out
-    nc, png = out / "branch.nc", out / "branch.png"
-    assert png.stat().st_size > 10_000
-    assert_cf_clean(nc)
-    with xr.open_dataset(nc) as ds:
-        assert ds.attrs["parameter"] == "alpha_deg" and ds.attrs["n"] == 32
-        assert ds["alpha_deg"].attrs["units"] == "degree"
-        assert ds["alpha_deg"].values[-1] == 40
-        assert (ds["growth_rate"] < 0).all()
-
-
-def test_branch_cli_bad_input_exits_2(tmp_path, capsys):
-    out = tmp_path / "never"
-    assert main(["branch", "--name", "foo", "--stop", "1", "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "foo" in err and len(err.splitlines()) == 1
-    assert not (out / "branch.nc").exists()
 
 
 def test_branch_to_the_end_of_the_range():

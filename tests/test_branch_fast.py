@@ -4,6 +4,7 @@ pseudo-arclength continuation before a fold."""
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 from test_branch import CircleInG
 
 import granpde
-from granpde.branch import BranchError, _Point, _quadratic, branch
+from granpde.branch import BranchError, branch
 from granpde.errors import NumericalError
 from granpde.steady import SteadyInterpolant
 
@@ -26,9 +27,11 @@ class CircleNear(CircleInG):
     def __init__(self):
         super().__init__()
         self.near = []
+        self.guesses = []  # (G, the predictor's z) of every call
 
     def solve_near(self, params, z_guess):
         self.near.append(params.G)
+        self.guesses.append((params.G, float(z_guess[0])))
         z = float(z_guess[0])
         for _ in range(30):
             f = z * z + (params.G - 3) ** 2 - 1
@@ -60,14 +63,27 @@ def test_fast_part_hands_over_before_the_fold_and_the_fold_is_traced():
     assert ds["arclength"].values[-1] == pytest.approx(4 * math.pi / 3, rel=1e-4)
 
 
-def test_quadratic_predictor_is_exact_on_a_parabola():
-    # z(s) = s^2, p(s) = 2 s on one "mesh": the predictor at s = 1.5 is exact
-    pts = [
-        _Point(None, np.array([s * s]), 2 * s, s, 0.0, 1.0, 0.5) for s in (0, 0.5, 1)
-    ]
-    dz, dp = _quadratic(pts, 0.5)
-    assert dz[0] == pytest.approx(1.5**2 - 1.0, abs=1e-14)
-    assert dp == pytest.approx(1.0, abs=1e-14)
+def _predictor_errors(h, monkeypatch):
+    """Distances of the fast part's predictors from the circle (lower half)
+    at the parameter value each is held at, with every step h."""
+    # the module (granpde.branch, the attribute, is the function)
+    module = importlib.import_module("granpde.branch")
+    monkeypatch.setattr(module, "FAST_MAX_STEP", h / 0.2)
+    prob = CircleNear()
+    branch(granpde.Params(G=2.5), "G", 2.7, method=prob, stability_n=None, step=h)
+    return [abs(z + math.sqrt(1 - (G - 3) ** 2)) for G, z in prob.guesses]
+
+
+def test_fast_predictor_is_third_order(monkeypatch):
+    # the first step is at fixed z (error O(h)), the second along the secant
+    # (O(h^2)), then along the quadratic through the last three points (at
+    # least O(h^3); measured 15.6 per halving here): halving the step divides
+    # the errors by 2, 4 and at least 8, on the circle's lower half from G = 2.5
+    coarse = _predictor_errors(0.02, monkeypatch)
+    fine = _predictor_errors(0.01, monkeypatch)
+    assert coarse[0] / fine[0] == pytest.approx(2, rel=0.1)
+    assert coarse[1] / fine[1] == pytest.approx(4, rel=0.1)
+    assert coarse[2] / fine[2] > 8
 
 
 def test_collocation_branch_uses_the_fast_part_and_meets_the_solver():

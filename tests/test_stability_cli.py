@@ -14,35 +14,49 @@ pytestmark = pytest.mark.filterwarnings(
 )
 
 
-def test_stability_cli_writes_cf_clean_files(tmp_path, capsys):
-    out = tmp_path / "st"
-    code = main(
-        [
-            "stability",
-            "--n",
-            "32",
-            "--alpha_deg",
-            "80",
-            "--M2",
-            "94",
-            "--modes",
-            "4",
-            "--out",
-            str(out),
-        ]
-    )
+def _files(capsys, out, command: str, *args: str) -> str:
+    """``granpde COMMAND ARGS --out OUT`` in-process: exit status 0, a figure
+    COMMAND.png of more than 10 kB and a CF-clean COMMAND.nc; its stdout."""
+    code = main([command, *args, "--out", str(out)])
     captured = capsys.readouterr()
     assert code == 0, captured.err
-    assert "relaxation time" in captured.out and "conserved-mass" in captured.out
-    nc, png = out / "stability.nc", out / "stability.png"
-    assert png.stat().st_size > 10_000
-    assert_cf_clean(nc)
-    with xr.open_dataset(nc) as ds:
+    assert (out / f"{command}.png").stat().st_size > 10_000
+    assert_cf_clean(out / f"{command}.nc")
+    return captured.out
+
+
+def test_stability_cli_writes_cf_clean_files(tmp_path, capsys):
+    out = tmp_path / "st"
+    args = ["--n", "32", "--alpha_deg", "80", "--M2", "94", "--modes", "4"]
+    stdout = _files(capsys, out, "stability", *args)
+    assert "relaxation time" in stdout and "conserved-mass" in stdout
+    with xr.open_dataset(out / "stability.nc") as ds:
         assert ds.sizes["mode"] == 4 and ds.attrs["alpha_deg"] == 80
         assert ds.attrs["n"] == 32
         assert float(ds["growth_rate"][0]) == pytest.approx(-0.594, abs=2e-3)
         assert "conserved-mass" in ds.attrs["excluded_mode"]
         assert ds.attrs["growth_rate_change_2n"] < 0.05
+
+
+def test_branch_cli_writes_cf_clean_files(tmp_path, capsys):
+    out = tmp_path / "br"
+    args = ["--name", "alpha_deg", "--stop", "40", "--method", "finite-volume"]
+    args += ["--n", "32", "--stability_n", "32", "--points", "41"]
+    stdout = _files(capsys, out, "branch", *args)
+    assert "0 fold(s)" in stdout and "growth rate" in stdout
+    with xr.open_dataset(out / "branch.nc") as ds:
+        assert ds.attrs["parameter"] == "alpha_deg" and ds.attrs["n"] == 32
+        assert ds["alpha_deg"].attrs["units"] == "degree"
+        assert ds["alpha_deg"].values[-1] == 40
+        assert (ds["growth_rate"] < 0).all()
+
+
+def test_branch_cli_bad_input_exits_2(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["branch", "--name", "foo", "--stop", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "foo" in err and len(err.splitlines()) == 1
+    assert not (out / "branch.nc").exists()
 
 
 def test_stability_dataset_round_trip(tmp_path):
