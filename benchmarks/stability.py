@@ -4,6 +4,7 @@ Run on purpose (it is not a test)::
 
     python benchmarks/stability.py            # 9 repetitions
     python benchmarks/stability.py --quick    # 3 repetitions, n = 64 decay only
+    python benchmarks/stability.py --relax-dt # also 3. (about a minute)
 
 1. Cost at n = 256, base case (warm medians, same run): the eigen-solve alone
    (shift-invert ``eigs`` at sigma = 0 on the mass-constrained bordered
@@ -17,6 +18,13 @@ Run on purpose (it is not a test)::
    corners G = 10 and S = 3000, at n = 64: with ros2's default rtol = 1e-3
    and with rtol = 1e-8 (time-accurate down to the 1e-7 distance). Target:
    within 2 %.
+3. With ``--relax-dt``: would ``relax`` gain from the predicted relaxation
+   time tau = 1 / |leading growth rate| (issue 16)? For the figure cases and
+   the corners G = 10, S = 3000 at n = 256: the CPU time of ``stability()``
+   (no 2n check, 1 mode), and ros2 (with a trajectory) and ptc (without)
+   from the default first dt and from dt = 0.01, 0.1 and 1 tau: steps,
+   rejected steps, t_final / tau (the room a t_max guard in units of tau
+   would need) and CPU time, medians of 3.
 
 The process is pinned to one core and BLAS/OpenMP/numba threads are set to 1.
 """
@@ -29,10 +37,17 @@ import sys  # noqa: E402
 import _common  # noqa: F401  (first: one thread per library and one core)
 import numpy as np  # noqa: E402
 import scipy.linalg as la  # noqa: E402
-from _common import environment, exit_status, median_time, verdict  # noqa: E402
+from _common import (  # noqa: E402
+    environment,
+    exit_status,
+    median_time,
+    median_times,
+    verdict,
+)
 
 import granpde  # noqa: E402
 from granpde import discretization as disc  # noqa: E402
+from granpde.cases import FIGURE_CASES  # noqa: E402
 from granpde.stability import decay_rate as stability_decay_rate
 from granpde.stability import (  # noqa: E402
     jacobian_sparse,
@@ -57,6 +72,7 @@ def decay_rate(p, n, rtol, steady) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--relax-dt", action="store_true")
     args = ap.parse_args()
     repeats = 3 if args.quick else 9
     print(environment(repeats))
@@ -84,6 +100,8 @@ def main() -> int:
         f"{ds.attrs['growth_rate_change_2n']:.2g}"
     )
     agree = decay_table()  # printed whatever the cost's verdict
+    if args.relax_dt:
+        relax_dt_table()
     return exit_status(t_eigs <= 0.05 and agree)
 
 
@@ -107,6 +125,36 @@ def decay_table() -> bool:
         cells = [name, f"{lead:.5f}", f"{coarse:.5f}", f"{fine:.5f}", f"{diff:+.2%}"]
         print("| " + " | ".join([*cells, verdict(agree[-1])]) + " |")
     return all(agree)
+
+
+def relax_dt_table(repeats: int = 3) -> None:
+    """Section 3: relax from first steps set by the relaxation time."""
+    cases = {**FIGURE_CASES, "G = 10": CASES["G = 10"], "S = 3000": CASES["S = 3000"]}
+    print("\n## relax with dt from the relaxation time tau, n = 256 (CPU, ms)")
+    print(
+        "| case | tau | stability() | method | dt | steps | rejected | "
+        "t_final / tau | relax |"
+    )
+    print("|---|---:|---:|---|---|---:|---:|---:|---:|")
+    for name, q in cases.items():
+        _, c_st, st = median_times(
+            lambda q=q: stability(q, n=256, modes=1, check_convergence=False),
+            repeats,
+        )
+        tau = float(st["relaxation_time"])
+        for method in ("ros2", "ptc"):
+            for f in (None, 0.01, 0.1, 1.0):
+                kw = {"method": method, "keep_trajectory": method == "ros2"}
+                if f is not None:
+                    kw["dt"] = f * tau
+                _, c, ds = median_times(
+                    lambda q=q, kw=kw: granpde.relax(q, progress=False, **kw), repeats
+                )
+                a = ds.attrs
+                cells = [name, f"{tau:.3g}", f"{c_st * 1e3:.1f}", method]
+                cells += ["default" if f is None else f"{f:g} tau", str(a["steps"])]
+                cells += [str(a["rejected_steps"]), f"{a['t_final'] / tau:.3g}"]
+                print("| " + " | ".join([*cells, f"{c * 1e3:.1f}"]) + " |")
 
 
 if __name__ == "__main__":
