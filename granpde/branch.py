@@ -404,8 +404,8 @@ def branch(
             (None: no growth rates).
         points: uniform points of the profiles in the Dataset.
         step: first arclength step (default: |stop - start| / 20 for
-            pseudo-arclength continuation, :data:`FAST_MAX_STEP` of it for
-            the fast part).
+            pseudo-arclength continuation, :data:`FAST_MAX_STEP` times
+            |stop - start| for the fast part).
         max_points: the most points on the branch.
 
     Returns:
