@@ -591,17 +591,13 @@ def trace(
         end, guess = _end_value(x, x_new, t_new, ds, stop, lo, hi)
         if end is not None:
             try:
-                x_end, its, _ = tr.correct(guess, e_p, end)
-                t_end, _ = tr.tangent(x_end[:m], x_end[m], t)
+                return _finish(rec, x, t, guess, end, 0 if end == stop else 1, fold_tol)
             except _Failure:
                 rec.rejected += 1
                 ds *= _SHRINK
                 if ds < ds_min:
                     return rec.result(3, f"at the end value p={end:.10g}")
                 continue
-            rec.fold(x, t, x_end, t_end, fold_tol)
-            rec.accept(x_end, t_end, rec.arcs[-1] + tr.arc(x, t, x_end, t_end), its)
-            return rec.result(0 if end == stop else 1)
         rec.fold(x, t, x_new, t_new, fold_tol)
         s_new = rec.arcs[-1] + tr.arc(x, t, x_new, t_new)
         x, t, solve_x = x_new, t_new, solve_new
@@ -679,6 +675,23 @@ def _end_value(x, x_new, t_new, ds, stop, lo, hi):
         if abs(near - p_new) < ds * abs(t_new[m]) / 3:
             return near, x_new + (near - p_new) / t_new[m] * t_new
     return None, None
+
+
+def _finish(rec, x, t, guess, end, status, fold_tol) -> ContinuationResult:
+    """The last point, corrected from ``guess`` at p = ``end`` (after the
+    point x with tangent t), accepted, and the result with ``status``.
+
+    Raises:
+        _Failure: the corrector at the end value failed.
+    """
+    tr, m = rec.tr, rec.tr.m
+    e_p = np.zeros(m + 1)
+    e_p[m] = 1.0
+    x_end, its, _ = tr.correct(guess, e_p, end)
+    t_end, _ = tr.tangent(x_end[:m], x_end[m], t)
+    rec.fold(x, t, x_end, t_end, fold_tol)
+    rec.accept(x_end, t_end, rec.arcs[-1] + tr.arc(x, t, x_end, t_end), its)
+    return rec.result(status)
 
 
 class _Record:
