@@ -109,3 +109,14 @@ def test_fast_part_out_of_points_is_a_failure_with_the_branch_kept():
     part = info.value.partial
     assert part.sizes["point"] == 4 and part.attrs["status"] == "failed"
     assert 20.0 == part["alpha_deg"].values[0] < part["alpha_deg"].values[-1] < 80.0
+
+
+def test_fast_steps_are_at_most_a_fraction_of_the_range():
+    # no fold between G = 2.5 and 2.7: every step of the fast part is at most
+    # FAST_MAX_STEP of the range, so there are at least 1 / FAST_MAX_STEP steps
+    fraction = importlib.import_module("granpde.branch").FAST_MAX_STEP
+    ds = branch(granpde.Params(G=2.5), "G", 2.7, method=CircleNear(), stability_n=None)
+    steps = np.diff(ds["G"].values)
+    assert np.all(steps > 0) and ds["G"].values[-1] == 2.7
+    assert np.max(steps) <= fraction * 0.2 * (1 + 1e-12)
+    assert steps.size >= math.floor(1 / fraction)
