@@ -44,7 +44,7 @@ from . import discretization as disc
 from .case import row_attrs
 from .continuation import MAX_TURN, STATUS, ContinuationResult, trace
 from .errors import NumericalError
-from .grid import cell_centres, faces
+from .grid import cell_centres, faces, interleave
 from .params import ParameterWarning, Params
 from .sensitivity import bordered_jacobian, bordered_residual
 from .settings import RelaxSettings, SteadySettings
@@ -754,7 +754,10 @@ def _peak(problem, z, y, U) -> tuple[float, float]:
 
 def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
     """The branch Dataset from the fast points and the traced segments."""
-    rows = _Rows(problem, y)
+    # the profiles on the growth rates' grid too, where they are asked for
+    # (a cell-centred grid that is not the branch's own)
+    same = isinstance(problem, FiniteVolumeSteady) and problem.n == stability_n
+    rows = _Rows(problem, y, None if same else stability_n)
     # the last fast point is the first of the traced segments, if any
     for pt in fast[:-1] if segments else fast:
         problem.problem = pt.mesh
@@ -776,7 +779,7 @@ def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
             rows.fold_values.append(float(fv))
         if res.p.size:
             offset += float(res.arclength[-1])  # to the hand-over point
-    rates = _growth_rates(rows.values, rows.states, at, stability_n, problem)
+    rates = _growth_rates(rows, at, stability_n, same)
     coords = {
         "point": (
             "point",
@@ -808,11 +811,14 @@ def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
 class _Rows:
     """The columns of a branch Dataset, one row per point (internal)."""
 
-    def __init__(self, problem, y: np.ndarray):
+    def __init__(self, problem, y: np.ndarray, grid_n: int | None = None):
         self.problem, self.y = problem, y
         self.values, self.arcs, self.Us, self.phis = [], [], [], []
         self.folds, self.fold_values, self.errors = [], [], []
         self.peaks, self.states = [], []
+        # the profiles as interleaved unknowns on grid_n cells (or None)
+        self.grid = None if grid_n is None else (cell_centres(grid_n), faces(grid_n))
+        self.sampled: list[np.ndarray] = []
         peak = getattr(problem, "peak", None)
         if not callable(peak):
             peak = lambda z, y, U: _peak(problem, z, y, U)  # noqa: E731
@@ -830,6 +836,14 @@ class _Rows:
         self.errors.append(error)
         self.peaks.append(self.peak(z, self.y, U))
         self.states.append(z)
+        if self.grid is not None:
+            centres, face = self.grid
+            self.sampled.append(
+                interleave(
+                    self.problem.profiles(z, centres)[1],
+                    self.problem.profiles(z, face)[0],
+                )
+            )
 
     def variables(self, name: str) -> dict:
         """The data variables along ``point`` (no growth rates, no estimates)."""
@@ -886,21 +900,35 @@ def _name(problem) -> str:
     return str(getattr(problem, "name", type(problem).__name__))
 
 
-def _growth_rates(values, states, at, stability_n, problem):
-    """Leading growth rate at each point: Newton from the previous point's
-    finite-volume state (the branch's own state if it is one on the same
-    grid), then the shift-invert spectrum; NaN where that fails."""
-    if stability_n is None or not values:
+def _growth_rates(rows: _Rows, at, stability_n, same: bool):
+    """Leading growth rate at each point: the shift-invert spectrum at the
+    finite-volume steady state on ``stability_n`` cells (the branch's own
+    state where it is one on that grid, ``same``); NaN where that fails.
+
+    The state comes from Newton's method started from the point's profiles
+    on that grid plus the discretisation's difference to them at the last
+    point (smooth along the branch, so the start is about the grid's error
+    times the step off, against a neighbour's 2e-3 to 2e-2 on the base case's
+    branch in alpha: 3-4 factorisations a point instead of 5-6); from the
+    profiles alone at the first point or where phi would be 0 or below.
+    """
+    if stability_n is None or not rows.values:
         return None
-    out = np.full(len(values), np.nan)
-    same = isinstance(problem, FiniteVolumeSteady) and problem.n == stability_n
+    out = np.full(len(rows.values), np.nan)
     s = RelaxSettings(n=stability_n)
-    z = None
-    for j, v in enumerate(values):
+    shift = None  # the last point's finite-volume state minus its profiles
+    for j, v in enumerate(rows.values):
         q = at(v)
         try:
-            z = states[j] if same else steady_point(q, s, z0=z)[0]
+            if same:
+                z = rows.states[j]
+            else:
+                guess = rows.sampled[j]
+                if shift is not None and np.all(guess[0::2] + shift[0::2] > 0):
+                    guess = guess + shift
+                z = steady_point(q, s, z0=guess)[0]
+                shift = z - rows.sampled[j]
             out[j] = spectrum(z, disc.coefficients(q), 1, share=False).leading.real
         except NumericalError:
-            z = None
+            shift = None
     return out

@@ -120,3 +120,20 @@ def test_fast_steps_are_at_most_a_fraction_of_the_range():
     assert np.all(steps > 0) and ds["G"].values[-1] == 2.7
     assert np.max(steps) <= fraction * 0.2 * (1 + 1e-12)
     assert steps.size >= math.floor(1 / fraction)
+
+
+def test_collocation_branch_growth_rates_are_those_of_independent_spectra():
+    # the growth rates come from Newton started at the branch's own profiles
+    # (plus the last point's discretisation difference): the same discrete
+    # steady states, so the same spectra as from a cold ptc solve
+    from granpde import discretization as disc
+    from granpde.stability import spectrum, steady_point
+
+    n = 32
+    ds = branch(granpde.Params(), "alpha_deg", 30.0, stability_n=n)
+    alpha = ds["alpha_deg"].values
+    for i in (0, alpha.size // 2, alpha.size - 1):
+        q = granpde.Params(alpha_deg=float(alpha[i]))
+        z, _ = steady_point(q, granpde.RelaxSettings(n=n))
+        rate = spectrum(z, disc.coefficients(q), 1).leading.real
+        assert ds["growth_rate"].values[i] == pytest.approx(rate, rel=1e-9)
