@@ -210,11 +210,12 @@ class CollocationSteady:
         col, P = self._col, self.problem
         try:
             z = col.newton(P, z_guess, params, tol=NEAR_NEWTON_TOL)
-            # the error estimate of Problem.error_estimate (against degree +
-            # 4 on the same edges), with the same Newton tolerance
+            # the error estimate of solve_z (the largest of its element
+            # differences against degree + 4 on the same edges: the same
+            # points as Problem.error_estimate's), the same Newton tolerance
             fine = self._fine(P)
             zf = col.newton(fine, P.transfer(z, fine), params, tol=NEAR_NEWTON_TOL)
-            est = float(col.difference(P, z, fine, zf))
+            est = float(np.max(col.element_differences(P, z, fine, zf)))
         except col.CollocationError:
             est = math.inf
         self.remeshed = not est <= self.remesh_tol
