@@ -41,6 +41,7 @@ def pin_to_one_core() -> str:
 PINNED = pin_to_one_core()
 
 # after the thread set-up: these import numpy and numba
+import argparse  # noqa: E402
 import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
@@ -54,6 +55,7 @@ from granpde.compare import profile_error  # noqa: E402
 
 __all__ = [
     "PINNED",
+    "arguments",
     "environment",
     "error_against",
     "median_time",
@@ -104,3 +106,22 @@ def median_times(fn, repeats: int):
 def exit_status(ok: bool) -> int:
     """A benchmark's exit status: 0 when every target is met, else 1."""
     return 0 if ok else 1
+
+
+def arguments(doc: str, quick: int, full: int, **options: dict):
+    """A benchmark's command line: ``--quick`` and ``options`` (option name
+    without its dashes -> keywords of ``add_argument``). Prints the
+    :func:`environment` line.
+
+    Returns:
+        (the parsed arguments, the repeats: ``quick`` with ``--quick``, else
+        ``full``).
+    """
+    ap = argparse.ArgumentParser(description=doc.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    for name, kw in options.items():
+        ap.add_argument("--" + name.replace("_", "-"), **kw)
+    args = ap.parse_args()
+    repeats = quick if args.quick else full
+    print(environment(repeats))
+    return args, repeats

@@ -26,24 +26,18 @@ The process is pinned to one core and BLAS/OpenMP/numba threads are set to 1.
 
 from __future__ import annotations
 
-import argparse  # noqa: E402
 import sys  # noqa: E402
 
 import _common  # noqa: F401  (first: one thread per library and one core)
 import numpy as np  # noqa: E402
-from _common import environment, exit_status, median_times, verdict  # noqa: E402
+from _common import arguments, exit_status, median_times, verdict  # noqa: E402
 
 import granpde  # noqa: E402
 from granpde.branch import branch  # noqa: E402
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--method", default="auto")
-    args = ap.parse_args()
-    repeats = 1 if args.quick else 5
-    print(environment(repeats))
+    args, repeats = arguments(__doc__, 1, 5, method={"default": "auto"})
     p = granpde.Params()
     w_branch, t_branch, ds = median_times(
         lambda: branch(p, "alpha_deg", 80.0, method=args.method, stability_n=None),

@@ -31,14 +31,13 @@ The process is pinned to one core and BLAS/OpenMP/numba threads are set to 1.
 
 from __future__ import annotations
 
-import argparse  # noqa: E402
 import sys  # noqa: E402
 
 import _common  # noqa: F401  (first: one thread per library and one core)
 import numpy as np  # noqa: E402
 import scipy.linalg as la  # noqa: E402
 from _common import (  # noqa: E402
-    environment,
+    arguments,
     exit_status,
     median_time,
     median_times,
@@ -70,12 +69,7 @@ def decay_rate(p, n, rtol, steady) -> float:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--relax-dt", action="store_true")
-    args = ap.parse_args()
-    repeats = 3 if args.quick else 9
-    print(environment(repeats))
+    args, repeats = arguments(__doc__, 3, 9, relax_dt={"action": "store_true"})
     n = 256
     p = granpde.Params()
     z, _ = steady_point(p, granpde.RelaxSettings(n=n))
