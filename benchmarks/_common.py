@@ -41,7 +41,10 @@ def pin_to_one_core() -> str:
 PINNED = pin_to_one_core()
 
 # after the thread set-up: these import numpy and numba
+import argparse  # noqa: E402
 import platform  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
@@ -52,9 +55,11 @@ from granpde.compare import profile_error  # noqa: E402
 
 __all__ = [
     "PINNED",
+    "arguments",
     "environment",
     "error_against",
     "median_time",
+    "median_times",
     "profile_error",
     "verdict",
 ]
@@ -72,3 +77,51 @@ def environment(repeats: int) -> str:
 def verdict(ok: bool) -> str:
     """A target's table cell."""
     return "PASS" if ok else "FAIL"
+
+
+def median_times(fn, repeats: int):
+    """Median wall and CPU (this thread's) times of ``repeats`` warm calls of
+    ``fn``, and its last result; one call before them warms up.
+
+    On a shared machine the wall time of a call includes the time other
+    processes held the core (preemption: about 4 ms slices, at random), the
+    CPU time does not; a ratio of two CPU times is the one to trust there.
+
+    Returns:
+        (median wall seconds, median CPU seconds, the last result).
+    """
+    if repeats < 1:
+        msg = f"repeats must be at least 1, got {repeats}"
+        raise ValueError(msg)
+    result = fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.thread_time()
+        result = fn()
+        cpu.append(time.thread_time() - c)
+        wall.append(time.perf_counter() - t)
+    return statistics.median(wall), statistics.median(cpu), result
+
+
+def exit_status(ok: bool) -> int:
+    """A benchmark's exit status: 0 when every target is met, else 1."""
+    return 0 if ok else 1
+
+
+def arguments(doc: str, quick: int, full: int, **options: dict):
+    """A benchmark's command line: ``--quick`` and ``options`` (option name
+    without its dashes -> keywords of ``add_argument``). Prints the
+    :func:`environment` line.
+
+    Returns:
+        (the parsed arguments, the repeats: ``quick`` with ``--quick``, else
+        ``full``).
+    """
+    ap = argparse.ArgumentParser(description=doc.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    for name, kw in options.items():
+        ap.add_argument("--" + name.replace("_", "-"), **kw)
+    args = ap.parse_args()
+    repeats = quick if args.quick else full
+    print(environment(repeats))
+    return args, repeats

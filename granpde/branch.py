@@ -44,7 +44,7 @@ from . import discretization as disc
 from .case import row_attrs
 from .continuation import MAX_TURN, STATUS, ContinuationResult, trace
 from .errors import NumericalError
-from .grid import cell_centres, faces
+from .grid import cell_centres, faces, interleave
 from .params import ParameterWarning, Params
 from .sensitivity import bordered_jacobian, bordered_residual
 from .settings import RelaxSettings, SteadySettings
@@ -126,10 +126,15 @@ class FiniteVolumeSteady:
         return False
 
 
-#: Newton's tolerance on a branch's fixed mesh: its last correction is
-#: applied, so in the quadratic phase the error left is of order tol^2 (the
-#: result agrees with the solver's default 1e-11 to 2e-16, one iteration less)
-NEAR_NEWTON_TOL = 1e-9
+#: Newton's tolerance on a branch's fixed mesh: the collocation Newton's own
+#: threshold of its quadratic phase (full steps below it). Its last correction
+#: is applied, and the corrections contract as e_{k+1} = C e_k^2 with C about
+#: 0.05 here (3.3e-3, 5.7e-7, 1.7e-14 at alpha = 30), so the error left is
+#: about C tol^2 = 5e-14; the degree + 4 solve of the error estimate starts
+#: from the result and so sees any rest. Measured on the base case's branch
+#: in alpha from 20 to 80: the points agree with those at the solver's 1e-11
+#: to 2.2e-13 (U / max U) and 8e-15 (phi), one iteration less than at 1e-9.
+NEAR_NEWTON_TOL = 1e-6
 #: a branch's new meshes are fitted to this fraction of ``remesh_tol``
 REMESH_TOL_FRACTION = 1 / 3
 
@@ -167,6 +172,7 @@ class CollocationSteady:
         self.remeshed = False  # whether the last solve_near re-meshed
         self._estimates: dict = {}
         self._lower = None  # (problem, the constant rows of its Jacobian)
+        self._fine_of = None  # (problem, its error estimate's problem)
 
     def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
         s = self.settings
@@ -204,11 +210,12 @@ class CollocationSteady:
         col, P = self._col, self.problem
         try:
             z = col.newton(P, z_guess, params, tol=NEAR_NEWTON_TOL)
-            # the error estimate of Problem.error_estimate (against degree +
-            # 4 on the same edges), with the same Newton tolerance
-            fine = col.make_problem(params, col.Mesh(P.mesh.edges, P.mesh.degree + 4))
+            # the error estimate of solve_z (the largest of its element
+            # differences against degree + 4 on the same edges: the same
+            # points as Problem.error_estimate's), the same Newton tolerance
+            fine = self._fine(P)
             zf = col.newton(fine, P.transfer(z, fine), params, tol=NEAR_NEWTON_TOL)
-            est = float(col.difference(P, z, fine, zf))
+            est = float(np.max(col.element_differences(P, z, fine, zf)))
         except col.CollocationError:
             est = math.inf
         self.remeshed = not est <= self.remesh_tol
@@ -228,6 +235,15 @@ class CollocationSteady:
         self.problem = sol.problem
         self.estimate = sol.error_estimate
         return sol.z
+
+    def _fine(self, P):
+        """The problem of degree + 4 on the edges of ``P`` (the error
+        estimate's), kept per mesh: a problem depends on its mesh alone (every
+        solve is given its parameters), and a mesh serves several points."""
+        if self._fine_of is None or self._fine_of[0] is not P:
+            mesh = self._col.Mesh(P.mesh.edges, P.mesh.degree + 4)
+            self._fine_of = (P, self._col.make_problem(P.params, mesh))
+        return self._fine_of[1]
 
     def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
         return self.problem.residual(z, params)
@@ -388,7 +404,9 @@ def branch(
         stability_n: cells of the grid of the growth rate at each point
             (None: no growth rates).
         points: uniform points of the profiles in the Dataset.
-        step: first arclength step (default |stop - start| / 20).
+        step: first arclength step (default: |stop - start| / 20 for
+            pseudo-arclength continuation, :data:`FAST_MAX_STEP` times
+            |stop - start| for the fast part).
         max_points: the most points on the branch.
 
     Returns:
@@ -412,45 +430,97 @@ def branch(
         raise ValueError(msg)
     problem = make_steady_problem(method, settings=settings, n=n)
     y = np.linspace(-1.0, 1.0, points)
-
-    cache: dict[float, Params] = {}
-
-    def at(value: float) -> Params:
-        value = float(value)
-        if value not in cache:  # Params checks every field: worth keeping
-            if len(cache) > 64:
-                cache.clear()
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ParameterWarning)
-                cache[value] = p.replace(**{name: value})
-        return cache[value]
-
+    at = _ParameterAt(p, name)
     try:
         z0 = problem.start(p)
     except NumericalError as err:
         msg = f"branch in {name}: no steady state at the start {name}={start:g}: {err}"
         raise BranchError(msg) from err
 
-    lo, hi = min(start, stop), max(start, stop)
     segments: list[tuple[object, ContinuationResult]] = []
     value, z, direction = start, z0, stop - start
     failure = None
     first = step if step is not None else abs(stop - start) / 20
     fast: list[_Point] = []
     if callable(getattr(problem, "solve_near", None)):
-        fast = _fast_points(problem, at, z0, start, stop, first, max_points)
+        # the fast part's first step: at most its largest one by default
+        ds = first if step is not None else FAST_MAX_STEP * abs(stop - start)
+        fast = _fast_points(problem, at, z0, start, stop, ds, max_points)
         last = fast[-1]
         value, z, direction, first = last.value, last.z, last.direction, last.step
         problem.problem = last.mesh
-    done = bool(fast) and (value == stop or len(fast) >= max_points)
-    if done and value != stop:  # as trace's status 2
-        failure = ContinuationResult(
+    if fast and len(fast) >= max_points and value != stop:
+        failure = ContinuationResult(  # as trace's status 2
             *(np.zeros(0),) * 9,
             2,
             f"{STATUS[2]}: last point {name}={value:.10g}",
             False,
         )
-    while not done:
+    elif not (fast and value == stop):
+        segments, failure = _traced(
+            problem,
+            at,
+            (z, value, direction, first),
+            (start, stop),
+            max_points - max(len(fast) - 1, 0),
+        )
+    ds = _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at)
+    ds.attrs["wall_time"] = time.perf_counter() - t0
+    if failure is not None:
+        ds.attrs["status"] = "failed"
+        ds.attrs["converged"] = 0
+        last = float(ds[name].values[-1]) if ds.sizes["point"] else start
+        msg = (
+            f"branch in {name} failed after {ds.sizes['point']} points, last good "
+            f"point {name}={last:.10g}: {failure.message}"
+        )
+        raise BranchError(msg, ds)
+    return ds
+
+
+class _ParameterAt:
+    """``at(value)``: the start parameters with the branch's parameter set to
+    ``value`` (their ParameterWarnings silenced), kept for the values asked
+    again (Params checks every field: worth keeping)."""
+
+    def __init__(self, params: Params, name: str):
+        self.params, self.name = params, name
+        self.cache: dict[float, Params] = {}
+
+    def __call__(self, value: float) -> Params:
+        value = float(value)
+        if value not in self.cache:
+            if len(self.cache) > 64:
+                self.cache.clear()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ParameterWarning)
+                self.cache[value] = self.params.replace(**{self.name: value})
+        return self.cache[value]
+
+
+def _traced(problem, at, state, ends, max_points):
+    """The branch from a point on by pseudo-arclength continuation
+    (:func:`trace`), one segment per mesh: where a point needs a new mesh
+    (``problem.needs_remesh``) the segment ends, the point is re-solved on a
+    new one (``problem.start``) and the next segment goes on from it in the
+    same sense.
+
+    Args:
+        problem: the steady problem, on the mesh of the first point.
+        at: the parameters at a value of the branch's parameter.
+        state: (z, value, direction, step) of the first point: its state,
+            parameter value, the sign of d(value)/ds and the first step.
+        ends: (start, stop) of the whole branch.
+        max_points: the most points of the segments together.
+
+    Returns:
+        the segments [(the problem's mesh or None, ContinuationResult)] and
+        the failed ContinuationResult (None if the branch got to its end).
+    """
+    z, value, direction, first = state
+    start, stop = ends
+    segments: list[tuple[object, ContinuationResult]] = []
+    while True:
         seen = [0]
 
         def remesh(zz, pp, problem=problem, seen=seen):
@@ -466,10 +536,8 @@ def branch(
             stop,
             step=first,
             max_step=abs(stop - start) / 4,
-            max_points=max_points
-            - max(len(fast) - 1, 0)
-            - sum(r.p.size - 1 for _, r in segments),
-            bounds=(lo, hi),
+            max_points=max_points - sum(r.p.size - 1 for _, r in segments),
+            bounds=(min(start, stop), max(start, stop)),
             direction=direction,
             callback=remesh,
         )
@@ -477,39 +545,33 @@ def branch(
         segments.append((getattr(problem, "problem", None), res))
         if res.status != 5:
             if not res.success:
-                failure = res
-            elif res.p.size > 1 and problem.needs_remesh(res.z[-1], at(res.p[-1])):
-                # the end point: re-solved on a new mesh, as a last segment
-                try:
-                    z_end = problem.start(at(res.p[-1]), res.z[-1])
-                except NumericalError:
-                    pass  # keep the point as traced, with its error estimate
-                else:
-                    segments.append(
-                        (getattr(problem, "problem", None), _one_point(res, z_end))
-                    )
-            break
+                return segments, res
+            end = _end_segment(problem, at, res)
+            if end is not None:
+                segments.append(end)
+            return segments, None
         # re-solve on a new mesh at the last point and go on in the same sense
         value = float(res.p[-1])
         direction = float(res.tangent[-1, -1]) or direction
         try:
             z = problem.start(at(value), res.z[-1])
         except NumericalError as err:
-            failure = res
-            res.message = f"re-meshing at {name}={value:.10g} failed: {err}"
-            break
-    ds = _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at)
-    ds.attrs["wall_time"] = time.perf_counter() - t0
-    if failure is not None:
-        ds.attrs["status"] = "failed"
-        ds.attrs["converged"] = 0
-        last = float(ds[name].values[-1]) if ds.sizes["point"] else start
-        msg = (
-            f"branch in {name} failed after {ds.sizes['point']} points, last good "
-            f"point {name}={last:.10g}: {failure.message}"
-        )
-        raise BranchError(msg, ds)
-    return ds
+            res.message = f"re-meshing at {at.name}={value:.10g} failed: {err}"
+            return segments, res
+
+
+def _end_segment(problem, at, res: ContinuationResult):
+    """The end point of a traced branch re-solved on a new mesh, as a last
+    segment of one point, where its mesh no longer carries it; None where it
+    does or the re-solve fails (the point is kept as traced, with its error
+    estimate)."""
+    if not (res.p.size > 1 and problem.needs_remesh(res.z[-1], at(res.p[-1]))):
+        return None
+    try:
+        z_end = problem.start(at(res.p[-1]), res.z[-1])
+    except NumericalError:
+        return None
+    return (getattr(problem, "problem", None), _one_point(res, z_end))
 
 
 @dataclasses.dataclass
@@ -530,8 +592,10 @@ _GROW, _SHRINK = 1.5, 0.5  # the step-size factors of trace
 #: the fast part of a branch hands over to pseudo-arclength continuation
 #: where the secant's parameter component falls below this (a fold may come)
 FAST_MIN_SLOPE = 0.2
-#: the fast part's largest step, as a fraction of |stop - start|
-FAST_MAX_STEP = 0.05
+#: the fast part's largest step, as a fraction of |stop - start| (at least
+#: 30 points): a re-mesh and the start solve cost the same however dense the
+#: branch, a point about a third of an independent solve (docs/branches.md)
+FAST_MAX_STEP = 1 / 30
 #: the step shrinks by this factor after a point that needed a new mesh
 FAST_REMESH_SHRINK = 0.7
 #: largest distance of a fast point from its predictor, relative to the step
@@ -691,78 +755,41 @@ def _peak(problem, z, y, U) -> tuple[float, float]:
 
 def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
     """The branch Dataset from the fast points and the traced segments."""
-    values, arcs, Us, phis, folds, fold_values, errors = [], [], [], [], [], [], []
-    peaks, states = [], []
-    offset = 0.0
-    peak = getattr(problem, "peak", None)
-    if not callable(peak):
-        peak = lambda z, y, U: _peak(problem, z, y, U)  # noqa: E731
+    # the profiles on the growth rates' grid too, where they are asked for
+    # (a cell-centred grid that is not the branch's own)
+    same = isinstance(problem, FiniteVolumeSteady) and problem.n == stability_n
+    rows = _Rows(problem, y, None if same else stability_n)
     # the last fast point is the first of the traced segments, if any
     for pt in fast[:-1] if segments else fast:
         problem.problem = pt.mesh
-        U, phi = problem.profiles(pt.z, y)
-        values.append(pt.value)
-        arcs.append(pt.arclength)
-        Us.append(U)
-        phis.append(phi)
-        folds.append(False)
-        errors.append(pt.error)
-        peaks.append(peak(pt.z, y, U))
-        states.append(pt.z)
-    if fast:
-        offset = fast[-1].arclength
+        rows.add(pt.z, pt.value, pt.arclength, pt.error)
+    offset = fast[-1].arclength if fast else 0.0
     for k, (mesh_problem, res) in enumerate(segments):
         if mesh_problem is not None:
             problem.problem = mesh_problem  # the segment's mesh
         # a segment that ends in a re-mesh hands its last point over to the
         # next one, which starts there, re-solved on its new mesh
         end = res.p.size - 1 if k < len(segments) - 1 else res.p.size
-        start_pos = len(values)
+        start_pos = len(rows.values)
         for i in range(end):
-            z = res.z[i]
-            U, phi = problem.profiles(z, y)
-            values.append(float(res.p[i]))
-            arcs.append(offset + float(res.arclength[i]))
-            Us.append(U)
-            phis.append(phi)
-            folds.append(False)
-            errors.append(problem.error_estimate(z, at(res.p[i])))
-            peaks.append(peak(z, y, U))
-            states.append(z)
+            z, value = res.z[i], float(res.p[i])
+            error = problem.error_estimate(z, at(value))
+            rows.add(z, value, offset + float(res.arclength[i]), error)
         for idx, fv in zip(res.fold_index, res.folds, strict=True):
-            folds[start_pos + int(idx)] = True
-            fold_values.append(float(fv))
+            rows.folds[start_pos + int(idx)] = True
+            rows.fold_values.append(float(fv))
         if res.p.size:
             offset += float(res.arclength[-1])  # to the hand-over point
-    Us, phis = np.array(Us).reshape(-1, y.size), np.array(phis).reshape(-1, y.size)
-    rates = _growth_rates(values, states, at, stability_n, problem)
-    pts = np.arange(len(values))
+    rates = _growth_rates(rows, at, stability_n, same)
     coords = {
-        "point": ("point", pts, {"long_name": "point number along the branch"}),
+        "point": (
+            "point",
+            np.arange(len(rows.values)),
+            {"long_name": "point number along the branch"},
+        ),
         "y": ("y", y, var_attrs("y")),
     }
-    data = {
-        name: ("point", np.array(values), var_attrs(name)),
-        "arclength": (
-            "point",
-            np.array(arcs),
-            dimensionless(
-                "arclength along the branch (norm: rms of the unknowns and the "
-                "parameter)"
-            ),
-        ),
-        "U": (("point", "y"), Us, var_attrs("U")),
-        "phi": (("point", "y"), phis, var_attrs("phi")),
-        "peak_U": ("point", np.array([q[0] for q in peaks]), row_attrs("peak_U")),
-        "y_peak_U": ("point", np.array([q[1] for q in peaks]), row_attrs("y_peak_U")),
-        "phi_bottom": ("point", phis[:, 0], row_attrs("phi_bottom")),
-        "phi_top": ("point", phis[:, -1], row_attrs("phi_top")),
-        "fold": (
-            "point",
-            np.array(folds, dtype=bool),
-            {"long_name": "a fold (turning point) between this point and the next"},
-        ),
-    }
+    data = rows.variables(name)
     if rates is not None:
         data["growth_rate"] = (
             "point",
@@ -772,12 +799,85 @@ def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
                 "< 0: stable"
             ),
         )
-    if np.any(np.isfinite(errors)):
+    if np.any(np.isfinite(rows.errors)):
         data["error_estimate"] = (
             "point",
-            np.array(errors),
+            np.array(rows.errors),
             dimensionless("error estimate of the steady profiles"),
         )
+    attrs = _attrs(p, name, start, stop, problem, rows.fold_values)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+class _Rows:
+    """The columns of a branch Dataset, one row per point (internal)."""
+
+    def __init__(self, problem, y: np.ndarray, grid_n: int | None = None):
+        self.problem, self.y = problem, y
+        self.values, self.arcs, self.Us, self.phis = [], [], [], []
+        self.folds, self.fold_values, self.errors = [], [], []
+        self.peaks, self.states = [], []
+        # the profiles as interleaved unknowns on grid_n cells (or None)
+        self.grid = None if grid_n is None else (cell_centres(grid_n), faces(grid_n))
+        self.sampled: list[np.ndarray] = []
+        peak = getattr(problem, "peak", None)
+        if not callable(peak):
+            peak = lambda z, y, U: _peak(problem, z, y, U)  # noqa: E731
+        self.peak = peak
+
+    def add(self, z, value: float, arclength: float, error: float) -> None:
+        """A point: its state on the problem's current mesh, parameter value,
+        arclength and error estimate."""
+        U, phi = self.problem.profiles(z, self.y)
+        self.values.append(value)
+        self.arcs.append(arclength)
+        self.Us.append(U)
+        self.phis.append(phi)
+        self.folds.append(False)
+        self.errors.append(error)
+        self.peaks.append(self.peak(z, self.y, U))
+        self.states.append(z)
+        if self.grid is not None:
+            centres, face = self.grid
+            self.sampled.append(
+                interleave(
+                    self.problem.profiles(z, centres)[1],
+                    self.problem.profiles(z, face)[0],
+                )
+            )
+
+    def variables(self, name: str) -> dict:
+        """The data variables along ``point`` (no growth rates, no estimates)."""
+        n = self.y.size
+        Us = np.array(self.Us).reshape(-1, n)
+        phis = np.array(self.phis).reshape(-1, n)
+        peaks = np.array(self.peaks, dtype=float).reshape(-1, 2)  # (U, y)
+        return {
+            name: ("point", np.array(self.values), var_attrs(name)),
+            "arclength": (
+                "point",
+                np.array(self.arcs),
+                dimensionless(
+                    "arclength along the branch (norm: rms of the unknowns and "
+                    "the parameter)"
+                ),
+            ),
+            "U": (("point", "y"), Us, var_attrs("U")),
+            "phi": (("point", "y"), phis, var_attrs("phi")),
+            "peak_U": ("point", peaks[:, 0], row_attrs("peak_U")),
+            "y_peak_U": ("point", peaks[:, 1], row_attrs("y_peak_U")),
+            "phi_bottom": ("point", phis[:, 0], row_attrs("phi_bottom")),
+            "phi_top": ("point", phis[:, -1], row_attrs("phi_top")),
+            "fold": (
+                "point",
+                np.array(self.folds, dtype=bool),
+                {"long_name": "a fold (turning point) between this point and the next"},
+            ),
+        }
+
+
+def _attrs(p, name, start, stop, problem, fold_values) -> dict:
+    """The global attributes of a converged branch."""
     attrs = {
         "title": f"granpde branch of steady states in {name}",
         **param_attrs(p),
@@ -794,28 +894,42 @@ def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
         attrs["n"] = problem.n
     if fold_values:
         attrs["fold_values"] = np.array(fold_values)
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+    return attrs
 
 
 def _name(problem) -> str:
     return str(getattr(problem, "name", type(problem).__name__))
 
 
-def _growth_rates(values, states, at, stability_n, problem):
-    """Leading growth rate at each point: Newton from the previous point's
-    finite-volume state (the branch's own state if it is one on the same
-    grid), then the shift-invert spectrum; NaN where that fails."""
-    if stability_n is None or not values:
+def _growth_rates(rows: _Rows, at, stability_n, same: bool):
+    """Leading growth rate at each point: the shift-invert spectrum at the
+    finite-volume steady state on ``stability_n`` cells (the branch's own
+    state where it is one on that grid, ``same``); NaN where that fails.
+
+    The state comes from Newton's method started from the point's profiles
+    on that grid plus the discretisation's difference to them at the last
+    point (smooth along the branch, so the start is about the grid's error
+    times the step off, against a neighbour's 2e-3 to 2e-2 on the base case's
+    branch in alpha: 3-4 factorisations a point instead of 5-6); from the
+    profiles alone at the first point or where phi would be 0 or below.
+    """
+    if stability_n is None or not rows.values:
         return None
-    out = np.full(len(values), np.nan)
-    same = isinstance(problem, FiniteVolumeSteady) and problem.n == stability_n
+    out = np.full(len(rows.values), np.nan)
     s = RelaxSettings(n=stability_n)
-    z = None
-    for j, v in enumerate(values):
+    shift = None  # the last point's finite-volume state minus its profiles
+    for j, v in enumerate(rows.values):
         q = at(v)
         try:
-            z = states[j] if same else steady_point(q, s, initial=z)[0]
+            if same:
+                z = rows.states[j]
+            else:
+                guess = rows.sampled[j]
+                if shift is not None and np.all(guess[0::2] + shift[0::2] > 0):
+                    guess = guess + shift
+                z = steady_point(q, s, initial=guess)[0]
+                shift = z - rows.sampled[j]
             out[j] = spectrum(z, disc.coefficients(q), 1, share=False).leading.real
         except NumericalError:
-            z = None
+            shift = None
     return out
