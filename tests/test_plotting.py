@@ -177,16 +177,28 @@ def test_write_animation_mp4_needs_ffmpeg(tmp_path, traj):
 
 def test_live_plot_tracker_writes_frames(tmp_path):
     outdir = tmp_path / "frames"
-    tracker = plotting.ProfilePlotTracker(out_dir=outdir, show=False)
+    # frames at given simulation times: the default (every 0.5 s of wall time)
+    # draws a frame at every step once a frame takes longer than that, as on a
+    # loaded machine (210 s instead of 1.5 s for this test under pytest -n 2)
+    times = [0.01, 0.1, 1.0, 10.0]
+    tracker = plotting.ProfilePlotTracker(out_dir=outdir, interrupts=times, show=False)
     result = granpde.relax(n=32, trackers=[tracker])
     files = sorted(outdir.glob("frame_*.png"))
-    assert len(files) >= 1
+    assert len(files) == len(times) + 1  # and the final one
     assert files == sorted(tracker.frames)
     assert files[0].name == "frame_0000.png"
     assert all(_magic(f) == PNG_MAGIC for f in files)
     # the final frame shows the final state: the lines hold the last U and phi
     np.testing.assert_allclose(tracker._line_phi.get_ydata(), result.phi[-1])
     np.testing.assert_allclose(tracker._line_U.get_ydata(), result.U[-1])
+
+
+def test_live_plot_tracker_plots_every_half_second_of_wall_time_by_default():
+    from pde.trackers.interrupts import RealtimeInterrupts
+
+    interrupt = plotting.ProfilePlotTracker(show=False).interrupt
+    assert isinstance(interrupt, RealtimeInterrupts)
+    assert (interrupt.duration, interrupt.dt) == (0.5, 1e-2)
 
 
 def test_live_plot_tracker_default_show_is_false_without_display(monkeypatch):
