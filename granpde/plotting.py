@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -36,6 +37,7 @@ __all__ = [
     "plot_stress_map",
     "plot_work_precision",
     "ProfilePlotTracker",
+    "FrameInterrupts",
     "has_display",
 ]
 
@@ -636,6 +638,59 @@ def plot_work_precision(
     return _save(fig, path)
 
 
+class FrameInterrupts(RealtimeInterrupts):
+    """Interrupts about ``duration`` seconds of computation apart.
+
+    py-pde's :class:`~pde.trackers.interrupts.RealtimeInterrupts` spaces
+    interrupts by wall time including the time the tracker itself spends; once
+    a frame takes longer than ``duration`` (a slow disk, a loaded machine) it
+    shrinks its step to the floor and draws a frame at nearly every step: a
+    32-cell relaxation took 210 s instead of 1.5 s that way. Here the time the
+    tracker reports through :meth:`handled` is left out of the spacing, and
+    the spacing grows to at least the last frame's cost, so drawing takes at
+    most about half of a run.
+
+    Attributes:
+        duration: the computation time between frames [s].
+    """
+
+    def __init__(self, duration: float = 0.5, dt_initial: float = 0.01):
+        """Set the spacing.
+
+        Args:
+            duration: seconds of computation between frames (positive).
+            dt_initial: the first spacing in simulation time (positive).
+        """
+        if not (math.isfinite(duration) and duration > 0):
+            msg = f"FrameInterrupts: duration={duration!r} must be a positive number"
+            raise ValueError(msg)
+        if not (math.isfinite(dt_initial) and dt_initial > 0):
+            msg = (
+                f"FrameInterrupts: dt_initial={dt_initial!r} must be a positive number"
+            )
+            raise ValueError(msg)
+        super().__init__(duration, dt_initial=dt_initial)
+        self._target = self.duration
+        self._spent = 0.0
+
+    def handled(self, seconds: float) -> None:
+        """Report that the tracker spent ``seconds`` on the last frame."""
+        self._spent += max(0.0, seconds)
+        self._target = max(self.duration, seconds)
+
+    def next(self, t: float) -> float:
+        """The next simulation time to interrupt at."""
+        if self._last_time is not None:
+            # the frame's own cost does not count as computation time
+            self._last_time += self._spent
+        self._spent = 0.0
+        duration, self.duration = self.duration, self._target
+        try:
+            return super().next(t)
+        finally:
+            self.duration = duration
+
+
 class ProfilePlotTracker(TrackerBase):
     """A py-pde tracker that plots U(y) and phi(y) while a relaxation runs.
 
@@ -667,7 +722,8 @@ class ProfilePlotTracker(TrackerBase):
         Args:
             out_dir: folder for PNG frames (created when the first is written).
             interrupts: when to plot, any py-pde interrupt specification
-                (default: every 0.5 s of wall time, first at t = 0.01).
+                (default: :class:`FrameInterrupts`, every 0.5 s of
+                computation, first at t = 0.01).
             show: update a window on screen (default: when a display is
                 available and matplotlib's backend is interactive).
             outdir: deprecated name of ``out_dir``.
@@ -676,7 +732,7 @@ class ProfilePlotTracker(TrackerBase):
             "ProfilePlotTracker", "outdir", outdir, "out_dir", out_dir
         )
         if interrupts is None:
-            interrupts = RealtimeInterrupts(0.5, dt_initial=1e-2)
+            interrupts = FrameInterrupts(0.5, dt_initial=1e-2)
         super().__init__(interrupts=interrupts)
         self.out_dir = None if out_dir is None else Path(out_dir)
         self.show = (
@@ -760,6 +816,7 @@ class ProfilePlotTracker(TrackerBase):
             state: the current py-pde state.
             t: its time.
         """
+        start = time.monotonic()
         self._state, self._t = state, t
         self._update(state, t)
         if self.show:
@@ -767,6 +824,8 @@ class ProfilePlotTracker(TrackerBase):
 
             plt.pause(0.001)
         self._write_frame()
+        if isinstance(self.interrupt, FrameInterrupts):
+            self.interrupt.handled(time.monotonic() - start)
 
     def finalize(self, info: dict | None = None) -> None:
         """Draw the last state and save it as the final frame.

@@ -206,11 +206,9 @@ def test_live_plot_tracker_writes_frames(tmp_path, saved):
     np.testing.assert_allclose(ax_U.lines[0].get_ydata(), result.U[-1])
 
 
-def test_live_plot_tracker_plots_every_half_second_of_wall_time_by_default():
-    from pde.trackers.interrupts import RealtimeInterrupts
-
+def test_live_plot_tracker_plots_every_half_second_of_computation_by_default():
     interrupt = plotting.ProfilePlotTracker(show=False).interrupt
-    assert isinstance(interrupt, RealtimeInterrupts)
+    assert isinstance(interrupt, plotting.FrameInterrupts)
     assert (interrupt.duration, interrupt.dt) == (0.5, 1e-2)
 
 
@@ -335,3 +333,57 @@ def test_plot_work_precision_draws_each_series(tmp_path, saved):
     assert [line.get_ydata()[0] for line in timeouts] == [25.0]
     labels = {t.get_text() for t in ax.texts}
     assert {"32", "64"} <= labels  # relaxation points labelled with n
+
+
+def _frames_drawn(interrupt, frame_seconds: float, t_end: float) -> tuple[int, float]:
+    """(frames, share of the wall time spent drawing) on a fake clock.
+
+    The computation costs 1 s of wall time per unit of simulation time; a
+    frame costs ``frame_seconds``, reported as a tracker does.
+    """
+    clock = {"now": 0.0}
+    import time as time_module
+
+    real = time_module.monotonic
+    time_module.monotonic = lambda: clock["now"]
+    try:
+        t, frames, drawing = 0.0, 0, 0.0
+        t_next = interrupt.initialize(0.0)
+        while True:
+            clock["now"] += t_next - t  # compute up to the interrupt
+            t = t_next
+            if t > t_end:
+                break
+            clock["now"] += frame_seconds
+            frames, drawing = frames + 1, drawing + frame_seconds
+            if isinstance(interrupt, plotting.FrameInterrupts):
+                interrupt.handled(frame_seconds)
+            t_next = interrupt.next(t)
+    finally:
+        time_module.monotonic = real
+    return frames, drawing / clock["now"]
+
+
+def test_frame_interrupts_keep_slow_frames_from_taking_over_the_run():
+    from pde.trackers.interrupts import RealtimeInterrupts
+
+    # py-pde's spacing counts the frame's own time: slow frames come ever closer
+    frames, share = _frames_drawn(RealtimeInterrupts(0.5, dt_initial=1e-2), 2.0, 100.0)
+    assert share > 0.95 and frames > 1000
+    frames, share = _frames_drawn(
+        plotting.FrameInterrupts(0.5, dt_initial=1e-2), 2.0, 100.0
+    )
+    assert share < 0.55 and frames < 70
+    # fast frames: about one per 0.5 s of computation, as before
+    frames, share = _frames_drawn(
+        plotting.FrameInterrupts(0.5, dt_initial=1e-2), 0.01, 100.0
+    )
+    assert 150 < frames < 260 and share < 0.05
+
+
+@pytest.mark.parametrize(
+    "bad", [{"duration": 0.0}, {"duration": float("nan")}, {"dt_initial": -1.0}]
+)
+def test_frame_interrupts_refuse_bad_spacing(bad):
+    with pytest.raises(ValueError, match="FrameInterrupts: (duration|dt_initial)="):
+        plotting.FrameInterrupts(**bad)
