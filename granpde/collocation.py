@@ -674,49 +674,88 @@ def _shear_rate(f, w0, B31, B32, k):
 def _local_solve(R, c1, c2, coef, w, phi):
     """Solve tau(w, phi) = c1 + gx R and Tyy(w, phi) = c2 - gy R at each node.
 
-    Along tau = const, Tyy is strictly decreasing in phi (its derivative is
-    det / tau_w < 0, ``docs/steady.md``), so phi is found by a bracketed
-    Newton iteration with bisection, w by :func:`_shear_rate` for each trial
-    phi. ``w`` and ``phi`` hold the first guesses and are overwritten.
-    Returns False if some node has no solution with 0 < phi < 1e6.
+    A joint Newton iteration in (w, phi) from the given values first (two
+    constitutive evaluations per step; warm values converge in one to three
+    steps), and where it leaves the domain or stalls, the bracketed solve of
+    :func:`_bracketed_solve`. ``w`` and ``phi`` hold the first guesses and
+    are overwritten. Returns False if some node has no solution with
+    0 < phi < 1e6.
     """
     B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
     for i in range(R.size):
         tt = c1 + gx * R[i]
         TT = c2 - gy * R[i]
-        lo, hi = 0.0, math.inf
-        ph = phi[i] if phi[i] > 0 else 0.5
-        wi = w[i]
+        ph, wi = phi[i], w[i]
         ok = False
-        for _ in range(200):
-            m = ph + ph * ph
-            wi = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
-            t = model.tau_derivs(wi, ph, B31, B32, k)
-            T = model.Tyy_derivs(wi, ph, Bp, Br, c, S, phi_c)
-            g = T[0] - TT
-            if g > 0:
-                lo = ph
-            else:
-                hi = ph
-            dg = (t[1] * T[2] - t[2] * T[1]) / t[1]
-            pn = ph - g / dg
-            # converged: a step at round-off, or the bracket down to a few ulp
-            if abs(pn - ph) <= 1e-14 * ph or hi - lo <= 4e-16 * ph:
-                # quadratic convergence: the step just taken is at round-off
-                ph = pn
-                ok = True
-                break
-            if not lo < pn < hi:
-                pn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * ph + 1.0
-            if pn > 1e6:
-                break
-            ph = pn
-        if not ok:
+        if ph > 0 and math.isfinite(wi):
+            for _ in range(_JOINT_ITERATIONS):
+                t = model.tau_derivs(wi, ph, B31, B32, k)
+                T = model.Tyy_derivs(wi, ph, Bp, Br, c, S, phi_c)
+                det = t[1] * T[2] - t[2] * T[1]
+                r1, r2 = t[0] - tt, T[0] - TT
+                dw = (T[2] * r1 - t[2] * r2) / det
+                dp = (t[1] * r2 - T[1] * r1) / det
+                if not (math.isfinite(dw) and math.isfinite(dp)) or dp >= ph:
+                    break
+                wi -= dw
+                ph -= dp
+                # quadratic convergence: the error after this step is ~ its square
+                if abs(dp) <= _JOINT_TOL * ph and abs(dw) <= _JOINT_TOL * abs(wi):
+                    ok = True
+                    break
+        if ok:
+            # w exact for this phi, as the bracketed solve returns it
+            w[i] = _shear_rate(tt / (2.0 * (ph + ph * ph)), wi, B31, B32, k)
+            phi[i] = ph
+        elif not _bracketed_solve(tt, TT, coef, w, phi, i):
             return False
-        m = ph + ph * ph
-        w[i] = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
-        phi[i] = ph
     return True
+
+
+#: steps of the joint (w, phi) Newton iteration before the bracketed solve
+_JOINT_ITERATIONS = 8
+#: relative step of the joint iteration that ends it (then at round-off)
+_JOINT_TOL = 1e-8
+
+
+@numba.njit(cache=True)
+def _bracketed_solve(tt, TT, coef, w, phi, i):
+    """The local solve at node i by a bracketed Newton iteration in phi.
+
+    Along tau = const, Tyy is strictly decreasing in phi (its derivative is
+    det / tau_w < 0, ``docs/steady.md``), so phi is found by a bracketed
+    Newton iteration with bisection, w by :func:`_shear_rate` for each trial
+    phi. Returns False if there is no solution with 0 < phi < 1e6.
+    """
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    lo, hi = 0.0, math.inf
+    ph = phi[i] if phi[i] > 0 else 0.5
+    wi = w[i] if math.isfinite(w[i]) else 0.0
+    for _ in range(200):
+        m = ph + ph * ph
+        wi = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
+        t = model.tau_derivs(wi, ph, B31, B32, k)
+        T = model.Tyy_derivs(wi, ph, Bp, Br, c, S, phi_c)
+        g = T[0] - TT
+        if g > 0:
+            lo = ph
+        else:
+            hi = ph
+        dg = (t[1] * T[2] - t[2] * T[1]) / t[1]
+        pn = ph - g / dg
+        # converged: a step at round-off, or the bracket down to a few ulp
+        if abs(pn - ph) <= 1e-14 * ph or hi - lo <= 4e-16 * ph:
+            # quadratic convergence: the step just taken is at round-off
+            m = pn + pn * pn
+            w[i] = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
+            phi[i] = pn
+            return True
+        if not lo < pn < hi:
+            pn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * ph + 1.0
+        if pn > 1e6:
+            return False
+        ph = pn
+    return False
 
 
 @numba.njit(cache=True)
@@ -775,11 +814,11 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
             rhs[a, 0] = -r + left * x[0, s]
             rhs[a, 1] = c1col + left * x[1, s]
             rhs[a, 2] = c2col + left * x[2, s]
-        sol = np.linalg.solve(B, rhs)
+        _solve_small(B, rhs)
         for a in range(p):
-            x[0, s + a + 1] = sol[a, 0]
-            x[1, s + a + 1] = sol[a, 1]
-            x[2, s + a + 1] = sol[a, 2]
+            x[0, s + a + 1] = rhs[a, 0]
+            x[1, s + a + 1] = rhs[a, 1]
+            x[2, s + a + 1] = rhs[a, 2]
     ru = 0.0
     for i in range(M):
         ru += weights[i] * w[i]
@@ -805,6 +844,41 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
     dz[3 * M] = dc1
     dz[3 * M + 1] = dc2
     return max(res, abs(ru))
+
+
+@numba.njit(cache=True)
+def _solve_small(B, rhs):
+    """B x = rhs by Gaussian elimination with partial pivoting, in place
+    (rhs becomes x; B is overwritten). For the p x p element blocks of
+    :func:`_reduced_step`, where LAPACK's call and copies cost more than the
+    elimination itself."""
+    n = B.shape[0]
+    r = rhs.shape[1]
+    for j in range(n):
+        piv = j
+        big = abs(B[j, j])
+        for i in range(j + 1, n):
+            if abs(B[i, j]) > big:
+                big, piv = abs(B[i, j]), i
+        if piv != j:
+            for c in range(n):
+                B[j, c], B[piv, c] = B[piv, c], B[j, c]
+            for c in range(r):
+                rhs[j, c], rhs[piv, c] = rhs[piv, c], rhs[j, c]
+        d = B[j, j]
+        for i in range(j + 1, n):
+            f = B[i, j] / d
+            if f != 0.0:
+                for c in range(j + 1, n):
+                    B[i, c] -= f * B[j, c]
+                for c in range(r):
+                    rhs[i, c] -= f * rhs[j, c]
+    for j in range(n - 1, -1, -1):
+        for c in range(r):
+            v = rhs[j, c]
+            for k in range(j + 1, n):
+                v -= B[j, k] * rhs[k, c]
+            rhs[j, c] = v / B[j, j]
 
 
 @numba.njit(cache=True)
@@ -930,55 +1004,81 @@ def _peak(
     a node spacing from the true peak, often more than half the feature's
     width: the mesh fitted to it would be re-fitted once more.
     """
-    p = mesh.degree
-    x, _, bw = reference_element(p)
-    nodes, edges = mesh.nodes, mesh.edges
-    e0, j0 = divmod(min(g, mesh.size - 2), p)
-    if g == mesh.size - 1:
-        e0, j0 = mesh.elements - 1, p
-    best = (float(nodes[g]), float(curv[e0, j0]), float(slope[e0, j0]))
-    a, b = nodes[max(g - 1, 0)], nodes[min(g + 1, mesh.size - 1)]
-    for e in np.flatnonzero((edges[:-1] < b) & (edges[1:] > a)):
+    x, _, bw = reference_element(mesh.degree)
+    out = np.empty(3)
+    _peak_kernel(
+        mesh.edges,
+        mesh.nodes,
+        mesh.degree,
+        x,
+        bw,
+        np.ascontiguousarray(curv),
+        np.ascontiguousarray(slope),
+        g,
+        _PEAK_SAMPLES,
+        out,
+    )
+    return float(out[0]), float(out[1]), float(out[2])
+
+
+@numba.njit(cache=True)
+def _peak_kernel(edges, nodes, p, x, bw, curv, slope, g, samples, out):
+    """The search of :func:`_peak`: ``samples`` points per node interval on
+    each element between nodes g - 1 and g + 1; out = (y, curv, slope)."""
+    M = nodes.size
+    e0, j0 = divmod(min(g, M - 2), p)
+    if g == M - 1:
+        e0, j0 = edges.size - 2, p
+    out[0], out[1], out[2] = nodes[g], curv[e0, j0], slope[e0, j0]
+    a, b = nodes[max(g - 1, 0)], nodes[min(g + 1, M - 1)]
+    for e in range(edges.size - 1):
+        if not (edges[e] < b and edges[e + 1] > a):
+            continue
         lo, hi = max(a, edges[e]), min(b, edges[e + 1])
-        t = np.linspace(lo, hi, _PEAK_SAMPLES + 1)
-        m = _interp_matrix(
-            x, bw, (2.0 * t - edges[e] - edges[e + 1]) / np.diff(edges)[e]
-        )
-        cv = m @ curv[e]
-        k = int(np.argmax(np.abs(cv)))
-        if abs(cv[k]) > abs(best[1]):
-            best = (float(t[k]), float(cv[k]), float(m[k] @ slope[e]))
-    return best
+        for q in range(samples + 1):
+            t = lo + (hi - lo) * q / samples
+            s = (2.0 * t - edges[e] - edges[e + 1]) / (edges[e + 1] - edges[e])
+            cv, sl, den, hit = 0.0, 0.0, 0.0, -1
+            for i in range(p + 1):
+                if s == x[i]:
+                    hit = i
+                    break
+                c = bw[i] / (s - x[i])
+                den += c
+                cv += c * curv[e, i]
+                sl += c * slope[e, i]
+            if hit >= 0:
+                cv, sl = curv[e, hit], slope[e, hit]
+            else:
+                cv, sl = cv / den, sl / den
+            if abs(cv) > abs(out[1]):
+                out[0], out[1], out[2] = t, cv, sl
 
 
 def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
     """Edges at each feature, graded geometrically away from it; walls as edges."""
-    edges = [-1.0, 1.0]
+    edges = {-1.0, 1.0}
     for yc, width in features:
-        edges.append(yc)
+        edges.add(yc)
         d = width
         while d < 2.0:
-            edges.extend([yc - d, yc + d])
+            edges.update((max(-1.0, yc - d), min(1.0, yc + d)))
             d *= _GRADING
-    e = np.unique(np.clip(edges, -1.0, 1.0))
+    e = sorted(edges)
     # drop edges closer than a quarter width to a wall (a sliver element)
+    tiny = 0.25 * min(w for _, w in features) if features else 0.0
     keep = [e[0]]
-    for v in e[1:]:
-        tiny = min(w for _, w in features) * 0.25 if features else 0.0
-        if v - keep[-1] > tiny or v == 1.0:
+    for v in e[1:-1]:
+        if v - keep[-1] > tiny:
             keep.append(v)
-        elif v == 1.0:
-            keep[-1] = 1.0
-    e = np.array(keep)
-    if e[-1] != 1.0:
-        e[-1] = 1.0
-    if len(e) > 2 and e[-1] - e[-2] < 1e-12:
-        e = np.delete(e, -2)
+    if len(keep) > 1 and 1.0 - keep[-1] < 1e-12:
+        keep.pop()
+    keep.append(1.0)
     # cap the element size
-    out = [e[0]]
-    for a, b in zip(e[:-1], e[1:], strict=True):
-        n = int(math.ceil((b - a) / _H_MAX - 1e-12))
-        out.extend(a + (b - a) * np.arange(1, n + 1) / n)
+    out = [-1.0]
+    for a, b in zip(keep[:-1], keep[1:], strict=True):
+        n = math.ceil((b - a) / _H_MAX - 1e-12)
+        out.extend(a + (b - a) * i / n for i in range(1, n + 1))
     out[-1] = 1.0
     return Mesh(np.array(out), degree)
 
