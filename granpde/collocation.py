@@ -348,25 +348,18 @@ class Problem:
     def residual(self, z: np.ndarray, params: Params | None = None) -> np.ndarray:
         """The collocation residual (rows as in the module docstring)."""
         params = self.params if params is None else params
-        R, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
-        return np.concatenate(
-            [
-                t[0] - c1 - gx * R,
-                T[0] - c2 + gy * R,
-                [R[0] - 2.0 * params.N],
-                self._integrals(R, phi),
-                [R[-1], self.weights @ w],
-            ]
+        out = np.empty(self.size)
+        _residual_kernel(
+            np.ascontiguousarray(z, dtype=float),
+            self.M,
+            np.array(_coef(params)),
+            params.N,
+            self._H,
+            self.weights,
+            self.mesh.degree,
+            out,
         )
-
-    def _integrals(self, R: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        """Rows j = 1..M-1 of the element integrals, element by element (the
-        dense operators of :meth:`_dense` are for the Jacobian only: building
-        them costs more than a whole Newton solve on a fine mesh)."""
-        Re = self._element_values(R)
-        out = Re[:, 1:] - Re[:, :1]
-        out += np.einsum("eab,eb->ea", self._H, self._element_values(phi))
-        return out.ravel()
+        return out
 
     def jacobian(self, z: np.ndarray, params: Params | None = None) -> sp.csr_matrix:
         """The exact Jacobian d(residual)/dz as a sparse matrix."""
@@ -438,7 +431,17 @@ class Problem:
     def transfer(self, z: np.ndarray, other: Problem) -> np.ndarray:
         """z evaluated on another problem's mesh (a first guess there)."""
         M = self.M
-        v = self.mesh.evaluate(z[: 3 * M].reshape(3, M), other.mesh.nodes)
+        values = z[: 3 * M].reshape(3, M)
+        if np.array_equal(self.mesh.edges, other.mesh.edges):
+            # the same elements: one reference matrix for all of them
+            v = _on_elements(
+                self.mesh,
+                values,
+                _resampling(self.mesh.degree, other.mesh.degree, False),
+            )
+            v = np.concatenate([v[:, :, :-1].reshape(3, -1), v[:, -1:, -1]], axis=1)
+        else:
+            v = self.mesh.evaluate(values, other.mesh.nodes)
         return np.concatenate([v.ravel(), z[3 * M :]])
 
     def error_estimate(self, z: np.ndarray, params: Params | None = None) -> float:
@@ -882,6 +885,31 @@ def _solve_small(B, rhs):
 
 
 @numba.njit(cache=True)
+def _residual_kernel(z, M, coef, N, H, weights, p, out):
+    """The rows of :meth:`Problem.residual` into out."""
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
+    c1, c2 = z[3 * M], z[3 * M + 1]
+    for i in range(M):
+        out[i] = model.tau_derivs(w[i], phi[i], B31, B32, k)[0] - c1 - gx * R[i]
+        T = model.Tyy_derivs(w[i], phi[i], Bp, Br, c, S, phi_c)[0]
+        out[M + i] = T - c2 + gy * R[i]
+    out[2 * M] = R[0] - 2.0 * N
+    for e in range(H.shape[0]):
+        s = e * p
+        for a in range(p):
+            r = R[s + a + 1] - R[s]
+            for b in range(p + 1):
+                r += H[e, a, b] * phi[s + b]
+            out[2 * M + 1 + s + a] = r
+    out[3 * M] = R[M - 1]
+    u = 0.0
+    for i in range(M):
+        u += weights[i] * w[i]
+    out[3 * M + 1] = u
+
+
+@numba.njit(cache=True)
 def _slopes(w, phi, coef, out):
     """(U'', phi') from A [U'', phi'] = [-phi gx, phi gy] at each node."""
     B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
@@ -1132,26 +1160,42 @@ def element_differences(
 ) -> np.ndarray:
     """Per element of a (a and b share edges): max(|dU| / max|U_b|, |dphi|) at
     b's nodes and the midpoints between them."""
-    y = _with_midpoints(b.mesh.nodes)
-    Ua, pa = a.profiles(za, y)
-    Ub, pb = b.profiles(zb, y)
-    umax = float(np.max(np.abs(Ub)))
-    dU = np.abs(Ua - Ub) / umax if umax > 0 else np.zeros_like(y)
-    d = np.maximum(dU, np.abs(pa - pb))
-    # y is sorted: element e holds the points from its left edge to its right
-    # edge, both included (a point on an edge belongs to both elements)
-    edges = a.mesh.edges
-    lo = np.searchsorted(y, edges[:-1], side="left")
-    hi = np.searchsorted(y, edges[1:], side="right")
-    out = np.zeros(a.mesh.elements)
-    has = hi > lo
-    if np.any(has):
-        # a running maximum, restarted at each element's first point
-        out[has] = np.maximum.reduceat(d, lo[has])
-        # reduceat stops at the next start; add each element's own last point
-        # (its right edge, shared with the next element)
-        out[has] = np.maximum(out[has], d[hi[has] - 1])
-    return out
+    # every element maps the same reference points: b's Lobatto points and
+    # the midpoints between them, (2 q + 1) per element, edges included
+    pa, pb = a.mesh.degree, b.mesh.degree
+    va = _on_elements(
+        a.mesh,
+        np.vstack([a.velocity(za), a.split(za)[2]]),
+        _resampling(pa, pb, True),
+    )
+    vb = _on_elements(
+        b.mesh,
+        np.vstack([b.velocity(zb), b.split(zb)[2]]),
+        _resampling(pb, pb, True),
+    )
+    umax = float(np.max(np.abs(vb[0])))
+    dU = np.max(np.abs(va[0] - vb[0]), axis=1)
+    dphi = np.max(np.abs(va[1] - vb[1]), axis=1)
+    return np.maximum(dU / umax, dphi) if umax > 0 else dphi
+
+
+@functools.lru_cache(maxsize=64)
+def _resampling(p: int, q: int, midpoints: bool) -> np.ndarray:
+    """The matrix from values at the Lobatto points of degree p to those of
+    degree q (and the midpoints between them), on the reference element."""
+    x, _, bw = reference_element(p)
+    t = reference_element(q)[0]
+    m = _interp_matrix(x, bw, _with_midpoints(t) if midpoints else t)
+    m.flags.writeable = False  # shared through the cache
+    return m
+
+
+def _on_elements(mesh: Mesh, values: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """(k, elements, points) of k fields' node values (k, M) mapped on each
+    element by a reference matrix (points, p + 1)."""
+    p, m = mesh.degree, mesh.elements
+    idx = (np.arange(m) * p)[:, None] + np.arange(p + 1)[None, :]
+    return values[:, idx] @ matrix.T
 
 
 def _with_midpoints(y: np.ndarray) -> np.ndarray:
