@@ -677,35 +677,22 @@ def _shear_rate(f, w0, B31, B32, k):
 def _local_solve(R, c1, c2, coef, w, phi):
     """Solve tau(w, phi) = c1 + gx R and Tyy(w, phi) = c2 - gy R at each node.
 
-    A joint Newton iteration in (w, phi) from the given values first (two
-    constitutive evaluations per step; warm values converge in one to three
-    steps), and where it leaves the domain or stalls, the bracketed solve of
-    :func:`_bracketed_solve`. ``w`` and ``phi`` hold the first guesses and
-    are overwritten. Returns False if some node has no solution with
-    0 < phi < 1e6.
+    A joint Newton iteration in (w, phi) (:func:`_joint`) from the node's
+    given values first (warm values converge in one to three steps), then
+    from the solution of the node before it (the equations change smoothly
+    from node to node: a cold first guess is far off at most nodes), and
+    where both fail the bracketed solve of :func:`_bracketed_solve`. ``w``
+    and ``phi`` hold the first guesses and are overwritten. Returns False if
+    some node has no solution with 0 < phi < 1e6.
     """
-    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    B31, B32, k = coef[0], coef[1], coef[2]
+    gx, gy = coef[8], coef[9]
     for i in range(R.size):
         tt = c1 + gx * R[i]
         TT = c2 - gy * R[i]
-        ph, wi = phi[i], w[i]
-        ok = False
-        if ph > 0 and math.isfinite(wi):
-            for _ in range(_JOINT_ITERATIONS):
-                t = model.tau_derivs(wi, ph, B31, B32, k)
-                T = model.Tyy_derivs(wi, ph, Bp, Br, c, S, phi_c)
-                det = t[1] * T[2] - t[2] * T[1]
-                r1, r2 = t[0] - tt, T[0] - TT
-                dw = (T[2] * r1 - t[2] * r2) / det
-                dp = (t[1] * r2 - T[1] * r1) / det
-                if not (math.isfinite(dw) and math.isfinite(dp)) or dp >= ph:
-                    break
-                wi -= dw
-                ph -= dp
-                # quadratic convergence: the error after this step is ~ its square
-                if abs(dp) <= _JOINT_TOL * ph and abs(dw) <= _JOINT_TOL * abs(wi):
-                    ok = True
-                    break
+        ok, wi, ph = _joint(tt, TT, coef, w[i], phi[i])
+        if not ok and i > 0:
+            ok, wi, ph = _joint(tt, TT, coef, w[i - 1], phi[i - 1])
         if ok:
             # w exact for this phi, as the bracketed solve returns it
             w[i] = _shear_rate(tt / (2.0 * (ph + ph * ph)), wi, B31, B32, k)
@@ -713,6 +700,41 @@ def _local_solve(R, c1, c2, coef, w, phi):
         elif not _bracketed_solve(tt, TT, coef, w, phi, i):
             return False
     return True
+
+
+@numba.njit(cache=True)
+def _joint(tt, TT, coef, wi, ph):
+    """Newton's iteration on tau(w, phi) = tt, Tyy(w, phi) = TT from (wi, ph):
+    (converged, w, phi). It gives up at once on steps that do not contract
+    (far from the root: Tyy is not monotone in phi at fixed w)."""
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    if not (ph > 0 and math.isfinite(wi)):
+        return False, wi, ph
+    last = math.inf
+    for _ in range(_JOINT_ITERATIONS):
+        t = model.tau_derivs(wi, ph, B31, B32, k)
+        T = model.Tyy_derivs(wi, ph, Bp, Br, c, S, phi_c)
+        det = t[1] * T[2] - t[2] * T[1]
+        r1, r2 = t[0] - tt, T[0] - TT
+        dw = (T[2] * r1 - t[2] * r2) / det
+        dp = (t[1] * r2 - T[1] * r1) / det
+        if not (math.isfinite(dw) and math.isfinite(dp)):
+            return False, wi, ph
+        if dp >= 0.5 * ph:
+            # phi stays positive: at most halved
+            scale = 0.5 * ph / dp
+            dw *= scale
+            dp *= scale
+        wi -= dw
+        ph -= dp
+        # quadratic convergence: the error after this step is ~ its square
+        if abs(dp) <= _JOINT_TOL * ph and abs(dw) <= _JOINT_TOL * abs(wi):
+            return True, wi, ph
+        step = abs(dp) / ph
+        if step > 0.5 * last:
+            return False, wi, ph
+        last = step
+    return False, wi, ph
 
 
 #: steps of the joint (w, phi) Newton iteration before the bracketed solve
@@ -969,6 +991,9 @@ COLD_MESH = (8, 12)
 _DEGREE = 12
 #: Newton iterations of a cold start before continuation takes over
 _COLD_ITERATIONS = 20
+#: the cold solve only locates the features (the fitted meshes are solved to
+#: round-off): its last step is below this, so the iterate is within ~1e-8
+_COLD_NEWTON_TOL = 1e-4
 _DEGREE_STEP = 4
 #: highest degree of the adaptive solve; beyond it elements are split
 _MAX_DEGREE = 24
@@ -1283,6 +1308,7 @@ def _direct(params: Params, stats, degree: int = _DEGREE) -> tuple[Problem, np.n
                 problem,
                 first_guess(problem, params, shape),
                 params,
+                tol=_COLD_NEWTON_TOL,
                 max_iterations=_COLD_ITERATIONS,
                 stats=stats,
             )
