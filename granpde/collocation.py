@@ -53,6 +53,7 @@ import scipy.sparse as sp
 from . import model
 from .homotopy import EASY, easy_params, interpolate_params
 from .params import Params
+from .settings import SteadySettings
 
 __all__ = [
     "Mesh",
@@ -465,6 +466,11 @@ def make_problem(params: Params, mesh: Mesh) -> Problem:
 #: has been taken, so the iterate is at round-off for a quadratic iteration)
 _NEWTON_TOL = 1e-11
 _NEWTON_ITERATIONS = 40
+#: a correction below this is in Newton's quadratic phase: full steps
+_QUADRATIC = 1e-6
+#: full steps in the quadratic phase after which a correction still above
+#: the tolerance is taken as round-off (converged: the estimate judges)
+_STALL_STEPS = 4
 _MIN_DAMPING = 1.0 / 256
 
 
@@ -486,7 +492,10 @@ def newton(
     ``lambda dz`` is accepted when the local solve succeeds there and the max
     residual (element integrals and U(1)) falls below ``(1 - lambda / 4)``
     times its value (Armijo); otherwise lambda is halved. In the quadratic
-    phase (correction below 1e-6) the full step is taken. The loop is
+    phase (correction below 1e-6) the full step is taken; a correction that
+    stays above ``tol`` for more than four full steps there is round-off
+    amplified by the conditioning, and the iterate is returned (counted in
+    ``stats["stalled"]``: the error estimate judges it). The loop is
     compiled (:func:`_newton_kernel`).
 
     Raises:
@@ -512,7 +521,9 @@ def newton(
         )
     if stats is not None:
         stats["newton"] = stats.get("newton", 0) + its
-    if status == 0:
+        if status == 5:
+            stats["stalled"] = stats.get("stalled", 0) + 1
+    if status in (0, 5):
         return z
     msg = {
         1: "no local solution at the first guess",
@@ -542,7 +553,8 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
 
     Returns (status, iterations, last correction): status 0 converged, 1 no
     local solution at the first guess, 2 a non-finite correction, 3 damping
-    below ``min_damping``, 4 the iteration limit.
+    below ``min_damping``, 4 the iteration limit, 5 converged to round-off
+    (the correction stalled above ``tol`` in the quadratic phase).
     """
     R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
     if not _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi):
@@ -553,6 +565,7 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
     lam = 1.0
     trial = np.empty_like(z)
     dtrial = np.empty_like(z)
+    quadratic = 0  # steps taken with the correction below _QUADRATIC
     for it in range(max_iterations):
         if not math.isfinite(norm):
             return 2, it, norm
@@ -561,6 +574,15 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
                 z[i] += dz[i]
             _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi)
             return 0, it + 1, norm
+        if norm < _QUADRATIC:
+            quadratic += 1
+            if quadratic > _STALL_STEPS:
+                # a quadratic iteration goes from _QUADRATIC to below tol in
+                # two steps: a correction that stays above it is round-off
+                # amplified by the conditioning (a dilute layer, or the
+                # velocity peak with strong shear thinning: dw/dR changes
+                # sign there); the error estimate judges the iterate
+                return 5, it, norm
         lam = min(1.0, 2.0 * lam)
         while True:
             for i in range(z.size):
@@ -583,7 +605,7 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
                 if math.isfinite(rt):
                     if rt <= (1.0 - 0.25 * lam) * res:
                         break
-                    if lam == 1.0 and norm < 1e-6:
+                    if lam == 1.0 and norm < _QUADRATIC:
                         break  # the quadratic phase: the residual is at round-off
             lam *= 0.5
             if lam < min_damping:
@@ -1260,6 +1282,9 @@ class Solution:
         newton_iterations: Newton iterations of every solve together.
         continuation_steps: continuation solves (0 if the direct solve worked).
         levels: meshes solved on (the error estimate's included).
+        reached: whether ``error_estimate`` is below the tolerance (False:
+            Newton's corrections stalled at round-off and the estimate
+            stopped falling above it).
     """
 
     problem: Problem
@@ -1268,6 +1293,7 @@ class Solution:
     newton_iterations: int = 0
     continuation_steps: int = 0
     levels: int = 0
+    reached: bool = True
 
 
 def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats):
@@ -1355,15 +1381,14 @@ def _continued(
 
 def solve_z(
     params: Params,
-    tol: float = 1e-10,
+    settings: SteadySettings | float | None = None,
     *,
-    max_nodes: int = 200_000,
-    continuation: bool = True,
     initial: tuple[Problem, np.ndarray] | None = None,
     first_guess: Callable[[Params, dict, int, int], tuple[Problem, np.ndarray]]
     | None = None,
+    **overrides,
 ) -> Solution:
-    """The adaptive collocation solve of ``params`` to the error ``tol``.
+    """The adaptive collocation solve of ``params`` to the error ``settings.tol``.
 
     A cold Newton solve on a uniform mesh (or ``initial``'s solution) locates
     the features; meshes fitted to them are solved next; then the degree is
@@ -1371,87 +1396,148 @@ def solve_z(
     which is the error estimate of the lower one, is below ``tol``. Elements
     that still dominate after degree 24 are split instead.
 
+    Args:
+        params: the parameters.
+        settings: the :class:`~granpde.SteadySettings` (``tol``, ``max_nodes``,
+            ``continuation``; default ``SteadySettings()``); a number is a
+            shorthand for ``SteadySettings(tol=number)``.
+        initial: (problem, z) of a neighbouring solution, tried first.
+        first_guess: the last resort, ``first_guess(params, stats, degree,
+            max_nodes) -> (problem, z)`` (solve_steady passes solve_bvp's
+            solution at a loose tolerance).
+        **overrides: fields of :class:`~granpde.SteadySettings`.
+
+    Returns:
+        The :class:`Solution`; ``reached`` is False where Newton's corrections
+        stalled at round-off and the estimate stopped falling above ``tol``
+        (it is then the estimate of the best level).
+
     Raises:
         CollocationError: with ``status`` 1 (node limit), 2, 3 or 4 (see
             :class:`granpde.steady.SteadyStateError`), ``nodes`` and
             ``continuation_steps`` attributes.
+        SettingsError: a bad setting; TypeError: ``settings`` of another type.
     """
+    s = _collocation_settings(settings, overrides)
     stats: dict = {}
-    problem = z = None
+    degree = _DEGREE if s.tol >= 1e-8 else _DEGREE + _DEGREE_STEP
+    problem, z = _start(params, s, stats, degree, initial, first_guess)
+    return _refine(params, s, stats, problem, z)
+
+
+def _collocation_settings(settings, overrides: dict) -> SteadySettings:
+    """The SteadySettings of :func:`solve_z` (method collocation)."""
+    if settings is None:
+        s = SteadySettings()
+    elif isinstance(settings, SteadySettings):
+        s = settings
+    elif isinstance(settings, int | float) and not isinstance(settings, bool):
+        s = SteadySettings(tol=float(settings))
+    else:
+        msg = (
+            f"settings must be a granpde.SteadySettings or a tol, "
+            f"got {type(settings).__name__}"
+        )
+        raise TypeError(msg)
+    if overrides:
+        s = s.replace(**overrides)
+    return s if s.method == "collocation" else s.replace(method="collocation")
+
+
+def _start(params, s: SteadySettings, stats, degree, initial, first_guess):
+    """(problem, z) on meshes fitted to the features: from ``initial``, cold,
+    by continuation, or from ``first_guess``, the first that converges."""
     failure = None
     if initial is not None:
         try:
             old, zo = initial
             problem = make_problem(params, old.mesh)
             z = newton(problem, zo.copy(), params, stats=stats)
-            problem, z = _adapted(problem, z, params, old.mesh.degree, stats)
+            return _adapted(problem, z, params, old.mesh.degree, stats)
         except CollocationError:
-            problem = z = None
-    degree = _DEGREE if tol >= 1e-8 else _DEGREE + _DEGREE_STEP
-    if problem is None:
-        try:
-            problem, z = _direct(params, stats, degree)
-        except CollocationError as err:
-            failure = err
-    if problem is None and continuation:
+            pass
+    try:
+        return _direct(params, stats, degree)
+    except CollocationError as err:
+        failure = err
+    if s.continuation:
         try:
             out = _continued(params, stats, degree)
         except CollocationError as err:
             out, failure = None, err
         if out is not None:
-            problem, z = out
-    if problem is None and continuation and first_guess is not None:
-        # last resort: the caller's first guess (solve_steady passes solve_bvp's
-        # solution at a loose tolerance)
-        try:
-            problem, z = first_guess(params, stats, degree, max_nodes)
-        except CollocationError as err:
-            failure = err
-    if problem is None:
-        err = failure or CollocationError("continuation did not reach the target", 3)
-        err.nodes = 0
-        err.continuation_steps = stats.get("continuation", 0)
-        raise err
+            return out
+        if first_guess is not None:
+            try:
+                return first_guess(params, stats, degree, s.max_nodes)
+            except CollocationError as err:
+                failure = err
+    err = failure or CollocationError("continuation did not reach the target", 3)
+    err.nodes = 0
+    err.continuation_steps = stats.get("continuation", 0)
+    raise err
+
+
+#: refinement levels without halving the estimate after which, once Newton's
+#: corrections have stalled at round-off, the estimate is taken as its floor
+_STAGNANT_LEVELS = 4
+
+
+def _refine(params, s: SteadySettings, stats, problem, z) -> Solution:
+    """Degree raised, then elements split, until the estimate is below tol."""
+    best, stale = None, 0
     while True:
         mesh = problem.mesh
-        if mesh.elements * (mesh.degree + _DEGREE_STEP) + 1 > max_nodes:
-            err = CollocationError(
-                f"the error estimate needs more than max_nodes={max_nodes} nodes", 1
-            )
+        if mesh.elements * (mesh.degree + _DEGREE_STEP) + 1 > s.max_nodes:
+            msg = f"the error estimate needs more than max_nodes={s.max_nodes} nodes"
+            err = CollocationError(msg, 1)
             err.nodes, err.continuation_steps = mesh.size, stats.get("continuation", 0)
             raise err
         fine = make_problem(params, Mesh(mesh.edges, mesh.degree + _DEGREE_STEP))
         zf = newton(fine, problem.transfer(z, fine), params, stats=stats)
         stats["levels"] = stats.get("levels", 0) + 1
-        diff = element_differences(problem, z, fine, zf)
-        est = float(np.max(diff))
-        if est <= tol:
-            break
-        # elements whose coefficients decay too slowly to reach tol below the
-        # maximum degree (an unresolved corner inside them) are split now:
-        # raising the degree of every element first would cost a level per
-        # step and not resolve them
-        slow = np.flatnonzero(_needed_degree(fine, zf, tol) > _MAX_DEGREE)
-        if mesh.degree + _DEGREE_STEP <= _MAX_DEGREE and slow.size == 0:
-            problem, z = fine, zf
-            continue
-        if slow.size:
-            bad = slow
+        est = float(np.max(element_differences(problem, z, fine, zf)))
+        if est <= s.tol:
+            return _solution(problem, z, est, stats)
+        if best is None or est < 0.5 * best[0]:
+            best, stale = (est, problem, z), 0
         else:
-            # split the elements that do not resolve their own part: the
-            # errors of U and R (so phi) are cumulative, integrals of local
-            # errors, and would mark every element downstream of a bad one;
-            # the Chebyshev tail of each element's phi and w is local
-            local = _tails(problem, z)
-            # the elements above tol / 10 and, in any case, the worst ones
-            bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
-        mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
-        edges = _at_peak(
-            problem, z, params, np.sort(np.concatenate([mesh.edges, mids]))
-        )
-        new = make_problem(params, Mesh(edges, mesh.degree))
-        z = newton(new, problem.transfer(z, new), params, stats=stats)
-        problem = new
+            stale += 1
+        if stats.get("stalled") and stale >= _STAGNANT_LEVELS:
+            # round-off amplified by the conditioning bounds the error: the
+            # best level, honestly estimated, is as good as it gets
+            return _solution(best[1], best[2], best[0], stats, reached=False)
+        problem, z = _next_mesh(params, s.tol, stats, problem, z, fine, zf)
+
+
+def _next_mesh(params, tol, stats, problem, z, fine, zf):
+    """The next level: the finer degree, or elements split (those that decay
+    too slowly to reach tol below the maximum degree at once)."""
+    mesh = problem.mesh
+    # elements whose coefficients decay too slowly to reach tol below the
+    # maximum degree (an unresolved corner inside them) are split now:
+    # raising the degree of every element first would cost a level per
+    # step and not resolve them
+    slow = np.flatnonzero(_needed_degree(fine, zf, tol) > _MAX_DEGREE)
+    if mesh.degree + _DEGREE_STEP <= _MAX_DEGREE and slow.size == 0:
+        return fine, zf
+    if slow.size:
+        bad = slow
+    else:
+        # split the elements that do not resolve their own part: the
+        # errors of U and R (so phi) are cumulative, integrals of local
+        # errors, and would mark every element downstream of a bad one;
+        # the Chebyshev tail of each element's phi and w is local
+        local = _tails(problem, z)
+        # the elements above tol / 10 and, in any case, the worst ones
+        bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
+    mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
+    edges = _at_peak(problem, z, params, np.sort(np.concatenate([mesh.edges, mids])))
+    new = make_problem(params, Mesh(edges, mesh.degree))
+    return new, newton(new, problem.transfer(z, new), params, stats=stats)
+
+
+def _solution(problem, z, est, stats, reached: bool = True) -> Solution:
     return Solution(
         problem,
         z,
@@ -1459,6 +1545,7 @@ def solve_z(
         stats.get("newton", 0),
         stats.get("continuation", 0),
         stats.get("levels", 0),
+        reached,
     )
 
 

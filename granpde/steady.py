@@ -20,6 +20,7 @@ reached by continuation from easier parameters, transparently to the caller.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 
 import numba
@@ -40,7 +41,7 @@ from .collocation import (
 )
 from .errors import NO_STEADY_SOLUTION, NODE_LIMIT, NumericalError
 from .homotopy import easy_params, interpolate_params
-from .params import Params, check_physical
+from .params import Params, caller_stacklevel, check_physical
 from .settings import SteadySettings
 from .storage import derived_fields, param_attrs, var_attrs
 
@@ -51,7 +52,16 @@ __all__ = [
     "resample_steady",
     "make_profile_dataset",
     "STATUS_OUTCOMES",
+    "ToleranceWarning",
 ]
+
+
+class ToleranceWarning(UserWarning):
+    """A collocation result whose error estimate stays above ``tol``: Newton's
+    corrections stalled at round-off amplified by the conditioning and the
+    estimate stopped falling (``docs/steady.md``). The result and its honest
+    ``attrs["error_estimate"]`` are returned."""
+
 
 #: mesh of the first guess; fine enough for the base case to converge directly
 _GUESS_NODES = 41
@@ -535,14 +545,7 @@ def _solve_collocation(p: Params, s: SteadySettings, y, initial) -> xr.Dataset:
             msg = f"initial must be a solve_steady Dataset: {err}"
             raise ValueError(msg) from err
     try:
-        sol = solve_z(
-            p,
-            s.tol,
-            max_nodes=s.max_nodes,
-            continuation=s.continuation,
-            initial=warm,
-            first_guess=_bvp_first_guess,
-        )
+        sol = solve_z(p, s, initial=warm, first_guess=_bvp_first_guess)
     except CollocationError as err:
         reason = f"{err} (status {err.status}, {err.nodes} nodes"
         if err.continuation_steps:
@@ -585,6 +588,13 @@ def _solve_collocation(p: Params, s: SteadySettings, y, initial) -> xr.Dataset:
         diagnostics,
     )
     ds.attrs["status"] = check_physical(nodes["phi"], "solve_steady")
+    if not sol.reached:
+        msg = (
+            f"solve_steady: tol={s.tol:g} not reached: the error estimate "
+            f"stops at {sol.error_estimate:.1e} (Newton's corrections stall at "
+            "round-off amplified by the conditioning; docs/steady.md)"
+        )
+        warnings.warn(msg, ToleranceWarning, stacklevel=caller_stacklevel())
     return ds
 
 
