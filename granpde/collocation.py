@@ -381,6 +381,48 @@ class Problem:
         ]
         return sp.bmat(blocks, format="csr")
 
+    def newton_step(
+        self, z: np.ndarray, params: Params | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One step of :func:`newton` without line search.
+
+        Args:
+            z: the iterate; its w and phi are only first guesses.
+            params: the parameters (default: the problem's).
+
+        Returns:
+            (z0, dz): z with w and phi the local solution for its (R, c1, c2),
+            and the Newton correction there, the solution of
+            ``jacobian(z0) dz = -residual(z0)`` (by the compiled forward march).
+
+        Raises:
+            CollocationError: no local solution at z (status 4).
+        """
+        params = self.params if params is None else params
+        coef = np.array(_coef(params))
+        z0 = np.array(z, dtype=float)
+        M = self.M
+        R, w, phi = z0[:M], z0[M : 2 * M], z0[2 * M : 3 * M]
+        c1, c2 = z0[3 * M], z0[3 * M + 1]
+        with np.errstate(all="ignore"):
+            if not _local_solve(R, c1, c2, coef, w, phi):
+                raise CollocationError("no local solution at z", 4)
+            dz = np.empty_like(z0)
+            _reduced_step(
+                R,
+                w,
+                phi,
+                c1,
+                c2,
+                coef,
+                params.N,
+                self._H,
+                self.weights,
+                self.mesh.degree,
+                dz,
+            )
+        return z0, dz
+
     def solve(
         self, z: np.ndarray, params: Params | None = None, **options
     ) -> np.ndarray:

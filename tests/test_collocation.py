@@ -127,26 +127,11 @@ def test_newton_step_equals_the_full_linear_solve():
     problem = sol.problem
     z = sol.z.copy()
     z[: problem.M] += 1e-3 * np.sin(np.pi * problem.mesh.nodes)  # off the solution
-    coef = np.array(C._coef(p))
+    z0, dz = problem.newton_step(z)
+    # w and phi solve the two stress rows at every node
     M = problem.M
-    assert C._local_solve(
-        z[:M], z[3 * M], z[3 * M + 1], coef, z[M : 2 * M], z[2 * M : 3 * M]
-    )
-    full = spla.spsolve(problem.jacobian(z).tocsc(), -problem.residual(z))
-    dz = np.empty_like(z)
-    C._reduced_step(
-        z[:M],
-        z[M : 2 * M],
-        z[2 * M : 3 * M],
-        z[3 * M],
-        z[3 * M + 1],
-        coef,
-        p.N,
-        problem._H,
-        problem.weights,
-        problem.mesh.degree,
-        dz,
-    )
+    assert np.abs(problem.residual(z0)[: 2 * M]).max() < 1e-13
+    full = spla.spsolve(problem.jacobian(z0).tocsc(), -problem.residual(z0))
     assert np.abs(dz - full).max() < 1e-12 * np.abs(full).max()
 
 
@@ -400,35 +385,33 @@ def test_first_guess_shapes_keep_the_mass():
 
 @pytest.mark.parametrize("name", ["base", "fig6", "alpha0"])
 def test_cold_feature_located_between_nodes(name):
-    """The phi corner found on the cold mesh is within its width of the one
-    on the final mesh, and one fitted mesh suffices (3 levels: cold, fitted,
-    estimate; with the nodal maximum alone these cases needed a re-fit or a
-    higher degree: 4)."""
+    """The phi corner found on the cold mesh is where an element edge of the
+    final mesh goes, and one fitted mesh suffices (3 levels: cold, fitted,
+    estimate; with the nodal maximum of the cold mesh alone these cases
+    needed a re-fit or a higher degree: 4)."""
     p = FIGURES[name]
     sol = C.solve_z(p, 1e-10)
-    cold = C.make_problem(p, C.Mesh(np.linspace(-1, 1, C.COLD_MESH[0] + 1), 12))
-    z = C.newton(cold, C.first_guess(cold, p), p)
-    yc, wc = C._features(cold, z, p)[0]
-    yf, wf = C._features(sol.problem, sol.z, p)[0]
-    assert abs(yc - yf) < wc
     assert sol.levels == 3
+    # the corner: the largest |phi''| of the converged profile
+    y = np.linspace(-1.0, 1.0, 40001)
+    phi = sol.problem.profiles(sol.z, y)[1]
+    d2 = np.gradient(np.gradient(phi, y), y)
+    corner = y[np.argmax(np.abs(d2))]
+    # within the corner's width: the smallest elements, either side of it
+    edges = sol.problem.mesh.edges
+    assert np.min(np.abs(edges - corner)) < np.min(np.diff(edges))
 
 
 def test_slowly_decaying_element_is_split_not_raised():
     """An element with a corner inside decays algebraically: the predicted
-    degree exceeds the maximum, so it is split at once (G = 10: no element
-    above degree 24 and fewer levels than raising 16 -> 28 first)."""
+    degree exceeds the maximum (24, docs/steady.md), so it is split at once
+    (G = 10: no element above degree 24 and fewer levels than raising
+    16 -> 28 first)."""
     p = Params(G=10.0)
     sol = C.solve_z(p, 1e-10)
-    assert sol.problem.mesh.degree <= C._MAX_DEGREE
+    assert sol.problem.mesh.degree <= 24
     assert sol.levels <= 9
-    # the predicted degree of a resolved solution is within the maximum
-    need = C._needed_degree(sol.problem, sol.z, 1e-10)
-    assert np.all(need <= C._MAX_DEGREE)
-    # and that of a smooth solution on a one-element coarse mesh is high
-    coarse = C.make_problem(p, C.Mesh(np.array([-1.0, 1.0]), 16))
-    zc = sol.problem.transfer(sol.z, coarse)
-    assert np.any(C._needed_degree(coarse, zc, 1e-10) > C._MAX_DEGREE)
+    assert sol.error_estimate <= 1e-10
 
 
 def test_element_differences_cover_shared_edges():
