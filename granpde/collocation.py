@@ -27,7 +27,7 @@ API for code built on this discretisation (e.g. continuation)::
     F = problem.residual(z, params)             # ndarray (size,)
     J = problem.jacobian(z, params)             # scipy.sparse CSR (size, size)
     U, phi = problem.profiles(z, y)             # on points y in [-1, 1]
-    problem, z = solve_z(params, settings)      # converged z and its problem
+    sol = solve_z(params, settings)             # Solution: sol.problem, sol.z
     est = problem.error_estimate(z, params)     # vs. a degree + 4 re-solve
 
 ``z = [R_0..R_{M-1}, w_0..w_{M-1}, phi_0..phi_{M-1}, c1, c2]`` at the M global

@@ -1,0 +1,83 @@
+"""The collocation solve's settings and its round-off floor (``docs/steady.md``)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from granpde import Params, SteadySettings, solve_steady
+from granpde import collocation as C
+from granpde.params import PhysicalRangeWarning
+from granpde.settings import SettingsError
+from granpde.steady import ToleranceWarning
+from granpde.stress import _params
+
+
+def test_solve_z_takes_its_settings_from_steady_settings():
+    """tol, max_nodes and continuation come from SteadySettings (a number is
+    the tol; keywords override fields); the defaults are SteadySettings'."""
+    p = Params()
+    a = C.solve_z(p, SteadySettings(tol=1e-6))
+    b = C.solve_z(p, 1e-6)
+    c = C.solve_z(p, tol=1e-6)
+    assert a.problem.M == b.problem.M == c.problem.M
+    np.testing.assert_array_equal(a.z, b.z)
+    np.testing.assert_array_equal(a.z, c.z)
+    assert a.error_estimate <= 1e-6
+    # the default is SteadySettings().tol (1e-10), not a number of its own
+    assert C.solve_z(p).error_estimate <= SteadySettings().tol
+    # a bvp settings object is used with method collocation and its default tol
+    d = C.solve_z(p, SteadySettings(method="bvp"))
+    assert d.error_estimate <= SteadySettings.TOL["collocation"]
+    with pytest.raises(C.CollocationError, match="max_nodes=41") as err:
+        C.solve_z(p, max_nodes=41)
+    assert err.value.status == 1
+
+
+@pytest.mark.parametrize("bad", ["1e-6", [1e-6], True])
+def test_solve_z_bad_settings_are_named(bad):
+    with pytest.raises(TypeError, match="settings must be a granpde.SteadySettings"):
+        C.solve_z(Params(), bad)
+
+
+def test_solve_z_bad_override_is_a_settings_error():
+    with pytest.raises(SettingsError, match="tol"):
+        C.solve_z(Params(), tol=2.0)
+
+
+#: the stress corner where Newton's corrections stall at round-off
+#: (phi ~ 2e-10 at the top, k = 1000): a SteadyStateError before
+STALLED = {
+    "S": 1000.0,
+    "2M1+M2": 30.0,
+    "alpha_deg": 80.0,
+    "G": 10.0,
+    "N": 0.05,
+    "Br": -10.0,
+    "k": 1000.0,
+}
+
+
+@pytest.mark.slow
+def test_round_off_floor_returns_the_best_level_with_a_warning():
+    """At the stalled corner the solve returns a physical profile whose
+    estimate is its round-off floor, warns that tol was not reached, and
+    agrees with method="bvp" at a tight tolerance."""
+    p = _params(STALLED)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PhysicalRangeWarning)
+        with pytest.warns(ToleranceWarning, match="tol=1e-10 not reached"):
+            ds = solve_steady(p, max_nodes=50_000)
+        ref = solve_steady(p, method="bvp", tol=1e-9, max_nodes=50_000, y=ds.y.values)
+    est = ds.attrs["error_estimate"]
+    assert 1e-10 < est < 1e-7
+    assert 0.0 < ds.phi.min() and ds.phi.max() < 1.0
+    err = max(
+        float(
+            np.max(np.abs(ds.U.values - ref.U.values)) / np.max(np.abs(ref.U.values))
+        ),
+        float(np.max(np.abs(ds.phi.values - ref.phi.values))),
+    )
+    assert err < 1e-6
