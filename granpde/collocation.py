@@ -432,11 +432,9 @@ class Problem:
     # -- results ----------------------------------------------------------------
     def velocity(self, z: np.ndarray) -> np.ndarray:
         """U at the nodes: the element integrals of w's interpolant."""
-        w = self.split(z)[1]
-        # integral from each element's start to its nodes, (m, p)
-        inc = np.einsum("eab,eb->ea", self._H, self._element_values(w))
-        starts = np.concatenate([[0.0], np.cumsum(inc[:, -1])[:-1]])
-        return np.concatenate([[0.0], (inc + starts[:, None]).ravel()])
+        out = np.empty(self.M)
+        _velocity_kernel(np.ascontiguousarray(self.split(z)[1]), self._H, out)
+        return out
 
     def _element_values(self, v: np.ndarray) -> np.ndarray:
         """(m, p + 1) view-like copy of node values by element."""
@@ -993,6 +991,22 @@ def _residual_kernel(z, M, coef, N, H, weights, p, out):
     for i in range(M):
         u += weights[i] * w[i]
     out[3 * M + 1] = u
+
+
+@numba.njit(cache=True)
+def _velocity_kernel(w, H, out):
+    """U at the nodes into out: element by element, the integral of w's
+    interpolant from the element's start (``H``, as in
+    :func:`_reduced_step`) added to U there."""
+    m, p = H.shape[0], H.shape[1]
+    out[0] = 0.0
+    for e in range(m):
+        s = e * p
+        for a in range(p):
+            v = 0.0
+            for b in range(p + 1):
+                v += H[e, a, b] * w[s + b]
+            out[s + a + 1] = out[s] + v
 
 
 @numba.njit(cache=True)
