@@ -79,6 +79,24 @@ GRIDS = (32, 64, 128, 256, 512, 1024, 2048)
 T = TypeVar("T")
 
 
+def reference_solution(p: Params):
+    """The accuracy reference of the error columns: the collocation solve at
+    :data:`REF_TOL` re-solved with degree + 8 on its edges, so that it
+    differs from every solve it is compared with (a tol = 1e-12 solve can end
+    on the same mesh as the tol = 1e-13 one, and its error would read 0)."""
+    from . import collocation as C
+    from .steady import make_profile_dataset
+
+    sol = C.solve_z(p, REF_TOL)
+    mesh = C.Mesh(sol.problem.mesh.edges, sol.problem.mesh.degree + 8)
+    fine = C.make_problem(p, mesh)
+    v = fine.interpolant(C.newton(fine, sol.problem.transfer(sol.z, fine), p))
+    attrs = {"element_edges": mesh.edges.copy(), "degree": mesh.degree}
+    return make_profile_dataset(
+        p, mesh.nodes, v["U"], v["phi"], v["dU_dy"], v["dphi_dy"], attrs
+    )
+
+
 def error_against(ds, ref) -> tuple[float, float]:
     """(max |dU| / max U, max |dphi|) of a steady or relaxed result vs ``ref``.
 
@@ -334,7 +352,7 @@ def run_bench(
     rows: list[dict] = []
     for case in BENCH_CASES:
         p = CASES[case]
-        ref = solve_steady(p, tol=REF_TOL)
+        ref = reference_solution(p)
         for row in itertools.chain(
             _steady_rows(case, p, ref, reps),
             _relax_rows(case, p, ref, timer),

@@ -81,3 +81,16 @@ def test_round_off_floor_returns_the_best_level_with_a_warning():
         float(np.max(np.abs(ds.phi.values - ref.phi.values))),
     )
     assert err < 1e-6
+
+
+def test_bench_reference_differs_from_the_tightest_solve():
+    """granpde bench's reference is finer than its tol = 1e-12 point: on
+    Fig. 5 that solve ended on the reference's own mesh and read error 0
+    (off the log-scale work-precision figure)."""
+    from granpde.bench import error_against, reference_solution
+    from granpde.cases import CASES
+
+    p = CASES["fig5"]
+    ref = reference_solution(p)
+    err = max(error_against(solve_steady(p, tol=1e-12), ref))
+    assert 0.0 < err < 1e-12
