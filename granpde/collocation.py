@@ -1069,9 +1069,6 @@ COLD_MESH = (8, 12)
 _DEGREE = 12
 #: Newton iterations of a cold start before continuation takes over
 _COLD_ITERATIONS = 20
-#: the cold solve only locates the features (the fitted meshes are solved to
-#: round-off): its last step is below this, so the iterate is within ~1e-8
-_COLD_NEWTON_TOL = 1e-4
 _DEGREE_STEP = 4
 #: highest degree of the adaptive solve; beyond it elements are split
 _MAX_DEGREE = 24
@@ -1390,7 +1387,10 @@ def _direct(params: Params, stats, degree: int = _DEGREE) -> tuple[Problem, np.n
                 problem,
                 first_guess(problem, params, shape),
                 params,
-                tol=_COLD_NEWTON_TOL,
+                # to round-off, as every level: the features, and so the
+                # meshes, must be smooth functions of the parameters (a cold
+                # solve stopped at a correction of 1e-4 put noise into the
+                # finite differences of solve_steady in the parameters)
                 max_iterations=_COLD_ITERATIONS,
                 stats=stats,
             )
