@@ -7,6 +7,8 @@ Run on purpose (it is not a test)::
     python benchmarks/steady.py --quick      # the target table, base case only
     python benchmarks/steady.py --plain      # bvp vs plain solve_bvp, figure cases
     python benchmarks/steady.py --repeats 9
+    python benchmarks/steady.py --stress     # granpde stress, steady solver only
+    python benchmarks/steady.py --stress --quick   # its 60-case sample
 
 **Target table** (default). For the figure cases (base, Fig. 5, Fig. 6,
 alpha = 0 and 90, phi_c = 0.6, k = 0) and the hard corners (G = 10, S = 3000,
@@ -33,6 +35,12 @@ eqs. (24)-(25), no ``fun_jac`` (finite differences), the trivial first guess
 (11 nodes, U = 0, U' = 0, phi = N, Q = N (y + 1)) -- with its tolerance tuned
 to the loosest one whose error is no larger than granpde's. The ratio
 plain / granpde is the speed-up at equal accuracy.
+
+**--stress**. The steady solver alone on the cases of ``granpde stress``
+(:func:`granpde.stress.sample_cases`, 213 cases; 73 with ``--quick``) with the
+harness's settings (``max_nodes = 50,000``), collocation and ``method="bvp"``
+alternated case by case in one process: total times, outcome counts, the
+slowest cases and every failure.
 
 granpde's own work-precision over tolerances (and against the relaxation and
 py-pde) is ``granpde bench``; this script is the comparison against plain
@@ -345,6 +353,52 @@ def targets(repeats: int, quick: bool) -> int:
     return 0
 
 
+def stress(quick: bool) -> int:
+    """Both steady methods on the stress sample, alternated case by case."""
+    import collections
+    import warnings
+
+    from granpde.case import classify_steady
+    from granpde.params import PhysicalRangeWarning
+    from granpde.steady import ToleranceWarning
+    from granpde.stress import STEADY, _params, sample_cases
+
+    print(environment(1))
+    cases = sample_cases(60 if quick else 200)
+    methods = ("collocation", "bvp")
+    total = dict.fromkeys(methods, 0.0)
+    counts = {m: collections.Counter() for m in methods}
+    runs = []
+    for values in cases:
+        p = _params(values)
+        for method in methods:
+            t0 = time.perf_counter()
+            with warnings.catch_warnings():
+                # recorded as outcomes / in the estimate
+                warnings.simplefilter("ignore", PhysicalRangeWarning)
+                warnings.simplefilter("ignore", ToleranceWarning)
+                try:
+                    result = solve_steady(p, STEADY.replace(method=method))
+                except SteadyStateError as err:
+                    result = err
+            dt = time.perf_counter() - t0
+            outcome = classify_steady(result)
+            total[method] += dt
+            counts[method][outcome] += 1
+            runs.append((dt, method, outcome, values))
+    print(f"{len(cases)} cases, max_nodes = {STEADY.max_nodes}")
+    for m in methods:
+        print(f"{m}: {total[m]:.1f} s, {dict(counts[m])}")
+    print(f"bvp / collocation: {total['bvp'] / total['collocation']:.1f}x")
+    print("slowest:")
+    for dt, m, outcome, values in sorted(runs, key=lambda r: -r[0])[:10]:
+        print(f"  {dt:7.2f} s {m:11s} {outcome:18s} {values}")
+    for _dt, m, outcome, values in runs:
+        if outcome not in ("converged", "phi leaves [0, 1]"):
+            print(f"  failed: {m} {outcome} {values}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="base case only")
@@ -352,7 +406,12 @@ def main(argv=None) -> int:
         "--plain", action="store_true", help="method=bvp against plain solve_bvp"
     )
     ap.add_argument("--repeats", type=int, default=7, help="timed warm runs per call")
+    ap.add_argument(
+        "--stress", action="store_true", help="the stress cases, steady solver only"
+    )
     args = ap.parse_args(argv)
+    if args.stress:
+        return stress(args.quick)
     if not args.plain:
         return targets(args.repeats, args.quick)
 

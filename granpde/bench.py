@@ -45,6 +45,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from . import collocation as C
 from .cases import BENCH_CASES, CASES
 from .compare import compare, profile_error
 from .deprecation import renamed_keyword
@@ -54,7 +55,7 @@ from .pde import rate_data
 from .plotting import plot_work_precision
 from .relax import relax
 from .settings import RelaxSettings
-from .steady import resample_steady, solve_steady
+from .steady import make_profile_dataset, resample_steady, solve_steady
 
 __all__ = [
     "run_bench",
@@ -84,9 +85,6 @@ def reference_solution(p: Params):
     :data:`REF_TOL` re-solved with degree + 8 on its edges, so that it
     differs from every solve it is compared with (a tol = 1e-12 solve can end
     on the same mesh as the tol = 1e-13 one, and its error would read 0)."""
-    from . import collocation as C
-    from .steady import make_profile_dataset
-
     sol = C.solve_z(p, REF_TOL)
     mesh = C.Mesh(sol.problem.mesh.edges, sol.problem.mesh.degree + 8)
     fine = C.make_problem(p, mesh)

@@ -511,6 +511,9 @@ _QUADRATIC = 1e-6
 #: full steps in the quadratic phase after which a correction still above
 #: the tolerance is taken as round-off (converged: the estimate judges)
 _STALL_STEPS = 4
+#: a correction below this that no damped step can reduce the residual of is
+#: round-off too (w near the velocity peak with k = 1000: 2.5e-6 of max|w|)
+_STALL_NORM = 1e-4
 _MIN_DAMPING = 1.0 / 256
 
 
@@ -594,7 +597,8 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
     Returns (status, iterations, last correction): status 0 converged, 1 no
     local solution at the first guess, 2 a non-finite correction, 3 damping
     below ``min_damping``, 4 the iteration limit, 5 converged to round-off
-    (the correction stalled above ``tol`` in the quadratic phase).
+    (the correction stalled above ``tol`` in the quadratic phase, or below
+    ``_STALL_NORM`` where no damped step reduces the residual).
     """
     R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
     if not _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi):
@@ -649,7 +653,9 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
                         break  # the quadratic phase: the residual is at round-off
             lam *= 0.5
             if lam < min_damping:
-                return 3, it + 1, norm
+                # deep in the quadratic basin, a residual that no step
+                # reduces is round-off (as the stall above)
+                return (5 if norm < _STALL_NORM else 3), it + 1, norm
         z[:] = trial
         dz[:] = dtrial
         res = rt
@@ -1478,7 +1484,14 @@ def solve_z(
     stats: dict = {}
     degree = _DEGREE if s.tol >= 1e-8 else _DEGREE + _DEGREE_STEP
     problem, z = _start(params, s, stats, degree, initial, first_guess)
-    return _refine(params, s, stats, problem, z)
+    try:
+        return _refine(params, s, stats, problem, z)
+    except CollocationError as err:
+        # a Newton failure on a refined mesh: the nodes of that mesh
+        if not hasattr(err, "nodes"):
+            err.nodes = stats.get("nodes", problem.M)
+            err.continuation_steps = stats.get("continuation", 0)
+        raise
 
 
 def _collocation_settings(settings, overrides: dict) -> SteadySettings:
@@ -1537,6 +1550,9 @@ def _start(params, s: SteadySettings, stats, degree, initial, first_guess):
 #: refinement levels without halving the estimate after which, once Newton's
 #: corrections have stalled at round-off, the estimate is taken as its floor
 _STAGNANT_LEVELS = 4
+#: the largest estimate accepted as a round-off floor (above: refine on, up
+#: to the node limit)
+_FLOOR = 1e-6
 
 
 def _refine(params, s: SteadySettings, stats, problem, z) -> Solution:
@@ -1550,6 +1566,7 @@ def _refine(params, s: SteadySettings, stats, problem, z) -> Solution:
             err.nodes, err.continuation_steps = mesh.size, stats.get("continuation", 0)
             raise err
         fine = make_problem(params, Mesh(mesh.edges, mesh.degree + _DEGREE_STEP))
+        stats["nodes"] = fine.M
         zf = newton(fine, problem.transfer(z, fine), params, stats=stats)
         stats["levels"] = stats.get("levels", 0) + 1
         est = float(np.max(element_differences(problem, z, fine, zf)))
@@ -1559,7 +1576,7 @@ def _refine(params, s: SteadySettings, stats, problem, z) -> Solution:
             best, stale = (est, problem, z), 0
         else:
             stale += 1
-        if stats.get("stalled") and stale >= _STAGNANT_LEVELS:
+        if stats.get("stalled") and stale >= _STAGNANT_LEVELS and best[0] <= _FLOOR:
             # round-off amplified by the conditioning bounds the error: the
             # best level, honestly estimated, is as good as it gets
             return _solution(best[1], best[2], best[0], stats, reached=False)

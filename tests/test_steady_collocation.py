@@ -94,3 +94,50 @@ def test_bench_reference_differs_from_the_tightest_solve():
     ref = reference_solution(p)
     err = max(error_against(solve_steady(p, tol=1e-12), ref))
     assert 0.0 < err < 1e-12
+
+
+def test_newton_failure_on_a_refined_mesh_is_a_steady_state_error(monkeypatch):
+    """A Newton failure after the start (on a mesh of the refinement) is a
+    SteadyStateError naming that mesh's nodes (it was an AttributeError:
+    the error carried no ``nodes``)."""
+    from granpde import SteadyStateError
+
+    real = C.newton
+
+    def failing(problem, z, params=None, **kw):
+        if problem.mesh.degree >= 20:
+            raise C.CollocationError("Newton did not converge (test)", 3)
+        return real(problem, z, params, **kw)
+
+    monkeypatch.setattr(C, "newton", failing)
+    with pytest.raises(SteadyStateError, match="nodes") as err:
+        solve_steady(Params())
+    assert err.value.status == 3 and err.value.nodes > 0
+
+
+#: a stress corner (in `granpde stress --quick`'s sample) where Newton's
+#: damped steps cannot reduce a round-off residual: corrections of w stall at
+#: 2.5e-6 of max|w| near the velocity peak (k = 1000)
+DAMPED_STALL = {
+    "S": 3000.0,
+    "2M1+M2": 30.0,
+    "alpha_deg": 90.0,
+    "G": 10.0,
+    "N": 0.05,
+    "Br": -1000.0,
+    "k": 1000.0,
+}
+
+
+def test_damping_stall_at_round_off_is_not_a_failure():
+    """The corner converges (a SteadyStateError before: "damping fell below
+    1/256, correction 2.3e-6") and agrees with method="bvp"."""
+    p = _params(DAMPED_STALL)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ToleranceWarning)
+        ds = solve_steady(p, max_nodes=50_000)
+    ref = solve_steady(p, method="bvp", tol=1e-8, max_nodes=50_000, y=ds.y.values)
+    assert 0.0 < ds.phi.min() and ds.phi.max() < 1.0
+    assert ds.attrs["error_estimate"] < 1e-8
+    dU = np.max(np.abs(ds.U.values - ref.U.values)) / np.max(np.abs(ref.U.values))
+    assert max(float(dU), float(np.max(np.abs(ds.phi.values - ref.phi.values)))) < 1e-8
