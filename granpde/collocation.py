@@ -27,7 +27,7 @@ API for code built on this discretisation (e.g. continuation)::
     F = problem.residual(z, params)             # ndarray (size,)
     J = problem.jacobian(z, params)             # scipy.sparse CSR (size, size)
     U, phi = problem.profiles(z, y)             # on points y in [-1, 1]
-    problem, z = solve_z(params, settings)      # converged z and its problem
+    sol = solve_z(params, settings)             # Solution: sol.problem, sol.z
     est = problem.error_estimate(z, params)     # vs. a degree + 4 re-solve
 
 ``z = [R_0..R_{M-1}, w_0..w_{M-1}, phi_0..phi_{M-1}, c1, c2]`` at the M global
@@ -53,6 +53,7 @@ import scipy.sparse as sp
 from . import model
 from .homotopy import EASY, easy_params, interpolate_params
 from .params import Params
+from .settings import SteadySettings
 
 __all__ = [
     "Mesh",
@@ -348,25 +349,18 @@ class Problem:
     def residual(self, z: np.ndarray, params: Params | None = None) -> np.ndarray:
         """The collocation residual (rows as in the module docstring)."""
         params = self.params if params is None else params
-        R, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
-        return np.concatenate(
-            [
-                t[0] - c1 - gx * R,
-                T[0] - c2 + gy * R,
-                [R[0] - 2.0 * params.N],
-                self._integrals(R, phi),
-                [R[-1], self.weights @ w],
-            ]
+        out = np.empty(self.size)
+        _residual_kernel(
+            np.ascontiguousarray(z, dtype=float),
+            self.M,
+            np.array(_coef(params)),
+            params.N,
+            self._H,
+            self.weights,
+            self.mesh.degree,
+            out,
         )
-
-    def _integrals(self, R: np.ndarray, phi: np.ndarray) -> np.ndarray:
-        """Rows j = 1..M-1 of the element integrals, element by element (the
-        dense operators of :meth:`_dense` are for the Jacobian only: building
-        them costs more than a whole Newton solve on a fine mesh)."""
-        Re = self._element_values(R)
-        out = Re[:, 1:] - Re[:, :1]
-        out += np.einsum("eab,eb->ea", self._H, self._element_values(phi))
-        return out.ravel()
+        return out
 
     def jacobian(self, z: np.ndarray, params: Params | None = None) -> sp.csr_matrix:
         """The exact Jacobian d(residual)/dz as a sparse matrix."""
@@ -387,6 +381,48 @@ class Problem:
         ]
         return sp.bmat(blocks, format="csr")
 
+    def newton_step(
+        self, z: np.ndarray, params: Params | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One step of :func:`newton` without line search.
+
+        Args:
+            z: the iterate; its w and phi are only first guesses.
+            params: the parameters (default: the problem's).
+
+        Returns:
+            (z0, dz): z with w and phi the local solution for its (R, c1, c2),
+            and the Newton correction there, the solution of
+            ``jacobian(z0) dz = -residual(z0)`` (by the compiled forward march).
+
+        Raises:
+            CollocationError: no local solution at z (status 4).
+        """
+        params = self.params if params is None else params
+        coef = np.array(_coef(params))
+        z0 = np.array(z, dtype=float)
+        M = self.M
+        R, w, phi = z0[:M], z0[M : 2 * M], z0[2 * M : 3 * M]
+        c1, c2 = z0[3 * M], z0[3 * M + 1]
+        with np.errstate(all="ignore"):
+            if not _local_solve(R, c1, c2, coef, w, phi):
+                raise CollocationError("no local solution at z", 4)
+            dz = np.empty_like(z0)
+            _reduced_step(
+                R,
+                w,
+                phi,
+                c1,
+                c2,
+                coef,
+                params.N,
+                self._H,
+                self.weights,
+                self.mesh.degree,
+                dz,
+            )
+        return z0, dz
+
     def solve(
         self, z: np.ndarray, params: Params | None = None, **options
     ) -> np.ndarray:
@@ -396,11 +432,9 @@ class Problem:
     # -- results ----------------------------------------------------------------
     def velocity(self, z: np.ndarray) -> np.ndarray:
         """U at the nodes: the element integrals of w's interpolant."""
-        w = self.split(z)[1]
-        # integral from each element's start to its nodes, (m, p)
-        inc = np.einsum("eab,eb->ea", self._H, self._element_values(w))
-        starts = np.concatenate([[0.0], np.cumsum(inc[:, -1])[:-1]])
-        return np.concatenate([[0.0], (inc + starts[:, None]).ravel()])
+        out = np.empty(self.M)
+        _velocity_kernel(np.ascontiguousarray(self.split(z)[1]), self._H, out)
+        return out
 
     def _element_values(self, v: np.ndarray) -> np.ndarray:
         """(m, p + 1) view-like copy of node values by element."""
@@ -438,7 +472,17 @@ class Problem:
     def transfer(self, z: np.ndarray, other: Problem) -> np.ndarray:
         """z evaluated on another problem's mesh (a first guess there)."""
         M = self.M
-        v = self.mesh.evaluate(z[: 3 * M].reshape(3, M), other.mesh.nodes)
+        values = z[: 3 * M].reshape(3, M)
+        if np.array_equal(self.mesh.edges, other.mesh.edges):
+            # the same elements: one reference matrix for all of them
+            v = _on_elements(
+                self.mesh,
+                values,
+                _resampling(self.mesh.degree, other.mesh.degree, False),
+            )
+            v = np.concatenate([v[:, :, :-1].reshape(3, -1), v[:, -1:, -1]], axis=1)
+        else:
+            v = self.mesh.evaluate(values, other.mesh.nodes)
         return np.concatenate([v.ravel(), z[3 * M :]])
 
     def error_estimate(self, z: np.ndarray, params: Params | None = None) -> float:
@@ -462,6 +506,14 @@ def make_problem(params: Params, mesh: Mesh) -> Problem:
 #: has been taken, so the iterate is at round-off for a quadratic iteration)
 _NEWTON_TOL = 1e-11
 _NEWTON_ITERATIONS = 40
+#: a correction below this is in Newton's quadratic phase: full steps
+_QUADRATIC = 1e-6
+#: full steps in the quadratic phase after which a correction still above
+#: the tolerance is taken as round-off (converged: the estimate judges)
+_STALL_STEPS = 4
+#: a correction below this that no damped step can reduce the residual of is
+#: round-off too (w near the velocity peak with k = 1000: 2.5e-6 of max|w|)
+_STALL_NORM = 1e-4
 _MIN_DAMPING = 1.0 / 256
 
 
@@ -483,7 +535,10 @@ def newton(
     ``lambda dz`` is accepted when the local solve succeeds there and the max
     residual (element integrals and U(1)) falls below ``(1 - lambda / 4)``
     times its value (Armijo); otherwise lambda is halved. In the quadratic
-    phase (correction below 1e-6) the full step is taken. The loop is
+    phase (correction below 1e-6) the full step is taken; a correction that
+    stays above ``tol`` for more than four full steps there is round-off
+    amplified by the conditioning, and the iterate is returned (counted in
+    ``stats["stalled"]``: the error estimate judges it). The loop is
     compiled (:func:`_newton_kernel`).
 
     Raises:
@@ -509,7 +564,9 @@ def newton(
         )
     if stats is not None:
         stats["newton"] = stats.get("newton", 0) + its
-    if status == 0:
+        if status == 5:
+            stats["stalled"] = stats.get("stalled", 0) + 1
+    if status in (0, 5):
         return z
     msg = {
         1: "no local solution at the first guess",
@@ -539,7 +596,9 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
 
     Returns (status, iterations, last correction): status 0 converged, 1 no
     local solution at the first guess, 2 a non-finite correction, 3 damping
-    below ``min_damping``, 4 the iteration limit.
+    below ``min_damping``, 4 the iteration limit, 5 converged to round-off
+    (the correction stalled above ``tol`` in the quadratic phase, or below
+    ``_STALL_NORM`` where no damped step reduces the residual).
     """
     R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
     if not _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi):
@@ -550,6 +609,7 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
     lam = 1.0
     trial = np.empty_like(z)
     dtrial = np.empty_like(z)
+    quadratic = 0  # steps taken with the correction below _QUADRATIC
     for it in range(max_iterations):
         if not math.isfinite(norm):
             return 2, it, norm
@@ -558,6 +618,15 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
                 z[i] += dz[i]
             _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi)
             return 0, it + 1, norm
+        if norm < _QUADRATIC:
+            quadratic += 1
+            if quadratic > _STALL_STEPS:
+                # a quadratic iteration goes from _QUADRATIC to below tol in
+                # two steps: a correction that stays above it is round-off
+                # amplified by the conditioning (a dilute layer, or the
+                # velocity peak with strong shear thinning: dw/dR changes
+                # sign there); the error estimate judges the iterate
+                return 5, it, norm
         lam = min(1.0, 2.0 * lam)
         while True:
             for i in range(z.size):
@@ -580,11 +649,13 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
                 if math.isfinite(rt):
                     if rt <= (1.0 - 0.25 * lam) * res:
                         break
-                    if lam == 1.0 and norm < 1e-6:
+                    if lam == 1.0 and norm < _QUADRATIC:
                         break  # the quadratic phase: the residual is at round-off
             lam *= 0.5
             if lam < min_damping:
-                return 3, it + 1, norm
+                # deep in the quadratic basin, a residual that no step
+                # reduces is round-off (as the stall above)
+                return (5 if norm < _STALL_NORM else 3), it + 1, norm
         z[:] = trial
         dz[:] = dtrial
         res = rt
@@ -674,49 +745,110 @@ def _shear_rate(f, w0, B31, B32, k):
 def _local_solve(R, c1, c2, coef, w, phi):
     """Solve tau(w, phi) = c1 + gx R and Tyy(w, phi) = c2 - gy R at each node.
 
-    Along tau = const, Tyy is strictly decreasing in phi (its derivative is
-    det / tau_w < 0, ``docs/steady.md``), so phi is found by a bracketed
-    Newton iteration with bisection, w by :func:`_shear_rate` for each trial
-    phi. ``w`` and ``phi`` hold the first guesses and are overwritten.
-    Returns False if some node has no solution with 0 < phi < 1e6.
+    A joint Newton iteration in (w, phi) (:func:`_joint`) from the node's
+    given values first (warm values converge in one to three steps), then
+    from the solution of the node before it (the equations change smoothly
+    from node to node: a cold first guess is far off at most nodes), and
+    where both fail the bracketed solve of :func:`_bracketed_solve`. ``w``
+    and ``phi`` hold the first guesses and are overwritten. Returns False if
+    some node has no solution with 0 < phi < 1e6.
     """
-    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    B31, B32, k = coef[0], coef[1], coef[2]
+    gx, gy = coef[8], coef[9]
     for i in range(R.size):
         tt = c1 + gx * R[i]
         TT = c2 - gy * R[i]
-        lo, hi = 0.0, math.inf
-        ph = phi[i] if phi[i] > 0 else 0.5
-        wi = w[i]
-        ok = False
-        for _ in range(200):
-            m = ph + ph * ph
-            wi = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
-            t = model.tau_derivs(wi, ph, B31, B32, k)
-            T = model.Tyy_derivs(wi, ph, Bp, Br, c, S, phi_c)
-            g = T[0] - TT
-            if g > 0:
-                lo = ph
-            else:
-                hi = ph
-            dg = (t[1] * T[2] - t[2] * T[1]) / t[1]
-            pn = ph - g / dg
-            # converged: a step at round-off, or the bracket down to a few ulp
-            if abs(pn - ph) <= 1e-14 * ph or hi - lo <= 4e-16 * ph:
-                # quadratic convergence: the step just taken is at round-off
-                ph = pn
-                ok = True
-                break
-            if not lo < pn < hi:
-                pn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * ph + 1.0
-            if pn > 1e6:
-                break
-            ph = pn
-        if not ok:
+        ok, wi, ph = _joint(tt, TT, coef, w[i], phi[i])
+        if not ok and i > 0:
+            ok, wi, ph = _joint(tt, TT, coef, w[i - 1], phi[i - 1])
+        if ok:
+            # w exact for this phi, as the bracketed solve returns it
+            w[i] = _shear_rate(tt / (2.0 * (ph + ph * ph)), wi, B31, B32, k)
+            phi[i] = ph
+        elif not _bracketed_solve(tt, TT, coef, w, phi, i):
             return False
-        m = ph + ph * ph
-        w[i] = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
-        phi[i] = ph
     return True
+
+
+@numba.njit(cache=True)
+def _joint(tt, TT, coef, wi, ph):
+    """Newton's iteration on tau(w, phi) = tt, Tyy(w, phi) = TT from (wi, ph):
+    (converged, w, phi). It gives up at once on steps that do not contract
+    (far from the root: Tyy is not monotone in phi at fixed w)."""
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    if not (ph > 0 and math.isfinite(wi)):
+        return False, wi, ph
+    last = math.inf
+    for _ in range(_JOINT_ITERATIONS):
+        t = model.tau_derivs(wi, ph, B31, B32, k)
+        T = model.Tyy_derivs(wi, ph, Bp, Br, c, S, phi_c)
+        det = t[1] * T[2] - t[2] * T[1]
+        r1, r2 = t[0] - tt, T[0] - TT
+        dw = (T[2] * r1 - t[2] * r2) / det
+        dp = (t[1] * r2 - T[1] * r1) / det
+        if not (math.isfinite(dw) and math.isfinite(dp)):
+            return False, wi, ph
+        if dp >= 0.5 * ph:
+            # phi stays positive: at most halved
+            scale = 0.5 * ph / dp
+            dw *= scale
+            dp *= scale
+        wi -= dw
+        ph -= dp
+        # quadratic convergence: the error after this step is ~ its square
+        if abs(dp) <= _JOINT_TOL * ph and abs(dw) <= _JOINT_TOL * abs(wi):
+            return True, wi, ph
+        step = abs(dp) / ph
+        if step > 0.5 * last:
+            return False, wi, ph
+        last = step
+    return False, wi, ph
+
+
+#: steps of the joint (w, phi) Newton iteration before the bracketed solve
+_JOINT_ITERATIONS = 8
+#: relative step of the joint iteration that ends it (then at round-off)
+_JOINT_TOL = 1e-8
+
+
+@numba.njit(cache=True)
+def _bracketed_solve(tt, TT, coef, w, phi, i):
+    """The local solve at node i by a bracketed Newton iteration in phi.
+
+    Along tau = const, Tyy is strictly decreasing in phi (its derivative is
+    det / tau_w < 0, ``docs/steady.md``), so phi is found by a bracketed
+    Newton iteration with bisection, w by :func:`_shear_rate` for each trial
+    phi. Returns False if there is no solution with 0 < phi < 1e6.
+    """
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    lo, hi = 0.0, math.inf
+    ph = phi[i] if phi[i] > 0 else 0.5
+    wi = w[i] if math.isfinite(w[i]) else 0.0
+    for _ in range(200):
+        m = ph + ph * ph
+        wi = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
+        t = model.tau_derivs(wi, ph, B31, B32, k)
+        T = model.Tyy_derivs(wi, ph, Bp, Br, c, S, phi_c)
+        g = T[0] - TT
+        if g > 0:
+            lo = ph
+        else:
+            hi = ph
+        dg = (t[1] * T[2] - t[2] * T[1]) / t[1]
+        pn = ph - g / dg
+        # converged: a step at round-off, or the bracket down to a few ulp
+        if abs(pn - ph) <= 1e-14 * ph or hi - lo <= 4e-16 * ph:
+            # quadratic convergence: the step just taken is at round-off
+            m = pn + pn * pn
+            w[i] = _shear_rate(tt / (2.0 * m), wi, B31, B32, k)
+            phi[i] = pn
+            return True
+        if not lo < pn < hi:
+            pn = 0.5 * (lo + hi) if hi < math.inf else 2.0 * ph + 1.0
+        if pn > 1e6:
+            return False
+        ph = pn
+    return False
 
 
 @numba.njit(cache=True)
@@ -775,11 +907,11 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
             rhs[a, 0] = -r + left * x[0, s]
             rhs[a, 1] = c1col + left * x[1, s]
             rhs[a, 2] = c2col + left * x[2, s]
-        sol = np.linalg.solve(B, rhs)
+        _solve_small(B, rhs)
         for a in range(p):
-            x[0, s + a + 1] = sol[a, 0]
-            x[1, s + a + 1] = sol[a, 1]
-            x[2, s + a + 1] = sol[a, 2]
+            x[0, s + a + 1] = rhs[a, 0]
+            x[1, s + a + 1] = rhs[a, 1]
+            x[2, s + a + 1] = rhs[a, 2]
     ru = 0.0
     for i in range(M):
         ru += weights[i] * w[i]
@@ -805,6 +937,82 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
     dz[3 * M] = dc1
     dz[3 * M + 1] = dc2
     return max(res, abs(ru))
+
+
+@numba.njit(cache=True)
+def _solve_small(B, rhs):
+    """B x = rhs by Gaussian elimination with partial pivoting, in place
+    (rhs becomes x; B is overwritten). For the p x p element blocks of
+    :func:`_reduced_step`, where LAPACK's call and copies cost more than the
+    elimination itself."""
+    n = B.shape[0]
+    r = rhs.shape[1]
+    for j in range(n):
+        piv = j
+        big = abs(B[j, j])
+        for i in range(j + 1, n):
+            if abs(B[i, j]) > big:
+                big, piv = abs(B[i, j]), i
+        if piv != j:
+            for c in range(n):
+                B[j, c], B[piv, c] = B[piv, c], B[j, c]
+            for c in range(r):
+                rhs[j, c], rhs[piv, c] = rhs[piv, c], rhs[j, c]
+        d = B[j, j]
+        for i in range(j + 1, n):
+            f = B[i, j] / d
+            if f != 0.0:
+                for c in range(j + 1, n):
+                    B[i, c] -= f * B[j, c]
+                for c in range(r):
+                    rhs[i, c] -= f * rhs[j, c]
+    for j in range(n - 1, -1, -1):
+        for c in range(r):
+            v = rhs[j, c]
+            for k in range(j + 1, n):
+                v -= B[j, k] * rhs[k, c]
+            rhs[j, c] = v / B[j, j]
+
+
+@numba.njit(cache=True)
+def _residual_kernel(z, M, coef, N, H, weights, p, out):
+    """The rows of :meth:`Problem.residual` into out."""
+    B31, B32, k, Bp, Br, c, S, phi_c, gx, gy = coef
+    R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
+    c1, c2 = z[3 * M], z[3 * M + 1]
+    for i in range(M):
+        out[i] = model.tau_derivs(w[i], phi[i], B31, B32, k)[0] - c1 - gx * R[i]
+        T = model.Tyy_derivs(w[i], phi[i], Bp, Br, c, S, phi_c)[0]
+        out[M + i] = T - c2 + gy * R[i]
+    out[2 * M] = R[0] - 2.0 * N
+    for e in range(H.shape[0]):
+        s = e * p
+        for a in range(p):
+            r = R[s + a + 1] - R[s]
+            for b in range(p + 1):
+                r += H[e, a, b] * phi[s + b]
+            out[2 * M + 1 + s + a] = r
+    out[3 * M] = R[M - 1]
+    u = 0.0
+    for i in range(M):
+        u += weights[i] * w[i]
+    out[3 * M + 1] = u
+
+
+@numba.njit(cache=True)
+def _velocity_kernel(w, H, out):
+    """U at the nodes into out: element by element, the integral of w's
+    interpolant from the element's start (``H``, as in
+    :func:`_reduced_step`) added to U there."""
+    m, p = H.shape[0], H.shape[1]
+    out[0] = 0.0
+    for e in range(m):
+        s = e * p
+        for a in range(p):
+            v = 0.0
+            for b in range(p + 1):
+                v += H[e, a, b] * w[s + b]
+            out[s + a + 1] = out[s] + v
 
 
 @numba.njit(cache=True)
@@ -930,55 +1138,81 @@ def _peak(
     a node spacing from the true peak, often more than half the feature's
     width: the mesh fitted to it would be re-fitted once more.
     """
-    p = mesh.degree
-    x, _, bw = reference_element(p)
-    nodes, edges = mesh.nodes, mesh.edges
-    e0, j0 = divmod(min(g, mesh.size - 2), p)
-    if g == mesh.size - 1:
-        e0, j0 = mesh.elements - 1, p
-    best = (float(nodes[g]), float(curv[e0, j0]), float(slope[e0, j0]))
-    a, b = nodes[max(g - 1, 0)], nodes[min(g + 1, mesh.size - 1)]
-    for e in np.flatnonzero((edges[:-1] < b) & (edges[1:] > a)):
+    x, _, bw = reference_element(mesh.degree)
+    out = np.empty(3)
+    _peak_kernel(
+        mesh.edges,
+        mesh.nodes,
+        mesh.degree,
+        x,
+        bw,
+        np.ascontiguousarray(curv),
+        np.ascontiguousarray(slope),
+        g,
+        _PEAK_SAMPLES,
+        out,
+    )
+    return float(out[0]), float(out[1]), float(out[2])
+
+
+@numba.njit(cache=True)
+def _peak_kernel(edges, nodes, p, x, bw, curv, slope, g, samples, out):
+    """The search of :func:`_peak`: ``samples`` points per node interval on
+    each element between nodes g - 1 and g + 1; out = (y, curv, slope)."""
+    M = nodes.size
+    e0, j0 = divmod(min(g, M - 2), p)
+    if g == M - 1:
+        e0, j0 = edges.size - 2, p
+    out[0], out[1], out[2] = nodes[g], curv[e0, j0], slope[e0, j0]
+    a, b = nodes[max(g - 1, 0)], nodes[min(g + 1, M - 1)]
+    for e in range(edges.size - 1):
+        if not (edges[e] < b and edges[e + 1] > a):
+            continue
         lo, hi = max(a, edges[e]), min(b, edges[e + 1])
-        t = np.linspace(lo, hi, _PEAK_SAMPLES + 1)
-        m = _interp_matrix(
-            x, bw, (2.0 * t - edges[e] - edges[e + 1]) / np.diff(edges)[e]
-        )
-        cv = m @ curv[e]
-        k = int(np.argmax(np.abs(cv)))
-        if abs(cv[k]) > abs(best[1]):
-            best = (float(t[k]), float(cv[k]), float(m[k] @ slope[e]))
-    return best
+        for q in range(samples + 1):
+            t = lo + (hi - lo) * q / samples
+            s = (2.0 * t - edges[e] - edges[e + 1]) / (edges[e + 1] - edges[e])
+            cv, sl, den, hit = 0.0, 0.0, 0.0, -1
+            for i in range(p + 1):
+                if s == x[i]:
+                    hit = i
+                    break
+                c = bw[i] / (s - x[i])
+                den += c
+                cv += c * curv[e, i]
+                sl += c * slope[e, i]
+            if hit >= 0:
+                cv, sl = curv[e, hit], slope[e, hit]
+            else:
+                cv, sl = cv / den, sl / den
+            if abs(cv) > abs(out[1]):
+                out[0], out[1], out[2] = t, cv, sl
 
 
 def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
     """Edges at each feature, graded geometrically away from it; walls as edges."""
-    edges = [-1.0, 1.0]
+    edges = {-1.0, 1.0}
     for yc, width in features:
-        edges.append(yc)
+        edges.add(yc)
         d = width
         while d < 2.0:
-            edges.extend([yc - d, yc + d])
+            edges.update((max(-1.0, yc - d), min(1.0, yc + d)))
             d *= _GRADING
-    e = np.unique(np.clip(edges, -1.0, 1.0))
+    e = sorted(edges)
     # drop edges closer than a quarter width to a wall (a sliver element)
+    tiny = 0.25 * min(w for _, w in features) if features else 0.0
     keep = [e[0]]
-    for v in e[1:]:
-        tiny = min(w for _, w in features) * 0.25 if features else 0.0
-        if v - keep[-1] > tiny or v == 1.0:
+    for v in e[1:-1]:
+        if v - keep[-1] > tiny:
             keep.append(v)
-        elif v == 1.0:
-            keep[-1] = 1.0
-    e = np.array(keep)
-    if e[-1] != 1.0:
-        e[-1] = 1.0
-    if len(e) > 2 and e[-1] - e[-2] < 1e-12:
-        e = np.delete(e, -2)
+    if len(keep) > 1 and 1.0 - keep[-1] < 1e-12:
+        keep.pop()
+    keep.append(1.0)
     # cap the element size
-    out = [e[0]]
-    for a, b in zip(e[:-1], e[1:], strict=True):
-        n = int(math.ceil((b - a) / _H_MAX - 1e-12))
-        out.extend(a + (b - a) * np.arange(1, n + 1) / n)
+    out = [-1.0]
+    for a, b in zip(keep[:-1], keep[1:], strict=True):
+        n = math.ceil((b - a) / _H_MAX - 1e-12)
+        out.extend(a + (b - a) * i / n for i in range(1, n + 1))
     out[-1] = 1.0
     return Mesh(np.array(out), degree)
 
@@ -1032,26 +1266,42 @@ def element_differences(
 ) -> np.ndarray:
     """Per element of a (a and b share edges): max(|dU| / max|U_b|, |dphi|) at
     b's nodes and the midpoints between them."""
-    y = _with_midpoints(b.mesh.nodes)
-    Ua, pa = a.profiles(za, y)
-    Ub, pb = b.profiles(zb, y)
-    umax = float(np.max(np.abs(Ub)))
-    dU = np.abs(Ua - Ub) / umax if umax > 0 else np.zeros_like(y)
-    d = np.maximum(dU, np.abs(pa - pb))
-    # y is sorted: element e holds the points from its left edge to its right
-    # edge, both included (a point on an edge belongs to both elements)
-    edges = a.mesh.edges
-    lo = np.searchsorted(y, edges[:-1], side="left")
-    hi = np.searchsorted(y, edges[1:], side="right")
-    out = np.zeros(a.mesh.elements)
-    has = hi > lo
-    if np.any(has):
-        # a running maximum, restarted at each element's first point
-        out[has] = np.maximum.reduceat(d, lo[has])
-        # reduceat stops at the next start; add each element's own last point
-        # (its right edge, shared with the next element)
-        out[has] = np.maximum(out[has], d[hi[has] - 1])
-    return out
+    # every element maps the same reference points: b's Lobatto points and
+    # the midpoints between them, (2 q + 1) per element, edges included
+    pa, pb = a.mesh.degree, b.mesh.degree
+    va = _on_elements(
+        a.mesh,
+        np.vstack([a.velocity(za), a.split(za)[2]]),
+        _resampling(pa, pb, True),
+    )
+    vb = _on_elements(
+        b.mesh,
+        np.vstack([b.velocity(zb), b.split(zb)[2]]),
+        _resampling(pb, pb, True),
+    )
+    umax = float(np.max(np.abs(vb[0])))
+    dU = np.max(np.abs(va[0] - vb[0]), axis=1)
+    dphi = np.max(np.abs(va[1] - vb[1]), axis=1)
+    return np.maximum(dU / umax, dphi) if umax > 0 else dphi
+
+
+@functools.lru_cache(maxsize=64)
+def _resampling(p: int, q: int, midpoints: bool) -> np.ndarray:
+    """The matrix from values at the Lobatto points of degree p to those of
+    degree q (and the midpoints between them), on the reference element."""
+    x, _, bw = reference_element(p)
+    t = reference_element(q)[0]
+    m = _interp_matrix(x, bw, _with_midpoints(t) if midpoints else t)
+    m.flags.writeable = False  # shared through the cache
+    return m
+
+
+def _on_elements(mesh: Mesh, values: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """(k, elements, points) of k fields' node values (k, M) mapped on each
+    element by a reference matrix (points, p + 1)."""
+    p, m = mesh.degree, mesh.elements
+    idx = (np.arange(m) * p)[:, None] + np.arange(p + 1)[None, :]
+    return values[:, idx] @ matrix.T
 
 
 def _with_midpoints(y: np.ndarray) -> np.ndarray:
@@ -1091,6 +1341,9 @@ class Solution:
         newton_iterations: Newton iterations of every solve together.
         continuation_steps: continuation solves (0 if the direct solve worked).
         levels: meshes solved on (the error estimate's included).
+        reached: whether ``error_estimate`` is below the tolerance (False:
+            Newton's corrections stalled at round-off and the estimate
+            stopped falling above it).
     """
 
     problem: Problem
@@ -1099,6 +1352,7 @@ class Solution:
     newton_iterations: int = 0
     continuation_steps: int = 0
     levels: int = 0
+    reached: bool = True
 
 
 def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats):
@@ -1139,6 +1393,10 @@ def _direct(params: Params, stats, degree: int = _DEGREE) -> tuple[Problem, np.n
                 problem,
                 first_guess(problem, params, shape),
                 params,
+                # to round-off, as every level: the features, and so the
+                # meshes, must be smooth functions of the parameters (a cold
+                # solve stopped at a correction of 1e-4 put noise into the
+                # finite differences of solve_steady in the parameters)
                 max_iterations=_COLD_ITERATIONS,
                 stats=stats,
             )
@@ -1185,15 +1443,14 @@ def _continued(
 
 def solve_z(
     params: Params,
-    tol: float = 1e-10,
+    settings: SteadySettings | float | None = None,
     *,
-    max_nodes: int = 200_000,
-    continuation: bool = True,
     initial: tuple[Problem, np.ndarray] | None = None,
     first_guess: Callable[[Params, dict, int, int], tuple[Problem, np.ndarray]]
     | None = None,
+    **overrides,
 ) -> Solution:
-    """The adaptive collocation solve of ``params`` to the error ``tol``.
+    """The adaptive collocation solve of ``params`` to the error ``settings.tol``.
 
     A cold Newton solve on a uniform mesh (or ``initial``'s solution) locates
     the features; meshes fitted to them are solved next; then the degree is
@@ -1201,87 +1458,159 @@ def solve_z(
     which is the error estimate of the lower one, is below ``tol``. Elements
     that still dominate after degree 24 are split instead.
 
+    Args:
+        params: the parameters.
+        settings: the :class:`~granpde.SteadySettings` (``tol``, ``max_nodes``,
+            ``continuation``; default ``SteadySettings()``); a number is a
+            shorthand for ``SteadySettings(tol=number)``.
+        initial: (problem, z) of a neighbouring solution, tried first.
+        first_guess: the last resort, ``first_guess(params, stats, degree,
+            max_nodes) -> (problem, z)`` (solve_steady passes solve_bvp's
+            solution at a loose tolerance).
+        **overrides: fields of :class:`~granpde.SteadySettings`.
+
+    Returns:
+        The :class:`Solution`; ``reached`` is False where Newton's corrections
+        stalled at round-off and the estimate stopped falling above ``tol``
+        (it is then the estimate of the best level).
+
     Raises:
         CollocationError: with ``status`` 1 (node limit), 2, 3 or 4 (see
             :class:`granpde.steady.SteadyStateError`), ``nodes`` and
             ``continuation_steps`` attributes.
+        SettingsError: a bad setting; TypeError: ``settings`` of another type.
     """
+    s = _collocation_settings(settings, overrides)
     stats: dict = {}
-    problem = z = None
+    degree = _DEGREE if s.tol >= 1e-8 else _DEGREE + _DEGREE_STEP
+    problem, z = _start(params, s, stats, degree, initial, first_guess)
+    try:
+        return _refine(params, s, stats, problem, z)
+    except CollocationError as err:
+        # a Newton failure on a refined mesh: the nodes of that mesh
+        if not hasattr(err, "nodes"):
+            err.nodes = stats.get("nodes", problem.M)
+            err.continuation_steps = stats.get("continuation", 0)
+        raise
+
+
+def _collocation_settings(settings, overrides: dict) -> SteadySettings:
+    """The SteadySettings of :func:`solve_z` (method collocation)."""
+    if settings is None:
+        s = SteadySettings()
+    elif isinstance(settings, SteadySettings):
+        s = settings
+    elif isinstance(settings, int | float) and not isinstance(settings, bool):
+        s = SteadySettings(tol=float(settings))
+    else:
+        msg = (
+            f"settings must be a granpde.SteadySettings or a tol, "
+            f"got {type(settings).__name__}"
+        )
+        raise TypeError(msg)
+    if overrides:
+        s = s.replace(**overrides)
+    return s if s.method == "collocation" else s.replace(method="collocation")
+
+
+def _start(params, s: SteadySettings, stats, degree, initial, first_guess):
+    """(problem, z) on meshes fitted to the features: from ``initial``, cold,
+    by continuation, or from ``first_guess``, the first that converges."""
     failure = None
     if initial is not None:
         try:
             old, zo = initial
             problem = make_problem(params, old.mesh)
             z = newton(problem, zo.copy(), params, stats=stats)
-            problem, z = _adapted(problem, z, params, old.mesh.degree, stats)
+            return _adapted(problem, z, params, old.mesh.degree, stats)
         except CollocationError:
-            problem = z = None
-    degree = _DEGREE if tol >= 1e-8 else _DEGREE + _DEGREE_STEP
-    if problem is None:
-        try:
-            problem, z = _direct(params, stats, degree)
-        except CollocationError as err:
-            failure = err
-    if problem is None and continuation:
+            pass
+    try:
+        return _direct(params, stats, degree)
+    except CollocationError as err:
+        failure = err
+    if s.continuation:
         try:
             out = _continued(params, stats, degree)
         except CollocationError as err:
             out, failure = None, err
         if out is not None:
-            problem, z = out
-    if problem is None and continuation and first_guess is not None:
-        # last resort: the caller's first guess (solve_steady passes solve_bvp's
-        # solution at a loose tolerance)
-        try:
-            problem, z = first_guess(params, stats, degree, max_nodes)
-        except CollocationError as err:
-            failure = err
-    if problem is None:
-        err = failure or CollocationError("continuation did not reach the target", 3)
-        err.nodes = 0
-        err.continuation_steps = stats.get("continuation", 0)
-        raise err
+            return out
+        if first_guess is not None:
+            try:
+                return first_guess(params, stats, degree, s.max_nodes)
+            except CollocationError as err:
+                failure = err
+    err = failure or CollocationError("continuation did not reach the target", 3)
+    err.nodes = 0
+    err.continuation_steps = stats.get("continuation", 0)
+    raise err
+
+
+#: refinement levels without halving the estimate after which, once Newton's
+#: corrections have stalled at round-off, the estimate is taken as its floor
+_STAGNANT_LEVELS = 4
+#: the largest estimate accepted as a round-off floor (above: refine on, up
+#: to the node limit)
+_FLOOR = 1e-6
+
+
+def _refine(params, s: SteadySettings, stats, problem, z) -> Solution:
+    """Degree raised, then elements split, until the estimate is below tol."""
+    best, stale = None, 0
     while True:
         mesh = problem.mesh
-        if mesh.elements * (mesh.degree + _DEGREE_STEP) + 1 > max_nodes:
-            err = CollocationError(
-                f"the error estimate needs more than max_nodes={max_nodes} nodes", 1
-            )
+        if mesh.elements * (mesh.degree + _DEGREE_STEP) + 1 > s.max_nodes:
+            msg = f"the error estimate needs more than max_nodes={s.max_nodes} nodes"
+            err = CollocationError(msg, 1)
             err.nodes, err.continuation_steps = mesh.size, stats.get("continuation", 0)
             raise err
         fine = make_problem(params, Mesh(mesh.edges, mesh.degree + _DEGREE_STEP))
+        stats["nodes"] = fine.M
         zf = newton(fine, problem.transfer(z, fine), params, stats=stats)
         stats["levels"] = stats.get("levels", 0) + 1
-        diff = element_differences(problem, z, fine, zf)
-        est = float(np.max(diff))
-        if est <= tol:
-            break
-        # elements whose coefficients decay too slowly to reach tol below the
-        # maximum degree (an unresolved corner inside them) are split now:
-        # raising the degree of every element first would cost a level per
-        # step and not resolve them
-        slow = np.flatnonzero(_needed_degree(fine, zf, tol) > _MAX_DEGREE)
-        if mesh.degree + _DEGREE_STEP <= _MAX_DEGREE and slow.size == 0:
-            problem, z = fine, zf
-            continue
-        if slow.size:
-            bad = slow
+        est = float(np.max(element_differences(problem, z, fine, zf)))
+        if est <= s.tol:
+            return _solution(problem, z, est, stats)
+        if best is None or est < 0.5 * best[0]:
+            best, stale = (est, problem, z), 0
         else:
-            # split the elements that do not resolve their own part: the
-            # errors of U and R (so phi) are cumulative, integrals of local
-            # errors, and would mark every element downstream of a bad one;
-            # the Chebyshev tail of each element's phi and w is local
-            local = _tails(problem, z)
-            # the elements above tol / 10 and, in any case, the worst ones
-            bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
-        mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
-        edges = _at_peak(
-            problem, z, params, np.sort(np.concatenate([mesh.edges, mids]))
-        )
-        new = make_problem(params, Mesh(edges, mesh.degree))
-        z = newton(new, problem.transfer(z, new), params, stats=stats)
-        problem = new
+            stale += 1
+        if stats.get("stalled") and stale >= _STAGNANT_LEVELS and best[0] <= _FLOOR:
+            # round-off amplified by the conditioning bounds the error: the
+            # best level, honestly estimated, is as good as it gets
+            return _solution(best[1], best[2], best[0], stats, reached=False)
+        problem, z = _next_mesh(params, s.tol, stats, problem, z, fine, zf)
+
+
+def _next_mesh(params, tol, stats, problem, z, fine, zf):
+    """The next level: the finer degree, or elements split (those that decay
+    too slowly to reach tol below the maximum degree at once)."""
+    mesh = problem.mesh
+    # elements whose coefficients decay too slowly to reach tol below the
+    # maximum degree (an unresolved corner inside them) are split now:
+    # raising the degree of every element first would cost a level per
+    # step and not resolve them
+    slow = np.flatnonzero(_needed_degree(fine, zf, tol) > _MAX_DEGREE)
+    if mesh.degree + _DEGREE_STEP <= _MAX_DEGREE and slow.size == 0:
+        return fine, zf
+    if slow.size:
+        bad = slow
+    else:
+        # split the elements that do not resolve their own part: the
+        # errors of U and R (so phi) are cumulative, integrals of local
+        # errors, and would mark every element downstream of a bad one;
+        # the Chebyshev tail of each element's phi and w is local
+        local = _tails(problem, z)
+        # the elements above tol / 10 and, in any case, the worst ones
+        bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
+    mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
+    edges = _at_peak(problem, z, params, np.sort(np.concatenate([mesh.edges, mids])))
+    new = make_problem(params, Mesh(edges, mesh.degree))
+    return new, newton(new, problem.transfer(z, new), params, stats=stats)
+
+
+def _solution(problem, z, est, stats, reached: bool = True) -> Solution:
     return Solution(
         problem,
         z,
@@ -1289,6 +1618,7 @@ def solve_z(
         stats.get("newton", 0),
         stats.get("continuation", 0),
         stats.get("levels", 0),
+        reached,
     )
 
 
