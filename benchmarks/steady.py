@@ -361,7 +361,7 @@ def stress(quick: bool) -> int:
     from granpde.case import classify_steady
     from granpde.params import PhysicalRangeWarning
     from granpde.steady import ToleranceWarning
-    from granpde.stress import STEADY, _params, sample_cases
+    from granpde.stress import STEADY, case_params, sample_cases
 
     print(environment(1))
     cases = sample_cases(60 if quick else 200)
@@ -370,7 +370,7 @@ def stress(quick: bool) -> int:
     counts = {m: collections.Counter() for m in methods}
     runs = []
     for values in cases:
-        p = _params(values)
+        p = case_params(values)
         for method in methods:
             t0 = time.perf_counter()
             with warnings.catch_warnings():

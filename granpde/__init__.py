@@ -30,6 +30,7 @@ _EXPORTS = {
     "IgnoredOptionWarning": "settings",
     "solve_steady": "steady",
     "SteadyStateError": "steady",
+    "ToleranceWarning": "steady",
     "relax": "relax",
     "RelaxationError": "errors",
     "RelaxationInterrupted": "errors",

@@ -179,11 +179,7 @@ class CollocationSteady:
         initial = None if z0 is None or self.problem is None else (self.problem, z0)
         try:
             sol = self._col.solve_z(
-                params,
-                self.mesh_tol,
-                max_nodes=s.max_nodes,
-                continuation=s.continuation,
-                initial=initial,
+                params, s.replace(tol=self.mesh_tol), initial=initial
             )
         except self._col.CollocationError as err:
             raise NumericalError(str(err)) from err
@@ -225,9 +221,7 @@ class CollocationSteady:
         try:
             sol = self._col.solve_z(
                 params,
-                self.mesh_tol,
-                max_nodes=s.max_nodes,
-                continuation=False,
+                s.replace(tol=self.mesh_tol, continuation=False),
                 initial=(self.problem, z_guess if z is None else z),
             )
         except self._col.CollocationError as err:

@@ -38,7 +38,15 @@ from .plotting import plot_stress_map
 from .settings import RelaxSettings, SteadySettings
 from .stability import stability
 
-__all__ = ["LEVELS", "COLUMNS", "sample_cases", "run_batch", "run_stress", "report"]
+__all__ = [
+    "LEVELS",
+    "COLUMNS",
+    "sample_cases",
+    "run_batch",
+    "run_stress",
+    "report",
+    "case_params",
+]
 
 LEVELS: dict[str, list[float]] = {
     "S": [100.0, 1000.0, 3000.0],
@@ -51,7 +59,13 @@ LEVELS: dict[str, list[float]] = {
 }
 
 
-def _params(values: dict) -> Params:
+def case_params(values: dict) -> Params:
+    """The parameters of one stress case (a dict of :data:`LEVELS` keys).
+
+    ``c_normal`` sets M2 = c_normal - 2 M1 at the default M1; the other keys
+    are :class:`~granpde.Params` fields. Corners outside the physical range
+    are built without a warning: they are there on purpose.
+    """
     changes = dict(values)
     c = changes.pop(C_NORMAL, None)
     if c is not None:
@@ -117,7 +131,7 @@ def run_batch(batch: list[dict], steady: SteadySettings, relax: RelaxSettings) -
         with warnings.catch_warnings():
             # recorded as the outcome "phi leaves [0, 1]"
             warnings.simplefilter("ignore", PhysicalRangeWarning)
-            case = run_case(_params(values), steady, relax, progress=False)
+            case = run_case(case_params(values), steady, relax, progress=False)
         row = dict(values)
         row.update(case.row)  # the row's own keys (granpde.case.ROW)
         row["growth_rate"] = _growth_rate(case, relax)

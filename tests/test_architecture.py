@@ -143,3 +143,116 @@ def test_no_module_re_exports_another_modules_names():
         if stray:
             foreign[name] = stray
     assert foreign == {}
+
+
+#: the most code lines (docstring, comments and blank lines excluded) a function
+#: of granpde/ may have; longer ones hold more than one job
+MAX_FUNCTION_LINES = 80
+
+
+def code_lines(node: ast.FunctionDef | ast.AsyncFunctionDef, lines: list[str]) -> int:
+    """Lines of a function's body that hold code (its docstring left out)."""
+    body = node.body
+    start = body[0].lineno
+    first = body[0]
+    if (
+        isinstance(first, ast.Expr)
+        and isinstance(first.value, ast.Constant)
+        and isinstance(first.value.value, str)
+    ):
+        start = first.end_lineno + 1
+    text = lines[start - 1 : node.end_lineno]
+    return sum(1 for line in text if line.strip() and not line.strip().startswith("#"))
+
+
+def long_functions(source: str, limit: int = MAX_FUNCTION_LINES) -> list[str]:
+    """``name (n lines)`` of every function of ``source`` above ``limit``."""
+    tree, lines = ast.parse(source), source.splitlines()
+    return [
+        f"{node.name} ({code_lines(node, lines)} lines)"
+        for node in ast.walk(tree)
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)
+        and code_lines(node, lines) > limit
+    ]
+
+
+def test_no_function_is_longer_than_the_limit():
+    found = {
+        str(path.relative_to(ROOT)): long
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if (long := long_functions(path.read_text()))
+    }
+    assert found == {}
+
+
+def test_the_length_check_counts_code_only():
+    body = "\n".join(f"    x{i} = {i}" for i in range(5))
+    source = f'def f():\n    """Doc.\n\n    More.\n    """\n    # why\n\n{body}\n'
+    assert long_functions(source, limit=5) == []
+    assert long_functions(source, limit=4) == ["f (5 lines)"]
+
+
+#: private names of granpde a test may use: the version module pyproject reads
+ALLOWED_PRIVATE = {"_version"}
+
+
+def private_uses(tree: ast.Module) -> list[str]:
+    """granpde names with a leading underscore that a test imports or reads.
+
+    Tests pin behaviour, not internals: a private name may change with no
+    notice, and a test that pins it fails for the wrong reason.
+    """
+
+    def private(name: str) -> bool:
+        return (
+            name.startswith("_")
+            and not name.startswith("__")
+            and name not in ALLOWED_PRIVATE
+        )
+
+    modules: set[str] = set()  # local names bound to granpde modules
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] == "granpde":
+                    modules.add(alias.asname or "granpde")
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith(
+            "granpde"
+        ):
+            for alias in node.names:
+                if private(alias.name):
+                    found.append(f"{node.module}.{alias.name}")
+                # a submodule imported by name (from granpde import plotting)
+                elif node.module == "granpde" and alias.name.islower():
+                    modules.add(alias.asname or alias.name)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and private(node.attr):
+            base = node.value
+            while isinstance(base, ast.Attribute):
+                base = base.value
+            if isinstance(base, ast.Name) and base.id in modules:
+                found.append(f"{ast.unparse(node)}")
+    return found
+
+
+def test_tests_use_no_private_names_of_granpde():
+    found = {
+        path.name: uses
+        for path in sorted((ROOT / "tests").glob("*.py"))
+        if (uses := private_uses(ast.parse(path.read_text())))
+    }
+    assert found == {}
+
+
+def test_the_private_name_check_sees_imports_and_attributes():
+    source = (
+        "import granpde.collocation as C\n"
+        "from granpde import plotting\n"
+        "from granpde.steady import _solve, solve_steady\n"
+        "from granpde import _version\n"
+        "C._coef(1)\nplotting._save\nplotting.plot_profiles\nC.__name__\n"
+    )
+    assert sorted(private_uses(ast.parse(source))) == sorted(
+        ["granpde.steady._solve", "C._coef", "plotting._save"]
+    )

@@ -12,7 +12,7 @@ from granpde import collocation as C
 from granpde.params import PhysicalRangeWarning
 from granpde.settings import SettingsError
 from granpde.steady import ToleranceWarning
-from granpde.stress import _params
+from granpde.stress import case_params
 
 
 def test_solve_z_takes_its_settings_from_steady_settings():
@@ -65,7 +65,7 @@ def test_round_off_floor_returns_the_best_level_with_a_warning():
     """At the stalled corner the solve returns a physical profile whose
     estimate is its round-off floor, warns that tol was not reached, and
     agrees with method="bvp" at a tight tolerance."""
-    p = _params(STALLED)
+    p = case_params(STALLED)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PhysicalRangeWarning)
         with pytest.warns(ToleranceWarning, match="tol=1e-10 not reached"):
@@ -132,7 +132,7 @@ DAMPED_STALL = {
 def test_damping_stall_at_round_off_is_not_a_failure():
     """The corner converges (a SteadyStateError before: "damping fell below
     1/256, correction 2.3e-6") and agrees with method="bvp"."""
-    p = _params(DAMPED_STALL)
+    p = case_params(DAMPED_STALL)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ToleranceWarning)
         ds = solve_steady(p, max_nodes=50_000)
