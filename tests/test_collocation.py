@@ -7,6 +7,8 @@ error estimate is checked to bracket the true error.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 import scipy.sparse.linalg as spla
@@ -14,6 +16,7 @@ from test_steady import LINEAR, case, exact_linear
 
 from granpde import (
     Params,
+    PhysicalRangeWarning,
     SteadySettings,
     SteadyStateError,
     compare,
@@ -148,8 +151,11 @@ def test_converged_z_solves_the_collocation_equations():
 @pytest.mark.parametrize("tol", [1e-7, 1e-10])
 def test_matches_closed_form_limit(alpha_deg, tol):
     p = case(alpha_deg=alpha_deg, **LINEAR)
-    ds = solve_steady(p, tol=tol, y=Y)
     U, phi = exact_linear(p, Y)
+    # the linear limit's phi leaves [0, 1] at steep angles: solve_steady says so
+    outside = phi.min() < 0 or phi.max() > 1
+    with pytest.warns(PhysicalRangeWarning) if outside else contextlib.nullcontext():
+        ds = solve_steady(p, tol=tol, y=Y)
     err = error(ds, U, phi)
     est = ds.attrs["error_estimate"]
     assert est <= tol
