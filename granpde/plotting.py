@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
+from pde.tools.parse_duration import parse_duration
 from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import RealtimeInterrupts
 
@@ -638,6 +639,19 @@ def plot_work_precision(
     return _save(fig, path)
 
 
+def _seconds(duration: float | str) -> float:
+    """``duration`` in seconds, read as py-pde's RealtimeInterrupts reads it
+    (NaN where it is not a duration, for the caller's message)."""
+    try:
+        return float(duration)
+    except (TypeError, ValueError):
+        pass
+    try:
+        return parse_duration(str(duration)).total_seconds()
+    except ValueError:
+        return math.nan
+
+
 class FrameInterrupts(RealtimeInterrupts):
     """Interrupts about ``duration`` seconds of computation apart.
 
@@ -654,22 +668,27 @@ class FrameInterrupts(RealtimeInterrupts):
         duration: the computation time between frames [s].
     """
 
-    def __init__(self, duration: float = 0.5, dt_initial: float = 0.01):
+    def __init__(self, duration: float | str = 0.5, dt_initial: float = 0.01):
         """Set the spacing.
 
         Args:
-            duration: seconds of computation between frames (positive).
+            duration: seconds of computation between frames (positive), or a
+                duration as py-pde parses it (``"2"``, ``"0:00:30"``).
             dt_initial: the first spacing in simulation time (positive).
         """
-        if not (math.isfinite(duration) and duration > 0):
-            msg = f"FrameInterrupts: duration={duration!r} must be a positive number"
+        seconds = _seconds(duration)
+        if not (math.isfinite(seconds) and seconds > 0):
+            msg = (
+                f"FrameInterrupts: duration={duration!r} must be a positive "
+                "number of seconds or a duration such as '0:00:30'"
+            )
             raise ValueError(msg)
         if not (math.isfinite(dt_initial) and dt_initial > 0):
             msg = (
                 f"FrameInterrupts: dt_initial={dt_initial!r} must be a positive number"
             )
             raise ValueError(msg)
-        super().__init__(duration, dt_initial=dt_initial)
+        super().__init__(seconds, dt_initial=dt_initial)
         self._target = self.duration
         self._spent = 0.0
 
@@ -723,7 +742,8 @@ class ProfilePlotTracker(TrackerBase):
             out_dir: folder for PNG frames (created when the first is written).
             interrupts: when to plot, any py-pde interrupt specification
                 (default: :class:`FrameInterrupts`, every 0.5 s of
-                computation, first at t = 0.01).
+                computation, first at t = 0.01); a duration string such as
+                ``"2"`` is :class:`FrameInterrupts` of that duration too.
             show: update a window on screen (default: when a display is
                 available and matplotlib's backend is interactive).
             outdir: deprecated name of ``out_dir``.
@@ -733,6 +753,10 @@ class ProfilePlotTracker(TrackerBase):
         )
         if interrupts is None:
             interrupts = FrameInterrupts(0.5, dt_initial=1e-2)
+        elif isinstance(interrupts, str) and not interrupts.startswith("geometric"):
+            # py-pde reads such a string as wall time between frames, frames
+            # included (RealtimeInterrupts): spaced by computation instead
+            interrupts = FrameInterrupts(interrupts, dt_initial=1e-2)
         super().__init__(interrupts=interrupts)
         self.out_dir = None if out_dir is None else Path(out_dir)
         self.show = (

@@ -1,0 +1,50 @@
+"""plotting.FrameInterrupts and the live tracker's interrupts given by the user."""
+
+from __future__ import annotations
+
+import pytest
+from pde.trackers.interrupts import (
+    ConstantInterrupts,
+    FixedInterrupts,
+    GeometricInterrupts,
+)
+
+from granpde import plotting
+
+
+@pytest.mark.parametrize(
+    ("duration", "seconds"), [("2", 2.0), ("0:00:03", 3.0), ("1:30", 90.0), (1, 1.0)]
+)
+def test_frame_interrupts_take_a_duration_as_py_pde_does(duration, seconds):
+    # py-pde's RealtimeInterrupts, which FrameInterrupts extends, takes a
+    # string duration; FrameInterrupts failed on it with math.isfinite's
+    # "must be real number, not str"
+    assert plotting.FrameInterrupts(duration).duration == seconds
+
+
+@pytest.mark.parametrize("duration", ["abc", "", "-1", "0:00:00"])
+def test_frame_interrupts_refuse_a_bad_duration_string_naming_it(duration):
+    with pytest.raises(ValueError, match=rf"FrameInterrupts: duration={duration!r}"):
+        plotting.FrameInterrupts(duration)
+
+
+def test_live_tracker_spaces_a_wall_time_string_by_computation():
+    # a string is py-pde's spelling of "every so many seconds of wall time":
+    # it gets the spacing that leaves a frame's own cost out, like the default
+    # (py-pde's RealtimeInterrupts drew at nearly every step with slow frames)
+    interrupt = plotting.ProfilePlotTracker(interrupts="2", show=False).interrupt
+    assert isinstance(interrupt, plotting.FrameInterrupts)
+    assert interrupt.duration == 2.0
+
+
+@pytest.mark.parametrize(
+    ("spec", "kind"),
+    [
+        (0.5, ConstantInterrupts),
+        ([0.1, 1.0], FixedInterrupts),
+        ("geometric(0.01, 10)", GeometricInterrupts),
+    ],
+)
+def test_live_tracker_keeps_the_other_interrupt_specifications(spec, kind):
+    interrupt = plotting.ProfilePlotTracker(interrupts=spec, show=False).interrupt
+    assert type(interrupt) is kind
