@@ -674,7 +674,9 @@ class FrameInterrupts(RealtimeInterrupts):
         Args:
             duration: seconds of computation between frames (positive), or a
                 duration as py-pde parses it (``"2"``, ``"0:00:30"``).
-            dt_initial: the first spacing in simulation time (positive).
+            dt_initial: the spacing in simulation time the adaptation
+                starts from (positive); the first interrupt is at the
+                start time, and each spacing after it is adapted.
         """
         seconds = _seconds(duration)
         if not (math.isfinite(seconds) and seconds > 0):
@@ -741,8 +743,8 @@ class ProfilePlotTracker(TrackerBase):
         Args:
             out_dir: folder for PNG frames (created when the first is written).
             interrupts: when to plot, any py-pde interrupt specification
-                (default: :class:`FrameInterrupts`, every 0.5 s of
-                computation, first at t = 0.01); a duration string such as
+                (default: :class:`FrameInterrupts`, the initial state, then
+                every 0.5 s of computation); a duration string such as
                 ``"2"`` is :class:`FrameInterrupts` of that duration too.
             show: update a window on screen (default: when a display is
                 available and matplotlib's backend is interactive).

@@ -48,3 +48,19 @@ def test_live_tracker_spaces_a_wall_time_string_by_computation():
 def test_live_tracker_keeps_the_other_interrupt_specifications(spec, kind):
     interrupt = plotting.ProfilePlotTracker(interrupts=spec, show=False).interrupt
     assert type(interrupt) is kind
+
+
+def test_live_tracker_draws_the_initial_state_first():
+    import granpde
+
+    times = []
+
+    class Recording(plotting.ProfilePlotTracker):
+        def handle(self, state, t):
+            times.append(t)
+            super().handle(state, t)
+
+    granpde.relax(n=16, trackers=[Recording(show=False)])
+    # the docstring said "first at t = 0.01": py-pde's interrupts start at
+    # the start time, and the spacing after it is already adapted
+    assert times[0] == 0.0 and len(times) >= 2
