@@ -407,7 +407,7 @@ def branch(
         step: first arclength step (default: |stop - start| / 20 for
             pseudo-arclength continuation, :data:`FAST_MAX_STEP` times
             |stop - start| for the fast part).
-        max_points: the most points on the branch.
+        max_points: the most points on the branch (an integer >= 2).
 
     Returns:
         Dataset along ``point``: the parameter ``name``, ``arclength``,
@@ -427,6 +427,13 @@ def branch(
     p, start, stop = _check(params, name, stop)
     if not (isinstance(points, (int, np.integer)) and points >= 3):
         msg = f"points={points!r} must be an integer >= 3"
+        raise ValueError(msg)
+    if not (
+        isinstance(max_points, (int, np.integer))
+        and not isinstance(max_points, bool)
+        and max_points >= 2
+    ):
+        msg = f"max_points={max_points!r} must be an integer >= 2"
         raise ValueError(msg)
     problem = make_steady_problem(method, settings=settings, n=n)
     y = np.linspace(-1.0, 1.0, points)
@@ -619,7 +626,9 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
     halves where the solve fails, the solution lies more than
     :data:`FAST_MAX_DEFECT` steps from the predictor (another branch) or the
     secant turns by more than :data:`MAX_TURN`, and stays below
-    :data:`FAST_MAX_STEP` of the range. It stops (and :func:`branch` goes on
+    :data:`FAST_MAX_STEP` of the range (or twice the range over
+    ``max_points``, where that is larger: room for the points allowed). It
+    stops (and :func:`branch` goes on
     by pseudo-arclength continuation from the last point) where the secant's
     parameter component drops below :data:`FAST_MIN_SLOPE` (a fold may be
     near) or the step falls below 1e-3 of the first one.
@@ -630,7 +639,11 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
     """
     span = abs(stop - start)
     sign = math.copysign(1.0, stop - start)
-    ds_max, ds_min = max(ds, FAST_MAX_STEP * span), 1e-3 * ds
+    # the largest step leaves room for max_points: with FAST_MAX_STEP alone
+    # a fold-free branch needs more than 1 / FAST_MAX_STEP points whatever
+    # max_points allows (the default 200 is not affected)
+    ds_max = max(ds, FAST_MAX_STEP * span, 2.0 * span / max_points)
+    ds_min = 1e-3 * ds
     pts = [_Point(problem.problem, z0, start, 0.0, problem.estimate, sign, ds)]
     t = None  # the last secant (z on the current mesh, then the parameter)
     while len(pts) < max_points and ds >= ds_min:

@@ -1,0 +1,38 @@
+"""branch(max_points=...) on a branch without a fold: the fast part's
+largest step leaves room for the points allowed."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import one_line
+
+import granpde
+from granpde.branch import branch
+from granpde.cli import main
+
+
+def test_a_few_points_allowed_reach_the_end_of_a_fold_free_branch():
+    # alpha 20 -> 5 took 22 points before the fast part's largest step went
+    # from 1/20 to 1/30 of the range; with 1/30 alone it needs 32, so
+    # max_points=25 (and the command's --max_points 25) failed with
+    # "max_points reached" (exit status 1) where it had succeeded
+    ds = branch(granpde.Params(), "alpha_deg", 5.0, stability_n=None, max_points=25)
+    assert ds["alpha_deg"].values[-1] == 5.0
+    assert ds.sizes["point"] <= 25
+    # and the points keep the solver's accuracy
+    assert ds["error_estimate"].max() < 1e-8
+
+
+@pytest.mark.parametrize("bad", [0, 1, -1, 2.5, "3", True])
+def test_max_points_refused_before_any_solve(bad):
+    # was a BranchError "max_points reached" after a start solve (0, 1, -1,
+    # 2.5) or a TypeError from a comparison ("3")
+    with pytest.raises(ValueError, match=rf"max_points={bad!r} must be an integer"):
+        branch(granpde.Params(), "alpha_deg", 21.0, max_points=bad)
+
+
+def test_max_points_refused_by_the_command_with_exit_2(capsys):
+    args = ["branch", "--name", "alpha_deg", "--stop", "21", "--max_points", "0"]
+    assert main(args) == 2
+    line = one_line(capsys.readouterr().err)
+    assert line == "granpde branch: error: max_points=0 must be an integer >= 2"
