@@ -31,8 +31,10 @@ def test_max_points_refused_before_any_solve(bad):
         branch(granpde.Params(), "alpha_deg", 21.0, max_points=bad)
 
 
-def test_max_points_refused_by_the_command_with_exit_2(capsys):
+def test_max_points_refused_by_the_command_with_exit_2(tmp_path, capsys):
     args = ["branch", "--name", "alpha_deg", "--stop", "21", "--max_points", "0"]
+    args += ["--out", str(tmp_path / "out")]
     assert main(args) == 2
     line = one_line(capsys.readouterr().err)
     assert line == "granpde branch: error: max_points=0 must be an integer >= 2"
+    assert not (tmp_path / "out").exists()  # refused before any file
