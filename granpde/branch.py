@@ -404,7 +404,7 @@ def branch(
         stability_n: cells of the grid of the growth rate at each point
             (None: no growth rates).
         points: uniform points of the profiles in the Dataset.
-        step: first arclength step (default: |stop - start| / 20 for
+        step: first arclength step, positive (default: |stop - start| / 20 for
             pseudo-arclength continuation, :data:`FAST_MAX_STEP` times
             |stop - start| for the fast part).
         max_points: the most points on the branch (an integer >= 2).
@@ -434,6 +434,14 @@ def branch(
         and max_points >= 2
     ):
         msg = f"max_points={max_points!r} must be an integer >= 2"
+        raise ValueError(msg)
+    if step is not None and not (
+        isinstance(step, (int, float, np.number))
+        and not isinstance(step, bool)
+        and 0 < step < math.inf
+    ):
+        # a zero step halved for ever: the fast part never ended
+        msg = f"step={step!r} must be a positive finite number (or None)"
         raise ValueError(msg)
     problem = make_steady_problem(method, settings=settings, n=n)
     y = np.linspace(-1.0, 1.0, points)

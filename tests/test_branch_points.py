@@ -3,6 +3,8 @@ largest step leaves room for the points allowed."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from conftest import one_line
 
@@ -38,3 +40,12 @@ def test_max_points_refused_by_the_command_with_exit_2(tmp_path, capsys):
     line = one_line(capsys.readouterr().err)
     assert line == "granpde branch: error: max_points=0 must be an integer >= 2"
     assert not (tmp_path / "out").exists()  # refused before any file
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, "x", True])
+def test_step_refused_before_any_solve(bad):
+    # step=0 ran for ever (the fast part halved a zero step); inf, "x" and
+    # True failed elsewhere or not at all; -1 and nan were refused only by
+    # the continuation, after the start solve
+    with pytest.raises(ValueError, match=r"step=.* must be a positive finite number"):
+        branch(granpde.Params(), "alpha_deg", 21.0, stability_n=None, step=bad)
