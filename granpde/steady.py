@@ -492,8 +492,8 @@ def solve_steady(
 MESH_ATTRS = ("element_edges", "degree")
 
 
-#: tolerance of the solve_bvp first guess of the last resort
-_BVP_GUESS_TOL = 1e-4
+#: tolerances of the solve_bvp first guesses of the last resort, loosest first
+_BVP_GUESS_TOLS = (1e-4, 1e-6)
 
 
 def _bvp_first_guess(params: Params, stats, degree: int, max_nodes: int):
@@ -501,26 +501,36 @@ def _bvp_first_guess(params: Params, stats, degree: int, max_nodes: int):
     fitted to it. Exponentially dilute layers (G = 10 with small N) defeat the
     damped Newton iteration from the uniform start; solve_bvp's continuation
     and re-meshing reach them, and its coarse answer is well inside Newton's
-    region of convergence."""
-    try:
-        ds = solve_steady(
-            params,
-            SteadySettings(method="bvp", tol=_BVP_GUESS_TOL, max_nodes=max_nodes),
-        )
-    except SteadyStateError as err:
-        msg = f"no first guess: solve_bvp failed too ({err.reason})"
-        raise CollocationError(msg, err.status) from None
-    stats["bvp_guess"] = 1
-    # elements of about `degree` of solve_bvp's nodes: its mesh equidistributes
-    # the curvature, which resolves the dilute layers the features miss
-    y = ds["y"].values
-    step = max(1, degree // 2)
-    edges = np.unique(np.concatenate([y[::step], [1.0]]))
-    old, zo = collocation_start(ds, Mesh(edges, degree))
-    problem = make_problem(params, old.mesh)
-    z = newton(problem, zo, params, stats=stats)
-    stats["levels"] = stats.get("levels", 0) + 1
-    return problem, z
+    region of convergence. Where it is not (a packed front beside a dilute
+    layer: S = 1000, 2M1 + M2 = 100, alpha = 90, G = 10, N = 0.4, Br = -1000,
+    k = 1000 needs 1e-6), a tighter answer is tried."""
+    failure = None
+    for tol in _BVP_GUESS_TOLS:
+        try:
+            ds = solve_steady(
+                params,
+                SteadySettings(method="bvp", tol=tol, max_nodes=max_nodes),
+            )
+        except SteadyStateError as err:
+            msg = f"no first guess: solve_bvp failed too ({err.reason})"
+            raise CollocationError(msg, err.status) from None
+        stats["bvp_guess"] = stats.get("bvp_guess", 0) + 1
+        # elements of about `degree` of solve_bvp's nodes: its mesh
+        # equidistributes the curvature, which resolves the dilute layers the
+        # features miss
+        y = ds["y"].values
+        step = max(1, degree // 2)
+        edges = np.unique(np.concatenate([y[::step], [1.0]]))
+        old, zo = collocation_start(ds, Mesh(edges, degree))
+        problem = make_problem(params, old.mesh)
+        try:
+            z = newton(problem, zo, params, stats=stats)
+        except CollocationError as err:
+            failure = err
+            continue
+        stats["levels"] = stats.get("levels", 0) + 1
+        return problem, z
+    raise failure
 
 
 def collocation_start(ds, mesh: Mesh | None = None) -> tuple[Problem, np.ndarray]:

@@ -141,3 +141,37 @@ def test_damping_stall_at_round_off_is_not_a_failure():
     assert ds.attrs["error_estimate"] < 1e-8
     dU = np.max(np.abs(ds.U.values - ref.U.values)) / np.max(np.abs(ref.U.values))
     assert max(float(dU), float(np.max(np.abs(ds.phi.values - ref.phi.values)))) < 1e-8
+
+
+#: a packed front beside a dilute layer: the damped Newton iteration and the
+#: homotopy fail, and Newton from solve_bvp's 1e-4 answer does not converge
+PACKED_AND_DILUTE = {
+    "S": 1000.0,
+    "2M1+M2": 100.0,
+    "alpha_deg": 90.0,
+    "G": 10.0,
+    "N": 0.4,
+    "Br": -1000.0,
+    "k": 1000.0,
+}
+
+
+@pytest.mark.slow
+def test_packed_front_beside_a_dilute_layer_is_reached_from_a_tighter_guess():
+    """The relaxation converges there with phi inside [0, 1]; so must the
+    collocation, from solve_bvp's 1e-6 answer, with an honest estimate."""
+    p = case_params(PACKED_AND_DILUTE)
+    y = np.linspace(-1.0, 1.0, 2001)
+    ds = solve_steady(p, y=y)
+    ref = solve_steady(p, method="bvp", tol=1e-9, max_nodes=200_000, y=y)
+    est = ds.attrs["error_estimate"]
+    assert est <= SteadySettings().tol
+    assert 0.0 < ds.phi.min() and ds.phi.max() < 1.0
+    err = max(
+        float(
+            np.max(np.abs(ds.U.values - ref.U.values)) / np.max(np.abs(ref.U.values))
+        ),
+        float(np.max(np.abs(ds.phi.values - ref.phi.values))),
+    )
+    # the reference's own error (tol 1e-9) bounds how well the bracket is seen
+    assert err <= max(2 * est, 1e-9)
