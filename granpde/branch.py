@@ -42,12 +42,12 @@ from scipy.optimize import minimize_scalar
 from . import collocation
 from . import discretization as disc
 from .case import row_attrs
-from .continuation import MAX_TURN, STATUS, ContinuationResult, trace
+from .continuation import MAX_TURN, STATUS, ContinuationResult, ends_early, trace
 from .errors import NumericalError
 from .grid import cell_centres, faces, interleave
-from .params import ParameterWarning, Params
+from .params import ParameterWarning, Params, caller_stacklevel
 from .sensitivity import bordered_jacobian, bordered_residual
-from .settings import RelaxSettings, SteadySettings
+from .settings import IgnoredOptionWarning, RelaxSettings, SteadySettings
 from .stability import spectrum, steady_point
 from .storage import dimensionless, param_attrs, var_attrs
 
@@ -325,12 +325,18 @@ class CollocationSteady:
 
 
 def make_steady_problem(
-    method="auto", *, settings: SteadySettings | None = None, n: int = 256
+    method="auto", *, settings: SteadySettings | None = None, n: int | None = None
 ):
     """The continuation problem of ``method`` (see :data:`METHODS`), or
     ``method`` itself if it is a problem object (it has ``start``,
     ``residual``, ``jacobian``, ``profiles``, ``error_estimate`` and
-    ``needs_remesh`` like :class:`FiniteVolumeSteady`)."""
+    ``needs_remesh`` like :class:`FiniteVolumeSteady`).
+
+    ``settings`` applies to collocation only and ``n`` (cells; default 256)
+    to finite volumes only; given where it does not apply (a problem object
+    takes neither), it is dropped with an
+    :class:`~granpde.settings.IgnoredOptionWarning` naming it.
+    """
     if not isinstance(method, str):
         missing = [a for a in _INTERFACE if not callable(getattr(method, a, None))]
         if missing:
@@ -339,13 +345,28 @@ def make_steady_problem(
                 f"steady problem (it lacks {', '.join(missing)})"
             )
             raise TypeError(msg)
+        _ignored(_name(method), settings=settings, n=n)
         return method
     if method not in METHODS:
         msg = f"method={method!r} is not allowed: one of {', '.join(METHODS)}"
         raise ValueError(msg)
     if method in ("collocation", "auto"):
+        _ignored("collocation", n=n)
         return CollocationSteady(settings)
-    return FiniteVolumeSteady(n)
+    _ignored("finite-volume", settings=settings)
+    return FiniteVolumeSteady(256 if n is None else n)
+
+
+def _ignored(method: str, **options) -> None:
+    """An IgnoredOptionWarning for the ``options`` given (not None) that the
+    steady problem of ``method`` does not take: never dropped silently."""
+    given = [name for name, value in options.items() if value is not None]
+    if given:
+        msg = (
+            f"branch: option(s) {', '.join(given)} do not apply to method "
+            f"{method!r} and are ignored"
+        )
+        warnings.warn(msg, IgnoredOptionWarning, stacklevel=caller_stacklevel())
 
 
 def _check(params, name: str, stop) -> tuple[Params, float, float]:
@@ -378,7 +399,7 @@ def branch(
     *,
     settings: SteadySettings | None = None,
     method="auto",
-    n: int = 256,
+    n: int | None = None,
     stability_n: int | None = 128,
     points: int = 201,
     step: float | None = None,
@@ -394,7 +415,10 @@ def branch(
         method: the steady discretisation, one of :data:`METHODS` ("auto":
             collocation if available, else finite volumes), or a steady
             problem object with the same interface.
-        n: cells of the finite-volume discretisation.
+        n: cells of the finite-volume discretisation (default 256); given
+            with another method, it is ignored with an
+            :class:`~granpde.settings.IgnoredOptionWarning`, as ``settings``
+            is with finite volumes.
         stability_n: cells of the grid of the growth rate at each point
             (None: no growth rates).
         points: uniform points of the profiles in the Dataset.
@@ -633,7 +657,10 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
     stops (and :func:`branch` goes on
     by pseudo-arclength continuation from the last point) where the secant's
     parameter component drops below :data:`FAST_MIN_SLOPE` (a fold may be
-    near) or the step falls below 1e-3 of the first one.
+    near) or the step falls below 1e-3 of the first one. The last point lies
+    exactly at ``stop``: the step goes there where it would pass it or stop
+    short of it by less than a third of itself
+    (:func:`granpde.continuation.ends_early`, the rule of :func:`trace`).
 
     Returns:
         the points, the start first; the last one carries the direction and
@@ -659,7 +686,11 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
             dz, dp = ds * t[:-1], ds * t[-1]
             if len(pts) >= 3:
                 dz, dp = _quadratic(pts[-3:], ds)
-        if (last.value + dp - stop) * sign >= 0.0:  # the end value, exactly
+        # the end value, exactly: where the step reaches it, or would stop
+        # short of it by less than a third of a step (trace's rule: no
+        # near-duplicate last point)
+        ahead = (stop - last.value - dp) * sign
+        if ahead <= 0.0 or ends_early(ahead, dp):
             f = (stop - last.value) / dp
             dz, dp, value = f * dz, f * dp, stop
         else:

@@ -861,7 +861,12 @@ def _add_stability_parsers(sub) -> None:
         help="steady discretisation: auto (collocation if available), collocation "
         "or finite-volume",
     )
-    br.add_argument("--n", type=int, default=256, help="finite-volume cells (256)")
+    br.add_argument(
+        "--n",
+        type=int,
+        default=None,
+        help="cells of --method finite-volume (256; a warning with another method)",
+    )
     br.add_argument(
         "--stability_n",
         type=int,

@@ -68,6 +68,8 @@ __all__ = [
     "CHORD_CONTRACTION",
     "MAX_FACTORIZATIONS",
     "MAX_TURN",
+    "END_FRACTION",
+    "ends_early",
 ]
 
 #: a corrector that converged in at most this many iterations lets ds grow
@@ -82,6 +84,22 @@ FAST_CHORD = 8
 #: largest angle (radians) between consecutive tangents of an accepted step
 MAX_TURN = 0.5
 _GROW, _SHRINK = 1.5, 0.5
+#: a branch goes to its end value at once where that is closer than this
+#: fraction of the next step (:func:`ends_early`)
+END_FRACTION = 1 / 3
+
+
+def ends_early(distance: float, step: float) -> bool:
+    """Whether a branch goes to its end value at once rather than take one
+    more step first: where the end lies ``distance`` ahead (in the parameter)
+    and that is less than :data:`END_FRACTION` of ``step``, the parameter
+    extent of the next step. Then the last step is at most 4/3 of a normal
+    one instead of a near-duplicate last point a small fraction of a step
+    before the end. The one rule of :func:`trace` and of the fast part of
+    :func:`granpde.branch.branch`.
+    """
+    return 0.0 <= distance < END_FRACTION * abs(step)
+
 
 #: the status codes of :class:`ContinuationResult`
 STATUS = {
@@ -672,7 +690,7 @@ def _end_value(x, x_new, t_new, ds, stop, lo, hi):
         return end, x + (end - x[m]) / (p_new - x[m]) * (x_new - x)
     if t_new[m] != 0.0:
         near = stop if (stop - p_new) * t_new[m] > 0 else (hi if t_new[m] > 0 else lo)
-        if abs(near - p_new) < ds * abs(t_new[m]) / 3:
+        if ends_early(abs(near - p_new), ds * t_new[m]):
             return near, x_new + (near - p_new) / t_new[m] * t_new
     return None, None
 

@@ -1081,7 +1081,9 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
                 lw=1.6,
                 label=label if i == 0 else None,
             )
-        ax.plot(x, values, "o", color=colour, ms=3)
+        # a branch of one point (a failure after the start) has no segment:
+        # its marker carries the label, so the legend is never empty
+        ax.plot(x, values, "o", color=colour, ms=3, label=None if x.size > 1 else label)
         for i in np.flatnonzero(ds["fold"].values):
             ax.plot(x[i], values[i], "x", color="k", ms=9, mew=2)
     folds = np.atleast_1d(ds.attrs.get("fold_values", []))
