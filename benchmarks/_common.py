@@ -110,15 +110,26 @@ def exit_status(ok: bool) -> int:
 
 def arguments(doc: str, quick: int, full: int, **options: dict):
     """A benchmark's command line: ``--quick`` and ``options`` (option name
-    without its dashes -> keywords of ``add_argument``). Prints the
-    :func:`environment` line.
+    without its dashes -> keywords of ``add_argument``, ``help`` among them:
+    ``--help`` explains every flag). Prints the :func:`environment` line.
 
     Returns:
         (the parsed arguments, the repeats: ``quick`` with ``--quick``, else
         ``full``).
+
+    Raises:
+        ValueError: an option without a ``help`` text.
     """
+    silent = [name for name, kw in options.items() if not kw.get("help")]
+    if silent:
+        msg = f"benchmark option(s) {', '.join(silent)} need a help text (help=...)"
+        raise ValueError(msg)
     ap = argparse.ArgumentParser(description=doc.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"fewer repetitions: {quick} warm run(s) per timing instead of {full}",
+    )
     for name, kw in options.items():
         ap.add_argument("--" + name.replace("_", "-"), **kw)
     args = ap.parse_args()

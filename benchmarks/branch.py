@@ -37,7 +37,16 @@ from granpde.branch import branch  # noqa: E402
 
 
 def main() -> int:
-    args, repeats = arguments(__doc__, 1, 5, method={"default": "auto"})
+    args, repeats = arguments(
+        __doc__,
+        1,
+        5,
+        method={
+            "default": "auto",
+            "help": "the steady discretisation, granpde.branch's method: auto "
+            "(the default), collocation or finite-volume",
+        },
+    )
     p = granpde.Params()
     w_branch, t_branch, ds = median_times(
         lambda: branch(p, "alpha_deg", 80.0, method=args.method, stability_n=None),

@@ -112,7 +112,9 @@ def rate_kernel_times(repeats: int) -> tuple[float, float]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument(
+        "--quick", action="store_true", help="fewer repetitions: 3 instead of 7"
+    )
     args = parser.parse_args(argv)
     reps = 3 if args.quick else 7
     rows = []

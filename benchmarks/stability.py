@@ -69,7 +69,17 @@ def decay_rate(p, n, rtol, steady) -> float:
 
 
 def main() -> int:
-    args, repeats = arguments(__doc__, 3, 9, relax_dt={"action": "store_true"})
+    args, repeats = arguments(
+        __doc__,
+        3,
+        9,
+        relax_dt={
+            "action": "store_true",
+            "help": "also part 3: ros2 and ptc started from dt = 0.01, 0.1 and "
+            "1 tau (tau = 1 / |leading growth rate|) against the default dt "
+            "(about a minute)",
+        },
+    )
     n = 256
     p = granpde.Params()
     z, _ = steady_point(p, granpde.RelaxSettings(n=n))

@@ -28,7 +28,9 @@ from granpde.sweeps import sweep
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument(
+        "--quick", action="store_true", help="a smaller grid: 40 cases instead of 200"
+    )
     parser.add_argument("--n", type=int, default=256, help="relaxation cells")
     args = parser.parse_args(argv)
     grid = {
