@@ -373,7 +373,7 @@ def _watch(scene, out, quiet: bool) -> None:
     folder = (Path(out) if out else default_out_dir(scene)) / "watch"
     # frames at geometric times, as stored trajectories: a relaxation takes
     # milliseconds, so wall-clock interrupts would show almost nothing of it
-    framed = scene.relax.replace(keep_trajectory=True)
+    framed = scene.watch_settings()
     interrupts = GeometricInterrupts(
         framed.t_first, 10 ** (1 / framed.frames_per_decade)
     )

@@ -65,6 +65,9 @@ _OUTPUT_KEYS = {
 }
 #: outputs that need the whole trajectory of a relaxation
 TRAJECTORY_OUTPUTS = ("trajectories", "animation", "spacetime", "residual_plot")
+#: the ``[relax]`` keys that set the frame times of ``granpde watch``, which
+#: draws a trajectory whether or not the scene's run keeps one
+WATCH_FRAME_KEYS = ("t_first", "frames_per_decade")
 _TOP_KEYS = {
     "name",
     "title",
@@ -97,6 +100,9 @@ class Scene:
         outputs: the ``[outputs]`` table, every key filled with its default.
         warm_start: "auto" (start a case from its neighbour when close), or a bool.
         grid: a Cartesian ``[grid]`` (for ``granpde sweep``).
+        watch_frames: ``[relax]`` ``t_first`` and ``frames_per_decade`` where
+            the scene keeps no trajectory (so ``relax`` has none): the frame
+            times of a watch alone (:meth:`watch_settings`).
     """
 
     path: Path | None
@@ -113,6 +119,7 @@ class Scene:
     outputs: dict[str, Any] = field(default_factory=dict)
     warm_start: str | bool = "auto"
     grid: dict[str, list[float]] = field(default_factory=dict)
+    watch_frames: dict[str, float] = field(default_factory=dict)
 
     def label(self, i: int) -> str:
         """Legend text of case ``i``, e.g. ``"Br = -10"``."""
@@ -135,6 +142,12 @@ class Scene:
         """The case shown by ``granpde watch`` and animations."""
         i = self.outputs.get("watch_case", -1)
         return len(self.cases) // 2 if i < 0 else i
+
+    def watch_settings(self) -> RelaxSettings:
+        """The settings of ``granpde watch``: ``relax`` with a trajectory, its
+        frame times the scene's ``t_first`` and ``frames_per_decade`` (given
+        or default) whether or not the run keeps a trajectory."""
+        return self.relax.replace(keep_trajectory=True, **self.watch_frames)
 
 
 def _type_ok(value, kind) -> bool:
@@ -377,6 +390,14 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
         )
     relax = _settings_table("relax", data.get("relax"), RelaxSettings, fail)
     keep = any(outputs[k] for k in TRAJECTORY_OUTPUTS)
+    # without a trajectory the run has no frames, but a watch has: kept apart
+    # (not ignored with a warning), checked as settings with a trajectory
+    frames = {} if keep else {k: relax.pop(k) for k in WATCH_FRAME_KEYS if k in relax}
+    steady_settings = _make_settings("steady", SteadySettings, steady, fail)
+    relax_settings = _make_settings(
+        "relax", RelaxSettings, relax, fail, keep_trajectory=keep
+    )
+    _make_settings("relax", RelaxSettings, frames, fail)
     return Scene(
         path=path,
         **texts,
@@ -384,12 +405,13 @@ def parse_scene(data: dict, path: Path | None = None) -> Scene:
         sweep=sweep,
         cases=cases,
         solvers=solvers,
-        steady=_make_settings("steady", SteadySettings, steady, fail),
-        relax=_make_settings("relax", RelaxSettings, relax, fail, keep_trajectory=keep),
+        steady=steady_settings,
+        relax=relax_settings,
         points=int(points),
         outputs=outputs,
         warm_start=warm,
         grid=grid,
+        watch_frames=frames,
     )
 
 

@@ -28,8 +28,8 @@ def test_watch_draws_at_the_geometric_times_the_docs_name(tmp_path, monkeypatch)
 
     monkeypatch.setattr(plotting.ProfilePlotTracker, "__init__", record)
     scene = tmp_path / "small.toml"
-    # (a trajectory output keeps the frame settings: without one the scene
-    # drops them with a warning, and watch falls back to the defaults)
+    # (with a trajectory output; tests/test_watch_frames.py has the scene
+    # without one)
     scene.write_text(
         'solvers = ["relax"]\n[relax]\nn = 16\nt_first = 0.02\nframes_per_decade = 2\n'
         "[outputs]\ntrajectories = true\n"

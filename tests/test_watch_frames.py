@@ -1,0 +1,99 @@
+"""A scene's ``t_first`` and ``frames_per_decade`` set the frames of a watch,
+also in a scene that keeps no trajectory (they were dropped with a warning,
+and ``granpde watch`` drew at the defaults 0.01 and 10 per decade)."""
+
+from __future__ import annotations
+
+import warnings
+
+import pytest
+from pde.trackers.interrupts import GeometricInterrupts
+
+from granpde import plotting
+from granpde.cli import main
+from granpde.scene import SceneError, load_scene
+from granpde.settings import IgnoredOptionWarning
+
+#: no output needs a trajectory: the run keeps none, a watch draws one
+PLAIN = 'solvers = ["relax"]\n[relax]\nn = 16\n'
+NO_TRAJECTORY = PLAIN + "t_first = 0.02\nframes_per_decade = 2\n"
+
+
+@pytest.fixture
+def interrupts(monkeypatch) -> list:
+    """The interrupts of every ``ProfilePlotTracker`` made."""
+    seen = []
+    init = plotting.ProfilePlotTracker.__init__
+
+    def record(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        seen.append(self.interrupt)
+
+    monkeypatch.setattr(plotting.ProfilePlotTracker, "__init__", record)
+    return seen
+
+
+def _scene(tmp_path, text: str):
+    path = tmp_path / "small.toml"
+    path.write_text(text)
+    return path
+
+
+def _assert_scene_frames(interrupt) -> None:
+    assert isinstance(interrupt, GeometricInterrupts)
+    assert interrupt.scale == 0.02  # t_first, not the default 0.01
+    assert abs(interrupt.factor - 10**0.5) < 1e-12  # 2 per decade, not 10
+
+
+def test_watch_without_a_trajectory_output_uses_the_scene_frames(tmp_path, interrupts):
+    path = _scene(tmp_path, NO_TRAJECTORY)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IgnoredOptionWarning)  # nothing is ignored
+        scene = load_scene(path)
+        assert main(["watch", str(path), "--out", str(tmp_path / "w"), "--quiet"]) == 0
+    (interrupt,) = interrupts
+    _assert_scene_frames(interrupt)
+    assert sorted((tmp_path / "w" / "watch").glob("frame_*.png"))
+    # the run's own relaxation keeps no trajectory: its settings (and cache
+    # key) are those of a scene without the two keys
+    assert scene.relax.t_first is None and scene.relax.frames_per_decade is None
+    assert scene.relax == load_scene(_scene(tmp_path, PLAIN)).relax
+    watched = scene.watch_settings()
+    assert (watched.t_first, watched.frames_per_decade) == (0.02, 2.0)
+    assert watched.keep_trajectory and watched.n == 16
+
+
+def test_run_with_watch_uses_the_scene_frames(tmp_path, interrupts):
+    path = _scene(tmp_path, NO_TRAJECTORY)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--watch", "--quiet"]) == 0
+    (interrupt,) = interrupts
+    _assert_scene_frames(interrupt)
+
+
+def test_with_a_trajectory_output_the_frames_are_the_runs_and_the_watchs(tmp_path):
+    text = NO_TRAJECTORY + "[outputs]\nspacetime = true\n"
+    scene = load_scene(_scene(tmp_path, text))
+    assert (scene.relax.t_first, scene.relax.frames_per_decade) == (0.02, 2.0)
+    watched = scene.watch_settings()
+    assert (watched.t_first, watched.frames_per_decade) == (0.02, 2.0)
+
+
+def test_max_frames_without_a_trajectory_is_still_ignored_with_a_warning(tmp_path):
+    # a watch draws every frame: max_frames does not apply to it
+    path = _scene(tmp_path, NO_TRAJECTORY + "max_frames = 5\n")
+    with pytest.warns(IgnoredOptionWarning) as caught:
+        scene = load_scene(path)
+    (message,) = [str(w.message) for w in caught]
+    assert "max_frames" in message
+    assert "t_first" not in message and "frames_per_decade" not in message
+    assert scene.relax.max_frames is None and scene.watch_settings().max_frames == 200
+
+
+@pytest.mark.parametrize(
+    ("key", "value"), [("t_first", "-1.0"), ("frames_per_decade", "5000.0")]
+)
+def test_a_bad_watch_frame_value_is_refused_at_load(tmp_path, key, value):
+    path = _scene(tmp_path, f'solvers = ["relax"]\n[relax]\n{key} = {value}\n')
+    with pytest.raises(SceneError, match=rf"relax\.{key}.*{value}.*out of range"):
+        load_scene(path)
