@@ -327,8 +327,9 @@ class OutputSet:
     (:meth:`write_bytes` checks the free space first; :meth:`write_with`
     lets a writer such as a plotting function write there) and
     :meth:`commit` renames them all into place. Leaving without a commit (an
-    error, Ctrl-C) removes the staging folder, the lock, and the folder if
-    this created it, so nothing of a failed run is left.
+    error, Ctrl-C) removes the staging folder, the lock, and the folder and
+    its parents as far as this created them, so nothing of a failed run is
+    left.
 
     Args:
         folder: the output folder.
@@ -357,7 +358,9 @@ class OutputSet:
         self.overwrite, self.owner = overwrite, owner
         self.staging: Path | None = None
         self._lock = FolderLock(self.folder, owner)
-        self._created = False
+        #: the folders this set made, the output folder first, then its
+        #: parents up to the first that existed: removed again on failure
+        self._created: list[Path] = []
 
     @property
     def paths(self) -> list[Path]:
@@ -368,10 +371,13 @@ class OutputSet:
         if self.folder.exists() and not self.folder.is_dir():
             msg = f"--out {str(self.folder)!r} is a file, expected a folder"
             raise ValueError(msg)
-        self._created = not self.folder.exists()
+        self._created = [
+            p for p in (self.folder, *self.folder.parents) if not p.exists()
+        ]
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as err:
+            self._remove_folder()  # the parents made before the failure
             msg = f"--out {str(self.folder)!r} cannot be created: {err.strerror or err}"
             raise PermissionError(msg) from err
         try:
@@ -445,7 +451,7 @@ class OutputSet:
             raise ValueError(msg)
         for name in self.names:
             os.replace(self._staged(name), self.folder / name)
-        self._created = False  # the folder now holds results
+        self._created = []  # the folder now holds results
         return self.paths
 
     def __exit__(self, *exc) -> None:
@@ -459,11 +465,14 @@ class OutputSet:
         self._remove_folder()
 
     def _remove_folder(self) -> None:
-        if self._created:
+        # only empty ones, deepest first: nothing of this run stays (the
+        # default runs/out/fit made no runs/out either), nothing else goes
+        for folder in self._created:
             try:
-                self.folder.rmdir()  # only if empty: nothing of this run stays
+                folder.rmdir()
             except OSError:
-                pass
+                break
+        self._created = []
 
 
 #: the command line of the running ``granpde`` command, which the files it
