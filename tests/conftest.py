@@ -176,3 +176,58 @@ def dead_pid() -> int:
     proc = subprocess.Popen(["true"])
     proc.wait()
     return proc.pid
+
+
+# -- nothing written into the repository ---------------------------------------------
+# Tests write under tmp_path. A command run without --out writes into the working
+# folder's runs/out/, which in a test run is the repository: the session fails
+# if anything new appeared there. Checked once, by the controller of an xdist
+# run (its workers share the tree), so it costs two walks of one folder.
+
+#: the folder of the default outputs, relative to the root of the test run
+TREE_OUTPUTS = Path("runs", "out")
+
+
+def tree_outputs(root: Path) -> set[str]:
+    """Every path under ``root / TREE_OUTPUTS``, the folder itself included,
+    relative to ``root`` (empty if there is no such folder)."""
+    folder = root / TREE_OUTPUTS
+    if not folder.exists():
+        return set()
+    return {str(folder.relative_to(root))} | {
+        str(p.relative_to(root)) for p in folder.rglob("*")
+    }
+
+
+def _guards_the_tree(config) -> bool:
+    return not hasattr(config, "workerinput")  # an xdist worker: its controller does
+
+
+def pytest_sessionstart(session) -> None:
+    if _guards_the_tree(session.config):
+        session.config.stash[_TREE_BEFORE] = tree_outputs(session.config.rootpath)
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    before = session.config.stash.get(_TREE_BEFORE, None)
+    if before is None:
+        return
+    new = sorted(tree_outputs(session.config.rootpath) - before)
+    if not new:
+        return
+    shown = ", ".join(new[:10]) + (
+        f" and {len(new) - 10} more" if len(new) > 10 else ""
+    )
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    message = (
+        f"the tests wrote into {session.config.rootpath / TREE_OUTPUTS}: {shown} "
+        "(a test must write under tmp_path)"
+    )
+    if reporter is not None:
+        reporter.write("\n")  # after the progress line (xdist leaves it open)
+        reporter.write_line(f"ERROR: {message}", red=True, bold=True)
+    if session.exitstatus == pytest.ExitCode.OK:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+_TREE_BEFORE = pytest.StashKey[set]()
