@@ -68,18 +68,16 @@ def decay_rate(p, n, rtol, steady) -> float:
     return stability_decay_rate(p, steady, n=n, rtol=rtol)[0]
 
 
+#: the benchmark's own option (argparse keywords)
+RELAX_DT = {
+    "action": "store_true",
+    "help": "also part 3: ros2 and ptc started from dt = 0.01, 0.1 and 1 tau "
+    "(tau = 1 / |leading growth rate|) against the default dt (about a minute)",
+}
+
+
 def main() -> int:
-    args, repeats = arguments(
-        __doc__,
-        3,
-        9,
-        relax_dt={
-            "action": "store_true",
-            "help": "also part 3: ros2 and ptc started from dt = 0.01, 0.1 and "
-            "1 tau (tau = 1 / |leading growth rate|) against the default dt "
-            "(about a minute)",
-        },
-    )
+    args, repeats = arguments(__doc__, 3, 9, relax_dt=RELAX_DT)
     n = 256
     p = granpde.Params()
     z, _ = steady_point(p, granpde.RelaxSettings(n=n))

@@ -4,7 +4,9 @@ and ``granpde watch`` drew at the defaults 0.01 and 10 per decade)."""
 
 from __future__ import annotations
 
+import re
 import warnings
+from pathlib import Path
 
 import pytest
 from pde.trackers.interrupts import GeometricInterrupts
@@ -13,6 +15,8 @@ from granpde import plotting
 from granpde.cli import main
 from granpde.scene import SceneError, load_scene
 from granpde.settings import IgnoredOptionWarning
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 #: no output needs a trajectory: the run keeps none, a watch draws one
 PLAIN = 'solvers = ["relax"]\n[relax]\nn = 16\n'
@@ -97,3 +101,19 @@ def test_a_bad_watch_frame_value_is_refused_at_load(tmp_path, key, value):
     path = _scene(tmp_path, f'solvers = ["relax"]\n[relax]\n{key} = {value}\n')
     with pytest.raises(SceneError, match=rf"relax\.{key}.*{value}.*out of range"):
         load_scene(path)
+
+
+def test_watch_draws_at_the_geometric_times_the_docs_name(tmp_path, interrupts):
+    """docs/scenes.md's "Watching" says when ``granpde watch`` draws a frame."""
+    # with a trajectory output (the scenes above keep none)
+    path = _scene(tmp_path, NO_TRAJECTORY + "[outputs]\ntrajectories = true\n")
+    assert main(["watch", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    (interrupt,) = interrupts
+    # at geometric simulation times from the scene's [relax] t_first and
+    # frames_per_decade, not by wall or computation time
+    _assert_scene_frames(interrupt)
+    text = (DOCS / "scenes.md").read_text()
+    watching = re.search(r"^## Watching\n(.*?)^## ", text, re.S | re.M).group(1)
+    words = " ".join(watching.split())
+    assert "`t_first`" in words and "`frames_per_decade`" in words
+    assert "redrawn every 0.5 s" not in words
