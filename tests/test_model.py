@@ -159,9 +159,14 @@ def test_Tyy_formula_and_derivs(Bp, Br, c, S, pc):
     T, T_w, T_p, T_ww, T_wp, T_pp = model.Tyy_derivs(w, phi, Bp, Br, c, S, pc)
 
     hv = 1 / (1 + np.exp(-2 * S * (phi - pc)))
-    expect = Bp * phi + Br * hv * phi**2 + c * (phi + phi**2) * w**2
+    terms = [Bp * phi, Br * hv * phi**2, c * (phi + phi**2) * w**2]
+    expect = sum(terms)
     np.testing.assert_allclose(T, expect, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(model.Tyy(w, phi, Bp, Br, c, S, pc), T, rtol=1e-14)
+    # two sums of the same terms in another order agree to a few units in the
+    # last place of the largest term, not of the (cancelled) sum
+    size = np.sum(np.abs(terms), axis=0)
+    diff = np.abs(model.Tyy(w, phi, Bp, Br, c, S, pc) - T)
+    assert np.all(diff <= 1e-14 * size)
 
     def f(ww, pp):
         return model.Tyy(ww, pp, Bp, Br, c, S, pc)
