@@ -103,15 +103,10 @@ def test_a_bad_watch_frame_value_is_refused_at_load(tmp_path, key, value):
         load_scene(path)
 
 
-def test_watch_draws_at_the_geometric_times_the_docs_name(tmp_path, interrupts):
-    """docs/scenes.md's "Watching" says when ``granpde watch`` draws a frame."""
-    # with a trajectory output (the scenes above keep none)
-    path = _scene(tmp_path, NO_TRAJECTORY + "[outputs]\ntrajectories = true\n")
-    assert main(["watch", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 0
-    (interrupt,) = interrupts
-    # at geometric simulation times from the scene's [relax] t_first and
-    # frames_per_decade, not by wall or computation time
-    _assert_scene_frames(interrupt)
+def test_watching_in_the_docs_names_the_geometric_frames():
+    """docs/scenes.md's "Watching" says when ``granpde watch`` draws a frame:
+    at the geometric times of [relax] t_first and frames_per_decade (the two
+    tests above run the command and check its tracker's interrupts)."""
     text = (DOCS / "scenes.md").read_text()
     watching = re.search(r"^## Watching\n(.*?)^## ", text, re.S | re.M).group(1)
     words = " ".join(watching.split())
