@@ -504,12 +504,14 @@ def _bvp_first_guess(params: Params, stats, degree: int, max_nodes: int):
     region of convergence. Where it is not (a packed front beside a dilute
     layer: S = 1000, 2M1 + M2 = 100, alpha = 90, G = 10, N = 0.4, Br = -1000,
     k = 1000 needs 1e-6), a tighter answer is tried."""
-    failure = None
+    failure, ds = None, None
     for tol in _BVP_GUESS_TOLS:
         try:
+            # the tighter answer refines the looser one (no second continuation)
             ds = solve_steady(
                 params,
                 SteadySettings(method="bvp", tol=tol, max_nodes=max_nodes),
+                initial=ds,
             )
         except SteadyStateError as err:
             msg = f"no first guess: solve_bvp failed too ({err.reason})"
