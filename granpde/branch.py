@@ -42,7 +42,15 @@ from scipy.optimize import minimize_scalar
 from . import collocation
 from . import discretization as disc
 from .case import row_attrs
-from .continuation import MAX_TURN, STATUS, ContinuationResult, ends_early, trace
+from .continuation import (
+    MAX_TURN,
+    STATUS,
+    ContinuationResult,
+    check_max_points,
+    check_step,
+    ends_early,
+    trace,
+)
 from .errors import NumericalError
 from .grid import cell_centres, faces, interleave
 from .params import ParameterWarning, Params, caller_stacklevel
@@ -446,21 +454,9 @@ def branch(
     if not (isinstance(points, (int, np.integer)) and points >= 3):
         msg = f"points={points!r} must be an integer >= 3"
         raise ValueError(msg)
-    if not (
-        isinstance(max_points, (int, np.integer))
-        and not isinstance(max_points, bool)
-        and max_points >= 2
-    ):
-        msg = f"max_points={max_points!r} must be an integer >= 2"
-        raise ValueError(msg)
-    if step is not None and not (
-        isinstance(step, (int, float, np.number))
-        and not isinstance(step, bool)
-        and 0 < step < math.inf
-    ):
-        # a zero step halved for ever: the fast part never ended
-        msg = f"step={step!r} must be a positive finite number (or None)"
-        raise ValueError(msg)
+    check_max_points(max_points)
+    if step is not None:
+        check_step("step", step)  # a zero step halved for ever: no end
     problem = make_steady_problem(method, settings=settings, n=n)
     y = np.linspace(-1.0, 1.0, points)
     at = _ParameterAt(p, name)

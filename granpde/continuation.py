@@ -69,6 +69,8 @@ __all__ = [
     "MAX_FACTORIZATIONS",
     "MAX_TURN",
     "END_FRACTION",
+    "check_step",
+    "check_max_points",
     "ends_early",
 ]
 
@@ -482,15 +484,37 @@ class _Tracer:
         return x_new, t_new, (its, factors), solve
 
 
-def _check_step(name: str, value) -> float:
+def check_step(name: str, value) -> float:
+    """``value`` as a float if it is a positive finite number (not a bool).
+
+    Raises:
+        ValueError: naming ``name``, the value and what is allowed.
+    """
     if not (
-        isinstance(value, (int, float, np.floating))
+        isinstance(value, (int, float, np.number))
+        and not isinstance(value, bool)
         and math.isfinite(value)
         and value > 0
     ):
         msg = f"{name}={value!r} must be a positive finite number"
         raise ValueError(msg)
     return float(value)
+
+
+def check_max_points(value) -> int:
+    """``value`` if it is an integer >= 2 (not a bool).
+
+    Raises:
+        ValueError: naming ``max_points``, the value and what is allowed.
+    """
+    if not (
+        isinstance(value, (int, np.integer))
+        and not isinstance(value, bool)
+        and value >= 2
+    ):
+        msg = f"max_points={value!r} must be an integer >= 2"
+        raise ValueError(msg)
+    return int(value)
 
 
 def trace(
@@ -647,20 +671,16 @@ def _arguments(z0, p0, stop, step, min_step, max_step, max_points, bounds, direc
     if not (lo <= min(p0, stop) and hi >= max(p0, stop)):
         msg = f"bounds={bounds!r} must contain p0={p0!r} and stop={stop!r}"
         raise ValueError(msg)
-    ds = _check_step("step", span / 20 if step is None else step)
-    ds_max = _check_step(
-        "max_step", max(ds, span / 4) if max_step is None else max_step
-    )
-    ds_min = _check_step("min_step", 1e-8 * ds if min_step is None else min_step)
+    ds = check_step("step", span / 20 if step is None else step)
+    ds_max = check_step("max_step", max(ds, span / 4) if max_step is None else max_step)
+    ds_min = check_step("min_step", 1e-8 * ds if min_step is None else min_step)
     if not ds_min <= ds <= ds_max:
         msg = (
             "steps must satisfy min_step <= step <= max_step, got "
             f"{ds_min}, {ds}, {ds_max}"
         )
         raise ValueError(msg)
-    if not (isinstance(max_points, (int, np.integer)) and max_points >= 2):
-        msg = f"max_points={max_points!r} must be an integer >= 2"
-        raise ValueError(msg)
+    check_max_points(max_points)
     if direction is None:
         direction = stop - p0
     if not (isinstance(direction, (int, float)) and direction != 0):

@@ -172,7 +172,9 @@ def test_max_points():
     "kw, word",
     [
         ({"step": -1.0}, "step"),
+        ({"step": True}, "step=True"),  # a bool is not a step (was taken as 1.0)
         ({"max_points": 1}, "max_points"),
+        ({"max_points": True}, "max_points=True"),
         ({"bounds": (0.0, 0.5)}, "bounds"),
         ({"step": 1.0, "max_step": 0.1}, "max_step"),
     ],
