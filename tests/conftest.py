@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from forked_cli import run_forked
 
 import granpde
 from granpde import Params, solve_steady
@@ -95,8 +96,18 @@ def cli_env() -> dict:
     return {**os.environ, "PYTHONPATH": f"{root}{os.pathsep}{path}" if path else root}
 
 
-def run_cli(*args: str, cwd: Path | None = None, timeout: float = GUARD):
-    """``granpde ARGS`` as a process: (exit status, stdout, stderr)."""
+def run_cli(
+    *args: str, cwd: Path | None = None, timeout: float = GUARD, fresh: bool = False
+):
+    """``python -m granpde ARGS`` as a process: (exit status, stdout, stderr).
+
+    The process is forked from an interpreter that has imported granpde
+    (``tests/forked_cli.py``: 1.5-2 s less per command); ``fresh`` starts a
+    new interpreter instead, for a test of what happens before the command
+    runs (the interpreter's start, argv[0], the imports).
+    """
+    if not fresh:
+        return run_forked(list(args), cwd=cwd, env=cli_env(), timeout=timeout)
     proc = subprocess.run(
         [*GRANPDE, *args],
         capture_output=True,

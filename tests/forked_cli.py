@@ -1,0 +1,141 @@
+"""``python -m granpde ARGS`` as processes forked from a prepared interpreter.
+
+A fresh ``python -m granpde`` spends 1.5-2 s importing numpy, scipy, numba,
+py-pde and xarray before it runs a command; a test that needs a real process
+(its exit status, a crash that must not take the test run with it, what it
+prints to its own stderr) pays that every time. Here one server process per
+test process imports the command line and those modules once, and forks a
+child for each command. The child is a real process: it runs the
+``granpde`` module as ``python -m`` does (``runpy``, ``sys.argv`` set), writes
+to its own standard streams, exits through the interpreter's normal shut-down
+and is waited for, so its exit status is the one a shell would see (negative:
+the signal that killed it). What it does not cover is the interpreter's start
+and the imports themselves; the tests of those start a fresh interpreter.
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+#: the server: imports once, then forks a child per request (one JSON line
+#: each on stdin); it answers the child's pid, then its exit status
+SERVER = r"""
+import gc, json, os, runpy, sys
+import granpde.cli
+import granpde.fit, granpde.sensitivity, granpde.steady, granpde.relax
+import granpde.storage, granpde.sweeps, granpde.plotting, granpde.runner
+import matplotlib.backends.backend_agg
+# what every process pays once: numba's kernels loaded from its cache,
+# xarray's writer imports, matplotlib's fonts (results thrown away)
+import tempfile
+from granpde import Params, RelaxSettings, relax, sensitivity, solve_steady
+steady = solve_steady(Params())
+relax(Params(), RelaxSettings(n=16, keep_trajectory=False))
+sens = sensitivity(Params(), settings=RelaxSettings(n=16))
+granpde.storage.netcdf_bytes(steady)
+with tempfile.TemporaryDirectory() as warm:
+    granpde.plotting.plot_sensitivity(sens, os.path.join(warm, "s.png"))
+del steady, sens
+requests = sys.stdin.buffer
+answers = os.fdopen(os.dup(sys.stdout.fileno()), "w", buffering=1)
+# the children leave these objects alone: a child does not copy their pages
+# and its shut-down does not walk them (a steady command 0.6 -> 0.17 s)
+gc.collect()
+gc.freeze()
+answers.write("ready\n")
+for line in requests:
+    job = json.loads(line)
+    pid = os.fork()
+    if pid == 0:  # the child: the command, as `python -m granpde` runs it
+        os.chdir(job["cwd"])
+        os.environ.clear()
+        os.environ.update(job["env"])
+        for fd, name, flags in ((0, os.devnull, os.O_RDONLY),
+                                (1, job["out"], os.O_WRONLY),
+                                (2, job["err"], os.O_WRONLY)):
+            os.dup2(os.open(name, flags), fd)
+        answers.close()
+        sys.argv = ["granpde", *job["args"]]
+        runpy.run_module("granpde", run_name="__main__", alter_sys=True)
+        raise SystemExit(0)
+    answers.write(f"{pid}\n")
+    _, status = os.waitpid(pid, 0)
+    answers.write(f"{os.waitstatus_to_exitcode(status)}\n")
+"""
+
+
+class ForkedCli:
+    """The server process and the requests sent to it (one at a time)."""
+
+    def __init__(self, env: dict) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", SERVER],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+            bufsize=1,
+        )
+        self._read(120.0, "the server's start")
+
+    def _read(self, timeout: float, what: str, child: int | None = None) -> str:
+        ready, _, _ = select.select([self.proc.stdout], [], [], timeout)
+        if not ready:
+            if child is not None:
+                os.kill(child, signal.SIGKILL)
+                self.proc.stdout.readline()  # its status
+            msg = f"no {what} within {timeout} s"
+            raise TimeoutError(msg)
+        line = self.proc.stdout.readline()
+        if not line:
+            msg = f"the granpde fork server ended (code {self.proc.poll()})"
+            raise RuntimeError(msg)
+        return line.strip()
+
+    def run(
+        self, args: list[str], *, cwd: Path | None, env: dict, timeout: float
+    ) -> tuple[int, str, str]:
+        with tempfile.TemporaryDirectory() as tmp:
+            out, err = Path(tmp, "out"), Path(tmp, "err")
+            out.touch()
+            err.touch()
+            job = {
+                "args": args,
+                "cwd": str(cwd or Path.cwd()),
+                "env": env,
+                "out": str(out),
+                "err": str(err),
+            }
+            self.proc.stdin.write(json.dumps(job) + "\n")
+            self.proc.stdin.flush()
+            pid = int(self._read(30.0, "child"))
+            code = int(self._read(timeout, f"end of granpde {args}", child=pid))
+            return code, out.read_text(), err.read_text()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.stdin.close()
+            self.proc.wait(30)
+
+
+_SERVER: ForkedCli | None = None
+
+
+def run_forked(
+    args: list[str], *, cwd: Path | None, env: dict, timeout: float
+) -> tuple[int, str, str]:
+    """``python -m granpde ARGS`` forked from this test process's server
+    (started on first use): (exit status, stdout, stderr)."""
+    global _SERVER
+    if _SERVER is None or _SERVER.proc.poll() is not None:
+        _SERVER = ForkedCli(env)
+        atexit.register(_SERVER.close)
+    return _SERVER.run(args, cwd=cwd, env=env, timeout=timeout)
