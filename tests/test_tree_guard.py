@@ -3,13 +3,7 @@ left something new under ``runs/out`` of the repository."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
-from conftest import GUARD, cli_env, tree_outputs
-
-TESTS = Path(__file__).resolve().parent
+from conftest import tree_outputs
 
 
 def test_tree_outputs_lists_the_folder_and_everything_in_it(tmp_path):
@@ -26,45 +20,28 @@ def test_tree_outputs_lists_the_folder_and_everything_in_it(tmp_path):
     }
 
 
-def _inner_run(root: Path, body: str) -> subprocess.CompletedProcess:
-    """pytest with this conftest as a plugin, rooted at ``root``, on one test."""
-    (root / "pytest.ini").write_text("[pytest]\n")
-    (root / "test_inner.py").write_text(
-        f"from pathlib import Path\n\n\ndef test_inner():\n    {body}\n"
+def _inner_run(pytester, body: str):
+    """pytest (in this process) with this conftest as a plugin, rooted at
+    pytester's folder, on one test."""
+    pytester.makeini("[pytest]\n")
+    pytester.makepyfile(
+        test_inner=f"from pathlib import Path\n\n\ndef test_inner():\n    {body}\n"
     )
-    env = cli_env()
-    env["PYTHONPATH"] = f"{TESTS}:{env['PYTHONPATH']}"
-    return subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pytest",
-            "-p",
-            "conftest",
-            "-p",
-            "no:cacheprovider",
-            "-q",
-            str(root / "test_inner.py"),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=root,
-        timeout=GUARD,
-        env=env,
-    )
+    result = pytester.runpytest_inprocess("-p", "conftest", "-p", "no:cacheprovider")
+    return result.ret, result.stdout.str()
 
 
-def test_a_run_that_writes_into_runs_out_fails(tmp_path):
-    (tmp_path / "runs" / "out" / "mine").mkdir(parents=True)  # there before: kept
+def test_a_run_that_writes_into_runs_out_fails(pytester):
+    (pytester.path / "runs" / "out" / "mine").mkdir(parents=True)  # there before
     body = 'Path("runs/out/x").mkdir(); Path("runs/out/x/a.txt").write_text("")'
-    proc = _inner_run(tmp_path, body)
-    assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert "1 passed" in proc.stdout
-    assert "wrote into" in proc.stdout and "runs/out/x, runs/out/x/a.txt" in proc.stdout
-    assert "runs/out/mine" not in proc.stdout
+    code, out = _inner_run(pytester, body)
+    assert code == 1, out
+    assert "1 passed" in out
+    assert "wrote into" in out and "runs/out/x, runs/out/x/a.txt" in out
+    assert "runs/out/mine" not in out
 
 
-def test_a_run_that_writes_elsewhere_passes(tmp_path):
-    proc = _inner_run(tmp_path, 'Path("runs").mkdir(); Path("elsewhere").mkdir()')
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "wrote into" not in proc.stdout
+def test_a_run_that_writes_elsewhere_passes(pytester):
+    code, out = _inner_run(pytester, 'Path("runs").mkdir(); Path("elsewhere").mkdir()')
+    assert code == 0, out
+    assert "wrote into" not in out
