@@ -1,7 +1,9 @@
 """Every flag of every script in ``benchmarks/`` has a help text.
 
 The scripts pin their process to one core when imported (``benchmarks/_common``),
-so they are looked at in a child process, never in the test process.
+so they are looked at in one child process, never in the test process: it
+records each script's parser (its flags and the text ``--help`` prints) where
+the script would parse its arguments.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from conftest import GUARD, cli_env
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -20,7 +23,7 @@ _PROBE = r"""
 import argparse, json, runpy, sys
 benchmarks, scripts = sys.argv[1], sys.argv[2:]
 sys.path.insert(0, benchmarks)
-found, current = {}, [None]
+found, texts, current = {}, {}, [None]
 
 class Parsed(Exception):
     pass
@@ -29,6 +32,7 @@ def capture(self, args=None, namespace=None):
     found[current[0]] = [
         [a.option_strings, a.help] for a in self._actions if a.option_strings
     ]
+    texts[current[0]] = self.format_help()  # what --help prints
     raise Parsed
 
 argparse.ArgumentParser.parse_args = capture
@@ -47,11 +51,14 @@ except ValueError as err:
     refused = str(err)
 except Parsed:  # taken without a help text
     refused = ""
-print(json.dumps({"found": found, "refused": refused}))
+print(json.dumps({"found": found, "help": texts, "refused": refused}))
 """
 
 
-def _probe(scripts: list[str]) -> dict:
+@pytest.fixture(scope="module")
+def probed() -> dict:
+    """Every script's flags and help text, from one child process."""
+    scripts = sorted(p.name for p in BENCHMARKS.glob("*.py") if p.name != "_common.py")
     proc = subprocess.run(
         [sys.executable, "-c", _PROBE, str(BENCHMARKS), *scripts],
         capture_output=True,
@@ -60,13 +67,12 @@ def _probe(scripts: list[str]) -> dict:
         env=cli_env(),
     )
     assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout.splitlines()[-1])
+    return {"scripts": scripts, **json.loads(proc.stdout.splitlines()[-1])}
 
 
-def test_every_benchmark_flag_has_a_help_text():
-    scripts = sorted(p.name for p in BENCHMARKS.glob("*.py") if p.name != "_common.py")
+def test_every_benchmark_flag_has_a_help_text(probed):
+    scripts, result = probed["scripts"], probed
     assert {"branch.py", "stability.py", "scenes.py", "sweep.py"} <= set(scripts)
-    result = _probe(scripts)
     assert sorted(result["found"]) == scripts  # every script has a parser
     silent = {
         script: [flags for flags, help_text in actions if not help_text]
@@ -80,15 +86,7 @@ def test_every_benchmark_flag_has_a_help_text():
     assert "flag need a help text" in result["refused"]
 
 
-def test_benchmark_help_explains_its_flags():
-    proc = subprocess.run(
-        [sys.executable, str(BENCHMARKS / "stability.py"), "--help"],
-        capture_output=True,
-        text=True,
-        timeout=GUARD,
-        env=cli_env(),
-    )
-    assert proc.returncode == 0, proc.stderr
-    text = " ".join(proc.stdout.split())
+def test_benchmark_help_explains_its_flags(probed):
+    text = " ".join(probed["help"]["stability.py"].split())
     assert "--quick fewer repetitions: 3 warm run(s) per timing instead of 9" in text
     assert "--relax-dt also part 3" in text
