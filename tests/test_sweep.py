@@ -28,10 +28,10 @@ GRID = {
 
 
 @contextlib.contextmanager
-def local_cluster():
-    """A Client on a two-process LocalCluster, closed on exit."""
+def local_cluster(n_workers: int = 2):
+    """A Client on a LocalCluster of ``n_workers`` processes, closed on exit."""
     cluster = distributed.LocalCluster(
-        n_workers=2,
+        n_workers=n_workers,
         threads_per_worker=1,
         processes=True,
         dashboard_address=":0",  # any free port: two clusters may run at once
@@ -161,7 +161,9 @@ def test_killed_worker_loses_no_finished_case(tmp_path):
     """A worker killed while it holds an unfinished case: the finished cases
     stay on disk, the lost one is rerun, the result equals a serial sweep.
 
-    The sweep gets its own cluster, so that no other test sees a killed worker.
+    The sweep gets its own cluster, so that no other test sees a killed
+    worker; one worker is enough (its replacement computes the rest), and
+    each worker process costs its imports.
     """
     grid = {"alpha_deg": [20.0, 45.0, 80.0], "N": [0.3, 0.4]}
     relax = RelaxSettings(n=64)
@@ -170,7 +172,7 @@ def test_killed_worker_loses_no_finished_case(tmp_path):
     gate.mkdir()
     batch_dir = out / "batches"
     result = {}
-    with local_cluster() as own:
+    with local_cluster(n_workers=1) as own:
         pids = own.run(make_gate(str(gate), first_held=2))
 
         def run():
@@ -194,7 +196,7 @@ def test_killed_worker_loses_no_finished_case(tmp_path):
                 assert thread.is_alive(), "the sweep ended before any case was held"
                 assert time.monotonic() < deadline, "no case was held within 120 s"
                 time.sleep(0.01)
-            # cases 0 and 1 are finished and stored; every other case is held
+            # cases 0 and 1 are finished and stored; the worker holds case 2
             done_before = len(list(batch_dir.glob("*.nc")))
             victim = int(sorted(gate.glob("held-*"))[0].name.split("-")[1])
             assert victim in pids.values()
