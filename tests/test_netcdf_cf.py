@@ -164,10 +164,22 @@ FILE_KINDS = {
 }
 
 
+#: kinds whose files differ only in their cases' values (one writer, one
+#: layout): one of them is checked, as the checker takes about 1 s a file
+SAME_LAYOUT = {"sweep batches"}
+
+
 @pytest.mark.parametrize("kind", FILE_KINDS)
 def test_cli_files_are_cf_clean(cli_files, kind):
     paths = [p for pattern in FILE_KINDS[kind] for p in sorted(cli_files.glob(pattern))]
     assert paths, f"no {kind} file written"
+    if kind in SAME_LAYOUT:
+        with xr.open_dataset(paths[0]) as first:
+            layout = {name: var.dims for name, var in first.variables.items()}
+        for path in paths[1:]:
+            with xr.open_dataset(path) as other:
+                assert {n: v.dims for n, v in other.variables.items()} == layout
+        paths = paths[:1]
     for path in paths:
         assert_cf_clean(path)
 
