@@ -260,15 +260,17 @@ ACCURACY_CASES = {
 
 @pytest.mark.parametrize("name", list(ACCURACY_CASES))
 def test_error_decreases_with_tol_and_default_is_below_1e_8(name, steady):
-    # solve_bvp's tolerance (method="bvp"): a residual, 10x above the error
+    # solve_bvp's tolerance (method="bvp"): a residual, 10x above the error.
+    # The reference is the other discretisation (collocation) at 1e-12: it
+    # agrees with bvp at 1e-10 to 4e-13 on these cases, in 5-40 ms, not 0.5 s
     p = ACCURACY_CASES[name]
-    ref = steady(p, 1e-10, "bvp")
-    e5 = rel_err(steady(p, 1e-5, "bvp"), ref)
-    e7 = rel_err(steady(p, 1e-7, "bvp"), ref)
+    ref = steady(p, 1e-12)
+    loose, tight = steady(p, 1e-5, "bvp"), steady(p, 1e-7, "bvp")
+    e5, e7 = rel_err(loose, ref), rel_err(tight, ref)
     assert e7[0] < e5[0] and e7[1] < e5[1]
     assert max(e7) < 1e-8, e7
     # the tighter tolerance is met by refining the mesh
-    assert ref.attrs["nodes"] > steady(p, 1e-5, "bvp").attrs["nodes"]
+    assert tight.attrs["nodes"] > loose.attrs["nodes"]
 
 
 # ----------------------------------------------------------------------------------
