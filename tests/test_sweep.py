@@ -93,16 +93,17 @@ def test_localcluster_equals_serial_case_by_case(client, tmp_path):
 
 def test_failed_case_is_recorded_and_sweep_goes_on():
     ds = sweep(
-        grid={"S": [100.0, 3000.0], "G": [2.5, 10.0]},
-        # solve_bvp needs more than 1000 nodes at S = 3000, G = 10 (the
-        # collocation default solves it on fewer)
+        grid={"S": [100.0], "G": [10.0, 2.5]},  # the failure first
+        # solve_bvp needs more than 1000 nodes at G = 10 (the collocation
+        # default solves it on fewer)
         steady=SteadySettings(method="bvp", max_nodes=1000),
         executor=SYNC,
     )
     status = ds.steady_status.values
-    assert status[0, 0] == "converged"
-    assert status[1, 1] in ("node limit", "no steady solution")
-    assert np.isnan(ds.phi.values[1, 1]).all()  # no profile for a failed case
+    assert status[0, 0] in ("node limit", "no steady solution")
+    assert np.isnan(ds.phi.values[0, 0]).all()  # no profile for a failed case
+    assert status[0, 1] == "converged"  # the sweep went on
+    assert np.isfinite(ds.phi.values[0, 1]).all()
 
 
 def test_resume_computes_only_missing_cases(client, tmp_path):
