@@ -164,11 +164,31 @@ def test_spacetime_cells_bracket_every_frame_and_position(tmp_path, saved):
 
 
 def test_write_animation_gif_has_one_frame_per_time(tmp_path, traj):
-    short = traj.isel(t=slice(None, None, 4))  # fewer frames: GIF encoding is slow
+    short = traj.isel(t=slice(None, None, 4))  # fewer frames: decoding is slow
     out = plotting.write_animation(short, tmp_path / "relax.gif", fps=20)
     assert _magic(out) == GIF_MAGIC
+    frames = []
     with Image.open(out) as im:
         assert im.n_frames == short.sizes["t"]
+        assert im.info["duration"] == 50  # ms, 20 frames per second
+        for k in range(im.n_frames):
+            im.seek(k)
+            frames.append(np.asarray(im.convert("RGB"), dtype=int))
+    # the frames are blitted on one background: each shows its own curves,
+    # not those of the frames before it. The first U curve (U = 0, a flat
+    # line along the bottom of its axes) is gone from the last frame
+    blue = np.array([31, 119, 180])  # matplotlib's C0
+
+    def is_blue(frame):
+        return np.abs(frame - blue).sum(axis=-1) < 60
+
+    first = is_blue(frames[0])
+    assert first.sum() > 300
+    assert (first & is_blue(frames[-1])).sum() < 0.2 * first.sum()
+    assert all((a != b).any() for a, b in zip(frames, frames[1:], strict=False))
+    # the U axis' tick labels stay (to 1 of 255: each frame has its own palette)
+    left = (slice(None), slice(0, 60))
+    assert all(np.abs(f[left] - frames[0][left]).max() <= 1 for f in frames)
 
 
 def test_write_animation_rejects_bad_suffix(tmp_path, traj):
