@@ -58,18 +58,20 @@ def workers_running(proc: subprocess.Popen, n: int) -> bool:
     return count >= n
 
 
-def ctrl_c_while_computing(proc: subprocess.Popen, settle: float) -> tuple:
-    """Wait until ``settle`` seconds after the two workers exist, then Ctrl-C
+def ctrl_c_while_computing(
+    proc: subprocess.Popen, settle: float, workers: int = 2
+) -> tuple:
+    """Wait until ``settle`` seconds after the ``workers`` exist, then Ctrl-C
     the process group; (code, out, err)."""
     started = []
 
     def computing() -> bool:
         # the workers run (warm-up, then cases) a moment after they exist
-        if not started and workers_running(proc, 2):
+        if not started and workers_running(proc, workers):
             started.append(time.monotonic())
         return bool(started) and time.monotonic() > started[0] + settle
 
-    wait_for(proc, computing, "two workers", group=True)
+    wait_for(proc, computing, f"{workers} workers", group=True)
     return interrupt(proc, group=True)
 
 
@@ -91,8 +93,10 @@ def test_ctrl_c_sweep_on_workers_is_quiet(tmp_path):
 
 
 def test_ctrl_c_stress_is_quiet(tmp_path):
-    proc = start_group("stress", "--quick", "--out", str(tmp_path / "st"), "--quiet")
-    code, _, err = ctrl_c_while_computing(proc, 2.0)
+    # one worker (each costs its imports); two: the sweep test above
+    out = str(tmp_path / "st")
+    proc = start_group("stress", "--quick", "--workers", "1", "--out", out, "--quiet")
+    code, _, err = ctrl_c_while_computing(proc, 2.0, workers=1)
     assert_quiet_interrupt(code, err)
 
 
