@@ -55,7 +55,7 @@ from .errors import NumericalError
 from .grid import cell_centres, faces, interleave
 from .params import ParameterWarning, Params, caller_stacklevel
 from .sensitivity import bordered_jacobian, bordered_residual
-from .settings import IgnoredOptionWarning, RelaxSettings, SteadySettings
+from .settings import IgnoredOptionWarning, RelaxSettings, SettingsError, SteadySettings
 from .stability import spectrum, steady_point
 from .storage import dimensionless, param_attrs, var_attrs
 
@@ -103,7 +103,7 @@ class FiniteVolumeSteady:
     name = "finite-volume"
 
     def __init__(self, n: int = 256):
-        self.n = int(n)
+        self.n = _grid_cells("n", n).n
 
     def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
         """The steady state at ``params`` (ptc and Newton, or Newton from z0)."""
@@ -365,6 +365,24 @@ def make_steady_problem(
     return FiniteVolumeSteady(256 if n is None else n)
 
 
+def _grid_cells(name: str, n) -> RelaxSettings:
+    """``RelaxSettings(n=n)`` for the argument ``name`` of a branch: a bad
+    value is a :class:`~granpde.settings.SettingsError` naming that argument
+    (not RelaxSettings' field ``n``).
+
+    Raises:
+        SettingsError: ``n`` is not an integer in the range RelaxSettings allows.
+    """
+    try:
+        return RelaxSettings(n=n)
+    except SettingsError as err:
+        msg = (
+            f"{name}={n!r} is not allowed: must be {err.allowed} "
+            "(cells of a finite-volume grid)"
+        )
+        raise SettingsError(msg, name=name, value=n, allowed=err.allowed) from None
+
+
 def _ignored(method: str, **options) -> None:
     """An IgnoredOptionWarning for the ``options`` given (not None) that the
     steady problem of ``method`` does not take: never dropped silently."""
@@ -457,6 +475,8 @@ def branch(
     check_max_points(max_points)
     if step is not None:
         check_step("step", step)  # a zero step halved for ever: no end
+    if stability_n is not None:
+        _grid_cells("stability_n", stability_n)  # used last: checked first
     problem = make_steady_problem(method, settings=settings, n=n)
     y = np.linspace(-1.0, 1.0, points)
     at = _ParameterAt(p, name)
@@ -958,7 +978,7 @@ def _growth_rates(rows: _Rows, at, stability_n, same: bool):
     if stability_n is None or not rows.values:
         return None
     out = np.full(len(rows.values), np.nan)
-    s = RelaxSettings(n=stability_n)
+    s = _grid_cells("stability_n", stability_n)
     shift = None  # the last point's finite-volume state minus its profiles
     for j, v in enumerate(rows.values):
         q = at(v)

@@ -15,7 +15,7 @@ from granpde.branch import branch, make_steady_problem
 from granpde.cli import main
 from granpde.continuation import END_FRACTION, ends_early
 from granpde.plotting import plot_branch
-from granpde.settings import IgnoredOptionWarning
+from granpde.settings import IgnoredOptionWarning, SettingsError
 
 pytestmark = pytest.mark.filterwarnings(
     "ignore:The ioos_sos checker is deprecated:DeprecationWarning"
@@ -58,6 +58,43 @@ def test_settings_with_finite_volume_warn_and_n_does_not():
         assert make_steady_problem("finite-volume", n=64).n == 64
         assert make_steady_problem("finite-volume").n == 256  # the default
         make_steady_problem("collocation", settings=granpde.SteadySettings())
+
+
+class _CountingProblem:
+    """A steady problem that counts its solves and has none to give."""
+
+    name = "counting"
+
+    def __init__(self):
+        self.calls = 0
+
+    def _called(self, *args):
+        self.calls += 1
+        raise AssertionError("a solve ran before the arguments were checked")
+
+    start = residual = jacobian = profiles = error_estimate = needs_remesh = _called
+
+
+@pytest.mark.parametrize("bad", [2, 1.5, 0])
+def test_bad_grid_sizes_are_branch_arguments_checked_before_any_solve(bad):
+    problem = _CountingProblem()
+    with pytest.raises(SettingsError, match=rf"^stability_n={bad} is not allowed"):
+        branch(granpde.Params(), "alpha_deg", 30.0, method=problem, stability_n=bad)
+    assert problem.calls == 0  # growth rates come last, their grid is checked first
+    with pytest.raises(SettingsError, match=rf"^n={bad} is not allowed") as info:
+        branch(granpde.Params(), "alpha_deg", 30.0, method="finite-volume", n=bad)
+    assert "RelaxSettings" not in str(info.value)
+    assert (info.value.name, info.value.value) == ("n", bad)
+
+
+def test_bad_grid_size_on_the_command_line(tmp_path, capsys):
+    out = tmp_path / "out"
+    args = ["branch", "--name", "alpha_deg", "--stop", "30", "--out", str(out)]
+    assert main([*args, "--method", "finite-volume", "--n", "2"]) == 2
+    one_line(capsys.readouterr().err, "granpde branch: error: n=2 is not allowed")
+    assert main([*args, "--stability_n", "3"]) == 2
+    one_line(capsys.readouterr().err, "stability_n=3", "[4, 1000000]")
+    assert not out.exists()
 
 
 def test_n_with_collocation_warns_on_the_command_line(tmp_path, capsys):
