@@ -68,6 +68,7 @@ __all__ = [
     "sparsity_pattern",
     "run_capped",
     "cost_growth",
+    "format_summary",
 ]
 
 #: tolerance of the reference solution (collocation: its error estimate)
@@ -436,7 +437,7 @@ def run_bench(
         plot_work_precision(rows, case, out / f"workprecision-{case}.png")
         for case in BENCH_CASES
     ]
-    summary = _summary(rows, cost, quick)
+    summary = format_summary(rows, cost, quick=quick)
     (out / "summary.md").write_text(summary)
     if echo:
         print(summary)
@@ -487,7 +488,46 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         writer.writerows(rows)
 
 
-def _summary(rows: list[dict], cost: list[dict], quick: bool) -> str:
+def _speedup_row(r: dict, ours: dict) -> str:
+    """A baseline's line of the speed-up table against granpde's ros2 run.
+
+    A ratio only where it means something: at equal error (both converged),
+    or a lower bound where the baseline hit the time cap; a baseline that
+    crashed or failed has its outcome instead of a time and a ratio.
+    """
+    head = f"| {r['case']} | {r['solver']} | {r['n']} | "
+    ours_ms = f"{ours['time_s'] * 1e3:.2f} ms"
+    if r["status"] not in ("converged", "timeout"):
+        return head + f"- | {ours_ms} | - | {r['status']} |"
+    prefix = ">= " if r["status"] == "timeout" else ""
+    ratio = r["time_s"] / ours["time_s"]
+    err = (
+        f"{r['error']:.2e} vs {ours['error']:.2e}"
+        if r["status"] == "converged"
+        else r["status"]
+    )
+    return (
+        head
+        + f"{prefix}{r['time_s']:.3g} s | {ours_ms} | {prefix}{ratio:.0f}x | {err} |"
+    )
+
+
+def format_summary(rows: list[dict], cost: list[dict], *, quick: bool = False) -> str:
+    """The Markdown summary of a bench run (``summary.md``).
+
+    Args:
+        rows: the work-precision rows (``workprecision.csv``): ``case``,
+            ``series``, ``solver``, ``n``, ``tol``, ``time_s``, ``error``,
+            ``steps`` and ``status``.
+        cost: the cost rows (``cost.csv``, :func:`cost_growth`).
+        quick: the run was ``--quick`` (said in the heading).
+
+    Returns:
+        The speed-up table against granpde's ros2 (a ratio only at equal
+        error or, for a timed-out baseline, as a lower bound; a crashed or
+        failed run shows its outcome instead of a time), the work-precision
+        table and the cost growth with its fitted exponent.
+    """
     lines = ["# granpde bench" + (" (quick)" if quick else ""), ""]
     lines += [
         "## Speed-up of the default relaxation (ros2) at equal error (same n)",
@@ -506,18 +546,7 @@ def _summary(rows: list[dict], cost: list[dict], quick: bool) -> str:
             and x["solver"] == "granpde ros2"
             and x["series"] == "relax grid"
         )
-        ratio = r["time_s"] / ours["time_s"]
-        prefix = ">= " if r["status"] == "timeout" else ""
-        err = (
-            f"{r['error']:.2e} vs {ours['error']:.2e}"
-            if r["status"] == "converged"
-            else r["status"]
-        )
-        lines.append(
-            f"| {r['case']} | {r['solver']} | {r['n']} | {prefix}"
-            f"{r['time_s']:.3g} s | {ours['time_s'] * 1e3:.2f} ms | "
-            f"{prefix}{ratio:.0f}x | {err} |"
-        )
+        lines.append(_speedup_row(r, ours))
     lines += [
         "",
         "## Work-precision table",
@@ -526,10 +555,13 @@ def _summary(rows: list[dict], cost: list[dict], quick: bool) -> str:
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
+        # a run that did not converge has no error, and its time is not a cost
+        done = r["status"] == "converged"
+        time_ms = f"{r['time_s'] * 1e3:.2f}" if done else "-"
+        error = f"{r['error']:.2e}" if done else r["status"]
         lines.append(
             f"| {r['case']} | {r['series']} | {r['solver']} | {r['n']} | "
-            f"{r['tol']:.0e} | {r['time_s'] * 1e3:.2f} | {r['error']:.2e} | "
-            f"{r['steps']} |"
+            f"{r['tol']:.0e} | {time_ms} | {error} | {r['steps']} |"
         )
     grid = [c for c in cost if c["study"] == "grid"]
     slope = np.polyfit(

@@ -15,6 +15,7 @@ from granpde.bench import (
     RelaxTimer,
     cost_growth,
     error_against,
+    format_summary,
     median_time,
     run_capped,
     sparsity_pattern,
@@ -182,3 +183,35 @@ def test_stress_outputs_are_written(tmp_path):
     text = report(rows, 1.0)
     assert "| converged | 1 | 1 |" in text
     assert "| phi leaves [0, 1] | 1 | 1 |" in text
+
+
+def _bench_row(solver, series, status, time_s, error, n=256):
+    return {
+        "case": "fig2", "series": series, "solver": solver, "n": n, "tol": 1e-8,
+        "time_s": time_s, "error": error, "steps": 10, "status": status,
+    }  # fmt: skip
+
+
+def test_summary_gives_a_ratio_only_where_it_means_one():
+    ours = _bench_row("granpde ros2", "relax grid", "converged", 0.002, 1e-9)
+    rows = [
+        ours,
+        _bench_row("py-pde euler", "py-pde", "converged", 2.0, 2e-9),
+        _bench_row("py-pde rk", "py-pde", "timeout", 25.0, math.nan),
+        _bench_row("py-pde implicit", "py-pde", "crashed", 0.4, math.nan),
+    ]
+    grid = [
+        {"study": "grid", "value": n, "time_s": 1e-6 * n * 10, "steps": 10,
+         "time_per_step_s": 1e-6 * n}
+        for n in (64, 128, 256)
+    ]  # fmt: skip
+    text = format_summary(rows, grid, quick=True)
+    speedup, work = text.split("## Work-precision table")
+    lines = {ln.split(" | ")[1]: ln for ln in speedup.splitlines() if "| fig2 |" in ln}
+    assert "| 2 s | 2.00 ms | 1000x | 2.00e-09 vs 1.00e-09 |" in lines["py-pde euler"]
+    assert "| >= 25 s | 2.00 ms | >= 12500x | timeout |" in lines["py-pde rk"]
+    # a crashed run: its outcome, no time and no ratio
+    assert lines["py-pde implicit"].endswith("| - | 2.00 ms | - | crashed |")
+    crashed = [ln for ln in work.splitlines() if "py-pde implicit" in ln]
+    assert crashed[0].endswith("| - | crashed | 10 |")
+    assert "n^1.00" in text and text.startswith("# granpde bench (quick)")
