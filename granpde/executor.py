@@ -20,7 +20,9 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable, Sequence
+from functools import partial
 from typing import Any
 
 __all__ = ["Executor", "ExecutorError", "MAX_BATCH", "MAX_CASES"]
@@ -195,14 +197,16 @@ class Executor:
             if warm_up is not None:
                 client.run(warm_up)
             futures = client.map(
-                func,
+                partial(_recording_warnings, func),
                 self.batches(items, self.n_workers),
                 **kwargs,
                 retries=self.retries,
                 pure=False,
             )
             for future in as_completed(futures):
-                result = future.result()
+                result, caught = future.result()
+                for category, message in caught:  # here, not on a worker's stderr
+                    warnings.warn(message, category, stacklevel=2)
                 on_result(result)
                 bar.update(len(result))
         except KeyboardInterrupt:
@@ -289,6 +293,17 @@ class Executor:
         except TimeoutError as err:
             msg = f"LocalCluster: {n} workers did not start in {STARTUP_TIMEOUT:g} s"
             raise ExecutorError(msg) from err
+
+
+def _recording_warnings(func: Callable[..., list], batch: list, **kwargs) -> tuple:
+    """``func(batch, **kwargs)`` on a worker, and the warnings it gave as
+    (category, message) pairs: the caller warns them again in its own
+    process, where its filters and the command line's one-line format apply
+    (a worker would print them to its stderr, two lines with a dask path)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")  # the caller's filters decide
+        result = func(batch, **kwargs)
+    return result, [(w.category, str(w.message)) for w in caught]
 
 
 def _worker_processes() -> set[int]:

@@ -228,6 +228,26 @@ def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
     assert main([*args, "--quiet"]) == 2  # an existing sweep needs --resume
 
 
+def test_a_workers_warnings_are_given_in_this_process(client):
+    """A warning on a worker is warned again here (where the command line
+    prints it as one line), not printed to the worker's stderr."""
+
+    def warning_batch(batch):  # nested: cloudpickle sends it by value
+        import warnings
+
+        from granpde import ToleranceWarning
+
+        for item in batch:
+            warnings.warn(f"item {item}", ToleranceWarning, stacklevel=1)
+        return list(batch)
+
+    got = []
+    with pytest.warns(granpde.ToleranceWarning) as record:
+        Executor(client, batch_size=1).map(warning_batch, [1, 2], on_result=got.extend)
+    assert sorted(got) == [1, 2]
+    assert sorted(str(w.message) for w in record) == ["item 1", "item 2"]
+
+
 def test_scheduler_given_by_address(client):
     client.wait_for_workers(2, timeout=60)
     address = client.scheduler.address
