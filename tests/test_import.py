@@ -66,7 +66,7 @@ def test_cli_help_loads_no_heavy_module(argv):
         "    except SystemExit as exc:\n"
         "        assert exc.code == 0, exc.code"
     )
-    assert loaded_after(code) == []
+    # no heavy module, and not even numpy (one interpreter checks both)
     assert loaded_after(f"{code}\nimport sys\nassert 'numpy' not in sys.modules") == []
 
 
