@@ -16,6 +16,7 @@ and the imports themselves; the tests of those start a fresh interpreter.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import json
 import os
 import select
@@ -23,6 +24,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 #: the server: imports once, then forks a child per request (one JSON line
@@ -76,6 +78,7 @@ class ForkedCli:
     """The server process and the requests sent to it (one at a time)."""
 
     def __init__(self, env: dict) -> None:
+        self._pending = b""  # read from the server, not yet a whole line
         self.proc = subprocess.Popen(
             [sys.executable, "-c", SERVER],
             stdin=subprocess.PIPE,
@@ -87,28 +90,43 @@ class ForkedCli:
         self._read(120.0, "the server's start")
 
     def _read(self, timeout: float, what: str, child: int | None = None) -> str:
-        ready, _, _ = select.select([self.proc.stdout], [], [], timeout)
-        if not ready:
-            if child is not None:
-                os.kill(child, signal.SIGKILL)
-                self.proc.stdout.readline()  # its status
-            msg = f"no {what} within {timeout} s"
-            raise TimeoutError(msg)
-        line = self.proc.stdout.readline()
-        if not line:
-            msg = f"the granpde fork server ended (code {self.proc.poll()})"
-            raise RuntimeError(msg)
-        return line.strip()
+        # lines are split here from what os.read gives: a buffered reader
+        # would take the child's status along with its pid, and select(),
+        # which sees only the pipe, would then wait out the whole timeout
+        end = time.monotonic() + timeout
+        fd = self.proc.stdout.fileno()
+        while b"\n" not in self._pending:
+            left = end - time.monotonic()
+            ready, _, _ = select.select([fd], [], [], max(left, 0.0))
+            if not ready:
+                if child is not None:
+                    with contextlib.suppress(ProcessLookupError):  # just ended
+                        os.kill(child, signal.SIGKILL)  # unreaped: its pid is its
+                    self._read(30.0, "status of the killed child")
+                msg = f"no {what} within {timeout} s"
+                raise TimeoutError(msg)
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                msg = f"the granpde fork server ended (code {self.proc.wait()})"
+                raise RuntimeError(msg)
+            self._pending += chunk
+        line, _, self._pending = self._pending.partition(b"\n")
+        return line.decode().strip()
 
     def run(
-        self, args: list[str], *, cwd: Path | None, env: dict, timeout: float
+        self,
+        args: list[str | os.PathLike],
+        *,
+        cwd: Path | None,
+        env: dict,
+        timeout: float,
     ) -> tuple[int, str, str]:
         with tempfile.TemporaryDirectory() as tmp:
             out, err = Path(tmp, "out"), Path(tmp, "err")
             out.touch()
             err.touch()
             job = {
-                "args": args,
+                "args": [os.fspath(a) for a in args],  # as subprocess takes them
                 "cwd": str(cwd or Path.cwd()),
                 "env": env,
                 "out": str(out),
@@ -130,7 +148,7 @@ _SERVER: ForkedCli | None = None
 
 
 def run_forked(
-    args: list[str], *, cwd: Path | None, env: dict, timeout: float
+    args: list[str | os.PathLike], *, cwd: Path | None, env: dict, timeout: float
 ) -> tuple[int, str, str]:
     """``python -m granpde ARGS`` forked from this test process's server
     (started on first use): (exit status, stdout, stderr)."""

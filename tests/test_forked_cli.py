@@ -1,0 +1,48 @@
+"""The fork server of tests/conftest.py's run_cli (tests/forked_cli.py)."""
+
+from __future__ import annotations
+
+import select
+import time
+
+import forked_cli
+from conftest import run_cli
+
+
+def test_fast_command_is_not_taken_for_a_hang(monkeypatch):
+    # the test process descheduled between select() and the read, so the
+    # child's pid and its exit status arrive together: the status must be
+    # read, not waited for until the timeout (was: 20 s, then a kill of the
+    # pid that had been reaped, ProcessLookupError)
+    real = select.select
+
+    def late_select(*args):
+        ready = real(*args)
+        time.sleep(0.3)
+        return ready
+
+    monkeypatch.setattr(forked_cli.select, "select", late_select)
+    start = time.monotonic()
+    code, _, err = run_cli("relax", "--n", "2", timeout=20.0)
+    assert time.monotonic() - start < 10.0
+    assert code == 2
+    assert err.startswith("granpde relax: error: ")
+
+
+def test_path_arguments_are_taken_like_subprocess(tmp_path):
+    out = tmp_path / "steady.nc"
+    code, stdout, err = run_cli("steady", "--out", out)
+    assert (code, err) == (0, "")
+    assert f"wrote {out}" in stdout
+    assert out.stat().st_size > 0
+
+
+def test_hang_is_killed_and_the_next_command_answers():
+    try:
+        run_cli("relax", "--n", "64", "--t-end", "100", timeout=0.05)
+    except TimeoutError as err:
+        assert "within 0.05 s" in str(err)
+    else:  # pragma: no cover - the command cannot end in 50 ms
+        raise AssertionError("no TimeoutError")
+    code, _, err = run_cli("relax", "--n", "2")
+    assert code == 2, err  # this command's status, not the killed one's
