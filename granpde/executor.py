@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import pickle
 import signal
 import sys
 import threading
@@ -203,12 +204,13 @@ class Executor:
                 retries=self.retries,
                 pure=False,
             )
+            registries: dict = {}  # where no module of this process has one
             for future in as_completed(futures):
                 result, caught = future.result()
-                for category, message in caught:  # here, not on a worker's stderr
-                    warnings.warn(message, category, stacklevel=2)
+                # stored first: a caller's "error" filter cannot lose the batch
                 on_result(result)
                 bar.update(len(result))
+                _warn_again(caught, registries)  # here, not on a worker's stderr
         except KeyboardInterrupt:
             interrupted = True
             raise
@@ -296,14 +298,56 @@ class Executor:
 
 
 def _recording_warnings(func: Callable[..., list], batch: list, **kwargs) -> tuple:
-    """``func(batch, **kwargs)`` on a worker, and the warnings it gave as
-    (category, message) pairs: the caller warns them again in its own
-    process, where its filters and the command line's one-line format apply
-    (a worker would print them to its stderr, two lines with a dask path)."""
+    """``func(batch, **kwargs)`` on a worker, and the warnings it gave: the
+    caller warns them again in its own process (:func:`_warn_again`), where
+    its filters and the command line's one-line format apply (a worker would
+    print them to its stderr, two lines with a dask path)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")  # the caller's filters decide
         result = func(batch, **kwargs)
-    return result, [(w.category, str(w.message)) for w in caught]
+    return result, [_sendable(w) for w in caught]
+
+
+def _sendable(w: warnings.WarningMessage) -> tuple:
+    """A caught warning as (message, category, filename, lineno, module), to
+    be pickled to the caller: its own location, so that a filter by module
+    or a shown location is the one of the synchronous executor. A warning
+    instance that does not come back from pickle (a class defined in a
+    function, a constructor with other arguments) goes as a UserWarning
+    whose message names its category."""
+    message, category = w.message, w.category
+    try:
+        pickle.loads(pickle.dumps(message))
+    except Exception:  # noqa: BLE001 - any failure of pickle: the fallback
+        name = f"{category.__module__}.{category.__qualname__}"
+        message, category = f"{name}: {message}", UserWarning
+    module = next(
+        (
+            m.__name__
+            for m in list(sys.modules.values())
+            if getattr(m, "__file__", None) == w.filename
+        ),
+        # not imported there: named by its file, as warn_explicit would (which,
+        # given module=None, gives no warning at all)
+        w.filename.removesuffix(".py") or "<unknown>",
+    )
+    return message, category, w.filename, w.lineno, module
+
+
+def _warn_again(caught: list[tuple], registries: dict) -> None:
+    """Warn in this process what :func:`_recording_warnings` caught on a
+    worker, at the worker's location; the "once per location" state is that
+    module's here (as for a warning given here), else one of ``registries``."""
+    for message, category, filename, lineno, module in caught:
+        mod = sys.modules.get(module)
+        registry = (
+            mod.__dict__.setdefault("__warningregistry__", {})
+            if mod is not None
+            else registries.setdefault(filename, {})
+        )
+        warnings.warn_explicit(
+            message, category, filename, lineno, module=module, registry=registry
+        )
 
 
 def _worker_processes() -> set[int]:

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import linecache
 import os
 import signal
 import threading
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -254,3 +256,48 @@ def test_scheduler_given_by_address(client):
     ds = granpde.sweep(grid={"G": [1.0, 2.5]}, executor=Executor(address))
     assert (ds.steady_status == "converged").all()
     assert ds.attrs["workers"] == 2
+
+
+def _odd_warnings(batch):
+    """A batch function by name (its warnings' file is this one, on a worker
+    too) that warns a RuntimeWarning and one of a class defined here."""
+
+    class CodedWarning(UserWarning):  # defined here: no pickle by name
+        def __init__(self, text, code):
+            super().__init__(text, code)
+
+    warnings.warn("plain", RuntimeWarning, stacklevel=1)
+    warnings.warn(CodedWarning("coded", 7), stacklevel=1)
+    return list(batch)
+
+
+def test_a_workers_warning_keeps_its_location_and_odd_categories(client):
+    """A worker's warning is given here at its own file and line (a filter by
+    module, the location shown: as with the synchronous executor), and one
+    whose category does not come back from pickle or takes other constructor
+    arguments arrives as a UserWarning naming it, not as a failed sweep."""
+    got = []
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        Executor(client, batch_size=1).map(_odd_warnings, [1], on_result=got.extend)
+    assert got == [1]
+    by_text = {str(w.message): w for w in record}
+    plain = by_text["plain"]
+    assert plain.category is RuntimeWarning
+    assert plain.filename == __file__
+    assert 'warnings.warn("plain"' in linecache.getline(__file__, plain.lineno)
+    (coded,) = [w for w in record if "coded" in str(w.message)]
+    assert coded.category is UserWarning
+    assert "CodedWarning" in str(coded.message)
+
+
+def test_a_workers_warning_under_an_error_filter_keeps_its_batch(client):
+    """A caller's "error" filter turns a worker's warning into an exception
+    here, as the synchronous executor would, after its batch is handed over
+    (stored: a resume does not compute it again)."""
+    got = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(RuntimeWarning, match="plain"):
+            Executor(client, batch_size=1).map(_odd_warnings, [1], on_result=got.extend)
+    assert got == [1]
