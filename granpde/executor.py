@@ -305,7 +305,10 @@ def _recording_warnings(func: Callable[..., list], batch: list, **kwargs) -> tup
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")  # the caller's filters decide
         result = func(batch, **kwargs)
-    return result, [_sendable(w) for w in caught]
+    # one of each (category, text, place): a kernel's warning in a loop would
+    # otherwise be pickled and warned again thousands of times
+    unique = {(w.category, str(w.message), w.filename, w.lineno): w for w in caught}
+    return result, [_sendable(w) for w in unique.values()]
 
 
 def _sendable(w: warnings.WarningMessage) -> tuple:
