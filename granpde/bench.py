@@ -488,7 +488,7 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         writer.writerows(rows)
 
 
-def _speedup_row(r: dict, ours: dict) -> str:
+def _speedup_row(r: dict, ours: dict | None) -> str:
     """A baseline's line of the speed-up table against granpde's ros2 run.
 
     A ratio only where it means something: at equal error (both converged),
@@ -496,6 +496,12 @@ def _speedup_row(r: dict, ours: dict) -> str:
     crashed or failed has its outcome instead of a time and a ratio.
     """
     head = f"| {r['case']} | {r['solver']} | {r['n']} | "
+    if ours is None or ours["status"] != "converged":
+        # no equal-error comparison against a ros2 run that is missing or
+        # did not converge (its time is not a cost either)
+        theirs = f"{r['time_s']:.3g} s" if r["status"] == "converged" else "-"
+        what = "no ros2 run" if ours is None else f"ros2 {ours['status']}"
+        return head + f"{theirs} | - | - | {r['status']}, {what} |"
     ours_ms = f"{ours['time_s'] * 1e3:.2f} ms"
     if r["status"] not in ("converged", "timeout"):
         return head + f"- | {ours_ms} | - | {r['status']} |"
@@ -525,7 +531,8 @@ def format_summary(rows: list[dict], cost: list[dict], *, quick: bool = False) -
     Returns:
         The speed-up table against granpde's ros2 (a ratio only at equal
         error or, for a timed-out baseline, as a lower bound; a crashed or
-        failed run shows its outcome instead of a time), the work-precision
+        failed run shows its outcome instead of a time; none against a ros2
+        run that did not converge or is missing), the work-precision
         table and the cost growth with its fitted exponent.
     """
     lines = ["# granpde bench" + (" (quick)" if quick else ""), ""]
@@ -539,12 +546,15 @@ def format_summary(rows: list[dict], cost: list[dict], *, quick: bool = False) -
         if r["series"] != "py-pde":
             continue
         ours = next(
-            x
-            for x in rows
-            if x["case"] == r["case"]
-            and x["n"] == r["n"]
-            and x["solver"] == "granpde ros2"
-            and x["series"] == "relax grid"
+            (
+                x
+                for x in rows
+                if x["case"] == r["case"]
+                and x["n"] == r["n"]
+                and x["solver"] == "granpde ros2"
+                and x["series"] == "relax grid"
+            ),
+            None,
         )
         lines.append(_speedup_row(r, ours))
     lines += [

@@ -215,3 +215,21 @@ def test_summary_gives_a_ratio_only_where_it_means_one():
     crashed = [ln for ln in work.splitlines() if "py-pde implicit" in ln]
     assert crashed[0].endswith("| - | crashed | 10 |")
     assert "n^1.00" in text and text.startswith("# granpde bench (quick)")
+
+
+def test_summary_gives_no_ratio_against_a_failed_or_missing_ros2_run():
+    rows = [
+        _bench_row("granpde ros2", "relax grid", "failed", 0.002, math.nan),
+        _bench_row("py-pde euler", "py-pde", "converged", 2.0, 2e-9),
+        _bench_row("py-pde euler", "py-pde", "converged", 3.0, 2e-9, n=512),
+    ]
+    grid = [
+        {"study": "grid", "value": n, "time_s": 1e-6 * n * 10, "steps": 10,
+         "time_per_step_s": 1e-6 * n}
+        for n in (64, 128, 256)
+    ]  # fmt: skip
+    speedup = format_summary(rows, grid).split("## Work-precision table")[0]
+    lines = [ln for ln in speedup.splitlines() if "| py-pde euler |" in ln]
+    # was: '| 1000x | 2.00e-09 vs nan |' and, with no ros2 run, StopIteration
+    assert lines[0].endswith("| 2 s | - | - | converged, ros2 failed |")
+    assert lines[1].endswith("| 3 s | - | - | converged, no ros2 run |")
