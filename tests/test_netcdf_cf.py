@@ -169,16 +169,42 @@ FILE_KINDS = {
 SAME_LAYOUT = {"sweep batches"}
 
 
+def _layout(path: Path) -> dict:
+    """What the CF checker reads of a file, but for the values: each
+    variable's dimensions, type and attributes (as stored, not decoded), and
+    the names of the global attributes (``history`` has the time)."""
+    with netCDF4.Dataset(path) as nc:
+        variables = {
+            name: (
+                var.dimensions,
+                str(var.dtype),
+                {a: repr(var.getncattr(a)) for a in var.ncattrs()},
+            )
+            for name, var in nc.variables.items()
+        }
+        return {"variables": variables, "global": sorted(nc.ncattrs())}
+
+
+def test_same_layout_sees_an_attribute_that_differs(tmp_path):
+    # dimensions alone (the check before) took these two files as alike
+    ds = xr.Dataset({"U": ("y", np.zeros(3), {"units": "1"})})
+    ds.to_netcdf(tmp_path / "a.nc")
+    ds["U"].attrs["units"] = "m s-1"
+    ds.to_netcdf(tmp_path / "b.nc")
+    assert _layout(tmp_path / "a.nc") != _layout(tmp_path / "b.nc")
+    ds.attrs["title"] = "t"
+    ds.to_netcdf(tmp_path / "c.nc")
+    assert _layout(tmp_path / "b.nc")["global"] != _layout(tmp_path / "c.nc")["global"]
+
+
 @pytest.mark.parametrize("kind", FILE_KINDS)
 def test_cli_files_are_cf_clean(cli_files, kind):
     paths = [p for pattern in FILE_KINDS[kind] for p in sorted(cli_files.glob(pattern))]
     assert paths, f"no {kind} file written"
     if kind in SAME_LAYOUT:
-        with xr.open_dataset(paths[0]) as first:
-            layout = {name: var.dims for name, var in first.variables.items()}
+        layout = _layout(paths[0])
         for path in paths[1:]:
-            with xr.open_dataset(path) as other:
-                assert {n: v.dims for n, v in other.variables.items()} == layout
+            assert _layout(path) == layout, path
         paths = paths[:1]
     for path in paths:
         assert_cf_clean(path)
