@@ -8,6 +8,10 @@ import time
 import forked_cli
 from conftest import run_cli
 
+#: a valid command that runs for hours
+SLOW = ["relax", "--method", "ros2", "--n", "64", "--dt_max", "1e-7"]
+SLOW += ["--max_steps", "100000000", "--t_max", "1e3", "--quiet"]
+
 
 def test_fast_command_is_not_taken_for_a_hang(monkeypatch):
     # the test process descheduled between select() and the read, so the
@@ -39,10 +43,11 @@ def test_path_arguments_are_taken_like_subprocess(tmp_path):
 
 def test_hang_is_killed_and_the_next_command_answers():
     try:
-        run_cli("relax", "--n", "64", "--t-end", "100", timeout=0.05)
+        # 1e10 steps of at most 1e-7: hours (a bad flag would end at once)
+        run_cli(*SLOW, timeout=0.5)
     except TimeoutError as err:
-        assert "within 0.05 s" in str(err)
-    else:  # pragma: no cover - the command cannot end in 50 ms
+        assert "within 0.5 s" in str(err)
+    else:  # pragma: no cover - the command cannot end in 0.5 s
         raise AssertionError("no TimeoutError")
     code, _, err = run_cli("relax", "--n", "2")
     assert code == 2, err  # this command's status, not the killed one's

@@ -301,3 +301,21 @@ def test_a_workers_warning_under_an_error_filter_keeps_its_batch(client):
         with pytest.raises(RuntimeWarning, match="plain"):
             Executor(client, batch_size=1).map(_odd_warnings, [1], on_result=got.extend)
     assert got == [1]
+
+
+def _repeating_warning(batch):
+    """A batch function by name whose warning repeats, as in a kernel's loop."""
+    for _ in range(1000):
+        warnings.warn("overflow", RuntimeWarning, stacklevel=1)
+    return list(batch)
+
+
+def test_a_warning_repeated_on_a_worker_is_sent_once(client):
+    got = []
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")  # would show every one that arrived
+        Executor(client, batch_size=1).map(
+            _repeating_warning, [1], on_result=got.extend
+        )
+    assert got == [1]
+    assert [str(w.message) for w in record] == ["overflow"]  # was 1000 of them
