@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import select
+import signal
+import threading
 import time
 
 import forked_cli
+import psutil
 from conftest import run_cli
 
 #: a valid command that runs for hours
@@ -51,3 +54,20 @@ def test_hang_is_killed_and_the_next_command_answers():
         raise AssertionError("no TimeoutError")
     code, _, err = run_cli("relax", "--n", "2")
     assert code == 2, err  # this command's status, not the killed one's
+
+
+def test_a_child_killed_by_a_signal_has_its_negative_status():
+    run_cli("relax", "--n", "2")  # the server is up
+    server = psutil.Process(forked_cli._SERVER.proc.pid)
+    result = {}
+    thread = threading.Thread(
+        target=lambda: result.update(out=run_cli(*SLOW, timeout=60.0))
+    )
+    thread.start()
+    deadline = time.monotonic() + 30.0
+    while not server.children() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    (child,) = server.children()
+    child.send_signal(signal.SIGKILL)
+    thread.join(60.0)
+    assert result["out"][0] == -signal.SIGKILL  # as subprocess reports it
