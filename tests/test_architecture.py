@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 import re
 from pathlib import Path
 
@@ -17,8 +18,10 @@ PACKAGE = ROOT / "granpde"
 LAZY = {"cli", "settings"}
 
 
+@functools.cache
 def modules() -> dict[str, ast.Module]:
-    """Every module of the package, by dotted name below ``granpde``."""
+    """Every module of the package, by dotted name below ``granpde``
+    (parsed once for the tests of this file, which only read the trees)."""
     return {
         ".".join(path.relative_to(PACKAGE).with_suffix("").parts): ast.parse(
             path.read_text(), filename=str(path)
