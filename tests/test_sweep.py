@@ -30,10 +30,10 @@ GRID = {
 
 
 @contextlib.contextmanager
-def local_cluster(n_workers: int = 2):
-    """A Client on a LocalCluster of ``n_workers`` processes, closed on exit."""
+def local_cluster():
+    """A Client on a two-process LocalCluster, closed on exit."""
     cluster = distributed.LocalCluster(
-        n_workers=n_workers,
+        n_workers=2,
         threads_per_worker=1,
         processes=True,
         dashboard_address=":0",  # any free port: two clusters may run at once
@@ -154,65 +154,19 @@ def make_gate(gate_dir: str, first_held: int):
                     time.sleep(0.01)
             return rows
 
+        held_run_batch.__wrapped__ = compute
         granpde.sweeps.run_batch = held_run_batch
         return os.getpid()
 
     return install
 
 
-def test_killed_worker_loses_no_finished_case(tmp_path):
-    """A worker killed while it holds an unfinished case: the finished cases
-    stay on disk, the lost one is rerun, the result equals a serial sweep.
+def remove_gate() -> None:
+    """Undo :func:`make_gate`'s hook in a worker (``client.run``)."""
+    import granpde.sweeps
 
-    The sweep gets its own cluster, so that no other test sees a killed
-    worker; one worker is enough (its replacement computes the rest), and
-    each worker process costs its imports.
-    """
-    grid = {"alpha_deg": [20.0, 45.0, 80.0], "N": [0.3, 0.4]}
-    relax = RelaxSettings(n=64)
-    serial = sweep(grid=grid, steady=False, relax=relax, executor=SYNC)
-    gate, out = tmp_path / "gate", tmp_path / "out"
-    gate.mkdir()
-    batch_dir = out / "batches"
-    result = {}
-    with local_cluster(n_workers=1) as own:
-        pids = own.run(make_gate(str(gate), first_held=2))
-
-        def run():
-            result["ds"] = sweep(
-                grid=grid,
-                steady=False,
-                relax=relax,
-                executor=Executor(own, batch_size=1),
-                out_dir=out,
-            )
-
-        thread = threading.Thread(target=run)
-        thread.start()
-        try:
-            deadline = time.monotonic() + 120  # a guard against a hang, not a race
-            while not (
-                list(gate.glob("held-*"))
-                and batch_dir.exists()
-                and len(list(batch_dir.glob("*.nc"))) >= 2
-            ):
-                assert thread.is_alive(), "the sweep ended before any case was held"
-                assert time.monotonic() < deadline, "no case was held within 120 s"
-                time.sleep(0.01)
-            # cases 0 and 1 are finished and stored; the worker holds case 2
-            done_before = len(list(batch_dir.glob("*.nc")))
-            victim = int(sorted(gate.glob("held-*"))[0].name.split("-")[1])
-            assert victim in pids.values()
-            os.kill(victim, signal.SIGKILL)
-        finally:
-            (gate / "open").touch()
-            thread.join(120)
-    assert not thread.is_alive()
-    assert done_before == 2
-    ds = result["ds"]
-    assert (ds.relax_status == "converged").all()
-    assert_same(serial, ds)
-    assert len(list(batch_dir.glob("*.nc"))) == 6
+    hooked = granpde.sweeps.run_batch
+    granpde.sweeps.run_batch = getattr(hooked, "__wrapped__", hooked)
 
 
 def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
@@ -319,3 +273,66 @@ def test_a_warning_repeated_on_a_worker_is_sent_once(client):
         )
     assert got == [1]
     assert [str(w.message) for w in record] == ["overflow"]  # was 1000 of them
+
+
+def test_killed_worker_loses_no_finished_case(client, tmp_path):
+    """A worker killed while it holds an unfinished case: the finished cases
+    stay on disk, the lost one is rerun, the result equals a serial sweep.
+
+    It kills a worker of the module's cluster and leaves the cluster as it
+    found it: two workers (the nanny's replacement for the killed one), the
+    plain batch function on both. A cluster of its own cost a second
+    cluster's start and its workers' imports (test_sweep.py 10.7 -> 7.6 s).
+    It is the file's last test all the same.
+    """
+    grid = {"alpha_deg": [20.0, 45.0, 80.0], "N": [0.3, 0.4]}
+    relax = RelaxSettings(n=64)
+    serial = sweep(grid=grid, steady=False, relax=relax, executor=SYNC)
+    gate, out = tmp_path / "gate", tmp_path / "out"
+    gate.mkdir()
+    batch_dir = out / "batches"
+    result = {}
+    pids = client.run(make_gate(str(gate), first_held=2))
+
+    def run():
+        result["ds"] = sweep(
+            grid=grid,
+            steady=False,
+            relax=relax,
+            executor=Executor(client, batch_size=1),
+            out_dir=out,
+        )
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 120  # a guard against a hang, not a race
+        while not (
+            list(gate.glob("held-*"))
+            and batch_dir.exists()
+            and len(list(batch_dir.glob("*.nc"))) >= 2
+        ):
+            assert thread.is_alive(), "the sweep ended before any case was held"
+            assert time.monotonic() < deadline, "no case was held within 120 s"
+            time.sleep(0.01)
+        # cases 0 and 1 are finished and stored; every other case is held
+        done_before = len(list(batch_dir.glob("*.nc")))
+        victim = int(sorted(gate.glob("held-*"))[0].name.split("-")[1])
+        assert victim in pids.values()
+        os.kill(victim, signal.SIGKILL)
+    finally:
+        (gate / "open").touch()
+        thread.join(120)
+        client.wait_for_workers(2, timeout=60)
+        client.run(remove_gate)
+    assert not thread.is_alive()
+    assert done_before == 2
+    ds = result["ds"]
+    assert (ds.relax_status == "converged").all()
+    assert_same(serial, ds)
+    assert len(list(batch_dir.glob("*.nc"))) == 6
+    # the cluster as the other tests use it
+    now = client.run(os.getpid)
+    assert len(now) == 2 and victim not in now.values()  # the replacement
+    functions = client.run(lambda: __import__("granpde.sweeps").sweeps.run_batch)
+    assert not any(hasattr(f, "__wrapped__") for f in functions.values())
