@@ -155,10 +155,14 @@ def test_ctrl_c_right_after_total_real_signal():
     for word in NOISE:
         assert word not in err, err
     # the signal may come after Python's own exit has begun (killed by it),
-    # else it is the quiet exit with its one line
-    assert proc.returncode in (130, -signal.SIGINT), err
+    # else it is the quiet exit with its one line; on a loaded machine the
+    # test may be descheduled between reading "total" and sending it, and the
+    # process has ended first (exit 0, seen in CI): no outcome has noise
+    assert proc.returncode in (130, -signal.SIGINT, 0), err
     if proc.returncode == 130:
         one_line(err, "interrupted", "complete")
+    elif proc.returncode == 0:
+        assert err == "", err
 
 
 def test_in_process_main_keeps_the_callers_handler(capsys):
