@@ -476,15 +476,16 @@ def _animation_figure(traj: xr.Dataset, *, blit: bool):
         ax.set_xlabel("y")
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
-    title = fig.suptitle(f"t = {t[0]:.4g}, residual = {residual[0]:.3g}", animated=blit)
-    fig.draw_without_rendering()
-    fig.set_layout_engine("none")  # redone for every frame it took half the time
+    title = fig.suptitle("", animated=blit)
 
     def draw_frame(k: int) -> None:
         line_U.set_ydata(U.values[k])
         line_phi.set_ydata(phi.values[k])
         title.set_text(f"t = {t[k]:.4g}, residual = {residual[k]:.3g}")
 
+    draw_frame(0)
+    fig.draw_without_rendering()
+    fig.set_layout_engine("none")  # redone for every frame it took half the time
     return fig, (line_U, line_phi, title), draw_frame
 
 
