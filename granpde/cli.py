@@ -12,7 +12,8 @@ objects. Exit statuses (also in the README):
 * 2: the command or its inputs must change (bad value, bad or foreign file,
   path not writable, folder busy, too large);
 * 3: environment (scheduler unreachable, out of memory);
-* 130: interrupted (Ctrl-C); what was stored stays readable, marked
+* 130, 143, 129: interrupted by Ctrl-C (SIGINT), SIGTERM or SIGHUP (128 +
+  the signal); what was stored stays readable, marked
   ``status = "interrupted"``;
 * 70: an internal error (a bug in granpde; ``--debug`` shows the traceback).
 
@@ -23,6 +24,7 @@ no traceback (``--debug`` shows one).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import re
@@ -42,6 +44,7 @@ from typing import Any
 from .errors import NumericalError
 from .executor import MAX_CASES, ExecutorError
 from .files import recording_command
+from .interrupt import exit_status, signal_name, terminate_as_interrupt
 from .params import C_NORMAL, PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
 
@@ -917,7 +920,10 @@ def _exit_status(err: BaseException) -> tuple[int, str]:
     if isinstance(err, NumericalError):
         return EXIT_NUMERICAL, "numerical failure"
     if isinstance(err, KeyboardInterrupt):
-        return EXIT_INTERRUPTED, "interrupted"
+        status = exit_status(err)
+        if status == EXIT_INTERRUPTED:
+            return status, "interrupted"
+        return status, f"interrupted ({signal_name(status - 128)})"
     if isinstance(err, (ExecutorError, MemoryError)):
         return EXIT_ENVIRONMENT, "environment"
     if isinstance(err, OSError) and err.errno in (errno.ENOMEM, errno.ENOSPC):
@@ -930,7 +936,11 @@ def _exit_status(err: BaseException) -> tuple[int, str]:
 def _message(err: BaseException) -> str:
     if isinstance(err, OSError) and err.filename is not None and err.strerror:
         return f"{err.filename}: {err.strerror}"
-    return str(err) or type(err).__name__
+    text = str(err) or type(err).__name__
+    kept = getattr(err, "partial_path", None)
+    if kept is not None:
+        text += f"; the frames so far are in {kept}"
+    return text
 
 
 def _warning_line(command: str):
@@ -965,34 +975,33 @@ class _QuietEnd:
         import threading
 
         self.active = program and threading.current_thread() is threading.main_thread()
-        self.status, self.line = status, b""
-        if status == EXIT_OK:
-            self.status = EXIT_INTERRUPTED
-            self.line = (
-                f"granpde {command}: interrupted: Ctrl-C after the command had "
-                "finished; its outputs are complete\n"
-            ).encode()
-        self.printing, self.pending = True, False
+        self.status, self.command, self.ok = status, command, status == EXIT_OK
+        self.printing, self.pending = True, None
 
     def __enter__(self) -> _QuietEnd:
         if self.active:
             import signal
 
+            from .interrupt import TERMINATING
+
             signal.signal(signal.SIGINT, self._handler)
+            for signum in TERMINATING:
+                if signal.getsignal(signum) is not signal.SIG_IGN:  # nohup
+                    signal.signal(signum, self._handler)
         return self
 
     def __exit__(self, *exc) -> None:
         self.printing = False
-        if self.pending:
-            self._exit()
+        if self.pending is not None:
+            self._exit(self.pending)
 
     def _handler(self, signum, frame) -> None:
         if self.printing:
-            self.pending = True  # the line first
+            self.pending = signum  # the line first
         else:
-            self._exit()
+            self._exit(signum)
 
-    def _exit(self) -> None:
+    def _exit(self, signum: int) -> None:
         import os
 
         try:
@@ -1000,9 +1009,17 @@ class _QuietEnd:
             sys.stderr.flush()
         except (OSError, ValueError, RuntimeError):
             pass
-        if self.line:
-            os.write(2, self.line)  # not sys.stderr: it may be mid-write
-        os._exit(self.status)
+        status = self.status
+        if self.ok:  # a success, stopped at its end: 128 + signal, one line
+            status = 128 + int(signum)
+            what = "Ctrl-C" if status == EXIT_INTERRUPTED else signal_name(signum)
+            word = "interrupted" + ("" if status == EXIT_INTERRUPTED else f" ({what})")
+            line = (
+                f"granpde {self.command}: {word}: {what} after the command had "
+                "finished; its outputs are complete\n"
+            )
+            os.write(2, line.encode())  # not sys.stderr: it may be mid-write
+        os._exit(status)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -1011,8 +1028,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = make_parser().parse_args(argv)
     start = time.perf_counter()
+    stops = terminate_as_interrupt() if program else contextlib.nullcontext()
     try:
-        with warnings.catch_warnings(), recording_command(argv):
+        with stops, warnings.catch_warnings(), recording_command(argv):
             warnings.simplefilter("default")  # show each warning once
             warnings.showwarning = _warning_line(args.command)
             code = args.func(args)

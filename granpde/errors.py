@@ -79,11 +79,14 @@ class RelaxationError(NumericalError):
         reason: the outcome, one of :data:`RELAX_FAILURES` (``"blow-up"``,
             ``"residual stall"``); the message and ``detail`` say more.
         partial: the frames stored so far, as a Dataset (set by :func:`granpde.relax`).
+        partial_path: the file that holds them (None: not written), set by
+            :func:`granpde.relax` with ``out``.
     """
 
     def __init__(
         self, reason: str, t: float, y: float | None, quantity: str, detail=""
     ):
+        self.partial_path = None
         if reason not in RELAX_FAILURES:
             msg = (
                 f"RelaxationError reason {reason!r} is not an outcome of a failed "
@@ -100,14 +103,26 @@ class RelaxationError(NumericalError):
 
 
 class RelaxationInterrupted(KeyboardInterrupt):
-    """The user stopped the relaxation (Ctrl-C): not a numerical failure.
+    """The user stopped the relaxation (Ctrl-C, SIGTERM, SIGHUP): not a
+    numerical failure.
 
     Attributes:
         t: time reached.
+        signum: the signal that stopped it (2, SIGINT: Ctrl-C).
         partial: the frames stored so far, as a Dataset (set by :func:`granpde.relax`).
+        partial_path: the file that holds them (None: not written), set by
+            :func:`granpde.relax` with ``out``.
     """
 
-    def __init__(self, t: float):
-        self.t = t
+    def __init__(self, t: float, signum: int = 2):
+        self.t, self.signum = t, int(signum)
         self.partial = None
-        super().__init__(f"relaxation interrupted by the user at t={t:.6g}")
+        self.partial_path = None
+        by = "the user" if self.signum == 2 else _signal_name(self.signum)
+        super().__init__(f"relaxation interrupted by {by} at t={t:.6g}")
+
+
+def _signal_name(signum: int) -> str:
+    from .interrupt import signal_name
+
+    return signal_name(signum)

@@ -1,23 +1,30 @@
 """Files written safely: atomic writes, free space, folder locks, output sets.
 
-Every result granpde writes goes through here (NetCDF files through
-:func:`granpde.storage.write_netcdf`): to a temporary in the target's folder
-that replaces the target only once complete, after a check of the free space,
-so that neither a kill nor a full disk leaves a half-written file
-(docs/netcdf.md, "How files are written"). A full device is a
-:class:`DiskFullError` naming the file and the room it needs. Output folders
-are claimed with a :class:`FolderLock`; commands with several outputs write
-them as an :class:`OutputSet`, all together or not at all.
+Every file granpde writes goes through here (NetCDF files through
+:func:`granpde.storage.write_netcdf`, figures through :func:`write_via`): to a
+temporary in the target's folder that takes the target's name only once
+complete, after a check of the free space, so that neither a kill nor a full
+disk leaves a half-written file (docs/netcdf.md, "How files are written").
+The last step itself refuses to clobber (:func:`place`: a hard link, which
+fails if the name exists), so no check made earlier can be overtaken by
+another writer. A full device is a :class:`DiskFullError` naming the file and
+the room it needs. Output folders are claimed with a :class:`FolderLock` (a
+lock the kernel keeps); commands write their outputs as an
+:class:`OutputSet`, all together or not at all.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import os
 import shlex
 import shutil
+import sys
 import tempfile
+import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextvars import ContextVar
 from pathlib import Path
@@ -31,11 +38,13 @@ __all__ = [
     "check_output_path",
     "free_space",
     "pid_alive",
+    "place",
     "recording_command",
     "remove_dead_temporaries",
     "running_command",
     "remove_stale_temporaries",
     "write_atomic",
+    "write_via",
 ]
 
 
@@ -50,17 +59,17 @@ def check_output_path(
         probe: also check, before any work, that the folder is writable.
 
     Raises:
-        FileExistsError: ``path`` exists and ``overwrite`` is false.
+        FileExistsError: ``path`` exists (a symbolic link to nothing
+            included) and ``overwrite`` is false.
         IsADirectoryError: ``path`` is a folder.
         PermissionError: the folder cannot be created or written (``probe``).
     """
     path = Path(path)
-    if path.exists() and path.is_dir():
+    if path.is_dir():
         msg = f"output path {str(path)!r} is a directory, expected a file name"
         raise IsADirectoryError(msg)
-    if path.exists() and not overwrite:
-        msg = f"output file {str(path)!r} exists; pass overwrite=True (--overwrite)"
-        raise FileExistsError(msg)
+    if os.path.lexists(path) and not overwrite:  # a dangling symlink counts
+        raise FileExistsError(_exists_message(path))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         if probe:
@@ -70,6 +79,50 @@ def check_output_path(
     except OSError as err:
         msg = f"output path {str(path)!r} is not writable: {err.strerror or err}"
         raise PermissionError(msg) from err
+    return path
+
+
+def _exists_message(path: Path) -> str:
+    return f"output file {str(path)!r} exists; pass overwrite=True (--overwrite)"
+
+
+#: errors of :func:`os.link` on a file system without hard links
+_NO_LINKS = {errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.ENOSYS, errno.EMLINK}
+
+
+def place(staged: str | os.PathLike, path: str | os.PathLike, overwrite: bool) -> Path:
+    """Give the complete file ``staged`` the name ``path``, in one step that
+    itself refuses to clobber.
+
+    Without ``overwrite`` the staged file is hard-linked as ``path`` (the link
+    fails if the name exists, a dangling symbolic link included, however late
+    another writer made it) and its staged name then removed; with
+    ``overwrite`` it is renamed over ``path``. Both stay in one folder and
+    need no room. On a file system without hard links the name is checked
+    and the file renamed (not proof against a writer racing in between).
+
+    Raises:
+        FileExistsError: ``path`` exists and ``overwrite`` is false (the
+            staged file is left as it was).
+    """
+    staged, path = Path(staged), Path(path)
+    if overwrite:
+        os.replace(staged, path)
+        return path
+    try:
+        os.link(staged, path, follow_symlinks=False)
+    except FileExistsError:
+        raise FileExistsError(errno.EEXIST, _exists_message(path), str(path)) from None
+    except OSError as err:
+        if err.errno not in _NO_LINKS:
+            raise
+        if os.path.lexists(path):
+            raise FileExistsError(
+                errno.EEXIST, _exists_message(path), str(path)
+            ) from None
+        os.replace(staged, path)
+        return path
+    staged.unlink()
     return path
 
 
@@ -235,12 +288,15 @@ def _write_file(path: Path, data) -> None:
 def write_atomic(path: str | os.PathLike, data, overwrite: bool = False) -> Path:
     """Write the bytes ``data`` to ``path`` through a temporary in its folder.
 
-    The free space is checked first; the temporary replaces ``path`` only once
-    complete, so a full disk or a kill leaves the previous version (or
-    nothing) and no temporary.
+    The free space is checked first; the temporary takes the name ``path``
+    only once complete (:func:`place`: without ``overwrite`` a step that fails
+    if the name exists by then), so a full disk or a kill leaves the previous
+    version (or nothing) and no temporary, and of several writers racing for
+    a new name exactly one succeeds.
 
     Raises:
-        FileExistsError: ``path`` exists and ``overwrite`` is false.
+        FileExistsError: ``path`` exists and ``overwrite`` is false (also when
+            another writer made it while this one wrote).
         DiskFullError: the device has no room for ``data``.
     """
     path = check_output_path(path, overwrite)
@@ -252,9 +308,42 @@ def write_atomic(path: str | os.PathLike, data, overwrite: bool = False) -> Path
             _write_file(tmp, data)
         except DiskFullError as err:
             raise DiskFullError(path, err.need) from err  # name the output
-        os.replace(tmp, path)
+        place(tmp, path, overwrite)
     finally:
         tmp.unlink(missing_ok=True)
+    return path
+
+
+def _disk_full(err: OSError) -> bool:
+    return err.errno in (errno.ENOSPC, errno.EDQUOT)
+
+
+def write_via(path: str | os.PathLike, writer, overwrite: bool = False) -> Path:
+    """Write ``path`` by calling ``writer(staged)`` (a figure, an animation),
+    atomically: into a staging folder ``.<name>.<pid>.<random>.tmp`` beside
+    ``path`` (the staged file has the real name, so that a writer that reads
+    the format from the suffix sees it), then :func:`place`.
+
+    Raises:
+        FileExistsError: ``path`` exists and ``overwrite`` is false.
+        DiskFullError: the device filled up while ``writer`` wrote; nothing
+            of it is left.
+    """
+    path = check_output_path(path, overwrite)
+    remove_stale_temporaries(path)
+    room = free_space(path.parent)
+    stage = _temporary(path, folder=True)
+    try:
+        staged = stage / path.name
+        try:
+            writer(staged)
+        except OSError as err:
+            if _disk_full(err):
+                raise DiskFullError(path, room, more_than=room is not None) from err
+            raise
+        place(staged, path, overwrite)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
     return path
 
 
@@ -262,16 +351,37 @@ class FolderBusyError(ValueError):
     """Another running granpde process writes into the output folder."""
 
 
+#: the locks this process holds: resolved lock path -> [(pid, thread id),
+#: depth] (the pid: a forked child inherits this dict, not the locks)
+_HELD: dict[str, list] = {}
+_HELD_LOCK = threading.Lock()
+
+
+def _me() -> tuple[int, int]:
+    return os.getpid(), threading.get_ident()
+
+
 class FolderLock:
-    """An exclusive claim on an output folder: ``folder/.lock`` holds the
-    owner's pid. A lock whose process is gone (a killed run) is taken over.
+    """An exclusive claim on an output folder, kept by the kernel.
+
+    ``folder/.lock`` is opened and locked with ``fcntl.flock`` (exclusive,
+    non-blocking) and held open for the whole run; the kernel releases the
+    lock when the process ends, however it ends, so a killed run leaves no
+    claim (at most the file, which locks nothing) and no pid has to be read
+    to decide whether a lock is stale. The holder writes its pid, ``owner``
+    and command line into the file, for the message of the run it keeps out. Leaving
+    removes the file while still holding it; a run that opened the old file
+    meanwhile sees, once it has the lock, that the name is no longer that
+    file, and starts again on the new one. The same thread may enter the
+    lock of a folder it holds again (a command that holds it calls a
+    function that takes it).
 
     Args:
         folder: the output folder (it must exist).
         owner: what takes it, for the message (``"sweep"``, ``"fit"``).
 
     Raises:
-        FolderBusyError: (on entering) another running process holds the
+        FolderBusyError: (on entering) another process (or thread) holds the
             folder (:attr:`error`, which subclasses may change).
         DiskFullError: no room for the lock file.
     """
@@ -280,44 +390,110 @@ class FolderLock:
 
     def __init__(self, folder: str | os.PathLike, owner: str = "granpde"):
         self.path, self.owner = Path(folder) / ".lock", owner
+        self._fd: int | None = None
+        self._key: str | None = None
 
     def __enter__(self):
-        for _ in range(2):
+        key = os.path.realpath(self.path)
+        with _HELD_LOCK:
+            held = _HELD.get(key)
+            if held is not None and held[0] == _me():
+                held[1] += 1  # re-entered by its holder
+                self._key = key
+                return self
+        while True:
             try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                try:
-                    pid = int(self.path.read_text().strip() or 0)
-                except (OSError, ValueError):
-                    pid = 0
-                if pid and pid_alive(pid):
-                    msg = (
-                        f"out={str(self.path.parent)!r} is busy: {self.owner} "
-                        f"process {pid} is writing into it; wait for it or use "
-                        "another out"
-                    )
-                    raise self.error(msg) from None
-                self.path.unlink(missing_ok=True)  # left by a killed run
-                continue
-            try:
-                with os.fdopen(fd, "w") as fh:
-                    fh.write(str(os.getpid()))
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             except OSError as err:
-                self.path.unlink(missing_ok=True)  # an empty lock locks nothing
-                if err.errno in (errno.ENOSPC, errno.EDQUOT):
-                    raise DiskFullError(self.path, len(str(os.getpid()))) from err
+                if _disk_full(err):
+                    raise DiskFullError(self.path, 0) from err
                 raise
-            return self
-        msg = f"out={str(self.path.parent)!r}: cannot take the lock {self.path}"
-        raise self.error(msg)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = self._holder(fd)
+                os.close(fd)
+                msg = (
+                    f"out={str(self.path.parent)!r} is busy: {holder} is writing "
+                    "into it; wait for it or use another out"
+                )
+                raise self.error(msg) from None
+            except BaseException:
+                os.close(fd)
+                raise
+            try:
+                same = os.path.samestat(os.fstat(fd), os.stat(self.path))
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # its holder removed that file on leaving: the new one
+        try:
+            self._write_holder(fd)
+        except BaseException:
+            self._unlock(fd)
+            raise
+        self._fd, self._key = fd, key
+        with _HELD_LOCK:
+            _HELD[key] = [_me(), 1]
+        return self
+
+    def _write_holder(self, fd: int) -> None:
+        command = running_command()
+        command = f"granpde {command}" if command is not None else shlex.join(sys.argv)
+        data = f"{os.getpid()}\n{self.owner}\n{command}\n".encode()
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, data, 0)
+        except OSError as err:
+            if _disk_full(err):
+                raise DiskFullError(self.path, len(data)) from err
+            raise
+
+    def _holder(self, fd: int) -> str:
+        """Who holds the lock, from its file (lines: pid, owner, command):
+        ``OWNER process PID (COMMAND)``."""
+        text = ""
+        deadline = time.monotonic() + 0.5
+        while True:  # the holder writes it just after taking the lock
+            try:
+                text = os.pread(fd, 4096, 0).decode(errors="replace")
+            except OSError:
+                text = ""
+            if text.endswith("\n") or time.monotonic() > deadline:
+                break
+            time.sleep(0.005)
+        pid, owner, command = ([*text.strip().split("\n", 2), "", ""])[:3]
+        if not pid.isdigit():
+            return "another granpde process"
+        command = command.strip()
+        return f"{owner or 'granpde'} process {pid}" + (
+            f" ({command})" if command else ""
+        )
+
+    def _unlock(self, fd: int) -> None:
+        with contextlib.suppress(OSError):
+            self.path.unlink()  # while still held: see the class docstring
+        os.close(fd)  # releases the lock
 
     def __exit__(self, *exc) -> None:
-        self.path.unlink(missing_ok=True)
+        if self._key is None:
+            return
+        key, self._key = self._key, None
+        with _HELD_LOCK:
+            if self._fd is None:  # a re-entry: its holder keeps the lock
+                if key in _HELD:
+                    _HELD[key][1] -= 1
+                return
+            _HELD.pop(key, None)
+        fd, self._fd = self._fd, None
+        self._unlock(fd)
 
 
 class OutputSet:
     """The outputs of one command in one folder, written all together or not
-    at all (``granpde fit``: ``fit.json``, ``fit.nc``, ``fit.png``).
+    at all (``granpde fit``: ``fit.json``, ``fit.nc``, ``fit.png``): the one
+    output transaction of granpde's commands.
 
     Entering, before any work: the folder is created, locked
     (:class:`FolderLock`), cleared of dead writers' temporaries, each output
@@ -326,17 +502,26 @@ class OutputSet:
     writable). Outputs are written into the staging folder
     (:meth:`write_bytes` checks the free space first; :meth:`write_with`
     lets a writer such as a plotting function write there) and
-    :meth:`commit` renames them all into place. Leaving without a commit (an
-    error, Ctrl-C) removes the staging folder, the lock, and the folder and
-    its parents as far as this created them, so nothing of a failed run is
-    left.
+    :meth:`commit` gives them their names, each by :func:`place` (which
+    refuses, without ``overwrite``, a name that exists by then; the outputs
+    already placed are then taken back). Leaving without a commit (an
+    error, Ctrl-C, SIGTERM) removes the staging folder, the lock, and the
+    folder and its parents as far as this created them, so nothing of a
+    failed run is left and the old outputs stay as they were.
 
     Args:
         folder: the output folder.
-        names: the file names of the outputs.
+        names: the file names of the outputs (a name may hold a sub-folder,
+            ``trajectories/case-0.nc``).
         overwrite: replace existing outputs.
         owner: what writes the set (for the lock's message and the staging
             folder's name).
+        optional: names of outputs that a run may not write (checked like
+            ``names`` on entering; :meth:`commit` places those staged).
+        replaces: the names of an earlier run's outputs (relative to
+            ``folder``) that this set replaces: they count as existing
+            outputs, and a commit with ``overwrite`` removes those it did not
+            write again, so that only this run's outputs remain.
 
     Raises:
         ValueError: ``folder`` is a file, or a name is not one of ``names``.
@@ -349,13 +534,17 @@ class OutputSet:
     def __init__(
         self,
         folder: str | os.PathLike,
-        names: list[str],
+        names: Sequence[str],
         overwrite: bool = False,
         *,
         owner: str = "granpde",
+        optional: Sequence[str] = (),
+        replaces=(),
     ):
         self.folder, self.names = Path(folder), list(names)
+        self.optional = [n for n in optional if n not in self.names]
         self.overwrite, self.owner = overwrite, owner
+        self.replaces = replaces
         self.staging: Path | None = None
         self._lock = FolderLock(self.folder, owner)
         #: the folders this set made, the output folder first, then its
@@ -387,8 +576,11 @@ class OutputSet:
             raise
         try:
             remove_dead_temporaries(self.folder)
-            for path in self.paths:
-                check_output_path(path, self.overwrite)
+            if callable(self.replaces):  # read under the lock
+                self.replaces = list(self.replaces())
+            self.replaces = list(self.replaces)
+            for name in [*self.names, *self.optional, *self.replaces]:
+                check_output_path(self.folder / name, self.overwrite)
             try:
                 self.staging = _temporary(self.folder / self.owner, folder=True)
             except OSError as err:
@@ -400,16 +592,21 @@ class OutputSet:
         return self
 
     def _staged(self, name: str) -> Path:
-        if name not in self.names:
-            msg = f"{name!r} is not one of the outputs {self.names}"
+        if name not in self.names and name not in self.optional:
+            msg = f"{name!r} is not one of the outputs {self.names + self.optional}"
             raise ValueError(msg)
         if self.staging is None:
             msg = "OutputSet: use it in a with statement"
             raise ValueError(msg)
-        return self.staging / name
+        staged = self.staging / name
+        staged.parent.mkdir(parents=True, exist_ok=True)
+        return staged
 
-    def write_bytes(self, name: str, data) -> None:
+    def write_bytes(self, name: str, data) -> Path:
         """Stage output ``name`` with the bytes ``data`` (space checked first).
+
+        Returns:
+            Where the output will be once committed.
 
         Raises:
             DiskFullError: no room for ``data``; names the output.
@@ -419,11 +616,16 @@ class OutputSet:
             check_free_space(staged, len(data))
             _write_file(staged, data)
         except DiskFullError as err:
+            staged.unlink(missing_ok=True)
             raise DiskFullError(self.folder / name, err.need, err.free) from err
+        return self.folder / name
 
-    def write_with(self, name: str, writer) -> None:
+    def write_with(self, name: str, writer) -> Path:
         """Stage output ``name`` by calling ``writer(path)`` (e.g. a plotting
         function), whose size is not known before.
+
+        Returns:
+            Where the output will be once committed.
 
         Raises:
             DiskFullError: the device filled up while ``writer`` wrote.
@@ -433,26 +635,51 @@ class OutputSet:
         try:
             writer(staged)
         except OSError as err:
-            if err.errno in (errno.ENOSPC, errno.EDQUOT):
+            if _disk_full(err):
                 staged.unlink(missing_ok=True)
                 path = self.folder / name
                 raise DiskFullError(path, room, more_than=room is not None) from err
             raise
+        return self.folder / name
 
     def commit(self) -> list[Path]:
-        """Move every staged output into place (renames: no space needed).
+        """Give every staged output its name (links or renames: no space
+        needed); with ``overwrite``, remove the outputs of :attr:`replaces`
+        that this set did not write again.
+
+        Returns:
+            The outputs written: every one of ``names``, then the optional
+            ones staged.
 
         Raises:
-            ValueError: an output was not staged.
+            ValueError: an output of ``names`` was not staged.
+            FileExistsError: an output appeared meanwhile (``overwrite``
+                false); the outputs placed before it are taken back.
         """
         missing = [n for n in self.names if not self._staged(n).exists()]
         if missing:
             msg = f"outputs {missing} were not written"
             raise ValueError(msg)
-        for name in self.names:
-            os.replace(self._staged(name), self.folder / name)
+        written = self.names + [n for n in self.optional if self._staged(n).exists()]
+        placed: list[Path] = []
+        try:
+            for name in written:
+                path = self.folder / name
+                if path.parent != self.folder and not path.parent.is_dir():
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                placed.append(place(self._staged(name), path, self.overwrite))
+        except BaseException:
+            if not self.overwrite:
+                for path in placed:  # ours: linked by this commit
+                    path.unlink(missing_ok=True)
+            raise
+        if self.overwrite:
+            keep = {os.path.normpath(n) for n in written}
+            for name in self.replaces:
+                if os.path.normpath(name) not in keep:
+                    (self.folder / name).unlink(missing_ok=True)
         self._created = []  # the folder now holds results
-        return self.paths
+        return placed
 
     def __exit__(self, *exc) -> None:
         self._release()

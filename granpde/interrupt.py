@@ -1,27 +1,110 @@
-"""Ctrl-C during a compiled relaxation: deferred to where Python can handle it.
+"""Ctrl-C, SIGTERM and SIGHUP: one way to stop, wherever the run is.
 
-See :class:`DeferredInterrupt`; :func:`granpde.relax` wraps every run of
-granpde's compiled solvers in one.
+* :class:`Terminated`: SIGTERM or SIGHUP (what schedulers, ``timeout``,
+  systemd, ``kill`` and a closed terminal send) raised as a
+  ``KeyboardInterrupt``, so that every clean-up a Ctrl-C gets (files marked
+  ``status = "interrupted"``, staging folders and locks removed, Dask's
+  workers stopped quietly) runs for them too; the command exits
+  ``128 + signal`` (:func:`exit_status`).
+* :func:`terminate_as_interrupt`: the handlers the ``granpde`` command
+  installs for them.
+* :class:`DeferredInterrupt`: any of the three during a compiled relaxation,
+  deferred to where Python can handle it; :func:`granpde.relax` wraps every
+  run of granpde's compiled solvers in one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import threading
+from collections.abc import Iterator
 
-__all__ = ["DeferredInterrupt"]
+__all__ = [
+    "DeferredInterrupt",
+    "TERMINATING",
+    "Terminated",
+    "exit_status",
+    "signal_name",
+    "terminate_as_interrupt",
+]
+
+#: the signals that stop a run as Ctrl-C (SIGINT) does
+TERMINATING = (signal.SIGTERM, signal.SIGHUP)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP arrived: stop like Ctrl-C.
+
+    Attributes:
+        signum: the signal's number.
+    """
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(f"stopped by {signal_name(signum)}")
+
+
+def signal_name(signum: int) -> str:
+    """``"SIGTERM"`` for 15 (the number if it has no name)."""
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def exit_status(err: BaseException) -> int:
+    """The exit status of a run stopped by ``err`` (a ``KeyboardInterrupt``):
+    128 + the signal, as a shell reports a process killed by it (130 for
+    Ctrl-C, 143 for SIGTERM, 129 for SIGHUP)."""
+    return 128 + int(getattr(err, "signum", signal.SIGINT))
+
+
+#: the last signal :func:`_raise_terminated` raised (a py-pde solver's
+#: controller catches the ``KeyboardInterrupt`` and keeps only that it came)
+_LAST: list[int | None] = [None]
+
+
+def _raise_terminated(signum, frame) -> None:
+    _LAST[0] = int(signum)
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """A context in which SIGTERM and SIGHUP raise :class:`Terminated`.
+
+    Only in the main thread (where handlers can be set), and only for a
+    signal with its default action: an ignored SIGHUP (``nohup``) stays
+    ignored, and a caller's own handler stays.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {}
+    for signum in TERMINATING:
+        if signal.getsignal(signum) is signal.SIG_DFL:
+            previous[signum] = signal.signal(signum, _raise_terminated)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 class DeferredInterrupt:
-    """Ctrl-C during a compiled relaxation, raised where Python can handle it.
+    """Ctrl-C (or SIGTERM, SIGHUP) during a compiled relaxation, raised
+    where Python can handle it.
 
-    While active, SIGINT only sets :attr:`requested`; the solver's stepper
-    raises ``KeyboardInterrupt`` at its next chunk boundary (a few ms away). A
-    ``KeyboardInterrupt`` raised at an arbitrary point can land in a callback
-    of numba's compiler (llvmlite's object cache), which swallows it: the run
-    then went on as if Ctrl-C had never been pressed. Active only in the main
-    thread, with Python's default SIGINT handler, and for granpde's compiled
-    solvers (py-pde's own solvers keep the default handling).
+    While active, SIGINT only sets :attr:`requested` (and :attr:`signum`);
+    the solver's stepper raises ``KeyboardInterrupt`` at its next chunk
+    boundary (a few ms away). A ``KeyboardInterrupt`` raised at an arbitrary
+    point can land in a callback of numba's compiler (llvmlite's object
+    cache), which swallows it: the run then went on as if Ctrl-C had never
+    been pressed. Active only in the main thread, with Python's default
+    SIGINT handler, and for granpde's compiled solvers (py-pde's own solvers
+    keep the default handling); SIGTERM and SIGHUP are deferred the same way
+    where they raise :class:`Terminated` (:func:`terminate_as_interrupt`).
 
     Args:
         solver: the solver of the run. A solver whose stepper polls
@@ -31,27 +114,39 @@ class DeferredInterrupt:
     """
 
     def __init__(self, solver):
-        self.solver, self.requested, self._previous = solver, False, None
+        self.solver, self.requested, self._previous = solver, False, {}
+        self._signum: int | None = None
+
+    @property
+    def signum(self) -> int:
+        """The signal that came: SIGINT unless SIGTERM or SIGHUP did (also
+        one raised, not deferred, in a py-pde solver's run)."""
+        return self._signum or _LAST[0] or int(signal.SIGINT)
 
     def _note(self, signum, frame) -> None:
-        self.requested = True
+        self.requested, self._signum = True, int(signum)
 
     def check(self) -> None:
-        """Raise ``KeyboardInterrupt`` if Ctrl-C came."""
+        """Raise ``KeyboardInterrupt`` if a signal to stop came."""
         if self.requested:
             raise KeyboardInterrupt
 
     def __enter__(self) -> DeferredInterrupt:
+        _LAST[0] = None
         if (
             hasattr(self.solver, "interrupt")
             and threading.current_thread() is threading.main_thread()
             and signal.getsignal(signal.SIGINT) is signal.default_int_handler
         ):
-            self._previous = signal.signal(signal.SIGINT, self._note)
+            self._previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._note)
+            for signum in TERMINATING:
+                if signal.getsignal(signum) is _raise_terminated:
+                    self._previous[signum] = signal.signal(signum, self._note)
             self.solver.interrupt = self
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-            self._previous, self.solver.interrupt = None, None
+        if self._previous:
+            for signum, handler in self._previous.items():
+                signal.signal(signum, handler)
+            self._previous, self.solver.interrupt = {}, None

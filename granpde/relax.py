@@ -112,13 +112,13 @@ def _trackers(eq, solver, s: RelaxSettings, record, progress, extra) -> list:
     return trackers + list(extra or [])
 
 
-def _stop_check(controller, solver, s: RelaxSettings, interrupted: bool) -> None:
+def _stop_check(controller, solver, s: RelaxSettings, stop: DeferredInterrupt) -> None:
     """Raise unless the controller stopped at the steady state."""
     info = controller.info
     reason = info.get("stop_reason", "")
     t = float(solver.info.get("t", math.nan))
-    if interrupted or reason == "User interrupted simulation":
-        raise RelaxationInterrupted(t)
+    if stop.requested or reason == "User interrupted simulation":
+        raise RelaxationInterrupted(t, stop.signum)
     if not reason.startswith("steady state"):
         res = solver.info.get("residual", math.nan)
         raise RelaxationError(
@@ -194,8 +194,11 @@ def relax(
             ``reason``); the message gives time, place and quantity;
             ``err.partial`` holds the frames stored so far (also written to
             ``out``, with ``status`` the outcome, ``"blow-up"`` or
-            ``"residual stall"``).
-        RelaxationInterrupted: Ctrl-C (a ``KeyboardInterrupt``); ``err.partial``
+            ``"residual stall"``; if ``out`` exists, the old file stays and
+            they go to ``<stem>.partial<suffix>`` beside it:
+            ``err.partial_path`` says where).
+        RelaxationInterrupted: Ctrl-C, SIGTERM or SIGHUP (a
+            ``KeyboardInterrupt``); ``err.partial`` and ``err.partial_path``
             as above, with ``status = "interrupted"``.
     """
     p = Params() if params is None else params
@@ -253,7 +256,7 @@ def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
                 raise RelaxationError(
                     RESIDUAL_STALL, t, None, "implicit step", str(err)
                 ) from err
-        _stop_check(controller, solver, s, ctrl_c.requested)
+        _stop_check(controller, solver, s, ctrl_c)
     except (RelaxationError, RelaxationInterrupted) as err:
         # a failure's status is its outcome (the error's reason); a Ctrl-C is
         # not an outcome
@@ -263,6 +266,10 @@ def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
         record.attrs.update(_diagnostics(solver, controller, elapsed, status))
         record.attrs["failure"] = str(err)
         err.partial = record.finish()
+        err.partial_path = record.placed
+        raise
+    except BaseException:
+        record.discard()  # no outcome to show: the stage goes
         raise
     finally:
         for tracker in controller.trackers.trackers:

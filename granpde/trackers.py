@@ -29,7 +29,7 @@ from pde.trackers.interrupts import (
 
 from . import grid
 from .errors import BLOW_UP, RelaxationError
-from .files import check_output_path
+from .files import DiskFullError, _temporary, check_output_path, place
 from .pde import GranularFlowPDE
 from .solver_base import SteadyStateReached
 from .storage import derived_fields, var_attrs, write_netcdf
@@ -95,11 +95,18 @@ class TrajectoryTracker(TrackerBase):
 
     Frames are stored at t = 0 (:meth:`initialize`) and at the tracker's
     interrupts, at most ``max_frames`` including the final one. Each flush
-    rewrites the whole (small) file atomically, so a process killed at any
-    moment leaves a readable file with every frame up to the last flush; an
-    HDF5 file appended in place could be left unreadable. A flush that finds
-    the disk full removes the file this run wrote (it would claim
-    ``status = "running"`` for ever) and raises
+    rewrites the whole (small) file atomically, but into a stage beside
+    ``path`` (a temporary ``.<name>.<pid>.<random>.tmp``), never ``path``
+    itself: an HDF5 file appended in place could be left unreadable, and a
+    file being written must not replace a good one before the run has ended.
+    :meth:`finish` gives the stage its name (:func:`granpde.files.place`:
+    without ``overwrite`` a step that fails if the name exists by then). The
+    frames of a run that failed or was interrupted go to ``path`` if no file
+    is there, else beside it as ``<stem>.partial<suffix>`` (the old file stays
+    as it was, also with ``overwrite``): :attr:`placed` says where. A process
+    killed outright (SIGKILL) leaves its frames in the stage, status
+    ``"running"``, until the next write of ``path`` removes it. A flush that
+    finds the disk full removes the stage and raises
     :class:`~granpde.files.DiskFullError`.
 
     Args:
@@ -142,7 +149,10 @@ class TrajectoryTracker(TrackerBase):
         self.times: list[float] = []
         self.frames: list[tuple[np.ndarray, np.ndarray, float]] = []
         self._last_flush = -math.inf
-        self._flushed = False  # whether this run wrote the file
+        self._stage: Path | None = None  # the frames so far, until finish()
+        self.overwrite = bool(overwrite)
+        #: where :meth:`finish` put the file (None: not yet, or no ``path``)
+        self.placed: Path | None = None
 
     def initialize(self, state, info=None) -> float:
         if self.keep:
@@ -203,25 +213,41 @@ class TrajectoryTracker(TrackerBase):
         return ds
 
     def flush(self, ds: xr.Dataset | None = None) -> None:
-        """Write the frames so far (or the complete Dataset ``ds``) to the file."""
+        """Write the frames so far (or the complete Dataset ``ds``) to the
+        stage beside the file."""
         if self.path is None:
             return
+        if self._stage is None:
+            self._stage = _temporary(self.path)
         try:
             write_netcdf(
-                self.dataset() if ds is None else ds, self.path, overwrite=True
+                self.dataset() if ds is None else ds, self._stage, overwrite=True
             )
         except OSError as err:
-            if err.errno in (errno.ENOSPC, errno.EDQUOT) and self._flushed:
-                # the last flush says "running", and no later one can say how
-                # the run ended: remove it rather than leave a false status
-                self.path.unlink(missing_ok=True)
+            if err.errno in (errno.ENOSPC, errno.EDQUOT):
+                # it says "running", and no later flush can say how the run
+                # ended: removed rather than left with a false status
+                self.discard()
+                if isinstance(err, DiskFullError):  # named after the output
+                    raise DiskFullError(self.path, err.need, err.free) from err
             raise
-        self._flushed = True
         self._last_flush = time.monotonic()
 
+    def discard(self) -> None:
+        """Remove the stage (a run that ends without a file to show)."""
+        if self._stage is not None:
+            self._stage.unlink(missing_ok=True)
+            self._stage = None
+
     def finish(self, state=None, t: float | None = None) -> xr.Dataset:
-        """The final Dataset, flushed: with ``state`` (converged) as the last
-        frame (the only one without a trajectory), else the frames so far."""
+        """The final Dataset, flushed and given its name: with ``state``
+        (converged) as the last frame (the only one without a trajectory),
+        else the frames so far (a failed or interrupted run: see the class).
+
+        Raises:
+            FileExistsError: (a converged run) ``path`` was made by another
+                writer while this one ran, without ``overwrite``.
+        """
         if state is not None:
             if not self.keep:
                 self.times.clear()
@@ -229,7 +255,26 @@ class TrajectoryTracker(TrackerBase):
             self.store(state, float(t), flush=False)  # written once, below
         ds = self.dataset(state)
         self.flush(ds)
+        if self._stage is not None:
+            try:
+                self.placed = self._place(done=state is not None)
+            finally:
+                self.discard()
         return ds
+
+    def _place(self, done: bool) -> Path | None:
+        stage, path = self._stage, self.path
+        if done:
+            return place(stage, path, self.overwrite)
+        # a failure's frames: never over a file that is there, even with
+        # overwrite (a failed run leaves the old result as it was)
+        side = path.with_name(f"{path.stem}.partial{path.suffix}")
+        for target, overwrite in ((path, False), (side, self.overwrite)):
+            try:
+                return place(stage, target, overwrite)
+            except FileExistsError:
+                continue
+        return None  # both taken: the error says so, the frames go
 
 
 class ProgressBarTracker(TrackerBase):
