@@ -33,7 +33,6 @@ benchmarks in ``benchmarks/``, which compare against baselines outside granpde.
 
 from __future__ import annotations
 
-import csv
 import functools
 import itertools
 import math
@@ -53,6 +52,7 @@ from .cases import BENCH_CASES, CASES
 from .compare import compare, profile_error
 from .deprecation import renamed_keyword
 from .discretization import coefficients
+from .files import OutputSet, csv_bytes
 from .params import Params
 from .pde import rate_data
 from .plotting import plot_work_precision
@@ -399,21 +399,37 @@ def run_bench(
     quick: bool = False,
     echo: bool = True,
     out: str | Path | None = None,
+    overwrite: bool = False,
 ) -> dict:
     """Measure, write the outputs into ``out_dir`` and return the rows.
+
+    The outputs are one set (:class:`granpde.files.OutputSet`): the folder is
+    locked and each output refused if it exists (without ``overwrite``)
+    before any measurement; they are staged and renamed into place together.
 
     Args:
         out_dir: output folder (created; default ``runs/out/bench``).
         quick: fewer repetitions, smaller n for py-pde, a 25 s cap (else 120 s).
         echo: print each measurement and the summary.
         out: deprecated name of ``out_dir``.
+        overwrite: replace the outputs of an earlier run.
 
     Returns:
         ``rows`` (work-precision), ``cost``, ``figures`` (paths), ``summary``.
+
+    Raises:
+        FileExistsError: an output exists and ``overwrite`` is false.
+        FolderBusyError: another run writes into ``out_dir``.
     """
     out_dir = renamed_keyword("run_bench", "out", out, "out_dir", out_dir)
     out = Path("runs/out/bench" if out_dir is None else out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    pngs = [f"workprecision-{case}.png" for case in BENCH_CASES]
+    names = ["workprecision.csv", "cost.csv", *pngs, "summary.md"]
+    with OutputSet(out, names, overwrite, owner="bench") as outputs:
+        return _run_bench(outputs, quick, echo)
+
+
+def _run_bench(outputs, quick: bool, echo: bool) -> dict:
     reps = 3 if quick else 5
     cap = 25.0 if quick else 120.0
     timer = RelaxTimer(reps)
@@ -431,14 +447,18 @@ def run_bench(
                 _echo_row(row)
 
     cost = cost_growth(timer, echo)
-    _write_csv(out / "workprecision.csv", rows)
-    _write_csv(out / "cost.csv", cost)
+    outputs.write_bytes("workprecision.csv", csv_bytes(rows))
+    outputs.write_bytes("cost.csv", csv_bytes(cost))
     figures = [
-        plot_work_precision(rows, case, out / f"workprecision-{case}.png")
+        outputs.write_with(
+            f"workprecision-{case}.png",
+            lambda path, case=case: plot_work_precision(rows, case, path),
+        )
         for case in BENCH_CASES
     ]
     summary = format_summary(rows, cost, quick=quick)
-    (out / "summary.md").write_text(summary)
+    outputs.write_bytes("summary.md", summary.encode())
+    outputs.commit()
     if echo:
         print(summary)
     return {"rows": rows, "cost": cost, "figures": figures, "summary": summary}
@@ -479,13 +499,6 @@ def cost_growth(timer: RelaxTimer, echo: bool = True) -> list[dict]:
         if echo:
             print(f"  cost {study:4s} {value:8g} {t * 1e3:9.2f} ms {steps:6d} steps")
     return rows
-
-
-def _write_csv(path: Path, rows: list[dict]) -> None:
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def _speedup_row(r: dict, ours: dict | None) -> str:

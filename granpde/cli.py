@@ -405,7 +405,9 @@ def _cmd_bench(args) -> int:
     from .bench import run_bench
 
     start = time.perf_counter()
-    result = run_bench(args.out, quick=args.quick, echo=not args.quiet)
+    result = run_bench(
+        args.out, quick=args.quick, echo=not args.quiet, overwrite=args.overwrite
+    )
     print(
         f"wrote {args.out}: workprecision.csv, cost.csv, "
         f"{len(result['figures'])} PNG, summary.md "
@@ -419,7 +421,13 @@ def _cmd_stress(args) -> int:
     from .stress import run_stress
 
     executor = Executor(workers=args.workers, progress=False)
-    run_stress(args.out, quick=args.quick, executor=executor, echo=not args.quiet)
+    run_stress(
+        args.out,
+        quick=args.quick,
+        executor=executor,
+        echo=not args.quiet,
+        overwrite=args.overwrite,
+    )
     print(f"wrote {args.out}: stress.csv, stress-map.png, stress.md")
     return EXIT_OK
 
@@ -470,7 +478,10 @@ def _cmd_sweep(args) -> int:
     )
     wrote = f"{out / 'sweep.nc'}"
     if "U" in ds or "U_relax" in ds:  # else every case failed: nothing to map
-        wrote += f" and {plot_sweep_maps(ds, out / f'{scene.name}-sweep.png')}"
+        from .files import FolderLock
+
+        with FolderLock(out, "sweep"):  # drawn beside sweep.nc, which it shows
+            wrote += f" and {plot_sweep_maps(ds, out / f'{scene.name}-sweep.png')}"
     status = ds["steady_status" if "steady_status" in ds else "relax_status"]
     rate = ds.attrs["cases_computed"] / max(ds.attrs["wall_time"], 1e-9)
     print(
@@ -696,12 +707,14 @@ def _add_study_parsers(sub) -> None:
     bn = sub.add_parser("bench", help="work-precision and cost of every solver path")
     bn.add_argument("--quick", action="store_true", help="fewer repetitions, smaller n")
     bn.add_argument("--out", default="runs/out/bench", help="output folder")
+    bn.add_argument("--overwrite", action="store_true", help="replace outputs")
     bn.add_argument("--quiet", action="store_true", help="print only the summary")
     bn.set_defaults(func=_cmd_bench)
 
     ss = sub.add_parser("stress", help="both solvers over parameter-space corners")
     ss.add_argument("--quick", action="store_true", help="78 cases, not 213")
     ss.add_argument("--out", default="runs/out/stress", help="output folder")
+    ss.add_argument("--overwrite", action="store_true", help="replace outputs")
     ss.add_argument("--workers", type=_integer, default=2, help="processes (2)")
     ss.add_argument("--quiet", action="store_true", help="print only the report")
     ss.set_defaults(func=_cmd_stress)
@@ -953,15 +966,16 @@ def _warning_line(command: str):
 
 
 class _QuietEnd:
-    """The command's last line goes out whole, and a Ctrl-C after it ends the
-    process at once and quietly.
+    """The command's last line goes out whole, and a Ctrl-C (or SIGTERM,
+    SIGHUP) after it ends the process at once and quietly.
 
     Once the last line is out, a Ctrl-C would otherwise land in whatever runs
     at interpreter exit (atexit, thread shutdown) as "Exception ignored ...
     KeyboardInterrupt" and be lost (exit 0); during the line it would cut it
     short. Now a Ctrl-C while the line is printed waits for it; after a
-    success the process exits 130 with one line saying the outputs are
-    complete; after a failure (whose line is printed) it keeps its status.
+    success the process exits 130 (143 for SIGTERM, 129 for SIGHUP) with one
+    line saying the outputs are complete; after a failure (whose line is
+    printed) it keeps its status.
     Only for the program itself (``argv`` None, in the main thread): a Python
     caller keeps its own SIGINT handler.
 

@@ -20,6 +20,8 @@ handling of the command line stay light.
 
 from __future__ import annotations
 
+from .interrupt import signal_name
+
 __all__ = [
     "NumericalError",
     "RelaxationError",
@@ -118,11 +120,5 @@ class RelaxationInterrupted(KeyboardInterrupt):
         self.t, self.signum = t, int(signum)
         self.partial = None
         self.partial_path = None
-        by = "the user" if self.signum == 2 else _signal_name(self.signum)
+        by = "the user" if self.signum == 2 else signal_name(self.signum)
         super().__init__(f"relaxation interrupted by {by} at t={t:.6g}")
-
-
-def _signal_name(signum: int) -> str:
-    from .interrupt import signal_name
-
-    return signal_name(signum)

@@ -16,8 +16,10 @@ lock the kernel keeps); commands write their outputs as an
 from __future__ import annotations
 
 import contextlib
+import csv
 import errno
 import fcntl
+import io
 import os
 import shlex
 import shutil
@@ -36,6 +38,7 @@ __all__ = [
     "OutputSet",
     "check_free_space",
     "check_output_path",
+    "csv_bytes",
     "free_space",
     "pid_alive",
     "place",
@@ -314,6 +317,15 @@ def write_atomic(path: str | os.PathLike, data, overwrite: bool = False) -> Path
     return path
 
 
+def csv_bytes(rows: list[dict], fields: list[str] | None = None) -> bytes:
+    """The rows as CSV (a header, then a line per row), UTF-8 bytes."""
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=fields or list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    return text.getvalue().encode()
+
+
 def _disk_full(err: OSError) -> bool:
     return err.errno in (errno.ENOSPC, errno.EDQUOT)
 
@@ -580,7 +592,12 @@ class OutputSet:
                 self.replaces = list(self.replaces())
             self.replaces = list(self.replaces)
             for name in [*self.names, *self.optional, *self.replaces]:
-                check_output_path(self.folder / name, self.overwrite)
+                path = self.folder / name  # (no folder made for it here)
+                if path.is_dir():
+                    msg = f"output {str(path)!r} is a directory, expected a file"
+                    raise IsADirectoryError(msg)
+                if os.path.lexists(path) and not self.overwrite:
+                    raise FileExistsError(_exists_message(path))
             try:
                 self.staging = _temporary(self.folder / self.owner, folder=True)
             except OSError as err:
@@ -677,7 +694,11 @@ class OutputSet:
             keep = {os.path.normpath(n) for n in written}
             for name in self.replaces:
                 if os.path.normpath(name) not in keep:
-                    (self.folder / name).unlink(missing_ok=True)
+                    stale = self.folder / name
+                    stale.unlink(missing_ok=True)
+                    with contextlib.suppress(OSError):  # emptied by this: gone
+                        if stale.parent != self.folder:
+                            stale.parent.rmdir()
         self._created = []  # the folder now holds results
         return placed
 

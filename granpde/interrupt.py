@@ -42,7 +42,7 @@ class Terminated(KeyboardInterrupt):
 
     def __init__(self, signum: int):
         self.signum = int(signum)
-        super().__init__(f"stopped by {signal_name(signum)}")
+        super().__init__(f"{signal_name(signum)} received")
 
 
 def signal_name(signum: int) -> str:

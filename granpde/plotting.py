@@ -24,6 +24,7 @@ from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import RealtimeInterrupts
 
 from .deprecation import renamed_keyword
+from .files import write_via
 from .storage import last_frame
 
 if TYPE_CHECKING:
@@ -121,12 +122,18 @@ def _new_figure(
 
 
 def _save(fig: Figure, path: str | os.PathLike) -> Path:
-    """Save ``fig`` (format from the suffix, PNG if none) and return its path."""
+    """Save ``fig`` (format from the suffix, PNG if none) and return its path.
+
+    Written atomically (:func:`granpde.files.write_via`): a full disk or a
+    kill leaves the previous figure or none, never a truncated one; a full
+    disk is a :class:`~granpde.files.DiskFullError` naming the file.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fmt = path.suffix[1:].lower() or "png"
-    fig.savefig(path, dpi=DPI, format=fmt)
-    return path
+    return write_via(
+        path, lambda staged: fig.savefig(staged, dpi=DPI, format=fmt), overwrite=True
+    )
 
 
 def _by_case(ds: xr.Dataset, name: str) -> xr.DataArray:
@@ -398,7 +405,7 @@ def write_animation(traj: xr.Dataset, path: str | os.PathLike, *, fps: int = 8) 
         fps: frames per second.
 
     Returns:
-        The path written.
+        The path written (atomically, as every figure: see ``_save``).
 
     Raises:
         ValueError: the suffix is neither ``.gif`` nor ``.mp4``.
@@ -436,20 +443,27 @@ def write_animation(traj: xr.Dataset, path: str | os.PathLike, *, fps: int = 8) 
                 (artist.axes or fig).draw_artist(artist)
             size, rgba = canvas.get_width_height(), bytes(canvas.buffer_rgba())
             frames.append(Image.frombuffer("RGBA", size, rgba, "raw", "RGBA", 0, 1))
-        frames[0].save(
+        return write_via(
             path,
-            save_all=True,
-            append_images=frames[1:],
-            duration=round(1000 / fps),
-            loop=0,
+            lambda staged: frames[0].save(
+                staged,
+                format="GIF",
+                save_all=True,
+                append_images=frames[1:],
+                duration=round(1000 / fps),
+                loop=0,
+            ),
+            overwrite=True,
         )
-        return path
-    writer = animation.FFMpegWriter(fps=fps)
-    with writer.saving(fig, str(path), dpi=DPI):
-        for k in range(traj.sizes["t"]):
-            draw_frame(k)
-            writer.grab_frame()
-    return path
+
+    def mp4(staged: Path) -> None:
+        writer = animation.FFMpegWriter(fps=fps)
+        with writer.saving(fig, str(staged), dpi=DPI):
+            for k in range(traj.sizes["t"]):
+                draw_frame(k)
+                writer.grab_frame()
+
+    return write_via(path, mp4, overwrite=True)
 
 
 def _animation_figure(traj: xr.Dataset, *, blit: bool):

@@ -194,8 +194,8 @@ def relax(
             ``reason``); the message gives time, place and quantity;
             ``err.partial`` holds the frames stored so far (also written to
             ``out``, with ``status`` the outcome, ``"blow-up"`` or
-            ``"residual stall"``; if ``out`` exists, the old file stays and
-            they go to ``<stem>.partial<suffix>`` beside it:
+            ``"residual stall"``; if ``out`` existed (``overwrite``), the old
+            file stays and they go to ``<stem>.partial<suffix>`` beside it:
             ``err.partial_path`` says where).
         RelaxationInterrupted: Ctrl-C, SIGTERM or SIGHUP (a
             ``KeyboardInterrupt``); ``err.partial`` and ``err.partial_path``

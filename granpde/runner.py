@@ -11,6 +11,15 @@ then writes into the output folder:
 * ``summary.json``: per case convergence, wall time, peak U and where, phi at
   the plates and the relax-vs-steady difference (also printed as a table).
 
+The outputs are one set (:class:`granpde.files.OutputSet`): before any
+work the folder is locked (a second run into it exits 2, "busy") and the
+outputs of an earlier run there (those its ``summary.json`` lists, and every
+name this run may write) are refused unless ``overwrite``; they are staged
+and renamed into place together at the end, and with ``overwrite`` the
+earlier run's outputs that this one does not write again are removed, so
+that only this run's remain. A failed or interrupted run leaves the earlier
+outputs as they were.
+
 Work that a scene does not need is skipped: no relaxation when only steady
 profiles are asked, no trajectory kept when only the final state is, and a case
 computed before with identical parameters and settings is read back from
@@ -35,11 +44,12 @@ from . import plotting
 from ._version import __version__
 from .case import CaseResult, finite_or_none, run_case
 from .deprecation import renamed_keyword
+from .files import OutputSet
 from .params import C_NORMAL, C_NORMAL_NAME, ParameterWarning, Params
 from .plotting import plot_profiles
 from .scene import Scene
 from .steady import SteadyInterpolant
-from .storage import var_attrs, write_netcdf
+from .storage import netcdf_bytes, var_attrs, write_netcdf
 
 __all__ = ["run_scene", "SceneResult", "default_out_dir", "case_key", "code_version"]
 
@@ -216,16 +226,27 @@ def run_scene(
     progress: bool | None = None,
     echo: bool = True,
     outdir: str | Path | None = None,
+    overwrite: bool | None = None,
 ) -> SceneResult:
-    """Compute a scene and write its outputs.
+    """Compute a scene and write its outputs (one set: see the module).
 
     Args:
         scene: a validated scene (:func:`granpde.scene.load_scene`).
         out_dir: output folder (default :func:`default_out_dir`).
-        force: recompute cases found in the cache.
+        force: recompute cases found in the cache, and (unless ``overwrite``
+            says otherwise) replace the outputs of an earlier run in
+            ``out_dir`` (``granpde run --force``).
         progress: progress bars for relaxations (None: when on a terminal).
         echo: print the summary table.
         outdir: deprecated name of ``out_dir``.
+        overwrite: replace the outputs of an earlier run in ``out_dir``
+            (None: as ``force``); ``overwrite=True, force=False`` replaces
+            them and still reads cached cases.
+
+    Raises:
+        FileExistsError: ``out_dir`` holds outputs of an earlier run and
+            ``overwrite`` is false (before any work).
+        FolderBusyError: another run writes into ``out_dir``.
 
     Returns:
         A :class:`SceneResult`. Cases whose solver failed are reported in the
@@ -234,7 +255,33 @@ def run_scene(
     """
     out_dir = renamed_keyword("run_scene", "outdir", outdir, "out_dir", out_dir)
     out = Path(out_dir) if out_dir is not None else default_out_dir(scene)
-    out.mkdir(parents=True, exist_ok=True)
+    overwrite = force if overwrite is None else bool(overwrite)
+    outputs = OutputSet(
+        out,
+        ["summary.json"],
+        overwrite,
+        owner="run",
+        optional=_output_names(scene),
+        replaces=lambda: _earlier_outputs(out),
+    )
+    try:
+        outputs.__enter__()
+    except FileExistsError as err:
+        found = [n for n in outputs.names + outputs.optional if (out / n).exists()]
+        found += [n for n in outputs.replaces if n not in found]
+        msg = (
+            f"out={str(out)!r} holds the outputs of an earlier run "
+            f"({', '.join(found[:3])}{' ...' if len(found) > 3 else ''}); pass "
+            "force=True (--force) to replace them"
+        )
+        raise FileExistsError(msg) from err
+    try:
+        return _run_scene(scene, out, force, progress, echo, outputs)
+    finally:
+        outputs.__exit__(None, None, None)
+
+
+def _run_scene(scene, out, force, progress, echo, outputs) -> SceneResult:
     runner = _CaseRunner(scene, _Cache(out / "cache", force), progress)
     summary, results = [], []
     for i, p in enumerate(scene.cases):
@@ -254,58 +301,97 @@ def run_scene(
         [(i, c.relaxed) for i, c in enumerate(results) if c.relaxed is not None],
         _final_state,
     )
-    files = _write_outputs(scene, out, steady_all, relaxed_all, results)
-    files.append(_write_summary(scene, out, summary, files))
+    files = _write_outputs(scene, outputs, steady_all, relaxed_all, results)
+    files.append(_write_summary(scene, outputs, summary, files))
+    outputs.commit()
     if echo:
         print(format_summary(scene, summary))
     failed = sum(c.failed for c in results)
     return SceneResult(scene, out, summary, steady_all, relaxed_all, files, failed)
 
 
-def _write_outputs(scene, out, steady_all, relaxed_all, results) -> list[Path]:
-    """profiles.nc, relaxed.nc, trajectories, the figure and the watch outputs;
-    outputs of an earlier run of the scene that this run does not write again
-    are removed, so that no stale result stays beside the new ones."""
+def _output_names(scene: Scene) -> list[str]:
+    """Every output a run of ``scene`` may write but ``summary.json``
+    (relative to its folder): a case that fails writes fewer."""
     outputs = scene.outputs
+    names = []
+    if outputs["profiles"]:
+        names += ["profiles.nc", "relaxed.nc"]
+    if outputs["trajectories"]:
+        names += [f"trajectories/case-{i}.nc" for i in range(len(scene.cases))]
+    if outputs["figure"]:
+        names.append(f"{scene.name}.png")
+    return names + _watch_names(scene)
+
+
+def _watch_names(scene: Scene) -> list[str]:
+    outputs = scene.outputs
+    stem = f"{scene.name}-case-{scene.watch_index}"
+    if not scene.keeps_trajectory:
+        return []
+    names = []
+    if outputs["animation"]:
+        names.append(f"{stem}.{outputs['animation']}")
+    if outputs["spacetime"]:
+        names.append(f"{stem}-spacetime.png")
+    if outputs["residual_plot"]:
+        names.append(f"{stem}-residual.png")
+    return names
+
+
+def _earlier_outputs(out: Path) -> list[str]:
+    """The outputs of an earlier run in ``out``: its ``summary.json`` and the
+    files it lists (those inside ``out`` only)."""
+    previous = out / "summary.json"
+    if not previous.is_file():
+        return []
+    names = ["summary.json"]
+    try:
+        listed = json.loads(previous.read_text()).get("files", [])
+    except (OSError, ValueError, AttributeError):
+        return names
+    root = out.resolve()
+    for name in listed if isinstance(listed, list) else []:
+        path = (out / str(name)).resolve()
+        if path.is_relative_to(root) and path != root and path.is_file():
+            names.append(str(path.relative_to(root)))
+    return names
+
+
+def _write_outputs(scene, outputs, steady_all, relaxed_all, results) -> list[Path]:
+    """Stage profiles.nc, relaxed.nc, trajectories, the figure and the watch
+    outputs in ``outputs`` (an :class:`~granpde.files.OutputSet`); the paths
+    they will have."""
+    asked = scene.outputs
     files: list[Path] = []
-    if steady_all is not None and outputs["profiles"]:
-        files.append(write_netcdf(steady_all, out / "profiles.nc", overwrite=True))
-    if relaxed_all is not None and outputs["profiles"]:
-        files.append(write_netcdf(relaxed_all, out / "relaxed.nc", overwrite=True))
+
+    def nc(name: str, ds: xr.Dataset) -> None:
+        files.append(outputs.write_bytes(name, netcdf_bytes(ds)))
+
+    if steady_all is not None and asked["profiles"]:
+        nc("profiles.nc", steady_all)
+    if relaxed_all is not None and asked["profiles"]:
+        nc("relaxed.nc", relaxed_all)
     trajectories = {
         i: c.relaxed for i, c in enumerate(results) if c.relaxed is not None
     }
-    if outputs["trajectories"]:
+    if asked["trajectories"]:
         for i, rx in trajectories.items():
-            path = out / "trajectories" / f"case-{i}.nc"
-            files.append(write_netcdf(rx, path, overwrite=True))
-    if outputs["figure"] and (steady_all is not None or relaxed_all is not None):
-        files.append(_figure(scene, out, steady_all, relaxed_all))
+            nc(f"trajectories/case-{i}.nc", rx)
+    if asked["figure"] and (steady_all is not None or relaxed_all is not None):
+        files.append(
+            outputs.write_with(
+                f"{scene.name}.png",
+                lambda path: _figure(scene, path, steady_all, relaxed_all),
+            )
+        )
     watch = trajectories.get(scene.watch_index) if scene.keeps_trajectory else None
     if watch is not None:
-        files.extend(write_watch_outputs(scene, watch, out))
-    _remove_stale(out, files)
+        files.extend(write_watch_outputs(scene, watch, outputs.folder, outputs))
     return files
 
 
-def _remove_stale(out: Path, files: list[Path]) -> None:
-    """Delete the files the previous run listed in summary.json but this run did
-    not write (a scene with fewer cases, an output switched off, failed cases)."""
-    previous = out / "summary.json"
-    if not previous.is_file():
-        return
-    try:
-        listed = json.loads(previous.read_text()).get("files", [])
-    except (OSError, ValueError):
-        return
-    keep = {f.resolve() for f in files}
-    for name in listed:
-        path = (out / name).resolve()
-        if path.parent.is_relative_to(out.resolve()) and path not in keep:
-            path.unlink(missing_ok=True)
-
-
-def _figure(scene, out, steady_all, relaxed_all) -> Path:
+def _figure(scene, path, steady_all, relaxed_all) -> Path:
     labels = [scene.label(i) for i in _cases_of(steady_all, relaxed_all)]
     same_cases = (
         steady_all is None
@@ -317,13 +403,13 @@ def _figure(scene, out, steady_all, relaxed_all) -> Path:
         relaxed_all if same_cases else None,
         labels=labels,
         title=scene.title or scene.name,
-        path=out / f"{scene.name}.png",
+        path=path,
         phi_c=scene.base.phi_c if "phi_c" not in scene.sweep else None,
     )
 
 
-def _write_summary(scene, out: Path, summary: list[dict], files: list[Path]) -> Path:
-    path = out / "summary.json"
+def _write_summary(scene, outputs, summary: list[dict], files: list[Path]) -> Path:
+    out = outputs.folder
     text = json.dumps(
         {
             "scene": scene.name,
@@ -336,23 +422,30 @@ def _write_summary(scene, out: Path, summary: list[dict], files: list[Path]) -> 
         default=_json_default,
         allow_nan=False,
     )
-    path.write_text(text)
-    return path
+    return outputs.write_bytes("summary.json", text.encode())
 
 
-def write_watch_outputs(scene: Scene, traj: xr.Dataset, out_dir: Path) -> list[Path]:
-    """Animation, space-time image and residual plot of one trajectory, as asked."""
-    files = []
-    outputs = scene.outputs
+def write_watch_outputs(
+    scene: Scene, traj: xr.Dataset, out_dir: Path, outputs: OutputSet | None = None
+) -> list[Path]:
+    """Animation, space-time image and residual plot of one trajectory, as
+    asked; staged in ``outputs`` if given (their folder is ``out_dir``), else
+    each written atomically into ``out_dir``."""
+    asked = scene.outputs
     stem = f"{scene.name}-case-{scene.watch_index}"
-    if outputs["animation"]:
-        files.append(
-            plotting.write_animation(traj, out_dir / f"{stem}.{outputs['animation']}")
-        )
-    if outputs["spacetime"]:
-        files.append(plotting.plot_spacetime(traj, out_dir / f"{stem}-spacetime.png"))
-    if outputs["residual_plot"]:
-        files.append(plotting.plot_residual(traj, out_dir / f"{stem}-residual.png"))
+    jobs = []
+    if asked["animation"]:
+        jobs.append((f"{stem}.{asked['animation']}", plotting.write_animation))
+    if asked["spacetime"]:
+        jobs.append((f"{stem}-spacetime.png", plotting.plot_spacetime))
+    if asked["residual_plot"]:
+        jobs.append((f"{stem}-residual.png", plotting.plot_residual))
+    files = []
+    for name, draw in jobs:
+        if outputs is not None:
+            files.append(outputs.write_with(name, lambda p, d=draw: d(traj, p)))
+        else:
+            files.append(draw(traj, Path(out_dir) / name))
     return files
 
 

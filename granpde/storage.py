@@ -349,9 +349,11 @@ def write_netcdf(
 
     The file is built in memory (:func:`netcdf_bytes`) and written by
     :func:`write_atomic`: the free space is checked first, and a temporary
-    file in the same folder replaces ``path`` only once complete, so a
+    file in the same folder takes the name ``path`` only once complete, so a
     process killed while writing, or a full disk, leaves the previous version
-    (or nothing) in place.
+    (or nothing) in place; without ``overwrite`` that last step fails if the
+    name exists by then, so of several writers racing for one new file
+    exactly one succeeds.
 
     Args:
         ds: the Dataset to write.
@@ -364,10 +366,13 @@ def write_netcdf(
             ``"(python)"``; never the interpreter's ``sys.argv``.
 
     Raises:
-        FileExistsError: ``path`` exists and ``overwrite`` is false.
+        FileExistsError: ``path`` exists and ``overwrite`` is false (checked
+            first, and again by the last step).
         ValueError: an attribute name is not a valid CF name.
         DiskFullError: no room for the file (an ``OSError``, errno ENOSPC).
     """
     path = check_output_path(path, overwrite)  # before the work of building it
     data = netcdf_bytes(ds, title=title, history=history)
-    return write_atomic(path, data, overwrite=True)
+    # checked again by the last step itself: another writer may have made
+    # the file while this one built it
+    return write_atomic(path, data, overwrite=overwrite)

@@ -21,7 +21,6 @@ classification is recorded. Where the relaxation converged, the column
 
 from __future__ import annotations
 
-import csv
 import time
 import warnings
 from pathlib import Path
@@ -32,6 +31,7 @@ from .case import Column, run_case
 from .deprecation import renamed_keyword
 from .errors import CONVERGED, OUTCOMES, NumericalError
 from .executor import Executor
+from .files import OutputSet, csv_bytes
 from .grid import interleave
 from .params import C_NORMAL, ParameterWarning, Params, PhysicalRangeWarning
 from .plotting import plot_stress_map
@@ -165,6 +165,7 @@ def run_stress(
     relax: RelaxSettings = RELAX,
     echo: bool = True,
     out: str | Path | None = None,
+    overwrite: bool = False,
 ) -> list[dict]:
     """Run the sample (60 random cases if ``quick``, else 200) and write outputs.
 
@@ -177,6 +178,9 @@ def run_stress(
         relax: settings of the relaxation (default :data:`RELAX`).
         echo: print each case and the report.
         out: deprecated name of ``out_dir``.
+        overwrite: replace the outputs of an earlier run (``stress.csv``,
+            ``stress-map.png``, ``stress.md``: one set, see
+            :class:`granpde.files.OutputSet`; refused before any work).
 
     Returns:
         One row per case: its parameter levels and the row of
@@ -184,7 +188,12 @@ def run_stress(
     """
     out_dir = renamed_keyword("run_stress", "out", out, "out_dir", out_dir)
     out = Path("runs/out/stress" if out_dir is None else out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    names = ["stress.csv", "stress-map.png", "stress.md"]
+    with OutputSet(out, names, overwrite, owner="stress") as outputs:
+        return _run_stress(outputs, quick, executor, steady, relax, echo)
+
+
+def _run_stress(outputs, quick, executor, steady, relax, echo) -> list[dict]:
     cases = sample_cases(60 if quick else 200)
     start = time.perf_counter()
     rows: list[dict] = []
@@ -207,19 +216,20 @@ def run_stress(
     order = {tuple(c[k] for k in LEVELS): i for i, c in enumerate(cases)}
     rows.sort(key=lambda r: order[tuple(r[k] for k in LEVELS)])
     fields = sorted({k for r in rows for k in r}, key=lambda k: (k not in LEVELS, k))
-    with (out / "stress.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
-    plot_stress_map(
-        rows,
-        out / "stress-map.png",
-        levels=LEVELS,
-        outcomes=OUTCOMES,
-        solvers=("steady_status", "relax_status"),
+    outputs.write_bytes("stress.csv", csv_bytes(rows, fields))
+    outputs.write_with(
+        "stress-map.png",
+        lambda path: plot_stress_map(
+            rows,
+            path,
+            levels=LEVELS,
+            outcomes=OUTCOMES,
+            solvers=("steady_status", "relax_status"),
+        ),
     )
     text = report(rows, time.perf_counter() - start, n=relax.n)
-    (out / "stress.md").write_text(text)
+    outputs.write_bytes("stress.md", text.encode())
+    outputs.commit()
     if echo:
         print(text)
     return rows

@@ -95,18 +95,20 @@ class TrajectoryTracker(TrackerBase):
 
     Frames are stored at t = 0 (:meth:`initialize`) and at the tracker's
     interrupts, at most ``max_frames`` including the final one. Each flush
-    rewrites the whole (small) file atomically, but into a stage beside
-    ``path`` (a temporary ``.<name>.<pid>.<random>.tmp``), never ``path``
-    itself: an HDF5 file appended in place could be left unreadable, and a
-    file being written must not replace a good one before the run has ended.
-    :meth:`finish` gives the stage its name (:func:`granpde.files.place`:
-    without ``overwrite`` a step that fails if the name exists by then). The
-    frames of a run that failed or was interrupted go to ``path`` if no file
-    is there, else beside it as ``<stem>.partial<suffix>`` (the old file stays
-    as it was, also with ``overwrite``): :attr:`placed` says where. A process
-    killed outright (SIGKILL) leaves its frames in the stage, status
-    ``"running"``, until the next write of ``path`` removes it. A flush that
-    finds the disk full removes the stage and raises
+    rewrites the whole (small) file atomically (an HDF5 file appended in place
+    could be left unreadable), so a process killed at any moment, SIGKILL
+    included, leaves a readable file with every frame up to the last flush.
+    The first flush writes a stage beside ``path`` (a temporary
+    ``.<name>.<pid>.<random>.tmp``) and gives it the name ``path`` with
+    :func:`granpde.files.place`, a step that fails if the name exists by then:
+    of two runs racing for one new file, the second is refused at its first
+    flush (FileExistsError). A file that was there before (``overwrite``) is
+    not touched while the run goes: the frames stay in the stage, which
+    replaces the file only when the run has converged; the frames of a run
+    that failed or was interrupted then go beside it, as
+    ``<stem>.partial<suffix>``, and the old file stays as it was. :attr:`placed`
+    says where the file went. A flush that finds the disk full removes what
+    the run wrote (it would claim ``status = "running"`` for ever) and raises
     :class:`~granpde.files.DiskFullError`.
 
     Args:
@@ -149,7 +151,8 @@ class TrajectoryTracker(TrackerBase):
         self.times: list[float] = []
         self.frames: list[tuple[np.ndarray, np.ndarray, float]] = []
         self._last_flush = -math.inf
-        self._stage: Path | None = None  # the frames so far, until finish()
+        self._stage: Path | None = None  # the frames, while path is not ours
+        self._owned = False  # whether this run claimed path
         self.overwrite = bool(overwrite)
         #: where :meth:`finish` put the file (None: not yet, or no ``path``)
         self.placed: Path | None = None
@@ -213,16 +216,20 @@ class TrajectoryTracker(TrackerBase):
         return ds
 
     def flush(self, ds: xr.Dataset | None = None) -> None:
-        """Write the frames so far (or the complete Dataset ``ds``) to the
-        stage beside the file."""
+        """Write the frames so far (or the complete Dataset ``ds``): to
+        ``path`` once this run has claimed it, else to the stage beside it
+        (see the class)."""
         if self.path is None:
             return
-        if self._stage is None:
-            self._stage = _temporary(self.path)
+        data = self.dataset() if ds is None else ds
         try:
-            write_netcdf(
-                self.dataset() if ds is None else ds, self._stage, overwrite=True
-            )
+            if self._owned:
+                write_netcdf(data, self.path, overwrite=True)
+            else:
+                if self._stage is None:
+                    self._stage = _temporary(self.path)
+                write_netcdf(data, self._stage, overwrite=True)
+                self._claim()
         except OSError as err:
             if err.errno in (errno.ENOSPC, errno.EDQUOT):
                 # it says "running", and no later flush can say how the run
@@ -233,20 +240,37 @@ class TrajectoryTracker(TrackerBase):
             raise
         self._last_flush = time.monotonic()
 
+    def _claim(self) -> None:
+        """Give the stage the name ``path`` if no file has it (a step that
+        fails if another writer took the name first: that run is refused at
+        its first flush, not after its work); an existing file is replaced
+        only by :meth:`finish` of a converged run (with ``overwrite``)."""
+        try:
+            place(self._stage, self.path, overwrite=False)
+        except FileExistsError:
+            if not self.overwrite:
+                raise
+            return  # the old file stays until the run has converged
+        self._stage, self._owned = None, True
+
     def discard(self) -> None:
-        """Remove the stage (a run that ends without a file to show)."""
+        """Remove what this run wrote (a run that ends without an outcome to
+        show, or with a full disk): the stage, and ``path`` if it claimed it."""
         if self._stage is not None:
             self._stage.unlink(missing_ok=True)
             self._stage = None
+        if self._owned:
+            self.path.unlink(missing_ok=True)
+            self._owned = False
 
     def finish(self, state=None, t: float | None = None) -> xr.Dataset:
-        """The final Dataset, flushed and given its name: with ``state``
+        """The final Dataset, flushed under its name: with ``state``
         (converged) as the last frame (the only one without a trajectory),
         else the frames so far (a failed or interrupted run: see the class).
 
         Raises:
-            FileExistsError: (a converged run) ``path`` was made by another
-                writer while this one ran, without ``overwrite``.
+            FileExistsError: ``path`` was made by another writer while this
+                one ran, without ``overwrite``.
         """
         if state is not None:
             if not self.keep:
@@ -255,7 +279,9 @@ class TrajectoryTracker(TrackerBase):
             self.store(state, float(t), flush=False)  # written once, below
         ds = self.dataset(state)
         self.flush(ds)
-        if self._stage is not None:
+        if self._owned:
+            self.placed, self._owned = self.path, False
+        elif self._stage is not None:
             try:
                 self.placed = self._place(done=state is not None)
             finally:
@@ -263,18 +289,16 @@ class TrajectoryTracker(TrackerBase):
         return ds
 
     def _place(self, done: bool) -> Path | None:
+        """The stage of a run that found ``path`` taken (``overwrite``): a
+        converged run replaces it; a failure's frames go beside it."""
         stage, path = self._stage, self.path
         if done:
             return place(stage, path, self.overwrite)
-        # a failure's frames: never over a file that is there, even with
-        # overwrite (a failed run leaves the old result as it was)
         side = path.with_name(f"{path.stem}.partial{path.suffix}")
-        for target, overwrite in ((path, False), (side, self.overwrite)):
-            try:
-                return place(stage, target, overwrite)
-            except FileExistsError:
-                continue
-        return None  # both taken: the error says so, the frames go
+        try:
+            return place(stage, side, self.overwrite)
+        except FileExistsError:
+            return None  # the error says so; the frames go
 
 
 class ProgressBarTracker(TrackerBase):

@@ -182,6 +182,35 @@ def write_scene(path: Path, text: str) -> Path:
     return path
 
 
+def _hold_lock(folder: str, owner: str, ready, done) -> None:
+    from granpde.files import FolderLock
+
+    with FolderLock(folder, owner):
+        ready.set()
+        done.wait(GUARD)
+
+
+@contextlib.contextmanager
+def held_lock(folder: Path, owner: str = "fit"):
+    """Another live process holding the lock of ``folder`` (a forked child,
+    its ``FolderLock`` taken); yields its pid."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    ready, done = ctx.Event(), ctx.Event()
+    proc = ctx.Process(target=_hold_lock, args=(str(folder), owner, ready, done))
+    proc.start()
+    try:
+        assert ready.wait(GUARD), "the lock holder did not start"
+        yield proc.pid
+    finally:
+        done.set()
+        proc.join(GUARD)
+        if proc.is_alive():
+            proc.kill()
+            proc.join()
+
+
 def dead_pid() -> int:
     """The id of a process that has ended (a dead writer's)."""
     proc = subprocess.Popen(["true"])

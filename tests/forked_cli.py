@@ -121,22 +121,28 @@ class ForkedCli:
         env: dict,
         timeout: float,
     ) -> tuple[int, str, str]:
-        with tempfile.TemporaryDirectory() as tmp:
-            out, err = Path(tmp, "out"), Path(tmp, "err")
-            out.touch()
-            err.touch()
-            job = {
-                "args": [os.fspath(a) for a in args],  # as subprocess takes them
-                "cwd": str(cwd or Path.cwd()),
-                "env": env,
-                "out": str(out),
-                "err": str(err),
-            }
-            self.proc.stdin.write(json.dumps(job) + "\n")
-            self.proc.stdin.flush()
-            pid = int(self._read(30.0, "child"))
-            code = int(self._read(timeout, f"end of granpde {args}", child=pid))
-            return code, out.read_text(), err.read_text()
+        return self.start(args, cwd=cwd, env=env).wait(timeout)
+
+    def start(
+        self, args: list[str | os.PathLike], *, cwd: Path | None, env: dict
+    ) -> ForkedJob:
+        """Start ``granpde ARGS`` in a forked child; wait for it with
+        :meth:`ForkedJob.wait` before the next request."""
+        tmp = tempfile.TemporaryDirectory()
+        out, err = Path(tmp.name, "out"), Path(tmp.name, "err")
+        out.touch()
+        err.touch()
+        job = {
+            "args": [os.fspath(a) for a in args],  # as subprocess takes them
+            "cwd": str(cwd or Path.cwd()),
+            "env": env,
+            "out": str(out),
+            "err": str(err),
+        }
+        self.proc.stdin.write(json.dumps(job) + "\n")
+        self.proc.stdin.flush()
+        pid = int(self._read(30.0, "child"))
+        return ForkedJob(self, pid, args, tmp)
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -144,7 +150,33 @@ class ForkedCli:
             self.proc.wait(30)
 
 
+class ForkedJob:
+    """A command running in a child of the server: its ``pid``, and
+    :meth:`wait` for its end."""
+
+    def __init__(self, server: ForkedCli, pid: int, args, tmp) -> None:
+        self.server, self.pid, self.args, self._tmp = server, pid, args, tmp
+
+    def wait(self, timeout: float) -> tuple[int, str, str]:
+        """(exit status, stdout, stderr) once the child has ended."""
+        try:
+            what = f"end of granpde {self.args}"
+            code = int(self.server._read(timeout, what, child=self.pid))
+            out, err = (Path(self._tmp.name, n).read_text() for n in ("out", "err"))
+            return code, out, err
+        finally:
+            self._tmp.cleanup()
+
+
 _SERVER: ForkedCli | None = None
+
+
+def _server(env: dict) -> ForkedCli:
+    global _SERVER
+    if _SERVER is None or _SERVER.proc.poll() is not None:
+        _SERVER = ForkedCli(env)
+        atexit.register(_SERVER.close)
+    return _SERVER
 
 
 def run_forked(
@@ -152,8 +184,12 @@ def run_forked(
 ) -> tuple[int, str, str]:
     """``python -m granpde ARGS`` forked from this test process's server
     (started on first use): (exit status, stdout, stderr)."""
-    global _SERVER
-    if _SERVER is None or _SERVER.proc.poll() is not None:
-        _SERVER = ForkedCli(env)
-        atexit.register(_SERVER.close)
-    return _SERVER.run(args, cwd=cwd, env=env, timeout=timeout)
+    return _server(env).run(args, cwd=cwd, env=env, timeout=timeout)
+
+
+def start_forked(
+    args: list[str | os.PathLike], *, cwd: Path | None, env: dict
+) -> ForkedJob:
+    """``python -m granpde ARGS`` forked from the server, running: signal its
+    ``pid``, then :meth:`ForkedJob.wait` (before any other forked command)."""
+    return _server(env).start(args, cwd=cwd, env=env)

@@ -91,3 +91,53 @@ def test_help_lists_every_parameter_with_default(capsys):
     for name in defaults:
         assert f"--{name}" in text
     assert "default 0.68" in text  # phi_c
+
+
+# -- issue 24, item 2: writers racing for one --out file -------------------------------
+def _steady_at_barrier(barrier, argv, out, err) -> None:
+    import os
+    import sys
+
+    sys.stdout, sys.stderr = open(out, "w"), open(err, "w")  # noqa: SIM115
+    barrier.wait()
+    code = main(argv)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def test_six_concurrent_steady_runs_one_file_one_writer(tmp_path):
+    """Six ``granpde steady --alpha_deg 10i --out same/s.nc`` started at once
+    (forked at a barrier): each passes the early check before any has
+    written, so the last step decides. Exactly one exits 0 and says "wrote";
+    the others exit 2 saying the file exists; the file is the winner's (on
+    d2b46ae all six exited 0)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    barrier = ctx.Barrier(6)
+    target = tmp_path / "same" / "s.nc"
+    procs = []
+    for i in range(1, 7):
+        argv = ["steady", "--alpha_deg", str(10 * i), "--out", str(target)]
+        files = (tmp_path / f"out{i}", tmp_path / f"err{i}")
+        proc = ctx.Process(target=_steady_at_barrier, args=(barrier, argv, *files))
+        proc.start()
+        procs.append((i, proc))
+    codes = {}
+    for i, proc in procs:
+        proc.join(120)
+        codes[i] = proc.exitcode
+    winners = [i for i, code in codes.items() if code == 0]
+    assert len(winners) == 1, codes
+    assert sorted(codes.values()) == [0, 2, 2, 2, 2, 2], codes
+    (won,) = winners
+    assert f"wrote {target}" in (tmp_path / f"out{won}").read_text()
+    for i in codes:
+        if i != won:
+            err = (tmp_path / f"err{i}").read_text()
+            assert "exists" in err and len(err.strip().splitlines()) == 1, err
+            assert "wrote" not in (tmp_path / f"out{i}").read_text()
+    with xr.open_dataset(target) as ds:
+        assert ds.attrs["alpha_deg"] == 10 * won
+    assert [p.name for p in target.parent.iterdir()] == ["s.nc"]  # no temporary

@@ -10,7 +10,9 @@ that says ``status = "running"``, no half of a set of outputs.
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import json
 import os
 import shutil
 import subprocess
@@ -20,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import SYNC, dead_pid, one_line, run_cli, write_scene
+from conftest import SYNC, dead_pid, held_lock, one_line, run_cli, write_scene
 
 from granpde.cli import main
 from granpde.files import DiskFullError, OutputSet, check_free_space
@@ -30,15 +32,15 @@ from granpde.sweeps import sweep
 DISK_KB = 300
 
 
-@pytest.fixture
-def disk(tmp_path):
-    """A 300 kB tmpfs at ``tmp_path/disk``, unmounted afterwards."""
-    where = tmp_path / "disk"
+@contextlib.contextmanager
+def tmpfs(where: Path, kb: int):
+    """A ``kb`` kB tmpfs mounted at ``where`` (skipped where mounting is not
+    allowed), unmounted afterwards."""
     where.mkdir()
     if shutil.which("mount") is None:
         pytest.skip("no mount command")
     proc = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", f"size={DISK_KB}k", "tmpfs", str(where)],
+        ["mount", "-t", "tmpfs", "-o", f"size={kb}k", "tmpfs", str(where)],
         capture_output=True,
         text=True,
     )
@@ -48,6 +50,21 @@ def disk(tmp_path):
         yield where
     finally:
         subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+@pytest.fixture
+def disk(tmp_path):
+    """A 300 kB tmpfs at ``tmp_path/disk``, unmounted afterwards."""
+    with tmpfs(tmp_path / "disk", DISK_KB) as where:
+        yield where
+
+
+@pytest.fixture
+def big_disk(tmp_path):
+    """A 2 MB tmpfs at ``tmp_path/disk`` (a scene's outputs, its GIF
+    included, take about 850 kB)."""
+    with tmpfs(tmp_path / "disk", 2000) as where:
+        yield where
 
 
 def fill(disk: Path, leave_kb: int) -> None:
@@ -216,7 +233,7 @@ def _never(*args, **kwargs):
 def test_busy_output_folder_refused_before_work(tmp_path, capsys, monkeypatch, command):
     """Another run writing into the folder (its lock is held by a live
     process): refused with exit 2, with or without --overwrite, before any
-    work; a stale lock (dead process) is taken over."""
+    work; the lock file of a dead process locks nothing."""
     csv = csv_data(tmp_path)
     out = tmp_path / "out"
     out.mkdir()
@@ -226,16 +243,11 @@ def test_busy_output_folder_refused_before_work(tmp_path, capsys, monkeypatch, c
         "fit": ["fit", str(csv), "--free", "B31", "--n", "64"],
         "sensitivity": ["sensitivity", "--n", "64"],
     }[command] + ["--out", str(out)]
-    holder = subprocess.Popen(["sleep", "60"])
-    try:
-        (out / ".lock").write_text(str(holder.pid))
+    with held_lock(out, "fit") as holder:
         for extra in ([], ["--overwrite"]):
             assert main([*args, *extra]) == 2
-            one_line(capsys.readouterr().err, "busy", str(holder.pid))
+            one_line(capsys.readouterr().err, "busy", f"fit process {holder}")
         assert sorted(p.name for p in out.iterdir()) == [".lock"]
-    finally:
-        holder.kill()
-        holder.wait()
     monkeypatch.undo()
     (out / ".lock").write_text(str(dead_pid()))
     assert main(args) == 0
@@ -334,3 +346,120 @@ def test_fresh_sweep_not_blocked_by_dead_temporary(tmp_path):
     ds = sweep(grid={"N": [0.35]}, executor=SYNC, out_dir=out, points=21)
     assert not dead.exists()
     assert set(np.ravel(ds["steady_status"].values)) == {"converged"}
+
+
+# -- issue 24, item 5: every file, not only NetCDF ------------------------------------
+def truncated(disk: Path) -> list[str]:
+    """The files on ``disk`` that are not whole: NetCDF that does not open,
+    PNG or GIF whose frames do not decode, JSON that does not parse."""
+    from PIL import Image, ImageSequence
+
+    bad = []
+    for path in disk.rglob("*"):
+        if not path.is_file() or path.name == "fill":
+            continue
+        try:
+            if path.suffix == ".nc":
+                xr.open_dataset(path).close()
+            elif path.suffix in (".png", ".gif"):
+                with Image.open(path) as image:
+                    for frame in ImageSequence.Iterator(image):
+                        frame.load()
+            elif path.suffix == ".json":
+                json.loads(path.read_text())
+        except Exception as err:  # noqa: BLE001 - any failure to read: not whole
+            bad.append(f"{path.relative_to(disk)} ({type(err).__name__})")
+    return bad
+
+
+RUN_SCENE = """
+name = "full"
+solvers = ["steady", "relax"]
+[sweep]
+Br = [-1, -10]
+[relax]
+n = 32
+max_frames = 20
+[outputs]
+trajectories = true
+animation = "gif"
+spacetime = true
+watch_case = 1
+"""
+
+
+@pytest.mark.parametrize("leave", [660, 200], ids=["at-the-gif", "at-the-cache"])
+def test_full_disk_run_leaves_no_truncated_file(tmp_path, big_disk, leave):
+    """``granpde run`` with a GIF on a full disk: exit 3, one line naming the
+    file and the room, no truncated file of any type, no set half written.
+    Its outputs take about 850 kB: the cache (246 kB) and NetCDF files
+    (243 kB), the figure (84 kB), then the GIF (221 kB): with 660 kB left the
+    device fills during the GIF (before: quickstart's GIF was left truncated,
+    110,592 of 414,822 bytes, and the line named no file), with 200 kB in the
+    cache."""
+    scene = write_scene(tmp_path / "full.toml", RUN_SCENE)
+    fill(big_disk, leave)
+    out = big_disk / "o"
+    # a process: the exit status and the one line of the command
+    code, _, err = run_cli("run", str(scene), "--out", str(out), "--quiet")
+    line = assert_disk_full(code, err)
+    assert str(out) in line
+    assert truncated(big_disk) == [] and leftovers(big_disk) == []
+    kept = sorted(p.name for p in out.iterdir()) if out.exists() else []
+    assert kept in ([], ["cache"]), kept  # the cases computed stay for the next run
+
+
+def test_figure_writer_on_a_full_device_leaves_nothing(tmp_path):
+    """A writer that fills the device half-way (as matplotlib or Pillow
+    does): DiskFullError naming the output, nothing left of it, the old file
+    (with overwrite) untouched; the same inside an output set."""
+    from granpde.files import write_via
+
+    def half_then_full(path: Path) -> None:
+        path.write_bytes(b"\x89PNG half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    path = tmp_path / "fig.png"
+    path.write_bytes(b"old")
+    with pytest.raises(DiskFullError, match="needs more than") as info:
+        write_via(path, half_then_full, overwrite=True)
+    assert info.value.filename == str(path)
+    assert path.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["fig.png"]
+    out = tmp_path / "set"
+    with pytest.raises(DiskFullError) as info:
+        with OutputSet(out, ["a.gif"]) as outputs:
+            outputs.write_with("a.gif", half_then_full)
+    assert info.value.filename == str(out / "a.gif")
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_full_disk_run_quickstart(tmp_path, tmp_path_factory):
+    """The issue's case: ``granpde run quickstart`` with 1300 kB free."""
+    with tmpfs(tmp_path / "disk", 3000) as disk:
+        fill(disk, 1300)
+        out = disk / "q"
+        code, _, err = run_cli("run", "quickstart", "--out", str(out), "--quiet")
+        assert str(out) in assert_disk_full(code, err)
+        assert truncated(disk) == [] and leftovers(disk) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["stress", "--quick", "--workers", "1", "--quiet"],
+        ["bench", "--quick", "--quiet"],
+    ],
+    ids=["stress", "bench"],
+)
+def test_full_disk_reports_and_csv(disk, args):
+    """``stress --quick`` and ``bench --quick`` with 8 kB left: exit 3, one
+    line naming the file and the room; none of their outputs is left."""
+    fill(disk, 8)
+    out = disk / "o"
+    code, _, err = run_cli(*args, "--out", str(out), timeout=1800)
+    assert str(out) in assert_disk_full(code, err)
+    assert truncated(disk) == [] and leftovers(disk) == []
+    assert not out.exists()

@@ -26,6 +26,7 @@ from conftest import (
     SYNC,
     cli_env,
     dead_pid,
+    held_lock,
     interrupt,
     one_line,
     run_cli,
@@ -225,17 +226,12 @@ def test_sweep_folder_lock_busy_and_stale(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
     args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
-    holder = subprocess.Popen(["sleep", "60"])
-    try:
-        (out / ".lock").write_text(str(holder.pid))
+    with held_lock(out, "sweep") as holder:
         assert main([*args, "--quiet"]) == 2
-        one_line(capsys.readouterr().err, "busy", str(holder.pid))
+        one_line(capsys.readouterr().err, "busy", f"sweep process {holder}")
         assert not (out / "sweep.nc").exists()
-    finally:
-        holder.kill()
-        holder.wait()
-    # the holder is gone: its lock is stale and taken over
-    (out / ".lock").write_text(str(holder.pid))
+    # a killed holder's lock file (its pid, now dead) locks nothing
+    (out / ".lock").write_text(f"{holder}\nsweep\n")
     assert main([*args, "--quiet"]) == 0
     assert (out / "sweep.nc").exists()
     assert not (out / ".lock").exists()
@@ -334,7 +330,11 @@ def test_stale_results_removed(tmp_path):
     assert (out / "trajectories" / "case-3.nc").exists()
     assert (out / "stale-case-2-spacetime.png").exists()
     write_scene(scene, _scene_text([0.3, 0.35]))
-    for force in ([], ["--force"]):
+    before = {p: p.read_bytes() for p in out.rglob("*.nc") if p.parent.name != "cache"}
+    # an earlier run's outputs are not replaced without --force (issue 24)
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 2
+    assert {p: p.read_bytes() for p in before} == before
+    for force in (["--force"],):
         assert main(["run", str(scene), "--out", str(out), "--quiet", *force]) == 0
         names = {p.name for p in (out / "trajectories").iterdir()}
         assert names == {"case-0.nc", "case-1.nc"}

@@ -16,11 +16,13 @@ import sys
 import time
 
 import psutil
+import pytest
 from conftest import (
     GUARD,
     cli_env,
     interrupt,
     one_line,
+    run_cli,
     start_cli,
     wait_for,
     write_scene,
@@ -172,3 +174,151 @@ def test_in_process_main_keeps_the_callers_handler(capsys):
     before = signal.getsignal(signal.SIGINT)
     assert main(["steady"]) == 0
     assert signal.getsignal(signal.SIGINT) is before
+
+
+# -- issue 24, item 4: SIGTERM and SIGHUP stop like Ctrl-C ---------------------------
+def stop_when_ready(args, ready, what: str, sig=signal.SIGTERM, settle=0.3, cwd=None):
+    """``granpde ARGS`` forked (a real process; 2-3 s of imports spared),
+    sent ``sig`` ``settle`` seconds after ``ready()`` holds: (code, out, err)."""
+    from forked_cli import start_forked
+
+    job = start_forked(list(args), cwd=cwd, env=cli_env())
+    deadline = time.monotonic() + GUARD
+    while not ready():
+        try:
+            os.kill(job.pid, 0)
+        except ProcessLookupError:  # ended (and reaped) before it was ready
+            code, _, err = job.wait(GUARD)
+            raise AssertionError(f"ended (code {code}) before {what}:\n{err}") from None
+        if time.monotonic() > deadline:
+            os.kill(job.pid, signal.SIGKILL)
+            job.wait(GUARD)
+            raise AssertionError(f"no {what} within {GUARD} s")
+        time.sleep(0.01)
+    time.sleep(settle)
+    os.kill(job.pid, sig)
+    return job.wait(GUARD)
+
+
+def assert_stopped(code: int, err: str, sig=signal.SIGTERM) -> str:
+    assert code == 128 + sig, err  # 143 for SIGTERM, 129 for SIGHUP
+    for word in NOISE:
+        assert word not in err, err
+    return one_line(err, f"interrupted ({signal.Signals(sig).name})")
+
+
+def left_behind(folder) -> list[str]:
+    """Locks, temporaries and staging folders, and files saying "running"."""
+    import xarray as xr
+
+    bad = []
+    for path in folder.rglob("*"):
+        if path.name == ".lock" or path.name.endswith(".tmp"):
+            bad.append(str(path.relative_to(folder)))
+        elif path.suffix == ".nc" and path.is_file():
+            with xr.open_dataset(path) as ds:
+                if ds.attrs.get("status") == "running":
+                    bad.append(f"{path.relative_to(folder)} (running)")
+    return bad
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name)
+def test_sigterm_relax_keeps_its_frames_marked_interrupted(tmp_path, sig):
+    """The issue's run: ``relax --n 2048 --rtol 1e-7`` stopped once its file
+    exists: exit 143 (129), one line, the file marked "interrupted"."""
+    import xarray as xr
+
+    out = tmp_path / "rt.nc"
+    args = ["relax", "--n", "2048", "--rtol", "1e-7", "--quiet", "--out", str(out)]
+    code, _, err = stop_when_ready(args, out.exists, "the first flush", sig)
+    line = assert_stopped(code, err, sig)
+    assert str(out) in line  # where the frames are
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == "interrupted" and ds.attrs["converged"] == 0
+    assert left_behind(tmp_path) == []
+
+
+def test_sigterm_relax_overwrite_keeps_the_old_file(tmp_path):
+    """With --overwrite over a good file: the stopped run leaves it as it was,
+    and its frames beside it, marked "interrupted"."""
+    import xarray as xr
+
+    out = tmp_path / "rt.nc"
+    code, _, err = run_cli("relax", "--n", "32", "--quiet", "--out", str(out))
+    assert code == 0, err
+    old = out.read_bytes()
+    args = ["relax", "--n", "2048", "--rtol", "1e-7", "--quiet", "--overwrite"]
+
+    def staged() -> bool:
+        return any(tmp_path.glob(".rt.nc.*.tmp"))
+
+    code, _, err = stop_when_ready([*args, "--out", str(out)], staged, "its stage")
+    assert "rt.partial.nc" in assert_stopped(code, err)
+    assert out.read_bytes() == old
+    with xr.open_dataset(tmp_path / "rt.partial.nc") as ds:
+        assert ds.attrs["status"] == "interrupted"
+    assert left_behind(tmp_path) == []
+
+
+def _locked(folder):
+    return lambda: (folder / ".lock").exists()
+
+
+def _fit_args(tmp_path) -> list[str]:
+    from test_disk import csv_data
+
+    data = csv_data(tmp_path)
+    return ["fit", str(data), "--free", "B31,Br", "--n", "128", "--starts", "3"]
+
+
+RUN_SCENE = """
+name = "long"
+solvers = ["steady", "relax"]
+[sweep]
+N = [0.35, 0.4, 0.45]
+[relax]
+n = 2048
+"""
+
+#: commands that lock their --out folder, and a run of each that lasts seconds
+LOCKED = {
+    "fit": _fit_args,
+    "stability": lambda tmp: ["stability", "--n", "1500", "--modes", "4"],
+    "branch": lambda tmp: ["branch", "--name", "alpha_deg", "--stop", "80"],
+    "run": lambda tmp: [
+        "run",
+        str(write_scene(tmp / "r.toml", RUN_SCENE)),
+        "--quiet",
+    ],
+    "sweep": lambda tmp: [
+        "sweep",
+        str(write_scene(tmp / "s.toml", SWEEP_SCENE)),
+        "--scheduler",
+        "synchronous",
+        "--quiet",
+    ],
+}
+
+
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_sigterm_locked_command_leaves_nothing(tmp_path, command):
+    _sigterm_locked(tmp_path, command)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["fit", "stability", "branch"])
+def test_sigterm_calibration_commands_leave_nothing(tmp_path, command):
+    _sigterm_locked(tmp_path, command)
+
+
+def _sigterm_locked(tmp_path, command: str) -> None:
+    """SIGTERM once the command holds its folder: exit 143, one line, no
+    lock, no staging folder, nothing saying "running", no outputs (a run's
+    cache and a sweep's finished batches stay: they are for the next run)."""
+    out = tmp_path / "out"
+    args = [*LOCKED[command](tmp_path), "--out", str(out)]
+    code, _, err = stop_when_ready(args, _locked(out), "the lock")
+    assert_stopped(code, err)
+    assert left_behind(tmp_path) == []
+    kept = sorted(p.name for p in out.iterdir()) if out.exists() else []
+    assert set(kept) <= {"cache", "batches", "sweep-settings.json"}, kept

@@ -244,7 +244,8 @@ def test_scene_round_trip_through_the_cache(cli_files):
     line wrote; the files it rewrites read back as the Datasets it holds, with
     a title for their own kind (not the cached file's) and a longer history."""
     scene = load_scene(cli_files / "scene.toml")
-    result = run_scene(scene, cli_files / "run", echo=False)
+    # overwrite: the outputs are replaced, the cases read from the cache
+    result = run_scene(scene, cli_files / "run", echo=False, overwrite=True)
     assert {f.name for f in result.files} >= {"profiles.nc", "relaxed.nc"}
     steady = assert_round_trip(result.steady, cli_files / "run/profiles.nc")
     relaxed = assert_round_trip(result.relaxed, cli_files / "run/relaxed.nc")

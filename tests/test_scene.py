@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import one_line, write_scene
 
 from granpde import Params, solve_steady
 from granpde.case import SEDIMENT_MARGIN
@@ -110,12 +111,15 @@ def test_cache_reuses_identical_cases_and_force_recomputes(tmp_path):
     }
     first = run_scene(parse_scene(data), tmp_path, echo=False)
     assert not any(row["steady_cached"] or row["relax_cached"] for row in first.summary)
-    again = run_scene(parse_scene(data), tmp_path, echo=False)
+    with pytest.raises(FileExistsError, match="earlier run"):  # before any work
+        run_scene(parse_scene(data), tmp_path, echo=False)
+    # overwrite: the outputs are replaced, the cached cases still read
+    again = run_scene(parse_scene(data), tmp_path, echo=False, overwrite=True)
     assert all(row["steady_cached"] and row["relax_cached"] for row in again.summary)
     np.testing.assert_array_equal(again.steady.phi.values, first.steady.phi.values)
     # a changed setting is a different computation
     data["relax"]["n"] = 64
-    changed = run_scene(parse_scene(data), tmp_path, echo=False)
+    changed = run_scene(parse_scene(data), tmp_path, echo=False, overwrite=True)
     assert all(
         row["steady_cached"] and not row["relax_cached"] for row in changed.summary
     )
@@ -315,3 +319,53 @@ def test_run_refuses_a_cartesian_grid(tmp_path, capsys):
     assert main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     assert "granpde sweep" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+# -- issue 24, item 3: a run never replaces another run's outputs in silence -----------
+def test_run_into_a_folder_of_another_scene_needs_force(tmp_path, capsys):
+    """``granpde run fig2 --out X; granpde run fig3 --out X`` with two small
+    scenes: the second exits 2 before any work and leaves the first's files
+    as they were; with --force only the second's files remain (the cache
+    stays), written as a set (on d2b46ae the second exited 0, replaced
+    profiles.nc and summary.json and deleted the first's figure)."""
+    first = write_scene(
+        tmp_path / "first.toml",
+        'name = "first"\nsolvers = ["steady", "relax"]\n[sweep]\nBr = [-1, -10]\n'
+        "[relax]\nn = 32\n[outputs]\ntrajectories = true\n",
+    )
+    second = write_scene(
+        tmp_path / "second.toml", 'name = "second"\n[sweep]\nBr = [-2, -20]\n'
+    )
+    out = tmp_path / "X"
+
+    def files() -> dict:
+        return {
+            str(p.relative_to(out)): p.read_bytes()
+            for p in out.rglob("*")
+            if p.is_file() and p.parent.name != "cache"
+        }
+
+    assert main(["run", str(first), "--out", str(out), "--quiet"]) == 0
+    before = files()
+    assert sorted(before) == [
+        "first.png",
+        "profiles.nc",
+        "relaxed.nc",
+        "summary.json",
+        "trajectories/case-0.nc",
+        "trajectories/case-1.nc",
+    ]
+    capsys.readouterr()
+    assert main(["run", str(second), "--out", str(out), "--quiet"]) == 2
+    one_line(capsys.readouterr().err, "earlier run", "--force")
+    assert files() == before
+    assert main(["run", str(second), "--out", str(out), "--quiet", "--force"]) == 0
+    after = files()
+    assert sorted(after) == ["profiles.nc", "second.png", "summary.json"]
+    assert json.loads(after["summary.json"])["scene"] == "second"
+    assert sorted(p.name for p in out.iterdir()) == [
+        "cache",
+        "profiles.nc",
+        "second.png",
+        "summary.json",
+    ]
