@@ -887,7 +887,8 @@ class ProfilePlotTracker(TrackerBase):
             return
         self.out_dir.mkdir(parents=True, exist_ok=True)
         path = self.out_dir / f"frame_{len(self.frames):04d}.png"
-        self._fig.savefig(path, dpi=DPI)
+        # atomic as every figure: a full disk or a kill leaves no half frame
+        write_via(path, lambda staged: self._fig.savefig(staged, dpi=DPI), True)
         self.frames.append(path)
 
     def handle(self, state, t: float) -> None:

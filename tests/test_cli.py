@@ -141,3 +141,27 @@ def test_six_concurrent_steady_runs_one_file_one_writer(tmp_path):
     with xr.open_dataset(target) as ds:
         assert ds.attrs["alpha_deg"] == 10 * won
     assert [p.name for p in target.parent.iterdir()] == ["s.nc"]  # no temporary
+
+
+def test_dangling_symlink_out_is_an_existing_file(tmp_path, capsys):
+    link = tmp_path / "s.nc"
+    link.symlink_to(tmp_path / "elsewhere.nc")
+    assert main(["steady", "--out", str(link)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert link.is_symlink() and not (tmp_path / "elsewhere.nc").exists()
+
+
+def test_failed_relax_with_overwrite_keeps_the_old_file(tmp_path, capsys):
+    """A relaxation that fails with --overwrite leaves the good old file as it
+    was (on d2b46ae it was replaced by the failure's one frame); its frames go
+    beside it, marked with the outcome, and the line says where."""
+    r = tmp_path / "r.nc"
+    assert main(["relax", "--n", "32", "--quiet", "--out", str(r)]) == 0
+    old = r.read_bytes()
+    argv = ["relax", "--n", "32", "--quiet", "--t_max", "1e-3", "--overwrite"]
+    assert main([*argv, "--out", str(r)]) == 1
+    assert "r.partial.nc" in capsys.readouterr().err
+    assert r.read_bytes() == old
+    with xr.open_dataset(tmp_path / "r.partial.nc") as ds:
+        assert ds.attrs["status"] == "residual stall"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.nc", "r.partial.nc"]

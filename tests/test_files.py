@@ -10,9 +10,11 @@ temporary. No trial may have two holders, and of the writers of one new
 file exactly one may succeed, its bytes being the file's.
 
 On d2b46ae (a pid in ``.lock``, broken by read-unlink-create; ``os.replace``
-after an early existence check) the harness's default run (60 + 40 trials)
-counted 20 lock trials of 60 with two holders and 40 file trials of 40 with
-more than one writer told it succeeded; this code counts 0 and 0.
+after an early existence check), measured with ``tests/race_harness.py`` on
+2 busy cores: the default sizes (60 lock trials, 40 file races) gave 0-1
+trials with two holders and 2-4 races with several writers told they had
+written (5 runs); the slow test's sizes (400, 300) gave 7 and 16 double
+holders, 32 and 34 multiple writers (2 runs). This code: 0 in every run.
 """
 
 from __future__ import annotations
