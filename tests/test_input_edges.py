@@ -299,7 +299,7 @@ def test_sensitivity_takes_numpy_n():
 # -- 5. sensitivity where U is identically 0 ------------------------------------------
 
 
-def test_sensitivity_at_zero_angle_is_finite_and_says_why(monkeypatch):
+def test_sensitivity_at_zero_angle_is_finite_and_says_why(monkeypatch, tmp_path):
     import granpde.plotting as plotting
 
     with warnings.catch_warnings():
@@ -321,8 +321,13 @@ def test_sensitivity_at_zero_angle_is_finite_and_says_why(monkeypatch):
     from matplotlib.figure import Figure
 
     figures = []
-    monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **k: figures.append(fig))
-    plotting.plot_sensitivity(ds, "unused.png")
+
+    def savefig(fig, path, *args, **kwargs) -> None:
+        figures.append(fig)
+        open(path, "wb").close()  # the figure's file, for the atomic write
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    plotting.plot_sensitivity(ds, tmp_path / "unused.png")
     ax_U, ax_phi = figures[0].axes[:2]
     assert "max" not in ax_U.get_ylabel() and "max" in ax_phi.get_ylabel()
     assert any(np.ptp(line.get_ydata()) > 0 for line in ax_U.get_lines())
