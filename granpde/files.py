@@ -353,6 +353,9 @@ def write_via(path: str | os.PathLike, writer, overwrite: bool = False) -> Path:
             if _disk_full(err):
                 raise DiskFullError(path, room, more_than=room is not None) from err
             raise
+        if not staged.is_file():
+            msg = f"{path}: its writer returned without writing the file"
+            raise RuntimeError(msg)
         place(staged, path, overwrite)
     finally:
         shutil.rmtree(stage, ignore_errors=True)

@@ -460,6 +460,9 @@ def test_full_disk_reports_and_csv(disk, args):
     fill(disk, 8)
     out = disk / "o"
     code, _, err = run_cli(*args, "--out", str(out), timeout=1800)
+    # the harnesses' hard cases warn (a tolerance below round-off): the
+    # warnings are the cases' own; the error is one line
+    err = "\n".join(line for line in err.splitlines() if ": warning: " not in line)
     assert str(out) in assert_disk_full(code, err)
     assert truncated(disk) == [] and leftovers(disk) == []
     assert not out.exists()
