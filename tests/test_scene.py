@@ -369,3 +369,23 @@ def test_run_into_a_folder_of_another_scene_needs_force(tmp_path, capsys):
         "second.png",
         "summary.json",
     ]
+
+
+def test_run_into_a_busy_folder_is_refused_before_work(tmp_path, capsys, monkeypatch):
+    """Another run holds the folder: exit 2 naming it, nothing computed (on
+    d2b46ae ``run`` took no lock: two at once both said "wrote 4 files")."""
+    from conftest import held_lock
+
+    import granpde.runner
+
+    def never(*args, **kwargs):
+        pytest.fail("a case ran although the folder was busy")
+
+    monkeypatch.setattr(granpde.runner, "run_case", never)
+    scene = write_scene(tmp_path / "s.toml", 'name = "s"\n[sweep]\nBr = [-1, -10]\n')
+    out = tmp_path / "X"
+    out.mkdir()
+    with held_lock(out, "run") as holder:
+        assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 2
+        one_line(capsys.readouterr().err, "busy", f"run process {holder}")
+    assert sorted(p.name for p in out.iterdir()) == []
