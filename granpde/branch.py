@@ -41,6 +41,7 @@ from scipy.optimize import minimize_scalar
 
 from . import collocation
 from . import discretization as disc
+from . import fv_steady as fv
 from .case import row_attrs
 from .continuation import (
     MAX_TURN,
@@ -54,9 +55,8 @@ from .continuation import (
 from .errors import NumericalError
 from .grid import cell_centres, faces, interleave
 from .params import ParameterWarning, Params, caller_stacklevel
-from .sensitivity import bordered_jacobian, bordered_residual
 from .settings import IgnoredOptionWarning, RelaxSettings, SettingsError, SteadySettings
-from .stability import spectrum, steady_point
+from .stability import spectrum
 from .storage import dimensionless, param_attrs, var_attrs
 
 __all__ = [
@@ -96,8 +96,8 @@ class FiniteVolumeSteady:
 
     Unknowns: the interleaved ``z = [phi_0, U_1, ..., phi_{n-1}]`` of
     :mod:`granpde.discretization`; residual: the rate ``f(z)`` with its last
-    phi row replaced by the mean constraint
-    (:func:`granpde.sensitivity.bordered_residual`), Jacobian exact and sparse.
+    phi row replaced by the mean constraint (:func:`granpde.fv_steady.residual`),
+    Jacobian exact and sparse (:func:`granpde.fv_steady.bordered_jacobian`).
     """
 
     name = "finite-volume"
@@ -107,13 +107,13 @@ class FiniteVolumeSteady:
 
     def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
         """The steady state at ``params`` (ptc and Newton, or Newton from z0)."""
-        return steady_point(params, RelaxSettings(n=self.n), initial=z0)[0]
+        return fv.steady_state(params, RelaxSettings(n=self.n), z0).z
 
     def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
-        return bordered_residual(z, disc.coefficients(params), params.N)
+        return fv.residual(z, disc.coefficients(params), params.N)
 
     def jacobian(self, z: np.ndarray, params: Params):
-        return bordered_jacobian(z, disc.coefficients(params))
+        return fv.bordered_jacobian(z, disc.coefficients(params))
 
     def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """U (from the faces) and phi (from the cells, extrapolated linearly
@@ -837,9 +837,9 @@ def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
             z, value = res.z[i], float(res.p[i])
             error = problem.error_estimate(z, at(value))
             rows.add(z, value, offset + float(res.arclength[i]), error)
-        for idx, fv in zip(res.fold_index, res.folds, strict=True):
+        for idx, fold in zip(res.fold_index, res.folds, strict=True):
             rows.folds[start_pos + int(idx)] = True
-            rows.fold_values.append(float(fv))
+            rows.fold_values.append(float(fold))
         if res.p.size:
             offset += float(res.arclength[-1])  # to the hand-over point
     rates = _growth_rates(rows, at, stability_n, same)
@@ -989,7 +989,7 @@ def _growth_rates(rows: _Rows, at, stability_n, same: bool):
                 guess = rows.sampled[j]
                 if shift is not None and np.all(guess[0::2] + shift[0::2] > 0):
                     guess = guess + shift
-                z = steady_point(q, s, initial=guess)[0]
+                z = fv.steady_state(q, s, guess).z
                 shift = z - rows.sampled[j]
             out[j] = spectrum(z, disc.coefficients(q), 1, share=False).leading.real
         except NumericalError:

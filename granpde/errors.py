@@ -1,8 +1,10 @@
 """The exceptions of granpde's solvers.
 
 :class:`NumericalError` is the base of every numerical failure granpde
-reports: :class:`~granpde.steady.SteadyStateError`, :class:`RelaxationError`
-and the failures of the sensitivity and fit solvers derive from it, so that
+reports: :class:`~granpde.steady.SteadyStateError`, :class:`RelaxationError`,
+:class:`FiniteVolumeSteadyError` (the finite-volume steady Newton of
+sensitivity, stability and finite-volume branches) and the failures of the
+fit solver derive from it, so that
 callers (and the command line, which exits with status 1 for them) tell a
 numerical failure from bad input by its class, never by its message.
 :class:`RelaxationInterrupted` is not a failure: it is the user's Ctrl-C, a
@@ -24,6 +26,7 @@ __all__ = [
     "NumericalError",
     "RelaxationError",
     "RelaxationInterrupted",
+    "FiniteVolumeSteadyError",
     "OUTCOMES",
     "RELAX_FAILURES",
     "CONVERGED",
@@ -96,6 +99,27 @@ class RelaxationError(NumericalError):
         msg = f"relaxation failed ({reason}): {quantity}{where}, t={t:.6g}"
         if detail:
             msg += f"; {detail}"
+        super().__init__(msg)
+
+
+class FiniteVolumeSteadyError(NumericalError):
+    """No steady state of the finite-volume system: Newton's method
+    (:func:`granpde.fv_steady.newton`) did not converge, or the Jacobian of
+    the steady system is singular. The finite-volume counterpart of
+    :class:`~granpde.steady.SteadyStateError`.
+
+    Attributes:
+        n: cells of the grid.
+        reason: why (no convergence in so many steps, a non-finite iterate,
+            phi <= 0 and where, a singular Jacobian).
+        last_step: max-norm of the last Newton step (nan if none).
+        outcome: always ``"no steady solution"`` (:data:`NO_STEADY_SOLUTION`).
+    """
+
+    outcome = NO_STEADY_SOLUTION
+
+    def __init__(self, msg: str, *, n: int, reason: str, last_step=float("nan")):
+        self.n, self.reason, self.last_step = int(n), reason, float(last_step)
         super().__init__(msg)
 
 

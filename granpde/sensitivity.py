@@ -3,7 +3,7 @@
 The steady state of the relaxation's staggered finite-volume system
 (:mod:`granpde.discretization`, ``n`` cells) is differentiated exactly with the
 implicit function theorem: if ``F(z; p) = 0`` is the discrete steady system, then
-``J dz/dp = -dF/dp`` with ``J = dF/dz``, one sparse LU and one solve per
+``J dz/dp = -dF/dp`` with ``J = dF/dz``, one banded LU and one solve per
 parameter set, no re-solving.
 
 The discrete system is the relaxation's rate ``f(z)`` (:func:`evaluate`) with one
@@ -11,7 +11,10 @@ row changed. Its volume-fraction rows are a flux divergence, so they sum to zero
 identically and ``df/dz`` is singular; the mean volume fraction is what removes
 the freedom. The last phi row is therefore replaced by the integral constraint
 ``mean(phi) - N = 0`` (scaled by ``1/dy^2`` so that the row is of the size of its
-neighbours), a bordered banded system solved with :func:`scipy.sparse.linalg.splu`.
+neighbours): the steady system of :mod:`granpde.fv_steady`, whose Newton's
+method finds the state and whose banded factorisation with a bordering step
+(:class:`granpde.fv_steady.SteadyJacobian`) solves for every parameter at
+once.
 
 ``dF/dp`` is assembled from the derivatives of the cell stresses with respect to
 the coefficients of :func:`granpde.discretization.coefficients`:
@@ -36,22 +39,28 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.sparse as sp
 import xarray as xr
-from scipy.sparse.linalg import splu
 
+from . import fv_steady as fv
 from . import model
-from .banded import KL
 from .deprecation import renamed_keyword
-from .discretization import coefficients, evaluate, jacobian_analytic
-from .errors import NumericalError
-from .grid import cell_centres, faces, interleave
+from .discretization import coefficients
+from .fv_steady import bordered_jacobian
+from .fv_steady import residual as bordered_residual
+from .grid import cell_centres, faces
 from .params import Params
-from .relax import relax
 from .settings import RelaxSettings
 from .storage import dimensionless, param_attrs
 
-__all__ = ["sensitivity", "SteadySensitivity", "steady_sensitivities", "NORMALISATION"]
+__all__ = [
+    "sensitivity",
+    "SteadySensitivity",
+    "steady_sensitivities",
+    "steady_state",
+    "bordered_residual",
+    "bordered_jacobian",
+    "NORMALISATION",
+]
 
 #: how the normalised sensitivities are formed (also stored in the attrs)
 NORMALISATION = (
@@ -91,62 +100,6 @@ class SteadySensitivity:
         self.dU[:, 1:-1] = dz[:, 1::2]
 
 
-def _rate(z: np.ndarray, coef: np.ndarray) -> np.ndarray:
-    f = np.empty(z.size)
-    R = np.empty((2, (z.size - 1) // 2))
-    evaluate(z, coef, f, R)
-    return f
-
-
-def bordered_residual(z: np.ndarray, coef: np.ndarray, N: float) -> np.ndarray:
-    """The steady system: ``f(z)`` with the last phi row replaced by the mean."""
-    n = (z.size + 1) // 2
-    F = _rate(z, coef)
-    F[-1] = (np.mean(z[0::2]) - N) * (n / 2.0) ** 2
-    return F
-
-
-def bordered_jacobian(z: np.ndarray, coef: np.ndarray) -> sp.csc_matrix:
-    """Exact Jacobian of :func:`bordered_residual` as a sparse matrix."""
-    m = z.size
-    n = (m + 1) // 2
-    band = np.zeros((m, 2 * KL + KL + 1))
-    jacobian_analytic(z, coef, band, np.empty((4, n)))
-    rows, offs = np.nonzero(band)
-    cols = rows + offs - KL
-    vals = band[rows, offs]
-    keep = rows != m - 1
-    rows, cols, vals = rows[keep], cols[keep], vals[keep]
-    last = np.arange(0, m, 2)
-    rows = np.concatenate([rows, np.full(last.size, m - 1)])
-    cols = np.concatenate([cols, last])
-    vals = np.concatenate([vals, np.full(last.size, n / 4.0)])  # (1/n) * (n/2)^2
-    return sp.csc_matrix((vals, (rows, cols)), shape=(m, m))
-
-
-def _newton(z, coef, N, max_iter=20):
-    """Newton on the bordered system until the step stops shrinking (round-off).
-
-    Returns:
-        z, final max-norm residual; raises NumericalError if it does not converge.
-    """
-    z = z.copy()
-    scale = np.max(np.abs(z))
-    last = np.inf
-    for _ in range(max_iter):
-        F = bordered_residual(z, coef, N)
-        dz = splu(bordered_jacobian(z, coef)).solve(-F)
-        z += dz
-        step = np.max(np.abs(dz))
-        if not np.all(np.isfinite(z)) or np.any(z[0::2] <= 0):
-            break
-        if step <= 1e-15 * scale or (step < 1e-11 * scale and step >= 0.5 * last):
-            return z, float(np.max(np.abs(bordered_residual(z, coef, N))))
-        last = step
-    msg = f"Newton polish of the steady state did not converge (last step {last:.3g})"
-    raise NumericalError(msg)
-
-
 def steady_state(
     p: Params,
     settings: RelaxSettings,
@@ -157,23 +110,21 @@ def steady_state(
     """Steady interleaved state at ``settings.n`` cells, polished to round-off.
 
     Starts with Newton from ``initial`` (the interleaved unknowns of a
-    neighbouring steady state, at ``settings.n`` cells) if given, and
+    neighbouring steady state, on any number of cells) if given, and
     otherwise (or if that fails) relaxes first with ``settings`` switched to
-    ``method="ptc"`` without a trajectory (the fastest path to the state).
-    ``z0`` is the deprecated name of ``initial``.
+    ``method="ptc"`` without a trajectory (the fastest path to the state):
+    :func:`granpde.fv_steady.steady_state`. ``z0`` is the deprecated name of
+    ``initial``.
+
+    Returns:
+        the state and the max-norm of :func:`bordered_residual` there.
+    Raises:
+        FiniteVolumeSteadyError: Newton's method failed.
+        RelaxationError: the relaxation failed.
     """
     initial = renamed_keyword("steady_state", "z0", z0, "initial", initial)
-    n, mobility = settings.n, settings.mobility
-    coef = coefficients(p, mobility)
-    if initial is not None and initial.size == 2 * n - 1:
-        try:
-            return _newton(initial, coef, p.N)
-        except NumericalError:
-            pass
-    fast = settings.replace(method="ptc", keep_trajectory=False)
-    ds = relax(p, fast, progress=False)
-    z = interleave(ds["phi"].values[-1], ds["U"].values[-1])
-    return _newton(z, coef, p.N)
+    res = fv.steady_state(p, settings, initial)
+    return res.z, res.residual
 
 
 def _stress_derivatives(z: np.ndarray, p: Params) -> dict[str, tuple]:
@@ -259,12 +210,12 @@ def steady_sensitivities(
     initial = renamed_keyword("steady_sensitivities", "z0", z0, "initial", initial)
     names = _check_names(names)
     s = relax_settings(settings, "steady_sensitivities", n=n, mobility=mobility)
-    z, residual = steady_state(params, s, initial)
+    res = fv.steady_state(params, s, initial)
+    z = res.z
     coef = coefficients(params, s.mobility)
     dF = parameter_derivatives(z, params, names, s.mobility)
-    lu = splu(bordered_jacobian(z, coef))
-    dz = -lu.solve(np.ascontiguousarray(dF.T)).T
-    return SteadySensitivity(params, s.n, z, names, np.atleast_2d(dz), residual)
+    dz = -fv.SteadyJacobian.at(z, coef).solve(dF.T).T
+    return SteadySensitivity(params, s.n, z, names, np.atleast_2d(dz), res.residual)
 
 
 def relax_settings(
@@ -343,7 +294,8 @@ def sensitivity(
         ValueError: an unknown name.
         TypeError: ``settings`` is not a RelaxSettings.
         SettingsError: a bad ``n`` or ``mobility`` (a ValueError naming it).
-        NumericalError: no steady state (relaxation or Newton failed).
+        FiniteVolumeSteadyError: no steady state (Newton's method failed;
+            a NumericalError).
         RelaxationError: the relaxation to the steady state failed.
     """
     p = Params() if params is None else params
@@ -412,7 +364,8 @@ def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Datas
             "finite-volume system (granpde.discretization), mean(phi) = N "
             "replacing the last phi row",
             "method": "implicit function theorem with the exact Jacobian "
-            "(sparse LU); dF/dp analytic, complex step for k, S, phi_c",
+            "(banded LU with a bordering step); dF/dp analytic, complex step "
+            "for k, S, phi_c",
             "normalisation": NORMALISATION,
             "steady_residual": s.residual,
             "wall_time": wall_time,

@@ -35,26 +35,25 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 
 import numpy as np
-import scipy.sparse as sp
 import xarray as xr
 from scipy.sparse.linalg import (
     ArpackError,
     ArpackNoConvergence,
     LinearOperator,
     eigs,
-    splu,
 )
 
 from . import discretization as disc
+from . import fv_steady as fv
 from .deprecation import renamed_keyword
 from .errors import NumericalError
-from .grid import cell_centres, faces, interleave
+from .fv_steady import jacobian_sparse
+from .grid import cell_centres, faces
 from .params import Params
 from .relax import relax
-from .settings import IgnoredOptionWarning, RelaxSettings
+from .settings import RelaxSettings
 from .storage import dimensionless, param_attrs, var_attrs
 
 __all__ = [
@@ -78,83 +77,8 @@ MASS_MODE = (
 
 
 class StabilityError(NumericalError):
-    """The steady state or its spectrum could not be computed."""
-
-
-def jacobian_sparse(z: np.ndarray, coef: np.ndarray) -> sp.csc_matrix:
-    """The exact Jacobian ``df/dz`` of the relaxation's rate as a CSC matrix."""
-    m = z.size
-    n = (m + 1) // 2
-    band = np.zeros((m, 2 * disc.KL + disc.KU + 1))
-    disc.jacobian_analytic(z, coef, band, np.empty((4, n)))
-    rows, offs = np.nonzero(band)
-    cols = rows + offs - disc.KL
-    return sp.csc_matrix((band[rows, offs], (rows, cols)), shape=(m, m))
-
-
-def _bordered(J: sp.csc_matrix, n: int):
-    """Sparse LU of ``[[J, c e], [c e^T, 0]]``: J with the mass constraint.
-
-    ``c = n / 4`` gives the border the size of J's entries' neighbours (as in
-    :func:`granpde.sensitivity.bordered_jacobian`). Assembled from J's
-    entries and the border's in one conversion (``sp.bmat`` of the same
-    matrix took 0.77 ms against 0.46 ms here, LU included, at n = 128).
-    """
-    m = J.shape[0]
-    C = J.tocoo()
-    phi = np.arange(0, m, 2)
-    rows = np.concatenate([C.row, phi, np.full(phi.size, m)])
-    cols = np.concatenate([C.col, np.full(phi.size, m), phi])
-    vals = np.concatenate([C.data, np.full(2 * phi.size, n / 4.0)])
-    A = sp.csc_matrix((vals, (rows, cols)), shape=(m + 1, m + 1))
-    try:
-        return splu(A)
-    except RuntimeError as err:  # "Factor is exactly singular"
-        msg = f"the mass-constrained Jacobian is singular: {err}"
-        raise StabilityError(msg) from err
-
-
-def _rate(z: np.ndarray, coef: np.ndarray) -> np.ndarray:
-    f = np.empty(z.size)
-    disc.evaluate(z, coef, f, np.empty((2, (z.size - 1) // 2)))
-    return f
-
-
-def _polish(z: np.ndarray, coef: np.ndarray, N: float, max_iter: int = 20):
-    """Newton on ``f(z) = 0``, ``mean(phi) = N`` until round-off.
-
-    Returns:
-        z, the max-norm of f at z, and the LU of the last bordered matrix.
-    Raises:
-        StabilityError: no convergence, phi <= 0 or a non-finite iterate.
-    """
-    z = z.copy()
-    n = (z.size + 1) // 2
-    scale = float(np.max(np.abs(z)))
-    last = math.inf
-    for _ in range(max_iter):
-        f = _rate(z, coef)
-        lu = _bordered(jacobian_sparse(z, coef), n)
-        rhs = np.append(-f, -(n / 4.0) * (z[0::2].sum() - n * N))
-        dz = lu.solve(rhs)[:-1]
-        z += dz
-        step = float(np.max(np.abs(dz)))
-        if not (np.all(np.isfinite(z)) and np.all(z[0::2] > 0)):
-            break
-        if step <= 1e-15 * scale or (step < 1e-11 * scale and step >= 0.5 * last):
-            return z, float(np.max(np.abs(_rate(z, coef)))), lu
-        last = step
-    msg = f"Newton polish of the steady state did not converge (last step {last:.3g})"
-    raise StabilityError(msg)
-
-
-def _prolong(z: np.ndarray, n_new: int, N: float) -> np.ndarray:
-    """z on n cells interpolated onto ``n_new`` cells, phi rescaled to mean N."""
-    n = (z.size + 1) // 2
-    phi = np.interp(cell_centres(n_new), cell_centres(n), z[0::2])
-    U = np.interp(faces(n_new), faces(n), np.concatenate([[0.0], z[1::2], [0.0]]))
-    phi *= N / phi.mean()
-    return interleave(phi, U)
+    """The eigen-solver did not converge (a failed steady state is a
+    :class:`~granpde.errors.FiniteVolumeSteadyError`)."""
 
 
 def steady_point(
@@ -169,40 +93,18 @@ def steady_point(
     From ``initial`` (interleaved unknowns, any number of cells: it is
     interpolated) by Newton's method if given and if that converges, else by
     ``relax(method="ptc", keep_trajectory=False)`` with ``settings`` and then
-    Newton's method. ``z0`` is the deprecated name of ``initial``.
+    Newton's method (:func:`granpde.fv_steady.steady_state`). ``z0`` is the
+    deprecated name of ``initial``.
 
     Returns:
         the interleaved steady state on ``settings.n`` cells and max |f| there.
     Raises:
-        StabilityError: neither way converged.
+        FiniteVolumeSteadyError: neither way converged.
         RelaxationError: the ptc relaxation failed.
     """
     initial = renamed_keyword("steady_point", "z0", z0, "initial", initial)
-    s = _ptc_settings(settings)
-    coef = disc.coefficients(params, s.mobility)
-    if initial is not None:
-        try:
-            z, res, _ = _polish(
-                _prolong(np.asarray(initial, float), s.n, params.N), coef, params.N
-            )
-            return z, res
-        except StabilityError:
-            pass
-    ds = relax(params, s, progress=False)
-    z = interleave(ds["phi"].values[-1], ds["U"].values[-1])
-    z, res, _ = _polish(z, coef, params.N)
-    return z, res
-
-
-def _ptc_settings(settings: RelaxSettings | None) -> RelaxSettings:
-    s = RelaxSettings() if settings is None else settings
-    if not isinstance(s, RelaxSettings):
-        msg = f"settings must be a granpde.RelaxSettings, got {type(s).__name__}"
-        raise TypeError(msg)
-    with warnings.catch_warnings():
-        # ros2-only options of a caller's settings do not matter here
-        warnings.simplefilter("ignore", IgnoredOptionWarning)
-        return s.replace(method="ptc", keep_trajectory=False)
+    res = fv.steady_state(params, settings, initial)
+    return res.z, res.rate_residual
 
 
 class Spectrum:
@@ -230,7 +132,12 @@ class Spectrum:
 
 
 def spectrum(
-    z: np.ndarray, coef: np.ndarray, modes: int = 6, *, lu=None, share: bool = True
+    z: np.ndarray,
+    coef: np.ndarray,
+    modes: int = 6,
+    *,
+    lu: fv.SteadyJacobian | None = None,
+    share: bool = True,
 ) -> Spectrum:
     """The ``modes`` slowest modes of the relaxation's linearisation at ``z``.
 
@@ -238,27 +145,26 @@ def spectrum(
         z: a steady interleaved state.
         coef: :func:`granpde.discretization.coefficients` of its parameters.
         modes: number of eigenvalues (the mass mode is never among them).
-        lu: the LU of the bordered matrix at z, if known (from the polish).
+        lu: the factored Jacobian of the steady system at z
+            (:class:`granpde.fv_steady.SteadyJacobian`), if known.
         share: also compute the pseudo-time share of each mode (a second
             eigen-solve, for the left eigenvectors); NaN otherwise.
 
     Raises:
         StabilityError: ARPACK did not converge.
+        FiniteVolumeSteadyError: the Jacobian of the steady system is singular.
     """
     m = z.size
     n = (m + 1) // 2
     if not (isinstance(modes, (int, np.integer)) and 1 <= modes <= m - 3):
         msg = f"modes={modes!r} must be an integer in [1, {m - 3}] at n={n}"
         raise ValueError(msg)
-    J = jacobian_sparse(z, coef)
     if lu is None:
-        lu = _bordered(J, n)
-    pad = np.zeros(1)
-
-    def solve(b):
-        return lu.solve(np.concatenate([np.asarray(b).ravel(), pad]))[:m]
-
-    OP = LinearOperator((m, m), matvec=solve, dtype=float)
+        lu = fv.SteadyJacobian.at(z, coef)
+    # eigs takes the matrix for its shape only: in shift-invert mode at a
+    # real sigma it applies OPinv alone
+    J = LinearOperator((m, m), matvec=lu.matvec, dtype=float)
+    OP = LinearOperator((m, m), matvec=lu.conserving, dtype=float)
     try:
         w, V = eigs(J, k=modes, sigma=0.0, OPinv=OP, which="LM")
     except (ArpackNoConvergence, ArpackError) as err:
@@ -272,32 +178,28 @@ def spectrum(
     e = np.zeros(m)
     e[0::2] = 1.0
     mass_check = float(np.max(np.abs(e @ V)) / math.sqrt(m))
-    shares = (
-        _pseudo_time_share(J, lu, w, V, solve) if share else np.full(w.size, np.nan)
-    )
+    shares = _pseudo_time_share(lu, w, V) if share else np.full(w.size, np.nan)
     return Spectrum(w, V, mass_check, shares)
 
 
-def _pseudo_time_share(J, lu, w, V, solve) -> np.ndarray:
+def _pseudo_time_share(lu: fv.SteadyJacobian, w, V) -> np.ndarray:
     """d ln(lambda) / d ln(mobility) of each mode, from the left eigenvectors.
 
     The mobility multiplies the phi rows of J and leaves the steady state
     alone, so ``mob dlambda/dmob = u^T P v / u^T v`` with ``u`` the left
     eigenvector and ``P`` the projection on the phi unknowns (the
     eigenvalue's first-order perturbation). The left eigenvectors come from
-    shift-invert on J^T with the transposed bordered LU; they are defined up
-    to a multiple of the mass vector e, which changes neither product
-    (``e^T v = 0``). NaN where a left eigenvalue could not be matched.
+    shift-invert on J^T with the transposed mass-conserving inverse; they are
+    defined up to a multiple of the mass vector e, which changes neither
+    product (``e^T v = 0``). NaN where a left eigenvalue could not be matched.
     """
-    m = J.shape[0]
-    pad = np.zeros(1)
-
-    def solve_t(b):
-        return lu.solve(np.concatenate([np.asarray(b).ravel(), pad]), trans="T")[:m]
-
-    OP = LinearOperator((m, m), matvec=solve_t, dtype=float)
+    m = lu.m
+    JT = LinearOperator((m, m), rmatvec=lu.matvec, matvec=lu.matvec, dtype=float)
+    OP = LinearOperator(
+        (m, m), matvec=lambda b: lu.conserving(b, transposed=True), dtype=float
+    )
     try:
-        wl, U = eigs(J.T.tocsc(), k=w.size, sigma=0.0, OPinv=OP, which="LM")
+        wl, U = eigs(JT, k=w.size, sigma=0.0, OPinv=OP, which="LM")
     except (ArpackNoConvergence, ArpackError):
         return np.full(w.size, np.nan)
     share = np.full(w.size, np.nan)
@@ -359,22 +261,25 @@ def stability(
     if not isinstance(p, Params):
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
-    s = _ptc_settings(settings)
+    s = fv.ptc_settings(settings)
     if n is not None:
         s = s.replace(n=n)
     if not (isinstance(modes, (int, np.integer)) and 1 <= modes <= 2 * s.n - 4):
         msg = f"modes={modes!r} must be an integer in [1, {2 * s.n - 4}] at n={s.n}"
         raise ValueError(msg)
     coef = disc.coefficients(p, s.mobility)
-    z, residual = steady_point(p, s, initial=initial)
+    initial = None if initial is None else np.asarray(initial, dtype=float)
+    res = fv.steady_state(p, s, initial)
     t_steady = time.perf_counter() - start
-    spec = spectrum(z, coef, modes)
-    ds = make_stability_dataset(p, s, z, spec, residual)
+    z = res.z
+    spec = spectrum(z, coef, modes, lu=fv.SteadyJacobian.at(z, coef))
+    ds = make_stability_dataset(p, s, z, spec, res.rate_residual)
     ds.attrs["steady_wall_time"] = t_steady
     if check_convergence:
         s2 = s.replace(n=2 * s.n)
-        z2, _ = steady_point(p, s2, initial=z)
-        lead2 = spectrum(z2, coef, 1, share=False).leading
+        res2 = fv.steady_state(p, s2, z)
+        lu2 = fv.SteadyJacobian.at(res2.z, coef)
+        lead2 = spectrum(res2.z, coef, 1, lu=lu2, share=False).leading
         lead = spec.leading
         ds.attrs["leading_growth_rate_2n"] = lead2.real
         ds.attrs["growth_rate_change_2n"] = abs(lead2 - lead) / abs(lead)

@@ -1,0 +1,318 @@
+"""The finite-volume steady state: one Newton's method and one factorisation.
+
+The steady state of the relaxation's staggered finite-volume system
+(:mod:`granpde.discretization`, ``n`` cells, interleaved unknowns ``z`` of
+length ``m = 2n - 1``) solves ``f(z) = 0`` with the mean volume fraction
+``mean(phi) = N``. The phi rows of ``f`` are a flux divergence, so they sum to
+0 for every z (``e^T J = 0`` with ``e`` 1 at every phi unknown and
+``J = df/dz``): J is singular, and the mean is what fixes the state. The
+steady system :func:`residual` is therefore ``f`` with its last phi row
+replaced by ``(mean(phi) - N) (n/2)^2`` (scaled to the size of its
+neighbours), and its Jacobian ``B`` is J with that row replaced by
+``(n/4) e^T``. Sensitivities (:mod:`granpde.sensitivity`), the stability
+spectrum (:mod:`granpde.stability`) and finite-volume branches
+(:mod:`granpde.branch`) all solve it with :func:`newton` and factor B with
+:class:`SteadyJacobian`.
+
+**The factorisation.** B is banded (three sub- and super-diagonals) but for
+its dense last row. It is factored as ``B = A + U V^T``: ``A = J + beta u_i
+u_i^T`` is banded and regular (J plus ``beta`` on the diagonal at a phi
+unknown i; ``det A`` is proportional to ``beta v0_i``, ``v0`` the null vector
+of J), and the rank-one or rank-two ``U V^T`` carries the mean row and takes
+``beta`` back out. :class:`granpde.banded.BorderedBandLU` factors A once in
+O(m) and solves with it and the Woodbury identity. Since ``A^-1 u_i =
+v0 / (beta v0_i)``, the size of that solve says how well i was chosen: where
+``|v0|_max / |v0_i|`` exceeds :data:`GROWTH_LIMIT` the factorisation is
+redone once at the phi unknown where v0 is largest.
+
+**The mass-conserving inverse.** Shift-invert on the relaxation's Jacobian
+needs ``b -> x`` with ``J x + c e mu = b``, ``e . x = 0``: J's inverse on the
+mass-conserving subspace (the mass mode, eigenvalue 0, maps to 0). With B:
+``x = B^-1 b'`` where ``b' = b - e (e . b) / n`` with its last entry set to 0
+(rows other than the last are J's, the last is the constraint ``e . x = 0``,
+and the sum rule gives the last phi row). Its transpose is ``x = y' - e (e .
+y') / n`` with ``y = B^-T b`` and ``y'`` = y with its last entry set to 0
+(:meth:`SteadyJacobian.conserving`, ``transposed=True``).
+
+**The stop rule** of :func:`newton`: the step's max-norm below 1e-15 of the
+state's, or below 1e-11 of it and no longer halving (round-off reached).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import discretization as disc
+from .banded import KL, KU, BorderedBandLU, band_matvec
+from .errors import FiniteVolumeSteadyError
+from .grid import cell_centres, faces, interleave
+from .params import Params
+from .relax import relax
+from .settings import IgnoredOptionWarning, RelaxSettings
+
+__all__ = [
+    "NewtonResult",
+    "SteadyJacobian",
+    "bordered_jacobian",
+    "jacobian_band",
+    "jacobian_sparse",
+    "newton",
+    "prolong",
+    "rate",
+    "residual",
+    "ptc_settings",
+    "steady_state",
+]
+
+_BAND_WIDTH = 2 * KL + KU + 1
+
+
+def rate(z: np.ndarray, coef: np.ndarray) -> np.ndarray:
+    """The relaxation's rate ``f(z)``."""
+    f = np.empty(z.size)
+    disc.evaluate(z, coef, f, np.empty((2, (z.size - 1) // 2)))
+    return f
+
+
+def residual(z: np.ndarray, coef: np.ndarray, N: float) -> np.ndarray:
+    """The steady system: ``f(z)`` with the last phi row replaced by the mean."""
+    n = (z.size + 1) // 2
+    F = rate(z, coef)
+    F[-1] = (np.mean(z[0::2]) - N) * (n / 2.0) ** 2
+    return F
+
+
+def jacobian_band(z: np.ndarray, coef: np.ndarray) -> np.ndarray:
+    """J = df/dz in the row storage of :mod:`granpde.banded`."""
+    n = (z.size + 1) // 2
+    band = np.zeros((z.size, _BAND_WIDTH))
+    disc.jacobian_analytic(z, coef, band, np.empty((4, n)))
+    return band
+
+
+def _band_coo(band: np.ndarray):
+    rows, offs = np.nonzero(band[:, : KL + KU + 1])
+    return rows, rows + offs - KL, band[rows, offs]
+
+
+def jacobian_sparse(z: np.ndarray, coef: np.ndarray) -> sp.csc_matrix:
+    """J = df/dz as a CSC matrix (for dense checks and sparse callers)."""
+    rows, cols, vals = _band_coo(jacobian_band(z, coef))
+    return sp.csc_matrix((vals, (rows, cols)), shape=(z.size, z.size))
+
+
+def bordered_jacobian(z: np.ndarray, coef: np.ndarray) -> sp.csc_matrix:
+    """B, the exact Jacobian of :func:`residual`, as a CSC matrix."""
+    m = z.size
+    n = (m + 1) // 2
+    rows, cols, vals = _band_coo(jacobian_band(z, coef))
+    keep = rows != m - 1
+    phi = np.arange(0, m, 2)
+    rows = np.concatenate([rows[keep], np.full(phi.size, m - 1)])
+    cols = np.concatenate([cols[keep], phi])
+    vals = np.concatenate([vals[keep], np.full(phi.size, n / 4.0)])
+    return sp.csc_matrix((vals, (rows, cols)), shape=(m, m))
+
+
+class SteadyJacobian:
+    """J at a state z and B, the Jacobian of the steady system, factored.
+
+    B (the Jacobian of :func:`residual`) is J's band with its last row
+    replaced by the dense mean row ``(n/4) e^T``;
+    :class:`granpde.banded.BorderedBandLU` factors it on first use (the
+    banded elimination with the dense row carried along, O(m): the LU of the
+    whole of B), and every later solve, plain, transposed or
+    mass-conserving (:meth:`conserving`), reuses that factorisation.
+
+    Attributes:
+        band: J = df/dz in the row storage of :mod:`granpde.banded`.
+        m, n: unknowns and cells.
+
+    Raises:
+        FiniteVolumeSteadyError: B is singular or not finite (when it is
+            factored).
+    """
+
+    def __init__(self, band: np.ndarray):
+        self.band = band
+        self.m = band.shape[0]
+        self.n = (self.m + 1) // 2
+        self._B = None
+
+    @classmethod
+    def at(cls, z: np.ndarray, coef: np.ndarray) -> SteadyJacobian:
+        """J at the state z."""
+        return cls(jacobian_band(z, coef))
+
+    def _factor(self, band, col, last) -> BorderedBandLU:
+        try:
+            return BorderedBandLU(band, col, last)
+        except np.linalg.LinAlgError as err:
+            msg = f"the Jacobian of the steady system is singular at n={self.n}"
+            raise FiniteVolumeSteadyError(msg, n=self.n, reason=str(err)) from err
+
+    @property
+    def bordered(self) -> BorderedBandLU:
+        """The factored B."""
+        if self._B is None:
+            m, c = self.m, self.n / 4.0  # (1/n) (n/2)^2: the mean row's scale
+            band = self.band.copy()
+            col = np.zeros(m)
+            for i in range(max(0, m - 1 - KU), m - 1):  # J's entries in column m-1
+                col[i] = band[i, m - 1 - i + KL]
+                band[i, m - 1 - i + KL] = 0.0
+            last = np.zeros(m)
+            last[0::2] = c
+            self._B = self._factor(band, col, last)
+        return self._B
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """``B^-1 b``, b of shape (m,) or (m, r)."""
+        return self.bordered.solve(b)
+
+    def solve_transposed(self, b: np.ndarray) -> np.ndarray:
+        """``B^-T b``, b of shape (m,) or (m, r)."""
+        return self.bordered.solve(b, transposed=True)
+
+    def conserving(self, b: np.ndarray, transposed: bool = False) -> np.ndarray:
+        """J^-1 (or J^-T) on the mass-conserving subspace: x with ``J x + c e mu
+        = b`` and ``e . x = 0``, by B (see the module's docstring)."""
+        b = np.asarray(b, dtype=float)
+        if transposed:
+            y = self.solve_transposed(b)
+            y[-1] = 0.0
+            y[0::2] -= y[0::2].sum() / self.n
+            return y
+        c = b.copy()
+        c[0::2] -= b[0::2].sum() / self.n
+        c[-1] = 0.0
+        return self.solve(c)
+
+    def matvec(self, x: np.ndarray) -> np.ndarray:
+        """``J x`` (the relaxation's Jacobian)."""
+        return band_matvec(self.band, x)
+
+
+@dataclass
+class NewtonResult:
+    """The steady state found by :func:`newton`.
+
+    Attributes:
+        z: the interleaved steady state.
+        residual: max-norm of :func:`residual` at z.
+        rate_residual: max-norm of the rate ``f(z)`` there.
+        iterations: Newton steps taken.
+    """
+
+    z: np.ndarray
+    residual: float
+    rate_residual: float
+    iterations: int
+
+
+def newton(
+    z: np.ndarray, coef: np.ndarray, N: float, max_iter: int = 20
+) -> NewtonResult:
+    """Newton's method on the steady system from z until round-off.
+
+    Args:
+        z: the start, interleaved (not modified).
+        coef: :func:`granpde.discretization.coefficients` of the parameters.
+        N: the mean volume fraction.
+        max_iter: most Newton steps.
+
+    Raises:
+        FiniteVolumeSteadyError: no convergence in ``max_iter`` steps, a
+            non-finite iterate or phi <= 0, or a singular Jacobian.
+    """
+    z = np.array(z, dtype=float)
+    n = (z.size + 1) // 2
+    scale = float(np.max(np.abs(z)))
+    last = math.inf
+    reason = f"no convergence in {max_iter} steps"
+    for it in range(1, max_iter + 1):
+        dz = SteadyJacobian.at(z, coef).solve(-residual(z, coef, N))
+        z += dz
+        step = float(np.max(np.abs(dz)))
+        if not np.all(np.isfinite(z)):
+            reason = f"a non-finite iterate at step {it}"
+            break
+        if np.any(z[0::2] <= 0):
+            y = cell_centres(n)[int(np.argmin(z[0::2]))]
+            reason = f"phi <= 0 at y={y:.4g} at step {it}"
+            break
+        if step <= 1e-15 * scale or (step < 1e-11 * scale and step >= 0.5 * last):
+            f = rate(z, coef)
+            F = f.copy()
+            F[-1] = (np.mean(z[0::2]) - N) * (n / 2.0) ** 2
+            res, res_f = float(np.max(np.abs(F))), float(np.max(np.abs(f)))
+            return NewtonResult(z, res, res_f, it)
+        last = step
+    msg = (
+        f"Newton's method on the finite-volume steady system did not converge "
+        f"at n={n}: {reason} (last step {last:.3g})"
+    )
+    raise FiniteVolumeSteadyError(msg, n=n, reason=reason, last_step=last)
+
+
+def prolong(z: np.ndarray, n_new: int, N: float) -> np.ndarray:
+    """z on n cells interpolated onto ``n_new`` cells, phi rescaled to mean N
+    (z itself where it has ``n_new`` cells)."""
+    n = (z.size + 1) // 2
+    if n == n_new:
+        return np.asarray(z, dtype=float)
+    phi = np.interp(cell_centres(n_new), cell_centres(n), z[0::2])
+    U = np.interp(faces(n_new), faces(n), np.concatenate([[0.0], z[1::2], [0.0]]))
+    phi *= N / phi.mean()
+    return interleave(phi, U)
+
+
+def ptc_settings(settings: RelaxSettings | None) -> RelaxSettings:
+    """``settings`` (default :class:`RelaxSettings`) switched to ``method="ptc"``
+    without a trajectory: the fastest relaxation to the steady state.
+
+    Raises:
+        TypeError: settings is not a RelaxSettings.
+    """
+    s = RelaxSettings() if settings is None else settings
+    if not isinstance(s, RelaxSettings):
+        msg = f"settings must be a granpde.RelaxSettings, got {type(s).__name__}"
+        raise TypeError(msg)
+    with warnings.catch_warnings():
+        # ros2-only options of a caller's settings do not matter here
+        warnings.simplefilter("ignore", IgnoredOptionWarning)
+        return s.replace(method="ptc", keep_trajectory=False)
+
+
+def steady_state(
+    params: Params,
+    settings: RelaxSettings | None = None,
+    initial: np.ndarray | None = None,
+) -> NewtonResult:
+    """The discrete steady state on ``settings.n`` cells, to round-off.
+
+    Newton's method from ``initial`` (interleaved unknowns on any number of
+    cells: :func:`prolong`) if given and if that converges; otherwise (or
+    then) a ptc relaxation with ``settings`` (:func:`ptc_settings`) and
+    Newton's method from its end.
+
+    Raises:
+        FiniteVolumeSteadyError: Newton's method failed from the relaxation.
+        RelaxationError: the ptc relaxation failed.
+        TypeError: settings is not a RelaxSettings.
+    """
+    s = ptc_settings(settings)
+    coef = disc.coefficients(params, s.mobility)
+    if initial is not None:
+        start = prolong(np.asarray(initial, dtype=float), s.n, params.N)
+        try:
+            return newton(start, coef, params.N)
+        except FiniteVolumeSteadyError:
+            pass
+    ds = relax(params, s, progress=False)
+    return newton(interleave(ds["phi"].values[-1], ds["U"].values[-1]), coef, params.N)
