@@ -48,7 +48,16 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import discretization as disc
-from .banded import KL, KU, BorderedBandLU, band_matvec
+from .banded import (
+    KL,
+    KU,
+    BorderedBandLU,
+    band_lu,
+    band_matvec,
+    band_solve,
+    bordered_solve,
+    bordered_solve_transposed,
+)
 from .errors import FiniteVolumeSteadyError
 from .grid import cell_centres, faces, interleave
 from .params import Params
@@ -56,9 +65,12 @@ from .relax import relax
 from .settings import IgnoredOptionWarning, RelaxSettings
 
 __all__ = [
+    "MIN_DAMPING",
     "NewtonResult",
     "SteadyJacobian",
     "bordered_jacobian",
+    "left_eigenvector",
+    "transposed_band",
     "jacobian_band",
     "jacobian_sparse",
     "newton",
@@ -70,6 +82,8 @@ __all__ = [
 ]
 
 _BAND_WIDTH = 2 * KL + KU + 1
+#: the shortest damped Newton step, as a fraction of the full one
+MIN_DAMPING = 1.0 / 64
 
 
 def rate(z: np.ndarray, coef: np.ndarray) -> np.ndarray:
@@ -182,20 +196,52 @@ class SteadyJacobian:
     def conserving(self, b: np.ndarray, transposed: bool = False) -> np.ndarray:
         """J^-1 (or J^-T) on the mass-conserving subspace: x with ``J x + c e mu
         = b`` and ``e . x = 0``, by B (see the module's docstring)."""
-        b = np.asarray(b, dtype=float)
+        # the kernels called directly: this runs once per ARPACK iteration
+        lu = self.bordered
+        factors = (lu.lu, lu.col, lu.last, lu.piv, lu.mult)
+        y = np.array(b, dtype=float).ravel()
         if transposed:
-            y = self.solve_transposed(b)
+            bordered_solve_transposed(*factors, y)
             y[-1] = 0.0
             y[0::2] -= y[0::2].sum() / self.n
             return y
-        c = b.copy()
-        c[0::2] -= b[0::2].sum() / self.n
-        c[-1] = 0.0
-        return self.solve(c)
+        y[0::2] -= y[0::2].sum() / self.n
+        y[-1] = 0.0
+        bordered_solve(*factors, y)
+        return y
 
     def matvec(self, x: np.ndarray) -> np.ndarray:
         """``J x`` (the relaxation's Jacobian)."""
         return band_matvec(self.band, x)
+
+
+def transposed_band(band: np.ndarray) -> np.ndarray:
+    """J^T in the row storage of J's band (the bandwidths are equal)."""
+    m = band.shape[0]
+    out = np.zeros_like(band)
+    for d in range(-KL, KU + 1):  # J^T[r, r + d] = J[r + d, r]
+        lo, hi = max(0, -d), min(m, m - d)
+        out[lo:hi, KL + d] = band[lo + d : hi + d, KL - d]
+    return out
+
+
+def left_eigenvector(band_t: np.ndarray, lam: complex, steps: int = 2):
+    """u with ``u^T J = lam u^T``, by inverse iteration on ``(J - lam I)^T``
+    (``band_t``: :func:`transposed_band` of J) from a vector of ones; None
+    if the shifted matrix is exactly singular or u is not finite."""
+    a = band_t.astype(complex)
+    a[:, KL] -= lam
+    piv = np.empty(a.shape[0], dtype=np.int64)
+    if not band_lu(a, piv):
+        return None
+    u = np.ones(a.shape[0], dtype=complex)
+    for _ in range(steps):
+        band_solve(a, piv, u)
+        size = np.max(np.abs(u))
+        if not (size > 0 and np.isfinite(size)):
+            return None
+        u /= size
+    return u
 
 
 @dataclass
@@ -216,7 +262,12 @@ class NewtonResult:
 
 
 def newton(
-    z: np.ndarray, coef: np.ndarray, N: float, max_iter: int = 20
+    z: np.ndarray,
+    coef: np.ndarray,
+    N: float,
+    max_iter: int = 20,
+    *,
+    damped: bool = False,
 ) -> NewtonResult:
     """Newton's method on the steady system from z until round-off.
 
@@ -225,18 +276,31 @@ def newton(
         coef: :func:`granpde.discretization.coefficients` of the parameters.
         N: the mean volume fraction.
         max_iter: most Newton steps.
+        damped: halve a step (down to :data:`MIN_DAMPING`) until it lowers
+            the residual's max-norm and keeps phi > 0; for a start that is
+            not yet near the state (a coarser grid's state interpolated across
+            a compaction front). Full steps, as without damping, once they
+            lower the residual; the stop rule applies to full steps only.
 
     Raises:
         FiniteVolumeSteadyError: no convergence in ``max_iter`` steps, a
-            non-finite iterate or phi <= 0, or a singular Jacobian.
+            non-finite iterate or phi <= 0 (no damped step that avoids it), or
+            a singular Jacobian.
     """
     z = np.array(z, dtype=float)
     n = (z.size + 1) // 2
     scale = float(np.max(np.abs(z)))
     last = math.inf
     reason = f"no convergence in {max_iter} steps"
+    F = residual(z, coef, N)
     for it in range(1, max_iter + 1):
-        dz = SteadyJacobian.at(z, coef).solve(-residual(z, coef, N))
+        dz = SteadyJacobian.at(z, coef).solve(-F)
+        full = True
+        if damped:
+            dz, F, full = _damped(z, dz, F, coef, N, scale)
+            if dz is None:
+                reason = f"no damped step lowers the residual at step {it}"
+                break
         z += dz
         step = float(np.max(np.abs(dz)))
         if not np.all(np.isfinite(z)):
@@ -246,13 +310,18 @@ def newton(
             y = cell_centres(n)[int(np.argmin(z[0::2]))]
             reason = f"phi <= 0 at y={y:.4g} at step {it}"
             break
-        if step <= 1e-15 * scale or (step < 1e-11 * scale and step >= 0.5 * last):
+        converged = step <= 1e-15 * scale or (
+            step < 1e-11 * scale and step >= 0.5 * last
+        )
+        if full and converged:
             f = rate(z, coef)
             F = f.copy()
             F[-1] = (np.mean(z[0::2]) - N) * (n / 2.0) ** 2
             res, res_f = float(np.max(np.abs(F))), float(np.max(np.abs(f)))
             return NewtonResult(z, res, res_f, it)
-        last = step
+        last = step if full else math.inf
+        if not damped:
+            F = residual(z, coef, N)
     msg = (
         f"Newton's method on the finite-volume steady system did not converge "
         f"at n={n}: {reason} (last step {last:.3g})"
@@ -260,33 +329,60 @@ def newton(
     raise FiniteVolumeSteadyError(msg, n=n, reason=reason, last_step=last)
 
 
-def prolong(z: np.ndarray, n_new: int, N: float) -> np.ndarray:
+def _damped(z, dz, F, coef, N, scale):
+    """The longest of dz, dz/2, ... (down to :data:`MIN_DAMPING` dz) that keeps
+    phi > 0 and lowers max |F|: (step, F there, whether it is the full step),
+    or (None, F, False). A full step below 1e-6 of the state is taken as it
+    is: Newton's quadratic phase, where the residual is near its round-off
+    floor and need not fall."""
+    norm = float(np.max(np.abs(F)))
+    small = float(np.max(np.abs(dz))) <= 1e-6 * scale
+    lam = 1.0
+    while lam >= MIN_DAMPING:
+        trial = z + lam * dz
+        if np.all(trial[0::2] > 0) and np.all(np.isfinite(trial)):
+            F_new = residual(trial, coef, N)
+            if small or float(np.max(np.abs(F_new))) < norm:
+                return lam * dz, F_new, lam == 1.0
+        lam *= 0.5
+    return None, F, False
+
+
+def prolong(z: np.ndarray, n_new: int, N: float | None) -> np.ndarray:
     """z on n cells interpolated onto ``n_new`` cells, phi rescaled to mean N
-    (z itself where it has ``n_new`` cells)."""
+    (not rescaled for None; z itself where it has ``n_new`` cells)."""
     n = (z.size + 1) // 2
     if n == n_new:
         return np.asarray(z, dtype=float)
     phi = np.interp(cell_centres(n_new), cell_centres(n), z[0::2])
     U = np.interp(faces(n_new), faces(n), np.concatenate([[0.0], z[1::2], [0.0]]))
-    phi *= N / phi.mean()
+    if N is not None:
+        phi *= N / phi.mean()
     return interleave(phi, U)
 
 
-def ptc_settings(settings: RelaxSettings | None) -> RelaxSettings:
+def ptc_settings(settings: RelaxSettings | None, **changes) -> RelaxSettings:
     """``settings`` (default :class:`RelaxSettings`) switched to ``method="ptc"``
-    without a trajectory: the fastest relaxation to the steady state.
+    without a trajectory, the fastest relaxation to the steady state, and
+    with ``changes`` (fields, e.g. ``n``), validated once (each validation of
+    the settings costs about 0.2 ms: as much as a Newton step).
 
     Raises:
         TypeError: settings is not a RelaxSettings.
+        SettingsError: a bad value in ``changes``.
     """
-    s = RelaxSettings() if settings is None else settings
-    if not isinstance(s, RelaxSettings):
-        msg = f"settings must be a granpde.RelaxSettings, got {type(s).__name__}"
+    ptc = {"method": "ptc", "keep_trajectory": False}
+    if settings is None:
+        return RelaxSettings(**ptc, **changes)
+    if not isinstance(settings, RelaxSettings):
+        msg = f"settings must be a granpde.RelaxSettings, got {type(settings).__name__}"
         raise TypeError(msg)
+    if not changes and settings.method == "ptc" and not settings.keep_trajectory:
+        return settings
     with warnings.catch_warnings():
         # ros2-only options of a caller's settings do not matter here
         warnings.simplefilter("ignore", IgnoredOptionWarning)
-        return s.replace(method="ptc", keep_trajectory=False)
+        return settings.replace(**ptc, **changes)
 
 
 def steady_state(
@@ -311,7 +407,7 @@ def steady_state(
     if initial is not None:
         start = prolong(np.asarray(initial, dtype=float), s.n, params.N)
         try:
-            return newton(start, coef, params.N)
+            return newton(start, coef, params.N, damped=True)
         except FiniteVolumeSteadyError:
             pass
     ds = relax(params, s, progress=False)
