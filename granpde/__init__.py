@@ -35,6 +35,7 @@ _EXPORTS = {
     "RelaxationError": "errors",
     "RelaxationInterrupted": "errors",
     "NumericalError": "errors",
+    "FiniteVolumeSteadyError": "errors",
     "compare": "compare",
     "run_case": "case",
     "CaseResult": "case",

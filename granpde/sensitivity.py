@@ -45,8 +45,8 @@ from . import fv_steady as fv
 from . import model
 from .deprecation import renamed_keyword
 from .discretization import coefficients
-from .fv_steady import bordered_jacobian
-from .fv_steady import residual as bordered_residual
+from .fv_steady import bordered_jacobian  # noqa: F401  (its old home)
+from .fv_steady import residual as bordered_residual  # noqa: F401  (its old home)
 from .grid import cell_centres, faces
 from .params import Params
 from .settings import RelaxSettings
@@ -57,8 +57,6 @@ __all__ = [
     "SteadySensitivity",
     "steady_sensitivities",
     "steady_state",
-    "bordered_residual",
-    "bordered_jacobian",
     "NORMALISATION",
 ]
 

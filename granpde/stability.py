@@ -49,7 +49,7 @@ from . import discretization as disc
 from . import fv_steady as fv
 from .deprecation import renamed_keyword
 from .errors import NumericalError
-from .fv_steady import jacobian_sparse
+from .fv_steady import jacobian_sparse  # noqa: F401  (its old home: kept importable)
 from .grid import cell_centres, faces
 from .params import Params
 from .relax import relax
@@ -62,7 +62,6 @@ __all__ = [
     "Spectrum",
     "spectrum",
     "steady_point",
-    "jacobian_sparse",
     "MASS_MODE",
     "decay_rate",
 ]
