@@ -193,3 +193,21 @@ def test_cli_writes_netcdf_and_figure(tmp_path, capsys):
     other = str(tmp_path / "other")
     assert main(["sensitivity", "--names", "B31,nope", "--out", other]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_derivatives_are_the_dense_solve_of_the_implicit_function_theorem(sens64):
+    # dz/dp = -B^-1 dF/dp with numpy's dense solve of the same Jacobian: the
+    # banded factorisation's answer (B's condition number 1.6e6 at n = 64;
+    # measured relative differences 4e-13 in U, 2.6e-12 in phi)
+    from granpde.fv_steady import bordered_jacobian
+
+    p = Params()
+    dF = parameter_derivatives(sens64.z, p, ALL)
+    B = bordered_jacobian(sens64.z, coefficients(p)).toarray()
+    dz = -np.linalg.solve(B, dF.T).T
+    np.testing.assert_allclose(
+        sens64.dphi, dz[:, 0::2], rtol=0, atol=1e-10 * np.abs(dz).max()
+    )
+    np.testing.assert_allclose(
+        sens64.dU[:, 1:-1], dz[:, 1::2], rtol=0, atol=1e-10 * np.abs(dz).max()
+    )

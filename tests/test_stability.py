@@ -155,3 +155,20 @@ def test_bad_arguments(kw, err, word):
 def test_params_type():
     with pytest.raises(TypeError, match="params"):
         stability({"G": 2.5})
+
+
+def test_pseudo_time_share_matches_dense_left_eigenvectors():
+    # the shares from inverse iteration against those of scipy.linalg.eig's
+    # left eigenvectors (an independent path), Fig. 5 at n = 24, whose sixth
+    # slowest mode is complex
+    z, _ = steady_point(FIG5, granpde.RelaxSettings(n=24))
+    coef = disc.coefficients(FIG5)
+    spec = spectrum(z, coef, 6)
+    w, UL, VR = la.eig(jacobian_sparse(z, coef).toarray(), left=True, right=True)
+    for lam, share in zip(spec.values, spec.pseudo_time_share, strict=True):
+        j = int(np.argmin(np.abs(w - lam)))
+        u, v = UL[:, j].conj(), VR[:, j]
+        expected = float(np.real((u[0::2] @ v[0::2]) / (u @ v)))
+        # measured differences below 1e-13
+        assert share == pytest.approx(expected, abs=1e-9)
+    assert np.any(spec.values.imag != 0)
