@@ -243,6 +243,9 @@ class BorderedBandLU:
         ):
             msg = f"the bordered banded matrix (order {self.N}) is singular"
             raise np.linalg.LinAlgError(msg)
+        pivots = np.abs(np.append(self.lu[:-1, KL], self.last[-1]))
+        #: smallest over largest pivot: a cheap sign of near-singularity
+        self.pivot_ratio = float(pivots.min() / pivots.max())
 
     def solve(self, b: np.ndarray, transposed: bool = False) -> np.ndarray:
         """``A^-1 b`` (``A^-T b`` with ``transposed``), b of shape (N,) or (N, r)."""

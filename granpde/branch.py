@@ -91,13 +91,20 @@ class BranchError(NumericalError):
         self.partial = partial
 
 
+#: below this smallest/largest pivot of B's banded LU a finite-volume branch
+#: hands B to the continuation as a sparse matrix (near a fold, where the
+#: block elimination of a factored B loses accuracy); the base case at alpha
+#: 20, 50 and 80 has ratios of 4e-4 to 1e-2 (n = 64-256), a fold drives one to 0
+_FOLD_PIVOT_RATIO = 1e-9
+
+
 class FiniteVolumeSteady:
     """The relaxation's steady system on ``n`` cells as a continuation problem.
 
     Unknowns: the interleaved ``z = [phi_0, U_1, ..., phi_{n-1}]`` of
     :mod:`granpde.discretization`; residual: the rate ``f(z)`` with its last
     phi row replaced by the mean constraint (:func:`granpde.fv_steady.residual`),
-    Jacobian exact and sparse (:func:`granpde.fv_steady.bordered_jacobian`).
+    Jacobian exact, factored as banded + border (:meth:`jacobian`).
     """
 
     name = "finite-volume"
@@ -113,7 +120,19 @@ class FiniteVolumeSteady:
         return fv.residual(z, disc.coefficients(params), params.N)
 
     def jacobian(self, z: np.ndarray, params: Params):
-        return fv.bordered_jacobian(z, disc.coefficients(params))
+        """B factored (banded + its mean row: an object with ``solve``, which
+        :func:`~granpde.continuation.trace` borders by block elimination),
+        or as a sparse matrix where it is near singular (a fold: the sparse
+        LU of the whole bordered matrix there). The banded LU is 10-30 times
+        cheaper than the sparse one (``benchmarks/banded.py``)."""
+        coef = disc.coefficients(params)
+        jac = fv.SteadyJacobian.at(z, coef)
+        try:
+            if jac.bordered.pivot_ratio > _FOLD_PIVOT_RATIO:
+                return jac
+        except fv.FiniteVolumeSteadyError:
+            pass
+        return fv.bordered_jacobian(z, coef)
 
     def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """U (from the faces) and phi (from the cells, extrapolated linearly
