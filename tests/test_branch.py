@@ -10,6 +10,7 @@ import scipy.sparse as sp
 
 import granpde
 from granpde import discretization as disc
+from granpde import fv_steady as fv
 from granpde.branch import BranchError, FiniteVolumeSteady, branch
 from granpde.stability import spectrum, steady_point
 
@@ -199,3 +200,20 @@ def test_collocation_branch_points_match_independent_solves():
         scale = float(ref["U"].max())
         assert np.max(np.abs(ds["U"].values[i] - ref["U"].values)) < 1e-8 * scale
         assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-8
+
+
+def test_finite_volume_jacobian_is_the_banded_factorisation():
+    # away from a fold: an object whose solve is B's (against a dense solve);
+    # where B is singular (phi = 0: no mobility, the phi rows vanish), the
+    # sparse matrix, for the continuation's sparse LU of the bordered matrix
+    p = granpde.Params()
+    prob = FiniteVolumeSteady(24)
+    z = prob.start(p)
+    J = prob.jacobian(z, p)
+    B = fv.bordered_jacobian(z, disc.coefficients(p)).toarray()
+    b = np.linspace(1.0, 2.0, z.size)
+    ref = np.linalg.solve(B, b)
+    # measured 5e-14 relative (cond(B) 1.8e5)
+    assert np.max(np.abs(J.solve(b) - ref)) < 1e-10 * np.max(np.abs(ref))
+    singular = prob.jacobian(np.zeros(z.size), p)
+    assert sp.issparse(singular)
