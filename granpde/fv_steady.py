@@ -44,6 +44,7 @@ import math
 import warnings
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -200,7 +201,6 @@ class SteadyJacobian:
     def conserving(self, b: np.ndarray, transposed: bool = False) -> np.ndarray:
         """J^-1 (or J^-T) on the mass-conserving subspace: x with ``J x + c e mu
         = b`` and ``e . x = 0``, by B (see the module's docstring)."""
-        # the kernels called directly: this runs once per ARPACK iteration
         lu = self.bordered
         factors = (lu.lu, lu.col, lu.last, lu.piv, lu.mult)
         y = np.array(b, dtype=float).ravel()
@@ -209,14 +209,29 @@ class SteadyJacobian:
             y[-1] = 0.0
             y[0::2] -= y[0::2].sum() / self.n
             return y
-        y[0::2] -= y[0::2].sum() / self.n
-        y[-1] = 0.0
-        bordered_solve(*factors, y)
+        # one compiled call: this runs once per ARPACK iteration (45 -> 30 us
+        # at n = 256 against numpy's projection and the solve's wrapper)
+        _projected_solve(*factors, y)
         return y
 
     def matvec(self, x: np.ndarray) -> np.ndarray:
         """``J x`` (the relaxation's Jacobian)."""
         return band_matvec(self.band, x)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _projected_solve(a, col, last, piv, mult, b):
+    """b := B^-1 b' with b' = b minus its phi mean at the phi rows, last entry 0."""
+    m = b.size
+    n = (m + 1) // 2
+    s = 0.0
+    for i in range(0, m, 2):
+        s += b[i]
+    s /= n
+    for i in range(0, m, 2):
+        b[i] -= s
+    b[m - 1] = 0.0
+    bordered_solve(a, col, last, piv, mult, b)
 
 
 def transposed_band(band: np.ndarray) -> np.ndarray:
