@@ -14,16 +14,16 @@ spectrum (:mod:`granpde.stability`) and finite-volume branches
 (:mod:`granpde.branch`) all solve it with :func:`newton` and factor B with
 :class:`SteadyJacobian`.
 
-**The factorisation.** B is banded (three sub- and super-diagonals) but for
-its dense last row. It is factored as ``B = A + U V^T``: ``A = J + beta u_i
-u_i^T`` is banded and regular (J plus ``beta`` on the diagonal at a phi
-unknown i; ``det A`` is proportional to ``beta v0_i``, ``v0`` the null vector
-of J), and the rank-one or rank-two ``U V^T`` carries the mean row and takes
-``beta`` back out. :class:`granpde.banded.BorderedBandLU` factors A once in
-O(m) and solves with it and the Woodbury identity. Since ``A^-1 u_i =
-v0 / (beta v0_i)``, the size of that solve says how well i was chosen: where
-``|v0|_max / |v0_i|`` exceeds :data:`GROWTH_LIMIT` the factorisation is
-redone once at the phi unknown where v0 is largest.
+**The factorisation.** B is banded (three sub- and super-diagonals) but
+for its dense last row, the bordering of the mean constraint.
+:class:`granpde.banded.BorderedBandLU` eliminates the banded rows with
+partial pivoting among them and carries the dense row along (its entries,
+``n/4``, are far below the operator's, about ``n^2``): the LU of the whole
+of B, backward stable like a dense one, in O(m). It is factored once per
+state and reused for every solve: Newton's step, all parameter derivatives
+of a sensitivity, each ARPACK iteration. (A Woodbury correction of a
+regularised banded part, and partial sums of phi as unknowns, were measured
+less accurate: ``docs/numerics.md``.)
 
 **The mass-conserving inverse.** Shift-invert on the relaxation's Jacobian
 needs ``b -> x`` with ``J x + c e mu = b``, ``e . x = 0``: J's inverse on the
@@ -36,6 +36,9 @@ y') / n`` with ``y = B^-T b`` and ``y'`` = y with its last entry set to 0
 
 **The stop rule** of :func:`newton`: the step's max-norm below 1e-15 of the
 state's, or below 1e-11 of it and no longer halving (round-off reached).
+Warm starts (:func:`steady_state` with ``initial``) take damped steps and
+reuse the factorisation at the end (``damped``, ``reuse``); the state they
+reach is the same to round-off.
 """
 
 from __future__ import annotations

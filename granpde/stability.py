@@ -23,12 +23,15 @@ bordered operator ``b -> x``, ``J x + c e mu = b``, ``e . x = 0``, which is
 (eigenvalue infinity, never among the ones found).
 
 **Eigen-solver.** :func:`scipy.sparse.linalg.eigs` in shift-invert mode at
-sigma = 0 on that operator (one sparse LU of the bordered matrix): the
-eigenvalues nearest 0, which for this dissipative operator are the slowest
-ones; they are sorted by growth rate. At n = 256 this takes about 10 ms, a
-dense eigen-decomposition of the 511 x 511 matrix about 0.3-0.7 s (measured
-on the shared 2-core machine, medians); ``tests/test_stability.py`` checks
-the modes against the dense spectrum at small n.
+sigma = 0 on that operator (:meth:`granpde.fv_steady.SteadyJacobian.conserving`:
+one banded LU of the steady system's Jacobian, reused at every ARPACK
+iteration): the eigenvalues nearest 0, which for this dissipative operator
+are the slowest ones; they are sorted by growth rate. The left eigenvectors
+(the pseudo-time share) come from inverse iteration at each eigenvalue. At
+n = 256 the eigen-solve takes about 2 ms, a dense eigen-decomposition of the
+511 x 511 matrix about 200 ms (measured on the shared 2-core machine,
+medians); ``tests/test_stability.py`` checks the modes and the shares
+against the dense spectrum at small n.
 """
 
 from __future__ import annotations

@@ -95,17 +95,22 @@ def test_left_eigenvector_by_inverse_iteration(steady):
 
 
 def test_a_warm_start_on_another_grid_is_interpolated_and_damped():
-    # S = 3000: the state of 64 cells interpolated onto 128 makes undamped
-    # Newton oscillate (20 steps, last 0.28); the damped one reaches the ptc
-    # start's state in 8 (measured difference 1e-16)
+    # S = 3000: the state of 128 cells interpolated onto 256 sends undamped
+    # Newton astray; the damped one (with chord steps at the end) reaches the
+    # ptc start's state in 11 steps (measured difference 2e-16; undamped: no
+    # convergence in 20 steps of about 0.3), and so does
+    # steady_state from that warm start
     p = granpde.Params(S=3000)
-    coarse = fv.steady_state(p, granpde.RelaxSettings(n=64)).z
-    with pytest.raises(FiniteVolumeSteadyError, match="no convergence"):
-        fv.newton(fv.prolong(coarse, 128, p.N), coefficients(p), p.N)
-    warm = fv.steady_state(p, granpde.RelaxSettings(n=128), coarse)
-    cold = fv.steady_state(p, granpde.RelaxSettings(n=128))
-    assert warm.iterations < 20
-    np.testing.assert_allclose(warm.z, cold.z, rtol=0, atol=1e-13)
+    coef = coefficients(p)
+    coarse = fv.steady_state(p, granpde.RelaxSettings(n=128)).z
+    start = fv.prolong(coarse, 256, p.N)
+    with pytest.raises(FiniteVolumeSteadyError, match="n=256"):
+        fv.newton(start, coef, p.N)
+    damped = fv.newton(start, coef, p.N, damped=True, reuse=True)
+    cold = fv.steady_state(p, granpde.RelaxSettings(n=256))
+    np.testing.assert_allclose(damped.z, cold.z, rtol=0, atol=1e-13)
+    warm = fv.steady_state(p, granpde.RelaxSettings(n=256), coarse)
+    np.testing.assert_array_equal(warm.z, damped.z)
 
 
 def test_failure_is_a_finite_volume_steady_error():
