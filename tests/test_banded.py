@@ -36,12 +36,15 @@ def test_bordered_lu_matches_a_dense_solve(m):
     rng = np.random.default_rng(1)
     b = rng.standard_normal(m)
     B = rng.standard_normal((m, 3))
-    cond = np.linalg.cond(A)
-    # a backward-stable LU: forward error below eps * cond (with room for m)
-    tol = 1e3 * np.finfo(float).eps * cond
-    assert np.max(np.abs(lu.solve(b) - np.linalg.solve(A, b))) < tol
-    assert np.max(np.abs(lu.solve(B) - np.linalg.solve(A, B))) < tol
-    assert np.max(np.abs(lu.solve(b, transposed=True) - np.linalg.solve(A.T, b))) < tol
+
+    def rel(x, ref):
+        return np.max(np.abs(x - ref)) / np.max(np.abs(ref))
+
+    # these matrices have condition numbers of 2 to 90; a backward-stable LU
+    # is then within 1e-16 * cond (measured 0 to 8e-16, relative)
+    assert rel(lu.solve(b), np.linalg.solve(A, b)) < 1e-12
+    assert rel(lu.solve(B), np.linalg.solve(A, B)) < 1e-12
+    assert rel(lu.solve(b, transposed=True), np.linalg.solve(A.T, b)) < 1e-12
     # the factors are reused: the inputs are not modified
     np.testing.assert_array_equal(BorderedBandLU(band, col, last).solve(b), lu.solve(b))
 
