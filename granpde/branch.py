@@ -53,9 +53,17 @@ from .continuation import (
 )
 from .errors import NumericalError
 from .grid import cell_centres, faces, interleave
-from .params import ParameterWarning, Params, caller_stacklevel
+from .limits import (
+    AVAILABLE_FRACTION,
+    BRANCH_TIME,
+    SettingsError,
+    available_bytes,
+    check_branch,
+    real,
+)
+from .params import ParameterWarning, Params, PhysicalRangeWarning, caller_stacklevel
 from .sensitivity import bordered_jacobian, bordered_residual
-from .settings import IgnoredOptionWarning, RelaxSettings, SettingsError, SteadySettings
+from .settings import IgnoredOptionWarning, RelaxSettings, SteadySettings
 from .stability import spectrum, steady_point
 from .storage import dimensionless, param_attrs, var_attrs
 
@@ -67,6 +75,13 @@ __all__ = [
     "make_steady_problem",
     "METHODS",
 ]
+
+#: the default time budget of a branch in seconds (limits.BRANCH_TIME)
+MAX_TIME = BRANCH_TIME
+#: the share of ``max_time`` the tracing may take; the growth rates of its
+#: points (about 10 ms each at n = 128) have the rest
+TRACE_SHARE = 0.8
+
 
 #: the steady discretisations :func:`branch` can follow
 METHODS = ("auto", "collocation", "finite-volume")
@@ -220,7 +235,9 @@ class CollocationSteady:
             fine = self._fine(P)
             zf = col.newton(fine, P.transfer(z, fine), params, tol=NEAR_NEWTON_TOL)
             est = float(np.max(col.element_differences(P, z, fine, zf)))
-        except col.CollocationError:
+        except (col.CollocationError, ArithmeticError):
+            # ArithmeticError: the compiled Newton divided by zero (far out on
+            # a branch: G = 1e6); the adaptive solve below is the fallback
             est = math.inf
         self.remeshed = not est <= self.remesh_tol
         if not self.remeshed:
@@ -395,6 +412,26 @@ def _ignored(method: str, **options) -> None:
         warnings.warn(msg, IgnoredOptionWarning, stacklevel=caller_stacklevel())
 
 
+#: the largest |value| a branch's parameter may take: the arclength adds the
+#: squares of the parameter's steps, which overflow beyond about 1e154 (and
+#: ``branch --name k --stop 1e300`` gave 16 overflow warnings and exit 0)
+MAX_VALUE = 1e15
+
+#: the lower and upper end of each parameter's range, where Params bounds it
+_RANGES = {
+    "B31": (0.0, MAX_VALUE),
+    "B32": (0.0, MAX_VALUE),
+    "k": (0.0, MAX_VALUE),
+    "Bp": (-MAX_VALUE, 0.0),
+    "Br": (-MAX_VALUE, 0.0),
+    "phi_c": (0.0, 1.0),
+    "S": (0.0, MAX_VALUE),
+    "alpha_deg": (0.0, 90.0),
+    "G": (0.0, MAX_VALUE),
+    "N": (0.0, 1.0),
+}
+
+
 def _check(params, name: str, stop) -> tuple[Params, float, float]:
     p = Params() if params is None else params
     if not isinstance(p, Params):
@@ -404,14 +441,21 @@ def _check(params, name: str, stop) -> tuple[Params, float, float]:
         msg = f"name={name!r} is not a parameter; one of {', '.join(Params.names())}"
         raise ValueError(msg)
     start = float(getattr(p, name))
-    try:
-        stop = float(stop)
-    except (TypeError, ValueError) as err:
-        msg = f"stop={stop!r} must be a number"
-        raise ValueError(msg) from err
-    if not math.isfinite(stop) or stop == start:
-        msg = f"stop={stop!r} must be finite and differ from {name}={start:g}"
-        raise ValueError(msg)
+    lo, hi = _RANGES.get(name, (-MAX_VALUE, MAX_VALUE))
+    stop = real(
+        "stop",
+        stop,
+        lo,
+        hi,
+        owner="branch",
+        allowed=(
+            f"a real number in [{lo:g}, {hi:g}] for {name} (a branch's parameter "
+            f"stays within |value| <= {MAX_VALUE:g}; Params decides the open ends)"
+        ),
+    )
+    if stop == start:
+        msg = f"branch: stop={stop!r} must differ from {name}={start:g}"
+        raise SettingsError(msg, "stop", stop, f"!= {start:g}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ParameterWarning)
         p.replace(**{name: stop})  # raises if stop is not an allowed value
@@ -430,6 +474,8 @@ def branch(
     points: int = 201,
     step: float | None = None,
     max_points: int = 200,
+    max_time: float = MAX_TIME,
+    max_memory: float | None = None,
 ) -> xr.Dataset:
     """The steady states as parameter ``name`` moves from its value to ``stop``.
 
@@ -451,16 +497,28 @@ def branch(
         step: first arclength step, positive (default: |stop - start| / 20 for
             pseudo-arclength continuation, :data:`FAST_MAX_STEP` times
             |stop - start| for the fast part).
-        max_points: the most points on the branch (an integer >= 2).
+        max_points: the most points on the branch (an integer in [2,
+            :data:`~granpde.limits.MAX_BRANCH_POINTS`]).
+        max_time: the time budget in seconds (default :data:`MAX_TIME`): the
+            branch ends where it is spent, with its points so far and the
+            reason (a :class:`BranchError`), growth rates included.
+        max_memory: the memory budget in bytes, the resident memory of this
+            process (default: what it has now plus 80 % of the memory
+            available at the start); checked at every point like
+            ``max_time``.
 
     Returns:
         Dataset along ``point``: the parameter ``name``, ``arclength``,
         ``U(point, y)`` and ``phi(point, y)``, ``peak_U``, ``y_peak_U``,
         ``phi_bottom``, ``phi_top``, ``fold`` (True: a fold between this point
-        and the next), ``growth_rate`` (leading, of the relaxation) and
-        ``error_estimate`` (collocation only). The attributes hold the start
-        parameters, ``parameter``, ``start``, ``stop``, ``fold_count`` and
-        ``fold_values`` (the refined parameter values of the folds).
+        and the next), ``physical`` (False: phi leaves [0, 1] at the point,
+        checked like ``solve_steady`` checks its result; a
+        :class:`~granpde.params.PhysicalRangeWarning` names those points),
+        ``growth_rate`` (leading, of the relaxation) and ``error_estimate``
+        (collocation only). The attributes hold the start parameters,
+        ``parameter``, ``start``, ``stop``, ``fold_count``, ``fold_values``
+        (the refined parameter values of the folds) and
+        ``unphysical_points`` (how many points have phi outside [0, 1]).
 
     Raises:
         BranchError: the continuation failed (``err.partial``: the branch to
@@ -469,20 +527,20 @@ def branch(
     """
     t0 = time.perf_counter()
     p, start, stop = _check(params, name, stop)
-    if not (isinstance(points, (int, np.integer)) and points >= 3):
-        msg = f"points={points!r} must be an integer >= 3"
-        raise ValueError(msg)
+    if stability_n is not None:  # used last: checked (and converted) first
+        stability_n = _grid_cells("stability_n", stability_n).n
+    cells = max(stability_n or 0, _finite_volume_cells(method, n))
+    points, max_points = check_branch(points, max_points, cells)
     check_max_points(max_points)
     if step is not None:
         check_step("step", step)  # a zero step halved for ever: no end
-    if stability_n is not None:
-        _grid_cells("stability_n", stability_n)  # used last: checked first
+    budget = _Budget(t0, max_time, max_memory)
     problem = make_steady_problem(method, settings=settings, n=n)
     y = np.linspace(-1.0, 1.0, points)
     at = _ParameterAt(p, name)
     try:
         z0 = problem.start(p)
-    except NumericalError as err:
+    except (NumericalError, ArithmeticError) as err:
         msg = f"branch in {name}: no steady state at the start {name}={start:g}: {err}"
         raise BranchError(msg) from err
 
@@ -494,17 +552,14 @@ def branch(
     if callable(getattr(problem, "solve_near", None)):
         # the fast part's first step: at most its largest one by default
         ds = first if step is not None else FAST_MAX_STEP * abs(stop - start)
-        fast = _fast_points(problem, at, z0, start, stop, ds, max_points)
+        fast = _fast_points(problem, at, z0, start, stop, ds, max_points, budget)
         last = fast[-1]
         value, z, direction, first = last.value, last.z, last.direction, last.step
         problem.problem = last.mesh
-    if fast and len(fast) >= max_points and value != stop:
-        failure = ContinuationResult(  # as trace's status 2
-            *(np.zeros(0),) * 9,
-            2,
-            f"{STATUS[2]}: last point {name}={value:.10g}",
-            False,
-        )
+    if budget.reason is not None and value != stop:
+        failure = _failed(budget.reason)
+    elif fast and len(fast) >= max_points and value != stop:
+        failure = _failed(f"{STATUS[2]}: last point {name}={value:.10g}")
     elif not (fast and value == stop):
         segments, failure = _traced(
             problem,
@@ -512,9 +567,15 @@ def branch(
             (z, value, direction, first),
             (start, stop),
             max_points - max(len(fast) - 1, 0),
+            budget,
         )
-    ds = _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at)
+    ds = _dataset(
+        p, name, start, stop, y, fast, segments, problem, stability_n, at, budget
+    )
     ds.attrs["wall_time"] = time.perf_counter() - t0
+    if failure is None and budget.reason is not None:  # spent on the growth rates
+        failure = _failed(budget.reason)
+    _check_physical(ds, name)
     if failure is not None:
         ds.attrs["status"] = "failed"
         ds.attrs["converged"] = 0
@@ -525,6 +586,112 @@ def branch(
         )
         raise BranchError(msg, ds)
     return ds
+
+
+class _Budget:
+    """The time and memory budget of a branch: :meth:`spent` says whether it
+    is spent and keeps the first reason (:attr:`reason`). The tracing may
+    use :data:`TRACE_SHARE` of the time, the growth rates the rest."""
+
+    def __init__(self, t0: float, max_time, max_memory):
+        self.t0 = t0
+        self.max_time = real("max_time", max_time, 0.0, math.inf, "(]", "branch")
+        rss = _rss()
+        if max_memory is None:
+            max_memory = rss + AVAILABLE_FRACTION * available_bytes()
+        self.max_memory = real("max_memory", max_memory, 0.0, math.inf, "(]", "branch")
+        self.reason: str | None = None
+        self._memory_spent = False
+        self._checked = -math.inf  # when the resident memory was last read
+
+    def spent(self, share: float = TRACE_SHARE) -> bool:
+        """Whether ``share`` of the time, or the memory, is spent (the memory
+        read at most ten times a second: the check runs at every residual of
+        a corrector)."""
+        if self._memory_spent:
+            return True
+        now = time.perf_counter()
+        if now - self.t0 > share * self.max_time:
+            self.reason = self.reason or (
+                f"its time budget was spent (max_time={self.max_time:g} s, "
+                f"{TRACE_SHARE:.0%} of it for the tracing)"
+            )
+            return True
+        if now - self._checked > 0.1:
+            self._checked = now
+            rss = _rss()
+            if rss > self.max_memory:
+                self._memory_spent = True
+                self.reason = self.reason or (
+                    f"its memory budget was spent (max_memory="
+                    f"{self.max_memory / 1e9:.3g} GB, {rss / 1e9:.3g} GB resident)"
+                )
+        return self._memory_spent
+
+
+def _rss() -> float:
+    """The resident memory of this process in bytes."""
+    import psutil
+
+    return float(psutil.Process().memory_info().rss)
+
+
+def _failed(message: str) -> ContinuationResult:
+    """A failure of the branch as a ContinuationResult without points (as
+    trace's status 2), carrying ``message``."""
+    return ContinuationResult(*(np.zeros(0),) * 9, 2, message, False)
+
+
+def _finite_volume_cells(method, n) -> int:
+    """The cells of a finite-volume branch (0 for another method)."""
+    if method != "finite-volume" and not isinstance(method, FiniteVolumeSteady):
+        return 0
+    if isinstance(method, FiniteVolumeSteady):
+        return method.n
+    return 256 if n is None else _grid_cells("n", n).n
+
+
+def _check_physical(ds: xr.Dataset, name: str) -> None:
+    """Each point checked like ``solve_steady`` checks its result: the
+    ``physical`` variable (False where phi leaves [0, 1]), the count in the
+    attributes, and one PhysicalRangeWarning naming the points."""
+    phi = ds["phi"].values
+    ok = (phi.min(axis=1, initial=0.0) >= 0.0) & (phi.max(axis=1, initial=1.0) <= 1.0)
+    ds["physical"] = (
+        "point",
+        ok.astype(np.int8),
+        {
+            "long_name": "phi in [0, 1] at the point (the model's physical range)",
+            "flag_values": np.array([0, 1], dtype=np.int8),
+            "flag_meanings": "phi_outside_unit_interval phi_in_unit_interval",
+        },
+    )
+    bad = np.flatnonzero(~ok)
+    ds.attrs["unphysical_points"] = int(bad.size)
+    if not bad.size:
+        return
+    values = ds[name].values[bad]
+    msg = (
+        f"branch in {name}: phi leaves [0, 1] at {bad.size} of {ok.size} points "
+        f"(points {_ranges(bad)}, {name} from {values.min():.6g} to "
+        f"{values.max():.6g}; min phi {phi.min():.4g}, max {phi.max():.4g}): "
+        "outside the model's physical range, marked physical = 0 in the Dataset"
+    )
+    warnings.warn(msg, PhysicalRangeWarning, stacklevel=caller_stacklevel())
+
+
+def _ranges(index: np.ndarray) -> str:
+    """Point numbers as runs: ``0-3, 7, 9-12``."""
+    runs, first = [], int(index[0])
+    prev = first
+    for i in (*map(int, index[1:]), None):
+        if i is not None and i == prev + 1:
+            prev = i
+            continue
+        runs.append(f"{first}" if first == prev else f"{first}-{prev}")
+        if i is not None:
+            first = prev = i
+    return ", ".join(runs)
 
 
 class _ParameterAt:
@@ -547,7 +714,7 @@ class _ParameterAt:
         return self.cache[value]
 
 
-def _traced(problem, at, state, ends, max_points):
+def _traced(problem, at, state, ends, max_points, budget):
     """The branch from a point on by pseudo-arclength continuation
     (:func:`trace`), one segment per mesh: where a point needs a new mesh
     (``problem.needs_remesh``) the segment ends, the point is re-solved on a
@@ -561,6 +728,8 @@ def _traced(problem, at, state, ends, max_points):
             parameter value, the sign of d(value)/ds and the first step.
         ends: (start, stop) of the whole branch.
         max_points: the most points of the segments together.
+        budget: the branch's :class:`_Budget`; where it is spent the segment
+            ends and the branch fails with its reason.
 
     Returns:
         the segments [(the problem's mesh or None, ContinuationResult)] and
@@ -575,10 +744,12 @@ def _traced(problem, at, state, ends, max_points):
         def remesh(zz, pp, problem=problem, seen=seen):
             # not at a segment's first point: it was just solved on its mesh
             seen[0] += 1
+            if budget.spent():
+                return True
             return seen[0] > 1 and problem.needs_remesh(zz, at(pp))
 
         res = trace(
-            lambda zz, pp: _residual(problem, zz, pp, at),
+            lambda zz, pp: _residual(problem, zz, pp, at, budget),
             lambda zz, pp: problem.jacobian(zz, at(pp)),
             z,
             value,
@@ -592,6 +763,9 @@ def _traced(problem, at, state, ends, max_points):
         )
         # the segment's mesh (collocation), for its profiles
         segments.append((getattr(problem, "problem", None), res))
+        if budget.reason is not None and not res.success:
+            res.message = budget.reason
+            return segments, res
         if res.status != 5:
             if not res.success:
                 return segments, res
@@ -604,7 +778,7 @@ def _traced(problem, at, state, ends, max_points):
         direction = float(res.tangent[-1, -1]) or direction
         try:
             z = problem.start(at(value), res.z[-1])
-        except NumericalError as err:
+        except (NumericalError, ArithmeticError) as err:
             res.message = f"re-meshing at {at.name}={value:.10g} failed: {err}"
             return segments, res
 
@@ -618,7 +792,7 @@ def _end_segment(problem, at, res: ContinuationResult):
         return None
     try:
         z_end = problem.start(at(res.p[-1]), res.z[-1])
-    except NumericalError:
+    except (NumericalError, ArithmeticError):
         return None
     return (getattr(problem, "problem", None), _one_point(res, z_end))
 
@@ -651,7 +825,7 @@ FAST_REMESH_SHRINK = 0.7
 FAST_MAX_DEFECT = 0.5
 
 
-def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
+def _fast_points(problem, at, z0, start, stop, ds, max_points, budget) -> list[_Point]:
     """The branch while it is a graph over the parameter: a predictor, then
     the steady solver's own Newton at the predicted parameter value.
 
@@ -677,6 +851,7 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
     exactly at ``stop``: the step goes there where it would pass it or stop
     short of it by less than a third of itself
     (:func:`granpde.continuation.ends_early`, the rule of :func:`trace`).
+    It also stops where the ``budget`` (:class:`_Budget`) is spent.
 
     Returns:
         the points, the start first; the last one carries the direction and
@@ -691,7 +866,7 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
     ds_min = 1e-3 * ds
     pts = [_Point(problem.problem, z0, start, 0.0, problem.estimate, sign, ds)]
     t = None  # the last secant (z on the current mesh, then the parameter)
-    while len(pts) < max_points and ds >= ds_min:
+    while len(pts) < max_points and ds >= ds_min and not budget.spent():
         last = pts[-1]
         m = last.z.size
         if t is None:
@@ -714,7 +889,9 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points) -> list[_Point]:
         try:
             q = at(value)
             z = problem.solve_near(q, last.z + dz)
-        except (NumericalError, ValueError):
+        except (NumericalError, ValueError, ArithmeticError):
+            # ArithmeticError: a compiled Newton's division by zero far out
+            # (branch --name G --stop 1e6): a failed step, shortened
             ds *= _SHRINK
             problem.problem = last.mesh
             continue
@@ -787,15 +964,19 @@ def _one_point(res: ContinuationResult, z: np.ndarray) -> ContinuationResult:
     )
 
 
-def _residual(problem, z, value, at):
+def _residual(problem, z, value, at, budget):
     """The problem's residual at parameter value ``value``; NaN (a failed
     step for the continuation, which then shortens it) where the value is not
-    allowed (a corrector iterate past a range end such as alpha_deg = 90)."""
+    allowed (a corrector iterate past a range end such as alpha_deg = 90),
+    where the arithmetic fails, and once the ``budget`` is spent (the
+    corrector then fails at once and the trace ends with its points)."""
+    if budget.spent():
+        return np.full(z.size, np.nan)
     try:
         q = at(value)
-    except ValueError:
+        return problem.residual(z, q)
+    except (ValueError, ArithmeticError):
         return np.full(z.size, np.nan)
-    return problem.residual(z, q)
 
 
 def _peak(problem, z, y, U) -> tuple[float, float]:
@@ -815,7 +996,7 @@ def _peak(problem, z, y, U) -> tuple[float, float]:
     return float(U[i]), float(y[i])
 
 
-def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
+def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at, budget):
     """The branch Dataset from the fast points and the traced segments."""
     # the profiles on the growth rates' grid too, where they are asked for
     # (a cell-centred grid that is not the branch's own)
@@ -842,7 +1023,7 @@ def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at):
             rows.fold_values.append(float(fv))
         if res.p.size:
             offset += float(res.arclength[-1])  # to the hand-over point
-    rates = _growth_rates(rows, at, stability_n, same)
+    rates = _growth_rates(rows, at, stability_n, same, budget)
     coords = {
         "point": (
             "point",
@@ -963,7 +1144,7 @@ def _name(problem) -> str:
     return str(getattr(problem, "name", type(problem).__name__))
 
 
-def _growth_rates(rows: _Rows, at, stability_n, same: bool):
+def _growth_rates(rows: _Rows, at, stability_n, same: bool, budget):
     """Leading growth rate at each point: the shift-invert spectrum at the
     finite-volume steady state on ``stability_n`` cells (the branch's own
     state where it is one on that grid, ``same``); NaN where that fails.
@@ -974,13 +1155,26 @@ def _growth_rates(rows: _Rows, at, stability_n, same: bool):
     times the step off, against a neighbour's 2e-3 to 2e-2 on the base case's
     branch in alpha: 3-4 factorisations a point instead of 5-6); from the
     profiles alone at the first point or where phi would be 0 or below.
+    NaN from where the ``budget`` is spent on.
     """
     if stability_n is None or not rows.values:
         return None
     out = np.full(len(rows.values), np.nan)
     s = _grid_cells("stability_n", stability_n)
+    with warnings.catch_warnings():
+        # phi outside [0, 1] is the branch's own check, one warning for all
+        # points (_check_physical), not one per relaxation of a growth rate
+        warnings.simplefilter("ignore", PhysicalRangeWarning)
+        _fill_rates(out, rows, at, s, same, budget)
+    return out
+
+
+def _fill_rates(out, rows: _Rows, at, s: RelaxSettings, same: bool, budget) -> None:
+    """The growth rates of :func:`_growth_rates` into ``out``."""
     shift = None  # the last point's finite-volume state minus its profiles
     for j, v in enumerate(rows.values):
+        if budget.spent(1.0):
+            break
         q = at(v)
         try:
             if same:
@@ -992,6 +1186,5 @@ def _growth_rates(rows: _Rows, at, stability_n, same: bool):
                 z = steady_point(q, s, initial=guess)[0]
                 shift = z - rows.sampled[j]
             out[j] = spectrum(z, disc.coefficients(q), 1, share=False).leading.real
-        except NumericalError:
+        except (NumericalError, ArithmeticError):
             shift = None
-    return out

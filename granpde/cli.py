@@ -42,6 +42,7 @@ from typing import Any
 from .errors import NumericalError
 from .executor import MAX_CASES, ExecutorError
 from .files import recording_command
+from .limits import BRANCH_TIME, check_branch, check_relax, check_stability
 from .params import C_NORMAL, PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
 
@@ -251,10 +252,12 @@ def _cmd_steady(args) -> int:
 
 
 def _cmd_relax(args) -> int:
-    from .relax import relax
-
     p = _params(args)
     settings = _settings(args, RelaxSettings)
+    # before the solver's imports: refused at once (relax checks it again)
+    check_relax(settings.n, settings.max_frames if settings.keep_trajectory else 1)
+    from .relax import relax
+
     _check_out(args.out, args.overwrite)
     ds = relax(
         p,
@@ -736,12 +739,15 @@ def _add_study_parsers(sub) -> None:
 
 # -- stability and branches ------------------------------------------------------
 def _cmd_stability(args) -> int:
+    p = _params(args)
+    settings = _settings(args, RelaxSettings, method="ptc", keep_trajectory=False)
+    # the sizes before the solver's imports: refused at once (stability
+    # checks them again, for Python's callers)
+    check_stability(settings.n, args.modes, True)
     from .plotting import plot_stability
     from .stability import stability
     from .storage import netcdf_bytes
 
-    p = _params(args)
-    settings = _settings(args, RelaxSettings, method="ptc", keep_trajectory=False)
     names = ["stability.nc", "stability.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "stability") as out:
         ds = stability(p, settings=settings, modes=args.modes)
@@ -771,13 +777,19 @@ def _cmd_stability(args) -> int:
 
 
 def _cmd_branch(args) -> int:
+    p = _params(args)
+    # the sizes before the solver's imports: refused at once (branch checks
+    # them again, for Python's callers)
+    cells = args.stability_n or 0
+    if args.method == "finite-volume":
+        cells = max(cells, 256 if args.n is None else args.n)
+    check_branch(args.points, args.max_points, cells)
     import numpy as np
 
     from .branch import BranchError, branch
     from .plotting import plot_branch
     from .storage import netcdf_bytes
 
-    p = _params(args)
     names = ["branch.nc", "branch.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "branch") as out:
 
@@ -796,6 +808,8 @@ def _cmd_branch(args) -> int:
                 stability_n=None if args.stability_n == 0 else args.stability_n,
                 points=args.points,
                 max_points=args.max_points,
+                max_time=args.max_time,
+                max_memory=args.max_memory,
             )
         except BranchError as err:
             if err.partial is not None and err.partial.sizes["point"]:
@@ -814,6 +828,8 @@ def _cmd_branch(args) -> int:
     for i in range(ds.sizes["point"]):
         g = f"{rate[i]:11.5g}" if rate is not None else "          -"
         mark = "  fold after this point" if bool(ds["fold"][i]) else ""
+        if not bool(ds["physical"][i]):
+            mark += "  phi outside [0, 1]"
         print(
             f"  {float(ds[name][i]):10.5g}  {float(ds['peak_U'][i]):10.5g}  "
             f"{float(ds['phi_bottom'][i]):10.5g}  {float(ds['phi_top'][i]):10.5g}  "
@@ -841,7 +857,10 @@ def _add_stability_parsers(sub) -> None:
             help=RelaxSettings.help(name),
         )
     sb.add_argument(
-        "--modes", type=int, default=6, help="number of eigenvalues, slowest first (6)"
+        "--modes",
+        type=_integer,
+        default=6,
+        help="number of eigenvalues, slowest first (6)",
     )
     sb.add_argument("--out", default="runs/out/stability", help="output folder")
     sb.add_argument("--overwrite", action="store_true", help="replace outputs")
@@ -863,19 +882,38 @@ def _add_stability_parsers(sub) -> None:
     )
     br.add_argument(
         "--n",
-        type=int,
+        type=_integer,
         default=None,
         help="cells of --method finite-volume (256; a warning with another method)",
     )
     br.add_argument(
         "--stability_n",
-        type=int,
+        type=_integer,
         default=128,
         help="cells of the growth-rate grid (128; 0: no growth rates)",
     )
-    br.add_argument("--points", type=int, default=201, help="profile points (201)")
+    br.add_argument("--points", type=_integer, default=201, help="profile points (201)")
     br.add_argument(
-        "--max_points", type=int, default=200, help="most points on the branch (200)"
+        "--max_points",
+        type=_integer,
+        default=200,
+        help="most points on the branch (200)",
+    )
+    br.add_argument(
+        "--max_time",
+        type=float,
+        default=BRANCH_TIME,
+        metavar="SECONDS",
+        help=f"time budget: the branch ends where it is spent, with its points so "
+        f"far and the reason, exit 1 ({BRANCH_TIME:g})",
+    )
+    br.add_argument(
+        "--max_memory",
+        type=float,
+        default=None,
+        metavar="BYTES",
+        help="memory budget of the process, like --max_time (default: its memory "
+        "now plus 80%% of the memory available)",
     )
     br.add_argument("--out", default="runs/out/branch", help="output folder")
     br.add_argument("--overwrite", action="store_true", help="replace outputs")
@@ -908,6 +946,49 @@ def make_parser() -> argparse.ArgumentParser:
     _add_calibration_parsers(sub)
     _add_stability_parsers(sub)
     return parser
+
+
+#: the commands whose --out is one file (the others write a folder)
+_FILE_OUT = ("steady", "relax")
+
+
+def _check_out_given(args: argparse.Namespace) -> None:
+    """An empty ``--out`` is refused by every command alike (``fit --out ''``
+    wrote into the working folder, ``steady --out ''`` was refused)."""
+    out = getattr(args, "out", None)
+    if out is not None and not str(out).strip():
+        what = "file" if args.command in _FILE_OUT else "folder"
+        msg = f"--out {out!r} is empty: give a {what} name"
+        raise ValueError(msg)
+
+
+def _folders_to_create(args: argparse.Namespace) -> list[Path]:
+    """The folders of ``--out`` that do not exist yet, deepest first: a
+    command that fails removes those it created and left empty (a failed
+    ``steady --out a/b/s.nc`` left ``a/b``)."""
+    out = getattr(args, "out", None)
+    if not out or not str(out).strip():
+        return []
+    folder = Path(out)
+    if args.command in _FILE_OUT:
+        folder = folder.parent
+    missing = []
+    for path in (folder, *folder.parents):
+        if path.exists() or path.is_symlink():
+            break
+        missing.append(path)
+    return missing
+
+
+def _remove_empty(folders: Sequence[Path]) -> None:
+    """Remove the ``folders`` (deepest first) that exist and are empty."""
+    import os
+
+    for path in folders:
+        try:
+            os.rmdir(path)  # only an empty folder: what a failure wrote stays
+        except OSError:
+            pass
 
 
 def _exit_status(err: BaseException) -> tuple[int, str]:
@@ -1011,11 +1092,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = make_parser().parse_args(argv)
     start = time.perf_counter()
+    created = _folders_to_create(args)
     try:
+        _check_out_given(args)
         with warnings.catch_warnings(), recording_command(argv):
             warnings.simplefilter("default")  # show each warning once
             warnings.showwarning = _warning_line(args.command)
-            code = args.func(args)
+            try:
+                code = args.func(args)
+            except BaseException:
+                _remove_empty(created)
+                raise
         with _QuietEnd(code, args.command, program=program):
             print(f"total {time.perf_counter() - start:.2f} s")
             sys.stdout.flush()

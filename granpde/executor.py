@@ -45,7 +45,21 @@ MEMORY_SHARE = 0.5
 
 
 class ExecutorError(RuntimeError):
-    """The scheduler could not be reached or the cluster not started."""
+    """The scheduler could not be reached, the cluster not started, or its
+    workers died running a task again and again (``KilledWorker``)."""
+
+
+def _killed(err: BaseException) -> str:
+    """The one line of a ``distributed.KilledWorker``: the task, how many
+    workers died running it and the last one."""
+    task, worker, allowed = (tuple(err.args) + (None, None, None))[:3]
+    address = getattr(worker, "address", worker)
+    tries = f"{allowed + 1} workers" if isinstance(allowed, int) else "its workers"
+    return (
+        f"the Dask workers died running task {task!r} ({tries} in turn, the last "
+        f"{address}): out of memory or killed from outside; the cases computed "
+        "so far are kept (resume the sweep to go on)"
+    )
 
 
 class Executor:
@@ -185,7 +199,7 @@ class Executor:
             bar.close()
 
     def _map_dask(self, func, items, kwargs, on_result, warm_up, bar) -> None:
-        from distributed import as_completed
+        from distributed import KilledWorker, as_completed
 
         opened = []  # (client, close), once the cluster is up
         interrupted = False
@@ -206,7 +220,12 @@ class Executor:
             )
             registries: dict = {}  # where no module of this process has one
             for future in as_completed(futures):
-                result, caught = future.result()
+                try:
+                    result, caught = future.result()
+                except KilledWorker as err:
+                    # the environment failing (workers out of memory or killed
+                    # from outside), not a bug: one line, not Dask's paragraph
+                    raise ExecutorError(_killed(err)) from None
                 # stored first: a caller's "error" filter cannot lose the batch
                 on_result(result)
                 bar.update(len(result))

@@ -27,6 +27,7 @@ from scipy import optimize, sparse, stats
 
 from .errors import NumericalError
 from .grid import cell_centres, faces
+from .limits import check_request, integer, real
 from .params import ParameterWarning, Params, caller_stacklevel
 from .sensitivity import relax_settings, steady_sensitivities
 from .settings import RelaxSettings
@@ -54,6 +55,10 @@ MAX_DATA_ROWS = 1_000_000
 
 #: most starts of one fit (each costs about as much as the fit itself)
 MAX_STARTS = 100
+#: the smallest sigma, relative to the largest |value| of its variable: data
+#: given to 16 digits carry errors of 1e-16 of their size, and a sigma far
+#: below that makes weights beyond what double precision resolves
+MIN_RELATIVE_SIGMA = 1e-12
 
 #: a parameter is at a bound if it is closer to it than this, relative to its
 #: scale (the larger of |start| and |Params() value|); the trust-region
@@ -108,30 +113,13 @@ _WEIGHTING_TEXT = {
 
 # -- checks of the options --------------------------------------------------------
 def _integer(name: str, value, lo: int, hi: int) -> int:
-    """``value`` as an int in [lo, hi]; integral floats pass, bools and text not."""
-    if isinstance(value, (float, np.floating)) and float(value).is_integer():
-        value = int(value)
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        msg = f"{name}={value!r} must be an integer in [{lo}, {hi}]"
-        raise TypeError(msg)
-    if not lo <= value <= hi:
-        msg = f"{name}={value!r} is out of range: must be an integer in [{lo}, {hi}]"
-        raise ValueError(msg)
-    return int(value)
+    """``value`` as an int in [lo, hi] (:func:`granpde.limits.integer`)."""
+    return integer(name, value, lo, hi, "fit")
 
 
 def _real_in_unit_interval(name: str, value) -> float:
     """``value`` as a float in the open interval (0, 1)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, float, np.number)
-    ):
-        msg = f"{name}={value!r} must be a real number in (0, 1)"
-        raise TypeError(msg)
-    value = float(value)
-    if not 0.0 < value < 1.0:  # also refuses NaN
-        msg = f"{name}={value!r} is out of range: must be in (0, 1)"
-        raise ValueError(msg)
-    return value
+    return real(name, value, 0.0, 1.0, "()", "fit")
 
 
 def _check_options(
@@ -168,7 +156,9 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
     optional and read from a column named ``U_sigma``, ``U_err``, ``U_std`` or
     ``sigma_U`` (likewise for phi; one of them). NetCDF files are recognised by
     the suffix .nc/.nc4/.netcdf, CSV by .csv (with a header line naming the
-    columns). At most :data:`MAX_DATA_ROWS` points.
+    columns). At most :data:`MAX_DATA_ROWS` points. U must not be 0 at every
+    point, and a sigma must be at least :data:`MIN_RELATIVE_SIGMA` times the
+    largest |value| of its variable.
 
     Returns:
         Dataset on ``y`` with ``U`` and/or ``phi`` and their ``*_sigma``
@@ -178,10 +168,11 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
         ValueError: a missing, duplicated or bad variable or column; the
             message names the file, the variable and the value.
         FileNotFoundError: no such file.
+        IsADirectoryError: the path is a folder.
 
     Warns:
         FitWarning: a CSV column, or a variable whose name suggests an error,
-            that is not read.
+            that is not read; phi outside [0, 1] (naming the first point).
     """
     label = "data"
     csv = False
@@ -197,6 +188,7 @@ def load_profile_data(data: xr.Dataset | str | Path) -> xr.Dataset:
     names = _variable_names(data, label)
     out = {key: _profile(data, key, name, y, label) for key, name in names.items()}
     _check_range(y, label)
+    _check_values(out, names, y, label)
     _warn_unread(data, {"y", *names.values()}, csv, label)
     return xr.Dataset(
         {k: ("y", v, {"units": "1"}) for k, v in out.items()},
@@ -275,6 +267,54 @@ def _profile(data: xr.Dataset, key: str, name: str, y, label: str) -> np.ndarray
     return v
 
 
+def _check_values(out: dict, names: dict, y: np.ndarray, label: str) -> None:
+    """The profiles' values as data: U not 0 everywhere, phi in [0, 1] (a
+    warning naming the rows, as noise may cross an end), and every sigma at
+    least :data:`MIN_RELATIVE_SIGMA` of the largest value of its variable.
+
+    Raises:
+        ValueError: U = 0 at every point, or a sigma below round-off.
+
+    Warns:
+        FitWarning: phi outside [0, 1].
+    """
+    if "U" in out and not np.any(out["U"]):
+        # was "overflow in divide" and scipy's "Residuals are not finite"
+        msg = (
+            f"{label}: {names['U']} is 0 at every point: the flow has no velocity "
+            "to fit (U > 0 inside the gap); drop the column to fit phi alone"
+        )
+        raise ValueError(msg)
+    if "phi" in out:
+        phi = out["phi"]
+        bad = np.flatnonzero((phi < 0.0) | (phi > 1.0))
+        if bad.size:
+            i = int(bad[0])
+            msg = (
+                f"{label}: {names['phi']} is outside [0, 1] at {bad.size} of "
+                f"{phi.size} points, first at index {i} (y={y[i]:g}, "
+                f"{names['phi']}={phi[i]:g}): a volume fraction lies in [0, 1], "
+                "so the model cannot follow these points"
+            )
+            warnings.warn(msg, FitWarning, stacklevel=caller_stacklevel())
+    for v in VARIABLES:
+        key = f"{v}_sigma"
+        if key not in out:
+            continue
+        scale = float(np.max(np.abs(out[v])))
+        small = np.flatnonzero(out[key] < MIN_RELATIVE_SIGMA * scale)
+        if small.size:
+            # one U_sigma of 1e-300 gave six numpy overflow warnings
+            i = int(small[0])
+            msg = (
+                f"{label}: {names[key]}={out[key][i]:g} at index {i} (y={y[i]:g}) "
+                f"is below {MIN_RELATIVE_SIGMA:g} times max |{v}| = {scale:g}: no "
+                "measurement is that precise (weights beyond round-off); sigma "
+                f"must be >= {MIN_RELATIVE_SIGMA * scale:g} here"
+            )
+            raise ValueError(msg)
+
+
 def _check_range(y: np.ndarray, label: str) -> None:
     if np.any(np.abs(y) > 1):
         i = int(np.argmax(np.abs(y)))
@@ -323,6 +363,12 @@ def _values(data: xr.Dataset, name: str, label: str) -> np.ndarray:
 
 
 def _read_file(path: Path) -> xr.Dataset:
+    if path.is_dir():  # was "does not exist" for `granpde fit .`
+        msg = (
+            f"data file {str(path)!r} is a folder, not a file: give the .nc or "
+            ".csv file of the profiles"
+        )
+        raise IsADirectoryError(msg)
     if not path.is_file():
         msg = f"data file {str(path)!r} does not exist"
         raise FileNotFoundError(msg)
@@ -1109,6 +1155,9 @@ def fit(
         settings, n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev
     )
     ds = load_profile_data(data)
+    rows = ds.sizes["y"]
+    what = f"n={relax.n}, {rows} data rows, {len(free)} free"
+    check_request("fit", what, n=relax.n, rows=rows, free=len(free))
     lo, hi, x0 = _bounds(free, start, bounds)
     problem = _Problem(ds, free, start, relax)
     weighting = {

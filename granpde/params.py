@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 import sys
 import warnings
 from typing import Any
+
+from .limits import SettingsError, fail, is_real, plain
 
 __all__ = [
     "Params",
@@ -96,10 +97,11 @@ class Params:
     thermodynamic restriction alpha_1 + alpha_2 = 0.
 
     Raises:
-        ValueError: a value is non-finite or outside its allowed range; the
-            message names the parameter, its value and what is allowed.
-        TypeError: an unknown parameter name (from :meth:`replace`) or a value
-            that is not a real number.
+        SettingsError: a value is non-finite or outside its allowed range (a
+            ValueError); the message names the parameter, its value and what
+            is allowed. A value that is not a real number (None, a bool,
+            text) is a SettingsTypeError, a TypeError too.
+        TypeError: an unknown parameter name (from :meth:`replace`).
     """
 
     B31: float = 1.0
@@ -117,22 +119,21 @@ class Params:
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            # numbers.Real holds numpy's real scalars too, without importing numpy
-            if isinstance(value, bool) or not isinstance(value, numbers.Real):
-                msg = f"parameter {field.name}={value!r} must be a real number"
-                raise TypeError(msg)
+            given = getattr(self, field.name)
+            # numpy's scalars and 0-d arrays are numbers, as the settings take them
+            value = plain(given)
+            if not is_real(value):
+                fail(field.name, given, "a real number", "Params", kind=True)
             value = float(value)
             if not math.isfinite(value):
-                msg = f"parameter {field.name}={value} must be finite"
-                raise ValueError(msg)
+                fail(field.name, given, "a finite real number", "Params")
             object.__setattr__(self, field.name, value)
         self._validate()
 
     def _validate(self) -> None:
         def fail(name: str, allowed: str) -> None:
             msg = f"parameter {name}={getattr(self, name):g} is out of range: {allowed}"
-            raise ValueError(msg)
+            raise SettingsError(msg, name, getattr(self, name), allowed)
 
         if not math.isfinite(self.c_normal):
             fail(
@@ -229,10 +230,18 @@ class Params:
         """Parameter names from a list or a comma-separated string, checked.
 
         Raises:
-            ValueError: an unknown or repeated name, or none; names ``option``.
+            SettingsError: an unknown or repeated name, or none; names
+                ``option`` (a SettingsTypeError, a TypeError too, for a value
+                that is neither text nor a sequence of names, such as None).
         """
+        given = names
         if isinstance(names, str):
             names = [s.strip() for s in names.split(",") if s.strip()]
+        if not (
+            isinstance(names, (list, tuple)) and all(isinstance(q, str) for q in names)
+        ):
+            what = "parameter names, as a list or comma-separated text"
+            fail(option, given, what, kind=True)
         names = tuple(names)
         known = cls.names()
         bad = [q for q in names if q not in known]
@@ -240,10 +249,10 @@ class Params:
             msg = (
                 f"{option}={list(names)!r}: unknown parameter(s) {bad}; known: {known}"
             )
-            raise ValueError(msg)
+            raise SettingsError(msg, option, given, f"names from {known}")
         if len(set(names)) != len(names):
             msg = f"{option}={list(names)!r} has duplicates"
-            raise ValueError(msg)
+            raise SettingsError(msg, option, given, "each name once")
         return names
 
     @classmethod

@@ -29,6 +29,7 @@ from .errors import (
     RelaxationInterrupted,
 )
 from .interrupt import DeferredInterrupt
+from .limits import check_relax
 from .params import Params, check_physical
 from .pde import GranularFlowPDE
 from .settings import RelaxSettings
@@ -203,6 +204,7 @@ def relax(
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
     s = _settings(settings, overrides)
+    check_relax(s.n, s.max_frames if s.keep_trajectory else 1)
     eq = GranularFlowPDE(p, mobility=s.mobility)
     state = initial_state(s.n, p, initial)
     solver = make_solver(eq, s)

@@ -46,6 +46,7 @@ from .deprecation import renamed_keyword
 from .discretization import coefficients, evaluate, jacobian_analytic
 from .errors import NumericalError
 from .grid import cell_centres, faces, interleave
+from .limits import check_request
 from .params import Params
 from .relax import relax
 from .settings import RelaxSettings
@@ -351,6 +352,8 @@ def sensitivity(
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
     settings = relax_settings(settings, "sensitivity", n=n, mobility=mobility)
+    count = len(Params.names() if names is None else Params.parse_names(names))
+    check_request("sensitivity", f"n={settings.n}", n=settings.n, names=count)
     start = time.perf_counter()
     s = steady_sensitivities(p, names, settings)
     return make_sensitivity_dataset(s, time.perf_counter() - start)

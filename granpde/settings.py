@@ -32,6 +32,7 @@ import warnings
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
+from .limits import MAX_CELLS, SettingsError, fail, is_real, plain
 from .params import caller_stacklevel
 
 __all__ = [
@@ -41,7 +42,6 @@ __all__ = [
     "IgnoredOptionWarning",
     "RELAX_METHODS",
     "STEADY_METHODS",
-    "SettingsError",
 ]
 
 #: granpde's compiled relaxation methods (py-pde's own are "py-pde:NAME")
@@ -53,20 +53,6 @@ _PYPDE_UNUSABLE = {
     "milstein": "for stochastic equations, and the model has no noise term",
     "explicit_mpi": "for MPI runs under mpiexec, with mpi4py",
 }
-
-
-class SettingsError(ValueError):
-    """A solver setting has a bad value; the message names it and what is allowed.
-
-    Attributes:
-        name: the field (None for an unknown-option error).
-        value: the value given.
-        allowed: what the field allows.
-    """
-
-    def __init__(self, msg: str, name=None, value=None, allowed: str = ""):
-        super().__init__(msg)
-        self.name, self.value, self.allowed = name, value, allowed
 
 
 class IgnoredOptionWarning(UserWarning):
@@ -227,20 +213,7 @@ _UNIT = _in(0, 1, ends="()")
 _FLAG = _Rule(bool, "")
 
 
-def _is_real(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-def _plain(value: Any) -> Any:
-    """numpy scalars (np.int64, np.float32, np.bool_, ...) as Python ones, as
-    :class:`~granpde.Params` accepts them; tuples element by element."""
-    # by module name, not isinstance(np.generic): settings is on the path of
-    # `granpde --help`, which must not import numpy
-    if type(value).__module__ == "numpy" and hasattr(value, "item"):
-        return value.item()
-    if isinstance(value, tuple):
-        return tuple(_plain(v) for v in value)
-    return value
+_is_real, _plain = is_real, plain
 
 
 def pypde_methods() -> tuple[str, ...]:
@@ -337,6 +310,23 @@ class _SettingsBase:
             value = getattr(self, name)
             if value is not None:
                 object.__setattr__(self, name, self.check_field(name, value))
+            elif not (self.spec(name).conditional or self.spec(name).default is None):
+                # None means "the default" only where the default depends on
+                # the method (conditional fields, SteadySettings.tol); elsewhere
+                # it is a value of the wrong kind, refused now, not in numba
+                self._fail(name, value, self._kind_words(name), kind=True)
+
+    @classmethod
+    def _kind_words(cls, name: str) -> str:
+        """What field ``name`` allows, its kind first (the words of an error
+        for a value of the wrong kind)."""
+        spec = cls.spec(name)
+        if spec.kind is bool:
+            return "true or false"
+        noun = {float: "a real number", int: "an integer"}.get(spec.kind)
+        if noun is None or spec.allowed.startswith(noun):
+            return spec.allowed
+        return f"{noun}, {spec.allowed}"
 
     @classmethod
     def spec(cls, name: str) -> FieldSpec:
@@ -363,7 +353,7 @@ class _SettingsBase:
         value = _plain(value)
         if kind is float:
             if not _is_real(value):
-                cls._fail(name, value, f"a real number, {allowed}", owner)
+                cls._fail(name, value, cls._kind_words(name), owner, kind=True)
             if math.isnan(float(value)):
                 cls._fail(name, value, allowed, owner)
             converted = float(value)
@@ -372,13 +362,13 @@ class _SettingsBase:
             if isinstance(value, float) and value.is_integer():
                 converted = int(value)
             if not isinstance(converted, int) or isinstance(converted, bool):
-                cls._fail(name, value, f"an integer, {allowed}", owner)
+                cls._fail(name, value, cls._kind_words(name), owner, kind=True)
         elif kind is bool:
             if not isinstance(value, bool):
-                cls._fail(name, value, "true or false", owner)
+                cls._fail(name, value, "true or false", owner, kind=True)
             converted = value
         elif not isinstance(value, kind):
-            cls._fail(name, value, allowed, owner)
+            cls._fail(name, value, allowed, owner, kind=True)
         else:
             converted = value
         if check is not None and not check(converted):
@@ -386,12 +376,12 @@ class _SettingsBase:
         return converted
 
     @classmethod
-    def _fail(cls, name: str, value: Any, allowed: str, owner: str | None = None):
-        msg = (
-            f"{owner or cls.__name__}: {name}={value!r} is not allowed: "
-            f"must be {allowed}"
-        )
-        raise SettingsError(msg, name, value, allowed)
+    def _fail(
+        cls, name: str, value: Any, allowed: str, owner: str | None = None, kind=False
+    ):
+        """The error of a bad value (limits.fail: one message style; a value
+        of the wrong kind is a SettingsTypeError, a TypeError too)."""
+        fail(name, value, allowed, owner or cls.__name__, kind=kind)
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
@@ -552,7 +542,7 @@ class RelaxSettings(_SettingsBase):
 
     n: int = _spec(
         256,
-        _Rule(int, "an integer in [4, 1000000]", lambda v: 4 <= v <= 1_000_000),
+        _Rule(int, f"an integer in [4, {MAX_CELLS}]", lambda v: 4 <= v <= MAX_CELLS),
         "number of cells across the gap",
     )
     method: str | None = _spec(

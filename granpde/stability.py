@@ -52,6 +52,7 @@ from . import discretization as disc
 from .deprecation import renamed_keyword
 from .errors import NumericalError
 from .grid import cell_centres, faces, interleave
+from .limits import check_stability, flag
 from .params import Params
 from .relax import relax
 from .settings import IgnoredOptionWarning, RelaxSettings
@@ -362,9 +363,8 @@ def stability(
     s = _ptc_settings(settings)
     if n is not None:
         s = s.replace(n=n)
-    if not (isinstance(modes, (int, np.integer)) and 1 <= modes <= 2 * s.n - 4):
-        msg = f"modes={modes!r} must be an integer in [1, {2 * s.n - 4}] at n={s.n}"
-        raise ValueError(msg)
+    check_convergence = flag("check_convergence", check_convergence, "stability")
+    modes = check_stability(s.n, modes, check_convergence)
     coef = disc.coefficients(p, s.mobility)
     z, residual = steady_point(p, s, initial=initial)
     t_steady = time.perf_counter() - start

@@ -41,6 +41,10 @@ from .storage import param_attrs, var_attrs, write_netcdf
 __all__ = ["sweep", "SweepError", "expand_grid", "run_batch"]
 
 
+#: the file of a sweep's folder that says which sweep it holds (grid, settings)
+STAMP = "sweep-settings.json"
+
+
 class SweepError(ValueError):
     """The sweep's grid or options are invalid."""
 
@@ -234,7 +238,7 @@ class _FolderLock(FolderLock):
 
 def _prepare_out(out: Path, key: str, resume: bool, cases) -> tuple[set, list]:
     batch_dir = out / "batches"
-    stamp = out / "sweep-settings.json"
+    stamp = out / STAMP
     batch_dir.mkdir(parents=True, exist_ok=True)
     # a batch being written when the sweep was killed left its temporary, and
     # no later write has its (random) name: remove those of dead processes
@@ -301,7 +305,8 @@ def sweep(
         ``relax_status`` and reasons, and the numbers of :data:`NUMBERS`.
 
     Raises:
-        SweepError: a bad grid or option, or a resume that does not match.
+        SweepError: a bad grid or option, or a resume that does not match
+            (``out_dir`` missing or holding no sweep, or another sweep).
         FileExistsError: ``out_dir`` holds another sweep (without ``resume``).
     """
     out = renamed_keyword("sweep", "out", out, "out_dir", out_dir)
@@ -326,6 +331,14 @@ def sweep(
     out = Path(out)
     if out.exists() and not out.is_dir():
         msg = f"out_dir={str(out)!r} exists and is not a folder"
+        raise SweepError(msg)
+    if resume and not (out / STAMP).is_file():
+        # was a new sweep, in silence, in a folder that did not exist
+        why = "does not exist" if not out.exists() else f"holds no sweep ({STAMP})"
+        msg = (
+            f"resume: out_dir={str(out)!r} {why}: nothing to resume; leave out "
+            "resume (--resume) to start a sweep there"
+        )
         raise SweepError(msg)
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)

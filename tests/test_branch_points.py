@@ -4,6 +4,7 @@ largest step leaves room for the points allowed."""
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 from conftest import one_line
@@ -29,7 +30,9 @@ def test_a_few_points_allowed_reach_the_end_of_a_fold_free_branch():
 def test_max_points_refused_before_any_solve(bad):
     # was a BranchError "max_points reached" after a start solve (0, 1, -1,
     # 2.5) or a TypeError from a comparison ("3")
-    with pytest.raises(ValueError, match=rf"max_points={bad!r} must be an integer"):
+    # (the one message of a bad value: "branch: max_points=... is not allowed")
+    match = rf"^branch: max_points={re.escape(repr(bad))} is not allowed: must be an integer"
+    with pytest.raises(ValueError, match=match):
         branch(granpde.Params(), "alpha_deg", 21.0, max_points=bad)
 
 
@@ -38,7 +41,10 @@ def test_max_points_refused_by_the_command_with_exit_2(tmp_path, capsys):
     args += ["--out", str(tmp_path / "out")]
     assert main(args) == 2
     line = one_line(capsys.readouterr().err)
-    assert line == "granpde branch: error: max_points=0 must be an integer >= 2"
+    assert line == (
+        "granpde branch: error: branch: max_points=0 is not allowed: must be an "
+        "integer in [2, 100000]"
+    )
     assert not (tmp_path / "out").exists()  # refused before any file
 
 

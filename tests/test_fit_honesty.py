@@ -205,8 +205,8 @@ def test_cli_bad_n_exits_2_naming_it(tmp_path, noisy, capsys, n):
     ("options", "error", "match"),
     [
         ({"starts": 1_000_000}, ValueError, f"starts=1000000 .*\\[1, {MAX_STARTS}\\]"),
-        ({"starts": 2.7}, TypeError, "starts=2.7 must be an integer"),
-        ({"starts": "3"}, TypeError, "starts='3' must be an integer"),
+        ({"starts": 2.7}, TypeError, "starts=2.7 is not allowed: must be an integer"),
+        ({"starts": "3"}, TypeError, "starts='3' is not allowed: must be an integer"),
         ({"starts": 0}, ValueError, "starts=0"),
         ({"rcond": math.nan}, ValueError, "rcond=nan"),
         ({"rcond": 2.0}, ValueError, r"rcond=2.0 .*\(0, 1\)"),
