@@ -394,10 +394,10 @@ def _grid_cells(name: str, n) -> RelaxSettings:
         return RelaxSettings(n=n)
     except SettingsError as err:
         msg = (
-            f"{name}={n!r} is not allowed: must be {err.allowed} "
+            f"branch: {name}={n!r} is not allowed: must be {err.allowed} "
             "(cells of a finite-volume grid)"
         )
-        raise SettingsError(msg, name=name, value=n, allowed=err.allowed) from None
+        raise type(err)(msg, name=name, value=n, allowed=err.allowed) from None
 
 
 def _ignored(method: str, **options) -> None:

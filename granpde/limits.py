@@ -85,7 +85,7 @@ MAX_BRANCH_POINTS = 100_000
 BRANCH_TIME = 30.0
 #: the largest request granpde starts, whatever the machine has free (a
 #: request above it is a typing error or needs a bigger machine on purpose)
-MAX_BYTES = 64 * 2**30
+MAX_BYTES = 64e9
 
 
 def fail(name: str, value: Any, allowed: str, owner: str | None = None, *, kind=False):
@@ -212,11 +212,12 @@ LU_CELL_BYTES = 60_000
 #: 294 more modes at n = 2000 (7.6 bytes an entry); 48 is the margin
 MODE_ENTRY_BYTES = 48
 #: one cell of a relaxation (its state, banded Jacobian and work arrays):
-#: measured 1 kB/cell at n = 200000 (ptc); 2 kB is the margin
-RELAX_CELL_BYTES = 2_000
-#: one stored frame of one cell (U and phi in float64, the trajectory and
-#: its Dataset and NetCDF copies): 16 bytes of data; 64 is the margin
-FRAME_CELL_BYTES = 64
+#: measured 0.5 kB a cell at n = 200000 (ptc); 1 kB is the margin
+RELAX_CELL_BYTES = 1_000
+#: one stored value of a frame (U or phi at a cell, float64, in the
+#: trajectory and its Dataset and NetCDF copies): measured 222 MB for 331
+#: frames at n = 20000 (17 bytes a value); 32 is the margin
+FRAME_CELL_BYTES = 32
 #: one value of a branch's stored profiles (U and phi at ``points`` y for
 #: each of ``max_points`` points, in the rows, the Dataset, its NetCDF bytes
 #: and the figure): measured 73 MB for 6e6 values (points = 100000, 30
@@ -374,7 +375,7 @@ def check_branch(points: Any, max_points: Any, cells: int) -> tuple[int, int]:
     max_points = integer("max_points", max_points, 2, MAX_BRANCH_POINTS, "branch")
     what = f"points={points} x max_points={max_points}"
     if cells:
-        what += f", {cells} cells"
+        what += f" with grids of {cells} cells"
     check_request("branch", what, points=points, max_points=max_points, cells=cells)
     return points, max_points
 
@@ -383,5 +384,5 @@ def _size(nbytes: float) -> str:
     """Bytes as the messages write them: 820 MB, 3.2 GB, 1.1 TB."""
     for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
         if nbytes >= scale:
-            return f"{nbytes / scale:.2g} {unit}"
+            return f"{nbytes / scale:.3g} {unit}"
     return f"{nbytes:.0f} B"

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .executor import MAX_CASES
+from .limits import MAX_POINTS
 from .params import C_NORMAL, PARAM_INFO, ParameterWarning, Params
 from .settings import RelaxSettings, SettingsError, SteadySettings
 
@@ -44,9 +45,9 @@ SCENES_DIR = Path(__file__).resolve().parent / "scenes"
 SOLVERS = ("steady", "relax")
 #: longest scene name (it names a folder)
 MAX_NAME = 100
-#: most uniform points of the steady profiles (``[steady] points``): ten
-#: variables of 8 bytes each per point and case are held and written
-MAX_POINTS = 100_000
+# most uniform points of the steady profiles (``[steady] points``): ten
+# variables of 8 bytes each per point and case are held and written
+# (limits.MAX_POINTS, the limit of branch points too)
 
 
 class SceneError(ValueError):

@@ -362,7 +362,7 @@ def stability(
         raise TypeError(msg)
     s = _ptc_settings(settings)
     if n is not None:
-        s = s.replace(n=n)
+        s = s.replace(n=RelaxSettings.check_field("n", n, "stability"))
     check_convergence = flag("check_convergence", check_convergence, "stability")
     modes = check_stability(s.n, modes, check_convergence)
     coef = disc.coefficients(p, s.mobility)

@@ -31,7 +31,8 @@ def test_max_points_refused_before_any_solve(bad):
     # was a BranchError "max_points reached" after a start solve (0, 1, -1,
     # 2.5) or a TypeError from a comparison ("3")
     # (the one message of a bad value: "branch: max_points=... is not allowed")
-    match = rf"^branch: max_points={re.escape(repr(bad))} is not allowed: must be an integer"
+    value = re.escape(repr(bad))
+    match = rf"^branch: max_points={value} is not allowed: must be an integer"
     with pytest.raises(ValueError, match=match):
         branch(granpde.Params(), "alpha_deg", 21.0, max_points=bad)
 

@@ -78,10 +78,14 @@ class _CountingProblem:
 @pytest.mark.parametrize("bad", [2, 1.5, 0])
 def test_bad_grid_sizes_are_branch_arguments_checked_before_any_solve(bad):
     problem = _CountingProblem()
-    with pytest.raises(SettingsError, match=rf"^stability_n={bad} is not allowed"):
+    with pytest.raises(
+        SettingsError, match=rf"^branch: stability_n={bad} is not allowed"
+    ):
         branch(granpde.Params(), "alpha_deg", 30.0, method=problem, stability_n=bad)
     assert problem.calls == 0  # growth rates come last, their grid is checked first
-    with pytest.raises(SettingsError, match=rf"^n={bad} is not allowed") as info:
+    with pytest.raises(
+        SettingsError, match=rf"^branch: n={bad} is not allowed"
+    ) as info:
         branch(granpde.Params(), "alpha_deg", 30.0, method="finite-volume", n=bad)
     assert "RelaxSettings" not in str(info.value)
     assert (info.value.name, info.value.value) == ("n", bad)
@@ -91,7 +95,9 @@ def test_bad_grid_size_on_the_command_line(tmp_path, capsys):
     out = tmp_path / "out"
     args = ["branch", "--name", "alpha_deg", "--stop", "30", "--out", str(out)]
     assert main([*args, "--method", "finite-volume", "--n", "2"]) == 2
-    one_line(capsys.readouterr().err, "granpde branch: error: n=2 is not allowed")
+    one_line(
+        capsys.readouterr().err, "granpde branch: error: branch: n=2 is not allowed"
+    )
     assert main([*args, "--stability_n", "3"]) == 2
     one_line(capsys.readouterr().err, "stability_n=3", "[4, 1000000]")
     assert not out.exists()

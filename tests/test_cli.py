@@ -11,7 +11,7 @@ import pytest
 import xarray as xr
 
 from granpde import Params
-from granpde.cli import main
+from granpde.cli import main, make_parser
 
 
 def test_steady_writes_netcdf_and_prints_summary(tmp_path, capsys):
@@ -91,3 +91,37 @@ def test_help_lists_every_parameter_with_default(capsys):
     for name in defaults:
         assert f"--{name}" in text
     assert "default 0.68" in text  # phi_c
+
+
+@pytest.mark.parametrize(
+    ("args", "name", "value"),
+    [
+        (["branch", "--name", "G", "--stop", "3", "--points", "1e3"], "points", 1000),
+        (
+            ["branch", "--name", "G", "--stop", "3", "--max_points", "1e3"],
+            "max_points",
+            1000,
+        ),
+        (["branch", "--name", "G", "--stop", "3", "--n", "1e3"], "n", 1000),
+        (
+            ["branch", "--name", "G", "--stop", "3", "--stability_n", "1e3"],
+            "stability_n",
+            1000,
+        ),
+        (["stability", "--modes", "1e1"], "modes", 10),
+        (["stability", "--modes", "12.0"], "modes", 12),
+    ],
+)
+def test_every_integer_option_takes_integral_floats(args, name, value):
+    # branch's and stability's options used type=int: "invalid int value:
+    # '1e3'", where relax, steady and fit took it (one parser now)
+    got = getattr(make_parser().parse_args(args), name)
+    assert got == value and type(got) is int
+
+
+@pytest.mark.parametrize("text", ["1.5", "1e400", "nan", "x"])
+def test_integer_options_refuse_what_is_not_an_integer(capsys, text):
+    with pytest.raises(SystemExit) as info:
+        make_parser().parse_args(["stability", "--modes", text])
+    assert info.value.code == 2
+    assert "is not an integer" in capsys.readouterr().err

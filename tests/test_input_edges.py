@@ -342,3 +342,66 @@ def test_sensitivity_cli_zero_angle_no_warnings_no_nan(tmp_path, capsys):
     with xr.open_dataset(Path(tmp_path) / "sensitivity.nc") as ds:
         for name in ds.data_vars:
             assert np.all(np.isfinite(ds[name].values)), name
+
+
+#: the same wrong value given to every function that takes the quantity
+_SAME_BAD_N = [
+    ("RelaxSettings", lambda v: RelaxSettings(n=v), "n"),
+    ("sensitivity", lambda v: granpde.sensitivity(n=v), "n"),
+    ("stability", lambda v: granpde.stability(n=v), "n"),
+    ("branch", lambda v: granpde.branch(None, "G", 3.0, stability_n=v), "stability_n"),
+    ("branch", lambda v: granpde.branch(None, "G", 3.0, points=v), "points"),
+    ("branch", lambda v: granpde.branch(None, "G", 3.0, max_points=v), "max_points"),
+    ("stability", lambda v: granpde.stability(modes=v), "modes"),
+]
+
+
+@pytest.mark.parametrize(("owner", "call", "name"), _SAME_BAD_N)
+@pytest.mark.parametrize("bad", [None, True, "30", 2.5])
+def test_one_wrong_value_is_one_error_everywhere(owner, call, name, bad):
+    if bad is None and name in ("n", "stability_n") and owner != "RelaxSettings":
+        pytest.skip("None means the default n here (no growth rates: stability_n)")
+    # stability(modes=True) gave 1 mode; branch(stability_n=128.0) raised a
+    # raw TypeError after the whole branch; fit(free=None) a raw TypeError
+    with pytest.raises(granpde.SettingsTypeError) as info:
+        call(bad)
+    text = str(info.value)
+    assert f"{name}={bad!r} is not allowed: must be an integer" in text
+    assert text.startswith(f"{owner}: {name}={bad!r} is not allowed: ")
+
+
+@pytest.mark.parametrize("bad", [True, "30", None, [30.0]])
+def test_branch_stop_must_be_a_number(bad):
+    # stop=True branched to 1.0 and stop="30" was accepted
+    with pytest.raises(
+        granpde.SettingsTypeError, match=r"^branch: stop=.* is not allowed"
+    ):
+        granpde.branch(None, "alpha_deg", bad)
+
+
+def test_branch_stop_must_lie_in_the_parameters_range():
+    # --name k --stop 1e300 gave 16 overflow warnings and exit 0
+    with pytest.raises(
+        SettingsError,
+        match=r"stop=1e\+300 is not allowed: must be a real number in \[0, 1e\+15\] "
+        "for k",
+    ):
+        granpde.branch(None, "k", 1e300)
+    with pytest.raises(SettingsError, match=r"in \[0, 90\] for alpha_deg"):
+        granpde.branch(None, "alpha_deg", 91.0)
+
+
+def test_integral_floats_are_integers_for_branch_too():
+    ds = granpde.branch(
+        None, "alpha_deg", 21.0, stability_n=16.0, points=11.0, max_points=20.0
+    )
+    assert ds.sizes["y"] == 11 and np.isfinite(ds["growth_rate"]).all()
+
+
+@pytest.mark.parametrize("bad", [None, 3, {"B31": 1}])
+def test_fit_free_must_be_names(bad):
+    with pytest.raises(
+        granpde.SettingsTypeError,
+        match=r"^free=.* is not allowed: must be parameter names",
+    ):
+        granpde.fit(xr.Dataset(), bad)

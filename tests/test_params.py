@@ -201,3 +201,27 @@ def test_parameter_warning_points_at_the_callers_line():
 def test_infinite_normal_stress_combination_blames_M1():
     with pytest.raises(ValueError, match=r"M1=1e\+308.*2 M1 \+ M2 = inf"):
         Params(M1=1e308)
+
+
+def test_numpy_zero_dimensional_arrays_are_numbers_as_the_settings_take_them():
+    # Params refused np.array(2.0), which RelaxSettings(mobility=...) takes
+    import numpy as np
+
+    from granpde import RelaxSettings
+
+    assert Params(B31=np.array(2.0), G=np.array(3)).B31 == 2.0
+    assert RelaxSettings(mobility=np.array(2.0)).mobility == 2.0
+    for bad in (np.array([2.0]), None, True, "2"):
+        with pytest.raises(
+            TypeError, match=r"^Params: B31=.* is not allowed: must be a real number"
+        ):
+            Params(B31=bad)
+
+
+def test_a_bad_value_is_a_settings_error_like_a_bad_setting():
+    from granpde import SettingsError
+
+    with pytest.raises(SettingsError, match="parameter Br=1 is out of range"):
+        Params(Br=1.0)
+    with pytest.raises(SettingsError, match=r"^Params: G=inf is not allowed"):
+        Params(G=math.inf)

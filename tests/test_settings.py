@@ -121,3 +121,33 @@ def test_settings_as_attrs_and_dict_round_trip():
     assert again == s
     attrs = s.attrs()
     assert all(v is not None and not isinstance(v, bool) for v in attrs.values())
+
+
+@pytest.mark.parametrize(
+    ("cls", "name", "allowed"),
+    [
+        (RelaxSettings, "n", "an integer in [4, 1000000]"),
+        (RelaxSettings, "tol", "a real number, in (0, 1)"),
+        (RelaxSettings, "mobility", "a real number, positive and finite"),
+        (RelaxSettings, "keep_trajectory", "true or false"),
+        (SteadySettings, "continuation", "true or false"),
+        (SteadySettings, "max_nodes", "an integer, in [41, 1e7]"),
+    ],
+)
+def test_none_is_refused_where_it_does_not_mean_the_default(cls, name, allowed):
+    # RelaxSettings(n=None), tol=None and mobility=None were accepted and
+    # failed later in numba; SteadySettings(continuation=None) turned
+    # continuation off in silence
+    with pytest.raises(granpde.SettingsTypeError) as info:
+        cls(**{name: None})
+    assert isinstance(info.value, TypeError) and isinstance(info.value, SettingsError)
+    assert str(info.value) == (
+        f"{cls.__name__}: {name}=None is not allowed: must be {allowed}"
+    )
+
+
+def test_none_still_means_the_default_where_the_default_depends_on_the_method():
+    assert SteadySettings(tol=None).tol == SteadySettings.TOL["collocation"]
+    assert SteadySettings(method="bvp", tol=None).tol == SteadySettings.TOL["bvp"]
+    assert RelaxSettings(method=None).resolved_method == "ros2"
+    assert RelaxSettings(method="ptc", secant=None).secant == 0.5

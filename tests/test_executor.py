@@ -1,0 +1,67 @@
+"""granpde.executor: repeated worker deaths are the environment failing
+(issue 24, item 10). The cluster is a stand-in: a client whose every task
+ends in Dask's ``KilledWorker``, as after its workers died ``allowed-failures
++ 1`` times (killing real workers five times took minutes)."""
+
+from __future__ import annotations
+
+import distributed
+import pytest
+from conftest import one_line, write_scene
+
+from granpde.cli import main
+from granpde.executor import Executor, ExecutorError
+
+
+class _Worker:
+    address = "tcp://127.0.0.1:40001"
+
+
+class _DeadFuture:
+    def result(self):
+        raise distributed.KilledWorker("run_batch-8f3a", _Worker(), 3)
+
+
+class _DyingClient:
+    """A client whose tasks all end in KilledWorker."""
+
+    def scheduler_info(self):
+        return {"workers": {"tcp://127.0.0.1:40001": {}}}
+
+    def run(self, func):
+        return {}
+
+    def map(self, func, batches, **kwargs):
+        return [_DeadFuture() for _ in batches]
+
+
+@pytest.fixture
+def dying(monkeypatch):
+    monkeypatch.setattr(
+        Executor, "_client", lambda self: (_DyingClient(), lambda interrupted: None)
+    )
+    monkeypatch.setattr(distributed, "as_completed", iter)
+
+
+def test_killed_workers_are_an_executor_error_of_one_line(dying):
+    executor = Executor("tcp://127.0.0.1:40000", progress=False)
+    with pytest.raises(ExecutorError) as info:  # was KilledWorker itself
+        executor.map(len, [1, 2, 3], on_result=lambda result: None)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert "died running task 'run_batch-8f3a' (4 workers in turn" in msg
+    assert "tcp://127.0.0.1:40001" in msg
+    assert "Inspecting worker logs" not in msg  # not Dask's paragraph
+
+
+def test_killed_workers_end_a_sweep_with_exit_3_and_one_line(dying, tmp_path, capsys):
+    # was "internal error (KilledWorker ...)", exit 70, and Dask's paragraph
+    text = 'name = "dying"\nsolvers = ["relax"]\n[grid]\nG = [2.0, 2.5]\n'
+    scene = write_scene(tmp_path / "s.toml", text + "[relax]\nn = 64\n")
+    args = ["sweep", str(scene), "--scheduler", "tcp://127.0.0.1:40000", "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "out")]) == 3
+    one_line(
+        capsys.readouterr().err,
+        "granpde sweep: environment: the Dask workers died running task",
+        "out of memory or killed from outside",
+    )
