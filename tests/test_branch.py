@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from test_netcdf_cf import assert_cf_clean
 
 import granpde
 from granpde import discretization as disc
@@ -199,3 +200,93 @@ def test_collocation_branch_points_match_independent_solves():
         scale = float(ref["U"].max())
         assert np.max(np.abs(ds["U"].values[i] - ref["U"].values)) < 1e-8 * scale
         assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-8
+
+
+# -- issue 24, items 7 and 8: budgets, the physical range -------------------------
+class WideCircleInG(CircleInG):
+    """CircleInG whose phi = 0.5 + 0.8 z y leaves [0, 1] where |z| > 5/8."""
+
+    def profiles(self, z, y):
+        return z[0] * (1 - y**2), 0.5 + 0.8 * z[0] * y
+
+
+def test_points_outside_the_physical_range_are_marked_and_named(tmp_path):
+    # branch --name M2 --stop 1e4 --alpha_deg 80 exited 0 with 22 of 38
+    # points at phi > 1 and no word
+    p = granpde.Params(G=2.5)
+    with pytest.warns(granpde.PhysicalRangeWarning) as record:
+        ds = branch(p, "G", 5.0, method=WideCircleInG(), stability_n=None)
+    assert len(record) == 1  # once for the branch
+    z = ds["U"].sel(y=0.0).values
+    expected = np.abs(z) <= 5 / 8
+    assert 0 < expected.sum() < expected.size  # both kinds of point
+    np.testing.assert_array_equal(ds["physical"].values, expected.astype(np.int8))
+    assert ds.attrs["unphysical_points"] == int((~expected).sum())
+    attrs = ds["physical"].attrs
+    assert attrs["flag_meanings"] == "phi_outside_unit_interval phi_in_unit_interval"
+    assert list(attrs["flag_values"]) == [0, 1]
+    bad = np.flatnonzero(~expected)
+    msg = str(record[0].message)
+    assert f"phi leaves [0, 1] at {bad.size} of {z.size} points (points {bad[0]}" in msg
+    # the file keeps it, CF-clean
+    path = granpde.write_netcdf(ds, tmp_path / "branch.nc") or tmp_path / "branch.nc"
+    assert_cf_clean(path)
+
+
+def test_a_branch_within_the_physical_range_is_all_physical():
+    ds = branch(granpde.Params(G=2.5), "G", 5.0, method=CircleInG(), stability_n=None)
+    assert ds["physical"].values.all() and ds.attrs["unphysical_points"] == 0
+
+
+@pytest.mark.parametrize(
+    ("budget", "words"),
+    [({"max_time": 1e-3}, "time budget"), ({"max_memory": 1.0}, "memory budget")],
+)
+def test_a_spent_budget_ends_the_branch_with_its_points_and_the_reason(budget, words):
+    # --stop 1e4 in G ran for more than 14 min at 2.5 GB
+    with pytest.raises(BranchError, match=f"failed after 1 points.*{words}") as info:
+        branch(granpde.Params(), "alpha_deg", 80.0, stability_n=None, **budget)
+    part = info.value.partial
+    assert part.sizes["point"] == 1 and part.attrs["status"] == "failed"
+    assert part["alpha_deg"].values[0] == 20.0
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, "10", None])
+def test_budgets_must_be_positive_numbers(bad):
+    with pytest.raises(granpde.SettingsError, match=r"^branch: max_time="):
+        branch(granpde.Params(), "alpha_deg", 21.0, max_time=bad)
+
+
+def test_the_command_writes_the_points_of_a_spent_budget(tmp_path, capsys):
+    from conftest import one_line
+
+    from granpde.cli import main
+
+    out = tmp_path / "b"
+    args = ["branch", "--name", "alpha_deg", "--stop", "80", "--stability_n", "0"]
+    assert main([*args, "--max_time", "1e-3", "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    one_line(captured.err, "numerical failure", "its time budget was spent")
+    assert "wrote the branch up to the failure" in captured.out
+    assert (out / "branch.nc").is_file()
+
+
+@pytest.mark.slow
+def test_far_out_in_G_the_branch_ends_with_a_reason_not_a_crash():
+    # --stop 1e6 in G exited 70 (ZeroDivisionError in the compiled Newton
+    # from the fast part); now the failed steps shorten and the budget ends
+    # it with its points (measured: 38 points up to G = 14.3 in 40 s)
+    with pytest.raises(BranchError, match="budget") as info:
+        branch(granpde.Params(), "G", 1e6, stability_n=None, max_time=20.0)
+    assert info.value.partial.sizes["point"] > 5
+
+
+@pytest.mark.slow
+def test_the_compaction_branch_at_80_degrees_marks_its_unphysical_points():
+    # the issue's case: 22 of 38 points with phi > 1 (max 1.417), no word
+    p = granpde.Params(alpha_deg=80)
+    with pytest.warns(granpde.PhysicalRangeWarning, match=r"phi leaves \[0, 1\] at"):
+        ds = branch(p, "M2", 1e4, stability_n=None)
+    bad = ds["physical"].values == 0
+    assert bad.any() and (ds["phi"].values[bad].max(axis=1) > 1).all()
+    assert (ds["phi"].values[~bad] <= 1).all()

@@ -14,7 +14,7 @@ from test_netcdf_cf import assert_cf_clean
 import granpde
 from granpde import FitWarning, IdentifiabilityWarning, Params
 from granpde.cli import main
-from granpde.fit import interpolation_matrix
+from granpde.fit import interpolation_matrix, load_profile_data
 from granpde.sensitivity import steady_sensitivities
 
 N_CELLS = 128
@@ -273,3 +273,50 @@ def test_runaway_of_phi_c_with_Br_is_reported(noise):
             data, ["phi_c", "Br"], start, n=N_CELLS, bounds={"Br": (-50, None)}
         )
     assert r.at_bound == ("Br",)
+
+
+# -- the data checked as data (issue 24, item 13) ---------------------------------
+def _profile(**columns) -> xr.Dataset:
+    y = np.linspace(-1.0, 1.0, 11)
+    U = 0.1 * (1.0 - y**2)
+    values = {"U": U, "phi": np.full(y.size, 0.4), **columns}
+    return xr.Dataset({k: ("y", v) for k, v in values.items()}, coords={"y": y})
+
+
+def test_a_velocity_of_zero_everywhere_is_refused_as_data():
+    # was "overflow in divide" and scipy's "Residuals are not finite"
+    data = _profile(U=np.zeros(11))
+    with pytest.raises(ValueError, match="data: U is 0 at every point"):
+        granpde.fit(data, ["B31"], n=N_CELLS)
+
+
+def test_a_sigma_below_round_off_is_refused_naming_it():
+    # one U_sigma of 1e-300 gave six numpy warnings
+    sigma = np.full(11, 1e-3)
+    sigma[4] = 1e-300
+    with pytest.raises(
+        ValueError, match=r"U_sigma=1e-300 at index 4 \(y=-0.2\) is below"
+    ):
+        granpde.fit(_profile(U_sigma=sigma), ["B31"], n=N_CELLS)
+
+
+def test_phi_outside_the_unit_interval_is_named():
+    # phi data below 0 were accepted without a word
+    phi = np.full(11, 0.4)
+    phi[[2, 7]] = [-0.01, 1.2]
+    with pytest.warns(
+        FitWarning,
+        match=r"phi is outside \[0, 1\] at 2 of 11 points, first at index 2 "
+        r"\(y=-0.6, phi=-0.01\)",
+    ):
+        load_profile_data(_profile(phi=phi))
+
+
+def test_a_folder_is_not_a_data_file(tmp_path, capsys):
+    # `granpde fit .` said "data file '.' does not exist"
+    with pytest.raises(IsADirectoryError, match="is a folder, not a file"):
+        granpde.fit(tmp_path, ["B31"], n=N_CELLS)
+    assert (
+        main(["fit", str(tmp_path), "--free", "B31", "--out", str(tmp_path / "o")]) == 2
+    )
+    assert "is a folder, not a file" in capsys.readouterr().err

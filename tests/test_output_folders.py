@@ -48,3 +48,45 @@ def test_a_refused_command_leaves_no_default_folder(tmp_path, monkeypatch, comma
     }[command]
     assert main(argv) == 2  # bad input, after the default runs/out/... was made
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_steady_removes_the_folders_of_its_out(tmp_path, capsys):
+    # a failed `steady --out a/b/s.nc` left the empty folders a/b
+    out = tmp_path / "a" / "b" / "s.nc"
+    args = ["steady", "--S", "3000", "--max_nodes", "41", "--out", str(out)]
+    assert main(args) == 1  # the node limit: a numerical failure
+    assert "max_nodes=41" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_command_keeps_the_folders_it_found(tmp_path, capsys):
+    (tmp_path / "a").mkdir()
+    args = ["steady", "--S", "3000", "--max_nodes", "41"]
+    assert main([*args, "--out", str(tmp_path / "a" / "b" / "s.nc")]) == 1
+    capsys.readouterr()
+    assert [p.name for p in tmp_path.iterdir()] == ["a"]
+    assert list((tmp_path / "a").iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["fit", "data.csv", "--free", "B31"],
+        ["sensitivity"],
+        ["stability"],
+        ["branch", "--name", "G", "--stop", "3"],
+        ["steady"],
+        ["relax"],
+        ["sweep", "fig5"],
+        ["run", "quickstart"],
+    ],
+    ids=lambda args: args[0],
+)
+def test_an_empty_out_is_refused_by_every_command(tmp_path, monkeypatch, capsys, args):
+    # fit --out '' wrote into the working folder, steady --out '' was refused
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "data.csv").write_text("y,U\n0,0.1\n")
+    assert main([*args, "--out", ""]) == 2
+    err = capsys.readouterr().err
+    assert f"granpde {args[0]}: error: --out '' is empty: give a " in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data.csv"]

@@ -336,3 +336,16 @@ def test_killed_worker_loses_no_finished_case(client, tmp_path):
     assert len(now) == 2 and victim not in now.values()  # the replacement
     functions = client.run(lambda: __import__("granpde.sweeps").sweeps.run_batch)
     assert not any(hasattr(f, "__wrapped__") for f in functions.values())
+
+
+def test_resume_refuses_a_folder_without_a_sweep(tmp_path):
+    # --resume on a folder that does not exist started a new sweep in silence
+    grid = {"alpha_deg": [10.0, 20.0]}
+    missing = tmp_path / "nope"
+    with pytest.raises(SweepError, match=r"out_dir=.*nope' does not exist"):
+        sweep(grid=grid, executor=SYNC, out_dir=missing, resume=True)
+    assert not missing.exists()
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SweepError, match=r"holds no sweep \(sweep-settings.json\)"):
+        sweep(grid=grid, executor=SYNC, out_dir=tmp_path / "empty", resume=True)
+    assert list((tmp_path / "empty").iterdir()) == []
