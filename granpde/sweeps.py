@@ -332,9 +332,13 @@ def sweep(
     if out.exists() and not out.is_dir():
         msg = f"out_dir={str(out)!r} exists and is not a folder"
         raise SweepError(msg)
-    if resume and not (out / STAMP).is_file():
+    if resume and not _holds_sweep(out):
         # was a new sweep, in silence, in a folder that did not exist
-        why = "does not exist" if not out.exists() else f"holds no sweep ({STAMP})"
+        why = (
+            "does not exist"
+            if not out.exists()
+            else f"holds no sweep (no {STAMP}, no batches)"
+        )
         msg = (
             f"resume: out_dir={str(out)!r} {why}: nothing to resume; leave out "
             "resume (--resume) to start a sweep there"
@@ -350,6 +354,12 @@ def sweep(
         if created and not any((out / "batches").glob("*.nc")):
             shutil.rmtree(out, ignore_errors=True)  # nothing was computed
         raise
+
+
+def _holds_sweep(out: Path) -> bool:
+    """Whether ``out`` holds a sweep to resume: its stamp, or stored batches
+    (whose cases are checked one by one)."""
+    return (out / STAMP).is_file() or any((out / "batches").glob("batch-*.nc"))
 
 
 def _grid_size(grid) -> int:

@@ -346,6 +346,8 @@ def test_resume_refuses_a_folder_without_a_sweep(tmp_path):
         sweep(grid=grid, executor=SYNC, out_dir=missing, resume=True)
     assert not missing.exists()
     (tmp_path / "empty").mkdir()
-    with pytest.raises(SweepError, match=r"holds no sweep \(sweep-settings.json\)"):
+    with pytest.raises(
+        SweepError, match=r"holds no sweep \(no sweep-settings.json, no batches\)"
+    ):
         sweep(grid=grid, executor=SYNC, out_dir=tmp_path / "empty", resume=True)
     assert list((tmp_path / "empty").iterdir()) == []
