@@ -42,7 +42,13 @@ from typing import Any
 from .errors import NumericalError
 from .executor import MAX_CASES, ExecutorError
 from .files import recording_command
-from .limits import BRANCH_TIME, check_branch, check_relax, check_stability
+from .limits import (
+    BRANCH_TIME,
+    check_branch,
+    check_relax,
+    check_request,
+    check_stability,
+)
 from .params import C_NORMAL, PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
 
@@ -498,7 +504,17 @@ def _calibration_outputs(
     return OutputSet(out_dir, list(names), overwrite, owner=owner)
 
 
+def _check_cells(kind: str, args) -> None:
+    """``--n`` of ``sensitivity`` or ``fit`` against the memory before the
+    solver's imports: refused at once (the functions check it again, with
+    the data's rows for fit)."""
+    n = RelaxSettings().n if args.n is None else args.n
+    n = RelaxSettings.check_field("n", n, kind)
+    check_request(kind, f"n={n}", n=n, names=12, free=1, rows=0)
+
+
 def _cmd_sensitivity(args) -> int:
+    _check_cells("sensitivity", args)
     names = ["sensitivity.nc", "sensitivity.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "sensitivity") as out:
         return _sensitivity(args, out)
@@ -531,6 +547,7 @@ def _sensitivity(args, outputs) -> int:
 
 
 def _cmd_fit(args) -> int:
+    _check_cells("fit", args)
     names = ["fit.json", "fit.nc", "fit.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "fit") as outputs:
         return _fit(args, outputs)

@@ -26,6 +26,8 @@ from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any
 
+from .limits import STUDY_FRACTION, check_request
+
 __all__ = ["Executor", "ExecutorError", "MAX_BATCH", "MAX_CASES"]
 
 #: largest batch: results are stored per batch, so this bounds the work lost
@@ -41,7 +43,7 @@ KILL_AFTER = 0.5
 #: longest time Ctrl-C is ignored while the worker processes are created
 SPAWN_WAIT = 10.0
 #: share of the available memory the results of a study may take
-MEMORY_SHARE = 0.5
+MEMORY_SHARE = STUDY_FRACTION
 
 
 class ExecutorError(RuntimeError):
@@ -125,8 +127,9 @@ class Executor:
 
         Raises:
             ValueError: more cases than ``max_cases``, or results estimated to
-                need more than half of the available memory; the message gives
-                the numbers.
+                need more than half of the available memory (a
+                :class:`~granpde.limits.SettingsError`); the message gives the
+                numbers.
         """
         need = cases * bytes_per_case
         if cases > self.max_cases:
@@ -136,14 +139,14 @@ class Executor:
                 "max_cases (--max_cases) on purpose"
             )
             raise ValueError(msg)
-        available = _available_memory()
-        if available is not None and need > MEMORY_SHARE * available:
-            msg = (
-                f"{cases} cases need about {need / 2**30:.1f} GiB of results, more "
-                f"than half of the {available / 2**30:.1f} GiB available; split "
-                "the study or lower n"
-            )
-            raise ValueError(msg)
+        # the one memory check of granpde (limits.check_request), at
+        # MEMORY_SHARE (limits.STUDY_FRACTION) of the memory available
+        check_request(
+            "study",
+            f"{cases} cases (results: split the study or lower n)",
+            cases=cases,
+            case_bytes=bytes_per_case,
+        )
 
     def batches(self, items: Sequence, n_workers: int) -> list[list]:
         """``items`` split into batches (about four per worker)."""
@@ -444,11 +447,3 @@ def _scheduler_ok(scheduler: Any) -> bool:
     except ImportError:  # pragma: no cover - distributed is a dependency
         return False
     return isinstance(scheduler, Client)
-
-
-def _available_memory() -> int | None:
-    try:
-        import psutil
-    except ImportError:  # pragma: no cover - a dependency of distributed
-        return None
-    return int(psutil.virtual_memory().available)

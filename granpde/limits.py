@@ -233,6 +233,9 @@ ROW_BYTES = 200
 #: fraction of the available memory a request may take (the rest: the
 #: interpreter's baseline, other processes, the estimate's error)
 AVAILABLE_FRACTION = 0.8
+#: the fraction for the results of a study (``kind="study"``), which are held
+#: in the client while the workers compute beside it
+STUDY_FRACTION = 0.5
 
 
 def request_bytes(kind: str, **sizes: Any) -> float:
@@ -241,9 +244,11 @@ def request_bytes(kind: str, **sizes: Any) -> float:
     Args:
         kind: ``"stability"`` (``n``, ``modes``, ``check_2n``), ``"relax"``
             (``n``, ``frames``), ``"sensitivity"`` (``n``, ``names``),
-            ``"fit"`` (``n``, ``rows``, ``free``) or ``"branch"``
+            ``"fit"`` (``n``, ``rows``, ``free``), ``"branch"``
             (``points``, ``max_points``, ``cells``: the growth rates' or the
-            finite-volume grid, 0 if none).
+            finite-volume grid, 0 if none) or ``"study"`` (``cases``,
+            ``case_bytes``: a sweep's results, by the study's own estimate
+            per case).
         sizes: the sizes of the request.
     """
     g = sizes.get
@@ -260,6 +265,8 @@ def request_bytes(kind: str, **sizes: Any) -> float:
         return _lu(n, SENSITIVITY_BYTES) * max(1, free) / 12 + ROW_BYTES * rows * (
             1 + free
         )
+    if kind == "study":  # a sweep's or stress run's results, held at once
+        return float(g("cases")) * float(g("case_bytes"))
     if kind == "branch":
         profiles = POINT_VALUE_BYTES * 2 * g("points") * g("max_points")
         cells = g("cells", 0)
@@ -306,9 +313,10 @@ def check_request(kind: str, what: str, **sizes: Any) -> float:
         limit = f"granpde's limit of {_size(MAX_BYTES)} (limits.MAX_BYTES)"
     else:
         free = available_bytes()
-        if need <= AVAILABLE_FRACTION * free:
+        share = STUDY_FRACTION if kind == "study" else AVAILABLE_FRACTION
+        if need <= share * free:
             return need
-        limit = f"{AVAILABLE_FRACTION:.0%} of the {_size(free)} of memory available now"
+        limit = f"{share:.0%} of the {_size(free)} of memory available now"
     msg = (
         f"{kind}: {what} would need about {_size(need)} of memory, more than "
         f"{limit}; choose smaller sizes"
