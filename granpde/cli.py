@@ -1016,7 +1016,7 @@ def _exit_status(err: BaseException) -> tuple[int, str]:
         return EXIT_NUMERICAL, "numerical failure"
     if isinstance(err, KeyboardInterrupt):
         return EXIT_INTERRUPTED, "interrupted"
-    if isinstance(err, (ExecutorError, MemoryError)):
+    if isinstance(err, (ExecutorError, MemoryError)) or _killed_worker(err):
         return EXIT_ENVIRONMENT, "environment"
     if isinstance(err, OSError) and err.errno in (errno.ENOMEM, errno.ENOSPC):
         return EXIT_ENVIRONMENT, "environment"
@@ -1025,7 +1025,19 @@ def _exit_status(err: BaseException) -> tuple[int, str]:
     return EXIT_INTERNAL, f"internal error ({type(err).__name__}; --debug shows where)"
 
 
+def _killed_worker(err: BaseException) -> bool:
+    """Dask's ``KilledWorker`` (its workers died running a task again and
+    again), wherever it was not turned into an ExecutorError: known by its
+    class, without importing distributed."""
+    kind = type(err)
+    return kind.__name__ == "KilledWorker" and kind.__module__.startswith("distributed")
+
+
 def _message(err: BaseException) -> str:
+    if _killed_worker(err):
+        from .executor import _killed
+
+        return _killed(err)  # one line, not Dask's paragraph
     if isinstance(err, OSError) and err.filename is not None and err.strerror:
         return f"{err.filename}: {err.strerror}"
     return str(err) or type(err).__name__
