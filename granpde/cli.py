@@ -45,6 +45,13 @@ from .errors import NumericalError
 from .executor import MAX_CASES, ExecutorError
 from .files import recording_command
 from .interrupt import exit_status, signal_name, terminate_as_interrupt
+from .limits import (
+    BRANCH_TIME,
+    check_branch,
+    check_relax,
+    check_request,
+    check_stability,
+)
 from .params import C_NORMAL, PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
 
@@ -254,10 +261,12 @@ def _cmd_steady(args) -> int:
 
 
 def _cmd_relax(args) -> int:
-    from .relax import relax
-
     p = _params(args)
     settings = _settings(args, RelaxSettings)
+    # before the solver's imports: refused at once (relax checks it again)
+    check_relax(settings.n, settings.max_frames if settings.keep_trajectory else 1)
+    from .relax import relax
+
     _check_out(args.out, args.overwrite)
     ds = relax(
         p,
@@ -509,7 +518,17 @@ def _calibration_outputs(
     return OutputSet(out_dir, list(names), overwrite, owner=owner)
 
 
+def _check_cells(kind: str, args) -> None:
+    """``--n`` of ``sensitivity`` or ``fit`` against the memory before the
+    solver's imports: refused at once (the functions check it again, with
+    the data's rows for fit)."""
+    n = RelaxSettings().n if args.n is None else args.n
+    n = RelaxSettings.check_field("n", n, kind)
+    check_request(kind, f"n={n}", n=n, names=12, free=1, rows=0)
+
+
 def _cmd_sensitivity(args) -> int:
+    _check_cells("sensitivity", args)
     names = ["sensitivity.nc", "sensitivity.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "sensitivity") as out:
         return _sensitivity(args, out)
@@ -542,6 +561,7 @@ def _sensitivity(args, outputs) -> int:
 
 
 def _cmd_fit(args) -> int:
+    _check_cells("fit", args)
     names = ["fit.json", "fit.nc", "fit.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "fit") as outputs:
         return _fit(args, outputs)
@@ -752,12 +772,15 @@ def _add_study_parsers(sub) -> None:
 
 # -- stability and branches ------------------------------------------------------
 def _cmd_stability(args) -> int:
+    p = _params(args)
+    settings = _settings(args, RelaxSettings, method="ptc", keep_trajectory=False)
+    # the sizes before the solver's imports: refused at once (stability
+    # checks them again, for Python's callers)
+    check_stability(settings.n, args.modes, True)
     from .plotting import plot_stability
     from .stability import stability
     from .storage import netcdf_bytes
 
-    p = _params(args)
-    settings = _settings(args, RelaxSettings, method="ptc", keep_trajectory=False)
     names = ["stability.nc", "stability.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "stability") as out:
         ds = stability(p, settings=settings, modes=args.modes)
@@ -787,13 +810,19 @@ def _cmd_stability(args) -> int:
 
 
 def _cmd_branch(args) -> int:
+    p = _params(args)
+    # the sizes before the solver's imports: refused at once (branch checks
+    # them again, for Python's callers)
+    cells = args.stability_n or 0
+    if args.method == "finite-volume":
+        cells = max(cells, 256 if args.n is None else args.n)
+    check_branch(args.points, args.max_points, cells)
     import numpy as np
 
     from .branch import BranchError, branch
     from .plotting import plot_branch
     from .storage import netcdf_bytes
 
-    p = _params(args)
     names = ["branch.nc", "branch.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "branch") as out:
 
@@ -812,6 +841,8 @@ def _cmd_branch(args) -> int:
                 stability_n=None if args.stability_n == 0 else args.stability_n,
                 points=args.points,
                 max_points=args.max_points,
+                max_time=args.max_time,
+                max_memory=args.max_memory,
             )
         except BranchError as err:
             if err.partial is not None and err.partial.sizes["point"]:
@@ -830,6 +861,8 @@ def _cmd_branch(args) -> int:
     for i in range(ds.sizes["point"]):
         g = f"{rate[i]:11.5g}" if rate is not None else "          -"
         mark = "  fold after this point" if bool(ds["fold"][i]) else ""
+        if not bool(ds["physical"][i]):
+            mark += "  phi outside [0, 1]"
         print(
             f"  {float(ds[name][i]):10.5g}  {float(ds['peak_U'][i]):10.5g}  "
             f"{float(ds['phi_bottom'][i]):10.5g}  {float(ds['phi_top'][i]):10.5g}  "
@@ -857,7 +890,10 @@ def _add_stability_parsers(sub) -> None:
             help=RelaxSettings.help(name),
         )
     sb.add_argument(
-        "--modes", type=int, default=6, help="number of eigenvalues, slowest first (6)"
+        "--modes",
+        type=_integer,
+        default=6,
+        help="number of eigenvalues, slowest first (6)",
     )
     sb.add_argument("--out", default="runs/out/stability", help="output folder")
     sb.add_argument("--overwrite", action="store_true", help="replace outputs")
@@ -879,19 +915,38 @@ def _add_stability_parsers(sub) -> None:
     )
     br.add_argument(
         "--n",
-        type=int,
+        type=_integer,
         default=None,
         help="cells of --method finite-volume (256; a warning with another method)",
     )
     br.add_argument(
         "--stability_n",
-        type=int,
+        type=_integer,
         default=128,
         help="cells of the growth-rate grid (128; 0: no growth rates)",
     )
-    br.add_argument("--points", type=int, default=201, help="profile points (201)")
+    br.add_argument("--points", type=_integer, default=201, help="profile points (201)")
     br.add_argument(
-        "--max_points", type=int, default=200, help="most points on the branch (200)"
+        "--max_points",
+        type=_integer,
+        default=200,
+        help="most points on the branch (200)",
+    )
+    br.add_argument(
+        "--max_time",
+        type=float,
+        default=BRANCH_TIME,
+        metavar="SECONDS",
+        help=f"time budget: the branch ends where it is spent, with its points so "
+        f"far and the reason, exit 1 ({BRANCH_TIME:g})",
+    )
+    br.add_argument(
+        "--max_memory",
+        type=float,
+        default=None,
+        metavar="BYTES",
+        help="memory budget of the process, like --max_time (default: its memory "
+        "now plus 80%% of the memory available)",
     )
     br.add_argument("--out", default="runs/out/branch", help="output folder")
     br.add_argument("--overwrite", action="store_true", help="replace outputs")
@@ -926,6 +981,49 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: the commands whose --out is one file (the others write a folder)
+_FILE_OUT = ("steady", "relax")
+
+
+def _check_out_given(args: argparse.Namespace) -> None:
+    """An empty ``--out`` is refused by every command alike (``fit --out ''``
+    wrote into the working folder, ``steady --out ''`` was refused)."""
+    out = getattr(args, "out", None)
+    if out is not None and not str(out).strip():
+        what = "file" if args.command in _FILE_OUT else "folder"
+        msg = f"--out {out!r} is empty: give a {what} name"
+        raise ValueError(msg)
+
+
+def _folders_to_create(args: argparse.Namespace) -> list[Path]:
+    """The folders of ``--out`` that do not exist yet, deepest first: a
+    command that fails removes those it created and left empty (a failed
+    ``steady --out a/b/s.nc`` left ``a/b``)."""
+    out = getattr(args, "out", None)
+    if not out or not str(out).strip():
+        return []
+    folder = Path(out)
+    if args.command in _FILE_OUT:
+        folder = folder.parent
+    missing = []
+    for path in (folder, *folder.parents):
+        if path.exists() or path.is_symlink():
+            break
+        missing.append(path)
+    return missing
+
+
+def _remove_empty(folders: Sequence[Path]) -> None:
+    """Remove the ``folders`` (deepest first) that exist and are empty."""
+    import os
+
+    for path in folders:
+        try:
+            os.rmdir(path)  # only an empty folder: what a failure wrote stays
+        except OSError:
+            pass
+
+
 def _exit_status(err: BaseException) -> tuple[int, str]:
     """The exit status of an exception and the word that introduces it."""
     import errno
@@ -937,7 +1035,7 @@ def _exit_status(err: BaseException) -> tuple[int, str]:
         if status == EXIT_INTERRUPTED:
             return status, "interrupted"
         return status, f"interrupted ({signal_name(status - 128)})"
-    if isinstance(err, (ExecutorError, MemoryError)):
+    if isinstance(err, (ExecutorError, MemoryError)) or _killed_worker(err):
         return EXIT_ENVIRONMENT, "environment"
     if isinstance(err, OSError) and err.errno in (errno.ENOMEM, errno.ENOSPC):
         return EXIT_ENVIRONMENT, "environment"
@@ -946,7 +1044,19 @@ def _exit_status(err: BaseException) -> tuple[int, str]:
     return EXIT_INTERNAL, f"internal error ({type(err).__name__}; --debug shows where)"
 
 
+def _killed_worker(err: BaseException) -> bool:
+    """Dask's ``KilledWorker`` (its workers died running a task again and
+    again), wherever it was not turned into an ExecutorError: known by its
+    class, without importing distributed."""
+    kind = type(err)
+    return kind.__name__ == "KilledWorker" and kind.__module__.startswith("distributed")
+
+
 def _message(err: BaseException) -> str:
+    if _killed_worker(err):
+        from .executor import _killed
+
+        return _killed(err)  # one line, not Dask's paragraph
     if isinstance(err, OSError) and err.filename is not None and err.strerror:
         return f"{err.filename}: {err.strerror}"
     text = str(err) or type(err).__name__
@@ -1042,12 +1152,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = make_parser().parse_args(argv)
     start = time.perf_counter()
+    created = _folders_to_create(args)
     stops = terminate_as_interrupt() if program else contextlib.nullcontext()
     try:
+        _check_out_given(args)
         with stops, warnings.catch_warnings(), recording_command(argv):
             warnings.simplefilter("default")  # show each warning once
             warnings.showwarning = _warning_line(args.command)
-            code = args.func(args)
+            try:
+                code = args.func(args)
+            except BaseException:
+                _remove_empty(created)
+                raise
         with _QuietEnd(code, args.command, program=program):
             print(f"total {time.perf_counter() - start:.2f} s")
             sys.stdout.flush()

@@ -26,6 +26,8 @@ from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any
 
+from .limits import STUDY_FRACTION, check_request
+
 __all__ = ["Executor", "ExecutorError", "MAX_BATCH", "MAX_CASES"]
 
 #: largest batch: results are stored per batch, so this bounds the work lost
@@ -41,11 +43,25 @@ KILL_AFTER = 0.5
 #: longest time Ctrl-C is ignored while the worker processes are created
 SPAWN_WAIT = 10.0
 #: share of the available memory the results of a study may take
-MEMORY_SHARE = 0.5
+MEMORY_SHARE = STUDY_FRACTION
 
 
 class ExecutorError(RuntimeError):
-    """The scheduler could not be reached or the cluster not started."""
+    """The scheduler could not be reached, the cluster not started, or its
+    workers died running a task again and again (``KilledWorker``)."""
+
+
+def _killed(err: BaseException) -> str:
+    """The one line of a ``distributed.KilledWorker``: the task, how many
+    workers died running it and the last one."""
+    task, worker, allowed = (tuple(err.args) + (None, None, None))[:3]
+    address = getattr(worker, "address", worker)
+    tries = f"{allowed + 1} workers" if isinstance(allowed, int) else "its workers"
+    return (
+        f"the Dask workers died running task {task!r} ({tries} in turn, the last "
+        f"{address}): out of memory or killed from outside; the cases computed "
+        "so far are kept (resume the sweep to go on)"
+    )
 
 
 class Executor:
@@ -111,8 +127,9 @@ class Executor:
 
         Raises:
             ValueError: more cases than ``max_cases``, or results estimated to
-                need more than half of the available memory; the message gives
-                the numbers.
+                need more than half of the available memory (a
+                :class:`~granpde.limits.SettingsError`); the message gives the
+                numbers.
         """
         need = cases * bytes_per_case
         if cases > self.max_cases:
@@ -122,14 +139,14 @@ class Executor:
                 "max_cases (--max_cases) on purpose"
             )
             raise ValueError(msg)
-        available = _available_memory()
-        if available is not None and need > MEMORY_SHARE * available:
-            msg = (
-                f"{cases} cases need about {need / 2**30:.1f} GiB of results, more "
-                f"than half of the {available / 2**30:.1f} GiB available; split "
-                "the study or lower n"
-            )
-            raise ValueError(msg)
+        # the one memory check of granpde (limits.check_request), at
+        # MEMORY_SHARE (limits.STUDY_FRACTION) of the memory available
+        check_request(
+            "study",
+            f"{cases} cases (results: split the study or lower n)",
+            cases=cases,
+            case_bytes=bytes_per_case,
+        )
 
     def batches(self, items: Sequence, n_workers: int) -> list[list]:
         """``items`` split into batches (about four per worker)."""
@@ -185,7 +202,7 @@ class Executor:
             bar.close()
 
     def _map_dask(self, func, items, kwargs, on_result, warm_up, bar) -> None:
-        from distributed import as_completed
+        from distributed import KilledWorker, as_completed
 
         opened = []  # (client, close), once the cluster is up
         interrupted = False
@@ -206,7 +223,12 @@ class Executor:
             )
             registries: dict = {}  # where no module of this process has one
             for future in as_completed(futures):
-                result, caught = future.result()
+                try:
+                    result, caught = future.result()
+                except KilledWorker as err:
+                    # the environment failing (workers out of memory or killed
+                    # from outside), not a bug: one line, not Dask's paragraph
+                    raise ExecutorError(_killed(err)) from None
                 # stored first: a caller's "error" filter cannot lose the batch
                 on_result(result)
                 bar.update(len(result))
@@ -425,11 +447,3 @@ def _scheduler_ok(scheduler: Any) -> bool:
     except ImportError:  # pragma: no cover - distributed is a dependency
         return False
     return isinstance(scheduler, Client)
-
-
-def _available_memory() -> int | None:
-    try:
-        import psutil
-    except ImportError:  # pragma: no cover - a dependency of distributed
-        return None
-    return int(psutil.virtual_memory().available)

@@ -48,6 +48,7 @@ from .discretization import coefficients
 from .fv_steady import bordered_jacobian  # noqa: F401  (its old home)
 from .fv_steady import residual as bordered_residual  # noqa: F401  (its old home)
 from .grid import cell_centres, faces
+from .limits import check_request
 from .params import Params
 from .settings import RelaxSettings
 from .storage import dimensionless, param_attrs
@@ -301,6 +302,8 @@ def sensitivity(
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
     settings = relax_settings(settings, "sensitivity", n=n, mobility=mobility)
+    count = len(Params.names() if names is None else Params.parse_names(names))
+    check_request("sensitivity", f"n={settings.n}", n=settings.n, names=count)
     start = time.perf_counter()
     s = steady_sensitivities(p, names, settings)
     return make_sensitivity_dataset(s, time.perf_counter() - start)

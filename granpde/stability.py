@@ -54,6 +54,7 @@ from .deprecation import renamed_keyword
 from .errors import NumericalError
 from .fv_steady import jacobian_sparse  # noqa: F401  (its old home: kept importable)
 from .grid import cell_centres, faces
+from .limits import check_stability, flag
 from .params import Params
 from .relax import relax
 from .settings import RelaxSettings
@@ -271,10 +272,11 @@ def stability(
     if not isinstance(p, Params):
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
+    if n is not None:
+        n = RelaxSettings.check_field("n", n, "stability")
     s = fv.ptc_settings(settings, **({} if n is None else {"n": n}))
-    if not (isinstance(modes, (int, np.integer)) and 1 <= modes <= 2 * s.n - 4):
-        msg = f"modes={modes!r} must be an integer in [1, {2 * s.n - 4}] at n={s.n}"
-        raise ValueError(msg)
+    check_convergence = flag("check_convergence", check_convergence, "stability")
+    modes = check_stability(s.n, modes, check_convergence)
     coef = disc.coefficients(p, s.mobility)
     initial = None if initial is None else np.asarray(initial, dtype=float)
     res = fv.steady_state(p, s, initial)
