@@ -90,27 +90,36 @@ def test_chain_rule_of_the_normal_stress_split(sens64):
     np.testing.assert_allclose(sens64.dphi[i], 2 * sens64.dphi[j], rtol=1e-13, atol=0)
 
 
-def _steady_differences(p, names, y, rel, points):
-    """Central differences of solve_steady (tol 1e-10) at positions y."""
-    stencil = {2: ((1, 0.5), (-1, -0.5)), 4: ((1, 2 / 3), (-1, -2 / 3))}
-    stencil[4] += ((2, -1 / 12), (-2, 1 / 12))
+def _steady_differences(p, names, y, rel):
+    """Five-point central differences of solve_steady (tol 1e-12) at positions y.
+
+    The reference must be far more accurate than the errors it measures (down to
+    ~3e-7 at n = 1024): solve_steady's tol divided by the step is its noise, and
+    with tol 1e-10 and a step of 1e-3 that noise (~1e-7) bent the observed order
+    of dphi/dB31 to 1.79 between n = 256 and 512 on one machine (1.997 with the
+    clean reference). tol 1e-12 with a relative step of 3e-4 leaves ~3e-9 of
+    noise and a truncation error O(step^4) below 1e-10; a step of 1e-3 is too
+    large for phi_c and N, whose derivatives live in the compaction front
+    (their fitted phi order was 1.92 with it, 1.99 with 3e-4).
+    """
+    stencil = ((1, 2 / 3), (-1, -2 / 3), (2, -1 / 12), (-2, 1 / 12))
     out = {}
     for name in names:
         h = _step(p, name, rel)
         acc = 0.0
-        for k, w in stencil[points]:
+        for k, w in stencil:
             q = p.replace(**{name: getattr(p, name) + k * h})
-            ds = granpde.solve_steady(q, tol=1e-10, y=y)
+            ds = granpde.solve_steady(q, tol=1e-12, y=y)
             acc = acc + w * np.stack([ds["U"].values, ds["phi"].values])
         out[name] = acc / h
     return out
 
 
-def _errors(p, names, ns, rel, points):
+def _errors(p, names, ns, rel=3e-4):
     faces = {n: np.linspace(-1, 1, n + 1) for n in ns}
     cells = {n: -1 + (np.arange(n) + 0.5) * 2 / n for n in ns}
     y = np.unique(np.concatenate([*faces.values(), *cells.values()]))
-    ref = _steady_differences(p, names, y, rel, points)
+    ref = _steady_differences(p, names, y, rel)
     err = {}
     for n in ns:
         s = steady_sensitivities(p, names, n=n)
@@ -123,31 +132,44 @@ def _errors(p, names, ns, rel, points):
     return err
 
 
+def _fitted_order(ns, errors):
+    """Observed order: minus the least-squares slope of log(error) on log(n)."""
+    return -np.polyfit(np.log(ns), np.log(errors), 1)[0]
+
+
 def _check_second_order(err, names, ns, phi_from=256):
-    """Observed order > 1.8 between successive n: U from the coarsest grid, phi
-    once the grid resolves the compaction step (width ~ 1/S = 0.01)."""
+    """Observed order, fitted over all levels, above 1.9: U from the coarsest
+    grid, phi once the grid resolves the compaction step (width ~ 1/S = 0.01;
+    below n = 256 the phi orders are pre-asymptotic, 1.46 and 1.63 for B31).
+
+    Measured (numpy 2.4.6, scipy 1.17.1, numba 0.68.1, 2026-12-22): fitted
+    orders 1.98-2.02 for U and phi of all twelve parameters; the margin to 1.9
+    covers fits over as few as three levels, as the reference noise is ~1e-9
+    against errors >= 3e-7 (round-off differences between machines are 1e-13).
+    """
     for name in names:
-        for a, b in zip(ns[:-1], ns[1:], strict=True):
-            order = np.log2(np.array(err[name, a]) / np.array(err[name, b]))
-            assert order[0] > 1.8, (name, "U", a, b, order)
-            if a >= phi_from:
-                assert order[1] > 1.8, (name, "phi", a, b, order)
+        order_U = _fitted_order(ns, [err[name, n][0] for n in ns])
+        assert order_U > 1.9, (name, "U", ns, order_U)
+        fine = [n for n in ns if n >= phi_from]
+        order_phi = _fitted_order(fine, [err[name, n][1] for n in fine])
+        assert order_phi > 1.9, (name, "phi", fine, order_phi)
         # and the error constant is moderate: relative error below 32 / n^2.
-        # The largest constant, about 22 (docs/calibration.md), is that of S:
-        # dU/dS lives in the compaction front, whose width is only 1/S = 0.01
+        # The largest constant, 22.5 (measured; docs/calibration.md: about 22),
+        # is that of S: dU/dS lives in the compaction front, whose width is only
+        # 1/S = 0.01
         assert max(err[name, ns[-1]]) < 32 / ns[-1] ** 2, name
 
 
 def test_agrees_with_the_steady_solver_at_second_order():
     """dU/dp, dphi/dp -> derivatives of solve_steady's profiles as O(1/n^2)."""
     names, ns = ("B31", "alpha_deg"), (64, 128, 256, 512, 1024)
-    _check_second_order(_errors(Params(), names, ns, 1e-3, 2), names, ns)
+    _check_second_order(_errors(Params(), names, ns), names, ns)
 
 
 @pytest.mark.slow
 def test_every_parameter_agrees_with_the_steady_solver_at_second_order():
     ns = (128, 256, 512, 1024)
-    _check_second_order(_errors(Params(), ALL, ns, 1e-3, 4), ALL, ns)
+    _check_second_order(_errors(Params(), ALL, ns), ALL, ns)
 
 
 def test_dataset_is_cf_style_and_normalised():
