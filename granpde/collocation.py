@@ -656,8 +656,11 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
                 # deep in the quadratic basin, a residual that no step
                 # reduces is round-off (as the stall above)
                 return (5 if norm < _STALL_NORM else 3), it + 1, norm
-        z[:] = trial
-        dz[:] = dtrial
+        # element by element: a slice assignment from an array compiles numba's
+        # shape-mismatch message (str, repr, f-strings), 3-4 s of a cold start
+        for i in range(z.size):
+            z[i] = trial[i]
+            dz[i] = dtrial[i]
         res = rt
         norm = _step_norm_kernel(dz, z, M)
     return 4, max_iterations, norm

@@ -78,10 +78,15 @@ def face_velocity(data: np.ndarray) -> np.ndarray:
 def state_to_z(data: np.ndarray) -> np.ndarray:
     """Interleaved unknowns ``z = [phi_0, U_1, phi_1, ..., U_{n-1}, phi_{n-1}]``
     (length 2n - 1) from state data of shape (2, n)."""
+    # element by element, in both kernels: a slice assignment from an array
+    # compiles numba's shape-mismatch message (str, repr, f-strings), about
+    # 3 s of CPU in a cold start
     n = data.shape[1]
     z = np.empty(2 * n - 1)
-    z[0::2] = data[0]
-    z[1::2] = data[1, 1:]
+    for i in range(n):
+        z[2 * i] = data[0, i]
+    for i in range(1, n):
+        z[2 * i - 1] = data[1, i]
     return z
 
 
@@ -98,9 +103,12 @@ def interleave(phi: np.ndarray, U_faces: np.ndarray) -> np.ndarray:
 @numba.njit(cache=True)
 def z_to_state(z: np.ndarray, data: np.ndarray) -> None:
     """Write z back into state data (bottom-plate velocity set to 0)."""
-    data[0] = z[0::2]
+    n = data.shape[1]
+    for i in range(n):
+        data[0, i] = z[2 * i]
     data[1, 0] = 0.0
-    data[1, 1:] = z[1::2]
+    for i in range(1, n):
+        data[1, i] = z[2 * i - 1]
 
 
 def unknown_position(index: int, n: int) -> float:
