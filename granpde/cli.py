@@ -33,6 +33,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ._version import __version__
+
 # Only light modules here (these import no numpy, numba, py-pde, xarray,
 # scipy, dask or matplotlib), so that ``granpde --help`` and a bad option
 # answer at once: measured 0.05-0.1 s over ``python -c pass`` (best of 5),
@@ -44,6 +46,13 @@ from .executor import MAX_CASES, ExecutorError
 from .files import recording_command
 from .params import C_NORMAL, PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
+from .warmup import PARTS
+
+#: where a scene's outputs go without --out (runner.default_out_dir)
+OUT_DIR_RULE = (
+    "out/{name}/ beside a scene file; runs/out/{name}/ under the working "
+    "folder for a packaged scene"
+)
 
 __all__ = ["main", "make_parser", "EXIT_OK", "EXIT_NUMERICAL", "EXIT_USAGE"]
 
@@ -65,6 +74,9 @@ class _Parser(argparse.ArgumentParser):
     )
 
     def __init__(self, *args, **kwargs):
+        # exact option names only: a prefix (--alpha for --alpha_deg) is refused,
+        # as Python refuses alpha= (sub-commands' parsers are of this class too)
+        kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = self._NEGATIVE
 
@@ -242,6 +254,7 @@ def _cmd_steady(args) -> int:
     p = _params(args)
     settings = _settings(args, SteadySettings)
     _check_out(args.out, args.overwrite)
+    _compile(["steady"])
     ds = solve_steady(p, settings)
     print("\n".join(_summary(ds, "steady")))
     if args.out:
@@ -256,6 +269,7 @@ def _cmd_relax(args) -> int:
     p = _params(args)
     settings = _settings(args, RelaxSettings)
     _check_out(args.out, args.overwrite)
+    _compile(["relax", "steady"] if args.compare else ["relax"])
     ds = relax(
         p,
         settings,
@@ -280,6 +294,39 @@ def _cmd_relax(args) -> int:
             f"  vs steady: max |dU|/max U = {float(c.diff_max_rel_U):.3g}, "
             f"max |dphi| = {float(c.diff_max_phi):.3g}"
         )
+    return 0
+
+
+def _compile(parts) -> None:
+    """The kernels of the solver parts compiled (or loaded) before the timed
+    work, with a line on stderr when they are compiled."""
+    from .warmup import compile_kernels
+
+    compile_kernels(sorted(parts))
+
+
+#: the solver parts whose kernels a command compiles before its work
+_PARTS = {"steady": ["steady"], "run": PARTS, "sweep": PARTS, "warmup": PARTS}
+
+
+def _announce(args) -> None:
+    """The compiling notice at once (milliseconds, before the imports) when
+    the command's kernels are not in numba's cache yet."""
+    from .warmup import announce
+
+    parts = _PARTS.get(args.command, [])
+    if args.command == "relax":
+        parts = ["relax", "steady"] if args.compare else ["relax"]
+    if parts:
+        announce(parts)
+
+
+def _cmd_warmup(args) -> int:
+    from .warmup import compile_kernels
+
+    result = compile_kernels(PARTS)
+    what = ", ".join(result["compiled"]) or "nothing (all cached)"
+    print(f"compiled {what} in {result['seconds']:.1f} s")
     return 0
 
 
@@ -346,13 +393,21 @@ def _cmd_run(args) -> int:
     from .runner import run_scene
 
     scenes = _load_scenes(args.scene)
+    if args.force:
+        print(
+            "granpde run: warning: --force is deprecated; use --overwrite",
+            file=sys.stderr,
+        )
     progress = False if args.quiet else None
+    _compile({part for scene in scenes for part in scene.solvers})
     failed = 0
     for scene in scenes:
         out = args.out
         if out is not None and len(scenes) > 1:
             out = Path(out) / scene.name
-        result = run_scene(scene, out, force=args.force, progress=progress)
+        result = run_scene(
+            scene, out, force=args.overwrite or args.force, progress=progress
+        )
         if args.watch:
             _watch(scene, out, args.quiet)
         print(f"wrote {len(result.files)} files to {result.out_dir}\n")
@@ -442,19 +497,21 @@ def _sweep_grid(scene) -> dict:
 def _cmd_sweep(args) -> int:
     from .executor import Executor
     from .plotting import plot_sweep_maps
+    from .runner import default_out_dir
     from .scene import load_scene
     from .sweeps import sweep
 
     scene = load_scene(args.scene)
     grid = _sweep_grid(scene)
-    root = scene.path.parent if scene.path and not scene.packaged else Path("runs")
-    out = Path(args.out) if args.out else root / "out" / f"{scene.name}-sweep"
+    out = Path(args.out) if args.out else default_out_dir(scene, sweep=True)
     executor = Executor(
         args.scheduler,
         args.workers,
         progress=False if args.quiet else None,
         max_cases=args.max_cases,
     )
+    # the workers load the kernels this process compiled into numba's cache
+    _compile(scene.solvers)
     ds = sweep(
         scene.base,
         grid,
@@ -664,13 +721,17 @@ def _add_scene_parsers(sub) -> None:
     )
     rn.add_argument(
         "--out",
-        help="output folder (default runs/out/<scene name>/; with several scenes, "
-        "one sub-folder per scene)",
+        help=f"output folder (default {OUT_DIR_RULE.format(name='<scene name>')}; "
+        "with several scenes, one sub-folder per scene)",
     )
     rn.add_argument(
-        "--force",
+        "--overwrite",
         action="store_true",
-        help="recompute cases found in the output folder's cache",
+        help="recompute the cases found in the output folder's cache and "
+        "replace its outputs",
+    )
+    rn.add_argument(
+        "--force", action="store_true", help="deprecated name of --overwrite"
     )
     rn.add_argument(
         "--watch",
@@ -720,7 +781,11 @@ def _add_study_parsers(sub) -> None:
         help="address of a running dask scheduler (tcp://host:port), "
         "or 'synchronous' to run in this process",
     )
-    sw.add_argument("--out", help="output folder (default runs/out/<name>-sweep/)")
+    sw.add_argument(
+        "--out",
+        help="output folder (default "
+        f"{OUT_DIR_RULE.format(name='<scene name>-sweep')})",
+    )
     sw.add_argument(
         "--resume", action="store_true", help="continue an interrupted sweep in --out"
     )
@@ -892,6 +957,7 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--debug", action="store_true", help="show the traceback of an error"
     )
+    parser.add_argument("--version", action="version", version=f"granpde {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     _add_solver_parsers(sub)
@@ -907,6 +973,12 @@ def make_parser() -> argparse.ArgumentParser:
     cp.set_defaults(func=_cmd_compare)
     _add_calibration_parsers(sub)
     _add_stability_parsers(sub)
+    wu = sub.add_parser(
+        "warmup",
+        help="compile the solvers' kernels into numba's cache (once per install; "
+        "every command does it when needed)",
+    )
+    wu.set_defaults(func=_cmd_warmup)
     return parser
 
 
@@ -927,10 +999,15 @@ def _exit_status(err: BaseException) -> tuple[int, str]:
     return EXIT_INTERNAL, f"internal error ({type(err).__name__}; --debug shows where)"
 
 
+#: the Python keywords in the library's messages, as the command's options
+_OPTION_WORDS = re.compile(r"\b(overwrite|resume)=True\b")
+
+
 def _message(err: BaseException) -> str:
     if isinstance(err, OSError) and err.filename is not None and err.strerror:
         return f"{err.filename}: {err.strerror}"
-    return str(err) or type(err).__name__
+    text = str(err) or type(err).__name__
+    return _OPTION_WORDS.sub(r"--\1", text)
 
 
 def _warning_line(command: str):
@@ -1015,6 +1092,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings(), recording_command(argv):
             warnings.simplefilter("default")  # show each warning once
             warnings.showwarning = _warning_line(args.command)
+            _announce(args)
             code = args.func(args)
         with _QuietEnd(code, args.command, program=program):
             print(f"total {time.perf_counter() - start:.2f} s")

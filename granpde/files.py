@@ -59,7 +59,7 @@ def check_output_path(
         msg = f"output path {str(path)!r} is a directory, expected a file name"
         raise IsADirectoryError(msg)
     if path.exists() and not overwrite:
-        msg = f"output file {str(path)!r} exists; pass overwrite=True (--overwrite)"
+        msg = f"output file {str(path)!r} exists; pass overwrite=True"
         raise FileExistsError(msg)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

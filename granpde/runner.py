@@ -81,13 +81,23 @@ class SceneResult:
         return self.out_dir
 
 
-def default_out_dir(scene: Scene) -> Path:
+def default_out_dir(scene: Scene, *, sweep: bool = False) -> Path:
     """``out/<name>`` beside the scene file; ``runs/out/<name>`` under the
     working folder for a scene built in Python or shipped with granpde (the
-    package's folder is not the user's)."""
+    package's folder is not the user's). The command line's help says so
+    (``granpde.cli.OUT_DIR_RULE``).
+
+    Args:
+        scene: the scene.
+        sweep: the folder of ``granpde sweep``: ``<name>-sweep`` (``<name>``
+            when the name already says sweep, as ``sweep-alpha-G``).
+    """
+    name = scene.name
+    if sweep and "sweep" not in name.split("-"):
+        name = f"{name}-sweep"
     if scene.path is None or scene.packaged:
-        return Path("runs") / "out" / scene.name
-    return scene.path.parent / "out" / scene.name
+        return Path("runs") / "out" / name
+    return scene.path.parent / "out" / name
 
 
 @cache
@@ -236,6 +246,8 @@ def run_scene(
     out = Path(out_dir) if out_dir is not None else default_out_dir(scene)
     out.mkdir(parents=True, exist_ok=True)
     runner = _CaseRunner(scene, _Cache(out / "cache", force), progress)
+    if echo:  # first, so that the cases' warnings follow the scene they belong to
+        print(f"scene {scene.name}: {scene.title}", flush=True)
     summary, results = [], []
     for i, p in enumerate(scene.cases):
         warned = _param_warnings(scene, i, p, echo)
@@ -257,7 +269,7 @@ def run_scene(
     files = _write_outputs(scene, out, steady_all, relaxed_all, results)
     files.append(_write_summary(scene, out, summary, files))
     if echo:
-        print(format_summary(scene, summary))
+        print(format_summary(scene, summary, title=False))
     failed = sum(c.failed for c in results)
     return SceneResult(scene, out, summary, steady_all, relaxed_all, files, failed)
 
@@ -397,8 +409,13 @@ def _json_default(value):
     return str(value)
 
 
-def format_summary(scene: Scene, summary: list[dict]) -> str:
-    """The summary as an aligned text table."""
+def format_summary(scene: Scene, summary: list[dict], *, title: bool = True) -> str:
+    """The summary as an aligned text table, statuses in full.
+
+    A solver's result taken from the cache shows its status and ``cached`` in
+    place of its time (the time of the run that computed it is in
+    summary.json); ``title``: the ``scene NAME: TITLE`` line first.
+    """
     head = [
         "case",
         "steady",
@@ -419,15 +436,18 @@ def format_summary(scene: Scene, summary: list[dict]) -> str:
             v = row.get(key)
             return "-" if v is None else format(v * scale, spec)
 
+        def timed(solver, row=r):
+            if row.get(f"{solver}_cached"):
+                return "cached"
+            return f(f"{solver}_wall_time", ".1f", 1e3)
+
         rows.append(
             [
                 r["label"],
-                ("cached" if r.get("steady_cached") else r.get("steady_status", "-"))[
-                    :9
-                ],
-                f("steady_wall_time", ".1f", 1e3),
-                ("cached" if r.get("relax_cached") else r.get("relax_status", "-"))[:9],
-                f("relax_wall_time", ".1f", 1e3),
+                r.get("steady_status", "-"),
+                timed("steady"),
+                r.get("relax_status", "-"),
+                timed("relax"),
                 f("peak_U", ".5g"),
                 f("y_peak_U", ".3f"),
                 f("phi_bottom", ".4f"),
@@ -437,7 +457,7 @@ def format_summary(scene: Scene, summary: list[dict]) -> str:
             ]
         )
     widths = [max(len(str(x)) for x in col) for col in zip(head, *rows, strict=False)]
-    lines = [f"scene {scene.name}: {scene.title}"]
+    lines = [f"scene {scene.name}: {scene.title}"] if title else []
     for line in [head, *rows]:
         lines.append(
             "  ".join(str(x).rjust(w) for x, w in zip(line, widths, strict=True))

@@ -247,7 +247,7 @@ def _prepare_out(out: Path, key: str, resume: bool, cases) -> tuple[set, list]:
             raise SweepError(msg)
         done, parts = _stored(batch_dir, cases)
     elif any(batch_dir.iterdir()):
-        msg = f"{out} already holds a sweep; pass resume=True (--resume) or a new out"
+        msg = f"{out} already holds a sweep; pass resume=True or a new out"
         raise FileExistsError(msg)
     write_atomic(stamp, key.encode(), overwrite=True)
     return done, parts

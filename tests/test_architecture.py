@@ -15,7 +15,7 @@ PACKAGE = ROOT / "granpde"
 #: its commands import their modules when they run, so that ``granpde --help``
 #: loads no solver (the reason is written beside its top imports)
 # modules with a measured reason for late internal imports, written beside them
-LAZY = {"cli", "settings"}
+LAZY = {"cli", "settings", "warmup"}  # warmup: imported by cli, prints before numba
 
 
 @functools.cache

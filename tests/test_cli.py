@@ -10,8 +10,9 @@ from __future__ import annotations
 import pytest
 import xarray as xr
 
+import granpde
 from granpde import Params
-from granpde.cli import main
+from granpde.cli import main, make_parser
 
 
 def test_steady_writes_netcdf_and_prints_summary(tmp_path, capsys):
@@ -91,3 +92,52 @@ def test_help_lists_every_parameter_with_default(capsys):
     for name in defaults:
         assert f"--{name}" in text
     assert "default 0.68" in text  # phi_c
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"granpde {granpde.__version__}"
+
+
+def test_option_prefixes_are_refused(capsys):
+    """--alpha is not --alpha_deg (Python refuses alpha= too)."""
+    with pytest.raises(SystemExit) as exit_:
+        main(["steady", "--alpha", "80"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "unrecognized arguments: --alpha 80" in err
+    for command in ("run", "sweep", "relax", "fit", "branch"):
+        parser = make_parser()._subparsers._group_actions[0].choices[command]
+        assert parser.allow_abbrev is False, command
+
+
+def test_overwrite_message_fits_the_caller(tmp_path, capsys):
+    out = tmp_path / "s.nc"
+    assert main(["steady", "--out", str(out)]) == 0
+    assert main(["steady", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "exists; pass --overwrite" in err and "overwrite=True" not in err
+    with pytest.raises(FileExistsError, match=r"pass overwrite=True$"):
+        granpde.relax(Params(), n=16, out=out)
+
+
+def test_help_names_the_folders_that_are_written(capsys):
+    """run's and sweep's --out help state runner.default_out_dir's rule."""
+    from granpde.cli import OUT_DIR_RULE
+    from granpde.runner import default_out_dir
+    from granpde.scene import load_scene
+
+    sub = make_parser()._subparsers._group_actions[0].choices
+    helps = {
+        c: next(a.help for a in sub[c]._actions if "--out" in a.option_strings)
+        for c in ("run", "sweep")
+    }
+    assert OUT_DIR_RULE.format(name="<scene name>") in helps["run"]
+    assert OUT_DIR_RULE.format(name="<scene name>-sweep") in helps["sweep"]
+    # the rule, applied: packaged scenes under runs/out, files beside themselves
+    assert default_out_dir(load_scene("fig2")).as_posix() == "runs/out/fig2"
+    scene = load_scene("sweep-alpha-G")
+    assert default_out_dir(scene, sweep=True).as_posix() == "runs/out/sweep-alpha-G"
+    assert "out/{name}/ beside a scene file" in OUT_DIR_RULE

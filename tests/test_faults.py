@@ -334,7 +334,7 @@ def test_stale_results_removed(tmp_path):
     assert (out / "trajectories" / "case-3.nc").exists()
     assert (out / "stale-case-2-spacetime.png").exists()
     write_scene(scene, _scene_text([0.3, 0.35]))
-    for force in ([], ["--force"]):
+    for force in ([], ["--overwrite"]):
         assert main(["run", str(scene), "--out", str(out), "--quiet", *force]) == 0
         names = {p.name for p in (out / "trajectories").iterdir()}
         assert names == {"case-0.nc", "case-1.nc"}
@@ -348,7 +348,7 @@ def test_stale_results_removed(tmp_path):
     # every case fails: the previous relaxed.nc and figure go too
     assert (out / "relaxed.nc").exists() and (out / "stale.png").exists()
     write_scene(scene, _scene_text([0.3, 0.35], method='"ptc"', t_max=0.001))
-    assert main(["run", str(scene), "--out", str(out), "--quiet", "--force"]) == 1
+    assert main(["run", str(scene), "--out", str(out), "--quiet", "--overwrite"]) == 1
     summary = json.loads((out / "summary.json").read_text())
     assert {c["relax_status"] for c in summary["cases"]} == {"residual stall"}
     assert not (out / "relaxed.nc").exists() and not (out / "stale.png").exists()

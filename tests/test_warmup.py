@@ -1,0 +1,111 @@
+"""Compiling the kernels before the timed work (granpde.warmup, granpde warmup)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import granpde
+from granpde import warmup
+from granpde.cli import main
+
+
+def test_an_empty_cache_is_seen_without_importing_numba(tmp_path, monkeypatch):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    assert warmup.probably_uncached() == ("steady", "relax")
+    code = (
+        "import sys; from granpde.warmup import probably_uncached; "
+        "probably_uncached(); print('numba' in sys.modules)"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True
+    )
+    assert out.stdout.strip() == "False", out.stderr
+
+
+def test_index_files_newer_than_the_source_count_as_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    sub = tmp_path / "granpde_0123abcd"  # numba's folder per source folder
+    sub.mkdir()
+    for name in ("_newton_kernel", "_peak_kernel", "_evaluate"):
+        (sub / f"collocation.{name}-594.py311.nbi").write_bytes(b"")
+    assert warmup.probably_uncached() == ("relax",)
+    # an index older than its source is stale: numba compiles again
+    src = Path(warmup.__file__).with_name("collocation.py").stat().st_mtime
+    for f in sub.iterdir():
+        os.utime(f, (src - 10, src - 10))
+    assert warmup.probably_uncached(["steady"]) == ("steady",)
+
+
+def test_announce_prints_the_notice_once(tmp_path):
+    code = (
+        "import sys; from granpde.warmup import announce; "
+        "print(announce(['steady'], sys.stderr), announce(PARTS := ['relax']))"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True
+    )
+    assert out.stdout.split() == ["True", "True"]  # both parts are uncached
+    seconds = warmup.COMPILE_SECONDS["steady"]
+    assert out.stderr == (
+        f"granpde: compiling the solvers once, about {seconds} s; "
+        "later runs reuse them\n"
+    )
+
+
+def test_compiled_parts_are_reported_cached_and_quiet(capsys):
+    """In the suite's own cache: compiled once, then numba holds every
+    sentinel kernel and the preparation is a few milliseconds of tiny solves."""
+    warmup.compile_kernels(stream=None)
+    assert warmup.uncached_parts() == ()
+    result = warmup.compile_kernels()
+    assert result["compiled"] == ()
+    assert capsys.readouterr().err == ""
+    # the tiny problems, once compiled: measured 0.03 s warm on 2 shared
+    # cores; 5 s would mean that something compiled
+    assert result["seconds"] < 5
+
+
+def test_unknown_part_is_refused():
+    with pytest.raises(ValueError, match="'bvp'"):
+        warmup.compile_kernels(["bvp"])
+
+
+def test_warmup_command(capsys):
+    assert main(["warmup"]) == 0
+    assert "compiled nothing (all cached)" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_first_run_says_it_compiles_within_two_seconds(tmp_path):
+    """A fresh cache: the notice is the first line, before the imports; the
+    steady solver's printed time is its own (the kernels compiled first)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env["PYTHONPATH"] = str(Path(granpde.__file__).parents[1])
+    start = time.perf_counter()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "granpde", "steady"],
+        env=env,
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    first = proc.stderr.readline()
+    seen = time.perf_counter() - start
+    out, err = proc.communicate(timeout=600)
+    assert first.startswith("granpde: compiling the solvers once"), first + err
+    # measured 0.8 s on 2 cores under a load of 6 (python start 0.1 s, the
+    # CLI's light imports 0.5 s); 2 s is the promise
+    assert seen < 2.0, seen
+    assert proc.returncode == 0, err
+    line = next(x for x in out.splitlines() if x.startswith("steady:"))
+    # the solve itself: measured 2-40 ms warm; compilation would be seconds
+    assert float(line.split("time=")[1].split()[0]) < 2000, line
