@@ -52,6 +52,9 @@ def test_error_measure_on_known_answer_relaxation(known):
     _, phi_exact = exact_linear(p, ds.y.values)
     direct_U = np.max(np.abs(ds.U.isel(t=-1).values - U_exact)) / U_exact.max()
     direct_phi = np.max(np.abs(ds.phi.isel(t=-1).values - phi_exact))
+    # the reference's interpolant adds its own error: measured 7.9e-5 of eU
+    # (3.0e-4), deterministic (interpolation of a closed form, no iteration);
+    # 1e-4 asks it to stay an order below the error it measures
     assert eU == pytest.approx(direct_U, rel=1e-4)
     assert ephi == pytest.approx(direct_phi, rel=1e-4)
     assert 1e-6 < ephi < 1e-2  # a discretisation error, not zero

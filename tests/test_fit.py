@@ -87,15 +87,20 @@ def test_noisy_data_within_three_standard_errors(noise):
 
 def test_standard_errors_agree_with_monte_carlo(noise):
     """The covariance formula against the scatter of 40 noisy fits."""
-    estimates = []
+    estimates, reported = [], []
     for seed in range(40):
         data = synthetic(TRUTH, noise=noise, seed=seed)
         r = granpde.fit(data, ["B31", "Br"], n=N_CELLS)
         estimates.append([r.params.B31, r.params.Br])
+        reported.append([r.stderr["B31"], r.stderr["Br"]])
     scatter = np.std(estimates, axis=0, ddof=1)
-    reported = np.array([r.stderr["B31"], r.stderr["Br"]])
-    # the sample std of 40 draws is known to about 11%: 3.5 sigma allowed
-    np.testing.assert_allclose(scatter, reported, rtol=0.4)
+    # against the mean reported stderr: Br's varies by 19% from draw to draw
+    # (the Jacobian at each estimate), so the last draw's alone was 33% off
+    # (measured, seeds 0-39; 0.82 of the tolerance). The sample std of 40
+    # draws is known to 1/sqrt(78) = 11%: 0.4 is 3.5 sigma. Measured: 10% and
+    # 10% (seeds 0-39); over ten blocks of 40 seeds at most 32% (Br); over
+    # 400 draws 1.5% and 6.8%
+    np.testing.assert_allclose(scatter, np.mean(reported, axis=0), rtol=0.4)
 
 
 def test_unit_weights_scale_each_variable(noise):

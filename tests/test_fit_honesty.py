@@ -64,6 +64,9 @@ def test_unit_weights_give_error_bars_of_the_right_size(noisy, reference):
     assert r.weighting == {"U": "estimated", "phi": "estimated"}
     assert r.reweights >= 1
     for q in ("B31", "Br"):
+        # a noise estimated from 40 residuals is known to 1/sqrt(2 * 38) = 11%:
+        # measured 23.6% off for Br (2 sigma; fixed seed, so the same on every
+        # machine while numpy's normal stream stays), 0.3 allowed
         assert r.stderr[q] == pytest.approx(reference.stderr[q], rel=0.3), q
         assert abs(getattr(r.params, q) - getattr(TRUTH, q)) < 3 * r.stderr[q]
     assert "noise of U estimated from the residuals" in str(r)

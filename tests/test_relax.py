@@ -188,11 +188,16 @@ def test_order_of_accuracy_against_steady_solver():
         errs[n] = (float(c.diff_max_rel_U), float(c.diff_max_phi))
     for q in range(2):
         e = np.array([errs[n][q] for n in grids])
-        order = np.log2(e[:-1] / e[1:])
-        # the compaction layer gives a pre-asymptotic bump on coarse grids (2.2);
-        # on the finest pairs the observed order must be 2
-        assert np.all(order > 1.8) and np.all(order < 2.3), order
-        assert np.all(np.abs(order[-2:] - 2.0) < 0.1), order
+        # orders fitted by least squares, not taken from two levels: over all
+        # five levels (measured 2.006 for U, 2.095 for phi, whose compaction
+        # layer gives a pre-asymptotic bump of 2.2 on coarse grids) and over
+        # n >= 128 (measured 2.001 and 2.005). The errors (>= 3e-6) are far
+        # above the relaxation's stopping noise (tol 1e-8), so the margins
+        # hold wherever the steady state is reached
+        whole = -np.polyfit(np.log(grids), np.log(e), 1)[0]
+        fine = -np.polyfit(np.log(grids[2:]), np.log(e[2:]), 1)[0]
+        assert 1.9 < whole < 2.2, (q, e, whole)
+        assert abs(fine - 2.0) < 0.05, (q, e, fine)
 
 
 def test_symmetry_at_alpha_90():
