@@ -1,7 +1,9 @@
 """granpde: gravity-driven granular flow between inclined plates.
 
 The continuum model of Wu, Aubry, Antaki & Massoudi, solved two independent
-ways: :func:`solve_steady` (a steady boundary-value solver, scipy) and
+ways: :func:`solve_steady` (a steady boundary-value solver: by default
+spectral-element collocation with Newton's method, ``method="collocation"``;
+scipy's ``solve_bvp`` with ``method="bvp"``) and
 :func:`relax` (a transient relaxation on a py-pde grid), compared with
 :func:`compare`. Solver settings are :class:`SteadySettings` and
 :class:`RelaxSettings`; :func:`run_case` is the per-case pipeline that scenes,
