@@ -1000,10 +1000,17 @@ class FitResult:
                 how += f" = {self.scale[v]:.3g}"
             elif self.weighting[v] == "scaled":
                 how += f" (scale {self.scale[v]:.3g})"
-            lines.append(
-                f"  {v}: sigma = {how}; chi2 = {self.chi2_by_variable[v]:.4g} "
-                f"for {self.dof_by_variable[v]:.4g} dof"
-            )
+            if self.weighting[v] == "estimated":
+                # sigma estimated from the residuals: chi2 = dof by construction
+                fit_of_v = (
+                    f"chi2 = dof = {self.dof_by_variable[v]:.4g} by that estimate"
+                )
+            else:
+                fit_of_v = (
+                    f"chi2 = {self.chi2_by_variable[v]:.4g} "
+                    f"for {self.dof_by_variable[v]:.4g} dof"
+                )
+            lines.append(f"  {v}: sigma = {how}; {fit_of_v}")
         for q in self.free:
             err = self.stderr[q]
             tag = "not determined by the data" if q in self.unidentifiable else ""
@@ -1354,6 +1361,8 @@ def _result(problem, ds, search: _Search, box, rcond, weighting) -> FitResult:
     notes += _diagnose(info, directions, at_bound, search, lo, hi, free)
     notes += _poor_notes(poor, x, problem.start, err, corr, free)
     notes += _chi2_notes(chi2_v, dof_v, weighting, dof)
+    if not at_bound:  # else the residuals are the misfit the bound forces
+        notes += _mismatch_notes(problem, weighting)
     if not search.settled:
         msg = (
             f"the estimated noise scales did not settle in {MAX_REWEIGHTS} refits "
@@ -1464,6 +1473,38 @@ def _poor_notes(poor, x, start: Params, err, corr, free) -> list[str]:
                 "infinity along a valley (a runaway); bound or fix it"
             )
         _note(notes, msg)
+    return notes
+
+
+#: an estimated noise below this many 1/n^2 of a variable's largest value is
+#: of the size of the model's discretisation error (second order; the constants
+#: measured against solve_steady are 1-22, docs/calibration.md)
+MISMATCH_CONSTANT = 30.0
+
+
+def _mismatch_notes(problem, weighting) -> list[str]:
+    """A note for every estimated noise as small as the discretisation error:
+    data without noise made by another discretisation (solve_steady) differ
+    from the fitted model by that mismatch, and the error bars measure it."""
+    notes = []
+    n = problem.n
+    for v, w in weighting.items():
+        if w != "estimated":
+            continue
+        top = float(np.max(np.abs(problem.obs[problem.blocks[v]])))
+        noise = problem.scale[v] * float(np.max(problem.base_sigma[problem.blocks[v]]))
+        # above round-off (data made by the model itself at the same n)
+        if 1e-9 * top < noise < MISMATCH_CONSTANT * top / n**2:
+            msg = (
+                f"the estimated noise of {v} ({noise:.2g}, {noise / top:.1e} of "
+                f"max |{v}|) is as small as the model's discretisation error at "
+                f"n = {n} (second order, up to {MISMATCH_CONSTANT:g}/n^2 = "
+                f"{MISMATCH_CONSTANT / n**2:.1e}): on data without noise (made by "
+                "solve_steady, or by the model at another n) it is the mismatch "
+                "of the discretisations, and the error bars measure that mismatch, "
+                "not a measurement noise; a larger n shrinks it"
+            )
+            _note(notes, msg)
     return notes
 
 

@@ -372,3 +372,23 @@ def test_cli_integer_options_take_integral_floats(tmp_path, noisy, capsys):
         main(["fit", path, "--free", "B31", "--starts", "2.7"])
     assert info.value.code == 2
     assert "'2.7' is not an integer" in capsys.readouterr().err
+
+
+def test_noise_free_steady_data_say_the_noise_is_the_discretisation_mismatch():
+    """Profiles of solve_steady (no noise) fitted with the finite-volume model:
+    the "noise" estimated from the residuals is the mismatch of the two
+    discretisations (measured 1.9e-5 and 2.1e-5 of max U, max phi at n = 256),
+    and the summary says so instead of a chi2 that equals its dof."""
+    data = granpde.solve_steady(Params(B31=1.3), y=np.linspace(-1, 1, 41))
+    with pytest.warns(granpde.FitWarning, match="mismatch of the discretisations"):
+        r = granpde.fit(data[["U", "phi"]], ["B31"])
+    mismatch = [t for t in r.notes if "mismatch of the discretisations" in t]
+    assert len(mismatch) == 2 and "noise of U" in mismatch[0]
+    text = str(r)
+    assert "chi2 = dof = 40 by that estimate" in text  # U: 41 values, 1 parameter
+    assert "for 40 dof" not in text
+
+
+def test_noisy_data_have_no_mismatch_note(noisy):
+    r = granpde.fit(noisy.drop_vars(["U_sigma", "phi_sigma"]), ["B31", "Br"], n=N_CELLS)
+    assert not [t for t in r.notes if "mismatch" in t]
