@@ -237,6 +237,19 @@ def _make_record(eq, p: Params, s: RelaxSettings, out, overwrite) -> TrajectoryT
     )
 
 
+def _implicit_hint(err: Exception, s: RelaxSettings) -> str:
+    """py-pde's message and what to change: its implicit steps iterate to a
+    fixed point, which converges only while dt times the stiffest rate (the
+    diffusion across a cell, growing like n^2) stays below about 1."""
+    return (
+        f"{err}; {s.resolved_method} solves each step by fixed-point iteration, "
+        f"which diverges when dt (here {s.dt:g}) is large against the stiffest "
+        f"rate (it grows like n^2; n = {s.n}, cell width {2 / s.n:.3g}): try a "
+        "smaller dt, more iterations (solver_options maxiter=...), or granpde's "
+        "'ros2' or 'ptc' (Newton steps with banded Jacobians, no such limit)"
+    )
+
+
 def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
     """Run the controller; the final Dataset, or the failure with the frames
     stored so far (written to the file, marked failed or interrupted)."""
@@ -251,7 +264,7 @@ def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
                 # of a step failed, a numerical failure like any other
                 t = float(solver.info.get("t", math.nan))
                 raise RelaxationError(
-                    RESIDUAL_STALL, t, None, "implicit step", str(err)
+                    RESIDUAL_STALL, t, None, "implicit step", _implicit_hint(err, s)
                 ) from err
         _stop_check(controller, solver, s, ctrl_c.requested)
     except (RelaxationError, RelaxationInterrupted) as err:

@@ -130,6 +130,10 @@ def test_pypde_implicit_step_failure_is_a_relaxation_error():
         )
     assert info.value.reason == "residual stall"
     assert info.value.partial.attrs["status"] == "residual stall"
+    # and what to change: dt, the iterations or another method
+    text = str(info.value)
+    for hint in ("smaller dt", "dt (here 0.001)", "maxiter", "'ros2' or 'ptc'"):
+        assert hint in text, hint
 
 
 @pytest.mark.slow
