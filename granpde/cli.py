@@ -801,6 +801,8 @@ def _add_study_parsers(sub) -> None:
 
 # -- stability and branches ------------------------------------------------------
 def _cmd_stability(args) -> int:
+    import numpy as np
+
     from .plotting import plot_stability
     from .stability import stability
     from .storage import netcdf_bytes
@@ -818,13 +820,26 @@ def _cmd_stability(args) -> int:
         f"stability at n = {a['n']}, mobility {a['mobility']:g} "
         f"({a['wall_time'] * 1e3:.0f} ms)"
     )
-    print("  mode   growth rate    frequency  pseudo-time share")
+    # d ln(rate)/d ln(mobility): 1 for a phi (pseudo-time) mode, 0 for a U
+    # (physical-time) mode; from left and right eigenvectors of a non-normal
+    # matrix, so it may leave [0, 1] (1.001-1.059 measured on the base case)
+    print("  mode   growth rate    frequency  dln(rate)/dln(mobility)")
+    rate, freq = ds["growth_rate"].values, ds["frequency"].values
+
+    def pair(i):  # modes i and i + 1 are complex conjugates
+        return i + 1 < rate.size and freq[i] and freq[i + 1] == -freq[i]
+
     for i in range(ds.sizes["mode"]):
+        if i and pair(i - 1):
+            continue  # the conjugate of the pair printed on the row above
+        f = f"+-{abs(freq[i]):.4g}" if freq[i] else "0"
+        label = f"{i}-{i + 1}" if pair(i) else f"{i}"
         print(
-            f"  {i:4d}  {float(ds['growth_rate'][i]):12.6g}  "
-            f"{float(ds['frequency'][i]):11.4g}  "
-            f"{float(ds['pseudo_time_share'][i]):17.3f}"
+            f"  {label:>4s}  {rate[i]:12.6g}  {f:>11s}  "
+            f"{float(ds['pseudo_time_share'][i]):23.3f}"
         )
+    if np.any(freq != 0):
+        print("  +-: a complex-conjugate pair rate +- i frequency, one row")
     print(
         f"  relaxation time {float(ds['relaxation_time']):.6g}; leading growth "
         f"rate at 2n = {2 * a['n']}: {a['leading_growth_rate_2n']:.6g} "

@@ -1042,13 +1042,15 @@ def plot_stability(ds: xr.Dataset, path: str | os.PathLike, *, shown: int = 3) -
         freq,
         c=share if share is not None else "C0",
         cmap="coolwarm",
-        vmin=0.0,
-        vmax=1.0,
+        # 0 (U, physical time) to 1 (phi, pseudo-time), and beyond where the
+        # left/right eigenvector projection leaves [0, 1] (1.06 on the base case)
+        vmin=min(0.0, float(np.nanmin(share))) if share is not None else 0.0,
+        vmax=max(1.0, float(np.nanmax(share))) if share is not None else 1.0,
         s=36,
         zorder=3,
     )
     if share is not None:
-        fig.colorbar(points, ax=ax_s, label="pseudo-time share")
+        fig.colorbar(points, ax=ax_s, label=r"pseudo-time share $d\ln\lambda / d\ln m$")
     ax_s.axvline(0.0, color="0.5", lw=0.6)
     span = max(abs(float(rate.min())), abs(float(rate.max())), 1e-12)
     ax_s.set_xlim(min(-1.05 * span, 0.0), max(0.1 * span, 1.05 * float(rate.max())))

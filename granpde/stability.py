@@ -448,7 +448,8 @@ def _spectrum_variables(spec: Spectrum) -> dict:
             spec.pseudo_time_share,
             dimensionless(
                 "d ln(growth rate) / d ln(mobility): 1 for a mode of the phi "
-                "pseudo-time relaxation, 0 for one of U in physical time"
+                "pseudo-time relaxation, 0 for one of U in physical time (from "
+                "left and right eigenvectors, so it may leave [0, 1] a little)"
             ),
         ),
     }

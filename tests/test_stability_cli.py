@@ -88,3 +88,19 @@ def test_stability_cli_refuses_to_overwrite(tmp_path, capsys):
     (out / "stability.nc").write_text("x")
     assert main(["stability", "--n", "16", "--out", str(out)]) == 2
     assert "--overwrite" in capsys.readouterr().err
+
+
+def test_stability_cli_lists_a_complex_pair_once(tmp_path, capsys):
+    """Figure 5's hardest case has a complex pair at modes 5 and 6 (rate
+    -56.3 +- 2.15i at n = 32): one row "5-6" with +-frequency, and the
+    mobility column is named for what it is (it may pass 1: 1.058 here)."""
+    argv = ["stability", "--alpha_deg", "80", "--M2", "94", "--modes", "8"]
+    assert main([*argv, "--n", "32", "--out", str(tmp_path / "s")]) == 0
+    out = capsys.readouterr().out
+    assert "dln(rate)/dln(mobility)" in out and "share" not in out
+    rows = [line.split() for line in out.splitlines() if line[:6].strip()[:1].isdigit()]
+    labels = [r[0] for r in rows]
+    assert labels == ["0", "1", "2", "3", "4", "5-6", "7"], out
+    pair = rows[labels.index("5-6")]
+    assert pair[2].startswith("+-") and float(pair[2][2:]) > 0
+    assert "complex-conjugate pair" in out
