@@ -254,8 +254,9 @@ def _cmd_steady(args) -> int:
     p = _params(args)
     settings = _settings(args, SteadySettings)
     _check_out(args.out, args.overwrite)
+    initial = _initial(args.initial, "steady")
     _compile(["steady"])
-    ds = solve_steady(p, settings)
+    ds = solve_steady(p, settings, initial=initial)
     print("\n".join(_summary(ds, "steady")))
     if args.out:
         write_netcdf(ds, args.out, overwrite=args.overwrite)
@@ -269,10 +270,12 @@ def _cmd_relax(args) -> int:
     p = _params(args)
     settings = _settings(args, RelaxSettings)
     _check_out(args.out, args.overwrite)
+    initial = _initial(args.initial, "relax")
     _compile(["relax", "steady"] if args.compare else ["relax"])
     ds = relax(
         p,
         settings,
+        initial=initial,
         out=args.out,
         overwrite=args.overwrite,
         progress=False if args.quiet else None,
@@ -295,6 +298,39 @@ def _cmd_relax(args) -> int:
             f"max |dphi| = {float(c.diff_max_phi):.3g}"
         )
     return 0
+
+
+def _initial(path: str | None, command: str):
+    """The ``--initial`` file: a granpde trajectory (its last frame) or steady
+    file, read whole (so that ``--out`` may replace it); a trajectory that
+    stopped early (interrupted, failed) is a valid restart."""
+    if path is None:
+        return None
+    import xarray as xr
+
+    if not Path(path).is_file():
+        msg = f"--initial file {path!r} does not exist"
+        raise FileNotFoundError(msg)
+    try:
+        ds = xr.load_dataset(path)
+    except Exception as err:
+        msg = f"--initial file {path!r} is not a readable NetCDF file: {err}"
+        raise ValueError(msg) from err
+    missing = [v for v in ("U", "phi") if v not in ds]
+    if missing:
+        msg = (
+            f"--initial file {path!r} is not a granpde trajectory or steady file: "
+            f"it lacks {' and '.join(missing)}"
+        )
+        raise ValueError(msg)
+    if command == "steady" and "y_face" in ds.dims:
+        msg = (
+            f"--initial file {path!r} is a relaxation trajectory; 'granpde steady' "
+            "starts from a steady file ('granpde steady --out'), 'granpde relax "
+            "--initial' from either"
+        )
+        raise ValueError(msg)
+    return ds
 
 
 def _compile(parts) -> None:
@@ -697,12 +733,25 @@ def _add_solver_parsers(sub) -> None:
     _add_param_options(st)
     _add_settings_options(st, SteadySettings)
     _add_io_options(st, "write the profiles to this NetCDF file", quiet="")
+    st.add_argument(
+        "--initial",
+        metavar="FILE.nc",
+        help="start Newton from a steady file (granpde steady --out), e.g. a "
+        "neighbouring case",
+    )
     st.set_defaults(func=_cmd_steady)
 
     rx = sub.add_parser("relax", help="relax from a uniform state to steady state")
     _add_param_options(rx)
     _add_settings_options(rx, RelaxSettings)
     _add_io_options(rx, "write the trajectory to this NetCDF file")
+    rx.add_argument(
+        "--initial",
+        metavar="FILE.nc",
+        help="start from the last frame of a trajectory (granpde relax --out, "
+        "also an interrupted one) or from a steady file; interpolated onto "
+        "--n cells, phi rescaled to the mean N",
+    )
     rx.add_argument(
         "--compare",
         action="store_true",

@@ -141,3 +141,49 @@ def test_help_names_the_folders_that_are_written(capsys):
     scene = load_scene("sweep-alpha-G")
     assert default_out_dir(scene, sweep=True).as_posix() == "runs/out/sweep-alpha-G"
     assert "out/{name}/ beside a scene file" in OUT_DIR_RULE
+
+
+def _steps(text: str) -> int:
+    return int(text.split(" steps,")[0].rsplit(" ", 1)[1])
+
+
+def test_relax_and_steady_start_from_a_file(tmp_path, capsys):
+    """--initial: a trajectory's last frame (also of a run that stopped early)
+    or a steady file; a restart takes fewer steps than the uniform start."""
+    steady, traj = str(tmp_path / "s.nc"), str(tmp_path / "r.nc")
+    assert main(["steady", "--out", steady]) == 0
+    fresh = ["relax", "--n", "32", "--quiet"]
+    assert main(fresh) == 0
+    cold = _steps(capsys.readouterr().out)
+    # a run stopped by t_max is stored (status residual stall) and restarts
+    assert main([*fresh, "--t_max", "0.5", "--out", traj]) == 1
+    capsys.readouterr()
+    with xr.open_dataset(traj) as ds:
+        assert ds.attrs["status"] == "residual stall"
+    assert main([*fresh, "--initial", traj]) == 0
+    restarted = _steps(capsys.readouterr().out)
+    assert main([*fresh, "--initial", steady]) == 0
+    from_steady = _steps(capsys.readouterr().out)
+    assert from_steady < restarted < cold, (from_steady, restarted, cold)
+    assert main(["steady", "--alpha_deg", "25", "--initial", steady]) == 0
+    assert "status=converged" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("command", "make", "words"),
+    [
+        ("relax", None, "does not exist"),
+        ("steady", "trajectory", "is a relaxation trajectory"),
+        ("relax", "foreign", "lacks U and phi"),
+    ],
+)
+def test_bad_initial_files_exit_2(tmp_path, capsys, command, make, words):
+    path = tmp_path / "x.nc"
+    if make == "trajectory":
+        assert main(["relax", "--n", "16", "--quiet", "--out", str(path)]) == 0
+    elif make == "foreign":
+        xr.Dataset({"T": ("x", [1.0, 2.0])}).to_netcdf(path)
+    capsys.readouterr()
+    assert main([command, "--initial", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "--initial file" in err and words in err and len(err.splitlines()) == 1
