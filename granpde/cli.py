@@ -457,7 +457,7 @@ def _cmd_run(args) -> int:
 def _watch(scene, out, quiet: bool) -> None:
     from pde.trackers.interrupts import GeometricInterrupts
 
-    from .plotting import ProfilePlotTracker
+    from .plotting import ProfilePlotTracker, case_caption
     from .relax import relax
     from .runner import default_out_dir
 
@@ -468,8 +468,10 @@ def _watch(scene, out, quiet: bool) -> None:
     interrupts = GeometricInterrupts(
         framed.t_first, 10 ** (1 / framed.frames_per_decade)
     )
-    tracker = ProfilePlotTracker(out_dir=folder, interrupts=interrupts)
     p = scene.cases[scene.watch_index]
+    tracker = ProfilePlotTracker(
+        out_dir=folder, interrupts=interrupts, case=case_caption(p.as_dict())
+    )
     print(f"watching case {scene.watch_index}: {scene.label(scene.watch_index)}")
     relax(
         p,

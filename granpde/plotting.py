@@ -129,6 +129,109 @@ def _save(fig: Figure, path: str | os.PathLike) -> Path:
     return path
 
 
+#: the paper's symbols (matplotlib mathtext) of the parameters' code names
+SYMBOLS = {
+    "B31": r"B_{31}",
+    "B32": r"B_{32}",
+    "k": r"k",
+    "M1": r"M_1",
+    "M2": r"M_2",
+    "Bp": r"B_p",
+    "Br": r"B_r",
+    "phi_c": r"\phi_c",
+    "S": r"S",
+    "alpha_deg": r"\alpha",
+    "alpha": r"\alpha",
+    "G": r"G",
+    "N": r"N",
+    "2M1+M2": r"2M_1 + M_2",
+}
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_ASSIGNMENT = None  # compiled on first use (re is cheap, the table is not)
+
+#: what the axes of every profile figure show
+Y_LABEL = "y (dimensionless)"
+U_LABEL = "U (dimensionless)"
+PHI_LABEL = r"volume fraction $\phi$"
+#: the relaxation's clock: physical time of U, pseudo-time of phi (the phi
+#: equation's rate is scaled by the mobility)
+T_LABEL = r"t (dimensionless): time of U, pseudo-time of $\phi$"
+
+
+def symbols(text: str) -> str:
+    """Code names in a label as the paper's symbols, in mathtext:
+    ``"2M1+M2 = 3, alpha_deg = 20"`` -> ``"$2M_1 + M_2 = 3$, $\\alpha = 20^\\circ$"``.
+
+    ``NAME = VALUE`` pairs of known names (an angle with its degree sign; a
+    trailing ``deg`` is taken as that unit) and bare ``2M1+M2`` or ``phi_c``
+    are converted; the rest of the text stays.
+    """
+    import re
+
+    global _ASSIGNMENT
+    if _ASSIGNMENT is None:
+        names = "|".join(re.escape(k) for k in sorted(SYMBOLS, key=len, reverse=True))
+        _ASSIGNMENT = (
+            re.compile(rf"(?<![\w$])({names}) = ({_NUMBER})(?: deg\b)?"),
+            re.compile(r"(?<![\w$\\])(2M1\+M2|phi_c)(?![\w$])"),
+        )
+    pair, bare = _ASSIGNMENT
+
+    def assignment(m) -> str:
+        name, value = m.group(1), m.group(2)
+        unit = r"^\circ" if name.startswith("alpha") else ""
+        return f"${SYMBOLS[name]} = {value}{unit}$"
+
+    out = pair.sub(assignment, text)
+    return bare.sub(lambda m: f"${SYMBOLS[m.group(1)]}$", out)
+
+
+def case_caption(attrs: Mapping[str, Any]) -> str:
+    """The case of a result in words: the parameters that differ from the base
+    case (``Params()``), in the paper's symbols, or "base case"."""
+    from .params import Params
+
+    try:
+        p = Params.from_attrs(attrs)
+    except (KeyError, TypeError, ValueError):
+        return ""
+    base = Params()
+    changed = []
+    c, c0 = 2 * p.M1 + p.M2, 2 * base.M1 + base.M2
+    for name in Params.names():
+        value = getattr(p, name)
+        if name in ("M1", "M2"):
+            continue
+        if value != getattr(base, name):
+            changed.append(f"{name} = {value:g}")
+    if c != c0 or (p.M1, p.M2) != (base.M1, base.M2):
+        changed.insert(0, f"2M1+M2 = {c:g}")
+    return symbols(", ".join(changed)) if changed else "base case"
+
+
+def all_params_line(attrs: Mapping[str, Any]) -> str:
+    """Every parameter of a result, for a figure's footer."""
+    from .params import Params
+
+    try:
+        p = Params.from_attrs(attrs)
+    except (KeyError, TypeError, ValueError):
+        return ""
+    items = [f"{k} = {v:g}" for k, v in p.as_dict().items()]
+    half = len(items) // 2  # two lines: the footer fits a narrow figure too
+    return "\n".join(symbols(", ".join(part)) for part in (items[:half], items[half:]))
+
+
+def _caption(fig: Figure, attrs: Mapping[str, Any], what: str) -> None:
+    """Title (what the figure shows, for which case) and a footer with every
+    parameter: a figure says what it shows without its file name."""
+    case = case_caption(attrs)
+    fig.suptitle(f"{what}: {case}" if case else what)
+    footer = all_params_line(attrs)
+    if footer:
+        fig.supxlabel(footer, fontsize=7, color="0.35")
+
+
 def _by_case(ds: xr.Dataset, name: str) -> xr.DataArray:
     """Variable ``name`` with a leading ``case`` dimension (added if missing).
 
@@ -218,33 +321,36 @@ def plot_profiles(
                     ax.plot(y, v, "-", color=colour, lw=1.5)
     if phi_c is not None:
         _mark_level(ax_phi, phi_c, r"$\phi_c$")
-    _profile_legend(fig, labels, steady is not None, both)
+    _profile_legend(fig, [symbols(x) for x in labels], steady is not None, both)
     for ax, name, long_name in (
-        (ax_U, "U", "velocity"),
-        (ax_phi, r"$\phi$", "volume fraction"),
+        (ax_U, U_LABEL, "velocity"),
+        (ax_phi, r"$\phi$ (dimensionless)", "volume fraction"),
     ):
-        ax.set_xlabel("y")
+        ax.set_xlabel(Y_LABEL)
         ax.set_ylabel(name)
         ax.set_title(long_name)
         ax.set_xlim(-1, 1)
         ax.grid(alpha=0.3)
     if title:
-        fig.suptitle(title)
+        fig.suptitle(symbols(title))
     return _save(fig, path)
 
 
 def _mark_level(ax, value: float, label: str) -> None:
-    """A thin dashed horizontal line at ``value``, labelled at the right edge."""
+    """A thin dashed horizontal line at ``value``, labelled at the right edge,
+    below the line: inside the frame also when the line runs along its top
+    (phi_c over a packed layer; above the line the label was clipped)."""
     ax.axhline(value, color="0.4", ls="--", lw=0.8, label=None)
     ax.annotate(
         label,
         (1.0, value),
         xycoords=("axes fraction", "data"),
-        xytext=(-4, 3),
+        xytext=(-4, -3),
         textcoords="offset points",
         ha="right",
-        va="bottom",
+        va="top",
         color="0.4",
+        annotation_clip=False,
     )
 
 
@@ -324,9 +430,14 @@ def plot_spacetime(traj: xr.Dataset, path: str | os.PathLike) -> Path:
     """
     frames = _positive_frames(traj)
     t_edges = _edges(frames["t"].values, log=True)
-    fig = _new_figure(2)
-    for ax, name, label in zip(
-        fig.axes, ("U", "phi"), ("velocity U", r"volume fraction $\phi$"), strict=True
+    fig = _new_figure(2, height=4.6)
+    clocks = ("time t (dimensionless)", "pseudo-time t (dimensionless)")
+    for ax, name, label, clock in zip(
+        fig.axes,
+        ("U", "phi"),
+        ("velocity U (dimensionless)", PHI_LABEL),
+        clocks,
+        strict=True,
     ):
         da = frames[name]
         ydim = da.dims[1]
@@ -335,10 +446,11 @@ def plot_spacetime(traj: xr.Dataset, path: str | os.PathLike) -> Path:
             y_edges, t_edges, da.values, shading="flat", cmap="viridis"
         )
         ax.set_yscale("log")
-        ax.set_xlabel("y")
-        ax.set_ylabel("t")
+        ax.set_xlabel(Y_LABEL)
+        ax.set_ylabel(clock)
         ax.set_title(label)
         fig.colorbar(mesh, ax=ax, label=label)
+    _caption(fig, traj.attrs, "relaxation")
     return _save(fig, path)
 
 
@@ -358,18 +470,25 @@ def plot_residual(traj: xr.Dataset, path: str | os.PathLike) -> Path:
     """
     frames = _positive_frames(traj)
     t, res = frames["t"].values, frames["residual"].values
-    fig = _new_figure(1, width=6.0, height=4.2)
+    fig = _new_figure(1, width=6.5, height=4.8)
     (ax,) = fig.axes
-    ax.plot(t, res, "o-", ms=3, label="residual")
+    ax.plot(t, res, "o-", ms=3, label="relative residual of the relaxation")
     tol = traj.attrs.get("tol")
     if tol is not None and np.isfinite(tol) and tol > 0:
-        ax.axhline(tol, color="0.3", ls="--", lw=1, label=f"steady tol = {tol:g}")
+        ax.axhline(
+            tol,
+            color="0.3",
+            ls="--",
+            lw=1,
+            label=f"its stopping tolerance tol = {tol:g}",
+        )
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("t")
-    ax.set_ylabel("relative residual")
+    ax.set_xlabel(T_LABEL)
+    ax.set_ylabel("relative residual (dimensionless)")
     ax.grid(alpha=0.3, which="both")
-    ax.legend()
+    ax.legend(fontsize="small")
+    _caption(fig, traj.attrs, "residual")
     return _save(fig, path)
 
 
@@ -463,25 +582,36 @@ def _animation_figure(traj: xr.Dataset, *, blit: bool):
         if "residual" in traj
         else np.full(t.size, np.nan)
     )
-    fig = _new_figure(2, width=9.0, height=4.0)
+    from matplotlib.ticker import MaxNLocator
+
+    fig = _new_figure(2, width=9.0, height=4.4)
     fig.set_dpi(DPI)
     ax_U, ax_phi = fig.axes
     (line_U,) = ax_U.plot(U[U.dims[1]].values, U.values[0], "C0-", animated=blit)
     (line_phi,) = ax_phi.plot(
         phi[phi.dims[1]].values, phi.values[0], "C1-", animated=blit
     )
-    for ax, da, name in ((ax_U, U, "U"), (ax_phi, phi, r"$\phi$")):
+    for ax, da, name in ((ax_U, U, U_LABEL), (ax_phi, phi, r"$\phi$ (dimensionless)")):
         ax.set_xlim(-1, 1)
         ax.set_ylim(*_limits(da.values))
-        ax.set_xlabel("y")
+        ax.set_xlabel(Y_LABEL)
         ax.set_ylabel(name)
+        ax.xaxis.set_major_locator(MaxNLocator(5))  # 9 labels crowded at 120 dpi
         ax.grid(alpha=0.3)
+    case = case_caption(traj.attrs)
+    footer = all_params_line(traj.attrs)
+    if footer:
+        fig.supxlabel(footer, fontsize=7, color="0.35")
     title = fig.suptitle("", animated=blit)
+    head = f"relaxation of {case}: " if case else ""
 
     def draw_frame(k: int) -> None:
         line_U.set_ydata(U.values[k])
         line_phi.set_ydata(phi.values[k])
-        title.set_text(f"t = {t[k]:.4g}, residual = {residual[k]:.3g}")
+        title.set_text(
+            f"{head}t = {t[k]:.4g} (time of U, pseudo-time of $\\phi$), "
+            f"residual {residual[k]:.3g}"
+        )
 
     draw_frame(0)
     fig.draw_without_rendering()
@@ -535,21 +665,29 @@ def plot_sweep_maps(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     """
     swept, peak, bottom = _sweep_fields(ds)
     fig = _new_figure(2, width=11.0)
+    if len(swept) > 2:  # which slice of the higher-dimensional study this is
+        fixed = ", ".join(f"{d} = {ds[d].values[0]}" for d in swept[2:])
+        fig.suptitle(
+            symbols(f"slice at the first value of the further dimensions: {fixed}")
+        )
     for ax, field, label in zip(
-        fig.axes, (peak, bottom), ("peak U", "phi at the bottom plate"), strict=True
+        fig.axes,
+        (peak, bottom),
+        ("peak U (dimensionless)", r"$\phi$ at the bottom plate"),
+        strict=True,
     ):
         if len(swept) == 1:
             ax.plot(np.arange(field.sizes[swept[0]]), field.values, "o-")
             _value_ticks(ax.set_xticks, field, swept[0])
-            ax.set_xlabel(swept[0])
+            ax.set_xlabel(symbols(swept[0]))
             ax.set_ylabel(label)
         else:
             a, b = swept[:2]
             img = ax.imshow(field.transpose(b, a).values, origin="lower", aspect="auto")
             _value_ticks(ax.set_xticks, field, a)
             _value_ticks(ax.set_yticks, field, b)
-            ax.set_xlabel(a)
-            ax.set_ylabel(b)
+            ax.set_xlabel(SYMBOLS.get(a) and f"${SYMBOLS[a]}$" or a)
+            ax.set_ylabel(SYMBOLS.get(b) and f"${SYMBOLS[b]}$" or b)
             fig.colorbar(img, ax=ax, label=label)
         ax.set_title(label)
     return _save(fig, path)
@@ -649,7 +787,7 @@ def plot_work_precision(
     Returns:
         The path written.
     """
-    fig = _new_figure(1, width=7.0, height=5.0)
+    fig = _new_figure(1, width=9.5, height=5.0)
     (ax,) = fig.axes
     for key, rs in _work_precision_series(rows, case).items():
         ax.loglog([r["error"] for r in rs], [r["time_s"] for r in rs], "o-", label=key)
@@ -676,7 +814,8 @@ def plot_work_precision(
     ax.set_ylabel("wall time [s] (median of warm runs)")
     ax.set_title(f"work-precision, {case} (labels: n)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize="small")
+    # beside the axes: inside, it covered the "> cap" notes at the left
+    fig.legend(fontsize="small", loc="outside right upper")
     return _save(fig, path)
 
 
@@ -778,6 +917,7 @@ class ProfilePlotTracker(TrackerBase):
         show: bool | None = None,
         *,
         outdir: str | os.PathLike | None = None,
+        case: str = "",
     ):
         """Set up the tracker (the figure is made in :meth:`initialize`).
 
@@ -790,10 +930,13 @@ class ProfilePlotTracker(TrackerBase):
             show: update a window on screen (default: when a display is
                 available and matplotlib's backend is interactive).
             outdir: deprecated name of ``out_dir``.
+            case: the case in words, for the frames' title (e.g.
+                :func:`case_caption` of the parameters).
         """
         out_dir = renamed_keyword(
             "ProfilePlotTracker", "outdir", outdir, "out_dir", out_dir
         )
+        self.case = case
         if interrupts is None:
             interrupts = FrameInterrupts(0.5, dt_initial=1e-2)
         elif isinstance(interrupts, str) and not interrupts.startswith("geometric"):
@@ -809,6 +952,10 @@ class ProfilePlotTracker(TrackerBase):
         self._fig: Figure | None = None
         self._state = None
         self._t = math.nan
+
+    def _heading(self, t: float) -> str:
+        what = f"relaxation of {self.case}: " if self.case else ""
+        return f"{what}t = {t:.4g} (time of U, pseudo-time of $\\phi$)"
 
     @staticmethod
     def _profiles(state) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -846,12 +993,14 @@ class ProfilePlotTracker(TrackerBase):
         y_f, U, y_c, phi = self._profiles(state)
         (self._line_U,) = ax_U.plot(y_f, U, "C0-")
         (self._line_phi,) = ax_phi.plot(y_c, phi, "C1-")
-        for ax, name in ((ax_U, "U"), (ax_phi, r"$\phi$")):
+        for ax, name in ((ax_U, U_LABEL), (ax_phi, r"$\phi$ (dimensionless)")):
             ax.set_xlim(-1, 1)
-            ax.set_xlabel("y")
+            ax.set_xlabel(Y_LABEL)
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)
-        self._title = fig.suptitle("t = 0")
+        if self.case:
+            fig.supxlabel(self.case, fontsize=7, color="0.35")
+        self._title = fig.suptitle(self._heading(0.0))
         self._fig, self._state, self._t = fig, state, 0.0
         if self.show:
             import matplotlib.pyplot as plt
@@ -866,7 +1015,7 @@ class ProfilePlotTracker(TrackerBase):
         for ax in self._fig.axes:
             ax.relim()
             ax.autoscale_view(scalex=False)
-        self._title.set_text(f"t = {t:.4g}")
+        self._title.set_text(self._heading(t))
 
     def _write_frame(self) -> None:
         if self.out_dir is None:

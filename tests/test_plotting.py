@@ -407,3 +407,89 @@ def test_frame_interrupts_keep_slow_frames_from_taking_over_the_run():
 def test_frame_interrupts_refuse_bad_spacing(bad):
     with pytest.raises(ValueError, match="FrameInterrupts: (duration|dt_initial)="):
         plotting.FrameInterrupts(**bad)
+
+
+# -- figures say what they show ------------------------------------------------
+def test_symbols_of_the_paper():
+    assert plotting.symbols("2M1+M2 = 3, alpha_deg = 20") == (
+        r"$2M_1 + M_2 = 3$, $\alpha = 20^\circ$"
+    )
+    assert plotting.symbols("base case and 2M1+M2 = 100 at alpha = 80 deg") == (
+        r"base case and $2M_1 + M_2 = 100$ at $\alpha = 80^\circ$"
+    )
+    assert plotting.symbols("Br = -10, phi_c = 0.68") == r"$B_r = -10$, $\phi_c = 0.68$"
+    assert (
+        plotting.symbols("the dashed line is phi_c") == r"the dashed line is $\phi_c$"
+    )
+
+
+def test_case_caption_names_what_differs_from_the_base_case():
+    p = granpde.Params(alpha_deg=80, M2=94)
+    assert (
+        plotting.case_caption(p.as_dict()) == r"$2M_1 + M_2 = 100$, $\alpha = 80^\circ$"
+    )
+    assert plotting.case_caption(granpde.Params().as_dict()) == "base case"
+    line = plotting.all_params_line(p.as_dict())
+    for name in ("B_{31}", "B_r", r"\phi_c", r"\alpha = 80^\circ", "N = 0.4"):
+        assert name in line, name
+    assert line.count("$") % 2 == 0 and "$$" not in line  # valid mathtext
+
+
+def _texts(fig) -> list[str]:
+    out = [t.get_text() for t in fig.texts]
+    out += [fig._suptitle.get_text()] if fig._suptitle else []
+    out += [fig._supxlabel.get_text()] if fig._supxlabel else []
+    for ax in fig.axes:
+        out += [ax.get_xlabel(), ax.get_ylabel(), ax.get_title()]
+        legend = ax.get_legend()
+        if legend is not None:
+            out += [t.get_text() for t in legend.get_texts()]
+    return out
+
+
+def test_relaxation_figures_name_their_case_axes_and_clocks(tmp_path, traj, saved):
+    """Space-time and residual: the case in the title, every parameter in the
+    footer, dimensionless axes, time (U) told from pseudo-time (phi), and the
+    relaxation's stopping tolerance named as such (it said "steady tol")."""
+    case = plotting.case_caption(traj.attrs)
+    assert case == "base case"  # Br = -10 is the base case's
+    plotting.plot_spacetime(traj, tmp_path / "st.png")
+    texts = _texts(saved[-1])
+    assert f"relaxation: {case}" in texts
+    assert (
+        "time t (dimensionless)" in texts and "pseudo-time t (dimensionless)" in texts
+    )
+    assert any("N = 0.4" in t for t in texts)
+    plotting.plot_residual(traj, tmp_path / "r.png")
+    texts = _texts(saved[-1])
+    assert f"residual: {case}" in texts
+    assert any(t.startswith("its stopping tolerance tol = ") for t in texts)
+    assert not any("steady tol" in t for t in texts)
+    assert any("pseudo-time" in t for t in texts)
+
+
+def test_animation_frames_name_the_clock_and_the_case(traj):
+    fig, artists, draw = plotting._animation_figure(traj, blit=False)
+    draw(traj.sizes["t"] - 1)
+    title = artists[-1].get_text()
+    assert title.startswith("relaxation of base case: t = ")
+    assert "pseudo-time" in title
+    for ax in fig.axes:
+        assert len(ax.get_xticks()) <= 7  # 9 labels crowded the frame at 120 dpi
+
+
+def test_phi_c_label_inside_the_frame(tmp_path, steady_cases, saved):
+    """The phi_c label sits below its line, inside the axes (it was clipped
+    at the top edge where phi_c runs along the top of the frame)."""
+    plotting.plot_profiles(
+        steady_cases, labels=LABELS, path=tmp_path / "p.png", phi_c=0.68
+    )
+    fig = saved[-1]
+    renderer = fig.canvas.get_renderer()
+    ax_phi = fig.axes[1]
+    (label,) = [t for t in ax_phi.texts if t.get_text() == r"$\phi_c$"]
+    box, frame = label.get_window_extent(renderer), ax_phi.get_window_extent(renderer)
+    assert frame.y0 <= box.y0 and box.y1 <= frame.y1, (box, frame)
+    assert ax_phi.get_xlabel() == "y (dimensionless)"
+    legend = fig.legends[0]
+    assert [t.get_text() for t in legend.get_texts()] == ["$B_r = -10$", "$B_r = -5$"]
