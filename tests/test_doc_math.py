@@ -1,0 +1,65 @@
+"""The model page's equations are MathJax, one relation per line.
+
+docs/model.md once set its constitutive block as two relations per line (724
+px wide in a 624 px column at 1280 px, so Pi(g) and h(phi) hid behind a
+scroll bar) and its formulas as code spans.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = (ROOT / "docs" / "model.md").read_text()
+
+#: glyphs of one display line, as :func:`_glyphs` counts them. The old
+#: two-relation line (T_yy and h) counts 54 and was measured 724 px wide in
+#: the issue (13.4 px a glyph), so 40 glyphs are about 540 px of the 624 px
+#: column at 1280 px; the widest line now, T_yy's, counts 32 (about 430 px)
+MAX_GLYPHS = 40
+
+
+def _glyphs(line: str) -> int:
+    """Roughly the rendered width of a TeX line in glyphs: a command is one
+    glyph, a fraction as wide as its wider part, spacing and alignment none."""
+    tex = re.sub(
+        r"\\[,;!]|\\q?quad|&|\\(begin|end)\{\w+\}|\\(left|right)|\s+", "", line
+    )
+    frac = re.compile(r"\\[dt]?frac\{([^{}]*)\}\{([^{}]*)\}")
+    while frac.search(tex):
+        tex = frac.sub(lambda m: max(m.group(1), m.group(2), key=len), tex)
+    tex = re.sub(r"\\[a-zA-Z]+", "x", tex)
+    return len(re.sub(r"[{}^_]", "", tex))
+
+
+def _display_blocks(text: str) -> list[str]:
+    return re.findall(r"^\$\$\n(.*?)\n\$\$", text, flags=re.DOTALL | re.MULTILINE)
+
+
+def test_dollar_math_is_enabled():
+    conf = (ROOT / "docs" / "conf.py").read_text()
+    assert re.search(r"myst_enable_extensions = \[[^]]*\"dollarmath\"", conf)
+    assert '"amsmath"' in conf and '"sphinx.ext.mathjax"' in conf
+
+
+def test_display_lines_fit_the_column():
+    blocks = _display_blocks(MODEL)
+    assert len(blocks) >= 5
+    for block in blocks:
+        for line in re.split(r"\\\\", block):
+            assert _glyphs(line) <= MAX_GLYPHS, (_glyphs(line), line)
+
+
+def test_constitutive_relations_are_math_not_code():
+    block = next(b for b in _display_blocks(MODEL) if "T_{yy} &=" in b)
+    for relation in (r"\tau &=", r"\Pi(g) &=", r"T_{yy} &=", r"h(\phi) &="):
+        assert relation in block, relation
+    table = MODEL.split("## Constitutive functions")[1].split("## Balances")[0]
+    rows = [r for r in table.splitlines() if r.startswith("| ") and "---" not in r]
+    for row in rows[1:]:
+        formula = row.split(" | ")[1]
+        assert "$" in formula and "`" not in formula, row
+    # the 2x2 system and its determinant too
+    assert any(r"\begin{pmatrix}" in b for b in _display_blocks(MODEL))
+    assert any("D = {}" in b for b in _display_blocks(MODEL))
