@@ -24,6 +24,7 @@ from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import RealtimeInterrupts
 
 from .deprecation import renamed_keyword
+from .params import Params
 from .storage import last_frame
 
 if TYPE_CHECKING:
@@ -186,10 +187,16 @@ def symbols(text: str) -> str:
     return bare.sub(lambda m: f"${SYMBOLS[m.group(1)]}$", out)
 
 
+def _parameter_label(name: str) -> str:
+    """A parameter's axis label: its symbol, with the angle's unit."""
+    if name not in SYMBOLS:
+        return name
+    return f"${SYMBOLS[name]}$" + (" (degrees)" if name == "alpha_deg" else "")
+
+
 def case_caption(attrs: Mapping[str, Any]) -> str:
     """The case of a result in words: the parameters that differ from the base
     case (``Params()``), in the paper's symbols, or "base case"."""
-    from .params import Params
 
     try:
         p = Params.from_attrs(attrs)
@@ -211,8 +218,6 @@ def case_caption(attrs: Mapping[str, Any]) -> str:
 
 def all_params_line(attrs: Mapping[str, Any]) -> str:
     """Every parameter of a result, for a figure's footer."""
-    from .params import Params
-
     try:
         p = Params.from_attrs(attrs)
     except (KeyError, TypeError, ValueError):
@@ -1088,7 +1093,7 @@ def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
             sens["y"].values, sens["dphi_dp_normalised"].isel(param=i).values, **style
         )
     for ax, var, key in ((ax_U, "U", "dU"), (ax_phi, r"\phi", "dphi")):
-        ax.set_xlabel("y")
+        ax.set_xlabel(Y_LABEL)
         divided = (
             f"{key}_dp_normalised" not in sens
             or "comment" not in sens[f"{key}_dp_normalised"].attrs
@@ -1110,8 +1115,8 @@ def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
         title="parameter p",
     )
     fig.suptitle(
-        "relative change of the steady profile per relative change of p "
-        f"(n = {sens.attrs.get('n', '?')})",
+        "relative change of the steady profile per relative change of p, "
+        f"{case_caption(sens.attrs) or 'a case'} (n = {sens.attrs.get('n', '?')})",
         fontsize="medium",
     )
     return _save(fig, path)
@@ -1151,7 +1156,7 @@ def plot_fit(result: Any, path: str | os.PathLike) -> Path:
         axr.plot(ds["y"].values, ds[f"{v}_residual"].values, "o", ms=3, color="C0")
         axr.axhline(0.0, color="0.4", lw=0.8)
         axr.set_ylabel("(fit - data) / sigma")
-        axr.set_xlabel("y")
+        axr.set_xlabel(Y_LABEL)
         axr.set_xlim(-1, 1)
         axr.grid(alpha=0.3)
     text = ", ".join(
@@ -1160,7 +1165,8 @@ def plot_fit(result: Any, path: str | os.PathLike) -> Path:
         for q in result.free
     )
     fig.suptitle(
-        f"{text};  reduced chi2 = {result.reduced_chi2:.3g}", fontsize="medium"
+        f"{symbols(text)};  reduced $\\chi^2$ = {result.reduced_chi2:.3g}",
+        fontsize="medium",
     )
     return _save(fig, path)
 
@@ -1215,14 +1221,15 @@ def plot_stability(ds: xr.Dataset, path: str | os.PathLike, *, shown: int = 3) -
         ax_U.plot(ds["y_face"], ds["U_mode"].isel(mode=i), color=f"C{i}", label=label)
         ax_phi.plot(ds["y"], ds["phi_mode"].isel(mode=i), color=f"C{i}")
     for ax, name in ((ax_U, "U"), (ax_phi, r"\phi")):
-        ax.set_xlabel("y")
+        ax.set_xlabel(Y_LABEL)
         ax.set_ylabel(rf"eigenmode of ${name}$ (real part)")
         ax.set_xlim(-1, 1)
         ax.axhline(0.0, color="0.5", lw=0.6)
         ax.grid(alpha=0.3)
     ax_U.legend(fontsize="small")
     fig.suptitle(
-        f"linear stability of the steady flow (n = {ds.attrs.get('n', '?')}, "
+        f"linear stability of the steady flow of {case_caption(ds.attrs) or 'a case'} "
+        f"(n = {ds.attrs.get('n', '?')}, "
         f"mobility {ds.attrs.get('mobility', 1.0):g}; the conserved-mass mode, "
         "eigenvalue 0, is excluded)",
         fontsize="medium",
@@ -1282,7 +1289,7 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     for ax in (ax_U, ax_phi):
         for value in folds:
             ax.axvline(float(value), color="k", lw=0.8, ls=":")
-        ax.set_xlabel(name)
+        ax.set_xlabel(_parameter_label(name))
         ax.grid(alpha=0.3)
     ax_U.set_ylabel("peak U")
     ax_phi.set_ylabel(r"$\phi$ at the plates")
@@ -1293,12 +1300,13 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
         ax_g.axhline(0.0, color="0.5", lw=0.8)
         for value in folds:
             ax_g.axvline(float(value), color="k", lw=0.8, ls=":")
-        ax_g.set_xlabel(name)
+        ax_g.set_xlabel(_parameter_label(name))
         ax_g.set_ylabel("leading growth rate of the relaxation")
         ax_g.grid(alpha=0.3)
     stable = np.isfinite(rate) & (rate < 0)
     fig.suptitle(
-        f"branch of steady states in {name} ({ds.sizes['point']} points, "
+        f"branch of steady states in {_parameter_label(name)} from "
+        f"{case_caption(ds.attrs) or 'a case'} ({ds.sizes['point']} points, "
         f"{len(folds)} fold(s), {int(stable.sum())} stable points; solid: stable, "
         "dashed: unstable)",
         fontsize="medium",

@@ -468,14 +468,33 @@ def test_relaxation_figures_name_their_case_axes_and_clocks(tmp_path, traj, save
     assert any("pseudo-time" in t for t in texts)
 
 
-def test_animation_frames_name_the_clock_and_the_case(traj):
-    fig, artists, draw = plotting._animation_figure(traj, blit=False)
-    draw(traj.sizes["t"] - 1)
-    title = artists[-1].get_text()
-    assert title.startswith("relaxation of base case: t = ")
-    assert "pseudo-time" in title
-    for ax in fig.axes:
-        assert len(ax.get_xticks()) <= 7  # 9 labels crowded the frame at 120 dpi
+def test_animation_frames_name_the_clock_and_the_case(tmp_path, traj, monkeypatch):
+    """Every frame's title: the case, the clock (time of U, pseudo-time of phi)."""
+    from matplotlib.axis import Axis
+    from matplotlib.text import Text
+
+    titles, ticks = [], []
+    set_text = Text.set_text
+
+    def record(self, s):
+        titles.append(str(s))
+        return set_text(self, s)
+
+    monkeypatch.setattr(Text, "set_text", record)
+    get_ticks = Axis.get_majorticklocs
+
+    def record_ticks(self):
+        out = get_ticks(self)
+        if self.axis_name == "x":
+            ticks.append(len([t for t in out if -1 <= t <= 1]))
+        return out
+
+    monkeypatch.setattr(Axis, "get_majorticklocs", record_ticks)
+    plotting.write_animation(traj, tmp_path / "a.gif")
+    frames = [t for t in titles if t.startswith("relaxation of base case: t = ")]
+    assert len(frames) >= traj.sizes["t"], titles[:5]
+    assert all("pseudo-time" in t for t in frames)
+    assert ticks and max(ticks) <= 6  # 9 labels crowded the frame at 120 dpi
 
 
 def test_phi_c_label_inside_the_frame(tmp_path, steady_cases, saved):
