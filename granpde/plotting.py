@@ -797,12 +797,14 @@ def plot_work_precision(
     for key, rs in _work_precision_series(rows, case).items():
         ax.loglog([r["error"] for r in rs], [r["time_s"] for r in rs], "o-", label=key)
         if key.startswith(("granpde", "py-pde")):
-            for r in rs:
+            for j, r in enumerate(rs):
+                # above and below the line in turn: neighbouring n no longer
+                # print over each other
                 ax.annotate(
                     str(r["n"]),
                     (r["error"], r["time_s"]),
                     fontsize=6,
-                    xytext=(2, 2),
+                    xytext=(3, 3) if j % 2 == 0 else (3, -8),
                     textcoords="offset points",
                 )
     for r in rows:

@@ -353,6 +353,13 @@ def test_plot_work_precision_draws_each_series(tmp_path, saved):
     assert [line.get_ydata()[0] for line in timeouts] == [25.0]
     labels = {t.get_text() for t in ax.texts}
     assert {"32", "64"} <= labels  # relaxation points labelled with n
+    # the legend beside the axes, not over the "> cap" notes at their left
+    assert ax.get_legend() is None and len(saved[-1].legends) == 1
+    fig = saved[-1]
+    renderer = fig.canvas.get_renderer()
+    legend_box = fig.legends[0].get_window_extent(renderer)
+    assert legend_box.x0 >= ax.get_window_extent(renderer).x1
+    fig.savefig(tmp_path / "wp-view.png")
 
 
 def _frames_drawn(interrupt, frame_seconds: float, t_end: float) -> tuple[int, float]:
