@@ -9,10 +9,10 @@ loaded) before the solvers' clocks and progress bars start, and prints one
 line on stderr when it has to compile. ``granpde warmup`` fills the cache on
 purpose (after an install, in a container build).
 
-With two parts to compile and more than one core, the relaxation's kernels are
-compiled in a child process while this one compiles the steady solver's; the
-child writes them to the shared cache, from which this process then loads
-them.
+With two parts to compile and a core idle (load average at least one below
+the cores), the relaxation's kernels are compiled in a child process while this
+one compiles the steady solver's; the child writes them to the shared cache,
+from which this process then loads them.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ __all__ = [
     "COMPILE_SECONDS",
     "announce",
     "compile_kernels",
+    "free_core",
     "probably_uncached",
     "uncached_parts",
 ]
@@ -202,6 +203,19 @@ def _exercise(part: str) -> None:
         relax(Params(), n=16, method="ptc", keep_trajectory=False, progress=False)
 
 
+def free_core() -> bool:
+    """Whether a core is likely idle (load average at least one below the
+    cores): only then does a compiling child save time. On a loaded machine
+    it would only add its imports (measured: 29.0 s of CPU against 26.5 s for
+    a cold quickstart at load 13, and no shorter wall time)."""
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # not on every platform
+        return False
+    cores = os.cpu_count() or 1
+    return cores > 1 and load <= cores - 1
+
+
 def _child(parts: tuple[str, ...]):
     """A process (``subprocess.Popen``) that compiles ``parts`` into the
     shared cache."""
@@ -237,8 +251,8 @@ def compile_kernels(
         parts: which of :data:`PARTS` to prepare.
         stream: where the one-line notice goes when something is compiled
             (None: nowhere).
-        parallel: with two parts to compile and more than one core, compile
-            the relaxation's kernels in a child process meanwhile.
+        parallel: with two parts to compile and an idle core, compile the
+            relaxation's kernels in a child process meanwhile.
 
     Returns:
         A dict with ``compiled`` (the parts that were not cached) and
@@ -257,7 +271,7 @@ def compile_kernels(
     event.register("numba:compile", listener)
     child = None
     try:
-        if parallel and len(todo) > 1 and (os.cpu_count() or 1) > 1:
+        if parallel and len(todo) > 1 and free_core():
             child = _child(todo[1:])
         for part in parts:
             if child is not None and part in todo[1:]:

@@ -109,3 +109,14 @@ def test_first_run_says_it_compiles_within_two_seconds(tmp_path):
     line = next(x for x in out.splitlines() if x.startswith("steady:"))
     # the solve itself: measured 2-40 ms warm; compilation would be seconds
     assert float(line.split("time=")[1].split()[0]) < 2000, line
+
+
+def test_the_child_compiles_only_with_an_idle_core(monkeypatch):
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.4, 0.4, 0.4))
+    assert warmup.free_core()
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.6, 1.0, 1.0))
+    assert not warmup.free_core()
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert not warmup.free_core()
