@@ -198,9 +198,12 @@ def _exercise(part: str) -> None:
         solve_steady(Params())
     else:
         from .relax import relax
+        from .settings import RelaxSettings
 
-        relax(Params(), n=16, progress=False)
-        relax(Params(), n=16, method="ptc", keep_trajectory=False, progress=False)
+        # settings passed whole, as the command line passes them
+        relax(Params(), RelaxSettings(n=16), progress=False)
+        cheap = RelaxSettings(n=16, method="ptc", keep_trajectory=False)
+        relax(Params(), cheap, progress=False)
 
 
 def free_core() -> bool:
