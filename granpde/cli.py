@@ -35,6 +35,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ._version import __version__
+
 # Only light modules here (these import no numpy, numba, py-pde, xarray,
 # scipy, dask or matplotlib), so that ``granpde --help`` and a bad option
 # answer at once: measured 0.05-0.1 s over ``python -c pass`` (best of 5),
@@ -54,6 +56,13 @@ from .limits import (
 )
 from .params import C_NORMAL, PARAM_INFO, Params
 from .settings import RelaxSettings, SteadySettings
+from .warmup import PARTS
+
+#: where a scene's outputs go without --out (runner.default_out_dir)
+OUT_DIR_RULE = (
+    "out/{name}/ beside a scene file; runs/out/{name}/ under the working "
+    "folder for a packaged scene"
+)
 
 __all__ = ["main", "make_parser", "EXIT_OK", "EXIT_NUMERICAL", "EXIT_USAGE"]
 
@@ -75,6 +84,9 @@ class _Parser(argparse.ArgumentParser):
     )
 
     def __init__(self, *args, **kwargs):
+        # exact option names only: a prefix (--alpha for --alpha_deg) is refused,
+        # as Python refuses alpha= (sub-commands' parsers are of this class too)
+        kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = self._NEGATIVE
 
@@ -252,7 +264,9 @@ def _cmd_steady(args) -> int:
     p = _params(args)
     settings = _settings(args, SteadySettings)
     _check_out(args.out, args.overwrite)
-    ds = solve_steady(p, settings)
+    initial = _initial(args.initial, "steady")
+    _compile(["steady"])
+    ds = solve_steady(p, settings, initial=initial)
     print("\n".join(_summary(ds, "steady")))
     if args.out:
         write_netcdf(ds, args.out, overwrite=args.overwrite)
@@ -268,9 +282,12 @@ def _cmd_relax(args) -> int:
     from .relax import relax
 
     _check_out(args.out, args.overwrite)
+    initial = _initial(args.initial, "relax")
+    _compile(["relax", "steady"] if args.compare else ["relax"])
     ds = relax(
         p,
         settings,
+        initial=initial,
         out=args.out,
         overwrite=args.overwrite,
         progress=False if args.quiet else None,
@@ -292,6 +309,72 @@ def _cmd_relax(args) -> int:
             f"  vs steady: max |dU|/max U = {float(c.diff_max_rel_U):.3g}, "
             f"max |dphi| = {float(c.diff_max_phi):.3g}"
         )
+    return 0
+
+
+def _initial(path: str | None, command: str):
+    """The ``--initial`` file: a granpde trajectory (its last frame) or steady
+    file, read whole (so that ``--out`` may replace it); a trajectory that
+    stopped early (interrupted, failed) is a valid restart."""
+    if path is None:
+        return None
+    import xarray as xr
+
+    if not Path(path).is_file():
+        msg = f"--initial file {path!r} does not exist"
+        raise FileNotFoundError(msg)
+    try:
+        ds = xr.load_dataset(path)
+    except Exception as err:
+        msg = f"--initial file {path!r} is not a readable NetCDF file: {err}"
+        raise ValueError(msg) from err
+    missing = [v for v in ("U", "phi") if v not in ds]
+    if missing:
+        msg = (
+            f"--initial file {path!r} is not a granpde trajectory or steady file: "
+            f"it lacks {' and '.join(missing)}"
+        )
+        raise ValueError(msg)
+    if command == "steady" and "y_face" in ds.dims:
+        msg = (
+            f"--initial file {path!r} is a relaxation trajectory; 'granpde steady' "
+            "starts from a steady file ('granpde steady --out'), 'granpde relax "
+            "--initial' from either"
+        )
+        raise ValueError(msg)
+    return ds
+
+
+def _compile(parts) -> None:
+    """The kernels of the solver parts compiled (or loaded) before the timed
+    work, with a line on stderr when they are compiled."""
+    from .warmup import compile_kernels
+
+    compile_kernels(sorted(parts))
+
+
+#: the solver parts whose kernels a command compiles before its work
+_PARTS = {"steady": ["steady"], "run": PARTS, "sweep": PARTS, "warmup": PARTS}
+
+
+def _announce(args) -> None:
+    """The compiling notice at once (milliseconds, before the imports) when
+    the command's kernels are not in numba's cache yet."""
+    from .warmup import announce
+
+    parts = _PARTS.get(args.command, [])
+    if args.command == "relax":
+        parts = ["relax", "steady"] if args.compare else ["relax"]
+    if parts:
+        announce(parts)
+
+
+def _cmd_warmup(args) -> int:
+    from .warmup import compile_kernels
+
+    result = compile_kernels(PARTS)
+    what = ", ".join(result["compiled"]) or "nothing (all cached)"
+    print(f"compiled {what} in {result['seconds']:.1f} s")
     return 0
 
 
@@ -358,13 +441,27 @@ def _cmd_run(args) -> int:
     from .runner import run_scene
 
     scenes = _load_scenes(args.scene)
+    if args.force:
+        print(
+            "granpde run: warning: --force is deprecated; use --overwrite",
+            file=sys.stderr,
+        )
     progress = False if args.quiet else None
+    _compile({part for scene in scenes for part in scene.solvers})
     failed = 0
     for scene in scenes:
         out = args.out
         if out is not None and len(scenes) > 1:
             out = Path(out) / scene.name
-        result = run_scene(scene, out, force=args.force, progress=progress)
+        # --overwrite replaces an earlier run's outputs and reuses its cache;
+        # the deprecated --force also recomputes the cached cases
+        result = run_scene(
+            scene,
+            out,
+            force=args.force,
+            overwrite=args.overwrite or args.force,
+            progress=progress,
+        )
         if args.watch:
             _watch(scene, out, args.quiet)
         print(f"wrote {len(result.files)} files to {result.out_dir}\n")
@@ -378,7 +475,7 @@ def _cmd_run(args) -> int:
 def _watch(scene, out, quiet: bool) -> None:
     from pde.trackers.interrupts import GeometricInterrupts
 
-    from .plotting import ProfilePlotTracker
+    from .plotting import ProfilePlotTracker, case_caption
     from .relax import relax
     from .runner import default_out_dir
 
@@ -389,8 +486,10 @@ def _watch(scene, out, quiet: bool) -> None:
     interrupts = GeometricInterrupts(
         framed.t_first, 10 ** (1 / framed.frames_per_decade)
     )
-    tracker = ProfilePlotTracker(out_dir=folder, interrupts=interrupts)
     p = scene.cases[scene.watch_index]
+    tracker = ProfilePlotTracker(
+        out_dir=folder, interrupts=interrupts, case=case_caption(p.as_dict())
+    )
     print(f"watching case {scene.watch_index}: {scene.label(scene.watch_index)}")
     relax(
         p,
@@ -462,19 +561,21 @@ def _sweep_grid(scene) -> dict:
 def _cmd_sweep(args) -> int:
     from .executor import Executor
     from .plotting import plot_sweep_maps
+    from .runner import default_out_dir
     from .scene import load_scene
     from .sweeps import sweep
 
     scene = load_scene(args.scene)
     grid = _sweep_grid(scene)
-    root = scene.path.parent if scene.path and not scene.packaged else Path("runs")
-    out = Path(args.out) if args.out else root / "out" / f"{scene.name}-sweep"
+    out = Path(args.out) if args.out else default_out_dir(scene, sweep=True)
     executor = Executor(
         args.scheduler,
         args.workers,
         progress=False if args.quiet else None,
         max_cases=args.max_cases,
     )
+    # the workers load the kernels this process compiled into numba's cache
+    _compile(scene.solvers)
     ds = sweep(
         scene.base,
         grid,
@@ -674,12 +775,25 @@ def _add_solver_parsers(sub) -> None:
     _add_param_options(st)
     _add_settings_options(st, SteadySettings)
     _add_io_options(st, "write the profiles to this NetCDF file", quiet="")
+    st.add_argument(
+        "--initial",
+        metavar="FILE.nc",
+        help="start Newton from a steady file (granpde steady --out), e.g. a "
+        "neighbouring case",
+    )
     st.set_defaults(func=_cmd_steady)
 
     rx = sub.add_parser("relax", help="relax from a uniform state to steady state")
     _add_param_options(rx)
     _add_settings_options(rx, RelaxSettings)
     _add_io_options(rx, "write the trajectory to this NetCDF file")
+    rx.add_argument(
+        "--initial",
+        metavar="FILE.nc",
+        help="start from the last frame of a trajectory (granpde relax --out, "
+        "also an interrupted one) or from a steady file; interpolated onto "
+        "--n cells, phi rescaled to the mean N",
+    )
     rx.add_argument(
         "--compare",
         action="store_true",
@@ -698,13 +812,17 @@ def _add_scene_parsers(sub) -> None:
     )
     rn.add_argument(
         "--out",
-        help="output folder (default runs/out/<scene name>/; with several scenes, "
-        "one sub-folder per scene)",
+        help=f"output folder (default {OUT_DIR_RULE.format(name='<scene name>')}; "
+        "with several scenes, one sub-folder per scene)",
     )
     rn.add_argument(
-        "--force",
+        "--overwrite",
         action="store_true",
-        help="recompute cases found in the output folder's cache",
+        help="recompute the cases found in the output folder's cache and "
+        "replace its outputs",
+    )
+    rn.add_argument(
+        "--force", action="store_true", help="deprecated name of --overwrite"
     )
     rn.add_argument(
         "--watch",
@@ -756,7 +874,11 @@ def _add_study_parsers(sub) -> None:
         help="address of a running dask scheduler (tcp://host:port), "
         "or 'synchronous' to run in this process",
     )
-    sw.add_argument("--out", help="output folder (default runs/out/<name>-sweep/)")
+    sw.add_argument(
+        "--out",
+        help="output folder (default "
+        f"{OUT_DIR_RULE.format(name='<scene name>-sweep')})",
+    )
     sw.add_argument(
         "--resume", action="store_true", help="continue an interrupted sweep in --out"
     )
@@ -777,6 +899,8 @@ def _cmd_stability(args) -> int:
     # the sizes before the solver's imports: refused at once (stability
     # checks them again, for Python's callers)
     check_stability(settings.n, args.modes, True)
+    import numpy as np
+
     from .plotting import plot_stability
     from .stability import stability
     from .storage import netcdf_bytes
@@ -792,13 +916,26 @@ def _cmd_stability(args) -> int:
         f"stability at n = {a['n']}, mobility {a['mobility']:g} "
         f"({a['wall_time'] * 1e3:.0f} ms)"
     )
-    print("  mode   growth rate    frequency  pseudo-time share")
+    # d ln(rate)/d ln(mobility): 1 for a phi (pseudo-time) mode, 0 for a U
+    # (physical-time) mode; from left and right eigenvectors of a non-normal
+    # matrix, so it may leave [0, 1] (1.001-1.059 measured on the base case)
+    print("  mode   growth rate    frequency  dln(rate)/dln(mobility)")
+    rate, freq = ds["growth_rate"].values, ds["frequency"].values
+
+    def pair(i):  # modes i and i + 1 are complex conjugates
+        return i + 1 < rate.size and freq[i] and freq[i + 1] == -freq[i]
+
     for i in range(ds.sizes["mode"]):
+        if i and pair(i - 1):
+            continue  # the conjugate of the pair printed on the row above
+        f = f"+-{abs(freq[i]):.4g}" if freq[i] else "0"
+        label = f"{i}-{i + 1}" if pair(i) else f"{i}"
         print(
-            f"  {i:4d}  {float(ds['growth_rate'][i]):12.6g}  "
-            f"{float(ds['frequency'][i]):11.4g}  "
-            f"{float(ds['pseudo_time_share'][i]):17.3f}"
+            f"  {label:>4s}  {rate[i]:12.6g}  {f:>11s}  "
+            f"{float(ds['pseudo_time_share'][i]):23.3f}"
         )
+    if np.any(freq != 0):
+        print("  +-: a complex-conjugate pair rate +- i frequency, one row")
     print(
         f"  relaxation time {float(ds['relaxation_time']):.6g}; leading growth "
         f"rate at 2n = {2 * a['n']}: {a['leading_growth_rate_2n']:.6g} "
@@ -963,6 +1100,7 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--debug", action="store_true", help="show the traceback of an error"
     )
+    parser.add_argument("--version", action="version", version=f"granpde {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     _add_solver_parsers(sub)
@@ -978,6 +1116,12 @@ def make_parser() -> argparse.ArgumentParser:
     cp.set_defaults(func=_cmd_compare)
     _add_calibration_parsers(sub)
     _add_stability_parsers(sub)
+    wu = sub.add_parser(
+        "warmup",
+        help="compile the solvers' kernels into numba's cache (once per install; "
+        "every command does it when needed)",
+    )
+    wu.set_defaults(func=_cmd_warmup)
     return parser
 
 
@@ -1052,6 +1196,10 @@ def _killed_worker(err: BaseException) -> bool:
     return kind.__name__ == "KilledWorker" and kind.__module__.startswith("distributed")
 
 
+#: the Python keywords in the library's messages, as the command's options
+_OPTION_WORDS = re.compile(r"\b(overwrite|resume)=True\b")
+
+
 def _message(err: BaseException) -> str:
     if _killed_worker(err):
         from .executor import _killed
@@ -1063,7 +1211,7 @@ def _message(err: BaseException) -> str:
     kept = getattr(err, "partial_path", None)
     if kept is not None:
         text += f"; the frames so far are in {kept}"
-    return text
+    return _OPTION_WORDS.sub(r"--\1", text)
 
 
 def _warning_line(command: str):
@@ -1159,6 +1307,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with stops, warnings.catch_warnings(), recording_command(argv):
             warnings.simplefilter("default")  # show each warning once
             warnings.showwarning = _warning_line(args.command)
+            _announce(args)
             try:
                 code = args.func(args)
             except BaseException:

@@ -86,7 +86,7 @@ def check_output_path(
 
 
 def _exists_message(path: Path) -> str:
-    return f"output file {str(path)!r} exists; pass overwrite=True (--overwrite)"
+    return f"output file {str(path)!r} exists; pass overwrite=True"
 
 
 #: errors of :func:`os.link` on a file system without hard links

@@ -166,10 +166,25 @@ def interrupt(proc: subprocess.Popen, *, group=False) -> tuple[int, str, str]:
     return proc.returncode, out, err
 
 
+#: the first line of a command that compiles numba kernels (granpde.warmup):
+#: information before the work, printed or not by whether this process or an
+#: earlier one filled the cache, so tests of a command's error line skip it
+COMPILE_NOTICE = "granpde: compiling the solvers once"
+
+
+def error_lines(err: str) -> list[str]:
+    """The non-blank stderr lines of a command but the compiling notice."""
+    return [
+        line
+        for line in err.splitlines()
+        if line.strip() and not line.startswith(COMPILE_NOTICE)
+    ]
+
+
 def one_line(err: str, *words: str) -> str:
     """The single stderr line of a failed command, checked for ``words``."""
     assert "Traceback" not in err, err
-    lines = [line for line in err.splitlines() if line.strip()]
+    lines = error_lines(err)
     assert len(lines) == 1, err
     for word in words:
         assert word in lines[0], (word, lines[0])

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import pytest
 import xarray as xr
+from conftest import error_lines
 
+import granpde
 from granpde import Params
 from granpde.cli import main, make_parser
 
@@ -199,3 +201,98 @@ def test_integer_options_refuse_what_is_not_an_integer(capsys, text):
         make_parser().parse_args(["stability", "--modes", text])
     assert info.value.code == 2
     assert "is not an integer" in capsys.readouterr().err
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"granpde {granpde.__version__}"
+
+
+def test_option_prefixes_are_refused(capsys):
+    """--alpha is not --alpha_deg (Python refuses alpha= too)."""
+    with pytest.raises(SystemExit) as exit_:
+        main(["steady", "--alpha", "80"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "unrecognized arguments: --alpha 80" in err
+    for command in ("run", "sweep", "relax", "fit", "branch"):
+        parser = make_parser()._subparsers._group_actions[0].choices[command]
+        assert parser.allow_abbrev is False, command
+
+
+def test_overwrite_message_fits_the_caller(tmp_path, capsys):
+    out = tmp_path / "s.nc"
+    assert main(["steady", "--out", str(out)]) == 0
+    assert main(["steady", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "exists; pass --overwrite" in err and "overwrite=True" not in err
+    with pytest.raises(FileExistsError, match=r"pass overwrite=True$"):
+        granpde.relax(Params(), n=16, out=out)
+
+
+def test_help_names_the_folders_that_are_written(capsys):
+    """run's and sweep's --out help state runner.default_out_dir's rule."""
+    from granpde.cli import OUT_DIR_RULE
+    from granpde.runner import default_out_dir
+    from granpde.scene import load_scene
+
+    sub = make_parser()._subparsers._group_actions[0].choices
+    helps = {
+        c: next(a.help for a in sub[c]._actions if "--out" in a.option_strings)
+        for c in ("run", "sweep")
+    }
+    assert OUT_DIR_RULE.format(name="<scene name>") in helps["run"]
+    assert OUT_DIR_RULE.format(name="<scene name>-sweep") in helps["sweep"]
+    # the rule, applied: packaged scenes under runs/out, files beside themselves
+    assert default_out_dir(load_scene("fig2")).as_posix() == "runs/out/fig2"
+    scene = load_scene("sweep-alpha-G")
+    assert default_out_dir(scene, sweep=True).as_posix() == "runs/out/sweep-alpha-G"
+    assert "out/{name}/ beside a scene file" in OUT_DIR_RULE
+
+
+def _steps(text: str) -> int:
+    return int(text.split(" steps,")[0].rsplit(" ", 1)[1])
+
+
+def test_relax_and_steady_start_from_a_file(tmp_path, capsys):
+    """--initial: a trajectory's last frame (also of a run that stopped early)
+    or a steady file; a restart takes fewer steps than the uniform start."""
+    steady, traj = str(tmp_path / "s.nc"), str(tmp_path / "r.nc")
+    assert main(["steady", "--out", steady]) == 0
+    fresh = ["relax", "--n", "32", "--quiet"]
+    assert main(fresh) == 0
+    cold = _steps(capsys.readouterr().out)
+    # a run stopped by t_max is stored (status residual stall) and restarts
+    assert main([*fresh, "--t_max", "0.5", "--out", traj]) == 1
+    capsys.readouterr()
+    with xr.open_dataset(traj) as ds:
+        assert ds.attrs["status"] == "residual stall"
+    assert main([*fresh, "--initial", traj]) == 0
+    restarted = _steps(capsys.readouterr().out)
+    assert main([*fresh, "--initial", steady]) == 0
+    from_steady = _steps(capsys.readouterr().out)
+    assert from_steady < restarted < cold, (from_steady, restarted, cold)
+    assert main(["steady", "--alpha_deg", "25", "--initial", steady]) == 0
+    assert "status=converged" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("command", "make", "words"),
+    [
+        ("relax", None, "does not exist"),
+        ("steady", "trajectory", "is a relaxation trajectory"),
+        ("relax", "foreign", "lacks U and phi"),
+    ],
+)
+def test_bad_initial_files_exit_2(tmp_path, capsys, command, make, words):
+    path = tmp_path / "x.nc"
+    if make == "trajectory":
+        assert main(["relax", "--n", "16", "--quiet", "--out", str(path)]) == 0
+    elif make == "foreign":
+        xr.Dataset({"T": ("x", [1.0, 2.0])}).to_netcdf(path)
+    capsys.readouterr()
+    assert main([command, "--initial", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "--initial file" in err and words in err and len(error_lines(err)) == 1

@@ -357,9 +357,9 @@ def test_run_into_a_folder_of_another_scene_needs_force(tmp_path, capsys):
     ]
     capsys.readouterr()
     assert main(["run", str(second), "--out", str(out), "--quiet"]) == 2
-    one_line(capsys.readouterr().err, "earlier run", "--force")
+    one_line(capsys.readouterr().err, "earlier run", "--overwrite")
     assert files() == before
-    assert main(["run", str(second), "--out", str(out), "--quiet", "--force"]) == 0
+    assert main(["run", str(second), "--out", str(out), "--quiet", "--overwrite"]) == 0
     after = files()
     assert sorted(after) == ["profiles.nc", "second.png", "summary.json"]
     assert json.loads(after["summary.json"])["scene"] == "second"

@@ -12,6 +12,7 @@ import warnings
 from pathlib import Path
 
 import pytest
+from conftest import error_lines
 
 import granpde
 from granpde import IgnoredOptionWarning, Params, RelaxSettings, SteadySettings
@@ -214,7 +215,7 @@ def test_cli_bad_settings_exit_2_with_one_line(argv, capsys):
         raise SystemExit(code)
     assert info.value.code == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and argv[1][2:] in err
+    assert len(error_lines(err)) == 1 and argv[1][2:] in err
 
 
 def test_sensitivity_takes_relax_settings():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import xarray as xr
+from conftest import error_lines
 from test_netcdf_cf import assert_cf_clean
 
 from granpde.cli import main
@@ -55,7 +56,7 @@ def test_branch_cli_bad_input_exits_2(tmp_path, capsys):
     out = tmp_path / "never"
     assert main(["branch", "--name", "foo", "--stop", "1", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert "foo" in err and len(err.splitlines()) == 1
+    assert "foo" in err and len(error_lines(err)) == 1
     assert not (out / "branch.nc").exists()
 
 
@@ -78,7 +79,7 @@ def test_stability_cli_bad_input_exits_2(tmp_path, capsys, args, word):
     out = tmp_path / "never"
     assert main(["stability", *args, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert word in err and len(err.splitlines()) == 1
+    assert word in err and len(error_lines(err)) == 1
     assert not (out / "stability.nc").exists()
 
 
@@ -88,3 +89,19 @@ def test_stability_cli_refuses_to_overwrite(tmp_path, capsys):
     (out / "stability.nc").write_text("x")
     assert main(["stability", "--n", "16", "--out", str(out)]) == 2
     assert "--overwrite" in capsys.readouterr().err
+
+
+def test_stability_cli_lists_a_complex_pair_once(tmp_path, capsys):
+    """Figure 5's hardest case has a complex pair at modes 5 and 6 (rate
+    -56.3 +- 2.15i at n = 32): one row "5-6" with +-frequency, and the
+    mobility column is named for what it is (it may pass 1: 1.058 here)."""
+    argv = ["stability", "--alpha_deg", "80", "--M2", "94", "--modes", "8"]
+    assert main([*argv, "--n", "32", "--out", str(tmp_path / "s")]) == 0
+    out = capsys.readouterr().out
+    assert "dln(rate)/dln(mobility)" in out and "share" not in out
+    rows = [line.split() for line in out.splitlines() if line[:6].strip()[:1].isdigit()]
+    labels = [r[0] for r in rows]
+    assert labels == ["0", "1", "2", "3", "4", "5-6", "7"], out
+    pair = rows[labels.index("5-6")]
+    assert pair[2].startswith("+-") and float(pair[2][2:]) > 0
+    assert "complex-conjugate pair" in out
