@@ -30,7 +30,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
-__all__ = ["ProfileAccumulator", "gaussian", "line_kernel"]
+__all__ = [
+    "ProfileAccumulator",
+    "gaussian",
+    "line_kernel",
+    "remove_shear_broadening",
+]
 
 _SQRT2PI = np.sqrt(2.0 * np.pi)
 
@@ -132,7 +137,9 @@ class ProfileAccumulator:
         k = reflected_kernel(self.zg, z, self.width, self.lo, self.hi) / self.area
         self.vol += k @ volume
         self.mass += k @ mass
-        self.mass_plain += (gaussian(self.zg[:, None] - z[None, :], self.width) @ mass) / self.area
+        self.mass_plain += (
+            gaussian(self.zg[:, None] - z[None, :], self.width) @ mass
+        ) / self.area
         km = k * mass[None, :]
         self.mom += (km @ v).T
         for c, (a, b) in enumerate(_PAIRS):
@@ -195,3 +202,29 @@ class ProfileAccumulator:
             "stress": kin + cont,
             "temperature": temp,
         }
+
+
+def remove_shear_broadening(fields: dict, zg: np.ndarray, width: float) -> dict:
+    """The kinetic stress and temperature without the kernel's shear broadening.
+
+    The kinetic stress of :meth:`ProfileAccumulator.fields` takes velocity
+    fluctuations about the coarse-grained velocity at the kernel's centre, so
+    a mean shear inside the kernel counts as fluctuation: for a locally linear
+    U and a Gaussian of width w it adds rho w^2 U_a' U_b' to <rho v_a v_b>
+    (a granular temperature of w^2 U'^2 / 3 in a flow with none). This
+    subtracts that term, with U' from the profile (np.gradient), and returns
+    new ``stress_kinetic``, ``stress`` and ``temperature`` (other fields as
+    given). Exact for a linear profile away from the plates; within a kernel
+    width of a plate the images make it approximate.
+    """
+    out = dict(fields)
+    u, rho = fields["u"], fields["rho"]
+    du = np.gradient(u, zg, axis=1)
+    kin = fields["stress_kinetic"].copy()
+    for i, (a, b) in enumerate(_PAIRS):
+        kin[i] = kin[i] + rho * width**2 * du[a] * du[b]
+    out["stress_kinetic"] = kin
+    out["stress"] = kin + fields["stress_contact"]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out["temperature"] = -(kin[0] + kin[1] + kin[2]) / (3.0 * rho)
+    return out

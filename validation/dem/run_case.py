@@ -73,9 +73,7 @@ def load_case(name: str, path: Path) -> dict:
         fail(f"cannot read cases file {path}: {exc}", EXIT_INPUT)
     cases = data.get("case", {})
     if name not in cases:
-        fail(
-            f"case {name!r} not in {path}; known: {', '.join(cases)}", EXIT_INPUT
-        )
+        fail(f"case {name!r} not in {path}; known: {', '.join(cases)}", EXIT_INPUT)
     case = dict(data.get("defaults", {}))
     case.update(cases[name])
     unknown = set(case) - KNOWN
@@ -98,8 +96,7 @@ def load_case(name: str, path: Path) -> dict:
     bad = [k for k, ok in checks.items() if not ok]
     if bad:
         fail(
-            f"case {name!r}: out of range: "
-            + ", ".join(f"{k}={case[k]}" for k in bad),
+            f"case {name!r}: out of range: " + ", ".join(f"{k}={case[k]}" for k in bad),
             EXIT_INPUT,
         )
     case["name"] = name
@@ -281,13 +278,19 @@ def write_data(case: dict, path: Path) -> dict:
     }
 
 
-def steady_test(values: np.ndarray, rtol: float, nblock: int = 4) -> dict:
+def steady_test(
+    values: np.ndarray, rtol: float, nblock: int = 4, trend: bool = False
+) -> dict:
     """Whether a time series is statistically steady over its samples.
 
     The two halves' means must agree within twice the standard error of their
     difference (each half's error from ``nblock`` block means, which absorbs
-    the correlation time) plus ``rtol`` of their magnitude: a drift smaller
-    than that is below what the averaging can resolve or matters.
+    the correlation time) plus ``rtol`` of their magnitude. With ``trend``,
+    the least-squares line through the samples must also change by less than
+    ``rtol`` of the mean over the window, whatever the noise: a slow
+    acceleration hides in the noise of the halves' means (a 40-degree run
+    passed the first test while its mean velocity still rose 3% per 20
+    sqrt(d/g)).
     """
     v = np.asarray(values, dtype=float)
     half = len(v) // 2
@@ -303,12 +306,20 @@ def steady_test(values: np.ndarray, rtol: float, nblock: int = 4) -> dict:
     ma, sa = mean_se(a)
     mb, sb = mean_se(b)
     allowed = 2.0 * math.hypot(sa, sb) + rtol * max(abs(ma), abs(mb))
-    return {
+    out = {
         "steady": bool(abs(mb - ma) <= allowed),
         "first": ma,
         "second": mb,
         "allowed": allowed,
     }
+    if trend:
+        t = np.arange(2 * half, dtype=float)
+        slope = np.polyfit(t, v[len(v) - 2 * half :], 1)[0]
+        drift = slope * (2 * half)
+        out["drift"] = float(drift)
+        limit = rtol * abs(float(np.mean(v[len(v) - 2 * half :])))
+        out["steady"] = out["steady"] and abs(drift) <= limit
+    return out
 
 
 class Run:
@@ -327,7 +338,8 @@ class Run:
         self.state = (
             json.loads(self.state_path.read_text())
             if self.state_path.exists()
-            else {"phase": "new", "t": 0.0, "series": {"t": [], "vx": [], "ke": [], "zc": []},
+            else {"phase": "new", "t": 0.0,
+                  "series": {"t": [], "vx": [], "ke": [], "zc": []},
                   "blocks_done": 0, "wall_time": 0.0, "cpu_time": 0.0, "steady": None,
                   "t_steady": None, "steady_checks": []}
         )  # fmt: skip
@@ -441,11 +453,17 @@ class Run:
             if s["t"] >= c["t_min"] - 1e-9:
                 n_win = round(c["steady_window"] / c["series_every"])
                 tests = {
-                    q: steady_test(np.asarray(s["series"][q][-n_win:]), c["steady_rtol"])
+                    q: steady_test(
+                        np.asarray(s["series"][q][-n_win:]),
+                        c["steady_rtol"],
+                        trend=q == "vx",
+                    )
                     for q in ("vx", "ke", "zc")
-                }  # fmt: skip
+                }
                 ok = all(t["steady"] for t in tests.values())
-                s["steady_checks"].append({"t": s["t"], **{q: t for q, t in tests.items()}})
+                s["steady_checks"].append(
+                    {"t": s["t"], **{q: t for q, t in tests.items()}}
+                )
                 print(
                     f"{c['name']}: t={s['t']:.0f} vx={s['series']['vx'][-1]:.3f} "
                     f"steady={ok}", flush=True,
@@ -509,7 +527,9 @@ class Run:
             np.savez(tmp, **done)
             os.replace(tmp, blocks_path)
             s["blocks_done"] = b + 1
-            print(f"{c['name']}: block {b + 1}/{c['blocks']} t={s['t']:.0f}", flush=True)
+            print(
+                f"{c['name']}: block {b + 1}/{c['blocks']} t={s['t']:.0f}", flush=True
+            )
             self.save()
         s["phase"] = "done"
         s["n_snapshots_per_block"] = per_block
@@ -562,8 +582,8 @@ def main(argv: list[str] | None = None) -> int:
         run.approach()
         run.sample()
     except KeyboardInterrupt:
-        print(f"{case['name']}: interrupted at t={run.state['t']:.1f}; "
-              "start again to resume from the last restart", file=sys.stderr)  # fmt: skip
+        msg = f"{case['name']}: interrupted at t={run.state['t']:.1f}; "
+        print(msg + "start again to resume from the last restart", file=sys.stderr)
         return EXIT_INTERRUPT
     except Exception as exc:  # LAMMPS raises plain Exception
         if "ERROR" in str(exc):

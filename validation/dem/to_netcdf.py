@@ -33,7 +33,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
 sys.path.insert(0, str(ROOT))
 
-from granpde.coarse_grain import COMPONENTS  # noqa: E402
+from granpde.coarse_grain import COMPONENTS, remove_shear_broadening  # noqa: E402
 from granpde.storage import write_netcdf  # noqa: E402
 
 DEFAULT_OUT = Path("/work/dem-runs")
@@ -64,6 +64,15 @@ def build(run_dir: Path) -> xr.Dataset:
     p = dict(np.load(run_dir / "profiles.npz"))
     meta = json.loads((run_dir / "meta.json").read_text())
     case, state, contact = meta["case"], meta["state"], meta["contact"]
+    # the kernel's shear broadening out of every block's kinetic stress
+    fixed = [
+        remove_shear_broadening(
+            {k: p[k][b] for k in p if k != "z"}, p["z"], float(case["width"])
+        )
+        for b in range(p["phi"].shape[0])
+    ]
+    for key in ("stress_kinetic", "stress", "temperature"):
+        p[key] = np.stack([f[key] for f in fixed])
     H = float(case["H"])
     L = H / 2.0
     z = p["z"]
@@ -117,11 +126,18 @@ def build(run_dir: Path) -> xr.Dataset:
         "mass density with the kernel not reflected at the plates",
     )
     series = meta["series"]
+    Y_NAME = "position across the gap (bottom plate y = -1, top plate y = 1)"
+    Z_NAME = "height above the bottom plate's grain centres, in grain diameters"
+    T_NAME = "DEM time since the start, in sqrt(d/g)"
     coords = {
-        "y": (dims, y, {"long_name": "position across the gap (bottom plate y = -1, top plate y = 1)", "units": "1"}),
-        "z_dem": (dims, z, {"long_name": "height above the bottom plate's grain centres, in grain diameters", "units": "1"}),
-        "t_series": (("t_series",), np.asarray(series["t"]), {"long_name": "DEM time since the start, in sqrt(d/g)", "units": "1"}),
-    }  # fmt: skip
+        "y": (dims, y, {"long_name": Y_NAME, "units": "1"}),
+        "z_dem": (dims, z, {"long_name": Z_NAME, "units": "1"}),
+        "t_series": (
+            ("t_series",),
+            np.asarray(series["t"]),
+            {"long_name": T_NAME, "units": "1"},
+        ),
+    }
     data["series_U"] = (
         ("t_series",),
         np.asarray(series["vx"]),
@@ -132,10 +148,14 @@ def build(run_dir: Path) -> xr.Dataset:
         np.asarray(series["ke"]),
         {"long_name": "kinetic energy per grain", "units": "1"},
     )
-    data["series_zc"] = (("t_series",), np.asarray(series["zc"]), {"long_name": "height of the grains' centre of mass", "units": "1"})  # fmt: skip
+    data["series_zc"] = (
+        ("t_series",),
+        np.asarray(series["zc"]),
+        {"long_name": "height of the grains' centre of mass", "units": "1"},
+    )
     phi_mean = float(np.trapezoid(data["phi"][1], z) / H)
     attrs = {
-        "title": f"DEM of grains between two rough inclined plates: case {case['name']}",
+        "title": f"DEM of grains between two rough inclined plates: {case['name']}",
         "case": case["name"],
         "alpha_deg": float(case["alpha"]),
         "N": float(case["N"]),
@@ -169,11 +189,18 @@ def build(run_dir: Path) -> xr.Dataset:
         "friction": float(case["friction"]),
         "timestep": float(contact["dt"]),
         "collision_time": float(contact["t_collision"]),
-        "kernel": "Gaussian, reflected at the plates for mass-like fields; contact stress by the branch-vector line integral",
+        "kernel": (
+            "Gaussian, reflected at the plates for mass-like fields; contact "
+            "stress by the branch-vector line integral; kinetic stress without "
+            "the kernel's shear broadening"
+        ),
         "kernel_width": float(case["width"]),
         "steady_test": (
-            f"halves of the last {case['steady_window']} sqrt(d/g) of mean velocity, kinetic "
-            f"energy and centre-of-mass height agree within 2 standard errors + {case['steady_rtol']}"
+            f"halves of the last {case['steady_window']} sqrt(d/g) of mean "
+            "velocity, kinetic energy and centre-of-mass height agree within 2 "
+            f"standard errors + {case['steady_rtol']} of the mean"
+            + ("" if "drift" not in str(state.get("steady_checks", ""))
+               else f"; the mean velocity drifts less than {case['steady_rtol']}")
         ),
         "lammps_version": str(meta["lammps_version"]),
         "lammps_input": meta["lammps_input"],

@@ -1,0 +1,83 @@
+"""granpde.datasets: the shipped DEM cases load, are CF clean and complete."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import trapezoid
+from test_netcdf_cf import cf_findings
+
+import granpde.datasets as gd
+
+NAMES = gd.names()
+
+
+def test_the_data_set_spans_the_cases_the_issue_asks_for():
+    table = gd.summary()
+    assert len(NAMES) >= 8
+    assert sorted(f"dem-{c}" for c in table["name"]) == NAMES
+    assert table["alpha_deg"].nunique() >= 3
+    assert table["N"].nunique() >= 2
+    assert table["H"].nunique() >= 2
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_case_is_cf_clean(name):
+    findings = cf_findings(gd.path(name))
+    assert not findings, "\n".join(findings)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_case_has_profiles_with_uncertainties_and_its_record(name):
+    ds = gd.load(name)
+    a = ds.attrs
+    for key in ("lammps_version", "lammps_input", "seed", "wall_time_s", "kn"):
+        assert key in a, key
+    assert "pair_style gran/hooke/history" in a["lammps_input"]
+    assert -1.0 == ds["y"].values[0] and ds["y"].values[-1] == 1.0
+    grains = ds["phi"].values > 0.05
+    for v in ("phi", "U", "Txy", "Tyy", "N1", "N2", "granular_temperature"):
+        sigma = ds[f"{v}_sigma"].values[grains]
+        assert np.all(np.isfinite(sigma)) and np.all(sigma > 0), v
+    # the reflected kernel keeps the grains' volume: the mean of phi is the
+    # grains' volume over the gap's (measured: equal to 1e-4, the trapezoid
+    # rule on the 0.25 d grid against the nominal N, rounded to whole grains)
+    z = ds["z_dem"].values
+    mean = trapezoid(ds["phi"].values, z) / a["gap_H"]
+    assert mean == pytest.approx(a["N_measured"], rel=1e-9)
+    assert mean == pytest.approx(a["N"], abs=0.005)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_momentum_balance_across_the_gap(name):
+    """d(Txy)/dz = -rho g sin(alpha) and d(Tyy)/dz = rho g cos(alpha).
+
+    Integrated from the top plate down to a height z: Txy(z) equals the
+    weight's component along the plates above z (plus the top plate's own
+    shear, which the integral from the bottom removes): checked as the
+    difference between two interior heights, where the kernel is whole.
+    """
+    ds = gd.load(name)
+    a = ds.attrs
+    z = ds["z_dem"].values
+    rho = ds["rho_unreflected"].values
+    alpha = np.radians(a["alpha_deg"])
+    i, j = np.searchsorted(z, [2.0, a["gap_H"] / 2])
+    weight = trapezoid(rho[i : j + 1], z[i : j + 1])
+    dTxy = ds["Txy"].values[j] - ds["Txy"].values[i]
+    dTyy = ds["Tyy"].values[j] - ds["Tyy"].values[i]
+    # measured relative mismatch below 3% on the shipped cases; the block
+    # errors of the stresses are about 1-2% there
+    assert dTxy == pytest.approx(-weight * np.sin(alpha), rel=0.06, abs=0.05)
+    assert dTyy == pytest.approx(weight * np.cos(alpha), rel=0.06, abs=0.05)
+
+
+def test_unknown_name_lists_the_shipped_ones():
+    with pytest.raises(gd.DatasetError, match=r"no data set 'nope'; shipped: dem-"):
+        gd.load("nope")
+    with pytest.raises(TypeError, match="must be a string"):
+        gd.path(3)
+
+
+def test_prefix_is_optional():
+    assert gd.path(NAMES[0]) == gd.path(NAMES[0].removeprefix("dem-"))
