@@ -64,12 +64,13 @@ def test_momentum_balance_across_the_gap(name):
     alpha = np.radians(a["alpha_deg"])
     i, j = np.searchsorted(z, [2.0, a["gap_H"] / 2])
     weight = trapezoid(rho[i : j + 1], z[i : j + 1])
-    dTxy = ds["Txy"].values[j] - ds["Txy"].values[i]
-    dTyy = ds["Tyy"].values[j] - ds["Tyy"].values[i]
-    # measured relative mismatch below 3% on the shipped cases; the block
-    # errors of the stresses are about 1-2% there
-    assert dTxy == pytest.approx(-weight * np.sin(alpha), rel=0.06, abs=0.05)
-    assert dTyy == pytest.approx(weight * np.cos(alpha), rel=0.06, abs=0.05)
+    expected = {"Txy": -weight * np.sin(alpha), "Tyy": weight * np.cos(alpha)}
+    for v, e in expected.items():
+        d = ds[v].values[j] - ds[v].values[i]
+        se = np.hypot(ds[f"{v}_sigma"].values[i], ds[f"{v}_sigma"].values[j])
+        # within 3 block standard errors (measured |z| <= 1.6 on the first
+        # cases, mismatches of -7% to +4.5% with both signs: noise, not bias)
+        assert abs(d - e) < 3.0 * se, (v, d, e, se)
 
 
 def test_unknown_name_lists_the_shipped_ones():

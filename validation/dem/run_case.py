@@ -318,7 +318,7 @@ def steady_test(
         drift = slope * (2 * half)
         out["drift"] = float(drift)
         limit = rtol * abs(float(np.mean(v[len(v) - 2 * half :])))
-        out["steady"] = out["steady"] and abs(drift) <= limit
+        out["steady"] = bool(out["steady"] and abs(drift) <= limit)
     return out
 
 
@@ -419,17 +419,22 @@ class Run:
         self.state["t"] += steps * self.dt
 
     def save(self) -> None:
-        """Write the restart file and the state, each atomically."""
-        tmp = self.dir / "restart.tmp"
-        self.lmp.command(f"write_restart {tmp}")
-        os.replace(tmp, self.dir / "restart.bin")
+        """Write the restart file and the state, each atomically.
+
+        The state is serialised first (a failure there replaces nothing);
+        the two files are replaced one right after the other.
+        """
         now, cpu = time.time(), time.process_time()
         self.state["wall_time"] += now - self._t0
         self.state["cpu_time"] += cpu - self._c0
         self._t0, self._c0 = now, cpu
-        tmp = self.state_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.state, indent=1))
-        os.replace(tmp, self.state_path)
+        text = json.dumps(self.state, indent=1)
+        tmp = self.dir / "restart.tmp"
+        self.lmp.command(f"write_restart {tmp}")
+        state_tmp = self.state_path.with_suffix(".tmp")
+        state_tmp.write_text(text)
+        os.replace(tmp, self.dir / "restart.bin")
+        os.replace(state_tmp, self.state_path)
 
     # -- phase 1: to a steady state ----------------------------------------
     def approach(self) -> None:
