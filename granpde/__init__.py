@@ -50,6 +50,8 @@ _EXPORTS = {
     "sensitivity": "sensitivity",
     "fit": "fit",
     "FitResult": "fit",
+    "fit_joint": "fit_joint",
+    "JointFitResult": "fit_joint",
     "FitWarning": "fit",
     "IdentifiabilityWarning": "fit",
     "stability": "stability",
@@ -87,9 +89,10 @@ def __dir__() -> list[str]:
 class _Package(types.ModuleType):
     """The package's module type: a public name wins over a submodule's.
 
-    Importing a submodule binds it as an attribute of the package. Six of
+    Importing a submodule binds it as an attribute of the package. Seven of
     them share their name with the function they define (``relax``,
-    ``compare``, ``sensitivity``, ``fit``, ``stability``, ``branch``); without
+    ``compare``, ``sensitivity``, ``fit``, ``fit_joint``, ``stability``,
+    ``branch``); without
     this guard, importing
     ``granpde.relax`` from anywhere would shadow :func:`granpde.relax` by the
     module. The submodule stays in ``sys.modules`` as usual.

@@ -1,7 +1,7 @@
 """Joint calibration: one set of material coefficients fitted to several cases.
 
-Each case (a measured profile: a DEM run of :mod:`granpde.datasets`, or any
-Dataset :func:`granpde.fit` reads) has its own fixed parameters, the
+Each case (a measured profile: a DEM run of ``granpde.datasets``, or any
+Dataset ``granpde.fit`` reads) has its own fixed parameters, the
 inclination ``alpha_deg``, the mean volume fraction ``N`` and ``G`` (the gap),
 and shares the material's coefficients. Because the model's numbers are made
 dimensionless with the gap, the same material has different dimensionless
@@ -18,11 +18,11 @@ estimates those (reported under the model's names, ``scaling="gap"``); with
 The residuals of all cases are stacked: U relative to each case's largest
 |U| (so that a fast case does not outweigh a slow one), phi as it is, each of
 the two divided by one noise level estimated from the residuals (iteratively
-reweighted, as :func:`granpde.fit` does for data without sigma). The model of
+reweighted, as ``granpde.fit`` does for data without sigma). The model of
 each case is the steady state of the relaxation's discrete system with its
-exact parameter derivatives (:mod:`granpde.sensitivity`), chained through the
+exact parameter derivatives (``granpde.sensitivity``), chained through the
 scaling. Error bars, correlations and the identifiability test come from the
-stacked weighted Jacobian (:func:`granpde.fit.identifiability`).
+stacked weighted Jacobian (``granpde.fit.identifiability``).
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from .fit import (
     _Problem,
     _uncertainties,
     identifiability,
+    interpolation_matrix,
     load_profile_data,
 )
 from .grid import cell_centres, faces
@@ -74,7 +75,7 @@ class JointCase:
     Attributes:
         name: the case's name.
         data: the profiles used (``y``, ``U`` and/or ``phi``), as
-            :func:`granpde.fit.load_profile_data` returns them.
+            ``granpde.fit.load_profile_data`` returns them.
         alpha_deg, N, G: the case's fixed parameters.
         length: the case's half-gap L in the length unit of the material
             coefficients (grain diameters for the DEM); 1 with scaling "none".
@@ -120,7 +121,7 @@ def make_case(
     variables: Sequence[str] = ("U", "phi"),
     edge: float = 0.0,
 ) -> JointCase:
-    """A :class:`JointCase` from a data set of :mod:`granpde.datasets` or a file.
+    """A ``JointCase`` from a data set of ``granpde.datasets`` or a file.
 
     The case parameters default to the Dataset's attributes (``alpha_deg``,
     ``N_measured`` else ``N``, ``G``, ``half_gap_L``; the DEM files have them).
@@ -200,11 +201,11 @@ def make_case(
 
 @dataclass(frozen=True, eq=False)
 class JointFitResult:
-    """Outcome of :func:`fit_joint`.
+    """Outcome of ``fit_joint``.
 
     Attributes:
         params: the shared coefficients (scaling "gap": in grain units, see
-            the module's docstring) as a :class:`Params` (its alpha_deg, N, G
+            the module's docstring) as a ``Params`` (its alpha_deg, N, G
             are those of the start, unused).
         free: the fitted names.
         scaling: "gap" or "none".
@@ -219,8 +220,8 @@ class JointFitResult:
             far above 1 means the misfit is the model's, not the data's noise.
         unidentifiable, null_directions, singular_values: the identifiability
             test on the stacked Jacobian.
-        cases: the :class:`JointCase` objects.
-        case_params: every case's dimensionless :class:`Params` at the best fit.
+        cases: the ``JointCase`` objects.
+        case_params: every case's dimensionless ``Params`` at the best fit.
         errors: case name -> {"U_rel_l2", "phi_max", "phi_rms"} at the data's
             points.
         fitted: case name -> {variable: model at the data's points}.
@@ -299,8 +300,6 @@ class JointFitResult:
 
 
 def _at_points(case: JointCase, s, n: int) -> dict[str, np.ndarray]:
-    from .fit import interpolation_matrix
-
     y = case.data["y"].values
     grids = {"U": faces(n), "phi": cell_centres(n)}
     return {
@@ -354,7 +353,14 @@ class _Joint:
         self.nfev += 1
         out = []
         for prob, f in zip(self.problems, self.factors, strict=True):
-            r = prob._model(np.asarray(x) * f)
+            xc = np.asarray(x, dtype=float) * f
+            r = prob._model(xc)
+            if r is None and prob.z is not None:
+                # Newton from the last state can miss a state that a cold
+                # relaxation finds: retry once from scratch
+                prob._raw.pop(xc.tobytes(), None)
+                prob.z = None
+                r = prob._model(xc)
             if r is None:
                 out = None
                 break
@@ -421,23 +427,23 @@ def fit_joint(
     """Fit shared material coefficients to several cases at once.
 
     Args:
-        cases: :class:`JointCase` objects, or Datasets / NetCDF paths with the
-            case parameters in their attributes (:func:`make_case` with its
+        cases: ``JointCase`` objects, or Datasets / NetCDF paths with the
+            case parameters in their attributes (``make_case`` with its
             defaults).
-        free: the material coefficients to fit (of :data:`MATERIAL`).
+        free: the material coefficients to fit (of ``MATERIAL``).
         params: the start of the shared coefficients and the values of the
             fixed ones (scaling "gap": in grain units); default ``Params()``.
         scaling: "gap" (coefficients in grain units, scaled by each case's
             half-gap) or "none" (dimensionless values shared).
         n: cells of the discrete model of every case.
-        bounds: extra bounds as in :func:`granpde.fit`.
+        bounds: extra bounds as in ``granpde.fit``.
         rcond: relative singular-value threshold of the identifiability test.
         max_nfev: model evaluations (of all cases) per fit.
         tol: ``ftol`` and ``xtol`` of ``least_squares``.
 
     Returns:
-        :class:`JointFitResult`. Warns :class:`IdentifiabilityWarning` if the
-        cases cannot determine some coefficients, :class:`FitWarning` if a
+        ``JointFitResult``. Warns ``IdentifiabilityWarning`` if the
+        cases cannot determine some coefficients, ``FitWarning`` if a
         coefficient ends at a bound.
 
     Raises:
@@ -486,6 +492,12 @@ def fit_joint(
     reweights = 0
     m = sum(count.values())
     for reweights in range(1, MAX_REWEIGHTS + 1):  # noqa: B007
+        if problem.raw(best.x) is None:
+            msg = (
+                "the model has no steady state at the fit's end point "
+                f"{dict(zip(free, map(float, best.x), strict=True))}"
+            )
+            raise NumericalError(msg)
         chi2, count = problem.by_variable(best.x)
         p = len(free)
         new = {
@@ -531,23 +543,7 @@ def _result(problem: _Joint, best, lo, hi, rcond, reweights) -> JointFitResult:
         text = f"{at} ended at a bound ({dict(zip(free, map(float, x), strict=True))})"
         notes.append(text)
         warnings.warn(text, FitWarning, stacklevel=3)
-    raw = problem.raw(x)
-    fitted, errors, chi2_sigma = {}, {}, {}
-    sig_sum = dict.fromkeys(problem.vars, 0.0)
-    sig_n = dict.fromkeys(problem.vars, 0)
-    for case, prob, (d, _, _s) in zip(
-        problem.cases, problem.problems, raw, strict=True
-    ):
-        model = {v: prob.obs[b] + d[b] for v, b in prob.blocks.items()}
-        fitted[case.name] = model
-        errors[case.name] = profile_errors(case, model)
-        for v, b in prob.blocks.items():
-            if prob.given[v]:
-                sig_sum[v] += float(np.sum((d[b] / prob.base_sigma[b]) ** 2))
-                sig_n[v] += b.stop - b.start
-    for v in problem.vars:
-        if sig_n[v]:
-            chi2_sigma[v] = sig_sum[v] / sig_n[v]
+    fitted, errors, chi2_sigma = _case_outcomes(problem, problem.raw(x))
     shared = problem.shared(x)
     chi2 = float(r @ r)
     dof = int(r.size - info["rank"])
@@ -589,3 +585,25 @@ def _result(problem: _Joint, best, lo, hi, rcond, reweights) -> JointFitResult:
         reweights=reweights,
         notes=notes,
     )
+
+
+def _case_outcomes(problem: _Joint, raw) -> tuple[dict, dict, dict]:
+    """Per case the model at its points and its errors; chi2 per point against
+    the data's own sigmas, per variable."""
+    fitted, errors, chi2_sigma = {}, {}, {}
+    sig_sum = dict.fromkeys(problem.vars, 0.0)
+    sig_n = dict.fromkeys(problem.vars, 0)
+    for case, prob, (d, _, _s) in zip(
+        problem.cases, problem.problems, raw, strict=True
+    ):
+        model = {v: prob.obs[b] + d[b] for v, b in prob.blocks.items()}
+        fitted[case.name] = model
+        errors[case.name] = profile_errors(case, model)
+        for v, b in prob.blocks.items():
+            if prob.given[v]:
+                sig_sum[v] += float(np.sum((d[b] / prob.base_sigma[b]) ** 2))
+                sig_n[v] += b.stop - b.start
+    for v in problem.vars:
+        if sig_n[v]:
+            chi2_sigma[v] = sig_sum[v] / sig_n[v]
+    return fitted, errors, chi2_sigma
