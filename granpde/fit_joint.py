@@ -65,6 +65,10 @@ MATERIAL = ("B31", "B32", "k", "M1", "M2", "Bp", "Br", "phi_c", "S")
 #: most refits of the two noise levels; they stop when they change by less
 #: than REWEIGHT_RTOL
 MAX_REWEIGHTS = 8
+
+#: steady states kept per case as warm starts for a point where Newton from
+#: the last one fails
+KEEP_STATES = 6
 REWEIGHT_RTOL = 1e-3
 
 
@@ -337,6 +341,25 @@ class _Joint:
         self.noise = dict.fromkeys(self.vars, 1.0)
         self._cache: dict = {}
         self.nfev = 0
+        self.states: list[list] = [[] for _ in cases]
+
+    def _retry(self, k: int, prob, xc):
+        """Case k at xc from the stored states nearest to it, then from rest.
+
+        Newton from the last state can miss a state that a start nearer to xc
+        finds (or a cold relaxation, where the relaxation is well posed).
+        """
+        scale = np.maximum(np.abs(xc), 1e-12)
+        near = sorted(
+            self.states[k], key=lambda s: float(np.sum(((s[0] - xc) / scale) ** 2))
+        )
+        for z in [z for _, z in near] + [None]:
+            prob._raw.pop(xc.tobytes(), None)
+            prob.z = z
+            r = prob._model(xc)
+            if r is not None:
+                return r
+        return None
 
     def shared(self, x) -> Params:
         with warnings.catch_warnings():
@@ -352,21 +375,18 @@ class _Joint:
             return self._cache[key]
         self.nfev += 1
         out = []
-        for prob, f in zip(self.problems, self.factors, strict=True):
+        for k, (prob, f) in enumerate(zip(self.problems, self.factors, strict=True)):
             xc = np.asarray(x, dtype=float) * f
             r = prob._model(xc)
-            if r is None and prob.z is not None:
-                # Newton from the last state can miss a state that a cold
-                # relaxation finds: retry once from scratch
-                prob._raw.pop(xc.tobytes(), None)
-                prob.z = None
-                r = prob._model(xc)
+            if r is None:
+                r = self._retry(k, prob, xc)
             if r is None:
                 out = None
                 break
             diff, jac, s = r
+            self.states[k] = [*self.states[k][-(KEEP_STATES - 1) :], (xc, s.z)]
             out.append((diff, jac * f[None, :], s))
-        if len(self._cache) > 4:
+        if len(self._cache) > 16:
             self._cache.pop(next(iter(self._cache)))
         self._cache[key] = out
         return out
@@ -505,8 +525,7 @@ def fit_joint(
             for v in problem.vars
         }
         change = max(abs(new[v] / problem.noise[v] - 1.0) for v in problem.vars)
-        problem.noise = new
-        problem._cache.clear()
+        problem.noise = new  # the cached model results do not depend on it
         if change < REWEIGHT_RTOL:
             break
         best = solve(best.x)
