@@ -21,8 +21,9 @@ Writes into ``DIR/CASE/``: ``in.lammps`` (every command given to LAMMPS),
 ``meta.json``, which ``to_netcdf.py`` turns into the data set's file.
 
 LAMMPS (GPL) is run through its Python module here only; granpde does not
-import it. Exit statuses: 0 done, 2 bad input, 3 LAMMPS missing, 4 LAMMPS
-failed, 130 interrupted (resumable).
+import it. Exit statuses (as the granpde command's): 0 done, 1 LAMMPS failed
+or the flow blew up, 2 bad input, 3 LAMMPS or its MPI library missing, 130
+interrupted (resumable).
 """
 
 from __future__ import annotations
@@ -46,17 +47,21 @@ sys.path.insert(0, str(HERE.parent.parent))  # granpde of this checkout
 
 from granpde.coarse_grain import COMPONENTS, ProfileAccumulator  # noqa: E402
 
-EXIT_INPUT, EXIT_NO_LAMMPS, EXIT_LAMMPS, EXIT_INTERRUPT = 2, 3, 4, 130
+EXIT_INPUT, EXIT_NO_LAMMPS, EXIT_LAMMPS, EXIT_INTERRUPT = 2, 3, 1, 130
 DEFAULT_OUT = Path(os.environ.get("GRANPDE_DEM_RUNS", "/work/dem-runs"))
 LIB_DIR = Path.home() / ".cache" / "granpde-dem" / "lib"
 
 REQUIRED = ("alpha", "N", "H", "seed")
-KNOWN = set(REQUIRED) | {
-    "Lx", "Ly", "polydispersity", "kn", "restitution", "friction",
-    "dt_per_collision", "width", "dz", "chunk_time", "series_every", "t_min",
-    "t_max", "steady_window", "steady_rtol", "sample_time", "blocks",
-    "sample_every",
+#: the optional keys and their values when neither [defaults] nor the case
+#: gives them (those of cases.toml)
+DEFAULTS = {
+    "Lx": 10.0, "Ly": 8.0, "polydispersity": 0.1, "kn": 2.0e4,
+    "restitution": 0.9, "friction": 0.5, "dt_per_collision": 28.0,
+    "width": 0.5, "dz": 0.25, "chunk_time": 20.0, "series_every": 0.5,
+    "t_min": 100.0, "t_max": 500.0, "steady_window": 40.0, "steady_rtol": 0.02,
+    "sample_time": 80.0, "blocks": 8, "sample_every": 0.5,
 }  # fmt: skip
+KNOWN = set(REQUIRED) | set(DEFAULTS)
 
 
 def fail(msg: str, status: int) -> None:
@@ -74,7 +79,8 @@ def load_case(name: str, path: Path) -> dict:
     cases = data.get("case", {})
     if name not in cases:
         fail(f"case {name!r} not in {path}; known: {', '.join(cases)}", EXIT_INPUT)
-    case = dict(data.get("defaults", {}))
+    case = dict(DEFAULTS)
+    case.update(data.get("defaults", {}))
     case.update(cases[name])
     unknown = set(case) - KNOWN
     if unknown:
@@ -82,6 +88,17 @@ def load_case(name: str, path: Path) -> dict:
     missing = [k for k in REQUIRED if k not in case]
     if missing:
         fail(f"case {name!r}: missing keys {missing}", EXIT_INPUT)
+    for key, value in case.items():
+        if key == "seed" and not (
+            isinstance(value, int) and not isinstance(value, bool)
+        ):
+            fail(f"case {name!r}: seed={value!r} must be an integer", EXIT_INPUT)
+        if (
+            key in KNOWN
+            and not isinstance(value, (int, float))
+            or isinstance(value, bool)
+        ):
+            fail(f"case {name!r}: {key}={value!r} must be a number", EXIT_INPUT)
     checks = {
         "alpha": 0 < case["alpha"] < 90,
         "N": 0.05 <= case["N"] <= 0.6,
