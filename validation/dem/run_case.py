@@ -1,6 +1,6 @@
 """Run one DEM case of the data set to a statistically steady state.
 
-    python validation/dem/run_case.py CASE [--cases cases.toml] [--out DIR]
+    python validation/dem/run_case.py CASE [--cases cases.toml] [--out DIR] [--dest D]
 
 The geometry is the model's: grains between two parallel rough plates (one
 layer of frozen grains each, at z = 0 and z = H), periodic along the flow (x)
@@ -18,7 +18,8 @@ a killed run started again resumes where it was (``state.json``).
 
 Writes into ``DIR/CASE/``: ``in.lammps`` (every command given to LAMMPS),
 ``log.lammps``, ``state.json``, and at the end ``profiles.npz`` and
-``meta.json``, which ``to_netcdf.py`` turns into the data set's file.
+``meta.json``, which ``to_netcdf.py`` turns into the data set's file
+``D/dem-CASE.nc`` (run at the end unless ``--no-netcdf``).
 
 LAMMPS (GPL) is run through its Python module here only; granpde does not
 import it. Exit statuses (as the granpde command's): 0 done, 1 LAMMPS failed
@@ -584,7 +585,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("case")
     ap.add_argument("--cases", type=Path, default=HERE / "cases.toml")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="runs folder")
+    ap.add_argument(
+        "--dest",
+        type=Path,
+        default=HERE.parent.parent / "granpde" / "datasets" / "dem",
+        help="folder of the data set's files (default: the package's)",
+    )
+    ap.add_argument(
+        "--no-netcdf", action="store_true", help="stop at profiles.npz, meta.json"
+    )
     args = ap.parse_args(argv)
     case = load_case(args.case, args.cases)
     ensure_mpi_runtime()
@@ -603,6 +613,13 @@ def main(argv: list[str] | None = None) -> int:
         (run.dir / "in.lammps").write_text("\n".join(run.commands) + "\n")
         run.approach()
         run.sample()
+        if not args.no_netcdf:
+            # the data set's file, as to_netcdf.py CASE writes it
+            import to_netcdf
+
+            to_netcdf.main(
+                [case["name"], "--out", str(args.out), "--dest", str(args.dest)]
+            )
     except KeyboardInterrupt:
         msg = f"{case['name']}: interrupted at t={run.state['t']:.1f}; "
         print(msg + "start again to resume from the last restart", file=sys.stderr)
