@@ -1,0 +1,176 @@
+"""validation/dem/run_case.py: the steady test, the contact constants, the plates
+and the case file checks (no LAMMPS needed); a killed run resumes (slow, LAMMPS)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import granpde.datasets as gd
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "validation" / "dem" / "run_case.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("run_case", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+rc = _load()
+
+
+def test_steady_test_on_the_40_degree_case():
+    """The shipped 40-degree case: at t = 80 the halves agreed while the mean
+    velocity still rose (+3%); the trend test held it back until t_steady."""
+    ds = gd.load("a40_N45_H16")
+    t, u = ds["t_series"].values, ds["series_U"].values
+    early = u[t <= 80.01][-80:]
+    assert rc.steady_test(early, 0.02)["steady"]
+    out = rc.steady_test(early, 0.02, trend=True)
+    assert not out["steady"] and out["drift"] > 0.02 * early.mean()
+    late = u[t <= ds.attrs["t_steady"] + 0.01][-80:]
+    assert rc.steady_test(late, 0.02, trend=True)["steady"]
+    assert not rc.steady_test(u[:10], 0.02)["steady"]  # too few samples
+
+
+def test_steady_test_on_stationary_noise_and_a_drift():
+    rng = np.random.default_rng(0)
+    # AR(1) noise of 1% (the DEM's mean velocity fluctuates by 1-3%),
+    # correlation time 5 samples, 80 samples
+    x = np.zeros(80)
+    for i in range(1, 80):
+        x[i] = 0.8 * x[i - 1] + rng.normal(0.0, 0.01 * math.sqrt(1 - 0.64))
+    assert rc.steady_test(1 + x, 0.02, trend=True)["steady"]
+    assert not rc.steady_test(1 + x + np.linspace(0, 0.05, 80), 0.02, trend=True)[
+        "steady"
+    ]
+
+
+def test_contact_constants_give_the_requested_restitution():
+    case = dict(rc.DEFAULTS, alpha=30.0, N=0.4, H=16.0, seed=1, name="t")
+    k = rc.contact_coefficients(case)
+    m_eff = k["mean_volume"] / 2  # density 1
+    # integrate the damped linear oscillator of one collision numerically
+    w0, g = math.sqrt(k["kn"] / m_eff), k["gamma_n"]
+    dt = k["t_collision"] / 20000
+    x, v = 0.0, -1.0  # approaching at unit speed
+    t = 0.0
+    while True:
+        a = -(w0**2) * x - g * v if x < 0 else 0.0
+        v += a * dt
+        x += v * dt
+        t += dt
+        if x >= 0 and v > 0:
+            break
+    # measured 0.9000 and t within 0.01% of t_collision
+    assert v == pytest.approx(case["restitution"], rel=1e-3)
+    assert t == pytest.approx(k["t_collision"], rel=1e-3)
+    assert k["dt"] == pytest.approx(k["t_collision"] / 28)
+
+
+def test_a_plate_lets_no_grain_through():
+    rng = np.random.default_rng(5)
+    pts = rc.rsa_plate(6.0, 5.0, rng)
+    gx, gy = np.meshgrid(np.linspace(0, 6, 241), np.linspace(0, 5, 201))
+    grid = np.stack([gx.ravel(), gy.ravel()], 1)
+    d = grid[:, None, :] - pts[None, :, :]
+    d[..., 0] -= 6.0 * np.round(d[..., 0] / 6.0)
+    d[..., 1] -= 5.0 * np.round(d[..., 1] / 5.0)
+    gap = np.sqrt((d**2).sum(-1)).min(axis=1)
+    # a grain of diameter 1 passes where a unit disk would fit: nowhere
+    # (measured largest hole: 0.97 of a diameter from its nearest disk)
+    assert gap.max() < 1.0
+    # and the plate is a plate: area fraction near the RSA jamming limit 0.547
+    assert len(pts) * math.pi / 4 / 30.0 == pytest.approx(0.547, abs=0.05)
+
+
+def run(args, **kw):
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, **kw
+    )
+
+
+def test_bad_case_files_exit_2_naming_the_key(tmp_path):
+    bad = tmp_path / "c.toml"
+    bad.write_text("[case.x]\nalpha = 95\nN = 0.4\nH = 16\nseed = 1\n")
+    r = run(["x", "--cases", str(bad), "--out", str(tmp_path)])
+    assert r.returncode == 2 and "alpha=95" in r.stderr
+    bad.write_text("[case.x]\nalpha = 30\nN = 0.4\nH = 16\nseed = 1\nkn2 = 1\n")
+    r = run(["x", "--cases", str(bad), "--out", str(tmp_path)])
+    assert r.returncode == 2 and "unknown keys ['kn2']" in r.stderr
+    r = run(["nope", "--out", str(tmp_path)])
+    assert r.returncode == 2 and "known: a24_N45_H16" in r.stderr
+
+
+QUICK = """
+[defaults]
+chunk_time = 2.0
+t_min = 4.0
+t_max = 6.0
+steady_window = 4.0
+sample_time = 2.0
+blocks = 2
+Lx = 6.0
+Ly = 5.0
+[case.tiny]
+alpha = 30.0
+N = 0.4
+H = 8.0
+seed = 7
+"""
+
+
+@pytest.mark.slow
+def test_a_killed_run_resumes_from_its_restart(tmp_path):
+    pytest.importorskip("lammps")
+    cases = tmp_path / "cases.toml"
+    cases.write_text(QUICK)
+    args = [
+        "tiny",
+        "--cases",
+        str(cases),
+        "--out",
+        str(tmp_path),
+        "--dest",
+        str(tmp_path),
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *args], stderr=subprocess.PIPE, text=True
+    )
+    state = tmp_path / "tiny" / "state.json"
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        if state.exists() and json.loads(state.read_text())["t"] >= 2.0:
+            break
+        time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 3:
+        pytest.skip(f"no MPI runtime for LAMMPS: {err}")
+    assert proc.returncode == 130, err
+    before = json.loads(state.read_text())
+    assert (
+        before["phase"] == "approach" and (tmp_path / "tiny" / "restart.bin").exists()
+    )
+    r = run(args, timeout=600)
+    assert r.returncode == 0, r.stderr
+    after = json.loads(state.read_text())
+    assert after["phase"] == "done"
+    t = np.asarray(after["series"]["t"])
+    # the resumed series continues the saved one: no repeated or lost sample
+    assert np.all(np.diff(t) > 0) and np.allclose(np.diff(t), t[1] - t[0], rtol=1e-6)
+    assert (tmp_path / "dem-tiny.nc").exists()
+    assert not (tmp_path / "tiny" / "restart.bin").exists()  # raw data not kept
