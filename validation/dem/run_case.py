@@ -559,6 +559,20 @@ class Run:
         self.save()
         self.finish(done, acc.zg)
 
+    def recorded_input(self) -> str:
+        """The first leg's LAMMPS commands, and how often the run resumed."""
+        first = self.dir / "in.lammps"
+        text = first.read_text() if first.exists() else "\n".join(self.commands)
+        legs = len(list(self.dir.glob("in.resume-*.lammps")))
+        if "read_data" not in text:
+            text = (
+                "# (the first leg's commands were not kept; this leg resumed from "
+                "a restart file; a fresh run reads the data file of the seed)\n" + text
+            )
+        if legs:
+            text += f"# resumed {legs} time(s) from restart files (read_restart)\n"
+        return text
+
     def finish(self, done: dict, zg: np.ndarray) -> None:
         c, s = self.case, self.state
         keys = sorted({k.split("_", 1)[1] for k in done})
@@ -573,7 +587,7 @@ class Run:
             "state": {k: v for k, v in s.items() if k != "series"},
             "series": s["series"],
             "lammps_version": self.lmp.version(),
-            "lammps_input": "\n".join(self.commands),
+            "lammps_input": self.recorded_input(),
             "components": list(COMPONENTS),
         }
         (self.dir / "meta.json").write_text(json.dumps(meta, indent=1))
@@ -610,7 +624,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         run.start()
         # the commands of this process; a resumed run records its own
-        (run.dir / "in.lammps").write_text("\n".join(run.commands) + "\n")
+        # the first leg's commands stay in in.lammps; a resumed leg (from
+        # read_restart) adds in.resume-K.lammps
+        first = run.dir / "in.lammps"
+        legs = len(list(run.dir.glob("in.resume-*.lammps")))
+        target = (
+            first if not first.exists() else run.dir / f"in.resume-{legs + 1}.lammps"
+        )
+        target.write_text("\n".join(run.commands) + "\n")
         run.approach()
         run.sample()
         if not args.no_netcdf:
