@@ -52,7 +52,15 @@ from .grid import cell_centres, faces
 from .params import ParameterWarning, Params
 from .sensitivity import relax_settings, steady_sensitivities
 
-__all__ = ["fit_joint", "JointFitResult", "JointCase", "make_case", "SCALING"]
+__all__ = [
+    "fit_joint",
+    "JointFitResult",
+    "JointCase",
+    "make_case",
+    "predict",
+    "profile_errors",
+    "SCALING",
+]
 
 #: the power of d / L that turns a material coefficient in grain units into
 #: the model's dimensionless one (scaling "gap"); absent names: power 0
@@ -258,32 +266,9 @@ class JointFitResult:
     notes: list[str] = field(default_factory=list)
 
     def predict(self, case: JointCase, n: int = 128) -> dict[str, np.ndarray]:
-        """The model of ``case`` (possibly one not fitted) at the shared values.
-
-        Returns a dict: ``y_face``, ``U`` (faces), ``y``, ``phi`` (cell
-        centres), ``N1``, ``N2`` (cell centres, from the centred shear rate),
-        ``U_data``/``phi_data`` at the case's data points and ``errors``.
-        """
-        p = case.params(self.params, self.scaling)
-        s = steady_sensitivities(p, ["B31"], n=n)
-        yf, yc = faces(n), cell_centres(n)
-        dU = np.diff(s.U) / (yf[1] - yf[0])
-        w = dU**2
-        c = p.M1 * 2 + p.M2
-        N1 = -2.0 * p.M1 * (s.phi + s.phi**2) * w
-        N2 = c * (s.phi + s.phi**2) * w
-        model = _at_points(case, s, n)
-        return {
-            "y_face": yf,
-            "U": s.U,
-            "y": yc,
-            "phi": s.phi,
-            "N1": N1,
-            "N2": N2,
-            **{f"{v}_data": model[v] for v in model},
-            "errors": profile_errors(case, model),
-            "params": p,
-        }
+        """The model of ``case`` (possibly one not fitted) at the shared values:
+        :func:`predict` with this fit's coefficients and scaling."""
+        return predict(self.params, case, scaling=self.scaling, n=n)
 
     def summary(self) -> str:
         """A few lines: the estimates with error bars, the noise, the errors."""
@@ -301,6 +286,37 @@ class JointFitResult:
                 f"phi max {e.get('phi_max', math.nan):.3f}"
             )
         return "\n".join(lines)
+
+
+def predict(
+    shared: Params, case: JointCase, *, scaling: str = "gap", n: int = 128
+) -> dict:
+    """The model of ``case`` for the shared coefficients ``shared``.
+
+    Returns a dict: ``y_face``, ``U`` (faces), ``y``, ``phi`` (cell centres),
+    ``N1``, ``N2`` (cell centres, from the centred shear rate), ``U_data`` /
+    ``phi_data`` at the case's data points, ``errors`` (``profile_errors``)
+    and ``params`` (the case's dimensionless parameters).
+
+    Raises:
+        NumericalError: the discrete model has no steady state there.
+    """
+    p = case.params(shared, scaling)
+    s = steady_sensitivities(p, ["B31"], n=n)
+    yf, yc = faces(n), cell_centres(n)
+    w = (np.diff(s.U) / (yf[1] - yf[0])) ** 2
+    model = _at_points(case, s, n)
+    return {
+        "y_face": yf,
+        "U": s.U,
+        "y": yc,
+        "phi": s.phi,
+        "N1": -2.0 * p.M1 * (s.phi + s.phi**2) * w,
+        "N2": (2.0 * p.M1 + p.M2) * (s.phi + s.phi**2) * w,
+        **{f"{v}_data": model[v] for v in model},
+        "errors": profile_errors(case, model),
+        "params": p,
+    }
 
 
 def _at_points(case: JointCase, s, n: int) -> dict[str, np.ndarray]:
