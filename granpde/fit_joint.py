@@ -39,10 +39,12 @@ from scipy import optimize
 
 from .errors import NumericalError
 from .fit import (
+    AT_BOUND_RTOL,
     FitWarning,
     IdentifiabilityWarning,
     _bounds,
     _Problem,
+    _scales,
     _uncertainties,
     identifiability,
     interpolation_matrix,
@@ -571,9 +573,10 @@ def _result(problem: _Joint, best, lo, hi, rcond, reweights) -> JointFitResult:
         )
         notes.append(text)
         warnings.warn(text, IdentifiabilityWarning, stacklevel=3)
-    scale = np.maximum(np.abs(x), 1e-12)
+    # closeness relative to each coefficient's scale, as fit's AT_BOUND_RTOL
+    scale = _scales(np.array([getattr(problem.start, q) for q in free]), free)
     at = [q for q, xi, a, b, s in zip(free, x, lo, hi, scale, strict=True)
-          if min(abs(xi - a), abs(b - xi)) <= 1e-6 * s]  # fmt: skip
+          if min(abs(xi - a), abs(b - xi)) <= AT_BOUND_RTOL * s]  # fmt: skip
     if at:
         text = f"{at} ended at a bound ({dict(zip(free, map(float, x), strict=True))})"
         notes.append(text)
