@@ -21,6 +21,14 @@ def test_the_data_set_spans_the_cases_the_issue_asks_for():
     assert table["H"].nunique() >= 2
 
 
+def test_a_case_is_cf_clean():
+    """One file in the default suite (all are written by the same code,
+    validation/dem/to_netcdf.py; the checker takes 3-15 s a file here)."""
+    findings = cf_findings(gd.path(NAMES[-1]))
+    assert not findings, "\n".join(findings)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_each_case_is_cf_clean(name):
     findings = cf_findings(gd.path(name))
