@@ -48,8 +48,8 @@ def test_each_case_has_profiles_with_uncertainties_and_its_record(name):
         sigma = ds[f"{v}_sigma"].values[grains]
         assert np.all(np.isfinite(sigma)) and np.all(sigma > 0), v
     # the reflected kernel keeps the grains' volume: the mean of phi is the
-    # grains' volume over the gap's (measured: equal to 1e-4, the trapezoid
-    # rule on the 0.25 d grid against the nominal N, rounded to whole grains)
+    # grains' volume over the gap's; against the nominal N (whole grains of
+    # random sizes) measured within 0.0032 on the first 7 cases
     z = ds["z_dem"].values
     mean = trapezoid(ds["phi"].values, z) / a["gap_H"]
     assert mean == pytest.approx(a["N_measured"], rel=1e-9)
@@ -76,8 +76,8 @@ def test_momentum_balance_across_the_gap(name):
     for v, e in expected.items():
         d = ds[v].values[j] - ds[v].values[i]
         se = np.hypot(ds[f"{v}_sigma"].values[i], ds[f"{v}_sigma"].values[j])
-        # within 3 block standard errors (measured |z| <= 1.6 on the first
-        # cases, mismatches of -7% to +4.5% with both signs: noise, not bias)
+        # within 3 block standard errors (measured |z| <= 2.3 on the first 7
+        # cases, mismatches of -10% to +10% with both signs: noise, not bias)
         assert abs(d - e) < 3.0 * se, (v, d, e, se)
 
 
