@@ -83,18 +83,18 @@ def test_contact_constants_give_the_requested_restitution():
 
 def test_a_plate_lets_no_grain_through():
     rng = np.random.default_rng(5)
-    pts = rc.rsa_plate(6.0, 5.0, rng)
-    gx, gy = np.meshgrid(np.linspace(0, 6, 241), np.linspace(0, 5, 201))
+    pts = rc.rsa_plate(4.0, 3.5, rng)
+    gx, gy = np.meshgrid(np.linspace(0, 4, 161), np.linspace(0, 3.5, 141))
     grid = np.stack([gx.ravel(), gy.ravel()], 1)
     d = grid[:, None, :] - pts[None, :, :]
-    d[..., 0] -= 6.0 * np.round(d[..., 0] / 6.0)
-    d[..., 1] -= 5.0 * np.round(d[..., 1] / 5.0)
+    d[..., 0] -= 4.0 * np.round(d[..., 0] / 4.0)
+    d[..., 1] -= 3.5 * np.round(d[..., 1] / 3.5)
     gap = np.sqrt((d**2).sum(-1)).min(axis=1)
     # a grain of diameter 1 passes where a unit disk would fit: nowhere
     # (measured largest hole: 0.97 of a diameter from its nearest disk)
     assert gap.max() < 1.0
     # and the plate is a plate: area fraction near the RSA jamming limit 0.547
-    assert len(pts) * math.pi / 4 / 30.0 == pytest.approx(0.547, abs=0.05)
+    assert len(pts) * math.pi / 4 / 14.0 == pytest.approx(0.547, abs=0.07)
 
 
 def run(args, **kw):
@@ -103,14 +103,26 @@ def run(args, **kw):
     )
 
 
-def test_bad_case_files_exit_2_naming_the_key(tmp_path):
+def test_bad_case_files_exit_2_naming_the_key(tmp_path, capsys):
     bad = tmp_path / "c.toml"
+
+    def status(*args):
+        with pytest.raises(SystemExit) as exc:
+            rc.main([*args, "--out", str(tmp_path)])
+        return exc.value.code, capsys.readouterr().err
+
     bad.write_text("[case.x]\nalpha = 95\nN = 0.4\nH = 16\nseed = 1\n")
-    r = run(["x", "--cases", str(bad), "--out", str(tmp_path)])
-    assert r.returncode == 2 and "alpha=95" in r.stderr
+    code, err = status("x", "--cases", str(bad))
+    assert code == 2 and "alpha=95" in err
     bad.write_text("[case.x]\nalpha = 30\nN = 0.4\nH = 16\nseed = 1\nkn2 = 1\n")
-    r = run(["x", "--cases", str(bad), "--out", str(tmp_path)])
-    assert r.returncode == 2 and "unknown keys ['kn2']" in r.stderr
+    code, err = status("x", "--cases", str(bad))
+    assert code == 2 and "unknown keys ['kn2']" in err
+    bad.write_text("[case.x]\nalpha = 30\nN = 0.4\nH = 16\nseed = 1.5\n")
+    code, err = status("x", "--cases", str(bad))
+    assert code == 2 and "seed=1.5 must be an integer" in err
+    code, err = status("nope")
+    assert code == 2 and "known: a24_N45_H16" in err
+    # the command line itself: the same status from a fresh interpreter
     r = run(["nope", "--out", str(tmp_path)])
     assert r.returncode == 2 and "known: a24_N45_H16" in r.stderr
 

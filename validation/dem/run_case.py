@@ -415,7 +415,7 @@ class Run:
             fix integrate flow nve/sphere
             fix frozen wall freeze
             fix gravity flow gravity 1.0 vector {math.sin(a):.12g} 0 {-math.cos(a):.12g}
-            fix safety flow wall/reflect zlo EDGE zhi EDGE
+            fix safety flow wall/reflect zlo 0.0 zhi {c["H"]:.10g}
             compute ke flow ke
             variable vx equal vcm(flow,x)
             variable zc equal xcm(flow,z)
@@ -575,6 +575,11 @@ class Run:
 
     def finish(self, done: dict, zg: np.ndarray) -> None:
         c, s = self.case, self.state
+        n = self.lmp.extract_global("nlocal")
+        z = self.lmp.numpy.extract_atom("x")[:n, 2]
+        mobile = self.lmp.numpy.extract_atom("type")[:n] == 1
+        # grains past a plate (none since the reflecting planes at the plates)
+        s["n_outside_gap"] = int(np.sum(mobile & ((z < 0) | (z > c["H"]))))
         keys = sorted({k.split("_", 1)[1] for k in done})
         profiles = {"z": zg}
         for key in keys:

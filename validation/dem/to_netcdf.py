@@ -175,6 +175,9 @@ def build(run_dir: Path) -> xr.Dataset:
         "snapshots_per_block": int(state["n_snapshots_per_block"]),
         "sample_time": float(case["sample_time"]),
         "n_grains": int(state["n_flow"]),
+        # -1: not recorded (the cases run before the count and the plates'
+        # reflecting planes: a few small grains could pass a plate)
+        "n_grains_outside_gap": int(state.get("n_outside_gap", -1)),
         "n_plate_grains_bottom": int(state["n_wall_bottom"]),
         "n_plate_grains_top": int(state["n_wall_top"]),
         "seed": int(case["seed"]),
