@@ -39,7 +39,14 @@ def test_each_case_is_cf_clean(name):
 def test_each_case_has_profiles_with_uncertainties_and_its_record(name):
     ds = gd.load(name)
     a = ds.attrs
-    for key in ("lammps_version", "lammps_input", "seed", "wall_time_s", "kn"):
+    for key in (
+        "lammps_version",
+        "lammps_input",
+        "seed",
+        "wall_time_s",
+        "kn",
+        "n_grains_outside_gap",
+    ):
         assert key in a, key
     assert "pair_style gran/hooke/history" in a["lammps_input"]
     assert -1.0 == ds["y"].values[0] and ds["y"].values[-1] == 1.0
