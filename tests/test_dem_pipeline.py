@@ -1,5 +1,6 @@
-"""validation/dem/run_case.py: the steady test, the contact constants, the plates
-and the case file checks (no LAMMPS needed); a killed run resumes (slow, LAMMPS)."""
+"""validation/dem/run_case.py: the steady test, the contact constants, the plates'
+holes and the case file checks (no LAMMPS needed); a killed run resumes (slow,
+LAMMPS)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import xarray as xr
 
 import granpde.datasets as gd
 
@@ -81,20 +83,23 @@ def test_contact_constants_give_the_requested_restitution():
     assert k["dt"] == pytest.approx(k["t_collision"] / 28)
 
 
-def test_a_plate_lets_no_grain_through():
-    rng = np.random.default_rng(5)
-    pts = rc.rsa_plate(4.0, 3.5, rng)
-    gx, gy = np.meshgrid(np.linspace(0, 4, 161), np.linspace(0, 3.5, 141))
-    grid = np.stack([gx.ravel(), gy.ravel()], 1)
-    d = grid[:, None, :] - pts[None, :, :]
-    d[..., 0] -= 4.0 * np.round(d[..., 0] / 4.0)
-    d[..., 1] -= 3.5 * np.round(d[..., 1] / 3.5)
-    gap = np.sqrt((d**2).sum(-1)).min(axis=1)
-    # a grain of diameter 1 passes where a unit disk would fit: nowhere
-    # (measured largest hole: 0.97 of a diameter from its nearest disk)
-    assert gap.max() < 1.0
-    # and the plate is a plate: area fraction near the RSA jamming limit 0.547
-    assert len(pts) * math.pi / 4 / 14.0 == pytest.approx(0.547, abs=0.07)
+def test_plate_holes_stop_the_largest_grains_but_not_the_smallest():
+    """Why the plates need their reflecting planes (docs/dem.md)."""
+    largest = []
+    for seed in range(4):
+        pts = rc.rsa_plate(4.0, 3.5, np.random.default_rng(seed))
+        gx, gy = np.meshgrid(np.linspace(0, 4, 161), np.linspace(0, 3.5, 141))
+        grid = np.stack([gx.ravel(), gy.ravel()], 1)
+        d = grid[:, None, :] - pts[None, :, :]
+        d[..., 0] -= 4.0 * np.round(d[..., 0] / 4.0)
+        d[..., 1] -= 3.5 * np.round(d[..., 1] / 3.5)
+        largest.append(np.sqrt((d**2).sum(-1)).min(axis=1).max())
+    # a grain of diameter d passes a hole at distance g from the nearest
+    # plate grain if g >= (1 + d) / 2: never the largest (d = 1.1: 1.05), but
+    # the smallest (0.9: 0.95) where a hole is that large (measured largest
+    # holes 0.97-1.03 d on these and on the cases' plates)
+    assert max(largest) < 1.05
+    assert max(largest) > 0.95
 
 
 def run(args, **kw):
@@ -185,4 +190,6 @@ def test_a_killed_run_resumes_from_its_restart(tmp_path):
     # the resumed series continues the saved one: no repeated or lost sample
     assert np.all(np.diff(t) > 0) and np.allclose(np.diff(t), t[1] - t[0], rtol=1e-6)
     assert (tmp_path / "dem-tiny.nc").exists()
+    with xr.open_dataset(tmp_path / "dem-tiny.nc") as ds:
+        assert ds.attrs["n_grains_outside_gap"] == 0  # the reflecting planes
     assert not (tmp_path / "tiny" / "restart.bin").exists()  # raw data not kept
