@@ -1214,6 +1214,10 @@ def _message(err: BaseException) -> str:
     return _OPTION_WORDS.sub(r"--\1", text)
 
 
+def _ignore_unraisable(unraisable) -> None:
+    """``sys.unraisablehook`` of a command stopped by a signal: silent."""
+
+
 def _warning_line(command: str):
     """A ``warnings.showwarning`` that prints one line, like the errors."""
 
@@ -1326,6 +1330,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (Exception, KeyboardInterrupt) as err:
         if getattr(args, "debug", False):
             raise
+        if program and isinstance(err, KeyboardInterrupt):
+            # the signal may have stopped a library's constructor half-way (an
+            # h5netcdf File without its _closed): its __del__, run when the
+            # traceback is freed, must not print a traceback after our line
+            sys.unraisablehook = _ignore_unraisable
         status, kind = _exit_status(err)
         with _QuietEnd(status, args.command, program=program):
             print(f"granpde {args.command}: {kind}: {_message(err)}", file=sys.stderr)

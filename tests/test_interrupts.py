@@ -322,3 +322,42 @@ def _sigterm_locked(tmp_path, command: str) -> None:
     assert left_behind(tmp_path) == []
     kept = sorted(p.name for p in out.iterdir()) if out.exists() else []
     assert set(kept) <= {"cache", "batches", "sweep-settings.json"}, kept
+
+
+HALF_BUILT = """
+import sys
+
+import granpde.cli as cli
+
+
+class HalfBuilt:
+    # what a signal inside a library's constructor leaves (h5netcdf's File
+    # without its _closed): a __del__ that fails when the traceback is freed
+    def __init__(self):
+        raise KeyboardInterrupt
+
+    def __del__(self):
+        self._closed
+
+
+def command(args):
+    HalfBuilt()
+
+
+cli._cmd_steady = command  # make_parser, called by main, takes it
+sys.argv = ["granpde", "steady"]
+sys.exit(cli.main())
+"""
+
+
+def test_a_signal_inside_a_constructor_leaves_one_line(tmp_path):
+    # SIGTERM during a sweep's batch write stopped h5netcdf's File.__init__:
+    # "Exception ignored in: <function File.close ...> AttributeError" and
+    # its traceback followed the command's line (suite run at 07:00)
+    script = tmp_path / "half_built.py"
+    script.write_text(HALF_BUILT)
+    proc = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 130, proc.stderr
+    one_line(proc.stderr, "granpde steady: interrupted")
