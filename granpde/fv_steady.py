@@ -50,7 +50,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 import scipy.sparse as sp
-from scipy.interpolate import CubicSpline
 
 from . import discretization as disc
 from .banded import (
@@ -66,15 +65,19 @@ from .banded import (
 from .errors import FiniteVolumeSteadyError
 from .grid import cell_centres, faces, interleave
 from .params import Params
-from .relax import relax
+from .relax import final_state
 from .settings import IgnoredOptionWarning, RelaxSettings
 
 __all__ = [
     "CHORD_CONTRACTION",
+    "INVERSE_ITERATION_TOL",
+    "InverseIteration",
     "MIN_DAMPING",
     "NewtonResult",
     "SteadyJacobian",
     "bordered_jacobian",
+    "cubic_spline",
+    "eigenpair_near",
     "left_eigenvector",
     "transposed_band",
     "jacobian_band",
@@ -267,6 +270,92 @@ def left_eigenvector(band_t: np.ndarray, lam: complex, steps: int = 2):
     return u
 
 
+#: :func:`eigenpair_near` stops once ``||x - mu v|| <= tol |mu|``
+INVERSE_ITERATION_TOL = 1e-10
+
+
+@dataclass
+class InverseIteration:
+    """The eigenpair found by :func:`eigenpair_near`.
+
+    Attributes:
+        value: the eigenvalue ``shift + 1 / mu``.
+        vector: the eigenvector, 2-norm 1 (real for a real shift and start).
+        steps: solves taken.
+        residual: ``||x - mu v|| / |mu|`` at the last step (v the iterate, x
+            its image under ``(J - shift I)^-1``, ``mu = v^H x``).
+        converged: whether ``residual <= tol``.
+    """
+
+    value: complex
+    vector: np.ndarray
+    steps: int
+    residual: float
+    converged: bool
+
+
+def eigenpair_near(
+    band: np.ndarray,
+    shift: complex,
+    start: np.ndarray,
+    *,
+    tol: float = INVERSE_ITERATION_TOL,
+    max_iter: int = 20,
+) -> InverseIteration:
+    """The eigenpair of J nearest ``shift``, by inverse iteration from ``start``.
+
+    One banded LU of ``J - shift I`` (real for a real shift and start,
+    complex otherwise; :func:`granpde.banded.band_lu`), then ``x = (J - shift
+    I)^-1 v``, ``mu = v^H x``, ``v := x / ||x||`` until the iterate is an
+    eigenvector of the shift-inverted operator to ``tol``:
+    ``||x - mu v|| <= tol |mu|`` (the test ARPACK applies to its Ritz
+    vectors). The eigenvalue is ``shift + 1 / mu``; its error is about the
+    eigenvalue's condition number times ``tol |lambda - shift|``, far below
+    ``tol |lambda|`` for a shift close to lambda. Each step shrinks the
+    other eigenvectors' share by ``|lambda - shift| / |lambda' - shift|``
+    (lambda' the next nearest). The mass mode (eigenvalue 0) is one of them:
+    no constraint is needed for a shift away from 0.
+
+    Args:
+        band: J in the row storage of :mod:`granpde.banded`
+            (:func:`jacobian_band`).
+        shift: the shift, e.g. the eigenvalue on a coarser grid.
+        start: the start vector (length m), e.g. that grid's eigenvector
+            interpolated (:func:`prolong`).
+        tol: the stop test's tolerance (measured floor at 1023 unknowns:
+            4e-14 to 2e-12).
+        max_iter: most solves.
+
+    Returns:
+        the last iterate, with ``converged`` False if the test was not met
+        in ``max_iter`` solves (also where ``J - shift I`` is exactly
+        singular or an iterate not finite: then ``steps`` says where).
+    """
+    complex_shift = complex(shift).imag != 0.0
+    dtype = complex if complex_shift or np.iscomplexobj(start) else float
+    a = band.astype(dtype)
+    a[:, KL] -= shift if complex_shift else complex(shift).real
+    piv = np.empty(a.shape[0], dtype=np.int64)
+    v = np.array(start, dtype=dtype)
+    v /= np.linalg.norm(v)
+    value, residual = complex(shift), math.inf
+    if not band_lu(a, piv):
+        return InverseIteration(value, v, 0, residual, False)
+    for step in range(1, max_iter + 1):
+        x = v.copy()
+        band_solve(a, piv, x)
+        mu = np.vdot(v, x)
+        size = float(np.linalg.norm(x))
+        if not (abs(mu) > 0 and np.isfinite(size)):
+            return InverseIteration(value, v, step, residual, False)
+        residual = float(np.linalg.norm(x - mu * v)) / abs(mu)
+        value = complex(shift) + 1.0 / complex(mu)
+        v = x / size
+        if residual <= tol:
+            return InverseIteration(value, v, step, residual, True)
+    return InverseIteration(value, v, max_iter, residual, False)
+
+
 @dataclass
 class NewtonResult:
     """The steady state found by :func:`newton`.
@@ -392,6 +481,9 @@ def prolong(z: np.ndarray, n_new: int, N: float | None) -> np.ndarray:
     to a compaction front): from n = 256 to 512 the start is 3e-5 to 2e-3
     off the state there (linear: 3e-4 to 4e-3; the rest is the grids'
     discretisation difference) and Newton's method takes 0-1 step fewer.
+    The splines are scipy's ``CubicSpline`` (not-a-knot ends), compiled
+    (:func:`cubic_spline`: 0.02 ms against 0.6 ms for the two of them at
+    n = 256).
     """
     n = (z.size + 1) // 2
     if n == n_new:
@@ -399,14 +491,80 @@ def prolong(z: np.ndarray, n_new: int, N: float | None) -> np.ndarray:
     yc, yf = cell_centres(n), faces(n)
     U_old = np.concatenate([[0.0], z[1::2], [0.0]])
     if n >= 4:
-        phi = CubicSpline(yc, z[0::2])(cell_centres(n_new))
-        U = CubicSpline(yf, U_old)(faces(n_new))
+        phi = cubic_spline(yc, z[0::2], cell_centres(n_new))
+        U = cubic_spline(yf, U_old, faces(n_new))
     if n < 4 or (N is not None and np.any(phi <= 0)):
         phi = np.interp(cell_centres(n_new), yc, z[0::2])
         U = np.interp(faces(n_new), yf, U_old)
     if N is not None:
         phi *= N / phi.mean()
     return interleave(phi, U)
+
+
+def cubic_spline(x: np.ndarray, y: np.ndarray, x_new: np.ndarray) -> np.ndarray:
+    """The not-a-knot cubic spline through (x, y) at ``x_new``, extrapolated
+    beyond the ends by the end pieces: ``scipy.interpolate.CubicSpline(x,
+    y)(x_new)`` (its default ends; equal within round-off, 1e-15 of max |y|
+    in ``tests/test_fv_steady.py``), compiled, without scipy's checks and
+    piecewise-polynomial object.
+
+    Args:
+        x: increasing abscissae, at least 4.
+        y: the values there.
+        x_new: where to evaluate, increasing.
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    if x.size < 4:
+        msg = f"a not-a-knot cubic spline needs at least 4 points, got {x.size}"
+        raise ValueError(msg)
+    x_new = np.ascontiguousarray(x_new, dtype=float)
+    out = np.empty(x_new.size)
+    _spline(x, np.ascontiguousarray(y, dtype=float), x_new, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _spline(x, y, x_new, out):
+    """out := the not-a-knot spline through (x, y) at x_new (both increasing).
+
+    The slopes s at the knots solve scipy's tridiagonal system (its end rows:
+    the not-a-knot conditions), here by elimination without pivoting (the
+    pivots, at least dx, stay away from 0 on these grids); each piece is
+    then the cubic Hermite interpolant of its end values and slopes, written
+    as scipy's polynomial coefficients."""
+    n = x.size
+    dx = x[1:] - x[:-1]
+    slope = (y[1:] - y[:-1]) / dx
+    lower, diag, upper, b = np.zeros(n), np.empty(n), np.zeros(n), np.empty(n)
+    d = x[2] - x[0]
+    diag[0], upper[0] = dx[1], d
+    b[0] = ((dx[0] + 2.0 * d) * dx[1] * slope[0] + dx[0] ** 2 * slope[1]) / d
+    for i in range(1, n - 1):
+        lower[i], diag[i], upper[i] = dx[i], 2.0 * (dx[i - 1] + dx[i]), dx[i - 1]
+        b[i] = 3.0 * (dx[i] * slope[i - 1] + dx[i - 1] * slope[i])
+    d = x[n - 1] - x[n - 3]
+    lower[n - 1], diag[n - 1] = d, dx[n - 3]
+    b[n - 1] = (
+        dx[n - 2] ** 2 * slope[n - 3] + (2.0 * d + dx[n - 2]) * dx[n - 3] * slope[n - 2]
+    ) / d
+    for i in range(1, n):  # forward elimination
+        w = lower[i] / diag[i - 1]
+        diag[i] -= w * upper[i - 1]
+        b[i] -= w * b[i - 1]
+    s = b
+    s[n - 1] /= diag[n - 1]
+    for i in range(n - 2, -1, -1):
+        s[i] = (s[i] - upper[i] * s[i + 1]) / diag[i]
+    k = 0
+    for j in range(x_new.size):
+        xj = x_new[j]
+        while k < n - 2 and xj >= x[k + 1]:
+            k += 1
+        t = (s[k] + s[k + 1] - 2.0 * slope[k]) / dx[k]
+        c0 = t / dx[k]
+        c1 = (slope[k] - s[k]) / dx[k] - t
+        h = xj - x[k]
+        out[j] = ((c0 * h + c1) * h + s[k]) * h + y[k]
 
 
 def ptc_settings(settings: RelaxSettings | None, **changes) -> RelaxSettings:
@@ -437,13 +595,23 @@ def steady_state(
     params: Params,
     settings: RelaxSettings | None = None,
     initial: np.ndarray | None = None,
+    *,
+    n: int | None = None,
 ) -> NewtonResult:
     """The discrete steady state on ``settings.n`` cells, to round-off.
 
     Newton's method from ``initial`` (interleaved unknowns on any number of
     cells: :func:`prolong`) if given and if that converges; otherwise (or
     then) a ptc relaxation with ``settings`` (:func:`ptc_settings`) and
-    Newton's method from its end.
+    Newton's method from its end (:func:`granpde.relax.final_state`: the
+    relaxation's last state without its Dataset).
+
+    Args:
+        params: the model parameters.
+        settings: the relaxation settings (default :class:`RelaxSettings`).
+        initial: a warm start, interleaved, on any grid.
+        n: the number of cells instead of ``settings.n`` (the settings are
+            changed, and validated, only if the relaxation runs).
 
     Raises:
         FiniteVolumeSteadyError: Newton's method failed from the relaxation.
@@ -451,12 +619,17 @@ def steady_state(
         TypeError: settings is not a RelaxSettings.
     """
     s = ptc_settings(settings)
+    if n is None:
+        n = s.n
+    elif not (isinstance(n, (int, np.integer)) and n >= 4):
+        s = ptc_settings(s, n=n)  # the settings' own error for a bad n
     coef = disc.coefficients(params, s.mobility)
     if initial is not None:
-        start = prolong(np.asarray(initial, dtype=float), s.n, params.N)
+        start = prolong(np.asarray(initial, dtype=float), n, params.N)
         try:
             return newton(start, coef, params.N, damped=True, reuse=True)
         except FiniteVolumeSteadyError:
             pass
-    ds = relax(params, s, progress=False)
-    return newton(interleave(ds["phi"].values[-1], ds["U"].values[-1]), coef, params.N)
+    if n != s.n:
+        s = ptc_settings(s, n=n)
+    return newton(final_state(params, s), coef, params.N)

@@ -38,10 +38,11 @@ from .trackers import (
     GuardTracker,
     ProgressBarTracker,
     TrajectoryTracker,
+    check_state,
     make_interrupts,
 )
 
-__all__ = ["relax"]
+__all__ = ["relax", "final_state"]
 
 
 def initial_state(n: int, params: Params, initial=None):
@@ -206,6 +207,36 @@ def relax(
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
     s = _settings(settings, overrides)
+    controller, solver, record, state = _set_up(
+        p, s, initial, out, overwrite, progress, trackers
+    )
+    state = _run(controller, solver, s, record, state)
+    return record.finish(state, float(solver.info["t"]))
+
+
+def final_state(params: Params, settings: RelaxSettings) -> np.ndarray:
+    """The last state of ``relax(params, settings, progress=False)``, as the
+    interleaved unknowns of :func:`granpde.grid.state_to_z`, without its
+    Dataset: for callers that need only the steady state (the finite-volume
+    Newton's start, :func:`granpde.fv_steady.steady_state`), to whom the
+    Dataset's construction is a third of a ptc relaxation at n = 256.
+
+    The same run and checks as :func:`relax` (the same errors, a failure's
+    ``partial`` frames among them); no output file.
+
+    Raises:
+        RelaxationError, RelaxationInterrupted: as :func:`relax`.
+    """
+    controller, solver, record, state = _set_up(
+        params, settings, None, None, False, False, None
+    )
+    state = _run(controller, solver, settings, record, state)
+    check_state(state, float(solver.info["t"]))  # as relax's last frame is
+    return grid.state_to_z(state.data)
+
+
+def _set_up(p: Params, s: RelaxSettings, initial, out, overwrite, progress, extra):
+    """The controller, the solver, the trajectory tracker and the start state."""
     eq = GranularFlowPDE(p, mobility=s.mobility)
     state = initial_state(s.n, p, initial)
     solver = make_solver(eq, s)
@@ -213,9 +244,9 @@ def relax(
     controller = Controller(
         solver,
         t_range=(0.0, s.t_max),
-        tracker=_trackers(eq, solver, s, record, progress, trackers),
+        tracker=_trackers(eq, solver, s, record, progress, extra),
     )
-    return _run(controller, solver, s, record, state)
+    return controller, solver, record, state
 
 
 def _make_record(eq, p: Params, s: RelaxSettings, out, overwrite) -> TrajectoryTracker:
@@ -240,9 +271,10 @@ def _make_record(eq, p: Params, s: RelaxSettings, out, overwrite) -> TrajectoryT
     )
 
 
-def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
-    """Run the controller; the final Dataset, or the failure with the frames
-    stored so far (written to the file, marked failed or interrupted)."""
+def _run(controller, solver, s: RelaxSettings, record, state):
+    """Run the controller; the final state (its diagnostics in the record's
+    attributes), or the failure with the frames stored so far (written to the
+    file, marked failed or interrupted)."""
     start = time.perf_counter()
     ctrl_c = DeferredInterrupt(solver)
     try:
@@ -279,4 +311,4 @@ def _run(controller, solver, s: RelaxSettings, record, state) -> xr.Dataset:
     record.attrs.update(
         _diagnostics(solver, controller, time.perf_counter() - start, status)
     )
-    return record.finish(state, float(solver.info["t"]))
+    return state

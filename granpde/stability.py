@@ -27,7 +27,9 @@ sigma = 0 on that operator (:meth:`granpde.fv_steady.SteadyJacobian.conserving`:
 one banded LU of the steady system's Jacobian, reused at every ARPACK
 iteration): the eigenvalues nearest 0, which for this dissipative operator
 are the slowest ones; they are sorted by growth rate. The left eigenvectors
-(the pseudo-time share) come from inverse iteration at each eigenvalue. At
+(the pseudo-time share) come from inverse iteration at each eigenvalue, and
+so does the 2n check (:func:`leading_2n`: the eigenvalue of the 2n-cell
+Jacobian nearest the n-cell one, from its mode interpolated). At
 n = 256 the eigen-solve takes about 2 ms, a dense eigen-decomposition of the
 511 x 511 matrix about 200 ms (measured on the shared 2-core machine,
 medians); ``tests/test_stability.py`` checks the modes and the shares
@@ -67,6 +69,7 @@ __all__ = [
     "steady_point",
     "MASS_MODE",
     "decay_rate",
+    "leading_2n",
 ]
 
 #: what the excluded zero mode is (the attribute ``excluded_mode``)
@@ -257,7 +260,8 @@ def stability(
         ``relaxation_time`` = 1/|leading growth rate|. The attributes hold the
         parameters, ``n``, ``mobility``, ``excluded_mode``, ``stable``,
         ``leading_growth_rate`` and (with ``check_convergence``)
-        ``leading_growth_rate_2n`` and ``growth_rate_change_2n`` (relative).
+        ``leading_growth_rate_2n``, ``growth_rate_change_2n`` (relative) and
+        ``check_2n`` (how the 2n value was found: :func:`leading_2n`).
 
     Raises:
         StabilityError: the steady state's Newton polish or the eigen-solver
@@ -284,18 +288,53 @@ def stability(
     ds = make_stability_dataset(p, s, z, spec, res.rate_residual)
     ds.attrs["steady_wall_time"] = t_steady
     if check_convergence:
-        s2 = s.replace(n=2 * s.n)
-        res2 = fv.steady_state(p, s2, z)
-        lu2 = fv.SteadyJacobian.at(res2.z, coef)
-        # ARPACK from the leading mode on n cells, interpolated: the
-        # eigenvalue is the same (to ARPACK's tolerance), found sooner
-        guess = fv.prolong(spec.vectors[:, 0].real, s2.n, None)
-        lead2 = spectrum(res2.z, coef, 1, lu=lu2, share=False, v0=guess).leading
+        lead2, how = leading_2n(p, s, z, spec)
         lead = spec.leading
         ds.attrs["leading_growth_rate_2n"] = lead2.real
         ds.attrs["growth_rate_change_2n"] = abs(lead2 - lead) / abs(lead)
+        ds.attrs["check_2n"] = how
     ds.attrs["wall_time"] = time.perf_counter() - start
     return ds
+
+
+def leading_2n(
+    p: Params, s: RelaxSettings, z: np.ndarray, spec: Spectrum
+) -> tuple[complex, str]:
+    """The leading eigenvalue on 2n cells, computed there afresh: the 2n check.
+
+    The steady state on 2n cells by Newton's method from z interpolated
+    (:func:`granpde.fv_steady.steady_state`), then the eigenvalue of its
+    Jacobian J nearest the n-cell one, by inverse iteration
+    (:func:`granpde.fv_steady.eigenpair_near`: shift the n-cell eigenvalue,
+    start its eigenvector interpolated, until ``||x - mu v|| <= 1e-10 |mu|``
+    for ``x = (J - shift I)^-1 v``, ``mu = v^H x``; 2-4 solves of one
+    banded LU). Accepted if it converged and is nearer the n-cell leading
+    eigenvalue than half the gap to the next (so that it is the same mode);
+    otherwise ARPACK's shift-invert at 0 on 2n cells, from the same start.
+
+    Returns:
+        the eigenvalue, and how it was found (the attribute ``check_2n``).
+    """
+    n2 = 2 * s.n
+    coef = disc.coefficients(p, s.mobility)
+    z2 = fv.steady_state(p, s, z, n=n2).z
+    lead = spec.leading
+    mode = spec.vectors[:, 0]
+    start = fv.prolong(mode.real, n2, None)
+    if lead.imag != 0.0:
+        start = start + 1j * fv.prolong(mode.imag, n2, None)
+    band = fv.jacobian_band(z2, coef)
+    it = fv.eigenpair_near(band, lead, start)
+    gap = abs(spec.values[1] - lead) if spec.values.size > 1 else math.inf
+    if it.converged and abs(it.value - lead) < 0.5 * gap:
+        how = (
+            f"inverse iteration at the n-cell eigenvalue: {it.steps} steps, "
+            f"residual {it.residual:.1e}"
+        )
+        return it.value, how
+    lu2 = fv.SteadyJacobian(band)
+    lead2 = spectrum(z2, coef, 1, lu=lu2, share=False, v0=start.real).leading
+    return lead2, "scipy.sparse.linalg.eigs, shift-invert at sigma = 0"
 
 
 def make_stability_dataset(

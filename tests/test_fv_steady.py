@@ -126,3 +126,80 @@ def test_failure_is_a_finite_volume_steady_error():
     assert err.n == 16 and err.reason and err.outcome == "no steady solution"
     with pytest.raises(FiniteVolumeSteadyError, match="singular"):
         fv.SteadyJacobian(np.zeros((31, 2 * KL + KU + 1))).solve(np.ones(31))
+
+
+@pytest.mark.parametrize("n", [4, 7, 48, 256])
+def test_cubic_spline_is_scipys_not_a_knot_spline(n):
+    # the compiled spline of prolong against scipy's CubicSpline (its default,
+    # not-a-knot ends) on the grids prolong uses and on a stretched grid,
+    # extrapolation beyond the end knots included
+    from scipy.interpolate import CubicSpline
+
+    from granpde.grid import cell_centres, faces
+
+    stretched = np.tanh(2.0 * faces(n)) / np.tanh(2.0)
+    grids = [
+        (cell_centres(n), cell_centres(2 * n)),
+        (faces(n), faces(2 * n)),
+        (stretched, np.linspace(-1.1, 1.1, 3 * n)),
+    ]
+    rng = np.random.default_rng(n)
+    for x, x_new in grids:
+        y = np.exp(x) * np.sin(4.0 * x) + 0.1 * rng.standard_normal(x.size)
+        ours = fv.cubic_spline(x, y, x_new)
+        ref = CubicSpline(x, y)(x_new)
+        # measured at most 4e-16 of the largest value (elimination without
+        # pivoting against scipy's banded LAPACK solve)
+        assert np.max(np.abs(ours - ref)) <= 1e-13 * np.max(np.abs(ref))
+    with pytest.raises(ValueError, match="at least 4"):
+        fv.cubic_spline(np.arange(3.0), np.ones(3), np.arange(3.0))
+
+
+def _slow_modes(J):
+    """Dense eigenvalues and right eigenvectors of J, slowest first, without
+    the mass mode (eigenvalue 0)."""
+    w, V = la.eig(J)
+    keep = np.abs(w) > 1e-8 * np.max(np.abs(w))
+    w, V = w[keep], V[:, keep]
+    order = np.lexsort((-w.imag, -w.real))
+    return w[order], V[:, order]
+
+
+@pytest.mark.parametrize("case", ["base", "fig5"])
+def test_eigenpair_near_is_a_dense_eigenpair(case):
+    # inverse iteration from a shift 1e-3 off and a perturbed start reaches
+    # scipy.linalg.eig's eigenpair; Fig. 5 at n = 24 has a complex pair among
+    # its six slowest modes (a complex shift, complex arithmetic)
+    p = granpde.Params() if case == "base" else FIG5
+    coef = coefficients(p)
+    z = fv.steady_state(p, granpde.RelaxSettings(n=24)).z
+    band = fv.jacobian_band(z, coef)
+    J = fv.jacobian_sparse(z, coef).toarray()
+    w, V = _slow_modes(J)
+    rng = np.random.default_rng(0)
+    for lam, v in zip(w[:6], V[:, :6].T, strict=True):
+        v = v if lam.imag != 0 else v.real
+        start = v + 0.01 * np.linalg.norm(v) * rng.standard_normal(v.size)
+        it = fv.eigenpair_near(band, lam * (1 + 1e-3), start)
+        assert it.converged and it.residual <= fv.INVERSE_ITERATION_TOL
+        # measured at most 2e-13 (base) and 7e-13 (Fig. 5) relative: the
+        # dense eigenvalues' own accuracy; residuals 1e-13 |lambda|
+        assert abs(it.value - lam) <= 1e-10 * abs(lam)
+        x = it.vector
+        assert np.linalg.norm(J @ x - it.value * x) <= 1e-9 * abs(lam)
+        assert np.iscomplexobj(x) == (lam.imag != 0)
+    assert np.any(w[:6].imag != 0) == (case == "fig5")
+
+
+def test_eigenpair_near_reports_no_convergence():
+    p = granpde.Params()
+    coef = coefficients(p)
+    z = fv.steady_state(p, granpde.RelaxSettings(n=24)).z
+    band = fv.jacobian_band(z, coef)
+    # one step from a vector of ones, the shift midway between two modes:
+    # far from an eigenvector, and said so
+    w, _ = _slow_modes(fv.jacobian_sparse(z, coef).toarray())
+    it = fv.eigenpair_near(band, 0.5 * (w[0] + w[1]), np.ones(z.size), max_iter=1)
+    assert not it.converged and it.steps == 1 and it.residual > 1e-3
+    singular = fv.eigenpair_near(np.zeros_like(band), 0.0, np.ones(z.size))
+    assert not singular.converged and singular.steps == 0

@@ -417,3 +417,24 @@ def test_progress_bar_shows_time_and_residual(capsys):
     relax(n=32, progress=True, keep_trajectory=False)
     err = capsys.readouterr().err
     assert "relax" in err and "residual" in err and "t=" in err
+
+
+def test_final_state_is_the_last_frame_of_relax():
+    # the same run without the Dataset: the state bitwise, and the same
+    # failure (with its frames) where relax fails
+    from granpde.grid import interleave
+    from granpde.relax import final_state
+
+    s = granpde.RelaxSettings(n=32, method="ptc", keep_trajectory=False)
+    ds = relax(FIG5, s, progress=False)
+    z = final_state(FIG5, s)
+    np.testing.assert_array_equal(
+        z, interleave(ds["phi"].values[-1], ds["U"].values[-1])
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", granpde.ParameterWarning)
+        p = Params(M2=-56, alpha_deg=80)  # no steady state
+    stall = s.replace(t_max=100.0)
+    with pytest.raises(RelaxationError, match="residual stall") as info:
+        final_state(p, stall)
+    assert info.value.partial is not None and info.value.partial.attrs["converged"] == 0

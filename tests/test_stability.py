@@ -172,3 +172,38 @@ def test_pseudo_time_share_matches_dense_left_eigenvectors():
         # measured differences below 1e-13
         assert share == pytest.approx(expected, abs=1e-9)
     assert np.any(spec.values.imag != 0)
+
+
+@pytest.mark.parametrize("p", [granpde.Params(), FIG5], ids=["base", "fig5"])
+def test_check_2n_is_the_dense_leading_eigenvalue_at_2n(p):
+    # the 2n check (inverse iteration at the n-cell eigenvalue) against
+    # scipy.linalg.eig of the Jacobian at the steady state on 2n cells
+    ds = stability(p, n=16)
+    assert ds.attrs["check_2n"].startswith("inverse iteration")
+    z2, _ = steady_point(p, granpde.RelaxSettings(n=32))
+    w = la.eigvals(jacobian_sparse(z2, disc.coefficients(p)).toarray())
+    w = w[np.abs(w) > 1e-8 * np.max(np.abs(w))]  # the mass mode
+    lead = w[np.argmax(w.real)]
+    # measured 4e-13 (base) and 1.3e-12 (Fig. 5) relative (6 and 9 steps: the
+    # eigenvalue moves by 1e-3 from 16 to 32 cells)
+    assert ds.attrs["leading_growth_rate_2n"] == pytest.approx(lead.real, rel=1e-10)
+
+
+def test_check_2n_falls_back_to_arpack(monkeypatch):
+    # an inverse iteration that does not converge hands over to ARPACK's
+    # shift-invert at 2n, which finds the same eigenvalue
+    from granpde import fv_steady
+
+    p = granpde.Params()
+    ds = stability(p, n=16)
+    real = fv_steady.eigenpair_near
+
+    def stalled(*args, **kwargs):
+        return real(*args, **{**kwargs, "max_iter": 1, "tol": 0.0})
+
+    monkeypatch.setattr(fv_steady, "eigenpair_near", stalled)
+    fallback = stability(p, n=16)
+    assert fallback.attrs["check_2n"].startswith("scipy.sparse.linalg.eigs")
+    assert fallback.attrs["leading_growth_rate_2n"] == pytest.approx(
+        ds.attrs["leading_growth_rate_2n"], rel=1e-10
+    )
