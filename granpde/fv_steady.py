@@ -254,13 +254,16 @@ def transposed_band(band: np.ndarray) -> np.ndarray:
 def left_eigenvector(band_t: np.ndarray, lam: complex, steps: int = 2):
     """u with ``u^T J = lam u^T``, by inverse iteration on ``(J - lam I)^T``
     (``band_t``: :func:`transposed_band` of J) from a vector of ones; None
-    if the shifted matrix is exactly singular or u is not finite."""
-    a = band_t.astype(complex)
-    a[:, KL] -= lam
+    if the shifted matrix is exactly singular or u is not finite. Real
+    arithmetic for a real lam (a complex LU costs 2.5 times a real one)."""
+    lam = complex(lam)
+    dtype = float if lam.imag == 0.0 else complex
+    a = band_t.astype(dtype)
+    a[:, KL] -= lam.real if dtype is float else lam
     piv = np.empty(a.shape[0], dtype=np.int64)
     if not band_lu(a, piv):
         return None
-    u = np.ones(a.shape[0], dtype=complex)
+    u = np.ones(a.shape[0], dtype=dtype)
     for _ in range(steps):
         band_solve(a, piv, u)
         size = np.max(np.abs(u))
