@@ -17,7 +17,8 @@ Warm medians, same run, CPU time of this thread (the machine is shared):
 2. ``granpde.stability`` (the default, with its 2n check) against a ptc
    relaxation (``relax(method="ptc", keep_trajectory=False)``) at n = 256,
    for the base case, Fig. 5 (alpha 80, M2 94), G = 10 and S = 3000: the
-   same-run ratio. Target (issue 28): at most 3x.
+   same-run ratio, the leading growth rate at n and 2n and how the 2n one
+   was found (the attribute ``check_2n``). Target (issue 28): at most 3x.
 3. ``granpde.sensitivity`` at n = 256 (all twelve parameters) against the
    same ptc relaxation, and the finite-volume branch of the base case in
    alpha_deg from 20 to 80 (n = 256, growth rates at n = 128): times and
@@ -87,17 +88,24 @@ def _ptc(p):
 def stability_table(repeats: int) -> bool:
     """Section 2; whether every case meets the ratio target."""
     print("\n## stability (2n check) vs ptc relaxation, n = 256 (CPU, ms)")
-    print("| case | stability | ptc | ratio | leading growth rate | <= 3x |")
-    print("|---|---:|---:|---:|---:|---|")
+    print(
+        "| case | stability | ptc | ratio | leading growth rate | at 2n | "
+        "2n check | <= 3x |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---|---|")
     ok = []
     for name, p in CASES.items():
         _, t_st, ds = median_times(lambda p=p: stability(p, n=256), repeats)
         _, t_ptc, _ = median_times(lambda p=p: _ptc(p), repeats)
         ratio = t_st / t_ptc
         ok.append(ratio <= STABILITY_RATIO)
-        lead = ds.attrs["leading_growth_rate"]
+        lead, lead2 = (
+            ds.attrs["leading_growth_rate"],
+            ds.attrs["leading_growth_rate_2n"],
+        )
         cells = [name, f"{t_st * 1e3:.1f}", f"{t_ptc * 1e3:.1f}", f"{ratio:.2f}"]
-        print("| " + " | ".join([*cells, f"{lead:.12f}", verdict(ok[-1])]) + " |")
+        cells += [f"{lead:.12f}", f"{lead2:.12f}", ds.attrs["check_2n"]]
+        print("| " + " | ".join([*cells, verdict(ok[-1])]) + " |")
     return all(ok)
 
 
