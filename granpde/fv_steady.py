@@ -70,6 +70,7 @@ from .settings import IgnoredOptionWarning, RelaxSettings
 
 __all__ = [
     "CHORD_CONTRACTION",
+    "INVERSE_ITERATION_FLOOR",
     "INVERSE_ITERATION_TOL",
     "InverseIteration",
     "MIN_DAMPING",
@@ -275,6 +276,8 @@ def left_eigenvector(band_t: np.ndarray, lam: complex, steps: int = 2):
 
 #: :func:`eigenpair_near` stops once ``||x - mu v|| <= tol |mu|``
 INVERSE_ITERATION_TOL = 1e-10
+#: ... or once that residual is below this and no longer halves (round-off)
+INVERSE_ITERATION_FLOOR = 1e-8
 
 
 @dataclass
@@ -287,7 +290,7 @@ class InverseIteration:
         steps: solves taken.
         residual: ``||x - mu v|| / |mu|`` at the last step (v the iterate, x
             its image under ``(J - shift I)^-1``, ``mu = v^H x``).
-        converged: whether ``residual <= tol``.
+        converged: whether the stop test of :func:`eigenpair_near` was met.
     """
 
     value: complex
@@ -312,9 +315,14 @@ def eigenpair_near(
     I)^-1 v``, ``mu = v^H x``, ``v := x / ||x||`` until the iterate is an
     eigenvector of the shift-inverted operator to ``tol``:
     ``||x - mu v|| <= tol |mu|`` (the test ARPACK applies to its Ritz
-    vectors). The eigenvalue is ``shift + 1 / mu``; its error is about the
-    eigenvalue's condition number times ``tol |lambda - shift|``, far below
-    ``tol |lambda|`` for a shift close to lambda. Each step shrinks the
+    vectors), or to its round-off floor: below
+    :data:`INVERSE_ITERATION_FLOOR` and no longer halving from one step to
+    the next (the floor grows with the grid: 1e-13 to 3e-11 at 1023
+    unknowns, up to 6e-10 at 8191 on Fig. 5). The eigenvalue is ``shift +
+    1 / mu``; the test bounds its error by about the eigenvalue's condition
+    number times ``tol |lambda - shift|``, far below ``tol |lambda|`` for a
+    shift close to lambda (beside the round-off of the solves and of J
+    itself). Each step shrinks the
     other eigenvectors' share by ``|lambda - shift| / |lambda' - shift|``
     (lambda' the next nearest). The mass mode (eigenvalue 0) is one of them:
     no constraint is needed for a shift away from 0.
@@ -325,8 +333,7 @@ def eigenpair_near(
         shift: the shift, e.g. the eigenvalue on a coarser grid.
         start: the start vector (length m), e.g. that grid's eigenvector
             interpolated (:func:`prolong`).
-        tol: the stop test's tolerance (measured floor at 1023 unknowns:
-            4e-14 to 2e-12).
+        tol: the stop test's tolerance.
         max_iter: most solves.
 
     Returns:
@@ -351,10 +358,11 @@ def eigenpair_near(
         size = float(np.linalg.norm(x))
         if not (abs(mu) > 0 and np.isfinite(size)):
             return InverseIteration(value, v, step, residual, False)
-        residual = float(np.linalg.norm(x - mu * v)) / abs(mu)
+        last, residual = residual, float(np.linalg.norm(x - mu * v)) / abs(mu)
         value = complex(shift) + 1.0 / complex(mu)
         v = x / size
-        if residual <= tol:
+        floor = residual <= INVERSE_ITERATION_FLOOR and residual > 0.5 * last
+        if residual <= tol or floor:
             return InverseIteration(value, v, step, residual, True)
     return InverseIteration(value, v, max_iter, residual, False)
 

@@ -308,7 +308,8 @@ def leading_2n(
     Jacobian J nearest the n-cell one, by inverse iteration
     (:func:`granpde.fv_steady.eigenpair_near`: shift the n-cell eigenvalue,
     start its eigenvector interpolated, until ``||x - mu v|| <= 1e-10 |mu|``
-    for ``x = (J - shift I)^-1 v``, ``mu = v^H x``; 2-4 solves of one
+    for ``x = (J - shift I)^-1 v``, ``mu = v^H x``, or below 1e-8 and no
+    longer halving (the round-off floor of a fine grid); 2-4 solves of one
     banded LU). Accepted if it converged and is nearer the n-cell leading
     eigenvalue than half the gap to the next (so that it is the same mode);
     otherwise ARPACK's shift-invert at 0 on 2n cells, from the same start.

@@ -203,3 +203,19 @@ def test_eigenpair_near_reports_no_convergence():
     assert not it.converged and it.steps == 1 and it.residual > 1e-3
     singular = fv.eigenpair_near(np.zeros_like(band), 0.0, np.ones(z.size))
     assert not singular.converged and singular.steps == 0
+
+
+def test_eigenpair_near_stops_at_its_round_off_floor():
+    # with tol = 0 the residual test cannot be met: the iteration stops where
+    # the residual, below INVERSE_ITERATION_FLOOR, no longer halves (measured:
+    # step 3, residual 1e-14), at the dense eigenvalue (measured 1.9e-13)
+    p = granpde.Params()
+    coef = coefficients(p)
+    z = fv.steady_state(p, granpde.RelaxSettings(n=24)).z
+    w, V = _slow_modes(fv.jacobian_sparse(z, coef).toarray())
+    it = fv.eigenpair_near(
+        fv.jacobian_band(z, coef), w[0] * (1 + 1e-3), V[:, 0].real, tol=0.0
+    )
+    assert it.converged and 1 < it.steps < 20
+    assert 0 < it.residual <= fv.INVERSE_ITERATION_FLOOR
+    assert abs(it.value - w[0]) <= 1e-10 * abs(w[0])
