@@ -975,25 +975,36 @@ class _QuietEnd:
     short. Now a Ctrl-C while the line is printed waits for it; after a
     success the process exits 130 (143 for SIGTERM, 129 for SIGHUP) with one
     line saying the outputs are complete; after a failure (whose line is
-    printed) it keeps its status.
+    printed) it keeps its status. The handlers are set as the command
+    returns (:meth:`arm`), so no signal finds the default action on the way
+    to the last line, and the program then ends here (:func:`os._exit`, after
+    the exit handlers) rather than in the interpreter's shut-down, where it
+    would find it again.
     Only for the program itself (``argv`` None, in the main thread): a Python
     caller keeps its own SIGINT handler.
 
     Args:
-        status: the exit status decided.
         command: the sub-command, for the line.
         program: whether ``main`` runs as the ``granpde`` program.
     """
 
-    def __init__(self, status: int, command: str, *, program: bool):
+    def __init__(self, command: str, *, program: bool):
         import threading
 
         self.active = program and threading.current_thread() is threading.main_thread()
-        self.status, self.command, self.ok = status, command, status == EXIT_OK
-        self.printing, self.pending = True, None
+        self.command, self.status = command, EXIT_OK
+        self.printing, self.pending, self.armed = True, None, False
 
-    def __enter__(self) -> _QuietEnd:
-        if self.active:
+    @property
+    def ok(self) -> bool:
+        return self.status == EXIT_OK
+
+    def arm(self) -> None:
+        """From now on a signal waits for the last line (called as the
+        command returns, still inside :func:`terminate_as_interrupt`, which
+        then leaves these handlers in place: no moment with the default
+        action, which would kill the process without a word)."""
+        if self.active and not self.armed:
             import signal
 
             from .interrupt import TERMINATING
@@ -1002,12 +1013,32 @@ class _QuietEnd:
             for signum in TERMINATING:
                 if signal.getsignal(signum) is not signal.SIG_IGN:  # nohup
                     signal.signal(signum, self._handler)
+            self.armed = True
+
+    def __call__(self, status: int) -> _QuietEnd:
+        """The exit status decided; then ``with`` around the last line."""
+        self.status, self.printing = status, True
+        return self
+
+    def __enter__(self) -> _QuietEnd:
+        self.arm()
         return self
 
     def __exit__(self, *exc) -> None:
         self.printing = False
         if self.pending is not None:
             self._exit(self.pending)
+        if self.active and exc[0] is None:
+            # the process ends here, not in the interpreter's shut-down: that
+            # restores the default action of every signal before it tears
+            # down the modules (numba, xarray, Dask: a second or more), and a
+            # SIGTERM then killed a finished command without a word, its
+            # exit status lost; the exit handlers (atexit) still run, with
+            # the handlers above in place
+            import atexit
+
+            atexit._run_exitfuncs()
+            self._exit(None)
 
     def _handler(self, signum, frame) -> None:
         if self.printing:
@@ -1015,7 +1046,8 @@ class _QuietEnd:
         else:
             self._exit(signum)
 
-    def _exit(self, signum: int) -> None:
+    def _exit(self, signum: int | None) -> None:
+        """End the process: with ``status``, or stopped by ``signum``."""
         import os
 
         try:
@@ -1024,8 +1056,8 @@ class _QuietEnd:
         except (OSError, ValueError, RuntimeError):
             pass
         status = self.status
-        if self.ok:  # a success, stopped at its end: 128 + signal, one line
-            status = 128 + int(signum)
+        if signum is not None and self.ok:  # a success, stopped at its end
+            status = 128 + int(signum)  # 128 + signal, one line
             what = "Ctrl-C" if status == EXIT_INTERRUPTED else signal_name(signum)
             word = "interrupted" + ("" if status == EXIT_INTERRUPTED else f" ({what})")
             line = (
@@ -1043,12 +1075,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     start = time.perf_counter()
     stops = terminate_as_interrupt() if program else contextlib.nullcontext()
+    # the program ends in ``end`` (``os._exit`` once its last line is out)
+    end = _QuietEnd(args.command, program=program)
     try:
         with stops, warnings.catch_warnings(), recording_command(argv):
             warnings.simplefilter("default")  # show each warning once
             warnings.showwarning = _warning_line(args.command)
-            code = args.func(args)
-        with _QuietEnd(code, args.command, program=program):
+            try:
+                code = args.func(args)
+            finally:
+                end.arm()
+        with end(code):
             print(f"total {time.perf_counter() - start:.2f} s")
             sys.stdout.flush()
     except BrokenPipeError:
@@ -1056,13 +1093,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        with _QuietEnd(141, args.command, program=program):
+        with end(141):
             return 141
     except (Exception, KeyboardInterrupt) as err:
         if getattr(args, "debug", False):
             raise
         status, kind = _exit_status(err)
-        with _QuietEnd(status, args.command, program=program):
+        with end(status):
             print(f"granpde {args.command}: {kind}: {_message(err)}", file=sys.stderr)
         return status
     return code

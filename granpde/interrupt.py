@@ -89,7 +89,10 @@ def terminate_as_interrupt() -> Iterator[None]:
         yield
     finally:
         for signum, handler in previous.items():
-            signal.signal(signum, handler)
+            # only its own: a handler set inside it (the command's quiet end)
+            # stays, else the default action would come back in between
+            if signal.getsignal(signum) is _raise_terminated:
+                signal.signal(signum, handler)
 
 
 class DeferredInterrupt:

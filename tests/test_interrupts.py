@@ -322,3 +322,37 @@ def _sigterm_locked(tmp_path, command: str) -> None:
     assert left_behind(tmp_path) == []
     kept = sorted(p.name for p in out.iterdir()) if out.exists() else []
     assert set(kept) <= {"cache", "batches", "sweep-settings.json"}, kept
+
+
+#: a fresh ``granpde`` that sends itself ``SIGNAL`` from the interpreter's
+#: shut-down (a module's ``__del__``: after Python restored the default
+#: actions), the worst moment of "right after the last line"
+SIGNAL_AT_SHUTDOWN = """
+import os, signal, sys
+class Late:
+    def __del__(self):
+        os.kill(os.getpid(), signal.{sig})
+sys.modules["_late_signal"] = Late()
+from granpde.cli import main
+sys.argv = ["granpde", *sys.argv[1:]]
+sys.exit(main())
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_signal_after_the_last_line_keeps_the_status(tmp_path, sig):
+    """A command that has printed its last line ends with its own status:
+    the process ends before the interpreter's shut-down (which brings back
+    the default action: on main at d977331 the error's exit 2 became a death
+    by SIGTERM, returncode -15, after its line)."""
+    code = SIGNAL_AT_SHUTDOWN.format(sig=sig)
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "steady", "--alpha_deg", "200"],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        cwd=tmp_path,
+        timeout=GUARD,
+    )
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    one_line(proc.stderr, "alpha_deg=200")
