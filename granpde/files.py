@@ -23,6 +23,7 @@ import io
 import os
 import shlex
 import shutil
+import signal
 import sys
 import tempfile
 import threading
@@ -40,6 +41,7 @@ __all__ = [
     "check_output_path",
     "csv_bytes",
     "free_space",
+    "held_signals",
     "pid_alive",
     "place",
     "recording_command",
@@ -362,6 +364,26 @@ def write_via(path: str | os.PathLike, writer, overwrite: bool = False) -> Path:
     return path
 
 
+#: the signals that stop a run (Ctrl-C, SIGTERM, SIGHUP)
+_STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def held_signals() -> Iterator[None]:
+    """A context that Ctrl-C, SIGTERM and SIGHUP do not interrupt: they are
+    blocked (``pthread_sigmask``) and arrive, as they would have, once it
+    ends. For steps that must not stop half-way, such as the renames of an
+    output set. Only in the main thread (where Python handles signals)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 class FolderBusyError(ValueError):
     """Another running granpde process writes into the output folder."""
 
@@ -667,6 +689,10 @@ class OutputSet:
         needed); with ``overwrite``, remove the outputs of :attr:`replaces`
         that this set did not write again.
 
+        Ctrl-C, SIGTERM and SIGHUP wait until the last name is given
+        (:func:`held_signals`): stopped half-way, a commit with
+        ``overwrite`` would leave half of the new set over half of the old.
+
         Returns:
             The outputs written: every one of ``names``, then the optional
             ones staged.
@@ -680,6 +706,10 @@ class OutputSet:
         if missing:
             msg = f"outputs {missing} were not written"
             raise ValueError(msg)
+        with held_signals():
+            return self._commit()
+
+    def _commit(self) -> list[Path]:
         written = self.names + [n for n in self.optional if self._staged(n).exists()]
         placed: list[Path] = []
         try:

@@ -180,3 +180,32 @@ def test_output_set_replaces_an_earlier_set_whole(tmp_path):
         assert outputs.commit() == [tmp_path / "new.nc", tmp_path / "sub/y.nc"]
     found = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
     assert found == ["keep.txt", "new.nc", "sub", "sub/y.nc"]
+
+
+def test_output_set_commit_is_not_cut_by_a_signal(tmp_path, monkeypatch):
+    """SIGTERM between two renames of a commit with ``overwrite`` waits for
+    the last one: the new set whole, then the stop (before: the first output
+    new, the second still the old run's)."""
+    import signal
+
+    import granpde.files as files
+    from granpde.interrupt import Terminated, terminate_as_interrupt
+
+    for name in ("a.nc", "b.nc"):
+        (tmp_path / name).write_bytes(b"old")
+    real_place = files.place
+
+    def place_then_signal(staged, path, overwrite):
+        placed = real_place(staged, path, overwrite)
+        os.kill(os.getpid(), signal.SIGTERM)  # after the first rename
+        return placed
+
+    monkeypatch.setattr(files, "place", place_then_signal)
+    with terminate_as_interrupt(), pytest.raises(Terminated):
+        with OutputSet(tmp_path, ["a.nc", "b.nc"], True) as outputs:
+            outputs.write_bytes("a.nc", b"new")
+            outputs.write_bytes("b.nc", b"new")
+            outputs.commit()
+    assert (tmp_path / "a.nc").read_bytes() == b"new"
+    assert (tmp_path / "b.nc").read_bytes() == b"new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.nc", "b.nc"]
