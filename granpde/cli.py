@@ -948,6 +948,8 @@ def _exit_status(err: BaseException) -> tuple[int, str]:
 
 def _message(err: BaseException) -> str:
     if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        if repr(str(err.filename)) in err.strerror:  # granpde's own: it names it
+            return err.strerror
         return f"{err.filename}: {err.strerror}"
     text = str(err) or type(err).__name__
     kept = getattr(err, "partial_path", None)

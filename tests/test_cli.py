@@ -165,3 +165,20 @@ def test_failed_relax_with_overwrite_keeps_the_old_file(tmp_path, capsys):
     with xr.open_dataset(tmp_path / "r.partial.nc") as ds:
         assert ds.attrs["status"] == "residual stall"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.nc", "r.partial.nc"]
+
+
+def test_refused_last_step_names_the_file_once(tmp_path):
+    """The last step's refusal (another writer took the name meanwhile: a
+    relax that lost the race for its --out at its first flush) is one line
+    naming the file once (before: "r.nc: output file 'r.nc' exists; ...")."""
+    from granpde.cli import _message
+    from granpde.files import place
+
+    (tmp_path / "r.nc").write_bytes(b"theirs")
+    (tmp_path / "stage").write_bytes(b"ours")
+    with pytest.raises(FileExistsError) as info:
+        place(tmp_path / "stage", tmp_path / "r.nc", overwrite=False)
+    text = _message(info.value)
+    assert text.count("r.nc") == 1 and "--overwrite" in text, text
+    # an OS error keeps its file name in front
+    assert _message(FileNotFoundError(2, "No such file", "x.nc")).startswith("x.nc: ")
