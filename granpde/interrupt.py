@@ -67,7 +67,31 @@ _LAST: list[int | None] = [None]
 
 def _raise_terminated(signum, frame) -> None:
     _LAST[0] = int(signum)
+    if _swallowing(frame):
+        # raised here it would be printed as "Exception ignored" and lost (the
+        # run went on and exited 0): sent again in a millisecond (from a
+        # thread: a signal sent from here would come back at once, recursing),
+        # until it comes outside
+        main = threading.main_thread().ident
+        again = threading.Timer(1e-3, signal.pthread_kill, (main, signum))
+        again.daemon = True
+        again.start()
+        return
     raise Terminated(signum)
+
+
+def _swallowing(frame) -> bool:
+    """Whether an exception raised in ``frame`` would be swallowed: inside a
+    finalizer (``__del__``: Python ignores what it raises) or in llvmlite
+    (numba's compiler, whose finalizers and object-cache callbacks from C do
+    the same; a SIGTERM during the first, uncached compilation of a
+    relaxation was lost so)."""
+    while frame is not None:
+        module = frame.f_globals.get("__name__") or ""
+        if frame.f_code.co_name == "__del__" or module.startswith("llvmlite"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 @contextlib.contextmanager

@@ -356,3 +356,27 @@ def test_signal_after_the_last_line_keeps_the_status(tmp_path, sig):
     )
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
     one_line(proc.stderr, "alpha_deg=200")
+
+
+def test_sigterm_inside_a_finalizer_is_not_lost():
+    """SIGTERM while Python runs a finalizer (llvmlite's, during numba's
+    first compilation) stops the run just after it: raised inside, Python
+    printed it as "Exception ignored" and the run went on (a cold-cache
+    ``relax --n 64`` sent SIGTERM 9 s in exited 0 with a 14-line traceback)."""
+    from granpde.interrupt import Terminated, terminate_as_interrupt
+
+    ran = []
+
+    class Finalized:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            for i in range(50):  # Python steps inside, after the signal
+                ran.append(i)
+
+    with terminate_as_interrupt(), pytest.raises(Terminated):
+        obj = Finalized()
+        del obj
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:  # stopped in here, after it
+            pass
+    assert len(ran) == 50  # the finalizer ran to its end
