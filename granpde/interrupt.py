@@ -77,6 +77,8 @@ def _raise_terminated(signum, frame) -> None:
         again.daemon = True
         again.start()
         return
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt  # Ctrl-C, as Python's own handler raises it
     raise Terminated(signum)
 
 
@@ -96,16 +98,20 @@ def _swallowing(frame) -> bool:
 
 @contextlib.contextmanager
 def terminate_as_interrupt() -> Iterator[None]:
-    """A context in which SIGTERM and SIGHUP raise :class:`Terminated`.
+    """A context in which SIGTERM and SIGHUP raise :class:`Terminated`, and
+    Ctrl-C its ``KeyboardInterrupt``, none of them where it would be
+    swallowed (a finalizer, numba's compiler: re-sent a moment later).
 
     Only in the main thread (where handlers can be set), and only for a
-    signal with its default action: an ignored SIGHUP (``nohup``) stays
-    ignored, and a caller's own handler stays.
+    signal with its default action (Python's own for SIGINT): an ignored
+    SIGHUP (``nohup``) stays ignored, and a caller's own handler stays.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = {}
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _raise_terminated)
     for signum in TERMINATING:
         if signal.getsignal(signum) is signal.SIG_DFL:
             previous[signum] = signal.signal(signum, _raise_terminated)
@@ -129,8 +135,9 @@ class DeferredInterrupt:
     point can land in a callback of numba's compiler (llvmlite's object
     cache), which swallows it: the run then went on as if Ctrl-C had never
     been pressed. Active only in the main thread, with Python's default
-    SIGINT handler, and for granpde's compiled solvers (py-pde's own solvers
-    keep the default handling); SIGTERM and SIGHUP are deferred the same way
+    SIGINT handler (or that of :func:`terminate_as_interrupt`), and for
+    granpde's compiled solvers (py-pde's own solvers keep the default
+    handling); SIGTERM and SIGHUP are deferred the same way
     where they raise :class:`Terminated` (:func:`terminate_as_interrupt`).
 
     Args:
@@ -163,7 +170,8 @@ class DeferredInterrupt:
         if (
             hasattr(self.solver, "interrupt")
             and threading.current_thread() is threading.main_thread()
-            and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+            and signal.getsignal(signal.SIGINT)
+            in (signal.default_int_handler, _raise_terminated)
         ):
             self._previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._note)
             for signum in TERMINATING:

@@ -358,9 +358,10 @@ def test_signal_after_the_last_line_keeps_the_status(tmp_path, sig):
     one_line(proc.stderr, "alpha_deg=200")
 
 
-def test_sigterm_inside_a_finalizer_is_not_lost():
-    """SIGTERM while Python runs a finalizer (llvmlite's, during numba's
-    first compilation) stops the run just after it: raised inside, Python
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+def test_stop_inside_a_finalizer_is_not_lost(sig):
+    """SIGTERM (or Ctrl-C) while Python runs a finalizer (llvmlite's, during
+    numba's first compilation) stops the run just after it: raised inside, Python
     printed it as "Exception ignored" and the run went on (a cold-cache
     ``relax --n 64`` sent SIGTERM 9 s in exited 0 with a 14-line traceback)."""
     from granpde.interrupt import Terminated, terminate_as_interrupt
@@ -369,11 +370,12 @@ def test_sigterm_inside_a_finalizer_is_not_lost():
 
     class Finalized:
         def __del__(self):
-            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), sig)
             for i in range(50):  # Python steps inside, after the signal
                 ran.append(i)
 
-    with terminate_as_interrupt(), pytest.raises(Terminated):
+    stop = Terminated if sig == signal.SIGTERM else KeyboardInterrupt
+    with terminate_as_interrupt(), pytest.raises(stop):
         obj = Finalized()
         del obj
         deadline = time.monotonic() + 5
