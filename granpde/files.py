@@ -514,6 +514,10 @@ class FolderLock:
         os.close(fd)  # releases the lock
 
     def __exit__(self, *exc) -> None:
+        with held_signals():  # not cut short by a second signal
+            self._leave()
+
+    def _leave(self) -> None:
         if self._key is None:
             return
         key, self._key = self._key, None
@@ -739,6 +743,12 @@ class OutputSet:
         self._release()
 
     def _release(self) -> None:
+        # a second Ctrl-C or SIGTERM (systemd's, a user's twice) waits for
+        # the clean-up, which it would cut short: staging folder and lock left
+        with held_signals():
+            self._clean_up()
+
+    def _clean_up(self) -> None:
         if self.staging is not None:
             shutil.rmtree(self.staging, ignore_errors=True)
             self.staging = None

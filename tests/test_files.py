@@ -209,3 +209,28 @@ def test_output_set_commit_is_not_cut_by_a_signal(tmp_path, monkeypatch):
     assert (tmp_path / "a.nc").read_bytes() == b"new"
     assert (tmp_path / "b.nc").read_bytes() == b"new"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.nc", "b.nc"]
+
+
+def test_output_set_clean_up_is_not_cut_by_a_second_signal(tmp_path, monkeypatch):
+    """A second SIGTERM while a stopped set cleans up (systemd's, or Ctrl-C
+    pressed twice) waits for it: no staging folder, no lock left (before:
+    both left, the clean-up cut at its first step)."""
+    import shutil
+    import signal
+
+    import granpde.files as files
+    from granpde.interrupt import Terminated, terminate_as_interrupt
+
+    real_rmtree = shutil.rmtree
+
+    def rmtree_after_a_signal(path, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real_rmtree(path, *args, **kwargs)
+
+    monkeypatch.setattr(files.shutil, "rmtree", rmtree_after_a_signal)
+    out = tmp_path / "out"
+    with terminate_as_interrupt(), pytest.raises(Terminated):
+        with OutputSet(out, ["a.nc"]) as outputs:
+            outputs.write_bytes("a.nc", b"new")
+            raise KeyboardInterrupt  # the first stop
+    assert not out.exists()  # staging folder, lock and the folder it made: gone
