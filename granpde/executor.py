@@ -238,6 +238,11 @@ class Executor:
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
+                    # no dashboard, and its HTTP server (health, metrics) on a
+                    # free port: with None it takes 8787, and while another
+                    # cluster holds that port every command printed Dask's
+                    # "Port 8787 is already in use" and "unclosed socket"
+                    scheduler_kwargs={"dashboard_address": ":0"},
                     silence_logs=logging.CRITICAL,
                 )
                 client = Client(cluster)
