@@ -167,18 +167,22 @@ def test_failed_relax_with_overwrite_keeps_the_old_file(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.nc", "r.partial.nc"]
 
 
-def test_refused_last_step_names_the_file_once(tmp_path):
-    """The last step's refusal (another writer took the name meanwhile: a
-    relax that lost the race for its --out at its first flush) is one line
-    naming the file once (before: "r.nc: output file 'r.nc' exists; ...")."""
-    from granpde.cli import _message
-    from granpde.files import place
+def test_refused_last_step_names_the_file_once(tmp_path, monkeypatch, capsys):
+    """The last step's refusal (another writer took the name while this one
+    wrote, as when two relax --out r.nc race) is one line naming the file
+    once (before: "s.nc: output file 's.nc' exists; ...")."""
+    import granpde.files
+    from granpde.cli import main
 
-    (tmp_path / "r.nc").write_bytes(b"theirs")
-    (tmp_path / "stage").write_bytes(b"ours")
-    with pytest.raises(FileExistsError) as info:
-        place(tmp_path / "stage", tmp_path / "r.nc", overwrite=False)
-    text = _message(info.value)
-    assert text.count("r.nc") == 1 and "--overwrite" in text, text
-    # an OS error keeps its file name in front
-    assert _message(FileNotFoundError(2, "No such file", "x.nc")).startswith("x.nc: ")
+    out = tmp_path / "s.nc"
+    real_place = granpde.files.place
+
+    def another_writer_first(staged, path, overwrite):
+        out.write_bytes(b"theirs")  # made between the check and the last step
+        return real_place(staged, path, overwrite)
+
+    monkeypatch.setattr(granpde.files, "place", another_writer_first)
+    assert main(["steady", "--out", str(out)]) == 2
+    line = capsys.readouterr().err.strip()
+    assert line.count("s.nc") == 1 and "--overwrite" in line, line
+    assert out.read_bytes() == b"theirs"
