@@ -466,6 +466,12 @@ def _cmd_sweep(args) -> int:
         progress=False if args.quiet else None,
         max_cases=args.max_cases,
     )
+    maps = []
+
+    def draw(ds) -> None:  # beside sweep.nc, which it shows, under its lock
+        if "U" in ds or "U_relax" in ds:  # else every case failed: nothing to map
+            maps.append(plot_sweep_maps(ds, out / f"{scene.name}-sweep.png"))
+
     ds = sweep(
         scene.base,
         grid,
@@ -475,13 +481,9 @@ def _cmd_sweep(args) -> int:
         executor=executor,
         out_dir=out,
         resume=args.resume,
+        then=draw,
     )
-    wrote = f"{out / 'sweep.nc'}"
-    if "U" in ds or "U_relax" in ds:  # else every case failed: nothing to map
-        from .files import FolderLock
-
-        with FolderLock(out, "sweep"):  # drawn beside sweep.nc, which it shows
-            wrote += f" and {plot_sweep_maps(ds, out / f'{scene.name}-sweep.png')}"
+    wrote = f"{out / 'sweep.nc'}" + "".join(f" and {m}" for m in maps)
     status = ds["steady_status" if "steady_status" in ds else "relax_status"]
     rate = ds.attrs["cases_computed"] / max(ds.attrs["wall_time"], 1e-9)
     print(

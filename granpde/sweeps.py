@@ -22,8 +22,9 @@ import shutil
 import time
 import uuid
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import xarray as xr
@@ -275,6 +276,7 @@ def sweep(
     out_dir: str | Path | None = None,
     resume: bool = False,
     out: str | Path | None = None,
+    then: Callable[[xr.Dataset], Any] | None = None,
 ) -> xr.Dataset:
     """Run a parameter study: :func:`granpde.case.run_case` on every grid point.
 
@@ -292,6 +294,10 @@ def sweep(
             resume.
         resume: skip cases already finished in ``out_dir``.
         out: deprecated name of ``out_dir``.
+        then: called with the finished sweep while ``out_dir`` is still
+            locked, after ``sweep.nc`` is written (the command line draws its
+            map there: released in between, another sweep could take the
+            folder and the map would be refused).
 
     Returns:
         Dataset with one dimension per swept parameter (zipped ones named like
@@ -321,8 +327,14 @@ def sweep(
     executor.check_size(_grid_size(grid), _case_bytes(steady, relax, points))
     dims, cases = expand_grid(grid or {}, base)
     options = {"steady": steady, "relax": relax, "points": int(points)}
+    if then is not None and not callable(then):
+        msg = f"then must be a function of the sweep, got {type(then).__name__}"
+        raise TypeError(msg)
     if out is None:
-        return _run(base, dims, cases, options, executor)
+        ds = _run(base, dims, cases, options, executor)
+        if then is not None:
+            then(ds)
+        return ds
     out = Path(out)
     if out.exists() and not out.is_dir():
         msg = f"out_dir={str(out)!r} exists and is not a folder"
@@ -332,7 +344,10 @@ def sweep(
     try:
         with _FolderLock(out):
             done, parts = _prepare_out(out, _stamp(options, cases), resume, cases)
-            return _run(base, dims, cases, options, executor, out, done, parts)
+            ds = _run(base, dims, cases, options, executor, out, done, parts)
+            if then is not None:
+                then(ds)  # under the lock still
+            return ds
     except ExecutorError:
         if created and not any((out / "batches").glob("*.nc")):
             shutil.rmtree(out, ignore_errors=True)  # nothing was computed

@@ -184,6 +184,32 @@ def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
     assert main([*args, "--quiet"]) == 2  # an existing sweep needs --resume
 
 
+def test_sweep_command_holds_its_folder_once_for_sweep_and_map(
+    tmp_path, capsys, monkeypatch
+):
+    """The map is drawn under the lock the sweep took: the folder is claimed
+    once (before: released after sweep.nc and taken again for the map, so a
+    sweep started in between held the folder and this one was refused)."""
+    import granpde.files
+    from granpde.cli import main
+
+    claims = []
+    real_flock = granpde.files.fcntl.flock
+
+    def counting_flock(fd, operation):
+        claims.append(operation)
+        return real_flock(fd, operation)
+
+    monkeypatch.setattr(granpde.files.fcntl, "flock", counting_flock)
+    scene = tmp_path / "s.toml"
+    scene.write_text("[grid]\nalpha_deg = [20, 80]\n")
+    out = tmp_path / "out"
+    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    assert main([*args, "--quiet"]) == 0
+    assert "s-sweep.png" in capsys.readouterr().out
+    assert len(claims) == 1, claims
+
+
 def test_a_workers_warnings_are_given_in_this_process(client):
     """A warning on a worker is warned again here (where the command line
     prints it as one line), not printed to the worker's stderr."""
