@@ -370,18 +370,31 @@ _STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 @contextlib.contextmanager
 def held_signals() -> Iterator[None]:
-    """A context that Ctrl-C, SIGTERM and SIGHUP do not interrupt: they are
-    blocked (``pthread_sigmask``) and arrive, as they would have, once it
-    ends. For steps that must not stop half-way, such as the renames of an
-    output set. Only in the main thread (where Python handles signals)."""
+    """A context that Ctrl-C, SIGTERM and SIGHUP do not interrupt: each is
+    noted while it runs and arrives, as it would have, once it ends. For
+    steps that must not stop half-way, such as the renames of an output set.
+    Only in the main thread (where Python handles signals).
+
+    The handlers are swapped, not the signal mask: a mask is per thread, and
+    a signal blocked in the main thread goes to another (Dask's, tqdm's),
+    whose Python handler then runs in the main thread all the same.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)
+    came: list[int] = []
+    previous = {}
+    for signum in _STOPS:
+        handler = signal.getsignal(signum)
+        if handler is not signal.SIG_IGN and handler is not None:  # None: not Python's
+            previous[signum] = signal.signal(signum, lambda n, f: came.append(n))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if came:
+            signal.raise_signal(came[0])  # to its own handler, now
 
 
 class FolderBusyError(ValueError):

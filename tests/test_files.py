@@ -19,6 +19,7 @@ holders, 32 and 34 multiple writers (2 runs). This code: 0 in every run.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import multiprocessing as mp
 import os
@@ -182,6 +183,22 @@ def test_output_set_replaces_an_earlier_set_whole(tmp_path):
     assert found == ["keep.txt", "new.nc", "sub", "sub/y.nc"]
 
 
+@contextlib.contextmanager
+def another_thread():
+    """A second thread alive meanwhile (as Dask's and tqdm's are in a
+    command): a signal the main thread blocks is delivered to it."""
+    import threading
+
+    done = threading.Event()
+    thread = threading.Thread(target=done.wait, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+
+
 def test_output_set_commit_is_not_cut_by_a_signal(tmp_path, monkeypatch):
     """SIGTERM between two renames of a commit with ``overwrite`` waits for
     the last one: the new set whole, then the stop (before: the first output
@@ -201,7 +218,7 @@ def test_output_set_commit_is_not_cut_by_a_signal(tmp_path, monkeypatch):
         return placed
 
     monkeypatch.setattr(files, "place", place_then_signal)
-    with terminate_as_interrupt(), pytest.raises(Terminated):
+    with another_thread(), terminate_as_interrupt(), pytest.raises(Terminated):
         with OutputSet(tmp_path, ["a.nc", "b.nc"], True) as outputs:
             outputs.write_bytes("a.nc", b"new")
             outputs.write_bytes("b.nc", b"new")
@@ -229,7 +246,7 @@ def test_output_set_clean_up_is_not_cut_by_a_second_signal(tmp_path, monkeypatch
 
     monkeypatch.setattr(files.shutil, "rmtree", rmtree_after_a_signal)
     out = tmp_path / "out"
-    with terminate_as_interrupt(), pytest.raises(Terminated):
+    with another_thread(), terminate_as_interrupt(), pytest.raises(Terminated):
         with OutputSet(out, ["a.nc"]) as outputs:
             outputs.write_bytes("a.nc", b"new")
             raise KeyboardInterrupt  # the first stop
