@@ -576,6 +576,12 @@ def _cmd_sweep(args) -> int:
     )
     # the workers load the kernels this process compiled into numba's cache
     _compile(scene.solvers)
+    maps = []
+
+    def draw(ds) -> None:  # beside sweep.nc, which it shows, under its lock
+        if "U" in ds or "U_relax" in ds:  # else every case failed: nothing to map
+            maps.append(plot_sweep_maps(ds, out / f"{scene.name}-sweep.png"))
+
     ds = sweep(
         scene.base,
         grid,
@@ -585,13 +591,9 @@ def _cmd_sweep(args) -> int:
         executor=executor,
         out_dir=out,
         resume=args.resume,
+        then=draw,
     )
-    wrote = f"{out / 'sweep.nc'}"
-    if "U" in ds or "U_relax" in ds:  # else every case failed: nothing to map
-        from .files import FolderLock
-
-        with FolderLock(out, "sweep"):  # drawn beside sweep.nc, which it shows
-            wrote += f" and {plot_sweep_maps(ds, out / f'{scene.name}-sweep.png')}"
+    wrote = f"{out / 'sweep.nc'}" + "".join(f" and {m}" for m in maps)
     status = ds["steady_status" if "steady_status" in ds else "relax_status"]
     rate = ds.attrs["cases_computed"] / max(ds.attrs["wall_time"], 1e-9)
     print(
@@ -1201,21 +1203,25 @@ _OPTION_WORDS = re.compile(r"\b(overwrite|resume)=True\b")
 
 
 def _message(err: BaseException) -> str:
+    """The error's line, in the command's words (``--overwrite``, not
+    ``overwrite=True``)."""
+    return _OPTION_WORDS.sub(r"--\1", _error_text(err))
+
+
+def _error_text(err: BaseException) -> str:
     if _killed_worker(err):
         from .executor import _killed
 
         return _killed(err)  # one line, not Dask's paragraph
     if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        if repr(str(err.filename)) in err.strerror:  # granpde's own: it names it
+            return err.strerror
         return f"{err.filename}: {err.strerror}"
     text = str(err) or type(err).__name__
     kept = getattr(err, "partial_path", None)
     if kept is not None:
         text += f"; the frames so far are in {kept}"
-    return _OPTION_WORDS.sub(r"--\1", text)
-
-
-def _ignore_unraisable(unraisable) -> None:
-    """``sys.unraisablehook`` of a command stopped by a signal: silent."""
+    return text
 
 
 def _warning_line(command: str):
@@ -1237,25 +1243,36 @@ class _QuietEnd:
     short. Now a Ctrl-C while the line is printed waits for it; after a
     success the process exits 130 (143 for SIGTERM, 129 for SIGHUP) with one
     line saying the outputs are complete; after a failure (whose line is
-    printed) it keeps its status.
+    printed) it keeps its status. The handlers are set as the command
+    returns (:meth:`arm`), so no signal finds the default action on the way
+    to the last line, and the program then ends here (:func:`os._exit`, after
+    the exit handlers) rather than in the interpreter's shut-down, where it
+    would find it again.
     Only for the program itself (``argv`` None, in the main thread): a Python
     caller keeps its own SIGINT handler.
 
     Args:
-        status: the exit status decided.
         command: the sub-command, for the line.
         program: whether ``main`` runs as the ``granpde`` program.
     """
 
-    def __init__(self, status: int, command: str, *, program: bool):
+    def __init__(self, command: str, *, program: bool):
         import threading
 
         self.active = program and threading.current_thread() is threading.main_thread()
-        self.status, self.command, self.ok = status, command, status == EXIT_OK
-        self.printing, self.pending = True, None
+        self.command, self.status = command, EXIT_OK
+        self.printing, self.pending, self.armed = True, None, False
 
-    def __enter__(self) -> _QuietEnd:
-        if self.active:
+    @property
+    def ok(self) -> bool:
+        return self.status == EXIT_OK
+
+    def arm(self) -> None:
+        """From now on a signal waits for the last line (called as the
+        command returns, still inside :func:`terminate_as_interrupt`, which
+        then leaves these handlers in place: no moment with the default
+        action, which would kill the process without a word)."""
+        if self.active and not self.armed:
             import signal
 
             from .interrupt import TERMINATING
@@ -1264,12 +1281,32 @@ class _QuietEnd:
             for signum in TERMINATING:
                 if signal.getsignal(signum) is not signal.SIG_IGN:  # nohup
                     signal.signal(signum, self._handler)
+            self.armed = True
+
+    def __call__(self, status: int) -> _QuietEnd:
+        """The exit status decided; then ``with`` around the last line."""
+        self.status, self.printing = status, True
+        return self
+
+    def __enter__(self) -> _QuietEnd:
+        self.arm()
         return self
 
     def __exit__(self, *exc) -> None:
         self.printing = False
         if self.pending is not None:
             self._exit(self.pending)
+        if self.active and exc[0] is None:
+            # the process ends here, not in the interpreter's shut-down: that
+            # restores the default action of every signal before it tears
+            # down the modules (numba, xarray, Dask: a second or more), and a
+            # SIGTERM then killed a finished command without a word, its
+            # exit status lost; the exit handlers (atexit) still run, with
+            # the handlers above in place
+            import atexit
+
+            atexit._run_exitfuncs()
+            self._exit(None)
 
     def _handler(self, signum, frame) -> None:
         if self.printing:
@@ -1277,7 +1314,8 @@ class _QuietEnd:
         else:
             self._exit(signum)
 
-    def _exit(self, signum: int) -> None:
+    def _exit(self, signum: int | None) -> None:
+        """End the process: with ``status``, or stopped by ``signum``."""
         import os
 
         try:
@@ -1286,8 +1324,8 @@ class _QuietEnd:
         except (OSError, ValueError, RuntimeError):
             pass
         status = self.status
-        if self.ok:  # a success, stopped at its end: 128 + signal, one line
-            status = 128 + int(signum)
+        if signum is not None and self.ok:  # a success, stopped at its end
+            status = 128 + int(signum)  # 128 + signal, one line
             what = "Ctrl-C" if status == EXIT_INTERRUPTED else signal_name(signum)
             word = "interrupted" + ("" if status == EXIT_INTERRUPTED else f" ({what})")
             line = (
@@ -1306,6 +1344,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     start = time.perf_counter()
     created = _folders_to_create(args)
     stops = terminate_as_interrupt() if program else contextlib.nullcontext()
+    # the program ends in ``end`` (``os._exit`` once its last line is out)
+    end = _QuietEnd(args.command, program=program)
     try:
         _check_out_given(args)
         with stops, warnings.catch_warnings(), recording_command(argv):
@@ -1317,7 +1357,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             except BaseException:
                 _remove_empty(created)
                 raise
-        with _QuietEnd(code, args.command, program=program):
+            finally:
+                end.arm()
+        with end(code):
             print(f"total {time.perf_counter() - start:.2f} s")
             sys.stdout.flush()
     except BrokenPipeError:
@@ -1325,18 +1367,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        with _QuietEnd(141, args.command, program=program):
+        with end(141):
             return 141
     except (Exception, KeyboardInterrupt) as err:
         if getattr(args, "debug", False):
             raise
-        if program and isinstance(err, KeyboardInterrupt):
-            # the signal may have stopped a library's constructor half-way (an
-            # h5netcdf File without its _closed): its __del__, run when the
-            # traceback is freed, must not print a traceback after our line
-            sys.unraisablehook = _ignore_unraisable
         status, kind = _exit_status(err)
-        with _QuietEnd(status, args.command, program=program):
+        with end(status):
             print(f"granpde {args.command}: {kind}: {_message(err)}", file=sys.stderr)
         return status
     return code

@@ -23,6 +23,7 @@ import io
 import os
 import shlex
 import shutil
+import signal
 import sys
 import tempfile
 import threading
@@ -40,6 +41,7 @@ __all__ = [
     "check_output_path",
     "csv_bytes",
     "free_space",
+    "held_signals",
     "pid_alive",
     "place",
     "recording_command",
@@ -362,6 +364,39 @@ def write_via(path: str | os.PathLike, writer, overwrite: bool = False) -> Path:
     return path
 
 
+#: the signals that stop a run (Ctrl-C, SIGTERM, SIGHUP)
+_STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def held_signals() -> Iterator[None]:
+    """A context that Ctrl-C, SIGTERM and SIGHUP do not interrupt: each is
+    noted while it runs and arrives, as it would have, once it ends. For
+    steps that must not stop half-way, such as the renames of an output set.
+    Only in the main thread (where Python handles signals).
+
+    The handlers are swapped, not the signal mask: a mask is per thread, and
+    a signal blocked in the main thread goes to another (Dask's, tqdm's),
+    whose Python handler then runs in the main thread all the same.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    previous = {}
+    for signum in _STOPS:
+        handler = signal.getsignal(signum)
+        if handler is not signal.SIG_IGN and handler is not None:  # None: not Python's
+            previous[signum] = signal.signal(signum, lambda n, f: came.append(n))
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if came:
+            signal.raise_signal(came[0])  # to its own handler, now
+
+
 class FolderBusyError(ValueError):
     """Another running granpde process writes into the output folder."""
 
@@ -492,6 +527,10 @@ class FolderLock:
         os.close(fd)  # releases the lock
 
     def __exit__(self, *exc) -> None:
+        with held_signals():  # not cut short by a second signal
+            self._leave()
+
+    def _leave(self) -> None:
         if self._key is None:
             return
         key, self._key = self._key, None
@@ -667,6 +706,10 @@ class OutputSet:
         needed); with ``overwrite``, remove the outputs of :attr:`replaces`
         that this set did not write again.
 
+        Ctrl-C, SIGTERM and SIGHUP wait until the last name is given
+        (:func:`held_signals`): stopped half-way, a commit with
+        ``overwrite`` would leave half of the new set over half of the old.
+
         Returns:
             The outputs written: every one of ``names``, then the optional
             ones staged.
@@ -680,6 +723,10 @@ class OutputSet:
         if missing:
             msg = f"outputs {missing} were not written"
             raise ValueError(msg)
+        with held_signals():
+            return self._commit()
+
+    def _commit(self) -> list[Path]:
         written = self.names + [n for n in self.optional if self._staged(n).exists()]
         placed: list[Path] = []
         try:
@@ -709,6 +756,12 @@ class OutputSet:
         self._release()
 
     def _release(self) -> None:
+        # a second Ctrl-C or SIGTERM (systemd's, a user's twice) waits for
+        # the clean-up, which it would cut short: staging folder and lock left
+        with held_signals():
+            self._clean_up()
+
+    def _clean_up(self) -> None:
         if self.staging is not None:
             shutil.rmtree(self.staging, ignore_errors=True)
             self.staging = None

@@ -67,21 +67,51 @@ _LAST: list[int | None] = [None]
 
 def _raise_terminated(signum, frame) -> None:
     _LAST[0] = int(signum)
+    if _swallowing(frame):
+        # raised here it would be printed as "Exception ignored" and lost (the
+        # run went on and exited 0): sent again in a millisecond (from a
+        # thread: a signal sent from here would come back at once, recursing),
+        # until it comes outside
+        main = threading.main_thread().ident
+        again = threading.Timer(1e-3, signal.pthread_kill, (main, signum))
+        again.daemon = True
+        again.start()
+        return
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt  # Ctrl-C, as Python's own handler raises it
     raise Terminated(signum)
+
+
+def _swallowing(frame) -> bool:
+    """Whether an exception raised in ``frame`` would be swallowed: inside a
+    finalizer (``__del__``: Python ignores what it raises) or in llvmlite
+    (numba's compiler, whose finalizers and object-cache callbacks from C do
+    the same; a SIGTERM during the first, uncached compilation of a
+    relaxation was lost so)."""
+    while frame is not None:
+        module = frame.f_globals.get("__name__") or ""
+        if frame.f_code.co_name == "__del__" or module.startswith("llvmlite"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 @contextlib.contextmanager
 def terminate_as_interrupt() -> Iterator[None]:
-    """A context in which SIGTERM and SIGHUP raise :class:`Terminated`.
+    """A context in which SIGTERM and SIGHUP raise :class:`Terminated`, and
+    Ctrl-C its ``KeyboardInterrupt``, none of them where it would be
+    swallowed (a finalizer, numba's compiler: re-sent a moment later).
 
     Only in the main thread (where handlers can be set), and only for a
-    signal with its default action: an ignored SIGHUP (``nohup``) stays
-    ignored, and a caller's own handler stays.
+    signal with its default action (Python's own for SIGINT): an ignored
+    SIGHUP (``nohup``) stays ignored, and a caller's own handler stays.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = {}
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _raise_terminated)
     for signum in TERMINATING:
         if signal.getsignal(signum) is signal.SIG_DFL:
             previous[signum] = signal.signal(signum, _raise_terminated)
@@ -89,7 +119,10 @@ def terminate_as_interrupt() -> Iterator[None]:
         yield
     finally:
         for signum, handler in previous.items():
-            signal.signal(signum, handler)
+            # only its own: a handler set inside it (the command's quiet end)
+            # stays, else the default action would come back in between
+            if signal.getsignal(signum) is _raise_terminated:
+                signal.signal(signum, handler)
 
 
 class DeferredInterrupt:
@@ -102,8 +135,9 @@ class DeferredInterrupt:
     point can land in a callback of numba's compiler (llvmlite's object
     cache), which swallows it: the run then went on as if Ctrl-C had never
     been pressed. Active only in the main thread, with Python's default
-    SIGINT handler, and for granpde's compiled solvers (py-pde's own solvers
-    keep the default handling); SIGTERM and SIGHUP are deferred the same way
+    SIGINT handler (or that of :func:`terminate_as_interrupt`), and for
+    granpde's compiled solvers (py-pde's own solvers keep the default
+    handling); SIGTERM and SIGHUP are deferred the same way
     where they raise :class:`Terminated` (:func:`terminate_as_interrupt`).
 
     Args:
@@ -136,7 +170,8 @@ class DeferredInterrupt:
         if (
             hasattr(self.solver, "interrupt")
             and threading.current_thread() is threading.main_thread()
-            and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+            and signal.getsignal(signal.SIGINT)
+            in (signal.default_int_handler, _raise_terminated)
         ):
             self._previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._note)
             for signum in TERMINATING:

@@ -296,3 +296,24 @@ def test_bad_initial_files_exit_2(tmp_path, capsys, command, make, words):
     assert main([command, "--initial", str(path)]) == 2
     err = capsys.readouterr().err
     assert "--initial file" in err and words in err and len(error_lines(err)) == 1
+
+
+def test_refused_last_step_names_the_file_once(tmp_path, monkeypatch, capsys):
+    """The last step's refusal (another writer took the name while this one
+    wrote, as when two relax --out r.nc race) is one line naming the file
+    once (before: "s.nc: output file 's.nc' exists; ...")."""
+    import granpde.files
+    from granpde.cli import main
+
+    out = tmp_path / "s.nc"
+    real_place = granpde.files.place
+
+    def another_writer_first(staged, path, overwrite):
+        out.write_bytes(b"theirs")  # made between the check and the last step
+        return real_place(staged, path, overwrite)
+
+    monkeypatch.setattr(granpde.files, "place", another_writer_first)
+    assert main(["steady", "--out", str(out)]) == 2
+    line = capsys.readouterr().err.strip()
+    assert line.count("s.nc") == 1 and "--overwrite" in line, line
+    assert out.read_bytes() == b"theirs"

@@ -19,6 +19,7 @@ holders, 32 and 34 multiple writers (2 runs). This code: 0 in every run.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import multiprocessing as mp
 import os
@@ -180,3 +181,73 @@ def test_output_set_replaces_an_earlier_set_whole(tmp_path):
         assert outputs.commit() == [tmp_path / "new.nc", tmp_path / "sub/y.nc"]
     found = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
     assert found == ["keep.txt", "new.nc", "sub", "sub/y.nc"]
+
+
+@contextlib.contextmanager
+def another_thread():
+    """A second thread alive meanwhile (as Dask's and tqdm's are in a
+    command): a signal the main thread blocks is delivered to it."""
+    import threading
+
+    done = threading.Event()
+    thread = threading.Thread(target=done.wait, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+
+
+def test_output_set_commit_is_not_cut_by_a_signal(tmp_path, monkeypatch):
+    """SIGTERM between two renames of a commit with ``overwrite`` waits for
+    the last one: the new set whole, then the stop (before: the first output
+    new, the second still the old run's)."""
+    import signal
+
+    import granpde.files as files
+    from granpde.interrupt import Terminated, terminate_as_interrupt
+
+    for name in ("a.nc", "b.nc"):
+        (tmp_path / name).write_bytes(b"old")
+    real_place = files.place
+
+    def place_then_signal(staged, path, overwrite):
+        placed = real_place(staged, path, overwrite)
+        os.kill(os.getpid(), signal.SIGTERM)  # after the first rename
+        return placed
+
+    monkeypatch.setattr(files, "place", place_then_signal)
+    with another_thread(), terminate_as_interrupt(), pytest.raises(Terminated):
+        with OutputSet(tmp_path, ["a.nc", "b.nc"], True) as outputs:
+            outputs.write_bytes("a.nc", b"new")
+            outputs.write_bytes("b.nc", b"new")
+            outputs.commit()
+    assert (tmp_path / "a.nc").read_bytes() == b"new"
+    assert (tmp_path / "b.nc").read_bytes() == b"new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.nc", "b.nc"]
+
+
+def test_output_set_clean_up_is_not_cut_by_a_second_signal(tmp_path, monkeypatch):
+    """A second SIGTERM while a stopped set cleans up (systemd's, or Ctrl-C
+    pressed twice) waits for it: no staging folder, no lock left (before:
+    both left, the clean-up cut at its first step)."""
+    import shutil
+    import signal
+
+    import granpde.files as files
+    from granpde.interrupt import Terminated, terminate_as_interrupt
+
+    real_rmtree = shutil.rmtree
+
+    def rmtree_after_a_signal(path, *args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real_rmtree(path, *args, **kwargs)
+
+    monkeypatch.setattr(files.shutil, "rmtree", rmtree_after_a_signal)
+    out = tmp_path / "out"
+    with another_thread(), terminate_as_interrupt(), pytest.raises(Terminated):
+        with OutputSet(out, ["a.nc"]) as outputs:
+            outputs.write_bytes("a.nc", b"new")
+            raise KeyboardInterrupt  # the first stop
+    assert not out.exists()  # staging folder, lock and the folder it made: gone

@@ -361,3 +361,63 @@ def test_a_signal_inside_a_constructor_leaves_one_line(tmp_path):
     )
     assert proc.returncode == 130, proc.stderr
     one_line(proc.stderr, "granpde steady: interrupted")
+
+
+#: a fresh ``granpde`` that sends itself ``SIGNAL`` from the interpreter's
+#: shut-down (a module's ``__del__``: after Python restored the default
+#: actions), the worst moment of "right after the last line"
+SIGNAL_AT_SHUTDOWN = """
+import os, signal, sys
+class Late:
+    def __del__(self):
+        os.kill(os.getpid(), signal.{sig})
+sys.modules["_late_signal"] = Late()
+from granpde.cli import main
+sys.argv = ["granpde", *sys.argv[1:]]
+sys.exit(main())
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_signal_after_the_last_line_keeps_the_status(tmp_path, sig):
+    """A command that has printed its last line ends with its own status:
+    the process ends before the interpreter's shut-down (which brings back
+    the default action: on main at d977331 the error's exit 2 became a death
+    by SIGTERM, returncode -15, after its line)."""
+    code = SIGNAL_AT_SHUTDOWN.format(sig=sig)
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "steady", "--alpha_deg", "200"],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        cwd=tmp_path,
+        timeout=GUARD,
+    )
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    one_line(proc.stderr, "alpha_deg=200")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+def test_stop_inside_a_finalizer_is_not_lost(sig):
+    """SIGTERM (or Ctrl-C) while Python runs a finalizer (llvmlite's, during
+    numba's first compilation) stops the run just after it: raised inside, Python
+    printed it as "Exception ignored" and the run went on (a cold-cache
+    ``relax --n 64`` sent SIGTERM 9 s in exited 0 with a 14-line traceback)."""
+    from granpde.interrupt import Terminated, terminate_as_interrupt
+
+    ran = []
+
+    class Finalized:
+        def __del__(self):
+            os.kill(os.getpid(), sig)
+            for i in range(50):  # Python steps inside, after the signal
+                ran.append(i)
+
+    stop = Terminated if sig == signal.SIGTERM else KeyboardInterrupt
+    with terminate_as_interrupt(), pytest.raises(stop):
+        obj = Finalized()
+        del obj
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:  # stopped in here, after it
+            pass
+    assert len(ran) == 50  # the finalizer ran to its end
