@@ -405,10 +405,10 @@ class Problem:
         R, w, phi = z0[:M], z0[M : 2 * M], z0[2 * M : 3 * M]
         c1, c2 = z0[3 * M], z0[3 * M + 1]
         with np.errstate(all="ignore"):
-            if not _local_solve(R, c1, c2, coef, w, phi):
+            if not _local_solve_checked(R, c1, c2, coef, w, phi):
                 raise CollocationError("no local solution at z", 4)
             dz = np.empty_like(z0)
-            _reduced_step(
+            _reduced_step_checked(
                 R,
                 w,
                 phi,
@@ -549,19 +549,26 @@ def newton(
     coef = np.array(_coef(params))
     z = np.array(z, dtype=float)
     z[0] = 2.0 * params.N  # R(-1) = 2N is kept exactly
-    with np.errstate(all="ignore"):
-        status, its, norm = _newton_kernel(
-            z,
-            problem.M,
-            coef,
-            params.N,
-            problem._H,
-            problem.weights,
-            problem.mesh.degree,
-            tol,
-            max_iterations,
-            _MIN_DAMPING,
-        )
+    try:
+        with np.errstate(all="ignore"):
+            status, its, norm = _newton_kernel(
+                z,
+                problem.M,
+                coef,
+                params.N,
+                problem._H,
+                problem.weights,
+                problem.mesh.degree,
+                tol,
+                max_iterations,
+                _MIN_DAMPING,
+            )
+    except ArithmeticError as err:
+        # compiled kernels raise Python's errors on a division by zero (a
+        # singular 2x2 local or bordered system, a zero pivot of an element
+        # block): a failed solve like the others, with its reason
+        msg = f"singular Newton system ({type(err).__name__}: {err})"
+        raise CollocationError(msg, 2) from err
     if stats is not None:
         stats["newton"] = stats.get("newton", 0) + its
         if status == 5:
@@ -577,6 +584,20 @@ def newton(
     raise CollocationError(msg, 3 if status in (3, 4) else 4)
 
 
+def _checked(kernel):
+    """kernel, with an ArithmeticError (numba's ZeroDivisionError on a
+    singular system) raised as a CollocationError with status 2."""
+
+    def run(*args):
+        try:
+            return kernel(*args)
+        except ArithmeticError as err:
+            msg = f"singular Newton system ({type(err).__name__}: {err})"
+            raise CollocationError(msg, 2) from err
+
+    return run
+
+
 @numba.njit(cache=True)
 def _step_norm_kernel(dz, z, M):
     """Max of |dR|, |dphi| and |dw| / max|w|: the error measure's scale."""
@@ -588,6 +609,42 @@ def _step_norm_kernel(dz, z, M):
         ws = max(ws, abs(z[M + i]))
         dw = max(dw, abs(dz[M + i]))
     return max(out, dw / ws if ws > 0 else dw)
+
+
+#: below this relative change lam dR / R, a Newton step of R is taken
+#: multiplicatively (see :func:`_trial_step`)
+_CURVED = -0.5
+
+
+@numba.njit(cache=True)
+def _trial_step(z, dz, lam, M, trial):
+    """trial = z + lam dz, except where a step would shrink R by more than
+    half: there R is scaled, R * 0.5 exp(2 (x + 1/2)) with x = lam dR / R
+    (the same value and slope at x = -1/2, positive for every x).
+
+    In an exponentially dilute top layer (weak compaction pressure, strong
+    gravity: phi ~ 1e-15 at Bp = -0.2, G = 10) R, c1 and c2 there are tiny and
+    scale together; Newton's linear step overshoots them (R < 0: no local
+    solution) and the line search took damping below 1/256. The scaled step
+    is tangent to Newton's, so the quadratic phase is unchanged (x is near 0
+    there and the branch not taken). Where the node below the top is scaled,
+    c1 and c2 keep their ratio to its R, updated linearly in that ratio.
+    """
+    for i in range(z.size):
+        trial[i] = z[i] + lam * dz[i]
+    for i in range(1, M - 1):
+        r = z[i]
+        if r > 0.0:
+            x = lam * dz[i] / r
+            if x < _CURVED:
+                trial[i] = r * 0.5 * math.exp(2.0 * (x - _CURVED))
+    ref = z[M - 2]
+    if M > 2 and ref > 0.0 and lam * dz[M - 2] < _CURVED * ref:
+        f = trial[M - 2] / ref
+        for j in (3 * M, 3 * M + 1):
+            q = z[j] / ref
+            dq = (dz[j] - q * dz[M - 2]) / ref
+            trial[j] = (q + lam * dq) * ref * f
 
 
 @numba.njit(cache=True)
@@ -629,8 +686,7 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
                 return 5, it, norm
         lam = min(1.0, 2.0 * lam)
         while True:
-            for i in range(z.size):
-                trial[i] = z[i] + lam * dz[i]
+            _trial_step(z, dz, lam, M, trial)
             tR, tw, tphi = trial[:M], trial[M : 2 * M], trial[2 * M : 3 * M]
             if _local_solve(tR, trial[3 * M], trial[3 * M + 1], coef, tw, tphi):
                 rt = _reduced_step(
@@ -805,6 +861,8 @@ def _joint(tt, TT, coef, wi, ph):
     return False, wi, ph
 
 
+_local_solve_checked = _checked(_local_solve)
+
 #: steps of the joint (w, phi) Newton iteration before the bracketed solve
 _JOINT_ITERATIONS = 8
 #: relative step of the joint iteration that ends it (then at round-off)
@@ -937,6 +995,9 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
     dz[3 * M] = dc1
     dz[3 * M + 1] = dc2
     return max(res, abs(ru))
+
+
+_reduced_step_checked = _checked(_reduced_step)
 
 
 @numba.njit(cache=True)
@@ -1217,6 +1278,43 @@ def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
     return Mesh(np.array(out), degree)
 
 
+#: the largest drop of ln(phi) across one element where phi is small (below)
+_LOG_DROP = 6.0
+#: phi below this (relative to its maximum) counts as the dilute layer
+_DILUTE = 1e-4
+
+
+def _split_dilute(mesh: Mesh, problem: Problem, z: np.ndarray) -> Mesh:
+    """mesh with the elements of an exponentially dilute layer split so that
+    ln(phi) falls by at most _LOG_DROP across each.
+
+    With weak compaction pressure and strong gravity (Bp = -0.1, G = 10,
+    N = 0.5: phi ~ 1e-18 at the top, falling e-fold in 0.01) R there is the
+    difference of the element's left edge value and phi's integral: over an
+    element where R falls by e^40, all its digits cancel, the top's tiny
+    stresses c1, c2 (which set U' there, O(1)) were noise, and Newton stalled.
+    Elements over which R falls by at most e^6 lose at most 3 digits.
+    """
+    phi = problem.split(z)[2]
+    top = float(np.max(phi))
+    if not top > 0 or float(np.min(phi)) > _DILUTE * top:
+        return mesh
+    edges = [float(mesh.edges[0])]
+    for a, b in zip(mesh.edges[:-1], mesh.edges[1:], strict=True):
+        y = np.linspace(a, b, 33)
+        v = problem.mesh.evaluate(phi[None, :], y)[0]
+        v = np.maximum(v, 1e-300 * top)
+        lo = float(np.min(v))
+        if lo < _DILUTE * top:
+            drop = float(np.max(np.log(v)) - np.log(lo))
+            n = min(math.ceil(drop / _LOG_DROP - 1e-12), 64)
+            edges.extend(a + (b - a) * i / n for i in range(1, n))
+        edges.append(float(b))
+    if len(edges) == mesh.edges.size:
+        return mesh
+    return Mesh(np.array(edges), mesh.degree)
+
+
 def _tails(problem: Problem, z: np.ndarray) -> np.ndarray:
     """Per element, the size of the last two Chebyshev coefficients of phi and
     of h w / max|U| (w's share of U's error): how well the element resolves
@@ -1360,7 +1458,7 @@ def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats
     until the features stop moving)."""
     feats = _features(problem, z, params)
     for _ in range(3):
-        mesh = make_mesh(feats, degree)
+        mesh = _split_dilute(make_mesh(feats, degree), problem, z)
         new = make_problem(params, mesh)
         z = newton(new, problem.transfer(z, new), params, stats=stats)
         problem = new
@@ -1412,12 +1510,12 @@ def _continued(
     params: Params,
     stats,
     degree: int = _DEGREE,
-    max_steps: int = 40,
+    max_steps: int = 120,
     min_step: float = 1 / 256,
 ):
     """From easier parameters (:func:`granpde.homotopy.easy_params`) to params,
     re-fitting the mesh at every step."""
-    easy = easy_params(params)
+    easy = easy_params(params, pressure=True)
     if easy == params:
         return None
     problem, z = _direct(easy, stats, degree)
@@ -1540,6 +1638,10 @@ def _start(params, s: SteadySettings, stats, degree, initial, first_guess):
             try:
                 return first_guess(params, stats, degree, s.max_nodes)
             except CollocationError as err:
+                # the last resort's reason, and the cold solve's before it
+                if failure is not None:
+                    msg = f"{err}; the cold solve before it: {failure}"
+                    err = CollocationError(msg, err.status)
                 failure = err
     err = failure or CollocationError("continuation did not reach the target", 3)
     err.nodes = 0

@@ -8,6 +8,7 @@ error estimate is checked to bracket the true error.
 from __future__ import annotations
 
 import contextlib
+import warnings
 
 import numpy as np
 import pytest
@@ -431,3 +432,143 @@ def test_element_differences_cover_shared_edges():
     d = C.element_differences(a, za, b, zb)
     assert d.shape == (a.mesh.elements,)
     assert np.max(d) == pytest.approx(C.difference(a, za, b, zb), rel=1e-12)
+
+
+# ----------------------------------------------------------------------------------
+# issue 27: weak compaction pressure with strong gravity, no raw kernel errors
+# ----------------------------------------------------------------------------------
+#: the issue's reproducers: phi falls to about 1e-15 (Bp = -0.2) and 1e-18
+#: (Bp = -0.1, N = 0.5) at the top; both were a SteadyStateError (after about
+#: 20 s in the bvp fallback) while method="bvp" converges
+WEAK_PRESSURE = [Params(G=10.0, Bp=-0.2), Params(G=10.0, Bp=-0.1, N=0.5)]
+
+
+@pytest.mark.parametrize("p", WEAK_PRESSURE, ids=["Bp-0.2", "Bp-0.1_N0.5"])
+def test_weak_compaction_pressure_with_strong_gravity(p):
+    """Reached by continuation in Bp (linear in 1/Bp) from -1, with the
+    elements of the dilute layer split (measured: 0.3-0.4 s each, estimates
+    4.5e-11 and 8.6e-11, 541 and 601 nodes, 18 and 27 continuation steps)."""
+    ds = solve_steady(p)
+    assert ds.attrs["error_estimate"] <= 1e-10
+    assert ds.attrs["continuation_steps"] > 0
+    # exponentially dilute at the top, packed at the bottom
+    assert float(ds.phi[-1]) < 1e-12 < 0.6 < float(ds.phi[0])
+    assert SteadyInterpolant(ds).mean_phi() == pytest.approx(p.N, rel=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("p", WEAK_PRESSURE, ids=["Bp-0.2", "Bp-0.1_N0.5"])
+def test_weak_compaction_pressure_agrees_with_bvp(p):
+    """... and with method="bvp" at tol 1e-9 (started from it: from scratch
+    bvp needs 16 and 67 s; measured differences 3e-11 and 9e-11)."""
+    ds = solve_steady(p)
+    ref = solve_steady(p, method="bvp", tol=1e-9, initial=ds)
+    f = SteadyInterpolant(ds)
+    y = ref.y.values
+    assert error(_at(f, y), ref.U.values, ref.phi.values) <= 1e-8
+
+
+def _at(f: SteadyInterpolant, y):
+    return _Profiles(f.U(y), f.phi(y), None)
+
+
+def random_weak_pressure(n: int, seed: int = 27) -> list[Params]:
+    """n random parameter sets with |Bp| < 0.2 and G up to 10 over the
+    documented ranges of the other parameters."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        M1 = rng.uniform(0, 5)
+        out.append(
+            Params(
+                B31=rng.uniform(0.3, 2),
+                B32=rng.uniform(0.5, 20),
+                k=float(10 ** rng.uniform(-1, 3)),
+                M1=M1,
+                M2=rng.uniform(-2 * M1, 40),
+                Bp=rng.uniform(-0.2, -0.05),
+                Br=-float(10 ** rng.uniform(0, 3)),
+                phi_c=rng.uniform(0.55, 0.7),
+                S=float(10 ** rng.uniform(np.log10(50), np.log10(3000))),
+                alpha_deg=rng.uniform(0, 90),
+                G=rng.uniform(0.5, 10),
+                N=rng.uniform(0.05, 0.6),
+            )
+        )
+    return out
+
+
+#: random sets where method="bvp" (from scratch, tol 1e-9: the node limit)
+#: and the relaxation fail too; listed in the issue's closing note
+_UNSOLVED = {31}
+
+
+@pytest.mark.slow
+def test_random_weak_pressure_sets_converge_and_agree_with_bvp():
+    """60 seeded random sets with |Bp| < 0.2, G up to 10: collocation
+    converges (before: 9 of 60 failed, 5 of 11 in the issue's review) and
+    agrees with method="bvp" at tol 1e-9 to 1e-8."""
+    failed, worst = [], 0.0
+    for i, p in enumerate(random_weak_pressure(60)):
+        if i in _UNSOLVED:
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PhysicalRangeWarning)
+            try:
+                ds = solve_steady(p)
+            except SteadyStateError:
+                failed.append(i)
+                continue
+            ref = solve_steady(p, method="bvp", tol=1e-9, initial=ds)
+        f = SteadyInterpolant(ds)
+        y = ref.y.values
+        worst = max(worst, error(_at(f, y), ref.U.values, ref.phi.values))
+    assert failed == []
+    assert worst <= 1e-8
+
+
+def test_a_kernel_division_by_zero_is_a_collocation_error(monkeypatch):
+    """numba raises ZeroDivisionError on a singular system inside the
+    compiled Newton loop; it escaped through _continued as a raw error
+    (the issue's reproducer, k = 517, G = 8.4). Now a CollocationError with
+    status 2 and the reason."""
+
+    def singular(*args):
+        raise ZeroDivisionError("division by zero")
+
+    problem = C.make_problem(Params(), C.Mesh(np.linspace(-1, 1, 3), 8))
+    z = C.first_guess(problem, Params())
+    monkeypatch.setattr(C, "_newton_kernel", singular)
+    with pytest.raises(C.CollocationError, match="singular Newton system") as err:
+        C.newton(problem, z)
+    assert err.value.status == 2
+    monkeypatch.setattr(C, "_reduced_step", singular)
+    monkeypatch.setattr(C, "_reduced_step_checked", C._checked(singular))
+    with pytest.raises(C.CollocationError, match="singular") as err:
+        problem.newton_step(z)
+    assert err.value.status == 2
+
+
+#: the issue's reproducer of the raw ZeroDivisionError
+ZERO_DIVISION = Params(
+    B31=0.3317858017419113,
+    B32=1.1324063171282135,
+    k=517.300514480766,
+    M1=2.1661148925882765,
+    M2=38.71938106848766,
+    Bp=-0.9342939698690045,
+    Br=-2.197681244968998,
+    phi_c=0.6349029802691566,
+    S=213.06991348870247,
+    alpha_deg=62.56928146692276,
+    G=8.41561280170118,
+    N=0.11821196999114586,
+)
+
+
+@pytest.mark.slow
+def test_zero_division_reproducer_is_a_collocation_error():
+    """Without the bvp fallback (which takes minutes to fail there too), the
+    reproducer ends in a CollocationError, not a ZeroDivisionError."""
+    with pytest.raises(C.CollocationError):
+        C.solve_z(ZERO_DIVISION)
