@@ -459,8 +459,10 @@ def branch(
         ``phi_bottom``, ``phi_top``, ``fold`` (True: a fold between this point
         and the next), ``growth_rate`` (leading, of the relaxation) and
         ``error_estimate`` (collocation only). The attributes hold the start
-        parameters, ``parameter``, ``start``, ``stop``, ``fold_count`` and
-        ``fold_values`` (the refined parameter values of the folds).
+        parameters, ``parameter``, ``start``, ``stop``, ``fold_count`` and,
+        when ``fold_count > 0``, ``fold_values`` (the refined parameter
+        values of the folds; absent without a fold, so read it as
+        ``ds.attrs.get("fold_values", [])``).
 
     Raises:
         BranchError: the continuation failed (``err.partial``: the branch to

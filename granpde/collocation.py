@@ -1655,37 +1655,97 @@ _STAGNANT_LEVELS = 4
 #: the largest estimate accepted as a round-off floor (above: refine on, up
 #: to the node limit)
 _FLOOR = 1e-6
+#: an estimate below this that does not halve over this many levels is the
+#: round-off plateau of the differences themselves (evaluation and
+#: summation, which the Newton correction does not see)
+_PLATEAU = 1e-12
+_PLATEAU_LEVELS = 2
 
 
 def _refine(params, s: SteadySettings, stats, problem, z) -> Solution:
-    """Degree raised, then elements split, until the estimate is below tol."""
+    """Degree raised, then elements split, until the estimate is below tol.
+
+    The estimate is the truncation part (the difference to degree + 4 on
+    the same edges) plus the round-off part (:func:`roundoff_estimate`). An
+    estimate that stops halving at round-off (below ``_PLATEAU`` for two
+    levels, or below ``_FLOOR`` for four where Newton stalled) ends the
+    solve at the best level with ``reached`` False (a ToleranceWarning in
+    solve_steady): a finer mesh cannot lower it (tol = 1e-16 refined the
+    base case to the node limit).
+    """
     best, stale = None, 0
     while True:
         mesh = problem.mesh
         if mesh.elements * (mesh.degree + _DEGREE_STEP) + 1 > s.max_nodes:
-            msg = f"the error estimate needs more than max_nodes={s.max_nodes} nodes"
-            err = CollocationError(msg, 1)
-            err.nodes, err.continuation_steps = mesh.size, stats.get("continuation", 0)
-            raise err
+            _node_limit(
+                s, stats, mesh, mesh.elements * (mesh.degree + _DEGREE_STEP) + 1
+            )
         fine = make_problem(params, Mesh(mesh.edges, mesh.degree + _DEGREE_STEP))
         stats["nodes"] = fine.M
         zf = newton(fine, problem.transfer(z, fine), params, stats=stats)
         stats["levels"] = stats.get("levels", 0) + 1
-        est = float(np.max(element_differences(problem, z, fine, zf)))
+        trunc = float(np.max(element_differences(problem, z, fine, zf)))
+        noise = max(
+            roundoff_estimate(problem, z, params), roundoff_estimate(fine, zf, params)
+        )
+        est = max(trunc + noise, _ESTIMATE_FLOOR)
         if est <= s.tol:
             return _solution(problem, z, est, stats)
         if best is None or est < 0.5 * best[0]:
             best, stale = (est, problem, z), 0
         else:
             stale += 1
+        if stale >= _PLATEAU_LEVELS and best[0] <= _PLATEAU:
+            # the differences at their round-off plateau (base case at
+            # tol = 1e-16: 3.7e-14 from 545 to 139425 nodes, then the node
+            # limit): the best level, reached=False
+            return _solution(best[1], best[2], best[0], stats, reached=False)
         if stats.get("stalled") and stale >= _STAGNANT_LEVELS and best[0] <= _FLOOR:
             # round-off amplified by the conditioning bounds the error: the
             # best level, honestly estimated, is as good as it gets
             return _solution(best[1], best[2], best[0], stats, reached=False)
-        problem, z = _next_mesh(params, s.tol, stats, problem, z, fine, zf)
+        problem, z = _next_mesh(params, s, stats, problem, z, fine, zf)
 
 
-def _next_mesh(params, tol, stats, problem, z, fine, zf):
+def _node_limit(s: SteadySettings, stats, mesh: Mesh, needed: int):
+    """The CollocationError (status 1) of a next mesh above max_nodes; its
+    nodes are those of the last mesh solved (never more than max_nodes)."""
+    msg = (
+        f"the error estimate needs more than max_nodes={s.max_nodes} nodes "
+        f"(the next mesh has {needed}; the last one solved {mesh.size})"
+    )
+    err = CollocationError(msg, 1)
+    err.nodes, err.continuation_steps = mesh.size, stats.get("continuation", 0)
+    raise err
+
+
+def roundoff_estimate(problem: Problem, z: np.ndarray, params: Params) -> float:
+    """The round-off part of the error of a converged z: the effect on U and
+    phi of one more Newton correction, max(|U(dz)| / max|U|, |dphi|).
+
+    At a converged z the correction is J^-1 times the residual at machine
+    precision, which is the round-off amplified by the conditioning of the
+    final Newton system. Where the velocity peak lies in an exponentially
+    dilute layer (S = 3000, 2M1+M2 = 30, alpha = 90, G = 10, N = 0.05,
+    Br = -1000, k = 1000: phi ~ 2e-10 there) it is 2.7e-9 while solves on
+    other meshes differ by 4.4e-9, and the difference to degree + 4 (started
+    from z, Newton stalling at once) only 5.6e-10; on the catalogue cases it
+    is 1e-16 to 7e-16.
+    """
+    try:
+        z0, dz = problem.newton_step(z, params)
+    except CollocationError:
+        return math.inf
+    M = problem.M
+    U = problem.velocity(z0)
+    umax = float(np.max(np.abs(U)))
+    dU = problem.velocity(dz)
+    eU = float(np.max(np.abs(dU))) / umax if umax > 0 else 0.0
+    out = max(eU, float(np.max(np.abs(dz[2 * M : 3 * M]))))
+    return out if math.isfinite(out) else math.inf
+
+
+def _next_mesh(params, s: SteadySettings, stats, problem, z, fine, zf):
     """The next level: the finer degree, or elements split (those that decay
     too slowly to reach tol below the maximum degree at once)."""
     mesh = problem.mesh
@@ -1693,6 +1753,7 @@ def _next_mesh(params, tol, stats, problem, z, fine, zf):
     # maximum degree (an unresolved corner inside them) are split now:
     # raising the degree of every element first would cost a level per
     # step and not resolve them
+    tol = s.tol
     slow = np.flatnonzero(_needed_degree(fine, zf, tol) > _MAX_DEGREE)
     if mesh.degree + _DEGREE_STEP <= _MAX_DEGREE and slow.size == 0:
         return fine, zf
@@ -1708,6 +1769,8 @@ def _next_mesh(params, tol, stats, problem, z, fine, zf):
         bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
     mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
     edges = _at_peak(problem, z, params, np.sort(np.concatenate([mesh.edges, mids])))
+    if (edges.size - 1) * mesh.degree + 1 > s.max_nodes:
+        _node_limit(s, stats, mesh, (edges.size - 1) * mesh.degree + 1)
     new = make_problem(params, Mesh(edges, mesh.degree))
     return new, newton(new, problem.transfer(z, new), params, stats=stats)
 

@@ -631,6 +631,11 @@ def trace(
                 )
             continue
         end, guess = _end_value(x, x_new, t_new, ds, stop, lo, hi)
+        if end is None:
+            # stop passed and passed back within one step round a fold
+            end, guess = _fold_crossing(
+                x, t, x_new, t_new, tr.arc(x, t, x_new, t_new), stop
+            )
         if end is not None:
             try:
                 return _finish(rec, x, t, guess, end, 0 if end == stop else 1, fold_tol)
@@ -713,6 +718,43 @@ def _end_value(x, x_new, t_new, ds, stop, lo, hi):
         if ends_early(abs(near - p_new), ds * t_new[m]):
             return near, x_new + (near - p_new) / t_new[m] * t_new
     return None, None
+
+
+def _fold_crossing(x, t, x_new, t_new, length, stop, samples: int = 64):
+    """(stop, the guess there) where the step from x to x_new crosses ``stop``
+    and crosses back round a fold (both ends on the same side of it, the
+    tangent's dp/ds changing sign); (None, None) otherwise.
+
+    Along the step x(s) is the cubic Hermite curve with the end tangents
+    (s the arclength, ``length`` the step's); its first crossing of stop is
+    the guess. Without this, ``stop`` 1e-4 below the fold of
+    z^3 - z + p was passed and the branch ended on the other side of the
+    fold (z = -1.1547 instead of 0.585).
+    """
+    m = x.size - 1
+    if not (t[m] * t_new[m] < 0 and length > 0):
+        return None, None
+    u = np.linspace(0.0, 1.0, samples + 1)
+    h00 = 2 * u**3 - 3 * u**2 + 1
+    h10 = u**3 - 2 * u**2 + u
+    h01 = -2 * u**3 + 3 * u**2
+    h11 = u**3 - u**2
+    p = h00 * x[m] + h10 * length * t[m] + h01 * x_new[m] + h11 * length * t_new[m]
+    side = np.sign(p - stop)
+    cross = np.flatnonzero(side[1:] * side[0] <= 0)
+    if side[0] == 0 or cross.size == 0:
+        return None, None
+    i = int(cross[0])
+    a = (stop - p[i]) / (p[i + 1] - p[i]) if p[i + 1] != p[i] else 0.0
+    v = u[i] + a * (u[i + 1] - u[i])
+    guess = (
+        (2 * v**3 - 3 * v**2 + 1) * x
+        + (v**3 - 2 * v**2 + v) * length * t
+        + (-2 * v**3 + 3 * v**2) * x_new
+        + (v**3 - v**2) * length * t_new
+    )
+    guess[m] = stop
+    return stop, guess
 
 
 def _finish(rec, x, t, guess, end, status, fold_tol) -> ContinuationResult:

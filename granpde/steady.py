@@ -429,11 +429,17 @@ def solve_steady(
         params: the dimensionless parameters (default: the figures' base case).
         settings: solver settings (default :class:`SteadySettings`); the
             keywords ``tol``, ``max_nodes`` and ``continuation`` override its
-            fields. ``tol`` is ``solve_bvp``'s tolerance on the relative
-            collocation residual of the scaled state [U/s, U'/s, phi, Q] (s a
-            velocity scale), so it means the same relative accuracy for slow
-            and fast flows: at the default 1e-7 the max error is below 1e-8 in
-            U/max(U) and in phi on the paper's figure cases.
+            fields. With ``method="collocation"`` (the default) ``tol``
+            (default 1e-10) bounds the error max(|U - U*| / max|U*|,
+            |phi - phi*|), estimated in ``attrs["error_estimate"]`` (the
+            difference to degree + 4 plus the round-off part); a tol below
+            what round-off allows is a :class:`ToleranceWarning` with the
+            estimate reached. With ``method="bvp"`` it is ``solve_bvp``'s
+            tolerance (default 1e-7) on the relative collocation residual of
+            the scaled state [U/s, U'/s, phi, Q] (s a velocity scale), the
+            same relative accuracy for slow and fast flows: at 1e-7 the max
+            error is below 1e-8 in U/max(U) and in phi on the paper's figure
+            cases.
         y: points in [-1, 1] at which to report the profiles (default: the
             solver's own mesh), evaluated with the solver's C1 interpolant.
         initial: a previous :func:`solve_steady` result (e.g. a neighbouring
@@ -627,8 +633,9 @@ def _solve_collocation(p: Params, s: SteadySettings, y, initial) -> xr.Dataset:
     if not sol.reached:
         msg = (
             f"solve_steady: tol={s.tol:g} not reached: the error estimate "
-            f"stops at {sol.error_estimate:.1e} (Newton's corrections stall at "
-            "round-off amplified by the conditioning; docs/steady.md)"
+            f"stops at {sol.error_estimate:.1e}, what round-off allows here "
+            "(round-off amplified by the conditioning of the Newton system; "
+            "docs/steady.md)"
         )
         warnings.warn(msg, ToleranceWarning, stacklevel=caller_stacklevel())
     return ds

@@ -285,3 +285,26 @@ def test_chord_correctors_trace_the_same_branch():
     assert r.folds == pytest.approx(ref.folds, abs=1e-8)
     for u, lam in zip(r.z, r.p, strict=True):
         assert np.max(np.abs(F(u, lam))) < 1e-6
+
+
+def test_stop_just_below_a_fold_ends_at_its_first_crossing():
+    """stop 1e-4 below the fold of z^3 - z + p = 0 (p_f = 2 / (3 sqrt 3)) is
+    crossed and crossed back within one step round the fold: the branch
+    ended on the far side, at z = -1.1547 with status 0 (issue 27). Now it
+    ends at the first crossing, z = 0.585 (the upper root at that p)."""
+
+    def F(z, p):
+        return np.array([z[0] ** 3 - z[0] + p])
+
+    def J(z, p):
+        return np.array([[3 * z[0] ** 2 - 1]])
+
+    stop = 2 / (3 * np.sqrt(3)) - 1e-4
+    res = trace(F, J, np.array([1.3]), -1.0, stop)
+    assert res.status == 0
+    assert res.p[-1] == stop
+    # the upper of the two roots near the fold (z_f = 1/sqrt(3) = 0.577)
+    assert res.z[-1][0] == pytest.approx(0.58493, abs=1e-4)
+    assert abs(F(res.z[-1], stop)[0]) < 1e-10
+    # every point before the last is below stop: the fold was not passed
+    assert np.all(np.asarray(res.p)[:-1] < stop)

@@ -11,7 +11,7 @@ from granpde import Params, SteadySettings, solve_steady
 from granpde import collocation as C
 from granpde.params import PhysicalRangeWarning
 from granpde.settings import SettingsError
-from granpde.steady import ToleranceWarning
+from granpde.steady import SteadyInterpolant, SteadyStateError, ToleranceWarning
 from granpde.stress import case_params
 
 
@@ -100,7 +100,6 @@ def test_newton_failure_on_a_refined_mesh_is_a_steady_state_error(monkeypatch):
     """A Newton failure after the start (on a mesh of the refinement) is a
     SteadyStateError naming that mesh's nodes (it was an AttributeError:
     the error carried no ``nodes``)."""
-    from granpde import SteadyStateError
 
     real = C.newton
 
@@ -162,10 +161,15 @@ def test_packed_front_beside_a_dilute_layer_is_reached_from_a_tighter_guess():
     collocation, from solve_bvp's 1e-6 answer, with an honest estimate."""
     p = case_params(PACKED_AND_DILUTE)
     y = np.linspace(-1.0, 1.0, 2001)
-    ds = solve_steady(p, y=y)
+    # Newton stalls at round-off here: with the round-off part the estimate
+    # is 2.6e-10 (the difference to degree + 4 alone was 8.1e-11, the
+    # difference to bvp at tol 1e-9 8.6e-11), so tol = 1e-10 is a
+    # ToleranceWarning with the estimate reached
+    with pytest.warns(ToleranceWarning, match="tol=1e-10 not reached"):
+        ds = solve_steady(p, y=y)
     ref = solve_steady(p, method="bvp", tol=1e-9, max_nodes=200_000, y=y)
     est = ds.attrs["error_estimate"]
-    assert est <= SteadySettings().tol
+    assert est <= 1e-9
     assert 0.0 < ds.phi.min() and ds.phi.max() < 1.0
     err = max(
         float(
@@ -175,3 +179,81 @@ def test_packed_front_beside_a_dilute_layer_is_reached_from_a_tighter_guess():
     )
     # the reference's own error (tol 1e-9) bounds how well the bracket is seen
     assert err <= max(2 * est, 1e-9)
+
+
+# ----------------------------------------------------------------------------------
+# issue 27 item 3 (and issue 24 item 9): the round-off part of the estimate
+# ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("tol", [1e-15, 1e-16, 1e-20, 5e-324])
+def test_tol_below_round_off_warns_with_the_reachable_estimate(tol):
+    """A tol that round-off does not allow is a ToleranceWarning with the
+    estimate that is reached, within max_nodes. Before: tol = 1e-15 reported
+    converged with an estimate of 2e-14 > tol and no warning; 1e-16, 1e-20
+    and 5e-324 were a SteadyStateError after refining to 229377 nodes
+    (> max_nodes = 200000). Measured now: 2.0e-14 to 3.7e-14 on 273-449
+    nodes."""
+    with pytest.warns(ToleranceWarning, match="not reached.*stops at") as rec:
+        ds = solve_steady(Params(), tol=tol)
+    assert ds.attrs["error_estimate"] > tol
+    assert ds.attrs["error_estimate"] < 1e-13
+    assert f"{ds.attrs['error_estimate']:.1e}" in str(rec[0].message)
+    assert ds.attrs["nodes"] <= SteadySettings().max_nodes
+
+
+def test_cli_tol_below_round_off_warns(capsys):
+    from granpde.cli import main
+
+    assert main(["steady", "--tol", "1e-15"]) == 0
+    assert "tol=1e-15 not reached" in capsys.readouterr().err
+
+
+#: the issue's round-off corner: the velocity peak in a layer with phi ~ 2e-10
+ROUND_OFF_CORNER = Params(
+    S=3000.0, M2=24.0, alpha_deg=90.0, G=10.0, N=0.05, Br=-1000.0, k=1000.0
+)
+
+
+@pytest.mark.slow
+def test_node_limit_is_never_exceeded():
+    """A split mesh above max_nodes is the node-limit error before it is
+    solved (before: the round-off corner at max_nodes = 1500 failed with
+    1537 nodes, at 3000 with 3313)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ToleranceWarning)
+        for max_nodes in (1500, 3000):
+            with pytest.raises(SteadyStateError, match="max_nodes") as err:
+                solve_steady(ROUND_OFF_CORNER, max_nodes=max_nodes)
+            assert err.value.nodes <= max_nodes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tol", [1e-9, 1e-10, 1e-11])
+def test_estimate_bounds_the_error_at_the_round_off_corner(tol):
+    """The estimate is at least half the error against method="bvp" (tol
+    1e-8 started from the solution; two bvp solves at 1e-8 and 3e-9 agree to
+    6.8e-11 while collocation solves on different meshes scatter by 2e-9 to
+    7e-9: round-off amplified by the conditioning, with the peak's shear
+    stress a difference of O(1) numbers and phi ~ 2e-10 there), and within
+    100x of it. Measured: estimates 6.0e-9, 4.6e-9, 3.1e-9 against errors
+    2.9e-9, 4.4e-9, 2.2e-9; before, 1.2e-9, 5.6e-10, 6.3e-10 against the
+    issue's 3.0e-9, 4.3e-9, 2.2e-9 (7.7x below)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ToleranceWarning)
+        ds = solve_steady(ROUND_OFF_CORNER, tol=tol)
+    ref = solve_steady(ROUND_OFF_CORNER, method="bvp", tol=1e-8, initial=ds)
+    f = SteadyInterpolant(ds)
+    y = ref.y.values
+    err = max(
+        float(np.max(np.abs(f.U(y) - ref.U.values)) / np.max(np.abs(ref.U.values))),
+        float(np.max(np.abs(f.phi(y) - ref.phi.values))),
+    )
+    est = ds.attrs["error_estimate"]
+    assert 0.5 * err <= est <= 100 * err
+
+
+def test_roundoff_estimate_is_negligible_where_newton_converges():
+    """On the base case one more Newton correction moves U and phi by about
+    1e-16 (measured 1.2e-16): the round-off part does not change the
+    catalogue's estimates beyond their fourth digit."""
+    sol = C.solve_z(Params())
+    assert C.roundoff_estimate(sol.problem, sol.z, Params()) < 1e-14
