@@ -369,12 +369,21 @@ class _Tracer:
     """The state of one :func:`trace` run."""
 
     def __init__(
-        self, prob: _Problem, m: int, tol: float, max_newton: int, reuse: bool
+        self,
+        prob: _Problem,
+        m: int,
+        tol: float,
+        max_newton: int,
+        reuse: bool,
+        z_scale: float = 1.0,
     ):
         self.prob, self.m, self.tol, self.max_newton = prob, m, tol, max_newton
         self.reuse = reuse
-        # weights of the inner product: z as a root mean square, p as is
-        self.w = np.append(np.full(m, 1.0 / m), 1.0)
+        # weights of the inner product: z as a root mean square in units of
+        # its size (at least 1), p as is; unscaled, an S-curve with z 1e4
+        # times larger took steps 1e4 times too small in p and ended at
+        # max_points before its first fold
+        self.w = np.append(np.full(m, 1.0 / (m * z_scale**2)), 1.0)
 
     def norm(self, x) -> float:
         return math.sqrt(float(np.dot(self.w * x, x)))
@@ -596,7 +605,8 @@ def trace(
     prob = _Problem(
         residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop), (lo, hi)
     )
-    tr = _Tracer(prob, m, tol, max_newton, bool(reuse))
+    z_scale = max(1.0, math.sqrt(float(np.mean(z0**2))))
+    tr = _Tracer(prob, m, tol, max_newton, bool(reuse), z_scale)
     rec = _Record(tr, callback, start_time)
 
     # the start point, at fixed p = p0

@@ -308,3 +308,24 @@ def test_stop_just_below_a_fold_ends_at_its_first_crossing():
     assert abs(F(res.z[-1], stop)[0]) < 1e-10
     # every point before the last is below stop: the fold was not passed
     assert np.all(np.asarray(res.p)[:-1] < stop)
+
+
+@pytest.mark.parametrize("c", [1.0, 100.0, 1e4])
+def test_arclength_scales_with_the_size_of_z(c):
+    """The S-curve (z / c)^3 - z / c = p through both folds, z scaled by c:
+    the same 25 points for every c (before: 23, 324 and, at c = 1e4,
+    max_points = 500 before the first fold, status 2)."""
+
+    def F(z, p):
+        return np.array([(z[0] / c) ** 3 - z[0] / c - p])
+
+    def J(z, p):
+        return np.array([[3 * z[0] ** 2 / c**3 - 1 / c]])
+
+    res = trace(F, J, np.array([-1.5 * c]), -1.875, 1.875)
+    assert res.status == 0
+    assert res.z[-1][0] / c == pytest.approx(1.5, abs=1e-9)
+    np.testing.assert_allclose(
+        np.sort(res.folds), [-2 / (3 * np.sqrt(3)), 2 / (3 * np.sqrt(3))], atol=1e-9
+    )
+    assert len(res.p) < 60
