@@ -460,7 +460,8 @@ def test_weak_compaction_pressure_with_strong_gravity(p):
 @pytest.mark.parametrize("p", WEAK_PRESSURE, ids=["Bp-0.2", "Bp-0.1_N0.5"])
 def test_weak_compaction_pressure_agrees_with_bvp(p):
     """... and with method="bvp" at tol 1e-9 (started from it: from scratch
-    bvp needs 16 and 67 s; measured differences 3e-11 and 9e-11)."""
+    bvp needs 16 and 67 s, from it 2.4 and 2.9 s; measured differences
+    6.4e-11 and 1.1e-10)."""
     ds = solve_steady(p)
     ref = solve_steady(p, method="bvp", tol=1e-9, initial=ds)
     f = SteadyInterpolant(ds)
