@@ -535,9 +535,11 @@ def branch(
         :class:`~granpde.params.PhysicalRangeWarning` names those points),
         ``growth_rate`` (leading, of the relaxation) and ``error_estimate``
         (collocation only). The attributes hold the start parameters,
-        ``parameter``, ``start``, ``stop``, ``fold_count``, ``fold_values``
-        (the refined parameter values of the folds) and
-        ``unphysical_points`` (how many points have phi outside [0, 1]).
+        ``parameter``, ``start``, ``stop``, ``fold_count``,
+        ``unphysical_points`` (how many points have phi outside [0, 1]) and,
+        when ``fold_count > 0``, ``fold_values`` (the refined parameter
+        values of the folds; absent without a fold, so read it as
+        ``ds.attrs.get("fold_values", [])``).
 
     Raises:
         BranchError: the continuation failed (``err.partial``: the branch to

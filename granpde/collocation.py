@@ -405,10 +405,10 @@ class Problem:
         R, w, phi = z0[:M], z0[M : 2 * M], z0[2 * M : 3 * M]
         c1, c2 = z0[3 * M], z0[3 * M + 1]
         with np.errstate(all="ignore"):
-            if not _local_solve(R, c1, c2, coef, w, phi):
+            if not _local_solve_checked(R, c1, c2, coef, w, phi):
                 raise CollocationError("no local solution at z", 4)
             dz = np.empty_like(z0)
-            _reduced_step(
+            _reduced_step_checked(
                 R,
                 w,
                 phi,
@@ -549,19 +549,26 @@ def newton(
     coef = np.array(_coef(params))
     z = np.array(z, dtype=float)
     z[0] = 2.0 * params.N  # R(-1) = 2N is kept exactly
-    with np.errstate(all="ignore"):
-        status, its, norm = _newton_kernel(
-            z,
-            problem.M,
-            coef,
-            params.N,
-            problem._H,
-            problem.weights,
-            problem.mesh.degree,
-            tol,
-            max_iterations,
-            _MIN_DAMPING,
-        )
+    try:
+        with np.errstate(all="ignore"):
+            status, its, norm = _newton_kernel(
+                z,
+                problem.M,
+                coef,
+                params.N,
+                problem._H,
+                problem.weights,
+                problem.mesh.degree,
+                tol,
+                max_iterations,
+                _MIN_DAMPING,
+            )
+    except ArithmeticError as err:
+        # compiled kernels raise Python's errors on a division by zero (a
+        # singular 2x2 local or bordered system, a zero pivot of an element
+        # block): a failed solve like the others, with its reason
+        msg = f"singular Newton system ({type(err).__name__}: {err})"
+        raise CollocationError(msg, 2) from err
     if stats is not None:
         stats["newton"] = stats.get("newton", 0) + its
         if status == 5:
@@ -577,6 +584,20 @@ def newton(
     raise CollocationError(msg, 3 if status in (3, 4) else 4)
 
 
+def _checked(kernel):
+    """kernel, with an ArithmeticError (numba's ZeroDivisionError on a
+    singular system) raised as a CollocationError with status 2."""
+
+    def run(*args):
+        try:
+            return kernel(*args)
+        except ArithmeticError as err:
+            msg = f"singular Newton system ({type(err).__name__}: {err})"
+            raise CollocationError(msg, 2) from err
+
+    return run
+
+
 @numba.njit(cache=True)
 def _step_norm_kernel(dz, z, M):
     """Max of |dR|, |dphi| and |dw| / max|w|: the error measure's scale."""
@@ -588,6 +609,42 @@ def _step_norm_kernel(dz, z, M):
         ws = max(ws, abs(z[M + i]))
         dw = max(dw, abs(dz[M + i]))
     return max(out, dw / ws if ws > 0 else dw)
+
+
+#: below this relative change lam dR / R, a Newton step of R is taken
+#: multiplicatively (see :func:`_trial_step`)
+_CURVED = -0.5
+
+
+@numba.njit(cache=True)
+def _trial_step(z, dz, lam, M, trial):
+    """trial = z + lam dz, except where a step would shrink R by more than
+    half: there R is scaled, R * 0.5 exp(2 (x + 1/2)) with x = lam dR / R
+    (the same value and slope at x = -1/2, positive for every x).
+
+    In an exponentially dilute top layer (weak compaction pressure, strong
+    gravity: phi ~ 1e-15 at Bp = -0.2, G = 10) R, c1 and c2 there are tiny and
+    scale together; Newton's linear step overshoots them (R < 0: no local
+    solution) and the line search took damping below 1/256. The scaled step
+    is tangent to Newton's, so the quadratic phase is unchanged (x is near 0
+    there and the branch not taken). Where the node below the top is scaled,
+    c1 and c2 keep their ratio to its R, updated linearly in that ratio.
+    """
+    for i in range(z.size):
+        trial[i] = z[i] + lam * dz[i]
+    for i in range(1, M - 1):
+        r = z[i]
+        if r > 0.0:
+            x = lam * dz[i] / r
+            if x < _CURVED:
+                trial[i] = r * 0.5 * math.exp(2.0 * (x - _CURVED))
+    ref = z[M - 2]
+    if M > 2 and ref > 0.0 and lam * dz[M - 2] < _CURVED * ref:
+        f = trial[M - 2] / ref
+        for j in (3 * M, 3 * M + 1):
+            q = z[j] / ref
+            dq = (dz[j] - q * dz[M - 2]) / ref
+            trial[j] = (q + lam * dq) * ref * f
 
 
 @numba.njit(cache=True)
@@ -629,8 +686,7 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
                 return 5, it, norm
         lam = min(1.0, 2.0 * lam)
         while True:
-            for i in range(z.size):
-                trial[i] = z[i] + lam * dz[i]
+            _trial_step(z, dz, lam, M, trial)
             tR, tw, tphi = trial[:M], trial[M : 2 * M], trial[2 * M : 3 * M]
             if _local_solve(tR, trial[3 * M], trial[3 * M + 1], coef, tw, tphi):
                 rt = _reduced_step(
@@ -808,6 +864,8 @@ def _joint(tt, TT, coef, wi, ph):
     return False, wi, ph
 
 
+_local_solve_checked = _checked(_local_solve)
+
 #: steps of the joint (w, phi) Newton iteration before the bracketed solve
 _JOINT_ITERATIONS = 8
 #: relative step of the joint iteration that ends it (then at round-off)
@@ -940,6 +998,9 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
     dz[3 * M] = dc1
     dz[3 * M + 1] = dc2
     return max(res, abs(ru))
+
+
+_reduced_step_checked = _checked(_reduced_step)
 
 
 @numba.njit(cache=True)
@@ -1220,6 +1281,43 @@ def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
     return Mesh(np.array(out), degree)
 
 
+#: the largest drop of ln(phi) across one element where phi is small (below)
+_LOG_DROP = 6.0
+#: phi below this (relative to its maximum) counts as the dilute layer
+_DILUTE = 1e-4
+
+
+def _split_dilute(mesh: Mesh, problem: Problem, z: np.ndarray) -> Mesh:
+    """mesh with the elements of an exponentially dilute layer split so that
+    ln(phi) falls by at most _LOG_DROP across each.
+
+    With weak compaction pressure and strong gravity (Bp = -0.1, G = 10,
+    N = 0.5: phi ~ 1e-18 at the top, falling e-fold in 0.01) R there is the
+    difference of the element's left edge value and phi's integral: over an
+    element where R falls by e^40, all its digits cancel, the top's tiny
+    stresses c1, c2 (which set U' there, O(1)) were noise, and Newton stalled.
+    Elements over which R falls by at most e^6 lose at most 3 digits.
+    """
+    phi = problem.split(z)[2]
+    top = float(np.max(phi))
+    if not top > 0 or float(np.min(phi)) > _DILUTE * top:
+        return mesh
+    edges = [float(mesh.edges[0])]
+    for a, b in zip(mesh.edges[:-1], mesh.edges[1:], strict=True):
+        y = np.linspace(a, b, 33)
+        v = problem.mesh.evaluate(phi[None, :], y)[0]
+        v = np.maximum(v, 1e-300 * top)
+        lo = float(np.min(v))
+        if lo < _DILUTE * top:
+            drop = float(np.max(np.log(v)) - np.log(lo))
+            n = min(math.ceil(drop / _LOG_DROP - 1e-12), 64)
+            edges.extend(a + (b - a) * i / n for i in range(1, n))
+        edges.append(float(b))
+    if len(edges) == mesh.edges.size:
+        return mesh
+    return Mesh(np.array(edges), mesh.degree)
+
+
 def _tails(problem: Problem, z: np.ndarray) -> np.ndarray:
     """Per element, the size of the last two Chebyshev coefficients of phi and
     of h w / max|U| (w's share of U's error): how well the element resolves
@@ -1363,7 +1461,7 @@ def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats
     until the features stop moving)."""
     feats = _features(problem, z, params)
     for _ in range(3):
-        mesh = make_mesh(feats, degree)
+        mesh = _split_dilute(make_mesh(feats, degree), problem, z)
         new = make_problem(params, mesh)
         z = newton(new, problem.transfer(z, new), params, stats=stats)
         problem = new
@@ -1415,12 +1513,12 @@ def _continued(
     params: Params,
     stats,
     degree: int = _DEGREE,
-    max_steps: int = 40,
+    max_steps: int = 120,
     min_step: float = 1 / 256,
 ):
     """From easier parameters (:func:`granpde.homotopy.easy_params`) to params,
     re-fitting the mesh at every step."""
-    easy = easy_params(params)
+    easy = easy_params(params, pressure=True)
     if easy == params:
         return None
     problem, z = _direct(easy, stats, degree)
@@ -1543,6 +1641,10 @@ def _start(params, s: SteadySettings, stats, degree, initial, first_guess):
             try:
                 return first_guess(params, stats, degree, s.max_nodes)
             except CollocationError as err:
+                # the last resort's reason, and the cold solve's before it
+                if failure is not None:
+                    msg = f"{err}; the cold solve before it: {failure}"
+                    err = CollocationError(msg, err.status)
                 failure = err
     err = failure or CollocationError("continuation did not reach the target", 3)
     err.nodes = 0
@@ -1556,37 +1658,97 @@ _STAGNANT_LEVELS = 4
 #: the largest estimate accepted as a round-off floor (above: refine on, up
 #: to the node limit)
 _FLOOR = 1e-6
+#: an estimate below this that does not halve over this many levels is the
+#: round-off plateau of the differences themselves (evaluation and
+#: summation, which the Newton correction does not see)
+_PLATEAU = 1e-12
+_PLATEAU_LEVELS = 2
 
 
 def _refine(params, s: SteadySettings, stats, problem, z) -> Solution:
-    """Degree raised, then elements split, until the estimate is below tol."""
+    """Degree raised, then elements split, until the estimate is below tol.
+
+    The estimate is the truncation part (the difference to degree + 4 on
+    the same edges) plus the round-off part (:func:`roundoff_estimate`). An
+    estimate that stops halving at round-off (below ``_PLATEAU`` for two
+    levels, or below ``_FLOOR`` for four where Newton stalled) ends the
+    solve at the best level with ``reached`` False (a ToleranceWarning in
+    solve_steady): a finer mesh cannot lower it (tol = 1e-16 refined the
+    base case to the node limit).
+    """
     best, stale = None, 0
     while True:
         mesh = problem.mesh
         if mesh.elements * (mesh.degree + _DEGREE_STEP) + 1 > s.max_nodes:
-            msg = f"the error estimate needs more than max_nodes={s.max_nodes} nodes"
-            err = CollocationError(msg, 1)
-            err.nodes, err.continuation_steps = mesh.size, stats.get("continuation", 0)
-            raise err
+            _node_limit(
+                s, stats, mesh, mesh.elements * (mesh.degree + _DEGREE_STEP) + 1
+            )
         fine = make_problem(params, Mesh(mesh.edges, mesh.degree + _DEGREE_STEP))
         stats["nodes"] = fine.M
         zf = newton(fine, problem.transfer(z, fine), params, stats=stats)
         stats["levels"] = stats.get("levels", 0) + 1
-        est = float(np.max(element_differences(problem, z, fine, zf)))
+        trunc = float(np.max(element_differences(problem, z, fine, zf)))
+        noise = max(
+            roundoff_estimate(problem, z, params), roundoff_estimate(fine, zf, params)
+        )
+        est = max(trunc + noise, _ESTIMATE_FLOOR)
         if est <= s.tol:
             return _solution(problem, z, est, stats)
         if best is None or est < 0.5 * best[0]:
             best, stale = (est, problem, z), 0
         else:
             stale += 1
+        if stale >= _PLATEAU_LEVELS and best[0] <= _PLATEAU:
+            # the differences at their round-off plateau (base case at
+            # tol = 1e-16: 3.7e-14 from 545 to 139425 nodes, then the node
+            # limit): the best level, reached=False
+            return _solution(best[1], best[2], best[0], stats, reached=False)
         if stats.get("stalled") and stale >= _STAGNANT_LEVELS and best[0] <= _FLOOR:
             # round-off amplified by the conditioning bounds the error: the
             # best level, honestly estimated, is as good as it gets
             return _solution(best[1], best[2], best[0], stats, reached=False)
-        problem, z = _next_mesh(params, s.tol, stats, problem, z, fine, zf)
+        problem, z = _next_mesh(params, s, stats, problem, z, fine, zf)
 
 
-def _next_mesh(params, tol, stats, problem, z, fine, zf):
+def _node_limit(s: SteadySettings, stats, mesh: Mesh, needed: int):
+    """The CollocationError (status 1) of a next mesh above max_nodes; its
+    nodes are those of the last mesh solved (never more than max_nodes)."""
+    msg = (
+        f"the error estimate needs more than max_nodes={s.max_nodes} nodes "
+        f"(the next mesh has {needed}; the last one solved {mesh.size})"
+    )
+    err = CollocationError(msg, 1)
+    err.nodes, err.continuation_steps = mesh.size, stats.get("continuation", 0)
+    raise err
+
+
+def roundoff_estimate(problem: Problem, z: np.ndarray, params: Params) -> float:
+    """The round-off part of the error of a converged z: the effect on U and
+    phi of one more Newton correction, max(|U(dz)| / max|U|, |dphi|).
+
+    At a converged z the correction is J^-1 times the residual at machine
+    precision, which is the round-off amplified by the conditioning of the
+    final Newton system. Where the velocity peak lies in an exponentially
+    dilute layer (S = 3000, 2M1+M2 = 30, alpha = 90, G = 10, N = 0.05,
+    Br = -1000, k = 1000: phi ~ 2e-10 there) it is 2.7e-9 while solves on
+    other meshes differ by 4.4e-9, and the difference to degree + 4 (started
+    from z, Newton stalling at once) only 5.6e-10; on the catalogue cases it
+    is 1e-16 to 7e-16.
+    """
+    try:
+        z0, dz = problem.newton_step(z, params)
+    except CollocationError:
+        return math.inf
+    M = problem.M
+    U = problem.velocity(z0)
+    umax = float(np.max(np.abs(U)))
+    dU = problem.velocity(dz)
+    eU = float(np.max(np.abs(dU))) / umax if umax > 0 else 0.0
+    out = max(eU, float(np.max(np.abs(dz[2 * M : 3 * M]))))
+    return out if math.isfinite(out) else math.inf
+
+
+def _next_mesh(params, s: SteadySettings, stats, problem, z, fine, zf):
     """The next level: the finer degree, or elements split (those that decay
     too slowly to reach tol below the maximum degree at once)."""
     mesh = problem.mesh
@@ -1594,6 +1756,7 @@ def _next_mesh(params, tol, stats, problem, z, fine, zf):
     # maximum degree (an unresolved corner inside them) are split now:
     # raising the degree of every element first would cost a level per
     # step and not resolve them
+    tol = s.tol
     slow = np.flatnonzero(_needed_degree(fine, zf, tol) > _MAX_DEGREE)
     if mesh.degree + _DEGREE_STEP <= _MAX_DEGREE and slow.size == 0:
         return fine, zf
@@ -1609,6 +1772,8 @@ def _next_mesh(params, tol, stats, problem, z, fine, zf):
         bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
     mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
     edges = _at_peak(problem, z, params, np.sort(np.concatenate([mesh.edges, mids])))
+    if (edges.size - 1) * mesh.degree + 1 > s.max_nodes:
+        _node_limit(s, stats, mesh, (edges.size - 1) * mesh.degree + 1)
     new = make_problem(params, Mesh(edges, mesh.degree))
     return new, newton(new, problem.transfer(z, new), params, stats=stats)
 

@@ -369,12 +369,21 @@ class _Tracer:
     """The state of one :func:`trace` run."""
 
     def __init__(
-        self, prob: _Problem, m: int, tol: float, max_newton: int, reuse: bool
+        self,
+        prob: _Problem,
+        m: int,
+        tol: float,
+        max_newton: int,
+        reuse: bool,
+        z_scale: float = 1.0,
     ):
         self.prob, self.m, self.tol, self.max_newton = prob, m, tol, max_newton
         self.reuse = reuse
-        # weights of the inner product: z as a root mean square, p as is
-        self.w = np.append(np.full(m, 1.0 / m), 1.0)
+        # weights of the inner product: z as a root mean square in units of
+        # its size (at least 1), p as is; unscaled, an S-curve with z 1e4
+        # times larger took steps 1e4 times too small in p and ended at
+        # max_points before its first fold
+        self.w = np.append(np.full(m, 1.0 / (m * z_scale**2)), 1.0)
 
     def norm(self, x) -> float:
         return math.sqrt(float(np.dot(self.w * x, x)))
@@ -596,7 +605,8 @@ def trace(
     prob = _Problem(
         residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop), (lo, hi)
     )
-    tr = _Tracer(prob, m, tol, max_newton, bool(reuse))
+    z_scale = max(1.0, math.sqrt(float(np.mean(z0**2))))
+    tr = _Tracer(prob, m, tol, max_newton, bool(reuse), z_scale)
     rec = _Record(tr, callback, start_time)
 
     # the start point, at fixed p = p0
@@ -631,6 +641,11 @@ def trace(
                 )
             continue
         end, guess = _end_value(x, x_new, t_new, ds, stop, lo, hi)
+        if end is None:
+            # stop passed and passed back within one step round a fold
+            end, guess = _fold_crossing(
+                x, t, x_new, t_new, tr.arc(x, t, x_new, t_new), stop
+            )
         if end is not None:
             try:
                 return _finish(rec, x, t, guess, end, 0 if end == stop else 1, fold_tol)
@@ -713,6 +728,43 @@ def _end_value(x, x_new, t_new, ds, stop, lo, hi):
         if ends_early(abs(near - p_new), ds * t_new[m]):
             return near, x_new + (near - p_new) / t_new[m] * t_new
     return None, None
+
+
+def _fold_crossing(x, t, x_new, t_new, length, stop, samples: int = 64):
+    """(stop, the guess there) where the step from x to x_new crosses ``stop``
+    and crosses back round a fold (both ends on the same side of it, the
+    tangent's dp/ds changing sign); (None, None) otherwise.
+
+    Along the step x(s) is the cubic Hermite curve with the end tangents
+    (s the arclength, ``length`` the step's); its first crossing of stop is
+    the guess. Without this, ``stop`` 1e-4 below the fold of
+    z^3 - z + p was passed and the branch ended on the other side of the
+    fold (z = -1.1547 instead of 0.585).
+    """
+    m = x.size - 1
+    if not (t[m] * t_new[m] < 0 and length > 0):
+        return None, None
+    u = np.linspace(0.0, 1.0, samples + 1)
+    h00 = 2 * u**3 - 3 * u**2 + 1
+    h10 = u**3 - 2 * u**2 + u
+    h01 = -2 * u**3 + 3 * u**2
+    h11 = u**3 - u**2
+    p = h00 * x[m] + h10 * length * t[m] + h01 * x_new[m] + h11 * length * t_new[m]
+    side = np.sign(p - stop)
+    cross = np.flatnonzero(side[1:] * side[0] <= 0)
+    if side[0] == 0 or cross.size == 0:
+        return None, None
+    i = int(cross[0])
+    a = (stop - p[i]) / (p[i + 1] - p[i]) if p[i + 1] != p[i] else 0.0
+    v = u[i] + a * (u[i + 1] - u[i])
+    guess = (
+        (2 * v**3 - 3 * v**2 + 1) * x
+        + (v**3 - 2 * v**2 + v) * length * t
+        + (-2 * v**3 + 3 * v**2) * x_new
+        + (v**3 - v**2) * length * t_new
+    )
+    guess[m] = stop
+    return stop, guess
 
 
 def _finish(rec, x, t, guess, end, status, fold_tol) -> ContinuationResult:
