@@ -318,16 +318,7 @@ def _initial(path: str | None, command: str):
     stopped early (interrupted, failed) is a valid restart."""
     if path is None:
         return None
-    import xarray as xr
-
-    if not Path(path).is_file():
-        msg = f"--initial file {path!r} does not exist"
-        raise FileNotFoundError(msg)
-    try:
-        ds = xr.load_dataset(path)
-    except Exception as err:
-        msg = f"--initial file {path!r} is not a readable NetCDF file: {err}"
-        raise ValueError(msg) from err
+    ds = _load(path, "--initial")
     missing = [v for v in ("U", "phi") if v not in ds]
     if missing:
         msg = (
@@ -343,6 +334,20 @@ def _initial(path: str | None, command: str):
         )
         raise ValueError(msg)
     return ds
+
+
+def _load(path: str, what: str):
+    """The NetCDF file ``path`` read whole; ``what`` names it in the errors."""
+    import xarray as xr
+
+    if not Path(path).is_file():
+        msg = f"{what} file {path!r} does not exist"
+        raise FileNotFoundError(msg)
+    try:
+        return xr.load_dataset(path)
+    except Exception as err:
+        msg = f"{what} file {path!r} is not a readable NetCDF file: {err}"
+        raise ValueError(msg) from err
 
 
 def _compile(parts) -> None:
@@ -381,16 +386,7 @@ def _cmd_warmup(args) -> int:
 def _open(path: str, what: str):
     """A granpde result file, checked: it exists, is NetCDF, has U and phi and
     the parameters, and is converged."""
-    import xarray as xr
-
-    if not Path(path).is_file():
-        msg = f"{what} file {path!r} does not exist"
-        raise FileNotFoundError(msg)
-    try:
-        ds = xr.load_dataset(path)
-    except Exception as err:
-        msg = f"{what} file {path!r} is not a readable NetCDF file: {err}"
-        raise ValueError(msg) from err
+    ds = _load(path, what)
     missing = [v for v in ("U", "phi") if v not in ds]
     missing += [p for p in Params.names() if p not in ds.attrs]
     if missing:
