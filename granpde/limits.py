@@ -196,21 +196,37 @@ def _bound(x: float) -> str:
 # loaded: not counted, the estimates are of what a request adds), on the
 # base case, at the sizes named, rounded up.
 #
-#: the shift-invert spectrum at ``cells`` cells, with the ptc solve of its
-#: steady state (its sparse LU fills in beyond the band, so the cost grows
-#: faster than the cells): measured 111, 233, 1029 and 3419 MB over the
-#: baseline at 2000, 4000, 8000 and 16000 cells (the 2n check's grid: 2n
-#: cells); ``STABILITY_BYTES * (cells / 8000) ** STABILITY_EXPONENT``
-#: (0.32, 1.1 and 3.8 GB at 4000, 8000 and 16000) is above them
-STABILITY_BYTES = 1.1e9
-STABILITY_EXPONENT = 1.8
-#: the least a cell of a sparse-LU request costs (the small sizes: measured
-#: 25 and 111 MB at 1000 and 2000 cells)
-LU_CELL_BYTES = 60_000
-#: one eigenvector entry of a stability request (modes x (2n - 1)): ARPACK's
-#: 2 modes + 1 Lanczos vectors and the Dataset's modes; measured 9 MB for
-#: 294 more modes at n = 2000 (7.6 bytes an entry); 48 is the margin
-MODE_ENTRY_BYTES = 48
+#: what the first solve in a process adds whatever its size: the numba
+#: functions of fv_steady and banded loaded from numba's disk cache (or
+#: compiled, on a fresh install or a changed source), ARPACK and the modules
+#: the solvers import on first use: measured 37-43 MB at 2000 cells (the
+#: ptc solve and its LU, stability, sensitivity, a finite-volume branch)
+#: with the cache warm, 116 MB for stability at 2000 cells with an empty
+#: ``NUMBA_CACHE_DIR`` (compiling; numba's cache is per source path, so a
+#: new install compiles once); 150 MB is the margin
+SOLVE_BYTES = 150e6
+#: one cell of a stability request's grid (the 2n check's grid: 2n cells):
+#: the ptc relaxation to the steady state, Newton's method, the banded
+#: bordered LU of the steady Jacobian (fv_steady.SteadyJacobian, O(n)
+#: since the banded path replaced the sparse SuperLU one, whose fill-in grew
+#: as cells^1.8: 1029 MB at 8000 cells, 3419 MB at 16000) and ARPACK's
+#: Krylov basis (20 vectors of 2n - 1, 8 for the 2n check's leading mode),
+#: the left eigenvectors of the pseudo-time shares and the Dataset's 6
+#: modes: measured 42.5, 45.5, 51.3 and 63.8 MB over the baseline at 2000,
+#: 4000, 8000 and 16000 cells (1.5 kB a cell over the first solve's 40 MB;
+#: the steady state and its LU alone: 37.1, 41.8 and 54.0 MB at 2000, 8000
+#: and 24000 cells, 0.7 kB a cell: the eigen-solve and the modes are the
+#: rest, about half of the growth); with the 2n check 44.4 and 57.0 MB at
+#: n = 2000 and 8000 (1.05 kB a cell of the 2n grid); 3 kB is the margin
+STABILITY_CELL_BYTES = 3_000
+#: one eigenvector entry of a stability request (modes x (2n - 1)), beyond
+#: the 6 modes of ``STABILITY_CELL_BYTES``: ARPACK's 2 modes + 1 Krylov
+#: vectors (float64), the complex eigenvectors, their normalised copies and
+#: the Dataset's four mode arrays (real and imaginary U_mode and phi_mode):
+#: measured 45.5 and 111.6 MB over the baseline at n = 4000 with 6 and 200
+#: modes (43 bytes an entry of the 194 more: at 200 modes these are 17 kB
+#: a cell, ten times the rest of the request); 64 is the margin
+MODE_ENTRY_BYTES = 64
 #: one cell of a relaxation (its state, banded Jacobian and work arrays):
 #: measured 0.5 kB a cell at n = 200000 (ptc); 1 kB is the margin
 RELAX_CELL_BYTES = 1_000
@@ -223,10 +239,22 @@ FRAME_CELL_BYTES = 32
 #: and the figure): measured 73 MB for 6e6 values (points = 100000, 30
 #: points: 12 bytes a value); 32 is the margin
 POINT_VALUE_BYTES = 32
-#: the sensitivities by all twelve parameters at 8000 cells (sparse LUs, like
-#: the spectrum's, with the same growth): measured 110, 293 and 1126 MB over
-#: the baseline at 2000, 4000 and 8000 cells
-SENSITIVITY_BYTES = 1.3e9
+#: one cell of a sensitivity request by all twelve parameters (the steady
+#: state and its banded bordered LU as for stability, one solve per
+#: parameter, the Dataset's dU_dp, dphi_dp and their normalised forms:
+#: 4 x 12 values a cell): measured 37.9, 45.0 and 55.0 MB over the
+#: baseline at 2000, 8000 and 16000 cells (1.2 kB a cell over the first
+#: solve's; the sparse SuperLU path took 110, 293 and 1126 MB at 2000, 4000
+#: and 8000 cells); 2.5 kB is the margin; fewer parameters are counted
+#: as twelve (the LU and the steady state do not shrink with them)
+SENSITIVITY_CELL_BYTES = 2_500
+#: one cell of a finite-volume branch (the steady state and the banded
+#: bordered LU of each point's Newton corrector and tangent, the stored
+#: states; the growth rates' grid costs a stability request's cell): measured
+#: 39.2, 49.0 and 62.2 MB over the baseline at 2000, 8000 and 16000 cells
+#: (G to 3, 10 points: 1.6 kB a cell over the first solve's); 3 kB is the
+#: margin
+BRANCH_CELL_BYTES = 3_000
 #: one data row of a fit (interpolation matrix, residuals, Jacobian row of
 #: each free parameter): 200 bytes
 ROW_BYTES = 200
@@ -254,31 +282,25 @@ def request_bytes(kind: str, **sizes: Any) -> float:
     g = sizes.get
     if kind == "stability":
         cells = 2 * g("n") if g("check_2n", True) else g("n")
-        return _lu(cells, STABILITY_BYTES) + MODE_ENTRY_BYTES * g("modes") * 2 * g("n")
+        modes = MODE_ENTRY_BYTES * max(0, g("modes") - 6) * 2 * g("n")
+        return SOLVE_BYTES + STABILITY_CELL_BYTES * cells + modes
     if kind == "relax":
         n = g("n")
         return RELAX_CELL_BYTES * n + FRAME_CELL_BYTES * g("frames", 1) * 2 * n
     if kind == "sensitivity":
-        return _lu(g("n"), SENSITIVITY_BYTES) * max(1, g("names", 12)) / 12
+        return SOLVE_BYTES + SENSITIVITY_CELL_BYTES * g("n")
     if kind == "fit":
         n, rows, free = g("n"), g("rows", 0), g("free", 1)
-        return _lu(n, SENSITIVITY_BYTES) * max(1, free) / 12 + ROW_BYTES * rows * (
-            1 + free
-        )
+        solves = SOLVE_BYTES + SENSITIVITY_CELL_BYTES * n
+        return solves + ROW_BYTES * rows * (1 + free)
     if kind == "study":  # a sweep's or stress run's results, held at once
         return float(g("cases")) * float(g("case_bytes"))
     if kind == "branch":
         profiles = POINT_VALUE_BYTES * 2 * g("points") * g("max_points")
         cells = g("cells", 0)
-        return profiles + (_lu(cells, STABILITY_BYTES) if cells else 0.0)
+        return profiles + (SOLVE_BYTES + BRANCH_CELL_BYTES * cells if cells else 0.0)
     msg = f"request_bytes: unknown kind {kind!r}"
     raise TypeError(msg)
-
-
-def _lu(cells: float, at_8000: float) -> float:
-    """The superlinear cost of a sparse LU of ``cells`` cells (measured
-    ``at_8000`` at 8000 cells), never below a linear 20 kB a cell."""
-    return max(at_8000 * (cells / 8000) ** STABILITY_EXPONENT, LU_CELL_BYTES * cells)
 
 
 def available_bytes() -> float:

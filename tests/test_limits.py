@@ -70,18 +70,45 @@ def test_estimates_grow_with_every_size():
 
 def test_the_estimates_hold_the_measured_peaks():
     # peak resident memory over the import baseline, measured on this
-    # machine (limits.py): the estimate must not fall below any of them
-    measured_stability = {2000: 111e6, 4000: 233e6, 8000: 1029e6, 16000: 3419e6}
+    # machine (limits.py, a fresh process per size, numba's cache warm):
+    # the estimate must not fall below any of them; the first solve of a
+    # fresh install compiles the numba functions: 116 MB at n = 2000
+    measured_stability = {2000: 42.5e6, 4000: 45.5e6, 8000: 51.3e6, 16000: 63.8e6}
     for cells, peak in measured_stability.items():
         need = limits.request_bytes("stability", n=cells, modes=6, check_2n=False)
         assert need >= peak, (cells, need, peak)
+    assert limits.request_bytes("stability", n=2000, modes=6, check_2n=False) >= 116e6
+    for n, peak in {2000: 44.4e6, 8000: 57.0e6}.items():  # with the 2n check
+        assert limits.request_bytes("stability", n=n, modes=6) >= peak
+    assert limits.request_bytes("stability", n=4000, modes=200, check_2n=False) >= (
+        111.6e6
+    )
+    # the modes' own part: 66.1 MB for 194 more modes at n = 4000
+    more = limits.request_bytes("stability", n=4000, modes=200, check_2n=False)
+    assert more - limits.request_bytes(
+        "stability", n=4000, check_2n=False, modes=6
+    ) >= (66.1e6)
     assert limits.request_bytes("branch", points=100_000, max_points=30) >= 73e6
+    for cells, peak in {2000: 39.2e6, 8000: 49.0e6, 16000: 62.2e6}.items():
+        need = limits.request_bytes("branch", points=201, max_points=10, cells=cells)
+        assert need >= peak, (cells, need, peak)
     measured_relax = {(20_000, 331): 222e6, (20_000, 38): 43e6, (200_000, 1): 102e6}
     for (n, frames), peak in measured_relax.items():
         assert limits.request_bytes("relax", n=n, frames=frames) >= peak
-    measured_sensitivity = {2000: 110e6, 4000: 293e6, 8000: 1126e6}
+    measured_sensitivity = {2000: 37.9e6, 8000: 45.0e6, 16000: 55.0e6}
     for cells, peak in measured_sensitivity.items():
         assert limits.request_bytes("sensitivity", n=cells, names=12) >= peak
+
+
+def test_the_estimates_are_linear_in_the_cells():
+    # the banded bordered LU is O(n): the sparse SuperLU path's estimate
+    # grew as cells^1.8 (20 GB for stability at n = 20000, measured 3.4 GB
+    # at 16000 cells); no request may cost more than 5 kB a cell past the
+    # first solve (measured 1.05-1.6 kB a cell)
+    for kind in ("stability", "sensitivity"):
+        small = limits.request_bytes(kind, n=10_000, modes=6, check_2n=False)
+        large = limits.request_bytes(kind, n=1_000_000, modes=6, check_2n=False)
+        assert (large - small) / 990_000 <= 5e3, kind
 
 
 def test_a_request_over_the_memory_available_is_refused(monkeypatch):
@@ -100,11 +127,21 @@ def test_stability_at_the_largest_n_is_refused_before_any_work():
     start = time.perf_counter()
     with pytest.raises(SettingsError, match=r"n=1000000 is too large for the 2n"):
         granpde.stability(n=1_000_000)
-    with pytest.raises(SettingsError, match=r"would need about .* of memory"):
-        granpde.stability(n=500_000, check_convergence=False)
-    with pytest.raises(SettingsError, match=r"2n=40000 for the 2n check"):
-        granpde.stability(n=20_000)  # passed 8 GB (issue 24)
+    # the banded LU's memory is linear in n (about 1 GB at n = 500000), but
+    # 50000 modes need 100001 ARPACK vectors of 1e6 entries: 0.8 TB
+    with pytest.raises(SettingsError, match=r"would need about .* TB of memory"):
+        granpde.stability(n=500_000, modes=50_000, check_convergence=False)
     assert time.perf_counter() - start < 5  # no solve (measured 0.01 s)
+
+
+def test_stability_on_a_machine_without_the_memory_is_refused(monkeypatch):
+    # n = 20000 was refused everywhere with the sparse LU's estimate (20 GB,
+    # issue 24); with the banded LU it is about 0.2 GB: refused only where
+    # that is not free, naming the 2n check's grid
+    assert limits.request_bytes("stability", n=20_000, modes=6) < 0.5e9
+    monkeypatch.setattr(limits, "available_bytes", lambda: 100e6)
+    with pytest.raises(SettingsError, match=r"2n=40000 for the 2n check.*100 MB"):
+        granpde.stability(n=20_000)
 
 
 def test_stability_modes_must_be_an_integer_not_a_bool():
@@ -117,7 +154,7 @@ def test_stability_modes_must_be_an_integer_not_a_bool():
     ("args", "words"),
     [
         (["stability", "--n", "1e6"], ["n=1000000 is too large for the 2n check"]),
-        (["stability", "--n", "5e5", "--modes", "1"], ["would need about"]),
+        (["stability", "--n", "5e5", "--modes", "5e4"], ["would need about"]),
         (["branch", "--name", "G", "--stop", "3", "--points", "5e7"], ["points="]),
         (
             ["branch", "--name", "G", "--stop", "3", "--points", "1e5"]
