@@ -212,12 +212,15 @@ SOLVE_BYTES = 150e6
 #: as cells^1.8: 1029 MB at 8000 cells, 3419 MB at 16000) and ARPACK's
 #: Krylov basis (20 vectors of 2n - 1, 8 for the 2n check's leading mode),
 #: the left eigenvectors of the pseudo-time shares and the Dataset's 6
-#: modes: measured 42.5, 45.5, 51.3 and 63.8 MB over the baseline at 2000,
-#: 4000, 8000 and 16000 cells (1.5 kB a cell over the first solve's 40 MB;
-#: the steady state and its LU alone: 37.1, 41.8 and 54.0 MB at 2000, 8000
-#: and 24000 cells, 0.7 kB a cell: the eigen-solve and the modes are the
-#: rest, about half of the growth); with the 2n check 44.4 and 57.0 MB at
-#: n = 2000 and 8000 (1.05 kB a cell of the 2n grid); 3 kB is the margin
+#: modes: measured 42.5, 45.5, 51.3, 63.8, 117.8, 215.6 and 368.0 MB over
+#: the baseline at 2000, 4000, 8000, 16000, 64000, 128000 and 256000 cells
+#: (1.2-1.5 kB a cell over the first solve's 40 MB; from 64000 cells with
+#: tol=1e-6, as the default 1e-8 stalls there); the steady state and its LU
+#: alone: 37.1, 41.8, 54.0 and 136.7 MB at 2000, 8000, 24000 and 128000
+#: cells (0.8 kB a cell: at 128000 cells 137 of the 216 MB, the eigen-solve
+#: and the 6 modes the other 79); with the 2n check 44.4, 57.0 and 172.9 MB
+#: at n = 2000, 8000 and 64000 (1.05-1.35 kB a cell of the 2n grid); 3 kB
+#: is the margin
 STABILITY_CELL_BYTES = 3_000
 #: one eigenvector entry of a stability request (modes x (2n - 1)), beyond
 #: the 6 modes of ``STABILITY_CELL_BYTES``: ARPACK's 2 modes + 1 Krylov
@@ -225,7 +228,8 @@ STABILITY_CELL_BYTES = 3_000
 #: the Dataset's four mode arrays (real and imaginary U_mode and phi_mode):
 #: measured 45.5 and 111.6 MB over the baseline at n = 4000 with 6 and 200
 #: modes (43 bytes an entry of the 194 more: at 200 modes these are 17 kB
-#: a cell, ten times the rest of the request); 64 is the margin
+#: a cell, ten times the rest of the request), 117.8 and 395.8 MB at n =
+#: 64000 with 6 and 60 (40 bytes an entry); 64 is the margin
 MODE_ENTRY_BYTES = 64
 #: one cell of a relaxation (its state, banded Jacobian and work arrays):
 #: measured 0.5 kB a cell at n = 200000 (ptc); 1 kB is the margin
@@ -242,10 +246,11 @@ POINT_VALUE_BYTES = 32
 #: one cell of a sensitivity request by all twelve parameters (the steady
 #: state and its banded bordered LU as for stability, one solve per
 #: parameter, the Dataset's dU_dp, dphi_dp and their normalised forms:
-#: 4 x 12 values a cell): measured 37.9, 45.0 and 55.0 MB over the
-#: baseline at 2000, 8000 and 16000 cells (1.2 kB a cell over the first
-#: solve's; the sparse SuperLU path took 110, 293 and 1126 MB at 2000, 4000
-#: and 8000 cells); 2.5 kB is the margin; fewer parameters are counted
+#: 4 x 12 values a cell): measured 37.9, 45.0, 55.0, 103.8 and 171.3 MB
+#: over the baseline at 2000, 8000, 16000, 64000 and 128000 cells (1.05-1.2
+#: kB a cell over the first solve's; the sparse SuperLU path took 110, 293
+#: and 1126 MB at 2000, 4000 and 8000 cells); 2.5 kB is the margin; fewer
+#: parameters are counted
 #: as twelve (the LU and the steady state do not shrink with them)
 SENSITIVITY_CELL_BYTES = 2_500
 #: one cell of a finite-volume branch (the steady state and the banded

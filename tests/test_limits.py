@@ -74,14 +74,18 @@ def test_the_estimates_hold_the_measured_peaks():
     # the estimate must not fall below any of them; the first solve of a
     # fresh install compiles the numba functions: 116 MB at n = 2000
     measured_stability = {2000: 42.5e6, 4000: 45.5e6, 8000: 51.3e6, 16000: 63.8e6}
+    measured_stability.update({64000: 117.8e6, 128000: 215.6e6, 256000: 368.0e6})
     for cells, peak in measured_stability.items():
         need = limits.request_bytes("stability", n=cells, modes=6, check_2n=False)
         assert need >= peak, (cells, need, peak)
     assert limits.request_bytes("stability", n=2000, modes=6, check_2n=False) >= 116e6
-    for n, peak in {2000: 44.4e6, 8000: 57.0e6}.items():  # with the 2n check
+    for n, peak in {2000: 44.4e6, 8000: 57.0e6, 64000: 172.9e6}.items():  # 2n check
         assert limits.request_bytes("stability", n=n, modes=6) >= peak
     assert limits.request_bytes("stability", n=4000, modes=200, check_2n=False) >= (
         111.6e6
+    )
+    assert limits.request_bytes("stability", n=64000, modes=60, check_2n=False) >= (
+        395.8e6
     )
     # the modes' own part: 66.1 MB for 194 more modes at n = 4000
     more = limits.request_bytes("stability", n=4000, modes=200, check_2n=False)
@@ -96,6 +100,7 @@ def test_the_estimates_hold_the_measured_peaks():
     for (n, frames), peak in measured_relax.items():
         assert limits.request_bytes("relax", n=n, frames=frames) >= peak
     measured_sensitivity = {2000: 37.9e6, 8000: 45.0e6, 16000: 55.0e6}
+    measured_sensitivity.update({64000: 103.8e6, 128000: 171.3e6})
     for cells, peak in measured_sensitivity.items():
         assert limits.request_bytes("sensitivity", n=cells, names=12) >= peak
 
