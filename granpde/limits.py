@@ -218,9 +218,9 @@ SOLVE_BYTES = 150e6
 #: tol=1e-6, as the default 1e-8 stalls there); the steady state and its LU
 #: alone: 37.1, 41.8, 54.0 and 136.7 MB at 2000, 8000, 24000 and 128000
 #: cells (0.8 kB a cell: at 128000 cells 137 of the 216 MB, the eigen-solve
-#: and the 6 modes the other 79); with the 2n check 44.4, 57.0 and 172.9 MB
-#: at n = 2000, 8000 and 64000 (1.05-1.35 kB a cell of the 2n grid); 3 kB
-#: is the margin
+#: and the 6 modes the other 79); with the 2n check 44.4, 57.0, 172.9 and
+#: 504.9 MB at n = 2000, 8000, 64000 and 250000 (1.0-1.35 kB a cell of the
+#: 2n grid); 3 kB is the margin
 STABILITY_CELL_BYTES = 3_000
 #: one eigenvector entry of a stability request (modes x (2n - 1)), beyond
 #: the 6 modes of ``STABILITY_CELL_BYTES``: ARPACK's 2 modes + 1 Krylov

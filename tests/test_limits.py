@@ -79,7 +79,8 @@ def test_the_estimates_hold_the_measured_peaks():
         need = limits.request_bytes("stability", n=cells, modes=6, check_2n=False)
         assert need >= peak, (cells, need, peak)
     assert limits.request_bytes("stability", n=2000, modes=6, check_2n=False) >= 116e6
-    for n, peak in {2000: 44.4e6, 8000: 57.0e6, 64000: 172.9e6}.items():  # 2n check
+    with_2n = {2000: 44.4e6, 8000: 57.0e6, 64000: 172.9e6, 250000: 504.9e6}
+    for n, peak in with_2n.items():
         assert limits.request_bytes("stability", n=n, modes=6) >= peak
     assert limits.request_bytes("stability", n=4000, modes=200, check_2n=False) >= (
         111.6e6
