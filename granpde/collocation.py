@@ -584,7 +584,7 @@ def newton(
     raise CollocationError(msg, 3 if status in (3, 4) else 4)
 
 
-def _checked(kernel):
+def checked_kernel(kernel):
     """kernel, with an ArithmeticError (numba's ZeroDivisionError on a
     singular system) raised as a CollocationError with status 2."""
 
@@ -864,7 +864,7 @@ def _joint(tt, TT, coef, wi, ph):
     return False, wi, ph
 
 
-_local_solve_checked = _checked(_local_solve)
+_local_solve_checked = checked_kernel(_local_solve)
 
 #: steps of the joint (w, phi) Newton iteration before the bracketed solve
 _JOINT_ITERATIONS = 8
@@ -1000,7 +1000,7 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
     return max(res, abs(ru))
 
 
-_reduced_step_checked = _checked(_reduced_step)
+_reduced_step_checked = checked_kernel(_reduced_step)
 
 
 @numba.njit(cache=True)

@@ -550,7 +550,7 @@ def test_a_kernel_division_by_zero_is_a_collocation_error(monkeypatch):
         C.newton(problem, z)
     assert err.value.status == 2
     monkeypatch.setattr(C, "_reduced_step", singular)
-    monkeypatch.setattr(C, "_reduced_step_checked", C._checked(singular))
+    monkeypatch.setattr(C, "_reduced_step_checked", C.checked_kernel(singular))
     with pytest.raises(C.CollocationError, match="singular") as err:
         problem.newton_step(z)
     assert err.value.status == 2
