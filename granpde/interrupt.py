@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 
@@ -72,14 +73,36 @@ def _raise_terminated(signum, frame) -> None:
         # run went on and exited 0): sent again in a millisecond (from a
         # thread: a signal sent from here would come back at once, recursing),
         # until it comes outside
-        main = threading.main_thread().ident
-        again = threading.Timer(1e-3, signal.pthread_kill, (main, signum))
-        again.daemon = True
-        again.start()
+        _send_again(signum)
         return
     if signum == signal.SIGINT:
         raise KeyboardInterrupt  # Ctrl-C, as Python's own handler raises it
     raise Terminated(signum)
+
+
+def _send_again(signum: int) -> None:
+    """The signal sent to the main thread again in a millisecond (from a
+    thread: a signal sent from the handler would come back at once,
+    recursing), until it arrives where it can be raised."""
+    main = threading.main_thread().ident
+    again = threading.Timer(1e-3, signal.pthread_kill, (main, signum))
+    again.daemon = True
+    again.start()
+
+
+def _unraisable(previous):
+    """A ``sys.unraisablehook`` that sends a stop swallowed where no frame
+    test sees it coming (a weakref callback, a C callback: Python reports
+    the ``KeyboardInterrupt`` as unraisable and goes on) again, silently;
+    anything else goes to ``previous``."""
+
+    def hook(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            _send_again(getattr(unraisable.exc_value, "signum", signal.SIGINT))
+            return
+        previous(unraisable)
+
+    return hook
 
 
 def _swallowing(frame) -> bool:
@@ -115,9 +138,12 @@ def terminate_as_interrupt() -> Iterator[None]:
     for signum in TERMINATING:
         if signal.getsignal(signum) is signal.SIG_DFL:
             previous[signum] = signal.signal(signum, _raise_terminated)
+    hook = sys.unraisablehook
+    sys.unraisablehook = _unraisable(hook)
     try:
         yield
     finally:
+        sys.unraisablehook = hook
         for signum, handler in previous.items():
             # only its own: a handler set inside it (the command's quiet end)
             # stays, else the default action would come back in between

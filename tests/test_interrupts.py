@@ -421,3 +421,31 @@ def test_stop_inside_a_finalizer_is_not_lost(sig):
         while time.monotonic() < deadline:  # stopped in here, after it
             pass
     assert len(ran) == 50  # the finalizer ran to its end
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_stop_inside_a_weakref_callback_is_not_lost(sig):
+    """SIGTERM while Python runs a weakref callback (a WeakValueDictionary's
+    ``remove``: no ``__del__`` frame to see) was printed as "Exception ignored
+    in: <function WeakValueDictionary.__init__.<locals>.remove>" and lost: a
+    SIGTERM'd ``granpde run`` exited 0 (suite run at 07:25). The unraisable
+    stop is sent again and stops the run just after."""
+    import weakref
+
+    from granpde.interrupt import Terminated, terminate_as_interrupt
+
+    class Thing:
+        pass
+
+    def callback(ref):
+        os.kill(os.getpid(), sig)
+        sum(range(1000))  # Python steps inside, after the signal
+
+    stop = Terminated if sig == signal.SIGTERM else KeyboardInterrupt
+    with terminate_as_interrupt(), pytest.raises(stop):
+        thing = Thing()
+        ref = weakref.ref(thing, callback)  # noqa: F841
+        del thing
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:  # stopped in here, after it
+            pass
