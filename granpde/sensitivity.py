@@ -39,10 +39,12 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
+import scipy.sparse.linalg as spla
 import xarray as xr
 
 from . import fv_steady as fv
 from . import model
+from .collocation import CollocationError, Mesh, Problem, make_problem, newton, solve_z
 from .deprecation import renamed_keyword
 from .discretization import coefficients
 from .fv_steady import bordered_jacobian  # noqa: F401  (its old home)
@@ -50,7 +52,8 @@ from .fv_steady import residual as bordered_residual  # noqa: F401  (its old hom
 from .grid import cell_centres, faces
 from .limits import check_request
 from .params import Params
-from .settings import RelaxSettings
+from .settings import RelaxSettings, SteadySettings
+from .steady import SteadyStateError
 from .storage import dimensionless, param_attrs
 
 __all__ = [
@@ -258,6 +261,7 @@ def sensitivity(
     *,
     n: int | None = None,
     mobility: float | None = None,
+    method: str = "finite-volume",
 ) -> xr.Dataset:
     """Derivatives of the steady profiles with respect to the parameters.
 
@@ -277,7 +281,16 @@ def sensitivity(
             :attr:`RelaxSettings.n`).
         mobility: mobility of the relaxation, overriding ``settings.mobility``
             (does not change the steady state; the rule of
-            :attr:`RelaxSettings.mobility`).
+            :attr:`RelaxSettings.mobility`). Finite-volume only.
+        method: ``"finite-volume"`` (the above) or ``"collocation"``: the
+            converged spectral-element solution of :func:`solve_steady`
+            differentiated with its exact Jacobian (one sparse LU, one solve
+            per parameter), evaluated on the same n-cell output grid, with
+            per-derivative error estimates ``dU_dp_error`` and
+            ``dphi_dp_error`` (the difference to degree + 4 on the same
+            edges). ``settings`` is then a :class:`SteadySettings` (its
+            ``tol``, ``max_nodes``, ``continuation``); ``n`` only sets the
+            output grid.
 
     Returns:
         Dataset with coordinates ``param`` (names), ``y`` (cell centres, phi) and
@@ -301,6 +314,11 @@ def sensitivity(
     if not isinstance(p, Params):
         msg = f"params must be a granpde.Params, got {type(p).__name__}"
         raise TypeError(msg)
+    if method not in METHODS:
+        msg = f"sensitivity: method={method!r} unknown; allowed: {', '.join(METHODS)}"
+        raise ValueError(msg)
+    if method == "collocation":
+        return _collocation_sensitivity(p, names, settings, n, mobility)
     settings = relax_settings(settings, "sensitivity", n=n, mobility=mobility)
     count = len(Params.names() if names is None else Params.parse_names(names))
     check_request("sensitivity", f"n={settings.n}", n=settings.n, names=count)
@@ -364,12 +382,233 @@ def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Datas
             "discretisation": "steady state of the relaxation's staggered "
             "finite-volume system (granpde.discretization), mean(phi) = N "
             "replacing the last phi row",
-            "method": "implicit function theorem with the exact Jacobian "
+            "method": "finite-volume",
+            "derivatives": "implicit function theorem with the exact Jacobian "
             "(banded LU with a bordering step); dF/dp analytic, complex step "
             "for k, S, phi_c",
             "normalisation": NORMALISATION,
             "steady_residual": s.residual,
             "wall_time": wall_time,
+        }
+    )
+    return ds
+
+
+# ----------------------------------------------------------------------------------
+# sensitivities of the collocation discretisation
+# ----------------------------------------------------------------------------------
+#: the methods of :func:`sensitivity`
+METHODS = ("finite-volume", "collocation")
+
+
+def collocation_parameter_derivatives(
+    problem: Problem, z: np.ndarray, p: Params, names: Sequence[str]
+) -> np.ndarray:
+    """dF/dp of the collocation residual (:meth:`Problem.residual`) at z, one
+    row per name (alpha per degree).
+
+    The residual's rows are tau(w, phi) - c1 - g_x R, Tyy(w, phi) - c2 + g_y R
+    at the nodes, R(-1) - 2 N, and rows free of parameters. tau is linear in
+    B31 and B32 and Tyy in Bp, Br and c = 2 M1 + M2 (the derivative is the
+    stress with that coefficient 1, the others 0); k, S and phi_c by the
+    complex step through the same :mod:`granpde.model` functions, exact to
+    round-off; gravity and N enter linearly.
+    """
+    M = problem.M
+    R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
+    c, hc = p.c_normal, _COMPLEX_STEP
+
+    def rows(dtau=None, dT=None, dgx=0.0, dgy=0.0, dN=0.0):
+        out = np.zeros(problem.size)
+        out[:M] = (0.0 if dtau is None else dtau) - dgx * R
+        out[M : 2 * M] = (0.0 if dT is None else dT) + dgy * R
+        out[2 * M] = -2.0 * dN
+        return out
+
+    gx, gy = rows(dgx=1.0), rows(dgy=1.0)
+    by_coef = {
+        "B31": lambda: rows(dtau=model.tau(w, phi, 1.0, 0.0, p.k)),
+        "B32": lambda: rows(dtau=model.tau(w, phi, 0.0, 1.0, p.k)),
+        "k": lambda: rows(
+            dtau=model.tau(w, phi, p.B31, p.B32, p.k + 1j * hc).imag / hc
+        ),
+        "Bp": lambda: rows(dT=model.Tyy(w, phi, 1.0, 0.0, 0.0, p.S, p.phi_c)),
+        "Br": lambda: rows(dT=model.Tyy(w, phi, 0.0, 1.0, 0.0, p.S, p.phi_c)),
+        "M1": lambda: 2.0 * rows(dT=model.Tyy(w, phi, 0.0, 0.0, 1.0, p.S, p.phi_c)),
+        "M2": lambda: rows(dT=model.Tyy(w, phi, 0.0, 0.0, 1.0, p.S, p.phi_c)),
+        "S": lambda: rows(
+            dT=model.Tyy(w, phi, p.Bp, p.Br, c, p.S + 1j * hc, p.phi_c).imag / hc
+        ),
+        "phi_c": lambda: rows(
+            dT=model.Tyy(w, phi, p.Bp, p.Br, c, p.S, p.phi_c + 1j * hc).imag / hc
+        ),
+        "alpha_deg": lambda: (
+            math.pi / 180 * p.G * (math.cos(p.alpha) * gx - math.sin(p.alpha) * gy)
+        ),
+        "G": lambda: math.sin(p.alpha) * gx + math.cos(p.alpha) * gy,
+        "N": lambda: rows(dN=1.0),
+    }
+    return np.array([by_coef[q]() for q in names])
+
+
+def collocation_derivatives(
+    problem: Problem, z: np.ndarray, p: Params, names: Sequence[str]
+) -> np.ndarray:
+    """dz/dp of the converged collocation unknowns z: one sparse LU of the
+    exact Jacobian (mean-volume-fraction row included), one solve per name.
+
+    Returns:
+        array (len(names), problem.size).
+    Raises:
+        SteadyStateError: the Jacobian is singular or the solve not finite.
+    """
+    J = problem.jacobian(z, p).tocsc()
+    dF = collocation_parameter_derivatives(problem, z, p, names)
+    try:
+        lu = spla.splu(J)
+        dz = -lu.solve(np.ascontiguousarray(dF.T)).T
+    except RuntimeError as err:  # splu: "Factor is exactly singular"
+        msg = f"sensitivity: the collocation Jacobian is singular ({err})"
+        raise SteadyStateError(p, msg, 2, problem.M, 0) from None
+    if not np.all(np.isfinite(dz)):
+        msg = "sensitivity: the derivatives of the collocation solution are not finite"
+        raise SteadyStateError(p, msg, 4, problem.M, 0)
+    return np.atleast_2d(dz)
+
+
+def _profile_derivatives(problem: Problem, dz: np.ndarray, y, y_face):
+    """(dU at y_face, dphi at y) of the derivative rows dz: U is linear in w."""
+    M = problem.M
+    dU_nodes = np.array([problem.velocity(row) for row in dz])
+    dphi_nodes = np.ascontiguousarray(dz[:, 2 * M : 3 * M])
+    return problem.mesh.evaluate(dU_nodes, y_face), problem.mesh.evaluate(dphi_nodes, y)
+
+
+class CollocationSensitivity(SteadySensitivity):
+    """Collocation steady state and its derivatives on the output grid of
+    :class:`SteadySensitivity` (cell centres ``y`` for phi, faces for U).
+
+    Attributes (besides those of SteadySensitivity):
+        dU_error, dphi_error: per name, the estimate of max|error| of dU/dp
+            and dphi/dp on the output grid (difference to degree + 4).
+        error_estimate: the steady solve's estimate.
+        nodes, degree: the collocation mesh.
+    """
+
+    def __init__(self, params, n, names, U, phi, dU, dphi, dU_err, dphi_err, sol):
+        self.params, self.n, self.names = params, n, tuple(names)
+        self.U, self.phi, self.dU, self.dphi = U, phi, dU, dphi
+        self.dU_error, self.dphi_error = dU_err, dphi_err
+        problem = sol.problem
+        self.z = sol.z
+        self.residual = float(np.max(np.abs(problem.residual(sol.z))))
+        self.error_estimate = float(sol.error_estimate)
+        self.nodes, self.degree = int(problem.M), int(problem.mesh.degree)
+
+
+def collocation_sensitivities(
+    params: Params,
+    names: Sequence[str] | None = None,
+    settings: SteadySettings | None = None,
+    *,
+    n: int = 256,
+) -> CollocationSensitivity:
+    """Collocation steady state (:func:`granpde.collocation.solve_z`) and its
+    parameter derivatives on the ``n``-cell output grid, each with an error
+    estimate: the same derivatives on the converged mesh's edges at degree
+    + 4 (Newton re-solved there), the difference on the output grid.
+
+    Raises:
+        SteadyStateError: no steady solution, or a singular Jacobian.
+    """
+    names = _check_names(names)
+    s = SteadySettings() if settings is None else settings
+    if s.method != "collocation":
+        s = s.replace(method="collocation")
+    try:
+        sol = solve_z(params, s)
+    except CollocationError as err:
+        raise SteadyStateError(
+            params,
+            f"sensitivity: {err} (status {err.status})",
+            err.status,
+            getattr(err, "nodes", 0),
+            getattr(err, "continuation_steps", 0),
+        ) from None
+    problem, z = sol.problem, sol.z
+    y, y_face = cell_centres(n), faces(n)
+    dU, dphi = _profile_derivatives(
+        problem, collocation_derivatives(problem, z, params, names), y, y_face
+    )
+    mesh = problem.mesh
+    fine = make_problem(params, Mesh(mesh.edges, mesh.degree + 4))
+    try:
+        zf = newton(fine, problem.transfer(z, fine), params)
+    except CollocationError as err:
+        msg = f"sensitivity: the estimate's degree + 4 solve failed: {err}"
+        raise SteadyStateError(params, msg, err.status, fine.M, 0) from None
+    dUf, dphif = _profile_derivatives(
+        fine, collocation_derivatives(fine, zf, params, names), y, y_face
+    )
+    U, phi = problem.profiles(z, y_face)[0], problem.profiles(z, y)[1]
+    U[0] = U[-1] = 0.0
+    dU[:, 0] = dU[:, -1] = 0.0
+    return CollocationSensitivity(
+        params,
+        n,
+        names,
+        U,
+        phi,
+        dU,
+        dphi,
+        np.max(np.abs(dU - dUf), axis=1),
+        np.max(np.abs(dphi - dphif), axis=1),
+        sol,
+    )
+
+
+def _collocation_sensitivity(p, names, settings, n, mobility) -> xr.Dataset:
+    """:func:`sensitivity` with ``method="collocation"``."""
+    if mobility is not None:
+        msg = (
+            f"sensitivity: mobility={mobility!r} does not apply to "
+            'method="collocation" (it only scales the relaxation)'
+        )
+        raise ValueError(msg)
+    if settings is not None and not isinstance(settings, SteadySettings):
+        msg = 'sensitivity: with method="collocation" settings must be a '
+        raise TypeError(msg + f"granpde.SteadySettings, got {type(settings).__name__}")
+    if n is None:
+        n = RelaxSettings().n
+    else:
+        n = RelaxSettings.check_field("n", n, "sensitivity")
+    count = len(_check_names(names))
+    check_request("sensitivity", f"n={n}", n=n, names=count)
+    start = time.perf_counter()
+    s = collocation_sensitivities(p, names, settings, n=n)
+    ds = make_sensitivity_dataset(s, time.perf_counter() - start)
+    per = "per unit of the parameter (alpha_deg: per degree)"
+    for var, err in (("dU_dp", s.dU_error), ("dphi_dp", s.dphi_error)):
+        attrs = dimensionless(
+            f"estimated max|error| of {var.replace('_', '/', 1)} on the output "
+            f"grid, {per}"
+        )
+        attrs["comment"] = (
+            "difference to the same derivatives at degree + 4 on the "
+            "converged mesh's edges"
+        )
+        ds[f"{var}_error"] = ("param", err, attrs)
+    ds.attrs.update(
+        {
+            "discretisation": "spectral-element collocation of the steady "
+            "problem (granpde.collocation), evaluated on the n-cell output grid",
+            "method": "collocation",
+            "derivatives": "implicit function theorem with the exact Jacobian "
+            "of the collocation residual (sparse LU, mean(phi) = N row "
+            "included); dF/dp analytic, complex step for k, S, phi_c",
+            "steady_error_estimate": s.error_estimate,
+            "nodes": s.nodes,
+            "degree": s.degree,
         }
     )
     return ds
