@@ -641,14 +641,17 @@ def _sensitivity(args, outputs) -> int:
     from .storage import netcdf_bytes
 
     p = _params(args)
-    ds = sensitivity(p, args.names, n=args.n)
+    ds = sensitivity(p, args.names, n=args.n, method=args.method)
     outputs.write_bytes("sensitivity.nc", netcdf_bytes(ds))
     outputs.write_with("sensitivity.png", lambda path: plot_sensitivity(ds, path))
     nc, png = outputs.commit()
     peak = np.abs(ds["dU_dp_normalised"]).max("y_face").values
     peak_phi = np.abs(ds["dphi_dp_normalised"]).max("y").values
     n = ds.sizes["y"]
-    print(f"sensitivity at n = {n} ({ds.attrs['wall_time'] * 1e3:.0f} ms)")
+    print(
+        f"sensitivity ({ds.attrs['method']}) at n = {n} "
+        f"({ds.attrs['wall_time'] * 1e3:.0f} ms)"
+    )
     print("  parameter   max|norm. dU|  max|norm. dphi|")
     for q, a, b in zip(ds["param"].values, peak, peak_phi, strict=True):
         print(f"  {q:10s}  {a:12.4g}  {b:14.4g}")
@@ -740,6 +743,14 @@ def _add_calibration_parsers(sub) -> None:
         help="comma-separated parameters (default: all twelve), e.g. B31,Br",
     )
     _add_n_option(se)
+    se.add_argument(
+        "--method",
+        choices=("finite-volume", "collocation"),
+        default="finite-volume",
+        help="the discretisation differentiated: the relaxation's n cells, or "
+        "the spectral-element collocation (evaluated on the n-cell grid, with "
+        "per-derivative error estimates)",
+    )
     se.add_argument("--out", default="runs/out/sensitivity", help="output folder")
     se.add_argument("--overwrite", action="store_true", help="replace outputs")
     se.set_defaults(func=_cmd_sensitivity)

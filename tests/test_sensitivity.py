@@ -233,3 +233,204 @@ def test_derivatives_are_the_dense_solve_of_the_implicit_function_theorem(sens64
     np.testing.assert_allclose(
         sens64.dU[:, 1:-1], dz[:, 1::2], rtol=0, atol=1e-10 * np.abs(dz).max()
     )
+
+
+# -- method="collocation" -----------------------------------------------------------
+#: the dilute case of issue 27 (phi far below phi_c, h(phi) ~ e^-10): the
+#: finite-volume dU/dBr, dU/dphi_c, dU/dS are 13-16 % off at n = 256
+DILUTE = Params(
+    B31=0.6278410217102313,
+    B32=1.3162833972001182,
+    k=0.6502363581160673,
+    M1=2.312863501565504,
+    M2=2.167400592217777,
+    Bp=-2.806329859318001,
+    Br=-0.8561894833252578,
+    phi_c=0.5786491924604016,
+    S=78.29998945423054,
+    alpha_deg=63.376160353371105,
+    G=9.753498724963956,
+    N=0.07432102528065418,
+)
+FIG5 = Params(alpha_deg=80, M2=94)
+
+
+@pytest.fixture(scope="module")
+def colloc_base():
+    from granpde.collocation import solve_z
+
+    sol = solve_z(Params())
+    return sol.problem, sol.z
+
+
+def test_collocation_jacobian_is_the_problems(colloc_base):
+    from granpde.sensitivity import collocation_jacobian
+
+    problem, z = colloc_base
+    A = collocation_jacobian(problem, z, Params())
+    B = problem.jacobian(z)
+    # the same nonzeros, assembled without the dense blocks: identical
+    assert A.shape == B.shape and abs(A - B).max() == 0.0
+
+
+def test_collocation_parameter_derivatives_match_differences_of_the_residual(
+    colloc_base,
+):
+    from granpde.sensitivity import collocation_parameter_derivatives
+
+    problem, z = colloc_base
+    p = Params()
+    dF = collocation_parameter_derivatives(problem, z, p, ALL)
+    for i, name in enumerate(ALL):
+        h = _step(p, name, 1e-6)
+        up = problem.residual(z, p.replace(**{name: getattr(p, name) + h}))
+        down = problem.residual(z, p.replace(**{name: getattr(p, name) - h}))
+        fd = (up - down) / (2 * h)
+        # central differences: O(h^2) truncation plus round-off 1e-16 |F| / h;
+        # measured max differences 3e-9 of max|dF/dp| (S, through h(phi))
+        scale = np.max(np.abs(fd))
+        np.testing.assert_allclose(dF[i], fd, rtol=0, atol=1e-6 * scale, err_msg=name)
+
+
+#: relative steps of the reference differences: the tiny dilute derivatives
+#: (max|dU/dBr| = 8.6e-9, max|dU/dS| = 1e-9 against max|U| = 0.45) need steps
+#: up to 1e-2 to rise above the steady solves' noise, dU/dphi_c (in the
+#: compaction front) steps below 3e-4 to keep the truncation small
+_LADDER = tuple(3e-4 * 2**k for k in range(-3, 8))
+
+
+def _resolvable_reference(p, names, y):
+    """solve_steady differences (tol 1e-12, the 4-point stencil) on the
+    ladder of steps; per derivative the two neighbouring steps that agree
+    best. It is resolvable where they agree to 5e-5 of their maximum (half
+    the tolerance of the comparison), and then both are returned."""
+    refs = [_steady_differences(p, names, y, rel) for rel in _LADDER]
+    out = {}
+    for name in names:
+        for k, var in enumerate(("U", "phi")):
+            pairs = [
+                (a[name][k], b[name][k])
+                for a, b in zip(refs[:-1], refs[1:], strict=True)
+            ]
+            gaps = [np.max(np.abs(a - b)) / np.max(np.abs(a)) for a, b in pairs]
+            best = int(np.argmin(gaps))
+            if gaps[best] < 5e-5:
+                out[name, var] = pairs[best]
+    return out
+
+
+def _check_against_steady_differences(p, names, n=256):
+    ds = granpde.sensitivity(p, names, n=n, method="collocation")
+    yf, yc = ds["y_face"].values, ds["y"].values
+    y = np.unique(np.concatenate([yf, yc]))
+    ref = _resolvable_reference(p, names, y)
+    checked = []
+    for (name, var), pair in ref.items():
+        grid = yf if var == "U" else yc
+        value = ds[f"d{var}_dp"].sel(param=name).values
+        for r in pair:
+            exact = r[np.searchsorted(y, grid)]
+            err = np.max(np.abs(value - exact)) / np.max(np.abs(exact))
+            assert err < 1e-4, (name, var, err)
+        checked.append((name, var))
+    return checked
+
+
+@pytest.mark.parametrize(
+    ("p", "names"),
+    [
+        (Params(), ("B31", "Br", "N")),
+        (FIG5, ("M2", "alpha_deg")),
+        (DILUTE, ("Br", "phi_c", "S")),
+    ],
+    ids=["base", "fig5", "dilute"],
+)
+def test_collocation_agrees_with_differences_of_solve_steady(p, names):
+    """Measured (2026-12-22): relative differences 1e-10 to 2e-7 where the
+    reference resolves the derivative; dilute dU/dBr, dU/dphi_c, dU/dS
+    5e-9 to 3e-7 (finite volume at n = 256: 13-16 %)."""
+    checked = _check_against_steady_differences(p, names)
+    # the issue's derivatives of U are resolvable and checked
+    assert {(q, "U") for q in names} <= set(checked), checked
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("p", [Params(), FIG5, DILUTE], ids=["base", "fig5", "dilute"])
+def test_collocation_agrees_with_differences_of_solve_steady_everywhere(p):
+    checked = _check_against_steady_differences(p, ALL)
+    assert len({q for q, _ in checked}) >= 10, checked
+
+
+def _refined_derivatives(p, names, n):
+    """An independent reference: the converged mesh's elements halved at
+    degree + 8, Newton re-solved there, the same implicit-function solve."""
+    from granpde.collocation import Mesh, make_problem, newton, solve_z
+    from granpde.grid import cell_centres, faces
+    from granpde.sensitivity import _profile_derivatives, collocation_derivatives
+
+    sol = solve_z(p)
+    mesh = sol.problem.mesh
+    mids = 0.5 * (mesh.edges[:-1] + mesh.edges[1:])
+    edges = np.sort(np.concatenate([mesh.edges, mids]))
+    fine = make_problem(p, Mesh(edges, mesh.degree + 8))
+    zf = newton(fine, sol.problem.transfer(sol.z, fine), p)
+    dz = collocation_derivatives(fine, zf, p, names)
+    return _profile_derivatives(fine, dz, cell_centres(n), faces(n))
+
+
+@pytest.mark.parametrize("p", [Params(), FIG5, DILUTE], ids=["base", "fig5", "dilute"])
+def test_collocation_error_estimate_against_the_true_error(p):
+    """The estimate (difference to degree + 4) against the error measured
+    on a refined mesh (elements halved, degree + 8). Measured (2026-12-22):
+    estimate / true error 0.98-1.2 where the true error is above 1e-13 of
+    the derivative's maximum, below that both are round-off."""
+    ds = granpde.sensitivity(p, method="collocation", n=64)
+    dU, dphi = _refined_derivatives(p, ALL, 64)
+    for var, ref in (("U", dU), ("phi", dphi)):
+        value = ds[f"d{var}_dp"].values
+        est = ds[f"d{var}_dp_error"].values
+        for i, name in enumerate(ALL):
+            true = np.max(np.abs(value[i] - ref[i]))
+            floor = 1e-13 * np.max(np.abs(ref[i]))
+            if true < floor:
+                assert est[i] < 1e3 * floor, (name, var, est[i], true)
+                continue
+            assert 0.5 * true <= est[i] <= 100 * true, (name, var, est[i], true)
+
+
+def test_collocation_dataset_has_the_finite_volume_layout(tmp_path):
+    from granpde.storage import netcdf_bytes
+
+    fv = granpde.sensitivity(Params(), "B31,alpha_deg", n=32)
+    ds = granpde.sensitivity(Params(), "B31,alpha_deg", n=32, method="collocation")
+    assert set(fv.data_vars) | {"dU_dp_error", "dphi_dp_error"} == set(ds.data_vars)
+    for name in fv.variables:
+        assert ds[name].dims == fv[name].dims, name
+    xr.testing.assert_equal(ds["y_face"], fv["y_face"])
+    assert fv.attrs["method"] == "finite-volume"
+    assert ds.attrs["method"] == "collocation" and ds.attrs["n"] == 32
+    assert ds["U"].values[0] == ds["U"].values[-1] == 0.0
+    # the finite-volume answer is second order: 1e-3 apart at n = 32
+    np.testing.assert_allclose(ds["dU_dp"], fv["dU_dp"], rtol=0, atol=2e-2)
+    path = tmp_path / "s.nc"
+    path.write_bytes(netcdf_bytes(ds))
+    assert_cf_clean(path)
+
+
+def test_collocation_options_that_do_not_apply_are_refused():
+    with pytest.raises(ValueError, match="mobility"):
+        granpde.sensitivity(Params(), "B31", method="collocation", mobility=2.0)
+    with pytest.raises(TypeError, match="SteadySettings"):
+        granpde.sensitivity(Params(), "B31", RelaxSettings(), method="collocation")
+    with pytest.raises(ValueError, match="method='spectral'"):
+        granpde.sensitivity(Params(), "B31", method="spectral")
+    with pytest.raises(ValueError, match="n="):
+        granpde.sensitivity(Params(), "B31", n=2, method="collocation")
+
+
+def test_cli_collocation_method(tmp_path, capsys):
+    out = tmp_path / "c"
+    argv = ["sensitivity", "--names", "B31", "--n", "32", "--method", "collocation"]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert "(collocation)" in capsys.readouterr().out
+    assert xr.load_dataset(out / "sensitivity.nc").attrs["method"] == "collocation"
