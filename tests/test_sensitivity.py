@@ -346,9 +346,13 @@ def _check_against_steady_differences(p, names, n=256):
     ids=["base", "fig5", "dilute"],
 )
 def test_collocation_agrees_with_differences_of_solve_steady(p, names):
-    """Measured (2026-12-22): relative differences 1e-10 to 2e-7 where the
-    reference resolves the derivative; dilute dU/dBr, dU/dphi_c, dU/dS
-    5e-9 to 3e-7 (finite volume at n = 256: 13-16 %)."""
+    """Measured (numpy 2.4.6, scipy 1.17.1, 2026-12-22; max|error| / max|ref|
+    on the n = 256 grid): base case at most 6.5e-10 in U and 6.3e-8 in phi,
+    Fig. 5 3.0e-10 and 5.2e-9, dilute dU/dBr, dU/dphi_c, dU/dS 5.5e-6,
+    5.3e-6, 2.2e-6 (finite volume at n = 256: 16 %, 16 %, 13 %) and their
+    dphi 1.2e-5 at most (absolute ~1e-13: phi's round-off). The reference's
+    two best steps agree to 5.2e-6 at worst: the margin to 1e-4 is 8x over
+    the worst measured value."""
     checked = _check_against_steady_differences(p, names)
     # the issue's derivatives of U are resolvable and checked
     assert {(q, "U") for q in names} <= set(checked), checked
@@ -382,8 +386,9 @@ def _refined_derivatives(p, names, n):
 def test_collocation_error_estimate_against_the_true_error(p):
     """The estimate (difference to degree + 4) against the error measured
     on a refined mesh (elements halved, degree + 8). Measured (2026-12-22):
-    estimate / true error 0.98-1.2 where the true error is above 1e-13 of
-    the derivative's maximum, below that both are round-off."""
+    estimate / true error 0.97-1.17 on all 24 derivatives of each case (the
+    true error is above 1e-13 of the derivative's maximum on all of them);
+    the bounds 0.5 and 100 are those issue 27 asks of the steady estimate."""
     ds = granpde.sensitivity(p, method="collocation", n=64)
     dU, dphi = _refined_derivatives(p, ALL, 64)
     for var, ref in (("U", dU), ("phi", dphi)):
