@@ -30,6 +30,14 @@ Coefficient derivatives map to :class:`~granpde.params.Params` by the chain rule
 d/dM1 = 2 d/dc, d/dM2 = d/dc, d/dalpha_deg = (pi/180)(G cos(alpha) d/dg_x -
 G sin(alpha) d/dg_y), d/dG = sin(alpha) d/dg_x + cos(alpha) d/dg_y, and N enters
 only through the constraint.
+
+``method="collocation"`` (:func:`collocation_sensitivities`) differentiates the
+converged spectral-element collocation solution of :func:`granpde.solve_steady`
+instead: the same theorem with the exact sparse Jacobian of the collocation
+residual (its rows include R(-1) = 2 N, the mean-volume-fraction constraint),
+one sparse LU and one solve per parameter, dF/dp formed the same way; the
+derivatives are evaluated on the finite-volume output grid, each with an error
+estimate, the difference to the same computation at degree + 4.
 """
 
 from __future__ import annotations
@@ -60,6 +68,8 @@ from .storage import dimensionless, param_attrs
 __all__ = [
     "sensitivity",
     "SteadySensitivity",
+    "CollocationSensitivity",
+    "collocation_sensitivities",
     "steady_sensitivities",
     "steady_state",
     "NORMALISATION",
@@ -310,6 +320,8 @@ def sensitivity(
         FiniteVolumeSteadyError: no steady state (Newton's method failed;
             a NumericalError).
         RelaxationError: the relaxation to the steady state failed.
+        SteadyStateError: ``method="collocation"``: no collocation solution
+            or a singular Jacobian (a NumericalError).
     """
     p = Params() if params is None else params
     if not isinstance(p, Params):

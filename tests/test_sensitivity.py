@@ -439,3 +439,22 @@ def test_cli_collocation_method(tmp_path, capsys):
     assert main([*argv, "--out", str(out)]) == 0
     assert "(collocation)" in capsys.readouterr().out
     assert xr.load_dataset(out / "sensitivity.nc").attrs["method"] == "collocation"
+
+
+def test_collocation_failure_is_a_steady_state_error(monkeypatch):
+    # a failed collocation solve is reported as such (status, no Dataset)
+    import importlib
+
+    from granpde.collocation import CollocationError
+
+    S = importlib.import_module("granpde.sensitivity")
+
+    def fail(*args, **kwargs):
+        err = CollocationError("Newton did not converge", 3)
+        err.nodes, err.continuation_steps = 181, 0
+        raise err
+
+    monkeypatch.setattr(S, "solve_z", fail)
+    with pytest.raises(granpde.SteadyStateError, match="Newton did not converge") as e:
+        granpde.sensitivity(Params(), "B31", method="collocation")
+    assert e.value.status == 3 and e.value.nodes == 181
