@@ -350,9 +350,11 @@ def test_collocation_agrees_with_differences_of_solve_steady(p, names):
     on the n = 256 grid): base case at most 6.5e-10 in U and 6.3e-8 in phi,
     Fig. 5 3.0e-10 and 5.2e-9, dilute dU/dBr, dU/dphi_c, dU/dS 5.5e-6,
     5.3e-6, 2.2e-6 (finite volume at n = 256: 16 %, 16 %, 13 %) and their
-    dphi 1.2e-5 at most (absolute ~1e-13: phi's round-off). The reference's
-    two best steps agree to 5.2e-6 at worst: the margin to 1e-4 is 8x over
-    the worst measured value."""
+    dphi 1.2e-5 at most: tiny derivatives (max|dU/dBr| = 8.6e-9), whose
+    absolute errors are those of the tol = 1e-10 solve and equal to their
+    estimates (dphi/dBr 9e-12 against 8.8e-12). The reference's two best
+    steps agree to 5.2e-6 at worst: the margin to 1e-4 is 8x over the worst
+    measured value."""
     checked = _check_against_steady_differences(p, names)
     # the issue's derivatives of U are resolvable and checked
     assert {(q, "U") for q in names} <= set(checked), checked
