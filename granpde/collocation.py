@@ -1523,23 +1523,52 @@ def _continued(
         return None
     problem, z = _direct(easy, stats, degree)
     s, step = 0.0, 0.25
+    # (s, min phi, max phi) where the path's last solution has phi outside
+    # [0, 1], else None
+    outside = None
     while s < 1.0:
         s_try = min(1.0, s + step)
         trial = interpolate_params(easy, params, s_try)
         stats["continuation"] = stats.get("continuation", 0) + 1
         if stats["continuation"] > max_steps:
-            return None
+            return _gave_up(outside)
         try:
             new = make_problem(trial, problem.mesh)
             zt = newton(new, z.copy(), trial, stats=stats)
             new, zt = _adapted(new, zt, trial, degree, stats)
         except CollocationError:
             step /= 2
+            # a step clipped at the target fails again (Newton is
+            # deterministic): halve until the trial point moves
+            while s + step >= 1.0 and step >= min_step:
+                step /= 2
             if step < min_step:
-                return None
+                return _gave_up(outside)
             continue
         problem, z, s, step = new, zt, s_try, min(2 * step, 1.0)
+        phi = new.split(zt)[2]
+        lo, hi = float(np.min(phi)), float(np.max(phi))
+        outside = (s, lo, hi) if lo < 0.0 or hi > 1.0 else None
     return problem, z
+
+
+def _gave_up(outside: tuple[float, float, float] | None) -> None:
+    """The end of a continuation that did not reach its target: None (the
+    last resort is tried next), or, where phi had left [0, 1] on the way,
+    the early stop (status 5): the path has left the model's physical range,
+    and solve_bvp's last resort, which costs up to its budget, finds at best
+    the same unphysical branch (stress: S = 3000, 2M1 + M2 = 30, alpha = 45,
+    G = 10, N = 0.4, Br = -0.1, k = 1000 found max phi = 5.6 after 13.8 s in
+    it)."""
+    if outside is None:
+        return None
+    s, lo, hi = outside
+    msg = (
+        f"phi leaves [0, 1] along the continuation (phi from {lo:.3g} to "
+        f"{hi:.3g} at s = {s:.3g} of the path from the easy parameters), "
+        "which then stopped: no physical solution on this path"
+    )
+    raise CollocationError(msg, 5)
 
 
 def solve_z(
@@ -1576,7 +1605,7 @@ def solve_z(
         (it is then the estimate of the best level).
 
     Raises:
-        CollocationError: with ``status`` 1 (node limit), 2, 3 or 4 (see
+        CollocationError: with ``status`` 1 (node limit), 2, 3, 4 or 5 (see
             :class:`granpde.steady.SteadyStateError`), ``nodes`` and
             ``continuation_steps`` attributes.
         SettingsError: a bad setting; TypeError: ``settings`` of another type.
@@ -1634,6 +1663,11 @@ def _start(params, s: SteadySettings, stats, degree, initial, first_guess):
         try:
             out = _continued(params, stats, degree)
         except CollocationError as err:
+            if err.status == 5:
+                # the early stop: no last resort (see _gave_up)
+                err.nodes = 0
+                err.continuation_steps = stats.get("continuation", 0)
+                raise
             out, failure = None, err
         if out is not None:
             return out

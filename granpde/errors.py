@@ -43,7 +43,8 @@ __all__ = [
 #: a result with phi in [0, 1]
 CONVERGED = "converged"
 #: a converged result with phi outside [0, 1]: the model's answer, outside its
-#: physical range
+#: physical range; or a steady solve stopped early because phi left [0, 1]
+#: along its continuation (SteadyStateError status 5)
 PHI_OUTSIDE = "phi leaves [0, 1]"
 #: the steady solver's mesh would need more than ``max_nodes``
 NODE_LIMIT = "node limit"

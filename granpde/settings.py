@@ -440,6 +440,12 @@ class _SettingsBase:
         return out
 
 
+#: default of SteadySettings.fallback_time, seconds: above the slowest last
+#: resort that converges in the stress sample (S = 1000, 2M1 + M2 = 30,
+#: alpha = 80, G = 10, N = 0.05, Br = -10, k = 1000), measured at 14.5 s quiet
+#: and 49.5 s with both cores loaded
+FALLBACK_TIME = 120.0
+
 #: the steady methods: spectral-element collocation (the default) and scipy's
 #: solve_bvp (the second opinion)
 STEADY_METHODS = ("collocation", "bvp")
@@ -485,6 +491,13 @@ class SteadySettings(_SettingsBase):
     continuation: bool = _spec(
         True, _FLAG, "if a direct solve fails, continue from easier parameters"
     )
+    fallback_time: float = _spec(
+        FALLBACK_TIME,
+        _Rule(float, "positive seconds (inf: no budget)", lambda v: v > 0),
+        "wall-time budget in seconds of collocation's last resort, the solve_bvp "
+        "first guess tried after the cold solve and the continuation failed "
+        "(method collocation; docs/steady.md)",
+    )
 
     #: the method-dependent default of tol (None given means this)
     TOL: ClassVar[dict[str, float]] = {"collocation": 1e-10, "bvp": 1e-7}
@@ -493,6 +506,12 @@ class SteadySettings(_SettingsBase):
         super().__post_init__()
         if self.tol is None:
             object.__setattr__(self, "tol", self.TOL[self.method])
+        if self.method == "bvp" and self.fallback_time != FALLBACK_TIME:
+            msg = (
+                f"fallback_time={self.fallback_time:g} does not apply to "
+                "method='bvp' (it budgets collocation's solve_bvp first guess)"
+            )
+            warnings.warn(msg, IgnoredOptionWarning, stacklevel=3)
 
     def _not_carried(self, values: dict[str, Any]) -> list[str]:
         """A tol that is the old method's default follows the method (decided

@@ -19,6 +19,9 @@ reached by continuation from easier parameters, transparently to the caller.
 
 from __future__ import annotations
 
+import contextvars
+import functools
+import math
 import time
 import warnings
 from collections.abc import Sequence
@@ -39,7 +42,7 @@ from .collocation import (
     newton,
     solve_z,
 )
-from .errors import NO_STEADY_SOLUTION, NODE_LIMIT, NumericalError
+from .errors import NO_STEADY_SOLUTION, NODE_LIMIT, PHI_OUTSIDE, NumericalError
 from .homotopy import easy_params, interpolate_params
 from .params import Params, caller_stacklevel, check_physical
 from .settings import SteadySettings
@@ -73,13 +76,32 @@ STATUS_NODE_LIMIT = 1  # the mesh would need more than max_nodes
 STATUS_SINGULAR = 2  # singular Jacobian in the Newton iteration
 STATUS_BC = 3  # the boundary conditions could not be met to tolerance
 STATUS_NONFINITE = 4  # the iterate became non-finite (granpde's own code)
+#: the continuation failed after phi had left [0, 1] along it (collocation)
+STATUS_UNPHYSICAL = 5
 #: the outcome (:data:`granpde.errors.OUTCOMES`) of each status code
 STATUS_OUTCOMES = {
     STATUS_NODE_LIMIT: NODE_LIMIT,
     STATUS_SINGULAR: NO_STEADY_SOLUTION,
     STATUS_BC: NO_STEADY_SOLUTION,
     STATUS_NONFINITE: NO_STEADY_SOLUTION,
+    STATUS_UNPHYSICAL: PHI_OUTSIDE,
 }
+
+#: perf_counter time at which a solve_bvp run of the last resort is stopped
+#: (None: no budget); read by the right-hand side, which solve_bvp calls often
+_DEADLINE: contextvars.ContextVar[float | None] = contextvars.ContextVar(
+    "_DEADLINE", default=None
+)
+
+
+class _OutOfTime(Exception):
+    """The budget of the last resort (SteadySettings.fallback_time) ran out."""
+
+
+def _check_deadline() -> None:
+    deadline = _DEADLINE.get()
+    if deadline is not None and time.perf_counter() > deadline:
+        raise _OutOfTime
 
 
 class SteadyStateError(NumericalError):
@@ -89,12 +111,15 @@ class SteadyStateError(NumericalError):
         params: the parameters of the failed solve.
         reason: scipy's message or the continuation's failure.
         status: why, as a code: 1 node limit, 2 singular Jacobian, 3 boundary
-            conditions not met (scipy's ``BVPResult.status``), 4 non-finite
-            iterate.
+            conditions not met (scipy's ``BVPResult.status``; also the
+            collocation's last resort out of its ``fallback_time``), 4
+            non-finite iterate, 5 the continuation stopped after phi had left
+            [0, 1] along it (collocation's early stop).
         nodes: mesh size of the last attempt.
         continuation_steps: solves of the continuation (0 if none was tried).
         outcome: the status as an outcome (:data:`STATUS_OUTCOMES`):
-            ``"node limit"`` or ``"no steady solution"``.
+            ``"node limit"``, ``"no steady solution"`` or (status 5)
+            ``"phi leaves [0, 1]"``.
     """
 
     def __init__(
@@ -234,6 +259,7 @@ def make_first_order_system(p: Params, scale: float = 1.0):
     scale = float(scale)
 
     def fun(y, z):
+        _check_deadline()
         f = np.empty_like(z)
         _scaled_system(z, coef, scale, f, _NO_JAC, False)
         return f
@@ -348,6 +374,10 @@ def _continue(p, tol, max_nodes, min_step=1 / 64, max_steps=24):
             s, sol, step = s_try, new, min(2 * step, 1.0)
         else:
             step /= 2
+            # a step clipped at the target fails again (solve_bvp is
+            # deterministic): halve until the trial point moves
+            while s + step >= 1.0 and step >= min_step:
+                step /= 2
             if step < min_step:
                 return None, steps
     return sol, steps
@@ -502,43 +532,66 @@ MESH_ATTRS = ("element_edges", "degree")
 _BVP_GUESS_TOLS = (1e-4, 1e-6)
 
 
-def _bvp_first_guess(params: Params, stats, degree: int, max_nodes: int):
-    """A first guess from ``method="bvp"`` at a loose tolerance, then the mesh
-    fitted to it. Exponentially dilute layers (G = 10 with small N) defeat the
-    damped Newton iteration from the uniform start; solve_bvp's continuation
-    and re-meshing reach them, and its coarse answer is well inside Newton's
-    region of convergence. Where it is not (a packed front beside a dilute
-    layer: S = 1000, 2M1 + M2 = 100, alpha = 90, G = 10, N = 0.4, Br = -1000,
-    k = 1000 needs 1e-6), a tighter answer is tried."""
+def _bvp_first_guess(
+    params: Params, stats, degree: int, max_nodes: int, *, budget: float = math.inf
+):
+    """A first guess from ``method="bvp"`` at a loose tolerance, then the mesh fitted to
+    it, within ``budget`` seconds (``SteadySettings.fallback_time``: a
+    CollocationError with status 3 when it runs out). Exponentially dilute layers (G
+    = 10 with small N) defeat the damped Newton iteration from the uniform start;
+    solve_bvp's continuation and re-meshing reach them, and its coarse answer is
+    well inside Newton's region of convergence. Where it is not (a packed front
+    beside a dilute layer: S = 1000, 2M1 + M2 = 100, alpha = 90, G = 10, N = 0.4, Br
+    = -1000, k = 1000 needs 1e-6), a tighter answer is tried."""
     failure, ds = None, None
-    for tol in _BVP_GUESS_TOLS:
-        try:
-            # the tighter answer refines the looser one (no second continuation)
-            ds = solve_steady(
-                params,
-                SteadySettings(method="bvp", tol=tol, max_nodes=max_nodes),
-                initial=ds,
-            )
-        except SteadyStateError as err:
-            msg = f"no first guess: solve_bvp failed too ({err.reason})"
-            raise CollocationError(msg, err.status) from None
-        stats["bvp_guess"] = stats.get("bvp_guess", 0) + 1
-        # elements of about `degree` of solve_bvp's nodes: its mesh
-        # equidistributes the curvature, which resolves the dilute layers the
-        # features miss
-        y = ds["y"].values
-        step = max(1, degree // 2)
-        edges = np.unique(np.concatenate([y[::step], [1.0]]))
-        old, zo = collocation_start(ds, Mesh(edges, degree))
-        problem = make_problem(params, old.mesh)
-        try:
-            z = newton(problem, zo, params, stats=stats)
-        except CollocationError as err:
-            failure = err
-            continue
-        stats["levels"] = stats.get("levels", 0) + 1
-        return problem, z
+    token = _DEADLINE.set(time.perf_counter() + budget if budget < math.inf else None)
+    try:
+        for tol in _BVP_GUESS_TOLS:
+            try:
+                # the tighter answer refines the looser one (no second
+                # continuation)
+                ds = solve_steady(
+                    params,
+                    SteadySettings(method="bvp", tol=tol, max_nodes=max_nodes),
+                    initial=ds,
+                )
+            except SteadyStateError as err:
+                msg = f"no first guess: solve_bvp failed too ({err.reason})"
+                raise CollocationError(msg, err.status) from None
+            except _OutOfTime:
+                msg = (
+                    f"no first guess: solve_bvp stopped at the budget "
+                    f"fallback_time={budget:g} s"
+                )
+                raise CollocationError(msg, STATUS_BC) from None
+            out = _collocation_from_bvp(params, stats, degree, ds)
+            if isinstance(out, CollocationError):
+                failure = out
+                continue
+            return out
+    finally:
+        _DEADLINE.reset(token)
     raise failure
+
+
+def _collocation_from_bvp(params: Params, stats, degree: int, ds):
+    """(problem, z) by Newton from a solve_bvp result on the mesh fitted to
+    it, or the CollocationError of that Newton iteration."""
+    stats["bvp_guess"] = stats.get("bvp_guess", 0) + 1
+    # elements of about `degree` of solve_bvp's nodes: its mesh
+    # equidistributes the curvature, which resolves the dilute layers the
+    # features miss
+    y = ds["y"].values
+    step = max(1, degree // 2)
+    edges = np.unique(np.concatenate([y[::step], [1.0]]))
+    old, zo = collocation_start(ds, Mesh(edges, degree))
+    problem = make_problem(params, old.mesh)
+    try:
+        z = newton(problem, zo, params, stats=stats)
+    except CollocationError as err:
+        return err
+    stats["levels"] = stats.get("levels", 0) + 1
+    return problem, z
 
 
 def collocation_start(ds, mesh: Mesh | None = None) -> tuple[Problem, np.ndarray]:
@@ -587,7 +640,8 @@ def _solve_collocation(p: Params, s: SteadySettings, y, initial) -> xr.Dataset:
             msg = f"initial must be a solve_steady Dataset: {err}"
             raise ValueError(msg) from err
     try:
-        sol = solve_z(p, s, initial=warm, first_guess=_bvp_first_guess)
+        last_resort = functools.partial(_bvp_first_guess, budget=s.fallback_time)
+        sol = solve_z(p, s, initial=warm, first_guess=last_resort)
     except CollocationError as err:
         reason = f"{err} (status {err.status}, {err.nodes} nodes"
         if err.continuation_steps:
