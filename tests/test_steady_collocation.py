@@ -9,7 +9,7 @@ import pytest
 
 from granpde import Params, SteadySettings, solve_steady
 from granpde import collocation as C
-from granpde.params import PhysicalRangeWarning
+from granpde.params import C_NORMAL, PhysicalRangeWarning
 from granpde.settings import SettingsError
 from granpde.steady import SteadyInterpolant, SteadyStateError, ToleranceWarning
 from granpde.stress import case_params
@@ -257,3 +257,95 @@ def test_roundoff_estimate_is_negligible_where_newton_converges():
     catalogue's estimates beyond their fourth digit."""
     sol = C.solve_z(Params())
     assert C.roundoff_estimate(sol.problem, sol.z, Params()) < 1e-14
+
+
+# ----------------------------------------------------------------------------------
+# issue 28: failure that costs no more than success
+# ----------------------------------------------------------------------------------
+#: the stress corner whose continuation stops at max phi = 5.2: it spent
+#: 13.8 s in solve_bvp's last resort to return a profile with max phi = 5.6
+UNPHYSICAL_PATH = {
+    "S": 3000.0,
+    C_NORMAL: 30.0,
+    "alpha_deg": 45.0,
+    "G": 10.0,
+    "N": 0.4,
+    "Br": -0.1,
+    "k": 1000.0,
+}
+#: the stress corner whose path stays physical (max phi 0.55) and whose last
+#: resort fails on its own after 6-10 s
+NO_SOLUTION = {**UNPHYSICAL_PATH, C_NORMAL: 100.0, "alpha_deg": 90.0, "N": 0.05}
+
+
+def test_phi_leaving_the_unit_interval_on_the_path_stops_before_the_last_resort():
+    """The continuation stops with phi outside [0, 1]: a SteadyStateError of
+    status 5 (outcome "phi leaves [0, 1]") with the range in its reason, and
+    the last resort is not called: with a budget of 1 ns it would have been
+    the budget's error (measured: 0.6 s, before 16.4 s)."""
+    from granpde.case import classify_steady
+
+    with pytest.raises(SteadyStateError, match="phi leaves \\[0, 1\\] along") as err:
+        solve_steady(case_params(UNPHYSICAL_PATH), max_nodes=50_000, fallback_time=1e-9)
+    assert err.value.status == 5
+    assert classify_steady(err.value) == "phi leaves [0, 1]"
+    assert err.value.continuation_steps > 0
+    assert "fallback_time" not in err.value.reason
+    # the reason's range is outside [0, 1] (measured: max phi 5.2)
+    hi = float(err.value.reason.split(" to ")[1].split()[0])
+    assert hi > 1.0
+
+
+def test_the_last_resort_stops_at_its_budget():
+    """solve_bvp's first guess ends at SteadySettings.fallback_time: a
+    SteadyStateError of status 3 naming the budget (with 1 us it stops at
+    its first right-hand side; with the default it fails on its own after
+    6-10 s). The clock is cleared after the stop: solve_bvp runs on."""
+    p = case_params(NO_SOLUTION)
+    with pytest.raises(SteadyStateError, match="fallback_time=1e-06 s") as err:
+        solve_steady(p, max_nodes=50_000, fallback_time=1e-6)
+    assert err.value.status == 3
+    assert err.value.outcome == "no steady solution"
+    ds = solve_steady(Params(), method="bvp")
+    assert ds.attrs["converged"] == 1
+
+
+def test_fallback_time_is_validated():
+    """fallback_time: positive (inf allowed); with method="bvp" a value other
+    than the default is an IgnoredOptionWarning."""
+    from granpde import IgnoredOptionWarning
+
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(SettingsError, match="fallback_time"):
+            SteadySettings(fallback_time=bad)
+    assert SteadySettings(fallback_time=float("inf")).fallback_time == float("inf")
+    with pytest.warns(IgnoredOptionWarning, match="fallback_time"):
+        SteadySettings(method="bvp", fallback_time=5.0)
+
+
+def test_a_failed_step_clipped_at_the_target_is_not_repeated(monkeypatch):
+    """Newton is deterministic: a trial at s = 1 that failed is not tried
+    again from the same point with a halved step still clipped at s = 1; the
+    step is halved until the trial moves (before: each failure at the target
+    was repeated at once)."""
+    target = Params(S=1000.0)
+    calls = []
+    real = C.newton
+
+    def newton(problem, z, params=None, **kwargs):
+        calls.append(params.S if params is not None else None)
+        # s = 1 (S continued in log: equal to round-off)
+        if params is not None and abs(params.S - target.S) < 1e-9 * target.S:
+            raise C.CollocationError("stub: no convergence at the target", 3)
+        return real(problem, z, params, **kwargs)
+
+    monkeypatch.setattr(C, "newton", newton)
+    with pytest.raises(C.CollocationError):
+        C.solve_z(target)
+    at = [i for i, S in enumerate(calls) if S is not None and abs(S - 1e3) < 1e-6]
+    # after the cold solves at the target (two first guesses), the continuation
+    start = next(i for i, S in enumerate(calls) if i not in at)
+    at_target = [i for i in at if i > start]
+    assert len(at_target) >= 2
+    # between two trials at the target there is always a solve elsewhere
+    assert all(b - a > 1 for a, b in zip(at_target, at_target[1:], strict=False))
