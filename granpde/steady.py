@@ -535,14 +535,15 @@ _BVP_GUESS_TOLS = (1e-4, 1e-6)
 def _bvp_first_guess(
     params: Params, stats, degree: int, max_nodes: int, *, budget: float = math.inf
 ):
-    """A first guess from ``method="bvp"`` at a loose tolerance, then the mesh fitted to
-    it, within ``budget`` seconds (``SteadySettings.fallback_time``: a
-    CollocationError with status 3 when it runs out). Exponentially dilute layers (G
-    = 10 with small N) defeat the damped Newton iteration from the uniform start;
-    solve_bvp's continuation and re-meshing reach them, and its coarse answer is
-    well inside Newton's region of convergence. Where it is not (a packed front
-    beside a dilute layer: S = 1000, 2M1 + M2 = 100, alpha = 90, G = 10, N = 0.4, Br
-    = -1000, k = 1000 needs 1e-6), a tighter answer is tried."""
+    """A first guess from ``method="bvp"`` at a loose tolerance, then the mesh
+    fitted to it, within ``budget`` seconds (``SteadySettings.fallback_time``:
+    a CollocationError with status 3 when it runs out). Exponentially dilute
+    layers (G = 10 with small N) defeat the damped Newton iteration from the
+    uniform start; solve_bvp's continuation and re-meshing reach them, and its
+    coarse answer is well inside Newton's region of convergence. Where it is
+    not (a packed front beside a dilute layer: S = 1000, 2M1 + M2 = 100,
+    alpha = 90, G = 10, N = 0.4, Br = -1000, k = 1000 needs 1e-6), a tighter
+    answer is tried."""
     failure, ds = None, None
     token = _DEADLINE.set(time.perf_counter() + budget if budget < math.inf else None)
     try:
