@@ -1558,8 +1558,8 @@ def _gave_up(outside: tuple[float, float, float] | None) -> None:
     the early stop (status 5): the path has left the model's physical range,
     and solve_bvp's last resort, which costs up to its budget, finds at best
     the same unphysical branch (stress: S = 3000, 2M1 + M2 = 30, alpha = 45,
-    G = 10, N = 0.4, Br = -0.1, k = 1000 found max phi = 5.6 after 13.8 s in
-    it)."""
+    G = 10, N = 0.4, Br = -0.1, k = 1000 found max phi = 5.6 after 4.9-7.7 s
+    in all; now 0.3 s)."""
     if outside is None:
         return None
     s, lo, hi = outside

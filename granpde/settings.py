@@ -442,7 +442,7 @@ class _SettingsBase:
 
 #: default of SteadySettings.fallback_time, seconds: above the slowest last
 #: resort that converges in the stress sample (S = 1000, 2M1 + M2 = 30,
-#: alpha = 80, G = 10, N = 0.05, Br = -10, k = 1000), measured at 14.5 s quiet
+#: alpha = 80, G = 10, N = 0.05, Br = -10, k = 1000), measured at 9-15 s quiet
 #: and 49.5 s with both cores loaded
 FALLBACK_TIME = 120.0
 
