@@ -563,7 +563,7 @@ def collocation_derivatives(
     return np.atleast_2d(dz)
 
 
-def _profile_derivatives(problem: Problem, dz: np.ndarray, y, y_face):
+def profile_derivatives(problem: Problem, dz: np.ndarray, y, y_face):
     """(dU at y_face, dphi at y) of the derivative rows dz: U is linear in w."""
     M = problem.M
     dU_nodes = np.array([problem.velocity(row) for row in dz])
@@ -624,7 +624,7 @@ def collocation_sensitivities(
         ) from None
     problem, z = sol.problem, sol.z
     y, y_face = cell_centres(n), faces(n)
-    dU, dphi = _profile_derivatives(
+    dU, dphi = profile_derivatives(
         problem, collocation_derivatives(problem, z, params, names), y, y_face
     )
     mesh = problem.mesh
@@ -634,7 +634,7 @@ def collocation_sensitivities(
     except CollocationError as err:
         msg = f"sensitivity: the estimate's degree + 4 solve failed: {err}"
         raise SteadyStateError(params, msg, err.status, fine.M, 0) from None
-    dUf, dphif = _profile_derivatives(
+    dUf, dphif = profile_derivatives(
         fine, collocation_derivatives(fine, zf, params, names), y, y_face
     )
     U, phi = problem.profiles(z, y_face)[0], problem.profiles(z, y)[1]

@@ -372,7 +372,7 @@ def _refined_derivatives(p, names, n):
     degree + 8, Newton re-solved there, the same implicit-function solve."""
     from granpde.collocation import Mesh, make_problem, newton, solve_z
     from granpde.grid import cell_centres, faces
-    from granpde.sensitivity import _profile_derivatives, collocation_derivatives
+    from granpde.sensitivity import collocation_derivatives, profile_derivatives
 
     sol = solve_z(p)
     mesh = sol.problem.mesh
@@ -381,7 +381,7 @@ def _refined_derivatives(p, names, n):
     fine = make_problem(p, Mesh(edges, mesh.degree + 8))
     zf = newton(fine, sol.problem.transfer(sol.z, fine), p)
     dz = collocation_derivatives(fine, zf, p, names)
-    return _profile_derivatives(fine, dz, cell_centres(n), faces(n))
+    return profile_derivatives(fine, dz, cell_centres(n), faces(n))
 
 
 @pytest.mark.parametrize("p", [Params(), FIG5, DILUTE], ids=["base", "fig5", "dilute"])
