@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 import warnings
 
 import numpy as np
 import pytest
+import xarray as xr
 
 from granpde import Params, SteadySettings, solve_steady
 from granpde import collocation as C
@@ -226,21 +228,36 @@ def test_node_limit_is_never_exceeded():
             assert err.value.nodes <= max_nodes
 
 
+@functools.cache
+def _round_off_corner_reference() -> xr.Dataset:
+    """method="bvp" at tol 1e-8 started from the tol 1e-11 collocation solve
+    (22481 nodes). Started from the tol 1e-9 or 1e-10 solves (1057, 2161
+    nodes) bvp stops at 5747/6136 nodes on a profile 8.8e-8 away from this one
+    and from all three collocation solves (which agree with each other to
+    4.7e-9 and with this reference to 2.2e-9 to 4.5e-9): bvp's tol bounds its
+    residual, not its error (measured 2026-12-22; bvp at tol 1e-9 exceeds its
+    node limit here, from scratch and from these starts)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ToleranceWarning)
+        start = solve_steady(ROUND_OFF_CORNER, tol=1e-11)
+    return solve_steady(ROUND_OFF_CORNER, method="bvp", tol=1e-8, initial=start)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("tol", [1e-9, 1e-10, 1e-11])
 def test_estimate_bounds_the_error_at_the_round_off_corner(tol):
-    """The estimate is at least half the error against method="bvp" (tol
-    1e-8 started from the solution; two bvp solves at 1e-8 and 3e-9 agree to
-    6.8e-11 while collocation solves on different meshes scatter by 2e-9 to
-    7e-9: round-off amplified by the conditioning, with the peak's shear
-    stress a difference of O(1) numbers and phi ~ 2e-10 there), and within
-    100x of it. Measured: estimates 6.0e-9, 4.6e-9, 3.1e-9 against errors
-    2.9e-9, 4.4e-9, 2.2e-9; before, 1.2e-9, 5.6e-10, 6.3e-10 against the
-    issue's 3.0e-9, 4.3e-9, 2.2e-9 (7.7x below)."""
+    """The estimate is at least half the error against method="bvp" (one
+    reference, see _round_off_corner_reference; collocation solves on
+    different meshes scatter by 2e-9 to 7e-9: round-off amplified by the
+    conditioning, with the peak's shear stress a difference of O(1) numbers
+    and phi ~ 2e-10 there), and within 100x of it. Measured: estimates
+    6.0e-9, 4.6e-9, 3.1e-9 against errors 2.9e-9, 4.5e-9, 2.2e-9; before the
+    round-off part, 1.2e-9, 5.6e-10, 6.3e-10 against the issue's 3.0e-9,
+    4.3e-9, 2.2e-9 (7.7x below)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ToleranceWarning)
         ds = solve_steady(ROUND_OFF_CORNER, tol=tol)
-    ref = solve_steady(ROUND_OFF_CORNER, method="bvp", tol=1e-8, initial=ds)
+    ref = _round_off_corner_reference()
     f = SteadyInterpolant(ds)
     y = ref.y.values
     err = max(
