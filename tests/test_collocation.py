@@ -504,15 +504,18 @@ def random_weak_pressure(n: int, seed: int = 27) -> list[Params]:
 _UNSOLVED = {31}
 #: random sets where collocation converges but method="bvp" at tol 1e-9
 #: (started from the collocation result) exceeds its node limit after
-#: 93-326 s each: no second opinion at 1e-8 there (measured 2026-12-22)
-_BVP_FAILS = {2, 6, 7, 8, 10, 17, 27, 28, 36, 46, 54}
+#: 93-326 s each: no second opinion at 1e-8 there (measured 2026-12-22);
+#: 56 too (found in this test's first run under pytest, 2026-12-22: bvp
+#: ends at the node limit with 119204 nodes after 4 continuation steps;
+#: cause not traced)
+_BVP_FAILS = {2, 6, 7, 8, 10, 17, 27, 28, 36, 46, 54, 56}
 
 
 @pytest.mark.slow
 def test_random_weak_pressure_sets_converge_and_agree_with_bvp():
     """60 seeded random sets with |Bp| < 0.2, G up to 10: collocation
     converges on 59 (before: 51) and agrees with method="bvp" at tol 1e-9 to
-    1e-8 where bvp converges (measured: 44 of 44, worst 1.2e-10)."""
+    1e-8 where bvp converges (47 sets compared; measured worst 1.2e-10)."""
     failed, worst = [], 0.0
     for i, p in enumerate(random_weak_pressure(60)):
         if i in _UNSOLVED:
