@@ -1357,6 +1357,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         _check_out_given(args)
         with stops, warnings.catch_warnings(), recording_command(argv):
             warnings.simplefilter("default")  # show each warning once
+            # as Python's own filters do: a developer's diagnostic (an
+            # iterator a signal left unclosed), not the user's
+            warnings.simplefilter("ignore", ResourceWarning)
             warnings.showwarning = _warning_line(args.command)
             _announce(args)
             try:

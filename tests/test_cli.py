@@ -7,6 +7,8 @@ test_interrupts.py and test_disk.py.
 
 from __future__ import annotations
 
+import warnings
+
 import pytest
 import xarray as xr
 from conftest import error_lines
@@ -317,3 +319,20 @@ def test_refused_last_step_names_the_file_once(tmp_path, monkeypatch, capsys):
     line = capsys.readouterr().err.strip()
     assert line.count("s.nc") == 1 and "--overwrite" in line, line
     assert out.read_bytes() == b"theirs"
+
+
+def test_resource_warnings_are_not_shown(tmp_path, capsys, monkeypatch):
+    # SIGTERM during a run left an os.scandir iterator unclosed; the command
+    # showed "granpde run: warning: unclosed scandir iterator ..." before its
+    # line (fresh-clone CI check at 07:36); Python's own filters ignore these
+    import granpde.cli as cli
+
+    def command(args):
+        warnings.warn("unclosed scandir iterator", ResourceWarning, stacklevel=1)
+        warnings.warn("a user's warning", UserWarning, stacklevel=1)
+        return 0
+
+    monkeypatch.setattr(cli, "_cmd_steady", command)
+    assert cli.main(["steady"]) == 0
+    err = capsys.readouterr().err
+    assert "unclosed" not in err and "a user's warning" in err
