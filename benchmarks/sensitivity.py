@@ -25,24 +25,12 @@ from _common import arguments, exit_status, median_times, verdict
 
 import granpde
 from granpde import Params
+from granpde.cases import DILUTE
 
 CASES = {
     "base": Params(),
     "fig5": Params(alpha_deg=80, M2=94),
-    "dilute": Params(
-        B31=0.6278410217102313,
-        B32=1.3162833972001182,
-        k=0.6502363581160673,
-        M1=2.312863501565504,
-        M2=2.167400592217777,
-        Bp=-2.806329859318001,
-        Br=-0.8561894833252578,
-        phi_c=0.5786491924604016,
-        S=78.29998945423054,
-        alpha_deg=63.376160353371105,
-        G=9.753498724963956,
-        N=0.07432102528065418,
-    ),
+    "dilute": DILUTE,
 }
 
 

@@ -18,6 +18,9 @@ curve of its figure.
 * :data:`STEADY_FIGURES`, :data:`STEADY_HARD`: the steady solver's target
   cases (its benchmark and tests).
 * :data:`BENCH_CASES`: the cases that ``granpde bench`` times.
+* :data:`DILUTE`: a dilute case (phi far below phi_c, h(phi) about e^-10),
+  where the finite-volume sensitivities are furthest off (the sensitivity
+  tests and benchmark).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ __all__ = [
     "BENCH_CASES",
     "STEADY_FIGURES",
     "STEADY_HARD",
+    "DILUTE",
     "get_case",
 ]
 
@@ -64,6 +68,24 @@ HARD_CASES = MappingProxyType(
         "G10": Params(G=10.0),
         "S3000": Params(S=3000.0),
     }
+)
+
+#: a dilute case (phi far below phi_c, h(phi) about e^-10): the finite-volume
+#: dU/dBr, dU/dphi_c and dU/dS are 13-16 % off at n = 256, the collocation
+#: ones 2e-6 to 6e-6
+DILUTE = Params(
+    B31=0.6278410217102313,
+    B32=1.3162833972001182,
+    k=0.6502363581160673,
+    M1=2.312863501565504,
+    M2=2.167400592217777,
+    Bp=-2.806329859318001,
+    Br=-0.8561894833252578,
+    phi_c=0.5786491924604016,
+    S=78.29998945423054,
+    alpha_deg=63.376160353371105,
+    G=9.753498724963956,
+    N=0.07432102528065418,
 )
 
 #: every case of the catalogue, by name

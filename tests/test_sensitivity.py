@@ -8,7 +8,7 @@ import xarray as xr
 from test_netcdf_cf import assert_cf_clean
 
 import granpde
-from granpde import Params, RelaxSettings
+from granpde import Params, RelaxSettings, cases
 from granpde.cli import main
 from granpde.discretization import coefficients
 from granpde.sensitivity import (
@@ -238,20 +238,7 @@ def test_derivatives_are_the_dense_solve_of_the_implicit_function_theorem(sens64
 # -- method="collocation" -----------------------------------------------------------
 #: the dilute case of issue 27 (phi far below phi_c, h(phi) ~ e^-10): the
 #: finite-volume dU/dBr, dU/dphi_c, dU/dS are 13-16 % off at n = 256
-DILUTE = Params(
-    B31=0.6278410217102313,
-    B32=1.3162833972001182,
-    k=0.6502363581160673,
-    M1=2.312863501565504,
-    M2=2.167400592217777,
-    Bp=-2.806329859318001,
-    Br=-0.8561894833252578,
-    phi_c=0.5786491924604016,
-    S=78.29998945423054,
-    alpha_deg=63.376160353371105,
-    G=9.753498724963956,
-    N=0.07432102528065418,
-)
+DILUTE = cases.DILUTE
 FIG5 = Params(alpha_deg=80, M2=94)
 
 
