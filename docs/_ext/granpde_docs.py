@@ -421,9 +421,11 @@ def _escape_help(parser) -> None:
         for sub in getattr(action, "_choices_actions", None) or []:
             if sub.help:
                 sub.help = _rst(sub.help)
-        for child in (getattr(action, "choices", None) or {}).values():
-            if hasattr(child, "_actions"):
-                _escape_help(child)
+        choices = getattr(action, "choices", None)
+        if isinstance(choices, dict):  # sub-commands (an option's are a tuple)
+            for child in choices.values():
+                if hasattr(child, "_actions"):
+                    _escape_help(child)
 
 
 def cli_parser():
