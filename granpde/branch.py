@@ -452,10 +452,7 @@ _RANGES = {
 
 
 def _check(params, name: str, stop) -> tuple[Params, float, float]:
-    p = Params() if params is None else params
-    if not isinstance(p, Params):
-        msg = f"params must be a granpde.Params, got {type(p).__name__}"
-        raise TypeError(msg)
+    p = Params.or_default(params)
     if name not in Params.names():
         msg = f"name={name!r} is not a parameter; one of {', '.join(Params.names())}"
         raise ValueError(msg)

@@ -1153,10 +1153,7 @@ def fit(
         TypeError: an option of the wrong type.
         NumericalError: the model has no steady state at the start.
     """
-    start = Params() if params is None else params
-    if not isinstance(start, Params):
-        msg = f"params must be a granpde.Params, got {type(start).__name__}"
-        raise TypeError(msg)
+    start = Params.or_default(params)
     free = Params.parse_names(free, option="free")
     relax, starts, seed, rcond, tol, absolute, max_nfev = _check_options(
         settings, n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev

@@ -498,10 +498,7 @@ def fit_joint(
     if scaling not in ("gap", "none"):
         msg = f"scaling={scaling!r}: allowed are 'gap' and 'none'"
         raise ValueError(msg)
-    start = Params() if params is None else params
-    if not isinstance(start, Params):
-        msg = f"params must be a granpde.Params, got {type(start).__name__}"
-        raise TypeError(msg)
+    start = Params.or_default(params)
     free = Params.parse_names(free, option="free")
     bad = [q for q in free if q not in MATERIAL]
     if bad:

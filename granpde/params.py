@@ -226,6 +226,20 @@ class Params:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
+    def or_default(cls, params) -> Params:
+        """``params``, or the default Params for None: the one check of every
+        solver's ``params`` argument.
+
+        Raises:
+            TypeError: params is neither None nor a Params.
+        """
+        p = cls() if params is None else params
+        if not isinstance(p, cls):
+            msg = f"params must be a granpde.Params, got {type(p).__name__}"
+            raise TypeError(msg)
+        return p
+
+    @classmethod
     def parse_names(cls, names, option: str = "names") -> tuple[str, ...]:
         """Parameter names from a list or a comma-separated string, checked.
 

@@ -203,10 +203,7 @@ def relax(
             ``KeyboardInterrupt``); ``err.partial`` and ``err.partial_path``
             as above, with ``status = "interrupted"``.
     """
-    p = Params() if params is None else params
-    if not isinstance(p, Params):
-        msg = f"params must be a granpde.Params, got {type(p).__name__}"
-        raise TypeError(msg)
+    p = Params.or_default(params)
     s = _settings(settings, overrides)
     check_relax(s.n, s.max_frames if s.keep_trajectory else 1)
     controller, solver, record, state = _set_up(

@@ -323,10 +323,7 @@ def sensitivity(
         SteadyStateError: ``method="collocation"``: no collocation solution
             or a singular Jacobian (a NumericalError).
     """
-    p = Params() if params is None else params
-    if not isinstance(p, Params):
-        msg = f"params must be a granpde.Params, got {type(p).__name__}"
-        raise TypeError(msg)
+    p = Params.or_default(params)
     if method not in METHODS:
         msg = f"sensitivity: method={method!r} unknown; allowed: {', '.join(METHODS)}"
         raise ValueError(msg)

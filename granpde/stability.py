@@ -273,10 +273,7 @@ def stability(
     """
     initial = renamed_keyword("stability", "z0", z0, "initial", initial)
     start = time.perf_counter()
-    p = Params() if params is None else params
-    if not isinstance(p, Params):
-        msg = f"params must be a granpde.Params, got {type(p).__name__}"
-        raise TypeError(msg)
+    p = Params.or_default(params)
     if n is not None:
         n = RelaxSettings.check_field("n", n, "stability")
     s = fv.ptc_settings(settings, **({} if n is None else {"n": n}))

@@ -489,10 +489,7 @@ def solve_steady(
         SettingsError: a bad setting (a ``ValueError``).
         ValueError: bad ``y``, checked before solving.
     """
-    p = Params() if params is None else params
-    if not isinstance(p, Params):
-        msg = f"params must be a granpde.Params, got {type(p).__name__}"
-        raise TypeError(msg)
+    p = Params.or_default(params)
     s = SteadySettings() if settings is None else settings
     if not isinstance(s, SteadySettings):
         msg = f"settings must be a granpde.SteadySettings, got {type(s).__name__}"
