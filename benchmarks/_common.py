@@ -7,7 +7,7 @@ already restricted to one core (``taskset -c 1 python benchmarks/...``) stays on
 that core, otherwise it is pinned to the lowest core it may use.
 
 The timing and error helpers are those of ``granpde bench``
-(:mod:`granpde.bench`), re-exported here so that every measurement is made the
+(:mod:`granpde.studies.bench`), re-exported here so that every measurement is made the
 same way.
 """
 
@@ -50,8 +50,8 @@ import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
 import granpde  # noqa: E402
-from granpde.bench import error_against, median_time  # noqa: E402
-from granpde.compare import profile_error  # noqa: E402
+from granpde.analysis.compare import profile_error  # noqa: E402
+from granpde.studies.bench import error_against, median_time  # noqa: E402
 
 __all__ = [
     "PINNED",

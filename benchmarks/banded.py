@@ -8,9 +8,9 @@ Run on purpose (it is not a test)::
 Warm medians, same run, CPU time of this thread (the machine is shared):
 
 1. The factorisation of B, the Jacobian of the finite-volume steady system
-   (J's band with the dense mean row, ``granpde.fv_steady``), at n = 256 and
+   (J's band with the dense mean row, ``granpde.relaxation.fv_steady``), at n = 256 and
    n = 1500 (3000 unknowns): the banded LU with its bordering step
-   (``granpde.banded.BorderedBandLU``) against ``scipy.sparse.linalg.splu``
+   (``granpde.relaxation.banded.BorderedBandLU``) against ``scipy.sparse.linalg.splu``
    of the same matrix, factorisation plus one solve, and the largest
    difference of the two solutions. Target: the banded one at least 5x
    faster.
@@ -38,11 +38,11 @@ from _common import arguments, exit_status, median_times, verdict  # noqa: E402
 from scipy.sparse.linalg import splu  # noqa: E402
 
 import granpde  # noqa: E402
-from granpde import discretization as disc  # noqa: E402
-from granpde import fv_steady as fv  # noqa: E402
-from granpde.branch import branch  # noqa: E402
-from granpde.sensitivity import sensitivity  # noqa: E402
-from granpde.stability import stability  # noqa: E402
+from granpde.analysis.branch import branch  # noqa: E402
+from granpde.analysis.sensitivity import sensitivity  # noqa: E402
+from granpde.analysis.stability import stability  # noqa: E402
+from granpde.relaxation import discretization as disc  # noqa: E402
+from granpde.relaxation import fv_steady as fv  # noqa: E402
 
 CASES = {
     "base": granpde.Params(),

@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 from _common import arguments, exit_status, median_times, verdict  # noqa: E402
 
 import granpde  # noqa: E402
-from granpde.branch import branch  # noqa: E402
+from granpde.analysis.branch import branch  # noqa: E402
 
 #: the benchmark's own option (argparse keywords)
 METHOD = {

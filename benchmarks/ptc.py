@@ -29,7 +29,7 @@ from _common import environment, median_time, verdict  # noqa: E402
 
 import granpde  # noqa: E402
 from granpde import Params  # noqa: E402
-from granpde.cases import CASES, PTC_TARGETS  # noqa: E402
+from granpde.studies.cases import CASES, PTC_TARGETS  # noqa: E402
 
 N_CELLS = 256
 TOL = 1e-8

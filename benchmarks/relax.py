@@ -16,11 +16,11 @@ b. warm timings (median after one warm-up) of ``granpde.relax(p, n=256)`` to the
    and without the trajectory; each with its error against ``solve_steady``
    (:func:`granpde.compare`), steps and final residual;
 c. a baseline measured in the same run: the same staggered scheme written in
-   plain numpy (no numba; the constitutive functions of :mod:`granpde.model`
+   plain numpy (no numba; the constitutive functions of :mod:`granpde.core.model`
    called on arrays) integrated with ``scipy.integrate.solve_ivp(method="BDF")``
    with the banded ``jac_sparsity``, in chunks [t, 3 t], until the same relative
    residual is reached. Its rate is checked against the compiled
-   :func:`granpde.discretization.evaluate` first.
+   :func:`granpde.relaxation.discretization.evaluate` first.
 
 and prints a markdown table with PASS/FAIL against the targets (warm <= 0.1 s,
 >= 10x faster than the baseline, first call with compilation <= 10 s).
@@ -51,9 +51,10 @@ import scipy.sparse
 from scipy.integrate import solve_ivp
 
 import granpde
-from granpde import Params, compare, model
-from granpde import cases as granpde_cases
-from granpde import discretization as disc
+from granpde import Params, compare
+from granpde.core import model
+from granpde.relaxation import discretization as disc
+from granpde.studies import cases as granpde_cases
 
 N_CELLS = 256
 TOL = 1e-8
@@ -111,7 +112,7 @@ def time_relax(p: Params, method: str, keep: bool, repeats: int) -> dict:
 # c. the plain-numpy + scipy BDF baseline
 # ---------------------------------------------------------------------------------
 class PlainStaggered:
-    """The staggered scheme of granpde.discretization in vectorised numpy.
+    """The staggered scheme of granpde.relaxation.discretization in vectorised numpy.
 
     Unknowns interleaved as z = [phi_0, U_1, phi_1, ..., U_{n-1}, phi_{n-1}] so
     that the Jacobian is banded (3 sub- and super-diagonals), as in granpde.

@@ -41,9 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
-from granpde import Params, discretization
-from granpde.runner import run_scene
-from granpde.scene import SCENES_DIR, Scene, parse_scene
+from granpde import Params
+from granpde.relaxation import discretization
+from granpde.studies.runner import run_scene
+from granpde.studies.scene import SCENES_DIR, Scene, parse_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = [SCENES_DIR / f"fig{n}.toml" for n in range(2, 11)]

@@ -25,7 +25,7 @@ from _common import arguments, exit_status, median_times, verdict
 
 import granpde
 from granpde import Params
-from granpde.cases import DILUTE
+from granpde.studies.cases import DILUTE
 
 CASES = {
     "base": Params(),

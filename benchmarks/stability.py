@@ -45,15 +45,15 @@ from _common import (  # noqa: E402
 )
 
 import granpde  # noqa: E402
-from granpde import discretization as disc  # noqa: E402
-from granpde.cases import FIGURE_CASES  # noqa: E402
-from granpde.stability import decay_rate as stability_decay_rate
-from granpde.stability import (  # noqa: E402
+from granpde.analysis.stability import decay_rate as stability_decay_rate
+from granpde.analysis.stability import (  # noqa: E402
     jacobian_sparse,
     spectrum,
     stability,
     steady_point,
 )
+from granpde.relaxation import discretization as disc  # noqa: E402
+from granpde.studies.cases import FIGURE_CASES  # noqa: E402
 
 CASES = {
     "base": granpde.Params(),

@@ -37,7 +37,7 @@ to the loosest one whose error is no larger than granpde's. The ratio
 plain / granpde is the speed-up at equal accuracy.
 
 **--stress**. The steady solver alone on the cases of ``granpde stress``
-(:func:`granpde.stress.sample_cases`, 213 cases; 73 with ``--quick``) with the
+(:func:`granpde.studies.stress.sample_cases`, 213 cases; 73 with ``--quick``) with the
 harness's settings (``max_nodes = 50,000``), collocation and ``method="bvp"``
 alternated case by case in one process: total times, outcome counts, the
 slowest cases and every failure.
@@ -66,7 +66,7 @@ import xarray as xr
 from scipy.integrate import solve_bvp
 
 from granpde import Params, SteadyStateError, relax, solve_steady
-from granpde.cases import STEADY_FIGURES, STEADY_HARD
+from granpde.studies.cases import STEADY_FIGURES, STEADY_HARD
 
 Y = np.linspace(-1.0, 1.0, 2001)
 TOLS = (1e-5, 1e-7)
@@ -236,7 +236,7 @@ def _reference(p: Params):
 def _finer(p: Params):
     """U, phi on Y of the tol 1e-13 solve re-solved with degree + 8 on its
     edges: finer than any solve it is compared with."""
-    from granpde import collocation as C
+    from granpde.steady import collocation as C
 
     sol = C.solve_z(p, 1e-13)
     mesh = C.Mesh(sol.problem.mesh.edges, sol.problem.mesh.degree + 8)
@@ -358,10 +358,10 @@ def stress(quick: bool) -> int:
     import collections
     import warnings
 
-    from granpde.case import classify_steady
-    from granpde.params import PhysicalRangeWarning
-    from granpde.steady import ToleranceWarning
-    from granpde.stress import STEADY, case_params, sample_cases
+    from granpde.core.params import PhysicalRangeWarning
+    from granpde.steady.solve import ToleranceWarning
+    from granpde.studies.case import classify_steady
+    from granpde.studies.stress import STEADY, case_params, sample_cases
 
     print(environment(1))
     cases = sample_cases(60 if quick else 200)

@@ -22,8 +22,8 @@ import time
 import numpy as np
 
 from granpde import RelaxSettings
-from granpde.executor import Executor
-from granpde.sweeps import sweep
+from granpde.studies.executor import Executor
+from granpde.studies.sweeps import sweep
 
 
 def main(argv=None) -> int:

@@ -15,97 +15,60 @@ that the command line answers ``--help`` at once. ``granpde.relax`` and the
 like import their module when first touched.
 """
 
-import importlib
-import sys
-import types
-
 from ._version import __version__
+from .core.deprecation import install_moved_modules
+from .core.lazy import attach
 
 #: every public name of the package and the module that defines it
 _EXPORTS = {
-    "Params": "params",
-    "ParameterWarning": "params",
-    "PhysicalRangeWarning": "params",
-    "SteadySettings": "settings",
-    "RelaxSettings": "settings",
-    "SettingsError": "limits",
-    "SettingsTypeError": "limits",
-    "IgnoredOptionWarning": "settings",
-    "solve_steady": "steady",
-    "SteadyStateError": "steady",
-    "ToleranceWarning": "steady",
-    "relax": "relax",
-    "RelaxationError": "errors",
-    "RelaxationInterrupted": "errors",
-    "NumericalError": "errors",
-    "FiniteVolumeSteadyError": "errors",
-    "compare": "compare",
-    "run_case": "case",
-    "CaseResult": "case",
-    "sweep": "sweeps",
-    "SweepError": "sweeps",
-    "Executor": "executor",
-    "ExecutorError": "executor",
-    "Scene": "scene",
-    "SceneError": "scene",
-    "load_scene": "scene",
-    "run_scene": "runner",
-    "write_netcdf": "storage",
-    "sensitivity": "sensitivity",
-    "fit": "fit",
-    "FitResult": "fit",
-    "fit_joint": "fit_joint",
-    "JointFitResult": "fit_joint",
-    "FitWarning": "fit",
-    "IdentifiabilityWarning": "fit",
-    "stability": "stability",
-    "StabilityError": "stability",
-    "branch": "branch",
-    "BranchError": "branch",
-    "trace": "continuation",
-    "ContinuationResult": "continuation",
+    "Params": "core.params",
+    "ParameterWarning": "core.params",
+    "PhysicalRangeWarning": "core.params",
+    "SteadySettings": "settings.specs",
+    "RelaxSettings": "settings.specs",
+    "SettingsError": "core.checks",
+    "SettingsTypeError": "core.checks",
+    "IgnoredOptionWarning": "settings.specs",
+    "solve_steady": "steady.solve",
+    "SteadyStateError": "steady.solve",
+    "ToleranceWarning": "steady.solve",
+    "relax": "relaxation.relax",
+    "RelaxationError": "core.errors",
+    "RelaxationInterrupted": "core.errors",
+    "NumericalError": "core.errors",
+    "FiniteVolumeSteadyError": "core.errors",
+    "compare": "analysis.compare",
+    "run_case": "studies.case",
+    "CaseResult": "studies.case",
+    "sweep": "studies.sweeps",
+    "SweepError": "studies.sweeps",
+    "Executor": "studies.executor",
+    "ExecutorError": "studies.executor",
+    "Scene": "studies.scene",
+    "SceneError": "studies.scene",
+    "load_scene": "studies.scene",
+    "run_scene": "studies.runner",
+    "write_netcdf": "io.netcdf",
+    "sensitivity": "analysis.sensitivity",
+    "fit": "analysis.fit",
+    "FitResult": "analysis.fit",
+    "fit_joint": "analysis.fit_joint",
+    "JointFitResult": "analysis.fit_joint",
+    "FitWarning": "analysis.fit",
+    "IdentifiabilityWarning": "analysis.fit",
+    "stability": "analysis.stability",
+    "StabilityError": "analysis.stability",
+    "branch": "analysis.branch",
+    "BranchError": "analysis.branch",
+    "trace": "analysis.continuation",
+    "ContinuationResult": "analysis.continuation",
 }
 
 __all__ = ["__version__", *_EXPORTS]
 
+__getattr__, __dir__ = attach(__name__, _EXPORTS)
 
-def __getattr__(name: str):
-    """Load a public name (or a submodule) on first use."""
-    module = _EXPORTS.get(name)
-    if module is not None:
-        value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-        globals()[name] = value
-        return value
-    if not name.startswith("_"):
-        try:
-            return importlib.import_module(f"{__name__}.{name}")
-        except ModuleNotFoundError as err:
-            if err.name != f"{__name__}.{name}":
-                raise  # the submodule exists but an import inside it failed
-    msg = f"module {__name__!r} has no attribute {name!r}"
-    raise AttributeError(msg)
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
-
-
-class _Package(types.ModuleType):
-    """The package's module type: a public name wins over a submodule's.
-
-    Importing a submodule binds it as an attribute of the package. Seven of
-    them share their name with the function they define (``relax``,
-    ``compare``, ``sensitivity``, ``fit``, ``fit_joint``, ``stability``,
-    ``branch``); without
-    this guard, importing
-    ``granpde.relax`` from anywhere would shadow :func:`granpde.relax` by the
-    module. The submodule stays in ``sys.modules`` as usual.
-    """
-
-    def __setattr__(self, name: str, value) -> None:
-        if name in _EXPORTS and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package
+# the flat module paths before the subpackages (granpde.collocation, ...):
+# importable for one more release, with a DeprecationWarning
+install_moved_modules(__name__, _EXPORTS)
+del attach, install_moved_modules

@@ -23,7 +23,7 @@ from forked_cli import run_forked
 
 import granpde
 from granpde import Params, solve_steady
-from granpde.executor import Executor
+from granpde.studies.executor import Executor
 
 #: uniform evaluation grid for profiles (the solver's C1 interpolant is sampled)
 FINE_Y = np.linspace(-1.0, 1.0, 4001)
@@ -166,7 +166,7 @@ def interrupt(proc: subprocess.Popen, *, group=False) -> tuple[int, str, str]:
     return proc.returncode, out, err
 
 
-#: the first line of a command that compiles numba kernels (granpde.warmup):
+#: the first line of a command that compiles numba kernels (granpde.cli.warmup):
 #: information before the work, printed or not by whether this process or an
 #: earlier one filled the cache, so tests of a command's error line skip it
 COMPILE_NOTICE = "granpde: compiling the solvers once"
@@ -198,7 +198,7 @@ def write_scene(path: Path, text: str) -> Path:
 
 
 def _hold_lock(folder: str, owner: str, ready, done) -> None:
-    from granpde.files import FolderLock
+    from granpde.io.files import FolderLock
 
     with FolderLock(folder, owner):
         ready.set()

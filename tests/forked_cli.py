@@ -32,8 +32,9 @@ from pathlib import Path
 SERVER = r"""
 import gc, json, os, runpy, sys
 import granpde.cli
-import granpde.fit, granpde.sensitivity, granpde.steady, granpde.relax
-import granpde.storage, granpde.sweeps, granpde.plotting, granpde.runner
+import granpde.analysis.fit, granpde.analysis.sensitivity, granpde.steady.solve
+import granpde.relaxation.relax, granpde.io.netcdf, granpde.studies.sweeps
+import granpde.plotting.figures, granpde.studies.runner
 import matplotlib.backends.backend_agg
 # what every process pays once: numba's kernels loaded from its cache,
 # xarray's writer imports, matplotlib's fonts (results thrown away)
@@ -42,9 +43,9 @@ from granpde import Params, RelaxSettings, relax, sensitivity, solve_steady
 steady = solve_steady(Params())
 relax(Params(), RelaxSettings(n=16, keep_trajectory=False))
 sens = sensitivity(Params(), settings=RelaxSettings(n=16))
-granpde.storage.netcdf_bytes(steady)
+granpde.io.netcdf.netcdf_bytes(steady)
 with tempfile.TemporaryDirectory() as warm:
-    granpde.plotting.plot_sensitivity(sens, os.path.join(warm, "s.png"))
+    granpde.plotting.figures.plot_sensitivity(sens, os.path.join(warm, "s.png"))
 del steady, sens
 requests = sys.stdin.buffer
 answers = os.fdopen(os.dup(sys.stdout.fileno()), "w", buffering=1)

@@ -30,7 +30,7 @@ HOLD = 0.002
 
 
 def _lock_racer(folder, barrier, holders, most, wins, trials) -> None:
-    from granpde.files import FolderLock
+    from granpde.io.files import FolderLock
 
     for _ in range(trials):
         barrier.wait()  # the trial's start (the folder is prepared)
@@ -50,7 +50,7 @@ def _lock_racer(folder, barrier, holders, most, wins, trials) -> None:
 
 
 def _file_racer(folder, barrier, wins, trials, index) -> None:
-    from granpde.files import write_atomic
+    from granpde.io.files import write_atomic
 
     for trial in range(trials):
         barrier.wait()

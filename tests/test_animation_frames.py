@@ -7,7 +7,7 @@ import pytest
 import xarray as xr
 from PIL import Image
 
-from granpde import plotting
+from granpde.plotting import figures as plotting
 
 
 def _trajectory(frames: int) -> xr.Dataset:

@@ -11,11 +11,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "granpde"
-#: the one module allowed imports of granpde's own modules inside functions:
-#: its commands import their modules when they run, so that ``granpde --help``
-#: loads no solver (the reason is written beside its top imports)
-# modules with a measured reason for late internal imports, written beside them
-LAZY = {"cli", "settings", "warmup"}  # warmup: imported by cli, prints before numba
+#: the one subpackage allowed imports of granpde's own modules inside
+#: functions: its commands import their modules when they run, so that
+#: ``granpde --help`` loads no solver (the measured reason is beside its imports)
+LAZY = "cli"
 
 
 @functools.cache
@@ -70,12 +69,13 @@ def imports_of(tree: ast.Module, *, top_level: bool) -> list[ast.ImportFrom]:
     ]
 
 
-def imported_modules(name: str, tree: ast.Module) -> set[str]:
-    """granpde modules that ``name`` imports at its top level."""
-    package = name.rsplit(".", 1)[0] if "." in name else ""
+def imported_modules(name: str, tree: ast.Module, *, top_level=True) -> set[str]:
+    """granpde modules that ``name`` imports at its top level (or elsewhere)."""
+    package = package_of(name)
     out = set()
-    for node in imports_of(tree, top_level=True):
-        base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+    for node in imports_of(tree, top_level=top_level):
+        parts = package.split(".") if package else []
+        base = ".".join(parts[: len(parts) - (node.level - 1)])
         if node.module:
             out.add(".".join(filter(None, [base, node.module])))
         else:
@@ -83,13 +83,64 @@ def imported_modules(name: str, tree: ast.Module) -> set[str]:
     return out
 
 
+def late_imported_modules(name: str, tree: ast.Module) -> set[str]:
+    return imported_modules(name, tree, top_level=False)
+
+
+def package_of(name: str) -> str:
+    """The package a module's relative imports start from (dotted, below
+    ``granpde``): a package's ``__init__`` is its own package."""
+    return name.rpartition(".")[0]
+
+
 def test_internal_imports_are_at_the_top():
     late = {
         name: [node.lineno for node in imports_of(tree, top_level=False)]
         for name, tree in modules().items()
-        if name not in LAZY
+        if name.split(".")[0] != LAZY
     }
     assert {k: v for k, v in late.items() if v} == {}
+
+
+def layers(text: str) -> dict[str, set[str]]:
+    """The page's table of subpackages and what each may import."""
+    section = text.split("## Layers", 1)[1].split("\n## ", 1)[0]
+    out = {}
+    for name, allowed in re.findall(r"^\| `(\w+)` \| ([^|]*) \|", section, re.M):
+        out[name] = set(re.findall(r"`(\w+)`", allowed))
+    return out
+
+
+def subpackage(module: str) -> str:
+    """The subpackage (or top-level module) a dotted module name belongs to."""
+    return module.split(".")[0] if module else "__init__"
+
+
+def test_subpackages_import_only_the_layers_below_them():
+    allowed = layers((ROOT / "docs" / "architecture.md").read_text())
+    found = {}
+    for name, tree in modules().items():
+        here = subpackage(name)
+        for dep in imported_modules(name, tree) | late_imported_modules(name, tree):
+            there = subpackage(dep)
+            if there != here and there not in allowed[here]:
+                found.setdefault(name, set()).add(dep)
+    assert found == {}
+    # every subpackage and top-level module of the package is in the table
+    names = {subpackage(name) for name in modules()}
+    assert names == set(allowed)
+
+
+def test_the_layer_table_has_no_cycle():
+    allowed = layers((ROOT / "docs" / "architecture.md").read_text())
+    order = []
+    todo = dict(allowed)
+    while todo:
+        ready = [n for n, deps in todo.items() if deps <= set(order)]
+        assert ready, f"the layers have a cycle among {sorted(todo)}"
+        order += sorted(ready)
+        for n in ready:
+            del todo[n]
 
 
 def test_the_import_graph_has_no_cycle():
@@ -250,12 +301,12 @@ def test_tests_use_no_private_names_of_granpde():
 
 def test_the_private_name_check_sees_imports_and_attributes():
     source = (
-        "import granpde.collocation as C\n"
+        "import granpde.steady.collocation as C\n"
         "from granpde import plotting\n"
-        "from granpde.steady import _solve, solve_steady\n"
+        "from granpde.steady.solve import _solve, solve_steady\n"
         "from granpde import _version\n"
         "C._coef(1)\nplotting._save\nplotting.plot_profiles\nC.__name__\n"
     )
     assert sorted(private_uses(ast.parse(source))) == sorted(
-        ["granpde.steady._solve", "C._coef", "plotting._save"]
+        ["granpde.steady.solve._solve", "C._coef", "plotting._save"]
     )

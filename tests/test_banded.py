@@ -1,11 +1,11 @@
-"""Banded LUs (granpde.banded): the bordered one against dense solves."""
+"""Banded LUs (granpde.relaxation.banded): the bordered one against dense solves."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from granpde.banded import KL, KU, BorderedBandLU, band_matvec
+from granpde.relaxation.banded import KL, KU, BorderedBandLU, band_matvec
 
 WIDTH = 2 * KL + KU + 1
 

@@ -11,7 +11,9 @@ import xarray as xr
 from test_steady import LINEAR, exact_linear
 
 from granpde import Params, PhysicalRangeWarning, relax, solve_steady
-from granpde.bench import (
+from granpde.analysis.compare import profile_error
+from granpde.steady.solve import make_profile_dataset
+from granpde.studies.bench import (
     RelaxTimer,
     cost_growth,
     error_against,
@@ -20,9 +22,7 @@ from granpde.bench import (
     run_capped,
     sparsity_pattern,
 )
-from granpde.compare import profile_error
-from granpde.steady import make_profile_dataset
-from granpde.stress import LEVELS, RELAX, STEADY, run_batch, sample_cases
+from granpde.studies.stress import LEVELS, RELAX, STEADY, run_batch, sample_cases
 
 
 @pytest.fixture(scope="module")
@@ -164,9 +164,9 @@ def test_stress_sample_is_balanced_and_includes_corners():
 
 
 def test_stress_outputs_are_written(tmp_path):
-    from granpde.errors import OUTCOMES
-    from granpde.plotting import plot_stress_map
-    from granpde.stress import report
+    from granpde.core.errors import OUTCOMES
+    from granpde.plotting.figures import plot_stress_map
+    from granpde.studies.stress import report
 
     corners = (
         [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0],

@@ -10,10 +10,10 @@ import scipy.sparse as sp
 from test_netcdf_cf import assert_cf_clean
 
 import granpde
-from granpde import discretization as disc
-from granpde import fv_steady as fv
-from granpde.branch import BranchError, FiniteVolumeSteady, branch
-from granpde.stability import spectrum, steady_point
+from granpde.analysis.branch import BranchError, FiniteVolumeSteady, branch
+from granpde.analysis.stability import spectrum, steady_point
+from granpde.relaxation import discretization as disc
+from granpde.relaxation import fv_steady as fv
 
 pytestmark = pytest.mark.filterwarnings(
     "ignore:The ioos_sos checker is deprecated:DeprecationWarning"
@@ -173,7 +173,7 @@ def test_branch_to_the_end_of_the_range():
 def test_collocation_adapter_jacobian_matches_the_exact_one():
     # the adapter's cheap Jacobian (constant rows once per mesh, node-local
     # rows by differences) against the collocation problem's exact one
-    from granpde.branch import CollocationSteady
+    from granpde.analysis.branch import CollocationSteady
 
     p = granpde.Params(alpha_deg=35)
     col = CollocationSteady()

@@ -12,9 +12,9 @@ import pytest
 from test_branch import CircleInG
 
 import granpde
-from granpde.branch import BranchError, branch
-from granpde.errors import NumericalError
-from granpde.steady import SteadyInterpolant
+from granpde.analysis.branch import BranchError, branch
+from granpde.core.errors import NumericalError
+from granpde.steady.solve import SteadyInterpolant
 
 
 class CircleNear(CircleInG):
@@ -67,7 +67,7 @@ def _predictor_errors(h, monkeypatch):
     """Distances of the fast part's predictors from the circle (lower half)
     at the parameter value each is held at, with every step h."""
     # the module (granpde.branch, the attribute, is the function)
-    module = importlib.import_module("granpde.branch")
+    module = importlib.import_module("granpde.analysis.branch")
     monkeypatch.setattr(module, "FAST_MAX_STEP", h / 0.2)
     prob = CircleNear()
     branch(granpde.Params(G=2.5), "G", 2.7, method=prob, stability_n=None, step=h)
@@ -114,7 +114,7 @@ def test_fast_part_out_of_points_is_a_failure_with_the_branch_kept():
 def test_fast_steps_are_at_most_a_fraction_of_the_range():
     # no fold between G = 2.5 and 2.7: every step of the fast part is at most
     # FAST_MAX_STEP of the range, so there are at least 1 / FAST_MAX_STEP steps
-    fraction = importlib.import_module("granpde.branch").FAST_MAX_STEP
+    fraction = importlib.import_module("granpde.analysis.branch").FAST_MAX_STEP
     ds = branch(granpde.Params(G=2.5), "G", 2.7, method=CircleNear(), stability_n=None)
     steps = np.diff(ds["G"].values)
     assert np.all(steps > 0) and ds["G"].values[-1] == 2.7
@@ -126,8 +126,8 @@ def test_collocation_branch_growth_rates_are_those_of_independent_spectra():
     # the growth rates come from Newton started at the branch's own profiles
     # (plus the last point's discretisation difference): the same discrete
     # steady states, so the same spectra as from a cold ptc solve
-    from granpde import discretization as disc
-    from granpde.stability import spectrum, steady_point
+    from granpde.analysis.stability import spectrum, steady_point
+    from granpde.relaxation import discretization as disc
 
     n = 32
     ds = branch(granpde.Params(), "alpha_deg", 30.0, stability_n=n)

@@ -10,7 +10,7 @@ import pytest
 from conftest import one_line
 
 import granpde
-from granpde.branch import branch
+from granpde.analysis.branch import branch
 from granpde.cli import main
 
 

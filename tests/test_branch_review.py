@@ -11,11 +11,11 @@ import xarray as xr
 from conftest import one_line
 
 import granpde
-from granpde.branch import branch, make_steady_problem
+from granpde.analysis.branch import branch, make_steady_problem
+from granpde.analysis.continuation import END_FRACTION, ends_early
 from granpde.cli import main
-from granpde.continuation import END_FRACTION, ends_early
-from granpde.plotting import plot_branch
-from granpde.settings import IgnoredOptionWarning, SettingsError
+from granpde.plotting.figures import plot_branch
+from granpde.settings.specs import IgnoredOptionWarning, SettingsError
 
 pytestmark = pytest.mark.filterwarnings(
     "ignore:The ioos_sos checker is deprecated:DeprecationWarning"

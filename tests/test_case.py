@@ -12,10 +12,11 @@ from granpde import (
     SteadySettings,
     run_case,
 )
-from granpde.case import NUMBERS, classify_relax, classify_steady
-from granpde.errors import OUTCOMES, RelaxationError
-from granpde.steady import STATUS_NODE_LIMIT, SteadyStateError
-from granpde.stress import LEVELS, RELAX, STEADY, run_batch
+from granpde.core.errors import OUTCOMES, RelaxationError
+from granpde.io.rows import NUMBERS
+from granpde.steady.solve import STATUS_NODE_LIMIT, SteadyStateError
+from granpde.studies.case import classify_relax, classify_steady
+from granpde.studies.stress import LEVELS, RELAX, STEADY, run_batch
 
 SMALL = RelaxSettings(n=32, keep_trajectory=False)
 

@@ -237,8 +237,8 @@ def test_overwrite_message_fits_the_caller(tmp_path, capsys):
 def test_help_names_the_folders_that_are_written(capsys):
     """run's and sweep's --out help state runner.default_out_dir's rule."""
     from granpde.cli import OUT_DIR_RULE
-    from granpde.runner import default_out_dir
-    from granpde.scene import load_scene
+    from granpde.studies.runner import default_out_dir
+    from granpde.studies.scene import load_scene
 
     sub = make_parser()._subparsers._group_actions[0].choices
     helps = {
@@ -304,17 +304,17 @@ def test_refused_last_step_names_the_file_once(tmp_path, monkeypatch, capsys):
     """The last step's refusal (another writer took the name while this one
     wrote, as when two relax --out r.nc race) is one line naming the file
     once (before: "s.nc: output file 's.nc' exists; ...")."""
-    import granpde.files
+    import granpde.io.files
     from granpde.cli import main
 
     out = tmp_path / "s.nc"
-    real_place = granpde.files.place
+    real_place = granpde.io.files.place
 
     def another_writer_first(staged, path, overwrite):
         out.write_bytes(b"theirs")  # made between the check and the last step
         return real_place(staged, path, overwrite)
 
-    monkeypatch.setattr(granpde.files, "place", another_writer_first)
+    monkeypatch.setattr(granpde.io.files, "place", another_writer_first)
     assert main(["steady", "--out", str(out)]) == 2
     line = capsys.readouterr().err.strip()
     assert line.count("s.nc") == 1 and "--overwrite" in line, line

@@ -1,4 +1,4 @@
-"""granpde.coarse_grain on synthetic particle sets whose profiles are known."""
+"""granpde.datasets.coarse_grain on synthetic particle sets whose profiles are known."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import trapezoid
 
-from granpde.coarse_grain import (
+from granpde.datasets.coarse_grain import (
     COMPONENTS,
     ProfileAccumulator,
     gaussian,

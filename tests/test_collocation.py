@@ -24,11 +24,11 @@ from granpde import (
     relax,
     solve_steady,
 )
-from granpde import collocation as C
-from granpde.cases import STEADY_FIGURES, STEADY_HARD
 from granpde.cli import main
-from granpde.settings import SettingsError
-from granpde.steady import SteadyInterpolant
+from granpde.settings.specs import SettingsError
+from granpde.steady import collocation as C
+from granpde.steady.solve import SteadyInterpolant
+from granpde.studies.cases import STEADY_FIGURES, STEADY_HARD
 
 Y = np.linspace(-1.0, 1.0, 2001)
 
@@ -260,7 +260,7 @@ def test_hard_corners_agree_with_bvp(name):
 def test_dataset_on_nodes_and_its_interpolant():
     p = Params()
     ds = solve_steady(p)
-    assert ds.attrs["solver"].startswith("granpde.collocation")
+    assert ds.attrs["solver"].startswith("granpde.steady.collocation")
     assert ds.attrs["method"] == "collocation"
     edges, degree = ds.attrs["element_edges"], ds.attrs["degree"]
     assert ds.sizes["y"] == ds.attrs["nodes"] == (len(edges) - 1) * degree + 1

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from granpde.continuation import STATUS, BandedMatrix, trace
+from granpde.analysis.continuation import STATUS, BandedMatrix, trace
 
 #: the fold of the continuous Bratu problem u'' + lambda e^u = 0, u(0)=u(1)=0
 BRATU_FOLD = 3.513830719

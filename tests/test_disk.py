@@ -25,9 +25,9 @@ import xarray as xr
 from conftest import SYNC, dead_pid, held_lock, one_line, run_cli, write_scene
 
 from granpde.cli import main
-from granpde.files import DiskFullError, OutputSet, check_free_space
-from granpde.storage import write_netcdf
-from granpde.sweeps import sweep
+from granpde.io.files import DiskFullError, OutputSet, check_free_space
+from granpde.io.netcdf import write_netcdf
+from granpde.studies.sweeps import sweep
 
 DISK_KB = 300
 
@@ -237,8 +237,10 @@ def test_busy_output_folder_refused_before_work(tmp_path, capsys, monkeypatch, c
     csv = csv_data(tmp_path)
     out = tmp_path / "out"
     out.mkdir()
-    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", _never)
-    monkeypatch.setattr(sys.modules["granpde.sensitivity"], "sensitivity", _never)
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never)
+    monkeypatch.setattr(
+        sys.modules["granpde.analysis.sensitivity"], "sensitivity", _never
+    )
     args = {
         "fit": ["fit", str(csv), "--free", "B31", "--n", "64"],
         "sensitivity": ["sensitivity", "--n", "64"],
@@ -287,7 +289,7 @@ def test_two_fits_into_one_folder_do_not_mix(tmp_path):
 def test_unwritable_out_refused_before_work(tmp_path, capsys, monkeypatch):
     csv = csv_data(tmp_path)
     (tmp_path / "afile").write_text("x")
-    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", _never)
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never)
     bad = tmp_path / "afile" / "fit"  # under a file: cannot be created
     assert main(["fit", str(csv), "--free", "B31", "--out", str(bad)]) == 2
     one_line(capsys.readouterr().err, str(bad))
@@ -300,7 +302,7 @@ def test_existing_output_refused_before_work(tmp_path, capsys, monkeypatch):
     out = tmp_path / "fit"
     out.mkdir()
     (out / "fit.nc").write_bytes(b"old")
-    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", _never)
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never)
     assert main(["fit", str(csv), "--free", "B31", "--out", str(out)]) == 2
     one_line(capsys.readouterr().err, "fit.nc", "exists")
     assert sorted(p.name for p in out.iterdir()) == ["fit.nc"]
@@ -413,7 +415,7 @@ def test_figure_writer_on_a_full_device_leaves_nothing(tmp_path):
     """A writer that fills the device half-way (as matplotlib or Pillow
     does): DiskFullError naming the output, nothing left of it, the old file
     (with overwrite) untouched; the same inside an output set."""
-    from granpde.files import write_via
+    from granpde.io.files import write_via
 
     def half_then_full(path: Path) -> None:
         path.write_bytes(b"\x89PNG half")

@@ -1,6 +1,6 @@
 """The pages that describe solve_steady name its current default method.
 
-The defaults come from the settings specs (granpde.settings); a page that
+The defaults come from the settings specs (granpde.settings.specs); a page that
 still calls solve_steady "scipy's solve_bvp" after the default changed fails
 here, as the landing page, the quick start and help(granpde) once did.
 """

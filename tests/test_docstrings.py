@@ -17,7 +17,7 @@ import pytest
 
 import granpde
 from granpde.cli import make_parser
-from granpde.params import PARAM_INFO
+from granpde.core.params import PARAM_INFO
 
 PUBLIC = [name for name in granpde.__all__ if name != "__version__"]
 

@@ -1,4 +1,4 @@
-"""granpde.executor: the LocalCluster it starts, and repeated worker deaths
+"""granpde.studies.executor: the LocalCluster it starts, and repeated worker deaths
 as the environment failing (issue 24, item 10). For the deaths the cluster
 is a stand-in: a client whose every task ends in Dask's ``KilledWorker``, as
 after its workers died ``allowed-failures + 1`` times (killing real workers
@@ -14,7 +14,7 @@ import pytest
 from conftest import one_line, write_scene
 
 from granpde.cli import main
-from granpde.executor import Executor, ExecutorError
+from granpde.studies.executor import Executor, ExecutorError
 
 
 class _Worker:

@@ -39,10 +39,10 @@ from pde.trackers.base import TrackerBase
 import granpde
 from granpde import Params, RelaxSettings
 from granpde.cli import main
-from granpde.executor import MAX_BATCH, Executor
-from granpde.params import PhysicalRangeWarning
-from granpde.scene import MAX_CASES, SceneError, load_scene
-from granpde.sweeps import SweepError, expand_grid, sweep
+from granpde.core.params import PhysicalRangeWarning
+from granpde.studies.executor import MAX_BATCH, Executor
+from granpde.studies.scene import MAX_CASES, SceneError, load_scene
+from granpde.studies.sweeps import SweepError, expand_grid, sweep
 
 
 # -- 1. Ctrl-C is an interruption, not a numerical failure -----------------------------
@@ -131,10 +131,10 @@ ANNOUNCING_CLI = """
 import sys
 from pathlib import Path
 from pde.trackers.base import TrackerBase
-import granpde.cli, granpde.runner
+import granpde.cli, granpde.studies.runner
 
 sentinel = Path(sys.argv.pop(1))
-module = sys.modules["granpde.relax"]
+module = sys.modules["granpde.relaxation.relax"]
 real = module.relax
 
 class Announce(TrackerBase):
@@ -561,7 +561,7 @@ def test_binary_toml_error_names_file(tmp_path, capsys):
 
 
 def test_killed_flush_temporaries_cleaned_on_next_write(tmp_path):
-    from granpde.storage import write_netcdf
+    from granpde.io.netcdf import write_netcdf
 
     path = tmp_path / "x.nc"
     dead = tmp_path / f".x.nc.{dead_pid()}.abc123.tmp"

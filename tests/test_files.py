@@ -28,7 +28,7 @@ from pathlib import Path
 import pytest
 from race_harness import race_files, race_lock
 
-from granpde.files import (
+from granpde.io.files import (
     FolderBusyError,
     FolderLock,
     OutputSet,
@@ -205,8 +205,8 @@ def test_output_set_commit_is_not_cut_by_a_signal(tmp_path, monkeypatch):
     new, the second still the old run's)."""
     import signal
 
-    import granpde.files as files
-    from granpde.interrupt import Terminated, terminate_as_interrupt
+    import granpde.io.files as files
+    from granpde.core.interrupt import Terminated, terminate_as_interrupt
 
     for name in ("a.nc", "b.nc"):
         (tmp_path / name).write_bytes(b"old")
@@ -235,8 +235,8 @@ def test_output_set_clean_up_is_not_cut_by_a_second_signal(tmp_path, monkeypatch
     import shutil
     import signal
 
-    import granpde.files as files
-    from granpde.interrupt import Terminated, terminate_as_interrupt
+    import granpde.io.files as files
+    from granpde.core.interrupt import Terminated, terminate_as_interrupt
 
     real_rmtree = shutil.rmtree
 

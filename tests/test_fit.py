@@ -13,9 +13,9 @@ from test_netcdf_cf import assert_cf_clean
 
 import granpde
 from granpde import FitWarning, IdentifiabilityWarning, Params
+from granpde.analysis.fit import interpolation_matrix, load_profile_data
+from granpde.analysis.sensitivity import steady_sensitivities
 from granpde.cli import main
-from granpde.fit import interpolation_matrix, load_profile_data
-from granpde.sensitivity import steady_sensitivities
 
 N_CELLS = 128
 TRUTH = Params(B31=1.3, Br=-12.0)

@@ -17,14 +17,14 @@ from test_fit import N_CELLS, TRUTH, UNDET, synthetic
 
 import granpde
 from granpde import FitWarning, Params
-from granpde.cli import main
-from granpde.fit import (
+from granpde.analysis.fit import (
     MAX_DATA_ROWS,
     MAX_STARTS,
     interpolation_matrix,
     load_profile_data,
 )
-from granpde.settings import SettingsError
+from granpde.cli import main
+from granpde.settings.specs import SettingsError
 
 
 @pytest.fixture(scope="module")
@@ -313,7 +313,7 @@ def test_a_junk_netcdf_file_gives_one_line(tmp_path):
     ],
 )
 def test_cli_bounds_are_checked(tmp_path, capsys, monkeypatch, text, match):
-    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", _never_fit)
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never_fit)
     argv = ["fit", "d.csv", "--free", "B31", "--bounds", text]
     assert main([*argv, "--out", str(tmp_path / "fit")]) == 2
     one_line(capsys.readouterr().err, match)
@@ -347,7 +347,7 @@ def test_cli_bounds_still_work(tmp_path, capsys, monkeypatch):
         msg = "recorded"
         raise ValueError(msg)  # stop here: the bounds are the point
 
-    monkeypatch.setattr(sys.modules["granpde.fit"], "fit", record)
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", record)
     argv = ["fit", "d.csv", "--free", "Br,B31", "--bounds", "Br:-50:,B31::inf"]
     assert main([*argv, "--out", str(tmp_path / "fit")]) == 2
     one_line(capsys.readouterr().err, "recorded")

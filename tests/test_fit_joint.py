@@ -10,10 +10,10 @@ import xarray as xr
 
 import granpde.datasets as gd
 from granpde import Params
-from granpde.fit import interpolation_matrix
-from granpde.fit_joint import JointCase, fit_joint, make_case
-from granpde.grid import cell_centres, faces
-from granpde.sensitivity import steady_sensitivities
+from granpde.analysis.fit import interpolation_matrix
+from granpde.analysis.fit_joint import JointCase, fit_joint, make_case
+from granpde.analysis.sensitivity import steady_sensitivities
+from granpde.relaxation.grid import cell_centres, faces
 
 N_CELLS = 48
 #: shared truth in grain units (scaling "gap": B31 = 8 / L, ... per case)

@@ -9,7 +9,7 @@ from pde.trackers.interrupts import (
     GeometricInterrupts,
 )
 
-from granpde import plotting
+from granpde.plotting import figures as plotting
 
 
 @pytest.mark.parametrize(

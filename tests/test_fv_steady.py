@@ -1,4 +1,4 @@
-"""The finite-volume steady system (granpde.fv_steady): its one Newton and
+"""The finite-volume steady system (granpde.relaxation.fv_steady): its one Newton and
 its banded factorisation, against dense solves of the same Jacobian."""
 
 from __future__ import annotations
@@ -8,10 +8,10 @@ import pytest
 import scipy.linalg as la
 
 import granpde
-from granpde import fv_steady as fv
-from granpde.banded import KL, KU
-from granpde.discretization import coefficients
-from granpde.errors import FiniteVolumeSteadyError, NumericalError
+from granpde.core.errors import FiniteVolumeSteadyError, NumericalError
+from granpde.relaxation import fv_steady as fv
+from granpde.relaxation.banded import KL, KU
+from granpde.relaxation.discretization import coefficients
 
 FIG5 = granpde.Params(alpha_deg=80, M2=94)
 
@@ -135,7 +135,7 @@ def test_cubic_spline_is_scipys_not_a_knot_spline(n):
     # extrapolation beyond the end knots included
     from scipy.interpolate import CubicSpline
 
-    from granpde.grid import cell_centres, faces
+    from granpde.relaxation.grid import cell_centres, faces
 
     stretched = np.tanh(2.0 * faces(n)) / np.tanh(2.0)
     grids = [

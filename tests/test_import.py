@@ -13,6 +13,7 @@ from types import ModuleType
 import pytest
 
 import granpde
+from granpde.core.deprecation import MOVED_MODULES
 
 ROOT = Path(__file__).resolve().parents[1]
 #: what ``import granpde`` and ``granpde --help`` must not load
@@ -72,7 +73,7 @@ def test_cli_help_loads_no_heavy_module(argv):
 
 def test_plotting_loads_matplotlib_only_for_a_figure():
     # moved from test_plotting.py: one helper for fresh-interpreter probes
-    assert "matplotlib" not in loaded_after("import granpde.plotting")
+    assert "matplotlib" not in loaded_after("import granpde.plotting.figures")
 
 
 def test_a_solver_name_loads_its_module():
@@ -112,24 +113,63 @@ def test_a_face_name_is_the_object_of_its_home_module(name):
     assert name in home.__all__
 
 
+#: the public functions whose old flat module had their name
+SHARED_NAMES = (
+    "relax",
+    "compare",
+    "sensitivity",
+    "stability",
+    "branch",
+    "fit",
+    "fit_joint",
+)
+
+
 def test_a_function_is_not_shadowed_by_its_module():
-    """relax, compare, sensitivity and fit are functions and modules: loading
-    the modules first (as ``granpde.case`` and ``granpde.fit`` do) must not
-    make ``granpde.relax`` the module."""
+    """The modules that define relax, compare, ... live in subpackages whose
+    names differ from the functions: loading them (as ``granpde.studies.case``
+    does) leaves ``granpde.relax`` the function, with no guard on the package."""
     code = (
-        "import granpde.case, granpde.fit, types\n"
+        "import granpde.studies.case, granpde.analysis.fit, granpde.analysis.branch\n"
+        "import granpde.relaxation.relax, types\n"
         "assert not any(isinstance(getattr(granpde, n), types.ModuleType)\n"
-        "    for n in ('relax', 'compare', 'sensitivity', 'fit'))"
+        f"    for n in {SHARED_NAMES!r})\n"
+        "assert type(granpde).__setattr__ is types.ModuleType.__setattr__"
     )
     loaded_after(code)  # raises CalledProcessError if the assertion fails
-    for name in ("relax", "compare", "sensitivity", "fit"):
-        module = importlib.import_module(f"granpde.{name}")
-        assert getattr(granpde, name) is getattr(module, name)
+
+
+def test_old_module_paths_work_with_a_deprecation_warning():
+    """``import granpde.<old>`` (the flat layout of 0.2) gives the module at
+    its new path, read and written through, with a DeprecationWarning that
+    names the new path; a function of the same name still calls. One fresh
+    interpreter for all of them: binding an old path on the package is what
+    is tested, and it must not leak into the other tests."""
+    code = (
+        "import importlib, warnings, granpde\n"
+        "from granpde.core.deprecation import MOVED_MODULES\n"
+        "for old, new in MOVED_MODULES.items():\n"
+        "    new = 'granpde.' + new\n"
+        "    with warnings.catch_warnings(record=True) as w:\n"
+        "        warnings.simplefilter('always')\n"
+        "        alias = importlib.import_module('granpde.' + old)\n"
+        "    assert any(issubclass(x.category, DeprecationWarning)\n"
+        "               and new in str(x.message) for x in w), (old, w)\n"
+        "    target = importlib.import_module(new)\n"
+        "    name = next(n for n in dir(target) if not n.startswith('__'))\n"
+        "    assert getattr(alias, name) is getattr(target, name), old\n"
+        "    alias.PATCHED_THROUGH_OLD_PATH = old\n"
+        "    assert target.PATCHED_THROUGH_OLD_PATH == old\n"
+        f"    if old in {SHARED_NAMES!r}:\n"
+        "        assert callable(getattr(granpde, old)), old\n"
+    )
+    loaded_after(code)
+    assert len(MOVED_MODULES) == 36  # every flat module of 0.2 but the four kept
 
 
 def test_submodules_are_attributes_and_unknown_names_are_not():
-    assert granpde.steady.__name__ == "granpde.steady"
-    from granpde import banded
+    assert granpde.steady.solve.__name__ == "granpde.steady.solve"
+    from granpde.relaxation import banded
 
     assert banded.KL == banded.KU == 3
     with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):

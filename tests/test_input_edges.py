@@ -20,8 +20,8 @@ from conftest import one_line, run_cli, write_scene
 import granpde
 from granpde import Params, RelaxSettings, SettingsError, SteadySettings
 from granpde.cli import main, make_parser
-from granpde.scene import MAX_POINTS, SceneError, load_scene
-from granpde.settings import pypde_methods
+from granpde.settings.specs import pypde_methods
+from granpde.studies.scene import MAX_POINTS, SceneError, load_scene
 
 # -- 14. settings from numpy numbers -------------------------------------------------
 
@@ -106,8 +106,8 @@ def test_pypde_method_refused_by_cli_exit_2(capsys):
 
 @pytest.mark.filterwarnings("ignore:`ExplicitSolver` is deprecated")
 def test_every_allowed_pypde_method_builds_its_solver():
-    from granpde.pde import GranularFlowPDE
-    from granpde.solvers import make_solver
+    from granpde.relaxation.pde import GranularFlowPDE
+    from granpde.relaxation.solvers import make_solver
 
     names = pypde_methods()
     assert {"euler", "explicit", "runge-kutta", "scipy", "implicit"} <= set(names)
@@ -304,7 +304,7 @@ def test_sensitivity_takes_numpy_n():
 
 
 def test_sensitivity_at_zero_angle_is_finite_and_says_why(monkeypatch, tmp_path):
-    import granpde.plotting as plotting
+    import granpde.plotting.figures as plotting
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # numpy's divide-by-zero warnings

@@ -403,7 +403,7 @@ def test_stop_inside_a_finalizer_is_not_lost(sig):
     numba's first compilation) stops the run just after it: raised inside, Python
     printed it as "Exception ignored" and the run went on (a cold-cache
     ``relax --n 64`` sent SIGTERM 9 s in exited 0 with a 14-line traceback)."""
-    from granpde.interrupt import Terminated, terminate_as_interrupt
+    from granpde.core.interrupt import Terminated, terminate_as_interrupt
 
     ran = []
 
@@ -432,7 +432,7 @@ def test_stop_inside_a_weakref_callback_is_not_lost(sig):
     stop is sent again and stops the run just after."""
     import weakref
 
-    from granpde.interrupt import Terminated, terminate_as_interrupt
+    from granpde.core.interrupt import Terminated, terminate_as_interrupt
 
     class Thing:
         pass

@@ -1,4 +1,4 @@
-"""granpde.limits: the one check of an argument's kind and range, and of a
+"""granpde.core.checks: the one check of an argument's kind and range, and of a
 request's memory, before any work (issue 24, items 6 and 12)."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import pytest
 from conftest import one_line
 
 import granpde
-from granpde import limits
 from granpde.cli import main
-from granpde.limits import SettingsError, SettingsTypeError
+from granpde.core import checks as limits
+from granpde.core.checks import SettingsError, SettingsTypeError
 
 
 @pytest.mark.parametrize(

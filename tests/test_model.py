@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granpde import model
+from granpde.core import model
 
 RNG = np.random.default_rng(20240611)
 

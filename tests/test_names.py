@@ -14,8 +14,8 @@ import pytest
 
 import granpde
 from granpde import Params, RelaxSettings
-from granpde.sensitivity import steady_sensitivities, steady_state
-from granpde.stability import stability, steady_point
+from granpde.analysis.sensitivity import steady_sensitivities, steady_state
+from granpde.analysis.stability import stability, steady_point
 
 SMALL = RelaxSettings(n=16)
 
@@ -25,7 +25,7 @@ DEPRECATED = {
     ("stress.run_stress", "out", "out_dir"),
     ("sweeps.sweep", "out", "out_dir"),
     ("runner.run_scene", "outdir", "out_dir"),
-    ("plotting.ProfilePlotTracker.__init__", "outdir", "out_dir"),
+    ("figures.ProfilePlotTracker.__init__", "outdir", "out_dir"),
     ("sensitivity.steady_sensitivities", "z0", "initial"),
     ("sensitivity.steady_state", "z0", "initial"),
     ("stability.stability", "z0", "initial"),
@@ -43,10 +43,11 @@ OUT_IS_A_FILE = {"relax.relax"}
 
 def _public_signatures():
     """(module.qualname, signature) of every public function and method."""
-    for info in pkgutil.iter_modules(granpde.__path__):
-        if info.name.startswith("_"):
+    for info in pkgutil.walk_packages(granpde.__path__, "granpde."):
+        if any(part.startswith("_") for part in info.name.split(".")):
             continue
-        module = importlib.import_module(f"granpde.{info.name}")
+        module = importlib.import_module(info.name)
+        short = info.name.rsplit(".", 1)[1]
         names = set(getattr(module, "__all__", ()))
         names |= {n for n, v in vars(module).items() if inspect.isfunction(v)}
         for name in sorted(names):
@@ -56,11 +57,11 @@ def _public_signatures():
             ):
                 continue
             if inspect.isfunction(obj):
-                yield f"{info.name}.{name}", inspect.signature(obj)
+                yield f"{short}.{name}", inspect.signature(obj)
             elif inspect.isclass(obj):
                 for k, v in vars(obj).items():
                     if inspect.isfunction(v) and (k == "__init__" or k[0] != "_"):
-                        yield f"{info.name}.{name}.{k}", inspect.signature(v)
+                        yield f"{short}.{name}.{k}", inspect.signature(v)
 
 
 SIGNATURES = dict(_public_signatures())
@@ -143,8 +144,8 @@ def test_stability_initial_and_its_old_name(state):
 
 
 def test_default_out_dir_and_its_old_name():
-    from granpde import runner
-    from granpde.scene import load_scene
+    from granpde.studies import runner
+    from granpde.studies.scene import load_scene
 
     scene = load_scene("fig2")
     assert "default_outdir" not in runner.__all__

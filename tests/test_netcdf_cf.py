@@ -17,18 +17,18 @@ from compliance_checker.runner import CheckSuite
 from conftest import SYNC
 
 from granpde import Params, __version__, relax, solve_steady, sweep
-from granpde.case import row_attrs
 from granpde.cli import main
-from granpde.params import C_NORMAL, C_NORMAL_NAME
-from granpde.runner import run_scene
-from granpde.scene import load_scene
-from granpde.storage import (
+from granpde.core.params import C_NORMAL, C_NORMAL_NAME
+from granpde.io.netcdf import (
     CONVENTIONS,
     FILE_ATTRS,
     VARIABLES,
     var_attrs,
     write_netcdf,
 )
+from granpde.studies.case import row_attrs
+from granpde.studies.runner import run_scene
+from granpde.studies.scene import load_scene
 
 SCENE = """
 name = "cf"

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from granpde.cli import main
-from granpde.files import OutputSet
+from granpde.io.files import OutputSet
 
 
 def test_a_failed_output_set_removes_the_parents_it_made(tmp_path):

@@ -10,7 +10,7 @@ import xarray as xr
 from PIL import Image
 
 import granpde
-from granpde import plotting
+from granpde.plotting import figures as plotting
 
 PNG_MAGIC = b"\x89PNG"
 GIF_MAGIC = b"GIF8"

@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granpde import Params, RelaxSettings, discretization, integrators, relax
-from granpde.cases import CASES, PTC_TARGETS
-from granpde.grid import make_grid, make_state, state_to_z
-from granpde.pde import GranularFlowPDE
-from granpde.settings import SettingsError
-from granpde.solver_base import SteadyStateReached
-from granpde.solvers import PseudoTransientSolver, continuation_stages
+from granpde import Params, RelaxSettings, relax
+from granpde.relaxation import discretization, integrators
+from granpde.relaxation.grid import make_grid, make_state, state_to_z
+from granpde.relaxation.pde import GranularFlowPDE
+from granpde.relaxation.solver_base import SteadyStateReached
+from granpde.relaxation.solvers import PseudoTransientSolver, continuation_stages
+from granpde.settings.specs import SettingsError
+from granpde.studies.cases import CASES, PTC_TARGETS
 
 #: the cases of the ptc targets and their largest numbers of factorisations
 BOUNDS = {name: steps for name, (steps, _) in PTC_TARGETS.items()}

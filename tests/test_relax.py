@@ -15,11 +15,12 @@ import xarray as xr
 from scipy import linalg
 
 import granpde
-from granpde import Params, RelaxationError, banded, compare, discretization, relax
-from granpde.cases import CASES, EXTREME_CASES
-from granpde.grid import make_grid, make_state, state_to_z
-from granpde.pde import GranularFlowPDE
-from granpde.storage import FILE_ATTRS
+from granpde import Params, RelaxationError, compare, relax
+from granpde.io.netcdf import FILE_ATTRS
+from granpde.relaxation import banded, discretization
+from granpde.relaxation.grid import make_grid, make_state, state_to_z
+from granpde.relaxation.pde import GranularFlowPDE
+from granpde.studies.cases import CASES, EXTREME_CASES
 
 FIG5 = CASES["fig5"]  # 2 M1 + M2 = 100
 FIG6 = CASES["fig6"]
@@ -151,7 +152,7 @@ def test_steady_solution_is_a_fixed_point_of_the_rate():
     dy = 2 / 64
     w = np.diff(ds.U.isel(t=-1).values) / dy
     phi = ds.phi.isel(t=-1).values
-    tau = granpde.model.tau(w, phi, p.B31, p.B32, p.k)
+    tau = granpde.core.model.tau(w, phi, p.B31, p.B32, p.k)
     phi_f = 0.5 * (phi[1:] + phi[:-1])
     rx = np.diff(tau) / dy + phi_f * p.g_x
     assert np.max(np.abs(rx)) < 1e-8 * p.G * phi.max()
@@ -427,8 +428,8 @@ def test_progress_bar_shows_time_and_residual(capsys):
 def test_final_state_is_the_last_frame_of_relax():
     # the same run without the Dataset: the state bitwise, and the same
     # failure (with its frames) where relax fails
-    from granpde.grid import interleave
-    from granpde.relax import final_state
+    from granpde.relaxation.grid import interleave
+    from granpde.relaxation.relax import final_state
 
     s = granpde.RelaxSettings(n=32, method="ptc", keep_trajectory=False)
     ds = relax(FIG5, s, progress=False)

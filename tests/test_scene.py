@@ -11,10 +11,10 @@ import xarray as xr
 from conftest import one_line, write_scene
 
 from granpde import Params, solve_steady
-from granpde.case import SEDIMENT_MARGIN
 from granpde.cli import main
-from granpde.runner import case_key, run_scene
-from granpde.scene import SCENES_DIR, SceneError, load_scene, parse_scene
+from granpde.studies.case import SEDIMENT_MARGIN
+from granpde.studies.runner import case_key, run_scene
+from granpde.studies.scene import SCENES_DIR, SceneError, load_scene, parse_scene
 
 RUNS = SCENES_DIR
 
@@ -376,12 +376,12 @@ def test_run_into_a_busy_folder_is_refused_before_work(tmp_path, capsys, monkeyp
     d2b46ae ``run`` took no lock: two at once both said "wrote 4 files")."""
     from conftest import held_lock
 
-    import granpde.runner
+    import granpde.studies.runner
 
     def never(*args, **kwargs):
         pytest.fail("a case ran although the folder was busy")
 
-    monkeypatch.setattr(granpde.runner, "run_case", never)
+    monkeypatch.setattr(granpde.studies.runner, "run_case", never)
     scene = write_scene(tmp_path / "s.toml", 'name = "s"\n[sweep]\nBr = [-1, -10]\n')
     out = tmp_path / "X"
     out.mkdir()

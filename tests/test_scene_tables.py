@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from granpde.params import PARAM_INFO
-from granpde.scene import SceneError, parse_scene
+from granpde.core.params import PARAM_INFO
+from granpde.studies.scene import SceneError, parse_scene
 
 KNOWN = f"unknown parameter; known: {', '.join(PARAM_INFO)}"
 

@@ -8,15 +8,16 @@ import xarray as xr
 from test_netcdf_cf import assert_cf_clean
 
 import granpde
-from granpde import Params, RelaxSettings, cases
-from granpde.cli import main
-from granpde.discretization import coefficients
-from granpde.sensitivity import (
+from granpde import Params, RelaxSettings
+from granpde.analysis.sensitivity import (
     bordered_residual,
     parameter_derivatives,
     steady_sensitivities,
     steady_state,
 )
+from granpde.cli import main
+from granpde.relaxation.discretization import coefficients
+from granpde.studies import cases
 
 ALL = Params.names()
 
@@ -221,7 +222,7 @@ def test_derivatives_are_the_dense_solve_of_the_implicit_function_theorem(sens64
     # dz/dp = -B^-1 dF/dp with numpy's dense solve of the same Jacobian: the
     # banded factorisation's answer (B's condition number 1.6e6 at n = 64;
     # measured relative differences 4e-13 in U, 2.6e-12 in phi)
-    from granpde.fv_steady import bordered_jacobian
+    from granpde.relaxation.fv_steady import bordered_jacobian
 
     p = Params()
     dF = parameter_derivatives(sens64.z, p, ALL)
@@ -244,14 +245,14 @@ FIG5 = Params(alpha_deg=80, M2=94)
 
 @pytest.fixture(scope="module")
 def colloc_base():
-    from granpde.collocation import solve_z
+    from granpde.steady.collocation import solve_z
 
     sol = solve_z(Params())
     return sol.problem, sol.z
 
 
 def test_collocation_jacobian_is_the_problems(colloc_base):
-    from granpde.sensitivity import collocation_jacobian
+    from granpde.analysis.sensitivity import collocation_jacobian
 
     problem, z = colloc_base
     A = collocation_jacobian(problem, z, Params())
@@ -263,7 +264,7 @@ def test_collocation_jacobian_is_the_problems(colloc_base):
 def test_collocation_parameter_derivatives_match_differences_of_the_residual(
     colloc_base,
 ):
-    from granpde.sensitivity import collocation_parameter_derivatives
+    from granpde.analysis.sensitivity import collocation_parameter_derivatives
 
     problem, z = colloc_base
     p = Params()
@@ -357,9 +358,12 @@ def test_collocation_agrees_with_differences_of_solve_steady_everywhere(p):
 def _refined_derivatives(p, names, n):
     """An independent reference: the converged mesh's elements halved at
     degree + 8, Newton re-solved there, the same implicit-function solve."""
-    from granpde.collocation import Mesh, make_problem, newton, solve_z
-    from granpde.grid import cell_centres, faces
-    from granpde.sensitivity import collocation_derivatives, profile_derivatives
+    from granpde.analysis.sensitivity import (
+        collocation_derivatives,
+        profile_derivatives,
+    )
+    from granpde.relaxation.grid import cell_centres, faces
+    from granpde.steady.collocation import Mesh, make_problem, newton, solve_z
 
     sol = solve_z(p)
     mesh = sol.problem.mesh
@@ -393,7 +397,7 @@ def test_collocation_error_estimate_against_the_true_error(p):
 
 
 def test_collocation_dataset_has_the_finite_volume_layout(tmp_path):
-    from granpde.storage import netcdf_bytes
+    from granpde.io.netcdf import netcdf_bytes
 
     fv = granpde.sensitivity(Params(), "B31,alpha_deg", n=32)
     ds = granpde.sensitivity(Params(), "B31,alpha_deg", n=32, method="collocation")
@@ -434,9 +438,9 @@ def test_collocation_failure_is_a_steady_state_error(monkeypatch):
     # a failed collocation solve is reported as such (status, no Dataset)
     import importlib
 
-    from granpde.collocation import CollocationError
+    from granpde.steady.collocation import CollocationError
 
-    S = importlib.import_module("granpde.sensitivity")
+    S = importlib.import_module("granpde.analysis.sensitivity")
 
     def fail(*args, **kwargs):
         err = CollocationError("Newton did not converge", 3)

@@ -17,11 +17,11 @@ from conftest import error_lines
 import granpde
 from granpde import IgnoredOptionWarning, Params, RelaxSettings, SteadySettings
 from granpde.cli import main
-from granpde.pde import GranularFlowPDE
-from granpde.settings import FieldSpec, SettingsError
-from granpde.solver_base import CompiledSolverBase
-from granpde.solvers import BandedRosenbrockSolver, PseudoTransientSolver
-from granpde.trackers import TrajectoryTracker
+from granpde.relaxation.pde import GranularFlowPDE
+from granpde.relaxation.solver_base import CompiledSolverBase
+from granpde.relaxation.solvers import BandedRosenbrockSolver, PseudoTransientSolver
+from granpde.relaxation.trackers import TrajectoryTracker
+from granpde.settings.specs import FieldSpec, SettingsError
 
 #: settings built in different ways, some of them equal
 VARIANTS = [
@@ -173,7 +173,7 @@ def test_every_field_has_a_cli_option(command, cls, capsys):
 def relax_settings(monkeypatch) -> list:
     """The settings ``granpde relax`` hands to :func:`granpde.relax`, recorded;
     the relaxation that runs is a cheap one (8 cells, ptc, final state only)."""
-    module = importlib.import_module("granpde.relax")
+    module = importlib.import_module("granpde.relaxation.relax")
     run, given = module.relax, []
 
     def record(params, settings, **kwargs):

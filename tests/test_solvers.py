@@ -16,8 +16,9 @@ import pytest
 from pde.solvers import EulerSolver
 
 from granpde import Params
-from granpde.discretization import coefficients, evaluate
-from granpde.grid import (
+from granpde.core.interrupt import DeferredInterrupt
+from granpde.relaxation.discretization import coefficients, evaluate
+from granpde.relaxation.grid import (
     face_position,
     faces,
     make_grid,
@@ -25,9 +26,8 @@ from granpde.grid import (
     state_to_z,
     z_to_state,
 )
-from granpde.interrupt import DeferredInterrupt
-from granpde.pde import GranularFlowPDE, rate_data
-from granpde.solvers import BandedRosenbrockSolver
+from granpde.relaxation.pde import GranularFlowPDE, rate_data
+from granpde.relaxation.solvers import BandedRosenbrockSolver
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLER = "pde.solvers.controller"
@@ -96,7 +96,10 @@ def controller_filters_after(code: str) -> int:
 
 
 def test_importing_the_solvers_leaves_py_pde_logging_alone():
-    assert controller_filters_after("import granpde.solvers, granpde.relax") == 0
+    assert (
+        controller_filters_after("import granpde.relaxation.solvers, granpde.relax")
+        == 0
+    )
 
 
 def test_a_compiled_solver_quiets_the_tracker_time_warning_once():
@@ -106,7 +109,11 @@ def test_a_compiled_solver_quiets_the_tracker_time_warning_once():
     logger = logging.getLogger(CONTROLLER)
     solver.make_stepper(state)
     solver.make_stepper(state)
-    ours = [f for f in logger.filters if type(f).__module__ == "granpde.solver_base"]
+    ours = [
+        f
+        for f in logger.filters
+        if type(f).__module__ == "granpde.relaxation.solver_base"
+    ]
     assert len(ours) == 1
     record = logging.LogRecord(
         CONTROLLER, logging.WARNING, "", 0, TRACKER_TIME, (), None

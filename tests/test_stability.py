@@ -5,22 +5,22 @@ import pytest
 import scipy.linalg as la
 
 import granpde
-from granpde import discretization as disc
-from granpde.stability import (
+from granpde.analysis.stability import (
     MASS_MODE,
     jacobian_sparse,
     spectrum,
     stability,
     steady_point,
 )
-from granpde.stability import decay_rate as stability_decay_rate
+from granpde.analysis.stability import decay_rate as stability_decay_rate
+from granpde.relaxation import discretization as disc
 
 FIG5 = granpde.Params(alpha_deg=80, M2=94)
 
 
 def decay_rate(p: granpde.Params, n: int, ds_stab) -> float:
     """Late-time decay rate of a time-accurate ros2 relaxation (rtol 1e-8;
-    :func:`granpde.stability.decay_rate`), fitted on at least 10 frames."""
+    :func:`granpde.analysis.stability.decay_rate`), fitted on at least 10 frames."""
     rate, frames = stability_decay_rate(p, ds_stab, n=n)
     assert frames >= 10
     return rate
@@ -192,7 +192,7 @@ def test_check_2n_is_the_dense_leading_eigenvalue_at_2n(p):
 def test_check_2n_falls_back_to_arpack(monkeypatch):
     # an inverse iteration that does not converge hands over to ARPACK's
     # shift-invert at 2n, which finds the same eigenvalue
-    from granpde import fv_steady
+    from granpde.relaxation import fv_steady
 
     p = granpde.Params()
     ds = stability(p, n=16)

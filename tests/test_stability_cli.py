@@ -8,7 +8,7 @@ from conftest import error_lines
 from test_netcdf_cf import assert_cf_clean
 
 from granpde.cli import main
-from granpde.storage import write_netcdf
+from granpde.io.netcdf import write_netcdf
 
 pytestmark = pytest.mark.filterwarnings(
     "ignore:The ioos_sos checker is deprecated:DeprecationWarning"
@@ -62,7 +62,7 @@ def test_branch_cli_bad_input_exits_2(tmp_path, capsys):
 
 def test_stability_dataset_round_trip(tmp_path):
     from granpde import Params
-    from granpde.stability import stability
+    from granpde.analysis.stability import stability
 
     ds = stability(Params(), n=16, modes=3)
     path = write_netcdf(ds, tmp_path / "s.nc")

@@ -10,11 +10,11 @@ import pytest
 import xarray as xr
 
 from granpde import Params, SteadySettings, solve_steady
-from granpde import collocation as C
-from granpde.params import C_NORMAL, PhysicalRangeWarning
-from granpde.settings import SettingsError
-from granpde.steady import SteadyInterpolant, SteadyStateError, ToleranceWarning
-from granpde.stress import case_params
+from granpde.core.params import C_NORMAL, PhysicalRangeWarning
+from granpde.settings.specs import SettingsError
+from granpde.steady import collocation as C
+from granpde.steady.solve import SteadyInterpolant, SteadyStateError, ToleranceWarning
+from granpde.studies.stress import case_params
 
 
 def test_solve_z_takes_its_settings_from_steady_settings():
@@ -89,8 +89,8 @@ def test_bench_reference_differs_from_the_tightest_solve():
     """granpde bench's reference is finer than its tol = 1e-12 point: on
     Fig. 5 that solve ended on the reference's own mesh and read error 0
     (off the log-scale work-precision figure)."""
-    from granpde.bench import error_against, reference_solution
-    from granpde.cases import CASES
+    from granpde.studies.bench import error_against, reference_solution
+    from granpde.studies.cases import CASES
 
     p = CASES["fig5"]
     ref = reference_solution(p)
@@ -300,7 +300,7 @@ def test_phi_leaving_the_unit_interval_on_the_path_stops_before_the_last_resort(
     status 5 (outcome "phi leaves [0, 1]") with the range in its reason, and
     the last resort is not called: with a budget of 1 ns it would have been
     the budget's error (measured: 0.6 s, before 16.4 s)."""
-    from granpde.case import classify_steady
+    from granpde.studies.case import classify_steady
 
     with pytest.raises(SteadyStateError, match="phi leaves \\[0, 1\\] along") as err:
         solve_steady(case_params(UNPHYSICAL_PATH), max_nodes=50_000, fallback_time=1e-9)

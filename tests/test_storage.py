@@ -8,8 +8,8 @@ import xarray as xr
 
 from granpde import __version__
 from granpde.cli import main
-from granpde.files import recording_command, running_command
-from granpde.storage import PYTHON_HISTORY, write_netcdf
+from granpde.io.files import recording_command, running_command
+from granpde.io.netcdf import PYTHON_HISTORY, write_netcdf
 
 
 def _tiny() -> xr.Dataset:

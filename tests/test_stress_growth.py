@@ -5,8 +5,8 @@ import math
 import pytest
 
 from granpde import Params
-from granpde.stability import stability
-from granpde.stress import LEVELS, RELAX, STEADY, report, run_batch
+from granpde.analysis.stability import stability
+from granpde.studies.stress import LEVELS, RELAX, STEADY, report, run_batch
 
 
 def test_stress_rows_have_the_growth_rate():

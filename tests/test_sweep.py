@@ -17,8 +17,8 @@ from conftest import SYNC
 
 import granpde
 from granpde import Params, RelaxSettings, SteadySettings
-from granpde.executor import Executor
-from granpde.sweeps import SweepError, expand_grid, sweep
+from granpde.studies.executor import Executor
+from granpde.studies.sweeps import SweepError, expand_grid, sweep
 
 distributed = pytest.importorskip("distributed")
 
@@ -129,7 +129,7 @@ def test_resume_computes_only_missing_cases(client, tmp_path):
 def make_gate(gate_dir: str, first_held: int):
     """The kill test's hook, to install on every worker with ``client.run``.
 
-    It wraps ``granpde.sweeps.run_batch`` in the worker process: a batch
+    It wraps ``granpde.studies.sweeps.run_batch`` in the worker process: a batch
     computes as usual, but one holding a case >= ``first_held`` then announces
     itself (file ``held-<pid>`` in ``gate_dir``) and returns only once the file
     ``open`` exists. Workers started later (the replacement of a killed one)
@@ -141,9 +141,9 @@ def make_gate(gate_dir: str, first_held: int):
         import time
         from pathlib import Path
 
-        import granpde.sweeps
+        import granpde.studies.sweeps
 
-        compute = granpde.sweeps.run_batch
+        compute = granpde.studies.sweeps.run_batch
         gate = Path(gate_dir)
 
         def held_run_batch(batch, **options):
@@ -155,7 +155,7 @@ def make_gate(gate_dir: str, first_held: int):
             return rows
 
         held_run_batch.__wrapped__ = compute
-        granpde.sweeps.run_batch = held_run_batch
+        granpde.studies.sweeps.run_batch = held_run_batch
         return os.getpid()
 
     return install
@@ -163,10 +163,10 @@ def make_gate(gate_dir: str, first_held: int):
 
 def remove_gate() -> None:
     """Undo :func:`make_gate`'s hook in a worker (``client.run``)."""
-    import granpde.sweeps
+    import granpde.studies.sweeps
 
-    hooked = granpde.sweeps.run_batch
-    granpde.sweeps.run_batch = getattr(hooked, "__wrapped__", hooked)
+    hooked = granpde.studies.sweeps.run_batch
+    granpde.studies.sweeps.run_batch = getattr(hooked, "__wrapped__", hooked)
 
 
 def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
@@ -190,17 +190,17 @@ def test_sweep_command_holds_its_folder_once_for_sweep_and_map(
     """The map is drawn under the lock the sweep took: the folder is claimed
     once (before: released after sweep.nc and taken again for the map, so a
     sweep started in between held the folder and this one was refused)."""
-    import granpde.files
+    import granpde.io.files
     from granpde.cli import main
 
     claims = []
-    real_flock = granpde.files.fcntl.flock
+    real_flock = granpde.io.files.fcntl.flock
 
     def counting_flock(fd, operation):
         claims.append(operation)
         return real_flock(fd, operation)
 
-    monkeypatch.setattr(granpde.files.fcntl, "flock", counting_flock)
+    monkeypatch.setattr(granpde.io.files.fcntl, "flock", counting_flock)
     scene = tmp_path / "s.toml"
     scene.write_text("[grid]\nalpha_deg = [20, 80]\n")
     out = tmp_path / "out"
@@ -360,7 +360,9 @@ def test_killed_worker_loses_no_finished_case(client, tmp_path):
     # the cluster as the other tests use it
     now = client.run(os.getpid)
     assert len(now) == 2 and victim not in now.values()  # the replacement
-    functions = client.run(lambda: __import__("granpde.sweeps").sweeps.run_batch)
+    functions = client.run(
+        lambda: __import__("granpde.studies.sweeps").studies.sweeps.run_batch
+    )
     assert not any(hasattr(f, "__wrapped__") for f in functions.values())
 
 

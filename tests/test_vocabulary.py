@@ -19,9 +19,12 @@ import xarray as xr
 
 import granpde
 from granpde import Params, RelaxSettings, SteadySettings, run_case
-from granpde import errors as granpde_errors
-from granpde.case import NUMBERS, ROW, TEXTS, row_attrs
-from granpde.cases import (
+from granpde.analysis.compare import profile_error
+from granpde.core import errors as granpde_errors
+from granpde.core.errors import OUTCOMES, RELAX_FAILURES, RelaxationError
+from granpde.io.rows import DIFFERENCES, NUMBERS, ROW, TEXTS, row_attrs
+from granpde.steady.solve import STATUS_OUTCOMES, SteadyStateError
+from granpde.studies.cases import (
     CASES,
     EXTREME_CASES,
     FIGURE_CASES,
@@ -29,10 +32,8 @@ from granpde.cases import (
     PTC_TARGETS,
     get_case,
 )
-from granpde.compare import DIFFERENCES, profile_error
-from granpde.errors import OUTCOMES, RELAX_FAILURES, RelaxationError
-from granpde.executor import MAX_CASES, Executor
-from granpde.scene import (
+from granpde.studies.executor import MAX_CASES, Executor
+from granpde.studies.scene import (
     SCENES_DIR,
     SceneError,
     load_scene,
@@ -40,8 +41,7 @@ from granpde.scene import (
     parse_scene,
     resolve_scene,
 )
-from granpde.steady import STATUS_OUTCOMES, SteadyStateError
-from granpde.sweeps import SweepError, sweep
+from granpde.studies.sweeps import SweepError, sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = RelaxSettings(n=32, keep_trajectory=False)
@@ -119,7 +119,7 @@ def test_every_number_of_the_row_reaches_sweep_nc(tmp_path):
 
 
 def test_stress_rows_use_the_row_keys():
-    from granpde.stress import COLUMNS, LEVELS, RELAX, STEADY, run_batch
+    from granpde.studies.stress import COLUMNS, LEVELS, RELAX, STEADY, run_batch
 
     base = [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0]
     (row,) = run_batch([dict(zip(LEVELS, base, strict=True))], STEADY, RELAX)
@@ -194,7 +194,7 @@ def test_every_figure_case_is_a_curve_of_its_packaged_scene(name):
 def test_profile_error_is_the_one_measure_of_compare(both):
     relaxed, steady = both.relaxed, both.steady
     c = granpde.compare(relaxed, steady)
-    spline = granpde.steady.SteadyInterpolant(steady)
+    spline = granpde.steady.solve.SteadyInterpolant(steady)
     last = relaxed.isel(t=-1)
     eU, ephi = profile_error(
         last.U.values,
@@ -232,16 +232,16 @@ def test_initial_is_the_warm_start_of_run_case():
 
 
 def test_progress_defaults_agree():
-    from granpde.runner import run_scene
+    from granpde.studies.runner import run_scene
 
     for func in (granpde.relax, run_case, run_scene):
         assert inspect.signature(func).parameters["progress"].default is None
 
 
 def test_folders_are_out_dir_and_the_old_names_warn(tmp_path):
-    from granpde.bench import run_bench
-    from granpde.runner import run_scene
-    from granpde.stress import run_stress
+    from granpde.studies.bench import run_bench
+    from granpde.studies.runner import run_scene
+    from granpde.studies.stress import run_stress
 
     for func in (sweep, run_scene, run_bench, run_stress):
         assert "out_dir" in inspect.signature(func).parameters, func
@@ -275,14 +275,14 @@ def test_incomplete_sweep_raises_sweep_error():
 
 
 def test_one_max_cases():
-    from granpde import scene
+    from granpde.studies import scene
 
     assert scene.MAX_CASES is MAX_CASES
     assert Executor("synchronous").max_cases == MAX_CASES
 
 
 def test_fit_result_is_a_frozen_dataclass():
-    from granpde.fit import FitResult
+    from granpde.analysis.fit import FitResult
 
     assert dataclasses.is_dataclass(FitResult)
     names = {f.name for f in dataclasses.fields(FitResult)}
@@ -295,7 +295,7 @@ def test_fit_result_is_a_frozen_dataclass():
 
 
 def test_profile_plot_tracker_is_not_py_pdes_name():
-    from granpde import plotting
+    from granpde.plotting import figures as plotting
 
     assert "LivePlotTracker" not in plotting.__all__
     with pytest.warns(DeprecationWarning, match="use ProfilePlotTracker"):
@@ -325,7 +325,7 @@ def test_packaged_scenes_resolve_by_bare_name(tmp_path, monkeypatch):
     with pytest.raises(SceneError, match="not found"):
         load_scene("fig5.toml")  # a path, not a bare name: no fallback
     # the outputs of a packaged scene go under the working folder
-    from granpde.runner import default_out_dir
+    from granpde.studies.runner import default_out_dir
 
     assert default_out_dir(load_scene("fig2")) == Path("runs/out/fig2")
 
@@ -406,7 +406,7 @@ def test_an_installed_wheel_runs_a_packaged_scene(tmp_path):
     cwd = tmp_path / "elsewhere"
     cwd.mkdir()
     code = (
-        "import granpde.scene as s, granpde.cli as c, sys; "
+        "import granpde.studies.scene as s, granpde.cli as c, sys; "
         "print(s.SCENES_DIR); sys.exit(c.main(sys.argv[1:]))"
     )
     proc = subprocess.run(
@@ -423,7 +423,7 @@ def test_an_installed_wheel_runs_a_packaged_scene(tmp_path):
 
 
 def test_renamed_keyword_passes_the_new_name_silently():
-    from granpde.deprecation import renamed_keyword
+    from granpde.core.deprecation import renamed_keyword
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")

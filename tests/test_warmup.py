@@ -1,4 +1,4 @@
-"""Compiling the kernels before the timed work (granpde.warmup, granpde warmup)."""
+"""Compiling the kernels before the timed work (granpde.cli.warmup, granpde warmup)."""
 
 from __future__ import annotations
 
@@ -11,15 +11,14 @@ from pathlib import Path
 import pytest
 
 import granpde
-from granpde import warmup
-from granpde.cli import main
+from granpde.cli import main, warmup
 
 
 def test_an_empty_cache_is_seen_without_importing_numba(tmp_path, monkeypatch):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     assert warmup.probably_uncached() == ("steady", "relax")
     code = (
-        "import sys; from granpde.warmup import probably_uncached; "
+        "import sys; from granpde.cli.warmup import probably_uncached; "
         "probably_uncached(); print('numba' in sys.modules)"
     )
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
@@ -37,7 +36,7 @@ def test_index_files_newer_than_the_source_count_as_cached(tmp_path, monkeypatch
         (sub / f"collocation.{name}-594.py311.nbi").write_bytes(b"")
     assert warmup.probably_uncached() == ("relax",)
     # an index older than its source is stale: numba compiles again
-    src = Path(warmup.__file__).with_name("collocation.py").stat().st_mtime
+    src = Path(warmup._source("granpde.steady.collocation")).stat().st_mtime
     for f in sub.iterdir():
         os.utime(f, (src - 10, src - 10))
     assert warmup.probably_uncached(["steady"]) == ("steady",)
@@ -45,7 +44,7 @@ def test_index_files_newer_than_the_source_count_as_cached(tmp_path, monkeypatch
 
 def test_announce_prints_the_notice_once(tmp_path):
     code = (
-        "import sys; from granpde.warmup import announce; "
+        "import sys; from granpde.cli.warmup import announce; "
         "print(announce(['steady'], sys.stderr), announce(PARTS := ['relax']))"
     )
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}

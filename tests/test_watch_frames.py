@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 from pde.trackers.interrupts import GeometricInterrupts
 
-from granpde import plotting
 from granpde.cli import main
-from granpde.scene import SceneError, load_scene
-from granpde.settings import IgnoredOptionWarning
+from granpde.plotting import figures as plotting
+from granpde.settings.specs import IgnoredOptionWarning
+from granpde.studies.scene import SceneError, load_scene
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 

@@ -198,7 +198,7 @@ def _field_help(obj) -> dict[str, str]:
     """Field -> meaning of a dataclass of granpde (settings: the help text of
     each field's spec, with its default and where it applies; Params:
     ``PARAM_INFO``)."""
-    from granpde.params import PARAM_INFO, Params
+    from granpde.core.params import PARAM_INFO, Params
 
     if obj is Params:
         return {name: PARAM_INFO[name] for name in Params.names()}

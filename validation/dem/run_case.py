@@ -12,7 +12,7 @@ series of the mean velocity and kinetic energy; after each chunk (and at least
 ``t_min``) the test of :func:`steady_test` decides whether the flow is
 statistically steady; ``t_max`` caps it (the case is then flagged
 ``steady = 0``). The averaging: ``blocks`` blocks of snapshots, each
-coarse-grained (granpde.coarse_grain) into profiles; the block means give the
+coarse-grained (granpde.datasets.coarse_grain) into profiles; the block means give the
 uncertainties. A restart file is written after every chunk and every block, so
 a killed run started again resumes where it was (``state.json``).
 
@@ -46,7 +46,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))  # granpde of this checkout
 
-from granpde.coarse_grain import COMPONENTS, ProfileAccumulator  # noqa: E402
+from granpde.datasets.coarse_grain import COMPONENTS, ProfileAccumulator  # noqa: E402
 
 EXIT_INPUT, EXIT_NO_LAMMPS, EXIT_LAMMPS, EXIT_INTERRUPT = 2, 3, 1, 130
 DEFAULT_OUT = Path(os.environ.get("GRANPDE_DEM_RUNS", "/work/dem-runs"))

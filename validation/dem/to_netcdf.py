@@ -3,7 +3,7 @@
     python validation/dem/to_netcdf.py CASE [--out RUNS] [--dest FOLDER]
 
 Writes ``FOLDER/dem-CASE.nc`` (default: granpde/datasets/dem/ of this
-checkout), CF-1.11, through :func:`granpde.storage.write_netcdf`, and
+checkout), CF-1.11, through :func:`granpde.io.netcdf.write_netcdf`, and
 refreshes the summary table ``FOLDER/summary.csv``.
 
 Units: the DEM's, grain diameter d = 1, grain density rho_p = 1, g = 1. They
@@ -33,8 +33,8 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
 sys.path.insert(0, str(ROOT))
 
-from granpde.coarse_grain import COMPONENTS, remove_shear_broadening  # noqa: E402
-from granpde.storage import write_netcdf  # noqa: E402
+from granpde.datasets.coarse_grain import COMPONENTS, remove_shear_broadening  # noqa: E402
+from granpde.io.netcdf import write_netcdf  # noqa: E402
 
 DEFAULT_OUT = Path("/work/dem-runs")
 DEFAULT_DEST = ROOT / "granpde" / "datasets" / "dem"

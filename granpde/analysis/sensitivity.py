@@ -1,0 +1,705 @@
+"""Local sensitivities of the steady profiles to every parameter at once.
+
+The steady state of the relaxation's staggered finite-volume system
+(:mod:`granpde.relaxation.discretization`, ``n`` cells) is differentiated
+exactly with the implicit function theorem: if ``F(z; p) = 0`` is the discrete
+steady system, then ``J dz/dp = -dF/dp`` with ``J = dF/dz``, one banded LU and one
+solve per parameter set, no re-solving.
+
+The discrete system is the relaxation's rate ``f(z)`` (:func:`evaluate`) with one
+row changed. Its volume-fraction rows are a flux divergence, so they sum to zero
+identically and ``df/dz`` is singular; the mean volume fraction is what removes
+the freedom. The last phi row is therefore replaced by the integral constraint
+``mean(phi) - N = 0`` (scaled by ``1/dy^2`` so that the row is of the size of its
+neighbours): the steady system of :mod:`granpde.relaxation.fv_steady`, whose Newton's
+method finds the state and whose banded factorisation with a bordering step
+(:class:`granpde.relaxation.fv_steady.SteadyJacobian`) solves for every parameter at
+once.
+
+``dF/dp`` is assembled from the derivatives of the cell stresses with respect to
+the coefficients of :func:`granpde.relaxation.discretization.coefficients`:
+
+* tau is linear in B31 and B32, Tyy in Bp, Br and c = 2 M1 + M2: the derivative
+  is the model function itself with that coefficient 1 and the others 0;
+* k, S and phi_c enter nonlinearly: their derivatives are taken by the complex
+  step ``Im f(p + i h) / h`` (h = 1e-30) through the same :mod:`granpde.core.model`
+  functions, exact to round-off;
+* the gravity components enter the balances linearly.
+
+Coefficient derivatives map to :class:`~granpde.core.params.Params` by the chain rule:
+d/dM1 = 2 d/dc, d/dM2 = d/dc, d/dalpha_deg = (pi/180)(G cos(alpha) d/dg_x -
+G sin(alpha) d/dg_y), d/dG = sin(alpha) d/dg_x + cos(alpha) d/dg_y, and N enters
+only through the constraint.
+
+``method="collocation"`` (:func:`collocation_sensitivities`) differentiates the
+converged spectral-element collocation solution of :func:`granpde.solve_steady`
+instead: the same theorem with the exact sparse Jacobian of the collocation
+residual (its rows include R(-1) = 2 N, the mean-volume-fraction constraint),
+one sparse LU and one solve per parameter, dF/dp formed the same way; the
+derivatives are evaluated on the finite-volume output grid, each with an error
+estimate, the difference to the same computation at degree + 4.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import xarray as xr
+
+from ..core import model
+from ..core.checks import check_request
+from ..core.deprecation import renamed_keyword
+from ..core.params import Params
+from ..io.netcdf import dimensionless, param_attrs
+from ..relaxation import fv_steady as fv
+from ..relaxation.discretization import coefficients
+from ..relaxation.fv_steady import bordered_jacobian  # noqa: F401  (its old home)
+from ..relaxation.fv_steady import residual as bordered_residual  # noqa: F401  (its old home)
+from ..relaxation.grid import cell_centres, faces
+from ..settings.specs import RelaxSettings, SteadySettings
+from ..steady.collocation import (
+    CollocationError,
+    Mesh,
+    Problem,
+    make_problem,
+    newton,
+    solve_z,
+)
+from ..steady.solve import SteadyStateError
+
+__all__ = [
+    "sensitivity",
+    "SteadySensitivity",
+    "CollocationSensitivity",
+    "collocation_sensitivities",
+    "steady_sensitivities",
+    "steady_state",
+    "NORMALISATION",
+]
+
+#: how the normalised sensitivities are formed (also stored in the attrs)
+NORMALISATION = (
+    "scale * dX/dp / max|X| with scale = |p|, or, where p = 0, the magnitude of "
+    "its base-case value (Params()); so for p != 0 it is the relative change of "
+    "X (in units of its maximum) per relative change of p. alpha_deg is "
+    "treated like the others: a relative change of the angle. Where max|X| = 0 "
+    "(U at alpha_deg = 0: no flow) the division is left out, scale * dX/dp; the "
+    "variable's max_abs_profile attribute holds the max|X| used"
+)
+
+_COMPLEX_STEP = 1e-30
+
+
+class SteadySensitivity:
+    """Steady state of the discrete system and its parameter derivatives.
+
+    Attributes:
+        params: the parameters.
+        n: number of cells.
+        z: the steady interleaved state (see :mod:`granpde.relaxation.discretization`).
+        phi: volume fraction at the n cell centres.
+        U: velocity at the n + 1 faces (plates included, 0 there).
+        dphi: array (len(names), n) of dphi/dp.
+        dU: array (len(names), n + 1) of dU/dp (0 at the plates).
+        names: the parameter names of the rows.
+        residual: max-norm of the bordered steady system at ``z``.
+    """
+
+    def __init__(self, params, n, z, names, dz, residual):
+        self.params, self.n, self.z, self.names = params, n, z, tuple(names)
+        self.residual = residual
+        self.phi = z[0::2].copy()
+        self.U = np.concatenate([[0.0], z[1::2], [0.0]])
+        self.dphi = dz[:, 0::2]
+        self.dU = np.zeros((len(names), n + 1))
+        self.dU[:, 1:-1] = dz[:, 1::2]
+
+
+def steady_state(
+    p: Params,
+    settings: RelaxSettings,
+    initial: np.ndarray | None = None,
+    *,
+    z0: np.ndarray | None = None,
+) -> tuple[np.ndarray, float]:
+    """Steady interleaved state at ``settings.n`` cells, polished to round-off.
+
+    Starts with Newton from ``initial`` (the interleaved unknowns of a
+    neighbouring steady state, on any number of cells) if given, and
+    otherwise (or if that fails) relaxes first with ``settings`` switched to
+    ``method="ptc"`` without a trajectory (the fastest path to the state):
+    :func:`granpde.relaxation.fv_steady.steady_state`. ``z0`` is the deprecated name of
+    ``initial``.
+
+    Returns:
+        the state and the max-norm of :func:`bordered_residual` there.
+    Raises:
+        FiniteVolumeSteadyError: Newton's method failed.
+        RelaxationError: the relaxation failed.
+    """
+    initial = renamed_keyword("steady_state", "z0", z0, "initial", initial)
+    res = fv.steady_state(p, settings, initial)
+    return res.z, res.residual
+
+
+def _stress_derivatives(z: np.ndarray, p: Params) -> dict[str, tuple]:
+    """d(tau)/dq and d(Tyy)/dq at the cell centres for the coefficients q."""
+    n = (z.size + 1) // 2
+    dy = 2.0 / n
+    phi = z[0::2]
+    U = np.concatenate([[0.0], z[1::2], [0.0]])
+    w = np.diff(U) / dy
+    c, zero = p.c_normal, np.zeros(n)
+    h = _COMPLEX_STEP
+    return {
+        "B31": (model.tau(w, phi, 1.0, 0.0, p.k), zero),
+        "B32": (model.tau(w, phi, 0.0, 1.0, p.k), zero),
+        "k": (model.tau(w, phi, p.B31, p.B32, p.k + 1j * h).imag / h, zero),
+        "Bp": (zero, model.Tyy(w, phi, 1.0, 0.0, 0.0, p.S, p.phi_c)),
+        "Br": (zero, model.Tyy(w, phi, 0.0, 1.0, 0.0, p.S, p.phi_c)),
+        "c": (zero, model.Tyy(w, phi, 0.0, 0.0, 1.0, p.S, p.phi_c)),
+        "S": (zero, model.Tyy(w, phi, p.Bp, p.Br, c, p.S + 1j * h, p.phi_c).imag / h),
+        "phi_c": (
+            zero,
+            model.Tyy(w, phi, p.Bp, p.Br, c, p.S, p.phi_c + 1j * h).imag / h,
+        ),
+    }
+
+
+def _rows(z, dtau, dT, dgx, dgy, mobility):
+    """dF/dq for the bordered system from cell-stress and gravity derivatives."""
+    n = (z.size + 1) // 2
+    dy = 2.0 / n
+    phi = z[0::2]
+    pf = 0.5 * (phi[:-1] + phi[1:])
+    drx = np.diff(dtau) / dy + pf * dgx
+    dry = np.diff(dT) / dy - pf * dgy
+    dJ = np.concatenate([[0.0], mobility * pf * dry, [0.0]])
+    out = np.empty(z.size)
+    out[1::2] = drx / pf
+    out[0::2] = -np.diff(dJ) / dy
+    out[-1] = 0.0  # the constraint row
+    return out
+
+
+def parameter_derivatives(
+    z: np.ndarray, p: Params, names: Sequence[str], mobility: float = 1.0
+) -> np.ndarray:
+    """dF/dp of the bordered steady system, one row per name (alpha per degree)."""
+    n = (z.size + 1) // 2
+    cell = _stress_derivatives(z, p)
+    zero = np.zeros(n)
+    by_coef = {q: _rows(z, *cell[q], 0.0, 0.0, mobility) for q in cell}
+    gx = _rows(z, zero, zero, 1.0, 0.0, mobility)
+    gy = _rows(z, zero, zero, 0.0, 1.0, mobility)
+    a = p.alpha
+    dN = np.zeros(z.size)
+    dN[-1] = -((n / 2.0) ** 2)
+    chain = {
+        "M1": 2.0 * by_coef["c"],
+        "M2": by_coef["c"],
+        "alpha_deg": math.pi / 180 * p.G * (math.cos(a) * gx - math.sin(a) * gy),
+        "G": math.sin(a) * gx + math.cos(a) * gy,
+        "N": dN,
+    }
+    return np.array([chain[q] if q in chain else by_coef[q] for q in names])
+
+
+def _check_names(names) -> tuple[str, ...]:
+    return Params.names() if names is None else Params.parse_names(names)
+
+
+def steady_sensitivities(
+    params: Params,
+    names: Sequence[str] | None = None,
+    settings: RelaxSettings | None = None,
+    *,
+    n: int | None = None,
+    initial: np.ndarray | None = None,
+    mobility: float | None = None,
+    z0: np.ndarray | None = None,
+) -> SteadySensitivity:
+    """Steady state at ``n`` cells and its derivatives (arrays, no Dataset);
+    ``settings``, ``n`` and ``mobility`` as in :func:`sensitivity`, ``initial``
+    a warm start as in :func:`steady_state` (``z0`` its deprecated name)."""
+    initial = renamed_keyword("steady_sensitivities", "z0", z0, "initial", initial)
+    names = _check_names(names)
+    s = relax_settings(settings, "steady_sensitivities", n=n, mobility=mobility)
+    res = fv.steady_state(params, s, initial)
+    z = res.z
+    coef = coefficients(params, s.mobility)
+    dF = parameter_derivatives(z, params, names, s.mobility)
+    dz = -fv.SteadyJacobian.at(z, coef).solve(dF.T).T
+    return SteadySensitivity(params, s.n, z, names, np.atleast_2d(dz), res.residual)
+
+
+def relax_settings(
+    settings: RelaxSettings | None,
+    owner: str,
+    *,
+    n: int | None = None,
+    mobility: float | None = None,
+) -> RelaxSettings:
+    """``settings`` (default :class:`RelaxSettings`) with the keyword overrides
+    ``n`` and ``mobility`` (None: not given), checked by the rules of the
+    fields of the same names; errors name ``owner``.
+
+    Raises:
+        TypeError: ``settings`` is not a RelaxSettings.
+        SettingsError: a bad ``n`` or ``mobility``.
+    """
+    if settings is None:
+        settings = RelaxSettings()
+    elif not isinstance(settings, RelaxSettings):
+        msg = f"{owner}: settings must be a granpde.RelaxSettings, got "
+        raise TypeError(msg + type(settings).__name__)
+    changes = {
+        name: RelaxSettings.check_field(name, value, owner)
+        for name, value in (("n", n), ("mobility", mobility))
+        if value is not None
+    }
+    return settings.replace(**changes) if changes else settings
+
+
+def _scales(p: Params, names) -> np.ndarray:
+    base = Params().as_dict()
+    value = p.as_dict()
+    return np.array([abs(value[q]) if value[q] != 0 else abs(base[q]) for q in names])
+
+
+def sensitivity(
+    params: Params | None = None,
+    names: Sequence[str] | str | None = None,
+    settings: RelaxSettings | None = None,
+    *,
+    n: int | None = None,
+    mobility: float | None = None,
+    method: str = "finite-volume",
+) -> xr.Dataset:
+    """Derivatives of the steady profiles with respect to the parameters.
+
+    The steady state of the relaxation's staggered finite-volume system (n cells)
+    is differentiated exactly (implicit function theorem, exact Jacobian); the
+    result is second-order accurate in 1/n against the derivatives of the exact
+    steady profiles (``docs/calibration.md``).
+
+    Args:
+        params: the parameters (default: the figures' base case).
+        names: parameters to differentiate by (a sequence or a comma-separated
+            string); default all twelve of :meth:`Params.names`.
+        settings: the relaxation settings of the discrete model (default
+            :class:`RelaxSettings`): its ``n`` cells and ``mobility``; the
+            steady state is found with them switched to ``method="ptc"``.
+        n: number of cells, overriding ``settings.n`` (the rule of
+            :attr:`RelaxSettings.n`).
+        mobility: mobility of the relaxation, overriding ``settings.mobility``
+            (does not change the steady state; the rule of
+            :attr:`RelaxSettings.mobility`). Finite-volume only.
+        method: ``"finite-volume"`` (the above) or ``"collocation"``: the
+            converged spectral-element solution of :func:`solve_steady`
+            differentiated with its exact Jacobian (one sparse LU, one solve
+            per parameter), evaluated on the same n-cell output grid, with
+            per-derivative error estimates ``dU_dp_error`` and
+            ``dphi_dp_error`` (the difference to degree + 4 on the same
+            edges). ``settings`` is then a :class:`SteadySettings` (its
+            ``tol``, ``max_nodes``, ``continuation``); ``n`` only sets the
+            output grid.
+
+    Returns:
+        Dataset with coordinates ``param`` (names), ``y`` (cell centres, phi) and
+        ``y_face`` (faces, U; plates included); variables ``U``, ``phi`` (the
+        steady profiles), ``dU_dp(param, y_face)``, ``dphi_dp(param, y)``, their
+        normalised forms ``dU_dp_normalised`` and ``dphi_dp_normalised``
+        (see :data:`NORMALISATION`), ``value(param)`` and ``scale(param)``.
+        ``alpha_deg`` derivatives are per degree. At ``alpha_deg = 0`` U is
+        identically 0 and ``dU_dp_normalised`` is ``scale * dU/dp`` (its
+        ``comment`` attribute says so).
+
+    Raises:
+        ValueError: an unknown name.
+        TypeError: ``settings`` is not a RelaxSettings.
+        SettingsError: a bad ``n`` or ``mobility`` (a ValueError naming it).
+        FiniteVolumeSteadyError: no steady state (Newton's method failed;
+            a NumericalError).
+        RelaxationError: the relaxation to the steady state failed.
+        SteadyStateError: ``method="collocation"``: no collocation solution
+            or a singular Jacobian (a NumericalError).
+    """
+    p = Params.or_default(params)
+    if method not in METHODS:
+        msg = f"sensitivity: method={method!r} unknown; allowed: {', '.join(METHODS)}"
+        raise ValueError(msg)
+    if method == "collocation":
+        return _collocation_sensitivity(p, names, settings, n, mobility)
+    settings = relax_settings(settings, "sensitivity", n=n, mobility=mobility)
+    count = len(Params.names() if names is None else Params.parse_names(names))
+    check_request("sensitivity", f"n={settings.n}", n=settings.n, names=count)
+    start = time.perf_counter()
+    s = steady_sensitivities(p, names, settings)
+    return make_sensitivity_dataset(s, time.perf_counter() - start)
+
+
+def _normalised(scale, dX, X, name: str) -> tuple[np.ndarray, dict]:
+    """``scale * dX/dp / max|X|`` and its attributes; without the division
+    where max|X| = 0 (U at alpha_deg = 0), which would give 0/0 and x/0."""
+    peak = float(np.max(np.abs(X)))
+    attrs = dimensionless(
+        f"scale * d{name}/dp / max|{name}| (relative change per relative change)"
+    )
+    attrs["max_abs_profile"] = peak
+    if peak > 0:
+        return scale[:, None] * dX / peak, attrs
+    attrs["long_name"] = f"scale * d{name}/dp (not divided by max|{name}| = 0)"
+    attrs["comment"] = (
+        f"{name} is identically 0 (max|{name}| = 0: no flow at alpha_deg = 0), "
+        f"so the relative change is undefined: this is the change of {name} "
+        "per relative change of the parameter"
+    )
+    return scale[:, None] * dX, attrs
+
+
+def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Dataset:
+    """The CF-style Dataset of :func:`sensitivity`."""
+    n, names = s.n, list(s.names)
+    y, y_face = cell_centres(n), faces(n)
+    scale = _scales(s.params, names)
+    value = np.array([s.params.as_dict()[q] for q in names])
+    per = "per unit of the parameter (alpha_deg: per degree)"
+
+    attrs = dimensionless
+    nU, U_attrs = _normalised(scale, s.dU, s.U, "U")
+    nphi, phi_attrs = _normalised(scale, s.dphi, s.phi, "phi")
+    ds = xr.Dataset(
+        {
+            "U": ("y_face", s.U, attrs("steady velocity along the plates")),
+            "phi": ("y", s.phi, attrs("steady volume fraction")),
+            "dU_dp": (("param", "y_face"), s.dU, attrs(f"dU/dp, {per}")),
+            "dphi_dp": (("param", "y"), s.dphi, attrs(f"dphi/dp, {per}")),
+            "dU_dp_normalised": (("param", "y_face"), nU, U_attrs),
+            "dphi_dp_normalised": (("param", "y"), nphi, phi_attrs),
+            "value": ("param", value, attrs("parameter value")),
+            "scale": ("param", scale, attrs("parameter scale of the normalisation")),
+        },
+        coords={
+            "param": ("param", np.array(names, dtype=str), {"long_name": "parameter"}),
+            "y": ("y", y, attrs("cell centres across the gap (phi grid)")),
+            "y_face": ("y_face", y_face, attrs("cell faces across the gap (U grid)")),
+        },
+    )
+    ds["param"].attrs["units"] = "1"
+    ds.attrs.update(param_attrs(s.params))
+    ds.attrs.update(
+        {
+            "n": n,
+            "discretisation": "steady state of the relaxation's staggered "
+            "finite-volume system (granpde.relaxation.discretization), mean(phi) = N "
+            "replacing the last phi row",
+            "method": "finite-volume",
+            "derivatives": "implicit function theorem with the exact Jacobian "
+            "(banded LU with a bordering step); dF/dp analytic, complex step "
+            "for k, S, phi_c",
+            "normalisation": NORMALISATION,
+            "steady_residual": s.residual,
+            "wall_time": wall_time,
+        }
+    )
+    return ds
+
+
+# ----------------------------------------------------------------------------------
+# sensitivities of the collocation discretisation
+# ----------------------------------------------------------------------------------
+#: the methods of :func:`sensitivity`
+METHODS = ("finite-volume", "collocation")
+
+
+def collocation_parameter_derivatives(
+    problem: Problem, z: np.ndarray, p: Params, names: Sequence[str]
+) -> np.ndarray:
+    """dF/dp of the collocation residual (:meth:`Problem.residual`) at z, one
+    row per name (alpha per degree).
+
+    The residual's rows are tau(w, phi) - c1 - g_x R, Tyy(w, phi) - c2 + g_y R
+    at the nodes, R(-1) - 2 N, and rows free of parameters. tau is linear in
+    B31 and B32 and Tyy in Bp, Br and c = 2 M1 + M2 (the derivative is the
+    stress with that coefficient 1, the others 0); k, S and phi_c by the
+    complex step through the same :mod:`granpde.core.model` functions, exact to
+    round-off; gravity and N enter linearly.
+    """
+    M = problem.M
+    R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
+    c, hc = p.c_normal, _COMPLEX_STEP
+
+    def rows(dtau=None, dT=None, dgx=0.0, dgy=0.0, dN=0.0):
+        out = np.zeros(problem.size)
+        out[:M] = (0.0 if dtau is None else dtau) - dgx * R
+        out[M : 2 * M] = (0.0 if dT is None else dT) + dgy * R
+        out[2 * M] = -2.0 * dN
+        return out
+
+    gx, gy = rows(dgx=1.0), rows(dgy=1.0)
+    by_coef = {
+        "B31": lambda: rows(dtau=model.tau(w, phi, 1.0, 0.0, p.k)),
+        "B32": lambda: rows(dtau=model.tau(w, phi, 0.0, 1.0, p.k)),
+        "k": lambda: rows(
+            dtau=model.tau(w, phi, p.B31, p.B32, p.k + 1j * hc).imag / hc
+        ),
+        "Bp": lambda: rows(dT=model.Tyy(w, phi, 1.0, 0.0, 0.0, p.S, p.phi_c)),
+        "Br": lambda: rows(dT=model.Tyy(w, phi, 0.0, 1.0, 0.0, p.S, p.phi_c)),
+        "M1": lambda: 2.0 * rows(dT=model.Tyy(w, phi, 0.0, 0.0, 1.0, p.S, p.phi_c)),
+        "M2": lambda: rows(dT=model.Tyy(w, phi, 0.0, 0.0, 1.0, p.S, p.phi_c)),
+        "S": lambda: rows(
+            dT=model.Tyy(w, phi, p.Bp, p.Br, c, p.S + 1j * hc, p.phi_c).imag / hc
+        ),
+        "phi_c": lambda: rows(
+            dT=model.Tyy(w, phi, p.Bp, p.Br, c, p.S, p.phi_c + 1j * hc).imag / hc
+        ),
+        "alpha_deg": lambda: (
+            math.pi / 180 * p.G * (math.cos(p.alpha) * gx - math.sin(p.alpha) * gy)
+        ),
+        "G": lambda: math.sin(p.alpha) * gx + math.cos(p.alpha) * gy,
+        "N": lambda: rows(dN=1.0),
+    }
+    return np.array([by_coef[q]() for q in names])
+
+
+def collocation_jacobian(problem: Problem, z: np.ndarray, p: Params) -> sp.csc_matrix:
+    """The exact Jacobian of :meth:`Problem.residual` (that of
+    :meth:`Problem.jacobian`), assembled from its nonzeros directly in CSC
+    form: the block assembly there converts dense integration blocks and
+    took 17 ms of a 56 ms sensitivity (Fig. 5 case)."""
+    M, deg = problem.M, problem.mesh.degree
+    R, w, phi, c1, c2, t, T, gx, gy = problem._local(z, p)
+    i = np.arange(M)
+    m = problem.mesh.elements
+    # integral rows 2M + 1 + s + a (s = e deg, a < deg): R[s + a + 1] - R[s]
+    # + sum_b H[e, a, b] phi[s + b]
+    e, a = np.divmod(np.arange(m * deg), deg)
+    start = e * deg
+    row_int = 2 * M + 1 + start + a
+    b = np.arange(deg + 1)
+    rows = [
+        i,
+        i,
+        i,
+        i,
+        M + i,
+        M + i,
+        M + i,
+        M + i,
+        [2 * M],
+        row_int,
+        row_int,
+        np.repeat(row_int, deg + 1),
+        [3 * M],
+        np.full(M, 3 * M + 1),
+    ]
+    cols = [
+        i,
+        M + i,
+        2 * M + i,
+        np.full(M, 3 * M),
+        i,
+        M + i,
+        2 * M + i,
+        np.full(M, 3 * M + 1),
+        [0],
+        start + a + 1,
+        start,
+        (2 * M + start[:, None] + b[None, :]).ravel(),
+        [M - 1],
+        M + i,
+    ]
+    vals = [
+        np.full(M, -gx),
+        t[1],
+        t[2],
+        -np.ones(M),
+        np.full(M, gy),
+        T[1],
+        T[2],
+        -np.ones(M),
+        [1.0],
+        np.ones(m * deg),
+        -np.ones(m * deg),
+        problem._H.reshape(m * deg, deg + 1).ravel(),
+        [1.0],
+        problem.weights,
+    ]
+    return sp.csc_matrix(
+        (
+            np.concatenate([np.asarray(v, dtype=float) for v in vals]),
+            (np.concatenate(rows), np.concatenate(cols)),
+        ),
+        shape=(problem.size, problem.size),
+    )
+
+
+def collocation_derivatives(
+    problem: Problem, z: np.ndarray, p: Params, names: Sequence[str]
+) -> np.ndarray:
+    """dz/dp of the converged collocation unknowns z: one sparse LU of the
+    exact Jacobian (mean-volume-fraction row included), one solve per name.
+
+    Returns:
+        array (len(names), problem.size).
+    Raises:
+        SteadyStateError: the Jacobian is singular or the solve not finite.
+    """
+    J = collocation_jacobian(problem, z, p)
+    dF = collocation_parameter_derivatives(problem, z, p, names)
+    try:
+        # the natural order (partial pivoting kept): 1.1 ms against COLAMD's
+        # 3.0 ms on Fig. 5's 1261 unknowns, and less fill
+        lu = spla.splu(J, permc_spec="NATURAL")
+        dz = -lu.solve(np.ascontiguousarray(dF.T)).T
+    except RuntimeError as err:  # splu: "Factor is exactly singular"
+        msg = f"sensitivity: the collocation Jacobian is singular ({err})"
+        raise SteadyStateError(p, msg, 2, problem.M, 0) from None
+    if not np.all(np.isfinite(dz)):
+        msg = "sensitivity: the derivatives of the collocation solution are not finite"
+        raise SteadyStateError(p, msg, 4, problem.M, 0)
+    return np.atleast_2d(dz)
+
+
+def profile_derivatives(problem: Problem, dz: np.ndarray, y, y_face):
+    """(dU at y_face, dphi at y) of the derivative rows dz: U is linear in w."""
+    M = problem.M
+    dU_nodes = np.array([problem.velocity(row) for row in dz])
+    dphi_nodes = np.ascontiguousarray(dz[:, 2 * M : 3 * M])
+    return problem.mesh.evaluate(dU_nodes, y_face), problem.mesh.evaluate(dphi_nodes, y)
+
+
+class CollocationSensitivity(SteadySensitivity):
+    """Collocation steady state and its derivatives on the output grid of
+    :class:`SteadySensitivity` (cell centres ``y`` for phi, faces for U).
+
+    Attributes (besides those of SteadySensitivity):
+        dU_error, dphi_error: per name, the estimate of max|error| of dU/dp
+            and dphi/dp on the output grid (difference to degree + 4).
+        error_estimate: the steady solve's estimate.
+        nodes, degree: the collocation mesh.
+    """
+
+    def __init__(self, params, n, names, U, phi, dU, dphi, dU_err, dphi_err, sol):
+        self.params, self.n, self.names = params, n, tuple(names)
+        self.U, self.phi, self.dU, self.dphi = U, phi, dU, dphi
+        self.dU_error, self.dphi_error = dU_err, dphi_err
+        problem = sol.problem
+        self.z = sol.z
+        self.residual = float(np.max(np.abs(problem.residual(sol.z))))
+        self.error_estimate = float(sol.error_estimate)
+        self.nodes, self.degree = int(problem.M), int(problem.mesh.degree)
+
+
+def collocation_sensitivities(
+    params: Params,
+    names: Sequence[str] | None = None,
+    settings: SteadySettings | None = None,
+    *,
+    n: int = 256,
+) -> CollocationSensitivity:
+    """Collocation steady state (:func:`granpde.steady.collocation.solve_z`) and its
+    parameter derivatives on the ``n``-cell output grid, each with an error
+    estimate: the same derivatives on the converged mesh's edges at degree
+    + 4 (Newton re-solved there), the difference on the output grid.
+
+    Raises:
+        SteadyStateError: no steady solution, or a singular Jacobian.
+    """
+    names = _check_names(names)
+    s = SteadySettings() if settings is None else settings
+    if s.method != "collocation":
+        s = s.replace(method="collocation")
+    try:
+        sol = solve_z(params, s)
+    except CollocationError as err:
+        raise SteadyStateError(
+            params,
+            f"sensitivity: {err} (status {err.status})",
+            err.status,
+            getattr(err, "nodes", 0),
+            getattr(err, "continuation_steps", 0),
+        ) from None
+    problem, z = sol.problem, sol.z
+    y, y_face = cell_centres(n), faces(n)
+    dU, dphi = profile_derivatives(
+        problem, collocation_derivatives(problem, z, params, names), y, y_face
+    )
+    mesh = problem.mesh
+    fine = make_problem(params, Mesh(mesh.edges, mesh.degree + 4))
+    try:
+        zf = newton(fine, problem.transfer(z, fine), params)
+    except CollocationError as err:
+        msg = f"sensitivity: the estimate's degree + 4 solve failed: {err}"
+        raise SteadyStateError(params, msg, err.status, fine.M, 0) from None
+    dUf, dphif = profile_derivatives(
+        fine, collocation_derivatives(fine, zf, params, names), y, y_face
+    )
+    U, phi = problem.profiles(z, y_face)[0], problem.profiles(z, y)[1]
+    U[0] = U[-1] = 0.0
+    dU[:, 0] = dU[:, -1] = 0.0
+    return CollocationSensitivity(
+        params,
+        n,
+        names,
+        U,
+        phi,
+        dU,
+        dphi,
+        np.max(np.abs(dU - dUf), axis=1),
+        np.max(np.abs(dphi - dphif), axis=1),
+        sol,
+    )
+
+
+def _collocation_sensitivity(p, names, settings, n, mobility) -> xr.Dataset:
+    """:func:`sensitivity` with ``method="collocation"``."""
+    if mobility is not None:
+        msg = (
+            f"sensitivity: mobility={mobility!r} does not apply to "
+            'method="collocation" (it only scales the relaxation)'
+        )
+        raise ValueError(msg)
+    if settings is not None and not isinstance(settings, SteadySettings):
+        msg = 'sensitivity: with method="collocation" settings must be a '
+        raise TypeError(msg + f"granpde.SteadySettings, got {type(settings).__name__}")
+    if n is None:
+        n = RelaxSettings().n
+    else:
+        n = RelaxSettings.check_field("n", n, "sensitivity")
+    count = len(_check_names(names))
+    check_request("sensitivity", f"n={n}", n=n, names=count)
+    start = time.perf_counter()
+    s = collocation_sensitivities(p, names, settings, n=n)
+    ds = make_sensitivity_dataset(s, time.perf_counter() - start)
+    per = "per unit of the parameter (alpha_deg: per degree)"
+    for var, err in (("dU_dp", s.dU_error), ("dphi_dp", s.dphi_error)):
+        attrs = dimensionless(
+            f"estimated max|error| of {var.replace('_', '/', 1)} on the output "
+            f"grid, {per}"
+        )
+        attrs["comment"] = (
+            "difference to the same derivatives at degree + 4 on the "
+            "converged mesh's edges"
+        )
+        ds[f"{var}_error"] = ("param", err, attrs)
+    ds.attrs.update(
+        {
+            "discretisation": "spectral-element collocation of the steady "
+            "problem (granpde.steady.collocation), evaluated on the n-cell output grid",
+            "method": "collocation",
+            "derivatives": "implicit function theorem with the exact Jacobian "
+            "of the collocation residual (sparse LU, mean(phi) = N row "
+            "included); dF/dp analytic, complex step for k, S, phi_c",
+            "steady_error_estimate": s.error_estimate,
+            "nodes": s.nodes,
+            "degree": s.degree,
+        }
+    )
+    return ds

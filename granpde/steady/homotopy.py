@@ -1,0 +1,68 @@
+"""Parameter homotopies: the easy neighbour of a hard parameter set, and the
+path between them.
+
+Both steady methods (:mod:`granpde.steady.solve`'s solve_bvp path and
+:mod:`granpde.steady.collocation`) reach hard parameters (S in the thousands, strong
+normal stresses, steep compaction) by continuation from a nearby parameter set
+that converges from the uniform first guess; this module is the one home of
+that neighbour and of the path to the target.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..core.params import Params
+
+__all__ = ["EASY", "LOG_CONTINUED", "easy_params", "interpolate_params"]
+
+#: parameters pulled towards these "easy" values to start a continuation
+EASY = {"S": 100.0, "c_normal": 3.0, "Br": -10.0, "k": 10.0, "G": 2.5, "Bp": -1.0}
+#: parameters continued in log space (positive scales) rather than linearly
+LOG_CONTINUED = ("S", "k", "G")
+
+
+def interpolate_params(easy: Params, target: Params, s: float) -> Params:
+    """The point ``s`` in [0, 1] of the path from ``easy`` to ``target``
+    (linear, or linear in log for the positive scales of LOG_CONTINUED)."""
+    changes = {}
+    for name in ("S", "k", "G", "Br", "M1", "M2", "Bp"):
+        a, b = getattr(easy, name), getattr(target, name)
+        if a == b:
+            continue
+        if name in LOG_CONTINUED and a > 0 and b > 0:
+            changes[name] = math.exp((1 - s) * math.log(a) + s * math.log(b))
+        elif name == "Bp" and a < 0 and b < 0:
+            # linear in 1 / Bp: the dilute top layer's e-folding rate is
+            # G cos(alpha) / |Bp|, so its log-scale moves evenly along s
+            changes[name] = 1.0 / ((1 - s) / a + s / b)
+        else:
+            changes[name] = (1 - s) * a + s * b
+    return target.replace(**changes) if changes else target
+
+
+def easy_params(p: Params, *, pressure: bool = False) -> Params:
+    """A nearby parameter set that converges from the first guess.
+
+    Args:
+        p: the target.
+        pressure: also raise a weak compaction pressure, |Bp| < 1, to
+            ``EASY["Bp"]`` (collocation: with Bp = -0.2 and G = 10 the top
+            layer is exponentially dilute, phi ~ 1e-15, and no cold start
+            converges; solve_bvp's path keeps Bp, as it always did).
+    """
+    changes = {}
+    if pressure and p.Bp > EASY["Bp"]:
+        changes["Bp"] = EASY["Bp"]
+    if p.S > EASY["S"]:
+        changes["S"] = EASY["S"]
+    if p.k > EASY["k"]:
+        changes["k"] = EASY["k"]
+    if p.G > EASY["G"]:
+        changes["G"] = EASY["G"]
+    if p.Br < EASY["Br"]:
+        changes["Br"] = EASY["Br"]
+    if p.c_normal > EASY["c_normal"]:
+        # keep M1 (it enters only N1); lower M2 so that 2 M1 + M2 = 3
+        changes["M2"] = EASY["c_normal"] - 2 * p.M1
+    return p.replace(**changes)
