@@ -26,7 +26,7 @@ from granpde.io.netcdf import (
     var_attrs,
     write_netcdf,
 )
-from granpde.studies.case import row_attrs
+from granpde.io.rows import row_attrs
 from granpde.studies.runner import run_scene
 from granpde.studies.scene import load_scene
 
