@@ -26,6 +26,9 @@ import numpy as np
 from numba.extending import register_jitable
 
 __all__ = [
+    "COEFFICIENT_NAMES",
+    "N_COEFFICIENTS",
+    "coefficients",
     "Pi",
     "h",
     "h_derivs",
@@ -39,6 +42,43 @@ __all__ = [
     "N2",
     "stresses",
 ]
+
+#: The model's coefficients, in the order of the float array that every compiled
+#: kernel takes (:func:`coefficients`). Kernels read an entry by its index name
+#: below (``coef[I_S]``), never by a bare number.
+COEFFICIENT_NAMES = (
+    "B31",
+    "B32",
+    "k",
+    "Bp",
+    "Br",
+    "c_normal",
+    "S",
+    "phi_c",
+    "g_x",
+    "g_y",
+)
+I_B31, I_B32, I_K, I_BP, I_BR, I_C, I_S, I_PHI_C, I_GX, I_GY = range(
+    len(COEFFICIENT_NAMES)
+)
+#: the index of a solver's first own entry, appended by :func:`coefficients`
+N_COEFFICIENTS = len(COEFFICIENT_NAMES)
+
+
+def coefficients(params, *extra: float) -> np.ndarray:
+    """The model's coefficients as the float array every compiled kernel takes.
+
+    Args:
+        params: a :class:`~granpde.core.params.Params` (read by attribute).
+        *extra: a solver's own entries, appended from index
+            :data:`N_COEFFICIENTS` on (the relaxation's mobility and G).
+
+    Returns:
+        ``[B31, B32, k, Bp, Br, c_normal, S, phi_c, g_x, g_y, *extra]`` as float64,
+        read in kernels as ``coef[I_B31]``, ... ``coef[I_GY]``.
+    """
+    values = [float(getattr(params, name)) for name in COEFFICIENT_NAMES]
+    return np.array(values + [float(x) for x in extra])
 
 
 @register_jitable
