@@ -54,7 +54,7 @@ from scipy.sparse.linalg import (
 
 from ..core.checks import check_stability, flag
 from ..core.deprecation import renamed_keyword
-from ..core.errors import NumericalError
+from ..core.errors import StabilityError
 from ..core.params import Params
 from ..io.netcdf import dimensionless, param_attrs, var_attrs
 from ..relaxation import discretization as disc
@@ -82,11 +82,6 @@ MASS_MODE = (
     "state, not a decaying mode); excluded exactly by the constraint "
     "sum(dphi) = 0"
 )
-
-
-class StabilityError(NumericalError):
-    """The eigen-solver did not converge (a failed steady state is a
-    :class:`~granpde.core.errors.FiniteVolumeSteadyError`)."""
 
 
 def steady_point(
@@ -267,8 +262,9 @@ def stability(
         ``check_2n`` (how the 2n value was found: :func:`leading_2n`).
 
     Raises:
-        StabilityError: the steady state's Newton polish or the eigen-solver
-            failed.
+        StabilityError: the eigen-solver failed.
+        FiniteVolumeSteadyError: no steady state (Newton's method failed;
+            a NumericalError, as StabilityError).
         RelaxationError: the ptc relaxation to the steady state failed.
         ValueError, TypeError: bad arguments.
     """

@@ -1,14 +1,80 @@
-"""The exceptions of granpde's solvers.
+"""The one errors module: every exception and warning of granpde.
 
 :class:`NumericalError` is the base of every numerical failure granpde
-reports: :class:`~granpde.steady.solve.SteadyStateError`, :class:`RelaxationError`,
-:class:`FiniteVolumeSteadyError` (the finite-volume steady Newton of
-sensitivity, stability and finite-volume branches) and the failures of the
-fit solver derive from it, so that
-callers (and the command line, which exits with status 1 for them) tell a
-numerical failure from bad input by its class, never by its message.
-:class:`RelaxationInterrupted` is not a failure: it is the user's Ctrl-C, a
-``KeyboardInterrupt``.
+reports, so that callers (and the command line, which exits with status 1
+for them) tell a numerical failure from bad input by its class, never by its
+message. :class:`RelaxationInterrupted` and :class:`Terminated` are not
+failures: they are the user's Ctrl-C, SIGTERM or SIGHUP, a
+``KeyboardInterrupt``. The old homes of the classes (``granpde.core.params``,
+``granpde.studies.scene``, ...) import them back, so that old imports still
+work.
+
+=======================  ========================  =====================================
+class                    bases                     raised (or warned) by
+=======================  ========================  =====================================
+NumericalError           RuntimeError              base of the numerical failures; a
+                                                   collocation branch's start, fits
+RelaxationError          NumericalError            ``granpde.relax``: blow-up, stall
+FiniteVolumeSteadyError  NumericalError            the finite-volume steady Newton
+                                                   (``relaxation.fv_steady``):
+                                                   sensitivity, stability, finite-volume
+                                                   branches
+StabilityError           NumericalError            ``granpde.stability``: ARPACK did not
+                                                   converge
+SteadyStateError         NumericalError            ``granpde.solve_steady``
+                                                   (``steady.solve``); the collocation
+                                                   sensitivity
+CollocationError         RuntimeError              the collocation solver
+                                                   (``steady.collocation``)
+BranchError              NumericalError            ``granpde.branch``: the continuation
+                                                   failed (``partial`` holds the rest)
+RelaxationInterrupted    KeyboardInterrupt         ``granpde.relax`` stopped by Ctrl-C,
+                                                   SIGTERM or SIGHUP
+Terminated               KeyboardInterrupt         SIGTERM or SIGHUP
+                                                   (``core.interrupt``)
+SettingsError            ValueError                every check of an argument or setting
+                                                   (``core.checks``, the settings,
+                                                   ``Params``)
+SettingsTypeError        SettingsError, TypeError  the same checks: a value of the wrong
+                                                   type
+SceneError               ValueError                reading a scene file
+                                                   (``studies.scene``)
+SweepError               ValueError                a sweep's grid or options
+                                                   (``studies.sweeps``)
+FolderBusyError          ValueError                another run writes into an output
+                                                   folder (``io.files``)
+DatasetError             KeyError                  ``granpde.datasets``: an unknown name
+DiskFullError            OSError                   writing an output: no room on the
+                                                   device (``io.files``, the trackers)
+ExecutorError            RuntimeError              the Dask executor of sweeps
+                                                   (``studies.executor``)
+ParameterWarning         UserWarning               ``Params`` outside the model's
+                                                   physical range; sweeps, scenes,
+                                                   branches, fits
+PhysicalRangeWarning     ParameterWarning          a converged solution with phi outside
+                                                   [0, 1]
+                                                   (``core.params.check_physical``)
+ToleranceWarning         UserWarning               ``granpde.solve_steady``: the error
+                                                   estimate stays above ``tol``
+IgnoredOptionWarning     UserWarning               the settings: an option that does not
+                                                   apply to the chosen method
+FitWarning               UserWarning               ``granpde.fit``, ``fit_joint``: a
+                                                   suspicious fit, unread data columns
+IdentifiabilityWarning   UserWarning               ``granpde.fit``, ``fit_joint``: data
+                                                   that cannot determine a free
+                                                   parameter
+SteadyStateReached       FinishedSimulation        the compiled relaxation solvers: the
+                                                   steady state is reached (py-pde's
+                                                   end of a run, not a failure; defined
+                                                   in ``relaxation.solver_base``: it
+                                                   needs py-pde, too heavy here)
+=======================  ========================  =====================================
+
+Modules are named under ``granpde``. CollocationError, SteadyStateError,
+ToleranceWarning, BranchError, FitWarning, IdentifiabilityWarning,
+SettingsError, SettingsTypeError, IgnoredOptionWarning, DiskFullError and
+FolderBusyError move here from their modules in the same pass
+(``tests/test_errors.py`` lists the ones not yet here).
 
 The outcomes (:data:`OUTCOMES`) are the one vocabulary of how a solver ended
 on a case: :attr:`RelaxationError.reason` is one of them,
@@ -16,19 +82,29 @@ on a case: :attr:`RelaxationError.reason` is one of them,
 and the ``steady_status``/``relax_status`` of a case's row, of ``summary.json``
 and of ``sweep.nc`` are them.
 
-This module imports nothing heavy, so that ``import granpde`` and the error
-handling of the command line stay light.
+This module imports nothing of granpde and nothing heavy, so that ``import
+granpde`` and the error handling of the command line stay light (the
+modules that raise these classes import them from here, never the reverse).
 """
 
 from __future__ import annotations
 
-from .interrupt import signal_name
+import signal
 
 __all__ = [
     "NumericalError",
     "RelaxationError",
     "RelaxationInterrupted",
     "FiniteVolumeSteadyError",
+    "StabilityError",
+    "Terminated",
+    "signal_name",
+    "ParameterWarning",
+    "PhysicalRangeWarning",
+    "DatasetError",
+    "ExecutorError",
+    "SceneError",
+    "SweepError",
     "OUTCOMES",
     "RELAX_FAILURES",
     "CONVERGED",
@@ -147,3 +223,60 @@ class RelaxationInterrupted(KeyboardInterrupt):
         self.partial_path = None
         by = "the user" if self.signum == 2 else signal_name(self.signum)
         super().__init__(f"relaxation interrupted by {by} at t={t:.6g}")
+
+
+def signal_name(signum: int) -> str:
+    """``"SIGTERM"`` for 15 (the number if it has no name)."""
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP arrived: stop like Ctrl-C
+    (:mod:`granpde.core.interrupt`).
+
+    Attributes:
+        signum: the signal's number.
+    """
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(f"{signal_name(signum)} received")
+
+
+# --- errors module, sensitivity/stability, studies, datasets, params (wco) ---
+
+
+class StabilityError(NumericalError):
+    """The eigen-solver of :func:`granpde.stability` did not converge (a failed
+    steady state is a :class:`FiniteVolumeSteadyError`)."""
+
+
+class ParameterWarning(UserWarning):
+    """Parameters are valid but outside the model's physical range."""
+
+
+class PhysicalRangeWarning(ParameterWarning):
+    """A converged solution leaves the physical range (phi outside [0, 1])."""
+
+
+class DatasetError(KeyError):
+    """An unknown data set name (:mod:`granpde.datasets`)."""
+
+    def __str__(self) -> str:  # KeyError quotes its message otherwise
+        return str(self.args[0])
+
+
+class ExecutorError(RuntimeError):
+    """The scheduler could not be reached, the cluster not started, or its
+    workers died running a task again and again (``KilledWorker``)."""
+
+
+class SceneError(ValueError):
+    """A scene file is invalid; the message names the file and the key."""
+
+
+class SweepError(ValueError):
+    """The sweep's grid or options are invalid."""

@@ -21,6 +21,8 @@ import sys
 import threading
 from collections.abc import Iterator
 
+from .errors import Terminated, signal_name
+
 __all__ = [
     "DeferredInterrupt",
     "TERMINATING",
@@ -32,26 +34,6 @@ __all__ = [
 
 #: the signals that stop a run as Ctrl-C (SIGINT) does
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP arrived: stop like Ctrl-C.
-
-    Attributes:
-        signum: the signal's number.
-    """
-
-    def __init__(self, signum: int):
-        self.signum = int(signum)
-        super().__init__(f"{signal_name(signum)} received")
-
-
-def signal_name(signum: int) -> str:
-    """``"SIGTERM"`` for 15 (the number if it has no name)."""
-    try:
-        return signal.Signals(signum).name
-    except ValueError:
-        return f"signal {signum}"
 
 
 def exit_status(err: BaseException) -> int:

@@ -14,6 +14,7 @@ import warnings
 from typing import Any
 
 from .checks import SettingsError, fail, is_real, plain
+from .errors import ParameterWarning, PhysicalRangeWarning
 
 __all__ = [
     "Params",
@@ -23,14 +24,6 @@ __all__ = [
     "C_NORMAL",
     "C_NORMAL_NAME",
 ]
-
-
-class ParameterWarning(UserWarning):
-    """Parameters are valid but outside the model's physical range."""
-
-
-class PhysicalRangeWarning(ParameterWarning):
-    """A converged solution leaves the physical range (phi outside [0, 1])."""
 
 
 def check_physical(phi, where: str) -> str:

@@ -19,16 +19,11 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+from ..core.errors import DatasetError
+
 __all__ = ["names", "load", "summary", "path", "DatasetError"]
 
 _FOLDER = "dem"
-
-
-class DatasetError(KeyError):
-    """An unknown data set name."""
-
-    def __str__(self) -> str:  # KeyError quotes its message otherwise
-        return str(self.args[0])
 
 
 def _root() -> Path:

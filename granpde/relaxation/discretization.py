@@ -30,10 +30,24 @@ import numba
 import numpy as np
 
 from ..core import model
+from ..core.model import (
+    I_B31,
+    I_B32,
+    I_BP,
+    I_BR,
+    I_C,
+    I_GX,
+    I_GY,
+    I_K,
+    I_PHI_C,
+    I_S,
+)
 from ..core.params import Params
 from .banded import KL, KU
 
 __all__ = [
+    "I_G",
+    "I_MOBILITY",
     "coefficients",
     "evaluate",
     "ROUNDOFF",
@@ -51,31 +65,35 @@ _tau_derivs = model.tau_derivs
 _Tyy_derivs = model.Tyy_derivs
 
 
+#: the relaxation's own entries of the coefficient array, after the model's
+#: (:func:`granpde.core.model.coefficients`): the mobility of the phi
+#: relaxation and G, the weight of :func:`relative_residual`. numba reads
+#: these module-level ints as compile-time constants.
+I_MOBILITY = model.N_COEFFICIENTS
+I_G = model.N_COEFFICIENTS + 1
+
+
 def coefficients(p: Params, mobility: float = 1.0) -> np.ndarray:
-    """Parameters as the float array every kernel takes."""
-    return np.array(
-        [
-            p.B31,
-            p.B32,
-            p.k,
-            p.Bp,
-            p.Br,
-            p.c_normal,
-            p.S,
-            p.phi_c,
-            p.g_x,
-            p.g_y,
-            mobility,
-            p.G,
-        ]
-    )
+    """Parameters as the float array every kernel takes: the model's
+    (:func:`granpde.core.model.coefficients`), then ``coef[I_MOBILITY]`` and
+    ``coef[I_G]``."""
+    return model.coefficients(p, mobility, p.G)
 
 
 @_jit
 def _stresses(w, phi, coef):
     """tau and Tyy at a cell centre from the coefficient array."""
     return model.stresses(
-        w, phi, coef[0], coef[1], coef[2], coef[3], coef[4], coef[5], coef[6], coef[7]
+        w,
+        phi,
+        coef[I_B31],
+        coef[I_B32],
+        coef[I_K],
+        coef[I_BP],
+        coef[I_BR],
+        coef[I_C],
+        coef[I_S],
+        coef[I_PHI_C],
     )
 
 
@@ -91,7 +109,7 @@ def evaluate(z, coef, f, R):
     scales = R.shape[0] >= 4
     n = (z.size + 1) // 2
     dy = 2.0 / n
-    gx, gy, mob = coef[8], coef[9], coef[10]
+    gx, gy, mob = coef[I_GX], coef[I_GY], coef[I_MOBILITY]
     tau_prev = 0.0
     T_prev = 0.0
     J_prev = 0.0  # no flux through the bottom plate
@@ -179,16 +197,16 @@ def jacobian_analytic(z, coef, band, cell):
     dy = 2.0 / n
     dy2 = dy * dy
     B31, B32, k, Bp, Br, c, S, phi_c = (
-        coef[0],
-        coef[1],
-        coef[2],
-        coef[3],
-        coef[4],
-        coef[5],
-        coef[6],
-        coef[7],
+        coef[I_B31],
+        coef[I_B32],
+        coef[I_K],
+        coef[I_BP],
+        coef[I_BR],
+        coef[I_C],
+        coef[I_S],
+        coef[I_PHI_C],
     )
-    gx, gy, mob = coef[8], coef[9], coef[10]
+    gx, gy, mob = coef[I_GX], coef[I_GY], coef[I_MOBILITY]
     band[:, :] = 0.0
     tau = np.empty(n)
     T = np.empty(n)

@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from .banded import KL, KU, band_lu, band_solve
-from .discretization import evaluate, jacobian_analytic, relative_residual
+from .discretization import I_G, evaluate, jacobian_analytic, relative_residual
 
 __all__ = [
     "REACHED_T_END",
@@ -54,7 +54,7 @@ def _start(z, coef):
     piv = np.empty(m, dtype=np.int64)
     cell = np.empty((4, (m + 1) // 2))
     evaluate(z, coef, f0, R)
-    res, where = relative_residual(z, R, coef[11])
+    res, where = relative_residual(z, R, coef[I_G])
     return f0, R, band, piv, cell, res, where
 
 
@@ -144,7 +144,7 @@ def ros2_advance(
             t = t_end if last else t + h
             steps += 1
             evaluate(z, coef, f0, R)
-            res, where = relative_residual(z, R, coef[11])
+            res, where = relative_residual(z, R, coef[I_G])
             fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 / math.sqrt(err)))
             if not last or fac < 1.0:
                 dt = min(dt_max, h * fac)
@@ -318,7 +318,7 @@ def ptc_advance(
             ratio = norm / new_norm if new_norm > 0.0 else 10.0
             dt = min(dt_max, growth * h * min(10.0, max(0.5, ratio)))
             norm = new_norm
-            res, where = relative_residual(z, R, coef[11])
+            res, where = relative_residual(z, R, coef[I_G])
         else:
             rejected += 1
             dt = 0.5 * h

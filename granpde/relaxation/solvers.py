@@ -18,6 +18,7 @@ import math
 import numpy as np
 from pde.solvers.base import SolverBase
 
+from ..core.model import I_S
 from ..settings.specs import RelaxSettings
 from .grid import state_to_z
 from .integrators import REACHED_T_END, STEADY, ptc_advance, ros2_advance
@@ -174,7 +175,7 @@ class PseudoTransientSolver(CompiledSolverBase):
         coef = self.pde.coef.copy()
         while not self.info["fallback"]:
             last = self._stage == len(self.stages) - 1
-            coef[6] = self.stages[self._stage]
+            coef[I_S] = self.stages[self._stage]
             tol = self.steady_tol if last else max(self.stage_tol, self.steady_tol)
             used = self.info["steps"] + self.info["rejected"] + steps + rejected
             budget = min(steps_left - steps - rejected, self.ptc_budget - used)

@@ -27,6 +27,7 @@ from functools import partial
 from typing import Any
 
 from ..core.checks import STUDY_FRACTION, check_request
+from ..core.errors import ExecutorError
 
 __all__ = ["Executor", "ExecutorError", "MAX_BATCH", "MAX_CASES"]
 
@@ -44,11 +45,6 @@ KILL_AFTER = 0.5
 SPAWN_WAIT = 10.0
 #: share of the available memory the results of a study may take
 MEMORY_SHARE = STUDY_FRACTION
-
-
-class ExecutorError(RuntimeError):
-    """The scheduler could not be reached, the cluster not started, or its
-    workers died running a task again and again (``KilledWorker``)."""
 
 
 def _killed(err: BaseException) -> str:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.checks import MAX_POINTS
+from ..core.errors import SceneError
 from ..core.params import C_NORMAL, PARAM_INFO, ParameterWarning, Params
 from ..settings.specs import RelaxSettings, SettingsError, SteadySettings
 from .executor import MAX_CASES
@@ -48,10 +49,6 @@ MAX_NAME = 100
 # most uniform points of the steady profiles (``[steady] points``): ten
 # variables of 8 bytes each per point and case are held and written
 # (limits.MAX_POINTS, the limit of branch points too)
-
-
-class SceneError(ValueError):
-    """A scene file is invalid; the message names the file and the key."""
 
 
 # key: (type, default, check or None, description)

@@ -30,6 +30,7 @@ import numpy as np
 import xarray as xr
 
 from ..core.deprecation import renamed_keyword
+from ..core.errors import SweepError
 from ..core.params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
 from ..io.files import FolderLock, remove_dead_temporaries, write_atomic
 from ..io.netcdf import param_attrs, var_attrs, write_netcdf
@@ -45,10 +46,6 @@ __all__ = ["sweep", "SweepError", "expand_grid", "run_batch"]
 
 #: the file of a sweep's folder that says which sweep it holds (grid, settings)
 STAMP = "sweep-settings.json"
-
-
-class SweepError(ValueError):
-    """The sweep's grid or options are invalid."""
 
 
 def expand_grid(
