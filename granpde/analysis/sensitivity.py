@@ -17,27 +17,21 @@ method finds the state and whose banded factorisation with a bordering step
 once.
 
 ``dF/dp`` is assembled from the derivatives of the cell stresses with respect to
-the coefficients of :func:`granpde.relaxation.discretization.coefficients`:
-
-* tau is linear in B31 and B32, Tyy in Bp, Br and c = 2 M1 + M2: the derivative
-  is the model function itself with that coefficient 1 and the others 0;
-* k, S and phi_c enter nonlinearly: their derivatives are taken by the complex
-  step ``Im f(p + i h) / h`` (h = 1e-30) through the same :mod:`granpde.core.model`
-  functions, exact to round-off;
-* the gravity components enter the balances linearly.
+the coefficients of :func:`granpde.core.model.coefficients`
+(:func:`granpde.analysis.sensitivity_terms.stress_derivative`: tau is linear in
+B31 and B32, Tyy in Bp, Br and c = 2 M1 + M2; k, S and phi_c by the complex
+step, exact to round-off); the gravity components enter the balances linearly.
 
 Coefficient derivatives map to :class:`~granpde.core.params.Params` by the chain rule:
 d/dM1 = 2 d/dc, d/dM2 = d/dc, d/dalpha_deg = (pi/180)(G cos(alpha) d/dg_x -
 G sin(alpha) d/dg_y), d/dG = sin(alpha) d/dg_x + cos(alpha) d/dg_y, and N enters
 only through the constraint.
 
-``method="collocation"`` (:func:`collocation_sensitivities`) differentiates the
-converged spectral-element collocation solution of :func:`granpde.solve_steady`
-instead: the same theorem with the exact sparse Jacobian of the collocation
-residual (its rows include R(-1) = 2 N, the mean-volume-fraction constraint),
-one sparse LU and one solve per parameter, dF/dp formed the same way; the
-derivatives are evaluated on the finite-volume output grid, each with an error
-estimate, the difference to the same computation at degree + 4.
+``method="collocation"`` differentiates the converged spectral-element
+collocation solution of :func:`granpde.solve_steady` instead
+(:mod:`granpde.analysis.collocation_sensitivity`: the same theorem with the
+exact sparse Jacobian of the collocation residual, an error estimate per
+derivative from degree + 4); this module makes the Dataset of either.
 """
 
 from __future__ import annotations
@@ -47,11 +41,8 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 import xarray as xr
 
-from ..core import model
 from ..core.checks import check_request
 from ..core.deprecation import renamed_keyword
 from ..core.params import Params
@@ -62,21 +53,24 @@ from ..relaxation.fv_steady import bordered_jacobian  # noqa: F401  (its old hom
 from ..relaxation.fv_steady import residual as bordered_residual  # noqa: F401  (its old home)
 from ..relaxation.grid import cell_centres, faces
 from ..settings.specs import RelaxSettings, SteadySettings
-from ..steady.collocation import (
-    CollocationError,
-    Mesh,
-    Problem,
-    make_problem,
-    newton,
-    solve_z,
+from ..steady.solve import SteadyStateError  # noqa: F401  (raised by the collocation method)
+from .collocation_sensitivity import (  # noqa: F401  (their old home: kept importable)
+    CollocationSensitivity,
+    collocation_derivatives,
+    collocation_jacobian,
+    collocation_parameter_derivatives,
+    collocation_sensitivities,
+    profile_derivatives,
 )
-from ..steady.solve import SteadyStateError
+from .sensitivity_terms import (
+    STRESS_COEFFICIENTS,
+    SteadySensitivity,
+    check_names,
+    stress_derivative,
+)
 
 __all__ = [
     "sensitivity",
-    "SteadySensitivity",
-    "CollocationSensitivity",
-    "collocation_sensitivities",
     "steady_sensitivities",
     "steady_state",
     "NORMALISATION",
@@ -91,33 +85,6 @@ NORMALISATION = (
     "(U at alpha_deg = 0: no flow) the division is left out, scale * dX/dp; the "
     "variable's max_abs_profile attribute holds the max|X| used"
 )
-
-_COMPLEX_STEP = 1e-30
-
-
-class SteadySensitivity:
-    """Steady state of the discrete system and its parameter derivatives.
-
-    Attributes:
-        params: the parameters.
-        n: number of cells.
-        z: the steady interleaved state (see :mod:`granpde.relaxation.discretization`).
-        phi: volume fraction at the n cell centres.
-        U: velocity at the n + 1 faces (plates included, 0 there).
-        dphi: array (len(names), n) of dphi/dp.
-        dU: array (len(names), n + 1) of dU/dp (0 at the plates).
-        names: the parameter names of the rows.
-        residual: max-norm of the bordered steady system at ``z``.
-    """
-
-    def __init__(self, params, n, z, names, dz, residual):
-        self.params, self.n, self.z, self.names = params, n, z, tuple(names)
-        self.residual = residual
-        self.phi = z[0::2].copy()
-        self.U = np.concatenate([[0.0], z[1::2], [0.0]])
-        self.dphi = dz[:, 0::2]
-        self.dU = np.zeros((len(names), n + 1))
-        self.dU[:, 1:-1] = dz[:, 1::2]
 
 
 def steady_state(
@@ -154,21 +121,12 @@ def _stress_derivatives(z: np.ndarray, p: Params) -> dict[str, tuple]:
     phi = z[0::2]
     U = np.concatenate([[0.0], z[1::2], [0.0]])
     w = np.diff(U) / dy
-    c, zero = p.c_normal, np.zeros(n)
-    h = _COMPLEX_STEP
-    return {
-        "B31": (model.tau(w, phi, 1.0, 0.0, p.k), zero),
-        "B32": (model.tau(w, phi, 0.0, 1.0, p.k), zero),
-        "k": (model.tau(w, phi, p.B31, p.B32, p.k + 1j * h).imag / h, zero),
-        "Bp": (zero, model.Tyy(w, phi, 1.0, 0.0, 0.0, p.S, p.phi_c)),
-        "Br": (zero, model.Tyy(w, phi, 0.0, 1.0, 0.0, p.S, p.phi_c)),
-        "c": (zero, model.Tyy(w, phi, 0.0, 0.0, 1.0, p.S, p.phi_c)),
-        "S": (zero, model.Tyy(w, phi, p.Bp, p.Br, c, p.S + 1j * h, p.phi_c).imag / h),
-        "phi_c": (
-            zero,
-            model.Tyy(w, phi, p.Bp, p.Br, c, p.S, p.phi_c + 1j * h).imag / h,
-        ),
-    }
+    zero = np.zeros(n)
+    out = {}
+    for q in STRESS_COEFFICIENTS:
+        dtau, dT = stress_derivative(q, w, phi, p)
+        out[q] = (zero if dtau is None else dtau, zero if dT is None else dT)
+    return out
 
 
 def _rows(z, dtau, dT, dgx, dgy, mobility):
@@ -210,10 +168,6 @@ def parameter_derivatives(
     return np.array([chain[q] if q in chain else by_coef[q] for q in names])
 
 
-def _check_names(names) -> tuple[str, ...]:
-    return Params.names() if names is None else Params.parse_names(names)
-
-
 def steady_sensitivities(
     params: Params,
     names: Sequence[str] | None = None,
@@ -228,7 +182,7 @@ def steady_sensitivities(
     ``settings``, ``n`` and ``mobility`` as in :func:`sensitivity`, ``initial``
     a warm start as in :func:`steady_state` (``z0`` its deprecated name)."""
     initial = renamed_keyword("steady_sensitivities", "z0", z0, "initial", initial)
-    names = _check_names(names)
+    names = check_names(names)
     s = relax_settings(settings, "steady_sensitivities", n=n, mobility=mobility)
     res = fv.steady_state(params, s, initial)
     z = res.z
@@ -411,251 +365,8 @@ def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Datas
     return ds
 
 
-# ----------------------------------------------------------------------------------
-# sensitivities of the collocation discretisation
-# ----------------------------------------------------------------------------------
 #: the methods of :func:`sensitivity`
 METHODS = ("finite-volume", "collocation")
-
-
-def collocation_parameter_derivatives(
-    problem: Problem, z: np.ndarray, p: Params, names: Sequence[str]
-) -> np.ndarray:
-    """dF/dp of the collocation residual (:meth:`Problem.residual`) at z, one
-    row per name (alpha per degree).
-
-    The residual's rows are tau(w, phi) - c1 - g_x R, Tyy(w, phi) - c2 + g_y R
-    at the nodes, R(-1) - 2 N, and rows free of parameters. tau is linear in
-    B31 and B32 and Tyy in Bp, Br and c = 2 M1 + M2 (the derivative is the
-    stress with that coefficient 1, the others 0); k, S and phi_c by the
-    complex step through the same :mod:`granpde.core.model` functions, exact to
-    round-off; gravity and N enter linearly.
-    """
-    M = problem.M
-    R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
-    c, hc = p.c_normal, _COMPLEX_STEP
-
-    def rows(dtau=None, dT=None, dgx=0.0, dgy=0.0, dN=0.0):
-        out = np.zeros(problem.size)
-        out[:M] = (0.0 if dtau is None else dtau) - dgx * R
-        out[M : 2 * M] = (0.0 if dT is None else dT) + dgy * R
-        out[2 * M] = -2.0 * dN
-        return out
-
-    gx, gy = rows(dgx=1.0), rows(dgy=1.0)
-    by_coef = {
-        "B31": lambda: rows(dtau=model.tau(w, phi, 1.0, 0.0, p.k)),
-        "B32": lambda: rows(dtau=model.tau(w, phi, 0.0, 1.0, p.k)),
-        "k": lambda: rows(
-            dtau=model.tau(w, phi, p.B31, p.B32, p.k + 1j * hc).imag / hc
-        ),
-        "Bp": lambda: rows(dT=model.Tyy(w, phi, 1.0, 0.0, 0.0, p.S, p.phi_c)),
-        "Br": lambda: rows(dT=model.Tyy(w, phi, 0.0, 1.0, 0.0, p.S, p.phi_c)),
-        "M1": lambda: 2.0 * rows(dT=model.Tyy(w, phi, 0.0, 0.0, 1.0, p.S, p.phi_c)),
-        "M2": lambda: rows(dT=model.Tyy(w, phi, 0.0, 0.0, 1.0, p.S, p.phi_c)),
-        "S": lambda: rows(
-            dT=model.Tyy(w, phi, p.Bp, p.Br, c, p.S + 1j * hc, p.phi_c).imag / hc
-        ),
-        "phi_c": lambda: rows(
-            dT=model.Tyy(w, phi, p.Bp, p.Br, c, p.S, p.phi_c + 1j * hc).imag / hc
-        ),
-        "alpha_deg": lambda: (
-            math.pi / 180 * p.G * (math.cos(p.alpha) * gx - math.sin(p.alpha) * gy)
-        ),
-        "G": lambda: math.sin(p.alpha) * gx + math.cos(p.alpha) * gy,
-        "N": lambda: rows(dN=1.0),
-    }
-    return np.array([by_coef[q]() for q in names])
-
-
-def collocation_jacobian(problem: Problem, z: np.ndarray, p: Params) -> sp.csc_matrix:
-    """The exact Jacobian of :meth:`Problem.residual` (that of
-    :meth:`Problem.jacobian`), assembled from its nonzeros directly in CSC
-    form: the block assembly there converts dense integration blocks and
-    took 17 ms of a 56 ms sensitivity (Fig. 5 case)."""
-    M, deg = problem.M, problem.mesh.degree
-    R, w, phi, c1, c2, t, T, gx, gy = problem._local(z, p)
-    i = np.arange(M)
-    m = problem.mesh.elements
-    # integral rows 2M + 1 + s + a (s = e deg, a < deg): R[s + a + 1] - R[s]
-    # + sum_b H[e, a, b] phi[s + b]
-    e, a = np.divmod(np.arange(m * deg), deg)
-    start = e * deg
-    row_int = 2 * M + 1 + start + a
-    b = np.arange(deg + 1)
-    rows = [
-        i,
-        i,
-        i,
-        i,
-        M + i,
-        M + i,
-        M + i,
-        M + i,
-        [2 * M],
-        row_int,
-        row_int,
-        np.repeat(row_int, deg + 1),
-        [3 * M],
-        np.full(M, 3 * M + 1),
-    ]
-    cols = [
-        i,
-        M + i,
-        2 * M + i,
-        np.full(M, 3 * M),
-        i,
-        M + i,
-        2 * M + i,
-        np.full(M, 3 * M + 1),
-        [0],
-        start + a + 1,
-        start,
-        (2 * M + start[:, None] + b[None, :]).ravel(),
-        [M - 1],
-        M + i,
-    ]
-    vals = [
-        np.full(M, -gx),
-        t[1],
-        t[2],
-        -np.ones(M),
-        np.full(M, gy),
-        T[1],
-        T[2],
-        -np.ones(M),
-        [1.0],
-        np.ones(m * deg),
-        -np.ones(m * deg),
-        problem._H.reshape(m * deg, deg + 1).ravel(),
-        [1.0],
-        problem.weights,
-    ]
-    return sp.csc_matrix(
-        (
-            np.concatenate([np.asarray(v, dtype=float) for v in vals]),
-            (np.concatenate(rows), np.concatenate(cols)),
-        ),
-        shape=(problem.size, problem.size),
-    )
-
-
-def collocation_derivatives(
-    problem: Problem, z: np.ndarray, p: Params, names: Sequence[str]
-) -> np.ndarray:
-    """dz/dp of the converged collocation unknowns z: one sparse LU of the
-    exact Jacobian (mean-volume-fraction row included), one solve per name.
-
-    Returns:
-        array (len(names), problem.size).
-    Raises:
-        SteadyStateError: the Jacobian is singular or the solve not finite.
-    """
-    J = collocation_jacobian(problem, z, p)
-    dF = collocation_parameter_derivatives(problem, z, p, names)
-    try:
-        # the natural order (partial pivoting kept): 1.1 ms against COLAMD's
-        # 3.0 ms on Fig. 5's 1261 unknowns, and less fill
-        lu = spla.splu(J, permc_spec="NATURAL")
-        dz = -lu.solve(np.ascontiguousarray(dF.T)).T
-    except RuntimeError as err:  # splu: "Factor is exactly singular"
-        msg = f"sensitivity: the collocation Jacobian is singular ({err})"
-        raise SteadyStateError(p, msg, 2, problem.M, 0) from None
-    if not np.all(np.isfinite(dz)):
-        msg = "sensitivity: the derivatives of the collocation solution are not finite"
-        raise SteadyStateError(p, msg, 4, problem.M, 0)
-    return np.atleast_2d(dz)
-
-
-def profile_derivatives(problem: Problem, dz: np.ndarray, y, y_face):
-    """(dU at y_face, dphi at y) of the derivative rows dz: U is linear in w."""
-    M = problem.M
-    dU_nodes = np.array([problem.velocity(row) for row in dz])
-    dphi_nodes = np.ascontiguousarray(dz[:, 2 * M : 3 * M])
-    return problem.mesh.evaluate(dU_nodes, y_face), problem.mesh.evaluate(dphi_nodes, y)
-
-
-class CollocationSensitivity(SteadySensitivity):
-    """Collocation steady state and its derivatives on the output grid of
-    :class:`SteadySensitivity` (cell centres ``y`` for phi, faces for U).
-
-    Attributes (besides those of SteadySensitivity):
-        dU_error, dphi_error: per name, the estimate of max|error| of dU/dp
-            and dphi/dp on the output grid (difference to degree + 4).
-        error_estimate: the steady solve's estimate.
-        nodes, degree: the collocation mesh.
-    """
-
-    def __init__(self, params, n, names, U, phi, dU, dphi, dU_err, dphi_err, sol):
-        self.params, self.n, self.names = params, n, tuple(names)
-        self.U, self.phi, self.dU, self.dphi = U, phi, dU, dphi
-        self.dU_error, self.dphi_error = dU_err, dphi_err
-        problem = sol.problem
-        self.z = sol.z
-        self.residual = float(np.max(np.abs(problem.residual(sol.z))))
-        self.error_estimate = float(sol.error_estimate)
-        self.nodes, self.degree = int(problem.M), int(problem.mesh.degree)
-
-
-def collocation_sensitivities(
-    params: Params,
-    names: Sequence[str] | None = None,
-    settings: SteadySettings | None = None,
-    *,
-    n: int = 256,
-) -> CollocationSensitivity:
-    """Collocation steady state (:func:`granpde.steady.collocation.solve_z`) and its
-    parameter derivatives on the ``n``-cell output grid, each with an error
-    estimate: the same derivatives on the converged mesh's edges at degree
-    + 4 (Newton re-solved there), the difference on the output grid.
-
-    Raises:
-        SteadyStateError: no steady solution, or a singular Jacobian.
-    """
-    names = _check_names(names)
-    s = SteadySettings() if settings is None else settings
-    if s.method != "collocation":
-        s = s.replace(method="collocation")
-    try:
-        sol = solve_z(params, s)
-    except CollocationError as err:
-        raise SteadyStateError(
-            params,
-            f"sensitivity: {err} (status {err.status})",
-            err.status,
-            getattr(err, "nodes", 0),
-            getattr(err, "continuation_steps", 0),
-        ) from None
-    problem, z = sol.problem, sol.z
-    y, y_face = cell_centres(n), faces(n)
-    dU, dphi = profile_derivatives(
-        problem, collocation_derivatives(problem, z, params, names), y, y_face
-    )
-    mesh = problem.mesh
-    fine = make_problem(params, Mesh(mesh.edges, mesh.degree + 4))
-    try:
-        zf = newton(fine, problem.transfer(z, fine), params)
-    except CollocationError as err:
-        msg = f"sensitivity: the estimate's degree + 4 solve failed: {err}"
-        raise SteadyStateError(params, msg, err.status, fine.M, 0) from None
-    dUf, dphif = profile_derivatives(
-        fine, collocation_derivatives(fine, zf, params, names), y, y_face
-    )
-    U, phi = problem.profiles(z, y_face)[0], problem.profiles(z, y)[1]
-    U[0] = U[-1] = 0.0
-    dU[:, 0] = dU[:, -1] = 0.0
-    return CollocationSensitivity(
-        params,
-        n,
-        names,
-        U,
-        phi,
-        dU,
-        dphi,
-        np.max(np.abs(dU - dUf), axis=1),
-        np.max(np.abs(dphi - dphif), axis=1),
-        sol,
-    )
 
 
 def _collocation_sensitivity(p, names, settings, n, mobility) -> xr.Dataset:
@@ -673,7 +384,7 @@ def _collocation_sensitivity(p, names, settings, n, mobility) -> xr.Dataset:
         n = RelaxSettings().n
     else:
         n = RelaxSettings.check_field("n", n, "sensitivity")
-    count = len(_check_names(names))
+    count = len(check_names(names))
     check_request("sensitivity", f"n={n}", n=n, names=count)
     start = time.perf_counter()
     s = collocation_sensitivities(p, names, settings, n=n)

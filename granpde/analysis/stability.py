@@ -66,7 +66,6 @@ from ..settings.specs import RelaxSettings
 
 __all__ = [
     "stability",
-    "StabilityError",
     "Spectrum",
     "spectrum",
     "steady_point",

@@ -21,14 +21,12 @@ import sys
 import threading
 from collections.abc import Iterator
 
-from .errors import Terminated, signal_name
+from .errors import Terminated, signal_name  # noqa: F401  (signal_name: its old home)
 
 __all__ = [
     "DeferredInterrupt",
     "TERMINATING",
-    "Terminated",
     "exit_status",
-    "signal_name",
     "terminate_as_interrupt",
 ]
 

@@ -19,8 +19,6 @@ from .errors import ParameterWarning, PhysicalRangeWarning
 __all__ = [
     "Params",
     "PARAM_INFO",
-    "ParameterWarning",
-    "PhysicalRangeWarning",
     "C_NORMAL",
     "C_NORMAL_NAME",
 ]

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from ..core.errors import DatasetError
 
-__all__ = ["names", "load", "summary", "path", "DatasetError"]
+__all__ = ["names", "load", "summary", "path"]
 
 _FOLDER = "dem"
 

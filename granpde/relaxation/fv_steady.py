@@ -65,7 +65,7 @@ from .banded import (
     bordered_solve,
     bordered_solve_transposed,
 )
-from .grid import cell_centres, faces, interleave
+from .grid import cell_centres, cubic_spline, prolong  # noqa: F401  (their old home)
 from .relax import final_state
 
 __all__ = [
@@ -77,14 +77,12 @@ __all__ = [
     "NewtonResult",
     "SteadyJacobian",
     "bordered_jacobian",
-    "cubic_spline",
     "eigenpair_near",
     "left_eigenvector",
     "transposed_band",
     "jacobian_band",
     "jacobian_sparse",
     "newton",
-    "prolong",
     "rate",
     "residual",
     "ptc_settings",
@@ -482,100 +480,6 @@ def _damped(z, dz, F, coef, N, scale):
                 return lam * dz, F_new, lam == 1.0
         lam *= 0.5
     return None, F, False
-
-
-def prolong(z: np.ndarray, n_new: int, N: float | None) -> np.ndarray:
-    """z on n cells interpolated onto ``n_new`` cells, phi rescaled to mean N
-    (not rescaled for None; z itself where it has ``n_new`` cells).
-
-    Cubic splines (linear where a spline would take phi to 0 or below, next
-    to a compaction front): from n = 256 to 512 the start is 3e-5 to 2e-3
-    off the state there (linear: 3e-4 to 4e-3; the rest is the grids'
-    discretisation difference) and Newton's method takes 0-1 step fewer.
-    The splines are scipy's ``CubicSpline`` (not-a-knot ends), compiled
-    (:func:`cubic_spline`: 0.02 ms against 0.6 ms for the two of them at
-    n = 256).
-    """
-    n = (z.size + 1) // 2
-    if n == n_new:
-        return np.asarray(z, dtype=float)
-    yc, yf = cell_centres(n), faces(n)
-    U_old = np.concatenate([[0.0], z[1::2], [0.0]])
-    if n >= 4:
-        phi = cubic_spline(yc, z[0::2], cell_centres(n_new))
-        U = cubic_spline(yf, U_old, faces(n_new))
-    if n < 4 or (N is not None and np.any(phi <= 0)):
-        phi = np.interp(cell_centres(n_new), yc, z[0::2])
-        U = np.interp(faces(n_new), yf, U_old)
-    if N is not None:
-        phi *= N / phi.mean()
-    return interleave(phi, U)
-
-
-def cubic_spline(x: np.ndarray, y: np.ndarray, x_new: np.ndarray) -> np.ndarray:
-    """The not-a-knot cubic spline through (x, y) at ``x_new``, extrapolated
-    beyond the ends by the end pieces: ``scipy.interpolate.CubicSpline(x,
-    y)(x_new)`` (its default ends; equal within round-off, 1e-15 of max |y|
-    in ``tests/test_fv_steady.py``), compiled, without scipy's checks and
-    piecewise-polynomial object.
-
-    Args:
-        x: increasing abscissae, at least 4.
-        y: the values there.
-        x_new: where to evaluate, increasing.
-    """
-    x = np.ascontiguousarray(x, dtype=float)
-    if x.size < 4:
-        msg = f"a not-a-knot cubic spline needs at least 4 points, got {x.size}"
-        raise ValueError(msg)
-    x_new = np.ascontiguousarray(x_new, dtype=float)
-    out = np.empty(x_new.size)
-    _spline(x, np.ascontiguousarray(y, dtype=float), x_new, out)
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _spline(x, y, x_new, out):
-    """out := the not-a-knot spline through (x, y) at x_new (both increasing).
-
-    The slopes s at the knots solve scipy's tridiagonal system (its end rows:
-    the not-a-knot conditions), here by elimination without pivoting (the
-    pivots, at least dx, stay away from 0 on these grids); each piece is
-    then the cubic Hermite interpolant of its end values and slopes, written
-    as scipy's polynomial coefficients."""
-    n = x.size
-    dx = x[1:] - x[:-1]
-    slope = (y[1:] - y[:-1]) / dx
-    lower, diag, upper, b = np.zeros(n), np.empty(n), np.zeros(n), np.empty(n)
-    d = x[2] - x[0]
-    diag[0], upper[0] = dx[1], d
-    b[0] = ((dx[0] + 2.0 * d) * dx[1] * slope[0] + dx[0] ** 2 * slope[1]) / d
-    for i in range(1, n - 1):
-        lower[i], diag[i], upper[i] = dx[i], 2.0 * (dx[i - 1] + dx[i]), dx[i - 1]
-        b[i] = 3.0 * (dx[i] * slope[i - 1] + dx[i - 1] * slope[i])
-    d = x[n - 1] - x[n - 3]
-    lower[n - 1], diag[n - 1] = d, dx[n - 3]
-    b[n - 1] = (
-        dx[n - 2] ** 2 * slope[n - 3] + (2.0 * d + dx[n - 2]) * dx[n - 3] * slope[n - 2]
-    ) / d
-    for i in range(1, n):  # forward elimination
-        w = lower[i] / diag[i - 1]
-        diag[i] -= w * upper[i - 1]
-        b[i] -= w * b[i - 1]
-    s = b
-    s[n - 1] /= diag[n - 1]
-    for i in range(n - 2, -1, -1):
-        s[i] = (s[i] - upper[i] * s[i + 1]) / diag[i]
-    k = 0
-    for j in range(x_new.size):
-        xj = x_new[j]
-        while k < n - 2 and xj >= x[k + 1]:
-            k += 1
-        t = (s[k] + s[k + 1] - 2.0 * slope[k]) / dx[k]
-        c0 = t / dx[k]
-        c1 = (slope[k] - s[k]) / dx[k] - t
-        h = xj - x[k]
-        out[j] = ((c0 * h + c1) * h + s[k]) * h + y[k]
 
 
 def ptc_settings(settings: RelaxSettings | None, **changes) -> RelaxSettings:

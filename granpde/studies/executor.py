@@ -29,7 +29,7 @@ from typing import Any
 from ..core.checks import STUDY_FRACTION, check_request
 from ..core.errors import ExecutorError
 
-__all__ = ["Executor", "ExecutorError", "MAX_BATCH", "MAX_CASES"]
+__all__ = ["Executor", "MAX_BATCH", "MAX_CASES"]
 
 #: largest batch: results are stored per batch, so this bounds the work lost
 #: to an interruption

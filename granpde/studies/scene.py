@@ -30,7 +30,6 @@ from .executor import MAX_CASES
 
 __all__ = [
     "Scene",
-    "SceneError",
     "load_scene",
     "parse_scene",
     "resolve_scene",

@@ -41,7 +41,7 @@ from ..steady.solve import SteadyInterpolant
 from .case import run_case
 from .executor import Executor, ExecutorError
 
-__all__ = ["sweep", "SweepError", "expand_grid", "run_batch"]
+__all__ = ["sweep", "expand_grid", "run_batch"]
 
 
 #: the file of a sweep's folder that says which sweep it holds (grid, settings)

@@ -1,0 +1,277 @@
+"""Sensitivities of the collocation discretisation (``method="collocation"``).
+
+The converged spectral-element collocation solution of
+:func:`granpde.solve_steady` is differentiated with the implicit function
+theorem: the exact sparse Jacobian of the collocation residual
+(:func:`collocation_jacobian`; its rows include R(-1) = 2 N, the
+mean-volume-fraction constraint), one sparse LU and one solve per parameter,
+dF/dp formed from the stress derivatives the finite-volume sensitivity uses
+(:func:`granpde.analysis.sensitivity_terms.stress_derivative`). The
+derivatives are evaluated on the finite-volume output grid, each with an
+error estimate, the difference to the same computation at degree + 4
+(:func:`collocation_sensitivities`). The Dataset is made by
+:mod:`granpde.analysis.sensitivity`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..core.params import Params
+from ..relaxation.grid import cell_centres, faces
+from ..settings.specs import SteadySettings
+from ..steady.collocation import (
+    CollocationError,
+    Mesh,
+    Problem,
+    make_problem,
+    newton,
+    solve_z,
+)
+from ..steady.solve import SteadyStateError
+from .sensitivity_terms import SteadySensitivity, check_names, stress_derivative
+
+__all__ = [
+    "CollocationSensitivity",
+    "collocation_derivatives",
+    "collocation_jacobian",
+    "collocation_parameter_derivatives",
+    "collocation_sensitivities",
+    "profile_derivatives",
+]
+
+
+def collocation_parameter_derivatives(
+    problem: Problem, z: np.ndarray, p: Params, names: Sequence[str]
+) -> np.ndarray:
+    """dF/dp of the collocation residual (:meth:`Problem.residual`) at z, one
+    row per name (alpha per degree).
+
+    The residual's rows are tau(w, phi) - c1 - g_x R, Tyy(w, phi) - c2 + g_y R
+    at the nodes, R(-1) - 2 N, and rows free of parameters. tau is linear in
+    B31 and B32 and Tyy in Bp, Br and c = 2 M1 + M2 (the derivative is the
+    stress with that coefficient 1, the others 0); k, S and phi_c by the
+    complex step through the same :mod:`granpde.core.model` functions, exact to
+    round-off; gravity and N enter linearly.
+    """
+    M = problem.M
+    R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
+
+    def rows(dtau=None, dT=None, dgx=0.0, dgy=0.0, dN=0.0):
+        out = np.zeros(problem.size)
+        out[:M] = (0.0 if dtau is None else dtau) - dgx * R
+        out[M : 2 * M] = (0.0 if dT is None else dT) + dgy * R
+        out[2 * M] = -2.0 * dN
+        return out
+
+    gx, gy = rows(dgx=1.0), rows(dgy=1.0)
+
+    def stress(q):
+        dtau, dT = stress_derivative(q, w, phi, p)
+        return rows(dtau=dtau, dT=dT)
+
+    by_coef = {
+        "M1": lambda: 2.0 * stress("c"),
+        "M2": lambda: stress("c"),
+        "alpha_deg": lambda: (
+            math.pi / 180 * p.G * (math.cos(p.alpha) * gx - math.sin(p.alpha) * gy)
+        ),
+        "G": lambda: math.sin(p.alpha) * gx + math.cos(p.alpha) * gy,
+        "N": lambda: rows(dN=1.0),
+    }
+    return np.array([by_coef[q]() if q in by_coef else stress(q) for q in names])
+
+
+def collocation_jacobian(problem: Problem, z: np.ndarray, p: Params) -> sp.csc_matrix:
+    """The exact Jacobian of :meth:`Problem.residual` (that of
+    :meth:`Problem.jacobian`), assembled from its nonzeros directly in CSC
+    form: the block assembly there converts dense integration blocks and
+    took 17 ms of a 56 ms sensitivity (Fig. 5 case)."""
+    M, deg = problem.M, problem.mesh.degree
+    R, w, phi, c1, c2, t, T, gx, gy = problem._local(z, p)
+    i = np.arange(M)
+    m = problem.mesh.elements
+    # integral rows 2M + 1 + s + a (s = e deg, a < deg): R[s + a + 1] - R[s]
+    # + sum_b H[e, a, b] phi[s + b]
+    e, a = np.divmod(np.arange(m * deg), deg)
+    start = e * deg
+    row_int = 2 * M + 1 + start + a
+    b = np.arange(deg + 1)
+    rows = [
+        i,
+        i,
+        i,
+        i,
+        M + i,
+        M + i,
+        M + i,
+        M + i,
+        [2 * M],
+        row_int,
+        row_int,
+        np.repeat(row_int, deg + 1),
+        [3 * M],
+        np.full(M, 3 * M + 1),
+    ]
+    cols = [
+        i,
+        M + i,
+        2 * M + i,
+        np.full(M, 3 * M),
+        i,
+        M + i,
+        2 * M + i,
+        np.full(M, 3 * M + 1),
+        [0],
+        start + a + 1,
+        start,
+        (2 * M + start[:, None] + b[None, :]).ravel(),
+        [M - 1],
+        M + i,
+    ]
+    vals = [
+        np.full(M, -gx),
+        t[1],
+        t[2],
+        -np.ones(M),
+        np.full(M, gy),
+        T[1],
+        T[2],
+        -np.ones(M),
+        [1.0],
+        np.ones(m * deg),
+        -np.ones(m * deg),
+        problem._H.reshape(m * deg, deg + 1).ravel(),
+        [1.0],
+        problem.weights,
+    ]
+    return sp.csc_matrix(
+        (
+            np.concatenate([np.asarray(v, dtype=float) for v in vals]),
+            (np.concatenate(rows), np.concatenate(cols)),
+        ),
+        shape=(problem.size, problem.size),
+    )
+
+
+def collocation_derivatives(
+    problem: Problem, z: np.ndarray, p: Params, names: Sequence[str]
+) -> np.ndarray:
+    """dz/dp of the converged collocation unknowns z: one sparse LU of the
+    exact Jacobian (mean-volume-fraction row included), one solve per name.
+
+    Returns:
+        array (len(names), problem.size).
+    Raises:
+        SteadyStateError: the Jacobian is singular or the solve not finite.
+    """
+    J = collocation_jacobian(problem, z, p)
+    dF = collocation_parameter_derivatives(problem, z, p, names)
+    try:
+        # the natural order (partial pivoting kept): 1.1 ms against COLAMD's
+        # 3.0 ms on Fig. 5's 1261 unknowns, and less fill
+        lu = spla.splu(J, permc_spec="NATURAL")
+        dz = -lu.solve(np.ascontiguousarray(dF.T)).T
+    except RuntimeError as err:  # splu: "Factor is exactly singular"
+        msg = f"sensitivity: the collocation Jacobian is singular ({err})"
+        raise SteadyStateError(p, msg, 2, problem.M, 0) from None
+    if not np.all(np.isfinite(dz)):
+        msg = "sensitivity: the derivatives of the collocation solution are not finite"
+        raise SteadyStateError(p, msg, 4, problem.M, 0)
+    return np.atleast_2d(dz)
+
+
+def profile_derivatives(problem: Problem, dz: np.ndarray, y, y_face):
+    """(dU at y_face, dphi at y) of the derivative rows dz: U is linear in w."""
+    M = problem.M
+    dU_nodes = np.array([problem.velocity(row) for row in dz])
+    dphi_nodes = np.ascontiguousarray(dz[:, 2 * M : 3 * M])
+    return problem.mesh.evaluate(dU_nodes, y_face), problem.mesh.evaluate(dphi_nodes, y)
+
+
+class CollocationSensitivity(SteadySensitivity):
+    """Collocation steady state and its derivatives on the output grid of
+    :class:`SteadySensitivity` (cell centres ``y`` for phi, faces for U).
+
+    Attributes (besides those of SteadySensitivity):
+        dU_error, dphi_error: per name, the estimate of max|error| of dU/dp
+            and dphi/dp on the output grid (difference to degree + 4).
+        error_estimate: the steady solve's estimate.
+        nodes, degree: the collocation mesh.
+    """
+
+    def __init__(self, params, n, names, U, phi, dU, dphi, dU_err, dphi_err, sol):
+        self.params, self.n, self.names = params, n, tuple(names)
+        self.U, self.phi, self.dU, self.dphi = U, phi, dU, dphi
+        self.dU_error, self.dphi_error = dU_err, dphi_err
+        problem = sol.problem
+        self.z = sol.z
+        self.residual = float(np.max(np.abs(problem.residual(sol.z))))
+        self.error_estimate = float(sol.error_estimate)
+        self.nodes, self.degree = int(problem.M), int(problem.mesh.degree)
+
+
+def collocation_sensitivities(
+    params: Params,
+    names: Sequence[str] | None = None,
+    settings: SteadySettings | None = None,
+    *,
+    n: int = 256,
+) -> CollocationSensitivity:
+    """Collocation steady state (:func:`granpde.steady.collocation.solve_z`) and its
+    parameter derivatives on the ``n``-cell output grid, each with an error
+    estimate: the same derivatives on the converged mesh's edges at degree
+    + 4 (Newton re-solved there), the difference on the output grid.
+
+    Raises:
+        SteadyStateError: no steady solution, or a singular Jacobian.
+    """
+    names = check_names(names)
+    s = SteadySettings() if settings is None else settings
+    if s.method != "collocation":
+        s = s.replace(method="collocation")
+    try:
+        sol = solve_z(params, s)
+    except CollocationError as err:
+        raise SteadyStateError(
+            params,
+            f"sensitivity: {err} (status {err.status})",
+            err.status,
+            getattr(err, "nodes", 0),
+            getattr(err, "continuation_steps", 0),
+        ) from None
+    problem, z = sol.problem, sol.z
+    y, y_face = cell_centres(n), faces(n)
+    dU, dphi = profile_derivatives(
+        problem, collocation_derivatives(problem, z, params, names), y, y_face
+    )
+    mesh = problem.mesh
+    fine = make_problem(params, Mesh(mesh.edges, mesh.degree + 4))
+    try:
+        zf = newton(fine, problem.transfer(z, fine), params)
+    except CollocationError as err:
+        msg = f"sensitivity: the estimate's degree + 4 solve failed: {err}"
+        raise SteadyStateError(params, msg, err.status, fine.M, 0) from None
+    dUf, dphif = profile_derivatives(
+        fine, collocation_derivatives(fine, zf, params, names), y, y_face
+    )
+    U, phi = problem.profiles(z, y_face)[0], problem.profiles(z, y)[1]
+    U[0] = U[-1] = 0.0
+    dU[:, 0] = dU[:, -1] = 0.0
+    return CollocationSensitivity(
+        params,
+        n,
+        names,
+        U,
+        phi,
+        dU,
+        dphi,
+        np.max(np.abs(dU - dUf), axis=1),
+        np.max(np.abs(dphi - dphif), axis=1),
+        sol,
+    )
