@@ -60,7 +60,7 @@ from ..io.netcdf import dimensionless, param_attrs, var_attrs
 from ..relaxation import discretization as disc
 from ..relaxation import fv_steady as fv
 from ..relaxation.fv_steady import jacobian_sparse  # noqa: F401  (its old home: kept importable)
-from ..relaxation.grid import cell_centres, faces
+from ..relaxation.grid import cell_centres, faces, prolong
 from ..relaxation.relax import relax
 from ..settings.specs import RelaxSettings
 
@@ -317,9 +317,9 @@ def leading_2n(
     z2 = fv.steady_state(p, s, z, n=n2).z
     lead = spec.leading
     mode = spec.vectors[:, 0]
-    start = fv.prolong(mode.real, n2, None)
+    start = prolong(mode.real, n2, None)
     if lead.imag != 0.0:
-        start = start + 1j * fv.prolong(mode.imag, n2, None)
+        start = start + 1j * prolong(mode.imag, n2, None)
     band = fv.jacobian_band(z2, coef)
     it = fv.eigenpair_near(band, lead, start)
     gap = abs(spec.values[1] - lead) if spec.values.size > 1 else math.inf

@@ -330,7 +330,7 @@ def eigenpair_near(
             (:func:`jacobian_band`).
         shift: the shift, e.g. the eigenvalue on a coarser grid.
         start: the start vector (length m), e.g. that grid's eigenvector
-            interpolated (:func:`prolong`).
+            interpolated (:func:`granpde.relaxation.grid.prolong`).
         tol: the stop test's tolerance.
         max_iter: most solves.
 
@@ -516,8 +516,8 @@ def steady_state(
     """The discrete steady state on ``settings.n`` cells, to round-off.
 
     Newton's method from ``initial`` (interleaved unknowns on any number of
-    cells: :func:`prolong`) if given and if that converges; otherwise (or
-    then) a ptc relaxation with ``settings`` (:func:`ptc_settings`) and
+    cells: :func:`granpde.relaxation.grid.prolong`) if given and if that
+    converges; otherwise (or then) a ptc relaxation with ``settings`` (:func:`ptc_settings`) and
     Newton's method from its end (:func:`granpde.relaxation.relax.final_state`: the
     relaxation's last state without its Dataset).
 
