@@ -517,9 +517,10 @@ def steady_state(
 
     Newton's method from ``initial`` (interleaved unknowns on any number of
     cells: :func:`granpde.relaxation.grid.prolong`) if given and if that
-    converges; otherwise (or then) a ptc relaxation with ``settings`` (:func:`ptc_settings`) and
-    Newton's method from its end (:func:`granpde.relaxation.relax.final_state`: the
-    relaxation's last state without its Dataset).
+    converges; otherwise (or then) a ptc relaxation with ``settings``
+    (:func:`ptc_settings`) and Newton's method from its end
+    (:func:`granpde.relaxation.relax.final_state`: the relaxation's last state
+    without its Dataset).
 
     Args:
         params: the model parameters.
