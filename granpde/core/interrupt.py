@@ -90,10 +90,14 @@ def _swallowing(frame) -> bool:
     finalizer (``__del__``: Python ignores what it raises) or in llvmlite
     (numba's compiler, whose finalizers and object-cache callbacks from C do
     the same; a SIGTERM during the first, uncached compilation of a
-    relaxation was lost so)."""
+    relaxation was lost so), or in the unraisable hook below, which runs
+    where what it raises is ignored (a re-sent Ctrl-C that arrived while the
+    hook was starting its timer thread was lost so, under load)."""
     while frame is not None:
         module = frame.f_globals.get("__name__") or ""
         if frame.f_code.co_name == "__del__" or module.startswith("llvmlite"):
+            return True
+        if module == __name__ and frame.f_code.co_name == "hook":
             return True
         frame = frame.f_back
     return False
