@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 
 import numpy as np
 import pytest
@@ -75,7 +76,7 @@ def _check_png(path, n_axes: int, saved: list) -> None:
 
 
 def test_has_display_follows_environment(monkeypatch):
-    monkeypatch.setattr(plotting.sys, "platform", "linux")
+    monkeypatch.setattr(sys, "platform", "linux")
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     assert plotting.has_display() is False
@@ -235,7 +236,7 @@ def test_live_plot_tracker_plots_every_half_second_of_computation_by_default():
 def test_live_plot_tracker_default_show_is_false_without_display(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr(plotting.sys, "platform", "linux")
+    monkeypatch.setattr(sys, "platform", "linux")
     assert plotting.ProfilePlotTracker().show is False
 
 

@@ -253,17 +253,12 @@ def relax_settings(
         TypeError: ``settings`` is not a RelaxSettings.
         SettingsError: a bad ``n`` or ``mobility``.
     """
-    if settings is None:
-        settings = RelaxSettings()
-    elif not isinstance(settings, RelaxSettings):
-        msg = f"{owner}: settings must be a granpde.RelaxSettings, got "
-        raise TypeError(msg + type(settings).__name__)
     changes = {
-        name: RelaxSettings.check_field(name, value, owner)
+        name: value
         for name, value in (("n", n), ("mobility", mobility))
         if value is not None
     }
-    return settings.replace(**changes) if changes else settings
+    return RelaxSettings.resolve(settings, owner, **changes)
 
 
 def _scales(p: Params, names) -> np.ndarray:

@@ -277,7 +277,7 @@ def stability(
     p = Params.or_default(params)
     if n is not None:
         n = RelaxSettings.check_field("n", n, "stability")
-    s = fv.ptc_settings(settings, **({} if n is None else {"n": n}))
+    s = fv.ptc_settings(settings, "stability", **({} if n is None else {"n": n}))
     check_convergence = flag("check_convergence", check_convergence, "stability")
     modes = check_stability(s.n, modes, check_convergence)
     coef = disc.coefficients(p, s.mobility)

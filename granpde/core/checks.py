@@ -23,8 +23,10 @@ One validation for every public function and the command line:
   (``ru_maxrss``) over the import baseline at a few sizes (written beside
   each constant).
 
-No granpde imports and no numpy at the top: this module is on the path of
-``granpde --help``.
+No numpy at the top and no granpde imports but the light errors module
+(:class:`SettingsError` and :class:`SettingsTypeError` live in
+:mod:`granpde.core.errors`, imported back here): this module is on the path
+of ``granpde --help``.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ from __future__ import annotations
 import math
 import numbers
 from typing import Any
+
+from .errors import SettingsError, SettingsTypeError
 
 __all__ = [
     "SettingsError",
@@ -51,26 +55,6 @@ __all__ = [
     "MAX_POINTS",
     "MAX_BRANCH_POINTS",
 ]
-
-
-class SettingsError(ValueError):
-    """An argument or solver setting has a bad value; the message names it,
-    the value and what is allowed.
-
-    Attributes:
-        name: the argument or field (None for an unknown-option error).
-        value: the value given.
-        allowed: what it allows.
-    """
-
-    def __init__(self, msg: str, name=None, value=None, allowed: str = ""):
-        super().__init__(msg)
-        self.name, self.value, self.allowed = name, value, allowed
-
-
-class SettingsTypeError(SettingsError, TypeError):
-    """A value of the wrong kind (None, a bool or text for a number, ...): a
-    :class:`SettingsError` that is a ``TypeError`` too."""
 
 
 #: most cells of the relaxation's grid (``RelaxSettings.n``)

@@ -22,6 +22,11 @@ handling of the command line stay light.
 
 from __future__ import annotations
 
+import errno
+import os
+import shutil
+from pathlib import Path
+
 from .interrupt import signal_name
 
 __all__ = [
@@ -38,6 +43,11 @@ __all__ = [
     "BLOW_UP",
     "RESIDUAL_STALL",
     "ERROR",
+    "SettingsError",
+    "SettingsTypeError",
+    "IgnoredOptionWarning",
+    "DiskFullError",
+    "FolderBusyError",
 ]
 
 #: a result with phi in [0, 1]
@@ -147,3 +157,89 @@ class RelaxationInterrupted(KeyboardInterrupt):
         self.partial_path = None
         by = "the user" if self.signum == 2 else signal_name(self.signum)
         super().__init__(f"relaxation interrupted by {by} at t={t:.6g}")
+
+
+# --- settings, checks and files (granpde.core.checks, granpde.settings,
+# granpde.io) ---
+class SettingsError(ValueError):
+    """An argument or solver setting has a bad value; the message names it,
+    the value and what is allowed.
+
+    Raised by the one validation of :mod:`granpde.core.checks` (and the
+    settings fields' rules, which call it), with the message
+    ``"owner: name=value is not allowed: must be ..."``.
+
+    Attributes:
+        name: the argument or field (None for an unknown-option error).
+        value: the value given.
+        allowed: what it allows.
+    """
+
+    def __init__(self, msg: str, name=None, value=None, allowed: str = ""):
+        super().__init__(msg)
+        self.name, self.value, self.allowed = name, value, allowed
+
+
+class SettingsTypeError(SettingsError, TypeError):
+    """A value of the wrong kind (None, a bool or text for a number, ...): a
+    :class:`SettingsError` that is a ``TypeError`` too."""
+
+
+class IgnoredOptionWarning(UserWarning):
+    """An option was given that does not apply to the chosen method."""
+
+
+def free_space(folder: str | os.PathLike) -> int | None:
+    """Bytes free for this user in ``folder`` (None if it cannot be measured)."""
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return None
+
+
+def _size(nbytes: int) -> str:
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if nbytes >= scale:
+            return f"{nbytes / scale:.1f} {unit}"
+    return f"{nbytes} B"
+
+
+class DiskFullError(OSError):
+    """No room on the device for an output (``errno`` ENOSPC).
+
+    ``filename`` is the output, ``strerror`` says how much room it needs (when
+    known) and how much is free, so the command line's one line names both.
+
+    Args:
+        path: the output that did not fit.
+        need: its size in bytes (None: not known).
+        free: free bytes in its folder (default: measured now).
+        more_than: ``need`` is a lower bound (a file whose size is known only
+            once written, such as a figure, did not fit in ``need`` bytes).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        need: int | None,
+        free: int | None = None,
+        more_than: bool = False,
+    ):
+        if free is None:
+            free = free_space(Path(path).parent)
+        room = "?" if free is None else _size(free)
+        if need is None:
+            text = f"no space left on device ({room} free)"
+        elif more_than:
+            text = f"no space left on device: it needs more than the {_size(need)} left"
+        else:
+            text = f"no space left on device: it needs {_size(need)}, {room} free"
+        super().__init__(errno.ENOSPC, text, str(path))
+        self.need, self.free, self.more_than = need, free, more_than
+
+    def __reduce__(self):  # OSError pickles its args, not these
+        return (type(self), (self.filename, self.need, self.free, self.more_than))
+
+
+class FolderBusyError(ValueError):
+    """Another running granpde process writes into the output folder."""

@@ -578,11 +578,15 @@ def _spline(x, y, x_new, out):
         out[j] = ((c0 * h + c1) * h + s[k]) * h + y[k]
 
 
-def ptc_settings(settings: RelaxSettings | None, **changes) -> RelaxSettings:
+def ptc_settings(
+    settings: RelaxSettings | None, owner: str = "steady_state", **changes
+) -> RelaxSettings:
     """``settings`` (default :class:`RelaxSettings`) switched to ``method="ptc"``
     without a trajectory, the fastest relaxation to the steady state, and
     with ``changes`` (fields, e.g. ``n``), validated once (each validation of
-    the settings costs about 0.2 ms: as much as a Newton step).
+    the settings costs about 0.2 ms: as much as a Newton step), by
+    :meth:`~granpde.settings.fields.SettingsBase.resolve`; errors name
+    ``owner``.
 
     Raises:
         TypeError: settings is not a RelaxSettings.
@@ -590,16 +594,14 @@ def ptc_settings(settings: RelaxSettings | None, **changes) -> RelaxSettings:
     """
     ptc = {"method": "ptc", "keep_trajectory": False}
     if settings is None:
-        return RelaxSettings(**ptc, **changes)
-    if not isinstance(settings, RelaxSettings):
-        msg = f"settings must be a granpde.RelaxSettings, got {type(settings).__name__}"
-        raise TypeError(msg)
+        return RelaxSettings.resolve(None, owner, **ptc, **changes)
+    RelaxSettings.resolve(settings, owner)  # the one check of its kind
     if not changes and settings.method == "ptc" and not settings.keep_trajectory:
         return settings
     with warnings.catch_warnings():
         # ros2-only options of a caller's settings do not matter here
         warnings.simplefilter("ignore", IgnoredOptionWarning)
-        return settings.replace(**ptc, **changes)
+        return RelaxSettings.resolve(settings, owner, **ptc, **changes)
 
 
 def steady_state(

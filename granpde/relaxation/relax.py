@@ -92,13 +92,8 @@ def initial_state(n: int, params: Params, initial=None):
 
 
 def _settings(settings: RelaxSettings | None, overrides: dict) -> RelaxSettings:
-    if settings is None:
-        return RelaxSettings(**overrides)  # built once: a relax call is ~2 ms
-    s = settings
-    if not isinstance(s, RelaxSettings):
-        msg = f"settings must be a granpde.RelaxSettings, got {type(s).__name__}"
-        raise TypeError(msg)
-    return s.replace(**overrides) if overrides else s
+    # built once: a relax call is ~2 ms (the one coercion: SettingsBase.resolve)
+    return RelaxSettings.resolve(settings, "relax", **overrides)
 
 
 def _trackers(eq, solver, s: RelaxSettings, record, progress, extra) -> list:

@@ -1626,20 +1626,15 @@ def solve_z(
 
 def _collocation_settings(settings, overrides: dict) -> SteadySettings:
     """The SteadySettings of :func:`solve_z` (method collocation)."""
-    if settings is None:
-        s = SteadySettings()
-    elif isinstance(settings, SteadySettings):
-        s = settings
-    elif isinstance(settings, int | float) and not isinstance(settings, bool):
-        s = SteadySettings(tol=float(settings))
-    else:
+    if isinstance(settings, int | float) and not isinstance(settings, bool):
+        settings = SteadySettings(tol=float(settings))  # a bare tol
+    elif settings is not None and not isinstance(settings, SteadySettings):
         msg = (
-            f"settings must be a granpde.SteadySettings or a tol, "
+            f"solve_z: settings must be a granpde.SteadySettings or a tol, "
             f"got {type(settings).__name__}"
         )
         raise TypeError(msg)
-    if overrides:
-        s = s.replace(**overrides)
+    s = SteadySettings.resolve(settings, "solve_z", **overrides)
     return s if s.method == "collocation" else s.replace(method="collocation")
 
 

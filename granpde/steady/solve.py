@@ -490,12 +490,7 @@ def solve_steady(
         ValueError: bad ``y``, checked before solving.
     """
     p = Params.or_default(params)
-    s = SteadySettings() if settings is None else settings
-    if not isinstance(s, SteadySettings):
-        msg = f"settings must be a granpde.SteadySettings, got {type(s).__name__}"
-        raise TypeError(msg)
-    if overrides:
-        s = s.replace(**overrides)
+    s = SteadySettings.resolve(settings, "solve_steady", **overrides)
     yy = _check_points(y)
 
     if s.method == "collocation":

@@ -1,0 +1,122 @@
+"""Figures of the calibration analyses: the sensitivities of the steady
+profiles by the parameters (:func:`plot_sensitivity`) and a fit against
+measured profiles (:func:`plot_fit`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import xarray as xr
+
+from .backend import _new_figure, _save
+from .labels import Y_LABEL, case_caption, symbols
+
+__all__ = ["plot_sensitivity", "plot_fit"]
+
+
+# -- sensitivities and fits (calibration) ---------------------------------------------
+def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
+    """Normalised sensitivities of U and phi, one curve per parameter.
+
+    Args:
+        sens: a :func:`granpde.sensitivity` Dataset.
+        path: file to write.
+
+    Returns:
+        The path written.
+    """
+    fig = _new_figure(2, width=11.0, height=4.6)
+    ax_U, ax_phi = fig.axes
+    styles = ["-", "--", ":", "-."]
+    for i, name in enumerate(sens["param"].values):
+        style = {"color": f"C{i % 10}", "ls": styles[(i // 10) % 4], "lw": 1.4}
+        ax_U.plot(
+            sens["y_face"].values,
+            sens["dU_dp_normalised"].isel(param=i).values,
+            label=str(name),
+            **style,
+        )
+        ax_phi.plot(
+            sens["y"].values, sens["dphi_dp_normalised"].isel(param=i).values, **style
+        )
+    for ax, var, key in ((ax_U, "U", "dU"), (ax_phi, r"\phi", "dphi")):
+        ax.set_xlabel(Y_LABEL)
+        divided = (
+            f"{key}_dp_normalised" not in sens
+            or "comment" not in sens[f"{key}_dp_normalised"].attrs
+        )
+        # max|X| = 0 (no flow at alpha = 0): the curves are s_p dX/dp
+        ax.set_ylabel(
+            rf"$s_p\,\partial {var}/\partial p\ /\ \max|{var}|$"
+            if divided
+            else rf"$s_p\,\partial {var}/\partial p$  (${var} \equiv 0$)"
+        )
+        ax.set_xlim(-1, 1)
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.grid(alpha=0.3)
+    ax_U.set_title("velocity")
+    ax_phi.set_title("volume fraction")
+    fig.legend(
+        fontsize="small",
+        loc="outside right center",
+        title="parameter p",
+    )
+    fig.suptitle(
+        "relative change of the steady profile per relative change of p, "
+        f"{case_caption(sens.attrs) or 'a case'} (n = {sens.attrs.get('n', '?')})",
+        fontsize="medium",
+    )
+    return _save(fig, path)
+
+
+def plot_fit(result: Any, path: str | os.PathLike) -> Path:
+    """Data with error bars, the fitted profiles, and weighted residuals.
+
+    Args:
+        result: a :class:`granpde.FitResult`.
+        path: file to write.
+
+    Returns:
+        The path written.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    ds = result.to_dataset()
+    names = result.vars
+    fig = Figure(figsize=(5.0 * len(names), 5.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, len(names), squeeze=False, height_ratios=[3, 1], sharex=True)
+    model_y = {"U": ds["y_face"].values, "phi": ds["y_model"].values}
+    for k, v in enumerate(names):
+        ax, axr = axes[0, k], axes[1, k]
+        sigma = ds[f"{v}_sigma"].values if f"{v}_sigma" in ds else None
+        ax.errorbar(
+            ds["y"].values, ds[v].values, yerr=sigma, fmt="o", ms=3.5, mfc="none",
+            color="C0", ecolor="0.6", elinewidth=0.8, capsize=1.5, label="data",
+        )  # fmt: skip
+        ax.plot(model_y[v], ds[f"{v}_model"].values, "-", color="C3", label="fit")
+        ax.set_ylabel("U" if v == "U" else r"$\phi$")
+        ax.set_title("velocity" if v == "U" else "volume fraction")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+        axr.plot(ds["y"].values, ds[f"{v}_residual"].values, "o", ms=3, color="C0")
+        axr.axhline(0.0, color="0.4", lw=0.8)
+        axr.set_ylabel("(fit - data) / sigma")
+        axr.set_xlabel(Y_LABEL)
+        axr.set_xlim(-1, 1)
+        axr.grid(alpha=0.3)
+    text = ", ".join(
+        f"{q} = {getattr(result.params, q):.4g}"
+        + (f" ± {result.stderr[q]:.2g}" if math.isfinite(result.stderr[q]) else " (?)")
+        for q in result.free
+    )
+    fig.suptitle(
+        f"{symbols(text)};  reduced $\\chi^2$ = {result.reduced_chi2:.3g}",
+        fontsize="medium",
+    )
+    return _save(fig, path)
