@@ -205,19 +205,19 @@ def test_output_set_commit_is_not_cut_by_a_signal(tmp_path, monkeypatch):
     new, the second still the old run's)."""
     import signal
 
-    import granpde.io.files as files
+    import granpde.io.transaction as transaction
     from granpde.core.interrupt import Terminated, terminate_as_interrupt
 
     for name in ("a.nc", "b.nc"):
         (tmp_path / name).write_bytes(b"old")
-    real_place = files.place
+    real_place = transaction.place  # OutputSet's last step, where it is called
 
     def place_then_signal(staged, path, overwrite):
         placed = real_place(staged, path, overwrite)
         os.kill(os.getpid(), signal.SIGTERM)  # after the first rename
         return placed
 
-    monkeypatch.setattr(files, "place", place_then_signal)
+    monkeypatch.setattr(transaction, "place", place_then_signal)
     with another_thread(), terminate_as_interrupt(), pytest.raises(Terminated):
         with OutputSet(tmp_path, ["a.nc", "b.nc"], True) as outputs:
             outputs.write_bytes("a.nc", b"new")
@@ -235,7 +235,6 @@ def test_output_set_clean_up_is_not_cut_by_a_second_signal(tmp_path, monkeypatch
     import shutil
     import signal
 
-    import granpde.io.files as files
     from granpde.core.interrupt import Terminated, terminate_as_interrupt
 
     real_rmtree = shutil.rmtree
@@ -244,7 +243,7 @@ def test_output_set_clean_up_is_not_cut_by_a_second_signal(tmp_path, monkeypatch
         os.kill(os.getpid(), signal.SIGTERM)
         return real_rmtree(path, *args, **kwargs)
 
-    monkeypatch.setattr(files.shutil, "rmtree", rmtree_after_a_signal)
+    monkeypatch.setattr(shutil, "rmtree", rmtree_after_a_signal)
     out = tmp_path / "out"
     with another_thread(), terminate_as_interrupt(), pytest.raises(Terminated):
         with OutputSet(out, ["a.nc"]) as outputs:

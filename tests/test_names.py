@@ -25,7 +25,7 @@ DEPRECATED = {
     ("stress.run_stress", "out", "out_dir"),
     ("sweeps.sweep", "out", "out_dir"),
     ("runner.run_scene", "outdir", "out_dir"),
-    ("figures.ProfilePlotTracker.__init__", "outdir", "out_dir"),
+    ("tracker.ProfilePlotTracker.__init__", "outdir", "out_dir"),
     ("sensitivity.steady_sensitivities", "z0", "initial"),
     ("sensitivity.steady_state", "z0", "initial"),
     ("stability.stability", "z0", "initial"),

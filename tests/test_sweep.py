@@ -190,17 +190,17 @@ def test_sweep_command_holds_its_folder_once_for_sweep_and_map(
     """The map is drawn under the lock the sweep took: the folder is claimed
     once (before: released after sweep.nc and taken again for the map, so a
     sweep started in between held the folder and this one was refused)."""
-    import granpde.io.files
+    import granpde.io.lock
     from granpde.cli import main
 
     claims = []
-    real_flock = granpde.io.files.fcntl.flock
+    real_flock = granpde.io.lock.fcntl.flock
 
     def counting_flock(fd, operation):
         claims.append(operation)
         return real_flock(fd, operation)
 
-    monkeypatch.setattr(granpde.io.files.fcntl, "flock", counting_flock)
+    monkeypatch.setattr(granpde.io.lock.fcntl, "flock", counting_flock)
     scene = tmp_path / "s.toml"
     scene.write_text("[grid]\nalpha_deg = [20, 80]\n")
     out = tmp_path / "out"

@@ -295,7 +295,7 @@ def test_fit_result_is_a_frozen_dataclass():
 
 
 def test_profile_plot_tracker_is_not_py_pdes_name():
-    from granpde.plotting import figures as plotting
+    from granpde.plotting import tracker as plotting
 
     assert "LivePlotTracker" not in plotting.__all__
     with pytest.warns(DeprecationWarning, match="use ProfilePlotTracker"):

@@ -35,11 +35,10 @@ import math
 import numbers
 from typing import Any
 
-from .errors import SettingsError, SettingsTypeError
+from .errors import SettingsError as SettingsError  # raised here, kept importable
+from .errors import SettingsTypeError as SettingsTypeError
 
 __all__ = [
-    "SettingsError",
-    "SettingsTypeError",
     "integer",
     "real",
     "flag",

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from ..io.files import write_via
+from ..io.atomic import write_via
 from .backend import DPI, _new_figure
 from .labels import U_LABEL, Y_LABEL, all_params_line, case_caption
 

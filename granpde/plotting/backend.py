@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..io.files import write_via
+from ..io.atomic import write_via
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -86,9 +86,9 @@ def _new_figure(
 def _save(fig: Figure, path: str | os.PathLike) -> Path:
     """Save ``fig`` (format from the suffix, PNG if none) and return its path.
 
-    Written atomically (:func:`granpde.io.files.write_via`): a full disk or a
+    Written atomically (:func:`granpde.io.atomic.write_via`): a full disk or a
     kill leaves the previous figure or none, never a truncated one; a full
-    disk is a :class:`~granpde.io.files.DiskFullError` naming the file.
+    disk is a :class:`~granpde.core.errors.DiskFullError` naming the file.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -4,17 +4,19 @@ now live one kind to a module of :mod:`granpde.plotting` (``profiles``,
 ``stability``, ``tracker``; ``backend`` and ``labels`` are shared).
 
 ``from granpde.plotting.figures import plot_profiles`` and the rest keep
-working; new code imports from :mod:`granpde.plotting`.
+working; new code imports from :mod:`granpde.plotting`. It has no
+``__all__``: its names are the other modules' (each listed there).
 """
 
 from __future__ import annotations
 
 from .animation import ANIMATION_SUFFIXES as ANIMATION_SUFFIXES
-from .animation import write_animation
+from .animation import write_animation as write_animation
 from .backend import DPI as DPI
-from .backend import has_display
+from .backend import has_display as has_display
 from .bench import OUTCOME_COLOURS as OUTCOME_COLOURS
-from .bench import plot_stress_map, plot_work_precision
+from .bench import plot_stress_map as plot_stress_map
+from .bench import plot_work_precision as plot_work_precision
 from .calibration import plot_fit as plot_fit
 from .calibration import plot_sensitivity as plot_sensitivity
 from .labels import PHI_LABEL as PHI_LABEL
@@ -26,26 +28,15 @@ from .labels import all_params_line as all_params_line
 from .labels import case_caption as case_caption
 from .labels import symbols as symbols
 from .profiles import N_MARKERS as N_MARKERS
-from .profiles import plot_profiles
-from .spacetime import plot_residual, plot_spacetime
+from .profiles import plot_profiles as plot_profiles
+from .spacetime import plot_residual as plot_residual
+from .spacetime import plot_spacetime as plot_spacetime
 from .stability import plot_branch as plot_branch
 from .stability import plot_stability as plot_stability
-from .sweep import plot_sweep_maps
-from .tracker import FrameInterrupts, ProfilePlotTracker
+from .sweep import plot_sweep_maps as plot_sweep_maps
+from .tracker import FrameInterrupts as FrameInterrupts
+from .tracker import ProfilePlotTracker as ProfilePlotTracker
 from .tracker import __getattr__ as _tracker_getattr
-
-__all__ = [
-    "plot_profiles",
-    "plot_spacetime",
-    "plot_residual",
-    "write_animation",
-    "plot_sweep_maps",
-    "plot_stress_map",
-    "plot_work_precision",
-    "ProfilePlotTracker",
-    "FrameInterrupts",
-    "has_display",
-]
 
 
 def __getattr__(name: str):

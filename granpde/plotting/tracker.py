@@ -20,7 +20,7 @@ from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import RealtimeInterrupts
 
 from ..core.deprecation import renamed_keyword
-from ..io.files import write_via
+from ..io.atomic import write_via
 from .backend import DPI, _interactive_backend, _new_figure, has_display
 from .labels import U_LABEL, Y_LABEL
 

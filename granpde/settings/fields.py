@@ -22,7 +22,8 @@ import textwrap
 from collections.abc import Callable
 from typing import Any
 
-from ..core.checks import SettingsError, fail, is_real, plain
+from ..core.checks import fail, is_real, plain
+from ..core.errors import SettingsError
 
 __all__ = ["FieldSpec", "FAMILIES", "method_family", "SettingsBase"]
 
