@@ -304,17 +304,17 @@ def test_refused_last_step_names_the_file_once(tmp_path, monkeypatch, capsys):
     """The last step's refusal (another writer took the name while this one
     wrote, as when two relax --out r.nc race) is one line naming the file
     once (before: "s.nc: output file 's.nc' exists; ...")."""
-    import granpde.io.transaction
+    import granpde.io.atomic
     from granpde.cli import main
 
     out = tmp_path / "s.nc"
-    real_place = granpde.io.transaction.place  # OutputSet calls it there
+    real_place = granpde.io.atomic.place  # write_atomic calls it there
 
     def another_writer_first(staged, path, overwrite):
         out.write_bytes(b"theirs")  # made between the check and the last step
         return real_place(staged, path, overwrite)
 
-    monkeypatch.setattr(granpde.io.transaction, "place", another_writer_first)
+    monkeypatch.setattr(granpde.io.atomic, "place", another_writer_first)
     assert main(["steady", "--out", str(out)]) == 2
     line = capsys.readouterr().err.strip()
     assert line.count("s.nc") == 1 and "--overwrite" in line, line
