@@ -26,11 +26,6 @@ PENDING = {
     "IdentifiabilityWarning",  # analysis.fit
     "BranchError",  # analysis.branch
     "_Failure",  # analysis.continuation (private: a corrector's failure)
-    "SettingsError",  # core.checks
-    "SettingsTypeError",  # core.checks
-    "IgnoredOptionWarning",  # settings.specs
-    "DiskFullError",  # io.files
-    "FolderBusyError",  # io.files
 }
 
 #: classes that stay where they are, and why
