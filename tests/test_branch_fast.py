@@ -66,8 +66,9 @@ def test_fast_part_hands_over_before_the_fold_and_the_fold_is_traced():
 def _predictor_errors(h, monkeypatch):
     """Distances of the fast part's predictors from the circle (lower half)
     at the parameter value each is held at, with every step h."""
-    # the module (granpde.branch, the attribute, is the function)
-    module = importlib.import_module("granpde.analysis.branch")
+    # the module of the fast part, which reads it (granpde.branch, the
+    # attribute, is the function)
+    module = importlib.import_module("granpde.analysis.branch.fast")
     monkeypatch.setattr(module, "FAST_MAX_STEP", h / 0.2)
     prob = CircleNear()
     branch(granpde.Params(G=2.5), "G", 2.7, method=prob, stability_n=None, step=h)
@@ -114,7 +115,7 @@ def test_fast_part_out_of_points_is_a_failure_with_the_branch_kept():
 def test_fast_steps_are_at_most_a_fraction_of_the_range():
     # no fold between G = 2.5 and 2.7: every step of the fast part is at most
     # FAST_MAX_STEP of the range, so there are at least 1 / FAST_MAX_STEP steps
-    fraction = importlib.import_module("granpde.analysis.branch").FAST_MAX_STEP
+    fraction = importlib.import_module("granpde.analysis.branch.fast").FAST_MAX_STEP
     ds = branch(granpde.Params(G=2.5), "G", 2.7, method=CircleNear(), stability_n=None)
     steps = np.diff(ds["G"].values)
     assert np.all(steps > 0) and ds["G"].values[-1] == 2.7

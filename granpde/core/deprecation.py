@@ -82,7 +82,7 @@ MOVED_MODULES = {
     "continuation": "analysis.continuation",
     "branch": "analysis.branch",
     "fit": "analysis.fit",
-    "fit_joint": "analysis.fit_joint",
+    "fit_joint": "analysis.fit.joint",
     "case": "studies.case",
     "cases": "studies.cases",
     "scene": "studies.scene",

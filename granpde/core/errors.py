@@ -22,7 +22,12 @@ handling of the command line stay light.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from .interrupt import signal_name
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 __all__ = [
     "NumericalError",
@@ -38,6 +43,9 @@ __all__ = [
     "BLOW_UP",
     "RESIDUAL_STALL",
     "ERROR",
+    "FitWarning",
+    "IdentifiabilityWarning",
+    "BranchError",
 ]
 
 #: a result with phi in [0, 1]
@@ -147,3 +155,24 @@ class RelaxationInterrupted(KeyboardInterrupt):
         self.partial_path = None
         by = "the user" if self.signum == 2 else signal_name(self.signum)
         super().__init__(f"relaxation interrupted by {by} at t={t:.6g}")
+
+
+# --- analysis: fit, branch ---
+class IdentifiabilityWarning(UserWarning):
+    """The data cannot determine some of the free parameters."""
+
+
+class FitWarning(UserWarning):
+    """A fit that converged but looks suspicious (at a bound, starts that
+    disagree, a chi-square too large or too small for the given sigma), or
+    data columns that are not read."""
+
+
+class BranchError(NumericalError):
+    """The continuation failed; ``partial`` holds the branch up to the last
+    good point (a Dataset, ``status = "failed"``), or None if no point
+    converged."""
+
+    def __init__(self, msg: str, partial: xr.Dataset | None = None):
+        super().__init__(msg)
+        self.partial = partial

@@ -1,0 +1,74 @@
+"""Branches of steady states: the steady flow as one parameter moves.
+
+:func:`branch` follows the steady state of :class:`~granpde.core.params.Params`
+as the parameter ``name`` moves from its value in ``params`` to ``stop``, by
+pseudo-arclength continuation (:func:`granpde.analysis.continuation.trace`), so it
+goes round folds (turning points, where the steady state stops existing on
+one side) and goes on along the other side. At every point it records the
+profiles, the measures that sweeps record (peak U, its position, phi at the
+plates) and the leading growth rate of the relaxation there
+(:func:`granpde.analysis.stability.spectrum`), so the stable and unstable parts of a
+branch can be told apart.
+
+The steady problem is an adapter with the interface of the collocation
+steady solver (``granpde.steady.collocation``: ``residual(z, params)``,
+``jacobian(z, params)``, ``profiles(z, y)``, ``error_estimate(z, params)``):
+
+* :class:`CollocationSteady`, the steady solver's accurate discretisation,
+  when ``granpde.steady.collocation`` is there. Where the branch is a graph
+  over the parameter, its points come from the *fast part*
+  (:mod:`~granpde.analysis.branch.fast`: a quadratic predictor, then the
+  collocation's own reduced Newton at the predicted parameter value,
+  :meth:`CollocationSteady.solve_near`); near a fold :func:`trace` takes
+  over on a mesh fixed along a segment. Where the error estimate exceeds
+  ``remesh_tol`` the branch is re-solved on a new mesh at that point and
+  continued from there;
+* :class:`FiniteVolumeSteady`, the relaxation's staggered finite-volume
+  steady system on ``n`` cells (``f(z) = 0`` with ``mean(phi) = N``, second
+  order in 1/n), otherwise or on request (``method="finite-volume"``).
+
+The package's modules, one part of the job each:
+
+* :mod:`~granpde.analysis.branch.driver`: :func:`branch` itself, its checks
+  and the traced segments;
+* :mod:`~granpde.analysis.branch.base`: the adapter interface
+  (:data:`METHODS`, :func:`make_steady_problem`), the budget, the parameters
+  at a point;
+* :mod:`~granpde.analysis.branch.collocation`: :class:`CollocationSteady`;
+* :mod:`~granpde.analysis.branch.finite_volume`: :class:`FiniteVolumeSteady`;
+* :mod:`~granpde.analysis.branch.fast`: the fast part between folds;
+* :mod:`~granpde.analysis.branch.dataset`: the branch's Dataset and growth
+  rates.
+
+Names: ``granpde.analysis.branch.branch`` is the *function* :func:`branch`
+(re-exported here), never a module: no module of this package is named
+``branch``, so that importing one cannot rebind the attribute. The command
+line imports it from this package when it runs. The tunable constants of
+the fast part (``FAST_MAX_STEP``, ...) are read where they are used, in
+:mod:`~granpde.analysis.branch.fast`: patch them there.
+"""
+
+from __future__ import annotations
+
+from ...core.errors import BranchError
+from .base import MAX_TIME, METHODS, TRACE_SHARE, make_steady_problem
+from .collocation import NEAR_NEWTON_TOL, REMESH_TOL_FRACTION, CollocationSteady
+from .driver import MAX_VALUE, branch
+from .fast import FAST_MAX_STEP, FAST_MIN_SLOPE
+from .finite_volume import FiniteVolumeSteady
+
+__all__ = [
+    "branch",
+    "BranchError",
+    "FiniteVolumeSteady",
+    "CollocationSteady",
+    "make_steady_problem",
+    "METHODS",
+    "MAX_TIME",
+    "MAX_VALUE",
+    "TRACE_SHARE",
+    "NEAR_NEWTON_TOL",
+    "REMESH_TOL_FRACTION",
+    "FAST_MAX_STEP",
+    "FAST_MIN_SLOPE",
+]

@@ -1,0 +1,218 @@
+"""The collocation steady problem of a branch: :class:`CollocationSteady`,
+the steady solver's accurate discretisation (``granpde.steady.collocation``)
+on a mesh fixed along a segment, with its own reduced Newton at a predicted
+parameter value (:meth:`CollocationSteady.solve_near`) and its error estimate.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+
+from ...core.errors import NumericalError
+from ...core.params import (
+    Params,
+)
+from ...settings.specs import SteadySettings
+from ...steady import collocation
+
+#: Newton's tolerance on a branch's fixed mesh: the collocation Newton's own
+#: threshold of its quadratic phase (full steps below it). Its last correction
+#: is applied, and the corrections contract as e_{k+1} = C e_k^2 with C about
+#: 0.05 here (3.3e-3, 5.7e-7, 1.7e-14 at alpha = 30), so the error left is
+#: about C tol^2 = 5e-14; the degree + 4 solve of the error estimate starts
+#: from the result and so sees any rest. Measured on the base case's branch
+#: in alpha from 20 to 80: the points agree with those at the solver's 1e-11
+#: to 2.2e-13 (U / max U) and 8e-15 (phi), one iteration less than at 1e-9.
+NEAR_NEWTON_TOL = 1e-6
+#: a branch's new meshes are fitted to this fraction of ``remesh_tol``
+REMESH_TOL_FRACTION = 1 / 3
+
+
+class CollocationSteady:
+    """The collocation steady solver's discretisation (``granpde.steady.collocation``).
+
+    A segment of a branch keeps one mesh (the one of :meth:`start`'s adaptive
+    solve at its parameter value). The error estimate of a point is the
+    difference to a solve of degree + 4 on the same mesh; where it exceeds
+    ``remesh_tol`` the branch is re-solved there on a new mesh.
+
+    Args:
+        settings: the collocation settings of the start solves (``tol``,
+            ``max_nodes``, ``continuation``; default ``SteadySettings()``).
+        remesh_tol: largest error estimate on a segment's mesh (default 30
+            times ``settings.tol``: 3e-9 at the default tol).
+    """
+
+    name = "collocation"
+
+    def __init__(
+        self, settings: SteadySettings | None = None, remesh_tol: float | None = None
+    ):
+        self._col = collocation
+        s = SteadySettings() if settings is None else settings
+        if getattr(s, "method", "collocation") != "collocation":
+            s = s.replace(method="collocation")
+        self.settings = s
+        self.remesh_tol = 30 * s.tol if remesh_tol is None else float(remesh_tol)
+        self.problem = None
+        # the meshes are fitted to the larger of tol and remesh_tol / 3
+        self.mesh_tol = max(s.tol, REMESH_TOL_FRACTION * self.remesh_tol)
+        self.estimate = math.nan  # of the last start or solve_near
+        self.remeshed = False  # whether the last solve_near re-meshed
+        self._estimates: dict = {}
+        self._lower = None  # (problem, the constant rows of its Jacobian)
+        self._fine_of = None  # (problem, its error estimate's problem)
+
+    def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
+        s = self.settings
+        initial = None if z0 is None or self.problem is None else (self.problem, z0)
+        try:
+            sol = self._col.solve_z(
+                params, s.replace(tol=self.mesh_tol), initial=initial
+            )
+        except self._col.CollocationError as err:
+            raise NumericalError(str(err)) from err
+        self.problem = sol.problem
+        self.estimate = sol.error_estimate
+        return sol.z
+
+    def solve_near(self, params: Params, z_guess: np.ndarray) -> np.ndarray:
+        """The steady state at ``params`` from ``z_guess`` (on the current mesh).
+
+        First the collocation's reduced Newton on the current mesh (a compiled
+        block march) and the error estimate there; where that fails or the
+        estimate exceeds ``remesh_tol``, the adaptive solve from there (the
+        solver's own re-meshing, to :attr:`mesh_tol`), without homotopy. Where
+        Newton fails from ``z_guess`` the adaptive solve starts cold, which
+        may land on another branch: the caller checks the distance to its
+        predictor. :attr:`estimate` is the error estimate of the result.
+
+        Raises:
+            NumericalError: no solution.
+        """
+        s = self.settings
+        z = None
+        col, P = self._col, self.problem
+        try:
+            z = col.newton(P, z_guess, params, tol=NEAR_NEWTON_TOL)
+            # the error estimate of solve_z (the largest of its element
+            # differences against degree + 4 on the same edges: the same
+            # points as Problem.error_estimate's), the same Newton tolerance
+            fine = self._fine(P)
+            zf = col.newton(fine, P.transfer(z, fine), params, tol=NEAR_NEWTON_TOL)
+            est = float(np.max(col.element_differences(P, z, fine, zf)))
+        except (col.CollocationError, ArithmeticError):
+            # ArithmeticError: the compiled Newton divided by zero (far out on
+            # a branch: G = 1e6); the adaptive solve below is the fallback
+            est = math.inf
+        self.remeshed = not est <= self.remesh_tol
+        if not self.remeshed:
+            self.estimate = est
+            return z
+        try:
+            sol = self._col.solve_z(
+                params,
+                s.replace(tol=self.mesh_tol, continuation=False),
+                initial=(self.problem, z_guess if z is None else z),
+            )
+        except self._col.CollocationError as err:
+            raise NumericalError(str(err)) from err
+        self.problem = sol.problem
+        self.estimate = sol.error_estimate
+        return sol.z
+
+    def _fine(self, P):
+        """The problem of degree + 4 on the edges of ``P`` (the error
+        estimate's), kept per mesh: a problem depends on its mesh alone (every
+        solve is given its parameters), and a mesh serves several points."""
+        if self._fine_of is None or self._fine_of[0] is not P:
+            mesh = self._col.Mesh(P.mesh.edges, P.mesh.degree + 4)
+            self._fine_of = (P, self._col.make_problem(P.params, mesh))
+        return self._fine_of[1]
+
+    def residual(self, z: np.ndarray, params: Params) -> np.ndarray:
+        return self.problem.residual(z, params)
+
+    def jacobian(self, z: np.ndarray, params: Params):
+        """The Jacobian of the collocation residual, assembled cheaply.
+
+        By the residual's documented layout, the tau and Tyy rows at node i
+        (rows i and M + i) depend on z only through Q_i, w_i, phi_i and c1
+        (tau) or c2 (Tyy), and every other row is linear with constant
+        coefficients. So the rows below 2 M are taken once per mesh from
+        ``problem.jacobian`` and the 6 M node-local derivatives of the upper
+        rows by central differences, perturbing all Q (then all w, all phi)
+        at once: 6 residual evaluations instead of a sparse assembly (about
+        1 ms against 20-30 ms at M = 241), accurate to about 1e-10 relative
+        (a Newton direction and a tangent, not the residual, depend on it).
+        """
+        P = self.problem
+        M = (z.size - 2) // 3
+        if self._lower is None or self._lower[0] is not P:
+            J0 = sp.csr_matrix(P.jacobian(z, params))
+            self._lower = (P, J0[2 * M :])
+        rows = np.arange(2 * M)
+        node = rows % M
+        blocks, cols = [], []
+        for b in range(3):  # Q, w, phi of the row's own node
+            v = z[b * M : (b + 1) * M]
+            h = 1e-6 * (1.0 + np.abs(v))
+            zp, zm = z.copy(), z.copy()
+            zp[b * M : (b + 1) * M] += h
+            zm[b * M : (b + 1) * M] -= h
+            d = (P.residual(zp, params)[: 2 * M] - P.residual(zm, params)[: 2 * M]) / (
+                2.0 * np.concatenate([h, h])
+            )
+            blocks.append(d)
+            cols.append(b * M + node)
+        blocks.append(np.full(2 * M, -1.0))  # d(tau - c1)/dc1, d(Tyy - c2)/dc2
+        cols.append(np.where(rows < M, 3 * M, 3 * M + 1))
+        upper = sp.csr_matrix(
+            (np.concatenate(blocks), (np.tile(rows, 4), np.concatenate(cols))),
+            shape=(2 * M, z.size),
+        )
+        return sp.vstack([upper, self._lower[1]], format="csr")
+
+    def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.problem.profiles(z, y)
+
+    def peak(self, z: np.ndarray, y: np.ndarray, U: np.ndarray) -> tuple[float, float]:
+        """Peak U and its position: the largest of U at the points y and at
+        the roots of w = U' between nodes where w falls through 0 (the
+        interpolant's own root, like ``solve_steady``'s peak)."""
+        P = self.problem
+        mesh, M = P.mesh, P.M
+        w = np.ascontiguousarray(z[M : 2 * M]).reshape(1, -1)
+        s = np.flatnonzero((w[0, :-1] > 0.0) & (w[0, 1:] <= 0.0))
+        i = int(np.argmax(U))
+        best = (float(U[i]), float(y[i]))
+        if s.size:
+            x, _, bw = self._col.reference_element(mesh.degree)
+            yn = mesh.nodes
+            roots = np.array(
+                [
+                    self._col._root(mesh.edges, mesh.degree, x, bw, w, yn[j], yn[j + 1])
+                    for j in s
+                ]
+            )
+            Ur = P.profiles(z, roots)[0]
+            k = int(np.argmax(Ur))
+            if Ur[k] >= best[0]:
+                best = (float(Ur[k]), float(roots[k]))
+        return best
+
+    def error_estimate(self, z: np.ndarray, params: Params) -> float:
+        key = (z.tobytes(), params)
+        if key not in self._estimates:
+            try:
+                est = float(self.problem.error_estimate(z, params))
+            except self._col.CollocationError:
+                est = math.inf
+            self._estimates = {key: est}  # the last one: asked twice per point
+        return self._estimates[key]
+
+    def needs_remesh(self, z: np.ndarray, params: Params) -> bool:
+        return not self.error_estimate(z, params) <= self.remesh_tol

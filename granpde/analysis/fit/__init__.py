@@ -1,0 +1,60 @@
+"""Calibration: parameters fitted to measured steady profiles, with error bars.
+
+Weighted least squares (:func:`scipy.optimize.least_squares`, trust-region
+reflective, within the physical bounds of :class:`~granpde.core.params.Params`) on
+the steady state of the relaxation's discrete system at ``n`` cells, with the
+exact sensitivities of :mod:`granpde.sensitivity` as the Jacobian. Model
+profiles reach the data's positions by linear interpolation (U between faces,
+phi between cell centres, extrapolated linearly over the half cells next to the
+plates), which is as accurate as the discretisation (second order) and keeps the
+Jacobian exact. See ``docs/calibration.md``.
+
+The package's modules, one part of the job each:
+
+* :mod:`~granpde.analysis.fit.data`: the data reader (:func:`load_profile_data`);
+* :mod:`~granpde.analysis.fit.problem`: bounds, starts and the weighted
+  least-squares problem;
+* :mod:`~granpde.analysis.fit.solve`: :func:`fit` itself, its option checks
+  and search;
+* :mod:`~granpde.analysis.fit.result`: :class:`FitResult`;
+* :mod:`~granpde.analysis.fit.diagnostics`: identifiability and the notes;
+* :mod:`~granpde.analysis.fit.joint`: :func:`fit_joint`, several cases at once,
+  on the cases of :mod:`~granpde.analysis.fit.cases`.
+
+Names: ``granpde.analysis.fit.fit`` is the *function* :func:`fit` (re-exported
+here), never a module: no module of this package is named ``fit``, so that
+importing one cannot rebind the attribute (``from granpde.analysis.fit import
+fit`` and a monkeypatch of ``granpde.analysis.fit.fit`` both mean the
+function). The function lives in :mod:`~granpde.analysis.fit.solve`; the
+command line imports it from this package when it runs, so a monkeypatch of
+``granpde.analysis.fit.fit`` reaches it.
+"""
+
+from __future__ import annotations
+
+from ...core.errors import FitWarning, IdentifiabilityWarning
+from .data import MAX_DATA_ROWS, SIGMA_NAMES, load_profile_data, sigma_names
+from .diagnostics import identifiability
+from .joint import JointCase, JointFitResult, fit_joint, make_case
+from .problem import PHYSICAL_BOUNDS, interpolation_matrix
+from .result import FitResult
+from .solve import MAX_STARTS, fit
+
+__all__ = [
+    "fit",
+    "FitResult",
+    "FitWarning",
+    "IdentifiabilityWarning",
+    "PHYSICAL_BOUNDS",
+    "MAX_DATA_ROWS",
+    "MAX_STARTS",
+    "SIGMA_NAMES",
+    "load_profile_data",
+    "sigma_names",
+    "interpolation_matrix",
+    "identifiability",
+    "fit_joint",
+    "JointFitResult",
+    "JointCase",
+    "make_case",
+]
