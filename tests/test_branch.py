@@ -1,60 +1,37 @@
-"""granpde.branch: steady branches through a parameter, folds, failures, CLI."""
+"""granpde.branch, the driver (granpde.analysis.branch.driver): folds,
+remeshed segments, failures, the arguments checked before any solve, the
+physical range, time and memory budgets, and the command.
+"""
 
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from conftest import one_line
+from helpers.branch import CircleInG
 from test_netcdf_cf import assert_cf_clean
 
 import granpde
-from granpde.analysis.branch import BranchError, FiniteVolumeSteady, branch
-from granpde.analysis.stability import spectrum, steady_point
-from granpde.relaxation import discretization as disc
-from granpde.relaxation import fv_steady as fv
+from granpde.analysis.branch import (
+    BranchError,
+    branch,
+)
+from granpde.cli import main
+from granpde.settings.specs import SettingsError
 
 pytestmark = pytest.mark.filterwarnings(
     "ignore:The ioos_sos checker is deprecated:DeprecationWarning"
 )
 
 
-class CircleInG:
-    """A toy steady problem with a closed-form branch in G: a state z (one
-    number) on the circle z^2 + (G - 3)^2 = 1, folds at G = 2 and G = 4;
-    profiles U = z (1 - y^2), phi = 0.5 + 0.1 z y."""
-
-    name = "circle"
-
-    def __init__(self, nan_above=math.inf, remesh_at=None):
-        self.nan_above, self.remesh_at, self.starts = nan_above, remesh_at, []
-
-    def start(self, params, z0=None):
-        self.starts.append(params.G)
-        z = math.sqrt(max(1 - (params.G - 3) ** 2, 0.0))
-        return np.array([-z if not self.starts[1:] else self._side * z])
-
-    def residual(self, z, params):
-        if params.G > self.nan_above:
-            return np.array([np.nan])
-        return np.array([z[0] ** 2 + (params.G - 3) ** 2 - 1])
-
-    def jacobian(self, z, params):
-        return sp.csr_matrix([[2 * z[0]]])
+class WideCircleInG(CircleInG):
+    """CircleInG whose phi = 0.5 + 0.8 z y leaves [0, 1] where |z| > 5/8."""
 
     def profiles(self, z, y):
-        return z[0] * (1 - y**2), 0.5 + 0.1 * z[0] * y
-
-    def error_estimate(self, z, params):
-        return math.nan
-
-    def needs_remesh(self, z, params):
-        if self.remesh_at is not None and z[0] > self.remesh_at:
-            self._side = 1.0
-            self.remesh_at = None  # once
-            return True
-        return False
+        return z[0] * (1 - y**2), 0.5 + 0.8 * z[0] * y
 
 
 def test_fold_marked_and_both_sides_traced():
@@ -105,40 +82,6 @@ def test_failure_keeps_the_branch_to_the_last_good_point():
     assert isinstance(err, granpde.NumericalError)
 
 
-def test_finite_volume_branch_against_independent_solves():
-    p = granpde.Params()
-    n = 64
-    ds = branch(p, "alpha_deg", 80.0, method="finite-volume", n=n, stability_n=n)
-    alpha = ds["alpha_deg"].values
-    assert ds.sizes["point"] >= 10 and alpha[0] == 20 and alpha[-1] == 80
-    assert not ds["fold"].values.any() and ds.attrs["fold_count"] == 0
-    prob = FiniteVolumeSteady(n)
-    for i in (1, ds.sizes["point"] // 2, ds.sizes["point"] - 1):
-        q = p.replace(alpha_deg=float(alpha[i]))
-        z, _ = steady_point(q, granpde.RelaxSettings(n=n))
-        U, phi = prob.profiles(z, ds["y"].values)
-        assert np.max(np.abs(ds["U"].values[i] - U)) < 1e-10
-        assert np.max(np.abs(ds["phi"].values[i] - phi)) < 1e-10
-        rate = spectrum(z, disc.coefficients(q), 1).leading.real
-        assert ds["growth_rate"].values[i] == pytest.approx(rate, rel=1e-8)
-    # peak U is the profile's maximum, refined between the grid points
-    i = ds.sizes["point"] - 1
-    assert ds["peak_U"].values[i] >= ds["U"].values[i].max()
-
-
-def test_finite_volume_branch_near_the_steady_solver(steady):
-    # the finite-volume steady state is second order in 1/n: at n = 256 it
-    # is within 1e-4 of the steady solver (its own error is far smaller)
-    p = granpde.Params()
-    ds = branch(p, "alpha_deg", 30.0, method="finite-volume", n=256, stability_n=None)
-    for i in (0, ds.sizes["point"] - 1):
-        q = p.replace(alpha_deg=float(ds["alpha_deg"].values[i]))
-        ref = steady(q).interp(y=ds["y"].values)
-        scale = float(ref["U"].max())
-        assert np.max(np.abs(ds["U"].values[i] - ref["U"].values)) < 1e-3 * scale
-        assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-3
-
-
 @pytest.mark.parametrize(
     "kw, err, word",
     [
@@ -170,62 +113,79 @@ def test_branch_to_the_end_of_the_range():
     assert np.all(np.diff(ds["alpha_deg"].values) > 0)
 
 
-def test_collocation_adapter_jacobian_matches_the_exact_one():
-    # the adapter's cheap Jacobian (constant rows once per mesh, node-local
-    # rows by differences) against the collocation problem's exact one
-    from granpde.analysis.branch import CollocationSteady
-
-    p = granpde.Params(alpha_deg=35)
-    col = CollocationSteady()
-    z = col.start(p)
-    exact = col.problem.jacobian(z, p).toarray()
-    cheap = col.jacobian(z, p).toarray()
-    assert np.max(np.abs(cheap - exact)) < 1e-7 * np.max(np.abs(exact))
-    # and at another parameter value on the same mesh (alpha enters the rows)
-    q = p.replace(alpha_deg=60)
-    assert np.max(
-        np.abs(col.jacobian(z, q).toarray() - col.problem.jacobian(z, q).toarray())
-    ) < (1e-7 * np.max(np.abs(exact)))
+@pytest.mark.parametrize("bad", [0, 1, -1, 2.5, "3", True])
+def test_max_points_refused_before_any_solve(bad):
+    # was a BranchError "max_points reached" after a start solve (0, 1, -1,
+    # 2.5) or a TypeError from a comparison ("3")
+    # (the one message of a bad value: "branch: max_points=... is not allowed")
+    value = re.escape(repr(bad))
+    match = rf"^branch: max_points={value} is not allowed: must be an integer"
+    with pytest.raises(ValueError, match=match):
+        branch(granpde.Params(), "alpha_deg", 21.0, max_points=bad)
 
 
-def test_collocation_branch_points_match_independent_solves():
-    p = granpde.Params()
-    ds = branch(
-        p, "alpha_deg", 40.0, method="collocation", stability_n=None, points=101
+def test_max_points_refused_by_the_command_with_exit_2(tmp_path, capsys):
+    args = ["branch", "--name", "alpha_deg", "--stop", "21", "--max_points", "0"]
+    args += ["--out", str(tmp_path / "out")]
+    assert main(args) == 2
+    line = one_line(capsys.readouterr().err)
+    assert line == (
+        "granpde branch: error: branch: max_points=0 is not allowed: must be an "
+        "integer in [2, 100000]"
     )
-    assert ds.attrs["method"] == "collocation" and ds.sizes["point"] >= 5
-    assert float(ds["error_estimate"].max()) < 1e-8
-    for i in (1, ds.sizes["point"] - 1):
-        q = p.replace(alpha_deg=float(ds["alpha_deg"].values[i]))
-        ref = granpde.solve_steady(q, y=ds["y"].values)
-        scale = float(ref["U"].max())
-        assert np.max(np.abs(ds["U"].values[i] - ref["U"].values)) < 1e-8 * scale
-        assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-8
+    assert not (tmp_path / "out").exists()  # refused before any file
 
 
-def test_finite_volume_jacobian_is_the_banded_factorisation():
-    # away from a fold: an object whose solve is B's (against a dense solve);
-    # where B is singular (phi = 0: no mobility, the phi rows vanish), the
-    # sparse matrix, for the continuation's sparse LU of the bordered matrix
-    p = granpde.Params()
-    prob = FiniteVolumeSteady(24)
-    z = prob.start(p)
-    J = prob.jacobian(z, p)
-    B = fv.bordered_jacobian(z, disc.coefficients(p)).toarray()
-    b = np.linspace(1.0, 2.0, z.size)
-    ref = np.linalg.solve(B, b)
-    # measured 5e-14 relative (cond(B) 1.8e5)
-    assert np.max(np.abs(J.solve(b) - ref)) < 1e-10 * np.max(np.abs(ref))
-    singular = prob.jacobian(np.zeros(z.size), p)
-    assert sp.issparse(singular)
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf, "x", True])
+def test_step_refused_before_any_solve(bad):
+    # step=0 ran for ever (the fast part halved a zero step); inf, "x" and
+    # True failed elsewhere or not at all; -1 and nan were refused only by
+    # the continuation, after the start solve
+    with pytest.raises(ValueError, match=r"step=.* must be a positive finite number"):
+        branch(granpde.Params(), "alpha_deg", 21.0, stability_n=None, step=bad)
 
 
-# -- issue 24, items 7 and 8: budgets, the physical range -------------------------
-class WideCircleInG(CircleInG):
-    """CircleInG whose phi = 0.5 + 0.8 z y leaves [0, 1] where |z| > 5/8."""
+class _CountingProblem:
+    """A steady problem that counts its solves and has none to give."""
 
-    def profiles(self, z, y):
-        return z[0] * (1 - y**2), 0.5 + 0.8 * z[0] * y
+    name = "counting"
+
+    def __init__(self):
+        self.calls = 0
+
+    def _called(self, *args):
+        self.calls += 1
+        raise AssertionError("a solve ran before the arguments were checked")
+
+    start = residual = jacobian = profiles = error_estimate = needs_remesh = _called
+
+
+@pytest.mark.parametrize("bad", [2, 1.5, 0])
+def test_bad_grid_sizes_are_branch_arguments_checked_before_any_solve(bad):
+    problem = _CountingProblem()
+    with pytest.raises(
+        SettingsError, match=rf"^branch: stability_n={bad} is not allowed"
+    ):
+        branch(granpde.Params(), "alpha_deg", 30.0, method=problem, stability_n=bad)
+    assert problem.calls == 0  # growth rates come last, their grid is checked first
+    with pytest.raises(
+        SettingsError, match=rf"^branch: n={bad} is not allowed"
+    ) as info:
+        branch(granpde.Params(), "alpha_deg", 30.0, method="finite-volume", n=bad)
+    assert "RelaxSettings" not in str(info.value)
+    assert (info.value.name, info.value.value) == ("n", bad)
+
+
+def test_bad_grid_size_on_the_command_line(tmp_path, capsys):
+    out = tmp_path / "out"
+    args = ["branch", "--name", "alpha_deg", "--stop", "30", "--out", str(out)]
+    assert main([*args, "--method", "finite-volume", "--n", "2"]) == 2
+    one_line(
+        capsys.readouterr().err, "granpde branch: error: branch: n=2 is not allowed"
+    )
+    assert main([*args, "--stability_n", "3"]) == 2
+    one_line(capsys.readouterr().err, "stability_n=3", "[4, 1000000]")
+    assert not out.exists()
 
 
 def test_points_outside_the_physical_range_are_marked_and_named(tmp_path):

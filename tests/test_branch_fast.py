@@ -1,6 +1,8 @@
-"""granpde.branch: the fast part of a branch (local parametrisation by the
-parameter, the steady solver's own Newton) and its hand-over to
-pseudo-arclength continuation before a fold."""
+"""granpde.analysis.branch.fast: the fast part of a branch (local
+parametrisation by the parameter, the steady solver's own Newton), its
+steps and last point, and its hand-over to pseudo-arclength continuation
+before a fold.
+"""
 
 from __future__ import annotations
 
@@ -9,10 +11,14 @@ import math
 
 import numpy as np
 import pytest
-from test_branch import CircleInG
+from helpers.branch import CircleInG
 
 import granpde
-from granpde.analysis.branch import BranchError, branch
+from granpde.analysis.branch import (
+    BranchError,
+    branch,
+)
+from granpde.analysis.continuation import END_FRACTION
 from granpde.core.errors import NumericalError
 from granpde.steady.solve import SteadyInterpolant
 
@@ -123,18 +129,27 @@ def test_fast_steps_are_at_most_a_fraction_of_the_range():
     assert steps.size >= math.floor(1 / fraction)
 
 
-def test_collocation_branch_growth_rates_are_those_of_independent_spectra():
-    # the growth rates come from Newton started at the branch's own profiles
-    # (plus the last point's discretisation difference): the same discrete
-    # steady states, so the same spectra as from a cold ptc solve
-    from granpde.analysis.stability import spectrum, steady_point
-    from granpde.relaxation import discretization as disc
+def test_a_few_points_allowed_reach_the_end_of_a_fold_free_branch():
+    # alpha 20 -> 5 took 22 points before the fast part's largest step went
+    # from 1/20 to 1/30 of the range; with 1/30 alone it needs 32, so
+    # max_points=25 (and the command's --max_points 25) failed with
+    # "max_points reached" (exit status 1) where it had succeeded
+    ds = branch(granpde.Params(), "alpha_deg", 5.0, stability_n=None, max_points=25)
+    assert ds["alpha_deg"].values[-1] == 5.0
+    assert ds.sizes["point"] <= 25
+    # and the points keep the solver's accuracy
+    assert ds["error_estimate"].max() < 1e-8
 
-    n = 32
-    ds = branch(granpde.Params(), "alpha_deg", 30.0, stability_n=n)
-    alpha = ds["alpha_deg"].values
-    for i in (0, alpha.size // 2, alpha.size - 1):
-        q = granpde.Params(alpha_deg=float(alpha[i]))
-        z, _ = steady_point(q, granpde.RelaxSettings(n=n))
-        rate = spectrum(z, disc.coefficients(q), 1).leading.real
-        assert ds["growth_rate"].values[i] == pytest.approx(rate, rel=1e-9)
+
+@pytest.mark.parametrize(("name", "stop"), [("G", 5.0), ("alpha_deg", 5.0)])
+def test_fold_free_branch_has_no_near_duplicate_last_point(name, stop):
+    # the fast part stepped to G = 4.99874 and then 5 (a last step of 0.0013
+    # after 0.083: ratio 0.015), and alpha 5.15 -> 5 (0.3); trace went to the
+    # end at once: the last step is now at least a third of the one before
+    ds = branch(granpde.Params(), name, stop, stability_n=None)
+    v = ds[name].values
+    steps = np.abs(np.diff(v))
+    assert v[-1] == stop and ds.attrs["fold_count"] == 0
+    assert steps[-1] >= END_FRACTION * steps[-2]
+    assert steps[-1] <= (1 + END_FRACTION) * 1.5 * steps[-2]
+    assert float(ds["error_estimate"].max()) <= 3e-9  # remesh_tol still held

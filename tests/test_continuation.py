@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from granpde.analysis.continuation import STATUS, BandedMatrix, trace
+from granpde.analysis.continuation import (
+    END_FRACTION,
+    STATUS,
+    BandedMatrix,
+    ends_early,
+    trace,
+)
 
 #: the fold of the continuous Bratu problem u'' + lambda e^u = 0, u(0)=u(1)=0
 BRATU_FOLD = 3.513830719
@@ -329,3 +335,11 @@ def test_arclength_scales_with_the_size_of_z(c):
         np.sort(res.folds), [-2 / (3 * np.sqrt(3)), 2 / (3 * np.sqrt(3))], atol=1e-9
     )
     assert len(res.p) < 60
+
+
+def test_end_rule():
+    # the one rule of trace and of the fast part: the end at once where it is
+    # closer than a third of the next step (either sign of the step)
+    assert END_FRACTION == pytest.approx(1 / 3)
+    assert ends_early(0.0013, 0.083) and ends_early(0.15, -0.5)
+    assert not ends_early(0.17, 0.5) and not ends_early(-0.1, 0.5)

@@ -1,4 +1,7 @@
-"""Calibration: granpde.fit on synthetic profiles."""
+"""Calibration: granpde.fit on synthetic profiles, end to end: recovery,
+error bars and their weights, starts, the options (checked as the settings'
+fields are) and the command line.
+"""
 
 from __future__ import annotations
 
@@ -8,36 +11,19 @@ import math
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import warns_each
+from helpers.fit import write_csv
+from helpers.fit_data import N_CELLS, TRUTH, Y, synthetic
 from test_netcdf_cf import assert_cf_clean
 
 import granpde
-from granpde import FitWarning, IdentifiabilityWarning, Params
-from granpde.analysis.fit import interpolation_matrix, load_profile_data
-from granpde.analysis.sensitivity import steady_sensitivities
+from granpde import FitWarning, Params
+from granpde.analysis.fit import (
+    MAX_STARTS,
+    interpolation_matrix,
+)
 from granpde.cli import main
-
-N_CELLS = 128
-TRUTH = Params(B31=1.3, Br=-12.0)
-#: the FitWarning of a parameter with a standard error larger than itself
-UNDET = "is not determined to better than 100%"
-Y = np.linspace(-0.98, 0.98, 40)
-
-
-def synthetic(p: Params, y=Y, noise=None, seed=0, n=N_CELLS) -> xr.Dataset:
-    """Profiles of the discrete model at y; with noise (sigma_U, sigma_phi)."""
-    s = steady_sensitivities(p, ["B31"], n=n)
-    U = interpolation_matrix(y, np.linspace(-1, 1, n + 1)) @ s.U
-    phi = interpolation_matrix(y, -1 + (np.arange(n) + 0.5) * 2 / n) @ s.phi
-    data = {"U": ("y", U), "phi": ("y", phi)}
-    if noise is not None:
-        rng = np.random.default_rng(seed)
-        sU, sphi = noise
-        data["U"] = ("y", U + sU * rng.normal(size=y.size))
-        data["phi"] = ("y", phi + sphi * rng.normal(size=y.size))
-        data["U_sigma"] = ("y", np.full(y.size, sU))
-        data["phi_sigma"] = ("y", np.full(y.size, sphi))
-    return xr.Dataset(data, coords={"y": y})
+from granpde.core.checks import SettingsTypeError
+from granpde.settings.specs import RelaxSettings, SettingsError
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +35,18 @@ def clean():
 def noise():
     U_max = float(synthetic(TRUTH)["U"].max())
     return (0.01 * U_max, 0.005)
+
+
+@pytest.fixture(scope="module")
+def noisy(noise):
+    """Noisy data with sigma columns (seed 1)."""
+    return synthetic(TRUTH, noise=noise, seed=1)
+
+
+@pytest.fixture(scope="module")
+def reference(noisy):
+    """The fit with absolute sigmas, the yardstick of the other weightings."""
+    return granpde.fit(noisy, ["B31", "Br"], n=N_CELLS)
 
 
 def test_noise_free_data_are_recovered_exactly(clean):
@@ -132,44 +130,39 @@ def test_unit_weights_scale_each_variable(noise):
     assert r.scale["phi"] == pytest.approx(noise[1], rel=0.35)
 
 
-def test_M1_and_M2_together_are_unidentifiable(noise):
-    data = synthetic(TRUTH, noise=noise, seed=3)
-    with pytest.warns(IdentifiabilityWarning, match="M1, M2"):
-        r = granpde.fit(data, ["B31", "M1", "M2"], n=N_CELLS)
-    assert r.unidentifiable == ("M1", "M2")
-    assert math.isnan(r.stderr["M1"]) and math.isnan(r.stderr["M2"])
-    assert math.isfinite(r.stderr["B31"])
-    assert np.isnan(r.covariance.sel(param="M1").values).all()
-    value, err = r.combination({"M1": 2.0, "M2": 1.0})
-    assert math.isfinite(err) and abs(value - TRUTH.c_normal) < 3 * err
-    assert math.isnan(r.combination({"M1": 1.0})[1])
-    # no drift along the undetermined direction dM1 : dM2 = 1 : -2
-    start = Params()
-    drift = (r.params.M1 - start.M1) - 2 * (r.params.M2 - start.M2)
-    assert abs(drift) < 1e-8
-    text = json.loads(r.to_json())
-    assert text["stderr"]["M1"] is None
-    assert "not determined" in str(r)
+def test_unit_weights_give_error_bars_of_the_right_size(noisy, reference):
+    """No sigma columns: U's and phi's noise differ 18x and are estimated apart.
+
+    Before, one chi2/dof for both made B31's stderr 11x too large (0.173 vs
+    0.0156) and Br's 0.63x too small.
+    """
+    r = granpde.fit(noisy.drop_vars(["U_sigma", "phi_sigma"]), ["B31", "Br"], n=N_CELLS)
+    assert r.weighting == {"U": "estimated", "phi": "estimated"}
+    assert r.reweights >= 1
+    for q in ("B31", "Br"):
+        # a noise estimated from 40 residuals is known to 1/sqrt(2 * 38) = 11%:
+        # measured 23.6% off for Br (2 sigma; fixed seed, so the same on every
+        # machine while numpy's normal stream stays), 0.3 allowed
+        assert r.stderr[q] == pytest.approx(reference.stderr[q], rel=0.3), q
+        assert abs(getattr(r.params, q) - getattr(TRUTH, q)) < 3 * r.stderr[q]
+    assert "noise of U estimated from the residuals" in str(r)
 
 
-def test_strong_correlation_is_shown(noise):
-    r = granpde.fit(synthetic(TRUTH, noise=noise, seed=1), ["B31", "B32"])
-    assert abs(float(r.correlation.sel(param="B31", param2="B32"))) > 0.99
-    assert "strong correlation B31-B32" in str(r)
+def test_phi_sigma_alone_keeps_U_in_the_fit(noisy, reference):
+    """Before, U's sigma became 1: B31 = 3.6 +- 10.8 against a truth of 1.3."""
+    r = granpde.fit(noisy.drop_vars("U_sigma"), ["B31", "Br"], n=N_CELLS)
+    assert r.weighting == {"U": "estimated", "phi": "absolute"}
+    assert r.scale["phi"] == 1.0
+    assert r.scale["U"] == pytest.approx(0.01 * 0.0279, rel=0.35)
+    assert r.stderr["B31"] == pytest.approx(reference.stderr["B31"], rel=0.3)
+    assert abs(r.params.B31 - TRUTH.B31) < 3 * r.stderr["B31"]
 
 
-def test_a_fit_stopped_at_a_bound_is_reported(clean):
-    with pytest.warns(FitWarning, match="Br stopped at a bound"):
-        r = granpde.fit(clean, ["B31", "Br"], n=N_CELLS, bounds={"Br": (-11, None)})
-    assert r.at_bound == ("Br",)
-    assert r.params.Br == pytest.approx(-11.0)
-
-
-def test_chi2_inconsistent_with_sigma_is_reported(noise):
-    # B31 is held at a wrong value: the model cannot describe the data
-    data = synthetic(TRUTH, noise=noise, seed=1)
-    with pytest.warns(FitWarning, match="inconsistent with the given sigma"):
-        granpde.fit(data, ["Br"], Params(B31=1.0), n=N_CELLS)
+def test_one_sigma_for_all_points_and_array_bounds(noisy, reference):
+    data = noisy.assign(U_sigma=float(noisy["U_sigma"][0]), phi_sigma=0.005)
+    r = granpde.fit(data, ["B31", "Br"], n=N_CELLS, bounds={"Br": np.array([-50, 0])})
+    assert r.weighting == {"U": "absolute", "phi": "absolute"}
+    assert r.stderr["B31"] == pytest.approx(reference.stderr["B31"], rel=1e-6)
 
 
 def test_several_starts(noise):
@@ -179,17 +172,13 @@ def test_several_starts(noise):
     assert min(c for c, _ in r.starts) == pytest.approx(r.chi2, rel=1e-12)
 
 
-def test_csv_and_netcdf_input(tmp_path, noise):
-    data = synthetic(TRUTH, noise=noise, seed=5)
-    csv = tmp_path / "piv.csv"
-    data.to_dataframe().reset_index().to_csv(csv, index=False)
-    nc = tmp_path / "dem.nc"
-    data.to_netcdf(nc)
-    ref = granpde.fit(data, ["B31", "Br"], n=N_CELLS)
-    for path in (csv, nc, str(csv)):
-        r = granpde.fit(path, ["B31", "Br"], n=N_CELLS)
-        assert r.params.B31 == pytest.approx(ref.params.B31, rel=1e-10)
-        assert r.stderr["Br"] == pytest.approx(ref.stderr["Br"], rel=1e-8)
+def test_a_start_on_a_bound_is_retried(noisy):
+    """alpha_deg from 0 stayed at 2e-10 (chi2 2e5), reported as converged."""
+    with pytest.warns(FitWarning, match="a retry from alpha_deg"):
+        r = granpde.fit(noisy, ["alpha_deg"], TRUTH.replace(alpha_deg=0.0), n=N_CELLS)
+    assert r.success and r.at_bound == ()
+    assert abs(r.params.alpha_deg - 20.0) < 3 * r.stderr["alpha_deg"]
+    assert r.chi2 < 2 * r.dof
 
 
 def test_velocity_only(clean):
@@ -198,50 +187,98 @@ def test_velocity_only(clean):
     assert r.params.B31 == pytest.approx(TRUTH.B31, rel=1e-9)
 
 
+def test_too_few_values_for_an_estimated_noise_are_refused(noisy):
+    one = noisy.isel(y=[20]).drop_vars(["U_sigma", "phi_sigma"])
+    with pytest.raises(ValueError, match="1 value.*of U for 2 free.*give U_sigma"):
+        granpde.fit(one, ["B31", "Br"], n=N_CELLS)
+
+
+def test_no_degrees_of_freedom_with_sigmas_is_explained(noisy):
+    one = noisy.isel(y=[20])
+    with pytest.warns(FitWarning, match="dof = 0.*error bars follow the given sigmas"):
+        r = granpde.fit(one, ["B31", "Br"], n=N_CELLS)
+    assert r.dof == 0
+    assert all(math.isfinite(e) for e in r.stderr.values())
+
+
+BAD_SETTINGS = [("n", 0), ("n", 3), ("n", -5), ("n", 2_000_000)] + [
+    ("mobility", v) for v in (0.0, -1.0, math.nan)
+]
+
+
+@pytest.mark.parametrize(("name", "value"), BAD_SETTINGS)
+def test_n_and_mobility_are_checked_like_relax_settings(noisy, name, value):
+    with pytest.raises(SettingsError) as err:
+        granpde.fit(noisy, ["B31"], **{name: value})
+    assert err.value.name == name
+
+
+@pytest.mark.parametrize("n", ["0", "3", "2000000"])
+def test_cli_bad_n_exits_2_naming_it(tmp_path, noisy, capsys, n):
+    path = write_csv(noisy, tmp_path / "d.csv")
+    code = main(["fit", path, "--free", "B31", "--n", n, "--out", str(tmp_path / "o")])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert f"n={n} is not allowed" in err and "\n" not in err
+
+
 @pytest.mark.parametrize(
-    ("change", "free", "match"),
+    ("options", "error", "match"),
     [
-        (None, ["B31", "Bx"], "'Bx'"),
-        ("y", ["B31"], "y=1.2"),
-        ("none", ["B31"], "neither 'U' nor 'phi'"),
-        ("sigma", ["B31"], "U_sigma=0"),
-        ("nan", ["B31"], "phi is not finite at index 3"),
+        ({"starts": 1_000_000}, ValueError, f"starts=1000000 .*\\[1, {MAX_STARTS}\\]"),
+        ({"starts": 2.7}, TypeError, "starts=2.7 is not allowed: must be an integer"),
+        ({"starts": "3"}, TypeError, "starts='3' is not allowed: must be an integer"),
+        ({"starts": 0}, ValueError, "starts=0"),
+        ({"rcond": math.nan}, ValueError, "rcond=nan"),
+        ({"rcond": 2.0}, ValueError, r"rcond=2.0 .*\(0, 1\)"),
+        ({"tol": 0.0}, ValueError, "tol=0.0"),
+        ({"tol": math.nan}, ValueError, "tol=nan"),
+        ({"tol": -1.0}, ValueError, "tol=-1.0"),
+        ({"absolute_sigma": "no"}, TypeError, "absolute_sigma='no'"),
+        ({"max_nfev": 0}, ValueError, "max_nfev=0"),
     ],
 )
-def test_bad_input_is_refused_clearly(clean, change, free, match):
-    data = clean.copy(deep=True)
-    if change == "y":
-        data = data.assign_coords(y=np.where(data.y > 0.97, 1.2, data.y))
-    elif change == "none":
-        data = data.drop_vars(["U", "phi"])
-    elif change == "sigma":
-        data["U_sigma"] = ("y", np.where(np.arange(Y.size) == 7, 0.0, 0.1))
-    elif change == "nan":
-        data["phi"][3] = np.nan
-    with pytest.raises(ValueError, match=match):
-        granpde.fit(data, free, n=N_CELLS)
+def test_bad_options_are_refused(noisy, options, error, match):
+    with pytest.raises(error, match=match):
+        granpde.fit(noisy, ["B31"], n=N_CELLS, **options)
 
 
-def test_bad_bounds_and_start_are_refused(clean):
-    with pytest.raises(ValueError, match="not a free parameter"):
-        granpde.fit(clean, ["B31"], bounds={"Br": (-5, 0)})
-    with pytest.raises(ValueError, match=r"start B31=1 is outside"):
-        granpde.fit(clean, ["B31"], bounds={"B31": (2, 3)})
+def test_integral_numbers_are_accepted_as_starts(noisy):
+    r = granpde.fit(noisy, ["B31"], n=N_CELLS, starts=np.int64(2), seed=np.int64(3))
+    assert len(r.starts) == 2
+    again = granpde.fit(noisy, ["B31"], n=N_CELLS, starts=2.0, seed=3)
+    assert again.params.B31 == pytest.approx(r.params.B31, rel=1e-9)
 
 
-def test_result_dataset_and_json(clean):
-    r = granpde.fit(clean, ["B31", "Br"], n=N_CELLS)
-    ds = r.to_dataset()
-    for name in ("U", "U_fit", "U_residual", "phi_fit", "U_model", "phi_model"):
-        assert name in ds
-    assert ds["covariance"].dims == ("param", "param2")
-    for name in ds.variables:
-        if name in ("param", "param2"):
-            continue
-        assert "units" in ds[name].attrs, name
-    np.testing.assert_allclose(ds["U_fit"], clean["U"], atol=1e-12)
-    d = json.loads(r.to_json(), parse_constant=lambda c: pytest.fail(c))
-    assert set(d["estimates"]) == {"B31", "Br"}
+def test_cli_too_many_starts_exit_2(tmp_path, noisy, capsys):
+    path = write_csv(noisy, tmp_path / "d.csv")
+    argv = ["fit", path, "--free", "B31", "--starts", "1000000", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    assert f"[1, {MAX_STARTS}]" in capsys.readouterr().err
+
+
+def test_combination_of_names_that_are_not_free_is_refused(reference):
+    with pytest.raises(ValueError, match=r"\['foo'\] not among the free"):
+        reference.combination({"foo": 1.0})
+    with pytest.raises(ValueError, match=r"\['B32'\] not among the free"):
+        reference.combination({"B31": 1.0, "B32": 1.0})
+    with pytest.raises(ValueError, match="must be a finite number"):
+        reference.combination({"B31": math.nan})
+    value, err = reference.combination({"B31": 2.0})
+    assert err == pytest.approx(2 * reference.stderr["B31"], rel=1e-9)
+
+
+def test_cli_integer_options_take_integral_floats(tmp_path, noisy, capsys):
+    path = write_csv(noisy, tmp_path / "d.csv")
+    out = tmp_path / "o"
+    argv = ["fit", path, "--free", "B31", "--n", "1.28e2", "--starts", "2.0"]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert '"n": 128' in (out / "fit.json").read_text()
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as info:
+        main(["fit", path, "--free", "B31", "--starts", "2.7"])
+    assert info.value.code == 2
+    assert "'2.7' is not an integer" in capsys.readouterr().err
 
 
 def test_cli_fit(tmp_path, noise, capsys):
@@ -264,64 +301,39 @@ def test_cli_fit(tmp_path, noise, capsys):
     assert main(["fit", str(tmp_path / "x.csv"), "--free", "B31"]) == 2
 
 
-def test_runaway_of_phi_c_with_Br_is_reported(noise):
-    """phi_c and Br together: the noisy data favour Br -> -infinity."""
-    data = synthetic(TRUTH, noise=noise, seed=1)
-    start = Params(B31=TRUTH.B31)
-    with warns_each(FitWarning, "runaway", "1 of 1 starts did not converge", UNDET):
-        r = granpde.fit(data, ["phi_c", "Br"], start, n=N_CELLS, max_nfev=60)
-    assert "Br" in r.poorly_determined
-    assert r.params.Br < 10 * start.Br
-    assert abs(float(r.correlation.sel(param="phi_c", param2="Br"))) > 0.99
-    with warns_each(FitWarning, "Br stopped at a bound", f"^Br = .* {UNDET}"):
-        r = granpde.fit(
-            data, ["phi_c", "Br"], start, n=N_CELLS, bounds={"Br": (-50, None)}
-        )
-    assert r.at_bound == ("Br",)
+# the options of fit and fit_joint are checked as the settings' fields are
+# (granpde.core.checks): a value of the wrong kind is a SettingsTypeError (a
+# SettingsError and a TypeError), with the one message form, for every option
+FIT_OPTIONS = ("n", "mobility", "starts", "seed", "max_nfev", "rcond", "tol")
 
 
-# -- the data checked as data (issue 24, item 13) ---------------------------------
-def _profile(**columns) -> xr.Dataset:
-    y = np.linspace(-1.0, 1.0, 11)
-    U = 0.1 * (1.0 - y**2)
-    values = {"U": U, "phi": np.full(y.size, 0.4), **columns}
-    return xr.Dataset({k: ("y", v) for k, v in values.items()}, coords={"y": y})
+@pytest.mark.parametrize("name", [*FIT_OPTIONS, "absolute_sigma"])
+def test_an_option_of_the_wrong_kind_is_refused_as_a_settings_field_is(name):
+    with pytest.raises(SettingsTypeError) as fit_err:
+        granpde.fit("never-read.csv", ["B31"], **{name: "3"})  # before any read
+    assert isinstance(fit_err.value, TypeError)
+    assert isinstance(fit_err.value, SettingsError)
+    assert fit_err.value.name == name and fit_err.value.value == "3"
+    assert str(fit_err.value).startswith(f"fit: {name}='3' is not allowed: must be ")
+    # the form of a settings field's message, the same check
+    with pytest.raises(SettingsTypeError) as field_err:
+        RelaxSettings(n="3")
+    assert str(field_err.value).startswith("RelaxSettings: n='3' is not allowed: ")
 
 
-def test_a_velocity_of_zero_everywhere_is_refused_as_data():
-    # was "overflow in divide" and scipy's "Residuals are not finite"
-    data = _profile(U=np.zeros(11))
-    with pytest.raises(ValueError, match="data: U is 0 at every point"):
-        granpde.fit(data, ["B31"], n=N_CELLS)
-
-
-def test_a_sigma_below_round_off_is_refused_naming_it():
-    # one U_sigma of 1e-300 gave six numpy warnings
-    sigma = np.full(11, 1e-3)
-    sigma[4] = 1e-300
-    with pytest.raises(
-        ValueError, match=r"U_sigma=1e-300 at index 4 \(y=-0.2\) is below"
-    ):
-        granpde.fit(_profile(U_sigma=sigma), ["B31"], n=N_CELLS)
-
-
-def test_phi_outside_the_unit_interval_is_named():
-    # phi data below 0 were accepted without a word
-    phi = np.full(11, 0.4)
-    phi[[2, 7]] = [-0.01, 1.2]
-    with pytest.warns(
-        FitWarning,
-        match=r"phi is outside \[0, 1\] at 2 of 11 points, first at index 2 "
-        r"\(y=-0.6, phi=-0.01\)",
-    ):
-        load_profile_data(_profile(phi=phi))
-
-
-def test_a_folder_is_not_a_data_file(tmp_path, capsys):
-    # `granpde fit .` said "data file '.' does not exist"
-    with pytest.raises(IsADirectoryError, match="is a folder, not a file"):
-        granpde.fit(tmp_path, ["B31"], n=N_CELLS)
-    assert (
-        main(["fit", str(tmp_path), "--free", "B31", "--out", str(tmp_path / "o")]) == 2
-    )
-    assert "is a folder, not a file" in capsys.readouterr().err
+@pytest.mark.parametrize(
+    ("name", "value", "allowed"),
+    [
+        ("starts", 0, "an integer in [1, 100]"),
+        ("rcond", 1.0, "a real number in (0, 1)"),
+        ("tol", math.inf, "a real number in (0, 1)"),
+        ("max_nfev", 0, "an integer in [1, 1000000]"),
+    ],
+)
+def test_an_option_out_of_range_is_a_settings_error_naming_the_range(
+    name, value, allowed
+):
+    with pytest.raises(SettingsError) as err:
+        granpde.fit("never-read.csv", ["B31"], **{name: value})
+    assert not isinstance(err.value, TypeError)
+    assert str(err.value) == f"fit: {name}={value!r} is not allowed: must be {allowed}"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -13,6 +14,7 @@ from granpde import Params
 from granpde.analysis.fit import interpolation_matrix
 from granpde.analysis.fit.joint import JointCase, fit_joint, make_case
 from granpde.analysis.sensitivity import steady_sensitivities
+from granpde.core.checks import SettingsError, SettingsTypeError
 from granpde.relaxation.grid import cell_centres, faces
 
 N_CELLS = 48
@@ -153,3 +155,23 @@ def test_one_standard_error_coverage_and_scatter():
     for q, c, k in zip(free, coverage, ratio, strict=True):
         assert 0.57 <= c <= 0.80, (q, c)
         assert 0.75 <= k <= 1.3, (q, k)
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "error"),
+    [
+        ("rcond", "3", SettingsTypeError),
+        ("tol", None, SettingsTypeError),
+        ("max_nfev", 2.5, SettingsTypeError),
+        ("n", "64", SettingsTypeError),
+        ("rcond", 0.0, SettingsError),
+        ("tol", math.nan, SettingsError),
+        ("max_nfev", 0, SettingsError),
+    ],
+)
+def test_options_are_checked_as_fit_checks_them_before_any_work(name, value, error):
+    # checked before the cases are read: no case is needed to refuse them
+    with pytest.raises(error) as err:
+        fit_joint([], ("B31",), TRUTH, **{name: value})
+    assert err.value.name == name
+    assert str(err.value).startswith(f"fit_joint: {name}={value!r} is not allowed")

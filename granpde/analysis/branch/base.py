@@ -29,6 +29,13 @@ from ..continuation import (
 from .collocation import CollocationSteady
 from .finite_volume import FiniteVolumeSteady
 
+__all__ = [
+    "METHODS",
+    "MAX_TIME",
+    "TRACE_SHARE",
+    "make_steady_problem",
+]
+
 #: the default time budget of a branch in seconds (limits.BRANCH_TIME)
 MAX_TIME = BRANCH_TIME
 #: the share of ``max_time`` the tracing may take; the growth rates of its

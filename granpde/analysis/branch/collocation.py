@@ -18,6 +18,12 @@ from ...core.params import (
 from ...settings.specs import SteadySettings
 from ...steady import collocation
 
+__all__ = [
+    "CollocationSteady",
+    "NEAR_NEWTON_TOL",
+    "REMESH_TOL_FRACTION",
+]
+
 #: Newton's tolerance on a branch's fixed mesh: the collocation Newton's own
 #: threshold of its quadratic phase (full steps below it). Its last correction
 #: is applied, and the corrections contract as e_{k+1} = C e_k^2 with C about

@@ -25,6 +25,8 @@ from .base import _name
 from .fast import _peak
 from .finite_volume import FiniteVolumeSteady, _grid_cells
 
+__all__ = []
+
 
 def _dataset(p, name, start, stop, y, fast, segments, problem, stability_n, at, budget):
     """The branch Dataset from the fast points and the traced segments."""

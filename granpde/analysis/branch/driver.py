@@ -47,6 +47,11 @@ from .dataset import _dataset
 from .fast import _fast_points, _one_point, _Point, _residual
 from .finite_volume import FiniteVolumeSteady, _grid_cells
 
+__all__ = [
+    "branch",
+    "MAX_VALUE",
+]
+
 #: the largest |value| a branch's parameter may take: the arclength adds the
 #: squares of the parameter's steps, which overflow beyond about 1e154 (and
 #: ``branch --name k --stop 1e300`` gave 16 overflow warnings and exit 0)

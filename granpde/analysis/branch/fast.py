@@ -19,6 +19,13 @@ from ..continuation import (
     ends_early,
 )
 
+__all__ = [
+    "FAST_MIN_SLOPE",
+    "FAST_MAX_STEP",
+    "FAST_REMESH_SHRINK",
+    "FAST_MAX_DEFECT",
+]
+
 
 @dataclasses.dataclass
 class _Point:

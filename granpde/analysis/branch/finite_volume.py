@@ -18,6 +18,10 @@ from ...relaxation import fv_steady as fv
 from ...relaxation.grid import cell_centres, faces
 from ...settings.specs import RelaxSettings
 
+__all__ = [
+    "FiniteVolumeSteady",
+]
+
 #: below this smallest/largest pivot of B's banded LU a finite-volume branch
 #: hands B to the continuation as a sparse matrix (near a fold, where the
 #: block elimination of a factored B loses accuracy); the base case at alpha

@@ -1,48 +1,9 @@
-"""Pseudo-arclength continuation of a solution branch ``F(z, p) = 0``.
+"""The continuation's driver: :func:`trace`, its arguments checked, the
+steps with their size control, the end value, folds found and refined, and
+the :class:`ContinuationResult`.
 
-:func:`trace` follows the curve of solutions of ``m`` equations in ``m``
-unknowns ``z`` and one parameter ``p`` by its arclength, so that it goes round
-a fold (a turning point in p, where dF/dz is singular) and continues on the
-other side, which stepping in p cannot do. It is generic over the residual:
-granpde's branches (:mod:`granpde.branch`) use it, and the tests check it on
-problems with known answers.
-
-Each step (Keller's pseudo-arclength method):
-
-* **predictor**: from the last point ``x_i = (z_i, p_i)`` along the unit
-  tangent ``t_i`` by the step ``ds``;
-* **corrector**: Newton's method on the bordered system ``F(z, p) = 0``,
-  ``<t_i, x - x_i> = ds`` (the new point lies on the hyperplane normal to the
-  tangent at distance ``ds``), whose matrix ``[[J, F_p], [t_z/m, t_p]]`` is
-  regular at a fold, where ``J = dF/dz`` alone is singular;
-* **tangent** at the new point: the solution of ``[[J, F_p], [t_i]] t = [0, 1]``,
-  normalised, so it keeps the orientation of ``t_i``;
-* **step-size control**: ``ds`` grows by 1.5 after a corrector that converged
-  in at most :data:`FAST_NEWTON` iterations, shrinks by 2 after one that did
-  not converge, diverged, or turned the tangent by more than
-  :data:`MAX_TURN` radians, and stays within ``[min_step, max_step]``.
-
-Distances use the weighted norm ``|x|^2 = |z|^2 / m + p^2`` (z as a root mean
-square), so a discretised function's branch has an arclength that does not
-depend on its number of unknowns. The recorded arclength adds, per step, the
-length of the circular arc with the step's chord and the turn of its tangents
-(exact on a circle).
-
-A **fold** lies between two points whose tangents have p-components of
-opposite signs. It is refined by the Illinois (regula falsi) method on the
-tangent's p-component as a function of the arclength from the first of the two
-points; near the fold p(s) is a parabola, so an error e in s gives an error of
-order e^2 in p, and the refinement ends when the step in s would change p by
-less than ``fold_tol``.
-
-Jacobians may be dense (2D :class:`numpy.ndarray`), sparse (any
-:mod:`scipy.sparse` matrix), banded (:class:`BandedMatrix`, LAPACK/
-:func:`scipy.linalg.solve_banded` layout) or a factorisation (any object with
-``solve(b) = J^-1 b``). Dense bordered systems are solved with LAPACK; banded
-and sparse ones by block elimination with a sparse LU of J
-(:func:`scipy.sparse.linalg.splu`) and one step of iterative refinement, or
-with a sparse LU of the whole bordered matrix where J is singular (at a
-fold); a factorisation by block elimination (which needs J regular).
+The module is not named ``trace``: :mod:`granpde.analysis.continuation`
+(the package) has the function :func:`trace` as its attribute ``trace``.
 """
 
 from __future__ import annotations
@@ -51,22 +12,19 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
-import scipy.linalg as la
-import scipy.sparse as sp
-from scipy.sparse.linalg import splu
+
+from .bordered import _Failure, _Problem
+from .tracer import _Tracer
 
 __all__ = [
-    "BandedMatrix",
-    "ContinuationResult",
     "trace",
+    "ContinuationResult",
     "STATUS",
     "FAST_NEWTON",
     "FAST_CHORD",
-    "CHORD_CONTRACTION",
-    "MAX_FACTORIZATIONS",
     "MAX_TURN",
     "END_FRACTION",
     "check_step",
@@ -76,10 +34,8 @@ __all__ = [
 
 #: a corrector that converged in at most this many iterations lets ds grow
 FAST_NEWTON = 3
-#: with reuse: a chord corrector refactors when a step shrinks by less
-CHORD_CONTRACTION = 0.3
-#: with reuse: factorisations per corrector
-MAX_FACTORIZATIONS = 3
+
+
 #: with reuse: a corrector without factorisation in at most this many
 #: iterations lets ds grow
 FAST_CHORD = 8
@@ -112,28 +68,6 @@ STATUS = {
     4: "the start point did not converge",
     5: "stopped by the callback",
 }
-
-
-class BandedMatrix(NamedTuple):
-    """A banded matrix in the layout of :func:`scipy.linalg.solve_banded`.
-
-    Entry (i, j) of the matrix is ``ab[u + i - j, j]``.
-
-    Attributes:
-        lower: number of sub-diagonals.
-        upper: number of super-diagonals.
-        ab: array of shape (lower + upper + 1, m).
-    """
-
-    lower: int
-    upper: int
-    ab: np.ndarray
-
-    def tosparse(self) -> sp.csc_matrix:
-        """The same matrix as a sparse CSC matrix."""
-        m = self.ab.shape[1]
-        offsets = self.upper - np.arange(self.lower + self.upper + 1)
-        return sp.dia_matrix((self.ab, offsets), shape=(m, m)).tocsc()
 
 
 @dataclass
@@ -181,316 +115,6 @@ class ContinuationResult:
             f"ContinuationResult(points={self.p.size}, folds={self.folds.tolist()}, "
             f"status={self.status}, message={self.message!r})"
         )
-
-
-class _Failure(Exception):
-    """A corrector that did not converge (internal)."""
-
-
-class _Problem:
-    """The residual, its derivatives and the bordered solves of :func:`trace`."""
-
-    def __init__(self, residual, jacobian, dresidual_dp, m, p_scale, bounds):
-        self.residual, self.jacobian, self.dresidual_dp = (
-            residual,
-            jacobian,
-            dresidual_dp,
-        )
-        self.m = m
-        self.h = 1e-6 * p_scale  # central difference step of dF/dp
-        self.lo, self.hi = bounds
-        self.nfev = self.njev = 0
-
-    def F(self, z, p) -> np.ndarray:
-        self.nfev += 1
-        return np.asarray(self.residual(z, p), dtype=float)
-
-    def Fp(self, z, p) -> np.ndarray:
-        if self.dresidual_dp is not None:
-            return np.asarray(self.dresidual_dp(z, p), dtype=float)
-        # second-order differences, error O(h^2): central, or one-sided where
-        # p + h or p - h would leave the parameter range (a residual may be
-        # undefined there, e.g. an angle beyond 90 degrees)
-        h = self.h
-        if p + h > self.hi:
-            h = -h
-        elif p - h >= self.lo:
-            return (self.F(z, p + h) - self.F(z, p - h)) / (2.0 * h)
-        f0, f1, f2 = self.F(z, p), self.F(z, p + h), self.F(z, p + 2 * h)
-        return (-3.0 * f0 + 4.0 * f1 - f2) / (2.0 * h)
-
-    def bordered(self, z, p, row: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-        """A solver of ``[[J, F_p], [row]] x = b`` at (z, p).
-
-        Raises:
-            _Failure: the bordered matrix is singular or not finite.
-        """
-        self.njev += 1
-        J = self.jacobian(z, p)
-        Fp = self.Fp(z, p)
-        m = self.m
-        if callable(getattr(J, "solve", None)) and not (
-            sp.issparse(J) or isinstance(J, (np.ndarray, BandedMatrix))
-        ):
-            return _bordering(J, Fp, row, m)
-        try:
-            if isinstance(J, BandedMatrix):
-                J = J.tosparse()
-            if sp.issparse(J):
-                fast = _sparse_bordering(J, Fp, row, m)
-                if fast is not None:
-                    return fast
-                A = sp.bmat(
-                    [
-                        [sp.csc_matrix(J), sp.csc_matrix(Fp.reshape(m, 1))],
-                        [
-                            sp.csc_matrix(row.reshape(1, m + 1)[:, :m]),
-                            sp.csc_matrix([[row[m]]]),
-                        ],
-                    ],
-                    format="csc",
-                )
-                if not np.all(np.isfinite(A.data)):
-                    raise _Failure("non-finite Jacobian")
-                return _Solver(splu(A).solve, row)
-            J = np.asarray(J, dtype=float)
-            if J.shape != (m, m):
-                msg = f"jacobian returned shape {J.shape}, expected {(m, m)}"
-                raise ValueError(msg)
-            A = np.empty((m + 1, m + 1))
-            A[:m, :m] = J
-            A[:m, m] = Fp
-            A[m] = row
-            if not np.all(np.isfinite(A)):
-                raise _Failure("non-finite Jacobian")
-            lu = la.lu_factor(A, check_finite=False)
-            if np.any(np.diag(lu[0]) == 0.0):
-                raise _Failure("singular bordered matrix")
-            return _Solver(lambda b: la.lu_solve(lu, b, check_finite=False), row)
-        except RuntimeError as err:  # splu: "Factor is exactly singular"
-            raise _Failure(str(err)) from err
-
-
-def _sparse_bordering(J, Fp, row, m):
-    """Block elimination with a sparse LU of J alone, refined once.
-
-    Cheaper than the LU of the bordered matrix (whose dense last row and
-    column cost a sparse assembly and fill-in: 6.9 ms against 1.5 ms for a
-    collocation Jacobian of 725 unknowns). Every solve is followed by one
-    step of iterative refinement with the bordered matrix itself, which keeps
-    it accurate as J approaches a fold. None (use the full bordered LU) if J
-    is singular or the elimination's pivot is small.
-    """
-    J = sp.csc_matrix(J)
-    if not np.all(np.isfinite(J.data)):
-        raise _Failure("non-finite Jacobian")
-    try:
-        lu = splu(J)
-    except RuntimeError:
-        return None
-    c = lu.solve(Fp)
-    rz, rp = row[:m], float(row[m])
-    denom = rp - float(np.dot(rz, c))
-    size = abs(rp) + float(np.linalg.norm(rz)) * float(np.linalg.norm(c))
-    if (
-        not (np.all(np.isfinite(c)) and math.isfinite(denom))
-        or abs(denom) < 1e-8 * size
-    ):
-        return None
-
-    def eliminate(b):
-        a = lu.solve(b[:m])
-        dp = (b[m] - float(np.dot(rz, a))) / denom
-        return np.append(a - c * dp, dp)
-
-    def solve(b):
-        x = eliminate(b)
-        r = b - np.append(J @ x[:m] + Fp * x[m], float(np.dot(row, x)))
-        return x + eliminate(r)
-
-    return _Solver(solve, row)
-
-
-def _bordering(J, Fp, row, m):
-    """The bordered solver by block elimination from a solver of J.
-
-    ``J.solve(b)`` returns ``J^-1 b``. With ``J a = b_z`` and ``J c = F_p``:
-    ``dp = (b_p - r_z . a) / (r_p - r_z . c)``, ``dz = a - c dp`` (Keller's
-    bordering; J must be regular, i.e. not exactly at a fold).
-    """
-    c = np.asarray(J.solve(Fp), dtype=float)
-    rz, rp = row[:m], row[m]
-    denom = rp - float(np.dot(rz, c))
-    if not (np.all(np.isfinite(c)) and math.isfinite(denom) and denom != 0.0):
-        raise _Failure("singular bordered matrix (block elimination)")
-
-    def solve(b):
-        a = np.asarray(J.solve(b[:m]), dtype=float)
-        dp = (b[m] - float(np.dot(rz, a))) / denom
-        return np.append(a - c * dp, dp)
-
-    return _Solver(solve, row)
-
-
-class _Solver:
-    """A factored bordered matrix: ``solver(b)`` solves, ``.row`` is its last row."""
-
-    def __init__(self, solve, row):
-        self.solve, self.row = solve, np.array(row, dtype=float)
-
-    def __call__(self, b):
-        return self.solve(b)
-
-    def with_row(self, row: np.ndarray) -> _Solver | None:
-        """The same matrix with its last row replaced by ``row``.
-
-        ``A + e d^T`` (e the last unit vector, d = row - self.row) is solved
-        by Sherman-Morrison with two solves of A. The denominator is ``row .
-        A^-1 e``, the new row against A's tangent direction: far from 0 for
-        consecutive tangents (None if it is not).
-        """
-        m1 = self.row.size
-        e = np.zeros(m1)
-        e[-1] = 1.0
-        u = self.solve(e)
-        d = np.asarray(row, dtype=float) - self.row
-        denom = 1.0 + float(np.dot(d, u))
-        if not (math.isfinite(denom) and abs(denom) > 1e-8):
-            return None
-
-        def solve(b):
-            y = self.solve(b)
-            return y - u * (float(np.dot(d, y)) / denom)
-
-        return _Solver(solve, row)
-
-
-class _Tracer:
-    """The state of one :func:`trace` run."""
-
-    def __init__(
-        self,
-        prob: _Problem,
-        m: int,
-        tol: float,
-        max_newton: int,
-        reuse: bool,
-        z_scale: float = 1.0,
-    ):
-        self.prob, self.m, self.tol, self.max_newton = prob, m, tol, max_newton
-        self.reuse = reuse
-        # weights of the inner product: z as a root mean square in units of
-        # its size (at least 1), p as is; unscaled, an S-curve with z 1e4
-        # times larger took steps 1e4 times too small in p and ended at
-        # max_points before its first fold
-        self.w = np.append(np.full(m, 1.0 / (m * z_scale**2)), 1.0)
-
-    def norm(self, x) -> float:
-        return math.sqrt(float(np.dot(self.w * x, x)))
-
-    def arc(self, x_a, t_a, x_b, t_b) -> float:
-        """Arclength between two points: the circular arc through both with
-        the turn of their tangents (exact on a circle, error O(ds^5))."""
-        chord = self.norm(x_b - x_a)
-        cos = min(1.0, max(-1.0, float(np.dot(self.w * t_a, t_b))))
-        half = 0.5 * math.acos(cos)
-        return chord if half < 1e-8 else chord * half / math.sin(half)
-
-    def tangent(self, z, p, t_prev):
-        """Unit tangent at (z, p), oriented along ``t_prev``, and the bordered
-        solver factored there (row ``w t_prev``)."""
-        solve = self.prob.bordered(z, p, self.w * t_prev)
-        rhs = np.zeros(self.m + 1)
-        rhs[-1] = 1.0
-        t = solve(rhs)
-        nt = self.norm(t)
-        if not (math.isfinite(nt) and nt > 0):
-            raise _Failure("no tangent")
-        return t / nt, solve
-
-    def correct(self, x_pred, row, target, start=None):
-        """Newton on F = 0 and ``row . x = target`` from ``x_pred``.
-
-        Full Newton (a factorisation per iteration), or with ``reuse`` a
-        chord iteration: the bordered matrix ``start`` (factored at the last
-        point) or one factored at the first iterate is kept while the steps
-        contract by :data:`CHORD_CONTRACTION` or better, and factored again
-        at the current iterate otherwise (at most :data:`MAX_FACTORIZATIONS`
-        times).
-
-        Returns:
-            the converged x, the iterations and the factorisations.
-        Raises:
-            _Failure: no convergence in ``max_newton`` iterations, divergence or
-                a non-finite iterate.
-        """
-        x = x_pred.copy()
-        m = self.m
-        last = math.inf
-        solve, fresh, factors = start, False, 0
-        for it in range(1, self.max_newton + 1):
-            F = self.prob.F(x[:m], x[m])
-            if not np.all(np.isfinite(F)):
-                raise _Failure("non-finite residual")
-            if solve is None:
-                solve, fresh, factors = (
-                    self.prob.bordered(x[:m], x[m], row),
-                    True,
-                    factors + 1,
-                )
-            rhs = np.append(-F, target - float(np.dot(row, x)))
-            dx = solve(rhs)
-            step = self.norm(dx)
-            if not math.isfinite(step):
-                raise _Failure("non-finite Newton step")
-            theta = step / last
-            limit = CHORD_CONTRACTION if self.reuse and not fresh else 0.5
-            if theta > limit:
-                if fresh or factors >= MAX_FACTORIZATIONS:
-                    raise _Failure(
-                        f"Newton diverges (step {step:.3g} after {last:.3g})"
-                    )
-                solve, last = None, math.inf  # an old matrix: factor here, redo
-                continue
-            x += dx
-            last = step
-            # the error left after this step: the step times theta / (1 -
-            # theta), theta the contraction of the last two steps; relative to
-            # z (rms) and p separately, so that a large |p| does not loosen
-            # the test on z
-            rel = max(
-                math.sqrt(float(np.mean(dx[:m] ** 2)))
-                / (1.0 + math.sqrt(float(np.mean(x[:m] ** 2)))),
-                abs(dx[m]) / (1.0 + abs(x[m])),
-            )
-            # (no estimate from a first step, or one after a refactorisation)
-            left = (
-                rel if (theta >= 0.5 or theta == 0.0) else rel * theta / (1.0 - theta)
-            )
-            if left <= self.tol:
-                return x, it, factors
-            fresh = False
-            if not self.reuse:
-                solve = None
-        raise _Failure(f"Newton did not converge in {self.max_newton} iterations")
-
-    def step(self, x, t, ds, start=None):
-        """One predictor-corrector step of length ds from x along t.
-
-        Args:
-            start: with ``reuse``, the bordered solver factored at x (from its
-                tangent); the corrector starts with it, its row replaced.
-
-        Returns:
-            the new point, its tangent, (iterations, factorisations of the
-            corrector) and the bordered solver at the new point.
-        """
-        row = self.w * t
-        target = float(np.dot(row, x)) + ds
-        first = start.with_row(row) if (self.reuse and start is not None) else None
-        x_new, its, factors = self.correct(x + ds * t, row, target, first)
-        t_new, solve = self.tangent(x_new[: self.m], x_new[self.m], t)
-        return x_new, t_new, (its, factors), solve
 
 
 def check_step(name: str, value) -> float:

@@ -1,0 +1,31 @@
+"""granpde.analysis.fit.result: the FitResult's Dataset and JSON."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from helpers.fit_data import N_CELLS, TRUTH, synthetic
+
+import granpde
+
+
+@pytest.fixture(scope="module")
+def clean():
+    return synthetic(TRUTH)
+
+
+def test_result_dataset_and_json(clean):
+    r = granpde.fit(clean, ["B31", "Br"], n=N_CELLS)
+    ds = r.to_dataset()
+    for name in ("U", "U_fit", "U_residual", "phi_fit", "U_model", "phi_model"):
+        assert name in ds
+    assert ds["covariance"].dims == ("param", "param2")
+    for name in ds.variables:
+        if name in ("param", "param2"):
+            continue
+        assert "units" in ds[name].attrs, name
+    np.testing.assert_allclose(ds["U_fit"], clean["U"], atol=1e-12)
+    d = json.loads(r.to_json(), parse_constant=lambda c: pytest.fail(c))
+    assert set(d["estimates"]) == {"B31", "Br"}
