@@ -11,8 +11,12 @@ import xarray as xr
 
 import granpde.datasets as gd
 from granpde import Params
-from granpde.analysis.fit import interpolation_matrix
-from granpde.analysis.fit.joint import JointCase, fit_joint, make_case
+from granpde.analysis.fit import (
+    JointCase,
+    fit_joint,
+    interpolation_matrix,
+    make_case,
+)
 from granpde.analysis.sensitivity import steady_sensitivities
 from granpde.core.checks import SettingsError, SettingsTypeError
 from granpde.relaxation.grid import cell_centres, faces

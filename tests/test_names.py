@@ -35,8 +35,8 @@ DEPRECATED = {
 OLD = {"z0", "outdir", "steady_initial", "relax_initial"}
 #: where an old name is not the concept: the start of a traced path (with p0),
 #: and the branch steady classes' start(params, z0) protocol
-NOT_THE_CONCEPT = {"continuation.trace", "branch.FiniteVolumeSteady.start",
-                   "branch.CollocationSteady.start"}  # fmt: skip
+NOT_THE_CONCEPT = {"arclength.trace", "finite_volume.FiniteVolumeSteady.start",
+                   "collocation.CollocationSteady.start"}  # fmt: skip
 #: the functions whose ``out`` is the one file they write
 OUT_IS_A_FILE = {"relax.relax"}
 

@@ -50,25 +50,25 @@ the fast part (``FAST_MAX_STEP``, ...) are read where they are used, in
 
 from __future__ import annotations
 
-from ...core.errors import BranchError
-from .base import MAX_TIME, METHODS, TRACE_SHARE, make_steady_problem
-from .collocation import NEAR_NEWTON_TOL, REMESH_TOL_FRACTION, CollocationSteady
-from .driver import MAX_VALUE, branch
-from .fast import FAST_MAX_STEP, FAST_MIN_SLOPE
-from .finite_volume import FiniteVolumeSteady
+from ...core.lazy import attach
 
-__all__ = [
-    "branch",
-    "BranchError",
-    "FiniteVolumeSteady",
-    "CollocationSteady",
-    "make_steady_problem",
-    "METHODS",
-    "MAX_TIME",
-    "MAX_VALUE",
-    "TRACE_SHARE",
-    "NEAR_NEWTON_TOL",
-    "REMESH_TOL_FRACTION",
-    "FAST_MAX_STEP",
-    "FAST_MIN_SLOPE",
-]
+#: the names offered here (the old ``branch.py``'s, which the command line, tests
+#: and docs import from ``granpde.analysis.branch``) and the module of each,
+#: loaded on first use; ``BranchError`` is :mod:`granpde.core.errors`'s
+_EXPORTS = {
+    "branch": "driver",
+    "BranchError": "driver",
+    "FiniteVolumeSteady": "finite_volume",
+    "CollocationSteady": "collocation",
+    "make_steady_problem": "base",
+    "METHODS": "base",
+    "MAX_TIME": "base",
+    "MAX_VALUE": "driver",
+    "TRACE_SHARE": "base",
+    "NEAR_NEWTON_TOL": "collocation",
+    "REMESH_TOL_FRACTION": "collocation",
+    "FAST_MAX_STEP": "fast",
+    "FAST_MIN_SLOPE": "fast",
+}
+
+__getattr__, __dir__ = attach(__name__, _EXPORTS)

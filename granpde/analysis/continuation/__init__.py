@@ -54,33 +54,25 @@ The package's modules: :mod:`~granpde.analysis.continuation.arclength`
 
 from __future__ import annotations
 
-from .arclength import (
-    END_FRACTION,
-    FAST_CHORD,
-    FAST_NEWTON,
-    MAX_TURN,
-    STATUS,
-    ContinuationResult,
-    check_max_points,
-    check_step,
-    ends_early,
-    trace,
-)
-from .bordered import BandedMatrix
-from .tracer import CHORD_CONTRACTION, MAX_FACTORIZATIONS
+from ...core.lazy import attach
 
-__all__ = [
-    "BandedMatrix",
-    "ContinuationResult",
-    "trace",
-    "STATUS",
-    "FAST_NEWTON",
-    "FAST_CHORD",
-    "CHORD_CONTRACTION",
-    "MAX_FACTORIZATIONS",
-    "MAX_TURN",
-    "END_FRACTION",
-    "check_step",
-    "check_max_points",
-    "ends_early",
-]
+#: the names offered here (the old ``continuation.py``'s, which code, tests and
+#: docs import from ``granpde.analysis.continuation``) and the module of each,
+#: loaded on first use
+_EXPORTS = {
+    "BandedMatrix": "bordered",
+    "ContinuationResult": "arclength",
+    "trace": "arclength",
+    "STATUS": "arclength",
+    "FAST_NEWTON": "arclength",
+    "FAST_CHORD": "arclength",
+    "CHORD_CONTRACTION": "tracer",
+    "MAX_FACTORIZATIONS": "tracer",
+    "MAX_TURN": "arclength",
+    "END_FRACTION": "arclength",
+    "check_step": "arclength",
+    "check_max_points": "arclength",
+    "ends_early": "arclength",
+}
+
+__getattr__, __dir__ = attach(__name__, _EXPORTS)

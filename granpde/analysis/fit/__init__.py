@@ -32,29 +32,31 @@ command line imports it from this package when it runs, so a monkeypatch of
 
 from __future__ import annotations
 
-from ...core.errors import FitWarning, IdentifiabilityWarning
-from .data import MAX_DATA_ROWS, SIGMA_NAMES, load_profile_data, sigma_names
-from .diagnostics import identifiability
-from .joint import JointCase, JointFitResult, fit_joint, make_case
-from .problem import PHYSICAL_BOUNDS, interpolation_matrix
-from .result import FitResult
-from .solve import MAX_STARTS, fit
+from ...core.lazy import attach
 
-__all__ = [
-    "fit",
-    "FitResult",
-    "FitWarning",
-    "IdentifiabilityWarning",
-    "PHYSICAL_BOUNDS",
-    "MAX_DATA_ROWS",
-    "MAX_STARTS",
-    "SIGMA_NAMES",
-    "load_profile_data",
-    "sigma_names",
-    "interpolation_matrix",
-    "identifiability",
-    "fit_joint",
-    "JointFitResult",
-    "JointCase",
-    "make_case",
-]
+#: the names offered here (the old ``fit.py``'s and ``fit_joint.py``'s, which the
+#: command line, tests and docs import from ``granpde.analysis.fit``) and the
+#: module of each, loaded on first use; the warnings are
+#: :mod:`granpde.core.errors`'s
+_EXPORTS = {
+    "fit": "solve",
+    "FitResult": "result",
+    "FitWarning": "data",
+    "IdentifiabilityWarning": "diagnostics",
+    "PHYSICAL_BOUNDS": "problem",
+    "MAX_DATA_ROWS": "data",
+    "MAX_STARTS": "solve",
+    "SIGMA_NAMES": "data",
+    "load_profile_data": "data",
+    "sigma_names": "data",
+    "interpolation_matrix": "problem",
+    "identifiability": "diagnostics",
+    "fit_joint": "joint",
+    "JointFitResult": "joint",
+    "JointCase": "cases",
+    "make_case": "cases",
+    "predict": "cases",
+    "profile_errors": "cases",
+}
+
+__getattr__, __dir__ = attach(__name__, _EXPORTS)

@@ -43,7 +43,6 @@ from ...core.params import ParameterWarning, Params
 from ..sensitivity import relax_settings
 from .cases import (
     MATERIAL,
-    SCALING,
     JointCase,
     make_case,
     predict,
@@ -55,11 +54,6 @@ from .problem import AT_BOUND_RTOL, _bounds, _Problem, _scales
 __all__ = [
     "fit_joint",
     "JointFitResult",
-    "JointCase",
-    "make_case",
-    "predict",
-    "profile_errors",
-    "SCALING",
 ]
 
 #: most refits of the two noise levels; they stop when they change by less
