@@ -41,11 +41,11 @@ The package's modules, one part of the job each:
   rates.
 
 Names: ``granpde.analysis.branch.branch`` is the *function* :func:`branch`
-(re-exported here), never a module: no module of this package is named
-``branch``, so that importing one cannot rebind the attribute. The command
-line imports it from this package when it runs. The tunable constants of
-the fast part (``FAST_MAX_STEP``, ...) are read where they are used, in
-:mod:`~granpde.analysis.branch.fast`: patch them there.
+(offered here, from its module), never a module: no module of this package
+is named ``branch``, so that importing one cannot rebind the attribute. The
+command line imports it from this package when it runs. The tunable
+constants of the fast part (``FAST_MAX_STEP``, ...) are read where they are
+used, in :mod:`~granpde.analysis.branch.fast`: patch them there.
 """
 
 from __future__ import annotations

@@ -21,13 +21,14 @@ The package's modules, one part of the job each:
 * :mod:`~granpde.analysis.fit.joint`: :func:`fit_joint`, several cases at once,
   on the cases of :mod:`~granpde.analysis.fit.cases`.
 
-Names: ``granpde.analysis.fit.fit`` is the *function* :func:`fit` (re-exported
-here), never a module: no module of this package is named ``fit``, so that
-importing one cannot rebind the attribute (``from granpde.analysis.fit import
-fit`` and a monkeypatch of ``granpde.analysis.fit.fit`` both mean the
-function). The function lives in :mod:`~granpde.analysis.fit.solve`; the
-command line imports it from this package when it runs, so a monkeypatch of
-``granpde.analysis.fit.fit`` reaches it.
+Names: ``granpde.analysis.fit.fit`` is the *function* :func:`fit` (offered
+here, from its module), never a module: no module of this package is named
+``fit``, so that importing one cannot rebind the attribute (``from
+granpde.analysis.fit import fit`` and a monkeypatch of
+``granpde.analysis.fit.fit`` both mean the function). The function lives in
+:mod:`~granpde.analysis.fit.solve`; the command line imports it from this
+package when it runs, so a monkeypatch of ``granpde.analysis.fit.fit``
+reaches it.
 """
 
 from __future__ import annotations
