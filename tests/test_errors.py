@@ -21,11 +21,6 @@ PENDING = {
     "CollocationError",  # steady.collocation
     "SteadyStateError",  # steady.solve
     "ToleranceWarning",  # steady.solve
-    "_OutOfTime",  # steady.solve (private: the time budget's control flow)
-    "FitWarning",  # analysis.fit
-    "IdentifiabilityWarning",  # analysis.fit
-    "BranchError",  # analysis.branch
-    "_Failure",  # analysis.continuation (private: a corrector's failure)
 }
 
 #: classes that stay where they are, and why
@@ -34,6 +29,11 @@ EXEMPT = {
     # failure): defining it here would import py-pde with every error
     # (test_import keeps ``import granpde`` free of it)
     "SteadyStateReached",
+    # private control flow, raised and caught inside one module, never seen
+    # by a caller: the steady solver's spent time budget, and a continuation
+    # corrector's failure (the step is halved)
+    "_OutOfTime",
+    "_Failure",
 }
 
 

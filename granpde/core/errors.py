@@ -94,6 +94,10 @@ import os
 import shutil
 import signal
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 __all__ = [
     "NumericalError",
@@ -123,6 +127,9 @@ __all__ = [
     "IgnoredOptionWarning",
     "DiskFullError",
     "FolderBusyError",
+    "FitWarning",
+    "IdentifiabilityWarning",
+    "BranchError",
 ]
 
 #: a result with phi in [0, 1]
@@ -375,3 +382,24 @@ class DiskFullError(OSError):
 
 class FolderBusyError(ValueError):
     """Another running granpde process writes into the output folder."""
+
+
+# --- analysis: fit, branch ---
+class IdentifiabilityWarning(UserWarning):
+    """The data cannot determine some of the free parameters."""
+
+
+class FitWarning(UserWarning):
+    """A fit that converged but looks suspicious (at a bound, starts that
+    disagree, a chi-square too large or too small for the given sigma), or
+    data columns that are not read."""
+
+
+class BranchError(NumericalError):
+    """The continuation failed; ``partial`` holds the branch up to the last
+    good point (a Dataset, ``status = "failed"``), or None if no point
+    converged."""
+
+    def __init__(self, msg: str, partial: xr.Dataset | None = None):
+        super().__init__(msg)
+        self.partial = partial
