@@ -32,11 +32,16 @@ def test_index_files_newer_than_the_source_count_as_cached(tmp_path, monkeypatch
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     sub = tmp_path / "granpde_0123abcd"  # numba's folder per source folder
     sub.mkdir()
-    for name in ("_newton_kernel", "_peak_kernel", "_evaluate"):
-        (sub / f"collocation.{name}-594.py311.nbi").write_bytes(b"")
+    stems = {"newton": "_newton_kernel", "adapt": "_peak_kernel"}
+    stems["element"] = "_evaluate"
+    for stem, name in stems.items():
+        (sub / f"{stem}.{name}-594.py311.nbi").write_bytes(b"")
     assert warmup.probably_uncached() == ("relax",)
     # an index older than its source is stale: numba compiles again
-    src = Path(warmup._source("granpde.steady.collocation")).stat().st_mtime
+    src = min(
+        Path(warmup._source(f"granpde.steady.collocation.{stem}")).stat().st_mtime
+        for stem in stems
+    )
     for f in sub.iterdir():
         os.utime(f, (src - 10, src - 10))
     assert warmup.probably_uncached(["steady"]) == ("steady",)

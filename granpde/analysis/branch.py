@@ -35,7 +35,6 @@ import time
 import warnings
 
 import numpy as np
-import scipy.sparse as sp
 import xarray as xr
 from scipy.optimize import minimize_scalar
 
@@ -219,7 +218,6 @@ class CollocationSteady:
         self.estimate = math.nan  # of the last start or solve_near
         self.remeshed = False  # whether the last solve_near re-meshed
         self._estimates: dict = {}
-        self._lower = None  # (problem, the constant rows of its Jacobian)
         self._fine_of = None  # (problem, its error estimate's problem)
 
     def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
@@ -293,44 +291,9 @@ class CollocationSteady:
         return self.problem.residual(z, params)
 
     def jacobian(self, z: np.ndarray, params: Params):
-        """The Jacobian of the collocation residual, assembled cheaply.
-
-        By the residual's documented layout, the tau and Tyy rows at node i
-        (rows i and M + i) depend on z only through Q_i, w_i, phi_i and c1
-        (tau) or c2 (Tyy), and every other row is linear with constant
-        coefficients. So the rows below 2 M are taken once per mesh from
-        ``problem.jacobian`` and the 6 M node-local derivatives of the upper
-        rows by central differences, perturbing all Q (then all w, all phi)
-        at once: 6 residual evaluations instead of a sparse assembly (about
-        1 ms against 20-30 ms at M = 241), accurate to about 1e-10 relative
-        (a Newton direction and a tangent, not the residual, depend on it).
-        """
-        P = self.problem
-        M = (z.size - 2) // 3
-        if self._lower is None or self._lower[0] is not P:
-            J0 = sp.csr_matrix(P.jacobian(z, params))
-            self._lower = (P, J0[2 * M :])
-        rows = np.arange(2 * M)
-        node = rows % M
-        blocks, cols = [], []
-        for b in range(3):  # Q, w, phi of the row's own node
-            v = z[b * M : (b + 1) * M]
-            h = 1e-6 * (1.0 + np.abs(v))
-            zp, zm = z.copy(), z.copy()
-            zp[b * M : (b + 1) * M] += h
-            zm[b * M : (b + 1) * M] -= h
-            d = (P.residual(zp, params)[: 2 * M] - P.residual(zm, params)[: 2 * M]) / (
-                2.0 * np.concatenate([h, h])
-            )
-            blocks.append(d)
-            cols.append(b * M + node)
-        blocks.append(np.full(2 * M, -1.0))  # d(tau - c1)/dc1, d(Tyy - c2)/dc2
-        cols.append(np.where(rows < M, 3 * M, 3 * M + 1))
-        upper = sp.csr_matrix(
-            (np.concatenate(blocks), (np.tile(rows, 4), np.concatenate(cols))),
-            shape=(2 * M, z.size),
-        )
-        return sp.vstack([upper, self._lower[1]], format="csr")
+        """The Jacobian of the collocation residual, assembled cheaply
+        (:meth:`granpde.steady.collocation.Problem.fast_jacobian`)."""
+        return self.problem.fast_jacobian(z, params)
 
     def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.problem.profiles(z, y)

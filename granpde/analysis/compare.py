@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import xarray as xr
 
+from ..core import norms
 from ..core.params import Params
 from ..io.netcdf import dimensionless, last_frame
 from ..io.rows import DIFFERENCES
@@ -18,9 +17,10 @@ __all__ = ["compare", "profile_error"]
 def profile_error(U, phi, U_ref, phi_ref, *, U_scale=None) -> tuple[float, float]:
     """(max |U - U_ref| / max |U_ref|, max |phi - phi_ref|) at common points.
 
-    The one error measure of granpde: :func:`compare`, ``granpde bench``, the
-    benchmarks and the tests use it; a single figure of merit is the larger
-    of the two.
+    The one error measure of granpde (:func:`granpde.core.norms.profile_error`,
+    which the collocation's error estimate uses too): :func:`compare`,
+    ``granpde bench``, the benchmarks and the tests use it; a single figure
+    of merit is the larger of the two.
 
     Args:
         U: velocity at the points.
@@ -35,15 +35,7 @@ def profile_error(U, phi, U_ref, phi_ref, *, U_scale=None) -> tuple[float, float
         zero velocity scale gives a relative error of 0 where U equals U_ref,
         else infinity (a relative error against nothing is unbounded).
     """
-    U, U_ref = np.asarray(U, dtype=float), np.asarray(U_ref, dtype=float)
-    dU = float(np.max(np.abs(U - U_ref)))
-    scale = float(np.max(np.abs(U_ref))) if U_scale is None else float(U_scale)
-    if scale > 0:
-        rel = dU / scale
-    else:
-        rel = 0.0 if dU == 0 else math.inf
-    dphi = np.asarray(phi, dtype=float) - np.asarray(phi_ref, dtype=float)
-    return rel, float(np.max(np.abs(dphi)))
+    return norms.profile_error(U, phi, U_ref, phi_ref, U_scale=U_scale)
 
 
 def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset:

@@ -45,7 +45,13 @@ COMPILE_SECONDS = {"steady": 9, "relax": 7}
 
 #: the modules whose kernels each part compiles
 _MODULES = {
-    "steady": ("granpde.steady.collocation",),
+    "steady": (
+        "granpde.steady.collocation.element",
+        "granpde.steady.collocation.kernels",
+        "granpde.steady.collocation.newton",
+        "granpde.steady.collocation.adapt",
+        "granpde.steady.bvp",
+    ),
     "relax": (
         "granpde.relaxation.discretization",
         "granpde.relaxation.integrators",
@@ -55,14 +61,15 @@ _MODULES = {
     ),
 }
 
-#: kernels every call of a part compiles: their cache entries say whether
-#: the part is compiled
+#: kernels every call of a part compiles, as (module, kernel): their cache
+#: entries say whether the part is compiled
 _SENTINELS = {
     "steady": (
-        "granpde.steady.collocation",
-        ("_newton_kernel", "_peak_kernel", "_evaluate"),
+        ("granpde.steady.collocation.newton", "_newton_kernel"),
+        ("granpde.steady.collocation.adapt", "_peak_kernel"),
+        ("granpde.steady.collocation.element", "_evaluate"),
     ),
-    "relax": ("granpde.relaxation.integrators", ("ros2_advance",)),
+    "relax": (("granpde.relaxation.integrators", "ros2_advance"),),
 }
 
 NOTICE = "compiling the solvers once, about {seconds} s; later runs reuse them"
@@ -121,24 +128,26 @@ def probably_uncached(parts: Iterable[str] = PARTS) -> tuple[str, ...]:
     """
     out = []
     for part in _check(parts):
-        module, names = _SENTINELS[part]
-        path = _source(module)
-        stem = os.path.splitext(os.path.basename(path))[0]
-        folders = _cache_folders(path)
-        source = os.path.getmtime(path)
-        found = {name: False for name in names}
-        for folder in folders:
-            for root, dirs, files in os.walk(folder):
-                for f in files:
-                    for name in names:
-                        if f.startswith(f"{stem}.{name}-") and f.endswith(".nbi"):
-                            path = os.path.join(root, f)
-                            found[name] |= os.path.getmtime(path) >= source
-                if root != folder:
-                    dirs[:] = []  # numba's folders are one level deep
-        if not all(found.values()):
+        if not all(_fresh_index(module, name) for module, name in _SENTINELS[part]):
             out.append(part)
     return tuple(out)
+
+
+def _fresh_index(module: str, name: str) -> bool:
+    """Whether a cache index file of kernel ``name`` of ``module`` is newer
+    than the module's source (see :func:`probably_uncached`)."""
+    path = _source(module)
+    stem = os.path.splitext(os.path.basename(path))[0]
+    source = os.path.getmtime(path)
+    found = False
+    for folder in _cache_folders(path):
+        for root, dirs, files in os.walk(folder):
+            for f in files:
+                if f.startswith(f"{stem}.{name}-") and f.endswith(".nbi"):
+                    found |= os.path.getmtime(os.path.join(root, f)) >= source
+            if root != folder:
+                dirs[:] = []  # numba's folders are one level deep
+    return found
 
 
 #: whether this process has printed the notice (once per process)
@@ -165,9 +174,11 @@ def uncached_parts(parts: Iterable[str] = PARTS) -> tuple[str, ...]:
 
     out = []
     for part in _check(parts):
-        module, names = _SENTINELS[part]
-        mod = importlib.import_module(module)
-        if any(_cached(getattr(mod, name)) is False for name in names):
+        kernels = [
+            getattr(importlib.import_module(module), name)
+            for module, name in _SENTINELS[part]
+        ]
+        if any(_cached(kernel) is False for kernel in kernels):
             out.append(part)
     return tuple(out)
 

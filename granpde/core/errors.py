@@ -1,7 +1,7 @@
 """The exceptions of granpde's solvers.
 
 :class:`NumericalError` is the base of every numerical failure granpde
-reports: :class:`~granpde.steady.solve.SteadyStateError`, :class:`RelaxationError`,
+reports: :class:`SteadyStateError`, :class:`CollocationError`, :class:`RelaxationError`,
 :class:`FiniteVolumeSteadyError` (the finite-volume steady Newton of
 sensitivity, stability and finite-volume branches) and the failures of the
 fit solver derive from it, so that
@@ -12,7 +12,7 @@ numerical failure from bad input by its class, never by its message.
 
 The outcomes (:data:`OUTCOMES`) are the one vocabulary of how a solver ended
 on a case: :attr:`RelaxationError.reason` is one of them,
-:attr:`granpde.steady.solve.SteadyStateError.outcome` maps its status code to one,
+:attr:`SteadyStateError.outcome` maps its status code to one,
 and the ``steady_status``/``relax_status`` of a case's row, of ``summary.json``
 and of ``sweep.nc`` are them.
 
@@ -38,6 +38,15 @@ __all__ = [
     "BLOW_UP",
     "RESIDUAL_STALL",
     "ERROR",
+    "STATUS_NODE_LIMIT",
+    "STATUS_SINGULAR",
+    "STATUS_BC",
+    "STATUS_NONFINITE",
+    "STATUS_UNPHYSICAL",
+    "STATUS_OUTCOMES",
+    "ToleranceWarning",
+    "SteadyStateError",
+    "CollocationError",
 ]
 
 #: a result with phi in [0, 1]
@@ -112,7 +121,7 @@ class FiniteVolumeSteadyError(NumericalError):
     """No steady state of the finite-volume system: Newton's method
     (:func:`granpde.relaxation.fv_steady.newton`) did not converge, or the Jacobian of
     the steady system is singular. The finite-volume counterpart of
-    :class:`~granpde.steady.solve.SteadyStateError`.
+    :class:`SteadyStateError`.
 
     Attributes:
         n: cells of the grid.
@@ -147,3 +156,102 @@ class RelaxationInterrupted(KeyboardInterrupt):
         self.partial_path = None
         by = "the user" if self.signum == 2 else signal_name(self.signum)
         super().__init__(f"relaxation interrupted by {by} at t={t:.6g}")
+
+
+# --- steady ---
+#: status codes of a failed steady solve, as in scipy's ``BVPResult.status``
+STATUS_NODE_LIMIT = 1  # the mesh would need more than max_nodes
+STATUS_SINGULAR = 2  # singular Jacobian in the Newton iteration
+STATUS_BC = 3  # the boundary conditions could not be met to tolerance
+STATUS_NONFINITE = 4  # the iterate became non-finite (granpde's own code)
+#: the continuation failed after phi had left [0, 1] along it (collocation)
+STATUS_UNPHYSICAL = 5
+#: the outcome (:data:`OUTCOMES`) of each status code
+STATUS_OUTCOMES = {
+    STATUS_NODE_LIMIT: NODE_LIMIT,
+    STATUS_SINGULAR: NO_STEADY_SOLUTION,
+    STATUS_BC: NO_STEADY_SOLUTION,
+    STATUS_NONFINITE: NO_STEADY_SOLUTION,
+    STATUS_UNPHYSICAL: PHI_OUTSIDE,
+}
+
+
+class ToleranceWarning(UserWarning):
+    """A collocation result whose error estimate stays above ``tol``: Newton's
+    corrections stalled at round-off amplified by the conditioning and the
+    estimate stopped falling (``docs/steady.md``). The result and its honest
+    ``attrs["error_estimate"]`` are returned."""
+
+
+class SteadyStateError(NumericalError):
+    """The steady boundary-value problem could not be solved.
+
+    Attributes:
+        params: the parameters of the failed solve.
+        reason: scipy's message or the continuation's failure.
+        status: why, as a code: 1 node limit, 2 singular Jacobian, 3 boundary
+            conditions not met (scipy's ``BVPResult.status``; also the
+            collocation's last resort out of its ``fallback_time``), 4
+            non-finite iterate, 5 the continuation stopped after phi had left
+            [0, 1] along it (collocation's early stop).
+        nodes: mesh size of the last attempt.
+        continuation_steps: solves of the continuation (0 if none was tried).
+        outcome: the status as an outcome (:data:`STATUS_OUTCOMES`):
+            ``"node limit"``, ``"no steady solution"`` or (status 5)
+            ``"phi leaves [0, 1]"``.
+    """
+
+    def __init__(
+        self,
+        params,
+        reason: str,
+        status: int = STATUS_SINGULAR,
+        nodes: int = 0,
+        continuation_steps: int = 0,
+    ):
+        self.params = params
+        self.reason = reason
+        self.status = int(status)
+        self.nodes = int(nodes)
+        self.continuation_steps = int(continuation_steps)
+        if self.status not in STATUS_OUTCOMES:
+            msg = (
+                f"SteadyStateError status {self.status} unknown; "
+                f"allowed: {sorted(STATUS_OUTCOMES)}"
+            )
+            raise ValueError(msg)
+        self.outcome = STATUS_OUTCOMES[self.status]
+        super().__init__(f"solve_steady did not converge for {params!r}: {reason}")
+
+
+class CollocationError(NumericalError):
+    """A collocation solve (:mod:`granpde.steady.collocation`) did not
+    converge; :func:`granpde.solve_steady` reports it as a
+    :class:`SteadyStateError` with the same status.
+
+    Args:
+        msg: why.
+        status: 1 node limit, 2 singular Jacobian, 3 no convergence, 4
+            non-finite iterate or no local solution, 5 the continuation's
+            early stop (phi left [0, 1]); the codes of
+            :class:`SteadyStateError`.
+        nodes: nodes of the mesh it failed on (None: not known where it was
+            raised, e.g. inside one Newton solve; the adaptive solve fills it
+            in).
+        continuation_steps: continuation solves before it.
+
+    Attributes:
+        status, nodes, continuation_steps: as the arguments.
+    """
+
+    def __init__(
+        self,
+        msg: str,
+        status: int,
+        nodes: int | None = None,
+        continuation_steps: int = 0,
+    ):
+        super().__init__(msg)
+        self.status = int(status)
+        self.nodes = None if nodes is None else int(nodes)
+        self.continuation_steps = int(continuation_steps)

@@ -5,16 +5,28 @@ Both steady methods (:mod:`granpde.steady.solve`'s solve_bvp path and
 :mod:`granpde.steady.collocation`) reach hard parameters (S in the thousands, strong
 normal stresses, steep compaction) by continuation from a nearby parameter set
 that converges from the uniform first guess; this module is the one home of
-that neighbour and of the path to the target.
+that neighbour, of the path to the target and of the loop along it
+(:func:`follow`), which each method calls with its own solve and step
+limits.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 from ..core.params import Params
 
-__all__ = ["EASY", "LOG_CONTINUED", "easy_params", "interpolate_params"]
+__all__ = [
+    "EASY",
+    "LOG_CONTINUED",
+    "Path",
+    "easy_params",
+    "follow",
+    "interpolate_params",
+]
 
 #: parameters pulled towards these "easy" values to start a continuation
 EASY = {"S": 100.0, "c_normal": 3.0, "Br": -10.0, "k": 10.0, "G": 2.5, "Bp": -1.0}
@@ -66,3 +78,73 @@ def easy_params(p: Params, *, pressure: bool = False) -> Params:
         # keep M1 (it enters only N1); lower M2 so that 2 M1 + M2 = 3
         changes["M2"] = EASY["c_normal"] - 2 * p.M1
     return p.replace(**changes)
+
+
+@dataclass(frozen=True)
+class Path:
+    """Where :func:`follow` ended.
+
+    Attributes:
+        state: the solution at ``s`` (the start's if no step was accepted).
+        s: the last accepted point of the path (1: the target).
+        steps: the step counter at the end (started at ``follow``'s ``steps``).
+        reached: whether ``s`` is 1.
+    """
+
+    state: Any
+    s: float
+    steps: int
+    reached: bool
+
+
+def follow(
+    easy: Params,
+    target: Params,
+    state: Any,
+    attempt: Callable[[Params, Any], Any],
+    *,
+    max_steps: int,
+    min_step: float,
+    steps: int = 0,
+    first_step: float = 0.25,
+) -> Path:
+    """The continuation loop from ``easy`` (solved: ``state``) to ``target``.
+
+    Each step tries the point ``s + step`` of :func:`interpolate_params`'s
+    path by ``attempt(params, state)``, which returns the new state or None
+    (no solution there). A success doubles the step (at most 1), a failure
+    halves it; a step clipped at the target fails again (the solvers are
+    deterministic), so it is halved until the trial point moves. The loop
+    gives up when the step falls below ``min_step`` or the step counter
+    (incremented before each step) exceeds ``max_steps``.
+
+    Args:
+        easy: the start of the path.
+        target: its end.
+        state: the solution at ``easy``.
+        attempt: the solve of one step.
+        max_steps: the largest step count.
+        min_step: the smallest step in s.
+        steps: the counter's start (solve_bvp counts the solve at ``easy``).
+        first_step: the first step in s.
+
+    Returns:
+        The :class:`Path`: its last accepted state and point, the counter.
+    """
+    s, step = 0.0, first_step
+    while s < 1.0:
+        s_try = min(1.0, s + step)
+        trial = interpolate_params(easy, target, s_try)
+        steps += 1
+        if steps > max_steps:
+            return Path(state, s, steps, False)
+        new = attempt(trial, state)
+        if new is None:
+            step /= 2
+            while s + step >= 1.0 and step >= min_step:
+                step /= 2
+            if step < min_step:
+                return Path(state, s, steps, False)
+            continue
+        state, s, step = new, s_try, min(2 * step, 1.0)
+    return Path(state, s, steps, True)
