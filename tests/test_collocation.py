@@ -8,6 +8,7 @@ error estimate is checked to bracket the true error.
 from __future__ import annotations
 
 import contextlib
+import math
 import warnings
 
 import numpy as np
@@ -27,7 +28,9 @@ from granpde import (
 from granpde.cli import main
 from granpde.settings.specs import SettingsError
 from granpde.steady import collocation as C
-from granpde.steady.solve import SteadyInterpolant
+from granpde.steady.collocation import driver
+from granpde.steady.collocation import problem as problem_module
+from granpde.steady.result import SteadyInterpolant
 from granpde.studies.cases import STEADY_FIGURES, STEADY_HARD
 
 Y = np.linspace(-1.0, 1.0, 2001)
@@ -122,6 +125,27 @@ def test_jacobian_matches_finite_differences(p):
     fd = (problem.residual(z + dz) - problem.residual(z - dz)) / 2
     # central differences: O(dz^3) with d3(Tyy)/dphi3 ~ S^3 at the corner
     assert np.abs(fd - J @ dz).max() < 1e-7 * np.abs(J @ dz).max()
+
+
+@pytest.mark.parametrize(
+    "p", [Params(), Params(M2=94.0, alpha_deg=80.0), Params(k=0.0)]
+)
+def test_fast_jacobian_agrees_with_the_exact_one(p):
+    """Problem.fast_jacobian (branch's: constant rows once, node-local rows by
+    central differences) against the exact Problem.jacobian, at the solve's
+    parameters and at others on the same mesh."""
+    sol = C.solve_z(p)
+    problem, z = sol.problem, sol.z
+    M = problem.M
+    for q in (p, p.replace(alpha_deg=60.0)):
+        exact = problem.jacobian(z, q).toarray()
+        fast = problem.fast_jacobian(z, q).toarray()
+        # the constant rows are the exact ones
+        assert np.array_equal(fast[2 * M :], exact[2 * M :])
+        # measured 4.0e-9, 5.5e-9 and 4.0e-9 of the largest entry on these
+        # cases (central differences with h = 1e-6 (1 + |v|): truncation
+        # O(h^2) times the third derivatives, steep at the phi corner)
+        assert np.abs(fast - exact).max() < 5e-8 * np.abs(exact).max()
 
 
 def test_newton_step_equals_the_full_linear_solve():
@@ -327,7 +351,7 @@ def test_node_limit_is_status_1():
 def test_no_solution_without_continuation_is_a_steady_state_error(monkeypatch):
     """A failing Newton iteration becomes a SteadyStateError, never a result."""
     # the cold starts (both first guesses) get one iteration: not enough
-    monkeypatch.setattr(C, "_COLD_ITERATIONS", 1)
+    monkeypatch.setattr(driver, "_COLD_ITERATIONS", 1)
     with pytest.raises(SteadyStateError) as err:
         solve_steady(Params(G=10.0), continuation=False)
     assert err.value.status == 3
@@ -432,6 +456,35 @@ def test_element_differences_cover_shared_edges():
     d = C.element_differences(a, za, b, zb)
     assert d.shape == (a.mesh.elements,)
     assert np.max(d) == pytest.approx(C.difference(a, za, b, zb), rel=1e-12)
+
+
+def test_differences_at_zero_velocity_follow_the_one_convention():
+    """alpha = 0: U = 0 exactly on both meshes, so the velocity part of
+    difference and element_differences is 0 (granpde.core.norms: 0 where U
+    equals U* = 0, infinity otherwise), and the phi part remains."""
+    p = Params(alpha_deg=0.0)
+    sol = C.solve_z(p, 1e-8)
+    a, za = sol.problem, sol.z
+    assert np.max(np.abs(a.velocity(za))) == 0.0
+    b = C.make_problem(p, C.Mesh(a.mesh.edges, a.mesh.degree + 4))
+    zb = C.newton(b, a.transfer(za, b), p)
+    d = C.element_differences(a, za, b, zb)
+    assert np.all(np.isfinite(d))
+    assert np.max(d) == pytest.approx(C.difference(a, za, b, zb), rel=1e-12)
+    # a velocity against U* = 0 is an unbounded relative error
+    zu = zb.copy()
+    zu[b.M : 2 * b.M] = 1e-3
+    assert C.difference(b, zu, b, zb) == math.inf
+
+
+def test_collocation_error_is_a_numerical_error_with_its_nodes():
+    from granpde.core.errors import CollocationError, NumericalError
+
+    err = C.CollocationError("Newton did not converge", 3, 181, 2)
+    assert C.CollocationError is CollocationError
+    assert isinstance(err, NumericalError)
+    assert (err.status, err.nodes, err.continuation_steps) == (3, 181, 2)
+    assert C.CollocationError("inside one Newton solve", 4).nodes is None
 
 
 # ----------------------------------------------------------------------------------
@@ -548,12 +601,13 @@ def test_a_kernel_division_by_zero_is_a_collocation_error(monkeypatch):
 
     problem = C.make_problem(Params(), C.Mesh(np.linspace(-1, 1, 3), 8))
     z = C.first_guess(problem, Params())
-    monkeypatch.setattr(C, "_newton_kernel", singular)
+    monkeypatch.setattr(problem_module, "_newton_kernel", singular)
     with pytest.raises(C.CollocationError, match="singular Newton system") as err:
         C.newton(problem, z)
     assert err.value.status == 2
-    monkeypatch.setattr(C, "_reduced_step", singular)
-    monkeypatch.setattr(C, "_reduced_step_checked", C.checked_kernel(singular))
+    monkeypatch.setattr(
+        problem_module, "_reduced_step_checked", C.checked_kernel(singular)
+    )
     with pytest.raises(C.CollocationError, match="singular") as err:
         problem.newton_step(z)
     assert err.value.status == 2

@@ -15,7 +15,7 @@ from scipy.integrate import cumulative_simpson, simpson
 
 from granpde import Params, PhysicalRangeWarning, SteadyStateError, solve_steady
 from granpde.core import model
-from granpde.steady.solve import make_first_order_system
+from granpde.steady.bvp import make_first_order_system
 from granpde.studies.cases import CASES, EXTREME_CASES
 from granpde.studies.scene import load_scene
 
@@ -180,7 +180,7 @@ SCALES = [0.003, 0.1, 1.0, 30.0]
 
 def scaled_system(z, p: Params, scale: float, want_jac: bool = True):
     """f and df/dz (None without ``want_jac``) of the system the solver hands
-    to ``solve_bvp`` (:func:`granpde.steady.solve.make_first_order_system`)."""
+    to ``solve_bvp`` (:func:`granpde.steady.bvp.make_first_order_system`)."""
     fun, jac = make_first_order_system(p, scale)
     z = np.ascontiguousarray(z, dtype=float)
     return fun(None, z), jac(None, z) if want_jac else None

@@ -10,10 +10,12 @@ import pytest
 import xarray as xr
 
 from granpde import Params, SteadySettings, solve_steady
+from granpde.core.errors import SteadyStateError, ToleranceWarning
 from granpde.core.params import C_NORMAL, PhysicalRangeWarning
 from granpde.settings.specs import SettingsError
 from granpde.steady import collocation as C
-from granpde.steady.solve import SteadyInterpolant, SteadyStateError, ToleranceWarning
+from granpde.steady.collocation import driver
+from granpde.steady.result import SteadyInterpolant
 from granpde.studies.stress import case_params
 
 
@@ -110,7 +112,7 @@ def test_newton_failure_on_a_refined_mesh_is_a_steady_state_error(monkeypatch):
             raise C.CollocationError("Newton did not converge (test)", 3)
         return real(problem, z, params, **kw)
 
-    monkeypatch.setattr(C, "newton", failing)
+    monkeypatch.setattr(driver, "newton", failing)
     with pytest.raises(SteadyStateError, match="nodes") as err:
         solve_steady(Params())
     assert err.value.status == 3 and err.value.nodes > 0
@@ -356,7 +358,7 @@ def test_a_failed_step_clipped_at_the_target_is_not_repeated(monkeypatch):
             raise C.CollocationError("stub: no convergence at the target", 3)
         return real(problem, z, params, **kwargs)
 
-    monkeypatch.setattr(C, "newton", newton)
+    monkeypatch.setattr(driver, "newton", newton)
     with pytest.raises(C.CollocationError):
         C.solve_z(target)
     at = [i for i, S in enumerate(calls) if S is not None and abs(S - 1e3) < 1e-6]

@@ -15,7 +15,10 @@ import xarray as xr
 from ..core import model
 from ..core.params import Params
 from ..io.netcdf import derived_fields, param_attrs, var_attrs
-from .collocation import COLD_MESH, Mesh, PiecewiseChebyshev, Problem, make_problem
+from .collocation.driver import COLD_MESH
+from .collocation.element import Mesh
+from .collocation.interpolant import PiecewiseChebyshev
+from .collocation.problem import Problem, make_problem
 
 __all__ = [
     "MESH_ATTRS",

@@ -20,12 +20,14 @@ from collections.abc import Sequence
 import numpy as np
 import xarray as xr
 
+# the names marked F401 moved; imported here, their old home, so that
+# ``from granpde.steady.solve import X`` keeps working
 from ..core.errors import (
     STATUS_BC,
-    STATUS_NODE_LIMIT,
-    STATUS_NONFINITE,
-    STATUS_OUTCOMES,
-    STATUS_SINGULAR,
+    STATUS_NODE_LIMIT,  # noqa: F401
+    STATUS_NONFINITE,  # noqa: F401
+    STATUS_OUTCOMES,  # noqa: F401
+    STATUS_SINGULAR,  # noqa: F401
     STATUS_UNPHYSICAL,
     CollocationError,
     SteadyStateError,
@@ -33,33 +35,24 @@ from ..core.errors import (
 )
 from ..core.params import Params, caller_stacklevel, check_physical
 from ..settings.specs import SteadySettings
-from .bvp import _DEADLINE, _OutOfTime, make_first_order_system, solve_bvp_steady
-from .collocation import AdaptiveSolve, Mesh, make_problem, newton
+from .bvp import (
+    _DEADLINE,
+    _OutOfTime,
+    make_first_order_system,  # noqa: F401
+    solve_bvp_steady,
+)
+from .collocation.driver import AdaptiveSolve
+from .collocation.element import Mesh
+from .collocation.problem import make_problem, newton
 from .result import (
-    MESH_ATTRS,
-    SteadyInterpolant,
+    MESH_ATTRS,  # noqa: F401
+    SteadyInterpolant,  # noqa: F401
     collocation_start,
-    make_profile_dataset,
-    resample_steady,
+    make_profile_dataset,  # noqa: F401
+    resample_steady,  # noqa: F401
 )
 
-__all__ = [
-    "solve_steady",
-    "make_first_order_system",
-    "SteadyStateError",
-    "SteadyInterpolant",
-    "resample_steady",
-    "make_profile_dataset",
-    "collocation_start",
-    "STATUS_OUTCOMES",
-    "STATUS_NODE_LIMIT",
-    "STATUS_SINGULAR",
-    "STATUS_BC",
-    "STATUS_NONFINITE",
-    "STATUS_UNPHYSICAL",
-    "MESH_ATTRS",
-    "ToleranceWarning",
-]
+__all__ = ["solve_steady"]
 
 
 def _check_points(y) -> np.ndarray | None:

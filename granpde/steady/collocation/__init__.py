@@ -28,31 +28,30 @@ API for code built on this discretisation (e.g. continuation)::
     est = problem.error_estimate(z, params)     # vs. a degree + 4 re-solve
 """
 
-from ...core.errors import CollocationError
-from .adapt import element_differences, make_mesh, roundoff_estimate
-from .driver import COLD_MESH, AdaptiveSolve, Solution, solve_z
-from .element import Mesh, reference_element
-from .interpolant import PiecewiseChebyshev
-from .kernels import _root as _root  # branch's peak (the interpolant's root)
-from .kernels import checked_kernel
-from .problem import Problem, difference, first_guess, make_problem, newton
+from ...core.lazy import attach
 
-__all__ = [
-    "Mesh",
-    "Problem",
-    "make_problem",
-    "make_mesh",
-    "solve_z",
-    "AdaptiveSolve",
-    "Solution",
-    "CollocationError",
-    "PiecewiseChebyshev",
-    "newton",
-    "first_guess",
-    "difference",
-    "element_differences",
-    "roundoff_estimate",
-    "reference_element",
-    "checked_kernel",
-    "COLD_MESH",
-]
+#: the names offered here (the old ``collocation.py``'s, which code, tests,
+#: benchmarks and docs import from ``granpde.steady.collocation``) and the
+#: module of each, loaded on first use
+_EXPORTS = {
+    "Mesh": "element",
+    "reference_element": "element",
+    "Problem": "problem",
+    "make_problem": "problem",
+    "newton": "problem",
+    "first_guess": "problem",
+    "difference": "problem",
+    "CollocationError": "problem",  # granpde.core.errors's, raised there
+    "checked_kernel": "kernels",
+    "_root": "kernels",  # branch's peak: the interpolant's root
+    "make_mesh": "adapt",
+    "element_differences": "adapt",
+    "roundoff_estimate": "adapt",
+    "COLD_MESH": "driver",
+    "AdaptiveSolve": "driver",
+    "Solution": "driver",
+    "solve_z": "driver",
+    "PiecewiseChebyshev": "interpolant",
+}
+
+__getattr__, __dir__ = attach(__name__, _EXPORTS)

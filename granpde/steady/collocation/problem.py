@@ -156,9 +156,13 @@ class Problem:
         differences, perturbing all R (then all w, all phi) at once: 6
         residual evaluations instead of a sparse assembly (about 1 ms against
         20-30 ms at M = 241). Agrees with :meth:`jacobian`, the exact one, to
-        about 1e-10 relative (``tests/test_collocation.py``); used where a
-        Newton direction or a tangent, not the residual, depends on it
-        (:class:`granpde.analysis.branch.CollocationSteady`).
+        4e-9 to 5.5e-9 of its largest entry on the figures' base case and
+        three others (the constant rows exactly;
+        ``tests/test_collocation.py``); used where a Newton direction or a
+        tangent, not the residual, depends on it
+        (:class:`granpde.analysis.branch.CollocationSteady`). The collocation's
+        own Newton iteration assembles no Jacobian (:func:`newton`: the
+        compiled forward march of the reduced system).
         """
         params = self.params if params is None else params
         M = self.M
