@@ -48,7 +48,7 @@ _MODULES = {
     "steady": (
         "granpde.steady.collocation.element",
         "granpde.steady.collocation.kernels",
-        "granpde.steady.collocation.newton",
+        "granpde.steady.collocation.march",
         "granpde.steady.collocation.adapt",
         "granpde.steady.bvp",
     ),
@@ -65,7 +65,7 @@ _MODULES = {
 #: entries say whether the part is compiled
 _SENTINELS = {
     "steady": (
-        ("granpde.steady.collocation.newton", "_newton_kernel"),
+        ("granpde.steady.collocation.march", "_newton_kernel"),
         ("granpde.steady.collocation.adapt", "_peak_kernel"),
         ("granpde.steady.collocation.element", "_evaluate"),
     ),

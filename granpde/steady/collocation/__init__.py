@@ -9,7 +9,7 @@ the unknowns are in :mod:`.problem`). The parts:
   barycentric interpolation) and :class:`Mesh`;
 * :mod:`.problem`: the discrete :class:`Problem` on one mesh (residual, exact
   and fast Jacobians, profiles) and :func:`newton` on it;
-* :mod:`.newton`: the compiled Newton march and its constants;
+* :mod:`.march`: the compiled Newton march and its constants;
 * :mod:`.kernels`: the compiled node-local kernels (local solve, reduced
   Newton step, residual, velocity, slopes, roots);
 * :mod:`.adapt`: meshes fitted to the solution, the error estimate's parts;

@@ -45,7 +45,7 @@ from .kernels import (
     _slopes,
     _velocity_kernel,
 )
-from .newton import MIN_DAMPING, NEWTON_ITERATIONS, NEWTON_TOL, _newton_kernel
+from .march import MIN_DAMPING, NEWTON_ITERATIONS, NEWTON_TOL, _newton_kernel
 
 __all__ = ["Problem", "make_problem", "newton", "first_guess", "difference"]
 
