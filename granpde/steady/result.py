@@ -1,10 +1,8 @@
-"""A steady result: its Dataset, the solver's own interpolant of it, and warm
-starts from it.
+"""A steady result: its Dataset and the solver's own interpolant of it.
 
 :func:`make_profile_dataset` builds the Dataset of both steady methods;
 :class:`SteadyInterpolant` is the one rebuild of a result's interpolant
-(resampling, comparisons, peaks, means, warm starts); :func:`collocation_start`
-turns a result into a collocation (problem, z).
+(resampling, comparisons, peaks, means, warm starts).
 """
 
 from __future__ import annotations
@@ -12,18 +10,13 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..core import model
 from ..core.params import Params
 from ..io.netcdf import derived_fields, param_attrs, var_attrs
-from .collocation.driver import COLD_MESH
-from .collocation.element import Mesh
 from .collocation.interpolant import PiecewiseChebyshev
-from .collocation.problem import Problem, make_problem
 
 __all__ = [
     "MESH_ATTRS",
     "SteadyInterpolant",
-    "collocation_start",
     "make_profile_dataset",
     "resample_steady",
 ]
@@ -135,37 +128,3 @@ def resample_steady(ds: xr.Dataset, y: np.ndarray) -> xr.Dataset:
     """A steady result evaluated at other points ``y`` in [-1, 1]
     (:meth:`SteadyInterpolant.resample`)."""
     return SteadyInterpolant(ds).resample(y)
-
-
-def collocation_start(ds, mesh: Mesh | None = None) -> tuple[Problem, np.ndarray]:
-    """(problem, z) of a previous :func:`granpde.solve_steady` result, a warm
-    start: on ``mesh`` if given, else on its own mesh for a collocation result
-    on its nodes, else on a uniform mesh through the result's interpolant.
-
-    Raises:
-        ValueError: ``ds`` is not a steady result.
-    """
-    spline = SteadyInterpolant(ds)
-    p = Params.from_attrs(ds.attrs)
-    if mesh is not None:
-        w = spline.U.derivative()(mesh.nodes)
-        phi = spline.phi(mesh.nodes)
-    elif "element_edges" in ds.attrs:
-        mesh = Mesh(
-            np.atleast_1d(np.asarray(ds.attrs["element_edges"])),
-            int(ds.attrs["degree"]),
-        )
-        w, phi = ds["dU_dy"].values, ds["phi"].values
-    else:
-        mesh = Mesh(
-            np.linspace(-1.0, 1.0, COLD_MESH[0] + 1),
-            COLD_MESH[1],
-        )
-        w = spline.U.derivative()(mesh.nodes)
-        phi = spline.phi(mesh.nodes)
-    Q = spline.phi.antiderivative()(mesh.nodes)
-    R = (Q[-1] - Q) * (2.0 * p.N / (Q[-1] - Q[0]))  # R(-1) = 2N exactly
-    c1 = float(model.tau(w[-1], phi[-1], p.B31, p.B32, p.k))
-    c2 = float(model.Tyy(w[-1], phi[-1], p.Bp, p.Br, p.c_normal, p.S, p.phi_c))
-    problem = make_problem(p, mesh)
-    return problem, np.concatenate([R, w, np.maximum(phi, 1e-300), [c1, c2]])

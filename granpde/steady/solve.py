@@ -20,6 +20,8 @@ from collections.abc import Sequence
 import numpy as np
 import xarray as xr
 
+from ..core import model
+
 # the names marked F401 moved; imported here, their old home, so that
 # ``from granpde.steady.solve import X`` keeps working
 from ..core.errors import (
@@ -41,18 +43,17 @@ from .bvp import (
     make_first_order_system,  # noqa: F401
     solve_bvp_steady,
 )
-from .collocation.driver import AdaptiveSolve
+from .collocation.driver import COLD_MESH, AdaptiveSolve
 from .collocation.element import Mesh
-from .collocation.problem import make_problem, newton
+from .collocation.problem import Problem, make_problem, newton
 from .result import (
     MESH_ATTRS,  # noqa: F401
     SteadyInterpolant,  # noqa: F401
-    collocation_start,
     make_profile_dataset,  # noqa: F401
     resample_steady,  # noqa: F401
 )
 
-__all__ = ["solve_steady"]
+__all__ = ["solve_steady", "collocation_start"]
 
 
 def _check_points(y) -> np.ndarray | None:
@@ -205,6 +206,40 @@ def _collocation_from_bvp(params: Params, stats, degree: int, ds):
         return err
     stats["levels"] = stats.get("levels", 0) + 1
     return problem, z
+
+
+def collocation_start(ds, mesh: Mesh | None = None) -> tuple[Problem, np.ndarray]:
+    """(problem, z) of a previous :func:`granpde.solve_steady` result, a warm
+    start: on ``mesh`` if given, else on its own mesh for a collocation result
+    on its nodes, else on a uniform mesh through the result's interpolant.
+
+    Raises:
+        ValueError: ``ds`` is not a steady result.
+    """
+    spline = SteadyInterpolant(ds)
+    p = Params.from_attrs(ds.attrs)
+    if mesh is not None:
+        w = spline.U.derivative()(mesh.nodes)
+        phi = spline.phi(mesh.nodes)
+    elif "element_edges" in ds.attrs:
+        mesh = Mesh(
+            np.atleast_1d(np.asarray(ds.attrs["element_edges"])),
+            int(ds.attrs["degree"]),
+        )
+        w, phi = ds["dU_dy"].values, ds["phi"].values
+    else:
+        mesh = Mesh(
+            np.linspace(-1.0, 1.0, COLD_MESH[0] + 1),
+            COLD_MESH[1],
+        )
+        w = spline.U.derivative()(mesh.nodes)
+        phi = spline.phi(mesh.nodes)
+    Q = spline.phi.antiderivative()(mesh.nodes)
+    R = (Q[-1] - Q) * (2.0 * p.N / (Q[-1] - Q[0]))  # R(-1) = 2N exactly
+    c1 = float(model.tau(w[-1], phi[-1], p.B31, p.B32, p.k))
+    c2 = float(model.Tyy(w[-1], phi[-1], p.Bp, p.Br, p.c_normal, p.S, p.phi_c))
+    problem = make_problem(p, mesh)
+    return problem, np.concatenate([R, w, np.maximum(phi, 1e-300), [c1, c2]])
 
 
 def _collocation_solution(p: Params, s: SteadySettings, warm):
