@@ -17,11 +17,7 @@ from granpde.core import errors
 #: integrator empties this set once their branches are merged; a name stays
 #: here only while its class is defined outside granpde.core.errors (checked
 #: below, so the list cannot go stale).
-PENDING = {
-    "CollocationError",  # steady.collocation
-    "SteadyStateError",  # steady.solve
-    "ToleranceWarning",  # steady.solve
-}
+PENDING: set[str] = set()
 
 #: classes that stay where they are, and why
 EXEMPT = {
