@@ -19,9 +19,9 @@ from granpde.studies.bench import (
     error_against,
     format_summary,
     median_time,
-    run_capped,
     sparsity_pattern,
 )
+from granpde.studies.capped import run_capped
 from granpde.studies.stress import LEVELS, RELAX, STEADY, run_batch, sample_cases
 
 

@@ -1,4 +1,4 @@
-"""``granpde.studies.bench.run_capped``: a run in a forked child, its result, its cap,
+"""``granpde.studies.capped.run_capped``: a run in a forked child, its result, its cap,
 its death without a result (seen at once, with the exit code or signal)."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from granpde.studies.bench import run_capped
+from granpde.studies.capped import run_capped
 
 #: seconds a test waits at most for something that must come at once; the caps
 #: of the crash tests are far above it, so a crash reported at the cap fails

@@ -325,14 +325,14 @@ def test_resource_warnings_are_not_shown(tmp_path, capsys, monkeypatch):
     # SIGTERM during a run left an os.scandir iterator unclosed; the command
     # showed "granpde run: warning: unclosed scandir iterator ..." before its
     # line (fresh-clone CI check at 07:36); Python's own filters ignore these
-    import granpde.cli as cli
+    import granpde.cli.solve as solve
 
     def command(args):
         warnings.warn("unclosed scandir iterator", ResourceWarning, stacklevel=1)
         warnings.warn("a user's warning", UserWarning, stacklevel=1)
         return 0
 
-    monkeypatch.setattr(cli, "_cmd_steady", command)
-    assert cli.main(["steady"]) == 0
+    monkeypatch.setattr(solve, "_cmd_steady", command)  # make_parser takes it
+    assert main(["steady"]) == 0
     err = capsys.readouterr().err
     assert "unclosed" not in err and "a user's warning" in err

@@ -73,12 +73,12 @@ def test_killed_workers_end_a_sweep_with_exit_3_and_one_line(dying, tmp_path, ca
 
 def test_a_killed_worker_anywhere_is_the_environment(monkeypatch, capsys):
     # wherever a KilledWorker reaches the command (not only through map)
-    import granpde.cli as cli
+    import granpde.cli.solve as solve
 
     def dies(args):
         raise distributed.KilledWorker("warm-up", _Worker(), 3)
 
-    monkeypatch.setattr(cli, "_cmd_compare", dies)
+    monkeypatch.setattr(solve, "_cmd_compare", dies)
     assert main(["compare", "r.nc"]) == 3
     one_line(capsys.readouterr().err, "granpde compare: environment: the Dask workers")
 

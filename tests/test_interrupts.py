@@ -328,6 +328,7 @@ HALF_BUILT = """
 import sys
 
 import granpde.cli as cli
+import granpde.cli.solve as solve
 
 
 class HalfBuilt:
@@ -344,7 +345,7 @@ def command(args):
     HalfBuilt()
 
 
-cli._cmd_steady = command  # make_parser, called by main, takes it
+solve._cmd_steady = command  # make_parser, called by main, takes it
 sys.argv = ["granpde", "steady"]
 sys.exit(cli.main())
 """

@@ -18,7 +18,8 @@ granpde's default at the same n. py-pde recompiles its stepper per solve; that
 compilation is *excluded* from its times, to the baseline's advantage. Runs that
 exceed a wall-time cap are stopped and reported as lower bounds (status
 ``timeout``); a run whose process dies without a result (a segfault, the OOM
-killer) is reported at once as ``crashed`` (:func:`run_capped`).
+killer) is reported at once as ``crashed``
+(:func:`~granpde.studies.capped.run_capped`).
 
 It also measures how the cost grows with n (time per step) and with stiffness
 (S, |Br|). A relaxation that several of these series need (the base case at
@@ -36,9 +37,6 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-import multiprocessing as mp
-import queue as queue_module
-import signal
 import statistics
 import time
 from collections.abc import Callable
@@ -58,6 +56,7 @@ from ..relaxation.relax import relax
 from ..settings.specs import RelaxSettings
 from ..steady import collocation as C
 from ..steady.solve import make_profile_dataset, resample_steady, solve_steady
+from .capped import run_capped
 from .cases import BENCH_CASES, CASES
 
 __all__ = [
@@ -66,7 +65,6 @@ __all__ = [
     "error_against",
     "median_time",
     "sparsity_pattern",
-    "run_capped",
     "cost_growth",
     "format_summary",
 ]
@@ -215,92 +213,6 @@ def _child(queue, p, settings):
         )
     except Exception as err:  # report any failure to the parent
         queue.put(("failed", math.nan, 0, repr(err)))
-
-
-#: seconds between checks that the child of :func:`run_capped` is still alive
-_POLL = 0.05
-
-
-def _check_cap(cap: float | None) -> float:
-    """``cap`` as seconds (``math.inf`` for no cap); ValueError if not positive."""
-    if cap is None:
-        return math.inf
-    if isinstance(cap, bool) or not isinstance(cap, int | float) or not cap > 0:
-        msg = f"cap must be a positive number of seconds or None (no cap), got {cap!r}"
-        raise ValueError(msg)
-    return float(cap)
-
-
-def _death(exitcode: int | None) -> str:
-    """How a child that put no result ended, for the payload of a crash."""
-    if exitcode is not None and exitcode < 0:
-        try:
-            name = signal.Signals(-exitcode).name
-        except ValueError:
-            name = "unknown signal"
-        return f"child killed by signal {-exitcode} ({name}) without a result"
-    return f"child exited with code {exitcode} without a result"
-
-
-def run_capped(target: Callable, args: tuple, cap: float | None) -> tuple:
-    """``target(queue, *args)`` in a forked child, stopped after ``cap`` seconds.
-
-    ``granpde bench`` runs py-pde's solvers this way: some take minutes where
-    granpde's take milliseconds, and a thread cannot be stopped. A child that
-    dies without a result (a segfault, the OOM killer, ``os._exit``, an
-    exception that ``target`` does not catch) is reported as soon as it is
-    dead, not after the cap.
-
-    Args:
-        target: a function of a queue and ``args`` that puts one (status,
-            seconds, steps, payload) tuple on the queue.
-        args: the further arguments of ``target`` (inherited by the fork).
-        cap: seconds to wait for the tuple, a positive number; ``None`` (or
-            ``math.inf``) waits as long as the child lives.
-
-    Returns:
-        The child's tuple; or ("timeout", seconds waited, 0, None) if none came
-        within ``cap`` seconds (the child is then killed); or ("crashed",
-        seconds, 0, message) if the child ended without one, the message giving
-        its exit code or signal.
-
-    Raises:
-        ValueError: ``cap`` is not a positive number or None.
-    """
-    limit = _check_cap(cap)
-    ctx = mp.get_context("fork")
-    queue = ctx.Queue()
-    proc = ctx.Process(target=target, args=(queue, *args))
-    start = time.perf_counter()
-    proc.start()
-    try:
-        result = _await_result(queue, proc, start, limit)
-    finally:
-        # a timed-out or crashed child: nothing of it left behind
-        if proc.is_alive():
-            proc.kill()
-        proc.join()
-    return result
-
-
-def _await_result(queue, proc, start: float, limit: float) -> tuple:
-    """The child's tuple, or the timeout or crash tuple of :func:`run_capped`.
-
-    The queue is read while the child runs (a child blocks at exit until its
-    tuple, a whole Dataset, has gone through the pipe), in short waits so that
-    a dead child is seen within :data:`_POLL` seconds.
-    """
-    while True:
-        waited = time.perf_counter() - start
-        if waited >= limit:
-            return "timeout", waited, 0, None
-        alive = proc.is_alive()
-        try:
-            # a dead child's tuple, if it put one, is already in the pipe
-            return queue.get(timeout=min(_POLL, limit - waited) if alive else _POLL)
-        except queue_module.Empty:
-            if not alive:
-                return "crashed", time.perf_counter() - start, 0, _death(proc.exitcode)
 
 
 def _pypde_run(p, settings: RelaxSettings, cap):
