@@ -7,6 +7,7 @@ test_interrupts.py and test_disk.py.
 
 from __future__ import annotations
 
+import signal
 import warnings
 
 import pytest
@@ -336,3 +337,26 @@ def test_resource_warnings_are_not_shown(tmp_path, capsys, monkeypatch):
     assert main(["steady"]) == 0
     err = capsys.readouterr().err
     assert "unclosed" not in err and "a user's warning" in err
+
+
+def test_the_readme_exit_table_is_the_one_of_the_code():
+    """The README's table (included by the docs' command-line page) is
+    ``granpde.cli.exits.EXIT_STATUSES``, each status one named constant."""
+    from pathlib import Path
+
+    from granpde.cli import exits
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    start = "<!-- exit-statuses: granpde/cli/exits.py EXIT_STATUSES -->\n"
+    table = readme.split(start, 1)[1].split("<!-- /exit-statuses -->", 1)[0]
+    assert table == exits.exit_table()
+    constants = {
+        v
+        for k, v in vars(exits).items()
+        if k.startswith("EXIT_") and isinstance(v, int)
+    }
+    assert sorted(constants) == sorted(exits.EXIT_STATUSES)
+    assert [exits.EXIT_HANGUP, exits.EXIT_INTERRUPTED, exits.EXIT_BROKEN_PIPE] == [
+        128 + s for s in (signal.SIGHUP, signal.SIGINT, signal.SIGPIPE)
+    ]
+    assert exits.EXIT_TERMINATED == 128 + signal.SIGTERM

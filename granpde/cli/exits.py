@@ -90,8 +90,8 @@ EXIT_STATUSES: dict[int, str] = {
         "printed (the line then says the outputs are complete)"
     ),
     EXIT_BROKEN_PIPE: (
-        "the reader of the output went away (`granpde ... | head`): not an "
-        "error, no line"
+        "the reader of the output went away (a pipe into `head`, which quit): "
+        "not an error, no line"
     ),
     EXIT_TERMINATED: (
         "interrupted by SIGTERM (`kill`, `timeout`, a batch scheduler, "
