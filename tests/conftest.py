@@ -1,14 +1,17 @@
 """Shared fixtures and helpers.
 
-One cached steady solve per parameter set and tolerance; the command line as
-a process (for the tests where the process is the point); the synchronous
-executor; scene files. Test modules import the helpers with
-``from conftest import ...`` (pytest puts ``tests/`` on the path).
+One cached steady solve per parameter set and tolerance; the command line in
+this process (``run_cli``) and as a process (for the tests where the process
+is the point); the synchronous executor; scene files. Test modules import
+the helpers with ``from conftest import ...`` (pytest puts ``tests/`` on the
+path).
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
+import logging
 import os
 import signal
 import subprocess
@@ -19,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from forked_cli import run_forked
 
 import granpde
+import granpde.cli
 from granpde import Params, solve_steady
 from granpde.studies.executor import Executor
 
@@ -75,11 +78,13 @@ def warns_each(category: type[Warning], *patterns: str):
         yield
 
 
-# -- the command line as a process -----------------------------------------------------
-# Most command-line tests call ``granpde.cli.main([...])`` in this process: a
-# process costs 2-3 s of imports. These helpers are for the tests where the
-# process is the point (a real signal, pipe, exit status of the interpreter,
-# or a clean import), each of which says so beside its call.
+# -- the command line, in this process and as a process -------------------------------
+# The command-line tests call ``granpde.cli.main([...])`` in this process
+# (``run_cli``, or ``main`` with ``capsys``): a process costs 2-3 s of imports.
+# ``run_process`` and ``start_cli`` are for the tests where the process is the
+# point (a real signal, pipe, exit status of the interpreter, a crash that
+# would take pytest with it, or a clean import), each of which says so beside
+# its call.
 
 #: the command line as a process of this interpreter (no dependence on PATH)
 GRANPDE = [sys.executable, "-m", "granpde"]
@@ -96,20 +101,59 @@ def cli_env() -> dict:
     return {**os.environ, "PYTHONPATH": f"{root}{os.pathsep}{path}" if path else root}
 
 
-def run_cli(
-    *args: str, cwd: Path | None = None, timeout: float = GUARD, fresh: bool = False
-):
-    """``python -m granpde ARGS`` as a process: (exit status, stdout, stderr).
+def process_state() -> dict:
+    """What a command run in this process must leave as it found it: the
+    warnings filters and display, the handlers of the root logger and the
+    signals that stop a run, the working folder, matplotlib's backend."""
+    state = {
+        "warnings.filters": list(warnings.filters),
+        "warnings.showwarning": warnings.showwarning,
+        "logging handlers": list(logging.getLogger().handlers),
+        "logging level": logging.getLogger().level,
+        "cwd": os.getcwd(),
+        "stdout": sys.stdout,
+        "stderr": sys.stderr,
+    }
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        state[signal.Signals(sig).name] = signal.getsignal(sig)
+    if "matplotlib" in sys.modules:
+        state["matplotlib backend"] = sys.modules["matplotlib"].get_backend()
+    return state
 
-    The process is forked from an interpreter that has imported granpde
-    (``tests/forked_cli.py``: 1.5-2 s less per command); ``fresh`` starts a
-    new interpreter instead, for a test of what happens before the command
-    runs (the interpreter's start, argv[0], the imports).
+
+def run_cli(*args: str | os.PathLike, cwd: Path | None = None):
+    """``granpde ARGS`` through ``granpde.cli.main`` in this process:
+    (exit status, stdout, stderr), the status from main's return value or
+    from its ``SystemExit`` (argparse's errors, ``--help``).
+
+    ``cwd`` is the working folder of the command, this process's again
+    after it. The test fails if the command left this process's state
+    changed (:func:`process_state`).
     """
-    if not fresh:
-        return run_forked(list(args), cwd=cwd, env=cli_env(), timeout=timeout)
+    out, err = io.StringIO(), io.StringIO()
+    folder = contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext()
+    with folder:
+        before = process_state()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = granpde.cli.main([os.fspath(a) for a in args])
+            except SystemExit as stop:
+                code = stop.code if isinstance(stop.code, int) else 1
+        after = process_state()
+    left = {k: (before.get(k), after.get(k)) for k in before | after}
+    left = {k: v for k, v in left.items() if v[0] != v[1]}
+    assert left == {}, f"granpde {' '.join(map(str, args))} left behind {left}"
+    return code, out.getvalue(), err.getvalue()
+
+
+def run_process(
+    *args: str | os.PathLike, cwd: Path | None = None, timeout: float = GUARD
+):
+    """``python -m granpde ARGS`` as a process of a fresh interpreter:
+    (exit status, stdout, stderr); for the tests where the process is the
+    point (what happens before the command runs, a crash of the interpreter)."""
     proc = subprocess.run(
-        [*GRANPDE, *args],
+        [*GRANPDE, *map(os.fspath, args)],
         capture_output=True,
         text=True,
         cwd=cwd,

@@ -360,3 +360,36 @@ def test_the_readme_exit_table_is_the_one_of_the_code():
         128 + s for s in (signal.SIGHUP, signal.SIGINT, signal.SIGPIPE)
     ]
     assert exits.EXIT_TERMINATED == 128 + signal.SIGTERM
+
+
+def test_main_in_process_leaves_the_process_as_it_found_it(tmp_path):
+    """A success, a warning, a refused value and ``--help`` through main():
+    ``run_cli`` fails if one leaves warnings filters, logging handlers,
+    signal handlers, the working folder or matplotlib's backend changed."""
+    from conftest import run_cli
+
+    out = tmp_path / "s.nc"
+    assert run_cli("steady", "--out", out)[0] == 0
+    # stopped by its step budget: a numerical failure, its one line
+    code, _, err = run_cli("relax", "--n", "16", "--quiet", "--max_steps", "3")
+    assert code == 1 and "numerical failure" in err
+    assert run_cli("steady", "--Br", "10")[0] == 2
+    code, text, _ = run_cli("steady", "--help", cwd=tmp_path)
+    assert code == 0 and "--alpha_deg" in text
+
+
+def test_broken_pipe_in_process_leaves_the_callers_stdout(monkeypatch, capsys):
+    """The program points its closed stdout at /dev/null; a Python caller's
+    streams stay its own (main() replaced descriptor 1 of the test run)."""
+    import os
+
+    import granpde.cli.solve as solve
+
+    def closed(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(solve, "_cmd_steady", closed)
+    before = os.fstat(1)
+    assert main(["steady"]) == 141
+    after = os.fstat(1)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)

@@ -22,7 +22,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import SYNC, dead_pid, held_lock, one_line, run_cli, write_scene
+from conftest import (
+    SYNC,
+    dead_pid,
+    held_lock,
+    one_line,
+    run_cli,
+    write_scene,
+)
 
 from granpde.cli import main
 from granpde.io.files import DiskFullError, OutputSet, check_free_space
@@ -132,7 +139,8 @@ def test_full_disk_exits_3_one_line_nothing_left(tmp_path, disk, args, name, lea
     scene = write_scene(tmp_path / "full.toml", SCENE)
     fill(disk, leave)
     argv = [a.format(d=disk, scene=scene) for a in args]
-    # a process: a failed HDF5 write can crash the interpreter (segfault)
+    # in this process: files are built in memory and written with plain file
+    # I/O, so HDF5 never meets the full disk (it could crash the interpreter)
     code, _, err = run_cli(*argv)
     assert_disk_full(code, err, name)
     assert leftovers(disk) == []
@@ -146,7 +154,8 @@ def test_full_disk_during_trajectory_flushes_removes_running_file(disk):
     (status "running") is removed, not left for ever."""
     fill(disk, 48)
     out = disk / "r.nc"
-    # a process: a failed HDF5 write can crash the interpreter (segfault)
+    # in this process: files are built in memory and written with plain file
+    # I/O, so HDF5 never meets the full disk (it could crash the interpreter)
     code, _, err = run_cli(
         "relax", "--n", "512", "--keep_trajectory", "--flush_interval", "0",
         "--quiet", "--out", str(out),
@@ -162,7 +171,8 @@ def test_full_disk_fit_leaves_no_outputs_and_keeps_the_old_set(tmp_path, disk):
     out = disk / "fit"
     args = ["fit", str(csv), "--free", "B31,Br", "--n", "64", "--out", str(out)]
     fill(disk, 40)
-    # a process: a failed HDF5 write can crash the interpreter (segfault)
+    # in this process: files are built in memory and written with plain file
+    # I/O, so HDF5 never meets the full disk (it could crash the interpreter)
     code, _, err = run_cli(*args)
     assert_disk_full(code, err, "fit")
     assert not out.exists()  # created by the run, removed with it
@@ -174,6 +184,8 @@ def test_full_disk_fit_leaves_no_outputs_and_keeps_the_old_set(tmp_path, disk):
     old = {p.name: p.read_bytes() for p in out.iterdir()}
     assert sorted(old) == ["fit.json", "fit.nc", "fit.png"]
     fill(disk, 40)
+    # in this process: files are built in memory and written with plain file
+    # I/O, so HDF5 never meets the full disk (it could crash the interpreter)
     code, _, err = run_cli(*args, "--starts", "2", "--overwrite")
     assert_disk_full(code, err, "fit")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == old
@@ -185,7 +197,6 @@ def test_no_room_for_the_lock_refused_before_work(tmp_path, disk):
     csv = csv_data(tmp_path)
     fill(disk, 0)
     out = disk / "fit"
-    # a process: the exit status and stderr of the command on a full disk
     code, _, err = run_cli("fit", str(csv), "--free", "B31", "--out", str(out))
     assert_disk_full(code, err, ".lock")
     assert not out.exists()
@@ -402,7 +413,6 @@ def test_full_disk_run_leaves_no_truncated_file(tmp_path, big_disk, leave):
     scene = write_scene(tmp_path / "full.toml", RUN_SCENE)
     fill(big_disk, leave)
     out = big_disk / "o"
-    # a process: the exit status and the one line of the command
     code, _, err = run_cli("run", str(scene), "--out", str(out), "--quiet")
     line = assert_disk_full(code, err)
     assert str(out) in line
@@ -461,7 +471,7 @@ def test_full_disk_reports_and_csv(disk, args):
     line naming the file and the room; none of their outputs is left."""
     fill(disk, 8)
     out = disk / "o"
-    code, _, err = run_cli(*args, "--out", str(out), timeout=1800)
+    code, _, err = run_cli(*args, "--out", str(out))
     # the harnesses' hard cases warn (a tolerance below round-off): the
     # warnings are the cases' own; the error is one line
     err = "\n".join(line for line in err.splitlines() if ": warning: " not in line)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import one_line, run_cli, write_scene
+from conftest import one_line, run_cli, run_process, write_scene
 
 import granpde
 from granpde import Params, RelaxSettings, SettingsError, SteadySettings
@@ -235,7 +235,7 @@ def test_argparse_errors_are_one_line_exit_2(capsys, argv, words):
 def test_argparse_error_one_line_from_the_command():
     # a process: the program name comes from the interpreter's argv[0]
     # (``python -m granpde``), and argparse exits the interpreter itself
-    code, out, err = run_cli("relax", "--n", "1.5", fresh=True)
+    code, out, err = run_process("relax", "--n", "1.5")
     assert code == 2 and not out
     one_line(err, "granpde relax: error: argument --n", "--help")
 

@@ -178,26 +178,19 @@ def test_in_process_main_keeps_the_callers_handler(capsys):
 
 # -- issue 24, item 4: SIGTERM and SIGHUP stop like Ctrl-C ---------------------------
 def stop_when_ready(args, ready, what: str, sig=signal.SIGTERM, settle=0.3, cwd=None):
-    """``granpde ARGS`` forked (a real process; 2-3 s of imports spared),
-    sent ``sig`` ``settle`` seconds after ``ready()`` holds: (code, out, err)."""
-    from forked_cli import start_forked
-
-    job = start_forked(list(args), cwd=cwd, env=cli_env())
-    deadline = time.monotonic() + GUARD
-    while not ready():
-        try:
-            os.kill(job.pid, 0)
-        except ProcessLookupError:  # ended (and reaped) before it was ready
-            code, _, err = job.wait(GUARD)
-            raise AssertionError(f"ended (code {code}) before {what}:\n{err}") from None
-        if time.monotonic() > deadline:
-            os.kill(job.pid, signal.SIGKILL)
-            job.wait(GUARD)
-            raise AssertionError(f"no {what} within {GUARD} s")
-        time.sleep(0.01)
-    time.sleep(settle)
-    os.kill(job.pid, sig)
-    return job.wait(GUARD)
+    """``granpde ARGS`` as a process (a real signal), sent ``sig`` ``settle``
+    seconds after ``ready()`` holds: (code, out, err)."""
+    proc = start_cli(*args, cwd=cwd)
+    try:
+        wait_for(proc, ready, what)
+        time.sleep(settle)
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=GUARD)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return proc.returncode, out, err
 
 
 def assert_stopped(code: int, err: str, sig=signal.SIGTERM) -> str:
