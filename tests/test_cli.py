@@ -7,6 +7,7 @@ test_interrupts.py and test_disk.py.
 
 from __future__ import annotations
 
+import signal
 import warnings
 
 import pytest
@@ -325,14 +326,70 @@ def test_resource_warnings_are_not_shown(tmp_path, capsys, monkeypatch):
     # SIGTERM during a run left an os.scandir iterator unclosed; the command
     # showed "granpde run: warning: unclosed scandir iterator ..." before its
     # line (fresh-clone CI check at 07:36); Python's own filters ignore these
-    import granpde.cli as cli
+    import granpde.cli.solve as solve
 
     def command(args):
         warnings.warn("unclosed scandir iterator", ResourceWarning, stacklevel=1)
         warnings.warn("a user's warning", UserWarning, stacklevel=1)
         return 0
 
-    monkeypatch.setattr(cli, "_cmd_steady", command)
-    assert cli.main(["steady"]) == 0
+    monkeypatch.setattr(solve, "_cmd_steady", command)  # make_parser takes it
+    assert main(["steady"]) == 0
     err = capsys.readouterr().err
     assert "unclosed" not in err and "a user's warning" in err
+
+
+def test_the_readme_exit_table_is_the_one_of_the_code():
+    """The README's table (included by the docs' command-line page) is
+    ``granpde.cli.exits.EXIT_STATUSES``, each status one named constant."""
+    from pathlib import Path
+
+    from granpde.cli import exits
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    start = "<!-- exit-statuses: granpde/cli/exits.py EXIT_STATUSES -->\n"
+    table = readme.split(start, 1)[1].split("<!-- /exit-statuses -->", 1)[0]
+    assert table == exits.exit_table()
+    constants = {
+        v
+        for k, v in vars(exits).items()
+        if k.startswith("EXIT_") and isinstance(v, int)
+    }
+    assert sorted(constants) == sorted(exits.EXIT_STATUSES)
+    assert [exits.EXIT_HANGUP, exits.EXIT_INTERRUPTED, exits.EXIT_BROKEN_PIPE] == [
+        128 + s for s in (signal.SIGHUP, signal.SIGINT, signal.SIGPIPE)
+    ]
+    assert exits.EXIT_TERMINATED == 128 + signal.SIGTERM
+
+
+def test_main_in_process_leaves_the_process_as_it_found_it(tmp_path):
+    """A success, a warning, a refused value and ``--help`` through main():
+    ``run_cli`` fails if one leaves warnings filters, logging handlers,
+    signal handlers, the working folder or matplotlib's backend changed."""
+    from conftest import run_cli
+
+    out = tmp_path / "s.nc"
+    assert run_cli("steady", "--out", out)[0] == 0
+    # stopped by its step budget: a numerical failure, its one line
+    code, _, err = run_cli("relax", "--n", "16", "--quiet", "--max_steps", "3")
+    assert code == 1 and "numerical failure" in err
+    assert run_cli("steady", "--Br", "10")[0] == 2
+    code, text, _ = run_cli("steady", "--help", cwd=tmp_path)
+    assert code == 0 and "--alpha_deg" in text
+
+
+def test_broken_pipe_in_process_leaves_the_callers_stdout(monkeypatch, capsys):
+    """The program points its closed stdout at /dev/null; a Python caller's
+    streams stay its own (main() replaced descriptor 1 of the test run)."""
+    import os
+
+    import granpde.cli.solve as solve
+
+    def closed(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(solve, "_cmd_steady", closed)
+    before = os.fstat(1)
+    assert main(["steady"]) == 141
+    after = os.fstat(1)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
