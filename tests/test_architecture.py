@@ -250,8 +250,15 @@ def test_the_length_check_counts_code_only():
 ALLOWED_PRIVATE = {"_version"}
 
 
+#: the calls that name an attribute by a string: ``monkeypatch.setattr(C,
+#: "_x", ...)``, ``setattr(C, "_x", ...)``; monkeypatch's one-string form
+#: ``monkeypatch.setattr("granpde.a._x", ...)`` names the module too
+BY_NAME = {"setattr", "getattr", "delattr", "hasattr"}
+
+
 def private_uses(tree: ast.Module) -> list[str]:
-    """granpde names with a leading underscore that a test imports or reads.
+    """granpde names with a leading underscore that a test imports, reads or
+    patches (named by a string in a setattr/getattr/delattr call).
 
     Tests pin behaviour, not internals: a private name may change with no
     notice, and a test that pins it fails for the wrong reason.
@@ -265,6 +272,7 @@ def private_uses(tree: ast.Module) -> list[str]:
         )
 
     modules: set[str] = set()  # local names bound to granpde modules
+    imported: set[str] = set()  # local names bound to granpde's objects
     found = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -280,6 +288,22 @@ def private_uses(tree: ast.Module) -> list[str]:
                 # a submodule imported by name (from granpde import plotting)
                 elif node.module == "granpde" and alias.name.islower():
                     modules.add(alias.asname or alias.name)
+                else:
+                    imported.add(alias.asname or alias.name)
+
+    def of_granpde(target: ast.expr) -> bool:
+        """``target`` is a granpde module or one of its objects: a name
+        bound to one (or an attribute of it), or
+        ``sys.modules["granpde..."]``."""
+        while isinstance(target, ast.Attribute):
+            target = target.value
+        if isinstance(target, ast.Subscript):
+            key = target.slice
+            return isinstance(key, ast.Constant) and str(key.value).startswith(
+                "granpde"
+            )
+        return isinstance(target, ast.Name) and target.id in modules | imported
+
     for node in ast.walk(tree):
         if isinstance(node, ast.Attribute) and private(node.attr):
             base = node.value
@@ -287,16 +311,57 @@ def private_uses(tree: ast.Module) -> list[str]:
                 base = base.value
             if isinstance(base, ast.Name) and base.id in modules:
                 found.append(f"{ast.unparse(node)}")
+        elif isinstance(node, ast.Call) and node.args:
+            func = node.func
+            called = func.attr if isinstance(func, ast.Attribute) else None
+            called = func.id if isinstance(func, ast.Name) else called
+            if called not in BY_NAME:
+                continue
+            first, *rest = node.args
+            if isinstance(first, ast.Constant) and isinstance(first.value, str):
+                parts = first.value.split(".")  # monkeypatch's one-string form
+                if parts[0] == "granpde" and any(map(private, parts)):
+                    found.append(first.value)
+            elif (
+                rest
+                and isinstance(rest[0], ast.Constant)
+                and isinstance(rest[0].value, str)
+                and private(rest[0].value)
+                and of_granpde(first)
+            ):
+                found.append(f"{ast.unparse(first)}.{rest[0].value}")
     return found
+
+
+#: the private names a test patches on purpose, by file, each with its reason
+#: (a test here fails when the name moves: update the entry with it)
+PATCHED_PRIVATE = {
+    ("test_cli.py", "cli._cmd_steady"): "a command that warns, to reach main()'s"
+    " warning filter; no public seam below main() that runs no solve",
+    ("test_executor.py", "cli._cmd_compare"): "a command that raises KilledWorker,"
+    " to reach main()'s exit status for it from any command",
+    ("test_executor.py", "Executor._client"): "a Dask client whose workers die;"
+    " Executor takes a real distributed.Client only",
+    ("test_collocation.py", "C._COLD_ITERATIONS"): "one Newton iteration per"
+    " cold start: a failure without continuation (no setting caps it)",
+    ("test_collocation.py", "C._newton_kernel"): "a compiled kernel that raises"
+    " numba's ZeroDivisionError; the real reproducer (ZERO_DIVISION) needs a"
+    " long continuation",
+    ("test_collocation.py", "C._reduced_step"): "as C._newton_kernel, for the"
+    " reduced Newton step",
+    ("test_collocation.py", "C._reduced_step_checked"): "as C._newton_kernel,"
+    " for the checked reduced step",
+}
 
 
 def test_tests_use_no_private_names_of_granpde():
     found = {
-        path.name: uses
-        for path in sorted((ROOT / "tests").glob("*.py"))
-        if (uses := private_uses(ast.parse(path.read_text())))
+        (str(path.relative_to(ROOT / "tests")), use)
+        for path in sorted((ROOT / "tests").rglob("*.py"))
+        for use in private_uses(ast.parse(path.read_text()))
     }
-    assert found == {}
+    assert sorted(found - set(PATCHED_PRIVATE)) == []
+    assert sorted(set(PATCHED_PRIVATE) - found) == [], "stale entries"
 
 
 def test_the_private_name_check_sees_imports_and_attributes():
@@ -306,7 +371,23 @@ def test_the_private_name_check_sees_imports_and_attributes():
         "from granpde.steady.solve import _solve, solve_steady\n"
         "from granpde import _version\n"
         "C._coef(1)\nplotting._save\nplotting.plot_profiles\nC.__name__\n"
+        "from granpde.cli import main\n"
+        'monkeypatch.setattr(C, "_COLD", 1)\n'
+        'monkeypatch.setattr(C.Solver, "__init__", f)\n'
+        'monkeypatch.setattr("granpde.io.files._place", f)\n'
+        'monkeypatch.setattr("sys.argv", ["granpde"])\n'
+        'monkeypatch.delattr(sys.modules["granpde.cli"], "_cmd_fit")\n'
+        'monkeypatch.setattr(sys.modules["granpde.cli"], "main", f)\n'
+        'setattr(main, "_x", 1)\ngetattr(other, "_y")\n'
     )
     assert sorted(private_uses(ast.parse(source))) == sorted(
-        ["granpde.steady.solve._solve", "C._coef", "plotting._save"]
+        [
+            "granpde.steady.solve._solve",
+            "C._coef",
+            "plotting._save",
+            "C._COLD",
+            "granpde.io.files._place",
+            "sys.modules['granpde.cli']._cmd_fit",
+            "main._x",
+        ]
     )

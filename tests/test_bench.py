@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 import xarray as xr
-from test_steady import LINEAR, exact_linear
+from helpers.steady import LINEAR, exact_linear
 
 from granpde import Params, PhysicalRangeWarning, relax, solve_steady
 from granpde.analysis.compare import profile_error

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from test_branch import CircleInG
+from helpers.branch import CircleInG
 
 import granpde
 from granpde.analysis.branch import BranchError, branch

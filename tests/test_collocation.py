@@ -13,7 +13,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.sparse.linalg as spla
-from test_steady import LINEAR, case, exact_linear
+from helpers.steady import LINEAR, case, exact_linear
 
 from granpde import (
     Params,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers.cf import cf_findings
 from scipy.integrate import trapezoid
-from test_netcdf_cf import cf_findings
 
 import granpde.datasets as gd
 

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 import xarray as xr
 from conftest import SYNC, dead_pid, held_lock, one_line, run_cli, write_scene
+from helpers.fit_data import csv_data
 
 from granpde.cli import main
 from granpde.io.files import DiskFullError, OutputSet, check_free_space
@@ -88,15 +89,6 @@ def leftovers(disk: Path) -> list[str]:
                 if ds.attrs.get("status") == "running":
                     bad.append(f"{path.relative_to(disk)} (running)")
     return bad
-
-
-def csv_data(tmp_path: Path) -> Path:
-    from test_fit import TRUTH, synthetic
-
-    csv = tmp_path / "d.csv"
-    data = synthetic(TRUTH, noise=(3e-4, 0.005), seed=1)
-    data.to_dataframe().reset_index().to_csv(csv, index=False)
-    return csv
 
 
 def assert_disk_full(code: int, err: str, *words: str) -> str:

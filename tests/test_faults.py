@@ -34,6 +34,7 @@ from conftest import (
     wait_for,
     write_scene,
 )
+from helpers.scenes import GRID_SCENE, SWEEP_SCENE
 from pde.trackers.base import TrackerBase
 
 import granpde
@@ -178,17 +179,6 @@ def test_ctrl_c_run_exits_130_without_further_cases(tmp_path):
     )
 
 
-SWEEP_SCENE = """
-name = "intsweep"
-solvers = ["relax"]
-[grid]
-G = [2.0, 2.5, 3.0, 3.5]
-N = [0.35, 0.4]
-[relax]
-n = 4096
-"""
-
-
 @pytest.mark.slow
 def test_ctrl_c_sweep_synchronous_resume_recomputes_interrupted(tmp_path):
     scene = write_scene(tmp_path / "s.toml", SWEEP_SCENE)
@@ -214,11 +204,6 @@ def test_ctrl_c_sweep_synchronous_resume_recomputes_interrupted(tmp_path):
 
 
 # -- 2. a sweep folder is locked -------------------------------------------------------
-GRID_SCENE = """
-name = "grid"
-[grid]
-N = [0.35, 0.4]
-"""
 
 
 def test_sweep_folder_lock_busy_and_stale(tmp_path, capsys):

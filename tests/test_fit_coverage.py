@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_fit import N_CELLS, TRUTH, synthetic
+from helpers.fit_data import N_CELLS, TRUTH, synthetic
 
 import granpde
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import xarray as xr
 from conftest import one_line, warns_each
+from helpers.fit_data import N_CELLS, TRUTH, UNDET, synthetic
 from scipy import sparse
-from test_fit import N_CELLS, TRUTH, UNDET, synthetic
 
 import granpde
 from granpde import FitWarning, Params

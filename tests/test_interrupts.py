@@ -27,7 +27,7 @@ from conftest import (
     wait_for,
     write_scene,
 )
-from test_faults import SWEEP_SCENE
+from helpers.scenes import SWEEP_SCENE
 
 #: what must not appear on stderr after a Ctrl-C
 NOISE = (
@@ -265,7 +265,7 @@ def _locked(folder):
 
 
 def _fit_args(tmp_path) -> list[str]:
-    from test_disk import csv_data
+    from helpers.fit_data import csv_data
 
     data = csv_data(tmp_path)
     return ["fit", str(data), "--free", "B31,Br", "--n", "128", "--starts", "3"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import xarray as xr
-from test_netcdf_cf import assert_cf_clean
+from helpers.cf import assert_cf_clean
 
 import granpde
 from granpde import Params, RelaxSettings

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import xarray as xr
 from conftest import error_lines
-from test_netcdf_cf import assert_cf_clean
+from helpers.cf import assert_cf_clean
 
 from granpde.cli import main
 from granpde.io.netcdf import write_netcdf

@@ -1,0 +1,42 @@
+"""Synthetic profile data for fit: the discrete model's profiles at a known
+truth, with or without noise, as a Dataset or a CSV file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from granpde import Params
+from granpde.analysis.fit import interpolation_matrix
+from granpde.analysis.sensitivity import steady_sensitivities
+
+N_CELLS = 128
+TRUTH = Params(B31=1.3, Br=-12.0)
+#: the FitWarning of a parameter with a standard error larger than itself
+UNDET = "is not determined to better than 100%"
+Y = np.linspace(-0.98, 0.98, 40)
+
+
+def synthetic(p: Params, y=Y, noise=None, seed=0, n=N_CELLS) -> xr.Dataset:
+    """Profiles of the discrete model at y; with noise (sigma_U, sigma_phi)."""
+    s = steady_sensitivities(p, ["B31"], n=n)
+    U = interpolation_matrix(y, np.linspace(-1, 1, n + 1)) @ s.U
+    phi = interpolation_matrix(y, -1 + (np.arange(n) + 0.5) * 2 / n) @ s.phi
+    data = {"U": ("y", U), "phi": ("y", phi)}
+    if noise is not None:
+        rng = np.random.default_rng(seed)
+        sU, sphi = noise
+        data["U"] = ("y", U + sU * rng.normal(size=y.size))
+        data["phi"] = ("y", phi + sphi * rng.normal(size=y.size))
+        data["U_sigma"] = ("y", np.full(y.size, sU))
+        data["phi_sigma"] = ("y", np.full(y.size, sphi))
+    return xr.Dataset(data, coords={"y": y})
+
+
+def csv_data(tmp_path: Path) -> Path:
+    csv = tmp_path / "d.csv"
+    data = synthetic(TRUTH, noise=(3e-4, 0.005), seed=1)
+    data.to_dataframe().reset_index().to_csv(csv, index=False)
+    return csv
