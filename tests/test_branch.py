@@ -11,6 +11,7 @@ from helpers.branch import CircleInG
 from helpers.cf import assert_cf_clean
 
 import granpde
+from granpde import SettingsError
 from granpde.analysis.branch import BranchError, FiniteVolumeSteady, branch
 from granpde.analysis.stability import spectrum, steady_point
 from granpde.relaxation import discretization as disc
@@ -272,3 +273,32 @@ def test_the_compaction_branch_at_80_degrees_marks_its_unphysical_points():
     bad = ds["physical"].values == 0
     assert bad.any() and (ds["phi"].values[bad].max(axis=1) > 1).all()
     assert (ds["phi"].values[~bad] <= 1).all()
+
+
+# --- moved from test_input_edges.py ---
+@pytest.mark.parametrize("bad", [True, "30", None, [30.0]])
+def test_branch_stop_must_be_a_number(bad):
+    # stop=True branched to 1.0 and stop="30" was accepted
+    with pytest.raises(
+        granpde.SettingsTypeError, match=r"^branch: stop=.* is not allowed"
+    ):
+        granpde.branch(None, "alpha_deg", bad)
+
+
+def test_branch_stop_must_lie_in_the_parameters_range():
+    # --name k --stop 1e300 gave 16 overflow warnings and exit 0
+    with pytest.raises(
+        SettingsError,
+        match=r"stop=1e\+300 is not allowed: must be a real number in \[0, 1e\+15\] "
+        "for k",
+    ):
+        granpde.branch(None, "k", 1e300)
+    with pytest.raises(SettingsError, match=r"in \[0, 90\] for alpha_deg"):
+        granpde.branch(None, "alpha_deg", 91.0)
+
+
+def test_integral_floats_are_integers_for_branch_too():
+    ds = granpde.branch(
+        None, "alpha_deg", 21.0, stability_n=16.0, points=11.0, max_points=20.0
+    )
+    assert ds.sizes["y"] == 11 and np.isfinite(ds["growth_rate"]).all()

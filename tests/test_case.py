@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
+from conftest import write_scene
 
+import granpde
 from granpde import (
     Params,
     PhysicalRangeWarning,
@@ -12,6 +16,7 @@ from granpde import (
     SteadySettings,
     run_case,
 )
+from granpde.cli import main
 from granpde.core.errors import OUTCOMES, RelaxationError
 from granpde.io.rows import NUMBERS
 from granpde.steady.solve import STATUS_NODE_LIMIT, SteadyStateError
@@ -98,3 +103,31 @@ def test_stress_batch_classifies_every_case():
     rows = run_batch([dict(zip(LEVELS, base, strict=True))], STEADY, RELAX)
     assert rows[0]["steady_status"] == rows[0]["relax_status"] == "converged"
     assert rows[0]["diff_max_phi"] < 1e-4
+
+
+# --- moved from test_faults.py ---
+@pytest.mark.parametrize("change", [{"G": 20.0}, {"Br": -0.1}])
+def test_phi_above_one_flagged_everywhere(tmp_path, capsys, change):
+    p = Params(**change)
+    with pytest.warns(PhysicalRangeWarning):
+        st = granpde.solve_steady(p)
+    assert st.attrs["status"] == "phi leaves [0, 1]"
+    assert float(st["phi"].max()) > 1
+    with pytest.warns(PhysicalRangeWarning):
+        rx = granpde.relax(p, n=64, keep_trajectory=False, progress=False)
+    assert rx.attrs["status"] == "phi leaves [0, 1]"
+    # run_case's row: through the scene's summary below (run_case itself:
+    # test_case.py::test_phi_outside_unit_interval_is_flagged_for_both_solvers)
+    name, value = next(iter(change.items()))
+    scene = write_scene(
+        tmp_path / "hi.toml",
+        f'name = "hi"\nsolvers = ["steady", "relax"]\n[params]\n{name} = {value}\n'
+        "[relax]\nn = 64\n",
+    )
+    main(["run", str(scene), "--out", str(tmp_path / "out"), "--quiet"])
+    # the CLI prints each warning as one line, like its errors
+    assert "warning: solve_steady: converged, but phi leaves [0, 1]" in (
+        capsys.readouterr().err
+    )
+    row = json.loads((tmp_path / "out" / "summary.json").read_text())["cases"][0]
+    assert row["steady_status"] == row["relax_status"] == "phi leaves [0, 1]"

@@ -1,17 +1,37 @@
 """The granpde command line, run in-process through main().
 
 ``python -m granpde`` as a process (its exit statuses, one-line errors,
-signals and pipes) is tested in test_faults.py, test_input_edges.py,
-test_interrupts.py and test_disk.py.
+signals and pipes) is tested here too (the tests moved from test_faults.py,
+test_input_edges.py and test_disk.py), in test_files.py (full disks) and in
+test_interrupts.py.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
+import numpy as np
 import pytest
 import xarray as xr
-from conftest import error_lines
+from conftest import (
+    GUARD,
+    cli_env,
+    dead_pid,
+    error_lines,
+    held_lock,
+    interrupt,
+    one_line,
+    run_cli,
+    start_cli,
+    wait_for,
+    write_scene,
+)
+from helpers.fit_data import csv_data
+from helpers.scenes import GRID_SCENE
 
 import granpde
 from granpde import Params
@@ -336,3 +356,406 @@ def test_resource_warnings_are_not_shown(tmp_path, capsys, monkeypatch):
     assert cli.main(["steady"]) == 0
     err = capsys.readouterr().err
     assert "unclosed" not in err and "a user's warning" in err
+
+
+# --- moved from test_input_edges.py ---
+def test_pypde_method_refused_by_cli_exit_2(capsys):
+    assert main(["relax", "--n", "16", "--method", "py-pde:milstein"]) == 2
+    one_line(capsys.readouterr().err, "method='py-pde:milstein'", "euler")
+
+
+@pytest.mark.slow
+def test_pypde_implicit_step_failure_exits_1():
+    code, _, err = run_cli("relax", "--n", "16", "--method", "py-pde:crank-nicolson")
+    assert code == 1
+    one_line(err, "numerical failure", "implicit step")
+
+
+# -- 15. command-line numbers ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "name", "value"),
+    [
+        (["steady", "--Br", "-1.2e1"], "Br", -12.0),
+        (["relax", "--dt", "-1e-3"], "dt", -1e-3),
+        (["fit", "data.csv", "--free", "Br", "--Br", "-5E+0"], "Br", -5.0),
+        (["sensitivity", "--M2", "-.5"], "M2", -0.5),
+        (["relax", "--n", "1e3"], "n", 1000),
+        (["relax", "--max_steps", "2.0e4"], "max_steps", 20000),
+        (["steady", "--max_nodes", "1e5"], "max_nodes", 100000),
+        (["sensitivity", "--n", "1e2"], "n", 100),
+        (
+            ["sweep", "s.toml", "--workers", "2.0", "--max_cases", "1e4"],
+            "max_cases",
+            10000,
+        ),
+        (["stress", "--workers", "1e0"], "workers", 1),
+    ],
+)
+def test_cli_numbers_negative_exponents_and_integral_floats(argv, name, value):
+    got = getattr(make_parser().parse_args(argv), name)
+    assert got == value and type(got) is type(value)
+
+
+def test_cli_negative_value_reaches_the_check(capsys):
+    # --dt -1e-3 used to be "expected one argument"; now the settings refuse it
+    assert main(["relax", "--dt", "-1e-3", "--n", "16"]) == 2
+    one_line(capsys.readouterr().err, "dt=-0.001", "positive")
+    assert main(["steady", "--Br", "-inf"]) == 2
+    one_line(capsys.readouterr().err, "Br=-inf", "finite")
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["relax", "--n", "1.5"], ["--n", "'1.5' is not an integer"]),
+        (["steady", "--max_nodes", "1e400"], ["--max_nodes", "not an integer"]),
+        (["sweep", "s.toml", "--workers", "x"], ["--workers"]),
+        (["steady", "--Br"], ["--Br", "expected one argument"]),
+        (["steady", "--bogus"], ["granpde steady: error:", "--bogus"]),
+        (["bogus"], ["invalid choice"]),
+        ([], ["required"]),
+    ],
+)
+def test_argparse_errors_are_one_line_exit_2(capsys, argv, words):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    captured = capsys.readouterr()
+    assert "usage:" not in captured.err
+    one_line(captured.err, "granpde", "error:", *words)
+
+
+def test_argparse_error_one_line_from_the_command():
+    # a process: the program name comes from the interpreter's argv[0]
+    # (``python -m granpde``), and argparse exits the interpreter itself
+    code, out, err = run_cli("relax", "--n", "1.5", fresh=True)
+    assert code == 2 and not out
+    one_line(err, "granpde relax: error: argument --n", "--help")
+
+
+# --- moved from test_faults.py ---
+# -- 1. Ctrl-C is an interruption, not a numerical failure -----------------------------
+def test_ctrl_c_relax_cli_exits_130_file_marked_interrupted(tmp_path):
+    out = tmp_path / "int.nc"
+    # a process: a real SIGINT while the compiled relaxation runs
+    proc = start_cli(
+        "relax", "--n", "16384", "--G", "10", "--rtol", "1e-6",
+        "--flush_interval", "0", "--quiet", "--out", str(out),
+    )  # fmt: skip
+    wait_for(proc, out.exists, "the first flush")
+    code, _, err = interrupt(proc)
+    assert code == 130
+    one_line(err, "interrupted")
+    assert "t_max" not in err
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == "interrupted"
+        assert int(ds.attrs["converged"]) == 0
+        assert "t_max" not in str(ds.attrs.get("failure", ""))
+        assert ds.sizes["t"] >= 1
+
+
+SLOW_SCENE = """
+name = "slow"
+solvers = ["relax"]
+[sweep]
+G = [2.0, 2.5, 3.0]
+[relax]
+n = 8192
+"""
+
+
+#: ``granpde ARGS`` whose relaxations announce that they are stepping: a
+#: tracker (the test's hook) creates the file named by the first argument at
+#: its first call, so a signal sent after that comes while a relaxation runs
+ANNOUNCING_CLI = """
+import sys
+from pathlib import Path
+from pde.trackers.base import TrackerBase
+import granpde.cli, granpde.studies.runner
+
+sentinel = Path(sys.argv.pop(1))
+module = sys.modules["granpde.relaxation.relax"]
+real = module.relax
+
+class Announce(TrackerBase):
+    def handle(self, state, t):
+        sentinel.touch()
+
+def relax(*args, trackers=None, **kwargs):
+    return real(*args, trackers=[*(trackers or []), Announce(0.01)], **kwargs)
+
+# every module that bound the function (relax's own, case's, ...) gets the hook
+for loaded in list(sys.modules.values()):
+    if getattr(loaded, "__name__", "").startswith("granpde."):
+        for key, value in list(vars(loaded).items()):
+            if value is real:
+                setattr(loaded, key, relax)
+sys.exit(granpde.cli.main(sys.argv[1:]))
+"""
+
+
+def test_ctrl_c_run_exits_130_without_further_cases(tmp_path):
+    scene = write_scene(tmp_path / "slow.toml", SLOW_SCENE)
+    out, sentinel = tmp_path / "out", tmp_path / "stepping"
+    # a process: a real SIGINT between the cases of a scene
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ANNOUNCING_CLI, str(sentinel)]
+        + ["run", str(scene), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=cli_env(),
+    )
+    wait_for(proc, sentinel.exists, "the first case's relaxation")
+    code, stdout, err = interrupt(proc)
+    assert code == 130
+    one_line(err, "interrupted")
+    cached = list((out / "cache").glob("*.nc")) if (out / "cache").exists() else []
+    assert len(cached) < 3  # it stopped: no further cases
+    assert (
+        not (out / "summary.json").exists()
+        or "failed" not in (out / "summary.json").read_text()
+    )
+
+
+# -- 5. --compare does not sink a good run ---------------------------------------------
+def test_relax_compare_does_not_sink_good_run(tmp_path, capsys):
+    out = tmp_path / "cmp.nc"
+    args = ["relax", "--compare", "--Br=-1e4", "--S", "5000", "--quiet"]
+    code = main([*args, "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "peak U" in captured.out and "vs steady" in captured.out
+    assert main(["compare", str(out)]) == 0
+    assert "diff_max_rel_U" in capsys.readouterr().out
+
+
+# -- 6. frame and flush options checked before any work --------------------------------
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("frames_per_decade", "1e17"),
+        ("frames_per_decade", "0.001"),
+        ("flush_interval", "nan"),
+        ("flush_interval", "-1"),
+    ],
+)
+def test_bad_frame_and_flush_options_exit_2(tmp_path, capsys, option, value):
+    out = tmp_path / "never.nc"
+    assert main(["relax", f"--{option}", value, "--out", str(out)]) == 2
+    line = one_line(capsys.readouterr().err, option)
+    assert "must be" in line
+    assert not out.exists()
+
+
+# -- 8. OS and input errors: exit 2 (or 3) with one line, no traceback -----------------
+def _foreign_nc(tmp_path: Path) -> Path:
+    path = tmp_path / "foreign.nc"
+    xr.Dataset({"x": ("i", np.random.default_rng(0).random(5))}).to_netcdf(path)
+    return path
+
+
+def _no_phi_nc(tmp_path: Path) -> Path:
+    ds = granpde.relax(n=16, keep_trajectory=False, progress=False)
+    path = tmp_path / "nophi.nc"
+    ds.drop_vars("phi").to_netcdf(path)
+    return path
+
+
+def _long_name_scene(tmp_path: Path) -> Path:
+    return write_scene(tmp_path / "long.toml", f'name = "{"a" * 300}"\n')
+
+
+def _huge_params_scene(tmp_path: Path) -> Path:
+    return write_scene(tmp_path / "huge.toml", f"[params]\nS = {2**2000}\n")
+
+
+def _huge_sweep_scene(tmp_path: Path) -> Path:
+    return write_scene(tmp_path / "huges.toml", f"[sweep]\nS = [1, {2**2000}]\n")
+
+
+def _grid_scene(tmp_path: Path) -> Path:
+    return write_scene(tmp_path / "g.toml", GRID_SCENE)
+
+
+def _a_file(tmp_path: Path) -> Path:
+    path = tmp_path / "file"
+    path.write_text("not a folder")
+    return path
+
+
+#: not writable, even for root: /proc refuses new files with ENOENT, /sys
+#: with a PermissionError (EACCES for files, EPERM for folders)
+UNWRITABLE = ("/proc", "/sys")
+#: arguments (placeholders in capitals: files made in tmp_path, see MAKERS)
+#: and a word the one line on stderr must contain
+OS_AND_INPUT_ERRORS: dict[str, tuple[list[str], str]] = {}
+for _root in UNWRITABLE:
+    OS_AND_INPUT_ERRORS.update(
+        {
+            f"steady{_root}": (["steady", "--out", f"{_root}/x.nc"], f"{_root}/x.nc"),
+            f"relax{_root}": (["relax", "--out", f"{_root}/x.nc"], f"{_root}/x.nc"),
+        }
+    )
+OS_AND_INPUT_ERRORS.update(
+    {
+        # a folder: mkdir in /sys is a PermissionError, even for root
+        "sweep/sys": (
+            ["sweep", "GRID", "--scheduler", "synchronous", "--out", "/sys/x"],
+            "/sys/x",
+        ),
+        "stress/sys": (["stress", "--quick", "--out", "/sys/x"], "/sys/x"),
+        "bench/sys": (["bench", "--quick", "--out", "/sys/x"], "/sys/x"),
+        "sweep-out-file": (
+            ["sweep", "GRID", "--scheduler", "synchronous", "--out", "FILE"],
+            "file",
+        ),
+        "long-scene-name": (["run", "LONG"], "name"),
+        "compare-foreign": (["compare", "FOREIGN"], "foreign.nc"),
+        "compare-no-phi": (["compare", "NOPHI"], "phi"),
+        "huge-int-params": (["run", "HUGE_PARAMS"], "params"),
+        "huge-int-sweep": (["run", "HUGE_SWEEP"], "sweep.S"),
+        "n-1e8": (["relax", "--n", "100000000"], "n="),
+    }
+)
+MAKERS = {
+    "GRID": _grid_scene,
+    "FILE": _a_file,
+    "LONG": _long_name_scene,
+    "FOREIGN": _foreign_nc,
+    "NOPHI": _no_phi_nc,
+    "HUGE_PARAMS": _huge_params_scene,
+    "HUGE_SWEEP": _huge_sweep_scene,
+}
+
+
+@pytest.mark.parametrize("case", list(OS_AND_INPUT_ERRORS))
+def test_os_and_input_errors_exit_2_one_line(tmp_path, capsys, monkeypatch, case):
+    template, word = OS_AND_INPUT_ERRORS[case]
+    args = [str(MAKERS[a](tmp_path)) if a in MAKERS else a for a in template]
+    capsys.readouterr()
+    monkeypatch.chdir(tmp_path)  # default output folders stay in tmp_path
+    assert main(args) == 2
+    one_line(capsys.readouterr().err, word)
+
+
+@pytest.mark.slow
+def test_unreachable_scheduler_exits_3_leaves_no_folder(tmp_path):
+    scene = _grid_scene(tmp_path)
+    out = tmp_path / "out"
+    # a process: the exit status of a command that cannot reach its scheduler
+    code, _, err = run_cli(
+        "sweep", str(scene), "--scheduler", "tcp://127.0.0.1:1", "--out", str(out)
+    )
+    assert code == 3
+    one_line(err, "tcp://127.0.0.1:1")
+    assert not out.exists()
+
+
+def test_broken_pipe_has_no_traceback():
+    """``granpde steady | head -1``: the reader is gone when the summary comes."""
+    # a process: a real closed pipe on its standard output
+    proc = start_cli("steady")
+    proc.stdout.close()  # before anything is written: every write hits EPIPE
+    try:
+        err = proc.stderr.read()
+        proc.wait(GUARD)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+    assert proc.returncode == 141  # 128 + SIGPIPE, as a shell pipeline reports
+
+
+def test_bogus_scheduler_leaves_no_out_folder(tmp_path, capsys):
+    scene = _grid_scene(tmp_path)
+    out = tmp_path / "out"
+    assert main(["sweep", str(scene), "--scheduler", "bogus", "--out", str(out)]) == 2
+    one_line(capsys.readouterr().err, "bogus")
+    assert not out.exists()
+
+
+# --- moved from test_disk.py ---
+# -- 7. fit and sensitivity outputs: checked first, locked, written as a set -----------
+def _never(*args, **kwargs):
+    pytest.fail("the computation ran although the outputs were refused")
+
+
+@pytest.mark.parametrize("command", ["fit", "sensitivity"])
+def test_busy_output_folder_refused_before_work(tmp_path, capsys, monkeypatch, command):
+    """Another run writing into the folder (its lock is held by a live
+    process): refused with exit 2, with or without --overwrite, before any
+    work; the lock file of a dead process locks nothing."""
+    csv = csv_data(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never)
+    monkeypatch.setattr(
+        sys.modules["granpde.analysis.sensitivity"], "sensitivity", _never
+    )
+    args = {
+        "fit": ["fit", str(csv), "--free", "B31", "--n", "64"],
+        "sensitivity": ["sensitivity", "--n", "64"],
+    }[command] + ["--out", str(out)]
+    with held_lock(out, "fit") as holder:
+        for extra in ([], ["--overwrite"]):
+            assert main([*args, *extra]) == 2
+            one_line(capsys.readouterr().err, "busy", f"fit process {holder}")
+        assert sorted(p.name for p in out.iterdir()) == [".lock"]
+    monkeypatch.undo()
+    (out / ".lock").write_text(str(dead_pid()))
+    assert main(args) == 0
+    assert not (out / ".lock").exists()
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.slow
+def test_two_fits_into_one_folder_do_not_mix(tmp_path):
+    """Two fits a second apart into the same folder: the second is refused
+    while the first runs, and the set on disk is the first one's."""
+    import time
+
+    from conftest import start_cli
+
+    csv = csv_data(tmp_path)
+    out = tmp_path / "fit"
+    args = ["fit", str(csv), "--free", "B31,Br", "--n", "128", "--out", str(out)]
+    # a process: a second live writer holding the folder's lock
+    first = start_cli(*args, "--starts", "3")
+    deadline = time.monotonic() + 60
+    while not (out / ".lock").exists():
+        assert first.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    code, _, err = run_cli(*args, "--overwrite")
+    assert code == 2, err
+    one_line(err, "busy", str(first.pid))
+    _, err1 = first.communicate(timeout=120)
+    assert first.returncode == 0, err1
+    d = json.loads((out / "fit.json").read_text())
+    with xr.open_dataset(out / "fit.nc") as ds:
+        assert ds.attrs["B31"] == pytest.approx(d["estimates"]["B31"], rel=1e-12)
+    assert sorted(p.name for p in out.iterdir()) == ["fit.json", "fit.nc", "fit.png"]
+
+
+def test_unwritable_out_refused_before_work(tmp_path, capsys, monkeypatch):
+    csv = csv_data(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never)
+    bad = tmp_path / "afile" / "fit"  # under a file: cannot be created
+    assert main(["fit", str(csv), "--free", "B31", "--out", str(bad)]) == 2
+    one_line(capsys.readouterr().err, str(bad))
+
+
+def test_existing_output_refused_before_work(tmp_path, capsys, monkeypatch):
+    """One output of the set exists (``fit.nc`` only): refused before work,
+    and nothing else is written."""
+    csv = csv_data(tmp_path)
+    out = tmp_path / "fit"
+    out.mkdir()
+    (out / "fit.nc").write_bytes(b"old")
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never)
+    assert main(["fit", str(csv), "--free", "B31", "--out", str(out)]) == 2
+    one_line(capsys.readouterr().err, "fit.nc", "exists")
+    assert sorted(p.name for p in out.iterdir()) == ["fit.nc"]

@@ -303,3 +303,13 @@ def test_a_folder_is_not_a_data_file(tmp_path, capsys):
         main(["fit", str(tmp_path), "--free", "B31", "--out", str(tmp_path / "o")]) == 2
     )
     assert "is a folder, not a file" in capsys.readouterr().err
+
+
+# --- moved from test_input_edges.py ---
+@pytest.mark.parametrize("bad", [None, 3, {"B31": 1}])
+def test_fit_free_must_be_names(bad):
+    with pytest.raises(
+        granpde.SettingsTypeError,
+        match=r"^free=.* is not allowed: must be parameter names",
+    ):
+        granpde.fit(xr.Dataset(), bad)

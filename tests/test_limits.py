@@ -11,6 +11,7 @@ import pytest
 from conftest import one_line
 
 import granpde
+from granpde import RelaxSettings
 from granpde.cli import main
 from granpde.core import checks as limits
 from granpde.core.checks import SettingsError, SettingsTypeError
@@ -179,3 +180,30 @@ def test_the_largest_sizes_are_refused_at_once_with_exit_2(
     assert time.perf_counter() - start < 1.0  # before the solver's imports
     one_line(capsys.readouterr().err, *words)
     assert not (tmp_path / "out").exists()
+
+
+# --- moved from test_input_edges.py ---
+#: the same wrong value given to every function that takes the quantity
+_SAME_BAD_N = [
+    ("RelaxSettings", lambda v: RelaxSettings(n=v), "n"),
+    ("sensitivity", lambda v: granpde.sensitivity(n=v), "n"),
+    ("stability", lambda v: granpde.stability(n=v), "n"),
+    ("branch", lambda v: granpde.branch(None, "G", 3.0, stability_n=v), "stability_n"),
+    ("branch", lambda v: granpde.branch(None, "G", 3.0, points=v), "points"),
+    ("branch", lambda v: granpde.branch(None, "G", 3.0, max_points=v), "max_points"),
+    ("stability", lambda v: granpde.stability(modes=v), "modes"),
+]
+
+
+@pytest.mark.parametrize(("owner", "call", "name"), _SAME_BAD_N)
+@pytest.mark.parametrize("bad", [None, True, "30", 2.5])
+def test_one_wrong_value_is_one_error_everywhere(owner, call, name, bad):
+    if bad is None and name in ("n", "stability_n") and owner != "RelaxSettings":
+        pytest.skip("None means the default n here (no growth rates: stability_n)")
+    # stability(modes=True) gave 1 mode; branch(stability_n=128.0) raised a
+    # raw TypeError after the whole branch; fit(free=None) a raw TypeError
+    with pytest.raises(granpde.SettingsTypeError) as info:
+        call(bad)
+    text = str(info.value)
+    assert f"{name}={bad!r} is not allowed: must be an integer" in text
+    assert text.startswith(f"{owner}: {name}={bad!r} is not allowed: ")

@@ -8,8 +8,10 @@ import re
 import warnings
 
 import pytest
+from conftest import one_line
 
 from granpde import ParameterWarning, Params
+from granpde.cli import main
 
 BASE_CASE = {
     "B31": 1.0,
@@ -225,3 +227,13 @@ def test_a_bad_value_is_a_settings_error_like_a_bad_setting():
         Params(Br=1.0)
     with pytest.raises(SettingsError, match=r"^Params: G=inf is not allowed"):
         Params(G=math.inf)
+
+
+# --- moved from test_faults.py ---
+# -- 11. an infinite 2 M1 + M2 names M1 ------------------------------------------------
+def test_infinite_c_normal_names_m1(capsys):
+    with pytest.raises(ValueError, match=r"M1=1e\+308.*2 M1 \+ M2 = inf"):
+        Params(M1=1e308)
+    assert main(["steady", "--M1", "1e308"]) == 2
+    line = one_line(capsys.readouterr().err, "M1")
+    assert "M2=-inf" not in line and "M2 = -inf" not in line

@@ -12,10 +12,11 @@ import warnings
 import numpy as np
 import pytest
 import xarray as xr
+from pde.trackers.base import TrackerBase
 from scipy import linalg
 
 import granpde
-from granpde import Params, RelaxationError, compare, relax
+from granpde import Params, RelaxationError, RelaxSettings, compare, relax
 from granpde.io.netcdf import FILE_ATTRS
 from granpde.relaxation import banded, discretization
 from granpde.relaxation.grid import make_grid, make_state, state_to_z
@@ -444,3 +445,78 @@ def test_final_state_is_the_last_frame_of_relax():
     with pytest.raises(RelaxationError, match="residual stall") as info:
         final_state(p, stall)
     assert info.value.partial is not None and info.value.partial.attrs["converged"] == 0
+
+
+# --- moved from test_input_edges.py ---
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+def test_pypde_implicit_step_failure_is_a_relaxation_error():
+    # py-pde's ConvergenceError (implicit, crank-nicolson) used to exit 70;
+    # the numpy backend spares the test numba's compilation (10 s)
+    with pytest.raises(granpde.RelaxationError, match="implicit step") as info:
+        granpde.relax(
+            n=16,
+            method="py-pde:implicit",
+            keep_trajectory=False,
+            solver_options={"backend": "numpy"},
+        )
+    assert info.value.reason == "residual stall"
+    assert info.value.partial.attrs["status"] == "residual stall"
+    # and what to change: dt, the iterations or another method
+    text = str(info.value)
+    for hint in ("smaller dt", "dt (here 0.001)", "maxiter", "'ros2' or 'ptc'"):
+        assert hint in text, hint
+
+
+# --- moved from test_faults.py ---
+class _CtrlCAfter(TrackerBase):
+    """Raises KeyboardInterrupt (as Ctrl-C does) at its ``frames``-th call."""
+
+    def __init__(self, frames: int):
+        super().__init__(interrupts=0.001)
+        self.frames, self.calls = frames, 0
+
+    def handle(self, state, t: float) -> None:
+        self.calls += 1
+        if self.calls >= self.frames:
+            raise KeyboardInterrupt
+
+
+def test_ctrl_c_in_python_raises_relaxation_interrupted_with_partial(tmp_path):
+    out = tmp_path / "int.nc"
+    with pytest.raises(granpde.RelaxationInterrupted) as info:
+        granpde.relax(
+            n=64, out=out, progress=False, flush_interval=0, trackers=[_CtrlCAfter(3)]
+        )
+    err = info.value
+    assert isinstance(err, KeyboardInterrupt)
+    assert 0 < err.t < RelaxSettings().t_max
+    assert err.partial.attrs["status"] == "interrupted"
+    assert err.partial.attrs["converged"] == 0
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == "interrupted"
+        assert ds.sizes["t"] == err.partial.sizes["t"]
+
+
+class _SigintAfter(_CtrlCAfter):
+    """Sends this process a real SIGINT at its ``frames``-th call."""
+
+    def handle(self, state, t: float) -> None:
+        self.calls += 1
+        if self.calls == self.frames:
+            os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_ctrl_c_signal_stops_relax_at_next_chunk(tmp_path):
+    """A real SIGINT (deferred to the stepper's next chunk boundary, where no
+    compiler callback can swallow it) stops the run like a KeyboardInterrupt."""
+    tracker, before = _SigintAfter(3), signal.getsignal(signal.SIGINT)
+    with pytest.raises(granpde.RelaxationInterrupted) as info:
+        granpde.relax(n=64, progress=False, trackers=[tracker])
+    assert info.value.partial.attrs["status"] == "interrupted"
+    assert tracker.calls <= 4  # stopped at once, not at the steady state
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is restored
+
+
+def test_relax_empty_initial_clear_error():
+    with pytest.raises(ValueError, match="initial"):
+        granpde.relax(n=16, initial=(np.array([]), np.array([])), progress=False)

@@ -4,17 +4,26 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import one_line, write_scene
+from conftest import SYNC, one_line, write_scene
 
 from granpde import Params, solve_steady
 from granpde.cli import main
 from granpde.studies.case import SEDIMENT_MARGIN
+from granpde.studies.executor import MAX_BATCH, Executor
 from granpde.studies.runner import case_key, run_scene
-from granpde.studies.scene import SCENES_DIR, SceneError, load_scene, parse_scene
+from granpde.studies.scene import (
+    MAX_CASES,
+    MAX_POINTS,
+    SCENES_DIR,
+    SceneError,
+    load_scene,
+    parse_scene,
+)
 
 RUNS = SCENES_DIR
 
@@ -389,3 +398,180 @@ def test_run_into_a_busy_folder_is_refused_before_work(tmp_path, capsys, monkeyp
         assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 2
         one_line(capsys.readouterr().err, "busy", f"run process {holder}")
     assert sorted(p.name for p in out.iterdir()) == []
+
+
+# --- moved from test_input_edges.py ---
+def test_bad_solver_options_in_a_scene_name_file_and_key(tmp_path):
+    path = write_scene(
+        tmp_path / "opts.toml",
+        'solvers = ["relax"]\n[relax]\nmethod = "ptc"\nsolver_options = "abc"\n',
+    )
+    with pytest.raises(SceneError, match=r"opts\.toml: relax\.solver_options"):
+        load_scene(path)
+
+
+def test_scene_with_unknown_solver_option_refused_at_load(tmp_path, capsys):
+    path = write_scene(
+        tmp_path / "ptc.toml",
+        'solvers = ["relax"]\n[relax]\nmethod = "py-pde:euler"\n'
+        "solver_options = {foo = 1}\n",
+    )
+    with pytest.raises(SceneError, match=r"ptc\.toml: relax\.solver_options.*foo"):
+        load_scene(path)
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    one_line(capsys.readouterr().err, "ptc.toml", "foo")
+    assert not (tmp_path / "out").exists()
+
+
+# -- 17 and 11. scene files: BOM, nesting, points -------------------------------------
+
+
+def test_scene_with_utf8_bom_loads(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbfname = 'bom'\n[params]\nBr = -5\n")
+    scene = load_scene(path)
+    assert scene.name == "bom" and scene.base.Br == -5.0
+
+
+def test_deeply_nested_toml_exits_2_naming_the_file(tmp_path, capsys):
+    # used to exit 70 with a RecursionError from tomllib
+    path = write_scene(tmp_path / "deep.toml", "x = " + "[" * 2000 + "]" * 2000)
+    with pytest.raises(SceneError, match=r"deep\.toml: .*nested too deeply"):
+        load_scene(path)
+    assert main(["run", str(path), "--quiet"]) == 2
+    one_line(capsys.readouterr().err, "deep.toml", "nested")
+
+
+def test_scene_points_capped_before_any_allocation(tmp_path, capsys):
+    # points = 1e8 used to reach 8 GB before anything said no
+    path = write_scene(tmp_path / "pts.toml", "[steady]\npoints = 100000000\n")
+    with pytest.raises(SceneError) as info:
+        load_scene(path)
+    msg = str(info.value)
+    assert "steady.points" in msg and "100000000" in msg and str(MAX_POINTS) in msg
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    one_line(capsys.readouterr().err, "pts.toml", "100000000")
+    assert not (tmp_path / "out").exists()
+    ok = write_scene(tmp_path / "ok.toml", f"[steady]\npoints = {MAX_POINTS}\n")
+    assert load_scene(ok).points == MAX_POINTS
+
+
+# --- moved from test_faults.py ---
+# -- 7. no stale results beside new ones -----------------------------------------------
+def _scene_text(values, **relax) -> str:
+    table = "".join(f"{k} = {v}\n" for k, v in {"n": 32, **relax}.items())
+    return (
+        'name = "stale"\nsolvers = ["relax"]\n'
+        f"[sweep]\nN = {values}\n[relax]\n{table}"
+        "[outputs]\ntrajectories = true\nspacetime = true\nwatch_case = -1\n"
+    )
+
+
+def test_stale_results_removed(tmp_path):
+    out = tmp_path / "out"
+    scene = tmp_path / "stale.toml"
+    write_scene(scene, _scene_text([0.3, 0.35, 0.4, 0.45]))
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    assert (out / "trajectories" / "case-3.nc").exists()
+    assert (out / "stale-case-2-spacetime.png").exists()
+    write_scene(scene, _scene_text([0.3, 0.35]))
+    before = {p: p.read_bytes() for p in out.rglob("*.nc") if p.parent.name != "cache"}
+    # an earlier run's outputs are not replaced without --overwrite (issue 24)
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 2
+    assert {p: p.read_bytes() for p in before} == before
+    for force in (["--overwrite"],):
+        assert main(["run", str(scene), "--out", str(out), "--quiet", *force]) == 0
+        names = {p.name for p in (out / "trajectories").iterdir()}
+        assert names == {"case-0.nc", "case-1.nc"}
+        assert not (out / "stale-case-2-spacetime.png").exists()
+        assert (out / "stale-case-1-spacetime.png").exists()
+        listed = set(json.loads((out / "summary.json").read_text())["files"])
+        assert (
+            "trajectories/case-1.nc" in listed
+            and "trajectories/case-2.nc" not in listed
+        )
+    # every case fails: the previous relaxed.nc and figure go too
+    assert (out / "relaxed.nc").exists() and (out / "stale.png").exists()
+    write_scene(scene, _scene_text([0.3, 0.35], method='"ptc"', t_max=0.001))
+    assert main(["run", str(scene), "--out", str(out), "--quiet", "--overwrite"]) == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert {c["relax_status"] for c in summary["cases"]} == {"residual stall"}
+    assert not (out / "relaxed.nc").exists() and not (out / "stale.png").exists()
+    assert not any((out / "trajectories").glob("*.nc"))
+    assert all((out / name).exists() for name in summary["files"])
+
+
+# -- 9. summary.json is strict JSON ----------------------------------------------------
+def _no_constants(name: str):
+    msg = f"not JSON: {name}"
+    raise ValueError(msg)
+
+
+def test_summary_json_strict_no_nan(tmp_path):
+    scene = write_scene(
+        tmp_path / "flat.toml",
+        'name = "flat"\nsolvers = ["steady", "relax"]\n[params]\nalpha_deg = 0\n'
+        "[relax]\nn = 32\n",
+    )
+    main(["run", str(scene), "--out", str(tmp_path / "out"), "--quiet"])
+    text = (tmp_path / "out" / "summary.json").read_text()
+    summary = json.loads(text, parse_constant=_no_constants)
+    case = summary["cases"][0]
+    assert case["steady_status"] == "converged"
+    assert case["peak_U"] == 0.0
+
+
+# -- 10. size limits -------------------------------------------------------------------
+def _zipped_scene(tmp_path: Path, cases: int) -> Path:
+    values = ", ".join(str(0.3 + i * 1e-7) for i in range(cases))
+    return write_scene(
+        tmp_path / "zip.toml", f'name = "zip"\n[sweep]\nN = [{values}]\n'
+    )
+
+
+@pytest.mark.slow
+def test_size_limit_of_a_million_case_zipped_run(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(_zipped_scene(tmp_path, 10**6)), "--out", str(out)]) == 2
+    one_line(capsys.readouterr().err, "1000000 values", f"at most {MAX_CASES}")
+    assert not out.exists()
+
+
+def test_size_limits(tmp_path, capsys):
+    values = ", ".join(str(0.3 + i * 1e-4) for i in range(1000))
+    s_values = ", ".join(str(10.0 + i) for i in range(1000))
+    big = write_scene(
+        tmp_path / "big.toml",
+        f'name = "big"\n[grid]\nN = [{values}]\nS = [{s_values}]\n',
+    )
+    out = tmp_path / "out"
+    args = ["sweep", str(big), "--scheduler", "synchronous", "--out", str(out)]
+    assert main([*args, "--quiet"]) == 2
+    line = one_line(capsys.readouterr().err, "1000000 cases", "MiB", "max_cases")
+    assert "--max_cases" in line
+    assert not out.exists()
+    assert (
+        main(["run", str(_zipped_scene(tmp_path, MAX_CASES + 1)), "--out", str(out)])
+        == 2
+    )
+    one_line(capsys.readouterr().err, f"{MAX_CASES + 1} values", f"at most {MAX_CASES}")
+    assert not out.exists()
+    with pytest.raises(ValueError, match="max_cases"):
+        Executor("synchronous", max_cases=3).check_size(4, 1000)
+    Executor("synchronous", max_cases=4).check_size(4, 1000)  # raised on purpose
+    assert max(len(b) for b in SYNC.batches(list(range(10**4)), 1)) == MAX_BATCH == 64
+
+
+# -- 12. smaller defects ---------------------------------------------------------------
+def test_scene_name_with_nul_refused(tmp_path):
+    with pytest.raises(SceneError, match="name"):
+        load_scene(write_scene(tmp_path / "nul.toml", 'name = "a\\u0000b"\n'))
+
+
+def test_binary_toml_error_names_file(tmp_path, capsys):
+    path = tmp_path / "bin.toml"
+    path.write_bytes(bytes(range(256)))
+    with pytest.raises(SceneError, match="bin.toml"):
+        load_scene(path)
+    assert main(["run", str(path)]) == 2
+    one_line(capsys.readouterr().err, "bin.toml")

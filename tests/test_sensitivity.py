@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import math
+import warnings
+from pathlib import Path
+
 import numpy as np
 import pytest
 import xarray as xr
 from helpers.cf import assert_cf_clean
 
 import granpde
-from granpde import Params, RelaxSettings
+from granpde import Params, RelaxSettings, SettingsError
 from granpde.analysis.sensitivity import (
     bordered_residual,
     parameter_derivatives,
@@ -451,3 +455,84 @@ def test_collocation_failure_is_a_steady_state_error(monkeypatch):
     with pytest.raises(granpde.SteadyStateError, match="Newton did not converge") as e:
         granpde.sensitivity(Params(), "B31", method="collocation")
     assert e.value.status == 3 and e.value.nodes == 181
+
+
+# --- moved from test_input_edges.py ---
+# -- 16. sensitivity's n and mobility -------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "allowed"),
+    [
+        ("mobility", 0.0, "positive"),
+        ("mobility", -1.0, "positive"),
+        ("mobility", math.nan, "positive"),
+        ("n", 3, "[4, 1000000]"),
+        ("n", 32.5, "an integer"),
+        ("n", "64", "an integer"),
+    ],
+)
+def test_sensitivity_checks_n_and_mobility_like_relax_settings(field, value, allowed):
+    # mobility=0 used to raise SuperLU's RuntimeError, mobility=-1 was accepted
+    with pytest.raises(SettingsError) as info:
+        granpde.sensitivity(Params(), "B31", **{field: value})
+    assert info.value.name == field
+    assert f"sensitivity: {field}=" in str(info.value) and allowed in str(info.value)
+
+
+def test_sensitivity_takes_numpy_n():
+    ds = granpde.sensitivity(Params(), "B31", n=np.int64(16), mobility=np.float32(2))
+    assert ds.attrs["n"] == 16
+
+
+# -- 5. sensitivity where U is identically 0 ------------------------------------------
+
+
+def test_sensitivity_at_zero_angle_is_finite_and_says_why(monkeypatch, tmp_path):
+    import granpde.plotting.figures as plotting
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's divide-by-zero warnings
+        ds = granpde.sensitivity(Params(alpha_deg=0.0), n=64)
+    assert float(np.abs(ds["U"]).max()) == 0.0
+    for name in ds.data_vars:
+        assert np.all(np.isfinite(ds[name].values)), name
+    nU = ds["dU_dp_normalised"]
+    xr.testing.assert_allclose(nU, (ds["scale"] * ds["dU_dp"]).transpose(*nU.dims))
+    assert nU.attrs["max_abs_profile"] == 0.0 and "identically 0" in nU.attrs["comment"]
+    # only the angle makes it flow: its curve is the panel's content
+    peak = np.abs(nU).max("y_face")
+    assert float(peak.sel(param="alpha_deg")) > 0
+    assert float(peak.drop_sel(param="alpha_deg").max()) == 0.0
+    assert "comment" not in ds["dphi_dp_normalised"].attrs
+    assert ds["dphi_dp_normalised"].attrs["max_abs_profile"] > 0
+    # the figure says the velocity curves are not divided by max|U|
+    from matplotlib.figure import Figure
+
+    figures = []
+
+    def savefig(fig, path, *args, **kwargs) -> None:
+        figures.append(fig)
+        open(path, "wb").close()  # the figure's file, for the atomic write
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    plotting.plot_sensitivity(ds, tmp_path / "unused.png")
+    ax_U, ax_phi = figures[0].axes[:2]
+    assert "max" not in ax_U.get_ylabel() and "max" in ax_phi.get_ylabel()
+    assert any(np.ptp(line.get_ydata()) > 0 for line in ax_U.get_lines())
+
+
+def test_sensitivity_cli_zero_angle_no_warnings_no_nan(tmp_path, capsys):
+    # in-process: main() shows every warning on stderr, as the command does
+    code = main(
+        ["sensitivity", "--alpha_deg", "0", "--n", "64", "--out", str(tmp_path)]
+    )
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert "warning" not in err and "divide" not in err, err
+    table = out.split("max|norm. dphi|")[1].split("note:")[0]
+    assert "nan" not in table and "inf" not in table, out
+    assert "note:" in out and "identically 0" in out
+    with xr.open_dataset(Path(tmp_path) / "sensitivity.nc") as ds:
+        for name in ds.data_vars:
+            assert np.all(np.isfinite(ds[name].values)), name

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 import granpde
@@ -151,3 +152,91 @@ def test_none_still_means_the_default_where_the_default_depends_on_the_method():
     assert SteadySettings(method="bvp", tol=None).tol == SteadySettings.TOL["bvp"]
     assert RelaxSettings(method=None).resolved_method == "ros2"
     assert RelaxSettings(method="ptc", secant=None).secant == 0.5
+
+
+# --- moved from test_input_edges.py ---
+# -- 14. settings from numpy numbers -------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("cls", "field", "value", "expected"),
+    [
+        (RelaxSettings, "n", np.int64(128), 128),
+        (RelaxSettings, "n", np.float64(128.0), 128),
+        (RelaxSettings, "tol", np.float32(1e-8), float(np.float32(1e-8))),
+        (RelaxSettings, "max_frames", np.int32(50), 50),
+        (RelaxSettings, "keep_trajectory", np.bool_(False), False),
+        (SteadySettings, "max_nodes", np.int64(1000), 1000),
+        (SteadySettings, "continuation", np.bool_(True), True),
+        (SteadySettings, "tol", np.float64(1e-6), 1e-6),
+    ],
+)
+def test_settings_accept_numpy_numbers_as_params_does(cls, field, value, expected):
+    s = cls(**{field: value})
+    got = getattr(s, field)
+    assert got == expected
+    assert type(got) is type(expected)  # plain Python: JSON cache keys, attrs
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "allowed"),
+    [
+        ("n", np.float64(128.5), "an integer"),
+        ("n", np.bool_(True), "an integer"),
+        ("max_steps", 1e20, "1e9"),
+        ("max_steps", 10**10, "1e9"),
+        ("keep_trajectory", np.int64(1), "true or false"),
+    ],
+)
+def test_settings_integral_only_where_an_int_is_required(field, value, allowed):
+    with pytest.raises(SettingsError) as info:
+        RelaxSettings(**{field: value})
+    assert info.value.name == field and allowed in str(info.value)
+
+
+@pytest.mark.parametrize("options", ["abc", [1, 2], 5, [("a", 1, 2)], {1: 2}])
+def test_bad_solver_options_name_the_field(options):
+    # used to be "not enough values to unpack" or a bare TypeError
+    with pytest.raises(SettingsError) as info:
+        RelaxSettings(method="ptc", solver_options=options)
+    assert info.value.name == "solver_options"
+    assert "solver_options" in str(info.value) and "pairs" in str(info.value)
+
+
+def test_steady_settings_unknown_field_is_a_settings_error():
+    with pytest.raises(SettingsError, match="foo") as info:
+        SteadySettings(foo=1)
+    assert "tol, max_nodes, continuation" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["milstein", "_CompiledSolverBase", "AdaptiveSolverBase", "explicit_mpi", "ros2"],
+)
+def test_pypde_methods_that_cannot_run_refused_at_validation(name):
+    with pytest.raises(SettingsError) as info:
+        RelaxSettings(method=f"py-pde:{name}")
+    assert info.value.name == "method"
+    assert "runge-kutta" in str(info.value)  # the list of those that run
+    if name in ("milstein", "explicit_mpi"):
+        assert f"({name} is for " in str(info.value)  # and why not this one
+
+
+def test_solver_options_unknown_to_the_solver_refused_at_construction():
+    with pytest.raises(SettingsError, match="foo") as info:
+        RelaxSettings(method="py-pde:euler", solver_options={"foo": 1})
+    assert "adaptive" in str(info.value)  # names the options that exist
+    # the solver's own options pass
+    assert RelaxSettings(method="py-pde:euler", solver_options={"adaptive": True})
+    # granpde's solvers take settings fields only (the ptc knobs are fields)
+    with pytest.warns(granpde.IgnoredOptionWarning, match="solver_options"):
+        s = RelaxSettings(method="ptc", solver_options={"secant": 0.0})
+    assert s.solver_options is None
+    assert RelaxSettings(method="ptc", secant=0.0).secant == 0.0
+
+
+def test_documented_scipy_method_option_is_accepted():
+    # docs/scenes.md's example {method = "BDF"} for "py-pde:scipy" was refused
+    # as a clash with the settings field "method", which py-pde never receives
+    s = RelaxSettings(method="py-pde:scipy", solver_options={"method": "BDF"})
+    assert s.solver_kwargs == {"method": "BDF"}

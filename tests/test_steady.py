@@ -11,9 +11,11 @@ import math
 
 import numpy as np
 import pytest
+import xarray as xr
 from helpers.steady import BASE, LINEAR, case, exact_linear
 from scipy.integrate import cumulative_simpson, simpson
 
+import granpde
 from granpde import Params, PhysicalRangeWarning, SteadyStateError, solve_steady
 from granpde.core import model
 from granpde.steady.solve import make_first_order_system
@@ -584,3 +586,14 @@ def test_fig10_mean_fraction(steady):
     assert increasing([s.phi.values[0] for s in sols])  # more at the bottom
     assert increasing([layer(s, 0.6) for s in sols])
     assert increasing([umax(s) for s in sols])  # and faster
+
+
+# --- moved from test_faults.py ---
+@pytest.mark.parametrize("method", ["collocation", "bvp"])
+@pytest.mark.parametrize(
+    ("y", "match"), [([0.0, math.nan], "finite"), ([2.0], r"\[-1, 1\]"), ([], "empty")]
+)
+def test_solve_steady_bad_y_refused_before_solving(method, y, match):
+    # a solve would first refuse the initial guess, which is no steady result
+    with pytest.raises(ValueError, match=match):
+        granpde.solve_steady(method=method, y=y, initial=xr.Dataset())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import linecache
 import os
 import signal
@@ -13,11 +14,24 @@ import warnings
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import SYNC
+from conftest import (
+    SYNC,
+    dead_pid,
+    held_lock,
+    interrupt,
+    one_line,
+    run_cli,
+    start_cli,
+    wait_for,
+    write_scene,
+)
+from helpers.scenes import GRID_SCENE, SWEEP_SCENE
 
 import granpde
 from granpde import Params, RelaxSettings, SteadySettings
+from granpde.cli import main
 from granpde.studies.executor import Executor
+from granpde.studies.scene import SceneError, load_scene
 from granpde.studies.sweeps import SweepError, expand_grid, sweep
 
 distributed = pytest.importorskip("distributed")
@@ -379,3 +393,126 @@ def test_resume_refuses_a_folder_without_a_sweep(tmp_path):
     ):
         sweep(grid=grid, executor=SYNC, out_dir=tmp_path / "empty", resume=True)
     assert list((tmp_path / "empty").iterdir()) == []
+
+
+# --- moved from test_faults.py ---
+@pytest.mark.slow
+def test_ctrl_c_sweep_synchronous_resume_recomputes_interrupted(tmp_path):
+    scene = write_scene(tmp_path / "s.toml", SWEEP_SCENE)
+    out = tmp_path / "out"
+    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    # a process: a real SIGINT during a sweep
+    proc = start_cli(*args, "--quiet")
+    wait_for(proc, lambda: any((out / "batches").glob("batch-*.nc")), "the first batch")
+    code, _, err = interrupt(proc)
+    assert code == 130
+    one_line(err, "interrupted")
+    stored = 0
+    for path in (out / "batches").glob("batch-*.nc"):
+        with xr.open_dataset(path) as ds:
+            assert set(ds["relax_status"].values) == {"converged"}
+            stored += ds.sizes["case"]
+    assert 0 < stored < 8
+    code, _, err = run_cli(*args, "--resume", "--quiet")
+    assert code == 0, err
+    with xr.open_dataset(out / "sweep.nc") as ds:
+        assert ds.attrs["cases_computed"] == 8 - stored
+        assert set(np.ravel(ds["relax_status"].values)) == {"converged"}
+
+
+# -- 2. a sweep folder is locked -------------------------------------------------------
+
+
+def test_sweep_folder_lock_busy_and_stale(tmp_path, capsys):
+    scene = write_scene(tmp_path / "g.toml", GRID_SCENE)
+    out = tmp_path / "out"
+    out.mkdir()
+    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    with held_lock(out, "sweep") as holder:
+        assert main([*args, "--quiet"]) == 2
+        one_line(capsys.readouterr().err, "busy", f"sweep process {holder}")
+        assert not (out / "sweep.nc").exists()
+    # a killed holder's lock file (its pid, now dead) locks nothing
+    (out / ".lock").write_text(f"{holder}\nsweep\n")
+    assert main([*args, "--quiet"]) == 0
+    assert (out / "sweep.nc").exists()
+    assert not (out / ".lock").exists()
+
+
+# -- 3. resume checks the cases, not just their indices --------------------------------
+def test_resume_without_stamp_refuses_changed_grid(tmp_path, capsys):
+    out = tmp_path / "out"
+    sweep(grid={"N": [0.35, 0.4]}, executor=SYNC, out_dir=out, points=21)
+    (out / "sweep-settings.json").unlink()
+    with pytest.raises(SweepError, match="case"):
+        sweep(
+            grid={"N": [0.4, 0.45]}, executor=SYNC, out_dir=out, points=21, resume=True
+        )
+    scene = write_scene(
+        tmp_path / "g.toml", GRID_SCENE.replace("0.35, 0.4", "0.4, 0.45")
+    )
+    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    assert main([*args, "--resume", "--quiet"]) == 2
+    one_line(capsys.readouterr().err, "resume")
+
+
+# -- 4. sweep reads the whole [relax] table --------------------------------------------
+PTC_SCENE = """
+name = "ptc"
+solvers = ["relax"]
+[relax]
+method = "ptc"
+t_max = 0.001
+n = 64
+"""
+
+
+def test_sweep_honours_scene_relax_table(tmp_path):
+    run_text = PTC_SCENE + "[sweep]\nN = [0.35, 0.4]\n"
+    run_scene = write_scene(tmp_path / "ptc.toml", run_text)
+    assert main(["run", str(run_scene), "--out", str(tmp_path / "run"), "--quiet"]) == 1
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert {c["relax_status"] for c in summary["cases"]} == {"residual stall"}
+    grid_scene = write_scene(
+        tmp_path / "ptcg.toml", PTC_SCENE + "[grid]\nN = [0.35, 0.4]\n"
+    )
+    out = tmp_path / "sw"
+    args = ["sweep", str(grid_scene), "--scheduler", "synchronous", "--out", str(out)]
+    assert main([*args, "--quiet"]) == 0
+    with xr.open_dataset(out / "sweep.nc") as ds:
+        assert set(ds["relax_status"].values) == {"residual stall"}
+        assert json.loads(ds.attrs["relax_settings"])["method"] == "ptc"
+
+
+def test_duplicate_grid_values_refused(tmp_path):
+    with pytest.raises(SweepError, match="twice"):
+        expand_grid({"N": [0.3, 0.3]}, Params())
+    with pytest.raises(SceneError, match=r"grid\.N"):
+        load_scene(write_scene(tmp_path / "d.toml", "[grid]\nN = [0.3, 0.4, 0.3]\n"))
+
+
+# --- moved from test_disk.py ---
+# -- 8. a killed sweep's batch temporaries are removed on resume -----------------------
+def test_resume_removes_dead_batch_temporaries(tmp_path):
+    out = tmp_path / "sw"
+    grid = {"N": [0.35, 0.4]}
+    sweep(grid=grid, executor=SYNC, out_dir=out, points=21)
+    batches = out / "batches"
+    dead = batches / f".batch-0123456789ab.nc.{dead_pid()}.k3j_x9.tmp"
+    live = batches / f".batch-ba9876543210.nc.{os.getppid()}.q1w2e3.tmp"
+    dead.write_bytes(b"\0" * 110_000)  # a batch being written at the kill
+    live.write_bytes(b"busy")  # a live writer's file is not touched
+    sweep(grid=grid, executor=SYNC, out_dir=out, points=21, resume=True)
+    assert not dead.exists()
+    assert live.exists()
+
+
+def test_fresh_sweep_not_blocked_by_dead_temporary(tmp_path):
+    """A folder whose only content is a dead writer's temporary holds no sweep."""
+    out = tmp_path / "sw"
+    (out / "batches").mkdir(parents=True)
+    dead = out / "batches" / f".batch-0123456789ab.nc.{dead_pid()}.abc.tmp"
+    dead.write_bytes(b"half")
+    ds = sweep(grid={"N": [0.35]}, executor=SYNC, out_dir=out, points=21)
+    assert not dead.exists()
+    assert set(np.ravel(ds["steady_status"].values)) == {"converged"}
