@@ -8,7 +8,6 @@ import io
 import textwrap
 from pathlib import Path
 
-import netCDF4
 import numpy as np
 import pytest
 import xarray as xr
@@ -27,6 +26,9 @@ from granpde.io.netcdf import (
 from granpde.io.rows import row_attrs
 from granpde.studies.runner import run_scene
 from granpde.studies.scene import load_scene
+
+#: the netCDF-C library reads the files back (without it, this module skips)
+netCDF4 = pytest.importorskip("netCDF4")
 
 SCENE = """
 name = "cf"
