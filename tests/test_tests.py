@@ -1,4 +1,4 @@
-"""The test suite's own rules: a test module imports no other test module.
+"""The test suite's own rules: no module of ``tests/`` imports a test module.
 
 Helpers shared by several test modules live in ``tests/helpers/`` (and the
 fixtures in ``tests/conftest.py``): a test module that imports another runs
@@ -32,8 +32,8 @@ def imported_test_modules(tree: ast.Module) -> list[str]:
 
 def test_no_test_module_imports_another():
     found = {
-        path.name: imports
-        for path in sorted(TESTS.glob("test_*.py"))
+        str(path.relative_to(TESTS)): imports
+        for path in sorted(TESTS.rglob("*.py"))
         if (imports := imported_test_modules(ast.parse(path.read_text())))
     }
     assert found == {}, "move the shared helpers to tests/helpers/"
