@@ -11,9 +11,9 @@ import math
 import numpy as np
 import pytest
 import xarray as xr
+from helpers.cf import assert_cf_clean
 from helpers.fit import write_csv
 from helpers.fit_data import N_CELLS, TRUTH, Y, synthetic
-from test_netcdf_cf import assert_cf_clean
 
 import granpde
 from granpde import FitWarning, Params
@@ -337,3 +337,13 @@ def test_an_option_out_of_range_is_a_settings_error_naming_the_range(
         granpde.fit("never-read.csv", ["B31"], **{name: value})
     assert not isinstance(err.value, TypeError)
     assert str(err.value) == f"fit: {name}={value!r} is not allowed: must be {allowed}"
+
+
+# --- moved from test_input_edges.py ---
+@pytest.mark.parametrize("bad", [None, 3, {"B31": 1}])
+def test_fit_free_must_be_names(bad):
+    with pytest.raises(
+        granpde.SettingsTypeError,
+        match=r"^free=.* is not allowed: must be parameter names",
+    ):
+        granpde.fit(xr.Dataset(), bad)
