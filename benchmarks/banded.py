@@ -39,8 +39,8 @@ from scipy.sparse.linalg import splu  # noqa: E402
 
 import granpde  # noqa: E402
 from granpde.analysis.branch import branch  # noqa: E402
+from granpde.analysis.linear_stability import stability  # noqa: E402
 from granpde.analysis.sensitivity import sensitivity  # noqa: E402
-from granpde.analysis.stability import stability  # noqa: E402
 from granpde.relaxation import discretization as disc  # noqa: E402
 from granpde.relaxation import fv_steady as fv  # noqa: E402
 

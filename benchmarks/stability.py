@@ -45,8 +45,8 @@ from _common import (  # noqa: E402
 )
 
 import granpde  # noqa: E402
-from granpde.analysis.stability import decay_rate as stability_decay_rate
-from granpde.analysis.stability import (  # noqa: E402
+from granpde.analysis.linear_stability import decay_rate as stability_decay_rate
+from granpde.analysis.linear_stability import (  # noqa: E402
     jacobian_sparse,
     spectrum,
     stability,

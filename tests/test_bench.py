@@ -11,7 +11,7 @@ import xarray as xr
 from helpers.steady import LINEAR, exact_linear
 
 from granpde import Params, PhysicalRangeWarning, relax, solve_steady
-from granpde.analysis.compare import profile_error
+from granpde.analysis.comparison import profile_error
 from granpde.steady.solve import make_profile_dataset
 from granpde.studies.bench import (
     RelaxTimer,

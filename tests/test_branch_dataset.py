@@ -14,7 +14,7 @@ import granpde
 from granpde.analysis.branch import (
     branch,
 )
-from granpde.analysis.stability import spectrum, steady_point
+from granpde.analysis.linear_stability import spectrum, steady_point
 from granpde.plotting.figures import plot_branch
 from granpde.relaxation import discretization as disc
 

@@ -13,7 +13,7 @@ from granpde.analysis.branch import (
     FiniteVolumeSteady,
     branch,
 )
-from granpde.analysis.stability import spectrum, steady_point
+from granpde.analysis.linear_stability import spectrum, steady_point
 from granpde.relaxation import discretization as disc
 from granpde.relaxation import fv_steady as fv
 

@@ -534,7 +534,7 @@ from pde.trackers.base import TrackerBase
 import granpde.cli, granpde.studies.runner
 
 sentinel = Path(sys.argv.pop(1))
-module = sys.modules["granpde.relaxation.relax"]
+module = sys.modules["granpde.relaxation.run"]
 real = module.relax
 
 class Announce(TrackerBase):

@@ -93,7 +93,7 @@ def test_pending_names_are_still_outside():
         ("granpde.studies.executor", "ExecutorError"),
         ("granpde.studies.scene", "SceneError"),
         ("granpde.studies.sweeps", "SweepError"),
-        ("granpde.analysis.stability", "StabilityError"),
+        ("granpde.analysis.linear_stability", "StabilityError"),
         ("granpde.core.params", "ParameterWarning"),
         ("granpde.core.params", "PhysicalRangeWarning"),
         ("granpde.core.interrupt", "Terminated"),

@@ -131,7 +131,7 @@ def test_a_function_is_not_shadowed_by_its_module():
     does) leaves ``granpde.relax`` the function, with no guard on the package."""
     code = (
         "import granpde.studies.case, granpde.analysis.fit, granpde.analysis.branch\n"
-        "import granpde.relaxation.relax, types\n"
+        "import granpde.relaxation.run, types\n"
         "assert not any(isinstance(getattr(granpde, n), types.ModuleType)\n"
         f"    for n in {SHARED_NAMES!r})\n"
         "assert type(granpde).__setattr__ is types.ModuleType.__setattr__"

@@ -14,8 +14,8 @@ import pytest
 
 import granpde
 from granpde import Params, RelaxSettings
+from granpde.analysis.linear_stability import stability, steady_point
 from granpde.analysis.sensitivity import steady_sensitivities, steady_state
-from granpde.analysis.stability import stability, steady_point
 
 SMALL = RelaxSettings(n=16)
 
@@ -26,10 +26,10 @@ DEPRECATED = {
     ("sweeps.sweep", "out", "out_dir"),
     ("runner.run_scene", "outdir", "out_dir"),
     ("tracker.ProfilePlotTracker.__init__", "outdir", "out_dir"),
-    ("sensitivity.steady_sensitivities", "z0", "initial"),
-    ("sensitivity.steady_state", "z0", "initial"),
-    ("stability.stability", "z0", "initial"),
-    ("stability.steady_point", "z0", "initial"),
+    ("finite_volume.steady_sensitivities", "z0", "initial"),
+    ("finite_volume.steady_state", "z0", "initial"),
+    ("linear_stability.stability", "z0", "initial"),
+    ("linear_stability.steady_point", "z0", "initial"),
 }
 #: old names of the concepts: a warm start, an output folder
 OLD = {"z0", "outdir", "steady_initial", "relax_initial"}
@@ -38,7 +38,7 @@ OLD = {"z0", "outdir", "steady_initial", "relax_initial"}
 NOT_THE_CONCEPT = {"arclength.trace", "finite_volume.FiniteVolumeSteady.start",
                    "collocation.CollocationSteady.start"}  # fmt: skip
 #: the functions whose ``out`` is the one file they write
-OUT_IS_A_FILE = {"relax.relax"}
+OUT_IS_A_FILE = {"run.relax"}
 
 
 def _public_signatures():
@@ -68,10 +68,13 @@ SIGNATURES = dict(_public_signatures())
 
 
 def test_the_scan_sees_the_face():
-    assert {"relax.relax", "case.run_case", "sweeps.sweep", "stability.stability"} <= (
-        set(SIGNATURES)
-    )
-    assert "sensitivity.steady_state" in SIGNATURES
+    assert {
+        "run.relax",
+        "case.run_case",
+        "sweeps.sweep",
+        "linear_stability.stability",
+    } <= (set(SIGNATURES))
+    assert "finite_volume.steady_state" in SIGNATURES
 
 
 def test_old_names_are_only_deprecated_aliases():
@@ -92,7 +95,7 @@ def test_old_names_are_only_deprecated_aliases():
 
 def test_progress_defaults_to_none_everywhere():
     with_progress = {w: s for w, s in SIGNATURES.items() if "progress" in s.parameters}
-    assert {"relax.relax", "case.run_case", "runner.run_scene"} <= set(with_progress)
+    assert {"run.relax", "case.run_case", "runner.run_scene"} <= set(with_progress)
     for where, sig in with_progress.items():
         assert sig.parameters["progress"].default is None, where
 

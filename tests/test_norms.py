@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from granpde.analysis.compare import profile_error as compare_profile_error
+from granpde.analysis.comparison import profile_error as compare_profile_error
 from granpde.core.norms import combined_error, profile_error, relative
 
 

@@ -430,7 +430,7 @@ def test_final_state_is_the_last_frame_of_relax():
     # the same run without the Dataset: the state bitwise, and the same
     # failure (with its frames) where relax fails
     from granpde.relaxation.grid import interleave
-    from granpde.relaxation.relax import final_state
+    from granpde.relaxation.run import final_state
 
     s = granpde.RelaxSettings(n=32, method="ptc", keep_trajectory=False)
     ds = relax(FIG5, s, progress=False)

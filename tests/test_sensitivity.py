@@ -444,7 +444,7 @@ def test_collocation_failure_is_a_steady_state_error(monkeypatch):
 
     from granpde.steady.collocation import CollocationError
 
-    S = importlib.import_module("granpde.analysis.collocation_sensitivity")
+    S = importlib.import_module("granpde.analysis.sensitivity.collocation")
 
     def fail(*args, **kwargs):
         err = CollocationError("Newton did not converge", 3)

@@ -173,7 +173,7 @@ def test_every_field_has_a_cli_option(command, cls, capsys):
 def relax_settings(monkeypatch) -> list:
     """The settings ``granpde relax`` hands to :func:`granpde.relax`, recorded;
     the relaxation that runs is a cheap one (8 cells, ptc, final state only)."""
-    module = importlib.import_module("granpde.relaxation.relax")
+    module = importlib.import_module("granpde.relaxation.run")
     run, given = module.relax, []
 
     def record(params, settings, **kwargs):

@@ -5,14 +5,14 @@ import pytest
 import scipy.linalg as la
 
 import granpde
-from granpde.analysis.stability import (
+from granpde.analysis.linear_stability import (
     MASS_MODE,
     jacobian_sparse,
     spectrum,
     stability,
     steady_point,
 )
-from granpde.analysis.stability import decay_rate as stability_decay_rate
+from granpde.analysis.linear_stability import decay_rate as stability_decay_rate
 from granpde.relaxation import discretization as disc
 
 FIG5 = granpde.Params(alpha_deg=80, M2=94)
@@ -20,7 +20,8 @@ FIG5 = granpde.Params(alpha_deg=80, M2=94)
 
 def decay_rate(p: granpde.Params, n: int, ds_stab) -> float:
     """Late-time decay rate of a time-accurate ros2 relaxation (rtol 1e-8;
-    :func:`granpde.analysis.stability.decay_rate`), fitted on at least 10 frames."""
+    :func:`granpde.analysis.linear_stability.decay_rate`), fitted on at least 10
+    frames."""
     rate, frames = stability_decay_rate(p, ds_stab, n=n)
     assert frames >= 10
     return rate

@@ -62,7 +62,7 @@ def test_branch_cli_bad_input_exits_2(tmp_path, capsys):
 
 def test_stability_dataset_round_trip(tmp_path):
     from granpde import Params
-    from granpde.analysis.stability import stability
+    from granpde.analysis.linear_stability import stability
 
     ds = stability(Params(), n=16, modes=3)
     path = write_netcdf(ds, tmp_path / "s.nc")

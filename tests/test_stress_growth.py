@@ -5,7 +5,7 @@ import math
 import pytest
 
 from granpde import Params
-from granpde.analysis.stability import stability
+from granpde.analysis.linear_stability import stability
 from granpde.studies.stress import LEVELS, RELAX, STEADY, report, run_batch
 
 

@@ -19,7 +19,7 @@ import xarray as xr
 
 import granpde
 from granpde import Params, RelaxSettings, SteadySettings, run_case
-from granpde.analysis.compare import profile_error
+from granpde.analysis.comparison import profile_error
 from granpde.core import errors as granpde_errors
 from granpde.core.errors import OUTCOMES, RELAX_FAILURES, RelaxationError
 from granpde.io.rows import DIFFERENCES, NUMBERS, ROW, TEXTS, row_attrs

@@ -51,7 +51,7 @@ def _cmd_sensitivity(args) -> int:
 def _sensitivity(args, outputs) -> int:
     import numpy as np
 
-    from ..analysis.sensitivity import sensitivity
+    from ..analysis.sensitivity.finite_volume import sensitivity
     from ..io.netcdf import netcdf_bytes
     from ..plotting.figures import plot_sensitivity
 
@@ -195,7 +195,7 @@ def _cmd_stability(args) -> int:
     check_stability(settings.n, args.modes, True)
     import numpy as np
 
-    from ..analysis.stability import stability
+    from ..analysis.linear_stability import stability
     from ..io.netcdf import netcdf_bytes
     from ..plotting.figures import plot_stability
 

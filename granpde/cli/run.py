@@ -81,7 +81,7 @@ def _watch(scene, out, quiet: bool) -> None:
     from pde.trackers.interrupts import GeometricInterrupts
 
     from ..plotting.figures import ProfilePlotTracker, case_caption
-    from ..relaxation.relax import relax
+    from ..relaxation.run import relax
     from ..studies.runner import default_out_dir
 
     folder = (Path(out) if out else default_out_dir(scene)) / "watch"

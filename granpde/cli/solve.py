@@ -86,7 +86,7 @@ def _cmd_relax(args) -> int:
     settings = settings_of(args, RelaxSettings)
     # before the solver's imports: refused at once (relax checks it again)
     check_relax(settings.n, settings.max_frames if settings.keep_trajectory else 1)
-    from ..relaxation.relax import relax
+    from ..relaxation.run import relax
 
     _check_out(args.out, args.overwrite)
     initial = _initial(args.initial, "relax")
@@ -110,7 +110,7 @@ def _cmd_relax(args) -> int:
     if args.out:
         print(f"wrote {args.out}")
     if args.compare:
-        from ..analysis.compare import compare
+        from ..analysis.comparison import compare
 
         c = compare(ds)
         print(
@@ -177,7 +177,7 @@ def _open(path: str, what: str):
 
 
 def _cmd_compare(args) -> int:
-    from ..analysis.compare import compare
+    from ..analysis.comparison import compare
 
     relaxed = _open(args.relaxed, "relaxed")
     steady = _open(args.steady, "steady") if args.steady else None

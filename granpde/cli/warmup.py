@@ -224,7 +224,7 @@ def _exercise(part: str) -> None:
 
         solve_steady(Params())
     else:
-        from ..relaxation.relax import relax
+        from ..relaxation.run import relax
         from ..settings.specs import RelaxSettings
 
         # settings passed whole, as the command line passes them

@@ -1,6 +1,6 @@
 """The one error measure of two steady profiles: max(|U - U*| / max|U*|, |phi - phi*|).
 
-:func:`profile_error` is used by :func:`granpde.analysis.compare.profile_error`
+:func:`profile_error` is used by :func:`granpde.analysis.comparison.profile_error`
 (the relaxation against the steady solution, ``granpde bench``, the
 benchmarks) and by the collocation solver's error estimate
 (:func:`granpde.steady.collocation.adapt.element_differences`,

@@ -66,7 +66,7 @@ from .banded import (
     bordered_solve_transposed,
 )
 from .grid import cell_centres, cubic_spline, prolong  # noqa: F401  (their old home)
-from .relax import final_state
+from .run import final_state
 
 __all__ = [
     "CHORD_CONTRACTION",
@@ -521,7 +521,7 @@ def steady_state(
     cells: :func:`granpde.relaxation.grid.prolong`) if given and if that
     converges; otherwise (or then) a ptc relaxation with ``settings``
     (:func:`ptc_settings`) and Newton's method from its end
-    (:func:`granpde.relaxation.relax.final_state`: the relaxation's last state
+    (:func:`granpde.relaxation.run.final_state`: the relaxation's last state
     without its Dataset).
 
     Args:

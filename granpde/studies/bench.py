@@ -28,7 +28,7 @@ Outputs: ``workprecision.csv``, ``cost.csv``, one PNG per case
 (:func:`granpde.plotting.figures.plot_work_precision`) and ``summary.md``.
 
 The timing and error helpers (:func:`median_time`, :func:`error_against`, on
-top of :func:`granpde.analysis.compare.profile_error`) also serve the developer
+top of :func:`granpde.analysis.comparison.profile_error`) also serve the developer
 benchmarks in ``benchmarks/``, which compare against baselines outside granpde.
 """
 
@@ -45,14 +45,14 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from ..analysis.compare import compare, profile_error
+from ..analysis.comparison import compare, profile_error
 from ..core.deprecation import renamed_keyword
 from ..core.params import Params
 from ..io.files import OutputSet, csv_bytes
 from ..plotting.figures import plot_work_precision
 from ..relaxation.discretization import coefficients
 from ..relaxation.pde import rate_data
-from ..relaxation.relax import relax
+from ..relaxation.run import relax
 from ..settings.specs import RelaxSettings
 from ..steady import collocation as C
 from ..steady.solve import make_profile_dataset, resample_steady, solve_steady

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from ..analysis.compare import compare
+from ..analysis.comparison import compare
 from ..core.errors import (
     CONVERGED,
     ERROR,
@@ -38,7 +38,7 @@ from ..core.errors import (
 from ..core.params import Params
 from ..io.netcdf import last_frame
 from ..io.rows import DIFFERENCES, ROW
-from ..relaxation.relax import relax as run_relax
+from ..relaxation.run import relax as run_relax
 from ..settings.specs import RelaxSettings, SteadySettings
 from ..steady.solve import SteadyInterpolant, SteadyStateError, solve_steady
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.stability import stability
+from ..analysis.linear_stability import stability
 from ..core.deprecation import renamed_keyword
 from ..core.errors import CONVERGED, OUTCOMES, NumericalError
 from ..core.params import C_NORMAL, ParameterWarning, Params, PhysicalRangeWarning

@@ -7,8 +7,8 @@ goes round folds (turning points, where the steady state stops existing on
 one side) and goes on along the other side. At every point it records the
 profiles, the measures that sweeps record (peak U, its position, phi at the
 plates) and the leading growth rate of the relaxation there
-(:func:`granpde.analysis.stability.spectrum`), so the stable and unstable parts of a
-branch can be told apart.
+(:func:`granpde.analysis.linear_stability.spectrum`), so the stable and
+unstable parts of a branch can be told apart.
 
 The steady problem is an adapter with the interface of the collocation
 steady solver (``granpde.steady.collocation``: ``residual(z, params)``,

@@ -20,7 +20,7 @@ from ...relaxation import discretization as disc
 from ...relaxation import fv_steady as fv
 from ...relaxation.grid import cell_centres, faces, interleave
 from ...settings.specs import RelaxSettings
-from ..stability import spectrum
+from ..linear_stability import spectrum
 from .base import _name
 from .fast import _peak
 from .finite_volume import FiniteVolumeSteady, _grid_cells

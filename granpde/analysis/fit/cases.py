@@ -17,7 +17,7 @@ import xarray as xr
 
 from ...core.params import ParameterWarning, Params
 from ...relaxation.grid import cell_centres, faces
-from ..sensitivity import steady_sensitivities
+from ..sensitivity.finite_volume import steady_sensitivities
 from .data import load_profile_data
 from .problem import interpolation_matrix
 

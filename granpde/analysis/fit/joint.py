@@ -40,7 +40,7 @@ from scipy import optimize
 from ...core.checks import integer, real
 from ...core.errors import FitWarning, IdentifiabilityWarning, NumericalError
 from ...core.params import ParameterWarning, Params
-from ..sensitivity import relax_settings
+from ..sensitivity.finite_volume import relax_settings
 from .cases import (
     MATERIAL,
     JointCase,

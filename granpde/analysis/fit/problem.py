@@ -18,7 +18,7 @@ from ...core.errors import NumericalError
 from ...core.params import ParameterWarning, Params
 from ...relaxation.grid import cell_centres, faces
 from ...settings.specs import RelaxSettings
-from ..sensitivity import steady_sensitivities
+from ..sensitivity.finite_volume import steady_sensitivities
 from .data import VARIABLES
 
 __all__ = [

@@ -21,7 +21,7 @@ from ...core.checks import check_request, flag, integer, real
 from ...core.errors import NumericalError
 from ...core.params import Params
 from ...settings.specs import RelaxSettings
-from ..sensitivity import relax_settings
+from ..sensitivity.finite_volume import relax_settings
 from .data import load_profile_data, sigma_names
 from .diagnostics import (
     _chi2_notes,

@@ -7,7 +7,7 @@ and phi_c enter nonlinearly: their derivatives are taken by the complex step
 ``Im f(p + i h) / h`` (h = 1e-30) through the same :mod:`granpde.core.model`
 functions, exact to round-off (:func:`stress_derivative`). The finite-volume
 sensitivity (:mod:`granpde.analysis.sensitivity`) evaluates them at the cell
-centres, the collocation one (:mod:`granpde.analysis.collocation_sensitivity`)
+centres, the collocation one (:mod:`granpde.analysis.sensitivity.collocation`)
 at its nodes.
 """
 
@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core import model
-from ..core.params import Params
+from ...core import model
+from ...core.params import Params
 
 __all__ = [
     "COMPLEX_STEP",

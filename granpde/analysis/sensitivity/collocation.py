@@ -6,7 +6,7 @@ theorem: the exact sparse Jacobian of the collocation residual
 (:func:`collocation_jacobian`; its rows include R(-1) = 2 N, the
 mean-volume-fraction constraint), one sparse LU and one solve per parameter,
 dF/dp formed from the stress derivatives the finite-volume sensitivity uses
-(:func:`granpde.analysis.sensitivity_terms.stress_derivative`). The
+(:func:`granpde.analysis.sensitivity.terms.stress_derivative`). The
 derivatives are evaluated on the finite-volume output grid, each with an
 error estimate, the difference to the same computation at degree + 4
 (:func:`collocation_sensitivities`). The Dataset is made by
@@ -22,10 +22,10 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..core.params import Params
-from ..relaxation.grid import cell_centres, faces
-from ..settings.specs import SteadySettings
-from ..steady.collocation import (
+from ...core.params import Params
+from ...relaxation.grid import cell_centres, faces
+from ...settings.specs import SteadySettings
+from ...steady.collocation import (
     CollocationError,
     Mesh,
     Problem,
@@ -33,8 +33,8 @@ from ..steady.collocation import (
     newton,
     solve_z,
 )
-from ..steady.solve import SteadyStateError
-from .sensitivity_terms import SteadySensitivity, check_names, stress_derivative
+from ...steady.solve import SteadyStateError
+from .terms import SteadySensitivity, check_names, stress_derivative
 
 __all__ = [
     "CollocationSensitivity",

@@ -18,7 +18,7 @@ once.
 
 ``dF/dp`` is assembled from the derivatives of the cell stresses with respect to
 the coefficients of :func:`granpde.core.model.coefficients`
-(:func:`granpde.analysis.sensitivity_terms.stress_derivative`: tau is linear in
+(:func:`granpde.analysis.sensitivity.terms.stress_derivative`: tau is linear in
 B31 and B32, Tyy in Bp, Br and c = 2 M1 + M2; k, S and phi_c by the complex
 step, exact to round-off); the gravity components enter the balances linearly.
 
@@ -29,7 +29,7 @@ only through the constraint.
 
 ``method="collocation"`` differentiates the converged spectral-element
 collocation solution of :func:`granpde.solve_steady` instead
-(:mod:`granpde.analysis.collocation_sensitivity`: the same theorem with the
+(:mod:`granpde.analysis.sensitivity.collocation`: the same theorem with the
 exact sparse Jacobian of the collocation residual, an error estimate per
 derivative from degree + 4); this module makes the Dataset of either.
 """
@@ -43,18 +43,18 @@ from collections.abc import Sequence
 import numpy as np
 import xarray as xr
 
-from ..core.checks import check_request
-from ..core.deprecation import renamed_keyword
-from ..core.params import Params
-from ..io.netcdf import dimensionless, param_attrs
-from ..relaxation import fv_steady as fv
-from ..relaxation.discretization import coefficients
-from ..relaxation.fv_steady import bordered_jacobian  # noqa: F401  (its old home)
-from ..relaxation.fv_steady import residual as bordered_residual  # noqa: F401  (its old home)
-from ..relaxation.grid import cell_centres, faces
-from ..settings.specs import RelaxSettings, SteadySettings
-from ..steady.solve import SteadyStateError  # noqa: F401  (raised by the collocation method)
-from .collocation_sensitivity import (  # noqa: F401  (their old home: kept importable)
+from ...core.checks import check_request
+from ...core.deprecation import renamed_keyword
+from ...core.params import Params
+from ...io.netcdf import dimensionless, param_attrs
+from ...relaxation import fv_steady as fv
+from ...relaxation.discretization import coefficients
+from ...relaxation.fv_steady import bordered_jacobian  # noqa: F401  (its old home)
+from ...relaxation.fv_steady import residual as bordered_residual  # noqa: F401  (its old home)
+from ...relaxation.grid import cell_centres, faces
+from ...settings.specs import RelaxSettings, SteadySettings
+from ...steady.solve import SteadyStateError  # noqa: F401  (raised by the collocation method)
+from .collocation import (  # noqa: F401  (their old home: kept importable)
     CollocationSensitivity,
     collocation_derivatives,
     collocation_jacobian,
@@ -62,7 +62,7 @@ from .collocation_sensitivity import (  # noqa: F401  (their old home: kept impo
     collocation_sensitivities,
     profile_derivatives,
 )
-from .sensitivity_terms import (
+from .terms import (
     STRESS_COEFFICIENTS,
     SteadySensitivity,
     check_names,

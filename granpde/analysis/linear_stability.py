@@ -61,7 +61,7 @@ from ..relaxation import discretization as disc
 from ..relaxation import fv_steady as fv
 from ..relaxation.fv_steady import jacobian_sparse  # noqa: F401  (its old home: kept importable)
 from ..relaxation.grid import cell_centres, faces, prolong
-from ..relaxation.relax import relax
+from ..relaxation.run import relax
 from ..settings.specs import RelaxSettings
 
 __all__ = [
