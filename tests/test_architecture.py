@@ -239,6 +239,26 @@ def test_no_function_is_longer_than_the_limit():
     assert found == {}
 
 
+#: the most lines a module of granpde may have: a longer one is a subsystem
+#: that wants a package of parts (issue 26 found six of 840-1900 lines)
+MAX_MODULE_LINES = 600
+
+
+def test_no_module_is_longer_than_the_limit():
+    found = {
+        str(path.relative_to(ROOT)): n
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES
+    }
+    assert found == {}
+
+
+def test_every_subpackage_is_in_the_layer_table():
+    allowed = layers((ROOT / "docs" / "architecture.md").read_text())
+    folders = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
+    assert folders <= set(allowed), sorted(folders - set(allowed))
+
+
 def test_the_length_check_counts_code_only():
     body = "\n".join(f"    x{i} = {i}" for i in range(5))
     source = f'def f():\n    """Doc.\n\n    More.\n    """\n    # why\n\n{body}\n'
