@@ -575,3 +575,40 @@ def test_binary_toml_error_names_file(tmp_path, capsys):
         load_scene(path)
     assert main(["run", str(path)]) == 2
     one_line(capsys.readouterr().err, "bin.toml")
+
+
+# -- 13. the solvers' own times from Python -------------------------------------------
+@pytest.mark.slow
+def test_run_scene_times_are_the_solvers_own_on_a_cold_cache(tmp_path):
+    """``granpde.run_scene`` from Python, fresh numba cache: the kernels are
+    compiled before the first case's clock starts (one line on stderr says
+    so), so its recorded steady time is the solve's, as on the command line."""
+    import os
+    import subprocess
+    import sys
+
+    import granpde
+
+    scene = write_scene(
+        tmp_path / "two.toml",
+        'name = "two"\nsolvers = ["steady"]\n[sweep]\nN = [0.3, 0.4]\n',
+    )
+    code = (
+        "import json, granpde; from granpde.studies.scene import load_scene; "
+        f"r = granpde.run_scene(load_scene({str(scene)!r}), "
+        f"{str(tmp_path / 'out')!r}, echo=False); "
+        "print(json.dumps([row['steady_wall_time'] for row in r.summary]))"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env["PYTHONPATH"] = str(Path(granpde.__file__).parents[1])
+    proc = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr
+    times = json.loads(proc.stdout.splitlines()[-1])
+    notices = [x for x in proc.stderr.splitlines() if "compiling the solvers" in x]
+    assert len(notices) == 1, proc.stderr
+    # measured on 2 shared cores: first case 0.024 s, second 0.012 s (the
+    # whole run 37 s, compilation before the clocks); without the warm-up the
+    # first case took 26.96 s (compilation in its clock), the second 0.012 s
+    assert times[0] < 2.0, times

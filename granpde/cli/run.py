@@ -12,7 +12,6 @@ from ..core.params import C_NORMAL
 from ..studies.executor import MAX_CASES
 from .exits import EXIT_NUMERICAL, EXIT_OK
 from .options import add_io_options, integer
-from .warmup import compile_kernels
 
 __all__ = ["OUT_DIR_RULE", "add_scene_parsers", "add_sweep_parser"]
 
@@ -52,6 +51,8 @@ def _cmd_run(args) -> int:
         )
     progress = False if args.quiet else None
     parts = sorted({part for scene in scenes for part in scene.solvers})
+    from ..studies.warmup import compile_kernels
+
     compile_kernels(parts, stream=sys.stderr)
     failed = 0
     for scene in scenes:
@@ -93,7 +94,10 @@ def _watch(scene, out, quiet: bool) -> None:
     )
     p = scene.cases[scene.watch_index]
     tracker = ProfilePlotTracker(
-        out_dir=folder, interrupts=interrupts, case=case_caption(p.as_dict())
+        out_dir=folder,
+        interrupts=interrupts,
+        case=case_caption(p.as_dict()),
+        params=p,
     )
     print(f"watching case {scene.watch_index}: {scene.label(scene.watch_index)}")
     relax(
@@ -149,6 +153,8 @@ def _cmd_sweep(args) -> int:
         max_cases=args.max_cases,
     )
     # the workers load the kernels this process compiled into numba's cache
+    from ..studies.warmup import compile_kernels
+
     compile_kernels(sorted(scene.solvers), stream=sys.stderr)
     maps = []
 

@@ -18,7 +18,6 @@ from .options import (
     params_of,
     settings_of,
 )
-from .warmup import compile_kernels
 
 __all__ = ["add_solver_parsers", "add_compare_parser"]
 
@@ -72,6 +71,8 @@ def _cmd_steady(args) -> int:
     settings = settings_of(args, SteadySettings)
     _check_out(args.out, args.overwrite)
     initial = _initial(args.initial, "steady")
+    from ..studies.warmup import compile_kernels
+
     compile_kernels(["steady"], stream=sys.stderr)
     ds = solve_steady(p, settings, initial=initial)
     print("\n".join(_summary(ds, "steady")))
@@ -91,6 +92,8 @@ def _cmd_relax(args) -> int:
     _check_out(args.out, args.overwrite)
     initial = _initial(args.initial, "relax")
     parts = ["relax", "steady"] if args.compare else ["relax"]
+    from ..studies.warmup import compile_kernels
+
     compile_kernels(parts, stream=sys.stderr)
     ds = relax(
         p,

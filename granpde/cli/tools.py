@@ -8,9 +8,9 @@ from __future__ import annotations
 import sys
 import time
 
+from ..core.kernel_cache import PARTS, announce
 from .exits import EXIT_OK
 from .options import integer
-from .warmup import PARTS, announce, compile_kernels
 
 __all__ = ["add_study_parsers", "add_warmup_parser", "announce_compiling"]
 
@@ -61,6 +61,8 @@ def announce_compiling(args) -> None:
 
 
 def _cmd_warmup(args) -> int:
+    from ..studies.warmup import compile_kernels
+
     result = compile_kernels(PARTS, stream=sys.stderr)
     what = ", ".join(result["compiled"]) or "nothing (all cached)"
     print(f"compiled {what} in {result['seconds']:.1f} s")

@@ -8,16 +8,19 @@ matplotlib is imported inside the functions, so ``import granpde`` stays fast.
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from .._version import __version__
 from ..io.atomic import write_via
+from ..io.command import running_command
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["DPI", "has_display"]
+__all__ = ["DPI", "has_display", "png_metadata"]
 
 #: resolution of the saved figures
 DPI = 120
@@ -83,16 +86,74 @@ def _new_figure(
     return fig
 
 
-def _save(fig: Figure, path: str | os.PathLike) -> Path:
+def _plain(text: str) -> str:
+    """Mathtext as plain text, for a file's metadata:
+    ``"$B_{31} = 1$, $\\alpha = 20^\\circ$"`` -> ``"B_31 = 1, alpha = 20 deg"``."""
+    text = text.replace("^\\circ", " deg").replace("$", "")
+    text = re.sub(r"\\(?:,|;|\s)", " ", text)  # mathtext spaces
+    text = re.sub(r"\\([A-Za-z]+)", r"\1", text)
+    return text.replace("{", "").replace("}", "")
+
+
+def _title(fig: Figure) -> str:
+    """The figure's title: its suptitle, else the titles of its axes."""
+    if fig._suptitle is not None and fig._suptitle.get_text():
+        return _plain(fig._suptitle.get_text())
+    return "; ".join(_plain(ax.get_title()) for ax in fig.axes if ax.get_title())
+
+
+def png_metadata(fig: Figure, description: str, source: str) -> dict[str, str]:
+    """The text chunks of a PNG granpde writes, so that the file names its case.
+
+    Args:
+        fig: the figure (its title becomes ``Title``).
+        description: the case: every parameter with its value (and for a
+            sweep, the slice shown).
+        source: the function that drew it, e.g. ``"granpde.plot_profiles"``.
+
+    Returns:
+        ``Title``, ``Description``, ``Software`` (``granpde <version>``) and
+        ``Source`` (the ``granpde`` command line that ran, with the function,
+        or the function called from Python).
+    """
+    command = running_command()
+    return {
+        "Title": _title(fig),
+        "Description": _plain(description),
+        "Software": f"granpde {__version__}",
+        "Source": f"granpde {command} ({source})" if command is not None else source,
+    }
+
+
+def _save(
+    fig: Figure,
+    path: str | os.PathLike,
+    *,
+    source: str,
+    description: str = "",
+) -> Path:
     """Save ``fig`` (format from the suffix, PNG if none) and return its path.
 
     Written atomically (:func:`granpde.io.atomic.write_via`): a full disk or a
     kill leaves the previous figure or none, never a truncated one; a full
-    disk is a :class:`~granpde.core.errors.DiskFullError` naming the file.
+    disk is a :class:`~granpde.core.errors.DiskFullError` naming the file. A
+    PNG carries :func:`png_metadata` in text chunks (the pixels are the same
+    as without them).
+
+    Args:
+        fig: the figure.
+        path: the file.
+        source: the function that drew it (for the PNG's ``Source``).
+        description: the case shown (for the PNG's ``Description``).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fmt = path.suffix[1:].lower() or "png"
+    extra = {}
+    if fmt == "png":
+        extra["metadata"] = png_metadata(fig, description, source)
     return write_via(
-        path, lambda staged: fig.savefig(staged, dpi=DPI, format=fmt), overwrite=True
+        path,
+        lambda staged: fig.savefig(staged, dpi=DPI, format=fmt, **extra),
+        overwrite=True,
     )

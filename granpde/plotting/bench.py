@@ -12,7 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from ..core.params import Params
 from .backend import _new_figure, _save
+from .labels import case_description
 
 __all__ = ["OUTCOME_COLOURS", "plot_stress_map", "plot_work_precision"]
 #: bar colours of the outcomes in :func:`plot_stress_map`, in order
@@ -39,6 +41,7 @@ def plot_stress_map(
     levels: Mapping[str, Sequence[float]],
     outcomes: Sequence[str],
     solvers: Sequence[str] = ("steady", "relax"),
+    base: Params | None = None,
 ) -> Path:
     """Share of each outcome per parameter level, one row of bars per solver.
 
@@ -49,6 +52,8 @@ def plot_stress_map(
         levels: the levels of each parameter (one column of axes each).
         outcomes: the outcome classes, stacked in this order.
         solvers: the row keys of the solvers' outcomes.
+        base: the parameters not at a level (default ``Params()``, as
+            :func:`granpde.studies.stress.run_stress`), for the PNG's metadata.
 
     Returns:
         The path written.
@@ -89,7 +94,16 @@ def plot_stress_map(
             ax.set_xticks(range(len(values)), [f"{v:g}" for v in values], fontsize=7)
             ax.set_title(f"{solver}: {name}", fontsize=9)
     fig.legend(loc="outside lower center", ncol=len(outcomes), fontsize=8)
-    return _save(fig, path)
+    shown = "levels: " + "; ".join(
+        f"{name} = {', '.join(f'{v:g}' for v in values)}"
+        for name, values in levels.items()
+    )
+    return _save(
+        fig,
+        path,
+        source="granpde.plot_stress_map",
+        description=case_description(base or Params(), f"{len(rows)} cases, {shown}"),
+    )
 
 
 def _work_precision_series(
@@ -106,7 +120,11 @@ def _work_precision_series(
 
 
 def plot_work_precision(
-    rows: Sequence[Mapping[str, Any]], case: str, path: str | os.PathLike
+    rows: Sequence[Mapping[str, Any]],
+    case: str,
+    path: str | os.PathLike,
+    *,
+    params: Params | None = None,
 ) -> Path:
     """Wall time against error of every solver path for one case, log-log.
 
@@ -117,6 +135,8 @@ def plot_work_precision(
             bounds.
         case: the case to draw.
         path: file to write (PNG unless the suffix says otherwise).
+        params: the case's parameters, for the PNG's metadata (else only
+            its name is recorded).
 
     Returns:
         The path written.
@@ -152,4 +172,7 @@ def plot_work_precision(
     ax.grid(True, which="both", alpha=0.3)
     # beside the axes: inside, it covered the "> cap" notes at the left
     fig.legend(fontsize="small", loc="outside right upper")
-    return _save(fig, path)
+    described = f"case {case}"
+    if params is not None:
+        described = case_description(params, described)
+    return _save(fig, path, source="granpde.plot_work_precision", description=described)

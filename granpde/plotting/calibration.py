@@ -13,7 +13,7 @@ from typing import Any
 import xarray as xr
 
 from .backend import _new_figure, _save
-from .labels import Y_LABEL, case_caption, symbols
+from .labels import Y_LABEL, case_caption, case_description, symbols
 
 __all__ = ["plot_sensitivity", "plot_fit"]
 
@@ -70,7 +70,9 @@ def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
         f"{case_caption(sens.attrs) or 'a case'} (n = {sens.attrs.get('n', '?')})",
         fontsize="medium",
     )
-    return _save(fig, path)
+    return _save(
+        fig, path, source="granpde.plot_sensitivity", description=case_description(sens)
+    )
 
 
 def plot_fit(result: Any, path: str | os.PathLike) -> Path:
@@ -119,4 +121,10 @@ def plot_fit(result: Any, path: str | os.PathLike) -> Path:
         f"{symbols(text)};  reduced $\\chi^2$ = {result.reduced_chi2:.3g}",
         fontsize="medium",
     )
-    return _save(fig, path)
+    fitted = f"fitted: {', '.join(result.free)} to the data's {', '.join(names)}"
+    return _save(
+        fig,
+        path,
+        source="granpde.plot_fit",
+        description=case_description(result.params, fitted),
+    )

@@ -8,7 +8,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from ..core.params import Params
+import numpy as np
+
+from ..core.params import C_NORMAL, C_NORMAL_NAME, Params
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -22,6 +24,7 @@ __all__ = [
     "symbols",
     "case_caption",
     "all_params_line",
+    "case_description",
 ]
 
 
@@ -130,3 +133,48 @@ def _caption(fig: Figure, attrs: Mapping[str, Any], what: str) -> None:
     footer = all_params_line(attrs)
     if footer:
         fig.supxlabel(footer, fontsize=7, color="0.35")
+
+
+def _values(values: Any) -> str:
+    """Numbers as ``a, b, c`` (``%g``), one number as itself."""
+    try:
+        items = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
+    except (TypeError, ValueError):
+        return str(values)
+    return ", ".join(f"{v:g}" for v in items)
+
+
+def case_description(data: Any, shown: str = "") -> str:
+    """The case of a figure in words, for its file's metadata: every
+    parameter of :class:`~granpde.core.params.Params` with its value.
+
+    A parameter that varies (a coordinate of ``data``: a sweep's dimension or
+    the cases of a scene along ``case``) is given with all its values.
+
+    Args:
+        data: a Dataset (its attributes and coordinates), a mapping of
+            attributes, or a :class:`~granpde.core.params.Params`.
+        shown: what part of it the figure shows (a sweep's slice), appended.
+
+    Returns:
+        ``"B31 = 1.3, B32 = 0.5, ..."``; a parameter found nowhere is given as
+        ``NAME = ?``.
+    """
+    if isinstance(data, Params):
+        data = data.as_dict()
+    attrs = getattr(data, "attrs", data) or {}
+    coords = getattr(data, "coords", {})
+    items = []
+    for name in Params.names():
+        if name in coords:
+            items.append(f"{name} = {_values(coords[name].values)} (varied)")
+        elif name in attrs:
+            items.append(f"{name} = {_values(attrs[name])}")
+        elif name == "M2" and C_NORMAL_NAME in coords:
+            items.append(f"M2 = ({C_NORMAL}) - 2 M1 (varied)")
+        else:
+            items.append(f"{name} = ?")
+    if C_NORMAL_NAME in coords:
+        items.append(f"{C_NORMAL} = {_values(coords[C_NORMAL_NAME].values)} (varied)")
+    text = ", ".join(items)
+    return f"{text}; {shown}" if shown else text

@@ -14,7 +14,7 @@ import xarray as xr
 
 from ..io.netcdf import last_frame
 from .backend import _new_figure, _save
-from .labels import U_LABEL, Y_LABEL, symbols
+from .labels import U_LABEL, Y_LABEL, case_description, symbols
 
 __all__ = ["N_MARKERS", "plot_profiles"]
 #: about this many relaxation markers per curve in :func:`plot_profiles`
@@ -122,7 +122,13 @@ def plot_profiles(
         ax.grid(alpha=0.3)
     if title:
         fig.suptitle(symbols(title))
-    return _save(fig, path)
+    described = steady if steady is not None else relaxed
+    return _save(
+        fig,
+        path,
+        source="granpde.plot_profiles",
+        description=case_description(described, f"cases: {'; '.join(labels)}"),
+    )
 
 
 def _mark_level(ax, value: float, label: str) -> None:

@@ -12,7 +12,7 @@ import numpy as np
 import xarray as xr
 
 from .backend import _new_figure, _save
-from .labels import PHI_LABEL, T_LABEL, Y_LABEL, _caption
+from .labels import PHI_LABEL, T_LABEL, Y_LABEL, _caption, case_description
 
 __all__ = ["plot_spacetime", "plot_residual"]
 
@@ -84,7 +84,9 @@ def plot_spacetime(traj: xr.Dataset, path: str | os.PathLike) -> Path:
         ax.set_title(label)
         fig.colorbar(mesh, ax=ax, label=label)
     _caption(fig, traj.attrs, "relaxation")
-    return _save(fig, path)
+    return _save(
+        fig, path, source="granpde.plot_spacetime", description=case_description(traj)
+    )
 
 
 def plot_residual(traj: xr.Dataset, path: str | os.PathLike) -> Path:
@@ -122,4 +124,6 @@ def plot_residual(traj: xr.Dataset, path: str | os.PathLike) -> Path:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize="small")
     _caption(fig, traj.attrs, "residual")
-    return _save(fig, path)
+    return _save(
+        fig, path, source="granpde.plot_residual", description=case_description(traj)
+    )

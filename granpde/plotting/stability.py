@@ -12,7 +12,7 @@ import numpy as np
 import xarray as xr
 
 from .backend import _new_figure, _save
-from .labels import Y_LABEL, _parameter_label, case_caption
+from .labels import Y_LABEL, _parameter_label, case_caption, case_description
 
 __all__ = ["plot_stability", "plot_branch"]
 
@@ -80,7 +80,9 @@ def plot_stability(ds: xr.Dataset, path: str | os.PathLike, *, shown: int = 3) -
         "eigenvalue 0, is excluded)",
         fontsize="medium",
     )
-    return _save(fig, path)
+    return _save(
+        fig, path, source="granpde.plot_stability", description=case_description(ds)
+    )
 
 
 def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
@@ -157,4 +159,12 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
         "dashed: unstable)",
         fontsize="medium",
     )
-    return _save(fig, path)
+    shown = f"branch in {name}" + (
+        f" from {x[0]:g} to {x[-1]:g}, {x.size} points" if x.size else ", no point"
+    )
+    return _save(
+        fig,
+        path,
+        source="granpde.plot_branch",
+        description=case_description(ds, shown),
+    )

@@ -11,7 +11,7 @@ import numpy as np
 import xarray as xr
 
 from .backend import _new_figure, _save
-from .labels import SYMBOLS, symbols
+from .labels import SYMBOLS, case_description, symbols
 
 __all__ = ["plot_sweep_maps"]
 
@@ -87,4 +87,18 @@ def plot_sweep_maps(ds: xr.Dataset, path: str | os.PathLike) -> Path:
             ax.set_ylabel(SYMBOLS.get(b) and f"${SYMBOLS[b]}$" or b)
             fig.colorbar(img, ax=ax, label=label)
         ax.set_title(label)
-    return _save(fig, path)
+    return _save(
+        fig,
+        path,
+        source="granpde.plot_sweep_maps",
+        description=case_description(ds, _slice_shown(ds, swept)),
+    )
+
+
+def _slice_shown(ds: xr.Dataset, swept: list[str]) -> str:
+    """Which part of the sweep the maps show, in words."""
+    shown = f"shown over {' x '.join(swept[:2])}"
+    for d in swept[2:]:
+        values = ", ".join(f"{v}" for v in ds[d].values)
+        shown += f", at {d} = {ds[d].values[0]} (the first of {d} = {values})"
+    return shown

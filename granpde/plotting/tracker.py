@@ -20,9 +20,8 @@ from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import RealtimeInterrupts
 
 from ..core.deprecation import renamed_keyword
-from ..io.atomic import write_via
-from .backend import DPI, _interactive_backend, _new_figure, has_display
-from .labels import U_LABEL, Y_LABEL
+from .backend import _interactive_backend, _new_figure, _save, has_display
+from .labels import U_LABEL, Y_LABEL, case_description
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -129,6 +128,7 @@ class ProfilePlotTracker(TrackerBase):
         *,
         outdir: str | os.PathLike | None = None,
         case: str = "",
+        params: Any = None,
     ):
         """Set up the tracker (the figure is made in :meth:`initialize`).
 
@@ -143,11 +143,14 @@ class ProfilePlotTracker(TrackerBase):
             outdir: deprecated name of ``out_dir``.
             case: the case in words, for the frames' title (e.g.
                 :func:`case_caption` of the parameters).
+            params: the case's :class:`~granpde.core.params.Params`, for the
+                frames' metadata (every parameter; else ``case`` is given).
         """
         out_dir = renamed_keyword(
             "ProfilePlotTracker", "outdir", outdir, "out_dir", out_dir
         )
         self.case = case
+        self.description = case_description(params) if params is not None else case
         if interrupts is None:
             interrupts = FrameInterrupts(0.5, dt_initial=1e-2)
         elif isinstance(interrupts, str) and not interrupts.startswith("geometric"):
@@ -231,10 +234,14 @@ class ProfilePlotTracker(TrackerBase):
     def _write_frame(self) -> None:
         if self.out_dir is None:
             return
-        self.out_dir.mkdir(parents=True, exist_ok=True)
         path = self.out_dir / f"frame_{len(self.frames):04d}.png"
         # atomic as every figure: a full disk or a kill leaves no half frame
-        write_via(path, lambda staged: self._fig.savefig(staged, dpi=DPI), True)
+        _save(
+            self._fig,
+            path,
+            source="granpde.ProfilePlotTracker",
+            description=self.description or "case not given",
+        )
         self.frames.append(path)
 
     def handle(self, state, t: float) -> None:

@@ -364,7 +364,9 @@ def _run_bench(outputs, quick: bool, echo: bool) -> dict:
     figures = [
         outputs.write_with(
             f"workprecision-{case}.png",
-            lambda path, case=case: plot_work_precision(rows, case, path),
+            lambda path, case=case: plot_work_precision(
+                rows, case, path, params=CASES[case]
+            ),
         )
         for case in BENCH_CASES
     ]

@@ -50,6 +50,7 @@ from ..plotting.figures import plot_profiles
 from ..steady.solve import SteadyInterpolant
 from .case import CaseResult, finite_or_none, run_case
 from .scene import Scene
+from .warmup import compile_kernels
 
 __all__ = ["run_scene", "SceneResult", "default_out_dir", "case_key", "code_version"]
 
@@ -242,6 +243,11 @@ def run_scene(
 ) -> SceneResult:
     """Compute a scene and write its outputs (one set: see the module).
 
+    The numba kernels of the scene's solvers are compiled (or loaded) first,
+    as the command line does (:func:`granpde.studies.warmup.compile_kernels`,
+    one line on stderr when it compiles): the solvers' times in the summary
+    are their own, never compilation.
+
     Args:
         scene: a validated scene (:func:`granpde.studies.scene.load_scene`).
         out_dir: output folder (default :func:`default_out_dir`).
@@ -294,6 +300,9 @@ def run_scene(
 
 
 def _run_scene(scene, out, force, progress, echo, outputs) -> SceneResult:
+    # the kernels first, as the command line does: the times of the table are
+    # the solvers' own, never numba's compilation (one line on stderr if so)
+    compile_kernels(sorted(scene.solvers), stream=sys.stderr)
     runner = _CaseRunner(scene, _Cache(out / "cache", force), progress)
     if echo:  # first, so that the cases' warnings follow the scene they belong to
         print(f"scene {scene.name}: {scene.title}", flush=True)

@@ -1,0 +1,152 @@
+"""Compiling granpde's numba kernels once, before the work that is timed.
+
+:func:`compile_kernels` runs tiny problems through the solver parts a piece
+of work uses, so that their kernels are compiled (or loaded from numba's
+cache) before the solvers' clocks and progress bars start, and prints one
+line on stderr when it has to compile (:mod:`granpde.core.kernel_cache`, which
+finds the cache without importing numba). The command line calls it before
+its timed work, :func:`granpde.run_scene` likewise (so that the times of a
+scene's table are the solvers' own from Python too), and ``granpde warmup``
+fills the cache on purpose (after an install, in a container build). A part
+prepared once in a process is not exercised again there.
+
+With two parts to compile and a core idle (load average at least one below
+the cores), the relaxation's kernels are compiled in a child process while this
+one compiles the steady solver's; the child writes them to the shared cache,
+from which this process then loads them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+import time
+from collections.abc import Iterable
+from typing import TextIO
+
+from ..core.kernel_cache import (
+    _SENTINELS,
+    COMPILE_SECONDS,
+    PARTS,
+    _cached,
+    _check,
+    _Notice,
+    announce,
+    free_core,
+)
+from ..core.params import Params
+from ..relaxation.run import relax
+from ..settings.specs import RelaxSettings
+from ..steady.solve import solve_steady
+
+__all__ = ["compile_kernels", "uncached_parts"]
+
+#: the parts whose kernels this process has compiled or loaded: numba keeps
+#: them for the process's life, so they are not exercised again
+_READY: set[str] = set()
+
+
+def uncached_parts(parts: Iterable[str] = PARTS) -> tuple[str, ...]:
+    """The parts whose kernels are not in numba's cache yet (to be compiled).
+
+    A part counts as compiled when its main kernels have cache entries for the
+    current sources; a numba that does not expose its cache counts as cached,
+    and its compilation is then announced when it starts.
+    """
+    out = []
+    for part in _check(parts):
+        kernels = [
+            getattr(importlib.import_module(module), name)
+            for module, name in _SENTINELS[part]
+        ]
+        if any(_cached(kernel) is False for kernel in kernels):
+            out.append(part)
+    return tuple(out)
+
+
+def _exercise(part: str) -> None:
+    """Tiny problems that call every kernel of a part with the argument types
+    of real runs (milliseconds once compiled)."""
+    if part == "steady":
+        solve_steady(Params())
+    else:
+        # settings passed whole, as the command line passes them
+        relax(Params(), RelaxSettings(n=16), progress=False)
+        cheap = RelaxSettings(n=16, method="ptc", keep_trajectory=False)
+        relax(Params(), cheap, progress=False)
+
+
+def _child(parts: tuple[str, ...]):
+    """A process (``subprocess.Popen``) that compiles ``parts`` into the
+    shared cache."""
+    import subprocess
+
+    # the folder holding this granpde (granpde/studies/warmup.py, two up)
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+    code = (
+        "from granpde.studies.warmup import compile_kernels; "
+        f"compile_kernels({parts!r}, stream=None, parallel=False)"
+    )
+    return subprocess.Popen(
+        [sys.executable, "-c", code],
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+def compile_kernels(
+    parts: Iterable[str] = PARTS,
+    *,
+    stream: TextIO | None = sys.stderr,
+    parallel: bool = True,
+) -> dict:
+    """Compile (or load from numba's cache) the kernels of the solver parts.
+
+    Args:
+        parts: which of :data:`PARTS` to prepare.
+        stream: where the one-line notice goes when something is compiled
+            (None: nowhere).
+        parallel: with two parts to compile and an idle core, compile the
+            relaxation's kernels in a child process meanwhile.
+
+    Returns:
+        A dict with ``compiled`` (the parts that were not cached) and
+        ``seconds`` (wall time of the whole preparation; microseconds for
+        parts this process has prepared before).
+
+    Raises:
+        ValueError: a part not in :data:`PARTS`.
+    """
+    parts = _check(parts)
+    start = time.perf_counter()
+    announce(parts, stream)  # from the cache's files (the CLI's came earlier)
+    todo = uncached_parts(parts)
+    notice = _Notice(stream, sum(COMPILE_SECONDS[p] for p in todo) or 10)
+    if todo:
+        notice.say()
+    from numba.core import event
+
+    listener = notice.listener()
+    event.register("numba:compile", listener)
+    child = None
+    try:
+        if parallel and len(todo) > 1 and free_core():
+            child = _child(todo[1:])
+        for part in parts:
+            if child is not None and part in todo[1:]:
+                child.wait()  # then loaded from the cache the child filled
+                child = None
+            if part not in _READY:
+                _exercise(part)
+                _READY.add(part)
+    finally:
+        event.unregister("numba:compile", listener)
+        if child is not None and child.poll() is None:
+            child.terminate()
+            child.wait()
+    return {"compiled": todo, "seconds": time.perf_counter() - start}
