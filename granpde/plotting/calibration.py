@@ -12,8 +12,17 @@ from typing import Any
 
 import xarray as xr
 
+from ..core.params import Params
 from .backend import _new_figure, _save
-from .labels import Y_LABEL, case_caption, case_description, symbols
+from .labels import (
+    U_LABEL,
+    Y_LABEL,
+    _parameter_label,
+    all_params_line,
+    case_caption,
+    case_description,
+    symbols,
+)
 
 __all__ = ["plot_sensitivity", "plot_fit"]
 
@@ -37,7 +46,7 @@ def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
         ax_U.plot(
             sens["y_face"].values,
             sens["dU_dp_normalised"].isel(param=i).values,
-            label=str(name),
+            label=_parameter_label(str(name), unit=False),
             **style,
         )
         ax_phi.plot(
@@ -66,10 +75,15 @@ def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
         title="parameter p",
     )
     fig.suptitle(
-        "relative change of the steady profile per relative change of p, "
-        f"{case_caption(sens.attrs) or 'a case'} (n = {sens.attrs.get('n', '?')})",
+        "relative change of the steady profile per relative change of p "
+        r"($s_p = |p|$; dimensionless)"
+        f"\n{case_caption(sens.attrs) or 'a case'}, finite volumes of "
+        f"n = {sens.attrs.get('n', '?')} cells",
         fontsize="medium",
     )
+    footer = all_params_line(sens.attrs)
+    if footer:
+        fig.supxlabel(footer, fontsize=7, color="0.35")
     return _save(
         fig, path, source="granpde.plot_sensitivity", description=case_description(sens)
     )
@@ -102,13 +116,17 @@ def plot_fit(result: Any, path: str | os.PathLike) -> Path:
             color="C0", ecolor="0.6", elinewidth=0.8, capsize=1.5, label="data",
         )  # fmt: skip
         ax.plot(model_y[v], ds[f"{v}_model"].values, "-", color="C3", label="fit")
-        ax.set_ylabel("U" if v == "U" else r"$\phi$")
+        ax.set_ylabel(U_LABEL if v == "U" else r"$\phi$ (dimensionless)")
         ax.set_title("velocity" if v == "U" else "volume fraction")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="small")
+        # U vanishes at both plates: its lower middle is free of data
+        ax.legend(fontsize="small", loc="lower center" if v == "U" else "best")
         axr.plot(ds["y"].values, ds[f"{v}_residual"].values, "o", ms=3, color="C0")
         axr.axhline(0.0, color="0.4", lw=0.8)
-        axr.set_ylabel("(fit - data) / sigma")
+        estimated = result.weighting.get(v) == "estimated"
+        axr.set_ylabel(
+            r"(fit $-$ data) / $\sigma$" + ("\n(σ estimated)" if estimated else "")
+        )
         axr.set_xlabel(Y_LABEL)
         axr.set_xlim(-1, 1)
         axr.grid(alpha=0.3)
@@ -117,9 +135,21 @@ def plot_fit(result: Any, path: str | os.PathLike) -> Path:
         + (f" ± {result.stderr[q]:.2g}" if math.isfinite(result.stderr[q]) else " (?)")
         for q in result.free
     )
+    fitted = " and ".join("U" if v == "U" else r"$\phi$" for v in names)
+    # the case without what was fitted: the fixed parameters that differ
+    base = Params()
+    fixed = {**result.params.as_dict(), **{q: getattr(base, q) for q in result.free}}
+    free = ", ".join(_parameter_label(q, unit=False) for q in result.free)
     fig.suptitle(
+        f"fit of {free} to {fitted}; fixed: {case_caption(fixed) or 'a case'} "
+        f"(n = {result.n} cells)\n"
         f"{symbols(text)};  reduced $\\chi^2$ = {result.reduced_chi2:.3g}",
         fontsize="medium",
+    )
+    fig.supxlabel(
+        f"best fit: {all_params_line(result.params.as_dict())}",
+        fontsize=7,
+        color="0.35",
     )
     fitted = f"fitted: {', '.join(result.free)} to the data's {', '.join(names)}"
     return _save(

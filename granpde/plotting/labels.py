@@ -85,11 +85,30 @@ def symbols(text: str) -> str:
     return bare.sub(lambda m: f"${SYMBOLS[m.group(1)]}$", out)
 
 
-def _parameter_label(name: str) -> str:
-    """A parameter's axis label: its symbol, with the angle's unit."""
+def _parameter_label(name: str, *, unit: bool = True) -> str:
+    """A parameter's axis label: its symbol, with the angle's unit (degrees)
+    or "(dimensionless)"; ``unit=False``: the symbol alone (a legend's)."""
     if name not in SYMBOLS:
         return name
-    return f"${SYMBOLS[name]}$" + (" (degrees)" if name == "alpha_deg" else "")
+    if not unit:
+        return f"${SYMBOLS[name]}$"
+    return f"${SYMBOLS[name]}$ " + (
+        "(degrees)" if name.startswith("alpha") else "(dimensionless)"
+    )
+
+
+def _fixed_params_line(attrs: Mapping[str, Any], skip: set[str] = frozenset()) -> str:
+    """The parameters of ``attrs`` but ``skip`` (a sweep's swept ones), for a
+    figure's footer, in two lines."""
+    items = [
+        f"{k} = {float(attrs[k]):g}"
+        for k in Params.names()
+        if k in attrs and k not in skip
+    ]
+    half = (len(items) + 1) // 2
+    return "\n".join(
+        symbols(", ".join(part)) for part in (items[:half], items[half:]) if part
+    )
 
 
 def case_caption(attrs: Mapping[str, Any]) -> str:

@@ -12,7 +12,13 @@ import numpy as np
 import xarray as xr
 
 from .backend import _new_figure, _save
-from .labels import Y_LABEL, _parameter_label, case_caption, case_description
+from .labels import (
+    Y_LABEL,
+    _parameter_label,
+    all_params_line,
+    case_caption,
+    case_description,
+)
 
 __all__ = ["plot_stability", "plot_branch"]
 
@@ -104,7 +110,7 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
     rate = ds["growth_rate"].values if "growth_rate" in ds else np.full(x.size, np.nan)
     has_rate = bool(np.any(np.isfinite(rate)))
     fig = _new_figure(
-        3 if has_rate else 2, width=15.0 if has_rate else 11.0, height=4.4
+        3 if has_rate else 2, width=15.0 if has_rate else 11.0, height=4.8
     )
     ax_U, ax_phi = fig.axes[:2]
     series = [
@@ -139,9 +145,9 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
             ax.axvline(float(value), color="k", lw=0.8, ls=":")
         ax.set_xlabel(_parameter_label(name))
         ax.grid(alpha=0.3)
-    ax_U.set_ylabel("peak U")
-    ax_phi.set_ylabel(r"$\phi$ at the plates")
-    ax_phi.legend(fontsize="small")
+    ax_U.set_ylabel("peak U (dimensionless)")
+    ax_phi.set_ylabel(r"$\phi$ at the plates (dimensionless)")
+    ax_phi.legend(fontsize="small", loc="best")
     if has_rate:
         ax_g = fig.axes[2]
         ax_g.plot(x, rate, "o-", color="C3", ms=3)
@@ -149,16 +155,25 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
         for value in folds:
             ax_g.axvline(float(value), color="k", lw=0.8, ls=":")
         ax_g.set_xlabel(_parameter_label(name))
-        ax_g.set_ylabel("leading growth rate of the relaxation")
+        # the relaxation's clock: time of U, pseudo-time of phi
+        ax_g.set_ylabel("leading growth rate (dimensionless)")
+        ax_g.set_title(
+            r"of the relaxation, per unit t (time of U, pseudo-time of $\phi$)",
+            fontsize="small",
+        )
         ax_g.grid(alpha=0.3)
     stable = np.isfinite(rate) & (rate < 0)
     fig.suptitle(
-        f"branch of steady states in {_parameter_label(name)} from "
-        f"{case_caption(ds.attrs) or 'a case'} ({ds.sizes['point']} points, "
-        f"{len(folds)} fold(s), {int(stable.sum())} stable points; solid: stable, "
-        "dashed: unstable)",
+        f"branch of steady states in {_parameter_label(name, unit=False)}, "
+        f"starting from {case_caption(ds.attrs) or 'a case'}\n"
+        f"{ds.sizes['point']} points, {len(folds)} fold(s), "
+        f"{int(stable.sum())} stable; solid: stable, dashed: unstable, "
+        "dotted: growth rate not computed",
         fontsize="medium",
     )
+    footer = all_params_line(ds.attrs)
+    if footer:
+        fig.supxlabel(f"start: {footer}", fontsize=7, color="0.35")
     shown = f"branch in {name}" + (
         f" from {x[0]:g} to {x[-1]:g}, {x.size} points" if x.size else ", no point"
     )

@@ -11,7 +11,12 @@ import numpy as np
 import xarray as xr
 
 from .backend import _new_figure, _save
-from .labels import SYMBOLS, case_description, symbols
+from .labels import (
+    _fixed_params_line,
+    _parameter_label,
+    case_description,
+    symbols,
+)
 
 __all__ = ["plot_sweep_maps"]
 
@@ -61,30 +66,26 @@ def plot_sweep_maps(ds: xr.Dataset, path: str | os.PathLike) -> Path:
         ValueError: the result has no swept dimension.
     """
     swept, peak, bottom = _sweep_fields(ds)
-    fig = _new_figure(2, width=11.0)
-    if len(swept) > 2:  # which slice of the higher-dimensional study this is
-        fixed = ", ".join(f"{d} = {ds[d].values[0]}" for d in swept[2:])
-        fig.suptitle(
-            symbols(f"slice at the first value of the further dimensions: {fixed}")
-        )
+    fig = _new_figure(2, width=11.0, height=4.8)
+    _sweep_caption(fig, ds, swept)
     for ax, field, label in zip(
         fig.axes,
         (peak, bottom),
-        ("peak U (dimensionless)", r"$\phi$ at the bottom plate"),
+        ("peak U (dimensionless)", r"$\phi$ at the bottom plate (dimensionless)"),
         strict=True,
     ):
         if len(swept) == 1:
             ax.plot(np.arange(field.sizes[swept[0]]), field.values, "o-")
             _value_ticks(ax.set_xticks, field, swept[0])
-            ax.set_xlabel(symbols(swept[0]))
+            ax.set_xlabel(_parameter_label(swept[0]))
             ax.set_ylabel(label)
         else:
             a, b = swept[:2]
             img = ax.imshow(field.transpose(b, a).values, origin="lower", aspect="auto")
             _value_ticks(ax.set_xticks, field, a)
             _value_ticks(ax.set_yticks, field, b)
-            ax.set_xlabel(SYMBOLS.get(a) and f"${SYMBOLS[a]}$" or a)
-            ax.set_ylabel(SYMBOLS.get(b) and f"${SYMBOLS[b]}$" or b)
+            ax.set_xlabel(_parameter_label(a))
+            ax.set_ylabel(_parameter_label(b))
             fig.colorbar(img, ax=ax, label=label)
         ax.set_title(label)
     return _save(
@@ -93,6 +94,25 @@ def plot_sweep_maps(ds: xr.Dataset, path: str | os.PathLike) -> Path:
         source="granpde.plot_sweep_maps",
         description=case_description(ds, _slice_shown(ds, swept)),
     )
+
+
+def _sweep_caption(fig, ds: xr.Dataset, swept: list[str]) -> None:
+    """Title: which solver's fields, over what, and the slice of a sweep of
+    more than two dimensions; footer: the parameters held fixed."""
+    solver = "steady solver" if "U" in ds else "relaxation"
+    over = " and ".join(_parameter_label(d, unit=False) for d in swept[:2])
+    title = f"sweep over {over} ({solver})"
+    if len(swept) > 2:  # which slice of the higher-dimensional study this is
+        at = "; ".join(
+            f"{d} = {ds[d].values[0]:g} (the first of "
+            f"{', '.join(f'{v:g}' for v in ds[d].values)})"
+            for d in swept[2:]
+        )
+        title += symbols(f"\nslice shown: {at}")
+    fig.suptitle(title)
+    footer = _fixed_params_line(ds.attrs, set(swept))
+    if footer:
+        fig.supxlabel(f"held fixed: {footer}", fontsize=7, color="0.35")
 
 
 def _slice_shown(ds: xr.Dataset, swept: list[str]) -> str:
