@@ -520,3 +520,163 @@ def test_phi_c_label_inside_the_frame(tmp_path, steady_cases, saved):
     assert ax_phi.get_xlabel() == "y (dimensionless)"
     legend = fig.legends[0]
     assert [t.get_text() for t in legend.get_texts()] == ["$B_r = -10$", "$B_r = -5$"]
+
+
+# -- the case in the file: PNG text chunks ---------------------------------------------
+@pytest.fixture(scope="module")
+def analyses() -> dict:
+    """Small real results of the analyses whose figures are checked below."""
+    p = granpde.Params().replace(alpha_deg=30.0)
+    y = np.linspace(-1, 1, 21)
+    made = granpde.solve_steady(p.replace(B31=1.3), y=y)
+    # 10 % noise: above the model's discretisation error at n = 32 (30/n^2 =
+    # 2.9 % of the largest value), which the fit would warn about (at 5 % the
+    # estimated noise of U came out at 2.9 %)
+    noise = np.random.default_rng(1).normal(0.0, 0.1, (2, y.size))
+    U, phi = made.U.values, made.phi.values
+    data = xr.Dataset(
+        {
+            "U": ("y", U + noise[0] * U.max()),
+            "phi": ("y", phi + noise[1] * phi.max()),
+        },
+        coords={"y": y},
+    )
+    return {
+        "sensitivity": granpde.sensitivity(p, n=32),
+        "fit": granpde.fit(data, "B31", p, n=32),
+        "stability": granpde.stability(p, n=32),
+        "branch": granpde.branch(p, "alpha_deg", 35.0, stability_n=32),
+    }
+
+
+def _text_chunks(path) -> dict[str, str]:
+    with Image.open(path) as im:
+        return dict(im.text)
+
+
+def _assert_names_its_case(path, *, values: dict[str, str], source: str) -> None:
+    """The PNG's text chunks: Title, Description with every parameter (and
+    ``values``: name -> the value text the case has), Software, Source."""
+    chunks = _text_chunks(path)
+    assert chunks["Software"] == f"granpde {granpde.__version__}"
+    assert chunks["Source"] == source
+    assert chunks["Title"] and "$" not in chunks["Title"]  # plain text
+    described = chunks["Description"]
+    for name in granpde.Params.names():
+        assert f"{name} = " in described, (name, described)
+    for name, value in values.items():
+        assert f"{name} = {value}" in described, (name, described)
+
+
+def test_every_figure_names_its_case_in_the_file(
+    tmp_path, steady_cases, traj, analyses
+):
+    """Each kind of figure function writes Title, Description (every
+    parameter with its value; a sweep's slice), Software and Source."""
+    cases = steady_cases.assign_coords(Br=("case", list(BR_VALUES)))  # as run_scene
+    plotting.plot_profiles(cases, labels=LABELS, path=tmp_path / "p.png")
+    _assert_names_its_case(
+        tmp_path / "p.png",
+        values={"Br": "-10, -5 (varied)", "N": "0.4"},
+        source="granpde.plot_profiles",
+    )
+    assert "cases: Br = -10; Br = -5" in _text_chunks(tmp_path / "p.png")["Description"]
+    for func in ("plot_spacetime", "plot_residual"):
+        getattr(plotting, func)(traj, tmp_path / f"{func}.png")
+        _assert_names_its_case(
+            tmp_path / f"{func}.png", values={"N": "0.4"}, source=f"granpde.{func}"
+        )
+    ds = _sweep_result({"alpha_deg": [20.0, 40.0], "G": [1.0, 2.0], "N": [0.2, 0.6]})
+    ds.attrs.update(
+        {k: v for k, v in granpde.Params().as_dict().items() if k not in ds.dims}
+    )
+    plotting.plot_sweep_maps(ds, tmp_path / "sweep.png")
+    _assert_names_its_case(
+        tmp_path / "sweep.png",
+        values={"alpha_deg": "20, 40 (varied)", "N": "0.2, 0.6 (varied)"},
+        source="granpde.plot_sweep_maps",
+    )
+    described = _text_chunks(tmp_path / "sweep.png")["Description"]
+    assert "at N = 0.2 (the first of N = 0.2, 0.6)" in described
+    plotting.plot_stress_map(
+        [{"S": 100.0, "G": 0.5, "steady": "converged", "relax": "converged"}],
+        tmp_path / "stress.png",
+        levels=STRESS_LEVELS,
+        outcomes=STRESS_OUTCOMES,
+    )
+    _assert_names_its_case(
+        tmp_path / "stress.png",
+        values={"S": "100", "G": "2.5"},
+        source="granpde.plot_stress_map",
+    )
+    assert (
+        "levels: S = 100, 1000; G = 0.5, 2.5, 10"
+        in (_text_chunks(tmp_path / "stress.png")["Description"])
+    )
+    rows = [_wp_row("granpde ros2", 32, 0.003, 1e-3)]
+    fig2 = granpde.Params().replace(Br=-5.0)
+    plotting.plot_work_precision(rows, "fig2", tmp_path / "wp.png", params=fig2)
+    _assert_names_its_case(
+        tmp_path / "wp.png", values={"Br": "-5"}, source="granpde.plot_work_precision"
+    )
+    plotting.plot_sensitivity(analyses["sensitivity"], tmp_path / "sens.png")
+    _assert_names_its_case(
+        tmp_path / "sens.png",
+        values={"alpha_deg": "30"},
+        source="granpde.plot_sensitivity",
+    )
+    plotting.plot_fit(analyses["fit"], tmp_path / "fit.png")
+    _assert_names_its_case(
+        tmp_path / "fit.png", values={"alpha_deg": "30"}, source="granpde.plot_fit"
+    )
+    assert "fitted: B31" in _text_chunks(tmp_path / "fit.png")["Description"]
+    plotting.plot_stability(analyses["stability"], tmp_path / "stab.png")
+    _assert_names_its_case(
+        tmp_path / "stab.png",
+        values={"alpha_deg": "30"},
+        source="granpde.plot_stability",
+    )
+    plotting.plot_branch(analyses["branch"], tmp_path / "branch.png")
+    _assert_names_its_case(
+        tmp_path / "branch.png", values={"G": "2.5"}, source="granpde.plot_branch"
+    )
+    assert (
+        "branch in alpha_deg from 30 to 35"
+        in (_text_chunks(tmp_path / "branch.png")["Description"])
+    )
+
+
+def test_tracker_frames_name_their_case(tmp_path, traj):
+    tracker = plotting.ProfilePlotTracker(
+        out_dir=tmp_path, show=False, params=granpde.Params().replace(N=0.3)
+    )
+    granpde.relax(granpde.Params().replace(N=0.3), n=16, trackers=[tracker])
+    assert tracker.frames
+    _assert_names_its_case(
+        tracker.frames[0], values={"N": "0.3"}, source="granpde.ProfilePlotTracker"
+    )
+
+
+def test_the_metadata_leave_the_pixels_alone(tmp_path, steady_cases, saved):
+    """The text chunks are all that differs: the pixels are those of a save
+    without metadata."""
+    import io
+
+    path = plotting.plot_profiles(
+        steady_cases, labels=LABELS, path=tmp_path / "p.png", phi_c=0.68
+    )
+    bare = io.BytesIO()
+    saved[-1].savefig(bare, dpi=plotting.DPI, format="png")
+    with Image.open(path) as im, Image.open(bare) as ref:
+        assert ref.text.keys() <= {"Software"}  # matplotlib's own only
+        np.testing.assert_array_equal(np.asarray(im), np.asarray(ref))
+
+
+def test_the_command_line_is_the_source(tmp_path, steady_cases):
+    from granpde.io.command import recording_command
+
+    with recording_command(["run", "quickstart"]):
+        plotting.plot_profiles(steady_cases, labels=LABELS, path=tmp_path / "p.png")
+    assert _text_chunks(tmp_path / "p.png")["Source"] == (
+        "granpde run quickstart (granpde.plot_profiles)"
+    )
