@@ -537,7 +537,7 @@ def analyses() -> dict:
     data = xr.Dataset(
         {
             "U": ("y", U + noise[0] * U.max()),
-            "phi": ("y", phi + noise[1] * phi.max()),
+            "phi": ("y", phi * (1.0 + noise[1])),  # relative: stays in [0, 1]
         },
         coords={"y": y},
     )
