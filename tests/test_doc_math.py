@@ -63,3 +63,67 @@ def test_constitutive_relations_are_math_not_code():
     # the 2x2 system and its determinant too
     assert any(r"\begin{pmatrix}" in b for b in _display_blocks(MODEL))
     assert any("D = {}" in b for b in _display_blocks(MODEL))
+
+
+#: what makes a code span on the model page a formula, not code: a relation
+#: or an operator between spaces (``2 M1 + M2 >= 0``, ``= N``), a power (``phi^2``), a
+#: derivative's prime (``U'``, ``h'(phi)``; a Python string's quote follows
+#: ``[`` or precedes ``]``), or a quotient of symbols (``dh/dy``, ``1/S``; a
+#: file path has a suffix). Code keeps its spans: names (``phi_c``,
+#: ``granpde.core.model``), calls with keywords spelt as Python spells them
+#: (``tol=1e-10``, ``Params(Br=10)``), file names.
+FORMULA = re.compile(
+    r" (?:=|==|<=|>=|<|>|\+|-|\*|/) "
+    r"|^[=<>] "
+    r"|\^"
+    r"|[A-Za-z)]'+(?![A-Za-z_\]])"
+    r"|^[^.]*\b\w+/\w+\b[^.]*$"
+)
+
+
+def code_spans(text: str) -> list[str]:
+    """The inline code spans of a Markdown page (CommonMark: a run of
+    backticks up to the next run of the same length; fenced blocks and
+    display math left out), their line breaks as spaces."""
+    text = re.sub(r"^```.*?^```", "", text, flags=re.DOTALL | re.MULTILINE)
+    text = re.sub(r"^\$\$\n.*?\n\$\$", "", text, flags=re.DOTALL | re.MULTILINE)
+    spans = re.findall(r"(?<!`)(`+)(?!`)(.+?)(?<!`)\1(?!`)", text, flags=re.DOTALL)
+    return [" ".join(body.split()) for _, body in spans]
+
+
+def test_code_spans_on_the_model_page_are_code_not_formulas():
+    """docs/model.md had 157 code spans, 56 of them formulas by this rule
+    (``Bp < 0``, ``dh/dy``, ``z = [U, U', phi, Q]``, ...); those and 11 single
+    symbols (``U(y)``, ``m``, ``w``, ...) are MathJax now, and the 90 spans
+    left are code."""
+    spans = code_spans(MODEL)
+    formulas = [s for s in spans if FORMULA.search(s)]
+    assert formulas == [], formulas
+    assert len(spans) >= 80  # the page's code names are still spans
+
+
+def test_the_formula_rule_sees_the_old_spans_and_spares_code():
+    for formula in (
+        "2 M1 + M2 >= 0",
+        "Br h(phi) phi^2",
+        "dh/dy",
+        "1/S",
+        "h'(phi)",
+        "z = [U, U', phi, Q]",
+        "= N",
+        "(U'', phi')",
+        "dx/dv = A^-1 (dr/dv - (dA/dv) x)",
+    ):
+        assert FORMULA.search(formula), formula
+    for code in (
+        "phi_c",
+        "granpde.core.model",
+        "tol=1e-10",
+        "Params(Br=10)",
+        'attrs["error_estimate"]',
+        "attrs['status']",
+        "benchmarks/steady.py",
+        "solve_steady(params, settings=None, *, y=None, initial=None, **overrides)",
+        "*_derivs",
+    ):
+        assert not FORMULA.search(code), code
