@@ -282,6 +282,26 @@ def test_plot_sweep_maps_two_dimensions(tmp_path, saved):
     np.testing.assert_array_equal(image, ds.U.isel(G=0).max("y").values.T)
 
 
+def test_plot_sweep_maps_say_which_slice_they_show(tmp_path, saved):
+    """An alpha x G x N sweep maps alpha x G at the first N, and says so (it
+    did not); a zipped group's text labels are named as they are."""
+    ds = _sweep_result({"alpha_deg": [20.0, 40.0], "G": [1.0, 2.0], "N": [0.2, 0.6]})
+    plotting.plot_sweep_maps(ds, tmp_path / "sweep.png")
+    title = saved[-1]._suptitle.get_text()
+    assert "slice shown: $N = 0.2$ (the first of 0.2, 0.6)" in title, title
+    ax = saved[-1].axes[0]
+    assert (ax.get_xlabel(), ax.get_ylabel()) == (
+        r"$\alpha$ (degrees)",
+        "$G$ (dimensionless)",
+    )
+    ds = _sweep_result(
+        {"Br": [-10.0, -5.0], "N": [0.3, 0.4], "B31,B32": ["1,5", "2,6"]}
+    )
+    plotting.plot_sweep_maps(ds, tmp_path / "zipped.png")
+    title = saved[-1]._suptitle.get_text()
+    assert "($B_{31}$, $B_{32}$) = (1,5) (the first of (1,5), (2,6))" in title, title
+
+
 def test_plot_sweep_maps_needs_a_swept_dimension(tmp_path):
     ds = _sweep_result({"Br": [-10.0]}).isel(Br=0)
     with pytest.raises(ValueError, match="swept dimension"):

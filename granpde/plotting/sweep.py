@@ -103,22 +103,34 @@ def _sweep_caption(fig, ds: xr.Dataset, swept: list[str]) -> None:
     over = " and ".join(_parameter_label(d, unit=False) for d in swept[:2])
     title = f"sweep over {over} ({solver})"
     if len(swept) > 2:  # which slice of the higher-dimensional study this is
-        at = "; ".join(
-            f"{d} = {ds[d].values[0]:g} (the first of "
-            f"{', '.join(f'{v:g}' for v in ds[d].values)})"
-            for d in swept[2:]
-        )
-        title += symbols(f"\nslice shown: {at}")
+        at = "; ".join(_slice_item(d, ds[d].values) for d in swept[2:])
+        title += f"\nslice shown: {at}"
     fig.suptitle(title)
     footer = _fixed_params_line(ds.attrs, set(swept))
     if footer:
         fig.supxlabel(f"held fixed: {footer}", fontsize=7, color="0.35")
 
 
+def _slice_item(d: str, values) -> str:
+    """``"$N = 0.2$ (the first of 0.2, 0.6)"``; a zipped group (``B31,B32``,
+    labelled ``"1,5"``) as ``"($B_{31}$, $B_{32}$) = (1,5) (the first of ...)"``."""
+    if "," not in d:
+        first = symbols(f"{d} = {_value(values[0])}")
+        return f"{first} (the first of {', '.join(_value(v) for v in values)})"
+    names = ", ".join(_parameter_label(n, unit=False) for n in d.split(","))
+    labels = ", ".join(f"({v})" for v in values)
+    return f"({names}) = ({values[0]}) (the first of {labels})"
+
+
+def _value(v) -> str:
+    """A swept value: a number as ``%g``, a zipped group's label as it is."""
+    return f"{v:g}" if isinstance(v, (int, float, np.number)) else str(v)
+
+
 def _slice_shown(ds: xr.Dataset, swept: list[str]) -> str:
     """Which part of the sweep the maps show, in words."""
     shown = f"shown over {' x '.join(swept[:2])}"
     for d in swept[2:]:
-        values = ", ".join(f"{v}" for v in ds[d].values)
-        shown += f", at {d} = {ds[d].values[0]} (the first of {d} = {values})"
+        values = ", ".join(_value(v) for v in ds[d].values)
+        shown += f", at {d} = {_value(ds[d].values[0])} (the first of {d} = {values})"
     return shown
