@@ -32,6 +32,7 @@ from conftest import (
     wait_for,
     write_scene,
 )
+from helpers import ROOT
 from helpers.fit_data import csv_data
 from helpers.scenes import GRID_SCENE
 
@@ -363,11 +364,10 @@ def test_resource_warnings_are_not_shown(tmp_path, capsys, monkeypatch):
 def test_the_readme_exit_table_is_the_one_of_the_code():
     """The README's table (included by the docs' command-line page) is
     ``granpde.cli.exits.EXIT_STATUSES``, each status one named constant."""
-    from pathlib import Path
 
     from granpde.cli import exits
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (ROOT / "README.md").read_text()
     start = "<!-- exit-statuses: granpde/cli/exits.py EXIT_STATUSES -->\n"
     table = readme.split(start, 1)[1].split("<!-- /exit-statuses -->", 1)[0]
     assert table == exits.exit_table()

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import re
 import warnings
-from pathlib import Path
 
 import pytest
+from helpers import ROOT
 from pde.trackers.interrupts import GeometricInterrupts
 
 from granpde.cli import main
@@ -16,7 +16,7 @@ from granpde.plotting import figures as plotting
 from granpde.settings.specs import IgnoredOptionWarning
 from granpde.studies.scene import SceneError, load_scene
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+DOCS = ROOT / "docs"
 
 #: no output needs a trajectory: the run keeps none, a watch draws one
 PLAIN = 'solvers = ["relax"]\n[relax]\nn = 16\n'

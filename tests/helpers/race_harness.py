@@ -1,9 +1,10 @@
-"""The race harness of ``tests/test_files.py``: processes forked once, which
+"""The race harness of ``tests/io/test_files.py``: processes forked once, which
 meet at a barrier before every trial and then all try at once to take a
 folder's lock, or to write one new file.
 
 It imports granpde only inside the racers, so that it can measure an older
-tree too (``PYTHONPATH=<old tree> python -c "from race_harness import ..."``).
+tree too (``PYTHONPATH=<old tree>:tests python -c
+"from helpers.race_harness import ..."``).
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ temporary. No trial may have two holders, and of the writers of one new
 file exactly one may succeed, its bytes being the file's.
 
 On d2b46ae (a pid in ``.lock``, broken by read-unlink-create; ``os.replace``
-after an early existence check), measured with ``tests/race_harness.py`` on
+after an early existence check), measured with ``tests/helpers/race_harness.py`` on
 2 busy cores: the default sizes (60 lock trials, 40 file races) gave 0-1
 trials with two holders and 2-4 races with several writers told they had
 written (5 runs); the slow test's sizes (400, 300) gave 7 and 16 double
@@ -33,7 +33,7 @@ import pytest
 import xarray as xr
 from conftest import dead_pid, one_line, run_cli, write_scene
 from helpers.fit_data import csv_data
-from race_harness import race_files, race_lock
+from helpers.race_harness import race_files, race_lock
 
 from granpde.io.files import (
     DiskFullError,

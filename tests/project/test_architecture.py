@@ -5,11 +5,10 @@ from __future__ import annotations
 import ast
 import functools
 import re
-from pathlib import Path
 
 import pytest
+from helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "granpde"
 #: the one subpackage allowed imports of granpde's own modules inside
 #: functions: its commands import their modules when they run, so that
@@ -336,19 +335,25 @@ def private_uses(tree: ast.Module) -> list[str]:
 #: the private names a test patches on purpose, by file, each with its reason
 #: (a test here fails when the name moves: update the entry with it)
 PATCHED_PRIVATE = {
-    ("test_cli.py", "solve._cmd_steady"): "a command that warns, to reach main()'s"
+    ("cli/test_cli.py", "solve._cmd_steady"): "a command that warns, to reach main()'s"
     " warning filter; no public seam below main() that runs no solve",
-    ("test_executor.py", "solve._cmd_compare"): "a command that raises KilledWorker,"
+    (
+        "studies/test_executor.py",
+        "solve._cmd_compare",
+    ): "a command that raises KilledWorker,"
     " to reach main()'s exit status for it from any command",
-    ("test_executor.py", "Executor._client"): "a Dask client whose workers die;"
+    ("studies/test_executor.py", "Executor._client"): "a Dask client whose workers die;"
     " Executor takes a real distributed.Client only",
-    ("test_collocation.py", "driver._COLD_ITERATIONS"): "one Newton iteration per"
+    (
+        "steady/test_collocation.py",
+        "driver._COLD_ITERATIONS",
+    ): "one Newton iteration per"
     " cold start: a failure without continuation (no setting caps it)",
-    ("test_collocation.py", "problem_module._newton_kernel"): "a compiled kernel"
+    ("steady/test_collocation.py", "problem_module._newton_kernel"): "a compiled kernel"
     " that raises"
     " numba's ZeroDivisionError; the real reproducer (ZERO_DIVISION) needs a"
     " long continuation",
-    ("test_collocation.py", "problem_module._reduced_step_checked"): "as"
+    ("steady/test_collocation.py", "problem_module._reduced_step_checked"): "as"
     " _newton_kernel,"
     " for the checked reduced step",
 }

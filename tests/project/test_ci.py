@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import re
 import tomllib
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import ROOT
+
 #: the README's install-and-test line
 COMMAND = re.compile(
     r'^python3 -m pip install -e "\.\[test\]" && (python3 -m pytest.*)$', re.M

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import yaml
+from helpers import ROOT
 
 import granpde
 
-ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Normal stress effects in the gravity driven flow of granular materials"
 AUTHORS = ("Wu", "Aubry", "Antaki", "Massoudi")
 

@@ -12,15 +12,14 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
+from helpers import ROOT
 
 import granpde.datasets as gd
 
-ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "validation" / "dem" / "run_case.py"
 
 

@@ -21,11 +21,10 @@ import re
 import subprocess
 import sys
 import warnings
-from pathlib import Path
 
 import pytest
+from helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 FENCE = re.compile(r"^```python[^\n]*\n(.*?)^```", re.M | re.S)
 MARK = re.compile(r"<!--\s*(not run|slow)\s*:?\s*(.*?)\s*-->\s*$")

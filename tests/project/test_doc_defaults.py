@@ -8,14 +8,13 @@ here, as the landing page, the quick start and help(granpde) once did.
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import pytest
+from helpers import ROOT
 
 import granpde
 from granpde import SteadySettings
 
-ROOT = Path(__file__).resolve().parents[1]
 PAGES = ["README.md", "docs/index.md", "docs/tutorials/quickstart.md"]
 
 

@@ -8,9 +8,9 @@ scroll bar) and its formulas as code spans.
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import ROOT
+
 MODEL = (ROOT / "docs" / "model.md").read_text()
 
 #: glyphs of one display line, as :func:`_glyphs` counts them. The old

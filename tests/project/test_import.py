@@ -7,15 +7,14 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 from types import ModuleType
 
 import pytest
+from helpers import ROOT
 
 import granpde
 from granpde.core.deprecation import MOVED_MODULES
 
-ROOT = Path(__file__).resolve().parents[1]
 #: what ``import granpde`` and ``granpde --help`` must not load
 HEAVY = ("numba", "pde", "xarray", "scipy", "dask", "distributed", "matplotlib")
 

@@ -10,9 +10,8 @@ together.
 from __future__ import annotations
 
 import ast
-from pathlib import Path
 
-TESTS = Path(__file__).resolve().parent
+from helpers import TESTS
 
 
 def imported_test_modules(tree: ast.Module) -> list[str]:

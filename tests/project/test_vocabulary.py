@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+from helpers import ROOT
 
 import granpde
 from granpde import Params, RelaxSettings, SteadySettings, run_case
@@ -43,7 +44,6 @@ from granpde.studies.scene import (
 )
 from granpde.studies.sweeps import SweepError, sweep
 
-ROOT = Path(__file__).resolve().parent.parent
 SMALL = RelaxSettings(n=32, keep_trajectory=False)
 SYNC = Executor("synchronous", progress=False)
 

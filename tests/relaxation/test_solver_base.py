@@ -9,10 +9,10 @@ import signal
 import subprocess
 import sys
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import ROOT
 from pde.solvers import EulerSolver
 
 from granpde import Params, RelaxSettings
@@ -30,7 +30,6 @@ from granpde.relaxation.pde import GranularFlowPDE, rate_data
 from granpde.relaxation.solvers import BandedRosenbrockSolver
 from granpde.settings.specs import pypde_methods
 
-ROOT = Path(__file__).resolve().parents[1]
 CONTROLLER = "pde.solvers.controller"
 TRACKER_TIME = "Spent more time on handling trackers (1.0 s) than on the simulation"
 

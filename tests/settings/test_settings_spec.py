@@ -9,10 +9,10 @@ import importlib
 import inspect
 import re
 import warnings
-from pathlib import Path
 
 import pytest
 from conftest import error_lines
+from helpers import ROOT
 
 import granpde
 from granpde import IgnoredOptionWarning, Params, RelaxSettings, SteadySettings
@@ -243,7 +243,7 @@ def test_fit_checks_its_settings_before_reading_data(tmp_path):
 def test_the_scene_docs_name_every_field():
     # docs/scenes.md's tables are the one hand-written list of the fields: they
     # may not fall behind the specs
-    text = (Path(__file__).parents[1] / "docs" / "scenes.md").read_text()
+    text = (ROOT / "docs" / "scenes.md").read_text()
     for cls, heading in ((SteadySettings, "[steady]"), (RelaxSettings, "[relax]")):
         section = text.split(f"### `{heading}`")[1].split("\n### ")[0]
         missing = [
