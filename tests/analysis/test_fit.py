@@ -16,14 +16,18 @@ from helpers.fit import write_csv
 from helpers.fit_data import N_CELLS, TRUTH, Y, synthetic
 
 import granpde
-from granpde import FitWarning, Params
+from granpde import (
+    FitWarning,
+    Params,
+    RelaxSettings,
+)
 from granpde.analysis.fit import (
     MAX_STARTS,
     interpolation_matrix,
 )
 from granpde.cli import main
 from granpde.core.checks import SettingsTypeError
-from granpde.settings.specs import RelaxSettings, SettingsError
+from granpde.settings.specs import SettingsError
 
 
 @pytest.fixture(scope="module")
@@ -347,3 +351,14 @@ def test_fit_free_must_be_names(bad):
         match=r"^free=.* is not allowed: must be parameter names",
     ):
         granpde.fit(xr.Dataset(), bad)
+
+
+# --- moved from test_settings_spec.py ---
+
+
+def test_fit_checks_its_settings_before_reading_data(tmp_path):
+    missing = tmp_path / "none.nc"
+    with pytest.raises(TypeError, match="RelaxSettings"):
+        granpde.fit(missing, "B31", settings={"n": 32})
+    with pytest.raises(SettingsError, match="fit: mobility"):
+        granpde.fit(missing, "B31", settings=RelaxSettings(n=32), mobility=-1.0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 import warnings
 from pathlib import Path
@@ -12,7 +13,11 @@ import xarray as xr
 from helpers.cf import assert_cf_clean
 
 import granpde
-from granpde import Params, RelaxSettings, SettingsError
+from granpde import (
+    Params,
+    RelaxSettings,
+    SettingsError,
+)
 from granpde.analysis.sensitivity import (
     bordered_residual,
     parameter_derivatives,
@@ -440,7 +445,6 @@ def test_cli_collocation_method(tmp_path, capsys):
 
 def test_collocation_failure_is_a_steady_state_error(monkeypatch):
     # a failed collocation solve is reported as such (status, no Dataset)
-    import importlib
 
     from granpde.steady.collocation import CollocationError
 
@@ -536,3 +540,20 @@ def test_sensitivity_cli_zero_angle_no_warnings_no_nan(tmp_path, capsys):
     with xr.open_dataset(Path(tmp_path) / "sensitivity.nc") as ds:
         for name in ds.data_vars:
             assert np.all(np.isfinite(ds[name].values)), name
+
+
+# --- moved from test_settings_spec.py ---
+
+
+def test_sensitivity_takes_relax_settings():
+    p = Params()
+    by_settings = granpde.sensitivity(p, ["B31"], RelaxSettings(n=32))
+    by_keyword = granpde.sensitivity(p, ["B31"], n=32)
+    assert by_settings.sizes["y"] == 32
+    assert (by_settings["dU_dp"] == by_keyword["dU_dp"]).all()
+    override = granpde.sensitivity(p, ["B31"], RelaxSettings(n=64), n=32)
+    assert override.sizes["y"] == 32
+    with pytest.raises(SettingsError, match="sensitivity: n=2"):
+        granpde.sensitivity(p, ["B31"], RelaxSettings(n=32), n=2)
+    with pytest.raises(TypeError, match="RelaxSettings"):
+        granpde.sensitivity(p, ["B31"], {"n": 32})

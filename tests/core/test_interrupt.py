@@ -18,7 +18,6 @@ import time
 import pytest
 from conftest import (
     GUARD,
-    cli_env,
     one_line,
     run_cli,
     start_cli,
@@ -28,102 +27,7 @@ from conftest import (
 from helpers.scenes import SWEEP_SCENE
 from helpers.signals import (
     NOISE,
-    assert_quiet_interrupt,
-    ctrl_c_while_computing,
-    start_group,
 )
-
-
-# -- 9. Ctrl-C on a LocalCluster: no worker tracebacks ---------------------------------
-def test_ctrl_c_sweep_on_workers_is_quiet(tmp_path):
-    scene = write_scene(tmp_path / "s.toml", SWEEP_SCENE)
-    proc = start_group(
-        "sweep", str(scene), "--workers", "2", "--out", str(tmp_path / "o"), "--quiet"
-    )
-    code, _, err = ctrl_c_while_computing(proc, 1.0)
-    assert_quiet_interrupt(code, err)
-
-
-def test_ctrl_c_stress_is_quiet(tmp_path):
-    # one worker (each costs its imports); two: the sweep test above
-    out = str(tmp_path / "st")
-    proc = start_group("stress", "--quick", "--workers", "1", "--out", out, "--quiet")
-    code, _, err = ctrl_c_while_computing(proc, 2.0, workers=1)
-    assert_quiet_interrupt(code, err)
-
-
-# -- 18. Ctrl-C after the last line ----------------------------------------------------
-#: ``granpde ARGS`` that receives a Ctrl-C at interpreter exit (an atexit
-#: callback, which runs after main has returned): the moment the issue hit
-AT_EXIT = """
-import atexit, os, signal, sys
-import granpde.cli
-atexit.register(lambda: os.kill(os.getpid(), signal.SIGINT))
-raise SystemExit(granpde.cli.main())
-"""
-
-
-def run_with_ctrl_c_at_exit(*args: str) -> subprocess.CompletedProcess:
-    # a process: Ctrl-C during the interpreter's own exit
-    return subprocess.run(
-        [sys.executable, "-c", AT_EXIT, *args],
-        capture_output=True,
-        text=True,
-        env=cli_env(),
-        timeout=GUARD,
-    )
-
-
-def test_ctrl_c_after_total_exits_130_output_complete():
-    proc = run_with_ctrl_c_at_exit("steady")
-    assert proc.returncode == 130, proc.stderr
-    assert proc.stdout.splitlines()[-1].startswith("total ")
-    assert proc.stdout.endswith(" s\n")  # the last byte is there
-    for word in NOISE:
-        assert word not in proc.stderr, proc.stderr
-    one_line(proc.stderr, "interrupted", "complete")
-
-
-def test_ctrl_c_after_a_failure_keeps_its_status():
-    proc = run_with_ctrl_c_at_exit("steady", "--tol", "-1")
-    assert proc.returncode == 2, proc.stderr
-    assert "Exception ignored" not in proc.stderr
-    one_line(proc.stderr, "tol")
-
-
-def test_ctrl_c_right_after_total_real_signal():
-    """A real Ctrl-C sent as soon as ``total`` is read from the pipe."""
-    proc = start_group("steady")
-    text = ""
-    while "total" not in text:
-        chunk = proc.stdout.readline()
-        if not chunk:
-            break
-        text += chunk
-    os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=GUARD)
-    text += out
-    assert text.splitlines()[-1].startswith("total ") and text.endswith(" s\n")
-    for word in NOISE:
-        assert word not in err, err
-    # the signal may come after Python's own exit has begun (killed by it),
-    # else it is the quiet exit with its one line; on a loaded machine the
-    # test may be descheduled between reading "total" and sending it, and the
-    # process has ended first (exit 0, seen in CI): no outcome has noise
-    assert proc.returncode in (130, -signal.SIGINT, 0), err
-    if proc.returncode == 130:
-        one_line(err, "interrupted", "complete")
-    elif proc.returncode == 0:
-        assert err == "", err
-
-
-def test_in_process_main_keeps_the_callers_handler(capsys):
-    """main() called from Python does not change the caller's SIGINT handler."""
-    from granpde.cli import main
-
-    before = signal.getsignal(signal.SIGINT)
-    assert main(["steady"]) == 0
-    assert signal.getsignal(signal.SIGINT) is before
 
 
 # -- issue 24, item 4: SIGTERM and SIGHUP stop like Ctrl-C ---------------------------
@@ -305,40 +209,6 @@ def test_a_signal_inside_a_constructor_leaves_one_line(tmp_path):
     )
     assert proc.returncode == 130, proc.stderr
     one_line(proc.stderr, "granpde steady: interrupted")
-
-
-#: a fresh ``granpde`` that sends itself ``SIGNAL`` from the interpreter's
-#: shut-down (a module's ``__del__``: after Python restored the default
-#: actions), the worst moment of "right after the last line"
-SIGNAL_AT_SHUTDOWN = """
-import os, signal, sys
-class Late:
-    def __del__(self):
-        os.kill(os.getpid(), signal.{sig})
-sys.modules["_late_signal"] = Late()
-from granpde.cli import main
-sys.argv = ["granpde", *sys.argv[1:]]
-sys.exit(main())
-"""
-
-
-@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
-def test_signal_after_the_last_line_keeps_the_status(tmp_path, sig):
-    """A command that has printed its last line ends with its own status:
-    the process ends before the interpreter's shut-down (which brings back
-    the default action: on main at d977331 the error's exit 2 became a death
-    by SIGTERM, returncode -15, after its line)."""
-    code = SIGNAL_AT_SHUTDOWN.format(sig=sig)
-    proc = subprocess.run(
-        [sys.executable, "-c", code, "steady", "--alpha_deg", "200"],
-        capture_output=True,
-        text=True,
-        env=cli_env(),
-        cwd=tmp_path,
-        timeout=GUARD,
-    )
-    assert proc.returncode == 2, (proc.returncode, proc.stderr)
-    one_line(proc.stderr, "alpha_deg=200")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)

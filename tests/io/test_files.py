@@ -25,13 +25,19 @@ import json
 import multiprocessing as mp
 import os
 import shutil
+import signal
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
-from conftest import dead_pid, one_line, run_cli, write_scene
+from conftest import (
+    dead_pid,
+    one_line,
+    run_cli,
+    write_scene,
+)
 from helpers.fit_data import csv_data
 from helpers.race_harness import race_files, race_lock
 
@@ -213,7 +219,6 @@ def test_output_set_commit_is_not_cut_by_a_signal(tmp_path, monkeypatch):
     """SIGTERM between two renames of a commit with ``overwrite`` waits for
     the last one: the new set whole, then the stop (before: the first output
     new, the second still the old run's)."""
-    import signal
 
     import granpde.io.transaction as transaction
     from granpde.core.interrupt import Terminated, terminate_as_interrupt
@@ -243,7 +248,6 @@ def test_output_set_clean_up_is_not_cut_by_a_second_signal(tmp_path, monkeypatch
     pressed twice) waits for it: no staging folder, no lock left (before:
     both left, the clean-up cut at its first step)."""
     import shutil
-    import signal
 
     from granpde.core.interrupt import Terminated, terminate_as_interrupt
 
@@ -599,3 +603,36 @@ def test_full_disk_reports_and_csv(disk, args):
     assert str(out) in assert_disk_full(code, err)
     assert truncated(disk) == [] and leftovers(disk) == []
     assert not out.exists()
+
+
+# --- moved from test_output_folders.py ---
+
+
+def test_a_failed_output_set_removes_the_parents_it_made(tmp_path):
+    out = tmp_path / "a" / "b" / "set"
+    with pytest.raises(RuntimeError, match="boom"):
+        with OutputSet(out, ["a.json"]):
+            raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []  # a/, a/b/ and set/ are gone
+
+
+def test_a_failed_output_set_keeps_the_parents_it_found(tmp_path):
+    kept = tmp_path / "a"
+    (kept / "other").mkdir(parents=True)
+    with pytest.raises(RuntimeError, match="boom"):
+        with OutputSet(kept / "b" / "set", ["a.json"]):
+            raise RuntimeError("boom")
+    assert sorted(p.name for p in kept.iterdir()) == ["other"]
+    (kept / "other").rmdir()
+    with pytest.raises(RuntimeError, match="boom"):
+        with OutputSet(kept / "set", ["a.json"]):
+            raise RuntimeError("boom")
+    assert kept.is_dir()  # it existed before, empty or not
+
+
+def test_a_committed_output_set_keeps_its_parents(tmp_path):
+    out = tmp_path / "a" / "set"
+    with OutputSet(out, ["a.json"]) as outputs:
+        outputs.write_bytes("a.json", b"{}")
+        outputs.commit()
+    assert [p.name for p in out.iterdir()] == ["a.json"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from pde.trackers.interrupts import (
     ConstantInterrupts,
@@ -9,6 +11,7 @@ from pde.trackers.interrupts import (
     GeometricInterrupts,
 )
 
+import granpde
 from granpde.plotting import figures as plotting
 
 
@@ -51,7 +54,6 @@ def test_live_tracker_keeps_the_other_interrupt_specifications(spec, kind):
 
 
 def test_live_tracker_draws_the_initial_state_first():
-    import granpde
 
     times = []
 
@@ -64,3 +66,18 @@ def test_live_tracker_draws_the_initial_state_first():
     # the docstring said "first at t = 0.01": py-pde's interrupts start at
     # the start time, and the spacing after it is already adapted
     assert times[0] == 0.0 and len(times) >= 2
+
+
+# --- moved from test_vocabulary.py ---
+
+
+def test_profile_plot_tracker_is_not_py_pdes_name():
+    from granpde.plotting import tracker as plotting
+
+    assert "LivePlotTracker" not in plotting.__all__
+    with pytest.warns(DeprecationWarning, match="use ProfilePlotTracker"):
+        old = plotting.LivePlotTracker
+    assert old is plotting.ProfilePlotTracker
+    with pytest.warns(DeprecationWarning, match="outdir=...\\) is deprecated"):
+        tracker = plotting.ProfilePlotTracker(outdir="x", show=False)
+    assert tracker.out_dir == Path("x")

@@ -13,7 +13,7 @@ import pytest
 from helpers import ROOT
 
 import granpde
-from granpde import SteadySettings
+from granpde import RelaxSettings, SteadySettings
 
 PAGES = ["README.md", "docs/index.md", "docs/tutorials/quickstart.md"]
 
@@ -71,3 +71,20 @@ def test_pages_give_the_default_tolerance():
     for page, text in _texts():
         for value in re.findall(r"`tol` = ([0-9.e-]+)", text):
             assert float(value) == tol, (page, value)
+
+
+# --- moved from test_settings_spec.py ---
+
+
+def test_the_scene_docs_name_every_field():
+    # docs/scenes.md's tables are the one hand-written list of the fields: they
+    # may not fall behind the specs
+    text = (ROOT / "docs" / "scenes.md").read_text()
+    for cls, heading in ((SteadySettings, "[steady]"), (RelaxSettings, "[relax]")):
+        section = text.split(f"### `{heading}`")[1].split("\n### ")[0]
+        missing = [
+            name
+            for name in cls.names()
+            if name != "keep_trajectory" and f"`{name}`" not in section
+        ]
+        assert not missing, (heading, missing)

@@ -7,15 +7,23 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import math
 import pkgutil
+import warnings
 
 import numpy as np
 import pytest
 
 import granpde
-from granpde import Params, RelaxSettings
+from granpde import Params, RelaxSettings, run_case
 from granpde.analysis.linear_stability import stability, steady_point
 from granpde.analysis.sensitivity import steady_sensitivities, steady_state
+from granpde.studies.executor import Executor
+from granpde.studies.scene import (
+    load_scene,
+    parse_scene,
+)
+from granpde.studies.sweeps import sweep
 
 SMALL = RelaxSettings(n=16)
 
@@ -148,7 +156,6 @@ def test_stability_initial_and_its_old_name(state):
 
 def test_default_out_dir_and_its_old_name():
     from granpde.studies import runner
-    from granpde.studies.scene import load_scene
 
     scene = load_scene("fig2")
     assert "default_outdir" not in runner.__all__
@@ -158,3 +165,47 @@ def test_default_out_dir_and_its_old_name():
     with pytest.raises(AttributeError, match="no attribute 'default_outdirs'"):
         runner.default_outdirs  # noqa: B018
     assert old(scene) == runner.default_out_dir(scene)
+
+
+# --- moved from test_vocabulary.py ---
+
+
+SYNC = Executor("synchronous", progress=False)
+
+
+def test_progress_defaults_agree():
+    from granpde.studies.runner import run_scene
+
+    for func in (granpde.relax, run_case, run_scene):
+        assert inspect.signature(func).parameters["progress"].default is None
+
+
+def test_folders_are_out_dir_and_the_old_names_warn(tmp_path):
+    from granpde.studies.bench import run_bench
+    from granpde.studies.runner import run_scene
+    from granpde.studies.stress import run_stress
+
+    for func in (sweep, run_scene, run_bench, run_stress):
+        assert "out_dir" in inspect.signature(func).parameters, func
+    with pytest.warns(DeprecationWarning, match="sweep\\(out=...\\) is deprecated"):
+        sweep(grid={"N": [0.4]}, executor=SYNC, out=tmp_path / "s", points=21)
+    assert (tmp_path / "s" / "sweep.nc").is_file()
+    with pytest.raises(TypeError, match="give out_dir= only"):
+        sweep(grid={"N": [0.4]}, executor=SYNC, out=tmp_path, out_dir=tmp_path)
+    scene = parse_scene(
+        {"name": "q", "sweep": {"G": [2.5]}, "outputs": {"figure": False}}
+    )
+    with pytest.warns(DeprecationWarning, match="run_scene\\(outdir=...\\)"):
+        result = run_scene(scene, outdir=tmp_path / "q", echo=False)
+    assert result.out_dir == tmp_path / "q"
+    with pytest.warns(DeprecationWarning, match="out_dir"):
+        assert result.outdir == result.out_dir
+
+
+def test_renamed_keyword_passes_the_new_name_silently():
+    from granpde.core.deprecation import renamed_keyword
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert renamed_keyword("f", "old", None, "new", 3) == 3
+    assert math.isnan(renamed_keyword("f", "old", None, "new", math.nan))

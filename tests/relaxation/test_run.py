@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 import xarray as xr
 from pde.trackers.base import TrackerBase
-from scipy import linalg
 
 import granpde
 from granpde import Params, RelaxationError, RelaxSettings, compare, relax
@@ -51,79 +50,6 @@ def test_analytic_jacobian_matches_finite_differences(p):
     discretization.jacobian_banded(z, f, coef, fd, np.empty(m), np.empty(m), R)
     discretization.jacobian_analytic(z, coef, exact, np.empty((4, n)))
     assert np.max(np.abs(fd - exact)) < 1e-5 * np.max(np.abs(exact))
-
-
-def random_banded(m, rng, diagonal):
-    """Dense m x m matrix with granpde's bandwidths (KL below, KU above the
-    diagonal), normal random entries and the given diagonal."""
-    KL, KU = banded.KL, banded.KU
-    rows, cols = np.indices((m, m))
-    A = np.where((cols - rows <= KU) & (rows - cols <= KL), rng.normal(size=(m, m)), 0)
-    A[np.diag_indices(m)] = diagonal
-    return A
-
-
-def granpde_band(A):
-    """granpde's row storage: ``band[r, c - r + KL] = A[r, c]``; the KL extra
-    columns on the right receive the fill-in of row interchanges."""
-    KL, KU = banded.KL, banded.KU
-    m = A.shape[0]
-    band = np.zeros((m, 2 * KL + KU + 1))
-    for r in range(m):
-        for c in range(max(0, r - KL), min(m, r + KU + 1)):
-            band[r, c - r + KL] = A[r, c]
-    return band
-
-
-def scipy_band(A):
-    """LAPACK/scipy column storage: ``ab[KU + r - c, c] = A[r, c]``."""
-    KL, KU = banded.KL, banded.KU
-    m = A.shape[0]
-    ab = np.zeros((KL + KU + 1, m))
-    for r in range(m):
-        for c in range(max(0, r - KL), min(m, r + KU + 1)):
-            ab[KU + r - c, c] = A[r, c]
-    return ab
-
-
-DIAGONALS = {
-    # dominant diagonal: no row interchange is needed
-    "dominant": lambda m, rng: 8.0 + rng.uniform(0, 1, m),
-    # tiny or zero diagonal: elimination without row interchanges is unstable
-    # or impossible, so the comparison exercises the pivoting and its fill-in
-    "small": lambda m, rng: 1e-3 * rng.normal(size=m),
-    "zero": lambda m, rng: np.zeros(m),
-}
-
-
-@pytest.mark.parametrize("m", [2, 3, 7, 25, 101])
-@pytest.mark.parametrize("kind", list(DIAGONALS))
-def test_banded_lu_solves_like_scipy_solve_banded(kind, m):
-    rng = np.random.default_rng(m)
-    A = random_banded(m, rng, DIAGONALS[kind](m, rng))
-    B = rng.normal(size=(m, 2))
-    band = granpde_band(A)
-    piv = np.empty(m, dtype=np.int64)
-    assert banded.band_lu(band, piv)
-    if kind != "dominant":
-        assert np.any(piv != np.arange(m))  # rows were interchanged
-    cond = np.linalg.cond(A)
-    for b in B.T:  # the factors are reused for a second right-hand side
-        ref = linalg.solve_banded((banded.KL, banded.KU), scipy_band(A), b)
-        x = b.copy()
-        banded.band_solve(band, piv, x)
-        # both are backward-stable partial-pivoting LUs: they agree to the
-        # forward error bound, a few eps times the condition number
-        # (observed: at most 0.05 eps cond)
-        assert (
-            np.abs(x - ref).max() <= 10 * np.finfo(float).eps * cond * np.abs(ref).max()
-        )
-
-
-def test_banded_lu_reports_a_singular_matrix():
-    A = random_banded(9, np.random.default_rng(0), 1.0)
-    A[:, 4] = 0.0  # a zero column: no pivot can be found in it
-    assert not banded.band_lu(granpde_band(A), np.empty(9, dtype=np.int64))
 
 
 def test_rate_conserves_phi_and_matches_numpy_path():

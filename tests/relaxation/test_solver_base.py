@@ -15,7 +15,7 @@ import pytest
 from helpers import ROOT
 from pde.solvers import EulerSolver
 
-from granpde import Params, RelaxSettings
+from granpde import Params
 from granpde.core.interrupt import DeferredInterrupt
 from granpde.relaxation.discretization import coefficients, evaluate
 from granpde.relaxation.grid import (
@@ -28,7 +28,6 @@ from granpde.relaxation.grid import (
 )
 from granpde.relaxation.pde import GranularFlowPDE, rate_data
 from granpde.relaxation.solvers import BandedRosenbrockSolver
-from granpde.settings.specs import pypde_methods
 
 CONTROLLER = "pde.solvers.controller"
 TRACKER_TIME = "Spent more time on handling trackers (1.0 s) than on the simulation"
@@ -146,14 +145,3 @@ def test_ctrl_c_is_deferred_for_a_compiled_solver_only():
 
 
 # --- moved from test_input_edges.py ---
-@pytest.mark.filterwarnings("ignore:`ExplicitSolver` is deprecated")
-def test_every_allowed_pypde_method_builds_its_solver():
-    from granpde.relaxation.pde import GranularFlowPDE
-    from granpde.relaxation.solvers import make_solver
-
-    names = pypde_methods()
-    assert {"euler", "explicit", "runge-kutta", "scipy", "implicit"} <= set(names)
-    pde = GranularFlowPDE(Params())
-    for name in names:
-        settings = RelaxSettings(n=16, method=f"py-pde:{name}")
-        assert make_solver(pde, settings) is not None

@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 
+import granpde
 from granpde import Params, RelaxSettings, relax
 from granpde.relaxation import discretization, integrators
 from granpde.relaxation.grid import make_grid, make_state, state_to_z
 from granpde.relaxation.pde import GranularFlowPDE
-from granpde.relaxation.solver_base import SteadyStateReached
-from granpde.relaxation.solvers import PseudoTransientSolver, continuation_stages
-from granpde.settings.specs import SettingsError
+from granpde.relaxation.solver_base import CompiledSolverBase, SteadyStateReached
+from granpde.relaxation.solvers import (
+    BandedRosenbrockSolver,
+    PseudoTransientSolver,
+    continuation_stages,
+)
+from granpde.relaxation.trackers import TrajectoryTracker
+from granpde.settings.specs import SettingsError, pypde_methods
 from granpde.studies.cases import CASES, PTC_TARGETS
 
 #: the cases of the ptc targets and their largest numbers of factorisations
@@ -238,3 +246,60 @@ def test_no_fallback_on_the_figure_cases():
         solver, _ = solve_with_stepper(p)
         assert solver.info["fallback"] == 0
         assert solver.info["steps"] + solver.info["rejected"] <= 150
+
+
+# --- moved from test_settings_spec.py ---
+
+
+def test_solvers_and_trackers_have_no_defaults_of_their_own():
+    for cls in (CompiledSolverBase, BandedRosenbrockSolver, PseudoTransientSolver):
+        params = list(inspect.signature(cls.__init__).parameters)
+        assert params == ["self", "pde", "settings"], cls
+    tracker = inspect.signature(TrajectoryTracker.__init__).parameters
+    for name in ("max_frames", "flush_interval"):
+        assert tracker[name].default is inspect.Parameter.empty
+    for fn in (granpde.sensitivity, granpde.fit):
+        sig = inspect.signature(fn).parameters
+        assert sig["n"].default is None and sig["mobility"].default is None
+        assert sig["settings"].default is None
+
+
+def test_solver_takes_every_number_from_its_settings():
+    eq = GranularFlowPDE(Params())
+    s = RelaxSettings(method="ptc", tol=1e-7, dt_min=1e-12, dt_max=1e6, secant=0.25)
+    solver = PseudoTransientSolver(eq, s)
+    assert (solver.steady_tol, solver.dt_min, solver.dt_max) == (1e-7, 1e-12, 1e6)
+    assert solver.secant == 0.25 and solver.max_steps == s.max_steps
+    with pytest.raises(ValueError, match="'ros2'"):
+        BandedRosenbrockSolver(eq, s)
+    with pytest.raises(TypeError, match="RelaxSettings"):
+        BandedRosenbrockSolver(eq, {"rtol": 1e-3})
+
+
+def test_ptc_fallback_uses_the_settings_tolerances():
+    # the fallback to ROS2 used to run with rtol 1e-3, atol 1e-8 and dt 1e-3
+    # whatever the settings said
+    p = Params()
+    common = {"n": 32, "keep_trajectory": False, "rtol": 1e-5, "dt": 1e-4}
+    ros2 = granpde.relax(p, method="ros2", progress=False, **common)
+    ptc = granpde.relax(p, method="ptc", ptc_budget=3, progress=False, **common)
+    assert ptc.attrs["ptc_fallback"] == 1
+    used = ptc.attrs["steps"] + ptc.attrs["rejected_steps"]
+    assert used == 3 + ros2.attrs["steps"] + ros2.attrs["rejected_steps"]
+    assert ptc.attrs["rtol"] == 1e-5
+
+
+# --- moved from test_solvers.py ---
+
+
+@pytest.mark.filterwarnings("ignore:`ExplicitSolver` is deprecated")
+def test_every_allowed_pypde_method_builds_its_solver():
+    from granpde.relaxation.pde import GranularFlowPDE
+    from granpde.relaxation.solvers import make_solver
+
+    names = pypde_methods()
+    assert {"euler", "explicit", "runge-kutta", "scipy", "implicit"} <= set(names)
+    pde = GranularFlowPDE(Params())
+    for name in names:
+        settings = RelaxSettings(n=16, method=f"py-pde:{name}")
+        assert make_solver(pde, settings) is not None

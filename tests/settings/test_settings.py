@@ -4,12 +4,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
 
 import granpde
-from granpde import IgnoredOptionWarning, RelaxSettings, SettingsError, SteadySettings
+from granpde import (
+    IgnoredOptionWarning,
+    RelaxSettings,
+    SettingsError,
+    SteadySettings,
+)
+from granpde.settings.specs import FieldSpec
 
 
 def test_defaults_are_the_documented_ones():
@@ -240,3 +247,104 @@ def test_documented_scipy_method_option_is_accepted():
     # as a clash with the settings field "method", which py-pde never receives
     s = RelaxSettings(method="py-pde:scipy", solver_options={"method": "BDF"})
     assert s.solver_kwargs == {"method": "BDF"}
+
+
+# --- moved from test_settings_spec.py ---
+
+
+#: settings built in different ways, some of them equal
+VARIANTS = [
+    RelaxSettings(n=64),
+    RelaxSettings(n=64, method="ros2"),
+    RelaxSettings(n=64, method="ptc"),
+    RelaxSettings(n=64, rtol=1e-3),
+    RelaxSettings(n=64, method="ros2", keep_trajectory=True),
+    RelaxSettings(n=64).replace(method="ptc").replace(method="ros2"),
+    RelaxSettings(n=64, keep_trajectory=False).replace(keep_trajectory=True),
+]
+
+
+CHANGES = [
+    {"keep_trajectory": False},
+    {"method": "ptc"},
+    {"method": "py-pde:euler"},
+    {"n": 32},
+]
+
+
+@pytest.mark.parametrize("changes", CHANGES)
+def test_equal_settings_replace_alike(changes):
+    # RelaxSettings(n=64) == RelaxSettings(n=64, method="ros2") used to be
+    # True, yet replace(keep_trajectory=False) gave ptc for one, ros2 for the other
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IgnoredOptionWarning)
+        for a in VARIANTS:
+            for b in VARIANTS:
+                if a == b:
+                    assert a.replace(**changes) == b.replace(**changes), (a, b)
+    assert RelaxSettings(n=64) != RelaxSettings(n=64, method="ros2")
+    assert "_explicit" not in vars(RelaxSettings(n=64))
+
+
+def test_automatic_method_is_stored_and_resolved():
+    auto = RelaxSettings(n=64)
+    assert auto.method is None and auto.resolved_method == "ros2"
+    final = auto.replace(keep_trajectory=False)
+    assert final.method is None and final.resolved_method == "ptc"
+    pinned = RelaxSettings(n=64, method="ros2").replace(keep_trajectory=False)
+    assert pinned.resolved_method == "ros2"
+    # the file records the method that ran; as_dict round-trips the choice
+    assert final.attrs()["method"] == "ptc"
+    assert RelaxSettings(**final.as_dict()) == final
+
+
+def test_carried_values_that_stop_applying_are_dropped_without_warning():
+    framed = RelaxSettings(max_frames=50)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IgnoredOptionWarning)
+        final = framed.replace(keep_trajectory=False)
+    assert final.max_frames is None
+    assert final.replace(keep_trajectory=True).max_frames == 200  # re-derived
+    with pytest.warns(IgnoredOptionWarning, match="max_frames"):
+        framed.replace(keep_trajectory=False, max_frames=5)  # given: named
+
+
+@pytest.mark.parametrize("cls", [RelaxSettings, SteadySettings])
+def test_every_field_is_declared_once_and_documented(cls):
+    doc = " ".join(cls.__doc__.split())
+    for f in dataclasses.fields(cls):
+        assert isinstance(f.metadata["spec"], FieldSpec)
+        # the docstring's field list is generated: help, default, where it applies
+        assert f"{f.name}: {cls.help(f.name)}." in doc, f.name
+    assert "default 0.001 (ros2 and ptc only)" in RelaxSettings.help("rtol")
+    assert "(ptc only)" in RelaxSettings.help("ptc_budget")
+
+
+def test_method_dependent_defaults_come_from_the_specs():
+    for method in ("ros2", "ptc", "py-pde:euler"):
+        for keep in (True, False):
+            s = RelaxSettings(method=method, keep_trajectory=keep)
+            for name in s.names():
+                spec = RelaxSettings.spec(name)
+                if spec.conditional:
+                    expected = spec.default if s.applies(name) else None
+                    assert getattr(s, name) == expected, (method, keep, name)
+
+
+@pytest.mark.parametrize("cls", [RelaxSettings, SteadySettings])
+def test_one_error_class_for_unknown_fields(cls):
+    # SteadySettings(tolx=1) used to raise TypeError
+    for make in (lambda: cls(tolx=1), lambda: cls().replace(tolx=1)):
+        with pytest.raises(SettingsError, match="tolx"):
+            make()
+    with pytest.raises(SettingsError, match="tolx"):
+        cls.spec("tolx")
+
+
+def test_pypde_name_means_pypdes_own_solver():
+    # granpde's ros2 is registered with py-pde by name, but "py-pde:ros2" used
+    # to run it through py-pde's registry
+    for name in ("ros2", "ptc"):
+        with pytest.raises(SettingsError, match="granpde's own") as info:
+            RelaxSettings(method=f"py-pde:{name}")
+        assert info.value.name == "method"

@@ -17,9 +17,10 @@ from granpde import (
     run_case,
 )
 from granpde.cli import main
-from granpde.core.errors import OUTCOMES, RelaxationError
-from granpde.io.rows import NUMBERS
-from granpde.steady.solve import STATUS_NODE_LIMIT, SteadyStateError
+from granpde.core import errors as granpde_errors
+from granpde.core.errors import OUTCOMES, RELAX_FAILURES, RelaxationError
+from granpde.io.rows import NUMBERS, row_attrs
+from granpde.steady.solve import STATUS_NODE_LIMIT, STATUS_OUTCOMES, SteadyStateError
 from granpde.studies.case import classify_relax, classify_steady
 from granpde.studies.stress import LEVELS, RELAX, STEADY, run_batch
 
@@ -131,3 +132,60 @@ def test_phi_above_one_flagged_everywhere(tmp_path, capsys, change):
     )
     row = json.loads((tmp_path / "out" / "summary.json").read_text())["cases"][0]
     assert row["steady_status"] == row["relax_status"] == "phi leaves [0, 1]"
+
+
+# --- moved from test_vocabulary.py ---
+
+
+def test_relaxation_error_reasons_are_outcomes():
+    assert set(RELAX_FAILURES) <= set(OUTCOMES)
+    for reason in RELAX_FAILURES:
+        err = RelaxationError(reason, 1.0, None, "residual")
+        assert err.reason == reason and f"({reason})" in str(err)
+    for bad in ("NaN", "no convergence"):  # the words of before
+        with pytest.raises(ValueError, match=f"reason '{bad}'.*'blow-up'"):
+            RelaxationError(bad, 1.0, None, "residual")
+
+
+def test_steady_status_maps_to_outcomes():
+    assert set(STATUS_OUTCOMES.values()) <= set(OUTCOMES)
+    assert SteadyStateError(Params(), "x", status=1).outcome == "node limit"
+    for status in (2, 3, 4):
+        err = SteadyStateError(Params(), "x", status=status)
+        assert err.outcome == "no steady solution"
+    with pytest.raises(ValueError, match="status 7 unknown"):
+        SteadyStateError(Params(), "x", status=7)
+
+
+def test_outcome_words_are_written_in_the_status_long_names():
+    for name in ("steady_status", "relax_status"):
+        text = row_attrs(name)["long_name"]
+        assert all(outcome in text for outcome in OUTCOMES)
+    assert granpde_errors.__all__.count("OUTCOMES") == 1
+
+
+def test_a_stall_and_a_blow_up_have_their_outcome_as_reason():
+    with pytest.raises(RelaxationError) as info:
+        granpde.relax(n=32, keep_trajectory=False, t_max=1e-3)
+    assert info.value.reason == "residual stall"
+    # the frames of the failed run carry the same word as their status
+    partial = info.value.partial.attrs
+    assert partial["status"] == "residual stall" and partial["converged"] == 0
+    case = run_case(Params(), None, SMALL.replace(t_max=1e-3))
+    assert case.row["relax_status"] == info.value.reason
+
+
+def test_initial_is_the_warm_start_of_run_case():
+    first = run_case(Params(), SteadySettings(), SMALL)
+    p = Params(G=2.6)
+    warm = run_case(p, None, SMALL, initial={"relax": first.relaxed})
+    direct = granpde.relax(p, SMALL, initial=first.relaxed)
+    assert warm.relaxed.attrs["steps"] == direct.attrs["steps"]
+    np.testing.assert_array_equal(warm.relaxed.phi.values, direct.phi.values)
+    with pytest.warns(DeprecationWarning, match="relax_initial=.*initial="):
+        old = run_case(p, None, SMALL, relax_initial=first.relaxed)
+    np.testing.assert_array_equal(old.relaxed.phi.values, direct.phi.values)
+    with pytest.raises(TypeError, match="keys \\['relaxed'\\]"):
+        run_case(p, None, SMALL, initial={"relaxed": first.relaxed})
+    with pytest.raises(TypeError, match="unexpected keyword argument 'z0'"):
+        run_case(p, None, SMALL, z0=first.relaxed)

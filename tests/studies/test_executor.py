@@ -14,7 +14,7 @@ import pytest
 from conftest import one_line, write_scene
 
 from granpde.cli import main
-from granpde.studies.executor import Executor, ExecutorError
+from granpde.studies.executor import MAX_CASES, Executor, ExecutorError
 
 
 class _Worker:
@@ -107,3 +107,13 @@ def test_local_cluster_leaves_port_8787_alone():
     assert sorted(x for r in results for x in r) == [1, 2, 3]
     said = [str(w.message) for w in caught]
     assert not [s for s in said if "8787" in s or "unclosed" in s], said
+
+
+# --- moved from test_vocabulary.py ---
+
+
+def test_one_max_cases():
+    from granpde.studies import scene
+
+    assert scene.MAX_CASES is MAX_CASES
+    assert Executor("synchronous").max_cases == MAX_CASES

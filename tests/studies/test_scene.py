@@ -4,25 +4,31 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
 from conftest import SYNC, one_line, write_scene
+from helpers import ROOT
 
 from granpde import Params, solve_steady
 from granpde.cli import main
+from granpde.core.params import PARAM_INFO
 from granpde.studies.case import SEDIMENT_MARGIN
-from granpde.studies.executor import MAX_BATCH, Executor
+from granpde.studies.executor import MAX_BATCH, MAX_CASES, Executor
 from granpde.studies.runner import case_key, run_scene
 from granpde.studies.scene import (
-    MAX_CASES,
     MAX_POINTS,
     SCENES_DIR,
     SceneError,
     load_scene,
+    packaged_scenes,
     parse_scene,
+    resolve_scene,
 )
 
 RUNS = SCENES_DIR
@@ -575,3 +581,177 @@ def test_binary_toml_error_names_file(tmp_path, capsys):
         load_scene(path)
     assert main(["run", str(path)]) == 2
     one_line(capsys.readouterr().err, "bin.toml")
+
+
+# --- moved from test_vocabulary.py ---
+
+
+def test_packaged_scenes_resolve_by_bare_name(tmp_path, monkeypatch):
+    shipped = packaged_scenes()
+    assert {f"fig{n}" for n in range(2, 11)} | {"quickstart"} <= set(shipped)
+    assert all(p.parent == SCENES_DIR for p in shipped.values())
+    monkeypatch.chdir(tmp_path)
+    assert resolve_scene("fig5") == SCENES_DIR / "fig5.toml"
+    scene = load_scene("fig5")
+    assert scene.packaged and scene.name == "fig5"
+    # a file of that name in the working folder wins over the packaged scene
+    (tmp_path / "fig5").write_text('name = "mine"\n')
+    assert load_scene("fig5").name == "mine" and not load_scene("fig5").packaged
+    with pytest.raises(SceneError, match="fig55: scene file not found.*fig10"):
+        load_scene("fig55")
+    with pytest.raises(SceneError, match="not found"):
+        load_scene("fig5.toml")  # a path, not a bare name: no fallback
+    # the outputs of a packaged scene go under the working folder
+    from granpde.studies.runner import default_out_dir
+
+    assert default_out_dir(load_scene("fig2")) == Path("runs/out/fig2")
+
+
+def test_no_scene_is_left_in_runs():
+    assert not list((ROOT / "runs").glob("*.toml"))
+    for path in (ROOT / "runs").glob("*.md"):
+        assert "granpde/scenes" in path.read_text()
+
+
+def test_granpde_run_fig5_outside_the_repository(tmp_path, monkeypatch, capsys):
+    """``granpde run fig5 --out TMP`` from a folder outside the clone."""
+    from granpde.cli import main
+
+    cwd = tmp_path / "elsewhere"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    out = tmp_path / "fig5-out"
+    assert main(["run", "fig5", "--out", str(out), "--quiet"]) == 0
+    assert f"files to {out}" in capsys.readouterr().out
+    assert (out / "summary.json").is_file() and (out / "fig5.png").is_file()
+    with xr.open_dataset(out / "profiles.nc") as ds:
+        assert ds.sizes["case"] == 4
+    assert list(cwd.iterdir()) == []  # --out was used, nothing else written
+
+
+@pytest.mark.slow
+def test_granpde_run_fig5_in_a_fresh_process_outside_the_repository(tmp_path):
+    """The same as a command in a new process (the package found through the
+    environment, as after pip install)."""
+    cwd = tmp_path / "elsewhere"
+    cwd.mkdir()
+    out = tmp_path / "fig5-out"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    proc = subprocess.run(
+        [sys.executable, "-m", "granpde", "run", "fig5", "--out", str(out), "--quiet"],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "summary.json").is_file() and (out / "fig5.png").is_file()
+    with xr.open_dataset(out / "profiles.nc") as ds:
+        assert ds.sizes["case"] == 4
+    assert not (cwd / "runs").exists()  # --out was used, nothing else written
+
+
+@pytest.mark.slow
+def test_an_installed_wheel_runs_a_packaged_scene(tmp_path):
+    """The wheel holds granpde/scenes/*.toml (pyproject package-data), and the
+    package installed from it (not the clone) runs ``granpde run fig5``."""
+    import zipfile
+
+    pip = [sys.executable, "-m", "pip"]
+    proc = subprocess.run(
+        [*pip, "wheel", "--no-deps", "-w", str(tmp_path / "wheel"), str(ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    offline = ("No matching distribution", "Could not fetch", "connection")
+    if proc.returncode != 0 and any(text in proc.stderr for text in offline):
+        pytest.skip("no package index to build the wheel (setuptools>=77)")
+    assert proc.returncode == 0, proc.stderr
+    (wheel,) = (tmp_path / "wheel").glob("granpde-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for scene in packaged_scenes():
+        assert f"granpde/scenes/{scene}.toml" in names
+    site = tmp_path / "site"
+    subprocess.run(
+        [*pip, "install", "--no-deps", "--target", str(site), str(wheel)],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    cwd = tmp_path / "elsewhere"
+    cwd.mkdir()
+    code = (
+        "import granpde.studies.scene as s, granpde.cli as c, sys; "
+        "print(s.SCENES_DIR); sys.exit(c.main(sys.argv[1:]))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "run", "fig5", "--out", "o", "--quiet"],
+        cwd=cwd,
+        env=dict(os.environ, PYTHONPATH=str(site), MPLBACKEND="Agg"),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[0] == str(site / "granpde" / "scenes")
+    assert (cwd / "o" / "summary.json").is_file()
+
+
+# --- moved from test_scene_tables.py ---
+
+
+KNOWN = f"unknown parameter; known: {', '.join(PARAM_INFO)}"
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"params": 3}, "params: must be a table of parameter = value"),
+        ({"sweep": [1, 2]}, "sweep: must be a table of parameter = [values]"),
+        (
+            {"grid": "G"},
+            "grid: must be a table of parameter = [values] (Cartesian product)",
+        ),
+        ({"params": {"Gx": 1.0}}, f"params.Gx: {KNOWN}"),
+        ({"sweep": {"Gx": [1.0]}}, f"sweep.Gx: {KNOWN}"),
+        ({"grid": {"Gx": [1.0]}}, f"grid.Gx: {KNOWN}"),
+        (
+            {"params": {"G": 1.0}, "sweep": {"G": [2.0]}},
+            "sweep.G: is also set in [params]; set it in one place",
+        ),
+        (
+            {"params": {"G": 1.0}, "grid": {"G": [2.0]}},
+            "grid.G: is also set in [params] or [sweep]; set it in one place",
+        ),
+        (
+            {"sweep": {"G": [1.0]}, "grid": {"G": [2.0]}},
+            "grid.G: is also set in [params] or [sweep]; set it in one place",
+        ),
+        (
+            {"params": {"M2": 1.0}, "sweep": {"2M1+M2": [0.0]}},
+            "sweep.2M1+M2: sets M2 = (2M1+M2) - 2 M1; do not also set M2",
+        ),
+    ],
+)
+def test_parameter_tables_name_the_key_and_the_rule(data, message):
+    with pytest.raises(SceneError) as info:
+        parse_scene(data)
+    assert str(info.value) == f"<scene>: {message}"
+
+
+def test_first_bad_key_of_a_table_is_the_one_named():
+    # a wrong type before an unknown name: the keys are checked in file order
+    with pytest.raises(SceneError, match=r"params\.G: must be a number"):
+        parse_scene({"params": {"G": "fast", "Gx": 1.0}})
+
+
+def test_normal_stress_alias_is_a_sweep_key_only():
+    assert [p.c_normal for p in parse_scene({"sweep": {"2M1+M2": [0.0]}}).cases] == [
+        0.0
+    ]
+    with pytest.raises(SceneError, match=r"params\.2M1\+M2: unknown parameter"):
+        parse_scene({"params": {"2M1+M2": 0.0}})
+    with pytest.raises(SceneError, match=r"grid\.2M1\+M2: unknown parameter"):
+        parse_scene({"grid": {"2M1+M2": [0.0]}})

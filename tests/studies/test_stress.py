@@ -3,9 +3,15 @@
 import math
 
 import pytest
+from helpers.signals import (
+    assert_quiet_interrupt,
+    ctrl_c_while_computing,
+    start_group,
+)
 
 from granpde import Params
 from granpde.analysis.linear_stability import stability
+from granpde.io.rows import ROW
 from granpde.studies.stress import LEVELS, RELAX, STEADY, report, run_batch
 
 
@@ -28,3 +34,28 @@ def test_stress_rows_have_the_growth_rate():
     # the report names the grid the rows were computed on, not a fixed one
     assert f"the relaxation (n = {RELAX.n}) and" in text
     assert "the relaxation (n = 64) and" in report(rows, 1.0, n=64)
+
+
+# --- moved from test_vocabulary.py ---
+
+
+def test_stress_rows_use_the_row_keys():
+    from granpde.studies.stress import COLUMNS, LEVELS, RELAX, STEADY, run_batch
+
+    base = [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0]
+    (row,) = run_batch([dict(zip(LEVELS, base, strict=True))], STEADY, RELAX)
+    assert set(row) - set(LEVELS) <= {c.name for c in (*ROW, *COLUMNS)}
+    assert row["steady_status"] == row["relax_status"] == "converged"
+    for old in ("steady", "relax", "steady_time", "relax_time"):
+        assert old not in row
+
+
+# --- moved from test_interrupts.py ---
+
+
+def test_ctrl_c_stress_is_quiet(tmp_path):
+    # one worker (each costs its imports); two: the sweep test above
+    out = str(tmp_path / "st")
+    proc = start_group("stress", "--quick", "--workers", "1", "--out", out, "--quiet")
+    code, _, err = ctrl_c_while_computing(proc, 2.0, workers=1)
+    assert_quiet_interrupt(code, err)

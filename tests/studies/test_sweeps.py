@@ -10,6 +10,7 @@ import signal
 import threading
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,12 +27,21 @@ from conftest import (
     write_scene,
 )
 from helpers.scenes import GRID_SCENE, SWEEP_SCENE
+from helpers.signals import (
+    assert_quiet_interrupt,
+    ctrl_c_while_computing,
+    start_group,
+)
 
 import granpde
 from granpde import Params, RelaxSettings, SteadySettings
 from granpde.cli import main
+from granpde.io.rows import NUMBERS, row_attrs
 from granpde.studies.executor import Executor
-from granpde.studies.scene import SceneError, load_scene
+from granpde.studies.scene import (
+    SceneError,
+    load_scene,
+)
 from granpde.studies.sweeps import SweepError, expand_grid, sweep
 
 distributed = pytest.importorskip("distributed")
@@ -153,7 +163,6 @@ def make_gate(gate_dir: str, first_held: int):
     def install() -> int:
         import os
         import time
-        from pathlib import Path
 
         import granpde.studies.sweeps
 
@@ -516,3 +525,57 @@ def test_fresh_sweep_not_blocked_by_dead_temporary(tmp_path):
     ds = sweep(grid={"N": [0.35]}, executor=SYNC, out_dir=out, points=21)
     assert not dead.exists()
     assert set(np.ravel(ds["steady_status"].values)) == {"converged"}
+
+
+# --- moved from test_vocabulary.py ---
+
+
+SMALL = RelaxSettings(n=32, keep_trajectory=False)
+
+
+def test_every_number_of_the_row_reaches_sweep_nc(tmp_path):
+    ds = sweep(
+        grid={"N": [0.35, 0.4]},
+        relax=SMALL,
+        executor=SYNC,
+        out_dir=tmp_path,
+        points=21,
+    )
+    with xr.open_dataset(tmp_path / "sweep.nc") as back:
+        back.load()
+    # the reasons are texts of failures, and these cases converged
+    for name in (*NUMBERS, "steady_status", "relax_status"):
+        assert name in ds, name
+        attrs = row_attrs(name)
+        assert back[name].attrs["long_name"] == attrs["long_name"], name
+        if "units" in attrs:
+            assert back[name].attrs["units"] == attrs["units"], name
+    np.testing.assert_array_equal(back.phi_rms.values, ds.phi_rms.values)
+    assert np.all(back.sediment_thickness.values >= 0)
+
+
+class _LosingExecutor(Executor):
+    """Runs every case but the last two, as if their results were lost: the
+    sweep must refuse to assemble a result with holes."""
+
+    def map(self, func, items, **kwargs):
+        super().map(func, items[:-2], **kwargs)
+
+
+def test_incomplete_sweep_raises_sweep_error():
+    losing = _LosingExecutor("synchronous", progress=False)
+    with pytest.raises(SweepError, match="sweep incomplete: 2 cases have no result"):
+        sweep(grid={"G": [2.0, 3.0]}, executor=losing)
+
+
+# --- moved from test_interrupts.py ---
+
+
+# -- 9. Ctrl-C on a LocalCluster: no worker tracebacks ---------------------------------
+def test_ctrl_c_sweep_on_workers_is_quiet(tmp_path):
+    scene = write_scene(tmp_path / "s.toml", SWEEP_SCENE)
+    proc = start_group(
+        "sweep", str(scene), "--workers", "2", "--out", str(tmp_path / "o"), "--quiet"
+    )
+    code, _, err = ctrl_c_while_computing(proc, 1.0)
+    assert_quiet_interrupt(code, err)
