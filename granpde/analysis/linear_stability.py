@@ -33,7 +33,7 @@ so does the 2n check (:func:`leading_2n`: the eigenvalue of the 2n-cell
 Jacobian nearest the n-cell one, from its mode interpolated). At
 n = 256 the eigen-solve takes about 2 ms, a dense eigen-decomposition of the
 511 x 511 matrix about 200 ms (measured on the shared 2-core machine,
-medians); ``tests/test_stability.py`` checks the modes and the shares
+medians); ``tests/analysis/test_linear_stability.py`` checks the modes and the shares
 against the dense spectrum at small n.
 """
 

@@ -74,7 +74,7 @@ Modules are named under ``granpde``. CollocationError, SteadyStateError,
 ToleranceWarning, BranchError, FitWarning, IdentifiabilityWarning,
 SettingsError, SettingsTypeError, IgnoredOptionWarning, DiskFullError and
 FolderBusyError move here from their modules in the same pass
-(``tests/test_errors.py`` lists the ones not yet here).
+(``tests/core/test_errors.py`` lists the ones not yet here).
 
 The outcomes (:data:`OUTCOMES`) are the one vocabulary of how a solver ended
 on a case: :attr:`RelaxationError.reason` is one of them,

@@ -156,7 +156,7 @@ def cubic_spline(x: np.ndarray, y: np.ndarray, x_new: np.ndarray) -> np.ndarray:
     """The not-a-knot cubic spline through (x, y) at ``x_new``, extrapolated
     beyond the ends by the end pieces: ``scipy.interpolate.CubicSpline(x,
     y)(x_new)`` (its default ends; equal within round-off, 1e-15 of max |y|
-    in ``tests/test_fv_steady.py``), compiled, without scipy's checks and
+    in ``tests/relaxation/test_fv_steady.py``), compiled, without scipy's checks and
     piecewise-polynomial object.
 
     Args:

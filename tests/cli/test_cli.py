@@ -2,8 +2,8 @@
 
 ``python -m granpde`` as a process (its exit statuses, one-line errors,
 signals and pipes) is tested here too (the tests moved from test_faults.py,
-test_input_edges.py and test_disk.py), in test_files.py (full disks) and in
-test_interrupts.py.
+test_input_edges.py and test_disk.py), in io/test_files.py (full disks) and in
+core/test_interrupt.py.
 """
 
 from __future__ import annotations

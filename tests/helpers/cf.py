@@ -27,7 +27,7 @@ def cf_findings(path: Path) -> list[str]:
         with warnings.catch_warnings():
             # compliance-checker warns about its own deprecated IOOS SOS
             # checker when it loads them all (wherever the first file is
-            # checked: test_fit.py, test_sensitivity.py use this too)
+            # checked: analysis/test_fit.py, analysis/test_sensitivity.py use this too)
             warnings.filterwarnings(
                 "ignore", "The ioos_sos checker is deprecated", DeprecationWarning
             )

@@ -93,7 +93,7 @@ def assert_round_trip(written: xr.Dataset, path: Path) -> xr.Dataset:
 def cli_files(tmp_path_factory) -> Path:
     """One file of every kind, written by the command line (``main`` in this
     process: the files, not a process, are the point; the history records
-    the command's own arguments, test_storage.py)."""
+    the command's own arguments, io/test_netcdf.py)."""
     root = tmp_path_factory.mktemp("cf")
     (root / "scene.toml").write_text(textwrap.dedent(SCENE))
     (root / "sweep.toml").write_text(textwrap.dedent(SWEEP))

@@ -190,7 +190,7 @@ def test_no_module_re_exports_another_modules_names():
     foreign = {}
     for name, tree in modules().items():
         if name == "__init__":
-            continue  # the package face: tested in test_import.py
+            continue  # the package face: tested in project/test_import.py
         own = defined_names(tree)
         stray = [n for n in exported_names(tree) if n not in own]
         if stray:

@@ -71,7 +71,7 @@ def test_cli_help_loads_no_heavy_module(argv):
 
 
 def test_plotting_loads_matplotlib_only_for_a_figure():
-    # moved from test_plotting.py: one helper for fresh-interpreter probes
+    # moved from plotting/test_plotting.py: one helper for fresh-interpreter probes
     assert "matplotlib" not in loaded_after("import granpde.plotting.figures")
 
 

@@ -48,7 +48,7 @@ def test_ptc_converges_in_few_factorisations_and_conserves_mean(ptc_runs, name):
     assert rejected >= 0
     assert steps + rejected <= BOUNDS[name]
     # the mean and the positivity of phi at the end of the stiff corners too
-    # (every frame of the figure cases: test_relax.py)
+    # (every frame of the figure cases: relaxation/test_run.py)
     phi, p = ds.phi.values[-1], ALL_CASES[name]
     assert abs(phi.mean() - p.N) <= 1e-12 * p.N
     assert np.all(phi > 0)

@@ -118,7 +118,7 @@ def test_phi_above_one_flagged_everywhere(tmp_path, capsys, change):
         rx = granpde.relax(p, n=64, keep_trajectory=False, progress=False)
     assert rx.attrs["status"] == "phi leaves [0, 1]"
     # run_case's row: through the scene's summary below (run_case itself:
-    # test_case.py::test_phi_outside_unit_interval_is_flagged_for_both_solvers)
+    # studies/test_case.py::test_phi_outside_unit_interval_is_flagged_for_both_solvers)
     name, value = next(iter(change.items()))
     scene = write_scene(
         tmp_path / "hi.toml",

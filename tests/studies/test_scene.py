@@ -177,7 +177,7 @@ def test_quickstart_scene_writes_everything(tmp_path):
 
 # -- the shipped figure scenes ----------------------------------------------------
 # The paper's trends themselves are asserted once, on the steady solver's
-# profiles (tests/test_steady.py); here the scene files and the pipeline that
+# profiles (tests/steady/test_solve.py); here the scene files and the pipeline that
 # turns a scene into files and a summary are checked.
 
 #: per figure: the inclination of its caption and the swept values it plots

@@ -331,7 +331,7 @@ def test_killed_worker_loses_no_finished_case(client, tmp_path):
     It kills a worker of the module's cluster and leaves the cluster as it
     found it: two workers (the nanny's replacement for the killed one), the
     plain batch function on both. A cluster of its own cost a second
-    cluster's start and its workers' imports (test_sweep.py 10.7 -> 7.6 s).
+    cluster's start and its workers' imports (studies/test_sweeps.py 10.7 -> 7.6 s).
     It is the file's last test all the same.
     """
     grid = {"alpha_deg": [20.0, 45.0, 80.0], "N": [0.3, 0.4]}

@@ -158,7 +158,7 @@ class Problem:
         20-30 ms at M = 241). Agrees with :meth:`jacobian`, the exact one, to
         4e-9 to 5.5e-9 of its largest entry on the figures' base case and
         three others (the constant rows exactly;
-        ``tests/test_collocation.py``); used where a Newton direction or a
+        ``tests/steady/test_collocation.py``); used where a Newton direction or a
         tangent, not the residual, depends on it
         (:class:`granpde.analysis.branch.CollocationSteady`). The collocation's
         own Newton iteration assembles no Jacobian (:func:`newton`: the
