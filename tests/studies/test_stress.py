@@ -1,0 +1,61 @@
+"""``granpde stress`` records the leading growth rate of each converged case."""
+
+import math
+
+import pytest
+from helpers.signals import (
+    assert_quiet_interrupt,
+    ctrl_c_while_computing,
+    start_group,
+)
+
+from granpde import Params
+from granpde.analysis.linear_stability import stability
+from granpde.io.rows import ROW
+from granpde.studies.stress import LEVELS, RELAX, STEADY, report, run_batch
+
+
+def test_stress_rows_have_the_growth_rate():
+    corners = (
+        [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0],  # the base case
+        [100.0, 3.0, 20.0, 2.5, 0.4, -0.1, 10.0],  # phi leaves [0, 1]
+    )
+    rows = run_batch(
+        [dict(zip(LEVELS, v, strict=True)) for v in corners], STEADY, RELAX
+    )
+    expected = float(
+        stability(Params(), n=RELAX.n, check_convergence=False)["growth_rate"][0]
+    )
+    assert rows[0]["growth_rate"] == pytest.approx(expected, rel=1e-9)
+    assert rows[0]["growth_rate"] == pytest.approx(-1.0565, abs=1e-3)
+    assert rows[1]["relax_status"] != "converged" and math.isnan(rows[1]["growth_rate"])
+    text = report(rows, 1.0)
+    assert "Leading growth rate" in text and "1 cases" in text
+    # the report names the grid the rows were computed on, not a fixed one
+    assert f"the relaxation (n = {RELAX.n}) and" in text
+    assert "the relaxation (n = 64) and" in report(rows, 1.0, n=64)
+
+
+# --- moved from test_vocabulary.py ---
+
+
+def test_stress_rows_use_the_row_keys():
+    from granpde.studies.stress import COLUMNS, LEVELS, RELAX, STEADY, run_batch
+
+    base = [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0]
+    (row,) = run_batch([dict(zip(LEVELS, base, strict=True))], STEADY, RELAX)
+    assert set(row) - set(LEVELS) <= {c.name for c in (*ROW, *COLUMNS)}
+    assert row["steady_status"] == row["relax_status"] == "converged"
+    for old in ("steady", "relax", "steady_time", "relax_time"):
+        assert old not in row
+
+
+# --- moved from test_interrupts.py ---
+
+
+def test_ctrl_c_stress_is_quiet(tmp_path):
+    # one worker (each costs its imports); two: the sweep test above
+    out = str(tmp_path / "st")
+    proc = start_group("stress", "--quick", "--workers", "1", "--out", out, "--quiet")
+    code, _, err = ctrl_c_while_computing(proc, 2.0, workers=1)
+    assert_quiet_interrupt(code, err)
