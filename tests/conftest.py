@@ -1,10 +1,10 @@
 """Shared fixtures and helpers.
 
-One cached steady solve per parameter set and tolerance; the command line in
-this process (``run_cli``) and as a process (for the tests where the process
-is the point); the synchronous executor; scene files. Test modules import
-the helpers with ``from conftest import ...`` (pytest puts ``tests/`` on the
-path).
+One cached steady solve per parameter set and tolerance; the fit tests'
+synthetic profiles; the command line in this process (``run_cli``) and as a
+process (for the tests where the process is the point); the synchronous
+executor; scene files. Test modules import the helpers with ``from conftest
+import ...`` (pytest puts ``tests/`` on the path).
 """
 
 from __future__ import annotations
@@ -76,6 +76,46 @@ def warns_each(category: type[Warning], *patterns: str):
         for pattern in reversed(patterns):  # the last entered sees them first
             stack.enter_context(pytest.warns(category, match=pattern))
         yield
+
+
+# -- the fit tests' synthetic profiles ----------------------------------------------
+# One set per test module (module scope, as when each fit module defined its
+# own): the data of tests/helpers/fit_data.py at its truth, clean and noisy,
+# and the fit of the noisy set. Imported when first asked for, so that the
+# modules not fitting anything do not load granpde.analysis.
+
+
+@pytest.fixture(scope="module")
+def clean():
+    """Noise-free profiles of the discrete model at ``TRUTH``."""
+    from helpers.fit_data import TRUTH, synthetic
+
+    return synthetic(TRUTH)
+
+
+@pytest.fixture(scope="module")
+def noise():
+    """(sigma_U, sigma_phi) of the noisy data: 1 % of max U, and 0.005."""
+    from helpers.fit_data import TRUTH, synthetic
+
+    U_max = float(synthetic(TRUTH)["U"].max())
+    return (0.01 * U_max, 0.005)
+
+
+@pytest.fixture(scope="module")
+def noisy(noise):
+    """Noisy data with sigma columns (seed 1)."""
+    from helpers.fit_data import TRUTH, synthetic
+
+    return synthetic(TRUTH, noise=noise, seed=1)
+
+
+@pytest.fixture(scope="module")
+def reference(noisy):
+    """The fit with absolute sigmas, the yardstick of the other weightings."""
+    from helpers.fit_data import N_CELLS
+
+    return granpde.fit(noisy, ["B31", "Br"], n=N_CELLS)
 
 
 # -- the command line, in this process and as a process -------------------------------

@@ -26,29 +26,6 @@ from granpde.core.checks import SettingsTypeError
 from granpde.settings.specs import RelaxSettings, SettingsError
 
 
-@pytest.fixture(scope="module")
-def clean():
-    return synthetic(TRUTH)
-
-
-@pytest.fixture(scope="module")
-def noise():
-    U_max = float(synthetic(TRUTH)["U"].max())
-    return (0.01 * U_max, 0.005)
-
-
-@pytest.fixture(scope="module")
-def noisy(noise):
-    """Noisy data with sigma columns (seed 1)."""
-    return synthetic(TRUTH, noise=noise, seed=1)
-
-
-@pytest.fixture(scope="module")
-def reference(noisy):
-    """The fit with absolute sigmas, the yardstick of the other weightings."""
-    return granpde.fit(noisy, ["B31", "Br"], n=N_CELLS)
-
-
 def test_noise_free_data_are_recovered_exactly(clean):
     r = granpde.fit(clean, ["B31", "Br"], n=N_CELLS)
     assert r.success

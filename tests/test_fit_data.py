@@ -19,29 +19,6 @@ from granpde.analysis.fit import (
 from granpde.cli import main
 
 
-@pytest.fixture(scope="module")
-def clean():
-    return synthetic(TRUTH)
-
-
-@pytest.fixture(scope="module")
-def noise():
-    U_max = float(synthetic(TRUTH)["U"].max())
-    return (0.01 * U_max, 0.005)
-
-
-@pytest.fixture(scope="module")
-def noisy(noise):
-    """Noisy data with sigma columns (seed 1)."""
-    return synthetic(TRUTH, noise=noise, seed=1)
-
-
-@pytest.fixture(scope="module")
-def reference(noisy):
-    """The fit with absolute sigmas, the yardstick of the other weightings."""
-    return granpde.fit(noisy, ["B31", "Br"], n=N_CELLS)
-
-
 def test_csv_and_netcdf_input(tmp_path, noise):
     data = synthetic(TRUTH, noise=noise, seed=5)
     csv = tmp_path / "piv.csv"

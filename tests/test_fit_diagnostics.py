@@ -17,29 +17,6 @@ import granpde
 from granpde import FitWarning, IdentifiabilityWarning, Params
 
 
-@pytest.fixture(scope="module")
-def clean():
-    return synthetic(TRUTH)
-
-
-@pytest.fixture(scope="module")
-def noise():
-    U_max = float(synthetic(TRUTH)["U"].max())
-    return (0.01 * U_max, 0.005)
-
-
-@pytest.fixture(scope="module")
-def noisy(noise):
-    """Noisy data with sigma columns (seed 1)."""
-    return synthetic(TRUTH, noise=noise, seed=1)
-
-
-@pytest.fixture(scope="module")
-def reference(noisy):
-    """The fit with absolute sigmas, the yardstick of the other weightings."""
-    return granpde.fit(noisy, ["B31", "Br"], n=N_CELLS)
-
-
 def test_M1_and_M2_together_are_unidentifiable(noise):
     data = synthetic(TRUTH, noise=noise, seed=3)
     with pytest.warns(IdentifiabilityWarning, match="M1, M2"):

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 from conftest import one_line, warns_each
-from helpers.fit_data import N_CELLS, TRUTH, UNDET, synthetic
+from helpers.fit_data import N_CELLS, UNDET
 from scipy import sparse
 
 import granpde
@@ -20,23 +20,6 @@ from granpde.analysis.fit import (
     interpolation_matrix,
 )
 from granpde.cli import main
-
-
-@pytest.fixture(scope="module")
-def clean():
-    return synthetic(TRUTH)
-
-
-@pytest.fixture(scope="module")
-def noise():
-    U_max = float(synthetic(TRUTH)["U"].max())
-    return (0.01 * U_max, 0.005)
-
-
-@pytest.fixture(scope="module")
-def noisy(noise):
-    """Noisy data with sigma columns (seed 1)."""
-    return synthetic(TRUTH, noise=noise, seed=1)
 
 
 def test_bad_bounds_and_start_are_refused(clean):

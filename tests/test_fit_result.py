@@ -6,14 +6,9 @@ import json
 
 import numpy as np
 import pytest
-from helpers.fit_data import N_CELLS, TRUTH, synthetic
+from helpers.fit_data import N_CELLS
 
 import granpde
-
-
-@pytest.fixture(scope="module")
-def clean():
-    return synthetic(TRUTH)
 
 
 def test_result_dataset_and_json(clean):

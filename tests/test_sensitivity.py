@@ -261,8 +261,10 @@ def test_collocation_jacobian_is_the_problems(colloc_base):
     problem, z = colloc_base
     A = collocation_jacobian(problem, z, Params())
     B = problem.jacobian(z)
-    # the same nonzeros, assembled without the dense blocks: identical
-    assert A.shape == B.shape and abs(A - B).max() == 0.0
+    # its old home gives the one exact Jacobian (checked against differences
+    # of the residual in tests/test_collocation.py): the same CSC matrix
+    assert A.format == B.format == "csc" and A.shape == B.shape
+    assert (A != B).nnz == 0 and np.array_equal(A.indptr, B.indptr)
 
 
 def test_collocation_parameter_derivatives_match_differences_of_the_residual(

@@ -88,75 +88,9 @@ def collocation_parameter_derivatives(
 
 
 def collocation_jacobian(problem: Problem, z: np.ndarray, p: Params) -> sp.csc_matrix:
-    """The exact Jacobian of :meth:`Problem.residual` (that of
-    :meth:`Problem.jacobian`), assembled from its nonzeros directly in CSC
-    form: the block assembly there converts dense integration blocks and
-    took 17 ms of a 56 ms sensitivity (Fig. 5 case)."""
-    M, deg = problem.M, problem.mesh.degree
-    R, w, phi, c1, c2, t, T, gx, gy = problem._local(z, p)
-    i = np.arange(M)
-    m = problem.mesh.elements
-    # integral rows 2M + 1 + s + a (s = e deg, a < deg): R[s + a + 1] - R[s]
-    # + sum_b H[e, a, b] phi[s + b]
-    e, a = np.divmod(np.arange(m * deg), deg)
-    start = e * deg
-    row_int = 2 * M + 1 + start + a
-    b = np.arange(deg + 1)
-    rows = [
-        i,
-        i,
-        i,
-        i,
-        M + i,
-        M + i,
-        M + i,
-        M + i,
-        [2 * M],
-        row_int,
-        row_int,
-        np.repeat(row_int, deg + 1),
-        [3 * M],
-        np.full(M, 3 * M + 1),
-    ]
-    cols = [
-        i,
-        M + i,
-        2 * M + i,
-        np.full(M, 3 * M),
-        i,
-        M + i,
-        2 * M + i,
-        np.full(M, 3 * M + 1),
-        [0],
-        start + a + 1,
-        start,
-        (2 * M + start[:, None] + b[None, :]).ravel(),
-        [M - 1],
-        M + i,
-    ]
-    vals = [
-        np.full(M, -gx),
-        t[1],
-        t[2],
-        -np.ones(M),
-        np.full(M, gy),
-        T[1],
-        T[2],
-        -np.ones(M),
-        [1.0],
-        np.ones(m * deg),
-        -np.ones(m * deg),
-        problem._H.reshape(m * deg, deg + 1).ravel(),
-        [1.0],
-        problem.weights,
-    ]
-    return sp.csc_matrix(
-        (
-            np.concatenate([np.asarray(v, dtype=float) for v in vals]),
-            (np.concatenate(rows), np.concatenate(cols)),
-        ),
-        shape=(problem.size, problem.size),
-    )
+    """The exact Jacobian of :meth:`Problem.residual` at z and p: that of
+    :meth:`Problem.jacobian` (its one implementation), sparse CSC."""
+    return problem.jacobian(z, p)
 
 
 def collocation_derivatives(

@@ -22,7 +22,7 @@ API for code built on this discretisation (e.g. continuation)::
     problem = make_problem(params, mesh)        # residual and Jacobian on it
     problem.size                                # unknowns: 3 M + 2 (M nodes)
     F = problem.residual(z, params)             # ndarray (size,)
-    J = problem.jacobian(z, params)             # scipy.sparse CSR (size, size)
+    J = problem.jacobian(z, params)             # scipy.sparse CSC (size, size)
     U, phi = problem.profiles(z, y)             # on points y in [-1, 1]
     sol = solve_z(params, settings)             # Solution: sol.problem, sol.z
     est = problem.error_estimate(z, params)     # vs. a degree + 4 re-solve

@@ -68,32 +68,8 @@ class Problem:
         h = np.diff(mesh.edges)
         #: per element, (h/2) * the integration matrix's rows 1..p: p x (p + 1)
         self._H = 0.5 * h[:, None, None] * integ[None, 1:, :]
-        self._KD = None
         self._lower = None  # the constant rows of the Jacobian (fast_jacobian)
         self.weights = mesh.weights()
-
-    @property
-    def _K(self) -> np.ndarray:
-        return self._dense()[0]
-
-    @property
-    def _D(self) -> np.ndarray:
-        return self._dense()[1]
-
-    def _dense(self):
-        """Dense integral and difference operators of the residual rows
-        j = 1..M-1: Q_j - Q_{start of its element} - integral of phi from there."""
-        if self._KD is None:
-            M, p = self.M, self.mesh.degree
-            K = np.zeros((M - 1, M))
-            D = np.zeros((M - 1, M))
-            for e in range(self.mesh.elements):
-                r = slice(e * p, e * p + p)
-                K[r, e * p : e * p + p + 1] = self._H[e]
-                D[r, e * p + 1 : e * p + p + 1] = np.eye(p)
-                D[r, e * p] = -1.0
-            self._KD = (K, D)
-        return self._KD
 
     # -- pieces -----------------------------------------------------------------
     def split(self, z: np.ndarray):
@@ -124,24 +100,81 @@ class Problem:
         )
         return out
 
-    def jacobian(self, z: np.ndarray, params: Params | None = None) -> sp.csr_matrix:
-        """The exact Jacobian d(residual)/dz as a sparse matrix."""
+    def jacobian(self, z: np.ndarray, params: Params | None = None) -> sp.csc_matrix:
+        """The exact Jacobian d(residual)/dz as a sparse CSC matrix, assembled
+        from its nonzeros directly (rows as in the module docstring).
+
+        The one exact Jacobian of the collocation residual (also
+        :func:`granpde.analysis.sensitivity.collocation_jacobian`'s): 0.4 ms
+        at the base case's M = 225, where the block assembly it replaced (dense
+        integration blocks converted to sparse) took 8 ms.
+        """
         params = self.params if params is None else params
         R, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
-        M = self.M
-        eye = sp.identity(M, format="csr")
-        one = np.ones((M, 1))
-        row_q0 = sp.csr_matrix(([1.0], ([0], [0])), shape=(1, M))
-        row_qm = sp.csr_matrix(([1.0], ([0], [M - 1])), shape=(1, M))
-        blocks = [
-            [-gx * eye, sp.diags(t[1]), sp.diags(t[2]), -one, None],
-            [gy * eye, sp.diags(T[1]), sp.diags(T[2]), None, -one],
-            [row_q0, None, None, None, None],
-            [sp.csr_matrix(self._D), None, sp.csr_matrix(self._K), None, None],
-            [row_qm, None, None, None, None],
-            [None, sp.csr_matrix(self.weights[None, :]), None, None, None],
+        M, deg = self.M, self.mesh.degree
+        i = np.arange(M)
+        m = self.mesh.elements
+        # integral rows 2M + 1 + s + a (s = e deg, a < deg): R[s + a + 1] - R[s]
+        # + sum_b H[e, a, b] phi[s + b]
+        e, a = np.divmod(np.arange(m * deg), deg)
+        start = e * deg
+        row_int = 2 * M + 1 + start + a
+        b = np.arange(deg + 1)
+        rows = [
+            i,
+            i,
+            i,
+            i,
+            M + i,
+            M + i,
+            M + i,
+            M + i,
+            [2 * M],
+            row_int,
+            row_int,
+            np.repeat(row_int, deg + 1),
+            [3 * M],
+            np.full(M, 3 * M + 1),
         ]
-        return sp.bmat(blocks, format="csr")
+        cols = [
+            i,
+            M + i,
+            2 * M + i,
+            np.full(M, 3 * M),
+            i,
+            M + i,
+            2 * M + i,
+            np.full(M, 3 * M + 1),
+            [0],
+            start + a + 1,
+            start,
+            (2 * M + start[:, None] + b[None, :]).ravel(),
+            [M - 1],
+            M + i,
+        ]
+        vals = [
+            np.full(M, -gx),
+            t[1],
+            t[2],
+            -np.ones(M),
+            np.full(M, gy),
+            T[1],
+            T[2],
+            -np.ones(M),
+            [1.0],
+            np.ones(m * deg),
+            -np.ones(m * deg),
+            self._H.reshape(m * deg, deg + 1).ravel(),
+            [1.0],
+            self.weights,
+        ]
+        return sp.csc_matrix(
+            (
+                np.concatenate([np.asarray(v, dtype=float) for v in vals]),
+                (np.concatenate(rows), np.concatenate(cols)),
+            ),
+            shape=(self.size, self.size),
+        )
 
     def fast_jacobian(
         self, z: np.ndarray, params: Params | None = None
@@ -154,8 +187,9 @@ class Problem:
         the rows below 2 M are taken once per problem from :meth:`jacobian`
         and the 6 M node-local derivatives of the upper rows by central
         differences, perturbing all R (then all w, all phi) at once: 6
-        residual evaluations instead of a sparse assembly (about 1 ms against
-        20-30 ms at M = 241). Agrees with :meth:`jacobian`, the exact one, to
+        residual evaluations (0.5 ms at the base case's M = 225; the exact
+        assembly from the nonzeros, 0.4-0.6 ms, took 8 ms as dense blocks
+        when this was written). Agrees with :meth:`jacobian`, the exact one, to
         4e-9 to 5.5e-9 of its largest entry on the figures' base case and
         three others (the constant rows exactly;
         ``tests/test_collocation.py``); used where a Newton direction or a
