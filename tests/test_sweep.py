@@ -10,6 +10,7 @@ import signal
 import threading
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -175,6 +176,24 @@ def make_gate(gate_dir: str, first_held: int):
     return install
 
 
+def synchronous_sweep(
+    tmp_path: Path, scene: str, name: str = "s.toml", out: str = "out"
+) -> tuple[Path, list[str]]:
+    """The scene file ``name`` of the text ``scene`` in tmp_path and the
+    command line of its sweep in this process (the synchronous scheduler)
+    into ``tmp_path / out``: (that folder, the arguments)."""
+    path = write_scene(tmp_path / name, scene)
+    folder = tmp_path / out
+    return folder, [
+        "sweep",
+        str(path),
+        "--scheduler",
+        "synchronous",
+        "--out",
+        str(folder),
+    ]
+
+
 def remove_gate() -> None:
     """Undo :func:`make_gate`'s hook in a worker (``client.run``)."""
     import granpde.studies.sweeps
@@ -186,10 +205,9 @@ def remove_gate() -> None:
 def test_sweep_command_writes_dataset_and_maps(tmp_path, capsys):
     from granpde.cli import main
 
-    scene = tmp_path / "s.toml"
-    scene.write_text("[grid]\nalpha_deg = [20, 80]\nG = [1, 2.5]\n")
-    out = tmp_path / "out"
-    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    out, args = synchronous_sweep(
+        tmp_path, "[grid]\nalpha_deg = [20, 80]\nG = [1, 2.5]\n"
+    )
     assert main([*args, "--quiet"]) == 0
     assert "4 cases" in capsys.readouterr().out
     with xr.open_dataset(out / "sweep.nc") as ds:
@@ -215,10 +233,7 @@ def test_sweep_command_holds_its_folder_once_for_sweep_and_map(
         return real_flock(fd, operation)
 
     monkeypatch.setattr(granpde.io.lock.fcntl, "flock", counting_flock)
-    scene = tmp_path / "s.toml"
-    scene.write_text("[grid]\nalpha_deg = [20, 80]\n")
-    out = tmp_path / "out"
-    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    out, args = synchronous_sweep(tmp_path, "[grid]\nalpha_deg = [20, 80]\n")
     assert main([*args, "--quiet"]) == 0
     assert "s-sweep.png" in capsys.readouterr().out
     assert len(claims) == 1, claims
@@ -398,9 +413,7 @@ def test_resume_refuses_a_folder_without_a_sweep(tmp_path):
 # --- moved from test_faults.py ---
 @pytest.mark.slow
 def test_ctrl_c_sweep_synchronous_resume_recomputes_interrupted(tmp_path):
-    scene = write_scene(tmp_path / "s.toml", SWEEP_SCENE)
-    out = tmp_path / "out"
-    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    out, args = synchronous_sweep(tmp_path, SWEEP_SCENE)
     # a process: a real SIGINT during a sweep
     proc = start_cli(*args, "--quiet")
     wait_for(proc, lambda: any((out / "batches").glob("batch-*.nc")), "the first batch")
@@ -424,10 +437,8 @@ def test_ctrl_c_sweep_synchronous_resume_recomputes_interrupted(tmp_path):
 
 
 def test_sweep_folder_lock_busy_and_stale(tmp_path, capsys):
-    scene = write_scene(tmp_path / "g.toml", GRID_SCENE)
-    out = tmp_path / "out"
+    out, args = synchronous_sweep(tmp_path, GRID_SCENE, "g.toml")
     out.mkdir()
-    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
     with held_lock(out, "sweep") as holder:
         assert main([*args, "--quiet"]) == 2
         one_line(capsys.readouterr().err, "busy", f"sweep process {holder}")
@@ -448,10 +459,8 @@ def test_resume_without_stamp_refuses_changed_grid(tmp_path, capsys):
         sweep(
             grid={"N": [0.4, 0.45]}, executor=SYNC, out_dir=out, points=21, resume=True
         )
-    scene = write_scene(
-        tmp_path / "g.toml", GRID_SCENE.replace("0.35, 0.4", "0.4, 0.45")
-    )
-    args = ["sweep", str(scene), "--scheduler", "synchronous", "--out", str(out)]
+    changed = GRID_SCENE.replace("0.35, 0.4", "0.4, 0.45")
+    _, args = synchronous_sweep(tmp_path, changed, "g.toml")  # into out, as above
     assert main([*args, "--resume", "--quiet"]) == 2
     one_line(capsys.readouterr().err, "resume")
 
@@ -473,11 +482,8 @@ def test_sweep_honours_scene_relax_table(tmp_path):
     assert main(["run", str(run_scene), "--out", str(tmp_path / "run"), "--quiet"]) == 1
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert {c["relax_status"] for c in summary["cases"]} == {"residual stall"}
-    grid_scene = write_scene(
-        tmp_path / "ptcg.toml", PTC_SCENE + "[grid]\nN = [0.35, 0.4]\n"
-    )
-    out = tmp_path / "sw"
-    args = ["sweep", str(grid_scene), "--scheduler", "synchronous", "--out", str(out)]
+    grid = PTC_SCENE + "[grid]\nN = [0.35, 0.4]\n"
+    out, args = synchronous_sweep(tmp_path, grid, "ptcg.toml", out="sw")
     assert main([*args, "--quiet"]) == 0
     with xr.open_dataset(out / "sweep.nc") as ds:
         assert set(ds["relax_status"].values) == {"residual stall"}

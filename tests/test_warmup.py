@@ -14,6 +14,15 @@ import granpde
 from granpde.cli import main, warmup
 
 
+def run_with_cache(code: str, cache: Path) -> subprocess.CompletedProcess:
+    """``python -c code`` in a fresh interpreter whose numba cache is the
+    folder ``cache``, its output captured as text."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    return subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True
+    )
+
+
 def test_an_empty_cache_is_seen_without_importing_numba(tmp_path, monkeypatch):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     assert warmup.probably_uncached() == ("steady", "relax")
@@ -21,10 +30,7 @@ def test_an_empty_cache_is_seen_without_importing_numba(tmp_path, monkeypatch):
         "import sys; from granpde.cli.warmup import probably_uncached; "
         "probably_uncached(); print('numba' in sys.modules)"
     )
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    out = subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True
-    )
+    out = run_with_cache(code, tmp_path)
     assert out.stdout.strip() == "False", out.stderr
 
 
@@ -52,10 +58,7 @@ def test_announce_prints_the_notice_once(tmp_path):
         "import sys; from granpde.cli.warmup import announce; "
         "print(announce(['steady'], sys.stderr), announce(PARTS := ['relax']))"
     )
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    out = subprocess.run(
-        [sys.executable, "-c", code], env=env, capture_output=True, text=True
-    )
+    out = run_with_cache(code, tmp_path)
     assert out.stdout.split() == ["True", "True"]  # both parts are uncached
     seconds = warmup.COMPILE_SECONDS["steady"]
     assert out.stderr == (

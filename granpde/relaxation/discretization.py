@@ -81,11 +81,10 @@ def coefficients(p: Params, mobility: float = 1.0) -> np.ndarray:
 
 
 @_jit
-def _stresses(w, phi, coef):
-    """tau and Tyy at a cell centre from the coefficient array."""
-    return model.stresses(
-        w,
-        phi,
+def _material(coef):
+    """The constitutive coefficients of the coefficient array, in the order
+    of :func:`granpde.core.model.stresses`: (B31, B32, k, Bp, Br, c, S, phi_c)."""
+    return (
         coef[I_B31],
         coef[I_B32],
         coef[I_K],
@@ -95,6 +94,12 @@ def _stresses(w, phi, coef):
         coef[I_S],
         coef[I_PHI_C],
     )
+
+
+@_jit
+def _stresses(w, phi, coef):
+    """tau and Tyy at a cell centre from the coefficient array."""
+    return model.stresses(w, phi, *_material(coef))
 
 
 @_jit
@@ -196,16 +201,7 @@ def jacobian_analytic(z, coef, band, cell):
     n = (m + 1) // 2
     dy = 2.0 / n
     dy2 = dy * dy
-    B31, B32, k, Bp, Br, c, S, phi_c = (
-        coef[I_B31],
-        coef[I_B32],
-        coef[I_K],
-        coef[I_BP],
-        coef[I_BR],
-        coef[I_C],
-        coef[I_S],
-        coef[I_PHI_C],
-    )
+    B31, B32, k, Bp, Br, c, S, phi_c = _material(coef)
     gx, gy, mob = coef[I_GX], coef[I_GY], coef[I_MOBILITY]
     band[:, :] = 0.0
     tau = np.empty(n)
