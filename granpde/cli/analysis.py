@@ -15,7 +15,14 @@ from ..core.checks import (
 )
 from ..settings.specs import RelaxSettings
 from .exits import EXIT_NUMERICAL, EXIT_OK
-from .options import add_n_option, add_param_options, integer, params_of, settings_of
+from .options import (
+    add_n_option,
+    add_param_options,
+    finish_command,
+    integer,
+    params_of,
+    settings_of,
+)
 
 __all__ = ["add_calibration_parsers", "add_stability_parsers"]
 
@@ -159,9 +166,7 @@ def add_calibration_parsers(sub) -> None:
         "the spectral-element collocation (evaluated on the n-cell grid, with "
         "per-derivative error estimates)",
     )
-    se.add_argument("--out", default="runs/out/sensitivity", help="output folder")
-    se.add_argument("--overwrite", action="store_true", help="replace outputs")
-    se.set_defaults(func=_cmd_sensitivity)
+    finish_command(se, "runs/out/sensitivity", _cmd_sensitivity)
 
     ft = sub.add_parser("fit", help="fit parameters to measured steady profiles")
     ft.add_argument(
@@ -181,9 +186,7 @@ def add_calibration_parsers(sub) -> None:
         default=1,
         help="number of starts, 1 to 100 (1; >1 scatters them around the start)",
     )
-    ft.add_argument("--out", default="runs/out/fit", help="output folder")
-    ft.add_argument("--overwrite", action="store_true", help="replace outputs")
-    ft.set_defaults(func=_cmd_fit)
+    finish_command(ft, "runs/out/fit", _cmd_fit)
 
 
 # -- stability and branches ------------------------------------------------------
@@ -326,9 +329,7 @@ def add_stability_parsers(sub) -> None:
         default=6,
         help="number of eigenvalues, slowest first (6)",
     )
-    sb.add_argument("--out", default="runs/out/stability", help="output folder")
-    sb.add_argument("--overwrite", action="store_true", help="replace outputs")
-    sb.set_defaults(func=_cmd_stability)
+    finish_command(sb, "runs/out/stability", _cmd_stability)
 
     br = sub.add_parser(
         "branch", help="steady states as one parameter moves (continuation, folds)"
@@ -379,6 +380,4 @@ def add_stability_parsers(sub) -> None:
         help="memory budget of the process, like --max_time (default: its memory "
         "now plus 80%% of the memory available)",
     )
-    br.add_argument("--out", default="runs/out/branch", help="output folder")
-    br.add_argument("--overwrite", action="store_true", help="replace outputs")
-    br.set_defaults(func=_cmd_branch)
+    finish_command(br, "runs/out/branch", _cmd_branch)

@@ -29,6 +29,7 @@ __all__ = [
     "add_settings_options",
     "add_io_options",
     "add_n_option",
+    "finish_command",
     "params_of",
     "settings_of",
 ]
@@ -175,6 +176,15 @@ def add_n_option(parser) -> None:
     parser.add_argument(
         "--n", type=integer, default=None, metavar="X", help=RelaxSettings.help("n")
     )
+
+
+def finish_command(parser, folder: str, func) -> None:
+    """The last options of the analysis and study commands (bench, stress,
+    sensitivity, fit, stability, branch), ``--out`` with its default folder
+    and ``--overwrite``, and the function that runs the command."""
+    parser.add_argument("--out", default=folder, help="output folder")
+    parser.add_argument("--overwrite", action="store_true", help="replace outputs")
+    parser.set_defaults(func=func)
 
 
 def params_of(args: argparse.Namespace) -> Params:

@@ -9,7 +9,7 @@ import sys
 import time
 
 from .exits import EXIT_OK
-from .options import integer
+from .options import finish_command, integer
 from .warmup import PARTS, announce, compile_kernels
 
 __all__ = ["add_study_parsers", "add_warmup_parser", "announce_compiling"]
@@ -71,18 +71,14 @@ def add_study_parsers(sub) -> None:
     """``granpde bench`` and ``granpde stress``."""
     bn = sub.add_parser("bench", help="work-precision and cost of every solver path")
     bn.add_argument("--quick", action="store_true", help="fewer repetitions, smaller n")
-    bn.add_argument("--out", default="runs/out/bench", help="output folder")
-    bn.add_argument("--overwrite", action="store_true", help="replace outputs")
     bn.add_argument("--quiet", action="store_true", help="print only the summary")
-    bn.set_defaults(func=_cmd_bench)
+    finish_command(bn, "runs/out/bench", _cmd_bench)
 
     ss = sub.add_parser("stress", help="both solvers over parameter-space corners")
     ss.add_argument("--quick", action="store_true", help="78 cases, not 213")
-    ss.add_argument("--out", default="runs/out/stress", help="output folder")
-    ss.add_argument("--overwrite", action="store_true", help="replace outputs")
     ss.add_argument("--workers", type=integer, default=2, help="processes (2)")
     ss.add_argument("--quiet", action="store_true", help="print only the report")
-    ss.set_defaults(func=_cmd_stress)
+    finish_command(ss, "runs/out/stress", _cmd_stress)
 
 
 def add_warmup_parser(sub) -> None:
