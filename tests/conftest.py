@@ -250,6 +250,15 @@ def interrupt(proc: subprocess.Popen, *, group=False) -> tuple[int, str, str]:
     return proc.returncode, out, err
 
 
+def interrupt_when(
+    proc: subprocess.Popen, ready, what: str, *, group=False
+) -> tuple[int, str, str]:
+    """:func:`wait_for` ``ready()``, then :func:`interrupt`: a Ctrl-C at the
+    moment the test wants it (exit status, stdout, stderr)."""
+    wait_for(proc, ready, what, group=group)
+    return interrupt(proc, group=group)
+
+
 #: the first line of a command that compiles numba kernels (granpde.cli.warmup):
 #: information before the work, printed or not by whether this process or an
 #: earlier one filled the cache, so tests of a command's error line skip it

@@ -24,12 +24,11 @@ from conftest import (
     dead_pid,
     error_lines,
     held_lock,
-    interrupt,
+    interrupt_when,
     one_line,
     run_cli,
     run_process,
     start_cli,
-    wait_for,
     write_scene,
 )
 from helpers.fit_data import csv_data
@@ -502,8 +501,7 @@ def test_ctrl_c_relax_cli_exits_130_file_marked_interrupted(tmp_path):
         "relax", "--n", "16384", "--G", "10", "--rtol", "1e-6",
         "--flush_interval", "0", "--quiet", "--out", str(out),
     )  # fmt: skip
-    wait_for(proc, out.exists, "the first flush")
-    code, _, err = interrupt(proc)
+    code, _, err = interrupt_when(proc, out.exists, "the first flush")
     assert code == 130
     one_line(err, "interrupted")
     assert "t_max" not in err
@@ -566,8 +564,9 @@ def test_ctrl_c_run_exits_130_without_further_cases(tmp_path):
         text=True,
         env=cli_env(),
     )
-    wait_for(proc, sentinel.exists, "the first case's relaxation")
-    code, stdout, err = interrupt(proc)
+    code, stdout, err = interrupt_when(
+        proc, sentinel.exists, "the first case's relaxation"
+    )
     assert code == 130
     one_line(err, "interrupted")
     cached = list((out / "cache").glob("*.nc")) if (out / "cache").exists() else []

@@ -20,7 +20,7 @@ import pytest
 from conftest import (
     GUARD,
     cli_env,
-    interrupt,
+    interrupt_when,
     one_line,
     run_cli,
     start_cli,
@@ -73,8 +73,7 @@ def ctrl_c_while_computing(
             started.append(time.monotonic())
         return bool(started) and time.monotonic() > started[0] + settle
 
-    wait_for(proc, computing, f"{workers} workers", group=True)
-    return interrupt(proc, group=True)
+    return interrupt_when(proc, computing, f"{workers} workers", group=True)
 
 
 def assert_quiet_interrupt(code: int, err: str) -> None:

@@ -19,11 +19,10 @@ from conftest import (
     SYNC,
     dead_pid,
     held_lock,
-    interrupt,
+    interrupt_when,
     one_line,
     run_cli,
     start_cli,
-    wait_for,
     write_scene,
 )
 from helpers.scenes import GRID_SCENE, SWEEP_SCENE
@@ -416,8 +415,9 @@ def test_ctrl_c_sweep_synchronous_resume_recomputes_interrupted(tmp_path):
     out, args = synchronous_sweep(tmp_path, SWEEP_SCENE)
     # a process: a real SIGINT during a sweep
     proc = start_cli(*args, "--quiet")
-    wait_for(proc, lambda: any((out / "batches").glob("batch-*.nc")), "the first batch")
-    code, _, err = interrupt(proc)
+    code, _, err = interrupt_when(
+        proc, lambda: any((out / "batches").glob("batch-*.nc")), "the first batch"
+    )
     assert code == 130
     one_line(err, "interrupted")
     stored = 0
