@@ -39,42 +39,6 @@ _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
 @_jit
-def _pivot_row(a, k, end):
-    """The pivot of column k among rows k..end-1: the row of the largest
-    ``|a[r, k]|`` (the first of equals) and that magnitude."""
-    p = k
-    amax = abs(a[k, KL])
-    for i in range(k + 1, end):
-        v = abs(a[i, k - i + KL])
-        if v > amax:
-            amax = v
-            p = i
-    return p, amax
-
-
-@_jit
-def _swap_rows(a, k, p, jmax):
-    """Exchange columns k..jmax of rows k and p (p >= k)."""
-    for j in range(k, jmax + 1):
-        tmp = a[k, j - k + KL]
-        a[k, j - k + KL] = a[p, j - p + KL]
-        a[p, j - p + KL] = tmp
-
-
-@_jit
-def _eliminate(a, k, end, jmax):
-    """Eliminate column k from rows k+1..end-1 (columns up to jmax), the
-    multipliers stored in place of the eliminated entries."""
-    pivot = a[k, KL]
-    for i in range(k + 1, end):
-        lik = a[i, k - i + KL] / pivot
-        a[i, k - i + KL] = lik
-        if lik != 0.0:
-            for j in range(k + 1, jmax + 1):
-                a[i, j - i + KL] -= lik * a[k, j - k + KL]
-
-
-@_jit
 def band_lu(a, piv):
     """In-place LU with partial pivoting of a banded matrix (LAPACK gbtrf scheme).
 
@@ -82,15 +46,29 @@ def band_lu(a, piv):
     """
     n = a.shape[0]
     for k in range(n):
-        end = min(n, k + KL + 1)
-        p, amax = _pivot_row(a, k, end)
+        p = k
+        amax = abs(a[k, KL])
+        for i in range(k + 1, min(n, k + KL + 1)):
+            v = abs(a[i, k - i + KL])
+            if v > amax:
+                amax = v
+                p = i
         piv[k] = p
         if amax == 0.0:
             return False
         jmax = min(n - 1, k + KU + KL)
         if p != k:
-            _swap_rows(a, k, p, jmax)
-        _eliminate(a, k, end, jmax)
+            for j in range(k, jmax + 1):
+                tmp = a[k, j - k + KL]
+                a[k, j - k + KL] = a[p, j - p + KL]
+                a[p, j - p + KL] = tmp
+        pivot = a[k, KL]
+        for i in range(k + 1, min(n, k + KL + 1)):
+            lik = a[i, k - i + KL] / pivot
+            a[i, k - i + KL] = lik
+            if lik != 0.0:
+                for j in range(k + 1, jmax + 1):
+                    a[i, j - i + KL] -= lik * a[k, j - k + KL]
     return True
 
 
@@ -133,22 +111,32 @@ def bordered_lu(a, col, last, piv, mult):
     """
     n = a.shape[0]
     for k in range(n - 1):
-        end = min(n - 1, k + KL + 1)
-        p, amax = _pivot_row(a, k, end)
+        p = k
+        amax = abs(a[k, KL])
+        for i in range(k + 1, min(n - 1, k + KL + 1)):
+            v = abs(a[i, k - i + KL])
+            if v > amax:
+                amax = v
+                p = i
         piv[k] = p
         if amax == 0.0 or not amax < np.inf:
             return False
         jmax = min(n - 2, k + KU + KL)
         if p != k:
-            _swap_rows(a, k, p, jmax)
+            for j in range(k, jmax + 1):
+                tmp = a[k, j - k + KL]
+                a[k, j - k + KL] = a[p, j - p + KL]
+                a[p, j - p + KL] = tmp
             tmp = col[k]
             col[k] = col[p]
             col[p] = tmp
-        _eliminate(a, k, end, jmax)
         pivot = a[k, KL]
-        for i in range(k + 1, end):  # the border column, by the same multipliers
-            lik = a[i, k - i + KL]
+        for i in range(k + 1, min(n - 1, k + KL + 1)):
+            lik = a[i, k - i + KL] / pivot
+            a[i, k - i + KL] = lik
             if lik != 0.0:
+                for j in range(k + 1, jmax + 1):
+                    a[i, j - i + KL] -= lik * a[k, j - k + KL]
                 col[i] -= lik * col[k]
         lik = last[k] / pivot
         mult[k] = lik
