@@ -187,9 +187,10 @@ class Problem:
         the rows below 2 M are taken once per problem from :meth:`jacobian`
         and the 6 M node-local derivatives of the upper rows by central
         differences, perturbing all R (then all w, all phi) at once: 6
-        residual evaluations (0.5 ms at the base case's M = 225; the exact
-        assembly from the nonzeros, 0.4-0.6 ms, took 8 ms as dense blocks
-        when this was written). Agrees with :meth:`jacobian`, the exact one, to
+        residual evaluations: 0.4-0.5 ms at the base case's M = 225, which
+        was 20x cheaper than the exact Jacobian assembled from dense blocks
+        (8 ms) and is now about its cost (0.35-0.4 ms, from the nonzeros).
+        Agrees with :meth:`jacobian`, the exact one, to
         4e-9 to 5.5e-9 of its largest entry on the figures' base case and
         three others (the constant rows exactly;
         ``tests/test_collocation.py``); used where a Newton direction or a
