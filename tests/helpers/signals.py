@@ -10,7 +10,7 @@ import subprocess
 import time
 
 import psutil
-from conftest import interrupt, one_line, start_cli, wait_for
+from conftest import interrupt_when, one_line, start_cli
 
 #: what must not appear on stderr after a Ctrl-C
 NOISE = (
@@ -56,8 +56,7 @@ def ctrl_c_while_computing(
             started.append(time.monotonic())
         return bool(started) and time.monotonic() > started[0] + settle
 
-    wait_for(proc, computing, f"{workers} workers", group=True)
-    return interrupt(proc, group=True)
+    return interrupt_when(proc, computing, f"{workers} workers", group=True)
 
 
 def assert_quiet_interrupt(code: int, err: str) -> None:
