@@ -16,6 +16,7 @@ from ..core.checks import (
 from ..settings.specs import RelaxSettings
 from .exits import EXIT_NUMERICAL, EXIT_OK
 from .options import (
+    add_count_option,
     add_n_option,
     add_param_options,
     finish_command,
@@ -180,11 +181,11 @@ def add_calibration_parsers(sub) -> None:
         "--bounds", default=None, help="extra bounds NAME:LOW:HIGH,... e.g. Br:-50:0"
     )
     add_n_option(ft)
-    ft.add_argument(
+    add_count_option(
+        ft,
         "--starts",
-        type=integer,
-        default=1,
-        help="number of starts, 1 to 100 (1; >1 scatters them around the start)",
+        1,
+        "number of starts, 1 to 100 (1; >1 scatters them around the start)",
     )
     finish_command(ft, "runs/out/fit", _cmd_fit)
 
@@ -323,12 +324,7 @@ def add_stability_parsers(sub) -> None:
             metavar="X",
             help=RelaxSettings.help(name),
         )
-    sb.add_argument(
-        "--modes",
-        type=integer,
-        default=6,
-        help="number of eigenvalues, slowest first (6)",
-    )
+    add_count_option(sb, "--modes", 6, "number of eigenvalues, slowest first (6)")
     finish_command(sb, "runs/out/stability", _cmd_stability)
 
     br = sub.add_parser(

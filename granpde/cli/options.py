@@ -29,6 +29,7 @@ __all__ = [
     "add_settings_options",
     "add_io_options",
     "add_n_option",
+    "add_count_option",
     "finish_command",
     "params_of",
     "settings_of",
@@ -176,6 +177,12 @@ def add_n_option(parser) -> None:
     parser.add_argument(
         "--n", type=integer, default=None, metavar="X", help=RelaxSettings.help("n")
     )
+
+
+def add_count_option(parser, flag: str, default: int, help: str) -> None:
+    """An integer option of a command (``--starts``, ``--modes``), read by
+    :func:`integer` (``1e3`` is 1000)."""
+    parser.add_argument(flag, type=integer, default=default, help=help)
 
 
 def finish_command(parser, folder: str, func) -> None:

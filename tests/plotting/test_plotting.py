@@ -639,27 +639,17 @@ def test_every_figure_names_its_case_in_the_file(
     _assert_names_its_case(
         tmp_path / "wp.png", values={"Br": "-5"}, source="granpde.plot_work_precision"
     )
-    plotting.plot_sensitivity(analyses["sensitivity"], tmp_path / "sens.png")
-    _assert_names_its_case(
-        tmp_path / "sens.png",
-        values={"alpha_deg": "30"},
-        source="granpde.plot_sensitivity",
-    )
-    plotting.plot_fit(analyses["fit"], tmp_path / "fit.png")
-    _assert_names_its_case(
-        tmp_path / "fit.png", values={"alpha_deg": "30"}, source="granpde.plot_fit"
-    )
+    for func, name, values in [
+        ("plot_sensitivity", "sensitivity", {"alpha_deg": "30"}),
+        ("plot_fit", "fit", {"alpha_deg": "30"}),
+        ("plot_stability", "stability", {"alpha_deg": "30"}),
+        ("plot_branch", "branch", {"G": "2.5"}),
+    ]:
+        getattr(plotting, func)(analyses[name], tmp_path / f"{name}.png")
+        _assert_names_its_case(
+            tmp_path / f"{name}.png", values=values, source=f"granpde.{func}"
+        )
     assert "fitted: B31" in _text_chunks(tmp_path / "fit.png")["Description"]
-    plotting.plot_stability(analyses["stability"], tmp_path / "stab.png")
-    _assert_names_its_case(
-        tmp_path / "stab.png",
-        values={"alpha_deg": "30"},
-        source="granpde.plot_stability",
-    )
-    plotting.plot_branch(analyses["branch"], tmp_path / "branch.png")
-    _assert_names_its_case(
-        tmp_path / "branch.png", values={"G": "2.5"}, source="granpde.plot_branch"
-    )
     assert (
         "branch in alpha_deg from 30 to 35"
         in (_text_chunks(tmp_path / "branch.png")["Description"])
