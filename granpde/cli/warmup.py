@@ -9,10 +9,12 @@ loaded) before the solvers' clocks and progress bars start, and prints one
 line on stderr when it has to compile. ``granpde warmup`` fills the cache on
 purpose (after an install, in a container build).
 
-With two parts to compile and a core idle (load average at least one below
-the cores), the relaxation's kernels are compiled in a child process while this
-one compiles the steady solver's; the child writes them to the shared cache,
-from which this process then loads them.
+With a core idle (load average at least one below the cores), a child
+process compiles meanwhile: with two parts to compile the relaxation's kernels
+while this one compiles the steady solver's, with the steady part alone its
+kernels outside the Newton march (:data:`SIDE`, a third of the part's
+compilation) while this one compiles the march. The child writes them to the
+shared cache, from which this process then loads them.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from typing import TextIO
 
 __all__ = [
     "PARTS",
+    "SIDE",
     "COMPILE_SECONDS",
     "announce",
     "compile_kernels",
@@ -71,6 +74,14 @@ _SENTINELS = {
     ),
     "relax": (("granpde.relaxation.integrators", "ros2_advance"),),
 }
+
+#: the steady part's share a child compiles when the steady part is the only
+#: one to compile: its kernels outside the Newton march
+#: (:func:`granpde.steady.collocation.adapt.compile_outside_march`: residual,
+#: velocity, slopes, interpolation and the mesh features' searches). Measured
+#: in a cold ``granpde steady`` (numba's compile events, 2 shared cores at
+#: load 5): 6.3 of 18.9 s of compilation, the march's kernels the other 12.6
+SIDE = "steady-side"
 
 NOTICE = "compiling the solvers once, about {seconds} s; later runs reuse them"
 
@@ -223,6 +234,10 @@ def _exercise(part: str) -> None:
         from ..steady.solve import solve_steady
 
         solve_steady(Params())
+    elif part == SIDE:
+        from ..steady.collocation.adapt import compile_outside_march
+
+        compile_outside_march(Params())
     else:
         from ..relaxation.run import relax
         from ..settings.specs import RelaxSettings
@@ -247,8 +262,8 @@ def free_core() -> bool:
 
 
 def _child(parts: tuple[str, ...]):
-    """A process (``subprocess.Popen``) that compiles ``parts`` into the
-    shared cache."""
+    """A process (``subprocess.Popen``) that compiles ``parts`` (of
+    :data:`PARTS`, or :data:`SIDE`) into the shared cache."""
     import subprocess
 
     import granpde
@@ -257,8 +272,8 @@ def _child(parts: tuple[str, ...]):
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
     code = (
-        "from granpde.cli.warmup import compile_kernels; "
-        f"compile_kernels({parts!r}, stream=None, parallel=False)"
+        "from granpde.cli.warmup import _exercise; "
+        f"[_exercise(part) for part in {parts!r}]"
     )
     return subprocess.Popen(
         [sys.executable, "-c", code],
@@ -281,8 +296,9 @@ def compile_kernels(
         parts: which of :data:`PARTS` to prepare.
         stream: where the one-line notice goes when something is compiled
             (None: nowhere).
-        parallel: with two parts to compile and an idle core, compile the
-            relaxation's kernels in a child process meanwhile.
+        parallel: with an idle core, compile in a child process meanwhile:
+            the relaxation's kernels with two parts to compile, the steady
+            part's :data:`SIDE` with that part alone.
 
     Returns:
         A dict with ``compiled`` (the parts that were not cached) and
@@ -301,8 +317,11 @@ def compile_kernels(
     event.register("numba:compile", listener)
     child = None
     try:
-        if parallel and len(todo) > 1 and free_core():
-            child = _child(todo[1:])
+        helped = todo[1:] or ((SIDE,) if todo == ("steady",) else ())
+        if parallel and helped and free_core():
+            # the side's kernels are needed after the march's: loaded from
+            # the cache when the child is through, compiled here if not yet
+            child = _child(helped)
         for part in parts:
             if child is not None and part in todo[1:]:
                 child.wait()  # then loaded from the cache the child filled

@@ -29,9 +29,14 @@ from .element import (
     reference_element,
 )
 from .kernels import _root
-from .problem import Problem
+from .problem import Problem, first_guess
 
-__all__ = ["make_mesh", "element_differences", "roundoff_estimate"]
+__all__ = [
+    "make_mesh",
+    "element_differences",
+    "roundoff_estimate",
+    "compile_outside_march",
+]
 
 
 #: element sizes: at most this anywhere, graded by this ratio away from a feature
@@ -113,16 +118,19 @@ def _peak(
 def _peak_kernel(edges, nodes, p, x, bw, curv, slope, g, samples, out):
     """The search of :func:`_peak`: ``samples`` points per node interval on
     each element between nodes g - 1 and g + 1; out = (y, curv, slope)."""
+    # min and max written out as numba's (min(a, b) = b if b < a else a):
+    # the builtins' overloads are compiled per signature (issue 25)
     M = nodes.size
-    e0, j0 = divmod(min(g, M - 2), p)
+    e0, j0 = divmod(g if g < M - 2 else M - 2, p)
     if g == M - 1:
         e0, j0 = edges.size - 2, p
     out[0], out[1], out[2] = nodes[g], curv[e0, j0], slope[e0, j0]
-    a, b = nodes[max(g - 1, 0)], nodes[min(g + 1, M - 1)]
+    a, b = nodes[g - 1 if g - 1 > 0 else 0], nodes[g + 1 if g + 1 < M - 1 else M - 1]
     for e in range(edges.size - 1):
         if not (edges[e] < b and edges[e + 1] > a):
             continue
-        lo, hi = max(a, edges[e]), min(b, edges[e + 1])
+        lo = edges[e] if edges[e] > a else a
+        hi = edges[e + 1] if edges[e + 1] < b else b
         for q in range(samples + 1):
             t = lo + (hi - lo) * q / samples
             s = (2.0 * t - edges[e] - edges[e + 1]) / (edges[e + 1] - edges[e])
@@ -321,3 +329,23 @@ def roundoff_estimate(problem: Problem, z: np.ndarray, params: Params) -> float:
     )
     out = max(eU, ephi)
     return out if math.isfinite(out) else math.inf
+
+
+def compile_outside_march(params: Params) -> None:
+    """Call the compiled kernels a solve uses outside its Newton march (the
+    residual, the velocity, the slopes, the interpolation and the searches
+    of :func:`_features`) once, with a solve's argument types, on a small
+    mesh: so that they are compiled (into numba's cache) while another
+    process compiles the march (:mod:`granpde.cli.warmup`, issue 25).
+
+    The iterate is the first guess with w = -y, whose sign change is the
+    velocity peak's root search of a solve.
+    """
+    problem = Problem(params, Mesh(np.linspace(-1.0, 1.0, 3), 4))
+    z = first_guess(problem, params)
+    M = problem.M
+    z[M : 2 * M] = -problem.mesh.nodes
+    with np.errstate(all="ignore"):
+        _features(problem, z, params)
+        problem.residual(z)
+        problem.velocity(z)

@@ -218,7 +218,8 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
         bw[i] = i00[i] * gx - i01[i] * gy
         bp[i] = i10[i] * gx - i11[i] * gy
     # x[0]: the march for the residual, x[1], x[2]: for unit dc1, dc2
-    x = np.zeros((3, M))
+    x = np.empty((3, M))
+    x[0, 0] = x[1, 0] = x[2, 0] = 0.0  # the rest is written before it is read
     res = 0.0
     B = np.empty((p, p))
     rhs = np.empty((p, 3))
@@ -228,7 +229,8 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
             r = R[s + a + 1] - R[s]
             for b in range(p + 1):
                 r += H[e, a, b] * phi[s + b]
-            res = max(res, abs(r))
+            # max(res, |r|), as numba's max (no compiled overload: issue 25)
+            res = abs(r) if abs(r) > res else res
             for b in range(p):
                 B[a, b] = H[e, a, b + 1] * bp[s + b + 1]
             B[a, a] += 1.0
@@ -251,7 +253,7 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
     for i in range(M):
         ru += weights[i] * w[i]
     rb = R[M - 1]
-    res = max(res, abs(rb))
+    res = abs(rb) if abs(rb) > res else res
     # dR_{M-1} = -rb and W . dw = -ru, with dR = x0 + x1 dc1 + x2 dc2 and
     # dw = bw dR + i00 dc1 + i01 dc2
     a11, a12, b1 = x[1, M - 1], x[2, M - 1], -rb - x[0, M - 1]
@@ -271,7 +273,7 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
         dz[2 * M + i] = bp[i] * dR + i10[i] * dc1 + i11[i] * dc2
     dz[3 * M] = dc1
     dz[3 * M + 1] = dc2
-    return max(res, abs(ru))
+    return abs(ru) if abs(ru) > res else res
 
 
 _reduced_step_checked = checked_kernel(_reduced_step)

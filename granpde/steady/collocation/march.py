@@ -39,11 +39,19 @@ def _step_norm_kernel(dz, z, M):
     out = 0.0
     ws = 0.0
     dw = 0.0
+    # max(a, b) written out as numba's (b if b > a else a): the builtin's
+    # overloads are compiled per signature, a cold start's seconds (issue 25)
     for i in range(M):
-        out = max(out, abs(dz[i]), abs(dz[2 * M + i]))
-        ws = max(ws, abs(z[M + i]))
-        dw = max(dw, abs(dz[M + i]))
-    return max(out, dw / ws if ws > 0 else dw)
+        v = abs(dz[i])
+        out = v if v > out else out
+        v = abs(dz[2 * M + i])
+        out = v if v > out else out
+        v = abs(z[M + i])
+        ws = v if v > ws else ws
+        v = abs(dz[M + i])
+        dw = v if v > dw else dw
+    v = dw / ws if ws > 0 else dw
+    return v if v > out else out
 
 
 #: below this relative change lam dR / R, a Newton step of R is taken
@@ -95,12 +103,13 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
     R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
     if not _local_solve(R, z[3 * M], z[3 * M + 1], coef, w, phi):
         return 1, 0, math.inf
-    dz = np.empty_like(z)
+    # np.empty(n) only, as every kernel allocates (one compiled overload)
+    dz = np.empty(z.size)
     res = _reduced_step(R, w, phi, z[3 * M], z[3 * M + 1], coef, N, H, W, p, dz)
     norm = _step_norm_kernel(dz, z, M)
     lam = 1.0
-    trial = np.empty_like(z)
-    dtrial = np.empty_like(z)
+    trial = np.empty(z.size)
+    dtrial = np.empty(z.size)
     quadratic = 0  # steps taken with the correction below _QUADRATIC
     for it in range(max_iterations):
         if not math.isfinite(norm):
@@ -119,7 +128,7 @@ def _newton_kernel(z, M, coef, N, H, W, p, tol, max_iterations, min_damping):
                 # velocity peak with strong shear thinning: dw/dR changes
                 # sign there); the error estimate judges the iterate
                 return 5, it, norm
-        lam = min(1.0, 2.0 * lam)
+        lam = 2.0 * lam if 2.0 * lam < 1.0 else 1.0  # min(1, 2 lam)
         while True:
             _trial_step(z, dz, lam, M, trial)
             tR, tw, tphi = trial[:M], trial[M : 2 * M], trial[2 * M : 3 * M]
