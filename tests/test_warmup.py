@@ -124,3 +124,59 @@ def test_the_child_compiles_only_with_an_idle_core(monkeypatch):
     monkeypatch.setattr(os, "cpu_count", lambda: 1)
     monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     assert not warmup.free_core()
+
+
+#: a cold default solve in a process of its own: the granpde functions numba
+#: compiles there (kernels and the model's helpers), by module
+_COMPILED = (
+    "import collections, json; from numba.core import event\n"
+    "seen = collections.Counter()\n"
+    "class L(event.Listener):\n"
+    "    def on_start(self, ev):\n"
+    "        f = getattr(ev.data.get('dispatcher'), 'py_func', None)\n"
+    "        m = getattr(f, '__module__', '')\n"
+    "        if m.startswith('granpde.'): seen[m.rsplit('.', 1)[1]] += 1\n"
+    "    def on_end(self, ev): pass\n"
+    "event.register('numba:compile', L())\n"
+    "from granpde import solve_steady; solve_steady()\n"
+    "print(json.dumps(seen))\n"
+)
+
+
+def _compiled_by_a_solve(cache: Path) -> dict:
+    import json
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    env["PYTHONPATH"] = str(Path(granpde.__file__).parents[1])
+    out = subprocess.run(
+        [sys.executable, "-c", _COMPILED], env=env, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_the_side_leaves_the_newton_march_to_this_process(tmp_path):
+    """The steady part's side (compiled by the child with an idle core) holds
+    every kernel a solve needs outside the march: after it, a solve compiles
+    nothing of element or adapt, and six kernels fewer than a cold one."""
+    cold = _compiled_by_a_solve(tmp_path / "cold")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "side")}
+    env["PYTHONPATH"] = str(Path(granpde.__file__).parents[1])
+    code = SIDE_CODE
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    after = _compiled_by_a_solve(tmp_path / "side")
+    # measured: cold 19 (element 1, adapt 1, kernels 11 with the march's
+    # callees, march 3, model 4 and 1 twice), after the side 13
+    assert "element" not in after and "adapt" not in after, after
+    assert sum(after.values()) <= sum(cold.values()) - 6, (cold, after)
+
+
+#: what the child runs for the side
+SIDE_CODE = (
+    "from granpde.steady.collocation.adapt import compile_outside_march; "
+    "from granpde import Params; compile_outside_march(Params())"
+)
