@@ -21,7 +21,15 @@ from ...core.errors import CollocationError
 from ...core.model import I_B31, I_B32, I_BP, I_BR, I_C, I_GX, I_GY, I_K, I_PHI_C, I_S
 from .element import _evaluate
 
-__all__ = ["checked_kernel"]
+__all__ = ["INLINE", "checked_kernel"]
+
+#: numba's ``inline`` option of the helpers with one caller (``"always"``:
+#: their numba IR is inlined into the caller's before typing, so they are not
+#: compiled, wrapped, optimised and cached on their own). Measured on a cold
+#: ``granpde steady`` (2 shared cores, load 6-7, three runs alternated):
+#: compilation 8.28-8.52 s CPU called, 7.52-7.84 s inlined; helpers with
+#: several call sites stay called (their bodies would be typed once per site)
+INLINE = "always"
 
 
 def checked_kernel(kernel):
@@ -143,7 +151,8 @@ _JOINT_ITERATIONS = 8
 _JOINT_TOL = 1e-8
 
 
-@numba.njit(cache=True)
+# inlined into its one caller (numba IR): not compiled on its own, see INLINE
+@numba.njit(cache=True, inline=INLINE)
 def _bracketed_solve(tt, TT, coef, w, phi, i):
     """The local solve at node i by a bracketed Newton iteration in phi.
 
@@ -279,7 +288,8 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
 _reduced_step_checked = checked_kernel(_reduced_step)
 
 
-@numba.njit(cache=True)
+# inlined into its one caller (numba IR): not compiled on its own, see INLINE
+@numba.njit(cache=True, inline=INLINE)
 def _solve_small(B, rhs):
     """B x = rhs by Gaussian elimination with partial pivoting, in place
     (rhs becomes x; B is overwritten). For the p x p element blocks of

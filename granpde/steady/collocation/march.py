@@ -14,7 +14,7 @@ import math
 import numba
 import numpy as np
 
-from .kernels import _local_solve, _reduced_step
+from .kernels import INLINE, _local_solve, _reduced_step
 
 __all__ = ["NEWTON_TOL", "NEWTON_ITERATIONS", "MIN_DAMPING"]
 
@@ -59,7 +59,8 @@ def _step_norm_kernel(dz, z, M):
 _CURVED = -0.5
 
 
-@numba.njit(cache=True)
+# inlined into its one caller (numba IR): not compiled on its own, see INLINE
+@numba.njit(cache=True, inline=INLINE)
 def _trial_step(z, dz, lam, M, trial):
     """trial = z + lam dz, except where a step would shrink R by more than
     half: there R is scaled, R * 0.5 exp(2 (x + 1/2)) with x = lam dR / R
