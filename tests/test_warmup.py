@@ -169,8 +169,9 @@ def test_the_side_leaves_the_newton_march_to_this_process(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     after = _compiled_by_a_solve(tmp_path / "side")
-    # measured: cold 19 (element 1, adapt 1, kernels 11 with the march's
-    # callees, march 3, model 4 and 1 twice), after the side 13
+    # measured: cold 17 (element 1, adapt 1, kernels 8 with the march's
+    # called helpers, march 2, model 5: shear_function twice), after the
+    # side 11 (the six kernels of kernels, element and adapt outside it)
     assert "element" not in after and "adapt" not in after, after
     assert sum(after.values()) <= sum(cold.values()) - 6, (cold, after)
 

@@ -43,8 +43,9 @@ PARTS = ("steady", "relax")
 
 #: CPU seconds to compile each part into an empty cache, for the notice:
 #: measured by ``granpde warmup`` on 2026-12-22 (AMD EPYC, 2 cores shared
-#: with other jobs, numba 0.68.1, Python 3.11)
-COMPILE_SECONDS = {"steady": 9, "relax": 7}
+#: with other jobs, numba 0.68.1, Python 3.11); steady after issue 25's cuts:
+#: 7.2-7.6 s CPU in one process (load 2.5)
+COMPILE_SECONDS = {"steady": 7, "relax": 7}
 
 #: the modules whose kernels each part compiles
 _MODULES = {
