@@ -80,8 +80,10 @@ _SENTINELS = {
 #: one to compile: its kernels outside the Newton march
 #: (:func:`granpde.steady.collocation.adapt.compile_outside_march`: residual,
 #: velocity, slopes, interpolation and the mesh features' searches). Measured
-#: in a cold ``granpde steady`` (numba's compile events, 2 shared cores at
-#: load 5): 6.3 of 18.9 s of compilation, the march's kernels the other 12.6
+#: in a cold ``granpde steady`` (numba's compile events, wall time, 2 shared
+#: cores at load 6): 3.6 of 11.6 s of compilation without the model's helpers,
+#: which both processes compile; the march's kernels the rest. With the child,
+#: this process's CPU for the whole command: 7.1 s against 9.7 s without it
 SIDE = "steady-side"
 
 NOTICE = "compiling the solvers once, about {seconds} s; later runs reuse them"
