@@ -18,7 +18,7 @@ from ..core.kernel_cache import probably_uncached as probably_uncached
 
 #: the names of :mod:`granpde.studies.warmup` offered here too, imported when
 #: first touched
-_LAZY = ("compile_kernels", "uncached_parts")
+_LAZY = ("SIDE", "compile_kernels", "uncached_parts")
 
 
 def __getattr__(name: str):

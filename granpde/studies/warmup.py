@@ -10,10 +10,12 @@ scene's table are the solvers' own from Python too), and ``granpde warmup``
 fills the cache on purpose (after an install, in a container build). A part
 prepared once in a process is not exercised again there.
 
-With two parts to compile and a core idle (load average at least one below
-the cores), the relaxation's kernels are compiled in a child process while this
-one compiles the steady solver's; the child writes them to the shared cache,
-from which this process then loads them.
+With a core idle (load average at least one below the cores), a child
+process compiles meanwhile: with two parts to compile the relaxation's kernels
+while this one compiles the steady solver's, with the steady part alone its
+kernels outside the Newton march (:data:`SIDE`, a third of the part's
+compilation) while this one compiles the march. The child writes them to the
+shared cache, from which this process then loads them.
 """
 
 from __future__ import annotations
@@ -38,9 +40,10 @@ from ..core.kernel_cache import (
 from ..core.params import Params
 from ..relaxation.run import relax
 from ..settings.specs import RelaxSettings
+from ..steady.collocation.adapt import compile_outside_march
 from ..steady.solve import solve_steady
 
-__all__ = ["compile_kernels", "uncached_parts"]
+__all__ = ["SIDE", "compile_kernels", "uncached_parts"]
 
 #: the parts whose kernels this process has compiled or loaded: numba keeps
 #: them for the process's life, so they are not exercised again
@@ -65,11 +68,24 @@ def uncached_parts(parts: Iterable[str] = PARTS) -> tuple[str, ...]:
     return tuple(out)
 
 
+#: the steady part's share a child compiles when the steady part is the only
+#: one to compile: its kernels outside the Newton march
+#: (:func:`granpde.steady.collocation.adapt.compile_outside_march`: residual,
+#: velocity, slopes, interpolation and the mesh features' searches). Measured
+#: in a cold ``granpde steady`` (numba's compile events, wall time, 2 shared
+#: cores at load 6): 3.6 of 11.6 s of compilation without the model's helpers,
+#: which both processes compile; the march's kernels the rest. With the child,
+#: this process's CPU for the whole command: 7.1 s against 9.7 s without it
+SIDE = "steady-side"
+
+
 def _exercise(part: str) -> None:
     """Tiny problems that call every kernel of a part with the argument types
     of real runs (milliseconds once compiled)."""
     if part == "steady":
         solve_steady(Params())
+    elif part == SIDE:
+        compile_outside_march(Params())
     else:
         # settings passed whole, as the command line passes them
         relax(Params(), RelaxSettings(n=16), progress=False)
@@ -78,8 +94,8 @@ def _exercise(part: str) -> None:
 
 
 def _child(parts: tuple[str, ...]):
-    """A process (``subprocess.Popen``) that compiles ``parts`` into the
-    shared cache."""
+    """A process (``subprocess.Popen``) that compiles ``parts`` (of
+    :data:`PARTS`, or :data:`SIDE`) into the shared cache."""
     import subprocess
 
     # the folder holding this granpde (granpde/studies/warmup.py, two up)
@@ -87,8 +103,8 @@ def _child(parts: tuple[str, ...]):
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
     code = (
-        "from granpde.studies.warmup import compile_kernels; "
-        f"compile_kernels({parts!r}, stream=None, parallel=False)"
+        "from granpde.studies.warmup import _exercise; "
+        f"[_exercise(part) for part in {parts!r}]"
     )
     return subprocess.Popen(
         [sys.executable, "-c", code],
@@ -111,8 +127,9 @@ def compile_kernels(
         parts: which of :data:`PARTS` to prepare.
         stream: where the one-line notice goes when something is compiled
             (None: nowhere).
-        parallel: with two parts to compile and an idle core, compile the
-            relaxation's kernels in a child process meanwhile.
+        parallel: with an idle core, compile in a child process meanwhile:
+            the relaxation's kernels with two parts to compile, the steady
+            part's :data:`SIDE` with that part alone.
 
     Returns:
         A dict with ``compiled`` (the parts that were not cached) and
@@ -135,8 +152,11 @@ def compile_kernels(
     event.register("numba:compile", listener)
     child = None
     try:
-        if parallel and len(todo) > 1 and free_core():
-            child = _child(todo[1:])
+        helped = todo[1:] or ((SIDE,) if todo == ("steady",) else ())
+        if parallel and helped and free_core():
+            # the side's kernels are needed after the march's: loaded from
+            # the cache when the child is through, compiled here if not yet
+            child = _child(helped)
         for part in parts:
             if child is not None and part in todo[1:]:
                 child.wait()  # then loaded from the cache the child filled

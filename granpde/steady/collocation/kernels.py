@@ -21,7 +21,15 @@ from ...core.errors import CollocationError
 from ...core.model import I_B31, I_B32, I_BP, I_BR, I_C, I_GX, I_GY, I_K, I_PHI_C, I_S
 from .element import _evaluate
 
-__all__ = ["checked_kernel"]
+__all__ = ["INLINE", "checked_kernel"]
+
+#: numba's ``inline`` option of the helpers with one caller (``"always"``:
+#: their numba IR is inlined into the caller's before typing, so they are not
+#: compiled, wrapped, optimised and cached on their own). Measured on a cold
+#: ``granpde steady`` (2 shared cores, load 6-7, three runs alternated):
+#: compilation 8.28-8.52 s CPU called, 7.52-7.84 s inlined; helpers with
+#: several call sites stay called (their bodies would be typed once per site)
+INLINE = "always"
 
 
 def checked_kernel(kernel):
@@ -143,7 +151,8 @@ _JOINT_ITERATIONS = 8
 _JOINT_TOL = 1e-8
 
 
-@numba.njit(cache=True)
+# inlined into its one caller (numba IR): not compiled on its own, see INLINE
+@numba.njit(cache=True, inline=INLINE)
 def _bracketed_solve(tt, TT, coef, w, phi, i):
     """The local solve at node i by a bracketed Newton iteration in phi.
 
@@ -218,7 +227,8 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
         bw[i] = i00[i] * gx - i01[i] * gy
         bp[i] = i10[i] * gx - i11[i] * gy
     # x[0]: the march for the residual, x[1], x[2]: for unit dc1, dc2
-    x = np.zeros((3, M))
+    x = np.empty((3, M))
+    x[0, 0] = x[1, 0] = x[2, 0] = 0.0  # the rest is written before it is read
     res = 0.0
     B = np.empty((p, p))
     rhs = np.empty((p, 3))
@@ -228,7 +238,8 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
             r = R[s + a + 1] - R[s]
             for b in range(p + 1):
                 r += H[e, a, b] * phi[s + b]
-            res = max(res, abs(r))
+            # max(res, |r|), as numba's max (no compiled overload: issue 25)
+            res = abs(r) if abs(r) > res else res
             for b in range(p):
                 B[a, b] = H[e, a, b + 1] * bp[s + b + 1]
             B[a, a] += 1.0
@@ -251,7 +262,7 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
     for i in range(M):
         ru += weights[i] * w[i]
     rb = R[M - 1]
-    res = max(res, abs(rb))
+    res = abs(rb) if abs(rb) > res else res
     # dR_{M-1} = -rb and W . dw = -ru, with dR = x0 + x1 dc1 + x2 dc2 and
     # dw = bw dR + i00 dc1 + i01 dc2
     a11, a12, b1 = x[1, M - 1], x[2, M - 1], -rb - x[0, M - 1]
@@ -271,13 +282,14 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
         dz[2 * M + i] = bp[i] * dR + i10[i] * dc1 + i11[i] * dc2
     dz[3 * M] = dc1
     dz[3 * M + 1] = dc2
-    return max(res, abs(ru))
+    return abs(ru) if abs(ru) > res else res
 
 
 _reduced_step_checked = checked_kernel(_reduced_step)
 
 
-@numba.njit(cache=True)
+# inlined into its one caller (numba IR): not compiled on its own, see INLINE
+@numba.njit(cache=True, inline=INLINE)
 def _solve_small(B, rhs):
     """B x = rhs by Gaussian elimination with partial pivoting, in place
     (rhs becomes x; B is overwritten). For the p x p element blocks of
