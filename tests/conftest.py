@@ -26,6 +26,7 @@ import pytest
 import granpde
 import granpde.cli
 from granpde import Params, solve_steady
+from granpde.cli import warmup
 from granpde.studies.executor import Executor
 
 #: uniform evaluation grid for profiles (the solver's C1 interpolant is sampled)
@@ -354,6 +355,37 @@ def _guards_the_tree(config) -> bool:
 def pytest_sessionstart(session) -> None:
     if _guards_the_tree(session.config):
         session.config.stash[_TREE_BEFORE] = tree_outputs(session.config.rootpath)
+        _fill_the_kernel_cache(session.config)
+
+
+# -- numba's cache filled once, before the workers start ------------------------------
+# With an empty cache (a fresh checkout, or NUMBA_CACHE_DIR an empty folder) every
+# process that calls a kernel compiles it: both xdist workers at once, and every
+# command the tests start as a process before the cache is written (the signal
+# tests of test_interrupts.py run early). ``granpde warmup`` compiles them once
+# (about 10 s on 2 cores, relaxation and steady in parallel); the workers and
+# the processes then load them. The controller does it (conftest's
+# pytest_sessionstart runs before xdist's, which starts the workers); a check of
+# the cache files (milliseconds, numba not imported) skips it when warm.
+
+
+def _fill_the_kernel_cache(config) -> None:
+    todo = warmup.probably_uncached()
+    if not todo:
+        return
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line(
+            f"granpde: numba cache empty for {', '.join(todo)}: "
+            "compiling the kernels once (granpde warmup)"
+        )
+    # a process: the controller stays without numba, and the cache is the same
+    # one (NUMBA_CACHE_DIR is passed on) the workers and commands read
+    proc = subprocess.run(
+        [*GRANPDE, "warmup"], capture_output=True, text=True, env=cli_env()
+    )
+    if proc.returncode != 0 and reporter is not None:  # the tests will fail too
+        reporter.write_line(f"granpde warmup failed:\n{proc.stderr}", red=True)
 
 
 def pytest_sessionfinish(session, exitstatus) -> None:
