@@ -26,7 +26,7 @@ import pytest
 import granpde
 import granpde.cli
 from granpde import Params, solve_steady
-from granpde.cli import warmup
+from granpde.core import kernel_cache
 from granpde.studies.executor import Executor
 
 #: uniform evaluation grid for profiles (the solver's C1 interpolant is sampled)
@@ -362,30 +362,46 @@ def pytest_sessionstart(session) -> None:
 # With an empty cache (a fresh checkout, or NUMBA_CACHE_DIR an empty folder) every
 # process that calls a kernel compiles it: both xdist workers at once, and every
 # command the tests start as a process before the cache is written (the signal
-# tests of test_interrupts.py run early). ``granpde warmup`` compiles them once
-# (about 10 s on 2 cores, relaxation and steady in parallel); the workers and
-# the processes then load them. The controller does it (conftest's
-# pytest_sessionstart runs before xdist's, which starts the workers); a check of
-# the cache files (milliseconds, numba not imported) skips it when warm.
+# tests run early). The controller compiles them once, the steady solver's and
+# the relaxation's parts in two processes at the same time (the workers are not
+# running yet: both cores are free); the workers and the commands then load
+# them. conftest's pytest_sessionstart runs before xdist's, which starts the
+# workers; a look at the cache files (milliseconds, numba not imported) skips
+# it when the cache is warm. Measured on the 2 shared cores: the cold suite's
+# CPU time 265 -> 237 s (its compilations once instead of in every process).
 
 
 def _fill_the_kernel_cache(config) -> None:
-    todo = warmup.probably_uncached()
+    todo = kernel_cache.probably_uncached()
     if not todo:
         return
     reporter = config.pluginmanager.get_plugin("terminalreporter")
     if reporter is not None:
         reporter.write_line(
             f"granpde: numba cache empty for {', '.join(todo)}: "
-            "compiling the kernels once (granpde warmup)"
+            "compiling the kernels once"
         )
-    # a process: the controller stays without numba, and the cache is the same
-    # one (NUMBA_CACHE_DIR is passed on) the workers and commands read
-    proc = subprocess.run(
-        [*GRANPDE, "warmup"], capture_output=True, text=True, env=cli_env()
-    )
-    if proc.returncode != 0 and reporter is not None:  # the tests will fail too
-        reporter.write_line(f"granpde warmup failed:\n{proc.stderr}", red=True)
+    # processes: the controller stays without numba, and the cache they fill
+    # is the one (NUMBA_CACHE_DIR passed on) the workers and commands read
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                "from granpde.studies.warmup import compile_kernels; "
+                f"compile_kernels([{part!r}], stream=None, parallel=False)",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=cli_env(),
+        )
+        for part in todo
+    ]
+    for proc in procs:
+        _, err = proc.communicate(timeout=10 * GUARD)  # a hang, not a timing
+        if proc.returncode != 0 and reporter is not None:  # the tests fail too
+            reporter.write_line(f"compiling the kernels failed:\n{err}", red=True)
 
 
 def pytest_sessionfinish(session, exitstatus) -> None:
