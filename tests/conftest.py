@@ -26,6 +26,7 @@ import pytest
 import granpde
 import granpde.cli
 from granpde import Params, solve_steady
+from granpde.core import kernel_cache
 from granpde.studies.executor import Executor
 
 #: uniform evaluation grid for profiles (the solver's C1 interpolant is sampled)
@@ -354,9 +355,57 @@ def _guards_the_tree(config) -> bool:
 def pytest_sessionstart(session) -> None:
     if _guards_the_tree(session.config):
         session.config.stash[_TREE_BEFORE] = tree_outputs(session.config.rootpath)
+        _fill_the_kernel_cache(session.config)
+
+
+# -- numba's cache filled once, before the workers start ------------------------------
+# With an empty cache (a fresh checkout, or NUMBA_CACHE_DIR an empty folder) every
+# process that calls a kernel compiles it: both xdist workers at once, and every
+# command the tests start as a process before the cache is written (the signal
+# tests run early). The controller compiles them once, the steady solver's and
+# the relaxation's parts in two processes at the same time (the workers are not
+# running yet: both cores are free); the workers and the commands then load
+# them. conftest's pytest_sessionstart runs before xdist's, which starts the
+# workers; a look at the cache files (milliseconds, numba not imported) skips
+# it when the cache is warm. Measured on the 2 shared cores: the cold suite's
+# CPU time 265 -> 237 s (its compilations once instead of in every process).
+
+
+def _fill_the_kernel_cache(config) -> None:
+    todo = kernel_cache.probably_uncached()
+    if not todo:
+        return
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line(
+            f"granpde: numba cache empty for {', '.join(todo)}: "
+            "compiling the kernels once"
+        )
+    # processes: the controller stays without numba, and the cache they fill
+    # is the one (NUMBA_CACHE_DIR passed on) the workers and commands read
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                "from granpde.studies.warmup import compile_kernels; "
+                f"compile_kernels([{part!r}], stream=None, parallel=False)",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=cli_env(),
+        )
+        for part in todo
+    ]
+    for proc in procs:
+        _, err = proc.communicate(timeout=10 * GUARD)  # a hang, not a timing
+        if proc.returncode != 0 and reporter is not None:  # the tests fail too
+            reporter.write_line(f"compiling the kernels failed:\n{err}", red=True)
 
 
 def pytest_sessionfinish(session, exitstatus) -> None:
+    _keep_file_seconds(session.config)
     before = session.config.stash.get(_TREE_BEFORE, None)
     if before is None:
         return
@@ -379,3 +428,81 @@ def pytest_sessionfinish(session, exitstatus) -> None:
 
 
 _TREE_BEFORE = pytest.StashKey[set]()
+
+
+# -- the heaviest test files first -------------------------------------------------
+# With ``--dist loadfile`` a file runs on one worker, and xdist hands the files out
+# one at a time in a queue it orders by the number of tests. A file of few but
+# slow tests (a process per test: test_interrupts.py, test_sweep.py) then comes
+# late and one worker runs it while the other has finished. The controller keeps
+# each file's seconds of the last run in pytest's cache; with them the queue is
+# longest first (the longest-processing-time list schedule: its end is at most
+# the longest file's time after the best one's), the same order on every worker
+# (read before the session writes it). A file without a time counts its tests
+# at the mean seconds of the others (with no times at all: xdist's order by
+# number of tests). Only the order of the files changes: the suite does not
+# depend on it. Simulated on the per-file times of this suite's runs, the
+# makespan gain is small (1-2 %: 350 -> 342 s of test time under load) as
+# the many short files fill the tail; it keeps a slow file from coming last.
+
+#: the key of the per-file seconds in pytest's cache
+FILE_SECONDS = "granpde/file_seconds"
+
+
+def _file_seconds(config) -> dict[str, float]:
+    cache = getattr(config, "cache", None)  # None: -p no:cacheprovider
+    return dict(cache.get(FILE_SECONDS, {})) if cache is not None else {}
+
+
+class _FileClock:
+    """This run's seconds per file (setup, call and teardown of its tests),
+    summed by the process that reports (the controller of an xdist run); one
+    per session (a pytester session inside a test has its own)."""
+
+    def __init__(self) -> None:
+        self.spent: dict[str, float] = {}
+
+    def pytest_runtest_logreport(self, report) -> None:
+        path = report.nodeid.split("::")[0]
+        self.spent[path] = self.spent.get(path, 0.0) + report.duration
+
+
+_CLOCK = pytest.StashKey[_FileClock]()
+
+
+def pytest_configure(config) -> None:
+    config.stash[_CLOCK] = clock = _FileClock()
+    config.pluginmanager.register(clock)
+    if getattr(config, "cache", None) is not None:
+        if hasattr(config.option, "loadscopereorder"):
+            config.option.loadscopereorder = False  # the order below is the queue
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    if getattr(config, "cache", None) is None:
+        return  # xdist's order
+    seconds = _file_seconds(config)
+    tests: dict[str, int] = {}
+    for item in items:
+        path = item.nodeid.split("::")[0]
+        tests[path] = tests.get(path, 0) + 1
+    # a file without a time (new, renamed, or none kept yet): its tests at the
+    # mean of the others' (xdist's order by number of tests when none has one)
+    known = [path for path in tests if path in seconds]
+    mean = sum(seconds[p] for p in known) / sum(tests[p] for p in known) if known else 1
+    weight = {path: seconds.get(path, n * mean) for path, n in tests.items()}
+    # stable: the tests of a file keep their order
+    items.sort(key=lambda item: -weight[item.nodeid.split("::")[0]])
+
+
+def _keep_file_seconds(config) -> None:
+    """Merge this run's seconds per file into the cache (the files run now
+    replace their old numbers, the others keep theirs)."""
+    cache = getattr(config, "cache", None)
+    clock = config.stash.get(_CLOCK, None)
+    spent = clock.spent if clock is not None else {}
+    if cache is None or hasattr(config, "workerinput") or not spent:
+        return
+    seconds = _file_seconds(config)
+    seconds.update({path: round(t, 2) for path, t in spent.items()})
+    cache.set(FILE_SECONDS, seconds)
