@@ -438,12 +438,9 @@ _TREE_BEFORE = pytest.StashKey[set]()
 # each file's seconds of the last run in pytest's cache; with them the queue is
 # longest first (the longest-processing-time list schedule: its end is at most
 # the longest file's time after the best one's), the same order on every worker
-# (read before the session writes it). A file without a time counts its tests
-# at the mean seconds of the others (with no times at all: xdist's order by
-# number of tests). Only the order of the files changes: the suite does not
-# depend on it. Simulated on the per-file times of this suite's runs, the
-# makespan gain is small (1-2 %: 350 -> 342 s of test time under load) as
-# the many short files fill the tail; it keeps a slow file from coming last.
+# (read before the session writes it). A run without them (a fresh checkout)
+# keeps xdist's order. Only the order of the files changes: the suite does not
+# depend on it.
 
 #: the key of the per-file seconds in pytest's cache
 FILE_SECONDS = "granpde/file_seconds"
@@ -473,26 +470,15 @@ _CLOCK = pytest.StashKey[_FileClock]()
 def pytest_configure(config) -> None:
     config.stash[_CLOCK] = clock = _FileClock()
     config.pluginmanager.register(clock)
-    if getattr(config, "cache", None) is not None:
-        if hasattr(config.option, "loadscopereorder"):
-            config.option.loadscopereorder = False  # the order below is the queue
+    if _file_seconds(config) and hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False  # the order below is the queue
 
 
 def pytest_collection_modifyitems(session, config, items) -> None:
-    if getattr(config, "cache", None) is None:
-        return  # xdist's order
     seconds = _file_seconds(config)
-    tests: dict[str, int] = {}
-    for item in items:
-        path = item.nodeid.split("::")[0]
-        tests[path] = tests.get(path, 0) + 1
-    # a file without a time (new, renamed, or none kept yet): its tests at the
-    # mean of the others' (xdist's order by number of tests when none has one)
-    known = [path for path in tests if path in seconds]
-    mean = sum(seconds[p] for p in known) / sum(tests[p] for p in known) if known else 1
-    weight = {path: seconds.get(path, n * mean) for path, n in tests.items()}
-    # stable: the tests of a file keep their order
-    items.sort(key=lambda item: -weight[item.nodeid.split("::")[0]])
+    if seconds:
+        # stable: the tests of a file keep their order
+        items.sort(key=lambda item: -seconds.get(item.nodeid.split("::")[0], 0.0))
 
 
 def _keep_file_seconds(config) -> None:
