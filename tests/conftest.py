@@ -405,7 +405,6 @@ def _fill_the_kernel_cache(config) -> None:
 
 
 def pytest_sessionfinish(session, exitstatus) -> None:
-    _keep_file_seconds(session.config)
     before = session.config.stash.get(_TREE_BEFORE, None)
     if before is None:
         return
@@ -428,67 +427,3 @@ def pytest_sessionfinish(session, exitstatus) -> None:
 
 
 _TREE_BEFORE = pytest.StashKey[set]()
-
-
-# -- the heaviest test files first -------------------------------------------------
-# With ``--dist loadfile`` a file runs on one worker, and xdist hands the files out
-# one at a time in a queue it orders by the number of tests. A file of few but
-# slow tests (a process per test: test_interrupts.py, test_sweep.py) then comes
-# late and one worker runs it while the other has finished. The controller keeps
-# each file's seconds of the last run in pytest's cache; with them the queue is
-# longest first (the longest-processing-time list schedule: its end is at most
-# the longest file's time after the best one's), the same order on every worker
-# (read before the session writes it). A run without them (a fresh checkout)
-# keeps xdist's order. Only the order of the files changes: the suite does not
-# depend on it.
-
-#: the key of the per-file seconds in pytest's cache
-FILE_SECONDS = "granpde/file_seconds"
-
-
-def _file_seconds(config) -> dict[str, float]:
-    cache = getattr(config, "cache", None)  # None: -p no:cacheprovider
-    return dict(cache.get(FILE_SECONDS, {})) if cache is not None else {}
-
-
-class _FileClock:
-    """This run's seconds per file (setup, call and teardown of its tests),
-    summed by the process that reports (the controller of an xdist run); one
-    per session (a pytester session inside a test has its own)."""
-
-    def __init__(self) -> None:
-        self.spent: dict[str, float] = {}
-
-    def pytest_runtest_logreport(self, report) -> None:
-        path = report.nodeid.split("::")[0]
-        self.spent[path] = self.spent.get(path, 0.0) + report.duration
-
-
-_CLOCK = pytest.StashKey[_FileClock]()
-
-
-def pytest_configure(config) -> None:
-    config.stash[_CLOCK] = clock = _FileClock()
-    config.pluginmanager.register(clock)
-    if _file_seconds(config) and hasattr(config.option, "loadscopereorder"):
-        config.option.loadscopereorder = False  # the order below is the queue
-
-
-def pytest_collection_modifyitems(session, config, items) -> None:
-    seconds = _file_seconds(config)
-    if seconds:
-        # stable: the tests of a file keep their order
-        items.sort(key=lambda item: -seconds.get(item.nodeid.split("::")[0], 0.0))
-
-
-def _keep_file_seconds(config) -> None:
-    """Merge this run's seconds per file into the cache (the files run now
-    replace their old numbers, the others keep theirs)."""
-    cache = getattr(config, "cache", None)
-    clock = config.stash.get(_CLOCK, None)
-    spent = clock.spent if clock is not None else {}
-    if cache is None or hasattr(config, "workerinput") or not spent:
-        return
-    seconds = _file_seconds(config)
-    seconds.update({path: round(t, 2) for path, t in spent.items()})
-    cache.set(FILE_SECONDS, seconds)
