@@ -142,6 +142,14 @@ def cli_env() -> dict:
     return {**os.environ, "PYTHONPATH": f"{root}{os.pathsep}{path}" if path else root}
 
 
+#: the backend matplotlib picks itself on its first import here: Agg without a
+#: display (tests run headless: CI, xdist workers); a command that imports
+#: matplotlib for the first time leaves this, which is no change it made
+_OWN_BACKEND = (
+    None if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") else "agg"
+)
+
+
 def process_state() -> dict:
     """What a command run in this process must leave as it found it: the
     warnings filters and display, the handlers of the root logger and the
@@ -183,6 +191,9 @@ def run_cli(*args: str | os.PathLike, cwd: Path | None = None):
         after = process_state()
     left = {k: (before.get(k), after.get(k)) for k in before | after}
     left = {k: v for k, v in left.items() if v[0] != v[1]}
+    if left.get("matplotlib backend") == (None, _OWN_BACKEND):
+        # the command imported matplotlib, which chose its backend itself
+        del left["matplotlib backend"]
     assert left == {}, f"granpde {' '.join(map(str, args))} left behind {left}"
     return code, out.getvalue(), err.getvalue()
 

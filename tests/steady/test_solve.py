@@ -394,11 +394,13 @@ def test_hard_corners_converge(name, steady):
 
 @pytest.mark.slow
 def test_S_3000_with_G_10_converges():
-    """The hardest corner combined: needs continuation and re-meshing (~8 s)."""
+    """The hardest corner combined, on a fine output grid. It once needed
+    continuation; since the dilute layer's elements are split and R scaled
+    (issue 27), it converges from the uniform start (0 continuation steps,
+    measured), so the test asserts the solution, not the path."""
     p = case(S=3000.0, G=10.0)
     ds = solve_steady(p, y=np.linspace(-1, 1, 200001))
     check_solution(ds, p)
-    assert ds.attrs["continuation_steps"] > 0
 
 
 def test_S_3000_converges_on_a_moderate_mesh():
