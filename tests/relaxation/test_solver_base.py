@@ -1,5 +1,5 @@
-"""The seams of the relaxation stack: grid conversions, the PDE's rate, the
-solver base's logging filter and the deferred Ctrl-C."""
+"""The compiled solvers' base (granpde.relaxation.solver_base): its
+logging filter and the deferred Ctrl-C."""
 
 from __future__ import annotations
 
@@ -10,70 +10,18 @@ import subprocess
 import sys
 import threading
 
-import numpy as np
 import pytest
 from helpers import ROOT
 from pde.solvers import EulerSolver
 
 from granpde import Params
 from granpde.core.interrupt import DeferredInterrupt
-from granpde.relaxation.discretization import coefficients, evaluate
-from granpde.relaxation.grid import (
-    face_position,
-    faces,
-    make_grid,
-    make_state,
-    state_to_z,
-    z_to_state,
-)
-from granpde.relaxation.pde import GranularFlowPDE, rate_data
+from granpde.relaxation.grid import make_grid, make_state
+from granpde.relaxation.pde import GranularFlowPDE
 from granpde.relaxation.solvers import BandedRosenbrockSolver
 
 CONTROLLER = "pde.solvers.controller"
 TRACKER_TIME = "Spent more time on handling trackers (1.0 s) than on the simulation"
-
-
-def random_data(n: int, seed: int = 0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    data = np.empty((2, n))
-    data[0] = rng.uniform(0.2, 0.6, n)
-    data[1] = rng.uniform(-0.1, 0.1, n)
-    data[1, 0] = 0.0
-    return data
-
-
-def test_state_and_unknowns_round_trip():
-    data = random_data(9)
-    z = state_to_z(data)
-    assert z.shape == (17,)
-    np.testing.assert_array_equal(z[0::2], data[0])
-    np.testing.assert_array_equal(z[1::2], data[1, 1:])
-    back = np.full_like(data, np.nan)
-    z_to_state(z, back)
-    np.testing.assert_array_equal(back, data)
-
-
-def test_face_position_is_the_face_coordinate():
-    n = 7
-    np.testing.assert_allclose(
-        [face_position(i, n) for i in range(n + 1)], faces(n), rtol=0, atol=1e-15
-    )
-
-
-def test_rate_data_is_the_operator_in_the_state_storage():
-    n = 16
-    data = random_data(n, 1)
-    coef = coefficients(Params(alpha_deg=80.0, M2=94.0))
-    z = state_to_z(data)
-    f = np.empty_like(z)
-    evaluate(z, coef, f, np.empty((2, n - 1)))
-    expected = np.zeros_like(data)
-    z_to_state(f, expected)
-    np.testing.assert_array_equal(rate_data(data, coef), expected)
-    pde = GranularFlowPDE(Params(alpha_deg=80.0, M2=94.0))
-    state = make_state(make_grid(n), pde.params)
-    state.data[...] = data
-    np.testing.assert_array_equal(pde.evolution_rate(state).data, expected)
 
 
 def controller_filters_after(code: str) -> int:
