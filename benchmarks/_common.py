@@ -50,7 +50,7 @@ import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
 import granpde  # noqa: E402
-from granpde.analysis.comparison import profile_error  # noqa: E402
+from granpde.core.norms import profile_error  # noqa: E402
 from granpde.studies.bench import error_against, median_time  # noqa: E402
 
 __all__ = [

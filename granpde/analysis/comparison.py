@@ -5,37 +5,13 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from ..core import norms
+from ..core.norms import profile_error
 from ..core.params import Params
 from ..io.netcdf import dimensionless, last_frame
 from ..io.rows import DIFFERENCES
 from ..steady.solve import SteadyInterpolant, solve_steady
 
-__all__ = ["compare", "profile_error"]
-
-
-def profile_error(U, phi, U_ref, phi_ref, *, U_scale=None) -> tuple[float, float]:
-    """(max |U - U_ref| / max |U_ref|, max |phi - phi_ref|) at common points.
-
-    The one error measure of granpde (:func:`granpde.core.norms.profile_error`,
-    which the collocation's error estimate uses too): :func:`compare`,
-    ``granpde bench``, the benchmarks and the tests use it; a single figure
-    of merit is the larger of the two.
-
-    Args:
-        U: velocity at the points.
-        phi: volume fraction at the same points.
-        U_ref: reference velocity there.
-        phi_ref: reference volume fraction there.
-        U_scale: the velocity scale (default max |U_ref| at the points; the
-            steady solver's mesh maximum when the points are a coarser grid).
-
-    Returns:
-        The relative velocity error and the absolute volume-fraction error. A
-        zero velocity scale gives a relative error of 0 where U equals U_ref,
-        else infinity (a relative error against nothing is unbounded).
-    """
-    return norms.profile_error(U, phi, U_ref, phi_ref, U_scale=U_scale)
+__all__ = ["compare"]
 
 
 def compare(relaxed: xr.Dataset, steady: xr.Dataset | None = None) -> xr.Dataset:

@@ -1,8 +1,8 @@
 """The one error measure of two steady profiles: max(|U - U*| / max|U*|, |phi - phi*|).
 
-:func:`profile_error` is used by :func:`granpde.analysis.comparison.profile_error`
-(the relaxation against the steady solution, ``granpde bench``, the
-benchmarks) and by the collocation solver's error estimate
+:func:`profile_error` is used by :func:`granpde.compare` (the relaxation
+against the steady solution), ``granpde bench``, the benchmarks and by the
+collocation solver's error estimate
 (:func:`granpde.steady.collocation.adapt.element_differences`,
 :func:`granpde.steady.collocation.problem.difference`).
 

@@ -28,7 +28,7 @@ Outputs: ``workprecision.csv``, ``cost.csv``, one PNG per case
 (:func:`granpde.plotting.figures.plot_work_precision`) and ``summary.md``.
 
 The timing and error helpers (:func:`median_time`, :func:`error_against`, on
-top of :func:`granpde.analysis.comparison.profile_error`) also serve the developer
+top of :func:`granpde.core.norms.profile_error`) also serve the developer
 benchmarks in ``benchmarks/``, which compare against baselines outside granpde.
 """
 
@@ -45,8 +45,9 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from ..analysis.comparison import compare, profile_error
+from ..analysis.comparison import compare
 from ..core.deprecation import renamed_keyword
+from ..core.norms import profile_error
 from ..core.params import Params
 from ..io.files import OutputSet, csv_bytes
 from ..plotting.figures import plot_work_precision

@@ -7,7 +7,7 @@ import pytest
 
 import granpde
 from granpde import Params, RelaxSettings, SteadySettings, run_case
-from granpde.analysis.comparison import profile_error
+from granpde.core.norms import profile_error
 from granpde.studies.cases import (
     CASES,
 )

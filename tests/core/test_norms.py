@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
-from granpde.analysis.comparison import profile_error as compare_profile_error
 from granpde.core.norms import combined_error, profile_error, relative
 
 
@@ -37,9 +37,15 @@ def test_zero_velocity_convention():
 
 
 def test_compare_uses_it():
-    U, U_ref = [1.0, 2.5], [1.0, 2.0]
-    args = (U, [0.5, 0.5], U_ref, [0.5, 0.7])
-    assert compare_profile_error(*args, U_scale=4.0) == profile_error(
-        *args, U_scale=4.0
-    )
-    assert compare_profile_error(*args) == (0.25, profile_error(*args)[1])
+    from granpde.analysis import comparison
+
+    assert comparison.profile_error is profile_error
+
+
+def test_profile_error_on_known_differences():
+    U_ref = np.array([0.0, 2.0, 4.0])
+    eU, ephi = profile_error(U_ref + [0.0, 0.4, -0.2], [0.5, 0.5, 0.6], U_ref, 0.5)
+    assert eU == pytest.approx(0.1) and ephi == pytest.approx(0.1)
+    # U_ref = 0: no error where U is 0 too, an unbounded one where it is not
+    assert profile_error([0.0], [0.3], [0.0], [0.3]) == (0.0, 0.0)
+    assert profile_error([1.0], [0.3], [0.0], [0.3]) == (math.inf, 0.0)

@@ -11,7 +11,6 @@ import xarray as xr
 from helpers.steady import LINEAR, exact_linear
 
 from granpde import Params, PhysicalRangeWarning, relax, solve_steady
-from granpde.analysis.comparison import profile_error
 from granpde.steady.solve import make_profile_dataset
 from granpde.studies.bench import (
     RelaxTimer,
@@ -92,15 +91,6 @@ def test_capped_runs_are_stopped_or_return_the_childs_result():
     assert (status, steps, payload) == ("timeout", 0, None)
     assert seconds >= 0.2  # waited the whole cap: a lower bound of the run time
     assert run_capped(_answers, ("done",), cap=60.0) == ("ok", 1.5, 7, "done")
-
-
-def test_profile_error_on_known_differences():
-    U_ref = np.array([0.0, 2.0, 4.0])
-    eU, ephi = profile_error(U_ref + [0.0, 0.4, -0.2], [0.5, 0.5, 0.6], U_ref, 0.5)
-    assert eU == pytest.approx(0.1) and ephi == pytest.approx(0.1)
-    # U_ref = 0: no error where U is 0 too, an unbounded one where it is not
-    assert profile_error([0.0], [0.3], [0.0], [0.3]) == (0.0, 0.0)
-    assert profile_error([1.0], [0.3], [0.0], [0.3]) == (math.inf, 0.0)
 
 
 def test_median_time_warms_up_and_returns_the_last_result():
