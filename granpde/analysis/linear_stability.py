@@ -62,7 +62,7 @@ from ..relaxation import fv_steady as fv
 from ..relaxation.fv_steady import jacobian_sparse  # noqa: F401  (its old home: kept importable)
 from ..relaxation.grid import cell_centres, faces, prolong
 from ..relaxation.run import relax
-from ..settings.specs import RelaxSettings
+from ..settings.relax import RelaxSettings
 
 __all__ = [
     "stability",

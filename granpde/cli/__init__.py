@@ -35,7 +35,7 @@ from collections.abc import Sequence
 # 0.15-0.3 s with numpy). Each command imports its modules (and numpy) in its
 # function: that is the reason for the imports found there.
 from ..core.interrupt import terminate_as_interrupt
-from ..io.files import recording_command
+from ..io.command import recording_command
 from .exits import (
     EXIT_BROKEN_PIPE,
     message,

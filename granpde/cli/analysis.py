@@ -13,7 +13,7 @@ from ..core.checks import (
     check_request,
     check_stability,
 )
-from ..settings.specs import RelaxSettings
+from ..settings.relax import RelaxSettings
 from .exits import EXIT_NUMERICAL, EXIT_OK
 from .options import (
     add_count_option,
@@ -35,7 +35,7 @@ def _calibration_outputs(
     """The outputs of ``fit`` or ``sensitivity`` in folder ``out_dir``, as a set
     (:class:`granpde.io.files.OutputSet`): locked, checked and proved writable
     on entering, before any work; written together by its ``commit``."""
-    from ..io.files import OutputSet
+    from ..io.transaction import OutputSet
 
     return OutputSet(out_dir, list(names), overwrite, owner=owner)
 
@@ -61,7 +61,7 @@ def _sensitivity(args, outputs) -> int:
 
     from ..analysis.sensitivity.finite_volume import sensitivity
     from ..io.netcdf import netcdf_bytes
-    from ..plotting.figures import plot_sensitivity
+    from ..plotting.calibration import plot_sensitivity
 
     p = params_of(args)
     ds = sensitivity(p, args.names, n=args.n, method=args.method)
@@ -95,7 +95,7 @@ def _cmd_fit(args) -> int:
 def _fit(args, outputs) -> int:
     from ..analysis.fit import fit
     from ..io.netcdf import netcdf_bytes
-    from ..plotting.figures import plot_fit
+    from ..plotting.calibration import plot_fit
 
     start = params_of(args)
     if args.bounds:
@@ -201,7 +201,7 @@ def _cmd_stability(args) -> int:
 
     from ..analysis.linear_stability import stability
     from ..io.netcdf import netcdf_bytes
-    from ..plotting.figures import plot_stability
+    from ..plotting.stability import plot_stability
 
     names = ["stability.nc", "stability.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "stability") as out:
@@ -256,7 +256,7 @@ def _cmd_branch(args) -> int:
 
     from ..analysis.branch import BranchError, branch
     from ..io.netcdf import netcdf_bytes
-    from ..plotting.figures import plot_branch
+    from ..plotting.stability import plot_branch
 
     names = ["branch.nc", "branch.png"]
     with _calibration_outputs(args.out, names, args.overwrite, "branch") as out:

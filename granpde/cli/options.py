@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..core.params import PARAM_INFO, Params
-from ..settings.specs import RelaxSettings
+from ..settings.relax import RelaxSettings
 from .exits import EXIT_USAGE
 
 __all__ = [

@@ -81,7 +81,8 @@ def _cmd_run(args) -> int:
 def _watch(scene, out, quiet: bool) -> None:
     from pde.trackers.interrupts import GeometricInterrupts
 
-    from ..plotting.figures import ProfilePlotTracker, case_caption
+    from ..plotting.labels import case_caption
+    from ..plotting.tracker import ProfilePlotTracker
     from ..relaxation.run import relax
     from ..studies.runner import default_out_dir
 
@@ -137,7 +138,7 @@ def _sweep_grid(scene) -> dict:
 
 
 def _cmd_sweep(args) -> int:
-    from ..plotting.figures import plot_sweep_maps
+    from ..plotting.sweep import plot_sweep_maps
     from ..studies.executor import Executor
     from ..studies.runner import default_out_dir
     from ..studies.scene import load_scene

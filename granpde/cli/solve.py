@@ -9,7 +9,8 @@ from pathlib import Path
 
 from ..core.checks import check_relax
 from ..core.params import Params
-from ..settings.specs import RelaxSettings, SteadySettings
+from ..settings.relax import RelaxSettings
+from ..settings.steady import SteadySettings
 from .exits import EXIT_OK
 from .options import (
     add_io_options,
@@ -25,7 +26,7 @@ __all__ = ["add_solver_parsers", "add_compare_parser"]
 def _check_out(path: str | None, overwrite: bool) -> None:
     if path is None:
         return
-    from ..io.files import check_output_path
+    from ..io.atomic import check_output_path
 
     if Path(path).suffix not in (".nc", ".nc4", ".netcdf"):
         msg = f"--out {path!r}: expected a NetCDF file name ending in .nc"

@@ -23,7 +23,8 @@ import xarray as xr
 from .._version import __version__
 from ..core import model
 from ..core.params import C_NORMAL, C_NORMAL_NAME, PARAM_INFO, Params
-from .files import check_output_path, running_command, write_atomic
+from .atomic import check_output_path, write_atomic
+from .command import running_command
 
 __all__ = [
     "CONVENTIONS",

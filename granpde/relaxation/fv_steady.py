@@ -51,9 +51,9 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
-from ..core.errors import FiniteVolumeSteadyError
+from ..core.errors import FiniteVolumeSteadyError, IgnoredOptionWarning
 from ..core.params import Params
-from ..settings.specs import IgnoredOptionWarning, RelaxSettings
+from ..settings.relax import RelaxSettings
 from . import discretization as disc
 from .banded import (
     KL,

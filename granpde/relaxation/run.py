@@ -32,7 +32,7 @@ from ..core.errors import (
 from ..core.interrupt import DeferredInterrupt
 from ..core.params import Params, check_physical
 from ..io.netcdf import last_frame, param_attrs
-from ..settings.specs import RelaxSettings
+from ..settings.relax import RelaxSettings
 from . import grid
 from .pde import GranularFlowPDE
 from .solvers import make_solver

@@ -19,7 +19,7 @@ from pde.trackers.base import FinishedSimulation
 
 from ..core.errors import BLOW_UP, RESIDUAL_STALL, RelaxationError
 from ..core.interrupt import DeferredInterrupt
-from ..settings.specs import RelaxSettings
+from ..settings.relax import RelaxSettings
 from .grid import face_position, state_to_z, unknown_position, z_to_state
 from .integrators import (
     FAIL_MAX_STEPS,

@@ -19,7 +19,7 @@ import numpy as np
 from pde.solvers.base import SolverBase
 
 from ..core.model import I_S
-from ..settings.specs import RelaxSettings
+from ..settings.relax import RelaxSettings
 from .grid import state_to_z
 from .integrators import REACHED_T_END, STEADY, ptc_advance, ros2_advance
 from .pde import GranularFlowPDE

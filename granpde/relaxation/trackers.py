@@ -27,8 +27,8 @@ from pde.trackers.interrupts import (
     RealtimeInterrupts,
 )
 
-from ..core.errors import BLOW_UP, RelaxationError
-from ..io.files import DiskFullError, _temporary, check_output_path, place
+from ..core.errors import BLOW_UP, DiskFullError, RelaxationError
+from ..io.atomic import _temporary, check_output_path, place
 from ..io.netcdf import derived_fields, var_attrs, write_netcdf
 from . import grid
 from .pde import GranularFlowPDE

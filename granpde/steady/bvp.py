@@ -31,7 +31,7 @@ from ..core import model
 from ..core.errors import STATUS_NONFINITE, SteadyStateError
 from ..core.model import I_B31, I_B32, I_BP, I_BR, I_C, I_GX, I_GY, I_K, I_PHI_C, I_S
 from ..core.params import Params, check_physical
-from ..settings.specs import SteadySettings
+from ..settings.steady import SteadySettings
 from .homotopy import easy_params, follow
 from .result import SteadyInterpolant, make_profile_dataset
 

@@ -36,7 +36,7 @@ from ..core.errors import (
     ToleranceWarning,
 )
 from ..core.params import Params, caller_stacklevel, check_physical
-from ..settings.specs import SteadySettings
+from ..settings.steady import SteadySettings
 from .bvp import (
     _DEADLINE,
     _OutOfTime,

@@ -49,12 +49,13 @@ from ..analysis.comparison import compare
 from ..core.deprecation import renamed_keyword
 from ..core.norms import profile_error
 from ..core.params import Params
-from ..io.files import OutputSet, csv_bytes
-from ..plotting.figures import plot_work_precision
+from ..io.atomic import csv_bytes
+from ..io.transaction import OutputSet
+from ..plotting.bench import plot_work_precision
 from ..relaxation.discretization import coefficients
 from ..relaxation.pde import rate_data
 from ..relaxation.run import relax
-from ..settings.specs import RelaxSettings
+from ..settings.relax import RelaxSettings
 from ..steady import collocation as C
 from ..steady.solve import make_profile_dataset, resample_steady, solve_steady
 from .capped import run_capped

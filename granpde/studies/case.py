@@ -39,7 +39,8 @@ from ..core.params import Params
 from ..io.netcdf import last_frame
 from ..io.rows import DIFFERENCES, ROW
 from ..relaxation.run import relax as run_relax
-from ..settings.specs import RelaxSettings, SteadySettings
+from ..settings.relax import RelaxSettings
+from ..settings.steady import SteadySettings
 from ..steady.solve import SteadyInterpolant, SteadyStateError, solve_steady
 
 __all__ = [

@@ -43,10 +43,10 @@ import xarray as xr
 from .._version import __version__
 from ..core.deprecation import renamed_keyword
 from ..core.params import C_NORMAL, C_NORMAL_NAME, ParameterWarning, Params
-from ..io.files import OutputSet
 from ..io.netcdf import netcdf_bytes, var_attrs, write_netcdf
+from ..io.transaction import OutputSet
 from ..plotting import figures as plotting
-from ..plotting.figures import plot_profiles
+from ..plotting.profiles import plot_profiles
 from ..steady.solve import SteadyInterpolant
 from .case import CaseResult, finite_or_none, run_case
 from .scene import Scene

@@ -23,9 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from ..core.checks import MAX_POINTS
-from ..core.errors import SceneError
+from ..core.errors import SceneError, SettingsError
 from ..core.params import C_NORMAL, PARAM_INFO, ParameterWarning, Params
-from ..settings.specs import RelaxSettings, SettingsError, SteadySettings
+from ..settings.relax import RelaxSettings
+from ..settings.steady import SteadySettings
 from .executor import MAX_CASES
 
 __all__ = [

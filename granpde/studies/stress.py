@@ -31,11 +31,13 @@ from ..analysis.linear_stability import stability
 from ..core.deprecation import renamed_keyword
 from ..core.errors import CONVERGED, OUTCOMES, NumericalError
 from ..core.params import C_NORMAL, ParameterWarning, Params, PhysicalRangeWarning
-from ..io.files import OutputSet, csv_bytes
+from ..io.atomic import csv_bytes
 from ..io.rows import Column
-from ..plotting.figures import plot_stress_map
+from ..io.transaction import OutputSet
+from ..plotting.bench import plot_stress_map
 from ..relaxation.grid import interleave
-from ..settings.specs import RelaxSettings, SteadySettings
+from ..settings.relax import RelaxSettings
+from ..settings.steady import SteadySettings
 from .case import run_case
 from .executor import Executor
 

@@ -32,11 +32,13 @@ import xarray as xr
 from ..core.deprecation import renamed_keyword
 from ..core.errors import SweepError
 from ..core.params import PARAM_INFO, ParameterWarning, Params, PhysicalRangeWarning
-from ..io.files import FolderLock, remove_dead_temporaries, write_atomic
+from ..io.atomic import remove_dead_temporaries, write_atomic
+from ..io.lock import FolderLock
 from ..io.netcdf import param_attrs, var_attrs, write_netcdf
 from ..io.rows import NUMBERS, TEXTS, row_attrs
 from ..relaxation import grid as staggered
-from ..settings.specs import RelaxSettings, SteadySettings
+from ..settings.relax import RelaxSettings
+from ..settings.steady import SteadySettings
 from ..steady.solve import SteadyInterpolant
 from .case import run_case
 from .executor import Executor, ExecutorError

@@ -39,7 +39,7 @@ from ..core.kernel_cache import (
 )
 from ..core.params import Params
 from ..relaxation.run import relax
-from ..settings.specs import RelaxSettings
+from ..settings.relax import RelaxSettings
 from ..steady.collocation.adapt import compile_outside_march
 from ..steady.solve import solve_steady
 

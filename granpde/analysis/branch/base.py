@@ -17,12 +17,13 @@ from ...core.checks import (
     available_bytes,
     real,
 )
+from ...core.errors import IgnoredOptionWarning
 from ...core.params import (
     ParameterWarning,
     Params,
     caller_stacklevel,
 )
-from ...settings.specs import IgnoredOptionWarning, SteadySettings
+from ...settings.steady import SteadySettings
 from ..continuation import (
     ContinuationResult,
 )

@@ -14,7 +14,7 @@ from ...core.errors import NumericalError
 from ...core.params import (
     Params,
 )
-from ...settings.specs import SteadySettings
+from ...settings.steady import SteadySettings
 from ...steady import collocation
 
 __all__ = [

@@ -19,7 +19,7 @@ from ...io.rows import row_attrs
 from ...relaxation import discretization as disc
 from ...relaxation import fv_steady as fv
 from ...relaxation.grid import cell_centres, faces, interleave
-from ...settings.specs import RelaxSettings
+from ...settings.relax import RelaxSettings
 from ..linear_stability import spectrum
 from .base import _name
 from .fast import _peak

@@ -27,7 +27,7 @@ from ...core.params import (
     PhysicalRangeWarning,
     caller_stacklevel,
 )
-from ...settings.specs import SteadySettings
+from ...settings.steady import SteadySettings
 from ..continuation import (
     STATUS,
     ContinuationResult,

@@ -16,7 +16,7 @@ from ...core.params import (
 from ...relaxation import discretization as disc
 from ...relaxation import fv_steady as fv
 from ...relaxation.grid import cell_centres, faces
-from ...settings.specs import RelaxSettings
+from ...settings.relax import RelaxSettings
 
 __all__ = [
     "FiniteVolumeSteady",

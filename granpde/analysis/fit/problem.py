@@ -17,7 +17,7 @@ from scipy import sparse
 from ...core.errors import NumericalError
 from ...core.params import ParameterWarning, Params
 from ...relaxation.grid import cell_centres, faces
-from ...settings.specs import RelaxSettings
+from ...settings.relax import RelaxSettings
 from ..sensitivity.finite_volume import steady_sensitivities
 from .data import VARIABLES
 

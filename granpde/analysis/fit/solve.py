@@ -20,7 +20,7 @@ from scipy import optimize
 from ...core.checks import check_request, flag, integer, real
 from ...core.errors import NumericalError
 from ...core.params import Params
-from ...settings.specs import RelaxSettings
+from ...settings.relax import RelaxSettings
 from ..sensitivity.finite_volume import relax_settings
 from .data import load_profile_data, sigma_names
 from .diagnostics import (

@@ -24,7 +24,7 @@ import scipy.sparse.linalg as spla
 
 from ...core.params import Params
 from ...relaxation.grid import cell_centres, faces
-from ...settings.specs import SteadySettings
+from ...settings.steady import SteadySettings
 from ...steady.collocation import (
     CollocationError,
     Mesh,

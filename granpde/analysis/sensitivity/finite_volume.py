@@ -52,7 +52,8 @@ from ...relaxation.discretization import coefficients
 from ...relaxation.fv_steady import bordered_jacobian  # noqa: F401  (its old home)
 from ...relaxation.fv_steady import residual as bordered_residual  # noqa: F401  (its old home)
 from ...relaxation.grid import cell_centres, faces
-from ...settings.specs import RelaxSettings, SteadySettings
+from ...settings.relax import RelaxSettings
+from ...settings.steady import SteadySettings
 from ...steady.solve import SteadyStateError  # noqa: F401  (raised by the collocation method)
 from .collocation import (  # noqa: F401  (their old home: kept importable)
     CollocationSensitivity,

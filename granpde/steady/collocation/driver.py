@@ -17,7 +17,7 @@ import numpy as np
 
 from ...core.errors import STATUS_NODE_LIMIT, STATUS_UNPHYSICAL, CollocationError
 from ...core.params import Params
-from ...settings.specs import SteadySettings
+from ...settings.steady import SteadySettings
 from ..homotopy import EASY, easy_params, follow
 from .adapt import (
     _at_peak,
