@@ -12,8 +12,8 @@ module at its new path with a :class:`DeprecationWarning`
 
 from __future__ import annotations
 
-import importlib.abc
-import importlib.util
+import importlib
+import importlib.machinery
 import sys
 import types
 import warnings
@@ -128,7 +128,9 @@ class _CallableMovedModule(_MovedModule):
         return getattr(self._target, self.__name__.rpartition(".")[2])(*args, **kwargs)
 
 
-class _MovedLoader(importlib.abc.Loader):
+class _MovedLoader:
+    # the loader protocol (create_module, exec_module), not importlib.abc's
+    # base class: importing importlib.abc costs ~20 ms of `import granpde`
     def __init__(self, new: str, callable_: bool):
         self.new = new
         self.callable = callable_
@@ -161,7 +163,7 @@ def _import_stacklevel() -> int:
     return level
 
 
-class _MovedFinder(importlib.abc.MetaPathFinder):
+class _MovedFinder:
     """Finds ``granpde.<old>`` for the old flat module paths."""
 
     def __init__(self, package: str, public: frozenset[str]):
@@ -173,7 +175,7 @@ class _MovedFinder(importlib.abc.MetaPathFinder):
         if parent != self.package or old not in MOVED_MODULES:
             return None
         new = f"{self.package}.{MOVED_MODULES[old]}"
-        return importlib.util.spec_from_loader(
+        return importlib.machinery.ModuleSpec(
             fullname, _MovedLoader(new, old in self.public)
         )
 
