@@ -95,12 +95,9 @@ def clean():
 
 
 @pytest.fixture(scope="module")
-def noise():
+def noise(clean):
     """(sigma_U, sigma_phi) of the noisy data: 1 % of max U, and 0.005."""
-    from helpers.fit_data import TRUTH, synthetic
-
-    U_max = float(synthetic(TRUTH)["U"].max())
-    return (0.01 * U_max, 0.005)
+    return (0.01 * float(clean["U"].max()), 0.005)
 
 
 @pytest.fixture(scope="module")
@@ -142,14 +139,6 @@ def cli_env() -> dict:
     return {**os.environ, "PYTHONPATH": f"{root}{os.pathsep}{path}" if path else root}
 
 
-#: the backend matplotlib picks itself on its first import here: Agg without a
-#: display (tests run headless: CI, xdist workers); a command that imports
-#: matplotlib for the first time leaves this, which is no change it made
-_OWN_BACKEND = (
-    None if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") else "agg"
-)
-
-
 def process_state() -> dict:
     """What a command run in this process must leave as it found it: the
     warnings filters and display, the handlers of the root logger and the
@@ -166,7 +155,10 @@ def process_state() -> dict:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         state[signal.Signals(sig).name] = signal.getsignal(sig)
     if "matplotlib" in sys.modules:
-        state["matplotlib backend"] = sys.modules["matplotlib"].get_backend()
+        # the backend chosen so far (None: not yet), read without choosing
+        # one: get_backend() would import pyplot and fix the backend itself
+        rc = sys.modules["matplotlib"].rcParams
+        state["matplotlib backend"] = rc._get_backend_or_none()
     return state
 
 
@@ -191,9 +183,6 @@ def run_cli(*args: str | os.PathLike, cwd: Path | None = None):
         after = process_state()
     left = {k: (before.get(k), after.get(k)) for k in before | after}
     left = {k: v for k, v in left.items() if v[0] != v[1]}
-    if left.get("matplotlib backend") == (None, _OWN_BACKEND):
-        # the command imported matplotlib, which chose its backend itself
-        del left["matplotlib backend"]
     assert left == {}, f"granpde {' '.join(map(str, args))} left behind {left}"
     return code, out.getvalue(), err.getvalue()
 
