@@ -38,24 +38,6 @@ PARTS = ("steady", "relax")
 #: 7.2-7.6 s CPU in one process (load 2.5)
 COMPILE_SECONDS = {"steady": 7, "relax": 7}
 
-#: the modules whose kernels each part compiles
-_MODULES = {
-    "steady": (
-        "granpde.steady.collocation.element",
-        "granpde.steady.collocation.kernels",
-        "granpde.steady.collocation.march",
-        "granpde.steady.collocation.adapt",
-        "granpde.steady.bvp",
-    ),
-    "relax": (
-        "granpde.relaxation.discretization",
-        "granpde.relaxation.integrators",
-        "granpde.relaxation.banded",
-        "granpde.relaxation.grid",
-        "granpde.relaxation.pde",
-    ),
-}
-
 #: kernels every call of a part compiles, as (module, kernel): their cache
 #: entries say whether the part is compiled
 _SENTINELS = {
