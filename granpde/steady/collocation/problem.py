@@ -44,6 +44,7 @@ from .kernels import (
     _residual_kernel,
     _slopes,
     _velocity_kernel,
+    checked_kernel,
 )
 from .march import MIN_DAMPING, NEWTON_ITERATIONS, NEWTON_TOL, _newton_kernel
 
@@ -375,26 +376,23 @@ def newton(
     coef = model.coefficients(params)
     z = np.array(z, dtype=float)
     z[0] = 2.0 * params.N  # R(-1) = 2N is kept exactly
-    try:
-        with np.errstate(all="ignore"):
-            status, its, norm = _newton_kernel(
-                z,
-                problem.M,
-                coef,
-                params.N,
-                problem._H,
-                problem.weights,
-                problem.mesh.degree,
-                tol,
-                max_iterations,
-                MIN_DAMPING,
-            )
-    except ArithmeticError as err:
-        # compiled kernels raise Python's errors on a division by zero (a
-        # singular 2x2 local or bordered system, a zero pivot of an element
-        # block): a failed solve like the others, with its reason
-        msg = f"singular Newton system ({type(err).__name__}: {err})"
-        raise CollocationError(msg, 2) from err
+    # compiled kernels raise Python's errors on a division by zero (a
+    # singular 2x2 local or bordered system, a zero pivot of an element
+    # block): a failed solve like the others, with its reason (looked up
+    # at the call, so that a test may replace the kernel)
+    with np.errstate(all="ignore"):
+        status, its, norm = checked_kernel(_newton_kernel)(
+            z,
+            problem.M,
+            coef,
+            params.N,
+            problem._H,
+            problem.weights,
+            problem.mesh.degree,
+            tol,
+            max_iterations,
+            MIN_DAMPING,
+        )
     if stats is not None:
         stats["newton"] = stats.get("newton", 0) + its
         if status == 5:
