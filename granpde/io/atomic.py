@@ -193,7 +193,7 @@ def _write_file(path: Path, data) -> None:
         with open(path, "wb") as fh:
             fh.write(data)
     except OSError as err:
-        if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        if _disk_full(err):
             raise DiskFullError(path, len(data)) from err
         raise
 
