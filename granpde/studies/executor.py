@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any
 
-from ..core.checks import STUDY_FRACTION, check_request
+from ..core.checks import check_request
 from ..core.errors import ExecutorError
 
 __all__ = ["Executor", "MAX_BATCH", "MAX_CASES"]
@@ -43,8 +43,6 @@ STARTUP_TIMEOUT = 120.0
 KILL_AFTER = 0.5
 #: longest time Ctrl-C is ignored while the worker processes are created
 SPAWN_WAIT = 10.0
-#: share of the available memory the results of a study may take
-MEMORY_SHARE = STUDY_FRACTION
 
 
 def _killed(err: BaseException) -> str:
@@ -135,8 +133,8 @@ class Executor:
                 "max_cases (--max_cases) on purpose"
             )
             raise ValueError(msg)
-        # the one memory check of granpde (limits.check_request), at
-        # MEMORY_SHARE (limits.STUDY_FRACTION) of the memory available
+        # the one memory check of granpde (core.checks.check_request), at
+        # core.checks.STUDY_FRACTION of the memory available
         check_request(
             "study",
             f"{cases} cases (results: split the study or lower n)",
