@@ -45,8 +45,9 @@ from ..core.deprecation import renamed_keyword
 from ..core.params import C_NORMAL, C_NORMAL_NAME, ParameterWarning, Params
 from ..io.netcdf import netcdf_bytes, var_attrs, write_netcdf
 from ..io.transaction import OutputSet
-from ..plotting import figures as plotting
+from ..plotting.animation import write_animation
 from ..plotting.profiles import plot_profiles
+from ..plotting.spacetime import plot_residual, plot_spacetime
 from ..steady.solve import SteadyInterpolant
 from .case import CaseResult, finite_or_none, run_case
 from .scene import Scene
@@ -458,11 +459,11 @@ def write_watch_outputs(
     stem = f"{scene.name}-case-{scene.watch_index}"
     jobs = []
     if asked["animation"]:
-        jobs.append((f"{stem}.{asked['animation']}", plotting.write_animation))
+        jobs.append((f"{stem}.{asked['animation']}", write_animation))
     if asked["spacetime"]:
-        jobs.append((f"{stem}-spacetime.png", plotting.plot_spacetime))
+        jobs.append((f"{stem}-spacetime.png", plot_spacetime))
     if asked["residual_plot"]:
-        jobs.append((f"{stem}-residual.png", plotting.plot_residual))
+        jobs.append((f"{stem}-residual.png", plot_residual))
     files = []
     for name, draw in jobs:
         if outputs is not None:
