@@ -33,7 +33,7 @@ def _calibration_outputs(
     out_dir: str, names: Sequence[str], overwrite: bool, owner: str
 ):
     """The outputs of ``fit`` or ``sensitivity`` in folder ``out_dir``, as a set
-    (:class:`granpde.io.files.OutputSet`): locked, checked and proved writable
+    (:class:`granpde.io.transaction.OutputSet`): locked, checked and proved writable
     on entering, before any work; written together by its ``commit``."""
     from ..io.transaction import OutputSet
 

@@ -363,7 +363,7 @@ def write_netcdf(
         title: the file's ``title``.
         history: what made the file, for its ``history`` line, e.g. a
             script's command line. Default: the command line of the running
-            ``granpde`` command (:func:`granpde.io.files.recording_command`), else
+            ``granpde`` command (:func:`granpde.io.command.recording_command`), else
             ``"(python)"``; never the interpreter's ``sys.argv``.
 
     Raises:

@@ -8,7 +8,7 @@
 
 Both are registered with py-pde by their ``name``; :data:`METHODS` maps
 granpde's ``method`` names to them and :func:`make_solver` builds the solver a
-:class:`~granpde.settings.specs.RelaxSettings` names, py-pde's own ones included.
+:class:`~granpde.settings.relax.RelaxSettings` names, py-pde's own ones included.
 """
 
 from __future__ import annotations

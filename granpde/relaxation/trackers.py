@@ -100,7 +100,7 @@ class TrajectoryTracker(TrackerBase):
     included, leaves a readable file with every frame up to the last flush.
     The first flush writes a stage beside ``path`` (a temporary
     ``.<name>.<pid>.<random>.tmp``) and gives it the name ``path`` with
-    :func:`granpde.io.files.place`, a step that fails if the name exists by then:
+    :func:`granpde.io.atomic.place`, a step that fails if the name exists by then:
     of two runs racing for one new file, the second is refused at its first
     flush (FileExistsError). A file that was there before (``overwrite``) is
     not touched while the run goes: the frames stay in the stage, which
@@ -109,7 +109,7 @@ class TrajectoryTracker(TrackerBase):
     ``<stem>.partial<suffix>``, and the old file stays as it was. :attr:`placed`
     says where the file went. A flush that finds the disk full removes what
     the run wrote (it would claim ``status = "running"`` for ever) and raises
-    :class:`~granpde.io.files.DiskFullError`.
+    :class:`~granpde.core.errors.DiskFullError`.
 
     Args:
         pde: the relaxation PDE (residual and parameters).

@@ -25,7 +25,7 @@ It also measures how the cost grows with n (time per step) and with stiffness
 (S, |Br|). A relaxation that several of these series need (the base case at
 n = 256, tol 1e-8 is in all of them) is timed once (:class:`RelaxTimer`).
 Outputs: ``workprecision.csv``, ``cost.csv``, one PNG per case
-(:func:`granpde.plotting.figures.plot_work_precision`) and ``summary.md``.
+(:func:`granpde.plotting.bench.plot_work_precision`) and ``summary.md``.
 
 The timing and error helpers (:func:`median_time`, :func:`error_against`, on
 top of :func:`granpde.core.norms.profile_error`) also serve the developer
@@ -317,7 +317,7 @@ def run_bench(
 ) -> dict:
     """Measure, write the outputs into ``out_dir`` and return the rows.
 
-    The outputs are one set (:class:`granpde.io.files.OutputSet`): the folder is
+    The outputs are one set (:class:`granpde.io.transaction.OutputSet`): the folder is
     locked and each output refused if it exists (without ``overwrite``)
     before any measurement; they are staged and renamed into place together.
 

@@ -11,7 +11,7 @@ then writes into the output folder:
 * ``summary.json``: per case convergence, wall time, peak U and where, phi at
   the plates and the relax-vs-steady difference (also printed as a table).
 
-The outputs are one set (:class:`granpde.io.files.OutputSet`): before any
+The outputs are one set (:class:`granpde.io.transaction.OutputSet`): before any
 work the folder is locked (a second run into it exits 2, "busy") and the
 outputs of an earlier run there (those its ``summary.json`` lists, and every
 name this run may write) are refused unless ``overwrite``; they are staged
@@ -384,7 +384,7 @@ def _earlier_outputs(out: Path) -> list[str]:
 
 def _write_outputs(scene, outputs, steady_all, relaxed_all, results) -> list[Path]:
     """Stage profiles.nc, relaxed.nc, trajectories, the figure and the watch
-    outputs in ``outputs`` (an :class:`~granpde.io.files.OutputSet`); the paths
+    outputs in ``outputs`` (an :class:`~granpde.io.transaction.OutputSet`); the paths
     they will have."""
     asked = scene.outputs
     files: list[Path] = []

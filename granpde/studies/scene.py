@@ -6,8 +6,8 @@ validates all of it, every case's parameters included, before anything runs;
 an error names the file, the key and the problem. See ``docs/scenes.md``.
 
 The ``[steady]`` and ``[relax]`` tables are the fields of
-:class:`~granpde.settings.specs.SteadySettings` and
-:class:`~granpde.settings.specs.RelaxSettings` (plus ``points``, the uniform points of
+:class:`~granpde.settings.steady.SteadySettings` and
+:class:`~granpde.settings.relax.RelaxSettings` (plus ``points``, the uniform points of
 the steady profiles written), with the same defaults; ``keep_trajectory``
 follows from ``[outputs]``.
 """

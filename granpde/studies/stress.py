@@ -183,7 +183,7 @@ def run_stress(
         out: deprecated name of ``out_dir``.
         overwrite: replace the outputs of an earlier run (``stress.csv``,
             ``stress-map.png``, ``stress.md``: one set, see
-            :class:`granpde.io.files.OutputSet`; refused before any work).
+            :class:`granpde.io.transaction.OutputSet`; refused before any work).
 
     Returns:
         One row per case: its parameter levels and the row of

@@ -225,7 +225,7 @@ def _stored(batch_dir: Path, cases: list[Params]) -> tuple[set[int], list[xr.Dat
 
 
 class _FolderLock(FolderLock):
-    """An exclusive claim on a sweep folder (:class:`granpde.io.files.FolderLock`).
+    """An exclusive claim on a sweep folder (:class:`granpde.io.lock.FolderLock`).
 
     Raises:
         SweepError: another running sweep holds the folder.

@@ -68,7 +68,7 @@ def make_steady_problem(
     ``settings`` applies to collocation only and ``n`` (cells; default 256)
     to finite volumes only; given where it does not apply (a problem object
     takes neither), it is dropped with an
-    :class:`~granpde.settings.specs.IgnoredOptionWarning` naming it.
+    :class:`~granpde.core.errors.IgnoredOptionWarning` naming it.
     """
     if not isinstance(method, str):
         missing = [a for a in _INTERFACE if not callable(getattr(method, a, None))]

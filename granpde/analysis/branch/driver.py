@@ -126,7 +126,7 @@ def branch(
             problem object with the same interface.
         n: cells of the finite-volume discretisation (default 256); given
             with another method, it is ignored with an
-            :class:`~granpde.settings.specs.IgnoredOptionWarning`, as ``settings``
+            :class:`~granpde.core.errors.IgnoredOptionWarning`, as ``settings``
             is with finite volumes.
         stability_n: cells of the grid of the growth rate at each point
             (None: no growth rates).

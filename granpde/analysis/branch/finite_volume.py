@@ -87,7 +87,7 @@ class FiniteVolumeSteady:
 
 def _grid_cells(name: str, n) -> RelaxSettings:
     """``RelaxSettings(n=n)`` for the argument ``name`` of a branch: a bad
-    value is a :class:`~granpde.settings.specs.SettingsError` naming that argument
+    value is a :class:`~granpde.core.errors.SettingsError` naming that argument
     (not RelaxSettings' field ``n``).
 
     Raises:

@@ -131,11 +131,11 @@ def fit(
         bounds: extra bounds ``{name: (lo, hi)}`` (None: open), intersected with
             :data:`PHYSICAL_BOUNDS`.
         settings: the relaxation settings of the discrete model (default
-            :class:`~granpde.settings.specs.RelaxSettings`): its ``n`` and
+            :class:`~granpde.settings.relax.RelaxSettings`): its ``n`` and
             ``mobility``; its steady states are found with ``method="ptc"``.
         n: cells of the discrete model (the fit is second-order accurate in
             1/n), overriding ``settings.n``; checked like
-            :class:`~granpde.settings.specs.RelaxSettings` ``n``.
+            :class:`~granpde.settings.relax.RelaxSettings` ``n``.
         starts: number of starts, 1 to :data:`MAX_STARTS`; the extra ones are
             scattered around the start (seeded by ``seed``) and the best is
             kept; disagreeing minima are reported. A fit that ends at a bound is
@@ -149,7 +149,7 @@ def fit(
             estimated.
         mobility: relaxation mobility (does not change the steady state),
             overriding ``settings.mobility``; checked like
-            :class:`~granpde.settings.specs.RelaxSettings` ``mobility``.
+            :class:`~granpde.settings.relax.RelaxSettings` ``mobility``.
         max_nfev: model evaluations per start.
         tol: ``ftol`` and ``xtol`` of ``least_squares`` (``gtol`` is 1e-15), in
             (0, 1).
