@@ -31,6 +31,7 @@ __all__ = [
     "FAIL_STEP",
     "FAIL_NONFINITE",
     "FAIL_MAX_STEPS",
+    "DECAY_PER_STEP",
     "factor_step_matrix",
     "ros2_advance",
     "ptc_advance",
@@ -81,10 +82,27 @@ FAIL_MAX_STEPS = 4
 
 _GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
+#: ROS2's cap on the residual's fall per step, ln(residual before / after):
+#: 0.3 keeps the tail's decay within 6 % of the model's and the stop within
+#: 7 % of the crossing of ``tol`` (measured: docs/numerics.md, "When is it
+#: steady?"); 0.5 left it 11 % late, 0.25 cost 2 % more steps than 0.3
+DECAY_PER_STEP = 0.3
+
 
 @_jit
 def ros2_advance(
-    z, t, t_end, dt, coef, rtol, atol, steady_tol, dt_min, dt_max, max_steps
+    z,
+    t,
+    t_end,
+    dt,
+    coef,
+    rtol,
+    atol,
+    steady_tol,
+    dt_min,
+    dt_max,
+    max_steps,
+    decay=DECAY_PER_STEP,
 ):
     """Advance z from t towards t_end with the L-stable Rosenbrock method ROS2.
 
@@ -93,6 +111,19 @@ def ros2_advance(
     Jacobian, one banded LU and two solves, all O(n). As dt grows near steady
     state it turns into Newton's method (R(inf) = 0), so the relaxation ends in
     quadratic convergence instead of a long exponential tail.
+
+    Near steady state the deviation from it falls below ``atol + rtol |z|``, the
+    error control no longer limits the step, and dt grows 5x a step: ROS2's
+    decay per step of the slowest mode, R(-h / tau), then lags exp(-h / tau)
+    (24 % slower at h = tau), and the step in which the residual passes
+    ``steady_tol`` ends far past the crossing (base case, n = 64: at 1.2-6.5
+    times its time). So the step is also capped by the residual's decay: if
+    the last step of size h lowered the residual by the factor q > 1, the next
+    is at most ``max(0.2, decay / ln q) h``, i.e. the residual falls by about
+    ``exp(decay)`` a step at most (``decay = 0``: no cap). With the default
+    :data:`DECAY_PER_STEP` the tail decays within 6 % of the model's rate and
+    the run stops within one such step of the crossing, whatever cuts the
+    steps (frame times or none).
 
     Returns:
         status, t, dt (next proposal), steps taken, steps rejected, relative
@@ -143,11 +174,14 @@ def ros2_advance(
                 z[i] = z1[i]
             t = t_end if last else t + h
             steps += 1
+            res_old = res
             evaluate(z, coef, f0, R)
             res, where = relative_residual(z, R, coef[I_G])
             fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 / math.sqrt(err)))
             if not last or fac < 1.0:
                 dt = min(dt_max, h * fac)
+            if decay > 0.0 and res < res_old:
+                dt = min(dt, h * max(0.2, decay / math.log(res_old / res)))
             if res < steady_tol:
                 return STEADY, t, dt, steps, rejected, res, where, bad
             if not math.isfinite(res):
