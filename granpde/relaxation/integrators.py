@@ -83,9 +83,9 @@ FAIL_MAX_STEPS = 4
 _GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 #: ROS2's cap on the residual's fall per step, ln(residual before / after):
-#: 0.3 keeps the tail's decay within 6 % of the model's and the stop within
+#: 0.3 keeps the tail's decay within 5.4 % of the model's and the stop within
 #: 7 % of the crossing of ``tol`` (measured: docs/numerics.md, "When is it
-#: steady?"); 0.5 left it 11 % late, 0.25 cost 2 % more steps than 0.3
+#: steady?"); 0.5 left it 11-14 % late, 0.25 cost 2 % more steps than 0.3
 DECAY_PER_STEP = 0.3
 
 
@@ -121,9 +121,9 @@ def ros2_advance(
     the last step of size h lowered the residual by the factor q > 1, the next
     is at most ``max(0.2, decay / ln q) h``, i.e. the residual falls by about
     ``exp(decay)`` a step at most (``decay = 0``: no cap). With the default
-    :data:`DECAY_PER_STEP` the tail decays within 6 % of the model's rate and
-    the run stops within one such step of the crossing, whatever cuts the
-    steps (frame times or none).
+    :data:`DECAY_PER_STEP` the tail decays about 5 % slower than the model
+    (11-14 % without the cap) and the run stops 5-7 % past the crossing,
+    whatever cuts the steps (frame times or none).
 
     Returns:
         status, t, dt (next proposal), steps taken, steps rejected, relative
