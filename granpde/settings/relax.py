@@ -12,6 +12,7 @@ are ``None`` after construction; giving one anyway raises
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import warnings
 from collections.abc import Mapping
@@ -53,9 +54,12 @@ def _check_every_ok(value: Any) -> bool:
     )
 
 
-_COMPILED = ("ros2", "ptc")
-_PTC = ("ptc",)
-_PYPDE = ("py-pde",)
+#: the spec of a field that applies to the compiled methods only, to ptc only,
+#: to py-pde's methods only, or only with a trajectory (None elsewhere)
+_compiled = functools.partial(_spec, methods=RELAX_METHODS)
+_ptc = functools.partial(_spec, methods=("ptc",))
+_pypde = functools.partial(_spec, methods=("py-pde",))
+_frames = functools.partial(_spec, trajectory=True)
 
 
 @_document
@@ -95,27 +99,20 @@ class RelaxSettings(SettingsBase):
     tol: float = _spec(
         1e-8, _UNIT, "steady when the relative residual of both balances is below this"
     )
-    rtol: float | None = _spec(
-        1e-3,
-        _UNIT,
-        "ROS2 time-step error tolerance, also of ptc's fallback to ROS2",
-        methods=_COMPILED,
+    rtol: float | None = _compiled(
+        1e-3, _UNIT, "ROS2 time-step error tolerance, also of ptc's fallback to ROS2"
     )
-    atol: float | None = _spec(
-        1e-8,
-        _POSITIVE,
-        "ROS2 absolute error tolerance, also of ptc's fallback to ROS2",
-        methods=_COMPILED,
+    atol: float | None = _compiled(
+        1e-8, _POSITIVE, "ROS2 absolute error tolerance, also of ptc's fallback to ROS2"
     )
     t_max: float = _spec(1e12, _POSITIVE, "give up if not steady by this time")
     dt: float = _spec(
         1e-3, _POSITIVE, "first time step (also of ptc's fallback to ROS2)"
     )
-    max_steps: int | None = _spec(
+    max_steps: int | None = _compiled(
         1_000_000,
         _in(1, MAX_STEPS, int),
         "give up after this many steps (factorisations for ptc)",
-        methods=_COMPILED,
     )
     mobility: float = _spec(
         1.0,
@@ -125,24 +122,21 @@ class RelaxSettings(SettingsBase):
     keep_trajectory: bool = _spec(
         True, _FLAG, "store frames along t (else only the final state)"
     )
-    frames_per_decade: float | None = _spec(
-        10.0, _in(0.1, 1000), "stored frames per decade of time", trajectory=True
+    frames_per_decade: float | None = _frames(
+        10.0, _in(0.1, 1000), "stored frames per decade of time"
     )
-    t_first: float | None = _spec(
-        1e-2, _POSITIVE, "time of the first stored frame after 0", trajectory=True
+    t_first: float | None = _frames(
+        1e-2, _POSITIVE, "time of the first stored frame after 0"
     )
-    max_frames: int | None = _spec(
-        200,
-        _in(2, 100_000, int),
-        "at most this many frames, the final one included",
-        trajectory=True,
+    max_frames: int | None = _frames(
+        200, _in(2, 100_000, int), "at most this many frames, the final one included"
     )
     flush_interval: float = _spec(
         1.0,
         _Rule(float, ">= 0 and finite", lambda v: 0 <= v < math.inf),
         "seconds of wall time between flushes of the output file",
     )
-    check_every: float | tuple | None = _spec(
+    check_every: float | tuple | None = _pypde(
         0.1,
         _Rule(
             object,
@@ -151,91 +145,65 @@ class RelaxSettings(SettingsBase):
         ),
         "steady/blow-up check interval in time, or (t_first, factor) for "
         "geometric checks",
-        methods=_PYPDE,
     )
-    solver_options: tuple | None = _spec(
+    solver_options: tuple | None = _pypde(
         (),
         _Rule(tuple, "a tuple of (name, value) pairs"),
         "further keyword options of py-pde's solver class, as (name, value) "
         "pairs (e.g. adaptive, or scipy's method)",
-        methods=_PYPDE,
     )
-    dt_min: float | None = _spec(
-        1e-14,
-        _POSITIVE,
-        "smallest time step: a step below it is a blow-up",
-        methods=_COMPILED,
+    dt_min: float | None = _compiled(
+        1e-14, _POSITIVE, "smallest time step: a step below it is a blow-up"
     )
-    dt_max: float | None = _spec(
-        1e8,
-        _POSITIVE,
-        "largest time step (ptc reaches Newton steps at it)",
-        methods=_COMPILED,
+    dt_max: float | None = _compiled(
+        1e8, _POSITIVE, "largest time step (ptc reaches Newton steps at it)"
     )
-    continuation_start: float | None = _spec(
+    continuation_start: float | None = _ptc(
         3.0,
         _POSITIVE,
         "compaction steepness S of the first continuation stage (no "
         "continuation if the problem's S is not larger)",
-        methods=_PTC,
     )
-    continuation_ratio: float | None = _spec(
+    continuation_ratio: float | None = _ptc(
         3.0,
         _in(1, 1e6, ends="(]"),
         "largest ratio of S between consecutive continuation stages",
-        methods=_PTC,
     )
-    stage_tol: float | None = _spec(
-        0.3,
-        _UNIT,
-        "relative residual that ends an intermediate continuation stage",
-        methods=_PTC,
+    stage_tol: float | None = _ptc(
+        0.3, _UNIT, "relative residual that ends an intermediate continuation stage"
     )
-    log_phi: bool | None = _spec(
-        True,
-        _FLAG,
-        "take decreases of phi in ln(phi) (keeps dilute layers positive)",
-        methods=_PTC,
+    log_phi: bool | None = _ptc(
+        True, _FLAG, "take decreases of phi in ln(phi) (keeps dilute layers positive)"
     )
-    ptc_budget: int | None = _spec(
+    ptc_budget: int | None = _ptc(
         300,
         _in(1, MAX_STEPS, int),
         "factorisations allowed to the continuation before the fallback to ROS2",
-        methods=_PTC,
     )
-    secant: float | None = _spec(
-        0.5,
-        _in(0, 1),
-        "weight of the secant predictor between stages (0: none)",
-        methods=_PTC,
+    secant: float | None = _ptc(
+        0.5, _in(0, 1), "weight of the secant predictor between stages (0: none)"
     )
-    predicted_stage_budget: int | None = _spec(
+    predicted_stage_budget: int | None = _ptc(
         40,
         _in(1, MAX_STEPS, int),
         "factorisations a stage started from a secant prediction may take "
         "before the prediction is undone",
-        methods=_PTC,
     )
-    ser_growth: float | None = _spec(
+    ser_growth: float | None = _ptc(
         2.0,
         _in(1, 100),
         "increment of the switched evolution relaxation: dt grows by this "
         "factor times the decrease of the balance norm",
-        methods=_PTC,
     )
 
-    ptc_accept: float | None = _spec(
+    ptc_accept: float | None = _ptc(
         1.5,
         _in(1, 1000, ends="(]"),
         "a ptc step is accepted (after its line search) if the balance norm "
         "grows by less than this factor",
-        methods=_PTC,
     )
-    ptc_halvings: int | None = _spec(
-        8,
-        _in(0, 60, int),
-        "halvings of the ptc line search before a step is rejected",
-        methods=_PTC,
+    ptc_halvings: int | None = _ptc(
+        8, _in(0, 60, int), "halvings of the ptc line search before a step is rejected"
     )
 
     def __post_init__(self) -> None:

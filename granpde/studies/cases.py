@@ -20,7 +20,9 @@ curve of its figure.
 * :data:`BENCH_CASES`: the cases that ``granpde bench`` times.
 * :data:`DILUTE`: a dilute case (phi far below phi_c, h(phi) about e^-10),
   where the finite-volume sensitivities are furthest off (the sensitivity
-  tests and benchmark).
+  tests and benchmark), one of :data:`DRAWN_CASES`, the parameter sets
+  drawn at random that the tests keep (the collocation's zero-division
+  reproducer is the other).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ __all__ = [
     "STEADY_FIGURES",
     "STEADY_HARD",
     "DILUTE",
+    "DRAWN_CASES",
     "get_case",
 ]
 
@@ -70,23 +73,39 @@ HARD_CASES = MappingProxyType(
     }
 )
 
-#: a dilute case (phi far below phi_c, h(phi) about e^-10): the finite-volume
-#: dU/dBr, dU/dphi_c and dU/dS are 13-16 % off at n = 256, the collocation
-#: ones 2e-6 to 6e-6
-DILUTE = Params(
-    B31=0.6278410217102313,
-    B32=1.3162833972001182,
-    k=0.6502363581160673,
-    M1=2.312863501565504,
-    M2=2.167400592217777,
-    Bp=-2.806329859318001,
-    Br=-0.8561894833252578,
-    phi_c=0.5786491924604016,
-    S=78.29998945423054,
-    alpha_deg=63.376160353371105,
-    G=9.753498724963956,
-    N=0.07432102528065418,
+#: parameter sets drawn at random that the tests and benchmarks keep, side by
+#: side: each row a parameter and its value in each case of :data:`DRAWN_NAMES`
+_DRAWN = (
+    ("B31", 0.6278410217102313, 0.3317858017419113),
+    ("B32", 1.3162833972001182, 1.1324063171282135),
+    ("k", 0.6502363581160673, 517.300514480766),
+    ("M1", 2.312863501565504, 2.1661148925882765),
+    ("M2", 2.167400592217777, 38.71938106848766),
+    ("Bp", -2.806329859318001, -0.9342939698690045),
+    ("Br", -0.8561894833252578, -2.197681244968998),
+    ("phi_c", 0.5786491924604016, 0.6349029802691566),
+    ("S", 78.29998945423054, 213.06991348870247),
+    ("alpha_deg", 63.376160353371105, 62.56928146692276),
+    ("G", 9.753498724963956, 8.41561280170118),
+    ("N", 0.07432102528065418, 0.11821196999114586),
 )
+#: the columns of the drawn cases: ``dilute`` (phi far below phi_c, h(phi)
+#: about e^-10: the finite-volume dU/dBr, dU/dphi_c and dU/dS are 13-16 % off
+#: at n = 256, the collocation ones 2e-6 to 6e-6) and ``zero-division`` (the
+#: reproducer of the collocation's raw ZeroDivisionError, now a
+#: CollocationError)
+DRAWN_NAMES = ("dilute", "zero-division")
+
+#: the drawn cases, by name (:data:`DRAWN_NAMES`)
+DRAWN_CASES = MappingProxyType(
+    {
+        case: Params(**{row[0]: row[column] for row in _DRAWN})
+        for column, case in enumerate(DRAWN_NAMES, start=1)
+    }
+)
+
+#: the dilute drawn case, where the finite-volume sensitivities are furthest off
+DILUTE = DRAWN_CASES["dilute"]
 
 #: every case of the catalogue, by name
 CASES = MappingProxyType({**FIGURE_CASES, **HARD_CASES})

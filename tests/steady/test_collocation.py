@@ -31,7 +31,7 @@ from granpde.steady import collocation as C
 from granpde.steady.collocation import driver
 from granpde.steady.collocation import problem as problem_module
 from granpde.steady.result import SteadyInterpolant
-from granpde.studies.cases import STEADY_FIGURES, STEADY_HARD
+from granpde.studies.cases import DRAWN_CASES, STEADY_FIGURES, STEADY_HARD
 
 Y = np.linspace(-1.0, 1.0, 2001)
 
@@ -614,20 +614,7 @@ def test_a_kernel_division_by_zero_is_a_collocation_error(monkeypatch):
 
 
 #: the issue's reproducer of the raw ZeroDivisionError
-ZERO_DIVISION = Params(
-    B31=0.3317858017419113,
-    B32=1.1324063171282135,
-    k=517.300514480766,
-    M1=2.1661148925882765,
-    M2=38.71938106848766,
-    Bp=-0.9342939698690045,
-    Br=-2.197681244968998,
-    phi_c=0.6349029802691566,
-    S=213.06991348870247,
-    alpha_deg=62.56928146692276,
-    G=8.41561280170118,
-    N=0.11821196999114586,
-)
+ZERO_DIVISION = DRAWN_CASES["zero-division"]
 
 
 @pytest.mark.slow
