@@ -38,6 +38,47 @@ KL = KU = 3  # lower / upper bandwidth of the interleaved Jacobian
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
+#: the steps the two factorisations share, inlined into them by numba (measured
+#: same-run against the loops written out in each: benchmarks/banded.py)
+_step = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
+
+@_step
+def _pivot_row(a, k, rows):
+    """Partial pivoting at step ``k``: the row among k .. min(rows, k + KL + 1) - 1
+    with the largest ``|a[i, k]|`` (the first of equal ones), and that value."""
+    p = k
+    amax = abs(a[k, KL])
+    for i in range(k + 1, min(rows, k + KL + 1)):
+        v = abs(a[i, k - i + KL])
+        if v > amax:
+            amax = v
+            p = i
+    return p, amax
+
+
+@_step
+def _swap_rows(a, k, p, jmax):
+    """Interchange rows ``k`` and ``p`` over columns k .. jmax (row storage)."""
+    for j in range(k, jmax + 1):
+        tmp = a[k, j - k + KL]
+        a[k, j - k + KL] = a[p, j - p + KL]
+        a[p, j - p + KL] = tmp
+
+
+@_step
+def _eliminate(a, k, i, jmax, pivot):
+    """Row ``i`` (below ``k``, at most KL) minus its multiplier (over
+    ``pivot``, ``a[k, k]``) times row ``k`` over columns k + 1 .. jmax; the
+    multiplier is stored in its place and returned."""
+    lik = a[i, k - i + KL] / pivot
+    a[i, k - i + KL] = lik
+    if lik != 0.0:
+        for j in range(k + 1, jmax + 1):
+            a[i, j - i + KL] -= lik * a[k, j - k + KL]
+    return lik
+
+
 @_jit
 def band_lu(a, piv):
     """In-place LU with partial pivoting of a banded matrix (LAPACK gbtrf scheme).
@@ -46,29 +87,16 @@ def band_lu(a, piv):
     """
     n = a.shape[0]
     for k in range(n):
-        p = k
-        amax = abs(a[k, KL])
-        for i in range(k + 1, min(n, k + KL + 1)):
-            v = abs(a[i, k - i + KL])
-            if v > amax:
-                amax = v
-                p = i
+        p, amax = _pivot_row(a, k, n)
         piv[k] = p
         if amax == 0.0:
             return False
         jmax = min(n - 1, k + KU + KL)
         if p != k:
-            for j in range(k, jmax + 1):
-                tmp = a[k, j - k + KL]
-                a[k, j - k + KL] = a[p, j - p + KL]
-                a[p, j - p + KL] = tmp
+            _swap_rows(a, k, p, jmax)
         pivot = a[k, KL]
         for i in range(k + 1, min(n, k + KL + 1)):
-            lik = a[i, k - i + KL] / pivot
-            a[i, k - i + KL] = lik
-            if lik != 0.0:
-                for j in range(k + 1, jmax + 1):
-                    a[i, j - i + KL] -= lik * a[k, j - k + KL]
+            _eliminate(a, k, i, jmax, pivot)
     return True
 
 
@@ -111,32 +139,20 @@ def bordered_lu(a, col, last, piv, mult):
     """
     n = a.shape[0]
     for k in range(n - 1):
-        p = k
-        amax = abs(a[k, KL])
-        for i in range(k + 1, min(n - 1, k + KL + 1)):
-            v = abs(a[i, k - i + KL])
-            if v > amax:
-                amax = v
-                p = i
+        p, amax = _pivot_row(a, k, n - 1)
         piv[k] = p
         if amax == 0.0 or not amax < np.inf:
             return False
         jmax = min(n - 2, k + KU + KL)
         if p != k:
-            for j in range(k, jmax + 1):
-                tmp = a[k, j - k + KL]
-                a[k, j - k + KL] = a[p, j - p + KL]
-                a[p, j - p + KL] = tmp
+            _swap_rows(a, k, p, jmax)
             tmp = col[k]
             col[k] = col[p]
             col[p] = tmp
         pivot = a[k, KL]
         for i in range(k + 1, min(n - 1, k + KL + 1)):
-            lik = a[i, k - i + KL] / pivot
-            a[i, k - i + KL] = lik
+            lik = _eliminate(a, k, i, jmax, pivot)
             if lik != 0.0:
-                for j in range(k + 1, jmax + 1):
-                    a[i, j - i + KL] -= lik * a[k, j - k + KL]
                 col[i] -= lik * col[k]
         lik = last[k] / pivot
         mult[k] = lik
