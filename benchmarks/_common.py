@@ -55,6 +55,8 @@ from granpde.studies.bench import error_against, median_time  # noqa: E402
 
 __all__ = [
     "PINNED",
+    "OPTIONS",
+    "STABILITY_CASES",
     "arguments",
     "environment",
     "error_against",
@@ -63,6 +65,30 @@ __all__ = [
     "profile_error",
     "verdict",
 ]
+
+
+#: the benchmarks' own options, by name (argparse keywords; ``help`` is what
+#: ``--help`` prints): a script names the ones it takes in :func:`arguments`
+OPTIONS = {
+    "method": {
+        "default": "auto",
+        "help": "the steady discretisation, granpde.branch's method: auto "
+        "(the default), collocation or finite-volume",
+    },
+    "relax_dt": {
+        "action": "store_true",
+        "help": "also part 3: ros2 and ptc started from dt = 0.01, 0.1 and 1 tau "
+        "(tau = 1 / |leading growth rate|) against the default dt (about a minute)",
+    },
+}
+
+#: the cases of the stability timings (benchmarks/stability.py, banded.py)
+STABILITY_CASES = {
+    "base": granpde.Params(),
+    "Fig. 5 (alpha 80, M2 94)": granpde.Params(alpha_deg=80, M2=94),
+    "G = 10": granpde.Params(G=10),
+    "S = 3000": granpde.Params(S=3000),
+}
 
 
 def environment(repeats: int) -> str:
@@ -108,10 +134,11 @@ def exit_status(ok: bool) -> int:
     return 0 if ok else 1
 
 
-def arguments(doc: str, quick: int, full: int, **options: dict):
-    """A benchmark's command line: ``--quick`` and ``options`` (option name
-    without its dashes -> keywords of ``add_argument``, ``help`` among them:
-    ``--help`` explains every flag). Prints the :func:`environment` line.
+def arguments(doc: str, quick: int, full: int, *names: str, **options: dict):
+    """A benchmark's command line: ``--quick``, the options ``names`` of
+    :data:`OPTIONS` and ``options`` (option name without its dashes ->
+    keywords of ``add_argument``, ``help`` among them: ``--help`` explains
+    every flag). Prints the :func:`environment` line.
 
     Returns:
         (the parsed arguments, the repeats: ``quick`` with ``--quick``, else
@@ -119,7 +146,9 @@ def arguments(doc: str, quick: int, full: int, **options: dict):
 
     Raises:
         ValueError: an option without a ``help`` text.
+        KeyError: a name that is not one of :data:`OPTIONS`.
     """
+    options = {**{name: OPTIONS[name] for name in names}, **options}
     silent = [name for name, kw in options.items() if not kw.get("help")]
     if silent:
         msg = f"benchmark option(s) {', '.join(silent)} need a help text (help=...)"

@@ -34,7 +34,13 @@ import sys  # noqa: E402
 
 import _common  # noqa: F401  (first: one thread per library and one core)
 import numpy as np  # noqa: E402
-from _common import arguments, exit_status, median_times, verdict  # noqa: E402
+from _common import (  # noqa: E402
+    STABILITY_CASES,
+    arguments,
+    exit_status,
+    median_times,
+    verdict,
+)
 from scipy.sparse.linalg import splu  # noqa: E402
 
 import granpde  # noqa: E402
@@ -44,12 +50,6 @@ from granpde.analysis.sensitivity import sensitivity  # noqa: E402
 from granpde.relaxation import discretization as disc  # noqa: E402
 from granpde.relaxation import fv_steady as fv  # noqa: E402
 
-CASES = {
-    "base": granpde.Params(),
-    "Fig. 5 (alpha 80, M2 94)": granpde.Params(alpha_deg=80, M2=94),
-    "G = 10": granpde.Params(G=10),
-    "S = 3000": granpde.Params(S=3000),
-}
 #: issue 28: stability with its 2n check at most this times a ptc relaxation
 STABILITY_RATIO = 3.0
 #: the banded factorisation at least this much faster than SuperLU
@@ -94,7 +94,7 @@ def stability_table(repeats: int) -> bool:
     )
     print("|---|---:|---:|---:|---:|---:|---|---|")
     ok = []
-    for name, p in CASES.items():
+    for name, p in STABILITY_CASES.items():
         _, t_st, ds = median_times(lambda p=p: stability(p, n=256), repeats)
         _, t_ptc, _ = median_times(lambda p=p: _ptc(p), repeats)
         ratio = t_st / t_ptc

@@ -35,16 +35,9 @@ from _common import arguments, exit_status, median_times, verdict  # noqa: E402
 import granpde  # noqa: E402
 from granpde.analysis.branch import branch  # noqa: E402
 
-#: the benchmark's own option (argparse keywords)
-METHOD = {
-    "default": "auto",
-    "help": "the steady discretisation, granpde.branch's method: auto "
-    "(the default), collocation or finite-volume",
-}
-
 
 def main() -> int:
-    args, repeats = arguments(__doc__, 1, 5, method=METHOD)
+    args, repeats = arguments(__doc__, 1, 5, "method")
     p = granpde.Params()
     w_branch, t_branch, ds = median_times(
         lambda: branch(p, "alpha_deg", 80.0, method=args.method, stability_n=None),

@@ -37,6 +37,7 @@ import _common  # noqa: F401  (first: one thread per library and one core)
 import numpy as np  # noqa: E402
 import scipy.linalg as la  # noqa: E402
 from _common import (  # noqa: E402
+    STABILITY_CASES,
     arguments,
     exit_status,
     median_time,
@@ -55,12 +56,7 @@ from granpde.analysis.linear_stability import (  # noqa: E402
 from granpde.relaxation import discretization as disc  # noqa: E402
 from granpde.studies.cases import FIGURE_CASES  # noqa: E402
 
-CASES = {
-    "base": granpde.Params(),
-    "Fig. 5 (alpha 80, M2 94)": granpde.Params(alpha_deg=80, M2=94),
-    "G = 10": granpde.Params(G=10),
-    "S = 3000": granpde.Params(S=3000),
-}
+CASES = STABILITY_CASES
 
 
 def decay_rate(p, n, rtol, steady) -> float:
@@ -68,16 +64,8 @@ def decay_rate(p, n, rtol, steady) -> float:
     return stability_decay_rate(p, steady, n=n, rtol=rtol)[0]
 
 
-#: the benchmark's own option (argparse keywords)
-RELAX_DT = {
-    "action": "store_true",
-    "help": "also part 3: ros2 and ptc started from dt = 0.01, 0.1 and 1 tau "
-    "(tau = 1 / |leading growth rate|) against the default dt (about a minute)",
-}
-
-
 def main() -> int:
-    args, repeats = arguments(__doc__, 3, 9, relax_dt=RELAX_DT)
+    args, repeats = arguments(__doc__, 3, 9, "relax_dt")
     n = 256
     p = granpde.Params()
     z, _ = steady_point(p, granpde.RelaxSettings(n=n))
