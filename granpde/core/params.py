@@ -41,6 +41,34 @@ def check_physical(phi, where: str) -> str:
     return "phi leaves [0, 1]"
 
 
+def outside_unit_interval(phi):
+    """True at the points where phi leaves [0, 1] (NaN too): the entries of
+    a 1-D ``phi``, the rows of a 2-D one (one profile a row, empty rows
+    inside)."""
+    import numpy as np  # not at the top: params is on the path of `granpde --help`
+
+    phi = np.asarray(phi)
+    outside = ~((phi >= 0.0) & (phi <= 1.0))
+    return outside.any(axis=1) if phi.ndim == 2 else outside
+
+
+def warn_outside_unit_interval(
+    subject: str,
+    bad,
+    total: int,
+    detail: str,
+    consequence: str,
+    category: type[Warning] = PhysicalRangeWarning,
+) -> None:
+    """The one warning of points where a volume fraction leaves [0, 1] (from
+    :func:`outside_unit_interval`), pointed at the caller outside granpde:
+    ``"{subject} [0, 1] at {bad.size} of {total} points{detail}: {consequence}"``
+    (``subject``: who and its verb, "branch in G: phi leaves"; ``detail``:
+    which points, from ", first at" or " (points")."""
+    msg = f"{subject} [0, 1] at {bad.size} of {total} points{detail}: {consequence}"
+    warnings.warn(msg, category, stacklevel=caller_stacklevel())
+
+
 def caller_stacklevel() -> int:
     """The ``stacklevel`` that points a warning at the first frame outside
     granpde (and outside ``dataclasses``, whose generated code calls us)."""

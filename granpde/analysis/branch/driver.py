@@ -24,8 +24,8 @@ from ...core.errors import BranchError, NumericalError
 from ...core.params import (
     ParameterWarning,
     Params,
-    PhysicalRangeWarning,
-    caller_stacklevel,
+    outside_unit_interval,
+    warn_outside_unit_interval,
 )
 from ...settings.steady import SteadySettings
 from ..continuation import (
@@ -242,7 +242,7 @@ def _check_physical(ds: xr.Dataset, name: str) -> None:
     ``physical`` variable (False where phi leaves [0, 1]), the count in the
     attributes, and one PhysicalRangeWarning naming the points."""
     phi = ds["phi"].values
-    ok = (phi.min(axis=1, initial=0.0) >= 0.0) & (phi.max(axis=1, initial=1.0) <= 1.0)
+    ok = ~outside_unit_interval(phi)
     ds["physical"] = (
         "point",
         ok.astype(np.int8),
@@ -257,13 +257,14 @@ def _check_physical(ds: xr.Dataset, name: str) -> None:
     if not bad.size:
         return
     values = ds[name].values[bad]
-    msg = (
-        f"branch in {name}: phi leaves [0, 1] at {bad.size} of {ok.size} points "
-        f"(points {_ranges(bad)}, {name} from {values.min():.6g} to "
-        f"{values.max():.6g}; min phi {phi.min():.4g}, max {phi.max():.4g}): "
-        "outside the model's physical range, marked physical = 0 in the Dataset"
+    warn_outside_unit_interval(
+        f"branch in {name}: phi leaves",
+        bad,
+        ok.size,
+        f" (points {_ranges(bad)}, {name} from {values.min():.6g} to "
+        f"{values.max():.6g}; min phi {phi.min():.4g}, max {phi.max():.4g})",
+        "outside the model's physical range, marked physical = 0 in the Dataset",
     )
-    warnings.warn(msg, PhysicalRangeWarning, stacklevel=caller_stacklevel())
 
 
 def _ranges(index: np.ndarray) -> str:

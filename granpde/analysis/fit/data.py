@@ -13,7 +13,11 @@ import numpy as np
 import xarray as xr
 
 from ...core.errors import FitWarning
-from ...core.params import caller_stacklevel
+from ...core.params import (
+    caller_stacklevel,
+    outside_unit_interval,
+    warn_outside_unit_interval,
+)
 from ...io.netcdf import dimensionless
 
 __all__ = [
@@ -190,16 +194,18 @@ def _check_values(out: dict, names: dict, y: np.ndarray, label: str) -> None:
         raise ValueError(msg)
     if "phi" in out:
         phi = out["phi"]
-        bad = np.flatnonzero((phi < 0.0) | (phi > 1.0))
+        bad = np.flatnonzero(outside_unit_interval(phi))
         if bad.size:
             i = int(bad[0])
-            msg = (
-                f"{label}: {names['phi']} is outside [0, 1] at {bad.size} of "
-                f"{phi.size} points, first at index {i} (y={y[i]:g}, "
-                f"{names['phi']}={phi[i]:g}): a volume fraction lies in [0, 1], "
-                "so the model cannot follow these points"
+            warn_outside_unit_interval(
+                f"{label}: {names['phi']} is outside",
+                bad,
+                phi.size,
+                f", first at index {i} (y={y[i]:g}, {names['phi']}={phi[i]:g})",
+                "a volume fraction lies in [0, 1], so the model cannot follow "
+                "these points",
+                FitWarning,
             )
-            warnings.warn(msg, FitWarning, stacklevel=caller_stacklevel())
     for v in VARIABLES:
         key = f"{v}_sigma"
         if key not in out:
