@@ -60,7 +60,7 @@ from ..io.netcdf import dimensionless, param_attrs, var_attrs
 from ..relaxation import discretization as disc
 from ..relaxation import fv_steady as fv
 from ..relaxation.fv_steady import jacobian_sparse  # noqa: F401  (its old home: kept importable)
-from ..relaxation.grid import cell_centres, faces, prolong
+from ..relaxation.grid import cell_centres, face_values, faces, prolong
 from ..relaxation.run import relax
 from ..settings.relax import RelaxSettings
 
@@ -344,7 +344,7 @@ def make_stability_dataset(
     data = {
         **_spectrum_variables(spec),
         **_mode_variables(spec.vectors, n),
-        "U": ("y_face", np.concatenate([[0.0], z[1::2], [0.0]]), var_attrs("U")),
+        "U": ("y_face", face_values(z), var_attrs("U")),
         "phi": ("y", z[0::2].copy(), var_attrs("phi")),
         "relaxation_time": (
             (),

@@ -29,6 +29,7 @@ __all__ = [
     "make_grid",
     "make_state",
     "face_velocity",
+    "face_values",
     "state_to_z",
     "interleave",
     "z_to_state",
@@ -76,6 +77,12 @@ def make_state(grid: CartesianGrid, params) -> FieldCollection:
 def face_velocity(data: np.ndarray) -> np.ndarray:
     """U at all n + 1 faces from state data of shape (2, n) (top plate: 0)."""
     return np.append(np.asarray(data[1], dtype=float), 0.0)
+
+
+def face_values(z: np.ndarray) -> np.ndarray:
+    """U at all n + 1 faces from the interleaved unknowns z (the plates' 0
+    added at both ends)."""
+    return np.concatenate([[0.0], z[1::2], [0.0]])
 
 
 @numba.njit(cache=True)
@@ -140,7 +147,7 @@ def prolong(z: np.ndarray, n_new: int, N: float | None) -> np.ndarray:
     if n == n_new:
         return np.asarray(z, dtype=float)
     yc, yf = cell_centres(n), faces(n)
-    U_old = np.concatenate([[0.0], z[1::2], [0.0]])
+    U_old = face_values(z)
     if n >= 4:
         phi = cubic_spline(yc, z[0::2], cell_centres(n_new))
         U = cubic_spline(yf, U_old, faces(n_new))

@@ -15,7 +15,7 @@ from ...core.params import (
 )
 from ...relaxation import discretization as disc
 from ...relaxation import fv_steady as fv
-from ...relaxation.grid import cell_centres, faces
+from ...relaxation.grid import cell_centres, face_values, faces
 from ...settings.relax import RelaxSettings
 
 __all__ = [
@@ -70,7 +70,7 @@ class FiniteVolumeSteady:
         """U (from the faces) and phi (from the cells, extrapolated linearly
         over the half cells at the plates) at the points y, linearly."""
         n = (z.size + 1) // 2
-        U = np.interp(y, faces(n), np.concatenate([[0.0], z[1::2], [0.0]]))
+        U = np.interp(y, faces(n), face_values(z))
         yc, phi = cell_centres(n), z[0::2]
         out = np.interp(y, yc, phi)
         lo, hi = y < yc[0], y > yc[-1]

@@ -51,7 +51,7 @@ from ...relaxation import fv_steady as fv
 from ...relaxation.discretization import coefficients
 from ...relaxation.fv_steady import bordered_jacobian  # noqa: F401  (its old home)
 from ...relaxation.fv_steady import residual as bordered_residual  # noqa: F401  (its old home)
-from ...relaxation.grid import cell_centres, faces
+from ...relaxation.grid import cell_centres, face_values, faces
 from ...settings.relax import RelaxSettings
 from ...settings.steady import SteadySettings
 from ...steady.solve import SteadyStateError  # noqa: F401  (raised by the collocation method)
@@ -120,7 +120,7 @@ def _stress_derivatives(z: np.ndarray, p: Params) -> dict[str, tuple]:
     n = (z.size + 1) // 2
     dy = 2.0 / n
     phi = z[0::2]
-    U = np.concatenate([[0.0], z[1::2], [0.0]])
+    U = face_values(z)
     w = np.diff(U) / dy
     zero = np.zeros(n)
     out = {}

@@ -17,6 +17,7 @@ import numpy as np
 
 from ...core import model
 from ...core.params import Params
+from ...relaxation.grid import face_values
 
 __all__ = [
     "COMPLEX_STEP",
@@ -87,7 +88,7 @@ class SteadySensitivity:
         self.params, self.n, self.z, self.names = params, n, z, tuple(names)
         self.residual = residual
         self.phi = z[0::2].copy()
-        self.U = np.concatenate([[0.0], z[1::2], [0.0]])
+        self.U = face_values(z)
         self.dphi = dz[:, 0::2]
         self.dU = np.zeros((len(names), n + 1))
         self.dU[:, 1:-1] = dz[:, 1::2]
