@@ -37,6 +37,7 @@ from typing import Any
 
 from .errors import SettingsError as SettingsError  # raised here, kept importable
 from .errors import SettingsTypeError as SettingsTypeError
+from .errors import format_bytes
 
 __all__ = [
     "integer",
@@ -320,18 +321,18 @@ def check_request(kind: str, what: str, **sizes: Any) -> float:
     """
     need = request_bytes(kind, **sizes)
     if need > MAX_BYTES:
-        limit = f"granpde's limit of {_size(MAX_BYTES)} (limits.MAX_BYTES)"
+        limit = f"granpde's limit of {format_bytes(MAX_BYTES)} (limits.MAX_BYTES)"
     else:
         free = available_bytes()
         share = STUDY_FRACTION if kind == "study" else AVAILABLE_FRACTION
         if need <= share * free:
             return need
-        limit = f"{share:.0%} of the {_size(free)} of memory available now"
+        limit = f"{share:.0%} of the {format_bytes(free)} of memory available now"
     msg = (
-        f"{kind}: {what} would need about {_size(need)} of memory, more than "
+        f"{kind}: {what} would need about {format_bytes(need)} of memory, more than "
         f"{limit}; choose smaller sizes"
     )
-    raise SettingsError(msg, what, None, f"at most {_size(MAX_BYTES)}")
+    raise SettingsError(msg, what, None, f"at most {format_bytes(MAX_BYTES)}")
 
 
 def check_stability(n: int, modes: Any, check_2n: bool) -> int:
@@ -396,11 +397,3 @@ def check_branch(points: Any, max_points: Any, cells: int) -> tuple[int, int]:
         what += f" with grids of {cells} cells"
     check_request("branch", what, points=points, max_points=max_points, cells=cells)
     return points, max_points
-
-
-def _size(nbytes: float) -> str:
-    """Bytes as the messages write them: 820 MB, 3.2 GB, 1.1 TB."""
-    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if nbytes >= scale:
-            return f"{nbytes / scale:.3g} {unit}"
-    return f"{nbytes:.0f} B"

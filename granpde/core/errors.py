@@ -345,11 +345,13 @@ def free_space(folder: str | os.PathLike) -> int | None:
         return None
 
 
-def _size(nbytes: int) -> str:
-    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+def format_bytes(nbytes: float) -> str:
+    """Bytes as every message writes them, to a tenth of the unit without a
+    trailing ``.0``: 512 B, 8.2 kB, 820 MB, 1 GB, 3.2 GB, 1.1 TB."""
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
         if nbytes >= scale:
-            return f"{nbytes / scale:.1f} {unit}"
-    return f"{nbytes} B"
+            return f"{nbytes / scale:.1f}".removesuffix(".0") + f" {unit}"
+    return f"{nbytes:.0f} B"
 
 
 class DiskFullError(OSError):
@@ -375,13 +377,14 @@ class DiskFullError(OSError):
     ):
         if free is None:
             free = free_space(Path(path).parent)
-        room = "?" if free is None else _size(free)
+        room = "?" if free is None else format_bytes(free)
+        size = None if need is None else format_bytes(need)
         if need is None:
             text = f"no space left on device ({room} free)"
         elif more_than:
-            text = f"no space left on device: it needs more than the {_size(need)} left"
+            text = f"no space left on device: it needs more than the {size} left"
         else:
-            text = f"no space left on device: it needs {_size(need)}, {room} free"
+            text = f"no space left on device: it needs {size}, {room} free"
         super().__init__(errno.ENOSPC, text, str(path))
         self.need, self.free, self.more_than = need, free, more_than
 
