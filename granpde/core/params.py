@@ -13,7 +13,7 @@ import sys
 import warnings
 from typing import Any
 
-from .checks import SettingsError, fail, is_real, plain
+from .checks import SettingsError, fail, real
 from .errors import ParameterWarning, PhysicalRangeWarning
 
 __all__ = [
@@ -138,14 +138,13 @@ class Params:
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
-            given = getattr(self, field.name)
             # numpy's scalars and 0-d arrays are numbers, as the settings take them
-            value = plain(given)
-            if not is_real(value):
-                fail(field.name, given, "a real number", "Params", kind=True)
-            value = float(value)
-            if not math.isfinite(value):
-                fail(field.name, given, "a finite real number", "Params")
+            value = real(
+                field.name,
+                getattr(self, field.name),
+                owner="Params",
+                allowed="a real number, finite",
+            )
             object.__setattr__(self, field.name, value)
         self._validate()
 
