@@ -287,7 +287,7 @@ def sensitivity(
     if method == "collocation":
         return _collocation_sensitivity(p, names, settings, n, mobility)
     settings = relax_settings(settings, "sensitivity", n=n, mobility=mobility)
-    count = len(Params.names() if names is None else Params.parse_names(names))
+    count = len(check_names(names))
     check_request("sensitivity", f"n={settings.n}", n=settings.n, names=count)
     start = time.perf_counter()
     s = steady_sensitivities(p, names, settings)
