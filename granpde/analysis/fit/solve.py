@@ -62,16 +62,6 @@ REWEIGHT_RTOL = 1e-4
 
 
 # -- checks of the options --------------------------------------------------------
-def _integer(name: str, value, lo: int, hi: int) -> int:
-    """``value`` as an int in [lo, hi] (:func:`granpde.core.checks.integer`)."""
-    return integer(name, value, lo, hi, "fit")
-
-
-def _real_in_unit_interval(name: str, value) -> float:
-    """``value`` as a float in the open interval (0, 1)."""
-    return real(name, value, 0.0, 1.0, "()", "fit")
-
-
 def _check_options(
     settings, n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev
 ):
@@ -79,12 +69,12 @@ def _check_options(
     # n and mobility mean what they mean to the relaxation: the same checks,
     # and a SettingsError naming the field
     relax = relax_settings(settings, "fit", n=n, mobility=mobility)
-    starts = _integer("starts", starts, 1, MAX_STARTS)
+    starts = integer("starts", starts, 1, MAX_STARTS, "fit")
     if seed is not None:  # None: fresh entropy, as numpy's default_rng
-        seed = _integer("seed", seed, 0, 2**63 - 1)
-    max_nfev = _integer("max_nfev", max_nfev, 1, 1_000_000)
-    rcond = _real_in_unit_interval("rcond", rcond)
-    tol = _real_in_unit_interval("tol", tol)
+        seed = integer("seed", seed, 0, 2**63 - 1, "fit")
+    max_nfev = integer("max_nfev", max_nfev, 1, 1_000_000, "fit")
+    rcond = real("rcond", rcond, 0.0, 1.0, "()", "fit")
+    tol = real("tol", tol, 0.0, 1.0, "()", "fit")
     # None: the default (True); else checked as every flag of the settings
     absolute = (
         True
