@@ -33,6 +33,7 @@ import hashlib
 import json
 import sys
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -345,21 +346,8 @@ def _output_names(scene: Scene) -> list[str]:
         names += [f"trajectories/case-{i}.nc" for i in range(len(scene.cases))]
     if outputs["figure"]:
         names.append(f"{scene.name}.png")
-    return names + _watch_names(scene)
-
-
-def _watch_names(scene: Scene) -> list[str]:
-    outputs = scene.outputs
-    stem = f"{scene.name}-case-{scene.watch_index}"
-    if not scene.keeps_trajectory:
-        return []
-    names = []
-    if outputs["animation"]:
-        names.append(f"{stem}.{outputs['animation']}")
-    if outputs["spacetime"]:
-        names.append(f"{stem}-spacetime.png")
-    if outputs["residual_plot"]:
-        names.append(f"{stem}-residual.png")
+    if scene.keeps_trajectory:
+        names += [name for name, _ in _watch_jobs(scene)]
     return names
 
 
@@ -449,12 +437,10 @@ def _write_summary(scene, outputs, summary: list[dict], files: list[Path]) -> Pa
     return outputs.write_bytes("summary.json", text.encode())
 
 
-def write_watch_outputs(
-    scene: Scene, traj: xr.Dataset, out_dir: Path, outputs: OutputSet | None = None
-) -> list[Path]:
-    """Animation, space-time image and residual plot of one trajectory, as
-    asked; staged in ``outputs`` if given (their folder is ``out_dir``), else
-    each written atomically into ``out_dir``."""
+def _watch_jobs(scene: Scene) -> list[tuple[str, Callable]]:
+    """The outputs of the watched case asked for: each its name (in the
+    scene's folder) and the function that draws it from a trajectory into a
+    path (animation, space-time image, residual plot)."""
     asked = scene.outputs
     stem = f"{scene.name}-case-{scene.watch_index}"
     jobs = []
@@ -464,8 +450,17 @@ def write_watch_outputs(
         jobs.append((f"{stem}-spacetime.png", plot_spacetime))
     if asked["residual_plot"]:
         jobs.append((f"{stem}-residual.png", plot_residual))
+    return jobs
+
+
+def write_watch_outputs(
+    scene: Scene, traj: xr.Dataset, out_dir: Path, outputs: OutputSet | None = None
+) -> list[Path]:
+    """Animation, space-time image and residual plot of one trajectory, as
+    asked; staged in ``outputs`` if given (their folder is ``out_dir``), else
+    each written atomically into ``out_dir``."""
     files = []
-    for name, draw in jobs:
+    for name, draw in _watch_jobs(scene):
         if outputs is not None:
             files.append(outputs.write_with(name, lambda p, d=draw: d(traj, p)))
         else:

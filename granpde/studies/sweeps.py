@@ -336,10 +336,7 @@ def sweep(
         msg = f"then must be a function of the sweep, got {type(then).__name__}"
         raise TypeError(msg)
     if out is None:
-        ds = _run(base, dims, cases, options, executor)
-        if then is not None:
-            then(ds)
-        return ds
+        return _run(base, dims, cases, options, executor, then)
     out = Path(out)
     if out.exists() and not out.is_dir():
         msg = f"out_dir={str(out)!r} exists and is not a folder"
@@ -361,10 +358,8 @@ def sweep(
     try:
         with _FolderLock(out):
             done, parts = _prepare_out(out, _stamp(options, cases), resume, cases)
-            ds = _run(base, dims, cases, options, executor, out, done, parts)
-            if then is not None:
-                then(ds)  # under the lock still
-            return ds
+            # then runs in _run: under the lock still
+            return _run(base, dims, cases, options, executor, then, out, done, parts)
     except ExecutorError:
         if created and not any((out / "batches").glob("*.nc")):
             shutil.rmtree(out, ignore_errors=True)  # nothing was computed
@@ -416,9 +411,10 @@ def _case_bytes(steady, relax, points: int) -> int:
     return size
 
 
-def _run(base, dims, cases, options, executor, out=None, done=(), parts=None):
-    """Compute the cases not ``done`` (stored in ``out``, if given) and
-    assemble the sweep from them and the stored ``parts``."""
+def _run(base, dims, cases, options, executor, then, out=None, done=(), parts=None):
+    """Compute the cases not ``done`` (stored in ``out``, if given), assemble
+    the sweep from them and the stored ``parts``, write it to ``out`` and call
+    ``then`` (if not None) with it."""
     parts = [] if parts is None else parts
     todo = [(i, c.as_dict()) for i, c in enumerate(cases) if i not in done]
     start = time.perf_counter()
@@ -446,6 +442,8 @@ def _run(base, dims, cases, options, executor, out=None, done=(), parts=None):
     )
     if out is not None:
         write_netcdf(ds, out / "sweep.nc", overwrite=True)
+    if then is not None:
+        then(ds)
     return ds
 
 
