@@ -12,7 +12,7 @@ import xarray as xr
 
 from ..io.atomic import write_via
 from .backend import DPI, _new_figure
-from .labels import U_LABEL, Y_LABEL, all_params_line, case_caption
+from .labels import U_LABEL, Y_LABEL, all_params_line, case_caption, footer
 
 __all__ = ["ANIMATION_SUFFIXES", "write_animation"]
 #: animation suffixes and the matplotlib writer each needs
@@ -133,9 +133,7 @@ def _animation_figure(traj: xr.Dataset, *, blit: bool):
         ax.xaxis.set_major_locator(MaxNLocator(5))  # 9 labels crowded at 120 dpi
         ax.grid(alpha=0.3)
     case = case_caption(traj.attrs)
-    footer = all_params_line(traj.attrs)
-    if footer:
-        fig.supxlabel(footer, fontsize=7, color="0.35")
+    footer(fig, all_params_line(traj.attrs))
     title = fig.suptitle("", animated=blit)
     head = f"relaxation of {case}: " if case else ""
 

@@ -21,6 +21,7 @@ from .labels import (
     all_params_line,
     case_caption,
     case_description,
+    footer,
     symbols,
 )
 
@@ -81,9 +82,7 @@ def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
         f"n = {sens.attrs.get('n', '?')} cells",
         fontsize="medium",
     )
-    footer = all_params_line(sens.attrs)
-    if footer:
-        fig.supxlabel(footer, fontsize=7, color="0.35")
+    footer(fig, all_params_line(sens.attrs))
     return _save(
         fig, path, source="granpde.plot_sensitivity", description=case_description(sens)
     )
@@ -146,11 +145,7 @@ def plot_fit(result: Any, path: str | os.PathLike) -> Path:
         f"{symbols(text)};  reduced $\\chi^2$ = {result.reduced_chi2:.3g}",
         fontsize="medium",
     )
-    fig.supxlabel(
-        f"best fit: {all_params_line(result.params.as_dict())}",
-        fontsize=7,
-        color="0.35",
-    )
+    footer(fig, all_params_line(result.params.as_dict()), "best fit: ")
     fitted = f"fitted: {', '.join(result.free)} to the data's {', '.join(names)}"
     return _save(
         fig,

@@ -24,6 +24,7 @@ __all__ = [
     "symbols",
     "case_caption",
     "all_params_line",
+    "footer",
     "case_description",
 ]
 
@@ -97,20 +98,6 @@ def _parameter_label(name: str, *, unit: bool = True) -> str:
     )
 
 
-def _fixed_params_line(attrs: Mapping[str, Any], skip: set[str] = frozenset()) -> str:
-    """The parameters of ``attrs`` but ``skip`` (a sweep's swept ones), for a
-    figure's footer, in two lines."""
-    items = [
-        f"{k} = {float(attrs[k]):g}"
-        for k in Params.names()
-        if k in attrs and k not in skip
-    ]
-    half = (len(items) + 1) // 2
-    return "\n".join(
-        symbols(", ".join(part)) for part in (items[:half], items[half:]) if part
-    )
-
-
 def case_caption(attrs: Mapping[str, Any]) -> str:
     """The case of a result in words: the parameters that differ from the base
     case (``Params()``), in the paper's symbols, or "base case"."""
@@ -133,15 +120,26 @@ def case_caption(attrs: Mapping[str, Any]) -> str:
     return symbols(", ".join(changed)) if changed else "base case"
 
 
-def all_params_line(attrs: Mapping[str, Any]) -> str:
-    """Every parameter of a result, for a figure's footer."""
-    try:
-        p = Params.from_attrs(attrs)
-    except (KeyError, TypeError, ValueError):
-        return ""
-    items = [f"{k} = {v:g}" for k, v in p.as_dict().items()]
-    half = len(items) // 2  # two lines: the footer fits a narrow figure too
-    return "\n".join(symbols(", ".join(part)) for part in (items[:half], items[half:]))
+def all_params_line(attrs: Mapping[str, Any], skip: set[str] = frozenset()) -> str:
+    """The parameters of a result (those of ``attrs``, all of them for a
+    result of one case) but ``skip`` (a sweep's swept ones), for a figure's
+    footer, in two lines ("" where ``attrs`` hold none)."""
+    items = [
+        f"{k} = {float(attrs[k]):g}"
+        for k in Params.names()
+        if k in attrs and k not in skip
+    ]
+    half = (len(items) + 1) // 2  # two lines: the footer fits a narrow figure too
+    return "\n".join(
+        symbols(", ".join(part)) for part in (items[:half], items[half:]) if part
+    )
+
+
+def footer(fig: Figure, text: str, head: str = "") -> None:
+    """A figure's footer, small and grey below its axes: ``head`` then
+    ``text`` (usually :func:`all_params_line`); none where ``text`` is ""."""
+    if text:
+        fig.supxlabel(head + text, fontsize=7, color="0.35")
 
 
 def _caption(fig: Figure, attrs: Mapping[str, Any], what: str) -> None:
@@ -149,9 +147,7 @@ def _caption(fig: Figure, attrs: Mapping[str, Any], what: str) -> None:
     parameter: a figure says what it shows without its file name."""
     case = case_caption(attrs)
     fig.suptitle(f"{what}: {case}" if case else what)
-    footer = all_params_line(attrs)
-    if footer:
-        fig.supxlabel(footer, fontsize=7, color="0.35")
+    footer(fig, all_params_line(attrs))
 
 
 def _values(values: Any) -> str:

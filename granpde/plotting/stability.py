@@ -18,6 +18,7 @@ from .labels import (
     all_params_line,
     case_caption,
     case_description,
+    footer,
 )
 
 __all__ = ["plot_stability", "plot_branch"]
@@ -171,9 +172,7 @@ def plot_branch(ds: xr.Dataset, path: str | os.PathLike) -> Path:
         "dotted: growth rate not computed",
         fontsize="medium",
     )
-    footer = all_params_line(ds.attrs)
-    if footer:
-        fig.supxlabel(f"start: {footer}", fontsize=7, color="0.35")
+    footer(fig, all_params_line(ds.attrs), "start: ")
     shown = f"branch in {name}" + (
         f" from {x[0]:g} to {x[-1]:g}, {x.size} points" if x.size else ", no point"
     )

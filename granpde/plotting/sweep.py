@@ -12,9 +12,10 @@ import xarray as xr
 
 from .backend import _new_figure, _save
 from .labels import (
-    _fixed_params_line,
     _parameter_label,
+    all_params_line,
     case_description,
+    footer,
     symbols,
 )
 
@@ -106,9 +107,7 @@ def _sweep_caption(fig, ds: xr.Dataset, swept: list[str]) -> None:
         at = "; ".join(_slice_item(d, ds[d].values) for d in swept[2:])
         title += f"\nslice shown: {at}"
     fig.suptitle(title)
-    footer = _fixed_params_line(ds.attrs, set(swept))
-    if footer:
-        fig.supxlabel(f"held fixed: {footer}", fontsize=7, color="0.35")
+    footer(fig, all_params_line(ds.attrs, set(swept)), "held fixed: ")
 
 
 def _slice_item(d: str, values) -> str:

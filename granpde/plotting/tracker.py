@@ -21,7 +21,7 @@ from pde.trackers.interrupts import RealtimeInterrupts
 
 from ..core.deprecation import renamed_keyword
 from .backend import _interactive_backend, _new_figure, _save, has_display
-from .labels import U_LABEL, Y_LABEL, case_description
+from .labels import U_LABEL, Y_LABEL, case_description, footer
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -212,8 +212,7 @@ class ProfilePlotTracker(TrackerBase):
             ax.set_xlabel(Y_LABEL)
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)
-        if self.case:
-            fig.supxlabel(self.case, fontsize=7, color="0.35")
+        footer(fig, self.case)
         self._title = fig.suptitle(self._heading(0.0))
         self._fig, self._state, self._t = fig, state, 0.0
         if self.show:
