@@ -260,10 +260,11 @@ def interrupt_when(
     return interrupt(proc, group=group)
 
 
-#: the first line of a command that compiles numba kernels (granpde.cli.warmup):
+#: the start of the first line of a command that compiles numba kernels
+#: (granpde.core.kernel_cache.NOTICE, before its number of seconds):
 #: information before the work, printed or not by whether this process or an
 #: earlier one filled the cache, so tests of a command's error line skip it
-COMPILE_NOTICE = "granpde: compiling the solvers once"
+COMPILE_NOTICE = "granpde: " + kernel_cache.NOTICE.partition("{")[0]
 
 
 def error_lines(err: str) -> list[str]:
@@ -292,7 +293,7 @@ def write_scene(path: Path, text: str) -> Path:
 
 
 def _hold_lock(folder: str, owner: str, ready, done) -> None:
-    from granpde.io.files import FolderLock
+    from granpde.io.lock import FolderLock
 
     with FolderLock(folder, owner):
         ready.set()
@@ -318,13 +319,6 @@ def held_lock(folder: Path, owner: str = "fit"):
         if proc.is_alive():
             proc.kill()
             proc.join()
-
-
-def dead_pid() -> int:
-    """The id of a process that has ended (a dead writer's)."""
-    proc = subprocess.Popen(["true"])
-    proc.wait()
-    return proc.pid
 
 
 # -- nothing written into the repository ---------------------------------------------

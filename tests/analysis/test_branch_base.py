@@ -15,7 +15,7 @@ from granpde.analysis.branch import (
     make_steady_problem,
 )
 from granpde.cli import main
-from granpde.settings.specs import IgnoredOptionWarning
+from granpde.core.errors import IgnoredOptionWarning
 
 pytestmark = pytest.mark.filterwarnings(
     "ignore:The ioos_sos checker is deprecated:DeprecationWarning"

@@ -27,7 +27,7 @@ from granpde.analysis.fit import (
 )
 from granpde.cli import main
 from granpde.core.checks import SettingsTypeError
-from granpde.settings.specs import SettingsError
+from granpde.core.errors import SettingsError
 
 
 def test_noise_free_data_are_recovered_exactly(clean):

@@ -21,7 +21,6 @@ import xarray as xr
 from conftest import (
     GUARD,
     cli_env,
-    dead_pid,
     error_lines,
     held_lock,
     interrupt_when,
@@ -33,6 +32,7 @@ from conftest import (
 )
 from helpers import ROOT
 from helpers.fit_data import csv_data
+from helpers.race_harness import dead_pid
 from helpers.scenes import GRID_SCENE
 
 import granpde

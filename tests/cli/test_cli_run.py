@@ -12,8 +12,8 @@ from helpers import ROOT
 from pde.trackers.interrupts import GeometricInterrupts
 
 from granpde.cli import main
+from granpde.core.errors import IgnoredOptionWarning
 from granpde.plotting import figures as plotting
-from granpde.settings.specs import IgnoredOptionWarning
 from granpde.studies.scene import SceneError, load_scene
 
 DOCS = ROOT / "docs"

@@ -11,6 +11,7 @@ import xarray as xr
 from granpde import Params
 from granpde.analysis.fit import interpolation_matrix
 from granpde.analysis.sensitivity import steady_sensitivities
+from helpers.fit import write_csv
 
 N_CELLS = 128
 TRUTH = Params(B31=1.3, Br=-12.0)
@@ -36,7 +37,6 @@ def synthetic(p: Params, y=Y, noise=None, seed=0, n=N_CELLS) -> xr.Dataset:
 
 
 def csv_data(tmp_path: Path) -> Path:
-    csv = tmp_path / "d.csv"
+    """Noisy profiles at :data:`TRUTH` as the CSV file ``tmp_path/d.csv``."""
     data = synthetic(TRUTH, noise=(3e-4, 0.005), seed=1)
-    data.to_dataframe().reset_index().to_csv(csv, index=False)
-    return csv
+    return Path(write_csv(data, tmp_path / "d.csv"))

@@ -31,7 +31,7 @@ HOLD = 0.002
 
 
 def _lock_racer(folder, barrier, holders, most, wins, trials) -> None:
-    from granpde.io.files import FolderLock
+    from granpde.io.lock import FolderLock
 
     for _ in range(trials):
         barrier.wait()  # the trial's start (the folder is prepared)
@@ -51,7 +51,7 @@ def _lock_racer(folder, barrier, holders, most, wins, trials) -> None:
 
 
 def _file_racer(folder, barrier, wins, trials, index) -> None:
-    from granpde.io.files import write_atomic
+    from granpde.io.atomic import write_atomic
 
     for trial in range(trials):
         barrier.wait()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from granpde.io.files import recording_command, running_command
+from granpde.io.command import recording_command, running_command
 
 # --- moved from test_storage.py ---
 

@@ -33,25 +33,19 @@ import numpy as np
 import pytest
 import xarray as xr
 from conftest import (
-    dead_pid,
     one_line,
     run_cli,
     write_scene,
 )
 from helpers.fit_data import csv_data
-from helpers.race_harness import race_files, race_lock
+from helpers.race_harness import dead_pid, race_files, race_lock
 
-from granpde.io.files import (
-    DiskFullError,
-    FolderBusyError,
-    FolderLock,
-    OutputSet,
-    check_free_space,
-    place,
-    write_atomic,
-    write_via,
-)
+from granpde.core.errors import DiskFullError, FolderBusyError
+from granpde.io.atomic import place, write_atomic, write_via
+from granpde.io.disk import check_free_space
+from granpde.io.lock import FolderLock
 from granpde.io.netcdf import write_netcdf
+from granpde.io.transaction import OutputSet
 
 
 def test_race_harness_one_holder_one_writer(tmp_path):
@@ -550,7 +544,7 @@ def test_figure_writer_on_a_full_device_leaves_nothing(tmp_path):
     """A writer that fills the device half-way (as matplotlib or Pillow
     does): DiskFullError naming the output, nothing left of it, the old file
     (with overwrite) untouched; the same inside an output set."""
-    from granpde.io.files import write_via
+    from granpde.io.atomic import write_via
 
     def half_then_full(path: Path) -> None:
         path.write_bytes(b"\x89PNG half")
@@ -636,3 +630,20 @@ def test_a_committed_output_set_keeps_its_parents(tmp_path):
         outputs.write_bytes("a.json", b"{}")
         outputs.commit()
     assert [p.name for p in out.iterdir()] == ["a.json"]
+
+
+def test_the_old_module_still_gives_every_name_from_its_home():
+    """``granpde.io.files``, the old single module (the tests import from the
+    defining modules), gives the same objects as they do."""
+    import importlib
+
+    import granpde.io.files as old
+
+    names = [n for n in vars(old) if not n.startswith("__") and n != "annotations"]
+    assert {"FolderLock", "write_atomic", "recording_command", "OutputSet"} <= set(
+        names
+    )
+    for name in names:
+        obj = getattr(old, name)
+        home = importlib.import_module(obj.__module__)
+        assert home.__name__ != old.__name__ and getattr(home, name) is obj, name

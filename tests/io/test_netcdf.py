@@ -17,7 +17,7 @@ from helpers.cf import assert_cf_clean
 from granpde import Params, __version__, relax, solve_steady, sweep
 from granpde.cli import main
 from granpde.core.params import C_NORMAL, C_NORMAL_NAME
-from granpde.io.files import recording_command, running_command
+from granpde.io.command import recording_command, running_command
 from granpde.io.netcdf import (
     FILE_ATTRS,
     PYTHON_HISTORY,

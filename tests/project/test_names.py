@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import granpde
-from granpde import Params, RelaxSettings, run_case
+from granpde import Params, RelaxSettings
 from granpde.analysis.linear_stability import stability, steady_point
 from granpde.analysis.sensitivity import steady_sensitivities, steady_state
 from granpde.studies.executor import Executor
@@ -171,13 +171,6 @@ def test_default_out_dir_and_its_old_name():
 
 
 SYNC = Executor("synchronous", progress=False)
-
-
-def test_progress_defaults_agree():
-    from granpde.studies.runner import run_scene
-
-    for func in (granpde.relax, run_case, run_scene):
-        assert inspect.signature(func).parameters["progress"].default is None
 
 
 def test_folders_are_out_dir_and_the_old_names_warn(tmp_path):

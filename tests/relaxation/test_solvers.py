@@ -9,6 +9,7 @@ import pytest
 
 import granpde
 from granpde import Params, RelaxSettings, relax
+from granpde.core.errors import SettingsError
 from granpde.relaxation import discretization, integrators
 from granpde.relaxation.grid import make_grid, make_state, state_to_z
 from granpde.relaxation.pde import GranularFlowPDE
@@ -19,7 +20,7 @@ from granpde.relaxation.solvers import (
     continuation_stages,
 )
 from granpde.relaxation.trackers import TrajectoryTracker
-from granpde.settings.specs import SettingsError, pypde_methods
+from granpde.settings.pypde import pypde_methods
 from granpde.studies.cases import CASES, PTC_TARGETS
 
 #: the cases of the ptc targets and their largest numbers of factorisations

@@ -16,7 +16,7 @@ from granpde import (
     SettingsError,
     SteadySettings,
 )
-from granpde.settings.specs import FieldSpec
+from granpde.settings.fields import FieldSpec
 
 
 def test_defaults_are_the_documented_ones():
@@ -348,3 +348,17 @@ def test_pypde_name_means_pypdes_own_solver():
         with pytest.raises(SettingsError, match="granpde's own") as info:
             RelaxSettings(method=f"py-pde:{name}")
         assert info.value.name == "method"
+
+
+def test_the_old_specs_module_still_gives_every_name_from_its_home():
+    """``granpde.settings.specs``, the old single module (the tests import
+    from the defining modules), gives the same objects as they do."""
+    import granpde.settings.specs as old
+    from granpde.core import errors
+    from granpde.settings import fields, pypde, relax, steady
+
+    homes = (errors, fields, pypde, relax, steady)
+    names = [n for n in vars(old) if not n.startswith("__") and n != "annotations"]
+    assert {"RelaxSettings", "SteadySettings", "FieldSpec", "MAX_STEPS"} <= set(names)
+    for name in names:
+        assert [h for h in homes if getattr(h, name, None) is getattr(old, name)], name

@@ -26,7 +26,7 @@ from granpde import (
     solve_steady,
 )
 from granpde.cli import main
-from granpde.settings.specs import SettingsError
+from granpde.core.errors import SettingsError
 from granpde.steady import collocation as C
 from granpde.steady.collocation import driver
 from granpde.steady.collocation import problem as problem_module

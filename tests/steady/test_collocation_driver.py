@@ -10,9 +10,8 @@ import pytest
 import xarray as xr
 
 from granpde import Params, SteadySettings, solve_steady
-from granpde.core.errors import SteadyStateError, ToleranceWarning
+from granpde.core.errors import SettingsError, SteadyStateError, ToleranceWarning
 from granpde.core.params import C_NORMAL, PhysicalRangeWarning
-from granpde.settings.specs import SettingsError
 from granpde.steady import collocation as C
 from granpde.steady.collocation import driver
 from granpde.steady.result import SteadyInterpolant

@@ -17,7 +17,6 @@ import pytest
 import xarray as xr
 from conftest import (
     SYNC,
-    dead_pid,
     held_lock,
     interrupt_when,
     one_line,
@@ -25,6 +24,7 @@ from conftest import (
     start_cli,
     write_scene,
 )
+from helpers.race_harness import dead_pid
 from helpers.scenes import GRID_SCENE, SWEEP_SCENE
 from helpers.signals import (
     assert_quiet_interrupt,
