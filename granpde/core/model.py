@@ -41,6 +41,7 @@ __all__ = [
     "N1",
     "N2",
     "stresses",
+    "material",
 ]
 
 #: The model's coefficients, in the order of the float array that every compiled
@@ -63,6 +64,22 @@ I_B31, I_B32, I_K, I_BP, I_BR, I_C, I_S, I_PHI_C, I_GX, I_GY = range(
 )
 #: the index of a solver's first own entry, appended by :func:`coefficients`
 N_COEFFICIENTS = len(COEFFICIENT_NAMES)
+
+
+@register_jitable
+def material(coef):
+    """The constitutive coefficients of a coefficient array (:func:`coefficients`),
+    in the order of :func:`stresses`: (B31, B32, k, Bp, Br, c, S, phi_c)."""
+    return (
+        coef[I_B31],
+        coef[I_B32],
+        coef[I_K],
+        coef[I_BP],
+        coef[I_BR],
+        coef[I_C],
+        coef[I_S],
+        coef[I_PHI_C],
+    )
 
 
 def coefficients(params, *extra: float) -> np.ndarray:

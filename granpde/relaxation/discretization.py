@@ -31,16 +31,8 @@ import numpy as np
 
 from ..core import model
 from ..core.model import (
-    I_B31,
-    I_B32,
-    I_BP,
-    I_BR,
-    I_C,
     I_GX,
     I_GY,
-    I_K,
-    I_PHI_C,
-    I_S,
 )
 from ..core.params import Params
 from .banded import KL, KU
@@ -81,25 +73,9 @@ def coefficients(p: Params, mobility: float = 1.0) -> np.ndarray:
 
 
 @_jit
-def _material(coef):
-    """The constitutive coefficients of the coefficient array, in the order
-    of :func:`granpde.core.model.stresses`: (B31, B32, k, Bp, Br, c, S, phi_c)."""
-    return (
-        coef[I_B31],
-        coef[I_B32],
-        coef[I_K],
-        coef[I_BP],
-        coef[I_BR],
-        coef[I_C],
-        coef[I_S],
-        coef[I_PHI_C],
-    )
-
-
-@_jit
 def _stresses(w, phi, coef):
     """tau and Tyy at a cell centre from the coefficient array."""
-    return model.stresses(w, phi, *_material(coef))
+    return model.stresses(w, phi, *model.material(coef))
 
 
 @_jit
@@ -201,7 +177,7 @@ def jacobian_analytic(z, coef, band, cell):
     n = (m + 1) // 2
     dy = 2.0 / n
     dy2 = dy * dy
-    B31, B32, k, Bp, Br, c, S, phi_c = _material(coef)
+    B31, B32, k, Bp, Br, c, S, phi_c = model.material(coef)
     gx, gy, mob = coef[I_GX], coef[I_GY], coef[I_MOBILITY]
     band[:, :] = 0.0
     tau = np.empty(n)

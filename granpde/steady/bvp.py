@@ -29,7 +29,7 @@ from scipy.integrate import solve_bvp
 
 from ..core import model
 from ..core.errors import STATUS_NONFINITE, SteadyStateError
-from ..core.model import I_B31, I_B32, I_BP, I_BR, I_C, I_GX, I_GY, I_K, I_PHI_C, I_S
+from ..core.model import I_GX, I_GY
 from ..core.params import Params, check_physical
 from ..settings.steady import SteadySettings
 from .homotopy import easy_params, follow
@@ -89,8 +89,7 @@ def _scaled_system(z, coef, scale, f, jac, want_jac):
     are solved in closed form; the Jacobian follows from
     d[x]/dv = A^-1 (d[rhs]/dv - dA/dv x) for v in (U', phi).
     """
-    B31, B32, k = coef[I_B31], coef[I_B32], coef[I_K]
-    Bp, Br, c, S, phi_c = coef[I_BP], coef[I_BR], coef[I_C], coef[I_S], coef[I_PHI_C]
+    B31, B32, k, Bp, Br, c, S, phi_c = model.material(coef)
     gx, gy = coef[I_GX], coef[I_GY]
     for i in range(z.shape[1]):
         w = scale * z[1, i]

@@ -18,7 +18,7 @@ import numpy as np
 
 from ...core import model
 from ...core.errors import CollocationError
-from ...core.model import I_B31, I_B32, I_BP, I_BR, I_C, I_GX, I_GY, I_K, I_PHI_C, I_S
+from ...core.model import I_GX, I_GY
 from .element import _evaluate
 
 __all__ = ["INLINE", "checked_kernel"]
@@ -90,7 +90,7 @@ def _local_solve(R, c1, c2, coef, w, phi):
     and ``phi`` hold the first guesses and are overwritten. Returns False if
     some node has no solution with 0 < phi < 1e6.
     """
-    B31, B32, k = coef[I_B31], coef[I_B32], coef[I_K]
+    B31, B32, k = model.material(coef)[:3]
     gx, gy = coef[I_GX], coef[I_GY]
     for i in range(R.size):
         tt = c1 + gx * R[i]
@@ -112,8 +112,7 @@ def _joint(tt, TT, coef, wi, ph):
     """Newton's iteration on tau(w, phi) = tt, Tyy(w, phi) = TT from (wi, ph):
     (converged, w, phi). It gives up at once on steps that do not contract
     (far from the root: Tyy is not monotone in phi at fixed w)."""
-    B31, B32, k = coef[I_B31], coef[I_B32], coef[I_K]
-    Bp, Br, c, S, phi_c = coef[I_BP], coef[I_BR], coef[I_C], coef[I_S], coef[I_PHI_C]
+    B31, B32, k, Bp, Br, c, S, phi_c = model.material(coef)
     if not (ph > 0 and math.isfinite(wi)):
         return False, wi, ph
     last = math.inf
@@ -161,8 +160,7 @@ def _bracketed_solve(tt, TT, coef, w, phi, i):
     Newton iteration with bisection, w by :func:`_shear_rate` for each trial
     phi. Returns False if there is no solution with 0 < phi < 1e6.
     """
-    B31, B32, k = coef[I_B31], coef[I_B32], coef[I_K]
-    Bp, Br, c, S, phi_c = coef[I_BP], coef[I_BR], coef[I_C], coef[I_S], coef[I_PHI_C]
+    B31, B32, k, Bp, Br, c, S, phi_c = model.material(coef)
     lo, hi = 0.0, math.inf
     ph = phi[i] if phi[i] > 0 else 0.5
     wi = w[i] if math.isfinite(w[i]) else 0.0
@@ -206,8 +204,7 @@ def _reduced_step(R, w, phi, c1, c2, coef, N, H, weights, p, dz):
     (dc1, dc2). ``H[e]`` is the element's scaled integration matrix
     (p x (p + 1)). Returns the max residual.
     """
-    B31, B32, k = coef[I_B31], coef[I_B32], coef[I_K]
-    Bp, Br, c, S, phi_c = coef[I_BP], coef[I_BR], coef[I_C], coef[I_S], coef[I_PHI_C]
+    B31, B32, k, Bp, Br, c, S, phi_c = model.material(coef)
     gx, gy = coef[I_GX], coef[I_GY]
     M = R.size
     m = H.shape[0]
@@ -327,8 +324,7 @@ def _solve_small(B, rhs):
 @numba.njit(cache=True)
 def _residual_kernel(z, M, coef, N, H, weights, p, out):
     """The rows of :meth:`Problem.residual` into out."""
-    B31, B32, k = coef[I_B31], coef[I_B32], coef[I_K]
-    Bp, Br, c, S, phi_c = coef[I_BP], coef[I_BR], coef[I_C], coef[I_S], coef[I_PHI_C]
+    B31, B32, k, Bp, Br, c, S, phi_c = model.material(coef)
     gx, gy = coef[I_GX], coef[I_GY]
     R, w, phi = z[:M], z[M : 2 * M], z[2 * M : 3 * M]
     c1, c2 = z[3 * M], z[3 * M + 1]
@@ -370,8 +366,7 @@ def _velocity_kernel(w, H, out):
 @numba.njit(cache=True)
 def _slopes(w, phi, coef, out):
     """(U'', phi') from A [U'', phi'] = [-phi gx, phi gy] at each node."""
-    B31, B32, k = coef[I_B31], coef[I_B32], coef[I_K]
-    Bp, Br, c, S, phi_c = coef[I_BP], coef[I_BR], coef[I_C], coef[I_S], coef[I_PHI_C]
+    B31, B32, k, Bp, Br, c, S, phi_c = model.material(coef)
     gx, gy = coef[I_GX], coef[I_GY]
     for i in range(w.size):
         t = model.tau_derivs(w[i], phi[i], B31, B32, k)
