@@ -2,7 +2,7 @@
 
 The one source of the statuses: the constants below, their meanings
 (:data:`EXIT_STATUSES`, whose table :func:`exit_table` is the README's
-"Exit statuses" table, checked by ``tests/cli/test_cli.py``), and
+"Exit statuses" table, checked by ``tests/cli/test_exits.py``), and
 :func:`status_of`, the status and the word of the one stderr line for an
 error. Every non-zero exit prints one line naming the thing and what is
 allowed, and no traceback (``--debug`` shows one); a closed pipe (141) exits

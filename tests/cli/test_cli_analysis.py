@@ -1,12 +1,26 @@
-"""``granpde stability`` and ``granpde branch``: files, CF, exit statuses."""
+"""granpde.cli.analysis: ``granpde stability`` and ``granpde branch`` (files,
+CF, exit statuses), ``granpde fit`` and ``granpde sensitivity`` (their output
+folders checked before any work, locked, written as a set)."""
 
 from __future__ import annotations
 
+import json
+import sys
+
 import pytest
 import xarray as xr
-from conftest import error_lines
+from conftest import (
+    error_lines,
+    held_lock,
+    one_line,
+    run_cli,
+    start_cli,
+)
 from helpers.cf import assert_cf_clean
+from helpers.fit_data import csv_data
+from helpers.race_harness import dead_pid
 
+from granpde import Params
 from granpde.cli import main
 from granpde.io.netcdf import write_netcdf
 
@@ -61,7 +75,6 @@ def test_branch_cli_bad_input_exits_2(tmp_path, capsys):
 
 
 def test_stability_dataset_round_trip(tmp_path):
-    from granpde import Params
     from granpde.analysis.linear_stability import stability
 
     ds = stability(Params(), n=16, modes=3)
@@ -105,3 +118,85 @@ def test_stability_cli_lists_a_complex_pair_once(tmp_path, capsys):
     pair = rows[labels.index("5-6")]
     assert pair[2].startswith("+-") and float(pair[2][2:]) > 0
     assert "complex-conjugate pair" in out
+
+
+# --- moved from test_disk.py ---
+# -- 7. fit and sensitivity outputs: checked first, locked, written as a set -----------
+def _never(*args, **kwargs):
+    pytest.fail("the computation ran although the outputs were refused")
+
+
+@pytest.mark.parametrize("command", ["fit", "sensitivity"])
+def test_busy_output_folder_refused_before_work(tmp_path, capsys, monkeypatch, command):
+    """Another run writing into the folder (its lock is held by a live
+    process): refused with exit 2, with or without --overwrite, before any
+    work; the lock file of a dead process locks nothing."""
+    csv = csv_data(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never)
+    monkeypatch.setattr(
+        sys.modules["granpde.analysis.sensitivity"], "sensitivity", _never
+    )
+    args = {
+        "fit": ["fit", str(csv), "--free", "B31", "--n", "64"],
+        "sensitivity": ["sensitivity", "--n", "64"],
+    }[command] + ["--out", str(out)]
+    with held_lock(out, "fit") as holder:
+        for extra in ([], ["--overwrite"]):
+            assert main([*args, *extra]) == 2
+            one_line(capsys.readouterr().err, "busy", f"fit process {holder}")
+        assert sorted(p.name for p in out.iterdir()) == [".lock"]
+    monkeypatch.undo()
+    (out / ".lock").write_text(str(dead_pid()))
+    assert main(args) == 0
+    assert not (out / ".lock").exists()
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+@pytest.mark.slow
+def test_two_fits_into_one_folder_do_not_mix(tmp_path):
+    """Two fits a second apart into the same folder: the second is refused
+    while the first runs, and the set on disk is the first one's."""
+    import time
+
+    csv = csv_data(tmp_path)
+    out = tmp_path / "fit"
+    args = ["fit", str(csv), "--free", "B31,Br", "--n", "128", "--out", str(out)]
+    # a process: a second live writer holding the folder's lock
+    first = start_cli(*args, "--starts", "3")
+    deadline = time.monotonic() + 60
+    while not (out / ".lock").exists():
+        assert first.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    code, _, err = run_cli(*args, "--overwrite")
+    assert code == 2, err
+    one_line(err, "busy", str(first.pid))
+    _, err1 = first.communicate(timeout=120)
+    assert first.returncode == 0, err1
+    d = json.loads((out / "fit.json").read_text())
+    with xr.open_dataset(out / "fit.nc") as ds:
+        assert ds.attrs["B31"] == pytest.approx(d["estimates"]["B31"], rel=1e-12)
+    assert sorted(p.name for p in out.iterdir()) == ["fit.json", "fit.nc", "fit.png"]
+
+
+def test_unwritable_out_refused_before_work(tmp_path, capsys, monkeypatch):
+    csv = csv_data(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never)
+    bad = tmp_path / "afile" / "fit"  # under a file: cannot be created
+    assert main(["fit", str(csv), "--free", "B31", "--out", str(bad)]) == 2
+    one_line(capsys.readouterr().err, str(bad))
+
+
+def test_existing_output_refused_before_work(tmp_path, capsys, monkeypatch):
+    """One output of the set exists (``fit.nc`` only): refused before work,
+    and nothing else is written."""
+    csv = csv_data(tmp_path)
+    out = tmp_path / "fit"
+    out.mkdir()
+    (out / "fit.nc").write_bytes(b"old")
+    monkeypatch.setattr(sys.modules["granpde.analysis.fit"], "fit", _never)
+    assert main(["fit", str(csv), "--free", "B31", "--out", str(out)]) == 2
+    one_line(capsys.readouterr().err, "fit.nc", "exists")
+    assert sorted(p.name for p in out.iterdir()) == ["fit.nc"]

@@ -1,14 +1,27 @@
-"""A scene's ``t_first`` and ``frames_per_decade`` set the frames of a watch,
+"""granpde.cli.run: ``granpde run``, ``granpde watch`` and ``granpde sweep``.
+
+A scene's ``t_first`` and ``frames_per_decade`` set the frames of a watch,
 also in a scene that keeps no trajectory (they were dropped with a warning,
-and ``granpde watch`` drew at the defaults 0.01 and 10 per decade)."""
+and ``granpde watch`` drew at the defaults 0.01 and 10 per decade); Ctrl-C
+between the cases of a scene; a sweep's unreachable or bogus scheduler."""
 
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 import warnings
 
 import pytest
+from conftest import (
+    cli_env,
+    interrupt_when,
+    one_line,
+    run_cli,
+    write_scene,
+)
 from helpers import ROOT
+from helpers.scenes import GRID_SCENE
 from pde.trackers.interrupts import GeometricInterrupts
 
 from granpde.cli import main
@@ -112,3 +125,89 @@ def test_watching_in_the_docs_names_the_geometric_frames():
     words = " ".join(watching.split())
     assert "`t_first`" in words and "`frames_per_decade`" in words
     assert "redrawn every 0.5 s" not in words
+
+
+SLOW_SCENE = """
+name = "slow"
+solvers = ["relax"]
+[sweep]
+G = [2.0, 2.5, 3.0]
+[relax]
+n = 8192
+"""
+
+
+#: ``granpde ARGS`` whose relaxations announce that they are stepping: a
+#: tracker (the test's hook) creates the file named by the first argument at
+#: its first call, so a signal sent after that comes while a relaxation runs
+ANNOUNCING_CLI = """
+import sys
+from pathlib import Path
+from pde.trackers.base import TrackerBase
+import granpde.cli, granpde.studies.runner
+
+sentinel = Path(sys.argv.pop(1))
+module = sys.modules["granpde.relaxation.run"]
+real = module.relax
+
+class Announce(TrackerBase):
+    def handle(self, state, t):
+        sentinel.touch()
+
+def relax(*args, trackers=None, **kwargs):
+    return real(*args, trackers=[*(trackers or []), Announce(0.01)], **kwargs)
+
+# every module that bound the function (relax's own, case's, ...) gets the hook
+for loaded in list(sys.modules.values()):
+    if getattr(loaded, "__name__", "").startswith("granpde."):
+        for key, value in list(vars(loaded).items()):
+            if value is real:
+                setattr(loaded, key, relax)
+sys.exit(granpde.cli.main(sys.argv[1:]))
+"""
+
+
+def test_ctrl_c_run_exits_130_without_further_cases(tmp_path):
+    scene = write_scene(tmp_path / "slow.toml", SLOW_SCENE)
+    out, sentinel = tmp_path / "out", tmp_path / "stepping"
+    # a process: a real SIGINT between the cases of a scene
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ANNOUNCING_CLI, str(sentinel)]
+        + ["run", str(scene), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=cli_env(),
+    )
+    code, stdout, err = interrupt_when(
+        proc, sentinel.exists, "the first case's relaxation"
+    )
+    assert code == 130
+    one_line(err, "interrupted")
+    cached = list((out / "cache").glob("*.nc")) if (out / "cache").exists() else []
+    assert len(cached) < 3  # it stopped: no further cases
+    assert (
+        not (out / "summary.json").exists()
+        or "failed" not in (out / "summary.json").read_text()
+    )
+
+
+@pytest.mark.slow
+def test_unreachable_scheduler_exits_3_leaves_no_folder(tmp_path):
+    scene = write_scene(tmp_path / "g.toml", GRID_SCENE)
+    out = tmp_path / "out"
+    # a process: the exit status of a command that cannot reach its scheduler
+    code, _, err = run_cli(
+        "sweep", str(scene), "--scheduler", "tcp://127.0.0.1:1", "--out", str(out)
+    )
+    assert code == 3
+    one_line(err, "tcp://127.0.0.1:1")
+    assert not out.exists()
+
+
+def test_bogus_scheduler_leaves_no_out_folder(tmp_path, capsys):
+    scene = write_scene(tmp_path / "g.toml", GRID_SCENE)
+    out = tmp_path / "out"
+    assert main(["sweep", str(scene), "--scheduler", "bogus", "--out", str(out)]) == 2
+    one_line(capsys.readouterr().err, "bogus")
+    assert not out.exists()
