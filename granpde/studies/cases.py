@@ -20,9 +20,9 @@ curve of its figure.
 * :data:`BENCH_CASES`: the cases that ``granpde bench`` times.
 * :data:`DILUTE`: a dilute case (phi far below phi_c, h(phi) about e^-10),
   where the finite-volume sensitivities are furthest off (the sensitivity
-  tests and benchmark), one of :data:`DRAWN_CASES`, the parameter sets
-  drawn at random that the tests keep (the collocation's zero-division
-  reproducer is the other).
+  tests and benchmark), one of :data:`ISSUE_CASES`, the parameter sets of
+  issue 27 that the tests keep (the collocation's zero-division reproducer
+  is the other).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ __all__ = [
     "STEADY_FIGURES",
     "STEADY_HARD",
     "DILUTE",
-    "DRAWN_CASES",
+    "ISSUE_CASES",
     "get_case",
 ]
 
@@ -73,9 +73,9 @@ HARD_CASES = MappingProxyType(
     }
 )
 
-#: parameter sets drawn at random that the tests and benchmarks keep, side by
-#: side: each row a parameter and its value in each case of :data:`DRAWN_NAMES`
-_DRAWN = (
+#: the parameter sets of issue 27 that the tests and benchmarks keep, side by
+#: side: each row a parameter and its value in each case of :data:`ISSUE_NAMES`
+_ISSUE = (
     ("B31", 0.6278410217102313, 0.3317858017419113),
     ("B32", 1.3162833972001182, 1.1324063171282135),
     ("k", 0.6502363581160673, 517.300514480766),
@@ -89,23 +89,23 @@ _DRAWN = (
     ("G", 9.753498724963956, 8.41561280170118),
     ("N", 0.07432102528065418, 0.11821196999114586),
 )
-#: the columns of the drawn cases: ``dilute`` (phi far below phi_c, h(phi)
+#: the columns of the issue's cases: ``dilute`` (phi far below phi_c, h(phi)
 #: about e^-10: the finite-volume dU/dBr, dU/dphi_c and dU/dS are 13-16 % off
 #: at n = 256, the collocation ones 2e-6 to 6e-6) and ``zero-division`` (the
 #: reproducer of the collocation's raw ZeroDivisionError, now a
 #: CollocationError)
-DRAWN_NAMES = ("dilute", "zero-division")
+ISSUE_NAMES = ("dilute", "zero-division")
 
-#: the drawn cases, by name (:data:`DRAWN_NAMES`)
-DRAWN_CASES = MappingProxyType(
+#: the cases of issue 27, by name (:data:`ISSUE_NAMES`)
+ISSUE_CASES = MappingProxyType(
     {
-        case: Params(**{row[0]: row[column] for row in _DRAWN})
-        for column, case in enumerate(DRAWN_NAMES, start=1)
+        case: Params(**{row[0]: row[column] for row in _ISSUE})
+        for column, case in enumerate(ISSUE_NAMES, start=1)
     }
 )
 
-#: the dilute drawn case, where the finite-volume sensitivities are furthest off
-DILUTE = DRAWN_CASES["dilute"]
+#: issue 27's dilute case, where the finite-volume sensitivities are furthest off
+DILUTE = ISSUE_CASES["dilute"]
 
 #: every case of the catalogue, by name
 CASES = MappingProxyType({**FIGURE_CASES, **HARD_CASES})

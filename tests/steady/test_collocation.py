@@ -31,7 +31,7 @@ from granpde.steady import collocation as C
 from granpde.steady.collocation import driver
 from granpde.steady.collocation import problem as problem_module
 from granpde.steady.result import SteadyInterpolant
-from granpde.studies.cases import DRAWN_CASES, STEADY_FIGURES, STEADY_HARD
+from granpde.studies.cases import ISSUE_CASES, STEADY_FIGURES, STEADY_HARD
 
 Y = np.linspace(-1.0, 1.0, 2001)
 
@@ -614,7 +614,7 @@ def test_a_kernel_division_by_zero_is_a_collocation_error(monkeypatch):
 
 
 #: the issue's reproducer of the raw ZeroDivisionError
-ZERO_DIVISION = DRAWN_CASES["zero-division"]
+ZERO_DIVISION = ISSUE_CASES["zero-division"]
 
 
 @pytest.mark.slow
