@@ -71,12 +71,11 @@ class CollocationSteady:
         self._fine_of = None  # (problem, its error estimate's problem)
 
     def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
-        s = self.settings
+        s = self.settings.replace(tol=self.mesh_tol)
         initial = None if z0 is None or self.problem is None else (self.problem, z0)
+        initial = self._initial(params, s, initial)
         try:
-            sol = self._col.solve_z(
-                params, s.replace(tol=self.mesh_tol), initial=initial
-            )
+            sol = self._col.solve_z(params, s, initial=initial)
         except self._col.CollocationError as err:
             raise NumericalError(str(err)) from err
         self.problem = sol.problem
@@ -97,7 +96,6 @@ class CollocationSteady:
         Raises:
             NumericalError: no solution.
         """
-        s = self.settings
         z = None
         col, P = self._col, self.problem
         try:
@@ -116,17 +114,37 @@ class CollocationSteady:
         if not self.remeshed:
             self.estimate = est
             return z
+        s = self.settings.replace(tol=self.mesh_tol, continuation=False)
+        initial = self._initial(params, s, (P, z_guess if z is None else z))
         try:
-            sol = self._col.solve_z(
-                params,
-                s.replace(tol=self.mesh_tol, continuation=False),
-                initial=(self.problem, z_guess if z is None else z),
-            )
+            sol = self._col.solve_z(params, s, initial=initial)
         except self._col.CollocationError as err:
             raise NumericalError(str(err)) from err
         self.problem = sol.problem
         self.estimate = sol.error_estimate
         return sol.z
+
+    def _initial(self, params: Params, settings: SteadySettings, initial):
+        """``initial`` (problem, z) of an adaptive re-solve, on its mesh's
+        edges at the degree a cold solve's fitted meshes start from
+        (:attr:`AdaptiveSolve.degree`, 16 at the default ``mesh_tol``).
+
+        ``solve_z`` fits its meshes from ``initial`` at the degree of
+        ``initial``'s mesh; from a refined mesh at the highest degree (24)
+        the refinement can only split elements, and did so far beyond need:
+        the dilute corner (M2 = 94, alpha = 90, G = 10) went from 16 elements
+        of degree 24 (1157 unknowns) to 448 (32261 unknowns) at N = 0.0933,
+        where a cold solve has 1085 and this start 917 (estimate 3e-10 below
+        ``mesh_tol`` 1e-9), and each bordered LU then took 0.94 s.
+        """
+        if initial is None:
+            return None
+        P, z = initial
+        degree = self._col.AdaptiveSolve(params, settings).degree
+        if P.mesh.degree <= degree:
+            return initial
+        low = self._col.make_problem(params, self._col.Mesh(P.mesh.edges, degree))
+        return low, P.transfer(z, low)
 
     def _fine(self, P):
         """The problem of degree + 4 on the edges of ``P`` (the error

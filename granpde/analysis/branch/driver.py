@@ -305,6 +305,11 @@ def _traced(problem, at, state, ends, max_points, budget):
     start, stop = ends
     segments: list[tuple[object, ContinuationResult]] = []
     while True:
+        left = max_points - sum(r.p.size - 1 for _, r in segments)
+        if left < 2:
+            # a re-mesh at the last point allowed: its re-solve would be the
+            # only point of the next segment (trace needs max_points >= 2)
+            return segments, _failed(f"{STATUS[2]}: last point {at.name}={value:.10g}")
         seen = [0]
 
         def remesh(zz, pp, problem=problem, seen=seen):
@@ -322,7 +327,7 @@ def _traced(problem, at, state, ends, max_points, budget):
             stop,
             step=first,
             max_step=abs(stop - start) / 4,
-            max_points=max_points - sum(r.p.size - 1 for _, r in segments),
+            max_points=left,
             bounds=(min(start, stop), max(start, stop)),
             direction=direction,
             callback=remesh,

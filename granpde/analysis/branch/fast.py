@@ -10,7 +10,9 @@ import dataclasses
 import math
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.optimize import minimize_scalar
+from scipy.sparse.linalg import splu
 
 from ...core.errors import NumericalError
 from ..continuation import (
@@ -66,7 +68,7 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points, budget) -> list[_
     estimate there, and the adaptive re-solve only where the estimate exceeds
     ``remesh_tol``: no bordered factorisation, no dF/dp. The predictor is the
     quadratic through the last three points in arclength (the secant for the
-    second point, the start state for the first). The step grows by 1.5
+    second point, the tangent for the first: :func:`_slope`). The step grows by 1.5
     where the predictor lands within a tenth of the step of the solution on
     the same mesh, shrinks by :data:`FAST_REMESH_SHRINK` after a re-mesh,
     halves where the solve fails, the solution lies more than
@@ -96,11 +98,16 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points, budget) -> list[_
     ds_min = 1e-3 * ds
     pts = [_Point(problem.problem, z0, start, 0.0, problem.estimate, sign, ds)]
     t = None  # the last secant (z on the current mesh, then the parameter)
+    slope = None  # dz/dp at the start (the first step's predictor)
     while len(pts) < max_points and ds >= ds_min and not budget.spent():
         last = pts[-1]
         m = last.z.size
         if t is None:
-            dz, dp = np.zeros(m), sign * ds  # the first step: at fixed z
+            # the first step: along the tangent (at fixed z where it fails)
+            dp = sign * ds
+            if slope is None:
+                slope = _slope(problem, at, last.z, last.value, stop)
+            dz = np.zeros(m) if slope is None else dp * slope
         else:
             if abs(t[-1]) < FAST_MIN_SLOPE:
                 break
@@ -154,6 +161,38 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points, budget) -> list[_
             break
         t = t_new
     return pts
+
+
+def _slope(problem, at, z, value: float, stop: float) -> np.ndarray | None:
+    """dz/dp on the branch at (z, value): ``-J^-1 dF/dp``, dF/dp by the
+    second-order one-sided difference towards ``stop`` (inside the range,
+    where a residual beyond an end such as alpha_deg = 90 is undefined).
+    None where J is singular (a fold at the start), its type is not one
+    solved here, or the result is not finite.
+
+    The first point's predictor: at fixed z (the fast part's first step
+    before), its distance to the solution is the step times |dz/dp|, which
+    above 1/sqrt(3) in the weighted norm exceeds :data:`FAST_MAX_DEFECT` of
+    the chord however short the step; the dilute corner (M2 = 94, alpha =
+    90, G = 10, N from 0.05) then halved its first step 10 times and left
+    the whole branch to pseudo-arclength continuation.
+    """
+    h = min(1e-6 * (1.0 + abs(value)), abs(stop - value) / 4)
+    h = math.copysign(h, stop - value)
+    try:
+        f0, f1, f2 = (problem.residual(z, at(value + k * h)) for k in range(3))
+        fp = (-3.0 * f0 + 4.0 * f1 - f2) / (2.0 * h)
+        J = problem.jacobian(z, at(value))
+        if sp.issparse(J):
+            v = splu(sp.csc_matrix(J)).solve(fp)
+        elif isinstance(J, np.ndarray):
+            v = np.linalg.solve(J, fp)
+        else:
+            return None
+    except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError):
+        return None
+    v = -np.asarray(v, dtype=float)
+    return v if np.all(np.isfinite(v)) else None
 
 
 def _on(mesh, v: np.ndarray, other) -> np.ndarray:
