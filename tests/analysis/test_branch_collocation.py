@@ -43,3 +43,32 @@ def test_collocation_branch_points_match_independent_solves():
         scale = float(ref["U"].max())
         assert np.max(np.abs(ds["U"].values[i] - ref["U"].values)) < 1e-8 * scale
         assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-8
+
+
+def test_a_re_solve_from_a_degree_24_mesh_starts_at_the_cold_degree():
+    # the dilute corner (M2 = 94, alpha = 90, G = 10): from 16 elements of
+    # degree 24 at N = 0.0911, solve_z's own start from that mesh refines by
+    # splitting only, to 448 elements (32261 unknowns; 0.44 s, and each
+    # bordered LU of the branch 0.94 s); the adapter's re-solve starts on the
+    # same edges at the cold solve's degree: 917 unknowns (a cold solve has
+    # 1085), its estimate within the mesh tolerance
+    from granpde.analysis.branch import CollocationSteady
+    from granpde.steady import collocation as col
+
+    p = granpde.Params(M2=94, alpha_deg=90, G=10, N=0.0911)
+    q = p.replace(N=0.0933)
+    steady = CollocationSteady()
+    z = steady.start(p)
+    P = steady.problem
+    P24 = col.make_problem(p, col.Mesh(P.mesh.edges, 24))
+    z24 = col.newton(P24, P.transfer(z, P24), p)
+    s = steady.settings.replace(tol=steady.mesh_tol)
+    assert col.solve_z(q, s, initial=(P24, z24)).z.size > 10000  # the cause
+    steady.problem = P24
+    zq = steady.start(q, z24)
+    assert zq.size < 1500 and steady.problem.mesh.degree <= 24
+    assert steady.estimate <= steady.mesh_tol
+    ref = granpde.solve_steady(q, y=np.linspace(-1, 1, 101))
+    U, phi = steady.profiles(zq, ref["y"].values)
+    assert np.max(np.abs(phi - ref["phi"].values)) < 1e-8
+    assert np.max(np.abs(U - ref["U"].values)) < 1e-8 * float(ref["U"].max())

@@ -82,15 +82,32 @@ def _predictor_errors(h, monkeypatch):
 
 
 def test_fast_predictor_is_third_order(monkeypatch):
-    # the first step is at fixed z (error O(h)), the second along the secant
-    # (O(h^2)), then along the quadratic through the last three points (at
-    # least O(h^3); measured 15.6 per halving here): halving the step divides
-    # the errors by 2, 4 and at least 8, on the circle's lower half from G = 2.5
+    # the first step is along the tangent (error O(h^2); measured 3.97 per
+    # halving), the second along the secant (O(h^2)), then along the quadratic
+    # through the last three points (at least O(h^3); measured 15.6 per
+    # halving here): halving the step divides the errors by 4, 4 and at least
+    # 8, on the circle's lower half from G = 2.5
     coarse = _predictor_errors(0.02, monkeypatch)
     fine = _predictor_errors(0.01, monkeypatch)
-    assert coarse[0] / fine[0] == pytest.approx(2, rel=0.1)
+    assert coarse[0] / fine[0] == pytest.approx(4, rel=0.1)
     assert coarse[1] / fine[1] == pytest.approx(4, rel=0.1)
     assert coarse[2] / fine[2] > 8
+
+
+def test_a_steep_start_is_taken_by_the_fast_part():
+    # at G = 2.2 on the circle's lower half |dz/dG| = 4/3, above 1/sqrt(3):
+    # a first predictor at fixed z lies 0.8 chords from the point however
+    # short the step (the defect test allows 0.5), so the fast part halved
+    # its first step ten times and left the branch to trace (as the dilute
+    # corner M2 = 94, alpha = 90, G = 10 in N did); along the tangent it
+    # takes the whole branch
+    prob = CircleNear()
+    ds = branch(granpde.Params(G=2.2), "G", 2.4, method=prob, stability_n=None)
+    assert ds["G"].values[-1] == 2.4
+    # every point but the start from solve_near, none rejected
+    assert len(prob.near) == ds.sizes["point"] - 1
+    z = ds["U"].sel(y=0.0).values
+    np.testing.assert_allclose(z**2 + (ds["G"].values - 3) ** 2, 1.0, atol=1e-10)
 
 
 def test_collocation_branch_uses_the_fast_part_and_meets_the_solver():
