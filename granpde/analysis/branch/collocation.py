@@ -163,6 +163,13 @@ class CollocationSteady:
         (:meth:`granpde.steady.collocation.Problem.fast_jacobian`)."""
         return self.problem.fast_jacobian(z, params)
 
+    def factorize(self, matrix):
+        """The sparse LU of a Jacobian of :meth:`jacobian` or of one bordered
+        by a row and a column (:func:`granpde.steady.collocation.problem.factorize`,
+        the natural order: 1.4 ms against COLAMD's 5.3-6.7 ms at the dilute
+        corner's 1205-1805 unknowns); the continuation's factorisations."""
+        return self._col.factorize(matrix)
+
     def profiles(self, z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.problem.profiles(z, y)
 

@@ -285,7 +285,8 @@ def _traced(problem, at, state, ends, max_points, budget):
     (:func:`trace`), one segment per mesh: where a point needs a new mesh
     (``problem.needs_remesh``) the segment ends, the point is re-solved on a
     new one (``problem.start``) and the next segment goes on from it in the
-    same sense.
+    same sense, its first step the one the last segment would have taken
+    next (:attr:`ContinuationResult.step`).
 
     Args:
         problem: the steady problem, on the mesh of the first point.
@@ -331,6 +332,7 @@ def _traced(problem, at, state, ends, max_points, budget):
             bounds=(min(start, stop), max(start, stop)),
             direction=direction,
             callback=remesh,
+            factorize=getattr(problem, "factorize", None),
         )
         # the segment's mesh (collocation), for its profiles
         segments.append((getattr(problem, "problem", None), res))
@@ -344,9 +346,14 @@ def _traced(problem, at, state, ends, max_points, budget):
             if end is not None:
                 segments.append(end)
             return segments, None
-        # re-solve on a new mesh at the last point and go on in the same sense
+        # re-solve on a new mesh at the last point and go on in the same sense,
+        # with the step the segment would have taken next (from the first
+        # step again, the dilute corner's segments of two points each began
+        # with a rejected step)
         value = float(res.p[-1])
         direction = float(res.tangent[-1, -1]) or direction
+        if res.step > 0.0:  # (not NaN)
+            first = min(res.step, abs(stop - start) / 4)
         try:
             z = problem.start(at(value), res.z[-1])
         except (NumericalError, ArithmeticError) as err:

@@ -184,7 +184,7 @@ def _slope(problem, at, z, value: float, stop: float) -> np.ndarray | None:
         fp = (-3.0 * f0 + 4.0 * f1 - f2) / (2.0 * h)
         J = problem.jacobian(z, at(value))
         if sp.issparse(J):
-            v = splu(sp.csc_matrix(J)).solve(fp)
+            v = getattr(problem, "factorize", splu)(sp.csc_matrix(J)).solve(fp)
         elif isinstance(J, np.ndarray):
             v = np.linalg.solve(J, fp)
         else:

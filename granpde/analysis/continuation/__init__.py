@@ -17,10 +17,12 @@ Each step (Keller's pseudo-arclength method):
   regular at a fold, where ``J = dF/dz`` alone is singular;
 * **tangent** at the new point: the solution of ``[[J, F_p], [t_i]] t = [0, 1]``,
   normalised, so it keeps the orientation of ``t_i``;
-* **step-size control**: ``ds`` grows by 1.5 after a corrector that converged
-  in at most :data:`FAST_NEWTON` iterations, shrinks by 2 after one that did
-  not converge, diverged, or turned the tangent by more than
-  :data:`MAX_TURN` radians, and stays within ``[min_step, max_step]``.
+* **step-size control**: after an accepted step ``ds`` is multiplied by
+  ``TARGET_NEWTON / its`` (its: the corrector's iterations) within [1/2,
+  :data:`MAX_GROWTH`], halved after a corrector that did not converge,
+  diverged, or turned the tangent by more than :data:`MAX_TURN` radians, and
+  stays within ``[min_step, max_step]``; the result's ``step`` is the next
+  one, for a caller that goes on from the last point.
 
 Distances use the weighted norm ``|x|^2 = |z|^2 / m + p^2`` (z as a root mean
 square), so a discretised function's branch has an arclength that does not
@@ -65,6 +67,8 @@ _EXPORTS = {
     "trace": "arclength",
     "STATUS": "arclength",
     "FAST_NEWTON": "arclength",
+    "TARGET_NEWTON": "arclength",
+    "MAX_GROWTH": "arclength",
     "FAST_CHORD": "arclength",
     "CHORD_CONTRACTION": "tracer",
     "MAX_FACTORIZATIONS": "tracer",

@@ -24,6 +24,8 @@ __all__ = [
     "ContinuationResult",
     "STATUS",
     "FAST_NEWTON",
+    "TARGET_NEWTON",
+    "MAX_GROWTH",
     "FAST_CHORD",
     "MAX_TURN",
     "END_FRACTION",
@@ -32,8 +34,22 @@ __all__ = [
     "ends_early",
 ]
 
-#: a corrector that converged in at most this many iterations lets ds grow
+_GROW, _SHRINK = 1.5, 0.5
+#: a corrector that converged in at most this many iterations let ds grow by
+#: 1.5 (the size control before :data:`TARGET_NEWTON`; kept for old imports)
 FAST_NEWTON = 3
+#: the corrector iterations of a step that keeps its size (full Newton): the
+#: next step is ``TARGET_NEWTON / its`` times this one, within [1/2,
+#: :data:`MAX_GROWTH`]. Measured on the dilute corner's branch in N (M2 = 94,
+#: alpha = 90, G = 10, N 0.05 to 0.65, all by trace; its correctors take 4
+#: iterations at steps of 0.005 and 5 to 6 at 0.01): 184 points with 4, 114
+#: with 5, 115 with 6 (15 s against 17 to 22 s for 4)
+TARGET_NEWTON = 5
+#: the largest factor by which a step grows (the old fixed factor): with 2,
+#: the S-curve (z/c)^3 - z/c = p from -1.875 to 1.875 passed both its folds
+#: in one step (no fold found) and the circle's fold was refined to 1.4e-5
+#: in arclength instead of 1e-6 (``tests/analysis/test_continuation.py``)
+MAX_GROWTH = _GROW
 
 
 #: with reuse: a corrector without factorisation in at most this many
@@ -41,7 +57,6 @@ FAST_NEWTON = 3
 FAST_CHORD = 8
 #: largest angle (radians) between consecutive tangents of an accepted step
 MAX_TURN = 0.5
-_GROW, _SHRINK = 1.5, 0.5
 #: a branch goes to its end value at once where that is closer than this
 #: fraction of the next step (:func:`ends_early`)
 END_FRACTION = 1 / 3
@@ -90,6 +105,10 @@ class ContinuationResult:
         nfev, njev: residual and Jacobian evaluations.
         rejected: rejected steps.
         wall_time: seconds spent.
+        step: the arclength step the trace would have taken next (its size
+            control's, after the last accepted or rejected step): where a
+            caller goes on from the last point (a re-meshed segment of
+            :func:`granpde.analysis.branch.branch`), its first step.
     """
 
     p: np.ndarray
@@ -109,6 +128,7 @@ class ContinuationResult:
     rejected: int = 0
     wall_time: float = 0.0
     extra: dict = field(default_factory=dict)
+    step: float = math.nan
 
     def __repr__(self) -> str:
         return (
@@ -169,6 +189,7 @@ def trace(
     callback: Callable[[np.ndarray, float], bool | None] | None = None,
     direction: float | None = None,
     reuse: bool = False,
+    factorize: Callable[[Any], Any] | None = None,
 ) -> ContinuationResult:
     """Trace the branch of ``residual(z, p) = 0`` from (z0, p0) towards p = stop.
 
@@ -212,6 +233,12 @@ def trace(
             last point's tangent (one factorisation per step when they
             contract; for problems whose Jacobian is expensive to assemble);
             default full Newton.
+        factorize: the sparse LU of a sparse (or banded) Jacobian and of the
+            bordered matrix: a function of a :mod:`scipy.sparse` matrix whose
+            result has ``solve(b)``, raising RuntimeError where the matrix is
+            singular (default :func:`scipy.sparse.linalg.splu`, COLAMD order;
+            a collocation branch passes
+            :func:`granpde.steady.collocation.problem.factorize`).
 
     Returns:
         The branch as a :class:`ContinuationResult`. A failure does not raise:
@@ -227,11 +254,18 @@ def trace(
     )
     m = z0.size
     prob = _Problem(
-        residual, jacobian, dresidual_dp, m, 1.0 + abs(p0) + abs(stop), (lo, hi)
+        residual,
+        jacobian,
+        dresidual_dp,
+        m,
+        1.0 + abs(p0) + abs(stop),
+        (lo, hi),
+        factorize,
     )
     z_scale = max(1.0, math.sqrt(float(np.mean(z0**2))))
     tr = _Tracer(prob, m, tol, max_newton, bool(reuse), z_scale)
     rec = _Record(tr, callback, start_time)
+    rec.step = ds
 
     # the start point, at fixed p = p0
     e_p = np.zeros(m + 1)
@@ -256,7 +290,7 @@ def trace(
                 raise _Failure(f"the tangent turned by {turn:.3g} rad")
         except _Failure as err:
             rec.rejected += 1
-            ds *= _SHRINK
+            ds = rec.step = ds * _SHRINK
             if ds < ds_min:
                 return rec.result(
                     3,
@@ -275,18 +309,31 @@ def trace(
                 return _finish(rec, x, t, guess, end, 0 if end == stop else 1, fold_tol)
             except _Failure:
                 rec.rejected += 1
-                ds *= _SHRINK
+                ds = rec.step = ds * _SHRINK
                 if ds < ds_min:
                     return rec.result(3, f"at the end value p={end:.10g}")
                 continue
         rec.fold(x, t, x_new, t_new, fold_tol)
         s_new = rec.arcs[-1] + tr.arc(x, t, x_new, t_new)
         x, t, solve_x = x_new, t_new, solve_new
+        ds = rec.step = min(ds_max, ds * _growth(its, factors, reuse))
         if rec.accept(x, t, s_new, its):
             return rec.result(5, f"at p={x[m]:.10g}, arclength {s_new:.6g}")
-        fast = (factors == 0 and its <= FAST_CHORD) if reuse else its <= FAST_NEWTON
-        if fast:
-            ds = min(ds_max, ds * _GROW)
+
+
+def _growth(its: int, factors: int, reuse: bool) -> float:
+    """The factor of the next step after a corrector of ``its`` iterations
+    (``factors`` factorisations, with ``reuse``).
+
+    Full Newton: ``TARGET_NEWTON / its`` within [1/2, :data:`MAX_GROWTH`]
+    (1.5 after at most three iterations, as before, 5/4 after four, kept at
+    five, shortened after more; a failed corrector halves the step). With
+    ``reuse``: :data:`_GROW` after a corrector without factorisation in at
+    most :data:`FAST_CHORD` iterations, else 1.
+    """
+    if reuse:
+        return _GROW if (factors == 0 and its <= FAST_CHORD) else 1.0
+    return min(MAX_GROWTH, max(_SHRINK, TARGET_NEWTON / max(its, 1)))
 
 
 def _arguments(z0, p0, stop, step, min_step, max_step, max_points, bounds, direction):
@@ -420,6 +467,7 @@ class _Record:
         self.iters: list[int] = []
         self.folds: list[tuple[float, np.ndarray, float, int]] = []
         self.rejected = 0
+        self.step = math.nan  # the step the trace would take next
 
     def accept(self, x, t, s, its) -> bool:
         """Append an accepted point; whether the callback asks to stop."""
@@ -458,6 +506,7 @@ class _Record:
             njev=prob.njev,
             rejected=self.rejected,
             wall_time=time.perf_counter() - self.start_time,
+            step=self.step,
         )
 
 

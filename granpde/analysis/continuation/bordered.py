@@ -50,12 +50,16 @@ class _Failure(Exception):
 class _Problem:
     """The residual, its derivatives and the bordered solves of :func:`trace`."""
 
-    def __init__(self, residual, jacobian, dresidual_dp, m, p_scale, bounds):
+    def __init__(
+        self, residual, jacobian, dresidual_dp, m, p_scale, bounds, factorize=None
+    ):
         self.residual, self.jacobian, self.dresidual_dp = (
             residual,
             jacobian,
             dresidual_dp,
         )
+        # the sparse LU of J and of the bordered matrix (trace's factorize)
+        self.factorize = splu if factorize is None else factorize
         self.m = m
         self.h = 1e-6 * p_scale  # central difference step of dF/dp
         self.lo, self.hi = bounds
@@ -97,7 +101,7 @@ class _Problem:
             if isinstance(J, BandedMatrix):
                 J = J.tosparse()
             if sp.issparse(J):
-                fast = _sparse_bordering(J, Fp, row, m)
+                fast = _sparse_bordering(J, Fp, row, m, self.factorize)
                 if fast is not None:
                     return fast
                 A = sp.bmat(
@@ -112,7 +116,7 @@ class _Problem:
                 )
                 if not np.all(np.isfinite(A.data)):
                     raise _Failure("non-finite Jacobian")
-                return _Solver(splu(A).solve, row)
+                return _Solver(self.factorize(A).solve, row)
             J = np.asarray(J, dtype=float)
             if J.shape != (m, m):
                 msg = f"jacobian returned shape {J.shape}, expected {(m, m)}"
@@ -131,7 +135,7 @@ class _Problem:
             raise _Failure(str(err)) from err
 
 
-def _sparse_bordering(J, Fp, row, m):
+def _sparse_bordering(J, Fp, row, m, factorize=splu):
     """Block elimination with a sparse LU of J alone, refined once.
 
     Cheaper than the LU of the bordered matrix (whose dense last row and
@@ -145,7 +149,7 @@ def _sparse_bordering(J, Fp, row, m):
     if not np.all(np.isfinite(J.data)):
         raise _Failure("non-finite Jacobian")
     try:
-        lu = splu(J)
+        lu = factorize(J)
     except RuntimeError:
         return None
     c = lu.solve(Fp)

@@ -20,7 +20,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ...core.params import Params
 from ...relaxation.grid import cell_centres, faces
@@ -29,6 +28,7 @@ from ...steady.collocation import (
     CollocationError,
     Mesh,
     Problem,
+    factorize,
     make_problem,
     newton,
     solve_z,
@@ -109,7 +109,7 @@ def collocation_derivatives(
     try:
         # the natural order (partial pivoting kept): 1.1 ms against COLAMD's
         # 3.0 ms on Fig. 5's 1261 unknowns, and less fill
-        lu = spla.splu(J, permc_spec="NATURAL")
+        lu = factorize(J)
         dz = -lu.solve(np.ascontiguousarray(dF.T)).T
     except RuntimeError as err:  # splu: "Factor is exactly singular"
         msg = f"sensitivity: the collocation Jacobian is singular ({err})"

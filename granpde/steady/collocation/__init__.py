@@ -23,6 +23,7 @@ API for code built on this discretisation (e.g. continuation)::
     problem.size                                # unknowns: 3 M + 2 (M nodes)
     F = problem.residual(z, params)             # ndarray (size,)
     J = problem.jacobian(z, params)             # scipy.sparse CSC (size, size)
+    lu = factorize(J)                           # its sparse LU (lu.solve(b))
     U, phi = problem.profiles(z, y)             # on points y in [-1, 1]
     sol = solve_z(params, settings)             # Solution: sol.problem, sol.z
     est = problem.error_estimate(z, params)     # vs. a degree + 4 re-solve
@@ -41,6 +42,7 @@ _EXPORTS = {
     "newton": "problem",
     "first_guess": "problem",
     "difference": "problem",
+    "factorize": "problem",
     "CollocationError": "problem",  # granpde.core.errors's, raised there
     "checked_kernel": "kernels",
     "_root": "kernels",  # branch's peak: the interpolant's root

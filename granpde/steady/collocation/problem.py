@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.linalg import SuperLU, splu
 
 from ...core import model
 from ...core.errors import CollocationError
@@ -48,7 +49,14 @@ from .kernels import (
 )
 from .march import MIN_DAMPING, NEWTON_ITERATIONS, NEWTON_TOL, _newton_kernel
 
-__all__ = ["Problem", "make_problem", "newton", "first_guess", "difference"]
+__all__ = [
+    "Problem",
+    "make_problem",
+    "newton",
+    "first_guess",
+    "difference",
+    "factorize",
+]
 
 
 class Problem:
@@ -337,6 +345,30 @@ class Problem:
         fine = make_problem(params, Mesh(self.mesh.edges, self.mesh.degree + 4))
         zf = newton(fine, self.transfer(z, fine), params)
         return difference(self, z, fine, zf)
+
+
+def factorize(matrix) -> SuperLU:
+    """The sparse LU of a collocation Jacobian (:meth:`Problem.jacobian`,
+    :meth:`Problem.fast_jacobian`), or of one bordered by a row and a column
+    (a continuation's corrector and tangent): the one factorisation of these
+    matrices, in their natural column order with SuperLU's partial pivoting.
+
+    The layout (node rows, then the element integrals, the few dense rows and
+    columns of c1, c2 and U(1) last, a border after them) already is an order
+    of little fill; COLAMD's own ordering costs more than the factorisation it
+    saves. Measured on the dilute corner (M2 = 94, alpha = 90, G = 10; medians
+    of 15, load 11): 1.41 ms against COLAMD's 6.69 ms at N = 0.12 (1205
+    unknowns, fill 35337 against 37817, residual 1.4e-12 against 1.3e-11),
+    1.46 against 5.32 ms at N = 0.4 (1805 unknowns); MMD orderings 12-29 ms,
+    LAPACK's banded dgbtrf of the interleaved core (bandwidths 62 and 57,
+    the border left to a Schur step) 5.7 and 11.2 ms; Fig. 5's 1261 unknowns
+    1.1 ms against 3.0 (sensitivity, where this order was chosen first).
+
+    Raises:
+        RuntimeError: the matrix is exactly singular (SuperLU's "Factor is
+            exactly singular").
+    """
+    return splu(sp.csc_matrix(matrix), permc_spec="NATURAL")
 
 
 def make_problem(params: Params, mesh: Mesh) -> Problem:
