@@ -69,6 +69,49 @@ def test_remeshed_segments_join():
     assert np.min(np.diff(ds["arclength"].values)) > 1e-3
 
 
+def test_a_re_meshed_segment_goes_on_with_the_last_step(monkeypatch):
+    # the segment after a re-mesh starts with the step the last one would
+    # have taken next (ContinuationResult.step), not with the first step
+    # again (at the dilute corner every segment began with a rejected one)
+    import importlib
+
+    driver = importlib.import_module("granpde.analysis.branch.driver")
+    calls = []
+    real = driver.trace
+
+    def recorded(*args, **kwargs):
+        res = real(*args, **kwargs)
+        calls.append((kwargs["step"], res))
+        return res
+
+    monkeypatch.setattr(driver, "trace", recorded)
+    toy = CircleInG(remesh_at=0.3)
+    branch(granpde.Params(G=2.5), "G", 5.0, method=toy, stability_n=None)
+    assert len(calls) == 2
+    (first, res), (second, _) = calls
+    assert res.status == 5 and res.step > 0.0 and second == res.step != first
+
+
+def test_a_re_mesh_at_the_last_point_allowed_is_out_of_points():
+    # the re-mesh at the max_points-th point: its re-solve would have been a
+    # segment of one point, and trace refused max_points=1 with a ValueError
+    # (the dilute corner's branch with max_points=9 crashed so)
+    ref = branch(granpde.Params(G=2.5), "G", 5.0, method=CircleInG(), stability_n=None)
+    z = ref["U"].sel(y=0.0).values
+    k = int(np.flatnonzero(z > 0.3)[0])  # the point of the re-mesh
+    toy = CircleInG(remesh_at=0.3)
+    with pytest.raises(BranchError, match="max_points reached") as info:
+        branch(
+            granpde.Params(G=2.5),
+            "G",
+            5.0,
+            method=toy,
+            stability_n=None,
+            max_points=k + 1,
+        )
+    assert info.value.partial.sizes["point"] == k + 1
+
+
 def test_failure_keeps_the_branch_to_the_last_good_point():
     toy = CircleInG(nan_above=3.2)
     with pytest.raises(BranchError) as info:

@@ -343,3 +343,46 @@ def test_end_rule():
     assert END_FRACTION == pytest.approx(1 / 3)
     assert ends_early(0.0013, 0.083) and ends_early(0.15, -0.5)
     assert not ends_early(0.17, 0.5) and not ends_early(-0.1, 0.5)
+
+
+def test_step_control_by_the_corrector_iterations():
+    # ds times TARGET_NEWTON / its within [1/2, MAX_GROWTH]: 1.5 after up to
+    # three iterations (the old factor), 5/4 after four, kept at five,
+    # shortened after more, halved at most
+    from granpde.analysis.continuation.arclength import (
+        MAX_GROWTH,
+        TARGET_NEWTON,
+        _growth,
+    )
+
+    assert (TARGET_NEWTON, MAX_GROWTH) == (5, 1.5)
+    assert [_growth(k, 0, False) for k in (1, 3, 4, 5, 6, 10, 20)] == [
+        1.5,
+        1.5,
+        1.25,
+        1.0,
+        5 / 6,
+        0.5,
+        0.5,
+    ]
+    # with reuse, as before: 1.5 after a corrector without factorisation
+    assert _growth(8, 0, True) == 1.5 and _growth(2, 1, True) == 1.0
+
+
+def test_result_step_is_the_next_step():
+    # a linear branch: every corrector converges in one iteration, so the
+    # step grows by 1.5 a point up to max_step; the result's step is the one
+    # the trace would take next (max_points ends it before the stop value)
+    def F(z, p):
+        return np.array([z[0] - 2.0 * p])
+
+    def J(z, p):
+        return np.array([[1.0]])
+
+    res = trace(F, J, [0.0], 0.0, 100.0, step=0.01, max_step=1.0, max_points=5)
+    assert res.status == 2
+    # the weighted norm of a step along (2, 1)/sqrt(5): dp = ds / sqrt(5)
+    np.testing.assert_allclose(
+        np.diff(res.p), 0.01 * 1.5 ** np.arange(4) / math.sqrt(5), rtol=1e-9
+    )
+    assert res.step == pytest.approx(0.01 * 1.5**4, rel=1e-12)

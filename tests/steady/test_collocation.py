@@ -13,6 +13,7 @@ import warnings
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from helpers.steady import LINEAR, case, exact_linear
 
@@ -161,6 +162,34 @@ def test_newton_step_equals_the_full_linear_solve():
     assert np.abs(problem.residual(z0)[: 2 * M]).max() < 1e-13
     full = spla.spsolve(problem.jacobian(z0).tocsc(), -problem.residual(z0))
     assert np.abs(dz - full).max() < 1e-12 * np.abs(full).max()
+
+
+@pytest.mark.parametrize("N", [0.12, 0.4])
+def test_factorize_solves_like_the_default_order(N):
+    """problem.factorize (the natural column order, partial pivoting) against
+    SuperLU's default COLAMD order on the dilute corner's Jacobians, plain
+    and bordered by a dense row and column (a continuation's corrector)."""
+    p = Params(M2=94, alpha_deg=90, G=10, N=N)
+    sol = C.solve_z(p, 1e-9)
+    J = sol.problem.fast_jacobian(sol.z, p).tocsc()
+    rng = np.random.default_rng(0)
+    m = J.shape[0]
+    A = sp.bmat(
+        [
+            [J, sp.csc_matrix(rng.random((m, 1)))],
+            [sp.csc_matrix(rng.random((1, m))), sp.csc_matrix([[1.0]])],
+        ],
+        format="csc",
+    )
+    for matrix in (J, A):
+        b = rng.random(matrix.shape[0])
+        x = C.factorize(matrix).solve(b)
+        ref = spla.splu(matrix).solve(b)
+        # residuals measured 1.2e-12 and 1.9e-11 (bordered) at N = 0.12,
+        # 8.5e-14 and 9.8e-12 at N = 0.4 (COLAMD's: 7.1e-11, 1.5e-11, 1.5e-13,
+        # 3.9e-12); the two solves differ by 9.5e-12 relative at most
+        assert np.abs(matrix @ x - b).max() < 1e-10 * np.abs(b).max()
+        assert np.abs(x - ref).max() < 1e-8 * np.abs(ref).max()
 
 
 def test_converged_z_solves_the_collocation_equations():
