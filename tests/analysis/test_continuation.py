@@ -349,14 +349,14 @@ def test_step_control_by_the_corrector_iterations():
     # ds times TARGET_NEWTON / its within [1/2, MAX_GROWTH]: 1.5 after up to
     # three iterations (the old factor), 5/4 after four, kept at five,
     # shortened after more, halved at most
-    from granpde.analysis.continuation.arclength import (
+    from granpde.analysis.continuation import (
         MAX_GROWTH,
         TARGET_NEWTON,
-        _growth,
+        step_factor,
     )
 
     assert (TARGET_NEWTON, MAX_GROWTH) == (5, 1.5)
-    assert [_growth(k, 0, False) for k in (1, 3, 4, 5, 6, 10, 20)] == [
+    assert [step_factor(k, 0, False) for k in (1, 3, 4, 5, 6, 10, 20)] == [
         1.5,
         1.5,
         1.25,
@@ -366,7 +366,7 @@ def test_step_control_by_the_corrector_iterations():
         0.5,
     ]
     # with reuse, as before: 1.5 after a corrector without factorisation
-    assert _growth(8, 0, True) == 1.5 and _growth(2, 1, True) == 1.0
+    assert step_factor(8, 0, True) == 1.5 and step_factor(2, 1, True) == 1.0
 
 
 def test_result_step_is_the_next_step():

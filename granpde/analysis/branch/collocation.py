@@ -127,7 +127,8 @@ class CollocationSteady:
     def _initial(self, params: Params, settings: SteadySettings, initial):
         """``initial`` (problem, z) of an adaptive re-solve, on its mesh's
         edges at the degree a cold solve's fitted meshes start from
-        (:attr:`AdaptiveSolve.degree`, 16 at the default ``mesh_tol``).
+        (``AdaptiveSolve(params, settings).degree``, 16 at the default
+        ``mesh_tol``).
 
         ``solve_z`` fits its meshes from ``initial`` at the degree of
         ``initial``'s mesh; from a refined mesh at the highest degree (24)

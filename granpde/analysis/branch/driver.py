@@ -286,7 +286,7 @@ def _traced(problem, at, state, ends, max_points, budget):
     (``problem.needs_remesh``) the segment ends, the point is re-solved on a
     new one (``problem.start``) and the next segment goes on from it in the
     same sense, its first step the one the last segment would have taken
-    next (:attr:`ContinuationResult.step`).
+    next (``ContinuationResult.step``).
 
     Args:
         problem: the steady problem, on the mesh of the first point.

@@ -68,7 +68,7 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points, budget) -> list[_
     estimate there, and the adaptive re-solve only where the estimate exceeds
     ``remesh_tol``: no bordered factorisation, no dF/dp. The predictor is the
     quadratic through the last three points in arclength (the secant for the
-    second point, the tangent for the first: :func:`_slope`). The step grows by 1.5
+    second point, the tangent for the first: ``_slope``). The step grows by 1.5
     where the predictor lands within a tenth of the step of the solution on
     the same mesh, shrinks by :data:`FAST_REMESH_SHRINK` after a re-mesh,
     halves where the solve fails, the solution lies more than

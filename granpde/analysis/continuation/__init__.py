@@ -69,6 +69,7 @@ _EXPORTS = {
     "FAST_NEWTON": "arclength",
     "TARGET_NEWTON": "arclength",
     "MAX_GROWTH": "arclength",
+    "step_factor": "arclength",
     "FAST_CHORD": "arclength",
     "CHORD_CONTRACTION": "tracer",
     "MAX_FACTORIZATIONS": "tracer",

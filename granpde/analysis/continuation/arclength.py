@@ -26,6 +26,7 @@ __all__ = [
     "FAST_NEWTON",
     "TARGET_NEWTON",
     "MAX_GROWTH",
+    "step_factor",
     "FAST_CHORD",
     "MAX_TURN",
     "END_FRACTION",
@@ -316,12 +317,12 @@ def trace(
         rec.fold(x, t, x_new, t_new, fold_tol)
         s_new = rec.arcs[-1] + tr.arc(x, t, x_new, t_new)
         x, t, solve_x = x_new, t_new, solve_new
-        ds = rec.step = min(ds_max, ds * _growth(its, factors, reuse))
+        ds = rec.step = min(ds_max, ds * step_factor(its, factors, reuse))
         if rec.accept(x, t, s_new, its):
             return rec.result(5, f"at p={x[m]:.10g}, arclength {s_new:.6g}")
 
 
-def _growth(its: int, factors: int, reuse: bool) -> float:
+def step_factor(its: int, factors: int, reuse: bool) -> float:
     """The factor of the next step after a corrector of ``its`` iterations
     (``factors`` factorisations, with ``reuse``).
 
