@@ -72,3 +72,21 @@ def test_a_re_solve_from_a_degree_24_mesh_starts_at_the_cold_degree():
     U, phi = steady.profiles(zq, ref["y"].values)
     assert np.max(np.abs(phi - ref["phi"].values)) < 1e-8
     assert np.max(np.abs(U - ref["U"].values)) < 1e-8 * float(ref["U"].max())
+
+
+def test_the_dilute_corner_branch_in_N_reaches_its_end():
+    # issue 27's corner: before, its budget (30 s) was spent after 7 points
+    # (meshes of 32261 unknowns, every point by trace); now 139 points by the
+    # fast part, 1.2 s CPU against 2.8 s for the independent solves. Points
+    # agree with them to 4.6e-11 in U / max U and 2.5e-9 in phi (measured over
+    # all points; target 1e-8 as the other branches)
+    p = granpde.Params(M2=94, alpha_deg=90, G=10, N=0.05)
+    ds = branch(p, "N", 0.65, stability_n=None)
+    N = ds["N"].values
+    assert N[-1] == 0.65 and np.all(np.diff(N) > 0) and N.size < 200
+    assert float(ds["error_estimate"].max()) < 1e-8
+    for i in (1, N.size // 2, N.size - 1):
+        ref = granpde.solve_steady(p.replace(N=float(N[i])), y=ds["y"].values)
+        scale = float(ref["U"].max())
+        assert np.max(np.abs(ds["U"].values[i] - ref["U"].values)) < 1e-8 * scale
+        assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-8
