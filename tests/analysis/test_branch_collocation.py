@@ -4,12 +4,16 @@ steady problem of a branch: its Jacobian and its points.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
+import pytest
 
 import granpde
 from granpde.analysis.branch import (
     branch,
 )
+from granpde.core.params import PhysicalRangeWarning
 
 
 def test_collocation_adapter_jacobian_matches_the_exact_one():
@@ -80,13 +84,17 @@ def test_the_dilute_corner_branch_in_N_reaches_its_end():
     # fast part, 1.2 s CPU against 2.8 s for the independent solves. Points
     # agree with them to 4.6e-11 in U / max U and 2.5e-9 in phi (measured over
     # all points; target 1e-8 as the other branches)
+    # (phi exceeds 1 from N = 0.40 on: the points are marked unphysical)
     p = granpde.Params(M2=94, alpha_deg=90, G=10, N=0.05)
-    ds = branch(p, "N", 0.65, stability_n=None)
+    with pytest.warns(PhysicalRangeWarning, match="phi leaves"):
+        ds = branch(p, "N", 0.65, stability_n=None)
     N = ds["N"].values
     assert N[-1] == 0.65 and np.all(np.diff(N) > 0) and N.size < 200
     assert float(ds["error_estimate"].max()) < 1e-8
     for i in (1, N.size // 2, N.size - 1):
-        ref = granpde.solve_steady(p.replace(N=float(N[i])), y=ds["y"].values)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PhysicalRangeWarning)
+            ref = granpde.solve_steady(p.replace(N=float(N[i])), y=ds["y"].values)
         scale = float(ref["U"].max())
         assert np.max(np.abs(ds["U"].values[i] - ref["U"].values)) < 1e-8 * scale
         assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-8
