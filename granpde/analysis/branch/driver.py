@@ -286,7 +286,8 @@ def _traced(problem, at, state, ends, max_points, budget):
     (:func:`trace`), one segment per mesh: where a point needs a new mesh
     (``problem.needs_remesh``) the segment ends, the point is re-solved on a
     new one (``problem.start``) and the next segment goes on from it in the
-    same sense.
+    same sense, its first step the one the last segment would have taken
+    next (``ContinuationResult.step``).
 
     Args:
         problem: the steady problem, on the mesh of the first point.
@@ -306,6 +307,11 @@ def _traced(problem, at, state, ends, max_points, budget):
     start, stop = ends
     segments: list[tuple[object, ContinuationResult]] = []
     while True:
+        left = max_points - sum(r.p.size - 1 for _, r in segments)
+        if left < 2:
+            # a re-mesh at the last point allowed: its re-solve would be the
+            # only point of the next segment (trace needs max_points >= 2)
+            return segments, _failed(f"{STATUS[2]}: last point {at.name}={value:.10g}")
         seen = [0]
 
         def remesh(zz, pp, problem=problem, seen=seen):
@@ -323,10 +329,11 @@ def _traced(problem, at, state, ends, max_points, budget):
             stop,
             step=first,
             max_step=abs(stop - start) / 4,
-            max_points=max_points - sum(r.p.size - 1 for _, r in segments),
+            max_points=left,
             bounds=(min(start, stop), max(start, stop)),
             direction=direction,
             callback=remesh,
+            factorize=getattr(problem, "factorize", None),
         )
         # the segment's mesh (collocation), for its profiles
         segments.append((getattr(problem, "problem", None), res))
@@ -340,9 +347,14 @@ def _traced(problem, at, state, ends, max_points, budget):
             if end is not None:
                 segments.append(end)
             return segments, None
-        # re-solve on a new mesh at the last point and go on in the same sense
+        # re-solve on a new mesh at the last point and go on in the same sense,
+        # with the step the segment would have taken next (from the first
+        # step again, the dilute corner's segments of two points each began
+        # with a rejected step)
         value = float(res.p[-1])
         direction = float(res.tangent[-1, -1]) or direction
+        if res.step > 0.0:  # (not NaN)
+            first = min(res.step, abs(stop - start) / 4)
         try:
             z = problem.start(at(value), res.z[-1])
         except (NumericalError, ArithmeticError) as err:
