@@ -14,21 +14,20 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from ...core import model
 from ...core.errors import CollocationError
 from ...core.norms import combined_error, profile_error
 from ...core.params import Params
 from .element import (
     Mesh,
-    _differentiation,
     _on_elements,
     _resampling,
     _to_chebyshev,
     reference_element,
 )
-from .kernels import _root
+from .kernels import _root, _slopes
 from .problem import Problem, first_guess
 
 __all__ = [
@@ -42,6 +41,105 @@ __all__ = [
 #: element sizes: at most this anywhere, graded by this ratio away from a feature
 _H_MAX = 0.5
 _GRADING = 3.0
+#: samples per node interval at which :func:`_curvature` evaluates phi''
+_SAMPLES = 8
+#: a further corner of phi counts where its |phi''| is at least this share of
+#: the largest (and above :data:`_MIN_CURVATURE`) and it is narrower than
+#: :data:`_SHARP`: with 2 M1 + M2 = 200 at alpha = 80 phi has two corners
+#: (|phi''| 59 and 41), at 1000 four (245, 184 and two near-wall ones, 20)
+_SHARE = 0.05
+_MIN_CURVATURE = 1.0
+_SHARP = 0.1
+#: the relative step of the directional difference of the slopes in
+#: :func:`_curvature`
+_STEP = 1e-6
+
+
+def _curvature(
+    problem: Problem, z: np.ndarray, params: Params
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(y, phi', phi'') at _SAMPLES points per node interval, from the model.
+
+    phi' and U'' are the slopes of the balances (``Problem.slopes``'s
+    kernel) at the interpolated state (w, phi); phi'' is their directional
+    difference along (U'', phi'), the derivative of phi' along the solution.
+    A function of the local state, it is not the spectral derivative of an
+    unresolved element: on the cold mesh (8 elements of degree 12) it finds
+    the corners' curvature within 12 % of the converged one (G = 5: -237
+    against -269, where the spectral derivative said -110) and none of the
+    spurious peaks the derivative's jumps put at element edges.
+    """
+    mesh = problem.mesh
+    nodes = mesh.nodes
+    t = np.arange(_SAMPLES) / _SAMPLES
+    y = np.concatenate(
+        [(nodes[:-1, None] + np.diff(nodes)[:, None] * t[None, :]).ravel(), [1.0]]
+    )
+    R, w, phi, c1, c2 = problem.split(z)
+    v = mesh.evaluate(np.vstack([w, phi]), y)
+    coef = model.coefficients(params)
+    out = np.empty((3, 2, y.size))
+    _slopes(v[0], v[1], coef, out[0])
+    for i, sign in ((1, 1.0), (2, -1.0)):
+        _slopes(
+            v[0] + sign * _STEP * out[0, 0],
+            v[1] + sign * _STEP * out[0, 1],
+            coef,
+            out[i],
+        )
+    with np.errstate(all="ignore"):
+        curv = (out[1, 1] - out[2, 1]) / (2.0 * _STEP)
+    return y, out[0, 1], np.where(np.isfinite(curv), curv, 0.0)
+
+
+def _corners(problem: Problem, z: np.ndarray, params: Params) -> list:
+    """(position, width) of each corner of phi: the largest peak of |phi''|
+    (where the packed plateau meets the falling part, width |phi'| / |phi''|,
+    about 4 / S) and the further sharp ones (:data:`_SHARE`)."""
+    y, slope, curv = _curvature(problem, z, params)
+    g = np.abs(curv)
+    top = float(np.max(g))
+    if not top > _MIN_CURVATURE:
+        return []
+    inner = (g[1:-1] >= g[:-2]) & (g[1:-1] > g[2:])
+    peaks = np.flatnonzero(inner) + 1
+    peaks = peaks[g[peaks] >= max(_SHARE * top, _MIN_CURVATURE)]
+    out = []
+    for j in peaks[np.argsort(-g[peaks])]:
+        # the vertex of the parabola through the three samples
+        den = g[j - 1] - 2.0 * g[j] + g[j + 1]
+        q = 0.5 * (g[j - 1] - g[j + 1]) / den if den < 0 else 0.0
+        yc = y[j] + q * (y[j + 1] - y[j] if q > 0 else y[j] - y[j - 1])
+        width = min(max(abs(slope[j]) / g[j], 0.25 / params.S), 0.25)
+        if out and width > _SHARP:
+            continue
+        if any(abs(yc - a) < 2.0 * max(width, b) for a, b in out):
+            continue
+        if -1.0 < yc < 1.0:
+            out.append((float(yc), float(width)))
+    return sorted(out)
+
+
+def _wall_poles(problem: Problem, z: np.ndarray, params: Params) -> list:
+    """(wall, width) where the pole of h(phi) nearest a wall lies just
+    beyond it: phi at the wall a few 1 / S below (or above) phi_c and rising
+    (falling) towards it. Fig. 5 (2 M1 + M2 = 100, alpha = 80): phi = 0.618
+    at the top, phi' = 0.81, the pole (where S (phi - phi_c) = i pi / 2) at
+    1.05 + 0.021i; the top element, 0.21 long, converged as 3.1^-p. Its
+    first-order position y* = wall + (phi_c + i pi / (2 S) - phi) / phi'
+    (at the wall) is within 0.03 of it on the cold mesh; the elements are
+    graded from the wall with the first as long as |y* - wall|."""
+    out = []
+    _, slope = problem.slopes(z, params)
+    phi = problem.split(z)[2]
+    target = params.phi_c + 1j * math.pi / (2.0 * params.S)
+    for j, wall, side in ((0, -1.0, -1.0), (-1, 1.0, 1.0)):
+        if slope[j] == 0.0 or not math.isfinite(slope[j]):
+            continue
+        step = (target - phi[j]) / slope[j]
+        if side * step.real > 0.0 and abs(step) < 0.25:
+            out.append((wall, max(abs(step), 0.25 / params.S)))
+    return out
 
 
 def _features(
@@ -49,27 +147,17 @@ def _features(
 ) -> list[tuple[float, float]]:
     """(position, width) of the places an element edge should go.
 
-    The corner of phi (where its curvature peaks: the packed plateau meets the
-    falling part, width about 4 / S) and, with shear thinning, the peak of U
+    The corners of phi (:func:`_corners`), the poles of h(phi) just beyond a
+    wall (:func:`_wall_poles`) and, last, with shear thinning, the peak of U
     where U' = 0 and Pi(|U'|) is not smooth (width 1 / (k |U''|)).
     """
     mesh = problem.mesh
     p = mesh.degree
     x, _, bw = reference_element(p)
-    d2U, dphi = problem.slopes(z, params)
-    # phi'' at the nodes: spectral derivative of phi' element by element
-    Dref = _differentiation(p)
-    h = np.diff(mesh.edges)
-    curv = (2.0 / h)[:, None] * (problem._element_values(dphi) @ Dref.T)
-    slope = problem._element_values(dphi)
-    out = []
-    e, j = np.unravel_index(int(np.argmax(np.abs(curv))), curv.shape)
-    yc, cc, sc = _peak(mesh, curv, slope, e * p + j)
-    if abs(cc) > 1.0 and -1.0 < yc < 1.0:
-        width = min(max(abs(sc) / abs(cc), 0.25 / params.S), 0.25)
-        out.append((yc, width))
+    out = _corners(problem, z, params) + _wall_poles(problem, z, params)
     w = problem.split(z)[1]
     if params.k > 0 and params.B32 > 0 and params.g_x > 0:
+        d2U, _ = problem.slopes(z, params)
         s = np.flatnonzero(np.sign(w[1:]) != np.sign(w[:-1]))
         if s.size:
             j = int(s[0])
@@ -80,75 +168,6 @@ def _features(
             width = min(0.25, 1.0 / (params.k * max(curvU, 1e-300)))
             out.append((float(m), max(width, 1e-6)))
     return out
-
-
-#: points per node interval at which :func:`_peak` samples the curvature
-_PEAK_SAMPLES = 16
-
-
-def _peak(
-    mesh: Mesh, curv: np.ndarray, slope: np.ndarray, g: int
-) -> tuple[float, float, float]:
-    """(position, curvature, slope) of the largest |curvature| between the
-    neighbours of global node g, from the elements' polynomials of curv and
-    slope (both (elements, p + 1)).
-
-    On the coarse mesh of a cold start the largest nodal value is up to half
-    a node spacing from the true peak, often more than half the feature's
-    width: the mesh fitted to it would be re-fitted once more.
-    """
-    x, _, bw = reference_element(mesh.degree)
-    out = np.empty(3)
-    _peak_kernel(
-        mesh.edges,
-        mesh.nodes,
-        mesh.degree,
-        x,
-        bw,
-        np.ascontiguousarray(curv),
-        np.ascontiguousarray(slope),
-        g,
-        _PEAK_SAMPLES,
-        out,
-    )
-    return float(out[0]), float(out[1]), float(out[2])
-
-
-@numba.njit(cache=True)
-def _peak_kernel(edges, nodes, p, x, bw, curv, slope, g, samples, out):
-    """The search of :func:`_peak`: ``samples`` points per node interval on
-    each element between nodes g - 1 and g + 1; out = (y, curv, slope)."""
-    # min and max written out as numba's (min(a, b) = b if b < a else a):
-    # the builtins' overloads are compiled per signature (issue 25)
-    M = nodes.size
-    e0, j0 = divmod(g if g < M - 2 else M - 2, p)
-    if g == M - 1:
-        e0, j0 = edges.size - 2, p
-    out[0], out[1], out[2] = nodes[g], curv[e0, j0], slope[e0, j0]
-    a, b = nodes[g - 1 if g - 1 > 0 else 0], nodes[g + 1 if g + 1 < M - 1 else M - 1]
-    for e in range(edges.size - 1):
-        if not (edges[e] < b and edges[e + 1] > a):
-            continue
-        lo = edges[e] if edges[e] > a else a
-        hi = edges[e + 1] if edges[e + 1] < b else b
-        for q in range(samples + 1):
-            t = lo + (hi - lo) * q / samples
-            s = (2.0 * t - edges[e] - edges[e + 1]) / (edges[e + 1] - edges[e])
-            cv, sl, den, hit = 0.0, 0.0, 0.0, -1
-            for i in range(p + 1):
-                if s == x[i]:
-                    hit = i
-                    break
-                c = bw[i] / (s - x[i])
-                den += c
-                cv += c * curv[e, i]
-                sl += c * slope[e, i]
-            if hit >= 0:
-                cv, sl = curv[e, hit], slope[e, hit]
-            else:
-                cv, sl = cv / den, sl / den
-            if abs(cv) > abs(out[1]):
-                out[0], out[1], out[2] = t, cv, sl
 
 
 def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:

@@ -88,7 +88,7 @@ def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats
         stats["levels"] = stats.get("levels", 0) + 1
         moved = _features(problem, z, params)
         same = len(moved) == len(feats) and all(
-            abs(a[0] - b[0]) < 0.5 * b[1] and 1 / 3 < a[1] / b[1] < 3.0
+            abs(a[0] - b[0]) < b[1] and 1 / 3 < a[1] / b[1] < 3.0
             for a, b in zip(moved, feats, strict=True)
         )
         feats = moved
