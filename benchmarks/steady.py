@@ -9,6 +9,7 @@ Run on purpose (it is not a test)::
     python benchmarks/steady.py --repeats 9
     python benchmarks/steady.py --stress     # granpde stress, steady solver only
     python benchmarks/steady.py --stress --quick   # its 60-case sample
+    python benchmarks/steady.py --levels     # issue 28: levels and ratios to ptc
 
 **Target table** (default). For the figure cases (base, Fig. 5, Fig. 6,
 alpha = 0 and 90, phi_c = 0.6, k = 0) and the hard corners (G = 10, S = 3000,
@@ -23,6 +24,16 @@ alternated (targets: error <=
 1e-9; ratio <= 1.0 on the figure cases, <= 3.0 at the hard corners). Then
 tol = 1e-12 on the figure cases, checked by self-convergence against that
 finer solve.
+
+**--levels** (issue 28). Strong normal stresses at a steep angle, 2 M1 + M2
+in (10, 50, 100, 200, 500, 1000) at alpha = 80 (M1 = 2 M1 + M2, M2 = -M1, the
+defaults' split; the rest the base case), and the figure cases
+(:data:`granpde.studies.cases.FIGURE_CASES`): levels, nodes, Newton
+iterations, the error estimate and the same-run ratio of the default
+``solve_steady`` to ``relax(method="ptc", n=256)`` (CPU times of this
+thread, the two calls alternated, medians). Targets: at most 1.5x on the
+2 M1 + M2 grid, at most 1x on the figure cases, Fig. 5 at most 0.8x. The
+exit status is 1 when one is missed (as for the target table).
 
 **--plain**. For each case and each tolerance (1e-5 and the default 1e-7)
 of ``method="bvp"`` it reports the
@@ -57,6 +68,7 @@ from _common import environment, median_time, profile_error, verdict
 # isort: split
 import argparse
 import math
+import os
 import statistics
 import sys
 import time
@@ -66,7 +78,8 @@ import xarray as xr
 from scipy.integrate import solve_bvp
 
 from granpde import Params, SteadyStateError, relax, solve_steady
-from granpde.studies.cases import STEADY_FIGURES, STEADY_HARD
+from granpde.steady.collocation import solve_z
+from granpde.studies.cases import FIGURE_CASES, STEADY_FIGURES, STEADY_HARD
 
 Y = np.linspace(-1.0, 1.0, 2001)
 TOLS = (1e-5, 1e-7)
@@ -246,19 +259,20 @@ def _finer(p: Params):
 
 
 def _paired_times(p: Params, repeats: int) -> tuple[float, float, int]:
-    """(median ptc seconds, median collocation seconds, nodes), the two
-    calls alternated so that both medians see the same load of a shared
-    machine (timing them one series after the other made the ratio swing by
-    2x between runs)."""
+    """(median ptc seconds, median collocation seconds, nodes), CPU time of
+    this thread, the two calls alternated so that both medians see the same
+    load of a shared machine (timing them one series after the other made
+    the ratio swing by 2x between runs; wall times there include the
+    slices other processes held the core, about 4 ms at random)."""
     _ptc(p)  # compile and warm
     nodes = solve_steady(p).attrs["nodes"]
     t_ptc, t_col = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         _ptc(p)
-        t1 = time.perf_counter()
+        t1 = time.thread_time()
         solve_steady(p)
-        t2 = time.perf_counter()
+        t2 = time.thread_time()
         t_ptc.append(t1 - t0)
         t_col.append(t2 - t1)
     return statistics.median(t_ptc), statistics.median(t_col), nodes
@@ -350,7 +364,45 @@ def targets(repeats: int, quick: bool) -> int:
         f"\n{passed} of {len(rows)} cases meet their targets; tol 1e-12 worst "
         f"self-convergence error {worst:.1e}\n{header}"
     )
-    return 0
+    return 0 if passed == len(rows) else 1
+
+
+#: issue 28's cases and targets: (name, params, the largest ratio to ptc)
+STRONG = tuple(
+    (f"2M1+M2={c:g} alpha 80", Params(M1=float(c), M2=-float(c), alpha_deg=80.0), 1.5)
+    for c in (10, 50, 100, 200, 500, 1000)
+)
+FIGURES = tuple(
+    (name, p, 0.8 if name == "fig5" else 1.0) for name, p in FIGURE_CASES.items()
+)
+
+
+def levels(repeats: int, quick: bool) -> int:
+    """The issue-28 table; exit status 1 when a target is missed."""
+    header = environment(repeats)
+    print(header)
+    print(f"load average {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
+    cases = STRONG + FIGURES
+    if quick:
+        cases = (STRONG[2], FIGURES[4])
+    cols = ("case", "levels", "nodes", "Newton", "estimate", "ms", "ptc ms")
+    cols += ("ratio", "target", "")
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "|".join("---" for _ in cols) + "|")
+    missed = 0
+    for name, p, limit in cases:
+        sol = solve_z(p)
+        t_ptc, t_col, nodes = _paired_times(p, repeats)
+        ratio = t_col / t_ptc
+        ok = ratio <= limit and sol.error_estimate <= 1e-10
+        missed += not ok
+        cells = (name, sol.levels, nodes, sol.newton_iterations)
+        cells += (f"{sol.error_estimate:.1e}", f"{1e3 * t_col:.2f}")
+        cells += (f"{1e3 * t_ptc:.2f}", f"{ratio:.2f}", f"<= {limit:g}")
+        print("| " + " | ".join(map(str, (*cells, verdict(ok)))) + " |", flush=True)
+    print(f"\n{len(cases) - missed} of {len(cases)} cases meet their targets")
+    print(f"load average {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
+    return 0 if missed == 0 else 1
 
 
 def stress(quick: bool) -> int:
@@ -409,7 +461,14 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--stress", action="store_true", help="the stress cases, steady solver only"
     )
+    ap.add_argument(
+        "--levels",
+        action="store_true",
+        help="issue 28: strong normal stresses at alpha 80 and the figure cases",
+    )
     args = ap.parse_args(argv)
+    if args.levels:
+        return levels(args.repeats, args.quick)
     if args.stress:
         return stress(args.quick)
     if not args.plain:

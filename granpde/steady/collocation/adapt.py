@@ -177,7 +177,13 @@ def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
         edges.add(yc)
         d = width
         while d < 2.0:
-            edges.update((max(-1.0, yc - d), min(1.0, yc + d)))
+            # a graded edge nearer a wall than a third of its distance to
+            # the feature would leave a sliver beside an element up to
+            # _GRADING times longer (the base case: 0.014 at the top beside
+            # 0.40, whose round-off plateau at tol = 1e-16 was 1.1e-13)
+            for e in (yc - d, yc + d):
+                if 1.0 - abs(e) >= d / _GRADING:
+                    edges.add(e)
             d *= _GRADING
     e = sorted(edges)
     # drop edges closer than a quarter width to a wall (a sliver element)

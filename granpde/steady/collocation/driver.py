@@ -420,16 +420,17 @@ def _next_mesh(params, s: SteadySettings, stats, problem, z, fine, zf):
     slow = np.flatnonzero(_needed_degree(fine, zf, tol) > _MAX_DEGREE)
     if mesh.degree + _DEGREE_STEP <= _MAX_DEGREE and slow.size == 0:
         return fine, zf
-    if slow.size:
-        bad = slow
-    else:
-        # split the elements that do not resolve their own part: the
-        # errors of U and R (so phi) are cumulative, integrals of local
-        # errors, and would mark every element downstream of a bad one;
-        # the Chebyshev tail of each element's phi and w is local
-        local = _tails(problem, z)
-        # the elements above tol / 10 and, in any case, the worst ones
-        bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
+    # split the elements that do not resolve their own part: the errors of
+    # U and R (so phi) are cumulative, integrals of local errors, and would
+    # mark every element downstream of a bad one; the Chebyshev tail of each
+    # element's phi and w is local
+    local = _tails(problem, z)
+    # the elements above tol / 10 and, in any case, the worst ones, with the
+    # slow ones (alone, a tail of 1.4e-12 beside the base case's corner was
+    # never split at tol = 1e-16 and its difference, 1.1e-13, taken for the
+    # round-off plateau)
+    bad = np.flatnonzero(local > min(0.1 * tol, 0.3 * float(np.max(local))))
+    bad = np.union1d(bad, slow)
     mids = 0.5 * (mesh.edges[bad] + mesh.edges[bad + 1])
     edges = _at_peak(problem, z, params, np.sort(np.concatenate([mesh.edges, mids])))
     if (edges.size - 1) * mesh.degree + 1 > s.max_nodes:
