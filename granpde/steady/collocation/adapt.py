@@ -42,7 +42,7 @@ __all__ = [
 _H_MAX = 0.5
 _GRADING = 3.0
 #: samples per node interval at which :func:`_curvature` evaluates phi''
-_SAMPLES = 8
+_SAMPLES = 4
 #: a further corner of phi counts where its |phi''| is at least this share of
 #: the largest (and above :data:`_MIN_CURVATURE`) and it is narrower than
 #: :data:`_SHARP`: with 2 M1 + M2 = 200 at alpha = 80 phi has two corners
