@@ -43,7 +43,7 @@ COMPILE_SECONDS = {"steady": 7, "relax": 7}
 _SENTINELS = {
     "steady": (
         ("granpde.steady.collocation.march", "_newton_kernel"),
-        ("granpde.steady.collocation.kernels", "_slopes"),
+        ("granpde.steady.collocation.adapt", "_peak_kernel"),
         ("granpde.steady.collocation.element", "_evaluate"),
     ),
     "relax": (("granpde.relaxation.integrators", "ros2_advance"),),

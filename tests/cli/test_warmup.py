@@ -38,7 +38,7 @@ def test_index_files_newer_than_the_source_count_as_cached(tmp_path, monkeypatch
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     sub = tmp_path / "granpde_0123abcd"  # numba's folder per source folder
     sub.mkdir()
-    stems = {"march": "_newton_kernel", "kernels": "_slopes"}
+    stems = {"march": "_newton_kernel", "adapt": "_peak_kernel"}
     stems["element"] = "_evaluate"
     for stem, name in stems.items():
         (sub / f"{stem}.{name}-594.py311.nbi").write_bytes(b"")

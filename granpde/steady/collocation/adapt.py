@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from ...core import model
@@ -22,12 +23,13 @@ from ...core.norms import combined_error, profile_error
 from ...core.params import Params
 from .element import (
     Mesh,
+    _evaluate,
     _on_elements,
     _resampling,
     _to_chebyshev,
     reference_element,
 )
-from .kernels import _root, _slopes
+from .kernels import _curvature_kernel, _root
 from .problem import Problem, first_guess
 
 __all__ = [
@@ -41,8 +43,11 @@ __all__ = [
 #: element sizes: at most this anywhere, graded by this ratio away from a feature
 _H_MAX = 0.5
 _GRADING = 3.0
-#: samples per node interval at which :func:`_curvature` evaluates phi''
-_SAMPLES = 4
+#: samples per node interval at which :func:`_corners` searches a peak of
+#: |phi''| between the neighbours of a node where it is locally largest, and
+#: at most this many such nodes (the largest)
+_SAMPLES = 8
+_CANDIDATES = 8
 #: a further corner of phi counts where its |phi''| is at least this share of
 #: the largest (and above :data:`_MIN_CURVATURE`) and it is narrower than
 #: :data:`_SHARP`: with 2 M1 + M2 = 200 at alpha = 80 phi has two corners
@@ -56,71 +61,115 @@ _STEP = 1e-6
 
 
 def _curvature(
-    problem: Problem, z: np.ndarray, params: Params
+    w: np.ndarray, phi: np.ndarray, coef: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(y, phi', phi'') at _SAMPLES points per node interval, from the model.
+    """(U'', phi', phi'') of the model at the states (w, phi)
+    (:func:`~granpde.steady.collocation.kernels._curvature_kernel`).
 
-    phi' and U'' are the slopes of the balances (``Problem.slopes``'s
-    kernel) at the interpolated state (w, phi); phi'' is their directional
-    difference along (U'', phi'), the derivative of phi' along the solution.
-    A function of the local state, it is not the spectral derivative of an
-    unresolved element: on the cold mesh (8 elements of degree 12) it finds
-    the corners' curvature within 12 % of the converged one (G = 5: -237
-    against -269, where the spectral derivative said -110) and none of the
-    spurious peaks the derivative's jumps put at element edges.
+    U'' and phi' are the slopes of the balances (``Problem.slopes``'s
+    formula); phi'' is their directional difference along (U'', phi'), the
+    derivative of phi' along the solution. A function of the local state, it
+    is not the spectral derivative of an unresolved element: on the cold
+    mesh (8 elements of degree 12) it finds the corners' curvature within
+    12 % of the converged one (G = 5: -237 against -269, where the spectral
+    derivative said -110) and none of the spurious peaks the derivative's
+    jumps put at element edges.
     """
-    mesh = problem.mesh
-    nodes = mesh.nodes
-    t = np.arange(_SAMPLES) / _SAMPLES
-    y = np.concatenate(
-        [(nodes[:-1, None] + np.diff(nodes)[:, None] * t[None, :]).ravel(), [1.0]]
+    out = np.empty((3, w.size))
+    _curvature_kernel(
+        np.ascontiguousarray(w), np.ascontiguousarray(phi), coef, _STEP, out
     )
-    R, w, phi, c1, c2 = problem.split(z)
-    v = mesh.evaluate(np.vstack([w, phi]), y)
-    coef = model.coefficients(params)
-    out = np.empty((3, 2, y.size))
-    _slopes(v[0], v[1], coef, out[0])
-    for i, sign in ((1, 1.0), (2, -1.0)):
-        _slopes(
-            v[0] + sign * _STEP * out[0, 0],
-            v[1] + sign * _STEP * out[0, 1],
-            coef,
-            out[i],
-        )
-    with np.errstate(all="ignore"):
-        curv = (out[1, 1] - out[2, 1]) / (2.0 * _STEP)
-    return y, out[0, 1], np.where(np.isfinite(curv), curv, 0.0)
+    return out[0], out[1], out[2]
 
 
-def _corners(problem: Problem, z: np.ndarray, params: Params) -> list:
+def _corners(
+    problem: Problem, z: np.ndarray, params: Params, coef, node_curv: np.ndarray
+) -> list:
     """(position, width) of each corner of phi: the largest peak of |phi''|
     (where the packed plateau meets the falling part, width |phi'| / |phi''|,
-    about 4 / S) and the further sharp ones (:data:`_SHARE`)."""
-    y, slope, curv = _curvature(problem, z, params)
-    g = np.abs(curv)
+    about 4 / S) and the further sharp ones (:data:`_SHARE`).
+
+    Each is searched between the neighbours of a node where |phi''|
+    (``node_curv``, at the nodes) is locally largest, at _SAMPLES points per
+    node interval of the interpolated state, the position the vertex of the
+    parabola through the largest sample and its neighbours
+    (:func:`_peak_kernel`).
+    """
+    g = np.abs(node_curv)
     top = float(np.max(g))
     if not top > _MIN_CURVATURE:
         return []
-    inner = (g[1:-1] >= g[:-2]) & (g[1:-1] > g[2:])
-    peaks = np.flatnonzero(inner) + 1
-    peaks = peaks[g[peaks] >= max(_SHARE * top, _MIN_CURVATURE)]
+    inner = np.flatnonzero((g[1:-1] >= g[:-2]) & (g[1:-1] > g[2:])) + 1
+    # below the share at the nodes too: a node may miss a narrow peak's top
+    inner = inner[g[inner] >= 0.5 * max(_SHARE * top, _MIN_CURVATURE)]
+    inner = inner[np.argsort(-g[inner])][:_CANDIDATES]
+    if inner.size == 0:
+        return []
+    mesh = problem.mesh
+    x, _, bw = reference_element(mesh.degree)
+    R, w, phi, c1, c2 = problem.split(z)
+    peaks = np.empty((inner.size, 3))
+    _peak_kernel(
+        mesh.edges,
+        mesh.nodes,
+        mesh.degree,
+        x,
+        bw,
+        np.vstack([w, phi]),
+        inner,
+        _SAMPLES,
+        coef,
+        _STEP,
+        peaks,
+    )
+    peaks = peaks[np.argsort(-peaks[:, 0])]
+    top = peaks[0, 0]
     out = []
-    for j in peaks[np.argsort(-g[peaks])]:
-        # the vertex of the parabola through the three samples
-        den = g[j - 1] - 2.0 * g[j] + g[j + 1]
-        q = 0.5 * (g[j - 1] - g[j + 1]) / den if den < 0 else 0.0
-        yc = y[j] + q * (y[j + 1] - y[j] if q > 0 else y[j] - y[j - 1])
-        width = min(max(abs(slope[j]) / g[j], 0.25 / params.S), 0.25)
+    for gc, yc, sc in peaks.tolist():
+        if gc < max(_SHARE * top, _MIN_CURVATURE):
+            break
+        width = min(max(sc / gc, 0.25 / params.S), 0.25)
         if out and width > _SHARP:
             continue
         if any(abs(yc - a) < 2.0 * max(width, b) for a, b in out):
             continue
         if -1.0 < yc < 1.0:
-            out.append((float(yc), float(width)))
+            out.append((yc, width))
     return sorted(out)
 
 
-def _wall_poles(problem: Problem, z: np.ndarray, params: Params) -> list:
+@numba.njit(cache=True)
+def _peak_kernel(edges, nodes, p, x, bw, values, cand, samples, coef, step, out):
+    """The search of :func:`_corners`: for each candidate node cand[i],
+    2 samples + 1 points from node cand[i] - 1 to cand[i] + 1, the state
+    (w, phi) = values there interpolated, phi'' of the model
+    (:func:`~granpde.steady.collocation.kernels._curvature_kernel`); out[i]
+    = (largest |phi''|, the vertex of the parabola through it and its
+    neighbours, |phi'| there)."""
+    n = 2 * samples + 1
+    y = np.empty(cand.size * n)
+    for i in range(cand.size):
+        lo, hi = nodes[cand[i] - 1], nodes[cand[i] + 1]
+        for q in range(n):
+            y[i * n + q] = lo + (hi - lo) * q / (n - 1)
+    v = np.empty((2, y.size))
+    _evaluate(edges, p, x, bw, values, y, v)
+    c = np.empty((3, y.size))
+    _curvature_kernel(v[0], v[1], coef, step, c)
+    for i in range(cand.size):
+        j = i * n + 1
+        for q in range(i * n + 1, i * n + n - 1):
+            if abs(c[2, q]) > abs(c[2, j]):
+                j = q
+        a, b, d = abs(c[2, j - 1]), abs(c[2, j]), abs(c[2, j + 1])
+        den = a - 2.0 * b + d
+        shift = 0.5 * (a - d) / den if den < 0.0 else 0.0
+        out[i, 0] = b
+        out[i, 1] = y[j] + shift * (y[j + 1] - y[j])
+        out[i, 2] = abs(c[1, j])
+
+
+def _wall_poles(problem: Problem, z: np.ndarray, params: Params, slope) -> list:
     """(wall, width) where the pole of h(phi) nearest a wall lies just
     beyond it: phi at the wall a few 1 / S below (or above) phi_c and rising
     (falling) towards it. Fig. 5 (2 M1 + M2 = 100, alpha = 80): phi = 0.618
@@ -130,7 +179,6 @@ def _wall_poles(problem: Problem, z: np.ndarray, params: Params) -> list:
     (at the wall) is within 0.03 of it on the cold mesh; the elements are
     graded from the wall with the first as long as |y* - wall|."""
     out = []
-    _, slope = problem.slopes(z, params)
     phi = problem.split(z)[2]
     target = params.phi_c + 1j * math.pi / (2.0 * params.S)
     for j, wall, side in ((0, -1.0, -1.0), (-1, 1.0, 1.0)):
@@ -154,10 +202,12 @@ def _features(
     mesh = problem.mesh
     p = mesh.degree
     x, _, bw = reference_element(p)
-    out = _corners(problem, z, params) + _wall_poles(problem, z, params)
-    w = problem.split(z)[1]
+    R, w, phi, c1, c2 = problem.split(z)
+    coef = model.coefficients(params)
+    d2U, slope, curv = _curvature(w, phi, coef)
+    out = _corners(problem, z, params, coef, curv)
+    out += _wall_poles(problem, z, params, slope)
     if params.k > 0 and params.B32 > 0 and params.g_x > 0:
-        d2U, _ = problem.slopes(z, params)
         s = np.flatnonzero(np.sign(w[1:]) != np.sign(w[:-1]))
         if s.size:
             j = int(s[0])
@@ -372,5 +422,21 @@ def compile_outside_march(params: Params) -> None:
     z[M : 2 * M] = -problem.mesh.nodes
     with np.errstate(all="ignore"):
         _features(problem, z, params)
+        # the corner search, whatever the first guess's curvature
+        x, _, bw = reference_element(problem.mesh.degree)
+        R, w, phi, c1, c2 = problem.split(z)
+        _peak_kernel(
+            problem.mesh.edges,
+            problem.mesh.nodes,
+            problem.mesh.degree,
+            x,
+            bw,
+            np.vstack([w, phi]),
+            np.array([1]),
+            _SAMPLES,
+            model.coefficients(params),
+            _STEP,
+            np.empty((1, 3)),
+        )
         problem.residual(z)
         problem.velocity(z)

@@ -15,6 +15,7 @@ import math
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from ...core import model
 from ...core.errors import CollocationError
@@ -367,19 +368,48 @@ def _velocity_kernel(w, H, out):
             out[s + a + 1] = out[s] + v
 
 
-@numba.njit(cache=True)
-def _slopes(w, phi, coef, out):
-    """(U'', phi') from A [U'', phi'] = [-phi gx, phi gy] at each node."""
+@register_jitable
+def _slope_at(w, phi, coef):
+    """The numerators of (U'', phi') and their denominator det A at one state,
+    from A [U'', phi'] = [-phi gx, phi gy]."""
     B31, B32, k = coef[I_B31], coef[I_B32], coef[I_K]
     Bp, Br, c, S, phi_c = coef[I_BP], coef[I_BR], coef[I_C], coef[I_S], coef[I_PHI_C]
     gx, gy = coef[I_GX], coef[I_GY]
+    t = model.tau_derivs(w, phi, B31, B32, k)
+    T = model.Tyy_derivs(w, phi, Bp, Br, c, S, phi_c)
+    det = t[1] * T[2] - t[2] * T[1]
+    rx, ry = -phi * gx, phi * gy
+    return T[2] * rx - t[2] * ry, t[1] * ry - T[1] * rx, det
+
+
+@numba.njit(cache=True)
+def _slopes(w, phi, coef, out):
+    """(U'', phi') from A [U'', phi'] = [-phi gx, phi gy] at each node."""
     for i in range(w.size):
-        t = model.tau_derivs(w[i], phi[i], B31, B32, k)
-        T = model.Tyy_derivs(w[i], phi[i], Bp, Br, c, S, phi_c)
-        det = t[1] * T[2] - t[2] * T[1]
-        rx, ry = -phi[i] * gx, phi[i] * gy
-        out[0, i] = (T[2] * rx - t[2] * ry) / det
-        out[1, i] = (t[1] * ry - T[1] * rx) / det
+        a, b, det = _slope_at(w[i], phi[i], coef)
+        out[0, i] = a / det
+        out[1, i] = b / det
+
+
+@numba.njit(cache=True)
+def _curvature_kernel(w, phi, coef, step, out):
+    """out = (U'', phi', phi'') at each state (w, phi): the slopes, and phi''
+    as their directional difference along (U'', phi') with the relative step
+    ``step`` (the derivative of phi' along the solution); all three 0 where
+    a local system is singular, phi'' 0 where it is not finite."""
+    for i in range(w.size):
+        a, b, det = _slope_at(w[i], phi[i], coef)
+        out[0, i], out[1, i], out[2, i] = 0.0, 0.0, 0.0
+        if det == 0.0:
+            continue
+        u2, p1 = a / det, b / det
+        out[0, i], out[1, i] = u2, p1
+        a1, b1, d1 = _slope_at(w[i] + step * u2, phi[i] + step * p1, coef)
+        a2, b2, d2 = _slope_at(w[i] - step * u2, phi[i] - step * p1, coef)
+        if d1 != 0.0 and d2 != 0.0:
+            cv = (b1 / d1 - b2 / d2) / (2.0 * step)
+            if math.isfinite(cv):
+                out[2, i] = cv
 
 
 @numba.njit(cache=True)
