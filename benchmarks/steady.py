@@ -30,10 +30,12 @@ in (10, 50, 100, 200, 500, 1000) at alpha = 80 (M1 = 2 M1 + M2, M2 = -M1, the
 defaults' split; the rest the base case), and the figure cases
 (:data:`granpde.studies.cases.FIGURE_CASES`): levels, nodes, Newton
 iterations, the error estimate and the same-run ratio of the default
-``solve_steady`` to ``relax(method="ptc", n=256)`` (CPU times of this
-thread, the two calls alternated, medians). Targets: at most 1.5x on the
-2 M1 + M2 grid, at most 1x on the figure cases, Fig. 5 at most 0.8x. The
-exit status is 1 when one is missed (as for the target table).
+``solve_steady`` to the issue's ``relax(p, method="ptc", n=256,
+progress=False)`` (CPU times of this thread, the calls alternated, medians;
+the ratio to the same relaxation with ``keep_trajectory=False``, as in the
+target table, beside it). Targets: at most 1.5x on the 2 M1 + M2 grid, at
+most 1x on the figure cases, Fig. 5 at most 0.8x. The exit status is 1 when
+one is missed (as for the target table).
 
 **--plain**. For each case and each tolerance (1e-5 and the default 1e-7)
 of ``method="bvp"`` it reports the
@@ -377,8 +379,35 @@ FIGURES = tuple(
 )
 
 
+def _issue_times(p: Params, repeats: int) -> tuple[float, float, float]:
+    """Median CPU seconds of this thread of (the issue's ptc call
+    ``relax(p, method="ptc", n=256, progress=False)``, the same with
+    ``keep_trajectory=False``, the default ``solve_steady(p)``), the three
+    calls alternated."""
+    calls = (
+        lambda: relax(p, method="ptc", n=256, progress=False),
+        lambda: _ptc(p),
+        lambda: solve_steady(p),
+    )
+    for call in calls:
+        call()  # compile and warm
+    times: tuple[list, ...] = ([], [], [])
+    for _ in range(repeats):
+        for call, out in zip(calls, times, strict=True):
+            t0 = time.thread_time()
+            call()
+            out.append(time.thread_time() - t0)
+    return tuple(statistics.median(t) for t in times)
+
+
 def levels(repeats: int, quick: bool) -> int:
-    """The issue-28 table; exit status 1 when a target is missed."""
+    """The issue-28 table; exit status 1 when a target is missed.
+
+    The ratio of the target is the issue's: the default ``solve_steady``
+    over ``relax(p, method="ptc", n=256, progress=False)`` (which keeps its
+    trajectory, 11 states); the ratio to the same relaxation with
+    ``keep_trajectory=False`` (as in the target table) is printed beside it.
+    """
     header = environment(repeats)
     print(header)
     print(f"load average {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
@@ -386,20 +415,21 @@ def levels(repeats: int, quick: bool) -> int:
     if quick:
         cases = (STRONG[2], FIGURES[4])
     cols = ("case", "levels", "nodes", "Newton", "estimate", "ms", "ptc ms")
-    cols += ("ratio", "target", "")
+    cols += ("ratio", "target", "", "ptc ms (no trajectory)", "ratio to it")
     print("| " + " | ".join(cols) + " |")
     print("|" + "|".join("---" for _ in cols) + "|")
     missed = 0
     for name, p, limit in cases:
         sol = solve_z(p)
-        t_ptc, t_col, nodes = _paired_times(p, repeats)
+        t_ptc, t_bare, t_col = _issue_times(p, repeats)
         ratio = t_col / t_ptc
         ok = ratio <= limit and sol.error_estimate <= 1e-10
         missed += not ok
-        cells = (name, sol.levels, nodes, sol.newton_iterations)
+        cells = (name, sol.levels, sol.problem.M, sol.newton_iterations)
         cells += (f"{sol.error_estimate:.1e}", f"{1e3 * t_col:.2f}")
-        cells += (f"{1e3 * t_ptc:.2f}", f"{ratio:.2f}", f"<= {limit:g}")
-        print("| " + " | ".join(map(str, (*cells, verdict(ok)))) + " |", flush=True)
+        cells += (f"{1e3 * t_ptc:.2f}", f"{ratio:.2f}", f"<= {limit:g}", verdict(ok))
+        cells += (f"{1e3 * t_bare:.2f}", f"{t_col / t_bare:.2f}")
+        print("| " + " | ".join(map(str, cells)) + " |", flush=True)
     print(f"\n{len(cases) - missed} of {len(cases)} cases meet their targets")
     print(f"load average {', '.join(f'{v:.1f}' for v in os.getloadavg())}")
     return 0 if missed == 0 else 1
