@@ -233,15 +233,19 @@ def test_node_limit_is_never_exceeded():
 @functools.cache
 def _round_off_corner_reference() -> xr.Dataset:
     """method="bvp" at tol 1e-8 started from the tol 1e-11 collocation solve
-    (22481 nodes). Started from the tol 1e-9 or 1e-10 solves (1057, 2161
-    nodes) bvp stops at 5747/6136 nodes on a profile 8.8e-8 away from this one
-    and from all three collocation solves (which agree with each other to
-    4.7e-9 and with this reference to 2.2e-9 to 4.5e-9): bvp's tol bounds its
+    on 5001 equally spaced points. Started from a collocation solve on its
+    own nodes bvp's answer depends on that mesh: from the tol 1e-11 solve on
+    22481 nodes (before issue 28's meshes) it was this reference (6.0e-11
+    from the one from 5001 points), from the tol 1e-9 or 1e-10 solves (1057,
+    2161 nodes) and from issue 28's tol 1e-11 solve (1937 nodes) it stops
+    at 5747-6136 nodes on a profile 8.8e-8 away from this one and from all
+    the collocation solves (which agree with each other to 2.3e-9 to 8.6e-9
+    and with this reference to 1.5e-9 to 5.6e-9): bvp's tol bounds its
     residual, not its error (measured 2026-12-22; bvp at tol 1e-9 exceeds its
     node limit here, from scratch and from these starts)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ToleranceWarning)
-        start = solve_steady(ROUND_OFF_CORNER, tol=1e-11)
+        start = solve_steady(ROUND_OFF_CORNER, tol=1e-11, y=np.linspace(-1, 1, 5001))
     return solve_steady(ROUND_OFF_CORNER, method="bvp", tol=1e-8, initial=start)
 
 
@@ -255,7 +259,8 @@ def test_estimate_bounds_the_error_at_the_round_off_corner(tol):
     and phi ~ 2e-10 there), and within 100x of it. Measured: estimates
     6.0e-9, 4.6e-9, 3.1e-9 against errors 2.9e-9, 4.5e-9, 2.2e-9; before the
     round-off part, 1.2e-9, 5.6e-10, 6.3e-10 against the issue's 3.0e-9,
-    4.3e-9, 2.2e-9 (7.7x below)."""
+    4.3e-9, 2.2e-9 (7.7x below); on issue 28's meshes (1649-4017 nodes),
+    7.4e-9, 6.6e-9, 1.3e-8 against 5.6e-9, 1.5e-9, 4.5e-9."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ToleranceWarning)
         ds = solve_steady(ROUND_OFF_CORNER, tol=tol)
