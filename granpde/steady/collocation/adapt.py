@@ -17,18 +17,19 @@ import math
 import numba
 import numpy as np
 
+from ...core import model
 from ...core.errors import CollocationError
 from ...core.norms import combined_error, profile_error
 from ...core.params import Params
 from .element import (
     Mesh,
-    _differentiation,
+    _evaluate,
     _on_elements,
     _resampling,
     _to_chebyshev,
     reference_element,
 )
-from .kernels import _root
+from .kernels import _curvature_kernel, _root
 from .problem import Problem, first_guess
 
 __all__ = [
@@ -42,6 +43,151 @@ __all__ = [
 #: element sizes: at most this anywhere, graded by this ratio away from a feature
 _H_MAX = 0.5
 _GRADING = 3.0
+#: samples per node interval at which :func:`_corners` searches a peak of
+#: |phi''| between the neighbours of a node where it is locally largest, and
+#: at most this many such nodes (the largest)
+_SAMPLES = 8
+_CANDIDATES = 8
+#: a further corner of phi counts where its |phi''| is at least this share of
+#: the largest (and above :data:`_MIN_CURVATURE`) and it is narrower than
+#: :data:`_SHARP`: with 2 M1 + M2 = 200 at alpha = 80 phi has two corners
+#: (|phi''| 59 and 41), at 1000 four (245, 184 and two near-wall ones, 20)
+_SHARE = 0.05
+_MIN_CURVATURE = 1.0
+_SHARP = 0.1
+#: the relative step of the directional difference of the slopes in
+#: :func:`_curvature`
+_STEP = 1e-6
+
+
+def _curvature(
+    w: np.ndarray, phi: np.ndarray, coef: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(U'', phi', phi'') of the model at the states (w, phi)
+    (:func:`~granpde.steady.collocation.kernels._curvature_kernel`).
+
+    U'' and phi' are the slopes of the balances (``Problem.slopes``'s
+    formula); phi'' is their directional difference along (U'', phi'), the
+    derivative of phi' along the solution. A function of the local state, it
+    is not the spectral derivative of an unresolved element: on the cold
+    mesh (8 elements of degree 12) it finds the corners' curvature within
+    12 % of the converged one (G = 5: -237 against -269, where the spectral
+    derivative said -110) and none of the spurious peaks the derivative's
+    jumps put at element edges.
+    """
+    out = np.empty((3, w.size))
+    _curvature_kernel(
+        np.ascontiguousarray(w), np.ascontiguousarray(phi), coef, _STEP, out
+    )
+    return out[0], out[1], out[2]
+
+
+def _corners(
+    problem: Problem, z: np.ndarray, params: Params, coef, node_curv: np.ndarray
+) -> list:
+    """(position, width) of each corner of phi: the largest peak of |phi''|
+    (where the packed plateau meets the falling part, width |phi'| / |phi''|,
+    about 4 / S) and the further sharp ones (:data:`_SHARE`).
+
+    Each is searched between the neighbours of a node where |phi''|
+    (``node_curv``, at the nodes) is locally largest, at _SAMPLES points per
+    node interval of the interpolated state, the position the vertex of the
+    parabola through the largest sample and its neighbours
+    (:func:`_peak_kernel`).
+    """
+    g = np.abs(node_curv)
+    top = float(np.max(g))
+    if not top > _MIN_CURVATURE:
+        return []
+    inner = np.flatnonzero((g[1:-1] >= g[:-2]) & (g[1:-1] > g[2:])) + 1
+    # below the share at the nodes too: a node may miss a narrow peak's top
+    inner = inner[g[inner] >= 0.5 * max(_SHARE * top, _MIN_CURVATURE)]
+    inner = inner[np.argsort(-g[inner])][:_CANDIDATES]
+    if inner.size == 0:
+        return []
+    mesh = problem.mesh
+    x, _, bw = reference_element(mesh.degree)
+    R, w, phi, c1, c2 = problem.split(z)
+    peaks = np.empty((inner.size, 3))
+    _peak_kernel(
+        mesh.edges,
+        mesh.nodes,
+        mesh.degree,
+        x,
+        bw,
+        np.vstack([w, phi]),
+        inner,
+        _SAMPLES,
+        coef,
+        _STEP,
+        peaks,
+    )
+    peaks = peaks[np.argsort(-peaks[:, 0])]
+    top = peaks[0, 0]
+    out = []
+    for gc, yc, sc in peaks.tolist():
+        if gc < max(_SHARE * top, _MIN_CURVATURE):
+            break
+        width = min(max(sc / gc, 0.25 / params.S), 0.25)
+        if out and width > _SHARP:
+            continue
+        if any(abs(yc - a) < 2.0 * max(width, b) for a, b in out):
+            continue
+        if -1.0 < yc < 1.0:
+            out.append((yc, width))
+    return sorted(out)
+
+
+@numba.njit(cache=True)
+def _peak_kernel(edges, nodes, p, x, bw, values, cand, samples, coef, step, out):
+    """The search of :func:`_corners`: for each candidate node cand[i],
+    2 samples + 1 points from node cand[i] - 1 to cand[i] + 1, the state
+    (w, phi) = values there interpolated, phi'' of the model
+    (:func:`~granpde.steady.collocation.kernels._curvature_kernel`); out[i]
+    = (largest |phi''|, the vertex of the parabola through it and its
+    neighbours, |phi'| there)."""
+    n = 2 * samples + 1
+    y = np.empty(cand.size * n)
+    for i in range(cand.size):
+        lo, hi = nodes[cand[i] - 1], nodes[cand[i] + 1]
+        for q in range(n):
+            y[i * n + q] = lo + (hi - lo) * q / (n - 1)
+    v = np.empty((2, y.size))
+    _evaluate(edges, p, x, bw, values, y, v)
+    c = np.empty((3, y.size))
+    _curvature_kernel(v[0], v[1], coef, step, c)
+    for i in range(cand.size):
+        j = i * n + 1
+        for q in range(i * n + 1, i * n + n - 1):
+            if abs(c[2, q]) > abs(c[2, j]):
+                j = q
+        a, b, d = abs(c[2, j - 1]), abs(c[2, j]), abs(c[2, j + 1])
+        den = a - 2.0 * b + d
+        shift = 0.5 * (a - d) / den if den < 0.0 else 0.0
+        out[i, 0] = b
+        out[i, 1] = y[j] + shift * (y[j + 1] - y[j])
+        out[i, 2] = abs(c[1, j])
+
+
+def _wall_poles(problem: Problem, z: np.ndarray, params: Params, slope) -> list:
+    """(wall, width) where the pole of h(phi) nearest a wall lies just
+    beyond it: phi at the wall a few 1 / S below (or above) phi_c and rising
+    (falling) towards it. Fig. 5 (2 M1 + M2 = 100, alpha = 80): phi = 0.618
+    at the top, phi' = 0.81, the pole (where S (phi - phi_c) = i pi / 2) at
+    1.05 + 0.021i; the top element, 0.21 long, converged as 3.1^-p. Its
+    first-order position y* = wall + (phi_c + i pi / (2 S) - phi) / phi'
+    (at the wall) is within 0.03 of it on the cold mesh; the elements are
+    graded from the wall with the first as long as |y* - wall|."""
+    out = []
+    phi = problem.split(z)[2]
+    target = params.phi_c + 1j * math.pi / (2.0 * params.S)
+    for j, wall, side in ((0, -1.0, -1.0), (-1, 1.0, 1.0)):
+        if slope[j] == 0.0 or not math.isfinite(slope[j]):
+            continue
+        step = (target - phi[j]) / slope[j]
+        if side * step.real > 0.0 and abs(step) < 0.25:
+            out.append((wall, max(abs(step), 0.25 / params.S)))
+    return out
 
 
 def _features(
@@ -49,26 +195,18 @@ def _features(
 ) -> list[tuple[float, float]]:
     """(position, width) of the places an element edge should go.
 
-    The corner of phi (where its curvature peaks: the packed plateau meets the
-    falling part, width about 4 / S) and, with shear thinning, the peak of U
+    The corners of phi (:func:`_corners`), the poles of h(phi) just beyond a
+    wall (:func:`_wall_poles`) and, last, with shear thinning, the peak of U
     where U' = 0 and Pi(|U'|) is not smooth (width 1 / (k |U''|)).
     """
     mesh = problem.mesh
     p = mesh.degree
     x, _, bw = reference_element(p)
-    d2U, dphi = problem.slopes(z, params)
-    # phi'' at the nodes: spectral derivative of phi' element by element
-    Dref = _differentiation(p)
-    h = np.diff(mesh.edges)
-    curv = (2.0 / h)[:, None] * (problem._element_values(dphi) @ Dref.T)
-    slope = problem._element_values(dphi)
-    out = []
-    e, j = np.unravel_index(int(np.argmax(np.abs(curv))), curv.shape)
-    yc, cc, sc = _peak(mesh, curv, slope, e * p + j)
-    if abs(cc) > 1.0 and -1.0 < yc < 1.0:
-        width = min(max(abs(sc) / abs(cc), 0.25 / params.S), 0.25)
-        out.append((yc, width))
-    w = problem.split(z)[1]
+    R, w, phi, c1, c2 = problem.split(z)
+    coef = model.coefficients(params)
+    d2U, slope, curv = _curvature(w, phi, coef)
+    out = _corners(problem, z, params, coef, curv)
+    out += _wall_poles(problem, z, params, slope)
     if params.k > 0 and params.B32 > 0 and params.g_x > 0:
         s = np.flatnonzero(np.sign(w[1:]) != np.sign(w[:-1]))
         if s.size:
@@ -82,75 +220,6 @@ def _features(
     return out
 
 
-#: points per node interval at which :func:`_peak` samples the curvature
-_PEAK_SAMPLES = 16
-
-
-def _peak(
-    mesh: Mesh, curv: np.ndarray, slope: np.ndarray, g: int
-) -> tuple[float, float, float]:
-    """(position, curvature, slope) of the largest |curvature| between the
-    neighbours of global node g, from the elements' polynomials of curv and
-    slope (both (elements, p + 1)).
-
-    On the coarse mesh of a cold start the largest nodal value is up to half
-    a node spacing from the true peak, often more than half the feature's
-    width: the mesh fitted to it would be re-fitted once more.
-    """
-    x, _, bw = reference_element(mesh.degree)
-    out = np.empty(3)
-    _peak_kernel(
-        mesh.edges,
-        mesh.nodes,
-        mesh.degree,
-        x,
-        bw,
-        np.ascontiguousarray(curv),
-        np.ascontiguousarray(slope),
-        g,
-        _PEAK_SAMPLES,
-        out,
-    )
-    return float(out[0]), float(out[1]), float(out[2])
-
-
-@numba.njit(cache=True)
-def _peak_kernel(edges, nodes, p, x, bw, curv, slope, g, samples, out):
-    """The search of :func:`_peak`: ``samples`` points per node interval on
-    each element between nodes g - 1 and g + 1; out = (y, curv, slope)."""
-    # min and max written out as numba's (min(a, b) = b if b < a else a):
-    # the builtins' overloads are compiled per signature (issue 25)
-    M = nodes.size
-    e0, j0 = divmod(g if g < M - 2 else M - 2, p)
-    if g == M - 1:
-        e0, j0 = edges.size - 2, p
-    out[0], out[1], out[2] = nodes[g], curv[e0, j0], slope[e0, j0]
-    a, b = nodes[g - 1 if g - 1 > 0 else 0], nodes[g + 1 if g + 1 < M - 1 else M - 1]
-    for e in range(edges.size - 1):
-        if not (edges[e] < b and edges[e + 1] > a):
-            continue
-        lo = edges[e] if edges[e] > a else a
-        hi = edges[e + 1] if edges[e + 1] < b else b
-        for q in range(samples + 1):
-            t = lo + (hi - lo) * q / samples
-            s = (2.0 * t - edges[e] - edges[e + 1]) / (edges[e + 1] - edges[e])
-            cv, sl, den, hit = 0.0, 0.0, 0.0, -1
-            for i in range(p + 1):
-                if s == x[i]:
-                    hit = i
-                    break
-                c = bw[i] / (s - x[i])
-                den += c
-                cv += c * curv[e, i]
-                sl += c * slope[e, i]
-            if hit >= 0:
-                cv, sl = curv[e, hit], slope[e, hit]
-            else:
-                cv, sl = cv / den, sl / den
-            if abs(cv) > abs(out[1]):
-                out[0], out[1], out[2] = t, cv, sl
-
-
 def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
     """Edges at each feature, graded geometrically away from it; walls as edges."""
     edges = {-1.0, 1.0}
@@ -158,7 +227,13 @@ def make_mesh(features: list[tuple[float, float]], degree: int) -> Mesh:
         edges.add(yc)
         d = width
         while d < 2.0:
-            edges.update((max(-1.0, yc - d), min(1.0, yc + d)))
+            # a graded edge nearer a wall than a third of its distance to
+            # the feature would leave a sliver beside an element up to
+            # _GRADING times longer (the base case: 0.014 at the top beside
+            # 0.40, whose round-off plateau at tol = 1e-16 was 1.1e-13)
+            for e in (yc - d, yc + d):
+                if 1.0 - abs(e) >= d / _GRADING:
+                    edges.add(e)
             d *= _GRADING
     e = sorted(edges)
     # drop edges closer than a quarter width to a wall (a sliver element)
@@ -347,5 +422,21 @@ def compile_outside_march(params: Params) -> None:
     z[M : 2 * M] = -problem.mesh.nodes
     with np.errstate(all="ignore"):
         _features(problem, z, params)
+        # the corner search, whatever the first guess's curvature
+        x, _, bw = reference_element(problem.mesh.degree)
+        R, w, phi, c1, c2 = problem.split(z)
+        _peak_kernel(
+            problem.mesh.edges,
+            problem.mesh.nodes,
+            problem.mesh.degree,
+            x,
+            bw,
+            np.vstack([w, phi]),
+            np.array([1]),
+            _SAMPLES,
+            model.coefficients(params),
+            _STEP,
+            np.empty((1, 3)),
+        )
         problem.residual(z)
         problem.velocity(z)
