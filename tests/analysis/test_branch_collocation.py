@@ -51,9 +51,11 @@ def test_collocation_branch_points_match_independent_solves():
 
 def test_a_re_solve_from_a_degree_24_mesh_starts_at_the_cold_degree():
     # the dilute corner (M2 = 94, alpha = 90, G = 10): from 16 elements of
-    # degree 24 at N = 0.0911, solve_z's own start from that mesh refines by
+    # degree 24 at N = 0.0911, solve_z's own start from that mesh refined by
     # splitting only, to 448 elements (32261 unknowns; 0.44 s, and each
-    # bordered LU of the branch 0.94 s); the adapter's re-solve starts on the
+    # bordered LU of the branch 0.94 s) before the driver capped the degree
+    # at the cold solve's (measured: 1349 unknowns, a cold solve 1157); the
+    # adapter's re-solve starts on the
     # same edges at the cold solve's degree: 917 unknowns (a cold solve has
     # 1085), its estimate within the mesh tolerance
     from granpde.analysis.branch import CollocationSteady
@@ -67,7 +69,9 @@ def test_a_re_solve_from_a_degree_24_mesh_starts_at_the_cold_degree():
     P24 = col.make_problem(p, col.Mesh(P.mesh.edges, 24))
     z24 = col.newton(P24, P.transfer(z, P24), p)
     s = steady.settings.replace(tol=steady.mesh_tol)
-    assert col.solve_z(q, s, initial=(P24, z24)).z.size > 10000  # the cause
+    # solve_z's own start from that mesh fits at the cold degree too
+    sol = col.solve_z(q, s, initial=(P24, z24))
+    assert sol.z.size < 1500 and sol.problem.mesh.degree <= 16
     steady.problem = P24
     zq = steady.start(q, z24)
     assert zq.size < 1500 and steady.problem.mesh.degree <= 24

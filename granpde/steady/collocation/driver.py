@@ -283,7 +283,11 @@ class AdaptiveSolve:
                 old, zo = initial
                 problem = make_problem(params, old.mesh)
                 z = newton(problem, zo.copy(), params, stats=stats)
-                return _adapted(problem, z, params, old.mesh.degree, stats)
+                # at most the cold solve's degree: refinement only splits, so
+                # from a degree-24 mesh it grew to 32261 unknowns where a cold
+                # solve needs 1085 (the dilute corner M2=94, alpha=90, G=10)
+                degree = min(old.mesh.degree, self.degree)
+                return _adapted(problem, z, params, degree, stats)
             except CollocationError:
                 pass
         try:
