@@ -134,43 +134,49 @@ class CollocationSensitivity(SteadySensitivity):
 
     Attributes (besides those of SteadySensitivity):
         dU_error, dphi_error: per name, the estimate of max|error| of dU/dp
-            and dphi/dp on the output grid (difference to degree + 4).
+            and dphi/dp on the output grid (difference to degree + 4); None
+            where the estimate was not asked for.
         error_estimate: the steady solve's estimate.
         nodes, degree: the collocation mesh.
+        problem: the collocation :class:`Problem` of ``z``.
+        dz: array (len(names), problem.size), dz/dp of the unknowns.
+        initial: (problem, z), the warm start of a neighbouring solve
+            (``initial`` of :func:`collocation_sensitivities`).
     """
 
-    def __init__(self, params, n, names, U, phi, dU, dphi, dU_err, dphi_err, sol):
+    def __init__(self, params, n, names, U, phi, dU, dphi, dU_err, dphi_err, sol, dz):
         self.params, self.n, self.names = params, n, tuple(names)
         self.U, self.phi, self.dU, self.dphi = U, phi, dU, dphi
         self.dU_error, self.dphi_error = dU_err, dphi_err
         problem = sol.problem
-        self.z = sol.z
+        self.problem, self.z, self.dz = problem, sol.z, dz
+        self.initial = (problem, sol.z)
         self.residual = float(np.max(np.abs(problem.residual(sol.z))))
         self.error_estimate = float(sol.error_estimate)
         self.nodes, self.degree = int(problem.M), int(problem.mesh.degree)
 
+    def at(self, var: str, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(value, derivatives) of ``var`` (``"U"`` or ``"phi"``) at the
+        points y of [-1, 1], from the piecewise polynomial solution (no
+        interpolation between grid points): arrays (len(y),) and
+        (len(y), len(names))."""
+        y = np.asarray(y, dtype=float)
+        if var == "U":
+            value = self.problem.profiles(self.z, y)[0]
+            d = profile_derivatives(self.problem, self.dz, y, y)[0]
+        elif var == "phi":
+            value = self.problem.profiles(self.z, y)[1]
+            d = profile_derivatives(self.problem, self.dz, y, y)[1]
+        else:
+            msg = f"CollocationSensitivity.at: var={var!r} must be 'U' or 'phi'"
+            raise ValueError(msg)
+        return value, d.T
 
-def collocation_sensitivities(
-    params: Params,
-    names: Sequence[str] | None = None,
-    settings: SteadySettings | None = None,
-    *,
-    n: int = 256,
-) -> CollocationSensitivity:
-    """Collocation steady state (:func:`granpde.steady.collocation.solve_z`) and its
-    parameter derivatives on the ``n``-cell output grid, each with an error
-    estimate: the same derivatives on the converged mesh's edges at degree
-    + 4 (Newton re-solved there), the difference on the output grid.
 
-    Raises:
-        SteadyStateError: no steady solution, or a singular Jacobian.
-    """
-    names = check_names(names)
-    s = SteadySettings() if settings is None else settings
-    if s.method != "collocation":
-        s = s.replace(method="collocation")
+def _solve(params: Params, s: SteadySettings, initial):
+    """:func:`solve_z`, its failure a SteadyStateError."""
     try:
-        sol = solve_z(params, s)
+        return solve_z(params, s, initial=initial)
     except CollocationError as err:
         raise SteadyStateError(
             params,
@@ -179,33 +185,75 @@ def collocation_sensitivities(
             getattr(err, "nodes", 0),
             getattr(err, "continuation_steps", 0),
         ) from None
-    problem, z = sol.problem, sol.z
-    y, y_face = cell_centres(n), faces(n)
-    dU, dphi = profile_derivatives(
-        problem, collocation_derivatives(problem, z, params, names), y, y_face
-    )
-    mesh = problem.mesh
+
+
+def _estimate_level(params: Params, sol) -> tuple[Problem, np.ndarray]:
+    """(problem, z) at degree + 4 on the converged mesh's edges: the steady
+    solve's own (:attr:`Solution.estimate_level`, the same Newton solve from
+    the same start) where it has it, else solved here."""
+    mesh = sol.problem.mesh
+    level = sol.estimate_level
+    if level is not None:
+        fine = level[0].mesh
+        if fine.degree == mesh.degree + 4 and np.array_equal(fine.edges, mesh.edges):
+            return level
     fine = make_problem(params, Mesh(mesh.edges, mesh.degree + 4))
     try:
-        zf = newton(fine, problem.transfer(z, fine), params)
+        return fine, newton(fine, sol.problem.transfer(sol.z, fine), params)
     except CollocationError as err:
         msg = f"sensitivity: the estimate's degree + 4 solve failed: {err}"
         raise SteadyStateError(params, msg, err.status, fine.M, 0) from None
-    dUf, dphif = profile_derivatives(
-        fine, collocation_derivatives(fine, zf, params, names), y, y_face
-    )
+
+
+def collocation_sensitivities(
+    params: Params,
+    names: Sequence[str] | None = None,
+    settings: SteadySettings | None = None,
+    *,
+    n: int = 256,
+    initial: tuple[Problem, np.ndarray] | None = None,
+    estimate: bool = True,
+) -> CollocationSensitivity:
+    """Collocation steady state (:func:`granpde.steady.collocation.solve_z`) and its
+    parameter derivatives on the ``n``-cell output grid, each with an error
+    estimate: the same derivatives on the converged mesh's edges at degree
+    + 4 (the steady solve's own last comparison level, or Newton re-solved
+    there), the difference on the output grid.
+
+    Args:
+        params: the parameters.
+        names: the parameters to differentiate by (default all twelve).
+        settings: the :class:`SteadySettings` of the solve (method
+            collocation).
+        n: cells of the output grid.
+        initial: (problem, z) of a neighbouring solution (a warm start, as
+            :func:`solve_z`'s; :attr:`CollocationSensitivity.initial`).
+        estimate: False: no error estimate (``dU_error`` and ``dphi_error``
+            None), one factorisation instead of two (the fit's).
+
+    Raises:
+        SteadyStateError: no steady solution, or a singular Jacobian.
+    """
+    names = check_names(names)
+    s = SteadySettings() if settings is None else settings
+    if s.method != "collocation":
+        s = s.replace(method="collocation")
+    sol = _solve(params, s, initial)
+    problem, z = sol.problem, sol.z
+    y, y_face = cell_centres(n), faces(n)
+    dz = collocation_derivatives(problem, z, params, names)
+    dU, dphi = profile_derivatives(problem, dz, y, y_face)
     U, phi = problem.profiles(z, y_face)[0], problem.profiles(z, y)[1]
     U[0] = U[-1] = 0.0
     dU[:, 0] = dU[:, -1] = 0.0
+    dU_err = dphi_err = None
+    if estimate:
+        fine, zf = _estimate_level(params, sol)
+        dUf, dphif = profile_derivatives(
+            fine, collocation_derivatives(fine, zf, params, names), y, y_face
+        )
+        dU_err = np.max(np.abs(dU - dUf), axis=1)
+        dphi_err = np.max(np.abs(dphi - dphif), axis=1)
     return CollocationSensitivity(
-        params,
-        n,
-        names,
-        U,
-        phi,
-        dU,
-        dphi,
-        np.max(np.abs(dU - dUf), axis=1),
-        np.max(np.abs(dphi - dphif), axis=1),
-        sol,
+        params, n, names, U, phi, dU, dphi, dU_err, dphi_err, sol, dz
     )

@@ -216,69 +216,89 @@ def relax_settings(
     return RelaxSettings.resolve(settings, owner, **changes)
 
 
-def _scales(p: Params, names) -> np.ndarray:
-    base = Params().as_dict()
-    value = p.as_dict()
-    return np.array([abs(value[q]) if value[q] != 0 else abs(base[q]) for q in names])
+def _scales(value: dict, names) -> np.ndarray:
+    """The normalisation's scale of each name: |p|, or where p = 0 the
+    magnitude of its base-case value; ``value`` is ``p.as_dict()``."""
+    return np.array(
+        [abs(value[q]) if value[q] != 0 else abs(_BASE_VALUES[q]) for q in names]
+    )
+
+
+#: the base case's values (the scales of the parameters that are 0)
+_BASE_VALUES = Params().as_dict()
+
+#: the methods of :func:`sensitivity`, the default first
+METHODS = ("collocation", "finite-volume")
 
 
 def sensitivity(
     params: Params | None = None,
     names: Sequence[str] | str | None = None,
-    settings: RelaxSettings | None = None,
+    settings: SteadySettings | RelaxSettings | None = None,
     *,
     n: int | None = None,
     mobility: float | None = None,
-    method: str = "finite-volume",
+    method: str = "collocation",
 ) -> xr.Dataset:
     """Derivatives of the steady profiles with respect to the parameters.
 
-    The steady state of the relaxation's staggered finite-volume system (n cells)
-    is differentiated exactly (implicit function theorem, exact Jacobian); the
-    result is second-order accurate in 1/n against the derivatives of the exact
-    steady profiles (``docs/calibration.md``).
+    By default (``method="collocation"``) the converged spectral-element
+    collocation solution of :func:`granpde.solve_steady` is differentiated
+    exactly (implicit function theorem with the exact Jacobian of the
+    collocation residual: one sparse LU, one solve per parameter) and
+    evaluated on the n-cell output grid, each derivative with an error
+    estimate (``dU_dp_error``, ``dphi_dp_error``: the difference to the same
+    computation at degree + 4 on the same edges). Against central
+    differences of an independent solver it agrees to 1e-4 relative or
+    better on every resolvable derivative of the figure cases and of the
+    dilute case (``docs/calibration.md``).
+
+    ``method="finite-volume"`` is the second opinion: the steady state of
+    the relaxation's staggered finite-volume system (n cells), differentiated
+    exactly (banded LU with a bordering step); second-order accurate in 1/n
+    against the derivatives of the exact steady profiles (up to 16 % off at
+    n = 256 in the dilute case).
 
     Args:
         params: the parameters (default: the figures' base case).
         names: parameters to differentiate by (a sequence or a comma-separated
             string); default all twelve of :meth:`Params.names`.
-        settings: the relaxation settings of the discrete model (default
-            :class:`RelaxSettings`): its ``n`` cells and ``mobility``; the
-            steady state is found with them switched to ``method="ptc"``.
-        n: number of cells, overriding ``settings.n`` (the rule of
-            :attr:`RelaxSettings.n`).
-        mobility: mobility of the relaxation, overriding ``settings.mobility``
-            (does not change the steady state; the rule of
-            :attr:`RelaxSettings.mobility`). Finite-volume only.
-        method: ``"finite-volume"`` (the above) or ``"collocation"``: the
-            converged spectral-element solution of :func:`solve_steady`
-            differentiated with its exact Jacobian (one sparse LU, one solve
-            per parameter), evaluated on the same n-cell output grid, with
-            per-derivative error estimates ``dU_dp_error`` and
-            ``dphi_dp_error`` (the difference to degree + 4 on the same
-            edges). ``settings`` is then a :class:`SteadySettings` (its
-            ``tol``, ``max_nodes``, ``continuation``); ``n`` only sets the
-            output grid.
+        settings: collocation: a :class:`SteadySettings` (its ``tol``,
+            ``max_nodes``, ``continuation``; default ``SteadySettings()``);
+            finite-volume: a :class:`RelaxSettings` (its ``n`` cells and
+            ``mobility``; the steady state is found with them switched to
+            ``method="ptc"``). Settings of the other method are a TypeError.
+        n: cells of the output grid (collocation) or of the discrete model
+            (finite-volume, overriding ``settings.n``); the rule of
+            :attr:`RelaxSettings.n`, default 256.
+        mobility: finite-volume only (a ValueError with collocation):
+            mobility of the relaxation, overriding ``settings.mobility`` (does
+            not change the steady state; the rule of
+            :attr:`RelaxSettings.mobility`).
+        method: ``"collocation"`` (the default) or ``"finite-volume"``.
 
     Returns:
         Dataset with coordinates ``param`` (names), ``y`` (cell centres, phi) and
         ``y_face`` (faces, U; plates included); variables ``U``, ``phi`` (the
         steady profiles), ``dU_dp(param, y_face)``, ``dphi_dp(param, y)``, their
         normalised forms ``dU_dp_normalised`` and ``dphi_dp_normalised``
-        (see :data:`NORMALISATION`), ``value(param)`` and ``scale(param)``.
+        (see :data:`NORMALISATION`), ``value(param)`` and ``scale(param)``;
+        collocation also ``dU_dp_error(param)`` and ``dphi_dp_error(param)``.
         ``alpha_deg`` derivatives are per degree. At ``alpha_deg = 0`` U is
         identically 0 and ``dU_dp_normalised`` is ``scale * dU/dp`` (its
-        ``comment`` attribute says so).
+        ``comment`` attribute says so). The attribute ``method`` names the
+        method.
 
     Raises:
-        ValueError: an unknown name.
-        TypeError: ``settings`` is not a RelaxSettings.
+        ValueError: an unknown name or method; ``mobility`` with collocation.
+        TypeError: ``settings`` of the other method (or of neither).
         SettingsError: a bad ``n`` or ``mobility`` (a ValueError naming it).
-        FiniteVolumeSteadyError: no steady state (Newton's method failed;
-            a NumericalError).
-        RelaxationError: the relaxation to the steady state failed.
-        SteadyStateError: ``method="collocation"``: no collocation solution
-            or a singular Jacobian (a NumericalError).
+        SteadyStateError: collocation: no collocation solution or a singular
+            Jacobian (a NumericalError).
+        FiniteVolumeSteadyError: finite-volume: no steady state (Newton's
+            method failed; a NumericalError).
+        RelaxationError: finite-volume: the relaxation to the steady state
+            failed.
     """
     p = Params.or_default(params)
     if method not in METHODS:
@@ -286,6 +306,13 @@ def sensitivity(
         raise ValueError(msg)
     if method == "collocation":
         return _collocation_sensitivity(p, names, settings, n, mobility)
+    if isinstance(settings, SteadySettings):
+        msg = (
+            'sensitivity: with method="finite-volume" settings must be a '
+            "granpde.RelaxSettings, got a SteadySettings (the collocation "
+            "method's: leave method at its default)"
+        )
+        raise TypeError(msg)
     settings = relax_settings(settings, "sensitivity", n=n, mobility=mobility)
     count = len(Params.names() if names is None else Params.parse_names(names))
     check_request("sensitivity", f"n={settings.n}", n=settings.n, names=count)
@@ -313,79 +340,31 @@ def _normalised(scale, dX, X, name: str) -> tuple[np.ndarray, dict]:
     return scale[:, None] * dX, attrs
 
 
-def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Dataset:
-    """The CF-style Dataset of :func:`sensitivity`."""
-    n, names = s.n, list(s.names)
-    y, y_face = cell_centres(n), faces(n)
-    scale = _scales(s.params, names)
-    value = np.array([s.params.as_dict()[q] for q in names])
-    per = "per unit of the parameter (alpha_deg: per degree)"
-
-    attrs = dimensionless
-    nU, U_attrs = _normalised(scale, s.dU, s.U, "U")
-    nphi, phi_attrs = _normalised(scale, s.dphi, s.phi, "phi")
-    ds = xr.Dataset(
-        {
-            "U": ("y_face", s.U, attrs("steady velocity along the plates")),
-            "phi": ("y", s.phi, attrs("steady volume fraction")),
-            "dU_dp": (("param", "y_face"), s.dU, attrs(f"dU/dp, {per}")),
-            "dphi_dp": (("param", "y"), s.dphi, attrs(f"dphi/dp, {per}")),
-            "dU_dp_normalised": (("param", "y_face"), nU, U_attrs),
-            "dphi_dp_normalised": (("param", "y"), nphi, phi_attrs),
-            "value": ("param", value, attrs("parameter value")),
-            "scale": ("param", scale, attrs("parameter scale of the normalisation")),
-        },
-        coords={
-            "param": ("param", np.array(names, dtype=str), {"long_name": "parameter"}),
-            "y": ("y", y, attrs("cell centres across the gap (phi grid)")),
-            "y_face": ("y_face", y_face, attrs("cell faces across the gap (U grid)")),
-        },
-    )
-    ds["param"].attrs["units"] = "1"
-    ds.attrs.update(param_attrs(s.params))
-    ds.attrs.update(
-        {
-            "n": n,
-            "discretisation": "steady state of the relaxation's staggered "
-            "finite-volume system (granpde.relaxation.discretization), mean(phi) = N "
-            "replacing the last phi row",
-            "method": "finite-volume",
-            "derivatives": "implicit function theorem with the exact Jacobian "
-            "(banded LU with a bordering step); dF/dp analytic, complex step "
-            "for k, S, phi_c",
-            "normalisation": NORMALISATION,
-            "steady_residual": s.residual,
-            "wall_time": wall_time,
-        }
-    )
-    return ds
+#: per method, the Dataset's attributes that say what was differentiated
+_METHOD_ATTRS = {
+    "finite-volume": {
+        "discretisation": "steady state of the relaxation's staggered "
+        "finite-volume system (granpde.relaxation.discretization), mean(phi) = N "
+        "replacing the last phi row",
+        "method": "finite-volume",
+        "derivatives": "implicit function theorem with the exact Jacobian "
+        "(banded LU with a bordering step); dF/dp analytic, complex step "
+        "for k, S, phi_c",
+    },
+    "collocation": {
+        "discretisation": "spectral-element collocation of the steady "
+        "problem (granpde.steady.collocation), evaluated on the n-cell output grid",
+        "method": "collocation",
+        "derivatives": "implicit function theorem with the exact Jacobian "
+        "of the collocation residual (sparse LU, mean(phi) = N row "
+        "included); dF/dp analytic, complex step for k, S, phi_c",
+    },
+}
 
 
-#: the methods of :func:`sensitivity`
-METHODS = ("finite-volume", "collocation")
-
-
-def _collocation_sensitivity(p, names, settings, n, mobility) -> xr.Dataset:
-    """:func:`sensitivity` with ``method="collocation"``."""
-    if mobility is not None:
-        msg = (
-            f"sensitivity: mobility={mobility!r} does not apply to "
-            'method="collocation" (it only scales the relaxation)'
-        )
-        raise ValueError(msg)
-    if settings is not None and not isinstance(settings, SteadySettings):
-        msg = 'sensitivity: with method="collocation" settings must be a '
-        raise TypeError(msg + f"granpde.SteadySettings, got {type(settings).__name__}")
-    if n is None:
-        n = RelaxSettings().n
-    else:
-        n = RelaxSettings.check_field("n", n, "sensitivity")
-    count = len(check_names(names))
-    check_request("sensitivity", f"n={n}", n=n, names=count)
-    start = time.perf_counter()
-    s = collocation_sensitivities(p, names, settings, n=n)
-    ds = make_sensitivity_dataset(s, time.perf_counter() - start)
-    per = "per unit of the parameter (alpha_deg: per degree)"
+def _error_variables(s: CollocationSensitivity, per: str) -> dict:
+    """The collocation's ``dU_dp_error`` and ``dphi_dp_error`` variables."""
+    out = {}
     for var, err in (("dU_dp", s.dU_error), ("dphi_dp", s.dphi_error)):
         attrs = dimensionless(
             f"estimated max|error| of {var.replace('_', '/', 1)} on the output "
@@ -395,18 +374,89 @@ def _collocation_sensitivity(p, names, settings, n, mobility) -> xr.Dataset:
             "difference to the same derivatives at degree + 4 on the "
             "converged mesh's edges"
         )
-        ds[f"{var}_error"] = ("param", err, attrs)
+        out[f"{var}_error"] = ("param", err, attrs)
+    return out
+
+
+def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Dataset:
+    """The CF-style Dataset of :func:`sensitivity`, of either method (a
+    :class:`CollocationSensitivity` adds its error estimates, if it has
+    them, and its mesh)."""
+    n, names = s.n, list(s.names)
+    y, y_face = cell_centres(n), faces(n)
+    values = s.params.as_dict()
+    scale = _scales(values, names)
+    value = np.array([values[q] for q in names])
+    per = "per unit of the parameter (alpha_deg: per degree)"
+    colloc = isinstance(s, CollocationSensitivity)
+
+    attrs = dimensionless
+    nU, U_attrs = _normalised(scale, s.dU, s.U, "U")
+    nphi, phi_attrs = _normalised(scale, s.dphi, s.phi, "phi")
+    variables = {
+        "U": ("y_face", s.U, attrs("steady velocity along the plates")),
+        "phi": ("y", s.phi, attrs("steady volume fraction")),
+        "dU_dp": (("param", "y_face"), s.dU, attrs(f"dU/dp, {per}")),
+        "dphi_dp": (("param", "y"), s.dphi, attrs(f"dphi/dp, {per}")),
+        "dU_dp_normalised": (("param", "y_face"), nU, U_attrs),
+        "dphi_dp_normalised": (("param", "y"), nphi, phi_attrs),
+        "value": ("param", value, attrs("parameter value")),
+        "scale": ("param", scale, attrs("parameter scale of the normalisation")),
+    }
+    if colloc and s.dU_error is not None:
+        variables.update(_error_variables(s, per))
+    ds = xr.Dataset(
+        variables,
+        coords={
+            "param": ("param", np.array(names, dtype=str), {"long_name": "parameter"}),
+            "y": ("y", y, attrs("cell centres across the gap (phi grid)")),
+            "y_face": ("y_face", y_face, attrs("cell faces across the gap (U grid)")),
+        },
+    )
+    ds["param"].attrs["units"] = "1"
+    ds.attrs.update(param_attrs(s.params))
+    ds.attrs.update(
+        {"n": n, **_METHOD_ATTRS["collocation" if colloc else "finite-volume"]}
+    )
     ds.attrs.update(
         {
-            "discretisation": "spectral-element collocation of the steady "
-            "problem (granpde.steady.collocation), evaluated on the n-cell output grid",
-            "method": "collocation",
-            "derivatives": "implicit function theorem with the exact Jacobian "
-            "of the collocation residual (sparse LU, mean(phi) = N row "
-            "included); dF/dp analytic, complex step for k, S, phi_c",
-            "steady_error_estimate": s.error_estimate,
-            "nodes": s.nodes,
-            "degree": s.degree,
+            "normalisation": NORMALISATION,
+            "steady_residual": s.residual,
+            "wall_time": wall_time,
         }
     )
+    if colloc:
+        ds.attrs.update(
+            {
+                "steady_error_estimate": s.error_estimate,
+                "nodes": s.nodes,
+                "degree": s.degree,
+            }
+        )
     return ds
+
+
+def _collocation_sensitivity(p, names, settings, n, mobility) -> xr.Dataset:
+    """:func:`sensitivity` with ``method="collocation"``."""
+    if mobility is not None:
+        msg = (
+            f"sensitivity: mobility={mobility!r} does not apply to "
+            'method="collocation" (it only scales the relaxation; it is '
+            'method="finite-volume"\'s)'
+        )
+        raise ValueError(msg)
+    if settings is not None and not isinstance(settings, SteadySettings):
+        msg = 'sensitivity: with method="collocation" settings must be a '
+        msg += f"granpde.SteadySettings, got {type(settings).__name__}"
+        if isinstance(settings, RelaxSettings):
+            msg += ' (the finite-volume method\'s: pass method="finite-volume")'
+        raise TypeError(msg)
+    if n is None:
+        n = RelaxSettings().n
+    else:
+        n = RelaxSettings.check_field("n", n, "sensitivity")
+    count = len(check_names(names))
+    check_request("sensitivity", f"n={n}", n=n, names=count)
+    start = time.perf_counter()
+    s = collocation_sensitivities(p, names, settings, n=n)
+    return make_sensitivity_dataset(s, time.perf_counter() - start)

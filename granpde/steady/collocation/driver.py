@@ -65,6 +65,11 @@ class Solution:
         reached: whether ``error_estimate`` is below the tolerance (False:
             Newton's corrections stalled at round-off and the estimate
             stopped falling above it).
+        estimate_level: (problem, z) of the solve at degree + 4 on the same
+            edges that the error estimate compared with (None where the
+            solve ended at an earlier best level, ``reached`` False): the
+            sensitivity's estimate reuses it
+            (:func:`granpde.analysis.sensitivity.collocation.collocation_sensitivities`).
     """
 
     problem: Problem
@@ -74,6 +79,7 @@ class Solution:
     continuation_steps: int = 0
     levels: int = 0
     reached: bool = True
+    estimate_level: tuple[Problem, np.ndarray] | None = None
 
 
 def _adapted(problem: Problem, z: np.ndarray, params: Params, degree: int, stats):
@@ -379,7 +385,7 @@ def _refine(params, s: SteadySettings, stats, problem, z) -> Solution:
         )
         est = max(trunc + noise, _ESTIMATE_FLOOR)
         if est <= s.tol:
-            return _solution(problem, z, est, stats)
+            return _solution(problem, z, est, stats, estimate_level=(fine, zf))
         if best is None or est < 0.5 * best[0]:
             best, stale = (est, problem, z), 0
         else:
@@ -438,7 +444,9 @@ def _next_mesh(params, s: SteadySettings, stats, problem, z, fine, zf):
     return new, newton(new, problem.transfer(z, new), params, stats=stats)
 
 
-def _solution(problem, z, est, stats, reached: bool = True) -> Solution:
+def _solution(
+    problem, z, est, stats, reached: bool = True, estimate_level=None
+) -> Solution:
     return Solution(
         problem,
         z,
@@ -447,4 +455,5 @@ def _solution(problem, z, est, stats, reached: bool = True) -> Solution:
         stats.get("continuation", 0),
         stats.get("levels", 0),
         reached,
+        estimate_level,
     )
