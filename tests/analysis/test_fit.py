@@ -20,10 +20,10 @@ from granpde import (
     FitWarning,
     Params,
     RelaxSettings,
+    SteadySettings,
 )
 from granpde.analysis.fit import (
     MAX_STARTS,
-    interpolation_matrix,
 )
 from granpde.cli import main
 from granpde.core.checks import SettingsTypeError
@@ -88,12 +88,8 @@ def test_unit_weights_scale_each_variable(noise):
     r = granpde.fit(data, ["B31", "Br"], n=N_CELLS)
     assert not r.absolute_sigma
     assert r.weighting == {"U": "estimated", "phi": "estimated"}
-    Jw = r.sensitivity
-    J = {
-        "U": interpolation_matrix(Y, np.linspace(-1, 1, N_CELLS + 1)) @ Jw.dU.T,
-        "phi": interpolation_matrix(Y, -1 + (np.arange(N_CELLS) + 0.5) * 2 / N_CELLS)
-        @ Jw.dphi.T,
-    }
+    # the collocation model's Jacobian at the data's points
+    J = {v: r.sensitivity.at(v, Y)[1] for v in ("U", "phi")}
     A = np.concatenate([J[v] / r.scale[v] for v in ("U", "phi")])
     np.testing.assert_allclose(r.covariance.values, np.linalg.inv(A.T @ A), rtol=1e-6)
     # each scale is the rms residual over its share of the degrees of freedom
@@ -189,9 +185,42 @@ BAD_SETTINGS = [("n", 0), ("n", 3), ("n", -5), ("n", 2_000_000)] + [
 
 @pytest.mark.parametrize(("name", "value"), BAD_SETTINGS)
 def test_n_and_mobility_are_checked_like_relax_settings(noisy, name, value):
+    # mobility is the finite-volume model's (the collocation refuses any)
+    method = "finite-volume" if name == "mobility" else "collocation"
     with pytest.raises(SettingsError) as err:
-        granpde.fit(noisy, ["B31"], **{name: value})
+        granpde.fit(noisy, ["B31"], method=method, **{name: value})
     assert err.value.name == name
+
+
+def test_options_of_the_other_method_are_refused(noisy):
+    # the collocation default has no mobility and takes SteadySettings; the
+    # finite-volume model takes RelaxSettings: never silently ignored
+    with pytest.raises(ValueError, match="mobility=2.0 does not apply"):
+        granpde.fit(noisy, ["B31"], mobility=2.0)
+    with pytest.raises(TypeError, match='pass method="finite-volume"'):
+        granpde.fit(noisy, ["B31"], settings=RelaxSettings(n=32))
+    with pytest.raises(TypeError, match="got a SteadySettings"):
+        granpde.fit(noisy, ["B31"], settings=SteadySettings(), method="finite-volume")
+    with pytest.raises(ValueError, match="method='spectral' unknown"):
+        granpde.fit(noisy, ["B31"], method="spectral")
+
+
+def test_the_finite_volume_model_is_the_second_opinion(noisy):
+    """method="finite-volume" fits the relaxation's steady state at n cells
+    interpolated to the data: on the collocation model's noisy data (1 % of
+    max U) the estimates differ from the default's by the finite-volume
+    discretisation error at n = 128, far inside the error bars (measured
+    B31 6.3e-4, Br 0.071 apart, 0.04 of their stderr 0.0156 and 1.90; the
+    stderrs agree to 0.3 %): the bound 0.1 stderr leaves 2.5x."""
+    r = granpde.fit(noisy, ["B31", "Br"], n=N_CELLS)
+    fv = granpde.fit(noisy, ["B31", "Br"], n=N_CELLS, method="finite-volume")
+    assert r.method == "collocation" and fv.method == "finite-volume"
+    assert r.to_dict()["method"] == "collocation"
+    assert fv.to_dataset().attrs["method"] == "finite-volume"
+    for q in ("B31", "Br"):
+        gap = abs(getattr(r.params, q) - getattr(fv.params, q))
+        assert 0 < gap < 0.1 * r.stderr[q], (q, gap, r.stderr[q])
+        assert fv.stderr[q] == pytest.approx(r.stderr[q], rel=0.05), q
 
 
 @pytest.mark.parametrize("n", ["0", "3", "2000000"])
@@ -290,8 +319,11 @@ FIT_OPTIONS = ("n", "mobility", "starts", "seed", "max_nfev", "rcond", "tol")
 
 @pytest.mark.parametrize("name", [*FIT_OPTIONS, "absolute_sigma"])
 def test_an_option_of_the_wrong_kind_is_refused_as_a_settings_field_is(name):
+    # mobility is the finite-volume model's (the collocation refuses any)
+    method = "finite-volume" if name == "mobility" else "collocation"
     with pytest.raises(SettingsTypeError) as fit_err:
-        granpde.fit("never-read.csv", ["B31"], **{name: "3"})  # before any read
+        # before any read
+        granpde.fit("never-read.csv", ["B31"], method=method, **{name: "3"})
     assert isinstance(fit_err.value, TypeError)
     assert isinstance(fit_err.value, SettingsError)
     assert fit_err.value.name == name and fit_err.value.value == "3"
@@ -335,7 +367,15 @@ def test_fit_free_must_be_names(bad):
 
 def test_fit_checks_its_settings_before_reading_data(tmp_path):
     missing = tmp_path / "none.nc"
-    with pytest.raises(TypeError, match="RelaxSettings"):
+    with pytest.raises(TypeError, match="SteadySettings, got dict"):
         granpde.fit(missing, "B31", settings={"n": 32})
+    with pytest.raises(TypeError, match="RelaxSettings"):
+        granpde.fit(missing, "B31", settings={"n": 32}, method="finite-volume")
     with pytest.raises(SettingsError, match="fit: mobility"):
-        granpde.fit(missing, "B31", settings=RelaxSettings(n=32), mobility=-1.0)
+        granpde.fit(
+            missing,
+            "B31",
+            settings=RelaxSettings(n=32),
+            mobility=-1.0,
+            method="finite-volume",
+        )

@@ -107,7 +107,7 @@ def test_noise_free_steady_data_say_the_noise_is_the_discretisation_mismatch():
     and the summary says so instead of a chi2 that equals its dof."""
     data = granpde.solve_steady(Params(B31=1.3), y=np.linspace(-1, 1, 41))
     with pytest.warns(granpde.FitWarning, match="mismatch of the discretisations"):
-        r = granpde.fit(data[["U", "phi"]], ["B31"])
+        r = granpde.fit(data[["U", "phi"]], ["B31"], method="finite-volume")
     mismatch = [t for t in r.notes if "mismatch of the discretisations" in t]
     assert len(mismatch) == 2 and "noise of U" in mismatch[0]
     text = str(r)
@@ -118,3 +118,17 @@ def test_noise_free_steady_data_say_the_noise_is_the_discretisation_mismatch():
 def test_noisy_data_have_no_mismatch_note(noisy):
     r = granpde.fit(noisy.drop_vars(["U_sigma", "phi_sigma"]), ["B31", "Br"], n=N_CELLS)
     assert not [t for t in r.notes if "mismatch" in t]
+
+
+def test_noise_free_steady_data_fitted_with_the_collocation_have_no_mismatch():
+    """The same solve_steady profiles fitted with the default (collocation)
+    model: the estimated noise is the round-off of the two collocation
+    solves (measured 1e-14, the floor, and 1.6e-13 of max U, max phi),
+    below the 1e-9 that makes a mismatch note, and B31 is recovered
+    (measured 1.6e-15 off)."""
+    data = granpde.solve_steady(Params(B31=1.3), y=np.linspace(-1, 1, 41))
+    r = granpde.fit(data[["U", "phi"]], ["B31"])
+    assert not [t for t in r.notes if "mismatch" in t], r.notes
+    assert r.params.B31 == pytest.approx(1.3, rel=1e-9)
+    for v in ("U", "phi"):
+        assert r.scale[v] < 1e-9 * float(np.abs(data[v]).max()), v

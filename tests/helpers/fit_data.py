@@ -1,5 +1,9 @@
-"""Synthetic profile data for fit: the discrete model's profiles at a known
-truth, with or without noise, as a Dataset or a CSV file."""
+"""Synthetic profile data for fit: the model's profiles at a known truth,
+with or without noise, as a Dataset or a CSV file. The model is fit's
+default, the collocation solution at the data's points (the same code path
+as the fit's model, so no discretisation bias), or the finite-volume
+steady state at n cells interpolated linearly (``method="finite-volume"``,
+for fits with that method)."""
 
 from __future__ import annotations
 
@@ -10,7 +14,10 @@ import xarray as xr
 
 from granpde import Params
 from granpde.analysis.fit import interpolation_matrix
-from granpde.analysis.sensitivity import steady_sensitivities
+from granpde.analysis.sensitivity import (
+    collocation_sensitivities,
+    steady_sensitivities,
+)
 
 N_CELLS = 128
 TRUTH = Params(B31=1.3, Br=-12.0)
@@ -19,11 +26,18 @@ UNDET = "is not determined to better than 100%"
 Y = np.linspace(-0.98, 0.98, 40)
 
 
-def synthetic(p: Params, y=Y, noise=None, seed=0, n=N_CELLS) -> xr.Dataset:
-    """Profiles of the discrete model at y; with noise (sigma_U, sigma_phi)."""
-    s = steady_sensitivities(p, ["B31"], n=n)
-    U = interpolation_matrix(y, np.linspace(-1, 1, n + 1)) @ s.U
-    phi = interpolation_matrix(y, -1 + (np.arange(n) + 0.5) * 2 / n) @ s.phi
+def synthetic(
+    p: Params, y=Y, noise=None, seed=0, n=N_CELLS, method="collocation"
+) -> xr.Dataset:
+    """Profiles of the model of ``method`` at y (finite-volume: at n cells);
+    with noise (sigma_U, sigma_phi)."""
+    if method == "collocation":
+        s = collocation_sensitivities(p, ["B31"], estimate=False)
+        U, phi = s.at("U", y)[0], s.at("phi", y)[0]
+    else:
+        s = steady_sensitivities(p, ["B31"], n=n)
+        U = interpolation_matrix(y, np.linspace(-1, 1, n + 1)) @ s.U
+        phi = interpolation_matrix(y, -1 + (np.arange(n) + 0.5) * 2 / n) @ s.phi
     data = {"U": ("y", U), "phi": ("y", phi)}
     if noise is not None:
         rng = np.random.default_rng(seed)

@@ -192,26 +192,40 @@ MISMATCH_CONSTANT = 30.0
 def _mismatch_notes(problem, weighting) -> list[str]:
     """A note for every estimated noise as small as the discretisation error:
     data without noise made by another discretisation (solve_steady) differ
-    from the fitted model by that mismatch, and the error bars measure it."""
+    from the fitted model by that mismatch, and the error bars measure it.
+
+    The finite-volume model's error is second order, up to
+    ``MISMATCH_CONSTANT / n^2``; the collocation model's is its ``tol``
+    (1e-10 by default: below the 1e-9 of round-off, so no note)."""
     notes = []
     n = problem.n
+    fv = problem.method == "finite-volume"
+    bound = MISMATCH_CONSTANT / n**2 if fv else problem.settings.tol
     for v, w in weighting.items():
         if w != "estimated":
             continue
         top = float(np.max(np.abs(problem.obs[problem.blocks[v]])))
         noise = problem.scale[v] * float(np.max(problem.base_sigma[problem.blocks[v]]))
         # above round-off (data made by the model itself at the same n)
-        if 1e-9 * top < noise < MISMATCH_CONSTANT * top / n**2:
-            msg = (
-                f"the estimated noise of {v} ({noise:.2g}, {noise / top:.1e} of "
-                f"max |{v}|) is as small as the model's discretisation error at "
-                f"n = {n} (second order, up to {MISMATCH_CONSTANT:g}/n^2 = "
-                f"{MISMATCH_CONSTANT / n**2:.1e}): on data without noise (made by "
-                "solve_steady, or by the model at another n) it is the mismatch "
-                "of the discretisations, and the error bars measure that mismatch, "
-                "not a measurement noise; a larger n shrinks it"
+        if not 1e-9 * top < noise < bound * top:
+            continue
+        if fv:
+            error = (
+                f"discretisation error at n = {n} (second order, up to "
+                f"{MISMATCH_CONSTANT:g}/n^2 = {bound:.1e})"
             )
-            _note(notes, msg)
+            other, remedy = "solve_steady, or by the model at another n", "a larger n"
+        else:
+            error = f"error (the collocation's tol = {bound:.1e})"
+            other, remedy = "another discretisation", "a smaller tol"
+        msg = (
+            f"the estimated noise of {v} ({noise:.2g}, {noise / top:.1e} of "
+            f"max |{v}|) is as small as the model's {error}: on data without "
+            f"noise (made by {other}) it is the mismatch of the discretisations, "
+            "and the error bars measure that mismatch, not a measurement noise; "
+            f"{remedy} shrinks it"
+        )
+        _note(notes, msg)
     return notes
 
 

@@ -1,7 +1,9 @@
 """The least-squares problem of a fit: the bounds of the free parameters
 (:data:`PHYSICAL_BOUNDS` and the user's), the scattered and retry starts, and
-:class:`_Problem`, the weighted residuals of the model interpolated to the
-data's positions (:func:`interpolation_matrix`) with their exact Jacobian.
+:class:`_Problem`, the weighted residuals of the model at the data's
+positions with their exact Jacobian: the collocation solution and its
+sensitivities evaluated there (the default), or the finite-volume ones
+interpolated there (:func:`interpolation_matrix`).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from ...core.errors import NumericalError
 from ...core.params import ParameterWarning, Params
 from ...relaxation.grid import cell_centres, faces
 from ...settings.relax import RelaxSettings
+from ...settings.steady import SteadySettings
+from ..sensitivity.collocation import collocation_sensitivities
 from ..sensitivity.finite_volume import steady_sensitivities
 from .data import VARIABLES
 
@@ -198,11 +202,29 @@ class _Problem:
     Each variable's residuals are divided by its sigma (given, or 1) times its
     scale (1 where the given sigma is absolute; estimated by
     :meth:`estimate_scales` otherwise).
+
+    The model is the collocation solution (``settings`` a
+    :class:`SteadySettings`): profiles and derivatives evaluated at the
+    data's positions from its piecewise polynomials, ``n`` only the grid of
+    the best-fit profiles; or the finite-volume steady state (``settings`` a
+    :class:`RelaxSettings`, ``n`` = its cells) interpolated linearly.
     """
 
-    def __init__(self, data: xr.Dataset, free, start: Params, settings: RelaxSettings):
+    def __init__(
+        self,
+        data: xr.Dataset,
+        free,
+        start: Params,
+        settings: RelaxSettings | SteadySettings,
+        n: int | None = None,
+    ):
         self.free, self.start, self.settings = free, start, settings
-        self.n = n = settings.n
+        self.method = (
+            "finite-volume" if isinstance(settings, RelaxSettings) else "collocation"
+        )
+        if self.method == "finite-volume":
+            n = settings.n
+        self.n = n = RelaxSettings().n if n is None else n
         y = data["y"].values
         self.vars = [v for v in VARIABLES if v in data]
         grids = {"U": faces(n), "phi": cell_centres(n)}
@@ -275,22 +297,47 @@ class _Problem:
             try:
                 with warnings.catch_warnings():
                     warnings.filterwarnings("ignore", category=ParameterWarning)
-                    s = steady_sensitivities(
-                        p, self.free, self.settings, initial=self.z
-                    )
+                    s = self._sensitivities(p)
             except (NumericalError, FloatingPointError):
                 raw = None
             else:
-                model = np.concatenate([self.W[v] @ getattr(s, v) for v in self.vars])
-                jac = np.concatenate(
-                    [self.W[v] @ getattr(s, "d" + v).T for v in self.vars], axis=0
-                )
+                model, jac = self.at_data(s)
                 raw = (model - self.obs, jac, s)
-                self.z = s.z
+                self.z = s.initial
         if len(self._raw) >= 4:
             self._raw.pop(next(iter(self._raw)))
         self._raw[key] = raw
         return raw
+
+    def _sensitivities(self, p: Params):
+        """The model's steady state and its derivatives by the free
+        parameters at p, warm-started from ``self.z`` (None: cold)."""
+        if self.method == "collocation":
+            return collocation_sensitivities(
+                p, self.free, self.settings, n=self.n, initial=self.z, estimate=False
+            )
+        return steady_sensitivities(p, self.free, self.settings, initial=self.z)
+
+    def at_data(self, s) -> tuple[np.ndarray, np.ndarray]:
+        """(model, Jacobian) of the sensitivities s at the data's positions,
+        the variables stacked: the collocation's piecewise polynomials
+        evaluated there, or the finite-volume grid interpolated."""
+        if self.method == "collocation":
+            pieces = [s.at(v, self.y) for v in self.vars]
+            return (
+                np.concatenate([value for value, _ in pieces]),
+                np.concatenate([d for _, d in pieces], axis=0),
+            )
+        model = np.concatenate([self.W[v] @ getattr(s, v) for v in self.vars])
+        jac = np.concatenate(
+            [self.W[v] @ getattr(s, "d" + v).T for v in self.vars], axis=0
+        )
+        return model, jac
+
+    def fitted(self, s) -> dict[str, np.ndarray]:
+        """Each variable of the model s at the data's positions."""
+        model = self.at_data(s)[0]
+        return {v: model[b] for v, b in self.blocks.items()}
 
     def fun(self, x: np.ndarray) -> np.ndarray:
         out = self.evaluate(x)

@@ -82,13 +82,16 @@ class FitResult:
         data, residuals: the data and (model - data) / sigma per variable.
         sensitivity: the steady state and its derivatives at the best fit.
         singular_values: of the weighted Jacobian, relative to the largest.
-        n: cells of the model grid.
+        n: cells of the model grid (collocation: of the best-fit profiles
+            of :meth:`to_dataset`; finite-volume: of the discrete model).
         vars: the fitted variables (``"U"``, ``"phi"``).
         nfev: model evaluations of the whole fit.
         fitted: variable -> the best-fit model at the data's points.
         full_covariance: the covariance of the free parameters with the
             undetermined directions kept (what :meth:`combination` uses).
         null_space: the undetermined directions as unit vectors.
+        method: the model, ``"collocation"`` or ``"finite-volume"`` (see
+            :func:`granpde.fit`).
     """
 
     params: Params
@@ -124,6 +127,7 @@ class FitResult:
     fitted: dict[str, np.ndarray] = field(repr=False)
     full_covariance: np.ndarray = field(repr=False)
     null_space: list[np.ndarray] = field(repr=False)
+    method: str = "collocation"
 
     def combination(self, weights: Mapping[str, float]) -> tuple[float, float]:
         """Estimate and standard error of sum(w_q q): e.g. ``{"M1": 2, "M2": 1}``.
@@ -199,6 +203,7 @@ class FitResult:
             "params": self.params.as_dict(),
             "start": self.start.as_dict(),
             "n": self.n,
+            "method": self.method,
         }
 
     def to_json(self) -> str:
@@ -256,7 +261,7 @@ class FitResult:
             dimensionless("standard error (NaN: not determined by the data)"),
         )
         ds.attrs.update(param_attrs(self.params))
-        for key in ("chi2", "dof", "reduced_chi2", "n"):
+        for key in ("chi2", "dof", "reduced_chi2", "n", "method"):
             ds.attrs[key] = getattr(self, key)
         ds.attrs.update(
             success=int(self.success),

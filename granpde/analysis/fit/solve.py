@@ -21,7 +21,8 @@ from ...core.checks import check_request, flag, integer, real
 from ...core.errors import NumericalError
 from ...core.params import Params
 from ...settings.relax import RelaxSettings
-from ..sensitivity.finite_volume import relax_settings
+from ...settings.steady import SteadySettings
+from ..sensitivity.finite_volume import method_settings
 from .data import load_profile_data, sigma_names
 from .diagnostics import (
     _chi2_notes,
@@ -73,12 +74,14 @@ def _real_in_unit_interval(name: str, value) -> float:
 
 
 def _check_options(
-    settings, n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev
+    method, settings, n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev
 ):
-    """The fit's options, checked before any work; returns them converted."""
-    # n and mobility mean what they mean to the relaxation: the same checks,
-    # and a SettingsError naming the field
-    relax = relax_settings(settings, "fit", n=n, mobility=mobility)
+    """The fit's options, checked before any work; returns them converted
+    (the model's settings and n first)."""
+    # the model's settings as sensitivity takes them; n and mobility mean
+    # what they mean to the relaxation: the same checks, and a SettingsError
+    # naming the field
+    model, cells = method_settings(method, settings, "fit", n=n, mobility=mobility)
     starts = _integer("starts", starts, 1, MAX_STARTS)
     if seed is not None:  # None: fresh entropy, as numpy's default_rng
         seed = _integer("seed", seed, 0, 2**63 - 1)
@@ -91,7 +94,7 @@ def _check_options(
         if absolute_sigma is None
         else flag("absolute_sigma", absolute_sigma, "fit")
     )
-    return relax, starts, seed, rcond, tol, absolute, max_nfev
+    return model, cells, starts, seed, rcond, tol, absolute, max_nfev
 
 
 def fit(
@@ -100,8 +103,9 @@ def fit(
     params: Params | None = None,
     *,
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
-    settings: RelaxSettings | None = None,
+    settings: SteadySettings | RelaxSettings | None = None,
     n: int | None = None,
+    method: str = "collocation",
     starts: int = 1,
     seed: int | None = 0,
     rcond: float = 1e-7,
@@ -130,12 +134,24 @@ def fit(
             ``Params()``).
         bounds: extra bounds ``{name: (lo, hi)}`` (None: open), intersected with
             :data:`PHYSICAL_BOUNDS`.
-        settings: the relaxation settings of the discrete model (default
-            :class:`~granpde.settings.relax.RelaxSettings`): its ``n`` and
-            ``mobility``; its steady states are found with ``method="ptc"``.
-        n: cells of the discrete model (the fit is second-order accurate in
-            1/n), overriding ``settings.n``; checked like
-            :class:`~granpde.settings.relax.RelaxSettings` ``n``.
+        settings: the model's settings: with collocation a
+            :class:`~granpde.settings.steady.SteadySettings` (default
+            ``SteadySettings()``: tol 1e-10); with finite-volume a
+            :class:`~granpde.settings.relax.RelaxSettings` (its ``n`` and
+            ``mobility``; its steady states are found with
+            ``method="ptc"``). Settings of the other method are a TypeError.
+        n: collocation: cells of the grid of the best-fit profiles
+            (``U_model``, ``phi_model`` of :meth:`FitResult.to_dataset`);
+            finite-volume: cells of the discrete model (the fit is
+            second-order accurate in 1/n), overriding ``settings.n``.
+            Checked like :class:`~granpde.settings.relax.RelaxSettings`
+            ``n``; default 256.
+        method: the model: ``"collocation"`` (the default: the collocation
+            solution of :func:`granpde.solve_steady` and its exact
+            sensitivities, :func:`granpde.sensitivity`'s, evaluated at the
+            data's positions) or ``"finite-volume"`` (the relaxation's
+            discrete steady state at n cells and its sensitivities,
+            interpolated linearly to the data's positions).
         starts: number of starts, 1 to :data:`MAX_STARTS`; the extra ones are
             scattered around the start (seeded by ``seed``) and the best is
             kept; disagreeing minima are reported. A fit that ends at a bound is
@@ -147,7 +163,8 @@ def fit(
             errors; False: they are relative weights, scaled per variable by the
             residuals. Variables without sigma always have their noise
             estimated.
-        mobility: relaxation mobility (does not change the steady state),
+        mobility: finite-volume only (a ValueError with collocation):
+            relaxation mobility (does not change the steady state),
             overriding ``settings.mobility``; checked like
             :class:`~granpde.settings.relax.RelaxSettings` ``mobility``.
         max_nfev: model evaluations per start.
@@ -161,6 +178,7 @@ def fit(
         the given sigmas.
 
     Raises:
+        TypeError: ``settings`` of the other method.
         SettingsError: an option (``n``, ``mobility``, ``starts``, ``seed``,
             ``rcond``, ``tol``, ``absolute_sigma``, ``max_nfev``) out of its
             range, checked as the settings' fields are
@@ -173,15 +191,24 @@ def fit(
     """
     start = Params.or_default(params)
     free = Params.parse_names(free, option="free")
-    relax, starts, seed, rcond, tol, absolute, max_nfev = _check_options(
-        settings, n, mobility, starts, seed, rcond, tol, absolute_sigma, max_nfev
+    model, cells, starts, seed, rcond, tol, absolute, max_nfev = _check_options(
+        method,
+        settings,
+        n,
+        mobility,
+        starts,
+        seed,
+        rcond,
+        tol,
+        absolute_sigma,
+        max_nfev,
     )
     ds = load_profile_data(data)
     rows = ds.sizes["y"]
-    what = f"n={relax.n}, {rows} data rows, {len(free)} free"
-    check_request("fit", what, n=relax.n, rows=rows, free=len(free))
+    what = f"n={cells}, {rows} data rows, {len(free)} free"
+    check_request("fit", what, n=cells, rows=rows, free=len(free))
     lo, hi, x0 = _bounds(free, start, bounds)
-    problem = _Problem(ds, free, start, relax)
+    problem = _Problem(ds, free, start, model, cells)
     weighting = {
         v: ("absolute" if absolute else "scaled") if problem.given[v] else "estimated"
         for v in problem.vars
@@ -424,7 +451,8 @@ def _result(problem, ds, search: _Search, box, rcond, weighting) -> FitResult:
         n=problem.n,
         vars=problem.vars,
         nfev=problem.evaluations,
-        fitted={v: problem.W[v] @ getattr(s, v) for v in problem.vars},
+        fitted=problem.fitted(s),
         full_covariance=info["pinv"],
         null_space=info["null_directions"],
+        method=problem.method,
     )

@@ -301,23 +301,16 @@ def sensitivity(
             failed.
     """
     p = Params.or_default(params)
-    if method not in METHODS:
-        msg = f"sensitivity: method={method!r} unknown; allowed: {', '.join(METHODS)}"
-        raise ValueError(msg)
-    if method == "collocation":
-        return _collocation_sensitivity(p, names, settings, n, mobility)
-    if isinstance(settings, SteadySettings):
-        msg = (
-            'sensitivity: with method="finite-volume" settings must be a '
-            "granpde.RelaxSettings, got a SteadySettings (the collocation "
-            "method's: leave method at its default)"
-        )
-        raise TypeError(msg)
-    settings = relax_settings(settings, "sensitivity", n=n, mobility=mobility)
-    count = len(Params.names() if names is None else Params.parse_names(names))
-    check_request("sensitivity", f"n={settings.n}", n=settings.n, names=count)
+    settings, n = method_settings(
+        method, settings, "sensitivity", n=n, mobility=mobility
+    )
+    count = len(check_names(names))
+    check_request("sensitivity", f"n={n}", n=n, names=count)
     start = time.perf_counter()
-    s = steady_sensitivities(p, names, settings)
+    if method == "collocation":
+        s = collocation_sensitivities(p, names, settings, n=n)
+    else:
+        s = steady_sensitivities(p, names, settings)
     return make_sensitivity_dataset(s, time.perf_counter() - start)
 
 
@@ -436,17 +429,50 @@ def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Datas
     return ds
 
 
-def _collocation_sensitivity(p, names, settings, n, mobility) -> xr.Dataset:
-    """:func:`sensitivity` with ``method="collocation"``."""
+def method_settings(
+    method: str,
+    settings,
+    owner: str,
+    *,
+    n: int | None = None,
+    mobility: float | None = None,
+) -> tuple[SteadySettings | RelaxSettings, int]:
+    """(settings, n) of a steady model of ``method`` (one of :data:`METHODS`),
+    checked: what :func:`sensitivity` and :func:`granpde.fit` take.
+
+    Collocation: ``settings`` a :class:`SteadySettings` (None: the default),
+    ``n`` the output grid (the rule of :attr:`RelaxSettings.n`, default
+    256), ``mobility`` refused. Finite-volume: :func:`relax_settings` of
+    ``settings`` (a :class:`RelaxSettings`), ``n`` and ``mobility``, n its
+    cells. Errors name ``owner``.
+
+    Raises:
+        ValueError: an unknown method, or mobility with collocation.
+        TypeError: ``settings`` of the other method (or of neither).
+        SettingsError: a bad ``n`` or ``mobility``.
+    """
+    if method not in METHODS:
+        msg = f"{owner}: method={method!r} unknown; allowed: {', '.join(METHODS)}"
+        raise ValueError(msg)
+    if method == "finite-volume":
+        if isinstance(settings, SteadySettings):
+            msg = (
+                f'{owner}: with method="finite-volume" settings must be a '
+                "granpde.RelaxSettings, got a SteadySettings (the collocation "
+                "method's: leave method at its default)"
+            )
+            raise TypeError(msg)
+        s = relax_settings(settings, owner, n=n, mobility=mobility)
+        return s, s.n
     if mobility is not None:
         msg = (
-            f"sensitivity: mobility={mobility!r} does not apply to "
-            'method="collocation" (it only scales the relaxation; it is '
-            'method="finite-volume"\'s)'
+            f"{owner}: mobility={mobility!r} does not apply to "
+            'method="collocation" (it only scales the relaxation of '
+            'method="finite-volume")'
         )
         raise ValueError(msg)
     if settings is not None and not isinstance(settings, SteadySettings):
-        msg = 'sensitivity: with method="collocation" settings must be a '
+        msg = f'{owner}: with method="collocation" settings must be a '
         msg += f"granpde.SteadySettings, got {type(settings).__name__}"
         if isinstance(settings, RelaxSettings):
             msg += ' (the finite-volume method\'s: pass method="finite-volume")'
@@ -454,9 +480,5 @@ def _collocation_sensitivity(p, names, settings, n, mobility) -> xr.Dataset:
     if n is None:
         n = RelaxSettings().n
     else:
-        n = RelaxSettings.check_field("n", n, "sensitivity")
-    count = len(check_names(names))
-    check_request("sensitivity", f"n={n}", n=n, names=count)
-    start = time.perf_counter()
-    s = collocation_sensitivities(p, names, settings, n=n)
-    return make_sensitivity_dataset(s, time.perf_counter() - start)
+        n = RelaxSettings.check_field("n", n, owner)
+    return (SteadySettings() if settings is None else settings), n

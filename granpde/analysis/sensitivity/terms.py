@@ -81,10 +81,14 @@ class SteadySensitivity:
         dU: array (len(names), n + 1) of dU/dp (0 at the plates).
         names: the parameter names of the rows.
         residual: max-norm of the bordered steady system at ``z``.
+        initial: ``z``, the warm start of a neighbouring steady state
+            (:func:`granpde.analysis.sensitivity.finite_volume.steady_state`'s
+            ``initial``).
     """
 
     def __init__(self, params, n, z, names, dz, residual):
         self.params, self.n, self.z, self.names = params, n, z, tuple(names)
+        self.initial = z
         self.residual = residual
         self.phi = z[0::2].copy()
         self.U = np.concatenate([[0.0], z[1::2], [0.0]])
