@@ -103,7 +103,13 @@ def _fit(args, outputs) -> int:
     else:
         bounds = None
     result = fit(
-        args.data, args.free, start, bounds=bounds, n=args.n, starts=args.starts
+        args.data,
+        args.free,
+        start,
+        bounds=bounds,
+        n=args.n,
+        method=args.method,
+        starts=args.starts,
     )
     outputs.write_bytes("fit.json", (result.to_json() + "\n").encode())
     outputs.write_bytes("fit.nc", netcdf_bytes(result.to_dataset()))
@@ -158,14 +164,19 @@ def add_calibration_parsers(sub) -> None:
         default=None,
         help="comma-separated parameters (default: all twelve), e.g. B31,Br",
     )
-    add_n_option(se)
+    add_n_option(
+        se,
+        "cells of the output grid (collocation) or of the discrete model "
+        "(finite-volume); 256",
+    )
     se.add_argument(
         "--method",
-        choices=("finite-volume", "collocation"),
-        default="finite-volume",
-        help="the discretisation differentiated: the relaxation's n cells, or "
-        "the spectral-element collocation (evaluated on the n-cell grid, with "
-        "per-derivative error estimates)",
+        choices=("collocation", "finite-volume"),
+        default="collocation",
+        help="the discretisation differentiated: the spectral-element "
+        "collocation (the default: evaluated on the n-cell grid, with "
+        "per-derivative error estimates), or the relaxation's n cells (the "
+        "second opinion, second order in 1/n)",
     )
     finish_command(se, "runs/out/sensitivity", _cmd_sensitivity)
 
@@ -180,7 +191,19 @@ def add_calibration_parsers(sub) -> None:
     ft.add_argument(
         "--bounds", default=None, help="extra bounds NAME:LOW:HIGH,... e.g. Br:-50:0"
     )
-    add_n_option(ft)
+    add_n_option(
+        ft,
+        "cells of the grid of the model profiles (collocation) or of the "
+        "discrete model (finite-volume); 256",
+    )
+    ft.add_argument(
+        "--method",
+        choices=("collocation", "finite-volume"),
+        default="collocation",
+        help="the model fitted: the collocation solution at the data's points "
+        "(the default; --n: the grid of the model profiles written), or the "
+        "relaxation's steady state at n cells interpolated to them",
+    )
     add_count_option(
         ft,
         "--starts",

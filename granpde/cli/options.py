@@ -172,10 +172,15 @@ def add_io_options(parser, out_help: str, *, overwrite=True, quiet="no progress 
         parser.add_argument("--quiet", action="store_true", help=quiet)
 
 
-def add_n_option(parser) -> None:
-    """``--n`` of the discrete model, with RelaxSettings' help and default."""
+def add_n_option(parser, help: str | None = None) -> None:
+    """``--n`` of the discrete model, with RelaxSettings' help and default
+    (or ``help``)."""
     parser.add_argument(
-        "--n", type=integer, default=None, metavar="X", help=RelaxSettings.help("n")
+        "--n",
+        type=integer,
+        default=None,
+        metavar="X",
+        help=RelaxSettings.help("n") if help is None else help,
     )
 
 

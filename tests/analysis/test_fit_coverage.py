@@ -2,14 +2,17 @@
 
 Truth B31 = 1.3, Br = -12 (the rest the base case); Gaussian noise of 1% of
 max U on U and 0.005 on phi at 40 points; the data come from the same
-discrete model (n = 128) that is fitted, so there is no discretisation bias.
+model that is fitted (fit's default, the collocation solution at the data's
+points: ``helpers.fit_data.synthetic``), so there is no discretisation bias.
 200 replicas per mode (about 20-30 s per mode on 2 shared cores): the 1-se
 coverage of 200 draws has a binomial standard error of 3.3%, so the 60-76%
 window is 2.4 of them around the nominal 68.3%; the mean stderr of 200 fits
 is compared with the scatter (known to 5%) within 0.8-1.25.
 
-Measured: with sigma columns 66.5% / 67.0% (B31 / Br), ratios 0.976 /
-0.988; without, 65.0% / 64.5%, ratios 0.970 / 0.972. Before the per-variable
+Measured (collocation model, 2026-12-22): with sigma columns 66.5% / 67.5%
+(B31 / Br), ratios 0.976 / 0.990; without, 65.5% / 64.5%, ratios 0.971 /
+0.974 (the finite-volume model at n = 128 on its own data: 66.5% / 67.0%,
+0.976 / 0.988; 65.0% / 64.5%, 0.970 / 0.972). Before the per-variable
 scales: B31 100% with ratio 8.4, Br 53.5% with 0.67.
 """
 

@@ -17,7 +17,10 @@ from granpde.analysis.fit import (
     interpolation_matrix,
     make_case,
 )
-from granpde.analysis.sensitivity import steady_sensitivities
+from granpde.analysis.sensitivity import (
+    collocation_sensitivities,
+    steady_sensitivities,
+)
 from granpde.core.checks import SettingsError, SettingsTypeError
 from granpde.relaxation.grid import cell_centres, faces
 
@@ -30,15 +33,27 @@ Y = np.linspace(-0.96, 0.96, 33)
 
 
 def synthetic_case(
-    shared: Params, geometry, noise=None, seed=0, scaling="gap", name=None
+    shared: Params,
+    geometry,
+    noise=None,
+    seed=0,
+    scaling="gap",
+    name=None,
+    method="collocation",
 ) -> JointCase:
-    """A JointCase whose data are the discrete model's (n = N_CELLS) profiles."""
+    """A JointCase whose data are the profiles of the fit's model of
+    ``method`` (the collocation at the data's points, or the finite-volume
+    steady state at n = N_CELLS interpolated)."""
     alpha, N, L = geometry
     case = JointCase(name or f"a{alpha:g}_G{L:g}", xr.Dataset(), alpha, N, L, L, 1.0)
     p = case.params(shared, scaling)
-    s = steady_sensitivities(p, ["B31"], n=N_CELLS)
-    U = interpolation_matrix(Y, faces(N_CELLS)) @ s.U
-    phi = interpolation_matrix(Y, cell_centres(N_CELLS)) @ s.phi
+    if method == "collocation":
+        s = collocation_sensitivities(p, ["B31"], estimate=False)
+        U, phi = s.at("U", Y)[0], s.at("phi", Y)[0]
+    else:
+        s = steady_sensitivities(p, ["B31"], n=N_CELLS)
+        U = interpolation_matrix(Y, faces(N_CELLS)) @ s.U
+        phi = interpolation_matrix(Y, cell_centres(N_CELLS)) @ s.phi
     if noise is not None:
         rng = np.random.default_rng(seed)
         U = U + rng.normal(0.0, noise[0] * U.max(), Y.size)

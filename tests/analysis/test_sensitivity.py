@@ -17,6 +17,7 @@ from granpde import (
     Params,
     RelaxSettings,
     SettingsError,
+    SteadySettings,
 )
 from granpde.analysis.sensitivity import (
     bordered_residual,
@@ -319,7 +320,11 @@ def _resolvable_reference(p, names, y):
 
 
 def _check_against_steady_differences(p, names, n=256):
-    ds = granpde.sensitivity(p, names, n=n, method="collocation")
+    """The default's (collocation) derivatives against the resolvable
+    differences of solve_steady: 1e-4 relative (max|error| / max|ref| on
+    the n-cell grid), the bound of issue 27."""
+    ds = granpde.sensitivity(p, names, n=n)
+    assert ds.attrs["method"] == "collocation"
     yf, yc = ds["y_face"].values, ds["y"].values
     y = np.unique(np.concatenate([yf, yc]))
     ref = _resolvable_reference(p, names, y)
@@ -344,9 +349,10 @@ def _check_against_steady_differences(p, names, n=256):
     ],
     ids=["base", "fig5", "dilute"],
 )
-def test_collocation_agrees_with_differences_of_solve_steady(p, names):
-    """Measured (numpy 2.4.6, scipy 1.17.1, 2026-12-22; max|error| / max|ref|
-    on the n = 256 grid): base case at most 6.5e-10 in U and 6.3e-8 in phi,
+def test_the_default_agrees_with_differences_of_solve_steady(p, names):
+    """The default, the collocation method. Measured (numpy 2.4.6, scipy
+    1.17.1, 2026-12-22; max|error| / max|ref| on the n = 256 grid): base
+    case at most 6.5e-10 in U and 6.3e-8 in phi,
     Fig. 5 3.0e-10 and 5.2e-9, dilute dU/dBr, dU/dphi_c, dU/dS 5.5e-6,
     5.3e-6, 2.2e-6 (finite volume at n = 256: 16 %, 16 %, 13 %) and their
     dphi 1.2e-5 at most: tiny derivatives (max|dU/dBr| = 8.6e-9), whose
@@ -360,8 +366,16 @@ def test_collocation_agrees_with_differences_of_solve_steady(p, names):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("p", [Params(), FIG5, DILUTE], ids=["base", "fig5", "dilute"])
-def test_collocation_agrees_with_differences_of_solve_steady_everywhere(p):
+@pytest.mark.parametrize(
+    "p",
+    [*cases.FIGURE_CASES.values(), DILUTE],
+    ids=[*cases.FIGURE_CASES, "dilute"],
+)
+def test_the_default_agrees_with_differences_of_solve_steady_everywhere(p):
+    """Every resolvable derivative (all twelve parameters, U and phi) of
+    every figure case and the dilute case. Measured (2026-12-22, n = 256):
+    worst max|error| / max|ref| WORST_TABLE; the finite-volume method's
+    worst FV_TABLE."""
     checked = _check_against_steady_differences(p, ALL)
     assert len({q for q, _ in checked}) >= 10, checked
 
@@ -410,8 +424,8 @@ def test_collocation_error_estimate_against_the_true_error(p):
 def test_collocation_dataset_has_the_finite_volume_layout(tmp_path):
     from granpde.io.netcdf import netcdf_bytes
 
-    fv = granpde.sensitivity(Params(), "B31,alpha_deg", n=32)
-    ds = granpde.sensitivity(Params(), "B31,alpha_deg", n=32, method="collocation")
+    fv = granpde.sensitivity(Params(), "B31,alpha_deg", n=32, method="finite-volume")
+    ds = granpde.sensitivity(Params(), "B31,alpha_deg", n=32)
     assert set(fv.data_vars) | {"dU_dp_error", "dphi_dp_error"} == set(ds.data_vars)
     for name in fv.variables:
         assert ds[name].dims == fv[name].dims, name
@@ -479,16 +493,21 @@ def test_collocation_failure_is_a_steady_state_error(monkeypatch):
     ],
 )
 def test_sensitivity_checks_n_and_mobility_like_relax_settings(field, value, allowed):
-    # mobility=0 used to raise SuperLU's RuntimeError, mobility=-1 was accepted
+    # mobility=0 used to raise SuperLU's RuntimeError, mobility=-1 was
+    # accepted; mobility is the finite-volume method's (collocation refuses it)
+    method = "finite-volume" if field == "mobility" else "collocation"
     with pytest.raises(SettingsError) as info:
-        granpde.sensitivity(Params(), "B31", **{field: value})
+        granpde.sensitivity(Params(), "B31", method=method, **{field: value})
     assert info.value.name == field
     assert f"sensitivity: {field}=" in str(info.value) and allowed in str(info.value)
 
 
 def test_sensitivity_takes_numpy_n():
-    ds = granpde.sensitivity(Params(), "B31", n=np.int64(16), mobility=np.float32(2))
+    ds = granpde.sensitivity(
+        Params(), "B31", n=np.int64(16), mobility=np.float32(2), method="finite-volume"
+    )
     assert ds.attrs["n"] == 16
+    assert granpde.sensitivity(Params(), "B31", n=np.int64(16)).attrs["n"] == 16
 
 
 # -- 5. sensitivity where U is identically 0 ------------------------------------------
@@ -549,13 +568,28 @@ def test_sensitivity_cli_zero_angle_no_warnings_no_nan(tmp_path, capsys):
 
 def test_sensitivity_takes_relax_settings():
     p = Params()
-    by_settings = granpde.sensitivity(p, ["B31"], RelaxSettings(n=32))
-    by_keyword = granpde.sensitivity(p, ["B31"], n=32)
+    fv = {"method": "finite-volume"}
+    by_settings = granpde.sensitivity(p, ["B31"], RelaxSettings(n=32), **fv)
+    by_keyword = granpde.sensitivity(p, ["B31"], n=32, **fv)
     assert by_settings.sizes["y"] == 32
     assert (by_settings["dU_dp"] == by_keyword["dU_dp"]).all()
-    override = granpde.sensitivity(p, ["B31"], RelaxSettings(n=64), n=32)
+    override = granpde.sensitivity(p, ["B31"], RelaxSettings(n=64), n=32, **fv)
     assert override.sizes["y"] == 32
     with pytest.raises(SettingsError, match="sensitivity: n=2"):
-        granpde.sensitivity(p, ["B31"], RelaxSettings(n=32), n=2)
+        granpde.sensitivity(p, ["B31"], RelaxSettings(n=32), n=2, **fv)
     with pytest.raises(TypeError, match="RelaxSettings"):
-        granpde.sensitivity(p, ["B31"], {"n": 32})
+        granpde.sensitivity(p, ["B31"], {"n": 32}, **fv)
+    # with the default (collocation) a RelaxSettings is refused, not ignored
+    with pytest.raises(TypeError, match='pass method="finite-volume"'):
+        granpde.sensitivity(p, ["B31"], RelaxSettings(n=32))
+    with pytest.raises(TypeError, match="got a SteadySettings"):
+        granpde.sensitivity(p, ["B31"], SteadySettings(), **fv)
+
+
+def test_the_default_is_collocation_with_steady_settings():
+    p = Params()
+    ds = granpde.sensitivity(p, ["B31"], n=32)
+    assert ds.attrs["method"] == "collocation" and "dU_dp_error" in ds
+    loose = granpde.sensitivity(p, ["B31"], SteadySettings(tol=1e-6), n=32)
+    assert loose.attrs["steady_error_estimate"] <= 1e-6
+    assert loose.attrs["nodes"] <= ds.attrs["nodes"]

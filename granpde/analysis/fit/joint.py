@@ -19,7 +19,8 @@ The residuals of all cases are stacked: U relative to each case's largest
 |U| (so that a fast case does not outweigh a slow one), phi as it is, each of
 the two divided by one noise level estimated from the residuals (iteratively
 reweighted, as ``granpde.fit`` does for data without sigma). The model of
-each case is the steady state of the relaxation's discrete system with its
+each case is ``granpde.fit``'s (by default the collocation solution, with
+``method="finite-volume"`` the relaxation's discrete steady state) with its
 exact parameter derivatives (``granpde.sensitivity``), chained through the
 scaling. Error bars, correlations and the identifiability test come from the
 stacked weighted Jacobian (:func:`granpde.analysis.fit.identifiability`).
@@ -40,7 +41,7 @@ from scipy import optimize
 from ...core.checks import integer, real
 from ...core.errors import FitWarning, IdentifiabilityWarning, NumericalError
 from ...core.params import ParameterWarning, Params
-from ..sensitivity.finite_volume import relax_settings
+from ..sensitivity.finite_volume import method_settings
 from .cases import (
     MATERIAL,
     JointCase,
@@ -146,10 +147,10 @@ class JointFitResult:
 class _Joint:
     """The stacked weighted residuals of all cases and their Jacobian."""
 
-    def __init__(self, cases, free, start: Params, scaling: str, relax):
+    def __init__(self, cases, free, start: Params, scaling: str, model, n: int):
         self.cases, self.free, self.start, self.scaling = cases, free, start, scaling
         self.problems = [
-            _Problem(c.data, free, c.params(start, scaling), relax) for c in cases
+            _Problem(c.data, free, c.params(start, scaling), model, n) for c in cases
         ]
         self.factors = [np.array([c.factor(q, scaling) for q in free]) for c in cases]
         self.vars = sorted(
@@ -201,7 +202,7 @@ class _Joint:
                 out = None
                 break
             diff, jac, s = r
-            self.states[k] = [*self.states[k][-(KEEP_STATES - 1) :], (xc, s.z)]
+            self.states[k] = [*self.states[k][-(KEEP_STATES - 1) :], (xc, s.initial)]
             out.append((diff, jac * f[None, :], s))
         if len(self._cache) > 16:
             self._cache.pop(next(iter(self._cache)))
@@ -260,6 +261,7 @@ def fit_joint(
     rcond: float = 1e-7,
     max_nfev: int = 100,
     tol: float = 1e-8,
+    method: str = "collocation",
 ) -> JointFitResult:
     """Fit shared material coefficients to several cases at once.
 
@@ -272,7 +274,10 @@ def fit_joint(
             fixed ones (scaling "gap": in grain units); default ``Params()``.
         scaling: "gap" (coefficients in grain units, scaled by each case's
             half-gap) or "none" (dimensionless values shared).
-        n: cells of the discrete model of every case.
+        n: finite-volume: cells of the discrete model of every case;
+            collocation: of the grid of the model profiles.
+        method: the model of every case, as :func:`granpde.fit`'s:
+            ``"collocation"`` (the default) or ``"finite-volume"``.
         bounds: extra bounds as in ``granpde.fit``.
         rcond: relative singular-value threshold of the identifiability test,
             in (0, 1).
@@ -285,6 +290,7 @@ def fit_joint(
         coefficient ends at a bound.
 
     Raises:
+        ValueError: an unknown method.
         SettingsError: ``n``, ``rcond``, ``tol`` or ``max_nfev`` out of its
             range (:class:`SettingsTypeError`, also a ``TypeError``: of the
             wrong kind), checked as :func:`granpde.fit` checks them.
@@ -296,7 +302,7 @@ def fit_joint(
     rcond = real("rcond", rcond, 0.0, 1.0, "()", "fit_joint")
     tol = real("tol", tol, 0.0, 1.0, "()", "fit_joint")
     max_nfev = integer("max_nfev", max_nfev, 1, 1_000_000, "fit_joint")
-    relax = relax_settings(None, "fit_joint", n=n)
+    model, cells = method_settings(method, None, "fit_joint", n=n)
     if isinstance(cases, (str, Path, xr.Dataset, JointCase)):
         cases = [cases]
     cases = [c if isinstance(c, JointCase) else make_case(c) for c in cases]
@@ -316,7 +322,7 @@ def fit_joint(
         )
         raise ValueError(msg)
     lo, hi, x0 = _bounds(free, start, bounds)
-    problem = _Joint(cases, free, start, scaling, relax)
+    problem = _Joint(cases, free, start, scaling, model, cells)
     if problem.raw(x0) is None:
         msg = f"the model has no steady state at the start for some case ({start!r})"
         raise NumericalError(msg)
