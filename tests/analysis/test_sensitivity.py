@@ -373,9 +373,13 @@ def test_the_default_agrees_with_differences_of_solve_steady(p, names):
 )
 def test_the_default_agrees_with_differences_of_solve_steady_everywhere(p):
     """Every resolvable derivative (all twelve parameters, U and phi) of
-    every figure case and the dilute case. Measured (2026-12-22, n = 256):
-    worst max|error| / max|ref| WORST_TABLE; the finite-volume method's
-    worst FV_TABLE."""
+    every figure case and the dilute case: all 24 resolvable on each.
+    Measured (2026-12-22, n = 256; worst max|error| / max|ref| of a case):
+    figure cases 1.1e-9 (fig7_k100) to 6.4e-8 (fig2, dphi/dS), dilute
+    1.2e-5 (dphi/dBr, a derivative of 1e-8 whose error is the tol = 1e-10
+    solve's): 8x below 1e-4 at worst. The finite-volume method's worst:
+    5.3e-4 to 3.1e-3 on the figure cases (dphi/dS mostly), 0.16 dilute
+    (dU/dBr). About 10-30 s a case."""
     checked = _check_against_steady_differences(p, ALL)
     assert len({q for q, _ in checked}) >= 10, checked
 
