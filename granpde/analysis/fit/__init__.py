@@ -2,12 +2,16 @@
 
 Weighted least squares (:func:`scipy.optimize.least_squares`, trust-region
 reflective, within the physical bounds of :class:`~granpde.core.params.Params`) on
-the steady state of the relaxation's discrete system at ``n`` cells, with the
-exact sensitivities of :mod:`granpde.sensitivity` as the Jacobian. Model
-profiles reach the data's positions by linear interpolation (U between faces,
-phi between cell centres, extrapolated linearly over the half cells next to the
-plates), which is as accurate as the discretisation (second order) and keeps the
-Jacobian exact. See ``docs/calibration.md``.
+the steady model, with the exact sensitivities of :func:`granpde.sensitivity`
+as the Jacobian. By default (``method="collocation"``) the model is the
+collocation solution of :func:`granpde.solve_steady`, its profiles and
+derivatives evaluated at the data's positions from its piecewise polynomials;
+with ``method="finite-volume"`` it is the steady state of the relaxation's
+discrete system at ``n`` cells, whose profiles reach the data's positions by
+linear interpolation (U between faces, phi between cell centres, extrapolated
+linearly over the half cells next to the plates), as accurate as that
+discretisation (second order) and keeping the Jacobian exact. See
+``docs/calibration.md``.
 
 The package's modules, one part of the job each:
 

@@ -3,12 +3,13 @@
 :func:`sensitivity` differentiates a steady state exactly, by the implicit
 function theorem, on one of two discretisations:
 
-* :mod:`~granpde.analysis.sensitivity.finite_volume`: the relaxation's
-  staggered finite-volume steady system (the default), and the front
-  :func:`sensitivity` with the Dataset of either method;
 * :mod:`~granpde.analysis.sensitivity.collocation`: the converged collocation
-  solution of :func:`granpde.solve_steady` (``method="collocation"``), with an
-  error estimate per derivative from degree + 4;
+  solution of :func:`granpde.solve_steady` (``method="collocation"``, the
+  default), with an error estimate per derivative from degree + 4;
+* :mod:`~granpde.analysis.sensitivity.finite_volume`: the relaxation's
+  staggered finite-volume steady system (``method="finite-volume"``, the
+  second opinion), and the front :func:`sensitivity` with the settings
+  (:func:`method_settings`) and the Dataset of either method;
 * :mod:`~granpde.analysis.sensitivity.terms`: what both share, the stresses'
   derivatives by the model's coefficients and the arrays of a sensitivity.
 
@@ -29,6 +30,8 @@ _EXPORTS = {
     "steady_sensitivities": "finite_volume",
     "parameter_derivatives": "finite_volume",
     "relax_settings": "finite_volume",
+    "method_settings": "finite_volume",
+    "METHODS": "finite_volume",
     "make_sensitivity_dataset": "finite_volume",
     "bordered_residual": "finite_volume",
     "bordered_jacobian": "finite_volume",

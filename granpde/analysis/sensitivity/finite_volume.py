@@ -1,4 +1,6 @@
-"""Local sensitivities of the steady profiles to every parameter at once.
+"""Local sensitivities of the steady profiles to every parameter at once:
+the finite-volume method (``method="finite-volume"``, the second opinion),
+and the front :func:`sensitivity` of both methods.
 
 The steady state of the relaxation's staggered finite-volume system
 (:mod:`granpde.relaxation.discretization`, ``n`` cells) is differentiated
@@ -27,11 +29,14 @@ d/dM1 = 2 d/dc, d/dM2 = d/dc, d/dalpha_deg = (pi/180)(G cos(alpha) d/dg_x -
 G sin(alpha) d/dg_y), d/dG = sin(alpha) d/dg_x + cos(alpha) d/dg_y, and N enters
 only through the constraint.
 
-``method="collocation"`` differentiates the converged spectral-element
-collocation solution of :func:`granpde.solve_steady` instead
+``method="collocation"``, the default of :func:`sensitivity`,
+differentiates the converged spectral-element collocation solution of
+:func:`granpde.solve_steady` instead
 (:mod:`granpde.analysis.sensitivity.collocation`: the same theorem with the
 exact sparse Jacobian of the collocation residual, an error estimate per
-derivative from degree + 4); this module makes the Dataset of either.
+derivative from degree + 4); this module checks the settings of either
+(:func:`method_settings`, also :func:`granpde.fit`'s) and makes the Dataset
+of either.
 """
 
 from __future__ import annotations
@@ -74,6 +79,8 @@ __all__ = [
     "sensitivity",
     "steady_sensitivities",
     "steady_state",
+    "method_settings",
+    "METHODS",
     "NORMALISATION",
 ]
 
