@@ -379,3 +379,17 @@ def test_fit_checks_its_settings_before_reading_data(tmp_path):
             mobility=-1.0,
             method="finite-volume",
         )
+
+
+def test_cli_method_chooses_the_model(tmp_path, noisy, capsys):
+    path = write_csv(noisy, tmp_path / "d.csv")
+    for method in (None, "finite-volume"):
+        out = tmp_path / f"o{method}"
+        argv = ["fit", path, "--free", "B31", "--n", "64", "--out", str(out)]
+        assert main(argv if method is None else [*argv, "--method", method]) == 0
+        written = json.loads((out / "fit.json").read_text())
+        assert written["method"] == (method or "collocation")
+        assert xr.load_dataset(out / "fit.nc").attrs["method"] == written["method"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["fit", path, "--free", "B31", "--method", "spectral"])

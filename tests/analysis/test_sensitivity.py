@@ -384,6 +384,68 @@ def test_the_default_agrees_with_differences_of_solve_steady_everywhere(p):
     assert len({q for q, _ in checked}) >= 10, checked
 
 
+def _bvp_differences(p, names, y, rel=1e-3):
+    """4-point central differences of solve_steady(method="bvp", tol=1e-10)
+    (scipy's solve_bvp on the ODE form: another discretisation and solver
+    than the collocation's) at positions y, relative step ``rel``."""
+    stencil = ((1, 2 / 3), (-1, -2 / 3), (2, -1 / 12), (-2, 1 / 12))
+    out = {}
+    for name in names:
+        h = _step(p, name, rel)
+        acc = 0.0
+        for k, w in stencil:
+            q = p.replace(**{name: getattr(p, name) + k * h})
+            ds = granpde.solve_steady(q, method="bvp", tol=1e-10, y=y)
+            acc = acc + w * np.stack([ds["U"].values, ds["phi"].values])
+        out[name] = acc / h
+    return out
+
+
+def _check_against_bvp(p, names) -> dict:
+    ds = granpde.sensitivity(p, names)
+    yf, yc = ds["y_face"].values, ds["y"].values
+    y = np.unique(np.concatenate([yf, yc]))
+    ref = _bvp_differences(p, names, y)
+    errors = {}
+    for name in names:
+        for k, (var, grid) in enumerate((("U", yf), ("phi", yc))):
+            exact = ref[name][k][np.searchsorted(y, grid)]
+            value = ds[f"d{var}_dp"].sel(param=name).values
+            err = np.max(np.abs(value - exact)) / np.max(np.abs(exact))
+            assert err < 1e-4, (name, var, err)
+            errors[name, var] = err
+    return errors
+
+
+def test_the_default_agrees_with_differences_of_the_bvp_solver_dilute():
+    """The dilute case against an independent solver (solve_bvp, about 1 s a
+    derivative there). Measured (2026-12-22; max|error| / max|ref|, n = 256):
+    dU/dB31 1.9e-11, dphi/dB31 1.5e-9, dU/dalpha_deg 1.9e-11, dphi 1.4e-9,
+    dU/dN 1.2e-10, dphi/dN 1.3e-9: the bvp reference's noise (tol 1e-10
+    over a step of 1e-3). The tiny dilute derivatives (dU/dBr, dU/dphi_c,
+    dU/dS: max 1e-9 to 1e-6) are below that noise; the ladder of solve_steady
+    differences above resolves them."""
+    errors = _check_against_bvp(DILUTE, ("B31", "alpha_deg", "N"))
+    assert max(errors.values()) < 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("p", "names"),
+    [(Params(), ("B31", "Br", "N")), (FIG5, ("M2", "alpha_deg"))],
+    ids=["base", "fig5"],
+)
+def test_the_default_agrees_with_differences_of_the_bvp_solver(p, names):
+    """The base case and Fig. 5 against solve_bvp (about 8-10 s a
+    derivative). Measured (2026-12-22): base dU/dB31 2.4e-12, dphi/dB31
+    3.6e-9, dU/dBr 2.5e-11, dphi/dBr 3.2e-8, dU/dN 1.7e-7, dphi/dN 2.4e-5
+    (the truncation of the reference's step 4e-4 in N across the compaction
+    front: the collocation ladder measures 6.3e-8 at most there); Fig. 5
+    dU/dM2 1.1e-10, dphi/dM2 4.1e-9, dU/dalpha_deg 1.3e-7, dphi 3.7e-6.
+    The worst, 2.4e-5, is 4x below the bound."""
+    _check_against_bvp(p, names)
+
+
 def _refined_derivatives(p, names, n):
     """An independent reference: the converged mesh's elements halved at
     degree + 8, Newton re-solved there, the same implicit-function solve."""
@@ -461,6 +523,15 @@ def test_cli_collocation_method(tmp_path, capsys):
     assert main([*argv, "--out", str(out)]) == 0
     assert "(collocation)" in capsys.readouterr().out
     assert xr.load_dataset(out / "sensitivity.nc").attrs["method"] == "collocation"
+    # the default is collocation, --method finite-volume the second opinion
+    for method, command in (
+        ("collocation", argv[:-2]),
+        ("finite-volume", [*argv[:-1], "finite-volume"]),
+    ):
+        out = tmp_path / method
+        assert main([*command, "--out", str(out)]) == 0
+        assert f"({method})" in capsys.readouterr().out
+        assert xr.load_dataset(out / "sensitivity.nc").attrs["method"] == method
 
 
 def test_collocation_failure_is_a_steady_state_error(monkeypatch):
