@@ -89,7 +89,7 @@ def test_unit_weights_scale_each_variable(noise):
     assert not r.absolute_sigma
     assert r.weighting == {"U": "estimated", "phi": "estimated"}
     # the collocation model's Jacobian at the data's points
-    J = {v: r.sensitivity.at(v, Y)[1] for v in ("U", "phi")}
+    J = {v: d for v, (_, d) in r.sensitivity.at(Y).items()}
     A = np.concatenate([J[v] / r.scale[v] for v in ("U", "phi")])
     np.testing.assert_allclose(r.covariance.values, np.linalg.inv(A.T @ A), rtol=1e-6)
     # each scale is the rms residual over its share of the degrees of freedom

@@ -49,7 +49,8 @@ def synthetic_case(
     p = case.params(shared, scaling)
     if method == "collocation":
         s = collocation_sensitivities(p, ["B31"], estimate=False)
-        U, phi = s.at("U", Y)[0], s.at("phi", Y)[0]
+        at = s.at(Y)
+        U, phi = at["U"][0], at["phi"][0]
     else:
         s = steady_sensitivities(p, ["B31"], n=N_CELLS)
         U = interpolation_matrix(Y, faces(N_CELLS)) @ s.U

@@ -33,7 +33,8 @@ def synthetic(
     with noise (sigma_U, sigma_phi)."""
     if method == "collocation":
         s = collocation_sensitivities(p, ["B31"], estimate=False)
-        U, phi = s.at("U", y)[0], s.at("phi", y)[0]
+        at = s.at(y)
+        U, phi = at["U"][0], at["phi"][0]
     else:
         s = steady_sensitivities(p, ["B31"], n=n)
         U = interpolation_matrix(y, np.linspace(-1, 1, n + 1)) @ s.U

@@ -323,10 +323,10 @@ class _Problem:
         the variables stacked: the collocation's piecewise polynomials
         evaluated there, or the finite-volume grid interpolated."""
         if self.method == "collocation":
-            pieces = [s.at(v, self.y) for v in self.vars]
+            at = s.at(self.y)
             return (
-                np.concatenate([value for value, _ in pieces]),
-                np.concatenate([d for _, d in pieces], axis=0),
+                np.concatenate([at[v][0] for v in self.vars]),
+                np.concatenate([at[v][1] for v in self.vars], axis=0),
             )
         model = np.concatenate([self.W[v] @ getattr(s, v) for v in self.vars])
         jac = np.concatenate(

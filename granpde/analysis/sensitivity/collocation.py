@@ -155,22 +155,27 @@ class CollocationSensitivity(SteadySensitivity):
         self.error_estimate = float(sol.error_estimate)
         self.nodes, self.degree = int(problem.M), int(problem.mesh.degree)
 
-    def at(self, var: str, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(value, derivatives) of ``var`` (``"U"`` or ``"phi"``) at the
-        points y of [-1, 1], from the piecewise polynomial solution (no
-        interpolation between grid points): arrays (len(y),) and
-        (len(y), len(names))."""
-        y = np.asarray(y, dtype=float)
-        if var == "U":
-            value = self.problem.profiles(self.z, y)[0]
-            d = profile_derivatives(self.problem, self.dz, y, y)[0]
-        elif var == "phi":
-            value = self.problem.profiles(self.z, y)[1]
-            d = profile_derivatives(self.problem, self.dz, y, y)[1]
-        else:
-            msg = f"CollocationSensitivity.at: var={var!r} must be 'U' or 'phi'"
-            raise ValueError(msg)
-        return value, d.T
+    def at(self, y: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """The profiles and their derivatives at the points y of [-1, 1],
+        from the piecewise polynomial solution (no interpolation between
+        grid points; one evaluation of all of them).
+
+        Returns:
+            ``{"U": (U, dU), "phi": (phi, dphi)}``: values (len(y),) and
+            derivatives (len(y), len(names)).
+        """
+        problem, z, dz = self.problem, self.z, self.dz
+        M, k = problem.M, len(self.names)
+        rows = np.vstack(
+            [
+                problem.velocity(z),
+                z[2 * M : 3 * M],
+                *(problem.velocity(row) for row in dz),
+                dz[:, 2 * M : 3 * M],
+            ]
+        )
+        v = problem.mesh.evaluate(rows, np.asarray(y, dtype=float))
+        return {"U": (v[0], v[2 : 2 + k].T), "phi": (v[1], v[2 + k :].T)}
 
 
 def _solve(params: Params, s: SteadySettings, initial):
