@@ -17,7 +17,8 @@ import xarray as xr
 
 from ...core.params import ParameterWarning, Params
 from ...relaxation.grid import cell_centres, faces
-from ..sensitivity.finite_volume import steady_sensitivities
+from ..sensitivity.collocation import collocation_sensitivities
+from ..sensitivity.finite_volume import method_settings, steady_sensitivities
 from .data import load_profile_data
 from .problem import interpolation_matrix
 
@@ -172,9 +173,24 @@ def make_case(
 
 
 def predict(
-    shared: Params, case: JointCase, *, scaling: str = "gap", n: int = 128
+    shared: Params,
+    case: JointCase,
+    *,
+    scaling: str = "gap",
+    n: int = 128,
+    method: str = "collocation",
 ) -> dict:
     """The model of ``case`` for the shared coefficients ``shared``.
+
+    Args:
+        shared, case, scaling: the coefficients, the case and how they are
+            scaled to it.
+        n: cells of the grid of the returned profiles (finite-volume: of the
+            discrete model).
+        method: the model, as :func:`granpde.fit`'s: ``"collocation"`` (the
+            solution's piecewise polynomials at the grid and at the data's
+            points) or ``"finite-volume"`` (the discrete steady state at n
+            cells, interpolated to the data's points).
 
     Returns a dict: ``y_face``, ``U`` (faces), ``y``, ``phi`` (cell centres),
     ``N1``, ``N2`` (cell centres, from the centred shear rate), ``U_data`` /
@@ -182,13 +198,20 @@ def predict(
     and ``params`` (the case's dimensionless parameters).
 
     Raises:
-        NumericalError: the discrete model has no steady state there.
+        ValueError: an unknown method.
+        NumericalError: the model has no steady state there.
     """
     p = case.params(shared, scaling)
-    s = steady_sensitivities(p, ["B31"], n=n)
+    settings, n = method_settings(method, None, "predict", n=n)
+    if method == "collocation":
+        s = collocation_sensitivities(p, ["B31"], settings, n=n, estimate=False)
+        at = s.at(case.data["y"].values)
+        model = {v: at[v][0] for v in ("U", "phi") if v in case.data}
+    else:
+        s = steady_sensitivities(p, ["B31"], settings)
+        model = _at_points(case, s, n)
     yf, yc = faces(n), cell_centres(n)
     w = (np.diff(s.U) / (yf[1] - yf[0])) ** 2
-    model = _at_points(case, s, n)
     return {
         "y_face": yf,
         "U": s.U,

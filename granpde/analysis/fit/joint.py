@@ -95,6 +95,7 @@ class JointFitResult:
         fitted: case name -> {variable: model at the data's points}.
         success, message, nfev: of the optimiser; notes: the warnings.
         reweights: refits of the noise levels.
+        method: the model of every case (see :func:`fit_joint`).
     """
 
     params: Params
@@ -120,11 +121,12 @@ class JointFitResult:
     nfev: int = 0
     reweights: int = 0
     notes: list[str] = field(default_factory=list)
+    method: str = "collocation"
 
     def predict(self, case: JointCase, n: int = 128) -> dict[str, np.ndarray]:
         """The model of ``case`` (possibly one not fitted) at the shared values:
-        :func:`predict` with this fit's coefficients and scaling."""
-        return predict(self.params, case, scaling=self.scaling, n=n)
+        :func:`predict` with this fit's coefficients, scaling and model."""
+        return predict(self.params, case, scaling=self.scaling, n=n, method=self.method)
 
     def summary(self) -> str:
         """A few lines: the estimates with error bars, the noise, the errors."""
@@ -432,6 +434,7 @@ def _result(problem: _Joint, best, lo, hi, rcond, reweights) -> JointFitResult:
         nfev=problem.nfev,
         reweights=reweights,
         notes=notes,
+        method=problem.problems[0].method,
     )
 
 
