@@ -154,7 +154,10 @@ def test_one_standard_error_coverage_and_scatter():
     the 57-80% window is 2.4 of them around 68.3%; the mean stderr of 100
     fits against the scatter (known to 7%) within 0.75-1.3.
 
-    Measured: coverage 67% / 60% (B31 / Bp), ratios 0.95 / 0.99 (47 s).
+    Measured: coverage 67% / 60% (B31 / Bp), ratios 0.95 / 0.99 (47 s)
+    with the finite-volume model at n = 48 on its own data; with the
+    collocation default on its data (2026-12-22) 67% / 60%, ratios 0.947 /
+    1.004 (92-130 s on 2 shared cores).
     """
     free = ("B31", "Bp")
     truth = np.array([getattr(TRUTH, q) for q in free])
