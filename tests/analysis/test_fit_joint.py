@@ -17,7 +17,10 @@ from granpde.analysis.fit import (
     interpolation_matrix,
     make_case,
 )
-from granpde.analysis.sensitivity import steady_sensitivities
+from granpde.analysis.sensitivity import (
+    collocation_sensitivities,
+    steady_sensitivities,
+)
 from granpde.core.checks import SettingsError, SettingsTypeError
 from granpde.relaxation.grid import cell_centres, faces
 
@@ -30,15 +33,28 @@ Y = np.linspace(-0.96, 0.96, 33)
 
 
 def synthetic_case(
-    shared: Params, geometry, noise=None, seed=0, scaling="gap", name=None
+    shared: Params,
+    geometry,
+    noise=None,
+    seed=0,
+    scaling="gap",
+    name=None,
+    method="collocation",
 ) -> JointCase:
-    """A JointCase whose data are the discrete model's (n = N_CELLS) profiles."""
+    """A JointCase whose data are the profiles of the fit's model of
+    ``method`` (the collocation at the data's points, or the finite-volume
+    steady state at n = N_CELLS interpolated)."""
     alpha, N, L = geometry
     case = JointCase(name or f"a{alpha:g}_G{L:g}", xr.Dataset(), alpha, N, L, L, 1.0)
     p = case.params(shared, scaling)
-    s = steady_sensitivities(p, ["B31"], n=N_CELLS)
-    U = interpolation_matrix(Y, faces(N_CELLS)) @ s.U
-    phi = interpolation_matrix(Y, cell_centres(N_CELLS)) @ s.phi
+    if method == "collocation":
+        s = collocation_sensitivities(p, ["B31"], estimate=False)
+        at = s.at(Y)
+        U, phi = at["U"][0], at["phi"][0]
+    else:
+        s = steady_sensitivities(p, ["B31"], n=N_CELLS)
+        U = interpolation_matrix(Y, faces(N_CELLS)) @ s.U
+        phi = interpolation_matrix(Y, cell_centres(N_CELLS)) @ s.phi
     if noise is not None:
         rng = np.random.default_rng(seed)
         U = U + rng.normal(0.0, noise[0] * U.max(), Y.size)
@@ -138,7 +154,10 @@ def test_one_standard_error_coverage_and_scatter():
     the 57-80% window is 2.4 of them around 68.3%; the mean stderr of 100
     fits against the scatter (known to 7%) within 0.75-1.3.
 
-    Measured: coverage 67% / 60% (B31 / Bp), ratios 0.95 / 0.99 (47 s).
+    Measured: coverage 67% / 60% (B31 / Bp), ratios 0.95 / 0.99 (47 s)
+    with the finite-volume model at n = 48 on its own data; with the
+    collocation default on its data (2026-12-22) 67% / 60%, ratios 0.947 /
+    1.004 (92-130 s on 2 shared cores).
     """
     free = ("B31", "Bp")
     truth = np.array([getattr(TRUTH, q) for q in free])

@@ -17,6 +17,7 @@ from granpde import (
     Params,
     RelaxSettings,
     SettingsError,
+    SteadySettings,
 )
 from granpde.analysis.sensitivity import (
     bordered_residual,
@@ -319,7 +320,11 @@ def _resolvable_reference(p, names, y):
 
 
 def _check_against_steady_differences(p, names, n=256):
-    ds = granpde.sensitivity(p, names, n=n, method="collocation")
+    """The default's (collocation) derivatives against the resolvable
+    differences of solve_steady: 1e-4 relative (max|error| / max|ref| on
+    the n-cell grid), the bound of issue 27."""
+    ds = granpde.sensitivity(p, names, n=n)
+    assert ds.attrs["method"] == "collocation"
     yf, yc = ds["y_face"].values, ds["y"].values
     y = np.unique(np.concatenate([yf, yc]))
     ref = _resolvable_reference(p, names, y)
@@ -344,9 +349,10 @@ def _check_against_steady_differences(p, names, n=256):
     ],
     ids=["base", "fig5", "dilute"],
 )
-def test_collocation_agrees_with_differences_of_solve_steady(p, names):
-    """Measured (numpy 2.4.6, scipy 1.17.1, 2026-12-22; max|error| / max|ref|
-    on the n = 256 grid): base case at most 6.5e-10 in U and 6.3e-8 in phi,
+def test_the_default_agrees_with_differences_of_solve_steady(p, names):
+    """The default, the collocation method. Measured (numpy 2.4.6, scipy
+    1.17.1, 2026-12-22; max|error| / max|ref| on the n = 256 grid): base
+    case at most 6.5e-10 in U and 6.3e-8 in phi,
     Fig. 5 3.0e-10 and 5.2e-9, dilute dU/dBr, dU/dphi_c, dU/dS 5.5e-6,
     5.3e-6, 2.2e-6 (finite volume at n = 256: 16 %, 16 %, 13 %) and their
     dphi 1.2e-5 at most: tiny derivatives (max|dU/dBr| = 8.6e-9), whose
@@ -360,10 +366,84 @@ def test_collocation_agrees_with_differences_of_solve_steady(p, names):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("p", [Params(), FIG5, DILUTE], ids=["base", "fig5", "dilute"])
-def test_collocation_agrees_with_differences_of_solve_steady_everywhere(p):
+@pytest.mark.parametrize(
+    "p",
+    [*cases.FIGURE_CASES.values(), DILUTE],
+    ids=[*cases.FIGURE_CASES, "dilute"],
+)
+def test_the_default_agrees_with_differences_of_solve_steady_everywhere(p):
+    """Every resolvable derivative (all twelve parameters, U and phi) of
+    every figure case and the dilute case: all 24 resolvable on each.
+    Measured (2026-12-22, n = 256; worst max|error| / max|ref| of a case):
+    figure cases 1.1e-9 (fig7_k100) to 6.4e-8 (fig2, dphi/dS), dilute
+    1.2e-5 (dphi/dBr, a derivative of 1e-8 whose error is the tol = 1e-10
+    solve's): 8x below 1e-4 at worst. The finite-volume method's worst:
+    5.3e-4 to 3.1e-3 on the figure cases (dphi/dS mostly), 0.16 dilute
+    (dU/dBr). About 10-30 s a case."""
     checked = _check_against_steady_differences(p, ALL)
     assert len({q for q, _ in checked}) >= 10, checked
+
+
+def _bvp_differences(p, names, y, rel=1e-3):
+    """4-point central differences of solve_steady(method="bvp", tol=1e-10)
+    (scipy's solve_bvp on the ODE form: another discretisation and solver
+    than the collocation's) at positions y, relative step ``rel``."""
+    stencil = ((1, 2 / 3), (-1, -2 / 3), (2, -1 / 12), (-2, 1 / 12))
+    out = {}
+    for name in names:
+        h = _step(p, name, rel)
+        acc = 0.0
+        for k, w in stencil:
+            q = p.replace(**{name: getattr(p, name) + k * h})
+            ds = granpde.solve_steady(q, method="bvp", tol=1e-10, y=y)
+            acc = acc + w * np.stack([ds["U"].values, ds["phi"].values])
+        out[name] = acc / h
+    return out
+
+
+def _check_against_bvp(p, names) -> dict:
+    ds = granpde.sensitivity(p, names)
+    yf, yc = ds["y_face"].values, ds["y"].values
+    y = np.unique(np.concatenate([yf, yc]))
+    ref = _bvp_differences(p, names, y)
+    errors = {}
+    for name in names:
+        for k, (var, grid) in enumerate((("U", yf), ("phi", yc))):
+            exact = ref[name][k][np.searchsorted(y, grid)]
+            value = ds[f"d{var}_dp"].sel(param=name).values
+            err = np.max(np.abs(value - exact)) / np.max(np.abs(exact))
+            assert err < 1e-4, (name, var, err)
+            errors[name, var] = err
+    return errors
+
+
+def test_the_default_agrees_with_differences_of_the_bvp_solver_dilute():
+    """The dilute case against an independent solver (solve_bvp, about 1 s a
+    derivative there). Measured (2026-12-22; max|error| / max|ref|, n = 256):
+    dU/dB31 1.9e-11, dphi/dB31 1.5e-9, dU/dalpha_deg 1.9e-11, dphi 1.4e-9,
+    dU/dN 1.2e-10, dphi/dN 1.3e-9: the bvp reference's noise (tol 1e-10
+    over a step of 1e-3). The tiny dilute derivatives (dU/dBr, dU/dphi_c,
+    dU/dS: max 1e-9 to 1e-6) are below that noise; the ladder of solve_steady
+    differences above resolves them."""
+    errors = _check_against_bvp(DILUTE, ("B31", "alpha_deg", "N"))
+    assert max(errors.values()) < 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("p", "names"),
+    [(Params(), ("B31", "Br", "N")), (FIG5, ("M2", "alpha_deg"))],
+    ids=["base", "fig5"],
+)
+def test_the_default_agrees_with_differences_of_the_bvp_solver(p, names):
+    """The base case and Fig. 5 against solve_bvp (about 8-10 s a
+    derivative). Measured (2026-12-22): base dU/dB31 2.4e-12, dphi/dB31
+    3.6e-9, dU/dBr 2.5e-11, dphi/dBr 3.2e-8, dU/dN 1.7e-7, dphi/dN 2.4e-5
+    (the truncation of the reference's step 4e-4 in N across the compaction
+    front: the collocation ladder measures 6.3e-8 at most there); Fig. 5
+    dU/dM2 1.1e-10, dphi/dM2 4.1e-9, dU/dalpha_deg 1.3e-7, dphi 3.7e-6.
+    The worst, 2.4e-5, is 4x below the bound."""
+    _check_against_bvp(p, names)
 
 
 def _refined_derivatives(p, names, n):
@@ -410,8 +490,8 @@ def test_collocation_error_estimate_against_the_true_error(p):
 def test_collocation_dataset_has_the_finite_volume_layout(tmp_path):
     from granpde.io.netcdf import netcdf_bytes
 
-    fv = granpde.sensitivity(Params(), "B31,alpha_deg", n=32)
-    ds = granpde.sensitivity(Params(), "B31,alpha_deg", n=32, method="collocation")
+    fv = granpde.sensitivity(Params(), "B31,alpha_deg", n=32, method="finite-volume")
+    ds = granpde.sensitivity(Params(), "B31,alpha_deg", n=32)
     assert set(fv.data_vars) | {"dU_dp_error", "dphi_dp_error"} == set(ds.data_vars)
     for name in fv.variables:
         assert ds[name].dims == fv[name].dims, name
@@ -443,6 +523,15 @@ def test_cli_collocation_method(tmp_path, capsys):
     assert main([*argv, "--out", str(out)]) == 0
     assert "(collocation)" in capsys.readouterr().out
     assert xr.load_dataset(out / "sensitivity.nc").attrs["method"] == "collocation"
+    # the default is collocation, --method finite-volume the second opinion
+    for method, command in (
+        ("collocation", argv[:-2]),
+        ("finite-volume", [*argv[:-1], "finite-volume"]),
+    ):
+        out = tmp_path / method
+        assert main([*command, "--out", str(out)]) == 0
+        assert f"({method})" in capsys.readouterr().out
+        assert xr.load_dataset(out / "sensitivity.nc").attrs["method"] == method
 
 
 def test_collocation_failure_is_a_steady_state_error(monkeypatch):
@@ -479,16 +568,21 @@ def test_collocation_failure_is_a_steady_state_error(monkeypatch):
     ],
 )
 def test_sensitivity_checks_n_and_mobility_like_relax_settings(field, value, allowed):
-    # mobility=0 used to raise SuperLU's RuntimeError, mobility=-1 was accepted
+    # mobility=0 used to raise SuperLU's RuntimeError, mobility=-1 was
+    # accepted; mobility is the finite-volume method's (collocation refuses it)
+    method = "finite-volume" if field == "mobility" else "collocation"
     with pytest.raises(SettingsError) as info:
-        granpde.sensitivity(Params(), "B31", **{field: value})
+        granpde.sensitivity(Params(), "B31", method=method, **{field: value})
     assert info.value.name == field
     assert f"sensitivity: {field}=" in str(info.value) and allowed in str(info.value)
 
 
 def test_sensitivity_takes_numpy_n():
-    ds = granpde.sensitivity(Params(), "B31", n=np.int64(16), mobility=np.float32(2))
+    ds = granpde.sensitivity(
+        Params(), "B31", n=np.int64(16), mobility=np.float32(2), method="finite-volume"
+    )
     assert ds.attrs["n"] == 16
+    assert granpde.sensitivity(Params(), "B31", n=np.int64(16)).attrs["n"] == 16
 
 
 # -- 5. sensitivity where U is identically 0 ------------------------------------------
@@ -549,13 +643,28 @@ def test_sensitivity_cli_zero_angle_no_warnings_no_nan(tmp_path, capsys):
 
 def test_sensitivity_takes_relax_settings():
     p = Params()
-    by_settings = granpde.sensitivity(p, ["B31"], RelaxSettings(n=32))
-    by_keyword = granpde.sensitivity(p, ["B31"], n=32)
+    fv = {"method": "finite-volume"}
+    by_settings = granpde.sensitivity(p, ["B31"], RelaxSettings(n=32), **fv)
+    by_keyword = granpde.sensitivity(p, ["B31"], n=32, **fv)
     assert by_settings.sizes["y"] == 32
     assert (by_settings["dU_dp"] == by_keyword["dU_dp"]).all()
-    override = granpde.sensitivity(p, ["B31"], RelaxSettings(n=64), n=32)
+    override = granpde.sensitivity(p, ["B31"], RelaxSettings(n=64), n=32, **fv)
     assert override.sizes["y"] == 32
     with pytest.raises(SettingsError, match="sensitivity: n=2"):
-        granpde.sensitivity(p, ["B31"], RelaxSettings(n=32), n=2)
+        granpde.sensitivity(p, ["B31"], RelaxSettings(n=32), n=2, **fv)
     with pytest.raises(TypeError, match="RelaxSettings"):
-        granpde.sensitivity(p, ["B31"], {"n": 32})
+        granpde.sensitivity(p, ["B31"], {"n": 32}, **fv)
+    # with the default (collocation) a RelaxSettings is refused, not ignored
+    with pytest.raises(TypeError, match='pass method="finite-volume"'):
+        granpde.sensitivity(p, ["B31"], RelaxSettings(n=32))
+    with pytest.raises(TypeError, match="got a SteadySettings"):
+        granpde.sensitivity(p, ["B31"], SteadySettings(), **fv)
+
+
+def test_the_default_is_collocation_with_steady_settings():
+    p = Params()
+    ds = granpde.sensitivity(p, ["B31"], n=32)
+    assert ds.attrs["method"] == "collocation" and "dU_dp_error" in ds
+    loose = granpde.sensitivity(p, ["B31"], SteadySettings(tol=1e-6), n=32)
+    assert loose.attrs["steady_error_estimate"] <= 1e-6
+    assert loose.attrs["nodes"] <= ds.attrs["nodes"]
