@@ -20,6 +20,7 @@ import xarray as xr
 from pde import Controller
 from pde.solvers.base import ConvergenceError
 from pde.trackers.interrupts import GeometricInterrupts
+from scipy.interpolate import PchipInterpolator
 
 from ..core.checks import check_relax
 from ..core.errors import (
@@ -83,12 +84,27 @@ def initial_state(n: int, params: Params, initial=None):
     if not (np.all(np.isfinite(phi0)) and np.all(phi0 > 0) and np.all(np.isfinite(U0))):
         msg = "initial state must be finite with phi > 0"
         raise ValueError(msg)
-    phi = np.interp(grid.cell_centres(n), y_phi, phi0)
+    phi = _transfer(grid.cell_centres(n), y_phi, phi0)
     # the relaxation conserves the mean: start from the requested N exactly
     state.data[0] = phi * (params.N / phi.mean())
-    state.data[1] = np.interp(grid.faces(n)[:-1], y_U, U0)
+    state.data[1] = _transfer(grid.faces(n)[:-1], y_U, U0)
     state.data[1, 0] = 0.0
     return state
+
+
+def _transfer(x_new: np.ndarray, x: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """values at x_new by monotone cubic (PCHIP) interpolation, constant
+    beyond the ends (as np.interp); np.interp where x is not increasing.
+
+    Why not linear: a steady solution's Gauss-Lobatto nodes are up to 0.047
+    apart beside phi's corner, and linear interpolation left the start 0.08-0.39
+    from steady on the figure cases at n = 64; PCHIP leaves 0.009-0.037 (the
+    O(dy^2) of the grid), and, monotone on each interval, keeps phi > 0.
+    """
+    if x.size < 3 or not np.all(np.diff(x) > 0):
+        return np.interp(x_new, x, values)
+    spline = PchipInterpolator(x, values, extrapolate=False)
+    return spline(np.clip(x_new, x[0], x[-1]))
 
 
 def _settings(settings: RelaxSettings | None, overrides: dict) -> RelaxSettings:

@@ -167,7 +167,8 @@ def test_restart_from_steady_solver_profile_on_other_grid():
     cold = relax(FIG6, n=64)
     # the steady profile is off the discrete steady state only by the O(dy^2)
     # discretisation error: observed initial residual 0.025 against 0.98 from
-    # the uniform start, and 40 steps against 309
+    # the uniform start (interpolated linearly from the steady nodes, 0.136
+    # after the feature meshes), and 71 steps against 441
     assert ds.residual.values[0] < 0.1 * cold.residual.values[0]
     assert ds.attrs["steps"] < cold.attrs["steps"] / 3
     assert abs(float(ds.phi.isel(t=0).mean()) - FIG6.N) < 1e-14
