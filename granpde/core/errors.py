@@ -447,7 +447,8 @@ class SteadyStateError(NumericalError):
         reason: scipy's message or the continuation's failure.
         status: why, as a code: 1 node limit, 2 singular Jacobian, 3 boundary
             conditions not met (scipy's ``BVPResult.status``; also the
-            collocation's last resort out of its ``fallback_time``), 4
+            collocation's last resort out of its budget, ``fallback_solves``
+            or ``fallback_time``), 4
             non-finite iterate, 5 the continuation stopped after phi had left
             [0, 1] along it (collocation's early stop).
         nodes: mesh size of the last attempt.
@@ -495,9 +496,12 @@ class CollocationError(NumericalError):
             raised, e.g. inside one Newton solve; the adaptive solve fills it
             in).
         continuation_steps: continuation solves before it.
+        correction: the size of Newton's last correction where a Newton
+            iteration failed (None: not a Newton failure); how far from
+            converging it stopped.
 
     Attributes:
-        status, nodes, continuation_steps: as the arguments.
+        status, nodes, continuation_steps, correction: as the arguments.
     """
 
     def __init__(
@@ -506,8 +510,10 @@ class CollocationError(NumericalError):
         status: int,
         nodes: int | None = None,
         continuation_steps: int = 0,
+        correction: float | None = None,
     ):
         super().__init__(msg)
         self.status = int(status)
         self.nodes = None if nodes is None else int(nodes)
         self.continuation_steps = int(continuation_steps)
+        self.correction = None if correction is None else float(correction)

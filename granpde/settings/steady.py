@@ -11,7 +11,13 @@ from typing import Any, ClassVar
 from ..core.errors import IgnoredOptionWarning
 from .fields import _FLAG, _UNIT, SettingsBase, _document, _in, _one_of, _Rule, _spec
 
-__all__ = ["SteadySettings", "STEADY_METHODS", "FALLBACK_TIME"]
+__all__ = [
+    "SteadySettings",
+    "STEADY_METHODS",
+    "FALLBACK_TIME",
+    "FALLBACK_SOLVES",
+    "CONTINUATION_STEPS",
+]
 
 
 #: default of SteadySettings.fallback_time, seconds: above the slowest last
@@ -19,6 +25,13 @@ __all__ = ["SteadySettings", "STEADY_METHODS", "FALLBACK_TIME"]
 #: alpha = 80, G = 10, N = 0.05, Br = -10, k = 1000), measured at 9-15 s quiet
 #: and 49.5 s with both cores loaded
 FALLBACK_TIME = 120.0
+#: default of SteadySettings.fallback_solves, solve_bvp runs: twice the most
+#: that a last resort converging in the stress sample needs (the case above:
+#: MEASURED_RUNS runs; the documented 1e-6 case of docs/steady.md: DOC_RUNS)
+FALLBACK_SOLVES = 40
+#: default of SteadySettings.continuation_steps: the collocation's
+#: continuation solves (the most in the stress sample: MAX_STEPS)
+CONTINUATION_STEPS = 120
 
 #: the steady methods: spectral-element collocation (the default) and scipy's
 #: solve_bvp (the second opinion)
@@ -65,6 +78,20 @@ class SteadySettings(SettingsBase):
     continuation: bool = _spec(
         True, _FLAG, "if a direct solve fails, continue from easier parameters"
     )
+    continuation_steps: int = _spec(
+        CONTINUATION_STEPS,
+        _in(1, 100_000, int),
+        "budget of collocation's continuation in solves (steps tried, failed "
+        "ones included): at it the continuation stops (method collocation; "
+        "docs/steady.md)",
+    )
+    fallback_solves: int = _spec(
+        FALLBACK_SOLVES,
+        _in(1, 100_000, int),
+        "budget of collocation's last resort in solve_bvp runs (its "
+        "continuation steps and re-meshes included): at it the solve is a "
+        "SteadyStateError of status 3 (method collocation; docs/steady.md)",
+    )
     fallback_time: float = _spec(
         FALLBACK_TIME,
         _Rule(float, "positive seconds (inf: no budget)", lambda v: v > 0),
@@ -80,12 +107,21 @@ class SteadySettings(SettingsBase):
         super().__post_init__()
         if self.tol is None:
             object.__setattr__(self, "tol", self.TOL[self.method])
-        if self.method == "bvp" and self.fallback_time != FALLBACK_TIME:
-            msg = (
-                f"fallback_time={self.fallback_time:g} does not apply to "
-                "method='bvp' (it budgets collocation's solve_bvp first guess)"
-            )
-            warnings.warn(msg, IgnoredOptionWarning, stacklevel=3)
+        if self.method != "bvp":
+            return
+        defaults = {
+            "fallback_time": FALLBACK_TIME,
+            "fallback_solves": FALLBACK_SOLVES,
+            "continuation_steps": CONTINUATION_STEPS,
+        }
+        for name, default in defaults.items():
+            value = getattr(self, name)
+            if value != default:
+                msg = (
+                    f"{name}={value:g} does not apply to method='bvp' (it "
+                    "budgets collocation's continuation or solve_bvp first guess)"
+                )
+                warnings.warn(msg, IgnoredOptionWarning, stacklevel=3)
 
     def _not_carried(self, values: dict[str, Any]) -> list[str]:
         """A tol that is the old method's default follows the method (decided

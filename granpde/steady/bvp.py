@@ -19,8 +19,11 @@ reached by continuation from easier parameters, transparently to the caller.
 
 from __future__ import annotations
 
+import contextlib
 import contextvars
+import math
 import time
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -28,34 +31,83 @@ import xarray as xr
 from scipy.integrate import solve_bvp
 
 from ..core import model
-from ..core.errors import STATUS_NONFINITE, SteadyStateError
+from ..core.errors import STATUS_BC, STATUS_NONFINITE, SteadyStateError
 from ..core.model import I_B31, I_B32, I_BP, I_BR, I_C, I_GX, I_GY, I_K, I_PHI_C, I_S
 from ..core.params import Params, check_physical
 from ..settings.steady import SteadySettings
 from .homotopy import easy_params, follow
 from .result import SteadyInterpolant, make_profile_dataset
 
-__all__ = ["make_first_order_system", "solve_bvp_steady"]
+__all__ = ["FallbackBudget", "budgeted", "make_first_order_system", "solve_bvp_steady"]
 
 #: mesh of the first guess; fine enough for the base case to converge directly
 _GUESS_NODES = 41
 
 
-#: perf_counter time at which a solve_bvp run of the last resort is stopped
-#: (None: no budget); read by the right-hand side, which solve_bvp calls often
-_DEADLINE: contextvars.ContextVar[float | None] = contextvars.ContextVar(
-    "_DEADLINE", default=None
+@dataclass
+class FallbackBudget:
+    """The budget of collocation's last resort (:func:`granpde.solve_steady`
+    with ``method="collocation"``), the solve_bvp first guess: at most
+    ``runs`` runs of ``solve_bvp`` (``SteadySettings.fallback_solves``,
+    continuation steps and re-meshes included) and ``seconds`` of wall time
+    (``SteadySettings.fallback_time``).
+
+    Attributes:
+        runs: the solve_bvp runs allowed.
+        seconds: the wall time allowed (inf: no limit).
+        used: the runs started so far.
+    """
+
+    runs: int
+    seconds: float
+    used: int = 0
+    deadline: float | None = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        if self.seconds < math.inf:
+            self.deadline = time.perf_counter() + self.seconds
+
+
+#: the budget of the last resort being run (None: no budget, as for
+#: ``method="bvp"``); read by the right-hand side, which solve_bvp calls often
+_BUDGET: contextvars.ContextVar[FallbackBudget | None] = contextvars.ContextVar(
+    "_BUDGET", default=None
 )
 
 
-class _OutOfTime(Exception):
-    """The budget of the last resort (SteadySettings.fallback_time) ran out."""
+class _OutOfBudget(Exception):
+    """The budget of the last resort (:class:`FallbackBudget`) ran out; the
+    message names the setting."""
 
 
 def _check_deadline() -> None:
-    deadline = _DEADLINE.get()
-    if deadline is not None and time.perf_counter() > deadline:
-        raise _OutOfTime
+    budget = _BUDGET.get()
+    if budget is not None and budget.deadline is not None:
+        if time.perf_counter() > budget.deadline:
+            msg = f"fallback_time={budget.seconds:g} s"
+            raise _OutOfBudget(msg)
+
+
+def _spend_run() -> None:
+    """Count one solve_bvp run against the budget (before it starts)."""
+    budget = _BUDGET.get()
+    if budget is None:
+        return
+    if budget.used >= budget.runs:
+        msg = f"fallback_solves={budget.runs} solve_bvp runs"
+        raise _OutOfBudget(msg)
+    budget.used += 1
+
+
+@contextlib.contextmanager
+def budgeted(budget: FallbackBudget):
+    """Run the solve_bvp calls inside the block within ``budget``
+    (:class:`_OutOfBudget` when it is spent)."""
+    token = _BUDGET.set(budget)
+    try:
+        yield budget
+    finally:
+        _BUDGET.reset(token)
 
 
 def _bc(za, zb, N):
@@ -185,6 +237,7 @@ def make_first_order_system(p: Params, scale: float = 1.0):
 
 
 def _solve_once(p, y0, z0, tol, max_nodes):
+    _spend_run()
     z0 = np.ascontiguousarray(z0, dtype=float)
     scale = float(np.max(np.abs(z0[0])))
     scale = scale if scale > 0 else 1.0
@@ -209,6 +262,30 @@ def _solve_once(p, y0, z0, tol, max_nodes):
 #: before it is re-meshed
 _REMESH_NODES = 1500
 _STAGE_NODES = 10_000
+
+
+@dataclass(frozen=True)
+class _Stages:
+    """How a solve is re-meshed (:func:`_solve_remeshed`): a run may grow
+    its mesh to ``nodes`` and is re-meshed ``remeshes`` times at most."""
+
+    nodes: int
+    remeshes: int
+
+
+#: the stages of method="bvp"
+_STAGES = _Stages(_STAGE_NODES, 3)
+#: the stages of collocation's last resort: a run that hits the stage limit
+#: is not converging there and is given up sooner, at half the nodes and
+#: after one re-mesh. In the two last resorts of ``granpde stress`` and the
+#: documented 1e-6 case no second re-mesh of a continuation step converged,
+#: and a failed step cost a run grown to 6000-9000 nodes plus re-meshed runs
+#: grown to about 4000 (1-3 s each at load 10); the steps that converge
+#: after a re-mesh do so at 5000 as well. Measured at load 9-10, same run:
+#: the stress case S = 1000, 2M1 + M2 = 30, alpha = 80, G = 10, N = 0.05,
+#: Br = -10, k = 1000 from 38.7 s (29 runs) to 12.5 s (still converged,
+#: 3105 nodes instead of 3745), the documented 1e-6 case from 19.1 s to 4.4 s
+_LAST_RESORT_STAGES = _Stages(5000, 1)
 
 
 def _remesh(sol, max_nodes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -237,15 +314,18 @@ def _remesh(sol, max_nodes: int) -> tuple[np.ndarray, np.ndarray]:
     return xn, sol.sol(xn)
 
 
-def _solve_remeshed(p, y0, z0, tol, max_nodes, *, full: bool = False):
+def _solve_remeshed(
+    p, y0, z0, tol, max_nodes, *, full: bool = False, stages: _Stages = _STAGES
+):
     """Solve, re-meshing from the last iterate whenever the mesh grows too large.
 
-    Each attempt may grow the mesh to ``_STAGE_NODES``; with ``full`` a last
-    attempt may use all of ``max_nodes`` (expensive: kept for the final solve).
+    Each attempt may grow the mesh to ``stages.nodes`` (``stages.remeshes``
+    times at most); with ``full`` a last attempt may use all of
+    ``max_nodes`` (expensive: kept for the final solve).
     """
-    budget = min(max_nodes, _STAGE_NODES)
+    budget = min(max_nodes, stages.nodes)
     sol = _solve_once(p, y0, z0, tol, budget)
-    for _ in range(3):
+    for _ in range(stages.remeshes):
         if _ok(sol) or sol.status != 1 or not np.all(np.isfinite(sol.y)):
             break
         sol = _solve_once(p, *_remesh(sol, budget), tol, budget)
@@ -258,18 +338,27 @@ def _ok(sol) -> bool:
     return sol.status == 0 and bool(np.all(np.isfinite(sol.y)))
 
 
-def _continue(p, tol, max_nodes, min_step=1 / 64, max_steps=24):
+#: the continuation's step limits (:func:`_continue`): at most this many
+#: solves (the one at the easy parameters counted), none shorter than this
+_CONTINUATION_STEPS = 24
+_CONTINUATION_MIN_STEP = 1 / 64
+
+
+def _continue(p, tol, max_nodes, *, stages: _Stages = _STAGES):
     """Solve ``p`` by continuation from :func:`granpde.steady.homotopy.easy_params`
     (:func:`granpde.steady.homotopy.follow`); returns (sol, steps).
 
-    Gives up after ``max_steps`` solves (the one at the easy parameters
-    counted) or when the step falls below ``min_step``: each failed solve near
-    the node limit is expensive.
+    Gives up after ``_CONTINUATION_STEPS`` solves (the one at the easy
+    parameters counted) or when the step falls below
+    ``_CONTINUATION_MIN_STEP``: each failed solve near the node limit is
+    expensive. ``stages``: as in :func:`_solve_remeshed`.
     """
     easy = easy_params(p)
     if easy == p:
         return None, 0
-    sol = _solve_remeshed(easy, *_first_guess(easy), max(tol, 1e-4), max_nodes)
+    sol = _solve_remeshed(
+        easy, *_first_guess(easy), max(tol, 1e-4), max_nodes, stages=stages
+    )
     if not _ok(sol):
         return None, 0
 
@@ -278,37 +367,87 @@ def _continue(p, tol, max_nodes, min_step=1 / 64, max_steps=24):
         # by the caller
         big = sol.x.size > 2 * _REMESH_NODES
         start = _remesh(sol, max_nodes) if big else (sol.x, sol.y)
-        new = _solve_remeshed(trial, *start, max(tol, 1e-4), max_nodes)
+        new = _solve_remeshed(trial, *start, max(tol, 1e-4), max_nodes, stages=stages)
         return new if _ok(new) else None
 
     path = follow(
-        easy, p, sol, attempt, max_steps=max_steps, min_step=min_step, steps=1
+        easy,
+        p,
+        sol,
+        attempt,
+        max_steps=_CONTINUATION_STEPS,
+        min_step=_CONTINUATION_MIN_STEP,
+        steps=1,
     )
     return (path.state if path.reached else None), path.steps
 
 
-def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None):
+def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort: bool):
     """The converged ``solve_bvp`` solution and the continuation steps taken.
+
+    ``initial`` first; then the direct solve from the uniform guess, the
+    continuation, and the direct solve with the whole node budget. As
+    collocation's ``last_resort`` (:func:`solve_bvp_steady`) the direct
+    solves are left out, a failed ``initial`` ends the solve and runs are
+    re-meshed sooner and once (``_LAST_RESORT_STAGES``).
 
     Raises:
         SteadyStateError: with scipy's status code (or 4 for a non-finite
             iterate), the mesh size and the continuation steps.
     """
+    stages = _LAST_RESORT_STAGES if last_resort else _STAGES
     sol = None
     if initial is not None:
-        sol = _solve_remeshed(p, *_guess_from(initial), s.tol, s.max_nodes)
-    if sol is None or not _ok(sol):
-        sol = _solve_remeshed(p, *_first_guess(p), s.tol, s.max_nodes)
-    direct = sol
+        sol = _solve_remeshed(
+            p, *_guess_from(initial), s.tol, s.max_nodes, stages=stages
+        )
     steps = 0
-    if not _ok(sol) and s.continuation:
-        cont, steps = _continue(p, s.tol, s.max_nodes)
+    if sol is not None and last_resort:
+        # the refinement of a first guess: the continuation would only
+        # repeat the path that found it
+        direct = None
+    elif last_resort:
+        # collocation's direct solve failed from the same uniform shape, and
+        # solve_bvp's fails too in every last resort measured (the two of
+        # granpde stress, the documented 1e-6 case), at its most expensive:
+        # runs grown to the stage limit, 6 of 10 s and 10 of 19 s
+        direct = None
+        if easy_params(p) == p:
+            # no continuation: the direct solve it is
+            sol = _solve_remeshed(
+                p, *_first_guess(p), s.tol, s.max_nodes, stages=stages
+            )
+            cont = None
+        else:
+            cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages)
         if cont is not None:
             start = _remesh(cont, s.max_nodes)
-            sol = _solve_remeshed(p, *start, s.tol, s.max_nodes, full=True)
-    if not _ok(sol) and direct.status == 1 and np.all(np.isfinite(direct.y)):
+            sol = _solve_remeshed(
+                p, *start, s.tol, s.max_nodes, full=True, stages=stages
+            )
+    else:
+        if sol is None or not _ok(sol):
+            sol = _solve_remeshed(p, *_first_guess(p), s.tol, s.max_nodes)
+        direct = sol
+        if not _ok(sol) and s.continuation:
+            cont, steps = _continue(p, s.tol, s.max_nodes)
+            if cont is not None:
+                start = _remesh(cont, s.max_nodes)
+                sol = _solve_remeshed(p, *start, s.tol, s.max_nodes, full=True)
+    if (
+        sol is not None
+        and not _ok(sol)
+        and direct is not None
+        and not last_resort
+        and direct.status == 1
+        and np.all(np.isfinite(direct.y))
+    ):
         # last resort: the direct attempt with the whole node budget
         sol = _solve_once(p, *_remesh(direct, s.max_nodes), s.tol, s.max_nodes)
+    if sol is None:
+        reason = f"the continuation failed (status {STATUS_BC}, 0 nodes"
+        reason += f", after {steps} continuation steps)"
+        raise SteadyStateError(p, reason, STATUS_BC, 0, steps)
     if not _ok(sol):
         finite = bool(np.all(np.isfinite(sol.y)))
         status = sol.status if sol.status != 0 and finite else STATUS_NONFINITE
@@ -323,7 +462,12 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None):
 
 
 def solve_bvp_steady(
-    p: Params, s: SteadySettings, yy: np.ndarray | None, initial: xr.Dataset | None
+    p: Params,
+    s: SteadySettings,
+    yy: np.ndarray | None,
+    initial: xr.Dataset | None,
+    *,
+    last_resort: bool = False,
 ) -> xr.Dataset:
     """:func:`granpde.solve_steady` with ``method="bvp"`` (checked arguments).
 
@@ -332,12 +476,16 @@ def solve_bvp_steady(
         s: the settings (method ``bvp``).
         yy: the checked output points (None: the solver's mesh).
         initial: a previous result, the first guess and first mesh.
+        last_resort: the first guess of collocation's last resort: no direct
+            solve (collocation's failed), a failed ``initial`` is the end,
+            one re-mesh per run (:func:`_solve`); its budget is that of
+            :func:`budgeted`.
 
     Raises:
         SteadyStateError: no converged solution.
     """
     start = time.perf_counter()
-    sol, steps = _solve(p, s, initial)
+    sol, steps = _solve(p, s, initial, last_resort)
     elapsed = time.perf_counter() - start
     if yy is None:
         yy, z, dz = sol.x, sol.y, sol.yp

@@ -12,7 +12,6 @@ and are offered here under their old names.
 
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from collections.abc import Sequence
@@ -38,8 +37,9 @@ from ..core.errors import (
 from ..core.params import Params, caller_stacklevel, check_physical
 from ..settings.steady import SteadySettings
 from .bvp import (
-    _DEADLINE,
-    _OutOfTime,
+    FallbackBudget,
+    _OutOfBudget,
+    budgeted,
     make_first_order_system,  # noqa: F401
     solve_bvp_steady,
 )
@@ -137,50 +137,76 @@ def solve_steady(
 
 #: tolerances of the solve_bvp first guesses of the last resort, loosest first
 _BVP_GUESS_TOLS = (1e-4, 1e-6)
+#: the tighter first guess is tried only where Newton from the looser one
+#: stopped with a correction below this: close to converging. Measured: the
+#: documented 1e-6 case (S = 1000, 2M1 + M2 = 100, alpha = 90, G = 10,
+#: N = 0.4, Br = -1000, k = 1000) stops at 1.0e-3 and converges from the
+#: tighter guess; stress case S = 3000, 2M1 + M2 = 100, alpha = 90, G = 10,
+#: N = 0.05, Br = -0.1, k = 1000 stops at 1.7e-1 and again at 1.8e-1 from
+#: the tighter one (no progress: a Newton that cannot make progress)
+_RETRY_CORRECTION = 1e-2
 
 
-def _bvp_first_guess(
-    params: Params, stats, degree: int, max_nodes: int, *, budget: float = math.inf
-):
+def _bvp_first_guess(params: Params, stats, degree: int, s: SteadySettings):
     """A first guess from ``method="bvp"`` at a loose tolerance, then the mesh
-    fitted to it, within ``budget`` seconds (``SteadySettings.fallback_time``:
-    a CollocationError with status 3 when it runs out). Exponentially dilute
-    layers (G = 10 with small N) defeat the damped Newton iteration from the
-    uniform start; solve_bvp's continuation and re-meshing reach them, and its
-    coarse answer is well inside Newton's region of convergence. Where it is
-    not (a packed front beside a dilute layer: S = 1000, 2M1 + M2 = 100,
-    alpha = 90, G = 10, N = 0.4, Br = -1000, k = 1000 needs 1e-6), a tighter
-    answer is tried."""
+    fitted to it, within the budget of ``s`` (``fallback_solves`` solve_bvp
+    runs and ``fallback_time`` seconds: a CollocationError with status 3
+    naming the setting when it runs out). Exponentially dilute layers
+    (G = 10 with small N) defeat the damped Newton iteration from the
+    uniform start; solve_bvp's continuation and re-meshing reach them, and
+    its coarse answer is well inside Newton's region of convergence. Where
+    it is not (a packed front beside a dilute layer: S = 1000,
+    2M1 + M2 = 100, alpha = 90, G = 10, N = 0.4, Br = -1000, k = 1000 needs
+    1e-6), a tighter answer is tried, if Newton from the looser one came
+    close (``_RETRY_CORRECTION``). solve_bvp runs as the last resort
+    (:func:`granpde.steady.bvp.solve_bvp_steady`): no direct solve, which
+    collocation's already failed."""
     failure, ds = None, None
-    token = _DEADLINE.set(time.perf_counter() + budget if budget < math.inf else None)
-    try:
+    budget = FallbackBudget(s.fallback_solves, s.fallback_time)
+    with budgeted(budget):
         for tol in _BVP_GUESS_TOLS:
+            if failure is not None and _no_progress(failure):
+                msg = (
+                    f"{failure}: Newton from solve_bvp's first guess made no "
+                    f"progress (correction {failure.correction:.1e} >= "
+                    f"{_RETRY_CORRECTION:g}), no tighter guess tried"
+                )
+                raise CollocationError(msg, failure.status) from None
             try:
                 # the tighter answer refines the looser one (no second
                 # continuation)
                 ds = solve_bvp_steady(
                     params,
-                    SteadySettings(method="bvp", tol=tol, max_nodes=max_nodes),
+                    SteadySettings(method="bvp", tol=tol, max_nodes=s.max_nodes),
                     None,
                     ds,
+                    last_resort=True,
                 )
             except SteadyStateError as err:
                 msg = f"no first guess: solve_bvp failed too ({err.reason})"
                 raise CollocationError(msg, err.status) from None
-            except _OutOfTime:
-                msg = (
-                    f"no first guess: solve_bvp stopped at the budget "
-                    f"fallback_time={budget:g} s"
-                )
+            except _OutOfBudget as err:
+                msg = f"no first guess: solve_bvp stopped at the budget {err}"
                 raise CollocationError(msg, STATUS_BC) from None
+            finally:
+                stats["bvp_runs"] = budget.used
             out = _collocation_from_bvp(params, stats, degree, ds)
             if isinstance(out, CollocationError):
                 failure = out
                 continue
             return out
-    finally:
-        _DEADLINE.reset(token)
     raise failure
+
+
+def _no_progress(err: CollocationError) -> bool:
+    """Whether a Newton iteration stopped far from converging: no
+    convergence (status 3) with a last correction of ``_RETRY_CORRECTION``
+    or more (a failed local solve, status 4, is not judged)."""
+    return (
+        err.status == STATUS_BC
+        and err.correction is not None
+        and err.correction >= _RETRY_CORRECTION
+    )
 
 
 def _collocation_from_bvp(params: Params, stats, degree: int, ds):
@@ -255,9 +281,7 @@ def _collocation_solution(p: Params, s: SteadySettings, warm):
         if not run.settings.continuation or failure.status == STATUS_UNPHYSICAL:
             raise
         try:
-            start = _bvp_first_guess(
-                p, run.stats, run.degree, run.settings.max_nodes, budget=s.fallback_time
-            )
+            start = _bvp_first_guess(p, run.stats, run.degree, run.settings)
         except CollocationError as err:
             # the last resort's reason, and the cold solve's before it
             msg = f"{err}; the cold solve before it: {failure}"

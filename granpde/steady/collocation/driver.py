@@ -17,7 +17,7 @@ import numpy as np
 
 from ...core.errors import STATUS_NODE_LIMIT, STATUS_UNPHYSICAL, CollocationError
 from ...core.params import Params
-from ...settings.steady import SteadySettings
+from ...settings.steady import CONTINUATION_STEPS, SteadySettings
 from ..homotopy import EASY, easy_params, follow
 from .adapt import (
     _at_peak,
@@ -46,8 +46,9 @@ _MAX_DEGREE = 24
 #: the estimate never claims less than this (round-off of the local solves)
 _ESTIMATE_FLOOR = 2e-14
 #: the continuation's step limits (:func:`granpde.steady.homotopy.follow`):
-#: at most this many steps, none shorter than this in s
-_CONTINUATION_STEPS = 120
+#: at most SteadySettings.continuation_steps steps (default this many), none
+#: shorter than this in s
+_CONTINUATION_STEPS = CONTINUATION_STEPS
 _CONTINUATION_MIN_STEP = 1 / 256
 
 
@@ -292,7 +293,9 @@ class AdaptiveSolve:
             failure = err
         if s.continuation:
             try:
-                out = _continued(params, stats, self.degree)
+                out = _continued(
+                    params, stats, self.degree, max_steps=s.continuation_steps
+                )
             except CollocationError as err:
                 if err.status == STATUS_UNPHYSICAL:
                     # the early stop: no last resort (see _gave_up)

@@ -370,7 +370,8 @@ def newton(
 
     Raises:
         CollocationError: no convergence (status 3) or a local solve without
-            solution along the way (status 4).
+            solution along the way (status 4), with the last correction's
+            size in ``correction``.
     """
     params = problem.params if params is None else params
     coef = model.coefficients(params)
@@ -405,7 +406,7 @@ def newton(
         3: f"Newton damping fell below {MIN_DAMPING} (correction {norm:.1e})",
         4: f"Newton did not converge in {max_iterations} iterations",
     }[status]
-    raise CollocationError(msg, 3 if status in (3, 4) else 4)
+    raise CollocationError(msg, 3 if status in (3, 4) else 4, correction=norm)
 
 
 def difference(a: Problem, za: np.ndarray, b: Problem, zb: np.ndarray) -> float:
