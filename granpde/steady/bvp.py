@@ -286,6 +286,8 @@ _STAGES = _Stages(_STAGE_NODES, 3)
 #: Br = -10, k = 1000 from 38.7 s (29 runs) to 12.5 s (still converged,
 #: 3105 nodes instead of 3745), the documented 1e-6 case from 19.1 s to 4.4 s
 _LAST_RESORT_STAGES = _Stages(5000, 1)
+#: the direct solve of the last resort: one run, not re-meshed
+_LAST_RESORT_DIRECT = _Stages(5000, 0)
 
 
 def _remesh(sol, max_nodes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -388,8 +390,9 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort
     ``initial`` first; then the direct solve from the uniform guess, the
     continuation, and the direct solve with the whole node budget. As
     collocation's ``last_resort`` (:func:`solve_bvp_steady`) the direct
-    solves are left out, a failed ``initial`` ends the solve and runs are
-    re-meshed sooner and once (``_LAST_RESORT_STAGES``).
+    solve is one run (``_LAST_RESORT_DIRECT``) and the one with the whole
+    node budget is left out, a failed ``initial`` ends the solve, and runs
+    are re-meshed sooner and once (``_LAST_RESORT_STAGES``).
 
     Raises:
         SteadyStateError: with scipy's status code (or 4 for a non-finite
@@ -407,24 +410,23 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort
         # repeat the path that found it
         direct = None
     elif last_resort:
-        # collocation's direct solve failed from the same uniform shape, and
-        # solve_bvp's fails too in every last resort measured (the two of
-        # granpde stress, the documented 1e-6 case), at its most expensive:
-        # runs grown to the stage limit, 6 of 10 s and 10 of 19 s
-        direct = None
-        if easy_params(p) == p:
-            # no continuation: the direct solve it is
-            sol = _solve_remeshed(
-                p, *_first_guess(p), s.tol, s.max_nodes, stages=stages
-            )
-            cont = None
-        else:
+        # one run of the direct solve, not re-meshed: where it converges it
+        # is the cheapest guess (S = 3000, 2M1 + M2 = 30, alpha = 90, G = 10,
+        # N = 0.05, Br = -1000, k = 1000: one run, 2161 nodes; from the
+        # continuation instead the estimate was 2.7e-8, not 4.6e-9), where it
+        # does not it is the most expensive part (re-meshed three times at
+        # 10000 nodes: 6 of 10 s and 10 of 19 s in the measured last resorts)
+        sol = direct = _solve_remeshed(
+            p, *_first_guess(p), s.tol, s.max_nodes, stages=_LAST_RESORT_DIRECT
+        )
+        if not _ok(sol) and easy_params(p) != p:
             cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages)
-        if cont is not None:
-            start = _remesh(cont, s.max_nodes)
-            sol = _solve_remeshed(
-                p, *start, s.tol, s.max_nodes, full=True, stages=stages
-            )
+            sol = None
+            if cont is not None:
+                start = _remesh(cont, s.max_nodes)
+                sol = _solve_remeshed(
+                    p, *start, s.tol, s.max_nodes, full=True, stages=stages
+                )
     else:
         if sol is None or not _ok(sol):
             sol = _solve_remeshed(p, *_first_guess(p), s.tol, s.max_nodes)
@@ -437,7 +439,6 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort
     if (
         sol is not None
         and not _ok(sol)
-        and direct is not None
         and not last_resort
         and direct.status == 1
         and np.all(np.isfinite(direct.y))

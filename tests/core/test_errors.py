@@ -26,9 +26,9 @@ EXEMPT = {
     # (test_import keeps ``import granpde`` free of it)
     "SteadyStateReached",
     # private control flow, raised and caught inside one module, never seen
-    # by a caller: the steady solver's spent time budget, and a continuation
-    # corrector's failure (the step is halved)
-    "_OutOfTime",
+    # by a caller: the steady solver's spent budget (runs or time), and a
+    # continuation corrector's failure (the step is halved)
+    "_OutOfBudget",
     "_Failure",
 }
 

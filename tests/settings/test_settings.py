@@ -348,3 +348,28 @@ def test_pypde_name_means_pypdes_own_solver():
         with pytest.raises(SettingsError, match="granpde's own") as info:
             RelaxSettings(method=f"py-pde:{name}")
         assert info.value.name == "method"
+
+
+@pytest.mark.parametrize("field", ["fallback_solves", "continuation_steps"])
+@pytest.mark.parametrize(
+    ("value", "allowed"),
+    [(0, "in [1, 100000]"), (-3, "in [1, 100000]"), (2.5, "an integer")],
+)
+def test_steady_budgets_are_validated(field, value, allowed):
+    """The steady solver's budgets in solves: positive integers (issue 28)."""
+    with pytest.raises(SettingsError) as info:
+        SteadySettings(**{field: value})
+    assert info.value.name == field and allowed in str(info.value)
+
+
+def test_steady_budgets_have_their_documented_defaults_and_are_collocation_only():
+    s = SteadySettings()
+    assert (s.fallback_solves, s.continuation_steps, s.fallback_time) == (
+        40,
+        120,
+        120.0,
+    )
+    assert SteadySettings(fallback_solves=7).fallback_solves == 7
+    for field in ("fallback_solves", "continuation_steps"):
+        with pytest.warns(IgnoredOptionWarning, match=field):
+            SteadySettings(method="bvp", **{field: 7})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 import warnings
 
 import numpy as np
@@ -368,3 +369,30 @@ def test_a_failed_step_clipped_at_the_target_is_not_repeated(monkeypatch):
     assert len(at_target) >= 2
     # between two trials at the target there is always a solve elsewhere
     assert all(b - a > 1 for a, b in zip(at_target, at_target[1:], strict=False))
+
+
+def test_the_continuation_stops_at_its_budget_of_steps():
+    """SteadySettings.continuation_steps bounds the continuation: G = 10,
+    Bp = -0.2 needs 20 steps; with a budget of 5 the start fails after the
+    sixth step was refused (the counter's value), with the cold solve's or
+    the continuation's reason."""
+    p = Params(G=10.0, Bp=-0.2)
+    run = C.AdaptiveSolve(p, continuation_steps=5)
+    with pytest.raises(C.CollocationError) as err:
+        run.start()
+    assert run.stats["continuation"] == 6
+    assert err.value.continuation_steps == 6
+    full = C.AdaptiveSolve(p)
+    full.start()
+    assert full.stats["continuation"] == 20
+
+
+def test_a_failed_newton_reports_its_last_correction():
+    """A Newton iteration that stops (here at its one iteration) carries the
+    size of its last correction: how far from converging it was."""
+    p = Params(G=10.0, Bp=-0.2)
+    problem = C.make_problem(p, C.Mesh(np.linspace(-1.0, 1.0, 9), 12))
+    with pytest.raises(C.CollocationError) as err:
+        C.newton(problem, C.first_guess(problem, p), p, max_iterations=1)
+    assert err.value.status == 3
+    assert 0.0 < err.value.correction < math.inf

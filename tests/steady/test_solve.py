@@ -18,9 +18,13 @@ from scipy.integrate import cumulative_simpson, simpson
 import granpde
 from granpde import Params, PhysicalRangeWarning, SteadyStateError, solve_steady
 from granpde.core import model
+from granpde.core.errors import CollocationError
+from granpde.steady import bvp as bvp_module
+from granpde.steady import solve as front
 from granpde.steady.bvp import make_first_order_system
 from granpde.studies.cases import CASES, EXTREME_CASES
 from granpde.studies.scene import load_scene
+from granpde.studies.stress import case_params
 
 RNG = np.random.default_rng(7)
 
@@ -599,3 +603,88 @@ def test_solve_steady_bad_y_refused_before_solving(method, y, match):
     # a solve would first refuse the initial guess, which is no steady result
     with pytest.raises(ValueError, match=match):
         granpde.solve_steady(method=method, y=y, initial=xr.Dataset())
+
+
+# ----------------------------------------------------------------------------------
+# issue 28: the last resort's budget and its early stops
+# ----------------------------------------------------------------------------------
+#: the stress corner (S = 3000, 2M1 + M2 = 100, alpha = 90, G = 10, N = 0.05,
+#: Br = -0.1, k = 1000) whose collocation start fails, and whose last resort
+#: fails too: Newton from solve_bvp's 1e-4 answer stops with a correction of
+#: 1.7e-1, and from the 1e-6 answer at 1.8e-1
+NO_PROGRESS = {
+    "S": 3000.0,
+    "2M1+M2": 100.0,
+    "alpha_deg": 90.0,
+    "G": 10.0,
+    "N": 0.05,
+    "Br": -0.1,
+    "k": 1000.0,
+}
+
+
+@pytest.fixture
+def bvp_runs(monkeypatch):
+    """(parameters, tol) of every solve_bvp run that ran, in order."""
+    seen = []
+    real = bvp_module._solve_once
+
+    def counted(p, y0, z0, tol, max_nodes):
+        out = real(p, y0, z0, tol, max_nodes)  # a refused run raises first
+        seen.append((p, tol))
+        return out
+
+    monkeypatch.setattr(bvp_module, "_solve_once", counted)
+    return seen
+
+
+def test_the_last_resort_stops_at_its_budget_of_runs(bvp_runs):
+    """fallback_solves=2: the last resort ends after two solve_bvp runs, a
+    SteadyStateError of status 3 ("no steady solution") naming the budget."""
+    with pytest.raises(SteadyStateError, match="fallback_solves=2 solve_bvp") as err:
+        solve_steady(case_params(NO_PROGRESS), max_nodes=50_000, fallback_solves=2)
+    assert err.value.status == 3
+    assert err.value.outcome == "no steady solution"
+    assert len(bvp_runs) == 2
+
+
+def test_no_tighter_guess_where_newton_made_no_progress(bvp_runs):
+    """Newton from the 1e-4 answer stops far from converging (correction
+    1.7e-1 >= 1e-2): the solve ends there with that reason, without the 1e-6
+    answer (measured: 6 solve_bvp runs, before 10 with 4 for the direct
+    solve, now 1, and 1 for the 1e-6 answer)."""
+    with pytest.raises(SteadyStateError, match="made no progress") as err:
+        solve_steady(case_params(NO_PROGRESS), max_nodes=50_000)
+    assert err.value.status == 3
+    assert "the cold solve before it" in err.value.reason
+    assert all(tol == 1e-4 for _, tol in bvp_runs)
+    # one direct run, the continuation's runs and the refinement at the
+    # target (measured 6)
+    assert len(bvp_runs) <= 6
+
+
+@pytest.mark.parametrize(
+    ("correction", "tols"),
+    [(1.0e-3, [1e-4, 1e-6]), (1.7e-1, [1e-4]), (None, [1e-4, 1e-6])],
+    ids=["close", "far", "not-newton"],
+)
+def test_the_tighter_guess_only_after_progress(monkeypatch, correction, tols):
+    """The 1e-6 answer is tried where Newton from the 1e-4 one came close
+    (correction below 1e-2; the documented case stops at 1.0e-3 and
+    converges from the 1e-6 answer) or failed otherwise (no correction: a
+    local solve, not judged), not where it stopped far away."""
+    asked = []
+
+    def bvp(params, settings, y, initial, *, last_resort):
+        assert last_resort
+        asked.append(settings.tol)
+        return object()
+
+    def newton_from(params, stats, degree, ds):
+        return CollocationError("stub: Newton failed", 3, correction=correction)
+
+    monkeypatch.setattr(front, "solve_bvp_steady", bvp)
+    monkeypatch.setattr(front, "_collocation_from_bvp", newton_from)
+    with pytest.raises(CollocationError):
+        front._bvp_first_guess(Params(), {}, 12, granpde.SteadySettings())
+    assert asked == tols
