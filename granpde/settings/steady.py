@@ -25,12 +25,14 @@ __all__ = [
 #: alpha = 80, G = 10, N = 0.05, Br = -10, k = 1000), measured at 9-15 s quiet
 #: and 49.5 s with both cores loaded
 FALLBACK_TIME = 120.0
-#: default of SteadySettings.fallback_solves, solve_bvp runs: twice the most
-#: that a last resort converging in the stress sample needs (the case above:
-#: MEASURED_RUNS runs; the documented 1e-6 case of docs/steady.md: DOC_RUNS)
+#: default of SteadySettings.fallback_solves, solve_bvp runs: more than twice
+#: the most that a last resort converging in the stress sample needs (the
+#: case above: 18 runs; the documented 1e-6 case of docs/steady.md: 8; the
+#: stress case whose last resort fails: 6)
 FALLBACK_SOLVES = 40
 #: default of SteadySettings.continuation_steps: the collocation's
-#: continuation solves (the most in the stress sample: MAX_STEPS)
+#: continuation solves, failed ones included (the most in the stress sample:
+#: 29, on a path that stops with phi outside [0, 1])
 CONTINUATION_STEPS = 120
 
 #: the steady methods: spectral-element collocation (the default) and scipy's

@@ -166,15 +166,16 @@ def test_packed_front_beside_a_dilute_layer_is_reached_from_a_tighter_guess():
     collocation, from solve_bvp's 1e-6 answer, with an honest estimate."""
     p = case_params(PACKED_AND_DILUTE)
     y = np.linspace(-1.0, 1.0, 2001)
-    # Newton stalls at round-off here: with the round-off part the estimate
-    # is 2.6e-10 (the difference to degree + 4 alone was 8.1e-11, the
-    # difference to bvp at tol 1e-9 8.6e-11), so tol = 1e-10 is a
-    # ToleranceWarning with the estimate reached
-    with pytest.warns(ToleranceWarning, match="tol=1e-10 not reached"):
+    # from the first guess of the last resort's smaller stages (issue 28) the
+    # solve reaches tol: estimate 8.1e-11 on 6481 nodes (before, from the
+    # guess of 10000-node stages, Newton stalled at round-off: 2.6e-10 with
+    # the round-off part, a ToleranceWarning)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ToleranceWarning)
         ds = solve_steady(p, y=y)
     ref = solve_steady(p, method="bvp", tol=1e-9, max_nodes=200_000, y=y)
     est = ds.attrs["error_estimate"]
-    assert est <= 1e-9
+    assert est <= 1e-10
     assert 0.0 < ds.phi.min() and ds.phi.max() < 1.0
     err = max(
         float(
