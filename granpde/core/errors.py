@@ -26,6 +26,10 @@ SteadyStateError         NumericalError            ``granpde.solve_steady``
                                                    sensitivity
 CollocationError         NumericalError             the collocation solver
                                                    (``steady.collocation``)
+FallbackBudgetSpent      Exception                 ``steady.bvp.budgeted``: the
+                                                   last resort's budget is spent
+                                                   (``steady.solve`` makes it a
+                                                   SteadyStateError)
 BranchError              NumericalError            ``granpde.branch``: the continuation
                                                    failed (``partial`` holds the rest)
 RelaxationInterrupted    KeyboardInterrupt         ``granpde.relax`` stopped by Ctrl-C,
@@ -138,6 +142,7 @@ __all__ = [
     "STATUS_OUTCOMES",
     "ToleranceWarning",
     "SteadyStateError",
+    "FallbackBudgetSpent",
     "CollocationError",
 ]
 
@@ -479,6 +484,15 @@ class SteadyStateError(NumericalError):
             raise ValueError(msg)
         self.outcome = STATUS_OUTCOMES[self.status]
         super().__init__(f"solve_steady did not converge for {params!r}: {reason}")
+
+
+class FallbackBudgetSpent(Exception):
+    """The budget of collocation's last resort
+    (:class:`granpde.steady.bvp.FallbackBudget`: ``fallback_solves`` runs or
+    ``fallback_time`` seconds) is spent; the message names the setting.
+    Raised inside :func:`granpde.steady.bvp.budgeted` and turned into a
+    :class:`SteadyStateError` (status 3) by :func:`granpde.solve_steady`:
+    not a numerical failure of its own."""
 
 
 class CollocationError(NumericalError):

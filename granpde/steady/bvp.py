@@ -31,7 +31,12 @@ import xarray as xr
 from scipy.integrate import solve_bvp
 
 from ..core import model
-from ..core.errors import STATUS_BC, STATUS_NONFINITE, SteadyStateError
+from ..core.errors import (
+    STATUS_BC,
+    STATUS_NONFINITE,
+    FallbackBudgetSpent,
+    SteadyStateError,
+)
 from ..core.model import I_B31, I_B32, I_BP, I_BR, I_C, I_GX, I_GY, I_K, I_PHI_C, I_S
 from ..core.params import Params, check_physical
 from ..settings.steady import SteadySettings
@@ -75,17 +80,12 @@ _BUDGET: contextvars.ContextVar[FallbackBudget | None] = contextvars.ContextVar(
 )
 
 
-class _OutOfBudget(Exception):
-    """The budget of the last resort (:class:`FallbackBudget`) ran out; the
-    message names the setting."""
-
-
 def _check_deadline() -> None:
     budget = _BUDGET.get()
     if budget is not None and budget.deadline is not None:
         if time.perf_counter() > budget.deadline:
             msg = f"fallback_time={budget.seconds:g} s"
-            raise _OutOfBudget(msg)
+            raise FallbackBudgetSpent(msg)
 
 
 def _spend_run() -> None:
@@ -95,14 +95,14 @@ def _spend_run() -> None:
         return
     if budget.used >= budget.runs:
         msg = f"fallback_solves={budget.runs} solve_bvp runs"
-        raise _OutOfBudget(msg)
+        raise FallbackBudgetSpent(msg)
     budget.used += 1
 
 
 @contextlib.contextmanager
 def budgeted(budget: FallbackBudget):
     """Run the solve_bvp calls inside the block within ``budget``
-    (:class:`_OutOfBudget` when it is spent)."""
+    (:class:`FallbackBudgetSpent` when it is spent)."""
     token = _BUDGET.set(budget)
     try:
         yield budget

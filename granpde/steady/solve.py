@@ -31,6 +31,7 @@ from ..core.errors import (
     STATUS_SINGULAR,  # noqa: F401
     STATUS_UNPHYSICAL,
     CollocationError,
+    FallbackBudgetSpent,
     SteadyStateError,
     ToleranceWarning,
 )
@@ -38,7 +39,6 @@ from ..core.params import Params, caller_stacklevel, check_physical
 from ..settings.steady import SteadySettings
 from .bvp import (
     FallbackBudget,
-    _OutOfBudget,
     budgeted,
     make_first_order_system,  # noqa: F401
     solve_bvp_steady,
@@ -185,7 +185,7 @@ def _bvp_first_guess(params: Params, stats, degree: int, s: SteadySettings):
             except SteadyStateError as err:
                 msg = f"no first guess: solve_bvp failed too ({err.reason})"
                 raise CollocationError(msg, err.status) from None
-            except _OutOfBudget as err:
+            except FallbackBudgetSpent as err:
                 msg = f"no first guess: solve_bvp stopped at the budget {err}"
                 raise CollocationError(msg, STATUS_BC) from None
             finally:

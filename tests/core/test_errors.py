@@ -26,9 +26,7 @@ EXEMPT = {
     # (test_import keeps ``import granpde`` free of it)
     "SteadyStateReached",
     # private control flow, raised and caught inside one module, never seen
-    # by a caller: the steady solver's spent budget (runs or time), and a
-    # continuation corrector's failure (the step is halved)
-    "_OutOfBudget",
+    # by a caller: a continuation corrector's failure (the step is halved)
     "_Failure",
 }
 

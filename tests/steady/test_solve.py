@@ -625,16 +625,16 @@ NO_PROGRESS = {
 
 @pytest.fixture
 def bvp_runs(monkeypatch):
-    """(parameters, tol) of every solve_bvp run that ran, in order."""
+    """The tolerance of every scipy solve_bvp run that ran, in order."""
     seen = []
-    real = bvp_module._solve_once
+    real = bvp_module.solve_bvp
 
-    def counted(p, y0, z0, tol, max_nodes):
-        out = real(p, y0, z0, tol, max_nodes)  # a refused run raises first
-        seen.append((p, tol))
+    def counted(*args, **kwargs):
+        out = real(*args, **kwargs)
+        seen.append(kwargs["tol"])
         return out
 
-    monkeypatch.setattr(bvp_module, "_solve_once", counted)
+    monkeypatch.setattr(bvp_module, "solve_bvp", counted)
     return seen
 
 
@@ -648,6 +648,7 @@ def test_the_last_resort_stops_at_its_budget_of_runs(bvp_runs):
     assert len(bvp_runs) == 2
 
 
+@pytest.mark.filterwarnings("ignore::granpde.PhysicalRangeWarning")
 def test_no_tighter_guess_where_newton_made_no_progress(bvp_runs):
     """Newton from the 1e-4 answer stops far from converging (correction
     1.7e-1 >= 1e-2): the solve ends there with that reason, without the 1e-6
@@ -657,34 +658,44 @@ def test_no_tighter_guess_where_newton_made_no_progress(bvp_runs):
         solve_steady(case_params(NO_PROGRESS), max_nodes=50_000)
     assert err.value.status == 3
     assert "the cold solve before it" in err.value.reason
-    assert all(tol == 1e-4 for _, tol in bvp_runs)
+    assert set(bvp_runs) == {1e-4}
     # one direct run, the continuation's runs and the refinement at the
     # target (measured 6)
     assert len(bvp_runs) <= 6
 
 
 @pytest.mark.parametrize(
-    ("correction", "tols"),
-    [(1.0e-3, [1e-4, 1e-6]), (1.7e-1, [1e-4]), (None, [1e-4, 1e-6])],
-    ids=["close", "far", "not-newton"],
+    ("failure", "tols"),
+    [
+        (CollocationError("stub: Newton stopped", 3, correction=1.0e-3), [1e-4, 1e-6]),
+        (CollocationError("stub: Newton stopped", 3, correction=1.7e-1), [1e-4]),
+        (CollocationError("stub: no local solution", 4), [1e-4, 1e-6]),
+    ],
+    ids=["close", "far", "not-judged"],
 )
-def test_the_tighter_guess_only_after_progress(monkeypatch, correction, tols):
+def test_the_tighter_guess_only_after_progress(monkeypatch, failure, tols):
     """The 1e-6 answer is tried where Newton from the 1e-4 one came close
     (correction below 1e-2; the documented case stops at 1.0e-3 and
-    converges from the 1e-6 answer) or failed otherwise (no correction: a
-    local solve, not judged), not where it stopped far away."""
+    converges from the 1e-6 answer) or failed otherwise (a local solve, not
+    judged), not where it stopped far away. Stubbed: the collocation start
+    fails, solve_bvp's answer is the base case's, Newton from it fails."""
+    answer = solve_steady(Params(), method="bvp")
     asked = []
 
-    def bvp(params, settings, y, initial, *, last_resort):
+    def bvp(params, settings, y, initial, *, last_resort=False):
         assert last_resort
         asked.append(settings.tol)
-        return object()
+        return answer
 
-    def newton_from(params, stats, degree, ds):
-        return CollocationError("stub: Newton failed", 3, correction=correction)
+    def failed_start(self, initial=None):
+        raise CollocationError("stub: the start failed", 3)
 
+    def newton(problem, z, params=None, **kwargs):
+        raise failure
+
+    monkeypatch.setattr(front.AdaptiveSolve, "start", failed_start)
     monkeypatch.setattr(front, "solve_bvp_steady", bvp)
-    monkeypatch.setattr(front, "_collocation_from_bvp", newton_from)
-    with pytest.raises(CollocationError):
-        front._bvp_first_guess(Params(), {}, 12, granpde.SteadySettings())
+    monkeypatch.setattr(front, "newton", newton)
+    with pytest.raises(SteadyStateError, match="the cold solve before it"):
+        solve_steady(Params())
     assert asked == tols
