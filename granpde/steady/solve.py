@@ -159,8 +159,8 @@ def _bvp_first_guess(params: Params, stats, degree: int, s: SteadySettings):
     2M1 + M2 = 100, alpha = 90, G = 10, N = 0.4, Br = -1000, k = 1000 needs
     1e-6), a tighter answer is tried, if Newton from the looser one came
     close (``_RETRY_CORRECTION``). solve_bvp runs as the last resort
-    (:func:`granpde.steady.bvp.solve_bvp_steady`): no direct solve, which
-    collocation's already failed."""
+    (:func:`granpde.steady.bvp.solve_bvp_steady`): its direct solve one run
+    (collocation's already failed), smaller stages re-meshed once."""
     failure, ds = None, None
     budget = FallbackBudget(s.fallback_solves, s.fallback_time)
     with budgeted(budget):
@@ -188,8 +188,6 @@ def _bvp_first_guess(params: Params, stats, degree: int, s: SteadySettings):
             except FallbackBudgetSpent as err:
                 msg = f"no first guess: solve_bvp stopped at the budget {err}"
                 raise CollocationError(msg, STATUS_BC) from None
-            finally:
-                stats["bvp_runs"] = budget.used
             out = _collocation_from_bvp(params, stats, degree, ds)
             if isinstance(out, CollocationError):
                 failure = out
