@@ -281,10 +281,12 @@ _STAGES = _Stages(_STAGE_NODES, 3)
 #: documented 1e-6 case no second re-mesh of a continuation step converged,
 #: and a failed step cost a run grown to 6000-9000 nodes plus re-meshed runs
 #: grown to about 4000 (1-3 s each at load 10); the steps that converge
-#: after a re-mesh do so at 5000 as well. Measured at load 9-10, same run:
-#: the stress case S = 1000, 2M1 + M2 = 30, alpha = 80, G = 10, N = 0.05,
-#: Br = -10, k = 1000 from 38.7 s (29 runs) to 12.5 s (still converged,
-#: 3105 nodes instead of 3745), the documented 1e-6 case from 19.1 s to 4.4 s
+#: after a re-mesh do so at 5000 as well. Measured with the one direct run
+#: (_LAST_RESORT_DIRECT): the stress case S = 1000, 2M1 + M2 = 30,
+#: alpha = 80, G = 10, N = 0.05, Br = -10, k = 1000 from 29 runs to 18
+#: (still converged, 3105 nodes instead of 3745; 19.5 s to 7.9 s, medians of
+#: 7 interleaved runs at load 5-9), the documented 1e-6 case from 11 runs
+#: to 8
 _LAST_RESORT_STAGES = _Stages(5000, 1)
 #: the direct solve of the last resort: one run, not re-meshed
 _LAST_RESORT_DIRECT = _Stages(5000, 0)
