@@ -26,6 +26,10 @@ SteadyStateError         NumericalError            ``granpde.solve_steady``
                                                    sensitivity
 CollocationError         NumericalError             the collocation solver
                                                    (``steady.collocation``)
+FallbackBudgetSpent      Exception                 ``steady.bvp.budgeted``: the
+                                                   last resort's budget is spent
+                                                   (``steady.solve`` makes it a
+                                                   SteadyStateError)
 BranchError              NumericalError            ``granpde.branch``: the continuation
                                                    failed (``partial`` holds the rest)
 RelaxationInterrupted    KeyboardInterrupt         ``granpde.relax`` stopped by Ctrl-C,
@@ -138,6 +142,7 @@ __all__ = [
     "STATUS_OUTCOMES",
     "ToleranceWarning",
     "SteadyStateError",
+    "FallbackBudgetSpent",
     "CollocationError",
 ]
 
@@ -450,7 +455,8 @@ class SteadyStateError(NumericalError):
         reason: scipy's message or the continuation's failure.
         status: why, as a code: 1 node limit, 2 singular Jacobian, 3 boundary
             conditions not met (scipy's ``BVPResult.status``; also the
-            collocation's last resort out of its ``fallback_time``), 4
+            collocation's last resort out of its budget, ``fallback_solves``
+            or ``fallback_time``), 4
             non-finite iterate, 5 the continuation stopped after phi had left
             [0, 1] along it (collocation's early stop).
         nodes: mesh size of the last attempt.
@@ -483,6 +489,15 @@ class SteadyStateError(NumericalError):
         super().__init__(f"solve_steady did not converge for {params!r}: {reason}")
 
 
+class FallbackBudgetSpent(Exception):
+    """The budget of collocation's last resort
+    (:class:`granpde.steady.bvp.FallbackBudget`: ``fallback_solves`` runs or
+    ``fallback_time`` seconds) is spent; the message names the setting.
+    Raised inside :func:`granpde.steady.bvp.budgeted` and turned into a
+    :class:`SteadyStateError` (status 3) by :func:`granpde.solve_steady`:
+    not a numerical failure of its own."""
+
+
 class CollocationError(NumericalError):
     """A collocation solve (:mod:`granpde.steady.collocation`) did not
     converge; :func:`granpde.solve_steady` reports it as a
@@ -498,9 +513,12 @@ class CollocationError(NumericalError):
             raised, e.g. inside one Newton solve; the adaptive solve fills it
             in).
         continuation_steps: continuation solves before it.
+        correction: the size of Newton's last correction where a Newton
+            iteration failed (None: not a Newton failure); how far from
+            converging it stopped.
 
     Attributes:
-        status, nodes, continuation_steps: as the arguments.
+        status, nodes, continuation_steps, correction: as the arguments.
     """
 
     def __init__(
@@ -509,8 +527,10 @@ class CollocationError(NumericalError):
         status: int,
         nodes: int | None = None,
         continuation_steps: int = 0,
+        correction: float | None = None,
     ):
         super().__init__(msg)
         self.status = int(status)
         self.nodes = None if nodes is None else int(nodes)
         self.continuation_steps = int(continuation_steps)
+        self.correction = None if correction is None else float(correction)

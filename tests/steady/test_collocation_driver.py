@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 import warnings
 
 import numpy as np
@@ -164,15 +165,16 @@ def test_packed_front_beside_a_dilute_layer_is_reached_from_a_tighter_guess():
     collocation, from solve_bvp's 1e-6 answer, with an honest estimate."""
     p = case_params(PACKED_AND_DILUTE)
     y = np.linspace(-1.0, 1.0, 2001)
-    # Newton stalls at round-off here: with the round-off part the estimate
-    # is 2.6e-10 (the difference to degree + 4 alone was 8.1e-11, the
-    # difference to bvp at tol 1e-9 8.6e-11), so tol = 1e-10 is a
-    # ToleranceWarning with the estimate reached
-    with pytest.warns(ToleranceWarning, match="tol=1e-10 not reached"):
+    # from the first guess of the last resort's smaller stages (issue 28) the
+    # solve reaches tol: estimate 8.1e-11 on 6481 nodes (before, from the
+    # guess of 10000-node stages, Newton stalled at round-off: 2.6e-10 with
+    # the round-off part, a ToleranceWarning)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ToleranceWarning)
         ds = solve_steady(p, y=y)
     ref = solve_steady(p, method="bvp", tol=1e-9, max_nodes=200_000, y=y)
     est = ds.attrs["error_estimate"]
-    assert est <= 1e-9
+    assert est <= 1e-10
     assert 0.0 < ds.phi.min() and ds.phi.max() < 1.0
     err = max(
         float(
@@ -372,3 +374,30 @@ def test_a_failed_step_clipped_at_the_target_is_not_repeated(monkeypatch):
     assert len(at_target) >= 2
     # between two trials at the target there is always a solve elsewhere
     assert all(b - a > 1 for a, b in zip(at_target, at_target[1:], strict=False))
+
+
+def test_the_continuation_stops_at_its_budget_of_steps():
+    """SteadySettings.continuation_steps bounds the continuation: G = 10,
+    Bp = -0.2 needs 20 steps; with a budget of 5 the start fails after the
+    sixth step was refused (the counter's value), with the cold solve's or
+    the continuation's reason."""
+    p = Params(G=10.0, Bp=-0.2)
+    run = C.AdaptiveSolve(p, continuation_steps=5)
+    with pytest.raises(C.CollocationError) as err:
+        run.start()
+    assert run.stats["continuation"] == 6
+    assert err.value.continuation_steps == 6
+    full = C.AdaptiveSolve(p)
+    full.start()
+    assert full.stats["continuation"] == 20
+
+
+def test_a_failed_newton_reports_its_last_correction():
+    """A Newton iteration that stops (here at its one iteration) carries the
+    size of its last correction: how far from converging it was."""
+    p = Params(G=10.0, Bp=-0.2)
+    problem = C.make_problem(p, C.Mesh(np.linspace(-1.0, 1.0, 9), 12))
+    with pytest.raises(C.CollocationError) as err:
+        C.newton(problem, C.first_guess(problem, p), p, max_iterations=1)
+    assert err.value.status == 3
+    assert 0.0 < err.value.correction < math.inf
