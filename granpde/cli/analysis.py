@@ -75,14 +75,42 @@ def _sensitivity(args, outputs) -> int:
         f"sensitivity ({ds.attrs['method']}) at n = {n} "
         f"({ds.attrs['wall_time'] * 1e3:.0f} ms)"
     )
-    print("  parameter   max|norm. dU|  max|norm. dphi|")
-    for q, a, b in zip(ds["param"].values, peak, peak_phi, strict=True):
-        print(f"  {q:10s}  {a:12.4g}  {b:14.4g}")
+    errors = _relative_errors(ds)
+    head = "  parameter   max|norm. dU|  max|norm. dphi|"
+    print(head + ("  est. error dU  est. error dphi" if errors else ""))
+    for i, (q, a, b) in enumerate(zip(ds["param"].values, peak, peak_phi, strict=True)):
+        row = f"  {q:10s}  {a:12.4g}  {b:14.4g}"
+        if errors:
+            row += f"  {errors[0][i]:>13s}  {errors[1][i]:>15s}"
+        print(row)
+    if errors:
+        print(
+            "  est. error: the collocation's estimate of max|error| of dX/dp "
+            "over max|dX/dp| (-: dX/dp = 0)"
+        )
     for var in ("dU_dp_normalised", "dphi_dp_normalised"):
         if "comment" in ds[var].attrs:  # max|X| = 0: not divided by it
             print(f"  note: {ds[var].attrs['long_name']}: {ds[var].attrs['comment']}")
     print(f"wrote {nc} and {png}")
     return EXIT_OK
+
+
+def _relative_errors(ds) -> tuple[list[str], list[str]] | None:
+    """Per parameter, the estimated error of dU/dp and of dphi/dp over the
+    derivative's max (text; "-" where the derivative is 0), or None where the
+    Dataset has no estimates (finite volume)."""
+    import numpy as np
+
+    if "dU_dp_error" not in ds:
+        return None
+    out = []
+    for var, dim in (("dU_dp", "y_face"), ("dphi_dp", "y")):
+        peak = np.abs(ds[var]).max(dim).values
+        err = ds[f"{var}_error"].values
+        out.append(
+            [f"{e / m:.2g}" if m > 0 else "-" for e, m in zip(err, peak, strict=True)]
+        )
+    return out[0], out[1]
 
 
 def _cmd_fit(args) -> int:

@@ -9,7 +9,8 @@ length ``m = 2n - 1``) solves ``f(z) = 0`` with the mean volume fraction
 steady system :func:`residual` is therefore ``f`` with its last phi row
 replaced by ``(mean(phi) - N) (n/2)^2`` (scaled to the size of its
 neighbours), and its Jacobian ``B`` is J with that row replaced by
-``(n/4) e^T``. Sensitivities (:mod:`granpde.sensitivity`), the stability
+``(n/4) e^T``. Finite-volume sensitivities (:mod:`granpde.sensitivity`
+with ``method="finite-volume"``), the stability
 spectrum (:mod:`granpde.stability`) and finite-volume branches
 (:mod:`granpde.branch`) all solve it with :func:`newton` and factor B with
 :class:`SteadyJacobian`.

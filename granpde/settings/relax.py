@@ -1,6 +1,7 @@
 """The settings of the relaxation: :class:`RelaxSettings`, for
 :func:`granpde.relax`, its solvers and trackers, and the analyses on the
-finite-volume system (sensitivity, stability, fit, branch).
+finite-volume system (stability, branch, and sensitivity and fit with
+``method="finite-volume"``).
 
 Options that do not apply to the chosen relaxation method (``secant`` for
 ``ros2``, ``check_every`` for ``ptc``, frame options without a trajectory, ...)

@@ -28,6 +28,7 @@ from granpde.analysis.fit import (
 from granpde.cli import main
 from granpde.core.checks import SettingsTypeError
 from granpde.core.errors import SettingsError
+from granpde.io.netcdf import netcdf_bytes
 
 
 def test_noise_free_data_are_recovered_exactly(clean):
@@ -203,6 +204,24 @@ def test_options_of_the_other_method_are_refused(noisy):
         granpde.fit(noisy, ["B31"], settings=SteadySettings(), method="finite-volume")
     with pytest.raises(ValueError, match="method='spectral' unknown"):
         granpde.fit(noisy, ["B31"], method="spectral")
+    # a SteadySettings of the bvp method was fitted by collocation instead
+    with pytest.raises(ValueError, match="fit: settings.method='bvp' does not"):
+        granpde.fit(noisy, ["B31"], settings=SteadySettings(method="bvp"))
+
+
+def test_the_output_names_the_fit_and_its_model(noisy, tmp_path):
+    """The summary's first line and fit.nc's title name the model (the file
+    was titled "granpde relaxed (steady) states", the default of a Dataset
+    along y_face)."""
+    r = granpde.fit(noisy, ["B31"], n=N_CELLS)
+    assert str(r).splitlines()[0].startswith("fit of B31, collocation model (")
+    path = tmp_path / "fit.nc"
+    path.write_bytes(netcdf_bytes(r.to_dataset()))
+    attrs = xr.load_dataset(path).attrs
+    assert attrs["title"] == (
+        "granpde fit of B31 to measured steady profiles (collocation model)"
+    )
+    assert_cf_clean(path)
 
 
 def test_the_finite_volume_model_is_the_second_opinion(noisy):

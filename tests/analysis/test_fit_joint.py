@@ -72,6 +72,10 @@ def test_recovers_shared_coefficients_over_two_gaps():
     start = TRUTH.replace(B31=5.0, Bp=-0.6)
     r = fit_joint(cases, ("B31", "Bp"), start, n=N_CELLS)
     assert r.success
+    # the summary names the model fitted (it did not say which)
+    assert r.summary().splitlines()[0] == (
+        "joint fit of 3 cases (scaling gap, collocation model)"
+    )
     for q in ("B31", "Bp"):
         # within 3 standard errors of the truth (a 0.3% chance to fail)
         assert abs(getattr(r.params, q) - getattr(TRUTH, q)) < 3 * r.stderr[q], q

@@ -21,11 +21,13 @@ from granpde import (
 )
 from granpde.analysis.sensitivity import (
     bordered_residual,
+    collocation_sensitivities,
     parameter_derivatives,
     steady_sensitivities,
     steady_state,
 )
 from granpde.cli import main
+from granpde.io.netcdf import netcdf_bytes
 from granpde.relaxation.discretization import coefficients
 from granpde.studies import cases
 
@@ -488,8 +490,6 @@ def test_collocation_error_estimate_against_the_true_error(p):
 
 
 def test_collocation_dataset_has_the_finite_volume_layout(tmp_path):
-    from granpde.io.netcdf import netcdf_bytes
-
     fv = granpde.sensitivity(Params(), "B31,alpha_deg", n=32, method="finite-volume")
     ds = granpde.sensitivity(Params(), "B31,alpha_deg", n=32)
     assert set(fv.data_vars) | {"dU_dp_error", "dphi_dp_error"} == set(ds.data_vars)
@@ -668,3 +668,40 @@ def test_the_default_is_collocation_with_steady_settings():
     loose = granpde.sensitivity(p, ["B31"], SteadySettings(tol=1e-6), n=32)
     assert loose.attrs["steady_error_estimate"] <= 1e-6
     assert loose.attrs["nodes"] <= ds.attrs["nodes"]
+
+
+def test_steady_settings_of_another_method_are_refused_not_swapped():
+    """A SteadySettings(method="bvp") was solved by collocation instead (its
+    tol, solve_bvp's residual tolerance, taken as the collocation's error):
+    an option ignored. Now a ValueError naming the field, the value and what
+    is allowed, from sensitivity and from collocation_sensitivities."""
+    bvp = SteadySettings(method="bvp", tol=1e-6)
+    with pytest.raises(ValueError, match="sensitivity: settings.method='bvp'") as e:
+        granpde.sensitivity(Params(), ["B31"], bvp)
+    assert 'method="collocation"' in str(e.value)
+    assert 'method="finite-volume"' in str(e.value)
+    with pytest.raises(ValueError, match="collocation_sensitivities: settings"):
+        collocation_sensitivities(Params(), ["B31"], bvp, n=32)
+
+
+def test_the_dataset_records_the_steady_settings_and_its_title(tmp_path):
+    """The collocation Dataset records the tol, max_nodes and continuation it
+    was solved with (as solve_steady's does), and both methods' files are
+    titled for what they are: the NetCDF default for a Dataset along y_face
+    was "granpde relaxed (steady) states" (no relaxation in a collocation
+    sensitivity)."""
+    loose = SteadySettings(tol=1e-6, max_nodes=5000, continuation=False)
+    ds = granpde.sensitivity(Params(), ["B31"], loose, n=32)
+    assert (ds.attrs["tol"], ds.attrs["max_nodes"], ds.attrs["continuation"]) == (
+        1e-6,
+        5000,
+        0,
+    )
+    fv = granpde.sensitivity(Params(), ["B31"], n=32, method="finite-volume")
+    assert "tol" not in fv.attrs  # the relaxation's tol is not the state's
+    for d, method in ((ds, "collocation"), (fv, "finite-volume")):
+        path = tmp_path / f"{method}.nc"
+        path.write_bytes(netcdf_bytes(d))
+        title = xr.load_dataset(path).attrs["title"]
+        assert title == f"granpde sensitivities of the steady profiles ({method})"
+        assert_cf_clean(path)

@@ -74,6 +74,27 @@ def test_branch_cli_bad_input_exits_2(tmp_path, capsys):
     assert not (out / "branch.nc").exists()
 
 
+def test_sensitivity_cli_prints_the_error_estimates(tmp_path, capsys):
+    """The collocation default's per-derivative error estimates are in the
+    table (they were only in the file), relative to the derivative's max,
+    "-" where it is 0 (dU/dN at alpha_deg = 0); the finite volume has none."""
+    args = ["--names", "alpha_deg,N", "--n", "32", "--alpha_deg", "0"]
+    stdout = _files(capsys, tmp_path / "c", "sensitivity", *args)
+    head, *rows = stdout.splitlines()[1:4]
+    assert head.endswith("est. error dU  est. error dphi"), stdout
+    table = {r.split()[0]: r.split()[1:] for r in rows}
+    with xr.open_dataset(tmp_path / "c" / "sensitivity.nc") as ds:
+        # the names are param_label in the file (alpha_deg first)
+        dU = ds["dU_dp"].isel(param=0)
+        rel = float(ds["dU_dp_error"].isel(param=0) / abs(dU).max())
+    assert float(table["alpha_deg"][2]) == pytest.approx(rel, rel=0.05)
+    assert table["N"][2] == "-" and float(table["N"][3]) < 1e-6
+    stdout = _files(
+        capsys, tmp_path / "f", "sensitivity", *args, "--method", "finite-volume"
+    )
+    assert "est. error" not in stdout
+
+
 def test_stability_dataset_round_trip(tmp_path):
     from granpde.analysis.linear_stability import stability
 

@@ -130,7 +130,10 @@ class JointFitResult:
 
     def summary(self) -> str:
         """A few lines: the estimates with error bars, the noise, the errors."""
-        lines = [f"joint fit of {len(self.cases)} cases (scaling {self.scaling})"]
+        lines = [
+            f"joint fit of {len(self.cases)} cases (scaling {self.scaling}, "
+            f"{self.method} model)"
+        ]
         for q in self.free:
             lines.append(
                 f"  {q} = {getattr(self.params, q):.6g} +- {self.stderr[q]:.3g}"

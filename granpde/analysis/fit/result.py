@@ -211,7 +211,9 @@ class FitResult:
         return json.dumps(self.to_dict(), indent=2, allow_nan=False)
 
     def to_dataset(self) -> xr.Dataset:
-        """Data, best fit at the data's y, residuals and the model profiles."""
+        """Data, best fit at the data's y, residuals and the model profiles;
+        the attributes hold the estimates, the fit's statistics, ``n``, ``method``
+        and a ``title`` naming the fit and its model."""
         ds = self.data.copy()
         s = self.sensitivity
         for v in self.vars:
@@ -274,6 +276,12 @@ class FitResult:
         for v in self.vars:
             ds.attrs[f"{v}_weighting"] = self.weighting[v]
             ds.attrs[f"{v}_scale"] = self.scale[v]
+        # what the file is (a Dataset along y_face is otherwise titled
+        # "relaxed (steady) states"; the data's attributes are not kept)
+        ds.attrs["title"] = (
+            f"granpde fit of {', '.join(self.free)} to measured steady profiles "
+            f"({self.method} model)"
+        )
         return ds
 
     def __str__(self) -> str:
@@ -281,7 +289,8 @@ class FitResult:
         if self.success and self.at_bound:
             state = "converged at a bound"
         lines = [
-            f"fit of {', '.join(self.free)} ({state}: {self.message})",
+            f"fit of {', '.join(self.free)}, {self.method} model ({state}: "
+            f"{self.message})",
             f"  chi2 = {self.chi2:.6g}, dof = {self.dof}, reduced chi2 = "
             f"{self.reduced_chi2:.4g}",
         ]

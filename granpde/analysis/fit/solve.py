@@ -129,7 +129,8 @@ def fit(
             ``SteadySettings()``: tol 1e-10); with finite-volume a
             :class:`~granpde.settings.relax.RelaxSettings` (its ``n`` and
             ``mobility``; its steady states are found with
-            ``method="ptc"``). Settings of the other method are a TypeError.
+            ``method="ptc"``). Settings of the other method are a TypeError,
+            a ``SteadySettings(method="bvp")`` a ValueError.
         n: collocation: cells of the grid of the best-fit profiles
             (``U_model``, ``phi_model`` of :meth:`FitResult.to_dataset`);
             finite-volume: cells of the discrete model (the fit is
@@ -175,7 +176,8 @@ def fit(
             (:mod:`granpde.core.checks`); :class:`SettingsTypeError` (also a
             ``TypeError``) for one of the wrong kind. Both name the option,
             the value and what is allowed.
-        ValueError: bad data, names or bounds.
+        ValueError: bad data, names or bounds; an unknown method;
+            ``mobility``, or a SteadySettings of method bvp, with collocation.
         TypeError: bounds of the wrong kind.
         NumericalError: the model has no steady state at the start.
     """

@@ -38,6 +38,7 @@ from .terms import SteadySensitivity, check_names, stress_derivative
 
 __all__ = [
     "CollocationSensitivity",
+    "check_collocation_settings",
     "collocation_derivatives",
     "collocation_jacobian",
     "collocation_parameter_derivatives",
@@ -210,6 +211,27 @@ def _estimate_level(params: Params, sol) -> tuple[Problem, np.ndarray]:
         raise SteadyStateError(params, msg, err.status, fine.M, 0) from None
 
 
+def check_collocation_settings(settings: SteadySettings, owner: str) -> None:
+    """Refuse a :class:`SteadySettings` of another steady method: the
+    collocation sensitivity differentiates the collocation solution, and
+    ``SteadySettings(method="bvp")`` (whose ``tol`` is solve_bvp's residual
+    tolerance, not the collocation's error) was silently solved by
+    collocation instead. Errors name ``owner``.
+
+    Raises:
+        ValueError: ``settings.method`` is not ``"collocation"``.
+    """
+    if settings.method != "collocation":
+        msg = (
+            f"{owner}: settings.method={settings.method!r} does not apply: the "
+            "collocation sensitivity differentiates the collocation solution "
+            "(its tol is the collocation's error); allowed: a SteadySettings "
+            'with method="collocation" (the default), or method="finite-volume" '
+            "with a RelaxSettings"
+        )
+        raise ValueError(msg)
+
+
 def collocation_sensitivities(
     params: Params,
     names: Sequence[str] | None = None,
@@ -228,8 +250,8 @@ def collocation_sensitivities(
     Args:
         params: the parameters.
         names: the parameters to differentiate by (default all twelve).
-        settings: the :class:`SteadySettings` of the solve (method
-            collocation).
+        settings: the :class:`SteadySettings` of the solve (its method
+            must be collocation: :func:`check_collocation_settings`).
         n: cells of the output grid.
         initial: (problem, z) of a neighbouring solution (a warm start, as
             :func:`solve_z`'s; :attr:`CollocationSensitivity.initial`).
@@ -238,11 +260,11 @@ def collocation_sensitivities(
 
     Raises:
         SteadyStateError: no steady solution, or a singular Jacobian.
+        ValueError: ``settings.method`` is not collocation.
     """
     names = check_names(names)
     s = SteadySettings() if settings is None else settings
-    if s.method != "collocation":
-        s = s.replace(method="collocation")
+    check_collocation_settings(s, "collocation_sensitivities")
     sol = _solve(params, s, initial)
     problem, z = sol.problem, sol.z
     y, y_face = cell_centres(n), faces(n)

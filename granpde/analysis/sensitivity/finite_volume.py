@@ -62,6 +62,7 @@ from ...settings.steady import SteadySettings
 from ...steady.solve import SteadyStateError  # noqa: F401  (raised by the collocation method)
 from .collocation import (  # noqa: F401  (their old home: kept importable)
     CollocationSensitivity,
+    check_collocation_settings,
     collocation_derivatives,
     collocation_jacobian,
     collocation_parameter_derivatives,
@@ -274,7 +275,8 @@ def sensitivity(
             ``max_nodes``, ``continuation``; default ``SteadySettings()``);
             finite-volume: a :class:`RelaxSettings` (its ``n`` cells and
             ``mobility``; the steady state is found with them switched to
-            ``method="ptc"``). Settings of the other method are a TypeError.
+            ``method="ptc"``). Settings of the other method are a TypeError,
+            a ``SteadySettings(method="bvp")`` a ValueError.
         n: cells of the output grid (collocation) or of the discrete model
             (finite-volume, overriding ``settings.n``); the rule of
             :attr:`RelaxSettings.n`, default 256.
@@ -297,7 +299,8 @@ def sensitivity(
         method.
 
     Raises:
-        ValueError: an unknown name or method; ``mobility`` with collocation.
+        ValueError: an unknown name or method; ``mobility``, or a
+            SteadySettings of method bvp, with collocation.
         TypeError: ``settings`` of the other method (or of neither).
         SettingsError: a bad ``n`` or ``mobility`` (a ValueError naming it).
         SteadyStateError: collocation: no collocation solution or a singular
@@ -318,7 +321,7 @@ def sensitivity(
         s = collocation_sensitivities(p, names, settings, n=n)
     else:
         s = steady_sensitivities(p, names, settings)
-    return make_sensitivity_dataset(s, time.perf_counter() - start)
+    return make_sensitivity_dataset(s, time.perf_counter() - start, settings=settings)
 
 
 def _normalised(scale, dX, X, name: str) -> tuple[np.ndarray, dict]:
@@ -378,10 +381,21 @@ def _error_variables(s: CollocationSensitivity, per: str) -> dict:
     return out
 
 
-def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Dataset:
+#: the fields of the collocation method's SteadySettings that its Dataset
+#: records (those that change the solution it differentiates)
+_STEADY_FIELDS = ("tol", "max_nodes", "continuation")
+
+
+def make_sensitivity_dataset(
+    s: SteadySensitivity, wall_time: float, *, settings=None
+) -> xr.Dataset:
     """The CF-style Dataset of :func:`sensitivity`, of either method (a
     :class:`CollocationSensitivity` adds its error estimates, if it has
-    them, and its mesh)."""
+    them, and its mesh; given the :class:`SteadySettings` of its solve,
+    their ``tol``, ``max_nodes`` and ``continuation``, as
+    :func:`granpde.solve_steady` records them). Its ``title`` names what it
+    is and the method (not the default title of a Dataset along
+    ``y_face``, "relaxed (steady) states")."""
     n, names = s.n, list(s.names)
     y, y_face = cell_centres(n), faces(n)
     values = s.params.as_dict()
@@ -433,6 +447,11 @@ def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Datas
                 "degree": s.degree,
             }
         )
+    if colloc and isinstance(settings, SteadySettings):
+        given = settings.attrs()
+        ds.attrs.update({k: given[k] for k in _STEADY_FIELDS if k in given})
+    method = ds.attrs["method"]
+    ds.attrs["title"] = f"granpde sensitivities of the steady profiles ({method})"
     return ds
 
 
@@ -454,7 +473,8 @@ def method_settings(
     cells. Errors name ``owner``.
 
     Raises:
-        ValueError: an unknown method, or mobility with collocation.
+        ValueError: an unknown method, mobility with collocation, or a
+            SteadySettings whose ``method`` is not ``"collocation"``.
         TypeError: ``settings`` of the other method (or of neither).
         SettingsError: a bad ``n`` or ``mobility``.
     """
@@ -484,6 +504,8 @@ def method_settings(
         if isinstance(settings, RelaxSettings):
             msg += ' (the finite-volume method\'s: pass method="finite-volume")'
         raise TypeError(msg)
+    if settings is not None:
+        check_collocation_settings(settings, owner)
     if n is None:
         n = RelaxSettings().n
     else:
