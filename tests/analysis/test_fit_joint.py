@@ -89,6 +89,26 @@ def test_recovers_shared_coefficients_over_two_gaps():
         assert (p.alpha_deg, p.N, p.G) == (c.alpha_deg, c.N, c.G)
 
 
+def test_predict_by_default_is_the_model_fitted():
+    """A finite-volume joint fit at n = 16 was predicted at the default 128
+    cells, another discretisation: its errors at the data (measured U 0.0099
+    against the fit's 0.026 on the first case) were not the fit's. Now
+    predict's default n is the fit's, and its errors are the fit's."""
+    cases = [
+        synthetic_case(TRUTH, g, noise=(0.01, 0.005), seed=i)
+        for i, g in enumerate(GEOMETRIES)
+    ]
+    start = TRUTH.replace(B31=5.0)
+    r = fit_joint(cases, ("B31",), start, n=16, method="finite-volume")
+    assert (r.method, r.n) == ("finite-volume", 16)
+    for c in cases:
+        predicted = r.predict(c)
+        assert predicted["y"].size == 16
+        for key, value in r.errors[c.name].items():
+            assert predicted["errors"][key] == pytest.approx(value, rel=1e-9), key
+    assert r.predict(cases[0], n=32)["y"].size == 32  # an explicit n wins
+
+
 def test_the_gap_scaling_is_what_the_data_need():
     """Data made with the gap scaling: sharing dimensionless values fits worse."""
     cases = [synthetic_case(TRUTH, g) for g in GEOMETRIES]

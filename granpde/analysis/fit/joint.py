@@ -96,6 +96,8 @@ class JointFitResult:
         success, message, nfev: of the optimiser; notes: the warnings.
         reweights: refits of the noise levels.
         method: the model of every case (see :func:`fit_joint`).
+        n: the fit's ``n``: finite-volume, the cells of every case's model;
+            collocation, the grid of its profiles.
     """
 
     params: Params
@@ -122,10 +124,21 @@ class JointFitResult:
     reweights: int = 0
     notes: list[str] = field(default_factory=list)
     method: str = "collocation"
+    n: int | None = None
 
-    def predict(self, case: JointCase, n: int = 128) -> dict[str, np.ndarray]:
+    def predict(self, case: JointCase, n: int | None = None) -> dict[str, np.ndarray]:
         """The model of ``case`` (possibly one not fitted) at the shared values:
-        :func:`predict` with this fit's coefficients, scaling and model."""
+        :func:`predict` with this fit's coefficients, scaling and model.
+
+        ``n`` (None: the model fitted) is the grid of the profiles, and with
+        finite volumes the cells of the model: by default the fit's own
+        ``n`` there (a fit at n = 64 was predicted at 128 cells, another
+        model: its errors at the data differed from :attr:`errors`), 128
+        with collocation (whose values at the data do not depend on n).
+        """
+        if n is None:
+            fitted = self.method == "finite-volume" and self.n is not None
+            n = self.n if fitted else 128
         return predict(self.params, case, scaling=self.scaling, n=n, method=self.method)
 
     def summary(self) -> str:
@@ -438,6 +451,7 @@ def _result(problem: _Joint, best, lo, hi, rcond, reweights) -> JointFitResult:
         reweights=reweights,
         notes=notes,
         method=problem.problems[0].method,
+        n=problem.problems[0].n,
     )
 
 
