@@ -276,8 +276,11 @@ class Params:
             fail(option, given, what, kind=True)
         names = tuple(names)
         known = cls.names()
+        if not names:  # was "unknown parameter(s) []": none is unknown
+            msg = f"{option}={given!r} names no parameter; give at least one of {known}"
+            raise SettingsError(msg, option, given, f"names from {known}")
         bad = [q for q in names if q not in known]
-        if bad or not names:
+        if bad:
             msg = (
                 f"{option}={list(names)!r}: unknown parameter(s) {bad}; known: {known}"
             )

@@ -237,3 +237,17 @@ def test_infinite_c_normal_names_m1(capsys):
     assert main(["steady", "--M1", "1e308"]) == 2
     line = one_line(capsys.readouterr().err, "M1")
     assert "M2=-inf" not in line and "M2 = -inf" not in line
+
+
+def test_no_names_is_said_so_not_called_unknown(capsys, tmp_path):
+    """``names=[]`` (or ``--names ","``) said "unknown parameter(s) []"."""
+    from granpde import SettingsError
+
+    for empty in ([], "", " , "):
+        with pytest.raises(SettingsError, match="names no parameter") as info:
+            Params.parse_names(empty)
+        assert "unknown" not in str(info.value) and "B31" in str(info.value)
+    assert main(["sensitivity", "--names", ",", "--out", str(tmp_path / "s")]) == 2
+    one_line(capsys.readouterr().err, "names", "no parameter")
+    with pytest.raises(SettingsError, match=r"unknown parameter\(s\) \['B3'\]"):
+        Params.parse_names("B31,B3")
