@@ -112,6 +112,19 @@ def test_a_re_mesh_at_the_last_point_allowed_is_out_of_points():
     assert info.value.partial.sizes["point"] == k + 1
 
 
+def test_out_of_points_names_the_parameter_not_p():
+    """A traced branch out of points said "last point p=3.1, arclength ..."
+    (trace's name of the parameter) where the rest of the line names it."""
+    toy = CircleInG()
+    with pytest.raises(BranchError, match="max_points reached") as info:
+        branch(granpde.Params(G=2.5), "G", 5.0, method=toy, stability_n=None,
+               max_points=3)  # fmt: skip
+    text = str(info.value)
+    last = float(info.value.partial["G"].values[-1])
+    assert f"max_points reached: last point G={last:.10g}, arclength" in text
+    assert "p=" not in text
+
+
 def test_failure_keeps_the_branch_to_the_last_good_point():
     toy = CircleInG(nan_above=3.2)
     with pytest.raises(BranchError) as info:

@@ -9,6 +9,7 @@ submodule of that name would shadow it once imported.
 
 from __future__ import annotations
 
+import re
 import time
 import warnings
 
@@ -220,9 +221,11 @@ def branch(
         ds.attrs["status"] = "failed"
         ds.attrs["converged"] = 0
         last = float(ds[name].values[-1]) if ds.sizes["point"] else start
+        # trace's messages call the parameter p: here it has a name
+        detail = re.sub(r"\bp=", f"{name}=", failure.message)
         msg = (
             f"branch in {name} failed after {ds.sizes['point']} points, last good "
-            f"point {name}={last:.10g}: {failure.message}"
+            f"point {name}={last:.10g}: {detail}"
         )
         raise BranchError(msg, ds)
     return ds
