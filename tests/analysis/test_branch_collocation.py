@@ -102,3 +102,12 @@ def test_the_dilute_corner_branch_in_N_reaches_its_end():
         scale = float(ref["U"].max())
         assert np.max(np.abs(ds["U"].values[i] - ref["U"].values)) < 1e-8 * scale
         assert np.max(np.abs(ds["phi"].values[i] - ref["phi"].values)) < 1e-8
+
+
+def test_steady_settings_of_the_bvp_method_are_refused():
+    """SteadySettings(method="bvp") was swapped for collocation silently (its
+    tol 1e-7, solve_bvp's residual tolerance, taken as the collocation's
+    error): a ValueError before any solve, naming the field and the value."""
+    bvp = granpde.SteadySettings(method="bvp")
+    with pytest.raises(ValueError, match=r"^branch: settings.method='bvp' does not"):
+        branch(granpde.Params(), "N", 0.42, settings=bvp, stability_n=None)

@@ -46,7 +46,8 @@ class CollocationSteady:
 
     Args:
         settings: the collocation settings of the start solves (``tol``,
-            ``max_nodes``, ``continuation``; default ``SteadySettings()``).
+            ``max_nodes``, ``continuation``; default ``SteadySettings()``);
+            one of another method is a ValueError.
         remesh_tol: largest error estimate on a segment's mesh (default 30
             times ``settings.tol``: 3e-9 at the default tol).
     """
@@ -59,7 +60,15 @@ class CollocationSteady:
         self._col = collocation
         s = SteadySettings() if settings is None else settings
         if getattr(s, "method", "collocation") != "collocation":
-            s = s.replace(method="collocation")
+            # was replaced by collocation silently, keeping a bvp tol (solve_bvp's
+            # residual tolerance) as the collocation's error
+            msg = (
+                f"branch: settings.method={s.method!r} does not apply: the branch "
+                "continues the collocation discretisation (its tol is the "
+                "collocation's error); allowed: a SteadySettings with method="
+                '"collocation" (the default)'
+            )
+            raise ValueError(msg)
         self.settings = s
         self.remesh_tol = 30 * s.tol if remesh_tol is None else float(remesh_tol)
         self.problem = None

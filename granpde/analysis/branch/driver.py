@@ -121,7 +121,8 @@ def branch(
         params: the parameters at the start (default: the base case).
         name: the parameter that moves (a field of :class:`Params`).
         stop: its end value.
-        settings: steady solver settings (collocation: the start solve).
+        settings: steady solver settings (collocation: the start solve; a
+            SteadySettings of method bvp is a ValueError).
         method: the steady discretisation, one of :data:`METHODS` ("auto":
             collocation if available, else finite volumes), or a steady
             problem object with the same interface.
