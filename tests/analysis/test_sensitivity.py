@@ -27,6 +27,7 @@ from granpde.analysis.sensitivity import (
     steady_state,
 )
 from granpde.cli import main
+from granpde.core.errors import PhysicalRangeWarning
 from granpde.io.netcdf import netcdf_bytes
 from granpde.relaxation.discretization import coefficients
 from granpde.studies import cases
@@ -705,3 +706,17 @@ def test_the_dataset_records_the_steady_settings_and_its_title(tmp_path):
         title = xr.load_dataset(path).attrs["title"]
         assert title == f"granpde sensitivities of the steady profiles ({method})"
         assert_cf_clean(path)
+
+
+def test_the_default_warns_where_phi_leaves_the_unit_interval():
+    """N = 0.95 packs phi beyond 1 (max 1.062): solve_steady and the finite
+    volume's relaxation warn of it, the collocation default said nothing."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", granpde.ParameterWarning)  # N > phi_c
+        p = Params(N=0.95)
+        with pytest.warns(PhysicalRangeWarning, match=r"^sensitivity: converged"):
+            ds = granpde.sensitivity(p, ["N"], n=32)
+        assert float(ds["phi"].max()) > 1.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", PhysicalRangeWarning)
+            granpde.sensitivity(Params(), ["N"], n=32)  # in [0, 1]: no warning

@@ -50,7 +50,7 @@ import xarray as xr
 
 from ...core.checks import check_request
 from ...core.deprecation import renamed_keyword
-from ...core.params import Params
+from ...core.params import Params, check_physical
 from ...io.netcdf import dimensionless, param_attrs
 from ...relaxation import fv_steady as fv
 from ...relaxation.discretization import coefficients
@@ -296,7 +296,9 @@ def sensitivity(
         ``alpha_deg`` derivatives are per degree. At ``alpha_deg = 0`` U is
         identically 0 and ``dU_dp_normalised`` is ``scale * dU/dp`` (its
         ``comment`` attribute says so). The attribute ``method`` names the
-        method.
+        method. Warns :class:`~granpde.core.errors.PhysicalRangeWarning`
+        where the steady phi leaves [0, 1], as :func:`granpde.solve_steady`
+        does.
 
     Raises:
         ValueError: an unknown name or method; ``mobility``, or a
@@ -319,6 +321,9 @@ def sensitivity(
     start = time.perf_counter()
     if method == "collocation":
         s = collocation_sensitivities(p, names, settings, n=n)
+        # as solve_steady warns of its result (the finite volume's relaxation
+        # does too): the default said nothing where phi left [0, 1]
+        check_physical(s.phi, "sensitivity")
     else:
         s = steady_sensitivities(p, names, settings)
     return make_sensitivity_dataset(s, time.perf_counter() - start, settings=settings)
