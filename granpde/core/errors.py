@@ -347,9 +347,12 @@ def free_space(folder: str | os.PathLike) -> int | None:
 
 def format_bytes(nbytes: float) -> str:
     """Bytes as every message writes them, to a tenth of the unit without a
-    trailing ``.0``: 512 B, 8.2 kB, 820 MB, 1 GB, 3.2 GB, 1.1 TB."""
+    trailing ``.0``: 512 B, 8.2 kB, 820 MB, 1 GB, 3.2 GB, 1.1 TB; the unit
+    is chosen after the rounding (999,950 bytes: 1 MB, not 1000 kB)."""
     for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if nbytes >= scale:
+        # this unit where the one below would write 1000 or more (bytes are
+        # written whole, the others to a tenth)
+        if round(nbytes / scale * 1e3, 0 if unit == "kB" else 1) >= 1000:
             return f"{nbytes / scale:.1f}".removesuffix(".0") + f" {unit}"
     return f"{nbytes:.0f} B"
 

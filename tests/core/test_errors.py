@@ -119,3 +119,22 @@ def test_errors_module_imports_no_granpde_module():
     source = inspect.getsource(errors)
     assert "from ." not in source
     assert "import granpde" not in source
+
+
+@pytest.mark.parametrize(
+    ("nbytes", "text"),
+    [
+        (512, "512 B"),
+        (999.6, "1 kB"),
+        (8_200, "8.2 kB"),
+        (999_949, "999.9 kB"),
+        # these wrote "1000 kB" and "1000 MB": the unit chosen before rounding
+        (999_950, "1 MB"),
+        (999_950_000, "1 GB"),
+        (820e6, "820 MB"),
+        (3.24e9, "3.2 GB"),
+        (1.1e12, "1.1 TB"),
+    ],
+)
+def test_format_bytes_never_writes_1000_of_a_unit(nbytes, text):
+    assert errors.format_bytes(nbytes) == text
