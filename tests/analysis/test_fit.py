@@ -27,7 +27,7 @@ from granpde.analysis.fit import (
 )
 from granpde.cli import main
 from granpde.core.checks import SettingsTypeError
-from granpde.core.errors import SettingsError
+from granpde.core.errors import IgnoredOptionWarning, SettingsError
 from granpde.io.netcdf import netcdf_bytes
 
 
@@ -204,6 +204,16 @@ def test_options_of_the_other_method_are_refused(noisy):
         granpde.fit(noisy, ["B31"], settings=SteadySettings(), method="finite-volume")
     with pytest.raises(ValueError, match="method='spectral' unknown"):
         granpde.fit(noisy, ["B31"], method="spectral")
+    # a relaxation method other than ptc is not used: a warning, not silence
+    with pytest.warns(IgnoredOptionWarning, match="fit: settings.method='ros2'"):
+        with pytest.raises(ValueError, match="starts=0"):
+            granpde.fit(
+                noisy,
+                ["B31"],
+                settings=RelaxSettings(method="ros2"),
+                method="finite-volume",
+                starts=0,
+            )
     # a SteadySettings of the bvp method was fitted by collocation instead
     with pytest.raises(ValueError, match="fit: settings.method='bvp' does not"):
         granpde.fit(noisy, ["B31"], settings=SteadySettings(method="bvp"))

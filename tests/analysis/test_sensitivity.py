@@ -27,7 +27,7 @@ from granpde.analysis.sensitivity import (
     steady_state,
 )
 from granpde.cli import main
-from granpde.core.errors import PhysicalRangeWarning
+from granpde.core.errors import IgnoredOptionWarning, PhysicalRangeWarning
 from granpde.io.netcdf import netcdf_bytes
 from granpde.relaxation.discretization import coefficients
 from granpde.studies import cases
@@ -720,3 +720,17 @@ def test_the_default_warns_where_phi_leaves_the_unit_interval():
         with warnings.catch_warnings():
             warnings.simplefilter("error", PhysicalRangeWarning)
             granpde.sensitivity(Params(), ["N"], n=32)  # in [0, 1]: no warning
+
+
+def test_a_relaxation_method_that_is_not_used_warns():
+    """RelaxSettings(method="ros2") was switched to ptc silently: the finite
+    volume's steady state is ptc's and Newton's whatever the method."""
+    ros2 = RelaxSettings(method="ros2", n=32)
+    with pytest.warns(IgnoredOptionWarning, match=r"settings.method='ros2' does"):
+        ds = granpde.sensitivity(Params(), ["N"], ros2, method="finite-volume")
+    same = granpde.sensitivity(Params(), ["N"], n=32, method="finite-volume")
+    np.testing.assert_array_equal(ds["dphi_dp"], same["dphi_dp"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IgnoredOptionWarning)
+        ptc = RelaxSettings(method="ptc", n=32)
+        granpde.sensitivity(Params(), ["N"], ptc, method="finite-volume")

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -50,7 +51,8 @@ import xarray as xr
 
 from ...core.checks import check_request
 from ...core.deprecation import renamed_keyword
-from ...core.params import Params, check_physical
+from ...core.errors import IgnoredOptionWarning
+from ...core.params import Params, caller_stacklevel, check_physical
 from ...io.netcdf import dimensionless, param_attrs
 from ...relaxation import fv_steady as fv
 from ...relaxation.discretization import coefficients
@@ -275,7 +277,9 @@ def sensitivity(
             ``max_nodes``, ``continuation``; default ``SteadySettings()``);
             finite-volume: a :class:`RelaxSettings` (its ``n`` cells and
             ``mobility``; the steady state is found with them switched to
-            ``method="ptc"``). Settings of the other method are a TypeError,
+            ``method="ptc"``, another method warns
+            :class:`~granpde.core.errors.IgnoredOptionWarning`). Settings of
+            the other method are a TypeError,
             a ``SteadySettings(method="bvp")`` a ValueError.
         n: cells of the output grid (collocation) or of the discrete model
             (finite-volume, overriding ``settings.n``); the rule of
@@ -475,7 +479,9 @@ def method_settings(
     ``n`` the output grid (the rule of :attr:`RelaxSettings.n`, default
     256), ``mobility`` refused. Finite-volume: :func:`relax_settings` of
     ``settings`` (a :class:`RelaxSettings`), ``n`` and ``mobility``, n its
-    cells. Errors name ``owner``.
+    cells; a ``settings.method`` other than ptc warns
+    :class:`~granpde.core.errors.IgnoredOptionWarning` (the steady state is
+    ptc's). Errors name ``owner``.
 
     Raises:
         ValueError: an unknown method, mobility with collocation, or a
@@ -495,6 +501,14 @@ def method_settings(
             )
             raise TypeError(msg)
         s = relax_settings(settings, owner, n=n, mobility=mobility)
+        if s.method not in (None, "ptc"):
+            # the steady state is ptc's and Newton's whatever method is set
+            msg = (
+                f"{owner}: settings.method={s.method!r} does not apply to "
+                'method="finite-volume" and is ignored: its steady state is '
+                "found by ptc and Newton's method (method='ptc')"
+            )
+            warnings.warn(msg, IgnoredOptionWarning, stacklevel=caller_stacklevel())
         return s, s.n
     if mobility is not None:
         msg = (
