@@ -72,6 +72,10 @@ def test_recovers_shared_coefficients_over_two_gaps():
     start = TRUTH.replace(B31=5.0, Bp=-0.6)
     r = fit_joint(cases, ("B31", "Bp"), start, n=N_CELLS)
     assert r.success
+    # the summary names the model fitted (it did not say which)
+    assert r.summary().splitlines()[0] == (
+        "joint fit of 3 cases (scaling gap, collocation model)"
+    )
     for q in ("B31", "Bp"):
         # within 3 standard errors of the truth (a 0.3% chance to fail)
         assert abs(getattr(r.params, q) - getattr(TRUTH, q)) < 3 * r.stderr[q], q
@@ -83,6 +87,26 @@ def test_recovers_shared_coefficients_over_two_gaps():
     for c, p in zip(r.cases, r.case_params, strict=True):
         assert p.B31 == pytest.approx(r.params.B31 / c.length)
         assert (p.alpha_deg, p.N, p.G) == (c.alpha_deg, c.N, c.G)
+
+
+def test_predict_by_default_is_the_model_fitted():
+    """A finite-volume joint fit at n = 16 was predicted at the default 128
+    cells, another discretisation: its errors at the data (measured U 0.0099
+    against the fit's 0.026 on the first case) were not the fit's. Now
+    predict's default n is the fit's, and its errors are the fit's."""
+    cases = [
+        synthetic_case(TRUTH, g, noise=(0.01, 0.005), seed=i)
+        for i, g in enumerate(GEOMETRIES)
+    ]
+    start = TRUTH.replace(B31=5.0)
+    r = fit_joint(cases, ("B31",), start, n=16, method="finite-volume")
+    assert (r.method, r.n) == ("finite-volume", 16)
+    for c in cases:
+        predicted = r.predict(c)
+        assert predicted["y"].size == 16
+        for key, value in r.errors[c.name].items():
+            assert predicted["errors"][key] == pytest.approx(value, rel=1e-9), key
+    assert r.predict(cases[0], n=32)["y"].size == 32  # an explicit n wins
 
 
 def test_the_gap_scaling_is_what_the_data_need():

@@ -9,6 +9,7 @@ submodule of that name would shadow it once imported.
 
 from __future__ import annotations
 
+import re
 import time
 import warnings
 
@@ -120,7 +121,8 @@ def branch(
         params: the parameters at the start (default: the base case).
         name: the parameter that moves (a field of :class:`Params`).
         stop: its end value.
-        settings: steady solver settings (collocation: the start solve).
+        settings: steady solver settings (collocation: the start solve; a
+            SteadySettings of method bvp is a ValueError).
         method: the steady discretisation, one of :data:`METHODS` ("auto":
             collocation if available, else finite volumes), or a steady
             problem object with the same interface.
@@ -220,9 +222,11 @@ def branch(
         ds.attrs["status"] = "failed"
         ds.attrs["converged"] = 0
         last = float(ds[name].values[-1]) if ds.sizes["point"] else start
+        # trace's messages call the parameter p: here it has a name
+        detail = re.sub(r"\bp=", f"{name}=", failure.message)
         msg = (
             f"branch in {name} failed after {ds.sizes['point']} points, last good "
-            f"point {name}={last:.10g}: {failure.message}"
+            f"point {name}={last:.10g}: {detail}"
         )
         raise BranchError(msg, ds)
     return ds

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -50,7 +51,8 @@ import xarray as xr
 
 from ...core.checks import check_request
 from ...core.deprecation import renamed_keyword
-from ...core.params import Params
+from ...core.errors import IgnoredOptionWarning
+from ...core.params import Params, caller_stacklevel, check_physical
 from ...io.netcdf import dimensionless, param_attrs
 from ...relaxation import fv_steady as fv
 from ...relaxation.discretization import coefficients
@@ -62,6 +64,7 @@ from ...settings.steady import SteadySettings
 from ...steady.solve import SteadyStateError  # noqa: F401  (raised by the collocation method)
 from .collocation import (  # noqa: F401  (their old home: kept importable)
     CollocationSensitivity,
+    check_collocation_settings,
     collocation_derivatives,
     collocation_jacobian,
     collocation_parameter_derivatives,
@@ -274,7 +277,10 @@ def sensitivity(
             ``max_nodes``, ``continuation``; default ``SteadySettings()``);
             finite-volume: a :class:`RelaxSettings` (its ``n`` cells and
             ``mobility``; the steady state is found with them switched to
-            ``method="ptc"``). Settings of the other method are a TypeError.
+            ``method="ptc"``, another method warns
+            :class:`~granpde.core.errors.IgnoredOptionWarning`). Settings of
+            the other method are a TypeError,
+            a ``SteadySettings(method="bvp")`` a ValueError.
         n: cells of the output grid (collocation) or of the discrete model
             (finite-volume, overriding ``settings.n``); the rule of
             :attr:`RelaxSettings.n`, default 256.
@@ -294,10 +300,13 @@ def sensitivity(
         ``alpha_deg`` derivatives are per degree. At ``alpha_deg = 0`` U is
         identically 0 and ``dU_dp_normalised`` is ``scale * dU/dp`` (its
         ``comment`` attribute says so). The attribute ``method`` names the
-        method.
+        method. Warns :class:`~granpde.core.errors.PhysicalRangeWarning`
+        where the steady phi leaves [0, 1], as :func:`granpde.solve_steady`
+        does.
 
     Raises:
-        ValueError: an unknown name or method; ``mobility`` with collocation.
+        ValueError: an unknown name or method; ``mobility``, or a
+            SteadySettings of method bvp, with collocation.
         TypeError: ``settings`` of the other method (or of neither).
         SettingsError: a bad ``n`` or ``mobility`` (a ValueError naming it).
         SteadyStateError: collocation: no collocation solution or a singular
@@ -316,9 +325,12 @@ def sensitivity(
     start = time.perf_counter()
     if method == "collocation":
         s = collocation_sensitivities(p, names, settings, n=n)
+        # as solve_steady warns of its result (the finite volume's relaxation
+        # does too): the default said nothing where phi left [0, 1]
+        check_physical(s.phi, "sensitivity")
     else:
         s = steady_sensitivities(p, names, settings)
-    return make_sensitivity_dataset(s, time.perf_counter() - start)
+    return make_sensitivity_dataset(s, time.perf_counter() - start, settings=settings)
 
 
 def _normalised(scale, dX, X, name: str) -> tuple[np.ndarray, dict]:
@@ -378,10 +390,21 @@ def _error_variables(s: CollocationSensitivity, per: str) -> dict:
     return out
 
 
-def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Dataset:
+#: the fields of the collocation method's SteadySettings that its Dataset
+#: records (those that change the solution it differentiates)
+_STEADY_FIELDS = ("tol", "max_nodes", "continuation")
+
+
+def make_sensitivity_dataset(
+    s: SteadySensitivity, wall_time: float, *, settings=None
+) -> xr.Dataset:
     """The CF-style Dataset of :func:`sensitivity`, of either method (a
     :class:`CollocationSensitivity` adds its error estimates, if it has
-    them, and its mesh)."""
+    them, and its mesh; given the :class:`SteadySettings` of its solve,
+    their ``tol``, ``max_nodes`` and ``continuation``, as
+    :func:`granpde.solve_steady` records them). Its ``title`` names what it
+    is and the method (not the default title of a Dataset along
+    ``y_face``, "relaxed (steady) states")."""
     n, names = s.n, list(s.names)
     y, y_face = cell_centres(n), faces(n)
     values = s.params.as_dict()
@@ -433,6 +456,11 @@ def make_sensitivity_dataset(s: SteadySensitivity, wall_time: float) -> xr.Datas
                 "degree": s.degree,
             }
         )
+    if colloc and isinstance(settings, SteadySettings):
+        given = settings.attrs()
+        ds.attrs.update({k: given[k] for k in _STEADY_FIELDS if k in given})
+    method = ds.attrs["method"]
+    ds.attrs["title"] = f"granpde sensitivities of the steady profiles ({method})"
     return ds
 
 
@@ -451,10 +479,13 @@ def method_settings(
     ``n`` the output grid (the rule of :attr:`RelaxSettings.n`, default
     256), ``mobility`` refused. Finite-volume: :func:`relax_settings` of
     ``settings`` (a :class:`RelaxSettings`), ``n`` and ``mobility``, n its
-    cells. Errors name ``owner``.
+    cells; a ``settings.method`` other than ptc warns
+    :class:`~granpde.core.errors.IgnoredOptionWarning` (the steady state is
+    ptc's). Errors name ``owner``.
 
     Raises:
-        ValueError: an unknown method, or mobility with collocation.
+        ValueError: an unknown method, mobility with collocation, or a
+            SteadySettings whose ``method`` is not ``"collocation"``.
         TypeError: ``settings`` of the other method (or of neither).
         SettingsError: a bad ``n`` or ``mobility``.
     """
@@ -470,6 +501,14 @@ def method_settings(
             )
             raise TypeError(msg)
         s = relax_settings(settings, owner, n=n, mobility=mobility)
+        if s.method not in (None, "ptc"):
+            # the steady state is ptc's and Newton's whatever method is set
+            msg = (
+                f"{owner}: settings.method={s.method!r} does not apply to "
+                'method="finite-volume" and is ignored: its steady state is '
+                "found by ptc and Newton's method (method='ptc')"
+            )
+            warnings.warn(msg, IgnoredOptionWarning, stacklevel=caller_stacklevel())
         return s, s.n
     if mobility is not None:
         msg = (
@@ -484,6 +523,8 @@ def method_settings(
         if isinstance(settings, RelaxSettings):
             msg += ' (the finite-volume method\'s: pass method="finite-volume")'
         raise TypeError(msg)
+    if settings is not None:
+        check_collocation_settings(settings, owner)
     if n is None:
         n = RelaxSettings().n
     else:
