@@ -238,7 +238,9 @@ def stability(
         params: the model parameters (default: the base case).
         settings: relaxation settings: ``n`` (cells), ``mobility`` (the
             pseudo-time scale of phi) and the tolerances of the ptc solve of the
-            steady state (the method is always ptc, without a trajectory).
+            steady state (the method is always ptc, without a trajectory;
+            another ``method`` warns
+            :class:`~granpde.core.errors.IgnoredOptionWarning`).
         n: the number of cells, instead of ``settings.n``.
         modes: how many eigenvalues (the slowest ones).
         check_convergence: also compute the leading eigenvalue at 2n and
@@ -273,6 +275,7 @@ def stability(
     if n is not None:
         n = RelaxSettings.check_field("n", n, "stability")
     s = fv.ptc_settings(settings, "stability", **({} if n is None else {"n": n}))
+    fv.warn_not_ptc(settings, "stability", "stability")
     check_convergence = flag("check_convergence", check_convergence, "stability")
     modes = check_stability(s.n, modes, check_convergence)
     coef = disc.coefficients(p, s.mobility)

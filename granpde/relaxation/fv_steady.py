@@ -53,7 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..core.errors import FiniteVolumeSteadyError, IgnoredOptionWarning
-from ..core.params import Params
+from ..core.params import Params, caller_stacklevel
 from ..settings.relax import RelaxSettings
 from . import discretization as disc
 from .banded import (
@@ -481,6 +481,20 @@ def _damped(z, dz, F, coef, N, scale):
                 return lam * dz, F_new, lam == 1.0
         lam *= 0.5
     return None, F, False
+
+
+def warn_not_ptc(settings: RelaxSettings | None, owner: str, what: str) -> None:
+    """Warn :class:`~granpde.core.errors.IgnoredOptionWarning` where a caller's
+    ``settings.method`` is not ptc: the steady state of ``what`` is found by
+    ptc and Newton's method whatever the method (:func:`ptc_settings`)."""
+    method = getattr(settings, "method", None)
+    if method not in (None, "ptc"):
+        msg = (
+            f"{owner}: settings.method={method!r} does not apply to {what} and "
+            "is ignored: its steady state is found by ptc and Newton's method "
+            "(method='ptc')"
+        )
+        warnings.warn(msg, IgnoredOptionWarning, stacklevel=caller_stacklevel())
 
 
 def ptc_settings(

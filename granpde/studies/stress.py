@@ -35,6 +35,7 @@ from ..io.atomic import csv_bytes
 from ..io.rows import Column
 from ..io.transaction import OutputSet
 from ..plotting.bench import plot_stress_map
+from ..relaxation.fv_steady import ptc_settings
 from ..relaxation.grid import interleave
 from ..settings.relax import RelaxSettings
 from ..settings.steady import SteadySettings
@@ -151,8 +152,13 @@ def _growth_rate(case, relax: RelaxSettings) -> float:
         return float("nan")
     z = interleave(ds["phi"].values[-1], ds["U"].values[-1])
     try:
+        # the spectrum's steady state is ptc's whatever the stress run's method
         st = stability(
-            case.params, settings=relax, initial=z, modes=1, check_convergence=False
+            case.params,
+            settings=ptc_settings(relax, "stress"),
+            initial=z,
+            modes=1,
+            check_convergence=False,
         )
     except NumericalError:
         return float("nan")

@@ -208,3 +208,23 @@ def test_check_2n_falls_back_to_arpack(monkeypatch):
     assert fallback.attrs["leading_growth_rate_2n"] == pytest.approx(
         ds.attrs["leading_growth_rate_2n"], rel=1e-10
     )
+
+
+def test_a_relaxation_method_other_than_ptc_warns_that_it_is_ignored():
+    """stability's steady state is ptc's whatever settings.method says: a
+    ros2 method was switched to ptc silently; now it warns, and the spectrum
+    is the same to round-off."""
+    from granpde.core.errors import IgnoredOptionWarning
+    from granpde.settings.relax import RelaxSettings
+
+    ref = granpde.stability(n=32, modes=1, check_convergence=False)
+    with pytest.warns(IgnoredOptionWarning, match="settings.method='ros2'"):
+        ds = granpde.stability(
+            settings=RelaxSettings(method="ros2", n=32),
+            modes=1,
+            check_convergence=False,
+        )
+    # measured 3.6e-15 relative (the settings' defaults reach the steady
+    # state along another ptc path; the state is Newton's to round-off)
+    a, b = ds["growth_rate"].values[0], ref["growth_rate"].values[0]
+    assert abs(a - b) <= 1e-12 * abs(b)

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -51,8 +50,7 @@ import xarray as xr
 
 from ...core.checks import check_request
 from ...core.deprecation import renamed_keyword
-from ...core.errors import IgnoredOptionWarning
-from ...core.params import Params, caller_stacklevel, check_physical
+from ...core.params import Params, check_physical
 from ...io.netcdf import dimensionless, param_attrs
 from ...relaxation import fv_steady as fv
 from ...relaxation.discretization import coefficients
@@ -501,14 +499,7 @@ def method_settings(
             )
             raise TypeError(msg)
         s = relax_settings(settings, owner, n=n, mobility=mobility)
-        if s.method not in (None, "ptc"):
-            # the steady state is ptc's and Newton's whatever method is set
-            msg = (
-                f"{owner}: settings.method={s.method!r} does not apply to "
-                'method="finite-volume" and is ignored: its steady state is '
-                "found by ptc and Newton's method (method='ptc')"
-            )
-            warnings.warn(msg, IgnoredOptionWarning, stacklevel=caller_stacklevel())
+        fv.warn_not_ptc(s, owner, 'method="finite-volume"')
         return s, s.n
     if mobility is not None:
         msg = (
