@@ -12,8 +12,11 @@ are stored as 0/1 integers.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import sys
+from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -313,21 +316,44 @@ def netcdf_bytes(
         return cf.to_netcdf(engine="h5netcdf", encoding=_encoding(cf))
 
 
-def _local_lock():
+@contextlib.contextmanager
+def _local_lock() -> Iterator[None]:
     """A context in which xarray locks its writes with a threading lock.
 
     With a ``distributed.Client`` alive (a sweep stores its batches as they
     arrive), xarray asks the scheduler for a lock named after the target,
     which fails for a file in memory; our data are numpy arrays, in this
     process, so dask's synchronous scheduler (hence a local lock) is right.
+
+    The scheduler is given as the function (``dask.local.get_sync``, what
+    the name ``"synchronous"`` stands for), so that dask does not import
+    distributed to look for a client; xarray then looks for one with ``from
+    dask.distributed import Client``, which imports distributed (0.25-0.33 s
+    of CPU, a quarter of a ``granpde steady --out`` command's imports;
+    measured 2026-12-22). A client exists only once distributed is
+    imported: until then the context makes that one import fail (``None``
+    in ``sys.modules``, Python's documented way), as without distributed,
+    and removes the entry on exit.
     """
     try:
         import dask
+        import dask.local
     except ImportError:  # pragma: no cover - dask comes with distributed
-        import contextlib
+        yield
+        return
+    blocked = "distributed" not in sys.modules and _CLIENT_MODULE not in sys.modules
+    if blocked:
+        sys.modules[_CLIENT_MODULE] = None  # type: ignore[assignment]
+    try:
+        with dask.config.set(scheduler=dask.local.get_sync):
+            yield
+    finally:
+        if blocked and sys.modules.get(_CLIENT_MODULE, 0) is None:
+            del sys.modules[_CLIENT_MODULE]
 
-        return contextlib.nullcontext()
-    return dask.config.set(scheduler="synchronous")
+
+#: the module xarray imports to look for a distributed client
+_CLIENT_MODULE = "dask.distributed"
 
 
 def write_netcdf(

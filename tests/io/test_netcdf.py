@@ -343,3 +343,32 @@ def test_history_appends_to_a_read_files_lines(tmp_path, history):
     lines = _history(tmp_path / "second.nc")
     assert len(lines) == 2 and lines[0].endswith(" one")
     assert lines[1].endswith(f" {history or PYTHON_HISTORY}")
+
+
+def test_a_write_does_not_import_distributed(tmp_path, monkeypatch):
+    """Until distributed is imported no client can exist: a write leaves it
+    unimported (xarray's look for a client imported it, 0.25-0.33 s of a
+    command's start) and leaves no trace in ``sys.modules``, also when the
+    write fails; with distributed loaded the look goes on as before."""
+    import sys
+
+    from granpde.io import netcdf
+
+    ds = solve_steady(Params(), y=np.linspace(-1, 1, 11))
+    for name in [m for m in sys.modules if m.split(".")[0] == "distributed"]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.delitem(sys.modules, "dask.distributed", raising=False)
+    assert_round_trip(ds, write_netcdf(ds, tmp_path / "a.nc"))
+    assert "distributed" not in sys.modules and "dask.distributed" not in sys.modules
+    with pytest.raises(RuntimeError, match="in the write"), netcdf._local_lock():
+        assert sys.modules["dask.distributed"] is None  # the import fails
+        msg = "in the write"
+        raise RuntimeError(msg)
+    assert "dask.distributed" not in sys.modules
+    # distributed loaded: xarray's client check imports it as before
+    monkeypatch.undo()
+    import distributed  # noqa: F401
+
+    with netcdf._local_lock():
+        assert sys.modules["dask.distributed"] is not None
+    assert_round_trip(ds, write_netcdf(ds, tmp_path / "c.nc"))
