@@ -380,7 +380,6 @@ def test_plot_work_precision_draws_each_series(tmp_path, saved):
     renderer = fig.canvas.get_renderer()
     legend_box = fig.legends[0].get_window_extent(renderer)
     assert legend_box.x0 >= ax.get_window_extent(renderer).x1
-    fig.savefig(tmp_path / "wp-view.png")
 
 
 def _frames_drawn(interrupt, frame_seconds: float, t_end: float) -> tuple[int, float]:
@@ -657,8 +656,14 @@ def test_every_figure_names_its_case_in_the_file(
 
 
 def test_tracker_frames_name_their_case(tmp_path, traj):
+    # the frames' text chunks are the point, not their number: a frame at
+    # t = 0 and the final one (the default interrupts, a frame every 0.5 s of
+    # computation, drew 5 here; they are tested above)
     tracker = plotting.ProfilePlotTracker(
-        out_dir=tmp_path, show=False, params=granpde.Params().replace(N=0.3)
+        out_dir=tmp_path,
+        show=False,
+        params=granpde.Params().replace(N=0.3),
+        interrupts=[0.0],
     )
     granpde.relax(granpde.Params().replace(N=0.3), n=16, trackers=[tracker])
     assert tracker.frames

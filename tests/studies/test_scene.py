@@ -304,7 +304,7 @@ def test_cli_run_and_watch_write_outputs(tmp_path, capsys):
     scene = tmp_path / "small.toml"
     scene.write_text(
         'title = "small"\nsolvers = ["steady", "relax"]\n[sweep]\nBr = [-1, -10]\n'
-        "[relax]\nn = 32\nframes_per_decade = 3\n"
+        "[relax]\nn = 32\nframes_per_decade = 2\n"
         "[outputs]\ntrajectories = true\nspacetime = true\n"
     )
     out = tmp_path / "out"
@@ -315,9 +315,10 @@ def test_cli_run_and_watch_write_outputs(tmp_path, capsys):
     assert "Br = -10" in capsys.readouterr().out
     assert main(["watch", str(scene), "--out", str(out), "--quiet"]) == 0
     frames = sorted((out / "watch").glob("frame_*.png"))
-    # geometric in time, 3 per decade from t = 0.01 to t ~ 40: the whole
-    # relaxation is seen
-    assert len(frames) >= 10
+    # geometric in time, 2 per decade from t = 0.01 to t ~ 40 (8 frames to
+    # t = 31.6 and the final one): the whole relaxation is seen. 2, not 3 per
+    # decade (12 frames, at least 10 asserted): a frame is most of the cost
+    assert len(frames) >= 8
 
 
 def test_unphysical_cases_are_flagged_in_the_summary(tmp_path, capsys):
