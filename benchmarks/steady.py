@@ -483,19 +483,15 @@ def stress(quick: bool) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="base case only")
-    ap.add_argument(
-        "--plain", action="store_true", help="method=bvp against plain solve_bvp"
-    )
+    switches = {
+        "--quick": "base case only",
+        "--plain": "method=bvp against plain solve_bvp",
+        "--stress": "the stress cases, steady solver only",
+        "--levels": "issue 28: strong normal stresses at alpha 80 and the figure cases",
+    }
+    for flag, text in switches.items():
+        ap.add_argument(flag, action="store_true", help=text)
     ap.add_argument("--repeats", type=int, default=7, help="timed warm runs per call")
-    ap.add_argument(
-        "--stress", action="store_true", help="the stress cases, steady solver only"
-    )
-    ap.add_argument(
-        "--levels",
-        action="store_true",
-        help="issue 28: strong normal stresses at alpha 80 and the figure cases",
-    )
     args = ap.parse_args(argv)
     if args.levels:
         return levels(args.repeats, args.quick)

@@ -8,21 +8,16 @@ import warnings
 import numpy as np
 import pytest
 import xarray as xr
+from helpers.fit_data import model_profiles
 
 import granpde.datasets as gd
 from granpde import Params
 from granpde.analysis.fit import (
     JointCase,
     fit_joint,
-    interpolation_matrix,
     make_case,
 )
-from granpde.analysis.sensitivity import (
-    collocation_sensitivities,
-    steady_sensitivities,
-)
 from granpde.core.checks import SettingsError, SettingsTypeError
-from granpde.relaxation.grid import cell_centres, faces
 
 N_CELLS = 48
 #: shared truth in grain units (scaling "gap": B31 = 8 / L, ... per case)
@@ -47,14 +42,7 @@ def synthetic_case(
     alpha, N, L = geometry
     case = JointCase(name or f"a{alpha:g}_G{L:g}", xr.Dataset(), alpha, N, L, L, 1.0)
     p = case.params(shared, scaling)
-    if method == "collocation":
-        s = collocation_sensitivities(p, ["B31"], estimate=False)
-        at = s.at(Y)
-        U, phi = at["U"][0], at["phi"][0]
-    else:
-        s = steady_sensitivities(p, ["B31"], n=N_CELLS)
-        U = interpolation_matrix(Y, faces(N_CELLS)) @ s.U
-        phi = interpolation_matrix(Y, cell_centres(N_CELLS)) @ s.phi
+    U, phi = model_profiles(p, Y, method, N_CELLS)
     if noise is not None:
         rng = np.random.default_rng(seed)
         U = U + rng.normal(0.0, noise[0] * U.max(), Y.size)

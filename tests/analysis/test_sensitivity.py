@@ -116,6 +116,12 @@ def _steady_differences(p, names, y, rel):
     large for phi_c and N, whose derivatives live in the compaction front
     (their fitted phi order was 1.92 with it, 1.99 with 3e-4).
     """
+    return _differences(p, names, y, rel, tol=1e-12)
+
+
+def _differences(p, names, y, rel, **options):
+    """4-point central differences of solve_steady(**options) at y: the
+    derivative of (U, phi) with respect to each name, relative step rel."""
     stencil = ((1, 2 / 3), (-1, -2 / 3), (2, -1 / 12), (-2, 1 / 12))
     out = {}
     for name in names:
@@ -123,7 +129,7 @@ def _steady_differences(p, names, y, rel):
         acc = 0.0
         for k, w in stencil:
             q = p.replace(**{name: getattr(p, name) + k * h})
-            ds = granpde.solve_steady(q, tol=1e-12, y=y)
+            ds = granpde.solve_steady(q, y=y, **options)
             acc = acc + w * np.stack([ds["U"].values, ds["phi"].values])
         out[name] = acc / h
     return out
@@ -391,17 +397,7 @@ def _bvp_differences(p, names, y, rel=1e-3):
     """4-point central differences of solve_steady(method="bvp", tol=1e-10)
     (scipy's solve_bvp on the ODE form: another discretisation and solver
     than the collocation's) at positions y, relative step ``rel``."""
-    stencil = ((1, 2 / 3), (-1, -2 / 3), (2, -1 / 12), (-2, 1 / 12))
-    out = {}
-    for name in names:
-        h = _step(p, name, rel)
-        acc = 0.0
-        for k, w in stencil:
-            q = p.replace(**{name: getattr(p, name) + k * h})
-            ds = granpde.solve_steady(q, method="bvp", tol=1e-10, y=y)
-            acc = acc + w * np.stack([ds["U"].values, ds["phi"].values])
-        out[name] = acc / h
-    return out
+    return _differences(p, names, y, rel, method="bvp", tol=1e-10)
 
 
 def _check_against_bvp(p, names) -> dict:

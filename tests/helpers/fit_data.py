@@ -27,19 +27,24 @@ UNDET = "is not determined to better than 100%"
 Y = np.linspace(-0.98, 0.98, 40)
 
 
+def model_profiles(p: Params, y, method="collocation", n=N_CELLS):
+    """(U, phi) of the fit's model of ``method`` at y: the collocation at the
+    points, or the finite-volume steady state at n cells interpolated."""
+    if method == "collocation":
+        at = collocation_sensitivities(p, ["B31"], estimate=False).at(y)
+        return at["U"][0], at["phi"][0]
+    s = steady_sensitivities(p, ["B31"], n=n)
+    U = interpolation_matrix(y, np.linspace(-1, 1, n + 1)) @ s.U
+    phi = interpolation_matrix(y, -1 + (np.arange(n) + 0.5) * 2 / n) @ s.phi
+    return U, phi
+
+
 def synthetic(
     p: Params, y=Y, noise=None, seed=0, n=N_CELLS, method="collocation"
 ) -> xr.Dataset:
     """Profiles of the model of ``method`` at y (finite-volume: at n cells);
     with noise (sigma_U, sigma_phi)."""
-    if method == "collocation":
-        s = collocation_sensitivities(p, ["B31"], estimate=False)
-        at = s.at(y)
-        U, phi = at["U"][0], at["phi"][0]
-    else:
-        s = steady_sensitivities(p, ["B31"], n=n)
-        U = interpolation_matrix(y, np.linspace(-1, 1, n + 1)) @ s.U
-        phi = interpolation_matrix(y, -1 + (np.arange(n) + 0.5) * 2 / n) @ s.phi
+    U, phi = model_profiles(p, y, method, n)
     data = {"U": ("y", U), "phi": ("y", phi)}
     if noise is not None:
         rng = np.random.default_rng(seed)

@@ -49,4 +49,35 @@ def exact_linear(p: Params, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return U, phi
 
 
+#: a stress corner (stress case parameters: granpde.studies.stress.case_params)
+#: whose collocation start fails, and whose last resort fails too: Newton
+#: from solve_bvp's 1e-4 answer stops with a correction of 1.7e-1, and from
+#: the 1e-6 answer at 1.8e-1
+NO_PROGRESS = {
+    "S": 3000.0,
+    "2M1+M2": 100.0,
+    "alpha_deg": 90.0,
+    "G": 10.0,
+    "N": 0.05,
+    "Br": -0.1,
+    "k": 1000.0,
+}
+
 LINEAR = dict(M1=0.0, M2=0.0, Br=0.0, B32=0.0, Bp=-1.0)
+
+
+def record_solve_bvp(monkeypatch, option: str) -> list:
+    """Count granpde.steady.bvp's scipy solve_bvp runs: the returned list
+    gets each run's ``option`` (e.g. ``"max_nodes"``, ``"tol"``), in order."""
+    from granpde.steady import bvp
+
+    seen: list = []
+    real = bvp.solve_bvp
+
+    def counted(*args, **kwargs):
+        out = real(*args, **kwargs)
+        seen.append(kwargs[option])
+        return out
+
+    monkeypatch.setattr(bvp, "solve_bvp", counted)
+    return seen

@@ -8,24 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from helpers.steady import NO_PROGRESS, record_solve_bvp
 
 from granpde import Params, SteadySettings
 from granpde.core.errors import FallbackBudgetSpent, SteadyStateError
 from granpde.steady import bvp as B
 from granpde.studies.stress import case_params
-
-#: the stress corner whose collocation start fails and whose last resort
-#: fails too (S = 3000, 2M1 + M2 = 100, alpha = 90, G = 10, N = 0.05,
-#: Br = -0.1, k = 1000)
-NO_SOLUTION = {
-    "S": 3000.0,
-    "2M1+M2": 100.0,
-    "alpha_deg": 90.0,
-    "G": 10.0,
-    "N": 0.05,
-    "Br": -0.1,
-    "k": 1000.0,
-}
 
 LOOSE = SteadySettings(method="bvp", tol=1e-4, max_nodes=50_000)
 
@@ -33,16 +21,7 @@ LOOSE = SteadySettings(method="bvp", tol=1e-4, max_nodes=50_000)
 @pytest.fixture
 def runs(monkeypatch):
     """The node limit of every scipy solve_bvp run that ran, in order."""
-    seen: list[int] = []
-    real = B.solve_bvp
-
-    def counted(*args, **kwargs):
-        out = real(*args, **kwargs)
-        seen.append(kwargs["max_nodes"])
-        return out
-
-    monkeypatch.setattr(B, "solve_bvp", counted)
-    return seen
+    return record_solve_bvp(monkeypatch, "max_nodes")
 
 
 def test_the_budget_stops_at_its_runs(runs):
@@ -52,7 +31,7 @@ def test_the_budget_stops_at_its_runs(runs):
     with pytest.raises(FallbackBudgetSpent, match="fallback_solves=2 solve_bvp runs"):
         with B.budgeted(budget):
             B.solve_bvp_steady(
-                case_params(NO_SOLUTION), LOOSE, None, None, last_resort=True
+                case_params(NO_PROGRESS), LOOSE, None, None, last_resort=True
             )
     assert budget.used == 2
     assert len(runs) == 2
@@ -69,7 +48,7 @@ def test_the_budget_stops_at_its_time():
     with pytest.raises(FallbackBudgetSpent, match="fallback_time=1e-09 s"):
         with B.budgeted(B.FallbackBudget(runs=10, seconds=1e-9)):
             B.solve_bvp_steady(
-                case_params(NO_SOLUTION), LOOSE, None, None, last_resort=True
+                case_params(NO_PROGRESS), LOOSE, None, None, last_resort=True
             )
 
 
@@ -101,7 +80,7 @@ def test_the_last_resort_runs_smaller_stages_re_meshed_once(monkeypatch):
         return _Stalled()
 
     monkeypatch.setattr(B, "solve_bvp", stalled)
-    p = case_params(NO_SOLUTION)
+    p = case_params(NO_PROGRESS)
     with pytest.raises(SteadyStateError, match="the continuation failed"):
         B.solve_bvp_steady(p, LOOSE, None, None, last_resort=True)
     assert limits == [5000, 5000, 5000]
@@ -116,7 +95,7 @@ def test_a_failed_refinement_in_the_last_resort_is_the_end(runs):
     """From a first guess (the looser answer) the last resort does not fall
     back to its direct solve or a continuation, which would repeat the path
     that found it: one run from the guess and its one re-mesh."""
-    p = case_params(NO_SOLUTION)
+    p = case_params(NO_PROGRESS)
     with B.budgeted(B.FallbackBudget(runs=40, seconds=math.inf)):
         guess = B.solve_bvp_steady(p, LOOSE, None, None, last_resort=True)
     runs.clear()

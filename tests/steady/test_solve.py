@@ -12,14 +12,20 @@ import math
 import numpy as np
 import pytest
 import xarray as xr
-from helpers.steady import BASE, LINEAR, case, exact_linear
+from helpers.steady import (
+    BASE,
+    LINEAR,
+    NO_PROGRESS,
+    case,
+    exact_linear,
+    record_solve_bvp,
+)
 from scipy.integrate import cumulative_simpson, simpson
 
 import granpde
 from granpde import Params, PhysicalRangeWarning, SteadyStateError, solve_steady
 from granpde.core import model
 from granpde.core.errors import CollocationError
-from granpde.steady import bvp as bvp_module
 from granpde.steady import solve as front
 from granpde.steady.bvp import make_first_order_system
 from granpde.studies.cases import CASES, EXTREME_CASES
@@ -608,34 +614,12 @@ def test_solve_steady_bad_y_refused_before_solving(method, y, match):
 # ----------------------------------------------------------------------------------
 # issue 28: the last resort's budget and its early stops
 # ----------------------------------------------------------------------------------
-#: the stress corner (S = 3000, 2M1 + M2 = 100, alpha = 90, G = 10, N = 0.05,
-#: Br = -0.1, k = 1000) whose collocation start fails, and whose last resort
-#: fails too: Newton from solve_bvp's 1e-4 answer stops with a correction of
-#: 1.7e-1, and from the 1e-6 answer at 1.8e-1
-NO_PROGRESS = {
-    "S": 3000.0,
-    "2M1+M2": 100.0,
-    "alpha_deg": 90.0,
-    "G": 10.0,
-    "N": 0.05,
-    "Br": -0.1,
-    "k": 1000.0,
-}
 
 
 @pytest.fixture
 def bvp_runs(monkeypatch):
     """The tolerance of every scipy solve_bvp run that ran, in order."""
-    seen = []
-    real = bvp_module.solve_bvp
-
-    def counted(*args, **kwargs):
-        out = real(*args, **kwargs)
-        seen.append(kwargs["tol"])
-        return out
-
-    monkeypatch.setattr(bvp_module, "solve_bvp", counted)
-    return seen
+    return record_solve_bvp(monkeypatch, "tol")
 
 
 def test_the_last_resort_stops_at_its_budget_of_runs(bvp_runs):

@@ -82,9 +82,16 @@ class CollocationSteady:
     def start(self, params: Params, z0: np.ndarray | None = None) -> np.ndarray:
         s = self.settings.replace(tol=self.mesh_tol)
         initial = None if z0 is None or self.problem is None else (self.problem, z0)
-        initial = self._initial(params, s, initial)
+        return self._adaptive(params, s, initial)
+
+    def _adaptive(
+        self, params: Params, settings: SteadySettings, initial
+    ) -> np.ndarray:
+        """z of an adaptive solve (from ``initial``, see :meth:`_initial`),
+        its problem and estimate kept; a CollocationError a NumericalError."""
+        initial = self._initial(params, settings, initial)
         try:
-            sol = self._col.solve_z(params, s, initial=initial)
+            sol = self._col.solve_z(params, settings, initial=initial)
         except self._col.CollocationError as err:
             raise NumericalError(str(err)) from err
         self.problem = sol.problem
@@ -124,14 +131,7 @@ class CollocationSteady:
             self.estimate = est
             return z
         s = self.settings.replace(tol=self.mesh_tol, continuation=False)
-        initial = self._initial(params, s, (P, z_guess if z is None else z))
-        try:
-            sol = self._col.solve_z(params, s, initial=initial)
-        except self._col.CollocationError as err:
-            raise NumericalError(str(err)) from err
-        self.problem = sol.problem
-        self.estimate = sol.error_estimate
-        return sol.z
+        return self._adaptive(params, s, (P, z_guess if z is None else z))
 
     def _initial(self, params: Params, settings: SteadySettings, initial):
         """``initial`` (problem, z) of an adaptive re-solve, on its mesh's
