@@ -308,9 +308,17 @@ def test_the_command_writes_the_points_of_a_spent_budget(tmp_path, capsys):
 @pytest.mark.slow
 def test_far_out_in_G_the_branch_ends_with_a_reason_not_a_crash():
     # --stop 1e6 in G exited 70 (ZeroDivisionError in the compiled Newton
-    # from the fast part); now the failed steps shorten and the budget ends
-    # it with its points (measured: 38 points up to G = 14.3 in 40 s)
-    with pytest.raises(BranchError, match="budget") as info:
+    # from the fast part); now the failed steps shorten and the branch ends
+    # with its reason and its points: the time budget once (38 points up to
+    # G = 14.3 in 40 s); since the step control and the cold-degree re-solves
+    # the corrector's failure far out (measured: 94 points up to G = 44.93 in
+    # 7.1 s, phi down to 6.7e-22, "step size fell below min_step")
+    with (
+        pytest.warns(granpde.PhysicalRangeWarning),
+        pytest.raises(
+            BranchError, match=r"failed after \d+ points, last good point G="
+        ) as info,
+    ):
         branch(granpde.Params(), "G", 1e6, stability_n=None, max_time=20.0)
     assert info.value.partial.sizes["point"] > 5
 
