@@ -75,11 +75,15 @@ def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
         loc="outside right center",
         title="parameter p",
     )
+    # the discretisation differentiated: the default's, or finite volumes
+    if sens.attrs.get("method") == "collocation":
+        model = f"spectral-element collocation, tol = {sens.attrs.get('tol', '?')}"
+    else:
+        model = f"finite volumes of n = {sens.attrs.get('n', '?')} cells"
     fig.suptitle(
         "relative change of the steady profile per relative change of p "
         r"($s_p = |p|$; dimensionless)"
-        f"\n{case_caption(sens.attrs) or 'a case'}, finite volumes of "
-        f"n = {sens.attrs.get('n', '?')} cells",
+        f"\n{case_caption(sens.attrs) or 'a case'}, {model}",
         fontsize="medium",
     )
     footer(fig, all_params_line(sens.attrs))

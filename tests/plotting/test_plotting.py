@@ -695,3 +695,30 @@ def test_the_command_line_is_the_source(tmp_path, steady_cases):
     assert _text_chunks(tmp_path / "p.png")["Source"] == (
         "granpde run quickstart (granpde.plot_profiles)"
     )
+
+
+@pytest.mark.parametrize(
+    ("method", "said"),
+    [
+        ("collocation", "spectral-element collocation, tol = 1e-10"),
+        ("finite-volume", "finite volumes of n = 32 cells"),
+    ],
+)
+def test_sensitivity_figure_names_the_discretisation_differentiated(
+    tmp_path, monkeypatch, method, said
+):
+    """The title said "finite volumes of n cells" for the collocation default
+    too (n is only its output grid there)."""
+    from matplotlib.figure import Figure
+
+    titles = []
+    real = Figure.suptitle
+
+    def recorded(self, text, **kwargs):
+        titles.append(text)
+        return real(self, text, **kwargs)
+
+    monkeypatch.setattr(Figure, "suptitle", recorded)
+    sens = granpde.sensitivity(names=["B31"], n=32, method=method)
+    plotting.plot_sensitivity(sens, tmp_path / "s.png")
+    assert said in titles[-1]
