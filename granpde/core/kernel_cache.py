@@ -116,15 +116,18 @@ def _fresh_index(module: str, name: str) -> bool:
     path = _source(module)
     stem = os.path.splitext(os.path.basename(path))[0]
     source = os.path.getmtime(path)
-    found = False
     for folder in _cache_folders(path):
         for root, dirs, files in os.walk(folder):
             for f in files:
-                if f.startswith(f"{stem}.{name}-") and f.endswith(".nbi"):
-                    found |= os.path.getmtime(os.path.join(root, f)) >= source
+                if (
+                    f.startswith(f"{stem}.{name}-")
+                    and f.endswith(".nbi")
+                    and os.path.getmtime(os.path.join(root, f)) >= source
+                ):
+                    return True
             if root != folder:
                 dirs[:] = []  # numba's folders are one level deep
-    return found
+    return False
 
 
 #: whether this process has printed the notice (once per process)

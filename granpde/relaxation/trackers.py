@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import errno
 import math
 import sys
 import time
@@ -29,6 +28,7 @@ from pde.trackers.interrupts import (
 
 from ..core.errors import BLOW_UP, DiskFullError, RelaxationError
 from ..io.atomic import _temporary, check_output_path, place
+from ..io.disk import _disk_full
 from ..io.netcdf import derived_fields, var_attrs, write_netcdf
 from . import grid
 from .pde import GranularFlowPDE
@@ -231,7 +231,7 @@ class TrajectoryTracker(TrackerBase):
                 write_netcdf(data, self._stage, overwrite=True)
                 self._claim()
         except OSError as err:
-            if err.errno in (errno.ENOSPC, errno.EDQUOT):
+            if _disk_full(err):
                 # it says "running", and no later flush can say how the run
                 # ended: removed rather than left with a false status
                 self.discard()

@@ -406,28 +406,27 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort
             p, *_guess_from(initial), s.tol, s.max_nodes, stages=stages
         )
     steps = 0
-    if sol is not None and last_resort:
-        # the refinement of a first guess: the continuation would only
-        # repeat the path that found it
-        direct = None
-    elif last_resort:
-        # one run of the direct solve, not re-meshed: where it converges it
-        # is the cheapest guess (S = 3000, 2M1 + M2 = 30, alpha = 90, G = 10,
-        # N = 0.05, Br = -1000, k = 1000: one run, 2161 nodes; from the
-        # continuation instead the estimate was 2.7e-8, not 4.6e-9), where it
-        # does not it is the most expensive part (re-meshed three times at
-        # 10000 nodes: 6 of 10 s and 10 of 19 s in the measured last resorts)
-        sol = direct = _solve_remeshed(
-            p, *_first_guess(p), s.tol, s.max_nodes, stages=_LAST_RESORT_DIRECT
-        )
-        if not _ok(sol) and easy_params(p) != p:
-            cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages)
-            sol = None
-            if cont is not None:
-                start = _remesh(cont, s.max_nodes)
-                sol = _solve_remeshed(
-                    p, *start, s.tol, s.max_nodes, full=True, stages=stages
-                )
+    if last_resort:
+        # after a first guess's refinement (sol) nothing: the continuation
+        # would only repeat the path that found it
+        if sol is None:
+            # one run of the direct solve, not re-meshed: where it converges it
+            # is the cheapest guess (S = 3000, 2M1 + M2 = 30, alpha = 90, G = 10,
+            # N = 0.05, Br = -1000, k = 1000: one run, 2161 nodes; from the
+            # continuation instead the estimate was 2.7e-8, not 4.6e-9), where it
+            # does not it is the most expensive part (re-meshed three times at
+            # 10000 nodes: 6 of 10 s and 10 of 19 s in the measured last resorts)
+            sol = _solve_remeshed(
+                p, *_first_guess(p), s.tol, s.max_nodes, stages=_LAST_RESORT_DIRECT
+            )
+            if not _ok(sol) and easy_params(p) != p:
+                cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages)
+                sol = None
+                if cont is not None:
+                    start = _remesh(cont, s.max_nodes)
+                    sol = _solve_remeshed(
+                        p, *start, s.tol, s.max_nodes, full=True, stages=stages
+                    )
     else:
         if sol is None or not _ok(sol):
             sol = _solve_remeshed(p, *_first_guess(p), s.tol, s.max_nodes)
@@ -437,15 +436,10 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort
             if cont is not None:
                 start = _remesh(cont, s.max_nodes)
                 sol = _solve_remeshed(p, *start, s.tol, s.max_nodes, full=True)
-    if (
-        sol is not None
-        and not _ok(sol)
-        and not last_resort
-        and direct.status == 1
-        and np.all(np.isfinite(direct.y))
-    ):
-        # last resort: the direct attempt with the whole node budget
-        sol = _solve_once(p, *_remesh(direct, s.max_nodes), s.tol, s.max_nodes)
+        ok = sol is None or _ok(sol)
+        if not ok and direct.status == 1 and np.all(np.isfinite(direct.y)):
+            # last resort: the direct attempt with the whole node budget
+            sol = _solve_once(p, *_remesh(direct, s.max_nodes), s.tol, s.max_nodes)
     if sol is None:
         reason = f"the continuation failed (status {STATUS_BC}, 0 nodes"
         reason += f", after {steps} continuation steps)"
@@ -478,10 +472,10 @@ def solve_bvp_steady(
         s: the settings (method ``bvp``).
         yy: the checked output points (None: the solver's mesh).
         initial: a previous result, the first guess and first mesh.
-        last_resort: the first guess of collocation's last resort: no direct
-            solve (collocation's failed), a failed ``initial`` is the end,
-            one re-mesh per run (:func:`_solve`); its budget is that of
-            :func:`budgeted`.
+        last_resort: the first guess of collocation's last resort: one run
+            of the direct solve, not re-meshed (collocation's failed), a
+            failed ``initial`` is the end, one re-mesh per run
+            (:func:`_solve`); its budget is that of :func:`budgeted`.
 
     Raises:
         SteadyStateError: no converged solution.

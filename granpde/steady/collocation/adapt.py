@@ -105,23 +105,7 @@ def _corners(
     inner = inner[np.argsort(-g[inner])][:_CANDIDATES]
     if inner.size == 0:
         return []
-    mesh = problem.mesh
-    x, _, bw = reference_element(mesh.degree)
-    R, w, phi, c1, c2 = problem.split(z)
-    peaks = np.empty((inner.size, 3))
-    _peak_kernel(
-        mesh.edges,
-        mesh.nodes,
-        mesh.degree,
-        x,
-        bw,
-        np.vstack([w, phi]),
-        inner,
-        _SAMPLES,
-        coef,
-        _STEP,
-        peaks,
-    )
+    peaks = _peak_search(problem, z, coef, inner)
     peaks = peaks[np.argsort(-peaks[:, 0])]
     top = peaks[0, 0]
     out = []
@@ -136,6 +120,29 @@ def _corners(
         if -1.0 < yc < 1.0:
             out.append((yc, width))
     return sorted(out)
+
+
+def _peak_search(problem: Problem, z: np.ndarray, coef, cand: np.ndarray) -> np.ndarray:
+    """:func:`_peak_kernel` at the candidate nodes ``cand`` of the state z:
+    one row (largest |phi''|, its position, |phi'| there) per candidate."""
+    mesh = problem.mesh
+    x, _, bw = reference_element(mesh.degree)
+    R, w, phi, c1, c2 = problem.split(z)
+    out = np.empty((cand.size, 3))
+    _peak_kernel(
+        mesh.edges,
+        mesh.nodes,
+        mesh.degree,
+        x,
+        bw,
+        np.vstack([w, phi]),
+        cand,
+        _SAMPLES,
+        coef,
+        _STEP,
+        out,
+    )
+    return out
 
 
 @numba.njit(cache=True)
@@ -423,20 +430,6 @@ def compile_outside_march(params: Params) -> None:
     with np.errstate(all="ignore"):
         _features(problem, z, params)
         # the corner search, whatever the first guess's curvature
-        x, _, bw = reference_element(problem.mesh.degree)
-        R, w, phi, c1, c2 = problem.split(z)
-        _peak_kernel(
-            problem.mesh.edges,
-            problem.mesh.nodes,
-            problem.mesh.degree,
-            x,
-            bw,
-            np.vstack([w, phi]),
-            np.array([1]),
-            _SAMPLES,
-            model.coefficients(params),
-            _STEP,
-            np.empty((1, 3)),
-        )
+        _peak_search(problem, z, model.coefficients(params), np.array([1]))
         problem.residual(z)
         problem.velocity(z)

@@ -45,10 +45,8 @@ _DEGREE_STEP = 4
 _MAX_DEGREE = 24
 #: the estimate never claims less than this (round-off of the local solves)
 _ESTIMATE_FLOOR = 2e-14
-#: the continuation's step limits (:func:`granpde.steady.homotopy.follow`):
-#: at most SteadySettings.continuation_steps steps (default this many), none
-#: shorter than this in s
-_CONTINUATION_STEPS = CONTINUATION_STEPS
+#: the continuation's shortest step in s (:func:`granpde.steady.homotopy.follow`;
+#: at most SteadySettings.continuation_steps steps)
 _CONTINUATION_MIN_STEP = 1 / 256
 
 
@@ -140,7 +138,7 @@ def _continued(
     params: Params,
     stats,
     degree: int = _DEGREE,
-    max_steps: int = _CONTINUATION_STEPS,
+    max_steps: int = CONTINUATION_STEPS,
     min_step: float = _CONTINUATION_MIN_STEP,
 ):
     """From easier parameters (:func:`granpde.steady.homotopy.easy_params`) to params,

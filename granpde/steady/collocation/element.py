@@ -52,19 +52,6 @@ def reference_element(p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @functools.lru_cache(maxsize=64)
-def _differentiation(p: int) -> np.ndarray:
-    """Differentiation matrix of degree p on the Lobatto points of [-1, 1]."""
-    x, _, bw = reference_element(p)
-    d = x[:, None] - x[None, :]
-    np.fill_diagonal(d, 1.0)
-    D = (bw[None, :] / bw[:, None]) / d
-    np.fill_diagonal(D, 0.0)
-    np.fill_diagonal(D, -D.sum(axis=1))
-    D.flags.writeable = False  # shared through the cache
-    return D
-
-
-@functools.lru_cache(maxsize=64)
 def _to_chebyshev(p: int) -> np.ndarray:
     """The matrix from values at the Lobatto points to Chebyshev coefficients."""
     V = np.polynomial.chebyshev.chebvander(reference_element(p)[0], p)
