@@ -56,8 +56,6 @@ from granpde.analysis.linear_stability import (  # noqa: E402
 from granpde.relaxation import discretization as disc  # noqa: E402
 from granpde.studies.cases import FIGURE_CASES  # noqa: E402
 
-CASES = STABILITY_CASES
-
 
 def decay_rate(p, n, rtol, steady) -> float:
     """Late-time decay rate of a ros2 relaxation towards ``steady``."""
@@ -105,7 +103,7 @@ def decay_table() -> bool:
     )
     print("|---|---:|---:|---:|---:|---|")
     agree = []
-    for name, q in CASES.items():
+    for name, q in STABILITY_CASES.items():
         st = stability(q, n=64, modes=2, check_convergence=False)
         lead = float(st["growth_rate"][0])
         coarse = decay_rate(q, 64, 1e-3, st)
@@ -119,7 +117,11 @@ def decay_table() -> bool:
 
 def relax_dt_table(repeats: int = 3) -> None:
     """Section 3: relax from first steps set by the relaxation time."""
-    cases = {**FIGURE_CASES, "G = 10": CASES["G = 10"], "S = 3000": CASES["S = 3000"]}
+    cases = {
+        **FIGURE_CASES,
+        "G = 10": STABILITY_CASES["G = 10"],
+        "S = 3000": STABILITY_CASES["S = 3000"],
+    }
     print("\n## relax with dt from the relaxation time tau, n = 256 (CPU, ms)")
     print(
         "| case | tau | stability() | method | dt | steps | rejected | "

@@ -268,16 +268,20 @@ def _paired_times(p: Params, repeats: int) -> tuple[float, float, int]:
     slices other processes held the core, about 4 ms at random)."""
     _ptc(p)  # compile and warm
     nodes = solve_steady(p).attrs["nodes"]
-    t_ptc, t_col = [], []
+    t_ptc, t_col = _alternated((lambda: _ptc(p), lambda: solve_steady(p)), repeats)
+    return t_ptc, t_col, nodes
+
+
+def _alternated(calls, repeats: int) -> tuple[float, ...]:
+    """Median CPU seconds of this thread of each call, the calls alternated
+    ``repeats`` times so that every median sees the same load."""
+    times: tuple[list, ...] = tuple([] for _ in calls)
     for _ in range(repeats):
-        t0 = time.thread_time()
-        _ptc(p)
-        t1 = time.thread_time()
-        solve_steady(p)
-        t2 = time.thread_time()
-        t_ptc.append(t1 - t0)
-        t_col.append(t2 - t1)
-    return statistics.median(t_ptc), statistics.median(t_col), nodes
+        for call, out in zip(calls, times, strict=True):
+            t0 = time.thread_time()
+            call()
+            out.append(time.thread_time() - t0)
+    return tuple(statistics.median(t) for t in times)
 
 
 def target_row(name: str, p: Params, repeats: int, limit: float) -> dict:
@@ -391,13 +395,7 @@ def _issue_times(p: Params, repeats: int) -> tuple[float, float, float]:
     )
     for call in calls:
         call()  # compile and warm
-    times: tuple[list, ...] = ([], [], [])
-    for _ in range(repeats):
-        for call, out in zip(calls, times, strict=True):
-            t0 = time.thread_time()
-            call()
-            out.append(time.thread_time() - t0)
-    return tuple(statistics.median(t) for t in times)
+    return _alternated(calls, repeats)
 
 
 def levels(repeats: int, quick: bool) -> int:
