@@ -16,6 +16,7 @@ from ...core.params import (
 )
 from ...settings.steady import SteadySettings
 from ...steady import collocation
+from ..sensitivity.collocation import check_collocation_settings
 
 __all__ = [
     "CollocationSteady",
@@ -59,16 +60,12 @@ class CollocationSteady:
     ):
         self._col = collocation
         s = SteadySettings() if settings is None else settings
-        if getattr(s, "method", "collocation") != "collocation":
-            # was replaced by collocation silently, keeping a bvp tol (solve_bvp's
-            # residual tolerance) as the collocation's error
-            msg = (
-                f"branch: settings.method={s.method!r} does not apply: the branch "
-                "continues the collocation discretisation (its tol is the "
-                "collocation's error); allowed: a SteadySettings with method="
-                '"collocation" (the default)'
-            )
-            raise ValueError(msg)
+        check_collocation_settings(
+            s,
+            "branch",
+            why="the branch continues the collocation discretisation",
+            others="",
+        )
         self.settings = s
         self.remesh_tol = 30 * s.tol if remesh_tol is None else float(remesh_tol)
         self.problem = None

@@ -9,7 +9,6 @@ submodule of that name would shadow it once imported.
 
 from __future__ import annotations
 
-import re
 import time
 import warnings
 
@@ -222,11 +221,9 @@ def branch(
         ds.attrs["status"] = "failed"
         ds.attrs["converged"] = 0
         last = float(ds[name].values[-1]) if ds.sizes["point"] else start
-        # trace's messages call the parameter p: here it has a name
-        detail = re.sub(r"\bp=", f"{name}=", failure.message)
         msg = (
             f"branch in {name} failed after {ds.sizes['point']} points, last good "
-            f"point {name}={last:.10g}: {detail}"
+            f"point {name}={last:.10g}: {failure.message}"
         )
         raise BranchError(msg, ds)
     return ds
@@ -338,6 +335,7 @@ def _traced(problem, at, state, ends, max_points, budget):
             direction=direction,
             callback=remesh,
             factorize=getattr(problem, "factorize", None),
+            name=at.name,
         )
         # the segment's mesh (collocation), for its profiles
         segments.append((getattr(problem, "problem", None), res))

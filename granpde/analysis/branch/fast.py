@@ -98,15 +98,15 @@ def _fast_points(problem, at, z0, start, stop, ds, max_points, budget) -> list[_
     ds_min = 1e-3 * ds
     pts = [_Point(problem.problem, z0, start, 0.0, problem.estimate, sign, ds)]
     t = None  # the last secant (z on the current mesh, then the parameter)
-    slope = None  # dz/dp at the start (the first step's predictor)
+    slope, sloped = None, False  # dz/dp at the start (None: it failed), computed
     while len(pts) < max_points and ds >= ds_min and not budget.spent():
         last = pts[-1]
         m = last.z.size
         if t is None:
             # the first step: along the tangent (at fixed z where it fails)
             dp = sign * ds
-            if slope is None:
-                slope = _slope(problem, at, last.z, last.value, stop)
+            if not sloped:  # once: each halving of the first step reuses it
+                slope, sloped = _slope(problem, at, last.z, last.value, stop), True
             dz = np.zeros(m) if slope is None else dp * slope
         else:
             if abs(t[-1]) < FAST_MIN_SLOPE:

@@ -191,6 +191,7 @@ def trace(
     direction: float | None = None,
     reuse: bool = False,
     factorize: Callable[[Any], Any] | None = None,
+    name: str = "p",
 ) -> ContinuationResult:
     """Trace the branch of ``residual(z, p) = 0`` from (z0, p0) towards p = stop.
 
@@ -240,6 +241,7 @@ def trace(
             singular (default :func:`scipy.sparse.linalg.splu`, COLAMD order;
             a collocation branch passes
             :func:`granpde.steady.collocation.problem.factorize`).
+        name: the parameter's name in the messages (a branch's: ``"G"``).
 
     Returns:
         The branch as a :class:`ContinuationResult`. A failure does not raise:
@@ -275,14 +277,14 @@ def trace(
         x, its, _ = tr.correct(np.append(z0, p0), e_p, p0)
         t, solve_x = tr.tangent(x[:m], x[m], direction * e_p)
     except _Failure as err:
-        return rec.result(4, f"at p={p0:.10g}: {err}")
+        return rec.result(4, f"at {name}={p0:.10g}: {err}")
     if rec.accept(x, t, 0.0, its):
-        return rec.result(5, f"at p={x[m]:.10g}")
+        return rec.result(5, f"at {name}={x[m]:.10g}")
 
     while True:
         if len(rec.pts) >= max_points:
             return rec.result(
-                2, f"last point p={x[m]:.10g}, arclength {rec.arcs[-1]:.6g}"
+                2, f"last point {name}={x[m]:.10g}, arclength {rec.arcs[-1]:.6g}"
             )
         try:
             x_new, t_new, (its, factors), solve_new = tr.step(x, t, ds, solve_x)
@@ -295,7 +297,7 @@ def trace(
             if ds < ds_min:
                 return rec.result(
                     3,
-                    f"after p={x[m]:.10g} (arclength {rec.arcs[-1]:.6g}), "
+                    f"after {name}={x[m]:.10g} (arclength {rec.arcs[-1]:.6g}), "
                     f"step {ds / _SHRINK:.3g}: {err}",
                 )
             continue
@@ -312,14 +314,14 @@ def trace(
                 rec.rejected += 1
                 ds = rec.step = ds * _SHRINK
                 if ds < ds_min:
-                    return rec.result(3, f"at the end value p={end:.10g}")
+                    return rec.result(3, f"at the end value {name}={end:.10g}")
                 continue
         rec.fold(x, t, x_new, t_new, fold_tol)
         s_new = rec.arcs[-1] + tr.arc(x, t, x_new, t_new)
         x, t, solve_x = x_new, t_new, solve_new
         ds = rec.step = min(ds_max, ds * step_factor(its, factors, reuse))
         if rec.accept(x, t, s_new, its):
-            return rec.result(5, f"at p={x[m]:.10g}, arclength {s_new:.6g}")
+            return rec.result(5, f"at {name}={x[m]:.10g}, arclength {s_new:.6g}")
 
 
 def step_factor(its: int, factors: int, reuse: bool) -> float:

@@ -211,23 +211,29 @@ def _estimate_level(params: Params, sol) -> tuple[Problem, np.ndarray]:
         raise SteadyStateError(params, msg, err.status, fine.M, 0) from None
 
 
-def check_collocation_settings(settings: SteadySettings, owner: str) -> None:
-    """Refuse a :class:`SteadySettings` of another steady method: the
-    collocation sensitivity differentiates the collocation solution, and
+def check_collocation_settings(
+    settings: SteadySettings,
+    owner: str,
+    *,
+    why: str = "the collocation sensitivity differentiates the collocation solution",
+    others: str = ', or method="finite-volume" with a RelaxSettings',
+) -> None:
+    """Refuse a :class:`SteadySettings` of another steady method: ``owner``
+    works on the collocation solution (``why``), and
     ``SteadySettings(method="bvp")`` (whose ``tol`` is solve_bvp's residual
     tolerance, not the collocation's error) was silently solved by
-    collocation instead. Errors name ``owner``.
+    collocation instead. ``others``: the other settings allowed, for the
+    message. Errors name ``owner``.
 
     Raises:
         ValueError: ``settings.method`` is not ``"collocation"``.
     """
-    if settings.method != "collocation":
+    method = getattr(settings, "method", "collocation")
+    if method != "collocation":
         msg = (
-            f"{owner}: settings.method={settings.method!r} does not apply: the "
-            "collocation sensitivity differentiates the collocation solution "
+            f"{owner}: settings.method={method!r} does not apply: {why} "
             "(its tol is the collocation's error); allowed: a SteadySettings "
-            'with method="collocation" (the default), or method="finite-volume" '
-            "with a RelaxSettings"
+            f'with method="collocation" (the default){others}'
         )
         raise ValueError(msg)
 
