@@ -17,10 +17,9 @@ import xarray as xr
 
 from ...core.params import ParameterWarning, Params
 from ...relaxation.grid import cell_centres, faces
-from ..sensitivity.collocation import collocation_sensitivities
-from ..sensitivity.finite_volume import method_settings, steady_sensitivities
+from ..sensitivity.finite_volume import method_settings
 from .data import load_profile_data
-from .problem import interpolation_matrix
+from .problem import _Problem
 
 __all__ = [
     "JointCase",
@@ -203,13 +202,10 @@ def predict(
     """
     p = case.params(shared, scaling)
     settings, n = method_settings(method, None, "predict", n=n)
-    if method == "collocation":
-        s = collocation_sensitivities(p, ["B31"], settings, n=n, estimate=False)
-        at = s.at(case.data["y"].values)
-        model = {v: at[v][0] for v in ("U", "phi") if v in case.data}
-    else:
-        s = steady_sensitivities(p, ["B31"], settings)
-        model = _at_points(case, s, n)
+    # the fit's own model at the data (fitted: collocation or finite volume)
+    problem = _Problem(case.data, ["B31"], p, settings, n)
+    s = problem._sensitivities(p)
+    model = problem.fitted(s)
     yf, yc = faces(n), cell_centres(n)
     w = (np.diff(s.U) / (yf[1] - yf[0])) ** 2
     return {
@@ -222,16 +218,6 @@ def predict(
         **{f"{v}_data": model[v] for v in model},
         "errors": profile_errors(case, model),
         "params": p,
-    }
-
-
-def _at_points(case: JointCase, s, n: int) -> dict[str, np.ndarray]:
-    y = case.data["y"].values
-    grids = {"U": faces(n), "phi": cell_centres(n)}
-    return {
-        v: interpolation_matrix(y, grids[v]) @ getattr(s, v)
-        for v in ("U", "phi")
-        if v in case.data
     }
 
 

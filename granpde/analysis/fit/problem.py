@@ -227,9 +227,15 @@ class _Problem:
         self.n = n = RelaxSettings().n if n is None else n
         y = data["y"].values
         self.vars = [v for v in VARIABLES if v in data]
-        grids = {"U": faces(n), "phi": cell_centres(n)}
         self.y = y
-        self.W = {v: interpolation_matrix(y, grids[v]) for v in self.vars}
+        # the finite-volume grid's interpolation to the data (the collocation
+        # is evaluated there directly)
+        grids = {"U": faces(n), "phi": cell_centres(n)}
+        self.W = (
+            {v: interpolation_matrix(y, grids[v]) for v in self.vars}
+            if self.method == "finite-volume"
+            else {}
+        )
         self.obs = np.concatenate([data[v].values for v in self.vars])
         self.given = {v: f"{v}_sigma" in data for v in self.vars}
         self.base_sigma = np.concatenate(
