@@ -73,34 +73,41 @@ HARD_CASES = MappingProxyType(
     }
 )
 
-#: the parameter sets of issue 27 that the tests and benchmarks keep, side by
-#: side: each row a parameter and its value in each case of :data:`ISSUE_NAMES`
-_ISSUE = (
-    ("B31", 0.6278410217102313, 0.3317858017419113),
-    ("B32", 1.3162833972001182, 1.1324063171282135),
-    ("k", 0.6502363581160673, 517.300514480766),
-    ("M1", 2.312863501565504, 2.1661148925882765),
-    ("M2", 2.167400592217777, 38.71938106848766),
-    ("Bp", -2.806329859318001, -0.9342939698690045),
-    ("Br", -0.8561894833252578, -2.197681244968998),
-    ("phi_c", 0.5786491924604016, 0.6349029802691566),
-    ("S", 78.29998945423054, 213.06991348870247),
-    ("alpha_deg", 63.376160353371105, 62.56928146692276),
-    ("G", 9.753498724963956, 8.41561280170118),
-    ("N", 0.07432102528065418, 0.11821196999114586),
-)
-#: the columns of the issue's cases: ``dilute`` (phi far below phi_c, h(phi)
-#: about e^-10: the finite-volume dU/dBr, dU/dphi_c and dU/dS are 13-16 % off
-#: at n = 256, the collocation ones 2e-6 to 6e-6) and ``zero-division`` (the
-#: reproducer of the collocation's raw ZeroDivisionError, now a
-#: CollocationError)
-ISSUE_NAMES = ("dilute", "zero-division")
-
-#: the cases of issue 27, by name (:data:`ISSUE_NAMES`)
+#: the parameter sets of issue 27 that the tests and benchmarks keep:
+#: ``dilute`` (phi far below phi_c, h(phi) about e^-10: the finite-volume
+#: dU/dBr, dU/dphi_c and dU/dS are 13-16 % off at n = 256, the collocation
+#: ones 2e-6 to 6e-6) and ``zero-division`` (the reproducer of the
+#: collocation's raw ZeroDivisionError, now a CollocationError)
 ISSUE_CASES = MappingProxyType(
     {
-        case: Params(**{row[0]: row[column] for row in _ISSUE})
-        for column, case in enumerate(ISSUE_NAMES, start=1)
+        "dilute": Params(
+            B31=0.6278410217102313,
+            B32=1.3162833972001182,
+            k=0.6502363581160673,
+            M1=2.312863501565504,
+            M2=2.167400592217777,
+            Bp=-2.806329859318001,
+            Br=-0.8561894833252578,
+            phi_c=0.5786491924604016,
+            S=78.29998945423054,
+            alpha_deg=63.376160353371105,
+            G=9.753498724963956,
+            N=0.07432102528065418,
+        ),
+        "zero-division": Params(
+            B31=0.3317858017419113,
+            B32=1.1324063171282135,
+            k=517.300514480766,
+            M1=2.1661148925882765,
+            M2=38.71938106848766,
+            Bp=-0.9342939698690045,
+            Br=-2.197681244968998,
+            phi_c=0.6349029802691566,
+            S=213.06991348870247,
+            alpha_deg=62.56928146692276,
+            G=8.41561280170118,
+            N=0.11821196999114586,
+        ),
     }
 )
 
