@@ -75,11 +75,8 @@ def plot_sensitivity(sens: xr.Dataset, path: str | os.PathLike) -> Path:
         loc="outside right center",
         title="parameter p",
     )
-    # the discretisation differentiated: the default's, or finite volumes
-    if sens.attrs.get("method") == "collocation":
-        model = f"spectral-element collocation, tol = {sens.attrs.get('tol', '?')}"
-    else:
-        model = f"finite volumes of n = {sens.attrs.get('n', '?')} cells"
+    a = sens.attrs
+    model = _model_line(a.get("method"), a.get("n", "?"), a.get("tol", "?"))
     fig.suptitle(
         "relative change of the steady profile per relative change of p "
         r"($s_p = |p|$; dimensionless)"
@@ -145,15 +142,24 @@ def plot_fit(result: Any, path: str | os.PathLike) -> Path:
     free = ", ".join(_parameter_label(q, unit=False) for q in result.free)
     fig.suptitle(
         f"fit of {free} to {fitted}; fixed: {case_caption(fixed) or 'a case'} "
-        f"(n = {result.n} cells)\n"
+        f"({_model_line(result.method, result.n)})\n"
         f"{symbols(text)};  reduced $\\chi^2$ = {result.reduced_chi2:.3g}",
         fontsize="medium",
     )
     footer(fig, all_params_line(result.params.as_dict()), "best fit: ")
-    fitted = f"fitted: {', '.join(result.free)} to the data's {', '.join(names)}"
+    described = f"fitted: {', '.join(result.free)} to the data's {', '.join(names)}"
     return _save(
         fig,
         path,
         source="granpde.plot_fit",
-        description=case_description(result.params, fitted),
+        description=case_description(result.params, described),
     )
+
+
+def _model_line(method: str | None, n, tol=None) -> str:
+    """The discretisation of a sensitivity or fit result, for its title:
+    the collocation (its tol where known) or the finite volumes (n cells)."""
+    if method == "collocation":
+        known = "" if tol is None else f", tol = {tol}"
+        return "spectral-element collocation" + known
+    return f"finite volumes of n = {n} cells"

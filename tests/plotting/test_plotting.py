@@ -722,3 +722,26 @@ def test_sensitivity_figure_names_the_discretisation_differentiated(
     sens = granpde.sensitivity(names=["B31"], n=32, method=method)
     plotting.plot_sensitivity(sens, tmp_path / "s.png")
     assert said in titles[-1]
+
+
+@pytest.mark.parametrize(
+    ("method", "said"),
+    [("collocation", "(spectral-element collocation)"), ("finite-volume", "n = 32")],
+)
+def test_fit_figure_names_its_model(tmp_path, monkeypatch, method, said):
+    """The fit's title said "(n = 128 cells)" for the collocation model too."""
+    from helpers.fit_data import TRUTH, synthetic
+    from matplotlib.figure import Figure
+
+    titles = []
+    real = Figure.suptitle
+
+    def recorded(self, text, **kwargs):
+        titles.append(text)
+        return real(self, text, **kwargs)
+
+    monkeypatch.setattr(Figure, "suptitle", recorded)
+    data = synthetic(TRUTH, noise=(3e-4, 0.005), seed=1)
+    result = granpde.fit(data, ["B31"], TRUTH, n=32, method=method)
+    plotting.plot_fit(result, tmp_path / "f.png")
+    assert said in titles[-1]
