@@ -78,6 +78,7 @@ class Problem:
         #: per element, (h/2) * the integration matrix's rows 1..p: p x (p + 1)
         self._H = 0.5 * h[:, None, None] * integ[None, 1:, :]
         self._lower = None  # the constant rows of the Jacobian (fast_jacobian)
+        self._pattern = None  # the Jacobian's CSC structure (_jacobian_pattern)
         self.weights = mesh.weights()
 
     # -- pieces -----------------------------------------------------------------
@@ -114,12 +115,42 @@ class Problem:
         from its nonzeros directly (rows as in the module docstring).
 
         The one exact Jacobian of the collocation residual (also
-        :func:`granpde.analysis.sensitivity.collocation_jacobian`'s): 0.4 ms
-        at the base case's M = 225, where the block assembly it replaced (dense
-        integration blocks converted to sparse) took 8 ms.
+        :func:`granpde.analysis.sensitivity.collocation_jacobian`'s): 0.15 ms
+        on the figure cases (M = 209-281) with its CSC structure kept
+        (:meth:`_jacobian_pattern`; 0.32 ms converting (row, col) pairs each
+        call, 8 ms with the dense-block assembly before).
         """
         params = self.params if params is None else params
         R, w, phi, c1, c2, t, T, gx, gy = self._local(z, params)
+        M, deg = self.M, self.mesh.degree
+        m = self.mesh.elements
+        vals = [
+            np.full(M, -gx),
+            t[1],
+            t[2],
+            -np.ones(M),
+            np.full(M, gy),
+            T[1],
+            T[2],
+            -np.ones(M),
+            [1.0],
+            np.ones(m * deg),
+            -np.ones(m * deg),
+            self._H.reshape(m * deg, deg + 1).ravel(),
+            [1.0],
+            self.weights,
+        ]
+        data = np.concatenate([np.asarray(v, dtype=float) for v in vals])
+        order, indices, indptr = self._jacobian_pattern()
+        return sp.csc_matrix((data[order], indices, indptr), shape=(self.size,) * 2)
+
+    def _jacobian_pattern(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The CSC structure of :meth:`jacobian`, fixed by the mesh: (the order
+        of the nonzeros, in the order they are listed there, in CSC; indices;
+        indptr), built once (the conversion from (row, col) pairs was most of
+        a Jacobian's time)."""
+        if self._pattern is not None:
+            return self._pattern
         M, deg = self.M, self.mesh.degree
         i = np.arange(M)
         m = self.mesh.elements
@@ -161,29 +192,13 @@ class Problem:
             [M - 1],
             M + i,
         ]
-        vals = [
-            np.full(M, -gx),
-            t[1],
-            t[2],
-            -np.ones(M),
-            np.full(M, gy),
-            T[1],
-            T[2],
-            -np.ones(M),
-            [1.0],
-            np.ones(m * deg),
-            -np.ones(m * deg),
-            self._H.reshape(m * deg, deg + 1).ravel(),
-            [1.0],
-            self.weights,
-        ]
-        return sp.csc_matrix(
-            (
-                np.concatenate([np.asarray(v, dtype=float) for v in vals]),
-                (np.concatenate(rows), np.concatenate(cols)),
-            ),
-            shape=(self.size, self.size),
-        )
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        # no (row, col) pair twice: the CSC data are the listed values reordered
+        order = np.lexsort((rows, cols))
+        indptr = np.zeros(self.size + 1, dtype=np.int32)
+        np.cumsum(np.bincount(cols, minlength=self.size), out=indptr[1:])
+        self._pattern = (order, rows[order].astype(np.int32), indptr)
+        return self._pattern
 
     def fast_jacobian(
         self, z: np.ndarray, params: Params | None = None
@@ -198,7 +213,8 @@ class Problem:
         differences, perturbing all R (then all w, all phi) at once: 6
         residual evaluations: 0.4-0.5 ms at the base case's M = 225, which
         was 20x cheaper than the exact Jacobian assembled from dense blocks
-        (8 ms) and is now about its cost (0.35-0.4 ms, from the nonzeros).
+        (8 ms) and is now about 2-3x its cost (0.15 ms, from the nonzeros
+        into a kept CSC structure).
         Agrees with :meth:`jacobian`, the exact one, to
         4e-9 to 5.5e-9 of its largest entry on the figures' base case and
         three others (the constant rows exactly;
