@@ -697,6 +697,22 @@ def test_the_command_line_is_the_source(tmp_path, steady_cases):
     )
 
 
+@pytest.fixture
+def titles(monkeypatch) -> list:
+    """The texts of every Figure.suptitle call, in order."""
+    from matplotlib.figure import Figure
+
+    seen: list = []
+    real = Figure.suptitle
+
+    def recorded(self, text, **kwargs):
+        seen.append(text)
+        return real(self, text, **kwargs)
+
+    monkeypatch.setattr(Figure, "suptitle", recorded)
+    return seen
+
+
 @pytest.mark.parametrize(
     ("method", "said"),
     [
@@ -705,20 +721,10 @@ def test_the_command_line_is_the_source(tmp_path, steady_cases):
     ],
 )
 def test_sensitivity_figure_names_the_discretisation_differentiated(
-    tmp_path, monkeypatch, method, said
+    tmp_path, titles, method, said
 ):
     """The title said "finite volumes of n cells" for the collocation default
     too (n is only its output grid there)."""
-    from matplotlib.figure import Figure
-
-    titles = []
-    real = Figure.suptitle
-
-    def recorded(self, text, **kwargs):
-        titles.append(text)
-        return real(self, text, **kwargs)
-
-    monkeypatch.setattr(Figure, "suptitle", recorded)
     sens = granpde.sensitivity(names=["B31"], n=32, method=method)
     plotting.plot_sensitivity(sens, tmp_path / "s.png")
     assert said in titles[-1]
@@ -728,19 +734,10 @@ def test_sensitivity_figure_names_the_discretisation_differentiated(
     ("method", "said"),
     [("collocation", "(spectral-element collocation)"), ("finite-volume", "n = 32")],
 )
-def test_fit_figure_names_its_model(tmp_path, monkeypatch, method, said):
+def test_fit_figure_names_its_model(tmp_path, titles, method, said):
     """The fit's title said "(n = 128 cells)" for the collocation model too."""
     from helpers.fit_data import TRUTH, synthetic
-    from matplotlib.figure import Figure
 
-    titles = []
-    real = Figure.suptitle
-
-    def recorded(self, text, **kwargs):
-        titles.append(text)
-        return real(self, text, **kwargs)
-
-    monkeypatch.setattr(Figure, "suptitle", recorded)
     data = synthetic(TRUTH, noise=(3e-4, 0.005), seed=1)
     result = granpde.fit(data, ["B31"], TRUTH, n=32, method=method)
     plotting.plot_fit(result, tmp_path / "f.png")
