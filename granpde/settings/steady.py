@@ -26,9 +26,10 @@ __all__ = [
 #: and 49.5 s with both cores loaded
 FALLBACK_TIME = 120.0
 #: default of SteadySettings.fallback_solves, solve_bvp runs: more than twice
-#: the most that a last resort converging in the stress sample needs (the
-#: case above: 18 runs; the documented 1e-6 case of docs/steady.md: 8; the
-#: stress case whose last resort fails: 6)
+#: the most that a last resort converging in the stress sample needed (the
+#: case above: 18 runs, 4 since its continuation resumes where collocation's
+#: stalled; the documented 1e-6 case of docs/steady.md: 8; the stress case
+#: whose last resort fails: 4)
 FALLBACK_SOLVES = 40
 #: default of SteadySettings.continuation_steps: the collocation's
 #: continuation solves, failed ones included (the most in the stress sample:

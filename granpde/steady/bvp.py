@@ -347,21 +347,28 @@ _CONTINUATION_STEPS = 24
 _CONTINUATION_MIN_STEP = 1 / 64
 
 
-def _continue(p, tol, max_nodes, *, stages: _Stages = _STAGES):
+def _continue(p, tol, max_nodes, *, stages: _Stages = _STAGES, start=None):
     """Solve ``p`` by continuation from :func:`granpde.steady.homotopy.easy_params`
-    (:func:`granpde.steady.homotopy.follow`); returns (sol, steps).
+    (:func:`granpde.steady.homotopy.follow`), or from ``start``; returns
+    (sol, steps).
 
     Gives up after ``_CONTINUATION_STEPS`` solves (the one at the easy
     parameters counted) or when the step falls below
     ``_CONTINUATION_MIN_STEP``: each failed solve near the node limit is
-    expensive. ``stages``: as in :func:`_solve_remeshed`.
+    expensive. ``stages``: as in :func:`_solve_remeshed`. ``start``:
+    (params, y, z) a solution [U, U', phi, Q] on nodes y at parameters on
+    the homotopy path to ``p`` (where collocation's continuation stopped),
+    solved first and followed to ``p``; the rest of the path is the same
+    path (linear, or linear in log, in each parameter).
     """
-    easy = easy_params(p)
-    if easy == p:
-        return None, 0
-    sol = _solve_remeshed(
-        easy, *_first_guess(easy), max(tol, 1e-4), max_nodes, stages=stages
-    )
+    if start is None:
+        easy = easy_params(p)
+        if easy == p:
+            return None, 0
+        guess = _first_guess(easy)
+    else:
+        easy, *guess = start
+    sol = _solve_remeshed(easy, *guess, max(tol, 1e-4), max_nodes, stages=stages)
     if not _ok(sol):
         return None, 0
 
@@ -381,11 +388,23 @@ def _continue(p, tol, max_nodes, *, stages: _Stages = _STAGES):
         max_steps=_CONTINUATION_STEPS,
         min_step=_CONTINUATION_MIN_STEP,
         steps=1,
+        first_step=0.25 if start is None else _RESUMED_FIRST_STEP,
     )
     return (path.state if path.reached else None), path.steps
 
 
-def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort: bool):
+#: the first step of a continuation resumed where collocation's stopped
+#: (:func:`_continue` with ``start``): the whole rest of the path
+_RESUMED_FIRST_STEP = 1.0
+
+
+def _solve(
+    p: Params,
+    s: SteadySettings,
+    initial: xr.Dataset | None,
+    last_resort: bool,
+    resume=None,
+):
     """The converged ``solve_bvp`` solution and the continuation steps taken.
 
     ``initial`` first; then the direct solve from the uniform guess, the
@@ -409,7 +428,18 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort
     if last_resort:
         # after a first guess's refinement (sol) nothing: the continuation
         # would only repeat the path that found it
-        if sol is None:
+        if resume is not None:
+            # the continuation resumed where collocation's stopped, alone:
+            # where it fails, the caller falls back to the rest
+            sol, steps = _resumed(p, s, resume, stages)
+            if sol is None:
+                reason = (
+                    "the continuation resumed where collocation's stopped "
+                    f"failed (status {STATUS_BC}, 0 nodes, after {steps} "
+                    "continuation steps)"
+                )
+                raise SteadyStateError(p, reason, STATUS_BC, 0, steps)
+        elif sol is None:
             # one run of the direct solve, not re-meshed: where it converges it
             # is the cheapest guess (S = 3000, 2M1 + M2 = 30, alpha = 90, G = 10,
             # N = 0.05, Br = -1000, k = 1000: one run, 2161 nodes; from the
@@ -419,7 +449,7 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort
             sol = _solve_remeshed(
                 p, *_first_guess(p), s.tol, s.max_nodes, stages=_LAST_RESORT_DIRECT
             )
-            if not _ok(sol) and easy_params(p) != p:
+            if not _ok(sol) and s.continuation and easy_params(p) != p:
                 cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages)
                 sol = None
                 if cont is not None:
@@ -457,6 +487,21 @@ def _solve(p: Params, s: SteadySettings, initial: xr.Dataset | None, last_resort
     return sol, steps
 
 
+def _resumed(p: Params, s: SteadySettings, resume, stages: _Stages):
+    """(sol, steps) of the continuation resumed from ``resume`` (see
+    :func:`solve_bvp_steady`) and the solve at ``p`` from its end, or
+    (None, steps) where either fails or there is nothing to resume."""
+    if resume is None:
+        return None, 0
+    cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages, start=resume)
+    if cont is None:
+        return None, steps
+    sol = _solve_remeshed(
+        p, *_remesh(cont, s.max_nodes), s.tol, s.max_nodes, full=True, stages=stages
+    )
+    return (sol if _ok(sol) else None), steps
+
+
 def solve_bvp_steady(
     p: Params,
     s: SteadySettings,
@@ -464,6 +509,7 @@ def solve_bvp_steady(
     initial: xr.Dataset | None,
     *,
     last_resort: bool = False,
+    resume: tuple[Params, np.ndarray, np.ndarray] | None = None,
 ) -> xr.Dataset:
     """:func:`granpde.solve_steady` with ``method="bvp"`` (checked arguments).
 
@@ -476,12 +522,20 @@ def solve_bvp_steady(
             of the direct solve, not re-meshed (collocation's failed), a
             failed ``initial`` is the end, one re-mesh per run
             (:func:`_solve`); its budget is that of :func:`budgeted`.
+        resume: with ``last_resort``, (params, y, z): a solution
+            [U, U', phi, Q] on nodes y at parameters on the homotopy path to
+            ``p``, where collocation's continuation stopped; the
+            continuation goes on from there, and nothing else is tried (no
+            direct solve, no path from the easy end: the caller's fallback).
 
     Raises:
         SteadyStateError: no converged solution.
     """
     start = time.perf_counter()
-    sol, steps = _solve(p, s, initial, last_resort)
+    if resume is not None and (not last_resort or initial is not None):
+        msg = "resume applies to the last resort only, without initial"
+        raise ValueError(msg)
+    sol, steps = _solve(p, s, initial, last_resort, resume)
     elapsed = time.perf_counter() - start
     if yy is None:
         yy, z, dz = sol.x, sol.y, sol.yp

@@ -43,7 +43,7 @@ from .bvp import (
     make_first_order_system,  # noqa: F401
     solve_bvp_steady,
 )
-from .collocation.driver import COLD_MESH, AdaptiveSolve
+from .collocation.driver import COLD_MESH, AdaptiveSolve, Stalled
 from .collocation.element import Mesh
 from .collocation.problem import Problem, make_problem, newton
 from .result import (
@@ -147,7 +147,9 @@ _BVP_GUESS_TOLS = (1e-4, 1e-6)
 _RETRY_CORRECTION = 1e-2
 
 
-def _bvp_first_guess(params: Params, stats, degree: int, s: SteadySettings):
+def _bvp_first_guess(
+    params: Params, stats, degree: int, s: SteadySettings, stalled: Stalled | None
+):
     """A first guess from ``method="bvp"`` at a loose tolerance, then the mesh
     fitted to it, within the budget of ``s`` (``fallback_solves`` solve_bvp
     runs and ``fallback_time`` seconds: a CollocationError with status 3
@@ -160,40 +162,116 @@ def _bvp_first_guess(params: Params, stats, degree: int, s: SteadySettings):
     1e-6), a tighter answer is tried, if Newton from the looser one came
     close (``_RETRY_CORRECTION``). solve_bvp runs as the last resort
     (:func:`granpde.steady.bvp.solve_bvp_steady`): its direct solve one run
-    (collocation's already failed), smaller stages re-meshed once."""
-    failure, ds = None, None
+    (collocation's already failed), smaller stages re-meshed once. Where
+    collocation's continuation stalled (``stalled``), solve_bvp's
+    continuation resumed there comes first (:func:`_resumed_guess`)."""
     budget = FallbackBudget(s.fallback_solves, s.fallback_time)
     with budgeted(budget):
-        for tol in _BVP_GUESS_TOLS:
-            if failure is not None and _no_progress(failure):
-                msg = (
-                    f"{failure}: Newton from solve_bvp's first guess made no "
-                    f"progress (correction {failure.correction:.1e} >= "
-                    f"{_RETRY_CORRECTION:g}), no tighter guess tried"
-                )
-                raise CollocationError(msg, failure.status) from None
-            try:
-                # the tighter answer refines the looser one (no second
-                # continuation)
-                ds = solve_bvp_steady(
-                    params,
-                    SteadySettings(method="bvp", tol=tol, max_nodes=s.max_nodes),
-                    None,
-                    ds,
-                    last_resort=True,
-                )
-            except SteadyStateError as err:
-                msg = f"no first guess: solve_bvp failed too ({err.reason})"
-                raise CollocationError(msg, err.status) from None
-            except FallbackBudgetSpent as err:
-                msg = f"no first guess: solve_bvp stopped at the budget {err}"
-                raise CollocationError(msg, STATUS_BC) from None
-            out = _collocation_from_bvp(params, stats, degree, ds)
-            if isinstance(out, CollocationError):
-                failure = out
-                continue
-            return out
+        try:
+            if stalled is not None:
+                try:
+                    return _from_answers(
+                        params, stats, degree, s, resume=_bvp_state(stalled)
+                    )
+                except SteadyStateError:
+                    pass  # solve_bvp's resumed continuation failed: as before
+                except CollocationError as failure:
+                    # Newton failed from the resumed answer: the path from the
+                    # easy end is the same path to the same answer, only the
+                    # direct one is new (from it Newton converges on
+                    # S = 3000, 2M1 + M2 = 30, alpha = 90, G = 10, N = 0.05,
+                    # Br = -1000, k = 1000, from the resumed one it made no
+                    # progress)
+                    try:
+                        return _from_answers(
+                            params, stats, degree, s, continuation=False
+                        )
+                    except (SteadyStateError, CollocationError):
+                        raise failure from None
+            return _from_answers(params, stats, degree, s)
+        except SteadyStateError as err:
+            msg = f"no first guess: solve_bvp failed too ({err.reason})"
+            raise CollocationError(msg, err.status) from None
+
+
+def _from_answers(
+    params: Params,
+    stats,
+    degree: int,
+    s: SteadySettings,
+    *,
+    resume=None,
+    continuation: bool = True,
+):
+    """(problem, z) by Newton from solve_bvp's answer at 1e-4, else (where
+    Newton came close) from its 1e-6 answer, which refines the first (no
+    second continuation). ``resume`` and ``continuation``: how the first
+    answer is found (:func:`granpde.steady.bvp.solve_bvp_steady`).
+
+    Raises:
+        SteadyStateError: solve_bvp found no answer.
+        CollocationError: Newton failed from the answers.
+    """
+    failure, ds = None, None
+    for tol in _BVP_GUESS_TOLS:
+        if failure is not None and _no_progress(failure):
+            msg = (
+                f"{failure}: Newton from solve_bvp's first guess made no "
+                f"progress (correction {failure.correction:.1e} >= "
+                f"{_RETRY_CORRECTION:g}), no tighter guess tried"
+            )
+            raise CollocationError(msg, failure.status) from None
+        ds = _bvp_answer(
+            params, s, tol, ds, resume if ds is None else None, continuation
+        )
+        out = _collocation_from_bvp(params, stats, degree, ds)
+        if isinstance(out, CollocationError):
+            failure = out
+            continue
+        return out
     raise failure
+
+
+def _bvp_answer(
+    params: Params,
+    s: SteadySettings,
+    tol: float,
+    initial,
+    resume=None,
+    continuation: bool = True,
+):
+    """solve_bvp's answer at ``tol`` as the last resort (a CollocationError
+    with status 3 where its budget is spent)."""
+    try:
+        return solve_bvp_steady(
+            params,
+            SteadySettings(
+                method="bvp",
+                tol=tol,
+                max_nodes=s.max_nodes,
+                continuation=continuation,
+            ),
+            None,
+            initial,
+            last_resort=True,
+            resume=resume,
+        )
+    except FallbackBudgetSpent as err:
+        msg = f"no first guess: solve_bvp stopped at the budget {err}"
+        raise CollocationError(msg, STATUS_BC) from None
+
+
+def _bvp_state(stalled: Stalled) -> tuple[Params, np.ndarray, np.ndarray]:
+    """(params, y, z): a stalled continuation's solution as solve_bvp's state
+    [U, U', phi, Q] on the collocation nodes (Q = 2 N - R, R the integral of
+    phi from y to 1)."""
+    problem, z = stalled.problem, stalled.z
+    nodes = problem.interpolant(z)
+    R = problem.split(z)[0]
+    state = np.array(
+        [nodes["U"], nodes["dU_dy"], nodes["phi"], 2.0 * stalled.params.N - R]
+    )
+    return stalled.params, problem.mesh.nodes.copy(), state
 
 
 def _no_progress(err: CollocationError) -> bool:
@@ -279,7 +357,9 @@ def _collocation_solution(p: Params, s: SteadySettings, warm):
         if not run.settings.continuation or failure.status == STATUS_UNPHYSICAL:
             raise
         try:
-            start = _bvp_first_guess(p, run.stats, run.degree, run.settings)
+            start = _bvp_first_guess(
+                p, run.stats, run.degree, run.settings, run.stalled
+            )
         except CollocationError as err:
             # the last resort's reason, and the cold solve's before it
             msg = f"{err}; the cold solve before it: {failure}"

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -143,6 +144,20 @@ def run_batch(batch: list[dict], steady: SteadySettings, relax: RelaxSettings) -
     return rows
 
 
+def _warm_up(steady: SteadySettings, relax: RelaxSettings) -> bool:
+    """Load (or compile) the kernels of both solvers and the spectrum once per
+    worker, before the timed cases: otherwise each worker's first case
+    carried the load in its solve times (0.45-0.50 s of steady solve, 0.003
+    s after it)."""
+    run_batch([dict(_BASE_CASE)], steady, relax)
+    return True
+
+
+#: the case of :func:`_warm_up`: the homotopy's easy end, which converges
+#: directly
+_BASE_CASE = {"S": 100.0, C_NORMAL: 3.0, "Br": -10.0, "k": 10.0, "G": 2.5}
+
+
 def _growth_rate(case, relax: RelaxSettings) -> float:
     """Leading growth rate of the relaxation at the case's relaxed state
     (:func:`granpde.stability`, Newton from that state; NaN if the relaxation
@@ -220,7 +235,11 @@ def _run_stress(outputs, quick, executor, steady, relax, echo) -> list[dict]:
 
     executor = Executor(workers=2) if executor is None else executor
     executor.map(
-        run_batch, cases, kwargs={"steady": steady, "relax": relax}, on_result=collect
+        run_batch,
+        cases,
+        kwargs={"steady": steady, "relax": relax},
+        on_result=collect,
+        warm_up=partial(_warm_up, steady, relax),
     )
     order = {tuple(c[k] for k in LEVELS): i for i, c in enumerate(cases)}
     rows.sort(key=lambda r: order[tuple(r[k] for k in LEVELS)])

@@ -63,6 +63,21 @@ NO_PROGRESS = {
     "k": 1000.0,
 }
 
+#: the stress corner whose collocation continuation stalls at s = 0.875 beside
+#: an almost empty layer (phi about 5e-8): solved by solve_bvp's last resort,
+#: resumed from where collocation's continuation stopped; Newton's
+#: corrections stall at round-off at the target (phi ~ 2e-10 at the top,
+#: k = 1000), so the estimate stops above tol 1e-10 (a ToleranceWarning)
+STALLED = {
+    "S": 1000.0,
+    "2M1+M2": 30.0,
+    "alpha_deg": 80.0,
+    "G": 10.0,
+    "N": 0.05,
+    "Br": -10.0,
+    "k": 1000.0,
+}
+
 LINEAR = dict(M1=0.0, M2=0.0, Br=0.0, B32=0.0, Bp=-1.0)
 
 

@@ -9,6 +9,7 @@ import warnings
 import numpy as np
 import pytest
 import xarray as xr
+from helpers.steady import STALLED
 
 from granpde import Params, SteadySettings, solve_steady
 from granpde.core.errors import SettingsError, SteadyStateError, ToleranceWarning
@@ -49,19 +50,6 @@ def test_solve_z_bad_settings_are_named(bad):
 def test_solve_z_bad_override_is_a_settings_error():
     with pytest.raises(SettingsError, match="tol"):
         C.solve_z(Params(), tol=2.0)
-
-
-#: the stress corner where Newton's corrections stall at round-off
-#: (phi ~ 2e-10 at the top, k = 1000): a SteadyStateError before
-STALLED = {
-    "S": 1000.0,
-    "2M1+M2": 30.0,
-    "alpha_deg": 80.0,
-    "G": 10.0,
-    "N": 0.05,
-    "Br": -10.0,
-    "k": 1000.0,
-}
 
 
 @pytest.mark.slow
@@ -378,9 +366,10 @@ def test_a_failed_step_clipped_at_the_target_is_not_repeated(monkeypatch):
 
 def test_the_continuation_stops_at_its_budget_of_steps():
     """SteadySettings.continuation_steps bounds the continuation: G = 10,
-    Bp = -0.2 needs 20 steps; with a budget of 5 the start fails after the
-    sixth step was refused (the counter's value), with the cold solve's or
-    the continuation's reason."""
+    Bp = -0.2 needs 18 steps (20 before a success after a failure kept its
+    step; the profiles agree to 3e-15 at 2001 points); with a budget of 5
+    the start fails after the sixth step was refused (the counter's value),
+    with the cold solve's or the continuation's reason."""
     p = Params(G=10.0, Bp=-0.2)
     run = C.AdaptiveSolve(p, continuation_steps=5)
     with pytest.raises(C.CollocationError) as err:
@@ -389,7 +378,7 @@ def test_the_continuation_stops_at_its_budget_of_steps():
     assert err.value.continuation_steps == 6
     full = C.AdaptiveSolve(p)
     full.start()
-    assert full.stats["continuation"] == 20
+    assert full.stats["continuation"] == 18
 
 
 def test_a_failed_newton_reports_its_last_correction():
@@ -401,3 +390,25 @@ def test_a_failed_newton_reports_its_last_correction():
         C.newton(problem, C.first_guess(problem, p), p, max_iterations=1)
     assert err.value.status == 3
     assert 0.0 < err.value.correction < math.inf
+
+
+def test_a_stalled_continuation_says_where_it_stopped():
+    """AdaptiveSolve.start fails with ``stalled`` set: the parameters of the
+    path's last solution (strictly between the easy end and the target),
+    its point s and a solution there with phi in [0, 1]."""
+    from granpde.core.errors import CollocationError
+    from granpde.steady.homotopy import easy_params, interpolate_params
+
+    p = case_params(STALLED)
+    run = driver.AdaptiveSolve(p, SteadySettings(max_nodes=50_000))
+    with pytest.raises(CollocationError):
+        run.start()
+    st = run.stalled
+    assert st is not None and 0.0 < st.s < 1.0  # measured: 0.875
+    easy = easy_params(p, pressure=True)
+    assert st.params == interpolate_params(easy, p, st.s)
+    phi = st.problem.split(st.z)[2]
+    assert 0.0 <= phi.min() and phi.max() <= 1.0
+    # the state solves its problem: the residual at Newton's round-off
+    # (measured 3.6e-12; a state of the failed trial would be O(1))
+    assert np.max(np.abs(st.problem.residual(st.z, st.params))) < 1e-8

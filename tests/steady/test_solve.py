@@ -16,6 +16,7 @@ from helpers.steady import (
     BASE,
     LINEAR,
     NO_PROGRESS,
+    STALLED,
     case,
     exact_linear,
     record_solve_bvp,
@@ -636,15 +637,35 @@ def test_the_last_resort_stops_at_its_budget_of_runs(bvp_runs):
 def test_no_tighter_guess_where_newton_made_no_progress(bvp_runs):
     """Newton from the 1e-4 answer stops far from converging (correction
     1.7e-1 >= 1e-2): the solve ends there with that reason, without the 1e-6
-    answer (measured: 6 solve_bvp runs, before 10 with 4 for the direct
-    solve, now 1, and 1 for the 1e-6 answer)."""
+    answer (measured: 9 solve_bvp runs, 1e-4 all: 3 of the continuation
+    resumed where collocation's stalled, then 6 of the direct solve and the
+    path from the easy end)."""
     with pytest.raises(SteadyStateError, match="made no progress") as err:
         solve_steady(case_params(NO_PROGRESS), max_nodes=50_000)
     assert err.value.status == 3
     assert "the cold solve before it" in err.value.reason
     assert set(bvp_runs) == {1e-4}
-    # one direct run, the continuation's runs and the refinement at the
-    # target (measured 6)
+    # the continuation resumed where collocation's stalled (s = 0.66): the
+    # solve there, the target and its refinement; Newton makes no progress
+    # from that answer either, so then one direct run and the path from the
+    # easy end (measured 3 + 6; 6 before the resumed continuation)
+    assert len(bvp_runs) <= 10
+
+
+@pytest.mark.filterwarnings("ignore::granpde.ToleranceWarning")
+def test_the_last_resort_resumes_where_the_continuation_stalled(bvp_runs):
+    """solve_bvp's continuation starts from collocation's last solution
+    (s = 0.875), not from the easy end again, and without the direct solve
+    first: 4 runs (measured; 18 before: the direct run, then the easy end's
+    path repeated what collocation had done, its failed steps grown to
+    4000-5000 nodes), and the same converged profile (3105 nodes both
+    ways)."""
+    ds = solve_steady(case_params(STALLED), max_nodes=50_000)
+    assert ds.attrs["converged"] == 1 and ds.attrs["status"] == "converged"
+    # measured 8.8e-9 (5.2e-9 from the other first guess), above tol 1e-10
+    # at round-off: the ToleranceWarning of both
+    assert ds.attrs["error_estimate"] < 1e-8
+    assert ds.attrs["nodes"] < 6000  # measured 3105
     assert len(bvp_runs) <= 6
 
 
@@ -666,8 +687,9 @@ def test_the_tighter_guess_only_after_progress(monkeypatch, failure, tols):
     answer = solve_steady(Params(), method="bvp")
     asked = []
 
-    def bvp(params, settings, y, initial, *, last_resort=False):
+    def bvp(params, settings, y, initial, *, last_resort=False, resume=None):
         assert last_resort
+        assert resume is None  # the stubbed start stalled nowhere
         asked.append(settings.tol)
         return answer
 

@@ -59,3 +59,36 @@ def test_ctrl_c_stress_is_quiet(tmp_path):
     proc = start_group("stress", "--quick", "--workers", "1", "--out", out, "--quiet")
     code, _, err = ctrl_c_while_computing(proc, 2.0, workers=1)
     assert_quiet_interrupt(code, err)
+
+
+def test_every_worker_loads_the_kernels_before_its_timed_cases(monkeypatch, tmp_path):
+    """run_stress hands the executor a warm-up that runs one case through
+    both solvers (and the spectrum), so that no case's solve time carries
+    the kernels' load (0.45-0.50 s of steady solve in each worker's first
+    case before)."""
+    from granpde.studies import stress
+
+    calls = {}
+
+    class Recorded(Exception):
+        pass
+
+    class Recording:
+        def map(self, func, items, *, kwargs, on_result, warm_up=None):
+            calls.update(warm_up=warm_up, cases=len(items))
+            raise Recorded  # no cases: the warm-up is what this test checks
+
+    seen = []
+    monkeypatch.setattr(
+        stress, "run_batch", lambda batch, s, r: seen.append(batch) or []
+    )
+    with pytest.raises(Recorded):
+        stress.run_stress(
+            tmp_path / "out", quick=True, executor=Recording(), echo=False
+        )
+    assert calls["cases"] == 78 and callable(calls["warm_up"])
+    assert calls["warm_up"]() is True
+    (batch,) = seen
+    p = stress.case_params(batch[0])
+    # the homotopy's easy end, which converges directly
+    assert (p.S, p.c_normal, p.Br, p.k, p.G) == (100.0, 3.0, -10.0, 10.0, 2.5)

@@ -18,7 +18,7 @@ import numpy as np
 from ...core.errors import STATUS_NODE_LIMIT, STATUS_UNPHYSICAL, CollocationError
 from ...core.params import Params
 from ...settings.steady import CONTINUATION_STEPS, SteadySettings
-from ..homotopy import EASY, easy_params, follow
+from ..homotopy import EASY, easy_params, follow, interpolate_params
 from .adapt import (
     _at_peak,
     _features,
@@ -32,7 +32,7 @@ from .adapt import (
 from .element import Mesh
 from .problem import Problem, first_guess, make_problem, newton
 
-__all__ = ["COLD_MESH", "AdaptiveSolve", "Solution", "solve_z"]
+__all__ = ["COLD_MESH", "AdaptiveSolve", "Solution", "Stalled", "solve_z"]
 
 #: degree of the first (cold) solve and of the adapted meshes
 #: (elements, degree) of the uniform mesh of a cold start
@@ -140,10 +140,20 @@ def _continued(
     degree: int = _DEGREE,
     max_steps: int = CONTINUATION_STEPS,
     min_step: float = _CONTINUATION_MIN_STEP,
-):
+) -> tuple[Problem, np.ndarray] | Stalled | None:
     """From easier parameters (:func:`granpde.steady.homotopy.easy_params`) to params,
     re-fitting the mesh at every step (:func:`granpde.steady.homotopy.follow`;
-    its steps counted in ``stats["continuation"]``)."""
+    its steps counted in ``stats["continuation"]``).
+
+    Returns:
+        (problem, z) at ``params``; where the path stopped short of them
+        with phi in [0, 1], where it stopped (:class:`Stalled`); None where
+        ``params`` are the easy ones or no step was accepted.
+
+    Raises:
+        CollocationError: status 5 where phi had left [0, 1] on the way
+            (:func:`_gave_up`).
+    """
     easy = easy_params(params, pressure=True)
     if easy == params:
         return None
@@ -170,27 +180,51 @@ def _continued(
     stats["continuation"] = path.steps
     if path.reached:
         return path.state
-    # (s, min phi, max phi) where the path's last solution has phi outside
-    # [0, 1], else None
-    outside = None
-    if path.s > 0.0:
-        problem, z = path.state
-        phi = problem.split(z)[2]
-        lo, hi = float(np.min(phi)), float(np.max(phi))
-        outside = (path.s, lo, hi) if lo < 0.0 or hi > 1.0 else None
-    return _gave_up(outside)
-
-
-def _gave_up(outside: tuple[float, float, float] | None) -> None:
-    """The end of a continuation that did not reach its target: None (the
-    last resort is tried next), or, where phi had left [0, 1] on the way,
-    the early stop (status 5): the path has left the model's physical range,
-    and solve_bvp's last resort, which costs up to its budget, finds at best
-    the same unphysical branch (stress: S = 3000, 2M1 + M2 = 30, alpha = 45,
-    G = 10, N = 0.4, Br = -0.1, k = 1000 found max phi = 5.6 after 4.9-7.7 s
-    in all; now 0.3 s)."""
-    if outside is None:
+    if path.s == 0.0:
         return None
+    problem, z = path.state
+    outside = _outside(path.state)
+    if outside is not None:
+        _gave_up((path.s, *outside))
+    return Stalled(interpolate_params(easy, params, path.s), path.s, problem, z)
+
+
+def _outside(state: tuple[Problem, np.ndarray]) -> tuple[float, float] | None:
+    """(min phi, max phi) of a solution with phi outside [0, 1], else None."""
+    problem, z = state
+    phi = problem.split(z)[2]
+    lo, hi = float(np.min(phi)), float(np.max(phi))
+    return (lo, hi) if lo < 0.0 or hi > 1.0 else None
+
+
+@dataclass(frozen=True)
+class Stalled:
+    """Where a collocation continuation stopped short of its target with a
+    physical solution: the last resort continues from here
+    (:func:`granpde.solve_steady`).
+
+    Attributes:
+        params: the parameters of the path's last solution.
+        s: their point on the path from the easy parameters (0 to 1).
+        problem: its :class:`Problem`.
+        z: its unknowns.
+    """
+
+    params: Params
+    s: float
+    problem: Problem
+    z: np.ndarray
+
+
+def _gave_up(outside: tuple[float, float, float]) -> None:
+    """The end of a continuation that did not reach its target where its
+    last solution has phi outside [0, 1]: the early stop (status 5): the
+    path has left the model's physical range, and solve_bvp's last resort,
+    which costs up to its budget, finds at best the same unphysical branch
+    (stress: S = 3000, 2M1 + M2 = 30, alpha = 45, G = 10, N = 0.4,
+    Br = -0.1, k = 1000 found max phi = 5.6 after 4.9-7.7 s in all; now
+    0.3 s). A path that reaches its target with phi outside [0, 1] returns
+    that profile: the model's answer, outside its physical range."""
     s, lo, hi = outside
     msg = (
         f"phi leaves [0, 1] along the continuation (phi from {lo:.3g} to "
@@ -261,12 +295,16 @@ class AdaptiveSolve:
         stats: the counts of the solve (``newton``, ``levels``,
             ``continuation``, ``nodes``, ...).
         degree: the degree of the fitted meshes of the start.
+        stalled: where a failed :meth:`start`'s continuation stopped short
+            of ``params`` with a physical solution (:class:`Stalled`), else
+            None.
     """
 
     def __init__(self, params: Params, settings=None, **overrides):
         self.params = params
         self.settings = _collocation_settings(settings, overrides)
         self.stats: dict = {}
+        self.stalled: Stalled | None = None
         s = self.settings
         self.degree = _DEGREE if s.tol >= 1e-8 else _DEGREE + _DEGREE_STEP
 
@@ -281,6 +319,8 @@ class AdaptiveSolve:
             CollocationError: none converged (``nodes`` 0): the cold solve's
                 reason, or the continuation's; status 5 is the
                 continuation's early stop (phi left [0, 1] on the way).
+                Where the continuation stopped short with phi in [0, 1],
+                :attr:`stalled` says where.
         """
         params, s, stats = self.params, self.settings, self.stats
         if initial is not None:
@@ -309,7 +349,9 @@ class AdaptiveSolve:
                     # the early stop: no last resort (see _gave_up)
                     raise self.located(err, 0) from None
                 out, failure = None, err
-            if out is not None:
+            if isinstance(out, Stalled):
+                self.stalled = out
+            elif out is not None:
                 return out
         raise self.located(failure, 0) from None
 
