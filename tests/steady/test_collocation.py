@@ -128,25 +128,15 @@ def test_jacobian_matches_finite_differences(p):
     assert np.abs(fd - J @ dz).max() < 1e-7 * np.abs(J @ dz).max()
 
 
-@pytest.mark.parametrize(
-    "p", [Params(), Params(M2=94.0, alpha_deg=80.0), Params(k=0.0)]
-)
-def test_fast_jacobian_agrees_with_the_exact_one(p):
-    """Problem.fast_jacobian (branch's: constant rows once, node-local rows by
-    central differences) against the exact Problem.jacobian, at the solve's
-    parameters and at others on the same mesh."""
+def test_fast_jacobian_is_the_exact_one_with_a_deprecation_warning():
+    """Problem.fast_jacobian (branch's node-local differences until the exact
+    Jacobian became the cheaper) is the exact one, with a warning."""
+    p = Params(M2=94.0, alpha_deg=80.0)
     sol = C.solve_z(p)
-    problem, z = sol.problem, sol.z
-    M = problem.M
-    for q in (p, p.replace(alpha_deg=60.0)):
-        exact = problem.jacobian(z, q).toarray()
-        fast = problem.fast_jacobian(z, q).toarray()
-        # the constant rows are the exact ones
-        assert np.array_equal(fast[2 * M :], exact[2 * M :])
-        # measured 4.0e-9, 5.5e-9 and 4.0e-9 of the largest entry on these
-        # cases (central differences with h = 1e-6 (1 + |v|): truncation
-        # O(h^2) times the third derivatives, steep at the phi corner)
-        assert np.abs(fast - exact).max() < 5e-8 * np.abs(exact).max()
+    with pytest.warns(DeprecationWarning, match="Problem.jacobian"):
+        fast = sol.problem.fast_jacobian(sol.z, p)
+    exact = sol.problem.jacobian(sol.z, p)
+    assert fast.format == "csr" and (fast != exact).nnz == 0
 
 
 def test_newton_step_equals_the_full_linear_solve():
@@ -171,7 +161,7 @@ def test_factorize_solves_like_the_default_order(N):
     and bordered by a dense row and column (a continuation's corrector)."""
     p = Params(M2=94, alpha_deg=90, G=10, N=N)
     sol = C.solve_z(p, 1e-9)
-    J = sol.problem.fast_jacobian(sol.z, p).tocsc()
+    J = sol.problem.jacobian(sol.z, p).tocsc()
     rng = np.random.default_rng(0)
     m = J.shape[0]
     A = sp.bmat(

@@ -166,9 +166,9 @@ class CollocationSteady:
         return self.problem.residual(z, params)
 
     def jacobian(self, z: np.ndarray, params: Params):
-        """The Jacobian of the collocation residual, assembled cheaply
-        (:meth:`granpde.steady.collocation.Problem.fast_jacobian`)."""
-        return self.problem.fast_jacobian(z, params)
+        """The exact Jacobian of the collocation residual
+        (:meth:`granpde.steady.collocation.Problem.jacobian`)."""
+        return self.problem.jacobian(z, params)
 
     def factorize(self, matrix):
         """The sparse LU of a Jacobian of :meth:`jacobian` or of one bordered

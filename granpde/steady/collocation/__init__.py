@@ -8,7 +8,7 @@ the unknowns are in :mod:`.problem`). The parts:
 * :mod:`.element`: the reference element (Lobatto points, integration,
   barycentric interpolation) and :class:`Mesh`;
 * :mod:`.problem`: the discrete :class:`Problem` on one mesh (residual, exact
-  and fast Jacobians, profiles) and :func:`newton` on it;
+  Jacobian, profiles) and :func:`newton` on it;
 * :mod:`.march`: the compiled Newton march and its constants;
 * :mod:`.kernels`: the compiled node-local kernels (local solve, reduced
   Newton step, residual, velocity, slopes, roots);

@@ -30,6 +30,8 @@ an argument so that a continuation can vary them on a fixed mesh.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import SuperLU, splu
@@ -77,7 +79,6 @@ class Problem:
         h = np.diff(mesh.edges)
         #: per element, (h/2) * the integration matrix's rows 1..p: p x (p + 1)
         self._H = 0.5 * h[:, None, None] * integ[None, 1:, :]
-        self._lower = None  # the constant rows of the Jacobian (fast_jacobian)
         self._pattern = None  # the Jacobian's CSC structure (_jacobian_pattern)
         self.weights = mesh.weights()
 
@@ -203,52 +204,20 @@ class Problem:
     def fast_jacobian(
         self, z: np.ndarray, params: Params | None = None
     ) -> sp.csr_matrix:
-        """The Jacobian of :meth:`residual`, assembled cheaply (branch's).
+        """Deprecated: :meth:`jacobian` (as CSR), now the cheaper one.
 
-        By the residual's layout, the tau and Tyy rows at node i (rows i and
-        M + i) depend on z only through R_i, w_i, phi_i and c1 (tau) or c2
-        (Tyy), and every other row is linear with constant coefficients. So
-        the rows below 2 M are taken once per problem from :meth:`jacobian`
-        and the 6 M node-local derivatives of the upper rows by central
-        differences, perturbing all R (then all w, all phi) at once: 6
-        residual evaluations: 0.4-0.5 ms at the base case's M = 225, which
-        was 20x cheaper than the exact Jacobian assembled from dense blocks
-        (8 ms) and is now about 2-3x its cost (0.15 ms, from the nonzeros
-        into a kept CSC structure).
-        Agrees with :meth:`jacobian`, the exact one, to
-        4e-9 to 5.5e-9 of its largest entry on the figures' base case and
-        three others (the constant rows exactly;
-        ``tests/steady/test_collocation.py``); used where a Newton direction or a
-        tangent, not the residual, depends on it
-        (:class:`granpde.analysis.branch.CollocationSteady`). The collocation's
-        own Newton iteration assembles no Jacobian (:func:`newton`: the
-        compiled forward march of the reduced system).
+        This was branch's Jacobian by node-local central differences
+        (0.4-0.5 ms at the base case's M = 225, 4e-9 to 5.5e-9 of the
+        largest entry off the exact one); since the exact one fills a kept
+        CSC structure it costs 0.15 ms, so there is one Jacobian. Removed in
+        the next release.
         """
-        params = self.params if params is None else params
-        M = self.M
-        if self._lower is None:
-            self._lower = sp.csr_matrix(self.jacobian(z, params))[2 * M :]
-        rows = np.arange(2 * M)
-        node = rows % M
-        blocks, cols = [], []
-        for b in range(3):  # R, w, phi of the row's own node
-            v = z[b * M : (b + 1) * M]
-            h = 1e-6 * (1.0 + np.abs(v))
-            zp, zm = z.copy(), z.copy()
-            zp[b * M : (b + 1) * M] += h
-            zm[b * M : (b + 1) * M] -= h
-            d = (
-                self.residual(zp, params)[: 2 * M] - self.residual(zm, params)[: 2 * M]
-            ) / (2.0 * np.concatenate([h, h]))
-            blocks.append(d)
-            cols.append(b * M + node)
-        blocks.append(np.full(2 * M, -1.0))  # d(tau - c1)/dc1, d(Tyy - c2)/dc2
-        cols.append(np.where(rows < M, 3 * M, 3 * M + 1))
-        upper = sp.csr_matrix(
-            (np.concatenate(blocks), (np.tile(rows, 4), np.concatenate(cols))),
-            shape=(2 * M, z.size),
+        msg = (
+            "Problem.fast_jacobian is deprecated and will be removed in the "
+            "next release: use Problem.jacobian (exact, and now the cheaper)"
         )
-        return sp.vstack([upper, self._lower], format="csr")
+        warnings.warn(msg, DeprecationWarning, stacklevel=2)
+        return sp.csr_matrix(self.jacobian(z, params))
 
     def newton_step(
         self, z: np.ndarray, params: Params | None = None
@@ -364,8 +333,8 @@ class Problem:
 
 
 def factorize(matrix) -> SuperLU:
-    """The sparse LU of a collocation Jacobian (:meth:`Problem.jacobian`,
-    :meth:`Problem.fast_jacobian`), or of one bordered by a row and a column
+    """The sparse LU of a collocation Jacobian (:meth:`Problem.jacobian`),
+    or of one bordered by a row and a column
     (a continuation's corrector and tangent): the one factorisation of these
     matrices, in their natural column order with SuperLU's partial pivoting.
 
