@@ -105,6 +105,14 @@ class SteadySettings(SettingsBase):
 
     #: the method-dependent default of tol (None given means this)
     TOL: ClassVar[dict[str, float]] = {"collocation": 1e-10, "bvp": 1e-7}
+    #: the budgets of collocation's continuation and last resort: with
+    #: ``method="bvp"`` a value other than the default is an
+    #: IgnoredOptionWarning
+    COLLOCATION_ONLY: ClassVar[tuple[str, ...]] = (
+        "fallback_time",
+        "fallback_solves",
+        "continuation_steps",
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -112,14 +120,9 @@ class SteadySettings(SettingsBase):
             object.__setattr__(self, "tol", self.TOL[self.method])
         if self.method != "bvp":
             return
-        defaults = {
-            "fallback_time": FALLBACK_TIME,
-            "fallback_solves": FALLBACK_SOLVES,
-            "continuation_steps": CONTINUATION_STEPS,
-        }
-        for name, default in defaults.items():
+        for name in self.COLLOCATION_ONLY:
             value = getattr(self, name)
-            if value != default:
+            if value != self.spec(name).default:
                 msg = (
                     f"{name}={value:g} does not apply to method='bvp' (it "
                     "budgets collocation's continuation or solve_bvp first guess)"
