@@ -161,9 +161,17 @@ def _numbers(text: str) -> float | tuple[float, ...]:
     return values[0] if len(values) == 1 else values
 
 
-def add_io_options(parser, out_help: str, *, overwrite=True, quiet="no progress bar"):
-    """The --out, --overwrite and --quiet options most commands share."""
-    parser.add_argument("--out", help=out_help)
+def add_io_options(
+    parser,
+    out_help: str,
+    *,
+    overwrite=True,
+    quiet="no progress bar",
+    out_default: str | None = None,
+):
+    """The --out (default ``out_default``), --overwrite and --quiet options
+    most commands share."""
+    parser.add_argument("--out", default=out_default, help=out_help)
     if overwrite:
         parser.add_argument(
             "--overwrite", action="store_true", help="replace --out if it exists"
@@ -194,8 +202,7 @@ def finish_command(parser, folder: str, func) -> None:
     """The last options of the analysis and study commands (bench, stress,
     sensitivity, fit, stability, branch), ``--out`` with its default folder
     and ``--overwrite``, and the function that runs the command."""
-    parser.add_argument("--out", default=folder, help="output folder")
-    parser.add_argument("--overwrite", action="store_true", help="replace outputs")
+    add_io_options(parser, "output folder", quiet=None, out_default=folder)
     parser.set_defaults(func=func)
 
 
