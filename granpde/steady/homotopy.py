@@ -112,9 +112,8 @@ def follow(
 
     Each step tries the point ``s + step`` of :func:`interpolate_params`'s
     path by ``attempt(params, state)``, which returns the new state or None
-    (no solution there). A success doubles the step (at most 1) unless the
-    step before it failed (then the step is kept: doubled, it is the one
-    that failed), a failure halves it; a step clipped at the target fails
+    (no solution there). A success doubles the step (at most 1), a failure
+    halves it; a step clipped at the target fails
     again (the solvers are deterministic), so it is halved until the trial
     point moves. The loop
     gives up when the step falls below ``min_step`` or the step counter
@@ -134,7 +133,6 @@ def follow(
         The :class:`Path`: its last accepted state and point, the counter.
     """
     s, step = 0.0, first_step
-    failed_last = False
     while s < 1.0:
         s_try = min(1.0, s + step)
         trial = interpolate_params(easy, target, s_try)
@@ -143,19 +141,17 @@ def follow(
             return Path(state, s, steps, False)
         new = attempt(trial, state)
         if new is None:
-            failed_last = True
             step /= 2
             while s + step >= 1.0 and step >= min_step:
                 step /= 2
             if step < min_step:
                 return Path(state, s, steps, False)
             continue
-        # a success doubles the step, but not right after a failure: there
-        # the doubled step is the one that just failed (measured on
-        # granpde stress: 10-30 % fewer steps on the paths with failures,
-        # the same profiles bit for bit)
-        state, s = new, s_try
-        if not failed_last:
-            step = min(2 * step, 1.0)
-        failed_last = False
+        # a success doubles the step, also right after a failure (keeping
+        # the step there took 10-30 % fewer steps on the stress paths with
+        # failures, but moved the round-off of the path's end: the packed
+        # front beside a dilute layer, S = 1000, 2M1 + M2 = 100, alpha = 90,
+        # G = 10, N = 0.4, Br = -1000, k = 1000, ended at an estimate of
+        # 2.3e-10 above tol 1e-10 instead of 5.6e-11)
+        state, s, step = new, s_try, min(2 * step, 1.0)
     return Path(state, s, steps, True)

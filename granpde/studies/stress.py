@@ -50,6 +50,7 @@ __all__ = [
     "run_batch",
     "run_stress",
     "report",
+    "solve_times",
     "case_params",
 ]
 
@@ -263,6 +264,39 @@ def _run_stress(outputs, quick, executor, steady, relax, echo) -> list[dict]:
     return rows
 
 
+def solve_times(rows: list[dict]) -> dict:
+    """The solve times of a stress run: ``steady`` and ``relax`` (seconds
+    summed over the cases, each solver's own ``wall_time``), their
+    ``ratio``, and the slowest steady case (``slowest``, its ``row``).
+    Each worker loads the kernels before its first timed case."""
+    steady = [float(r.get("steady_wall_time", np.nan)) for r in rows]
+    relax = [float(r.get("relax_wall_time", np.nan)) for r in rows]
+    sum_s, sum_r = float(np.nansum(steady)), float(np.nansum(relax))
+    worst = int(np.nanargmax(steady)) if rows and not np.all(np.isnan(steady)) else 0
+    return {
+        "steady": sum_s,
+        "relax": sum_r,
+        "ratio": sum_s / sum_r if sum_r > 0 else float("nan"),
+        "slowest": steady[worst] if rows else float("nan"),
+        "row": rows[worst] if rows else None,
+    }
+
+
+def _time_lines(rows: list[dict]) -> list[str]:
+    """The report's paragraph on the solve times (:func:`solve_times`)."""
+    t = solve_times(rows)
+    if t["row"] is None or not np.isfinite(t["slowest"]):
+        return []
+    case = ", ".join(f"{k} = {t['row'][k]:g}" for k in LEVELS)
+    return [
+        "",
+        f"Solve times summed over the cases: steady {t['steady']:.2f} s, "
+        f"relaxation {t['relax']:.2f} s ({t['ratio']:.2f}x); the slowest "
+        f"steady solve {t['slowest']:.2f} s ({case}: "
+        f"{t['row']['steady_status']}).",
+    ]
+
+
 def report(rows: list[dict], seconds: float, *, n: int = RELAX.n) -> str:
     """The Markdown report of a stress run (``stress.md``).
 
@@ -273,8 +307,8 @@ def report(rows: list[dict], seconds: float, *, n: int = RELAX.n) -> str:
 
     Returns:
         The outcomes counted per solver, the largest differences where both
-        converged, the range of the leading growth rates and a table of the
-        failed cases.
+        converged, the solve times (:func:`solve_times`), the range of the
+        leading growth rates and a table of the failed cases.
     """
     lines = [
         "# granpde stress",
@@ -305,6 +339,7 @@ def report(rows: list[dict], seconds: float, *, n: int = RELAX.n) -> str:
             f"{max(r['diff_max_phi'] for r in both):.2e} in phi (median "
             f"{np.median([r['diff_max_phi'] for r in both]):.2e}).",
         ]
+    lines += _time_lines(rows)
     rates = [
         r["growth_rate"] for r in rows if np.isfinite(r.get("growth_rate", np.nan))
     ]

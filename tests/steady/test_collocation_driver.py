@@ -366,10 +366,9 @@ def test_a_failed_step_clipped_at_the_target_is_not_repeated(monkeypatch):
 
 def test_the_continuation_stops_at_its_budget_of_steps():
     """SteadySettings.continuation_steps bounds the continuation: G = 10,
-    Bp = -0.2 needs 18 steps (20 before a success after a failure kept its
-    step; the profiles agree to 3e-15 at 2001 points); with a budget of 5
-    the start fails after the sixth step was refused (the counter's value),
-    with the cold solve's or the continuation's reason."""
+    Bp = -0.2 needs 20 steps; with a budget of 5 the start fails after the
+    sixth step was refused (the counter's value), with the cold solve's or
+    the continuation's reason."""
     p = Params(G=10.0, Bp=-0.2)
     run = C.AdaptiveSolve(p, continuation_steps=5)
     with pytest.raises(C.CollocationError) as err:
@@ -378,7 +377,7 @@ def test_the_continuation_stops_at_its_budget_of_steps():
     assert err.value.continuation_steps == 6
     full = C.AdaptiveSolve(p)
     full.start()
-    assert full.stats["continuation"] == 18
+    assert full.stats["continuation"] == 20
 
 
 def test_a_failed_newton_reports_its_last_correction():

@@ -57,15 +57,3 @@ def test_the_path_reaches_its_target():
     assert path.reached and path.s == 1.0
     assert seen[-1] == pytest.approx(TARGET.S) and path.state == seen[-1]
     assert path.steps == len(seen) == 3  # s = 0.25, 0.75, 1
-
-
-def test_after_a_failure_a_success_keeps_the_step():
-    """The doubled step after a failure is the one that failed: it is not
-    tried again at once (trials at s = 0.25, 0.75 failing, 0.5, then 0.75
-    with the kept step 1/4, not 1.0)."""
-    easy = easy_params(TARGET)
-    cut = interpolate_params(easy, TARGET, 0.6).S  # S is log-linear in s
-    attempt, seen = _trace(fails_above=cut)
-    follow(easy, TARGET, easy.S, attempt, max_steps=6, min_step=1 / 256)
-    s = [math.log(S / easy.S) / math.log(TARGET.S / easy.S) for S in seen]
-    assert s[:4] == pytest.approx([0.25, 0.75, 0.5, 0.75])

@@ -92,3 +92,27 @@ def test_every_worker_loads_the_kernels_before_its_timed_cases(monkeypatch, tmp_
     p = stress.case_params(batch[0])
     # the homotopy's easy end, which converges directly
     assert (p.S, p.c_normal, p.Br, p.k, p.G) == (100.0, 3.0, -10.0, 10.0, 2.5)
+
+
+def test_the_report_gives_the_solve_times_and_the_slowest_case():
+    """stress.md sums each solver's own wall times and names the slowest
+    steady case with its outcome (the issue's measure: the steady solves
+    against the relaxations)."""
+    from granpde.studies.stress import solve_times
+
+    base = [100.0, 3.0, 20.0, 2.5, 0.4, -10.0, 10.0]
+    rows = [dict(zip(LEVELS, base, strict=True)) for _ in range(2)]
+    for r, (s, x) in zip(rows, [(0.5, 0.25), (1.5, 0.75)], strict=True):
+        r.update(
+            steady_wall_time=s,
+            relax_wall_time=x,
+            steady_status="converged",
+            relax_status="converged",
+        )
+    rows[1]["S"] = 3000.0
+    t = solve_times(rows)
+    assert (t["steady"], t["relax"], t["ratio"]) == (2.0, 1.0, 2.0)
+    assert t["slowest"] == 1.5 and t["row"] is rows[1]
+    text = report(rows, 1.0)
+    assert "steady 2.00 s, relaxation 1.00 s (2.00x)" in text
+    assert "slowest steady solve 1.50 s (S = 3000, " in text
