@@ -105,9 +105,9 @@ class SteadySettings(SettingsBase):
 
     #: the method-dependent default of tol (None given means this)
     TOL: ClassVar[dict[str, float]] = {"collocation": 1e-10, "bvp": 1e-7}
-    #: the budgets of collocation's continuation and last resort: with
+    #: the budgets of collocation's continuation and last resort (with
     #: ``method="bvp"`` a value other than the default is an
-    #: IgnoredOptionWarning
+    #: IgnoredOptionWarning)
     COLLOCATION_ONLY: ClassVar[tuple[str, ...]] = (
         "fallback_time",
         "fallback_solves",
