@@ -51,9 +51,9 @@ def _magic(path, n: int = 4) -> bytes:
         return f.read(n)
 
 
-@pytest.fixture
-def saved(monkeypatch) -> list:
-    """The figures saved (through matplotlib's ``Figure.savefig``), in order."""
+def _record_saves(monkeypatch: pytest.MonkeyPatch) -> list:
+    """Record the figures saved (through matplotlib's ``Figure.savefig``)
+    from now on, in order, into the list returned."""
     from matplotlib.figure import Figure
 
     figures = []
@@ -65,6 +65,43 @@ def saved(monkeypatch) -> list:
 
     monkeypatch.setattr(Figure, "savefig", record)
     return figures
+
+
+@pytest.fixture
+def saved(monkeypatch) -> list:
+    """The figures saved (through matplotlib's ``Figure.savefig``), in order."""
+    return _record_saves(monkeypatch)
+
+
+def _drawn(folder, plot, *args, **kwargs) -> tuple:
+    """``plot(*args, path=folder / <name>.png, **kwargs)``: (the path it
+    returned, the figure it saved)."""
+    with pytest.MonkeyPatch.context() as mp:
+        figures = _record_saves(mp)
+        path = plot(*args, path=folder / f"{plot.__name__}.png", **kwargs)
+    return path, figures[-1]
+
+
+# Figures several tests look at, each saved once (a save is 0.25-0.5 s): what
+# the tests read from them (the file, its text chunks, the figure's artists)
+# is the same whichever test drew it; none of the tests changes them.
+@pytest.fixture(scope="module")
+def traj_figures(traj, tmp_path_factory) -> dict:
+    """The space-time and residual figures of ``traj``: name -> (path, figure)."""
+    folder = tmp_path_factory.mktemp("traj_figures")
+    return {
+        plot.__name__: _drawn(folder, plot, traj)
+        for plot in (plotting.plot_spacetime, plotting.plot_residual)
+    }
+
+
+@pytest.fixture(scope="module")
+def steady_profiles(steady_cases, tmp_path_factory) -> tuple:
+    """The profiles of ``steady_cases`` with the phi_c line: (path, figure)."""
+    folder = tmp_path_factory.mktemp("steady_profiles")
+    return _drawn(
+        folder, plotting.plot_profiles, steady_cases, labels=LABELS, phi_c=0.68
+    )
 
 
 def _check_png(path, n_axes: int, saved: list) -> None:
@@ -117,21 +154,21 @@ def test_plot_profiles_accepts_trajectory_datasets(tmp_path, relaxed_runs):
     assert _magic(out) == PNG_MAGIC
 
 
-def test_plot_spacetime_writes_png(tmp_path, traj, saved):
-    out = plotting.plot_spacetime(traj, tmp_path / "spacetime.png")
+def test_plot_spacetime_writes_png(traj, traj_figures):
+    out, fig = traj_figures["plot_spacetime"]
     assert out.stat().st_size > 1000
-    _check_png(out, 4, saved)  # two images, two colour bars
+    _check_png(out, 4, [fig])  # two images, two colour bars
     # the t = 0 frame is left out: one row of cells per later frame
-    mesh = saved[-1].axes[0].collections[0]
+    mesh = fig.axes[0].collections[0]
     assert mesh.get_array().shape == (traj.sizes["t"] - 1, traj.sizes["y_face"])
 
 
-def test_plot_residual_writes_png(tmp_path, traj, saved):
+def test_plot_residual_writes_png(traj, traj_figures):
     assert "tol" in traj.attrs
-    out = plotting.plot_residual(traj, tmp_path / "residual.png")
+    out, fig = traj_figures["plot_residual"]
     assert out.stat().st_size > 1000
-    _check_png(out, 1, saved)
-    (ax,) = saved[-1].axes
+    _check_png(out, 1, [fig])
+    (ax,) = fig.axes
     assert len(ax.lines) == 2  # the residual and the dashed tolerance
     np.testing.assert_array_equal(ax.lines[0].get_ydata(), traj.residual.values[1:])
 
@@ -474,21 +511,19 @@ def _texts(fig) -> list[str]:
     return out
 
 
-def test_relaxation_figures_name_their_case_axes_and_clocks(tmp_path, traj, saved):
+def test_relaxation_figures_name_their_case_axes_and_clocks(traj, traj_figures):
     """Space-time and residual: the case in the title, every parameter in the
     footer, dimensionless axes, time (U) told from pseudo-time (phi), and the
     relaxation's stopping tolerance named as such (it said "steady tol")."""
     case = plotting.case_caption(traj.attrs)
     assert case == "base case"  # Br = -10 is the base case's
-    plotting.plot_spacetime(traj, tmp_path / "st.png")
-    texts = _texts(saved[-1])
+    texts = _texts(traj_figures["plot_spacetime"][1])
     assert f"relaxation: {case}" in texts
     assert (
         "time t (dimensionless)" in texts and "pseudo-time t (dimensionless)" in texts
     )
     assert any("N = 0.4" in t for t in texts)
-    plotting.plot_residual(traj, tmp_path / "r.png")
-    texts = _texts(saved[-1])
+    texts = _texts(traj_figures["plot_residual"][1])
     assert f"residual: {case}" in texts
     assert any(t.startswith("its stopping tolerance tol = ") for t in texts)
     assert not any("steady tol" in t for t in texts)
@@ -524,13 +559,10 @@ def test_animation_frames_name_the_clock_and_the_case(tmp_path, traj, monkeypatc
     assert ticks and max(ticks) <= 6  # 9 labels crowded the frame at 120 dpi
 
 
-def test_phi_c_label_inside_the_frame(tmp_path, steady_cases, saved):
+def test_phi_c_label_inside_the_frame(steady_profiles):
     """The phi_c label sits below its line, inside the axes (it was clipped
     at the top edge where phi_c runs along the top of the frame)."""
-    plotting.plot_profiles(
-        steady_cases, labels=LABELS, path=tmp_path / "p.png", phi_c=0.68
-    )
-    fig = saved[-1]
+    _, fig = steady_profiles
     renderer = fig.canvas.get_renderer()
     ax_phi = fig.axes[1]
     (label,) = [t for t in ax_phi.texts if t.get_text() == r"$\phi_c$"]
@@ -588,7 +620,7 @@ def _assert_names_its_case(path, *, values: dict[str, str], source: str) -> None
 
 
 def test_every_figure_names_its_case_in_the_file(
-    tmp_path, steady_cases, traj, analyses
+    tmp_path, steady_cases, traj_figures, analyses
 ):
     """Each kind of figure function writes Title, Description (every
     parameter with its value; a sweep's slice), Software and Source."""
@@ -601,9 +633,8 @@ def test_every_figure_names_its_case_in_the_file(
     )
     assert "cases: Br = -10; Br = -5" in _text_chunks(tmp_path / "p.png")["Description"]
     for func in ("plot_spacetime", "plot_residual"):
-        getattr(plotting, func)(traj, tmp_path / f"{func}.png")
         _assert_names_its_case(
-            tmp_path / f"{func}.png", values={"N": "0.4"}, source=f"granpde.{func}"
+            traj_figures[func][0], values={"N": "0.4"}, source=f"granpde.{func}"
         )
     ds = _sweep_result({"alpha_deg": [20.0, 40.0], "G": [1.0, 2.0], "N": [0.2, 0.6]})
     ds.attrs.update(
@@ -672,16 +703,16 @@ def test_tracker_frames_name_their_case(tmp_path, traj):
     )
 
 
-def test_the_metadata_leave_the_pixels_alone(tmp_path, steady_cases, saved):
+def test_the_metadata_leave_the_pixels_alone(steady_profiles):
     """The text chunks are all that differs: the pixels are those of a save
-    without metadata."""
+    without metadata (matplotlib's own savefig, which lays the figure out
+    in a draw of its own: the same pixels as granpde's save, which runs the
+    layout engine once)."""
     import io
 
-    path = plotting.plot_profiles(
-        steady_cases, labels=LABELS, path=tmp_path / "p.png", phi_c=0.68
-    )
+    path, fig = steady_profiles
     bare = io.BytesIO()
-    saved[-1].savefig(bare, dpi=plotting.DPI, format="png")
+    fig.savefig(bare, dpi=plotting.DPI, format="png")
     with Image.open(path) as im, Image.open(bare) as ref:
         assert ref.text.keys() <= {"Software"}  # matplotlib's own only
         np.testing.assert_array_equal(np.asarray(im), np.asarray(ref))
