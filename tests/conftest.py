@@ -29,6 +29,18 @@ from granpde import Params, solve_steady
 from granpde.core import kernel_cache
 from granpde.studies.executor import Executor
 
+# pytest rewrites the asserts of every test module it collects and caches the
+# result as a .pyc in the module's __pycache__, unless sys.dont_write_bytecode
+# is set (PYTHONDONTWRITEBYTECODE=1, as on the development machine): then every
+# process (each xdist worker, every session) rewrites all 77 test modules again.
+# So it is off here whatever the environment says (the folders are gitignored).
+# Measured on the 2 shared cores with the variable set (load 2.5-3, medians of
+# 4 interleaved): collecting the suite took 5.1 s of CPU with no cache and 2.9 s
+# with it, in each worker. Modules imported after this line (granpde's own,
+# loaded by the tests) get their .pyc too, which the commands the tests start
+# as processes read (Python reads a .pyc whatever the variable says).
+sys.dont_write_bytecode = False
+
 #: uniform evaluation grid for profiles (the solver's C1 interpolant is sampled)
 FINE_Y = np.linspace(-1.0, 1.0, 4001)
 
