@@ -65,13 +65,14 @@ def _mean_phi(ds, phi) -> float:
 
 
 def _cmd_steady(args) -> int:
-    from ..io.netcdf import write_netcdf
-    from ..steady.solve import solve_steady
-
+    # the options checked before the solver's imports (1 s of CPU): a wrong
+    # one is refused at once, as by relax
     p = params_of(args)
     settings = settings_of(args, SteadySettings)
     _check_out(args.out, args.overwrite)
     initial = _initial(args.initial, "steady")
+    from ..io.netcdf import write_netcdf
+    from ..steady.solve import solve_steady
     from ..studies.warmup import compile_kernels
 
     compile_kernels(["steady"], stream=sys.stderr)
