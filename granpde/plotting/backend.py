@@ -18,6 +18,7 @@ from ..io.atomic import write_via
 from ..io.command import running_command
 
 if TYPE_CHECKING:
+    from matplotlib.backends.backend_agg import RendererAgg
     from matplotlib.figure import Figure
 
 __all__ = ["DPI", "has_display", "png_metadata"]
@@ -173,7 +174,10 @@ def _print(fig: Figure, path: Path, fmt: str, **kwargs) -> None:
     ``savefig``'s own, all equal; ``test_the_metadata_leave_the_pixels_alone``
     keeps comparing them) without the draw that renders nothing, 13-17 % of
     a save (median of 9: profiles 0.281 -> 0.243 s, space-time 0.586 ->
-    0.495 s, residual 0.470 -> 0.391 s). The figure keeps its engine.
+    0.495 s, residual 0.470 -> 0.391 s). The figure keeps its engine. Its
+    renderer gets the mathtext parser of the figures saved before it
+    (:func:`_share_mathtext`): a further 5-22 % (median of 9: profiles
+    0.275 -> 0.260 s, space-time 0.580 -> 0.498 s, residual 0.461 -> 0.361 s).
 
     Args:
         fig: the figure.
@@ -196,6 +200,7 @@ def _print(fig: Figure, path: Path, fmt: str, **kwargs) -> None:
     dpi = fig.dpi
     fig.set_dpi(DPI)
     try:
+        _share_mathtext(fig.canvas.get_renderer())
         engine.execute(fig)
         # no engine at all ("none" leaves a placeholder, and savefig draws
         # once more for any engine); None is none only with these two off
@@ -207,3 +212,28 @@ def _print(fig: Figure, path: Path, fmt: str, **kwargs) -> None:
             fig.set_layout_engine(engine)
     finally:
         fig.set_dpi(dpi)
+
+
+#: the mathtext parser of every figure :func:`_print` saves (see
+#: :func:`_share_mathtext`): the first one's
+_MATHTEXT = None
+
+
+def _share_mathtext(renderer: RendererAgg) -> None:
+    """Give ``renderer`` (an Agg renderer) the one mathtext parser of granpde's
+    figures.
+
+    Each Agg renderer has a parser of its own, and the parser caches what it
+    parsed (the layout of ``$\\phi$``, ``$10^{-3}$``, ... at a size and dpi)
+    per parser: each new figure parsed all its mathtext again, 10 ms a
+    string. One parser for all keeps that cache across figures. A parse
+    depends on the text, font, dpi and hinting alone (its cache's key), and
+    is only read when drawn: the same pixels.
+
+    Args:
+        renderer: the renderer of the figure being saved.
+    """
+    global _MATHTEXT
+    if _MATHTEXT is None:
+        _MATHTEXT = renderer.mathtext_parser  # the first figure's, as it is
+    renderer.mathtext_parser = _MATHTEXT
