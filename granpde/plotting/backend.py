@@ -234,6 +234,9 @@ def _share_mathtext(renderer: RendererAgg) -> None:
         renderer: the renderer of the figure being saved.
     """
     global _MATHTEXT
+    own = getattr(renderer, "mathtext_parser", None)
+    if own is None:  # a matplotlib without it: each renderer keeps its own
+        return
     if _MATHTEXT is None:
-        _MATHTEXT = renderer.mathtext_parser  # the first figure's, as it is
+        _MATHTEXT = own  # the first figure's, as it is
     renderer.mathtext_parser = _MATHTEXT
