@@ -40,6 +40,7 @@ from ..relaxation.fv_steady import ptc_settings
 from ..relaxation.grid import interleave
 from ..settings.relax import RelaxSettings
 from ..settings.steady import SteadySettings
+from ..steady.solve import solve_steady
 from .case import run_case
 from .executor import Executor
 
@@ -146,11 +147,14 @@ def run_batch(batch: list[dict], steady: SteadySettings, relax: RelaxSettings) -
 
 
 def _warm_up(steady: SteadySettings, relax: RelaxSettings) -> bool:
-    """Load (or compile) the kernels of both solvers and the spectrum once per
-    worker, before the timed cases: otherwise each worker's first case
-    carried the load in its solve times (0.45-0.50 s of steady solve, 0.003
-    s after it)."""
+    """Load (or compile) the kernels of both solvers, the steady solver's last
+    resort and the spectrum once per worker, before the timed cases:
+    otherwise each worker's first case carried the load in its solve times
+    (0.45-0.50 s of steady solve, 0.003 s after it)."""
     run_batch([dict(_BASE_CASE)], steady, relax)
+    # and the kernel of solve_bvp's right-hand side, which the steady
+    # solver's last resort loads at its first use
+    solve_steady(Params(), method="bvp")
     return True
 
 
