@@ -54,6 +54,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="the 78-case sample")
     ap.add_argument("--repeats", type=int, default=3, help="runs of the whole map")
     args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error(f"--repeats={args.repeats}: at least 1 run")
     from granpde.studies.stress import LEVELS
 
     print(f"load average {', '.join(f'{v:.1f}' for v in os.getloadavg())}")

@@ -201,7 +201,12 @@ def _print(fig: Figure, path: Path, fmt: str, **kwargs) -> None:
     fig.set_dpi(DPI)
     try:
         _share_mathtext(fig.canvas.get_renderer())
-        engine.execute(fig)
+        if fig.axes:
+            # as Figure.draw runs it: only with axes, a ValueError ignored
+            try:
+                engine.execute(fig)
+            except ValueError:
+                pass
         # no engine at all ("none" leaves a placeholder, and savefig draws
         # once more for any engine); None is none only with these two off
         with matplotlib.rc_context(_NO_LAYOUT):
@@ -214,29 +219,35 @@ def _print(fig: Figure, path: Path, fmt: str, **kwargs) -> None:
         fig.set_dpi(dpi)
 
 
-#: the mathtext parser of every figure :func:`_print` saves (see
-#: :func:`_share_mathtext`): the first one's
-_MATHTEXT = None
+#: the mathtext parsers of the figures :func:`_print` saves, one per setting
+#: of the ``mathtext.*`` rcParams (see :func:`_share_mathtext`)
+_MATHTEXT: dict = {}
 
 
 def _share_mathtext(renderer: RendererAgg) -> None:
-    """Give ``renderer`` (an Agg renderer) the one mathtext parser of granpde's
-    figures.
+    """Give ``renderer`` (an Agg renderer) the mathtext parser of granpde's
+    figures saved under the same ``mathtext.*`` rcParams.
 
     Each Agg renderer has a parser of its own, and the parser caches what it
     parsed (the layout of ``$\\phi$``, ``$10^{-3}$``, ... at a size and dpi)
     per parser: each new figure parsed all its mathtext again, 10 ms a
-    string. One parser for all keeps that cache across figures. A parse
-    depends on the text, font, dpi and hinting alone (its cache's key), and
-    is only read when drawn: the same pixels.
+    string. One parser for all keeps that cache across figures. The cache's
+    key holds the text, font properties, dpi and hinting, not the
+    ``mathtext.*`` rcParams the parse also reads (``mathtext.default``, the
+    fontset's fonts), so the parsers are shared per setting of those: the
+    same pixels.
 
     Args:
         renderer: the renderer of the figure being saved.
     """
-    global _MATHTEXT
+    import matplotlib
+
     own = getattr(renderer, "mathtext_parser", None)
     if own is None:  # a matplotlib without it: each renderer keeps its own
         return
-    if _MATHTEXT is None:
-        _MATHTEXT = own  # the first figure's, as it is
-    renderer.mathtext_parser = _MATHTEXT
+    setting = tuple(
+        (k, repr(v))
+        for k, v in sorted(matplotlib.rcParams.items())
+        if k.startswith("mathtext.")
+    )
+    renderer.mathtext_parser = _MATHTEXT.setdefault(setting, own)

@@ -411,8 +411,10 @@ def _solve(
     continuation, and the direct solve with the whole node budget. As
     collocation's ``last_resort`` (:func:`solve_bvp_steady`) the direct
     solve is one run (``_LAST_RESORT_DIRECT``) and the one with the whole
-    node budget is left out, a failed ``initial`` ends the solve, and runs
-    are re-meshed sooner and once (``_LAST_RESORT_STAGES``).
+    node budget is left out, a failed ``initial`` ends the solve, runs are
+    re-meshed sooner and once (``_LAST_RESORT_STAGES``), the continuation
+    runs only with ``s.continuation``, and with ``resume`` only the
+    continuation resumed there is tried (:func:`_resumed`).
 
     Raises:
         SteadyStateError: with scipy's status code (or 4 for a non-finite
@@ -432,7 +434,7 @@ def _solve(
             # the continuation resumed where collocation's stopped, alone:
             # where it fails, the caller falls back to the rest
             sol, steps = _resumed(p, s, resume, stages)
-            if sol is None:
+            if sol is None:  # no step reached p (a failed solve there: below)
                 reason = (
                     "the continuation resumed where collocation's stopped "
                     f"failed (status {STATUS_BC}, 0 nodes, after {steps} "
@@ -488,18 +490,17 @@ def _solve(
 
 
 def _resumed(p: Params, s: SteadySettings, resume, stages: _Stages):
-    """(sol, steps) of the continuation resumed from ``resume`` (see
-    :func:`solve_bvp_steady`) and the solve at ``p`` from its end, or
-    (None, steps) where either fails or there is nothing to resume."""
-    if resume is None:
-        return None, 0
+    """(sol, steps): the continuation resumed from ``resume`` (see
+    :func:`solve_bvp_steady`) and the solve at ``p`` from its end (which
+    the caller judges), or (None, steps) where the continuation did not
+    reach ``p``."""
     cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages, start=resume)
     if cont is None:
         return None, steps
     sol = _solve_remeshed(
         p, *_remesh(cont, s.max_nodes), s.tol, s.max_nodes, full=True, stages=stages
     )
-    return (sol if _ok(sol) else None), steps
+    return sol, steps
 
 
 def solve_bvp_steady(

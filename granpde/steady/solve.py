@@ -46,6 +46,7 @@ from .bvp import (
 from .collocation.driver import COLD_MESH, AdaptiveSolve, Stalled
 from .collocation.element import Mesh
 from .collocation.problem import Problem, make_problem, newton
+from .homotopy import easy_params
 from .result import (
     MESH_ATTRS,  # noqa: F401
     SteadyInterpolant,  # noqa: F401
@@ -164,34 +165,53 @@ def _bvp_first_guess(
     (:func:`granpde.steady.bvp.solve_bvp_steady`): its direct solve one run
     (collocation's already failed), smaller stages re-meshed once. Where
     collocation's continuation stalled (``stalled``), solve_bvp's
-    continuation resumed there comes first (:func:`_resumed_guess`)."""
+    continuation resumed there comes first (:func:`_after_resumed`)."""
     budget = FallbackBudget(s.fallback_solves, s.fallback_time)
     with budgeted(budget):
         try:
             if stalled is not None:
-                try:
-                    return _from_answers(
-                        params, stats, degree, s, resume=_bvp_state(stalled)
-                    )
-                except SteadyStateError:
-                    pass  # solve_bvp's resumed continuation failed: as before
-                except CollocationError as failure:
-                    # Newton failed from the resumed answer: the path from the
-                    # easy end is the same path to the same answer, only the
-                    # direct one is new (from it Newton converges on
-                    # S = 3000, 2M1 + M2 = 30, alpha = 90, G = 10, N = 0.05,
-                    # Br = -1000, k = 1000, from the resumed one it made no
-                    # progress)
-                    try:
-                        return _from_answers(
-                            params, stats, degree, s, continuation=False
-                        )
-                    except (SteadyStateError, CollocationError):
-                        raise failure from None
+                out = _after_resumed(params, stats, degree, s, stalled)
+                if out is not None:
+                    return out
             return _from_answers(params, stats, degree, s)
         except SteadyStateError as err:
             msg = f"no first guess: solve_bvp failed too ({err.reason})"
             raise CollocationError(msg, err.status) from None
+
+
+def _after_resumed(params: Params, stats, degree: int, s: SteadySettings, stalled):
+    """(problem, z) by Newton from the answer of solve_bvp's continuation
+    resumed where collocation's stalled, else from its direct answer; None
+    where the resumed continuation found no answer (then the rest runs as
+    before: the direct solve and the path from the easy end).
+
+    Where Newton fails from the resumed answer, the path from the easy end
+    is the same path to the same answer and is left out, unless solve_bvp's
+    easy end differs from collocation's (Bp > -1, which collocation's raises
+    to -1); the direct answer is new (from it Newton converges on S = 3000,
+    2M1 + M2 = 30, alpha = 90, G = 10, N = 0.05, Br = -1000, k = 1000,
+    from the resumed one it made no progress).
+
+    Raises:
+        CollocationError: Newton failed from the resumed answer and from the
+            others (the resumed failure's reason and status, the others'
+            reason after it).
+    """
+    try:
+        return _from_answers(params, stats, degree, s, resume=_bvp_state(stalled))
+    except SteadyStateError:
+        return None
+    except CollocationError as err:
+        failure = err
+    other_path = easy_params(params) != easy_params(params, pressure=True)
+    try:
+        return _from_answers(params, stats, degree, s, continuation=other_path)
+    except SteadyStateError as err:
+        reason = err.reason
+    except CollocationError as err:
+        reason = str(err)
+    msg = f"{failure}; from solve_bvp's other answer: {reason}"
+    raise CollocationError(msg, failure.status, correction=failure.correction)
 
 
 def _from_answers(
@@ -209,7 +229,9 @@ def _from_answers(
     answer is found (:func:`granpde.steady.bvp.solve_bvp_steady`).
 
     Raises:
-        SteadyStateError: solve_bvp found no answer.
+        SteadyStateError: solve_bvp found no answer (with ``resume``: no
+            first answer; the tighter one failing is the CollocationError of
+            Newton from the first).
         CollocationError: Newton failed from the answers.
     """
     failure, ds = None, None
@@ -221,9 +243,17 @@ def _from_answers(
                 f"{_RETRY_CORRECTION:g}), no tighter guess tried"
             )
             raise CollocationError(msg, failure.status) from None
-        ds = _bvp_answer(
-            params, s, tol, ds, resume if ds is None else None, continuation
-        )
+        try:
+            ds = _bvp_answer(
+                params, s, tol, ds, resume if ds is None else None, continuation
+            )
+        except SteadyStateError as err:
+            if resume is None or failure is None:
+                raise
+            msg = f"{failure}; solve_bvp's tighter answer failed ({err.reason})"
+            raise CollocationError(
+                msg, failure.status, correction=failure.correction
+            ) from None
         out = _collocation_from_bvp(params, stats, degree, ds)
         if isinstance(out, CollocationError):
             failure = out

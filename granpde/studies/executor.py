@@ -168,7 +168,9 @@ class Executor:
             items: the cases.
             kwargs: further keyword arguments of ``func``.
             on_result: called in this process with each batch's result.
-            warm_up: run once on every worker first (compiles the kernels).
+            warm_up: run once on every worker first (compiles the kernels;
+                synchronous: in this process). A worker that Dask starts
+                again after a failure does not run it.
             total, done: the progress bar's total and initial count.
 
         Raises:
@@ -186,6 +188,8 @@ class Executor:
         )
         try:
             if self.scheduler == "synchronous":
+                if warm_up is not None:
+                    warm_up()  # this process is the one worker
                 for batch in self.batches(items, 1):
                     result = func(batch, **kwargs)
                     on_result(result)

@@ -271,8 +271,9 @@ def _run_stress(outputs, quick, executor, steady, relax, echo) -> list[dict]:
 def solve_times(rows: list[dict]) -> dict:
     """The solve times of a stress run: ``steady`` and ``relax`` (seconds
     summed over the cases, each solver's own ``wall_time``), their
-    ``ratio``, and the slowest steady case (``slowest``, its ``row``).
-    Each worker loads the kernels before its first timed case."""
+    ``ratio``, and the slowest steady case (``slowest``, its ``row``; None
+    without rows). :func:`run_stress` has each worker load the kernels
+    before its first timed case (:func:`_warm_up`)."""
     steady = [float(r.get("steady_wall_time", np.nan)) for r in rows]
     relax = [float(r.get("relax_wall_time", np.nan)) for r in rows]
     sum_s, sum_r = float(np.nansum(steady)), float(np.nansum(relax))

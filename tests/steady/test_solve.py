@@ -27,6 +27,7 @@ import granpde
 from granpde import Params, PhysicalRangeWarning, SteadyStateError, solve_steady
 from granpde.core import model
 from granpde.core.errors import CollocationError
+from granpde.steady import collocation as C
 from granpde.steady import solve as front
 from granpde.steady.bvp import make_first_order_system
 from granpde.studies.cases import CASES, EXTREME_CASES
@@ -705,3 +706,49 @@ def test_the_tighter_guess_only_after_progress(monkeypatch, failure, tols):
     with pytest.raises(SteadyStateError, match="the cold solve before it"):
         solve_steady(Params())
     assert asked == tols
+
+
+def test_after_the_resumed_answer_only_the_direct_one_is_tried(monkeypatch):
+    """Newton fails close from the resumed answer and solve_bvp's tighter
+    answer fails: then the direct answer (no continuation from the easy
+    end, Bp = -1 here), and where Newton fails from that too, the resumed
+    failure's reason and status with the other's after it. Stubbed: the
+    collocation start stalls at s = 0.5, solve_bvp's answers are the base
+    case's, Newton always fails (correction 1e-3)."""
+    from granpde.steady.collocation.driver import Stalled
+
+    answer = solve_steady(Params(), method="bvp")
+    asked = []
+
+    def bvp(params, settings, y, initial, *, last_resort=False, resume=None):
+        asked.append((settings.tol, resume is not None, settings.continuation))
+        if initial is not None:
+            raise SteadyStateError(params, "stub: no tighter answer", 3)
+        return answer
+
+    sol = C.solve_z(Params())
+
+    def stalled_start(self, initial=None):
+        self.stalled = Stalled(self.params, 0.5, sol.problem, sol.z)
+        raise CollocationError("stub: the start failed", 3)
+
+    def newton(problem, z, params=None, **kwargs):
+        raise CollocationError("stub: Newton stopped", 3, correction=1.0e-3)
+
+    monkeypatch.setattr(front.AdaptiveSolve, "start", stalled_start)
+    monkeypatch.setattr(front, "solve_bvp_steady", bvp)
+    monkeypatch.setattr(front, "newton", newton)
+    with pytest.raises(SteadyStateError) as err:
+        solve_steady(Params())
+    # the resumed answer, its failed refinement, the direct answer alone and
+    # its refinement (which the stub refuses too)
+    assert asked == [
+        (1e-4, True, True),
+        (1e-6, False, True),
+        (1e-4, False, False),
+        (1e-6, False, False),
+    ]
+    reason = err.value.reason
+    assert reason.startswith("stub: Newton stopped; solve_bvp's tighter answer failed")
+    assert "from solve_bvp's other answer" in reason
+    assert err.value.status == 3

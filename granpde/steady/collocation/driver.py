@@ -323,6 +323,7 @@ class AdaptiveSolve:
                 :attr:`stalled` says where.
         """
         params, s, stats = self.params, self.settings, self.stats
+        self.stalled = None
         if initial is not None:
             try:
                 old, zo = initial
