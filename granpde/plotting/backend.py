@@ -245,9 +245,10 @@ def _share_mathtext(renderer: RendererAgg) -> None:
     own = getattr(renderer, "mathtext_parser", None)
     if own is None:  # a matplotlib without it: each renderer keeps its own
         return
+    rc = matplotlib.rcParams
+    # the keys first: reading every value would read "backend" too, which
+    # chooses one (a command must leave the process's backend as it was)
     setting = tuple(
-        (k, repr(v))
-        for k, v in sorted(matplotlib.rcParams.items())
-        if k.startswith("mathtext.")
+        (k, repr(rc[k])) for k in sorted(rc.keys()) if k.startswith("mathtext.")
     )
     renderer.mathtext_parser = _MATHTEXT.setdefault(setting, own)

@@ -64,3 +64,21 @@ def test_a_figure_without_axes_saves_as_savefig_saves_it():
     np.testing.assert_array_equal(
         _pixels(_ours, _figure(axes=False)), _pixels(_theirs, _figure(axes=False))
     )
+
+
+def test_sharing_the_parser_chooses_no_backend():
+    """Reading the mathtext rcParams must not read "backend", which would
+    choose one: a command run in-process leaves the backend as it was (the
+    state that tests/conftest.py's run_cli compares; a full-disk fit left
+    it chosen)."""
+    from matplotlib import rcsetup
+
+    rc = matplotlib.rcParams
+    renderer = _figure().canvas.get_renderer()
+    chosen = dict.__getitem__(rc, "backend")  # as it is, without choosing
+    try:
+        dict.__setitem__(rc, "backend", rcsetup._auto_backend_sentinel)
+        backend._share_mathtext(renderer)
+        assert rc._get_backend_or_none() is None
+    finally:
+        dict.__setitem__(rc, "backend", chosen)  # rc_context would not
