@@ -414,7 +414,7 @@ def _solve(
     node budget is left out, a failed ``initial`` ends the solve, runs are
     re-meshed sooner and once (``_LAST_RESORT_STAGES``), the continuation
     runs only with ``s.continuation``, and with ``resume`` only the
-    continuation resumed there is tried (:func:`_resumed`).
+    continuation resumed there is tried (:func:`_continued`).
 
     Raises:
         SteadyStateError: with scipy's status code (or 4 for a non-finite
@@ -433,14 +433,7 @@ def _solve(
         if resume is not None:
             # the continuation resumed where collocation's stopped, alone:
             # where it fails, the caller falls back to the rest
-            sol, steps = _resumed(p, s, resume, stages)
-            if sol is None:  # no step reached p (a failed solve there: below)
-                reason = (
-                    "the continuation resumed where collocation's stopped "
-                    f"failed (status {STATUS_BC}, 0 nodes, after {steps} "
-                    "continuation steps)"
-                )
-                raise SteadyStateError(p, reason, STATUS_BC, 0, steps)
+            sol, steps = _continued(p, s, stages, start=resume)
         elif sol is None:
             # one run of the direct solve, not re-meshed: where it converges it
             # is the cheapest guess (S = 3000, 2M1 + M2 = 30, alpha = 90, G = 10,
@@ -452,22 +445,14 @@ def _solve(
                 p, *_first_guess(p), s.tol, s.max_nodes, stages=_LAST_RESORT_DIRECT
             )
             if not _ok(sol) and s.continuation and easy_params(p) != p:
-                cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages)
-                sol = None
-                if cont is not None:
-                    start = _remesh(cont, s.max_nodes)
-                    sol = _solve_remeshed(
-                        p, *start, s.tol, s.max_nodes, full=True, stages=stages
-                    )
+                sol, steps = _continued(p, s, stages)
     else:
         if sol is None or not _ok(sol):
             sol = _solve_remeshed(p, *_first_guess(p), s.tol, s.max_nodes)
         direct = sol
         if not _ok(sol) and s.continuation:
-            cont, steps = _continue(p, s.tol, s.max_nodes)
-            if cont is not None:
-                start = _remesh(cont, s.max_nodes)
-                sol = _solve_remeshed(p, *start, s.tol, s.max_nodes, full=True)
+            continued, steps = _continued(p, s, stages)
+            sol = sol if continued is None else continued
         ok = sol is None or _ok(sol)
         if not ok and direct.status == 1 and np.all(np.isfinite(direct.y)):
             # last resort: the direct attempt with the whole node budget
@@ -489,12 +474,12 @@ def _solve(
     return sol, steps
 
 
-def _resumed(p: Params, s: SteadySettings, resume, stages: _Stages):
-    """(sol, steps): the continuation resumed from ``resume`` (see
-    :func:`solve_bvp_steady`) and the solve at ``p`` from its end (which
-    the caller judges), or (None, steps) where the continuation did not
-    reach ``p``."""
-    cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages, start=resume)
+def _continued(p: Params, s: SteadySettings, stages: _Stages, start=None):
+    """(sol, steps): the continuation to ``p`` (:func:`_continue`, from the
+    easy end or from ``start``) and the solve at ``p`` from its end, re-meshed
+    from it with the whole node budget allowed last (the caller judges it),
+    or (None, steps) where the continuation did not reach ``p``."""
+    cont, steps = _continue(p, s.tol, s.max_nodes, stages=stages, start=start)
     if cont is None:
         return None, steps
     sol = _solve_remeshed(

@@ -296,11 +296,8 @@ def _bvp_state(stalled: Stalled) -> tuple[Params, np.ndarray, np.ndarray]:
     [U, U', phi, Q] on the collocation nodes (Q = 2 N - R, R the integral of
     phi from y to 1)."""
     problem, z = stalled.problem, stalled.z
-    nodes = problem.interpolant(z)
-    R = problem.split(z)[0]
-    state = np.array(
-        [nodes["U"], nodes["dU_dy"], nodes["phi"], 2.0 * stalled.params.N - R]
-    )
+    R, w, phi, _, _ = problem.split(z)
+    state = np.array([problem.velocity(z), w, phi, 2.0 * stalled.params.N - R])
     return stalled.params, problem.mesh.nodes.copy(), state
 
 
