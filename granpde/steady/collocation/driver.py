@@ -12,6 +12,7 @@ halves, for :func:`granpde.solve_steady`'s last resort between them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 
@@ -185,7 +186,7 @@ def _continued(
     problem, z = path.state
     outside = _outside(path.state)
     if outside is not None:
-        _gave_up((path.s, *outside))
+        _gave_up(path.s, *outside)
     return Stalled(interpolate_params(easy, params, path.s), path.s, problem, z)
 
 
@@ -216,7 +217,7 @@ class Stalled:
     z: np.ndarray
 
 
-def _gave_up(outside: tuple[float, float, float]) -> None:
+def _gave_up(s: float, lo: float, hi: float) -> NoReturn:
     """The end of a continuation that did not reach its target where its
     last solution has phi outside [0, 1]: the early stop (status 5): the
     path has left the model's physical range, and solve_bvp's last resort,
@@ -225,7 +226,6 @@ def _gave_up(outside: tuple[float, float, float]) -> None:
     Br = -0.1, k = 1000 found max phi = 5.6 after 4.9-7.7 s in all; now
     0.3 s). A path that reaches its target with phi outside [0, 1] returns
     that profile: the model's answer, outside its physical range."""
-    s, lo, hi = outside
     msg = (
         f"phi leaves [0, 1] along the continuation (phi from {lo:.3g} to "
         f"{hi:.3g} at s = {s:.3g} of the path from the easy parameters), "
