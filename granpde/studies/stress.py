@@ -151,16 +151,13 @@ def _warm_up(steady: SteadySettings, relax: RelaxSettings) -> bool:
     resort and the spectrum once per worker, before the timed cases:
     otherwise each worker's first case carried the load in its solve times
     (0.45-0.50 s of steady solve, 0.003 s after it)."""
-    run_batch([dict(_BASE_CASE)], steady, relax)
+    # the base case (Params' defaults: the homotopy's easy end, which
+    # converges directly)
+    run_batch([{}], steady, relax)
     # and the kernel of solve_bvp's right-hand side, which the steady
     # solver's last resort loads at its first use
     solve_steady(Params(), method="bvp")
     return True
-
-
-#: the case of :func:`_warm_up`: the homotopy's easy end, which converges
-#: directly
-_BASE_CASE = {"S": 100.0, C_NORMAL: 3.0, "Br": -10.0, "k": 10.0, "G": 2.5}
 
 
 def _growth_rate(case, relax: RelaxSettings) -> float:
